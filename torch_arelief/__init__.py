@@ -1,0 +1,71 @@
+"""torch_arelief: Shading with Apparent Relief (Vergne, Barla, Granier, Schlick 2008) in PyTorch.
+
+Public names are imported lazily, so ``import torch_arelief`` stays cheap and
+optional back-ends (moderngl, onnxruntime, numba) load only when used.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    # data
+    "GBuffer": "gbuffer",
+    "Mesh": "mesh",
+    "load_mesh": "mesh",
+    "principal_curvatures": "curvature",
+    "convexity_direction": "curvature",
+    "builtin_scene": "scene",
+    # rendering
+    "Camera": "render.camera",
+    "Light": "render.camera",
+    "GLRasterizer": "render.rasterizer",
+    # descriptor
+    "curvedness": "relief",
+    "Curvedness": "relief",
+    "apparent_relief": "relief",
+    "ApparentRelief": "relief",
+    "ARM": "arm",
+    "arm_lookup": "arm",
+    "ARMLookup": "arm",
+    "composite": "compose",
+    # styles
+    "cel_shading": "styles",
+    "CelShading": "styles",
+    "lambert_shading": "styles",
+    "LambertShading": "styles",
+    "xtoon_shading": "styles",
+    "XToonShading": "styles",
+    "counter_shading": "styles",
+    "CounterShading": "styles",
+    "exaggerated_shading": "styles",
+    "ExaggeratedShading": "styles",
+    # errors
+    "AReliefError": "errors",
+    "ShapeError": "errors",
+    "DTypeError": "errors",
+    "DeviceError": "errors",
+    "ParameterError": "errors",
+    "MeshError": "errors",
+    "ARMError": "errors",
+    "GLContextError": "errors",
+    "ShaderError": "errors",
+    "MissingDependencyError": "errors",
+}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'torch_arelief' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -1,0 +1,50 @@
+"""Compositing a shaded image over a background with the coverage mask."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+
+from ._checks import check_shape
+from .errors import ParameterError, ShapeError
+
+__all__ = ["composite", "Background"]
+
+#: A background: a grey level, an RGB(A) triple, or ``None`` for RGBA output.
+Background = float | Sequence[float] | torch.Tensor | None
+
+
+def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 1.0) -> torch.Tensor:
+    """``image * mask + background * (1 - mask)``, or RGBA when ``background is None``.
+
+    Args:
+        image: ``(B, C, H, W)`` shaded foreground, ``C`` = 1 or 3.
+        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]``.
+        background: a grey level; a colour of ``C`` values (a 1-channel image
+            is expanded to RGB for an RGB background); or ``None`` to return
+            ``(B, C + 1, H, W)`` with the mask as alpha (premultiplied by nothing:
+            colour channels are the raw foreground, 0 on the background).
+
+    Example:
+        >>> composite(torch.zeros(1, 1, 4, 4), torch.ones(1, 1, 4, 4), None).shape
+        torch.Size([1, 2, 4, 4])
+    """
+    b = check_shape(image, ["B", "C", "H", "W"], "image")
+    check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
+    mask = mask.to(image.dtype)
+    if background is None:
+        return torch.cat([image * (mask > 0).to(image.dtype), mask], dim=1)
+    bg = torch.as_tensor(background, dtype=image.dtype, device=image.device).flatten()
+    if bg.numel() == 1:
+        bg = bg.expand(image.shape[1])
+    elif bg.numel() != image.shape[1]:
+        if image.shape[1] == 1 and bg.numel() in (3, 4):
+            image = image.expand(-1, bg.numel(), -1, -1)
+        else:
+            raise ShapeError(
+                f"background: expected 1 or {image.shape[1]} values for a {image.shape[1]}-channel image, "
+                f"got {bg.numel()}"
+            )
+    if not torch.isfinite(bg).all():
+        raise ParameterError(f"background: expected finite values, got {bg.tolist()}")
+    return image * mask + bg.view(1, -1, 1, 1) * (1 - mask)

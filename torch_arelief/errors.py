@@ -1,0 +1,69 @@
+"""Typed errors. Every check on user input raises one of these.
+
+Each derives from the builtin a caller would expect (``ValueError`` for bad
+values and shapes, ``TypeError`` for bad types, ``ImportError`` for missing
+optional packages), and from :class:`AReliefError`, so callers can catch the
+library's errors as one family.
+"""
+from __future__ import annotations
+
+__all__ = [
+    "AReliefError",
+    "ShapeError",
+    "DTypeError",
+    "DeviceError",
+    "ParameterError",
+    "MeshError",
+    "ARMError",
+    "GLContextError",
+    "ShaderError",
+    "MissingDependencyError",
+]
+
+
+class AReliefError(Exception):
+    """Base class of every error torch_arelief raises on purpose."""
+
+
+class ShapeError(AReliefError, ValueError):
+    """A tensor has the wrong rank, channel count or size."""
+
+
+class DTypeError(AReliefError, TypeError):
+    """A tensor has the wrong dtype (or an argument the wrong type)."""
+
+
+class DeviceError(AReliefError, ValueError):
+    """Tensors that must share a device do not."""
+
+
+class ParameterError(AReliefError, ValueError):
+    """A scalar parameter is out of its valid range."""
+
+
+class MeshError(AReliefError, ValueError):
+    """A mesh file or array cannot be used; the message names the file and the reason."""
+
+
+class ARMError(AReliefError, ValueError):
+    """An Apparent Relief Map has the wrong shape, range or file content."""
+
+
+class GLContextError(AReliefError, RuntimeError):
+    """No headless OpenGL context could be created; the message says what to install."""
+
+
+class ShaderError(AReliefError, RuntimeError):
+    """A GLSL shader failed to compile or link; the message names the file and line."""
+
+
+class MissingDependencyError(AReliefError, ImportError):
+    """An optional package is missing; the message names the extra that installs it."""
+
+    def __init__(self, package: str, extra: str, feature: str) -> None:
+        self.package = package
+        self.extra = extra
+        super().__init__(
+            f"{feature} needs the optional package '{package}', which is not installed. "
+            f"Install it with: pip install 'torch_arelief[{extra}]'"
+        )

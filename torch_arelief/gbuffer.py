@@ -1,0 +1,167 @@
+"""The G-buffer: the one structure every G-buffer source returns."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import torch
+
+from ._checks import check_float, check_same_device, check_shape, check_tensor
+from .errors import ShapeError
+
+__all__ = ["GBuffer"]
+
+
+@dataclass(frozen=True)
+class GBuffer:
+    """Per-pixel geometry of a rendered view, channels first, row 0 at the top.
+
+    Every field is a tensor of shape ``(B, C, H, W)`` on one device with one
+    floating dtype. Camera space is right-handed: the camera looks down -Z and
+    +Y is up (see ``shared/DESIGN.md``).
+
+    Attributes:
+        normal: ``(B, 3, H, W)`` camera-space unit normal; front-facing
+            surfaces have ``n_z > 0``. Exactly 0 on background pixels.
+        convexity: ``(B, 2, H, W)`` convexity direction ``D = K / |K|`` with
+            ``K = (k1, k2)``, ``k1 >= k2``, convex positive; ``(0, 0)`` on
+            planar regions (``|K|`` below the planar threshold) and on the
+            background.
+        depth: ``(B, 1, H, W)`` positive distance along the view axis (-Z), in
+            mesh units; 0 on the background.
+        position: ``(B, 3, H, W)`` camera-space position in mesh units; 0 on
+            the background.
+        mask: ``(B, 1, H, W)`` coverage: 1 on foreground, 0 on background
+            (fractional on anti-aliased silhouettes).
+        extras: further named per-pixel attributes, each ``(B, C, H, W)``,
+            0 on the background. The rasterizer fills ``"curvature"``
+            (``(B, 2, H, W)``: interpolated ``k1, k2`` in inverse mesh units)
+            and, when asked, ``"smoothed_normals"`` (``(B, 3 * (b + 1), H, W)``,
+            camera space, finest scale first).
+    """
+
+    normal: torch.Tensor
+    convexity: torch.Tensor
+    depth: torch.Tensor
+    position: torch.Tensor
+    mask: torch.Tensor
+    extras: Mapping[str, torch.Tensor] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        b = check_shape(self.normal, ["B", "3", "H", "W"], "GBuffer.normal")
+        B, H, W = b["B"], b["H"], b["W"]
+        check_float(self.normal, "GBuffer.normal")
+        for name, ch in (("convexity", 2), ("depth", 1), ("position", 3), ("mask", 1)):
+            t = getattr(self, name)
+            check_shape(t, [str(B), str(ch), str(H), str(W)], f"GBuffer.{name}")
+            check_float(t, f"GBuffer.{name}")
+        extras = dict(self.extras)
+        for k, t in extras.items():
+            check_tensor(t, f"GBuffer.extras[{k!r}]")
+            if t.dim() != 4 or t.shape[0] != B or t.shape[2:] != (H, W):
+                raise ShapeError(
+                    f"GBuffer.extras[{k!r}]: expected shape ({B}, C, {H}, {W}), got {tuple(t.shape)}"
+                )
+        check_same_device(
+            normal=self.normal, convexity=self.convexity, depth=self.depth,
+            position=self.position, mask=self.mask, **{f"extras[{k!r}]": v for k, v in extras.items()},
+        )
+        object.__setattr__(self, "extras", extras)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_tensors(
+        cls,
+        normal: torch.Tensor,
+        convexity: torch.Tensor | None = None,
+        mask: torch.Tensor | None = None,
+        depth: torch.Tensor | None = None,
+        position: torch.Tensor | None = None,
+        **extras: torch.Tensor,
+    ) -> "GBuffer":
+        """Build a G-buffer from user tensors; missing fields are derived or zero.
+
+        ``mask`` defaults to the pixels whose normal is non-zero; ``convexity``,
+        ``depth`` and ``position`` default to zeros. Tensors of shape
+        ``(C, H, W)`` get a batch dimension.
+        """
+        def batched(t: torch.Tensor | None, name: str) -> torch.Tensor | None:
+            if t is None:
+                return None
+            check_tensor(t, name)
+            return t.unsqueeze(0) if t.dim() == 3 else t
+
+        normal = batched(normal, "normal")  # type: ignore[assignment]
+        check_shape(normal, ["B", "3", "H", "W"], "normal")
+        B, _, H, W = normal.shape
+        z = lambda c: normal.new_zeros(B, c, H, W)  # noqa: E731
+        mask = batched(mask, "mask")
+        if mask is None:
+            mask = (normal.abs().sum(1, keepdim=True) > 0).to(normal.dtype)
+        return cls(
+            normal=normal,
+            convexity=batched(convexity, "convexity") if convexity is not None else z(2),
+            depth=batched(depth, "depth") if depth is not None else z(1),
+            position=batched(position, "position") if position is not None else z(3),
+            mask=mask,
+            extras={k: batched(v, k) for k, v in extras.items()},  # type: ignore[misc]
+        )
+
+    # ------------------------------------------------------------- properties
+    @property
+    def batch_size(self) -> int:
+        return int(self.normal.shape[0])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(H, W)``."""
+        return int(self.normal.shape[2]), int(self.normal.shape[3])
+
+    @property
+    def device(self) -> torch.device:
+        return self.normal.device
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.normal.dtype
+
+    # ------------------------------------------------------------- transforms
+    def _map(self, fn: Any) -> "GBuffer":
+        return GBuffer(
+            **{f.name: fn(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "extras"},
+            extras={k: fn(v) for k, v in self.extras.items()},
+        )
+
+    def to(self, *args: Any, **kwargs: Any) -> "GBuffer":
+        """Like ``Tensor.to``: move / cast every field."""
+        return self._map(lambda t: t.to(*args, **kwargs))
+
+    def detach(self) -> "GBuffer":
+        return self._map(lambda t: t.detach())
+
+    def __getitem__(self, index: int | slice) -> "GBuffer":
+        """Select batch items; an int keeps the batch dimension (size 1)."""
+        if isinstance(index, int):
+            index = slice(index, index + 1 if index != -1 else None)
+        return self._map(lambda t: t[index])
+
+    @staticmethod
+    def cat(buffers: "list[GBuffer]") -> "GBuffer":
+        """Concatenate along the batch dimension."""
+        if not buffers:
+            raise ShapeError("GBuffer.cat: expected at least one GBuffer, got none")
+        first = buffers[0]
+        keys = set(first.extras)
+        for g in buffers[1:]:
+            if set(g.extras) != keys:
+                raise ShapeError(
+                    f"GBuffer.cat: extras differ: {sorted(keys)} vs {sorted(g.extras)}"
+                )
+        return GBuffer(
+            **{
+                f.name: torch.cat([getattr(g, f.name) for g in buffers])
+                for f in dataclasses.fields(first) if f.name != "extras"
+            },
+            extras={k: torch.cat([g.extras[k] for g in buffers]) for k in keys},
+        )

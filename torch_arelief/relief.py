@@ -1,0 +1,295 @@
+"""Curvedness L and the Apparent Relief descriptor S (the paper's steps 2 and 3).
+
+Both are pure torch: batched, differentiable, any device, exportable to ONNX.
+
+Curvedness is the Frobenius norm of the Jacobian of the camera-space normal
+image, measured with Gaussian derivative filters at scale ``sigma`` (pixels).
+The background must not leak in, so the normal image is filtered by
+*normalised convolution* with the mask ``m``::
+
+    M  = G * m            Mx = Gx * m            My = Gy * m
+    F  = G * (m n)        Fx = Gx * (m n)        Fy = Gy * (m n)
+    n~ = F / M            (the mask-normalised smoothed normal)
+    J  = [d n~/dx, d n~/dy] = [(Fx M - F Mx) / M^2, (Fy M - F My) / M^2]
+    L  = |J|_F            on foreground pixels, 0 on background pixels
+
+``G`` is the sampled Gaussian of standard deviation ``sigma`` truncated at
+``ceil(truncate * sigma)`` pixels and normalised to sum 1; ``Gx`` is the
+sampled derivative of the Gaussian normalised so that it returns exactly 1 on
+a unit ramp. Outside the image counts as background (zero padding). A
+constant normal field (a plane) gives ``J = 0`` exactly, right up to its
+silhouette. ``L`` is a normal change per pixel: the same surface drawn
+smaller on screen has a larger ``L`` (automatic level of detail).
+
+The descriptor is ``S = D * L_n`` with ``L_n = tanh(L / scale)`` in ``[0, 1)``.
+Pixels whose normal is not finite (NaN/inf) are treated as background: they
+get ``L = 0`` and ``S = 0`` and do not spread into their neighbours.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import nn
+
+from ._checks import check_float, check_positive, check_same_device, check_shape, check_tensor
+from .errors import ParameterError
+from .gbuffer import GBuffer
+
+__all__ = [
+    "gaussian_kernels1d",
+    "curvedness",
+    "curvedness_reference",
+    "normalize_curvedness",
+    "apparent_relief",
+    "Curvedness",
+    "ApparentRelief",
+    "DEFAULT_SIGMA",
+    "DEFAULT_SCALE",
+    "DEFAULT_TRUNCATE",
+]
+
+#: Default filter scale in pixels.
+DEFAULT_SIGMA = 2.0
+#: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
+DEFAULT_SCALE = 0.05
+#: Gaussian kernels are truncated at ``ceil(DEFAULT_TRUNCATE * sigma)`` pixels.
+DEFAULT_TRUNCATE = 3.0
+# Clamp for the normalised-convolution denominator; only bites on background pixels.
+_MASS_EPS = 1e-4
+# Smooth sqrt: sqrt(x + eps^2) - eps keeps gradients finite where J = 0 (planes).
+_NORM_EPS = 1e-6
+
+
+def gaussian_kernels1d(
+    sigma: float,
+    truncate: float = DEFAULT_TRUNCATE,
+    *,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The sampled Gaussian and its derivative, as correlation kernels.
+
+    Returns ``(g, d)``, each of shape ``(2r + 1,)`` with ``r = ceil(truncate * sigma)``:
+    ``g`` sums to 1, and correlating a unit ramp ``f(x) = x`` with ``d`` gives
+    exactly 1 (so ``d`` is the derivative of the Gaussian, flipped for correlation).
+
+    Example:
+        >>> g, d = gaussian_kernels1d(1.0)
+        >>> g.shape, round(float(g.sum()), 6)
+        (torch.Size([7]), 1.0)
+    """
+    sigma = check_positive(sigma, "sigma")
+    truncate = check_positive(truncate, "truncate")
+    r = max(1, int(math.ceil(truncate * sigma)))
+    x = torch.arange(-r, r + 1, dtype=torch.float64)
+    g = torch.exp(-0.5 * (x / sigma) ** 2)
+    g = g / g.sum()
+    d = x * g
+    d = d / (x * d).sum()
+    return g.to(device=device, dtype=dtype), d.to(device=device, dtype=dtype)
+
+
+def _check_normal_mask(normal: Any, mask: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    b = check_shape(normal, ["B", "3", "H", "W"], "normal")
+    check_float(normal, "normal")
+    check_tensor(mask, "mask")
+    check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
+    check_same_device(normal=normal, mask=mask)
+    if mask.dtype != normal.dtype:
+        mask = mask.to(normal.dtype)
+    return normal, mask
+
+
+def _contain_nonfinite(normal: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    finite = torch.isfinite(normal).all(dim=1, keepdim=True)
+    normal = torch.where(finite, normal, torch.zeros_like(normal))
+    mask = torch.where(finite, mask, torch.zeros_like(mask))
+    return normal, mask
+
+
+def _jacobian_norm(
+    m: torch.Tensor, fm: torch.Tensor, mx: torch.Tensor, fx: torch.Tensor, my: torch.Tensor, fy: torch.Tensor,
+    mask: torch.Tensor,
+) -> torch.Tensor:
+    """L from the six filtered fields (M, F, Mx, Fx, My, Fy); shared by every backend."""
+    msafe = m.clamp_min(_MASS_EPS)
+    inv2 = 1.0 / (msafe * msafe)
+    jx = (fx * msafe - fm * mx) * inv2
+    jy = (fy * msafe - fm * my) * inv2
+    sq = (jx * jx + jy * jy).sum(dim=1, keepdim=True)
+    lval = torch.sqrt(sq + _NORM_EPS**2) - _NORM_EPS
+    return lval * (mask > 0).to(lval.dtype)
+
+
+def curvedness_reference(
+    normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, truncate: float = DEFAULT_TRUNCATE
+) -> torch.Tensor:
+    """The reference curvedness: kornia's separable filters, exactly as documented above.
+
+    Kept as the ground truth every faster backend is tested against.
+    """
+    import kornia.filters as KF
+
+    normal, mask = _check_normal_mask(normal, mask)
+    normal, mask = _contain_nonfinite(normal, mask)
+    g, d = gaussian_kernels1d(sigma, truncate, device=normal.device, dtype=normal.dtype)
+    x = torch.cat([mask, normal * mask], dim=1)  # (B, 4, H, W)
+    g2, d2 = g[None], d[None]
+    s0 = KF.filter2d_separable(x, g2, g2, border_type="constant", normalized=False)
+    sx = KF.filter2d_separable(x, d2, g2, border_type="constant", normalized=False)
+    sy = KF.filter2d_separable(x, g2, d2, border_type="constant", normalized=False)
+    return _jacobian_norm(s0[:, :1], s0[:, 1:], sx[:, :1], sx[:, 1:], sy[:, :1], sy[:, 1:], mask)
+
+
+def curvedness(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    *,
+    truncate: float = DEFAULT_TRUNCATE,
+    backend: str = "auto",
+) -> torch.Tensor:
+    """Image-space curvedness ``L`` of a camera-space normal image.
+
+    Args:
+        normal: ``(B, 3, H, W)`` camera-space unit normals, 0 on background.
+        mask: ``(B, 1, H, W)`` foreground coverage in ``[0, 1]``.
+        sigma: Gaussian scale in pixels (> 0).
+        truncate: kernel radius in units of sigma.
+        backend: ``"auto"`` (the fastest available for the device),
+            ``"reference"`` (kornia separable filters).
+
+    Returns:
+        ``(B, 1, H, W)`` normal change per pixel, >= 0, exactly 0 on background.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 16, 16); n[:, 2] = 1
+        >>> curvedness(n, torch.ones(1, 1, 16, 16)).abs().max() < 1e-5
+        tensor(True)
+    """
+    if backend not in ("auto", "reference"):
+        raise ParameterError(f"backend: expected 'auto' or 'reference', got {backend!r}")
+    return curvedness_reference(normal, mask, sigma, truncate)
+
+
+def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
+    """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``."""
+    scale = check_positive(scale, "scale")
+    return torch.tanh(lval / scale)
+
+
+def apparent_relief(
+    normal: torch.Tensor,
+    convexity: torch.Tensor,
+    mask: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    scale: float = DEFAULT_SCALE,
+    *,
+    truncate: float = DEFAULT_TRUNCATE,
+    backend: str = "auto",
+) -> torch.Tensor:
+    """The Apparent Relief descriptor ``S = D * tanh(L / scale)``.
+
+    Args:
+        normal: ``(B, 3, H, W)`` camera-space unit normals, 0 on background.
+        convexity: ``(B, 2, H, W)`` convexity direction ``D`` (unit or 0).
+        mask: ``(B, 1, H, W)`` foreground coverage.
+        sigma: Gaussian scale of the curvedness, in pixels.
+        scale: curvedness ``L0`` that maps to ``tanh(1) ~ 0.76``.
+
+    Returns:
+        ``(B, 2, H, W)``: ``S`` in the unit disk, ``(k1, k2)`` order; 0 on background.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> apparent_relief(n, torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 8, 8)).shape
+        torch.Size([1, 2, 8, 8])
+    """
+    normal, mask = _check_normal_mask(normal, mask)
+    b = check_shape(normal, ["B", "3", "H", "W"], "normal")
+    check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
+    check_float(convexity, "convexity")
+    check_same_device(normal=normal, convexity=convexity)
+    lval = curvedness(normal, mask, sigma, truncate=truncate, backend=backend)
+    ln = normalize_curvedness(lval, scale)
+    conv = torch.where(torch.isfinite(convexity), convexity, torch.zeros_like(convexity))
+    return conv.to(ln.dtype) * ln
+
+
+def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tensor, ...]:
+    """Accept ``(gbuffer,)`` or the tensors named in ``names``."""
+    if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
+        g = inputs[0]
+        return tuple(getattr(g, n) for n in names)
+    if len(inputs) != len(names):
+        raise TypeError(
+            f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments"
+        )
+    return inputs  # type: ignore[return-value]
+
+
+class Curvedness(nn.Module):
+    """Module twin of :func:`curvedness`.
+
+    Shape:
+        - Input: a :class:`GBuffer`, or ``normal (B, 3, H, W)`` and ``mask (B, 1, H, W)``.
+        - Output: ``(B, 1, H, W)``.
+
+    Example:
+        >>> n = torch.zeros(2, 3, 8, 8); n[:, 2] = 1
+        >>> Curvedness(sigma=1.0)(n, torch.ones(2, 1, 8, 8)).shape
+        torch.Size([2, 1, 8, 8])
+    """
+
+    def __init__(self, sigma: float = DEFAULT_SIGMA, *, truncate: float = DEFAULT_TRUNCATE, backend: str = "auto") -> None:
+        super().__init__()
+        self.sigma = check_positive(sigma, "sigma")
+        self.truncate = check_positive(truncate, "truncate")
+        self.backend = backend
+
+    def forward(self, *inputs: Any) -> torch.Tensor:
+        normal, mask = _unpack(inputs, ("normal", "mask"))
+        return curvedness(normal, mask, self.sigma, truncate=self.truncate, backend=self.backend)
+
+    def extra_repr(self) -> str:
+        return f"sigma={self.sigma}, truncate={self.truncate}, backend={self.backend!r}"
+
+
+class ApparentRelief(nn.Module):
+    """Module twin of :func:`apparent_relief`.
+
+    Shape:
+        - Input: a :class:`GBuffer`, or ``normal (B, 3, H, W)``,
+          ``convexity (B, 2, H, W)`` and ``mask (B, 1, H, W)``.
+        - Output: ``S (B, 2, H, W)``.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> ApparentRelief()(n, torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 8, 8)).shape
+        torch.Size([1, 2, 8, 8])
+    """
+
+    def __init__(
+        self,
+        sigma: float = DEFAULT_SIGMA,
+        scale: float = DEFAULT_SCALE,
+        *,
+        truncate: float = DEFAULT_TRUNCATE,
+        backend: str = "auto",
+    ) -> None:
+        super().__init__()
+        self.sigma = check_positive(sigma, "sigma")
+        self.scale = check_positive(scale, "scale")
+        self.truncate = check_positive(truncate, "truncate")
+        self.backend = backend
+
+    def forward(self, *inputs: Any) -> torch.Tensor:
+        normal, convexity, mask = _unpack(inputs, ("normal", "convexity", "mask"))
+        return apparent_relief(
+            normal, convexity, mask, self.sigma, self.scale, truncate=self.truncate, backend=self.backend
+        )
+
+    def extra_repr(self) -> str:
+        return f"sigma={self.sigma}, scale={self.scale}, backend={self.backend!r}"
