@@ -1,0 +1,54 @@
+"""Shared fixtures: real meshes from ../shared/meshes, GL availability, devices."""
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_MESHES = Path(os.environ.get("ARELIEF_MESHES", ROOT.parent / "shared" / "meshes"))
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.fixture(params=DEVICES)
+def device(request: pytest.FixtureRequest) -> torch.device:
+    return torch.device(request.param)
+
+
+@pytest.fixture
+def shared_meshes() -> Path:
+    """The folder of real meshes; skips with the reason when it is absent."""
+    if not SHARED_MESHES.is_dir():
+        pytest.skip(f"real meshes not found at {SHARED_MESHES} (set ARELIEF_MESHES or check out ../shared)")
+    return SHARED_MESHES
+
+
+@functools.lru_cache(maxsize=1)
+def gl_unavailable_reason() -> str | None:
+    """None when a headless EGL context can be made, else why not."""
+    try:
+        import moderngl
+    except ImportError:
+        return "moderngl is not installed (pip install 'torch_arelief[gl]')"
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl")
+        ctx.release()
+    except Exception as exc:  # noqa: BLE001 - any failure means: no context here
+        return f"no headless EGL context: {exc}"
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    reason = None
+    for item in items:
+        if "gl" in item.keywords:
+            if reason is None:
+                reason = gl_unavailable_reason() or ""
+            if reason:
+                item.add_marker(pytest.mark.skip(reason=reason))

@@ -1,0 +1,26 @@
+"""Shading styles driven by the relief value ``r = ARM(S)`` (the paper's section 2).
+
+Each style is a function (the math, given tensors and ``r``) plus a thin
+module that runs the whole pipeline from a :class:`~torch_arelief.GBuffer`:
+descriptor, ARM lookup, style, compositing.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "cel_shading": "cel", "CelShading": "cel",
+    "lambert_shading": "lambert", "LambertShading": "lambert",
+    "xtoon_shading": "xtoon", "XToonShading": "xtoon",
+    "counter_shading": "counter", "CounterShading": "counter",
+    "exaggerated_shading": "exaggerated", "ExaggeratedShading": "exaggerated",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'torch_arelief.styles' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{mod}", __name__), name)
