@@ -46,15 +46,21 @@ def check_shape(x: Any, dims: Sequence[str], name: str) -> dict[str, int]:
             f"{name}: expected a {len(dims)}-D tensor of shape {expected}, "
             f"got {x.dim()}-D shape {tuple(x.shape)}"
         )
-    binds: dict[str, int] = {}
+    binds: dict[str, Any] = {}
     for d, s in zip(dims, x.shape):
+        d = str(d)
         if d.isdigit():
             if int(d) != s:
                 raise ShapeError(f"{name}: expected shape {expected}, got {tuple(x.shape)}")
-        elif d in binds and binds[d] != s:
-            raise ShapeError(f"{name}: expected shape {expected}, got {tuple(x.shape)}")
+        elif d in binds:
+            if binds[d] != s:
+                raise ShapeError(f"{name}: expected shape {expected}, got {tuple(x.shape)}")
         else:
-            binds[d] = int(s)
+            # Keep the size as it is (no int()): under torch.export a symbolic size must
+            # not be specialised to the example's value. Symbolic sizes format as
+            # non-digit names, so cross-tensor checks built with str() become no-ops
+            # while exporting and stay exact in eager mode.
+            binds[d] = s
     return binds
 
 
