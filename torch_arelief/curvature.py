@@ -1,0 +1,218 @@
+"""Per-vertex principal curvatures and the convexity direction D.
+
+The paper's shape descriptor needs, per vertex, the signed principal
+curvatures ``k1 >= k2`` (convex positive for outward normals, so a sphere of
+radius ``R`` has ``k1 = k2 = +1/R``) and the scale-free convexity direction
+``D = K / |K|`` with ``K = (k1, k2)``. Curvature comes from libigl's quadric
+fit (``igl.principal_curvature``), which is too slow to run per frame on large
+meshes, so the result is cached in ``mesh.cache``.
+
+Sign convention, measured on libigl 2.6: an icosphere with outward
+(counter-clockwise seen from outside) winding gets ``PV1 = PV2 = +1/R`` and
+the same sphere with reversed faces gets ``-1/R``; the sign therefore follows
+the face winding, which is why :func:`~torch_arelief.mesh.load_mesh` makes
+closed meshes outward-wound. The code still checks the order ``k1 >= k2``
+itself instead of trusting the backend.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ._checks import check_int, check_positive, require
+from .errors import DTypeError, MeshError, ParameterError, ShapeError
+
+__all__ = [
+    "PrincipalCurvatures",
+    "principal_curvatures",
+    "planar_threshold",
+    "convexity_direction",
+    "DEFAULT_PLANAR_REL",
+]
+
+#: Relative planar threshold: ``|K| < DEFAULT_PLANAR_REL / diagonal`` counts as
+#: flat. With 0.5 a point is planar when its curvature radius ``1/|K|`` exceeds
+#: twice the object's bounding-box diagonal, i.e. the surface bends by less than
+#: about a radian across the whole object. That is far flatter than any visible
+#: feature (a bump on the object has a radius well below the object size) but
+#: well above the quadric fit's noise on a plane, which is ~0 on exact planes and
+#: a few percent of ``1/diagonal`` on tessellated curved meshes.
+DEFAULT_PLANAR_REL = 0.5
+
+
+class PrincipalCurvatures(NamedTuple):
+    """Signed principal curvatures per vertex, in inverse mesh units.
+
+    Attributes:
+        k1: ``(V,)`` float64, the larger principal curvature.
+        k2: ``(V,)`` float64, the smaller one; ``k1 >= k2`` everywhere.
+        bad: ``(V,)`` bool, vertices where the fit failed (too few neighbours,
+            unreferenced, non-finite result); their ``k1`` and ``k2`` are 0.
+    """
+
+    k1: np.ndarray
+    k2: np.ndarray
+    bad: np.ndarray
+
+
+def _as_mesh(mesh: Any) -> Any:
+    from .mesh import Mesh
+
+    if isinstance(mesh, Mesh):
+        return mesh
+    raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
+
+
+def principal_curvatures(mesh: Any, *, radius: int = 5) -> PrincipalCurvatures:
+    """Principal curvatures of every vertex of ``mesh`` (cached per radius).
+
+    Uses libigl's quadric fit on the ``radius``-ring of each vertex. Vertices
+    that libigl reports as bad (too few neighbours for a fit, unreferenced)
+    or whose values are not finite come back as ``k1 = k2 = 0`` and flagged in
+    ``bad``, so a tiny or partly broken mesh gives a usable, honest result
+    rather than an exception.
+
+    Args:
+        mesh: a :class:`~torch_arelief.mesh.Mesh`; closed meshes must be
+            outward-wound for convex regions to be positive (``load_mesh`` does
+            that).
+        radius: k-ring size of the fit, an int >= 2 (libigl's minimum).
+            Larger is smoother and slower.
+
+    Returns:
+        :class:`PrincipalCurvatures` with ``k1, k2`` float64 ``(V,)`` and
+        ``bad`` bool ``(V,)``. The same object is returned on later calls with
+        the same radius; treat it as read-only.
+
+    Raises:
+        DTypeError: ``mesh`` is not a Mesh or ``radius`` not an int.
+        ParameterError: ``radius < 2``.
+        MeshError: libigl failed on this mesh (the message names it).
+
+    Example:
+        >>> import trimesh
+        >>> from torch_arelief.mesh import Mesh
+        >>> s = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
+        >>> pc = principal_curvatures(Mesh(s.vertices, s.faces))
+        >>> bool(abs(pc.k1.mean() - 0.5) < 0.03 and (pc.k1 >= pc.k2).all())
+        True
+    """
+    m = _as_mesh(mesh)
+    radius = check_int(radius, "radius", minimum=2)
+    key = f"principal_curvatures:r{radius}"
+    hit = m.cache.get(key)
+    if hit is not None:
+        return hit
+    igl = require("igl", "mesh", "principal_curvatures")
+
+    v = np.ascontiguousarray(m.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(m.faces, dtype=np.int64)
+    n = len(v)
+    try:
+        out = igl.principal_curvature(v, f, radius, True)
+    except Exception as exc:  # noqa: BLE001 - any backend failure becomes a MeshError
+        raise MeshError(
+            f"{m.name}: libigl principal_curvature failed ({type(exc).__name__}: {exc})"
+        ) from None
+    if len(out) < 5:
+        raise MeshError(
+            f"{m.name}: libigl principal_curvature returned {len(out)} values, expected 5 "
+            "(PD1, PD2, PV1, PV2, bad_vertices; libigl >= 2.5 is needed)"
+        )
+    pv1 = np.asarray(out[2], dtype=np.float64).reshape(-1)
+    pv2 = np.asarray(out[3], dtype=np.float64).reshape(-1)
+    if pv1.shape != (n,) or pv2.shape != (n,):
+        raise MeshError(
+            f"{m.name}: libigl returned curvature of shape {pv1.shape}/{pv2.shape}, expected ({n},)"
+        )
+    bad = np.zeros(n, dtype=bool)
+    bad_idx = np.asarray(out[4], dtype=np.int64).reshape(-1)
+    bad_idx = bad_idx[(bad_idx >= 0) & (bad_idx < n)]
+    bad[bad_idx] = True
+    # Vertices no face references get 0 from libigl without always being listed.
+    referenced = np.zeros(n, dtype=bool)
+    referenced[f.reshape(-1)] = True
+    bad |= ~referenced
+    bad |= ~(np.isfinite(pv1) & np.isfinite(pv2))
+
+    k1 = np.maximum(pv1, pv2)
+    k2 = np.minimum(pv1, pv2)
+    k1[bad] = 0.0
+    k2[bad] = 0.0
+    result = PrincipalCurvatures(k1, k2, bad)
+    m.cache[key] = result
+    return result
+
+
+def planar_threshold(mesh: Any, rel: float = DEFAULT_PLANAR_REL) -> float:
+    """The ``|K|`` below which a point of ``mesh`` counts as planar: ``rel / diagonal``.
+
+    Scale-aware: scaling the mesh by ``s`` scales curvature by ``1/s`` and the
+    threshold with it, so the same points stay planar. See
+    :data:`DEFAULT_PLANAR_REL` for why 0.5.
+
+    Args:
+        mesh: a :class:`~torch_arelief.mesh.Mesh`.
+        rel: the threshold times the bounding-box diagonal, > 0.
+
+    Returns:
+        The threshold in inverse mesh units.
+
+    Raises:
+        ParameterError: ``rel <= 0``, or the mesh has zero extent.
+
+    Example:
+        >>> import trimesh
+        >>> from torch_arelief.mesh import Mesh
+        >>> b = trimesh.creation.box(extents=(1.0, 2.0, 2.0))
+        >>> round(planar_threshold(Mesh(b.vertices, b.faces)), 6)
+        0.166667
+    """
+    m = _as_mesh(mesh)
+    rel = check_positive(rel, "rel")
+    diag = m.diagonal
+    if not diag > 0:
+        raise ParameterError(f"{m.name}: the mesh has zero extent, no planar threshold exists")
+    return rel / diag
+
+
+def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
+    """The convexity direction ``D = K / |K|``, ``(0, 0)`` where ``|K| < threshold``.
+
+    This is the per-vertex reference; the rasterizer interpolates ``K`` per
+    pixel and normalises with the same rule.
+
+    Args:
+        k1: ``(V,)`` larger principal curvature.
+        k2: ``(V,)`` smaller principal curvature.
+        threshold: planar threshold on ``|K|`` (>= 0, see :func:`planar_threshold`).
+
+    Returns:
+        ``(V, 2)`` float64 array of unit vectors ``(d1, d2)`` or zeros.
+
+    Raises:
+        ShapeError: ``k1`` and ``k2`` are not 1-D arrays of the same length.
+        ParameterError: ``threshold`` negative or not finite.
+
+    Example:
+        >>> d = convexity_direction([2.0, 1.0, 1e-9], [2.0, -1.0, 0.0], 1e-3)
+        >>> d.round(4).tolist()
+        [[0.7071, 0.7071], [0.7071, -0.7071], [0.0, 0.0]]
+    """
+    a = np.asarray(k1, dtype=np.float64)
+    b = np.asarray(k2, dtype=np.float64)
+    if a.ndim != 1 or b.shape != a.shape:
+        raise ShapeError(
+            f"convexity_direction: expected k1 and k2 of shape (V,), got {a.shape} and {b.shape}"
+        )
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.floating)):
+        raise DTypeError(f"threshold: expected a number, got {type(threshold).__name__}")
+    t = float(threshold)
+    if not math.isfinite(t) or t < 0:
+        raise ParameterError(f"threshold: expected a finite number >= 0, got {t}")
+    k = np.stack([a, b], axis=1)
+    norm = np.hypot(a, b)[:, None]
+    ok = np.isfinite(norm) & (norm >= t) & (norm > 0)
+    return np.divide(k, norm, out=np.zeros_like(k), where=ok)
