@@ -1,0 +1,105 @@
+"""Cel shading with Apparent Relief (the paper's Fig. 1c/1d): the pixel is the relief value.
+
+``cel_shading`` is the style itself (``r`` composited over a background);
+``CelShading`` runs the whole pipeline from a G-buffer: descriptor ``S``
+(:class:`~torch_arelief.relief.ApparentRelief`), ARM lookup, cel shading.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from .._checks import check_float, check_shape, check_same_device
+from ..arm import ARM, arm_lookup, _check_mode
+from ..compose import Background, composite
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack
+
+__all__ = ["cel_shading", "CelShading"]
+
+
+def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background = 1.0) -> torch.Tensor:
+    """The relief value as the pixel, over a background.
+
+    Args:
+        relief: ``(B, C, H, W)`` relief value or colour from an ARM lookup,
+            ``C`` in {1, 3, 4}. A 4th channel is the ARM's alpha: it multiplies
+            the coverage, so a transparent ARM texel shows the background.
+        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]``.
+        background: a grey level, a colour, or ``None`` for an RGBA
+            (or grey + alpha) output with the coverage as the last channel.
+
+    Returns:
+        ``(B, C', H, W)``: ``C' = C`` (``3`` for a 4-channel ARM, or for a grey
+        ARM over a colour background), plus one alpha channel when
+        ``background is None``.
+
+    Example:
+        >>> cel_shading(torch.rand(1, 1, 4, 4), torch.ones(1, 1, 4, 4)).shape
+        torch.Size([1, 1, 4, 4])
+    """
+    b = check_shape(relief, ["B", "C", "H", "W"], "relief")
+    check_float(relief, "relief")
+    if b["C"] not in (1, 3, 4):
+        from ..errors import ShapeError
+
+        raise ShapeError(f"relief: expected C = 1, 3 or 4 channels, got shape {tuple(relief.shape)}")
+    check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
+    check_same_device(relief=relief, mask=mask)
+    mask = mask.to(relief.dtype)
+    if b["C"] == 4:
+        mask = mask * relief[:, 3:4]
+        relief = relief[:, :3]
+    return composite(relief, mask, background)
+
+
+class CelShading(nn.Module):
+    """G-buffer -> ``S`` -> ARM -> cel shading.
+
+    Args:
+        arm: an :class:`~torch_arelief.ARM` or a texture ``(C, h, w)``;
+            default ``ARM.preset("convexity")`` (Fig. 1d).
+        sigma: curvedness scale in pixels.
+        scale: curvedness normalisation ``L0``.
+        background: see :func:`cel_shading`.
+        mode: ARM lookup interpolation.
+
+    Shape:
+        - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
+          ``convexity (B, 2, H, W)``, ``mask (B, 1, H, W)``.
+        - Output: ``(B, C', H, W)`` as :func:`cel_shading`.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> CelShading()(n, torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 8, 8)).shape
+        torch.Size([1, 1, 8, 8])
+    """
+
+    def __init__(
+        self,
+        arm: ARM | torch.Tensor | None = None,
+        sigma: float = DEFAULT_SIGMA,
+        scale: float = DEFAULT_SCALE,
+        background: Background = 1.0,
+        *,
+        mode: str = "bilinear",
+    ) -> None:
+        super().__init__()
+        if arm is None:
+            arm = ARM.preset("convexity")
+        elif not isinstance(arm, ARM):
+            arm = ARM(arm)
+        self.arm = arm
+        self.relief = ApparentRelief(sigma, scale)
+        self.background = background
+        self.mode = _check_mode(mode)
+
+    def forward(self, *inputs: Any) -> torch.Tensor:
+        normal, convexity, mask = _unpack(inputs, ("normal", "convexity", "mask"))
+        s = self.relief(normal, convexity, mask)
+        r = arm_lookup(s, self.arm, mode=self.mode)
+        return cel_shading(r, mask, self.background)
+
+    def extra_repr(self) -> str:
+        return f"background={self.background!r}, mode={self.mode!r}"
