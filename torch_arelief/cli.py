@@ -1,0 +1,154 @@
+"""The ``arelief`` command line.
+
+Examples::
+
+    arelief render -o demo.png                      # the built-in scene, cel-shaded
+    arelief render bunny.obj --style xtoon --size 800x600 --yaw 30 -o bunny.png
+    arelief render --style descriptor --arm colorcode -o descriptor.png
+    arelief arm convexity -o arm.png                # write an ARM to edit in any paint program
+    arelief gbuffer bunny.obj -o bunny.npz          # rasterise once, shade anywhere (no GL needed)
+    arelief render --gbuffer bunny.npz --backend onnxruntime -o bunny.png
+    arelief export -o models/                       # one .onnx per style
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .errors import AReliefError
+
+__all__ = ["main", "build_parser"]
+
+STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` (or a single number for a square) -> ``(H, W)``."""
+    try:
+        if "x" in text.lower():
+            w, h = (int(v) for v in text.lower().split("x"))
+        else:
+            w = h = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+    if w < 1 or h < 1 or w > 16384 or h > 16384:
+        raise argparse.ArgumentTypeError(f"expected sizes between 1 and 16384, got {text!r}")
+    return h, w
+
+
+def _floats(n: int):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}") from None
+        if len(vals) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return vals
+    return parse
+
+
+def _background(text: str) -> float | tuple[float, ...] | None:
+    if text.lower() in ("none", "transparent", "rgba"):
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a grey level, R,G,B, or 'none' for RGBA, got {text!r}"
+        ) from None
+    if len(vals) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"expected 1 or 3 values, got {text!r}")
+    return vals[0] if len(vals) == 1 else vals
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="arelief",
+        description="Shading with Apparent Relief: render meshes with shape-revealing styles.",
+        epilog="Run 'arelief COMMAND --help' for the options of each command.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    r = sub.add_parser(
+        "render",
+        help="render a mesh (default: the built-in scene) in a style",
+        description="Rasterise a mesh (or load a saved G-buffer) and shade it. Without MESH the "
+        "procedural built-in scene is drawn (caps, cups, saddles, ridges, valleys, a plane).",
+    )
+    r.add_argument("mesh", nargs="?", help="mesh file (OBJ, PLY, STL, OFF, GLB, ...); default: built-in scene")
+    r.add_argument("-o", "--output", default="arelief.png", help="output PNG (default: %(default)s)")
+    r.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size (default: 512x512)")
+    r.add_argument("--style", choices=STYLES, default="cel", help="shading style (default: %(default)s)")
+    r.add_argument("--arm", default=None, metavar="PRESET|FILE.png",
+                   help="Apparent Relief Map: a preset name (see 'arelief arm --help') or a PNG")
+    r.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
+    r.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 (default 0.05)")
+    r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around +Y in degrees")
+    r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: the view's)")
+    r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
+    r.add_argument("--samples", type=int, default=1, help="anti-aliasing samples per axis (1 = off)")
+    r.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL",
+                   help="light azimuth and elevation in degrees, camera space (default 30,45)")
+    r.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B|none",
+                   help="background colour, or 'none' for RGBA (default: white)")
+    r.add_argument("--toon", default=None, metavar="NAME|FILE.png", help="X-Toon texture (xtoon style)")
+    r.add_argument("--contrast", type=float, default=None, help="exaggerated shading contrast a")
+    r.add_argument("--scales", type=int, default=None, help="exaggerated shading number of scales b")
+    r.add_argument("--temperature", type=float, default=None,
+                   help="counter-shading soft threshold temperature (default: hard threshold)")
+    r.add_argument("--gbuffer", default=None, metavar="FILE.npz",
+                   help="shade a G-buffer saved by 'arelief gbuffer' instead of rasterising")
+    r.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch",
+                   help="run the shading in torch or through an exported ONNX graph in onnxruntime")
+
+    a = sub.add_parser("arm", help="write an Apparent Relief Map preset as PNG",
+                       description="Write an ARM preset as a PNG (k1 to the right, k2 up, as the paper's "
+                       "Fig. 1a) to edit in any paint program and pass back with --arm.")
+    a.add_argument("preset", help="preset name")
+    a.add_argument("-o", "--output", required=True, help="output PNG")
+    a.add_argument("--size", type=int, default=256, help="ARM resolution (default: %(default)s)")
+
+    g = sub.add_parser("gbuffer", help="rasterise a mesh to a G-buffer .npz (for ONNX inference without GL)")
+    g.add_argument("mesh", nargs="?", help="mesh file; default: the built-in scene")
+    g.add_argument("-o", "--output", required=True, help="output .npz")
+    g.add_argument("--size", type=_size, default=(512, 512), metavar="WxH")
+    g.add_argument("--yaw", type=float, default=0.0)
+    g.add_argument("--pitch", type=float, default=None)
+    g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
+    g.add_argument("--samples", type=int, default=1)
+    g.add_argument("--scales", type=int, default=None,
+                   help="also rasterise multi-scale smoothed normals (for exaggerated shading)")
+
+    e = sub.add_parser("export", help="export every style to ONNX, one .onnx per style")
+    e.add_argument("-o", "--output", required=True, help="output folder")
+    e.add_argument("--opset", type=int, default=18)
+    e.add_argument("--arm-input", action="store_true", help="keep the ARM a graph input (no re-export after painting)")
+    e.add_argument("--light-input", action="store_true", help="keep the light direction a graph input")
+    e.add_argument("--styles", default=None, help="comma-separated subset of styles")
+
+    sub.add_parser("info", help="print versions and the OpenGL renderer")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        from . import _cli_commands as cmds
+
+        return int(getattr(cmds, f"cmd_{args.command}")(args) or 0)
+    except AReliefError as exc:
+        print(f"arelief {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
