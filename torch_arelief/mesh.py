@@ -7,14 +7,17 @@ trimesh reads and repairs what curvature needs repaired.
 """
 from __future__ import annotations
 
+import os
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import MeshError
+from ._checks import require
+from .errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Mesh", "load_mesh"]
+__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE"]
 
 
 class Mesh:
@@ -64,6 +67,8 @@ class Mesh:
         self.faces: np.ndarray = f
         #: Derived data (curvature, smoothed normals, GPU buffers) keyed by name.
         self.cache: dict[str, Any] = {}
+        #: What :func:`load_mesh` repaired (empty for meshes built from arrays).
+        self.repairs: dict[str, Any] = {}
 
     # ----------------------------------------------------------------- basics
     def __repr__(self) -> str:
@@ -124,6 +129,18 @@ class Mesh:
         e = self.edges
         return float(np.linalg.norm(self.vertices[e[:, 0]] - self.vertices[e[:, 1]], axis=1).mean())
 
+    @classmethod
+    def from_trimesh(cls, mesh: Any, *, repair: bool = True, name: str | None = None) -> "Mesh":
+        """A Mesh from a ``trimesh.Trimesh`` (or Scene); with ``repair`` as :func:`load_mesh` does."""
+        if repair:
+            out = load_mesh(mesh)
+        else:
+            v, f = _arrays_of(mesh, name or f"<{type(mesh).__name__}>")
+            out = cls(v, f)
+        if name is not None:
+            out.name = name
+        return out
+
     def to_trimesh(self) -> Any:
         import trimesh
 
@@ -139,5 +156,215 @@ class Mesh:
         return Mesh(v, faces, name=self.name)
 
 
-def load_mesh(path: Any) -> Mesh:  # implemented in the foundation work
-    raise NotImplementedError
+#: Vertices closer than this times the bounding-box diagonal are merged. Large
+#: enough for positions written at float32 precision by different exporters
+#: (relative error ~6e-8), far below any real feature size.
+DEFAULT_MERGE_TOLERANCE = 1e-6
+
+
+def _trimesh_module() -> Any:
+    return require("trimesh", "mesh", "load_mesh")
+
+
+def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a file with trimesh, turning every failure into a MeshError."""
+    name = str(path)
+    if not path.exists():
+        raise MeshError(f"{name}: file not found")
+    if path.is_dir():
+        raise MeshError(f"{name}: is a directory, expected a mesh file")
+    trimesh = _trimesh_module()
+    formats = sorted(set(trimesh.available_formats()))
+    lname = path.name.lower()
+    # Longest match first so "x.tar.gz" is an archive, not a bare ".gz".
+    ext = next((e for e in sorted(formats, key=len, reverse=True) if lname.endswith("." + e)), "")
+    if not ext:
+        got = f"'{path.suffix.lower()}'" if path.suffix else "no extension"
+        raise MeshError(
+            f"{name}: unsupported file extension: expected one of {', '.join(formats)}, got {got}"
+        )
+    if path.stat().st_size == 0:
+        raise MeshError(f"{name}: the file is empty")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises anything on bad content
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if "out of bounds" in msg or "outside the range" in msg:
+            raise MeshError(f"{name}: face indices out of range ({type(exc).__name__}: {msg})") from None
+        raise MeshError(
+            f"{name}: cannot read the .{ext} file, it is corrupt or not a mesh "
+            f"({type(exc).__name__}{': ' + msg if msg else ''})"
+        ) from None
+    if isinstance(loaded, trimesh.Trimesh) and len(loaded.faces) == 0:
+        # force="mesh" turns a point cloud into an empty mesh; say what the file holds.
+        try:
+            plain = trimesh.load(str(path), process=False)
+        except Exception:  # noqa: BLE001 - the empty-mesh message below still holds
+            plain = None
+        n = len(getattr(plain, "vertices", ()))
+        if n:
+            raise MeshError(f"{name}: expected a triangle mesh, got a point cloud of {n} vertices (no faces)")
+    return _arrays_of(loaded, name)
+
+
+def _arrays_of(obj: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
+    trimesh = _trimesh_module()
+    if isinstance(obj, trimesh.Scene):
+        # force="mesh" already concatenates; this is the path for Scene objects passed in.
+        geoms = [g for g in obj.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
+        if not geoms:
+            raise MeshError(f"{name}: the scene holds no triangle geometry")
+        obj = trimesh.util.concatenate(geoms)
+    if not isinstance(obj, trimesh.Trimesh):
+        kind = "a point cloud" if isinstance(obj, trimesh.PointCloud) else type(obj).__name__
+        raise MeshError(f"{name}: expected a triangle mesh, got {kind} (no faces)")
+    v = np.asarray(obj.vertices)
+    f = np.asarray(obj.faces)
+    if v.size == 0 and f.size == 0:
+        raise MeshError(f"{name}: the mesh is empty (no vertices, no faces)")
+    if f.size == 0:
+        raise MeshError(f"{name}: the file has {len(v)} vertices but no faces (a point cloud?)")
+    return v, f
+
+
+def _merge_close(v: np.ndarray, tol: float) -> np.ndarray:
+    """Index of each vertex's representative among vertices within ``tol``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(v)
+    if tol <= 0:
+        _, inverse = np.unique(v, axis=0, return_inverse=True)
+        return inverse.reshape(-1)
+    pairs = cKDTree(v).query_pairs(r=tol, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.arange(n)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return labels
+
+
+def _repair(v: np.ndarray, f: np.ndarray, name: str, merge_tolerance: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    repairs: dict[str, Any] = {}
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+
+    # 1. Merge split vertices (soups, UV/normal seams): curvature needs one surface.
+    labels = _merge_close(v, merge_tolerance * diag)
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    v = v[first]
+    f = inverse.reshape(-1)[f]
+    repairs["merged_vertices"] = int(len(labels) - len(first))
+
+    # 2. Degenerate faces: repeated indices (often created by the merge) or zero area.
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
+    tri = v[f]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    degenerate = repeated | (area2 <= 1e-14 * max(diag, 1e-300) ** 2)
+    f = f[~degenerate]
+    repairs["degenerate_faces"] = int(degenerate.sum())
+
+    # 3. Duplicate faces (same vertex set, either winding): keep the first.
+    if len(f):
+        _, keep = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+        keep.sort()
+        repairs["duplicate_faces"] = int(len(f) - len(keep))
+        f = f[keep]
+    else:
+        repairs["duplicate_faces"] = 0
+    if len(f) == 0:
+        raise MeshError(f"{name}: no non-degenerate faces left (every face has zero area)")
+
+    # 4. Unreferenced vertices.
+    used = np.zeros(len(v), dtype=bool)
+    used[f.reshape(-1)] = True
+    remap = np.cumsum(used) - 1
+    repairs["unreferenced_vertices"] = int((~used).sum())
+    v = v[used]
+    f = remap[f]
+
+    # 5. Consistent winding, outward on each closed body.
+    trimesh = _trimesh_module()
+    tm = trimesh.Trimesh(v, f, process=False)
+    before = tm.faces.copy()
+    try:
+        trimesh.repair.fix_winding(tm)
+        trimesh.repair.fix_inversion(tm, multibody=True)
+    except Exception as exc:  # noqa: BLE001 - leave the winding as read
+        repairs["winding_error"] = f"{type(exc).__name__}: {exc}"
+        tm = trimesh.Trimesh(v, f, process=False)
+    f = np.asarray(tm.faces, dtype=np.int64)
+    # A face is flipped when its cyclic order changed (same set, opposite cycle).
+    same_cycle = np.zeros(len(f), dtype=bool)
+    for k in range(3):
+        same_cycle |= np.all(np.roll(before, k, axis=1) == f, axis=1)
+    repairs["flipped_faces"] = int((~same_cycle).sum())
+    repairs["watertight"] = bool(tm.is_watertight)
+    repairs["winding_consistent"] = bool(tm.is_winding_consistent)
+    repairs["components"] = int(len(trimesh.graph.connected_components(tm.face_adjacency, nodes=np.arange(len(f)))))
+    return v, f, repairs
+
+
+def load_mesh(path: Any, *, merge_tolerance: float = DEFAULT_MERGE_TOLERANCE) -> Mesh:
+    """Read a triangle mesh and repair what curvature estimation needs repaired.
+
+    Reads every format trimesh reads (OBJ, PLY, STL, OFF, GLB/GLTF, ...);
+    scenes with several geometries are concatenated with their transforms
+    applied; polygons are triangulated. Then, in order: vertices closer than
+    ``merge_tolerance * diagonal`` are merged whatever their UV or normal
+    attributes (STL soups, UV seams), faces with repeated indices or zero
+    area are dropped, duplicate faces are dropped, unreferenced vertices are
+    dropped, the winding is made consistent, and each closed (watertight)
+    body is wound outward (positive signed volume). What was done is recorded
+    in ``mesh.repairs``.
+
+    Args:
+        path: a file path (``str`` or ``os.PathLike``), or a ``trimesh.Trimesh``
+            / ``trimesh.Scene`` already in memory.
+        merge_tolerance: merge distance relative to the bounding-box
+            diagonal, >= 0 (0 merges only identical positions).
+
+    Returns:
+        A :class:`Mesh` named after the file, with ``repairs`` a dict of
+        counts: ``merged_vertices``, ``degenerate_faces``, ``duplicate_faces``,
+        ``unreferenced_vertices``, ``flipped_faces``, and the flags
+        ``watertight``, ``winding_consistent`` and the number of ``components``.
+
+    Raises:
+        MeshError: missing file, unsupported extension, unreadable or corrupt
+            content, no faces (point cloud), empty mesh, NaN or infinite
+            coordinates, face indices out of range; the message names the
+            file and the reason.
+        DTypeError: ``path`` is neither a path nor a trimesh object.
+
+    Example:
+        >>> import trimesh
+        >>> s = trimesh.creation.icosphere(subdivisions=2)
+        >>> inside_out = trimesh.Trimesh(s.vertices, s.faces[:, ::-1], process=False)
+        >>> m = load_mesh(inside_out)
+        >>> m.repairs["flipped_faces"], bool(m.to_trimesh().volume > 0)
+        (320, True)
+    """
+    if isinstance(merge_tolerance, bool) or not isinstance(merge_tolerance, (int, float)):
+        raise DTypeError(f"merge_tolerance: expected a number, got {type(merge_tolerance).__name__}")
+    if not (np.isfinite(merge_tolerance) and merge_tolerance >= 0):
+        raise ParameterError(f"merge_tolerance: expected a finite number >= 0, got {merge_tolerance}")
+    if isinstance(path, (str, os.PathLike)):
+        p = Path(path)
+        name = str(p)
+        v, f = _read(p)
+    else:
+        trimesh = _trimesh_module()
+        if not isinstance(path, (trimesh.Trimesh, trimesh.Scene, trimesh.PointCloud)):
+            raise DTypeError(
+                f"path: expected a file path or a trimesh.Trimesh, got {type(path).__name__}"
+            )
+        name = f"<{type(path).__name__}>"
+        v, f = _arrays_of(path, name)
+    # Validate through the Mesh constructor first: it names NaNs, bad indices, shapes.
+    raw = Mesh(v, f, name=name)
+    v2, f2, repairs = _repair(raw.vertices, raw.faces, name, float(merge_tolerance))
+    mesh = Mesh(v2, f2, name=name)
+    mesh.repairs = repairs
+    return mesh
