@@ -1,0 +1,548 @@
+"""Headless OpenGL G-buffer rasterizer (moderngl + EGL).
+
+One draw pass per camera writes every G-buffer channel into float32 colour
+attachments, which are read back with ``read_into`` into preallocated numpy
+arrays and wrapped with ``torch.from_numpy``. OpenGL's bottom-up,
+channels-last layout is converted to the project's channels-first, row-0-top
+tensors in :func:`_gl_to_nchw` and nowhere else; no matrix or winding is
+flipped to get there.
+
+Attachments (all ``RGBA32F``)::
+
+    0: normal.xyz, coverage        camera-space unit normal facing the eye
+    1: position.xyz, depth         camera space; depth = -z (positive)
+    2: k1, k2, D1, D2              interpolated curvature, D = K / |K| per pixel
+    3+: extra attributes, 4 channels per attachment
+
+Anti-aliasing is **supersampling**: ``samples = s * s`` renders at ``s``
+times the size in each axis and box-filters ``s x s`` blocks; the mask
+becomes the covered fraction, normals are renormalised and the other
+channels are the average over the covered samples. (MSAA resolves of float
+targets are implementation-defined for non-colour data, supersampling is
+the same on every driver.)
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import weakref
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from .._checks import check_int, require
+from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
+from ..gbuffer import GBuffer
+from .camera import Camera
+from .context import build_program, context_info, create_context
+
+__all__ = ["GLRasterizer", "rasterize"]
+
+_CORE_ATTACHMENTS = 3
+_MAX_SUPERSAMPLING = 8
+_token = itertools.count()
+
+
+def _check_size(size: Any) -> tuple[int, int]:
+    if isinstance(size, bool):
+        raise DTypeError(f"size: expected an int or (H, W) ints, got {size!r}")
+    if isinstance(size, int):
+        size = (size, size)
+    if not isinstance(size, (tuple, list)) or len(size) != 2:
+        raise ParameterError(f"size: expected an int or a pair (H, W), got {size!r}")
+    h = check_int(size[0], "size[0] (H)", minimum=1)
+    w = check_int(size[1], "size[1] (W)", minimum=1)
+    return h, w
+
+
+def _check_samples(samples: Any) -> int:
+    """Supersampling factor per axis for ``samples`` sub-samples per pixel."""
+    samples = check_int(samples, "samples", minimum=0)
+    if samples <= 1:
+        return 1
+    s = math.isqrt(samples)
+    if s * s != samples or s > _MAX_SUPERSAMPLING:
+        squares = [k * k for k in range(2, _MAX_SUPERSAMPLING + 1)]
+        raise ParameterError(
+            f"samples: expected 0 or 1 (no anti-aliasing) or a square number of sub-samples "
+            f"per pixel {squares} (supersampling), got {samples}"
+        )
+    return s
+
+
+def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
+    """``(V, C)`` float32 array of finite values; ``(V,)`` becomes ``(V, 1)``."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        a = np.asarray(value, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise DTypeError(f"{name}: expected a numeric (V, C) array, got {type(value).__name__}") from None
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != n or a.shape[1] == 0:
+        raise ShapeError(f"{name}: expected a per-vertex array of shape ({n}, C), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ParameterError(f"{name}: expected finite values, got NaN or infinity")
+    return a
+
+
+def _gl_to_nchw(stage: np.ndarray) -> torch.Tensor:
+    """``(B, h, w, 4)`` bottom-up read-back -> ``(B, 4, h, w)`` with row 0 at the top.
+
+    The one place where OpenGL's layout meets the project's convention.
+    """
+    return torch.from_numpy(stage).permute(0, 3, 1, 2).flip(2)
+
+
+def _box_down(x: torch.Tensor, s: int) -> torch.Tensor:
+    if s == 1:
+        return x
+    b, c, h, w = x.shape
+    return x.reshape(b, c, h // s, s, w // s, s).mean(dim=(3, 5))
+
+
+class _MeshBuffers:
+    """GL buffers of one mesh in one rasterizer's context (cached in ``mesh.cache``)."""
+
+    def __init__(self, ctx: Any, mesh: Any) -> None:
+        vn = np.asarray(mesh.vertex_normals, dtype=np.float32)
+        interleaved = np.ascontiguousarray(np.hstack([mesh.vertices.astype(np.float32), vn]))
+        self.vbo = ctx.buffer(interleaved.tobytes())
+        self.ibo = ctx.buffer(np.ascontiguousarray(mesh.faces, dtype=np.uint32).tobytes())
+        self.curv = ctx.buffer(reserve=mesh.num_vertices * 8)
+        self.curv_source: str | None = None
+        self.extras: dict[int, Any] = {}   # pass index -> buffer
+        self.vaos: dict[tuple[int, int], Any] = {}  # (pass index, slots) -> vao
+        self.num_vertices = mesh.num_vertices
+
+    def write_curvature(self, k: np.ndarray | None, source: str | None) -> None:
+        if source is not None and source == self.curv_source:
+            return
+        data = np.zeros((self.num_vertices, 2), np.float32) if k is None else k
+        self.curv.write(np.ascontiguousarray(data, dtype=np.float32).tobytes())
+        self.curv_source = source
+
+    def vao(self, ctx: Any, prog: Any, pass_index: int, slots: int, extra: np.ndarray | None) -> Any:
+        content = [(self.vbo, "3f 3f", "a_position", "a_normal"), (self.curv, "2f", "a_curvature")]
+        if slots:
+            assert extra is not None
+            data = extra.tobytes()
+            buf = self.extras.get(pass_index)
+            if buf is None or buf.size != len(data):
+                if buf is not None:
+                    buf.release()
+                    for key in [k for k in self.vaos if k[0] == pass_index]:
+                        self.vaos.pop(key).release()
+                buf = self.extras[pass_index] = ctx.buffer(data)
+            else:
+                buf.write(data)
+            content.append((buf, f"{4 * slots}f", "a_extra"))
+        key = (pass_index, slots)
+        vao = self.vaos.get(key)
+        if vao is None:
+            vao = self.vaos[key] = ctx.vertex_array(prog, content, self.ibo, index_element_size=4)
+        return vao
+
+    def release(self) -> None:
+        for vao in self.vaos.values():
+            vao.release()
+        for buf in [self.vbo, self.ibo, self.curv, *self.extras.values()]:
+            buf.release()
+        self.vaos.clear()
+        self.extras.clear()
+
+
+class GLRasterizer:
+    """Rasterise a mesh into a :class:`~torch_arelief.GBuffer` with headless OpenGL.
+
+    Args:
+        size: ``(H, W)`` of the output (or one int for a square image); any
+            size, non-square and odd included. ``fov_y`` / ``ortho_height`` is
+            vertical, so a wide image sees more, never a squashed object.
+        samples: anti-aliasing sub-samples per pixel by **supersampling**:
+            0 or 1 for none, or a square ``s * s`` (4, 9, 16, ..., 64)
+            rendering at ``s`` times the size per axis then averaging
+            ``s x s`` blocks (see the module docstring for what each channel
+            averages to).
+        cull_backfaces: skip triangles facing away from the camera (faster;
+            open meshes show no inside). With ``False`` back faces are drawn
+            two-sided: their normals are negated to face the eye.
+        device: where the output tensors go (default CPU).
+        dtype: floating dtype of the output tensors.
+        context: an existing ``moderngl.Context`` to share (not released by
+            this rasterizer); by default a new EGL context is created.
+
+    Raises:
+        ParameterError, DTypeError: bad size, samples or dtype.
+        MissingDependencyError: moderngl is not installed (extra ``gl``).
+        GLContextError: no headless context could be created (the message
+            says what to install).
+
+    Example:
+        >>> import trimesh
+        >>> from torch_arelief import Mesh, Camera
+        >>> s = trimesh.creation.icosphere(subdivisions=3)
+        >>> mesh = Mesh(s.vertices, s.faces)
+        >>> with GLRasterizer((48, 64)) as rast:  # doctest: +SKIP
+        ...     g = rast(mesh, Camera.fit(mesh, aspect=64 / 48))
+        >>> g.normal.shape  # doctest: +SKIP
+        torch.Size([1, 3, 48, 64])
+    """
+
+    def __init__(
+        self,
+        size: int | tuple[int, int],
+        *,
+        samples: int = 0,
+        cull_backfaces: bool = True,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype = torch.float32,
+        context: Any = None,
+    ) -> None:
+        self.size = _check_size(size)
+        self.samples = check_int(samples, "samples", minimum=0)
+        self._ss = _check_samples(samples)
+        if not isinstance(cull_backfaces, bool):
+            raise DTypeError(f"cull_backfaces: expected a bool, got {type(cull_backfaces).__name__}")
+        self.cull_backfaces = cull_backfaces
+        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+            raise DTypeError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
+        self.dtype = dtype
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self._owns_ctx = context is None
+        self.ctx = create_context() if context is None else context
+        self._token = next(_token)
+        self._meshes: list[weakref.ref] = []
+        self._programs: dict[int, Any] = {}
+        self._fbos: dict[tuple[int, int, int], Any] = {}
+        self._stages: dict[tuple[int, int, int, int], np.ndarray] = {}
+        self._released = False
+        info = context_info(self.ctx)
+        self.gl_renderer: str = str(info["GL_RENDERER"])
+        self._max_slots = int(info["GL_MAX_DRAW_BUFFERS"] or 8) - _CORE_ATTACHMENTS
+        max_rb = int(info["GL_MAX_RENDERBUFFER_SIZE"] or 0)
+        h, w = self.size
+        if max_rb and max(h, w) * self._ss > max_rb:
+            if self._owns_ctx:
+                self.ctx.release()
+            raise ParameterError(
+                f"size: {h}x{w} with {self.samples} samples needs {h * self._ss}x{w * self._ss} "
+                f"render targets, above this GL's limit of {max_rb}"
+            )
+
+    # ----------------------------------------------------------------- public
+    def __call__(
+        self,
+        mesh: Any,
+        camera: Camera | Sequence[Camera],
+        *,
+        attributes: Mapping[str, Any] | None = None,
+        normal_attributes: Iterable[str] = (),
+        curvature: Any = True,
+        planar_threshold: float | None = None,
+    ) -> GBuffer:
+        """Render ``mesh`` from ``camera`` (or a list of cameras: batch ``B``).
+
+        Args:
+            mesh: a :class:`~torch_arelief.Mesh`. Its GL buffers are uploaded
+                once and cached in ``mesh.cache`` for this rasterizer.
+            camera: a :class:`~torch_arelief.Camera` or a sequence of them.
+            attributes: ``{name: (V, C) array}`` of extra per-vertex data,
+                interpolated into ``extras[name]`` ``(B, C, H, W)`` (0 on
+                the background), packed 4 channels per attachment.
+            normal_attributes: names in ``attributes`` holding object-space
+                normals in groups of 3 (``C = 3 k``): each group is rotated
+                to camera space, renormalised per pixel and negated on
+                back faces like :attr:`GBuffer.normal`. This is how
+                multi-scale smoothed normals arrive:
+                ``attributes={"smoothed_normals": (V, 3 * (b + 1))}``.
+            curvature: ``True`` computes ``principal_curvatures(mesh)``
+                (cached per mesh); an array ``(V, 2)`` of ``(k1, k2)`` or a
+                ``PrincipalCurvatures`` uses those values (for deforming
+                meshes); ``False`` skips curvature (``K = D = 0``).
+            planar_threshold: ``|K|`` below which ``D = 0``; default
+                ``planar_threshold(mesh)``.
+
+        Returns:
+            A :class:`~torch_arelief.GBuffer` (see the class for each field):
+            ``normal`` unit and facing the eye on foreground (``n . v > 0``
+            with ``v`` the direction to the eye, hence ``n_z > 0`` under
+            orthographic projection and everywhere but far off-axis grazing
+            angles under perspective), exactly 0 on background; interpolated
+            vertex normals that point away from the eye at silhouettes are
+            bent to ``n . v = 1e-3``; ``convexity`` D; ``depth`` = ``-z``;
+            ``position`` in camera space; ``mask``; ``extras["curvature"]``
+            = interpolated ``(k1, k2)`` plus the requested attributes.
+
+        Raises:
+            DTypeError: ``mesh`` is not a Mesh, a camera is not a Camera.
+            ShapeError: an attribute or curvature array is not ``(V, C)``.
+            ParameterError: non-finite attributes, bad normal groups, a bad
+                threshold, or an attribute named ``"curvature"``.
+            GLContextError: the rasterizer was released.
+        """
+        if self._released:
+            raise GLContextError("GLRasterizer: this rasterizer was released; create a new one")
+        from ..mesh import Mesh
+
+        if not isinstance(mesh, Mesh):
+            raise DTypeError(
+                f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__} "
+                "(wrap arrays with Mesh(vertices, faces))"
+            )
+        cameras = [camera] if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        if not cameras or not all(isinstance(c, Camera) for c in cameras):
+            raise DTypeError(f"camera: expected a Camera or a non-empty list of Cameras, got {camera!r}")
+        k, k_source, thr = self._curvature(mesh, curvature, planar_threshold)
+        names, extra, normal_groups = self._pack(mesh, attributes, normal_attributes)
+
+        ctx = self.ctx
+        bufs = self._buffers(mesh)
+        bufs.write_curvature(k, k_source)
+
+        slots_total = 0 if extra is None else extra.shape[1] // 4
+        passes = [(0, min(slots_total, self._max_slots))]
+        while sum(p[1] for p in passes) < slots_total:
+            passes.append((len(passes), min(slots_total - sum(p[1] for p in passes), self._max_slots)))
+
+        B = len(cameras)
+        H, W = self.size
+        h, w = H * self._ss, W * self._ss
+        aspect = W / H
+        core = [self._stage(i, B, h, w) for i in range(_CORE_ATTACHMENTS)]
+        extra_stages = [self._stage(_CORE_ATTACHMENTS + j, B, h, w) for j in range(slots_total)]
+
+        ctx.enable(ctx.DEPTH_TEST)
+        if self.cull_backfaces:
+            ctx.enable(ctx.CULL_FACE)
+            ctx.front_face = "ccw"
+            ctx.cull_face = "back"
+        else:
+            ctx.disable(ctx.CULL_FACE)
+        first_slot = 0
+        for pass_index, slots in passes:
+            prog = self._program(slots)
+            fbo = self._fbo(h, w, _CORE_ATTACHMENTS + slots)
+            chunk = None
+            if slots:
+                chunk = np.ascontiguousarray(extra[:, 4 * first_slot: 4 * (first_slot + slots)])
+                flags = np.zeros(4 * slots, np.float32)
+                for c in range(4 * first_slot, 4 * (first_slot + slots)):
+                    flags[c - 4 * first_slot] = float(c in normal_groups)
+                prog["u_extra_normal"].write(flags.tobytes())
+            vao = bufs.vao(ctx, prog, pass_index, slots, chunk)
+            prog["u_planar"].value = float(thr)
+            fbo.use()
+            for b, cam in enumerate(cameras):
+                prog["u_view"].write(np.ascontiguousarray(cam.view_matrix().T, np.float32).tobytes())
+                prog["u_proj"].write(np.ascontiguousarray(cam.projection_matrix(aspect).T, np.float32).tobytes())
+                prog["u_ortho"].value = cam.is_orthographic
+                fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                vao.render(ctx.TRIANGLES)
+                if pass_index == 0:
+                    for i, stage in enumerate(core):
+                        fbo.read_into(stage[b], components=4, attachment=i, dtype="f4")
+                for j in range(slots):
+                    fbo.read_into(extra_stages[first_slot + j][b], components=4,
+                                  attachment=_CORE_ATTACHMENTS + j, dtype="f4")
+            first_slot += slots
+        return self._assemble(core, extra_stages, names, normal_groups, cameras)
+
+    render = __call__
+
+    def release(self) -> None:
+        """Free every GL object this rasterizer made (and its context if it owns it)."""
+        if self._released:
+            return
+        for ref in self._meshes:
+            m = ref()
+            if m is not None:
+                entry = m.cache.pop(self._cache_key, None)
+                if entry is not None:
+                    entry.release()
+        self._meshes.clear()
+        for obj in [*self._programs.values(), *self._fbos.values()]:
+            obj.release()
+        self._programs.clear()
+        self._fbos.clear()
+        self._stages.clear()
+        if self._owns_ctx:
+            self.ctx.release()
+        self._released = True
+
+    def __enter__(self) -> "GLRasterizer":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
+
+    def __repr__(self) -> str:
+        h, w = self.size
+        return (f"GLRasterizer(size=({h}, {w}), samples={self.samples}, cull_backfaces={self.cull_backfaces}, "
+                f"renderer={self.gl_renderer!r})")
+
+    # --------------------------------------------------------------- internal
+    @property
+    def _cache_key(self) -> str:
+        return f"gl_buffers:{self._token}"
+
+    def _buffers(self, mesh: Any) -> _MeshBuffers:
+        entry = mesh.cache.get(self._cache_key)
+        if entry is None:
+            entry = mesh.cache[self._cache_key] = _MeshBuffers(self.ctx, mesh)
+            self._meshes = [r for r in self._meshes if r() is not None]
+            self._meshes.append(weakref.ref(mesh))
+        return entry
+
+    def _program(self, slots: int) -> Any:
+        prog = self._programs.get(slots)
+        if prog is None:
+            prog = self._programs[slots] = build_program(
+                self.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": slots})
+        return prog
+
+    def _fbo(self, h: int, w: int, n: int) -> Any:
+        key = (h, w, n)
+        fbo = self._fbos.get(key)
+        if fbo is None:
+            ctx = self.ctx
+            fbo = self._fbos[key] = ctx.framebuffer(
+                color_attachments=[ctx.renderbuffer((w, h), 4, dtype="f4") for _ in range(n)],
+                depth_attachment=ctx.depth_renderbuffer((w, h)),
+            )
+        return fbo
+
+    def _stage(self, index: int, b: int, h: int, w: int) -> np.ndarray:
+        """Preallocated read-back array, reused across calls (its data is copied out)."""
+        key = (index, b, h, w)
+        arr = self._stages.get(key)
+        if arr is None:
+            arr = self._stages[key] = np.empty((b, h, w, 4), np.float32)
+        return arr
+
+    def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[np.ndarray | None, str | None, float]:
+        from .. import curvature as curv
+
+        if threshold is None:
+            thr = curv.planar_threshold(mesh)
+        else:
+            if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+                raise DTypeError(f"planar_threshold: expected a number, got {type(threshold).__name__}")
+            thr = float(threshold)
+            if not (math.isfinite(thr) and thr >= 0):
+                raise ParameterError(f"planar_threshold: expected a finite number >= 0, got {thr}")
+        if curvature is True:
+            pc = curv.principal_curvatures(mesh)
+            return np.stack([pc.k1, pc.k2], axis=1).astype(np.float32), "principal_curvatures", thr
+        if curvature is False or curvature is None:
+            return None, "none", thr
+        if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
+            curvature = np.stack([np.asarray(curvature.k1), np.asarray(curvature.k2)], axis=1)
+        k = _per_vertex(curvature, "curvature", mesh.num_vertices)
+        if k.shape[1] != 2:
+            raise ShapeError(f"curvature: expected shape ({mesh.num_vertices}, 2) of (k1, k2), got {k.shape}")
+        return k, None, thr
+
+    def _pack(
+        self, mesh: Any, attributes: Mapping[str, Any] | None, normal_attributes: Iterable[str]
+    ) -> tuple[list[tuple[str, int, int]], np.ndarray | None, set[int]]:
+        """Concatenate the extra attributes, padded to whole vec4 slots."""
+        if isinstance(normal_attributes, str):
+            normal_attributes = (normal_attributes,)
+        normal_names = list(normal_attributes)
+        attributes = dict(attributes or {})
+        for n in normal_names:
+            if n not in attributes:
+                raise ParameterError(
+                    f"normal_attributes: {n!r} is not in attributes (got {sorted(attributes)})")
+        names: list[tuple[str, int, int]] = []
+        arrays = []
+        normal_channels: set[int] = set()
+        c0 = 0
+        for name, value in attributes.items():
+            if not isinstance(name, str) or not name:
+                raise DTypeError(f"attributes: expected non-empty string names, got {name!r}")
+            if name == "curvature":
+                raise ParameterError("attributes: the name 'curvature' is reserved for the interpolated (k1, k2)")
+            a = _per_vertex(value, f"attributes[{name!r}]", mesh.num_vertices)
+            if name in normal_names:
+                if a.shape[1] % 3:
+                    raise ShapeError(
+                        f"attributes[{name!r}]: a normal attribute needs groups of 3 channels, "
+                        f"got {a.shape[1]}")
+                normal_channels.update(range(c0, c0 + a.shape[1]))
+            names.append((name, c0, c0 + a.shape[1]))
+            arrays.append(a)
+            c0 += a.shape[1]
+        if not arrays:
+            return names, None, normal_channels
+        slots = -(-c0 // 4)
+        packed = np.zeros((mesh.num_vertices, 4 * slots), np.float32)
+        packed[:, :c0] = np.hstack(arrays)
+        return names, packed, normal_channels
+
+    def _assemble(
+        self,
+        core: list[np.ndarray],
+        extra_stages: list[np.ndarray],
+        names: list[tuple[str, int, int]],
+        normal_channels: set[int],
+        cameras: list[Camera],
+    ) -> GBuffer:
+        s = self._ss
+        a0, a1, a2 = (_box_down(_gl_to_nchw(st), s) for st in core)
+        mask = a0[:, 3:4].contiguous()
+        if s > 1:
+            fg = mask > 0
+            inv = torch.where(fg, 1.0 / mask.clamp_min(1e-12), torch.zeros_like(mask))
+            normal = a0[:, :3]
+            normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12)
+            a1, a2 = a1 * inv, a2 * inv
+        else:
+            inv = None
+            normal = a0[:, :3]
+        extras: dict[str, torch.Tensor] = {"curvature": a2[:, 0:2]}
+        if extra_stages:
+            ex = torch.cat([_box_down(_gl_to_nchw(st), s) for st in extra_stages], dim=1)
+            if inv is not None:
+                ex = ex * inv
+            rot = torch.from_numpy(np.stack([c.view_matrix()[:3, :3] for c in cameras]).astype(np.float32))
+            for name, c0, c1 in names:
+                t = ex[:, c0:c1]
+                if c0 in normal_channels:
+                    b, c, hh, ww = t.shape
+                    g = t.reshape(b, c // 3, 3, hh, ww)
+                    g = g / g.norm(dim=2, keepdim=True).clamp_min(1e-12)
+                    g = torch.einsum("bij,bgjhw->bgihw", rot, g)
+                    t = g.reshape(b, c, hh, ww)
+                extras[name] = t
+        dev, dt = self.device, self.dtype
+        conv = lambda t: t.to(device=dev, dtype=dt, memory_format=torch.contiguous_format)  # noqa: E731
+        return GBuffer(
+            normal=conv(normal), convexity=conv(a2[:, 2:4]), depth=conv(a1[:, 3:4]),
+            position=conv(a1[:, 0:3]), mask=conv(mask),
+            extras={k: conv(v) for k, v in extras.items()},
+        )
+
+
+def rasterize(
+    mesh: Any,
+    camera: Camera | Sequence[Camera],
+    size: int | tuple[int, int],
+    *,
+    samples: int = 0,
+    cull_backfaces: bool = True,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+    **kwargs: Any,
+) -> GBuffer:
+    """One-shot :class:`GLRasterizer`: create, render, release.
+
+    Convenient for a single image; keep a :class:`GLRasterizer` to render
+    many (it keeps the context and the mesh's GL buffers). ``kwargs`` go to
+    :meth:`GLRasterizer.__call__`.
+    """
+    with GLRasterizer(size, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype) as r:
+        return r(mesh, camera, **kwargs)
