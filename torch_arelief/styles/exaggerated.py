@@ -1,0 +1,266 @@
+"""ARM-controlled exaggerated shading (Rusinkiewicz, Burns, DeCarlo, SIGGRAPH 2006; the paper's Fig. 2c).
+
+Given unit normals at scales ``n_0`` (finest) ... ``n_b`` (base coat), a light
+``l`` and the relief value ``r`` per pixel:
+
+    l_{i+1} = normalize(l - n_{i+1} (n_{i+1} . l))      light in the tangent plane of the next coarser scale
+    c_i     = clamp(a * n_i . l_{i+1}, -1, 1)           i = 0 .. b - 1
+    k_i     = sigma_i^lambda / sum_j sigma_j^lambda     i = 0 .. b
+    E       = 1/2 + 1/2 (k_b n_b . l + r * sum_{i<b} k_i c_i)
+    out     = ambient + (1 - ambient) * E
+
+``c_i`` shades each scale's detail *relative to* the next coarser surface, so
+it measures how much scale ``i`` bends towards or away from a light that
+grazes the coarser surface; the contrast ``a`` saturates it. ``E`` lies in
+``[0, 1]`` because the weights sum to 1, so the ambient term lifts the
+shadows without clipping: it enters as a floor, ``out`` in ``[ambient, 1]``.
+``r`` scales only the detail terms: ``r = 0`` leaves the half-Lambert base
+coat ``1/2 + 1/2 k_b n_b . l``, ``r = 1`` the full exaggerated shading, and an
+ARM that is 1 on convex and 0 elsewhere exaggerates only convex features.
+
+Special cases (pinned by the tests):
+
+- ``b = 0`` (only the base coat, 3 channels): ``k_0 = 1`` and the result is the
+  half-Lambert ``1/2 + 1/2 n . l`` (with ``ambient = 0``), whatever ``a``.
+- All scales equal (a surface without detail, e.g. a sphere's own normals):
+  ``l_{i+1}`` is orthogonal to ``n_{i+1} = n_i``, so every ``c_i = 0`` and ``r``
+  has no effect.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+from torch import nn
+
+from .._checks import _as_float, check_int, check_positive, check_range
+from ..compose import Background, composite
+from ..errors import ParameterError, ShapeError
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
+from ..smoothing import DEFAULT_NUM_SCALES, image_space_smoothed_normals
+from .lambert import (
+    DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, _tracing, as_arm, light_tensor,
+    relief_from_tensors, _unpack,
+)
+
+__all__ = [
+    "exaggerated_shading",
+    "ExaggeratedShading",
+    "scale_weights",
+    "DEFAULT_CONTRAST",
+    "DEFAULT_LAMBDA",
+]
+
+#: Default contrast ``a``.
+DEFAULT_CONTRAST = 10.0
+#: Default ``lambda`` of ``k_i ∝ sigma_i^lambda``: negative favours finer scales.
+DEFAULT_LAMBDA = -0.5
+
+# Keeps normalize() finite (and differentiable) where a vector vanishes, e.g. the
+# light projected on a tangent plane it is orthogonal to.
+_EPS = 1e-6
+_SOURCES = ("gbuffer", "image")
+
+
+def _safe_normalize(x: torch.Tensor, dim: int) -> torch.Tensor:
+    return x / torch.sqrt((x * x).sum(dim=dim, keepdim=True) + _EPS * _EPS)
+
+
+def scale_weights(
+    num_scales: int,
+    lam: float = DEFAULT_LAMBDA,
+    sigmas: Sequence[float] | torch.Tensor | None = None,
+    *,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """``(b + 1,)`` weights ``k_i = sigma_i^lambda / sum_j sigma_j^lambda``.
+
+    ``sigmas=None`` means ``sigma_i = sqrt(2)^i`` (only their ratios matter, and
+    both smoothing variants grow by ``sqrt(2)``).
+
+    Example:
+        >>> scale_weights(2, lam=0.0).tolist()
+        [0.3333333432674408, 0.3333333432674408, 0.3333333432674408]
+    """
+    b = check_int(num_scales, "num_scales", 0)
+    lam = _as_float(lam, "lam")
+    if sigmas is None:
+        s = torch.sqrt(torch.tensor(2.0, dtype=torch.float64)) ** torch.arange(b + 1, dtype=torch.float64)
+    else:
+        s = torch.as_tensor(
+            sigmas.detach().cpu() if isinstance(sigmas, torch.Tensor) else sigmas, dtype=torch.float64
+        ).flatten()
+        if s.numel() != b + 1:
+            raise ShapeError(f"sigmas: expected {b + 1} values (one per scale), got {s.numel()}")
+        if not bool((torch.isfinite(s) & (s > 0)).all()):
+            raise ParameterError(f"sigmas: expected finite values > 0, got {s.tolist()}")
+    k = s**lam
+    return (k / k.sum()).to(device=device, dtype=dtype)
+
+
+def exaggerated_shading(
+    smoothed_normals: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor | None = None,
+    light: LightLike = DEFAULT_LIGHT,
+    *,
+    contrast: float = DEFAULT_CONTRAST,
+    lam: float = DEFAULT_LAMBDA,
+    ambient: float = 0.0,
+    sigmas: Sequence[float] | torch.Tensor | None = None,
+    background: Background = 1.0,
+) -> torch.Tensor:
+    """Exaggerated shading with the detail terms scaled per pixel by ``r`` (module docstring).
+
+    Args:
+        smoothed_normals: ``(B, 3 (b + 1), H, W)`` camera-space normals, finest
+            first (channels ``3i .. 3i + 2`` are ``n_i``); renormalised here (the
+            rasterizer's interpolation shortens them); 0 on background. ``b >= 0``.
+        mask: ``(B, 1, H, W)`` foreground coverage.
+        relief: ``(B, 1, H, W)`` relief value ``r`` (not clamped: ``r > 1``
+            exaggerates more); ``None`` means ``r = 1`` (plain exaggerated shading).
+        light: camera-space direction towards the light.
+        contrast: ``a > 0``.
+        lam: exponent ``lambda`` of the scale weights.
+        ambient: floor in ``[0, 1]``.
+        sigmas: the ``b + 1`` smoothing scales for the weights (any unit); default
+            ``sqrt(2)^i``.
+        background: see :func:`~torch_arelief.composite`.
+
+    Returns:
+        ``(B, 1, H, W)`` (``(B, 2, H, W)`` with the mask when ``background is None``).
+
+    Raises:
+        ShapeError: a channel count that is not a positive multiple of 3, or
+            ``sigmas`` of the wrong length. ParameterError: ``contrast <= 0``,
+            ``ambient`` outside ``[0, 1]``, non-positive sigmas.
+
+    Example:
+        >>> n = torch.zeros(1, 9, 4, 4); n[:, 2::3] = 1
+        >>> exaggerated_shading(n, torch.ones(1, 1, 4, 4), light=(0, 0, 1)).shape
+        torch.Size([1, 1, 4, 4])
+    """
+    normals, mask, relief = _check_inputs(smoothed_normals, mask, relief, normal_name="smoothed_normals", channels="C")
+    channels = int(normals.shape[1])
+    if channels < 3 or channels % 3 != 0:
+        raise ShapeError(
+            f"smoothed_normals: expected 3 (b + 1) channels (a positive multiple of 3), got {channels}"
+        )
+    b = channels // 3 - 1
+    a = check_positive(contrast, "contrast")
+    ambient = check_range(ambient, "ambient", 0.0, 1.0)
+    k = scale_weights(b, lam, sigmas, device=normals.device, dtype=normals.dtype)
+    bsz, _, h, w = normals.shape
+    n = _safe_normalize(normals.reshape(bsz, b + 1, 3, h, w), dim=2)
+    l = light_tensor(light, normals.device, normals.dtype).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
+    base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
+    total = k[b] * base
+    if b > 0:
+        coarse = n[:, 1:]
+        lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
+        c = (a * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)  # (B, b, H, W)
+        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
+        total = total + (detail if relief is None else relief * detail)
+    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total)
+    return composite(image, mask, background)
+
+
+class ExaggeratedShading(nn.Module):
+    """The full ARM-controlled exaggerated-shading pipeline on a G-buffer.
+
+    ``r = ARM(S)`` scales the detail terms of :func:`exaggerated_shading`.
+
+    Args:
+        arm: an :class:`~torch_arelief.ARM`, a preset name (1 channel), or ``None``
+            for ``r = 1`` everywhere (plain exaggerated shading).
+        num_scales: ``b >= 0``; the smoothed normals must have ``3 (b + 1)`` channels.
+        contrast, lam, ambient: see :func:`exaggerated_shading`.
+        sigma, scale: the descriptor's curvedness scale (pixels) and ``L0``.
+        light: default light (overridable per call).
+        source: ``"gbuffer"`` reads ``gbuffer.extras["smoothed_normals"]`` (object
+            space, from the rasterizer); ``"image"`` smooths ``gbuffer.normal`` in
+            image space (:func:`~torch_arelief.smoothing.image_space_smoothed_normals`).
+        sigma0: the finest image-space scale in pixels (``source="image"`` only).
+        background: see :func:`~torch_arelief.composite`.
+
+    Shape:
+        - Input: a :class:`~torch_arelief.GBuffer` (with ``extras["smoothed_normals"]``
+          for ``source="gbuffer"``), or the tensors named by :attr:`gbuffer_inputs`
+          in that order; optionally ``light=`` and ``arm=`` (a texture for this call).
+        - Output: ``(B, 1, H, W)`` (``(B, 2, H, W)`` with ``background=None``).
+
+    Example:
+        >>> from torch_arelief import GBuffer
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> ExaggeratedShading(num_scales=2, source="image")(GBuffer.from_tensors(n)).shape
+        torch.Size([1, 1, 8, 8])
+    """
+
+    light: torch.Tensor
+    style_name = "exaggerated"
+
+    def __init__(
+        self,
+        arm: ARMLike | None = "relief",
+        num_scales: int = DEFAULT_NUM_SCALES,
+        contrast: float = DEFAULT_CONTRAST,
+        lam: float = DEFAULT_LAMBDA,
+        ambient: float = 0.0,
+        sigma: float = DEFAULT_SIGMA,
+        scale: float = DEFAULT_SCALE,
+        light: LightLike = DEFAULT_LIGHT,
+        source: str = "gbuffer",
+        *,
+        sigma0: float = 1.0,
+        background: Background = 1.0,
+    ) -> None:
+        super().__init__()
+        self.arm = None if arm is None else as_arm(arm)
+        self.num_scales = check_int(num_scales, "num_scales", 0)
+        self.contrast = check_positive(contrast, "contrast")
+        self.lam = _as_float(lam, "lam")
+        self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
+        self.sigma = check_positive(sigma, "sigma")
+        self.scale = check_positive(scale, "scale")
+        self.register_buffer("light", _light_buffer(light))
+        if source not in _SOURCES:
+            raise ParameterError(f"source: expected one of {', '.join(_SOURCES)}, got {source!r}")
+        self.source = source
+        self.sigma0 = check_positive(sigma0, "sigma0")
+        self.background = background
+
+    @property
+    def gbuffer_inputs(self) -> tuple[str, ...]:
+        """The G-buffer fields :meth:`forward` reads, in order (used by the ONNX export)."""
+        names = ("normal", "convexity", "mask") if self.arm is not None else ("normal", "mask")
+        return names + (("smoothed_normals",) if self.source == "gbuffer" else ())
+
+    def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
+        fields = dict(zip(self.gbuffer_inputs, _unpack(inputs, self.gbuffer_inputs)))
+        normal, mask = fields["normal"], fields["mask"]
+        if self.source == "image":
+            sn = image_space_smoothed_normals(normal, mask, self.num_scales, self.sigma0)
+        else:
+            sn = fields["smoothed_normals"]
+            expected = 3 * (self.num_scales + 1)
+            if not _tracing() and sn.shape[1] != expected:
+                raise ShapeError(
+                    f"smoothed_normals: expected {expected} channels for num_scales={self.num_scales}, "
+                    f"got {sn.shape[1]}"
+                )
+        r = None
+        if self.arm is not None:
+            r = relief_from_tensors(
+                normal, fields["convexity"], mask, self.arm if arm is None else arm, self.sigma, self.scale
+            )
+        return exaggerated_shading(
+            sn, mask, r, self.light if light is None else light,
+            contrast=self.contrast, lam=self.lam, ambient=self.ambient, background=self.background,
+        )
+
+    def extra_repr(self) -> str:
+        return (
+            f"num_scales={self.num_scales}, contrast={self.contrast}, lam={self.lam}, ambient={self.ambient}, "
+            f"source={self.source!r}"
+        )

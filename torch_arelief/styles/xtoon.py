@@ -1,0 +1,253 @@
+"""X-Toon shading (Barla, Barla, Thollot, Markosian, NPAR 2006) with detail = the relief value.
+
+A 2D toon texture ``T`` of shape ``(C, h, w)`` is looked up per pixel at
+
+- **tone** along its width: left column = tone 0 (unlit), right column = tone 1
+  (fully lit). With ``tone="unit"`` (default) ``tone = clamp(n . l, 0, 1)``, so
+  everything facing away from the light takes the left column; with
+  ``tone="signed"`` ``tone = (n . l + 1) / 2`` uses the whole width for
+  ``n . l`` in ``[-1, 1]`` (half-Lambert style wrap-around).
+- **detail** along its height: **row 0 (the top of the texture, as saved to
+  PNG) is detail 1 = full detail**, the bottom row is detail 0 = fully
+  abstracted. Detail is the ARM's relief value ``r`` in ``[0, 1]`` (clamped), so
+  the painted ARM decides where the toon shading keeps its detail.
+
+The lookup is bilinear with ``align_corners=True`` (the first / last texel
+centres are exactly tone or detail 0 and 1) and border clamping, through
+``torch.nn.functional.grid_sample``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .._checks import check_float, check_int, check_same_device, check_shape, check_tensor
+from ..compose import Background, composite
+from ..errors import ARMError, ParameterError, ShapeError
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
+from .lambert import (
+    DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, as_arm, light_tensor, n_dot_l,
+    relief_from_tensors, _unpack,
+)
+
+__all__ = ["xtoon_shading", "XToonShading", "toon_texture", "load_toon", "TOON_PRESETS"]
+
+#: Names accepted by :func:`toon_texture`.
+TOON_PRESETS = ("two-tone", "smooth", "warm-cool", "detail")
+
+# Grey levels of the two-tone presets: shadow and lit.
+_DARK, _LIGHT = 0.35, 1.0
+# Gooch-like cool (unlit) and warm (lit) colours.
+_COOL, _WARM = (0.20, 0.30, 0.70), (1.00, 0.85, 0.45)
+
+
+def toon_texture(
+    name: str = "detail",
+    size: int | tuple[int, int] = (32, 256),
+    *,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """A procedural toon texture ``(C, h, w)``: tone along the width, detail along the height.
+
+    Presets (tone ``t`` = column / (w - 1), detail ``d`` = 1 - row / (h - 1)):
+
+    - ``"two-tone"`` (C = 1): 0.35 for ``t < 0.5``, 1 otherwise; constant in ``d``.
+    - ``"smooth"`` (C = 1): the linear ramp ``t``; constant in ``d`` (with
+      ``tone="unit"`` this is Lambert shading without ambient).
+    - ``"warm-cool"`` (C = 3): Gooch-style ``(1 - t) cool + t warm``; constant in ``d``.
+    - ``"detail"`` (C = 1): the sharp two-tone at full detail (top row) blending
+      linearly into a flat grey (the two tones' mean) at detail 0 (bottom row):
+      ``d * two_tone(t) + (1 - d) * 0.675``.
+
+    Args:
+        name: one of :data:`TOON_PRESETS`.
+        size: ``(h, w)``, or one int for a square texture; each >= 2.
+
+    Example:
+        >>> toon_texture("warm-cool", (8, 16)).shape
+        torch.Size([3, 8, 16])
+    """
+    if isinstance(size, int):
+        size = (size, size)
+    if not isinstance(size, (tuple, list)) or len(size) != 2:
+        raise ParameterError(f"size: expected an int or (h, w), got {size!r}")
+    h = check_int(size[0], "size[0] (h)", 2)
+    w = check_int(size[1], "size[1] (w)", 2)
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise ParameterError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
+    t = torch.linspace(0.0, 1.0, w, dtype=torch.float64).view(1, 1, w).expand(1, h, w)
+    d = torch.linspace(1.0, 0.0, h, dtype=torch.float64).view(1, h, 1).expand(1, h, w)
+    two = torch.where(t < 0.5, torch.full_like(t, _DARK), torch.full_like(t, _LIGHT))
+    if name == "two-tone":
+        tex = two
+    elif name == "smooth":
+        tex = t
+    elif name == "warm-cool":
+        cool = torch.tensor(_COOL, dtype=torch.float64).view(3, 1, 1)
+        warm = torch.tensor(_WARM, dtype=torch.float64).view(3, 1, 1)
+        tex = (1 - t) * cool + t * warm
+    elif name == "detail":
+        tex = d * two + (1 - d) * (0.5 * (_DARK + _LIGHT))
+    else:
+        raise ParameterError(f"toon texture: expected one of {', '.join(TOON_PRESETS)}, got {name!r}")
+    return tex.contiguous().to(device=device, dtype=dtype)
+
+
+def load_toon(path: str | Path) -> torch.Tensor:
+    """Read any image file (PNG, ...) as a toon texture ``(C, h, w)`` float32 in ``[0, 1]``.
+
+    Its top row is full detail and its left column tone 0, as it reads on screen.
+
+    Raises:
+        ParameterError: the file is missing or not a readable image.
+    """
+    from ..imageio import load_image
+
+    try:
+        return load_image(path)
+    except ARMError as exc:
+        raise ParameterError(f"toon texture: {exc}") from None
+
+
+def _check_toon(toon: Any) -> torch.Tensor:
+    if isinstance(toon, str):
+        return toon_texture(toon)
+    check_tensor(toon, "toon")
+    if toon.dim() != 3:
+        raise ShapeError(f"toon: expected a 3-D texture of shape (C, h, w), got {toon.dim()}-D shape {tuple(toon.shape)}")
+    if toon.shape[0] not in (1, 3, 4):
+        raise ShapeError(f"toon: expected C = 1, 3 or 4 channels in (C, h, w), got shape {tuple(toon.shape)}")
+    check_float(toon, "toon")
+    return toon
+
+
+def _tone(nl: torch.Tensor, tone: str) -> torch.Tensor:
+    if tone == "unit":
+        return nl.clamp(0.0, 1.0)
+    if tone == "signed":
+        return (0.5 * (nl + 1.0)).clamp(0.0, 1.0)
+    raise ParameterError(f"tone: expected 'unit' or 'signed', got {tone!r}")
+
+
+def xtoon_shading(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor | None,
+    light: LightLike = DEFAULT_LIGHT,
+    toon: torch.Tensor | str = "detail",
+    background: Background = 1.0,
+    *,
+    tone: str = "unit",
+) -> torch.Tensor:
+    """X-Toon shading: ``T(tone(n . l), detail = r)``, composited over the background.
+
+    Args:
+        normal: ``(B, 3, H, W)`` camera-space unit normals, 0 on background.
+        mask: ``(B, 1, H, W)`` foreground coverage.
+        relief: ``(B, 1, H, W)`` detail ``r`` (the ARM value), clamped to ``[0, 1]``;
+            ``None`` means full detail everywhere (``r = 1``).
+        light: camera-space direction towards the light.
+        toon: ``(C, h, w)`` toon texture (C = 1, 3, 4), row 0 = full detail, column
+            0 = tone 0; or a preset name for :func:`toon_texture`.
+        background: see :func:`~torch_arelief.composite`.
+        tone: ``"unit"`` (``clamp(n . l, 0, 1)``) or ``"signed"`` (``(n . l + 1) / 2``).
+
+    Returns:
+        ``(B, C, H, W)`` (one more channel, the mask, when ``background is None``).
+
+    Example:
+        >>> n = torch.zeros(1, 3, 4, 4); n[:, 2] = 1
+        >>> xtoon_shading(n, torch.ones(1, 1, 4, 4), None, (0, 0, 1), "warm-cool").shape
+        torch.Size([1, 3, 4, 4])
+    """
+    normal, mask, relief = _check_inputs(normal, mask, relief)
+    tex = _check_toon(toon)
+    check_same_device(normal=normal, toon=tex)
+    tex = tex.to(normal.dtype)
+    l = light_tensor(light, normal.device, normal.dtype)
+    t = _tone(n_dot_l(normal, l), tone)
+    r = torch.ones_like(t) if relief is None else relief.clamp(0.0, 1.0)
+    # grid_sample: x = -1 is the left column, y = -1 the top row (= detail 1).
+    grid = torch.cat([2.0 * t - 1.0, 1.0 - 2.0 * r], dim=1).permute(0, 2, 3, 1)
+    batch = normal.shape[0]
+    image = F.grid_sample(
+        tex.unsqueeze(0).expand(batch, -1, -1, -1), grid, mode="bilinear", padding_mode="border", align_corners=True
+    )
+    return composite(image, mask, background)
+
+
+class XToonShading(nn.Module):
+    """The full X-Toon pipeline on a G-buffer: descriptor -> ARM -> detail -> toon lookup.
+
+    ``r = ARM(S)`` with ``S = apparent_relief(normal, convexity, mask, sigma, scale)``,
+    then :func:`xtoon_shading` with detail ``r``.
+
+    Args:
+        arm: an :class:`~torch_arelief.ARM` or the name of one of its presets
+            (a 1-channel ARM: its value is the detail).
+        toon: ``(C, h, w)`` texture or preset name. Stored as a buffer; pass an
+            ``nn.Parameter`` to learn it.
+        sigma, scale: the descriptor's curvedness scale (pixels) and ``L0``.
+        light: default light (overridable per call).
+        background: see :func:`~torch_arelief.composite`.
+        tone: ``"unit"`` or ``"signed"`` (see :func:`xtoon_shading`).
+
+    Shape:
+        - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
+          ``convexity (B, 2, H, W)``, ``mask (B, 1, H, W)``; optionally ``light=`` and
+          ``arm=`` (a ``(1, h, w)`` texture replacing the module's ARM for this call).
+        - Output: ``(B, C, H, W)`` with the toon texture's ``C`` (+1 with ``background=None``).
+
+    Example:
+        >>> from torch_arelief import GBuffer
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> XToonShading(toon="two-tone")(GBuffer.from_tensors(n)).shape
+        torch.Size([1, 1, 8, 8])
+    """
+
+    light: torch.Tensor
+    #: The G-buffer fields :meth:`forward` reads, in order (used by the ONNX export).
+    gbuffer_inputs = ("normal", "convexity", "mask")
+    style_name = "xtoon"
+
+    def __init__(
+        self,
+        arm: ARMLike = "relief",
+        toon: torch.Tensor | str = "detail",
+        sigma: float = DEFAULT_SIGMA,
+        scale: float = DEFAULT_SCALE,
+        light: LightLike = DEFAULT_LIGHT,
+        background: Background = 1.0,
+        *,
+        tone: str = "unit",
+    ) -> None:
+        super().__init__()
+        from .._checks import check_positive
+
+        self.arm = as_arm(arm)
+        tex = _check_toon(toon)
+        if isinstance(toon, nn.Parameter):
+            self.toon = toon
+        else:
+            self.register_buffer("toon", tex.detach().clone())
+        self.sigma = check_positive(sigma, "sigma")
+        self.scale = check_positive(scale, "scale")
+        self.register_buffer("light", _light_buffer(light))
+        self.background = background
+        _tone(torch.zeros(1), tone)
+        self.tone = tone
+
+    def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
+        normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
+        r = relief_from_tensors(normal, convexity, mask, self.arm if arm is None else arm, self.sigma, self.scale)
+        return xtoon_shading(
+            normal, mask, r, self.light if light is None else light, self.toon, self.background, tone=self.tone
+        )
+
+    def extra_repr(self) -> str:
+        return f"sigma={self.sigma}, scale={self.scale}, tone={self.tone!r}, background={self.background}"
