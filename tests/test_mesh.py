@@ -297,3 +297,20 @@ def test_busted_stl_gives_a_usable_mesh(shared_meshes: Path) -> None:
     pc = principal_curvatures(m)
     assert np.all(np.isfinite(pc.k1)) and np.all(pc.k1 >= pc.k2)
     assert pc.bad.mean() < 0.05
+
+
+@pytest.mark.parametrize("ext", ["obj", "ply", "stl", "off", "glb"])
+def test_truncated_or_garbled_files_never_escape_as_raw_errors(tmp_path: Path, ext: str) -> None:
+    good = icosphere(1.0, 1).export(file_type=ext)
+    good = good.encode() if isinstance(good, str) else good
+    rng = np.random.default_rng(7)
+    blobs = [rng.bytes(64), good[: len(good) // 3], good[: len(good) // 2] + rng.bytes(32) + good[len(good) // 2 + 32:]]
+    for k, blob in enumerate(blobs):
+        p = tmp_path / f"broken{k}.{ext}"
+        p.write_bytes(blob)
+        try:
+            m = load_mesh(p)
+        except MeshError as exc:
+            assert str(p) in str(exc)
+        else:  # a readable prefix is a smaller valid mesh
+            assert m.num_faces > 0 and np.all(np.isfinite(m.vertices))
