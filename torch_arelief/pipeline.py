@@ -1,0 +1,168 @@
+"""Thin compositions of the primitives: mesh -> G-buffer -> style -> image.
+
+These are what the ``arelief`` command and the examples use; each is a few
+lines on top of the public primitives, in the spirit of nvdiffrast's samples.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from .errors import ParameterError
+from .gbuffer import GBuffer
+
+__all__ = [
+    "SHADING_STYLES",
+    "DEFAULT_ARMS",
+    "build_shader",
+    "view_camera",
+    "rasterize",
+    "visualize",
+    "load_arm",
+]
+
+#: Styles that are a module from G-buffer to image (what ``export`` writes).
+SHADING_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
+#: The ARM each style uses unless told otherwise.
+DEFAULT_ARMS = {"cel": "convexity", "descriptor": "colorcode", "xtoon": "relief",
+                "counter": "relief", "exaggerated": "relief"}
+#: The default view of the built-in scene: from the front, looking down on the relief.
+DEFAULT_PITCH = 35.0
+
+
+def load_arm(spec: Any, default: str | None = None) -> Any:
+    """An :class:`~torch_arelief.ARM` from a preset name, a PNG path, an ARM or ``None`` (the default)."""
+    from pathlib import Path
+
+    from .arm import ARM, PRESETS
+
+    if spec is None:
+        spec = default
+    if spec is None or isinstance(spec, ARM):
+        return spec
+    if isinstance(spec, torch.Tensor):
+        return ARM(spec)
+    text = str(spec)
+    if text in PRESETS:
+        return ARM.preset(text)
+    if text.lower().endswith(".png") or Path(text).exists():
+        return ARM.load(text)
+    raise ParameterError(f"arm: expected a preset ({', '.join(PRESETS)}) or a PNG file, got {text!r}")
+
+
+def build_shader(
+    style: str,
+    *,
+    arm: Any = None,
+    sigma: float | None = None,
+    scale: float | None = None,
+    light: Any = None,
+    background: Any = 1.0,
+    toon: Any = None,
+    contrast: float | None = None,
+    num_scales: int | None = None,
+    temperature: float | None = None,
+    source: str = "gbuffer",
+) -> nn.Module:
+    """The module for ``style``, from a G-buffer to a composited image.
+
+    Unset parameters keep each module's defaults. ``descriptor`` is cel shading
+    through the colour-code ARM (the paper's Fig. 1b).
+    """
+    from . import styles
+
+    if style not in SHADING_STYLES:
+        raise ParameterError(f"style: expected one of {', '.join(SHADING_STYLES)}, got {style!r}")
+    kw: dict[str, Any] = {"background": background}
+    if style != "lambert":
+        kw["arm"] = load_arm(arm, DEFAULT_ARMS[style])
+        if sigma is not None:
+            kw["sigma"] = sigma
+        if scale is not None:
+            kw["scale"] = scale
+    if light is not None and style not in ("cel", "descriptor"):
+        kw["light"] = light
+    if style in ("cel", "descriptor"):
+        return styles.CelShading(**kw)
+    if style == "lambert":
+        return styles.LambertShading(**kw)
+    if style == "xtoon":
+        if toon is not None:
+            kw["toon"] = toon
+        return styles.XToonShading(**kw)
+    if style == "counter":
+        if temperature is not None:
+            kw["temperature"] = temperature
+        return styles.CounterShading(**kw)
+    if contrast is not None:
+        kw["contrast"] = contrast
+    if num_scales is not None:
+        kw["num_scales"] = num_scales
+    return styles.ExaggeratedShading(source=source, **kw)
+
+
+def view_camera(
+    mesh: Any, size: tuple[int, int], yaw: float = 0.0, pitch: float | None = None,
+    projection: str = "perspective",
+) -> Any:
+    """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``."""
+    from .render.camera import Camera
+
+    h, w = size
+    return Camera.fit(mesh, yaw=yaw, pitch=DEFAULT_PITCH if pitch is None else pitch,
+                      projection=projection, aspect=w / h)  # type: ignore[arg-type]
+
+
+def rasterize(
+    mesh: Any = None,
+    size: tuple[int, int] = (512, 512),
+    *,
+    yaw: float = 0.0,
+    pitch: float | None = None,
+    projection: str = "perspective",
+    samples: int = 1,
+    num_scales: int | None = None,
+) -> GBuffer:
+    """Rasterise ``mesh`` (a :class:`Mesh`, a path, or ``None`` for the built-in scene).
+
+    With ``num_scales`` the multi-scale smoothed normals are rasterised too,
+    as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
+    """
+    from .mesh import Mesh, load_mesh
+    from .render.rasterizer import GLRasterizer
+    from .scene import builtin_scene
+
+    if mesh is None:
+        mesh = builtin_scene()
+    elif not isinstance(mesh, Mesh):
+        mesh = load_mesh(mesh)
+    camera = view_camera(mesh, size, yaw, pitch, projection)
+    attributes: dict[str, Any] = {}
+    if num_scales is not None:
+        from .smoothing import smoothed_normals
+
+        attributes["smoothed_normals"] = smoothed_normals(mesh, num_scales)
+    with GLRasterizer(size, samples=samples if samples > 1 else 0) as raster:
+        return raster(mesh, camera, attributes=attributes or None,
+                      normal_attributes=("smoothed_normals",) if attributes else ())
+
+
+def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tensor:
+    """A G-buffer channel as a picture: ``"normals"`` ((n + 1) / 2) or ``"curvature"`` (D as colour).
+
+    ``curvature`` shows the convexity direction D: red grows with k1, green
+    with k2, so caps are yellow, cups dark, saddles red, planes mid-grey.
+    """
+    from .compose import composite
+
+    m = gbuffer.mask
+    if what == "normals":
+        img = 0.5 * (gbuffer.normal + 1.0)
+    elif what == "curvature":
+        d = gbuffer.convexity
+        img = torch.cat([0.5 * (d + 1.0), torch.full_like(d[:, :1], 0.5)], dim=1)
+    else:
+        raise ParameterError(f"what: expected 'normals' or 'curvature', got {what!r}")
+    return composite(img, m, background)
