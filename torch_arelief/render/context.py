@@ -21,7 +21,7 @@ from typing import Any, Mapping
 from .._checks import require
 from ..errors import GLContextError, ShaderError
 
-__all__ = ["create_context", "context_info", "load_shader", "build_program", "MIN_GL_VERSION"]
+__all__ = ["create_context", "make_current", "context_info", "load_shader", "build_program", "MIN_GL_VERSION"]
 
 log = logging.getLogger("torch_arelief.render")
 
@@ -54,6 +54,17 @@ def create_context(require_version: int = MIN_GL_VERSION) -> Any:
     info = context_info(ctx)
     log.info("OpenGL context: GL_RENDERER=%s GL_VERSION=%s", info["GL_RENDERER"], info["GL_VERSION"])
     return ctx
+
+
+def make_current(ctx: Any) -> None:
+    """Make ``ctx`` the calling thread's current context, and leave it current.
+
+    Several contexts can live in one process (one per rasterizer), and GL
+    calls go to whichever is current. glcontext's ``with ctx:`` does not
+    restore an outer context when blocks nest (the exit leaves *no* context
+    current), so every entry point calls this instead and never exits.
+    """
+    ctx.__enter__()
 
 
 def context_info(ctx: Any) -> dict[str, Any]:
@@ -134,6 +145,7 @@ def build_program(
     vs = sources.get(vertex) or load_shader(vertex)
     fs = sources.get(fragment) or load_shader(fragment)
     defines = dict(defines or {})
+    make_current(ctx)
     try:
         return ctx.program(vertex_shader=_inject(vs, defines), fragment_shader=_inject(fs, defines))
     except moderngl.Error as exc:

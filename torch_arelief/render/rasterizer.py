@@ -35,7 +35,7 @@ from .._checks import check_int, require
 from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from .camera import Camera
-from .context import build_program, context_info, create_context
+from .context import build_program, context_info, create_context, make_current
 
 __all__ = ["GLRasterizer", "rasterize"]
 
@@ -297,7 +297,16 @@ class GLRasterizer:
             raise DTypeError(f"camera: expected a Camera or a non-empty list of Cameras, got {camera!r}")
         k, k_source, thr = self._curvature(mesh, curvature, planar_threshold)
         names, extra, normal_groups = self._pack(mesh, attributes, normal_attributes)
+        make_current(self.ctx)  # several rasterizers (contexts) may live in one process
+        core, extra_stages = self._draw(mesh, cameras, k, k_source, thr, extra, normal_groups)
+        return self._assemble(core, extra_stages, names, normal_groups, cameras)
 
+    render = __call__
+
+    def _draw(
+        self, mesh: Any, cameras: list[Camera], k: np.ndarray | None, k_source: str | None, thr: float,
+        extra: np.ndarray | None, normal_groups: set[int],
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
         ctx = self.ctx
         bufs = self._buffers(mesh)
         bufs.write_curvature(k, k_source)
@@ -348,23 +357,22 @@ class GLRasterizer:
                     fbo.read_into(extra_stages[first_slot + j][b], components=4,
                                   attachment=_CORE_ATTACHMENTS + j, dtype="f4")
             first_slot += slots
-        return self._assemble(core, extra_stages, names, normal_groups, cameras)
-
-    render = __call__
+        return core, extra_stages
 
     def release(self) -> None:
         """Free every GL object this rasterizer made (and its context if it owns it)."""
         if self._released:
             return
+        make_current(self.ctx)
         for ref in self._meshes:
             m = ref()
             if m is not None:
                 entry = m.cache.pop(self._cache_key, None)
                 if entry is not None:
                     entry.release()
-        self._meshes.clear()
         for obj in [*self._programs.values(), *self._fbos.values()]:
             obj.release()
+        self._meshes.clear()
         self._programs.clear()
         self._fbos.clear()
         self._stages.clear()
