@@ -45,6 +45,8 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
                 f"background: expected 1 or {image.shape[1]} values for a {image.shape[1]}-channel image, "
                 f"got {bg.numel()}"
             )
-    if not torch.isfinite(bg).all():
+    # A data-dependent branch cannot be exported; the background is a constant there anyway.
+    exporting = torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting()
+    if not exporting and not torch.isfinite(bg).all():
         raise ParameterError(f"background: expected finite values, got {bg.tolist()}")
     return image * mask + bg.view(1, -1, 1, 1) * (1 - mask)
