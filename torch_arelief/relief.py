@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from ._checks import check_float, check_positive, check_same_device, check_shape, check_tensor
-from .errors import ParameterError
+from .errors import MissingDependencyError, ParameterError
 from .gbuffer import GBuffer
 
 __all__ = [
@@ -158,8 +158,14 @@ def curvedness(
         mask: ``(B, 1, H, W)`` foreground coverage in ``[0, 1]``.
         sigma: Gaussian scale in pixels (> 0).
         truncate: kernel radius in units of sigma.
-        backend: ``"auto"`` (the fastest available for the device),
-            ``"reference"`` (kornia separable filters).
+        backend: ``"auto"`` (the fastest available: the fused numba kernels of
+            :mod:`torch_arelief._fast` for CPU float32/float64 tensors when numba is
+            installed and nothing is tracing / exporting / compiling; the
+            reference otherwise), ``"fast"`` (the numba kernels, or an error where
+            they cannot run) or ``"reference"`` (kornia separable filters).
+            Both give the same ``L`` up to float rounding; on the fast path the
+            gradient reaches ``normal`` and ``mask`` but double backward is not
+            supported.
 
     Returns:
         ``(B, 1, H, W)`` normal change per pixel, >= 0, exactly 0 on background.
@@ -169,8 +175,26 @@ def curvedness(
         >>> curvedness(n, torch.ones(1, 1, 16, 16)).abs().max() < 1e-5
         tensor(True)
     """
-    if backend not in ("auto", "reference"):
-        raise ParameterError(f"backend: expected 'auto' or 'reference', got {backend!r}")
+    if backend not in ("auto", "fast", "reference"):
+        raise ParameterError(f"backend: expected 'auto', 'fast' or 'reference', got {backend!r}")
+    if backend == "reference":
+        return curvedness_reference(normal, mask, sigma, truncate)
+    from . import _fast
+
+    normal, mask = _check_normal_mask(normal, mask)
+    sigma = check_positive(sigma, "sigma")
+    truncate = check_positive(truncate, "truncate")
+    if backend == "fast":
+        if not _fast.NUMBA_AVAILABLE:
+            raise MissingDependencyError("numba", "fast", "curvedness(backend='fast')")
+        if normal.device.type != "cpu" or normal.dtype not in (torch.float32, torch.float64):
+            raise ParameterError(
+                "backend: 'fast' expected CPU float32/float64 tensors, "
+                f"got {normal.dtype} on {normal.device}; use backend='auto' or 'reference'"
+            )
+        return _fast.curvedness_fast(normal, mask, sigma, truncate)
+    if _fast.fast_applicable(normal, mask):
+        return _fast.curvedness_fast(normal, mask, sigma, truncate)
     return curvedness_reference(normal, mask, sigma, truncate)
 
 

@@ -1,0 +1,245 @@
+"""The numba curvedness path (torch_arelief._fast) against the reference, and the dispatch."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from torch_arelief import _fast
+from torch_arelief.errors import MissingDependencyError, ParameterError, ShapeError
+from torch_arelief.relief import Curvedness, curvedness, curvedness_reference
+
+pytestmark = pytest.mark.skipif(not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')")
+
+SIGMAS = [0.8, 1.0, 2.5, 8.0]
+TOL = {torch.float32: 1e-4, torch.float64: 1e-10}
+
+
+def _grid(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    ys, xs = torch.meshgrid(
+        torch.linspace(-1, 1, h, dtype=torch.float64), torch.linspace(-1, 1, w, dtype=torch.float64), indexing="ij"
+    )
+    return xs, ys
+
+
+def _heightfield(zx: torch.Tensor, zy: torch.Tensor) -> torch.Tensor:
+    n = torch.stack([-zx, -zy, torch.ones_like(zx)])
+    return n / n.norm(dim=0, keepdim=True)
+
+
+def sphere(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    xs, ys = _grid(h, w, dtype)
+    rr = (xs / 0.8) ** 2 + (ys / 0.8) ** 2
+    m = (rr < 1).to(torch.float64)
+    n = torch.stack([xs / 0.8, -ys / 0.8, torch.sqrt((1 - rr).clamp_min(0))]) * m
+    return n[None].to(dtype), m[None, None].to(dtype)
+
+
+def cylinder(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    xs, _ = _grid(h, w, dtype)
+    m = (xs.abs() < 0.7).to(torch.float64)
+    u = (xs / 0.7).clamp(-1, 1)
+    n = torch.stack([u, torch.zeros_like(u), torch.sqrt((1 - u * u).clamp_min(0))]) * m
+    return n[None].to(dtype), m[None, None].to(dtype)
+
+
+def saddle(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    xs, ys = _grid(h, w, dtype)
+    m = ((xs**2 + ys**2) < 0.8).to(torch.float64)
+    n = _heightfield(xs, -ys) * m  # z = (x^2 - y^2) / 2
+    return n[None].to(dtype), m[None, None].to(dtype)
+
+
+def plane(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    xs, ys = _grid(h, w, dtype)
+    m = ((xs + 0.3) ** 2 + ys**2 < 0.5).to(torch.float64)
+    n = torch.tensor([0.3, -0.2, 0.9], dtype=torch.float64)
+    n = (n / n.norm()).view(3, 1, 1) * m
+    return n[None].to(dtype), m[None, None].to(dtype)
+
+
+def random_smooth(b: int, h: int, w: int, dtype: torch.dtype, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    n = F.avg_pool2d(torch.randn(b, 3, h, w, generator=gen, dtype=torch.float64), 5, 1, 2)
+    n[:, 2] = n[:, 2].abs() + 0.2
+    n = n / n.norm(dim=1, keepdim=True)
+    m = (torch.rand(b, 1, h, w, generator=gen, dtype=torch.float64) > 0.25).to(torch.float64)
+    m = (F.avg_pool2d(m, 3, 1, 1) > 0.6).to(torch.float64)  # irregular blobs and holes
+    m[:, :, : h // 5, :] = 0.0
+    return (n * m).to(dtype), m.to(dtype)
+
+
+def _rel_err(a: torch.Tensor, ref: torch.Tensor) -> float:
+    span = float(ref.max() - ref.min())
+    return float((a - ref).abs().max()) / max(span, 1e-30)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape_fn", [sphere, cylinder, saddle], ids=["sphere", "cylinder", "saddle"])
+@pytest.mark.parametrize("sigma", SIGMAS)
+def test_analytic_equals_reference(shape_fn, sigma: float, dtype: torch.dtype) -> None:
+    n, m = shape_fn(41, 57, dtype)
+    fast = curvedness(n, m, sigma, backend="fast")
+    ref = curvedness_reference(n, m, sigma)
+    assert fast.dtype == dtype and fast.shape == (1, 1, 41, 57)
+    assert _rel_err(fast, ref) < TOL[dtype]
+    assert torch.all(fast[m == 0] == 0)
+    assert float(fast.max()) > 0.01  # a curved shape has a clearly non-zero L
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("sigma", SIGMAS)
+def test_plane_is_flat_up_to_silhouette(sigma: float, dtype: torch.dtype) -> None:
+    n, m = plane(33, 45, dtype)
+    fast = curvedness(n, m, sigma, backend="fast")
+    assert float(fast.abs().max()) < (1e-5 if dtype == torch.float32 else 1e-12)
+
+
+def test_sphere_shrinks_raises_curvedness() -> None:
+    big = curvedness(*sphere(80, 80, torch.float32), 2.0, backend="fast")
+    small = curvedness(*sphere(40, 40, torch.float32), 2.0, backend="fast")
+    assert float(small.median()) >= 0 and float(small[small > 0].median()) > 1.5 * float(big[big > 0].median())
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("size", [(31, 47), (64, 23), (13, 17)])
+@pytest.mark.parametrize("sigma", SIGMAS)
+def test_random_masks_batches_sizes(size, sigma: float, dtype: torch.dtype) -> None:
+    n, m = random_smooth(3, *size, dtype=dtype, seed=size[0])
+    fast = curvedness(n, m, sigma, backend="fast")
+    ref = curvedness_reference(n, m, sigma)
+    assert _rel_err(fast, ref) < TOL[dtype]
+
+
+def test_soft_mask_and_truncate() -> None:
+    n, m = random_smooth(2, 29, 35, torch.float64, seed=3)
+    m = m * torch.linspace(0.2, 1.0, 35, dtype=torch.float64)
+    for truncate in (1.5, 4.0):
+        fast = curvedness(n, m, 1.7, truncate=truncate, backend="fast")
+        ref = curvedness_reference(n, m, 1.7, truncate)
+        assert _rel_err(fast, ref) < 1e-10
+
+
+def test_nonfinite_normals_are_background() -> None:
+    n, m = random_smooth(2, 30, 30, torch.float32, seed=5)
+    n[0, 1, 10, 12] = float("nan")
+    n[1, 0, 20, 3] = float("inf")
+    fast = curvedness(n, m, 2.0, backend="fast")
+    ref = curvedness_reference(n, m, 2.0)
+    assert torch.isfinite(fast).all()
+    assert fast[0, 0, 10, 12] == 0 and fast[1, 0, 20, 3] == 0
+    assert _rel_err(fast, ref) < 1e-4
+
+
+def test_noncontiguous_and_int_mask() -> None:
+    n, m = random_smooth(1, 26, 40, torch.float32, seed=7)
+    n_t = n.transpose(2, 3).contiguous().transpose(2, 3)  # same values, other strides
+    m_u8 = m.to(torch.uint8)
+    fast = curvedness(n_t, m_u8, 1.5, backend="fast")
+    assert _rel_err(fast, curvedness_reference(n, m, 1.5)) < 1e-4
+
+
+def test_gradcheck_float64() -> None:
+    n, m = random_smooth(2, 9, 11, torch.float64, seed=11)
+    soft = (m * 0.6 + 0.3).requires_grad_()  # the mask > 0 gate is not differentiable: stay off 0
+    soft_n = random_smooth(2, 9, 11, torch.float64, seed=12)[0]
+    soft_n = (soft_n + torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).view(1, 3, 1, 1) * (soft_n.norm(dim=1, keepdim=True) == 0))
+    soft_n.requires_grad_()
+    assert torch.autograd.gradcheck(lambda a, b: curvedness(a, b, 1.2, backend="fast"), (soft_n, soft))
+    hard = n.clone().requires_grad_()  # binary mask: gradient to the normals only
+    assert torch.autograd.gradcheck(lambda a: curvedness(a, m, 0.8, backend="fast"), (hard,))
+
+
+@pytest.mark.parametrize("sigma", [0.8, 2.5, 8.0])
+def test_backward_matches_reference(sigma: float) -> None:
+    n, m = random_smooth(2, 37, 29, torch.float32, seed=13)
+    w = torch.randn(2, 1, 37, 29, generator=torch.Generator().manual_seed(1))
+    grads = []
+    for backend in ("fast", "reference"):
+        a, b = n.clone().requires_grad_(), m.clone().requires_grad_()
+        (curvedness(a, b, sigma, backend=backend) * w).sum().backward()
+        grads.append((a.grad, b.grad))
+    for g_fast, g_ref in zip(*grads):
+        assert float((g_fast - g_ref).abs().max()) <= 1e-4 * float(g_ref.abs().max())
+
+
+def test_auto_uses_fast_on_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+    real = _fast.curvedness_fast
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_fast, "curvedness_fast", spy)
+    n, m = sphere(16, 16, torch.float32)
+    curvedness(n, m)
+    assert calls == [1]
+    curvedness(n, m, backend="reference")
+    assert calls == [1]
+
+
+def test_without_numba_falls_back(monkeypatch: pytest.MonkeyPatch) -> None:
+    n, m = random_smooth(1, 20, 24, torch.float32, seed=17)
+    with_numba = curvedness(n, m, 2.0)
+    monkeypatch.setattr(_fast, "NUMBA_AVAILABLE", False)
+    assert not _fast.fast_applicable(n, m)
+    fallback = curvedness(n, m, 2.0)
+    assert torch.equal(fallback, curvedness_reference(n, m, 2.0))
+    assert _rel_err(with_numba, fallback) < 1e-4
+    with pytest.raises(MissingDependencyError, match="fast"):
+        curvedness(n, m, 2.0, backend="fast")
+
+
+def test_tracing_uses_reference() -> None:
+    n, m = sphere(16, 20, torch.float32)
+    traced = torch.jit.trace(Curvedness(sigma=1.5), (n, m), check_trace=False)
+    graph = str(traced.graph)
+    assert "conv" in graph  # the kornia filters were recorded, not an opaque numba call
+    n2, m2 = sphere(21, 13, torch.float32)
+    assert _rel_err(traced(n2, m2), curvedness(n2, m2, 1.5)) < 1e-4
+
+
+def test_onnx_export_uses_reference(tmp_path) -> None:
+    pytest.importorskip("onnxruntime")
+    import numpy as np
+    import onnxruntime as ort
+
+    n, m = sphere(24, 20, torch.float32)
+    path = tmp_path / "curvedness.onnx"
+    torch.onnx.export(
+        Curvedness(sigma=1.5), (n, m), str(path), input_names=["normal", "mask"], output_names=["L"],
+        dynamo=False, opset_version=18,
+        dynamic_axes={"normal": {2: "H", 3: "W"}, "mask": {2: "H", 3: "W"}, "L": {2: "H", 3: "W"}},
+    )
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    n2, m2 = sphere(19, 27, torch.float32)
+    (out,) = sess.run(None, {"normal": n2.numpy(), "mask": m2.numpy()})
+    expected = curvedness(n2, m2, 1.5)  # the fast path outside export
+    assert out.shape == (1, 1, 19, 27)
+    assert _rel_err(torch.from_numpy(np.asarray(out)), expected) < 1e-4
+
+
+def test_fast_backend_errors() -> None:
+    n, m = sphere(8, 8, torch.float32)
+    with pytest.raises(ParameterError, match="'auto', 'fast' or 'reference'"):
+        curvedness(n, m, backend="numba")
+    with pytest.raises(ParameterError, match="CPU float32/float64"):
+        curvedness(n.to(torch.bfloat16), m, backend="fast")
+    with pytest.raises(ShapeError, match=r"\(B, 3, H, W\)"):
+        curvedness(n[:, :2], m, backend="fast")
+    with pytest.raises(ShapeError, match="mask"):
+        curvedness(n, m[..., :4], backend="fast")
+    with pytest.raises(ParameterError, match="sigma"):
+        curvedness(n, m, -1.0, backend="fast")
+    with pytest.raises(ParameterError, match="truncate"):
+        curvedness(n, m, 1.0, truncate=math.inf, backend="fast")
+
+
+def test_bfloat16_auto_uses_reference() -> None:
+    n, m = sphere(12, 12, torch.float32)
+    out = curvedness(n.to(torch.bfloat16), m.to(torch.bfloat16), 1.0)
+    assert out.dtype == torch.bfloat16
+    assert not _fast.fast_applicable(n.to(torch.bfloat16), m)
