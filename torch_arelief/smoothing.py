@@ -132,7 +132,10 @@ def smoothed_normals(
           small ``sigma_0`` operator. Only one neighbour query at radius
           ``truncate * sigma_0`` (a few rings) is needed, and every step is a
           sparse matrix product; the result approximates the direct Gaussian
-          (exact in the continuum for uniform sampling).
+          (exact in the continuum for uniform sampling). It needs a kernel
+          that the mesh samples well: with ``sigma0_rel >= 1`` it stays within
+          half a degree of ``"direct"`` on average (measured on a bumpy grid);
+          at ``sigma0_rel = 0.5`` it under-smooths the coarse scales (about 1 degree).
         - ``"direct"``: one operator per scale at ``sigma_i``, applied to the raw
           normals: the definition, ``O(V sigma_i^2)`` memory per scale. The reference.
 
