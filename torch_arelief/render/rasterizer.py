@@ -91,9 +91,20 @@ def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
 def _gl_to_nchw(stage: np.ndarray) -> torch.Tensor:
     """``(B, h, w, 4)`` bottom-up read-back -> ``(B, 4, h, w)`` with row 0 at the top.
 
-    The one place where OpenGL's layout meets the project's convention.
+    The one place where OpenGL's layout meets the project's convention. The
+    flip and the transpose are one strided numpy copy, done in bands of rows
+    so that each band's source stays in cache: at 1024^2 RGBA32F that took
+    2.6 ms against 8 ms for the whole-image copy and ~90 ms for ``torch.flip``
+    of the permuted view (measured on this project's CPU machine).
     """
-    return torch.from_numpy(stage).permute(0, 3, 1, 2).flip(2)
+    b, h, w, c = stage.shape
+    out = np.empty((b, c, h, w), np.float32)
+    src = stage[:, ::-1].transpose(0, 3, 1, 2)
+    band = max(1, (1 << 20) // max(1, w * c * 4))  # ~1 MiB of source per band
+    for i in range(b):
+        for r0 in range(0, h, band):
+            out[i, :, r0:r0 + band] = src[i, :, r0:r0 + band]
+    return torch.from_numpy(out)
 
 
 def _box_down(x: torch.Tensor, s: int) -> torch.Tensor:
@@ -117,9 +128,12 @@ class _MeshBuffers:
         self.vaos: dict[tuple[int, int], Any] = {}  # (pass index, slots) -> vao
         self.num_vertices = mesh.num_vertices
 
-    def write_curvature(self, k: np.ndarray | None, source: str | None) -> None:
+    def write_curvature(self, k: Any, source: str | None) -> None:
+        """Upload ``(V, 2)`` curvature (``k`` may be a function making it) unless already there."""
         if source is not None and source == self.curv_source:
             return
+        if callable(k):
+            k = k()
         data = np.zeros((self.num_vertices, 2), np.float32) if k is None else k
         self.curv.write(np.ascontiguousarray(data, dtype=np.float32).tobytes())
         self.curv_source = source
@@ -304,7 +318,7 @@ class GLRasterizer:
     render = __call__
 
     def _draw(
-        self, mesh: Any, cameras: list[Camera], k: np.ndarray | None, k_source: str | None, thr: float,
+        self, mesh: Any, cameras: list[Camera], k: Any, k_source: str | None, thr: float,
         extra: np.ndarray | None, normal_groups: set[int],
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
         ctx = self.ctx
@@ -430,11 +444,13 @@ class GLRasterizer:
             arr = self._stages[key] = np.empty((b, h, w, 4), np.float32)
         return arr
 
-    def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[np.ndarray | None, str | None, float]:
+    def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[Any, str | None, float]:
         from .. import curvature as curv
 
         if threshold is None:
-            thr = curv.planar_threshold(mesh)
+            thr = mesh.cache.get("planar_threshold:default")
+            if thr is None:
+                thr = mesh.cache["planar_threshold:default"] = curv.planar_threshold(mesh)
         else:
             if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
                 raise DTypeError(f"planar_threshold: expected a number, got {type(threshold).__name__}")
@@ -442,8 +458,11 @@ class GLRasterizer:
             if not (math.isfinite(thr) and thr >= 0):
                 raise ParameterError(f"planar_threshold: expected a finite number >= 0, got {thr}")
         if curvature is True:
-            pc = curv.principal_curvatures(mesh)
-            return np.stack([pc.k1, pc.k2], axis=1).astype(np.float32), "principal_curvatures", thr
+            def stacked() -> np.ndarray:  # only when the GL buffer does not hold it yet
+                pc = curv.principal_curvatures(mesh)
+                return np.stack([pc.k1, pc.k2], axis=1).astype(np.float32)
+
+            return stacked, "principal_curvatures", thr
         if curvature is False or curvature is None:
             return None, "none", thr
         if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
