@@ -1,0 +1,1 @@
+"""The performance suite: ``python -m benchmarks.run`` (or ``make bench`` / ``make bench-quick``)."""
