@@ -69,6 +69,8 @@ def bench_gbuffer(
     Returns:
         ``{"renderer", "size", "faces", "vertices", "full_ms", "bare_ms",
         "ratio", "draw_readback_ms", "assemble_ms", "target_ratio", "meets_target"}``;
+        ``ratio`` is the median of per-repeat ``full / bare`` ratios, the two
+        passes alternating so that both see the same machine load;
         ``draw_readback_ms`` and ``assemble_ms`` split ``full_ms`` into the GL part
         and the conversion into torch tensors.
     """
@@ -89,7 +91,6 @@ def bench_gbuffer(
         def full() -> Any:
             return rast(mesh, cam)
 
-        full_ms = _median_ms(full, repeats)
 
         # The same pass split in its GL half and its torch half.
         k = np.stack([pc.k1, pc.k2], 1).astype(np.float32)
@@ -125,7 +126,23 @@ def bench_gbuffer(
             vao.render(ctx.TRIANGLES)
             fbo.read_into(out, components=4, attachment=0, dtype="f4")
 
-        bare_ms = _median_ms(bare, repeats)
+        # Interleave the two passes so that both see the same machine load (the
+        # CPU machines are shared; back-to-back blocks drifted by +-30%).
+        for _ in range(2):
+            full()
+            bare()
+        fulls, bares = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            full()
+            t1 = time.perf_counter()
+            bare()
+            t2 = time.perf_counter()
+            fulls.append((t1 - t0) * 1e3)
+            bares.append((t2 - t1) * 1e3)
+        full_ms = statistics.median(fulls)
+        bare_ms = statistics.median(bares)
+        pair_ratio = statistics.median(f / b for f, b in zip(fulls, bares))
         # Sanity: both passes see the same silhouette.
         g = full()
         same = float((g.mask[0, 0].numpy()[::-1] > 0).mean()), float((out[..., 3] > 0).mean())
@@ -133,7 +150,7 @@ def bench_gbuffer(
             obj.release()
         renderer = rast.gl_renderer
 
-    ratio = full_ms / bare_ms
+    ratio = pair_ratio
     return {
         "renderer": renderer, "size": size, "faces": mesh.num_faces, "vertices": mesh.num_vertices,
         "full_ms": round(full_ms, 2), "bare_ms": round(bare_ms, 2), "ratio": round(ratio, 3),
