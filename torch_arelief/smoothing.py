@@ -92,9 +92,12 @@ def gaussian_smoothing_operator(
     rows = np.concatenate([i, j, diag])
     cols = np.concatenate([j, i, diag])
     vals = np.concatenate([g * w[j], g * w[i], w])
-    mat = sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
-    inv = 1.0 / np.asarray(mat.sum(axis=1)).ravel()
-    return sparse.diags(inv) @ mat
+    # Row-normalise before building the matrix: one construction, no diagonal product.
+    vals /= np.bincount(rows, weights=vals, minlength=n)[rows]
+    # Sorting by row lets the CSR arrays be written directly (no COO -> CSR pass).
+    order = np.argsort(rows.astype(np.int32))
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+    return sparse.csr_matrix((vals[order], cols[order], indptr), shape=(n, n))
 
 
 def _normalise_rows(x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -271,6 +274,6 @@ def image_space_smoothed_normals(
         g, _ = gaussian_kernels1d(sigma0 * math.sqrt(2.0) ** i, truncate, device=normal.device, dtype=normal.dtype)
         y = _blur(x, g)
         f = y[:, :3] / y[:, 3:].clamp_min(1e-6)
-        f = f / torch.sqrt((f * f).sum(dim=1, keepdim=True) + _EPS * _EPS)
+        f = f * torch.rsqrt((f * f).sum(dim=1, keepdim=True).clamp_min(_EPS * _EPS))  # clamp survives ONNX folding
         out.append(f * fg)
     return torch.cat(out, dim=1)
