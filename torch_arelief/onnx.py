@@ -145,7 +145,7 @@ def export_onnx(
     arm_input: bool = False,
     light_input: bool = False,
     example_size: tuple[int, int] = (64, 80),
-    example_batch: int = 1,
+    example_batch: int = 2,
     metadata: Mapping[str, str] | None = None,
 ) -> Path:
     """Export a shading module to one self-contained ``.onnx`` file.
@@ -159,6 +159,8 @@ def export_onnx(
             ARM then needs no re-export) instead of a baked constant.
         light_input: keep the light direction a graph input named ``light``.
         example_size: ``(H, W)`` of the tracing example; H, W and B are dynamic.
+        example_batch: batch of the tracing example (not 1: torch.export
+            specialises size-1 dimensions, which would pin B to 1).
         metadata: extra ``metadata_props`` entries.
 
     Returns:

@@ -58,7 +58,9 @@ DEFAULT_SCALE = 0.05
 DEFAULT_TRUNCATE = 3.0
 # Clamp for the normalised-convolution denominator; only bites on background pixels.
 _MASS_EPS = 1e-4
-# Smooth sqrt: sqrt(x + eps^2) - eps keeps gradients finite where J = 0 (planes).
+# |J|^2 below _NORM_EPS^2 counts as exactly 0. The double-where form keeps gradients
+# finite where J = 0 (planes), and unlike `sqrt(x + eps^2)` it survives ONNX graph
+# optimisation, which folds away the addition of tiny constants.
 _NORM_EPS = 1e-6
 
 
@@ -119,7 +121,8 @@ def _jacobian_norm(
     jx = (fx * msafe - fm * mx) * inv2
     jy = (fy * msafe - fm * my) * inv2
     sq = (jx * jx + jy * jy).sum(dim=1, keepdim=True)
-    lval = torch.sqrt(sq + _NORM_EPS**2) - _NORM_EPS
+    eps2 = _NORM_EPS * _NORM_EPS
+    lval = torch.where(sq > eps2, torch.sqrt(sq.clamp_min(eps2)), torch.zeros_like(sq))
     return lval * (mask > 0).to(lval.dtype)
 
 

@@ -95,10 +95,14 @@ class CelShading(nn.Module):
         self.background = background
         self.mode = _check_mode(mode)
 
-    def forward(self, *inputs: Any) -> torch.Tensor:
-        normal, convexity, mask = _unpack(inputs, ("normal", "convexity", "mask"))
+    gbuffer_inputs = ("normal", "convexity", "mask")
+    style_name = "cel"
+
+    def forward(self, *inputs: Any, arm: ARM | torch.Tensor | None = None) -> torch.Tensor:
+        """Shade a G-buffer; ``arm`` overrides the held ARM for this call (e.g. a painted one)."""
+        normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
         s = self.relief(normal, convexity, mask)
-        r = arm_lookup(s, self.arm, mode=self.mode)
+        r = arm_lookup(s, self.arm if arm is None else arm, mode=self.mode)
         return cel_shading(r, mask, self.background)
 
     def extra_repr(self) -> str:

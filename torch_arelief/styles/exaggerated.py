@@ -63,7 +63,9 @@ _SOURCES = ("gbuffer", "image")
 
 
 def _safe_normalize(x: torch.Tensor, dim: int) -> torch.Tensor:
-    return x / torch.sqrt((x * x).sum(dim=dim, keepdim=True) + _EPS * _EPS)
+    # clamp, not `+ eps^2`: ONNX graph optimisation folds away tiny additive constants,
+    # which turned 0/0 on background pixels into NaN in onnxruntime.
+    return x * torch.rsqrt((x * x).sum(dim=dim, keepdim=True).clamp_min(_EPS * _EPS))
 
 
 def scale_weights(
