@@ -49,7 +49,8 @@ def _feed(shader: OnnxShader, gb: GBuffer, module: torch.nn.Module) -> dict[str,
     feed = {}
     for name in shader.inputs:
         if name == "light":
-            feed[name] = module.light.tensor().numpy() if hasattr(module.light, "tensor") else np.asarray(module.light, np.float32)
+            light = module.light.tensor() if hasattr(module.light, "tensor") else torch.as_tensor(module.light)
+            feed[name] = light.detach().float().reshape(3).numpy()
         elif name == "arm":
             feed[name] = module.arm.texture.detach().numpy()
         elif hasattr(gb, name):
@@ -219,7 +220,9 @@ def test_export_errors(tmp_path) -> None:
 
     class Broken(torch.nn.Module):
         def forward(self, normal, convexity, mask):
-            return torch.from_numpy(normal.numpy())  # untraceable
+            if normal.sum() > 0:  # data-dependent Python control flow: not exportable
+                return normal * 2
+            return normal
 
     with pytest.raises(ExportError, match="Broken"):
         export_onnx(Broken(), tmp_path / "broken.onnx")
