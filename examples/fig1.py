@@ -16,6 +16,8 @@ Run ``python examples/fig1.py --size 512`` (``--help`` for the options).
 """
 from __future__ import annotations
 
+from torch_arelief.relief import auto_scale as _auto_scale
+
 import argparse
 import sys
 from pathlib import Path
@@ -42,15 +44,8 @@ def render_gbuffer(mesh, size: int, samples: int, yaw: float, pitch: float) -> t
 
 
 def auto_scale(g: GBuffer, sigma: float) -> float:
-    """A curvedness normalisation ``L0`` for a model: twice the median ``L`` on its foreground.
-
-    Detailed scans (armadillo, lucy) have a large ``L`` almost everywhere at
-    the default ``L0``, which saturates ``S`` onto the rim of the disk; this
-    puts the median pixel at ``L_n = tanh(0.5) ~ 0.46`` instead.
-    """
-    lval = curvedness(g.normal, g.mask, sigma)
-    fg = lval[g.mask > 0.5]
-    return max(1e-6, 2.0 * float(fg.median())) if fg.numel() else DEFAULT_SCALE
+    """Curvedness normalisation ``L0`` for a model: :func:`torch_arelief.relief.auto_scale`."""
+    return _auto_scale(g.normal, g.mask, sigma)
 
 
 def fig1_panels(

@@ -19,6 +19,8 @@ Run ``python examples/fig2.py --size 512`` (``--help`` for the options).
 """
 from __future__ import annotations
 
+from torch_arelief.relief import auto_scale as _auto_scale
+
 import argparse
 import sys
 from pathlib import Path
@@ -54,10 +56,8 @@ def render_gbuffer(mesh: Any, size: int, samples: int, yaw: float, pitch: float,
 
 
 def auto_scale(g: GBuffer, sigma: float) -> float:
-    """Curvedness normalisation ``L0``: twice the median ``L`` on the foreground (as in fig1.py)."""
-    lval = curvedness(g.normal, g.mask, sigma)
-    fg = lval[g.mask > 0.5]
-    return max(1e-6, 2.0 * float(fg.median())) if fg.numel() else DEFAULT_SCALE
+    """Curvedness normalisation ``L0`` for a model: :func:`torch_arelief.relief.auto_scale`."""
+    return _auto_scale(g.normal, g.mask, sigma)
 
 
 def fig2_panels(

@@ -80,8 +80,14 @@ def cmd_render(args: argparse.Namespace) -> int:
         source = "gbuffer"
         if args.style == "exaggerated" and "smoothed_normals" not in gb.extras:
             source = "image"  # a saved G-buffer without smoothed normals
+        scale = args.scale
+        if scale is None and (args.mesh or args.gbuffer):
+            # Real meshes vary widely in detail: fit L0 to this view (once, not per frame).
+            from .relief import DEFAULT_SIGMA, auto_scale
+
+            scale = auto_scale(gb.normal, gb.mask, args.sigma or DEFAULT_SIGMA)
         shader = pipeline.build_shader(
-            args.style, arm=args.arm, sigma=args.sigma, scale=args.scale, light=_light(args),
+            args.style, arm=args.arm, sigma=args.sigma, scale=scale, light=_light(args),
             background=args.background, toon=args.toon, contrast=args.contrast, num_scales=num_scales,
             temperature=args.temperature, source=source,
         )

@@ -85,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--arm", default=None, metavar="PRESET|FILE.png",
                    help="Apparent Relief Map: a preset name (see 'arelief arm --help') or a PNG")
     r.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
-    r.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 (default 0.05)")
+    r.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 (default: 0.05 for the built-in scene; for a mesh "
+                   "or G-buffer file, twice the median curvedness of the view)")
     r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around +Y in degrees")
     r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: the view's)")
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")

@@ -42,6 +42,7 @@ __all__ = [
     "curvedness",
     "curvedness_reference",
     "normalize_curvedness",
+    "auto_scale",
     "apparent_relief",
     "Curvedness",
     "ApparentRelief",
@@ -205,6 +206,24 @@ def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> to
     """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``."""
     scale = check_positive(scale, "scale")
     return torch.tanh(lval / scale)
+
+
+def auto_scale(
+    normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, quantile: float = 0.5, factor: float = 2.0
+) -> float:
+    """A curvedness normalisation ``L0`` fitted to a view: ``factor`` times the ``quantile`` of ``L``.
+
+    Detailed scans (armadillo, lucy) have a large ``L`` almost everywhere at
+    the default ``L0``, which pushes ``S`` onto the rim of the disk; twice the
+    median puts the median pixel at ``L_n = tanh(0.5) ~ 0.46``. Fit it once
+    (for the first frame of an animation, say) and keep it: re-fitting every
+    frame would bring back the temporal popping the descriptor avoids.
+    """
+    lval = curvedness(normal, mask, sigma)
+    fg = lval[mask > 0.5]
+    if fg.numel() == 0:
+        return DEFAULT_SCALE
+    return max(1e-6, factor * float(torch.quantile(fg.float(), quantile)))
 
 
 def apparent_relief(
