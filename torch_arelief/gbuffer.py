@@ -7,8 +7,8 @@ from typing import Any, Mapping
 
 import torch
 
-from ._checks import check_float, check_same_device, check_shape, check_tensor
-from .errors import ShapeError
+from ._checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
+from .errors import DeviceError, DTypeError, ShapeError
 
 __all__ = ["GBuffer"]
 
@@ -63,6 +63,10 @@ class GBuffer:
                 raise ShapeError(
                     f"GBuffer.extras[{k!r}]: expected shape ({B}, C, {H}, {W}), got {tuple(t.shape)}"
                 )
+        check_same_dtype(
+            normal=self.normal, convexity=self.convexity, depth=self.depth,
+            position=self.position, mask=self.mask,
+        )
         check_same_device(
             normal=self.normal, convexity=self.convexity, depth=self.depth,
             position=self.position, mask=self.mask, **{f"extras[{k!r}]": v for k, v in extras.items()},
@@ -151,6 +155,9 @@ class GBuffer:
         """Concatenate along the batch dimension."""
         if not buffers:
             raise ShapeError("GBuffer.cat: expected at least one GBuffer, got none")
+        for i, g in enumerate(buffers):
+            if not isinstance(g, GBuffer):
+                raise DTypeError(f"GBuffer.cat: buffers[{i}]: expected a GBuffer, got {type(g).__name__}")
         first = buffers[0]
         keys = set(first.extras)
         for g in buffers[1:]:
@@ -158,6 +165,19 @@ class GBuffer:
                 raise ShapeError(
                     f"GBuffer.cat: extras differ: {sorted(keys)} vs {sorted(g.extras)}"
                 )
+        for i, g in enumerate(buffers[1:], start=1):
+            if g.size != first.size:
+                raise ShapeError(f"GBuffer.cat: buffers[{i}]: expected size (H, W) = {first.size}, got {g.size}")
+            if g.device != first.device:
+                raise DeviceError(f"GBuffer.cat: buffers[{i}] is on {g.device} but buffers[0] is on {first.device}")
+            if g.dtype != first.dtype:
+                raise DTypeError(f"GBuffer.cat: buffers[{i}] has dtype {g.dtype} but buffers[0] has {first.dtype}")
+            for k in keys:
+                if g.extras[k].shape[1] != first.extras[k].shape[1]:
+                    raise ShapeError(
+                        f"GBuffer.cat: extras[{k!r}]: expected {first.extras[k].shape[1]} channels "
+                        f"(as buffers[0]), got {g.extras[k].shape[1]} in buffers[{i}]"
+                    )
         return GBuffer(
             **{
                 f.name: torch.cat([getattr(g, f.name) for g in buffers])
