@@ -6,7 +6,7 @@ from typing import Sequence
 import torch
 
 from ._checks import check_shape
-from .errors import ParameterError, ShapeError
+from .errors import DTypeError, ParameterError, ShapeError
 
 __all__ = ["composite", "Background"]
 
@@ -34,7 +34,14 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
     mask = mask.to(image.dtype)
     if background is None:
         return torch.cat([image * (mask > 0).to(image.dtype), mask], dim=1)
-    bg = torch.as_tensor(background, dtype=image.dtype, device=image.device).flatten()
+    if isinstance(background, str):
+        raise DTypeError(f"background: expected a number, a sequence of numbers or None, got str {background!r}")
+    try:
+        bg = torch.as_tensor(background, dtype=image.dtype, device=image.device).flatten()
+    except (TypeError, ValueError, RuntimeError):
+        raise DTypeError(
+            f"background: expected a number, a sequence of numbers or None, got {background!r}"
+        ) from None
     if bg.numel() == 1:
         bg = bg.expand(image.shape[1])
     elif bg.numel() != image.shape[1]:
