@@ -51,9 +51,14 @@ def load_image(path: str | Path, **kwargs: Any) -> torch.Tensor:
     try:
         with Image.open(path) as im:
             mode = im.mode
-            if mode in ("L", "I", "I;16", "F", "1"):
+            if mode in ("L", "I", "I;16", "I;16B", "I;16L", "F", "1"):
                 arr = np.asarray(im.convert("F"), dtype=np.float32)
-                arr = arr / (65535.0 if mode.startswith("I") and arr.max() > 255 else 255.0)
+                # The scale follows the file's bit depth, never its content: a dark
+                # 16-bit image must not be read as an 8-bit one (as in ARM.load).
+                if mode == "F":
+                    arr = np.clip(arr, 0.0, 1.0)
+                else:
+                    arr = arr / (65535.0 if mode.startswith("I") else 255.0)
                 arr = arr[None]
             elif mode in ("LA",):
                 arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
