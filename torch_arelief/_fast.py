@@ -194,7 +194,8 @@ def _build_kernels() -> dict[str, Any]:
             jx3 = (fx3[x] * m - f3[x] * mx) * inv2
             jy3 = (fy3[x] * m - f3[x] * my) * inv2
             sq = jx1 * jx1 + jy1 * jy1 + jx2 * jx2 + jy2 * jy2 + jx3 * jx3 + jy3 * jy3
-            v = math.sqrt(sq + eps2) - eps_n
+            # as relief._jacobian_norm: |J|^2 <= eps^2 counts as exactly 0
+            v = math.sqrt(max(sq, eps2)) if sq > eps2 else zero
             out[x] = v if Xrow0[x] > zero else zero
 
     @pjit
@@ -245,7 +246,7 @@ def _build_kernels() -> dict[str, Any]:
                 jx = (F[4 + c, x] * m - F[c, x] * mx) * inv2
                 jy = (F[8 + c, x] * m - F[c, x] * my) * inv2
                 sq += jx * jx + jy * jy
-            s = gl[x] / math.sqrt(sq + eps2)
+            s = gl[x] / math.sqrt(sq) if sq > eps2 else zero
             gmx = zero
             gmy = zero
             gm = zero
