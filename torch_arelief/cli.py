@@ -147,6 +147,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AReliefError as exc:
         print(f"arelief {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # unwritable output, full disk, ...: a user's problem, not a traceback
+        name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"arelief {args.command}: error: {name}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:  # pragma: no cover
         return 130
 
