@@ -145,8 +145,8 @@ def test_bad_size(capsys: pytest.CaptureFixture[str], size: str) -> None:
         main(["render", "--size", size, "-o", "unused.png"])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert "--size" in err and repr(size) in err or size in err
-    assert "WIDTHxHEIGHT" in err or "between 1 and" in err or "expected" in err
+    assert "--size" in err and repr(size) in err
+    assert "WIDTHxHEIGHT" in err or "between 1 and 16384" in err
 
 
 def test_unknown_style(capsys: pytest.CaptureFixture[str]) -> None:
