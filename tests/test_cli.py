@@ -280,3 +280,21 @@ def test_export_styles(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> No
             want = build_shader(style)(gb)
         assert got.shape == want.shape == (1, 1, H, W)
         torch.testing.assert_close(got, want, atol=2e-3, rtol=0)
+
+
+@pytest.mark.parametrize(
+    "extra, word",
+    [
+        (["--style", "cel", "--sigma", "-1"], "sigma"),
+        (["--style", "counter", "--temperature", "0"], "temperature"),
+        (["--style", "exaggerated", "--scales", "-1"], "num_scales"),
+        (["--style", "xtoon", "--toon", "no_such_toon"], "no_such_toon"),
+        (["--style", "cel", "--arm", "no_such_arm"], "no_such_arm"),
+    ],
+)
+def test_bad_style_parameters(capsys: pytest.CaptureFixture[str], tmp_path: Path, extra: list[str], word: str) -> None:
+    npz = analytic_npz(tmp_path / "cap.npz")
+    code, _, err = run(capsys, "render", "--gbuffer", str(npz), *extra, "-o", str(tmp_path / "x.png"))
+    assert code == 2
+    assert word in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.png").exists()
