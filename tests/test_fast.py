@@ -17,6 +17,13 @@ SIGMAS = [0.8, 1.0, 2.5, 8.0]
 TOL = {torch.float32: 1e-4, torch.float64: 1e-10}
 
 
+def _tol(sigma: float, dtype: torch.dtype, size: tuple[int, int], truncate: float = 3.0) -> float:
+    """Exact FIR kernels match to rounding; the recursive (IIR) Gaussian to its documented bound."""
+    if _fast.uses_iir(math.ceil(truncate * sigma), *size):
+        return _fast.IIR_ERROR_BOUND
+    return TOL[dtype]
+
+
 def _grid(h: int, w: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
     ys, xs = torch.meshgrid(
         torch.linspace(-1, 1, h, dtype=torch.float64), torch.linspace(-1, 1, w, dtype=torch.float64), indexing="ij"
@@ -84,7 +91,7 @@ def test_analytic_equals_reference(shape_fn, sigma: float, dtype: torch.dtype) -
     fast = curvedness(n, m, sigma, backend="fast")
     ref = curvedness_reference(n, m, sigma)
     assert fast.dtype == dtype and fast.shape == (1, 1, 41, 57)
-    assert _rel_err(fast, ref) < TOL[dtype]
+    assert _rel_err(fast, ref) < _tol(sigma, dtype, (41, 57))
     assert torch.all(fast[m == 0] == 0)
     assert float(fast.max()) > 0.01  # a curved shape has a clearly non-zero L
 
@@ -110,7 +117,7 @@ def test_random_masks_batches_sizes(size, sigma: float, dtype: torch.dtype) -> N
     n, m = random_smooth(3, *size, dtype=dtype, seed=size[0])
     fast = curvedness(n, m, sigma, backend="fast")
     ref = curvedness_reference(n, m, sigma)
-    assert _rel_err(fast, ref) < TOL[dtype]
+    assert _rel_err(fast, ref) < _tol(sigma, dtype, size)
 
 
 def test_soft_mask_and_truncate() -> None:
@@ -152,7 +159,73 @@ def test_gradcheck_float64() -> None:
     assert torch.autograd.gradcheck(lambda a: curvedness(a, m, 0.8, backend="fast"), (hard,))
 
 
-@pytest.mark.parametrize("sigma", [0.8, 2.5, 8.0])
+@pytest.mark.parametrize("shape_fn", [sphere, cylinder, saddle], ids=["sphere", "cylinder", "saddle"])
+@pytest.mark.parametrize("sigma", [5.0, 8.0])
+def test_iir_within_documented_bound(shape_fn, sigma: float) -> None:
+    n, m = shape_fn(200, 256, torch.float32)
+    assert _fast.uses_iir(math.ceil(3 * sigma), 200, 256)
+    fast = curvedness(n, m, sigma, backend="fast")
+    ref = curvedness_reference(n, m, sigma)
+    assert _rel_err(fast, ref) < _fast.IIR_ERROR_BOUND
+    assert torch.all(fast[m == 0] == 0)
+
+
+def test_iir_gradcheck_and_adjoint() -> None:
+    """Above FIR_MAX_RADIUS the backward is the IIR filter's own exact adjoint."""
+    sigma = 4.5
+    n, m = random_smooth(1, 61, 58, torch.float64, seed=21)
+    assert _fast.uses_iir(math.ceil(3 * sigma), 61, 58)
+    n = n[:, :, 20:40, 18:36].contiguous()  # gradcheck on a window: the rest of the image is fixed
+    n_full = random_smooth(1, 61, 58, torch.float64, seed=21)[0]
+
+    def f(window: torch.Tensor) -> torch.Tensor:
+        full = torch.cat([n_full[:, :, :20], torch.cat([n_full[:, :, 20:40, :18], window, n_full[:, :, 20:40, 36:]], 3),
+                          n_full[:, :, 40:]], 2)
+        return curvedness(full, m, sigma, backend="fast")[:, :, 15:45, 13:41]
+
+    n = n.requires_grad_()
+    assert torch.autograd.gradcheck(f, (n,), eps=1e-6, atol=1e-6)
+    return
+
+
+@pytest.mark.parametrize("sigma", [1.0, 6.0, 16.0])
+def test_iir_is_symmetric_and_normalised(sigma: float) -> None:
+    import numpy as np
+
+    size = 10 * int(sigma) + 41
+    x = np.zeros((1, size, size), dtype=np.float64)
+    c = size // 2
+    x[0, c, c] = 1.0
+    y = np.empty_like(x)
+    bb, a1, a2, a3, ext = _fast.iir_coefficients(sigma)
+    _fast._build_kernels()["iir"](x, np.array([bb, a1, a2, a3]), ext, y)
+    h2 = y[0]
+    assert abs(h2.sum() - 1.0) < 1e-3  # normalised
+    assert np.allclose(h2, h2[::-1, ::-1], atol=1e-9) and np.allclose(h2, h2.T, atol=1e-9)  # zero phase, isotropic
+    h = h2.sum(axis=0)
+    t = np.arange(size) - c
+    assert abs((h * t * t).sum() / h.sum() - sigma**2) < 0.02 * sigma**2  # variance sigma^2
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 8.0])
+@pytest.mark.parametrize("preset,background", [("convexity", 1.0), ("colorcode", (0.2, 0.3, 0.4)), ("features", (1.0, 0.5, 0.0))])
+def test_fused_cel_equals_composed_ops(sigma: float, preset: str, background) -> None:
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    n, m = random_smooth(2, 33, 47, torch.float32, seed=5)
+    d = F.normalize(torch.randn(2, 2, 33, 47, generator=torch.Generator().manual_seed(6)), dim=1) * m
+    d[0, :, 3, 4] = float("nan")  # contained: treated as planar
+    shader = CelShading(ARM.preset(preset, size=64), sigma=sigma, scale=0.05, background=background)
+    with torch.no_grad():
+        fused = shader(n, d, m * 0.9)
+    assert shader._fused(n, d, m * 0.9, shader.arm) is not None
+    composed = shader(n.clone().requires_grad_(), d, m * 0.9).detach()  # grad -> the composed ops
+    assert fused.shape == composed.shape
+    assert float((fused - composed).abs().max()) < 1e-5
+
+
+@pytest.mark.parametrize("sigma", [0.8, 2.5])
 def test_backward_matches_reference(sigma: float) -> None:
     n, m = random_smooth(2, 37, 29, torch.float32, seed=13)
     w = torch.randn(2, 1, 37, 29, generator=torch.Generator().manual_seed(1))

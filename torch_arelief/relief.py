@@ -3,22 +3,22 @@
 Both are pure torch: batched, differentiable, any device, exportable to ONNX.
 
 Curvedness is the Frobenius norm of the Jacobian of the camera-space normal
-image, measured with Gaussian derivative filters at scale ``sigma`` (pixels).
-The background must not leak in, so the normal image is filtered by
-*normalised convolution* with the mask ``m``::
+image, measured with Gaussian derivatives at scale ``sigma`` (pixels). The
+background must not leak in, so the normal image is smoothed by *normalised
+convolution* with the mask ``m``, and the smoothed field is differentiated::
 
-    M  = G * m            Mx = Gx * m            My = Gy * m
-    F  = G * (m n)        Fx = Gx * (m n)        Fy = Gy * (m n)
-    n~ = F / M            (the mask-normalised smoothed normal)
-    J  = [d n~/dx, d n~/dy] = [(Fx M - F Mx) / M^2, (Fy M - F My) / M^2]
-    L  = |J|_F            on foreground pixels, 0 on background pixels
+    M  = G * m,   F = G * (m n)       (Gaussian, zero padding outside the image)
+    n~ = F / M                        (the mask-normalised smoothed normal)
+    J  = [d n~/dx, d n~/dy]           (central differences, kornia's spatial_gradient "diff")
+    L  = |J|_F                        on foreground pixels, 0 on background pixels
 
 ``G`` is the sampled Gaussian of standard deviation ``sigma`` truncated at
-``ceil(truncate * sigma)`` pixels and normalised to sum 1; ``Gx`` is the
-sampled derivative of the Gaussian normalised so that it returns exactly 1 on
-a unit ramp. Outside the image counts as background (zero padding). A
-constant normal field (a plane) gives ``J = 0`` exactly, right up to its
-silhouette. ``L`` is a normal change per pixel: the same surface drawn
+``ceil(truncate * sigma)`` pixels and normalised to sum 1, so ``d/dx`` of the
+smoothed field is a discrete Gaussian derivative (kernel ``(g[x+1] - g[x-1]) / 2``,
+exact on ramps). Outside the image counts as background (zero padding), also
+for the differences at the image border. A constant normal field (a plane)
+gives ``n~`` constant wherever ``M > 0``, hence ``J = 0`` exactly, right up to
+its silhouette. ``L`` is a normal change per pixel: the same surface drawn
 smaller on screen has a larger ``L`` (automatic level of detail).
 
 The descriptor is ``S = D * L_n`` with ``L_n = tanh(L / scale)`` in ``[0, 1)``.
@@ -112,39 +112,45 @@ def _contain_nonfinite(normal: torch.Tensor, mask: torch.Tensor) -> tuple[torch.
     return normal, mask
 
 
-def _jacobian_norm(
-    m: torch.Tensor, fm: torch.Tensor, mx: torch.Tensor, fx: torch.Tensor, my: torch.Tensor, fy: torch.Tensor,
-    mask: torch.Tensor,
-) -> torch.Tensor:
-    """L from the six filtered fields (M, F, Mx, Fx, My, Fy); shared by every backend."""
-    msafe = m.clamp_min(_MASS_EPS)
-    inv2 = 1.0 / (msafe * msafe)
-    jx = (fx * msafe - fm * mx) * inv2
-    jy = (fy * msafe - fm * my) * inv2
-    sq = (jx * jx + jy * jy).sum(dim=1, keepdim=True)
+def _jacobian_norm(smoothed: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """L from the smoothed stack ``[M, F]`` ``(B, 4, H + 2, W + 2)`` (one pixel of zero-padded
+    margin); shared by every torch backend, mirrored by the fused CPU kernels."""
+    import kornia.filters as KF
+
+    m = smoothed[:, :1].clamp_min(_MASS_EPS)
+    n = smoothed[:, 1:] / m
+    # normalized=True: the kernel is [-1/2, 0, 1/2] (exact on ramps)
+    grad = KF.spatial_gradient(n, mode="diff", order=1, normalized=True)  # (B, 3, 2, H+2, W+2)
+    grad = grad[..., 1:-1, 1:-1]
+    sq = (grad * grad).sum(dim=(1, 2)).unsqueeze(1)
     eps2 = _NORM_EPS * _NORM_EPS
     lval = torch.where(sq > eps2, torch.sqrt(sq.clamp_min(eps2)), torch.zeros_like(sq))
     return lval * (mask > 0).to(lval.dtype)
 
 
+def smoothed_stack(
+    normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, truncate: float = DEFAULT_TRUNCATE
+) -> torch.Tensor:
+    """``[G * m, G * (m n)]`` on the image grown by one pixel: ``(B, 4, H + 2, W + 2)``."""
+    import kornia.filters as KF
+
+    g, _ = gaussian_kernels1d(sigma, truncate, device=normal.device, dtype=normal.dtype)
+    x = torch.cat([mask, normal * mask], dim=1)  # (B, 4, H, W)
+    x = torch.nn.functional.pad(x, (1, 1, 1, 1))
+    return KF.filter2d_separable(x, g[None], g[None], border_type="constant", normalized=False)
+
+
 def curvedness_reference(
     normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, truncate: float = DEFAULT_TRUNCATE
 ) -> torch.Tensor:
-    """The reference curvedness: kornia's separable filters, exactly as documented above.
+    """The reference curvedness: kornia's separable Gaussian and spatial gradient, as documented above.
 
-    Kept as the ground truth every faster backend is tested against.
+    Kept as the ground truth every faster backend is tested against; it is also
+    what exports to ONNX and what runs on CUDA.
     """
-    import kornia.filters as KF
-
     normal, mask = _check_normal_mask(normal, mask)
     normal, mask = _contain_nonfinite(normal, mask)
-    g, d = gaussian_kernels1d(sigma, truncate, device=normal.device, dtype=normal.dtype)
-    x = torch.cat([mask, normal * mask], dim=1)  # (B, 4, H, W)
-    g2, d2 = g[None], d[None]
-    s0 = KF.filter2d_separable(x, g2, g2, border_type="constant", normalized=False)
-    sx = KF.filter2d_separable(x, d2, g2, border_type="constant", normalized=False)
-    sy = KF.filter2d_separable(x, g2, d2, border_type="constant", normalized=False)
-    return _jacobian_norm(s0[:, :1], s0[:, 1:], sx[:, :1], sx[:, 1:], sy[:, :1], sy[:, 1:], mask)
+    return _jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask)
 
 
 def curvedness(

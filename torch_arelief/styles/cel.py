@@ -101,9 +101,44 @@ class CelShading(nn.Module):
     def forward(self, *inputs: Any, arm: ARM | torch.Tensor | None = None) -> torch.Tensor:
         """Shade a G-buffer; ``arm`` overrides the held ARM for this call (e.g. a painted one)."""
         normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
+        use = self.arm if arm is None else arm
+        fused = self._fused(normal, convexity, mask, use)
+        if fused is not None:
+            return fused
         s = self.relief(normal, convexity, mask)
-        r = arm_lookup(s, self.arm if arm is None else arm, mode=self.mode)
+        r = arm_lookup(s, use, mode=self.mode)
         return cel_shading(r, mask, self.background)
+
+    def _fused(self, normal: Any, convexity: Any, mask: Any, arm: Any) -> torch.Tensor | None:
+        """The one-pass CPU kernel, for inference (nothing needs a gradient), or ``None``.
+
+        Same result as the composed ops up to float rounding (covered by tests/test_fast.py).
+        """
+        from .. import _fast
+        from ..relief import _check_normal_mask
+
+        texture = arm.texture if isinstance(arm, ARM) else arm
+        if (
+            self.mode != "bilinear"
+            or self.relief.backend != "auto"
+            or self.background is None
+            or not isinstance(normal, torch.Tensor)
+            or not isinstance(texture, torch.Tensor)
+            or texture.dim() != 3
+            or not isinstance(convexity, torch.Tensor)
+        ):
+            return None
+        tensors = (normal, convexity, mask, texture)
+        if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if isinstance(t, torch.Tensor)):
+            return None
+        normal, mask = _check_normal_mask(normal, mask)
+        b = check_shape(normal, ["B", "3", "H", "W"], "normal")
+        check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
+        if not (_fast.fast_applicable(normal, mask) and convexity.device.type == "cpu"
+                and texture.device.type == "cpu" and texture.is_floating_point() and convexity.is_floating_point()):
+            return None
+        return _fast.cel_fused(normal, convexity, mask, texture, self.relief.sigma, self.relief.scale,
+                               self.relief.truncate, self.background)
 
     def extra_repr(self) -> str:
         return f"background={self.background!r}, mode={self.mode!r}"
