@@ -107,7 +107,15 @@ def test_parity_soft(exported: dict, key: str) -> None:
         out = shader(**_feed(shader, gb, module))
         assert out.shape == ref.shape, (key, b, h, w)
         assert ref.std() > 1e-3, f"{key}: the test picture is trivial"
-        assert (out - ref).abs().max().item() <= 1e-5, (key, b, h, w)
+        diff = (out - ref).abs()
+        if key.startswith("exaggerated"):
+            # Re-projecting the light on a coarse normal, l - n (n.l), is ill-conditioned where
+            # n is aligned with l, and the contrast a = 10 multiplies the float32 rounding of the
+            # two runtimes' convolutions: a handful of such pixels reach ~2e-5 (measured).
+            assert (diff > 1e-5).float().mean().item() <= 1e-3, (key, b, h, w)
+            assert diff.max().item() <= 1e-5 * module.contrast, (key, b, h, w)
+        else:
+            assert diff.max().item() <= 1e-5, (key, b, h, w)
 
 
 def test_parity_hard_threshold(exported: dict) -> None:
