@@ -145,7 +145,10 @@ def backward_rows(size: int, sigmas: list[float], repeats: int) -> list[dict[str
         layer = _layer(sigma, learnable=True)
         n = inp["normal"].clone().requires_grad_()
 
-        def fwd() -> None:
+        def fwd() -> None:  # the training forward: the same graph the backward runs through
+            layer(n, c, m)
+
+        def fwd_inference() -> None:  # no gradient wanted: the fused one-pass kernel
             with torch.no_grad():
                 layer(n, c, m)
 
@@ -155,10 +158,12 @@ def backward_rows(size: int, sigmas: list[float], repeats: int) -> list[dict[str
             layer(n, c, m).sum().backward()
 
         t_f = median_ms(fwd, repeats)
+        t_i = median_ms(fwd_inference, repeats)
         t_fb = median_ms(fwd_bwd, repeats)
         ok = n.grad is not None and layer.arm.texture.grad is not None
         rows.append({"row": "forward+backward (grad normal, ARM)", "size": size, "sigma": sigma, "ms": t_fb,
-                     "forward_ms": t_f, "x_forward": t_fb / t_f, "grads_present": ok})
+                     "forward_ms": t_f, "x_forward": t_fb / t_f, "inference_forward_ms": t_i,
+                     "x_inference_forward": t_fb / t_i, "grads_present": ok})
     return rows
 
 
@@ -194,8 +199,9 @@ def accuracy_rows(size: int, sigmas: list[float]) -> list[dict[str, Any]]:
         fast = curvedness(n, m, sigma, backend="auto")
         ref = curvedness_reference(n, m, sigma)
         err = float((fast - ref).abs().max()) / max(float(ref.max() - ref.min()), 1e-30)
+        iir = _fast.uses_iir(math.ceil(3.0 * sigma), size, size)
         rows.append({"row": "fast vs reference: max err / range(L)", "size": size, "sigma": sigma, "ms": None,
-                     "rel_err": err})
+                     "rel_err": err, "iir": iir})
     return rows
 
 

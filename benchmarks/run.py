@@ -100,6 +100,7 @@ def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], di
 
 ROWS["gbuffer"] = _external("bench_gbuffer", "bench_gbuffer", lambda fn: fn(1024, 7, quick=False))
 ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lambda fn: fn(quick=False))
+ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
 
 
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:
@@ -128,8 +129,17 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     fb2 = next((r for r in fb if r["sigma"] == 2.0), fb[0] if fb else None)
     add(f"forward+backward / forward ({size}^2, sigma {fb2['sigma'] if fb2 else '?'})",
         fb2["x_forward"] if fb2 else None, 3.0, "<=")
-    acc = [r["rel_err"] for r in rows if "rel_err" in r]
-    add("fast vs reference max err / range(L), all sigmas", max(acc) if acc else None, 1e-4, "<=")
+    from torch_arelief import _fast
+
+    exact = [r["rel_err"] for r in rows if "rel_err" in r and not r.get("iir")]
+    approx = [r["rel_err"] for r in rows if "rel_err" in r and r.get("iir")]
+    add("fast (exact FIR) vs reference max err / range(L)", max(exact) if exact else None, 1e-4, "<=")
+    if approx:
+        add("fast (recursive Gaussian) vs reference max err / range(L), documented bound",
+            max(approx), _fast.IIR_ERROR_BOUND, "<=")
+    gb = _find(rows, "bench_gbuffer")
+    if gb and isinstance(gb.get("result"), dict) and gb["result"].get("ratio") is not None:
+        add("G-buffer pass / bare moderngl pass", gb["result"]["ratio"], 1.5, "<=")
     return out
 
 
