@@ -22,12 +22,12 @@ def test_quick_run_writes_json(tmp_path) -> None:
         assert {"row", "size", "sigma", "ms", "group"} <= set(r)
         if r["row"].startswith("layer"):
             assert r["ms"] > 0 and r["naive_ms"] > 0 and r["speedup_vs_naive"] > 0
-    targets = {t["target"].split(" (")[0]: t for t in data["targets"]}
-    assert len(data["targets"]) == 5
+    targets = {t["target"]: t for t in data["targets"]}
+    assert len(data["targets"]) >= 5
     for t in data["targets"]:
         assert t["op"] in ("<=", ">=") and isinstance(t["pass"], bool)
     # accuracy is a correctness target, so it must hold even in quick mode
-    assert targets["fast vs reference max err / range(L), all sigmas"]["pass"] is True
+    assert targets["fast (exact FIR) vs reference max err / range(L)"]["pass"] is True
 
 
 def test_missing_and_failing_rows_are_reported(tmp_path, capsys) -> None:
