@@ -190,6 +190,7 @@ def lookup_rows(size: int, repeats: int) -> list[dict[str, Any]]:
 
 def accuracy_rows(size: int, sigmas: list[float]) -> list[dict[str, Any]]:
     """max |L_fast - L_reference| / range(L_reference), float32."""
+    from torch_arelief import _fast
     from torch_arelief.relief import curvedness, curvedness_reference
 
     inp = make_inputs(size)
