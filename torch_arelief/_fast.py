@@ -100,39 +100,47 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
 
     @pjit
     def fir(X, g, Y):  # pragma: no cover - numba
-        # Separable FIR with zero padding outside the (C, Hp, Wp) domain, in strips of rows
-        # so the vertical result stays in cache for the horizontal pass. Inner loops index
-        # pre-offset views with the bare loop variable so they vectorise.
+        # Separable FIR with zero padding outside the (C, Hp, Wp) domain. Strips of S rows:
+        # the vertical pass runs in column chunks (the chunk's rows stay in L1) into a
+        # padded strip buffer, which the horizontal pass then reads from cache. Inner loops
+        # index pre-offset views with the bare loop variable so they vectorise.
         C, Hp, Wp = X.shape
         r = (g.shape[0] - 1) // 2
-        S = 16
+        S = 32
+        CW = 256
         ns = (Hp + S - 1) // S
         for idx in nb.prange(C * ns):
             c = idx // ns
             i0 = (idx % ns) * S
-            buf = np.zeros(Wp + 2 * r, dtype=X.dtype)
-            mid = buf[r:r + Wp]
+            i1 = min(i0 + S, Hp)
+            V = np.zeros((S, Wp + 2 * r), dtype=X.dtype)
             g0 = g[r]
-            for i in range(i0, min(i0 + S, Hp)):
-                src = X[c, i]
-                for j in range(Wp):
-                    mid[j] = g0 * src[j]
-                for k in range(1, r + 1):
-                    w = g[r + k]
-                    if i - k >= 0 and i + k < Hp:
-                        a = X[c, i - k]
-                        b = X[c, i + k]
-                        for j in range(Wp):
-                            mid[j] += w * (a[j] + b[j])
-                    elif i - k >= 0:
-                        a = X[c, i - k]
-                        for j in range(Wp):
-                            mid[j] += w * a[j]
-                    elif i + k < Hp:
-                        b = X[c, i + k]
-                        for j in range(Wp):
-                            mid[j] += w * b[j]
+            for j0 in range(0, Wp, CW):
+                cw = min(CW, Wp - j0)
+                for i in range(i0, i1):
+                    acc = V[i - i0, r + j0:r + j0 + cw]
+                    src = X[c, i, j0:j0 + cw]
+                    for j in range(cw):
+                        acc[j] = g0 * src[j]
+                    for k in range(1, r + 1):
+                        w = g[r + k]
+                        if i - k >= 0 and i + k < Hp:
+                            a = X[c, i - k, j0:j0 + cw]
+                            b = X[c, i + k, j0:j0 + cw]
+                            for j in range(cw):
+                                acc[j] += w * (a[j] + b[j])
+                        elif i - k >= 0:
+                            a = X[c, i - k, j0:j0 + cw]
+                            for j in range(cw):
+                                acc[j] += w * a[j]
+                        elif i + k < Hp:
+                            b = X[c, i + k, j0:j0 + cw]
+                            for j in range(cw):
+                                acc[j] += w * b[j]
+            for i in range(i0, i1):
+                buf = V[i - i0]
                 dst = Y[c, i]
+                mid = buf[r:r + Wp]
                 for j in range(Wp):
                     dst[j] = g0 * mid[j]
                 for k in range(1, r + 1):
@@ -175,14 +183,16 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
                 w0 = w[i + 3]
                 w1 = w[i + 4]
                 w2 = w[i + 5]
-                w3 = w[i + 6] if i + 6 < n + 6 else w[n + 5]
-                for jj in range(cw):
-                    w0[jj] = bb * w0[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
-            for i in range(Hp):
-                yr = Y[c, i, j0:j0 + cw]
-                w0 = w[i + 3]
-                for jj in range(cw):
-                    yr[jj] = w0[jj]
+                w3 = w[i + 6]
+                if i < Hp:
+                    yr = Y[c, i, j0:j0 + cw]
+                    for jj in range(cw):
+                        v = bb * w0[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
+                        w0[jj] = v
+                        yr[jj] = v
+                else:
+                    for jj in range(cw):
+                        w0[jj] = bb * w0[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
         RB = 16
         nrb = (Hp + RB - 1) // RB
         m = Wp + ext
@@ -206,10 +216,10 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
                 w0 = w[j + 3]
                 w1 = w[j + 4]
                 w2 = w[j + 5]
-                w3 = w[j + 6] if j + 6 < m + 6 else w[m + 5]
+                w3 = w[j + 6]
                 for rr in range(RB):
                     w0[rr] = bb * w0[rr] + a1 * w1[rr] + a2 * w2[rr] + a3 * w3[rr]
-            for rr in range(nr):
+            for rr in range(nr):  # and back out
                 dst = Y[c, i0 + rr]
                 for j in range(Wp):
                     dst[j] = w[j + 3, rr]

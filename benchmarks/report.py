@@ -1,0 +1,87 @@
+"""Render benchmarks/results.json as the README's Markdown performance section.
+
+    make bench && python -m benchmarks.report
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent / "results.json"
+
+
+def _f(v: Any, nd: int = 1) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def render(data: dict[str, Any]) -> str:
+    m = data["machine"]
+    rows = data["rows"]
+    out = [
+        f"Measured by `make bench` on {m['cpu']}, {m['cores']} cores, torch {m['torch']}, numba {m['numba']}, "
+        f"onnxruntime {m.get('onnxruntime', '–')}, float32, batch 1, median of {data['config']['repeats']} runs "
+        f"({m['date'][:10]}; 1-minute load {m['load_avg_1min']:.2f}). Times in ms.",
+        "",
+        "| size | sigma | layer (fused) | layer, reference backend | naive kornia chain | speed-up vs naive | x floor |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    floors = {r["size"]: r["ms"] for r in rows if r["row"].startswith("floor")}
+    for r in rows:
+        if r["row"].startswith("layer ("):
+            out.append(f"| {r['size']}² | {_f(r['sigma'], 0)} | {_f(r['ms'])} | {_f(r.get('ref_backend_ms'))} | "
+                       f"{_f(r.get('naive_ms'))} | {_f(r.get('speedup_vs_naive'))}× | {_f(r.get('x_floor'))}× |")
+    out += ["", "Memory-bound floor (one pass reading normal, convexity, mask, writing one channel): "
+            + ", ".join(f"{s}²: {_f(v, 2)} ms" for s, v in floors.items()) + ".", ""]
+    fb = [r for r in rows if r["row"].startswith("forward+backward")]
+    if fb:
+        out += ["| forward + backward (grads to normals and ARM), 1024² | sigma | fwd+bwd | training forward | ratio | inference forward (fused) |",
+                "|---|---|---|---|---|---|"]
+        for r in fb:
+            out.append(f"| | {_f(r['sigma'], 0)} | {_f(r['ms'])} | {_f(r['forward_ms'])} | {_f(r['x_forward'], 2)}× | "
+                       f"{_f(r.get('inference_forward_ms'))} |")
+        out.append("")
+    onnx = next((r for r in rows if r["row"] == "bench_onnx" and r.get("result")), None)
+    if onnx:
+        res = onnx["result"]
+        out += ["| onnxruntime vs torch, per frame | size | torch eager (fused) | torch, reference graph | ORT basic | ORT extended | ORT all |",
+                "|---|---|---|---|---|---|---|"]
+        for r in res["rows"]:
+            out.append(f"| {r['style']} | {r['size']}² | {_f(r['torch_eager_ms'])} | {_f(r['torch_reference_ms'])} | "
+                       f"{_f(r.get('ort_basic_ms'))} | {_f(r.get('ort_extended_ms'))} | {_f(r.get('ort_all_ms'))} |")
+        out.append("")
+    gb = next((r for r in rows if r["row"] == "bench_gbuffer" and r.get("result")), None)
+    if gb:
+        g = gb["result"]
+        out.append(f"G-buffer pass ({g['renderer']}, {g['faces']:,} triangles, {g['size']}², read back into torch): "
+                   f"{_f(g['full_ms'])} ms against {_f(g['bare_ms'])} ms for a bare moderngl pass rendering only "
+                   f"depth and normals ({_f(g['ratio'], 2)}×).")
+    sm = next((r for r in rows if r["row"] == "bench_smoothing" and r.get("result")), None)
+    if sm:
+        parts = [f"{x['vertices']:,} vertices: {_f(x['incremental_ms'] / 1000, 2)} s" for x in sm["result"]["rows"]]
+        out.append(f"Multi-scale normal smoothing for exaggerated shading (armadillo, 4 scales): {'; '.join(parts)}.")
+    acc = [r for r in rows if "rel_err" in r]
+    if acc:
+        out.append("Fast path against the reference, max |ΔL| / range(L): "
+                   + ", ".join(f"σ {r['sigma']:g}: {r['rel_err']:.1e}{' (recursive)' if r.get('iir') else ''}" for r in acc) + ".")
+    out += ["", "| target | value | limit | holds |", "|---|---|---|---|"]
+    for t in data.get("targets", []):
+        out.append(f"| {t['target']} | {_f(t['value'], 3)} | {t['op']} {t['limit']} | {_f(t['pass'])} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    path = Path(argv[0]) if argv else RESULTS
+    print(render(json.loads(path.read_text())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
