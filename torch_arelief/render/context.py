@@ -76,11 +76,14 @@ def context_info(ctx: Any) -> dict[str, Any]:
 
 
 def load_shader(name: str) -> str:
-    """The text of the packaged shader ``name`` (for example ``"gbuffer.frag"``).
+    """The text of the packaged shader ``name`` (for example ``"gbuffer.frag"``, the file
+    ``gbuffer.frag.glsl``; the ``.glsl`` suffix is optional).
 
     Raises:
         ShaderError: no such file in ``torch_arelief/render/shaders``.
     """
+    if not name.endswith(".glsl"):
+        name = name + ".glsl"
     res = importlib.resources.files("torch_arelief.render").joinpath("shaders", name)
     try:
         return res.read_text(encoding="utf-8")
