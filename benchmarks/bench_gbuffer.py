@@ -102,7 +102,7 @@ def bench_gbuffer(
 
         draw_ms = _median_ms(draw, repeats)
         core, extra = staged["out"]
-        assemble_ms = _median_ms(lambda: rast._assemble(core, extra, [], set(), [cam]), repeats)
+        assemble_ms = _median_ms(lambda: rast._assemble(core, extra, [], set(), [cam], thr), repeats)
 
         # Bare pass: same context, same GL buffers of the mesh, same culling.
         make_current(ctx)

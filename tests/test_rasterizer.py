@@ -371,8 +371,8 @@ def test_shader_compile_error_names_file_and_line(rast):
 
     good = load_shader("gbuffer.frag")
     lines = good.split("\n")
-    bad_line = next(i for i, t in enumerate(lines) if "o_normal = vec4(n, 1.0);" in t)
-    lines[bad_line] = "    o_normal = vec4(n, 1.0) +;"
+    bad_line = next(i for i, t in enumerate(lines) if "o_normal = vec4(n, v_curvature.x);" in t)
+    lines[bad_line] = "    o_normal = vec4(n, v_curvature.x) +;"
     with pytest.raises(ShaderError, match=rf"gbuffer\.frag:{bad_line + 1}:") as info:
         build_program(rast.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": 0},
                       sources={"gbuffer.frag": "\n".join(lines)})
@@ -467,3 +467,22 @@ def test_real_mesh_convexity(shared_meshes):
     assert ((nd - 1).abs() < 1e-4).logical_or(nd == 0).all()  # unit or planar
     assert (d[0] >= d[1] - 1e-5).all()  # k1 >= k2 survives interpolation
     assert (d.sum(0) > 0).float().mean() > 0.5  # a cow is mostly convex
+
+
+@pytest.mark.gl
+def test_fused_readback_equals_torch_readback(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The numba read-back kernel and the torch composition give the same G-buffer."""
+    import torch_arelief.render.rasterizer as R
+
+    mesh = sphere(0.8, (0.1, -0.2, 0.0))
+    cam = Camera.look_at((0.3, 0.2, 3.0), (0.0, 0.0, 0.0), fov_y=35.0)
+    with GLRasterizer((45, 67)) as r:
+        fused = r(mesh, [cam, cam.orbit(yaw=30)])
+        monkeypatch.setattr(R, "_fused_split_available", lambda: False)
+        plain = r(mesh, [cam, cam.orbit(yaw=30)])
+    for name in ("normal", "convexity", "depth", "position", "mask"):
+        a, b = getattr(fused, name), getattr(plain, name)
+        assert a.shape == b.shape and a.is_contiguous()
+        assert torch.allclose(a, b, atol=1e-6), name
+    assert torch.equal(fused.extras["curvature"], plain.extras["curvature"])
+    assert fused.mask.sum() > 100 and (fused.depth[fused.mask > 0] > 0).all()

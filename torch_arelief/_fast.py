@@ -46,6 +46,7 @@ __all__ = [
     "cel_fused",
     "iir_coefficients",
     "uses_iir",
+    "gbuffer_split",
 ]
 
 try:  # numba is the optional ``fast`` extra
@@ -396,7 +397,40 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
                     m = mi[j]
                     o[j] = v * m + b * (one - m)
 
-    _KERNELS.update(prepare=prepare, fir=fir, iir=iir, normalise=normalise, curv=curv,
+    @pjit
+    def gbuffer_split(st0, st1, thr, normal, position, depth, k, conv, mask):  # pragma: no cover - numba
+        # GL read-back (B, h, w, 4) bottom-up, (n, k1) and (p, k2) -> the GBuffer fields,
+        # channels first, row 0 at the top, in one pass (see render/rasterizer.py).
+        B, h, w, _ = st0.shape
+        for idx in nb.prange(B * h):
+            b = idx // h
+            y = idx % h
+            sy = h - 1 - y
+            for x in range(w):
+                nx = st0[b, sy, x, 0]
+                ny = st0[b, sy, x, 1]
+                nz = st0[b, sy, x, 2]
+                k1 = st0[b, sy, x, 3]
+                k2 = st1[b, sy, x, 3]
+                normal[b, 0, y, x] = nx
+                normal[b, 1, y, x] = ny
+                normal[b, 2, y, x] = nz
+                position[b, 0, y, x] = st1[b, sy, x, 0]
+                position[b, 1, y, x] = st1[b, sy, x, 1]
+                position[b, 2, y, x] = st1[b, sy, x, 2]
+                depth[b, 0, y, x] = -st1[b, sy, x, 2]
+                k[b, 0, y, x] = k1
+                k[b, 1, y, x] = k2
+                mask[b, 0, y, x] = 1.0 if (nx != 0.0 or ny != 0.0 or nz != 0.0) else 0.0
+                lk = math.sqrt(k1 * k1 + k2 * k2)
+                if lk >= thr and lk > 0.0:
+                    conv[b, 0, y, x] = k1 / lk
+                    conv[b, 1, y, x] = k2 / lk
+                else:
+                    conv[b, 0, y, x] = 0.0
+                    conv[b, 1, y, x] = 0.0
+
+    _KERNELS.update(gbuffer_split=gbuffer_split, prepare=prepare, fir=fir, iir=iir, normalise=normalise, curv=curv,
                     curv_backward=curv_backward, input_grads=input_grads, cel=cel)
     return _KERNELS
 
@@ -650,6 +684,17 @@ def cel_fused(
         _, N, gate, _ = _forward_item(nn_[b], mm_[b, 0], sigma, truncate, g)
         t = N.dtype.type
         k["cel"](N, gate, cc_[b], mm_[b, 0], t(eps2), t(1.0 / scale), t(0.5), tex, bgn, oo[b])
+    return out
+
+
+def gbuffer_split(st0: Any, st1: Any, planar_threshold: float) -> dict[str, torch.Tensor]:
+    """The rasterizer's two float32 read-backs -> GBuffer fields in one fused pass (no supersampling)."""
+    B, h, w, _ = st0.shape
+    out = {name: torch.empty((B, c, h, w), dtype=torch.float32)
+           for name, c in (("normal", 3), ("position", 3), ("depth", 1), ("curvature", 2), ("convexity", 2), ("mask", 1))}
+    _build_kernels()["gbuffer_split"](
+        st0, st1, _np.float32(planar_threshold), *(out[n].numpy() for n in ("normal", "position", "depth", "curvature", "convexity", "mask"))
+    )
     return out
 
 

@@ -39,7 +39,7 @@ from .context import build_program, context_info, create_context, make_current
 
 __all__ = ["GLRasterizer", "rasterize"]
 
-_CORE_ATTACHMENTS = 3
+_CORE_ATTACHMENTS = 2
 _MAX_SUPERSAMPLING = 8
 _token = itertools.count()
 
@@ -88,8 +88,27 @@ def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
     return a
 
 
-def _gl_to_nchw(stage: np.ndarray) -> torch.Tensor:
-    """``(B, h, w, 4)`` bottom-up read-back -> ``(B, 4, h, w)`` with row 0 at the top.
+def _fused_split_available() -> bool:
+    """Whether the numba read-back kernel (the optional ``fast`` extra) can be used."""
+    try:
+        from .. import _fast
+    except ImportError:  # pragma: no cover
+        return False
+    return bool(_fast.NUMBA_AVAILABLE)
+
+
+def _channel_norm(t: torch.Tensor) -> torch.Tensor:
+    """``|t|`` over the channels of ``(B, C, H, W)``, as explicit products: ``Tensor.norm(dim=1)``
+    took 185 ms on a 2-channel 1024^2 image here, this takes about 1 ms."""
+    sq = t[:, :1] * t[:, :1]
+    for c in range(1, t.shape[1]):
+        sq = sq + t[:, c:c + 1] * t[:, c:c + 1]
+    return torch.sqrt(sq)
+
+
+def _gl_to_nchw(stage: np.ndarray, channels: slice = slice(None)) -> torch.Tensor:
+    """``(B, h, w, 4)`` bottom-up read-back -> ``(B, C, h, w)`` with row 0 at the top
+    (``channels`` picks a subset, so each G-buffer field is copied once, contiguous).
 
     The one place where OpenGL's layout meets the project's convention. The
     flip and the transpose are one strided numpy copy, done in bands of rows
@@ -97,10 +116,11 @@ def _gl_to_nchw(stage: np.ndarray) -> torch.Tensor:
     2.6 ms against 8 ms for the whole-image copy and ~90 ms for ``torch.flip``
     of the permuted view (measured on this project's CPU machine).
     """
+    stage = stage[..., channels]
     b, h, w, c = stage.shape
     out = np.empty((b, c, h, w), np.float32)
     src = stage[:, ::-1].transpose(0, 3, 1, 2)
-    band = max(1, (1 << 20) // max(1, w * c * 4))  # ~1 MiB of source per band
+    band = max(1, (1 << 20) // max(1, w * 16))  # ~1 MiB of source (4 floats a pixel) per band
     for i in range(b):
         for r0 in range(0, h, band):
             out[i, :, r0:r0 + band] = src[i, :, r0:r0 + band]
@@ -313,7 +333,7 @@ class GLRasterizer:
         names, extra, normal_groups = self._pack(mesh, attributes, normal_attributes)
         make_current(self.ctx)  # several rasterizers (contexts) may live in one process
         core, extra_stages = self._draw(mesh, cameras, k, k_source, thr, extra, normal_groups)
-        return self._assemble(core, extra_stages, names, normal_groups, cameras)
+        return self._assemble(core, extra_stages, names, normal_groups, cameras, thr)
 
     render = __call__
 
@@ -356,7 +376,6 @@ class GLRasterizer:
                     flags[c - 4 * first_slot] = float(c in normal_groups)
                 prog["u_extra_normal"].write(flags.tobytes())
             vao = bufs.vao(ctx, prog, pass_index, slots, chunk)
-            prog["u_planar"].value = float(thr)
             fbo.use()
             for b, cam in enumerate(cameras):
                 prog["u_view"].write(np.ascontiguousarray(cam.view_matrix().T, np.float32).tobytes())
@@ -517,20 +536,35 @@ class GLRasterizer:
         names: list[tuple[str, int, int]],
         normal_channels: set[int],
         cameras: list[Camera],
+        planar_threshold: float,
     ) -> GBuffer:
         s = self._ss
-        a0, a1, a2 = (_box_down(_gl_to_nchw(st), s) for st in core)
-        mask = a0[:, 3:4].contiguous()
-        if s > 1:
-            fg = mask > 0
-            inv = torch.where(fg, 1.0 / mask.clamp_min(1e-12), torch.zeros_like(mask))
-            normal = a0[:, :3]
-            normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12)
-            a1, a2 = a1 * inv, a2 * inv
+        # Attachments: (n, k1) and (p, k2). Coverage: the shader writes unit normals
+        # on every covered sample and the background keeps the clear value 0.
+        inv = None
+        if s == 1 and _fused_split_available():
+            from .. import _fast
+
+            f = _fast.gbuffer_split(core[0], core[1], planar_threshold)
+            normal, position, k, mask, convexity, depth = (
+                f["normal"], f["position"], f["curvature"], f["mask"], f["convexity"], f["depth"])
         else:
-            inv = None
-            normal = a0[:, :3]
-        extras: dict[str, torch.Tensor] = {"curvature": a2[:, 0:2]}
+            normal = _gl_to_nchw(core[0], slice(0, 3))
+            position = _gl_to_nchw(core[1], slice(0, 3))
+            k = torch.cat([_gl_to_nchw(core[0], slice(3, 4)), _gl_to_nchw(core[1], slice(3, 4))], dim=1)
+            mask = (normal[:, :1] * normal[:, :1] + normal[:, 1:2] * normal[:, 1:2]
+                    + normal[:, 2:3] * normal[:, 2:3] > 0).to(normal.dtype)
+            if s > 1:
+                normal, position, k, mask = (_box_down(t, s) for t in (normal, position, k, mask))
+                inv = torch.where(mask > 0, 1.0 / mask.clamp_min(1e-12), torch.zeros_like(mask))
+                normal = normal / _channel_norm(normal).clamp_min(1e-12)
+                position, k = position * inv, k * inv
+            len_k = _channel_norm(k)
+            scale = torch.where((len_k >= planar_threshold) & (len_k > 0), 1.0 / len_k.clamp_min(1e-30),
+                                torch.zeros_like(len_k))
+            convexity = k * scale
+            depth = -position[:, 2:3]
+        extras: dict[str, torch.Tensor] = {"curvature": k}
         if extra_stages:
             ex = torch.cat([_box_down(_gl_to_nchw(st), s) for st in extra_stages], dim=1)
             if inv is not None:
@@ -548,8 +582,8 @@ class GLRasterizer:
         dev, dt = self.device, self.dtype
         conv = lambda t: t.to(device=dev, dtype=dt, memory_format=torch.contiguous_format)  # noqa: E731
         return GBuffer(
-            normal=conv(normal), convexity=conv(a2[:, 2:4]), depth=conv(a1[:, 3:4]),
-            position=conv(a1[:, 0:3]), mask=conv(mask),
+            normal=conv(normal), convexity=conv(convexity), depth=conv(depth),
+            position=conv(position), mask=conv(mask),
             extras={k: conv(v) for k, v in extras.items()},
         )
 
