@@ -237,27 +237,23 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
                 N[1, i, j] = Y[2, i, j] * inv
                 N[2, i, j] = Y[3, i, j] * inv
 
-    @nb.njit(fastmath=_FASTMATH, cache=True, nogil=True, error_model="numpy", inline="always")
-    def jacobian_sq(N, i, W, half):  # pragma: no cover - numba
-        # |J|^2 along image row i: central differences of N (3, H+2, W+2) around (i+1, 1..W)
-        sq = np.zeros(W, dtype=N.dtype)
-        for c in range(3):
-            rgt = N[c, i + 1, 2:]
-            lft = N[c, i + 1, :-2]
-            dn = N[c, i + 2, 1:-1]
-            up = N[c, i, 1:-1]
-            for j in range(W):
-                jx = half * (rgt[j] - lft[j])
-                jy = half * (dn[j] - up[j])
-                sq[j] += jx * jx + jy * jy
-        return sq
-
+    # The |J|^2 row loop below is written out in both curv and cel on purpose: as a
+    # shared helper returning the row, the cel kernel ran 1.5x slower (measured).
     @pjit
     def curv(N, gate, eps2, half, L):  # pragma: no cover - numba
         H, W = gate.shape
         zero = half - half
         for i in nb.prange(H):
-            sq = jacobian_sq(N, i, W, half)
+            sq = np.zeros(W, dtype=N.dtype)
+            for c in range(3):
+                rgt = N[c, i + 1, 2:]
+                lft = N[c, i + 1, :-2]
+                dn = N[c, i + 2, 1:-1]
+                up = N[c, i, 1:-1]
+                for j in range(W):
+                    jx = half * (rgt[j] - lft[j])
+                    jy = half * (dn[j] - up[j])
+                    sq[j] += jx * jx + jy * jy
             gi = gate[i]
             li = L[i]
             for j in range(W):
@@ -352,7 +348,16 @@ def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, 
         sx = half * (tw - 1)
         sy = half * (th - 1)
         for i in nb.prange(H):
-            sq = jacobian_sq(N, i, W, half)
+            sq = np.zeros(W, dtype=N.dtype)
+            for c in range(3):
+                rgt = N[c, i + 1, 2:]
+                lft = N[c, i + 1, :-2]
+                dn = N[c, i + 2, 1:-1]
+                up = N[c, i, 1:-1]
+                for j in range(W):
+                    jx = half * (rgt[j] - lft[j])
+                    jy = half * (dn[j] - up[j])
+                    sq[j] += jx * jx + jy * jy
             gi = gate[i]
             c1 = conv[0, i]
             c2 = conv[1, i]
