@@ -423,36 +423,10 @@ class ARM(nn.Module):
         Row 0 of the image (its top) is ``k2 = +1``. 8-bit values map to
         ``v / 255``, 16-bit grey to ``v / 65535``.
         """
-        from PIL import Image, UnidentifiedImageError
-        import numpy as np
+        from .imageio import load_image
 
         p = Path(path)
-        if not p.is_file():
-            raise ARMError(f"{p}: no such ARM image file")
-        try:
-            with Image.open(p) as im:
-                im.load()
-                mode = im.mode
-                if mode in ("I;16", "I;16B", "I;16L", "I"):
-                    arr = np.asarray(im, dtype=np.float64) / 65535.0
-                    arr = np.clip(arr, 0.0, 1.0)[..., None]
-                else:
-                    if mode in ("L", "1"):
-                        im = im.convert("L")
-                    elif mode == "F":
-                        arr = np.clip(np.asarray(im, dtype=np.float64), 0.0, 1.0)[..., None]
-                        im = None
-                    elif mode in ("RGBA", "LA", "PA") or (mode == "P" and "transparency" in im.info):
-                        im = im.convert("RGBA")
-                    else:
-                        im = im.convert("RGB")
-                    if im is not None:
-                        arr = np.asarray(im, dtype=np.float64) / 255.0
-                        if arr.ndim == 2:
-                            arr = arr[..., None]
-        except (UnidentifiedImageError, OSError) as exc:
-            raise ARMError(f"{p}: not a readable image ({exc})") from None
-        tex = torch.from_numpy(np.ascontiguousarray(arr.transpose(2, 0, 1))).to(device=device, dtype=dtype)
+        tex = load_image(p).to(device=device, dtype=dtype)
         if tex.shape[1] < 2 or tex.shape[2] < 2:
             raise ARMError(f"{p}: expected an image of at least 2x2 pixels, got {tex.shape[2]}x{tex.shape[1]}")
         return cls(tex, learnable=learnable)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -39,7 +38,7 @@ def save_image(image: torch.Tensor, path: str | Path) -> Path:
     return path
 
 
-def load_image(path: str | Path, **kwargs: Any) -> torch.Tensor:
+def load_image(path: str | Path) -> torch.Tensor:
     """Read an image file as ``(C, H, W)`` float32 in [0, 1] (C = 1, 3 or 4)."""
     from PIL import Image, UnidentifiedImageError
 
@@ -54,13 +53,13 @@ def load_image(path: str | Path, **kwargs: Any) -> torch.Tensor:
             if mode in ("L", "I", "I;16", "I;16B", "I;16L", "F", "1"):
                 arr = np.asarray(im.convert("F"), dtype=np.float32)
                 # The scale follows the file's bit depth, never its content: a dark
-                # 16-bit image must not be read as an 8-bit one (as in ARM.load).
+                # 16-bit image must not be read as an 8-bit one.
                 if mode == "F":
                     arr = np.clip(arr, 0.0, 1.0)
                 else:
                     arr = arr / (65535.0 if mode.startswith("I") else 255.0)
                 arr = arr[None]
-            elif mode in ("LA",):
+            elif mode in ("LA", "PA"):
                 arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
             elif mode == "RGBA" or "transparency" in im.info:
                 arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
