@@ -316,3 +316,86 @@ def test_bfloat16_auto_uses_reference() -> None:
     out = curvedness(n.to(torch.bfloat16), m.to(torch.bfloat16), 1.0)
     assert out.dtype == torch.bfloat16
     assert not _fast.fast_applicable(n.to(torch.bfloat16), m)
+
+
+def _composed_cel(shader, n: torch.Tensor, d: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """The cel layer through the composed torch ops (a gradient is wanted: no fused kernel)."""
+    return shader(n.clone().requires_grad_(), d, m).detach()
+
+
+def test_fused_cel_strips_rows_and_background_extents() -> None:
+    """Several strips with a partial last one; empty rows, rows with one pixel, soft edges and a NaN mask."""
+    from torch_arelief._kernels import STRIP
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    h, w = 2 * STRIP + 7, 53
+    n, m = random_smooth(1, h, w, torch.float32, seed=17)
+    m[:, :, 5:9] = 0.0  # empty rows inside the image
+    m[:, :, 12] = 0.0
+    m[:, :, 12, 40] = 1.0  # a row with one pixel
+    m[:, :, 20, :3] = 0.4  # soft coverage at the left border
+    m = m * torch.linspace(0.5, 1.0, w)
+    m[:, :, 30, 7] = float("nan")  # the composed ops give NaN there; so must the kernel
+    d = F.normalize(torch.randn(1, 2, h, w, generator=torch.Generator().manual_seed(2)), dim=1)
+    shader = CelShading(ARM.preset("colorcode", size=32), sigma=1.5, background=(0.1, 0.2, 0.3))
+    with torch.no_grad():
+        fused = shader(n, d, m)
+    assert shader._fused(n, d, m, shader.arm) is not None
+    composed = _composed_cel(shader, n, d, m)
+    assert torch.isnan(fused[0, :, 30, 7]).all() and torch.isnan(composed[0, :, 30, 7]).all()
+    ok = ~torch.isnan(composed)
+    assert torch.equal(ok, ~torch.isnan(fused))
+    assert float((fused[ok] - composed[ok]).abs().max()) < 1e-5
+    bg = torch.tensor([0.1, 0.2, 0.3]).view(3, 1)
+    assert torch.equal(fused[0, :, 6], bg.expand(3, w))  # empty row: exactly the background
+
+
+def test_fused_cel_recursive_gaussian_equals_composed_ops() -> None:
+    """Above FIR_MAX_RADIUS the strips run the recursive Gaussian; same filter as curvedness_fast."""
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    n, m = sphere(150, 170, torch.float32)
+    assert _fast.uses_iir(math.ceil(3 * 8.0), 150, 170)
+    d = F.normalize(torch.randn(1, 2, 150, 170, generator=torch.Generator().manual_seed(3)), dim=1) * m
+    shader = CelShading(ARM.preset("convexity", size=64), sigma=8.0, scale=0.02)
+    with torch.no_grad():
+        fused = shader(n, d, m)
+    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < 1e-5
+    assert float(fused.std()) > 0.01  # not a flat image
+
+
+def test_thread_count_changes_are_picked_up() -> None:
+    """The per-thread strip buffers follow numba's thread count."""
+    import numba
+
+    n, m = random_smooth(2, 75, 41, torch.float32, seed=19)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = curvedness(n, m, 2.0, backend="fast")
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = curvedness(n, m, 2.0, backend="fast")
+    finally:
+        numba.set_num_threads(before)
+    assert torch.equal(one, many)
+    assert _rel_err(many, curvedness_reference(n, m, 2.0)) < 1e-4
+
+
+def test_texture_quads_follow_in_place_edits() -> None:
+    """The packed ARM corners are cached per texture version: painting in place invalidates them."""
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    n, m = sphere(40, 40, torch.float32)
+    d = torch.zeros(1, 2, 40, 40)
+    d[:, 0] = 1.0
+    arm = ARM.preset("convexity", size=32)
+    shader = CelShading(arm, sigma=1.0)
+    with torch.no_grad():
+        first = shader(n, d, m)
+        arm.texture.mul_(0.5)  # in place: same storage, new version
+        second = shader(n, d, m)
+    fg = m[0, 0] > 0
+    assert torch.allclose(second[0, 0][fg], 0.5 * first[0, 0][fg], atol=1e-6)

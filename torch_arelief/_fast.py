@@ -23,15 +23,18 @@ Both filters are symmetric linear operators on the (grown) image, so the
 backward pass is the same filter applied to the gradient (an exact adjoint, also
 for the IIR cascade, whose matrix is ``C^T C``).
 
-:func:`cel_fused` runs the whole inference layer (curvedness, ``tanh``, ``S``,
-bilinear ARM lookup with border clamping and ``align_corners=True``, and
-compositing) in one pass over the pixels after the smoothing.
+The forward kernels (:mod:`torch_arelief._kernels`) run in strips of rows, one
+strip per thread at a time: the vertical pass of the strip's rows, then per row
+the horizontal pass, the normalisation and what follows, so that the smoothed
+stack never leaves the core's cache. :func:`cel_fused` runs the whole inference
+layer that way (curvedness, ``tanh``, ``S``, bilinear ARM lookup with border
+clamping and ``align_corners=True``, compositing); pixels outside a row's
+extent of non-zero mask are the background and skip the lookup.
 """
 from __future__ import annotations
 
 import functools
 import math
-import os
 import threading
 from typing import Any, Sequence
 
@@ -64,379 +67,28 @@ FIR_MAX_RADIUS = 12
 #: Tested bound of the IIR path: max |L_iir - L_ref| / max L_ref.
 IIR_ERROR_BOUND = 0.08
 # Keep NaN/inf semantics (no nnan/ninf): the kernels test finiteness to contain broken normals.
-_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 _KERNELS: dict[str, Any] = {}
+# Rational minimax tanh (as in Eigen): |error| < 4e-7 in float32, 3e-8 in float64; vectorises.
+_TANH = (9.0, 4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
+         -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16,
+         4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)
 
 
-def _build_kernels() -> dict[str, Any]:  # noqa: C901 - one closure per kernel, compiled once
-    """Compile-on-first-call numba kernels (built lazily so importing stays cheap)."""
+def _build_kernels() -> dict[str, Any]:
+    """The numba kernels of :mod:`torch_arelief._kernels` (imported on first use: importing stays cheap)."""
     if _KERNELS:
         return _KERNELS
-    nb = _nb
-    np = _np
-    pjit = nb.njit(fastmath=_FASTMATH, cache=True, parallel=True, nogil=True, error_model="numpy")
+    from . import _kernels as K
 
-    @pjit
-    def prepare(normal, mask, X, gate):  # pragma: no cover - numba
-        # X (4, H+2, W+2) zero on the ring; gate (H, W) = contained mask > 0
-        H, W = mask.shape
-        for i in nb.prange(H):
-            for j in range(W):
-                nx = normal[0, i, j]
-                ny = normal[1, i, j]
-                nz = normal[2, i, j]
-                mm = mask[i, j]
-                if math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz) and math.isfinite(mm):
-                    X[0, i + 1, j + 1] = mm
-                    X[1, i + 1, j + 1] = mm * nx
-                    X[2, i + 1, j + 1] = mm * ny
-                    X[3, i + 1, j + 1] = mm * nz
-                    gate[i, j] = 1.0 if mm > 0 else 0.0
-                else:
-                    X[0, i + 1, j + 1] = 0.0
-                    X[1, i + 1, j + 1] = 0.0
-                    X[2, i + 1, j + 1] = 0.0
-                    X[3, i + 1, j + 1] = 0.0
-                    gate[i, j] = 0.0
+    def iir(X: Any, coef: Any, ext: int, Y: Any) -> None:
+        """The whole recursive Gaussian of a ``(C, Hp, Wp)`` stack, ``X -> Y``."""
+        K.viir(X, coef, ext, Y)
+        K.hiir(Y, coef, ext)
 
-    @pjit
-    def fir(X, g, Y):  # pragma: no cover - numba
-        # Separable FIR with zero padding outside the (C, Hp, Wp) domain. Strips of S rows:
-        # the vertical pass runs in column chunks (the chunk's rows stay in L1) into a
-        # padded strip buffer, which the horizontal pass then reads from cache. Inner loops
-        # index pre-offset views with the bare loop variable so they vectorise.
-        C, Hp, Wp = X.shape
-        r = (g.shape[0] - 1) // 2
-        S = 32
-        CW = 256
-        ns = (Hp + S - 1) // S
-        for idx in nb.prange(C * ns):
-            c = idx // ns
-            i0 = (idx % ns) * S
-            i1 = min(i0 + S, Hp)
-            V = np.zeros((S, Wp + 2 * r), dtype=X.dtype)
-            g0 = g[r]
-            for j0 in range(0, Wp, CW):
-                cw = min(CW, Wp - j0)
-                for i in range(i0, i1):
-                    acc = V[i - i0, r + j0:r + j0 + cw]
-                    src = X[c, i, j0:j0 + cw]
-                    for j in range(cw):
-                        acc[j] = g0 * src[j]
-                    for k in range(1, r + 1):
-                        w = g[r + k]
-                        if i - k >= 0 and i + k < Hp:
-                            a = X[c, i - k, j0:j0 + cw]
-                            b = X[c, i + k, j0:j0 + cw]
-                            for j in range(cw):
-                                acc[j] += w * (a[j] + b[j])
-                        elif i - k >= 0:
-                            a = X[c, i - k, j0:j0 + cw]
-                            for j in range(cw):
-                                acc[j] += w * a[j]
-                        elif i + k < Hp:
-                            b = X[c, i + k, j0:j0 + cw]
-                            for j in range(cw):
-                                acc[j] += w * b[j]
-            for i in range(i0, i1):
-                buf = V[i - i0]
-                dst = Y[c, i]
-                mid = buf[r:r + Wp]
-                for j in range(Wp):
-                    dst[j] = g0 * mid[j]
-                for k in range(1, r + 1):
-                    w = g[r + k]
-                    left = buf[r - k:r - k + Wp]
-                    right = buf[r + k:r + k + Wp]
-                    for j in range(Wp):
-                        dst[j] += w * (left[j] + right[j])
-
-    @pjit
-    def iir(X, coef, ext, Y):  # pragma: no cover - numba
-        # Young-van Vliet: causal then anti-causal 3rd-order recursion, vertical (vectorised
-        # across columns) then horizontal (vectorised across a block of rows).
-        C, Hp, Wp = X.shape
-        bb = coef[0]
-        a1 = coef[1]
-        a2 = coef[2]
-        a3 = coef[3]
-        CH = 64
-        nch = (Wp + CH - 1) // CH
-        n = Hp + ext
-        for idx in nb.prange(C * nch):
-            c = idx // nch
-            j0 = (idx % nch) * CH
-            cw = min(CH, Wp - j0)
-            w = np.zeros((n + 6, CH), dtype=X.dtype)  # 3 rows of zero history on each side
-            for i in range(n):
-                w0 = w[i + 3]
-                w1 = w[i + 2]
-                w2 = w[i + 1]
-                w3 = w[i]
-                if i < Hp:
-                    xr = X[c, i, j0:j0 + cw]
-                    for jj in range(cw):
-                        w0[jj] = bb * xr[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
-                else:
-                    for jj in range(cw):
-                        w0[jj] = a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
-            for i in range(n - 1, -1, -1):  # in place: row i+3 becomes the output
-                w0 = w[i + 3]
-                w1 = w[i + 4]
-                w2 = w[i + 5]
-                w3 = w[i + 6]
-                if i < Hp:
-                    yr = Y[c, i, j0:j0 + cw]
-                    for jj in range(cw):
-                        v = bb * w0[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
-                        w0[jj] = v
-                        yr[jj] = v
-                else:
-                    for jj in range(cw):
-                        w0[jj] = bb * w0[jj] + a1 * w1[jj] + a2 * w2[jj] + a3 * w3[jj]
-        RB = 16
-        nrb = (Hp + RB - 1) // RB
-        m = Wp + ext
-        for idx in nb.prange(C * nrb):
-            c = idx // nrb
-            i0 = (idx % nrb) * RB
-            nr = min(RB, Hp - i0)
-            w = np.zeros((m + 6, RB), dtype=X.dtype)
-            for rr in range(nr):  # transpose the block in
-                src = Y[c, i0 + rr]
-                for j in range(Wp):
-                    w[j + 3, rr] = src[j]
-            for j in range(m):
-                w0 = w[j + 3]
-                w1 = w[j + 2]
-                w2 = w[j + 1]
-                w3 = w[j]
-                for rr in range(RB):
-                    w0[rr] = bb * w0[rr] + a1 * w1[rr] + a2 * w2[rr] + a3 * w3[rr]
-            for j in range(m - 1, -1, -1):
-                w0 = w[j + 3]
-                w1 = w[j + 4]
-                w2 = w[j + 5]
-                w3 = w[j + 6]
-                for rr in range(RB):
-                    w0[rr] = bb * w0[rr] + a1 * w1[rr] + a2 * w2[rr] + a3 * w3[rr]
-            for rr in range(nr):  # and back out
-                dst = Y[c, i0 + rr]
-                for j in range(Wp):
-                    dst[j] = w[j + 3, rr]
-
-    @pjit
-    def normalise(Y, eps_m, one, N):  # pragma: no cover - numba
-        # scalars arrive typed like the arrays: a float64 literal would promote float32 loops
-        _, Hp, Wp = Y.shape
-        for i in nb.prange(Hp):
-            for j in range(Wp):
-                m = Y[0, i, j]
-                inv = one / (m if m > eps_m else eps_m)
-                N[0, i, j] = Y[1, i, j] * inv
-                N[1, i, j] = Y[2, i, j] * inv
-                N[2, i, j] = Y[3, i, j] * inv
-
-    # The |J|^2 row loop below is written out in both curv and cel on purpose: as a
-    # shared helper returning the row, the cel kernel ran 1.5x slower (measured).
-    @pjit
-    def curv(N, gate, eps2, half, L):  # pragma: no cover - numba
-        H, W = gate.shape
-        zero = half - half
-        for i in nb.prange(H):
-            sq = np.zeros(W, dtype=N.dtype)
-            for c in range(3):
-                rgt = N[c, i + 1, 2:]
-                lft = N[c, i + 1, :-2]
-                dn = N[c, i + 2, 1:-1]
-                up = N[c, i, 1:-1]
-                for j in range(W):
-                    jx = half * (rgt[j] - lft[j])
-                    jy = half * (dn[j] - up[j])
-                    sq[j] += jx * jx + jy * jy
-            gi = gate[i]
-            li = L[i]
-            for j in range(W):
-                v = sq[j]
-                li[j] = math.sqrt(v) if (v > eps2 and gi[j] > zero) else zero
-
-    @pjit
-    def curv_backward(Y, N, gate, gL, eps_m, eps2, half, A, GF):  # pragma: no cover - numba
-        # A (6, Hp, Wp) zero: dL/dJ scaled by the incoming gradient, on the interior
-        H, W = gate.shape
-        _, Hp, Wp = Y.shape
-        zero = half - half
-        one = half + half
-        for i in nb.prange(H):
-            for j in range(W):
-                sq = zero
-                for c in range(3):
-                    jx = half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
-                    jy = half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
-                    sq += jx * jx + jy * jy
-                if sq > eps2 and gate[i, j] > zero:
-                    k = gL[i, j] / math.sqrt(sq)
-                    for c in range(3):
-                        A[c, i + 1, j + 1] = k * half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
-                        A[3 + c, i + 1, j + 1] = k * half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
-        for y in nb.prange(Hp):
-            for x in range(Wp):
-                m = Y[0, y, x]
-                big = m > eps_m
-                inv = one / (m if big else eps_m)
-                gm = zero
-                for c in range(3):
-                    gn = zero
-                    if x >= 1:
-                        gn += half * A[c, y, x - 1]
-                    if x + 1 < Wp:
-                        gn -= half * A[c, y, x + 1]
-                    if y >= 1:
-                        gn += half * A[3 + c, y - 1, x]
-                    if y + 1 < Hp:
-                        gn -= half * A[3 + c, y + 1, x]
-                    GF[c + 1, y, x] = gn * inv
-                    gm -= gn * N[c, y, x] * inv
-                GF[0, y, x] = gm if big else zero
-
-    @pjit
-    def input_grads(normal, mask, GX, gnormal, gmask):  # pragma: no cover - numba
-        H, W = mask.shape
-        for i in nb.prange(H):
-            for j in range(W):
-                nx = normal[0, i, j]
-                ny = normal[1, i, j]
-                nz = normal[2, i, j]
-                mm = mask[i, j]
-                if math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz) and math.isfinite(mm):
-                    g1 = GX[1, i + 1, j + 1]
-                    g2 = GX[2, i + 1, j + 1]
-                    g3 = GX[3, i + 1, j + 1]
-                    gnormal[0, i, j] = mm * g1
-                    gnormal[1, i, j] = mm * g2
-                    gnormal[2, i, j] = mm * g3
-                    gmask[i, j] = GX[0, i + 1, j + 1] + nx * g1 + ny * g2 + nz * g3
-                else:
-                    gnormal[0, i, j] = 0.0
-                    gnormal[1, i, j] = 0.0
-                    gnormal[2, i, j] = 0.0
-                    gmask[i, j] = 0.0
-
-    # Rational minimax tanh (as in Eigen): |error| < 4e-7 in float32, 3e-8 in float64, and
-    # unlike math.tanh it vectorises (no SVML here).
-    TA = (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
-          -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16)
-    TB = (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)
-
-    @nb.njit(fastmath=_FASTMATH, cache=True, nogil=True, error_model="numpy", inline="always")
-    def tanh_r(x):  # pragma: no cover - numba
-        x = min(max(x, -9.0), 9.0)  # evaluated in float64 (still vectorised), exact enough for both
-        x2 = x * x
-        p = ((((((TA[6] * x2 + TA[5]) * x2 + TA[4]) * x2 + TA[3]) * x2 + TA[2]) * x2 + TA[1]) * x2 + TA[0]) * x
-        q = ((TB[3] * x2 + TB[2]) * x2 + TB[1]) * x2 + TB[0]
-        return p / q
-
-    @pjit
-    def cel(N, gate, conv, mask, eps2, inv_scale, half, tex, bg, out):  # pragma: no cover - numba
-        # L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by row
-        zero = half - half
-        one = half + half
-        H, W = gate.shape
-        C, th, tw = tex.shape
-        flat = tex.reshape(C, th * tw)
-        Co = out.shape[0]
-        sx = half * (tw - 1)
-        sy = half * (th - 1)
-        for i in nb.prange(H):
-            sq = np.zeros(W, dtype=N.dtype)
-            for c in range(3):
-                rgt = N[c, i + 1, 2:]
-                lft = N[c, i + 1, :-2]
-                dn = N[c, i + 2, 1:-1]
-                up = N[c, i, 1:-1]
-                for j in range(W):
-                    jx = half * (rgt[j] - lft[j])
-                    jy = half * (dn[j] - up[j])
-                    sq[j] += jx * jx + jy * jy
-            gi = gate[i]
-            c1 = conv[0, i]
-            c2 = conv[1, i]
-            mi = mask[i]
-            i00 = np.empty(W, dtype=np.int64)
-            i01 = np.empty(W, dtype=np.int64)
-            i10 = np.empty(W, dtype=np.int64)
-            i11 = np.empty(W, dtype=np.int64)
-            fxs = np.empty(W, dtype=N.dtype)
-            fys = np.empty(W, dtype=N.dtype)
-            for j in range(W):
-                v = sq[j]
-                t = tanh_r(math.sqrt(max(v, zero)) * inv_scale)
-                ln = t if (v > eps2 and gi[j] > zero) else zero
-                d1 = c1[j]
-                d2 = c2[j]
-                s1 = d1 * ln if math.isfinite(d1) else zero
-                s2 = d2 * ln if math.isfinite(d2) else zero
-                x = min(max((s1 + one) * sx, zero), sx + sx)
-                y = min(max((one - s2) * sy, zero), sy + sy)
-                xf = math.floor(x)
-                yf = math.floor(y)
-                x0 = int(xf)
-                y0 = int(yf)
-                x1 = min(x0 + 1, tw - 1)
-                y1 = min(y0 + 1, th - 1)
-                fxs[j] = x - xf
-                fys[j] = y - yf
-                i00[j] = y0 * tw + x0
-                i01[j] = y0 * tw + x1
-                i10[j] = y1 * tw + x0
-                i11[j] = y1 * tw + x1
-            for c in range(Co):
-                t = flat[c if C > 1 else 0]
-                b = bg[c]
-                o = out[c, i]
-                for j in range(W):
-                    fx = fxs[j]
-                    fy = fys[j]
-                    v = (one - fy) * ((one - fx) * t[i00[j]] + fx * t[i01[j]]) \
-                        + fy * ((one - fx) * t[i10[j]] + fx * t[i11[j]])
-                    m = mi[j]
-                    o[j] = v * m + b * (one - m)
-
-    @pjit
-    def gbuffer_split(st0, st1, thr, normal, position, depth, k, conv, mask):  # pragma: no cover - numba
-        # GL read-back (B, h, w, 4) bottom-up, (n, k1) and (p, k2) -> the GBuffer fields,
-        # channels first, row 0 at the top, in one pass (see render/rasterizer.py).
-        B, h, w, _ = st0.shape
-        for idx in nb.prange(B * h):
-            b = idx // h
-            y = idx % h
-            sy = h - 1 - y
-            for x in range(w):
-                nx = st0[b, sy, x, 0]
-                ny = st0[b, sy, x, 1]
-                nz = st0[b, sy, x, 2]
-                k1 = st0[b, sy, x, 3]
-                k2 = st1[b, sy, x, 3]
-                normal[b, 0, y, x] = nx
-                normal[b, 1, y, x] = ny
-                normal[b, 2, y, x] = nz
-                position[b, 0, y, x] = st1[b, sy, x, 0]
-                position[b, 1, y, x] = st1[b, sy, x, 1]
-                position[b, 2, y, x] = st1[b, sy, x, 2]
-                depth[b, 0, y, x] = -st1[b, sy, x, 2]
-                k[b, 0, y, x] = k1
-                k[b, 1, y, x] = k2
-                mask[b, 0, y, x] = 1.0 if (nx != 0.0 or ny != 0.0 or nz != 0.0) else 0.0
-                lk = math.sqrt(k1 * k1 + k2 * k2)
-                if lk >= thr and lk > 0.0:
-                    conv[b, 0, y, x] = k1 / lk
-                    conv[b, 1, y, x] = k2 / lk
-                else:
-                    conv[b, 0, y, x] = 0.0
-                    conv[b, 1, y, x] = 0.0
-
-    _KERNELS.update(gbuffer_split=gbuffer_split, prepare=prepare, fir=fir, iir=iir, normalise=normalise, curv=curv,
-                    curv_backward=curv_backward, input_grads=input_grads, cel=cel)
+    _KERNELS.update({name: getattr(K, name) for name in (
+        "prepare", "fir", "viir", "hiir", "normalise", "curv_strips", "cel_strips", "pack_quads",
+        "curv_backward", "input_grads", "gbuffer_split")})
+    _KERNELS["iir"] = iir
     return _KERNELS
 
 
@@ -492,13 +144,6 @@ def iir_coefficients(sigma: float) -> tuple[float, float, float, float, int]:
     return bb, a1, a2, a3, ext
 
 
-def _smooth(X: Any, sigma: float, truncate: float, g: Any) -> Any:
-    """Separable Gaussian of a ``(C, Hp, Wp)`` numpy stack (zero padding outside), new array."""
-    Y = _np.empty_like(X)
-    _smooth_into(X, Y, sigma, g)
-    return Y
-
-
 def _consts() -> tuple[float, float]:
     from .relief import _MASS_EPS, _NORM_EPS
 
@@ -538,28 +183,6 @@ def _gaussian(sigma: float, truncate: float, dtype: torch.dtype) -> Any:
     return gaussian_kernels1d(sigma, truncate, dtype=dtype)[0].numpy()
 
 
-_WORKSPACE = threading.local()
-
-
-def _workspace(H: int, W: int, dtype: Any) -> dict[str, Any]:
-    """Scratch arrays reused across calls of one shape (fresh multi-MB allocations cost
-    more in page faults than the kernels themselves); one set per thread."""
-    np = _np
-    key = (H, W, np.dtype(dtype).str)
-    ws = getattr(_WORKSPACE, "buffers", None)
-    if ws is None or ws.get("key") != key:
-        shp = (H + 2, W + 2)
-        ws = {
-            "key": key,
-            "X": np.zeros((4, *shp), dtype=dtype),  # its one-pixel ring stays 0
-            "Y": np.empty((4, *shp), dtype=dtype),
-            "N": np.empty((3, *shp), dtype=dtype),
-            "gate": np.empty((H, W), dtype=dtype),
-        }
-        _WORKSPACE.buffers = ws
-    return ws
-
-
 def uses_iir(radius: int, height: int, width: int) -> bool:
     """Whether the recursive Gaussian replaces the FIR kernel of this radius on this image.
 
@@ -570,26 +193,71 @@ def uses_iir(radius: int, height: int, width: int) -> bool:
     return radius > FIR_MAX_RADIUS and min(height, width) > 4 * radius
 
 
-def _smooth_into(X: Any, Y: Any, sigma: float, g: Any) -> None:
-    k = _build_kernels()
+_WORKSPACE = threading.local()
+
+
+def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
+    """Scratch arrays reused across calls of one configuration (fresh multi-MB allocations
+    cost more in page faults than the kernels themselves); one set per calling thread, with
+    one strip buffer per numba thread inside it."""
+    np = _np
+    from ._kernels import STRIP
+
+    nt = int(_nb.get_num_threads())
+    key = (H, W, np.dtype(dtype).str, r, ext, nt)
+    ws = getattr(_WORKSPACE, "buffers", None)
+    if ws is None or ws.get("key") != key:
+        Hp, Wp = H + 2, W + 2
+        iir = ext > 0
+        ws = {
+            "key": key,
+            "X": np.zeros((4, Hp, Wp), dtype=dtype),  # its one-pixel ring stays 0
+            "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
+            "Yv": np.empty((4, Hp, Wp) if iir else (4, 1, 1), dtype=dtype),  # vertical IIR pass
+            "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dtype),  # r zero columns each side stay 0
+            "WY": np.empty((nt, 4, Wp), dtype=dtype),
+            "WB": np.empty((nt, 4, Wp + ext), dtype=dtype),
+            "WN": np.empty((nt, 3, STRIP + 2, Wp), dtype=dtype),
+            "WS": np.empty((nt, 3, W), dtype=dtype),
+            "WI": np.empty((nt, W), dtype=np.int32),
+        }
+        _WORKSPACE.buffers = ws
+    return ws
+
+
+def _filter_params(sigma: float, g: Any, H: int, W: int, dtype: Any) -> tuple[int, bool, Any, int]:
+    """``(radius, use_iir, iir coefficients, iir extension)`` for this kernel on this image."""
     r = (g.shape[0] - 1) // 2
-    if not uses_iir(r, X.shape[1] - 2, X.shape[2] - 2):
-        k["fir"](X, g, Y)
-    else:
+    if uses_iir(r, H, W):
         bb, a1, a2, a3, ext = iir_coefficients(float(sigma))
-        k["iir"](X, _np.array([bb, a1, a2, a3], dtype=X.dtype), ext, Y)
+        return r, True, _np.array([bb, a1, a2, a3], dtype=dtype), ext
+    return r, False, _np.zeros(4, dtype=dtype), 0
 
 
-def _forward_item(normal: Any, mask: Any, sigma: float, truncate: float, g: Any) -> tuple[Any, Any, Any, Any]:
-    """Smoothed stack Y, normalised normals N and the gate for one image (numpy, workspace views)."""
+def _smooth_into(X: Any, Y: Any, sigma: float, g: Any, ws: dict[str, Any]) -> None:
+    """The whole Gaussian of a ``(4, Hp, Wp)`` stack (zero padding outside), ``X -> Y``."""
+    k = _build_kernels()
+    _, use_iir, coef, ext = _filter_params(sigma, g, X.shape[1] - 2, X.shape[2] - 2, X.dtype)
+    if use_iir:
+        k["iir"](X, coef, ext, Y)
+    else:
+        k["fir"](X, g, Y, ws["WV"])
+
+
+def _prepared(normal: Any, mask: Any, sigma: float, g: Any) -> tuple[dict[str, Any], tuple[Any, ...]]:
+    """The stack X of one image and the filter arguments of the strip kernels (vertical IIR pass done)."""
     k = _build_kernels()
     H, W = mask.shape
-    ws = _workspace(H, W, normal.dtype)
-    X, Y, N, gate = ws["X"], ws["Y"], ws["N"], ws["gate"]
-    k["prepare"](normal, mask, X, gate)
-    _smooth_into(X, Y, sigma, g)
-    k["normalise"](Y, Y.dtype.type(_consts()[0]), Y.dtype.type(1.0), N)
-    return Y, N, gate, X
+    r, use_iir, coef, ext = _filter_params(sigma, g, H, W, normal.dtype)
+    ws = _workspace(H, W, normal.dtype, r, ext)
+    k["prepare"](normal, mask, ws["X"], ws["E"])
+    if use_iir:
+        k["viir"](ws["X"], coef, ext, ws["Yv"])
+    return ws, (use_iir, coef, ext, ws["Yv"])
+
+
+def _strips(ws: dict[str, Any]) -> tuple[Any, ...]:
+    return ws["WV"], ws["WY"], ws["WB"], ws["WN"]
 
 
 class _CurvednessFn(torch.autograd.Function):
@@ -601,11 +269,12 @@ class _CurvednessFn(torch.autograd.Function):
         B, _, H, W = normal_c.shape
         g = _gaussian(sigma, truncate, normal.dtype)
         out = torch.empty((B, 1, H, W), dtype=normal.dtype)
-        _, eps2 = _consts()
+        eps_m, eps2 = _consts()
+        t = _np.dtype(normal_c.numpy().dtype).type
         nn_, mm_, oo = normal_c.numpy(), mask_c.numpy(), out.numpy()
         for b in range(B):
-            _, N, gate, _ = _forward_item(nn_[b], mm_[b, 0], sigma, truncate, g)
-            k["curv"](N, gate, N.dtype.type(eps2), N.dtype.type(0.5), oo[b, 0])
+            ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
+            k["curv_strips"](ws["X"], g, t(eps_m), t(eps2), t(0.25), *filt, oo[b, 0], *_strips(ws), ws["WS"])
         ctx.save_for_backward(normal_c, mask_c)
         ctx.params = (sigma, truncate, mask.dtype)
         return out
@@ -624,13 +293,18 @@ class _CurvednessFn(torch.autograd.Function):
         gnormal = torch.empty_like(normal_c)
         gmask = torch.empty_like(mask_c)
         nn_, mm_ = normal_c.numpy(), mask_c.numpy()
+        shp = (H + 2, W + 2)
+        dt = nn_.dtype
+        t = dt.type
+        Y, N, GF, GX = (np.empty((c, *shp), dtype=dt) for c in (4, 3, 4, 4))
         for b in range(B):
-            Y, N, gate, _ = _forward_item(nn_[b], mm_[b, 0], sigma, truncate, g)
-            A = np.zeros((6, H + 2, W + 2), dtype=Y.dtype)
-            GF = np.empty_like(Y)
-            t = Y.dtype.type
-            k["curv_backward"](Y, N, gate, gout_c[b, 0], t(eps_m), t(eps2), t(0.5), A, GF)
-            GX = _smooth(GF, sigma, truncate, g)
+            ws, _ = _prepared(nn_[b], mm_[b, 0], sigma, g)
+            X = ws["X"]
+            _smooth_into(X, Y, sigma, g, ws)
+            k["normalise"](Y, t(eps_m), t(1.0), N)
+            A = np.zeros((6, *shp), dtype=dt)
+            k["curv_backward"](Y, N, X, gout_c[b, 0], t(eps_m), t(eps2), t(0.5), A, GF)
+            _smooth_into(GF, GX, sigma, g, ws)  # the Gaussian is symmetric: its own adjoint
             k["input_grads"](nn_[b], mm_[b, 0], GX, gnormal.numpy()[b], gmask.numpy()[b, 0])
         gn = gnormal if ctx.needs_input_grad[0] else None
         gm = gmask.to(mask_dtype) if ctx.needs_input_grad[1] else None
@@ -645,6 +319,23 @@ def curvedness_fast(normal: torch.Tensor, mask: torch.Tensor, sigma: float, trun
     differentiable w.r.t. ``normal`` and ``mask`` (no double backward).
     """
     return _CurvednessFn.apply(normal, mask, float(sigma), float(truncate))
+
+
+_QUADS: dict[str, Any] = {}
+
+
+def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
+    """The texture's bilinear corner quads (:func:`torch_arelief._kernels.pack_quads`), cached
+    while the texture is unchanged (same storage and version counter)."""
+    key = (texture.data_ptr(), texture._version, tuple(texture.shape), texture.dtype, dtype)
+    if _QUADS.get("key") != key:
+        tex = texture.detach().to(dtype).contiguous().numpy()
+        C, th, tw = tex.shape
+        Q = _np.empty((C, th * tw * 4), dtype=tex.dtype)
+        _build_kernels()["pack_quads"](tex, Q)
+        _QUADS.clear()
+        _QUADS.update(key=key, Q=Q)
+    return _QUADS["Q"]
 
 
 def cel_fused(
@@ -673,22 +364,27 @@ def cel_fused(
         bg = bg.expand(co)
     elif C == 3 and bg.numel() != 3:
         return None
+    th, tw = int(texture.shape[1]), int(texture.shape[2])
+    if th * tw * 4 >= 2**31:
+        return None
     dtype = normal.dtype
     k = _build_kernels()
     B, _, H, W = normal.shape
     nn_ = normal.detach().contiguous().numpy()
     mm_ = mask.detach().to(dtype).contiguous().numpy()
     cc_ = convexity.detach().to(dtype).contiguous().numpy()
-    tex = texture.detach().to(dtype).contiguous().numpy()
+    Q = _quads(texture, dtype)
     bgn = bg.to(dtype).contiguous().numpy()
     g = _gaussian(sigma, truncate, dtype)
-    _, eps2 = _consts()
+    eps_m, eps2 = _consts()
     out = torch.empty((B, co, H, W), dtype=dtype)
     oo = out.numpy()
+    t = np.dtype(nn_.dtype).type
+    tc = np.array(_TANH, dtype=nn_.dtype)
     for b in range(B):
-        _, N, gate, _ = _forward_item(nn_[b], mm_[b, 0], sigma, truncate, g)
-        t = N.dtype.type
-        k["cel"](N, gate, cc_[b], mm_[b, 0], t(eps2), t(1.0 / scale), t(0.5), tex, bgn, oo[b])
+        ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
+        k["cel_strips"](ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc, t(0.5 * (tw - 1)),
+                        t(0.5 * (th - 1)), tw, *filt, cc_[b], mm_[b, 0], Q, bgn, oo[b], *_strips(ws), ws["WS"], ws["WI"])
     return out
 
 
@@ -702,6 +398,3 @@ def gbuffer_split(st0: Any, st1: Any, planar_threshold: float) -> dict[str, torc
     )
     return out
 
-
-def _cpu_threads() -> int:
-    return max(1, os.cpu_count() or 1)

@@ -1,0 +1,736 @@
+"""The numba kernels behind :mod:`torch_arelief._fast` (imported on first use: numba is the ``fast`` extra).
+
+Layout: images are channels-first numpy views of the torch tensors; the stack
+``X = [m, m n]`` lives on the image grown by one zero pixel (``Hp = H + 2``,
+``Wp = W + 2``). The forward kernels run in strips of ``S`` output rows, one
+strip at a time per thread, so that everything between the inputs and the
+output pixels stays in the core's cache:
+
+1. the vertical Gaussian of the strip's rows (plus the two rows the central
+   differences need) into a strip buffer padded by ``r`` zeros left and right;
+2. per row, the horizontal Gaussian of the four channels and the normalisation
+   ``n~ = F / max(M, eps)``;
+3. per output row, the central differences, ``L`` and what the layer does with it.
+
+The FIR loops are written out for blocks of four symmetric tap pairs (the first
+block fused with the centre tap) so that each pass over a row does eight loads
+per store; the loops index pre-offset 1-D views with the bare loop variable so
+that LLVM vectorises them. Scalars arrive typed like the arrays (a float64
+literal would silently promote a float32 loop).
+
+Above ``FIR_MAX_RADIUS`` the Gaussian is the recursive filter of Young and van
+Vliet: a vertical pass over whole columns (vectorised across columns), then per
+row a horizontal pass that runs the four channels' recursions side by side.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+# Keep NaN/inf semantics (no nnan/ninf): the kernels test finiteness to contain broken normals.
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+_hjit = nb.njit(fastmath=FASTMATH, cache=True, nogil=True, error_model="numpy")
+_pjit = nb.njit(fastmath=FASTMATH, cache=True, parallel=True, nogil=True, error_model="numpy")
+#: Output rows per strip of the fused forward kernels.
+STRIP = 32
+#: Column block of the vertical FIR pass (its 2r + 1 input rows stay in L1).
+COLUMN_BLOCK = 256
+
+
+@_pjit
+def prepare(normal, mask, X, E):  # pragma: no cover - numba
+    # X (4, H + 2, W + 2), zero on the ring: [m, m n], 0 where a normal or the mask is not finite;
+    # E (H, 2): the row's extent [first, last + 1) of pixels with mask != 0 (empty: first >= last)
+    H, W = mask.shape
+    for i in nb.prange(H):
+        x0 = X[0, i + 1, 1:W + 1]
+        x1 = X[1, i + 1, 1:W + 1]
+        x2 = X[2, i + 1, 1:W + 1]
+        x3 = X[3, i + 1, 1:W + 1]
+        n0 = normal[0, i]
+        n1 = normal[1, i]
+        n2 = normal[2, i]
+        mi = mask[i]
+        for j in range(W):
+            nx = n0[j]
+            ny = n1[j]
+            nz = n2[j]
+            mm = mi[j]
+            ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
+            x0[j] = mm if ok else 0.0
+            x1[j] = mm * nx if ok else 0.0
+            x2[j] = mm * ny if ok else 0.0
+            x3[j] = mm * nz if ok else 0.0
+        lo = W
+        for j in range(W):
+            if mi[j] != 0:  # NaN counts: the layer's output there is not the background
+                lo = j
+                break
+        hi = lo
+        for j in range(W - 1, lo - 1, -1):
+            if mi[j] != 0:
+                hi = j + 1
+                break
+        E[i, 0] = lo
+        E[i, 1] = hi
+
+
+# ----------------------------------------------------------------------------- FIR rows
+
+@_hjit
+def vrow_fast(X, c, y, g, r, j0, j1, dst):  # pragma: no cover - numba
+    # rows y - r .. y + r all inside the image
+    n = j1 - j0
+    g0 = g[r]
+    x0 = X[c, y, j0:j1]
+    p = min(r, 4)
+    if p == 1:
+        w1 = g[r + 1]
+        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
+    elif p == 2:
+        w1 = g[r + 1]; w2 = g[r + 2]
+        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
+        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
+    elif p == 3:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
+        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
+        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
+        a3 = X[c, y - 3, j0:j1]; b3 = X[c, y + 3, j0:j1]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
+    else:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
+        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
+        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
+        a3 = X[c, y - 3, j0:j1]; b3 = X[c, y + 3, j0:j1]
+        a4 = X[c, y - 4, j0:j1]; b4 = X[c, y + 4, j0:j1]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
+    k = p + 1
+    while k + 3 <= r:
+        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
+        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
+        a2 = X[c, y - k - 1, j0:j1]; b2 = X[c, y + k + 1, j0:j1]
+        a3 = X[c, y - k - 2, j0:j1]; b3 = X[c, y + k + 2, j0:j1]
+        a4 = X[c, y - k - 3, j0:j1]; b4 = X[c, y + k + 3, j0:j1]
+        for j in range(n):
+            dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
+        k += 4
+    while k + 1 <= r:
+        w1 = g[r + k]; w2 = g[r + k + 1]
+        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
+        a2 = X[c, y - k - 1, j0:j1]; b2 = X[c, y + k + 1, j0:j1]
+        for j in range(n):
+            dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
+        k += 2
+    if k <= r:
+        w1 = g[r + k]
+        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
+        for j in range(n):
+            dst[j] += w1 * (a1[j] + b1[j])
+
+
+@_hjit
+def vrow(X, c, y, g, r, j0, j1, dst):  # pragma: no cover - numba
+    # dst[:] = sum_k g[r + k] X[c, y + k, j0:j1], zero outside the rows of X
+    Hp = X.shape[1]
+    if y - r >= 0 and y + r < Hp:
+        vrow_fast(X, c, y, g, r, j0, j1, dst)
+        return
+    n = j1 - j0
+    g0 = g[r]
+    x0 = X[c, y, j0:j1]
+    for j in range(n):
+        dst[j] = g0 * x0[j]
+    for k in range(1, r + 1):
+        w = g[r + k]
+        if y - k >= 0:
+            a = X[c, y - k, j0:j1]
+            for j in range(n):
+                dst[j] += w * a[j]
+        if y + k < Hp:
+            b = X[c, y + k, j0:j1]
+            for j in range(n):
+                dst[j] += w * b[j]
+
+
+@_hjit
+def hrow(src, g, r, dst):  # pragma: no cover - numba
+    # src: the row with r zeros on each side; dst[j] = sum_k g[r + k] src[r + j + k]
+    n = dst.shape[0]
+    g0 = g[r]
+    x0 = src[r:r + n]
+    p = min(r, 4)
+    if p == 1:
+        w1 = g[r + 1]
+        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
+    elif p == 2:
+        w1 = g[r + 1]; w2 = g[r + 2]
+        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
+        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
+    elif p == 3:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
+        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
+        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
+        a3 = src[r - 3:r - 3 + n]; b3 = src[r + 3:r + 3 + n]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
+    else:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
+        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
+        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
+        a3 = src[r - 3:r - 3 + n]; b3 = src[r + 3:r + 3 + n]
+        a4 = src[r - 4:r - 4 + n]; b4 = src[r + 4:r + 4 + n]
+        for j in range(n):
+            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
+    k = p + 1
+    while k + 3 <= r:
+        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
+        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
+        a2 = src[r - k - 1:r - k - 1 + n]; b2 = src[r + k + 1:r + k + 1 + n]
+        a3 = src[r - k - 2:r - k - 2 + n]; b3 = src[r + k + 2:r + k + 2 + n]
+        a4 = src[r - k - 3:r - k - 3 + n]; b4 = src[r + k + 3:r + k + 3 + n]
+        for j in range(n):
+            dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
+        k += 4
+    while k + 1 <= r:
+        w1 = g[r + k]; w2 = g[r + k + 1]
+        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
+        a2 = src[r - k - 1:r - k - 1 + n]; b2 = src[r + k + 1:r + k + 1 + n]
+        for j in range(n):
+            dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
+        k += 2
+    if k <= r:
+        w1 = g[r + k]
+        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
+        for j in range(n):
+            dst[j] += w1 * (a1[j] + b1[j])
+
+
+@_hjit
+def vstrip(X, g, r, y0, y1, V):  # pragma: no cover - numba
+    # V[c, l, r:r + Wp] = vertical FIR of X at rows y0 + l, column block by column block
+    Wp = X.shape[2]
+    for c in range(X.shape[0]):
+        for j0 in range(0, Wp, COLUMN_BLOCK):
+            j1 = min(j0 + COLUMN_BLOCK, Wp)
+            for y in range(y0, y1):
+                vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1])
+
+
+@_hjit
+def normrow(Yt, eps_m, one, N, l):  # pragma: no cover - numba
+    m = Yt[0]
+    f1 = Yt[1]
+    f2 = Yt[2]
+    f3 = Yt[3]
+    n0 = N[0, l]
+    n1 = N[1, l]
+    n2 = N[2, l]
+    for j in range(m.shape[0]):
+        mm = m[j]
+        inv = one / (mm if mm > eps_m else eps_m)
+        n0[j] = f1[j] * inv
+        n1[j] = f2[j] * inv
+        n2[j] = f3[j] * inv
+
+
+# ----------------------------------------------------------------------------- recursive Gaussian
+@_hjit
+def viir_block(X, c, j0, j1, coef, ext, Y, tail):  # pragma: no cover - numba
+    # Causal then anti-causal recursion down the columns j0:j1 of channel c, in place in Y;
+    # the causal pass runs `ext` zero rows past the border (kept in `tail`, (ext + 3, cw)).
+    Hp = X.shape[1]
+    bb = coef[0]
+    a1 = coef[1]
+    a2 = coef[2]
+    a3 = coef[3]
+    n = j1 - j0
+    zero = bb - bb
+    for i in range(Hp + ext):
+        if i < Hp:
+            w0 = Y[c, i, j0:j1]
+            xr = X[c, i, j0:j1]
+        else:
+            w0 = tail[i - Hp]
+        if i >= 3:
+            w1 = Y[c, i - 1, j0:j1] if i - 1 < Hp else tail[i - 1 - Hp]
+            w2 = Y[c, i - 2, j0:j1] if i - 2 < Hp else tail[i - 2 - Hp]
+            w3 = Y[c, i - 3, j0:j1] if i - 3 < Hp else tail[i - 3 - Hp]
+            if i < Hp:
+                for j in range(n):
+                    w0[j] = bb * xr[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
+            else:
+                for j in range(n):
+                    w0[j] = a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
+        else:  # rows before the image are zero, and so is the causal state there
+            for j in range(n):
+                acc = bb * xr[j] if i < Hp else zero
+                if i >= 1:
+                    acc += a1 * (Y[c, i - 1, j0 + j] if i - 1 < Hp else tail[i - 1 - Hp, j])
+                if i >= 2:
+                    acc += a2 * (Y[c, i - 2, j0 + j] if i - 2 < Hp else tail[i - 2 - Hp, j])
+                w0[j] = acc
+    # anti-causal, from a zero state past the extension; the three rows after the end are 0
+    t = tail.shape[0]
+    for j in range(n):
+        tail[t - 1, j] = zero
+        tail[t - 2, j] = zero
+        tail[t - 3, j] = zero
+    for i in range(Hp + ext - 1, -1, -1):
+        w0 = Y[c, i, j0:j1] if i < Hp else tail[i - Hp]
+        w1 = Y[c, i + 1, j0:j1] if i + 1 < Hp else tail[i + 1 - Hp]
+        w2 = Y[c, i + 2, j0:j1] if i + 2 < Hp else tail[i + 2 - Hp]
+        w3 = Y[c, i + 3, j0:j1] if i + 3 < Hp else tail[i + 3 - Hp]
+        for j in range(n):
+            w0[j] = bb * w0[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
+
+
+@_pjit
+def viir(X, coef, ext, Y):  # pragma: no cover - numba
+    # vertical recursive Gaussian of every channel, X -> Y (same shape)
+    C, Hp, Wp = X.shape
+    CH = 1024
+    nch = (Wp + CH - 1) // CH
+    for idx in nb.prange(C * nch):
+        c = idx // nch
+        j0 = (idx % nch) * CH
+        j1 = min(j0 + CH, Wp)
+        tail = np.zeros((ext + 3, j1 - j0), dtype=X.dtype)
+        viir_block(X, c, j0, j1, coef, ext, Y, tail)
+
+
+@_hjit
+def hiir_row(src, y, coef, ext, wb, dst):  # pragma: no cover - numba
+    # Horizontal recursion of row y of the four channels of src into dst (4, Wp), the four
+    # channels' recursions side by side (independent chains hide the recursion's latency).
+    Wp = dst.shape[1]
+    bb = coef[0]
+    a1 = coef[1]
+    a2 = coef[2]
+    a3 = coef[3]
+    zero = bb - bb
+    s0 = src[0, y]
+    s1 = src[1, y]
+    s2 = src[2, y]
+    s3 = src[3, y]
+    w0 = wb[0]
+    w1 = wb[1]
+    w2 = wb[2]
+    w3 = wb[3]
+    p01 = p02 = p03 = p11 = p12 = p13 = p21 = p22 = p23 = p31 = p32 = p33 = zero
+    for j in range(Wp + ext):
+        if j < Wp:
+            x0 = s0[j]
+            x1 = s1[j]
+            x2 = s2[j]
+            x3 = s3[j]
+        else:
+            x0 = x1 = x2 = x3 = zero
+        v0 = (bb * x0 + a3 * p03 + a2 * p02) + a1 * p01
+        v1 = (bb * x1 + a3 * p13 + a2 * p12) + a1 * p11
+        v2 = (bb * x2 + a3 * p23 + a2 * p22) + a1 * p21
+        v3 = (bb * x3 + a3 * p33 + a2 * p32) + a1 * p31
+        p03 = p02
+        p02 = p01
+        p01 = v0
+        p13 = p12
+        p12 = p11
+        p11 = v1
+        p23 = p22
+        p22 = p21
+        p21 = v2
+        p33 = p32
+        p32 = p31
+        p31 = v3
+        w0[j] = v0
+        w1[j] = v1
+        w2[j] = v2
+        w3[j] = v3
+    p01 = p02 = p03 = p11 = p12 = p13 = p21 = p22 = p23 = p31 = p32 = p33 = zero
+    d0 = dst[0]
+    d1 = dst[1]
+    d2 = dst[2]
+    d3 = dst[3]
+    for j in range(Wp + ext - 1, -1, -1):
+        v0 = (bb * w0[j] + a3 * p03 + a2 * p02) + a1 * p01
+        v1 = (bb * w1[j] + a3 * p13 + a2 * p12) + a1 * p11
+        v2 = (bb * w2[j] + a3 * p23 + a2 * p22) + a1 * p21
+        v3 = (bb * w3[j] + a3 * p33 + a2 * p32) + a1 * p31
+        p03 = p02
+        p02 = p01
+        p01 = v0
+        p13 = p12
+        p12 = p11
+        p11 = v1
+        p23 = p22
+        p22 = p21
+        p21 = v2
+        p33 = p32
+        p32 = p31
+        p31 = v3
+        if j < Wp:
+            d0[j] = v0
+            d1[j] = v1
+            d2[j] = v2
+            d3[j] = v3
+
+
+@_pjit
+def iir(X, coef, ext, Y):  # pragma: no cover - numba
+    # the whole recursive Gaussian of a 4-channel stack: vertical, then horizontal row by row
+    viir(X, coef, ext, Y)
+    C, Hp, Wp = X.shape
+    for y in nb.prange(Hp):
+        wb = np.empty((4, Wp + ext), dtype=X.dtype)
+        dst = np.empty((4, Wp), dtype=X.dtype)
+        hiir_row(Y, y, coef, ext, wb, dst)
+        for c in range(4):
+            Y[c, y] = dst[c]
+
+
+@_pjit
+def fir(X, g, Y, WV):  # pragma: no cover - numba
+    # the whole FIR Gaussian (zero padding): X -> Y, in strips; WV (threads, C, STRIP, Wp + 2r) zero pads
+    C, Hp, Wp = X.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (Hp + STRIP - 1) // STRIP
+    for t in nb.prange(nt):
+        V = WV[t]
+        for s in range(t, ns, nt):
+            y0 = s * STRIP
+            y1 = min(y0 + STRIP, Hp)
+            vstrip(X, g, r, y0, y1, V)
+            for y in range(y0, y1):
+                for c in range(C):
+                    hrow(V[c, y - y0], g, r, Y[c, y])
+
+
+# ----------------------------------------------------------------------------- fused forward
+@_hjit
+def strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
+    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2)
+    nr = i1 - i0 + 2
+    if use_iir:  # Yv holds the vertical pass already
+        for l in range(nr):
+            hiir_row(Yv, i0 + l, coef, ext, wb, Yt)
+            normrow(Yt, eps_m, one, N, l)
+        return
+    vstrip(X, g, r, i0, i0 + nr, V)
+    for l in range(nr):
+        for c in range(4):
+            hrow(V[c, l], g, r, Yt[c])
+        normrow(Yt, eps_m, one, N, l)
+
+
+@_hjit
+def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
+    # sq[j - lo] = 4 |J|^2 at output row l of the strip, pixels lo <= j < hi (central differences
+    # without the 1/2)
+    n = hi - lo
+    for j in range(n):
+        sq[j] = zero
+    for c in range(3):
+        rgt = N[c, l + 1, lo + 2:hi + 2]
+        lft = N[c, l + 1, lo:hi]
+        dn = N[c, l + 2, lo + 1:hi + 1]
+        up = N[c, l, lo + 1:hi + 1]
+        for j in range(n):
+            jx = rgt[j] - lft[j]
+            jy = dn[j] - up[j]
+            sq[j] += jx * jx + jy * jy
+
+
+@_pjit
+def curv_strips(X, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L, WV, WY, WB, WN, WS):  # pragma: no cover - numba
+    # L (H, W) = |J|_F gated by the (contained) mask
+    H, W = L.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (H + STRIP - 1) // STRIP
+    zero = quarter - quarter
+    one = quarter * 4
+    for t in nb.prange(nt):
+        N = WN[t]
+        sq = WS[t, 0]
+        for s in range(t, ns, nt):
+            i0 = s * STRIP
+            i1 = min(i0 + STRIP, H)
+            strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            for i in range(i0, i1):
+                jacobian_sq(N, i - i0, 0, W, zero, sq)
+                gi = X[0, i + 1, 1:W + 1]
+                li = L[i]
+                for j in range(W):
+                    v = sq[j] * quarter
+                    li[j] = math.sqrt(v) if (v > eps2 and gi[j] > zero) else zero
+
+
+@_hjit
+def hiir_row1(src, y, c, coef, ext, wb, dst):  # pragma: no cover - numba
+    # one channel's horizontal recursion (stacks of other than four channels)
+    Wp = dst.shape[0]
+    bb = coef[0]
+    a1 = coef[1]
+    a2 = coef[2]
+    a3 = coef[3]
+    zero = bb - bb
+    s = src[c, y]
+    p1 = p2 = p3 = zero
+    for j in range(Wp + ext):
+        v = (bb * (s[j] if j < Wp else zero) + a3 * p3 + a2 * p2) + a1 * p1
+        p3 = p2
+        p2 = p1
+        p1 = v
+        wb[j] = v
+    p1 = p2 = p3 = zero
+    for j in range(Wp + ext - 1, -1, -1):
+        v = (bb * wb[j] + a3 * p3 + a2 * p2) + a1 * p1
+        p3 = p2
+        p2 = p1
+        p1 = v
+        if j < Wp:
+            dst[j] = v
+
+
+@_pjit
+def hiir(Y, coef, ext):  # pragma: no cover - numba
+    # horizontal recursive Gaussian of every row, in place
+    C, Hp, Wp = Y.shape
+    for y in nb.prange(Hp):
+        wb = np.empty((4, Wp + ext), dtype=Y.dtype)
+        dst = np.empty((4, Wp), dtype=Y.dtype)
+        if C == 4:
+            hiir_row(Y, y, coef, ext, wb, dst)
+            for c in range(4):
+                Y[c, y] = dst[c]
+        else:
+            for c in range(C):
+                hiir_row1(Y, y, c, coef, ext, wb[0], dst[0])
+                Y[c, y] = dst[0]
+
+
+@_hjit
+def pack_quads(tex, Q):  # pragma: no cover - numba
+    # Q (C, th * tw * 4): the four bilinear corners of every texel, border-clamped, side by side
+    C, th, tw = tex.shape
+    for c in range(C):
+        for y in range(th):
+            y1 = min(y + 1, th - 1)
+            for x in range(tw):
+                x1 = min(x + 1, tw - 1)
+                b = (y * tw + x) * 4
+                Q[c, b] = tex[c, y, x]
+                Q[c, b + 1] = tex[c, y, x1]
+                Q[c, b + 2] = tex[c, y1, x]
+                Q[c, b + 3] = tex[c, y1, x1]
+
+
+@_pjit
+def cel_strips(X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir, coef, ext, Yv,
+               conv, mask, Q, bg, out, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
+    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by row
+    H, W = mask.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (H + STRIP - 1) // STRIP
+    zero = quarter - quarter
+    one = quarter * 4
+    C = Q.shape[0]
+    Co = out.shape[0]
+    # rational minimax tanh (as in Eigen; vectorises, unlike math.tanh), coefficients typed like the data
+    c9 = tc[0]
+    p1 = tc[1]
+    p2 = tc[2]
+    p3 = tc[3]
+    p4 = tc[4]
+    p5 = tc[5]
+    p6 = tc[6]
+    p7 = tc[7]
+    q1 = tc[8]
+    q2 = tc[9]
+    q3 = tc[10]
+    q4 = tc[11]
+    twi = np.int32(tw)
+    for t in nb.prange(nt):
+        N = WN[t]
+        sq = WS[t, 0]
+        fxs = WS[t, 1]
+        fys = WS[t, 2]
+        idx = WI[t]
+        for s in range(t, ns, nt):
+            i0 = s * STRIP
+            i1 = min(i0 + STRIP, H)
+            strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            for i in range(i0, i1):
+                lo = E[i, 0]
+                hi = E[i, 1]
+                mi = mask[i]
+                for c in range(Co):  # the background outside the row's extent (mask 0 there)
+                    o = out[c, i]
+                    b = bg[c]
+                    for j in range(lo):
+                        o[j] = b
+                    for j in range(max(lo, hi), W):
+                        o[j] = b
+                if hi <= lo:
+                    continue
+                n = hi - lo
+                jacobian_sq(N, i - i0, lo, hi, zero, sq)
+                gi = X[0, i + 1, 1 + lo:1 + hi]
+                c1 = conv[0, i, lo:hi]
+                c2 = conv[1, i, lo:hi]
+                for j in range(n):
+                    v = sq[j] * quarter
+                    z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
+                    z2 = z * z
+                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                    ln = th_ if (v > eps2 and gi[j] > zero) else zero
+                    d1 = c1[j]
+                    d2 = c2[j]
+                    s1 = d1 * ln if math.isfinite(d1) else zero  # non-finite D counts as planar
+                    s2 = d2 * ln if math.isfinite(d2) else zero
+                    x = min(max((s1 + one) * sx, zero), sx + sx)
+                    y = min(max((one - s2) * sy, zero), sy + sy)
+                    x0 = np.int32(x)
+                    y0 = np.int32(y)
+                    fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
+                    fys[j] = y - np.float32(y0)
+                    idx[j] = (y0 * twi + x0) * np.int32(4)
+                mr = mi[lo:hi]
+                for c in range(Co):
+                    q = Q[c if C > 1 else 0]
+                    b = bg[c]
+                    o = out[c, i, lo:hi]
+                    for j in range(n):
+                        fx = fxs[j]
+                        fy = fys[j]
+                        k = idx[j]
+                        v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
+                            + fy * ((one - fx) * q[k + 2] + fx * q[k + 3])
+                        m = mr[j]
+                        o[j] = v * m + b * (one - m)
+
+
+# ----------------------------------------------------------------------------- backward, G-buffer
+@_pjit
+def normalise(Y, eps_m, one, N):  # pragma: no cover - numba
+    # scalars arrive typed like the arrays: a float64 literal would promote float32 loops
+    _, Hp, Wp = Y.shape
+    for i in nb.prange(Hp):
+        for j in range(Wp):
+            m = Y[0, i, j]
+            inv = one / (m if m > eps_m else eps_m)
+            N[0, i, j] = Y[1, i, j] * inv
+            N[1, i, j] = Y[2, i, j] * inv
+            N[2, i, j] = Y[3, i, j] * inv
+
+
+@_pjit
+def curv_backward(Y, N, X, gL, eps_m, eps2, half, A, GF):  # pragma: no cover - numba
+    # A (6, Hp, Wp) zero: dL/dJ scaled by the incoming gradient, on the interior
+    H, W = gL.shape
+    _, Hp, Wp = Y.shape
+    zero = half - half
+    one = half + half
+    for i in nb.prange(H):
+        for j in range(W):
+            sq = zero
+            for c in range(3):
+                jx = half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
+                jy = half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
+                sq += jx * jx + jy * jy
+            if sq > eps2 and X[0, i + 1, j + 1] > zero:
+                k = gL[i, j] / math.sqrt(sq)
+                for c in range(3):
+                    A[c, i + 1, j + 1] = k * half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
+                    A[3 + c, i + 1, j + 1] = k * half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
+    for y in nb.prange(Hp):
+        for x in range(Wp):
+            m = Y[0, y, x]
+            big = m > eps_m
+            inv = one / (m if big else eps_m)
+            gm = zero
+            for c in range(3):
+                gn = zero
+                if x >= 1:
+                    gn += half * A[c, y, x - 1]
+                if x + 1 < Wp:
+                    gn -= half * A[c, y, x + 1]
+                if y >= 1:
+                    gn += half * A[3 + c, y - 1, x]
+                if y + 1 < Hp:
+                    gn -= half * A[3 + c, y + 1, x]
+                GF[c + 1, y, x] = gn * inv
+                gm -= gn * N[c, y, x] * inv
+            GF[0, y, x] = gm if big else zero
+
+
+@_pjit
+def input_grads(normal, mask, GX, gnormal, gmask):  # pragma: no cover - numba
+    H, W = mask.shape
+    for i in nb.prange(H):
+        for j in range(W):
+            nx = normal[0, i, j]
+            ny = normal[1, i, j]
+            nz = normal[2, i, j]
+            mm = mask[i, j]
+            if math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz) and math.isfinite(mm):
+                g1 = GX[1, i + 1, j + 1]
+                g2 = GX[2, i + 1, j + 1]
+                g3 = GX[3, i + 1, j + 1]
+                gnormal[0, i, j] = mm * g1
+                gnormal[1, i, j] = mm * g2
+                gnormal[2, i, j] = mm * g3
+                gmask[i, j] = GX[0, i + 1, j + 1] + nx * g1 + ny * g2 + nz * g3
+            else:
+                gnormal[0, i, j] = 0.0
+                gnormal[1, i, j] = 0.0
+                gnormal[2, i, j] = 0.0
+                gmask[i, j] = 0.0
+
+
+@_pjit
+def gbuffer_split(st0, st1, thr, normal, position, depth, k, conv, mask):  # pragma: no cover - numba
+    # GL read-back (B, h, w, 4) bottom-up, (n, k1) and (p, k2) -> the GBuffer fields,
+    # channels first, row 0 at the top, in one pass (see render/rasterizer.py).
+    B, h, w, _ = st0.shape
+    for idx in nb.prange(B * h):
+        b = idx // h
+        y = idx % h
+        sy = h - 1 - y
+        for x in range(w):
+            nx = st0[b, sy, x, 0]
+            ny = st0[b, sy, x, 1]
+            nz = st0[b, sy, x, 2]
+            k1 = st0[b, sy, x, 3]
+            k2 = st1[b, sy, x, 3]
+            normal[b, 0, y, x] = nx
+            normal[b, 1, y, x] = ny
+            normal[b, 2, y, x] = nz
+            position[b, 0, y, x] = st1[b, sy, x, 0]
+            position[b, 1, y, x] = st1[b, sy, x, 1]
+            position[b, 2, y, x] = st1[b, sy, x, 2]
+            depth[b, 0, y, x] = -st1[b, sy, x, 2]
+            k[b, 0, y, x] = k1
+            k[b, 1, y, x] = k2
+            mask[b, 0, y, x] = 1.0 if (nx != 0.0 or ny != 0.0 or nz != 0.0) else 0.0
+            lk = math.sqrt(k1 * k1 + k2 * k2)
+            if lk >= thr and lk > 0.0:
+                conv[b, 0, y, x] = k1 / lk
+                conv[b, 1, y, x] = k2 / lk
+            else:
+                conv[b, 0, y, x] = 0.0
+                conv[b, 1, y, x] = 0.0
