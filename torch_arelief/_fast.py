@@ -214,6 +214,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
             "X": np.zeros((4, Hp, Wp), dtype=dtype),  # its one-pixel ring stays 0
             "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
             "Yv": np.empty((4, Hp, Wp) if iir else (4, 1, 1), dtype=dtype),  # vertical IIR pass
+            "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, Wp), dtype=dtype),  # a strip's rows of X; ring columns 0
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dtype),  # r zero columns each side stay 0
             "WY": np.empty((nt, 4, Wp), dtype=dtype),
             "WB": np.empty((nt, 4, Wp + ext), dtype=dtype),
@@ -244,13 +245,19 @@ def _smooth_into(X: Any, Y: Any, sigma: float, g: Any, ws: dict[str, Any]) -> No
         k["fir"](X, g, Y, ws["WV"])
 
 
-def _prepared(normal: Any, mask: Any, sigma: float, g: Any) -> tuple[dict[str, Any], tuple[Any, ...]]:
-    """The stack X of one image and the filter arguments of the strip kernels (vertical IIR pass done)."""
+def _prepared(normal: Any, mask: Any, sigma: float, g: Any, whole: bool = False) -> tuple[dict[str, Any], tuple[Any, ...]]:
+    """The workspace of one image and the filter arguments of the strip kernels.
+
+    The FIR strips prepare their own rows of the stack X; for the recursive
+    Gaussian (or ``whole``, for the backward pass) X is prepared for the whole
+    image here, and the vertical recursive pass run.
+    """
     k = _build_kernels()
     H, W = mask.shape
     r, use_iir, coef, ext = _filter_params(sigma, g, H, W, normal.dtype)
     ws = _workspace(H, W, normal.dtype, r, ext)
-    k["prepare"](normal, mask, ws["X"], ws["E"])
+    if use_iir or whole:
+        k["prepare"](normal, mask, ws["X"], ws["E"])
     if use_iir:
         k["viir"](ws["X"], coef, ext, ws["Yv"])
     return ws, (use_iir, coef, ext, ws["Yv"])
@@ -274,7 +281,8 @@ class _CurvednessFn(torch.autograd.Function):
         nn_, mm_, oo = normal_c.numpy(), mask_c.numpy(), out.numpy()
         for b in range(B):
             ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
-            k["curv_strips"](ws["X"], g, t(eps_m), t(eps2), t(0.25), *filt, oo[b, 0], *_strips(ws), ws["WS"])
+            k["curv_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), *filt, oo[b, 0],
+                             ws["WX"], *_strips(ws), ws["WS"])
         ctx.save_for_backward(normal_c, mask_c)
         ctx.params = (sigma, truncate, mask.dtype)
         return out
@@ -298,7 +306,7 @@ class _CurvednessFn(torch.autograd.Function):
         t = dt.type
         Y, N, GF, GX = (np.empty((c, *shp), dtype=dt) for c in (4, 3, 4, 4))
         for b in range(B):
-            ws, _ = _prepared(nn_[b], mm_[b, 0], sigma, g)
+            ws, _ = _prepared(nn_[b], mm_[b, 0], sigma, g, whole=True)
             X = ws["X"]
             _smooth_into(X, Y, sigma, g, ws)
             k["normalise"](Y, t(eps_m), t(1.0), N)
@@ -383,8 +391,9 @@ def cel_fused(
     tc = np.array(_TANH, dtype=nn_.dtype)
     for b in range(B):
         ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
-        k["cel_strips"](ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc, t(0.5 * (tw - 1)),
-                        t(0.5 * (th - 1)), tw, *filt, cc_[b], mm_[b, 0], Q, bgn, oo[b], *_strips(ws), ws["WS"], ws["WI"])
+        k["cel_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
+                        t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, *filt, cc_[b], Q, bgn, oo[b],
+                        ws["WX"], *_strips(ws), ws["WS"], ws["WI"])
     return out
 
 

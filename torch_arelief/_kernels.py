@@ -39,42 +39,68 @@ STRIP = 32
 COLUMN_BLOCK = 256
 
 
+@_hjit
+def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
+    # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
+    # or zeros for a row outside the image; E[i] = the row's extent [first, last + 1) of pixels
+    # with mask != 0 (empty: first >= last), when `extent`
+    H, W = mask.shape
+    x0 = X[0, xr, 1:W + 1]
+    x1 = X[1, xr, 1:W + 1]
+    x2 = X[2, xr, 1:W + 1]
+    x3 = X[3, xr, 1:W + 1]
+    if i < 0 or i >= H:
+        for j in range(W):
+            x0[j] = 0.0
+            x1[j] = 0.0
+            x2[j] = 0.0
+            x3[j] = 0.0
+        return
+    n0 = normal[0, i]
+    n1 = normal[1, i]
+    n2 = normal[2, i]
+    mi = mask[i]
+    for j in range(W):
+        nx = n0[j]
+        ny = n1[j]
+        nz = n2[j]
+        mm = mi[j]
+        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
+        x0[j] = mm if ok else 0.0
+        x1[j] = mm * nx if ok else 0.0
+        x2[j] = mm * ny if ok else 0.0
+        x3[j] = mm * nz if ok else 0.0
+    if not extent:
+        return
+    lo = W
+    for j in range(W):
+        if mi[j] != 0:  # NaN counts: the layer's output there is not the background
+            lo = j
+            break
+    hi = lo
+    for j in range(W - 1, lo - 1, -1):
+        if mi[j] != 0:
+            hi = j + 1
+            break
+    E[i, 0] = lo
+    E[i, 1] = hi
+
+
 @_pjit
 def prepare(normal, mask, X, E):  # pragma: no cover - numba
-    # X (4, H + 2, W + 2), zero on the ring: [m, m n], 0 where a normal or the mask is not finite;
-    # E (H, 2): the row's extent [first, last + 1) of pixels with mask != 0 (empty: first >= last)
-    H, W = mask.shape
+    # the whole stack X (4, H + 2, W + 2), zero on its one-pixel ring, and the row extents E (H, 2)
+    H = mask.shape[0]
     for i in nb.prange(H):
-        x0 = X[0, i + 1, 1:W + 1]
-        x1 = X[1, i + 1, 1:W + 1]
-        x2 = X[2, i + 1, 1:W + 1]
-        x3 = X[3, i + 1, 1:W + 1]
-        n0 = normal[0, i]
-        n1 = normal[1, i]
-        n2 = normal[2, i]
-        mi = mask[i]
-        for j in range(W):
-            nx = n0[j]
-            ny = n1[j]
-            nz = n2[j]
-            mm = mi[j]
-            ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
-            x0[j] = mm if ok else 0.0
-            x1[j] = mm * nx if ok else 0.0
-            x2[j] = mm * ny if ok else 0.0
-            x3[j] = mm * nz if ok else 0.0
-        lo = W
-        for j in range(W):
-            if mi[j] != 0:  # NaN counts: the layer's output there is not the background
-                lo = j
-                break
-        hi = lo
-        for j in range(W - 1, lo - 1, -1):
-            if mi[j] != 0:
-                hi = j + 1
-                break
-        E[i, 0] = lo
-        E[i, 1] = hi
+        prepare_row(normal, mask, i, X, i + 1, E, True)
+
+
+@_hjit
+def prepare_strip(normal, mask, i0, i1, r, XS, E):  # pragma: no cover - numba
+    # XS[:, l] = grown row i0 - r + l of the stack, l in [0, i1 - i0 + 2 + 2r): the rows the
+    # strip's vertical pass reads; the extents of rows i0 .. i1 - 1
+    for l in range(i1 - i0 + 2 + 2 * r):
+        i = i0 - r + l - 1  # image row of grown row i0 - r + l
+        prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1)
 
 
 # ----------------------------------------------------------------------------- FIR rows
@@ -419,15 +445,16 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
 
 # ----------------------------------------------------------------------------- fused forward
 @_hjit
-def strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
-    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2)
+def strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
+    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2); FIR: from
+    # the strip's stack XS (grown rows i0 - r ..), IIR: from the vertical pass Yv of the whole image
     nr = i1 - i0 + 2
-    if use_iir:  # Yv holds the vertical pass already
+    if use_iir:
         for l in range(nr):
             hiir_row(Yv, i0 + l, coef, ext, wb, Yt)
             normrow(Yt, eps_m, one, N, l)
         return
-    vstrip(X, g, r, i0, i0 + nr, V)
+    vstrip(XS, g, r, r, r + nr, V)
     for l in range(nr):
         for c in range(4):
             hrow(V[c, l], g, r, Yt[c])
@@ -453,8 +480,10 @@ def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
 
 
 @_pjit
-def curv_strips(X, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L, WV, WY, WB, WN, WS):  # pragma: no cover - numba
-    # L (H, W) = |J|_F gated by the (contained) mask
+def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L,
+                WX, WV, WY, WB, WN, WS):  # pragma: no cover - numba
+    # L (H, W) = |J|_F gated by the (contained) mask. FIR: each strip prepares its own rows of the
+    # stack (in WX); IIR: X, E and Yv (the vertical pass) are done for the whole image
     H, W = L.shape
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
@@ -467,10 +496,17 @@ def curv_strips(X, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L, WV, WY, W
         for s in range(t, ns, nt):
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
-            strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            if use_iir:
+                XS = X
+                off = 1
+            else:
+                XS = WX[t]
+                prepare_strip(normal, mask, i0, i1, r, XS, E)
+                off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
-                gi = X[0, i + 1, 1:W + 1]
+                gi = XS[0, i + off, 1:W + 1]
                 li = L[i]
                 for j in range(W):
                     v = sq[j] * quarter
@@ -538,9 +574,10 @@ def pack_quads(tex, Q):  # pragma: no cover - numba
 
 
 @_pjit
-def cel_strips(X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir, coef, ext, Yv,
-               conv, mask, Q, bg, out, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
-    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by row
+def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir, coef, ext, Yv,
+               conv, Q, bg, out, WX, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
+    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
+    # row; the stack as in curv_strips
     H, W = mask.shape
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
@@ -572,7 +609,14 @@ def cel_strips(X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir
         for s in range(t, ns, nt):
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
-            strip_normals(X, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            if use_iir:
+                XS = X
+                off = 1
+            else:
+                XS = WX[t]
+                prepare_strip(normal, mask, i0, i1, r, XS, E)
+                off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = E[i, 1]
@@ -588,7 +632,7 @@ def cel_strips(X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir
                     continue
                 n = hi - lo
                 jacobian_sq(N, i - i0, lo, hi, zero, sq)
-                gi = X[0, i + 1, 1 + lo:1 + hi]
+                gi = XS[0, i + off, 1 + lo:1 + hi]
                 c1 = conv[0, i, lo:hi]
                 c2 = conv[1, i, lo:hi]
                 for j in range(n):
