@@ -177,10 +177,36 @@ def fast_applicable(normal: torch.Tensor, mask: torch.Tensor) -> bool:
     return not _tracing()
 
 
+@functools.lru_cache(maxsize=64)
 def _gaussian(sigma: float, truncate: float, dtype: torch.dtype) -> Any:
+    """The sampled Gaussian as a numpy array, cached: a handful of tiny torch ops before a
+    kernel launch cost more than they seem (measured: about 0.4 ms at 1024^2, 2 threads)."""
     from .relief import gaussian_kernels1d
 
     return gaussian_kernels1d(sigma, truncate, dtype=dtype)[0].numpy()
+
+
+@functools.lru_cache(maxsize=8)
+def _typed(values: tuple[float, ...], dtype: Any) -> Any:
+    """A small constant numpy array (cached, never written)."""
+    return _np.array(values, dtype=dtype)
+
+
+def _background_values(background: Any) -> tuple[float, ...] | None:
+    """The background as a tuple of floats, or ``None`` when it is not 1 or 3 finite values."""
+    if isinstance(background, (int, float)):
+        vals: tuple[float, ...] = (float(background),)
+    else:
+        try:
+            if isinstance(background, torch.Tensor):
+                vals = tuple(float(v) for v in background.detach().flatten().tolist())
+            else:
+                vals = tuple(float(v) for v in background)
+        except (TypeError, ValueError):
+            return None
+    if len(vals) not in (1, 3) or not all(math.isfinite(v) for v in vals):
+        return None
+    return vals
 
 
 def uses_iir(radius: int, height: int, width: int) -> bool:
@@ -364,14 +390,12 @@ def cel_fused(
     """
     np = _np
     C = int(texture.shape[0])
-    bg = torch.as_tensor(background, dtype=torch.float64).flatten()
-    if C not in (1, 3) or bg.numel() not in (1, 3) or not bool(torch.isfinite(bg).all()):
+    bgv = _background_values(background)
+    if C not in (1, 3) or bgv is None or (C == 3 and len(bgv) != 3):
         return None
-    co = max(C, int(bg.numel()))
-    if bg.numel() == 1:
-        bg = bg.expand(co)
-    elif C == 3 and bg.numel() != 3:
-        return None
+    co = max(C, len(bgv))
+    if len(bgv) == 1:
+        bgv = bgv * co
     th, tw = int(texture.shape[1]), int(texture.shape[2])
     if th * tw * 4 >= 2**31:
         return None
@@ -379,16 +403,16 @@ def cel_fused(
     k = _build_kernels()
     B, _, H, W = normal.shape
     nn_ = normal.detach().contiguous().numpy()
-    mm_ = mask.detach().to(dtype).contiguous().numpy()
-    cc_ = convexity.detach().to(dtype).contiguous().numpy()
+    mm_ = (mask if mask.dtype == dtype else mask.to(dtype)).detach().contiguous().numpy()
+    cc_ = (convexity if convexity.dtype == dtype else convexity.to(dtype)).detach().contiguous().numpy()
     Q = _quads(texture, dtype)
-    bgn = bg.to(dtype).contiguous().numpy()
+    bgn = _typed(bgv, nn_.dtype)
     g = _gaussian(sigma, truncate, dtype)
     eps_m, eps2 = _consts()
     out = torch.empty((B, co, H, W), dtype=dtype)
     oo = out.numpy()
     t = np.dtype(nn_.dtype).type
-    tc = np.array(_TANH, dtype=nn_.dtype)
+    tc = _typed(_TANH, nn_.dtype)
     for b in range(B):
         ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
