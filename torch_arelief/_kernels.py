@@ -42,8 +42,8 @@ COLUMN_BLOCK = 256
 @_hjit
 def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
     # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
-    # or zeros for a row outside the image; E[i] = the row's extent [first, last + 1) of pixels
-    # with mask != 0 (empty: first >= last), when `extent`
+    # or zeros for a row outside the image. Returns the row's extent [first, last + 1) of pixels
+    # with mask != 0 (empty: first >= last; X is 0 outside it), also written to E[i] when `extent`
     H, W = mask.shape
     x0 = X[0, xr, 1:W + 1]
     x1 = X[1, xr, 1:W + 1]
@@ -55,7 +55,7 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
             x1[j] = 0.0
             x2[j] = 0.0
             x3[j] = 0.0
-        return
+        return W, W
     n0 = normal[0, i]
     n1 = normal[1, i]
     n2 = normal[2, i]
@@ -70,8 +70,6 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
         x1[j] = mm * nx if ok else 0.0
         x2[j] = mm * ny if ok else 0.0
         x3[j] = mm * nz if ok else 0.0
-    if not extent:
-        return
     lo = W
     for j in range(W):
         if mi[j] != 0:  # NaN counts: the layer's output there is not the background
@@ -82,8 +80,10 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
         if mi[j] != 0:
             hi = j + 1
             break
-    E[i, 0] = lo
-    E[i, 1] = hi
+    if extent:
+        E[i, 0] = lo
+        E[i, 1] = hi
+    return lo, hi
 
 
 @_pjit
@@ -97,10 +97,18 @@ def prepare(normal, mask, X, E):  # pragma: no cover - numba
 @_hjit
 def prepare_strip(normal, mask, i0, i1, r, XS, E):  # pragma: no cover - numba
     # XS[:, l] = grown row i0 - r + l of the stack, l in [0, i1 - i0 + 2 + 2r): the rows the
-    # strip's vertical pass reads; the extents of rows i0 .. i1 - 1
+    # strip's vertical pass reads; the extents of rows i0 .. i1 - 1 into E. Returns the grown
+    # columns [c0, c1) outside which all these rows are 0 (empty: c0 >= c1).
+    W = mask.shape[1]
+    lo_u = W
+    hi_u = 0
     for l in range(i1 - i0 + 2 + 2 * r):
         i = i0 - r + l - 1  # image row of grown row i0 - r + l
-        prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1)
+        lo, hi = prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1)
+        if hi > lo:
+            lo_u = min(lo_u, lo)
+            hi_u = max(hi_u, hi)
+    return lo_u + 1, hi_u + 1
 
 
 # ----------------------------------------------------------------------------- FIR rows
@@ -244,26 +252,26 @@ def hrow(src, g, r, dst):  # pragma: no cover - numba
 
 
 @_hjit
-def vstrip(X, g, r, y0, y1, V):  # pragma: no cover - numba
-    # V[c, l, r:r + Wp] = vertical FIR of X at rows y0 + l, column block by column block
-    Wp = X.shape[2]
+def vstrip(X, g, r, y0, y1, c0, c1, V):  # pragma: no cover - numba
+    # V[c, l, r + c0:r + c1] = vertical FIR of X at rows y0 + l, columns c0:c1, block by block
     for c in range(X.shape[0]):
-        for j0 in range(0, Wp, COLUMN_BLOCK):
-            j1 = min(j0 + COLUMN_BLOCK, Wp)
+        for j0 in range(c0, c1, COLUMN_BLOCK):
+            j1 = min(j0 + COLUMN_BLOCK, c1)
             for y in range(y0, y1):
                 vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1])
 
 
 @_hjit
-def normrow(Yt, eps_m, one, N, l):  # pragma: no cover - numba
-    m = Yt[0]
-    f1 = Yt[1]
-    f2 = Yt[2]
-    f3 = Yt[3]
-    n0 = N[0, l]
-    n1 = N[1, l]
-    n2 = N[2, l]
-    for j in range(m.shape[0]):
+def normrow(Yt, eps_m, one, N, l, a, b):  # pragma: no cover - numba
+    # N[:, l, a:b] = F / max(M, eps) from Yt = [M, F] (columns a:b)
+    m = Yt[0, a:b]
+    f1 = Yt[1, a:b]
+    f2 = Yt[2, a:b]
+    f3 = Yt[3, a:b]
+    n0 = N[0, l, a:b]
+    n1 = N[1, l, a:b]
+    n2 = N[2, l, a:b]
+    for j in range(b - a):
         mm = m[j]
         inv = one / (mm if mm > eps_m else eps_m)
         n0[j] = f1[j] * inv
@@ -437,7 +445,7 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
         for s in range(t, ns, nt):
             y0 = s * STRIP
             y1 = min(y0 + STRIP, Hp)
-            vstrip(X, g, r, y0, y1, V)
+            vstrip(X, g, r, y0, y1, 0, Wp, V)
             for y in range(y0, y1):
                 for c in range(C):
                     hrow(V[c, y - y0], g, r, Y[c, y])
@@ -445,20 +453,41 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
 
 # ----------------------------------------------------------------------------- fused forward
 @_hjit
-def strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
+def strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
     # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2); FIR: from
     # the strip's stack XS (grown rows i0 - r ..), IIR: from the vertical pass Yv of the whole image
+    # (FIR: only on the columns c0:c1 where XS is not 0, widened by r; N is 0 elsewhere)
     nr = i1 - i0 + 2
+    Wp = N.shape[2]
     if use_iir:
         for l in range(nr):
             hiir_row(Yv, i0 + l, coef, ext, wb, Yt)
-            normrow(Yt, eps_m, one, N, l)
+            normrow(Yt, eps_m, one, N, l, 0, Wp)
         return
-    vstrip(XS, g, r, r, r + nr, V)
+    zero = one - one
+    a = max(0, c0 - r)
+    b = min(Wp, c1 + r)
+    if c1 <= c0:
+        a = b = 0
+    for l in range(nr):
+        for c in range(3):  # outside the window
+            row = N[c, l]
+            for j in range(a):
+                row[j] = zero
+            for j in range(b, Wp):
+                row[j] = zero
+    if b <= a:
+        return
+    vstrip(XS, g, r, r, r + nr, c0, c1, V)
     for l in range(nr):
         for c in range(4):
-            hrow(V[c, l], g, r, Yt[c])
-        normrow(Yt, eps_m, one, N, l)
+            pad = V[c, l]  # padded index p = grown column + r; zero where the pass reads beyond c0:c1
+            for j in range(a, c0 + r):
+                pad[j] = zero
+            for j in range(c1 + r, b + 2 * r):
+                pad[j] = zero
+            hrow(pad[a:b + 2 * r], g, r, Yt[c, a:b])
+        normrow(Yt, eps_m, one, N, l, a, b)
 
 
 @_hjit
@@ -499,11 +528,13 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
             if use_iir:
                 XS = X
                 off = 1
+                c0 = 0
+                c1 = W + 2
             else:
                 XS = WX[t]
-                prepare_strip(normal, mask, i0, i1, r, XS, E)
+                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E)
                 off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
                 gi = XS[0, i + off, 1:W + 1]
@@ -612,11 +643,13 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
             if use_iir:
                 XS = X
                 off = 1
+                c0 = 0
+                c1 = W + 2
             else:
                 XS = WX[t]
-                prepare_strip(normal, mask, i0, i1, r, XS, E)
+                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E)
                 off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = E[i, 1]
