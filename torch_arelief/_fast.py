@@ -80,9 +80,9 @@ def _build_kernels() -> dict[str, Any]:
         return _KERNELS
     from . import _kernels as K
 
-    def iir(X: Any, coef: Any, ext: int, Y: Any) -> None:
+    def iir(X: Any, coef: Any, ext: int, Y: Any, WT: Any = None) -> None:
         """The whole recursive Gaussian of a ``(C, Hp, Wp)`` stack, ``X -> Y``."""
-        K.viir(X, coef, ext, Y)
+        K.viir(X, coef, ext, Y, _viir_scratch(X.shape, ext, X.dtype) if WT is None else WT)
         K.hiir(Y, coef, ext)
 
     _KERNELS.update({name: getattr(K, name) for name in (
@@ -240,6 +240,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
             "X": np.zeros((4, Hp, Wp), dtype=dtype),  # its one-pixel ring stays 0
             "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
             "Yv": np.empty((4, Hp, Wp) if iir else (4, 1, 1), dtype=dtype),  # vertical IIR pass
+            "WT": _viir_scratch((4, Hp, Wp), ext, dtype) if iir else np.zeros((1, 1, 1), dtype=dtype),
             "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, Wp), dtype=dtype),  # a strip's rows of X; ring columns 0
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dtype),  # r zero columns each side stay 0
             "WY": np.empty((nt, 4, Wp), dtype=dtype),
@@ -250,6 +251,18 @@ def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
         }
         _WORKSPACE.buffers = ws
     return ws
+
+
+#: Column chunk of the vertical recursive pass (its recursion state rows stay in L1).
+_VIIR_CHUNK = 1024
+
+
+def _viir_scratch(shape: tuple[int, ...], ext: int, dtype: Any) -> Any:
+    """Scratch of :func:`torch_arelief._kernels.viir` for a ``(C, Hp, Wp)`` stack: the rows past the
+    border, per channel and column chunk (preallocated: a fresh 0.25 MB per task costs page faults)."""
+    C, _, Wp = shape
+    ch = min(_VIIR_CHUNK, Wp)
+    return _np.zeros((C * ((Wp + ch - 1) // ch), ext + 3, ch), dtype=dtype)
 
 
 def _filter_params(sigma: float, g: Any, H: int, W: int, dtype: Any) -> tuple[int, bool, Any, int]:
@@ -266,7 +279,7 @@ def _smooth_into(X: Any, Y: Any, sigma: float, g: Any, ws: dict[str, Any]) -> No
     k = _build_kernels()
     _, use_iir, coef, ext = _filter_params(sigma, g, X.shape[1] - 2, X.shape[2] - 2, X.dtype)
     if use_iir:
-        k["iir"](X, coef, ext, Y)
+        k["iir"](X, coef, ext, Y, ws["WT"])
     else:
         k["fir"](X, g, Y, ws["WV"])
 
@@ -285,7 +298,7 @@ def _prepared(normal: Any, mask: Any, sigma: float, g: Any, whole: bool = False)
     if use_iir or whole:
         k["prepare"](normal, mask, ws["X"], ws["E"])
     if use_iir:
-        k["viir"](ws["X"], coef, ext, ws["Yv"])
+        k["viir"](ws["X"], coef, ext, ws["Yv"], ws["WT"])
     return ws, (use_iir, coef, ext, ws["Yv"])
 
 

@@ -283,7 +283,7 @@ def normrow(Yt, eps_m, one, N, l, a, b):  # pragma: no cover - numba
 @_hjit
 def viir_block(X, c, j0, j1, coef, ext, Y, tail):  # pragma: no cover - numba
     # Causal then anti-causal recursion down the columns j0:j1 of channel c, in place in Y;
-    # the causal pass runs `ext` zero rows past the border (kept in `tail`, (ext + 3, cw)).
+    # the causal pass runs `ext` zero rows past the border (kept in `tail`, (ext + 3, >= cw)).
     Hp = X.shape[1]
     bb = coef[0]
     a1 = coef[1]
@@ -296,11 +296,11 @@ def viir_block(X, c, j0, j1, coef, ext, Y, tail):  # pragma: no cover - numba
             w0 = Y[c, i, j0:j1]
             xr = X[c, i, j0:j1]
         else:
-            w0 = tail[i - Hp]
+            w0 = tail[i - Hp, :n]
         if i >= 3:
-            w1 = Y[c, i - 1, j0:j1] if i - 1 < Hp else tail[i - 1 - Hp]
-            w2 = Y[c, i - 2, j0:j1] if i - 2 < Hp else tail[i - 2 - Hp]
-            w3 = Y[c, i - 3, j0:j1] if i - 3 < Hp else tail[i - 3 - Hp]
+            w1 = Y[c, i - 1, j0:j1] if i - 1 < Hp else tail[i - 1 - Hp, :n]
+            w2 = Y[c, i - 2, j0:j1] if i - 2 < Hp else tail[i - 2 - Hp, :n]
+            w3 = Y[c, i - 3, j0:j1] if i - 3 < Hp else tail[i - 3 - Hp, :n]
             if i < Hp:
                 for j in range(n):
                     w0[j] = bb * xr[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
@@ -322,26 +322,26 @@ def viir_block(X, c, j0, j1, coef, ext, Y, tail):  # pragma: no cover - numba
         tail[t - 2, j] = zero
         tail[t - 3, j] = zero
     for i in range(Hp + ext - 1, -1, -1):
-        w0 = Y[c, i, j0:j1] if i < Hp else tail[i - Hp]
-        w1 = Y[c, i + 1, j0:j1] if i + 1 < Hp else tail[i + 1 - Hp]
-        w2 = Y[c, i + 2, j0:j1] if i + 2 < Hp else tail[i + 2 - Hp]
-        w3 = Y[c, i + 3, j0:j1] if i + 3 < Hp else tail[i + 3 - Hp]
+        w0 = Y[c, i, j0:j1] if i < Hp else tail[i - Hp, :n]
+        w1 = Y[c, i + 1, j0:j1] if i + 1 < Hp else tail[i + 1 - Hp, :n]
+        w2 = Y[c, i + 2, j0:j1] if i + 2 < Hp else tail[i + 2 - Hp, :n]
+        w3 = Y[c, i + 3, j0:j1] if i + 3 < Hp else tail[i + 3 - Hp, :n]
         for j in range(n):
             w0[j] = bb * w0[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
 
 
 @_pjit
-def viir(X, coef, ext, Y):  # pragma: no cover - numba
-    # vertical recursive Gaussian of every channel, X -> Y (same shape)
+def viir(X, coef, ext, Y, WT):  # pragma: no cover - numba
+    # vertical recursive Gaussian of every channel, X -> Y (same shape), in column chunks of
+    # WT.shape[2]; WT (channels * chunks, ext + 3, chunk) scratch for the rows past the border
     C, Hp, Wp = X.shape
-    CH = 1024
+    CH = WT.shape[2]
     nch = (Wp + CH - 1) // CH
     for idx in nb.prange(C * nch):
         c = idx // nch
         j0 = (idx % nch) * CH
         j1 = min(j0 + CH, Wp)
-        tail = np.zeros((ext + 3, j1 - j0), dtype=X.dtype)
-        viir_block(X, c, j0, j1, coef, ext, Y, tail)
+        viir_block(X, c, j0, j1, coef, ext, Y, WT[idx])
 
 
 @_hjit
