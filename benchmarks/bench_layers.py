@@ -15,7 +15,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from .harness import median_ms
+from .harness import interleaved_ms, median_ms
 
 __all__ = [
     "make_inputs",
@@ -109,29 +109,40 @@ def _layer(sigma: float, backend: str = "auto", learnable: bool = False) -> torc
 
 
 def layer_rows(sizes: list[int], sigmas: list[float], repeats: int, naive: bool = True) -> list[dict[str, Any]]:
-    """Per size and sigma: the fast layer, the reference-backend layer, the naive chain; per size: the floor."""
+    """Per size and sigma: the fast layer, the reference-backend layer, the naive chain; per size: the floor.
+
+    All rows of one size are timed in interleaved rounds (:func:`interleaved_ms`),
+    so their ratios come from the same stretch of machine time.
+    """
     rows: list[dict[str, Any]] = []
     tex = _texture()
     for size in sizes:
         inp = make_inputs(size)
         n, c, m = inp["normal"], inp["convexity"], inp["mask"]
         out = torch.empty_like(m)
-        floor = median_ms(lambda: floor_pass(n, c, m, out), repeats + 4)
+        fns: dict[str, Any] = {"floor": lambda: floor_pass(n, c, m, out)}
+        counts: dict[str, int] = {}
+        for sigma in sigmas:
+            fast, ref = _layer(sigma), _layer(sigma, "reference")
+            fns[f"fast{sigma}"] = lambda layer=fast: layer(n, c, m)
+            fns[f"ref{sigma}"] = lambda layer=ref: layer(n, c, m)
+            counts[f"ref{sigma}"] = max(1, repeats // 2)
+            if naive:
+                fns[f"naive{sigma}"] = lambda s=sigma: naive_layer(n, c, m, s, tex)
+                counts[f"naive{sigma}"] = max(1, repeats // 2)
+        with torch.no_grad():
+            t = interleaved_ms(fns, repeats, warmup=1, counts=counts)
+        floor = t["floor"]
         rows.append({"row": "floor (1 elementwise pass)", "size": size, "sigma": None, "ms": floor})
         for sigma in sigmas:
-            fast = _layer(sigma)
-            ref = _layer(sigma, "reference")
-            with torch.no_grad():
-                t_fast = median_ms(lambda: fast(n, c, m), repeats)
-                t_ref = median_ms(lambda: ref(n, c, m), max(1, repeats // 2), warmup=1)
-                row = {
-                    "row": "layer (ApparentRelief+CelShading, auto)", "size": size, "sigma": sigma, "ms": t_fast,
-                    "x_floor": t_fast / floor, "ref_backend_ms": t_ref, "speedup_vs_ref_backend": t_ref / t_fast,
-                }
-                if naive:
-                    t_naive = median_ms(lambda: naive_layer(n, c, m, sigma, tex), max(1, repeats // 2), warmup=1)
-                    row["naive_ms"] = t_naive
-                    row["speedup_vs_naive"] = t_naive / t_fast
+            t_fast, t_ref = t[f"fast{sigma}"], t[f"ref{sigma}"]
+            row = {
+                "row": "layer (ApparentRelief+CelShading, auto)", "size": size, "sigma": sigma, "ms": t_fast,
+                "x_floor": t_fast / floor, "ref_backend_ms": t_ref, "speedup_vs_ref_backend": t_ref / t_fast,
+            }
+            if naive:
+                row["naive_ms"] = t[f"naive{sigma}"]
+                row["speedup_vs_naive"] = t[f"naive{sigma}"] / t_fast
             rows.append(row)
     return rows
 
@@ -157,9 +168,8 @@ def backward_rows(size: int, sigmas: list[float], repeats: int) -> list[dict[str
             layer.arm.texture.grad = None
             layer(n, c, m).sum().backward()
 
-        t_f = median_ms(fwd, repeats)
-        t_i = median_ms(fwd_inference, repeats)
-        t_fb = median_ms(fwd_bwd, repeats)
+        t = interleaved_ms({"f": fwd, "i": fwd_inference, "fb": fwd_bwd}, repeats)
+        t_f, t_i, t_fb = t["f"], t["i"], t["fb"]
         ok = n.grad is not None and layer.arm.texture.grad is not None
         rows.append({"row": "forward+backward (grad normal, ARM)", "size": size, "sigma": sigma, "ms": t_fb,
                      "forward_ms": t_f, "x_forward": t_fb / t_f, "inference_forward_ms": t_i,

@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 import torch
 
-__all__ = ["set_threads", "median_ms", "machine_info"]
+__all__ = ["set_threads", "median_ms", "interleaved_ms", "machine_info"]
 
 
 def set_threads(n: int | None = None) -> int:
@@ -45,6 +45,31 @@ def median_ms(fn: Callable[[], Any], repeats: int = 7, warmup: int = 2) -> float
         fn()
         times.append((time.perf_counter() - t0) * 1e3)
     return float(statistics.median(times))
+
+
+def interleaved_ms(
+    fns: dict[str, Callable[[], Any]], repeats: int = 7, warmup: int = 2, counts: dict[str, int] | None = None
+) -> dict[str, float]:
+    """Median wall times (ms) of several functions measured in interleaved rounds.
+
+    Round ``k`` runs every function once (those with a smaller entry in
+    ``counts`` only in their first rounds), so all of them see the same machine
+    state: on a shared VM whose speed drifts over seconds, the ratios between
+    them stay meaningful where back-to-back blocks of repeats would not.
+    """
+    counts = counts or {}
+    for fn in fns.values():
+        for _ in range(max(0, warmup)):
+            fn()
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for k_round in range(max(1, repeats)):
+        for name, fn in fns.items():
+            if k_round >= max(1, counts.get(name, repeats)):
+                continue
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) * 1e3)
+    return {k: float(statistics.median(v)) for k, v in times.items()}
 
 
 def _cpu_model() -> str:
