@@ -265,6 +265,19 @@ def _viir_scratch(shape: tuple[int, ...], ext: int, dtype: Any) -> Any:
     return _np.zeros((C * ((Wp + ch - 1) // ch), ext + 3, ch), dtype=dtype)
 
 
+def _backward_buffers(ws: dict[str, Any]) -> dict[str, Any]:
+    """The backward pass's whole-image arrays, kept in the forward workspace once made."""
+    bw = ws.get("backward")
+    if bw is None:
+        np = _np
+        _, Hp, Wp = ws["X"].shape
+        dt = ws["X"].dtype
+        bw = {name: np.empty((c, Hp, Wp), dtype=dt) for name, c in (("Y", 4), ("N", 3), ("GF", 4), ("GX", 4))}
+        bw["A"] = np.zeros((6, Hp + 2, Wp + 2), dtype=dt)  # dLoss/dJ; its two-pixel ring stays 0
+        ws["backward"] = bw
+    return bw
+
+
 def _filter_params(sigma: float, g: Any, H: int, W: int, dtype: Any) -> tuple[int, bool, Any, int]:
     """``(radius, use_iir, iir coefficients, iir extension)`` for this kernel on this image."""
     r = (g.shape[0] - 1) // 2
@@ -340,17 +353,14 @@ class _CurvednessFn(torch.autograd.Function):
         gnormal = torch.empty_like(normal_c)
         gmask = torch.empty_like(mask_c)
         nn_, mm_ = normal_c.numpy(), mask_c.numpy()
-        shp = (H + 2, W + 2)
-        dt = nn_.dtype
-        t = dt.type
-        Y, N, GF, GX = (np.empty((c, *shp), dtype=dt) for c in (4, 3, 4, 4))
+        t = nn_.dtype.type
         for b in range(B):
             ws, _ = _prepared(nn_[b], mm_[b, 0], sigma, g, whole=True)
-            X = ws["X"]
+            bw = _backward_buffers(ws)
+            X, Y, N, A, GF, GX = ws["X"], bw["Y"], bw["N"], bw["A"], bw["GF"], bw["GX"]
             _smooth_into(X, Y, sigma, g, ws)
             k["normalise"](Y, t(eps_m), t(1.0), N)
-            A = np.zeros((6, *shp), dtype=dt)
-            k["curv_backward"](Y, N, X, gout_c[b, 0], t(eps_m), t(eps2), t(0.5), A, GF)
+            k["curv_backward"](Y, N, X, gout_c[b, 0], t(eps_m), t(eps2), t(0.5), A, GF, ws["WS"])
             _smooth_into(GF, GX, sigma, g, ws)  # the Gaussian is symmetric: its own adjoint
             k["input_grads"](nn_[b], mm_[b, 0], GX, gnormal.numpy()[b], gmask.numpy()[b, 0])
         gn = gnormal if ctx.needs_input_grad[0] else None

@@ -704,79 +704,111 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
 # ----------------------------------------------------------------------------- backward, G-buffer
 @_pjit
 def normalise(Y, eps_m, one, N):  # pragma: no cover - numba
-    # scalars arrive typed like the arrays: a float64 literal would promote float32 loops
-    _, Hp, Wp = Y.shape
-    for i in nb.prange(Hp):
+    # N = F / max(M, eps) for the whole stack Y = [M, F]
+    Wp = Y.shape[2]
+    for i in nb.prange(Y.shape[1]):
+        m = Y[0, i]
+        f1 = Y[1, i]
+        f2 = Y[2, i]
+        f3 = Y[3, i]
+        n0 = N[0, i]
+        n1 = N[1, i]
+        n2 = N[2, i]
         for j in range(Wp):
-            m = Y[0, i, j]
-            inv = one / (m if m > eps_m else eps_m)
-            N[0, i, j] = Y[1, i, j] * inv
-            N[1, i, j] = Y[2, i, j] * inv
-            N[2, i, j] = Y[3, i, j] * inv
+            mm = m[j]
+            inv = one / (mm if mm > eps_m else eps_m)
+            n0[j] = f1[j] * inv
+            n1[j] = f2[j] * inv
+            n2[j] = f3[j] * inv
 
 
 @_pjit
-def curv_backward(Y, N, X, gL, eps_m, eps2, half, A, GF):  # pragma: no cover - numba
-    # A (6, Hp, Wp) zero: dL/dJ scaled by the incoming gradient, on the interior
+def curv_backward(Y, N, X, gL, eps_m, eps2, half, A, GF, sq):  # pragma: no cover - numba
+    # The adjoint of n~ = F / max(M, eps), J = central differences of n~, L = |J|: from dLoss/dL
+    # (gL, (H, W)) to dLoss/d[M, F] (GF, (4, Hp, Wp)). A (6, Hp + 2, Wp + 2) holds dLoss/dJ on
+    # the image grown by two pixels (its ring of two stays 0); sq (threads, >= 1, W) scratch.
     H, W = gL.shape
-    _, Hp, Wp = Y.shape
+    Hp, Wp = H + 2, W + 2
     zero = half - half
     one = half + half
-    for i in nb.prange(H):
-        for j in range(W):
-            sq = zero
+    nt = sq.shape[0]
+    for t in nb.prange(nt):
+        s = sq[t, 0]
+        for i in range(t, H, nt):
+            for j in range(W):
+                s[j] = zero
             for c in range(3):
-                jx = half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
-                jy = half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
-                sq += jx * jx + jy * jy
-            if sq > eps2 and X[0, i + 1, j + 1] > zero:
-                k = gL[i, j] / math.sqrt(sq)
-                for c in range(3):
-                    A[c, i + 1, j + 1] = k * half * (N[c, i + 1, j + 2] - N[c, i + 1, j])
-                    A[3 + c, i + 1, j + 1] = k * half * (N[c, i + 2, j + 1] - N[c, i, j + 1])
+                rgt = N[c, i + 1, 2:W + 2]
+                lft = N[c, i + 1, 0:W]
+                dn = N[c, i + 2, 1:W + 1]
+                up = N[c, i, 1:W + 1]
+                for j in range(W):
+                    jx = half * (rgt[j] - lft[j])
+                    jy = half * (dn[j] - up[j])
+                    s[j] += jx * jx + jy * jy
+            gate = X[0, i + 1, 1:W + 1]
+            gi = gL[i]
+            for j in range(W):  # s <- dL/dJ scale: gL / L where L > 0, else 0
+                v = s[j]
+                s[j] = gi[j] / math.sqrt(v) if (v > eps2 and gate[j] > zero) else zero
+            for c in range(3):
+                rgt = N[c, i + 1, 2:W + 2]
+                lft = N[c, i + 1, 0:W]
+                dn = N[c, i + 2, 1:W + 1]
+                up = N[c, i, 1:W + 1]
+                ax = A[c, i + 2, 2:W + 2]
+                ay = A[3 + c, i + 2, 2:W + 2]
+                for j in range(W):
+                    ax[j] = s[j] * (half * (rgt[j] - lft[j]))
+                    ay[j] = s[j] * (half * (dn[j] - up[j]))
     for y in nb.prange(Hp):
+        m = Y[0, y]
+        g0 = GF[0, y]
         for x in range(Wp):
-            m = Y[0, y, x]
-            big = m > eps_m
-            inv = one / (m if big else eps_m)
-            gm = zero
-            for c in range(3):
-                gn = zero
-                if x >= 1:
-                    gn += half * A[c, y, x - 1]
-                if x + 1 < Wp:
-                    gn -= half * A[c, y, x + 1]
-                if y >= 1:
-                    gn += half * A[3 + c, y - 1, x]
-                if y + 1 < Hp:
-                    gn -= half * A[3 + c, y + 1, x]
-                GF[c + 1, y, x] = gn * inv
-                gm -= gn * N[c, y, x] * inv
-            GF[0, y, x] = gm if big else zero
+            g0[x] = zero
+        for c in range(3):
+            # grown pixel (y, x) is A's (y + 1, x + 1); N[c, y, x] enters jx at x -+ 1 and jy at y -+ 1
+            al = A[c, y + 1, 0:Wp]
+            ar = A[c, y + 1, 2:Wp + 2]
+            au = A[3 + c, y, 1:Wp + 1]
+            ad = A[3 + c, y + 2, 1:Wp + 1]
+            nc = N[c, y]
+            gc = GF[c + 1, y]
+            for x in range(Wp):
+                mm = m[x]
+                inv = one / (mm if mm > eps_m else eps_m)
+                gn = half * ((al[x] - ar[x]) + (au[x] - ad[x]))
+                gc[x] = gn * inv
+                g0[x] -= gn * nc[x] * inv if mm > eps_m else zero
 
 
 @_pjit
 def input_grads(normal, mask, GX, gnormal, gmask):  # pragma: no cover - numba
+    # the adjoint of X = [m, m n] (0 where not finite): from dLoss/dX (GX) to the inputs
     H, W = mask.shape
     for i in nb.prange(H):
+        n0 = normal[0, i]
+        n1 = normal[1, i]
+        n2 = normal[2, i]
+        mi = mask[i]
+        g0 = GX[0, i + 1, 1:W + 1]
+        g1 = GX[1, i + 1, 1:W + 1]
+        g2 = GX[2, i + 1, 1:W + 1]
+        g3 = GX[3, i + 1, 1:W + 1]
+        o0 = gnormal[0, i]
+        o1 = gnormal[1, i]
+        o2 = gnormal[2, i]
+        om = gmask[i]
         for j in range(W):
-            nx = normal[0, i, j]
-            ny = normal[1, i, j]
-            nz = normal[2, i, j]
-            mm = mask[i, j]
-            if math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz) and math.isfinite(mm):
-                g1 = GX[1, i + 1, j + 1]
-                g2 = GX[2, i + 1, j + 1]
-                g3 = GX[3, i + 1, j + 1]
-                gnormal[0, i, j] = mm * g1
-                gnormal[1, i, j] = mm * g2
-                gnormal[2, i, j] = mm * g3
-                gmask[i, j] = GX[0, i + 1, j + 1] + nx * g1 + ny * g2 + nz * g3
-            else:
-                gnormal[0, i, j] = 0.0
-                gnormal[1, i, j] = 0.0
-                gnormal[2, i, j] = 0.0
-                gmask[i, j] = 0.0
+            nx = n0[j]
+            ny = n1[j]
+            nz = n2[j]
+            mm = mi[j]
+            ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)
+            o0[j] = mm * g1[j] if ok else 0.0
+            o1[j] = mm * g2[j] if ok else 0.0
+            o2[j] = mm * g3[j] if ok else 0.0
+            om[j] = g0[j] + nx * g1[j] + ny * g2[j] + nz * g3[j] if ok else 0.0
 
 
 @_pjit
