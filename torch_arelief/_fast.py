@@ -388,7 +388,7 @@ def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
     if _QUADS.get("key") != key:
         tex = texture.detach().to(dtype).contiguous().numpy()
         C, th, tw = tex.shape
-        Q = _np.empty((C, th * tw * 4), dtype=tex.dtype)
+        Q = _np.empty((C, (th + 1) * (tw + 1)), dtype=tex.dtype)
         _build_kernels()["pack_quads"](tex, Q)
         _QUADS.clear()
         _QUADS.update(key=key, Q=Q)
@@ -420,7 +420,7 @@ def cel_fused(
     if len(bgv) == 1:
         bgv = bgv * co
     th, tw = int(texture.shape[1]), int(texture.shape[2])
-    if th * tw * 4 >= 2**31:
+    if (th + 1) * (tw + 1) >= 2**31:
         return None
     dtype = normal.dtype
     k = _build_kernels()

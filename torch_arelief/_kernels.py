@@ -590,18 +590,14 @@ def hiir(Y, coef, ext):  # pragma: no cover - numba
 
 @_hjit
 def pack_quads(tex, Q):  # pragma: no cover - numba
-    # Q (C, th * tw * 4): the four bilinear corners of every texel, border-clamped, side by side
+    # Q (C, (th + 1) * (tw + 1)): the texture with its last row and column repeated once more, so
+    # that the four bilinear corners of any texel are at k, k + 1, k + tw + 1, k + tw + 2
     C, th, tw = tex.shape
     for c in range(C):
-        for y in range(th):
-            y1 = min(y + 1, th - 1)
-            for x in range(tw):
-                x1 = min(x + 1, tw - 1)
-                b = (y * tw + x) * 4
-                Q[c, b] = tex[c, y, x]
-                Q[c, b + 1] = tex[c, y, x1]
-                Q[c, b + 2] = tex[c, y1, x]
-                Q[c, b + 3] = tex[c, y1, x1]
+        for y in range(th + 1):
+            ys = min(y, th - 1)
+            for x in range(tw + 1):
+                Q[c, y * (tw + 1) + x] = tex[c, ys, min(x, tw - 1)]
 
 
 @_pjit
@@ -630,7 +626,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
     q2 = tc[9]
     q3 = tc[10]
     q4 = tc[11]
-    twi = np.int32(tw)
+    twi = np.int32(tw + 1)  # row stride of the padded texture
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
@@ -685,7 +681,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
                     y0 = np.int32(y)
                     fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
                     fys[j] = y - np.float32(y0)
-                    idx[j] = (y0 * twi + x0) * np.int32(4)
+                    idx[j] = y0 * twi + x0
                 mr = mi[lo:hi]
                 for c in range(Co):
                     q = Q[c if C > 1 else 0]
@@ -696,7 +692,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
                         fy = fys[j]
                         k = idx[j]
                         v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                            + fy * ((one - fx) * q[k + 2] + fx * q[k + 3])
+                            + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
                         m = mr[j]
                         o[j] = v * m + b * (one - m)
 
