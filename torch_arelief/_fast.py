@@ -241,7 +241,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
             "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
             "Yv": np.empty((4, Hp, Wp) if iir else (4, 1, 1), dtype=dtype),  # vertical IIR pass
             "WT": _viir_scratch((4, Hp, Wp), ext, dtype) if iir else np.zeros((1, 1, 1), dtype=dtype),
-            "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, Wp), dtype=dtype),  # a strip's rows of X; ring columns 0
+            "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dtype)), dtype=dtype),  # a strip's X rows
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dtype),  # r zero columns each side stay 0
             "WY": np.empty((nt, 4, Wp), dtype=dtype),
             "WB": np.empty((nt, 4, Wp + ext), dtype=dtype),
@@ -276,6 +276,15 @@ def _backward_buffers(ws: dict[str, Any]) -> dict[str, Any]:
         bw["A"] = np.zeros((6, Hp + 2, Wp + 2), dtype=dt)  # dLoss/dJ; its two-pixel ring stays 0
         ws["backward"] = bw
     return bw
+
+
+def _row_pitch(n: int, dtype: Any) -> int:
+    """Row length (elements) >= ``n`` whose byte pitch is an odd number of 64-byte lines, so that
+    the 2r + 1 rows a vertical filter tap reads fall in different L1 sets (a pitch near a multiple
+    of 4 KiB maps them all to the same set)."""
+    per_line = max(1, 64 // _np.dtype(dtype).itemsize)
+    lines = -(-n // per_line)
+    return (lines + (1 - lines % 2)) * per_line
 
 
 def _filter_params(sigma: float, g: Any, H: int, W: int, dtype: Any) -> tuple[int, bool, Any, int]:
