@@ -318,7 +318,7 @@ def _prepared(normal: Any, mask: Any, sigma: float, g: Any, whole: bool = False)
     r, use_iir, coef, ext = _filter_params(sigma, g, H, W, normal.dtype)
     ws = _workspace(H, W, normal.dtype, r, ext)
     if use_iir or whole:
-        k["prepare"](normal, mask, ws["X"], ws["E"])
+        k["prepare"](normal, mask, ws["X"], ws["E"], normal.dtype.type(0))
     if use_iir:
         k["viir"](ws["X"], coef, ext, ws["Yv"], ws["WT"])
     return ws, (use_iir, coef, ext, ws["Yv"])

@@ -40,7 +40,7 @@ COLUMN_BLOCK = 256
 
 
 @_hjit
-def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
+def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - numba
     # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
     # or zeros for a row outside the image. Returns the row's extent [first, last + 1) of pixels
     # with mask != 0 (empty: first >= last; X is 0 outside it), also written to E[i] when `extent`
@@ -51,10 +51,10 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
     x3 = X[3, xr, 1:W + 1]
     if i < 0 or i >= H:
         for j in range(W):
-            x0[j] = 0.0
-            x1[j] = 0.0
-            x2[j] = 0.0
-            x3[j] = 0.0
+            x0[j] = zero
+            x1[j] = zero
+            x2[j] = zero
+            x3[j] = zero
         return W, W
     n0 = normal[0, i]
     n1 = normal[1, i]
@@ -66,10 +66,10 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
         nz = n2[j]
         mm = mi[j]
         ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
-        x0[j] = mm if ok else 0.0
-        x1[j] = mm * nx if ok else 0.0
-        x2[j] = mm * ny if ok else 0.0
-        x3[j] = mm * nz if ok else 0.0
+        x0[j] = mm if ok else zero
+        x1[j] = mm * nx if ok else zero
+        x2[j] = mm * ny if ok else zero
+        x3[j] = mm * nz if ok else zero
     lo = W
     for j in range(W):
         if mi[j] != 0:  # NaN counts: the layer's output there is not the background
@@ -87,15 +87,15 @@ def prepare_row(normal, mask, i, X, xr, E, extent):  # pragma: no cover - numba
 
 
 @_pjit
-def prepare(normal, mask, X, E):  # pragma: no cover - numba
+def prepare(normal, mask, X, E, zero):  # pragma: no cover - numba
     # the whole stack X (4, H + 2, W + 2), zero on its one-pixel ring, and the row extents E (H, 2)
     H = mask.shape[0]
     for i in nb.prange(H):
-        prepare_row(normal, mask, i, X, i + 1, E, True)
+        prepare_row(normal, mask, i, X, i + 1, E, True, zero)
 
 
 @_hjit
-def prepare_strip(normal, mask, i0, i1, r, XS, E):  # pragma: no cover - numba
+def prepare_strip(normal, mask, i0, i1, r, XS, E, zero):  # pragma: no cover - numba
     # XS[:, l] = grown row i0 - r + l of the stack, l in [0, i1 - i0 + 2 + 2r): the rows the
     # strip's vertical pass reads; the extents of rows i0 .. i1 - 1 into E. Returns the grown
     # columns [c0, c1) outside which all these rows are 0 (empty: c0 >= c1).
@@ -104,7 +104,7 @@ def prepare_strip(normal, mask, i0, i1, r, XS, E):  # pragma: no cover - numba
     hi_u = 0
     for l in range(i1 - i0 + 2 + 2 * r):
         i = i0 - r + l - 1  # image row of grown row i0 - r + l
-        lo, hi = prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1)
+        lo, hi = prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1, zero)
         if hi > lo:
             lo_u = min(lo_u, lo)
             hi_u = max(hi_u, hi)
@@ -518,7 +518,7 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
     zero = quarter - quarter
-    one = quarter * 4
+    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
@@ -532,7 +532,7 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
                 c1 = W + 2
             else:
                 XS = WX[t]
-                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E)
+                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E, zero)
                 off = r + 1 - i0
             strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
@@ -610,7 +610,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
     zero = quarter - quarter
-    one = quarter * 4
+    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
     C = Q.shape[0]
     Co = out.shape[0]
     # rational minimax tanh (as in Eigen; vectorises, unlike math.tanh), coefficients typed like the data
@@ -643,7 +643,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
                 c1 = W + 2
             else:
                 XS = WX[t]
-                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E)
+                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E, zero)
                 off = r + 1 - i0
             strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
