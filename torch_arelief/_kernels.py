@@ -35,8 +35,9 @@ _hjit = nb.njit(fastmath=FASTMATH, cache=True, nogil=True, error_model="numpy")
 _pjit = nb.njit(fastmath=FASTMATH, cache=True, parallel=True, nogil=True, error_model="numpy")
 #: Output rows per strip of the fused forward kernels.
 STRIP = 32
-#: Column block of the vertical FIR pass (its 2r + 1 input rows stay in L1).
-COLUMN_BLOCK = 256
+#: Column block of the vertical FIR pass: whole rows up to this width (measured: smaller blocks
+#: cost more in per-call overhead than they gain in L1 hits).
+COLUMN_BLOCK = 2048
 
 
 @_hjit
