@@ -27,7 +27,7 @@ def render(data: dict[str, Any]) -> str:
     rows = data["rows"]
     out = [
         f"Measured by `make bench` on {m['cpu']}, {m['cores']} cores, torch {m['torch']}, numba {m['numba']}, "
-        f"onnxruntime {m.get('onnxruntime', '–')}, float32, batch 1, median of {data['config']['repeats']} runs "
+        f"onnxruntime {m.get('onnxruntime', '–')}, float32, batch 1, medians of {data['config']['repeats']} interleaved rounds "
         f"({m['date'][:10]}; 1-minute load {m['load_avg_1min']:.2f}). Times in ms.",
         "",
         "| size | sigma | layer (fused) | layer, reference backend | naive kornia chain | speed-up vs naive | x floor |",

@@ -222,34 +222,54 @@ def uses_iir(radius: int, height: int, width: int) -> bool:
 _WORKSPACE = threading.local()
 
 
+#: Filter configurations (radius, recursive extension) whose strip buffers stay allocated.
+_WORKSPACE_CONFIGS = 8
+
+
 def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
-    """Scratch arrays reused across calls of one configuration (fresh multi-MB allocations
-    cost more in page faults than the kernels themselves); one set per calling thread, with
-    one strip buffer per numba thread inside it."""
+    """Scratch arrays reused across calls (fresh multi-MB allocations cost more in page faults
+    than the kernels themselves), per calling thread: the whole-image arrays of the current image
+    size (shared by every filter configuration), and the strip buffers of the last few filter
+    configurations, one strip buffer per numba thread (alternating sigmas does not reallocate)."""
     np = _np
     from ._kernels import STRIP
 
     nt = int(_nb.get_num_threads())
-    key = (H, W, np.dtype(dtype).str, r, ext, nt)
-    ws = getattr(_WORKSPACE, "buffers", None)
-    if ws is None or ws.get("key") != key:
-        Hp, Wp = H + 2, W + 2
-        iir = ext > 0
-        ws = {
-            "key": key,
-            "X": np.zeros((4, Hp, Wp), dtype=dtype),  # its one-pixel ring stays 0
+    dt = np.dtype(dtype)
+    Hp, Wp = H + 2, W + 2
+    images = getattr(_WORKSPACE, "images", None)
+    if images is None or images["key"] != (H, W, dt.str):
+        images = {
+            "key": (H, W, dt.str),
+            "X": np.zeros((4, Hp, Wp), dtype=dt),  # its one-pixel ring stays 0
             "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
-            "Yv": np.empty((4, Hp, Wp) if iir else (4, 1, 1), dtype=dtype),  # vertical IIR pass
-            "WT": _viir_scratch((4, Hp, Wp), ext, dtype) if iir else np.zeros((1, 1, 1), dtype=dtype),
-            "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dtype)), dtype=dtype),  # a strip's X rows
-            "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dtype),  # r zero columns each side stay 0
-            "WY": np.empty((nt, 4, Wp), dtype=dtype),
-            "WB": np.empty((nt, 4, Wp + ext), dtype=dtype),
-            "WN": np.empty((nt, 3, STRIP + 2, Wp), dtype=dtype),
-            "WS": np.empty((nt, 3, W), dtype=dtype),
+        }
+        _WORKSPACE.images = images
+        _WORKSPACE.configs = {}
+    configs: dict[Any, dict[str, Any]] = _WORKSPACE.configs
+    key = (r, ext, nt)
+    ws = configs.pop(key, None)
+    if ws is None:
+        iir = ext > 0
+        if iir and "Yv" not in images:
+            images["Yv"] = np.empty((4, Hp, Wp), dtype=dt)  # vertical pass of the recursive Gaussian
+        ws = {
+            "images": images,
+            "X": images["X"],
+            "E": images["E"],
+            "Yv": images["Yv"] if iir else np.empty((4, 1, 1), dtype=dt),
+            "WT": _viir_scratch((4, Hp, Wp), ext, dt) if iir else np.zeros((1, 1, 1), dtype=dt),
+            "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dt)), dtype=dt),  # a strip's X rows
+            "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dt),  # r zero columns each side stay 0
+            "WY": np.empty((nt, 4, Wp), dtype=dt),
+            "WB": np.empty((nt, 4, Wp + ext), dtype=dt),
+            "WN": np.empty((nt, 3, STRIP + 2, Wp), dtype=dt),
+            "WS": np.empty((nt, 3, W), dtype=dt),
             "WI": np.empty((nt, W), dtype=np.int32),
         }
-        _WORKSPACE.buffers = ws
+        while len(configs) >= _WORKSPACE_CONFIGS:
+            configs.pop(next(iter(configs)))  # the least recently used
+    configs[key] = ws  # (re)inserted last: most recently used
     return ws
 
 
@@ -267,14 +287,15 @@ def _viir_scratch(shape: tuple[int, ...], ext: int, dtype: Any) -> Any:
 
 def _backward_buffers(ws: dict[str, Any]) -> dict[str, Any]:
     """The backward pass's whole-image arrays, kept in the forward workspace once made."""
-    bw = ws.get("backward")
+    images = ws["images"]
+    bw = images.get("backward")
     if bw is None:
         np = _np
         _, Hp, Wp = ws["X"].shape
         dt = ws["X"].dtype
         bw = {name: np.empty((c, Hp, Wp), dtype=dt) for name, c in (("Y", 4), ("N", 3), ("GF", 4), ("GX", 4))}
         bw["A"] = np.zeros((6, Hp + 2, Wp + 2), dtype=dt)  # dLoss/dJ; its two-pixel ring stays 0
-        ws["backward"] = bw
+        images["backward"] = bw
     return bw
 
 
