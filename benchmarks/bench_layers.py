@@ -112,7 +112,9 @@ def layer_rows(sizes: list[int], sigmas: list[float], repeats: int, naive: bool 
     """Per size and sigma: the fast layer, the reference-backend layer, the naive chain; per size: the floor.
 
     All rows of one size are timed in interleaved rounds (:func:`interleaved_ms`),
-    so their ratios come from the same stretch of machine time.
+    so their ratios come from the same stretch of machine time; the floor and the
+    fast layer are timed back to back as well (``warm_ms``: inputs still in cache
+    from the previous identical call, the floor's most favourable case).
     """
     rows: list[dict[str, Any]] = []
     tex = _texture()
@@ -132,13 +134,18 @@ def layer_rows(sizes: list[int], sigmas: list[float], repeats: int, naive: bool 
                 counts[f"naive{sigma}"] = max(1, repeats // 2)
         with torch.no_grad():
             t = interleaved_ms(fns, repeats, warmup=1, counts=counts)
+            # and back to back, caches warm from the previous identical call (the floor's best case)
+            warm = {"floor": median_ms(fns["floor"], repeats + 4)}
+            warm.update({s: median_ms(fns[f"fast{s}"], repeats) for s in sigmas})
         floor = t["floor"]
-        rows.append({"row": "floor (1 elementwise pass)", "size": size, "sigma": None, "ms": floor})
+        rows.append({"row": "floor (1 elementwise pass)", "size": size, "sigma": None, "ms": floor,
+                     "warm_ms": warm["floor"]})
         for sigma in sigmas:
             t_fast, t_ref = t[f"fast{sigma}"], t[f"ref{sigma}"]
             row = {
                 "row": "layer (ApparentRelief+CelShading, auto)", "size": size, "sigma": sigma, "ms": t_fast,
-                "x_floor": t_fast / floor, "ref_backend_ms": t_ref, "speedup_vs_ref_backend": t_ref / t_fast,
+                "x_floor": t_fast / floor, "warm_ms": warm[sigma], "x_floor_warm": warm[sigma] / warm["floor"],
+                "ref_backend_ms": t_ref, "speedup_vs_ref_backend": t_ref / t_fast,
             }
             if naive:
                 row["naive_ms"] = t[f"naive{sigma}"]

@@ -30,16 +30,18 @@ def render(data: dict[str, Any]) -> str:
         f"onnxruntime {m.get('onnxruntime', '–')}, float32, batch 1, medians of {data['config']['repeats']} interleaved rounds "
         f"({m['date'][:10]}; 1-minute load {m['load_avg_1min']:.2f}). Times in ms.",
         "",
-        "| size | sigma | layer (fused) | layer, reference backend | naive kornia chain | speed-up vs naive | x floor |",
-        "|---|---|---|---|---|---|---|",
+        "| size | sigma | layer (fused) | layer, reference backend | naive kornia chain | speed-up vs naive | x floor | layer, back to back | x floor, back to back |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    floors = {r["size"]: r["ms"] for r in rows if r["row"].startswith("floor")}
+    floors = {r["size"]: (r["ms"], r.get("warm_ms")) for r in rows if r["row"].startswith("floor")}
     for r in rows:
         if r["row"].startswith("layer ("):
             out.append(f"| {r['size']}² | {_f(r['sigma'], 0)} | {_f(r['ms'])} | {_f(r.get('ref_backend_ms'))} | "
-                       f"{_f(r.get('naive_ms'))} | {_f(r.get('speedup_vs_naive'))}× | {_f(r.get('x_floor'))}× |")
-    out += ["", "Memory-bound floor (one pass reading normal, convexity, mask, writing one channel): "
-            + ", ".join(f"{s}²: {_f(v, 2)} ms" for s, v in floors.items()) + ".", ""]
+                       f"{_f(r.get('naive_ms'))} | {_f(r.get('speedup_vs_naive'))}× | {_f(r.get('x_floor'))}× | "
+                       f"{_f(r.get('warm_ms'))} | {_f(r.get('x_floor_warm'))}× |")
+    out += ["", "Memory-bound floor (one pass reading normal, convexity, mask, writing one channel), "
+            "interleaved / back to back: "
+            + ", ".join(f"{s}²: {_f(v, 2)} / {_f(w, 2)} ms" for s, (v, w) in floors.items()) + ".", ""]
     fb = [r for r in rows if r["row"].startswith("forward+backward")]
     if fb:
         out += ["| forward + backward (grads to normals and ARM), 1024² | sigma | fwd+bwd | training forward | ratio | inference forward (fused) |",

@@ -122,7 +122,8 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     s2 = _find(rows, lay, size, 2.0) or _find(rows, lay, size)
     add(f"layer speedup vs naive kornia chain ({size}^2, sigma {s2['sigma'] if s2 else '?'})",
         s2.get("speedup_vs_naive") if s2 else None, 15.0, ">=")
-    add(f"layer / memory-bound floor ({size}^2)", s2.get("x_floor") if s2 else None, 10.0, "<=")
+    add(f"layer / memory-bound floor ({size}^2, interleaved)", s2.get("x_floor") if s2 else None, 10.0, "<=")
+    add(f"layer / memory-bound floor ({size}^2, both back to back)", s2.get("x_floor_warm") if s2 else None, 10.0, "<=")
     s1, s8 = _find(rows, lay, size, 1.0), _find(rows, lay, size, 8.0)
     add(f"layer time sigma 8 / sigma 1 ({size}^2)", s8["ms"] / s1["ms"] if s1 and s8 else None, 1.5, "<=")
     fb = [r for r in rows if r["row"].startswith("forward+backward")]
