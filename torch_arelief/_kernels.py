@@ -2,25 +2,31 @@
 
 Layout: images are channels-first numpy views of the torch tensors; the stack
 ``X = [m, m n]`` lives on the image grown by one zero pixel (``Hp = H + 2``,
-``Wp = W + 2``). The forward kernels run in strips of ``S`` output rows, one
-strip at a time per thread, so that everything between the inputs and the
-output pixels stays in the core's cache:
+``Wp = W + 2``). The forward kernels run in strips of ``STRIP`` output rows,
+one strip at a time per thread (strips dealt round-robin), so that everything
+between the inputs and the output pixels stays in the core's cache:
 
-1. the vertical Gaussian of the strip's rows (plus the two rows the central
-   differences need) into a strip buffer padded by ``r`` zeros left and right;
-2. per row, the horizontal Gaussian of the four channels and the normalisation
+1. the strip prepares its own rows of ``X`` (its rows, the two the central
+   differences need, and ``r`` more above and below) and the extent of each
+   row's non-zero mask;
+2. the vertical Gaussian of those rows, only on the columns the rows cover
+   (outside, ``X`` is 0), into a buffer padded by ``r`` zeros left and right;
+3. per row, the horizontal Gaussian of the four channels and the normalisation
    ``n~ = F / max(M, eps)``;
-3. per output row, the central differences, ``L`` and what the layer does with it.
+4. per output row, the central differences, ``L`` and what the layer does with
+   it (the cel kernel skips the background outside the row's extent).
 
 The FIR loops are written out for blocks of four symmetric tap pairs (the first
 block fused with the centre tap) so that each pass over a row does eight loads
 per store; the loops index pre-offset 1-D views with the bare loop variable so
-that LLVM vectorises them. Scalars arrive typed like the arrays (a float64
-literal would silently promote a float32 loop).
+that LLVM vectorises them. Scalars arrive typed like the arrays, and constants
+are made from them (a float64 literal, or ``x * 4``, silently promotes a
+float32 loop to float64: measured 2x on the lookup loop).
 
 Above ``FIR_MAX_RADIUS`` the Gaussian is the recursive filter of Young and van
-Vliet: a vertical pass over whole columns (vectorised across columns), then per
-row a horizontal pass that runs the four channels' recursions side by side.
+Vliet: a vertical pass over whole columns of the whole image (vectorised across
+columns), then per row, inside the strips, a horizontal pass that runs the four
+channels' recursions side by side.
 """
 from __future__ import annotations
 
