@@ -399,3 +399,22 @@ def test_texture_quads_follow_in_place_edits() -> None:
         second = shader(n, d, m)
     fg = m[0, 0] > 0
     assert torch.allclose(second[0, 0][fg], 0.5 * first[0, 0][fg], atol=1e-6)
+
+
+@pytest.mark.parametrize("sigma", [1.0, 3.0])
+def test_tall_images_cross_strip_blocks(sigma: float) -> None:
+    """Images taller than a block of strips: the strips' windows roll over a ring of rows."""
+    from torch_arelief._kernels import BLOCK, STRIP
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    h = 2 * BLOCK * STRIP + 3 * STRIP + 5  # several blocks per thread, a partial last strip
+    n, m = random_smooth(1, h, 37, torch.float32, seed=23)
+    m[:, :, 100:140] = 0.0  # empty rows across a strip boundary
+    fast = curvedness(n, m, sigma, backend="fast")
+    assert _rel_err(fast, curvedness_reference(n, m, sigma)) < 1e-4
+    d = F.normalize(torch.randn(1, 2, h, 37, generator=torch.Generator().manual_seed(4)), dim=1)
+    shader = CelShading(ARM.preset("colorcode", size=32), sigma=sigma, background=(0.1, 0.2, 0.3))
+    with torch.no_grad():
+        fused = shader(n, d, m)
+    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < 1e-5

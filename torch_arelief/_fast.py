@@ -260,6 +260,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int, ext: int) -> dict[str, Any]:
             "Yv": images["Yv"] if iir else np.empty((4, 1, 1), dtype=dt),
             "WT": _viir_scratch((4, Hp, Wp), ext, dt) if iir else np.zeros((1, 1, 1), dtype=dt),
             "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dt)), dtype=dt),  # a strip's X rows
+            "WR": np.zeros((nt, STRIP + 2 + 2 * r, 2), dtype=np.int64),  # their extents
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dt),  # r zero columns each side stay 0
             "WY": np.empty((nt, 4, Wp), dtype=dt),
             "WB": np.empty((nt, 4, Wp + ext), dtype=dt),
@@ -364,7 +365,7 @@ class _CurvednessFn(torch.autograd.Function):
         for b in range(B):
             ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
             k["curv_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), *filt, oo[b, 0],
-                             ws["WX"], *_strips(ws), ws["WS"])
+                             ws["WX"], ws["WR"], *_strips(ws), ws["WS"])
         ctx.save_for_backward(normal_c, mask_c)
         ctx.params = (sigma, truncate, mask.dtype)
         return out
@@ -470,7 +471,7 @@ def cel_fused(
         ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
                         t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, *filt, cc_[b], Q, bgn, oo[b],
-                        ws["WX"], *_strips(ws), ws["WS"], ws["WI"])
+                        ws["WX"], ws["WR"], *_strips(ws), ws["WS"], ws["WI"])
     return out
 
 

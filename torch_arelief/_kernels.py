@@ -41,6 +41,9 @@ _hjit = nb.njit(fastmath=FASTMATH, cache=True, nogil=True, error_model="numpy")
 _pjit = nb.njit(fastmath=FASTMATH, cache=True, parallel=True, nogil=True, error_model="numpy")
 #: Output rows per strip of the fused forward kernels.
 STRIP = 32
+#: Strips per block: a thread runs the strips of a block in order, each one preparing only the rows
+#: its window adds to the previous one's (blocks are dealt to the threads round-robin).
+BLOCK = 4
 #: Column block of the vertical FIR pass: whole rows up to this width (measured: smaller blocks
 #: cost more in per-call overhead than they gain in L1 hits).
 COLUMN_BLOCK = 2048
@@ -102,101 +105,112 @@ def prepare(normal, mask, X, E, zero):  # pragma: no cover - numba
 
 
 @_hjit
-def prepare_strip(normal, mask, i0, i1, r, XS, E, zero):  # pragma: no cover - numba
-    # XS[:, l] = grown row i0 - r + l of the stack, l in [0, i1 - i0 + 2 + 2r): the rows the
-    # strip's vertical pass reads; the extents of rows i0 .. i1 - 1 into E. Returns the grown
-    # columns [c0, c1) outside which all these rows are 0 (empty: c0 >= c1).
+def prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero):  # pragma: no cover - numba
+    # The rows the strip's vertical pass reads, grown rows i0 - r + l for l in [0, i1 - i0 + 2 + 2r),
+    # in the ring XS of R rows (logical row l stored at (ph + l) % R). `first`: prepare them all;
+    # otherwise the window slid by STRIP rows since the previous strip and only the rows past its
+    # end are new. RE (R, 2) keeps the extent of each stored row, E (H, 2) that of the image rows.
+    # Returns the grown columns [c0, c1) outside which all the window's rows are 0.
     W = mask.shape[1]
+    R = XS.shape[1]
+    n = i1 - i0 + 2 + 2 * r
+    start = 0 if first else 2 + 2 * r
+    for l in range(start, n):
+        i = i0 - r + l - 1  # image row of grown row i0 - r + l
+        p = (ph + l) % R
+        lo, hi = prepare_row(normal, mask, i, XS, p, E, True, zero)
+        RE[p, 0] = lo
+        RE[p, 1] = hi
     lo_u = W
     hi_u = 0
-    for l in range(i1 - i0 + 2 + 2 * r):
-        i = i0 - r + l - 1  # image row of grown row i0 - r + l
-        lo, hi = prepare_row(normal, mask, i, XS, l, E, i0 <= i < i1, zero)
-        if hi > lo:
-            lo_u = min(lo_u, lo)
-            hi_u = max(hi_u, hi)
+    for l in range(n):
+        p = (ph + l) % R
+        if RE[p, 1] > RE[p, 0]:
+            lo_u = min(lo_u, RE[p, 0])
+            hi_u = max(hi_u, RE[p, 1])
     return lo_u + 1, hi_u + 1
 
 
 # ----------------------------------------------------------------------------- FIR rows
 
 @_hjit
-def vrow_fast(X, c, y, g, r, j0, j1, dst):  # pragma: no cover - numba
-    # rows y - r .. y + r all inside the image
+def vrow_fast(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
+    # rows y - r .. y + r all present; row y is stored at (ph + y) % R (a ring of R rows)
     n = j1 - j0
     g0 = g[r]
-    x0 = X[c, y, j0:j1]
+    yy = ph + y
+    x0 = X[c, yy % R, j0:j1]
     p = min(r, 4)
     if p == 1:
         w1 = g[r + 1]
-        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
+        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
     elif p == 2:
         w1 = g[r + 1]; w2 = g[r + 2]
-        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
-        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
+        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
+        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
     elif p == 3:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
-        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
-        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
-        a3 = X[c, y - 3, j0:j1]; b3 = X[c, y + 3, j0:j1]
+        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
+        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
+        a3 = X[c, (yy - 3) % R, j0:j1]; b3 = X[c, (yy + 3) % R, j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
     else:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
-        a1 = X[c, y - 1, j0:j1]; b1 = X[c, y + 1, j0:j1]
-        a2 = X[c, y - 2, j0:j1]; b2 = X[c, y + 2, j0:j1]
-        a3 = X[c, y - 3, j0:j1]; b3 = X[c, y + 3, j0:j1]
-        a4 = X[c, y - 4, j0:j1]; b4 = X[c, y + 4, j0:j1]
+        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
+        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
+        a3 = X[c, (yy - 3) % R, j0:j1]; b3 = X[c, (yy + 3) % R, j0:j1]
+        a4 = X[c, (yy - 4) % R, j0:j1]; b4 = X[c, (yy + 4) % R, j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
     k = p + 1
     while k + 3 <= r:
         w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
-        a2 = X[c, y - k - 1, j0:j1]; b2 = X[c, y + k + 1, j0:j1]
-        a3 = X[c, y - k - 2, j0:j1]; b3 = X[c, y + k + 2, j0:j1]
-        a4 = X[c, y - k - 3, j0:j1]; b4 = X[c, y + k + 3, j0:j1]
+        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
+        a2 = X[c, (yy - k - 1) % R, j0:j1]; b2 = X[c, (yy + k + 1) % R, j0:j1]
+        a3 = X[c, (yy - k - 2) % R, j0:j1]; b3 = X[c, (yy + k + 2) % R, j0:j1]
+        a4 = X[c, (yy - k - 3) % R, j0:j1]; b4 = X[c, (yy + k + 3) % R, j0:j1]
         for j in range(n):
             dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
         k += 4
     while k + 1 <= r:
         w1 = g[r + k]; w2 = g[r + k + 1]
-        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
-        a2 = X[c, y - k - 1, j0:j1]; b2 = X[c, y + k + 1, j0:j1]
+        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
+        a2 = X[c, (yy - k - 1) % R, j0:j1]; b2 = X[c, (yy + k + 1) % R, j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        a1 = X[c, y - k, j0:j1]; b1 = X[c, y + k, j0:j1]
+        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j])
 
 
 @_hjit
-def vrow(X, c, y, g, r, j0, j1, dst):  # pragma: no cover - numba
-    # dst[:] = sum_k g[r + k] X[c, y + k, j0:j1], zero outside the rows of X
-    Hp = X.shape[1]
-    if y - r >= 0 and y + r < Hp:
-        vrow_fast(X, c, y, g, r, j0, j1, dst)
+def vrow(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
+    # dst[:] = sum_k g[r + k] X[c, y + k, j0:j1], zero outside the R rows of X; row y is stored
+    # at (ph + y) % R (ph = 0, R = X.shape[1] for a plain array)
+    if y - r >= 0 and y + r < R:
+        vrow_fast(X, c, y, g, r, j0, j1, dst, ph, R)
         return
     n = j1 - j0
     g0 = g[r]
-    x0 = X[c, y, j0:j1]
+    x0 = X[c, (ph + y) % R, j0:j1]
     for j in range(n):
         dst[j] = g0 * x0[j]
     for k in range(1, r + 1):
         w = g[r + k]
         if y - k >= 0:
-            a = X[c, y - k, j0:j1]
+            a = X[c, (ph + y - k) % R, j0:j1]
             for j in range(n):
                 dst[j] += w * a[j]
-        if y + k < Hp:
-            b = X[c, y + k, j0:j1]
+        if y + k < R:
+            b = X[c, (ph + y + k) % R, j0:j1]
             for j in range(n):
                 dst[j] += w * b[j]
 
@@ -259,13 +273,14 @@ def hrow(src, g, r, dst):  # pragma: no cover - numba
 
 
 @_hjit
-def vstrip(X, g, r, y0, y1, c0, c1, V):  # pragma: no cover - numba
+def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R):  # pragma: no cover - numba
     # V[c, l, r + c0:r + c1] = vertical FIR of X at rows y0 + l, columns c0:c1, block by block
+    # (X a ring of R rows from ph, see vrow)
     for c in range(X.shape[0]):
         for j0 in range(c0, c1, COLUMN_BLOCK):
             j1 = min(j0 + COLUMN_BLOCK, c1)
             for y in range(y0, y1):
-                vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1])
+                vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], ph, R)
 
 
 @_hjit
@@ -452,7 +467,7 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
         for s in range(t, ns, nt):
             y0 = s * STRIP
             y1 = min(y0 + STRIP, Hp)
-            vstrip(X, g, r, y0, y1, 0, Wp, V)
+            vstrip(X, g, r, y0, y1, 0, Wp, V, 0, Hp)
             for y in range(y0, y1):
                 for c in range(C):
                     hrow(V[c, y - y0], g, r, Y[c, y])
@@ -460,9 +475,10 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
 
 # ----------------------------------------------------------------------------- fused forward
 @_hjit
-def strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
+def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
     # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2); FIR: from
-    # the strip's stack XS (grown rows i0 - r ..), IIR: from the vertical pass Yv of the whole image
+    # the strip's window of the stack (grown rows i0 - r .., a ring from ph, see prepare_window),
+    # IIR: from the vertical pass Yv of the whole image
     # (FIR: only on the columns c0:c1 where XS is not 0, widened by r; N is 0 elsewhere)
     nr = i1 - i0 + 2
     Wp = N.shape[2]
@@ -485,7 +501,7 @@ def strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, 
                 row[j] = zero
     if b <= a:
         return
-    vstrip(XS, g, r, r, r + nr, c0, c1, V)
+    vstrip(XS, g, r, r, r + nr, c0, c1, V, ph, XS.shape[1])
     for l in range(nr):
         for c in range(4):
             pad = V[c, l]  # padded index p = grown column + r; zero where the pass reads beyond c0:c1
@@ -517,10 +533,12 @@ def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
 
 @_pjit
 def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L,
-                WX, WV, WY, WB, WN, WS):  # pragma: no cover - numba
-    # L (H, W) = |J|_F gated by the (contained) mask. FIR: each strip prepares its own rows of the
-    # stack (in WX); IIR: X, E and Yv (the vertical pass) are done for the whole image
+                WX, WR, WV, WY, WB, WN, WS):  # pragma: no cover - numba
+    # L (H, W) = |J|_F gated by the (contained) mask. FIR: each strip prepares its window of the
+    # stack (in the ring WX[t], row extents in WR[t]); IIR: X, E and Yv (the vertical pass) are done
+    # for the whole image
     H, W = L.shape
+    Hp = H + 2
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
@@ -529,22 +547,30 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
-        for s in range(t, ns, nt):
+        ph = 0
+        for s in range(t * BLOCK, ns):
+            if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
+                continue
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
+            first = s % BLOCK == 0
             if use_iir:
                 XS = X
                 off = 1
+                R = Hp
+                ph = 0
                 c0 = 0
                 c1 = W + 2
             else:
                 XS = WX[t]
-                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E, zero)
+                R = XS.shape[1]
+                ph = 0 if first else (ph + STRIP) % R
+                c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
                 off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
-                gi = XS[0, i + off, 1:W + 1]
+                gi = XS[0, (ph + i + off) % R, 1:W + 1]
                 li = L[i]
                 for j in range(W):
                     v = sq[j] * quarter
@@ -609,10 +635,11 @@ def pack_quads(tex, Q):  # pragma: no cover - numba
 
 @_pjit
 def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir, coef, ext, Yv,
-               conv, Q, bg, out, WX, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
+               conv, Q, bg, out, WX, WR, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
     # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
     # row; the stack as in curv_strips
     H, W = mask.shape
+    Hp = H + 2
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
@@ -640,19 +667,27 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
         fxs = WS[t, 1]
         fys = WS[t, 2]
         idx = WI[t]
-        for s in range(t, ns, nt):
+        ph = 0
+        for s in range(t * BLOCK, ns):
+            if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
+                continue
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
+            first = s % BLOCK == 0
             if use_iir:
                 XS = X
                 off = 1
+                R = Hp
+                ph = 0
                 c0 = 0
                 c1 = W + 2
             else:
                 XS = WX[t]
-                c0, c1 = prepare_strip(normal, mask, i0, i1, r, XS, E, zero)
+                R = XS.shape[1]
+                ph = 0 if first else (ph + STRIP) % R
+                c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
                 off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = E[i, 1]
@@ -668,7 +703,7 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
                     continue
                 n = hi - lo
                 jacobian_sq(N, i - i0, lo, hi, zero, sq)
-                gi = XS[0, i + off, 1 + lo:1 + hi]
+                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
                 c1 = conv[0, i, lo:hi]
                 c2 = conv[1, i, lo:hi]
                 for j in range(n):
