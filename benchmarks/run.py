@@ -43,7 +43,7 @@ def _config(quick: bool) -> dict[str, Any]:
     if quick:
         return {"quick": True, "sizes": [64, 96], "sigmas": [1.0, 8.0], "repeats": 2, "main_size": 96,
                 "acc_size": 64, "acc_sigmas": [0.8, 8.0]}
-    return {"quick": False, "sizes": [512, 1024, 2048], "sigmas": [1.0, 2.0, 4.0, 8.0], "repeats": 7,
+    return {"quick": False, "sizes": [512, 1024, 2048], "sigmas": [1.0, 2.0, 4.0, 8.0], "repeats": 9,
             "main_size": 1024, "acc_size": 512, "acc_sigmas": [0.8, 1.0, 2.0, 4.0, 8.0]}
 
 
