@@ -86,7 +86,7 @@ def _build_kernels() -> dict[str, Any]:
         K.hiir(Y, coef, ext)
 
     _KERNELS.update({name: getattr(K, name) for name in (
-        "prepare", "fir", "viir", "hiir", "normalise", "curv_strips", "cel_strips", "pack_quads",
+        "prepare", "fir", "viir", "hiir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "half_stack", "upsample_curvedness", "pack_quads",
         "curv_backward", "input_grads", "gbuffer_split")})
     _KERNELS["iir"] = iir
     return _KERNELS
@@ -406,7 +406,79 @@ def curvedness_fast(normal: torch.Tensor, mask: torch.Tensor, sigma: float, trun
     kernel radii ``<= FIR_MAX_RADIUS`` and within ``IIR_ERROR_BOUND`` above;
     differentiable w.r.t. ``normal`` and ``mask`` (no double backward).
     """
+    r = max(1, int(math.ceil(truncate * sigma)))
+    if uses_two_level(r, int(normal.shape[-2]), int(normal.shape[-1])):
+        return _two_level(normal, mask, float(sigma), float(truncate))
     return _CurvednessFn.apply(normal, mask, float(sigma), float(truncate))
+
+
+def uses_two_level(radius: int, height: int, width: int) -> bool:
+    """Whether the curvedness of this kernel radius on this image runs on the half-resolution level.
+
+    Only for kernels longer than ``FIR_MAX_RADIUS`` on images several kernels
+    wide (on small images the exact FIR is cheap).
+    """
+    return radius > FIR_MAX_RADIUS and min(height, width) > 4 * radius
+
+
+def _two_level(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
+    """Curvedness for a long kernel from the half-resolution level (torch ops: autograd gives the backward).
+
+    The stack ``X = [m, m n]`` is averaged over 2x2 blocks (a box of variance 1/4
+    per axis), the curvedness of the half-resolution image is taken at
+    ``sigma_h = sqrt(sigma^2 - 1/4) / 2`` (exact FIR there, or the next level for
+    longer kernels still), and brought back by bilinear interpolation normalised
+    by the interpolated coverage (so the background does not dim the silhouette),
+    halved (a normal change per half-resolution pixel is twice that per pixel),
+    and gated by the mask. An approximation of the reference: see
+    ``TWO_LEVEL_ERROR_BOUND``.
+    """
+    if not (torch.is_grad_enabled() and (normal.requires_grad or mask.requires_grad)):
+        return _two_level_numba(normal, mask, sigma, truncate)
+    import torch.nn.functional as F
+
+    finite = torch.isfinite(normal).all(dim=1, keepdim=True) & torch.isfinite(mask)
+    zero = torch.zeros((), dtype=normal.dtype)
+    m = torch.where(finite, mask, zero)
+    x = torch.cat([m, torch.where(finite, normal, zero) * m], dim=1)
+    H, W = int(normal.shape[-2]), int(normal.shape[-1])
+    if H % 2 or W % 2:
+        x = F.pad(x, (0, W % 2, 0, H % 2))
+    xh = F.avg_pool2d(x, 2)
+    mh = xh[:, :1]
+    gh = mh > 0
+    nh = torch.where(gh, xh[:, 1:] / torch.where(gh, mh, torch.ones((), dtype=mh.dtype)), zero)
+    lh = curvedness_fast(nh, mh, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate)
+
+    def up(t: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(t, scale_factor=2.0, mode="bilinear", align_corners=False)[..., :H, :W]
+
+    num, den = up(lh), up(gh.to(lh.dtype))
+    covered = den > 0
+    lval = torch.where(covered, num / torch.where(covered, den, torch.ones((), dtype=den.dtype)), zero)
+    return lval * (0.5 * (m > 0).to(lval.dtype))
+
+
+def _two_level_numba(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
+    """:func:`_two_level` without autograd, in numba kernels (the torch ops cost several times more)."""
+    k = _build_kernels()
+    normal_c = normal.detach().contiguous()
+    mask_c = mask.detach().to(normal.dtype).contiguous()
+    B, _, H, W = normal_c.shape
+    Hh, Wh = (H + 1) // 2, (W + 1) // 2
+    nh = torch.empty((B, 3, Hh, Wh), dtype=normal_c.dtype)
+    mh = torch.empty((B, 1, Hh, Wh), dtype=normal_c.dtype)
+    zero = normal_c.numpy().dtype.type(0)
+    nt = int(_nb.get_num_threads())
+    nn_, mm_ = normal_c.numpy(), mask_c.numpy()
+    for b in range(B):
+        k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], zero, nt)
+    with torch.no_grad():
+        lh = curvedness_fast(nh, mh, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate).contiguous()
+    out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
+    for b in range(B):
+        k["upsample_curvedness"](lh.numpy()[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], nt)
+    return out
 
 
 _QUADS: dict[str, Any] = {}
@@ -467,6 +539,16 @@ def cel_fused(
     oo = out.numpy()
     t = np.dtype(nn_.dtype).type
     tc = _typed(_TANH, nn_.dtype)
+    r = (g.shape[0] - 1) // 2
+    if uses_two_level(r, H, W):  # L from the half-resolution level, then the lookup and compositing
+        lval = _two_level(normal.detach(), mask.detach().to(dtype), sigma, truncate).contiguous().numpy()
+        nt = int(_nb.get_num_threads())
+        WS = np.empty((nt, 3, W), dtype=nn_.dtype)
+        WI = np.empty((nt, W), dtype=np.int32)
+        for b in range(B):
+            k["cel_from_l"](lval[b, 0], cc_[b], mm_[b, 0], t(1.0 / scale), tc, t(0.5 * (tw - 1)), t(0.5 * (th - 1)),
+                            tw, Q, bgn, oo[b], WS, WI)
+        return out
     for b in range(B):
         ws, filt = _prepared(nn_[b], mm_[b, 0], sigma, g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["X"], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,

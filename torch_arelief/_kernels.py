@@ -739,6 +739,209 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
                         o[j] = v * m + b * (one - m)
 
 
+@_hjit
+def contained_row(normal, mask, i, zero, t):  # pragma: no cover - numba
+    # t (4, >= W) = [m, m n] of image row i, 0 where a normal or the mask is not finite
+    W = mask.shape[1]
+    n0 = normal[0, i]
+    n1 = normal[1, i]
+    n2 = normal[2, i]
+    mi = mask[i]
+    t0 = t[0]
+    t1 = t[1]
+    t2 = t[2]
+    t3 = t[3]
+    for j in range(W):
+        nx = n0[j]
+        ny = n1[j]
+        nz = n2[j]
+        mm = mi[j]
+        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)
+        t0[j] = mm if ok else zero
+        t1[j] = mm * nx if ok else zero
+        t2[j] = mm * ny if ok else zero
+        t3[j] = mm * nz if ok else zero
+
+
+@_pjit
+def half_stack(normal, mask, nh, mh, zero, nt):  # pragma: no cover - numba
+    # The half-resolution image of the two-level curvedness: X = [m, m n] (0 where not finite)
+    # averaged over 2x2 blocks (the image padded with zeros to even sizes); mh = the mean of m,
+    # nh = the mean of m n over mh (0 where mh = 0).
+    H, W = mask.shape
+    Hh, Wh = mh.shape
+    one = zero + 1
+    quarter = one / 4
+    for t in nb.prange(nt):
+        T = np.zeros((2, 4, 2 * Wh), dtype=mh.dtype)  # two image rows, padded to an even width
+        S = np.empty((4, Wh), dtype=mh.dtype)
+        for I in range(t, Hh, nt):
+            for q in range(2):
+                if 2 * I + q < H:
+                    contained_row(normal, mask, 2 * I + q, zero, T[q])
+                else:
+                    for c in range(4):
+                        row = T[q, c]
+                        for j in range(2 * Wh):
+                            row[j] = zero
+            for c in range(4):
+                a = T[0, c]
+                b = T[1, c]
+                sc = S[c]
+                for J in range(Wh):
+                    sc[J] = (a[2 * J] + a[2 * J + 1]) + (b[2 * J] + b[2 * J + 1])
+            s0 = S[0]
+            m_o = mh[I]
+            for J in range(Wh):
+                m_o[J] = s0[J] * quarter
+            for c in range(3):
+                sc = S[c + 1]
+                o = nh[c, I]
+                for J in range(Wh):
+                    sm = s0[J]
+                    o[J] = sc[J] / sm if sm > zero else zero  # the 1/4 of the means cancels
+
+
+@_pjit
+def upsample_curvedness(lh, mh, normal, mask, L, nt):  # pragma: no cover - numba
+    # L = 1/2 up(lh) / up(mh > 0) on the pixels with a (finite) mask > 0, 0 elsewhere; up = bilinear
+    # doubling with half-pixel centres and border clamping (torch's align_corners=False): fine
+    # pixel 2k takes 1/4 of coarse k - 1 and 3/4 of k, pixel 2k + 1 3/4 of k and 1/4 of k + 1.
+    H, W = mask.shape
+    Hh, Wh = lh.shape
+    zero = lh[0, 0] - lh[0, 0]
+    one = zero + 1
+    quarter = one / 4
+    three = one - quarter
+    half = one / 2
+    for t in nb.prange(nt):
+        A = np.empty(Wh, dtype=lh.dtype)
+        G = np.empty(Wh, dtype=lh.dtype)
+        NUM = np.empty(2 * Wh, dtype=lh.dtype)
+        DEN = np.empty(2 * Wh, dtype=lh.dtype)
+        for i in range(t, H, nt):
+            k = i // 2
+            if i % 2 == 0:
+                r0 = max(k - 1, 0)
+                r1 = k
+                wy = three if k > 0 else one  # weight of r1
+            else:
+                r0 = k
+                r1 = min(k + 1, Hh - 1)
+                wy = quarter
+            a0 = lh[r0]
+            a1 = lh[r1]
+            b0 = mh[r0]
+            b1 = mh[r1]
+            for J in range(Wh):
+                A[J] = (one - wy) * a0[J] + wy * a1[J]
+                G[J] = (one - wy) * (one if b0[J] > zero else zero) + wy * (one if b1[J] > zero else zero)
+            NUM[0] = A[0]
+            DEN[0] = G[0]
+            for J in range(1, Wh):
+                NUM[2 * J] = quarter * A[J - 1] + three * A[J]
+                DEN[2 * J] = quarter * G[J - 1] + three * G[J]
+            for J in range(Wh - 1):
+                NUM[2 * J + 1] = three * A[J] + quarter * A[J + 1]
+                DEN[2 * J + 1] = three * G[J] + quarter * G[J + 1]
+            NUM[2 * Wh - 1] = A[Wh - 1]
+            DEN[2 * Wh - 1] = G[Wh - 1]
+            out = L[i]
+            mi = mask[i]
+            n0 = normal[0, i]
+            n1 = normal[1, i]
+            n2 = normal[2, i]
+            for j in range(W):
+                mm = mi[j]
+                ok = math.isfinite(n0[j]) & math.isfinite(n1[j]) & math.isfinite(n2[j]) & math.isfinite(mm)
+                d = DEN[j]
+                out[j] = half * NUM[j] / d if (ok & (mm > zero) & (d > zero)) else zero
+
+
+@_pjit
+def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  # pragma: no cover - numba
+    # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
+    # align_corners) -> composite, row by row; the background outside each row's extent of mask != 0.
+    # (The loops are those of cel_strips, which computes L on the fly.)
+    H, W = mask.shape
+    nt = WS.shape[0]
+    zero = inv_scale - inv_scale
+    one = tc[0] / tc[0]
+    C = Q.shape[0]
+    Co = out.shape[0]
+    c9 = tc[0]
+    p1 = tc[1]
+    p2 = tc[2]
+    p3 = tc[3]
+    p4 = tc[4]
+    p5 = tc[5]
+    p6 = tc[6]
+    p7 = tc[7]
+    q1 = tc[8]
+    q2 = tc[9]
+    q3 = tc[10]
+    q4 = tc[11]
+    twi = np.int32(tw + 1)  # row stride of the padded texture
+    for t in nb.prange(nt):
+        fxs = WS[t, 1]
+        fys = WS[t, 2]
+        idx = WI[t]
+        for i in range(t, H, nt):
+            mi = mask[i]
+            lo = W
+            for j in range(W):
+                if mi[j] != 0:
+                    lo = j
+                    break
+            hi = lo
+            for j in range(W - 1, lo - 1, -1):
+                if mi[j] != 0:
+                    hi = j + 1
+                    break
+            for c in range(Co):
+                o = out[c, i]
+                b = bg[c]
+                for j in range(lo):
+                    o[j] = b
+                for j in range(max(lo, hi), W):
+                    o[j] = b
+            if hi <= lo:
+                continue
+            n = hi - lo
+            li = L[i, lo:hi]
+            c1 = conv[0, i, lo:hi]
+            c2 = conv[1, i, lo:hi]
+            for j in range(n):
+                z = min(max(li[j] * inv_scale, -c9), c9)
+                z2 = z * z
+                ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                    / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                d1 = c1[j]
+                d2 = c2[j]
+                s1 = d1 * ln if math.isfinite(d1) else zero
+                s2 = d2 * ln if math.isfinite(d2) else zero
+                x = min(max((s1 + one) * sx, zero), sx + sx)
+                y = min(max((one - s2) * sy, zero), sy + sy)
+                x0 = np.int32(x)
+                y0 = np.int32(y)
+                fxs[j] = x - np.float32(x0)
+                fys[j] = y - np.float32(y0)
+                idx[j] = y0 * twi + x0
+            mr = mi[lo:hi]
+            for c in range(Co):
+                q = Q[c if C > 1 else 0]
+                b = bg[c]
+                o = out[c, i, lo:hi]
+                for j in range(n):
+                    fx = fxs[j]
+                    fy = fys[j]
+                    k = idx[j]
+                    v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
+                        + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+                    m = mr[j]
+                    o[j] = v * m + b * (one - m)
+
+
 # ----------------------------------------------------------------------------- backward, G-buffer
 @_pjit
 def normalise(Y, eps_m, one, N):  # pragma: no cover - numba
