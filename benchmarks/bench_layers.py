@@ -217,9 +217,9 @@ def accuracy_rows(size: int, sigmas: list[float]) -> list[dict[str, Any]]:
         fast = curvedness(n, m, sigma, backend="auto")
         ref = curvedness_reference(n, m, sigma)
         err = float((fast - ref).abs().max()) / max(float(ref.max() - ref.min()), 1e-30)
-        iir = _fast.uses_iir(math.ceil(3.0 * sigma), size, size)
+        two = _fast.uses_two_level(math.ceil(3.0 * sigma), size, size)
         rows.append({"row": "fast vs reference: max err / range(L)", "size": size, "sigma": sigma, "ms": None,
-                     "rel_err": err, "iir": iir})
+                     "rel_err": err, "two_level": two})
     return rows
 
 

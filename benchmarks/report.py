@@ -72,7 +72,7 @@ def render(data: dict[str, Any]) -> str:
     acc = [r for r in rows if "rel_err" in r]
     if acc:
         out.append("Fast path against the reference, max |ΔL| / range(L): "
-                   + ", ".join(f"σ {r['sigma']:g}: {r['rel_err']:.1e}{' (recursive)' if r.get('iir') else ''}" for r in acc) + ".")
+                   + ", ".join(f"σ {r['sigma']:g}: {r['rel_err']:.1e}{' (two-level)' if r.get('two_level') else ''}" for r in acc) + ".")
     out += ["", "| target | value | limit | holds |", "|---|---|---|---|"]
     for t in data.get("targets", []):
         out.append(f"| {t['target']} | {_f(t['value'], 3)} | {t['op']} {t['limit']} | {_f(t['pass'])} |")

@@ -132,12 +132,12 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
         fb2["x_forward"] if fb2 else None, 3.0, "<=")
     from torch_arelief import _fast
 
-    exact = [r["rel_err"] for r in rows if "rel_err" in r and not r.get("iir")]
-    approx = [r["rel_err"] for r in rows if "rel_err" in r and r.get("iir")]
+    exact = [r["rel_err"] for r in rows if "rel_err" in r and not r.get("two_level")]
+    approx = [r["rel_err"] for r in rows if "rel_err" in r and r.get("two_level")]
     add("fast (exact FIR) vs reference max err / range(L)", max(exact) if exact else None, 1e-4, "<=")
     if approx:
-        add("fast (recursive Gaussian) vs reference max err / range(L), documented bound",
-            max(approx), _fast.IIR_ERROR_BOUND, "<=")
+        add("fast (two-level, sigma > 4) vs reference max err / range(L), documented bound",
+            max(approx), _fast.TWO_LEVEL_ERROR_BOUND, "<=")
     gb = _find(rows, "bench_gbuffer")
     if gb and isinstance(gb.get("result"), dict) and gb["result"].get("ratio") is not None:
         add("G-buffer pass / bare moderngl pass", gb["result"]["ratio"], 1.5, "<=")

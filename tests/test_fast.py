@@ -18,9 +18,9 @@ TOL = {torch.float32: 1e-4, torch.float64: 1e-10}
 
 
 def _tol(sigma: float, dtype: torch.dtype, size: tuple[int, int], truncate: float = 3.0) -> float:
-    """Exact FIR kernels match to rounding; the recursive (IIR) Gaussian to its documented bound."""
-    if _fast.uses_iir(math.ceil(truncate * sigma), *size):
-        return _fast.IIR_ERROR_BOUND
+    """Exact FIR kernels match to rounding; the two-level path to its documented bound."""
+    if _fast.uses_two_level(math.ceil(truncate * sigma), *size):
+        return _fast.TWO_LEVEL_ERROR_BOUND
     return TOL[dtype]
 
 
@@ -159,22 +159,35 @@ def test_gradcheck_float64() -> None:
     assert torch.autograd.gradcheck(lambda a: curvedness(a, m, 0.8, backend="fast"), (hard,))
 
 
-@pytest.mark.parametrize("shape_fn", [sphere, cylinder, saddle], ids=["sphere", "cylinder", "saddle"])
-@pytest.mark.parametrize("sigma", [5.0, 8.0])
-def test_iir_within_documented_bound(shape_fn, sigma: float) -> None:
-    n, m = shape_fn(200, 256, torch.float32)
-    assert _fast.uses_iir(math.ceil(3 * sigma), 200, 256)
+@pytest.mark.parametrize("shape_fn", [sphere, cylinder, saddle, plane], ids=["sphere", "cylinder", "saddle", "plane"])
+@pytest.mark.parametrize("sigma", [5.0, 8.0, 17.0])
+def test_two_level_within_documented_bound(shape_fn, sigma: float) -> None:
+    """Long kernels on large images run at half resolution (three levels down, for sigma 17): within the bound."""
+    h, w = (200, 256) if sigma < 10 else (480, 512)
+    n, m = shape_fn(h, w, torch.float32)
+    assert _fast.uses_two_level(math.ceil(3 * sigma), h, w)
     fast = curvedness(n, m, sigma, backend="fast")
     ref = curvedness_reference(n, m, sigma)
-    assert _rel_err(fast, ref) < _fast.IIR_ERROR_BOUND
+    if shape_fn is plane:  # constant normals: flat at every level, right up to the silhouette
+        assert float(fast.abs().max()) < 1e-5
+    else:
+        assert _rel_err(fast, ref) < _fast.TWO_LEVEL_ERROR_BOUND
     assert torch.all(fast[m == 0] == 0)
 
 
-def test_iir_gradcheck_and_adjoint() -> None:
-    """Above FIR_MAX_RADIUS the backward is the IIR filter's own exact adjoint."""
+def test_two_level_halves_with_the_image() -> None:
+    """Shrinking the object raises its curvedness on the two-level path too (level of detail)."""
+    big = curvedness(*sphere(400, 400, torch.float32), 8.0, backend="fast")
+    small = curvedness(*sphere(200, 200, torch.float32), 8.0, backend="fast")
+    assert _fast.uses_two_level(24, 200, 200)
+    assert float(small[small > 0].median()) > 1.5 * float(big[big > 0].median())
+
+
+def test_two_level_gradcheck() -> None:
+    """The two-level path differentiates through torch ops and the half-resolution kernels."""
     sigma = 4.5
     n, m = random_smooth(1, 61, 58, torch.float64, seed=21)
-    assert _fast.uses_iir(math.ceil(3 * sigma), 61, 58)
+    assert _fast.uses_two_level(math.ceil(3 * sigma), 61, 58)
     n = n[:, :, 20:40, 18:36].contiguous()  # gradcheck on a window: the rest of the image is fixed
     n_full = random_smooth(1, 61, 58, torch.float64, seed=21)[0]
 
@@ -185,26 +198,19 @@ def test_iir_gradcheck_and_adjoint() -> None:
 
     n = n.requires_grad_()
     assert torch.autograd.gradcheck(f, (n,), eps=1e-6, atol=1e-6)
-    return
 
 
-@pytest.mark.parametrize("sigma", [1.0, 6.0, 16.0])
-def test_iir_is_symmetric_and_normalised(sigma: float) -> None:
-    import numpy as np
-
-    size = 10 * int(sigma) + 41
-    x = np.zeros((1, size, size), dtype=np.float64)
-    c = size // 2
-    x[0, c, c] = 1.0
-    y = np.empty_like(x)
-    bb, a1, a2, a3, ext = _fast.iir_coefficients(sigma)
-    _fast._build_kernels()["iir"](x, np.array([bb, a1, a2, a3]), ext, y)
-    h2 = y[0]
-    assert abs(h2.sum() - 1.0) < 1e-3  # normalised
-    assert np.allclose(h2, h2[::-1, ::-1], atol=1e-9) and np.allclose(h2, h2.T, atol=1e-9)  # zero phase, isotropic
-    h = h2.sum(axis=0)
-    t = np.arange(size) - c
-    assert abs((h * t * t).sum() / h.sum() - sigma**2) < 0.02 * sigma**2  # variance sigma^2
+@pytest.mark.parametrize("size", [(200, 256), (201, 255)])
+def test_two_level_kernels_equal_torch_ops(size) -> None:
+    """Inference (numba kernels) and training (torch ops) compute the same two-level L."""
+    n, m = random_smooth(2, *size, torch.float32, seed=3)
+    n[0, 1, 10, 12] = float("nan")
+    m = m * 0.8
+    with torch.no_grad():
+        kernels = curvedness(n, m, 8.0, backend="fast")
+    ops = curvedness(n.clone().requires_grad_(), m, 8.0, backend="fast").detach()
+    assert torch.isfinite(kernels).all() and kernels[0, 0, 10, 12] == 0
+    assert float((kernels - ops).abs().max()) <= 1e-6 * float(ops.abs().max())
 
 
 @pytest.mark.parametrize("sigma", [1.0, 2.0, 8.0])
@@ -351,13 +357,13 @@ def test_fused_cel_strips_rows_and_background_extents() -> None:
     assert torch.equal(fused[0, :, 6], bg.expand(3, w))  # empty row: exactly the background
 
 
-def test_fused_cel_recursive_gaussian_equals_composed_ops() -> None:
-    """Above FIR_MAX_RADIUS the strips run the recursive Gaussian; same filter as curvedness_fast."""
+def test_fused_cel_two_level_equals_composed_ops() -> None:
+    """Above FIR_MAX_RADIUS the fused layer takes L from the half-resolution level, as curvedness_fast."""
     from torch_arelief.arm import ARM
     from torch_arelief.styles.cel import CelShading
 
     n, m = sphere(150, 170, torch.float32)
-    assert _fast.uses_iir(math.ceil(3 * 8.0), 150, 170)
+    assert _fast.uses_two_level(math.ceil(3 * 8.0), 150, 170)
     d = F.normalize(torch.randn(1, 2, 150, 170, generator=torch.Generator().manual_seed(3)), dim=1) * m
     shader = CelShading(ARM.preset("convexity", size=64), sigma=8.0, scale=0.02)
     with torch.no_grad():

@@ -23,10 +23,8 @@ that LLVM vectorises them. Scalars arrive typed like the arrays, and constants
 are made from them (a float64 literal, or ``x * 4``, silently promotes a
 float32 loop to float64: measured 2x on the lookup loop).
 
-Above ``FIR_MAX_RADIUS`` the Gaussian is the recursive filter of Young and van
-Vliet: a vertical pass over whole columns of the whole image (vectorised across
-columns), then per row, inside the strips, a horizontal pass that runs the four
-channels' recursions side by side.
+Longer kernels run at half resolution (:func:`half_stack`, the strips again,
+:func:`upsample_curvedness`, :func:`cel_from_l`; see ``_fast._two_level``).
 """
 from __future__ import annotations
 
@@ -301,160 +299,6 @@ def normrow(Yt, eps_m, one, N, l, a, b):  # pragma: no cover - numba
         n2[j] = f3[j] * inv
 
 
-# ----------------------------------------------------------------------------- recursive Gaussian
-@_hjit
-def viir_block(X, c, j0, j1, coef, ext, Y, tail):  # pragma: no cover - numba
-    # Causal then anti-causal recursion down the columns j0:j1 of channel c, in place in Y;
-    # the causal pass runs `ext` zero rows past the border (kept in `tail`, (ext + 3, >= cw)).
-    Hp = X.shape[1]
-    bb = coef[0]
-    a1 = coef[1]
-    a2 = coef[2]
-    a3 = coef[3]
-    n = j1 - j0
-    zero = bb - bb
-    for i in range(Hp + ext):
-        if i < Hp:
-            w0 = Y[c, i, j0:j1]
-            xr = X[c, i, j0:j1]
-        else:
-            w0 = tail[i - Hp, :n]
-        if i >= 3:
-            w1 = Y[c, i - 1, j0:j1] if i - 1 < Hp else tail[i - 1 - Hp, :n]
-            w2 = Y[c, i - 2, j0:j1] if i - 2 < Hp else tail[i - 2 - Hp, :n]
-            w3 = Y[c, i - 3, j0:j1] if i - 3 < Hp else tail[i - 3 - Hp, :n]
-            if i < Hp:
-                for j in range(n):
-                    w0[j] = bb * xr[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
-            else:
-                for j in range(n):
-                    w0[j] = a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
-        else:  # rows before the image are zero, and so is the causal state there
-            for j in range(n):
-                acc = bb * xr[j] if i < Hp else zero
-                if i >= 1:
-                    acc += a1 * (Y[c, i - 1, j0 + j] if i - 1 < Hp else tail[i - 1 - Hp, j])
-                if i >= 2:
-                    acc += a2 * (Y[c, i - 2, j0 + j] if i - 2 < Hp else tail[i - 2 - Hp, j])
-                w0[j] = acc
-    # anti-causal, from a zero state past the extension; the three rows after the end are 0
-    t = tail.shape[0]
-    for j in range(n):
-        tail[t - 1, j] = zero
-        tail[t - 2, j] = zero
-        tail[t - 3, j] = zero
-    for i in range(Hp + ext - 1, -1, -1):
-        w0 = Y[c, i, j0:j1] if i < Hp else tail[i - Hp, :n]
-        w1 = Y[c, i + 1, j0:j1] if i + 1 < Hp else tail[i + 1 - Hp, :n]
-        w2 = Y[c, i + 2, j0:j1] if i + 2 < Hp else tail[i + 2 - Hp, :n]
-        w3 = Y[c, i + 3, j0:j1] if i + 3 < Hp else tail[i + 3 - Hp, :n]
-        for j in range(n):
-            w0[j] = bb * w0[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
-
-
-@_pjit
-def viir(X, coef, ext, Y, WT):  # pragma: no cover - numba
-    # vertical recursive Gaussian of every channel, X -> Y (same shape), in column chunks of
-    # WT.shape[2]; WT (channels * chunks, ext + 3, chunk) scratch for the rows past the border
-    C, Hp, Wp = X.shape
-    CH = WT.shape[2]
-    nch = (Wp + CH - 1) // CH
-    for idx in nb.prange(C * nch):
-        c = idx // nch
-        j0 = (idx % nch) * CH
-        j1 = min(j0 + CH, Wp)
-        viir_block(X, c, j0, j1, coef, ext, Y, WT[idx])
-
-
-@_hjit
-def hiir_row(src, y, coef, ext, wb, dst):  # pragma: no cover - numba
-    # Horizontal recursion of row y of the four channels of src into dst (4, Wp), the four
-    # channels' recursions side by side (independent chains hide the recursion's latency).
-    Wp = dst.shape[1]
-    bb = coef[0]
-    a1 = coef[1]
-    a2 = coef[2]
-    a3 = coef[3]
-    zero = bb - bb
-    s0 = src[0, y]
-    s1 = src[1, y]
-    s2 = src[2, y]
-    s3 = src[3, y]
-    w0 = wb[0]
-    w1 = wb[1]
-    w2 = wb[2]
-    w3 = wb[3]
-    p01 = p02 = p03 = p11 = p12 = p13 = p21 = p22 = p23 = p31 = p32 = p33 = zero
-    for j in range(Wp + ext):
-        if j < Wp:
-            x0 = s0[j]
-            x1 = s1[j]
-            x2 = s2[j]
-            x3 = s3[j]
-        else:
-            x0 = x1 = x2 = x3 = zero
-        v0 = (bb * x0 + a3 * p03 + a2 * p02) + a1 * p01
-        v1 = (bb * x1 + a3 * p13 + a2 * p12) + a1 * p11
-        v2 = (bb * x2 + a3 * p23 + a2 * p22) + a1 * p21
-        v3 = (bb * x3 + a3 * p33 + a2 * p32) + a1 * p31
-        p03 = p02
-        p02 = p01
-        p01 = v0
-        p13 = p12
-        p12 = p11
-        p11 = v1
-        p23 = p22
-        p22 = p21
-        p21 = v2
-        p33 = p32
-        p32 = p31
-        p31 = v3
-        w0[j] = v0
-        w1[j] = v1
-        w2[j] = v2
-        w3[j] = v3
-    p01 = p02 = p03 = p11 = p12 = p13 = p21 = p22 = p23 = p31 = p32 = p33 = zero
-    d0 = dst[0]
-    d1 = dst[1]
-    d2 = dst[2]
-    d3 = dst[3]
-    for j in range(Wp + ext - 1, -1, -1):
-        v0 = (bb * w0[j] + a3 * p03 + a2 * p02) + a1 * p01
-        v1 = (bb * w1[j] + a3 * p13 + a2 * p12) + a1 * p11
-        v2 = (bb * w2[j] + a3 * p23 + a2 * p22) + a1 * p21
-        v3 = (bb * w3[j] + a3 * p33 + a2 * p32) + a1 * p31
-        p03 = p02
-        p02 = p01
-        p01 = v0
-        p13 = p12
-        p12 = p11
-        p11 = v1
-        p23 = p22
-        p22 = p21
-        p21 = v2
-        p33 = p32
-        p32 = p31
-        p31 = v3
-        if j < Wp:
-            d0[j] = v0
-            d1[j] = v1
-            d2[j] = v2
-            d3[j] = v3
-
-
-@_pjit
-def iir(X, coef, ext, Y):  # pragma: no cover - numba
-    # the whole recursive Gaussian of a 4-channel stack: vertical, then horizontal row by row
-    viir(X, coef, ext, Y)
-    C, Hp, Wp = X.shape
-    for y in nb.prange(Hp):
-        wb = np.empty((4, Wp + ext), dtype=X.dtype)
-        dst = np.empty((4, Wp), dtype=X.dtype)
-        hiir_row(Y, y, coef, ext, wb, dst)
-        for c in range(4):
-            Y[c, y] = dst[c]
-
-
 @_pjit
 def fir(X, g, Y, WV):  # pragma: no cover - numba
     # the whole FIR Gaussian (zero padding): X -> Y, in strips; WV (threads, C, STRIP, Wp + 2r) zero pads
@@ -475,18 +319,12 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
 
 # ----------------------------------------------------------------------------- fused forward
 @_hjit
-def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, V, Yt, wb, N):  # pragma: no cover - numba
-    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2); FIR: from
-    # the strip's window of the stack (grown rows i0 - r .., a ring from ph, see prepare_window),
-    # IIR: from the vertical pass Yv of the whole image
-    # (FIR: only on the columns c0:c1 where XS is not 0, widened by r; N is 0 elsewhere)
+def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N):  # pragma: no cover - numba
+    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2), from the
+    # strip's window of the stack (grown rows i0 - r .., a ring from ph, see prepare_window); only
+    # on the columns c0:c1 where the window is not 0, widened by r (N is 0 elsewhere)
     nr = i1 - i0 + 2
     Wp = N.shape[2]
-    if use_iir:
-        for l in range(nr):
-            hiir_row(Yv, i0 + l, coef, ext, wb, Yt)
-            normrow(Yt, eps_m, one, N, l, 0, Wp)
-        return
     zero = one - one
     a = max(0, c0 - r)
     b = min(Wp, c1 + r)
@@ -532,13 +370,10 @@ def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
 
 
 @_pjit
-def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext, Yv, L,
-                WX, WR, WV, WY, WB, WN, WS):  # pragma: no cover - numba
-    # L (H, W) = |J|_F gated by the (contained) mask. FIR: each strip prepares its window of the
-    # stack (in the ring WX[t], row extents in WR[t]); IIR: X, E and Yv (the vertical pass) are done
-    # for the whole image
+def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN, WS):  # pragma: no cover - numba
+    # L (H, W) = |J|_F gated by the (contained) mask; each strip prepares its window of the stack
+    # (in the ring WX[t], row extents in WR[t] and E)
     H, W = L.shape
-    Hp = H + 2
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
@@ -554,20 +389,12 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
             first = s % BLOCK == 0
-            if use_iir:
-                XS = X
-                off = 1
-                R = Hp
-                ph = 0
-                c0 = 0
-                c1 = W + 2
-            else:
-                XS = WX[t]
-                R = XS.shape[1]
-                ph = 0 if first else (ph + STRIP) % R
-                c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
-                off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            XS = WX[t]
+            R = XS.shape[1]
+            ph = 0 if first else (ph + STRIP) % R
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
                 gi = XS[0, (ph + i + off) % R, 1:W + 1]
@@ -575,50 +402,6 @@ def curv_strips(normal, mask, X, E, g, eps_m, eps2, quarter, use_iir, coef, ext,
                 for j in range(W):
                     v = sq[j] * quarter
                     li[j] = math.sqrt(v) if (v > eps2 and gi[j] > zero) else zero
-
-
-@_hjit
-def hiir_row1(src, y, c, coef, ext, wb, dst):  # pragma: no cover - numba
-    # one channel's horizontal recursion (stacks of other than four channels)
-    Wp = dst.shape[0]
-    bb = coef[0]
-    a1 = coef[1]
-    a2 = coef[2]
-    a3 = coef[3]
-    zero = bb - bb
-    s = src[c, y]
-    p1 = p2 = p3 = zero
-    for j in range(Wp + ext):
-        v = (bb * (s[j] if j < Wp else zero) + a3 * p3 + a2 * p2) + a1 * p1
-        p3 = p2
-        p2 = p1
-        p1 = v
-        wb[j] = v
-    p1 = p2 = p3 = zero
-    for j in range(Wp + ext - 1, -1, -1):
-        v = (bb * wb[j] + a3 * p3 + a2 * p2) + a1 * p1
-        p3 = p2
-        p2 = p1
-        p1 = v
-        if j < Wp:
-            dst[j] = v
-
-
-@_pjit
-def hiir(Y, coef, ext):  # pragma: no cover - numba
-    # horizontal recursive Gaussian of every row, in place
-    C, Hp, Wp = Y.shape
-    for y in nb.prange(Hp):
-        wb = np.empty((4, Wp + ext), dtype=Y.dtype)
-        dst = np.empty((4, Wp), dtype=Y.dtype)
-        if C == 4:
-            hiir_row(Y, y, coef, ext, wb, dst)
-            for c in range(4):
-                Y[c, y] = dst[c]
-        else:
-            for c in range(C):
-                hiir_row1(Y, y, c, coef, ext, wb[0], dst[0])
-                Y[c, y] = dst[0]
 
 
 @_hjit
@@ -634,12 +417,11 @@ def pack_quads(tex, Q):  # pragma: no cover - numba
 
 
 @_pjit
-def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, use_iir, coef, ext, Yv,
-               conv, Q, bg, out, WX, WR, WV, WY, WB, WN, WS, WI):  # pragma: no cover - numba
+def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
+               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
     # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
     # row; the stack as in curv_strips
     H, W = mask.shape
-    Hp = H + 2
     r = (g.shape[0] - 1) // 2
     nt = WV.shape[0]
     ns = (H + STRIP - 1) // STRIP
@@ -674,20 +456,12 @@ def cel_strips(normal, mask, X, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, s
             i0 = s * STRIP
             i1 = min(i0 + STRIP, H)
             first = s % BLOCK == 0
-            if use_iir:
-                XS = X
-                off = 1
-                R = Hp
-                ph = 0
-                c0 = 0
-                c1 = W + 2
-            else:
-                XS = WX[t]
-                R = XS.shape[1]
-                ph = 0 if first else (ph + STRIP) % R
-                c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
-                off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, use_iir, coef, ext, Yv, WV[t], WY[t], WB[t], N)
+            XS = WX[t]
+            R = XS.shape[1]
+            ph = 0 if first else (ph + STRIP) % R
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = E[i, 1]
