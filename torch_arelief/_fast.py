@@ -361,12 +361,12 @@ def _two_level_numba(normal: torch.Tensor, mask: torch.Tensor, sigma: float, tru
     nt = int(_nb.get_num_threads())
     nn_, mm_ = normal_c.numpy(), mask_c.numpy()
     for b in range(B):
-        k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], zero, nt)
+        k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], zero, zero + 1, nt)
     with torch.no_grad():
         lh = curvedness_fast(nh, mh, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate).contiguous()
     out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
     for b in range(B):
-        k["upsample_curvedness"](lh.numpy()[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], nt)
+        k["upsample_curvedness"](lh.numpy()[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], zero + 1, nt)
     return out
 
 

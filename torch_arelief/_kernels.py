@@ -538,14 +538,13 @@ def contained_row(normal, mask, i, zero, t):  # pragma: no cover - numba
 
 
 @_pjit
-def half_stack(normal, mask, nh, mh, zero, nt):  # pragma: no cover - numba
+def half_stack(normal, mask, nh, mh, zero, one, nt):  # pragma: no cover - numba
     # The half-resolution image of the two-level curvedness: X = [m, m n] (0 where not finite)
     # averaged over 2x2 blocks (the image padded with zeros to even sizes); mh = the mean of m,
     # nh = the mean of m n over mh (0 where mh = 0).
     H, W = mask.shape
     Hh, Wh = mh.shape
-    one = zero + 1
-    quarter = one / 4
+    quarter = (one / (one + one)) / (one + one)  # typed like the data (one / 4 would be float64)
     for t in nb.prange(nt):
         T = np.zeros((2, 4, 2 * Wh), dtype=mh.dtype)  # two image rows, padded to an even width
         S = np.empty((4, Wh), dtype=mh.dtype)
@@ -577,17 +576,16 @@ def half_stack(normal, mask, nh, mh, zero, nt):  # pragma: no cover - numba
 
 
 @_pjit
-def upsample_curvedness(lh, mh, normal, mask, L, nt):  # pragma: no cover - numba
+def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover - numba
     # L = 1/2 up(lh) / up(mh > 0) on the pixels with a (finite) mask > 0, 0 elsewhere; up = bilinear
     # doubling with half-pixel centres and border clamping (torch's align_corners=False): fine
     # pixel 2k takes 1/4 of coarse k - 1 and 3/4 of k, pixel 2k + 1 3/4 of k and 1/4 of k + 1.
     H, W = mask.shape
     Hh, Wh = lh.shape
-    zero = lh[0, 0] - lh[0, 0]
-    one = zero + 1
-    quarter = one / 4
+    zero = one - one
+    half = one / (one + one)  # typed like the data (one / 2 would be float64)
+    quarter = half * half
     three = one - quarter
-    half = one / 2
     for t in nb.prange(nt):
         A = np.empty(Wh, dtype=lh.dtype)
         G = np.empty(Wh, dtype=lh.dtype)
