@@ -416,20 +416,10 @@ def pack_quads(tex, Q):  # pragma: no cover - numba
                 Q[c, y * (tw + 1) + x] = tex[c, ys, min(x, tw - 1)]
 
 
-@_pjit
-def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
-               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
-    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
-    # row; the stack as in curv_strips
-    H, W = mask.shape
-    r = (g.shape[0] - 1) // 2
-    nt = WV.shape[0]
-    ns = (H + STRIP - 1) // STRIP
-    zero = quarter - quarter
-    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
-    C = Q.shape[0]
-    Co = out.shape[0]
-    # rational minimax tanh (as in Eigen; vectorises, unlike math.tanh), coefficients typed like the data
+@_hjit
+def tanh_span(x, tc, n):  # pragma: no cover - numba
+    # x[:n] <- tanh(x[:n]): the rational minimax tanh of Eigen (|error| < 4e-7 in float32), which
+    # vectorises (no SVML here); tc = [clamp, 7 numerator, 4 denominator coefficients] typed like x
     c9 = tc[0]
     p1 = tc[1]
     p2 = tc[2]
@@ -442,7 +432,72 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
     q2 = tc[9]
     q3 = tc[10]
     q4 = tc[11]
+    for j in range(n):
+        z = min(max(x[j], -c9), c9)
+        z2 = z * z
+        x[j] = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+            / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+
+
+@_hjit
+def shade_span(ln, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, fxs, fys, idx, out):  # pragma: no cover - numba
+    # Pixels lo:hi of row i from L_n (ln[:hi - lo]): S = D L_n (non-finite D counts as planar), the
+    # bilinear ARM lookup (border clamping, align_corners; Q the texture padded by one row and
+    # column), composited over bg with the mask; outside lo:hi the row is the background.
+    W = mask.shape[1]
+    C = Q.shape[0]
+    Co = out.shape[0]
+    for c in range(Co):
+        o = out[c, i]
+        b = bg[c]
+        for j in range(lo):
+            o[j] = b
+        for j in range(max(lo, hi), W):
+            o[j] = b
+    if hi <= lo:
+        return
+    n = hi - lo
     twi = np.int32(tw + 1)  # row stride of the padded texture
+    c1 = conv[0, i, lo:hi]
+    c2 = conv[1, i, lo:hi]
+    for j in range(n):
+        d1 = c1[j]
+        d2 = c2[j]
+        s1 = d1 * ln[j] if math.isfinite(d1) else zero
+        s2 = d2 * ln[j] if math.isfinite(d2) else zero
+        x = min(max((s1 + one) * sx, zero), sx + sx)
+        y = min(max((one - s2) * sy, zero), sy + sy)
+        x0 = np.int32(x)
+        y0 = np.int32(y)
+        fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
+        fys[j] = y - np.float32(y0)
+        idx[j] = y0 * twi + x0
+    mr = mask[i, lo:hi]
+    for c in range(Co):
+        q = Q[c if C > 1 else 0]
+        b = bg[c]
+        o = out[c, i, lo:hi]
+        for j in range(n):
+            fx = fxs[j]
+            fy = fys[j]
+            k = idx[j]
+            v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
+                + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+            m = mr[j]
+            o[j] = v * m + b * (one - m)
+
+
+@_pjit
+def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
+               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
+    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
+    # row; the stack as in curv_strips
+    H, W = mask.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (H + STRIP - 1) // STRIP
+    zero = quarter - quarter
+    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
@@ -464,53 +519,16 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
             strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
-                hi = E[i, 1]
-                mi = mask[i]
-                for c in range(Co):  # the background outside the row's extent (mask 0 there)
-                    o = out[c, i]
-                    b = bg[c]
-                    for j in range(lo):
-                        o[j] = b
-                    for j in range(max(lo, hi), W):
-                        o[j] = b
-                if hi <= lo:
-                    continue
+                hi = max(lo, E[i, 1])
                 n = hi - lo
-                jacobian_sq(N, i - i0, lo, hi, zero, sq)
-                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
-                c1 = conv[0, i, lo:hi]
-                c2 = conv[1, i, lo:hi]
-                for j in range(n):
-                    v = sq[j] * quarter
-                    z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
-                    z2 = z * z
-                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
-                    ln = th_ if (v > eps2 and gi[j] > zero) else zero
-                    d1 = c1[j]
-                    d2 = c2[j]
-                    s1 = d1 * ln if math.isfinite(d1) else zero  # non-finite D counts as planar
-                    s2 = d2 * ln if math.isfinite(d2) else zero
-                    x = min(max((s1 + one) * sx, zero), sx + sx)
-                    y = min(max((one - s2) * sy, zero), sy + sy)
-                    x0 = np.int32(x)
-                    y0 = np.int32(y)
-                    fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
-                    fys[j] = y - np.float32(y0)
-                    idx[j] = y0 * twi + x0
-                mr = mi[lo:hi]
-                for c in range(Co):
-                    q = Q[c if C > 1 else 0]
-                    b = bg[c]
-                    o = out[c, i, lo:hi]
-                    for j in range(n):
-                        fx = fxs[j]
-                        fy = fys[j]
-                        k = idx[j]
-                        v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                            + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
-                        m = mr[j]
-                        o[j] = v * m + b * (one - m)
+                if n > 0:
+                    jacobian_sq(N, i - i0, lo, hi, zero, sq)
+                    gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
+                    for j in range(n):  # sq <- L / L0 on the (contained) foreground, then tanh
+                        v = sq[j] * quarter
+                        sq[j] = math.sqrt(v) * inv_scale if (v > eps2 and gi[j] > zero) else zero
+                    tanh_span(sq, tc, n)
+                shade_span(sq, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, fxs, fys, idx, out)
 
 
 @_hjit
@@ -632,37 +650,18 @@ def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover -
 
 @_pjit
 def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  # pragma: no cover - numba
-    # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
-    # align_corners) -> composite, row by row; the background outside each row's extent of mask != 0.
-    # (The loops are those of cel_strips, which computes L on the fly.)
+    # The cel layer from a given curvedness L (H, W), row by row (the shading of cel_strips)
     H, W = mask.shape
     nt = WS.shape[0]
     zero = inv_scale - inv_scale
     one = tc[0] / tc[0]
-    C = Q.shape[0]
-    Co = out.shape[0]
-    c9 = tc[0]
-    p1 = tc[1]
-    p2 = tc[2]
-    p3 = tc[3]
-    p4 = tc[4]
-    p5 = tc[5]
-    p6 = tc[6]
-    p7 = tc[7]
-    q1 = tc[8]
-    q2 = tc[9]
-    q3 = tc[10]
-    q4 = tc[11]
-    twi = np.int32(tw + 1)  # row stride of the padded texture
     for t in nb.prange(nt):
-        fxs = WS[t, 1]
-        fys = WS[t, 2]
-        idx = WI[t]
+        ln = WS[t, 0]
         for i in range(t, H, nt):
             mi = mask[i]
             lo = W
             for j in range(W):
-                if mi[j] != 0:
+                if mi[j] != 0:  # NaN counts: the layer's output there is not the background
                     lo = j
                     break
             hi = lo
@@ -670,48 +669,11 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  #
                 if mi[j] != 0:
                     hi = j + 1
                     break
-            for c in range(Co):
-                o = out[c, i]
-                b = bg[c]
-                for j in range(lo):
-                    o[j] = b
-                for j in range(max(lo, hi), W):
-                    o[j] = b
-            if hi <= lo:
-                continue
-            n = hi - lo
             li = L[i, lo:hi]
-            c1 = conv[0, i, lo:hi]
-            c2 = conv[1, i, lo:hi]
-            for j in range(n):
-                z = min(max(li[j] * inv_scale, -c9), c9)
-                z2 = z * z
-                ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                    / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
-                d1 = c1[j]
-                d2 = c2[j]
-                s1 = d1 * ln if math.isfinite(d1) else zero
-                s2 = d2 * ln if math.isfinite(d2) else zero
-                x = min(max((s1 + one) * sx, zero), sx + sx)
-                y = min(max((one - s2) * sy, zero), sy + sy)
-                x0 = np.int32(x)
-                y0 = np.int32(y)
-                fxs[j] = x - np.float32(x0)
-                fys[j] = y - np.float32(y0)
-                idx[j] = y0 * twi + x0
-            mr = mi[lo:hi]
-            for c in range(Co):
-                q = Q[c if C > 1 else 0]
-                b = bg[c]
-                o = out[c, i, lo:hi]
-                for j in range(n):
-                    fx = fxs[j]
-                    fy = fys[j]
-                    k = idx[j]
-                    v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                        + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
-                    m = mr[j]
-                    o[j] = v * m + b * (one - m)
+            for j in range(hi - lo):
+                ln[j] = li[j] * inv_scale
+            tanh_span(ln, tc, hi - lo)
+            shade_span(ln, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, WS[t, 1], WS[t, 2], WI[t], out)
 
 
 # ----------------------------------------------------------------------------- backward, G-buffer
