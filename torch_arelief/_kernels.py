@@ -48,10 +48,48 @@ COLUMN_BLOCK = 2048
 
 
 @_hjit
+def contained_row(normal, mask, i, zero, t0, t1, t2, t3):  # pragma: no cover - numba
+    # t0..t3[:W] = [m, m n] of image row i, 0 where a normal or the mask is not finite
+    W = mask.shape[1]
+    n0 = normal[0, i]
+    n1 = normal[1, i]
+    n2 = normal[2, i]
+    mi = mask[i]
+    for j in range(W):
+        nx = n0[j]
+        ny = n1[j]
+        nz = n2[j]
+        mm = mi[j]
+        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
+        t0[j] = mm if ok else zero
+        t1[j] = mm * nx if ok else zero
+        t2[j] = mm * ny if ok else zero
+        t3[j] = mm * nz if ok else zero
+
+
+@_hjit
+def row_extent(mi):  # pragma: no cover - numba
+    # [first, last + 1) of the pixels of the mask row mi that are not 0 (NaN counts: the layer's
+    # output there is not the background); empty: first >= last
+    W = mi.shape[0]
+    lo = W
+    for j in range(W):
+        if mi[j] != 0:
+            lo = j
+            break
+    hi = lo
+    for j in range(W - 1, lo - 1, -1):
+        if mi[j] != 0:
+            hi = j + 1
+            break
+    return lo, hi
+
+
+@_hjit
 def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - numba
     # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
-    # or zeros for a row outside the image. Returns the row's extent [first, last + 1) of pixels
-    # with mask != 0 (empty: first >= last; X is 0 outside it), also written to E[i] when `extent`
+    # or zeros for a row outside the image. Returns the row's extent (see row_extent; X is 0
+    # outside it), also written to E[i] when `extent`
     H, W = mask.shape
     x0 = X[0, xr, 1:W + 1]
     x1 = X[1, xr, 1:W + 1]
@@ -64,30 +102,8 @@ def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - 
             x2[j] = zero
             x3[j] = zero
         return W, W
-    n0 = normal[0, i]
-    n1 = normal[1, i]
-    n2 = normal[2, i]
-    mi = mask[i]
-    for j in range(W):
-        nx = n0[j]
-        ny = n1[j]
-        nz = n2[j]
-        mm = mi[j]
-        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
-        x0[j] = mm if ok else zero
-        x1[j] = mm * nx if ok else zero
-        x2[j] = mm * ny if ok else zero
-        x3[j] = mm * nz if ok else zero
-    lo = W
-    for j in range(W):
-        if mi[j] != 0:  # NaN counts: the layer's output there is not the background
-            lo = j
-            break
-    hi = lo
-    for j in range(W - 1, lo - 1, -1):
-        if mi[j] != 0:
-            hi = j + 1
-            break
+    contained_row(normal, mask, i, zero, x0, x1, x2, x3)
+    lo, hi = row_extent(mask[i])
     if extent:
         E[i, 0] = lo
         E[i, 1] = hi
@@ -352,6 +368,21 @@ def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N):  # pragma
 
 
 @_hjit
+def smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, RE, V, Yt, N):  # pragma: no cover - numba
+    # Strip s: its window of the stack into the ring XS (the first strip of a block prepares all of
+    # it, the next ones the rows they add), then N (see strip_normals). Returns i0, i1 and the
+    # ring's new phase.
+    H = mask.shape[0]
+    i0 = s * STRIP
+    i1 = min(i0 + STRIP, H)
+    first = s % BLOCK == 0
+    ph = 0 if first else (ph + STRIP) % XS.shape[1]
+    c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero)
+    strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N)
+    return i0, i1, ph
+
+
+@_hjit
 def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
     # sq[j - lo] = 4 |J|^2 at output row l of the strip, pixels lo <= j < hi (central differences
     # without the 1/2)
@@ -382,19 +413,14 @@ def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN,
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
+        XS = WX[t]
+        R = XS.shape[1]
         ph = 0
         for s in range(t * BLOCK, ns):
             if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
                 continue
-            i0 = s * STRIP
-            i1 = min(i0 + STRIP, H)
-            first = s % BLOCK == 0
-            XS = WX[t]
-            R = XS.shape[1]
-            ph = 0 if first else (ph + STRIP) % R
-            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
-            off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
+            i0, i1, ph = smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, WR[t], WV[t], WY[t], N)
+            off = r + 1 - i0  # image row i is window row i + off, stored at (ph + i + off) % R
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
                 gi = XS[0, (ph + i + off) % R, 1:W + 1]
@@ -504,19 +530,14 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
         fxs = WS[t, 1]
         fys = WS[t, 2]
         idx = WI[t]
+        XS = WX[t]
+        R = XS.shape[1]
         ph = 0
         for s in range(t * BLOCK, ns):
             if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
                 continue
-            i0 = s * STRIP
-            i1 = min(i0 + STRIP, H)
-            first = s % BLOCK == 0
-            XS = WX[t]
-            R = XS.shape[1]
-            ph = 0 if first else (ph + STRIP) % R
-            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
-            off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
+            i0, i1, ph = smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, WR[t], WV[t], WY[t], N)
+            off = r + 1 - i0  # image row i is window row i + off, stored at (ph + i + off) % R
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = max(lo, E[i, 1])
@@ -529,30 +550,6 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                         sq[j] = math.sqrt(v) * inv_scale if (v > eps2 and gi[j] > zero) else zero
                     tanh_span(sq, tc, n)
                 shade_span(sq, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, fxs, fys, idx, out)
-
-
-@_hjit
-def contained_row(normal, mask, i, zero, t):  # pragma: no cover - numba
-    # t (4, >= W) = [m, m n] of image row i, 0 where a normal or the mask is not finite
-    W = mask.shape[1]
-    n0 = normal[0, i]
-    n1 = normal[1, i]
-    n2 = normal[2, i]
-    mi = mask[i]
-    t0 = t[0]
-    t1 = t[1]
-    t2 = t[2]
-    t3 = t[3]
-    for j in range(W):
-        nx = n0[j]
-        ny = n1[j]
-        nz = n2[j]
-        mm = mi[j]
-        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)
-        t0[j] = mm if ok else zero
-        t1[j] = mm * nx if ok else zero
-        t2[j] = mm * ny if ok else zero
-        t3[j] = mm * nz if ok else zero
 
 
 @_pjit
@@ -569,7 +566,7 @@ def half_stack(normal, mask, nh, mh, zero, one, nt):  # pragma: no cover - numba
         for I in range(t, Hh, nt):
             for q in range(2):
                 if 2 * I + q < H:
-                    contained_row(normal, mask, 2 * I + q, zero, T[q])
+                    contained_row(normal, mask, 2 * I + q, zero, T[q, 0], T[q, 1], T[q, 2], T[q, 3])
                 else:
                     for c in range(4):
                         row = T[q, c]
@@ -658,17 +655,7 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  #
     for t in nb.prange(nt):
         ln = WS[t, 0]
         for i in range(t, H, nt):
-            mi = mask[i]
-            lo = W
-            for j in range(W):
-                if mi[j] != 0:  # NaN counts: the layer's output there is not the background
-                    lo = j
-                    break
-            hi = lo
-            for j in range(W - 1, lo - 1, -1):
-                if mi[j] != 0:
-                    hi = j + 1
-                    break
+            lo, hi = row_extent(mask[i])
             li = L[i, lo:hi]
             for j in range(hi - lo):
                 ln[j] = li[j] * inv_scale
