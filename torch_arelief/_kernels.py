@@ -48,48 +48,10 @@ COLUMN_BLOCK = 2048
 
 
 @_hjit
-def contained_row(normal, mask, i, zero, t0, t1, t2, t3):  # pragma: no cover - numba
-    # t0..t3[:W] = [m, m n] of image row i, 0 where a normal or the mask is not finite
-    W = mask.shape[1]
-    n0 = normal[0, i]
-    n1 = normal[1, i]
-    n2 = normal[2, i]
-    mi = mask[i]
-    for j in range(W):
-        nx = n0[j]
-        ny = n1[j]
-        nz = n2[j]
-        mm = mi[j]
-        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
-        t0[j] = mm if ok else zero
-        t1[j] = mm * nx if ok else zero
-        t2[j] = mm * ny if ok else zero
-        t3[j] = mm * nz if ok else zero
-
-
-@_hjit
-def row_extent(mi):  # pragma: no cover - numba
-    # [first, last + 1) of the pixels of the mask row mi that are not 0 (NaN counts: the layer's
-    # output there is not the background); empty: first >= last
-    W = mi.shape[0]
-    lo = W
-    for j in range(W):
-        if mi[j] != 0:
-            lo = j
-            break
-    hi = lo
-    for j in range(W - 1, lo - 1, -1):
-        if mi[j] != 0:
-            hi = j + 1
-            break
-    return lo, hi
-
-
-@_hjit
 def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - numba
     # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
-    # or zeros for a row outside the image. Returns the row's extent (see row_extent; X is 0
-    # outside it), also written to E[i] when `extent`
+    # or zeros for a row outside the image. Returns the row's extent [first, last + 1) of pixels
+    # with mask != 0 (empty: first >= last; X is 0 outside it), also written to E[i] when `extent`
     H, W = mask.shape
     x0 = X[0, xr, 1:W + 1]
     x1 = X[1, xr, 1:W + 1]
@@ -102,8 +64,30 @@ def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - 
             x2[j] = zero
             x3[j] = zero
         return W, W
-    contained_row(normal, mask, i, zero, x0, x1, x2, x3)
-    lo, hi = row_extent(mask[i])
+    n0 = normal[0, i]
+    n1 = normal[1, i]
+    n2 = normal[2, i]
+    mi = mask[i]
+    for j in range(W):
+        nx = n0[j]
+        ny = n1[j]
+        nz = n2[j]
+        mm = mi[j]
+        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)  # no branches
+        x0[j] = mm if ok else zero
+        x1[j] = mm * nx if ok else zero
+        x2[j] = mm * ny if ok else zero
+        x3[j] = mm * nz if ok else zero
+    lo = W
+    for j in range(W):
+        if mi[j] != 0:  # NaN counts: the layer's output there is not the background
+            lo = j
+            break
+    hi = lo
+    for j in range(W - 1, lo - 1, -1):
+        if mi[j] != 0:
+            hi = j + 1
+            break
     if extent:
         E[i, 0] = lo
         E[i, 1] = hi
@@ -368,21 +352,6 @@ def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N):  # pragma
 
 
 @_hjit
-def smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, RE, V, Yt, N):  # pragma: no cover - numba
-    # Strip s: its window of the stack into the ring XS (the first strip of a block prepares all of
-    # it, the next ones the rows they add), then N (see strip_normals). Returns i0, i1 and the
-    # ring's new phase.
-    H = mask.shape[0]
-    i0 = s * STRIP
-    i1 = min(i0 + STRIP, H)
-    first = s % BLOCK == 0
-    ph = 0 if first else (ph + STRIP) % XS.shape[1]
-    c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero)
-    strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N)
-    return i0, i1, ph
-
-
-@_hjit
 def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
     # sq[j - lo] = 4 |J|^2 at output row l of the strip, pixels lo <= j < hi (central differences
     # without the 1/2)
@@ -413,14 +382,19 @@ def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN,
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
-        XS = WX[t]
-        R = XS.shape[1]
         ph = 0
         for s in range(t * BLOCK, ns):
             if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
                 continue
-            i0, i1, ph = smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, WR[t], WV[t], WY[t], N)
-            off = r + 1 - i0  # image row i is window row i + off, stored at (ph + i + off) % R
+            i0 = s * STRIP
+            i1 = min(i0 + STRIP, H)
+            first = s % BLOCK == 0
+            XS = WX[t]
+            R = XS.shape[1]
+            ph = 0 if first else (ph + STRIP) % R
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
                 gi = XS[0, (ph + i + off) % R, 1:W + 1]
@@ -442,10 +416,20 @@ def pack_quads(tex, Q):  # pragma: no cover - numba
                 Q[c, y * (tw + 1) + x] = tex[c, ys, min(x, tw - 1)]
 
 
-@_hjit
-def tanh_span(x, tc, n):  # pragma: no cover - numba
-    # x[:n] <- tanh(x[:n]): the rational minimax tanh of Eigen (|error| < 4e-7 in float32), which
-    # vectorises (no SVML here); tc = [clamp, 7 numerator, 4 denominator coefficients] typed like x
+@_pjit
+def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
+               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
+    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
+    # row; the stack as in curv_strips
+    H, W = mask.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (H + STRIP - 1) // STRIP
+    zero = quarter - quarter
+    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
+    C = Q.shape[0]
+    Co = out.shape[0]
+    # rational minimax tanh (as in Eigen; vectorises, unlike math.tanh), coefficients typed like the data
     c9 = tc[0]
     p1 = tc[1]
     p2 = tc[2]
@@ -458,98 +442,99 @@ def tanh_span(x, tc, n):  # pragma: no cover - numba
     q2 = tc[9]
     q3 = tc[10]
     q4 = tc[11]
-    for j in range(n):
-        z = min(max(x[j], -c9), c9)
-        z2 = z * z
-        x[j] = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-            / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
-
-
-@_hjit
-def shade_span(ln, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, fxs, fys, idx, out):  # pragma: no cover - numba
-    # Pixels lo:hi of row i from L_n (ln[:hi - lo]): S = D L_n (non-finite D counts as planar), the
-    # bilinear ARM lookup (border clamping, align_corners; Q the texture padded by one row and
-    # column), composited over bg with the mask; outside lo:hi the row is the background.
-    W = mask.shape[1]
-    C = Q.shape[0]
-    Co = out.shape[0]
-    for c in range(Co):
-        o = out[c, i]
-        b = bg[c]
-        for j in range(lo):
-            o[j] = b
-        for j in range(max(lo, hi), W):
-            o[j] = b
-    if hi <= lo:
-        return
-    n = hi - lo
     twi = np.int32(tw + 1)  # row stride of the padded texture
-    c1 = conv[0, i, lo:hi]
-    c2 = conv[1, i, lo:hi]
-    for j in range(n):
-        d1 = c1[j]
-        d2 = c2[j]
-        s1 = d1 * ln[j] if math.isfinite(d1) else zero
-        s2 = d2 * ln[j] if math.isfinite(d2) else zero
-        x = min(max((s1 + one) * sx, zero), sx + sx)
-        y = min(max((one - s2) * sy, zero), sy + sy)
-        x0 = np.int32(x)
-        y0 = np.int32(y)
-        fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
-        fys[j] = y - np.float32(y0)
-        idx[j] = y0 * twi + x0
-    mr = mask[i, lo:hi]
-    for c in range(Co):
-        q = Q[c if C > 1 else 0]
-        b = bg[c]
-        o = out[c, i, lo:hi]
-        for j in range(n):
-            fx = fxs[j]
-            fy = fys[j]
-            k = idx[j]
-            v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
-            m = mr[j]
-            o[j] = v * m + b * (one - m)
-
-
-@_pjit
-def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
-               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
-    # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
-    # row; the stack as in curv_strips
-    H, W = mask.shape
-    r = (g.shape[0] - 1) // 2
-    nt = WV.shape[0]
-    ns = (H + STRIP - 1) // STRIP
-    zero = quarter - quarter
-    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
         fxs = WS[t, 1]
         fys = WS[t, 2]
         idx = WI[t]
-        XS = WX[t]
-        R = XS.shape[1]
         ph = 0
         for s in range(t * BLOCK, ns):
             if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
                 continue
-            i0, i1, ph = smooth_strip(normal, mask, E, g, r, s, ph, eps_m, one, zero, XS, WR[t], WV[t], WY[t], N)
-            off = r + 1 - i0  # image row i is window row i + off, stored at (ph + i + off) % R
+            i0 = s * STRIP
+            i1 = min(i0 + STRIP, H)
+            first = s % BLOCK == 0
+            XS = WX[t]
+            R = XS.shape[1]
+            ph = 0 if first else (ph + STRIP) % R
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            off = r + 1 - i0
+            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
-                hi = max(lo, E[i, 1])
+                hi = E[i, 1]
+                mi = mask[i]
+                for c in range(Co):  # the background outside the row's extent (mask 0 there)
+                    o = out[c, i]
+                    b = bg[c]
+                    for j in range(lo):
+                        o[j] = b
+                    for j in range(max(lo, hi), W):
+                        o[j] = b
+                if hi <= lo:
+                    continue
                 n = hi - lo
-                if n > 0:
-                    jacobian_sq(N, i - i0, lo, hi, zero, sq)
-                    gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
-                    for j in range(n):  # sq <- L / L0 on the (contained) foreground, then tanh
-                        v = sq[j] * quarter
-                        sq[j] = math.sqrt(v) * inv_scale if (v > eps2 and gi[j] > zero) else zero
-                    tanh_span(sq, tc, n)
-                shade_span(sq, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, fxs, fys, idx, out)
+                jacobian_sq(N, i - i0, lo, hi, zero, sq)
+                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
+                c1 = conv[0, i, lo:hi]
+                c2 = conv[1, i, lo:hi]
+                for j in range(n):
+                    v = sq[j] * quarter
+                    z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
+                    z2 = z * z
+                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                    ln = th_ if (v > eps2 and gi[j] > zero) else zero
+                    d1 = c1[j]
+                    d2 = c2[j]
+                    s1 = d1 * ln if math.isfinite(d1) else zero  # non-finite D counts as planar
+                    s2 = d2 * ln if math.isfinite(d2) else zero
+                    x = min(max((s1 + one) * sx, zero), sx + sx)
+                    y = min(max((one - s2) * sy, zero), sy + sy)
+                    x0 = np.int32(x)
+                    y0 = np.int32(y)
+                    fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
+                    fys[j] = y - np.float32(y0)
+                    idx[j] = y0 * twi + x0
+                mr = mi[lo:hi]
+                for c in range(Co):
+                    q = Q[c if C > 1 else 0]
+                    b = bg[c]
+                    o = out[c, i, lo:hi]
+                    for j in range(n):
+                        fx = fxs[j]
+                        fy = fys[j]
+                        k = idx[j]
+                        v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
+                            + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+                        m = mr[j]
+                        o[j] = v * m + b * (one - m)
+
+
+@_hjit
+def contained_row(normal, mask, i, zero, t):  # pragma: no cover - numba
+    # t (4, >= W) = [m, m n] of image row i, 0 where a normal or the mask is not finite
+    W = mask.shape[1]
+    n0 = normal[0, i]
+    n1 = normal[1, i]
+    n2 = normal[2, i]
+    mi = mask[i]
+    t0 = t[0]
+    t1 = t[1]
+    t2 = t[2]
+    t3 = t[3]
+    for j in range(W):
+        nx = n0[j]
+        ny = n1[j]
+        nz = n2[j]
+        mm = mi[j]
+        ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)
+        t0[j] = mm if ok else zero
+        t1[j] = mm * nx if ok else zero
+        t2[j] = mm * ny if ok else zero
+        t3[j] = mm * nz if ok else zero
 
 
 @_pjit
@@ -566,7 +551,7 @@ def half_stack(normal, mask, nh, mh, zero, one, nt):  # pragma: no cover - numba
         for I in range(t, Hh, nt):
             for q in range(2):
                 if 2 * I + q < H:
-                    contained_row(normal, mask, 2 * I + q, zero, T[q, 0], T[q, 1], T[q, 2], T[q, 3])
+                    contained_row(normal, mask, 2 * I + q, zero, T[q])
                 else:
                     for c in range(4):
                         row = T[q, c]
@@ -647,20 +632,86 @@ def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover -
 
 @_pjit
 def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  # pragma: no cover - numba
-    # The cel layer from a given curvedness L (H, W), row by row (the shading of cel_strips)
+    # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
+    # align_corners) -> composite, row by row; the background outside each row's extent of mask != 0.
+    # (The loops are those of cel_strips, which computes L on the fly.)
     H, W = mask.shape
     nt = WS.shape[0]
     zero = inv_scale - inv_scale
     one = tc[0] / tc[0]
+    C = Q.shape[0]
+    Co = out.shape[0]
+    c9 = tc[0]
+    p1 = tc[1]
+    p2 = tc[2]
+    p3 = tc[3]
+    p4 = tc[4]
+    p5 = tc[5]
+    p6 = tc[6]
+    p7 = tc[7]
+    q1 = tc[8]
+    q2 = tc[9]
+    q3 = tc[10]
+    q4 = tc[11]
+    twi = np.int32(tw + 1)  # row stride of the padded texture
     for t in nb.prange(nt):
-        ln = WS[t, 0]
+        fxs = WS[t, 1]
+        fys = WS[t, 2]
+        idx = WI[t]
         for i in range(t, H, nt):
-            lo, hi = row_extent(mask[i])
+            mi = mask[i]
+            lo = W
+            for j in range(W):
+                if mi[j] != 0:
+                    lo = j
+                    break
+            hi = lo
+            for j in range(W - 1, lo - 1, -1):
+                if mi[j] != 0:
+                    hi = j + 1
+                    break
+            for c in range(Co):
+                o = out[c, i]
+                b = bg[c]
+                for j in range(lo):
+                    o[j] = b
+                for j in range(max(lo, hi), W):
+                    o[j] = b
+            if hi <= lo:
+                continue
+            n = hi - lo
             li = L[i, lo:hi]
-            for j in range(hi - lo):
-                ln[j] = li[j] * inv_scale
-            tanh_span(ln, tc, hi - lo)
-            shade_span(ln, conv, mask, i, lo, hi, Q, bg, sx, sy, tw, zero, one, WS[t, 1], WS[t, 2], WI[t], out)
+            c1 = conv[0, i, lo:hi]
+            c2 = conv[1, i, lo:hi]
+            for j in range(n):
+                z = min(max(li[j] * inv_scale, -c9), c9)
+                z2 = z * z
+                ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                    / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                d1 = c1[j]
+                d2 = c2[j]
+                s1 = d1 * ln if math.isfinite(d1) else zero
+                s2 = d2 * ln if math.isfinite(d2) else zero
+                x = min(max((s1 + one) * sx, zero), sx + sx)
+                y = min(max((one - s2) * sy, zero), sy + sy)
+                x0 = np.int32(x)
+                y0 = np.int32(y)
+                fxs[j] = x - np.float32(x0)
+                fys[j] = y - np.float32(y0)
+                idx[j] = y0 * twi + x0
+            mr = mi[lo:hi]
+            for c in range(Co):
+                q = Q[c if C > 1 else 0]
+                b = bg[c]
+                o = out[c, i, lo:hi]
+                for j in range(n):
+                    fx = fxs[j]
+                    fy = fys[j]
+                    k = idx[j]
+                    v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
+                        + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+                    m = mr[j]
+                    o[j] = v * m + b * (one - m)
 
 
 # ----------------------------------------------------------------------------- backward, G-buffer
