@@ -634,7 +634,8 @@ def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover -
 def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  # pragma: no cover - numba
     # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
     # align_corners) -> composite, row by row; the background outside each row's extent of mask != 0.
-    # (The loops are those of cel_strips, which computes L on the fly.)
+    # (The loops are those of cel_strips, which computes L on the fly; written out in both, and the
+    # strip driver in curv_strips and cel_strips, on purpose: as shared helpers, measured 5-10 % slower.)
     H, W = mask.shape
     nt = WS.shape[0]
     zero = inv_scale - inv_scale
