@@ -173,9 +173,12 @@ def curvedness(
             installed and nothing is tracing / exporting / compiling; the
             reference otherwise), ``"fast"`` (the numba kernels, or an error where
             they cannot run) or ``"reference"`` (kornia separable filters).
-            Both give the same ``L`` up to float rounding; on the fast path the
-            gradient reaches ``normal`` and ``mask`` but double backward is not
-            supported.
+            Both give the same ``L`` up to float rounding for kernel radii up to
+            ``_fast.FIR_MAX_RADIUS`` (sigma <= 4 at the default truncation) or
+            images at most four radii wide; longer kernels take the fast path's
+            half-resolution level, within ``_fast.TWO_LEVEL_ERROR_BOUND`` (5 %) of
+            max L. On the fast path the gradient reaches ``normal`` and ``mask``
+            but double backward is not supported.
 
     Returns:
         ``(B, 1, H, W)`` normal change per pixel, >= 0, exactly 0 on background.
