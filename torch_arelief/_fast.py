@@ -172,7 +172,6 @@ def _workspace(H: int, W: int, dtype: Any, r: int) -> dict[str, Any]:
     if images is None or images["key"] != (H, W, dt.str):
         images = {
             "key": (H, W, dt.str),
-            "X": np.zeros((4, Hp, Wp), dtype=dt),  # its one-pixel ring stays 0
             "E": np.empty((H, 2), dtype=np.int64),  # per row: extent of the pixels with mask != 0
         }
         _WORKSPACE.images = images
@@ -183,7 +182,6 @@ def _workspace(H: int, W: int, dtype: Any, r: int) -> dict[str, Any]:
     if ws is None:
         ws = {
             "images": images,
-            "X": images["X"],
             "E": images["E"],
             "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dt)), dtype=dt),  # a strip's X rows
             "WR": np.zeros((nt, STRIP + 2 + 2 * r, 2), dtype=np.int64),  # their extents
@@ -209,14 +207,16 @@ def _row_pitch(n: int, dtype: Any) -> int:
 
 
 def _backward_buffers(ws: dict[str, Any]) -> dict[str, Any]:
-    """The backward pass's whole-image arrays, kept with the image size's workspace once made."""
+    """The backward pass's whole-image arrays (the forward needs none: its strips keep their own
+    rows), made on the first backward of an image size and kept with its workspace."""
     images = ws["images"]
     bw = images.get("backward")
     if bw is None:
         np = _np
-        _, Hp, Wp = ws["X"].shape
-        dt = ws["X"].dtype
+        H, W, dts = images["key"]
+        Hp, Wp, dt = H + 2, W + 2, np.dtype(dts)
         bw = {name: np.empty((c, Hp, Wp), dtype=dt) for name, c in (("Y", 4), ("N", 3), ("GF", 4), ("GX", 4))}
+        bw["X"] = np.zeros((4, Hp, Wp), dtype=dt)  # the stack; its one-pixel ring stays 0
         bw["A"] = np.zeros((6, Hp + 2, Wp + 2), dtype=dt)  # dLoss/dJ; its two-pixel ring stays 0
         images["backward"] = bw
     return bw
@@ -228,11 +228,11 @@ def _smooth_into(X: Any, Y: Any, g: Any, ws: dict[str, Any]) -> None:
 
 
 def _prepared(normal: Any, mask: Any, g: Any, whole: bool = False) -> dict[str, Any]:
-    """The workspace of one image; ``whole`` (the backward pass) also prepares its stack X."""
+    """The workspace of one image; ``whole`` (the backward pass) also prepares its whole stack X."""
     H, W = mask.shape
     ws = _workspace(H, W, normal.dtype, (g.shape[0] - 1) // 2)
     if whole:
-        _build_kernels()["prepare"](normal, mask, ws["X"], ws["E"], normal.dtype.type(0))
+        _build_kernels()["prepare"](normal, mask, _backward_buffers(ws)["X"], ws["E"], normal.dtype.type(0))
     return ws
 
 
@@ -277,7 +277,7 @@ class _CurvednessFn(torch.autograd.Function):
         for b in range(B):
             ws = _prepared(nn_[b], mm_[b, 0], g, whole=True)
             bw = _backward_buffers(ws)
-            X, Y, N, A, GF, GX = ws["X"], bw["Y"], bw["N"], bw["A"], bw["GF"], bw["GX"]
+            X, Y, N, A, GF, GX = bw["X"], bw["Y"], bw["N"], bw["A"], bw["GF"], bw["GX"]
             _smooth_into(X, Y, g, ws)
             k["normalise"](Y, t(eps_m), t(1.0), N)
             k["curv_backward"](Y, N, X, gout_c[b, 0], t(eps_m), t(eps2), t(0.5), A, GF, ws["WS"])
