@@ -424,3 +424,25 @@ def test_tall_images_cross_strip_blocks(sigma: float) -> None:
     with torch.no_grad():
         fused = shader(n, d, m)
     assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < 1e-5
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 4.0])
+def test_runs_of_ones_shortcut(sigma: float, dtype: torch.dtype) -> None:
+    """Where the whole kernel window is mask 1 the kernels skip the mass M; defects break the runs."""
+    n, _ = random_smooth(1, 96, 120, torch.float64, seed=31)
+    n = n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    m = torch.zeros(1, 1, 96, 120, dtype=torch.float64)
+    m[..., 6:90, 4:116] = 1.0
+    m[..., 40, 60] = 0.0  # a hole in the middle of a row: its run through the middle is cut
+    m[..., 50:53, 30:33] = 0.5  # a soft patch
+    m[..., 70, 20:100:7] = 0.0  # a row of holes
+    m[..., 20, 5:115] = 0.25  # a row with no run of ones at all
+    n[..., 60, 90] = float("nan")  # a broken normal inside the mask (contained: its X is 0)
+    n = (n * m).to(dtype)
+    m = m.to(dtype)
+    n[..., 60, 90] = float("nan")
+    fast = curvedness(n, m, sigma, backend="fast")
+    ref = curvedness_reference(n, m, sigma)
+    assert _rel_err(fast, ref) < TOL[dtype]
+    assert float(fast.max()) > 0.01

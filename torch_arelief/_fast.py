@@ -184,7 +184,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int) -> dict[str, Any]:
             "images": images,
             "E": images["E"],
             "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dt)), dtype=dt),  # a strip's X rows
-            "WR": np.zeros((nt, STRIP + 2 + 2 * r, 2), dtype=np.int64),  # their extents
+            "WR": np.zeros((nt, STRIP + 2 + 2 * r, 4), dtype=np.int64),  # their extents and runs of ones
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dt),  # r zero columns each side stay 0
             "WY": np.empty((nt, 4, Wp), dtype=dt),
             "WN": np.empty((nt, 3, STRIP + 2, Wp), dtype=dt),
@@ -232,7 +232,8 @@ def _prepared(normal: Any, mask: Any, g: Any, whole: bool = False) -> dict[str, 
     H, W = mask.shape
     ws = _workspace(H, W, normal.dtype, (g.shape[0] - 1) // 2)
     if whole:
-        _build_kernels()["prepare"](normal, mask, _backward_buffers(ws)["X"], ws["E"], normal.dtype.type(0))
+        t = normal.dtype.type
+        _build_kernels()["prepare"](normal, mask, _backward_buffers(ws)["X"], ws["E"], t(0), t(1))
     return ws
 
 
@@ -374,17 +375,17 @@ _QUADS: dict[str, Any] = {}
 
 
 def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
-    """The texture's bilinear corner quads (:func:`torch_arelief._kernels.pack_quads`), cached
-    while the texture is unchanged (same storage and version counter)."""
+    """The texture's bilinear patches (:func:`torch_arelief._kernels.pack_quads`: two complex
+    numbers per texel), cached while the texture is unchanged (same storage and version counter)."""
     key = (texture.data_ptr(), texture._version, tuple(texture.shape), texture.dtype, dtype)
     if _QUADS.get("key") != key:
         tex = texture.detach().to(dtype).contiguous().numpy()
         C, th, tw = tex.shape
-        Q = _np.empty((C, (th + 1) * (tw + 1)), dtype=tex.dtype)
-        _build_kernels()["pack_quads"](tex, Q)
+        P = _np.empty((C, 2 * th * tw), dtype=_np.complex64 if tex.dtype == _np.float32 else _np.complex128)
+        _build_kernels()["pack_quads"](tex, P)
         _QUADS.clear()
-        _QUADS.update(key=key, Q=Q)
-    return _QUADS["Q"]
+        _QUADS.update(key=key, P=P)
+    return _QUADS["P"]
 
 
 def cel_fused(
@@ -412,7 +413,7 @@ def cel_fused(
     if len(bgv) == 1:
         bgv = bgv * co
     th, tw = int(texture.shape[1]), int(texture.shape[2])
-    if (th + 1) * (tw + 1) >= 2**31:
+    if 2 * th * tw >= 2**31:  # int32 patch indices
         return None
     dtype = normal.dtype
     k = _build_kernels()
@@ -420,7 +421,7 @@ def cel_fused(
     nn_ = normal.detach().contiguous().numpy()
     mm_ = (mask if mask.dtype == dtype else mask.to(dtype)).detach().contiguous().numpy()
     cc_ = (convexity if convexity.dtype == dtype else convexity.to(dtype)).detach().contiguous().numpy()
-    Q = _quads(texture, dtype)
+    P = _quads(texture, dtype)
     bgn = _typed(bgv, nn_.dtype)
     g = _gaussian(sigma, truncate, dtype)
     eps_m, eps2 = _consts()
@@ -436,12 +437,12 @@ def cel_fused(
         WI = np.empty((nt, W), dtype=np.int32)
         for b in range(B):
             k["cel_from_l"](lval[b, 0], cc_[b], mm_[b, 0], t(1.0 / scale), tc, t(0.5 * (tw - 1)), t(0.5 * (th - 1)),
-                            tw, Q, bgn, oo[b], WS, WI)
+                            tw, P, bgn, oo[b], WS, WI)
         return out
     for b in range(B):
         ws = _prepared(nn_[b], mm_[b, 0], g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
-                        t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, cc_[b], Q, bgn, oo[b], *_strips(ws), ws["WI"])
+                        t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, cc_[b], P, bgn, oo[b], *_strips(ws), ws["WI"])
     return out
 
 

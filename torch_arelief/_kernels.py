@@ -7,14 +7,19 @@ one strip at a time per thread (strips dealt round-robin), so that everything
 between the inputs and the output pixels stays in the core's cache:
 
 1. the strip prepares its own rows of ``X`` (its rows, the two the central
-   differences need, and ``r`` more above and below) and the extent of each
-   row's non-zero mask;
+   differences need, and ``r`` more above and below), the extent of each
+   row's non-zero mask and a run of pixels where ``m = 1``;
 2. the vertical Gaussian of those rows, only on the columns the rows cover
    (outside, ``X`` is 0), into a buffer padded by ``r`` zeros left and right;
-3. per row, the horizontal Gaussian of the four channels and the normalisation
-   ``n~ = F / max(M, eps)``;
+3. per row, the horizontal Gaussian and the normalisation. Where the whole
+   kernel window lies in runs of ones (the inside of an object), the mass is
+   the constant ``M = ch`` (the filter's sum, squared): there the kernels
+   neither filter ``M`` nor divide, and keep ``ch n~ = F``; elsewhere
+   ``ch F / max(M, eps)``. The ``1 / ch^2`` is folded into ``|J|^2``;
 4. per output row, the central differences, ``L`` and what the layer does with
-   it (the cel kernel skips the background outside the row's extent).
+   it (the cel kernel skips the background outside the row's extent; its ARM
+   lookup reads each texel's bilinear patch, two complex numbers, see
+   :func:`pack_quads`).
 
 The FIR loops are written out for blocks of four symmetric tap pairs (the first
 block fused with the centre tap) so that each pass over a row does eight loads
@@ -48,10 +53,12 @@ COLUMN_BLOCK = 2048
 
 
 @_hjit
-def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - numba
+def prepare_row(normal, mask, i, X, xr, E, extent, zero, one):  # pragma: no cover - numba
     # X[:, xr, 1:W + 1] = [m, m n] of image row i (0 where a normal or the mask is not finite),
-    # or zeros for a row outside the image. Returns the row's extent [first, last + 1) of pixels
-    # with mask != 0 (empty: first >= last; X is 0 outside it), also written to E[i] when `extent`
+    # or zeros for a row outside the image. Returns (lo, hi, f0, f1): the row's extent [lo, hi) of
+    # pixels with mask != 0 (empty: lo >= hi; X is 0 outside it), also written to E[i] when
+    # `extent`, and a run [f0, f1) inside it where X[0] == 1 (the whole extent when it is all ones,
+    # else the run through its middle; may be empty)
     H, W = mask.shape
     x0 = X[0, xr, 1:W + 1]
     x1 = X[1, xr, 1:W + 1]
@@ -63,12 +70,12 @@ def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - 
             x1[j] = zero
             x2[j] = zero
             x3[j] = zero
-        return W, W
+        return W, W, W, W
     n0 = normal[0, i]
     n1 = normal[1, i]
     n2 = normal[2, i]
     mi = mask[i]
-    for j in range(W):
+    for j in range(W):  # the whole row: measured faster than the extent and fills apart
         nx = n0[j]
         ny = n1[j]
         nz = n2[j]
@@ -91,23 +98,43 @@ def prepare_row(normal, mask, i, X, xr, E, extent, zero):  # pragma: no cover - 
     if extent:
         E[i, 0] = lo
         E[i, 1] = hi
-    return lo, hi
+    if hi <= lo:
+        return lo, hi, W, W
+    inside = x0[lo:hi]
+    others = 0  # pixels of the extent that are not 1 (a count: it vectorises, a search does not)
+    for j in range(hi - lo):
+        others += 1 if inside[j] != one else 0
+    if others == 0:
+        return lo, hi, lo, hi
+    mid = (lo + hi) // 2
+    f0 = lo
+    for j in range(mid - 1, lo - 1, -1):
+        if x0[j] != one:
+            f0 = j + 1
+            break
+    f1 = hi
+    for j in range(mid, hi):
+        if x0[j] != one:
+            f1 = j
+            break
+    return lo, hi, f0, f1
 
 
 @_pjit
-def prepare(normal, mask, X, E, zero):  # pragma: no cover - numba
+def prepare(normal, mask, X, E, zero, one):  # pragma: no cover - numba
     # the whole stack X (4, H + 2, W + 2), zero on its one-pixel ring, and the row extents E (H, 2)
     H = mask.shape[0]
     for i in nb.prange(H):
-        prepare_row(normal, mask, i, X, i + 1, E, True, zero)
+        prepare_row(normal, mask, i, X, i + 1, E, True, zero, one)
 
 
 @_hjit
-def prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero):  # pragma: no cover - numba
+def prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero, one):  # pragma: no cover - numba
     # The rows the strip's vertical pass reads, grown rows i0 - r + l for l in [0, i1 - i0 + 2 + 2r),
     # in the ring XS of R rows (logical row l stored at (ph + l) % R). `first`: prepare them all;
     # otherwise the window slid by STRIP rows since the previous strip and only the rows past its
-    # end are new. RE (R, 2) keeps the extent of each stored row, E (H, 2) that of the image rows.
+    # end are new. RE (R, 4) keeps, per stored row, its extent and its run of ones (prepare_row;
+    # image columns), E (H, 2) the extents of the image rows.
     # Returns the grown columns [c0, c1) outside which all the window's rows are 0.
     W = mask.shape[1]
     R = XS.shape[1]
@@ -115,14 +142,16 @@ def prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero):  # prag
     start = 0 if first else 2 + 2 * r
     for l in range(start, n):
         i = i0 - r + l - 1  # image row of grown row i0 - r + l
-        p = (ph + l) % R
-        lo, hi = prepare_row(normal, mask, i, XS, p, E, True, zero)
+        p = _wrap(ph + l, R)
+        lo, hi, f0, f1 = prepare_row(normal, mask, i, XS, p, E, True, zero, one)
         RE[p, 0] = lo
         RE[p, 1] = hi
+        RE[p, 2] = f0
+        RE[p, 3] = f1
     lo_u = W
     hi_u = 0
     for l in range(n):
-        p = (ph + l) % R
+        p = _wrap(ph + l, R)
         if RE[p, 1] > RE[p, 0]:
             lo_u = min(lo_u, RE[p, 0])
             hi_u = max(hi_u, RE[p, 1])
@@ -130,61 +159,68 @@ def prepare_window(normal, mask, i0, i1, r, XS, E, RE, first, ph, zero):  # prag
 
 
 # ----------------------------------------------------------------------------- FIR rows
+@_hjit
+def _wrap(x, R):  # pragma: no cover - numba
+    # x % R for 0 <= x < 2R (the ring's row indices; an integer division costs ~20 cycles)
+    return x - R if x >= R else x
+
+
 
 @_hjit
 def vrow_fast(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
-    # rows y - r .. y + r all present; row y is stored at (ph + y) % R (a ring of R rows)
+    # rows y - r .. y + r all present; row y is stored at (ph + y) % R (a ring of R rows;
+    # 0 <= ph + y - r and ph + y + r < 2R)
     n = j1 - j0
     g0 = g[r]
     yy = ph + y
-    x0 = X[c, yy % R, j0:j1]
+    x0 = X[c, _wrap(yy, R), j0:j1]
     p = min(r, 4)
     if p == 1:
         w1 = g[r + 1]
-        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
     elif p == 2:
         w1 = g[r + 1]; w2 = g[r + 2]
-        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
-        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
     elif p == 3:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
-        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
-        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
-        a3 = X[c, (yy - 3) % R, j0:j1]; b3 = X[c, (yy + 3) % R, j0:j1]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
+        a3 = X[c, _wrap(yy - 3, R), j0:j1]; b3 = X[c, _wrap(yy + 3, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
     else:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
-        a1 = X[c, (yy - 1) % R, j0:j1]; b1 = X[c, (yy + 1) % R, j0:j1]
-        a2 = X[c, (yy - 2) % R, j0:j1]; b2 = X[c, (yy + 2) % R, j0:j1]
-        a3 = X[c, (yy - 3) % R, j0:j1]; b3 = X[c, (yy + 3) % R, j0:j1]
-        a4 = X[c, (yy - 4) % R, j0:j1]; b4 = X[c, (yy + 4) % R, j0:j1]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
+        a3 = X[c, _wrap(yy - 3, R), j0:j1]; b3 = X[c, _wrap(yy + 3, R), j0:j1]
+        a4 = X[c, _wrap(yy - 4, R), j0:j1]; b4 = X[c, _wrap(yy + 4, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
     k = p + 1
     while k + 3 <= r:
         w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
-        a2 = X[c, (yy - k - 1) % R, j0:j1]; b2 = X[c, (yy + k + 1) % R, j0:j1]
-        a3 = X[c, (yy - k - 2) % R, j0:j1]; b3 = X[c, (yy + k + 2) % R, j0:j1]
-        a4 = X[c, (yy - k - 3) % R, j0:j1]; b4 = X[c, (yy + k + 3) % R, j0:j1]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
+        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]; b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        a3 = X[c, _wrap(yy - k - 2, R), j0:j1]; b3 = X[c, _wrap(yy + k + 2, R), j0:j1]
+        a4 = X[c, _wrap(yy - k - 3, R), j0:j1]; b4 = X[c, _wrap(yy + k + 3, R), j0:j1]
         for j in range(n):
             dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
         k += 4
     while k + 1 <= r:
         w1 = g[r + k]; w2 = g[r + k + 1]
-        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
-        a2 = X[c, (yy - k - 1) % R, j0:j1]; b2 = X[c, (yy + k + 1) % R, j0:j1]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
+        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]; b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        a1 = X[c, (yy - k) % R, j0:j1]; b1 = X[c, (yy + k) % R, j0:j1]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j])
 
@@ -216,65 +252,59 @@ def vrow(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
 @_hjit
 def hrow(src, g, r, dst):  # pragma: no cover - numba
     # src: the row with r zeros on each side; dst[j] = sum_k g[r + k] src[r + j + k]
+    # (few slices, read at constant offsets: a slice per tap costs a reference count each,
+    # measured 250 ns per call against 50; constant offsets keep the loops vectorised)
     n = dst.shape[0]
     g0 = g[r]
-    x0 = src[r:r + n]
     p = min(r, 4)
+    s = src[r - p:r + p + n]  # tap d of output j at s[j + p -+ d]
     if p == 1:
         w1 = g[r + 1]
-        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
         for j in range(n):
-            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
+            dst[j] = g0 * s[j + 1] + (w1 * (s[j] + s[j + 2]))
     elif p == 2:
         w1 = g[r + 1]; w2 = g[r + 2]
-        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
-        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
         for j in range(n):
-            dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
+            dst[j] = g0 * s[j + 2] + (w1 * (s[j + 1] + s[j + 3]) + w2 * (s[j] + s[j + 4]))
     elif p == 3:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
-        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
-        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
-        a3 = src[r - 3:r - 3 + n]; b3 = src[r + 3:r + 3 + n]
         for j in range(n):
-            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
+            dst[j] = g0 * s[j + 3] + ((w1 * (s[j + 2] + s[j + 4]) + w2 * (s[j + 1] + s[j + 5]))
+                                      + w3 * (s[j] + s[j + 6]))
     else:
         w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
-        a1 = src[r - 1:r - 1 + n]; b1 = src[r + 1:r + 1 + n]
-        a2 = src[r - 2:r - 2 + n]; b2 = src[r + 2:r + 2 + n]
-        a3 = src[r - 3:r - 3 + n]; b3 = src[r + 3:r + 3 + n]
-        a4 = src[r - 4:r - 4 + n]; b4 = src[r + 4:r + 4 + n]
         for j in range(n):
-            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
+            dst[j] = g0 * s[j + 4] + ((w1 * (s[j + 3] + s[j + 5]) + w2 * (s[j + 2] + s[j + 6]))
+                                      + (w3 * (s[j + 1] + s[j + 7]) + w4 * (s[j] + s[j + 8])))
     k = p + 1
-    while k + 3 <= r:
+    while k + 3 <= r:  # taps k .. k + 3: left ones in a = src[r - k - 3:], right ones in b = src[r + k:]
         w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
-        a2 = src[r - k - 1:r - k - 1 + n]; b2 = src[r + k + 1:r + k + 1 + n]
-        a3 = src[r - k - 2:r - k - 2 + n]; b3 = src[r + k + 2:r + k + 2 + n]
-        a4 = src[r - k - 3:r - k - 3 + n]; b4 = src[r + k + 3:r + k + 3 + n]
+        a = src[r - k - 3:r - k + 1 + n]
+        b = src[r + k:r + k + 4 + n]
         for j in range(n):
-            dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
+            dst[j] += (w1 * (a[j + 3] + b[j]) + w2 * (a[j + 2] + b[j + 1])) \
+                + (w3 * (a[j + 1] + b[j + 2]) + w4 * (a[j] + b[j + 3]))
         k += 4
-    while k + 1 <= r:
+    while k + 1 <= r:  # taps k, k + 1
         w1 = g[r + k]; w2 = g[r + k + 1]
-        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
-        a2 = src[r - k - 1:r - k - 1 + n]; b2 = src[r + k + 1:r + k + 1 + n]
+        a = src[r - k - 1:r - k + 1 + n]
+        b = src[r + k:r + k + 2 + n]
         for j in range(n):
-            dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
+            dst[j] += w1 * (a[j + 1] + b[j]) + w2 * (a[j] + b[j + 1])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        a1 = src[r - k:r - k + n]; b1 = src[r + k:r + k + n]
+        a = src[r - k:r - k + n]
+        b = src[r + k:r + k + n]
         for j in range(n):
-            dst[j] += w1 * (a1[j] + b1[j])
+            dst[j] += w1 * (a[j] + b[j])
 
 
 @_hjit
-def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R):  # pragma: no cover - numba
-    # V[c, l, r + c0:r + c1] = vertical FIR of X at rows y0 + l, columns c0:c1, block by block
-    # (X a ring of R rows from ph, see vrow)
-    for c in range(X.shape[0]):
+def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R, k0, k1):  # pragma: no cover - numba
+    # V[k, l, r + c0:r + c1] = vertical FIR of channel k0 <= k < k1 of X at rows y0 + l, columns
+    # c0:c1, block by block (X a ring of R rows from ph, see vrow)
+    for c in range(k0, k1):
         for j0 in range(c0, c1, COLUMN_BLOCK):
             j1 = min(j0 + COLUMN_BLOCK, c1)
             for y in range(y0, y1):
@@ -282,21 +312,18 @@ def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R):  # pragma: no cover - numba
 
 
 @_hjit
-def normrow(Yt, eps_m, one, N, l, a, b):  # pragma: no cover - numba
-    # N[:, l, a:b] = F / max(M, eps) from Yt = [M, F] (columns a:b)
-    m = Yt[0, a:b]
-    f1 = Yt[1, a:b]
-    f2 = Yt[2, a:b]
-    f3 = Yt[3, a:b]
+def scalerow(M, ch, eps_m, N, l, a, b):  # pragma: no cover - numba
+    # N[:, l, a:b] *= ch / max(M, eps) (columns a:b of the smoothed mass M)
+    m = M[a:b]
     n0 = N[0, l, a:b]
     n1 = N[1, l, a:b]
     n2 = N[2, l, a:b]
     for j in range(b - a):
         mm = m[j]
-        inv = one / (mm if mm > eps_m else eps_m)
-        n0[j] = f1[j] * inv
-        n1[j] = f2[j] * inv
-        n2[j] = f3[j] * inv
+        s = ch / (mm if mm > eps_m else eps_m)
+        n0[j] *= s
+        n1[j] *= s
+        n2[j] *= s
 
 
 @_pjit
@@ -311,7 +338,7 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
         for s in range(t, ns, nt):
             y0 = s * STRIP
             y1 = min(y0 + STRIP, Hp)
-            vstrip(X, g, r, y0, y1, 0, Wp, V, 0, Hp)
+            vstrip(X, g, r, y0, y1, 0, Wp, V, 0, Hp, 0, C)
             for y in range(y0, y1):
                 for c in range(C):
                     hrow(V[c, y - y0], g, r, Y[c, y])
@@ -319,12 +346,16 @@ def fir(X, g, Y, WV):  # pragma: no cover - numba
 
 # ----------------------------------------------------------------------------- fused forward
 @_hjit
-def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N):  # pragma: no cover - numba
-    # N[:, l] = normalised smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2), from the
-    # strip's window of the stack (grown rows i0 - r .., a ring from ph, see prepare_window); only
-    # on the columns c0:c1 where the window is not 0, widened by r (N is 0 elsewhere)
+def strip_normals(XS, RE, g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, V, Yt, N):  # pragma: no cover - numba
+    # N[:, l] = ch * F / max(M, eps): the smoothed normals at grown rows i0 + l, l in [0, i1 - i0 + 2),
+    # times ch, from the strip's window of the stack (grown rows i0 - r .., a ring from ph, see
+    # prepare_window); only on the columns c0:c1 where the window is not 0, widened by r (N is 0
+    # elsewhere). cv = the vertical pass of a column of ones (the sum of g), ch = cv * cv its
+    # horizontal pass: where the whole (2r + 1)^2 window lies in runs of ones (RE[:, 2:4]), M = ch
+    # and N = F, so neither the mass M nor the division is computed there.
     nr = i1 - i0 + 2
     Wp = N.shape[2]
+    R = XS.shape[1]
     zero = one - one
     a = max(0, c0 - r)
     b = min(Wp, c1 + r)
@@ -339,16 +370,47 @@ def strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, V, Yt, N):  # pragma
                 row[j] = zero
     if b <= a:
         return
-    vstrip(XS, g, r, r, r + nr, c0, c1, V, ph, XS.shape[1])
+    vstrip(XS, g, r, r, r + nr, c0, c1, V, ph, R, 1, 4)  # the normal channels F
+    m = Yt[0]
     for l in range(nr):
+        # grown columns [f0, f1) where the 2r + 1 rows the vertical pass of row l reads are all 1
+        f0 = c0
+        f1 = c1
+        for k in range(l, l + 2 * r + 1):
+            p = _wrap(ph + k, R)
+            f0 = max(f0, RE[p, 2] + 1)
+            f1 = min(f1, RE[p, 3] + 1)
+        if f1 <= f0:
+            f0 = f1 = c1
+        vm = V[0, l]  # padded index = grown column + r
+        vrow(XS, 0, r + l, g, r, c0, f0, vm[r + c0:r + f0], ph, R)
+        vrow(XS, 0, r + l, g, r, f1, c1, vm[r + f1:r + c1], ph, R)
+        if f1 - f0 <= 4 * r:
+            for j in range(r + f0, r + f1):
+                vm[j] = cv
+        else:  # only what the horizontal pass outside [f0 + r, f1 - r) reads
+            for j in range(r + f0, r + f0 + 2 * r):
+                vm[j] = cv
+            for j in range(r + f1 - 2 * r, r + f1):
+                vm[j] = cv
         for c in range(4):
-            pad = V[c, l]  # padded index p = grown column + r; zero where the pass reads beyond c0:c1
+            pad = V[c, l]  # zero where the horizontal pass reads beyond c0:c1
             for j in range(a, c0 + r):
                 pad[j] = zero
             for j in range(c1 + r, b + 2 * r):
                 pad[j] = zero
-            hrow(pad[a:b + 2 * r], g, r, Yt[c, a:b])
-        normrow(Yt, eps_m, one, N, l, a, b)
+        for c in range(3):
+            hrow(V[c + 1, l, a:b + 2 * r], g, r, N[c, l, a:b])
+        z0 = max(a, f0 + r)  # the columns where M = ch: [z0, z1)
+        z1 = min(b, f1 - r)
+        if z1 <= z0:
+            z0 = z1 = b
+        if z0 > a:
+            hrow(vm[a:z0 + 2 * r], g, r, m[a:z0])
+            scalerow(m, ch, eps_m, N, l, a, z0)
+        if b > z1:
+            hrow(vm[z1:b + 2 * r], g, r, m[z1:b])
+            scalerow(m, ch, eps_m, N, l, z1, b)
 
 
 @_hjit
@@ -379,6 +441,11 @@ def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN,
     ns = (H + STRIP - 1) // STRIP
     zero = quarter - quarter
     one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
+    cv = zero  # the vertical pass of a column of ones, and ch its horizontal pass (strip_normals)
+    for k in range(g.shape[0]):
+        cv += g[k]
+    ch = cv * cv
+    qn = quarter / (ch * ch)  # |J|^2 = sq * qn from N = ch n~
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
@@ -392,33 +459,42 @@ def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN,
             XS = WX[t]
             R = XS.shape[1]
             ph = 0 if first else (ph + STRIP) % R
-            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero, one)
             off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
+            strip_normals(XS, WR[t], g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, WV[t], WY[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
                 gi = XS[0, (ph + i + off) % R, 1:W + 1]
                 li = L[i]
                 for j in range(W):
-                    v = sq[j] * quarter
+                    v = sq[j] * qn
                     li[j] = math.sqrt(v) if (v > eps2 and gi[j] > zero) else zero
 
 
 @_hjit
-def pack_quads(tex, Q):  # pragma: no cover - numba
-    # Q (C, (th + 1) * (tw + 1)): the texture with its last row and column repeated once more, so
-    # that the four bilinear corners of any texel are at k, k + 1, k + tw + 1, k + tw + 2
-    C, th, tw = tex.shape
-    for c in range(C):
-        for y in range(th + 1):
-            ys = min(y, th - 1)
-            for x in range(tw + 1):
-                Q[c, y * (tw + 1) + x] = tex[c, ys, min(x, tw - 1)]
+def pack_quads(tex, P):  # pragma: no cover - numba
+    # P (C, 2 th tw), complex: per texel (y, x), k = y tw + x, the bilinear patch between it and its
+    # neighbours right and below (border clamping: past the last row / column is the last one),
+    # v(fx, fy) = A + fx B + fy (C + fx D), as P[c, 2k] = A + iB and P[c, 2k + 1] = C + iD: a lookup
+    # reads two adjacent complex numbers (measured 1.6x faster than four scalar corners)
+    Cn, th, tw = tex.shape
+    for c in range(Cn):
+        for y in range(th):
+            y1 = min(y + 1, th - 1)
+            for x in range(tw):
+                x1 = min(x + 1, tw - 1)
+                q00 = tex[c, y, x]
+                q01 = tex[c, y, x1]
+                q10 = tex[c, y1, x]
+                q11 = tex[c, y1, x1]
+                k = y * tw + x
+                P[c, 2 * k] = complex(q00, q01 - q00)
+                P[c, 2 * k + 1] = complex(q10 - q00, (q11 - q10) - (q01 - q00))
 
 
 @_pjit
 def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
-               conv, Q, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
+               conv, P, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
     # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
     # row; the stack as in curv_strips
     H, W = mask.shape
@@ -427,7 +503,12 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
     ns = (H + STRIP - 1) // STRIP
     zero = quarter - quarter
     one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
-    C = Q.shape[0]
+    cv = zero  # the vertical pass of a column of ones, and ch its horizontal pass (strip_normals)
+    for k in range(g.shape[0]):
+        cv += g[k]
+    ch = cv * cv
+    qn = quarter / (ch * ch)  # |J|^2 = sq * qn from N = ch n~
+    C = P.shape[0]
     Co = out.shape[0]
     # rational minimax tanh (as in Eigen; vectorises, unlike math.tanh), coefficients typed like the data
     c9 = tc[0]
@@ -442,7 +523,7 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
     q2 = tc[9]
     q3 = tc[10]
     q4 = tc[11]
-    twi = np.int32(tw + 1)  # row stride of the padded texture
+    tw2 = np.int32(tw + tw)  # row stride of the texture's patches (pack_quads: two per texel)
     for t in nb.prange(nt):
         N = WN[t]
         sq = WS[t, 0]
@@ -459,9 +540,9 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
             XS = WX[t]
             R = XS.shape[1]
             ph = 0 if first else (ph + STRIP) % R
-            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero)
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero, one)
             off = r + 1 - i0
-            strip_normals(XS, g, r, i0, i1, c0, c1, ph, eps_m, one, WV[t], WY[t], N)
+            strip_normals(XS, WR[t], g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, WV[t], WY[t], N)
             for i in range(i0, i1):
                 lo = E[i, 0]
                 hi = E[i, 1]
@@ -481,7 +562,7 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                 c1 = conv[0, i, lo:hi]
                 c2 = conv[1, i, lo:hi]
                 for j in range(n):
-                    v = sq[j] * quarter
+                    v = sq[j] * qn
                     z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
                     z2 = z * z
                     th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
@@ -497,18 +578,19 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                     y0 = np.int32(y)
                     fxs[j] = x - np.float32(x0)  # exact: x0 < 2^24
                     fys[j] = y - np.float32(y0)
-                    idx[j] = y0 * twi + x0
+                    idx[j] = y0 * tw2 + (x0 + x0)
                 mr = mi[lo:hi]
                 for c in range(Co):
-                    q = Q[c if C > 1 else 0]
+                    q = P[c if C > 1 else 0]
                     b = bg[c]
                     o = out[c, i, lo:hi]
                     for j in range(n):
                         fx = fxs[j]
                         fy = fys[j]
                         k = idx[j]
-                        v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                            + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+                        u = q[k]
+                        w = q[k + 1]
+                        v = (u.real + fx * u.imag) + fy * (w.real + fx * w.imag)
                         m = mr[j]
                         o[j] = v * m + b * (one - m)
 
@@ -631,7 +713,7 @@ def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover -
 
 
 @_pjit
-def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  # pragma: no cover - numba
+def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, P, bg, out, WS, WI):  # pragma: no cover - numba
     # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
     # align_corners) -> composite, row by row; the background outside each row's extent of mask != 0.
     # (The loops are those of cel_strips, which computes L on the fly; written out in both, and the
@@ -640,7 +722,7 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  #
     nt = WS.shape[0]
     zero = inv_scale - inv_scale
     one = tc[0] / tc[0]
-    C = Q.shape[0]
+    C = P.shape[0]
     Co = out.shape[0]
     c9 = tc[0]
     p1 = tc[1]
@@ -654,7 +736,7 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  #
     q2 = tc[9]
     q3 = tc[10]
     q4 = tc[11]
-    twi = np.int32(tw + 1)  # row stride of the padded texture
+    tw2 = np.int32(tw + tw)  # row stride of the texture's patches (pack_quads: two per texel)
     for t in nb.prange(nt):
         fxs = WS[t, 1]
         fys = WS[t, 2]
@@ -699,18 +781,19 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, Q, bg, out, WS, WI):  #
                 y0 = np.int32(y)
                 fxs[j] = x - np.float32(x0)
                 fys[j] = y - np.float32(y0)
-                idx[j] = y0 * twi + x0
+                idx[j] = y0 * tw2 + (x0 + x0)
             mr = mi[lo:hi]
             for c in range(Co):
-                q = Q[c if C > 1 else 0]
+                q = P[c if C > 1 else 0]
                 b = bg[c]
                 o = out[c, i, lo:hi]
                 for j in range(n):
                     fx = fxs[j]
                     fy = fys[j]
                     k = idx[j]
-                    v = (one - fy) * ((one - fx) * q[k] + fx * q[k + 1]) \
-                        + fy * ((one - fx) * q[k + twi] + fx * q[k + twi + 1])
+                    u = q[k]
+                    w = q[k + 1]
+                    v = (u.real + fx * u.imag) + fy * (w.real + fx * w.imag)
                     m = mr[j]
                     o[j] = v * m + b * (one - m)
 
