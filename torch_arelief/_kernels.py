@@ -301,14 +301,98 @@ def hrow(src, g, r, dst):  # pragma: no cover - numba
 
 
 @_hjit
+def vrow2(X, c, y, g, r, j0, j1, d0, d1, ph, R):  # pragma: no cover - numba
+    # vrow_fast for the two rows y (into d0) and y + 1 (into d1) at once: each row loaded serves
+    # both (measured 35-40 % faster than two calls); rows y - r .. y + 1 + r all present
+    n = j1 - j0
+    g0 = g[r]
+    yy = ph + y
+    p = min(r, 4)
+    x0 = X[c, _wrap(yy, R), j0:j1]
+    x1 = X[c, _wrap(yy + 1, R), j0:j1]
+    if p == 1:
+        w1 = g[r + 1]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]; p2 = X[c, _wrap(yy + 2, R), j0:j1]
+        for j in range(n):
+            a0 = x0[j]; b1 = x1[j]
+            d0[j] = g0 * a0 + w1 * (m1[j] + b1)
+            d1[j] = g0 * b1 + w1 * (a0 + p2[j])
+    elif p == 2:
+        w1 = g[r + 1]; w2 = g[r + 2]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]
+        for j in range(n):
+            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; b2 = p2[j]
+            d0[j] = g0 * a0 + (w1 * (a1 + b1) + w2 * (m2[j] + b2))
+            d1[j] = g0 * b1 + (w1 * (a0 + b2) + w2 * (a1 + p3[j]))
+    elif p == 3:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]; m3 = X[c, _wrap(yy - 3, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]; p4 = X[c, _wrap(yy + 4, R), j0:j1]
+        for j in range(n):
+            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; a2 = m2[j]; b2 = p2[j]; b3 = p3[j]
+            d0[j] = g0 * a0 + ((w1 * (a1 + b1) + w2 * (a2 + b2)) + w3 * (m3[j] + b3))
+            d1[j] = g0 * b1 + ((w1 * (a0 + b2) + w2 * (a1 + b3)) + w3 * (a2 + p4[j]))
+    else:
+        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]
+        m3 = X[c, _wrap(yy - 3, R), j0:j1]; m4 = X[c, _wrap(yy - 4, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]
+        p4 = X[c, _wrap(yy + 4, R), j0:j1]; p5 = X[c, _wrap(yy + 5, R), j0:j1]
+        for j in range(n):
+            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; a2 = m2[j]; a3 = m3[j]; b2 = p2[j]; b3 = p3[j]; b4 = p4[j]
+            d0[j] = g0 * a0 + ((w1 * (a1 + b1) + w2 * (a2 + b2)) + (w3 * (a3 + b3) + w4 * (m4[j] + b4)))
+            d1[j] = g0 * b1 + ((w1 * (a0 + b2) + w2 * (a1 + b3)) + (w3 * (a2 + b4) + w4 * (a3 + p5[j])))
+    k = p + 1
+    while k + 3 <= r:  # taps k .. k + 3: rows yy + 1 - k .. yy - k - 3 and yy + k .. yy + k + 4
+        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
+        l2 = X[c, _wrap(yy - k - 1, R), j0:j1]; l3 = X[c, _wrap(yy - k - 2, R), j0:j1]
+        l4 = X[c, _wrap(yy - k - 3, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        q2 = X[c, _wrap(yy + k + 2, R), j0:j1]; q3 = X[c, _wrap(yy + k + 3, R), j0:j1]
+        q4 = X[c, _wrap(yy + k + 4, R), j0:j1]
+        for j in range(n):
+            a1 = l1[j]; a2 = l2[j]; a3 = l3[j]; b1 = q1[j]; b2 = q2[j]; b3 = q3[j]
+            d0[j] += (w1 * (a1 + q0[j]) + w2 * (a2 + b1)) + (w3 * (a3 + b2) + w4 * (l4[j] + b3))
+            d1[j] += (w1 * (l0[j] + b1) + w2 * (a1 + b2)) + (w3 * (a2 + b3) + w4 * (a3 + q4[j]))
+        k += 4
+    while k + 1 <= r:  # taps k, k + 1
+        w1 = g[r + k]; w2 = g[r + k + 1]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
+        l2 = X[c, _wrap(yy - k - 1, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        q2 = X[c, _wrap(yy + k + 2, R), j0:j1]
+        for j in range(n):
+            a1 = l1[j]; b1 = q1[j]
+            d0[j] += w1 * (a1 + q0[j]) + w2 * (l2[j] + b1)
+            d1[j] += w1 * (l0[j] + b1) + w2 * (a1 + q2[j])
+        k += 2
+    if k <= r:
+        w1 = g[r + k]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        for j in range(n):
+            d0[j] += w1 * (l1[j] + q0[j])
+            d1[j] += w1 * (l0[j] + q1[j])
+
+
+@_hjit
 def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R, k0, k1):  # pragma: no cover - numba
     # V[k, l, r + c0:r + c1] = vertical FIR of channel k0 <= k < k1 of X at rows y0 + l, columns
-    # c0:c1, block by block (X a ring of R rows from ph, see vrow)
+    # c0:c1, block by block, two rows at a time where both have all their rows (X a ring of R rows
+    # from ph, see vrow)
     for c in range(k0, k1):
         for j0 in range(c0, c1, COLUMN_BLOCK):
             j1 = min(j0 + COLUMN_BLOCK, c1)
-            for y in range(y0, y1):
-                vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], ph, R)
+            y = y0
+            while y < y1:
+                if y + 1 < y1 and y - r >= 0 and y + 1 + r < R:
+                    vrow2(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], V[c, y + 1 - y0, r + j0:r + j1], ph, R)
+                    y += 2
+                else:
+                    vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], ph, R)
+                    y += 1
 
 
 @_hjit
