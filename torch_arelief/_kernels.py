@@ -641,12 +641,18 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                 if hi <= lo:
                     continue
                 n = hi - lo
-                jacobian_sq(N, i - i0, lo, hi, zero, sq)
                 gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
                 c1 = conv[0, i, lo:hi]
                 c2 = conv[1, i, lo:hi]
+                l = i - i0  # the central differences of N (as jacobian_sq) in the same loop
+                rx = N[0, l + 1, lo + 2:hi + 2]; lx = N[0, l + 1, lo:hi]; dx = N[0, l + 2, lo + 1:hi + 1]; ux = N[0, l, lo + 1:hi + 1]
+                ry = N[1, l + 1, lo + 2:hi + 2]; ly = N[1, l + 1, lo:hi]; dy = N[1, l + 2, lo + 1:hi + 1]; uy = N[1, l, lo + 1:hi + 1]
+                rz = N[2, l + 1, lo + 2:hi + 2]; lz = N[2, l + 1, lo:hi]; dz = N[2, l + 2, lo + 1:hi + 1]; uz = N[2, l, lo + 1:hi + 1]
                 for j in range(n):
-                    v = sq[j] * qn
+                    ax = rx[j] - lx[j]; bx = dx[j] - ux[j]
+                    ay = ry[j] - ly[j]; by = dy[j] - uy[j]
+                    az = rz[j] - lz[j]; bz = dz[j] - uz[j]
+                    v = ((ax * ax + bx * bx) + (ay * ay + by * by) + (az * az + bz * bz)) * qn
                     z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
                     z2 = z * z
                     th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
