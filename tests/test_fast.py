@@ -202,15 +202,38 @@ def test_two_level_gradcheck() -> None:
 
 @pytest.mark.parametrize("size", [(200, 256), (201, 255)])
 def test_two_level_kernels_equal_torch_ops(size) -> None:
-    """Inference (numba kernels) and training (torch ops) compute the same two-level L."""
+    """Inference and training (numba kernels) compute the two-level L of the torch-ops version."""
     n, m = random_smooth(2, *size, torch.float32, seed=3)
     n[0, 1, 10, 12] = float("nan")
     m = m * 0.8
     with torch.no_grad():
         kernels = curvedness(n, m, 8.0, backend="fast")
-    ops = curvedness(n.clone().requires_grad_(), m, 8.0, backend="fast").detach()
+        ops = _fast._two_level_torch(n, m, 8.0, 3.0)
+    training = curvedness(n.clone().requires_grad_(), m, 8.0, backend="fast").detach()
     assert torch.isfinite(kernels).all() and kernels[0, 0, 10, 12] == 0
     assert float((kernels - ops).abs().max()) <= 1e-6 * float(ops.abs().max())
+    assert torch.equal(kernels, training)
+
+
+@pytest.mark.parametrize("size", [(90, 104), (91, 103)])
+def test_two_level_backward_equals_torch_ops(size) -> None:
+    """The two-level backward kernels give the gradients autograd takes through the torch ops."""
+    sigma = 4.5
+    assert _fast.uses_two_level(math.ceil(3 * sigma), *size)
+    n, m = random_smooth(1, *size, torch.float64, seed=8)
+    m = m * torch.linspace(0.5, 1.0, size[1], dtype=torch.float64)  # soft coverage: mask gradients
+    n[0, 2, 40, 50] = float("nan")
+    w = torch.randn(1, 1, *size, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    grads = []
+    for fn in (lambda a, b: curvedness(a, b, sigma, backend="fast"), lambda a, b: _fast._two_level_torch(a, b, sigma, 3.0)):
+        a, b = n.clone().requires_grad_(), m.clone().requires_grad_()
+        (fn(a, b) * w).sum().backward()
+        grads.append((a.grad, b.grad))
+    (gn, gm), (rn, rm) = grads
+    assert torch.isfinite(gn).all() and torch.isfinite(gm).all()
+    assert float(gn.abs().max()) > 1e-3
+    assert torch.allclose(gn, rn, rtol=1e-9, atol=1e-12)
+    assert torch.allclose(gm, rm, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("sigma", [1.0, 2.0, 8.0])

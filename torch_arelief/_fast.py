@@ -16,7 +16,9 @@ sigma)``:
 - larger ``r`` (see :func:`uses_two_level`): the curvedness of the image halved
   by 2x2 means, at ``sigma_h = sqrt(sigma^2 - 1/4) / 2``, brought back by
   coverage-normalised bilinear doubling (:func:`_two_level`; recursively for
-  longer kernels still). Its cost does not grow with ``sigma``. It approximates
+  longer kernels still; its backward: :class:`_TwoLevelFn`, the adjoints of
+  the doubling and of the 2x2 means around the half-resolution level's own
+  backward). Its cost does not grow with ``sigma``. It approximates
   the reference: ``max |L - L_ref| <= TWO_LEVEL_ERROR_BOUND * max L_ref`` on
   analytic surfaces (tested in tests/test_fast.py; measured 0.4-2 %, and
   6-11 % on random masks full of holes, where the IIR filter it replaced
@@ -25,7 +27,9 @@ sigma)``:
 The forward kernels (:mod:`torch_arelief._kernels`) run in strips of rows, one
 strip per thread at a time: the vertical pass of the strip's rows, then per row
 the horizontal pass, the normalisation and what follows, so that the smoothed
-stack never leaves the core's cache. :func:`cel_fused` runs the whole inference
+stack never leaves the core's cache. Inside an object, where the kernel window
+is all mask 1, the mass is a known constant and is neither filtered nor
+divided by. :func:`cel_fused` runs the whole inference
 layer that way (curvedness, ``tanh``, ``S``, bilinear ARM lookup with border
 clamping and ``align_corners=True``, compositing); pixels outside a row's
 extent of non-zero mask are the background and skip the lookup.
@@ -80,6 +84,7 @@ def _build_kernels() -> dict[str, Any]:
 
     _KERNELS.update({name: getattr(K, name) for name in (
         "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "half_stack", "upsample_curvedness", "pack_quads",
+        "upsample_backward", "half_stack_backward",
         "curv_backward", "input_grads", "gbuffer_split")})
     return _KERNELS
 
@@ -312,7 +317,7 @@ def uses_two_level(radius: int, height: int, width: int) -> bool:
 
 
 def _two_level(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
-    """Curvedness for a long kernel from the half-resolution level (torch ops: autograd gives the backward).
+    """Curvedness for a long kernel from the half-resolution level.
 
     The stack ``X = [m, m n]`` is averaged over 2x2 blocks (a box of variance 1/4
     per axis), the curvedness of the half-resolution image is taken at
@@ -321,10 +326,17 @@ def _two_level(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate:
     by the interpolated coverage (so the background does not dim the silhouette),
     halved (a normal change per half-resolution pixel is twice that per pixel),
     and gated by the mask. An approximation of the reference: see
-    ``TWO_LEVEL_ERROR_BOUND``.
+    ``TWO_LEVEL_ERROR_BOUND``. Numba kernels both ways (:class:`_TwoLevelFn`
+    when a gradient is wanted); :func:`_two_level_torch` is the same function
+    in torch ops, which the tests hold the kernels to.
     """
-    if not (torch.is_grad_enabled() and (normal.requires_grad or mask.requires_grad)):
-        return _two_level_numba(normal, mask, sigma, truncate)
+    if torch.is_grad_enabled() and (normal.requires_grad or mask.requires_grad):
+        return _TwoLevelFn.apply(normal, mask, sigma, truncate)
+    return _two_level_numba(normal, mask, sigma, truncate)
+
+
+def _two_level_torch(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
+    """:func:`_two_level` in torch ops (autograd differentiates it): the reference for its kernels."""
     import torch.nn.functional as F
 
     finite = torch.isfinite(normal).all(dim=1, keepdim=True) & torch.isfinite(mask)
@@ -369,6 +381,71 @@ def _two_level_numba(normal: torch.Tensor, mask: torch.Tensor, sigma: float, tru
     for b in range(B):
         k["upsample_curvedness"](lh.numpy()[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], zero + 1, nt)
     return out
+
+
+class _TwoLevelFn(torch.autograd.Function):
+    """:func:`_two_level` with its backward in kernels: the adjoints of the coverage-normalised
+    doubling (:func:`~torch_arelief._kernels.upsample_backward`) and of the 2x2 means
+    (:func:`~torch_arelief._kernels.half_stack_backward`) around the half-resolution level's own
+    backward (autograd through :func:`curvedness_fast`)."""
+
+    @staticmethod
+    def forward(ctx: Any, normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
+        k = _build_kernels()
+        normal_c = normal.detach().contiguous()
+        mask_c = mask.detach().to(normal.dtype).contiguous()
+        B, _, H, W = normal_c.shape
+        Hh, Wh = (H + 1) // 2, (W + 1) // 2
+        nh = torch.empty((B, 3, Hh, Wh), dtype=normal_c.dtype)
+        mh = torch.empty((B, 1, Hh, Wh), dtype=normal_c.dtype)
+        one = normal_c.numpy().dtype.type(1)
+        nt = int(_nb.get_num_threads())
+        nn_, mm_ = normal_c.numpy(), mask_c.numpy()
+        for b in range(B):
+            k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], one - one, one, nt)
+        with torch.enable_grad():  # the half-resolution level keeps its own graph for the backward
+            nh_g, mh_g = nh.requires_grad_(), mh.requires_grad_()
+            lh = curvedness_fast(nh_g, mh_g, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate)
+        lh_c = lh.detach().contiguous()
+        out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
+        for b in range(B):
+            k["upsample_curvedness"](lh_c.numpy()[b, 0], mh.detach().numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], one, nt)
+        ctx.save_for_backward(normal_c, mask_c)
+        ctx.level = (nh_g, mh_g, lh)
+        ctx.mask_dtype = mask.dtype
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, gout: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        normal_c, mask_c = ctx.saved_tensors
+        nh_g, mh_g, lh = ctx.level
+        k = _build_kernels()
+        np = _np
+        B, _, H, W = normal_c.shape
+        Hh, Wh = int(mh_g.shape[-2]), int(mh_g.shape[-1])
+        nn_, mm_ = normal_c.numpy(), mask_c.numpy()
+        one = nn_.dtype.type(1)
+        nt = int(_nb.get_num_threads())
+        g = gout.detach().to(normal_c.dtype).contiguous().numpy()
+        mh = mh_g.detach()
+        glh = torch.empty((B, 1, Hh, Wh), dtype=normal_c.dtype)
+        T = np.empty((H, Wh), dtype=nn_.dtype)
+        for b in range(B):
+            k["upsample_backward"](g[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], glh.numpy()[b, 0], T, one, nt)
+        # the level's graph stays for further backward calls through the same output (retain_graph)
+        gnh, gmh = torch.autograd.grad(lh, (nh_g, mh_g), glh, retain_graph=True, allow_unused=True)
+        gnh = torch.zeros_like(nh_g) if gnh is None else gnh.contiguous()
+        gmh = torch.zeros_like(mh_g) if gmh is None else gmh.contiguous()
+        gnormal = torch.empty_like(normal_c)
+        gmask = torch.empty_like(mask_c)
+        nh = nh_g.detach()
+        for b in range(B):
+            k["half_stack_backward"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], gnh.numpy()[b], gmh.numpy()[b, 0],
+                                     gnormal.numpy()[b], gmask.numpy()[b, 0], one, nt)
+        gn = gnormal if ctx.needs_input_grad[0] else None
+        gm = gmask.to(ctx.mask_dtype) if ctx.needs_input_grad[1] else None
+        return gn, gm, None, None
 
 
 _QUADS: dict[str, Any] = {}

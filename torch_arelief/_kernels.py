@@ -802,6 +802,138 @@ def upsample_curvedness(lh, mh, normal, mask, L, one, nt):  # pragma: no cover -
                 out[j] = half * NUM[j] / d if (ok & (mm > zero) & (d > zero)) else zero
 
 
+@_hjit
+def _up_rows(k, i, n):  # pragma: no cover - numba
+    # the two coarse rows of the bilinear doubling at fine row i = 2k or 2k + 1 (as in
+    # upsample_curvedness) and the weight of the second in quarters: (r0, r1, 1, 3 or 4)
+    if i % 2 == 0:
+        return max(k - 1, 0), k, 3 if k > 0 else 4
+    return k, min(k + 1, n - 1), 1
+
+
+@_pjit
+def upsample_backward(gL, mh, normal, mask, glh, T, one, nt):  # pragma: no cover - numba
+    # The adjoint of upsample_curvedness w.r.t. lh: from dLoss/dL (gL, (H, W)) to dLoss/dlh
+    # (glh, (Hh, Wh)). gNUM = 1/2 gL / DEN on the pixels upsample_curvedness writes, then the
+    # transposed doubling: along the columns per fine row into T (H, Wh), then along the rows.
+    H, W = mask.shape
+    Hh, Wh = mh.shape
+    zero = one - one
+    half = one / (one + one)
+    quarter = half * half
+    three = one - quarter
+    for t in nb.prange(nt):
+        G = np.empty(Wh, dtype=gL.dtype)
+        GN = np.empty(2 * Wh, dtype=gL.dtype)
+        for i in range(t, H, nt):
+            r0, r1, w = _up_rows(i // 2, i, Hh)
+            wy = quarter if w == 1 else (three if w == 3 else one)  # typed like the data
+            b0 = mh[r0]
+            b1 = mh[r1]
+            for J in range(Wh):
+                G[J] = (one - wy) * (one if b0[J] > zero else zero) + wy * (one if b1[J] > zero else zero)
+            mi = mask[i]
+            n0 = normal[0, i]
+            n1 = normal[1, i]
+            n2 = normal[2, i]
+            gi = gL[i]
+            for j in range(2 * Wh):
+                GN[j] = zero
+            for j in range(W):
+                J = j // 2
+                if j == 0 or j == 2 * Wh - 1:
+                    d = G[J]
+                elif j % 2 == 0:
+                    d = quarter * G[J - 1] + three * G[J]
+                else:
+                    d = three * G[J] + quarter * G[J + 1]
+                mm = mi[j]
+                ok = math.isfinite(n0[j]) & math.isfinite(n1[j]) & math.isfinite(n2[j]) & math.isfinite(mm)
+                GN[j] = half * gi[j] / d if (ok & (mm > zero) & (d > zero)) else zero
+            row = T[i]
+            for J in range(Wh):
+                row[J] = zero
+            row[0] += GN[0]
+            for J in range(1, Wh):  # NUM[2J] = 1/4 A[J - 1] + 3/4 A[J]
+                row[J - 1] += quarter * GN[2 * J]
+                row[J] += three * GN[2 * J]
+            for J in range(Wh - 1):  # NUM[2J + 1] = 3/4 A[J] + 1/4 A[J + 1]
+                row[J] += three * GN[2 * J + 1]
+                row[J + 1] += quarter * GN[2 * J + 1]
+            row[Wh - 1] += GN[2 * Wh - 1]
+    for I in nb.prange(Hh):
+        o = glh[I]
+        for J in range(Wh):
+            o[J] = zero
+        for i in range(max(0, 2 * I - 2), min(H, 2 * I + 4)):
+            r0, r1, w = _up_rows(i // 2, i, Hh)
+            wy = quarter if w == 1 else (three if w == 3 else one)  # typed like the data
+            row = T[i]
+            if r0 == I:
+                for J in range(Wh):
+                    o[J] += (one - wy) * row[J]
+            if r1 == I:
+                for J in range(Wh):
+                    o[J] += wy * row[J]
+
+
+@_pjit
+def half_stack_backward(normal, mask, nh, mh, gnh, gmh, gnormal, gmask, one, nt):  # pragma: no cover - numba
+    # The adjoint of half_stack and of X = [m, m n] (0 where not finite): from dLoss/dnh, dLoss/dmh
+    # to dLoss/dnormal, dLoss/dmask. nh = Xh[1:] / mh where mh > 0 (else 0), mh = Xh[0], Xh the 2x2
+    # means of X: dXh_c = gnh_c / mh, dXh_0 = gmh - sum_c gnh_c nh_c / mh; each pixel of a block
+    # takes 1/4 of its block's.
+    H, W = mask.shape
+    Hh, Wh = mh.shape
+    zero = one - one
+    quarter = (one / (one + one)) / (one + one)
+    for t in nb.prange(nt):
+        GX = np.empty((4, Wh), dtype=mh.dtype)
+        for I in range(t, Hh, nt):
+            m_ = mh[I]
+            g0 = GX[0]
+            gm_ = gmh[I]
+            for J in range(Wh):
+                g0[J] = gm_[J]
+            for c in range(3):
+                gc = GX[c + 1]
+                gn_ = gnh[c, I]
+                nn_ = nh[c, I]
+                for J in range(Wh):
+                    mm = m_[J]
+                    inv = one / mm if mm > zero else zero
+                    gc[J] = gn_[J] * inv * quarter
+                    g0[J] -= gn_[J] * nn_[J] * inv
+            for J in range(Wh):
+                g0[J] *= quarter
+            for q in range(2):
+                i = 2 * I + q
+                if i >= H:
+                    break
+                n0 = normal[0, i]
+                n1 = normal[1, i]
+                n2 = normal[2, i]
+                mi = mask[i]
+                o0 = gnormal[0, i]
+                o1 = gnormal[1, i]
+                o2 = gnormal[2, i]
+                om = gmask[i]
+                for j in range(W):
+                    J = j // 2
+                    nx = n0[j]
+                    ny = n1[j]
+                    nz = n2[j]
+                    mm = mi[j]
+                    ok = math.isfinite(nx) & math.isfinite(ny) & math.isfinite(nz) & math.isfinite(mm)
+                    a1 = GX[1, J]
+                    a2 = GX[2, J]
+                    a3 = GX[3, J]
+                    o0[j] = mm * a1 if ok else zero
+                    o1[j] = mm * a2 if ok else zero
+                    o2[j] = mm * a3 if ok else zero
+                    om[j] = GX[0, J] + nx * a1 + ny * a2 + nz * a3 if ok else zero
+
+
 @_pjit
 def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, P, bg, out, WS, WI):  # pragma: no cover - numba
     # The cel layer from a given curvedness L (H, W): tanh -> S -> bilinear ARM (border,
