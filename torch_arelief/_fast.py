@@ -361,26 +361,39 @@ def _two_level_torch(normal: torch.Tensor, mask: torch.Tensor, sigma: float, tru
     return lval * (0.5 * (m > 0).to(lval.dtype))
 
 
+def _half_level(normal_c: torch.Tensor, mask_c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The half-resolution level ``(nh, mh)`` of contiguous inputs (:func:`~torch_arelief._kernels.half_stack`)."""
+    B, _, H, W = normal_c.shape
+    nh = torch.empty((B, 3, (H + 1) // 2, (W + 1) // 2), dtype=normal_c.dtype)
+    mh = torch.empty((B, 1, (H + 1) // 2, (W + 1) // 2), dtype=normal_c.dtype)
+    one = normal_c.numpy().dtype.type(1)
+    nt = int(_nb.get_num_threads())
+    for b in range(B):
+        _build_kernels()["half_stack"](normal_c.numpy()[b], mask_c.numpy()[b, 0], nh.numpy()[b], mh.numpy()[b, 0], one - one, one, nt)
+    return nh, mh
+
+
+def _upsampled(lh: torch.Tensor, mh: torch.Tensor, normal_c: torch.Tensor, mask_c: torch.Tensor) -> torch.Tensor:
+    """The level's curvedness ``lh`` brought back to full resolution (:func:`~torch_arelief._kernels.upsample_curvedness`)."""
+    B, _, H, W = normal_c.shape
+    lh_c = lh.detach().contiguous()
+    out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
+    one = normal_c.numpy().dtype.type(1)
+    nt = int(_nb.get_num_threads())
+    for b in range(B):
+        _build_kernels()["upsample_curvedness"](lh_c.numpy()[b, 0], mh.detach().numpy()[b, 0], normal_c.numpy()[b],
+                                                mask_c.numpy()[b, 0], out.numpy()[b, 0], one, nt)
+    return out
+
+
 def _two_level_numba(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
     """:func:`_two_level` without autograd, in numba kernels (the torch ops cost several times more)."""
-    k = _build_kernels()
     normal_c = normal.detach().contiguous()
     mask_c = mask.detach().to(normal.dtype).contiguous()
-    B, _, H, W = normal_c.shape
-    Hh, Wh = (H + 1) // 2, (W + 1) // 2
-    nh = torch.empty((B, 3, Hh, Wh), dtype=normal_c.dtype)
-    mh = torch.empty((B, 1, Hh, Wh), dtype=normal_c.dtype)
-    zero = normal_c.numpy().dtype.type(0)
-    nt = int(_nb.get_num_threads())
-    nn_, mm_ = normal_c.numpy(), mask_c.numpy()
-    for b in range(B):
-        k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], zero, zero + 1, nt)
+    nh, mh = _half_level(normal_c, mask_c)
     with torch.no_grad():
-        lh = curvedness_fast(nh, mh, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate).contiguous()
-    out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
-    for b in range(B):
-        k["upsample_curvedness"](lh.numpy()[b, 0], mh.numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], zero + 1, nt)
-    return out
+        lh = curvedness_fast(nh, mh, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate)
+    return _upsampled(lh, mh, normal_c, mask_c)
 
 
 class _TwoLevelFn(torch.autograd.Function):
@@ -391,25 +404,13 @@ class _TwoLevelFn(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
-        k = _build_kernels()
         normal_c = normal.detach().contiguous()
         mask_c = mask.detach().to(normal.dtype).contiguous()
-        B, _, H, W = normal_c.shape
-        Hh, Wh = (H + 1) // 2, (W + 1) // 2
-        nh = torch.empty((B, 3, Hh, Wh), dtype=normal_c.dtype)
-        mh = torch.empty((B, 1, Hh, Wh), dtype=normal_c.dtype)
-        one = normal_c.numpy().dtype.type(1)
-        nt = int(_nb.get_num_threads())
-        nn_, mm_ = normal_c.numpy(), mask_c.numpy()
-        for b in range(B):
-            k["half_stack"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], one - one, one, nt)
+        nh, mh = _half_level(normal_c, mask_c)
         with torch.enable_grad():  # the half-resolution level keeps its own graph for the backward
             nh_g, mh_g = nh.requires_grad_(), mh.requires_grad_()
             lh = curvedness_fast(nh_g, mh_g, math.sqrt(sigma * sigma - 0.25) / 2.0, truncate)
-        lh_c = lh.detach().contiguous()
-        out = torch.empty((B, 1, H, W), dtype=normal_c.dtype)
-        for b in range(B):
-            k["upsample_curvedness"](lh_c.numpy()[b, 0], mh.detach().numpy()[b, 0], nn_[b], mm_[b, 0], out.numpy()[b, 0], one, nt)
+        out = _upsampled(lh, mh_g, normal_c, mask_c)
         ctx.save_for_backward(normal_c, mask_c)
         ctx.level = (nh_g, mh_g, lh)
         ctx.mask_dtype = mask.dtype
