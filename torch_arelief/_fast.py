@@ -191,7 +191,7 @@ def _workspace(H: int, W: int, dtype: Any, r: int) -> dict[str, Any]:
             "WX": np.zeros((nt, 4, STRIP + 2 + 2 * r, _row_pitch(Wp, dt)), dtype=dt),  # a strip's X rows
             "WR": np.zeros((nt, STRIP + 2 + 2 * r, 4), dtype=np.int64),  # their extents and runs of ones
             "WV": np.zeros((nt, 4, STRIP + 2, Wp + 2 * r), dtype=dt),  # r zero columns each side stay 0
-            "WY": np.empty((nt, 4, Wp), dtype=dt),
+            "WY": np.empty((nt, 1, Wp), dtype=dt),  # the smoothed mass M on the rims (strip_normals)
             "WN": np.empty((nt, 3, STRIP + 2, Wp), dtype=dt),
             "WS": np.empty((nt, 3, W), dtype=dt),
             "WI": np.empty((nt, W), dtype=np.int32),
