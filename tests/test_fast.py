@@ -461,10 +461,9 @@ def test_runs_of_ones_shortcut(sigma: float, dtype: torch.dtype) -> None:
     m[..., 50:53, 30:33] = 0.5  # a soft patch
     m[..., 70, 20:100:7] = 0.0  # a row of holes
     m[..., 20, 5:115] = 0.25  # a row with no run of ones at all
-    n[..., 60, 90] = float("nan")  # a broken normal inside the mask (contained: its X is 0)
     n = (n * m).to(dtype)
     m = m.to(dtype)
-    n[..., 60, 90] = float("nan")
+    n[..., 60, 90] = float("nan")  # a broken normal inside the mask (contained: its X is 0)
     fast = curvedness(n, m, sigma, backend="fast")
     ref = curvedness_reference(n, m, sigma)
     assert _rel_err(fast, ref) < TOL[dtype]
