@@ -41,7 +41,7 @@ def _median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> float:
 def _mesh(quick: bool, path: Path) -> Any:
     import trimesh
 
-    from torch_arelief.mesh import Mesh, load_mesh
+    from torch_arelief.geometry.mesh import Mesh, load_mesh
 
     if quick:
         s = trimesh.creation.icosphere(subdivisions=5)
@@ -75,7 +75,7 @@ def bench_gbuffer(
         and the conversion into torch tensors.
     """
     from torch_arelief import Camera, GLRasterizer
-    from torch_arelief.curvature import planar_threshold, principal_curvatures
+    from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
     from torch_arelief.render.context import build_program, make_current
 
     if quick:

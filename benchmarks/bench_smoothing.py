@@ -1,6 +1,6 @@
 """Object-space multi-scale smoothed normals: time per mesh, incremental vs direct.
 
-Times :func:`torch_arelief.smoothing.smoothed_normals` (cache cleared before
+Times :func:`torch_arelief.geometry.smoothing.smoothed_normals` (cache cleared before
 every run) on the armadillo (50k vertices) and on the armadillo subdivided
 once with trimesh (~200k vertices), for the default ``"incremental"`` method
 and, on the 50k mesh, the ``"direct"`` reference. Reports the median of
@@ -54,7 +54,7 @@ def run(
 
     sys.path.insert(0, str(ROOT))
     from benchmarks.harness import machine_info
-    from torch_arelief.smoothing import smoothed_normals
+    from torch_arelief.geometry.smoothing import smoothed_normals
 
     repeats = 1 if quick else repeats
     rows = []

@@ -30,7 +30,7 @@ from torch_arelief import (
 )
 from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from torch_arelief.scene import builtin_scene
+from torch_arelief.geometry.scene import builtin_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "armadillo.obj"

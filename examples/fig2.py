@@ -33,8 +33,8 @@ from torch_arelief import ARM, Camera, GBuffer, GLRasterizer, Light, curvedness,
 from torch_arelief.arm import relief_value
 from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from torch_arelief.scene import builtin_scene
-from torch_arelief.smoothing import smoothed_normals
+from torch_arelief.geometry.scene import builtin_scene
+from torch_arelief.geometry.smoothing import smoothed_normals
 from torch_arelief.styles.counter import counter_shading
 from torch_arelief.styles.exaggerated import exaggerated_shading
 from torch_arelief.styles.lambert import lambert_shading

@@ -18,7 +18,7 @@ from torch_arelief import pipeline
 from torch_arelief.arm import ARM
 from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA, auto_scale
-from torch_arelief.smoothing import DEFAULT_NUM_SCALES
+from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from torch_arelief.curvature import (
+from torch_arelief.geometry.curvature import (
     DEFAULT_PLANAR_REL,
     PrincipalCurvatures,
     convexity_direction,
@@ -13,7 +13,7 @@ from torch_arelief.curvature import (
     principal_curvatures,
 )
 from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
-from torch_arelief.mesh import Mesh
+from torch_arelief.geometry.mesh import Mesh
 
 # libigl's quadric fit over a 5-ring overestimates |k| by a bias that grows with
 # the square of the angle the ring spans: ~12% on an icosphere of subdivision 3,
@@ -108,7 +108,7 @@ def test_reversed_winding_flips_the_sign() -> None:
 
 
 def test_flipped_closed_mesh_fixed_by_load_mesh() -> None:
-    from torch_arelief.mesh import load_mesh
+    from torch_arelief.geometry.mesh import load_mesh
 
     s = trimesh.creation.icosphere(subdivisions=4, radius=1.5)
     flipped = trimesh.Trimesh(s.vertices, s.faces[:, ::-1], process=False)

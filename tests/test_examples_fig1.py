@@ -60,7 +60,7 @@ def test_builtin_scene_pngs(builtin_run) -> None:
 @pytest.mark.gl
 def test_builtin_scene_fig1d_grey_levels(builtin_run) -> None:
     from torch_arelief import Camera
-    from torch_arelief.scene import builtin_scene, builtin_scene_features
+    from torch_arelief.geometry.scene import builtin_scene, builtin_scene_features
 
     _, out, _ = builtin_run
     img = _read(out / "builtin_scene_fig1d_convexity.png")[..., 0]

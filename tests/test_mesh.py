@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from torch_arelief.curvature import principal_curvatures
+from torch_arelief.geometry.curvature import principal_curvatures
 from torch_arelief.errors import DTypeError, MeshError, ParameterError
-from torch_arelief.mesh import Mesh, load_mesh
+from torch_arelief.geometry.mesh import Mesh, load_mesh
 
 
 def icosphere(radius: float = 1.0, subdivisions: int = 3) -> trimesh.Trimesh:

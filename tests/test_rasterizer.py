@@ -433,7 +433,7 @@ def test_bad_call_args(rast, unit_sphere):
 
 # ------------------------------------------------------------- real meshes
 def test_every_shared_mesh_rasterises(shared_meshes):
-    from torch_arelief.mesh import load_mesh
+    from torch_arelief.geometry.mesh import load_mesh
 
     paths = sorted(p for p in shared_meshes.rglob("*") if p.suffix.lower() in {".obj", ".stl", ".ply", ".off"})
     assert paths, f"no meshes found in {shared_meshes}"
@@ -456,7 +456,7 @@ def test_every_shared_mesh_rasterises(shared_meshes):
 
 
 def test_real_mesh_convexity(shared_meshes):
-    from torch_arelief.mesh import load_mesh
+    from torch_arelief.geometry.mesh import load_mesh
 
     mesh = load_mesh(shared_meshes / "spot.obj")
     with GLRasterizer((64, 64)) as r:

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from torch_arelief import Mesh
-from torch_arelief import smoothing as sm
+from torch_arelief.geometry import smoothing as sm
 from torch_arelief.errors import DTypeError, ParameterError, ShapeError
-from torch_arelief.smoothing import image_space_smoothed_normals, smoothed_normals, smoothing_sigmas
+from torch_arelief.geometry.smoothing import image_space_smoothed_normals, smoothed_normals, smoothing_sigmas
 
 
 def icosphere(level: int = 3, radius: float = 2.0) -> Mesh:

@@ -14,7 +14,7 @@ import torch
 from torch_arelief import GBuffer, Light
 from torch_arelief.arm import ARM, relief_value
 from torch_arelief.errors import DTypeError, ParameterError, ShapeError
-from torch_arelief.smoothing import image_space_smoothed_normals
+from torch_arelief.geometry.smoothing import image_space_smoothed_normals
 from torch_arelief.styles.counter import CounterShading, counter_shading
 from torch_arelief.styles.exaggerated import ExaggeratedShading, exaggerated_shading, scale_weights
 from torch_arelief.styles.lambert import LambertShading, lambert_shading

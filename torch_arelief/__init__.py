@@ -13,11 +13,11 @@ __version__ = "0.1.0"
 _LAZY = {
     # data
     "GBuffer": "gbuffer",
-    "Mesh": "mesh",
-    "load_mesh": "mesh",
-    "principal_curvatures": "curvature",
-    "convexity_direction": "curvature",
-    "builtin_scene": "scene",
+    "Mesh": "geometry.mesh",
+    "load_mesh": "geometry.mesh",
+    "principal_curvatures": "geometry.curvature",
+    "convexity_direction": "geometry.curvature",
+    "builtin_scene": "geometry.scene",
     # rendering
     "Camera": "render.camera",
     "Light": "render.camera",

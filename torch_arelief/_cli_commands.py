@@ -73,7 +73,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     else:
         num_scales = None
         if args.style == "exaggerated":
-            from .smoothing import DEFAULT_NUM_SCALES
+            from .geometry.smoothing import DEFAULT_NUM_SCALES
 
             num_scales = args.scales if args.scales is not None else DEFAULT_NUM_SCALES
         gb = _gbuffer_for(args, num_scales)

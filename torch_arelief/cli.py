@@ -13,6 +13,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -20,6 +21,11 @@ from typing import Sequence
 from .errors import AReliefError
 
 __all__ = ["main", "build_parser"]
+
+# Subcommands that live in their own subpackages. Each module defines
+# ``add_parser(subparsers)`` (cheap: no heavy import at module level) and
+# ``run(args) -> int``; add one line here to plug a new command in.
+COMMAND_MODULES: tuple[str, ...] = ()
 
 STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
 
@@ -131,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--styles", default=None, help="comma-separated subset of styles")
 
     sub.add_parser("info", help="print versions and the OpenGL renderer")
+
+    for name in COMMAND_MODULES:
+        module = importlib.import_module(name, __package__)
+        module.add_parser(sub).set_defaults(_module=module.__name__)
     return p
 
 
@@ -141,6 +151,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        if getattr(args, "_module", None):
+            return int(importlib.import_module(args._module).run(args) or 0)
         from . import _cli_commands as cmds
 
         return int(getattr(cmds, f"cmd_{args.command}")(args) or 0)

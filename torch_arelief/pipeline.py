@@ -130,9 +130,9 @@ def rasterize(
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
     """
-    from .mesh import Mesh, load_mesh
+    from .geometry.mesh import Mesh, load_mesh
     from .render.rasterizer import GLRasterizer
-    from .scene import builtin_scene
+    from .geometry.scene import builtin_scene
 
     if mesh is None:
         mesh = builtin_scene()
@@ -141,7 +141,7 @@ def rasterize(
     camera = view_camera(mesh, size, yaw, pitch, projection)
     attributes: dict[str, Any] = {}
     if num_scales is not None:
-        from .smoothing import smoothed_normals
+        from .geometry.smoothing import smoothed_normals
 
         attributes["smoothed_normals"] = smoothed_normals(mesh, num_scales)
     with GLRasterizer(size, samples=samples if samples > 1 else 0) as raster:

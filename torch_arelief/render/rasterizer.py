@@ -319,7 +319,7 @@ class GLRasterizer:
         """
         if self._released:
             raise GLContextError("GLRasterizer: this rasterizer was released; create a new one")
-        from ..mesh import Mesh
+        from ..geometry.mesh import Mesh
 
         if not isinstance(mesh, Mesh):
             raise DTypeError(
@@ -464,7 +464,7 @@ class GLRasterizer:
         return arr
 
     def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[Any, str | None, float]:
-        from .. import curvature as curv
+        from ..geometry import curvature as curv
 
         if threshold is None:
             thr = mesh.cache.get("planar_threshold:default")

@@ -37,7 +37,7 @@ from .._checks import _as_float, check_int, check_positive, check_range
 from ..compose import Background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from ..smoothing import DEFAULT_NUM_SCALES, image_space_smoothed_normals
+from ..geometry.smoothing import DEFAULT_NUM_SCALES, image_space_smoothed_normals
 from .lambert import (
     DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, _tracing, as_arm, light_tensor,
     relief_from_tensors, _unpack,
@@ -182,7 +182,7 @@ class ExaggeratedShading(nn.Module):
         light: default light (overridable per call).
         source: ``"gbuffer"`` reads ``gbuffer.extras["smoothed_normals"]`` (object
             space, from the rasterizer); ``"image"`` smooths ``gbuffer.normal`` in
-            image space (:func:`~torch_arelief.smoothing.image_space_smoothed_normals`).
+            image space (:func:`~torch_arelief.geometry.smoothing.image_space_smoothed_normals`).
         sigma0: the finest image-space scale in pixels (``source="image"`` only).
         background: see :func:`~torch_arelief.composite`.
 

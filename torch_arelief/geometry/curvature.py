@@ -10,7 +10,7 @@ meshes, so the result is cached in ``mesh.cache``.
 Sign convention, measured on libigl 2.6: an icosphere with outward
 (counter-clockwise seen from outside) winding gets ``PV1 = PV2 = +1/R`` and
 the same sphere with reversed faces gets ``-1/R``; the sign therefore follows
-the face winding, which is why :func:`~torch_arelief.mesh.load_mesh` makes
+the face winding, which is why :func:`~torch_arelief.geometry.mesh.load_mesh` makes
 closed meshes outward-wound. The code still checks the order ``k1 >= k2``
 itself instead of trusting the backend.
 """
@@ -21,8 +21,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ._checks import check_int, check_positive, require
-from .errors import DTypeError, MeshError, ParameterError, ShapeError
+from .._checks import check_int, check_positive, require
+from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 
 __all__ = [
     "PrincipalCurvatures",
@@ -75,7 +75,7 @@ def principal_curvatures(mesh: Any, *, radius: int = 5) -> PrincipalCurvatures:
     rather than an exception.
 
     Args:
-        mesh: a :class:`~torch_arelief.mesh.Mesh`; closed meshes must be
+        mesh: a :class:`~torch_arelief.geometry.mesh.Mesh`; closed meshes must be
             outward-wound for convex regions to be positive (``load_mesh`` does
             that).
         radius: k-ring size of the fit, an int >= 2 (libigl's minimum).
@@ -93,7 +93,7 @@ def principal_curvatures(mesh: Any, *, radius: int = 5) -> PrincipalCurvatures:
 
     Example:
         >>> import trimesh
-        >>> from torch_arelief.mesh import Mesh
+        >>> from torch_arelief.geometry.mesh import Mesh
         >>> s = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
         >>> pc = principal_curvatures(Mesh(s.vertices, s.faces))
         >>> bool(abs(pc.k1.mean() - 0.5) < 0.03 and (pc.k1 >= pc.k2).all())
@@ -154,7 +154,7 @@ def planar_threshold(mesh: Any, rel: float = DEFAULT_PLANAR_REL) -> float:
     :data:`DEFAULT_PLANAR_REL` for why 0.5.
 
     Args:
-        mesh: a :class:`~torch_arelief.mesh.Mesh`.
+        mesh: a :class:`~torch_arelief.geometry.mesh.Mesh`.
         rel: the threshold times the bounding-box diagonal, > 0.
 
     Returns:
@@ -165,7 +165,7 @@ def planar_threshold(mesh: Any, rel: float = DEFAULT_PLANAR_REL) -> float:
 
     Example:
         >>> import trimesh
-        >>> from torch_arelief.mesh import Mesh
+        >>> from torch_arelief.geometry.mesh import Mesh
         >>> b = trimesh.creation.box(extents=(1.0, 2.0, 2.0))
         >>> round(planar_threshold(Mesh(b.vertices, b.faces)), 6)
         0.166667

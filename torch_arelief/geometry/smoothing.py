@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from ._checks import check_float, check_int, check_positive, check_same_device, check_shape
-from .errors import DTypeError, MeshError, ParameterError
-from .relief import DEFAULT_TRUNCATE, gaussian_kernels1d
+from .._checks import check_float, check_int, check_positive, check_same_device, check_shape
+from ..errors import DTypeError, MeshError, ParameterError
+from ..relief import DEFAULT_TRUNCATE, gaussian_kernels1d
 
 __all__ = [
     "smoothed_normals",

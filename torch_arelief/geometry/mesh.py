@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import require
-from .errors import DTypeError, MeshError, ParameterError
+from .._checks import require
+from ..errors import DTypeError, MeshError, ParameterError
 
 __all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE"]
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import check_int
+from .._checks import check_int
 from .mesh import Mesh
 
 __all__ = ["builtin_scene", "builtin_scene_features", "HALF_WIDTH", "HALF_DEPTH", "THICKNESS"]
@@ -102,7 +102,7 @@ def builtin_scene(resolution: int = 168) -> Mesh:
             pattern of every feature is tested at the default. Minimum 48.
 
     Returns:
-        A closed, outward-wound :class:`~torch_arelief.mesh.Mesh` named
+        A closed, outward-wound :class:`~torch_arelief.geometry.mesh.Mesh` named
         ``"builtin_scene"``, top face towards +Z.
 
     Raises:
