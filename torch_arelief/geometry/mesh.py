@@ -7,6 +7,7 @@ trimesh reads and repairs what curvature needs repaired.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from functools import cached_property
 from pathlib import Path
@@ -18,6 +19,10 @@ from .._checks import require
 from ..errors import DTypeError, MeshError, ParameterError
 
 __all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE"]
+
+
+#: ``mesh.cache`` keys holding per-process objects (GL buffers) that never pickle.
+_PROCESS_LOCAL = ("gl_buffers:",)
 
 
 class Mesh:
@@ -71,6 +76,27 @@ class Mesh:
         self.repairs: dict[str, Any] = {}
 
     # ----------------------------------------------------------------- basics
+    def __getstate__(self) -> dict[str, Any]:
+        # GL buffers live in one process's context: a pickled mesh (sent to a
+        # DataLoader or process-pool worker) carries its geometry and its
+        # numeric cache (curvature, smoothed normals), never context objects.
+        state = self.__dict__.copy()
+        state["cache"] = {k: v for k, v in self.cache.items() if not k.startswith(_PROCESS_LOCAL)}
+        return state
+
+    @cached_property
+    def content_hash(self) -> str:
+        """SHA-256 (hex) of the vertex and face arrays: the key of on-disk caches.
+
+        Two meshes with the same hash have bit-identical geometry, whatever their
+        names or files. Treat ``vertices``/``faces`` as read-only once hashed.
+        """
+        h = hashlib.sha256()
+        for a in (self.vertices, self.faces):
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
     def __repr__(self) -> str:
         return f"Mesh({self.name!r}, vertices={len(self.vertices)}, faces={len(self.faces)})"
 
