@@ -1,0 +1,23 @@
+"""The painting interface: ``arelief studio``, a local web page to paint the ARM with direct feedback.
+
+The server (:mod:`.server`, Starlette + uvicorn, the ``studio`` extra)
+rasterises the view and computes the descriptor ``S`` and what each style
+needs per pixel (:mod:`.views`); the page (``static/``: plain HTML, CSS and
+JavaScript modules, WebGL2 shaders) does the ARM lookup and the style for
+every brush stroke, with the same math and conventions as the torch modules.
+Only a change of view, mesh, sigma or scale goes back to the server.
+
+Importing this package is cheap; the web framework loads when a server is made.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["StudioState", "StudioServer", "create_app"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        return getattr(importlib.import_module(".server", __name__), name)
+    raise AttributeError(f"module 'torch_arelief.studio' has no attribute {name!r}")

@@ -1,0 +1,63 @@
+"""``arelief studio``: the painting interface in a browser (see :mod:`torch_arelief.studio`)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    from ..cli import _size
+
+    p = subparsers.add_parser(
+        "studio",
+        help="paint the ARM in a browser with direct feedback (a local web server)",
+        description="Start a local web server with the painting interface and print its URL on one line. "
+        "It binds to 127.0.0.1 unless --host says otherwise, and opens no browser unless --browser is given. "
+        "Stop it with Ctrl-C.",
+    )
+    p.add_argument("mesh", nargs="?", help="mesh file to open (default: the built-in scene)")
+    p.add_argument("--port", type=int, default=8765, help="TCP port; 0 picks a free one (default: %(default)s)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default: %(default)s, this machine only); another one exposes "
+                   "the studio to the network and prints a warning")
+    p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="starting ARM (default: the style's)")
+    p.add_argument("--style", default="cel", choices=("cel", "descriptor", "lambert", "xtoon", "counter",
+                                                      "exaggerated"), help="starting style (default: %(default)s)")
+    p.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="view size (default: 512x512)")
+    p.add_argument("--meshes", default=None, metavar="DIR",
+                   help="offer the mesh files under DIR in the page (nothing outside DIR is ever read)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--browser", action="store_true", help="open the page in the default web browser")
+    g.add_argument("--no-browser", action="store_true", help="open nothing (the default)")
+    p.add_argument("--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug"))
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from .._checks import require
+
+    require("starlette", "studio", "arelief studio")
+    require("uvicorn", "studio", "arelief studio")
+    from .server import StudioServer, StudioState, is_loopback
+
+    if not 0 <= args.port <= 65535:
+        print(f"arelief studio: error: --port: expected 0..65535, got {args.port}", file=sys.stderr)
+        return 2
+    if not is_loopback(args.host):
+        print(f"arelief studio: warning: binding to {args.host} makes the studio reachable from other machines; "
+              "it has no authentication. Use the default 127.0.0.1 unless you mean it.", file=sys.stderr)
+    state = StudioState(args.mesh, args.meshes, args.arm, args.style, args.size)
+
+    def started(url: str) -> None:
+        print(url, flush=True)
+        if args.browser:
+            import webbrowser
+
+            webbrowser.open(url)
+
+    server = StudioServer(state, args.host, args.port, log_level=args.log_level, on_started=started)
+    server.run()
+    return 0

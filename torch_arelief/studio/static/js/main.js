@@ -1,0 +1,606 @@
+// The studio page: UI wiring, direct feedback, picking, and the window.studio automation API.
+import {
+    ServerError, decodeHalf, decodeTexture, download, encodeTexture, getBytes, getJSON, postBytes, postJSON, unframe,
+} from "./api.js";
+import { ArmModel } from "./arm.js";
+import { ViewRenderer } from "./view.js";
+
+const $ = (id) => document.getElementById(id);
+const DEFAULT_LIGHT = [-0.4, 0.6, 0.7];  // torch_arelief.styles.lambert.DEFAULT_LIGHT
+const GREY_STYLES = ["xtoon", "counter", "exaggerated"];
+
+const state = {
+    session: null,
+    config: null,
+    params: { mesh: "builtin", width: 512, height: 512, yaw: 0, pitch: 35, zoom: 1, sigma: 2, scale: null,
+              style: "cel", light: normalize(DEFAULT_LIGHT), contrast: 10, num_scales: 4 },
+    viewStyle: null,      // the style the current per-pixel inputs were computed for
+    temperature: 0,
+    toon: "detail",
+    background: [1, 1, 1],
+    brush: { radius: 0.1, value: 1, hardness: 0.5, opacity: 1, mode: "paint" },
+    inputs: null,         // decoded float16 inputs: Float32Array (H, W, 4) of (s1, s2, mask, base)
+    armHover: null,       // (k1, k2) under the pointer on the ARM, or null
+    viewHover: null,      // S of the view pixel under the pointer, or null
+    stats: { frameMs: null, frames: 0, viewMs: null, viewBytes: 0, serverTimings: null, lastPaintMs: null },
+};
+
+let renderer = null;
+let arm = null;
+let armImage = null;
+
+function normalize(v) {
+    const n = Math.hypot(v[0], v[1], v[2]);
+    return v.map((x) => x / n);
+}
+
+function fromAngles(az, el) {  // Light.from_angles
+    const a = az * Math.PI / 180, e = el * Math.PI / 180;
+    return [Math.cos(e) * Math.sin(a), Math.sin(e), Math.cos(e) * Math.cos(a)];
+}
+
+function showError(err) {
+    const box = $("error");
+    if (!err) { box.hidden = true; return; }
+    box.hidden = false;
+    box.textContent = String(err.message || err);
+    console.error(err);
+}
+
+// ------------------------------------------------------------------ frames
+function hoverUniform() {
+    if (!state.armHover) return [0, 0, 0, 0];
+    return [state.armHover[0], state.armHover[1], state.brush.radius, 1];
+}
+
+function render() {
+    if (!state.inputs) return null;
+    const ms = renderer.draw({
+        style: state.params.style, light: state.params.light, background: state.background,
+        temperature: state.temperature, hover: hoverUniform(),
+    });
+    state.stats.frameMs = ms;
+    state.stats.frames += 1;
+    updateStatus();
+    return ms;
+}
+
+function updateStatus() {
+    const s = state.stats;
+    const f = s.frameMs == null ? "-" : s.frameMs.toFixed(1);
+    const v = s.viewMs == null ? "-" : s.viewMs.toFixed(0);
+    $("status").textContent = `frame ${f} ms · view ${v} ms · ${renderer ? renderer.renderer : ""}`;
+}
+
+// ------------------------------------------------------------------ the ARM canvas
+function drawArm(rect) {
+    const c = $("armCanvas"), ctx = c.getContext("2d");
+    if (c.width !== arm.width || c.height !== arm.height || !armImage) {
+        c.width = arm.width;
+        c.height = arm.height;
+        armImage = ctx.createImageData(arm.width, arm.height);
+        rect = undefined;
+    }
+    const r = rect || { x: 0, y: 0, w: arm.width, h: arm.height };
+    const C = arm.channels, px = armImage.data, d = arm.data;
+    for (let i = r.y; i < r.y + r.h; i++) {
+        for (let j = r.x; j < r.x + r.w; j++) {
+            const k = i * arm.width + j, o = 4 * k, b = k * C;
+            if (C === 1) {
+                px[o] = px[o + 1] = px[o + 2] = Math.round(d[b] * 255);
+            } else {
+                px[o] = Math.round(d[b] * 255);
+                px[o + 1] = Math.round(d[b + 1] * 255);
+                px[o + 2] = Math.round(d[b + 2] * 255);
+            }
+            px[o + 3] = C === 4 ? Math.round(d[b + 3] * 255) : 255;
+        }
+    }
+    ctx.putImageData(armImage, 0, 0, r.x, r.y, r.w, r.h);
+}
+
+function drawOverlay() {
+    const c = $("armOverlay"), ctx = c.getContext("2d"), W = c.width, H = c.height;
+    const at = (k1, k2) => arm.toDisplay(k1, k2, W, H);
+    ctx.clearRect(0, 0, W, H);
+    // The unreachable half k2 > k1 (above the diagonal), shaded.
+    ctx.save();
+    ctx.beginPath();
+    ctx.moveTo(...at(-1, -1));
+    ctx.lineTo(...at(1, 1));
+    ctx.lineTo(...at(-1, 1));
+    ctx.closePath();
+    ctx.fillStyle = "rgba(20, 22, 30, 0.55)";
+    ctx.fill();
+    ctx.clip();
+    ctx.strokeStyle = "rgba(255, 255, 255, 0.12)";
+    for (let t = -W; t < 2 * W; t += 8) { ctx.beginPath(); ctx.moveTo(t, 0); ctx.lineTo(t + H, H); ctx.stroke(); }
+    ctx.restore();
+    // The unit disk S lives in, and the axes through S = 0.
+    const [cx, cy] = at(0, 0), [rx] = at(1, 0);
+    ctx.strokeStyle = "rgba(128, 128, 128, 0.6)";
+    ctx.setLineDash([3, 3]);
+    ctx.beginPath(); ctx.arc(cx, cy, rx - cx, 0, 2 * Math.PI); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(0, cy); ctx.lineTo(W, cy); ctx.moveTo(cx, 0); ctx.lineTo(cx, H); ctx.stroke();
+    ctx.setLineDash([]);
+    ctx.fillStyle = "rgba(120, 120, 120, 0.9)";
+    ctx.font = "10px system-ui";
+    ctx.fillText("cap", ...at(0.62, 0.55));
+    ctx.fillText("saddle", ...at(0.6, -0.72));
+    ctx.fillText("cup", ...at(-0.68, -0.62));
+    ctx.fillStyle = "rgba(230, 230, 230, 0.9)";
+    ctx.font = "12px system-ui";
+    ctx.fillText("k1 →", W - 34, cy - 4);
+    ctx.fillText("k2 ↑", cx + 4, 13);
+    if (state.viewHover) {  // where the hovered view pixel sits in the ARM
+        const [x, y] = at(state.viewHover[0], state.viewHover[1]);
+        ctx.strokeStyle = "#00e5ff";
+        ctx.lineWidth = 2;
+        ctx.beginPath(); ctx.arc(x, y, 5, 0, 2 * Math.PI);
+        ctx.moveTo(x - 10, y); ctx.lineTo(x - 5, y); ctx.moveTo(x + 5, y); ctx.lineTo(x + 10, y);
+        ctx.moveTo(x, y - 10); ctx.lineTo(x, y - 5); ctx.moveTo(x, y + 5); ctx.lineTo(x, y + 10);
+        ctx.stroke();
+        ctx.lineWidth = 1;
+    }
+    if (state.armHover) {  // the brush
+        const [x, y] = at(state.armHover[0], state.armHover[1]);
+        const r = state.brush.radius * (rx - cx);
+        ctx.strokeStyle = "#ff8a3d";
+        ctx.beginPath(); ctx.arc(x, y, r, 0, 2 * Math.PI); ctx.stroke();
+        ctx.beginPath(); ctx.arc(x, y, r * state.brush.hardness, 0, 2 * Math.PI); ctx.stroke();
+    }
+}
+
+function armChanged(rect) {
+    renderer.setArm(arm, rect);
+    drawArm(rect);
+    const chans = { 1: "relief value", 3: "RGB", 4: "RGBA" }[arm.channels];
+    $("armInfo").textContent = `${arm.width}×${arm.height} · ${chans} · undo ${arm.undoStack.length} · redo ${arm.redoStack.length}`;
+    $("valueRow").hidden = arm.channels !== 1;
+    $("colorRow").hidden = arm.channels === 1;
+}
+
+function setArmTexture(tex, asInitial = true) {
+    if (arm) arm.pushUndo();
+    if (!arm) arm = new ArmModel(tex);
+    else {
+        arm.set(tex, asInitial);
+    }
+    armChanged();
+    render();
+    drawOverlay();
+}
+
+// ------------------------------------------------------------------ brush
+function brushValue() {
+    if (arm.channels === 1) return state.brush.value;
+    const hex = $("color").value;
+    return [1, 3, 5].map((i) => parseInt(hex.slice(i, i + 2), 16) / 255);
+}
+
+function brushOptions(opts = {}) {
+    return {
+        radius: opts.radius ?? state.brush.radius,
+        value: opts.value ?? brushValue(),
+        hardness: opts.hardness ?? state.brush.hardness,
+        opacity: opts.opacity ?? state.brush.opacity,
+    };
+}
+
+// One dab, then the frame: upload the texels it touched, draw, read one pixel back.
+function dab(k1, k2, opts, erase) {
+    const t0 = performance.now();
+    const rect = arm.dab(k1, k2, brushOptions(opts), erase);
+    renderer.setArm(arm, rect);
+    render();
+    state.stats.lastPaintMs = performance.now() - t0;
+    drawArm(rect);
+    return rect;
+}
+
+// ------------------------------------------------------------------ views
+let viewBusy = false;
+let viewWaiters = [];
+
+function requestView() {
+    return new Promise((resolve, reject) => {
+        viewWaiters.push({ resolve, reject });
+        if (!viewBusy) pumpViews();
+    });
+}
+
+async function pumpViews() {
+    viewBusy = true;
+    while (viewWaiters.length) {
+        const waiters = viewWaiters;
+        viewWaiters = [];
+        try {
+            await fetchView();
+            showError(null);
+            waiters.forEach((w) => w.resolve());
+        } catch (err) {
+            showError(err);
+            waiters.forEach((w) => w.reject(err));
+        }
+    }
+    viewBusy = false;
+}
+
+async function fetchView(retry = true) {
+    const t0 = performance.now();
+    const body = { session: state.session, ...state.params };
+    let res;
+    try {
+        res = await postJSON("/api/view", body);
+    } catch (err) {
+        if (retry && err instanceof ServerError && err.status === 404 && /session/.test(err.message)) {
+            state.session = (await (await postJSON("/api/session", {})).json()).id;
+            return fetchView(false);
+        }
+        throw err;
+    }
+    const buf = await res.arrayBuffer();
+    const { header, payload } = unframe(buf);
+    const W = header.width, H = header.height;
+    const u16 = new Uint16Array(payload);
+    const in0 = u16.subarray(0, W * H * 4), in1 = u16.subarray(W * H * 4, W * H * 8);
+    renderer.setInputs(W, H, in0, in1);
+    const view = $("view");
+    view.style.width = `${W}px`;
+    view.style.height = `${H}px`;
+    state.inputs = { width: W, height: H, in0: decodeHalf(in0), header };
+    state.viewStyle = header.style;
+    state.stats.viewMs = performance.now() - t0;
+    state.stats.viewBytes = buf.byteLength;
+    state.stats.serverTimings = header.timings;
+    if (state.params.scale == null) showScale(header.scale);
+    $("viewInfo").textContent = `${header.mesh} · ${W}×${H} · ${header.foreground} foreground px · `
+        + `${(buf.byteLength / 1048576).toFixed(1)} MiB float16 · L0 ${header.scale.toPrecision(3)}`;
+    render();
+}
+
+function pixelOf(e) {
+    const r = $("view").getBoundingClientRect();
+    const x = Math.floor((e.clientX - r.left) * state.inputs.width / r.width);
+    const y = Math.floor((e.clientY - r.top) * state.inputs.height / r.height);
+    return [x, y];
+}
+
+function inputAt(x, y) {
+    const v = state.inputs;
+    if (!v || !(x >= 0 && y >= 0 && x < v.width && y < v.height)) return null;
+    const o = 4 * ((y | 0) * v.width + (x | 0));
+    return { s: [v.in0[o], v.in0[o + 1]], mask: v.in0[o + 2] };
+}
+
+// The paper's inverse tool: paint the ARM at the S of a view pixel (ARM.pick clamps S to [-1, 1]).
+function pick(x, y, opts = {}) {
+    const at = inputAt(x, y);
+    if (!at || !(at.mask > 0)) return null;
+    arm.pushUndo();
+    const s = at.s.map((v) => Math.min(1, Math.max(-1, v)));
+    dab(s[0], s[1], opts, false);
+    armChanged();
+    drawOverlay();
+    return at.s;
+}
+
+// ------------------------------------------------------------------ style
+function showStyleControls() {
+    for (const fs of document.querySelectorAll("[data-styles]")) {
+        fs.hidden = !fs.dataset.styles.split(" ").includes(state.params.style);
+    }
+}
+
+async function loadPreset(name, size = 256) {
+    const tex = decodeTexture(await getBytes(`/api/arm/preset?name=${encodeURIComponent(name)}&size=${size}`));
+    setArmTexture(tex);
+    $("preset").value = name;
+}
+
+async function loadToon(name) {
+    renderer.setToon(decodeTexture(await getBytes(`/api/toon?name=${encodeURIComponent(name)}`)));
+    state.toon = name;
+    $("toon").value = name;
+}
+
+async function setStyle(name) {
+    if (!state.config.styles.includes(name)) throw new Error(`style: expected one of ${state.config.styles}, got ${name}`);
+    state.params.style = name;
+    $("style").value = name;
+    showStyleControls();
+    // descriptor is cel shading through a colour ARM; these styles read a relief value.
+    if ((name === "descriptor" && arm.channels === 1) || (GREY_STYLES.includes(name) && arm.channels !== 1)) {
+        await loadPreset(state.config.default_arms[name]);
+    }
+    if (name === "exaggerated" && state.viewStyle !== "exaggerated") await requestView();
+    render();
+}
+
+// ------------------------------------------------------------------ exports
+async function armPng() {
+    const res = await postBytes("/api/arm/save", encodeTexture(arm));
+    return res.blob();
+}
+
+function imagePng() {
+    render();  // the drawing buffer is read in the same task as the draw
+    return new Promise((resolve) => $("view").toBlob(resolve, "image/png"));
+}
+
+async function onnxModel() {
+    const header = {
+        style: state.params.style, sigma: state.params.sigma, scale: state.params.scale ?? state.inputs.header.scale,
+        light: state.params.light, contrast: state.params.contrast, num_scales: state.params.num_scales,
+        toon: state.toon, temperature: state.temperature > 0 ? state.temperature : null,
+    };
+    const res = await postBytes("/api/export/onnx", encodeTexture(arm, header));
+    return res.blob();
+}
+
+// ------------------------------------------------------------------ controls
+function bindRange(id, fmt, onInput) {
+    const el = $(id), out = $(`${id}Out`);
+    const show = () => { if (out) out.textContent = fmt(Number(el.value)); };
+    el.addEventListener("input", () => { show(); onInput(Number(el.value)); });
+    show();
+    return el;
+}
+
+function showScale(scale) {
+    $("scale").value = Math.log10(scale);
+    $("scaleOut").textContent = scale.toPrecision(2);
+}
+
+function lightToSliders() {
+    const [x, y, z] = state.params.light;
+    $("azimuth").value = Math.round(Math.atan2(x, z) * 180 / Math.PI);
+    $("elevation").value = Math.round(Math.asin(y) * 180 / Math.PI);
+    $("azimuthOut").textContent = $("azimuth").value;
+    $("elevationOut").textContent = $("elevation").value;
+}
+
+function wireControls() {
+    const cfg = state.config;
+    for (const [id, items] of [["style", cfg.styles], ["preset", cfg.presets], ["toon", cfg.toons], ["mesh", cfg.meshes]]) {
+        const sel = $(id);
+        sel.innerHTML = "";
+        for (const it of items) sel.add(new Option(it, it));
+    }
+    $("mesh").value = state.params.mesh;
+    $("style").addEventListener("change", (e) => setStyle(e.target.value).catch(showError));
+    $("mesh").addEventListener("change", (e) => {
+        state.params.mesh = e.target.value;
+        state.params.scale = null;
+        state.params.yaw = 0;
+        state.params.zoom = 1;
+        requestView().catch(() => {});
+    });
+    $("preset").addEventListener("change", (e) => loadPreset(e.target.value).catch(showError));
+    $("toon").addEventListener("change", (e) => loadToon(e.target.value).then(render).catch(showError));
+    bindRange("radius", (v) => v.toFixed(3), (v) => { state.brush.radius = v; drawOverlay(); });
+    bindRange("value", (v) => v.toFixed(2), (v) => { state.brush.value = v; });
+    bindRange("hardness", (v) => v.toFixed(2), (v) => { state.brush.hardness = v; drawOverlay(); });
+    bindRange("opacity", (v) => v.toFixed(2), (v) => { state.brush.opacity = v; });
+    bindRange("sigma", (v) => v.toFixed(1), (v) => { state.params.sigma = v; state.params.scale = null; requestView().catch(() => {}); });
+    bindRange("scale", (v) => (10 ** v).toPrecision(2), (v) => { state.params.scale = 10 ** v; requestView().catch(() => {}); });
+    const light = () => {
+        state.params.light = fromAngles(Number($("azimuth").value), Number($("elevation").value));
+        if (state.params.style === "exaggerated") requestView().catch(() => {});
+        else render();
+    };
+    bindRange("azimuth", (v) => v.toFixed(0), light);
+    bindRange("elevation", (v) => v.toFixed(0), light);
+    lightToSliders();
+    bindRange("temperature", (v) => (v > 0 ? v.toFixed(3) : "hard"), (v) => { state.temperature = v; render(); });
+    bindRange("contrast", (v) => v.toFixed(1), (v) => { state.params.contrast = v; requestView().catch(() => {}); });
+    bindRange("scales", (v) => v.toFixed(0), (v) => { state.params.num_scales = v; requestView().catch(() => {}); });
+    for (const r of document.querySelectorAll("input[name=mode]")) {
+        r.addEventListener("change", () => { state.brush.mode = r.value; });
+    }
+    $("fill").addEventListener("click", () => api.fill(brushValue()));
+    $("undo").addEventListener("click", () => api.undo());
+    $("redo").addEventListener("click", () => api.redo());
+    document.addEventListener("keydown", (e) => {
+        if (!(e.ctrlKey || e.metaKey)) return;
+        if (e.key.toLowerCase() === "z") { e.preventDefault(); e.shiftKey ? api.redo() : api.undo(); }
+        if (e.key.toLowerCase() === "y") { e.preventDefault(); api.redo(); }
+    });
+    $("loadArm").addEventListener("change", async (e) => {
+        const file = e.target.files[0];
+        if (!file) return;
+        try {
+            const res = await postBytes("/api/arm/load", await file.arrayBuffer(), "image/png");
+            setArmTexture(decodeTexture(await res.arrayBuffer()));
+            showError(null);
+        } catch (err) { showError(err); }
+        e.target.value = "";
+    });
+    $("saveArm").addEventListener("click", () => armPng().then((b) => download(b, "arm.png")).catch(showError));
+    $("saveImage").addEventListener("click", () => imagePng().then((b) => download(b, "arelief.png")).catch(showError));
+    $("saveOnnx").addEventListener("click", () => {
+        $("status").textContent = "exporting ONNX…";
+        onnxModel().then((b) => download(b, `${state.params.style}.onnx`)).catch(showError).finally(updateStatus);
+    });
+    wireArmCanvas();
+    wireViewCanvas();
+}
+
+function wireArmCanvas() {
+    const ov = $("armOverlay");
+    let painting = false;
+    const kOf = (e) => {
+        const r = ov.getBoundingClientRect();
+        return arm.fromDisplay(e.clientX - r.left, e.clientY - r.top, r.width, r.height);
+    };
+    const paintEvent = (e) => {
+        const [k1, k2] = kOf(e);
+        state.armHover = [k1, k2];
+        dab(k1, k2, {}, state.brush.mode === "erase");
+        drawOverlay();
+    };
+    ov.addEventListener("pointerdown", (e) => {
+        if (e.button !== 0) return;
+        ov.setPointerCapture(e.pointerId);
+        painting = true;
+        arm.pushUndo();
+        paintEvent(e);
+    });
+    ov.addEventListener("pointermove", (e) => {
+        if (painting) { paintEvent(e); return; }
+        state.armHover = kOf(e);
+        render();  // highlight the view pixels whose S lies under the brush
+        drawOverlay();
+    });
+    const end = () => {
+        if (painting) armChanged();
+        painting = false;
+    };
+    ov.addEventListener("pointerup", end);
+    ov.addEventListener("pointercancel", end);
+    ov.addEventListener("pointerleave", () => {
+        if (painting) return;
+        state.armHover = null;
+        render();
+        drawOverlay();
+    });
+}
+
+function wireViewCanvas() {
+    const view = $("view");
+    let drag = null;
+    view.addEventListener("pointerdown", (e) => {
+        if (e.button !== 0 || !state.inputs) return;
+        view.setPointerCapture(e.pointerId);
+        drag = { x: e.clientX, y: e.clientY, yaw: state.params.yaw, pitch: state.params.pitch, moved: false };
+    });
+    view.addEventListener("pointermove", (e) => {
+        if (drag) {
+            const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
+            if (!drag.moved && Math.hypot(dx, dy) < 4) return;
+            drag.moved = true;
+            state.params.yaw = drag.yaw - 0.5 * dx;
+            state.params.pitch = Math.max(-89, Math.min(89, drag.pitch + 0.5 * dy));
+            requestView().catch(() => {});
+            return;
+        }
+        if (!state.inputs) return;
+        const at = inputAt(...pixelOf(e));
+        state.viewHover = at && at.mask > 0 ? at.s : null;
+        drawOverlay();
+    });
+    view.addEventListener("pointerup", (e) => {
+        if (drag && !drag.moved) pick(...pixelOf(e));
+        drag = null;
+    });
+    view.addEventListener("pointerleave", () => { state.viewHover = null; drawOverlay(); });
+    view.addEventListener("wheel", (e) => {
+        e.preventDefault();
+        state.params.zoom = Math.max(0.2, Math.min(10, state.params.zoom * Math.exp(-0.0015 * e.deltaY)));
+        requestView().catch(() => {});
+    }, { passive: false });
+}
+
+// ------------------------------------------------------------------ window.studio
+function median(xs) {
+    const s = [...xs].sort((a, b) => a - b), n = s.length;
+    return n % 2 ? s[(n - 1) / 2] : 0.5 * (s[n / 2 - 1] + s[n / 2]);
+}
+
+let resolveReady, rejectReady;
+const readyPromise = new Promise((res, rej) => { resolveReady = res; rejectReady = rej; });
+
+const api = {
+    /** Resolves once the first view is drawn. */
+    ready: () => readyPromise,
+    /** Paint one dab at (k1, k2) (one undo step); returns the frame time in ms. */
+    paint(k1, k2, opts = {}) { arm.pushUndo(); dab(k1, k2, opts, false); armChanged(); return state.stats.frameMs; },
+    /** Brush back the initial ARM around (k1, k2). */
+    erase(k1, k2, opts = {}) { arm.pushUndo(); dab(k1, k2, opts, true); armChanged(); return state.stats.frameMs; },
+    /** Paint the ARM at the S of view pixel (x, y) (column, row from the top); returns that S or null. */
+    pick: (x, y, opts = {}) => pick(x, y, opts),
+    /** S = [s1, s2] at view pixel (x, y), or null outside the image. */
+    descriptorAt(x, y) { const at = inputAt(x, y); return at ? at.s : null; },
+    /** Coverage at view pixel (x, y). */
+    maskAt(x, y) { const at = inputAt(x, y); return at ? at.mask : null; },
+    /** The per-pixel S and mask the page holds: {width, height, s: [s1, s2, ...], mask: [...]}. */
+    inputs() {
+        const v = state.inputs, n = v.width * v.height, s = new Array(2 * n), mask = new Array(n);
+        for (let i = 0; i < n; i++) { s[2 * i] = v.in0[4 * i]; s[2 * i + 1] = v.in0[4 * i + 1]; mask[i] = v.in0[4 * i + 2]; }
+        return { width: v.width, height: v.height, s, mask };
+    },
+    fill(value) { arm.pushUndo(); const r = arm.fill(value ?? brushValue()); armChanged(r); render(); },
+    undo() { const ok = arm.undo(); if (ok) { armChanged(); render(); } return ok; },
+    redo() { const ok = arm.redo(); if (ok) { armChanged(); render(); } return ok; },
+    /** The ARM: {channels, height, width, data} with data (h, w, C) float32 values, row 0 = k2 = +1. */
+    armPixels: () => ({ channels: arm.channels, height: arm.height, width: arm.width, data: Array.from(arm.data) }),
+    setArm(tex) { setArmTexture({ ...tex, data: new Float32Array(tex.data) }); },
+    /** The shaded view: {width, height, data} with data RGBA bytes, row 0 = the image top. */
+    viewPixels() {
+        render();
+        return { width: renderer.width, height: renderer.height, data: Array.from(renderer.readAll()) };
+    },
+    /** Last frame time (ms, performance.now() around lookup + draw + one-pixel read-back), view round trip, sizes. */
+    stats: () => ({ ...state.stats, renderer: renderer.renderer, width: renderer.width, height: renderer.height }),
+    state: () => JSON.parse(JSON.stringify({ ...state.params, temperature: state.temperature, toon: state.toon,
+                                             brush: state.brush, session: state.session })),
+    setStyle,
+    /** Change view parameters (yaw, pitch, zoom, sigma, scale, mesh, width, height, light, contrast, num_scales). */
+    async setView(p) { Object.assign(state.params, p); await requestView(); },
+    async setControls({ light, temperature, toon, background } = {}) {
+        if (light) state.params.light = normalize(light);
+        if (temperature !== undefined) state.temperature = temperature;
+        if (background !== undefined) state.background = Array.isArray(background) ? background : [background, background, background];
+        if (toon) await loadToon(toon);
+        if (light && state.params.style === "exaggerated") await requestView();
+        render();
+    },
+    setBrush(b) { Object.assign(state.brush, b); drawOverlay(); },
+    loadPreset,
+    armPng, imagePng, onnxModel,
+    /** Benchmark: median ms from a paint call to the updated frame (n dabs along a circle). */
+    benchPaint(n = 30, opts = {}) {
+        const times = [];
+        for (let i = 0; i < n; i++) {
+            const a = 2 * Math.PI * i / n, t0 = performance.now();
+            dab(0.5 * Math.cos(a), 0.5 * Math.sin(a), { radius: 0.08, value: (i % 2), ...opts }, false);
+            times.push(performance.now() - t0);
+        }
+        armChanged();
+        return { median: median(times), times };
+    },
+    /** Benchmark: a bare full-screen pass sampling one texture with a one-pixel read-back, same canvas. */
+    benchFloor(n = 30) {
+        const tex = renderer.floorTexture(), times = [];
+        for (let i = 0; i < n; i++) times.push(renderer.floorFrame(tex));
+        renderer.gl.deleteTexture(tex);
+        render();
+        return { median: median(times), times };
+    },
+};
+window.studio = api;
+
+async function main() {
+    renderer = new ViewRenderer($("view"));
+    await renderer.init();
+    state.config = await getJSON("/api/config");
+    const cfg = state.config;
+    state.params.mesh = cfg.mesh;
+    state.params.width = cfg.width;
+    state.params.height = cfg.height;
+    state.params.style = cfg.style;
+    state.session = (await (await postJSON("/api/session", {})).json()).id;
+    wireControls();
+    arm = new ArmModel(decodeTexture(await getBytes("/api/arm/initial")));
+    armChanged();
+    const initial = cfg.arm || cfg.default_arms[cfg.style] || "convexity";
+    if (cfg.presets.includes(initial)) $("preset").value = initial;
+    await loadToon(state.toon);
+    $("style").value = cfg.style;
+    showStyleControls();
+    await requestView();
+    drawOverlay();
+    resolveReady(true);
+}
+
+main().catch((err) => { showError(err); rejectReady(err); });

@@ -1,0 +1,463 @@
+"""What the studio computes on the server: meshes, views, per-pixel inputs, and their binary framing.
+
+Everything here is plain Python and torch (no web framework), so it is tested
+and benchmarked without a server. The GL work (rasterising a view) happens in
+one worker thread that owns the EGL context (:class:`ViewRenderer`); the
+browser does the ARM lookup and the style from what :func:`pack_view` sends.
+
+Binary framing (both directions, :func:`frame` / :func:`unframe`)::
+
+    uint32 little-endian N | N bytes of UTF-8 JSON header | zero padding to a multiple of 8 | payload
+
+The view payload is two ``(H, W, 4)`` float16 images, row 0 at the top, one
+after the other: ``in0 = (s1, s2, mask, base)`` and ``in1 = (nx, ny, nz, detail)``
+with ``S`` the descriptor, ``n`` the camera-space normal, and ``base`` /
+``detail`` the exaggerated-shading terms ``k_b n_b . l`` and
+``sum_{i<b} k_i c_i`` (0 for the other styles). ARM and toon textures travel
+as float32 ``(h, w, C)`` (channels last, row 0 = ``k2 = +1`` / full detail).
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import threading
+import time
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath, PureWindowsPath
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..errors import AReliefError, ParameterError
+
+__all__ = [
+    "RequestError",
+    "BUILTIN",
+    "MESH_SUFFIXES",
+    "MAX_UPLOAD_BYTES",
+    "MAX_ARM_SIZE",
+    "MAX_VIEW_SIZE",
+    "STUDIO_STYLES",
+    "MeshLibrary",
+    "ViewParams",
+    "ViewRenderer",
+    "frame",
+    "unframe",
+    "pack_view",
+    "decode_texture",
+]
+
+#: The name of the procedural built-in scene in the mesh list.
+BUILTIN = "builtin"
+#: File suffixes offered from a ``--meshes`` folder (what trimesh reads).
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+#: Largest request body the server reads (bytes); larger ones get 413.
+MAX_UPLOAD_BYTES = 16 * 2**20
+#: Largest ARM side the server accepts (texels).
+MAX_ARM_SIZE = 2048
+#: Largest view side (pixels).
+MAX_VIEW_SIZE = 2048
+#: Styles the page offers (the pipeline's shading styles).
+STUDIO_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
+
+_MAX_LISTED = 2000
+
+
+class RequestError(ParameterError):
+    """A request the studio server refuses; ``status`` is the HTTP status it answers with."""
+
+    def __init__(self, message: str, status: int = 400) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+# ------------------------------------------------------------------- framing
+def frame(header: dict[str, Any], payload: bytes | memoryview = b"") -> bytes:
+    """Header + payload in the studio's binary framing (module docstring)."""
+    head = json.dumps(header, separators=(",", ":")).encode("utf-8")
+    pad = (-(4 + len(head))) % 8
+    return struct.pack("<I", len(head)) + head + b"\0" * pad + bytes(payload)
+
+
+def unframe(body: bytes) -> tuple[dict[str, Any], memoryview]:
+    """Split a framed body; :class:`RequestError` (400) when it is not one."""
+    if len(body) < 4:
+        raise RequestError(f"body: expected a framed message (4-byte header length first), got {len(body)} bytes")
+    (n,) = struct.unpack_from("<I", body, 0)
+    if n > len(body) - 4 or n > 65536:
+        raise RequestError(f"body: header length {n} does not fit in a body of {len(body)} bytes")
+    try:
+        header = json.loads(bytes(body[4:4 + n]).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RequestError(f"body: the header is not JSON ({exc})") from None
+    if not isinstance(header, dict):
+        raise RequestError(f"body: expected a JSON object header, got {type(header).__name__}")
+    start = 4 + n + ((-(4 + n)) % 8)
+    return header, memoryview(body)[start:]
+
+
+def _int_field(header: dict[str, Any], name: str, lo: int, hi: int) -> int:
+    v = header.get(name)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise RequestError(f"{name}: expected an int in [{lo}, {hi}], got {v!r}")
+    if not lo <= v <= hi:
+        raise RequestError(f"{name}: expected an int in [{lo}, {hi}], got {v}")
+    return v
+
+
+def decode_texture(header: dict[str, Any], payload: memoryview, what: str = "arm") -> torch.Tensor:
+    """A float32 ``(h, w, C)`` payload -> a validated ``(C, h, w)`` texture in ``[0, 1]``."""
+    c = header.get("channels")
+    if c not in (1, 3, 4) or isinstance(c, bool):
+        raise RequestError(f"{what}: expected channels 1, 3 or 4, got {c!r}")
+    h = _int_field(header, "height", 2, MAX_ARM_SIZE)
+    w = _int_field(header, "width", 2, MAX_ARM_SIZE)
+    expected = h * w * c * 4
+    if len(payload) != expected:
+        raise RequestError(
+            f"{what}: expected {h}x{w}x{c} float32 values ({expected} bytes), got {len(payload)} bytes"
+        )
+    arr = np.frombuffer(payload, dtype="<f4").reshape(h, w, c)
+    if not np.isfinite(arr).all():
+        raise RequestError(f"{what}: expected finite values, got NaN or infinity")
+    lo, hi = float(arr.min()), float(arr.max())
+    if lo < 0.0 or hi > 1.0:
+        raise RequestError(f"{what}: expected values in [0, 1], got range [{lo:.4g}, {hi:.4g}]")
+    return torch.from_numpy(arr.copy()).permute(2, 0, 1).contiguous()
+
+
+def encode_texture(texture: torch.Tensor, **extra: Any) -> bytes:
+    """A ``(C, h, w)`` texture as a framed float32 ``(h, w, C)`` message."""
+    t = texture.detach().float().cpu()
+    c, h, w = t.shape
+    data = np.ascontiguousarray(t.permute(1, 2, 0).numpy(), dtype="<f4")
+    return frame({"channels": int(c), "height": int(h), "width": int(w), **extra}, data.tobytes())
+
+
+# -------------------------------------------------------------------- meshes
+class MeshLibrary:
+    """The meshes a studio may open: the built-in scene, the command line's MESH, and files under ``folder``.
+
+    Only files whose resolved path lies under ``folder`` are ever read: names
+    with ``..``, absolute paths and symbolic links leading out are refused.
+    Loaded meshes (with their cached curvature) are kept for the last few names.
+    """
+
+    def __init__(self, mesh: str | Path | None = None, folder: str | Path | None = None, keep: int = 3) -> None:
+        self.folder = None if folder is None else Path(folder).resolve()
+        if self.folder is not None and not self.folder.is_dir():
+            raise ParameterError(f"--meshes: {folder} is not a folder")
+        self.initial: Path | None = None
+        if mesh is not None:
+            p = Path(mesh)
+            if not p.is_file():
+                raise ParameterError(f"MESH: {mesh} is not a file")
+            self.initial = p.resolve()
+        self._keep = keep
+        self._cache: OrderedDict[str, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    @property
+    def default(self) -> str:
+        """The mesh a new page opens."""
+        return self._initial_name() if self.initial is not None else BUILTIN
+
+    def _initial_name(self) -> str:
+        assert self.initial is not None
+        if self.folder is not None and self.initial.is_relative_to(self.folder):
+            return self.initial.relative_to(self.folder).as_posix()
+        return self.initial.name
+
+    def names(self) -> list[str]:
+        """Every name :meth:`resolve` accepts, the default first."""
+        out = [BUILTIN]
+        if self.initial is not None:
+            out.insert(0, self._initial_name())
+        if self.folder is not None:
+            found = []
+            for p in sorted(self.folder.rglob("*")):
+                if p.suffix.lower() in MESH_SUFFIXES and p.is_file() and p.resolve().is_relative_to(self.folder):
+                    found.append(p.relative_to(self.folder).as_posix())
+                    if len(found) >= _MAX_LISTED:
+                        break
+            out += [n for n in found if n not in out]
+        return out
+
+    def resolve(self, name: Any) -> Path | None:
+        """The file behind ``name`` (``None`` for the built-in scene); :class:`RequestError` otherwise."""
+        if not isinstance(name, str) or not name or len(name) > 1024 or "\0" in name:
+            raise RequestError(f"mesh: expected a mesh name from the list, got {name!r}")
+        if name == BUILTIN:
+            return None
+        if self.initial is not None and name == self._initial_name():
+            return self.initial
+        if PurePosixPath(name).is_absolute() or PureWindowsPath(name).is_absolute() or name.startswith(("/", "\\")):
+            raise RequestError(f"mesh: expected a name relative to the meshes folder, got the absolute path {name!r}")
+        parts = PurePosixPath(name.replace("\\", "/")).parts
+        if ".." in parts:
+            raise RequestError(f"mesh: '..' is not allowed in a mesh name, got {name!r}")
+        if self.folder is None:
+            raise RequestError(f"mesh: no --meshes folder was given, so only {self.names()} can be opened; got {name!r}", 404)
+        path = (self.folder / name).resolve()
+        if not path.is_relative_to(self.folder):
+            raise RequestError(f"mesh: {name!r} leads out of the meshes folder", 400)
+        if path.suffix.lower() not in MESH_SUFFIXES or not path.is_file():
+            raise RequestError(f"mesh: no mesh file {name!r} in the meshes folder", 404)
+        return path
+
+    def load(self, name: str) -> Any:
+        """The :class:`~torch_arelief.Mesh` for ``name`` (cached)."""
+        path = self.resolve(name)
+        key = "" if path is None else str(path)
+        with self._lock:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                return self._cache[key]
+        if path is None:
+            from ..geometry.scene import builtin_scene
+
+            mesh = builtin_scene()
+        else:
+            from ..geometry.mesh import load_mesh
+
+            mesh = load_mesh(path)
+        with self._lock:
+            self._cache[key] = mesh
+            while len(self._cache) > self._keep:
+                self._cache.popitem(last=False)
+        return mesh
+
+
+# --------------------------------------------------------------------- views
+def _num(d: dict[str, Any], name: str, default: float, lo: float, hi: float) -> float:
+    v = d.get(name, default)
+    if v is None:
+        return default
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise RequestError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
+    v = float(v)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise RequestError(f"{name}: expected a finite number in [{lo:g}, {hi:g}], got {v!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class ViewParams:
+    """One view request, validated: everything that needs new per-pixel inputs."""
+
+    mesh: str = BUILTIN
+    width: int = 512
+    height: int = 512
+    yaw: float = 0.0
+    pitch: float = 35.0
+    zoom: float = 1.0
+    sigma: float = 2.0
+    scale: float | None = None
+    style: str = "cel"
+    # Only exaggerated shading's terms depend on these on the server.
+    light: tuple[float, float, float] = (-0.4, 0.6, 0.7)
+    contrast: float = 10.0
+    num_scales: int = 4
+
+    @classmethod
+    def from_json(cls, d: Any, default_mesh: str = BUILTIN) -> "ViewParams":
+        if not isinstance(d, dict):
+            raise RequestError(f"view: expected a JSON object, got {type(d).__name__}")
+        known = {f for f in cls.__dataclass_fields__} | {"session"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise RequestError(f"view: unknown fields {unknown}; expected some of {sorted(known)}")
+        style = d.get("style", "cel")
+        if style not in STUDIO_STYLES:
+            raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
+        light = d.get("light", cls.light)
+        if (not isinstance(light, (list, tuple)) or len(light) != 3
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in light)
+                or sum(float(v) ** 2 for v in light) <= 0):
+            raise RequestError(f"light: expected 3 finite numbers, not all 0, got {light!r}")
+        scale = d.get("scale")
+        if scale is not None:
+            scale = _num(d, "scale", 0.05, 1e-6, 1e3)
+        num_scales = d.get("num_scales", 4)
+        if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
+            raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
+        mesh = d.get("mesh", default_mesh)
+        return cls(
+            mesh=mesh,
+            width=_int_field({"width": d.get("width", 512)}, "width", 8, MAX_VIEW_SIZE),
+            height=_int_field({"height": d.get("height", 512)}, "height", 8, MAX_VIEW_SIZE),
+            yaw=_num(d, "yaw", 0.0, -1e6, 1e6),
+            pitch=_num(d, "pitch", 35.0, -89.0, 89.0),
+            zoom=_num(d, "zoom", 1.0, 0.1, 20.0),
+            sigma=_num(d, "sigma", 2.0, 0.3, 32.0),
+            scale=scale,
+            style=style,
+            light=tuple(float(v) for v in light),  # type: ignore[arg-type]
+            contrast=_num(d, "contrast", 10.0, 1e-3, 1e3),
+            num_scales=num_scales,
+        )
+
+
+@dataclass
+class View:
+    """A computed view: the G-buffer, the descriptor and what was sent."""
+
+    params: ViewParams
+    gbuffer: Any
+    s: torch.Tensor
+    scale: float
+    base: torch.Tensor | None = None
+    detail: torch.Tensor | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class ViewRenderer:
+    """Rasterises views in one worker thread, which owns the GL context.
+
+    moderngl contexts are bound to the thread that made them current, so every
+    GL call (and the torch work after it, to keep views in order) runs in
+    :attr:`executor`. :meth:`close` releases the rasterizers and the context
+    in that thread and stops it.
+    """
+
+    def __init__(self, library: MeshLibrary) -> None:
+        self.library = library
+        self.executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="arelief-studio-gl")
+        self._ctx: Any = None
+        self._rasters: dict[tuple[int, int], Any] = {}
+        self._scales: dict[tuple[str, float], float] = {}
+        self.closed = False
+        self.gl_renderer: str | None = None
+
+    # The methods below run in the worker thread only.
+    def _raster(self, h: int, w: int) -> Any:
+        from ..render.context import create_context
+        from ..render.rasterizer import GLRasterizer
+
+        if self._ctx is None:
+            self._ctx = create_context()
+        r = self._rasters.get((h, w))
+        if r is None:
+            if len(self._rasters) >= 4:  # a few sizes at most; each holds framebuffers
+                _, old = self._rasters.popitem()
+                old.release()
+            r = self._rasters[(h, w)] = GLRasterizer((h, w), context=self._ctx)
+            self.gl_renderer = r.gl_renderer
+        return r
+
+    def compute(self, p: ViewParams) -> View:
+        """G-buffer, ``S`` and (exaggerated) the shading terms for one view."""
+        from ..pipeline import view_camera
+        from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
+
+        if self.closed:
+            raise RequestError("the studio server is shutting down", 503)
+        t0 = time.perf_counter()
+        mesh = self.library.load(p.mesh)
+        t1 = time.perf_counter()
+        cam = view_camera(mesh, (p.height, p.width), p.yaw, p.pitch)
+        if p.zoom != 1.0:
+            cam = cam.orbit(distance=cam.distance / p.zoom)
+        attributes = normal_attributes = None
+        if p.style == "exaggerated":
+            from ..geometry.smoothing import smoothed_normals
+
+            attributes = {"smoothed_normals": smoothed_normals(mesh, p.num_scales)}
+            normal_attributes = ("smoothed_normals",)
+        raster = self._raster(p.height, p.width)
+        gb = raster(mesh, cam, attributes=attributes, normal_attributes=normal_attributes or ())
+        t2 = time.perf_counter()
+        scale = p.scale
+        if scale is None:
+            # L0 is fitted once per mesh and sigma (on its first view) and then kept: re-fitting
+            # per view would make the shading of the same surface flicker while orbiting.
+            key = (p.mesh, p.sigma)
+            if key not in self._scales:
+                self._scales[key] = DEFAULT_SCALE if p.mesh == BUILTIN else auto_scale(gb.normal, gb.mask, p.sigma)
+            scale = self._scales[key]
+        with torch.no_grad():
+            s = apparent_relief(gb.normal, gb.convexity, gb.mask, p.sigma, scale)
+        base = detail = None
+        if p.style == "exaggerated":
+            base, detail = _exaggerated_terms(gb.extras["smoothed_normals"], p.light, p.contrast)
+        t3 = time.perf_counter()
+        return View(p, gb, s, float(scale), base, detail,
+                    {"mesh_ms": 1e3 * (t1 - t0), "raster_ms": 1e3 * (t2 - t1), "relief_ms": 1e3 * (t3 - t2)})
+
+    def close(self) -> None:
+        """Release every GL object and the context (in the worker thread), then stop the thread."""
+        if self.closed:
+            return
+        self.closed = True
+
+        def release() -> None:
+            for r in self._rasters.values():
+                r.release()
+            self._rasters.clear()
+            if self._ctx is not None:
+                self._ctx.release()
+                self._ctx = None
+
+        try:
+            self.executor.submit(release).result(timeout=30)
+        finally:
+            self.executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _exaggerated_terms(
+    smoothed: torch.Tensor, light: tuple[float, float, float], contrast: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``base = k_b n_b . l`` and ``detail = sum_{i<b} k_i c_i`` of :func:`exaggerated_shading`.
+
+    The browser finishes ``E = 1/2 + 1/2 (base + r detail)`` per stroke; these
+    are the same ops as the torch function, up to its final line.
+    """
+    from ..styles.exaggerated import DEFAULT_LAMBDA, _safe_normalize, scale_weights
+    from ..styles.lambert import light_tensor
+
+    with torch.no_grad():
+        bsz, ch, h, w = smoothed.shape
+        b = ch // 3 - 1
+        k = scale_weights(b, DEFAULT_LAMBDA, dtype=smoothed.dtype)
+        n = _safe_normalize(smoothed.reshape(bsz, b + 1, 3, h, w), dim=2)
+        l = light_tensor(list(light), smoothed.device, smoothed.dtype).unsqueeze(1)
+        base = k[b] * (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
+        if b == 0:
+            return base, torch.zeros_like(base)
+        coarse = n[:, 1:]
+        lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
+        c = (contrast * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)
+        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
+        return base, detail
+
+
+def pack_view(view: View) -> bytes:
+    """The framed float16 per-pixel inputs of a view (module docstring)."""
+    gb = view.gbuffer
+    h, w = view.params.height, view.params.width
+    zero = torch.zeros(1, 1, h, w)
+    base = view.base if view.base is not None else zero
+    detail = view.detail if view.detail is not None else zero
+    in0 = torch.cat([view.s, gb.mask, base], dim=1)[0]
+    in1 = torch.cat([gb.normal, detail], dim=1)[0]
+    data = torch.stack([in0, in1]).permute(0, 2, 3, 1).contiguous().numpy().astype("<f2")
+    header = {
+        "width": w, "height": h, "dtype": "float16", "layout": ["s1,s2,mask,base", "nx,ny,nz,detail"],
+        "sigma": view.params.sigma, "scale": view.scale, "style": view.params.style, "mesh": view.params.mesh,
+        "yaw": view.params.yaw, "pitch": view.params.pitch, "zoom": view.params.zoom,
+        "foreground": int((gb.mask > 0).sum()), "timings": view.timings,
+    }
+    return frame(header, data.tobytes())
+
+
+def error_message(exc: BaseException) -> tuple[int, str]:
+    """HTTP status and message for an exception raised while serving a request."""
+    if isinstance(exc, RequestError):
+        return exc.status, str(exc)
+    if isinstance(exc, AReliefError):
+        return 400, str(exc)
+    return 500, f"{type(exc).__name__}: {exc}"
