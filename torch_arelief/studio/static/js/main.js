@@ -555,6 +555,8 @@ const api = {
         if (light && state.params.style === "exaggerated") await requestView();
         render();
     },
+    /** What the pointer shows: {view: S of the hovered view pixel (marked on the ARM), arm: (k1, k2) under the ARM brush}. */
+    hover: () => ({ view: state.viewHover, arm: state.armHover }),
     setBrush(b) { Object.assign(state.brush, b); drawOverlay(); },
     loadPreset,
     armPng, imagePng, onnxModel,

@@ -1,0 +1,399 @@
+"""`arelief studio` in a real browser: Debian's chromium driven by Playwright (WebGL2 on SwiftShader).
+
+One browser and one server for the module; each test opens its own page
+(its own session). The view is non-square (W != H) so that a swapped axis or a
+flipped row order cannot pass.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torch_arelief.arm import ARM
+
+pytestmark = [pytest.mark.gl, pytest.mark.browser]
+
+CHROMIUM = os.environ.get("ARELIEF_CHROMIUM", "/usr/bin/chromium")
+#: Headless chromium without network chatter, WebGL2 on SwiftShader (no GPU needed).
+BROWSER_ARGS = [
+    "--headless=new", "--no-sandbox", "--disable-background-networking", "--disable-component-update",
+    "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist", "--disable-dev-shm-usage",
+]
+H, W = 120, 160
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install 'torch_arelief[test]')")
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium, or set ARELIEF_CHROMIUM)")
+    pw = sync_playwright().start()
+    try:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS, headless=True)
+    except Exception as exc:  # noqa: BLE001 - any failure to start means: no browser here
+        pw.stop()
+        pytest.skip(f"chromium could not be started: {exc}")
+    yield b
+    b.close()
+    pw.stop()
+
+
+@pytest.fixture(scope="module")
+def server():
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    srv = StudioServer(StudioState(size=(H, W))).start()
+    yield srv
+    srv.stop()
+
+
+def _open(browser, server):
+    pg = browser.new_page(viewport={"width": 1100, "height": 760}, accept_downloads=True)
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server.url)
+    try:
+        pg.evaluate("window.studio.ready()")
+    except Exception as exc:  # noqa: BLE001
+        if "WebGL2" in str(exc):
+            pytest.skip(f"this chromium has no WebGL2: {exc}")
+        raise
+    return pg, errors
+
+
+@pytest.fixture(scope="module")
+def shared_page(browser, server):
+    pg, errors = _open(browser, server)
+    yield pg, errors
+    pg.close()
+
+
+@pytest.fixture
+def page(shared_page):
+    """One page for the module (a page load costs seconds), reset to the defaults for each test."""
+    pg, errors = shared_page
+    pg.mouse.move(5, 5)
+    pg.evaluate("""async () => {
+        await studio.setStyle('cel');
+        await studio.setControls({temperature: 0, light: [-0.4, 0.6, 0.7], toon: 'detail'});
+        studio.setBrush({radius: 0.1, value: 1, hardness: 0.5, opacity: 1, mode: 'paint'});
+        await studio.loadPreset('convexity');
+    }""")
+    yield pg
+    assert not errors, errors
+
+
+def _session_view(server, page):
+    sid = page.evaluate("studio.state().session")
+    return server.state.sessions[sid].view
+
+
+# The API returns plain arrays; they cross into Python as base64 of typed arrays, which is much
+# faster than Playwright's per-element serialisation.
+_PACK = """(what) => {
+    const enc = (arr, T) => {
+        const b = new Uint8Array(new T(arr).buffer);
+        let s = "";
+        for (let i = 0; i < b.length; i += 32768) s += String.fromCharCode.apply(null, b.subarray(i, i + 32768));
+        return btoa(s);
+    };
+    if (what === "arm") { const a = studio.armPixels(); return {...a, data: enc(a.data, Float32Array)}; }
+    if (what === "view") { const v = studio.viewPixels(); return {...v, data: enc(v.data, Uint8Array)}; }
+    const d = studio.inputs();
+    return {width: d.width, height: d.height, s: enc(d.s, Float32Array), mask: enc(d.mask, Float32Array)};
+}"""
+
+
+def _unpack(text: str, dtype: str) -> np.ndarray:
+    import base64
+
+    return np.frombuffer(base64.b64decode(text), dtype=dtype)
+
+
+def _arm_tensor(page) -> torch.Tensor:
+    a = page.evaluate(_PACK, "arm")
+    arr = _unpack(a["data"], "<f4").reshape(a["height"], a["width"], a["channels"])
+    return torch.from_numpy(arr.copy()).permute(2, 0, 1).contiguous()
+
+
+def _view_pixels(page) -> np.ndarray:
+    v = page.evaluate(_PACK, "view")
+    return _unpack(v["data"], "u1").reshape(v["height"], v["width"], 4)
+
+
+def _inputs(page) -> tuple[np.ndarray, np.ndarray]:
+    d = page.evaluate(_PACK, "inputs")
+    s = _unpack(d["s"], "<f4").astype(np.float64).reshape(d["height"], d["width"], 2)
+    return s, _unpack(d["mask"], "<f4").astype(np.float64).reshape(d["height"], d["width"])
+
+
+def _torch_image(style: str, view, arm: torch.Tensor, page) -> torch.Tensor:
+    from torch_arelief import styles
+
+    st = page.evaluate("studio.state()")
+    light = tuple(st["light"])
+    kw = {"sigma": view.params.sigma, "scale": view.scale}
+    with torch.no_grad():
+        if style in ("cel", "descriptor"):
+            return styles.CelShading(ARM(arm), **kw)(view.gbuffer)
+        if style == "xtoon":
+            return styles.XToonShading(ARM(arm), toon=st["toon"], light=light, **kw)(view.gbuffer)
+        if style == "counter":
+            t = st["temperature"] or None
+            return styles.CounterShading(ARM(arm), light=light, temperature=t, **kw)(view.gbuffer)
+        if style == "lambert":
+            return styles.LambertShading(light=light)(view.gbuffer)
+        return styles.ExaggeratedShading(ARM(arm), num_scales=st["num_scales"], contrast=st["contrast"],
+                                         light=light, **kw)(view.gbuffer)
+
+
+@pytest.mark.parametrize("style", ["cel", "descriptor", "xtoon", "counter", "counter-soft", "lambert", "exaggerated"])
+def test_browser_pixels_equal_torch(page, server, style):
+    name = style.split("-")[0]
+    page.evaluate(f"studio.setStyle('{name}')")
+    if style == "counter-soft":
+        page.evaluate("studio.setControls({temperature: 0.05})")
+    if name in ("xtoon", "counter", "exaggerated"):
+        page.evaluate("studio.setControls({light: [0.5, 0.4, 0.77]})")  # not the default light
+    # A painted ARM, not only a preset.
+    value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
+    page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
+    view = _session_view(server, page)
+    assert view.params.width == W and view.params.height == H
+    ref = _torch_image(name, view, _arm_tensor(page), page)[0]
+    got = _view_pixels(page)
+    ref8 = np.round(ref.clamp(0, 1).numpy() * 255).astype(int)
+    if ref8.shape[0] == 1:
+        ref8 = np.repeat(ref8, 3, axis=0)
+    diff = np.abs(got[..., :3].astype(int) - ref8.transpose(1, 2, 0)).max(axis=2)
+    fg = view.gbuffer.mask[0, 0].numpy() > 0
+    assert fg.sum() > 2000
+    within = float((diff[fg] <= 2).mean())
+    assert within >= 0.995, f"{style}: {within:.4f} of foreground pixels within 2/255 (max diff {diff[fg].max()})"
+    assert (diff[~fg] == 0).all()
+    # The picture is not trivially flat: the style shows structure.
+    assert ref8[:, fg].std() > 10
+
+
+def _display_point(page, selector: str, k1: float, k2: float) -> tuple[float, float]:
+    box = page.locator(selector).bounding_box()
+    w, h = page.evaluate("[studio.armPixels().width, studio.armPixels().height]")
+    tx, ty = (k1 + 1) / 2 * (w - 1), (1 - k2) / 2 * (h - 1)
+    return box["x"] + (tx + 0.5) * box["width"] / w, box["y"] + (ty + 0.5) * box["height"] / h
+
+
+def _dist_to_segment(s: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(((s - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(s - (a + t[..., None] * ab), axis=-1)
+
+
+def test_mouse_drag_on_the_arm_changes_the_view_only_where_s_lies_under_the_brush(page):
+    radius = 0.12
+    page.evaluate("studio.fill(0)")
+    page.evaluate(f"studio.setBrush({{radius: {radius}, value: 1, hardness: 1, opacity: 1, mode: 'paint'}})")
+    s, mask = _inputs(page)
+    fg = mask > 0
+    mag = np.linalg.norm(s, axis=-1)
+    # A stroke from a well-populated strongly curved S towards the centre.
+    ys, xs = np.nonzero(fg & (mag > np.quantile(mag[fg], 0.85)))
+    a = s[ys[len(ys) // 2], xs[len(xs) // 2]].clip(-0.95, 0.95)
+    b = 0.4 * a
+    before = _view_pixels(page)
+    arm_before = _arm_tensor(page)
+    p0, p1 = _display_point(page, "#armOverlay", *a), _display_point(page, "#armOverlay", *b)
+    page.mouse.move(*p0)
+    page.mouse.down()
+    page.mouse.move(*p1, steps=12)
+    page.mouse.up()
+    page.mouse.move(5, 5)  # off the ARM: no brush highlight in the view
+    assert page.evaluate("studio.hover().arm") is None
+    after = _view_pixels(page)
+    changed = (after != before).any(axis=2)
+    aw = page.evaluate("studio.armPixels().width")
+    texel = 2.0 / (aw - 1)
+    css_px = 2.0 * aw / (aw - 1) / page.locator("#armOverlay").bounding_box()["width"]
+    margin = 1.5 * texel + css_px  # bilinear footprint + rounding of mouse positions
+    d = _dist_to_segment(s, a, b)
+    assert changed[fg].sum() > 50
+    assert not changed[~fg].any(), "the background changed"
+    assert (d[changed] <= radius + margin).all(), "a pixel changed whose S lies outside the stroke"
+    sure = fg & (np.minimum(np.linalg.norm(s - a, axis=-1), np.linalg.norm(s - b, axis=-1)) < radius - margin)
+    assert sure.sum() > 10 and changed[sure].all(), "a pixel whose S lies under a dab did not change"
+    assert (fg & ~changed).sum() > 50, "the whole view changed"
+    # The drag was one stroke: one undo returns to the ARM before it, exactly, and so does the view.
+    assert page.evaluate("studio.undo()")
+    assert torch.equal(_arm_tensor(page), arm_before)
+    assert (_view_pixels(page) == before).all()
+
+
+def test_click_on_the_view_paints_the_arm_at_that_pixels_s(page, server):
+    page.evaluate("studio.fill(0)")
+    page.evaluate("studio.setBrush({radius: 0.08, value: 1, hardness: 0.5, opacity: 1})")
+    s, mask = _inputs(page)
+    mag = np.linalg.norm(s, axis=-1)
+    ys, xs = np.nonzero((mask > 0) & (mag > 0.3))
+    y, x = int(ys[len(ys) // 3]), int(xs[len(xs) // 3])
+    view = _session_view(server, page)
+    s_server = view.s[0, :, y, x].numpy()
+    s_page = np.array(page.evaluate(f"studio.descriptorAt({x}, {y})"))
+    np.testing.assert_allclose(s_page, s_server, atol=2e-3)  # float16 in transit
+    arm0 = ARM(_arm_tensor(page))
+    box = page.locator("#view").bounding_box()
+    page.mouse.click(box["x"] + (x + 0.5) * box["width"] / W, box["y"] + (y + 0.5) * box["height"] / H)
+    got = _arm_tensor(page)
+    s_img = torch.from_numpy(s.transpose(2, 0, 1)[None].astype(np.float32))
+    arm0.pick(s_img, (y, x), 1.0, radius=0.08, hardness=0.5)
+    torch.testing.assert_close(got, arm0.texture, atol=1e-5, rtol=0)  # float32 vs float64 brush maths
+    # The texel nearest that S is now (almost) the brush value, and far texels are untouched.
+    h, w = got.shape[1:]
+    col, row = round((s_page[0] + 1) / 2 * (w - 1)), round((1 - s_page[1]) / 2 * (h - 1))
+    assert float(got[0, row, col]) > 0.99
+    assert float(got[0, 0, 0]) == 0.0
+    # Clicking the background paints nothing.
+    bg = np.argwhere(mask == 0)[0]
+    assert page.evaluate(f"studio.pick({bg[1]}, {bg[0]})") is None
+
+
+def test_hover_marks_s_on_the_arm_and_highlights_pixels_under_the_brush(page):
+    s, mask = _inputs(page)
+    ys, xs = np.nonzero(mask > 0)
+    y, x = int(ys[len(ys) // 2]), int(xs[len(xs) // 2])
+    box = page.locator("#view").bounding_box()
+    page.mouse.move(box["x"] + (x + 0.5) * box["width"] / W, box["y"] + (y + 0.5) * box["height"] / H)
+    np.testing.assert_allclose(page.evaluate("studio.hover().view"), s[y, x], atol=1e-7)
+    plain = _view_pixels(page)
+    radius = 0.15
+    page.evaluate(f"studio.setBrush({{radius: {radius}}})")
+    k = s[y, x]
+    page.mouse.move(*_display_point(page, "#armOverlay", *k))
+    hk = np.array(page.evaluate("studio.hover().arm"))
+    lit = (_view_pixels(page) != plain).any(axis=2)
+    d = np.linalg.norm(s - hk, axis=-1)
+    inside = (mask > 0) & (d <= radius - 1e-4)
+    outside = (mask == 0) | (d > radius + 1e-4)
+    assert inside.sum() > 20
+    assert lit[inside].all() and not lit[outside].any()
+    page.mouse.move(5, 5)  # leaving the ARM removes the highlight
+    assert (_view_pixels(page) == plain).all()
+
+
+def test_undo_redo_are_exact(page):
+    a0 = _arm_tensor(page)
+    for i, (k1, k2) in enumerate([(0.5, 0.2), (0.1, -0.6), (-0.3, -0.5)]):
+        page.evaluate(f"studio.paint({k1}, {k2}, {{radius: 0.2, value: {0.3 * i}, hardness: 0.2, opacity: 0.7}})")
+    a3 = _arm_tensor(page)
+    assert not torch.equal(a0, a3)
+    for _ in range(3):
+        assert page.evaluate("studio.undo()")
+    assert torch.equal(_arm_tensor(page), a0)
+    for _ in range(3):
+        assert page.evaluate("studio.redo()")
+    assert torch.equal(_arm_tensor(page), a3)
+    # The browser's brush is ARM.paint's.
+    ref = ARM(a0.clone())
+    for i, (k1, k2) in enumerate([(0.5, 0.2), (0.1, -0.6), (-0.3, -0.5)]):
+        ref.paint((k1, k2), 0.2, 0.3 * i, opacity=0.7, hardness=0.2)
+    torch.testing.assert_close(a3, ref.texture, atol=1e-6, rtol=0)
+
+
+def test_saved_arm_png_loads_with_arm_load_and_loads_back(page, tmp_path):
+    page.evaluate("studio.loadPreset('colorcode', 64)")
+    page.evaluate("studio.paint(0.2, -0.4, {radius: 0.3, value: [0.2, 0.4, 0.9]})")
+    tex = _arm_tensor(page)
+    with page.expect_download() as dl:
+        page.click("#saveArm")
+    path = tmp_path / "arm.png"
+    dl.value.save_as(path)
+    loaded = ARM.load(path)
+    assert loaded.texture.shape == tex.shape == (3, 64, 64)
+    torch.testing.assert_close(loaded.texture, (tex * 255).round() / 255, atol=1e-7, rtol=0)
+    # ... and the page loads it back to the texture ARM.load reads.
+    page.evaluate("studio.loadPreset('relief', 32)")
+    page.set_input_files("#loadArm", str(path))
+    page.wait_for_function("studio.armPixels().channels === 3")
+    torch.testing.assert_close(_arm_tensor(page), loaded.texture, atol=0, rtol=0)
+
+
+def test_rendered_png_download_is_the_view(page, tmp_path):
+    from torch_arelief.imageio import load_image
+
+    with page.expect_download() as dl:
+        page.click("#saveImage")
+    path = tmp_path / "view.png"
+    dl.value.save_as(path)
+    img = load_image(path)
+    got = _view_pixels(page)
+    assert tuple(img.shape[1:]) == (H, W)
+    np.testing.assert_array_equal(np.round(img[:3].numpy() * 255).astype(np.uint8).transpose(1, 2, 0), got[..., :3])
+
+
+@pytest.mark.slow
+def test_onnx_export_runs_like_the_page(page, server, tmp_path):
+    from torch_arelief.onnx import OnnxShader
+
+    page.evaluate("studio.paint(0.3, 0.0, {radius: 0.3, value: 0.9})")
+    with page.expect_download(timeout=120_000) as dl:
+        page.click("#saveOnnx")
+    path = tmp_path / "cel.onnx"
+    dl.value.save_as(path)
+    view = _session_view(server, page)
+    out = OnnxShader(path)(view.gbuffer)
+    ref = _torch_image("cel", view, _arm_tensor(page), page)
+    torch.testing.assert_close(torch.as_tensor(out), ref, atol=1e-4, rtol=0)
+
+
+def test_tabs_keep_their_own_state(browser, server):
+    pages = []
+    try:
+        for _ in range(2):
+            pages.append(_open(browser, server)[0])
+        a, b = pages
+        s_a = _inputs(a)[0]
+        b.evaluate("studio.setView({yaw: 40, sigma: 3})")
+        b.evaluate("studio.paint(0.5, 0.0, {radius: 0.4, value: 0.0})")
+        sid_a, sid_b = (p.evaluate("studio.state().session") for p in pages)
+        assert sid_a != sid_b
+        va, vb = server.state.sessions[sid_a].view, server.state.sessions[sid_b].view
+        assert va.params.yaw == 0 and vb.params.yaw == 40 and vb.params.sigma == 3
+        a.evaluate("studio.setView({pitch: 30})")  # a's next view keeps a's own yaw
+        assert server.state.sessions[sid_a].view.params.yaw == 0
+        assert not np.array_equal(_inputs(b)[0], s_a)
+        assert not torch.equal(_arm_tensor(a), _arm_tensor(b))
+    finally:
+        for pg in pages:
+            pg.close()
+
+
+def test_orbit_and_zoom_by_mouse_ask_for_new_views(page, server):
+    box = page.locator("#view").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 40, cy + 10, steps=4)
+    page.mouse.up()
+    page.wait_for_function("studio.state().yaw === -20")
+    page.wait_for_function(f"studio.stats().width === {W}")
+    view = None
+    for _ in range(100):  # the last view request lands after the drag
+        view = _session_view(server, page)
+        if view.params.yaw == -20:
+            break
+        page.wait_for_timeout(50)
+    assert view.params.yaw == -20 and math.isclose(view.params.pitch, 40.0)
+    page.mouse.wheel(0, -200)
+    page.wait_for_function("studio.state().zoom > 1.2")
+    for _ in range(100):
+        if _session_view(server, page).params.zoom > 1.2:
+            break
+        page.wait_for_timeout(50)
+    assert _session_view(server, page).params.zoom > 1.2
