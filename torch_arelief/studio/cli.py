@@ -49,6 +49,14 @@ def run(args: argparse.Namespace) -> int:
     if not is_loopback(args.host):
         print(f"arelief studio: warning: binding to {args.host} makes the studio reachable from other machines; "
               "it has no authentication. Use the default 127.0.0.1 unless you mean it.", file=sys.stderr)
+    import logging
+
+    log = logging.getLogger("torch_arelief.studio")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(levelname)s:     %(message)s"))
+        log.addHandler(handler)
+    log.setLevel(args.log_level.upper())
     state = StudioState(args.mesh, args.meshes, args.arm, args.style, args.size)
 
     def started(url: str) -> None:

@@ -422,6 +422,16 @@ class StudioServer:
         url = self.url
 
         class _Server(uvicorn.Server):
+            @contextlib.contextmanager
+            def capture_signals(self) -> Any:
+                # uvicorn re-raises the SIGINT / SIGTERM it caught once it has shut down, which
+                # turns a clean stop into a KeyboardInterrupt or a death by signal; the stop was
+                # asked for and done, so the command exits with 0 instead.
+                with super().capture_signals():
+                    yield
+                    self.stopped_by = list(self._captured_signals)
+                    self._captured_signals.clear()
+
             async def startup(self, sockets: Any = None) -> None:
                 await super().startup(sockets=sockets)
                 if self.started and on_started is not None:

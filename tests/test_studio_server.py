@@ -1,0 +1,360 @@
+"""The studio's server without a browser: framing, mesh containment, bad requests, binding, signals."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torch_arelief.studio.views import (
+    BUILTIN, MAX_UPLOAD_BYTES, MeshLibrary, RequestError, ViewParams, decode_texture, encode_texture, frame, unframe,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------ framing
+def test_frame_round_trip_and_alignment():
+    payload = np.arange(10, dtype="<f4").tobytes()
+    for header in ({}, {"a": 1}, {"name": "x" * 13}):
+        body = frame(header, payload)
+        h, p = unframe(body)
+        assert h == header and bytes(p) == payload
+        assert (len(body) - len(payload)) % 8 == 0  # the payload starts 8-aligned (float views need it)
+
+
+@pytest.mark.parametrize("body", [b"", b"\x01\x00", struct.pack("<I", 100) + b"{}", struct.pack("<I", 2) + b"[]",
+                                  struct.pack("<I", 3) + b"{x}"])
+def test_unframe_rejects_malformed(body):
+    with pytest.raises(RequestError) as e:
+        unframe(body)
+    assert e.value.status == 400
+
+
+def test_texture_round_trip_and_validation():
+    tex = torch.rand(3, 5, 7)
+    h, p = unframe(encode_texture(tex))
+    assert torch.equal(decode_texture(h, p), tex)
+    bad = [
+        ({"channels": 2, "height": 5, "width": 7}, np.zeros(70, "<f4")),
+        ({"channels": 1, "height": 5, "width": 7}, np.zeros(34, "<f4")),
+        ({"channels": 1, "height": 1, "width": 7}, np.zeros(7, "<f4")),
+        ({"channels": 1, "height": 4096, "width": 2}, np.zeros(8192, "<f4")),
+        ({"channels": 1, "height": 2, "width": 2}, np.array([0, 0.5, math.nan, 1], "<f4")),
+        ({"channels": 1, "height": 2, "width": 2}, np.array([0, 0.5, 1.5, 1], "<f4")),
+        ({"channels": True, "height": 2, "width": 2}, np.zeros(4, "<f4")),
+    ]
+    for header, data in bad:
+        with pytest.raises(RequestError):
+            decode_texture(*unframe(frame(header, data.tobytes())))
+
+
+# ------------------------------------------------------------------ meshes
+@pytest.fixture
+def mesh_folder(tmp_path):
+    import trimesh
+
+    inside = tmp_path / "meshes"
+    (inside / "sub").mkdir(parents=True)
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    sphere.export(inside / "ball.obj")
+    sphere.export(inside / "sub" / "ball2.ply")
+    (inside / "notes.txt").write_text("not a mesh")
+    outside = tmp_path / "secret.obj"
+    sphere.export(outside)
+    (inside / "link.obj").symlink_to(outside)
+    return inside, outside
+
+
+def test_mesh_library_lists_and_reads_only_inside_the_folder(mesh_folder):
+    inside, outside = mesh_folder
+    lib = MeshLibrary(folder=inside)
+    assert lib.names() == [BUILTIN, "ball.obj", "sub/ball2.ply"]  # no link out, no .txt
+    assert lib.resolve("ball.obj") == (inside / "ball.obj").resolve()
+    assert lib.resolve(BUILTIN) is None
+    assert lib.load("sub/ball2.ply").num_vertices == 42
+    for name, status in [("../secret.obj", 400), ("sub/../../secret.obj", 400), (str(outside), 400),
+                         ("/etc/passwd", 400), ("C:\\x.obj", 400), ("link.obj", 400), ("missing.obj", 404),
+                         ("notes.txt", 404), ("", 400), (3, 400), ("a\0b", 400)]:
+        with pytest.raises(RequestError) as e:
+            lib.resolve(name)
+        assert e.value.status == status, name
+
+
+def test_mesh_library_without_a_folder(tmp_path):
+    lib = MeshLibrary()
+    assert lib.names() == [BUILTIN] and lib.default == BUILTIN
+    with pytest.raises(RequestError) as e:
+        lib.resolve("bunny.obj")
+    assert e.value.status == 404
+    with pytest.raises(Exception):
+        MeshLibrary(folder=tmp_path / "nope")
+
+
+def test_view_params_validation():
+    p = ViewParams.from_json({"width": 64, "height": 48, "yaw": 10, "style": "xtoon"})
+    assert (p.width, p.height, p.yaw, p.style) == (64, 48, 10.0, "xtoon")
+    for bad in [[], {"style": "oil"}, {"width": 4}, {"width": 1.5}, {"sigma": float("nan")}, {"pitch": 95},
+                {"light": [0, 0, 0]}, {"light": [1, 2]}, {"scale": -1}, {"zoom": "big"}, {"colour": 1},
+                {"num_scales": 9}, {"yaw": True}]:
+        with pytest.raises(RequestError):
+            ViewParams.from_json(bad)
+
+
+# ------------------------------------------------------------------ HTTP
+@pytest.fixture(scope="module")
+def server():
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    srv = StudioServer(StudioState(size=(48, 64))).start()
+    yield srv
+    srv.stop()
+
+
+def _request(url, data=None, method=None, headers=None):
+    req = urllib.request.Request(url, data=data, method=method or ("POST" if data is not None else "GET"),
+                                 headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=60) as r:
+            return r.status, r.read(), r.headers.get("Content-Type", "")
+    except urllib.error.HTTPError as e:
+        return e.code, e.read(), e.headers.get("Content-Type", "")
+
+
+def _session(server):
+    status, body, _ = _request(server.url + "api/session", b"{}")
+    assert status == 200
+    return json.loads(body)["id"]
+
+
+@pytest.mark.gl
+def test_view_is_compact_float16(server):
+    sid = _session(server)
+    status, body, ctype = _request(server.url + "api/view", json.dumps({"session": sid, "width": 64, "height": 48}).encode())
+    assert status == 200 and ctype == "application/octet-stream"
+    header, payload = unframe(body)
+    assert header["dtype"] == "float16" and (header["width"], header["height"]) == (64, 48)
+    assert len(payload) == 2 * 48 * 64 * 4 * 2  # two RGBA16F images, nothing else
+    data = np.frombuffer(payload, "<f2").reshape(2, 48, 64, 4).astype(np.float32)
+    view = server.state.sessions[sid].view
+    np.testing.assert_allclose(data[0, ..., :2], view.s[0].permute(1, 2, 0).numpy(), atol=1e-3)
+    np.testing.assert_array_equal(data[0, ..., 2], view.gbuffer.mask[0, 0].numpy())
+    np.testing.assert_allclose(data[1, ..., :3], view.gbuffer.normal[0].permute(1, 2, 0).numpy(), atol=1e-3)
+    assert header["foreground"] > 500
+
+
+BAD_REQUESTS = [
+    ("malformed JSON", "api/view", b'{"session": ', 400),
+    ("JSON array", "api/view", b"[1, 2]", 400),
+    ("NaN", "api/view", b'{"session": "SID", "sigma": NaN}', 400),
+    ("unknown style", "api/view", b'{"session": "SID", "style": "oil"}', 400),
+    ("unknown field", "api/view", b'{"session": "SID", "colour": 1}', 400),
+    ("size too large", "api/view", b'{"session": "SID", "width": 100000}', 400),
+    ("dotdot mesh", "api/view", b'{"session": "SID", "mesh": "../../etc/passwd"}', 400),
+    ("absolute mesh", "api/view", b'{"session": "SID", "mesh": "/etc/passwd"}', 400),
+    ("unknown session", "api/view", b'{"session": "nope"}', 404),
+    ("ARM wrong size", "api/arm/save", frame({"channels": 1, "height": 4, "width": 4}, b"\0" * 60), 400),
+    ("ARM channels", "api/arm/save", frame({"channels": 2, "height": 2, "width": 2}, b"\0" * 32), 400),
+    ("ARM NaN", "api/arm/save", frame({"channels": 1, "height": 2, "width": 2},
+                                       np.array([0, 1, math.nan, 0], "<f4").tobytes()), 400),
+    ("ARM range", "api/arm/save", frame({"channels": 1, "height": 2, "width": 2},
+                                         np.array([0, 1, 2, 0], "<f4").tobytes()), 400),
+    ("ARM not framed", "api/arm/save", b"\x01", 400),
+    ("not a PNG", "api/arm/load", b"GIF89a....", 415),
+    ("corrupt PNG", "api/arm/load", b"\x89PNG\r\n\x1a\n" + b"\0" * 40, 400),
+    ("ONNX unknown style", "api/export/onnx", frame({"style": "oil", "channels": 1, "height": 2, "width": 2},
+                                                    b"\0" * 16), 400),
+    ("ONNX colour ARM for xtoon", "api/export/onnx",
+     frame({"style": "xtoon", "channels": 3, "height": 2, "width": 2}, b"\0" * 48), 400),
+]
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("what,path,body,status", BAD_REQUESTS, ids=[b[0] for b in BAD_REQUESTS])
+def test_bad_requests_get_4xx_with_a_message_and_the_server_keeps_serving(server, what, path, body, status):
+    sid = _session(server)
+    body = body.replace(b"SID", sid.encode()) if isinstance(body, bytes) and path == "api/view" else body
+    got, answer, ctype = _request(server.url + path, body)
+    assert got == status, (what, answer)
+    assert ctype.startswith("application/json")
+    assert len(json.loads(answer)["error"]) > 10
+    ok, data, _ = _request(server.url + "api/view", json.dumps({"session": sid, "width": 32, "height": 32}).encode())
+    assert ok == 200 and unframe(data)[0]["width"] == 32
+
+
+@pytest.mark.gl
+def test_bad_get_requests(server):
+    for path, status in [("api/arm/preset?name=oil", 400), ("api/arm/preset?name=relief&size=1", 400),
+                         ("api/arm/preset?name=relief&size=big", 400), ("api/toon?name=oil", 400),
+                         ("api/nothing", 404), ("static/../../../etc/passwd", 404)]:
+        got, answer, _ = _request(server.url + path)
+        assert got == status, (path, answer)
+    got, _, _ = _request(server.url + "api/config", b"{}")  # wrong method
+    assert got == 405
+    got, body, _ = _request(server.url + "api/config")
+    assert got == 200 and "cel" in json.loads(body)["styles"]
+
+
+def _post_large(url: str, path: str, size: int, chunked: bool) -> tuple[int, bytes]:
+    """POST ``size`` bytes; the server may answer 413 and close before the body is sent."""
+    import http.client
+    from urllib.parse import urlparse
+
+    u = urlparse(url)
+    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=60)
+    try:
+        conn.putrequest("POST", "/" + path)
+        if chunked:
+            conn.putheader("Transfer-Encoding", "chunked")
+        else:
+            conn.putheader("Content-Length", str(size))
+        conn.endheaders()
+        chunk = b" " * 2**20
+        try:
+            sent = 0
+            while sent < size:
+                part = chunk[: size - sent]
+                conn.send(b"%x\r\n%s\r\n" % (len(part), part) if chunked else part)
+                sent += len(part)
+            if chunked:
+                conn.send(b"0\r\n\r\n")
+        except OSError:
+            pass  # the server stopped reading: it has answered already
+        r = conn.getresponse()
+        return r.status, r.read()
+    finally:
+        conn.close()
+
+
+@pytest.mark.gl
+def test_oversized_uploads_get_413(server):
+    sid = _session(server)
+    for path in ("api/view", "api/arm/load", "api/arm/save"):
+        for chunked in (False, True):
+            got, answer = _post_large(server.url, path, MAX_UPLOAD_BYTES + 1, chunked)
+            assert got == 413 and str(MAX_UPLOAD_BYTES) in json.loads(answer)["error"], (path, chunked)
+    ok, _, _ = _request(server.url + "api/view", json.dumps({"session": sid, "width": 16, "height": 16}).encode())
+    assert ok == 200
+
+
+@pytest.mark.gl
+def test_arm_png_round_trip_through_the_server(server, tmp_path):
+    from torch_arelief.arm import ARM
+
+    arm = ARM.preset("convexity", size=16)
+    status, png, ctype = _request(server.url + "api/arm/save", encode_texture(arm.texture))
+    assert status == 200 and ctype == "image/png"
+    (tmp_path / "a.png").write_bytes(png)
+    assert torch.equal(ARM.load(tmp_path / "a.png").texture, (arm.texture * 255).round() / 255)
+    status, body, _ = _request(server.url + "api/arm/load", png, headers={"Content-Type": "image/png"})
+    assert status == 200
+    assert torch.equal(decode_texture(*unframe(body)), ARM.load(tmp_path / "a.png").texture)
+
+
+def test_sessions_are_bounded(monkeypatch):
+    from torch_arelief.studio import server as srv
+
+    monkeypatch.setattr(srv, "MAX_SESSIONS", 3)
+    state = srv.StudioState(size=(16, 16))
+    try:
+        ids = [state.new_session().id for _ in range(5)]
+        assert list(state.sessions) == ids[2:]
+        with pytest.raises(RequestError):
+            state.session(ids[0])
+    finally:
+        state.close()
+
+
+# ------------------------------------------------------------------ binding and the command
+def test_default_bind_is_loopback():
+    from torch_arelief.cli import build_parser
+    from torch_arelief.studio.server import StudioServer, StudioState, is_loopback
+
+    args = build_parser().parse_args(["studio"])
+    assert args.host == "127.0.0.1" and not args.browser
+    srv = StudioServer(StudioState(size=(16, 16)), port=0)
+    try:
+        host, port = srv.socket.getsockname()[:2]
+        assert host == "127.0.0.1" and port > 0 and srv.url == f"http://127.0.0.1:{port}/"
+    finally:
+        srv.socket.close()
+        srv.state.close()
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2") and not is_loopback("example.org")
+
+
+def test_another_host_warns(monkeypatch, capsys):
+    from torch_arelief import cli
+    from torch_arelief.studio import server as srv
+
+    calls = {}
+
+    class FakeServer:  # binding 0.0.0.0 for real is not something a test should do
+        def __init__(self, state, host, port, **kw):
+            calls["host"] = host
+            state.close()
+
+        def run(self):
+            calls["ran"] = True
+
+    monkeypatch.setattr(srv, "StudioServer", FakeServer)
+    assert cli.main(["studio", "--host", "0.0.0.0", "--port", "0"]) == 0
+    assert calls == {"host": "0.0.0.0", "ran": True}
+    assert "warning" in capsys.readouterr().err
+    assert cli.main(["studio", "--port", "0"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert cli.main(["studio", "--port", "70000"]) == 2
+
+
+def _start_cli(mesh, *extra):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen(
+        [sys.executable, "-m", "torch_arelief.cli", "studio", str(mesh), "--port", "0", "--size", "32x24", "--log-level", "info",
+         *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+    )
+
+
+@pytest.mark.gl
+def test_cli_prints_the_url_and_stops_cleanly_on_sigint_and_sigterm(tmp_path):
+    import trimesh
+
+    mesh = tmp_path / "ball.obj"  # small: its curvature is instant
+    trimesh.creation.icosphere(subdivisions=2).export(mesh)
+    procs = {sig: _start_cli(mesh) for sig in (signal.SIGINT, signal.SIGTERM)}  # both at once: imports are slow
+    try:
+        for sig, proc in procs.items():
+            line = proc.stdout.readline()
+            m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/\n", line)
+            assert m, line
+            url = line.strip()
+            status, body, _ = _request(url + "api/session", b"{}")
+            sid = json.loads(body)["id"]
+            status, _, _ = _request(url + "api/view", json.dumps({"session": sid, "width": 32, "height": 24}).encode())
+            assert status == 200  # a GL context now exists in the server
+            proc.send_signal(sig)
+            rc = proc.wait(timeout=60)
+            out, err = proc.communicate(timeout=10)
+            assert rc == 0, (sig, rc, err)
+            assert "released the GL context" in err
+            assert "Traceback" not in err
+            with pytest.raises(OSError):
+                socket.create_connection(("127.0.0.1", int(m.group(1))), timeout=2).close()
+            assert out.strip() == ""  # the URL was the one line on stdout
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
