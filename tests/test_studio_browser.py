@@ -7,7 +7,6 @@ flipped row order cannot pass.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +17,6 @@ from torch_arelief.arm import ARM
 
 pytestmark = [pytest.mark.gl, pytest.mark.browser]
 
-CHROMIUM = os.environ.get("ARELIEF_CHROMIUM", "/usr/bin/chromium")
-#: Headless chromium without network chatter, WebGL2 on SwiftShader (no GPU needed).
-BROWSER_ARGS = [
-    "--headless=new", "--no-sandbox", "--disable-background-networking", "--disable-component-update",
-    "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-    "--ignore-gpu-blocklist", "--disable-dev-shm-usage",
-]
 H, W = 120, 160
 
 
@@ -34,11 +26,13 @@ def browser():
         from playwright.sync_api import sync_playwright
     except ImportError:
         pytest.skip("playwright is not installed (pip install 'torch_arelief[test]')")
+    from torch_arelief.studio.browser import CHROMIUM, launch_chromium
+
     if not Path(CHROMIUM).exists():
         pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium, or set ARELIEF_CHROMIUM)")
     pw = sync_playwright().start()
     try:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS, headless=True)
+        b = launch_chromium(pw)
     except Exception as exc:  # noqa: BLE001 - any failure to start means: no browser here
         pw.stop()
         pytest.skip(f"chromium could not be started: {exc}")

@@ -49,16 +49,20 @@ function showError(err) {
 
 // ------------------------------------------------------------------ frames
 function hoverUniform() {
-    if (!state.armHover) return [0, 0, 0, 0];
+    // While a stroke is painted the view shows the paint itself; the highlight is for aiming.
+    if (!state.armHover || state.painting) return [0, 0, 0, 0];
     return [state.armHover[0], state.armHover[1], state.brush.radius, 1];
 }
 
-function render() {
+function frameParams() {
+    return { style: state.params.style, light: state.params.light, background: state.background,
+             temperature: state.temperature, hover: hoverUniform() };
+}
+
+// A full frame (a new view, style, light, hover...); a dab redraws only what it changed (dab()).
+function render(rect) {
     if (!state.inputs) return null;
-    const ms = renderer.draw({
-        style: state.params.style, light: state.params.light, background: state.background,
-        temperature: state.temperature, hover: hoverUniform(),
-    });
+    const ms = rect ? renderer.drawDirty(frameParams(), rect) : renderer.draw(frameParams());
     state.stats.frameMs = ms;
     state.stats.frames += 1;
     updateStatus();
@@ -192,7 +196,7 @@ function dab(k1, k2, opts, erase) {
     const t0 = performance.now();
     const rect = arm.dab(k1, k2, brushOptions(opts), erase);
     renderer.setArm(arm, rect);
-    render();
+    render(rect);
     state.stats.lastPaintMs = performance.now() - t0;
     drawArm(rect);
     return rect;
@@ -244,11 +248,12 @@ async function fetchView(retry = true) {
     const W = header.width, H = header.height;
     const u16 = new Uint16Array(payload);
     const in0 = u16.subarray(0, W * H * 4), in1 = u16.subarray(W * H * 4, W * H * 8);
-    renderer.setInputs(W, H, in0, in1);
+    const in0f = decodeHalf(in0);
+    renderer.setInputs(W, H, in0, in1, in0f);
     const view = $("view");
     view.style.width = `${W}px`;
     view.style.height = `${H}px`;
-    state.inputs = { width: W, height: H, in0: decodeHalf(in0), header };
+    state.inputs = { width: W, height: H, in0: in0f, header };
     state.viewStyle = header.style;
     state.stats.viewMs = performance.now() - t0;
     state.stats.viewBytes = buf.byteLength;
@@ -443,6 +448,7 @@ function wireArmCanvas() {
         if (e.button !== 0) return;
         ov.setPointerCapture(e.pointerId);
         painting = true;
+        state.painting = true;
         arm.pushUndo();
         paintEvent(e);
     });
@@ -455,6 +461,8 @@ function wireArmCanvas() {
     const end = () => {
         if (painting) armChanged();
         painting = false;
+        state.painting = false;
+        render();
     };
     ov.addEventListener("pointerup", end);
     ov.addEventListener("pointercancel", end);
@@ -537,11 +545,11 @@ const api = {
     setArm(tex) { setArmTexture({ ...tex, data: new Float32Array(tex.data) }); },
     /** The shaded view: {width, height, data} with data RGBA bytes, row 0 = the image top. */
     viewPixels() {
-        render();
         return { width: renderer.width, height: renderer.height, data: Array.from(renderer.readAll()) };
     },
     /** Last frame time (ms, performance.now() around lookup + draw + one-pixel read-back), view round trip, sizes. */
-    stats: () => ({ ...state.stats, renderer: renderer.renderer, width: renderer.width, height: renderer.height }),
+    stats: () => ({ ...state.stats, renderer: renderer.renderer, width: renderer.width, height: renderer.height,
+                    pointsLastDab: renderer.lastPoints ?? null, foreground: renderer.index ? renderer.index.count : null }),
     state: () => JSON.parse(JSON.stringify({ ...state.params, temperature: state.temperature, toon: state.toon,
                                              brush: state.brush, session: state.session })),
     setStyle,
@@ -562,14 +570,16 @@ const api = {
     armPng, imagePng, onnxModel,
     /** Benchmark: median ms from a paint call to the updated frame (n dabs along a circle). */
     benchPaint(n = 30, opts = {}) {
-        const times = [];
+        const times = [], points = [];
         for (let i = 0; i < n; i++) {
-            const a = 2 * Math.PI * i / n, t0 = performance.now();
-            dab(0.5 * Math.cos(a), 0.5 * Math.sin(a), { radius: 0.08, value: (i % 2), ...opts }, false);
+            // Dabs around the reachable half of S (caps to cups through saddles), alternating values.
+            const a = Math.PI * (0.25 - 1.0 * i / n), rho = opts.rho ?? 0.45, t0 = performance.now();
+            dab(rho * Math.cos(a), rho * Math.sin(a), { radius: 0.08, value: (i % 2), ...opts }, false);
             times.push(performance.now() - t0);
+            points.push(renderer.lastPoints ?? renderer.width * renderer.height);
         }
         armChanged();
-        return { median: median(times), times };
+        return { median: median(times), times, redrawn: median(points) / (renderer.width * renderer.height) };
     },
     /** Benchmark: a bare full-screen pass sampling one texture with a one-pixel read-back, same canvas. */
     benchFloor(n = 30) {
@@ -581,6 +591,7 @@ const api = {
     },
 };
 window.studio = api;
+
 
 async function main() {
     renderer = new ViewRenderer($("view"));

@@ -44,6 +44,12 @@ function nearestTexture(gl) {
     return t;
 }
 
+// grid g in [-1, 1] -> texture coordinate of align_corners=True texel centres: uv = g * a + b,
+// a = (n - 1) / (2 n), b = (n - 1) / (2 n) + 1 / (2 n) = 1/2 per axis.
+function uvMap(w, h) {
+    return [(w - 1) / (2 * w), (h - 1) / (2 * h), 0.5, 0.5];
+}
+
 function floatFormat(gl, channels) {
     return {
         1: [gl.R32F, gl.RED], 3: [gl.RGB32F, gl.RGB], 4: [gl.RGBA32F, gl.RGBA],
@@ -55,7 +61,7 @@ export class ViewRenderer {
         this.canvas = canvas;
         const gl = canvas.getContext("webgl2", {
             antialias: false, alpha: false, depth: false, stencil: false, premultipliedAlpha: false,
-            preserveDrawingBuffer: false, powerPreference: "high-performance",
+            preserveDrawingBuffer: true, powerPreference: "high-performance",
         });
         if (!gl) throw new Error("this browser has no WebGL2");
         this.gl = gl;
@@ -69,17 +75,25 @@ export class ViewRenderer {
     }
 
     async init() {
-        const [vs, fs, ffs] = await Promise.all([
-            shaderSource("fullscreen.vert.glsl"), shaderSource("view.frag.glsl"), shaderSource("floor.frag.glsl"),
+        const [vs, pvs, fs, ffs] = await Promise.all([
+            shaderSource("fullscreen.vert.glsl"), shaderSource("points.vert.glsl"), shaderSource("view.frag.glsl"),
+            shaderSource("floor.frag.glsl"),
         ]);
-        this.prog = program(this.gl, vs, fs, ["fullscreen.vert.glsl", "view.frag.glsl"]);
+        this.vs = vs;
+        this.pvs = pvs;
+        this.pointBuffer = this.gl.createBuffer();
+        this.pointVao = this.gl.createVertexArray();
+        this.fs = fs;
+        this.variants = new Map();
+        // Float textures filter bilinearly where the extension says so; else four texelFetch.
+        this.hwFilter = !!this.gl.getExtension("OES_texture_float_linear") && !this.forceManual;
         this.floorProg = program(this.gl, vs, ffs, ["fullscreen.vert.glsl", "floor.frag.glsl"]);
         const dbg = this.gl.getExtension("WEBGL_debug_renderer_info");
         this.renderer = dbg ? this.gl.getParameter(dbg.UNMASKED_RENDERER_WEBGL) : this.gl.getParameter(this.gl.RENDERER);
     }
 
-    // in0, in1: Uint16Array (H, W, 4) float16 bits, row 0 = the image top.
-    setInputs(width, height, in0, in1) {
+    // in0, in1: Uint16Array (H, W, 4) float16 bits, row 0 = the image top; in0f: in0 decoded.
+    setInputs(width, height, in0, in1, in0f) {
         const gl = this.gl;
         if (this.canvas.width !== width || this.canvas.height !== height) {
             this.canvas.width = width;
@@ -92,6 +106,9 @@ export class ViewRenderer {
             gl.bindTexture(gl.TEXTURE_2D, t);
             gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA16F, width, height, 0, gl.RGBA, gl.HALF_FLOAT, data);
         }
+        this.in0f = in0f;
+        this.drawn = false;
+        if (this.armWidth) this.buildIndex(in0f, this.armWidth, this.armHeight);
     }
 
     _upload(texture, tex, rect) {
@@ -113,6 +130,13 @@ export class ViewRenderer {
     }
 
     // The whole ARM (rect undefined) or the texels a dab touched.
+    _filter(texture) {
+        const gl = this.gl, f = this.hwFilter ? gl.LINEAR : gl.NEAREST;
+        gl.bindTexture(gl.TEXTURE_2D, texture);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, f);
+        gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, f);
+    }
+
     setArm(arm, rect) {
         if (!rect || arm.channels !== this.armChannels || arm.width !== this.armWidth || arm.height !== this.armHeight) {
             rect = undefined;
@@ -120,43 +144,134 @@ export class ViewRenderer {
         this.armChannels = arm.channels;
         this.armWidth = arm.width;
         this.armHeight = arm.height;
+        if (this.in0f && (!this.index || this.index.armW !== arm.width || this.index.armH !== arm.height)) {
+            this.buildIndex(this.in0f, arm.width, arm.height);
+        }
+        if (!rect) this._filter(this.tex.arm);
         this._upload(this.tex.arm, arm, rect);
     }
 
     setToon(toon) {
         this.toonChannels = toon.channels;
+        this.toonWidth = toon.width;
+        this.toonHeight = toon.height;
+        this._filter(this.tex.toon);
         this._upload(this.tex.toon, toon);
     }
 
-    // One frame; returns its time in ms, measured around the draw and a one-pixel read-back
-    // (the read-back waits for the GPU, so the time is the frame's, not just the call's).
-    draw(p) {
-        const gl = this.gl, u = this.prog.uniforms;
-        const t0 = performance.now();
+    // The program for a style and channel counts (compiled once, then cached).
+    variant(style, armC, toonC, hover, points = false) {
+        const key = `${style}/${armC}/${toonC}/${this.hwFilter}/${hover}/${points}`;
+        let v = this.variants.get(key);
+        if (!v) {
+            const defines = `#define STYLE ${STYLE_CODE[style]}\n#define ARM_C ${armC}\n`
+                + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`;
+            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`);
+            v = points
+                ? program(this.gl, this.pvs, fs, ["points.vert.glsl", `view.frag.glsl (${key})`])
+                : program(this.gl, this.vs, fs, ["fullscreen.vert.glsl", `view.frag.glsl (${key})`]);
+            this.variants.set(key, v);
+        }
+        return v;
+    }
+
+    _setup(p, points) {
+        const gl = this.gl;
+        const hover = !!(p.hover && p.hover[3] > 0);
+        const prog = this.variant(p.style, this.armChannels, this.toonChannels, hover, points), u = prog.uniforms;
         gl.viewport(0, 0, this.width, this.height);
-        gl.useProgram(this.prog.p);
-        gl.bindVertexArray(this.vao);
+        gl.useProgram(prog.p);
         const units = [["u_in0", this.tex.in0], ["u_in1", this.tex.in1], ["u_arm", this.tex.arm], ["u_toon", this.tex.toon]];
         units.forEach(([name, t], i) => {
             gl.activeTexture(gl.TEXTURE0 + i);
             gl.bindTexture(gl.TEXTURE_2D, t);
-            gl.uniform1i(u[name], i);
+            if (u[name]) gl.uniform1i(u[name], i);  // a variant may not read every texture
         });
-        gl.uniform1i(u.u_style, STYLE_CODE[p.style]);
-        gl.uniform1i(u.u_armChannels, this.armChannels);
-        gl.uniform1i(u.u_toonChannels, this.toonChannels);
         gl.uniform1i(u.u_height, this.height);
-        gl.uniform3fv(u.u_light, p.light);
+        if (u.u_size) gl.uniform2i(u.u_size, this.width, this.height);
+        if (u.u_light) gl.uniform3fv(u.u_light, p.light);
         gl.uniform3fv(u.u_bg, p.background);
-        gl.uniform1f(u.u_ambient, p.style === "lambert" ? 0.1 : 0.0);
-        gl.uniform1f(u.u_temperature, p.temperature > 0 ? p.temperature : 0.0);
-        gl.uniform4fv(u.u_hover, p.hover || [0, 0, 0, 0]);
+        if (u.u_ambient) gl.uniform1f(u.u_ambient, p.style === "lambert" ? 0.1 : 0.0);
+        if (u.u_temperature) gl.uniform1f(u.u_temperature, p.temperature > 0 ? p.temperature : 0.0);
+        if (hover) gl.uniform4fv(u.u_hover, p.hover);
+        if (u.u_armUV) gl.uniform4fv(u.u_armUV, uvMap(this.armWidth, this.armHeight));
+        if (u.u_toonUV) gl.uniform4fv(u.u_toonUV, uvMap(this.toonWidth, this.toonHeight));
+        return hover;
+    }
+
+    // One full frame; returns its time in ms, measured around the draw and a one-pixel read-back
+    // (the read-back waits for the GPU, so the time is the frame's, not just the call's).
+    draw(p) {
+        const gl = this.gl;
+        const t0 = performance.now();
+        this._setup(p, false);
+        gl.bindVertexArray(this.vao);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
         gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
+        this.drawn = true;
         return performance.now() - t0;
     }
 
-    // The drawing buffer as RGBA bytes, row 0 = the image top (call right after draw()).
+    // Index the foreground pixels by the ARM cell their S falls in (the texel left of and above
+    // it in the bilinear footprint, as the shader computes it), sorted by cell: the pixels a dab
+    // can change are then one contiguous run of points per ARM row.
+    buildIndex(in0, armW, armH) {
+        const n = this.width * this.height, cells = armW * armH;
+        const cellOf = new Int32Array(n), start = new Int32Array(cells + 1);
+        const cell = (g, last) => Math.floor(Math.min(last, Math.max(0, (g + 1) * 0.5 * last)));
+        for (let p = 0; p < n; p++) {
+            if (!(in0[4 * p + 2] > 0)) { cellOf[p] = -1; continue; }  // background never changes with the ARM
+            const c = cell(-in0[4 * p + 1], armH - 1) * armW + cell(in0[4 * p], armW - 1);
+            cellOf[p] = c;
+            start[c + 1]++;
+        }
+        for (let c = 0; c < cells; c++) start[c + 1] += start[c];
+        const fill = start.slice(0, cells), order = new Uint32Array(start[cells]);
+        for (let p = 0; p < n; p++) if (cellOf[p] >= 0) order[fill[cellOf[p]]++] = p;
+        const gl = this.gl;
+        gl.bindVertexArray(this.pointVao);
+        gl.bindBuffer(gl.ARRAY_BUFFER, this.pointBuffer);
+        gl.bufferData(gl.ARRAY_BUFFER, order, gl.STATIC_DRAW);
+        const loc = 0;
+        gl.enableVertexAttribArray(loc);
+        gl.vertexAttribIPointer(loc, 1, gl.UNSIGNED_INT, 0, 0);
+        gl.bindVertexArray(null);
+        this.index = { armW, armH, start, count: order.length };
+    }
+
+    // After a dab that changed the ARM texels in `rect`: redraw only the pixels that read them.
+    // Falls back to a full frame when there is no index for this ARM size or the brush is hovering.
+    // Returns the frame time in ms (with the one-pixel read-back).
+    drawDirty(p, rect) {
+        const ix = this.index, gl = this.gl;
+        if (!this.drawn || !ix || ix.armW !== this.armWidth || ix.armH !== this.armHeight || (p.hover && p.hover[3] > 0)) {
+            return this.draw(p);
+        }
+        const t0 = performance.now();
+        // A cell (i0, j0) reads texels i0..i0+1, j0..j0+1; one more cell each way absorbs the
+        // float32 (shader) vs float64 (index) rounding of a pixel sitting exactly on a texel line.
+        const c0 = Math.max(0, rect.x - 2), c1 = Math.min(ix.armW - 1, rect.x + rect.w);
+        const r0 = Math.max(0, rect.y - 2), r1 = Math.min(ix.armH - 1, rect.y + rect.h);
+        const runs = [];
+        let points = 0;
+        for (let i = r0; i <= r1 && c1 >= c0; i++) {
+            const a = ix.start[i * ix.armW + c0], b = ix.start[i * ix.armW + c1 + 1];
+            if (b > a) { runs.push(a, b - a); points += b - a; }
+        }
+        // Points cost more per pixel than a full-screen triangle: a brush over most of S redraws all.
+        if (points > 0.3 * this.width * this.height) {
+            this.lastPoints = this.width * this.height;
+            return this.draw(p);
+        }
+        this._setup(p, true);
+        gl.bindVertexArray(this.pointVao);
+        for (let k = 0; k < runs.length; k += 2) gl.drawArrays(gl.POINTS, runs[k], runs[k + 1]);
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
+        this.lastPoints = points;
+        return performance.now() - t0;
+    }
+
+    // The drawing buffer as RGBA bytes, row 0 = the image top (it is preserved between frames).
     readAll() {
         const gl = this.gl, w = this.width, h = this.height;
         const raw = new Uint8Array(w * h * 4), out = new Uint8Array(w * h * 4);
