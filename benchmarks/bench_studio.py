@@ -91,9 +91,14 @@ def _view_rows(server: Any, page: Any, mesh: str, size: int, repeats: int) -> di
 
 
 def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
-    from playwright.sync_api import sync_playwright
+    from torch_arelief.studio.browser import CHROMIUM, launch_chromium
 
-    from torch_arelief.studio.browser import launch_chromium
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return {"ms": None, "status": "not available: playwright is not installed"}
+    if not Path(CHROMIUM).exists():
+        return {"ms": None, "status": f"not available: no chromium at {CHROMIUM}"}
     from torch_arelief.studio.server import StudioServer, StudioState
 
     sizes = [128, 256] if quick else [512, 1024]
@@ -122,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args(argv)
     res = bench_studio(args.quick, args.repeats)
+    if res.get("ms") is None:
+        print(res["status"])
+        return 0
     print(f"# {res['renderer']}")
     print(f"{'size':>6s} {'radius':>6s} {'paint->frame ms':>16s} {'floor ms':>9s} {'x floor':>8s} {'redrawn':>8s}")
     for r in res["paint"]:

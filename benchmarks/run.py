@@ -101,6 +101,7 @@ def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], di
 ROWS["gbuffer"] = _external("bench_gbuffer", "bench_gbuffer", lambda fn: fn(1024, 7, quick=False))
 ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lambda fn: fn(quick=False))
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
+ROWS["studio"] = _external("bench_studio", "bench_studio", lambda fn: fn(quick=False))
 
 
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:
@@ -138,6 +139,20 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     if approx:
         add("fast (two-level, sigma > 4) vs reference max err / range(L), documented bound",
             max(approx), _fast.TWO_LEVEL_ERROR_BOUND, "<=")
+    st = _find(rows, "bench_studio")
+    if st and isinstance(st.get("result"), dict) and st["result"].get("paint"):
+        res = st["result"]
+        lo, hi = min(r["size"] for r in res["paint"]), max(r["size"] for r in res["paint"])
+        for r in res["paint"]:
+            if r["size"] == lo:
+                add(f"studio paint-to-frame ms ({lo}^2, brush {r['radius']}, {100 * r['redrawn']:.0f}% redrawn)",
+                    r["paint_ms"], 16.0, "<=")
+            if r["size"] == hi:
+                add(f"studio paint-to-frame / bare pass ({hi}^2, brush {r['radius']}, {100 * r['redrawn']:.0f}% redrawn)",
+                    r["x_floor"], 1.5, "<=")
+        v = res.get("view") or {}
+        add(f"studio view change ms ({v.get('triangles', '?')} triangles, {v.get('size', '?')}^2, HTTP)",
+            v.get("http_ms"), 500.0, "<=")
     gb = _find(rows, "bench_gbuffer")
     if gb and isinstance(gb.get("result"), dict) and gb["result"].get("ratio") is not None:
         add("G-buffer pass / bare moderngl pass", gb["result"]["ratio"], 1.5, "<=")

@@ -161,6 +161,7 @@ def test_browser_pixels_equal_torch(page, server, style):
     # A painted ARM, not only a preset.
     value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
     page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
+    page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a hard edge too
     view = _session_view(server, page)
     assert view.params.width == W and view.params.height == H
     ref = _torch_image(name, view, _arm_tensor(page), page)[0]

@@ -73,7 +73,9 @@ function updateStatus() {
     const s = state.stats;
     const f = s.frameMs == null ? "-" : s.frameMs.toFixed(1);
     const v = s.viewMs == null ? "-" : s.viewMs.toFixed(0);
-    $("status").textContent = `frame ${f} ms · view ${v} ms · ${renderer ? renderer.renderer : ""}`;
+    const gpu = renderer ? String(renderer.renderer) : "";
+    $("status").textContent = `frame ${f} ms · view ${v} ms · ${/SwiftShader/.test(gpu) ? "SwiftShader" : gpu.slice(0, 40)}`;
+    $("status").title = gpu;
 }
 
 // ------------------------------------------------------------------ the ARM canvas
@@ -132,10 +134,12 @@ function drawOverlay() {
     ctx.fillText("cap", ...at(0.62, 0.55));
     ctx.fillText("saddle", ...at(0.6, -0.72));
     ctx.fillText("cup", ...at(-0.68, -0.62));
-    ctx.fillStyle = "rgba(230, 230, 230, 0.9)";
     ctx.font = "12px system-ui";
-    ctx.fillText("k1 →", W - 34, cy - 4);
-    ctx.fillText("k2 ↑", cx + 4, 13);
+    ctx.lineWidth = 3;
+    ctx.strokeStyle = "rgba(20, 22, 30, 0.85)";
+    ctx.fillStyle = "rgba(240, 240, 240, 1)";
+    for (const [t, x, y] of [["k1 →", W - 36, cy - 5], ["k2 ↑", cx + 5, 14]]) { ctx.strokeText(t, x, y); ctx.fillText(t, x, y); }
+    ctx.lineWidth = 1;
     if (state.viewHover) {  // where the hovered view pixel sits in the ARM
         const [x, y] = at(state.viewHover[0], state.viewHover[1]);
         ctx.strokeStyle = "#00e5ff";
@@ -565,7 +569,14 @@ const api = {
     },
     /** What the pointer shows: {view: S of the hovered view pixel (marked on the ARM), arm: (k1, k2) under the ARM brush}. */
     hover: () => ({ view: state.viewHover, arm: state.armHover }),
-    setBrush(b) { Object.assign(state.brush, b); drawOverlay(); },
+    setBrush(b) {
+        Object.assign(state.brush, b);
+        for (const k of ["radius", "value", "hardness", "opacity"]) {
+            if (b[k] !== undefined) { $(k).value = b[k]; $(`${k}Out`).textContent = Number(b[k]).toFixed(k === "radius" ? 3 : 2); }
+        }
+        if (b.mode) document.querySelector(`input[name=mode][value=${b.mode}]`).checked = true;
+        drawOverlay();
+    },
     loadPreset,
     armPng, imagePng, onnxModel,
     /** Benchmark: median ms from a paint call to the updated frame (n dabs along a circle). */
