@@ -358,3 +358,41 @@ def test_cli_prints_the_url_and_stops_cleanly_on_sigint_and_sigterm(tmp_path):
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
+
+
+def test_importing_the_studio_and_the_cli_stays_light():
+    code = ("import sys, torch_arelief, torch_arelief.studio, torch_arelief.cli; torch_arelief.cli.build_parser(); "
+            "heavy = [m for m in ('starlette', 'uvicorn', 'playwright', 'moderngl') if m in sys.modules]; "
+            "assert not heavy, heavy")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT, timeout=120)
+
+
+def test_studio_help_lists_the_options(capsys):
+    from torch_arelief.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["studio", "--help"])
+    out = capsys.readouterr().out
+    for opt in ("--port", "--host", "--arm", "--style", "--size", "--meshes", "--no-browser", "--browser"):
+        assert opt in out
+
+
+@pytest.mark.parametrize("style", ["cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated"])
+def test_export_module_matches_the_page_controls(style):
+    from torch_arelief.studio.server import _style_module
+
+    channels = 3 if style == "descriptor" else 1
+    tex = torch.rand(channels, 8, 8)
+    header = {"style": style, "sigma": 3.0, "scale": 0.2, "light": [0.0, 0.0, 2.0], "contrast": 5.0,
+              "num_scales": 2, "toon": "smooth", "temperature": 0.1 if style == "counter" else None}
+    m = _style_module(header, tex)
+    assert m.style_name == ("cel" if style == "descriptor" else style)
+    if style != "lambert":
+        assert torch.equal(m.arm.texture, tex)
+    if style not in ("cel", "descriptor"):
+        assert torch.allclose(m.light.flatten(), torch.tensor([0.0, 0.0, 1.0]))
+    if style == "exaggerated":
+        assert m.num_scales == 2 and m.contrast == 5.0 and m.source == "gbuffer"
+    if style == "counter":
+        assert m.temperature == 0.1

@@ -22,6 +22,9 @@ _LAZY = {
     "Camera": "render.camera",
     "Light": "render.camera",
     "GLRasterizer": "render.rasterizer",
+    # the painting interface (needs the studio extra when used)
+    "StudioServer": "studio.server",
+    "StudioState": "studio.server",
     # descriptor
     "curvedness": "relief",
     "Curvedness": "relief",

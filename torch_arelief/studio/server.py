@@ -202,7 +202,7 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
     return build_shader(
         style, arm=None if style == "lambert" else ARM(arm), sigma=p.sigma, scale=p.scale or None,
         light=Light(p.light), toon=toon, contrast=p.contrast, num_scales=p.num_scales,
-        temperature=temperature, source="image" if style == "exaggerated" else "gbuffer",
+        temperature=temperature, source="gbuffer",  # as the page: object-space smoothed normals
     )
 
 
