@@ -196,6 +196,14 @@ def test_bad_requests_get_4xx_with_a_message_and_the_server_keeps_serving(server
 
 
 @pytest.mark.gl
+def test_foreign_host_headers_are_refused(server):
+    got, _, _ = _request(server.url + "api/config", headers={"Host": "evil.example"})
+    assert got == 400
+    got, _, _ = _request(server.url + "api/config", headers={"Host": f"localhost:{server.port}"})
+    assert got == 200
+
+
+@pytest.mark.gl
 def test_bad_get_requests(server):
     for path, status in [("api/arm/preset?name=oil", 400), ("api/arm/preset?name=relief&size=1", 400),
                          ("api/arm/preset?name=relief&size=big", 400), ("api/toon?name=oil", 400),

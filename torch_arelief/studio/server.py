@@ -207,8 +207,12 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- app
-def create_app(state: StudioState) -> Any:
-    """The Starlette application serving ``state`` (released on shutdown)."""
+def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> Any:
+    """The Starlette application serving ``state`` (released on shutdown).
+
+    ``allowed_hosts``: the ``Host`` headers answered (default: this machine's names only, so a web
+    page elsewhere cannot reach a loopback studio through DNS rebinding); ``["*"]`` for any.
+    """
     require("starlette", "studio", "arelief studio")
     from starlette.applications import Starlette
     from starlette.responses import FileResponse, JSONResponse
@@ -355,7 +359,12 @@ def create_app(state: StudioState) -> Any:
         Route("/api/export/onnx", export_onnx, methods=["POST"]),
         Mount("/static", StaticFiles(directory=STATIC_DIR), name="static"),
     ]
-    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers={404: not_found, 405: not_found})
+    from starlette.middleware import Middleware
+    from starlette.middleware.trustedhost import TrustedHostMiddleware
+
+    hosts = allowed_hosts if allowed_hosts is not None else ["127.0.0.1", "localhost", "::1", "[::1]"]
+    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers={404: not_found, 405: not_found},
+                    middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts)])
     app.state.studio = state
     return app
 
@@ -416,7 +425,8 @@ class StudioServer:
         self.socket = _bind(host, port)
         self.port = int(self.socket.getsockname()[1])
         self.url = _url(host, self.port)
-        self.app = create_app(state)
+        # On loopback only this machine's names are answered; on another address, any Host.
+        self.app = create_app(state, None if is_loopback(host) else ["*"])
         config = uvicorn.Config(self.app, log_level=log_level, lifespan="on", access_log=False,
                                 timeout_graceful_shutdown=5)
         url = self.url
