@@ -27,7 +27,6 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any, AsyncIterator, Awaitable, Callable
 
-import torch
 
 from .._checks import require
 from ..errors import AReliefError
