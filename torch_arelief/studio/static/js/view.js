@@ -108,6 +108,20 @@ export class ViewRenderer {
         }
         this.in0f = in0f;
         this.drawn = false;
+        // The foreground's bounding box: pixels outside it are background whatever the ARM,
+        // so full frames shade only inside it (the rest is cleared to the background once).
+        let x0 = width, y0 = height, x1 = -1, y1 = -1;
+        for (let y = 0; y < height; y++) {
+            for (let x = 0; x < width; x++) {
+                if (in0f[4 * (y * width + x) + 2] > 0) {
+                    if (x < x0) x0 = x;
+                    if (x > x1) x1 = x;
+                    if (y < y0) y0 = y;
+                    if (y > y1) y1 = y;
+                }
+            }
+        }
+        this.box = x1 < 0 ? { x: 0, y: 0, w: 0, h: 0 } : { x: x0, y: y0, w: x1 - x0 + 1, h: y1 - y0 + 1 };
         if (this.armWidth) this.buildIndex(in0f, this.armWidth, this.armHeight);
     }
 
@@ -204,9 +218,20 @@ export class ViewRenderer {
     draw(p) {
         const gl = this.gl;
         const t0 = performance.now();
+        const bg = p.background.join(",");
+        if (!this.drawn || this.clearedTo !== bg) {
+            gl.clearColor(p.background[0], p.background[1], p.background[2], 1);
+            gl.clear(gl.COLOR_BUFFER_BIT);
+            this.clearedTo = bg;
+        }
         this._setup(p, false);
         gl.bindVertexArray(this.vao);
+        const b = this.box;  // scissor rows count from the bottom
+        gl.enable(gl.SCISSOR_TEST);
+        gl.scissor(b.x, this.height - b.y - b.h, b.w, b.h);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.disable(gl.SCISSOR_TEST);
+        this.lastPoints = b.w * b.h;
         gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
         this.drawn = true;
         return performance.now() - t0;
@@ -259,10 +284,7 @@ export class ViewRenderer {
             if (b > a) { runs.push(a, b - a); points += b - a; }
         }
         // Points cost more per pixel than a full-screen triangle: a brush over most of S redraws all.
-        if (points > 0.3 * this.width * this.height) {
-            this.lastPoints = this.width * this.height;
-            return this.draw(p);
-        }
+        if (points > 0.3 * this.width * this.height) return this.draw(p);
         this._setup(p, true);
         gl.bindVertexArray(this.pointVao);
         for (let k = 0; k < runs.length; k += 2) gl.drawArrays(gl.POINTS, runs[k], runs[k + 1]);
@@ -283,6 +305,7 @@ export class ViewRenderer {
     // The latency floor: a bare full-screen pass sampling one texture, with one-pixel read-back.
     floorFrame(tex) {
         const gl = this.gl;
+        this.drawn = false;  // it overwrites the whole canvas: the next frame starts afresh
         const t0 = performance.now();
         gl.viewport(0, 0, this.width, this.height);
         gl.useProgram(this.floorProg.p);
