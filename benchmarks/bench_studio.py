@@ -60,11 +60,24 @@ def _paint_rows(page: Any, sizes: list[int], rounds: int, per_round: int) -> lis
                 paint[r] += res["times"]
                 redrawn[r].append(res["redrawn"])
             floor += page.evaluate(f"studio.benchFloor({per_round}).times")
+        # The worst case: the object fills the view (zoomed in) and the brush covers most of S,
+        # so the whole canvas is shaded again.
+        page.evaluate("studio.setView({zoom: 4})")
+        full, full_floor, full_redrawn = [], [], []
+        for _ in range(rounds):
+            res = page.evaluate(f"studio.benchPaint({per_round}, {{radius: 0.6, rho: 0.2}})")
+            full += res["times"]
+            full_redrawn.append(res["redrawn"])
+            full_floor += page.evaluate(f"studio.benchFloor({per_round}).times")
+        page.evaluate("studio.setView({zoom: 1})")
         f = statistics.median(floor)
         for r in RADII:
             p = statistics.median(paint[r])
-            rows.append({"size": size, "radius": r, "paint_ms": p, "floor_ms": f, "x_floor": p / f,
+            rows.append({"size": size, "radius": r, "zoom": 1, "paint_ms": p, "floor_ms": f, "x_floor": p / f,
                          "redrawn": statistics.median(redrawn[r]), "samples": len(paint[r])})
+        p, f = statistics.median(full), statistics.median(full_floor)
+        rows.append({"size": size, "radius": 0.6, "zoom": 4, "paint_ms": p, "floor_ms": f, "x_floor": p / f,
+                     "redrawn": statistics.median(full_redrawn), "samples": len(full)})
     return rows
 
 
@@ -131,10 +144,11 @@ def main(argv: list[str] | None = None) -> int:
         print(res["status"])
         return 0
     print(f"# {res['renderer']}")
-    print(f"{'size':>6s} {'radius':>6s} {'paint->frame ms':>16s} {'floor ms':>9s} {'x floor':>8s} {'redrawn':>8s}")
+    print(f"{'size':>6s} {'radius':>6s} {'zoom':>4s} {'paint->frame ms':>16s} {'floor ms':>9s} {'x floor':>8s} "
+          f"{'redrawn':>8s}")
     for r in res["paint"]:
-        print(f"{r['size']:>6d} {r['radius']:>6.2f} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} {r['x_floor']:>8.2f} "
-              f"{100 * r['redrawn']:>7.1f}%")
+        print(f"{r['size']:>6d} {r['radius']:>6.2f} {r['zoom']:>4d} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} "
+              f"{r['x_floor']:>8.2f} {100 * r['redrawn']:>7.1f}%")
     v = res["view"]
     print(f"view change, {v['mesh']} ({v['triangles']} triangles) at {v['size']}^2: server {v['server_ms']:.0f} ms, "
           f"HTTP round trip {v['http_ms']:.0f} ms, in the page {v['page_ms']:.0f} ms")
