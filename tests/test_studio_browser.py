@@ -392,3 +392,32 @@ def test_orbit_and_zoom_by_mouse_ask_for_new_views(page, server):
             break
         page.wait_for_timeout(50)
     assert _session_view(server, page).params.zoom > 1.2
+
+
+def test_mesh_chosen_in_the_page_from_the_meshes_folder(browser, tmp_path):
+    import trimesh
+
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.icosphere(subdivisions=3).export(folder / "ball.obj")
+    with StudioServer(StudioState(meshes=folder, size=(64, 80))) as srv:
+        pg, errors = _open(browser, srv)
+        try:
+            options = pg.eval_on_selector_all("#mesh option", "els => els.map(e => e.value)")
+            assert options == ["builtin", "ball.obj"]
+            pg.select_option("#mesh", "ball.obj")
+            pg.wait_for_function("document.getElementById('viewInfo').textContent.startsWith('ball.obj')")
+            sid = pg.evaluate("studio.state().session")
+            view = srv.state.sessions[sid].view
+            assert view.params.mesh == "ball.obj"
+            # A sphere is a cap everywhere: its S points along (1, 1) / sqrt 2 on the foreground.
+            s, mask = _inputs(pg)
+            fg = (mask > 0) & (np.linalg.norm(s, axis=-1) > 0.2)
+            assert fg.sum() > 200
+            ang = np.degrees(np.arctan2(s[fg, 1], s[fg, 0]))
+            assert np.median(np.abs(ang - 45.0)) < 5.0
+            assert not errors, errors
+        finally:
+            pg.close()
