@@ -403,3 +403,20 @@ def test_export_module_matches_the_page_controls(style):
         assert m.num_scales == 2 and m.contrast == 5.0 and m.source == "gbuffer"
     if style == "counter":
         assert m.temperature == 0.1
+
+
+def test_starting_arm_from_a_preset_or_a_png(tmp_path, capsys):
+    from torch_arelief.arm import ARM
+    from torch_arelief.cli import main
+    from torch_arelief.studio.server import StudioState
+
+    st = StudioState(arm="features", size=(16, 16))
+    assert torch.equal(st.arm.texture, ARM.preset("features").texture)
+    st.close()
+    ARM.preset("colorcode", size=8).save(tmp_path / "c.png")
+    st = StudioState(arm=str(tmp_path / "c.png"), style="descriptor", size=(16, 16))
+    assert st.arm.texture.shape == (3, 8, 8)
+    st.close()
+    assert main(["studio", "--arm", "no-such-preset", "--port", "0"]) == 2
+    assert "no-such-preset" in capsys.readouterr().err
+    assert main(["studio", "--meshes", str(tmp_path / "missing"), "--port", "0"]) == 2
