@@ -42,6 +42,8 @@ _LAZY = {
     "CounterShading": "styles.counter",
     "exaggerated_shading": "styles.exaggerated",
     "ExaggeratedShading": "styles.exaggerated",
+    # datasets
+    "BatchDataset": "batch.dataset",
     # errors
     "AReliefError": "errors",
     "ShapeError": "errors",
