@@ -161,7 +161,11 @@ class _Progress:
         self.mode = mode
         self.bar = None
         if mode == "bar":
-            from tqdm import tqdm
+            try:
+                from tqdm import tqdm
+            except ImportError:  # the optional 'batch' extra: fall back to log lines
+                self.mode = "log"
+                return
 
             self.bar = tqdm(total=total, initial=initial, unit="item", file=stream, dynamic_ncols=True,
                             desc="batch", smoothing=0.1)
