@@ -80,12 +80,8 @@ def local_run(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> dict
     """One CLI run over the folder: 3 meshes x 3 views x 3 styles + G-buffers, and a broken file."""
     from torch_arelief.cli import main as cli_main
 
-    pytest.importorskip("moderngl")
-    from conftest import gl_unavailable_reason
-
-    reason = gl_unavailable_reason()
-    if reason:
-        pytest.skip(reason)
+    # Only gl-marked tests use this fixture: where no EGL context can be made they are skipped
+    # (conftest) before it runs.
     root = tmp_path_factory.mktemp("batch")
     meshes = _meshes(root / "in")
     out = root / "out"

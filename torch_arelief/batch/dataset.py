@@ -84,6 +84,12 @@ class BatchDataset(torch.utils.data.Dataset):
         self.records: list[dict[str, Any]] = [r for r in recs if r.get("kind") == "item"]
         self.failures: list[dict[str, Any]] = [r for r in recs if r.get("kind") == "failure"]
         rendered = list(self.records[0]["images"]) if self.records else []
+        try:  # the order the batch was asked for (the manifest's keys are sorted)
+            asked = json.loads((self.root / "batch.json").read_text(encoding="utf-8"))["settings"]["styles"]
+            if sorted(asked) == sorted(rendered):
+                rendered = list(asked)
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
         if styles is None:
             styles = rendered
         else:

@@ -41,6 +41,7 @@ RECORDS = "records"
 OWNED = ("images", "gbuffers", RECORDS)
 #: Version of the record / manifest layout (bumped on incompatible changes).
 SCHEMA = 1
+_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def default_workers() -> int:
@@ -74,8 +75,12 @@ class BatchSummary:
 
     def line(self) -> str:
         """The one-line summary the command prints."""
-        fail = f"{len(self.failed)} mesh{'es' if len(self.failed) != 1 else ''} failed"
-        return (f"batch: {self.rendered_items} items rendered ({self.rendered_meshes} meshes, {self.images} images), "
+        def n(k: int, word: str) -> str:
+            return f"{k} {word}{'' if k == 1 else 'es' if word.endswith('h') else 's'}"
+
+        fail = f"{n(len(self.failed), 'mesh')} failed"
+        return (f"batch: {n(self.rendered_items, 'item')} rendered ({n(self.rendered_meshes, 'mesh')}, "
+                f"{n(self.images, 'image')}), "
                 f"{self.skipped_items} already done, {fail}; {self.seconds:.1f} s, "
                 f"{self.items_per_second:.2f} items/s, {self.backend} x{self.workers} -> {self.manifest}")
 
@@ -187,7 +192,7 @@ class _Progress:
         el = now - self.t0
         rate = (self.done - self.start) / el if el > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        print(f"batch: {self.done}/{self.total} items, {self.failed} meshes failed, {rate:.2f} items/s, "
+        print(f"batch: {self.done}/{self.total} items, failed meshes: {self.failed}, {rate:.2f} items/s, "
               f"ETA {eta:.0f} s", file=self.stream, flush=True)
 
     def close(self) -> None:
@@ -207,6 +212,12 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
     # 'spawn', never 'fork': a child forked from a process holding a GL context
     # (a notebook that rendered, a test) hangs in the driver.
     ctx = multiprocessing.get_context("spawn")
+    # Native thread pools (OpenMP, OpenBLAS, MKL) size themselves when the worker imports
+    # numpy/torch, before any initializer runs: set them through the environment the
+    # spawned workers inherit, to the worker's thread count, as Ray does for its tasks.
+    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
+    for k in _THREAD_ENV:
+        os.environ.setdefault(k, str(cfg.threads))
     queue = list(tasks)[::-1]
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
                                initargs=(cfg.threads,))
@@ -236,6 +247,11 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
                                            initargs=(cfg.threads,))
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _crash(task: MeshTask, exc: BaseException) -> dict[str, Any]:
@@ -335,6 +351,10 @@ def run_batch(
 
     Returns:
         A :class:`BatchSummary`.
+
+    The local pool starts its workers with ``spawn``: a script that calls this
+    must guard its entry point with ``if __name__ == "__main__":`` (as for any
+    spawn-based ``multiprocessing``).
 
     Raises:
         ParameterError: (before any work) no inputs, missing paths, a folder
