@@ -261,7 +261,7 @@ def _crash(task: MeshTask, exc: BaseException) -> dict[str, Any]:
 
 
 def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | None,
-                 address: str | None) -> Iterator[dict[str, Any]]:
+                 address: str | None, used: dict[str, int]) -> Iterator[dict[str, Any]]:
     """Results of Ray tasks (one CPU each), at most ``workers`` in flight."""
     from .._checks import require
 
@@ -281,6 +281,7 @@ def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | Non
         remote = ray.remote(num_cpus=1, max_retries=1)(render_task)
         if not workers:
             workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        used["workers"] = workers
         cfg_ref = ray.put(cfg)
         queue = list(tasks)[::-1]
         running: dict[Any, MeshTask] = {}
@@ -414,10 +415,11 @@ def run_batch(
     bar = _Progress(summary.items_total, summary.skipped_items + len(summary.failed) * n_views,
                     "none" if progress == "none" else progress, stream)
     last_manifest = time.perf_counter()
+    used: dict[str, int] = {}
     try:
         if pending:
             if ray:
-                results = _ray_results(cfg, pending, n_workers, ray_address)
+                results = _ray_results(cfg, pending, n_workers, ray_address, used)
             else:
                 results = _local_results(cfg, pending, min(n_workers or 1, len(pending)))
             for res in results:
@@ -444,6 +446,6 @@ def run_batch(
         bar.close()
         write_manifest()
     summary.seconds = time.perf_counter() - t_start
-    if ray and not summary.workers and n_workers:
-        summary.workers = n_workers
+    if ray and not summary.workers:
+        summary.workers = used.get("workers", 0)
     return summary
