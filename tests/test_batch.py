@@ -227,7 +227,7 @@ def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict,
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen([sys.executable, "-m", "torch_arelief.cli", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 240  # worker start-up is slow on a loaded machine
     try:
         while time.monotonic() < deadline and proc.poll() is None:
             if len(list((out / "records").glob("*.json"))) >= 2:
