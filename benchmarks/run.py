@@ -102,6 +102,7 @@ ROWS["gbuffer"] = _external("bench_gbuffer", "bench_gbuffer", lambda fn: fn(1024
 ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lambda fn: fn(quick=False))
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
 ROWS["studio"] = _external("bench_studio", "bench_studio", lambda fn: fn(quick=False))
+ROWS["batch"] = _external("bench_batch", "bench_batch", lambda fn: fn(quick=False))
 
 
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:

@@ -45,6 +45,8 @@ _LAZY = {
     "CounterShading": "styles.counter",
     "exaggerated_shading": "styles.exaggerated",
     "ExaggeratedShading": "styles.exaggerated",
+    # datasets
+    "BatchDataset": "batch.dataset",
     # errors
     "AReliefError": "errors",
     "ShapeError": "errors",
