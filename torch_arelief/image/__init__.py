@@ -1,0 +1,38 @@
+"""Apparent Relief without a mesh: curvatures and D from normal and depth images.
+
+Pure torch (batched, differentiable, any device, ONNX-exportable through plain
+ops): :func:`image_curvatures`, :func:`image_convexity`, :func:`normals_from_depth`
+and their modules; :class:`Intrinsics` says what the camera is.
+"""
+from __future__ import annotations
+
+from .curvature import (
+    DEFAULT_DEPTH_JUMP,
+    DEFAULT_GRAZING,
+    DEFAULT_PLANAR_THRESHOLD,
+    DEFAULT_UNIT_TOLERANCE,
+    ImageConvexity,
+    ImageCurvatures,
+    NormalsFromDepth,
+    curvature_validity,
+    image_convexity,
+    image_curvatures,
+    normals_from_depth,
+)
+from .intrinsics import Intrinsics, as_intrinsics
+
+__all__ = [
+    "image_curvatures",
+    "image_convexity",
+    "curvature_validity",
+    "normals_from_depth",
+    "ImageCurvatures",
+    "ImageConvexity",
+    "NormalsFromDepth",
+    "Intrinsics",
+    "as_intrinsics",
+    "DEFAULT_DEPTH_JUMP",
+    "DEFAULT_GRAZING",
+    "DEFAULT_PLANAR_THRESHOLD",
+    "DEFAULT_UNIT_TOLERANCE",
+]
