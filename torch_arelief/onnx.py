@@ -111,6 +111,8 @@ def _example_inputs(module: nn.Module, fields: Sequence[str], size: tuple[int, i
             t = n
         elif f == "mask":
             t = m[None]
+        elif f == "depth":
+            t = (3.0 - n[2:3]) * m[None]  # a positive depth on the foreground, 0 behind
         elif f == "convexity":
             t = torch.stack([torch.full_like(x, 0.7071), torch.full_like(x, 0.7071)]) * m
         else:  # multi-scale normals: repeat the normal
@@ -147,6 +149,8 @@ def export_onnx(
     example_size: tuple[int, int] = (64, 80),
     example_batch: int = 2,
     metadata: Mapping[str, str] | None = None,
+    convexity: str | None = None,
+    depth_input: bool = False,
 ) -> Path:
     """Export a shading module to one self-contained ``.onnx`` file.
 
@@ -162,6 +166,11 @@ def export_onnx(
         example_batch: batch of the tracing example (not 1: torch.export
             specialises size-1 dimensions, which would pin B to 1).
         metadata: extra ``metadata_props`` entries.
+        convexity: ``"image"`` exports the image-convexity variant (D from the normals,
+            :mod:`torch_arelief.image`): the graph's inputs are ``normal``, ``mask`` (and
+            ``depth`` with ``depth_input=True``), no ``convexity``. ``None`` follows the
+            module's own ``convexity=`` mode; ``"mesh"`` keeps the ``convexity`` input.
+        depth_input: with the image variant, take ``depth (B, 1, H, W)`` too (occlusions).
 
     Returns:
         The path written.
@@ -178,6 +187,14 @@ def export_onnx(
         raise ParameterError(f"opset: expected an int >= 16 (GridSample needs 16), got {opset!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    style_params = _style_params(module)
+    if convexity not in (None, "mesh", "image"):
+        raise ParameterError(f"convexity: expected None, 'mesh' or 'image', got {convexity!r}")
+    if convexity == "image" or (convexity is None and getattr(module, "convexity_source", None) == "image"):
+        from .image.option import ImageConvexityModel
+
+        module = ImageConvexityModel(module, depth_input=depth_input)
+        style_params["convexity"] = "image"
     fields = graph_inputs(module)
     wrapper = _Exportable(module, fields, arm_input, light_input).eval()
     inputs = _example_inputs(module, fields, example_size, example_batch)
@@ -219,7 +236,7 @@ def export_onnx(
     model = onnx.load(str(path))
     props = {
         "torch_arelief.style": _style_name(module),
-        "torch_arelief.params": json.dumps(_style_params(module), sort_keys=True),
+        "torch_arelief.params": json.dumps(style_params, sort_keys=True),
         "torch_arelief.version": __import__("torch_arelief").__version__,
         "torch_arelief.conventions": _CONVENTIONS,
         "torch_arelief.arm_input": str(arm_input).lower(),

@@ -15,6 +15,7 @@ from .._checks import check_float, check_shape, check_same_device
 from ..arm import ARM, arm_lookup, _check_mode
 from ..compose import Background, composite
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack
+from ..image.option import convexity_option
 
 __all__ = ["cel_shading", "CelShading"]
 
@@ -54,6 +55,7 @@ def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background
     return composite(relief, mask, background)
 
 
+@convexity_option
 class CelShading(nn.Module):
     """G-buffer -> ``S`` -> ARM -> cel shading.
 

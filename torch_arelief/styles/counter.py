@@ -30,6 +30,7 @@ from .._checks import check_positive
 from ..compose import Background, composite
 from ..errors import ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
+from ..image.option import convexity_option
 from .lambert import (
     DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _colour, _light_buffer, as_arm, light_tensor, n_dot_l,
     relief_from_tensors, _unpack,
@@ -107,6 +108,7 @@ def counter_shading(
     return composite(dark + (lit - dark) * v, mask, background)
 
 
+@convexity_option
 class CounterShading(nn.Module):
     """The full counter-shading pipeline on a G-buffer: descriptor -> ARM -> :func:`counter_shading`.
 

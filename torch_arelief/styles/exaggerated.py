@@ -38,6 +38,7 @@ from ..compose import Background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, image_space_smoothed_normals
+from ..image.option import convexity_option
 from .lambert import (
     DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, _tracing, as_arm, light_tensor,
     relief_from_tensors, _unpack,
@@ -168,6 +169,7 @@ def exaggerated_shading(
     return composite(image, mask, background)
 
 
+@convexity_option
 class ExaggeratedShading(nn.Module):
     """The full ARM-controlled exaggerated-shading pipeline on a G-buffer.
 

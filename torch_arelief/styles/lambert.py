@@ -16,6 +16,7 @@ from .._checks import _as_float, check_float, check_range, check_same_device, ch
 from ..compose import Background, composite
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
+from ..image.option import convexity_option
 
 __all__ = ["lambert_shading", "LambertShading", "light_tensor", "n_dot_l", "LightLike", "DEFAULT_LIGHT", "as_arm",
            "relief_from_tensors", "ARMLike"]
@@ -151,6 +152,7 @@ def _light_buffer(light: LightLike) -> torch.Tensor:
     return light_tensor(light, torch.device("cpu"), torch.float32).view(-1, 3)
 
 
+@convexity_option
 class LambertShading(nn.Module):
     """Module twin of :func:`lambert_shading`.
 

@@ -29,6 +29,7 @@ from .._checks import check_float, check_int, check_same_device, check_shape, ch
 from ..compose import Background, composite
 from ..errors import ARMError, ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
+from ..image.option import convexity_option
 from .lambert import (
     DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, as_arm, light_tensor, n_dot_l,
     relief_from_tensors, _unpack,
@@ -181,6 +182,7 @@ def xtoon_shading(
     return composite(image, mask, background)
 
 
+@convexity_option
 class XToonShading(nn.Module):
     """The full X-Toon pipeline on a G-buffer: descriptor -> ARM -> detail -> toon lookup.
 
