@@ -56,7 +56,37 @@ def _light(args: argparse.Namespace) -> Any:
     return Light.from_angles(*args.light)
 
 
+def _view_matrix(text: str | None) -> Any:
+    if text is None:
+        return None
+    if Path(text).is_file():
+        return np.load(text) if text.endswith(".npy") else np.loadtxt(text)
+    try:
+        vals = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise ParameterError(f"--view-matrix: expected a .npy file or 16 numbers, got {text!r}") from None
+    if len(vals) != 16:
+        raise ParameterError(f"--view-matrix: expected 16 numbers (4x4, row-major), got {len(vals)}")
+    return np.asarray(vals).reshape(4, 4)
+
+
+def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
+    """``--normal-map`` / ``--depth``: a G-buffer from image files (no mesh, no GL)."""
+    from .image import Intrinsics
+
+    if args.mesh or args.gbuffer:
+        raise ParameterError("--normal-map/--depth replace the mesh: give either a mesh (or --gbuffer) or image files")
+    camera = Intrinsics.orthographic() if args.ortho else Intrinsics.perspective(40.0 if args.fov is None else args.fov)
+    return GBuffer.from_images(
+        args.normal_map, args.depth, args.mask, camera, normal_space=args.normal_space,
+        view_matrix=_view_matrix(args.view_matrix), convention=args.convention, sigma=args.normal_sigma,
+        normalize=args.normalize,
+    )
+
+
 def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
+    if getattr(args, "normal_map", None) or getattr(args, "depth", None):
+        return _gbuffer_from_images(args)
     if getattr(args, "gbuffer", None):
         return load_gbuffer(args.gbuffer)
     return pipeline.rasterize(
@@ -81,7 +111,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         if args.style == "exaggerated" and "smoothed_normals" not in gb.extras:
             source = "image"  # a saved G-buffer without smoothed normals
         scale = args.scale
-        if scale is None and (args.mesh or args.gbuffer):
+        if scale is None and (args.mesh or args.gbuffer or getattr(args, "normal_map", None) or getattr(args, "depth", None)):
             # Real meshes vary widely in detail: fit L0 to this view (once, not per frame).
             from .relief import DEFAULT_SIGMA, auto_scale
 

@@ -110,6 +110,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shade a G-buffer saved by 'arelief gbuffer' instead of rasterising")
     r.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch",
                    help="run the shading in torch or through an exported ONNX graph in onnxruntime")
+    # Without a mesh: another renderer's (or a network's) passes; D from the normal image.
+    im = r.add_argument_group("from images (no mesh; D from image-space curvatures)")
+    im.add_argument("--normal-map", default=None, metavar="FILE",
+                    help="normal map (.png 8/16-bit, .exr, .npy/.npz) to shade instead of a mesh")
+    im.add_argument("--depth", default=None, metavar="FILE",
+                    help="depth map (distance along the view axis; finds occlusions; alone: normals from depth)")
+    im.add_argument("--mask", default=None, metavar="FILE", help="coverage mask (default: alpha, else valid normals)")
+    im.add_argument("--normal-space", choices=("camera", "world"), default="camera",
+                    help="frame of the normal map (world needs --view-matrix; default: %(default)s)")
+    im.add_argument("--view-matrix", default=None, metavar="FILE.npy|16 NUMBERS",
+                    help="world -> camera 4x4 matrix (row-major) for --normal-space world")
+    im.add_argument("--convention", choices=("gl", "dx"), default="gl",
+                    help="normal-map green channel: gl = +Y up, dx = +Y down (default: %(default)s)")
+    proj = im.add_mutually_exclusive_group()
+    proj.add_argument("--fov", type=float, default=None, metavar="DEG",
+                      help="perspective vertical field of view of the image (default: 40, the library's camera)")
+    proj.add_argument("--ortho", action="store_true", help="the image is an orthographic view")
+    im.add_argument("--normal-sigma", type=float, default=None, metavar="PX",
+                    help="pre-smooth the normals before curvature (noisy or 8-bit maps, e.g. 1.5)")
+    im.add_argument("--normalize", action="store_true", help="renormalise normals that are not unit length")
 
     a = sub.add_parser("arm", help="write an Apparent Relief Map preset as PNG",
                        description="Write an ARM preset as a PNG (k1 to the right, k2 up, as the paper's "

@@ -112,6 +112,57 @@ class GBuffer:
             extras={k: batched(v, k) for k, v in extras.items()},  # type: ignore[misc]
         )
 
+    @classmethod
+    def from_images(
+        cls,
+        normal: Any = None,
+        depth: Any = None,
+        mask: Any = None,
+        camera: Any = None,
+        **options: Any,
+    ) -> "GBuffer":
+        """A full G-buffer from another renderer's normal and/or depth passes (no mesh).
+
+        ``convexity`` is D from the image-space principal curvatures
+        (:func:`torch_arelief.image.image_convexity`) and ``extras["curvature"]``
+        the curvatures themselves; a depth map alone first gets its normals
+        (:func:`torch_arelief.image.normals_from_depth`).
+
+        Args:
+            normal: normal map: a path (8/16-bit ``.png``, float ``.exr`` with the
+                ``exr`` extra, ``.npy``/``.npz``), a numpy array (channels-last
+                ``(H, W, 3|4)``) or a tensor (``(B, 3|4, H, W)`` or ``(3|4, H, W)``).
+                PNG and integer arrays are unsigned encodings (``n = 2 v - 1``),
+                floats are signed normals. A 4th channel is the coverage.
+            depth: depth map (same forms; 1 channel): positive distance along the
+                view axis, 0 or inf on the background, times ``depth_scale``.
+            mask: coverage (same forms); default: the alpha channel, else the pixels
+                with a near-unit normal (and a positive finite depth).
+            camera: ``None`` (orthographic, pixel units), an
+                :class:`~torch_arelief.image.Intrinsics` or a :class:`~torch_arelief.Camera`.
+            **options: ``normal_space`` (``"camera"`` or ``"world"``, which needs
+                ``view_matrix`` (world -> camera) or a Camera), ``convention``
+                (``"gl"``: green = +Y up; ``"dx"``: green = +Y down), ``encoding``
+                (``"auto"``, ``"unit"``, ``"signed"``), ``depth_scale``, ``normalize``
+                (renormalise instead of rejecting non-unit normals), ``tolerance``,
+                ``sigma`` (pre-smoothing for 8-bit maps), ``planar_threshold``,
+                ``grazing``, ``depth_jump``, ``dtype``, ``device``; see
+                :func:`torch_arelief.image.source.gbuffer_from_images`.
+
+        Raises:
+            ShapeError: wrong channel counts, mismatched sizes.
+            ParameterError: non-unit normals, negative / NaN depth, a world-space
+                map without a view matrix, unreadable files.
+
+        Example:
+            >>> n = torch.zeros(3, 8, 8); n[2] = 1
+            >>> GBuffer.from_images(n).convexity.shape
+            torch.Size([1, 2, 8, 8])
+        """
+        from .image.source import gbuffer_from_images
+
+        return gbuffer_from_images(normal, depth, mask, camera, **options)
+
     # ------------------------------------------------------------- properties
     @property
     def batch_size(self) -> int:
