@@ -101,7 +101,7 @@ def _tracing() -> bool:
 
 # ------------------------------------------------------------------ checks
 def _check_inputs(
-    normal: Any, mask: Any, depth: Any, normalize: bool, tolerance: float
+    normal: Any, mask: Any, depth: Any, normalize: bool, tolerance: float, values: bool = True
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     b = check_shape(normal, ["B", "3", "H", "W"], "normal")
     check_float(normal, "normal")
@@ -115,33 +115,60 @@ def _check_inputs(
         check_float(depth, "depth")
         check_same_device(normal=normal, depth=depth)
         depth = depth.to(normal.dtype)
-    if _tracing():
-        return normal, mask, depth
-    fg = (mask > 0.5) & torch.isfinite(normal).all(1, keepdim=True)
-    length = normal.norm(dim=1, keepdim=True)
     if normalize:
-        normal = torch.where(fg & (length > _TINY), normal / length.clamp_min(_TINY), torch.zeros_like(normal))
-    else:
-        off = fg & ((length - 1).abs() > tolerance)
-        if bool(off.any()):
-            worst = float(((length - 1).abs() * fg).max())
-            raise ParameterError(
-                f"normal: expected unit-length normals on foreground pixels (|‖n‖ - 1| <= {tolerance}), "
-                f"got {int(off.sum())} pixels off, by up to {worst:.3g}; pass normalize=True to renormalise"
-            )
+        length = _length(normal)
+        normal = torch.where(length > _TINY, normal / length.clamp_min(_TINY), torch.zeros_like(normal))
+    if _tracing() or not values:
+        return normal, mask, depth
+    sq = _length(normal) ** 2
+    fg = (mask > 0.5) & torch.isfinite(sq)
+    dev = (sq.sqrt() - 1).abs()
+    off = fg & (dev > tolerance)
+    depth_nan_neg = depth_bad = 0
     if depth is not None:
-        if bool(torch.isnan(depth).any()) or bool((depth < 0).any()):
-            raise ParameterError(
-                f"depth: expected values >= 0 without NaN, got {int(torch.isnan(depth).sum())} NaN and "
-                f"{int((depth < 0).sum())} negative pixels"
-            )
-        bad = fg & ~((depth > 0) & torch.isfinite(depth))
-        if bool(bad.any()):
-            raise ParameterError(
-                f"depth: expected a positive finite depth on every foreground pixel, got {int(bad.sum())} "
-                "foreground pixels with 0 or inf"
-            )
+        depth_nan_neg = int((~(depth >= 0)).sum())
+        depth_bad = int((fg & ~((depth > 0) & torch.isfinite(depth))).sum())
+    _raise_bad_values(
+        {"off_unit": float(off.sum()), "worst_deviation": float((dev * off).max()) if bool(off.any()) else 0.0,
+         "depth_nan_or_negative": float(depth_nan_neg), "depth_bad_foreground": float(depth_bad)},
+        tolerance,
+    )
     return normal, mask, depth
+
+
+def _prepare(
+    normal: Any, mask: Any, depth: Any, normalize: bool, tolerance: float, backend: str
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, bool]:
+    """Shape checks, then the value checks in torch, or in the kernel's first pass when it runs."""
+    normal, mask, depth = _check_inputs(normal, mask, depth, normalize, tolerance, values=False)
+    fast = _use_fast(backend, normal, mask, depth)
+    if not fast:
+        _check_inputs(normal, mask, depth, False, tolerance)
+    return normal, mask, depth, fast
+
+
+def _length(normal: torch.Tensor) -> torch.Tensor:
+    # Written out: torch's norm over a strided channel dimension is slow on CPU.
+    x, y, z = normal[:, 0:1], normal[:, 1:2], normal[:, 2:3]
+    return torch.sqrt(x * x + y * y + z * z)
+
+
+def _raise_bad_values(stats: dict[str, float], tolerance: float) -> None:
+    if stats["off_unit"] > 0:
+        raise ParameterError(
+            f"normal: expected unit-length normals on foreground pixels (|‖n‖ - 1| <= {tolerance}), "
+            f"got {int(stats['off_unit'])} pixels off, by up to {stats['worst_deviation']:.3g}; "
+            "pass normalize=True to renormalise"
+        )
+    if stats["depth_nan_or_negative"] > 0:
+        raise ParameterError(
+            f"depth: expected values >= 0 without NaN, got {int(stats['depth_nan_or_negative'])} NaN or negative pixels"
+        )
+    if stats["depth_bad_foreground"] > 0:
+        raise ParameterError(
+            f"depth: expected a positive finite depth on every foreground pixel, got "
+            f"{int(stats['depth_bad_foreground'])} foreground pixels with 0 or inf"
+        )
 
 
 def _check_options(sigma: Any, grazing: Any, depth_jump: Any) -> tuple[float | None, float, float]:
@@ -149,6 +176,33 @@ def _check_options(sigma: Any, grazing: Any, depth_jump: Any) -> tuple[float | N
     g = check_range(grazing, "grazing", 0.0, 1.0)
     j = check_positive(depth_jump, "depth_jump")
     return s, g, j
+
+
+def _use_fast(backend: str, *tensors: torch.Tensor | None) -> bool:
+    if backend not in ("auto", "fast", "reference"):
+        raise ParameterError(f"backend: expected 'auto', 'fast' or 'reference', got {backend!r}")
+    if backend == "reference":
+        return False
+    from ._fast import NUMBA_AVAILABLE, fast_applicable
+
+    ok = fast_applicable(*tensors)
+    if backend == "fast" and not ok:
+        if not NUMBA_AVAILABLE:
+            from ..errors import MissingDependencyError
+
+            raise MissingDependencyError("numba", "fast", "image_curvatures(backend='fast')")
+        raise ParameterError(
+            "backend: 'fast' expected CPU float32/float64 tensors without gradient outside export; "
+            "use backend='auto' or 'reference'"
+        )
+    return ok
+
+
+def _upcast(normal: torch.Tensor) -> tuple[torch.Tensor, torch.dtype]:
+    """Half-precision inputs are computed in float32 (their differences would drown in rounding)."""
+    if normal.dtype in (torch.float16, torch.bfloat16):
+        return normal.float(), normal.dtype
+    return normal, normal.dtype
 
 
 # ------------------------------------------------------------------ pieces
@@ -213,8 +267,18 @@ def _smooth_normals(normal: torch.Tensor, fg: torch.Tensor, sigma: float) -> tor
     x = F.conv2d(x, g.reshape(1, 1, 1, -1).expand(C, 1, 1, -1), groups=C)
     x = F.conv2d(x, g.reshape(1, 1, -1, 1).expand(C, 1, -1, 1), groups=C)
     n = x[:, 1:] / x[:, :1].clamp_min(1e-6)
-    n = n / n.norm(dim=1, keepdim=True).clamp_min(_TINY)
+    n = n / _length(n).clamp_min(_TINY)
     return torch.where(fg, n, torch.zeros_like(n))
+
+
+def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: float) -> torch.Tensor:
+    """Pixels within ``ceil(2 sigma)`` of a foreground neighbour across a depth jump (bool)."""
+    fgf = fg.to(depth.dtype)
+    ok = [q > 0.5 for q in _shift(fgf)]
+    nj = [_no_jump(depth, dq, jump) for dq in _shift(depth)]
+    occl = fg & ((ok[0] & ~nj[0]) | (ok[1] & ~nj[1]) | (ok[2] & ~nj[2]) | (ok[3] & ~nj[3]))
+    r = int(math.ceil(2.0 * sigma))
+    return F.max_pool2d(occl.to(depth.dtype), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
 def _core(
@@ -225,19 +289,34 @@ def _core(
     sigma: float | None,
     grazing: float,
     jump: float,
+    fast: bool = False,
+    tolerance: float = math.inf,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(k, ok)``: curvatures ``(B, 2, H, W)`` in inverse pixels (0 where not ok) and the bool
     ``(B, 1, H, W)`` map of pixels that have one."""
     H, W = normal.shape[2], normal.shape[3]
-    fg = (mask > 0.5) & torch.isfinite(normal).all(1, keepdim=True)
+    a, b, ex = _rays(intr, H, W, normal)
+    if fast:
+        from ._fast import core_fast
+
+        if sigma is not None:
+            fg = (mask > 0.5) & torch.isfinite(_length(normal))
+            normal = _smooth_normals(torch.where(fg, normal, torch.zeros_like(normal)), fg, sigma)
+            mask = torch.where(fg, mask, torch.zeros_like(mask))
+        k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance)
+        _raise_bad_values(stats, tolerance)
+        if sigma is not None and depth is not None:
+            ok_f = ok_f & ~_occlusion_band(fg, depth, jump, sigma)
+            k_f = torch.where(ok_f, k_f, torch.zeros_like(k_f))
+        return k_f, ok_f
+    fg = (mask > 0.5) & torch.isfinite(_length(normal))
     normal = torch.where(fg, normal, torch.zeros_like(normal))
     if sigma is not None:
         normal = _smooth_normals(normal, fg, sigma)
-    a, b, ex = _rays(intr, H, W, normal)
     nx, ny, nz = normal[:, 0:1], normal[:, 1:2], normal[:, 2:3]
     ndr = nx * a + ny * b - nz  # n . rho, negative when front-facing
     rho_len = torch.sqrt(torch.as_tensor(a * a + b * b + 1.0, dtype=normal.dtype, device=normal.device))
-    nlen = normal.norm(dim=1, keepdim=True)
+    nlen = _length(normal)
     reliable = fg & (-ndr >= grazing * rho_len * nlen) & (nlen > _TINY)
     ok_r, ok_l, ok_d, ok_t = _neighbour_ok(reliable, depth, jump)
     n_r, n_l, n_d, n_t = _shift(normal)
@@ -245,12 +324,7 @@ def _core(
     nv = _diff(normal, n_d, n_t, ok_d, ok_t)
     ok = reliable & (ok_r | ok_l) & (ok_d | ok_t)
     if sigma is not None and depth is not None:
-        # only the occlusion edges: neighbours that are foreground but across a depth jump
-        fg_r, fg_l, fg_d, fg_t = (q > 0.5 for q in _shift(fg.to(normal.dtype)))
-        occl = fg & ((fg_r & ~ok_r) | (fg_l & ~ok_l) | (fg_d & ~ok_d) | (fg_t & ~ok_t))
-        r = int(math.ceil(2.0 * sigma))
-        band = F.max_pool2d(occl.to(normal.dtype), 2 * r + 1, stride=1, padding=r) > 0.5
-        ok = ok & ~band
+        ok = ok & ~_occlusion_band(fg, depth, jump, sigma)
     inv = 1.0 / torch.where(ok, ndr, -torch.ones_like(ndr))
     # Tangents at the depth where one pixel is one unit high (see the module docstring).
     pu = (ex - nx * ex * a * inv, -nx * ex * b * inv, nx * ex * inv)
@@ -298,6 +372,7 @@ def image_curvatures(
     depth_jump: float = DEFAULT_DEPTH_JUMP,
     normalize: bool = False,
     tolerance: float = DEFAULT_UNIT_TOLERANCE,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """Principal curvatures ``(k1, k2)`` of the surface seen in a normal image.
 
@@ -315,6 +390,10 @@ def image_curvatures(
         depth_jump: relative depth jump that counts as an occlusion.
         normalize: renormalise the normals instead of rejecting ones that are not unit length.
         tolerance: allowed ``|‖n‖ - 1|`` on foreground pixels when ``normalize`` is False.
+        backend: ``"auto"`` (the numba kernel of :mod:`torch_arelief.image._fast` for CPU
+            float32/64 inputs that need no gradient, outside export; the torch ops otherwise),
+            ``"fast"`` or ``"reference"`` (the torch ops: autograd, any device, ONNX).
+            float16 / bfloat16 inputs are computed in float32 and returned in their dtype.
 
     Returns:
         ``(B, 2, H, W)``, ``k1 >= k2``, convex positive; inverse mesh units when the scale is
@@ -333,9 +412,11 @@ def image_curvatures(
     """
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
-    normal, mask, depth = _check_inputs(normal, mask, depth, normalize, tolerance)
-    k, ok = _core(normal, mask, depth, intr, s, g, j)
-    return _to_units(k, intr, depth, ok)
+    check_tensor(normal, "normal")
+    normal, dtype = _upcast(normal)
+    normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
+    k, ok = _core(normal, mask, depth, intr, s, g, j, fast, tolerance)
+    return _to_units(k, intr, depth, ok).to(dtype)
 
 
 def curvature_validity(
@@ -352,8 +433,10 @@ def curvature_validity(
     (foreground, not grazing, a stencil along both axes, away from occlusions)."""
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
-    normal, mask, depth = _check_inputs(normal, mask, depth, True, 1.0)
-    return _core(normal, mask, depth, intr, s, g, j)[1]
+    check_tensor(normal, "normal")
+    normal, _ = _upcast(normal)
+    normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, "auto")
+    return _core(normal, mask, depth, intr, s, g, j, fast, 1.0)[1]
 
 
 def _check_units(threshold_units: str) -> str:
@@ -375,6 +458,7 @@ def image_convexity(
     depth_jump: float = DEFAULT_DEPTH_JUMP,
     normalize: bool = False,
     tolerance: float = DEFAULT_UNIT_TOLERANCE,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """The convexity direction ``D = planar_ramp(|K|, t) K / |K|`` from a normal image.
 
@@ -395,14 +479,16 @@ def image_convexity(
     s, g, j = _check_options(sigma, grazing, depth_jump)
     t = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
     units = _check_units(threshold_units)
-    normal, mask, depth = _check_inputs(normal, mask, depth, normalize, tolerance)
+    check_tensor(normal, "normal")
+    normal, dtype = _upcast(normal)
+    normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
     if units == "mesh" and _footprint(intr, depth, 1, 1) is None:
         raise ParameterError(
             "threshold_units='mesh' needs the image's scale: depth with a perspective camera, or an "
             "orthographic camera with pixel_size / ortho_height"
         )
-    k, ok = _core(normal, mask, depth, intr, s, g, j)
-    return _direction(k, ok, intr, depth, t, units)
+    k, ok = _core(normal, mask, depth, intr, s, g, j, fast, tolerance)
+    return _direction(k, ok, intr, depth, t, units).to(dtype)
 
 
 def _direction(
@@ -511,8 +597,11 @@ class _ImageModule(nn.Module):
         depth_jump: float = DEFAULT_DEPTH_JUMP,
         normalize: bool = False,
         tolerance: float = DEFAULT_UNIT_TOLERANCE,
+        backend: str = "auto",
     ) -> None:
         super().__init__()
+        _use_fast(backend)
+        self.backend = backend
         self.camera = as_intrinsics(camera)
         self.sigma, self.grazing, self.depth_jump = _check_options(sigma, grazing, depth_jump)
         self.normalize = bool(normalize)
@@ -520,7 +609,7 @@ class _ImageModule(nn.Module):
 
     def _kw(self) -> dict[str, Any]:
         return dict(camera=self.camera, sigma=self.sigma, grazing=self.grazing, depth_jump=self.depth_jump,
-                    normalize=self.normalize, tolerance=self.tolerance)
+                    normalize=self.normalize, tolerance=self.tolerance, backend=self.backend)
 
     def extra_repr(self) -> str:
         return f"camera={self.camera!r}, sigma={self.sigma}, grazing={self.grazing}, depth_jump={self.depth_jump}"
@@ -573,9 +662,10 @@ class ImageConvexity(_ImageModule):
         depth_jump: float = DEFAULT_DEPTH_JUMP,
         normalize: bool = False,
         tolerance: float = DEFAULT_UNIT_TOLERANCE,
+        backend: str = "auto",
     ) -> None:
         super().__init__(camera, sigma, grazing=grazing, depth_jump=depth_jump, normalize=normalize,
-                         tolerance=tolerance)
+                         tolerance=tolerance, backend=backend)
         self.planar_threshold = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
         self.threshold_units = _check_units(threshold_units)
 

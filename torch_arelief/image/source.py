@@ -11,7 +11,7 @@ import torch
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from .curvature import (
-    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_inputs, _check_options,
+    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_options, _prepare,
     _core, _direction, _to_units, normals_from_depth,
 )
 from .intrinsics import CameraLike, as_intrinsics
@@ -160,8 +160,8 @@ def gbuffer_from_images(
         n = torch.where(fg, n, torch.zeros_like(n))
     else:
         n = normals_from_depth(d, m, intr, depth_jump=j)  # type: ignore[arg-type]
-    n, m, d = _check_inputs(n, m, d, normalize, tolerance)
-    k, ok = _core(n, m, d, intr, s, g, j)
+    n, m, d, fast = _prepare(n, m, d, normalize, tolerance, "auto")
+    k, ok = _core(n, m, d, intr, s, g, j, fast, tolerance)
     conv = _direction(k, ok, intr, d, float(planar_threshold), "pixel")
     curv = _to_units(k, intr, d, ok)
     H, W = n.shape[2], n.shape[3]

@@ -1,0 +1,146 @@
+"""Image-space curvatures (torch_arelief.image): speed against the curvedness layer, and
+agreement of the image D with the mesh D on the shared real meshes.
+
+``python -m benchmarks.bench_image [--quick] [--agreement] [--size N]``
+
+Agreement (the README's "Without a mesh" table): each mesh is rasterised by the
+library (perspective, 40 degrees, default view), D is computed from the
+G-buffer's normals and depth alone and compared with the rasterizer's
+per-vertex D. The *filtered* pixels are at least 3 px from the mask and from
+depth discontinuities, not grazing, with the mesh's ``|k_i|`` above 10 % of the
+image's 95th percentile of ``|k_i|`` (per component for the sign test; ``|K|``
+for the cosine). The unfiltered figures use every pixel that has both Ds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from .harness import interleaved_ms
+
+#: Pre-smoothing of the rasterised normals (pixels): vertex-normal interpolation is only C0
+#: across triangle edges, so its differences carry the triangle pattern.
+DEFAULT_SIGMA = 2.0
+
+MESHES = ("bunny.obj", "armadillo.obj", "lucy.obj", "spot.obj", "fandisk.obj", "ogre/bs_rest.obj",
+          "busted.stl", "featuretype.stl")
+
+
+def _bumpy(size: int) -> dict[str, torch.Tensor]:
+    from .bench_layers import make_inputs
+
+    return make_inputs(size)
+
+
+def speed_rows(size: int = 1024, repeats: int = 9) -> list[dict[str, Any]]:
+    """Image curvatures (auto backend, and the torch reference) vs the curvedness layer, one process."""
+    from torch_arelief.image import Intrinsics, image_curvatures
+    from torch_arelief.relief import curvedness
+
+    x = _bumpy(size)
+    n, m = x["normal"], x["mask"]
+    cam = Intrinsics.perspective(40.0)
+    fns = {
+        "curvedness layer (sigma 2)": lambda: curvedness(n, m, 2.0),
+        "image curvatures": lambda: image_curvatures(n, m, camera=cam),
+        "image curvatures (torch reference)": lambda: image_curvatures(n, m, camera=cam, backend="reference"),
+    }
+    with torch.no_grad():
+        ms = interleaved_ms(fns, repeats)
+    base = ms["curvedness layer (sigma 2)"]
+    rows = [{"row": k, "size": size, "ms": v, "x_curvedness": v / base, "group": "image"} for k, v in ms.items()]
+    return rows
+
+
+def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
+    return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
+
+
+def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA) -> dict[str, float]:
+    """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring)."""
+    from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
+    from torch_arelief.image.curvature import _neighbour_ok
+
+    cam = Intrinsics.perspective(fov)
+    n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
+    d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma)
+    valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma)
+    d_mesh = gb.convexity
+    k = gb.extras["curvature"]
+    fg = gb.mask > 0.5
+    both = valid & (d_img.norm(dim=1, keepdim=True) > 0.5) & (d_mesh.norm(dim=1, keepdim=True) > 0.5)
+    # 3 px from the silhouette and from depth discontinuities
+    ok = _neighbour_ok(fg, torch.where(fg, gb.depth, torch.zeros_like(gb.depth)), 0.03)
+    smooth = fg & ok[0] & ok[1] & ok[2] & ok[3]
+    interior = _erode(smooth, 3)
+    out: dict[str, float] = {}
+    unit = lambda v: v / v.norm(dim=1, keepdim=True).clamp_min(1e-12)  # noqa: E731 - interpolated D is not unit
+    cos = (unit(d_img) * unit(d_mesh)).sum(1, keepdim=True)
+    kn = k.norm(dim=1, keepdim=True)
+    sel_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)
+    filt = both & interior & sel_k
+    out["pixels"] = float(fg.sum())
+    out["filtered_pixels"] = float(filt.sum())
+    for name, sel in (("filtered", filt), ("all", both)):
+        signs = []
+        for i in range(2):
+            ki = k[:, i:i + 1].abs()
+            s_i = sel & (ki > 0.1 * torch.quantile(ki[fg].float(), 0.95)) if name == "filtered" else sel
+            agree = (torch.sign(d_img[:, i:i + 1]) == torch.sign(d_mesh[:, i:i + 1]))[s_i]
+            signs.append(float(agree.float().mean()) if agree.numel() else math.nan)
+        out[f"{name}_sign_k1"], out[f"{name}_sign_k2"] = signs
+        c = cos[sel]
+        out[f"{name}_cos_gt_0.9"] = float((c > 0.9).float().mean()) if c.numel() else math.nan
+        out[f"{name}_median_cos"] = float(c.median()) if c.numel() else math.nan
+    return out
+
+
+def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
+                   sigma: float | None = DEFAULT_SIGMA) -> list[dict[str, Any]]:
+    from torch_arelief import pipeline
+
+    rows = []
+    for name in meshes:
+        path = root / name
+        if not path.is_file():
+            continue
+        try:
+            gb = pipeline.rasterize(str(path), (size, size))
+        except Exception as exc:  # noqa: BLE001 - a broken mesh is reported, not fatal
+            rows.append({"row": f"agreement {name}", "error": f"{type(exc).__name__}: {exc}"})
+            continue
+        rows.append({"row": f"agreement {name}", "size": size, "sigma": sigma, **agreement(gb, sigma=sigma), "group": "image-agreement"})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
+    ap.add_argument("--size", type=int, default=None)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    rows = speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
+    if a.agreement:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += agreement_rows(root, 512 if not a.quick else 256)
+    text = json.dumps(rows, indent=1)
+    if a.out:
+        tmp = Path(a.out).with_suffix(".tmp")
+        tmp.write_text(text)
+        tmp.replace(a.out)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
