@@ -26,9 +26,9 @@ import torch.nn.functional as F
 
 from .harness import interleaved_ms
 
-#: Pre-smoothing of the rasterised normals (pixels): vertex-normal interpolation is only C0
+#: Pre-smoothing of the rasterised normals (pixels, for 512² views): vertex-normal interpolation is only C0
 #: across triangle edges, so its differences carry the triangle pattern.
-DEFAULT_SIGMA = 2.0
+DEFAULT_SIGMA = 4.0
 
 MESHES = ("bunny.obj", "armadillo.obj", "lucy.obj", "spot.obj", "fandisk.obj", "ogre/bs_rest.obj",
           "busted.stl", "featuretype.stl")

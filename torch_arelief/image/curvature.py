@@ -39,8 +39,8 @@ Which pixels get a curvature (every other pixel gets 0, and D = 0 there):
   qualify, one-sided where one does; a pixel with neither along some axis is
   treated as planar (0). Without ``depth`` occlusions cannot be told from
   creases.
-- with ``sigma``, pixels whose smoothing window (radius ``ceil(2 sigma)``)
-  reaches a depth discontinuity are planar too (the smoothing would mix the two
+- with ``sigma``, pixels whose smoothing window (radius ``ceil(3 sigma)``, plus
+  one for the differences) reaches a depth discontinuity are planar too (the smoothing would mix the two
   surfaces).
 
 Planar threshold (D, as on the mesh path): ``D = planar_ramp(|K|, t) K / |K|``
@@ -272,12 +272,13 @@ def _smooth_normals(normal: torch.Tensor, fg: torch.Tensor, sigma: float) -> tor
 
 
 def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: float) -> torch.Tensor:
-    """Pixels within ``ceil(2 sigma)`` of a foreground neighbour across a depth jump (bool)."""
+    """Pixels within ``ceil(3 sigma) + 1`` (the smoothing kernel's radius, plus the difference
+    stencil) of a foreground neighbour across a depth jump (bool)."""
     fgf = fg.to(depth.dtype)
     ok = [q > 0.5 for q in _shift(fgf)]
     nj = [_no_jump(depth, dq, jump) for dq in _shift(depth)]
     occl = fg & ((ok[0] & ~nj[0]) | (ok[1] & ~nj[1]) | (ok[2] & ~nj[2]) | (ok[3] & ~nj[3]))
-    r = int(math.ceil(2.0 * sigma))
+    r = int(math.ceil(3.0 * sigma)) + 1
     return F.max_pool2d(occl.to(depth.dtype), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
