@@ -56,7 +56,8 @@ def speed_rows(size: int = 1024, repeats: int = 9) -> list[dict[str, Any]]:
     with torch.no_grad():
         ms = interleaved_ms(fns, repeats)
     base = ms["curvedness layer (sigma 2)"]
-    rows = [{"row": k, "size": size, "ms": v, "x_curvedness": v / base, "group": "image"} for k, v in ms.items()]
+    rows = [{"row": k, "size": size, "sigma": None, "ms": v, "x_curvedness": v / base, "group": "image"}
+            for k, v in ms.items()]
     return rows
 
 

@@ -248,7 +248,7 @@ def test_fast_kernel_equals_torch_ops(dtype: torch.dtype) -> None:
             for sigma in (None, 1.5):
                 ref = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference")
                 fast = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast")
-                tol = 1e-12 if dtype == torch.float64 else 2e-3  # float32: sqrt(H^2 - K) at umbilics
+                tol = 1e-9 if dtype == torch.float64 else 2e-3  # sqrt(H^2 - K) amplifies rounding at umbilics
                 assert (ref - fast).abs().max() <= tol * ref.abs().max()
                 assert torch.equal(curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma),
                                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma))

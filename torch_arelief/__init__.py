@@ -31,6 +31,14 @@ _LAZY = {
     "arm_lookup": "arm",
     "ARMLookup": "arm",
     "composite": "compose",
+    # without a mesh: curvatures and D from normal / depth images
+    "image_curvatures": "image",
+    "image_convexity": "image",
+    "normals_from_depth": "image",
+    "ImageCurvatures": "image",
+    "ImageConvexity": "image",
+    "NormalsFromDepth": "image",
+    "Intrinsics": "image",
     # styles
     "cel_shading": "styles.cel",
     "CelShading": "styles.cel",
