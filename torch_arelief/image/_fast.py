@@ -36,10 +36,14 @@ def fast_applicable(*tensors: torch.Tensor | None) -> bool:
     return True
 
 
+# No fast-math: every loop version (with and without depth) must round alike, so that D is the
+# same with any depth (the counters are integers, whose reductions vectorise without it).
+_FM = False
+
 if NUMBA_AVAILABLE:
     # Module-level kernels, so numba's on-disk cache (cache=True) keeps them across processes.
-    _njit_inline = nb.njit(inline="always", cache=True, nogil=True)
-    _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+    _njit_inline = nb.njit(inline="always", cache=True, nogil=True, fastmath=_FM)
+    _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy", fastmath=_FM)
 else:  # pragma: no cover
     def _njit_inline(f: Any) -> Any:
         return f
@@ -48,101 +52,136 @@ else:  # pragma: no cover
 
 
 @_njit_inline
-def diff(xn, xp, x, okn, okp):  # pragma: no cover - jitted
-    # central where both neighbours qualify, one-sided where one does (as _diff in torch)
-    if okn and okp:
-        return 0.5 * (xn - xp)
-    if okn:
-        return xn - x
-    return x - xp
+def _px(n0, n1, n2, r0, r1, r2, l0, l1, l2, d0, d1, d2, t0, t1, t2,
+        rel, wr, wl, wd, wt, aj, bi, ex, cst):  # pragma: no cover - jitted
+    """``(k1, k2, ok)`` of one pixel from its normal, its four neighbours' and their 0/1 weights.
+
+    Branch-free (the stencil choice is arithmetic on the weights), so a row's inner
+    loop vectorises. The tangents of the torch code written out: with ``s = n . rho``,
+    ``P_u = ex (e_x - n_x rho / s)`` and ``P_v = -e_y + n_y rho / s``.
+    """
+    zero, half, one, two = cst[0], cst[1], cst[2], cst[3]
+    both = wr * wl
+    bv = wd * wt
+    nu0 = both * half * (r0 - l0) + (wr - both) * (r0 - n0) + (wl - both) * (n0 - l0)
+    nu1 = both * half * (r1 - l1) + (wr - both) * (r1 - n1) + (wl - both) * (n1 - l1)
+    nu2 = both * half * (r2 - l2) + (wr - both) * (r2 - n2) + (wl - both) * (n2 - l2)
+    nv0 = bv * half * (d0 - t0) + (wd - bv) * (d0 - n0) + (wt - bv) * (n0 - t0)
+    nv1 = bv * half * (d1 - t1) + (wd - bv) * (d1 - n1) + (wt - bv) * (n1 - t1)
+    nv2 = bv * half * (d2 - t2) + (wd - bv) * (d2 - n2) + (wt - bv) * (n2 - t2)
+    ok = rel * min(wr + wl, one) * min(wd + wt, one)
+    sdot = n0 * aj + n1 * bi - n2
+    inv = one / (sdot * ok + (ok - one))  # s where ok, -1 elsewhere
+    px = n0 * inv
+    py = n1 * inv
+    rr = aj * aj + bi * bi + one
+    e = ex * ex * (one - two * px * aj + px * px * rr)
+    f = ex * (py * aj + px * bi - px * py * rr)
+    g = one - two * py * bi + py * py * rr
+    urho = nu0 * aj + nu1 * bi - nu2
+    vrho = nv0 * aj + nv1 * bi - nv2
+    ll = ex * (nu0 - px * urho)
+    nn = -nv1 + py * vrho
+    mm = half * (-nu1 + py * urho + ex * (nv0 - px * vrho))
+    det = e * g - f * f
+    inv_det = one / (det * ok + (one - ok))
+    h = half * (e * nn - two * f * mm + g * ll) * inv_det
+    kk = (ll * nn - mm * mm) * inv_det
+    root = np.sqrt(max(h * h - kk, zero))
+    return ok * (h + root), ok * (h - root), ok
+
+
+@_njit_inline
+def _jw(d0, dq, jump, cst):  # pragma: no cover - jitted
+    return cst[2] if abs(dq - d0) <= jump * min(d0, dq) else cst[0]
+
+
+@_njit_inline
+def _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, jl, jr, hl, hr,
+        idn, iu, hd, hu, W, HW, nb0, mb, kb, use_depth):  # pragma: no cover - jitted
+    """One pixel of row ``i``: neighbours ``jl``/``jr`` with edge weights ``hl``/``hr``."""
+    p, pl, pr, pd, pt = i * W + j, i * W + jl, i * W + jr, idn * W + j, iu * W + j
+    wr = relf[mb + pr] * hr
+    wl = relf[mb + pl] * hl
+    wd = relf[mb + pd] * hd
+    wt = relf[mb + pt] * hu
+    if use_depth:  # a literal at each call site: folded away
+        d0 = df[mb + p]
+        wr *= _jw(d0, df[mb + pr], jump, cst)
+        wl *= _jw(d0, df[mb + pl], jump, cst)
+        wd *= _jw(d0, df[mb + pd], jump, cst)
+        wt *= _jw(d0, df[mb + pt], jump, cst)
+    k1, k2, ok = _px(nf[nb0 + p], nf[nb0 + HW + p], nf[nb0 + 2 * HW + p],
+                     nf[nb0 + pr], nf[nb0 + HW + pr], nf[nb0 + 2 * HW + pr],
+                     nf[nb0 + pl], nf[nb0 + HW + pl], nf[nb0 + 2 * HW + pl],
+                     nf[nb0 + pd], nf[nb0 + HW + pd], nf[nb0 + 2 * HW + pd],
+                     nf[nb0 + pt], nf[nb0 + HW + pt], nf[nb0 + 2 * HW + pt],
+                     relf[mb + p], wr, wl, wd, wt, a[j], bb, ex, cst)
+    kf[kb + p] = k1
+    kf[kb + HW + p] = k2
+    okf[mb + p] = ok
+
 
 @_njit_parallel
-def k_shape(n, mask, depth, has_depth, a, b, ex, grazing, jump, tol, out_k, out_ok, stats):  # pragma: no cover
-    B, _, H, W = n.shape
-    rel = np.zeros((B, H, W), np.bool_)
-    # per row: [normals off unit length, worst deviation, depth NaN / negative, foreground depth 0 / inf]
-    row = np.zeros((B * H, 4))
+def k_shape(nf, mf, df, has_depth, B, H, W, a, b, ex, g2, jump, lo2, hi2, cst, relf, kf, okf, row):  # pragma: no cover
+    """Flat (C-order) arrays: normals ``nf (B*3*H*W)``, mask ``mf``, depth ``df`` (read only with
+    ``has_depth``), outputs ``kf (B*2*H*W)``, ``okf (B*H*W)``; ``row (B*H, 3)`` counts per row the
+    normals whose squared length is outside ``[lo2, hi2]``, NaN / negative depths and foreground
+    pixels without a positive finite depth. ``g2`` is the squared grazing threshold."""
+    HW = H * W
+    zero, one = cst[0], cst[2]
     for t in nb.prange(B * H):
         bi, i = t // H, t % H
-        for j in range(W):
-            if has_depth:
-                dd = depth[bi, 0, i, j]
-                if not dd >= 0.0:
-                    row[t, 2] += 1.0
-            if not mask[bi, 0, i, j] > 0.5:
-                continue
-            nx, ny, nz = n[bi, 0, i, j], n[bi, 1, i, j], n[bi, 2, i, j]
+        nb0 = bi * 3 * HW + i * W
+        mb = bi * HW + i * W
+        c_off = 0
+        c_nan = 0
+        c_bad = 0
+        bb = b[i]
+        for j in range(W):  # no branches, no square roots: vectorises
+            nx, ny, nz = nf[nb0 + j], nf[nb0 + HW + j], nf[nb0 + 2 * HW + j]
             sq = nx * nx + ny * ny + nz * nz
-            if not np.isfinite(sq):
-                continue
-            nl = np.sqrt(sq)
-            dev = abs(nl - 1.0)
-            if dev > tol:
-                row[t, 0] += 1.0
-                if dev > row[t, 1]:
-                    row[t, 1] = dev
+            fgv = (mf[mb + j] > 0.5) & np.isfinite(sq)
+            c_off += 1 if (fgv & ((sq < lo2) | (sq > hi2))) else 0
             if has_depth:
-                dd = depth[bi, 0, i, j]
-                if not (dd > 0.0 and np.isfinite(dd)):
-                    row[t, 3] += 1.0
-            ndr = nx * a[j] + ny * b[i] - nz
-            rl = np.sqrt(a[j] * a[j] + b[i] * b[i] + 1.0)
-            rel[bi, i, j] = (-ndr >= grazing * rl * nl) and (nl > 1e-12)
-    for c in range(4):
-        stats[c] = row[:, c].max() if c == 1 else row[:, c].sum()
+                dd = df[mb + j]
+                c_nan += 0 if dd >= zero else 1
+                c_bad += 1 if (fgv & ~((dd > zero) & np.isfinite(dd))) else 0
+            aj = a[j]
+            ndr = nx * aj + ny * bb - nz
+            # -ndr >= grazing |rho| |n|, squared (both sides >= 0)
+            reliable = fgv & (ndr <= zero) & (ndr * ndr >= g2 * (aj * aj + bb * bb + one) * sq) & (sq > 1e-24)
+            relf[mb + j] = one if reliable else zero
+        row[t, 0], row[t, 1], row[t, 2] = c_off, c_nan, c_bad
     for t in nb.prange(B * H):
         bi, i = t // H, t % H
-        for j in range(W):
-            out_k[bi, 0, i, j] = 0.0
-            out_k[bi, 1, i, j] = 0.0
-            out_ok[bi, 0, i, j] = False
-            if not rel[bi, i, j]:
-                continue
-            d0 = depth[bi, 0, i, j] if has_depth else 1.0
-            okr = j + 1 < W and rel[bi, i, j + 1]
-            okl = j >= 1 and rel[bi, i, j - 1]
-            okd = i + 1 < H and rel[bi, i + 1, j]
-            okt = i >= 1 and rel[bi, i - 1, j]
-            if has_depth:
-                if okr:
-                    dq = depth[bi, 0, i, j + 1]
-                    okr = abs(dq - d0) <= jump * min(d0, dq)
-                if okl:
-                    dq = depth[bi, 0, i, j - 1]
-                    okl = abs(dq - d0) <= jump * min(d0, dq)
-                if okd:
-                    dq = depth[bi, 0, i + 1, j]
-                    okd = abs(dq - d0) <= jump * min(d0, dq)
-                if okt:
-                    dq = depth[bi, 0, i - 1, j]
-                    okt = abs(dq - d0) <= jump * min(d0, dq)
-            if not ((okr or okl) and (okd or okt)):
-                continue
-            nu0 = diff(n[bi, 0, i, j + 1] if okr else 0.0, n[bi, 0, i, j - 1] if okl else 0.0, n[bi, 0, i, j], okr, okl)
-            nu1 = diff(n[bi, 1, i, j + 1] if okr else 0.0, n[bi, 1, i, j - 1] if okl else 0.0, n[bi, 1, i, j], okr, okl)
-            nu2 = diff(n[bi, 2, i, j + 1] if okr else 0.0, n[bi, 2, i, j - 1] if okl else 0.0, n[bi, 2, i, j], okr, okl)
-            nv0 = diff(n[bi, 0, i + 1, j] if okd else 0.0, n[bi, 0, i - 1, j] if okt else 0.0, n[bi, 0, i, j], okd, okt)
-            nv1 = diff(n[bi, 1, i + 1, j] if okd else 0.0, n[bi, 1, i - 1, j] if okt else 0.0, n[bi, 1, i, j], okd, okt)
-            nv2 = diff(n[bi, 2, i + 1, j] if okd else 0.0, n[bi, 2, i - 1, j] if okt else 0.0, n[bi, 2, i, j], okd, okt)
-            nx, ny, nz = n[bi, 0, i, j], n[bi, 1, i, j], n[bi, 2, i, j]
-            aj, bi_ = a[j], b[i]
-            inv = 1.0 / (nx * aj + ny * bi_ - nz)
-            pu0, pu1, pu2 = ex - nx * ex * aj * inv, -nx * ex * bi_ * inv, nx * ex * inv
-            pv0, pv1, pv2 = ny * aj * inv, -1.0 + ny * bi_ * inv, -ny * inv
-            e = pu0 * pu0 + pu1 * pu1 + pu2 * pu2
-            f = pu0 * pv0 + pu1 * pv1 + pu2 * pv2
-            g = pv0 * pv0 + pv1 * pv1 + pv2 * pv2
-            l2 = nu0 * pu0 + nu1 * pu1 + nu2 * pu2
-            n2 = nv0 * pv0 + nv1 * pv1 + nv2 * pv2
-            m2 = 0.5 * ((nu0 * pv0 + nu1 * pv1 + nu2 * pv2) + (nv0 * pu0 + nv1 * pu1 + nv2 * pu2))
-            inv_det = 1.0 / (e * g - f * f)
-            h = 0.5 * (e * n2 - 2.0 * f * m2 + g * l2) * inv_det
-            kk = (l2 * n2 - m2 * m2) * inv_det
-            disc = h * h - kk
-            root = np.sqrt(disc) if disc > 0.0 else 0.0
-            out_k[bi, 0, i, j] = h + root
-            out_k[bi, 1, i, j] = h - root
-            out_ok[bi, 0, i, j] = True
+        iu = i - 1 if i >= 1 else 0
+        idn = i + 1 if i + 1 < H else H - 1
+        hu = one if i >= 1 else zero
+        hd = one if i + 1 < H else zero
+        nb0 = bi * 3 * HW
+        mb = bi * HW
+        kb = bi * 2 * HW
+        bb = b[i]
+        last = one if W > 1 else zero
+        if has_depth:
+            _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, 0, 0, min(1, W - 1), zero, last,
+                idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
+            for j in range(1, W - 1):  # the interior: affine indices, no branches, so it vectorises
+                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, j - 1, j + 1, one, one,
+                    idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
+            if W > 1:
+                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, W - 1, W - 2, W - 1, one, zero,
+                    idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
+        else:
+            _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, 0, 0, min(1, W - 1), zero, last,
+                idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
+            for j in range(1, W - 1):
+                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, j - 1, j + 1, one, one,
+                    idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
+            if W > 1:
+                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, W - 1, W - 2, W - 1, one, zero,
+                    idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
 
 
 def core_fast(
@@ -155,14 +194,29 @@ def core_fast(
     dt = np.float64 if normal.dtype == torch.float64 else np.float32
     n = normal.detach().contiguous().numpy()
     mk = mask.detach().to(normal.dtype).contiguous().numpy()
-    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else np.zeros((1, 1, 1, 1), dt)
+    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else None
     av = (a.detach().reshape(-1).to(normal.dtype).numpy() if isinstance(a, torch.Tensor)
           else np.full(W, float(a), dt))
     bv = (b.detach().reshape(-1).to(normal.dtype).numpy() if isinstance(b, torch.Tensor)
           else np.full(H, float(b), dt))
+    if d is None:
+        d = np.zeros(1, dt)  # never read
     k = np.empty((B, 2, H, W), dt)
-    ok = np.empty((B, 1, H, W), np.bool_)
-    stats = np.zeros(4)
-    k_shape(n, mk, d, depth is not None, av, bv, dt(ex), dt(grazing), dt(jump), float(tolerance), k, ok, stats)
+    ok = np.empty((B, 1, H, W), dt)
+    rel = np.empty((B, 1, H, W), dt)
+    row = np.zeros((B * H, 3), np.int64)
+    cst = (dt(0.0), dt(0.5), dt(1.0), dt(2.0))  # a tuple: values, not memory the vectoriser must alias-check
+    tol = min(float(tolerance), 1e30)
+    lo2, hi2 = max(1.0 - tol, 0.0) ** 2, (1.0 + tol) ** 2
+    k_shape(n.reshape(-1), mk.reshape(-1), d.reshape(-1), depth is not None, B, H, W, av, bv, dt(ex),
+            dt(grazing * grazing), dt(jump), dt(lo2), dt(min(hi2, 1e30)), cst, rel.reshape(-1), k.reshape(-1),
+            ok.reshape(-1), row)
+    counts = row.astype(np.float64).sum(0)
+    worst = 0.0
+    if counts[0] > 0:  # the error path only: the worst deviation for the message
+        length = np.sqrt((n.astype(np.float64) ** 2).sum(1, keepdims=True))
+        fgm = (mk > 0.5) & np.isfinite(length)
+        worst = float(np.where(fgm, np.abs(length - 1.0), 0.0).max())
+    stats = np.array([counts[0], worst, counts[1], counts[2]])
     names = ("off_unit", "worst_deviation", "depth_nan_or_negative", "depth_bad_foreground")
-    return torch.from_numpy(k), torch.from_numpy(ok), dict(zip(names, stats.tolist()))
+    return torch.from_numpy(k), torch.from_numpy(ok > 0.5), dict(zip(names, stats.tolist()))
