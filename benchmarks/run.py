@@ -74,6 +74,13 @@ def _compile(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return BL.compile_rows()
 
 
+@register_row("image")
+def _image(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    from . import bench_image
+
+    return bench_image.speed_rows(cfg["main_size"] if cfg["quick"] else 1024, cfg["repeats"])
+
+
 def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], dict[str, Any]]) -> Callable[[dict[str, Any]], list[dict[str, Any]]]:
     funcs = (func,) if isinstance(func, str) else func
 
@@ -98,13 +105,6 @@ def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], di
     return rows
 
 
-@register_row("image")
-def _image(cfg: dict[str, Any]) -> list[dict[str, Any]]:
-    from . import bench_image
-
-    return bench_image.speed_rows(cfg["main_size"] if cfg["quick"] else 1024, cfg["repeats"])
-
-
 ROWS["gbuffer"] = _external("bench_gbuffer", "bench_gbuffer", lambda fn: fn(1024, 7, quick=False))
 ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lambda fn: fn(quick=False))
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
@@ -126,6 +126,10 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
         ok = None if value is None else (value >= limit if op == ">=" else value <= limit)
         out.append({"target": name, "value": value, "op": op, "limit": limit, "pass": ok})
 
+    im = _find(rows, "image curvatures")
+    if im:
+        add(f"image curvatures / curvedness layer ({im['size']}^2, interleaved)", im["x_curvedness"], 1.5, "<=")
+
     s2 = _find(rows, lay, size, 2.0) or _find(rows, lay, size)
     add(f"layer speedup vs naive kornia chain ({size}^2, sigma {s2['sigma'] if s2 else '?'})",
         s2.get("speedup_vs_naive") if s2 else None, 15.0, ">=")
@@ -145,9 +149,6 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     if approx:
         add("fast (two-level, sigma > 4) vs reference max err / range(L), documented bound",
             max(approx), _fast.TWO_LEVEL_ERROR_BOUND, "<=")
-    im = _find(rows, "image curvatures")
-    if im:
-        add(f"image curvatures / curvedness layer ({im['size']}^2, interleaved)", im["x_curvedness"], 1.5, "<=")
     gb = _find(rows, "bench_gbuffer")
     if gb and isinstance(gb.get("result"), dict) and gb["result"].get("ratio") is not None:
         add("G-buffer pass / bare moderngl pass", gb["result"]["ratio"], 1.5, "<=")
