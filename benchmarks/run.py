@@ -74,6 +74,13 @@ def _compile(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return BL.compile_rows()
 
 
+@register_row("image")
+def _image(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    from . import bench_image
+
+    return bench_image.speed_rows(cfg["main_size"] if cfg["quick"] else 1024, cfg["repeats"])
+
+
 def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], dict[str, Any]]) -> Callable[[dict[str, Any]], list[dict[str, Any]]]:
     funcs = (func,) if isinstance(func, str) else func
 
@@ -120,6 +127,10 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     def add(name: str, value: float | None, limit: float, op: str) -> None:
         ok = None if value is None else (value >= limit if op == ">=" else value <= limit)
         out.append({"target": name, "value": value, "op": op, "limit": limit, "pass": ok})
+
+    im = _find(rows, "image curvatures")
+    if im:
+        add(f"image curvatures / curvedness layer ({im['size']}^2, interleaved)", im["x_curvedness"], 1.5, "<=")
 
     s2 = _find(rows, lay, size, 2.0) or _find(rows, lay, size)
     add(f"layer speedup vs naive kornia chain ({size}^2, sigma {s2['sigma'] if s2 else '?'})",
