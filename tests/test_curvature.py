@@ -256,7 +256,7 @@ def _tri() -> tuple[list, list]:
 # ------------------------------------------------------------------ errors
 def test_bad_inputs() -> None:
     mesh = Mesh(*_tri())
-    with pytest.raises(DTypeError, match="expected a torch_arelief.Mesh, got Trimesh"):
+    with pytest.raises(DTypeError, match="expected a torch_arelief.Mesh or vertex arrays .*, got Trimesh"):
         principal_curvatures(trimesh.creation.icosphere(1))
     with pytest.raises(ParameterError, match=r"radius: expected an int >= 2, got 1"):
         principal_curvatures(mesh, radius=1)

@@ -1156,9 +1156,15 @@ def gbuffer_split(st0, st1, thr, normal, position, depth, k, conv, mask):  # pra
             k[b, 1, y, x] = k2
             mask[b, 0, y, x] = 1.0 if (nx != 0.0 or ny != 0.0 or nz != 0.0) else 0.0
             lk = math.sqrt(k1 * k1 + k2 * k2)
-            if lk >= thr and lk > 0.0:
-                conv[b, 0, y, x] = k1 / lk
-                conv[b, 1, y, x] = k2 / lk
+            # the smooth planar ramp of torch_arelief.convexity (smoothstep(0.5 t, 1.5 t, |K|))
+            if thr > 0.0:
+                r = min(max(lk / thr - 0.5, 0.0), 1.0)
+                wr = r * r * (3.0 - 2.0 * r)
+            else:
+                wr = 1.0
+            if lk > 0.0 and wr > 0.0 and math.isfinite(lk):
+                conv[b, 0, y, x] = wr * k1 / lk
+                conv[b, 1, y, x] = wr * k2 / lk
             else:
                 conv[b, 0, y, x] = 0.0
                 conv[b, 1, y, x] = 0.0

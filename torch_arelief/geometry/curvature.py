@@ -25,6 +25,7 @@ from .._checks import check_int, check_positive, require
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 
 __all__ = [
+    "METHODS",
     "PrincipalCurvatures",
     "principal_curvatures",
     "planar_threshold",
@@ -65,30 +66,60 @@ def _as_mesh(mesh: Any) -> Any:
     raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
 
 
-def principal_curvatures(mesh: Any, *, radius: int = 5) -> PrincipalCurvatures:
-    """Principal curvatures of every vertex of ``mesh`` (cached per radius).
+METHODS = ("libigl", "quadric")
 
-    Uses libigl's quadric fit on the ``radius``-ring of each vertex. Vertices
-    that libigl reports as bad (too few neighbours for a fit, unreferenced)
-    or whose values are not finite come back as ``k1 = k2 = 0`` and flagged in
-    ``bad``, so a tiny or partly broken mesh gives a usable, honest result
-    rather than an exception.
+
+def principal_curvatures(
+    mesh_or_vertices: Any,
+    faces: Any = None,
+    *,
+    method: str | None = None,
+    radius: int = 5,
+    rings: int | None = None,
+    smoothing: int | None = None,
+) -> Any:
+    """Principal curvatures of a mesh, or of a batch of frames with fixed faces.
+
+    Two backends:
+
+    - ``"libigl"`` (the default for a :class:`Mesh`): libigl's quadric fit on
+      the ``radius``-ring of each vertex, cached in ``mesh.cache``; about
+      1-2 s per 100k vertices, so computed once per static mesh.
+    - ``"quadric"`` (the default for vertex arrays): the vectorised torch fit
+      of :class:`~torch_arelief.geometry.dynamic_curvature.CurvatureOperator`
+      (one-ring osculating quadric with its tilt terms, then ``smoothing``
+      passes of the curvature tensor) on ``(V, 3)`` or ``(T, V, 3)`` frames, on
+      CPU or CUDA. The same fit as libigl's: with ``rings = radius`` they
+      agree within 5 deg on D for over 99 % of the bunny's vertices; the
+      one-ring default is the per-frame, fast choice (see the README's
+      "Dynamic scenes" section for speed and accuracy). To run many frames,
+      keep a ``CurvatureOperator`` (its topology tables are built once).
 
     Args:
-        mesh: a :class:`~torch_arelief.geometry.mesh.Mesh`; closed meshes must be
-            outward-wound for convex regions to be positive (``load_mesh`` does
-            that).
-        radius: k-ring size of the fit, an int >= 2 (libigl's minimum).
-            Larger is smoother and slower.
+        mesh_or_vertices: a :class:`~torch_arelief.geometry.mesh.Mesh`, or
+            vertex positions ``(V, 3)`` / ``(T, V, 3)`` (numpy or torch) with
+            ``faces``.
+        faces: ``(F, 3)`` triangle indices, required with vertex arrays, not
+            allowed with a Mesh.
+        method: ``"libigl"`` or ``"quadric"``; default: libigl for a Mesh,
+            quadric for arrays.
+        radius: libigl's k-ring size, an int >= 2.
+        rings: quadric fit rings (default 1).
+        smoothing: quadric tensor-smoothing passes (default 1).
 
     Returns:
-        :class:`PrincipalCurvatures` with ``k1, k2`` float64 ``(V,)`` and
-        ``bad`` bool ``(V,)``. The same object is returned on later calls with
-        the same radius; treat it as read-only.
+        For a Mesh: :class:`PrincipalCurvatures` with ``k1, k2`` float64
+        ``(V,)`` numpy arrays and ``bad`` (cached per method and parameters:
+        treat as read-only). For vertex arrays: a
+        :class:`~torch_arelief.geometry.dynamic_curvature.TorchCurvatures` of
+        tensors shaped like the frames (``(V,)`` or ``(T, V)``).
 
     Raises:
-        DTypeError: ``mesh`` is not a Mesh or ``radius`` not an int.
-        ParameterError: ``radius < 2``.
+        DTypeError: ``mesh`` is not a Mesh or arrays, ``radius`` not an int.
+        ParameterError: ``radius < 2``, an unknown ``method``, ``faces`` given
+            with a Mesh or missing with arrays, non-finite vertices (the
+            message names frame and vertex).
+        ShapeError: frames not ``(V, 3)``/``(T, V, 3)`` for these faces.
         MeshError: libigl failed on this mesh (the message names it).
 
     Example:
@@ -98,7 +129,81 @@ def principal_curvatures(mesh: Any, *, radius: int = 5) -> PrincipalCurvatures:
         >>> pc = principal_curvatures(Mesh(s.vertices, s.faces))
         >>> bool(abs(pc.k1.mean() - 0.5) < 0.03 and (pc.k1 >= pc.k2).all())
         True
+        >>> q = principal_curvatures(s.vertices, s.faces)  # torch, per frame
+        >>> round(float(q.k1.mean()), 2)
+        0.5
     """
+    from .mesh import Mesh
+
+    if method is not None and method not in METHODS:
+        raise ParameterError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(mesh_or_vertices, Mesh):
+        if faces is not None:
+            raise ParameterError("faces: a Mesh carries its own faces; pass faces only with vertex arrays")
+        if (method or "libigl") == "quadric":
+            return _quadric_of_mesh(mesh_or_vertices, rings, smoothing)
+        return _libigl(mesh_or_vertices, radius)
+    import torch
+
+    if not isinstance(mesh_or_vertices, (np.ndarray, torch.Tensor, list, tuple)):
+        raise DTypeError(
+            f"mesh: expected a torch_arelief.Mesh or vertex arrays (V, 3) / (T, V, 3), "
+            f"got {type(mesh_or_vertices).__name__}")
+    if faces is None:
+        raise ParameterError(
+            f"faces: vertex arrays need faces (F, 3); got vertices of type {type(mesh_or_vertices).__name__} "
+            "and no faces (or pass a torch_arelief.Mesh)")
+    from .dynamic_curvature import CurvatureOperator, TorchCurvatures
+
+    op = CurvatureOperator(faces, **_quadric_kwargs(rings, smoothing),
+                           num_vertices=_num_vertices(mesh_or_vertices))
+    if (method or "quadric") == "quadric":
+        return op(mesh_or_vertices)
+    # libigl per frame: a reference (slow), same input and output types as the torch path.
+    x = op.check_frames(mesh_or_vertices)
+    f = op.faces.cpu().numpy()
+    out = [_libigl(Mesh(fr.cpu().double().numpy(), f, name=f"frame {t}"), radius) for t, fr in enumerate(x)]
+    k1, k2, bad = (torch.from_numpy(np.stack([getattr(o, a) for o in out])) for a in ("k1", "k2", "bad"))
+    if getattr(mesh_or_vertices, "ndim", 3) == 2:
+        return TorchCurvatures(k1[0], k2[0], bad[0])
+    return TorchCurvatures(k1, k2, bad)
+
+
+def _num_vertices(v: Any) -> int | None:
+    shape = getattr(v, "shape", None)
+    if shape is None:
+        try:
+            shape = np.shape(v)
+        except Exception:  # noqa: BLE001 - check_frames reports the real problem
+            return None
+    return int(shape[-2]) if len(shape) >= 2 else None
+
+
+def _quadric_kwargs(rings: int | None, smoothing: int | None) -> dict[str, int]:
+    from .dynamic_curvature import DEFAULT_RINGS, DEFAULT_SMOOTHING
+
+    return {"rings": DEFAULT_RINGS if rings is None else rings,
+            "smoothing": DEFAULT_SMOOTHING if smoothing is None else smoothing}
+
+
+def _quadric_of_mesh(m: Any, rings: int | None, smoothing: int | None) -> PrincipalCurvatures:
+    import torch
+
+    from .dynamic_curvature import CurvatureOperator
+
+    kw = _quadric_kwargs(rings, smoothing)
+    key = f"principal_curvatures:quadric:r{kw['rings']}:s{kw['smoothing']}"
+    hit = m.cache.get(key)
+    if hit is not None:
+        return hit
+    op = CurvatureOperator(m.faces, m.num_vertices, **kw, dtype=torch.float64)
+    pc = op(torch.from_numpy(np.ascontiguousarray(m.vertices, dtype=np.float64)))
+    result = PrincipalCurvatures(pc.k1.numpy(), pc.k2.numpy(), pc.bad.numpy())
+    m.cache[key] = result
+    return result
+
+
+def _libigl(mesh: Any, radius: int) -> PrincipalCurvatures:
     m = _as_mesh(mesh)
     radius = check_int(radius, "radius", minimum=2)
     key = f"principal_curvatures:r{radius}"
@@ -179,10 +284,14 @@ def planar_threshold(mesh: Any, rel: float = DEFAULT_PLANAR_REL) -> float:
 
 
 def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
-    """The convexity direction ``D = K / |K|``, ``(0, 0)`` where ``|K| < threshold``.
+    """The convexity direction ``D = w(|K|) K / |K|``, fading smoothly to ``(0, 0)`` on planes.
 
-    This is the per-vertex reference; the rasterizer interpolates ``K`` per
-    pixel and normalises with the same rule.
+    ``w = planar_ramp(|K|, threshold)`` (:func:`torch_arelief.convexity.planar_ramp`):
+    0 below ``threshold / 2``, 1 above ``1.5 * threshold``, a C1 smoothstep in
+    between (half weight at the threshold). A hard cut would switch vertices on
+    and off as a deforming surface passes through flatness; the ramp makes D
+    continuous in the curvatures. This is the per-vertex reference; the
+    rasterizer interpolates ``K`` per pixel and applies the same rule.
 
     Args:
         k1: ``(V,)`` larger principal curvature.
@@ -190,7 +299,8 @@ def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
         threshold: planar threshold on ``|K|`` (>= 0, see :func:`planar_threshold`).
 
     Returns:
-        ``(V, 2)`` float64 array of unit vectors ``(d1, d2)`` or zeros.
+        ``(V, 2)`` float64 array: unit vectors ``(d1, d2)`` where ``|K| >= 1.5 t``,
+        shorter ones in the ramp, zeros below ``t / 2``.
 
     Raises:
         ShapeError: ``k1`` and ``k2`` are not 1-D arrays of the same length.
@@ -201,6 +311,8 @@ def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
         >>> d.round(4).tolist()
         [[0.7071, 0.7071], [0.7071, -0.7071], [0.0, 0.0]]
     """
+    from ..convexity import planar_ramp
+
     a = np.asarray(k1, dtype=np.float64)
     b = np.asarray(k2, dtype=np.float64)
     if a.ndim != 1 or b.shape != a.shape:
@@ -213,6 +325,8 @@ def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
     if not math.isfinite(t) or t < 0:
         raise ParameterError(f"threshold: expected a finite number >= 0, got {t}")
     k = np.stack([a, b], axis=1)
-    norm = np.hypot(a, b)[:, None]
-    ok = np.isfinite(norm) & (norm >= t) & (norm > 0)
-    return np.divide(k, norm, out=np.zeros_like(k), where=ok)
+    norm = np.hypot(a, b)
+    w = planar_ramp(norm, t)
+    ok = np.isfinite(norm) & (norm > 0) & (w > 0)
+    scale = np.divide(w, norm, out=np.zeros_like(norm), where=ok)
+    return k * scale[:, None]

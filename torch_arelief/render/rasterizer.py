@@ -11,7 +11,8 @@ Attachments (all ``RGBA32F``)::
 
     0: normal.xyz, coverage        camera-space unit normal facing the eye
     1: position.xyz, depth         camera space; depth = -z (positive)
-    2: k1, k2, D1, D2              interpolated curvature, D = K / |K| per pixel
+    2: k1, k2, D1, D2              interpolated curvature, D = w(|K|) K / |K| per pixel
+                                   (w = planar_ramp, smoothstep(0.5 t, 1.5 t, |K|))
     3+: extra attributes, 4 channels per attachment
 
 Anti-aliasing is **supersampling**: ``samples = s * s`` renders at ``s``
@@ -33,6 +34,7 @@ import torch
 
 from .._checks import check_int, require
 from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
+from ..convexity import planar_ramp
 from ..gbuffer import GBuffer
 from .camera import Camera
 from .context import build_program, context_info, create_context, make_current
@@ -296,7 +298,9 @@ class GLRasterizer:
                 (cached per mesh); an array ``(V, 2)`` of ``(k1, k2)`` or a
                 ``PrincipalCurvatures`` uses those values (for deforming
                 meshes); ``False`` skips curvature (``K = D = 0``).
-            planar_threshold: ``|K|`` below which ``D = 0``; default
+            planar_threshold: ``t`` of the smooth planar ramp: ``D = 0`` below
+                ``t / 2``, unit length above ``1.5 t``, a smoothstep between
+                (see :func:`torch_arelief.convexity.planar_ramp`); default
                 ``planar_threshold(mesh)``.
 
         Returns:
@@ -560,8 +564,9 @@ class GLRasterizer:
                 normal = normal / _channel_norm(normal).clamp_min(1e-12)
                 position, k = position * inv, k * inv
             len_k = _channel_norm(k)
-            scale = torch.where((len_k >= planar_threshold) & (len_k > 0), 1.0 / len_k.clamp_min(1e-30),
-                                torch.zeros_like(len_k))
+            # D = w(|K|) K / |K| with the smooth planar ramp shared by every path.
+            w = planar_ramp(len_k, planar_threshold)
+            scale = torch.where((len_k > 0) & (w > 0), w / len_k.clamp_min(1e-30), torch.zeros_like(len_k))
             convexity = k * scale
             depth = -position[:, 2:3]
         extras: dict[str, torch.Tensor] = {"curvature": k}

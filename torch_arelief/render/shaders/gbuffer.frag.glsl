@@ -4,7 +4,10 @@
 //   o_position  = (p.xyz, k2)         camera space; interpolated k2
 // Everything else is derived after read-back, where it costs less than a third
 // render target costs llvmpipe: coverage = (n != 0), depth = -p.z, and
-// D = K / |K| (0 where |K| < the planar threshold).
+// D = planar_weight(K, t) * K / |K| with the smooth planar ramp below (the same
+// formula as torch_arelief.convexity.planar_ramp). D is formed from K after the
+// supersampled K is averaged, so it is not written here; planar_weight is the
+// GLSL statement of the rule for shaders that shade on the GPU.
 //   o_extra[i]  = raw interpolated extra attributes; channels flagged in
 //                 u_extra_normal are negated on back faces (two-sided), the
 //                 rotation / renormalisation happens after read-back.
@@ -29,6 +32,11 @@ layout(location = 2) out vec4 o_extra[N_EXTRA];
 // silhouettes, where vertex normals and the face disagree) are bent until
 // n . v = FACING_EPS: the smallest change that makes them face the eye.
 const float FACING_EPS = 1e-3;
+
+// Weight of D at curvature K: 0 below t / 2, 1 above 1.5 t, C1 between.
+float planar_weight(vec2 K, float t) {
+    return t > 0.0 ? smoothstep(0.5 * t, 1.5 * t, length(K)) : float(length(K) > 0.0);
+}
 
 void main() {
     vec3 v = u_ortho ? vec3(0.0, 0.0, 1.0) : normalize(-v_position);
