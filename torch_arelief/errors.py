@@ -18,6 +18,7 @@ __all__ = [
     "GLContextError",
     "ShaderError",
     "MissingDependencyError",
+    "VideoError",
 ]
 
 
@@ -55,6 +56,10 @@ class GLContextError(AReliefError, RuntimeError):
 
 class ShaderError(AReliefError, RuntimeError):
     """A GLSL shader failed to compile or link; the message names the file and line."""
+
+
+class VideoError(AReliefError, ValueError):
+    """An animation output cannot be written: unknown format, unwritable path, encoder failure."""
 
 
 class MissingDependencyError(AReliefError, ImportError):

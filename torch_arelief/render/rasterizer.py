@@ -90,6 +90,40 @@ def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
     return a
 
 
+def _per_frame(value: Any, name: str, n: int, c: int) -> np.ndarray:
+    """``(T, n, c)`` float32 array of finite values (``(n, c)`` becomes ``T = 1``)."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        a = np.asarray(value, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise DTypeError(f"{name}: expected a numeric (T, {n}, {c}) array, got {type(value).__name__}") from None
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (n, c) or a.shape[0] == 0:
+        raise ShapeError(f"{name}: expected shape (T, {n}, {c}), got {a.shape}")
+    bad = ~np.isfinite(a).all(axis=2)
+    if bad.any():
+        t, v = (int(i) for i in np.argwhere(bad)[0])
+        raise ParameterError(f"{name}: frame {t}, vertex {v} is not finite ({a[t, v].tolist()})")
+    return a
+
+
+def _frame_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals of every frame ``(T, V, 3)`` float32, as ``Mesh.vertex_normals``."""
+    out = np.zeros_like(pos)
+    idx = faces.reshape(-1)
+    for t in range(pos.shape[0]):
+        p = pos[t].astype(np.float64)
+        fn = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])  # 2 * area
+        vn = np.stack([np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(p)) for c in range(3)], 1)
+        ln = np.linalg.norm(vn, axis=1, keepdims=True)
+        vn = np.divide(vn, ln, out=np.zeros_like(vn), where=ln > 0)
+        vn[ln[:, 0] == 0] = (0.0, 0.0, 1.0)
+        out[t] = vn
+    return out
+
+
 def _fused_split_available() -> bool:
     """Whether the numba read-back kernel (the optional ``fast`` extra) can be used."""
     try:
@@ -149,6 +183,16 @@ class _MeshBuffers:
         self.extras: dict[int, Any] = {}   # pass index -> buffer
         self.vaos: dict[tuple[int, int], Any] = {}  # (pass index, slots) -> vao
         self.num_vertices = mesh.num_vertices
+        # True once render_frames wrote other positions into vbo: the next plain
+        # render of the mesh uploads its own vertices again (vbo only, no rebuild).
+        self.vertices_replaced = False
+
+    def write_vertices(self, positions: np.ndarray, normals: np.ndarray) -> None:
+        """Overwrite the interleaved position/normal buffer in place (same size: no reallocation)."""
+        data = np.empty((self.num_vertices, 6), np.float32)
+        data[:, :3] = positions
+        data[:, 3:] = normals
+        self.vbo.write(data.tobytes())
 
     def write_curvature(self, k: Any, source: str | None) -> None:
         """Upload ``(V, 2)`` curvature (``k`` may be a function making it) unless already there."""
@@ -341,13 +385,93 @@ class GLRasterizer:
 
     render = __call__
 
+    def render_frames(
+        self,
+        mesh: Any,
+        vertices: Any,
+        camera: Camera | Sequence[Camera],
+        *,
+        curvature: Any = None,
+        normals: Any = None,
+        planar_threshold: float | None = None,
+    ) -> GBuffer:
+        """Render ``T`` frames of a deforming mesh (fixed faces) as one batch ``B = T``.
+
+        The mesh's GL buffers (index buffer, vertex arrays, programs, targets)
+        are made once and kept; each frame only rewrites the vertex and
+        curvature buffers in place, so a deforming mesh costs an upload of
+        ``V x 8`` floats per frame, not a rebuild.
+
+        Args:
+            mesh: the :class:`~torch_arelief.Mesh` carrying the faces (e.g.
+                :attr:`~torch_arelief.animation.MeshSequence.base`); its own
+                vertices are restored for later plain renders.
+            vertices: ``(T, V, 3)`` positions per frame (numpy or torch).
+            camera: one :class:`~torch_arelief.Camera` for every frame or a
+                sequence of ``T`` (turntable, zoom).
+            curvature: ``(T, V, 2)`` per-frame ``(k1, k2)``, or ``None``
+                (``K = D = 0``).
+            normals: ``(T, V, 3)`` per-frame vertex normals; default
+                area-weighted normals of each frame.
+            planar_threshold: as in :meth:`__call__`; default
+                ``planar_threshold(mesh)`` (one value for the whole sequence,
+                so D does not flicker with the bounding box).
+
+        Returns:
+            A :class:`~torch_arelief.GBuffer` with ``B = T``, as :meth:`__call__`.
+
+        Raises:
+            DTypeError: ``mesh`` is not a Mesh, a camera is not a Camera.
+            ShapeError: arrays not ``(T, V, C)`` for this mesh, or ``T`` cameras
+                do not match ``T`` frames.
+            ParameterError: non-finite values, a bad threshold.
+            GLContextError: the rasterizer was released.
+        """
+        if self._released:
+            raise GLContextError("GLRasterizer: this rasterizer was released; create a new one")
+        from ..geometry.mesh import Mesh
+
+        if not isinstance(mesh, Mesh):
+            raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
+        n = mesh.num_vertices
+        pos = _per_frame(vertices, "vertices", n, 3)
+        T = pos.shape[0]
+        cameras = [camera] * T if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        if not cameras or not all(isinstance(c, Camera) for c in cameras):
+            raise DTypeError(f"camera: expected a Camera or a list of Cameras, got {camera!r}")
+        if len(cameras) != T:
+            raise ShapeError(f"camera: expected one camera or {T} (one per frame), got {len(cameras)}")
+        nrm = _frame_normals(pos, mesh.faces) if normals is None else _per_frame(normals, "normals", n, 3)
+        if nrm.shape[0] != T:
+            raise ShapeError(f"normals: expected {T} frames, got {nrm.shape[0]}")
+        kk = None if curvature is None else _per_frame(curvature, "curvature", n, 2)
+        if kk is not None and kk.shape[0] != T:
+            raise ShapeError(f"curvature: expected {T} frames, got {kk.shape[0]}")
+        _, _, thr = self._curvature(mesh, False, planar_threshold)
+        make_current(self.ctx)
+        bufs = self._buffers(mesh)
+        zeros = np.zeros((n, 2), np.float32)
+
+        def upload(b: int) -> None:
+            bufs.write_vertices(pos[b], nrm[b])
+            bufs.write_curvature(zeros if kk is None else kk[b], None)
+
+        bufs.vertices_replaced = True
+        core, extra_stages = self._draw(mesh, cameras, zeros, None, thr, None, set(), before_item=upload)
+        return self._assemble(core, extra_stages, [], set(), cameras, thr)
+
     def _draw(
         self, mesh: Any, cameras: list[Camera], k: Any, k_source: str | None, thr: float,
-        extra: np.ndarray | None, normal_groups: set[int],
+        extra: np.ndarray | None, normal_groups: set[int], before_item: Any = None,
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
         ctx = self.ctx
         bufs = self._buffers(mesh)
-        bufs.write_curvature(k, k_source)
+        if before_item is None and bufs.vertices_replaced:
+            bufs.write_vertices(mesh.vertices.astype(np.float32), np.asarray(mesh.vertex_normals, np.float32))
+            bufs.vertices_replaced = False
+            bufs.curv_source = None
+        if before_item is None:
+            bufs.write_curvature(k, k_source)
 
         slots_total = 0 if extra is None else extra.shape[1] // 4
         passes = [(0, min(slots_total, self._max_slots))]
@@ -382,6 +506,8 @@ class GLRasterizer:
             vao = bufs.vao(ctx, prog, pass_index, slots, chunk)
             fbo.use()
             for b, cam in enumerate(cameras):
+                if before_item is not None:
+                    before_item(b)
                 prog["u_view"].write(np.ascontiguousarray(cam.view_matrix().T, np.float32).tobytes())
                 prog["u_proj"].write(np.ascontiguousarray(cam.projection_matrix(aspect).T, np.float32).tobytes())
                 prog["u_ortho"].value = cam.is_orthographic

@@ -1,0 +1,226 @@
+"""Rendering a :class:`MeshSequence` frame by frame: curvature, G-buffer, style.
+
+:class:`Animator` is the composition behind ``arelief animate``: curvature by
+the torch backend (once for a rigid shot, per frame where the shape changes),
+:meth:`GLRasterizer.render_frames` (vertex buffers rewritten in place), and one
+style module built once. The curvedness scale ``L0`` is fitted on the first
+frame and kept: re-fitting it per frame would rescale ``S`` every frame and
+bring back the popping that the descriptor avoids.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+import torch
+
+from .._checks import check_int, check_positive
+from ..errors import DTypeError, ParameterError, ShapeError
+from .sequence import MeshSequence
+
+__all__ = ["Animator", "turntable_cameras", "zoom_cameras", "DEFAULT_PITCH"]
+
+#: Pitch of the default animation camera (degrees, looking slightly down).
+DEFAULT_PITCH = 15.0
+
+
+def turntable_cameras(camera: Any, degrees: float, frames: int) -> list[Any]:
+    """``frames`` cameras orbiting the target by ``degrees`` in all, in equal steps.
+
+    The step is ``degrees / frames``, so a 360-degree turntable loops without
+    a repeated frame.
+    """
+    n = check_int(frames, "frames", minimum=1)
+    return [camera.orbit(yaw=float(degrees) * i / n) for i in range(n)]
+
+
+def zoom_cameras(camera: Any, start: float, end: float, frames: int) -> list[Any]:
+    """``frames`` cameras from ``start`` to ``end`` times the camera's distance, geometrically.
+
+    A geometric progression is a constant zoom speed on screen: distance
+    ``x (1 + eps)`` per frame.
+    """
+    n = check_int(frames, "frames", minimum=1)
+    a, b = check_positive(start, "zoom start"), check_positive(end, "zoom end")
+    d0 = camera.distance
+    f = [a * (b / a) ** (i / max(1, n - 1)) for i in range(n)]
+    return [camera.orbit(distance=d0 * s) for s in f]
+
+
+class Animator:
+    """Renders sequences in one style at one size, keeping everything that can be kept.
+
+    Args:
+        style: one of :data:`torch_arelief.pipeline.SHADING_STYLES`
+            (``exaggerated`` uses image-space smoothed normals here).
+        size: ``(H, W)``.
+        arm, sigma, light, background, toon, contrast, num_scales,
+            temperature: as :func:`torch_arelief.pipeline.build_shader`.
+        scale: the curvedness scale ``L0``; default: fitted on the first frame
+            rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
+        samples: supersampling (0, 1, 4, 9, ...).
+        rings, smoothing: the curvature operator's (torch backend).
+        batch: frames per curvature and raster batch.
+        device: where the curvature runs (CPU default; ``"cuda"`` when present).
+
+    Attributes:
+        timings: accumulated seconds per stage (``curvature``, ``raster``,
+            ``shade``) over every frame rendered.
+    """
+
+    def __init__(
+        self,
+        style: str = "cel",
+        size: int | tuple[int, int] = (512, 512),
+        *,
+        arm: Any = None,
+        sigma: float | None = None,
+        scale: float | None = None,
+        light: Any = None,
+        background: Any = 1.0,
+        toon: Any = None,
+        contrast: float | None = None,
+        num_scales: int | None = None,
+        temperature: float | None = None,
+        samples: int = 0,
+        rings: int | None = None,
+        smoothing: int | None = None,
+        batch: int = 4,
+        device: Any = None,
+    ) -> None:
+        from ..pipeline import SHADING_STYLES
+
+        if style not in SHADING_STYLES:
+            raise ParameterError(f"style: expected one of {', '.join(SHADING_STYLES)}, got {style!r}")
+        self.style = style
+        self.size = (size, size) if isinstance(size, int) else tuple(size)
+        self.shader_kwargs = dict(arm=arm, sigma=sigma, light=light, background=background, toon=toon,
+                                  contrast=contrast, num_scales=num_scales, temperature=temperature)
+        self.scale = None if scale is None else check_positive(scale, "scale")
+        self.samples = samples
+        self.batch = check_int(batch, "batch", minimum=1)
+        self.curvature_kwargs: dict[str, Any] = {}
+        if rings is not None:
+            self.curvature_kwargs["rings"] = rings
+        if smoothing is not None:
+            self.curvature_kwargs["smoothing"] = smoothing
+        if device is not None:
+            self.curvature_kwargs["device"] = device
+        self.timings = {"curvature": 0.0, "raster": 0.0, "shade": 0.0}
+        self._rast: Any = None
+        self._shader: Any = None
+
+    # ----------------------------------------------------------------- public
+    @property
+    def rasterizer(self) -> Any:
+        if self._rast is None:
+            from ..render.rasterizer import GLRasterizer
+
+            self._rast = GLRasterizer(self.size, samples=self.samples)
+        return self._rast
+
+    def default_camera(self, seq: MeshSequence, yaw: float = 0.0, pitch: float = DEFAULT_PITCH) -> Any:
+        """A camera fitted to the union of all frames (so nothing leaves the view)."""
+        from ..geometry.mesh import Mesh
+        from ..render.camera import Camera
+
+        pts = seq.frames.reshape(-1, 3)
+        lo, hi = pts.min(0), pts.max(0)
+        box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        hull = Mesh(box, np.array([[0, 1, 2]]), name="bounds")
+        h, w = self.size
+        return Camera.fit(hull, yaw=yaw, pitch=pitch, aspect=w / h)
+
+    def fit_scale(self, gbuffer: Any) -> float:
+        """``L0`` for this animation from a G-buffer of its first frame (kept afterwards)."""
+        from ..relief import DEFAULT_SIGMA, auto_scale
+
+        sigma = self.shader_kwargs["sigma"] or DEFAULT_SIGMA
+        return auto_scale(gbuffer.normal[:1], gbuffer.mask[:1], sigma)
+
+    def frames(self, seq: MeshSequence, cameras: Any, *, static: bool | None = None,
+               skip: Sequence[int] = ()) -> Iterator[tuple[int, torch.Tensor]]:
+        """Yield ``(index, image (C, H, W))`` for every frame of ``seq``.
+
+        Args:
+            seq: the frames (one frame with several cameras is a rigid shot).
+            cameras: one camera or one per frame; with a single-frame ``seq``
+                and ``N`` cameras, ``N`` images of that frame.
+            static: compute curvature once (default: whether every frame is
+                the same shape).
+            skip: frame indices not to render (resuming a frames folder); frame
+                0 is always rendered, since ``L0`` is fitted on it.
+        """
+        from ..render.camera import Camera
+
+        cams = [cameras] if isinstance(cameras, Camera) else list(cameras)
+        if not cams or not all(isinstance(c, Camera) for c in cams):
+            raise DTypeError(f"cameras: expected a Camera or a list of Cameras, got {cameras!r}")
+        T = len(seq)
+        if T == 1 and len(cams) > 1:
+            n = len(cams)
+            static = True
+        else:
+            n = T
+            if len(cams) == 1:
+                cams = cams * T
+            if len(cams) != T:
+                raise ShapeError(f"cameras: expected one camera or {T} (one per frame), got {len(cams)}")
+        static = seq.is_static if static is None else static
+        skip_set = {int(i) for i in skip if int(i) != 0}
+        todo = [i for i in range(n) if i not in skip_set]
+        k_static = None
+        if static:
+            t0 = time.perf_counter()
+            k_static = seq.curvatures([0], **self.curvature_kwargs)[0]
+            self.timings["curvature"] += time.perf_counter() - t0
+        for b0 in range(0, len(todo), self.batch):
+            idx = todo[b0:b0 + self.batch]
+            t0 = time.perf_counter()
+            if static:
+                k = k_static
+            else:
+                k = seq.curvatures(idx, batch=self.batch, **self.curvature_kwargs)
+            t1 = time.perf_counter()
+            rast = self.rasterizer
+            if static:
+                fi = [0] * len(idx) if T == 1 else idx
+                if all(np.array_equal(seq.frames[f], seq.base.vertices) for f in set(fi)):
+                    gb = rast(seq.base, [cams[i] for i in idx], curvature=k)
+                else:
+                    gb = rast.render_frames(seq.base, seq.frames[fi], [cams[i] for i in idx],
+                                            curvature=np.repeat(k[None], len(idx), 0))
+            else:
+                gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k)
+            t2 = time.perf_counter()
+            if self._shader is None:
+                from ..pipeline import build_shader
+
+                scale = self.scale if self.scale is not None else self.fit_scale(gb)
+                self.scale = scale
+                self._shader = build_shader(self.style, scale=scale, source="image", **self.shader_kwargs)
+            with torch.no_grad():
+                img = self._shader(gb)
+            t3 = time.perf_counter()
+            self.timings["curvature"] += t1 - t0
+            self.timings["raster"] += t2 - t1
+            self.timings["shade"] += t3 - t2
+            for j, i in enumerate(idx):
+                yield i, img[j]
+
+    def render(self, seq: MeshSequence, cameras: Any, **kwargs: Any) -> torch.Tensor:
+        """All frames as one ``(T, C, H, W)`` float tensor (for measuring; see :meth:`frames`)."""
+        return torch.stack([im for _, im in self.frames(seq, cameras, **kwargs)])
+
+    def release(self) -> None:
+        """Free the GL context."""
+        if self._rast is not None:
+            self._rast.release()
+            self._rast = None
+
+    def __enter__(self) -> "Animator":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
