@@ -25,7 +25,7 @@ __all__ = ["main", "build_parser"]
 # Subcommands that live in their own subpackages. Each module defines
 # ``add_parser(subparsers)`` (cheap: no heavy import at module level) and
 # ``run(args) -> int``; add one line here to plug a new command in.
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = (".animation.cli",)
 
 STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
 

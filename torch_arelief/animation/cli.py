@@ -1,0 +1,152 @@
+"""``arelief animate``: render a turntable, a zoom or a blend-shape animation to MP4, GIF or PNG frames."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
+
+_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
+
+
+def parse_blend(text: str) -> list[list[float]]:
+    """``W0:W1:...`` keyframes, each ``w1,w2,...`` (one weight per target mesh)."""
+    try:
+        keys = [[float(v) for v in part.split(",")] for part in text.split(":") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected keyframes W0:W1:... of comma-separated weights such as 0,0:1,0:0,1, got {text!r}") from None
+    if not keys:
+        raise argparse.ArgumentTypeError(f"expected at least one keyframe, got {text!r}")
+    if len({len(k) for k in keys}) != 1:
+        raise argparse.ArgumentTypeError(f"every keyframe needs the same number of weights, got {text!r}")
+    return keys
+
+
+def parse_zoom(text: str) -> tuple[float, float]:
+    """``FROM:TO`` distance factors (1 = the fitted view)."""
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FROM:TO distance factors such as 1:0.5, got {text!r}") from None
+    if not (a > 0 and b > 0):
+        raise argparse.ArgumentTypeError(f"expected positive distance factors, got {text!r}")
+    return a, b
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    from ..cli import _background, _floats, _size
+
+    p = subparsers.add_parser(
+        "animate",
+        help="render an animation (turntable, zoom, blend shapes) to MP4, GIF or PNG frames",
+        description=(
+            "Render an animation of MESH with curvature recomputed per frame where the shape changes "
+            "(torch backend, topology tables built once). Exactly one of --turntable, --zoom or --blend. "
+            "With --blend, the first MESH is the base B0 and the others are blend shapes B1..BK with the "
+            "same connectivity: V(w) = B0 + sum_k w_k (B_k - B0). "
+            "The curvedness scale L0 is fitted once on the first frame and kept for the whole animation "
+            "(re-fitting it per frame would rescale the descriptor every frame and bring back popping); "
+            "pass --scale to set it yourself."),
+        epilog="examples:\n"
+               "  arelief animate bunny.obj --turntable 360 --frames 72 -o bunny.mp4\n"
+               "  arelief animate ogre/bs_rest.obj ogre/bs_smile.obj ogre/bs_angry.obj "
+               "--blend 0,0:1,0:0,1:0,0 --frames 48 --style xtoon -o ogre.gif\n"
+               "  arelief animate lucy.obj --zoom 1:0.4 --frames 60 -o frames/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("mesh", nargs="+", help="mesh file(s); several only with --blend")
+    motion = p.add_mutually_exclusive_group(required=True)
+    motion.add_argument("--turntable", type=float, metavar="DEG", help="orbit the camera by DEG degrees in all")
+    motion.add_argument("--zoom", type=parse_zoom, metavar="FROM:TO",
+                        help="camera distance from FROM to TO times the fitted view's (geometric steps)")
+    motion.add_argument("--blend", type=parse_blend, metavar="W0:W1:...",
+                        help="blend-shape keyframes, evenly spaced, each one comma-separated weight per target")
+    p.add_argument("--frames", type=int, required=True, help="number of frames")
+    p.add_argument("--fps", type=float, default=24.0, help="frames per second (default: %(default)s)")
+    p.add_argument("--style", choices=_STYLES, default="cel", help="shading style (default: %(default)s)")
+    p.add_argument("-o", "--output", required=True,
+                   help="out.mp4, out.gif, or a folder ending in '/' for PNG frames (resumes: existing frames are kept)")
+    p.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size (default: 512x512)")
+    p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees")
+    p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default 15)")
+    p.add_argument("--samples", type=int, default=0, help="supersampling sub-samples per pixel (0, 4, 9, ...)")
+    p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="Apparent Relief Map")
+    p.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
+    p.add_argument("--scale", type=float, default=None,
+                   help="curvedness normalisation L0 (default: fitted on the first frame, then kept)")
+    p.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL", help="light azimuth, elevation (deg)")
+    p.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B", help="background colour")
+    p.add_argument("--rings", type=int, default=None, help="curvature fit rings (default 1; libigl's default look: 5, slower)")
+    p.add_argument("--smoothing", type=int, default=None, help="curvature tensor smoothing passes (default 1)")
+    p.add_argument("--batch", type=int, default=4, help="frames per curvature / raster batch")
+    p.add_argument("--device", default=None, help="where curvature runs (cpu, cuda)")
+    return p
+
+
+def _sequence(args: argparse.Namespace) -> Any:
+    from ..errors import ParameterError
+    from ..geometry.mesh import load_mesh
+    from .sequence import MeshSequence, keyframe_weights
+
+    if args.blend is not None:
+        if len(args.mesh) < 2:
+            raise ParameterError("--blend: needs a base mesh and at least one blend shape (two or more MESH files)")
+        shapes = MeshSequence.from_files(args.mesh)
+        k = len(args.mesh) - 1
+        if len(args.blend[0]) != k:
+            raise ParameterError(
+                f"--blend: each keyframe needs {k} weight(s), one per blend shape "
+                f"({', '.join(args.mesh[1:])}), got {len(args.blend[0])}")
+        w = keyframe_weights(args.blend, args.frames)
+        return MeshSequence.from_blend(shapes.frames[0], list(shapes.frames[1:]), w, shapes.faces, name=shapes.name)
+    if len(args.mesh) != 1:
+        raise ParameterError(f"MESH: --turntable and --zoom take one mesh, got {len(args.mesh)} (several need --blend)")
+    m = load_mesh(args.mesh[0])
+    return MeshSequence(m.vertices[None], m.faces, name=args.mesh[0])
+
+
+def run(args: argparse.Namespace) -> int:
+    from .._checks import check_int, check_positive
+    from ..errors import ParameterError
+    from ..render.camera import Light
+    from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
+    from .video import VideoWriter, check_output
+
+    check_int(args.frames, "--frames", minimum=1)
+    check_positive(args.fps, "--fps")
+    if args.samples not in (0, 1) and int(args.samples ** 0.5) ** 2 != args.samples:
+        raise ParameterError(f"--samples: expected 0, 1 or a square number, got {args.samples}")
+    path, kind = check_output(args.output)          # before any work: a typed error, not a late crash
+    seq = _sequence(args)
+    light = Light.from_angles(*args.light) if args.light is not None else None
+    anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
+                    background=args.background, samples=args.samples, rings=args.rings,
+                    smoothing=args.smoothing, batch=args.batch, device=args.device)
+    pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
+    with anim:
+        cam = anim.default_camera(seq, yaw=args.yaw, pitch=pitch)
+        if args.turntable is not None:
+            cams: Any = turntable_cameras(cam, args.turntable, args.frames)
+        elif args.zoom is not None:
+            cams = zoom_cameras(cam, args.zoom[0], args.zoom[1], args.frames)
+        else:
+            cams = cam
+        writer = VideoWriter(path, fps=args.fps)
+        skip = [i for i in range(args.frames) if kind == "frames" and writer.frame_path(i).exists()]
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.frames, initial=len([i for i in skip if i != 0]), unit="frame",
+                   desc=f"animate {kind}", disable=not sys.stderr.isatty())
+        with writer:
+            for i, image in anim.frames(seq, cams, skip=skip):
+                if kind == "frames" and i in skip:
+                    continue  # frame 0 re-rendered only to fit L0
+                writer.append(image, index=i)
+                bar.update(1)
+        bar.close()
+        print(f"L0 = {anim.scale:.6g} (fitted on the first frame)" if args.scale is None else f"L0 = {anim.scale:.6g}",
+              file=sys.stderr)
+    print(path.resolve())
+    return 0
