@@ -101,6 +101,7 @@ def _external(module: str, func: str | tuple[str, ...], call: Callable[[Any], di
 ROWS["gbuffer"] = _external("bench_gbuffer", "bench_gbuffer", lambda fn: fn(1024, 7, quick=False))
 ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lambda fn: fn(quick=False))
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
+ROWS["dynamic"] = _external("bench_dynamic", "bench_dynamic", lambda fn: fn(quick=False, out=fn.__globals__["OUT"]))
 
 
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:

@@ -18,6 +18,10 @@ _LAZY = {
     "principal_curvatures": "geometry.curvature",
     "convexity_direction": "geometry.curvature",
     "builtin_scene": "geometry.scene",
+    "CurvatureOperator": "geometry.dynamic_curvature",
+    # dynamic scenes
+    "MeshSequence": "animation.sequence",
+    "Animator": "animation.render",
     # rendering
     "Camera": "render.camera",
     "Light": "render.camera",
@@ -53,6 +57,7 @@ _LAZY = {
     "GLContextError": "errors",
     "ShaderError": "errors",
     "MissingDependencyError": "errors",
+    "VideoError": "errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -1,0 +1,322 @@
+"""Dynamic scenes: per-frame curvature, end-to-end animation speed, temporal coherence.
+
+``python -m benchmarks.bench_dynamic [--quick] [--out FILE]`` prints three
+tables and writes ``benchmarks/dynamic_results.json`` (atomically):
+
+1. curvature per frame at 100k vertices (a jittered torus): the torch
+   backend one frame at a time and amortised over a batch, against libigl's
+   default (5-ring) on the same mesh, interleaved so the ratio is from one
+   machine state;
+2. an animation of a 100k-vertex blend shape (two tori) at 512^2 end to end:
+   curvature, G-buffer, cel shading and MP4 encoding, as frames per second;
+3. coherence on the shared meshes (bunny turntable and zoom, ogre blend):
+   continuity slope, pops ratio and relative flicker per style, and for the
+   turntable the relative flicker with per-frame curvature (the mesh rotated
+   and its curvature recomputed every frame) over the static one (camera
+   orbit, curvature once).
+
+GPU figures are measured only where CUDA is present (``cuda`` keys).
+Quick mode (small meshes, few frames) checks that it runs; its numbers mean
+nothing about speed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .harness import interleaved_ms, machine_info, set_threads
+
+__all__ = ["bench_dynamic", "main"]
+
+OUT = Path(__file__).resolve().parent / "dynamic_results.json"
+MESHES = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[1].parent / "shared" / "meshes"))
+STYLES = ("lambert", "cel", "xtoon", "descriptor", "counter", "exaggerated")
+
+
+def _torus(nu: int, nv: int, R: float = 1.0, r: float = 0.35, jitter: float = 0.3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    th = (i + jitter * rng.uniform(-0.5, 0.5, i.shape)) * 2 * np.pi / nu
+    ph = (j + jitter * rng.uniform(-0.5, 0.5, j.shape)) * 2 * np.pi / nv
+    v = np.stack([(R + r * np.cos(ph)) * np.cos(th), (R + r * np.cos(ph)) * np.sin(th), r * np.sin(ph)], -1)
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return v.reshape(-1, 3), f
+
+
+# ------------------------------------------------------------------ curvature
+def curvature_rows(quick: bool) -> dict[str, Any]:
+    from torch_arelief.geometry.curvature import principal_curvatures
+    from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
+    from torch_arelief.geometry.mesh import Mesh
+
+    nu, nv = (200, 100) if quick else (400, 250)
+    v, f = _torus(nu, nv)
+    x1 = torch.tensor(v, dtype=torch.float32)
+    batch = 4
+    xb = x1.expand(batch, -1, -1).contiguous()
+    t0 = time.perf_counter()
+    op = CurvatureOperator(f, len(v))
+    topo_ms = (time.perf_counter() - t0) * 1e3
+
+    def igl() -> None:
+        m = Mesh(v, f)  # a fresh mesh: no cache
+        principal_curvatures(m)
+
+    reps = 2 if quick else 5
+    threads = torch.get_num_threads()
+    # One thread as well as all cores: on a shared 2-core VM a second torch thread that
+    # has to wait for a busy core made elementwise kernels several times slower here.
+    ms = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb), "libigl": igl},
+                        repeats=reps, warmup=1, counts={"libigl": max(1, reps // 2 + 1)})
+    torch.set_num_threads(1)
+    ms1 = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb)}, repeats=reps, warmup=1)
+    torch.set_num_threads(threads)
+    out = {"vertices": len(v), "topology_ms": topo_ms, "threads": threads, "torch_ms": ms["torch"],
+           "torch_batch_ms_per_frame": ms["torch_batch"] / batch, "batch": batch, "libigl_ms": ms["libigl"],
+           "torch_ms_1thread": ms1["torch"], "torch_batch_ms_per_frame_1thread": ms1["torch_batch"] / batch,
+           "speedup": ms["libigl"] / ms["torch"], "speedup_batch": ms["libigl"] / (ms["torch_batch"] / batch)}
+    if torch.cuda.is_available():
+        opc = CurvatureOperator(f, len(v), device="cuda")
+        xc = xb.cuda()
+
+        def cuda_run() -> None:
+            opc(xc)
+            torch.cuda.synchronize()
+
+        out["cuda_batch_ms_per_frame"] = interleaved_ms({"c": cuda_run}, repeats=reps, warmup=2)["c"] / batch
+    else:
+        out["cuda_batch_ms_per_frame"] = "not measured (no CUDA device)"
+    return out
+
+
+# ---------------------------------------------------------------- end to end
+def end_to_end(quick: bool) -> dict[str, Any]:
+    from torch_arelief.animation import MeshSequence, keyframe_weights
+    from torch_arelief.animation.render import Animator
+    from torch_arelief.animation.video import VideoWriter
+
+    nu, nv = (100, 50) if quick else (400, 250)
+    va, f = _torus(nu, nv, R=1.0, r=0.35)
+    vb, _ = _torus(nu, nv, R=1.2, r=0.5)
+    frames, size = (4, 128) if quick else (24, 512)
+    seq = MeshSequence.from_blend(va, [vb], keyframe_weights([[0.0], [1.0], [0.0]], frames), f, name="tori")
+    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size)) as anim:
+        cam = anim.default_camera(seq, pitch=35.0)
+        # warm-up: GL context, programs, the operator's tables
+        for _ in anim.frames(MeshSequence(seq.frames[:2], f), cam):
+            pass
+        anim.timings = {k: 0.0 for k in anim.timings}
+        t0 = time.perf_counter()
+        enc = 0.0
+        with VideoWriter(Path(tmp) / "a.mp4", fps=24) as w:
+            for _, img in anim.frames(seq, cam):
+                te = time.perf_counter()
+                w.append(img)
+                enc += time.perf_counter() - te
+            te = time.perf_counter()
+        enc += time.perf_counter() - te
+        wall = time.perf_counter() - t0
+    stages = {k: 1e3 * v / frames for k, v in anim.timings.items()}
+    stages["encode"] = 1e3 * enc / frames
+    return {"vertices": len(va), "size": size, "frames": frames, "fps": frames / wall,
+            "ms_per_frame": 1e3 * wall / frames, "stage_ms_per_frame": stages,
+            "cuda": "not measured (no CUDA device)" if not torch.cuda.is_available() else "see curvature cuda row"}
+
+
+# ------------------------------------------------------------------ coherence
+class _Shots:
+    """G-buffers of a shot, shaded by every style with L0 fitted on the shot's first frame."""
+
+    def __init__(self, size: int) -> None:
+        from torch_arelief.render.rasterizer import GLRasterizer
+
+        self.size = size
+        self.rast = GLRasterizer((size, size))
+
+    def gbuffers(self, seq: Any, cams: list, static: bool) -> Any:
+        from torch_arelief.gbuffer import GBuffer
+
+        if static:
+            k = seq.curvatures([0])[0]
+            parts = [self.rast(seq.base, cams[i:i + 8], curvature=k) for i in range(0, len(cams), 8)]
+        else:
+            k = seq.curvatures()
+            parts = [self.rast.render_frames(seq.base, seq.frames[i:i + 8], cams[i:i + 8], curvature=k[i:i + 8])
+                     for i in range(0, len(cams), 8)]
+        return GBuffer(**{n: torch.cat([getattr(p, n) for p in parts]) for n in
+                          ("normal", "convexity", "depth", "position", "mask")})
+
+
+def _shade_all(gb: Any, styles: tuple[str, ...], scale: float) -> dict[str, torch.Tensor]:
+    from torch_arelief.gbuffer import GBuffer
+    from torch_arelief.pipeline import build_shader
+
+    out = {}
+    n = gb.normal.shape[0]
+    for style in styles:
+        sh = build_shader(style, scale=scale, source="image")
+        imgs = []
+        with torch.no_grad():
+            for i in range(0, n, 8):
+                part = GBuffer(normal=gb.normal[i:i + 8], convexity=gb.convexity[i:i + 8], depth=gb.depth[i:i + 8],
+                               position=gb.position[i:i + 8], mask=gb.mask[i:i + 8])
+                imgs.append(sh(part))
+        out[style] = torch.cat(imgs)
+    return out
+
+
+def coherence(quick: bool) -> dict[str, Any]:
+    from torch_arelief.animation import MeshSequence
+    from torch_arelief.animation import coherence as co
+    from torch_arelief.animation.render import Animator, turntable_cameras, zoom_cameras
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.relief import DEFAULT_SIGMA, auto_scale
+
+    size = 96 if quick else 256
+    n_even = 6 if quick else 16
+    styles = ("lambert", "cel") if quick else STYLES
+    if not (MESHES / "bunny.obj").exists():
+        return {"status": f"not available: no meshes at {MESHES}"}
+    shots = _Shots(size)
+    bunny = load_mesh(MESHES / "bunny.obj")
+    bseq = MeshSequence(bunny.vertices[None], bunny.faces, name="bunny")
+    anim = Animator(size=(size, size))
+    cam0 = anim.default_camera(bseq)
+    ogre_files = [MESHES / "ogre" / n for n in ("bs_rest.obj", "bs_smile.obj", "bs_angry.obj")]
+    ogre = MeshSequence.from_files(ogre_files)
+    ocam = anim.default_camera(ogre, pitch=10.0)
+
+    def ogre_seq(ts: list[float]) -> Any:
+        w = np.stack([np.asarray(ts), np.zeros(len(ts))], 1)
+        return MeshSequence.from_blend(ogre.frames[0], list(ogre.frames[1:]), w, ogre.faces, name="ogre")
+
+    # Each shot: (parameters -> (sequence, cameras, static)), continuity origins and steps, the even path.
+    shots_def = {
+        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), [0.0, 40.0], [0.25, 0.5, 1.0],
+                              list(np.arange(n_even) * 2.0)),
+        "zoom (bunny)": (lambda ts: (bseq, [cam0.orbit(distance=cam0.distance * float(np.exp(t))) for t in ts], True),
+                         [0.0, -0.2], [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
+        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), [0.3, 0.6], [0.01, 0.02, 0.04],
+                         list(0.2 + 0.02 * np.arange(n_even))),
+    }
+    table: dict[str, Any] = {}
+    for shot, (make, origins, steps, even) in shots_def.items():
+        seq0, cams0, static0 = make([even[0]])
+        gb0 = shots.gbuffers(seq0, cams0, static0)
+        scale = auto_scale(gb0.normal[:1], gb0.mask[:1], DEFAULT_SIGMA)  # L0 once per shot
+
+        def render_all(ts: list[float]) -> dict[str, torch.Tensor]:
+            seq, cams, static = make(ts)
+            return _shade_all(shots.gbuffers(seq, cams, static), styles, scale)
+
+        params: list[float] = []
+        for t0 in origins:
+            params += [t0] + [t0 + h for h in steps]
+        cont = render_all(params)
+        ev = render_all(even)
+        row = {}
+        k = len(steps) + 1
+        for style in styles:
+            img = cont[style]
+            d = np.zeros(len(steps))
+            for o in range(len(origins)):
+                for j in range(len(steps)):
+                    d[j] += float(co.mean_abs_difference(img[o * k + 1 + j], img[o * k]))
+            row[style] = {"slope": co.continuity_slope(steps, d / len(origins)),
+                          "pops": co.pops_ratio(ev[style]),
+                          "flicker": co.relative_flicker(ev[style], ev["lambert"])}
+        table[shot] = row
+    # Turntable with the mesh itself rotating and curvature recomputed every frame.
+    rot = []
+    ctr = cam0.target
+    for t in shots_def["turntable (bunny)"][3]:
+        a = np.radians(-t)
+        up = cam0.up / np.linalg.norm(cam0.up)
+        K = np.array([[0, -up[2], up[1]], [up[2], 0, -up[0]], [-up[1], up[0], 0]])
+        Rm = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+        rot.append((bunny.vertices - ctr) @ Rm.T + ctr)
+    rseq = MeshSequence(np.stack(rot), bunny.faces)
+    gb = shots.gbuffers(rseq, [cam0] * len(rot), False)
+    seq0, cams0, _ = shots_def["turntable (bunny)"][0]([0.0])
+    g0 = shots.gbuffers(seq0, cams0, True)
+    scale = auto_scale(g0.normal, g0.mask, DEFAULT_SIGMA)
+    dyn = _shade_all(gb, styles, scale)
+    per_frame = {}
+    for style in styles:
+        fl_dyn = co.relative_flicker(dyn[style], dyn["lambert"])
+        fl_static = table["turntable (bunny)"][style]["flicker"]
+        per_frame[style] = {"flicker_per_frame_curvature": fl_dyn, "flicker_static": fl_static,
+                            "ratio": fl_dyn / fl_static}
+    shots.rast.release()
+    anim.release()
+    return {"size": size, "styles": list(styles), "table": table, "per_frame_curvature_vs_static": per_frame}
+
+
+def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | str | None = None) -> dict[str, Any]:
+    """Every table, returned (and written to ``out`` atomically when given)."""
+    set_threads()
+    res: dict[str, Any] = {"machine": machine_info(), "quick": quick}
+    res["curvature"] = curvature_rows(quick)
+    res["end_to_end"] = end_to_end(quick)
+    res["coherence"] = coherence(quick)
+    c, e = res["curvature"], res["end_to_end"]
+    res["ms"] = c["torch_batch_ms_per_frame"]
+    res["targets"] = [
+        {"target": "curvature ms/frame at 100k (batched)", "value": c["torch_batch_ms_per_frame"], "op": "<=", "limit": 80},
+        {"target": "curvature speedup vs libigl (batched)", "value": c["speedup_batch"], "op": ">=", "limit": 15},
+        {"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5},
+    ]
+    for t in res["targets"]:
+        t["pass"] = t["value"] <= t["limit"] if t["op"] == "<=" else t["value"] >= t["limit"]
+    if out is not None:
+        out = Path(out)
+        tmp = out.with_name(out.name + ".partial")
+        tmp.write_text(json.dumps(res, indent=2, default=str) + "\n", encoding="utf-8")
+        os.replace(tmp, out)
+    return res
+
+
+def _print(res: dict[str, Any]) -> None:
+    c, e = res["curvature"], res["end_to_end"]
+    print(f"curvature, {c['vertices']} vertices: torch {c['torch_ms']:.1f} ms/frame, batched "
+          f"{c['torch_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
+          f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; topology once {c['topology_ms']:.0f} ms; "
+          f"cuda: {c['cuda_batch_ms_per_frame']}")
+    print(f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
+          f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})")
+    coh = res["coherence"]
+    if "table" in coh:
+        print(f"coherence at {coh['size']}^2: slope / pops / flicker vs Lambert")
+        for shot, row in coh["table"].items():
+            print("  " + shot + ": " + "; ".join(
+                f"{s} {v['slope']:.2f}/{v['pops']:.2f}/{v['flicker']:.2f}" for s, v in row.items()))
+        print("  turntable, per-frame curvature / static flicker: " + "; ".join(
+            f"{s} {v['ratio']:.3f}" for s, v in coh["per_frame_curvature_vs_static"].items()))
+    else:
+        print(f"coherence: {coh.get('status')}")
+    for t in res["targets"]:
+        print(f"  target {t['target']}: {t['value']:.2f} {t['op']} {t['limit']}: {'pass' if t['pass'] else 'FAIL'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args(argv)
+    _print(bench_dynamic(args.quick, out=args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
