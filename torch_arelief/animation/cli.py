@@ -43,7 +43,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="render an animation (turntable, zoom, blend shapes) to MP4, GIF or PNG frames",
         description=(
             "Render an animation of MESH with curvature recomputed per frame where the shape changes "
-            "(torch backend, topology tables built once). Exactly one of --turntable, --zoom or --blend. "
+            "(torch backend, topology tables built once; a turntable or zoom of one mesh computes it once, "
+            "with libigl as 'arelief render' does, unless --rings/--smoothing ask for the torch backend). Exactly one of --turntable, --zoom or --blend. "
             "With --blend, the first MESH is the base B0 and the others are blend shapes B1..BK with the "
             "same connectivity: V(w) = B0 + sum_k w_k (B_k - B0). "
             "The curvedness scale L0 is fitted once on the first frame and kept for the whole animation "
@@ -123,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
                     background=args.background, samples=args.samples, rings=args.rings,
-                    smoothing=args.smoothing, batch=args.batch, device=args.device)
+                    smoothing=args.smoothing, batch=args.batch, device=args.device,
+                    static_backend="quadric" if (args.rings or args.smoothing is not None) else "libigl")
     pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
     with anim:
         cam = anim.default_camera(seq, yaw=args.yaw, pitch=pitch)

@@ -61,6 +61,9 @@ class Animator:
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
         samples: supersampling (0, 1, 4, 9, ...).
         rings, smoothing: the curvature operator's (torch backend).
+        static_backend: curvature of a rigid shot (computed once): ``"libigl"``
+            (default, the look of ``arelief render``) or ``"quadric"`` (the
+            torch backend, the look of the deforming shots).
         batch: frames per curvature and raster batch.
         device: where the curvature runs (CPU default; ``"cuda"`` when present).
 
@@ -88,6 +91,7 @@ class Animator:
         smoothing: int | None = None,
         batch: int = 4,
         device: Any = None,
+        static_backend: str = "libigl",
     ) -> None:
         from ..pipeline import SHADING_STYLES
 
@@ -107,6 +111,9 @@ class Animator:
             self.curvature_kwargs["smoothing"] = smoothing
         if device is not None:
             self.curvature_kwargs["device"] = device
+        if static_backend not in ("libigl", "quadric"):
+            raise ParameterError(f"static_backend: expected 'libigl' or 'quadric', got {static_backend!r}")
+        self.static_backend = static_backend
         self.timings = {"curvature": 0.0, "raster": 0.0, "shade": 0.0}
         self._rast: Any = None
         self._shader: Any = None
@@ -125,10 +132,8 @@ class Animator:
         from ..geometry.mesh import Mesh
         from ..render.camera import Camera
 
-        pts = seq.frames.reshape(-1, 3)
-        lo, hi = pts.min(0), pts.max(0)
-        box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        hull = Mesh(box, np.array([[0, 1, 2]]), name="bounds")
+        # Every frame's vertices (no faces needed for framing: the first frame's are reused).
+        hull = Mesh(seq.frames.reshape(-1, 3), seq.faces, name="all frames")
         h, w = self.size
         return Camera.fit(hull, yaw=yaw, pitch=pitch, aspect=w / h)
 
@@ -173,7 +178,13 @@ class Animator:
         k_static = None
         if static:
             t0 = time.perf_counter()
-            k_static = seq.curvatures([0], **self.curvature_kwargs)[0]
+            if self.static_backend == "libigl":
+                from ..geometry.curvature import principal_curvatures
+
+                pc = principal_curvatures(seq.base)
+                k_static = np.stack([pc.k1, pc.k2], 1).astype(np.float32)
+            else:
+                k_static = seq.curvatures([0], **self.curvature_kwargs)[0]
             self.timings["curvature"] += time.perf_counter() - t0
         for b0 in range(0, len(todo), self.batch):
             idx = todo[b0:b0 + self.batch]

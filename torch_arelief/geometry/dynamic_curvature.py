@@ -404,12 +404,13 @@ class CurvatureOperator:
         # Neighbour offsets in the local frame, dense table (T, 3, Kf, V).
         Kf = self.fit_width
         d = _take(xs, self._geo).view(T, 3, Kf, V) - xs.unsqueeze(2)
-        u, v, w = (_dot3(d, e.unsqueeze(2), 1) for e in (t1, t2, n))   # (T, Kf, V)
-        s = torch.sqrt(u * u + v * v + w * w).sum(1) * self._inv_count  # mean distance (T, V)
+        s = torch.sqrt(_dot3(d, d, 1)).sum(1) * self._inv_count       # mean distance (T, V)
         s_safe = torch.where(s > 0, s, torch.ones_like(s))
         inv_s = 1.0 / s_safe
+        # The frame scaled by 1 / s gives the unit-free coordinates in one product each.
         si = inv_s.unsqueeze(1)
-        m = [t.sum(1) for t in _moments(u * si, v * si, w * si)]
+        u, v, w = (_dot3(d, (e * si).unsqueeze(2), 1) for e in (t1, t2, n))   # (T, Kf, V)
+        m = [t.sum(1) for t in _moments(u, v, w)]
         A, b = _normal_equations(m)
         one, zero = torch.ones_like(s), torch.zeros_like(s)
         if self._any_partial:
