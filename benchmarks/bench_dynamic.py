@@ -263,13 +263,25 @@ def coherence(quick: bool) -> dict[str, Any]:
     return {"size": size, "styles": list(styles), "table": table, "per_frame_curvature_vs_static": per_frame}
 
 
-def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | str | None = None) -> dict[str, Any]:
-    """Every table, returned (and written to ``out`` atomically when given)."""
+PARTS = {"curvature": curvature_rows, "end_to_end": end_to_end, "coherence": coherence}
+
+
+def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | str | None = None,
+                  only: list[str] | None = None) -> dict[str, Any]:
+    """Every table (or ``only`` some, the others kept from ``out``), returned and written to ``out``."""
     set_threads()
-    res: dict[str, Any] = {"machine": machine_info(), "quick": quick}
-    res["curvature"] = curvature_rows(quick)
-    res["end_to_end"] = end_to_end(quick)
-    res["coherence"] = coherence(quick)
+    res: dict[str, Any] = {}
+    if only and out is not None and Path(out).exists():
+        res = json.loads(Path(out).read_text(encoding="utf-8"))
+    res["quick"] = quick
+    machines = res.get("machines", {})
+    for name, fn in PARTS.items():
+        if only and name not in only:
+            continue
+        machines[name] = machine_info()   # each part with the load it ran under
+        res[name] = fn(quick)
+    res["machines"] = machines
+    res["machine"] = machine_info()
     c, e = res["curvature"], res["end_to_end"]
     res["ms"] = c["torch_batch_ms_per_frame"]
     res["targets"] = [
@@ -309,12 +321,24 @@ def _print(res: dict[str, Any]) -> None:
         print(f"  target {t['target']}: {t['value']:.2f} {t['op']} {t['limit']}: {'pass' if t['pass'] else 'FAIL'}")
 
 
+def markdown(res: dict[str, Any]) -> str:
+    """The coherence table of the README (slope / pops / flicker per shot and style)."""
+    coh = res["coherence"]
+    styles = coh["styles"]
+    lines = ["| shot | " + " | ".join(styles) + " |", "|---|" + "---|" * len(styles)]
+    for shot, row in coh["table"].items():
+        lines.append(f"| {shot} | " + " | ".join(
+            f"{row[s]['slope']:.2f} / {row[s]['pops']:.2f} / {row[s]['flicker']:.2f}" for s in styles) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--only", default=None, help=f"comma-separated parts out of {sorted(PARTS)} (others kept from --out)")
     args = ap.parse_args(argv)
-    _print(bench_dynamic(args.quick, out=args.out))
+    _print(bench_dynamic(args.quick, out=args.out, only=args.only.split(",") if args.only else None))
     return 0
 
 
