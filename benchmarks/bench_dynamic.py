@@ -82,10 +82,21 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     torch.set_num_threads(1)
     ms1 = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb)}, repeats=reps, warmup=1)
     torch.set_num_threads(threads)
+    # torch.compile'd: the compile (per batch size) timed apart, then interleaved with eager and libigl.
+    opc = CurvatureOperator(f, len(v), compile=True)
+    t0 = time.perf_counter()
+    opc(xb)
+    compile_s = time.perf_counter() - t0
+    msc = interleaved_ms({"compiled_batch": lambda: opc(xb), "torch_batch": lambda: op(xb), "libigl": igl},
+                         repeats=reps, warmup=1, counts={"libigl": max(1, reps // 2 + 1)})
     out = {"vertices": len(v), "topology_ms": topo_ms, "threads": threads, "torch_ms": ms["torch"],
            "torch_batch_ms_per_frame": ms["torch_batch"] / batch, "batch": batch, "libigl_ms": ms["libigl"],
            "torch_ms_1thread": ms1["torch"], "torch_batch_ms_per_frame_1thread": ms1["torch_batch"] / batch,
-           "speedup": ms["libigl"] / ms["torch"], "speedup_batch": ms["libigl"] / (ms["torch_batch"] / batch)}
+           "speedup": ms["libigl"] / ms["torch"], "speedup_batch": ms["libigl"] / (ms["torch_batch"] / batch),
+           "compiled": opc.compile, "compile_s": compile_s,
+           "compiled_batch_ms_per_frame": msc["compiled_batch"] / batch,
+           "compiled_round_eager_batch_ms_per_frame": msc["torch_batch"] / batch, "compiled_round_libigl_ms": msc["libigl"],
+           "speedup_compiled": msc["libigl"] / (msc["compiled_batch"] / batch)}
     if torch.cuda.is_available():
         opc = CurvatureOperator(f, len(v), device="cuda")
         xc = xb.cuda()
@@ -111,11 +122,15 @@ def end_to_end(quick: bool) -> dict[str, Any]:
     vb, _ = _torus(nu, nv, R=1.2, r=0.5)
     frames, size = (4, 128) if quick else (24, 512)
     seq = MeshSequence.from_blend(va, [vb], keyframe_weights([[0.0], [1.0], [0.0]], frames), f, name="tori")
-    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size)) as anim:
+    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size), compile=True) as anim:
         cam = anim.default_camera(seq, pitch=35.0)
-        # warm-up: GL context, programs, the operator's tables
-        for _ in anim.frames(MeshSequence(seq.frames[:2], f), cam):
-            pass
+        # warm-up on this sequence's first batch: GL context, programs, the operator's
+        # tables and its compiled code (the compile is timed apart)
+        t0 = time.perf_counter()
+        for i, _ in anim.frames(seq, cam):
+            if i >= anim.batch - 1:
+                break
+        warm_s = time.perf_counter() - t0
         anim.timings = {k: 0.0 for k in anim.timings}
         t0 = time.perf_counter()
         enc = 0.0
@@ -129,7 +144,8 @@ def end_to_end(quick: bool) -> dict[str, Any]:
         wall = time.perf_counter() - t0
     stages = {k: 1e3 * v / frames for k, v in anim.timings.items()}
     stages["encode"] = 1e3 * enc / frames
-    return {"vertices": len(va), "size": size, "frames": frames, "fps": frames / wall,
+    return {"vertices": len(va), "size": size, "frames": frames, "fps": frames / wall, "warmup_s": warm_s,
+            "compiled": bool(anim.curvature_kwargs.get("compile")),
             "ms_per_frame": 1e3 * wall / frames, "stage_ms_per_frame": stages,
             "cuda": "not measured (no CUDA device)" if not torch.cuda.is_available() else "see curvature cuda row"}
 
@@ -285,8 +301,9 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
     c, e = res["curvature"], res["end_to_end"]
     res["ms"] = c["torch_batch_ms_per_frame"]
     res["targets"] = [
-        {"target": "curvature ms/frame at 100k (batched)", "value": c["torch_batch_ms_per_frame"], "op": "<=", "limit": 80},
-        {"target": "curvature speedup vs libigl (batched)", "value": c["speedup_batch"], "op": ">=", "limit": 15},
+        {"target": "curvature ms/frame at 100k (batched, compiled)", "value": c["compiled_batch_ms_per_frame"], "op": "<=", "limit": 80},
+        {"target": "curvature speedup vs libigl (batched, compiled)", "value": c["speedup_compiled"], "op": ">=", "limit": 15},
+        {"target": "curvature ms/frame at 100k (batched, eager)", "value": c["torch_batch_ms_per_frame"], "op": "<=", "limit": 80},
         {"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5},
     ]
     for t in res["targets"]:
@@ -304,7 +321,8 @@ def _print(res: dict[str, Any]) -> None:
     print(f"curvature, {c['vertices']} vertices: torch {c['torch_ms']:.1f} ms/frame, batched "
           f"{c['torch_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
           f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; topology once {c['topology_ms']:.0f} ms; "
-          f"cuda: {c['cuda_batch_ms_per_frame']}")
+          f"compiled {c['compiled_batch_ms_per_frame']:.1f} ms/frame ({c['speedup_compiled']:.1f}x libigl, "
+          f"compile {c['compile_s']:.0f} s); cuda: {c['cuda_batch_ms_per_frame']}")
     print(f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
           f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})")
     coh = res["coherence"]

@@ -140,6 +140,8 @@ def test_bad_input() -> None:
         CurvatureOperator(s.faces.astype(float))
     with pytest.raises(MeshError, match="indices must lie in"):
         CurvatureOperator(s.faces, num_vertices=10)
+    with pytest.raises(DTypeError, match="compile: expected a bool"):
+        CurvatureOperator(s.faces, compile=1)  # type: ignore[arg-type]
     with pytest.raises(DTypeError, match="smoothing: expected an int"):
         CurvatureOperator(s.faces, smoothing=1.5)  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match="method: expected one of libigl, quadric"):

@@ -83,6 +83,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--smoothing", type=int, default=None, help="curvature tensor smoothing passes (default 1)")
     p.add_argument("--batch", type=int, default=4, help="frames per curvature / raster batch")
     p.add_argument("--device", default=None, help="where curvature runs (cpu, cuda)")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile the per-frame curvature (about 4x faster on CPU, after a one-off "
+                        "compile of a minute or more; needs a C++ compiler)")
     return p
 
 
@@ -124,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
                     background=args.background, samples=args.samples, rings=args.rings,
-                    smoothing=args.smoothing, batch=args.batch, device=args.device,
+                    smoothing=args.smoothing, batch=args.batch, device=args.device, compile=args.compile,
                     static_backend="quadric" if (args.rings or args.smoothing is not None) else "libigl")
     pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
     with anim:

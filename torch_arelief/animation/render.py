@@ -66,6 +66,7 @@ class Animator:
             torch backend, the look of the deforming shots).
         batch: frames per curvature and raster batch.
         device: where the curvature runs (CPU default; ``"cuda"`` when present).
+        compile: ``torch.compile`` the curvature (see ``CurvatureOperator``).
 
     Attributes:
         timings: accumulated seconds per stage (``curvature``, ``raster``,
@@ -92,6 +93,7 @@ class Animator:
         batch: int = 4,
         device: Any = None,
         static_backend: str = "libigl",
+        compile: bool = False,
     ) -> None:
         from ..pipeline import SHADING_STYLES
 
@@ -111,6 +113,8 @@ class Animator:
             self.curvature_kwargs["smoothing"] = smoothing
         if device is not None:
             self.curvature_kwargs["device"] = device
+        if compile:
+            self.curvature_kwargs["compile"] = True
         if static_backend not in ("libigl", "quadric"):
             raise ParameterError(f"static_backend: expected 'libigl' or 'quadric', got {static_backend!r}")
         self.static_backend = static_backend

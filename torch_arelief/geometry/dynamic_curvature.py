@@ -230,6 +230,10 @@ class CurvatureOperator:
             on another device are moved here.
         dtype: floating dtype of the computation (float32 default; float64
             for reference work).
+        compile: run the per-frame work through ``torch.compile`` (fused
+            loops, about 4x faster on CPU here; a one-off compile per batch
+            size, a minute or more; needs a C++ compiler, falls back to eager
+            with a warning).
 
     Raises:
         ShapeError: ``faces`` is not ``(F, 3)``.
@@ -256,7 +260,12 @@ class CurvatureOperator:
         smoothing: int = DEFAULT_SMOOTHING,
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
+        compile: bool = False,
     ) -> None:
+        if not isinstance(compile, bool):
+            raise DTypeError(f"compile: expected a bool, got {type(compile).__name__}")
+        self.compile = compile
+        self._compiled: Any = None
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise DTypeError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
         self.smoothing = check_int(smoothing, "smoothing", minimum=0)
@@ -363,7 +372,7 @@ class CurvatureOperator:
         single = getattr(vertices, "ndim", None) == 2
         x = self.check_frames(vertices)
         with torch.no_grad():
-            k1, k2, bad = self._compute(x.permute(0, 2, 1).contiguous())
+            k1, k2, bad = self._run(x.permute(0, 2, 1).contiguous())
         if single:
             return TorchCurvatures(k1[0], k2[0], bad[0])
         return TorchCurvatures(k1, k2, bad)
@@ -375,6 +384,24 @@ class CurvatureOperator:
         return n.permute(0, 2, 1).contiguous()
 
     # --------------------------------------------------------------- internal
+    def _run(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if not self.compile:
+            return self._compute(xs)
+        if self._compiled is None:
+            # Inductor fuses the ~300 elementwise passes into a few loops (about 4x on CPU
+            # here), at a one-off compile of a minute or more per batch size T; it needs a
+            # C++ compiler, so a failure falls back to eager once, with a warning.
+            self._compiled = torch.compile(self._compute, dynamic=False)
+        try:
+            return self._compiled(xs)
+        except Exception as exc:  # noqa: BLE001 - any compile failure: run eagerly instead
+            import warnings
+
+            warnings.warn(f"CurvatureOperator: torch.compile failed ({type(exc).__name__}: {exc}); "
+                          "running eagerly", RuntimeWarning, stacklevel=3)
+            self.compile = False
+            return self._compute(xs)
+
     def _normals(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``xs`` ``(T, 3, V)`` -> unit area-weighted normals ``(T, 3, V)`` and vertex areas ``(T, V)``."""
         f = self.faces
