@@ -83,7 +83,7 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     ms1 = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb)}, repeats=reps, warmup=1)
     torch.set_num_threads(threads)
     # torch.compile'd: the compile (per batch size) timed apart, then interleaved with eager and libigl.
-    opc = CurvatureOperator(f, len(v), compile=True)
+    opc = CurvatureOperator(f, len(v), compile=not quick)  # quick mode: no minute-long compile
     t0 = time.perf_counter()
     opc(xb)
     compile_s = time.perf_counter() - t0
@@ -122,7 +122,7 @@ def end_to_end(quick: bool) -> dict[str, Any]:
     vb, _ = _torus(nu, nv, R=1.2, r=0.5)
     frames, size = (4, 128) if quick else (24, 512)
     seq = MeshSequence.from_blend(va, [vb], keyframe_weights([[0.0], [1.0], [0.0]], frames), f, name="tori")
-    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size), compile=True) as anim:
+    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size), compile=not quick) as anim:
         cam = anim.default_camera(seq, pitch=35.0)
         # warm-up on this sequence's first batch: GL context, programs, the operator's
         # tables and its compiled code (the compile is timed apart)

@@ -127,7 +127,7 @@ def test_coherence_metrics_on_synthetic_frames() -> None:
 def animator():
     from torch_arelief.animation.render import Animator
 
-    with Animator("cel", (64, 64), scale=0.2) as a:
+    with Animator("cel", (96, 96), scale=0.2) as a:
         yield a
 
 
@@ -141,7 +141,7 @@ def test_render_frames_equals_per_frame_meshes_and_restores_the_mesh(animator) -
     cam = animator.default_camera(seq)
     k = seq.curvatures()
     g = rast.render_frames(seq.base, seq.frames, cam, curvature=k)
-    assert g.normal.shape == (2, 3, 64, 64)
+    assert g.normal.shape == (2, 3, 96, 96)
     for t in range(2):
         one = rast(Mesh(seq.frames[t], f), cam, curvature=k[t])
         torch.testing.assert_close(g.normal[t], one.normal[0], atol=1e-5, rtol=0)
@@ -162,7 +162,7 @@ def _blend_render(animator, v0, v1, f, sigma_switch=None):
     from torch_arelief.animation.render import Animator
 
     cam = animator.default_camera(MeshSequence(np.stack([v0, v1]), f))
-    other = Animator("cel", (64, 64), scale=animator.scale, sigma=3.5) if sigma_switch is not None else None
+    other = Animator("cel", animator.size, scale=animator.scale, sigma=3.5) if sigma_switch is not None else None
 
     def render(ts):
         seq = MeshSequence.from_blend(v0, [v1], np.asarray(ts)[:, None], f)
@@ -179,7 +179,8 @@ def _blend_render(animator, v0, v1, f, sigma_switch=None):
 def test_coherence_catches_an_induced_pop(animator) -> None:
     v0, f = bumpy_sphere(0.05)
     v1, _ = bumpy_sphere(0.12)
-    steps = [0.01, 0.02, 0.04]
+    # steps of at least a pixel's worth of motion at this size: the slope of sub-pixel steps is noise
+    steps = [0.02, 0.04, 0.08]
     smooth, _ = _blend_render(animator, v0, v1, f)
     popping, other = _blend_render(animator, v0, v1, f, sigma_switch=0.405)
     try:
