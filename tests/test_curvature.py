@@ -304,3 +304,18 @@ def test_sphere_direction_is_cap() -> None:
     pc = principal_curvatures(mesh)
     d = convexity_direction(pc.k1, pc.k2, planar_threshold(mesh))
     np.testing.assert_allclose(d, 1 / np.sqrt(2), atol=0.02)
+
+
+def test_convexity_direction_fades_through_the_planar_ramp() -> None:
+    # D = smoothstep(0.5 t, 1.5 t, |K|) K / |K|: 0 below t / 2, half length at t, unit above 1.5 t,
+    # and continuous in between (a deforming surface passing through flatness fades, it does not pop).
+    t = 0.2
+    mags = np.array([0.05, 0.1, 0.2, 0.3, 0.6])
+    k1, k2 = mags * 0.6, -mags * 0.8  # |K| = mags, one direction
+    d = convexity_direction(k1, k2, t)
+    lengths = np.hypot(d[:, 0], d[:, 1])
+    np.testing.assert_allclose(lengths, [0.0, 0.0, 0.5, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(d[2:] / lengths[2:, None], np.tile([0.6, -0.8], (3, 1)), atol=1e-12)
+    fine = np.linspace(0.0, 0.5, 2001)
+    dl = np.hypot(*convexity_direction(fine, np.zeros_like(fine), t).T)
+    assert np.abs(np.diff(dl)).max() < 2e-3  # no jump anywhere

@@ -486,3 +486,13 @@ def test_fused_readback_equals_torch_readback(monkeypatch: pytest.MonkeyPatch) -
         assert torch.allclose(a, b, atol=1e-6), name
     assert torch.equal(fused.extras["curvature"], plain.extras["curvature"])
     assert fused.mask.sum() > 100 and (fused.depth[fused.mask > 0] > 0).all()
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("magnitude,length", [(0.02, 0.0), (0.05, 0.5), (0.0625, 0.84375), (0.1, 1.0)])
+def test_convexity_follows_the_smooth_planar_ramp(rast, magnitude, length):
+    # The rasterizer's D has the length smoothstep(0.5 t, 1.5 t, |K|) (t = 0.05 here).
+    plane = grid_plane()
+    kk = np.tile(np.asarray([magnitude, 0.0]), (plane.num_vertices, 1))
+    g = rast(plane, ortho_cam(height=1.5), curvature=kk, planar_threshold=0.05)
+    torch.testing.assert_close(g.convexity[0, :, 32, 32], torch.tensor([length, 0.0]), atol=1e-5, rtol=0)
