@@ -176,3 +176,11 @@ def test_same_fit_as_libigl_on_real_meshes(shared_meshes, name: str, rings: int)
     # The same osculating-quadric fit on the same k-ring as libigl: D within 5 deg on >= 95 %.
     mesh = load_mesh(shared_meshes / name)
     assert _agreement(mesh, rings, rings) >= 0.95
+
+
+def test_operator_normals_match_the_mesh_normals() -> None:
+    v, f = torus(40, 20, jitter=0.3)[:2]
+    pc = CurvatureOperator(f)(torch.tensor(np.stack([v, 2 * v]), dtype=torch.float32))
+    ref = Mesh(v, f).vertex_normals
+    for t in range(2):
+        np.testing.assert_allclose(pc.normals[t].numpy(), ref, atol=1e-5)

@@ -193,10 +193,12 @@ class Animator:
         for b0 in range(0, len(todo), self.batch):
             idx = todo[b0:b0 + self.batch]
             t0 = time.perf_counter()
+            nrm = None
             if static:
                 k = k_static
             else:
-                k = seq.curvatures(idx, batch=self.batch, **self.curvature_kwargs)
+                # the fit's own vertex normals go to the rasterizer: no second normal pass
+                k, nrm = seq.curvatures(idx, batch=self.batch, with_normals=True, **self.curvature_kwargs)
             t1 = time.perf_counter()
             rast = self.rasterizer
             if static:
@@ -207,7 +209,7 @@ class Animator:
                     gb = rast.render_frames(seq.base, seq.frames[fi], [cams[i] for i in idx],
                                             curvature=np.repeat(k[None], len(idx), 0))
             else:
-                gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k)
+                gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k, normals=nrm)
             t2 = time.perf_counter()
             if self._shader is None:
                 from ..pipeline import build_shader

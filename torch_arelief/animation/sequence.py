@@ -153,23 +153,29 @@ class MeshSequence:
             self._operator_key = key
         return self._operator
 
-    def curvatures(self, frames: Any = None, *, batch: int = 8, **kwargs: Any) -> np.ndarray:
+    def curvatures(self, frames: Any = None, *, batch: int = 8, with_normals: bool = False,
+                   **kwargs: Any) -> Any:
         """``(T, V, 2)`` float32 ``(k1, k2)`` of every frame by the torch backend (batched).
 
         Args:
             frames: indices of the frames (default all).
             batch: frames per operator call.
+            with_normals: also return the ``(T, V, 3)`` float32 vertex normals
+                the fit computed (what the rasterizer needs per frame).
             kwargs: passed to :meth:`curvature_operator` (``rings``, ``smoothing``, ``device``).
         """
         op = self.curvature_operator(**kwargs)
         idx = np.arange(len(self)) if frames is None else np.asarray(frames, dtype=np.int64)
         out = np.empty((len(idx), self.num_vertices, 2), np.float32)
+        nrm = np.empty((len(idx), self.num_vertices, 3), np.float32) if with_normals else None
         for i0 in range(0, len(idx), batch):
             sel = idx[i0:i0 + batch]
             pc = op(torch.from_numpy(self.frames[sel]))
             out[i0:i0 + len(sel), :, 0] = pc.k1.cpu().numpy()
             out[i0:i0 + len(sel), :, 1] = pc.k2.cpu().numpy()
-        return out
+            if nrm is not None:
+                nrm[i0:i0 + len(sel)] = pc.normals.cpu().numpy()
+        return (out, nrm) if with_normals else out
 
     # ---------------------------------------------------------- constructors
     @classmethod

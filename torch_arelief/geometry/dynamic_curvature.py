@@ -7,8 +7,9 @@ computes the principal curvatures of any batch of frames ``(T, V, 3)`` with a
 handful of vectorised tensor operations, on CPU or CUDA, with no Python loop
 over vertices.
 
-The method (``"quadric"``) is a one-ring osculating-quadric fit followed by
-optional smoothing of the curvature tensor:
+The method (``"quadric"``) is an osculating-quadric fit over each vertex's
+``rings``-ring (default one ring; larger rings are thinned to at most
+``max_neighbours``), followed by optional smoothing of the curvature tensor:
 
 1. area-weighted vertex normal ``n`` and a tangent frame ``(t1, t2, n)``;
 2. each neighbour ``j`` of vertex ``i`` in local coordinates
@@ -30,11 +31,14 @@ optional smoothing of the curvature tensor:
    scans; each tensor is then projected onto the vertex's fitted tangent
    plane and ``k1 >= k2`` are the closed-form eigenvalues of that 2x2 matrix.
 
-Measured on this project's machine (2 cores; see ``benchmarks/bench_dynamic.py``
-and the README's "Dynamic scenes" section for the figures), this is both
-more accurate than Rusinkiewicz's per-face tensors with smoothing (the
-issue's candidate list: 0.45 deg mean error of D on an irregular torus) and
-fast enough per frame.
+Measured here (see ``benchmarks/bench_dynamic.py`` and the README's "Dynamic
+scenes" section): on the jittered torus of the tests the one-ring default
+has a mean D error of 0.09 deg (the issue's measured Rusinkiewicz 2004 with
+one smoothing pass: 0.45 deg), and with ``rings = r`` it reproduces libigl's
+``radius = r`` (D within 5 deg on 92-99.8 % of the shared meshes' vertices).
+Per frame at 100k vertices it needs ``compile=True`` (``torch.compile``) to be
+an order of magnitude faster than libigl on CPU; eager mode is several times
+slower than that.
 """
 from __future__ import annotations
 
@@ -64,11 +68,15 @@ class TorchCurvatures(NamedTuple):
         k2: same shape, the smaller one; ``k1 >= k2``.
         bad: same shape, bool: vertices where the fit failed (fewer than 3
             neighbours, unreferenced, degenerate); their ``k1 = k2 = 0``.
+        normals: ``(T, V, 3)`` (or ``(V, 3)``) the area-weighted unit vertex
+            normals the fit started from (0 where undefined), free to reuse for
+            rendering; ``None`` from backends that do not make them.
     """
 
     k1: torch.Tensor
     k2: torch.Tensor
     bad: torch.Tensor
+    normals: torch.Tensor | None = None
 #: Dense neighbour-table width: vertices with more neighbours (rare: fans around
 #: filled holes) send the extra edges through a small scatter list instead, so one
 #: high-valence vertex does not widen the table for all.
@@ -372,10 +380,11 @@ class CurvatureOperator:
         single = getattr(vertices, "ndim", None) == 2
         x = self.check_frames(vertices)
         with torch.no_grad():
-            k1, k2, bad = self._run(x.permute(0, 2, 1).contiguous())
+            k1, k2, bad, n = self._run(x.permute(0, 2, 1).contiguous())
+        n = n.permute(0, 2, 1)
         if single:
-            return TorchCurvatures(k1[0], k2[0], bad[0])
-        return TorchCurvatures(k1, k2, bad)
+            return TorchCurvatures(k1[0], k2[0], bad[0], n[0])
+        return TorchCurvatures(k1, k2, bad, n)
 
     def vertex_normals(self, vertices: Any) -> torch.Tensor:
         """Area-weighted unit vertex normals ``(T, V, 3)`` of the frames (0 where undefined)."""
@@ -384,7 +393,7 @@ class CurvatureOperator:
         return n.permute(0, 2, 1).contiguous()
 
     # --------------------------------------------------------------- internal
-    def _run(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _run(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         if not self.compile:
             return self._compute(xs)
         if self._compiled is None:
@@ -417,7 +426,7 @@ class CurvatureOperator:
         n = torch.where(ln > 0, vn / ln.clamp_min(1e-30), torch.zeros_like(vn))
         return n, acc[:, 3] / 6.0
 
-    def _compute(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _compute(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         T, V, K = xs.shape[0], self.num_vertices, self.width
         n, area = self._normals(xs)
         # Tangent frame without branches (Duff et al. 2017, "Building an orthonormal basis, revisited").
@@ -514,4 +523,4 @@ class CurvatureOperator:
         disc = torch.sqrt(half * half + m12 * m12)
         k1, k2 = mean + disc, mean - disc
         bad = bad | ~(torch.isfinite(k1) & torch.isfinite(k2))
-        return torch.where(bad, zero, k1), torch.where(bad, zero, k2), bad
+        return torch.where(bad, zero, k1), torch.where(bad, zero, k2), bad, n
