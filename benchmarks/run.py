@@ -110,6 +110,7 @@ ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lam
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
 ROWS["studio"] = _external("bench_studio", "bench_studio", lambda fn: fn(quick=False))
 ROWS["batch"] = _external("bench_batch", "bench_batch", lambda fn: fn(quick=False))
+ROWS["dynamic"] = _external("bench_dynamic", "bench_dynamic", lambda fn: fn(quick=False, out=fn.__globals__["OUT"]))
 
 
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:
