@@ -332,9 +332,14 @@ class TestCounter:
         arm = ARM.preset("relief", 32)
         mod = CounterShading(arm, sigma=1.0, scale=0.2, light=self.LIGHT, temperature=0.05, background=None)
         r = relief_value(n, conv, m, arm, 1.0, 0.2)
-        expect = counter_shading(n, m, r, self.LIGHT, temperature=0.05, background=None)
+        # the module evaluates the formula at 1.5 sigma by default (the speckle-free picture)
+        expect = counter_shading(n, m, r, self.LIGHT, temperature=0.05, background=None, smoothing=1.5)
         torch.testing.assert_close(mod(GBuffer.from_tensors(n, conv, m)), expect)
         assert expect.shape == (2, 2, 24, 24)
+        raw = CounterShading(arm, sigma=1.0, scale=0.2, light=self.LIGHT, temperature=0.05, background=None,
+                             smoothing=0.0)
+        per_pixel = counter_shading(n, m, r, self.LIGHT, temperature=0.05, background=None)
+        torch.testing.assert_close(raw(GBuffer.from_tensors(n, conv, m)), per_pixel)
 
 
 # ------------------------------------------------------------ exaggerated shading
@@ -358,10 +363,17 @@ class TestExaggerated:
         n, m = sphere(dtype=torch.float64)
         sn = repeat_scales(n, 3)
         k = scale_weights(3, -0.5, dtype=torch.float64)
-        expect = (0.5 + 0.5 * float(k[3]) * lit(n, self.LIGHT)) * m
-        for r in (torch.zeros_like(m), torch.ones_like(m), None):
+        # every c_i = 0: r adds no detail, it only moves the weight between the base coat and the
+        # (null) details: k_b / (k_b + r sum k_i) of the half-Lambert's contrast
+        for rv in (0.0, 0.3, 1.0, None):
+            r = None if rv is None else torch.full_like(m, rv)
+            share = float(k[3]) / (float(k[3]) + (1.0 if rv is None else rv) * float(k[:3].sum()))
+            expect = (0.5 + 0.5 * share * lit(n, self.LIGHT)) * m
             out = exaggerated_shading(sn, m, r, self.LIGHT, contrast=20.0, lam=-0.5, background=0.0)
             torch.testing.assert_close(out, expect, atol=1e-9, rtol=0)
+        torch.testing.assert_close(  # the same image with or without a detail-free relief map
+            exaggerated_shading(sn, m, torch.ones_like(m), self.LIGHT, background=0.0),
+            exaggerated_shading(sn, m, None, self.LIGHT, background=0.0), atol=1e-9, rtol=0)
 
     def test_detail_contrast_grows_with_a(self):
         n, _, m, _ = bumps()

@@ -61,7 +61,7 @@ def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
         return load_gbuffer(args.gbuffer)
     return pipeline.rasterize(
         args.mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
-        samples=args.samples, num_scales=num_scales,
+        samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"),
     )
 
 

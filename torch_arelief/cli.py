@@ -56,6 +56,20 @@ def _floats(n: int):
     return parse
 
 
+#: The up axes ``--up`` accepts (as ``torch_arelief.render.camera.UP_AXES``; spelt here so that
+#: parsing the command line imports nothing heavy).
+UP_AXES = ("y", "-y", "z", "-z", "x", "-x")
+
+
+def _up(text: str) -> str:
+    key = text.strip().lower().lstrip("+")
+    if key not in UP_AXES:
+        raise argparse.ArgumentTypeError(
+            f"expected an axis x, y, z, -x, -y or -z (write a negative one as --up=-z), got {text!r}"
+        )
+    return key
+
+
 def _background(text: str) -> float | tuple[float, ...] | None:
     if text.lower() in ("none", "transparent", "rgba"):
         return None
@@ -93,8 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
     r.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 (default: 0.05 for the built-in scene; for a mesh "
                    "or G-buffer file, twice the median curvedness of the view)")
-    r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around +Y in degrees")
-    r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: the view's)")
+    r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around the up axis in degrees")
+    r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: 10 for a mesh "
+                   "file, a front view; 35 for the built-in scene)")
+    r.add_argument("--up", type=_up, default="y", metavar="AXIS",
+                   help="the mesh's up axis: x, y, z, -x, -y or -z, a negative one written --up=-z "
+                   "(default: y; z for Z-up scans and CAD files, whose front view then looks from -Y)")
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     r.add_argument("--samples", type=int, default=1, help="anti-aliasing samples per axis (1 = off)")
     r.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL",
@@ -124,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--size", type=_size, default=(512, 512), metavar="WxH")
     g.add_argument("--yaw", type=float, default=0.0)
     g.add_argument("--pitch", type=float, default=None)
+    g.add_argument("--up", type=_up, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     g.add_argument("--samples", type=int, default=1)
     g.add_argument("--scales", type=int, default=None,

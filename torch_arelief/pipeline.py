@@ -30,6 +30,9 @@ DEFAULT_ARMS = {"cel": "convexity", "descriptor": "colorcode", "xtoon": "relief"
                 "counter": "relief", "exaggerated": "relief"}
 #: The default view of the built-in scene: from the front, looking down on the relief.
 DEFAULT_PITCH = 35.0
+#: The default view of a mesh file: from the front, at a low pitch (scanned busts and statues
+#: seen from 35 degrees up showed mostly the tops of their heads and shoulders).
+MESH_PITCH = 10.0
 
 
 def load_arm(spec: Any, default: str | None = None) -> Any:
@@ -105,14 +108,21 @@ def build_shader(
 
 def view_camera(
     mesh: Any, size: tuple[int, int], yaw: float = 0.0, pitch: float | None = None,
-    projection: str = "perspective",
+    projection: str = "perspective", *, up: str = "y", builtin: bool = False,
 ) -> Any:
-    """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``."""
+    """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``.
+
+    ``pitch=None`` is ``DEFAULT_PITCH`` (35 degrees) for the built-in scene
+    (``builtin=True``) and ``MESH_PITCH`` (10 degrees, a front view) for a mesh;
+    ``up`` is the mesh's up axis (:meth:`Camera.fit`).
+    """
     from .render.camera import Camera
 
     h, w = size
-    return Camera.fit(mesh, yaw=yaw, pitch=DEFAULT_PITCH if pitch is None else pitch,
-                      projection=projection, aspect=w / h)  # type: ignore[arg-type]
+    if pitch is None:
+        pitch = DEFAULT_PITCH if builtin else MESH_PITCH
+    return Camera.fit(mesh, yaw=yaw, pitch=pitch, projection=projection, aspect=w / h,  # type: ignore[arg-type]
+                      up=up)
 
 
 def rasterize(
@@ -124,8 +134,13 @@ def rasterize(
     projection: str = "perspective",
     samples: int = 1,
     num_scales: int | None = None,
+    up: str = "y",
 ) -> GBuffer:
     """Rasterise ``mesh`` (a :class:`Mesh`, a path, or ``None`` for the built-in scene).
+
+    The view is :func:`view_camera`'s: a front view at ``MESH_PITCH`` for a mesh,
+    ``DEFAULT_PITCH`` for the built-in scene, unless ``pitch`` is given; ``up`` is
+    the mesh's up axis (``"z"`` for Z-up files).
 
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
@@ -134,11 +149,12 @@ def rasterize(
     from .render.rasterizer import GLRasterizer
     from .geometry.scene import builtin_scene
 
-    if mesh is None:
+    builtin = mesh is None
+    if builtin:
         mesh = builtin_scene()
     elif not isinstance(mesh, Mesh):
         mesh = load_mesh(mesh)
-    camera = view_camera(mesh, size, yaw, pitch, projection)
+    camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
     attributes: dict[str, Any] = {}
     if num_scales is not None:
         from .geometry.smoothing import smoothed_normals

@@ -27,10 +27,42 @@ import torch
 from .._checks import _as_float, check_positive
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Camera", "Light", "Projection"]
+__all__ = ["Camera", "Light", "Projection", "UP_AXES", "up_rotation"]
 
 Projection = Literal["perspective", "orthographic"]
 _PROJECTIONS = ("perspective", "orthographic")
+
+# World -> "view frame" rotations for Camera.fit(up=...): signed axis permutations (det +1)
+# that send the named up axis to +Y and the named front to +Z (the side the eye sits on at
+# yaw = pitch = 0). Y up looks from +Z (OpenGL, the Stanford scans, most OBJ); Z up looks
+# from -Y (Blender's front view, most scans and CAD files); X up from +Z.
+_UP_ROTATIONS: dict[str, tuple[tuple[int, int, int], ...]] = {
+    "y": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    "-y": ((1, 0, 0), (0, -1, 0), (0, 0, -1)),
+    "z": ((1, 0, 0), (0, 0, 1), (0, -1, 0)),
+    "-z": ((1, 0, 0), (0, 0, -1), (0, 1, 0)),
+    "x": ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    "-x": ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+}
+#: The world axes :meth:`Camera.fit` accepts as the mesh's up (``--up`` on the command line).
+UP_AXES = tuple(_UP_ROTATIONS)
+
+
+def up_rotation(up: str) -> np.ndarray:
+    """``(3, 3)`` rotation ``R`` taking world coordinates to the view frame of ``Camera.fit(up=up)``.
+
+    ``R`` maps the world axis ``up`` to +Y and the front to +Z: for ``"y"`` the
+    identity; for ``"z"`` ``(x, y, z) -> (x, z, -y)``, so the front view of a
+    Z-up file looks from -Y (as Blender's does); ``"-y"``, ``"-z"`` are the
+    same turned upside down; ``"x"`` and ``"-x"`` keep +Z as the front.
+
+    Raises:
+        ParameterError: ``up`` is not one of :data:`UP_AXES`.
+    """
+    key = up.strip().lower() if isinstance(up, str) else up
+    if key not in _UP_ROTATIONS:
+        raise ParameterError(f"up: expected one of {', '.join(UP_AXES)}, got {up!r}")
+    return np.array(_UP_ROTATIONS[key], dtype=np.float64)
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:
@@ -194,6 +226,7 @@ class Camera:
         margin: float = 0.05,
         projection: Projection = "perspective",
         aspect: float = 1.0,
+        up: str = "y",
     ) -> "Camera":
         """A camera that frames the whole of ``mesh``, its bounding sphere in view.
 
@@ -201,7 +234,10 @@ class Camera:
         radius of the farthest vertex. ``yaw = pitch = 0`` looks from +Z at the
         mesh's own axes (+X right, +Y up); ``yaw`` turns the eye about world +Y
         (towards +X), ``pitch`` raises it (a positive pitch looks down on the
-        mesh). The sphere, grown by ``margin`` (a fraction of its radius), fits
+        mesh). ``up`` names the mesh's up axis for files that are not Y-up
+        (:func:`up_rotation`): with ``up="z"`` the image's top is world +Z,
+        ``yaw = pitch = 0`` is the front view from -Y, ``yaw`` turns about +Z and
+        ``pitch`` raises the eye towards +Z. The sphere, grown by ``margin`` (a fraction of its radius), fits
         in both the vertical and the horizontal field of view of an image of
         ``aspect = W / H``; ``near``/``far`` hug the grown sphere, which keeps
         depth-buffer precision high.
@@ -215,10 +251,17 @@ class Camera:
             margin: extra room around the sphere, ``>= 0``.
             projection: ``"perspective"`` or ``"orthographic"``.
             aspect: ``W / H`` of the image that will be rendered.
+            up: the mesh's up axis, one of :data:`UP_AXES` (``"y"``, ``"z"``, ``"x"``,
+                ``"-y"``, ``"-z"``, ``"-x"``).
 
         Raises:
             MeshError: no vertices, or non-finite coordinates.
-            ParameterError: bad angles, margin, fov or aspect.
+            ParameterError: bad angles, margin, fov, aspect or up axis.
+
+        Example:
+            >>> pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]])  # a Z-up segment
+            >>> Camera.fit(pts, up="z").up.round(6).tolist()
+            [0.0, 0.0, 1.0]
         """
         pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
@@ -233,13 +276,16 @@ class Camera:
         aspect = check_positive(aspect, "aspect")
         projection = _check_projection(projection)  # type: ignore[assignment]
         fov_y = _check_fov(fov_y)
+        rot = up_rotation(up)
 
         center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         radius = float(np.linalg.norm(pts - center, axis=1).max())
         # A single point (or a tiny mesh) still needs a finite, non-zero view volume.
         radius = max(radius, 1e-6 * max(1.0, float(np.abs(center).max())))
         r = radius * (1.0 + margin)
-        offset, up = _spherical(yaw, pitch)
+        offset, view_up = _spherical(yaw, pitch)
+        # the angles are taken in the view frame; R is orthogonal, so R^T takes them back
+        offset, view_up = rot.T @ offset, rot.T @ view_up
         if projection == "perspective":
             half_y = math.radians(fov_y) / 2.0
             half_x = math.atan(math.tan(half_y) * aspect)
@@ -249,7 +295,7 @@ class Camera:
             distance = 3.0 * r
             ortho_height = 2.0 * r * max(1.0, 1.0 / aspect)
         return cls(
-            eye=center + distance * offset, target=center, up=up, fov_y=fov_y,
+            eye=center + distance * offset, target=center, up=view_up, fov_y=fov_y,
             near=distance - r, far=distance + r, projection=projection, ortho_height=ortho_height,
         )
 

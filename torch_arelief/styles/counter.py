@@ -18,6 +18,45 @@ thresholded at 0.5:
 
 The output is ``dark + (light - dark) * v`` with the two colours of
 ``colors=(dark, light)`` (default black and white).
+
+**Speckle, and the scale of the formula.** ``I - 1/2 = (d - 1/2)(1 - 2r)``: the
+picture flips wherever ``d`` crosses 1/2 (an isophote) or ``r`` does (the edge
+of a painted region of the ARM). Per pixel, both cross at the scale of the
+mesh's noise: the per-vertex convexity ``D`` of a scan flips between convex and
+saddle from vertex to vertex, and so do ``r`` and the isophotes. Measured at
+512² with the relief ARM, the armadillo breaks into 609 black and white
+regions, 500 of them under 20 pixels (lucy: 699 and 599). The descriptor
+itself is measured at the scale ``sigma`` (its Gaussian derivatives), so with
+``smoothing = s > 0`` the formula is evaluated at a comparable scale: with the
+mask-normalised Gaussian ``<x>_s = G_s * (m x) / G_s * m``,
+
+    ``n_s = normalize(<n>_s)``, ``r_s = <r>_s``, ``I_s = < (1 - r_s) d_s + r_s (1 - d_s) >_s``
+
+(``d_s = clamp(n_s . l, 0, 1)``), and ``I_s`` is thresholded at 0.5 as above
+(hard or soft). The formula and the threshold are the paper's; only the
+scale of their inputs and output changes, so large regions keep their black
+and white and only the islands smaller than about ``s`` go.
+:class:`CounterShading` uses ``s = 1.5 sigma`` by default
+(``DEFAULT_SMOOTHING_FACTOR``); ``smoothing = 0`` is the per-pixel formula.
+
+How the default was chosen (``examples/fidelity.py``; 512², no supersampling,
+the default light, relief ARM, ``sigma`` = 2 px, ``L0`` fitted; regions under
+20 px / all regions, black fraction against the per-pixel formula's), on the
+front views of the armadillo and lucy:
+
+============  ==================  ==================
+``s``          armadillo           lucy
+============  ==================  ==================
+0 (per px)     500 / 609           599 / 699
+sigma          14 / 66, -0.2 %     20 / 60, -2.2 %
+1.5 sigma      15 / 58, -0.1 %     5 / 38, -1.4 %
+2 sigma        6 / 36, -0.4 %      5 / 35, -2.3 %
+============  ==================  ==================
+
+Smoothing only ``r`` or only ``n`` left 190-330 small regions at 1-4 ``sigma``;
+smoothing only ``I`` removed the speckle but moved the black fraction more. At
+``2 sigma`` the back views lose thin black folds (lucy's back: -25 % black,
+against -21 % at ``1.5 sigma``, and -13 % at ``sigma``).
 """
 from __future__ import annotations
 
@@ -26,16 +65,22 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import check_positive
+from .._checks import _as_float, check_positive
 from ..compose import Background, composite
-from ..errors import ShapeError
-from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
+from ..errors import ParameterError, ShapeError
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE, gaussian_kernels1d
 from .lambert import (
     DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _colour, _light_buffer, as_arm, light_tensor, n_dot_l,
     relief_from_tensors, _unpack,
 )
 
-__all__ = ["counter_shading", "CounterShading", "counter_intensity"]
+__all__ = ["counter_shading", "CounterShading", "counter_intensity", "counter_intensity_at_scale",
+           "DEFAULT_SMOOTHING_FACTOR"]
+
+#: :class:`CounterShading`'s default ``smoothing`` in units of the descriptor's ``sigma`` (measured, module docstring).
+DEFAULT_SMOOTHING_FACTOR = 1.5
+# Clamp of the mask-normalised denominators; only bites far outside the silhouette.
+_MASS_EPS = 1e-4
 
 Colour = float | Sequence[float] | torch.Tensor
 
@@ -45,6 +90,39 @@ def counter_intensity(nl: torch.Tensor, relief: torch.Tensor) -> torch.Tensor:
     d = nl.clamp(0.0, 1.0)
     r = relief.clamp(0.0, 1.0)
     return (1.0 - r) * d + r * (1.0 - d)
+
+
+def _check_smoothing(smoothing: Any) -> float:
+    s = _as_float(smoothing, "smoothing")
+    if not s >= 0.0 or s == float("inf"):
+        raise ParameterError(f"smoothing: expected a scale in pixels >= 0 (0: per pixel), got {s}")
+    return s
+
+
+def counter_intensity_at_scale(
+    normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, light: torch.Tensor, smoothing: float
+) -> torch.Tensor:
+    """``I_s``: the counter-shading intensity with its inputs and output at the scale ``smoothing`` (pixels).
+
+    See the module docstring: ``n`` and ``r`` are mask-normalised Gaussian
+    averages at ``smoothing``, ``I`` is computed from them and averaged again
+    (with the same mass). ``light`` is a unit ``(B | 1, 3, 1, 1)`` tensor.
+    Differentiable; pure torch (exports to ONNX).
+    """
+    import kornia.filters as KF
+
+    g, _ = gaussian_kernels1d(smoothing, DEFAULT_TRUNCATE, device=normal.device, dtype=normal.dtype)
+
+    def blur(x: torch.Tensor) -> torch.Tensor:
+        return KF.filter2d_separable(x, g[None], g[None], border_type="constant", normalized=False)
+
+    m = mask
+    y = blur(torch.cat([m, normal * m, relief.clamp(0.0, 1.0) * m], dim=1))
+    mass = y[:, :1].clamp_min(_MASS_EPS)
+    ns = y[:, 1:4]
+    ns = ns * torch.rsqrt((ns * ns).sum(dim=1, keepdim=True).clamp_min(1e-12))
+    intensity = counter_intensity(n_dot_l(ns, light), y[:, 4:5] / mass)
+    return blur(intensity * m) / mass
 
 
 def _colours(colors: tuple[Colour, Colour] | None, ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -69,6 +147,7 @@ def counter_shading(
     temperature: float | None = None,
     colors: tuple[Colour, Colour] | None = None,
     background: Background = 1.0,
+    smoothing: float = 0.0,
 ) -> torch.Tensor:
     """Counter-shading ``threshold((1 - r) d + r (1 - d))``, composited over the background.
 
@@ -82,6 +161,9 @@ def counter_shading(
         colors: ``(dark, light)``, each a grey level or an RGB(A) colour; default
             ``(0, 1)``.
         background: see :func:`~torch_arelief.composite`.
+        smoothing: ``0`` (default) for the per-pixel formula, or a scale ``s > 0`` in
+            pixels at which the formula is evaluated (:func:`counter_intensity_at_scale`;
+            removes the speckle of noisy meshes, see the module docstring).
 
     Returns:
         ``(B, C, H, W)``: ``C`` = 1 by default, the colours' channel count otherwise
@@ -97,7 +179,11 @@ def counter_shading(
     if relief is None:
         raise ShapeError("relief: expected a (B, 1, H, W) tensor, got None")
     l = light_tensor(light, normal.device, normal.dtype)
-    intensity = counter_intensity(n_dot_l(normal, l), relief)
+    s = _check_smoothing(smoothing)
+    if s > 0.0:
+        intensity = counter_intensity_at_scale(normal, mask, relief, l, s)
+    else:
+        intensity = counter_intensity(n_dot_l(normal, l), relief)
     if temperature is None:
         v = (intensity > 0.5).to(normal.dtype)
     else:
@@ -117,6 +203,10 @@ class CounterShading(nn.Module):
         temperature: ``None`` (hard threshold, display) or ``t > 0`` (soft, training).
         colors: ``(dark, light)`` colours.
         background: see :func:`~torch_arelief.composite`.
+        smoothing: the scale in pixels at which the formula is evaluated
+            (:func:`counter_shading`); ``None`` (default) is
+            ``DEFAULT_SMOOTHING_FACTOR * sigma`` (1.5 times the descriptor's scale);
+            ``0`` the per-pixel formula (speckles on scans).
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
@@ -145,6 +235,7 @@ class CounterShading(nn.Module):
         temperature: float | None = None,
         colors: tuple[Colour, Colour] | None = None,
         background: Background = 1.0,
+        smoothing: float | None = None,
     ) -> None:
         super().__init__()
         self.arm = as_arm(arm)
@@ -155,6 +246,8 @@ class CounterShading(nn.Module):
         _colours(colors, torch.zeros(1))
         self.colors = colors
         self.background = background
+        self.smoothing = (DEFAULT_SMOOTHING_FACTOR * self.sigma if smoothing is None
+                          else _check_smoothing(smoothing))
 
     def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
         normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
@@ -162,7 +255,9 @@ class CounterShading(nn.Module):
         return counter_shading(
             normal, mask, r, self.light if light is None else light,
             temperature=self.temperature, colors=self.colors, background=self.background,
+            smoothing=self.smoothing,
         )
 
     def extra_repr(self) -> str:
-        return f"sigma={self.sigma}, scale={self.scale}, temperature={self.temperature}"
+        return (f"sigma={self.sigma}, scale={self.scale}, temperature={self.temperature}, "
+                f"smoothing={self.smoothing}")
