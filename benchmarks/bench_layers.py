@@ -24,6 +24,7 @@ __all__ = [
     "layer_rows",
     "backward_rows",
     "lookup_rows",
+    "descriptor_rows",
     "accuracy_rows",
     "compile_rows",
 ]
@@ -203,6 +204,34 @@ def lookup_rows(size: int, repeats: int) -> list[dict[str, Any]]:
             {"row": "ARM lookup (grid_sample)", "size": size, "sigma": None, "ms": median_ms(lambda: arm_lookup(s, tex), repeats)},
             {"row": "cel composite", "size": size, "sigma": None, "ms": median_ms(lambda: cel_shading(r, m), repeats)},
         ]
+
+
+def descriptor_rows(size: int, sigma: float, repeats: int) -> list[dict[str, Any]]:
+    """The descriptor layer ``ApparentRelief`` (S itself) against the fused ``CelShading``, same rounds.
+
+    Three rows timed in interleaved rounds on the same frame, no gradient: the
+    fused cel layer, the fused descriptor layer, and the descriptor as it was
+    composed before it had its own kernel (fast curvedness, then ``tanh`` and the
+    product with ``D`` as torch ops).
+    """
+    from torch_arelief.relief import ApparentRelief, curvedness, normalize_curvedness
+
+    inp = make_inputs(size)
+    n, c, m = inp["normal"], inp["convexity"], inp["mask"]
+    cel, desc = _layer(sigma), ApparentRelief(sigma)
+
+    def composed() -> torch.Tensor:
+        return c * normalize_curvedness(curvedness(n, m, sigma))
+
+    with torch.no_grad():
+        t = interleaved_ms({"cel": lambda: cel(n, c, m), "desc": lambda: desc(n, c, m), "composed": composed}, repeats)
+    return [
+        {"row": "CelShading (fused)", "size": size, "sigma": sigma, "ms": t["cel"]},
+        {"row": "ApparentRelief (fused)", "size": size, "sigma": sigma, "ms": t["desc"],
+         "x_cel": t["desc"] / t["cel"]},
+        {"row": "ApparentRelief (composed: fast L + torch ops)", "size": size, "sigma": sigma, "ms": t["composed"],
+         "x_cel": t["composed"] / t["cel"]},
+    ]
 
 
 def accuracy_rows(size: int, sigmas: list[float]) -> list[dict[str, Any]]:

@@ -62,6 +62,11 @@ def _breakdown(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return BL.lookup_rows(cfg["main_size"], cfg["repeats"])
 
 
+@register_row("descriptor")
+def _descriptor(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    return BL.descriptor_rows(cfg["main_size"], 2.0, cfg["repeats"])
+
+
 @register_row("accuracy")
 def _accuracy(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return BL.accuracy_rows(cfg["acc_size"], cfg["acc_sigmas"])
@@ -130,6 +135,8 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     fb2 = next((r for r in fb if r["sigma"] == 2.0), fb[0] if fb else None)
     add(f"forward+backward / forward ({size}^2, sigma {fb2['sigma'] if fb2 else '?'})",
         fb2["x_forward"] if fb2 else None, 3.0, "<=")
+    desc = _find(rows, "ApparentRelief (fused)", size)
+    add(f"ApparentRelief / CelShading ({size}^2, sigma 2, same rounds)", desc.get("x_cel") if desc else None, 1.2, "<=")
     from torch_arelief import _fast
 
     exact = [r["rel_err"] for r in rows if "rel_err" in r and not r.get("two_level")]

@@ -1,4 +1,4 @@
-"""Fused CPU kernels (numba) for the curvedness and the cel-shading layer.
+"""Fused CPU kernels (numba) for the curvedness, the descriptor and the cel-shading layer.
 
 They compute what :func:`torch_arelief.relief.curvedness_reference` documents:
 the stack ``X = [m, m n]`` on the image grown by one zero pixel, smoothed by a
@@ -83,7 +83,7 @@ def _build_kernels() -> dict[str, Any]:
     from . import _kernels as K
 
     _KERNELS.update({name: getattr(K, name) for name in (
-        "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "half_stack", "upsample_curvedness", "pack_quads",
+        "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "relief_strips", "relief_from_l", "half_stack", "upsample_curvedness", "pack_quads",
         "upsample_backward", "half_stack_backward",
         "curv_backward", "input_grads", "gbuffer_split")})
     return _KERNELS
@@ -521,6 +521,42 @@ def cel_fused(
         ws = _prepared(nn_[b], mm_[b, 0], g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
                         t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, cc_[b], P, bgn, oo[b], *_strips(ws), ws["WI"])
+    return out
+
+
+def relief_fused(
+    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float, truncate: float
+) -> torch.Tensor:
+    """The descriptor ``S = D tanh(L / scale)`` in one fused pass (inference: no autograd).
+
+    Inputs validated by the caller (CPU, float32/float64 ``normal``; ``convexity``
+    and ``mask`` are converted to its dtype). Equal to the composed
+    :func:`~torch_arelief.relief.apparent_relief` up to float rounding for kernel
+    radii ``<= FIR_MAX_RADIUS``, and within the two-level bound above.
+    """
+    np = _np
+    dtype = normal.dtype
+    k = _build_kernels()
+    B, _, H, W = normal.shape
+    nn_ = normal.detach().contiguous().numpy()
+    mm_ = (mask if mask.dtype == dtype else mask.to(dtype)).detach().contiguous().numpy()
+    cc_ = (convexity if convexity.dtype == dtype else convexity.to(dtype)).detach().contiguous().numpy()
+    g = _gaussian(sigma, truncate, dtype)
+    eps_m, eps2 = _consts()
+    out = torch.empty((B, 2, H, W), dtype=dtype)
+    oo = out.numpy()
+    t = np.dtype(nn_.dtype).type
+    tc = _typed(_TANH, nn_.dtype)
+    r = (g.shape[0] - 1) // 2
+    if uses_two_level(r, H, W):
+        lval = _two_level(normal.detach(), mask.detach().to(dtype), sigma, truncate).contiguous().numpy()
+        for b in range(B):
+            k["relief_from_l"](lval[b, 0], cc_[b], mm_[b, 0], t(1.0 / scale), tc, oo[b])
+        return out
+    for b in range(B):
+        ws = _prepared(nn_[b], mm_[b, 0], g)
+        k["relief_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
+                           cc_[b], oo[b], ws["WX"], ws["WR"], ws["WV"], ws["WY"], ws["WN"], ws["WS"])
     return out
 
 

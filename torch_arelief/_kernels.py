@@ -30,6 +30,10 @@ float32 loop to float64: measured 2x on the lookup loop).
 
 Longer kernels run at half resolution (:func:`half_stack`, the strips again,
 :func:`upsample_curvedness`, :func:`cel_from_l`; see ``_fast._two_level``).
+
+The descriptor layer ``S = D tanh(L / L0)`` (:func:`torch_arelief.apparent_relief`) has its own
+fused forward, :func:`relief_strips` (and :func:`relief_from_l` at half resolution): the cel
+kernel's strips without the ARM lookup, writing the two channels of ``S``.
 """
 from __future__ import annotations
 
@@ -683,6 +687,124 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                         v = (u.real + fx * u.imag) + fy * (w.real + fx * w.imag)
                         m = mr[j]
                         o[j] = v * m + b * (one - m)
+
+
+@_pjit
+def relief_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, conv, out,
+                  WX, WR, WV, WY, WN, WS):  # pragma: no cover - numba
+    # The descriptor layer: L -> tanh -> S = D tanh(L / L0), out (2, H, W), 0 outside each row's
+    # extent of mask != 0 and where L is 0; the stack, the strips and the tanh as in cel_strips
+    # (written out here too, on purpose: see cel_from_l)
+    H, W = mask.shape
+    r = (g.shape[0] - 1) // 2
+    nt = WV.shape[0]
+    ns = (H + STRIP - 1) // STRIP
+    zero = quarter - quarter
+    one = (quarter + quarter) + (quarter + quarter)  # typed like the data: quarter * 4 would be float64
+    cv = zero
+    for k in range(g.shape[0]):
+        cv += g[k]
+    ch = cv * cv
+    qn = quarter / (ch * ch)  # |J|^2 = sq * qn from N = ch n~
+    c9 = tc[0]
+    p1 = tc[1]
+    p2 = tc[2]
+    p3 = tc[3]
+    p4 = tc[4]
+    p5 = tc[5]
+    p6 = tc[6]
+    p7 = tc[7]
+    q1 = tc[8]
+    q2 = tc[9]
+    q3 = tc[10]
+    q4 = tc[11]
+    for t in nb.prange(nt):
+        N = WN[t]
+        ph = 0
+        for s in range(t * BLOCK, ns):
+            if (s // BLOCK) % nt != t:  # blocks of BLOCK strips, dealt round-robin
+                continue
+            i0 = s * STRIP
+            i1 = min(i0 + STRIP, H)
+            first = s % BLOCK == 0
+            XS = WX[t]
+            R = XS.shape[1]
+            ph = 0 if first else (ph + STRIP) % R
+            c0, c1 = prepare_window(normal, mask, i0, i1, r, XS, E, WR[t], first, ph, zero, one)
+            off = r + 1 - i0
+            strip_normals(XS, WR[t], g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, WV[t], WY[t], N)
+            for i in range(i0, i1):
+                lo = E[i, 0]
+                hi = E[i, 1]
+                o1 = out[0, i]
+                o2 = out[1, i]
+                for j in range(lo):
+                    o1[j] = zero
+                    o2[j] = zero
+                for j in range(max(lo, hi), W):
+                    o1[j] = zero
+                    o2[j] = zero
+                if hi <= lo:
+                    continue
+                n = hi - lo
+                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
+                c1_ = conv[0, i, lo:hi]
+                c2_ = conv[1, i, lo:hi]
+                s1 = out[0, i, lo:hi]
+                s2 = out[1, i, lo:hi]
+                l = i - i0
+                rx = N[0, l + 1, lo + 2:hi + 2]; lx = N[0, l + 1, lo:hi]; dx = N[0, l + 2, lo + 1:hi + 1]; ux = N[0, l, lo + 1:hi + 1]
+                ry = N[1, l + 1, lo + 2:hi + 2]; ly = N[1, l + 1, lo:hi]; dy = N[1, l + 2, lo + 1:hi + 1]; uy = N[1, l, lo + 1:hi + 1]
+                rz = N[2, l + 1, lo + 2:hi + 2]; lz = N[2, l + 1, lo:hi]; dz = N[2, l + 2, lo + 1:hi + 1]; uz = N[2, l, lo + 1:hi + 1]
+                for j in range(n):
+                    ax = rx[j] - lx[j]; bx = dx[j] - ux[j]
+                    ay = ry[j] - ly[j]; by = dy[j] - uy[j]
+                    az = rz[j] - lz[j]; bz = dz[j] - uz[j]
+                    v = ((ax * ax + bx * bx) + (ay * ay + by * by) + (az * az + bz * bz)) * qn
+                    z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
+                    z2 = z * z
+                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                    ln = th_ if (v > eps2 and gi[j] > zero) else zero
+                    d1 = c1_[j]
+                    d2 = c2_[j]
+                    s1[j] = d1 * ln if math.isfinite(d1) else zero  # non-finite D counts as planar
+                    s2[j] = d2 * ln if math.isfinite(d2) else zero
+
+
+@_pjit
+def relief_from_l(L, conv, mask, inv_scale, tc, out):  # pragma: no cover - numba
+    # S = D tanh(L / L0) from a given curvedness L (H, W) (the half-resolution path); L is 0 on
+    # the background already, so is S; non-finite D counts as planar
+    H, W = mask.shape
+    zero = inv_scale - inv_scale
+    c9 = tc[0]
+    p1 = tc[1]
+    p2 = tc[2]
+    p3 = tc[3]
+    p4 = tc[4]
+    p5 = tc[5]
+    p6 = tc[6]
+    p7 = tc[7]
+    q1 = tc[8]
+    q2 = tc[9]
+    q3 = tc[10]
+    q4 = tc[11]
+    for i in nb.prange(H):
+        li = L[i]
+        c1 = conv[0, i]
+        c2 = conv[1, i]
+        o1 = out[0, i]
+        o2 = out[1, i]
+        for j in range(W):
+            z = min(max(li[j] * inv_scale, -c9), c9)
+            z2 = z * z
+            ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
+                / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+            d1 = c1[j]
+            d2 = c2[j]
+            o1[j] = d1 * ln if math.isfinite(d1) else zero
+            o2[j] = d2 * ln if math.isfinite(d2) else zero
 
 
 @_hjit

@@ -253,6 +253,10 @@ def apparent_relief(
         mask: ``(B, 1, H, W)`` foreground coverage.
         sigma: Gaussian scale of the curvedness, in pixels.
         scale: curvedness ``L0`` that maps to ``tanh(1) ~ 0.76``.
+        truncate, backend: as :func:`curvedness`. With ``"auto"`` (or ``"fast"``) and
+            nothing needing a gradient, CPU float32/float64 inputs run as one fused
+            numba pass (curvedness, ``tanh`` and the product with ``D``), equal to the
+            composed ops up to float rounding.
 
     Returns:
         ``(B, 2, H, W)``: ``S`` in the unit disk, ``(k1, k2)`` order; 0 on background.
@@ -267,10 +271,33 @@ def apparent_relief(
     check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
     check_float(convexity, "convexity")
     check_same_device(normal=normal, convexity=convexity)
+    if backend in ("auto", "fast"):
+        fused = _relief_fused(normal, convexity, mask, sigma, scale, truncate)
+        if fused is not None:
+            return fused
     lval = curvedness(normal, mask, sigma, truncate=truncate, backend=backend)
     ln = normalize_curvedness(lval, scale)
     conv = torch.where(torch.isfinite(convexity), convexity, torch.zeros_like(convexity))
     return conv.to(ln.dtype) * ln
+
+
+def _relief_fused(
+    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float, truncate: float
+) -> torch.Tensor | None:
+    """``S`` in one fused numba pass (:func:`torch_arelief._fast.relief_fused`), or ``None`` where it
+    does not apply: a gradient is wanted (training takes the differentiable curvedness and torch
+    ops), the tensors are not plain CPU float32/float64, numba is missing, or a trace/export runs."""
+    from . import _fast
+
+    if torch.is_grad_enabled() and (normal.requires_grad or convexity.requires_grad or mask.requires_grad):
+        return None
+    if not (_fast.fast_applicable(normal, mask) and type(convexity) is torch.Tensor
+            and convexity.device.type == "cpu" and convexity.is_floating_point()):
+        return None
+    sigma = check_positive(sigma, "sigma")
+    scale = check_positive(scale, "scale")
+    truncate = check_positive(truncate, "truncate")
+    return _fast.relief_fused(normal, convexity, mask, sigma, scale, truncate)
 
 
 def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tensor, ...]:
