@@ -35,8 +35,8 @@ from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from torch_arelief.geometry.scene import builtin_scene
 from torch_arelief.geometry.smoothing import smoothed_normals
-from torch_arelief.styles.counter import counter_shading
-from torch_arelief.styles.exaggerated import exaggerated_shading
+from torch_arelief.styles.counter import DEFAULT_SMOOTHING_FACTOR, counter_shading
+from torch_arelief.styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_shading
 from torch_arelief.styles.lambert import lambert_shading
 from torch_arelief.styles.xtoon import toon_texture, xtoon_shading
 
@@ -61,8 +61,8 @@ def auto_scale(g: GBuffer, sigma: float) -> float:
 
 
 def fig2_panels(
-    g: GBuffer, arm: ARM, sigma: float, scale: float, *, light: Any = LIGHT, contrast: float = 10.0,
-    lam: float = -0.5, background: float = 1.0,
+    g: GBuffer, arm: ARM, sigma: float, scale: float, *, light: Any = LIGHT, contrast: float = DEFAULT_CONTRAST,
+    lam: float = DEFAULT_LAMBDA, background: float = 1.0,
 ) -> dict[str, torch.Tensor]:
     """``{"r": r, "base_coat": the r = 0 image, panel name: image}`` for one G-buffer."""
     r = relief_value(g.normal, g.convexity, g.mask, arm, sigma, scale)
@@ -72,7 +72,9 @@ def fig2_panels(
         "r": r,
         "fig2_lambert": lambert_shading(g.normal, g.mask, light, ambient=0.1, background=background),
         "fig2a_xtoon": xtoon_shading(g.normal, g.mask, r, light, toon_texture("detail"), background),
-        "fig2b_counter": counter_shading(g.normal, g.mask, r, light, background=background),
+        # the formula at 1.5 sigma, as CounterShading does by default (no speckle)
+        "fig2b_counter": counter_shading(g.normal, g.mask, r, light, background=background,
+                                         smoothing=DEFAULT_SMOOTHING_FACTOR * sigma),
         "fig2c_exaggerated": exaggerated_shading(sn, g.mask, r, light, **ex),
         "fig2c_exaggerated_everywhere": exaggerated_shading(sn, g.mask, None, light, **ex),
         "base_coat": exaggerated_shading(sn, g.mask, torch.zeros_like(r), light, **ex),
@@ -88,10 +90,10 @@ def run(
     sigma: float = DEFAULT_SIGMA,
     scale: float | None = None,
     num_scales: int = 4,
-    contrast: float = 10.0,
+    contrast: float = DEFAULT_CONTRAST,
     builtin: bool = True,
     yaw: float = 180.0,
-    pitch: float = 0.0,
+    pitch: float = 10.0,
     return_panels: bool = False,
 ) -> dict[str, Any]:
     """Write the Fig. 2 PNGs; returns ``{file stem: path}`` (and ``{name: panels}`` under ``"panels"``).
@@ -136,9 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, help="curvedness scale, pixels at 512")
     p.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 at 512 (default: auto)")
     p.add_argument("--scales", type=int, default=4, help="exaggerated shading: number of scales b")
-    p.add_argument("--contrast", type=float, default=10.0, help="exaggerated shading: contrast a")
+    p.add_argument("--contrast", type=float, default=DEFAULT_CONTRAST, help="exaggerated shading: contrast a")
     p.add_argument("--yaw", type=float, default=180.0, help="camera yaw for the mesh, degrees (default: %(default)s)")
-    p.add_argument("--pitch", type=float, default=0.0, help="camera pitch for the mesh, degrees")
+    p.add_argument("--pitch", type=float, default=10.0, help="camera pitch for the mesh, degrees (default: %(default)s)")
     a = p.parse_args(argv)
     written = run(
         None if a.no_mesh else a.mesh, a.out, a.size, samples=a.samples, sigma=a.sigma, scale=a.scale,

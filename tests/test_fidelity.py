@@ -326,3 +326,87 @@ class TestUpAxis:
         assert math.isclose(pitch(scene_cam), pipeline.DEFAULT_PITCH, abs_tol=1e-9)
         zcam = pipeline.view_camera(self.PTS, (32, 32), up="z")
         assert math.isclose(math.degrees(math.asin(float(-zcam.forward[2]))), pipeline.MESH_PITCH, abs_tol=1e-9)
+
+
+@needs_numba
+def test_fused_cel_with_textures_made_one_after_another():
+    """A texture freed and a new one made at the same address (same version 0) must not reuse the
+    first one's packed patches (the fused cel path's cache)."""
+    from torch_arelief.arm import ARM
+    from torch_arelief.styles.cel import CelShading
+
+    n, m = random_smooth(1, 40, 44, torch.float32, seed=3)
+    d = F.normalize(torch.randn(1, 2, 40, 44, generator=torch.Generator().manual_seed(4)), dim=1) * m
+    outs = {}
+    for preset in ("features", "convexity", "features", "convexity"):
+        shader = CelShading(ARM.preset(preset, size=64))
+        with torch.no_grad():
+            fused = shader(n, d, m)
+        composed = shader(n.clone().requires_grad_(), d, m).detach()
+        assert float((fused - composed).abs().max()) < 1e-5, preset
+        outs[preset] = fused
+        del shader
+    assert float((outs["features"] - outs["convexity"]).abs().max()) > 0.1
+
+
+# ------------------------------------------------------------ the README's figures
+def _gallery():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "gallery.py"
+    spec = importlib.util.spec_from_file_location("arelief_gallery", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+def _png_size(path) -> tuple[int, int]:
+    """(H, W) from the PNG header."""
+    import struct
+
+    with open(path, "rb") as f:
+        head = f.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", path
+    w, h = struct.unpack(">II", head[16:24])
+    return h, w
+
+
+def test_readme_figures_are_what_the_gallery_writes():
+    import json
+    import re
+
+    gallery = _gallery()
+    root = gallery.ROOT
+    plan = json.loads((root / "docs" / "images" / "figures.json").read_text())
+    expected = gallery.figure_plan()
+    assert [e["file"] for e in plan] == [e["file"] for e in expected]
+    for got, want in zip(plan, expected):
+        for key in ("module", "params", "mesh", "yaw", "pitch", "size", "figure"):
+            assert got[key] == want[key], (got["file"], key)
+    readme = (root / "README.md").read_text()
+    section = readme[readme.index(gallery.BEGIN):readme.index(gallery.END) + len(gallery.END)]
+    assert section == gallery.figures_markdown(plan)  # the parameters printed are those used
+    pictures = re.findall(r"!\[\]\((docs/images/[^)]+)\)", section)
+    assert sorted(p.split("/")[-1] for p in pictures) == sorted(e["file"] for e in plan)
+    for e in plan:
+        assert _png_size(root / "docs" / "images" / e["file"]) == tuple(e["size"]), e["file"]
+    # the style table: every style on the scene and the armadillo, at the gallery's size
+    styles = re.findall(r"!\[\]\(docs/images/((?:scene|armadillo)_[a-z]+\.png)\)", readme)
+    assert len(styles) == 12
+    for name in styles:
+        assert _png_size(root / "docs" / "images" / name) == (gallery.STYLE_SIZE, gallery.STYLE_SIZE), name
+
+
+@pytest.mark.gl
+@pytest.mark.meshes
+@pytest.mark.slow
+def test_gallery_writes_the_planned_figures(shared_meshes, tmp_path):
+    gallery = _gallery()
+    plan = gallery.render_figures(tmp_path, size=24, meshes=shared_meshes, only=("armadillo",))  # one: 20 s each
+    planned = [e["file"] for e in gallery.figure_plan(24) if e["mesh"] == "armadillo"]
+    assert len(planned) == len(gallery.PANELS)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(planned)
+    for e in plan:
+        assert _png_size(tmp_path / e["file"]) == (24, 24)
+        assert e["L0"] > 0 and e["sigma"] == pytest.approx(24 / 256)

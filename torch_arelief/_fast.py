@@ -456,13 +456,16 @@ def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
     """The texture's bilinear patches (:func:`torch_arelief._kernels.pack_quads`: two complex
     numbers per texel), cached while the texture is unchanged (same storage and version counter)."""
     key = (texture.data_ptr(), texture._version, tuple(texture.shape), texture.dtype, dtype)
-    if _QUADS.get("key") != key:
+    # the texture itself is kept and compared by identity: a freed texture's storage can be reused
+    # by a new one at the same address with the same version (two ARM presets made one after the
+    # other drew the first one's patches)
+    if _QUADS.get("key") != key or _QUADS.get("texture") is not texture:
         tex = texture.detach().to(dtype).contiguous().numpy()
         C, th, tw = tex.shape
         P = _np.empty((C, 2 * th * tw), dtype=_np.complex64 if tex.dtype == _np.float32 else _np.complex128)
         _build_kernels()["pack_quads"](tex, P)
         _QUADS.clear()
-        _QUADS.update(key=key, P=P)
+        _QUADS.update(key=key, P=P, texture=texture)
     return _QUADS["P"]
 
 
