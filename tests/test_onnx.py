@@ -110,9 +110,10 @@ def test_parity_soft(exported: dict, key: str) -> None:
         diff = (out - ref).abs()
         if key.startswith("exaggerated"):
             # Re-projecting the light on a coarse normal, l - n (n.l), is ill-conditioned where
-            # n is aligned with l, and the contrast a = 10 multiplies the float32 rounding of the
-            # two runtimes' convolutions: a handful of such pixels reach ~2e-5 (measured).
-            assert (diff > 1e-5).float().mean().item() <= 1e-3, (key, b, h, w)
+            # n is aligned with l, and the contrast a multiplies the float32 rounding of the
+            # two runtimes' convolutions: a handful of such pixels reach ~2e-6 a (measured at
+            # a = 10 and a = 20, the default since issue 17).
+            assert (diff > 1e-6 * module.contrast).float().mean().item() <= 1e-3, (key, b, h, w)
             assert diff.max().item() <= 1e-5 * module.contrast, (key, b, h, w)
         else:
             assert diff.max().item() <= 1e-5, (key, b, h, w)

@@ -44,13 +44,14 @@ Special cases (pinned by the tests):
   sum_{i<b} k_i)``: the full half-Lambert at ``r = 0``, Rusinkiewicz's
   ``1/2 + 1/2 k_b n_b . l`` at ``r = 1``.
 
-Defaults: ``a = 20`` and ``lambda = -0.5`` over ``b = 4`` scales, with the
+Defaults: ``a = 30`` and ``lambda = -0.5`` over ``b = 4`` scales, with the
 smoothing scales of :mod:`torch_arelief.geometry.smoothing` (``sigma_0`` = 2
-mean edge lengths in object space, 2 pixels in image space). Measured on the
-shared meshes at 512² (armadillo, lucy, bunny; foreground 5-95 % spread),
-exaggerated everywhere gives 0.79-0.83 against 0.39-0.73 with ``a = 10`` and
-``sigma_0`` = 1 edge; with the relief ARM 0.72-0.79 against the half-Lambert's
-0.52-0.66.
+mean edge lengths in object space, 3 pixels in image space). Measured with
+``examples/fidelity.py`` at 512² (default light, ``L0`` fitted; foreground 5-95 %
+spread) on the armadillo, bunny, lucy, spot and fandisk in their front views and
+the armadillo, bunny and lucy from behind: exaggerated everywhere 0.78-0.86
+(Lambert 0.69-0.87; the old ``a = 10``, ``sigma_0`` = 1 edge, gave 0.39-0.73), and
+with the relief ARM 0.71-0.82, above the half-Lambert's 0.44-0.63 on every view.
 """
 from __future__ import annotations
 
@@ -77,8 +78,9 @@ __all__ = [
     "DEFAULT_LAMBDA",
 ]
 
-#: Default contrast ``a`` (measured on the shared meshes: 10 left the detail terms unsaturated, a grey picture).
-DEFAULT_CONTRAST = 20.0
+#: Default contrast ``a`` (measured on the shared meshes: 10 left the detail terms unsaturated, a grey
+#: picture; 20 still did on the back of the armadillo, spread 0.70).
+DEFAULT_CONTRAST = 30.0
 #: Default ``lambda`` of ``k_i ∝ sigma_i^lambda``: negative favours finer scales.
 DEFAULT_LAMBDA = -0.5
 
