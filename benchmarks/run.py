@@ -136,7 +136,8 @@ def _targets(rows: list[dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, 
     add(f"forward+backward / forward ({size}^2, sigma {fb2['sigma'] if fb2 else '?'})",
         fb2["x_forward"] if fb2 else None, 3.0, "<=")
     desc = _find(rows, "ApparentRelief (fused)", size)
-    add(f"ApparentRelief / CelShading ({size}^2, sigma 2, same rounds)", desc.get("x_cel") if desc else None, 1.2, "<=")
+    if desc is not None:
+        add(f"ApparentRelief / CelShading ({size}^2, sigma 2, same rounds)", desc["x_cel"], 1.2, "<=")
     from torch_arelief import _fast
 
     exact = [r["rel_err"] for r in rows if "rel_err" in r and not r.get("two_level")]

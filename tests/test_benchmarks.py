@@ -10,14 +10,15 @@ run_mod = pytest.importorskip("benchmarks.run")
 
 def test_quick_run_writes_json(tmp_path) -> None:
     out = tmp_path / "results.json"
-    res = run_mod.run(quick=True, out=out, only=["layers", "backward", "accuracy"], verbose=False)
+    res = run_mod.run(quick=True, out=out, only=["layers", "backward", "accuracy", "descriptor"], verbose=False)
     data = json.loads(out.read_text())
     assert data["quick"] is True and res["quick"] is True
     for key in ("cpu", "cores", "torch", "numba", "kornia", "date"):
         assert key in data["machine"]
     names = {r["row"] for r in data["rows"]}
     assert {"floor (1 elementwise pass)", "layer (ApparentRelief+CelShading, auto)",
-            "forward+backward (grad normal, ARM)", "fast vs reference: max err / range(L)"} <= names
+            "forward+backward (grad normal, ARM)", "fast vs reference: max err / range(L)",
+            "CelShading (fused)", "ApparentRelief (fused)"} <= names
     for r in data["rows"]:
         assert {"row", "size", "sigma", "ms", "group"} <= set(r)
         if r["row"].startswith("layer"):
@@ -28,6 +29,7 @@ def test_quick_run_writes_json(tmp_path) -> None:
         assert t["op"] in ("<=", ">=") and isinstance(t["pass"], bool)
     # accuracy is a correctness target, so it must hold even in quick mode
     assert targets["fast (exact FIR) vs reference max err / range(L)"]["pass"] is True
+    assert any(t.startswith("ApparentRelief / CelShading") for t in targets)
 
 
 def test_missing_and_failing_rows_are_reported(tmp_path, capsys) -> None:
