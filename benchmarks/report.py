@@ -69,6 +69,14 @@ def render(data: dict[str, Any]) -> str:
     if sm:
         parts = [f"{x['vertices']:,} vertices: {_f(x['incremental_ms'] / 1000, 2)} s" for x in sm["result"]["rows"]]
         out.append(f"Multi-scale normal smoothing for exaggerated shading (armadillo, 4 scales): {'; '.join(parts)}.")
+    desc = {r["row"]: r for r in rows if r.get("group") == "descriptor"}
+    if "ApparentRelief (fused)" in desc:
+        d, c = desc["ApparentRelief (fused)"], desc.get("CelShading (fused)", {})
+        comp = desc.get("ApparentRelief (composed: fast L + torch ops)", {})
+        out.append(f"Descriptor layer `ApparentRelief` (S itself), {d['size']}², σ {d['sigma']:g}, same rounds: "
+                   f"{_f(d['ms'])} ms fused against {_f(c.get('ms'))} ms for the fused `CelShading` "
+                   f"({_f(d['x_cel'], 2)}×); composed from the fast curvedness and torch ops {_f(comp.get('ms'))} ms "
+                   f"({_f(comp.get('x_cel'), 2)}×).")
     acc = [r for r in rows if "rel_err" in r]
     if acc:
         out.append("Fast path against the reference, max |ΔL| / range(L): "

@@ -410,3 +410,26 @@ def test_gallery_writes_the_planned_figures(shared_meshes, tmp_path):
     for e in plan:
         assert _png_size(tmp_path / e["file"]) == (24, 24)
         assert e["L0"] > 0 and e["sigma"] == pytest.approx(24 / 256)
+
+
+@pytest.mark.gl
+@pytest.mark.meshes
+def test_fidelity_script_measures(shared_meshes):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "fidelity.py"
+    spec = importlib.util.spec_from_file_location("arelief_fidelity", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    r = mod.measure(shared_meshes / "spot.obj", 0.0, size=96)
+    for key in ("lambert", "half_lambert", "exaggerated_everywhere", "exaggerated_relief"):
+        assert 0.0 < r[key] <= 1.0, key
+    for key in ("counter", "counter_per_pixel"):
+        assert r[key]["regions"] >= r[key]["small_regions"] >= 0 and 0 < r[key]["black_fraction"] < 1
+    # spread and regions on known pictures
+    m = torch.ones(1, 1, 8, 8)
+    ramp = torch.linspace(0, 1, 64).view(1, 1, 8, 8)
+    assert mod.spread(ramp, m) == pytest.approx(0.9, abs=0.02)
+    checker = ((torch.arange(8).view(8, 1) // 4 + torch.arange(8).view(1, 8) // 4) % 2).float().view(1, 1, 8, 8)
+    assert mod.regions(checker, m) == {"regions": 4, "small_regions": 4, "black_fraction": 0.5}
