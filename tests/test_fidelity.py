@@ -433,3 +433,26 @@ def test_fidelity_script_measures(shared_meshes):
     assert mod.spread(ramp, m) == pytest.approx(0.9, abs=0.02)
     checker = ((torch.arange(8).view(8, 1) // 4 + torch.arange(8).view(1, 8) // 4) % 2).float().view(1, 1, 8, 8)
     assert mod.regions(checker, m) == {"regions": 4, "small_regions": 4, "black_fraction": 0.5}
+
+
+@needs_numba
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_fused_counter_intensity_equals_torch_ops(dtype, monkeypatch: pytest.MonkeyPatch):
+    from torch_arelief.styles.counter import counter_intensity_at_scale
+
+    n, m = random_smooth(2, 45, 38, dtype, seed=9)
+    m = m * 0.8
+    r = torch.linspace(-0.3, 1.3, 38, dtype=dtype).view(1, 1, 1, 38).expand(2, 1, 45, 38).contiguous()  # clamped
+    light = F.normalize(torch.tensor([[-0.4, 0.6, 0.7], [0.5, -0.2, 0.8]], dtype=dtype), dim=1).view(2, 3, 1, 1)
+    calls = []
+    real = _fast.counter_intensity_fused
+    monkeypatch.setattr(_fast, "counter_intensity_fused", lambda *a: calls.append(1) or real(*a))
+    with torch.no_grad():
+        fused = counter_intensity_at_scale(n, m, r, light, 2.5)
+    assert calls == [1]
+    ref = counter_intensity_at_scale(n.clone().requires_grad_(), m, r, light, 2.5).detach()  # torch ops
+    assert calls == [1]
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    assert fused.shape == ref.shape == (2, 1, 45, 38) and fused.dtype == dtype
+    assert float((fused - ref)[m.expand_as(ref) > 0].abs().max()) < tol
+    assert float(ref[m > 0].std()) > 0.05

@@ -807,6 +807,45 @@ def relief_from_l(L, conv, mask, inv_scale, tc, out):  # pragma: no cover - numb
             o2[j] = d2 * ln if math.isfinite(d2) else zero
 
 
+@_pjit
+def counter_stack(normal, mask, relief, X, zero, one):  # pragma: no cover - numba
+    # X (5, H, W) = [m, m n, m clamp(r, 0, 1)]: what counter-shading at a scale averages first
+    H, W = mask.shape
+    for i in nb.prange(H):
+        mi = mask[i]
+        ri = relief[i]
+        for j in range(W):
+            mm = mi[j]
+            X[0, i, j] = mm
+            X[1, i, j] = mm * normal[0, i, j]
+            X[2, i, j] = mm * normal[1, i, j]
+            X[3, i, j] = mm * normal[2, i, j]
+            X[4, i, j] = mm * min(max(ri[j], zero), one)
+
+
+@_pjit
+def counter_mid(Y, mask, light, eps_m, Z):  # pragma: no cover - numba
+    # From Y = G * [m, m n, m r]: n_s = normalize(F / M), r_s = G * (m r) / M, d_s = clamp(n_s . l, 0, 1),
+    # I = (1 - r_s) d_s + r_s (1 - d_s); Z (1, H, W) = m I (the second average's numerator)
+    H, W = mask.shape
+    zero = eps_m - eps_m
+    one = zero + 1
+    lx = light[0]
+    ly = light[1]
+    lz = light[2]
+    for i in nb.prange(H):
+        mi = mask[i]
+        for j in range(W):
+            mass = max(Y[0, i, j], eps_m)
+            fx = Y[1, i, j]
+            fy = Y[2, i, j]
+            fz = Y[3, i, j]
+            inv = one / math.sqrt(max(fx * fx + fy * fy + fz * fz, 1e-12 * one))
+            d = min(max((fx * lx + fy * ly + fz * lz) * inv, zero), one)
+            rs = Y[4, i, j] / mass
+            Z[0, i, j] = mi[j] * ((one - rs) * d + rs * (one - d))
+
+
 @_hjit
 def contained_row(normal, mask, i, zero, t):  # pragma: no cover - numba
     # t (4, >= W) = [m, m n] of image row i, 0 where a normal or the mask is not finite

@@ -107,10 +107,20 @@ def counter_intensity_at_scale(
     See the module docstring: ``n`` and ``r`` are mask-normalised Gaussian
     averages at ``smoothing``, ``I`` is computed from them and averaged again
     (with the same mass). ``light`` is a unit ``(B | 1, 3, 1, 1)`` tensor.
-    Differentiable; pure torch (exports to ONNX).
+    Differentiable, and pure torch (kornia's separable filters; exports to ONNX),
+    except that for inference on CPU float32/float64 tensors (nothing needs a
+    gradient, nothing is tracing) it runs as numba kernels
+    (:func:`torch_arelief._fast.counter_intensity_fused`): the same sums up to rounding.
     """
     import kornia.filters as KF
 
+    from .. import _fast
+
+    tensors = (normal, mask, relief, light)
+    if (_fast.fast_applicable(normal, mask) and type(relief) is torch.Tensor and relief.device.type == "cpu"
+            and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))):
+        # inference on the CPU: the same sums in numba kernels (measured 10x the torch ops' speed)
+        return _fast.counter_intensity_fused(normal, mask, relief, light, smoothing, DEFAULT_TRUNCATE)
     g, _ = gaussian_kernels1d(smoothing, DEFAULT_TRUNCATE, device=normal.device, dtype=normal.dtype)
 
     def blur(x: torch.Tensor) -> torch.Tensor:
