@@ -50,7 +50,8 @@ mean edge lengths in object space, 3 pixels in image space). Measured with
 ``examples/fidelity.py`` at 512² (default light, ``L0`` fitted; foreground 5-95 %
 spread) on the armadillo, bunny, lucy, spot and fandisk in their front views and
 the armadillo, bunny and lucy from behind: exaggerated everywhere 0.78-0.86
-(Lambert 0.69-0.87; the old ``a = 10``, ``sigma_0`` = 1 edge, gave 0.39-0.73), and
+(Lambert 0.69-0.87; the old ``a = 10``, ``sigma_0`` = 1 edge gave 0.39-0.68 on the
+armadillo, lucy and bunny under the light of ``examples/fig2.py``), and
 with the relief ARM 0.71-0.82, above the half-Lambert's 0.44-0.63 on every view.
 """
 from __future__ import annotations
