@@ -563,30 +563,6 @@ def relief_fused(
     return out
 
 
-def gaussian_fir(x: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
-    """The separable FIR Gaussian of every channel of ``x`` ``(B, C, H, W)`` (zero padding outside the
-    image), on the numba strips (:func:`~torch_arelief._kernels.fir`; no autograd).
-
-    Equal to ``kornia.filters.filter2d_separable(x, g, g, border_type="constant")`` with the
-    sampled Gaussian ``g`` of :func:`~torch_arelief.relief.gaussian_kernels1d` up to float
-    rounding; measured about 30 times faster on CPU at 1024² (kornia's grouped convolutions).
-    """
-    from ._kernels import STRIP
-
-    np = _np
-    xc = x.detach().contiguous()
-    B, C, H, W = xc.shape
-    g = _gaussian(sigma, truncate, xc.dtype)
-    r = (g.shape[0] - 1) // 2
-    nt = int(_nb.get_num_threads())
-    WV = np.zeros((nt, C, STRIP, W + 2 * r), dtype=xc.numpy().dtype)  # its r columns each side stay 0
-    out = torch.empty_like(xc)
-    xx, oo = xc.numpy(), out.numpy()
-    for b in range(B):
-        _build_kernels()["fir"](xx[b], g, oo[b], WV)
-    return out
-
-
 def counter_intensity_fused(
     normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, light: torch.Tensor, smoothing: float,
     truncate: float,
