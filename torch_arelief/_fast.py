@@ -1,4 +1,4 @@
-"""Fused CPU kernels (numba) for the curvedness and the cel-shading layer.
+"""Fused CPU kernels (numba) for the curvedness, the descriptor and the cel-shading layer.
 
 They compute what :func:`torch_arelief.relief.curvedness_reference` documents:
 the stack ``X = [m, m n]`` on the image grown by one zero pixel, smoothed by a
@@ -83,7 +83,7 @@ def _build_kernels() -> dict[str, Any]:
     from . import _kernels as K
 
     _KERNELS.update({name: getattr(K, name) for name in (
-        "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "half_stack", "upsample_curvedness", "pack_quads",
+        "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "relief_strips", "relief_from_l", "counter_stack", "counter_mid", "half_stack", "upsample_curvedness", "pack_quads",
         "upsample_backward", "half_stack_backward",
         "curv_backward", "input_grads", "gbuffer_split")})
     return _KERNELS
@@ -456,13 +456,16 @@ def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
     """The texture's bilinear patches (:func:`torch_arelief._kernels.pack_quads`: two complex
     numbers per texel), cached while the texture is unchanged (same storage and version counter)."""
     key = (texture.data_ptr(), texture._version, tuple(texture.shape), texture.dtype, dtype)
-    if _QUADS.get("key") != key:
+    # the texture itself is kept and compared by identity: a freed texture's storage can be reused
+    # by a new one at the same address with the same version (two ARM presets made one after the
+    # other drew the first one's patches)
+    if _QUADS.get("key") != key or _QUADS.get("texture") is not texture:
         tex = texture.detach().to(dtype).contiguous().numpy()
         C, th, tw = tex.shape
         P = _np.empty((C, 2 * th * tw), dtype=_np.complex64 if tex.dtype == _np.float32 else _np.complex128)
         _build_kernels()["pack_quads"](tex, P)
         _QUADS.clear()
-        _QUADS.update(key=key, P=P)
+        _QUADS.update(key=key, P=P, texture=texture)
     return _QUADS["P"]
 
 
@@ -521,6 +524,80 @@ def cel_fused(
         ws = _prepared(nn_[b], mm_[b, 0], g)
         k["cel_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
                         t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, cc_[b], P, bgn, oo[b], *_strips(ws), ws["WI"])
+    return out
+
+
+def relief_fused(
+    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float, truncate: float
+) -> torch.Tensor:
+    """The descriptor ``S = D tanh(L / scale)`` in one fused pass (inference: no autograd).
+
+    Inputs validated by the caller (CPU, float32/float64 ``normal``; ``convexity``
+    and ``mask`` are converted to its dtype). Equal to the composed
+    :func:`~torch_arelief.relief.apparent_relief` up to float rounding for kernel
+    radii ``<= FIR_MAX_RADIUS``, and within the two-level bound above.
+    """
+    np = _np
+    dtype = normal.dtype
+    k = _build_kernels()
+    B, _, H, W = normal.shape
+    nn_ = normal.detach().contiguous().numpy()
+    mm_ = (mask if mask.dtype == dtype else mask.to(dtype)).detach().contiguous().numpy()
+    cc_ = (convexity if convexity.dtype == dtype else convexity.to(dtype)).detach().contiguous().numpy()
+    g = _gaussian(sigma, truncate, dtype)
+    eps_m, eps2 = _consts()
+    out = torch.empty((B, 2, H, W), dtype=dtype)
+    oo = out.numpy()
+    t = np.dtype(nn_.dtype).type
+    tc = _typed(_TANH, nn_.dtype)
+    r = (g.shape[0] - 1) // 2
+    if uses_two_level(r, H, W):
+        lval = _two_level(normal.detach(), mask.detach().to(dtype), sigma, truncate).contiguous().numpy()
+        for b in range(B):
+            k["relief_from_l"](lval[b, 0], cc_[b], mm_[b, 0], t(1.0 / scale), tc, oo[b])
+        return out
+    for b in range(B):
+        ws = _prepared(nn_[b], mm_[b, 0], g)
+        k["relief_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
+                           cc_[b], oo[b], ws["WX"], ws["WR"], ws["WV"], ws["WY"], ws["WN"], ws["WS"])
+    return out
+
+
+def counter_intensity_fused(
+    normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, light: torch.Tensor, smoothing: float,
+    truncate: float,
+) -> torch.Tensor:
+    """:func:`~torch_arelief.styles.counter.counter_intensity_at_scale` for inference on the CPU:
+    the stack, the two FIR averages and the formula between them in numba kernels (the torch
+    elementwise ops around two blurs cost more than the blurs). ``light``: ``(B | 1, 3, 1, 1)``."""
+    from ._kernels import STRIP
+
+    np = _np
+    dtype = normal.dtype
+    k = _build_kernels()
+    B, _, H, W = normal.shape
+    nn_ = normal.detach().contiguous().numpy()
+    mm_ = (mask if mask.dtype == dtype else mask.to(dtype)).detach().contiguous().numpy()
+    rr_ = (relief if relief.dtype == dtype else relief.to(dtype)).detach().contiguous().numpy()
+    ll_ = light.detach().to(dtype).reshape(-1, 3).contiguous().numpy()
+    g = _gaussian(smoothing, truncate, dtype)
+    r = (g.shape[0] - 1) // 2
+    nt = int(_nb.get_num_threads())
+    dt = nn_.dtype
+    t = dt.type
+    eps_m, _ = _consts()
+    WV = np.zeros((nt, 5, STRIP, W + 2 * r), dtype=dt)  # the FIR's r zero columns each side stay 0
+    X = np.empty((5, H, W), dtype=dt)
+    Y = np.empty((5, H, W), dtype=dt)
+    Z = np.empty((1, H, W), dtype=dt)
+    out = torch.empty((B, 1, H, W), dtype=dtype)
+    oo = out.numpy()
+    for b in range(B):
+        k["counter_stack"](nn_[b], mm_[b, 0], rr_[b, 0], X, t(0), t(1))
+        k["fir"](X, g, Y, WV)
+        k["counter_mid"](Y, mm_[b, 0], ll_[b if ll_.shape[0] > 1 else 0], t(eps_m), Z)
+        k["fir"](Z, g, oo[b], WV)
+        np.divide(oo[b, 0], np.maximum(Y[0], t(eps_m)), out=oo[b, 0])
     return out
 
 
