@@ -67,3 +67,14 @@ class MissingDependencyError(AReliefError, ImportError):
             f"{feature} needs the optional package '{package}', which is not installed. "
             f"Install it with: pip install 'torch_arelief[{extra}]'"
         )
+
+
+class ModelMismatchError(AReliefError, ValueError):
+    """An ONNX model is not the one expected: another style, contract version, or not a torch_arelief model."""
+
+
+class ProviderError(AReliefError, RuntimeError):
+    """An onnxruntime execution provider was asked for but this onnxruntime build does not have it."""
+
+
+__all__ += ["ModelMismatchError", "ProviderError"]

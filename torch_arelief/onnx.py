@@ -34,12 +34,16 @@ import torch
 from torch import nn
 
 from ._checks import require
-from .errors import AReliefError, DTypeError, ParameterError, ShapeError
+from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
+                     ShapeError)
 from .gbuffer import GBuffer
 
-__all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "DEFAULT_OPSET"]
+__all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
+           "OPT_LEVELS"]
 
 DEFAULT_OPSET = 18
+#: Version of the graph contract (input / output names, layouts, conventions) a model records.
+CONTRACT = 1
 _CONVENTIONS = (
     "channels-first (B,C,H,W) float32, row 0 = top; camera space right-handed, camera looks down -Z, +Y up; "
     "normals unit on foreground, 0 on background, n_z > 0 front-facing; mask 1 foreground / 0 background; "
@@ -150,11 +154,18 @@ def export_onnx(
 ) -> Path:
     """Export a shading module to one self-contained ``.onnx`` file.
 
+    The library's modules (every style, ``ApparentRelief``, ``Curvedness``) are
+    written as runtime-shaped graphs (:mod:`torch_arelief._onnx_graph`: the same
+    math from the operators onnxruntime runs fast, 3-4x faster than the traced
+    reference graph); any other module, and a configuration that builder does
+    not write (a non-bilinear ARM lookup, say), is traced with
+    ``torch.onnx.export`` from its reference backend.
+
     Args:
         module: a style module (``CelShading``, ``XToonShading``, ...),
             ``ApparentRelief`` or ``Curvedness``.
         path: output file.
-        opset: ONNX opset (>= 16, since ``GridSample`` needs it).
+        opset: ONNX opset (>= 16, since the traced graphs' ``GridSample`` needs it).
         arm_input: keep the ARM texture a graph input named ``arm`` (a painted
             ARM then needs no re-export) instead of a baked constant.
         light_input: keep the light direction a graph input named ``light``.
@@ -170,12 +181,30 @@ def export_onnx(
         ExportError: the exporter failed (the message carries the cause).
         MissingDependencyError: ``onnx``/``onnxscript`` missing (extra ``onnx``).
     """
+    return _export(module, path, opset=opset, arm_input=arm_input, light_input=light_input,
+                   example_size=example_size, example_batch=example_batch, metadata=metadata)
+
+
+def _export(
+    module: nn.Module,
+    path: str | os.PathLike[str],
+    *,
+    opset: int = DEFAULT_OPSET,
+    arm_input: bool = False,
+    light_input: bool = False,
+    example_size: tuple[int, int] = (64, 80),
+    example_batch: int = 2,
+    metadata: Mapping[str, str] | None = None,
+    graph: str = "auto",
+) -> Path:
+    """:func:`export_onnx` with the graph chosen: ``"auto"``, ``"runtime"`` (or an error) or ``"traced"``."""
     require("onnx", "onnx", "ONNX export")
-    require("onnxscript", "onnx", "ONNX export")
     import onnx
 
-    if not isinstance(opset, int) or opset < 16:
+    if isinstance(opset, bool) or not isinstance(opset, int) or opset < 16:
         raise ParameterError(f"opset: expected an int >= 16 (GridSample needs 16), got {opset!r}")
+    if graph not in ("auto", "runtime", "traced"):
+        raise ParameterError(f"graph: expected 'auto', 'runtime' or 'traced', got {graph!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fields = graph_inputs(module)
@@ -193,6 +222,52 @@ def export_onnx(
             raise ParameterError(f"arm_input=True but {type(module).__name__} holds no ARM")
         inputs.append(arm.texture.detach().float().clone())
         names.append("arm")
+    output = {"ApparentRelief": "relief", "Curvedness": "curvedness"}.get(type(module).__name__, "image")
+    model = None
+    if graph != "traced":
+        from . import _onnx_graph
+
+        try:
+            with torch.no_grad():
+                out_channels = int(wrapper(*inputs).shape[1])
+        except AReliefError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
+            raise ExportError(f"running {type(module).__name__} before export failed: {type(exc).__name__}: {exc}") from exc
+        model = _onnx_graph.build_model(module, fields, output, opset=opset, arm_input=arm_input,
+                                        light_input=light_input, out_channels=out_channels)
+        if model is None and graph == "runtime":
+            raise ExportError(f"{type(module).__name__}: no runtime-shaped graph for this module or configuration")
+    if model is None:
+        _trace(wrapper, inputs, names, fields, path, opset, output, arm_input, light_input)
+        model = onnx.load(str(path))
+        kind = "traced"
+    else:
+        kind = "runtime"
+    props = {
+        "torch_arelief.style": _style_name(module),
+        "torch_arelief.params": json.dumps(_style_params(module), sort_keys=True),
+        "torch_arelief.version": __import__("torch_arelief").__version__,
+        "torch_arelief.contract": str(CONTRACT),
+        "torch_arelief.graph": kind,
+        "torch_arelief.conventions": _CONVENTIONS,
+        "torch_arelief.arm_input": str(arm_input).lower(),
+        "torch_arelief.light_input": str(light_input).lower(),
+        **(metadata or {}),
+    }
+    onnx.helper.set_model_props(model, props)
+    tmp = path.with_name(path.name + ".tmp")
+    onnx.save(model, str(tmp))
+    os.replace(tmp, path)  # atomic: a killed export leaves no half-written model
+    return path
+
+
+def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fields: Sequence[str], path: Path,
+           opset: int, output: str, arm_input: bool, light_input: bool) -> None:
+    """``torch.onnx.export`` (dynamo) of the reference graph, B, H and W dynamic."""
+    require("onnxscript", "onnx", "ONNX export")
+    import warnings
+
     batch = torch.export.Dim("batch", min=1, max=1024)
     height = torch.export.Dim("height", min=8, max=16384)
     width = torch.export.Dim("width", min=8, max=16384)
@@ -202,9 +277,6 @@ def export_onnx(
     if arm_input:
         dynamic["arm"] = {1: torch.export.Dim("arm_height", min=2, max=8192),
                           2: torch.export.Dim("arm_width", min=2, max=8192)}
-    output = {"ApparentRelief": "relief", "Curvedness": "curvedness"}.get(type(module).__name__, "image")
-    import warnings
-
     try:
         with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
@@ -215,20 +287,54 @@ def export_onnx(
                 external_data=False, verbose=False,
             )
     except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
-        raise ExportError(f"exporting {type(module).__name__} to ONNX failed: {type(exc).__name__}: {exc}") from exc
-    model = onnx.load(str(path))
-    props = {
-        "torch_arelief.style": _style_name(module),
-        "torch_arelief.params": json.dumps(_style_params(module), sort_keys=True),
-        "torch_arelief.version": __import__("torch_arelief").__version__,
-        "torch_arelief.conventions": _CONVENTIONS,
-        "torch_arelief.arm_input": str(arm_input).lower(),
-        "torch_arelief.light_input": str(light_input).lower(),
-        **(metadata or {}),
-    }
-    onnx.helper.set_model_props(model, props)
-    onnx.save(model, str(path))
-    return path
+        raise ExportError(f"exporting {type(wrapper.module).__name__} to ONNX failed: {type(exc).__name__}: {exc}") from exc
+
+
+#: onnxruntime's graph optimisation levels by the names OnnxShader takes.
+OPT_LEVELS = {"none": "ORT_DISABLE_ALL", "basic": "ORT_ENABLE_BASIC",
+              "extended": "ORT_ENABLE_EXTENDED", "all": "ORT_ENABLE_ALL"}
+#: ONNX element types of the graph inputs, as onnxruntime names them, and their numpy twins.
+_ORT_TYPES = {"tensor(float)": np.float32}
+
+
+def session_options(*, threads: int | None = None, optimization: str = "extended", spinning: bool = False,
+                    arena: bool = True, save_optimized: str | os.PathLike[str] | None = None) -> Any:
+    """The ``onnxruntime.SessionOptions`` this project recommends (and :class:`OnnxShader` uses).
+
+    Args:
+        threads: intra-op threads (default: the cores this process may use).
+        optimization: one of :data:`OPT_LEVELS`. ``"extended"`` is the default:
+            measured fastest for the runtime-shaped graphs here, and the level
+            onnxruntime-web also has (``"all"`` adds NCHWc layouts, CPU only).
+        spinning: let idle intra-op threads spin. Off by default: spinning
+            helps only when nothing else runs between frames, and measured
+            costs up to 60 % when onnxruntime alternates with torch or numba
+            on a 2-core machine.
+        arena: onnxruntime's CPU memory arena (keeps frame buffers between runs).
+        save_optimized: write the optimised graph there (load it later with
+            ``optimization="none"`` for a faster start-up on the same machine).
+    """
+    ort = require("onnxruntime", "onnx", "ONNX inference")
+    if optimization not in OPT_LEVELS:
+        raise ParameterError(f"optimization: expected one of {sorted(OPT_LEVELS)}, got {optimization!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ParameterError(f"threads: expected an int >= 1 or None, got {threads!r}")
+    if threads is None:
+        try:
+            threads = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            threads = os.cpu_count() or 1
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(threads)
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = getattr(ort.GraphOptimizationLevel, OPT_LEVELS[optimization])
+    opts.enable_cpu_mem_arena = bool(arena)
+    opts.log_severity_level = 3
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
+    if save_optimized is not None:
+        opts.optimized_model_filepath = str(save_optimized)
+    return opts
 
 
 class OnnxShader:
@@ -236,63 +342,66 @@ class OnnxShader:
 
     Args:
         path: the ``.onnx`` file.
-        threads: intra-op threads (default: the machine's cores).
-        optimization: ``"extended"`` (default; measured fastest here for
-            these depthwise-filter graphs), ``"basic"``, ``"all"`` or ``"none"``.
+        threads: intra-op threads (default: the cores this process may use).
+        optimization: graph optimisation level, see :func:`session_options`.
         output: ``"torch"`` or ``"numpy"``.
+        providers: onnxruntime execution providers (default CPU); asking for
+            one this onnxruntime lacks (CUDA without ``onnxruntime-gpu``) is a
+            :class:`~torch_arelief.errors.ProviderError`, not a silent fallback.
+        style: the style the caller expects (``"cel"``, ...): a model of another
+            style is a :class:`~torch_arelief.errors.ModelMismatchError`.
+        spinning, arena, save_optimized: see :func:`session_options`.
 
     Call it with a :class:`GBuffer` or with keyword arrays named like the
-    graph inputs (numpy or torch, float32): ``shader(normal=..., convexity=..., mask=...)``.
+    graph inputs (numpy or torch, float32, on the CPU):
+    ``shader(normal=..., convexity=..., mask=...)``.
+
+    Raises:
+        ModelMismatchError: not a torch_arelief model, another contract
+            version (:data:`CONTRACT`), or not the ``style`` asked for.
     """
 
-    _LEVELS = {"none": "ORT_DISABLE_ALL", "basic": "ORT_ENABLE_BASIC",
-               "extended": "ORT_ENABLE_EXTENDED", "all": "ORT_ENABLE_ALL"}
+    _LEVELS = OPT_LEVELS
 
     def __init__(self, path: str | os.PathLike[str], *, threads: int | None = None,
                  optimization: str = "extended", output: str = "torch",
-                 providers: Sequence[str] | None = None) -> None:
+                 providers: Sequence[str] | None = None, style: str | None = None,
+                 spinning: bool = False, arena: bool = True,
+                 save_optimized: str | os.PathLike[str] | None = None) -> None:
         ort = require("onnxruntime", "onnx", "ONNX inference")
-        if optimization not in self._LEVELS:
-            raise ParameterError(f"optimization: expected one of {sorted(self._LEVELS)}, got {optimization!r}")
         if output not in ("torch", "numpy"):
             raise ParameterError(f"output: expected 'torch' or 'numpy', got {output!r}")
+        opts = session_options(threads=threads, optimization=optimization, spinning=spinning, arena=arena,
+                               save_optimized=save_optimized)
+        providers = list(providers or ["CPUExecutionProvider"])
+        available = list(ort.get_available_providers())
+        missing = [p for p in providers if p not in available]
+        if missing:
+            raise ProviderError(
+                f"providers: expected ones this onnxruntime {ort.__version__} has ({available}), got {missing} "
+                "(CUDA needs the onnxruntime-gpu package and a CUDA driver)"
+            )
         path = Path(path)
         if not path.is_file():
             raise ParameterError(f"{path}: no such ONNX file")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads or os.cpu_count() or 1)
-        opts.inter_op_num_threads = 1
-        opts.graph_optimization_level = getattr(ort.GraphOptimizationLevel, self._LEVELS[optimization])
-        opts.log_severity_level = 3
         try:
-            self.session = ort.InferenceSession(str(path), opts, providers=list(providers or ["CPUExecutionProvider"]))
+            self.session = ort.InferenceSession(str(path), opts, providers=providers)
         except Exception as exc:  # noqa: BLE001
             raise ParameterError(f"{path}: onnxruntime cannot load it: {exc}") from None
         self.path = path
         self.output = output
+        self.providers = providers
         self.inputs = {i.name: i.shape for i in self.session.get_inputs()}
+        self._types = {i.name: i.type for i in self.session.get_inputs()}
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
+        _check_model(path, self.metadata, style)
 
     @property
     def style(self) -> str | None:
         return self.metadata.get("torch_arelief.style")
 
     def _check(self, name: str, value: Any) -> np.ndarray:
-        if isinstance(value, torch.Tensor):
-            if value.dtype != torch.float32:
-                raise DTypeError(f"{name}: expected float32, got {value.dtype}")
-            value = value.detach().cpu().numpy()
-        if not isinstance(value, np.ndarray):
-            raise DTypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
-        if value.dtype != np.float32:
-            raise DTypeError(f"{name}: expected float32, got {value.dtype}")
-        shape = self.inputs[name]
-        if value.ndim != len(shape):
-            raise ShapeError(f"{name}: expected a {len(shape)}-D array of shape {tuple(shape)}, got shape {value.shape}")
-        for want, got in zip(shape, value.shape):
-            if isinstance(want, int) and want != got:
-                raise ShapeError(f"{name}: expected shape {tuple(shape)}, got {value.shape}")
-        return np.ascontiguousarray(value)
+        return _validate_input(name, value, self.inputs[name], self._types.get(name, "tensor(float)"))
 
     def __call__(self, gbuffer: GBuffer | None = None, **arrays: Any) -> Any:
         feed: dict[str, Any] = {}
@@ -305,16 +414,68 @@ class OnnxShader:
                 elif name in gbuffer.extras:
                     feed[name] = gbuffer.extras[name]
         feed.update(arrays)
-        unknown = sorted(set(feed) - set(self.inputs))
-        if unknown:
-            raise ParameterError(f"unknown inputs {unknown}; the graph takes {list(self.inputs)}")
-        missing = [n for n in self.inputs if n not in feed]
-        if missing:
-            raise ParameterError(f"missing inputs {missing}; the graph takes {list(self.inputs)}")
-        checked = {n: self._check(n, v) for n, v in feed.items()}
-        ref = checked[next(iter(checked))]
-        for n, v in checked.items():
-            if v.ndim == 4 and ref.ndim == 4 and (v.shape[0] != ref.shape[0] or v.shape[2:] != ref.shape[2:]):
-                raise ShapeError(f"{n}: expected batch and size {ref.shape[0]}x{ref.shape[2:]}, got {v.shape}")
+        checked = _validate_feed(feed, self.inputs, self._types)
         out = self.session.run(None, checked)[0]
         return torch.from_numpy(out) if self.output == "torch" else out
+
+
+def _check_model(path: Path, metadata: Mapping[str, str], style: str | None) -> None:
+    """The model is a torch_arelief model of this contract (and of ``style`` when given)."""
+    if "torch_arelief.style" not in metadata:
+        raise ModelMismatchError(
+            f"{path}: expected a model exported by torch_arelief (metadata 'torch_arelief.style'), "
+            f"got one without it (metadata keys: {sorted(metadata)})"
+        )
+    # Models written before the contract was recorded (0.1.0) have the same interface: contract 1.
+    contract = metadata.get("torch_arelief.contract", "1")
+    if contract != str(CONTRACT):
+        raise ModelMismatchError(
+            f"{path}: expected graph contract {CONTRACT} (torch_arelief {__import__('torch_arelief').__version__}), "
+            f"got contract {contract!r} (exported by torch_arelief {metadata.get('torch_arelief.version', '?')}); "
+            "re-export it with this version"
+        )
+    if style is not None and metadata["torch_arelief.style"] != style:
+        raise ModelMismatchError(
+            f"{path}: expected a model of style {style!r}, got style {metadata['torch_arelief.style']!r}"
+        )
+
+
+def _validate_input(name: str, value: Any, shape: Sequence[Any], kind: str = "tensor(float)") -> np.ndarray:
+    """One graph input: a CPU float32 array or tensor of the graph's rank and fixed sizes."""
+    want = _ORT_TYPES.get(kind, np.float32)
+    if isinstance(value, torch.Tensor):
+        if value.device.type != "cpu":
+            raise DeviceError(f"{name}: expected a CPU tensor (onnxruntime reads host memory), got one on {value.device}")
+        if value.dtype != torch.float32:
+            raise DTypeError(f"{name}: expected float32, got {value.dtype}")
+        value = value.detach().numpy()
+    if not isinstance(value, np.ndarray):
+        raise DTypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
+    if value.dtype != want:
+        raise DTypeError(f"{name}: expected {np.dtype(want).name}, got {value.dtype}")
+    if value.ndim != len(shape):
+        raise ShapeError(f"{name}: expected a {len(shape)}-D array of shape {tuple(shape)}, got shape {value.shape}")
+    for w, got in zip(shape, value.shape):
+        if isinstance(w, int) and w != got:
+            raise ShapeError(f"{name}: expected shape {tuple(shape)}, got {value.shape}")
+    return np.ascontiguousarray(value)
+
+
+def _validate_feed(feed: Mapping[str, Any], inputs: Mapping[str, Sequence[Any]],
+                   types: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
+    """Every check on what is fed to a session, in one place: names, then each input, then agreement."""
+    unknown = sorted(set(feed) - set(inputs))
+    if unknown:
+        raise ParameterError(f"unknown inputs {unknown}; the graph takes {list(inputs)}")
+    missing = [n for n in inputs if n not in feed]
+    if missing:
+        raise ParameterError(f"missing inputs {missing}; the graph takes {list(inputs)}")
+    types = types or {}
+    checked = {n: _validate_input(n, v, inputs[n], types.get(n, "tensor(float)")) for n, v in feed.items()}
+    ref_name = next(iter(checked))
+    ref = checked[ref_name]
+    for n, v in checked.items():
+        if v.ndim == 4 and ref.ndim == 4 and (v.shape[0] != ref.shape[0] or v.shape[2:] != ref.shape[2:]):
+            raise ShapeError(f"{n}: expected batch and size {ref.shape[0]}x{ref.shape[2:]} "
+                             f"(those of {ref_name}), got {v.shape}")
+    return checked

@@ -1,0 +1,610 @@
+"""Runtime-shaped ONNX graphs: the shading math written for onnxruntime, not traced from torch.
+
+The traced export (``torch.onnx.export`` of the kornia reference graph) is correct
+but slow where it is deployed: onnxruntime runs ``GridSample`` on one thread, the
+per-pixel non-finite containment costs a third of the frame, the separable
+Gaussian and the central differences go through ``Pad`` copies and im2col, and
+dynamic shapes add shape-computation subgraphs. The graphs built here compute
+the same math (the reference, to float rounding) from the operators the
+runtime executes well:
+
+* the Gaussian of the stack ``[m, m n]`` as depthwise ``Conv`` nodes whose
+  ``pads`` do the zero padding (no ``Pad`` node, no crop);
+* the central differences as one small fixed ``Conv`` (3 -> 6 channels, 3x3)
+  and their squared norm as ``ReduceSumSquare``;
+* a bilinear texture lookup as one ``Gather`` of precomputed per-texel
+  bilinear coefficients ``(a, b, c, d)`` (``v = a + b fx + c fy + d fx fy``),
+  indexed by ``y0 (w - 1) + x0``; with the ARM as a graph input the table is
+  built inside the graph from the texture (a few small ops on ``(C, h, w)``);
+* the non-finite containment inside an ``If``: two full-tensor sums tell
+  whether every normal and convexity value is finite (a sum of finite values
+  is finite unless it overflows, which only sends the frame down the exact
+  path), and only then the per-pixel ``IsNaN``/``IsInf`` chain runs;
+* no shape subgraphs on the image path (every shape is implied by
+  broadcasting and by the convolutions' ``pads``), float32 throughout.
+
+The builder is organised as the library is: :func:`descriptor` takes the
+*name* of a convexity tensor, so another source of D (an image-space
+convexity, say) plugs in by producing that tensor first; each style is a
+function from input names to output names.
+
+Only exact module types are built here (a subclass may override ``forward``);
+anything else returns ``None`` and the caller traces the module instead.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+__all__ = ["MIN_OPSET", "build_model", "Unsupported"]
+
+#: The lowest opset these graphs are written for (ReduceSum / Split / Squeeze take inputs from 13).
+MIN_OPSET = 13
+_MASS_EPS = 1e-4   # relief._MASS_EPS
+_NORM_EPS = 1e-6   # relief._NORM_EPS
+_F32 = np.float32
+
+
+class Unsupported(Exception):
+    """A module configuration this builder does not write; the caller traces it instead."""
+
+
+# --------------------------------------------------------------------- graph
+@dataclass
+class _Graph:
+    """Nodes and initialisers with unique names; ``sub()`` gives an ``If`` branch sharing them."""
+
+    opset: int
+    nodes: list[Any] = field(default_factory=list)
+    inits: list[Any] = field(default_factory=list)
+    counter: list[int] = field(default_factory=lambda: [0])
+    consts: dict[Any, str] = field(default_factory=dict)
+
+    def name(self, hint: str) -> str:
+        self.counter[0] += 1
+        return f"{hint}_{self.counter[0]}"
+
+    def sub(self) -> "_Graph":
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts)
+
+    def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
+        import onnx.numpy_helper as nh
+
+        arr = np.ascontiguousarray(np.asarray(value, dtype=dtype))
+        key = (arr.dtype.str, arr.shape, arr.tobytes())
+        if key not in self.consts:
+            nm = self.name(hint)
+            self.inits.append(nh.from_array(arr, nm))
+            self.consts[key] = nm
+        return self.consts[key]
+
+    def op(self, kind: str, inputs: Sequence[str], n_out: int = 1, **attrs: Any) -> Any:
+        import onnx.helper as oh
+
+        outs = [self.name(kind.lower()) for _ in range(n_out)]
+        self.nodes.append(oh.make_node(kind, list(inputs), outs, **attrs))
+        return outs[0] if n_out == 1 else outs
+
+    # opset-dependent forms
+    def reduce_sum(self, x: str, axes: Sequence[int] | None, keepdims: int = 1) -> str:
+        if axes is None:
+            return self.op("ReduceSum", [x], keepdims=keepdims)
+        return self.op("ReduceSum", [x, self.const(list(axes), np.int64, "axes")], keepdims=keepdims)
+
+    def reduce_sum_square(self, x: str, axes: Sequence[int]) -> str:
+        if self.opset >= 18:
+            return self.op("ReduceSumSquare", [x, self.const(list(axes), np.int64, "axes")], keepdims=1)
+        return self.op("ReduceSumSquare", [x], axes=list(axes), keepdims=1)
+
+    def split(self, x: str, sizes: Sequence[int], axis: int) -> list[str]:
+        outs = self.op("Split", [x, self.const(list(sizes), np.int64, "split")], n_out=len(sizes), axis=axis)
+        return outs if len(sizes) > 1 else [outs]
+
+    def squeeze(self, x: str, axes: Sequence[int]) -> str:
+        return self.op("Squeeze", [x, self.const(list(axes), np.int64, "axes")])
+
+    def clip(self, x: str, lo: float | None, hi: float | None) -> str:
+        return self.op("Clip", [x, self.const(lo) if lo is not None else "", self.const(hi) if hi is not None else ""])
+
+    # arithmetic with constants folded into initialisers
+    def mul(self, x: str, y: Any) -> str:
+        return self.op("Mul", [x, y if isinstance(y, str) else self.const(y)])
+
+    def add(self, x: str, y: Any) -> str:
+        return self.op("Add", [x, y if isinstance(y, str) else self.const(y)])
+
+    def sub_(self, x: Any, y: Any) -> str:
+        return self.op("Sub", [x if isinstance(x, str) else self.const(x), y if isinstance(y, str) else self.const(y)])
+
+
+# ----------------------------------------------------------- shared pieces
+def _gaussian(sigma: float, truncate: float) -> np.ndarray:
+    from .relief import gaussian_kernels1d
+
+    return gaussian_kernels1d(sigma, truncate, dtype=torch.float64)[0].float().numpy()
+
+
+def _blur(g: _Graph, x: str, channels: int, kernel: np.ndarray, grow: int) -> str:
+    """Separable zero-padded correlation of each of ``channels`` channels, output grown by ``grow`` px a side.
+
+    Depthwise ``Conv`` (``group = channels``) with the padding in ``pads``: the
+    runtime pads on the fly instead of writing a padded copy.
+    """
+    k = len(kernel)
+    r = (k - 1) // 2
+    p = r + grow
+    wh = g.const(np.tile(kernel.reshape(1, 1, 1, k), (channels, 1, 1, 1)), hint="gauss_w")
+    wv = g.const(np.tile(kernel.reshape(1, 1, k, 1), (channels, 1, 1, 1)), hint="gauss_h")
+    y = g.op("Conv", [x, wh], group=channels, pads=[0, p, 0, p], kernel_shape=[1, k])
+    return g.op("Conv", [y, wv], group=channels, pads=[p, 0, p, 0], kernel_shape=[k, 1])
+
+
+def _diff_kernel() -> np.ndarray:
+    """``(6, 3, 3, 3)``: d/dx and d/dy (kornia's normalised ``diff``: ``[-1/2, 0, 1/2]``) of each channel."""
+    w = np.zeros((6, 3, 3, 3), np.float32)
+    for c in range(3):
+        w[2 * c, c, 1, 0], w[2 * c, c, 1, 2] = -0.5, 0.5
+        w[2 * c + 1, c, 0, 1], w[2 * c + 1, c, 2, 1] = -0.5, 0.5
+    return w
+
+
+#: Layout choices of the curvedness core (measured in benchmarks/bench_onnx.py; see export/README.md).
+OPTIONS = {"blur": "grouped", "diff": "dense"}
+
+
+def _diff_kernel1() -> np.ndarray:
+    """``(2, 1, 3, 3)``: d/dx and d/dy of one channel (kornia's normalised ``diff``: ``[-1/2, 0, 1/2]``)."""
+    w = np.zeros((2, 1, 3, 3), np.float32)
+    w[0, 0, 1, 0], w[0, 0, 1, 2] = -0.5, 0.5
+    w[1, 0, 0, 1], w[1, 0, 2, 1] = -0.5, 0.5
+    return w
+
+
+def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
+    """``L (B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment)."""
+    kernel = _gaussian(sigma, truncate)
+    big_m = _blur(g, mask, 1, kernel, 1)
+    den = g.op("Max", [big_m, g.const(_MASS_EPS)])
+    if OPTIONS["blur"] == "channels":
+        # onnxruntime runs a one-channel Conv several times faster per channel than a
+        # grouped (depthwise) one, which loops over the groups through im2col: so each
+        # channel of m n is blurred on its own (measured, export/README.md).
+        ns = [g.op("Div", [_blur(g, g.op("Mul", [nc, mask]), 1, kernel, 1), den])
+              for nc in g.split(normal, [1, 1, 1], axis=1)]
+    else:
+        ns = [g.op("Div", [_blur(g, g.op("Mul", [normal, mask]), 3, kernel, 1), den])]
+    if OPTIONS["diff"] == "channels" and len(ns) == 3:
+        sq = None
+        for nc in ns:
+            part = g.reduce_sum_square(g.op("Conv", [nc, g.const(_diff_kernel1(), hint="diff")], kernel_shape=[3, 3]), [1])
+            sq = part if sq is None else g.op("Add", [sq, part])
+    else:
+        n = ns[0] if len(ns) == 1 else g.op("Concat", ns, axis=1)
+        grad = g.op("Conv", [n, g.const(_diff_kernel(), hint="diff")], kernel_shape=[3, 3])  # (B, 6, H, W)
+        sq = g.reduce_sum_square(grad, [1])
+    eps2 = _NORM_EPS * _NORM_EPS
+    keep = g.op("And", [g.op("Greater", [sq, g.const(eps2)]), g.op("Greater", [mask, g.const(0.0)])])
+    return g.op("Where", [keep, g.op("Sqrt", [sq]), g.const(0.0)])
+
+
+def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
+    """``relief._contain_nonfinite``: pixels with a non-finite normal become background."""
+    bad = g.op("Cast", [g.op("Or", [g.op("IsNaN", [normal]), g.op("IsInf", [normal])])], to=1)
+    if g.opset >= 18:
+        any_bad = g.op("ReduceMax", [bad, g.const([1], np.int64, "axes")], keepdims=1)
+    else:
+        any_bad = g.op("ReduceMax", [bad], axes=[1], keepdims=1)
+    ok = g.op("Not", [g.op("Cast", [any_bad], to=9)])
+    zero = g.const(0.0)
+    return g.op("Where", [ok, normal, zero]), g.op("Where", [ok, mask, zero])
+
+
+def _finite_only(g: _Graph, x: str) -> str:
+    return g.op("Where", [g.op("Or", [g.op("IsNaN", [x]), g.op("IsInf", [x])]), g.const(0.0), x])
+
+
+def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
+    """A bool scalar: every value of ``tensors`` is finite (their sum is finite)."""
+    total = None
+    for t in tensors:
+        s = g.reduce_sum(t, None, keepdims=0)
+        total = s if total is None else g.op("Add", [total, s])
+    assert total is not None
+    return g.op("Equal", [g.op("Sub", [total, total]), g.const(0.0)])
+
+
+def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]],
+             exact: Callable[[_Graph], list[str]]) -> list[str]:
+    """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph."""
+    import onnx.helper as oh
+    from onnx import TensorProto
+
+    cond = _all_finite(g, check)
+    branches = []
+    outs_names: list[str] = []
+    for build in (fast, exact):
+        sub = g.sub()
+        outs = build(sub)
+        ids = []
+        for o in outs:  # branch outputs get their own names (an Identity is free: it aliases)
+            ids.append(sub.op("Identity", [o]))
+        branches.append(oh.make_graph(sub.nodes, g.name("branch"), [],
+                                      [oh.make_tensor_value_info(i, TensorProto.FLOAT, None) for i in ids]))
+        outs_names = outs
+    res = g.op("If", [cond], n_out=len(outs_names), then_branch=branches[0], else_branch=branches[1])
+    return res if isinstance(res, list) else [res]
+
+
+def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
+               truncate: float) -> tuple[str, str]:
+    """``S = D tanh(L / scale)`` as its two channels ``(s1, s2)``, each ``(B, 1, H, W)``.
+
+    ``convexity`` is any ``(B, 2, H, W)`` tensor name: the G-buffer input, or
+    one an image-space estimate of D wrote earlier in the graph.
+    """
+    def finish(sub: _Graph, n: str, m: str, d: str) -> list[str]:
+        ln = sub.op("Tanh", [sub.op("Div", [curvedness_core(sub, n, m, sigma, truncate), sub.const(scale)])])
+        d1, d2 = sub.split(d, [1, 1], axis=1)
+        return [sub.op("Mul", [d1, ln]), sub.op("Mul", [d2, ln])]
+
+    def exact(sub: _Graph) -> list[str]:
+        n, m = _contain(sub, normal, mask)
+        return finish(sub, n, m, _finite_only(sub, convexity))
+
+    s1, s2 = _guarded(g, [normal, convexity], lambda sub: finish(sub, normal, mask, convexity), exact)
+    return s1, s2
+
+
+def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
+    def exact(sub: _Graph) -> list[str]:
+        n, m = _contain(sub, normal, mask)
+        return [curvedness_core(sub, n, m, sigma, truncate)]
+
+    return _guarded(g, [normal], lambda sub: [curvedness_core(sub, normal, mask, sigma, truncate)], exact)[0]
+
+
+# ---------------------------------------------------------------- lookups
+def _bilinear_table(tex: np.ndarray) -> np.ndarray:
+    """``(C, h, w)`` texture -> ``((h-1)(w-1), 4C)`` coefficients ``a, b, c, d`` per cell, channel-major."""
+    t = tex.astype(np.float64)
+    t00, t01, t10, t11 = t[:, :-1, :-1], t[:, :-1, 1:], t[:, 1:, :-1], t[:, 1:, 1:]
+    coef = np.stack([t00, t01 - t00, t10 - t00, t11 - t01 - t10 + t00])  # (4, C, h-1, w-1)
+    c = tex.shape[0]
+    return coef.transpose(2, 3, 1, 0).reshape(-1, 4 * c).astype(np.float32)  # cell-major, then (channel, coef)
+
+
+@dataclass
+class _Table:
+    """A texture ready for :func:`lookup`: its coefficient table and size (constants or graph values)."""
+
+    table: str
+    channels: int
+    half_w: str   # (w - 1) / 2
+    half_h: str
+    max_x: str    # w - 1 (the clip bound of the coordinate)
+    max_y: str
+    cell_x: str   # w - 2 (the last cell's column)
+    cell_y: str
+    row: str      # w - 1 cells per row
+
+
+def baked_table(g: _Graph, tex: torch.Tensor) -> _Table:
+    arr = tex.detach().cpu().double().numpy()
+    c, h, w = arr.shape
+    return _Table(g.const(_bilinear_table(arr), hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
+                  g.const(w - 1), g.const(h - 1), g.const(w - 2), g.const(h - 2), g.const(w - 1))
+
+
+def input_table(g: _Graph, tex: str, channels: int) -> _Table:
+    """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
+    def sl(t: str, starts: Sequence[int], ends: Sequence[int]) -> str:
+        return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
+                              g.const([1, 2], np.int64, "ax")])
+
+    big = 2**62
+    t00, t01 = sl(tex, [0, 0], [-1, -1]), sl(tex, [0, 1], [-1, big])
+    t10, t11 = sl(tex, [1, 0], [big, -1]), sl(tex, [1, 1], [big, big])
+    b = g.op("Sub", [t01, t00])
+    c = g.op("Sub", [t10, t00])
+    d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
+    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (t00, b, c, d)],
+                axis=0)  # (4, C, h-1, w-1)
+    table = g.op("Reshape", [g.op("Transpose", [coef], perm=[2, 3, 1, 0]), g.const([-1, 4 * channels], np.int64)])
+    shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
+    h = g.op("Gather", [shape, g.const(1, np.int64)], axis=0)
+    w = g.op("Gather", [shape, g.const(2, np.int64)], axis=0)
+    wm1, hm1 = g.sub_(w, 1.0), g.sub_(h, 1.0)
+    return _Table(table, channels, g.mul(wm1, 0.5), g.mul(hm1, 0.5), wm1, hm1, g.sub_(w, 2.0), g.sub_(h, 2.0), wm1)
+
+
+def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
+    """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
+
+    ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
+    height (-1 = row 0), as ``grid_sample``'s grid; the pixel coordinate is
+    ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
+    steps between neighbouring texels, where a different rounding of the
+    coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
+    """
+    zero = g.const(0.0)
+    ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
+    iy = g.op("Clip", [g.op("Mul", [g.add(gy, 1.0), tab.half_h]), zero, tab.max_y])
+    x0 = g.op("Min", [g.op("Floor", [ix]), tab.cell_x])
+    y0 = g.op("Min", [g.op("Floor", [iy]), tab.cell_y])
+    fx = g.op("Sub", [ix, x0])
+    fy = g.op("Sub", [iy, y0])
+    idx = g.op("Cast", [g.op("Add", [g.op("Mul", [y0, tab.row]), x0])], to=6)  # int32: half the bytes of int64
+    coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
+    parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
+    out = []
+    for ch in range(tab.channels):
+        a, b, c, d = parts[4 * ch: 4 * ch + 4]
+        # a + b fx + c fy + d fx fy = (a + c fy) + fx (b + d fy)
+        out.append(g.op("Add", [g.op("Add", [a, g.op("Mul", [c, fy])]),
+                                g.op("Mul", [fx, g.op("Add", [b, g.op("Mul", [d, fy])])])]))
+    return out
+
+
+def arm_lookup(g: _Graph, tab: _Table, s1: str, s2: str) -> list[str]:
+    """``arm.arm_lookup``: grid ``(x, y) = (s1, -s2)``."""
+    return lookup(g, tab, s1, g.op("Neg", [s2]))
+
+
+# ------------------------------------------------------------- compositing
+def _bg_values(background: Any) -> list[float] | None:
+    if background is None:
+        return None
+    if isinstance(background, str) or isinstance(background, bool):
+        raise Unsupported("background")
+    vals = torch.as_tensor(background, dtype=torch.float64).flatten().tolist()
+    if not all(math.isfinite(v) for v in vals) or len(vals) not in (1, 3, 4):
+        raise Unsupported("background")
+    return vals
+
+
+def composite(g: _Graph, channels: list[str], mask: str, background: Any) -> str:
+    """``compose.composite`` on per-channel images; returns the ``(B, C', H, W)`` output."""
+    bg = _bg_values(background)
+    c = len(channels)
+    if bg is None:
+        fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
+        outs = [g.op("Mul", [ch, fg]) for ch in channels] + [mask]
+        return g.op("Concat", outs, axis=1)
+    if len(bg) == 1:
+        bg = bg * c
+    elif len(bg) != c:
+        if c != 1:
+            raise Unsupported("background channels")
+        channels = channels * len(bg)
+    inv = g.sub_(1.0, mask)
+    outs = [g.op("Add", [g.op("Mul", [ch, mask]), g.op("Mul", [inv, g.const(v)])]) for ch, v in zip(channels, bg)]
+    return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
+
+
+# ------------------------------------------------------------------ light
+def _light(g: _Graph, module: Any, light_input: str | None) -> list[str]:
+    """The unit light as three scalars (constants, or computed from the ``(3,)`` input)."""
+    if light_input is None:
+        t = module.light.detach().double().reshape(-1)
+        if t.numel() != 3:
+            raise Unsupported("light")
+        t = (t.float() / torch.sqrt((t.float() ** 2).sum()).clamp_min(1e-12)).tolist()
+        return [g.const(v) for v in t]
+    norm = g.op("Max", [g.op("Sqrt", [g.reduce_sum(g.op("Mul", [light_input, light_input]), [0])]), g.const(1e-12)])
+    unit = g.op("Div", [light_input, norm])
+    return [g.op("Gather", [unit, g.const(i, np.int64)], axis=0) for i in range(3)]
+
+
+def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
+    """``(n * l).sum(1)`` as one ``Conv`` (a 1x1, 3 -> 1 channel) when the light is a constant."""
+    lw = g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in light], axis=0),
+                          g.const([1, 3, 1, 1], np.int64)])
+    return g.op("ReduceSum", [g.op("Mul", [normal, lw]), g.const([1], np.int64, "axes")], keepdims=1)
+
+
+# ----------------------------------------------------------------- styles
+@dataclass
+class Built:
+    nodes: list[Any]
+    inits: list[Any]
+    output: str
+
+
+def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
+                     truncate: float, arm_input: str | None) -> list[str]:
+    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate)
+    tex = arm.texture if hasattr(arm, "texture") else arm
+    tab = input_table(g, arm_input, int(tex.shape[0])) if arm_input else baked_table(g, tex)
+    return arm_lookup(g, tab, s1, s2)
+
+
+def _cel(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    if m.mode != "bilinear":
+        raise Unsupported("mode")
+    r = m.relief
+    chans = _relief_channels(g, m, inputs, m.arm, r.sigma, r.scale, r.truncate, arm)
+    mask = inputs["mask"]
+    if len(chans) == 4:
+        mask = g.op("Mul", [mask, chans[3]])
+        chans = chans[:3]
+    return composite(g, chans, mask, m.background)
+
+
+def _lambert(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    from .styles.lambert import _colour
+
+    nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
+    a = float(m.ambient)
+    shade = g.add(g.mul(g.op("Relu", [nl]), 1.0 - a), a)
+    alb = _colour(m.albedo, "albedo", torch.zeros(1, dtype=torch.float64)).flatten().tolist()
+    chans = [shade] if alb == [1.0] else [g.mul(shade, v) for v in alb]
+    return composite(g, chans, inputs["mask"], m.background)
+
+
+def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None) -> str:
+    from .relief import DEFAULT_TRUNCATE
+
+    if int(m.arm.texture.shape[0]) != 1:
+        raise Unsupported("arm channels")
+    return _relief_channels(g, m, inputs, m.arm, m.sigma, m.scale, DEFAULT_TRUNCATE, arm)[0]
+
+
+def _xtoon(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
+    t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
+    # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
+    gx = g.sub_(g.mul(t, 2.0), 1.0)
+    gy = g.sub_(1.0, g.mul(r, 2.0))
+    chans = lookup(g, baked_table(g, m.toon), gx, gy)
+    return composite(g, chans, inputs["mask"], m.background)
+
+
+def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    from .styles.counter import _colours
+
+    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    d = g.clip(n_dot_l(g, inputs["normal"], _light(g, m, light)), 0.0, 1.0)
+    inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
+    if m.temperature is None:
+        v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
+    else:
+        v = g.op("Sigmoid", [g.op("Div", [g.sub_(inten, 0.5), g.const(float(m.temperature))])])
+    dark, lit = _colours(m.colors, torch.zeros(1, dtype=torch.float64))
+    dk, lt = dark.flatten().tolist(), lit.flatten().tolist()
+    c = max(len(dk), len(lt))
+    dk, lt = (dk * c if len(dk) == 1 else dk), (lt * c if len(lt) == 1 else lt)
+    if dk == [0.0] and lt == [1.0]:
+        chans = [v]
+    else:
+        chans = [g.add(g.mul(v, hi - lo), lo) for lo, hi in zip(dk, lt)]
+    return composite(g, chans, inputs["mask"], m.background)
+
+
+def _normalize3(g: _Graph, x: str, eps2: float) -> str:
+    # x * rsqrt(max(|x|^2, eps^2)), as styles.exaggerated._safe_normalize writes it
+    return g.op("Mul", [x, g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [g.reduce_sum_square(x, [1]), g.const(eps2)])])])])
+
+
+def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: float, truncate: float) -> list[str]:
+    """``smoothing.image_space_smoothed_normals``, one unit ``(B, 3, H, W)`` name per scale."""
+    fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
+    mn = g.op("Mul", [normal, mask])
+    out = []
+    for i in range(num_scales + 1):
+        kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
+        ym = _blur(g, mask, 1, kernel, 0)
+        yf = _blur(g, mn, 3, kernel, 0)
+        f = g.op("Div", [yf, g.op("Max", [ym, g.const(1e-6)])])
+        out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
+    return out
+
+
+def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    from .relief import DEFAULT_TRUNCATE
+    from .styles.exaggerated import _EPS, scale_weights
+
+    b = int(m.num_scales)
+    if m.source == "image":
+        scales = _image_smoothed(g, inputs["normal"], inputs["mask"], b, m.sigma0, DEFAULT_TRUNCATE)
+    else:
+        scales = g.split(inputs["smoothed_normals"], [3] * (b + 1), axis=1) if b > 0 else [inputs["smoothed_normals"]]
+    eps2 = _EPS * _EPS
+    n = [_normalize3(g, s, eps2) for s in scales]
+    lt = _light(g, m, light)
+    k = scale_weights(b, m.lam).double().tolist()
+    total = g.mul(n_dot_l(g, n[b], lt), k[b])
+    if b > 0:
+        lw = g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in lt], axis=0),
+                              g.const([1, 3, 1, 1], np.int64)])
+        detail = None
+        for i in range(b):
+            coarse = n[i + 1]
+            proj = g.op("Sub", [lw, g.op("Mul", [coarse, n_dot_l(g, coarse, lt)])])
+            lp = _normalize3(g, proj, eps2)
+            dot = g.reduce_sum(g.op("Mul", [n[i], lp]), [1])
+            c = g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0)
+            term = g.mul(c, k[i])
+            detail = term if detail is None else g.op("Add", [detail, term])
+        assert detail is not None
+        if m.arm is not None:
+            detail = g.op("Mul", [_one_channel_relief(g, m, inputs, arm), detail])
+        total = g.op("Add", [total, detail])
+    a = float(m.ambient)
+    image = g.add(g.mul(g.add(g.mul(total, 0.5), 0.5), 1.0 - a), a)
+    return composite(g, [image], inputs["mask"], m.background)
+
+
+def _relief_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
+    return g.op("Concat", [s1, s2], axis=1)
+
+
+def _curvedness_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    return curvedness(g, inputs["normal"], inputs["mask"], m.sigma, m.truncate)
+
+
+def _builders() -> dict[type, Callable[..., str]]:
+    from .relief import ApparentRelief, Curvedness
+    from .styles.cel import CelShading
+    from .styles.counter import CounterShading
+    from .styles.exaggerated import ExaggeratedShading
+    from .styles.lambert import LambertShading
+    from .styles.xtoon import XToonShading
+
+    return {CelShading: _cel, LambertShading: _lambert, XToonShading: _xtoon, CounterShading: _counter,
+            ExaggeratedShading: _exaggerated, ApparentRelief: _relief_module, Curvedness: _curvedness_module}
+
+
+def supports(module: Any) -> bool:
+    return type(module) in _builders()
+
+
+def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
+                light_input: bool, out_channels: int) -> Any:
+    """The ``onnx.ModelProto`` of ``module``'s forward, or ``None`` when this builder does not write it.
+
+    ``fields`` are the G-buffer inputs in graph order; ``out_channels`` is the
+    output's channel count (from a torch run, so the declared shape is right).
+    """
+    import onnx
+    import onnx.helper as oh
+    from onnx import TensorProto
+
+    build = _builders().get(type(module))
+    if build is None or opset < MIN_OPSET:
+        return None
+    g = _Graph(opset)
+    chans = {"normal": 3, "convexity": 2, "mask": 1}
+    inputs = {f: f for f in fields}
+    graph_inputs = []
+    for f in fields:
+        c = chans.get(f)
+        if c is None:  # multi-scale normals: 3 (b + 1)
+            c = 3 * (int(getattr(module, "num_scales", 0)) + 1)
+        graph_inputs.append(oh.make_tensor_value_info(f, TensorProto.FLOAT, ["batch", c, "height", "width"]))
+    light = "light" if light_input else None
+    arm = "arm" if arm_input else None
+    if light_input:
+        graph_inputs.append(oh.make_tensor_value_info("light", TensorProto.FLOAT, [3]))
+    if arm_input:
+        c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
+        graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
+    try:
+        out = build(g, module, inputs, light, arm)
+    except Unsupported:
+        return None
+    g.nodes.append(oh.make_node("Identity", [out], [output]))
+    graph = oh.make_graph(
+        g.nodes, "torch_arelief", graph_inputs,
+        [oh.make_tensor_value_info(output, TensorProto.FLOAT, ["batch", out_channels, "height", "width"])],
+        initializer=g.inits,
+    )
+    model = oh.make_model(graph, opset_imports=[oh.make_opsetid("", opset)], producer_name="torch_arelief")
+    model.ir_version = min(model.ir_version, 8)  # onnxruntime >= 1.14 reads IR 8
+    onnx.checker.check_model(model)
+    return model
