@@ -321,7 +321,7 @@ def input_table(g: _Graph, tex: str, channels: int) -> _Table:
     return _Table(table, channels, g.mul(wm1, 0.5), g.mul(hm1, 0.5), wm1, hm1, g.sub_(w, 2.0), g.sub_(h, 2.0), wm1)
 
 
-def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
+def lookup(g: _Graph, tab: _Table, gx: str, gy: str, *, finite: bool = False) -> list[str]:
     """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
 
     ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
@@ -329,6 +329,10 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
     ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
     steps between neighbouring texels, where a different rounding of the
     coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
+    ``finite=True`` promises finite coordinates (the descriptor is contained);
+    otherwise the index is clipped after the cast, so that a NaN coordinate
+    reads some texel (and its NaN weight makes the pixel NaN, as in torch)
+    instead of indexing outside the table.
     """
     zero = g.const(0.0)
     ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
@@ -338,6 +342,8 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
     fx = g.op("Sub", [ix, x0])
     fy = g.op("Sub", [iy, y0])
     idx = g.op("Cast", [g.op("Add", [g.op("Mul", [y0, tab.row]), x0])], to=6)  # int32: half the bytes of int64
+    if not finite:
+        idx = g.op("Max", [idx, g.const(0, np.int32)])
     coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
     parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
     out = []
@@ -351,7 +357,7 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
 
 def arm_lookup(g: _Graph, tab: _Table, s1: str, s2: str) -> list[str]:
     """``arm.arm_lookup``: grid ``(x, y) = (s1, -s2)``."""
-    return lookup(g, tab, s1, g.op("Neg", [s2]))
+    return lookup(g, tab, s1, g.op("Neg", [s2]), finite=True)
 
 
 # ------------------------------------------------------------- compositing

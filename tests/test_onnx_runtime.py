@@ -1,0 +1,203 @@
+"""The runtime-shaped ONNX graphs (torch_arelief._onnx_graph) and OnnxShader's session and model checks.
+
+Parity of every style through these graphs is tests/test_onnx.py (the export picks
+them automatically); here: that they are the graphs written for the runtime, the
+non-finite path inside their ``If``, the configurations beyond the defaults, and
+the typed errors of :class:`OnnxShader`.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from torch_arelief import ARM, ApparentRelief
+from torch_arelief.errors import DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError, ShapeError
+from torch_arelief.onnx import OnnxShader, _export, export_onnx
+from torch_arelief.pipeline import build_shader
+
+from test_onnx import SOFT, _bumpy_gbuffer, _feed, _torch_out
+
+onnx = pytest.importorskip("onnx", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
+pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
+
+SIZE = (32, 40)
+
+
+def _ops(model) -> list[str]:
+    ops = []
+    for node in model.graph.node:
+        ops.append(node.op_type)
+        for attr in node.attribute:
+            if attr.g is not None:
+                ops += [n.op_type for n in attr.g.node]
+    return ops
+
+
+@pytest.fixture(scope="module")
+def outdir(tmp_path_factory: pytest.TempPathFactory):
+    return tmp_path_factory.mktemp("onnx_runtime")
+
+
+@pytest.mark.parametrize("key", ["cel", "xtoon", "exaggerated-gbuffer", "lambert", "relief"])
+def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
+    module = SOFT[key]().eval()
+    path = export_onnx(module, outdir / f"{key}.onnx", example_size=SIZE)
+    model = onnx.load(str(path))
+    props = {p.key: p.value for p in model.metadata_props}
+    assert props["torch_arelief.graph"] == "runtime"
+    ops = _ops(model)
+    # none of the operators the profile found slow, and no shape arithmetic on the image path
+    for slow in ("GridSample", "Pad", "Shape", "Expand", "ConstantOfShape"):
+        assert slow not in ops, (key, slow)
+    # float32 data throughout (integers only for axes, shapes and index bounds)
+    assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
+                                                              onnx.TensorProto.INT32}
+    if key in ("cel", "xtoon", "relief"):
+        assert ops.count("If") == 1 and "Gather" in ops or key == "relief"
+    dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
+    assert dims[0] == "batch" and dims[2:] == ["height", "width"]
+
+
+@pytest.mark.parametrize("key", ["cel", "relief", "curvedness", "xtoon"])
+def test_nonfinite_inputs_take_the_exact_branch(outdir, key: str) -> None:
+    """NaN/inf normals and convexity: the per-pixel containment of the reference, inside the If."""
+    module = SOFT[key]().eval()
+    shader = OnnxShader(export_onnx(module, outdir / f"nf-{key}.onnx", example_size=SIZE))
+    gb = _bumpy_gbuffer(2, 29, 35, seed=5)
+    if key != "xtoon":
+        # (xtoon lights with the raw normal: torch's grid_sample reads a clamped texel at a NaN
+        # tone where the Gather lookup gives NaN; only the descriptor's containment is the contract)
+        gb.normal[0, :, 10, 12] = float("nan")
+        gb.normal[1, 1, 20, 5] = float("inf")
+    gb.convexity[0, 0, 14, 17] = float("-inf")
+    gb.convexity[1, 1, 3, 30] = float("nan")
+    ref = _torch_out(module, gb)
+    out = shader(**_feed(shader, gb, module))
+    both = torch.isfinite(ref)
+    assert torch.equal(both, torch.isfinite(out))
+    assert (out[both] - ref[both]).abs().max().item() <= 1e-5
+    if key in ("relief", "curvedness"):
+        assert both.all()  # the descriptor contains them: nothing non-finite comes out
+
+
+VARIANTS = {
+    "cel-rgba-no-background": lambda: build_shader("cel", arm=ARM.preset("colorcode", 32).texture.new_ones(4, 16, 16)
+                                                   .mul_(torch.linspace(0, 1, 16)), background=None),
+    "cel-grey-on-colour": lambda: build_shader("cel", background=(0.2, 0.4, 0.6)),
+    "descriptor-small-arm": lambda: build_shader("descriptor", arm=ARM.preset("colorcode", size=17)),
+    "lambert-colour": lambda: build_shader("lambert").__class__(albedo=(1.0, 0.5, 0.25), ambient=0.2),
+    "xtoon-signed-warm": lambda: build_shader("xtoon", toon="warm-cool").__class__(toon="warm-cool", tone="signed"),
+    "counter-colours": lambda: build_shader("counter", temperature=0.1).__class__(
+        temperature=0.1, colors=((0.1, 0.2, 0.3), 0.9)),
+    "exaggerated-no-arm": lambda: build_shader("exaggerated", num_scales=2).__class__(arm=None, num_scales=1),
+}
+
+
+@pytest.mark.parametrize("key", sorted(VARIANTS))
+def test_runtime_variants_match_torch(outdir, key: str) -> None:
+    module = VARIANTS[key]().eval()
+    path = export_onnx(module, outdir / f"{key}.onnx", example_size=SIZE)
+    assert onnx.load(str(path)).metadata_props and OnnxShader(path).metadata["torch_arelief.graph"] == "runtime"
+    shader = OnnxShader(path)
+    scales = getattr(module, "num_scales", 0) if getattr(module, "source", "") == "gbuffer" else 0
+    gb = _bumpy_gbuffer(2, 27, 33, scales=scales, seed=2)
+    ref = _torch_out(module, gb)
+    out = shader(**_feed(shader, gb, module))
+    assert out.shape == ref.shape and ref.std() > 1e-3
+    tol = 1e-5 * (getattr(module, "contrast", 1.0) if key.startswith("exaggerated") else 1.0)
+    assert (out - ref).abs().max().item() <= tol, key
+
+
+def test_arm_input_builds_the_table_in_graph(outdir) -> None:
+    """A 3-channel ARM fed at run time, of a size the export never saw, at an odd size and batch 2."""
+    module = build_shader("descriptor").eval()
+    shader = OnnxShader(export_onnx(module, outdir / "desc-arm.onnx", example_size=SIZE, arm_input=True))
+    assert shader.metadata["torch_arelief.graph"] == "runtime"
+    gb = _bumpy_gbuffer(2, 31, 45, seed=9)
+    tex = ARM.preset("colorcode", size=23).paint((0.4, -0.2), 0.3, (0.0, 0.0, 1.0)).texture
+    with torch.no_grad():
+        ref = module(gb, arm=tex)
+    out = shader(**{**_feed(shader, gb, module), "arm": tex.numpy()})
+    assert (out - ref).abs().max().item() <= 1e-5
+
+
+def test_opset_16_and_fallback_to_the_traced_graph(outdir) -> None:
+    module = build_shader("cel").eval()
+    model = onnx.load(str(export_onnx(module, outdir / "cel16.onnx", example_size=SIZE, opset=16)))
+    assert [o.version for o in model.opset_import if o.domain in ("", "ai.onnx")] == [16]
+    # nearest-neighbour lookups are not written by the builder: they trace, and still match
+    nearest = build_shader("cel").__class__(mode="nearest").eval()
+    shader = OnnxShader(export_onnx(nearest, outdir / "cel-nearest.onnx", example_size=SIZE))
+    assert shader.metadata["torch_arelief.graph"] == "traced"
+    gb = _bumpy_gbuffer(1, 30, 30)
+    assert (shader(**_feed(shader, gb, nearest)) - _torch_out(nearest, gb)).abs().max().item() <= 1e-5
+    with pytest.raises(ParameterError, match="graph"):
+        _export(module, outdir / "x.onnx", graph="fast")
+
+
+# --------------------------------------------------------------- OnnxShader
+@pytest.fixture(scope="module")
+def cel_model(outdir):
+    return export_onnx(build_shader("cel"), outdir / "cel-shader.onnx", example_size=SIZE)
+
+
+def test_session_settings_and_saved_optimised_model(cel_model, outdir) -> None:
+    saved = outdir / "cel-optimised.onnx"
+    shader = OnnxShader(cel_model, threads=1, save_optimized=saved)
+    opts = shader.session.get_session_options()
+    assert opts.intra_op_num_threads == 1
+    assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    assert saved.is_file()
+    fast = OnnxShader(saved, optimization="none", threads=1)
+    gb = _bumpy_gbuffer(1, 24, 24)
+    module = build_shader("cel")
+    assert (fast(**_feed(fast, gb, module)) - shader(**_feed(shader, gb, module))).abs().max().item() <= 1e-6
+    with pytest.raises(ParameterError, match="threads"):
+        OnnxShader(cel_model, threads=0)
+    with pytest.raises(ParameterError, match="optimization"):
+        OnnxShader(cel_model, optimization="max")
+
+
+def test_shader_rejects_models_of_another_style_or_contract(cel_model, outdir) -> None:
+    with pytest.raises(ModelMismatchError, match="expected a model of style 'xtoon', got style 'cel'"):
+        OnnxShader(cel_model, style="xtoon")
+    assert OnnxShader(cel_model, style="cel").style == "cel"
+    model = onnx.load(str(cel_model))
+    onnx.helper.set_model_props(model, {**{p.key: p.value for p in model.metadata_props},
+                                        "torch_arelief.contract": "99"})
+    onnx.save(model, str(outdir / "future.onnx"))
+    with pytest.raises(ModelMismatchError, match="contract 1.*got contract '99'"):
+        OnnxShader(outdir / "future.onnx")
+    plain = onnx.helper.make_model(onnx.helper.make_graph(
+        [onnx.helper.make_node("Identity", ["x"], ["y"])], "plain",
+        [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
+        [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])]),
+        opset_imports=[onnx.helper.make_opsetid("", 18)])
+    plain.ir_version = 8
+    onnx.save(plain, str(outdir / "plain.onnx"))
+    with pytest.raises(ModelMismatchError, match="exported by torch_arelief"):
+        OnnxShader(outdir / "plain.onnx")
+
+
+def test_shader_rejects_bad_inputs_and_providers(cel_model) -> None:
+    shader = OnnxShader(cel_model)
+    module = build_shader("cel")
+    ok = _feed(shader, _bumpy_gbuffer(1, 20, 22), module)
+    with pytest.raises(ShapeError, match="convexity: expected a 4-D"):
+        shader(**{**ok, "convexity": ok["convexity"][None]})
+    with pytest.raises(DTypeError, match="mask: expected float32, got int64"):
+        shader(**{**ok, "mask": ok["mask"].astype(np.int64)})
+    with pytest.raises(DTypeError, match="float32"):
+        shader(**{**ok, "normal": torch.from_numpy(ok["normal"]).half()})
+    with pytest.raises(DeviceError, match="normal: expected a CPU tensor.*meta"):
+        shader(**{**ok, "normal": torch.empty(1, 3, 20, 22, device="meta")})
+    with pytest.raises(ShapeError, match="convexity: expected batch and size"):
+        shader(**{**ok, "convexity": np.zeros((2, 2, 20, 22), np.float32)})
+    import onnxruntime as ort
+
+    if "CUDAExecutionProvider" not in ort.get_available_providers():
+        with pytest.raises(ProviderError, match="CUDAExecutionProvider"):
+            OnnxShader(cel_model, providers=["CUDAExecutionProvider"])
+    with pytest.raises(ProviderError, match="NoSuchExecutionProvider"):
+        OnnxShader(cel_model, providers=["NoSuchExecutionProvider"])
