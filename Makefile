@@ -10,7 +10,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench bench-quick venv clean
+# The oldest onnxruntime the registry offers for Python 3.11: the exported models are
+# tested against it (tests/test_onnx_compat.py) in a venv holding only it and numpy.
+ORT_MIN     ?= 1.15.0
+ORT_VENV    := .venv-ort-min
+ORT_STAMP   := $(ORT_VENV)/.installed
+
+.PHONY: demo test bench bench-quick bench-gpu ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,8 +30,17 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/arelief render -o arelief-demo.png
 
-test: $(STAMP)
+test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
+
+# Never fails the build: offline, the compatibility test skips and says why.
+$(ORT_STAMP): Makefile
+	@($(PYTHON) -m venv $(ORT_VENV) && \
+	  $(ORT_VENV)/bin/python -m pip install -q --retries 1 --timeout 20 --no-deps "onnxruntime==$(ORT_MIN)" "numpy<2" && \
+	  touch $(ORT_STAMP)) || (rm -rf $(ORT_VENV); \
+	  echo "ort-min: could not install onnxruntime==$(ORT_MIN); tests/test_onnx_compat.py will skip")
+
+ort-min: $(ORT_STAMP)
 
 bench: $(STAMP)
 	$(PY) -m benchmarks.run
@@ -33,5 +48,9 @@ bench: $(STAMP)
 bench-quick: $(STAMP)
 	$(PY) -m benchmarks.run --quick
 
+# Every GPU measurement in one script (a few minutes); skips with the reason without CUDA.
+bench-gpu: $(STAMP)
+	$(PY) -m benchmarks.run --device cuda
+
 clean:
-	rm -rf $(VENV) build *.egg-info arelief-demo.png
+	rm -rf $(VENV) $(ORT_VENV) build *.egg-info arelief-demo.png
