@@ -1,31 +1,44 @@
-"""onnxruntime against torch eager, per frame, on the same G-buffer.
+"""onnxruntime against torch, per frame: the runtime-shaped export graphs, the traced graphs they replace.
 
     python -m benchmarks.bench_onnx [--quick]
 
-For each size (512^2 and 1024^2) and style (cel, xtoon), one exported graph
-(dynamic H and W, exported once at a small size) runs in onnxruntime at each
-graph optimisation level, next to torch eager with the default backend (the
-fused CPU kernels) and with the reference backend (the same kornia graph that
-is exported). Median of ``repeats`` after warm-up; threads = the machine's cores.
+* ``styles``: every style at 1024^2 with all cores: torch eager (``backend="auto"``:
+  the fused numba kernels), the traced reference export (what ``export_onnx``
+  wrote before), and the runtime-shaped graph at ``ORT_ENABLE_EXTENDED`` and
+  ``ORT_ENABLE_ALL``; ratios to torch and to the traced graph.
+* ``sweep``: cel and xtoon at 512^2, 1024^2, 2048^2, 1 and 2 threads, the ARM
+  baked and as a graph input (``--arm-input``: the lookup table built inside
+  the graph), with torch and the traced graph at the same thread count.
+* ``startup``: load to first frame (1024^2) of a session: the traced graph, the
+  runtime graph, and the runtime graph saved optimised (``save_optimized``)
+  then loaded with ``optimization="none"``.
+* ``compile``: ``torch.compile`` (inductor) of cel on the CPU through the
+  reference backend against eager, with the compile time.
+
+Medians of ``repeats`` interleaved rounds (every variant once per round) after
+warm-up, so that the ratios of a row come from the same stretch of a noisy
+machine; sessions use ``OnnxShader``'s defaults (no thread spinning).
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
-import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Iterator
 
 import torch
 
-from benchmarks.harness import machine_info, median_ms, set_threads
+from benchmarks.harness import interleaved_ms, machine_info, set_threads
 
 __all__ = ["bench_onnx"]
 
+STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
 
-def _gbuffer(size: int) -> Any:
+
+def _gbuffer(size: int, scales: int = 0) -> Any:
     from torch_arelief import GBuffer
 
     y, x = torch.meshgrid(torch.linspace(-1, 1, size), torch.linspace(-1, 1, size), indexing="ij")
@@ -36,7 +49,10 @@ def _gbuffer(size: int) -> Any:
     n = (n / n.norm(dim=0, keepdim=True) * m)[None]
     d = torch.stack([torch.cos(3 * x), -torch.sin(3 * y).abs()])[None]
     d = torch.nn.functional.normalize(d, dim=1) * m
-    return GBuffer.from_tensors(n.contiguous(), convexity=d.contiguous(), mask=m[None, None].contiguous())
+    extras = {}
+    if scales:
+        extras["smoothed_normals"] = n.repeat(1, scales + 1, 1, 1).contiguous()
+    return GBuffer.from_tensors(n.contiguous(), convexity=d.contiguous(), mask=m[None, None].contiguous(), **extras)
 
 
 @contextlib.contextmanager
@@ -52,48 +68,186 @@ def _reference_backend() -> Iterator[None]:
         _fast.fast_applicable = saved
 
 
-def bench_onnx(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
-    from torch_arelief.onnx import OnnxShader, export_onnx
+def _feed(shader: Any, g: Any, module: Any) -> dict[str, Any]:
+    feed = {}
+    for name in shader.inputs:
+        if name == "arm":
+            feed[name] = module.arm.texture.detach().numpy()
+        elif hasattr(g, name):
+            feed[name] = getattr(g, name).numpy()
+        else:
+            feed[name] = g.extras[name].numpy()
+    return feed
+
+
+class _Models:
+    """Exported models, once per (style, graph, arm_input)."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp, self.paths, self.modules = tmp, {}, {}
+
+    def module(self, style: str) -> Any:
+        from torch_arelief.pipeline import build_shader
+
+        if style not in self.modules:
+            self.modules[style] = build_shader(style).eval()
+        return self.modules[style]
+
+    def path(self, style: str, graph: str, arm_input: bool = False) -> Path:
+        from torch_arelief.onnx import _export
+
+        key = (style, graph, arm_input)
+        if key not in self.paths:
+            self.paths[key] = _export(self.module(style), self.tmp / f"{style}-{graph}-{int(arm_input)}.onnx",
+                                      graph=graph, arm_input=arm_input)
+        return self.paths[key]
+
+
+def _scales(style: str) -> int:
+    return 3 if style == "exaggerated" else 0  # the default num_scales
+
+
+def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
+    from torch_arelief.onnx import OnnxShader
+
+    set_threads(threads)
+    rows = []
+    for style in styles:
+        module = models.module(style)
+        g = _gbuffer(size, _scales(style))
+        sess = {
+            "traced_extended": OnnxShader(models.path(style, "traced"), threads=threads, output="numpy"),
+            "runtime_extended": OnnxShader(models.path(style, "runtime"), threads=threads, output="numpy"),
+            "runtime_all": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="all",
+                                      output="numpy"),
+        }
+        feeds = {k: _feed(s, g, module) for k, s in sess.items()}
+        fns = {"torch_eager": lambda: module(g)}
+        fns.update({k: (lambda s=s, f=feeds[k]: s(**f)) for k, s in sess.items()})
+        with torch.no_grad():
+            t = interleaved_ms(fns, repeats)
+            ref = module(g).numpy()
+        diff = float(abs(sess["runtime_extended"](**feeds["runtime_extended"]) - ref).max())
+        best = min(t["runtime_extended"], t["runtime_all"])
+        rows.append({"style": style, "size": size, "threads": threads, **{f"{k}_ms": v for k, v in t.items()},
+                     "runtime_vs_torch": best / t["torch_eager"], "speedup_vs_traced": t["traced_extended"] / best,
+                     "max_abs_diff_vs_torch": diff})
+    return rows
+
+
+def _sweep_rows(models: _Models, styles: tuple[str, ...], sizes: list[int], threads_list: list[int],
+                repeats: int) -> list[dict[str, Any]]:
+    from torch_arelief.onnx import OnnxShader
+
+    rows = []
+    for threads in threads_list:
+        set_threads(threads)
+        for style in styles:
+            module = models.module(style)
+            sess = {
+                "runtime_ms": OnnxShader(models.path(style, "runtime"), threads=threads, output="numpy"),
+                "runtime_arm_input_ms": OnnxShader(models.path(style, "runtime", True), threads=threads,
+                                                   output="numpy"),
+                "traced_ms": OnnxShader(models.path(style, "traced"), threads=threads, output="numpy"),
+            }
+            for size in sizes:
+                g = _gbuffer(size, _scales(style))
+                feeds = {k: _feed(s, g, module) for k, s in sess.items()}
+                fns = {"torch_eager_ms": lambda: module(g)}
+                fns.update({k: (lambda s=s, f=feeds[k]: s(**f)) for k, s in sess.items()})
+                # the traced graph is slow: fewer of its rounds at 2048^2
+                counts = {"traced_ms": max(2, repeats // 2)} if size >= 2048 else None
+                with torch.no_grad():
+                    t = interleaved_ms(fns, repeats, warmup=1, counts=counts)
+                rows.append({"style": style, "size": size, "threads": threads, **t,
+                             "runtime_vs_torch": t["runtime_ms"] / t["torch_eager_ms"],
+                             "arm_input_vs_torch": t["runtime_arm_input_ms"] / t["torch_eager_ms"],
+                             "speedup_vs_traced": t["traced_ms"] / t["runtime_ms"]})
+    return rows
+
+
+def _startup_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int) -> list[dict[str, Any]]:
+    from torch_arelief.onnx import OnnxShader
+
+    rows = []
+    for style in styles:
+        module = models.module(style)
+        g = _gbuffer(size, _scales(style))
+        row: dict[str, Any] = {"style": style, "size": size, "threads": threads}
+        saved = models.tmp / f"{style}-optimised.onnx"
+        OnnxShader(models.path(style, "runtime"), threads=threads, save_optimized=saved)
+        for label, path, kw in (("traced", models.path(style, "traced"), {}),
+                                ("runtime", models.path(style, "runtime"), {}),
+                                ("runtime_saved_optimised", saved, {"optimization": "none"})):
+            best = float("inf")
+            for _ in range(3):
+                t0 = time.perf_counter()
+                s = OnnxShader(path, threads=threads, output="numpy", **kw)
+                s(**_feed(s, g, module))
+                best = min(best, (time.perf_counter() - t0) * 1e3)
+            row[f"{label}_first_frame_ms"] = best
+        rows.append(row)
+    return rows
+
+
+def _compile_rows(size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
     from torch_arelief.pipeline import build_shader
 
-    threads = set_threads()
-    sizes = [64, 96] if quick else [512, 1024]
-    styles = ["cel"] if quick else ["cel", "xtoon"]
-    levels = ["extended"] if quick else ["basic", "extended", "all"]
-    rows: list[dict[str, Any]] = []
+    set_threads(threads)
+    module = build_shader("cel").eval()
+    g = _gbuffer(size)
+    with torch.no_grad(), _reference_backend():
+        comp = torch.compile(module, fullgraph=True)
+        t0 = time.perf_counter()
+        out = comp(g)
+        compile_s = time.perf_counter() - t0
+        t = interleaved_ms({"eager": lambda: module(g), "compiled": lambda: comp(g)}, repeats)
+        diff = float((out - module(g)).abs().max())
+    return [{"style": "cel (reference backend)", "size": size, "threads": threads, "eager_ms": t["eager"],
+             "inductor_ms": t["compiled"], "compiled_vs_eager": t["compiled"] / t["eager"],
+             "compile_s": compile_s, "max_abs_diff": diff}]
+
+
+def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = ("styles", "sweep", "startup", "compile"),
+               styles: tuple[str, ...] = STYLES) -> dict[str, Any]:
+    cores = set_threads()
+    main_size = 96 if quick else 1024
+    out: dict[str, Any] = {"benchmark": "onnxruntime vs torch", "quick": quick, "threads": cores}
     with tempfile.TemporaryDirectory() as tmp:
-        for style in styles:
-            shader = build_shader(style).eval()
-            path = export_onnx(shader, Path(tmp) / f"{style}.onnx")
-            sessions = {lv: OnnxShader(path, threads=threads, optimization=lv, output="numpy") for lv in levels}
-            for size in sizes:
-                g = _gbuffer(size)
-                feed = {k: getattr(g, k).numpy() for k in ("normal", "convexity", "mask")}
-                with torch.no_grad():
-                    t_fast = median_ms(lambda: shader(g), repeats)
-                    with _reference_backend():  # the kornia graph, which is what is exported
-                        t_ref = median_ms(lambda: shader(g), repeats)
-                        out_t = shader(g).numpy()
-                row = {"style": style, "size": size, "torch_eager_ms": t_fast, "torch_reference_ms": t_ref}
-                for lv, sess in sessions.items():
-                    row[f"ort_{lv}_ms"] = median_ms(lambda: sess(**feed), repeats)
-                row["ort_max_abs_diff_vs_torch_reference"] = float(abs(sessions[levels[-1]](**feed) - out_t).max())
-                best = min(levels, key=lambda lv: row[f"ort_{lv}_ms"])
-                row["ort_fastest_level"] = best
-                row["ort_best_vs_torch_eager"] = row[f"ort_{best}_ms"] / t_fast
-                rows.append(row)
-    return {"benchmark": "onnxruntime vs torch eager", "quick": quick, "threads": threads, "rows": rows,
-            "ms": rows[0][f"ort_{levels[-1] if quick else 'extended'}_ms"], "machine": machine_info()}
+        models = _Models(Path(tmp))
+        if "styles" in parts:
+            out["rows"] = _styles_rows(models, ("cel",) if quick else styles, main_size, cores, repeats)
+        if "sweep" in parts:
+            out["sweep"] = _sweep_rows(models, ("cel",) if quick else ("cel", "xtoon"),
+                                       [64, 96] if quick else [512, 1024, 2048],
+                                       [1] if quick else sorted({1, min(2, cores)}), repeats)
+        if "startup" in parts:
+            out["startup"] = _startup_rows(models, ("cel",) if quick else ("cel", "xtoon"), main_size, cores)
+        if "compile" in parts and not quick:
+            out["compile"] = _compile_rows(512, cores, repeats)
+    set_threads(cores)
+    cel = next((r for r in out.get("rows", []) if r["style"] == "cel"), None)
+    out["ms"] = None if cel is None else min(cel["runtime_extended_ms"], cel["runtime_all_ms"])
+    out["size"] = main_size
+    out["machine"] = machine_info()
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true")
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--parts", default="styles,sweep,startup,compile")
+    p.add_argument("--styles", default=",".join(STYLES))
+    p.add_argument("--out", default=None, help="also write the result as JSON there")
     a = p.parse_args(argv)
-    res = bench_onnx(quick=a.quick, repeats=a.repeats)
-    for r in res["rows"]:
-        print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
+    res = bench_onnx(quick=a.quick, repeats=a.repeats, parts=tuple(a.parts.split(",")),
+                     styles=tuple(a.styles.split(",")))
+    for part in ("rows", "sweep", "startup", "compile"):
+        for r in res.get(part, []):
+            print(part, json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
+    if a.out:
+        Path(a.out).write_text(json.dumps(res, indent=2, default=str) + "\n", encoding="utf-8")
     return 0
 
 

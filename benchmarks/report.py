@@ -52,13 +52,7 @@ def render(data: dict[str, Any]) -> str:
         out.append("")
     onnx = next((r for r in rows if r["row"] == "bench_onnx" and r.get("result")), None)
     if onnx:
-        res = onnx["result"]
-        out += ["| onnxruntime vs torch, per frame | size | torch eager (fused) | torch, reference graph | ORT basic | ORT extended | ORT all |",
-                "|---|---|---|---|---|---|---|"]
-        for r in res["rows"]:
-            out.append(f"| {r['style']} | {r['size']}² | {_f(r['torch_eager_ms'])} | {_f(r['torch_reference_ms'])} | "
-                       f"{_f(r.get('ort_basic_ms'))} | {_f(r.get('ort_extended_ms'))} | {_f(r.get('ort_all_ms'))} |")
-        out.append("")
+        out += render_onnx(onnx["result"])
     gb = next((r for r in rows if r["row"] == "bench_gbuffer" and r.get("result")), None)
     if gb:
         g = gb["result"]
@@ -77,6 +71,40 @@ def render(data: dict[str, Any]) -> str:
     for t in data.get("targets", []):
         out.append(f"| {t['target']} | {_f(t['value'], 3)} | {t['op']} {t['limit']} | {_f(t['pass'])} |")
     return "\n".join(out)
+
+
+def render_onnx(res: dict[str, Any]) -> list[str]:
+    """The onnxruntime tables of benchmarks/bench_onnx.py (Markdown lines)."""
+    out: list[str] = []
+    if res.get("rows"):
+        out += ["| onnxruntime vs torch, per frame | size | threads | torch eager (fused) | traced export | "
+                "runtime graph, extended | runtime graph, all | runtime / torch | speed-up vs traced |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for r in res["rows"]:
+            out.append(f"| {r['style']} | {r['size']}² | {r['threads']} | {_f(r['torch_eager_ms'])} | "
+                       f"{_f(r['traced_extended_ms'])} | {_f(r['runtime_extended_ms'])} | {_f(r['runtime_all_ms'])} | "
+                       f"{_f(r['runtime_vs_torch'])}× | {_f(r['speedup_vs_traced'])}× |")
+        out.append("")
+    if res.get("sweep"):
+        out += ["| style | size | threads | torch eager | traced export | runtime graph | runtime, ARM input | "
+                "runtime / torch | ARM input / torch | speed-up vs traced |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in res["sweep"]:
+            out.append(f"| {r['style']} | {r['size']}² | {r['threads']} | {_f(r['torch_eager_ms'])} | "
+                       f"{_f(r['traced_ms'])} | {_f(r['runtime_ms'])} | {_f(r['runtime_arm_input_ms'])} | "
+                       f"{_f(r['runtime_vs_torch'])}× | {_f(r['arm_input_vs_torch'])}× | {_f(r['speedup_vs_traced'])}× |")
+        out.append("")
+    if res.get("startup"):
+        out.append("Session start-up, load to first frame (" + ", ".join(
+            f"{r['style']} {r['size']}²: traced {_f(r['traced_first_frame_ms'], 0)} ms, runtime graph "
+            f"{_f(r['runtime_first_frame_ms'], 0)} ms, saved optimised {_f(r['runtime_saved_optimised_first_frame_ms'], 0)} ms"
+            for r in res["startup"]) + ").")
+    for r in res.get("compile", []):
+        out.append(f"torch.compile (inductor, CPU) of {r['style']} at {r['size']}²: {_f(r['inductor_ms'])} ms against "
+                   f"{_f(r['eager_ms'])} ms eager ({_f(r['compiled_vs_eager'], 2)}×; compiling took {_f(r['compile_s'])} s).")
+    if res.get("startup") or res.get("compile"):
+        out.append("")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,6 +26,7 @@ from .harness import machine_info, set_threads
 __all__ = ["ROWS", "register_row", "run", "main"]
 
 RESULTS = Path(__file__).resolve().parent / "results.json"
+RESULTS_GPU = Path(__file__).resolve().parent / "results_gpu.json"
 
 #: name -> function(config) returning a list of row dicts ({"row", "size", "sigma", "ms", ...}).
 ROWS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {}
@@ -201,12 +202,32 @@ def run(quick: bool = False, out: Path | str | None = RESULTS, only: list[str] |
     return result
 
 
+def run_gpu(quick: bool = False, out: Path | str | None = RESULTS_GPU, verbose: bool = True) -> dict[str, Any]:
+    """``--device cuda``: every GPU measurement (benchmarks/bench_gpu.py); skips with the reason without CUDA."""
+    from .bench_gpu import bench_gpu
+
+    res = {"machine": machine_info(), "quick": quick, **bench_gpu(quick=quick)}
+    if verbose:
+        if res["status"] != "ok":
+            print(f"[benchmarks] GPU: {res['status']}: {res['reason']}")
+        for r in res["rows"]:
+            print(f"{r['row'][:60]:60s} {_fmt(r.get('ms')):>9s}  {r.get('status', '')}")
+    if out is not None:
+        Path(out).write_text(json.dumps(res, indent=2, default=str) + "\n", encoding="utf-8")
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                    help="cuda: only the GPU script (benchmarks/bench_gpu.py), written to results_gpu.json")
     ap.add_argument("--quick", action="store_true", help="small sizes, few repeats (seconds; asserts nothing)")
     ap.add_argument("--out", default=str(RESULTS), help="JSON output path")
     ap.add_argument("--only", default=None, help=f"comma-separated row groups out of {sorted(ROWS)}")
     args = ap.parse_args(argv)
+    if args.device == "cuda":
+        run_gpu(args.quick)
+        return 0
     run(args.quick, args.out, args.only.split(",") if args.only else None)
     return 0
 
