@@ -143,50 +143,36 @@ def _blur(g: _Graph, x: str, channels: int, kernel: np.ndarray, grow: int) -> st
     return g.op("Conv", [y, wv], group=channels, pads=[p, 0, p, 0], kernel_shape=[k, 1])
 
 
-def _diff_kernel() -> np.ndarray:
-    """``(6, 3, 3, 3)``: d/dx and d/dy (kornia's normalised ``diff``: ``[-1/2, 0, 1/2]``) of each channel."""
-    w = np.zeros((6, 3, 3, 3), np.float32)
-    for c in range(3):
-        w[2 * c, c, 1, 0], w[2 * c, c, 1, 2] = -0.5, 0.5
-        w[2 * c + 1, c, 0, 1], w[2 * c + 1, c, 2, 1] = -0.5, 0.5
-    return w
+def _crop(g: _Graph, x: str, axis: int) -> str:
+    """Drop the first and last row (``axis=2``) or column (``axis=3``): ``Slice`` with negative ends, no shapes."""
+    return g.op("Slice", [x, g.const([1], np.int64, "st"), g.const([-1], np.int64, "en"),
+                          g.const([axis], np.int64, "ax")])
 
 
-#: Layout choices of the curvedness core (measured in benchmarks/bench_onnx.py; see export/README.md).
-OPTIONS = {"blur": "grouped", "diff": "dense"}
+def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0) -> str:
+    """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
-
-def _diff_kernel1() -> np.ndarray:
-    """``(2, 1, 3, 3)``: d/dx and d/dy of one channel (kornia's normalised ``diff``: ``[-1/2, 0, 1/2]``)."""
-    w = np.zeros((2, 1, 3, 3), np.float32)
-    w[0, 0, 1, 0], w[0, 0, 1, 2] = -0.5, 0.5
-    w[1, 0, 0, 1], w[1, 0, 2, 1] = -0.5, 0.5
-    return w
-
-
-def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
-    """``L (B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment)."""
+    Measured choices (onnxruntime 1.32, CPU time per 1024^2 frame, one thread):
+    a one-channel ``Conv`` costs a third of a grouped 3-channel one per channel
+    (the grouped kernel loops over groups through im2col), so each channel of
+    ``m n`` is blurred on its own; the central differences as 1x3 and 3x1
+    one-channel ``Conv`` nodes cost half the 3 -> 6 channel 3x3 one, and
+    ``1 / scale`` rides in their weights.
+    """
     kernel = _gaussian(sigma, truncate)
-    big_m = _blur(g, mask, 1, kernel, 1)
-    den = g.op("Max", [big_m, g.const(_MASS_EPS)])
-    if OPTIONS["blur"] == "channels":
-        # onnxruntime runs a one-channel Conv several times faster per channel than a
-        # grouped (depthwise) one, which loops over the groups through im2col: so each
-        # channel of m n is blurred on its own (measured, export/README.md).
-        ns = [g.op("Div", [_blur(g, g.op("Mul", [nc, mask]), 1, kernel, 1), den])
-              for nc in g.split(normal, [1, 1, 1], axis=1)]
-    else:
-        ns = [g.op("Div", [_blur(g, g.op("Mul", [normal, mask]), 3, kernel, 1), den])]
-    if OPTIONS["diff"] == "channels" and len(ns) == 3:
-        sq = None
-        for nc in ns:
-            part = g.reduce_sum_square(g.op("Conv", [nc, g.const(_diff_kernel1(), hint="diff")], kernel_shape=[3, 3]), [1])
-            sq = part if sq is None else g.op("Add", [sq, part])
-    else:
-        n = ns[0] if len(ns) == 1 else g.op("Concat", ns, axis=1)
-        grad = g.op("Conv", [n, g.const(_diff_kernel(), hint="diff")], kernel_shape=[3, 3])  # (B, 6, H, W)
-        sq = g.reduce_sum_square(grad, [1])
-    eps2 = _NORM_EPS * _NORM_EPS
+    den = g.op("Max", [_blur(g, mask, 1, kernel, 1), g.const(_MASS_EPS)])
+    kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
+    ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+    terms = []
+    for nc in g.split(normal, [1, 1, 1], axis=1):
+        n = g.op("Div", [_blur(g, g.op("Mul", [nc, mask]), 1, kernel, 1), den])  # (B, 1, H + 2, W + 2)
+        for d in (_crop(g, g.op("Conv", [n, kx], kernel_shape=[1, 3]), 2),
+                  _crop(g, g.op("Conv", [n, ky], kernel_shape=[3, 1]), 3)):
+            terms.append(g.op("Mul", [d, d]))
+    sq = terms[0]
+    for t in terms[1:]:
+        sq = g.op("Add", [sq, t])
+    eps2 = (_NORM_EPS / scale) ** 2
     keep = g.op("And", [g.op("Greater", [sq, g.const(eps2)]), g.op("Greater", [mask, g.const(0.0)])])
     return g.op("Where", [keep, g.op("Sqrt", [sq]), g.const(0.0)])
 
@@ -247,7 +233,7 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
     one an image-space estimate of D wrote earlier in the graph.
     """
     def finish(sub: _Graph, n: str, m: str, d: str) -> list[str]:
-        ln = sub.op("Tanh", [sub.op("Div", [curvedness_core(sub, n, m, sigma, truncate), sub.const(scale)])])
+        ln = sub.op("Tanh", [curvedness_core(sub, n, m, sigma, truncate, scale)])
         d1, d2 = sub.split(d, [1, 1], axis=1)
         return [sub.op("Mul", [d1, ln]), sub.op("Mul", [d2, ln])]
 
@@ -292,14 +278,20 @@ class _Table:
     row: str      # w - 1 cells per row
 
 
-def baked_table(g: _Graph, tex: torch.Tensor) -> _Table:
+def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
+    """The table of a constant texture; ``offset[c]`` is subtracted from channel ``c``'s values."""
     arr = tex.detach().cpu().double().numpy()
     c, h, w = arr.shape
-    return _Table(g.const(_bilinear_table(arr), hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
+    table = _bilinear_table(arr)
+    if offset is not None:
+        table = table.astype(np.float64)
+        table[:, 0::4] -= np.asarray(offset, np.float64)[None, :]
+        table = table.astype(np.float32)
+    return _Table(g.const(table, hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
                   g.const(w - 1), g.const(h - 1), g.const(w - 2), g.const(h - 2), g.const(w - 1))
 
 
-def input_table(g: _Graph, tex: str, channels: int) -> _Table:
+def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
     """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
     def sl(t: str, starts: Sequence[int], ends: Sequence[int]) -> str:
         return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
@@ -311,7 +303,8 @@ def input_table(g: _Graph, tex: str, channels: int) -> _Table:
     b = g.op("Sub", [t01, t00])
     c = g.op("Sub", [t10, t00])
     d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
-    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (t00, b, c, d)],
+    a = t00 if offset is None else g.op("Sub", [t00, g.const(np.asarray(offset).reshape(-1, 1, 1))])
+    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (a, b, c, d)],
                 axis=0)  # (4, C, h-1, w-1)
     table = g.op("Reshape", [g.op("Transpose", [coef], perm=[2, 3, 1, 0]), g.const([-1, 4 * channels], np.int64)])
     shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
@@ -421,10 +414,11 @@ class Built:
 
 
 def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
-                     truncate: float, arm_input: str | None) -> list[str]:
+                     truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
     s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate)
     tex = arm.texture if hasattr(arm, "texture") else arm
-    tab = input_table(g, arm_input, int(tex.shape[0])) if arm_input else baked_table(g, tex)
+    c = int(tex.shape[0])
+    tab = input_table(g, arm_input, c, offset) if arm_input else baked_table(g, tex, offset)
     return arm_lookup(g, tab, s1, s2)
 
 
@@ -432,6 +426,14 @@ def _cel(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str 
     if m.mode != "bilinear":
         raise Unsupported("mode")
     r = m.relief
+    c = int(m.arm.texture.shape[0])
+    bg = _bg_values(m.background)
+    if bg is not None and c in (1, 3) and len(bg) in (1, c):
+        # composite folded into the table: out = (r - bg) m + bg, the table holding r - bg
+        bg = bg * c if len(bg) == 1 else bg
+        chans = _relief_channels(g, m, inputs, m.arm, r.sigma, r.scale, r.truncate, arm, offset=bg)
+        outs = [g.op("Add", [g.op("Mul", [ch, inputs["mask"]]), g.const(v)]) for ch, v in zip(chans, bg)]
+        return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
     chans = _relief_channels(g, m, inputs, m.arm, r.sigma, r.scale, r.truncate, arm)
     mask = inputs["mask"]
     if len(chans) == 4:
@@ -499,13 +501,12 @@ def _normalize3(g: _Graph, x: str, eps2: float) -> str:
 def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: float, truncate: float) -> list[str]:
     """``smoothing.image_space_smoothed_normals``, one unit ``(B, 3, H, W)`` name per scale."""
     fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
-    mn = g.op("Mul", [normal, mask])
+    mn = [g.op("Mul", [nc, mask]) for nc in g.split(normal, [1, 1, 1], axis=1)]
     out = []
     for i in range(num_scales + 1):
         kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
-        ym = _blur(g, mask, 1, kernel, 0)
-        yf = _blur(g, mn, 3, kernel, 0)
-        f = g.op("Div", [yf, g.op("Max", [ym, g.const(1e-6)])])
+        den = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(1e-6)])
+        f = g.op("Concat", [g.op("Div", [_blur(g, c, 1, kernel, 0), den]) for c in mn], axis=1)
         out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
     return out
 
