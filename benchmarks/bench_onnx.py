@@ -219,7 +219,7 @@ def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = (
             out["rows"] = _styles_rows(models, ("cel",) if quick else styles, main_size, cores, repeats)
         if "sweep" in parts:
             out["sweep"] = _sweep_rows(models, ("cel",) if quick else ("cel", "xtoon"),
-                                       [64, 96] if quick else [512, 1024, 2048],
+                                       [64] if quick else [512, 1024, 2048],
                                        [1] if quick else sorted({1, min(2, cores)}), repeats)
         if "startup" in parts:
             out["startup"] = _startup_rows(models, ("cel",) if quick else ("cel", "xtoon"), main_size, cores)
