@@ -104,7 +104,9 @@ class _Models:
 
 
 def _scales(style: str) -> int:
-    return 3 if style == "exaggerated" else 0  # the default num_scales
+    from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
+
+    return DEFAULT_NUM_SCALES if style == "exaggerated" else 0  # build_shader's default
 
 
 def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int, repeats: int) -> list[dict[str, Any]]:

@@ -63,23 +63,25 @@ class _Graph:
     inits: list[Any] = field(default_factory=list)
     counter: list[int] = field(default_factory=lambda: [0])
     consts: dict[Any, str] = field(default_factory=dict)
+    values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
 
-        arr = np.ascontiguousarray(np.asarray(value, dtype=dtype))
+        arr = np.array(value, dtype=dtype, order="C")  # (not ascontiguousarray: it makes scalars 1-D)
         key = (arr.dtype.str, arr.shape, arr.tobytes())
         if key not in self.consts:
             nm = self.name(hint)
             self.inits.append(nh.from_array(arr, nm))
             self.consts[key] = nm
+            self.values[nm] = arr
         return self.consts[key]
 
     def op(self, kind: str, inputs: Sequence[str], n_out: int = 1, **attrs: Any) -> Any:
@@ -398,11 +400,23 @@ def _light(g: _Graph, module: Any, light_input: str | None) -> list[str]:
     return [g.op("Gather", [unit, g.const(i, np.int64)], axis=0) for i in range(3)]
 
 
+def _light_weight(g: _Graph, light: list[str]) -> str:
+    """The light as a ``(1, 3, 1, 1)`` tensor (a constant when the light is baked)."""
+    if all(n in g.values for n in light):
+        return g.const(np.array([float(g.values[n]) for n in light], np.float32).reshape(1, 3, 1, 1), hint="light")
+    return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in light], axis=0),
+                            g.const([1, 3, 1, 1], np.int64)])
+
+
+def _sum_channels(g: _Graph, x: str, channels: int = 3) -> str:
+    """``x.sum(1, keepdim=True)`` as a 1x1 ``Conv`` with unit weights: a third of ``ReduceSum`` over the
+    channel axis of an NCHW tensor (measured), which reduces with a stride."""
+    return g.op("Conv", [x, g.const(np.ones((1, channels, 1, 1), np.float32), hint="ones")])
+
+
 def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
-    """``(n * l).sum(1)`` as one ``Conv`` (a 1x1, 3 -> 1 channel) when the light is a constant."""
-    lw = g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in light], axis=0),
-                          g.const([1, 3, 1, 1], np.int64)])
-    return g.op("ReduceSum", [g.op("Mul", [normal, lw]), g.const([1], np.int64, "axes")], keepdims=1)
+    """``(n * l).sum(1)`` as one 1x1 ``Conv`` (3 -> 1 channel) whose weight is the light."""
+    return g.op("Conv", [normal, _light_weight(g, light)])
 
 
 # ----------------------------------------------------------------- styles
@@ -495,7 +509,8 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
 
 def _normalize3(g: _Graph, x: str, eps2: float) -> str:
     # x * rsqrt(max(|x|^2, eps^2)), as styles.exaggerated._safe_normalize writes it
-    return g.op("Mul", [x, g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [g.reduce_sum_square(x, [1]), g.const(eps2)])])])])
+    sq = _sum_channels(g, g.op("Mul", [x, x]))
+    return g.op("Mul", [x, g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [sq, g.const(eps2)])])])])
 
 
 def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: float, truncate: float) -> list[str]:
@@ -526,14 +541,13 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
     k = scale_weights(b, m.lam).double().tolist()
     total = g.mul(n_dot_l(g, n[b], lt), k[b])
     if b > 0:
-        lw = g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in lt], axis=0),
-                              g.const([1, 3, 1, 1], np.int64)])
+        lw = _light_weight(g, lt)
         detail = None
         for i in range(b):
             coarse = n[i + 1]
             proj = g.op("Sub", [lw, g.op("Mul", [coarse, n_dot_l(g, coarse, lt)])])
             lp = _normalize3(g, proj, eps2)
-            dot = g.reduce_sum(g.op("Mul", [n[i], lp]), [1])
+            dot = _sum_channels(g, g.op("Mul", [n[i], lp]))
             c = g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0)
             term = g.mul(c, k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
