@@ -33,6 +33,30 @@ import torch
 
 from benchmarks.harness import interleaved_ms, machine_info, set_threads
 
+
+def _interleaved_wall_cpu(fns: dict[str, Any], repeats: int, warmup: int = 2) -> tuple[dict[str, float], dict[str, float]]:
+    """Medians of wall time and of this process's CPU time (all its threads), interleaved rounds.
+
+    On a shared machine whose other tenants take the cores, wall time mostly
+    measures them; CPU time per frame is what the frame itself costs, and its
+    ratios between variants stay meaningful (both are reported).
+    """
+    import statistics
+
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    wall: dict[str, list[float]] = {k: [] for k in fns}
+    cpu: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(max(1, repeats)):
+        for k, fn in fns.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            cpu[k].append((time.process_time() - c0) * 1e3)
+            wall[k].append((time.perf_counter() - w0) * 1e3)
+    return ({k: float(statistics.median(v)) for k, v in wall.items()},
+            {k: float(statistics.median(v)) for k, v in cpu.items()})
+
 __all__ = ["bench_onnx"]
 
 STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
@@ -110,6 +134,7 @@ def _scales(style: str) -> int:
 
 
 def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
+    """Every style at one size: wall and CPU time of torch, the traced and the runtime graphs."""
     from torch_arelief.onnx import OnnxShader
 
     set_threads(threads)
@@ -127,12 +152,16 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         fns = {"torch_eager": lambda: module(g)}
         fns.update({k: (lambda s=s, f=feeds[k]: s(**f)) for k, s in sess.items()})
         with torch.no_grad():
-            t = interleaved_ms(fns, repeats)
+            t, c = _interleaved_wall_cpu(fns, repeats)
             ref = module(g).numpy()
         diff = float(abs(sess["runtime_extended"](**feeds["runtime_extended"]) - ref).max())
         best = min(t["runtime_extended"], t["runtime_all"])
+        cbest = min(c["runtime_extended"], c["runtime_all"])
         rows.append({"style": style, "size": size, "threads": threads, **{f"{k}_ms": v for k, v in t.items()},
+                     **{f"{k}_cpu_ms": v for k, v in c.items()},
                      "runtime_vs_torch": best / t["torch_eager"], "speedup_vs_traced": t["traced_extended"] / best,
+                     "cpu_runtime_vs_torch": cbest / c["torch_eager"],
+                     "cpu_speedup_vs_traced": c["traced_extended"] / cbest,
                      "max_abs_diff_vs_torch": diff})
     return rows
 
@@ -160,8 +189,12 @@ def _sweep_rows(models: _Models, styles: tuple[str, ...], sizes: list[int], thre
                 # the traced graph is slow: fewer of its rounds at 2048^2
                 counts = {"traced_ms": max(2, repeats // 2)} if size >= 2048 else None
                 with torch.no_grad():
-                    t = interleaved_ms(fns, repeats, warmup=1, counts=counts)
+                    if counts:  # fewer traced rounds: only wall times
+                        t, c = interleaved_ms(fns, repeats, warmup=1, counts=counts), {}
+                    else:
+                        t, c = _interleaved_wall_cpu(fns, repeats, warmup=1)
                 rows.append({"style": style, "size": size, "threads": threads, **t,
+                             **{k.replace("_ms", "_cpu_ms"): v for k, v in c.items()},
                              "runtime_vs_torch": t["runtime_ms"] / t["torch_eager_ms"],
                              "arm_input_vs_torch": t["runtime_arm_input_ms"] / t["torch_eager_ms"],
                              "speedup_vs_traced": t["traced_ms"] / t["runtime_ms"]})
@@ -211,14 +244,15 @@ def _compile_rows(size: int, threads: int, repeats: int) -> list[dict[str, Any]]
 
 
 def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = ("styles", "sweep", "startup", "compile"),
-               styles: tuple[str, ...] = STYLES) -> dict[str, Any]:
+               styles: tuple[str, ...] = STYLES, threads: int | None = None) -> dict[str, Any]:
     cores = set_threads()
+    main_threads = threads or cores
     main_size = 96 if quick else 1024
     out: dict[str, Any] = {"benchmark": "onnxruntime vs torch", "quick": quick, "threads": cores}
     with tempfile.TemporaryDirectory() as tmp:
         models = _Models(Path(tmp))
         if "styles" in parts:
-            out["rows"] = _styles_rows(models, ("cel",) if quick else styles, main_size, cores, repeats)
+            out["rows"] = _styles_rows(models, ("cel",) if quick else styles, main_size, main_threads, repeats)
         if "sweep" in parts:
             out["sweep"] = _sweep_rows(models, ("cel",) if quick else ("cel", "xtoon"),
                                        [64] if quick else [512, 1024, 2048],
@@ -241,10 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--parts", default="styles,sweep,startup,compile")
     p.add_argument("--styles", default=",".join(STYLES))
+    p.add_argument("--threads", type=int, default=None, help="threads of the styles part (default: all cores)")
     p.add_argument("--out", default=None, help="also write the result as JSON there")
     a = p.parse_args(argv)
     res = bench_onnx(quick=a.quick, repeats=a.repeats, parts=tuple(a.parts.split(",")),
-                     styles=tuple(a.styles.split(",")))
+                     styles=tuple(a.styles.split(",")), threads=a.threads)
     for part in ("rows", "sweep", "startup", "compile"):
         for r in res.get(part, []):
             print(part, json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))

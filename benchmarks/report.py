@@ -81,9 +81,12 @@ def render_onnx(res: dict[str, Any]) -> list[str]:
                 "runtime graph, extended | runtime graph, all | runtime / torch | speed-up vs traced |",
                 "|---|---|---|---|---|---|---|---|---|"]
         for r in res["rows"]:
+            cpu = "cpu_speedup_vs_traced" in r
             out.append(f"| {r['style']} | {r['size']}² | {r['threads']} | {_f(r['torch_eager_ms'])} | "
                        f"{_f(r['traced_extended_ms'])} | {_f(r['runtime_extended_ms'])} | {_f(r['runtime_all_ms'])} | "
-                       f"{_f(r['runtime_vs_torch'])}× | {_f(r['speedup_vs_traced'])}× |")
+                       f"{_f(r['runtime_vs_torch'])}×" + (f" (CPU {_f(r['cpu_runtime_vs_torch'])}×)" if cpu else "")
+                       + f" | {_f(r['speedup_vs_traced'])}×" + (f" (CPU {_f(r['cpu_speedup_vs_traced'])}×)" if cpu else "")
+                       + " |")
         out.append("")
     if res.get("sweep"):
         out += ["| style | size | threads | torch eager | traced export | runtime graph | runtime, ARM input | "
