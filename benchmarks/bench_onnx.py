@@ -12,6 +12,8 @@
 * ``startup``: load to first frame (1024^2) of a session: the traced graph, the
   runtime graph, and the runtime graph saved optimised (``save_optimized``)
   then loaded with ``optimization="none"``.
+* ``profile`` (only when asked for): onnxruntime's profiler on cel, ms per
+  frame by operator type, traced against runtime graph.
 * ``compile``: ``torch.compile`` (inductor) of cel on the CPU through the
   reference backend against eager, with the compile time.
 
@@ -225,6 +227,52 @@ def _startup_rows(models: _Models, styles: tuple[str, ...], size: int, threads: 
     return rows
 
 
+def profile_ops(path: Path | str, feed: dict[str, Any], threads: int, runs: int = 5,
+                optimization: str = "extended") -> dict[str, float]:
+    """Where a frame's time goes: onnxruntime's profiler (``enable_profiling``), ms per frame by operator type.
+
+    Nodes inside an ``If`` are counted by their own type (the ``If`` itself is left out).
+    """
+    import onnxruntime as ort
+
+    from torch_arelief.onnx import session_options
+
+    opts = session_options(threads=threads, optimization=optimization)
+    with tempfile.TemporaryDirectory() as tmp:
+        opts.enable_profiling = True
+        opts.profile_file_prefix = str(Path(tmp) / "profile")
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        sess.run(None, feed)  # warm-up: the first event of every node is dropped below
+        for _ in range(runs):
+            sess.run(None, feed)
+        events = json.loads(Path(sess.end_profiling()).read_text())
+    per_op: dict[str, float] = {}
+    seen: set[str] = set()
+    for e in sorted((e for e in events if e.get("cat") == "Node"), key=lambda e: e["ts"]):
+        if not e["name"].endswith("_kernel_time") or e["args"].get("op_name") == "If":
+            continue
+        if e["name"] not in seen:
+            seen.add(e["name"])
+            continue
+        per_op[e["args"]["op_name"]] = per_op.get(e["args"]["op_name"], 0.0) + e["dur"] / 1e3
+    return {k: v / runs for k, v in sorted(per_op.items(), key=lambda kv: -kv[1])}
+
+
+def _profile_rows(models: _Models, size: int, threads: int) -> list[dict[str, Any]]:
+    from torch_arelief.onnx import OnnxShader
+
+    module = models.module("cel")
+    g = _gbuffer(size)
+    rows = []
+    for graph in ("traced", "runtime"):
+        path = models.path("cel", graph)
+        feed = _feed(OnnxShader(path, threads=threads), g, module)
+        ops = profile_ops(path, feed, threads)
+        rows.append({"style": "cel", "graph": graph, "size": size, "threads": threads, "total_ms": sum(ops.values()),
+                     "ops_ms": ops})
+    return rows
+
+
 def _compile_rows(size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
     from torch_arelief.pipeline import build_shader
 
@@ -259,6 +307,8 @@ def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = (
                                        [1] if quick else sorted({1, min(2, cores)}), repeats)
         if "startup" in parts:
             out["startup"] = _startup_rows(models, ("cel",) if quick else ("cel", "xtoon"), main_size, cores)
+        if "profile" in parts:
+            out["profile"] = _profile_rows(models, main_size, cores)
         if "compile" in parts and not quick:
             out["compile"] = _compile_rows(512, cores, repeats)
     set_threads(cores)
@@ -280,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     res = bench_onnx(quick=a.quick, repeats=a.repeats, parts=tuple(a.parts.split(",")),
                      styles=tuple(a.styles.split(",")), threads=a.threads)
-    for part in ("rows", "sweep", "startup", "compile"):
+    for part in ("rows", "sweep", "startup", "profile", "compile"):
         for r in res.get(part, []):
             print(part, json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
     if a.out:

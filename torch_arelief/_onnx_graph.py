@@ -8,10 +8,13 @@ dynamic shapes add shape-computation subgraphs. The graphs built here compute
 the same math (the reference, to float rounding) from the operators the
 runtime executes well:
 
-* the Gaussian of the stack ``[m, m n]`` as depthwise ``Conv`` nodes whose
-  ``pads`` do the zero padding (no ``Pad`` node, no crop);
-* the central differences as one small fixed ``Conv`` (3 -> 6 channels, 3x3)
-  and their squared norm as ``ReduceSumSquare``;
+* the Gaussian of the stack ``[m, m n]`` as separable one-channel ``Conv``
+  nodes whose ``pads`` do the zero padding (no ``Pad`` node, no crop), one per
+  channel: onnxruntime's grouped (depthwise) convolution loops over the groups
+  through im2col and costs three times as much per channel (measured);
+* the central differences as small fixed 1x3 / 3x1 ``Conv`` nodes with
+  ``1 / scale`` in their weights, ``n . l`` and channel sums as 1x1 ``Conv``
+  nodes (a third of a ``ReduceSum`` over the channel axis);
 * a bilinear texture lookup as one ``Gather`` of precomputed per-texel
   bilinear coefficients ``(a, b, c, d)`` (``v = a + b fx + c fy + d fx fy``),
   indexed by ``y0 (w - 1) + x0``; with the ARM as a graph input the table is
@@ -420,13 +423,6 @@ def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
 
 
 # ----------------------------------------------------------------- styles
-@dataclass
-class Built:
-    nodes: list[Any]
-    inits: list[Any]
-    output: str
-
-
 def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
                      truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
     s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate)
@@ -579,10 +575,6 @@ def _builders() -> dict[type, Callable[..., str]]:
 
     return {CelShading: _cel, LambertShading: _lambert, XToonShading: _xtoon, CounterShading: _counter,
             ExaggeratedShading: _exaggerated, ApparentRelief: _relief_module, Curvedness: _curvedness_module}
-
-
-def supports(module: Any) -> bool:
-    return type(module) in _builders()
 
 
 def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
