@@ -102,10 +102,14 @@ def render_onnx(res: dict[str, Any]) -> list[str]:
             f"{r['style']} {r['size']}²: traced {_f(r['traced_first_frame_ms'], 0)} ms, runtime graph "
             f"{_f(r['runtime_first_frame_ms'], 0)} ms, saved optimised {_f(r['runtime_saved_optimised_first_frame_ms'], 0)} ms"
             for r in res["startup"]) + ").")
+    for r in res.get("profile", []):
+        top = ", ".join(f"{k} {_f(v)}" for k, v in list(r["ops_ms"].items())[:6])
+        out.append(f"Profile of the {r['graph']} {r['style']} graph at {r['size']}², {r['threads']} threads "
+                   f"(onnxruntime's profiler, ms per frame by operator): {_f(r['total_ms'])} ms in nodes; {top}.")
     for r in res.get("compile", []):
         out.append(f"torch.compile (inductor, CPU) of {r['style']} at {r['size']}²: {_f(r['inductor_ms'])} ms against "
                    f"{_f(r['eager_ms'])} ms eager ({_f(r['compiled_vs_eager'], 2)}×; compiling took {_f(r['compile_s'])} s).")
-    if res.get("startup") or res.get("compile"):
+    if res.get("startup") or res.get("compile") or res.get("profile"):
         out.append("")
     return out
 
