@@ -304,8 +304,9 @@ def session_options(*, threads: int | None = None, optimization: str = "extended
     Args:
         threads: intra-op threads (default: the cores this process may use).
         optimization: one of :data:`OPT_LEVELS`. ``"extended"`` is the default:
-            measured fastest for the runtime-shaped graphs here, and the level
-            onnxruntime-web also has (``"all"`` adds NCHWc layouts, CPU only).
+            ``"all"`` (NCHWc layouts, CPU only) measured 10-15 % faster on cel
+            but up to 4.6x slower on the lighting styles, and onnxruntime-web
+            has only the levels up to extended.
         spinning: let idle intra-op threads spin. Off by default: spinning
             helps only when nothing else runs between frames, and measured
             costs up to 60 % when onnxruntime alternates with torch or numba
