@@ -483,11 +483,25 @@ def _xtoon(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: st
 
 
 def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    from .styles.counter import _colours
+    from .relief import DEFAULT_TRUNCATE
+    from .styles.counter import _MASS_EPS, _colours
 
     r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
-    d = g.clip(n_dot_l(g, inputs["normal"], _light(g, m, light)), 0.0, 1.0)
+    normal, mask = inputs["normal"], inputs["mask"]
+    smoothing = float(getattr(m, "smoothing", 0.0) or 0.0)
+    if smoothing > 0:
+        # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
+        # averages at the scale, I from them, then I averaged with the same mass
+        kernel = _gaussian(smoothing, DEFAULT_TRUNCATE)
+        mass = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(_MASS_EPS)])
+        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), 1, kernel, 0)
+                             for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
+        normal = _normalize3(g, ns, 1e-12)
+        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), 1, kernel, 0), mass])
+    d = g.clip(n_dot_l(g, normal, _light(g, m, light)), 0.0, 1.0)
     inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
+    if smoothing > 0:
+        inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), 1, kernel, 0), mass])
     if m.temperature is None:
         v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
     else:
@@ -548,9 +562,12 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
             term = g.mul(c, k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
-        if m.arm is not None:
-            detail = g.op("Mul", [_one_channel_relief(g, m, inputs, arm), detail])
-        total = g.op("Add", [total, detail])
+        if m.arm is None:  # r = 1: the weights already sum to 1
+            total = g.op("Add", [total, detail])
+        else:  # styles.exaggerated: renormalised over the terms present
+            rr = g.op("Max", [_one_channel_relief(g, m, inputs, arm), g.const(0.0)])
+            num = g.op("Add", [total, g.op("Mul", [rr, detail])])
+            total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
     a = float(m.ambient)
     image = g.add(g.mul(g.add(g.mul(total, 0.5), 0.5), 1.0 - a), a)
     return composite(g, [image], inputs["mask"], m.background)
