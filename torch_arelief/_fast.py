@@ -462,7 +462,9 @@ def _quads(texture: torch.Tensor, dtype: torch.dtype) -> Any:
         P = _np.empty((C, 2 * th * tw), dtype=_np.complex64 if tex.dtype == _np.float32 else _np.complex128)
         _build_kernels()["pack_quads"](tex, P)
         _QUADS.clear()
-        _QUADS.update(key=key, P=P)
+        # Hold the texture: were it freed, a new texture could get the same address and
+        # version counter (a temporary ARM per call does) and read these stale patches.
+        _QUADS.update(key=key, P=P, texture=texture)
     return _QUADS["P"]
 
 

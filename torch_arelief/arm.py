@@ -309,10 +309,18 @@ class ARM(nn.Module):
     as is, so an optimiser can hold it). A learnable texture may leave
     ``[0, 1]`` during training; only construction checks the range.
 
+    A tensor that requires grad and is not a parameter (the output of a
+    network that predicts ARMs) is kept *as is*, graph included: nothing is
+    copied or detached, so ``CelShading(ARM(net(x)))(g).backward()`` reaches
+    the network. ``(B, C, h, w)`` textures are per-sample ARMs, one per batch
+    item of the G-buffer (``B`` must match it, or be 1); the painting tools
+    work on 3-D textures only.
+
     Args:
-        texture: ``(C, h, w)``, ``C`` in {1, 3, 4}, ``h, w >= 2``; row 0 is
-            ``k2 = +1``, column 0 is ``k1 = -1`` (see the module docstring).
-        learnable: store the texture as an ``nn.Parameter``.
+        texture: ``(C, h, w)`` or ``(B, C, h, w)``, ``C`` in {1, 3, 4},
+            ``h, w >= 2``; row 0 is ``k2 = +1``, column 0 is ``k1 = -1`` (see
+            the module docstring).
+        learnable: store the texture as an ``nn.Parameter`` (a detached copy).
         mode: lookup interpolation used by :meth:`forward`.
 
     Shape:
@@ -330,12 +338,19 @@ class ARM(nn.Module):
 
     def __init__(self, texture: torch.Tensor, learnable: bool = False, *, mode: str = "bilinear") -> None:
         super().__init__()
-        _check_texture(texture)
+        if isinstance(texture, torch.Tensor) and texture.dim() == 4:
+            for i in range(texture.shape[0]):  # per-sample ARMs: each one a valid texture
+                _check_texture(texture[i], f"texture[{i}]")
+        else:
+            _check_texture(texture)
         self.mode = _check_mode(mode)
         if isinstance(texture, nn.Parameter):
             self.texture = texture
         elif learnable:
             self.texture = nn.Parameter(texture.detach().clone())
+        elif texture.requires_grad:
+            # A network's output: a detached copy would silently train nothing.
+            self.register_buffer("texture", texture, persistent=False)
         else:
             self.register_buffer("texture", texture.detach().clone())
         # What erase() restores; not part of the state dict (it is an editing aid).
@@ -438,6 +453,8 @@ class ARM(nn.Module):
         p = Path(path)
         if not p.parent.is_dir():
             raise ARMError(f"{p}: the folder {p.parent} does not exist")
+        if self.texture.dim() != 3:
+            raise ARMError(f"{p}: expected a single (C, h, w) ARM to save, got a batch {tuple(self.texture.shape)}")
         arr = (self.texture.detach().float().clamp(0, 1) * 255.0).round().to(torch.uint8).cpu()
         arr = arr.permute(1, 2, 0).numpy()
         mode = {1: "L", 3: "RGB", 4: "RGBA"}[arr.shape[2]]
@@ -447,12 +464,12 @@ class ARM(nn.Module):
     # -------------------------------------------------------------- properties
     @property
     def channels(self) -> int:
-        return int(self.texture.shape[0])
+        return int(self.texture.shape[-3])
 
     @property
     def size(self) -> tuple[int, int]:
         """``(h, w)`` in texels."""
-        return int(self.texture.shape[1]), int(self.texture.shape[2])
+        return int(self.texture.shape[-2]), int(self.texture.shape[-1])
 
     @property
     def learnable(self) -> bool:
@@ -497,7 +514,16 @@ class ARM(nn.Module):
             fall = 1.0 - _smoothstep(inner, radius, d)
         return (opacity * fall)[None]
 
+    def _editable(self, what: str) -> None:
+        if self.texture.dim() != 3:
+            raise ARMError(f"{what}: expected a single (C, h, w) ARM, this one holds a batch "
+                           f"{tuple(self.texture.shape)}; index the texture first")
+        if self.texture.grad_fn is not None:
+            raise ARMError(f"{what}: this ARM is a network's output (it has a graph); editing it in place "
+                           "would corrupt the gradient: edit ARM(texture.detach().clone()) instead")
+
     def _blend(self, target: torch.Tensor, weight: torch.Tensor) -> "ARM":
+        self._editable("painting")
         with torch.no_grad():
             tex = self.texture
             w = weight.to(device=tex.device, dtype=tex.dtype)

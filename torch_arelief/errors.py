@@ -18,6 +18,7 @@ __all__ = [
     "GLContextError",
     "ShaderError",
     "MissingDependencyError",
+    "CheckpointError",
 ]
 
 
@@ -67,3 +68,7 @@ class MissingDependencyError(AReliefError, ImportError):
             f"{feature} needs the optional package '{package}', which is not installed. "
             f"Install it with: pip install 'torch_arelief[{extra}]'"
         )
+
+
+class CheckpointError(AReliefError, ValueError):
+    """A training checkpoint cannot be resumed: unreadable, or written by another config or library version."""

@@ -1,0 +1,364 @@
+"""Training through the layers: ARMs as network outputs, fit_arm, the data pipeline, DDP, resume."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+
+from torch_arelief import ARM, GBuffer
+from torch_arelief.errors import ARMError, CheckpointError, ParameterError, ShapeError
+from torch_arelief.styles.cel import CelShading
+from torch_arelief.styles.counter import CounterShading
+from torch_arelief.styles.exaggerated import ExaggeratedShading
+from torch_arelief.styles.xtoon import XToonShading
+from torch_arelief.train import fit as FIT
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _train_worker as W  # noqa: E402
+
+
+# ------------------------------------------------------------------ helpers
+def _sphere(b: int = 1, size: int = 16, dtype: torch.dtype = torch.float32) -> GBuffer:
+    """A sphere-like normal image with a cap direction: a smooth, non-trivial view without GL."""
+    y, x = torch.meshgrid(torch.linspace(-1, 1, size, dtype=dtype), torch.linspace(-1, 1, size, dtype=dtype),
+                          indexing="ij")
+    r2 = x * x + y * y
+    m = (r2 < 0.85).to(dtype)
+    n = torch.stack([x * 0.8, -y * 0.8, torch.sqrt((1 - 0.64 * r2).clamp_min(0.05))])
+    n = n / n.norm(dim=0, keepdim=True) * m
+    d = torch.stack([0.9 + 0.1 * x, 0.2 + 0.5 * y]) * m  # varying D so the lookup spans texels
+    scale = torch.linspace(1.0, 1.3, b, dtype=dtype).view(b, 1, 1, 1)
+    normal = (n[None] * scale)
+    normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * m
+    return GBuffer.from_tensors(normal, convexity=d[None].expand(b, -1, -1, -1).clone(),
+                                mask=m[None, None].expand(b, 1, -1, -1).clone())
+
+
+def _symmetric(arm: ARM) -> ARM:
+    t = arm.texture
+    return ARM(torch.where(FIT._upper(t.shape[-1], t.device), FIT._mirror(t), t))
+
+
+def _painted(size: int) -> ARM:
+    """A known, non-trivial ARM: the relief preset with three soft painted blobs."""
+    arm = ARM.preset("relief", size).paint((0.5, 0.0), 0.3, 0.2).paint((-0.4, -0.6), 0.3, 0.9)
+    return _symmetric(arm.paint((0.3, -0.5), 0.25, 0.6))
+
+
+# ----------------------------------------------------- 6. ARMs as net outputs
+class _ArmNet(nn.Module):
+    def __init__(self, channels: int = 1) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(1, channels, 3, padding=1)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.conv(z))
+
+
+@pytest.mark.parametrize("style", ["cel", "xtoon", "counter", "exaggerated"])
+def test_arm_of_a_network_output_keeps_its_graph(style: str) -> None:
+    # Before this fix ARM(tensor) stored a detached copy: the output had requires_grad False.
+    torch.manual_seed(0)
+    net = _ArmNet()
+    g = _sphere(b=2)
+    tex = net(torch.rand(2, 1, 12, 12))  # per-sample ARMs (B, C, h, w)
+    shader = {
+        "cel": lambda: CelShading(ARM(tex)),
+        "xtoon": lambda: XToonShading(ARM(tex)),
+        "counter": lambda: CounterShading(ARM(tex), temperature=0.1),
+        "exaggerated": lambda: ExaggeratedShading(ARM(tex), num_scales=2, source="image"),
+    }[style]()
+    out = shader(g)
+    assert out.requires_grad
+    out.mean().backward()
+    assert net.conv.weight.grad is not None and float(net.conv.weight.grad.abs().sum()) > 0
+
+
+def test_arm_single_network_texture_trains_cel() -> None:
+    net = _ArmNet()
+    out = CelShading(ARM(net(torch.rand(1, 1, 12, 12))[0]))(_sphere())
+    out.sum().backward()
+    assert float(net.conv.weight.grad.abs().sum()) > 0
+
+
+def test_per_sample_arms_match_one_arm_per_item_on_the_fast_path() -> None:
+    # No grad: the fused CPU kernel handles 3-D textures and must fall back for a batch of ARMs.
+    g = _sphere(b=3)
+    texs = torch.stack([ARM.preset(p, 16).texture for p in ("relief", "convexity", "features")])
+    with torch.no_grad():
+        batched = CelShading()(g, arm=ARM(texs))
+        composed = torch.cat([CelShading()(g[i], arm=texs[i:i + 1]) for i in range(3)])  # (1, C, h, w): composed ops
+        fused = torch.cat([CelShading(ARM(texs[i]))(g[i]) for i in range(3)])  # (C, h, w): the fused kernel
+    torch.testing.assert_close(batched, composed, atol=1e-6, rtol=0)
+    # The fused kernel agrees with the composed ops up to its own float32 rounding (tests/test_fast.py).
+    torch.testing.assert_close(batched, fused, atol=1e-2, rtol=0)
+
+
+def test_per_sample_arm_gradient_through_the_onnx_wrapper() -> None:
+    from torch_arelief.onnx import _Exportable
+
+    tex = torch.rand(2, 1, 8, 8, requires_grad=True)
+    g = _sphere(b=2)
+    wrapper = _Exportable(CelShading(), ("normal", "convexity", "mask"), arm_input=True, light_input=False)
+    out = wrapper(g.normal, g.convexity, g.mask, tex)
+    out.sum().backward()
+    assert tex.grad is not None and float(tex.grad[0].abs().sum()) > 0 and float(tex.grad[1].abs().sum()) > 0
+
+
+def test_editing_a_graph_or_batched_arm_is_refused() -> None:
+    tex = torch.rand(1, 8, 8, requires_grad=True) * 1.0
+    with pytest.raises(ARMError, match="graph"):
+        ARM(tex).paint((0.0, 0.0), 0.2, 1.0)
+    with pytest.raises(ARMError, match="batch"):
+        ARM(torch.rand(2, 1, 8, 8)).fill(0.5)
+    with pytest.raises(ARMError):
+        ARM(torch.rand(2, 1, 8, 8) + 1.0)  # values out of [0, 1] in a per-sample ARM
+
+
+# --------------------------------------------------------------- 1. fit_arm
+def test_fitting_loss_gradients_reach_arm_normals_and_scale() -> None:
+    g = _sphere(b=1, size=20)
+    target = CelShading(ARM.preset("relief", 8))(g).detach()
+    tex = ARM.preset("convexity", 8).texture.clone().requires_grad_(True)  # not flat: dr/dS != 0
+    normal = g.normal.clone().requires_grad_(True)
+    scale = torch.tensor(0.05, requires_grad=True)
+    g2 = GBuffer.from_tensors(normal, convexity=g.convexity, mask=g.mask)
+    FIT.arm_fit_loss(tex, g2, target, scale=scale, smoothness=1e-3).backward()
+    for t in (tex, normal, scale):
+        assert t.grad is not None and torch.isfinite(t.grad).all() and float(t.grad.abs().sum()) > 0
+
+
+def test_fitting_loss_gradcheck_float64() -> None:
+    g = _sphere(b=1, size=8, dtype=torch.float64)
+    torch.manual_seed(0)
+    target = torch.rand(1, 1, 8, 8, dtype=torch.float64)
+    tex = (0.2 + 0.6 * torch.rand(1, 4, 4, dtype=torch.float64)).requires_grad_(True)
+    normal = g.normal.clone().requires_grad_(True)
+    scale = torch.tensor(0.3, dtype=torch.float64, requires_grad=True)
+
+    def f(t: torch.Tensor, n: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        gb = GBuffer.from_tensors(n, convexity=g.convexity, mask=g.mask)
+        return FIT.arm_fit_loss(t, gb, target, scale=s, smoothness=1e-2)
+
+    assert torch.autograd.gradcheck(f, (tex, normal, scale), eps=1e-6, atol=1e-5)
+
+
+def test_fit_arm_recovers_a_constant_without_gl() -> None:
+    g = _sphere(b=2, size=24)
+    target = CelShading(ARM.constant(0.3, 8))(g).detach()
+    res = FIT.fit_arm(g, target, steps=150, size=8, progress=False)
+    assert res.losses[-1] < res.losses[0] * 1e-3
+    assert min(res.psnr) > 50
+    assert res.coverage.any() and not res.coverage.all()
+    assert float((res.arm.texture[0][res.coverage] - 0.3).abs().max()) < 5e-3
+
+
+def test_fit_arm_bad_inputs() -> None:
+    g = _sphere(b=1, size=16)
+    good = torch.rand(1, 1, 16, 16)
+    with pytest.raises(ShapeError, match="match gbuffers"):
+        FIT.fit_arm(g, torch.rand(1, 1, 15, 16), steps=1, progress=False)
+    with pytest.raises(ParameterError, match="empty"):
+        FIT.fit_arm([], [], steps=1, progress=False)
+    bad = good.clone()
+    bad[0, 0, 3, 3] = float("nan")
+    with pytest.raises(ParameterError, match="NaN"):
+        FIT.fit_arm(g, bad, steps=1, progress=False)
+    with pytest.raises(ShapeError, match="channels"):
+        FIT.fit_arm(g, torch.rand(1, 3, 16, 16), steps=1, progress=False, channels=1)
+    with pytest.raises(ShapeError, match="one target per"):
+        FIT.fit_arm([g, g], [good], steps=1, progress=False)
+    with pytest.raises(ParameterError, match="style"):
+        FIT.fit_arm(g, good, style="nope", steps=1, progress=False)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("style", ["cel", "xtoon", "counter"])
+def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
+    """Fit a painted ARM from a constant start on the built-in scene (small: 40^2, 16^2 texels).
+
+    The issue's targets, scaled down: >= 50 dB on the training views, >= 45 dB on
+    held-out views, covered-texel error <= 0.005.
+    """
+    from torch_arelief import Camera, GLRasterizer, builtin_scene
+    from torch_arelief.pipeline import build_shader
+
+    torch.manual_seed(0)
+    mesh = builtin_scene(72)
+    true = _painted(16)
+    train = [(y, p) for y in (-30, 0, 30) for p in (35, 65)]
+    held = [(15, 45), (-15, 55)]
+    with GLRasterizer(40) as r:
+        gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train])
+        ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held])
+    kw = {"temperature": 0.1} if style == "counter" else {}
+    with torch.no_grad():
+        shader = build_shader(style, arm=true, **kw)
+        ttr, tht = shader(gtr), shader(ght)
+    steps, lr = (300, 0.2) if style == "counter" else (150, 0.2)
+    res = FIT.fit_arm(gtr, ttr, style=style, steps=steps, lr=lr, size=16, progress=False)
+    assert min(res.psnr) >= 50.0, res.psnr
+    with torch.no_grad():
+        fitted = build_shader(style, arm=res.arm, **kw)
+        held_psnr = FIT.foreground_psnr(fitted(ght), tht, ght.mask)
+    assert float(held_psnr.min()) >= 45.0, held_psnr
+    cov = res.coverage
+    assert int(cov.sum()) >= 20
+    err = (res.arm.texture[0] - true.texture[0]).abs()[cov]
+    assert float(err.mean()) <= 0.005, float(err.mean())
+
+
+# ---------------------------------------------------------- 2. data pipeline
+@pytest.mark.gl
+def test_rendered_views_workers_are_reproducible_and_parent_has_no_context(tmp_path: Path) -> None:
+    from torch_arelief.train.data import RenderedViews, StyleTarget
+
+    ds = RenderedViews([None], 24, length=6, seed=5, target=StyleTarget(CelShading()), cache_dir=tmp_path)
+    ds.prepare()  # curvature to the disk cache, no GL
+    assert ds._raster is None
+    assert any((tmp_path / "curvature").iterdir())
+    loader = torch.utils.data.DataLoader(ds, batch_size=3, num_workers=1, shuffle=False)
+    batches = list(loader)
+    assert ds._raster is None and ds.renders == 0  # only the worker rendered
+    assert batches[0]["normal"].shape == (3, 3, 24, 24) and batches[0]["target"].shape == (3, 1, 24, 24)
+    again = ds[4]  # the same item rendered in this process, as another worker would
+    torch.testing.assert_close(again["normal"], batches[1]["normal"][1], atol=0, rtol=0)
+    torch.testing.assert_close(again["target"], batches[1]["target"][1], atol=0, rtol=0)
+    # Later epochs give other views; the same (seed, epoch, item) gives the same one.
+    assert ds.view(4)["yaw"] != ds.view(4 + 6)["yaw"]
+    assert ds.view(10)["yaw"] == RenderedViews([None], 24, length=6, seed=5).view(10)["yaw"]
+    import pickle
+
+    pickle.dumps(ds)  # the parent's dataset (and a rendered mesh) still pickles
+
+
+def test_step_batch_sampler_shards_and_resumes() -> None:
+    from torch_arelief.train.data import StepBatchSampler
+
+    full = list(StepBatchSampler(10, 4, 6, seed=1))
+    shards = [list(StepBatchSampler(10, 4, 6, seed=1, rank=r, world_size=2)) for r in (0, 1)]
+    assert [a + b for a, b in zip(*shards)] == full
+    assert list(StepBatchSampler(10, 4, 6, seed=1, start_step=4)) == full[4:]
+    with pytest.raises(ParameterError, match="divisible by the world size 3"):
+        StepBatchSampler(10, 4, 6, world_size=3)
+
+
+# -------------------------------------------------- 4./5. DDP, checkpoints
+def test_two_process_gloo_equals_one_process(tmp_path: Path) -> None:
+    """Same global batch (8) on 1 and on 2 processes: the same loss curve within 1e-5 (relative)."""
+    import torch.multiprocessing as mp
+
+    steps, batch = 5, 8
+    one = tmp_path / "one"
+    two = tmp_path / "two"
+    two.mkdir()
+    threads = torch.get_num_threads()
+    try:
+        ref = W.run(str(one), steps, batch, resume=False, every=steps)
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(False)
+    mp.spawn(W.ddp_main, args=(2, str(tmp_path / "init"), str(two), steps, batch), nprocs=2, join=True)
+    got = json.loads((two / "losses.json").read_text())
+    assert len(got) == steps
+    torch.testing.assert_close(torch.tensor(got), torch.tensor(ref), rtol=1e-5, atol=1e-7)
+    assert ref[-1] < ref[0]
+
+
+def test_sigkill_and_resume_gives_the_same_weights(tmp_path: Path) -> None:
+    steps, batch = 12, 4
+    threads = torch.get_num_threads()
+    try:
+        W.run(str(tmp_path / "ref"), steps, batch, resume=False, every=100)
+        ref = torch.load(tmp_path / "ref" / "final-0.pt")
+        out = tmp_path / "killed"
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        proc = subprocess.Popen([sys.executable, str(Path(__file__).parent / "_train_worker.py"), str(out),
+                                 str(steps), str(batch), "0", "0.15"], env=env)
+        ckpt = out / "checkpoint.pt"
+        deadline = time.time() + 120
+        step = 0
+        while time.time() < deadline and proc.poll() is None:
+            if ckpt.is_file():
+                try:
+                    step = int(torch.load(ckpt, weights_only=False)["step"])
+                except Exception:  # noqa: BLE001 - never a half file (atomic), but be safe while polling
+                    step = 0
+                if step >= 3:
+                    break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert 3 <= step < steps
+        W.run(str(out), steps, batch, resume=True, every=100)
+        resumed_from = [p.name for p in out.glob("final-*.pt")]
+        assert resumed_from and resumed_from[0] != "final-0.pt"
+        got = torch.load(out / resumed_from[0])
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(False)
+    for k in ref:
+        assert torch.equal(ref[k], got[k]), k
+    rows = (out / "log.csv").read_text().strip().splitlines()
+    assert len(rows) == steps + 1  # header + one row per step, none twice
+
+
+def test_checkpoint_of_another_config_or_version_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from torch_arelief.train import checkpoint as C
+
+    path = tmp_path / "c.pt"
+    C.save_checkpoint(path, {"step": 1}, {"lr": 0.1, "model": "a"})
+    assert C.load_checkpoint(path, {"lr": 0.1, "model": "a"})["step"] == 1
+    with pytest.raises(CheckpointError, match="another config.*model"):
+        C.load_checkpoint(path, {"lr": 0.1, "model": "b"})
+    monkeypatch.setattr(C, "_version", lambda: "9.9.9")
+    with pytest.raises(CheckpointError, match="9.9.9"):
+        C.load_checkpoint(path, {"lr": 0.1, "model": "a"})
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        C.load_checkpoint(tmp_path / "junk.pt")
+
+
+def test_train_model_refuses_a_batch_the_world_does_not_divide(monkeypatch: pytest.MonkeyPatch) -> None:
+    from torch_arelief.train import loop
+
+    monkeypatch.setattr(loop, "world", lambda: (0, 3))
+    with pytest.raises(ParameterError, match="divisible by the world size 3"):
+        loop.train_model(W.tiny_model(), W.Synthetic(), W.loss_fn, steps=1, batch_size=4, progress=False)
+
+
+# ---------------------------------------------------- metrics, mixed precision
+def test_foreground_ssim() -> None:
+    from torch_arelief.train.metrics import foreground_ssim
+
+    g = _sphere(b=1, size=32)
+    img = CelShading(ARM.preset("convexity", 16))(g).detach() * 0.8 + 0.1 * g.normal[:, :1]
+    assert float(foreground_ssim(img, img, g.mask)) == pytest.approx(1.0, abs=1e-5)
+    const = torch.where(g.mask > 0, torch.full_like(img, float(img[g.mask > 0].mean())), img)
+    fg = float(foreground_ssim(const, img, g.mask))
+    whole = float(foreground_ssim(const, img, torch.ones_like(g.mask)))
+    assert fg < whole and fg < 0.5
+
+
+def test_bfloat16_autocast_tolerance_unet() -> None:
+    from torch_arelief.train.models import UNet
+
+    torch.manual_seed(0)
+    net = UNet(5, 1, width=8, depth=2).eval()
+    x = torch.randn(2, 5, 32, 32)
+    with torch.no_grad():
+        ref = net(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = net(x).float()
+    # bfloat16 keeps 8 mantissa bits: relative error ~ 2^-8 per op; documented tolerance 2 % of the range.
+    assert float((low - ref).abs().max()) <= 0.02 * float(ref.abs().max()) + 1e-3

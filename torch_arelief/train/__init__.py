@@ -1,0 +1,41 @@
+"""Training through the Apparent Relief layers.
+
+- :func:`fit_arm`: recover an ARM from example pictures (inverse shading).
+- :class:`RenderedViews`: a ``torch.utils.data`` dataset of random views of
+  meshes, rendered on the fly (one lazily made EGL rasterizer per worker).
+- :func:`train_model`: a resumable, data-parallel training loop (atomic
+  checkpoints, ``torchrun``), used by ``examples/train_stylization.py``.
+- :class:`UNet`: a compact U-Net for G-buffer -> style (Deep Shading style).
+- metrics: foreground PSNR and SSIM.
+
+Everything imports lazily: ``import torch_arelief.train`` needs no OpenGL.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "fit_arm": "fit", "FitResult": "fit", "arm_fit_loss": "fit", "FIT_STYLES": "fit",
+    "foreground_psnr": "fit", "total_variation": "fit", "lookup_weight": "fit",
+    "foreground_ssim": "metrics", "ssim_map": "metrics",
+    "RenderedViews": "data", "StyleTarget": "data", "StepBatchSampler": "data", "mesh_free_inputs": "data",
+    "train_model": "loop", "TrainResult": "loop",
+    "save_checkpoint": "checkpoint", "load_checkpoint": "checkpoint", "config_hash": "checkpoint",
+    "UNet": "models",
+    "world": "distributed", "check_global_batch": "distributed", "init_distributed": "distributed",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'torch_arelief.train' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
