@@ -226,7 +226,9 @@ def test_rendered_views_workers_are_reproducible_and_parent_has_no_context(tmp_p
     ds.prepare()  # curvature to the disk cache, no GL
     assert ds._raster is None
     assert any((tmp_path / "curvature").iterdir())
-    loader = torch.utils.data.DataLoader(ds, batch_size=3, num_workers=1, shuffle=False)
+    # spawn: conftest's EGL probe made a context in this process, and a fork after that can hang.
+    loader = torch.utils.data.DataLoader(ds, batch_size=3, num_workers=1, shuffle=False,
+                                         multiprocessing_context="spawn")
     batches = list(loader)
     assert ds._raster is None and ds.renders == 0  # only the worker rendered
     assert batches[0]["normal"].shape == (3, 3, 24, 24) and batches[0]["target"].shape == (3, 1, 24, 24)

@@ -5,7 +5,10 @@ Two pitfalls shape this module (both measured on this project's machines):
 - forking a process after its parent made an llvmpipe EGL context hung, so
   the dataset makes its :class:`~torch_arelief.GLRasterizer` lazily, on the
   first item a process renders, and the parent never needs one: with
-  ``num_workers >= 1`` only the workers ever touch OpenGL;
+  ``num_workers >= 1`` only the workers ever touch OpenGL (and
+  :func:`~torch_arelief.train.train_model` *spawns* its workers for this
+  dataset: a caller may have made a context before, as the test suite's
+  EGL probe does);
 - a :class:`~torch_arelief.Mesh` pickles without its GL buffers, so meshes
   (or paths) travel to workers, and each worker uploads its own.
 

@@ -115,6 +115,7 @@ def train_model(
     progress: bool = True,
     on_step: Callable[[int, float], None] | None = None,
     collate_fn: Callable[[list[Any]], Any] | None = None,
+    worker_start: str | None = "auto",
 ) -> TrainResult:
     """Train ``model`` with AdamW and a cosine learning rate, resumably, on one process or many.
 
@@ -141,6 +142,10 @@ def train_model(
         progress: a tqdm bar on rank 0.
         on_step: ``on_step(step, loss)`` on every rank after every step.
         collate_fn: the DataLoader's collate function.
+        worker_start: how workers start: ``"spawn"``, ``"fork"``, ``"forkserver"``;
+            ``"auto"`` spawns for a rendering dataset (a worker forked from a process
+            that ever made an llvmpipe context can hang, and a library cannot know
+            whether its caller made one) and uses the platform default otherwise.
 
     Returns:
         :class:`TrainResult`.
@@ -194,9 +199,12 @@ def train_model(
     ds = dataset if hasattr(dataset, "view") else _Endless(dataset)
     sampler = StepBatchSampler(len(ds), batch_size, steps, start_step=start, rank=rank,
                                world_size=world_size, seed=seed, shuffle=shuffle)
+    if worker_start == "auto":
+        worker_start = "spawn" if hasattr(ds, "render") else None
     loader = torch.utils.data.DataLoader(
         ds, batch_sampler=sampler, num_workers=num_workers, worker_init_fn=worker_init_fn if num_workers else None,
         collate_fn=collate_fn, persistent_workers=False,
+        multiprocessing_context=worker_start if num_workers else None,
     )
 
     def checkpoint(step: int) -> None:
