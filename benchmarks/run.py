@@ -103,6 +103,27 @@ ROWS["smoothing"] = _external("bench_smoothing", ("bench_smoothing", "run"), lam
 ROWS["onnxruntime"] = _external("bench_onnx", "bench_onnx", lambda fn: fn(quick=False))
 
 
+@register_row("train")
+def _train(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    """U-Net training throughput (float32 / bfloat16), data pipeline views/s, fit_arm round trip."""
+    from . import bench_train
+
+    res = bench_train.bench_train(quick=cfg["quick"])
+    tp = res["throughput"]
+    rows = [{"row": f"train step U-Net {p}", "size": tp["size"], "sigma": None, "ms": tp[f"{p}_ms"],
+             "images_per_s": tp[f"{p}_images_per_s"], "batch": tp["batch"]} for p in ("float32", "bfloat16")]
+    rows[-1]["max_err_rel_range"] = tp["bf16_max_abs_err_rel_range"]
+    pl = res["pipeline"]
+    rows += [{"row": f"rendered views, {k.split('_')[1]} workers", "size": pl["size"], "sigma": None, "ms": None,
+              "views_per_s": v} for k, v in pl.items() if k.endswith("views_per_s")]
+    fa = res["fit_arm"]
+    for style in ("cel", "xtoon", "counter"):
+        if style in fa:
+            rows.append({"row": f"fit_arm round trip {style}", "size": fa["size"], "sigma": None,
+                         "ms": fa[style]["seconds"] * 1e3, **{k: v for k, v in fa[style].items() if k != "seconds"}})
+    return rows
+
+
 def _find(rows: list[dict[str, Any]], name: str, size: Any = None, sigma: Any = None) -> dict[str, Any] | None:
     for r in rows:
         if r["row"] == name and (size is None or r.get("size") == size) and (sigma is None or r.get("sigma") == sigma):

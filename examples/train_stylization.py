@@ -70,6 +70,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--held-out", default=DEFAULT_HELD_OUT, help="held-out meshes by name")
     p.add_argument("--eval-views", type=int, default=8, help="views per evaluation set (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--pool", type=int, default=0,
+                   help="train on a fixed pool of this many views, each rendered once (0: new views every step)")
     return p.parse_args(argv)
 
 
@@ -226,8 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     style = target_style(args.style)
     target = StyleTarget(style)
     cache = out.parent / ".arelief-cache"
-    train_ds = RenderedViews(train_src, args.size, length=max(64, args.steps * args.batch), seed=args.seed,
-                             target=target, cache_dir=cache)
+    train_ds = RenderedViews(train_src, args.size, length=args.pool or max(64, args.steps * args.batch),
+                             seed=args.seed, target=target, cache_dir=cache, fixed=args.pool > 0)
     if rank == 0:
         t0 = time.time()
         train_ds.prepare()  # curvature into the disk cache once, no GL in this process
@@ -241,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     model = UNet(5, out_channels, width=args.width)
     initial = {k: v.clone() for k, v in model.state_dict().items()}
-    config = {"style": args.style, "size": args.size, "width": args.width, "train": args.train,
+    config = {"style": args.style, "size": args.size, "pool": args.pool, "width": args.width, "train": args.train,
               "held_out": args.held_out, "example": "train_stylization"}
     if rank == 0:
         n_par = sum(p.numel() for p in model.parameters())

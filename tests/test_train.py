@@ -364,3 +364,30 @@ def test_bfloat16_autocast_tolerance_unet() -> None:
             low = net(x).float()
     # bfloat16 keeps 8 mantissa bits: relative error ~ 2^-8 per op; documented tolerance 2 % of the range.
     assert float((low - ref).abs().max()) <= 0.02 * float(ref.abs().max()) + 1e-3
+
+
+# --------------------------------------------------------------- the CLI
+@pytest.mark.gl
+def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from torch_arelief.cli import main
+    from torch_arelief.imageio import save_image
+    from torch_arelief._cli_commands import load_gbuffer
+
+    gb = tmp_path / "scene.npz"
+    assert main(["gbuffer", "-o", str(gb), "--size", "40"]) == 0
+    g = load_gbuffer(gb)
+    with torch.no_grad():
+        save_image(CelShading(ARM.preset("relief", 16))(g), tmp_path / "target.png")
+    arm_png = tmp_path / "arm.png"
+    assert main(["fit-arm", str(gb), "--target", str(tmp_path / "target.png"), "--steps", "60",
+                 "--arm-size", "16", "-o", str(arm_png), "--coverage", str(tmp_path / "cov.png")]) == 0
+    out = capsys.readouterr().out
+    assert "final PSNR" in out and arm_png.is_file() and (tmp_path / "cov.png").is_file()
+    psnr = float(out.split("mean ")[1].split(" dB")[0])
+    assert psnr > 35  # 8-bit target: quantisation alone caps it near 59 dB
+    assert ARM.load(arm_png).size == (16, 16)
+    # Bad input: one picture for two inputs, and a picture of another size: typed errors, exit code 2.
+    assert main(["fit-arm", str(gb), str(gb), "--target", str(tmp_path / "target.png"), "-o", str(arm_png)]) == 2
+    save_image(torch.rand(1, 1, 20, 20), tmp_path / "small.png")
+    assert main(["fit-arm", str(gb), "--target", str(tmp_path / "small.png"), "-o", str(arm_png)]) == 2
+    assert "match gbuffers" in capsys.readouterr().err

@@ -9,6 +9,7 @@ Examples::
     arelief gbuffer bunny.obj -o bunny.npz          # rasterise once, shade anywhere (no GL needed)
     arelief render --gbuffer bunny.npz --backend onnxruntime -o bunny.png
     arelief export -o models/                       # one .onnx per style
+    arelief fit-arm bunny.npz --target painted.png -o arm.png   # recover an ARM from a picture
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ __all__ = ["main", "build_parser"]
 # Subcommands that live in their own subpackages. Each module defines
 # ``add_parser(subparsers)`` (cheap: no heavy import at module level) and
 # ``run(args) -> int``; add one line here to plug a new command in.
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = (".train.cli",)
 
 STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
 

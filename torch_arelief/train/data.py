@@ -127,6 +127,9 @@ class RenderedViews(Dataset):
         weights: optional per-mesh sampling weights (the "mesh subset": 0 leaves one out).
         cache_dir: curvature cache folder (default: the library's).
         samples: supersampling of the rasterizer (0: none).
+        fixed: a finite pool of ``length`` views: item ``i`` is the same view in
+            every epoch, rendered once per process and kept in memory (for small
+            runs on slow machines); default: every epoch draws new views.
 
     Each item is a dict of tensors: ``normal (3, H, W)``, ``convexity (2, H, W)``,
     ``depth (1, H, W)``, ``mask (1, H, W)``, ``light (3,)``, ``target (C, H, W)``
@@ -149,6 +152,7 @@ class RenderedViews(Dataset):
         weights: Sequence[float] | None = None,
         cache_dir: str | os.PathLike[str] | None = None,
         samples: int = 0,
+        fixed: bool = False,
     ) -> None:
         if isinstance(meshes, (str, os.PathLike)) or not isinstance(meshes, Sequence) or len(meshes) == 0:
             raise ParameterError(f"meshes: expected a non-empty list of meshes or mesh files, got {meshes!r}")
@@ -169,6 +173,8 @@ class RenderedViews(Dataset):
         self.weights = torch.as_tensor(w / w.sum())
         self.cache_dir = cache_dir
         self.samples = check_int(samples, "samples", minimum=0)
+        self.fixed = bool(fixed)
+        self._items: dict[int, dict[str, Any]] = {}
         self.epoch = 0
         self._meshes: dict[int, Any] = {}
         self._raster: Any = None
@@ -178,6 +184,7 @@ class RenderedViews(Dataset):
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_raster"] = None  # a GL context belongs to one process: each worker makes its own
+        state["_items"] = {}
         return state
 
     def __len__(self) -> int:
@@ -219,6 +226,8 @@ class RenderedViews(Dataset):
         """The random parameters of item ``index``: ``{"mesh", "yaw", "pitch", "margin", "light"}``."""
         index = check_int(index, "index", minimum=0)
         epoch, i = divmod(index, self.length)
+        if self.fixed:
+            epoch = -self.epoch
         gen = torch.Generator().manual_seed(item_seed(self.seed, epoch + self.epoch, i))
         u = torch.rand(6, generator=gen, dtype=torch.float64).tolist()
         k = int(torch.multinomial(self.weights, 1, generator=gen))
@@ -247,7 +256,16 @@ class RenderedViews(Dataset):
         return g, p
 
     def __getitem__(self, index: int) -> dict[str, Any]:
-        g, p = self.render(int(index))
+        if self.fixed:
+            key = int(index) % self.length
+            hit = self._items.get(key)
+            if hit is None:
+                hit = self._items[key] = self._make(key)
+            return dict(hit, index=int(index))
+        return self._make(int(index))
+
+    def _make(self, index: int) -> dict[str, Any]:
+        g, p = self.render(index)
         item: dict[str, Any] = {
             "normal": g.normal[0], "convexity": g.convexity[0], "depth": g.depth[0], "mask": g.mask[0],
             "light": p["light"].to(g.dtype), "mesh": p["mesh"], "index": int(index),
