@@ -204,7 +204,7 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     with torch.no_grad():
         shader = build_shader(style, arm=true, **kw)
         ttr, tht = shader(gtr), shader(ght)
-    steps, lr = (300, 0.2) if style == "counter" else (150, 0.2)
+    steps, lr = (450, 0.2) if style == "counter" else (150, 0.2)
     res = FIT.fit_arm(gtr, ttr, style=style, steps=steps, lr=lr, size=16, progress=False)
     assert min(res.psnr) >= 50.0, res.psnr
     with torch.no_grad():

@@ -386,7 +386,7 @@ def fit_arm(
     temperature: float = DEFAULT_TEMPERATURE,
     toon: Any = "detail",
     background: Any = 1.0,
-    min_weight: float = 0.5,
+    min_weight: float = 1.0,
     progress: bool = True,
     callback: Callable[[int, float], None] | None = None,
 ) -> FitResult:
