@@ -70,6 +70,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--held-out", default=DEFAULT_HELD_OUT, help="held-out meshes by name")
     p.add_argument("--eval-views", type=int, default=8, help="views per evaluation set (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--eval-only", action="store_true",
+                   help="evaluate OUT/checkpoint.pt (of this config, at whatever step it holds) and exit")
     p.add_argument("--pool", type=int, default=0,
                    help="train on a fixed pool of this many views, each rendered once (0: new views every step)")
     return p.parse_args(argv)
@@ -249,6 +251,19 @@ def main(argv: list[str] | None = None) -> int:
         n_par = sum(p.numel() for p in model.parameters())
         print(f"U-Net {n_par / 1e3:.0f}k parameters; {world_size} process(es), global batch {args.batch}; "
               f"train {args.train}; held out {args.held_out}", flush=True)
+    if args.eval_only:
+        from types import SimpleNamespace
+
+        from torch_arelief.train.checkpoint import load_checkpoint
+        from torch_arelief.train.loop import CHECKPOINT
+
+        full = dict(config, steps=args.steps, batch_size=args.batch, lr=args.lr, seed=args.seed, amp=args.amp,
+                    weight_decay=0.0, shuffle=True)
+        ck = load_checkpoint(out / CHECKPOINT, full)
+        model.load_state_dict(ck["model"])
+        res = SimpleNamespace(model=model.to(device), history=ck["history"], step=ck["step"], resumed_from=ck["step"])
+        evaluate_and_report(args, res, initial, style, train_src, held_src, cache, 0.0, device, world_size)
+        return 0
     t0 = time.time()
     res = train_model(model, train_ds, make_loss(), steps=args.steps, batch_size=args.batch, lr=args.lr, out=out,
                       config=config, seed=args.seed, resume=args.resume, checkpoint_every=args.checkpoint_every,
