@@ -327,4 +327,10 @@ def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, t
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from torch_arelief.errors import AReliefError
+
+    try:
+        sys.exit(main())
+    except AReliefError as exc:  # bad settings (a batch the world size does not divide, ...): no traceback
+        print(f"train_stylization: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        sys.exit(2)
