@@ -42,6 +42,8 @@ _LAZY = {
     "CounterShading": "styles.counter",
     "exaggerated_shading": "styles.exaggerated",
     "ExaggeratedShading": "styles.exaggerated",
+    # training
+    "fit_arm": "train.fit",
     # errors
     "AReliefError": "errors",
     "ShapeError": "errors",
@@ -53,6 +55,7 @@ _LAZY = {
     "GLContextError": "errors",
     "ShaderError": "errors",
     "MissingDependencyError": "errors",
+    "CheckpointError": "errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]
