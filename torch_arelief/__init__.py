@@ -59,6 +59,8 @@ _LAZY = {
     "ExaggeratedShading": "styles.exaggerated",
     # datasets
     "BatchDataset": "batch.dataset",
+    # training
+    "fit_arm": "train.fit",
     # errors
     "AReliefError": "errors",
     "ShapeError": "errors",
@@ -71,6 +73,9 @@ _LAZY = {
     "ShaderError": "errors",
     "MissingDependencyError": "errors",
     "VideoError": "errors",
+    "CheckpointError": "errors",
+    "ModelMismatchError": "errors",
+    "ProviderError": "errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -10,6 +10,7 @@ Examples::
     arelief render --gbuffer bunny.npz --backend onnxruntime -o bunny.png
     arelief export -o models/                       # one .onnx per style
     arelief batch meshes/ -o out/ --views 4         # a dataset: meshes x views x styles, resumable
+    arelief fit-arm bunny.npz --target painted.png -o arm.png   # recover an ARM from a picture
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ __all__ = ["main", "build_parser"]
 # Subcommands that live in their own subpackages. Each module defines
 # ``add_parser(subparsers)`` (cheap: no heavy import at module level) and
 # ``run(args) -> int``; add one line here to plug a new command in.
-COMMAND_MODULES: tuple[str, ...] = (".studio.cli", ".batch.cli", ".animation.cli")
+COMMAND_MODULES: tuple[str, ...] = (".studio.cli", ".batch.cli", ".animation.cli", ".train.cli")
 
 STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
 

@@ -19,6 +19,7 @@ __all__ = [
     "ShaderError",
     "MissingDependencyError",
     "VideoError",
+    "CheckpointError",
 ]
 
 
@@ -80,6 +81,10 @@ class ModelMismatchError(AReliefError, ValueError):
 
 class ProviderError(AReliefError, RuntimeError):
     """An onnxruntime execution provider was asked for but this onnxruntime build does not have it."""
+
+
+class CheckpointError(AReliefError, ValueError):
+    """A training checkpoint cannot be resumed: unreadable, or written by another config or library version."""
 
 
 __all__ += ["ModelMismatchError", "ProviderError"]
