@@ -1,14 +1,17 @@
 """Input validation helpers that name what they expected and what they got."""
 from __future__ import annotations
 
+import errno
 import importlib
 import math
+import os
+from pathlib import Path
 from types import ModuleType
 from typing import Any, Sequence
 
 import torch
 
-from .errors import DeviceError, DTypeError, MissingDependencyError, ParameterError, ShapeError
+from .errors import AReliefError, DeviceError, DTypeError, MissingDependencyError, ParameterError, ShapeError
 
 __all__ = [
     "check_tensor",
@@ -19,7 +22,37 @@ __all__ = [
     "check_range",
     "check_int",
     "require",
+    "tracing",
+    "check_not_meta",
+    "clean_mask",
+    "clean_pixels",
+    "clean_values",
+    "check_unit_values",
+    "check_sigma_for_image",
+    "check_image_pixels",
+    "check_output_path",
+    "check_input_file",
 ]
+
+# ------------------------------------------------------------------ resource bounds
+# Each bound is checked before any work starts, so a hostile or mistyped number is a
+# typed error in microseconds instead of minutes of work or an allocator crash.
+# The README's "Reliability" section states them and the memory they allow.
+
+#: Most pixels of one image (H * W), and of one render target including supersampling.
+MAX_IMAGE_PIXELS = 4096 * 4096
+#: Longest side of an image, in pixels.
+MAX_IMAGE_SIDE = 16384
+#: Largest ARM (and toon texture) side a preset builds, in texels.
+MAX_ARM_SIZE = 4096
+#: Most smoothed scales ``b`` for exaggerated shading (the incremental object-space
+#: smoothing costs ``2^b`` sparse products, and the coarsest scale is ``2^(b/2)`` times the finest).
+MAX_NUM_SCALES = 8
+#: Largest Gaussian scale of the curvedness and of the image-space smoothing, in pixels.
+MAX_SIGMA = 256.0
+#: A sigma is also at most the image's longer side, or this many pixels on smaller images:
+#: a Gaussian much wider than the image smooths it to a constant (L = 0 everywhere).
+SIGMA_FLOOR = 32.0
 
 
 def _fmt_shape(shape: Sequence[Any]) -> str:
@@ -95,10 +128,14 @@ def _as_float(value: Any, name: str) -> float:
     if isinstance(value, torch.Tensor):
         if value.numel() != 1:
             raise ParameterError(f"{name}: expected a scalar, got a tensor of shape {tuple(value.shape)}")
+        check_not_meta(**{name: value})
         value = value.item()
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise DTypeError(f"{name}: expected a number, got {type(value).__name__}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ParameterError(f"{name}: expected a finite number, got an int too large for a float") from None
     if not math.isfinite(v):
         raise ParameterError(f"{name}: expected a finite number, got {v}")
     return v
@@ -118,11 +155,16 @@ def check_range(value: Any, name: str, lo: float, hi: float) -> float:
     return v
 
 
-def check_int(value: Any, name: str, minimum: int | None = None) -> int:
+def check_int(value: Any, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise DTypeError(f"{name}: expected an int, got {type(value).__name__}")
     if minimum is not None and value < minimum:
+        if maximum is not None:
+            raise ParameterError(f"{name}: expected an int in [{minimum}, {maximum}], got {value}")
         raise ParameterError(f"{name}: expected an int >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        lo = f"in [{minimum}, {maximum}]" if minimum is not None else f"<= {maximum}"
+        raise ParameterError(f"{name}: expected an int {lo}, got {value}")
     return value
 
 
@@ -132,3 +174,147 @@ def require(module: str, extra: str, feature: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as exc:  # pragma: no cover - exercised by monkeypatching in tests
         raise MissingDependencyError(module.split(".")[0], extra, feature) from exc
+
+
+# ------------------------------------------------------------ limits and non-finite policy
+def tracing() -> bool:
+    """True while tracing, exporting or compiling: value checks must not branch on data then."""
+    return bool(torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting())
+
+
+def check_not_meta(**tensors: Any) -> None:
+    """Computing functions need data: a ``meta`` tensor is a :class:`DeviceError`, before any ``.item()``."""
+    for k, v in tensors.items():
+        if isinstance(v, torch.Tensor) and v.device.type == "meta":
+            raise DeviceError(
+                f"{k}: expected a tensor with data (cpu, cuda, ...), got a tensor on the meta device; "
+                "move it with .to(device) first"
+            )
+
+
+def _eager_cpu(x: torch.Tensor) -> bool:
+    # Only plain CPU tensors are screened with a cheap reduction first: on CUDA the
+    # host sync would cost more than the elementwise clean-up, and while tracing
+    # the clean-up must be in the graph.
+    return type(x) is torch.Tensor and x.device.type == "cpu" and not tracing()
+
+
+def clean_mask(mask: torch.Tensor) -> torch.Tensor:
+    """The non-finite policy for coverage: NaN/inf count as background (0); the rest is clamped to [0, 1].
+
+    Returns ``mask`` itself (no copy) when it is already finite and in range.
+    """
+    if mask.numel() == 0:
+        return mask
+    if _eager_cpu(mask):
+        lo, hi = torch.aminmax(mask.detach())
+        if bool(lo >= 0) and bool(hi <= 1):  # False for NaN
+            return mask
+    return torch.where(torch.isfinite(mask), mask, torch.zeros_like(mask)).clamp(0.0, 1.0)
+
+
+def clean_pixels(x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The non-finite policy for per-pixel inputs ``x (B, C, H, W)``: a pixel with any
+    non-finite channel is background (``x = 0`` there, ``mask = 0``); the mask is :func:`clean_mask`-ed.
+
+    Returns the inputs themselves (no copy) when nothing needs cleaning.
+    """
+    mask = clean_mask(mask)
+    if x.numel() == 0:
+        return x, mask
+    # A finite sum proves every element finite (NaN poisons a sum, inf stays inf or
+    # becomes NaN); an overflowing sum just takes the exact path below.
+    if _eager_cpu(x) and bool(torch.isfinite(x.detach().sum())):
+        return x, mask
+    finite = torch.isfinite(x).all(dim=1, keepdim=True)
+    return (torch.where(finite, x, torch.zeros_like(x)),
+            torch.where(finite, mask, torch.zeros_like(mask)))
+
+
+def clean_values(x: torch.Tensor, lo: float | None = None, hi: float | None = None) -> torch.Tensor:
+    """Non-finite entries -> 0, then clamped to ``[lo, hi]`` (either may be None)."""
+    if x.numel() == 0:
+        return x
+    if not (_eager_cpu(x) and bool(torch.isfinite(x.detach().sum()))):
+        x = torch.where(torch.isfinite(x), x, torch.zeros_like(x))
+    if lo is not None or hi is not None:
+        x = x.clamp(lo, hi)
+    return x
+
+
+def check_unit_values(values: torch.Tensor, name: str, what: str = "values") -> None:
+    """Colours, grey levels, textures: finite and in [0, 1] (eager mode), else :class:`ParameterError`."""
+    if tracing() or values.device.type == "meta" or values.numel() == 0:
+        return
+    v = values.detach()
+    lo, hi = torch.aminmax(v.float())
+    if not (bool(lo >= 0) and bool(hi <= 1)):
+        shown = v.flatten()[:8].tolist() if v.numel() <= 8 else f"range [{float(lo):.4g}, {float(hi):.4g}]"
+        raise ParameterError(f"{name}: expected finite {what} in [0, 1], got {shown}")
+
+
+def check_sigma_for_image(sigma: float, height: Any, width: Any, name: str = "sigma") -> float:
+    """``sigma <= min(MAX_SIGMA, max(H, W, SIGMA_FLOOR))``: checked before the kernels are built.
+
+    Symbolic sizes (while exporting) skip the image-relative part.
+    """
+    if sigma > MAX_SIGMA:
+        raise ParameterError(f"{name}: expected at most {MAX_SIGMA:g} pixels, got {sigma:g}")
+    if isinstance(height, int) and isinstance(width, int):
+        limit = max(height, width, SIGMA_FLOOR)
+        if sigma > limit:
+            raise ParameterError(
+                f"{name}: expected at most {limit:g} pixels for a {height}x{width} image "
+                f"(the larger of its longer side and {SIGMA_FLOOR:g}), got {sigma:g}"
+            )
+    return sigma
+
+
+def check_image_pixels(height: int, width: int, name: str = "size", *, supersampling: int = 1) -> None:
+    """An image (or a supersampled render target) of at most :data:`MAX_IMAGE_PIXELS` pixels."""
+    h, w = height * supersampling, width * supersampling
+    if max(h, w) > MAX_IMAGE_SIDE or h * w > MAX_IMAGE_PIXELS:
+        extra = f" ({height}x{width} at {supersampling}x{supersampling} supersampling)" if supersampling > 1 else ""
+        raise ParameterError(
+            f"{name}: expected at most {MAX_IMAGE_PIXELS} pixels ({int(math.isqrt(MAX_IMAGE_PIXELS))}^2) and "
+            f"sides up to {MAX_IMAGE_SIDE}, got {h}x{w}{extra}"
+        )
+
+
+def check_output_path(path: Any, suffixes: Sequence[str], name: str = "output",
+                      error: type[AReliefError] = ParameterError) -> Path:
+    """An output file name: not a folder, ending in one of ``suffixes`` (lower case, with the dot)."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise DTypeError(f"{name}: expected a file path, got {type(path).__name__}")
+    p = Path(path)
+    want = " or ".join(suffixes)
+    if str(path).endswith(("/", os.sep)) or p.is_dir():
+        raise error(f"{name}: {p} is a folder; expected a file name ending in {want}")
+    if p.suffix.lower() not in suffixes:
+        got = f"'{p.suffix}'" if p.suffix else "no extension"
+        raise error(f"{name}: expected a file name ending in {want}, got {p.name!r} ({got})")
+    return p
+
+
+def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = ParameterError) -> Path:
+    """An existing, readable regular file; names missing files, folders, broken links and link loops."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise DTypeError(f"{what}: expected a file path, got {type(path).__name__}")
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise error(f"{p}: a symbolic link loop (the link resolves to itself), expected a {what}") from None
+        if p.is_symlink():
+            raise error(f"{p}: a broken symbolic link (its target does not exist), expected a {what}") from None
+        if exc.errno == errno.EACCES:
+            raise error(f"{p}: permission denied") from None
+        raise error(f"{p}: no such {what} (file not found)") from None
+    import stat as _stat
+
+    if _stat.S_ISDIR(st.st_mode):
+        raise error(f"{p}: is a directory, expected a {what}")
+    if not _stat.S_ISREG(st.st_mode):
+        raise error(f"{p}: not a regular file, expected a {what}")
+    return p

@@ -11,16 +11,24 @@ import numpy as np
 import torch
 
 from . import pipeline
+from ._checks import (
+    MAX_IMAGE_PIXELS, MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
+    check_positive, check_sigma_for_image, clean_pixels,
+)
 from .errors import ParameterError
 from .gbuffer import GBuffer
 from .imageio import save_image
+
+# Most bytes a G-buffer file may unpack to (its arrays' total): a small .npz must not
+# inflate into many GB before anything is checked.
+MAX_GBUFFER_BYTES = 2 * 1024**3
 
 _GB_FIELDS = ("normal", "convexity", "depth", "position", "mask")
 
 
 def save_gbuffer(gb: GBuffer, path: str | Path) -> Path:
     """Write a G-buffer to ``.npz`` (float32 arrays named like the fields; extras prefixed ``extra_``)."""
-    path = Path(path)
+    path = check_output_path(path, (".npz",), "output")
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f: getattr(gb, f).detach().cpu().float().numpy() for f in _GB_FIELDS}
     arrays.update({f"extra_{k}": v.detach().cpu().float().numpy() for k, v in gb.extras.items()})
@@ -30,22 +38,50 @@ def save_gbuffer(gb: GBuffer, path: str | Path) -> Path:
 
 def load_gbuffer(path: str | Path) -> GBuffer:
     """Read a G-buffer written by :func:`save_gbuffer` (``arelief gbuffer``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"{path}: no such G-buffer file")
+    path = check_input_file(path, "G-buffer file (.npz)", ParameterError)
     try:
-        data = np.load(path)
+        data = np.load(path, allow_pickle=False)
     except Exception as exc:  # noqa: BLE001
-        raise ParameterError(f"{path}: not a readable .npz G-buffer ({exc})") from None
+        raise ParameterError(f"{path}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
+    if not hasattr(data, "files"):  # a bare .npy
+        raise ParameterError(f"{path}: not a G-buffer: expected an .npz archive of named arrays, got one array")
     missing = [f for f in ("normal", "mask") if f not in data]
     if missing:
         raise ParameterError(f"{path}: not a G-buffer: missing arrays {missing} (has {sorted(data.files)})")
-    t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in data.files}
+    total = sum(i.file_size for i in data.zip.infolist())
+    if total > MAX_GBUFFER_BYTES:
+        raise ParameterError(f"{path}: expected at most {MAX_GBUFFER_BYTES} bytes of arrays, the file unpacks to {total}")
+    try:
+        arrays = {k: data[k] for k in data.files}
+    except Exception as exc:  # noqa: BLE001 - a corrupt member, an object array, ...
+        raise ParameterError(f"{path}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
+    for k, a in arrays.items():
+        if a.dtype.kind != "f":
+            raise ParameterError(f"{path}: array {k!r}: expected floating-point values, got dtype {a.dtype}")
+    t = {k: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for k, a in arrays.items()}
     extras = {k[len("extra_"):]: v for k, v in t.items() if k.startswith("extra_")}
-    return GBuffer.from_tensors(
-        t["normal"], convexity=t.get("convexity"), mask=t.get("mask"), depth=t.get("depth"),
-        position=t.get("position"), **extras,
-    )
+    try:
+        gb = GBuffer.from_tensors(
+            t["normal"], convexity=t.get("convexity"), mask=t.get("mask"), depth=t.get("depth"),
+            position=t.get("position"), **extras,
+        )
+    except ParameterError:
+        raise
+    except Exception as exc:  # typed errors from the checks; name the file in front of them
+        from .errors import AReliefError
+
+        if isinstance(exc, AReliefError):
+            raise type(exc)(f"{path}: {exc}") from None
+        raise
+    h, w = gb.size
+    check_image_pixels(h, w, f"{path}: size")
+    # A G-buffer with no usable pixel would shade to a uniform background: say so instead.
+    normal, mask = clean_pixels(gb.normal, gb.mask)
+    if not bool((mask > 0).any()):
+        bad = int((~torch.isfinite(gb.normal)).any(dim=1).sum())
+        why = f" ({bad} pixels have NaN/inf normals, which count as background)" if bad else ""
+        raise ParameterError(f"{path}: the G-buffer has no foreground pixel (mask > 0 with a finite normal){why}")
+    return gb
 
 
 def _light(args: argparse.Namespace) -> Any:
@@ -65,7 +101,41 @@ def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
     )
 
 
+def _check_render_args(args: argparse.Namespace) -> None:
+    """Every bound of ``arelief render`` / ``gbuffer`` checked before any mesh is read or rasterised."""
+    samples = check_int(args.samples, "--samples", 0)
+    ss = max(1, int(round(samples ** 0.5)))
+    if samples > 1 and (ss * ss != samples or ss > 8):
+        raise ParameterError(f"--samples: expected 1 (off) or a square number of sub-samples per pixel "
+                             f"(4, 9, ..., 64), got {samples}")
+    h, w = args.size
+    check_image_pixels(h, w, "--size", supersampling=ss)
+    if getattr(args, "scales", None) is not None:
+        check_int(args.scales, "--scales", 0, MAX_NUM_SCALES)
+    if getattr(args, "sigma", None) is not None:
+        sigma = check_positive(args.sigma, "--sigma")
+        if not getattr(args, "gbuffer", None):
+            check_sigma_for_image(sigma, h, w, "--sigma")
+    if getattr(args, "scale", None) is not None:
+        check_positive(args.scale, "--scale")
+    for name in ("yaw", "pitch"):
+        v = getattr(args, name, None)
+        if v is not None and not np.isfinite(v):
+            raise ParameterError(f"--{name}: expected a finite angle in degrees, got {v}")
+    if getattr(args, "light", None) is not None and not all(np.isfinite(args.light)):
+        raise ParameterError(f"--light: expected finite angles AZ,EL in degrees, got {args.light}")
+
+
 def cmd_render(args: argparse.Namespace) -> int:
+    check_output_path(args.output, (".png",), "-o/--output")
+    _check_render_args(args)
+    if args.style not in ("normals", "curvature"):
+        # Build the shader once up front so a bad --arm, --toon, --contrast, ... fails before rasterising.
+        pipeline.build_shader(
+            args.style, arm=args.arm, sigma=args.sigma, scale=args.scale, light=_light(args),
+            background=args.background, toon=args.toon, contrast=args.contrast,
+            num_scales=args.scales, temperature=args.temperature,
+        )
     if args.style in ("normals", "curvature"):
         if args.backend != "torch":
             raise ParameterError(f"--style {args.style} is a G-buffer view; it has no ONNX backend")
@@ -110,12 +180,15 @@ def cmd_arm(args: argparse.Namespace) -> int:
 
     if args.preset not in PRESETS:
         raise ParameterError(f"preset: expected one of {', '.join(PRESETS)}, got {args.preset!r}")
+    check_output_path(args.output, (".png",), "-o/--output")
     out = ARM.preset(args.preset, size=args.size).save(args.output)
     print(Path(out).resolve())
     return 0
 
 
 def cmd_gbuffer(args: argparse.Namespace) -> int:
+    check_output_path(args.output, (".npz",), "-o/--output")
+    _check_render_args(args)
     gb = _gbuffer_for(args, args.scales)
     out = save_gbuffer(gb, args.output)
     print(out.resolve())
@@ -123,10 +196,17 @@ def cmd_gbuffer(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from .onnx import export_onnx
+    from .onnx import check_opset, export_onnx
 
+    check_opset(args.opset)
     styles = pipeline.SHADING_STYLES if not args.styles else tuple(s.strip() for s in args.styles.split(","))
+    unknown = [s for s in styles if s not in pipeline.SHADING_STYLES]
+    if unknown or not styles:
+        raise ParameterError(f"--styles: expected a comma-separated subset of {', '.join(pipeline.SHADING_STYLES)}, "
+                             f"got {args.styles!r}")
     out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"-o/--output: {out} is a file; expected a folder for the .onnx files")
     for style in styles:
         shader = pipeline.build_shader(style)
         path = export_onnx(shader, out / f"{style}.onnx", opset=args.opset,

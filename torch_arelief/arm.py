@@ -30,7 +30,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ._checks import check_float, check_positive, check_range, check_shape, check_tensor
+from ._checks import (
+    MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
+    check_tensor, check_unit_values, clean_values, tracing,
+)
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
 
 __all__ = [
@@ -149,6 +152,18 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
         raise DTypeError(f"arm has dtype {tex.dtype} but S has dtype {s.dtype}; cast one of them")
     if tex.device != s.device:
         raise DeviceError(f"arm is on {tex.device} but S is on {s.device}; move them to one device")
+    check_not_meta(S=s, arm=tex)
+    if not tracing():
+        # What ARM() checks at construction, checked here for bare textures too. A
+        # learnable texture may leave [0, 1] while training, but never become NaN.
+        if tex.requires_grad or isinstance(arm, ARM):
+            if not bool(torch.isfinite(tex.detach()).all()):
+                raise ARMError("arm: expected finite texture values, got NaN or infinity")
+        else:
+            try:
+                check_unit_values(tex, "arm", "texture values")
+            except ParameterError as exc:
+                raise ARMError(str(exc)) from None
     return tex
 
 
@@ -158,7 +173,8 @@ def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilin
 
     Args:
         s: ``(B, 2, H, W)`` descriptor ``S`` in the unit disk, ``(k1, k2)`` order.
-            Values outside ``[-1, 1]^2`` read the border texels.
+            Values outside ``[-1, 1]^2`` read the border texels; NaN/inf read
+            the centre (``S = 0``, what background pixels hold).
         arm: an :class:`ARM`, or a texture ``(C, h, w)`` shared by the batch, or
             ``(B, C, h, w)`` one per item; ``C`` in {1, 3, 4}; same dtype and
             device as ``s``.
@@ -166,7 +182,10 @@ def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilin
             (``grid_sample`` modes).
 
     Returns:
-        ``(B, C, H, W)``; differentiable w.r.t. ``s`` and the texture.
+        ``(B, C, H, W)``, within the texture's range; differentiable w.r.t. ``s`` and the texture.
+
+    Raises:
+        ARMError: a texture with NaN/inf (or, for a bare texture tensor, values outside ``[0, 1]``).
 
     Example:
         >>> arm = ARM.preset("convexity", size=32)
@@ -177,7 +196,7 @@ def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilin
     tex = _lookup_texture(s, arm)
     if tex.shape[0] == 1 and s.shape[0] != 1:
         tex = tex.expand(s.shape[0], -1, -1, -1)
-    grid = _descriptor_to_grid(s)
+    grid = _descriptor_to_grid(clean_values(s))
     return F.grid_sample(tex, grid, mode=mode, padding_mode="border", align_corners=True)
 
 
@@ -284,7 +303,9 @@ def _as_value(value: Any, channels: int, name: str = "value") -> torch.Tensor:
     elif len(vals) == 3 and channels == 4:
         vals = vals + [1.0]  # an RGB colour painted into an RGBA map is opaque
     if len(vals) != channels:
-        raise ParameterError(f"{name}: expected 1 or {channels} values for a {channels}-channel ARM, got {len(vals)}")
+        want = {1: "1 value", 3: "1 value (a grey level) or 3 (RGB)",
+                4: "1 value (a grey level), 3 (RGB) or 4 (RGBA)"}.get(channels, f"1 or {channels} values")
+        raise ParameterError(f"{name}: expected {want} for a {channels}-channel ARM, got {len(vals)} values")
     if not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in vals):
         raise ParameterError(f"{name}: expected values in [0, 1], got {vals}")
     return torch.tensor(vals, dtype=torch.float64)
@@ -435,7 +456,7 @@ class ARM(nn.Module):
         """Save as an 8-bit PNG (grey, RGB or RGBA); row 0 (top) is ``k2 = +1``. Returns the path."""
         from PIL import Image
 
-        p = Path(path)
+        p = check_output_path(path, (".png",), "path", ARMError)
         if not p.parent.is_dir():
             raise ARMError(f"{p}: the folder {p.parent} does not exist")
         arr = (self.texture.detach().float().clamp(0, 1) * 255.0).round().to(torch.uint8).cpu()
@@ -609,8 +630,8 @@ class ARM(nn.Module):
 def _check_size(size: Any) -> int:
     if isinstance(size, bool) or not isinstance(size, int):
         raise DTypeError(f"size: expected an int, got {type(size).__name__}")
-    if size < 2:
-        raise ParameterError(f"size: expected an int >= 2, got {size}")
+    if not 2 <= size <= MAX_ARM_SIZE:
+        raise ParameterError(f"size: expected an int in [2, {MAX_ARM_SIZE}], got {size}")
     return size
 
 

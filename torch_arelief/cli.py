@@ -16,7 +16,7 @@ import argparse
 import importlib
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from .errors import AReliefError
 
@@ -39,8 +39,12 @@ def _size(text: str) -> tuple[int, int]:
             w = h = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
-    if w < 1 or h < 1 or w > 16384 or h > 16384:
-        raise argparse.ArgumentTypeError(f"expected sizes between 1 and 16384, got {text!r}")
+    from ._checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+
+    if w < 1 or h < 1 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"expected sides between 1 and {MAX_IMAGE_SIDE} and at most {MAX_IMAGE_PIXELS} pixels, got {text!r}"
+        )
     return h, w
 
 
@@ -70,8 +74,15 @@ def _background(text: str) -> float | tuple[float, ...] | None:
     return vals[0] if len(vals) == 1 else vals
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (exit 2), like the library's own errors, instead of the whole usage."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="arelief",
         description="Shading with Apparent Relief: render meshes with shape-revealing styles.",
         epilog="Run 'arelief COMMAND --help' for the options of each command.",
@@ -96,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around +Y in degrees")
     r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: the view's)")
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    r.add_argument("--samples", type=int, default=1, help="anti-aliasing samples per axis (1 = off)")
+    r.add_argument("--samples", type=int, default=1,
+                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     r.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL",
                    help="light azimuth and elevation in degrees, camera space (default 30,45)")
     r.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B|none",
@@ -125,7 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--yaw", type=float, default=0.0)
     g.add_argument("--pitch", type=float, default=None)
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    g.add_argument("--samples", type=int, default=1)
+    g.add_argument("--samples", type=int, default=1,
+                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     g.add_argument("--scales", type=int, default=None,
                    help="also rasterise multi-scale smoothed normals (for exaggerated shading)")
 
@@ -158,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(getattr(cmds, f"cmd_{args.command}")(args) or 0)
     except AReliefError as exc:
         print(f"arelief {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:  # the limits should make this unreachable; still one line, not a traceback
+        print(f"arelief {args.command}: error: out of memory (try a smaller --size or --samples)", file=sys.stderr)
         return 2
     except OSError as exc:  # unwritable output, full disk, ...: a user's problem, not a traceback
         name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""

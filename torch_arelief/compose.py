@@ -5,8 +5,8 @@ from typing import Sequence
 
 import torch
 
-from ._checks import check_shape
-from .errors import DTypeError, ParameterError, ShapeError
+from ._checks import check_float, check_not_meta, check_same_device, check_shape, check_unit_values, clean_pixels, tracing
+from .errors import DTypeError, ShapeError
 
 __all__ = ["composite", "Background"]
 
@@ -19,11 +19,20 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
 
     Args:
         image: ``(B, C, H, W)`` shaded foreground, ``C`` = 1 or 3.
-        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]``.
+        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]`` (clamped; NaN/inf count as 0).
         background: a grey level; a colour of ``C`` values (a 1-channel image
             is expanded to RGB for an RGB background); or ``None`` to return
             ``(B, C + 1, H, W)`` with the mask as alpha (premultiplied by nothing:
             colour channels are the raw foreground, 0 on the background).
+            Values must be finite and in ``[0, 1]``.
+
+    Pixels of ``image`` with a non-finite channel are background (the library's
+    non-finite policy), so the output is finite and lies between the image's
+    and the background's values.
+
+    Raises:
+        ShapeError, DTypeError, DeviceError: bad shapes, dtypes, devices (meta included).
+        ParameterError: a background outside ``[0, 1]`` or not finite.
 
     Example:
         >>> composite(torch.zeros(1, 1, 4, 4), torch.ones(1, 1, 4, 4), None).shape
@@ -31,7 +40,10 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
     """
     b = check_shape(image, ["B", "C", "H", "W"], "image")
     check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
-    mask = mask.to(image.dtype)
+    check_float(image, "image")
+    check_same_device(image=image, mask=mask)
+    check_not_meta(image=image, mask=mask)
+    image, mask = clean_pixels(image, mask.to(image.dtype))
     if background is None:
         return torch.cat([image * (mask > 0).to(image.dtype), mask], dim=1)
     if isinstance(background, str):
@@ -48,12 +60,10 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
         if image.shape[1] == 1 and bg.numel() in (3, 4):
             image = image.expand(-1, bg.numel(), -1, -1)
         else:
-            raise ShapeError(
-                f"background: expected 1 or {image.shape[1]} values for a {image.shape[1]}-channel image, "
-                f"got {bg.numel()}"
-            )
+            c = image.shape[1]
+            want = "1 value (a grey level), or 3 or 4 (a colour)" if c == 1 else f"1 or {c} values (a grey level or a colour)"
+            raise ShapeError(f"background: expected {want} for a {c}-channel image, got {bg.numel()} values")
     # A data-dependent branch cannot be exported; the background is a constant there anyway.
-    exporting = torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting()
-    if not exporting and not torch.isfinite(bg).all():
-        raise ParameterError(f"background: expected finite values, got {bg.tolist()}")
+    if not tracing():
+        check_unit_values(bg, "background")
     return image * mask + bg.view(1, -1, 1, 1) * (1 - mask)

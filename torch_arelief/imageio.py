@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ._checks import check_tensor
-from .errors import ShapeError
+from ._checks import check_input_file, check_output_path, check_tensor
+from .errors import ParameterError, ShapeError
 
 __all__ = ["save_image", "load_image", "to_uint8"]
 
@@ -29,12 +29,17 @@ def to_uint8(image: torch.Tensor) -> np.ndarray:
 
 
 def save_image(image: torch.Tensor, path: str | Path) -> Path:
-    """Write a PNG (grey, RGB or RGBA by channel count); returns the path."""
+    """Write a PNG (grey, RGB or RGBA by channel count); returns the path.
+
+    Raises:
+        ParameterError: ``path`` is a folder or does not end in ``.png``.
+    """
     from PIL import Image
 
-    path = Path(path)
+    path = check_output_path(path, (".png",), "output", ParameterError)
+    arr = to_uint8(image)  # shape errors before any folder is made
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(to_uint8(image)).save(path)
+    Image.fromarray(arr).save(path, format="PNG")
     return path
 
 
@@ -44,9 +49,7 @@ def load_image(path: str | Path) -> torch.Tensor:
 
     from .errors import ARMError
 
-    path = Path(path)
-    if not path.is_file():
-        raise ARMError(f"{path}: no such image file")
+    path = check_input_file(path, "image file", ARMError)
     try:
         with Image.open(path) as im:
             mode = im.mode

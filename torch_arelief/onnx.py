@@ -33,11 +33,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._checks import require
+from ._checks import check_input_file, check_not_meta, require
 from .errors import AReliefError, DTypeError, ParameterError, ShapeError
 from .gbuffer import GBuffer
 
-__all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "DEFAULT_OPSET"]
+__all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "DEFAULT_OPSET", "max_opset", "check_opset"]
 
 DEFAULT_OPSET = 18
 _CONVENTIONS = (
@@ -50,6 +50,31 @@ _CONVENTIONS = (
 
 class ExportError(AReliefError, RuntimeError):
     """``torch.onnx.export`` failed or produced a graph that does not match torch."""
+
+
+def max_opset() -> int:
+    """The newest opset both torch's exporter and the installed ``onnx`` support."""
+    try:
+        from torch.onnx._constants import ONNX_MAX_OPSET as torch_max
+    except ImportError:  # pragma: no cover - older / newer torch
+        torch_max = 23
+    try:
+        import onnx.defs
+
+        return int(min(torch_max, onnx.defs.onnx_opset_version()))
+    except ImportError:  # pragma: no cover
+        return int(torch_max)
+
+
+def check_opset(opset: Any) -> int:
+    """``16 <= opset <= max_opset()``; checked before anything is traced or written."""
+    if isinstance(opset, bool) or not isinstance(opset, int):
+        raise DTypeError(f"opset: expected an int, got {type(opset).__name__}")
+    hi = max_opset()
+    if not 16 <= opset <= hi:
+        raise ParameterError(f"opset: expected an int in [16, {hi}] (GridSample needs 16; {hi} is the newest "
+                             f"this torch and onnx support), got {opset}")
+    return opset
 
 
 def graph_inputs(module: nn.Module) -> tuple[str, ...]:
@@ -174,8 +199,7 @@ def export_onnx(
     require("onnxscript", "onnx", "ONNX export")
     import onnx
 
-    if not isinstance(opset, int) or opset < 16:
-        raise ParameterError(f"opset: expected an int >= 16 (GridSample needs 16), got {opset!r}")
+    check_opset(opset)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fields = graph_inputs(module)
@@ -203,8 +227,14 @@ def export_onnx(
         dynamic["arm"] = {1: torch.export.Dim("arm_height", min=2, max=8192),
                           2: torch.export.Dim("arm_width", min=2, max=8192)}
     output = {"ApparentRelief": "relief", "Curvedness": "curvedness"}.get(type(module).__name__, "image")
+    import logging
     import warnings
 
+    # The exporter logs unrelated notes on every run (e.g. "torchvision is not installed");
+    # they are not the user's concern. Errors still raise below.
+    onnx_logger = logging.getLogger("torch.onnx")
+    level = onnx_logger.level
+    onnx_logger.setLevel(logging.ERROR)
     try:
         with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
@@ -216,7 +246,12 @@ def export_onnx(
             )
     except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
         raise ExportError(f"exporting {type(module).__name__} to ONNX failed: {type(exc).__name__}: {exc}") from exc
+    finally:
+        onnx_logger.setLevel(level)
     model = onnx.load(str(path))
+    written = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
+    if written != opset:
+        raise ExportError(f"exporting {type(module).__name__}: asked for opset {opset}, the exporter wrote {written}")
     props = {
         "torch_arelief.style": _style_name(module),
         "torch_arelief.params": json.dumps(_style_params(module), sort_keys=True),
@@ -256,9 +291,7 @@ class OnnxShader:
             raise ParameterError(f"optimization: expected one of {sorted(self._LEVELS)}, got {optimization!r}")
         if output not in ("torch", "numpy"):
             raise ParameterError(f"output: expected 'torch' or 'numpy', got {output!r}")
-        path = Path(path)
-        if not path.is_file():
-            raise ParameterError(f"{path}: no such ONNX file")
+        path = check_input_file(path, "ONNX file", ParameterError)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads or os.cpu_count() or 1)
         opts.inter_op_num_threads = 1
@@ -279,6 +312,7 @@ class OnnxShader:
 
     def _check(self, name: str, value: Any) -> np.ndarray:
         if isinstance(value, torch.Tensor):
+            check_not_meta(**{name: value})
             if value.dtype != torch.float32:
                 raise DTypeError(f"{name}: expected float32, got {value.dtype}")
             value = value.detach().cpu().numpy()

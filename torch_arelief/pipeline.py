@@ -134,6 +134,12 @@ def rasterize(
     from .render.rasterizer import GLRasterizer
     from .geometry.scene import builtin_scene
 
+    from ._checks import MAX_NUM_SCALES, check_int
+
+    # Bounds first: a bad number must not cost a mesh load and a curvature pass.
+    samples = check_int(samples, "samples", 0)
+    if num_scales is not None:
+        check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     if mesh is None:
         mesh = builtin_scene()
     elif not isinstance(mesh, Mesh):

@@ -23,7 +23,11 @@ smaller on screen has a larger ``L`` (automatic level of detail).
 
 The descriptor is ``S = D * L_n`` with ``L_n = tanh(L / scale)`` in ``[0, 1)``.
 Pixels whose normal is not finite (NaN/inf) are treated as background: they
-get ``L = 0`` and ``S = 0`` and do not spread into their neighbours.
+get ``L = 0`` and ``S = 0`` and do not spread into their neighbours; NaN/inf
+coverage in the mask is background too, and coverage is clamped to ``[0, 1]``
+(the library-wide policy, README "Reliability"). ``sigma`` is bounded by the
+image (``_checks.check_sigma_for_image``): a Gaussian wider than the image
+only smooths it to a constant.
 """
 from __future__ import annotations
 
@@ -33,8 +37,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from ._checks import check_float, check_positive, check_same_device, check_shape, check_tensor
-from .errors import MissingDependencyError, ParameterError
+from ._checks import (
+    MAX_SIGMA, check_float, check_not_meta, check_positive, check_same_device, check_shape, check_sigma_for_image,
+    check_tensor, clean_mask,
+)
+from .errors import DTypeError, MissingDependencyError, ParameterError
 from .gbuffer import GBuffer
 
 __all__ = [
@@ -63,6 +70,9 @@ _MASS_EPS = 1e-4
 # finite where J = 0 (planes), and unlike `sqrt(x + eps^2)` it survives ONNX graph
 # optimisation, which folds away the addition of tiny constants.
 _NORM_EPS = 1e-6
+# Longest Gaussian kernel radius built (pixels): DEFAULT_TRUNCATE * MAX_SIGMA with room for
+# a larger truncate; bounds the kernels' memory and work before anything is allocated.
+_MAX_RADIUS = int(8 * MAX_SIGMA)
 
 
 def gaussian_kernels1d(
@@ -85,6 +95,11 @@ def gaussian_kernels1d(
     """
     sigma = check_positive(sigma, "sigma")
     truncate = check_positive(truncate, "truncate")
+    if truncate * sigma > _MAX_RADIUS:
+        raise ParameterError(
+            f"truncate * sigma: expected a kernel radius of at most {_MAX_RADIUS} pixels, "
+            f"got {truncate:g} * {sigma:g} = {truncate * sigma:g}"
+        )
     r = max(1, int(math.ceil(truncate * sigma)))
     x = torch.arange(-r, r + 1, dtype=torch.float64)
     g = torch.exp(-0.5 * (x / sigma) ** 2)
@@ -100,9 +115,15 @@ def _check_normal_mask(normal: Any, mask: Any) -> tuple[torch.Tensor, torch.Tens
     check_tensor(mask, "mask")
     check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
     check_same_device(normal=normal, mask=mask)
+    check_not_meta(normal=normal, mask=mask)
     if mask.dtype != normal.dtype:
         mask = mask.to(normal.dtype)
-    return normal, mask
+    # The non-finite policy: NaN/inf coverage is background; coverage is clamped to [0, 1].
+    return normal, clean_mask(mask)
+
+
+def _check_sigma(sigma: Any, normal: torch.Tensor) -> float:
+    return check_sigma_for_image(check_positive(sigma, "sigma"), normal.shape[2], normal.shape[3])
 
 
 def _contain_nonfinite(normal: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -149,6 +170,7 @@ def curvedness_reference(
     what exports to ONNX and what runs on CUDA.
     """
     normal, mask = _check_normal_mask(normal, mask)
+    sigma = _check_sigma(sigma, normal)
     normal, mask = _contain_nonfinite(normal, mask)
     return _jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask)
 
@@ -195,7 +217,7 @@ def curvedness(
     from . import _fast
 
     normal, mask = _check_normal_mask(normal, mask)
-    sigma = check_positive(sigma, "sigma")
+    sigma = _check_sigma(sigma, normal)
     truncate = check_positive(truncate, "truncate")
     if backend == "fast":
         if not _fast.NUMBA_AVAILABLE:
@@ -279,7 +301,7 @@ def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tens
         g = inputs[0]
         return tuple(getattr(g, n) for n in names)
     if len(inputs) != len(names):
-        raise TypeError(
+        raise DTypeError(
             f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments"
         )
     return inputs  # type: ignore[return-value]

@@ -14,10 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import require
+from .._checks import check_input_file, require
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE"]
+__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE"]
+
+#: Largest |coordinate| a mesh may have: beyond it squared lengths overflow float32.
+MAX_COORDINATE = 1e18
 
 
 class Mesh:
@@ -58,6 +61,13 @@ class Mesh:
         if not np.all(np.isfinite(v)):
             bad = int((~np.isfinite(v)).any(axis=1).sum())
             raise MeshError(f"{name}: {bad} vertices have NaN or infinite coordinates")
+        big = float(np.abs(v).max())
+        if big > MAX_COORDINATE:
+            # Squared lengths (normals, areas, curvature, the float32 GPU buffers) overflow past this.
+            raise MeshError(
+                f"{name}: coordinates up to {big:.3g} overflow: squared lengths exceed the float32 range "
+                f"(3.4e38); expected |coordinates| <= {MAX_COORDINATE:.0e} (rescale the mesh)"
+            )
         lo, hi = int(f.min()), int(f.max())
         if lo < 0 or hi >= len(v):
             raise MeshError(
@@ -169,10 +179,7 @@ def _trimesh_module() -> Any:
 def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a file with trimesh, turning every failure into a MeshError."""
     name = str(path)
-    if not path.exists():
-        raise MeshError(f"{name}: file not found")
-    if path.is_dir():
-        raise MeshError(f"{name}: is a directory, expected a mesh file")
+    check_input_file(path, "mesh file", MeshError)
     trimesh = _trimesh_module()
     formats = sorted(set(trimesh.available_formats()))
     lname = path.name.lower()
@@ -186,9 +193,20 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if path.stat().st_size == 0:
         raise MeshError(f"{name}: the file is empty")
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        source = _utf8_source(path, ext)
+        if source is None:
+            loaded = trimesh.load(str(path), force="mesh", process=False)
+        else:
+            loaded = trimesh.load(source, file_type=ext, force="mesh", process=False,
+                                  resolver=trimesh.resolvers.FilePathResolver(str(path)))
     except Exception as exc:  # noqa: BLE001 - trimesh raises anything on bad content
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if isinstance(exc, ImportError):
+            # A missing optional decoder of trimesh's is not the file's fault: say what is missing.
+            raise MeshError(
+                f"{name}: cannot read the .{ext} file: trimesh needs a package that is not installed "
+                f"({type(exc).__name__}: {msg})"
+            ) from None
         if "out of bounds" in msg or "outside the range" in msg:
             raise MeshError(f"{name}: face indices out of range ({type(exc).__name__}: {msg})") from None
         raise MeshError(
@@ -207,6 +225,34 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return _arrays_of(loaded, name)
 
 
+# Formats that are (or may be) plain text, which trimesh decodes itself, falling back on
+# charset_normalizer for anything that is not UTF-8.
+_TEXT_FORMATS = ("obj", "off", "stl")
+
+
+def _utf8_source(path: Path, ext: str) -> Any:
+    """``None`` when trimesh can read ``path`` as it is, else the text re-encoded as UTF-8 (a BytesIO).
+
+    A text mesh with one non-UTF-8 byte (a Latin-1 comment: ``# café``) is a valid
+    mesh; decoding it as Latin-1 (which maps every byte) keeps the numbers exact and
+    spares trimesh's charset guessing, which needs an extra package and reports its
+    absence as the file's fault. Binary STL (84-byte header and count, 50 bytes a
+    face) is left to trimesh.
+    """
+    import io
+
+    if ext not in _TEXT_FORMATS:
+        return None
+    data = path.read_bytes()
+    if ext == "stl" and len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
+        return None
+    try:
+        data.decode("utf-8")
+        return None
+    except UnicodeDecodeError:
+        return io.BytesIO(data.decode("latin-1").encode("utf-8"))
+
+
 def _arrays_of(obj: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     trimesh = _trimesh_module()
     if isinstance(obj, trimesh.Scene):
@@ -221,7 +267,7 @@ def _arrays_of(obj: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     v = np.asarray(obj.vertices)
     f = np.asarray(obj.faces)
     if v.size == 0 and f.size == 0:
-        raise MeshError(f"{name}: the mesh is empty (no vertices, no faces)")
+        raise MeshError(f"{name}: the mesh is empty (no vertices, no faces: no geometry, or not a mesh file)")
     if f.size == 0:
         raise MeshError(f"{name}: the file has {len(v)} vertices but no faces (a point cloud?)")
     return v, f
@@ -274,7 +320,16 @@ def _repair(v: np.ndarray, f: np.ndarray, name: str, merge_tolerance: float) -> 
     else:
         repairs["duplicate_faces"] = 0
     if len(f) == 0:
-        raise MeshError(f"{name}: no non-degenerate faces left (every face has zero area)")
+        if np.any(area2 > 0):
+            raise MeshError(
+                f"{name}: no non-degenerate faces left: every face's area is below 1e-14 of the squared "
+                f"bounding-box diagonal ({diag:.3g}); the coordinates span too many orders of magnitude "
+                f"(|x| from {float(np.abs(v).min()):.3g} to {float(np.abs(v).max()):.3g}) for float precision"
+            )
+        merged = repairs["merged_vertices"]
+        why = (f", after merging {merged} vertices closer than {merge_tolerance * diag:.3g} "
+               f"(merge_tolerance {merge_tolerance:g} x the bounding-box diagonal {diag:.3g})") if merged else ""
+        raise MeshError(f"{name}: no non-degenerate faces left (every face has zero area{why})")
 
     # 4. Unreferenced vertices.
     used = np.zeros(len(v), dtype=bool)

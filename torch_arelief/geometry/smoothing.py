@@ -28,7 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._checks import check_float, check_int, check_positive, check_same_device, check_shape
+from .._checks import (
+    MAX_NUM_SCALES, check_float, check_int, check_not_meta, check_positive, check_same_device, check_shape,
+    check_sigma_for_image, clean_pixels,
+)
 from ..errors import DTypeError, MeshError, ParameterError
 from ..relief import DEFAULT_TRUNCATE, gaussian_kernels1d
 
@@ -53,7 +56,7 @@ _EPS = 1e-12
 
 def smoothing_sigmas(num_scales: int, sigma0: float) -> np.ndarray:
     """``(b + 1,)`` float64: ``sigma_i = sigma0 * sqrt(2)^i``, ``i = 0 .. b``."""
-    b = check_int(num_scales, "num_scales", 0)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     s0 = check_positive(sigma0, "sigma0")
     return s0 * np.sqrt(2.0) ** np.arange(b + 1, dtype=np.float64)
 
@@ -171,7 +174,7 @@ def smoothed_normals(
 
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
-    b = check_int(num_scales, "num_scales", 0)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     rel = check_positive(sigma0_rel, "sigma0_rel")
     truncate = check_positive(truncate, "truncate")
     if method not in _METHODS:
@@ -263,10 +266,14 @@ def image_space_smoothed_normals(
     check_float(normal, "normal")
     check_shape(mask, [str(bnd["B"]), "1", str(bnd["H"]), str(bnd["W"])], "mask")
     check_same_device(normal=normal, mask=mask)
-    b = check_int(num_scales, "num_scales", 0)
+    check_not_meta(normal=normal, mask=mask)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     sigma0 = check_positive(sigma0, "sigma0")
     truncate = check_positive(truncate, "truncate")
-    mask = mask.to(normal.dtype)
+    check_sigma_for_image(sigma0 * math.sqrt(2.0) ** b, normal.shape[2], normal.shape[3],
+                          f"sigma0 * sqrt(2)^num_scales (the coarsest scale, num_scales={b})")
+    # The non-finite policy: NaN/inf pixels are background and must not blur into their neighbours.
+    normal, mask = clean_pixels(normal, mask.to(normal.dtype))
     fg = (mask > 0).to(normal.dtype)
     x = torch.cat([normal * mask, mask], dim=1)
     out = []

@@ -31,7 +31,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from .._checks import check_int, require
+from .._checks import check_image_pixels, check_int, require
 from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from .camera import Camera
@@ -245,6 +245,8 @@ class GLRasterizer:
             raise DTypeError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
         self.dtype = dtype
         self.device = torch.device(device) if device is not None else torch.device("cpu")
+        # The memory bound (README "Reliability"), before a context or a buffer exists.
+        check_image_pixels(self.size[0], self.size[1], "size", supersampling=self._ss)
         self._owns_ctx = context is None
         self.ctx = create_context() if context is None else context
         self._token = next(_token)

@@ -11,7 +11,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from .._checks import check_float, check_shape, check_same_device
+from .._checks import check_float, check_not_meta, check_shape, check_same_device, clean_pixels, clean_values
 from ..arm import ARM, arm_lookup, _check_mode
 from ..compose import Background, composite
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack
@@ -24,9 +24,10 @@ def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background
 
     Args:
         relief: ``(B, C, H, W)`` relief value or colour from an ARM lookup,
-            ``C`` in {1, 3, 4}. A 4th channel is the ARM's alpha: it multiplies
+            ``C`` in {1, 3, 4}, clamped to ``[0, 1]``. A 4th channel is the ARM's alpha: it multiplies
             the coverage, so a transparent ARM texel shows the background.
-        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]``.
+            Pixels with a non-finite channel are background.
+        mask: ``(B, 1, H, W)`` coverage in ``[0, 1]`` (clamped; NaN/inf count as 0).
         background: a grey level, a colour, or ``None`` for an RGBA
             (or grey + alpha) output with the coverage as the last channel.
 
@@ -47,7 +48,9 @@ def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background
         raise ShapeError(f"relief: expected C = 1, 3 or 4 channels, got shape {tuple(relief.shape)}")
     check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
     check_same_device(relief=relief, mask=mask)
-    mask = mask.to(relief.dtype)
+    check_not_meta(relief=relief, mask=mask)
+    relief, mask = clean_pixels(relief, mask.to(relief.dtype))
+    relief = clean_values(relief, 0.0, 1.0)
     if b["C"] == 4:
         mask = mask * relief[:, 3:4]
         relief = relief[:, :3]
@@ -101,6 +104,11 @@ class CelShading(nn.Module):
     def forward(self, *inputs: Any, arm: ARM | torch.Tensor | None = None) -> torch.Tensor:
         """Shade a G-buffer; ``arm`` overrides the held ARM for this call (e.g. a painted one)."""
         normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
+        if isinstance(normal, torch.Tensor) and isinstance(mask, torch.Tensor):
+            from ..relief import _check_normal_mask
+
+            # The non-finite policy: a pixel whose normal is NaN/inf is background.
+            normal, mask = clean_pixels(*_check_normal_mask(normal, mask))
         use = self.arm if arm is None else arm
         fused = self._fused(normal, convexity, mask, use)
         if fused is not None:

@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import _as_float, check_int, check_positive, check_range
+from .._checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
 from ..compose import Background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
@@ -97,8 +97,9 @@ def scale_weights(
             raise ShapeError(f"sigmas: expected {b + 1} values (one per scale), got {s.numel()}")
         if not bool((torch.isfinite(s) & (s > 0)).all()):
             raise ParameterError(f"sigmas: expected finite values > 0, got {s.tolist()}")
-    k = s**lam
-    return (k / k.sum()).to(device=device, dtype=dtype)
+    # softmax of lam * log(sigma) is sigma^lam / sum sigma^lam without its overflow for large |lam|.
+    k = torch.softmax(lam * torch.log(s), dim=0)
+    return k.to(device=device, dtype=dtype)
 
 
 def exaggerated_shading(
@@ -121,7 +122,8 @@ def exaggerated_shading(
             rasterizer's interpolation shortens them); 0 on background. ``b >= 0``.
         mask: ``(B, 1, H, W)`` foreground coverage.
         relief: ``(B, 1, H, W)`` relief value ``r`` (not clamped: ``r > 1``
-            exaggerates more); ``None`` means ``r = 1`` (plain exaggerated shading).
+            exaggerates more, and the result is clamped to ``[ambient, 1]``); ``None`` means
+            ``r = 1`` (plain exaggerated shading). NaN/inf pixels (here or in the normals) are background.
         light: camera-space direction towards the light.
         contrast: ``a > 0``.
         lam: exponent ``lambda`` of the scale weights.
@@ -164,7 +166,8 @@ def exaggerated_shading(
         c = (a * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)  # (B, b, H, W)
         detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
         total = total + (detail if relief is None else relief * detail)
-    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total)
+    # Clamped: r > 1 (or < 0) drives the detail terms past the base coat's [0, 1].
+    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total).clamp(0.0, 1.0)
     return composite(image, mask, background)
 
 
@@ -219,7 +222,7 @@ class ExaggeratedShading(nn.Module):
     ) -> None:
         super().__init__()
         self.arm = None if arm is None else as_arm(arm)
-        self.num_scales = check_int(num_scales, "num_scales", 0)
+        self.num_scales = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         self.contrast = check_positive(contrast, "contrast")
         self.lam = _as_float(lam, "lam")
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)

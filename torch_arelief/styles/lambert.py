@@ -12,7 +12,10 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import _as_float, check_float, check_range, check_same_device, check_shape, check_tensor
+from .._checks import (
+    _as_float, check_float, check_not_meta, check_range, check_same_device, check_shape, check_tensor, check_unit_values,
+    clean_pixels,
+)
 from ..compose import Background, composite
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
@@ -82,31 +85,37 @@ def n_dot_l(normal: torch.Tensor, light: torch.Tensor) -> torch.Tensor:
 def _check_inputs(
     normal: Any, mask: Any, relief: Any = None, *, normal_name: str = "normal", channels: str = "3"
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    """Shapes, dtypes and devices of the per-pixel inputs shared by every style."""
+    """Shapes, dtypes and devices of the per-pixel inputs shared by every style, and the
+    non-finite policy: a pixel whose normal or relief is NaN/inf is background (mask 0,
+    values 0 there); the mask is clamped to [0, 1], its NaN/inf are background."""
     b = check_shape(normal, ["B", channels, "H", "W"], normal_name)
     check_float(normal, normal_name)
     dims = [str(b["B"]), "1", str(b["H"]), str(b["W"])]
     check_shape(mask, dims, "mask")
     check_same_device(**{normal_name: normal, "mask": mask})
-    mask = mask.to(normal.dtype)
+    check_not_meta(**{normal_name: normal, "mask": mask})
+    normal, mask = clean_pixels(normal, mask.to(normal.dtype))
     if relief is not None:
         check_shape(relief, dims, "relief")
         check_float(relief, "relief")
         check_same_device(**{normal_name: normal, "relief": relief})
-        relief = relief.to(normal.dtype)
+        check_not_meta(relief=relief)
+        relief, mask = clean_pixels(relief.to(normal.dtype), mask)
     return normal, mask, relief
 
 
 def _colour(value: float | Sequence[float] | torch.Tensor, name: str, ref: torch.Tensor) -> torch.Tensor:
-    """A grey level or a colour of C values as a ``(1, C, 1, 1)`` tensor."""
+    """A grey level or a colour of C values, each in ``[0, 1]``, as a ``(1, C, 1, 1)`` tensor."""
     if isinstance(value, torch.Tensor):
         check_float(value, name)
+        check_not_meta(**{name: value})
         t = value.to(device=ref.device, dtype=ref.dtype).flatten()
     else:
         vals = [value] if not isinstance(value, (list, tuple)) else list(value)
         t = torch.tensor([_as_float(v, name) for v in vals], device=ref.device, dtype=ref.dtype)
     if t.numel() not in (1, 3, 4):
         raise ShapeError(f"{name}: expected a grey level or 3/4 colour values, got {t.numel()} values")
+    check_unit_values(t, name)
     return t.view(1, -1, 1, 1)
 
 
@@ -121,11 +130,13 @@ def lambert_shading(
     """Diffuse shading ``albedo * (ambient + (1 - ambient) * max(n . l, 0))``.
 
     Args:
-        normal: ``(B, 3, H, W)`` camera-space unit normals, 0 on background.
-        mask: ``(B, 1, H, W)`` foreground coverage.
+        normal: ``(B, 3, H, W)`` camera-space normals (renormalised here), 0 on background;
+            NaN/inf pixels are background.
+        mask: ``(B, 1, H, W)`` foreground coverage (clamped to ``[0, 1]``).
         light: camera-space direction towards the light (see :func:`light_tensor`).
         ambient: the light level of pixels facing away from the light, in ``[0, 1]``.
-        albedo: a grey level, or an RGB(A) colour (the output then has that many channels).
+        albedo: a grey level, or an RGB(A) colour (the output then has that many channels);
+            values in ``[0, 1]``.
         background: see :func:`~torch_arelief.composite` (``None``: RGBA-style output
             with the mask as the last channel).
 
@@ -141,7 +152,10 @@ def lambert_shading(
     normal, mask, _ = _check_inputs(normal, mask)
     ambient = check_range(ambient, "ambient", 0.0, 1.0)
     l = light_tensor(light, normal.device, normal.dtype)
-    diffuse = n_dot_l(normal, l).clamp_min(0.0)
+    # Renormalised, so a normal of the wrong length (unnormalised data, 100 n) still
+    # shades as its direction and the output stays in [0, albedo].
+    normal = normal * torch.rsqrt((normal * normal).sum(dim=1, keepdim=True).clamp_min(_EPS))
+    diffuse = n_dot_l(normal, l).clamp(0.0, 1.0)
     image = (ambient + (1.0 - ambient) * diffuse) * _colour(albedo, "albedo", normal)
     return composite(image, mask, background)
 
@@ -181,6 +195,7 @@ class LambertShading(nn.Module):
         super().__init__()
         self.register_buffer("light", _light_buffer(light))
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
+        _colour(albedo, "albedo", torch.zeros(1))  # fail at construction, not at the first frame
         self.albedo = albedo
         self.background = background
 

@@ -25,7 +25,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .._checks import check_float, check_int, check_same_device, check_shape, check_tensor
+from .._checks import (
+    MAX_ARM_SIZE, check_float, check_int, check_not_meta, check_same_device, check_shape, check_tensor, check_unit_values,
+    tracing,
+)
 from ..compose import Background, composite
 from ..errors import ARMError, ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
@@ -76,8 +79,8 @@ def toon_texture(
         size = (size, size)
     if not isinstance(size, (tuple, list)) or len(size) != 2:
         raise ParameterError(f"size: expected an int or (h, w), got {size!r}")
-    h = check_int(size[0], "size[0] (h)", 2)
-    w = check_int(size[1], "size[1] (w)", 2)
+    h = check_int(size[0], "size[0] (h)", 2, MAX_ARM_SIZE)
+    w = check_int(size[1], "size[1] (w)", 2, MAX_ARM_SIZE)
     if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
         raise ParameterError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
     t = torch.linspace(0.0, 1.0, w, dtype=torch.float64).view(1, 1, w).expand(1, h, w)
@@ -123,6 +126,13 @@ def _check_toon(toon: Any) -> torch.Tensor:
     if toon.shape[0] not in (1, 3, 4):
         raise ShapeError(f"toon: expected C = 1, 3 or 4 channels in (C, h, w), got shape {tuple(toon.shape)}")
     check_float(toon, "toon")
+    check_not_meta(toon=toon)
+    if not tracing():
+        if toon.requires_grad:  # a learnable texture may leave [0, 1] while training, never become NaN
+            if not bool(torch.isfinite(toon.detach()).all()):
+                raise ParameterError("toon: expected finite values, got NaN or infinity")
+        else:
+            check_unit_values(toon, "toon", "texture values")
     return toon
 
 
