@@ -310,11 +310,11 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
             raise error(f"{p}: a broken symbolic link (its target does not exist), expected a {what}") from None
         if exc.errno == errno.EACCES:
             raise error(f"{p}: permission denied") from None
-        raise error(f"{p}: no such {what} (file not found)") from None
+        raise error(f"{p}: file not found (no such {what})") from None
     import stat as _stat
 
     if _stat.S_ISDIR(st.st_mode):
-        raise error(f"{p}: is a directory, expected a {what}")
+        raise error(f"{p}: is a directory, expected a {what} (no such file)")
     if not _stat.S_ISREG(st.st_mode):
         raise error(f"{p}: not a regular file, expected a {what}")
     return p

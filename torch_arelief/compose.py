@@ -8,10 +8,33 @@ import torch
 from ._checks import check_float, check_not_meta, check_same_device, check_shape, check_unit_values, clean_pixels, tracing
 from .errors import DTypeError, ShapeError
 
-__all__ = ["composite", "Background"]
+__all__ = ["composite", "check_background", "Background"]
 
 #: A background: a grey level, an RGB(A) triple, or ``None`` for RGBA output.
 Background = float | Sequence[float] | torch.Tensor | None
+
+
+def check_background(background: Background) -> Background:
+    """Validate a background's values (finite, in ``[0, 1]``) without an image; returns it unchanged.
+
+    The modules call it at construction, so a bad ``background=`` fails there and
+    not at the first frame (nor slips past a fused kernel that never composites in torch).
+    """
+    if background is None:
+        return None
+    if isinstance(background, str):
+        raise DTypeError(f"background: expected a number, a sequence of numbers or None, got str {background!r}")
+    try:
+        bg = torch.as_tensor(background.detach().cpu() if isinstance(background, torch.Tensor) else background,
+                             dtype=torch.float64).flatten()
+    except (TypeError, ValueError, RuntimeError):
+        raise DTypeError(
+            f"background: expected a number, a sequence of numbers or None, got {background!r}"
+        ) from None
+    if bg.numel() not in (1, 3, 4):
+        raise ShapeError(f"background: expected 1 value (a grey level) or 3 or 4 (a colour), got {bg.numel()} values")
+    check_unit_values(bg, "background")
+    return background
 
 
 def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 1.0) -> torch.Tensor:

@@ -13,7 +13,7 @@ from torch import nn
 
 from .._checks import check_float, check_not_meta, check_shape, check_same_device, clean_pixels, clean_values
 from ..arm import ARM, arm_lookup, _check_mode
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack
 
 __all__ = ["cel_shading", "CelShading"]
@@ -95,7 +95,7 @@ class CelShading(nn.Module):
             arm = ARM(arm)
         self.arm = arm
         self.relief = ApparentRelief(sigma, scale)
-        self.background = background
+        self.background = check_background(background)
         self.mode = _check_mode(mode)
 
     gbuffer_inputs = ("normal", "convexity", "mask")

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from .._checks import check_positive
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..errors import ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from .lambert import (
@@ -154,7 +154,7 @@ class CounterShading(nn.Module):
         self.temperature = None if temperature is None else check_positive(temperature, "temperature")
         _colours(colors, torch.zeros(1))
         self.colors = colors
-        self.background = background
+        self.background = check_background(background)
 
     def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
         normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)

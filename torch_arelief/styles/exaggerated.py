@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from .._checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, image_space_smoothed_normals
@@ -233,7 +233,7 @@ class ExaggeratedShading(nn.Module):
             raise ParameterError(f"source: expected one of {', '.join(_SOURCES)}, got {source!r}")
         self.source = source
         self.sigma0 = check_positive(sigma0, "sigma0")
-        self.background = background
+        self.background = check_background(background)
 
     @property
     def gbuffer_inputs(self) -> tuple[str, ...]:
@@ -245,6 +245,7 @@ class ExaggeratedShading(nn.Module):
         fields = dict(zip(self.gbuffer_inputs, _unpack(inputs, self.gbuffer_inputs)))
         normal, mask = fields["normal"], fields["mask"]
         if self.source == "image":
+            normal, mask, _ = _check_inputs(normal, mask)  # the non-finite policy before smoothing
             sn = image_space_smoothed_normals(normal, mask, self.num_scales, self.sigma0)
         else:
             sn = fields["smoothed_normals"]

@@ -16,7 +16,7 @@ from .._checks import (
     _as_float, check_float, check_not_meta, check_range, check_same_device, check_shape, check_tensor, check_unit_values,
     clean_pixels,
 )
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 
@@ -197,7 +197,7 @@ class LambertShading(nn.Module):
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
         _colour(albedo, "albedo", torch.zeros(1))  # fail at construction, not at the first frame
         self.albedo = albedo
-        self.background = background
+        self.background = check_background(background)
 
     def forward(self, *inputs: Any, light: LightLike | None = None) -> torch.Tensor:
         normal, mask = _unpack(inputs, ("normal", "mask"))

@@ -29,7 +29,7 @@ from .._checks import (
     MAX_ARM_SIZE, check_float, check_int, check_not_meta, check_same_device, check_shape, check_tensor, check_unit_values,
     tracing,
 )
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..errors import ARMError, ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from .lambert import (
@@ -248,7 +248,7 @@ class XToonShading(nn.Module):
         self.sigma = check_positive(sigma, "sigma")
         self.scale = check_positive(scale, "scale")
         self.register_buffer("light", _light_buffer(light))
-        self.background = background
+        self.background = check_background(background)
         _tone(torch.zeros(1), tone)
         self.tone = tone
 
