@@ -142,6 +142,8 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
         )
     if tex.shape[1] not in (1, 3, 4):
         raise ShapeError(f"arm: expected C = 1, 3 or 4 channels, got shape {tuple(tex.shape)}")
+    if not tracing() and (tex.shape[2] < 2 or tex.shape[3] < 2):
+        raise ShapeError(f"arm: expected a texture of at least 2x2 texels, got shape {tuple(tex.shape)}")
     if tex.shape[0] != 1 and tex.shape[0] != s.shape[0]:
         raise ShapeError(
             f"arm: expected a batch of 1 or {s.shape[0]} textures to match S, got {tex.shape[0]}"

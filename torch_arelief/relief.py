@@ -39,7 +39,7 @@ from torch import nn
 
 from ._checks import (
     MAX_SIGMA, check_float, check_not_meta, check_positive, check_same_device, check_shape, check_sigma_for_image,
-    check_tensor, clean_mask,
+    check_tensor, clean_mask, clean_values,
 )
 from .errors import DTypeError, MissingDependencyError, ParameterError
 from .gbuffer import GBuffer
@@ -172,7 +172,7 @@ def curvedness_reference(
     normal, mask = _check_normal_mask(normal, mask)
     sigma = _check_sigma(sigma, normal)
     normal, mask = _contain_nonfinite(normal, mask)
-    return _jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask)
+    return clean_values(_jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask))
 
 
 def curvedness(
@@ -227,9 +227,11 @@ def curvedness(
                 "backend: 'fast' expected CPU float32/float64 tensors, "
                 f"got {normal.dtype} on {normal.device}; use backend='auto' or 'reference'"
             )
-        return _fast.curvedness_fast(normal, mask, sigma, truncate)
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
     if _fast.fast_applicable(normal, mask):
-        return _fast.curvedness_fast(normal, mask, sigma, truncate)
+        # Finite normals far from unit length (1e30) can still overflow the squares: such
+        # pixels count as background (L = 0), like non-finite ones.
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
     return curvedness_reference(normal, mask, sigma, truncate)
 
 

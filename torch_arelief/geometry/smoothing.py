@@ -274,6 +274,8 @@ def image_space_smoothed_normals(
                           f"sigma0 * sqrt(2)^num_scales (the coarsest scale, num_scales={b})")
     # The non-finite policy: NaN/inf pixels are background and must not blur into their neighbours.
     normal, mask = clean_pixels(normal, mask.to(normal.dtype))
+    if normal.numel() == 0:
+        return normal.new_zeros(normal.shape[0], 3 * (b + 1), normal.shape[2], normal.shape[3])
     fg = (mask > 0).to(normal.dtype)
     x = torch.cat([normal * mask, mask], dim=1)
     out = []
