@@ -152,6 +152,8 @@ def lambert_shading(
     normal, mask, _ = _check_inputs(normal, mask)
     ambient = check_range(ambient, "ambient", 0.0, 1.0)
     l = light_tensor(light, normal.device, normal.dtype)
+    if l.shape[0] not in (1, normal.shape[0]):
+        raise ShapeError(f"light: expected 1 or {normal.shape[0]} directions (one per image), got {l.shape[0]}")
     # Renormalised, so a normal of the wrong length (unnormalised data, 100 n) still
     # shades as its direction and the output stays in [0, albedo].
     normal = normal * torch.rsqrt((normal * normal).sum(dim=1, keepdim=True).clamp_min(_EPS))

@@ -126,6 +126,8 @@ def _check_toon(toon: Any) -> torch.Tensor:
     if toon.shape[0] not in (1, 3, 4):
         raise ShapeError(f"toon: expected C = 1, 3 or 4 channels in (C, h, w), got shape {tuple(toon.shape)}")
     check_float(toon, "toon")
+    if toon.shape[1] < 1 or toon.shape[2] < 1:
+        raise ShapeError(f"toon: expected a non-empty texture (C, h, w), got shape {tuple(toon.shape)}")
     check_not_meta(toon=toon)
     if not tracing():
         if toon.requires_grad:  # a learnable texture may leave [0, 1] while training, never become NaN
@@ -180,6 +182,8 @@ def xtoon_shading(
     check_same_device(normal=normal, toon=tex)
     tex = tex.to(normal.dtype)
     l = light_tensor(light, normal.device, normal.dtype)
+    if l.shape[0] not in (1, normal.shape[0]):
+        raise ShapeError(f"light: expected 1 or {normal.shape[0]} directions (one per image), got {l.shape[0]}")
     t = _tone(n_dot_l(normal, l), tone)
     r = torch.ones_like(t) if relief is None else relief.clamp(0.0, 1.0)
     # grid_sample: x = -1 is the left column, y = -1 the top row (= detail 1).
