@@ -127,7 +127,7 @@ def test_sigma_within_the_bound_still_works() -> None:
 
 def test_r07_arm_preset_huge_size() -> None:
     t0 = time.perf_counter()
-    with pytest.raises(ParameterError, match=r"size: expected an int in \[2, 4096\], got 1000000000"):
+    with pytest.raises(ParameterError, match=r"size: expected an int in \[2, 2048\], got 1000000000"):
         ar.ARM.preset("convexity", size=10**9)
     with pytest.raises(ParameterError, match="size"):
         ar.ARM.constant(0.5, size=10**9)
@@ -516,3 +516,14 @@ def test_cli_bad_parameters_fail_before_rendering(capsys: pytest.CaptureFixture[
                  ["--style", "exaggerated", "--contrast", "inf"], ["--style", "xtoon", "--toon", "nope"]):
         cli_error(capsys, "render", *argv, "-o", out, budget_s=5)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_readme_states_the_limits() -> None:
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("## Reliability", 1)[1].split("\n## ", 1)[0]
+    from torch_arelief.onnx import max_opset
+
+    for value in (f"{int(math.isqrt(_checks.MAX_IMAGE_PIXELS))}²", f"{_checks.MAX_SIGMA:g} px",
+                  f"{_checks.SIGMA_FLOOR:g} px", f"0 … {_checks.MAX_NUM_SCALES}", f"2 … {_checks.MAX_ARM_SIZE}",
+                  f"16 … {max_opset()}", "ARELIEF_FUZZ_PROFILE=long"):
+        assert value in section, value

@@ -44,7 +44,7 @@ MAX_IMAGE_PIXELS = 4096 * 4096
 #: Longest side of an image, in pixels.
 MAX_IMAGE_SIDE = 16384
 #: Largest ARM (and toon texture) side a preset builds, in texels.
-MAX_ARM_SIZE = 4096
+MAX_ARM_SIZE = 2048
 #: Most smoothed scales ``b`` for exaggerated shading (the incremental object-space
 #: smoothing costs ``2^b`` sparse products, and the coarsest scale is ``2^(b/2)`` times the finest).
 MAX_NUM_SCALES = 8
