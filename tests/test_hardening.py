@@ -492,14 +492,25 @@ def test_r42_render_negative_samples(capsys: pytest.CaptureFixture[str], tmp_pat
     assert "--samples" in line
 
 
-def test_r43_onnx_export_prints_nothing(capfd: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_r43_onnx_export_prints_nothing(tmp_path: Path) -> None:
+    """A fresh process (so import-time warnings count too) exports and runs a graph in onnxruntime,
+    as ``--backend onnxruntime`` does, and prints nothing on stderr."""
     pytest.importorskip("onnxscript")
-    from torch_arelief.onnx import export_onnx
+    pytest.importorskip("onnxruntime")
+    import subprocess
 
-    capfd.readouterr()
-    export_onnx(ar.Curvedness(sigma=1.0), tmp_path / "c.onnx")
-    out, err = capfd.readouterr()
-    assert out == "" and err == "", (out, err)
+    code = (
+        "import torch, torch_arelief as ar\n"
+        "from torch_arelief.onnx import OnnxShader, export_onnx\n"
+        f"p = export_onnx(ar.Curvedness(sigma=1.0), {str(tmp_path / 'c.onnx')!r})\n"
+        "n = torch.zeros(1, 3, 9, 9); n[:, 2] = 1\n"
+        "print(OnnxShader(p)(normal=n, mask=torch.ones(1, 1, 9, 9)).shape)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "torch.Size([1, 1, 9, 9])" in done.stdout
+    assert done.stderr == "", done.stderr
 
 
 def test_argparse_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:

@@ -213,13 +213,15 @@ def clean_mask(mask: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isfinite(mask), mask, torch.zeros_like(mask)).clamp(0.0, 1.0)
 
 
-def clean_pixels(x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def clean_pixels(x: torch.Tensor, mask: torch.Tensor, *, mask_clean: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """The non-finite policy for per-pixel inputs ``x (B, C, H, W)``: a pixel with any
     non-finite channel is background (``x = 0`` there, ``mask = 0``); the mask is :func:`clean_mask`-ed.
 
-    Returns the inputs themselves (no copy) when nothing needs cleaning.
+    Returns the inputs themselves (no copy) when nothing needs cleaning; ``mask_clean``
+    skips the mask's pass when the caller has just cleaned it.
     """
-    mask = clean_mask(mask)
+    if not mask_clean:
+        mask = clean_mask(mask)
     if x.numel() == 0:
         return x, mask
     # A finite sum proves every element finite (NaN poisons a sum, inf stays inf or

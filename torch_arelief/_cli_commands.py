@@ -111,7 +111,7 @@ def _check_render_args(args: argparse.Namespace) -> None:
     h, w = args.size
     check_image_pixels(h, w, "--size", supersampling=ss)
     if getattr(args, "scales", None) is not None:
-        check_int(args.scales, "--scales", 0, MAX_NUM_SCALES)
+        check_int(args.scales, "--scales (num_scales)", 0, MAX_NUM_SCALES)
     if getattr(args, "sigma", None) is not None:
         sigma = check_positive(args.sigma, "--sigma")
         if not getattr(args, "gbuffer", None):

@@ -109,7 +109,7 @@ def gaussian_kernels1d(
     return g.to(device=device, dtype=dtype), d.to(device=device, dtype=dtype)
 
 
-def _check_normal_mask(normal: Any, mask: Any) -> tuple[torch.Tensor, torch.Tensor]:
+def _check_normal_mask(normal: Any, mask: Any, clean: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     b = check_shape(normal, ["B", "3", "H", "W"], "normal")
     check_float(normal, "normal")
     check_tensor(mask, "mask")
@@ -119,7 +119,7 @@ def _check_normal_mask(normal: Any, mask: Any) -> tuple[torch.Tensor, torch.Tens
     if mask.dtype != normal.dtype:
         mask = mask.to(normal.dtype)
     # The non-finite policy: NaN/inf coverage is background; coverage is clamped to [0, 1].
-    return normal, clean_mask(mask)
+    return normal, clean_mask(mask) if clean else mask
 
 
 def _check_sigma(sigma: Any, normal: torch.Tensor) -> float:

@@ -108,7 +108,7 @@ class CelShading(nn.Module):
             from ..relief import _check_normal_mask
 
             # The non-finite policy: a pixel whose normal is NaN/inf is background.
-            normal, mask = clean_pixels(*_check_normal_mask(normal, mask))
+            normal, mask = clean_pixels(*_check_normal_mask(normal, mask), mask_clean=True)
         use = self.arm if arm is None else arm
         fused = self._fused(normal, convexity, mask, use)
         if fused is not None:
@@ -139,7 +139,7 @@ class CelShading(nn.Module):
         tensors = (normal, convexity, mask, texture)
         if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if isinstance(t, torch.Tensor)):
             return None
-        normal, mask = _check_normal_mask(normal, mask)
+        normal, mask = _check_normal_mask(normal, mask, clean=False)  # forward() cleaned them
         b = check_shape(normal, ["B", "3", "H", "W"], "normal")
         check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
         if not (_fast.fast_applicable(normal, mask) and convexity.device.type == "cpu"
