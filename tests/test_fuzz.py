@@ -499,6 +499,19 @@ def render_argv(draw: st.DrawFn, tmp: Path) -> tuple[list[str], Path]:
                                                                 "missing.npz", "loop.npz"])))]
     elif source == 3:
         argv += [str(tmp / draw(st.sampled_from(["good.obj", "bad.obj", "latin1.obj", "missing.obj", "x.xyz"])))]
+    elif source == 4:  # fuzzed file contents: a mesh, a G-buffer or an ARM of random / mutated bytes
+        kind = draw(st.sampled_from(["obj", "npz", "png"]))
+        data = draw(mesh_bytes()) if kind == "obj" else draw(st.binary(max_size=300))
+        if kind == "npz" and draw(st.booleans()):
+            buf = io.BytesIO()
+            np.savez(buf, normal=np.zeros((1, 3, 4, 4), np.float32), mask=np.ones((1, 1, 4, 4), np.float32))
+            raw = bytearray(buf.getvalue())
+            for _ in range(draw(st.integers(1, 8))):
+                raw[draw(st.integers(0, len(raw) - 1))] = draw(st.integers(0, 255))
+            data = bytes(raw)
+        fz = tmp / f"fz.{kind}"
+        fz.write_bytes(data)
+        argv += {"obj": [str(fz)], "npz": ["--gbuffer", str(fz)], "png": ["--arm", str(fz)]}[kind]
     out = tmp / draw(st.sampled_from(["o.png", "o.PNG", "o", "o.jpg", "sub/o.png", "."]))
     argv += ["-o", str(out) + ("/" if draw(st.integers(0, 30)) == 0 else "")]
     flags = {
