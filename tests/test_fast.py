@@ -365,18 +365,17 @@ def test_fused_cel_strips_rows_and_background_extents() -> None:
     m[:, :, 12, 40] = 1.0  # a row with one pixel
     m[:, :, 20, :3] = 0.4  # soft coverage at the left border
     m = m * torch.linspace(0.5, 1.0, w)
-    m[:, :, 30, 7] = float("nan")  # the composed ops give NaN there; so must the kernel
+    m[:, :, 30, 7] = float("nan")  # background by the non-finite policy (issue 18), in the kernel as in the ops
     d = F.normalize(torch.randn(1, 2, h, w, generator=torch.Generator().manual_seed(2)), dim=1)
     shader = CelShading(ARM.preset("colorcode", size=32), sigma=1.5, background=(0.1, 0.2, 0.3))
     with torch.no_grad():
         fused = shader(n, d, m)
     assert shader._fused(n, d, m, shader.arm) is not None
     composed = _composed_cel(shader, n, d, m)
-    assert torch.isnan(fused[0, :, 30, 7]).all() and torch.isnan(composed[0, :, 30, 7]).all()
-    ok = ~torch.isnan(composed)
-    assert torch.equal(ok, ~torch.isnan(fused))
-    assert float((fused[ok] - composed[ok]).abs().max()) < 1e-5
     bg = torch.tensor([0.1, 0.2, 0.3]).view(3, 1)
+    assert torch.equal(fused[0, :, 30, 7], bg[:, 0]) and torch.equal(composed[0, :, 30, 7], bg[:, 0])
+    assert torch.isfinite(fused).all() and torch.isfinite(composed).all()
+    assert float((fused - composed).abs().max()) < 1e-5
     assert torch.equal(fused[0, :, 6], bg.expand(3, w))  # empty row: exactly the background
 
 

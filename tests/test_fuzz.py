@@ -195,6 +195,8 @@ def test_fuzz_apparent_relief(inputs: Any, sigma: Any, scale: Any) -> None:
        st.sampled_from(["bilinear", "nearest", "bicubic", "cubic"]))
 def test_fuzz_arm_lookup(s: torch.Tensor, texture: torch.Tensor, mode: str) -> None:
     def check(out: torch.Tensor) -> None:
+        if out.numel() == 0:
+            return in_range(out)
         t = texture.detach().double()
         # bicubic overshoots between texels by design; bilinear / nearest stay inside the texture's range.
         slack = 0.5 if mode == "bicubic" else 0.0
