@@ -538,3 +538,29 @@ def test_readme_states_the_limits() -> None:
                   f"{_checks.SIGMA_FLOOR:g} px", f"0 … {_checks.MAX_NUM_SCALES}", f"2 … {_checks.MAX_ARM_SIZE}",
                   f"16 … {max_opset()}", "ARELIEF_FUZZ_PROFILE=long"):
         assert value in section, value
+
+
+# ------------------------------------------------------- what the fuzz suite found (pinned)
+def test_fuzz_findings_are_fixed() -> None:
+    n, d, m = sphere()
+    # A tiny curvedness scale made 0 / scale = NaN on flat pixels.
+    with pytest.raises(ParameterError, match="scale"):
+        ar.apparent_relief(n, d, m, 1.0, 6e-131)
+    with pytest.raises(ParameterError, match="scale"):
+        ar.ApparentRelief(scale=1e-9)
+    # Finite normals far from unit length overflowed the curvedness to inf.
+    big = n.clone()
+    big[0, 0, H // 2, W // 2] = 1e32
+    for backend in ("auto", "reference"):
+        assert torch.isfinite(ar.curvedness(big, m, backend=backend)).all()
+    # Empty textures and images reached grid_sample / reshape.
+    with pytest.raises(ShapeError, match="2x2"):
+        ar.arm_lookup(torch.zeros(1, 2, 2, 2), torch.zeros(1, 0, 0))
+    with pytest.raises(ShapeError, match="non-empty"):
+        ar.xtoon_shading(n, m, None, toon=torch.zeros(1, 0, 0))
+    from torch_arelief.geometry.smoothing import image_space_smoothed_normals
+
+    assert image_space_smoothed_normals(torch.zeros(0, 3, 0, 0), torch.zeros(0, 1, 0, 0), 1).shape == (0, 6, 0, 0)
+    # Two lights for one image reached grid_sample with mismatched batches.
+    with pytest.raises(ShapeError, match="light"):
+        ar.xtoon_shading(n, m, None, light=torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))

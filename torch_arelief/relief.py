@@ -56,12 +56,15 @@ __all__ = [
     "DEFAULT_SIGMA",
     "DEFAULT_SCALE",
     "DEFAULT_TRUNCATE",
+    "MIN_SCALE",
 ]
 
 #: Default filter scale in pixels.
 DEFAULT_SIGMA = 2.0
 #: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
 DEFAULT_SCALE = 0.05
+#: Smallest curvedness scale ``L0`` accepted (what :func:`auto_scale` also floors at).
+MIN_SCALE = 1e-6
 #: Gaussian kernels are truncated at ``ceil(DEFAULT_TRUNCATE * sigma)`` pixels.
 DEFAULT_TRUNCATE = 3.0
 # Clamp for the normalised-convolution denominator; only bites on background pixels.
@@ -235,9 +238,17 @@ def curvedness(
     return curvedness_reference(normal, mask, sigma, truncate)
 
 
-def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
-    """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``."""
+def _check_scale(scale: Any) -> float:
     scale = check_positive(scale, "scale")
+    if scale < MIN_SCALE:
+        # Below it 1 / scale overflows float32 and 0 / scale is NaN on flat pixels.
+        raise ParameterError(f"scale: expected a number >= {MIN_SCALE:g} (normal change per pixel), got {scale:g}")
+    return scale
+
+
+def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
+    """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``; ``scale >= MIN_SCALE``."""
+    scale = _check_scale(scale)
     return torch.tanh(lval / scale)
 
 
@@ -256,7 +267,7 @@ def auto_scale(
     fg = lval[mask > 0.5]
     if fg.numel() == 0:
         return DEFAULT_SCALE
-    return max(1e-6, factor * float(torch.quantile(fg.float(), quantile)))
+    return max(MIN_SCALE, factor * float(torch.quantile(fg.float(), quantile)))
 
 
 def apparent_relief(
@@ -360,7 +371,7 @@ class ApparentRelief(nn.Module):
     ) -> None:
         super().__init__()
         self.sigma = check_positive(sigma, "sigma")
-        self.scale = check_positive(scale, "scale")
+        self.scale = _check_scale(scale)
         self.truncate = check_positive(truncate, "truncate")
         self.backend = backend
 
