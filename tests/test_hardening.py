@@ -562,5 +562,8 @@ def test_fuzz_findings_are_fixed() -> None:
 
     assert image_space_smoothed_normals(torch.zeros(0, 3, 0, 0), torch.zeros(0, 1, 0, 0), 1).shape == (0, 6, 0, 0)
     # Two lights for one image reached grid_sample with mismatched batches.
-    with pytest.raises(ShapeError, match="light"):
-        ar.xtoon_shading(n, m, None, light=torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+    two = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    for call in (lambda: ar.xtoon_shading(n, m, None, light=two), lambda: ar.lambert_shading(n, m, two),
+                 lambda: ar.counter_shading(n, m, m, two), lambda: ar.exaggerated_shading(n, m, light=two)):
+        with pytest.raises(ShapeError, match=r"light: expected 1 direction for a batch of 1, got 2"):
+            call()

@@ -96,7 +96,7 @@ def counter_shading(
     normal, mask, relief = _check_inputs(normal, mask, relief)
     if relief is None:
         raise ShapeError("relief: expected a (B, 1, H, W) tensor, got None")
-    l = light_tensor(light, normal.device, normal.dtype)
+    l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     intensity = counter_intensity(n_dot_l(normal, l), relief)
     if temperature is None:
         v = (intensity > 0.5).to(normal.dtype)

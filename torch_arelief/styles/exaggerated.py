@@ -157,7 +157,7 @@ def exaggerated_shading(
     k = scale_weights(b, lam, sigmas, device=normals.device, dtype=normals.dtype)
     bsz, _, h, w = normals.shape
     n = _safe_normalize(normals.reshape(bsz, b + 1, 3, h, w), dim=2)
-    l = light_tensor(light, normals.device, normals.dtype).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
+    l = light_tensor(light, normals.device, normals.dtype, batch=bsz).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
     base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
     total = k[b] * base
     if b > 0:

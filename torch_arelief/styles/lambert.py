@@ -37,7 +37,7 @@ def _tracing() -> bool:
     return bool(torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting())
 
 
-def light_tensor(light: LightLike, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+def light_tensor(light: LightLike, device: torch.device, dtype: torch.dtype, *, batch: int | None = None) -> torch.Tensor:
     """A light as a unit ``(B | 1, 3, 1, 1)`` tensor that broadcasts against ``(B, 3, H, W)``.
 
     Args:
@@ -74,6 +74,9 @@ def light_tensor(light: LightLike, device: torch.device, dtype: torch.dtype) -> 
     if not _tracing() and not bool((torch.isfinite(norm) & (norm > 0)).all()):
         raise ParameterError(f"light: expected finite, non-zero directions, got {t.detach().cpu().tolist()}")
     t = t / norm.clamp_min(_EPS)
+    if batch is not None and not _tracing() and t.shape[0] not in (1, batch):
+        want = "1 direction for a batch of 1" if batch == 1 else f"1 direction (shared) or {batch} (one per image)"
+        raise ShapeError(f"light: expected {want}, got {t.shape[0]} directions")
     return t.view(-1, 3, 1, 1)
 
 
@@ -151,9 +154,7 @@ def lambert_shading(
     """
     normal, mask, _ = _check_inputs(normal, mask)
     ambient = check_range(ambient, "ambient", 0.0, 1.0)
-    l = light_tensor(light, normal.device, normal.dtype)
-    if l.shape[0] not in (1, normal.shape[0]):
-        raise ShapeError(f"light: expected 1 or {normal.shape[0]} directions (one per image), got {l.shape[0]}")
+    l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     # Renormalised, so a normal of the wrong length (unnormalised data, 100 n) still
     # shades as its direction and the output stays in [0, albedo].
     normal = normal * torch.rsqrt((normal * normal).sum(dim=1, keepdim=True).clamp_min(_EPS))

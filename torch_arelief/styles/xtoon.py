@@ -181,9 +181,7 @@ def xtoon_shading(
     tex = _check_toon(toon)
     check_same_device(normal=normal, toon=tex)
     tex = tex.to(normal.dtype)
-    l = light_tensor(light, normal.device, normal.dtype)
-    if l.shape[0] not in (1, normal.shape[0]):
-        raise ShapeError(f"light: expected 1 or {normal.shape[0]} directions (one per image), got {l.shape[0]}")
+    l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     t = _tone(n_dot_l(normal, l), tone)
     r = torch.ones_like(t) if relief is None else relief.clamp(0.0, 1.0)
     # grid_sample: x = -1 is the left column, y = -1 the top row (= detail 1).
