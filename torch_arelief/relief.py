@@ -304,8 +304,9 @@ def apparent_relief(
     check_same_device(normal=normal, convexity=convexity)
     lval = curvedness(normal, mask, sigma, truncate=truncate, backend=backend)
     ln = normalize_curvedness(lval, scale)
-    conv = torch.where(torch.isfinite(convexity), convexity, torch.zeros_like(convexity))
-    return conv.to(ln.dtype) * ln
+    # Non-finite D (also a float32 value that overflows the descriptor's dtype) counts as planar.
+    conv = clean_values(convexity.to(ln.dtype))
+    return conv * ln
 
 
 def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tensor, ...]:
