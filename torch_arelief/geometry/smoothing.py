@@ -283,6 +283,10 @@ def image_space_smoothed_normals(
         g, _ = gaussian_kernels1d(sigma0 * math.sqrt(2.0) ** i, truncate, device=normal.device, dtype=normal.dtype)
         y = _blur(x, g)
         f = y[:, :3] / y[:, 3:].clamp_min(1e-6)
-        f = f * torch.rsqrt((f * f).sum(dim=1, keepdim=True).clamp_min(_EPS * _EPS))  # clamp survives ONNX folding
+        # Vectors too short for the dtype (0 / tiny mass on background pixels, half precision)
+        # become 0, never 0 * inf = NaN; the clamp survives ONNX folding.
+        sq = (f * f).sum(dim=1, keepdim=True)
+        tiny = max(_EPS * _EPS, float(torch.finfo(f.dtype).tiny))
+        f = torch.where(sq > tiny, f * torch.rsqrt(sq.clamp_min(tiny)), torch.zeros_like(f))
         out.append(f * fg)
     return torch.cat(out, dim=1)
