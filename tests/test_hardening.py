@@ -561,6 +561,14 @@ def test_fuzz_findings_are_fixed() -> None:
     from torch_arelief.geometry.smoothing import image_space_smoothed_normals
 
     assert image_space_smoothed_normals(torch.zeros(0, 3, 0, 0), torch.zeros(0, 1, 0, 0), 1).shape == (0, 6, 0, 0)
+    # Half precision: a float32 D overflowing to inf, and 0 * inf in the image-space smoothing.
+    d_big = d.clone()
+    d_big[0, 0] = 1e30
+    assert torch.isfinite(ar.apparent_relief(n.half(), d_big, m.half(), 1.0, 1.0)).all()
+    holes = m.clone()
+    holes[0, 0, H // 2, W // 2] = 0
+    out = image_space_smoothed_normals((100 * n).half(), holes, 0, 0.125)
+    assert torch.isfinite(out).all()
     # Two lights for one image reached grid_sample with mismatched batches.
     two = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
     for call in (lambda: ar.xtoon_shading(n, m, None, light=two), lambda: ar.lambert_shading(n, m, two),
