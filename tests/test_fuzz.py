@@ -593,7 +593,7 @@ def test_fuzz_cli_other_commands() -> None:
             out = tmp / out_name
             argv = [cmd] + ([preset] if cmd == "arm" else []) + ["-o", str(out)]
             for flag, value in zip(flags, values):
-                if cmd == "export" and flag == "--opset" and value not in ("x", "nan"):
+                if cmd == "export" and flag == "--opset" and value.lstrip("-").isdigit():
                     value = str(99 if int(value) > 16 else -1)  # a valid opset would export for seconds
                 argv += [flag, value]
             if cmd == "export" and "--opset" not in flags:
