@@ -33,13 +33,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._checks import require
+from ._checks import check_input_file, check_not_meta, require
 from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
                      ShapeError)
 from .gbuffer import GBuffer
 
 __all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
-           "OPT_LEVELS"]
+           "OPT_LEVELS", "max_opset", "check_opset"]
 
 DEFAULT_OPSET = 18
 #: Version of the graph contract (input / output names, layouts, conventions) a model records.
@@ -54,6 +54,31 @@ _CONVENTIONS = (
 
 class ExportError(AReliefError, RuntimeError):
     """``torch.onnx.export`` failed or produced a graph that does not match torch."""
+
+
+def max_opset() -> int:
+    """The newest opset both torch's exporter and the installed ``onnx`` support."""
+    try:
+        from torch.onnx._constants import ONNX_MAX_OPSET as torch_max
+    except ImportError:  # pragma: no cover - older / newer torch
+        torch_max = 23
+    try:
+        import onnx.defs
+
+        return int(min(torch_max, onnx.defs.onnx_opset_version()))
+    except ImportError:  # pragma: no cover
+        return int(torch_max)
+
+
+def check_opset(opset: Any) -> int:
+    """``16 <= opset <= max_opset()``; checked before anything is traced or written."""
+    if isinstance(opset, bool) or not isinstance(opset, int):
+        raise DTypeError(f"opset: expected an int, got {type(opset).__name__}")
+    hi = max_opset()
+    if not 16 <= opset <= hi:
+        raise ParameterError(f"opset: expected an int in [16, {hi}] (GridSample needs 16; {hi} is the newest "
+                             f"this torch and onnx support), got {opset}")
+    return opset
 
 
 def graph_inputs(module: nn.Module) -> tuple[str, ...]:
@@ -213,8 +238,7 @@ def _export(
     require("onnx", "onnx", "ONNX export")
     import onnx
 
-    if isinstance(opset, bool) or not isinstance(opset, int) or opset < 16:
-        raise ParameterError(f"opset: expected an int >= 16 (GridSample needs 16), got {opset!r}")
+    check_opset(opset)
     if graph not in ("auto", "runtime", "traced"):
         raise ParameterError(f"graph: expected 'auto', 'runtime' or 'traced', got {graph!r}")
     path = Path(path)
@@ -261,6 +285,9 @@ def _export(
     if model is None:
         _trace(wrapper, inputs, names, fields, path, opset, output, arm_input, light_input)
         model = onnx.load(str(path))
+        written = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
+        if written != opset:
+            raise ExportError(f"exporting {type(module).__name__}: asked for opset {opset}, the exporter wrote {written}")
         kind = "traced"
     else:
         kind = "runtime"
@@ -297,6 +324,13 @@ def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fie
     if arm_input:
         dynamic["arm"] = {1: torch.export.Dim("arm_height", min=2, max=8192),
                           2: torch.export.Dim("arm_width", min=2, max=8192)}
+    import logging
+
+    # The exporter logs unrelated notes on every run (e.g. "torchvision is not installed");
+    # they are not the user's concern. Errors still raise below.
+    onnx_logger = logging.getLogger("torch.onnx")
+    level = onnx_logger.level
+    onnx_logger.setLevel(logging.ERROR)
     try:
         with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
@@ -308,6 +342,8 @@ def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fie
             )
     except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
         raise ExportError(f"exporting {type(wrapper.module).__name__} to ONNX failed: {type(exc).__name__}: {exc}") from exc
+    finally:
+        onnx_logger.setLevel(level)
 
 
 #: onnxruntime's graph optimisation levels by the names OnnxShader takes.
@@ -402,9 +438,7 @@ class OnnxShader:
                 f"providers: expected ones this onnxruntime {ort.__version__} has ({available}), got {missing} "
                 "(CUDA needs the onnxruntime-gpu package and a CUDA driver)"
             )
-        path = Path(path)
-        if not path.is_file():
-            raise ParameterError(f"{path}: no such ONNX file")
+        path = check_input_file(path, "ONNX file", ParameterError)
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=providers)
         except Exception as exc:  # noqa: BLE001

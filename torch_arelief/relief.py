@@ -23,7 +23,11 @@ smaller on screen has a larger ``L`` (automatic level of detail).
 
 The descriptor is ``S = D * L_n`` with ``L_n = tanh(L / scale)`` in ``[0, 1)``.
 Pixels whose normal is not finite (NaN/inf) are treated as background: they
-get ``L = 0`` and ``S = 0`` and do not spread into their neighbours.
+get ``L = 0`` and ``S = 0`` and do not spread into their neighbours; NaN/inf
+coverage in the mask is background too, and coverage is clamped to ``[0, 1]``
+(the library-wide policy, README "Reliability"). ``sigma`` is bounded by the
+image (``_checks.check_sigma_for_image``): a Gaussian wider than the image
+only smooths it to a constant.
 """
 from __future__ import annotations
 
@@ -33,8 +37,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from ._checks import check_float, check_positive, check_same_device, check_shape, check_tensor
-from .errors import MissingDependencyError, ParameterError
+from ._checks import (
+    MAX_SIGMA, check_float, check_not_meta, check_positive, check_same_device, check_shape, check_sigma_for_image,
+    check_tensor, clean_mask, clean_values,
+)
+from .errors import DTypeError, MissingDependencyError, ParameterError
 from .gbuffer import GBuffer
 
 __all__ = [
@@ -49,12 +56,15 @@ __all__ = [
     "DEFAULT_SIGMA",
     "DEFAULT_SCALE",
     "DEFAULT_TRUNCATE",
+    "MIN_SCALE",
 ]
 
 #: Default filter scale in pixels.
 DEFAULT_SIGMA = 2.0
 #: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
 DEFAULT_SCALE = 0.05
+#: Smallest curvedness scale ``L0`` accepted (what :func:`auto_scale` also floors at).
+MIN_SCALE = 1e-6
 #: Gaussian kernels are truncated at ``ceil(DEFAULT_TRUNCATE * sigma)`` pixels.
 DEFAULT_TRUNCATE = 3.0
 # Clamp for the normalised-convolution denominator; only bites on background pixels.
@@ -63,6 +73,9 @@ _MASS_EPS = 1e-4
 # finite where J = 0 (planes), and unlike `sqrt(x + eps^2)` it survives ONNX graph
 # optimisation, which folds away the addition of tiny constants.
 _NORM_EPS = 1e-6
+# Longest Gaussian kernel radius built (pixels): DEFAULT_TRUNCATE * MAX_SIGMA with room for
+# a larger truncate; bounds the kernels' memory and work before anything is allocated.
+_MAX_RADIUS = int(8 * MAX_SIGMA)
 
 
 def gaussian_kernels1d(
@@ -85,6 +98,11 @@ def gaussian_kernels1d(
     """
     sigma = check_positive(sigma, "sigma")
     truncate = check_positive(truncate, "truncate")
+    if truncate * sigma > _MAX_RADIUS:
+        raise ParameterError(
+            f"truncate * sigma: expected a kernel radius of at most {_MAX_RADIUS} pixels, "
+            f"got {truncate:g} * {sigma:g} = {truncate * sigma:g}"
+        )
     r = max(1, int(math.ceil(truncate * sigma)))
     x = torch.arange(-r, r + 1, dtype=torch.float64)
     g = torch.exp(-0.5 * (x / sigma) ** 2)
@@ -94,15 +112,21 @@ def gaussian_kernels1d(
     return g.to(device=device, dtype=dtype), d.to(device=device, dtype=dtype)
 
 
-def _check_normal_mask(normal: Any, mask: Any) -> tuple[torch.Tensor, torch.Tensor]:
+def _check_normal_mask(normal: Any, mask: Any, clean: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     b = check_shape(normal, ["B", "3", "H", "W"], "normal")
     check_float(normal, "normal")
     check_tensor(mask, "mask")
     check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
     check_same_device(normal=normal, mask=mask)
+    check_not_meta(normal=normal, mask=mask)
     if mask.dtype != normal.dtype:
         mask = mask.to(normal.dtype)
-    return normal, mask
+    # The non-finite policy: NaN/inf coverage is background; coverage is clamped to [0, 1].
+    return normal, clean_mask(mask) if clean else mask
+
+
+def _check_sigma(sigma: Any, normal: torch.Tensor) -> float:
+    return check_sigma_for_image(check_positive(sigma, "sigma"), normal.shape[2], normal.shape[3])
 
 
 def _contain_nonfinite(normal: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -149,8 +173,9 @@ def curvedness_reference(
     what exports to ONNX and what runs on CUDA.
     """
     normal, mask = _check_normal_mask(normal, mask)
+    sigma = _check_sigma(sigma, normal)
     normal, mask = _contain_nonfinite(normal, mask)
-    return _jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask)
+    return clean_values(_jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask))
 
 
 def curvedness(
@@ -195,7 +220,7 @@ def curvedness(
     from . import _fast
 
     normal, mask = _check_normal_mask(normal, mask)
-    sigma = check_positive(sigma, "sigma")
+    sigma = _check_sigma(sigma, normal)
     truncate = check_positive(truncate, "truncate")
     if backend == "fast":
         if not _fast.NUMBA_AVAILABLE:
@@ -205,15 +230,25 @@ def curvedness(
                 "backend: 'fast' expected CPU float32/float64 tensors, "
                 f"got {normal.dtype} on {normal.device}; use backend='auto' or 'reference'"
             )
-        return _fast.curvedness_fast(normal, mask, sigma, truncate)
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
     if _fast.fast_applicable(normal, mask):
-        return _fast.curvedness_fast(normal, mask, sigma, truncate)
+        # Finite normals far from unit length (1e30) can still overflow the squares: such
+        # pixels count as background (L = 0), like non-finite ones.
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
     return curvedness_reference(normal, mask, sigma, truncate)
 
 
-def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
-    """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``."""
+def _check_scale(scale: Any) -> float:
     scale = check_positive(scale, "scale")
+    if scale < MIN_SCALE:
+        # Below it 1 / scale overflows float32 and 0 / scale is NaN on flat pixels.
+        raise ParameterError(f"scale: expected a number >= {MIN_SCALE:g} (normal change per pixel), got {scale:g}")
+    return scale
+
+
+def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
+    """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``; ``scale >= MIN_SCALE``."""
+    scale = _check_scale(scale)
     return torch.tanh(lval / scale)
 
 
@@ -232,7 +267,7 @@ def auto_scale(
     fg = lval[mask > 0.5]
     if fg.numel() == 0:
         return DEFAULT_SCALE
-    return max(1e-6, factor * float(torch.quantile(fg.float(), quantile)))
+    return max(MIN_SCALE, factor * float(torch.quantile(fg.float(), quantile)))
 
 
 def apparent_relief(
@@ -277,8 +312,9 @@ def apparent_relief(
             return fused
     lval = curvedness(normal, mask, sigma, truncate=truncate, backend=backend)
     ln = normalize_curvedness(lval, scale)
-    conv = torch.where(torch.isfinite(convexity), convexity, torch.zeros_like(convexity))
-    return conv.to(ln.dtype) * ln
+    # Non-finite D (also a float32 value that overflows the descriptor's dtype) counts as planar.
+    conv = clean_values(convexity.to(ln.dtype))
+    return conv * ln
 
 
 def _relief_fused(
@@ -306,7 +342,7 @@ def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tens
         g = inputs[0]
         return tuple(getattr(g, n) for n in names)
     if len(inputs) != len(names):
-        raise TypeError(
+        raise DTypeError(
             f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments"
         )
     return inputs  # type: ignore[return-value]
@@ -363,7 +399,7 @@ class ApparentRelief(nn.Module):
     ) -> None:
         super().__init__()
         self.sigma = check_positive(sigma, "sigma")
-        self.scale = check_positive(scale, "scale")
+        self.scale = _check_scale(scale)
         self.truncate = check_positive(truncate, "truncate")
         self.backend = backend
 

@@ -28,7 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._checks import check_float, check_int, check_positive, check_same_device, check_shape
+from .._checks import (
+    MAX_NUM_SCALES, check_float, check_int, check_not_meta, check_positive, check_same_device, check_shape,
+    check_sigma_for_image, clean_pixels,
+)
 from ..errors import DTypeError, MeshError, ParameterError
 from ..relief import DEFAULT_TRUNCATE, gaussian_kernels1d
 
@@ -61,7 +64,7 @@ _EPS = 1e-12
 
 def smoothing_sigmas(num_scales: int, sigma0: float) -> np.ndarray:
     """``(b + 1,)`` float64: ``sigma_i = sigma0 * sqrt(2)^i``, ``i = 0 .. b``."""
-    b = check_int(num_scales, "num_scales", 0)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     s0 = check_positive(sigma0, "sigma0")
     return s0 * np.sqrt(2.0) ** np.arange(b + 1, dtype=np.float64)
 
@@ -179,7 +182,7 @@ def smoothed_normals(
 
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
-    b = check_int(num_scales, "num_scales", 0)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     rel = check_positive(sigma0_rel, "sigma0_rel")
     truncate = check_positive(truncate, "truncate")
     if method not in _METHODS:
@@ -271,10 +274,16 @@ def image_space_smoothed_normals(
     check_float(normal, "normal")
     check_shape(mask, [str(bnd["B"]), "1", str(bnd["H"]), str(bnd["W"])], "mask")
     check_same_device(normal=normal, mask=mask)
-    b = check_int(num_scales, "num_scales", 0)
+    check_not_meta(normal=normal, mask=mask)
+    b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     sigma0 = check_positive(sigma0, "sigma0")
     truncate = check_positive(truncate, "truncate")
-    mask = mask.to(normal.dtype)
+    check_sigma_for_image(sigma0 * math.sqrt(2.0) ** b, normal.shape[2], normal.shape[3],
+                          f"sigma0 * sqrt(2)^num_scales (the coarsest scale, num_scales={b})")
+    # The non-finite policy: NaN/inf pixels are background and must not blur into their neighbours.
+    normal, mask = clean_pixels(normal, mask.to(normal.dtype))
+    if normal.numel() == 0:
+        return normal.new_zeros(normal.shape[0], 3 * (b + 1), normal.shape[2], normal.shape[3])
     fg = (mask > 0).to(normal.dtype)
     x = torch.cat([normal * mask, mask], dim=1)
     out = []
@@ -282,6 +291,10 @@ def image_space_smoothed_normals(
         g, _ = gaussian_kernels1d(sigma0 * math.sqrt(2.0) ** i, truncate, device=normal.device, dtype=normal.dtype)
         y = _blur(x, g)
         f = y[:, :3] / y[:, 3:].clamp_min(1e-6)
-        f = f * torch.rsqrt((f * f).sum(dim=1, keepdim=True).clamp_min(_EPS * _EPS))  # clamp survives ONNX folding
+        # Vectors too short for the dtype (0 / tiny mass on background pixels, half precision)
+        # become 0, never 0 * inf = NaN; the clamp survives ONNX folding.
+        sq = (f * f).sum(dim=1, keepdim=True)
+        tiny = max(_EPS * _EPS, float(torch.finfo(f.dtype).tiny))
+        f = torch.where(sq > tiny, f * torch.rsqrt(sq.clamp_min(tiny)), torch.zeros_like(f))
         out.append(f * fg)
     return torch.cat(out, dim=1)

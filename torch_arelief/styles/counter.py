@@ -66,7 +66,7 @@ import torch
 from torch import nn
 
 from .._checks import _as_float, check_positive
-from ..compose import Background, composite
+from ..compose import Background, check_background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE, gaussian_kernels1d
 from ..image.option import convexity_option
@@ -189,7 +189,7 @@ def counter_shading(
     normal, mask, relief = _check_inputs(normal, mask, relief)
     if relief is None:
         raise ShapeError("relief: expected a (B, 1, H, W) tensor, got None")
-    l = light_tensor(light, normal.device, normal.dtype)
+    l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     s = _check_smoothing(smoothing)
     if s > 0.0:
         intensity = counter_intensity_at_scale(normal, mask, relief, l, s)
@@ -257,7 +257,7 @@ class CounterShading(nn.Module):
         self.temperature = None if temperature is None else check_positive(temperature, "temperature")
         _colours(colors, torch.zeros(1))
         self.colors = colors
-        self.background = background
+        self.background = check_background(background)
         self.smoothing = (DEFAULT_SMOOTHING_FACTOR * self.sigma if smoothing is None
                           else _check_smoothing(smoothing))
 

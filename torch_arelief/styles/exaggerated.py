@@ -61,8 +61,8 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import _as_float, check_int, check_positive, check_range
-from ..compose import Background, composite
+from .._checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
+from ..compose import Background, check_background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from ..geometry.smoothing import DEFAULT_IMAGE_SIGMA0, DEFAULT_NUM_SCALES, image_space_smoothed_normals
@@ -127,8 +127,9 @@ def scale_weights(
             raise ShapeError(f"sigmas: expected {b + 1} values (one per scale), got {s.numel()}")
         if not bool((torch.isfinite(s) & (s > 0)).all()):
             raise ParameterError(f"sigmas: expected finite values > 0, got {s.tolist()}")
-    k = s**lam
-    return (k / k.sum()).to(device=device, dtype=dtype)
+    # softmax of lam * log(sigma) is sigma^lam / sum sigma^lam without its overflow for large |lam|.
+    k = torch.softmax(lam * torch.log(s), dim=0)
+    return k.to(device=device, dtype=dtype)
 
 
 def exaggerated_shading(
@@ -152,7 +153,7 @@ def exaggerated_shading(
         mask: ``(B, 1, H, W)`` foreground coverage.
         relief: ``(B, 1, H, W)`` relief value ``r``, clamped to ``>= 0`` (``r > 1``
             exaggerates more); ``None`` means ``r = 1`` (plain exaggerated shading).
-            ``r = 0`` is the base coat's half-Lambert at full contrast.
+            ``r = 0`` is the base coat's half-Lambert at full contrast. NaN/inf pixels (here or in the normals) are background.
         light: camera-space direction towards the light.
         contrast: ``a > 0``.
         lam: exponent ``lambda`` of the scale weights.
@@ -186,7 +187,7 @@ def exaggerated_shading(
     k = scale_weights(b, lam, sigmas, device=normals.device, dtype=normals.dtype)
     bsz, _, h, w = normals.shape
     n = _safe_normalize(normals.reshape(bsz, b + 1, 3, h, w), dim=2)
-    l = light_tensor(light, normals.device, normals.dtype).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
+    l = light_tensor(light, normals.device, normals.dtype, batch=bsz).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
     base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
     total = base
     if b > 0:
@@ -201,7 +202,8 @@ def exaggerated_shading(
             # renormalised over the terms present: r selects the details, it does not dim the base coat
             rr = relief.clamp_min(0.0)
             total = (k[b] * base + rr * detail) / (k[b] + rr * kd)
-    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total)
+    # a convex combination of terms in [-1, 1]; the clamp only guards rounding at huge r
+    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total).clamp(0.0, 1.0)
     return composite(image, mask, background)
 
 
@@ -258,7 +260,7 @@ class ExaggeratedShading(nn.Module):
     ) -> None:
         super().__init__()
         self.arm = None if arm is None else as_arm(arm)
-        self.num_scales = check_int(num_scales, "num_scales", 0)
+        self.num_scales = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         self.contrast = check_positive(contrast, "contrast")
         self.lam = _as_float(lam, "lam")
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
@@ -269,7 +271,7 @@ class ExaggeratedShading(nn.Module):
             raise ParameterError(f"source: expected one of {', '.join(_SOURCES)}, got {source!r}")
         self.source = source
         self.sigma0 = check_positive(sigma0, "sigma0")
-        self.background = background
+        self.background = check_background(background)
 
     @property
     def gbuffer_inputs(self) -> tuple[str, ...]:
@@ -281,6 +283,7 @@ class ExaggeratedShading(nn.Module):
         fields = dict(zip(self.gbuffer_inputs, _unpack(inputs, self.gbuffer_inputs)))
         normal, mask = fields["normal"], fields["mask"]
         if self.source == "image":
+            normal, mask, _ = _check_inputs(normal, mask)  # the non-finite policy before smoothing
             sn = image_space_smoothed_normals(normal, mask, self.num_scales, self.sigma0)
         else:
             sn = fields["smoothed_normals"]

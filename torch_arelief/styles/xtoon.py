@@ -25,8 +25,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .._checks import check_float, check_int, check_same_device, check_shape, check_tensor
-from ..compose import Background, composite
+from .._checks import (
+    MAX_ARM_SIZE, check_float, check_int, check_not_meta, check_same_device, check_shape, check_tensor, check_unit_values,
+    tracing,
+)
+from ..compose import Background, check_background, composite
 from ..errors import ARMError, ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from ..image.option import convexity_option
@@ -77,8 +80,8 @@ def toon_texture(
         size = (size, size)
     if not isinstance(size, (tuple, list)) or len(size) != 2:
         raise ParameterError(f"size: expected an int or (h, w), got {size!r}")
-    h = check_int(size[0], "size[0] (h)", 2)
-    w = check_int(size[1], "size[1] (w)", 2)
+    h = check_int(size[0], "size[0] (h)", 2, MAX_ARM_SIZE)
+    w = check_int(size[1], "size[1] (w)", 2, MAX_ARM_SIZE)
     if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
         raise ParameterError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
     t = torch.linspace(0.0, 1.0, w, dtype=torch.float64).view(1, 1, w).expand(1, h, w)
@@ -124,6 +127,15 @@ def _check_toon(toon: Any) -> torch.Tensor:
     if toon.shape[0] not in (1, 3, 4):
         raise ShapeError(f"toon: expected C = 1, 3 or 4 channels in (C, h, w), got shape {tuple(toon.shape)}")
     check_float(toon, "toon")
+    if toon.shape[1] < 1 or toon.shape[2] < 1:
+        raise ShapeError(f"toon: expected a non-empty texture (C, h, w), got shape {tuple(toon.shape)}")
+    check_not_meta(toon=toon)
+    if not tracing():
+        if toon.requires_grad:  # a learnable texture may leave [0, 1] while training, never become NaN
+            if not bool(torch.isfinite(toon.detach()).all()):
+                raise ParameterError("toon: expected finite values, got NaN or infinity")
+        else:
+            check_unit_values(toon, "toon", "texture values")
     return toon
 
 
@@ -170,7 +182,7 @@ def xtoon_shading(
     tex = _check_toon(toon)
     check_same_device(normal=normal, toon=tex)
     tex = tex.to(normal.dtype)
-    l = light_tensor(light, normal.device, normal.dtype)
+    l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     t = _tone(n_dot_l(normal, l), tone)
     r = torch.ones_like(t) if relief is None else relief.clamp(0.0, 1.0)
     # grid_sample: x = -1 is the left column, y = -1 the top row (= detail 1).
@@ -240,7 +252,7 @@ class XToonShading(nn.Module):
         self.sigma = check_positive(sigma, "sigma")
         self.scale = check_positive(scale, "scale")
         self.register_buffer("light", _light_buffer(light))
-        self.background = background
+        self.background = check_background(background)
         _tone(torch.zeros(1), tone)
         self.tone = tone
 
