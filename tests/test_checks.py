@@ -184,15 +184,18 @@ def test_onnx_shader_without_onnxruntime(monkeypatch: pytest.MonkeyPatch, tmp_pa
 
 @pytest.mark.parametrize("package", ["onnx", "onnxscript"])
 def test_export_onnx_without_onnx_packages(monkeypatch: pytest.MonkeyPatch, tmp_path, package: str) -> None:
-    from torch_arelief.onnx import export_onnx
+    from torch_arelief.onnx import _export, export_onnx
     from torch_arelief.styles import CelShading
 
     monkeypatch.setitem(sys.modules, package, None)
     with pytest.raises(MissingDependencyError) as e:
-        export_onnx(CelShading(), tmp_path / "cel.onnx")
+        # onnxscript serves only the traced exporter; onnx every export
+        _export(CelShading(), tmp_path / "cel.onnx", graph="traced")
     assert e.value.package == package and e.value.extra == "onnx"
     assert "torch_arelief[onnx]" in str(e.value)
     assert not (tmp_path / "cel.onnx").exists()
+    if package == "onnxscript":  # the runtime-shaped graphs are written with onnx alone
+        assert export_onnx(CelShading(), tmp_path / "cel.onnx").is_file()
 
 
 def test_create_context_without_moderngl(monkeypatch: pytest.MonkeyPatch) -> None:

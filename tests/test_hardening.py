@@ -398,9 +398,17 @@ def test_r31_huge_coordinates_report_overflow() -> None:
 def test_r32_r33_module_missing_arguments_are_library_errors(args: int) -> None:
     n, d, m = sphere()
     inputs = (n, d, m, m)[:args]
-    for module in (ar.CelShading(), ar.ApparentRelief(), ar.XToonShading(), ar.CounterShading()):
-        with pytest.raises(DTypeError, match="expected a GBuffer or 3 tensors"):
-            module(*inputs)
+    with pytest.raises(DTypeError, match="expected a GBuffer or 3 tensors"):
+        ar.ApparentRelief()(*inputs)
+    # The styles take 3 tensors, or 2 (normal, mask) for D from the image (convexity="auto"):
+    # two tensors that are not (normal, mask) are a shape error naming the mask.
+    for module in (ar.CelShading(), ar.XToonShading(), ar.CounterShading()):
+        if args == 2:
+            with pytest.raises(ShapeError, match="mask"):
+                module(*inputs)
+        else:
+            with pytest.raises(DTypeError, match="expected a GBuffer or 2 tensors"):
+                module(*inputs)
     with pytest.raises(DTypeError, match="expected a GBuffer or 2 tensors"):
         ar.Curvedness()(*inputs[:1])
 
@@ -425,21 +433,17 @@ def test_r34_r35_r36_meta_tensors_are_device_errors() -> None:
 
 
 def test_r37_onnx_shader_meta_input(tmp_path: Path) -> None:
-    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime")
-    from onnx import TensorProto, helper
-
     from torch_arelief.onnx import OnnxShader
 
-    x = helper.make_tensor_value_info("normal", TensorProto.FLOAT, ["B", 3, "H", "W"])
-    y = helper.make_tensor_value_info("image", TensorProto.FLOAT, ["B", 3, "H", "W"])
-    graph = helper.make_graph([helper.make_node("Identity", ["normal"], ["image"])], "id", [x], [y])
-    path = tmp_path / "id.onnx"
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), str(path))
-    shader = OnnxShader(path)
-    assert shader(normal=torch.ones(1, 3, 2, 2)).shape == (1, 3, 2, 2)
+    from torch_arelief.onnx import export_onnx
+
+    shader = OnnxShader(export_onnx(ar.LambertShading(), tmp_path / "lambert.onnx"))
+    n, _, m = sphere()
+    assert shader(normal=n, mask=m).shape == (1, 1, H, W)
     with pytest.raises(DeviceError, match="meta"):
-        shader(normal=torch.ones(1, 3, 2, 2, device="meta"))
+        shader(normal=torch.ones(1, 3, H, W, device="meta"), mask=m)
 
 
 def test_r38_paint_wrong_value_count_message() -> None:

@@ -54,7 +54,8 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
                                                               onnx.TensorProto.INT32}
     if key in ("cel", "xtoon", "relief"):
-        assert ops.count("If") == 1 and "Gather" in ops or key == "relief"
+        # one If for the non-finite policy on the inputs, one for the descriptor's containment
+        assert ops.count("If") == 2 and "Gather" in ops or key == "relief"
     dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 

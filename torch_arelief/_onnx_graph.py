@@ -194,6 +194,35 @@ def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
     return g.op("Where", [ok, normal, zero]), g.op("Where", [ok, mask, zero])
 
 
+def _apply_policy(g: _Graph, inputs: dict[str, str]) -> None:
+    """The library's non-finite policy (``styles.lambert._check_inputs``), in place on ``inputs``.
+
+    A pixel whose normal(s) or mask hold a NaN/inf is background: mask 0 and
+    values 0 there, so it neither shows nor spreads. Inside an ``If`` like the
+    descriptor's containment: finite frames pay two sums, not the per-pixel test.
+    """
+    names = [f for f in inputs if f != "convexity"]
+    if "mask" not in names or len(names) < 2:
+        return
+
+    def exact(sub: _Graph) -> list[str]:
+        any_bad = None
+        for f in names:
+            x = inputs[f]
+            bad = sub.op("Cast", [sub.op("Or", [sub.op("IsNaN", [x]), sub.op("IsInf", [x])])], to=1)
+            if sub.opset >= 18:
+                bad = sub.op("ReduceMax", [bad, sub.const([1], np.int64, "axes")], keepdims=1)
+            else:
+                bad = sub.op("ReduceMax", [bad], axes=[1], keepdims=1)
+            any_bad = bad if any_bad is None else sub.op("Max", [any_bad, bad])
+        ok = sub.op("Not", [sub.op("Cast", [any_bad], to=9)])
+        zero = sub.const(0.0)
+        return [sub.op("Where", [ok, inputs[f], zero]) for f in names]
+
+    outs = _guarded(g, [inputs[f] for f in names], lambda sub: [inputs[f] for f in names], exact)
+    inputs.update(zip(names, outs))
+
+
 def _finite_only(g: _Graph, x: str) -> str:
     return g.op("Where", [g.op("Or", [g.op("IsNaN", [x]), g.op("IsInf", [x])]), g.const(0.0), x])
 
@@ -625,6 +654,7 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
         c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
         graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
     try:
+        _apply_policy(g, inputs)
         out = build(g, module, inputs, light, arm)
     except Unsupported:
         return None

@@ -330,8 +330,9 @@ def _relief_fused(
     if not (_fast.fast_applicable(normal, mask) and type(convexity) is torch.Tensor
             and convexity.device.type == "cpu" and convexity.is_floating_point()):
         return None
-    sigma = check_positive(sigma, "sigma")
-    scale = check_positive(scale, "scale")
+    # the reference path's bounds, checked before the kernels run
+    sigma = _check_sigma(sigma, normal)
+    scale = _check_scale(scale)
     truncate = check_positive(truncate, "truncate")
     return _fast.relief_fused(normal, convexity, mask, sigma, scale, truncate)
 
