@@ -143,7 +143,8 @@ def _torch_image(style: str, view, arm: torch.Tensor, page) -> torch.Tensor:
             return styles.XToonShading(ARM(arm), toon=st["toon"], light=light, **kw)(view.gbuffer)
         if style == "counter":
             t = st["temperature"] or None
-            return styles.CounterShading(ARM(arm), light=light, temperature=t, **kw)(view.gbuffer)
+            # the page shows the per-pixel formula (its strokes redraw single pixels)
+            return styles.CounterShading(ARM(arm), light=light, temperature=t, smoothing=0.0, **kw)(view.gbuffer)
         if style == "lambert":
             return styles.LambertShading(light=light)(view.gbuffer)
         return styles.ExaggeratedShading(ARM(arm), num_scales=st["num_scales"], contrast=st["contrast"],

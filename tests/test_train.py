@@ -200,15 +200,20 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     with GLRasterizer(40) as r:
         gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train])
         ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held])
+    # fit_arm's named "counter" is the paper's per-pixel formula (CounterShading(smoothing=0))
     kw = {"temperature": 0.1} if style == "counter" else {}
     with torch.no_grad():
         shader = build_shader(style, arm=true, **kw)
+        if style == "counter":
+            shader.smoothing = 0.0
         ttr, tht = shader(gtr), shader(ght)
     steps, lr = (450, 0.2) if style == "counter" else (150, 0.2)
     res = FIT.fit_arm(gtr, ttr, style=style, steps=steps, lr=lr, size=16, progress=False)
     assert min(res.psnr) >= 50.0, res.psnr
     with torch.no_grad():
         fitted = build_shader(style, arm=res.arm, **kw)
+        if style == "counter":
+            fitted.smoothing = 0.0
         held_psnr = FIT.foreground_psnr(fitted(ght), tht, ght.mask)
     assert float(held_psnr.min()) >= 45.0, held_psnr
     cov = res.coverage

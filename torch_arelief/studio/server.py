@@ -198,11 +198,16 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
         raise RequestError(f"temperature: expected null or a number in (0, 1000), got {temperature!r}")
     if style in ("xtoon", "counter", "exaggerated") and arm.shape[0] != 1:
         raise RequestError(f"arm: the {style} style needs a 1-channel ARM, got {arm.shape[0]} channels")
-    return build_shader(
+    module = build_shader(
         style, arm=None if style == "lambert" else ARM(arm), sigma=p.sigma, scale=p.scale or None,
         light=Light(p.light), toon=toon, contrast=p.contrast, num_scales=p.num_scales,
         temperature=temperature, source="gbuffer",  # as the page: object-space smoothed normals
     )
+    if style == "counter":
+        # The page shows the per-pixel formula: a stroke redraws single pixels, while the
+        # de-speckled default averages each pixel's neighbours' r (styles.counter).
+        module.smoothing = 0.0
+    return module
 
 
 # ---------------------------------------------------------------------- app

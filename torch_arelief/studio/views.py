@@ -411,10 +411,11 @@ class ViewRenderer:
 def _exaggerated_terms(
     smoothed: torch.Tensor, light: tuple[float, float, float], contrast: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``base = k_b n_b . l`` and ``detail = sum_{i<b} k_i c_i`` of :func:`exaggerated_shading`.
+    """``base = n_b . l`` and ``detail = sum_{i<b} k_i c_i / k_b`` of :func:`exaggerated_shading`.
 
-    The browser finishes ``E = 1/2 + 1/2 (base + r detail)`` per stroke; these
-    are the same ops as the torch function, up to its final line.
+    The browser finishes ``E = 1/2 + 1/2 (base + r detail) / (1 + r w)`` per
+    stroke, with ``w = sum_{i<b} k_i / k_b`` (:func:`detail_weight`): the torch
+    function's renormalised weights, numerator and denominator divided by ``k_b``.
     """
     from ..styles.exaggerated import DEFAULT_LAMBDA, _safe_normalize, scale_weights
     from ..styles.lambert import light_tensor
@@ -425,14 +426,22 @@ def _exaggerated_terms(
         k = scale_weights(b, DEFAULT_LAMBDA, dtype=smoothed.dtype)
         n = _safe_normalize(smoothed.reshape(bsz, b + 1, 3, h, w), dim=2)
         l = light_tensor(list(light), smoothed.device, smoothed.dtype).unsqueeze(1)
-        base = k[b] * (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
+        base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
         if b == 0:
             return base, torch.zeros_like(base)
         coarse = n[:, 1:]
         lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
         c = (contrast * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)
-        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
+        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True) / k[b]
         return base, detail
+
+
+def detail_weight(num_scales: int) -> float:
+    """``w = sum_{i<b} k_i / k_b``: the browser's denominator ``1 + r w`` (see :func:`_exaggerated_terms`)."""
+    from ..styles.exaggerated import DEFAULT_LAMBDA, scale_weights
+
+    k = scale_weights(int(num_scales), DEFAULT_LAMBDA, dtype=torch.float64)
+    return float(k[:-1].sum() / k[-1])
 
 
 def pack_view(view: View) -> bytes:
@@ -450,6 +459,8 @@ def pack_view(view: View) -> bytes:
         "sigma": view.params.sigma, "scale": view.scale, "style": view.params.style, "mesh": view.params.mesh,
         "yaw": view.params.yaw, "pitch": view.params.pitch, "zoom": view.params.zoom,
         "foreground": int((gb.mask > 0).sum()), "timings": view.timings,
+        "detail_weight": (detail_weight(gb.extras["smoothed_normals"].shape[1] // 3 - 1)
+                          if view.detail is not None else 0.0),
     }
     return frame(header, data.tobytes())
 

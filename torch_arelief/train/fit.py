@@ -186,6 +186,8 @@ def _shade_fn(style: Any, *, background: Any, temperature: float,
 
         return lambda v, r: xtoon_shading(v.g.normal, v.mask, r, v.light, toon, background)
     if style == "counter":
+        # The paper's per-pixel formula (``CounterShading(smoothing=0)``): each pixel's r is its own
+        # texel's. To fit the de-speckled default, pass a ``CounterShading`` module as ``style``.
         from ..styles.counter import counter_shading
 
         return lambda v, r: counter_shading(v.g.normal, v.mask, r, v.light, temperature=temperature,

@@ -56,7 +56,7 @@ function hoverUniform() {
 
 function frameParams() {
     return { style: state.params.style, light: state.params.light, background: state.background,
-             temperature: state.temperature, hover: hoverUniform() };
+             temperature: state.temperature, detailWeight: state.detailWeight ?? 0, hover: hoverUniform() };
 }
 
 // A full frame (a new view, style, light, hover...); a dab redraws only what it changed (dab()).
@@ -259,6 +259,7 @@ async function fetchView(retry = true) {
     view.style.height = `${H}px`;
     state.inputs = { width: W, height: H, in0: in0f, header };
     state.viewStyle = header.style;
+    state.detailWeight = header.detail_weight ?? 0;
     state.stats.viewMs = performance.now() - t0;
     state.stats.viewBytes = buf.byteLength;
     state.stats.serverTimings = header.timings;

@@ -207,6 +207,7 @@ export class ViewRenderer {
         gl.uniform3fv(u.u_bg, p.background);
         if (u.u_ambient) gl.uniform1f(u.u_ambient, p.style === "lambert" ? 0.1 : 0.0);
         if (u.u_temperature) gl.uniform1f(u.u_temperature, p.temperature > 0 ? p.temperature : 0.0);
+        if (u.u_detailWeight) gl.uniform1f(u.u_detailWeight, p.detailWeight ?? 0.0);
         if (hover) gl.uniform4fv(u.u_hover, p.hover);
         if (u.u_armUV) gl.uniform4fv(u.u_armUV, uvMap(this.armWidth, this.armHeight));
         if (u.u_toonUV) gl.uniform4fv(u.u_toonUV, uvMap(this.toonWidth, this.toonHeight));

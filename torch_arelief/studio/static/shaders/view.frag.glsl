@@ -31,6 +31,7 @@ uniform int u_height;      // image rows (gl_FragCoord.y counts from the bottom)
 uniform vec3 u_light;      // unit, camera space, towards the light
 uniform vec3 u_bg;         // background colour
 uniform float u_ambient;   // lambert ambient / exaggerated floor
+uniform float u_detailWeight; // exaggerated: sum_{i<b} k_i / k_b (renormalised weights)
 uniform float u_temperature; // counter-shading: <= 0 hard threshold, else sigmoid((I - 0.5) / t)
 uniform vec4 u_hover;      // (s1, s2, radius, -): the ARM brush, for HOVER
 uniform vec4 u_armUV;      // HW_FILTER: grid g -> texture uv = g * xy + zw (texel centres on -1, +1)
@@ -102,7 +103,8 @@ void main() {
     float v = u_temperature > 0.0 ? 1.0 / (1.0 + exp(-(I - 0.5) / u_temperature)) : (I > 0.5 ? 1.0 : 0.0);
     img = vec3(v);
 #else
-    float e = 0.5 + 0.5 * (a.w + r.r * b.w);
+    float rr = max(r.r, 0.0);  // base = n_b.l, detail = sum k_i c_i / k_b (styles.exaggerated)
+    float e = clamp(0.5 + 0.5 * (a.w + rr * b.w) / (1.0 + rr * u_detailWeight), 0.0, 1.0);
     img = vec3(u_ambient + (1.0 - u_ambient) * e);
 #endif
     vec3 c = img * mask + u_bg * (1.0 - mask);
