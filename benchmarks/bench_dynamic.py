@@ -66,8 +66,13 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     batch = 4
     xb = x1.expand(batch, -1, -1).contiguous()
     t0 = time.perf_counter()
-    op = CurvatureOperator(f, len(v))
+    op = CurvatureOperator(f, len(v))     # the default: libigl's 5-ring fit, numba on the CPU
     topo_ms = (time.perf_counter() - t0) * 1e3
+    t0 = time.perf_counter()
+    op(x1)                                # numba's first call (its on-disk cache warm or cold)
+    first_s = time.perf_counter() - t0
+    one = CurvatureOperator(f, len(v), rings=1)
+    ref = CurvatureOperator(f, len(v), backend="torch")   # the same fit in torch (the CUDA path)
 
     def igl() -> None:
         m = Mesh(v, f)  # a fresh mesh: no cache
@@ -75,28 +80,15 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
 
     reps = 2 if quick else 5
     threads = torch.get_num_threads()
-    # One thread as well as all cores: on a shared 2-core VM a second torch thread that
-    # has to wait for a busy core made elementwise kernels several times slower here.
-    ms = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb), "libigl": igl},
-                        repeats=reps, warmup=1, counts={"libigl": max(1, reps // 2 + 1)})
-    torch.set_num_threads(1)
-    ms1 = interleaved_ms({"torch": lambda: op(x1), "torch_batch": lambda: op(xb)}, repeats=reps, warmup=1)
-    torch.set_num_threads(threads)
-    # torch.compile'd: the compile (per batch size) timed apart, then interleaved with eager and libigl.
-    opc = CurvatureOperator(f, len(v), compile=not quick)  # quick mode: no minute-long compile
-    t0 = time.perf_counter()
-    opc(xb)
-    compile_s = time.perf_counter() - t0
-    msc = interleaved_ms({"compiled_batch": lambda: opc(xb), "torch_batch": lambda: op(xb), "libigl": igl},
-                         repeats=reps, warmup=1, counts={"libigl": max(1, reps // 2 + 1)})
-    out = {"vertices": len(v), "topology_ms": topo_ms, "threads": threads, "torch_ms": ms["torch"],
-           "torch_batch_ms_per_frame": ms["torch_batch"] / batch, "batch": batch, "libigl_ms": ms["libigl"],
-           "torch_ms_1thread": ms1["torch"], "torch_batch_ms_per_frame_1thread": ms1["torch_batch"] / batch,
-           "speedup": ms["libigl"] / ms["torch"], "speedup_batch": ms["libigl"] / (ms["torch_batch"] / batch),
-           "compiled": opc.compile, "compile_s": compile_s,
-           "compiled_batch_ms_per_frame": msc["compiled_batch"] / batch,
-           "compiled_round_eager_batch_ms_per_frame": msc["torch_batch"] / batch, "compiled_round_libigl_ms": msc["libigl"],
-           "speedup_compiled": msc["libigl"] / (msc["compiled_batch"] / batch)}
+    few = max(1, reps // 2 + 1)
+    ms = interleaved_ms({"default": lambda: op(x1), "default_batch": lambda: op(xb), "one_ring": lambda: one(x1),
+                         "torch": lambda: ref(x1), "libigl": igl},
+                        repeats=reps, warmup=1, counts={"libigl": few, "torch": few})
+    out = {"vertices": len(v), "topology_ms": topo_ms, "first_call_s": first_s, "threads": threads,
+           "backend": op.resolved_backend, "rings": op.rings, "fit_width": op.fit_width,
+           "default_ms": ms["default"], "default_batch_ms_per_frame": ms["default_batch"] / batch, "batch": batch,
+           "one_ring_ms": ms["one_ring"], "torch_ms": ms["torch"], "libigl_ms": ms["libigl"],
+           "speedup": ms["libigl"] / ms["default"], "speedup_batch": ms["libigl"] / (ms["default_batch"] / batch)}
     if torch.cuda.is_available():
         opc = CurvatureOperator(f, len(v), device="cuda")
         xc = xb.cuda()
@@ -122,7 +114,7 @@ def end_to_end(quick: bool) -> dict[str, Any]:
     vb, _ = _torus(nu, nv, R=1.2, r=0.5)
     frames, size = (4, 128) if quick else (24, 512)
     seq = MeshSequence.from_blend(va, [vb], keyframe_weights([[0.0], [1.0], [0.0]], frames), f, name="tori")
-    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size), compile=not quick) as anim:
+    with tempfile.TemporaryDirectory() as tmp, Animator("cel", (size, size)) as anim:
         cam = anim.default_camera(seq, pitch=35.0)
         # warm-up on this sequence's first batch: GL context, programs, the operator's
         # tables and its compiled code (the compile is timed apart)
@@ -298,14 +290,15 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
         res[name] = fn(quick)
     res["machines"] = machines
     res["machine"] = machine_info()
-    c, e = res["curvature"], res["end_to_end"]
-    res["ms"] = c["torch_batch_ms_per_frame"]
-    res["targets"] = [
-        {"target": "curvature ms/frame at 100k (batched, compiled)", "value": c["compiled_batch_ms_per_frame"], "op": "<=", "limit": 80},
-        {"target": "curvature speedup vs libigl (batched, compiled)", "value": c["speedup_compiled"], "op": ">=", "limit": 15},
-        {"target": "curvature ms/frame at 100k (batched, eager)", "value": c["torch_batch_ms_per_frame"], "op": "<=", "limit": 80},
-        {"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5},
-    ]
+    c, e = res.get("curvature", {}), res.get("end_to_end", {})
+    res["ms"] = c.get("default_ms")
+    res["targets"] = []
+    if c:
+        res["targets"] += [
+            {"target": "curvature ms/frame at 100k (default, one frame)", "value": c["default_ms"], "op": "<=", "limit": 80},
+            {"target": "curvature speedup vs libigl's default", "value": c["speedup"], "op": ">=", "limit": 15}]
+    if e:
+        res["targets"].append({"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5})
     for t in res["targets"]:
         t["pass"] = t["value"] <= t["limit"] if t["op"] == "<=" else t["value"] >= t["limit"]
     if out is not None:
@@ -317,15 +310,17 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
 
 
 def _print(res: dict[str, Any]) -> None:
-    c, e = res["curvature"], res["end_to_end"]
-    print(f"curvature, {c['vertices']} vertices: torch {c['torch_ms']:.1f} ms/frame, batched "
-          f"{c['torch_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
-          f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; topology once {c['topology_ms']:.0f} ms; "
-          f"compiled {c['compiled_batch_ms_per_frame']:.1f} ms/frame ({c['speedup_compiled']:.1f}x libigl, "
-          f"compile {c['compile_s']:.0f} s); cuda: {c['cuda_batch_ms_per_frame']}")
-    print(f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
-          f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})")
-    coh = res["coherence"]
+    c, e = res.get("curvature"), res.get("end_to_end")
+    if c:
+        print(f"curvature, {c['vertices']} vertices, {c['rings']}-ring ({c['backend']}): {c['default_ms']:.1f} ms/frame, "
+              f"batched {c['default_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
+              f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; one ring {c['one_ring_ms']:.1f} ms; same fit in "
+              f"torch {c['torch_ms']:.0f} ms; topology once {c['topology_ms']:.0f} ms, first call "
+              f"{c['first_call_s']:.1f} s; cuda: {c['cuda_batch_ms_per_frame']}")
+    if e:
+        print(f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
+              f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})")
+    coh = res.get("coherence", {})
     if "table" in coh:
         print(f"coherence at {coh['size']}^2: slope / pops / flicker vs Lambert")
         for shot, row in coh["table"].items():

@@ -10,6 +10,7 @@ import trimesh
 
 from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
 from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
+from torch_arelief.geometry._fast_curvature import NUMBA_AVAILABLE
 from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
 from torch_arelief.geometry.mesh import Mesh, load_mesh
 
@@ -41,7 +42,8 @@ def angle_error_deg(k1, k2, t1, t2) -> np.ndarray:
 
 
 def test_sphere_is_a_cap_everywhere() -> None:
-    s = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
+    # The default 5-ring spans 0.15 rad of this sphere; its quadric bias is below 1 %.
+    s = trimesh.creation.icosphere(subdivisions=5, radius=2.0)
     pc = principal_curvatures(torch.tensor(s.vertices, dtype=torch.float32), s.faces)
     assert pc.k1.shape == (len(s.vertices),) and not pc.bad.any()
     torch.testing.assert_close(pc.k1, torch.full_like(pc.k1, 0.5), atol=0.01 * 0.5, rtol=0)
@@ -52,7 +54,7 @@ def test_sphere_is_a_cap_everywhere() -> None:
 
 
 def test_cylinder_is_convex_one_way_flat_the_other() -> None:
-    r, n, rows = 0.5, 96, 40
+    r, n, rows = 0.5, 256, 120
     th = np.arange(n) * 2 * np.pi / n
     z = np.linspace(-1.0, 1.0, rows)
     v = np.stack([r * np.cos(th)[None].repeat(rows, 0), r * np.sin(th)[None].repeat(rows, 0),
@@ -69,11 +71,16 @@ def test_cylinder_is_convex_one_way_flat_the_other() -> None:
     assert angle_error_deg(k1, k2, np.full_like(k1, 1.0), np.zeros_like(k2)).max() < 0.6
 
 
+# The default fit (libigl's 5-ring) on a 80k-vertex torus, and the one-ring option on a coarse one:
+# a quadric fit over a ring of radius rho is biased by O((rho k)^2), so the one-ring is the choice
+# for coarse meshes (see the module docstring).
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-def test_torus_accuracy(jitter: float) -> None:
-    v, f, ph = torus(200, 100, jitter=jitter)
+@pytest.mark.parametrize("size,options", [((400, 200), {}), ((200, 100), {"rings": 1, "smoothing": 1})],
+                         ids=["5-ring", "1-ring"])
+def test_torus_accuracy(jitter: float, size: tuple[int, int], options: dict) -> None:
+    v, f, ph = torus(*size, jitter=jitter)
     t1, t2 = torus_truth(ph)
-    pc = CurvatureOperator(f)(torch.tensor(v, dtype=torch.float32))
+    pc = CurvatureOperator(f, **options)(torch.tensor(v, dtype=torch.float32))
     k1, k2 = pc.k1.numpy(), pc.k2.numpy()
     assert (k1 >= k2).all() and not pc.bad.any()
     e = angle_error_deg(k1, k2, t1, t2)
@@ -87,8 +94,8 @@ def test_torus_accuracy(jitter: float) -> None:
 
 def test_blend_of_two_tori_is_a_torus_at_every_frame() -> None:
     # positions are linear in (R, r): a linear blend is the torus of blended radii
-    va, f, ph = torus(200, 100, R=1.0, r=0.35, jitter=0.4)
-    vb, _, _ = torus(200, 100, R=1.4, r=0.5, jitter=0.4)
+    va, f, ph = torus(400, 200, R=1.0, r=0.35, jitter=0.4)
+    vb, _, _ = torus(400, 200, R=1.4, r=0.5, jitter=0.4)
     w = np.linspace(0, 1, 4)
     frames = torch.tensor(va[None] + w[:, None, None] * (vb - va)[None], dtype=torch.float32)
     op = CurvatureOperator(f)
@@ -161,21 +168,62 @@ def test_cuda_matches_cpu() -> None:
     torch.testing.assert_close(b.k1.cpu(), a.k1, atol=1e-4, rtol=1e-4)
 
 
-def _agreement(mesh: Mesh, rings: int, radius: int) -> float:
+def _agreement(mesh: Mesh, radius: int = 5, **options) -> float:
     ref = principal_curvatures(mesh, radius=radius)
     sel = (np.hypot(ref.k1, ref.k2) > planar_threshold(mesh)) & ~ref.bad
-    pc = CurvatureOperator(mesh.faces, mesh.num_vertices, rings=rings, max_neighbours=128,
-                           smoothing=0)(torch.tensor(mesh.vertices, dtype=torch.float32))
+    pc = CurvatureOperator(mesh.faces, mesh.num_vertices, **options)(torch.tensor(mesh.vertices, dtype=torch.float32))
     e = angle_error_deg(pc.k1.numpy(), pc.k2.numpy(), ref.k1, ref.k2)[sel]
     return float((e <= 5.0).mean())
 
 
 @pytest.mark.meshes
+@pytest.mark.parametrize("name", ["ogre/bs_smile.obj", "spot.obj", "fandisk.obj", "lucy.obj"])
+def test_default_is_libigls_fit_on_real_meshes(shared_meshes, name: str) -> None:
+    # The default (5-ring, neighbours facing away left out) is libigl's default fit:
+    # D within 5 deg of libigl's on >= 95 % of the non-planar vertices.
+    assert _agreement(load_mesh(shared_meshes / name)) >= 0.95
+
+
+@pytest.mark.meshes
+def test_libigls_side_check_is_what_makes_the_agreement(shared_meshes) -> None:
+    # Without the projection-plane check a 5-ring that wraps a fold or a crease fits the far side too.
+    mesh = load_mesh(shared_meshes / "fandisk.obj")
+    assert _agreement(mesh, same_side=False) < 0.9 <= _agreement(mesh)
+
+
+@pytest.mark.meshes
 @pytest.mark.parametrize("name,rings", [("ogre/bs_smile.obj", 2), ("spot.obj", 2)])
-def test_same_fit_as_libigl_on_real_meshes(shared_meshes, name: str, rings: int) -> None:
-    # The same osculating-quadric fit on the same k-ring as libigl: D within 5 deg on >= 95 %.
+def test_same_fit_as_libigl_at_other_radii(shared_meshes, name: str, rings: int) -> None:
     mesh = load_mesh(shared_meshes / name)
-    assert _agreement(mesh, rings, rings) >= 0.95
+    assert _agreement(mesh, radius=rings, rings=rings) >= 0.95
+
+
+@pytest.mark.skipif(not NUMBA_AVAILABLE, reason="numba (the fast extra) is not installed")
+@pytest.mark.parametrize("options", [{}, {"rings": 1}, {"rings": 2, "same_side": False}])
+def test_numba_kernel_equals_the_torch_path(options: dict) -> None:
+    v, f, _ = torus(120, 60, jitter=0.4)
+    frames = torch.tensor(np.stack([v, 1.3 * v + 0.1]), dtype=torch.float32)
+    fast = CurvatureOperator(f, backend="numba", **options)
+    ref = CurvatureOperator(f, backend="torch", **options)
+    assert fast.resolved_backend == "numba" and ref.resolved_backend == "torch"
+    a, b = fast(frames), ref(frames)
+    scale = float(b.k1.abs().max())
+    torch.testing.assert_close(a.k1, b.k1, atol=1e-4 * scale, rtol=0)
+    torch.testing.assert_close(a.k2, b.k2, atol=1e-4 * scale, rtol=0)
+    assert torch.equal(a.bad, b.bad)
+    torch.testing.assert_close(a.normals, b.normals, atol=1e-5, rtol=0)
+
+
+def test_backend_choice_and_errors() -> None:
+    f = trimesh.creation.icosphere(subdivisions=2).faces
+    assert CurvatureOperator(f, smoothing=1).resolved_backend == "torch"  # smoothing runs in torch
+    with pytest.raises(ParameterError, match="backend: expected one of auto, torch, numba"):
+        CurvatureOperator(f, backend="cuda")
+    if NUMBA_AVAILABLE:
+        with pytest.raises(ParameterError, match="numba' runs on the CPU without tensor smoothing"):
+            CurvatureOperator(f, backend="numba", smoothing=1)
+    with pytest.raises(DTypeError, match="same_side: expected a bool"):
+        CurvatureOperator(f, same_side=1)  # type: ignore[arg-type]
 
 
 def test_operator_normals_match_the_mesh_normals() -> None:

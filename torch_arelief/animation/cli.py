@@ -43,8 +43,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="render an animation (turntable, zoom, blend shapes) to MP4, GIF or PNG frames",
         description=(
             "Render an animation of MESH with curvature recomputed per frame where the shape changes "
-            "(torch backend, topology tables built once; a turntable or zoom of one mesh computes it once, "
-            "with libigl as 'arelief render' does, unless --rings/--smoothing ask for the torch backend). Exactly one of --turntable, --zoom or --blend. "
+            "(libigl's 5-ring fit, vectorised, topology tables built once; a turntable or zoom of one mesh "
+            "computes it once, with libigl as 'arelief render' does, unless --rings/--smoothing ask for another fit). Exactly one of --turntable, --zoom or --blend. "
             "With --blend, the first MESH is the base B0 and the others are blend shapes B1..BK with the "
             "same connectivity: V(w) = B0 + sum_k w_k (B_k - B0). "
             "The curvedness scale L0 is fitted once on the first frame and kept for the whole animation "
@@ -79,8 +79,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="curvedness normalisation L0 (default: fitted on the first frame, then kept)")
     p.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL", help="light azimuth, elevation (deg)")
     p.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B", help="background colour")
-    p.add_argument("--rings", type=int, default=None, help="curvature fit rings (default 1; libigl's default look: 5, slower)")
-    p.add_argument("--smoothing", type=int, default=None, help="curvature tensor smoothing passes (default 1)")
+    p.add_argument("--rings", type=int, default=None, help="curvature fit rings (default 5, libigl's default radius; 1 for coarse meshes)")
+    p.add_argument("--smoothing", type=int, default=None, help="curvature tensor smoothing passes (default 0)")
     p.add_argument("--batch", type=int, default=4, help="frames per curvature / raster batch")
     p.add_argument("--device", default=None, help="where curvature runs (cpu, cuda)")
     p.add_argument("--compile", action="store_true",

@@ -87,12 +87,12 @@ def principal_curvatures(
       1-2 s per 100k vertices, so computed once per static mesh.
     - ``"quadric"`` (the default for vertex arrays): the vectorised torch fit
       of :class:`~torch_arelief.geometry.dynamic_curvature.CurvatureOperator`
-      (one-ring osculating quadric with its tilt terms, then ``smoothing``
-      passes of the curvature tensor) on ``(V, 3)`` or ``(T, V, 3)`` frames, on
-      CPU or CUDA. The same fit as libigl's: with ``rings = radius`` they
-      agree within 5 deg on D for over 99 % of the bunny's vertices; the
-      one-ring default is the per-frame, fast choice (see the README's
-      "Dynamic scenes" section for speed and accuracy). To run many frames,
+      (libigl's osculating quadric with its tilt terms on the ``rings``-ring,
+      then ``smoothing`` passes of the curvature tensor) on ``(V, 3)`` or ``(T, V, 3)`` frames, on
+      CPU or CUDA. The same fit as libigl's, at libigl's default 5-ring: D
+      within 5 deg of libigl's on 98.5-99.9 % of the shared meshes'
+      non-planar vertices (see the README's "Dynamic scenes" section for
+      speed and accuracy; ``rings=1`` for coarse meshes). To run many frames,
       keep a ``CurvatureOperator`` (its topology tables are built once).
 
     Args:
@@ -104,8 +104,8 @@ def principal_curvatures(
         method: ``"libigl"`` or ``"quadric"``; default: libigl for a Mesh,
             quadric for arrays.
         radius: libigl's k-ring size, an int >= 2.
-        rings: quadric fit rings (default 1).
-        smoothing: quadric tensor-smoothing passes (default 1).
+        rings: quadric fit rings (default 5).
+        smoothing: quadric tensor-smoothing passes (default 0).
 
     Returns:
         For a Mesh: :class:`PrincipalCurvatures` with ``k1, k2`` float64
@@ -129,9 +129,9 @@ def principal_curvatures(
         >>> pc = principal_curvatures(Mesh(s.vertices, s.faces))
         >>> bool(abs(pc.k1.mean() - 0.5) < 0.03 and (pc.k1 >= pc.k2).all())
         True
-        >>> q = principal_curvatures(s.vertices, s.faces)  # torch, per frame
-        >>> round(float(q.k1.mean()), 2)
-        0.5
+        >>> q = principal_curvatures(s.vertices, s.faces)  # the same fit, vectorised, per frame
+        >>> round(float(q.k1.mean()), 4) == round(float(pc.k1.mean()), 4)
+        True
     """
     from .mesh import Mesh
 

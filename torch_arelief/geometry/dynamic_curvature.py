@@ -7,38 +7,47 @@ computes the principal curvatures of any batch of frames ``(T, V, 3)`` with a
 handful of vectorised tensor operations, on CPU or CUDA, with no Python loop
 over vertices.
 
-The method (``"quadric"``) is an osculating-quadric fit over each vertex's
-``rings``-ring (default one ring; larger rings are thinned to at most
-``max_neighbours``), followed by optional smoothing of the curvature tensor:
+The method (``"quadric"``) is libigl's osculating-quadric fit over each
+vertex's ``rings``-ring (default 5, libigl's default ``radius``, so that a
+deforming mesh is shaded at the scale of a static one), followed by optional
+smoothing of the curvature tensor:
 
 1. area-weighted vertex normal ``n`` and a tangent frame ``(t1, t2, n)``;
 2. each neighbour ``j`` of vertex ``i`` in local coordinates
-   ``(u, v, w) = ((x_j - x_i) . t1, . t2, . n) / s_i`` (``s_i`` the vertex's mean
-   edge length, so every fit is well conditioned in float32);
+   ``(u, v, w) = ((x_j - x_i) . t1, . t2, . n) / s_i`` (``s_i`` a mean
+   neighbour distance, so every fit is well conditioned in float32);
+   neighbours whose normal faces away from ``n`` (``n_j . n < 0``: the far
+   side of a thin part or of a crease that a wide ring wraps) leave the fit
+   unless fewer than 5 would remain, as libigl's projection-plane check does
+   (``same_side``);
 3. least squares ``w = a u^2 + b uv + c v^2 + d u + e v`` (five unknowns: the
-   linear terms correct the tilt of the estimated normal, which is what makes
-   a one-ring fit accurate on irregular meshes), solved per vertex by a
-   batched closed-form Cholesky of the 5x5 normal equations; vertices with
+   linear terms correct the tilt of the estimated normal), solved per vertex
+   by a closed-form Cholesky of the 5x5 normal equations; vertices with
    fewer than 5 neighbours (boundaries) keep ``n`` and fit the 3 quadratic
    terms only; fewer than 3 neighbours is a failed ("bad") vertex;
 4. the exact shape operator of that height field at the origin,
    ``W = I^-1 II`` (first and second fundamental forms with ``f_u = d``,
-   ``f_v = e``), written as the symmetric 3D tensor
-   ``S = J I^-1 II I^-1 J^T`` (``J = [X_u, X_v]``), convex positive;
-5. ``smoothing`` passes average ``S`` over each vertex and its one ring,
-   weighted by vertex area (the smoothing pass of Rusinkiewicz 2004, on the
-   fitted tensor), which widens the support towards libigl's 5-ring on noisy
-   scans; each tensor is then projected onto the vertex's fitted tangent
-   plane and ``k1 >= k2`` are the closed-form eigenvalues of that 2x2 matrix.
+   ``f_v = e``), convex positive, and its closed-form eigenvalues
+   ``k1 >= k2``;
+5. ``smoothing`` passes (default 0) average the tensor
+   ``S = J I^-1 II I^-1 J^T`` over each vertex's one ring, weighted by vertex
+   area (Rusinkiewicz 2004's smoothing pass), before the eigenvalues.
 
-Measured here (see ``benchmarks/bench_dynamic.py`` and the README's "Dynamic
-scenes" section): on the jittered torus of the tests the one-ring default
-has a mean D error of 0.09 deg (the issue's measured Rusinkiewicz 2004 with
-one smoothing pass: 0.45 deg), and with ``rings = r`` it reproduces libigl's
-``radius = r`` (D within 5 deg on 92-99.8 % of the shared meshes' vertices).
-Per frame at 100k vertices it needs ``compile=True`` (``torch.compile``) to be
-an order of magnitude faster than libigl on CPU; eager mode is several times
-slower than that.
+Two backends compute the same numbers: ``"numba"``, one loop per vertex over
+its whole ring with the 17 sums of the normal equations in registers (the CPU
+default when the ``fast`` extra is installed and no tensor smoothing is
+asked for), and ``"torch"``, dense ``(K, V)`` neighbour tables and
+elementwise passes (CUDA, ``compile=True``, tensor smoothing; rings above the
+99.9th percentile of the ring sizes are thinned to that width).
+
+Scale and accuracy: a quadric fitted over a ring of radius ``rho`` is biased
+by about ``(rho k)^2``, so the 5-ring needs a mesh fine for its curvature
+(the 80k-vertex jittered torus of the tests: D 0.06 deg mean error, k1
+within 0.8 %); on coarse meshes ``rings=1`` (with ``smoothing=1``) is the
+accurate choice (20k-vertex torus: 0.09 deg, 0.8 %) and the 5-ring's k1 is
+2 % off. Against libigl's default on the shared meshes D is within 5 deg on
+98.5-99.9 % of the non-planar vertices. Speed: see the README's "Dynamic
+scenes" section and ``benchmarks/bench_dynamic.py``.
 """
 from __future__ import annotations
 
@@ -53,11 +62,15 @@ from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 __all__ = ["CurvatureOperator", "TorchCurvatures", "DEFAULT_SMOOTHING"]
 
 #: Smoothing passes of the curvature tensor by default (see the module docstring).
-DEFAULT_SMOOTHING = 1
-#: Rings of neighbours in the fit by default.
-DEFAULT_RINGS = 1
-#: At most this many neighbours per vertex enter the fit (outer rings are thinned).
-DEFAULT_MAX_NEIGHBOURS = 24
+DEFAULT_SMOOTHING = 0
+#: Rings of neighbours in the fit by default: libigl's default ``radius``, so that a
+#: deforming mesh is shaded at the scale of a static one.
+DEFAULT_RINGS = 5
+#: At most this many neighbours per vertex enter the torch path's fit table (``None``:
+#: as wide as the 99.9th percentile of the ring sizes); the numba kernel takes whole rings.
+DEFAULT_MAX_NEIGHBOURS: int | None = None
+#: Backends of :class:`CurvatureOperator`.
+BACKENDS = ("auto", "torch", "numba")
 
 
 class TorchCurvatures(NamedTuple):
@@ -83,11 +96,15 @@ class TorchCurvatures(NamedTuple):
 _MAX_DENSE_VALENCE = 12
 
 
-def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int, cap: int) -> tuple[np.ndarray, np.ndarray]:
+def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int,
+               cap: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The fit neighbours of every vertex: its ``rings``-ring, at most ``cap`` of them.
 
     Returns a ``(K, n)`` int64 table (slot-major, so per-slot arrays are contiguous
-    over vertices) padded with the vertex itself, and the count per vertex.
+    over vertices) padded with the vertex itself, the count per vertex, and the
+    whole ring, never thinned, as CSR rows (``indptr``, ``indices``: the numba
+    kernel's input). ``cap=None``: the table is as wide as the 99.9th percentile
+    of the ring sizes (only the 0.1 % largest rings are thinned).
     Larger neighbourhoods are subsampled with an even stride through the
     vertex's sorted neighbour list, always keeping its whole one-ring: a
     least-squares fit over an evenly thinned patch changes little, and the
@@ -111,7 +128,10 @@ def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int, cap: int) -
     ring1 = np.diff(one.indptr)
     # The table width follows the typical count, not the largest (one fan of 40 around a
     # filled hole would otherwise widen every vertex's slots): the 99.9th percentile.
-    k = int(min(cap, max(5, int(np.ceil(np.quantile(count, 0.999))) if n else 5)))
+    k = max(5, int(np.ceil(np.quantile(count, 0.999))) if n else 5)
+    k = int(k if cap is None else min(cap, k))
+    csr = (indptr.astype(np.int64), indices.astype(np.int32))
+    count = count.copy()
     table = np.tile(np.arange(n, dtype=np.int64), (k, 1))
     # One ring first (always kept), then the outer rings thinned evenly.
     for i0 in range(0, n, 1 << 16):  # in blocks: a (k, block) scratch, not (k, n) of int64 at once
@@ -133,7 +153,7 @@ def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int, cap: int) -
                 rr = rows[sel]
                 table[slot, rr] = one.indices[o[rr] + slot]
         count[rows] = take
-    return table, count.astype(np.int64)
+    return table, count.astype(np.int64), csr[0], csr[1]
 
 
 def _solve_spd(a: list[list[torch.Tensor]], b: list[torch.Tensor]) -> list[torch.Tensor]:
@@ -232,6 +252,10 @@ class CurvatureOperator:
     Args:
         faces: ``(F, 3)`` integer triangle indices (numpy or torch).
         num_vertices: ``V``; default ``faces.max() + 1``.
+        rings: the fit's k-ring (>= 1); default :data:`DEFAULT_RINGS` (libigl's).
+        max_neighbours: width cap of the torch path's neighbour table (>= 5,
+            larger rings thinned evenly, their one-ring kept); ``None``: the
+            99.9th percentile of the ring sizes. The numba kernel fits whole rings.
         smoothing: passes of curvature-tensor smoothing (>= 0); default
             :data:`DEFAULT_SMOOTHING`.
         device: where the tables live and the work runs (default CPU); frames
@@ -241,21 +265,27 @@ class CurvatureOperator:
         compile: run the per-frame work through ``torch.compile`` (fused
             loops, about 4x faster on CPU here; a one-off compile per batch
             size, a minute or more; needs a C++ compiler, falls back to eager
-            with a warning).
+            with a warning). Applies to the torch backend.
+        same_side: leave out of each fit the neighbours whose normal faces
+            away from the vertex's (libigl's projection-plane check; see the
+            module docstring).
+        backend: ``"auto"`` (numba on the CPU when installed, without tensor
+            smoothing or ``compile``; torch otherwise), ``"numba"`` or ``"torch"``.
 
     Raises:
         ShapeError: ``faces`` is not ``(F, 3)``.
         MeshError: an index is negative or not below ``num_vertices``.
-        DTypeError, ParameterError: bad ``smoothing``, ``dtype``.
+        DTypeError, ParameterError: bad ``rings``, ``smoothing``, ``dtype``,
+            ``backend`` (or ``"numba"`` where it cannot run).
 
     Example:
         >>> import trimesh
-        >>> s = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+        >>> s = trimesh.creation.icosphere(subdivisions=5, radius=2.0)
         >>> op = CurvatureOperator(s.faces)
         >>> frames = torch.tensor(np.stack([s.vertices, 2 * s.vertices]), dtype=torch.float32)
         >>> pc = op(frames)
         >>> pc.k1.shape, [round(float(v), 2) for v in pc.k1.mean(dim=1)]
-        (torch.Size([2, 642]), [0.5, 0.25])
+        (torch.Size([2, 10242]), [0.5, 0.25])
     """
 
     def __init__(
@@ -264,12 +294,20 @@ class CurvatureOperator:
         num_vertices: int | None = None,
         *,
         rings: int = DEFAULT_RINGS,
-        max_neighbours: int = DEFAULT_MAX_NEIGHBOURS,
+        max_neighbours: int | None = DEFAULT_MAX_NEIGHBOURS,
         smoothing: int = DEFAULT_SMOOTHING,
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
         compile: bool = False,
+        same_side: bool = True,
+        backend: str = "auto",
     ) -> None:
+        if backend not in BACKENDS:
+            raise ParameterError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        self.backend = backend
+        if not isinstance(same_side, bool):
+            raise DTypeError(f"same_side: expected a bool, got {type(same_side).__name__}")
+        self.same_side = same_side
         if not isinstance(compile, bool):
             raise DTypeError(f"compile: expected a bool, got {type(compile).__name__}")
         self.compile = compile
@@ -298,7 +336,8 @@ class CurvatureOperator:
         self.num_vertices = n
         self.num_faces = int(f.shape[0])
         self.rings = check_int(rings, "rings", minimum=1)
-        self.max_neighbours = check_int(max_neighbours, "max_neighbours", minimum=5)
+        self.max_neighbours = None if max_neighbours is None else check_int(max_neighbours, "max_neighbours",
+                                                                             minimum=5)
         # Directed one-ring edges (i -> j), each once, sorted by i.
         src = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1)
         dst = f[:, [1, 0, 2, 1, 0, 2]].reshape(-1)
@@ -313,7 +352,10 @@ class CurvatureOperator:
         # Smoothing table (one ring): padding points at a zero column appended after the last vertex.
         smo = torch.full((width, n), n, dtype=torch.int64)
         smo[rank[dense], src[dense]] = dst[dense]
-        fit, count = _fit_table(src.numpy(), dst.numpy(), n, self.rings, self.max_neighbours)
+        fit, count, indptr, indices = _fit_table(src.numpy(), dst.numpy(), n, self.rings, self.max_neighbours)
+        self._csr = (indptr, indices)
+        # The one-rings as CSR rows too (the edges are sorted by source): the numba kernel's length unit.
+        self._csr1 = (np.concatenate([[0], np.cumsum(valence.numpy())]).astype(np.int64), dst.numpy().astype(np.int32))
         dev = self.device
         self.width = width
         self.fit_width = int(fit.shape[0])
@@ -332,6 +374,23 @@ class CurvatureOperator:
         self._partial = (cnt < 5).to(dev)
         self._any_partial = bool(self._partial.any())
         self._inv_count = (1.0 / cnt.clamp_min(1).to(dtype)).to(dev)
+        self._referenced_np = referenced.numpy()
+        # Faces around each vertex, as CSR rows (the numba kernel's normals).
+        corner_v = f.reshape(-1).numpy()
+        order = np.argsort(corner_v, kind="stable")
+        self._vf = (np.concatenate([[0], np.cumsum(np.bincount(corner_v, minlength=n))]).astype(np.int64),
+                    (order // 3).astype(np.int32))
+        self._faces_np = np.ascontiguousarray(f.numpy().astype(np.int32))
+        if backend == "numba":
+            from ._fast_curvature import NUMBA_AVAILABLE
+
+            if not NUMBA_AVAILABLE:
+                raise ParameterError("backend: 'numba' needs numba (pip install 'torch_arelief[fast]')")
+            if self.device.type != "cpu" or self.smoothing or compile:
+                raise ParameterError(
+                    f"backend: 'numba' runs on the CPU without tensor smoothing or torch.compile; got "
+                    f"device={self.device}, smoothing={self.smoothing}, compile={compile}")
+        self._valid = (torch.arange(self.fit_width).unsqueeze(1) < cnt.unsqueeze(0)).to(dev)   # (Kf, V)
 
     def __repr__(self) -> str:
         return (f"CurvatureOperator(V={self.num_vertices}, F={self.num_faces}, rings={self.rings}, "
@@ -380,11 +439,28 @@ class CurvatureOperator:
         single = getattr(vertices, "ndim", None) == 2
         x = self.check_frames(vertices)
         with torch.no_grad():
-            k1, k2, bad, n = self._run(x.permute(0, 2, 1).contiguous())
-        n = n.permute(0, 2, 1)
+            if self.resolved_backend == "numba":
+                from ._fast_curvature import fit_frames
+
+                k1, k2, bad, n = fit_frames(x, self._faces_np, self._vf, self._csr, self._csr1,
+                                            self._referenced_np, self.same_side)
+            else:
+                k1, k2, bad, n = self._run(x.permute(0, 2, 1).contiguous())
+                n = n.permute(0, 2, 1)
         if single:
             return TorchCurvatures(k1[0], k2[0], bad[0], n[0])
         return TorchCurvatures(k1, k2, bad, n)
+
+    @property
+    def resolved_backend(self) -> str:
+        """``"numba"`` or ``"torch"``: what runs. ``"auto"`` takes the numba kernel on the CPU when
+        numba is installed, without tensor smoothing and without ``compile``."""
+        if self.backend != "auto":
+            return self.backend
+        from ._fast_curvature import NUMBA_AVAILABLE
+
+        ok = NUMBA_AVAILABLE and self.device.type == "cpu" and not self.smoothing and not self.compile
+        return "numba" if ok else "torch"
 
     def vertex_normals(self, vertices: Any) -> torch.Tensor:
         """Area-weighted unit vertex normals ``(T, V, 3)`` of the frames (0 where undefined)."""
@@ -446,6 +522,15 @@ class CurvatureOperator:
         # The frame scaled by 1 / s gives the unit-free coordinates in one product each.
         si = inv_s.unsqueeze(1)
         u, v, w = (_dot3(d, (e * si).unsqueeze(2), 1) for e in (t1, t2, n))   # (T, Kf, V)
+        if self.same_side:
+            # libigl's projection-plane check: a neighbour whose normal faces away from the
+            # vertex's (the far side of a thin part or a crease inside a wide ring) leaves the
+            # fit, unless fewer than 5 would remain. A zero offset adds nothing to the normal
+            # equations, so leaving is zeroing.
+            keep = _dot3(_take(n, self._geo).view(T, 3, Kf, V), n.unsqueeze(2), 1) > 0   # (T, Kf, V)
+            enough = (keep & self._valid).sum(1, keepdim=True) >= 5
+            keep = keep | ~enough
+            u, v, w = (torch.where(keep, t, torch.zeros_like(t)) for t in (u, v, w))
         m = [t.sum(1) for t in _moments(u, v, w)]
         A, b = _normal_equations(m)
         one, zero = torch.ones_like(s), torch.zeros_like(s)
