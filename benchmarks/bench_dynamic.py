@@ -211,11 +211,11 @@ def coherence(quick: bool) -> dict[str, Any]:
 
     # Each shot: (parameters -> (sequence, cameras, static)), continuity origins and steps, the even path.
     shots_def = {
-        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), [0.0, 40.0], [0.25, 0.5, 1.0],
+        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), [0.0, 40.0, 90.0, 200.0], [0.25, 0.5, 1.0],
                               list(np.arange(n_even) * 2.0)),
         "zoom (bunny)": (lambda ts: (bseq, [cam0.orbit(distance=cam0.distance * float(np.exp(t))) for t in ts], True),
-                         [0.0, -0.2], [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
-        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), [0.3, 0.6], [0.01, 0.02, 0.04],
+                         [0.0, -0.1, -0.2, -0.3], [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
+        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), [0.2, 0.3, 0.45, 0.6], [0.01, 0.02, 0.04],
                          list(0.2 + 0.02 * np.arange(n_even))),
     }
     table: dict[str, Any] = {}
