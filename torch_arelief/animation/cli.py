@@ -84,8 +84,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=4, help="frames per curvature / raster batch")
     p.add_argument("--device", default=None, help="where curvature runs (cpu, cuda)")
     p.add_argument("--compile", action="store_true",
-                   help="torch.compile the per-frame curvature (about 4x faster on CPU, after a one-off "
-                        "compile of a minute or more; needs a C++ compiler)")
+                   help="run the per-frame curvature through the torch backend under torch.compile (for CUDA; "
+                        "on the CPU the default numba kernel is faster; a one-off compile of a minute or more)")
     return p
 
 
