@@ -24,14 +24,18 @@ pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install '
 SIZE = (32, 40)
 
 
-def _ops(model) -> list[str]:
-    ops = []
+def _nodes(model) -> list:
+    nodes = []
     for node in model.graph.node:
-        ops.append(node.op_type)
+        nodes.append(node)
         for attr in node.attribute:
             if attr.g is not None:
-                ops += [n.op_type for n in attr.g.node]
-    return ops
+                nodes += list(attr.g.node)
+    return nodes
+
+
+def _ops(model) -> list[str]:
+    return [n.op_type for n in _nodes(model)]
 
 
 @pytest.fixture(scope="module")
@@ -48,14 +52,22 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     assert props["torch_arelief.graph"] == "runtime"
     ops = _ops(model)
     # none of the operators the profile found slow, and no shape arithmetic on the image path
-    for slow in ("GridSample", "Pad", "Shape", "Expand", "ConstantOfShape"):
+    for slow in ("GridSample", "Pad", "Expand", "ConstantOfShape"):
         assert slow not in ops, (key, slow)
+    # a Shape only gives a Reshape its target (the flat GatherElements lookup back to (B, 1, H, W)): no arithmetic
+    nodes = _nodes(model)
+    shapes = {o for n in nodes if n.op_type == "Shape" for o in n.output}
+    for n in nodes:
+        for j, i in enumerate(n.input):
+            if i in shapes:
+                assert n.op_type == "Reshape" and j == 1, (key, n.op_type)
     # float32 data throughout (integers only for axes, shapes and index bounds)
     assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
                                                               onnx.TensorProto.INT32}
-    if key in ("cel", "xtoon", "relief"):
-        # one If for the non-finite policy on the inputs, one for the descriptor's containment
-        assert ops.count("If") == 2 and "Gather" in ops or key == "relief"
+    # one If for the whole frame: the non-finite policy and the descriptor's containment in its exact branch
+    assert ops.count("If") == 1
+    if key in ("cel", "xtoon"):
+        assert "GatherElements" in ops and "Gather" not in ops
     dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 

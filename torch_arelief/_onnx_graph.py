@@ -67,13 +67,15 @@ class _Graph:
     counter: list[int] = field(default_factory=lambda: [0])
     consts: dict[Any, str] = field(default_factory=dict)
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
+    finite: bool = False   # True in the If branch that runs only on all-finite inputs
+    strips: bool = False   # blur four-channel stacks as row strips (NCHWc-friendly)
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.strips)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -136,16 +138,34 @@ def _gaussian(sigma: float, truncate: float) -> np.ndarray:
 def _blur(g: _Graph, x: str, channels: int, kernel: np.ndarray, grow: int) -> str:
     """Separable zero-padded correlation of each of ``channels`` channels, output grown by ``grow`` px a side.
 
-    Depthwise ``Conv`` (``group = channels``) with the padding in ``pads``: the
+    The channels are folded into the batch axis (``Reshape`` aliases, no copy)
+    so that one one-channel ``Conv`` pair filters them all: onnxruntime's grouped
+    convolution loops over the groups through im2col and costs three times as
+    much per channel (measured). The padding is the ``pads`` attribute: the
     runtime pads on the fly instead of writing a padded copy.
     """
     k = len(kernel)
-    r = (k - 1) // 2
-    p = r + grow
-    wh = g.const(np.tile(kernel.reshape(1, 1, 1, k), (channels, 1, 1, 1)), hint="gauss_w")
-    wv = g.const(np.tile(kernel.reshape(1, 1, k, 1), (channels, 1, 1, 1)), hint="gauss_h")
-    y = g.op("Conv", [x, wh], group=channels, pads=[0, p, 0, p], kernel_shape=[1, k])
-    return g.op("Conv", [y, wv], group=channels, pads=[p, 0, p, 0], kernel_shape=[k, 1])
+    p = (k - 1) // 2 + grow
+    y = x if channels == 1 else g.op("Reshape", [x, g.const([-1, 1, 0, 0], np.int64, "shape")])
+    import os
+    if channels == 1 or not os.environ.get("ARV_STRIPS"):
+        y = g.op("Conv", [y, g.const(kernel.reshape(1, 1, 1, k), hint="gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k])
+    else:
+        y = _hblur_strips(g, y, kernel, p, grow)
+    y = g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
+    return y if channels == 1 else g.op("Reshape", [y, g.const([-1, channels, 0, 0], np.int64, "shape")])
+
+
+def _hblur_strips(g: _Graph, x: str, kernel: np.ndarray, p: int, grow: int) -> str:
+    k = len(kernel)
+    shape = g.op("Shape", [x])
+    h = g.op("Slice", [shape, g.const([2], np.int64, "st"), g.const([3], np.int64, "en")])
+    w = g.op("Slice", [shape, g.const([3], np.int64, "st"), g.const([4], np.int64, "en")])
+    rows = g.op("Reshape", [x, g.op("Concat", [g.const([-1, 16, 1], np.int64), w], axis=0)])
+    wt = g.const(np.tile(kernel.reshape(1, 1, 1, k), (16, 1, 1, 1)), hint="gauss_w16")
+    y = g.op("Conv", [rows, wt], group=16, pads=[0, p, 0, p], kernel_shape=[1, k])
+    w2 = g.op("Add", [w, g.const([2 * grow], np.int64)])
+    return g.op("Reshape", [y, g.op("Concat", [g.const([-1, 1], np.int64), h, w2], axis=0)])
 
 
 def _crop(g: _Graph, x: str, axis: int) -> str:
@@ -154,31 +174,45 @@ def _crop(g: _Graph, x: str, axis: int) -> str:
                           g.const([axis], np.int64, "ax")])
 
 
-def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0) -> str:
+def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+                    masked: bool = True) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
-    Measured choices (onnxruntime 1.32, CPU time per 1024^2 frame, one thread):
-    a one-channel ``Conv`` costs a third of a grouped 3-channel one per channel
-    (the grouped kernel loops over groups through im2col), so each channel of
-    ``m n`` is blurred on its own; the central differences as 1x3 and 3x1
-    one-channel ``Conv`` nodes cost half the 3 -> 6 channel 3x3 one, and
-    ``1 / scale`` rides in their weights.
+    Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): a
+    one-channel ``Conv`` costs a third of a grouped three-channel one per
+    channel, and half of a one-channel ``Conv`` whose channels were folded into
+    the batch axis, so each channel of ``m n`` is blurred on its own; the
+    central differences are 3x3 one-channel ``Conv`` nodes without padding on
+    the Gaussian output grown by one pixel (no crop), ``1 / scale`` in their
+    weights. ``masked=False`` leaves out the ``mask > 0`` test where the caller
+    multiplies the result by the mask anyway (it is 0 there).
     """
+    import os
+    var = os.environ.get("ARV_D", "sep")
     kernel = _gaussian(sigma, truncate)
     den = g.op("Max", [_blur(g, mask, 1, kernel, 1), g.const(_MASS_EPS)])
+    kx3 = np.zeros((1, 1, 3, 3), np.float64)
+    kx3[0, 0, 1] = [-0.5, 0.0, 0.5]
+    ky3 = kx3.transpose(0, 1, 3, 2)
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
     terms = []
-    for nc in g.split(normal, [1, 1, 1], axis=1):
-        n = g.op("Div", [_blur(g, g.op("Mul", [nc, mask]), 1, kernel, 1), den])  # (B, 1, H + 2, W + 2)
-        for d in (_crop(g, g.op("Conv", [n, kx], kernel_shape=[1, 3]), 2),
-                  _crop(g, g.op("Conv", [n, ky], kernel_shape=[3, 1]), 3)):
-            terms.append(g.op("Mul", [d, d]))
+    for nc in g.split(g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
+        n = g.op("Div", [_blur(g, nc, 1, kernel, 1), den])  # (B, 1, H + 2, W + 2)
+        if var == "3x3x1":
+            ds = [g.op("Conv", [n, g.const(kx3 / scale, hint="dx3")], kernel_shape=[3, 3]),
+                  g.op("Conv", [n, g.const(ky3 / scale, hint="dy3")], kernel_shape=[3, 3])]
+        else:
+            ds = [_crop(g, g.op("Conv", [n, kx], kernel_shape=[1, 3]), 2),
+                  _crop(g, g.op("Conv", [n, ky], kernel_shape=[3, 1]), 3)]
+        terms += [g.op("Mul", [d, d]) for d in ds]
     sq = terms[0]
     for t in terms[1:]:
         sq = g.op("Add", [sq, t])
     eps2 = (_NORM_EPS / scale) ** 2
-    keep = g.op("And", [g.op("Greater", [sq, g.const(eps2)]), g.op("Greater", [mask, g.const(0.0)])])
+    keep = g.op("Greater", [sq, g.const(eps2)])
+    if masked:
+        keep = g.op("And", [keep, g.op("Greater", [mask, g.const(0.0)])])
     return g.op("Where", [keep, g.op("Sqrt", [sq]), g.const(0.0)])
 
 
@@ -194,33 +228,28 @@ def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
     return g.op("Where", [ok, normal, zero]), g.op("Where", [ok, mask, zero])
 
 
-def _apply_policy(g: _Graph, inputs: dict[str, str]) -> None:
+def _policy_exact(g: _Graph, inputs: dict[str, str]) -> None:
     """The library's non-finite policy (``styles.lambert._check_inputs``), in place on ``inputs``.
 
     A pixel whose normal(s) or mask hold a NaN/inf is background: mask 0 and
-    values 0 there, so it neither shows nor spreads. Inside an ``If`` like the
-    descriptor's containment: finite frames pay two sums, not the per-pixel test.
+    values 0 there, so it neither shows nor spreads. Written into the exact
+    branch of the graph's ``If`` only: finite frames pay two sums, not this.
     """
     names = [f for f in inputs if f != "convexity"]
     if "mask" not in names or len(names) < 2:
         return
-
-    def exact(sub: _Graph) -> list[str]:
-        any_bad = None
-        for f in names:
-            x = inputs[f]
-            bad = sub.op("Cast", [sub.op("Or", [sub.op("IsNaN", [x]), sub.op("IsInf", [x])])], to=1)
-            if sub.opset >= 18:
-                bad = sub.op("ReduceMax", [bad, sub.const([1], np.int64, "axes")], keepdims=1)
-            else:
-                bad = sub.op("ReduceMax", [bad], axes=[1], keepdims=1)
-            any_bad = bad if any_bad is None else sub.op("Max", [any_bad, bad])
-        ok = sub.op("Not", [sub.op("Cast", [any_bad], to=9)])
-        zero = sub.const(0.0)
-        return [sub.op("Where", [ok, inputs[f], zero]) for f in names]
-
-    outs = _guarded(g, [inputs[f] for f in names], lambda sub: [inputs[f] for f in names], exact)
-    inputs.update(zip(names, outs))
+    any_bad = None
+    for f in names:
+        x = inputs[f]
+        bad = g.op("Cast", [g.op("Or", [g.op("IsNaN", [x]), g.op("IsInf", [x])])], to=1)
+        if g.opset >= 18:
+            bad = g.op("ReduceMax", [bad, g.const([1], np.int64, "axes")], keepdims=1)
+        else:
+            bad = g.op("ReduceMax", [bad], axes=[1], keepdims=1)
+        any_bad = bad if any_bad is None else g.op("Max", [any_bad, bad])
+    ok = g.op("Not", [g.op("Cast", [any_bad], to=9)])
+    zero = g.const(0.0)
+    inputs.update({f: g.op("Where", [ok, inputs[f], zero]) for f in names})
 
 
 def _finite_only(g: _Graph, x: str) -> str:
@@ -239,18 +268,23 @@ def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
 
 def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]],
              exact: Callable[[_Graph], list[str]]) -> list[str]:
-    """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph."""
+    """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph.
+
+    The fast branch's graph has ``finite = True`` (its builders leave every
+    non-finite test out), the exact one ``finite = False``.
+    """
     import onnx.helper as oh
     from onnx import TensorProto
 
     cond = _all_finite(g, check)
     branches = []
     outs_names: list[str] = []
-    for build in (fast, exact):
+    for build, finite in ((fast, True), (exact, False)):
         sub = g.sub()
+        sub.finite = finite
         outs = build(sub)
         ids = []
-        for o in outs:  # branch outputs get their own names (an Identity is free: it aliases)
+        for o in outs:  # branch outputs get their own names
             ids.append(sub.op("Identity", [o]))
         branches.append(oh.make_graph(sub.nodes, g.name("branch"), [],
                                       [oh.make_tensor_value_info(i, TensorProto.FLOAT, None) for i in ids]))
@@ -260,39 +294,38 @@ def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]
 
 
 def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
-               truncate: float) -> tuple[str, str]:
-    """``S = D tanh(L / scale)`` as its two channels ``(s1, s2)``, each ``(B, 1, H, W)``.
+               truncate: float, masked: bool = True) -> str:
+    """``S = D tanh(L / scale)``, ``(B, 2, H, W)``.
 
     ``convexity`` is any ``(B, 2, H, W)`` tensor name: the G-buffer input, or
-    one an image-space estimate of D wrote earlier in the graph.
+    one an image-space estimate of D wrote earlier in the graph. In the exact
+    branch (``g.finite`` False) the non-finite normals and convexity values are
+    contained per pixel first, as ``relief`` does.
     """
-    def finish(sub: _Graph, n: str, m: str, d: str) -> list[str]:
-        ln = sub.op("Tanh", [curvedness_core(sub, n, m, sigma, truncate, scale)])
-        d1, d2 = sub.split(d, [1, 1], axis=1)
-        return [sub.op("Mul", [d1, ln]), sub.op("Mul", [d2, ln])]
-
-    def exact(sub: _Graph) -> list[str]:
-        n, m = _contain(sub, normal, mask)
-        return finish(sub, n, m, _finite_only(sub, convexity))
-
-    s1, s2 = _guarded(g, [normal, convexity], lambda sub: finish(sub, normal, mask, convexity), exact)
-    return s1, s2
+    if not g.finite:
+        normal, mask = _contain(g, normal, mask)
+        convexity = _finite_only(g, convexity)
+    ln = g.op("Tanh", [curvedness_core(g, normal, mask, sigma, truncate, scale, masked)])
+    return g.op("Mul", [convexity, ln])
 
 
 def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
-    def exact(sub: _Graph) -> list[str]:
-        n, m = _contain(sub, normal, mask)
-        return [curvedness_core(sub, n, m, sigma, truncate)]
-
-    return _guarded(g, [normal], lambda sub: [curvedness_core(sub, normal, mask, sigma, truncate)], exact)[0]
+    if not g.finite:
+        normal, mask = _contain(g, normal, mask)
+    return curvedness_core(g, normal, mask, sigma, truncate)
 
 
 # ---------------------------------------------------------------- lookups
 def _bilinear_table(tex: np.ndarray) -> np.ndarray:
-    """``(C, h, w)`` texture -> ``((h-1)(w-1), 4C)`` coefficients ``a, b, c, d`` per cell, channel-major."""
-    t = tex.astype(np.float64)
+    """``(C, h, w)`` texture -> ``(h w, 4C)`` coefficients ``a, b, c, d`` per texel, channel-major.
+
+    One cell per texel: the last row and column continue the border (their
+    ``b``, ``c``, ``d`` are 0), so a coordinate clamped to ``[0, w - 1]`` indexes
+    the table directly (``x0 = floor(x)``, no clamp of the cell index).
+    """
+    t = np.pad(tex.astype(np.float64), ((0, 0), (0, 1), (0, 1)), mode="edge")
     t00, t01, t10, t11 = t[:, :-1, :-1], t[:, :-1, 1:], t[:, 1:, :-1], t[:, 1:, 1:]
-    coef = np.stack([t00, t01 - t00, t10 - t00, t11 - t01 - t10 + t00])  # (4, C, h-1, w-1)
+    coef = np.stack([t00, t01 - t00, t10 - t00, t11 - t01 - t10 + t00])  # (4, C, h, w)
     c = tex.shape[0]
     return coef.transpose(2, 3, 1, 0).reshape(-1, 4 * c).astype(np.float32)  # cell-major, then (channel, coef)
 
@@ -307,9 +340,10 @@ class _Table:
     half_h: str
     max_x: str    # w - 1 (the clip bound of the coordinate)
     max_y: str
-    cell_x: str   # w - 2 (the last cell's column)
-    cell_y: str
-    row: str      # w - 1 cells per row
+    half: str     # (1, 2, 1, 1): half_w, half_h
+    row: str      # (1, 2, 1, 1): 1, w (the cell index of (x0, y0) is x0 + w y0)
+    width: str    # w
+    rows: list[str] = field(default_factory=list)  # the table's 4C columns, each as a (1, h w) row
 
 
 def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
@@ -321,58 +355,61 @@ def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = N
         table = table.astype(np.float64)
         table[:, 0::4] -= np.asarray(offset, np.float64)[None, :]
         table = table.astype(np.float32)
+    rows = [g.const(np.ascontiguousarray(table[:, j]).reshape(1, -1), hint="lut") for j in range(4 * c)]
     return _Table(g.const(table, hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
-                  g.const(w - 1), g.const(h - 1), g.const(w - 2), g.const(h - 2), g.const(w - 1))
+                  g.const(w - 1), g.const(h - 1), g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
+                  g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows)
 
 
 def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
     """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
-    def sl(t: str, starts: Sequence[int], ends: Sequence[int]) -> str:
+    def sl(t: str, starts: Sequence[int], ends: Sequence[int], axis: int) -> str:
         return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
-                              g.const([1, 2], np.int64, "ax")])
+                              g.const([axis], np.int64, "ax")])
 
-    big = 2**62
-    t00, t01 = sl(tex, [0, 0], [-1, -1]), sl(tex, [0, 1], [-1, big])
-    t10, t11 = sl(tex, [1, 0], [big, -1]), sl(tex, [1, 1], [big, big])
+    def shift(t: str, axis: int) -> str:  # t[i + 1] along axis, the last one repeated (the border)
+        return g.op("Concat", [sl(t, [1], [2**62], axis), sl(t, [-1], [2**62], axis)], axis=axis)
+
+    t00 = tex
+    t01, t10 = shift(tex, 2), shift(tex, 1)
+    t11 = shift(t10, 2)
     b = g.op("Sub", [t01, t00])
     c = g.op("Sub", [t10, t00])
     d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
     a = t00 if offset is None else g.op("Sub", [t00, g.const(np.asarray(offset).reshape(-1, 1, 1))])
     coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (a, b, c, d)],
-                axis=0)  # (4, C, h-1, w-1)
+                axis=0)  # (4, C, h, w)
     table = g.op("Reshape", [g.op("Transpose", [coef], perm=[2, 3, 1, 0]), g.const([-1, 4 * channels], np.int64)])
     shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
     h = g.op("Gather", [shape, g.const(1, np.int64)], axis=0)
     w = g.op("Gather", [shape, g.const(2, np.int64)], axis=0)
     wm1, hm1 = g.sub_(w, 1.0), g.sub_(h, 1.0)
-    return _Table(table, channels, g.mul(wm1, 0.5), g.mul(hm1, 0.5), wm1, hm1, g.sub_(w, 2.0), g.sub_(h, 2.0), wm1)
+    hw, hh = g.mul(wm1, 0.5), g.mul(hm1, 0.5)
+
+    def pair(x: str, y: str) -> str:
+        return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [v, g.const([1], np.int64)]) for v in (x, y)], axis=0),
+                                g.const([1, 2, 1, 1], np.int64)])
+
+    rows = [g.op("Reshape", [x, g.const([1, -1], np.int64, "shape")])
+            for x in g.split(g.op("Transpose", [table]), [1] * (4 * channels), axis=0)]
+    return _Table(table, channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
 
 
-def lookup(g: _Graph, tab: _Table, gx: str, gy: str, *, finite: bool = False) -> list[str]:
-    """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
-
-    ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
-    height (-1 = row 0), as ``grid_sample``'s grid; the pixel coordinate is
-    ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
-    steps between neighbouring texels, where a different rounding of the
-    coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
-    ``finite=True`` promises finite coordinates (the descriptor is contained);
-    otherwise the index is clipped after the cast, so that a NaN coordinate
-    reads some texel (and its NaN weight makes the pixel NaN, as in torch)
-    instead of indexing outside the table.
-    """
-    zero = g.const(0.0)
-    ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
-    iy = g.op("Clip", [g.op("Mul", [g.add(gy, 1.0), tab.half_h]), zero, tab.max_y])
-    x0 = g.op("Min", [g.op("Floor", [ix]), tab.cell_x])
-    y0 = g.op("Min", [g.op("Floor", [iy]), tab.cell_y])
-    fx = g.op("Sub", [ix, x0])
-    fy = g.op("Sub", [iy, y0])
-    idx = g.op("Cast", [g.op("Add", [g.op("Mul", [y0, tab.row]), x0])], to=6)  # int32: half the bytes of int64
-    if not finite:
+def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str]:
+    """The bilinear values at the cell indices ``cell`` (float) and fractions ``fx``, ``fy``: one ``Gather``."""
+    idx = g.op("Cast", [cell], to=6)  # int32: half the bytes of int64
+    if not g.finite:  # a NaN coordinate (the exact branch only) reads texel 0; its NaN weight shows
         idx = g.op("Max", [idx, g.const(0, np.int32)])
-    coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
-    parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
+    import os
+    if os.environ.get("ARV_G", "ge") == "ge":
+        # GatherElements of one (1, N) row per coefficient: a tight per-element loop, where Gather
+        # copies each index's block through a call (measured 15-20x slower per element)
+        shape = g.op("Shape", [idx])
+        flat = g.op("Reshape", [idx, g.const([1, -1], np.int64, "shape")])
+        parts = [g.op("Reshape", [g.op("GatherElements", [r, flat], axis=1), shape]) for r in tab.rows]
+    else:
+        coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
+        parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
     out = []
     for ch in range(tab.channels):
         a, b, c, d = parts[4 * ch: 4 * ch + 4]
@@ -382,9 +419,39 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str, *, finite: bool = False) ->
     return out
 
 
-def arm_lookup(g: _Graph, tab: _Table, s1: str, s2: str) -> list[str]:
-    """``arm.arm_lookup``: grid ``(x, y) = (s1, -s2)``."""
-    return lookup(g, tab, s1, g.op("Neg", [s2]), finite=True)
+def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
+    """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
+
+    ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
+    height (-1 = row 0), as ``grid_sample``'s grid; the pixel coordinate is
+    ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
+    steps between neighbouring texels, where a different rounding of the
+    coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
+    In the exact branch the index is clipped after the cast, so that a NaN
+    coordinate reads some texel (and its NaN weight makes the pixel NaN, as in
+    torch) instead of indexing outside the table.
+    """
+    zero = g.const(0.0)
+    ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
+    iy = g.op("Clip", [g.op("Mul", [g.add(gy, 1.0), tab.half_h]), zero, tab.max_y])
+    x0, y0 = g.op("Floor", [ix]), g.op("Floor", [iy])
+    cell = g.op("Add", [x0, g.op("Mul", [y0, tab.width])])  # exact: integers below 2^24
+    return _interpolate(g, tab, cell, g.op("Sub", [ix, x0]), g.op("Sub", [iy, y0]))
+
+
+def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
+    """``arm.arm_lookup`` of the descriptor ``s`` ``(B, 2, H, W)``: grid ``(x, y) = (s1, -s2)``.
+
+    Both coordinates in one two-channel chain; clipping to ``[-1, 1]`` before
+    the scaling gives the coordinates ``grid_sample``'s border clamp gives,
+    with the same rounding (``(x + 1) / 2`` is exact).
+    """
+    q = g.add(g.mul(g.clip(s, -1.0, 1.0), np.array([1.0, -1.0]).reshape(1, 2, 1, 1)), 1.0)
+    xy = g.op("Mul", [q, tab.half])
+    x0y0 = g.op("Floor", [xy])
+    fx, fy = g.split(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
+    # the cell index x0 + w y0 as a 1x1 Conv of the two channels (exact: integers below 2^24)
+    return _interpolate(g, tab, g.op("Conv", [x0y0, tab.row]), fx, fy)
 
 
 # ------------------------------------------------------------- compositing
@@ -454,11 +521,12 @@ def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
 # ----------------------------------------------------------------- styles
 def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
                      truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
-    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate)
+    # every caller multiplies the looked-up values by the mask (or its > 0 test): no mask test in L
+    s = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate, masked=False)
     tex = arm.texture if hasattr(arm, "texture") else arm
     c = int(tex.shape[0])
     tab = input_table(g, arm_input, c, offset) if arm_input else baked_table(g, tex, offset)
-    return arm_lookup(g, tab, s1, s2)
+    return arm_lookup(g, tab, s)
 
 
 def _cel(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
@@ -603,8 +671,7 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
 
 
 def _relief_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
-    return g.op("Concat", [s1, s2], axis=1)
+    return descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
 
 
 def _curvedness_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
@@ -653,9 +720,16 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     if arm_input:
         c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
         graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
+    def branch(sub: _Graph) -> list[str]:
+        ins = dict(inputs)
+        if not sub.finite:
+            _policy_exact(sub, ins)
+        return [build(sub, module, ins, light, arm)]
+
+    # one If for the whole frame: the sums of every input decide whether it is finite
+    check = [inputs[f] for f in fields] + ([light] if light else []) + ([arm] if arm else [])
     try:
-        _apply_policy(g, inputs)
-        out = build(g, module, inputs, light, arm)
+        out = _guarded(g, check, branch, branch)[0]
     except Unsupported:
         return None
     g.nodes.append(oh.make_node("Identity", [out], [output]))
