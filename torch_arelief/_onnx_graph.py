@@ -68,14 +68,13 @@ class _Graph:
     consts: dict[Any, str] = field(default_factory=dict)
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
     finite: bool = False   # True in the If branch that runs only on all-finite inputs
-    strips: bool = False   # blur four-channel stacks as row strips (NCHWc-friendly)
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.strips)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -135,37 +134,19 @@ def _gaussian(sigma: float, truncate: float) -> np.ndarray:
     return gaussian_kernels1d(sigma, truncate, dtype=torch.float64)[0].float().numpy()
 
 
-def _blur(g: _Graph, x: str, channels: int, kernel: np.ndarray, grow: int) -> str:
-    """Separable zero-padded correlation of each of ``channels`` channels, output grown by ``grow`` px a side.
+def _blur(g: _Graph, x: str, kernel: np.ndarray, grow: int) -> str:
+    """Separable zero-padded correlation of a one-channel image, output grown by ``grow`` px a side.
 
-    The channels are folded into the batch axis (``Reshape`` aliases, no copy)
-    so that one one-channel ``Conv`` pair filters them all: onnxruntime's grouped
-    convolution loops over the groups through im2col and costs three times as
-    much per channel (measured). The padding is the ``pads`` attribute: the
-    runtime pads on the fly instead of writing a padded copy.
+    One-channel ``Conv`` nodes: onnxruntime's grouped convolution loops over the
+    groups through im2col and costs three times as much per channel, and a
+    one-channel ``Conv`` over channels folded into the batch axis twice as much
+    (measured). The padding is the ``pads`` attribute: the runtime pads on the
+    fly instead of writing a padded copy.
     """
     k = len(kernel)
     p = (k - 1) // 2 + grow
-    y = x if channels == 1 else g.op("Reshape", [x, g.const([-1, 1, 0, 0], np.int64, "shape")])
-    import os
-    if channels == 1 or not os.environ.get("ARV_STRIPS"):
-        y = g.op("Conv", [y, g.const(kernel.reshape(1, 1, 1, k), hint="gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k])
-    else:
-        y = _hblur_strips(g, y, kernel, p, grow)
-    y = g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
-    return y if channels == 1 else g.op("Reshape", [y, g.const([-1, channels, 0, 0], np.int64, "shape")])
-
-
-def _hblur_strips(g: _Graph, x: str, kernel: np.ndarray, p: int, grow: int) -> str:
-    k = len(kernel)
-    shape = g.op("Shape", [x])
-    h = g.op("Slice", [shape, g.const([2], np.int64, "st"), g.const([3], np.int64, "en")])
-    w = g.op("Slice", [shape, g.const([3], np.int64, "st"), g.const([4], np.int64, "en")])
-    rows = g.op("Reshape", [x, g.op("Concat", [g.const([-1, 16, 1], np.int64), w], axis=0)])
-    wt = g.const(np.tile(kernel.reshape(1, 1, 1, k), (16, 1, 1, 1)), hint="gauss_w16")
-    y = g.op("Conv", [rows, wt], group=16, pads=[0, p, 0, p], kernel_shape=[1, k])
-    w2 = g.op("Add", [w, g.const([2 * grow], np.int64)])
-    return g.op("Reshape", [y, g.op("Concat", [g.const([-1, 1], np.int64), h, w2], axis=0)])
+    y = g.op("Conv", [x, g.const(kernel.reshape(1, 1, 1, k), hint="gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k])
+    return g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
 
 
 def _crop(g: _Graph, x: str, axis: int) -> str:
@@ -178,37 +159,29 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
                     masked: bool = True) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
-    Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): a
-    one-channel ``Conv`` costs a third of a grouped three-channel one per
-    channel, and half of a one-channel ``Conv`` whose channels were folded into
-    the batch axis, so each channel of ``m n`` is blurred on its own; the
-    central differences are 3x3 one-channel ``Conv`` nodes without padding on
-    the Gaussian output grown by one pixel (no crop), ``1 / scale`` in their
-    weights. ``masked=False`` leaves out the ``mask > 0`` test where the caller
+    Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): each
+    channel of ``m n`` is blurred on its own (see :func:`_blur`); the central
+    differences are 1x3 and 3x1 one-channel ``Conv`` nodes (cheaper than 3x3
+    ones with zero rows), ``1 / scale`` in their weights, and their squares are
+    summed before the one-pixel margins are cropped (two ``Slice`` nodes, not
+    six). ``masked=False`` leaves out the ``mask > 0`` test where the caller
     multiplies the result by the mask anyway (it is 0 there).
     """
-    import os
-    var = os.environ.get("ARV_D", "sep")
     kernel = _gaussian(sigma, truncate)
-    den = g.op("Max", [_blur(g, mask, 1, kernel, 1), g.const(_MASS_EPS)])
-    kx3 = np.zeros((1, 1, 3, 3), np.float64)
-    kx3[0, 0, 1] = [-0.5, 0.0, 0.5]
-    ky3 = kx3.transpose(0, 1, 3, 2)
+    den = g.op("Max", [_blur(g, mask, kernel, 1), g.const(_MASS_EPS)])
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
-    terms = []
+    xs, ys = [], []
     for nc in g.split(g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
-        n = g.op("Div", [_blur(g, nc, 1, kernel, 1), den])  # (B, 1, H + 2, W + 2)
-        if var == "3x3x1":
-            ds = [g.op("Conv", [n, g.const(kx3 / scale, hint="dx3")], kernel_shape=[3, 3]),
-                  g.op("Conv", [n, g.const(ky3 / scale, hint="dy3")], kernel_shape=[3, 3])]
-        else:
-            ds = [_crop(g, g.op("Conv", [n, kx], kernel_shape=[1, 3]), 2),
-                  _crop(g, g.op("Conv", [n, ky], kernel_shape=[3, 1]), 3)]
-        terms += [g.op("Mul", [d, d]) for d in ds]
-    sq = terms[0]
-    for t in terms[1:]:
-        sq = g.op("Add", [sq, t])
+        n = g.op("Div", [_blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
+        dx = g.op("Conv", [n, kx], kernel_shape=[1, 3])  # (B, 1, H + 2, W)
+        dy = g.op("Conv", [n, ky], kernel_shape=[3, 1])  # (B, 1, H, W + 2)
+        xs.append(g.op("Mul", [dx, dx]))
+        ys.append(g.op("Mul", [dy, dy]))
+    # the margins cropped once, after the sums (two Slices instead of six)
+    sx = g.op("Add", [g.op("Add", [xs[0], xs[1]]), xs[2]])
+    sy = g.op("Add", [g.op("Add", [ys[0], ys[1]]), ys[2]])
+    sq = g.op("Add", [_crop(g, sx, 2), _crop(g, sy, 3)])
     eps2 = (_NORM_EPS / scale) ** 2
     keep = g.op("Greater", [sq, g.const(eps2)])
     if masked:
@@ -334,7 +307,6 @@ def _bilinear_table(tex: np.ndarray) -> np.ndarray:
 class _Table:
     """A texture ready for :func:`lookup`: its coefficient table and size (constants or graph values)."""
 
-    table: str
     channels: int
     half_w: str   # (w - 1) / 2
     half_h: str
@@ -356,7 +328,7 @@ def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = N
         table[:, 0::4] -= np.asarray(offset, np.float64)[None, :]
         table = table.astype(np.float32)
     rows = [g.const(np.ascontiguousarray(table[:, j]).reshape(1, -1), hint="lut") for j in range(4 * c)]
-    return _Table(g.const(table, hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
+    return _Table(c, g.const((w - 1) / 2), g.const((h - 1) / 2),
                   g.const(w - 1), g.const(h - 1), g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
                   g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows)
 
@@ -377,9 +349,9 @@ def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | No
     c = g.op("Sub", [t10, t00])
     d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
     a = t00 if offset is None else g.op("Sub", [t00, g.const(np.asarray(offset).reshape(-1, 1, 1))])
-    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (a, b, c, d)],
-                axis=0)  # (4, C, h, w)
-    table = g.op("Reshape", [g.op("Transpose", [coef], perm=[2, 3, 1, 0]), g.const([-1, 4 * channels], np.int64)])
+    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([1], np.int64, "axes")]) for x in (a, b, c, d)],
+                axis=1)  # (C, 4, h, w): row 4 ch + j is coefficient j of channel ch
+    table = g.op("Reshape", [coef, g.const([4 * channels, -1], np.int64, "shape")])
     shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
     h = g.op("Gather", [shape, g.const(1, np.int64)], axis=0)
     w = g.op("Gather", [shape, g.const(2, np.int64)], axis=0)
@@ -390,9 +362,8 @@ def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | No
         return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [v, g.const([1], np.int64)]) for v in (x, y)], axis=0),
                                 g.const([1, 2, 1, 1], np.int64)])
 
-    rows = [g.op("Reshape", [x, g.const([1, -1], np.int64, "shape")])
-            for x in g.split(g.op("Transpose", [table]), [1] * (4 * channels), axis=0)]
-    return _Table(table, channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
+    rows = g.split(table, [1] * (4 * channels), axis=0)
+    return _Table(channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
 
 
 def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str]:
@@ -400,16 +371,13 @@ def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[st
     idx = g.op("Cast", [cell], to=6)  # int32: half the bytes of int64
     if not g.finite:  # a NaN coordinate (the exact branch only) reads texel 0; its NaN weight shows
         idx = g.op("Max", [idx, g.const(0, np.int32)])
-    import os
-    if os.environ.get("ARV_G", "ge") == "ge":
-        # GatherElements of one (1, N) row per coefficient: a tight per-element loop, where Gather
-        # copies each index's block through a call (measured 15-20x slower per element)
-        shape = g.op("Shape", [idx])
-        flat = g.op("Reshape", [idx, g.const([1, -1], np.int64, "shape")])
-        parts = [g.op("Reshape", [g.op("GatherElements", [r, flat], axis=1), shape]) for r in tab.rows]
-    else:
-        coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
-        parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
+    # GatherElements of one (1, N) row per coefficient: onnxruntime runs it as a tight per-element
+    # loop, where Gather copies each index's block through a call (measured 15-20x slower per
+    # element), and the coefficients come out as separate (B, 1, H, W) images: no Split of a
+    # channels-last (B, 1, H, W, 4) tensor. The Shape gives the flat results back their shape.
+    shape = g.op("Shape", [idx])
+    flat = g.op("Reshape", [idx, g.const([1, -1], np.int64, "shape")])
+    parts = [g.op("Reshape", [g.op("GatherElements", [r, flat], axis=1), shape]) for r in tab.rows]
     out = []
     for ch in range(tab.channels):
         a, b, c, d = parts[4 * ch: 4 * ch + 4]
@@ -446,7 +414,10 @@ def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
     the scaling gives the coordinates ``grid_sample``'s border clamp gives,
     with the same rounding (``(x + 1) / 2`` is exact).
     """
-    q = g.add(g.mul(g.clip(s, -1.0, 1.0), np.array([1.0, -1.0]).reshape(1, 2, 1, 1)), 1.0)
+    c = g.clip(s, -1.0, 1.0)
+    # (x + 1, 1 - y) as one 1x1 Conv with bias: 1 x + 0 y is exact, then one rounding of + 1, as torch
+    q = g.op("Conv", [c, g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
+                      g.const(np.array([1.0, 1.0]), hint="one")])
     xy = g.op("Mul", [q, tab.half])
     x0y0 = g.op("Floor", [xy])
     fx, fy = g.split(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
@@ -590,15 +561,15 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
         # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
         # averages at the scale, I from them, then I averaged with the same mass
         kernel = _gaussian(smoothing, DEFAULT_TRUNCATE)
-        mass = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(_MASS_EPS)])
-        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), 1, kernel, 0)
+        mass = g.op("Max", [_blur(g, mask, kernel, 0), g.const(_MASS_EPS)])
+        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), kernel, 0)
                              for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
         normal = _normalize3(g, ns, 1e-12)
-        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), 1, kernel, 0), mass])
+        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])
     d = g.clip(n_dot_l(g, normal, _light(g, m, light)), 0.0, 1.0)
     inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
     if smoothing > 0:
-        inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), 1, kernel, 0), mass])
+        inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), kernel, 0), mass])
     if m.temperature is None:
         v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
     else:
@@ -614,6 +585,11 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
     return composite(g, chans, inputs["mask"], m.background)
 
 
+def _rsqrt_norm(g: _Graph, x: str, eps2: float) -> str:
+    """``rsqrt(max(|x|^2, eps^2))`` of a ``(B, 3, H, W)`` tensor, ``(B, 1, H, W)``."""
+    return g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [_sum_channels(g, g.op("Mul", [x, x])), g.const(eps2)])])])
+
+
 def _normalize3(g: _Graph, x: str, eps2: float) -> str:
     # x * rsqrt(max(|x|^2, eps^2)), as styles.exaggerated._safe_normalize writes it
     sq = _sum_channels(g, g.op("Mul", [x, x]))
@@ -627,8 +603,8 @@ def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: 
     out = []
     for i in range(num_scales + 1):
         kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
-        den = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(1e-6)])
-        f = g.op("Concat", [g.op("Div", [_blur(g, c, 1, kernel, 0), den]) for c in mn], axis=1)
+        den = g.op("Max", [_blur(g, mask, kernel, 0), g.const(1e-6)])
+        f = g.op("Concat", [g.op("Div", [_blur(g, c, kernel, 0), den]) for c in mn], axis=1)
         out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
     return out
 
@@ -643,20 +619,27 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
     else:
         scales = g.split(inputs["smoothed_normals"], [3] * (b + 1), axis=1) if b > 0 else [inputs["smoothed_normals"]]
     eps2 = _EPS * _EPS
-    n = [_normalize3(g, s, eps2) for s in scales]
+    # n_s = x_s r_s with r_s = rsqrt(max(|x_s|^2, eps^2)) is never written out: every use of n_s is
+    # linear in it (n.l, n (n.l), n_i . proj), so the one-channel r_s scales the one-channel results
+    inv = [_rsqrt_norm(g, x, eps2) for x in scales]
     lt = _light(g, m, light)
     k = scale_weights(b, m.lam).double().tolist()
-    total = g.mul(n_dot_l(g, n[b], lt), k[b])
+    ndl = {b: g.op("Mul", [n_dot_l(g, scales[b], lt), inv[b]])}
+    total = g.mul(ndl[b], k[b])
     if b > 0:
         lw = _light_weight(g, lt)
         detail = None
         for i in range(b):
-            coarse = n[i + 1]
-            proj = g.op("Sub", [lw, g.op("Mul", [coarse, n_dot_l(g, coarse, lt)])])
-            lp = _normalize3(g, proj, eps2)
-            dot = _sum_channels(g, g.op("Mul", [n[i], lp]))
-            c = g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0)
-            term = g.mul(c, k[i])
+            j = i + 1  # the coarser scale
+            if j not in ndl:
+                ndl[j] = g.op("Mul", [n_dot_l(g, scales[j], lt), inv[j]])
+            proj = g.op("Sub", [lw, g.op("Mul", [scales[j], g.op("Mul", [ndl[j], inv[j]])])])
+            # n_i . (proj / |proj|) as (x_i . proj) r_i / |proj|: no unit vector written out
+            rp = _rsqrt_norm(g, proj, eps2)
+            dot = g.op("Mul", [g.op("Mul", [_sum_channels(g, g.op("Mul", [scales[i], proj])), inv[i]]), rp])
+            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0
+            term = g.clip(g.mul(dot, float(m.contrast) * k[i]), -k[i], k[i]) if k[i] > 0 else \
+                g.mul(g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0), k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
         if m.arm is None:  # r = 1: the weights already sum to 1
