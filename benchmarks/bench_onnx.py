@@ -12,14 +12,19 @@
 * ``startup``: load to first frame (1024^2) of a session: the traced graph, the
   runtime graph, and the runtime graph saved optimised (``save_optimized``)
   then loaded with ``optimization="none"``.
-* ``profile`` (only when asked for): onnxruntime's profiler on cel, ms per
-  frame by operator type, traced against runtime graph.
+* ``profile`` (only when asked for): onnxruntime's profiler on each style of
+  ``--styles``, ms per frame by operator type and the number of nodes, traced
+  against runtime graph.
 * ``compile``: ``torch.compile`` (inductor) of cel on the CPU through the
   reference backend against eager, with the compile time.
 
 Medians of ``repeats`` interleaved rounds (every variant once per round) after
 warm-up, so that the ratios of a row come from the same stretch of a noisy
 machine; sessions use ``OnnxShader``'s defaults (no thread spinning).
+
+Targets (``targets`` of the result, from the ``styles`` rows): cel at most
+30 ms and at most 8x the fused torch path at 1024^2, every style at least 3x
+faster than the traced export (the best of the runtime graph's two levels).
 """
 from __future__ import annotations
 
@@ -258,19 +263,43 @@ def profile_ops(path: Path | str, feed: dict[str, Any], threads: int, runs: int 
     return {k: v / runs for k, v in sorted(per_op.items(), key=lambda kv: -kv[1])}
 
 
-def _profile_rows(models: _Models, size: int, threads: int) -> list[dict[str, Any]]:
+def _profile_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int) -> list[dict[str, Any]]:
+    import onnx
+
     from torch_arelief.onnx import OnnxShader
 
-    module = models.module("cel")
-    g = _gbuffer(size)
     rows = []
-    for graph in ("traced", "runtime"):
-        path = models.path("cel", graph)
-        feed = _feed(OnnxShader(path, threads=threads), g, module)
-        ops = profile_ops(path, feed, threads)
-        rows.append({"style": "cel", "graph": graph, "size": size, "threads": threads, "total_ms": sum(ops.values()),
-                     "ops_ms": ops})
+    for style in styles:
+        module = models.module(style)
+        g = _gbuffer(size, _scales(style))
+        for graph in ("traced", "runtime"):
+            path = models.path(style, graph)
+            feed = _feed(OnnxShader(path, threads=threads), g, module)
+            ops = profile_ops(path, feed, threads)
+            model = onnx.load(str(path))
+            # nodes of the frame: the graph's, with the If's finite branch instead of the If
+            nodes = [n for n in model.graph.node if n.op_type != "If"]
+            nodes += [x for n in model.graph.node if n.op_type == "If"
+                      for a in n.attribute if a.name == "then_branch" for x in a.g.node]
+            rows.append({"style": style, "graph": graph, "size": size, "threads": threads,
+                         "total_ms": sum(ops.values()), "nodes": len(nodes), "ops_ms": ops})
     return rows
+
+
+def _targets(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+
+    def add(name: str, value: float | None, limit: float, op: str) -> None:
+        ok = None if value is None else (value >= limit if op == ">=" else value <= limit)
+        out.append({"target": name, "value": value, "op": op, "limit": limit, "pass": ok})
+
+    for r in rows:
+        best = min(r["runtime_extended_ms"], r["runtime_all_ms"])
+        if r["style"] == "cel":
+            add(f"onnxruntime cel ms ({r['size']}^2, {r['threads']} threads)", best, 30.0, "<=")
+            add(f"onnxruntime cel / torch fused ({r['size']}^2)", r["runtime_vs_torch"], 8.0, "<=")
+        add(f"onnxruntime {r['style']}: speed-up vs traced export ({r['size']}^2)", r["speedup_vs_traced"], 3.0, ">=")
+    return out
 
 
 def _compile_rows(size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
@@ -308,12 +337,14 @@ def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = (
         if "startup" in parts:
             out["startup"] = _startup_rows(models, ("cel",) if quick else ("cel", "xtoon"), main_size, cores)
         if "profile" in parts:
-            out["profile"] = _profile_rows(models, main_size, cores)
+            out["profile"] = _profile_rows(models, ("cel",) if quick else styles, main_size, cores)
         if "compile" in parts and not quick:
             out["compile"] = _compile_rows(512, cores, repeats)
     set_threads(cores)
     cel = next((r for r in out.get("rows", []) if r["style"] == "cel"), None)
     out["ms"] = None if cel is None else min(cel["runtime_extended_ms"], cel["runtime_all_ms"])
+    if out.get("rows") and not quick:
+        out["targets"] = _targets(out["rows"])
     out["size"] = main_size
     out["machine"] = machine_info()
     return out
@@ -330,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     res = bench_onnx(quick=a.quick, repeats=a.repeats, parts=tuple(a.parts.split(",")),
                      styles=tuple(a.styles.split(",")), threads=a.threads)
-    for part in ("rows", "sweep", "startup", "profile", "compile"):
+    for part in ("rows", "sweep", "startup", "profile", "compile", "targets"):
         for r in res.get(part, []):
             print(part, json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
     if a.out:

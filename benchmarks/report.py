@@ -112,12 +112,19 @@ def render_onnx(res: dict[str, Any]) -> list[str]:
             for r in res["startup"]) + ").")
     for r in res.get("profile", []):
         top = ", ".join(f"{k} {_f(v)}" for k, v in list(r["ops_ms"].items())[:6])
+        nodes = f" ({r['nodes']} nodes)" if "nodes" in r else ""
         out.append(f"Profile of the {r['graph']} {r['style']} graph at {r['size']}², {r['threads']} threads "
-                   f"(onnxruntime's profiler, ms per frame by operator): {_f(r['total_ms'])} ms in nodes; {top}.")
+                   f"(onnxruntime's profiler, ms per frame by operator): {_f(r['total_ms'])} ms in nodes{nodes}; {top}.")
     for r in res.get("compile", []):
         out.append(f"torch.compile (inductor, CPU) of {r['style']} at {r['size']}²: {_f(r['inductor_ms'])} ms against "
                    f"{_f(r['eager_ms'])} ms eager ({_f(r['compiled_vs_eager'], 2)}×; compiling took {_f(r['compile_s'])} s).")
     if res.get("startup") or res.get("compile") or res.get("profile"):
+        out.append("")
+    if res.get("targets"):
+        out += ["| onnxruntime target | value | limit | holds |", "|---|---|---|---|"]
+        for t in res["targets"]:
+            holds = "-" if t["pass"] is None else ("yes" if t["pass"] else "no")
+            out.append(f"| {t['target']} | {_f(t['value'])} | {t['op']} {t['limit']} | {holds} |")
         out.append("")
     return out
 
