@@ -437,22 +437,36 @@ def _bg_values(background: Any) -> list[float] | None:
     return vals
 
 
-def composite(g: _Graph, channels: list[str], mask: str, background: Any) -> str:
-    """``compose.composite`` on per-channel images; returns the ``(B, C', H, W)`` output."""
+def _affine(g: _Graph, x: str, scale: float, offset: float) -> str:
+    """``x * scale + offset``, leaving out a multiplication by 1 and an addition of 0."""
+    if scale != 1.0:
+        x = g.mul(x, scale)
+    return x if offset == 0.0 else g.add(x, offset)
+
+
+def composite(g: _Graph, channels: list[str], mask: str, background: Any,
+              affine: Sequence[tuple[float, float]] | None = None) -> str:
+    """``compose.composite`` of the per-channel images ``channels[c] * scale_c + offset_c``.
+
+    Returns the ``(B, C', H, W)`` output. Over a background colour it is written
+    ``m (x - bg) + bg`` with the affine map and the ``- bg`` folded into one
+    multiply-add (four passes per channel at most, none for a unit scale and
+    a zero offset), where ``x m + (1 - m) bg`` takes five.
+    """
     bg = _bg_values(background)
     c = len(channels)
+    aff = list(affine) if affine is not None else [(1.0, 0.0)] * c
     if bg is None:
         fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
-        outs = [g.op("Mul", [ch, fg]) for ch in channels] + [mask]
+        outs = [g.op("Mul", [_affine(g, ch, a, b), fg]) for ch, (a, b) in zip(channels, aff)] + [mask]
         return g.op("Concat", outs, axis=1)
     if len(bg) == 1:
         bg = bg * c
     elif len(bg) != c:
         if c != 1:
             raise Unsupported("background channels")
-        channels = channels * len(bg)
-    inv = g.sub_(1.0, mask)
-    outs = [g.op("Add", [g.op("Mul", [ch, mask]), g.op("Mul", [inv, g.const(v)])]) for ch, v in zip(channels, bg)]
+        channels, aff = channels * len(bg), aff * len(bg)
+    outs = [_affine(g, g.op("Mul", [_affine(g, ch, a, b - v), mask]), 1.0, v) for ch, (a, b), v in zip(channels, aff, bg)]
     return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
 
 
@@ -478,10 +492,10 @@ def _light_weight(g: _Graph, light: list[str]) -> str:
                             g.const([1, 3, 1, 1], np.int64)])
 
 
-def _sum_channels(g: _Graph, x: str, channels: int = 3) -> str:
-    """``x.sum(1, keepdim=True)`` as a 1x1 ``Conv`` with unit weights: a third of ``ReduceSum`` over the
+def _sum_channels(g: _Graph, x: str, channels: int = 3, weight: float = 1.0) -> str:
+    """``weight * x.sum(1, keepdim=True)`` as a 1x1 ``Conv``: a third of ``ReduceSum`` over the
     channel axis of an NCHW tensor (measured), which reduces with a stride."""
-    return g.op("Conv", [x, g.const(np.ones((1, channels, 1, 1), np.float32), hint="ones")])
+    return g.op("Conv", [x, g.const(np.full((1, channels, 1, 1), weight, np.float32), hint="ones")])
 
 
 def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
@@ -525,10 +539,10 @@ def _lambert(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
 
     nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
     a = float(m.ambient)
-    shade = g.add(g.mul(g.op("Relu", [nl]), 1.0 - a), a)
     alb = _colour(m.albedo, "albedo", torch.zeros(1, dtype=torch.float64)).flatten().tolist()
-    chans = [shade] if alb == [1.0] else [g.mul(shade, v) for v in alb]
-    return composite(g, chans, inputs["mask"], m.background)
+    # albedo (relu(n.l) (1 - a) + a), folded into the composite's multiply-add
+    shade = g.op("Relu", [nl])
+    return composite(g, [shade] * len(alb), inputs["mask"], m.background, [((1.0 - a) * v, a * v) for v in alb])
 
 
 def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None) -> str:
@@ -539,13 +553,30 @@ def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | No
     return _relief_channels(g, m, inputs, m.arm, m.sigma, m.scale, DEFAULT_TRUNCATE, arm)[0]
 
 
+def _relief_in(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None, lo: float, hi: float | None) -> str:
+    """The one-channel relief clamped to ``[lo, hi]``; no clamp where a baked ARM's texels lie there
+    already (a bilinear value is a convex combination of four texels)."""
+    r = _one_channel_relief(g, m, inputs, arm)
+    tex = m.arm.texture.detach()
+    if arm is None and float(tex.min()) >= lo and (hi is None or float(tex.max()) <= hi):
+        return r
+    return g.clip(r, lo, hi)
+
+
 def _xtoon(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
     nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
     t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
     # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
     gx = g.sub_(g.mul(t, 2.0), 1.0)
     gy = g.sub_(1.0, g.mul(r, 2.0))
+    c = int(m.toon.shape[0])
+    bg = _bg_values(m.background)
+    if bg is not None and len(bg) in (1, c):
+        # the background folded into the table (it holds v - bg): out = m (v - bg) + bg
+        bg = bg * c if len(bg) == 1 else bg
+        chans = lookup(g, baked_table(g, m.toon, offset=bg), gx, gy)
+        return composite(g, chans, inputs["mask"], m.background, [(1.0, v) for v in bg])
     chans = lookup(g, baked_table(g, m.toon), gx, gy)
     return composite(g, chans, inputs["mask"], m.background)
 
@@ -554,7 +585,7 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
     from .relief import DEFAULT_TRUNCATE
     from .styles.counter import _MASS_EPS, _colours
 
-    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
     normal, mask = inputs["normal"], inputs["mask"]
     smoothing = float(getattr(m, "smoothing", 0.0) or 0.0)
     if smoothing > 0:
@@ -564,9 +595,12 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
         mass = g.op("Max", [_blur(g, mask, kernel, 0), g.const(_MASS_EPS)])
         ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), kernel, 0)
                              for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
-        normal = _normalize3(g, ns, 1e-12)
+        # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
+        ndl = g.op("Mul", [n_dot_l(g, ns, _light(g, m, light)), _rsqrt_norm(g, ns, 1e-12)])
         r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])
-    d = g.clip(n_dot_l(g, normal, _light(g, m, light)), 0.0, 1.0)
+    else:
+        ndl = n_dot_l(g, normal, _light(g, m, light))
+    d = g.clip(ndl, 0.0, 1.0)
     inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
     if smoothing > 0:
         inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), kernel, 0), mass])
@@ -578,11 +612,8 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
     dk, lt = dark.flatten().tolist(), lit.flatten().tolist()
     c = max(len(dk), len(lt))
     dk, lt = (dk * c if len(dk) == 1 else dk), (lt * c if len(lt) == 1 else lt)
-    if dk == [0.0] and lt == [1.0]:
-        chans = [v]
-    else:
-        chans = [g.add(g.mul(v, hi - lo), lo) for lo, hi in zip(dk, lt)]
-    return composite(g, chans, inputs["mask"], m.background)
+    # dark + v (lit - dark), folded into the composite's multiply-add
+    return composite(g, [v] * c, inputs["mask"], m.background, [(hi - lo, lo) for lo, hi in zip(dk, lt)])
 
 
 def _rsqrt_norm(g: _Graph, x: str, eps2: float) -> str:
@@ -636,21 +667,22 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
             proj = g.op("Sub", [lw, g.op("Mul", [scales[j], g.op("Mul", [ndl[j], inv[j]])])])
             # n_i . (proj / |proj|) as (x_i . proj) r_i / |proj|: no unit vector written out
             rp = _rsqrt_norm(g, proj, eps2)
-            dot = g.op("Mul", [g.op("Mul", [_sum_channels(g, g.op("Mul", [scales[i], proj])), inv[i]]), rp])
-            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0
-            term = g.clip(g.mul(dot, float(m.contrast) * k[i]), -k[i], k[i]) if k[i] > 0 else \
-                g.mul(g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0), k[i])
+            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0, a k_i in the sum's weights
+            ak = float(m.contrast) * k[i] if k[i] > 0 else float(m.contrast)
+            dot = _sum_channels(g, g.op("Mul", [scales[i], proj]), weight=ak)
+            dot = g.op("Mul", [g.op("Mul", [dot, inv[i]]), rp])
+            term = g.clip(dot, -k[i], k[i]) if k[i] > 0 else g.mul(g.clip(dot, -1.0, 1.0), k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
         if m.arm is None:  # r = 1: the weights already sum to 1
             total = g.op("Add", [total, detail])
         else:  # styles.exaggerated: renormalised over the terms present
-            rr = g.op("Max", [_one_channel_relief(g, m, inputs, arm), g.const(0.0)])
+            rr = _relief_in(g, m, inputs, arm, 0.0, None)
             num = g.op("Add", [total, g.op("Mul", [rr, detail])])
             total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
     a = float(m.ambient)
-    image = g.add(g.mul(g.add(g.mul(total, 0.5), 0.5), 1.0 - a), a)
-    return composite(g, [image], inputs["mask"], m.background)
+    # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add
+    return composite(g, [total], inputs["mask"], m.background, [(0.5 * (1.0 - a), 0.5 * (1.0 - a) + a)])
 
 
 def _relief_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
