@@ -601,11 +601,17 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
     else:
         ndl = n_dot_l(g, normal, _light(g, m, light))
     d = g.clip(ndl, 0.0, 1.0)
-    inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
+    # (1 - r) d + r (1 - d) = d + r (1 - 2 d): four passes, not five
+    inten = g.op("Add", [d, g.op("Mul", [r, g.add(g.mul(d, -2.0), 1.0)])])
     if smoothing > 0:
-        inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), kernel, 0), mass])
+        inten_m = _blur(g, g.op("Mul", [inten, mask]), kernel, 0)
+        if m.temperature is None:  # I / mass > 1/2 as I > mass / 2 (mass > 0): no division
+            v = g.op("Cast", [g.op("Greater", [inten_m, g.mul(mass, 0.5)])], to=1)
+        else:
+            inten = g.op("Div", [inten_m, mass])
     if m.temperature is None:
-        v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
+        if smoothing <= 0:
+            v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
     else:
         v = g.op("Sigmoid", [g.op("Div", [g.sub_(inten, 0.5), g.const(float(m.temperature))])])
     dark, lit = _colours(m.colors, torch.zeros(1, dtype=torch.float64))
