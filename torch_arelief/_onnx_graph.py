@@ -68,13 +68,14 @@ class _Graph:
     consts: dict[Any, str] = field(default_factory=dict)
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
     finite: bool = False   # True in the If branch that runs only on all-finite inputs
+    hoisted: dict[str, str] = field(default_factory=dict)  # values computed before the If, by what they are
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -171,8 +172,9 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     den = g.op("Max", [_blur(g, mask, kernel, 1), g.const(_MASS_EPS)])
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+    mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
     xs, ys = [], []
-    for nc in g.split(g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
+    for nc in g.split(mn or g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
         n = g.op("Div", [_blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
         dx = g.op("Conv", [n, kx], kernel_shape=[1, 3])  # (B, 1, H + 2, W)
         dy = g.op("Conv", [n, ky], kernel_shape=[3, 1])  # (B, 1, H, W + 2)
@@ -182,11 +184,17 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     sx = g.op("Add", [g.op("Add", [xs[0], xs[1]]), xs[2]])
     sy = g.op("Add", [g.op("Add", [ys[0], ys[1]]), ys[2]])
     sq = g.op("Add", [_crop(g, sx, 2), _crop(g, sy, 3)])
+    return _finish_l(g, sq, mask, scale, masked)
+
+
+def _finish_l(g: _Graph, sq: str, mask: str, scale: float, masked: bool) -> str:
     eps2 = (_NORM_EPS / scale) ** 2
     keep = g.op("Greater", [sq, g.const(eps2)])
     if masked:
         keep = g.op("And", [keep, g.op("Greater", [mask, g.const(0.0)])])
-    return g.op("Where", [keep, g.op("Sqrt", [sq]), g.const(0.0)])
+    # sqrt(sq) where kept, else 0: a multiplication by the cast test (onnxruntime's Where with a
+    # scalar branch runs on one thread, 2 ms at 1024^2 against 0.6 ms for Cast and Mul)
+    return g.op("Mul", [g.op("Sqrt", [sq]), g.op("Cast", [keep], to=1)])
 
 
 def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
@@ -316,6 +324,7 @@ class _Table:
     row: str      # (1, 2, 1, 1): 1, w (the cell index of (x0, y0) is x0 + w y0)
     width: str    # w
     rows: list[str] = field(default_factory=list)  # the table's 4C columns, each as a (1, h w) row
+    square: float | None = None  # (w - 1) / 2 of a baked square texture (h = w)
 
 
 def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
@@ -330,7 +339,7 @@ def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = N
     rows = [g.const(np.ascontiguousarray(table[:, j]).reshape(1, -1), hint="lut") for j in range(4 * c)]
     return _Table(c, g.const((w - 1) / 2), g.const((h - 1) / 2),
                   g.const(w - 1), g.const(h - 1), g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
-                  g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows)
+                  g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows, (w - 1) / 2 if h == w else None)
 
 
 def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
@@ -414,11 +423,19 @@ def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
     the scaling gives the coordinates ``grid_sample``'s border clamp gives,
     with the same rounding (``(x + 1) / 2`` is exact).
     """
-    c = g.clip(s, -1.0, 1.0)
-    # (x + 1, 1 - y) as one 1x1 Conv with bias: 1 x + 0 y is exact, then one rounding of + 1, as torch
-    q = g.op("Conv", [c, g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
-                      g.const(np.array([1.0, 1.0]), hint="one")])
-    xy = g.op("Mul", [q, tab.half])
+    if tab.square is not None:
+        # ((x + 1) (w - 1) / 2, (1 - y) (h - 1) / 2) as one 1x1 Conv with bias (onnxruntime folds a
+        # following Mul into the Conv anyway), clamped after it: the map is monotone and gives
+        # exactly w - 1 at x = 1, so the clamp is grid_sample's border; the Clip fuses into the Conv
+        xy = g.op("Conv", [s, g.const(np.array([[tab.square, 0.0], [0.0, -tab.square]]).reshape(2, 2, 1, 1),
+                                      hint="flip"), g.const(np.array([tab.square, tab.square]), hint="half")])
+        xy = g.clip(xy, 0.0, 2.0 * tab.square)
+    else:
+        c = g.clip(s, -1.0, 1.0)
+        # (x + 1, 1 - y) as one 1x1 Conv with bias: 1 x + 0 y is exact, then one rounding of + 1
+        q = g.op("Conv", [c, g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
+                          g.const(np.array([1.0, 1.0]), hint="one")])
+        xy = g.op("Mul", [q, tab.half])
     x0y0 = g.op("Floor", [xy])
     fx, fy = g.split(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
     # the cell index x0 + w y0 as a 1x1 Conv of the two channels (exact: integers below 2^24)
@@ -711,6 +728,18 @@ def _builders() -> dict[type, Callable[..., str]]:
             ExaggeratedShading: _exaggerated, ApparentRelief: _relief_module, Curvedness: _curvedness_module}
 
 
+def _uses_curvedness(module: Any) -> bool:
+    from .relief import ApparentRelief, Curvedness
+    from .styles.cel import CelShading
+    from .styles.counter import CounterShading
+    from .styles.exaggerated import ExaggeratedShading
+    from .styles.xtoon import XToonShading
+
+    if isinstance(module, ExaggeratedShading):
+        return module.arm is not None
+    return isinstance(module, (CelShading, XToonShading, CounterShading, ApparentRelief, Curvedness))
+
+
 def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
                 light_input: bool, out_channels: int) -> Any:
     """The ``onnx.ModelProto`` of ``module``'s forward, or ``None`` when this builder does not write it.
@@ -749,6 +778,12 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
 
     # one If for the whole frame: the sums of every input decide whether it is finite
     check = [inputs[f] for f in fields] + ([light] if light else []) + ([arm] if arm else [])
+    if "normal" in fields and "mask" in fields and _uses_curvedness(module):
+        # m n, which the curvedness needs anyway, computed before the If: its sum is finite only
+        # where both are (NaN * 0 and inf * 0 are NaN), so it replaces the sums of n and m
+        mn = g.op("Mul", ["normal", "mask"])
+        g.hoisted["normal*mask"] = mn
+        check = [mn] + [c for c in check if c not in ("normal", "mask")]
     try:
         out = _guarded(g, check, branch, branch)[0]
     except Unsupported:
