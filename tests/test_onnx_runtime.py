@@ -94,6 +94,37 @@ def test_nonfinite_inputs_take_the_exact_branch(outdir, key: str) -> None:
         assert both.all()  # the descriptor contains them: nothing non-finite comes out
 
 
+@pytest.mark.parametrize("key", ["cel", "xtoon", "exaggerated-gbuffer"])
+def test_nonfinite_mask_takes_the_exact_branch(outdir, key: str) -> None:
+    """A NaN/inf mask (also under a zero normal, where m n = NaN * 0 stands for both in the If's
+    condition) is background there, as the torch policy makes it; the rest matches torch."""
+    module = SOFT[key]().eval()
+    shader = OnnxShader(export_onnx(module, outdir / f"nfm-{key}.onnx", example_size=SIZE))
+    scales = getattr(module, "num_scales", 0) if "gbuffer" in key else 0
+    gb = _bumpy_gbuffer(2, 29, 35, scales=scales, seed=7)
+    gb.mask[0, 0, 12, 14] = float("nan")
+    gb.mask[1, 0, 0, 0] = float("inf")  # a background pixel: its normal is 0
+    assert gb.normal[1, :, 0, 0].abs().sum() == 0
+    ref = _torch_out(module, gb)
+    out = shader(**_feed(shader, gb, module))
+    assert torch.isfinite(ref).all() and torch.isfinite(out).all()
+    assert (out - ref).abs().max().item() <= 1e-5 * getattr(module, "contrast", 1.0)
+
+
+def test_nonfinite_light_input_runs(outdir) -> None:
+    """A NaN light (a graph input) sends the frame down the exact branch, whose lookups clamp the
+    cell index: the frame comes out (NaN where lit, as the NaN light makes it), no index error."""
+    module = SOFT["xtoon"]().eval()
+    path = _export(module, outdir / "nfl-xtoon.onnx", example_size=SIZE, light_input=True, graph="runtime")
+    shader = OnnxShader(path)
+    gb = _bumpy_gbuffer(1, 29, 35, seed=3)
+    feed = _feed(shader, gb, module)
+    feed["light"] = np.array([np.nan, 0.0, 1.0], np.float32)
+    out = shader(**feed)
+    assert tuple(out.shape[2:]) == (29, 35)
+    assert not torch.isfinite(torch.as_tensor(out)[:, :, gb.mask[0, 0] > 0]).all()
+
+
 VARIANTS = {
     "cel-rgba-no-background": lambda: build_shader("cel", arm=ARM.preset("colorcode", 32).texture.new_ones(4, 16, 16)
                                                    .mul_(torch.linspace(0, 1, 16)), background=None),

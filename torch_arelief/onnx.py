@@ -360,9 +360,10 @@ def session_options(*, threads: int | None = None, optimization: str = "extended
     Args:
         threads: intra-op threads (default: the cores this process may use).
         optimization: one of :data:`OPT_LEVELS`. ``"extended"`` is the default:
-            ``"all"`` (NCHWc layouts, CPU only) measured 10-15 % faster on cel
-            but up to 4.6x slower on the lighting styles, and onnxruntime-web
-            has only the levels up to extended.
+            ``"all"`` (NCHWc layouts, CPU only) measured no faster on the
+            runtime-shaped graphs (their convolutions are one-channel, which
+            NCHWc pads to 16 channels) and up to 1.3x slower on the lighting
+            styles, and onnxruntime-web has only the levels up to extended.
         spinning: let idle intra-op threads spin. Off by default: spinning
             helps only when nothing else runs between frames, and measured
             costs up to 60 % when onnxruntime alternates with torch or numba
