@@ -169,7 +169,8 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     multiplies the result by the mask anyway (it is 0 there).
     """
     kernel = _gaussian(sigma, truncate)
-    den = g.op("Max", [_blur(g, mask, kernel, 1), g.const(_MASS_EPS)])
+    # max(., eps) as a Clip: onnxruntime fuses a Conv and a following Clip into one node
+    den = g.clip(_blur(g, mask, kernel, 1), _MASS_EPS, None)
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
     mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
@@ -609,7 +610,7 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
         # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
         # averages at the scale, I from them, then I averaged with the same mass
         kernel = _gaussian(smoothing, DEFAULT_TRUNCATE)
-        mass = g.op("Max", [_blur(g, mask, kernel, 0), g.const(_MASS_EPS)])
+        mass = g.clip(_blur(g, mask, kernel, 0), _MASS_EPS, None)  # a Clip fuses into the Conv
         ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), kernel, 0)
                              for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
         # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
@@ -641,7 +642,8 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
 
 def _rsqrt_norm(g: _Graph, x: str, eps2: float) -> str:
     """``rsqrt(max(|x|^2, eps^2))`` of a ``(B, 3, H, W)`` tensor, ``(B, 1, H, W)``."""
-    return g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [_sum_channels(g, g.op("Mul", [x, x])), g.const(eps2)])])])
+    # max(., eps^2) as a Clip, which onnxruntime fuses into the summing Conv
+    return g.op("Reciprocal", [g.op("Sqrt", [g.clip(_sum_channels(g, g.op("Mul", [x, x])), eps2, None)])])
 
 
 def _normalize3(g: _Graph, x: str, eps2: float) -> str:
@@ -657,7 +659,7 @@ def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: 
     out = []
     for i in range(num_scales + 1):
         kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
-        den = g.op("Max", [_blur(g, mask, kernel, 0), g.const(1e-6)])
+        den = g.clip(_blur(g, mask, kernel, 0), 1e-6, None)
         f = g.op("Concat", [g.op("Div", [_blur(g, c, kernel, 0), den]) for c in mn], axis=1)
         out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
     return out
