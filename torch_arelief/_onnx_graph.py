@@ -6,25 +6,33 @@ per-pixel non-finite containment costs a third of the frame, the separable
 Gaussian and the central differences go through ``Pad`` copies and im2col, and
 dynamic shapes add shape-computation subgraphs. The graphs built here compute
 the same math (the reference, to float rounding) from the operators the
-runtime executes well:
+runtime executes well (each choice measured with onnxruntime's profiler):
 
-* the Gaussian of the stack ``[m, m n]`` as separable one-channel ``Conv``
-  nodes whose ``pads`` do the zero padding (no ``Pad`` node, no crop), one per
-  channel: onnxruntime's grouped (depthwise) convolution loops over the groups
-  through im2col and costs three times as much per channel (measured);
-* the central differences as small fixed 1x3 / 3x1 ``Conv`` nodes with
-  ``1 / scale`` in their weights, ``n . l`` and channel sums as 1x1 ``Conv``
-  nodes (a third of a ``ReduceSum`` over the channel axis);
-* a bilinear texture lookup as one ``Gather`` of precomputed per-texel
-  bilinear coefficients ``(a, b, c, d)`` (``v = a + b fx + c fy + d fx fy``),
-  indexed by ``y0 (w - 1) + x0``; with the ARM as a graph input the table is
-  built inside the graph from the texture (a few small ops on ``(C, h, w)``);
-* the non-finite containment inside an ``If``: two full-tensor sums tell
-  whether every normal and convexity value is finite (a sum of finite values
-  is finite unless it overflows, which only sends the frame down the exact
-  path), and only then the per-pixel ``IsNaN``/``IsInf`` chain runs;
-* no shape subgraphs on the image path (every shape is implied by
-  broadcasting and by the convolutions' ``pads``), float32 throughout.
+* the whole frame inside one ``If``: the sums of the inputs tell whether every
+  value is finite (a sum of finite values is finite unless it overflows, which
+  only sends the frame down the exact branch); the exact branch applies the
+  non-finite policy and the descriptor's containment per pixel first. The sum
+  of ``m n``, computed before the ``If`` because the curvedness needs it, stands
+  for the sums of ``n`` and ``m`` (``NaN * 0`` and ``inf * 0`` are NaN);
+* the Gaussian of the stack ``[m, m n]`` as one-channel ``Conv`` nodes whose
+  ``pads`` do the zero padding (no ``Pad`` node), the central differences as
+  1x3 / 3x1 ``Conv`` nodes with ``1 / scale`` in their weights, squared and
+  summed before the one-pixel margins are cropped;
+* a bilinear texture lookup as ``GatherElements`` of one ``(1, h w)`` row per
+  precomputed coefficient ``a, b, c, d`` (``v = a + b fx + c fy + d fx fy``) at
+  the cell ``x0 + w y0``: onnxruntime runs ``GatherElements`` as a tight
+  per-element loop where ``Gather`` copies each index's block through a call
+  (15-20x slower per element) and its channels-last result needs a strided
+  ``Split``. The last texel row and column continue the border, so a coordinate
+  clamped to ``[0, w - 1]`` needs no clamp of its cell; with the ARM as a graph
+  input the rows are built inside the graph (a few small ops on ``(C, h, w)``);
+* the composite as one multiply-add per channel with the style's affine map
+  (ambient, colours) and the background folded in; ``max(., eps)`` after a
+  ``Conv`` as a ``Clip`` (onnxruntime fuses it into the ``Conv``); no ``Where``
+  on the fast path (onnxruntime runs it on one thread); unit vectors that are
+  only dotted with something are never written out;
+* no shape arithmetic (one ``Shape`` gives the flat lookup results back their
+  shape), float32 throughout.
 
 The builder is organised as the library is: :func:`descriptor` takes the
 *name* of a convexity tensor, so another source of D (an image-space
@@ -189,6 +197,7 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
 
 
 def _finish_l(g: _Graph, sq: str, mask: str, scale: float, masked: bool) -> str:
+    """``L = sqrt(sq)`` where ``sq > eps^2`` (and, if ``masked``, ``mask > 0``), else 0."""
     eps2 = (_NORM_EPS / scale) ** 2
     keep = g.op("Greater", [sq, g.const(eps2)])
     if masked:
