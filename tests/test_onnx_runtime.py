@@ -24,14 +24,18 @@ pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install '
 SIZE = (32, 40)
 
 
-def _ops(model) -> list[str]:
-    ops = []
+def _nodes(model) -> list:
+    nodes = []
     for node in model.graph.node:
-        ops.append(node.op_type)
+        nodes.append(node)
         for attr in node.attribute:
             if attr.g is not None:
-                ops += [n.op_type for n in attr.g.node]
-    return ops
+                nodes += list(attr.g.node)
+    return nodes
+
+
+def _ops(model) -> list[str]:
+    return [n.op_type for n in _nodes(model)]
 
 
 @pytest.fixture(scope="module")
@@ -48,14 +52,22 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     assert props["torch_arelief.graph"] == "runtime"
     ops = _ops(model)
     # none of the operators the profile found slow, and no shape arithmetic on the image path
-    for slow in ("GridSample", "Pad", "Shape", "Expand", "ConstantOfShape"):
+    for slow in ("GridSample", "Pad", "Expand", "ConstantOfShape"):
         assert slow not in ops, (key, slow)
+    # a Shape only gives a Reshape its target (the flat GatherElements lookup back to (B, 1, H, W)): no arithmetic
+    nodes = _nodes(model)
+    shapes = {o for n in nodes if n.op_type == "Shape" for o in n.output}
+    for n in nodes:
+        for j, i in enumerate(n.input):
+            if i in shapes:
+                assert n.op_type == "Reshape" and j == 1, (key, n.op_type)
     # float32 data throughout (integers only for axes, shapes and index bounds)
     assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
                                                               onnx.TensorProto.INT32}
-    if key in ("cel", "xtoon", "relief"):
-        # one If for the non-finite policy on the inputs, one for the descriptor's containment
-        assert ops.count("If") == 2 and "Gather" in ops or key == "relief"
+    # one If for the whole frame: the non-finite policy and the descriptor's containment in its exact branch
+    assert ops.count("If") == 1
+    if key in ("cel", "xtoon"):
+        assert "GatherElements" in ops and "Gather" not in ops
     dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 
@@ -80,6 +92,37 @@ def test_nonfinite_inputs_take_the_exact_branch(outdir, key: str) -> None:
     assert (out[both] - ref[both]).abs().max().item() <= 1e-5
     if key in ("relief", "curvedness"):
         assert both.all()  # the descriptor contains them: nothing non-finite comes out
+
+
+@pytest.mark.parametrize("key", ["cel", "xtoon", "exaggerated-gbuffer"])
+def test_nonfinite_mask_takes_the_exact_branch(outdir, key: str) -> None:
+    """A NaN/inf mask (also under a zero normal, where m n = NaN * 0 stands for both in the If's
+    condition) is background there, as the torch policy makes it; the rest matches torch."""
+    module = SOFT[key]().eval()
+    shader = OnnxShader(export_onnx(module, outdir / f"nfm-{key}.onnx", example_size=SIZE))
+    scales = getattr(module, "num_scales", 0) if "gbuffer" in key else 0
+    gb = _bumpy_gbuffer(2, 29, 35, scales=scales, seed=7)
+    gb.mask[0, 0, 12, 14] = float("nan")
+    gb.mask[1, 0, 0, 0] = float("inf")  # a background pixel: its normal is 0
+    assert gb.normal[1, :, 0, 0].abs().sum() == 0
+    ref = _torch_out(module, gb)
+    out = shader(**_feed(shader, gb, module))
+    assert torch.isfinite(ref).all() and torch.isfinite(out).all()
+    assert (out - ref).abs().max().item() <= 1e-5 * getattr(module, "contrast", 1.0)
+
+
+def test_nonfinite_light_input_runs(outdir) -> None:
+    """A NaN light (a graph input) sends the frame down the exact branch, whose lookups clamp the
+    cell index: the frame comes out (NaN where lit, as the NaN light makes it), no index error."""
+    module = SOFT["xtoon"]().eval()
+    path = _export(module, outdir / "nfl-xtoon.onnx", example_size=SIZE, light_input=True, graph="runtime")
+    shader = OnnxShader(path)
+    gb = _bumpy_gbuffer(1, 29, 35, seed=3)
+    feed = _feed(shader, gb, module)
+    feed["light"] = np.array([np.nan, 0.0, 1.0], np.float32)
+    out = shader(**feed)
+    assert tuple(out.shape[2:]) == (29, 35)
+    assert not torch.isfinite(torch.as_tensor(out)[:, :, gb.mask[0, 0] > 0]).all()
 
 
 VARIANTS = {

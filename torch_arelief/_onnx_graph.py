@@ -6,25 +6,33 @@ per-pixel non-finite containment costs a third of the frame, the separable
 Gaussian and the central differences go through ``Pad`` copies and im2col, and
 dynamic shapes add shape-computation subgraphs. The graphs built here compute
 the same math (the reference, to float rounding) from the operators the
-runtime executes well:
+runtime executes well (each choice measured with onnxruntime's profiler):
 
-* the Gaussian of the stack ``[m, m n]`` as separable one-channel ``Conv``
-  nodes whose ``pads`` do the zero padding (no ``Pad`` node, no crop), one per
-  channel: onnxruntime's grouped (depthwise) convolution loops over the groups
-  through im2col and costs three times as much per channel (measured);
-* the central differences as small fixed 1x3 / 3x1 ``Conv`` nodes with
-  ``1 / scale`` in their weights, ``n . l`` and channel sums as 1x1 ``Conv``
-  nodes (a third of a ``ReduceSum`` over the channel axis);
-* a bilinear texture lookup as one ``Gather`` of precomputed per-texel
-  bilinear coefficients ``(a, b, c, d)`` (``v = a + b fx + c fy + d fx fy``),
-  indexed by ``y0 (w - 1) + x0``; with the ARM as a graph input the table is
-  built inside the graph from the texture (a few small ops on ``(C, h, w)``);
-* the non-finite containment inside an ``If``: two full-tensor sums tell
-  whether every normal and convexity value is finite (a sum of finite values
-  is finite unless it overflows, which only sends the frame down the exact
-  path), and only then the per-pixel ``IsNaN``/``IsInf`` chain runs;
-* no shape subgraphs on the image path (every shape is implied by
-  broadcasting and by the convolutions' ``pads``), float32 throughout.
+* the whole frame inside one ``If``: the sums of the inputs tell whether every
+  value is finite (a sum of finite values is finite unless it overflows, which
+  only sends the frame down the exact branch); the exact branch applies the
+  non-finite policy and the descriptor's containment per pixel first. The sum
+  of ``m n``, computed before the ``If`` because the curvedness needs it, stands
+  for the sums of ``n`` and ``m`` (``NaN * 0`` and ``inf * 0`` are NaN);
+* the Gaussian of the stack ``[m, m n]`` as one-channel ``Conv`` nodes whose
+  ``pads`` do the zero padding (no ``Pad`` node), the central differences as
+  1x3 / 3x1 ``Conv`` nodes with ``1 / scale`` in their weights, squared and
+  summed before the one-pixel margins are cropped;
+* a bilinear texture lookup as ``GatherElements`` of one ``(1, h w)`` row per
+  precomputed coefficient ``a, b, c, d`` (``v = a + b fx + c fy + d fx fy``) at
+  the cell ``x0 + w y0``: onnxruntime runs ``GatherElements`` as a tight
+  per-element loop where ``Gather`` copies each index's block through a call
+  (15-20x slower per element) and its channels-last result needs a strided
+  ``Split``. The last texel row and column continue the border, so a coordinate
+  clamped to ``[0, w - 1]`` needs no clamp of its cell; with the ARM as a graph
+  input the rows are built inside the graph (a few small ops on ``(C, h, w)``);
+* the composite as one multiply-add per channel with the style's affine map
+  (ambient, colours) and the background folded in; ``max(., eps)`` after a
+  ``Conv`` as a ``Clip`` (onnxruntime fuses it into the ``Conv``); no ``Where``
+  on the fast path (onnxruntime runs it on one thread); unit vectors that are
+  only dotted with something are never written out;
+* no shape arithmetic (one ``Shape`` gives the flat lookup results back their
+  shape), float32 throughout.
 
 The builder is organised as the library is: :func:`descriptor` takes the
 *name* of a convexity tensor, so another source of D (an image-space
@@ -67,13 +75,15 @@ class _Graph:
     counter: list[int] = field(default_factory=lambda: [0])
     consts: dict[Any, str] = field(default_factory=dict)
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
+    finite: bool = False   # True in the If branch that runs only on all-finite inputs
+    hoisted: dict[str, str] = field(default_factory=dict)  # values computed before the If, by what they are
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -133,19 +143,19 @@ def _gaussian(sigma: float, truncate: float) -> np.ndarray:
     return gaussian_kernels1d(sigma, truncate, dtype=torch.float64)[0].float().numpy()
 
 
-def _blur(g: _Graph, x: str, channels: int, kernel: np.ndarray, grow: int) -> str:
-    """Separable zero-padded correlation of each of ``channels`` channels, output grown by ``grow`` px a side.
+def _blur(g: _Graph, x: str, kernel: np.ndarray, grow: int) -> str:
+    """Separable zero-padded correlation of a one-channel image, output grown by ``grow`` px a side.
 
-    Depthwise ``Conv`` (``group = channels``) with the padding in ``pads``: the
-    runtime pads on the fly instead of writing a padded copy.
+    One-channel ``Conv`` nodes: onnxruntime's grouped convolution loops over the
+    groups through im2col and costs three times as much per channel, and a
+    one-channel ``Conv`` over channels folded into the batch axis twice as much
+    (measured). The padding is the ``pads`` attribute: the runtime pads on the
+    fly instead of writing a padded copy.
     """
     k = len(kernel)
-    r = (k - 1) // 2
-    p = r + grow
-    wh = g.const(np.tile(kernel.reshape(1, 1, 1, k), (channels, 1, 1, 1)), hint="gauss_w")
-    wv = g.const(np.tile(kernel.reshape(1, 1, k, 1), (channels, 1, 1, 1)), hint="gauss_h")
-    y = g.op("Conv", [x, wh], group=channels, pads=[0, p, 0, p], kernel_shape=[1, k])
-    return g.op("Conv", [y, wv], group=channels, pads=[p, 0, p, 0], kernel_shape=[k, 1])
+    p = (k - 1) // 2 + grow
+    y = g.op("Conv", [x, g.const(kernel.reshape(1, 1, 1, k), hint="gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k])
+    return g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
 
 
 def _crop(g: _Graph, x: str, axis: int) -> str:
@@ -154,32 +164,47 @@ def _crop(g: _Graph, x: str, axis: int) -> str:
                           g.const([axis], np.int64, "ax")])
 
 
-def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0) -> str:
+def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+                    masked: bool = True) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
-    Measured choices (onnxruntime 1.32, CPU time per 1024^2 frame, one thread):
-    a one-channel ``Conv`` costs a third of a grouped 3-channel one per channel
-    (the grouped kernel loops over groups through im2col), so each channel of
-    ``m n`` is blurred on its own; the central differences as 1x3 and 3x1
-    one-channel ``Conv`` nodes cost half the 3 -> 6 channel 3x3 one, and
-    ``1 / scale`` rides in their weights.
+    Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): each
+    channel of ``m n`` is blurred on its own (see :func:`_blur`); the central
+    differences are 1x3 and 3x1 one-channel ``Conv`` nodes (cheaper than 3x3
+    ones with zero rows), ``1 / scale`` in their weights, and their squares are
+    summed before the one-pixel margins are cropped (two ``Slice`` nodes, not
+    six). ``masked=False`` leaves out the ``mask > 0`` test where the caller
+    multiplies the result by the mask anyway (it is 0 there).
     """
     kernel = _gaussian(sigma, truncate)
-    den = g.op("Max", [_blur(g, mask, 1, kernel, 1), g.const(_MASS_EPS)])
+    # max(., eps) as a Clip: onnxruntime fuses a Conv and a following Clip into one node
+    den = g.clip(_blur(g, mask, kernel, 1), _MASS_EPS, None)
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
-    terms = []
-    for nc in g.split(normal, [1, 1, 1], axis=1):
-        n = g.op("Div", [_blur(g, g.op("Mul", [nc, mask]), 1, kernel, 1), den])  # (B, 1, H + 2, W + 2)
-        for d in (_crop(g, g.op("Conv", [n, kx], kernel_shape=[1, 3]), 2),
-                  _crop(g, g.op("Conv", [n, ky], kernel_shape=[3, 1]), 3)):
-            terms.append(g.op("Mul", [d, d]))
-    sq = terms[0]
-    for t in terms[1:]:
-        sq = g.op("Add", [sq, t])
+    mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
+    xs, ys = [], []
+    for nc in g.split(mn or g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
+        n = g.op("Div", [_blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
+        dx = g.op("Conv", [n, kx], kernel_shape=[1, 3])  # (B, 1, H + 2, W)
+        dy = g.op("Conv", [n, ky], kernel_shape=[3, 1])  # (B, 1, H, W + 2)
+        xs.append(g.op("Mul", [dx, dx]))
+        ys.append(g.op("Mul", [dy, dy]))
+    # the margins cropped once, after the sums (two Slices instead of six)
+    sx = g.op("Add", [g.op("Add", [xs[0], xs[1]]), xs[2]])
+    sy = g.op("Add", [g.op("Add", [ys[0], ys[1]]), ys[2]])
+    sq = g.op("Add", [_crop(g, sx, 2), _crop(g, sy, 3)])
+    return _finish_l(g, sq, mask, scale, masked)
+
+
+def _finish_l(g: _Graph, sq: str, mask: str, scale: float, masked: bool) -> str:
+    """``L = sqrt(sq)`` where ``sq > eps^2`` (and, if ``masked``, ``mask > 0``), else 0."""
     eps2 = (_NORM_EPS / scale) ** 2
-    keep = g.op("And", [g.op("Greater", [sq, g.const(eps2)]), g.op("Greater", [mask, g.const(0.0)])])
-    return g.op("Where", [keep, g.op("Sqrt", [sq]), g.const(0.0)])
+    keep = g.op("Greater", [sq, g.const(eps2)])
+    if masked:
+        keep = g.op("And", [keep, g.op("Greater", [mask, g.const(0.0)])])
+    # sqrt(sq) where kept, else 0: a multiplication by the cast test (onnxruntime's Where with a
+    # scalar branch runs on one thread, 2 ms at 1024^2 against 0.6 ms for Cast and Mul)
+    return g.op("Mul", [g.op("Sqrt", [sq]), g.op("Cast", [keep], to=1)])
 
 
 def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
@@ -194,33 +219,28 @@ def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
     return g.op("Where", [ok, normal, zero]), g.op("Where", [ok, mask, zero])
 
 
-def _apply_policy(g: _Graph, inputs: dict[str, str]) -> None:
+def _policy_exact(g: _Graph, inputs: dict[str, str]) -> None:
     """The library's non-finite policy (``styles.lambert._check_inputs``), in place on ``inputs``.
 
     A pixel whose normal(s) or mask hold a NaN/inf is background: mask 0 and
-    values 0 there, so it neither shows nor spreads. Inside an ``If`` like the
-    descriptor's containment: finite frames pay two sums, not the per-pixel test.
+    values 0 there, so it neither shows nor spreads. Written into the exact
+    branch of the graph's ``If`` only: finite frames pay two sums, not this.
     """
     names = [f for f in inputs if f != "convexity"]
     if "mask" not in names or len(names) < 2:
         return
-
-    def exact(sub: _Graph) -> list[str]:
-        any_bad = None
-        for f in names:
-            x = inputs[f]
-            bad = sub.op("Cast", [sub.op("Or", [sub.op("IsNaN", [x]), sub.op("IsInf", [x])])], to=1)
-            if sub.opset >= 18:
-                bad = sub.op("ReduceMax", [bad, sub.const([1], np.int64, "axes")], keepdims=1)
-            else:
-                bad = sub.op("ReduceMax", [bad], axes=[1], keepdims=1)
-            any_bad = bad if any_bad is None else sub.op("Max", [any_bad, bad])
-        ok = sub.op("Not", [sub.op("Cast", [any_bad], to=9)])
-        zero = sub.const(0.0)
-        return [sub.op("Where", [ok, inputs[f], zero]) for f in names]
-
-    outs = _guarded(g, [inputs[f] for f in names], lambda sub: [inputs[f] for f in names], exact)
-    inputs.update(zip(names, outs))
+    any_bad = None
+    for f in names:
+        x = inputs[f]
+        bad = g.op("Cast", [g.op("Or", [g.op("IsNaN", [x]), g.op("IsInf", [x])])], to=1)
+        if g.opset >= 18:
+            bad = g.op("ReduceMax", [bad, g.const([1], np.int64, "axes")], keepdims=1)
+        else:
+            bad = g.op("ReduceMax", [bad], axes=[1], keepdims=1)
+        any_bad = bad if any_bad is None else g.op("Max", [any_bad, bad])
+    ok = g.op("Not", [g.op("Cast", [any_bad], to=9)])
+    zero = g.const(0.0)
+    inputs.update({f: g.op("Where", [ok, inputs[f], zero]) for f in names})
 
 
 def _finite_only(g: _Graph, x: str) -> str:
@@ -239,18 +259,23 @@ def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
 
 def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]],
              exact: Callable[[_Graph], list[str]]) -> list[str]:
-    """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph."""
+    """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph.
+
+    The fast branch's graph has ``finite = True`` (its builders leave every
+    non-finite test out), the exact one ``finite = False``.
+    """
     import onnx.helper as oh
     from onnx import TensorProto
 
     cond = _all_finite(g, check)
     branches = []
     outs_names: list[str] = []
-    for build in (fast, exact):
+    for build, finite in ((fast, True), (exact, False)):
         sub = g.sub()
+        sub.finite = finite
         outs = build(sub)
         ids = []
-        for o in outs:  # branch outputs get their own names (an Identity is free: it aliases)
+        for o in outs:  # branch outputs get their own names
             ids.append(sub.op("Identity", [o]))
         branches.append(oh.make_graph(sub.nodes, g.name("branch"), [],
                                       [oh.make_tensor_value_info(i, TensorProto.FLOAT, None) for i in ids]))
@@ -260,39 +285,38 @@ def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]
 
 
 def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
-               truncate: float) -> tuple[str, str]:
-    """``S = D tanh(L / scale)`` as its two channels ``(s1, s2)``, each ``(B, 1, H, W)``.
+               truncate: float, masked: bool = True) -> str:
+    """``S = D tanh(L / scale)``, ``(B, 2, H, W)``.
 
     ``convexity`` is any ``(B, 2, H, W)`` tensor name: the G-buffer input, or
-    one an image-space estimate of D wrote earlier in the graph.
+    one an image-space estimate of D wrote earlier in the graph. In the exact
+    branch (``g.finite`` False) the non-finite normals and convexity values are
+    contained per pixel first, as ``relief`` does.
     """
-    def finish(sub: _Graph, n: str, m: str, d: str) -> list[str]:
-        ln = sub.op("Tanh", [curvedness_core(sub, n, m, sigma, truncate, scale)])
-        d1, d2 = sub.split(d, [1, 1], axis=1)
-        return [sub.op("Mul", [d1, ln]), sub.op("Mul", [d2, ln])]
-
-    def exact(sub: _Graph) -> list[str]:
-        n, m = _contain(sub, normal, mask)
-        return finish(sub, n, m, _finite_only(sub, convexity))
-
-    s1, s2 = _guarded(g, [normal, convexity], lambda sub: finish(sub, normal, mask, convexity), exact)
-    return s1, s2
+    if not g.finite:
+        normal, mask = _contain(g, normal, mask)
+        convexity = _finite_only(g, convexity)
+    ln = g.op("Tanh", [curvedness_core(g, normal, mask, sigma, truncate, scale, masked)])
+    return g.op("Mul", [convexity, ln])
 
 
 def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
-    def exact(sub: _Graph) -> list[str]:
-        n, m = _contain(sub, normal, mask)
-        return [curvedness_core(sub, n, m, sigma, truncate)]
-
-    return _guarded(g, [normal], lambda sub: [curvedness_core(sub, normal, mask, sigma, truncate)], exact)[0]
+    if not g.finite:
+        normal, mask = _contain(g, normal, mask)
+    return curvedness_core(g, normal, mask, sigma, truncate)
 
 
 # ---------------------------------------------------------------- lookups
 def _bilinear_table(tex: np.ndarray) -> np.ndarray:
-    """``(C, h, w)`` texture -> ``((h-1)(w-1), 4C)`` coefficients ``a, b, c, d`` per cell, channel-major."""
-    t = tex.astype(np.float64)
+    """``(C, h, w)`` texture -> ``(h w, 4C)`` coefficients ``a, b, c, d`` per texel, channel-major.
+
+    One cell per texel: the last row and column continue the border (their
+    ``b``, ``c``, ``d`` are 0), so a coordinate clamped to ``[0, w - 1]`` indexes
+    the table directly (``x0 = floor(x)``, no clamp of the cell index).
+    """
+    t = np.pad(tex.astype(np.float64), ((0, 0), (0, 1), (0, 1)), mode="edge")
     t00, t01, t10, t11 = t[:, :-1, :-1], t[:, :-1, 1:], t[:, 1:, :-1], t[:, 1:, 1:]
-    coef = np.stack([t00, t01 - t00, t10 - t00, t11 - t01 - t10 + t00])  # (4, C, h-1, w-1)
+    coef = np.stack([t00, t01 - t00, t10 - t00, t11 - t01 - t10 + t00])  # (4, C, h, w)
     c = tex.shape[0]
     return coef.transpose(2, 3, 1, 0).reshape(-1, 4 * c).astype(np.float32)  # cell-major, then (channel, coef)
 
@@ -301,15 +325,16 @@ def _bilinear_table(tex: np.ndarray) -> np.ndarray:
 class _Table:
     """A texture ready for :func:`lookup`: its coefficient table and size (constants or graph values)."""
 
-    table: str
     channels: int
     half_w: str   # (w - 1) / 2
     half_h: str
     max_x: str    # w - 1 (the clip bound of the coordinate)
     max_y: str
-    cell_x: str   # w - 2 (the last cell's column)
-    cell_y: str
-    row: str      # w - 1 cells per row
+    half: str     # (1, 2, 1, 1): half_w, half_h
+    row: str      # (1, 2, 1, 1): 1, w (the cell index of (x0, y0) is x0 + w y0)
+    width: str    # w
+    rows: list[str] = field(default_factory=list)  # the table's 4C columns, each as a (1, h w) row
+    square: float | None = None  # (w - 1) / 2 of a baked square texture (h = w)
 
 
 def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
@@ -321,58 +346,57 @@ def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = N
         table = table.astype(np.float64)
         table[:, 0::4] -= np.asarray(offset, np.float64)[None, :]
         table = table.astype(np.float32)
-    return _Table(g.const(table, hint="lut"), c, g.const((w - 1) / 2), g.const((h - 1) / 2),
-                  g.const(w - 1), g.const(h - 1), g.const(w - 2), g.const(h - 2), g.const(w - 1))
+    rows = [g.const(np.ascontiguousarray(table[:, j]).reshape(1, -1), hint="lut") for j in range(4 * c)]
+    return _Table(c, g.const((w - 1) / 2), g.const((h - 1) / 2),
+                  g.const(w - 1), g.const(h - 1), g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
+                  g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows, (w - 1) / 2 if h == w else None)
 
 
 def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
     """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
-    def sl(t: str, starts: Sequence[int], ends: Sequence[int]) -> str:
+    def sl(t: str, starts: Sequence[int], ends: Sequence[int], axis: int) -> str:
         return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
-                              g.const([1, 2], np.int64, "ax")])
+                              g.const([axis], np.int64, "ax")])
 
-    big = 2**62
-    t00, t01 = sl(tex, [0, 0], [-1, -1]), sl(tex, [0, 1], [-1, big])
-    t10, t11 = sl(tex, [1, 0], [big, -1]), sl(tex, [1, 1], [big, big])
+    def shift(t: str, axis: int) -> str:  # t[i + 1] along axis, the last one repeated (the border)
+        return g.op("Concat", [sl(t, [1], [2**62], axis), sl(t, [-1], [2**62], axis)], axis=axis)
+
+    t00 = tex
+    t01, t10 = shift(tex, 2), shift(tex, 1)
+    t11 = shift(t10, 2)
     b = g.op("Sub", [t01, t00])
     c = g.op("Sub", [t10, t00])
     d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
     a = t00 if offset is None else g.op("Sub", [t00, g.const(np.asarray(offset).reshape(-1, 1, 1))])
-    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([0], np.int64, "axes")]) for x in (a, b, c, d)],
-                axis=0)  # (4, C, h-1, w-1)
-    table = g.op("Reshape", [g.op("Transpose", [coef], perm=[2, 3, 1, 0]), g.const([-1, 4 * channels], np.int64)])
+    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([1], np.int64, "axes")]) for x in (a, b, c, d)],
+                axis=1)  # (C, 4, h, w): row 4 ch + j is coefficient j of channel ch
+    table = g.op("Reshape", [coef, g.const([4 * channels, -1], np.int64, "shape")])
     shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
     h = g.op("Gather", [shape, g.const(1, np.int64)], axis=0)
     w = g.op("Gather", [shape, g.const(2, np.int64)], axis=0)
     wm1, hm1 = g.sub_(w, 1.0), g.sub_(h, 1.0)
-    return _Table(table, channels, g.mul(wm1, 0.5), g.mul(hm1, 0.5), wm1, hm1, g.sub_(w, 2.0), g.sub_(h, 2.0), wm1)
+    hw, hh = g.mul(wm1, 0.5), g.mul(hm1, 0.5)
+
+    def pair(x: str, y: str) -> str:
+        return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [v, g.const([1], np.int64)]) for v in (x, y)], axis=0),
+                                g.const([1, 2, 1, 1], np.int64)])
+
+    rows = g.split(table, [1] * (4 * channels), axis=0)
+    return _Table(channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
 
 
-def lookup(g: _Graph, tab: _Table, gx: str, gy: str, *, finite: bool = False) -> list[str]:
-    """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
-
-    ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
-    height (-1 = row 0), as ``grid_sample``'s grid; the pixel coordinate is
-    ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
-    steps between neighbouring texels, where a different rounding of the
-    coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
-    ``finite=True`` promises finite coordinates (the descriptor is contained);
-    otherwise the index is clipped after the cast, so that a NaN coordinate
-    reads some texel (and its NaN weight makes the pixel NaN, as in torch)
-    instead of indexing outside the table.
-    """
-    zero = g.const(0.0)
-    ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
-    iy = g.op("Clip", [g.op("Mul", [g.add(gy, 1.0), tab.half_h]), zero, tab.max_y])
-    x0 = g.op("Min", [g.op("Floor", [ix]), tab.cell_x])
-    y0 = g.op("Min", [g.op("Floor", [iy]), tab.cell_y])
-    fx = g.op("Sub", [ix, x0])
-    fy = g.op("Sub", [iy, y0])
-    idx = g.op("Cast", [g.op("Add", [g.op("Mul", [y0, tab.row]), x0])], to=6)  # int32: half the bytes of int64
-    if not finite:
+def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str]:
+    """The bilinear values at the cell indices ``cell`` (float) and fractions ``fx``, ``fy``: one ``Gather``."""
+    idx = g.op("Cast", [cell], to=6)  # int32: half the bytes of int64
+    if not g.finite:  # a NaN coordinate (the exact branch only) reads texel 0; its NaN weight shows
         idx = g.op("Max", [idx, g.const(0, np.int32)])
-    coef = g.op("Gather", [tab.table, idx], axis=0)  # (B, 1, H, W, 4C)
-    parts = [g.squeeze(p, [4]) for p in g.split(coef, [1] * (4 * tab.channels), axis=4)]
+    # GatherElements of one (1, N) row per coefficient: onnxruntime runs it as a tight per-element
+    # loop, where Gather copies each index's block through a call (measured 15-20x slower per
+    # element), and the coefficients come out as separate (B, 1, H, W) images: no Split of a
+    # channels-last (B, 1, H, W, 4) tensor. The Shape gives the flat results back their shape.
+    shape = g.op("Shape", [idx])
+    flat = g.op("Reshape", [idx, g.const([1, -1], np.int64, "shape")])
+    parts = [g.op("Reshape", [g.op("GatherElements", [r, flat], axis=1), shape]) for r in tab.rows]
     out = []
     for ch in range(tab.channels):
         a, b, c, d = parts[4 * ch: 4 * ch + 4]
@@ -382,9 +406,50 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str, *, finite: bool = False) ->
     return out
 
 
-def arm_lookup(g: _Graph, tab: _Table, s1: str, s2: str) -> list[str]:
-    """``arm.arm_lookup``: grid ``(x, y) = (s1, -s2)``."""
-    return lookup(g, tab, s1, g.op("Neg", [s2]), finite=True)
+def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
+    """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
+
+    ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
+    height (-1 = row 0), as ``grid_sample``'s grid; the pixel coordinate is
+    ``(g + 1) (size - 1) / 2`` as torch computes it (the toon textures have
+    steps between neighbouring texels, where a different rounding of the
+    coordinate would show). Returns one ``(B, 1, H, W)`` name per channel.
+    In the exact branch the index is clipped after the cast, so that a NaN
+    coordinate reads some texel (and its NaN weight makes the pixel NaN, as in
+    torch) instead of indexing outside the table.
+    """
+    zero = g.const(0.0)
+    ix = g.op("Clip", [g.op("Mul", [g.add(gx, 1.0), tab.half_w]), zero, tab.max_x])
+    iy = g.op("Clip", [g.op("Mul", [g.add(gy, 1.0), tab.half_h]), zero, tab.max_y])
+    x0, y0 = g.op("Floor", [ix]), g.op("Floor", [iy])
+    cell = g.op("Add", [x0, g.op("Mul", [y0, tab.width])])  # exact: integers below 2^24
+    return _interpolate(g, tab, cell, g.op("Sub", [ix, x0]), g.op("Sub", [iy, y0]))
+
+
+def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
+    """``arm.arm_lookup`` of the descriptor ``s`` ``(B, 2, H, W)``: grid ``(x, y) = (s1, -s2)``.
+
+    Both coordinates in one two-channel chain; clipping to ``[-1, 1]`` before
+    the scaling gives the coordinates ``grid_sample``'s border clamp gives,
+    with the same rounding (``(x + 1) / 2`` is exact).
+    """
+    if tab.square is not None:
+        # ((x + 1) (w - 1) / 2, (1 - y) (h - 1) / 2) as one 1x1 Conv with bias (onnxruntime folds a
+        # following Mul into the Conv anyway), clamped after it: the map is monotone and gives
+        # exactly w - 1 at x = 1, so the clamp is grid_sample's border; the Clip fuses into the Conv
+        xy = g.op("Conv", [s, g.const(np.array([[tab.square, 0.0], [0.0, -tab.square]]).reshape(2, 2, 1, 1),
+                                      hint="flip"), g.const(np.array([tab.square, tab.square]), hint="half")])
+        xy = g.clip(xy, 0.0, 2.0 * tab.square)
+    else:
+        c = g.clip(s, -1.0, 1.0)
+        # (x + 1, 1 - y) as one 1x1 Conv with bias: 1 x + 0 y is exact, then one rounding of + 1
+        q = g.op("Conv", [c, g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
+                          g.const(np.array([1.0, 1.0]), hint="one")])
+        xy = g.op("Mul", [q, tab.half])
+    x0y0 = g.op("Floor", [xy])
+    fx, fy = g.split(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
+    # the cell index x0 + w y0 as a 1x1 Conv of the two channels (exact: integers below 2^24)
+    return _interpolate(g, tab, g.op("Conv", [x0y0, tab.row]), fx, fy)
 
 
 # ------------------------------------------------------------- compositing
@@ -399,22 +464,36 @@ def _bg_values(background: Any) -> list[float] | None:
     return vals
 
 
-def composite(g: _Graph, channels: list[str], mask: str, background: Any) -> str:
-    """``compose.composite`` on per-channel images; returns the ``(B, C', H, W)`` output."""
+def _affine(g: _Graph, x: str, scale: float, offset: float) -> str:
+    """``x * scale + offset``, leaving out a multiplication by 1 and an addition of 0."""
+    if scale != 1.0:
+        x = g.mul(x, scale)
+    return x if offset == 0.0 else g.add(x, offset)
+
+
+def composite(g: _Graph, channels: list[str], mask: str, background: Any,
+              affine: Sequence[tuple[float, float]] | None = None) -> str:
+    """``compose.composite`` of the per-channel images ``channels[c] * scale_c + offset_c``.
+
+    Returns the ``(B, C', H, W)`` output. Over a background colour it is written
+    ``m (x - bg) + bg`` with the affine map and the ``- bg`` folded into one
+    multiply-add (four passes per channel at most, none for a unit scale and
+    a zero offset), where ``x m + (1 - m) bg`` takes five.
+    """
     bg = _bg_values(background)
     c = len(channels)
+    aff = list(affine) if affine is not None else [(1.0, 0.0)] * c
     if bg is None:
         fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
-        outs = [g.op("Mul", [ch, fg]) for ch in channels] + [mask]
+        outs = [g.op("Mul", [_affine(g, ch, a, b), fg]) for ch, (a, b) in zip(channels, aff)] + [mask]
         return g.op("Concat", outs, axis=1)
     if len(bg) == 1:
         bg = bg * c
     elif len(bg) != c:
         if c != 1:
             raise Unsupported("background channels")
-        channels = channels * len(bg)
-    inv = g.sub_(1.0, mask)
-    outs = [g.op("Add", [g.op("Mul", [ch, mask]), g.op("Mul", [inv, g.const(v)])]) for ch, v in zip(channels, bg)]
+        channels, aff = channels * len(bg), aff * len(bg)
+    outs = [_affine(g, g.op("Mul", [_affine(g, ch, a, b - v), mask]), 1.0, v) for ch, (a, b), v in zip(channels, aff, bg)]
     return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
 
 
@@ -440,10 +519,10 @@ def _light_weight(g: _Graph, light: list[str]) -> str:
                             g.const([1, 3, 1, 1], np.int64)])
 
 
-def _sum_channels(g: _Graph, x: str, channels: int = 3) -> str:
-    """``x.sum(1, keepdim=True)`` as a 1x1 ``Conv`` with unit weights: a third of ``ReduceSum`` over the
+def _sum_channels(g: _Graph, x: str, channels: int = 3, weight: float = 1.0) -> str:
+    """``weight * x.sum(1, keepdim=True)`` as a 1x1 ``Conv``: a third of ``ReduceSum`` over the
     channel axis of an NCHW tensor (measured), which reduces with a stride."""
-    return g.op("Conv", [x, g.const(np.ones((1, channels, 1, 1), np.float32), hint="ones")])
+    return g.op("Conv", [x, g.const(np.full((1, channels, 1, 1), weight, np.float32), hint="ones")])
 
 
 def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
@@ -454,11 +533,12 @@ def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
 # ----------------------------------------------------------------- styles
 def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
                      truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
-    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate)
+    # every caller multiplies the looked-up values by the mask (or its > 0 test): no mask test in L
+    s = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate, masked=False)
     tex = arm.texture if hasattr(arm, "texture") else arm
     c = int(tex.shape[0])
     tab = input_table(g, arm_input, c, offset) if arm_input else baked_table(g, tex, offset)
-    return arm_lookup(g, tab, s1, s2)
+    return arm_lookup(g, tab, s)
 
 
 def _cel(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
@@ -486,10 +566,10 @@ def _lambert(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
 
     nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
     a = float(m.ambient)
-    shade = g.add(g.mul(g.op("Relu", [nl]), 1.0 - a), a)
     alb = _colour(m.albedo, "albedo", torch.zeros(1, dtype=torch.float64)).flatten().tolist()
-    chans = [shade] if alb == [1.0] else [g.mul(shade, v) for v in alb]
-    return composite(g, chans, inputs["mask"], m.background)
+    # albedo (relu(n.l) (1 - a) + a), folded into the composite's multiply-add
+    shade = g.op("Relu", [nl])
+    return composite(g, [shade] * len(alb), inputs["mask"], m.background, [((1.0 - a) * v, a * v) for v in alb])
 
 
 def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None) -> str:
@@ -500,13 +580,30 @@ def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | No
     return _relief_channels(g, m, inputs, m.arm, m.sigma, m.scale, DEFAULT_TRUNCATE, arm)[0]
 
 
+def _relief_in(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None, lo: float, hi: float | None) -> str:
+    """The one-channel relief clamped to ``[lo, hi]``; no clamp where a baked ARM's texels lie there
+    already (a bilinear value is a convex combination of four texels)."""
+    r = _one_channel_relief(g, m, inputs, arm)
+    tex = m.arm.texture.detach()
+    if arm is None and float(tex.min()) >= lo and (hi is None or float(tex.max()) <= hi):
+        return r
+    return g.clip(r, lo, hi)
+
+
 def _xtoon(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
     nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
     t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
     # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
     gx = g.sub_(g.mul(t, 2.0), 1.0)
     gy = g.sub_(1.0, g.mul(r, 2.0))
+    c = int(m.toon.shape[0])
+    bg = _bg_values(m.background)
+    if bg is not None and len(bg) in (1, c):
+        # the background folded into the table (it holds v - bg): out = m (v - bg) + bg
+        bg = bg * c if len(bg) == 1 else bg
+        chans = lookup(g, baked_table(g, m.toon, offset=bg), gx, gy)
+        return composite(g, chans, inputs["mask"], m.background, [(1.0, v) for v in bg])
     chans = lookup(g, baked_table(g, m.toon), gx, gy)
     return composite(g, chans, inputs["mask"], m.background)
 
@@ -515,35 +612,47 @@ def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: 
     from .relief import DEFAULT_TRUNCATE
     from .styles.counter import _MASS_EPS, _colours
 
-    r = g.clip(_one_channel_relief(g, m, inputs, arm), 0.0, 1.0)
+    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
     normal, mask = inputs["normal"], inputs["mask"]
     smoothing = float(getattr(m, "smoothing", 0.0) or 0.0)
     if smoothing > 0:
         # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
         # averages at the scale, I from them, then I averaged with the same mass
         kernel = _gaussian(smoothing, DEFAULT_TRUNCATE)
-        mass = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(_MASS_EPS)])
-        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), 1, kernel, 0)
+        mass = g.clip(_blur(g, mask, kernel, 0), _MASS_EPS, None)  # a Clip fuses into the Conv
+        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), kernel, 0)
                              for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
-        normal = _normalize3(g, ns, 1e-12)
-        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), 1, kernel, 0), mass])
-    d = g.clip(n_dot_l(g, normal, _light(g, m, light)), 0.0, 1.0)
-    inten = g.op("Add", [g.op("Mul", [g.sub_(1.0, r), d]), g.op("Mul", [r, g.sub_(1.0, d)])])
+        # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
+        ndl = g.op("Mul", [n_dot_l(g, ns, _light(g, m, light)), _rsqrt_norm(g, ns, 1e-12)])
+        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])
+    else:
+        ndl = n_dot_l(g, normal, _light(g, m, light))
+    d = g.clip(ndl, 0.0, 1.0)
+    # (1 - r) d + r (1 - d) = d + r (1 - 2 d): four passes, not five
+    inten = g.op("Add", [d, g.op("Mul", [r, g.add(g.mul(d, -2.0), 1.0)])])
     if smoothing > 0:
-        inten = g.op("Div", [_blur(g, g.op("Mul", [inten, mask]), 1, kernel, 0), mass])
+        inten_m = _blur(g, g.op("Mul", [inten, mask]), kernel, 0)
+        if m.temperature is None:  # I / mass > 1/2 as I > mass / 2 (mass > 0): no division
+            v = g.op("Cast", [g.op("Greater", [inten_m, g.mul(mass, 0.5)])], to=1)
+        else:
+            inten = g.op("Div", [inten_m, mass])
     if m.temperature is None:
-        v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
+        if smoothing <= 0:
+            v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
     else:
         v = g.op("Sigmoid", [g.op("Div", [g.sub_(inten, 0.5), g.const(float(m.temperature))])])
     dark, lit = _colours(m.colors, torch.zeros(1, dtype=torch.float64))
     dk, lt = dark.flatten().tolist(), lit.flatten().tolist()
     c = max(len(dk), len(lt))
     dk, lt = (dk * c if len(dk) == 1 else dk), (lt * c if len(lt) == 1 else lt)
-    if dk == [0.0] and lt == [1.0]:
-        chans = [v]
-    else:
-        chans = [g.add(g.mul(v, hi - lo), lo) for lo, hi in zip(dk, lt)]
-    return composite(g, chans, inputs["mask"], m.background)
+    # dark + v (lit - dark), folded into the composite's multiply-add
+    return composite(g, [v] * c, inputs["mask"], m.background, [(hi - lo, lo) for lo, hi in zip(dk, lt)])
+
+
+def _rsqrt_norm(g: _Graph, x: str, eps2: float) -> str:
+    """``rsqrt(max(|x|^2, eps^2))`` of a ``(B, 3, H, W)`` tensor, ``(B, 1, H, W)``."""
+    # max(., eps^2) as a Clip, which onnxruntime fuses into the summing Conv
+    return g.op("Reciprocal", [g.op("Sqrt", [g.clip(_sum_channels(g, g.op("Mul", [x, x])), eps2, None)])])
 
 
 def _normalize3(g: _Graph, x: str, eps2: float) -> str:
@@ -559,8 +668,8 @@ def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: 
     out = []
     for i in range(num_scales + 1):
         kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
-        den = g.op("Max", [_blur(g, mask, 1, kernel, 0), g.const(1e-6)])
-        f = g.op("Concat", [g.op("Div", [_blur(g, c, 1, kernel, 0), den]) for c in mn], axis=1)
+        den = g.clip(_blur(g, mask, kernel, 0), 1e-6, None)
+        f = g.op("Concat", [g.op("Div", [_blur(g, c, kernel, 0), den]) for c in mn], axis=1)
         out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
     return out
 
@@ -575,36 +684,43 @@ def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, a
     else:
         scales = g.split(inputs["smoothed_normals"], [3] * (b + 1), axis=1) if b > 0 else [inputs["smoothed_normals"]]
     eps2 = _EPS * _EPS
-    n = [_normalize3(g, s, eps2) for s in scales]
+    # n_s = x_s r_s with r_s = rsqrt(max(|x_s|^2, eps^2)) is never written out: every use of n_s is
+    # linear in it (n.l, n (n.l), n_i . proj), so the one-channel r_s scales the one-channel results
+    inv = [_rsqrt_norm(g, x, eps2) for x in scales]
     lt = _light(g, m, light)
     k = scale_weights(b, m.lam).double().tolist()
-    total = g.mul(n_dot_l(g, n[b], lt), k[b])
+    ndl = {b: g.op("Mul", [n_dot_l(g, scales[b], lt), inv[b]])}
+    total = g.mul(ndl[b], k[b])
     if b > 0:
         lw = _light_weight(g, lt)
         detail = None
         for i in range(b):
-            coarse = n[i + 1]
-            proj = g.op("Sub", [lw, g.op("Mul", [coarse, n_dot_l(g, coarse, lt)])])
-            lp = _normalize3(g, proj, eps2)
-            dot = _sum_channels(g, g.op("Mul", [n[i], lp]))
-            c = g.clip(g.mul(dot, float(m.contrast)), -1.0, 1.0)
-            term = g.mul(c, k[i])
+            j = i + 1  # the coarser scale
+            if j not in ndl:
+                ndl[j] = g.op("Mul", [n_dot_l(g, scales[j], lt), inv[j]])
+            proj = g.op("Sub", [lw, g.op("Mul", [scales[j], g.op("Mul", [ndl[j], inv[j]])])])
+            # n_i . (proj / |proj|) as (x_i . proj) r_i / |proj|: no unit vector written out
+            rp = _rsqrt_norm(g, proj, eps2)
+            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0, a k_i in the sum's weights
+            ak = float(m.contrast) * k[i] if k[i] > 0 else float(m.contrast)
+            dot = _sum_channels(g, g.op("Mul", [scales[i], proj]), weight=ak)
+            dot = g.op("Mul", [g.op("Mul", [dot, inv[i]]), rp])
+            term = g.clip(dot, -k[i], k[i]) if k[i] > 0 else g.mul(g.clip(dot, -1.0, 1.0), k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
         if m.arm is None:  # r = 1: the weights already sum to 1
             total = g.op("Add", [total, detail])
         else:  # styles.exaggerated: renormalised over the terms present
-            rr = g.op("Max", [_one_channel_relief(g, m, inputs, arm), g.const(0.0)])
+            rr = _relief_in(g, m, inputs, arm, 0.0, None)
             num = g.op("Add", [total, g.op("Mul", [rr, detail])])
             total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
     a = float(m.ambient)
-    image = g.add(g.mul(g.add(g.mul(total, 0.5), 0.5), 1.0 - a), a)
-    return composite(g, [image], inputs["mask"], m.background)
+    # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add
+    return composite(g, [total], inputs["mask"], m.background, [(0.5 * (1.0 - a), 0.5 * (1.0 - a) + a)])
 
 
 def _relief_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    s1, s2 = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
-    return g.op("Concat", [s1, s2], axis=1)
+    return descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
 
 
 def _curvedness_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
@@ -621,6 +737,18 @@ def _builders() -> dict[type, Callable[..., str]]:
 
     return {CelShading: _cel, LambertShading: _lambert, XToonShading: _xtoon, CounterShading: _counter,
             ExaggeratedShading: _exaggerated, ApparentRelief: _relief_module, Curvedness: _curvedness_module}
+
+
+def _uses_curvedness(module: Any) -> bool:
+    from .relief import ApparentRelief, Curvedness
+    from .styles.cel import CelShading
+    from .styles.counter import CounterShading
+    from .styles.exaggerated import ExaggeratedShading
+    from .styles.xtoon import XToonShading
+
+    if isinstance(module, ExaggeratedShading):
+        return module.arm is not None
+    return isinstance(module, (CelShading, XToonShading, CounterShading, ApparentRelief, Curvedness))
 
 
 def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
@@ -653,9 +781,22 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     if arm_input:
         c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
         graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
+    def branch(sub: _Graph) -> list[str]:
+        ins = dict(inputs)
+        if not sub.finite:
+            _policy_exact(sub, ins)
+        return [build(sub, module, ins, light, arm)]
+
+    # one If for the whole frame: the sums of every input decide whether it is finite
+    check = [inputs[f] for f in fields] + ([light] if light else []) + ([arm] if arm else [])
+    if "normal" in fields and "mask" in fields and _uses_curvedness(module):
+        # m n, which the curvedness needs anyway, computed before the If: its sum is finite only
+        # where both are (NaN * 0 and inf * 0 are NaN), so it replaces the sums of n and m
+        mn = g.op("Mul", ["normal", "mask"])
+        g.hoisted["normal*mask"] = mn
+        check = [mn] + [c for c in check if c not in ("normal", "mask")]
     try:
-        _apply_policy(g, inputs)
-        out = build(g, module, inputs, light, arm)
+        out = _guarded(g, check, branch, branch)[0]
     except Unsupported:
         return None
     g.nodes.append(oh.make_node("Identity", [out], [output]))
