@@ -72,6 +72,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-only", action="store_true",
                    help="evaluate OUT/checkpoint.pt (of this config, at whatever step it holds) and exit")
+    p.add_argument("--data", default=None, metavar="DIR",
+                   help="train on what 'arelief batch --gbuffers -o DIR' wrote (its G-buffers and its --style "
+                        "pictures) instead of rendering views; the held-out views are new renders of its meshes")
     p.add_argument("--pool", type=int, default=0,
                    help="train on a fixed pool of this many views, each rendered once (0: new views every step)")
     return p.parse_args(argv)
@@ -117,13 +120,44 @@ def make_loss(bg: float = 1.0) -> Any:
     return loss_fn
 
 
+def batch_data(args: argparse.Namespace, out_channels: int) -> tuple[Any, Any, list[Any]]:
+    """``--data DIR``: the batch's items, a target maker like the batch's, its meshes (for new views).
+
+    The targets are the batch's own pictures of ``--style``. Evaluation renders
+    new views, so its targets are computed the way the batch computed its own:
+    the same curvedness scale (fitted per view unless the batch fixed one) and
+    sigma; a batch rendered with another ARM or background is refused, since
+    the evaluation could not reproduce its pictures.
+    """
+    from torch_arelief.errors import ParameterError
+    from torch_arelief.train import BatchViews, StyleTarget
+
+    ds = BatchViews(args.data, args.style, channels=out_channels)
+    h, w = ds[0]["mask"].shape[-2:]
+    if (h, w) != (args.size, args.size):
+        raise ParameterError(f"--data: the batch's images are {w}x{h}, expected --size {args.size} (square)")
+    rec = ds.batch.records[0]["styles"][args.style]
+    settings = json.loads((Path(args.data) / "batch.json").read_text(encoding="utf-8"))["settings"]
+    from torch_arelief.pipeline import DEFAULT_ARMS, build_shader
+
+    arm = (settings.get("arms") or {}).get(args.style)
+    if arm not in (None, "default", DEFAULT_ARMS[args.style]) or settings.get("background", 1.0) not in (
+            1.0, [1.0, 1.0, 1.0]):
+        raise ParameterError(f"--data: the batch used arm={arm!r}, background={settings.get('background')!r}; "
+                             f"the example's targets use the {DEFAULT_ARMS[args.style]!r} ARM over white (1.0)")
+
+    fitted = bool(rec.get("scale_fitted"))
+    style = build_shader(args.style, sigma=rec.get("sigma"), scale=None if fitted else rec["scale"], background=1.0)
+    return ds, StyleTarget(style, fit_scale=fitted), [Path(p) for p in ds.sources]
+
+
 def collect(ds: Any, n: int) -> dict[str, torch.Tensor]:
     items = [ds[i] for i in range(n)]
     return {k: torch.stack([it[k] for it in items]) if isinstance(items[0][k], torch.Tensor)
             else torch.tensor([it[k] for it in items]) for k in items[0]}
 
 
-def analytic_mesh_free(style: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor | str:
+def analytic_mesh_free(target: Any, batch: dict[str, torch.Tensor]) -> torch.Tensor | str:
     """The style with D from image-space curvature (issue 11's path), or why it is not available."""
     try:
         from torch_arelief.image import image_convexity  # type: ignore[attr-defined]
@@ -138,20 +172,12 @@ def analytic_mesh_free(style: torch.nn.Module, batch: dict[str, torch.Tensor]) -
         g = GBuffer.from_tensors(batch["normal"], convexity=d.to(batch["normal"].dtype), mask=batch["mask"],
                                  depth=batch["depth"])
         with torch.no_grad():
-            return _styled(style, g, batch["light"])
+            return torch.cat([target(g[i], batch["light"][i]) for i in range(g.batch_size)])
     except Exception as exc:  # noqa: BLE001 - report, never crash the evaluation on a foreign API
         return f"not available ({type(exc).__name__}: {exc})"
 
 
-def _styled(style: torch.nn.Module, g: Any, light: torch.Tensor) -> torch.Tensor:
-    import inspect
-
-    if "light" in inspect.signature(style.forward).parameters:
-        return torch.cat([style(g[i], light=light[i:i + 1]) for i in range(g.batch_size)])
-    return style(g)
-
-
-def evaluate(model: torch.nn.Module, batch: dict[str, torch.Tensor], style: torch.nn.Module,
+def evaluate(model: torch.nn.Module, batch: dict[str, torch.Tensor], target: Any,
              constant: torch.Tensor, device: torch.device) -> tuple[dict[str, Any], torch.Tensor]:
     from torch_arelief.compose import composite
     from torch_arelief.styles.lambert import lambert_shading
@@ -170,7 +196,7 @@ def evaluate(model: torch.nn.Module, batch: dict[str, torch.Tensor], style: torc
     const = composite(constant.view(1, -1, 1, 1).expand_as(t).contiguous(), m, 1.0)
     rows: dict[str, Any] = {}
     cands: dict[str, Any] = {"network": net, "constant": const, "lambert": lam,
-                             "analytic mesh-free": analytic_mesh_free(style, batch)}
+                             "analytic mesh-free": analytic_mesh_free(target, batch)}
     for name, img in cands.items():
         if isinstance(img, str):
             rows[name] = img
@@ -225,28 +251,33 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     device = torch.device(args.device)
     folder = Path(args.meshes)
-    train_src = mesh_sources(args.train, folder)
+    train_src = mesh_sources(args.train, folder) if not args.data else []  # --data: the batch's meshes
     held_src = mesh_sources(args.held_out, folder)
-    style = target_style(args.style)
-    target = StyleTarget(style)
+    out_channels = 3 if args.style == "descriptor" else 1
     cache = out.parent / ".arelief-cache"
-    train_ds = RenderedViews(train_src, args.size, length=args.pool or max(64, args.steps * args.batch),
-                             seed=args.seed, target=target, cache_dir=cache, fixed=args.pool > 0)
+    if args.data:
+        train_ds, target, train_src = batch_data(args, out_channels)
+    else:
+        target = StyleTarget(target_style(args.style))
+        train_ds = RenderedViews(train_src, args.size, length=args.pool or max(64, args.steps * args.batch),
+                                 seed=args.seed, target=target, cache_dir=cache, fixed=args.pool > 0)
     if rank == 0:
         t0 = time.time()
-        train_ds.prepare()  # curvature into the disk cache once, no GL in this process
+        # curvature into the disk cache once, no GL in this process
+        RenderedViews(train_src, args.size, cache_dir=cache).prepare()
         RenderedViews(held_src, args.size, cache_dir=cache).prepare()
         print(f"meshes ready in {time.time() - t0:.1f} s (curvature cached in {cache})", flush=True)
     if world_size > 1:
         torch.distributed.barrier()
-    train_ds.prepare()
+    if not args.data:
+        train_ds.prepare()
 
-    out_channels = 3 if args.style == "descriptor" else 1
     torch.manual_seed(args.seed)
     model = UNet(5, out_channels, width=args.width)
     initial = {k: v.clone() for k, v in model.state_dict().items()}
     config = {"style": args.style, "size": args.size, "pool": args.pool, "width": args.width, "train": args.train,
-              "held_out": args.held_out, "example": "train_stylization"}
+              "held_out": args.held_out, "example": "train_stylization",
+              "data": str(Path(args.data).resolve()) if args.data else None}
     if rank == 0:
         n_par = sum(p.numel() for p in model.parameters())
         print(f"U-Net {n_par / 1e3:.0f}k parameters; {world_size} process(es), global batch {args.batch}; "
@@ -262,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         ck = load_checkpoint(out / CHECKPOINT, full)
         model.load_state_dict(ck["model"])
         res = SimpleNamespace(model=model.to(device), history=ck["history"], step=ck["step"], resumed_from=ck["step"])
-        evaluate_and_report(args, res, initial, style, train_src, held_src, cache, 0.0, device, world_size)
+        evaluate_and_report(args, res, initial, target, train_src, held_src, cache, 0.0, device, world_size)
         return 0
     t0 = time.time()
     res = train_model(model, train_ds, make_loss(), steps=args.steps, batch_size=args.batch, lr=args.lr, out=out,
@@ -270,20 +301,19 @@ def main(argv: list[str] | None = None) -> int:
                       num_workers=args.workers, device=device, amp=args.amp)
     train_s = time.time() - t0
     if rank == 0:
-        evaluate_and_report(args, res, initial, style, train_src, held_src, cache, train_s, device, world_size)
+        evaluate_and_report(args, res, initial, target, train_src, held_src, cache, train_s, device, world_size)
     if world_size > 1:
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return 0
 
 
-def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, torch.Tensor], style: torch.nn.Module,
+def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, torch.Tensor], target: Any,
                         train_src: list[Any], held_src: list[Any], cache: Path, train_s: float,
                         device: torch.device, world_size: int) -> None:
-    from torch_arelief.train import RenderedViews, StyleTarget, UNet
+    from torch_arelief.train import RenderedViews, UNet
 
     out = Path(args.out)
-    target = StyleTarget(style)
     n = args.eval_views
     # Other seeds than training's: new views of the training meshes, and the held-out meshes.
     views = collect(RenderedViews(train_src, args.size, length=n, seed=args.seed + 1000, target=target,
@@ -297,12 +327,13 @@ def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, t
     model = res.model
     results: dict[str, Any] = {"steps": res.step, "train_seconds_this_run": round(train_s, 1),
                                "resumed_from": res.resumed_from, "world_size": world_size,
-                               "final_loss": res.history[-1]["loss"] if res.history else None}
-    results["held-out views"], net_v = evaluate(model, views, style, constant, device)
-    results["held-out meshes"], net_m = evaluate(model, meshes, style, constant, device)
+                               "final_loss": res.history[-1]["loss"] if res.history else None,
+                               "data": str(Path(args.data).resolve()) if args.data else "rendered views"}
+    results["held-out views"], net_v = evaluate(model, views, target, constant, device)
+    results["held-out meshes"], net_m = evaluate(model, meshes, target, constant, device)
     before = UNet(5, model.out_channels, width=args.width)
     before.load_state_dict(initial)
-    _, before_m = evaluate(before.to(device), meshes, style, constant, device)
+    _, before_m = evaluate(before.to(device), meshes, target, constant, device)
     from torch_arelief.styles.lambert import lambert_shading
 
     lam = torch.cat([lambert_shading(meshes["normal"][i:i + 1], meshes["mask"][i:i + 1], meshes["light"][i])

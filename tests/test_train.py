@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -396,3 +397,119 @@ def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     save_image(torch.rand(1, 1, 20, 20), tmp_path / "small.png")
     assert main(["fit-arm", str(gb), "--target", str(tmp_path / "small.png"), "-o", str(arm_png)]) == 2
     assert "match gbuffers" in capsys.readouterr().err
+
+
+# ------------------------------------------------- what `arelief batch` writes
+def _tiny_meshes(folder: Path) -> Path:
+    import trimesh
+
+    folder.mkdir(parents=True, exist_ok=True)
+    trimesh.creation.icosphere(subdivisions=2).export(folder / "sphere.obj")
+    trimesh.creation.torus(1.0, 0.35, major_sections=24, minor_sections=12).export(folder / "torus.obj")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def small_batch(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``arelief batch --gbuffers`` of two synthetic meshes, 3 views each, 32^2, cel (L0 fitted per view)."""
+    from torch_arelief.batch import BatchConfig, run_batch
+
+    root = tmp_path_factory.mktemp("train-batch")
+    meshes = _tiny_meshes(root / "in")
+    cfg = BatchConfig(styles=("cel", "descriptor"), size=(32, 32), views=3, seed=2, gbuffers=True,
+                      cache_dir=str(root / "cache"))
+    summary = run_batch([meshes], root / "out", cfg, workers=1, progress="none")
+    assert not summary.failed
+    return root / "out"
+
+
+@pytest.mark.gl
+def test_batch_views_reads_a_batch_and_trains(small_batch: Path, tmp_path: Path) -> None:
+    from torch_arelief.pipeline import build_shader
+    from torch_arelief.train import BatchViews, StyleTarget, UNet, mesh_free_inputs, train_model
+
+    ds = BatchViews(small_batch, "cel", channels=1)
+    assert len(ds) == 6 and len(ds.sources) == 2
+    it = ds[4]
+    assert it["normal"].shape == (3, 32, 32) and it["convexity"].shape == (2, 32, 32)
+    assert it["depth"].shape == it["mask"].shape == it["target"].shape == (1, 32, 32)
+    assert it["light"].shape == (3,) and it["mesh"] in (0, 1)
+    # The picture is the batch's cel shading of the stored G-buffer at the batch's L0 (up to 8-bit PNG).
+    g = GBuffer.from_tensors(it["normal"], convexity=it["convexity"], mask=it["mask"], depth=it["depth"])
+    again = build_shader("cel", scale=ds.scales[4], background=1.0)(g)[0]
+    assert float((again - it["target"]).abs().max()) <= 1.0 / 255 + 1e-6
+    # The same recomputed by a target function: StyleTarget(fit_scale=True) fits L0 as the batch did.
+    fitted = BatchViews(small_batch, "cel", target=StyleTarget(build_shader("cel", background=1.0), fit_scale=True))
+    assert float((fitted[4]["target"] - it["target"]).abs().max()) <= 1.0 / 255 + 1e-6
+    assert BatchViews(small_batch, "descriptor")[0]["target"].shape == (3, 32, 32)
+    with pytest.raises(ShapeError, match="not grey"):
+        BatchViews(small_batch, "descriptor", channels=1)[0]
+
+    def loss_fn(model: nn.Module, batch: dict) -> torch.Tensor:
+        pred = model(mesh_free_inputs(batch["normal"], batch["depth"], batch["mask"]))
+        d = (pred - batch["target"]) * batch["mask"]
+        return ((d * d).sum(dim=(1, 2, 3)) / batch["mask"].sum(dim=(1, 2, 3)).clamp_min(1)).mean()
+
+    torch.manual_seed(0)
+    model = UNet(5, 1, width=4, depth=2)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    res = train_model(model, ds, loss_fn, steps=4, batch_size=4, lr=1e-2, out=tmp_path / "run", progress=False)
+    assert res.step == 4 and len(res.history) == 4 and all(torch.isfinite(torch.tensor(h["loss"])) for h in res.history)
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()
+    assert any(not torch.equal(before[k], v) for k, v in res.model.state_dict().items())
+    assert res.history[-1]["loss"] < res.history[0]["loss"]
+
+
+@pytest.mark.gl
+def test_batch_views_bad_input(small_batch: Path, tmp_path: Path) -> None:
+    from torch_arelief.batch import BatchConfig, run_batch
+    from torch_arelief.train import BatchViews
+
+    with pytest.raises(ParameterError, match="no manifest"):
+        BatchViews(tmp_path)
+    with pytest.raises(ParameterError, match="no \\['xtoon'\\] images"):
+        BatchViews(small_batch, "xtoon")
+    with pytest.raises(ParameterError, match="channels"):
+        BatchViews(small_batch, "cel", channels=2)
+    bare = tmp_path / "bare"
+    cfg = BatchConfig(styles=("cel",), size=(16, 16), views=1, seed=0, gbuffers=False, cache_dir=str(tmp_path / "c"))
+    run_batch([_tiny_meshes(tmp_path / "in")], bare, cfg, workers=1, progress="none")
+    with pytest.raises(ParameterError, match="no G-buffers"):
+        BatchViews(bare, "cel")
+
+
+# ------------------------------------------------------------- the example
+@pytest.mark.gl
+def test_example_trains_a_tiny_run_from_renders_and_from_a_batch(small_batch: Path, tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A tiny run of examples/train_stylization.py both ways; its outputs exist and its table prints."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import train_stylization as EX
+    finally:
+        sys.path.pop(0)
+    meshes = small_batch.parent / "in"
+    deterministic, threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
+    try:
+        _example_runs(EX, small_batch, meshes, tmp_path, capsys)
+    finally:  # the example sets these process-wide; give the rest of the suite its settings back
+        torch.use_deterministic_algorithms(deterministic)
+        torch.set_num_threads(threads)
+
+
+def _example_runs(EX: Any, small_batch: Path, meshes: Path, tmp_path: Path, capsys: Any) -> None:
+    common = ["--size", "32", "--batch", "2", "--width", "4", "--eval-views", "2", "--workers", "0",
+              "--threads", "1", "--meshes", str(meshes), "--held-out", "torus"]
+    assert EX.main(["--steps", "3", "--train", "sphere,builtin", "--out", str(tmp_path / "render"), *common]) == 0
+    out = capsys.readouterr().out
+    assert "network" in out and "analytic mesh-free" in out
+    for name in ("checkpoint.pt", "log.csv", "loss.png", "before_after.png", "results.json"):
+        assert (tmp_path / "render" / name).is_file(), name
+    res = json.loads((tmp_path / "render" / "results.json").read_text())
+    assert res["steps"] == 3 and set(res["held-out meshes"]["network"]) == {"psnr", "ssim"}
+    assert EX.main(["--steps", "2", "--data", str(small_batch), "--out", str(tmp_path / "batch"), *common]) == 0
+    res = json.loads((tmp_path / "batch" / "results.json").read_text())
+    assert res["steps"] == 2 and res["data"] == str(small_batch.resolve())
+    with pytest.raises(ParameterError, match="--size"):
+        EX.main(["--steps", "1", "--data", str(small_batch), "--out", str(tmp_path / "bad"), *common[2:],
+                 "--size", "64"])

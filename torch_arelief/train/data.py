@@ -41,7 +41,8 @@ from .._checks import check_int
 from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
 
-__all__ = ["RenderedViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn", "item_seed"]
+__all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",
+           "item_seed"]
 
 
 def item_seed(*keys: int) -> int:
@@ -68,19 +69,41 @@ class StyleTarget:
     Args:
         style: a style module (``CelShading``, ``XToonShading``, ...) run on the
             rendered G-buffer, i.e. with the *mesh* curvature.
+        fit_scale: fit the curvedness normalisation ``L0`` to every view
+            (:func:`~torch_arelief.relief.auto_scale`, as ``arelief batch`` does
+            without ``--scale``) instead of the style's fixed one.
+
+    Raises:
+        ParameterError: ``fit_scale=True`` for a style without an ``ApparentRelief`` (``.relief``).
     """
 
-    def __init__(self, style: torch.nn.Module) -> None:
+    def __init__(self, style: torch.nn.Module, *, fit_scale: bool = False) -> None:
         self.style = style
+        self.fit_scale = bool(fit_scale)
         import inspect
 
         self._takes_light = "light" in inspect.signature(style.forward).parameters
+        if self.fit_scale and not hasattr(getattr(style, "relief", None), "scale"):
+            raise ParameterError(f"fit_scale: {type(style).__name__} has no curvedness scale to fit (.relief.scale)")
 
     def __call__(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            if self._takes_light:
-                return self.style(g, light=light.view(1, 3))
-            return self.style(g)
+            if self.fit_scale:
+                from ..relief import auto_scale
+
+                relief = self.style.relief  # type: ignore[union-attr]
+                kept = relief.scale
+                relief.scale = auto_scale(g.normal, g.mask, relief.sigma)
+                try:
+                    return self._run(g, light)
+                finally:
+                    relief.scale = kept
+            return self._run(g, light)
+
+    def _run(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
+        if self._takes_light:
+            return self.style(g, light=light.view(1, 3))
+        return self.style(g)
 
 
 def mesh_free_inputs(normal: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -273,6 +296,98 @@ class RenderedViews(Dataset):
         if self.target is not None:
             item["target"] = self.target(g, p["light"].to(g.dtype))[0]
         return item
+
+
+class BatchViews(Dataset):
+    """What ``arelief batch --gbuffers`` wrote, as training items shaped like :class:`RenderedViews`'.
+
+    A thin adaptor over :class:`~torch_arelief.batch.BatchDataset`: each item
+    is the same dict of tensors a :class:`RenderedViews` item is (``normal
+    (3, H, W)``, ``convexity (2, H, W)``, ``depth (1, H, W)``, ``mask (1, H, W)``,
+    ``light (3,)``, ``target (C, H, W)``, ``mesh`` (an index into
+    :attr:`sources`), ``index``), read from the batch's G-buffer ``.npz`` and
+    picture, so :func:`~torch_arelief.train.train_model`, the example's loss and
+    its ``mesh_free_inputs`` take either. Nothing is rendered: no GL anywhere.
+
+    Args:
+        root: the batch's output folder (``arelief batch ... --gbuffers -o ROOT``).
+        style: the style whose pictures are the targets (one the batch rendered).
+        target: ``None`` (default): the batch's picture of ``style``, as written
+            (its background, its per-view curvedness scale ``L0``); or
+            ``f(gbuffer, light) -> (1, C, H, W)`` (e.g. :class:`StyleTarget`) to
+            compute the target from the stored G-buffer instead.
+        channels: channels of the target: ``None`` keeps the picture's; ``1``
+            turns a grey picture (stored as RGB) into one channel, refusing a
+            coloured one.
+
+    Attributes:
+        sources: the batch's mesh paths, in order of first appearance (``item["mesh"]`` indexes them).
+        scales: the curvedness normalisation ``L0`` of every item's ``style`` picture.
+        batch: the underlying :class:`~torch_arelief.batch.BatchDataset`.
+
+    Raises:
+        ParameterError: no manifest in ``root``, a batch without G-buffers or
+            without items, a style it did not render, a bad ``channels``.
+        ShapeError: ``channels=1`` and a picture that is not grey.
+    """
+
+    def __init__(self, root: str | os.PathLike[str], style: str = "cel", *,
+                 target: Callable[[GBuffer, torch.Tensor], torch.Tensor] | None = None,
+                 channels: int | None = None) -> None:
+        from ..batch.dataset import BatchDataset
+
+        if not isinstance(style, str):
+            raise ParameterError(f"style: expected a style name the batch rendered, got {style!r}")
+        self.batch = BatchDataset(root, [style], gbuffer=True)
+        if len(self.batch) == 0:
+            raise ParameterError(f"{root}: the batch has no items (failed meshes: {len(self.batch.failures)})")
+        if channels is not None and channels not in (1, 3, 4):
+            raise ParameterError(f"channels: expected None, 1, 3 or 4, got {channels!r}")
+        self.root, self.style, self.target, self.channels = Path(root), style, target, channels
+        paths = [r["mesh"]["path"] for r in self.batch.records]
+        self.sources: list[str] = list(dict.fromkeys(paths))
+        self._mesh_index = {p: i for i, p in enumerate(self.sources)}
+        self.scales = [float(r["styles"][style]["scale"]) for r in self.batch.records]
+        self.seed, self.epoch = 0, 0  # read by worker_init_fn
+        self.length = len(self.batch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def _picture(self, image: torch.Tensor, index: int) -> torch.Tensor:
+        if self.channels is None or self.channels == image.shape[0]:
+            return image
+        if self.channels == 1:
+            rgb = image[:3]
+            if rgb.shape[0] == 3 and float((rgb - rgb[:1]).abs().max()) > 1.5 / 255:
+                from ..errors import ShapeError
+
+                raise ShapeError(f"channels=1: the {self.style!r} picture of item {index} "
+                                 f"({self.batch.records[index]['id']}) is not grey")
+            return rgb[:1]
+        if self.channels == 3 and image.shape[0] in (1, 4):
+            return image[:1].expand(3, -1, -1).clone() if image.shape[0] == 1 else image[:3]
+        raise ParameterError(f"channels={self.channels}: cannot make that of a {image.shape[0]}-channel picture")
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        i = int(index) % self.length  # indices past the end are later epochs (StepBatchSampler)
+        s = self.batch[i]
+        gb = s["gbuffer"]
+        h, w = gb["normal"].shape[-2:]
+        depth = gb.get("depth", torch.zeros(1, h, w))
+        item: dict[str, Any] = {
+            "normal": gb["normal"], "convexity": gb["convexity"], "depth": depth, "mask": gb["mask"],
+            "light": s["light"], "mesh": self._mesh_index[s["mesh"]], "index": int(index),
+        }
+        if self.target is None:
+            item["target"] = self._picture(s["images"][self.style], i)
+        else:
+            g = GBuffer.from_tensors(gb["normal"], convexity=gb["convexity"], mask=gb["mask"], depth=depth)
+            item["target"] = self.target(g, s["light"])[0]
+        return item
+
+    def __repr__(self) -> str:
+        return f"BatchViews({str(self.root)!r}, style={self.style!r}, {self.length} items, {len(self.sources)} meshes)"
 
 
 class StepBatchSampler(Sampler[list[int]]):
