@@ -121,6 +121,10 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
     for style in styles:
         kw = {"temperature": 0.1} if style == "counter" else {}
         sh = build_shader(style, arm=true, **kw)
+        if style == "counter":
+            # fit_arm's named "counter" is the paper's per-pixel formula; the module's default
+            # de-speckles (smoothing = 1.5 sigma), a different picture that no per-pixel fit matches.
+            sh.smoothing = 0.0
         with torch.no_grad():
             ttr = [sh(g) for g in gtr]
         t0 = time.perf_counter()
@@ -128,6 +132,8 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
         row: dict[str, Any] = {"seconds": time.perf_counter() - t0, "train_psnr_min": min(fit.psnr),
                                "train_psnr_mean": sum(fit.psnr) / len(fit.psnr)}
         fitted = build_shader(style, arm=fit.arm, **kw)
+        if style == "counter":
+            fitted.smoothing = 0.0
         with torch.no_grad():
             hv = torch.cat([FIT.foreground_psnr(fitted(g), sh(g), g.mask) for g in ghv])
             row["held_views_psnr_min"] = float(hv.min())
@@ -156,18 +162,22 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--views", type=int, default=None)
+    ap.add_argument("--arm-size", type=int, default=None, help="fit_arm: texels per side (default 64)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: every core)")
+    ap.add_argument("--styles", default=None, help="fit_arm: comma-separated styles (default cel,xtoon,counter)")
     args = ap.parse_args()
     import json
 
     from .harness import set_threads
 
-    set_threads()
+    set_threads(args.threads)
     if args.part == "throughput":
         res: Any = throughput(args.size or 256, 8)
     elif args.part == "pipeline":
         res = pipeline(args.size or 128, args.views or 16)
     elif args.part == "fit_arm":
-        res = fit_round_trip(args.size or 128, args.views or 24, args.steps or 400)
+        styles = tuple(args.styles.split(",")) if args.styles else ("cel", "xtoon", "counter")
+        res = fit_round_trip(args.size or 128, args.views or 24, args.steps or 400, args.arm_size or 64, styles)
     else:
         res = bench_train(args.quick)
     print(json.dumps(res, indent=2, default=str))

@@ -52,14 +52,19 @@ STYLES = ("cel", "descriptor", "xtoon", "counter")
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=600, help="optimiser steps (default %(default)s)")
+    p.add_argument("--steps", type=int, default=1200, help="optimiser steps (default %(default)s)")
     p.add_argument("--size", type=int, default=128, help="image size in pixels, a multiple of 8 (default %(default)s)")
     p.add_argument("--batch", type=int, default=8, help="global batch, divisible by the world size (default %(default)s)")
     p.add_argument("--style", choices=STYLES, default="cel", help="target style (default %(default)s)")
     p.add_argument("--out", default="runs/stylization", help="output folder (default %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default %(default)s)")
+    p.add_argument("--scale", default="fit",
+                   help="the target's curvedness normalisation L0: 'fit' (per view, as 'arelief batch' does; "
+                        "default) or a number (the library's fixed default is 0.05)")
     p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--ssim-weight", type=float, default=1.0,
+                   help="weight of the (1 - foreground SSIM) loss term (0: L1 + MSE only; default %(default)s)")
     p.add_argument("--width", type=int, default=16, help="U-Net first-level channels (16: 489k parameters)")
     p.add_argument("--workers", type=int, default=1, help="DataLoader workers per process (each its own GL context)")
     p.add_argument("--amp", choices=("bf16", "fp16"), default=None, help="mixed precision autocast")
@@ -68,15 +73,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--meshes", default=str(DEFAULT_MESHES), help="folder of meshes (default %(default)s)")
     p.add_argument("--train", default=DEFAULT_TRAIN, help="training meshes by name ('builtin': the built-in scene)")
     p.add_argument("--held-out", default=DEFAULT_HELD_OUT, help="held-out meshes by name")
-    p.add_argument("--eval-views", type=int, default=8, help="views per evaluation set (default %(default)s)")
+    p.add_argument("--eval-views", type=int, default=16, help="views per evaluation set (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--eval-only", action="store_true",
                    help="evaluate OUT/checkpoint.pt (of this config, at whatever step it holds) and exit")
     p.add_argument("--data", default=None, metavar="DIR",
                    help="train on what 'arelief batch --gbuffers -o DIR' wrote (its G-buffers and its --style "
                         "pictures) instead of rendering views; the held-out views are new renders of its meshes")
-    p.add_argument("--pool", type=int, default=0,
-                   help="train on a fixed pool of this many views, each rendered once (0: new views every step)")
+    p.add_argument("--pool", type=int, default=384,
+                   help="train on a fixed pool of this many views, each rendered once (0: new views every step; "
+                        "default %(default)s)")
     return p.parse_args(argv)
 
 
@@ -99,15 +105,40 @@ def mesh_sources(names: str, folder: Path) -> list[Any]:
     return out
 
 
-def target_style(style: str) -> torch.nn.Module:
+def target_style(style: str, scale: str = "fit") -> Any:
+    """The target maker: ``style`` over white, ``L0`` fitted per view (``"fit"``) or fixed (a number).
+
+    Fitted by default, as ``arelief batch`` does without ``--scale``: at the
+    library's fixed ``L0 = 0.05`` the scans' curvedness saturates ``tanh(L / L0)``
+    almost everywhere, so their convexity pictures are black with sub-pixel
+    white cracks, decided by the per-vertex ``D`` below the image's resolution
+    (:func:`~torch_arelief.relief.auto_scale` exists for them).
+    """
+    from torch_arelief.errors import ParameterError
     from torch_arelief.pipeline import build_shader
+    from torch_arelief.train import StyleTarget
 
-    return build_shader(style, background=1.0)
+    if scale == "fit":
+        return StyleTarget(build_shader(style, background=1.0), fit_scale=True)
+    try:
+        value = float(scale)
+    except ValueError:
+        raise ParameterError(f"--scale: expected 'fit' or a number > 0, got {scale!r}") from None
+    return StyleTarget(build_shader(style, scale=value, background=1.0))
 
 
-def make_loss(bg: float = 1.0) -> Any:
-    """Per-item L1 + MSE over the foreground, averaged over the batch (exact under DDP)."""
+def make_loss(ssim_weight: float = 1.0, bg: float = 1.0) -> Any:
+    """Per-item L1 + MSE + ``ssim_weight * (1 - SSIM)`` over the foreground, averaged over the batch.
+
+    A mean of per-item terms, so DDP's gradient average over equal slices is
+    exact. The SSIM term is the evaluation's own foreground SSIM (the prediction
+    composited over the background as at evaluation): L1 + MSE alone settle on
+    grey where the target's black/white is uncertain, which SSIM, comparing
+    local contrast and structure, scores low.
+    """
+    from torch_arelief.compose import composite
     from torch_arelief.train.data import mesh_free_inputs
+    from torch_arelief.train.metrics import foreground_ssim
 
     def loss_fn(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         x = mesh_free_inputs(batch["normal"], batch["depth"], batch["mask"])
@@ -115,6 +146,8 @@ def make_loss(bg: float = 1.0) -> Any:
         m = batch["mask"]
         d = (pred - batch["target"]) * m
         per_item = (d.abs() + d * d).sum(dim=(1, 2, 3)) / (m.sum(dim=(1, 2, 3)) * pred.shape[1]).clamp_min(1.0)
+        if ssim_weight:
+            per_item = per_item + ssim_weight * (1.0 - foreground_ssim(composite(pred, m, bg), batch["target"], m))
         return per_item.mean()
 
     return loss_fn
@@ -239,7 +272,7 @@ def picture_grid(columns: list[torch.Tensor], path: Path, n: int = 3) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from torch_arelief.train import RenderedViews, StyleTarget, UNet, init_distributed, train_model
+    from torch_arelief.train import RenderedViews, UNet, init_distributed, train_model
     from torch_arelief.train.distributed import check_global_batch
 
     torch.set_num_threads(args.threads)
@@ -258,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.data:
         train_ds, target, train_src = batch_data(args, out_channels)
     else:
-        target = StyleTarget(target_style(args.style))
+        target = target_style(args.style, args.scale)
         train_ds = RenderedViews(train_src, args.size, length=args.pool or max(64, args.steps * args.batch),
                                  seed=args.seed, target=target, cache_dir=cache, fixed=args.pool > 0)
     if rank == 0:
@@ -276,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     model = UNet(5, out_channels, width=args.width)
     initial = {k: v.clone() for k, v in model.state_dict().items()}
     config = {"style": args.style, "size": args.size, "pool": args.pool, "width": args.width, "train": args.train,
-              "held_out": args.held_out, "example": "train_stylization",
+              "held_out": args.held_out, "example": "train_stylization", "ssim_weight": args.ssim_weight,
+              "scale": args.scale if not args.data else "batch",
               "data": str(Path(args.data).resolve()) if args.data else None}
     if rank == 0:
         n_par = sum(p.numel() for p in model.parameters())
@@ -296,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
         evaluate_and_report(args, res, initial, target, train_src, held_src, cache, 0.0, device, world_size)
         return 0
     t0 = time.time()
-    res = train_model(model, train_ds, make_loss(), steps=args.steps, batch_size=args.batch, lr=args.lr, out=out,
+    res = train_model(model, train_ds, make_loss(args.ssim_weight), steps=args.steps, batch_size=args.batch,
+                      lr=args.lr, out=out,
                       config=config, seed=args.seed, resume=args.resume, checkpoint_every=args.checkpoint_every,
                       num_workers=args.workers, device=device, amp=args.amp)
     train_s = time.time() - t0

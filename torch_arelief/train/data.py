@@ -74,7 +74,7 @@ class StyleTarget:
             without ``--scale``) instead of the style's fixed one.
 
     Raises:
-        ParameterError: ``fit_scale=True`` for a style without an ``ApparentRelief`` (``.relief``).
+        ParameterError: ``fit_scale=True`` for a style without a curvedness scale.
     """
 
     def __init__(self, style: torch.nn.Module, *, fit_scale: bool = False) -> None:
@@ -83,21 +83,24 @@ class StyleTarget:
         import inspect
 
         self._takes_light = "light" in inspect.signature(style.forward).parameters
-        if self.fit_scale and not hasattr(getattr(style, "relief", None), "scale"):
-            raise ParameterError(f"fit_scale: {type(style).__name__} has no curvedness scale to fit (.relief.scale)")
+        # CelShading keeps sigma and L0 in its ApparentRelief, the other styles on themselves.
+        self._holder = getattr(style, "relief", style)
+        if self.fit_scale and not (hasattr(self._holder, "scale") and hasattr(self._holder, "sigma")):
+            raise ParameterError(f"fit_scale: {type(style).__name__} has no curvedness scale to fit "
+                                 "(expected .scale and .sigma, or .relief.scale)")
 
     def __call__(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             if self.fit_scale:
                 from ..relief import auto_scale
 
-                relief = self.style.relief  # type: ignore[union-attr]
-                kept = relief.scale
-                relief.scale = auto_scale(g.normal, g.mask, relief.sigma)
+                holder = self._holder
+                kept = holder.scale
+                holder.scale = auto_scale(g.normal, g.mask, holder.sigma)
                 try:
                     return self._run(g, light)
                 finally:
-                    relief.scale = kept
+                    holder.scale = kept
             return self._run(g, light)
 
     def _run(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
