@@ -3,8 +3,12 @@
 A compact U-Net (in the spirit of Deep Shading, Nalbach et al. 2017) sees only
 what any renderer gives: camera-space normals, depth (standardised per image)
 and the mask; no curvature. Its target is an Apparent Relief style computed
-with the *mesh* curvature (cel shading through the convexity ARM by default).
-It trains on random views of some meshes of ``../shared/meshes`` and is
+with the *mesh* curvature (cel shading through the convexity ARM by default,
+``L0`` fitted per view as ``arelief batch`` does: ``--scale``). The loss is
+L1 + MSE + (1 - SSIM) on the foreground (``--ssim-weight``), the head linear
+and clamped at evaluation.
+It trains on random views of some meshes of ``../shared/meshes`` (or on what
+``arelief batch --gbuffers`` wrote: ``--data DIR``) and is
 evaluated on new views of those and on meshes held out by name, beside three
 baselines on the same views: a constant image, the Lambert image (the input
 shading), and the analytic mesh-free path (image-space curvature) where the
@@ -12,12 +16,12 @@ library has it.
 
 One process::
 
-    python examples/train_stylization.py --steps 600 --size 128 --batch 8 --out runs/cel
+    python examples/train_stylization.py --steps 1200 --size 128 --batch 8 --out runs/cel
 
 Data-parallel (gloo on CPU, NCCL on CUDA; each rank renders its own shard of
 every global batch, which must be divisible by the number of processes)::
 
-    torchrun --nproc_per_node=2 examples/train_stylization.py --steps 600 --batch 8 --out runs/cel2
+    torchrun --nproc_per_node=2 examples/train_stylization.py --steps 1200 --batch 8 --out runs/cel2
 
 Resume after an interruption (SIGKILL included) with the same command plus
 ``--resume``. Deterministic settings (bit-identical resume on CPU): this script
@@ -254,7 +258,7 @@ def loss_plot(history: list[dict[str, float]], path: Path) -> None:
         ax.plot(steps, smooth, lw=1.5, label=f"mean of {k + 1}")
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("L1 + MSE (foreground)")
+    ax.set_ylabel("L1 + MSE + (1 - SSIM), fg")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
