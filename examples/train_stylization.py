@@ -167,6 +167,7 @@ def batch_data(args: argparse.Namespace, out_channels: int) -> tuple[Any, Any, l
     the evaluation could not reproduce its pictures.
     """
     from torch_arelief.errors import ParameterError
+    from torch_arelief.pipeline import DEFAULT_ARMS, build_shader
     from torch_arelief.train import BatchViews, StyleTarget
 
     ds = BatchViews(args.data, args.style, channels=out_channels)
@@ -175,14 +176,11 @@ def batch_data(args: argparse.Namespace, out_channels: int) -> tuple[Any, Any, l
         raise ParameterError(f"--data: the batch's images are {w}x{h}, expected --size {args.size} (square)")
     rec = ds.batch.records[0]["styles"][args.style]
     settings = json.loads((Path(args.data) / "batch.json").read_text(encoding="utf-8"))["settings"]
-    from torch_arelief.pipeline import DEFAULT_ARMS, build_shader
-
     arm = (settings.get("arms") or {}).get(args.style)
     if arm not in (None, "default", DEFAULT_ARMS[args.style]) or settings.get("background", 1.0) not in (
             1.0, [1.0, 1.0, 1.0]):
         raise ParameterError(f"--data: the batch used arm={arm!r}, background={settings.get('background')!r}; "
                              f"the example's targets use the {DEFAULT_ARMS[args.style]!r} ARM over white (1.0)")
-
     fitted = bool(rec.get("scale_fitted"))
     style = build_shader(args.style, sigma=rec.get("sigma"), scale=None if fitted else rec["scale"], background=1.0)
     return ds, StyleTarget(style, fit_scale=fitted), [Path(p) for p in ds.sources]

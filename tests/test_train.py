@@ -513,3 +513,22 @@ def _example_runs(EX: Any, small_batch: Path, meshes: Path, tmp_path: Path, caps
     with pytest.raises(ParameterError, match="--size"):
         EX.main(["--steps", "1", "--data", str(small_batch), "--out", str(tmp_path / "bad"), *common[2:],
                  "--size", "64"])
+
+
+def test_style_target_fit_scale_matches_auto_scale() -> None:
+    """``fit_scale=True`` is the style at ``auto_scale`` of the view, for cel and for the others' own ``.scale``."""
+    from torch_arelief.relief import auto_scale
+    from torch_arelief.styles.lambert import LambertShading
+    from torch_arelief.train import StyleTarget
+
+    g = _sphere(1, 24)
+    light = torch.tensor([0.3, 0.5, 0.8])
+    l0 = auto_scale(g.normal, g.mask, 2.0)
+    assert abs(l0 - 0.05) > 0.05  # far from the fixed default, so the pictures differ
+    for style, fixed in ((CelShading(), CelShading(scale=l0)),
+                         (CounterShading(temperature=0.1), CounterShading(temperature=0.1, scale=l0))):
+        got = StyleTarget(style, fit_scale=True)(g, light)
+        torch.testing.assert_close(got, StyleTarget(fixed)(g, light))
+        assert (style.relief if hasattr(style, "relief") else style).scale == 0.05  # put back after the call
+    with pytest.raises(ParameterError, match="no curvedness scale"):
+        StyleTarget(LambertShading(), fit_scale=True)
