@@ -1,6 +1,29 @@
 """The numba kernel of the image-space shape operator: the same arithmetic as
-:func:`torch_arelief.image.curvature._core` in one pass over the pixels, for
-inference on CPU (no autograd). Tested equal to the torch ops up to rounding.
+:func:`torch_arelief.image.curvature._core` in one fused pass, for inference on
+CPU (no autograd). Tested equal to the torch ops up to rounding.
+
+Layout of the work (why it is fast):
+
+- ``prange`` over blocks of :data:`ROWS_PER_BLOCK` rows; a block keeps the
+  reliability (foreground, finite, not grazing) of three rows in a rolling
+  scratch padded with a 0 column at both ends, so each row's reliability is
+  computed once per block (plus the block's two halo rows) and the left / right
+  neighbour tests at the image edges need no branch;
+- per row, one inner loop over the interior columns reads the normals of the
+  row and of its two neighbours straight from the input and writes ``k1, k2``
+  and ``ok``: every stencil choice (central / one-sided / none, depth jumps)
+  is a select, not a branch, and all arithmetic stays in the input's dtype
+  (float32 constants for float32 inputs), so LLVM vectorises it (AVX2 /
+  AVX-512 ``vdivps`` / ``vsqrtps``); the two edge columns take the same inline
+  pixel function with clamped indices;
+- no per-pixel temporaries, no allocation but the outputs and the block's
+  three scratch rows.
+
+No fast-math: fast-math would let LLVM contract and reassociate differently in
+the loops with and without depth, and ``sqrt(H^2 - K)`` amplifies such rounding
+near umbilics, so D would depend on whether a depth was given; it would also
+fold away the ``isfinite`` tests that keep NaN background normals out. The
+division and square root vectorise without it (IEEE ``vdivps`` / ``vsqrtps``).
 """
 from __future__ import annotations
 
@@ -17,7 +40,11 @@ except ImportError:  # pragma: no cover
     nb = None  # type: ignore[assignment]
     NUMBA_AVAILABLE = False
 
-__all__ = ["NUMBA_AVAILABLE", "fast_applicable", "core_fast"]
+__all__ = ["NUMBA_AVAILABLE", "ROWS_PER_BLOCK", "fast_applicable", "core_fast"]
+
+#: Rows per parallel work item: large enough that the two halo rows cost little, small enough
+#: that two cores (and more) get balanced work at 256² and up.
+ROWS_PER_BLOCK = 16
 
 
 def fast_applicable(*tensors: torch.Tensor | None) -> bool:
@@ -36,14 +63,10 @@ def fast_applicable(*tensors: torch.Tensor | None) -> bool:
     return True
 
 
-# No fast-math: every loop version (with and without depth) must round alike, so that D is the
-# same with any depth (the counters are integers, whose reductions vectorise without it).
-_FM = False
-
 if NUMBA_AVAILABLE:
     # Module-level kernels, so numba's on-disk cache (cache=True) keeps them across processes.
-    _njit_inline = nb.njit(inline="always", cache=True, nogil=True, fastmath=_FM)
-    _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy", fastmath=_FM)
+    _njit_inline = nb.njit(inline="always", cache=True, nogil=True, error_model="numpy")
+    _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 else:  # pragma: no cover
     def _njit_inline(f: Any) -> Any:
         return f
@@ -52,28 +75,67 @@ else:  # pragma: no cover
 
 
 @_njit_inline
-def _px(n0, n1, n2, r0, r1, r2, l0, l1, l2, d0, d1, d2, t0, t1, t2,
-        rel, wr, wl, wd, wt, aj, bi, ex, cst):  # pragma: no cover - jitted
-    """``(k1, k2, ok)`` of one pixel from its normal, its four neighbours' and their 0/1 weights.
+def _rel_row(n, m, a, bi, img, i, g2, lo2, hi2, cst, out, count):  # pragma: no cover - jitted
+    """Reliability of row ``i`` of image ``img`` into ``out[1:W+1]`` (``out[0]``, ``out[W+1]``
+    stay 0); with ``count``, also ``(normals off unit, )`` on its foreground."""
+    zero, one = cst[0], cst[2]
+    W = n.shape[3]
+    n0, n1, n2, mk = n[img, 0, i], n[img, 1, i], n[img, 2, i], m[img, 0, i]
+    c_off = 0
+    for j in range(W):  # selects only: vectorises
+        nx, ny, nz = n0[j], n1[j], n2[j]
+        sq = nx * nx + ny * ny + nz * nz
+        fgv = (mk[j] > cst[1]) & np.isfinite(sq)
+        c_off += 1 if (fgv & ((sq < lo2) | (sq > hi2))) else 0
+        aj = a[j]
+        ndr = nx * aj + ny * bi - nz
+        # -ndr >= grazing |rho| |n|, squared (both sides >= 0)
+        rel = fgv & (ndr <= zero) & (ndr * ndr >= g2 * (aj * aj + bi * bi + one) * sq) & (sq > cst[4])
+        out[j + 1] = 1 if rel else 0
+    return c_off if count else 0
 
-    Branch-free (the stencil choice is arithmetic on the weights), so a row's inner
-    loop vectorises. The tangents of the torch code written out: with ``s = n . rho``,
-    ``P_u = ex (e_x - n_x rho / s)`` and ``P_v = -e_y + n_y rho / s``.
-    """
+
+@_njit_inline
+def _jump_ok(d0, dq, jump):  # pragma: no cover - jitted
+    return abs(dq - d0) <= jump * min(d0, dq)
+
+
+@_njit_inline
+def _pixel(j, jl, jr, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
+           aj, bi, ex, jump, cst, k1o, k2o, oko, units, scale):  # pragma: no cover - jitted
+    """One pixel ``j`` of a row (``c*`` this row, ``u*`` the row above, ``w*`` below; ``r*``
+    their padded reliability), neighbours ``jl`` / ``jr``. The tangents of the torch code
+    written out: with ``s = n . rho``, ``P_u = ex (e_x - n_x rho / s)``, ``P_v = -e_y + n_y rho / s``."""
     zero, half, one, two = cst[0], cst[1], cst[2], cst[3]
-    both = wr * wl
-    bv = wd * wt
-    nu0 = both * half * (r0 - l0) + (wr - both) * (r0 - n0) + (wl - both) * (n0 - l0)
-    nu1 = both * half * (r1 - l1) + (wr - both) * (r1 - n1) + (wl - both) * (n1 - l1)
-    nu2 = both * half * (r2 - l2) + (wr - both) * (r2 - n2) + (wl - both) * (n2 - l2)
-    nv0 = bv * half * (d0 - t0) + (wd - bv) * (d0 - n0) + (wt - bv) * (n0 - t0)
-    nv1 = bv * half * (d1 - t1) + (wd - bv) * (d1 - n1) + (wt - bv) * (n1 - t1)
-    nv2 = bv * half * (d2 - t2) + (wd - bv) * (d2 - n2) + (wt - bv) * (n2 - t2)
-    ok = rel * min(wr + wl, one) * min(wd + wt, one)
+    wr = rc[j + 2] != 0
+    wl = rc[j] != 0
+    wd = rw[j + 1] != 0
+    wt = ru[j + 1] != 0
+    if use_depth:  # a literal at each call site: folded away
+        d0 = dc[j]
+        wr = wr & _jump_ok(d0, dc[jr], jump)
+        wl = wl & _jump_ok(d0, dc[jl], jump)
+        wd = wd & _jump_ok(d0, dw[j], jump)
+        wt = wt & _jump_ok(d0, du[j], jump)
+    n0, n1, n2 = c0[j], c1[j], c2[j]
+    r0, r1, r2 = c0[jr], c1[jr], c2[jr]
+    l0, l1, l2 = c0[jl], c1[jl], c2[jl]
+    d0_, d1_, d2_ = w0[j], w1[j], w2[j]
+    t0, t1, t2 = u0[j], u1[j], u2[j]
+    both = wr & wl
+    bv = wd & wt
+    # central where both neighbours qualify, one-sided where one does (selects, as the torch code)
+    nu0 = half * (r0 - l0) if both else ((r0 - n0) if wr else ((n0 - l0) if wl else zero))
+    nu1 = half * (r1 - l1) if both else ((r1 - n1) if wr else ((n1 - l1) if wl else zero))
+    nu2 = half * (r2 - l2) if both else ((r2 - n2) if wr else ((n2 - l2) if wl else zero))
+    nv0 = half * (d0_ - t0) if bv else ((d0_ - n0) if wd else ((n0 - t0) if wt else zero))
+    nv1 = half * (d1_ - t1) if bv else ((d1_ - n1) if wd else ((n1 - t1) if wt else zero))
+    nv2 = half * (d2_ - t2) if bv else ((d2_ - n2) if wd else ((n2 - t2) if wt else zero))
+    ok = (rc[j + 1] != 0) & (wr | wl) & (wd | wt)
     sdot = n0 * aj + n1 * bi - n2
-    inv = one / (sdot * ok + (ok - one))  # s where ok, -1 elsewhere
-    px = n0 * inv
-    py = n1 * inv
+    inv = one / (sdot if ok else -one)
+    px = (n0 if ok else zero) * inv
+    py = (n1 if ok else zero) * inv
     rr = aj * aj + bi * bi + one
     e = ex * ex * (one - two * px * aj + px * px * rr)
     f = ex * (py * aj + px * bi - px * py * rr)
@@ -84,139 +146,146 @@ def _px(n0, n1, n2, r0, r1, r2, l0, l1, l2, d0, d1, d2, t0, t1, t2,
     nn = -nv1 + py * vrho
     mm = half * (-nu1 + py * urho + ex * (nv0 - px * vrho))
     det = e * g - f * f
-    inv_det = one / (det * ok + (one - ok))
+    inv_det = one / (det if ok else one)
     h = half * (e * nn - two * f * mm + g * ll) * inv_det
     kk = (ll * nn - mm * mm) * inv_det
     root = np.sqrt(max(h * h - kk, zero))
-    return ok * (h + root), ok * (h - root), ok
+    # units (a literal): 0 inverse pixels, 1 perspective mesh units (fy / depth), 2 a constant factor
+    if units == 1:
+        sc = scale / (dc[j] if ok else one)
+    elif units == 2:
+        sc = scale
+    else:
+        sc = one
+    k1o[j] = (h + root) * sc if ok else zero
+    k2o[j] = (h - root) * sc if ok else zero
+    oko[j] = ok
 
 
 @_njit_inline
-def _jw(d0, dq, jump, cst):  # pragma: no cover - jitted
-    return cst[2] if abs(dq - d0) <= jump * min(d0, dq) else cst[0]
+def _row(n, d, a, b, ex, jump, cst, img, i, ru, rc, rw, use_depth, k, okm, units, scale):  # pragma: no cover - jitted
+    H, W = n.shape[2], n.shape[3]
+    iu = i - 1 if i >= 1 else 0  # clamped: the padded reliability row of a missing row is all 0
+    iw = i + 1 if i + 1 < H else H - 1
+    c0, c1, c2 = n[img, 0, i], n[img, 1, i], n[img, 2, i]
+    u0, u1, u2 = n[img, 0, iu], n[img, 1, iu], n[img, 2, iu]
+    w0, w1, w2 = n[img, 0, iw], n[img, 1, iw], n[img, 2, iw]
+    if use_depth:
+        dc, du, dw = d[img, 0, i], d[img, 0, iu], d[img, 0, iw]
+    else:
+        dc, du, dw = d[0, 0, 0], d[0, 0, 0], d[0, 0, 0]  # never read
+    k1o, k2o, oko = k[img, 0, i], k[img, 1, i], okm[img, 0, i]
+    bi = b[i]
+    _pixel(0, 0, min(1, W - 1), c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
+           a[0], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
+    for j in range(1, W - 1):  # the interior: affine indices, selects only, so it vectorises
+        _pixel(j, j - 1, j + 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
+               a[j], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
+    if W > 1:
+        _pixel(W - 1, W - 2, W - 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
+               a[W - 1], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
 
 
 @_njit_inline
-def _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, jl, jr, hl, hr,
-        idn, iu, hd, hu, W, HW, nb0, mb, kb, use_depth):  # pragma: no cover - jitted
-    """One pixel of row ``i``: neighbours ``jl``/``jr`` with edge weights ``hl``/``hr``."""
-    p, pl, pr, pd, pt = i * W + j, i * W + jl, i * W + jr, idn * W + j, iu * W + j
-    wr = relf[mb + pr] * hr
-    wl = relf[mb + pl] * hl
-    wd = relf[mb + pd] * hd
-    wt = relf[mb + pt] * hu
-    if use_depth:  # a literal at each call site: folded away
-        d0 = df[mb + p]
-        wr *= _jw(d0, df[mb + pr], jump, cst)
-        wl *= _jw(d0, df[mb + pl], jump, cst)
-        wd *= _jw(d0, df[mb + pd], jump, cst)
-        wt *= _jw(d0, df[mb + pt], jump, cst)
-    k1, k2, ok = _px(nf[nb0 + p], nf[nb0 + HW + p], nf[nb0 + 2 * HW + p],
-                     nf[nb0 + pr], nf[nb0 + HW + pr], nf[nb0 + 2 * HW + pr],
-                     nf[nb0 + pl], nf[nb0 + HW + pl], nf[nb0 + 2 * HW + pl],
-                     nf[nb0 + pd], nf[nb0 + HW + pd], nf[nb0 + 2 * HW + pd],
-                     nf[nb0 + pt], nf[nb0 + HW + pt], nf[nb0 + 2 * HW + pt],
-                     relf[mb + p], wr, wl, wd, wt, a[j], bb, ex, cst)
-    kf[kb + p] = k1
-    kf[kb + HW + p] = k2
-    okf[mb + p] = ok
+def _depth_counts(d, m, img, i, cst):  # pragma: no cover - jitted
+    """(NaN or negative depths, foreground pixels without a positive finite depth) in row ``i``."""
+    zero = cst[0]
+    dr, mk = d[img, 0, i], m[img, 0, i]
+    c_nan = 0
+    c_bad = 0
+    for j in range(dr.shape[0]):
+        dd = dr[j]
+        c_nan += 0 if dd >= zero else 1
+        c_bad += 1 if ((mk[j] > cst[1]) & ~((dd > zero) & np.isfinite(dd))) else 0
+    return c_nan, c_bad
 
 
 @_njit_parallel
-def k_shape(nf, mf, df, has_depth, B, H, W, a, b, ex, g2, jump, lo2, hi2, cst, relf, kf, okf, row):  # pragma: no cover
-    """Flat (C-order) arrays: normals ``nf (B*3*H*W)``, mask ``mf``, depth ``df`` (read only with
-    ``has_depth``), outputs ``kf (B*2*H*W)``, ``okf (B*H*W)``; ``row (B*H, 3)`` counts per row the
-    normals whose squared length is outside ``[lo2, hi2]``, NaN / negative depths and foreground
-    pixels without a positive finite depth. ``g2`` is the squared grazing threshold."""
-    HW = H * W
-    zero, one = cst[0], cst[2]
-    for t in nb.prange(B * H):
-        bi, i = t // H, t % H
-        nb0 = bi * 3 * HW + i * W
-        mb = bi * HW + i * W
+def k_shape(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, units, scale):  # pragma: no cover
+    """Normals ``n (B, 3, H, W)``, mask ``m (B, 1, H, W)`` (same dtype), depth ``d (B, 1, H, W)``
+    (read only with ``has_depth``), rays ``a (W,)``, ``b (H,)``; outputs ``k (B, 2, H, W)``,
+    ``okm (B, 1, H, W)`` bool and ``counts (blocks, 3)``: normals whose squared length is
+    outside ``[lo2, hi2]``, NaN / negative depths and foreground pixels without a positive
+    finite depth. ``g2`` is the squared grazing threshold. ``units``: 0 inverse pixels, 1 times
+    ``scale / depth`` (perspective, ``scale = fy``; needs ``has_depth``), 2 times ``scale``."""
+    B, H, W = n.shape[0], n.shape[2], n.shape[3]
+    per = (H + rows - 1) // rows
+    for t in nb.prange(B * per):
+        img, blk = t // per, t % per
+        r0 = blk * rows
+        r1 = min(r0 + rows, H)
+        scratch = np.zeros((3, W + 2), np.uint8)  # rolling padded reliability of rows i-1, i, i+1
         c_off = 0
         c_nan = 0
         c_bad = 0
-        bb = b[i]
-        for j in range(W):  # no branches, no square roots: vectorises
-            nx, ny, nz = nf[nb0 + j], nf[nb0 + HW + j], nf[nb0 + 2 * HW + j]
-            sq = nx * nx + ny * ny + nz * nz
-            fgv = (mf[mb + j] > 0.5) & np.isfinite(sq)
-            c_off += 1 if (fgv & ((sq < lo2) | (sq > hi2))) else 0
+        if r0 >= 1:
+            _rel_row(n, m, a, b[r0 - 1], img, r0 - 1, g2, lo2, hi2, cst, scratch[0], False)
+        c_off += _rel_row(n, m, a, b[r0], img, r0, g2, lo2, hi2, cst, scratch[1], True)
+        for i in range(r0, r1):
+            cu, cc, cw = (i - r0) % 3, (i - r0 + 1) % 3, (i - r0 + 2) % 3
+            nxt = scratch[cw]
+            if i + 1 < H:
+                c_off += _rel_row(n, m, a, b[i + 1], img, i + 1, g2, lo2, hi2, cst, nxt, i + 1 < r1)
+            else:
+                nxt[:] = 0
+            if has_depth and units == 1:
+                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 1, scale)
+            elif has_depth and units == 2:
+                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 2, scale)
+            elif has_depth:
+                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 0, scale)
+            elif units == 2:
+                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, False, k, okm, 2, scale)
+            else:
+                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, False, k, okm, 0, scale)
             if has_depth:
-                dd = df[mb + j]
-                c_nan += 0 if dd >= zero else 1
-                c_bad += 1 if (fgv & ~((dd > zero) & np.isfinite(dd))) else 0
-            aj = a[j]
-            ndr = nx * aj + ny * bb - nz
-            # -ndr >= grazing |rho| |n|, squared (both sides >= 0)
-            reliable = fgv & (ndr <= zero) & (ndr * ndr >= g2 * (aj * aj + bb * bb + one) * sq) & (sq > 1e-24)
-            relf[mb + j] = one if reliable else zero
-        row[t, 0], row[t, 1], row[t, 2] = c_off, c_nan, c_bad
-    for t in nb.prange(B * H):
-        bi, i = t // H, t % H
-        iu = i - 1 if i >= 1 else 0
-        idn = i + 1 if i + 1 < H else H - 1
-        hu = one if i >= 1 else zero
-        hd = one if i + 1 < H else zero
-        nb0 = bi * 3 * HW
-        mb = bi * HW
-        kb = bi * 2 * HW
-        bb = b[i]
-        last = one if W > 1 else zero
-        if has_depth:
-            _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, 0, 0, min(1, W - 1), zero, last,
-                idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
-            for j in range(1, W - 1):  # the interior: affine indices, no branches, so it vectorises
-                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, j - 1, j + 1, one, one,
-                    idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
-            if W > 1:
-                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, W - 1, W - 2, W - 1, one, zero,
-                    idn, iu, hd, hu, W, HW, nb0, mb, kb, True)
-        else:
-            _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, 0, 0, min(1, W - 1), zero, last,
-                idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
-            for j in range(1, W - 1):
-                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, j, j - 1, j + 1, one, one,
-                    idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
-            if W > 1:
-                _at(nf, df, relf, kf, okf, a, bb, ex, jump, cst, i, W - 1, W - 2, W - 1, one, zero,
-                    idn, iu, hd, hu, W, HW, nb0, mb, kb, False)
+                cn, cb = _depth_counts(d, m, img, i, cst)
+                c_nan += cn
+                c_bad += cb
+        counts[t, 0], counts[t, 1], counts[t, 2] = c_off, c_nan, c_bad
 
 
 def core_fast(
     normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor | None, a: Any, b: Any, ex: float,
-    grazing: float, jump: float, tolerance: float = float("inf"),
+    grazing: float, jump: float, tolerance: float = float("inf"), units: int = 0, scale: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
     """``(k (B, 2, H, W), ok (B, 1, H, W) bool, stats)`` as the torch core (without smoothing or
-    the occlusion band); ``stats`` counts the bad values the torch checks would reject."""
+    the occlusion band); ``stats`` counts the bad values the torch checks would reject.
+
+    ``units``: 0 leaves ``k`` in inverse pixels; 1 converts to inverse mesh units with a
+    perspective camera (``k * scale / depth``, ``scale = fy``); 2 multiplies by ``scale``
+    (orthographic: one over the pixel size). Fused here because the same conversion in torch
+    ops costs several full passes over the image."""
+    if units not in (0, 1, 2) or (units == 1 and depth is None):
+        from ..errors import ParameterError
+
+        raise ParameterError(f"units: expected 0, 1 (with depth) or 2, got {units}")
     B, _, H, W = normal.shape
     dt = np.float64 if normal.dtype == torch.float64 else np.float32
     n = normal.detach().contiguous().numpy()
     mk = mask.detach().to(normal.dtype).contiguous().numpy()
-    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else None
-    av = (a.detach().reshape(-1).to(normal.dtype).numpy() if isinstance(a, torch.Tensor)
+    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else np.zeros((1, 1, 1, 1), dt)
+    av = (a.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(a, torch.Tensor)
           else np.full(W, float(a), dt))
-    bv = (b.detach().reshape(-1).to(normal.dtype).numpy() if isinstance(b, torch.Tensor)
+    bv = (b.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(b, torch.Tensor)
           else np.full(H, float(b), dt))
-    if d is None:
-        d = np.zeros(1, dt)  # never read
     k = np.empty((B, 2, H, W), dt)
-    ok = np.empty((B, 1, H, W), dt)
-    rel = np.empty((B, 1, H, W), dt)
-    row = np.zeros((B * H, 3), np.int64)
-    cst = (dt(0.0), dt(0.5), dt(1.0), dt(2.0))  # a tuple: values, not memory the vectoriser must alias-check
+    ok = np.empty((B, 1, H, W), np.bool_)
+    blocks = B * ((H + ROWS_PER_BLOCK - 1) // ROWS_PER_BLOCK)
+    counts = np.zeros((blocks, 3), np.int64)
+    # a tuple: values, not memory the vectoriser must alias-check; in the input's dtype, so float32
+    # stays float32 (0, 1/2, 1, 2, the floor of |n|^2, mask threshold 0.5 is cst[1])
+    cst = (dt(0.0), dt(0.5), dt(1.0), dt(2.0), dt(1e-24))
     tol = min(float(tolerance), 1e30)
-    lo2, hi2 = max(1.0 - tol, 0.0) ** 2, (1.0 + tol) ** 2
-    k_shape(n.reshape(-1), mk.reshape(-1), d.reshape(-1), depth is not None, B, H, W, av, bv, dt(ex),
-            dt(grazing * grazing), dt(jump), dt(lo2), dt(min(hi2, 1e30)), cst, rel.reshape(-1), k.reshape(-1),
-            ok.reshape(-1), row)
-    counts = row.astype(np.float64).sum(0)
+    lo2, hi2 = max(1.0 - tol, 0.0) ** 2, min((1.0 + tol) ** 2, 1e30)
+    k_shape(n, mk, d, depth is not None, av, bv, dt(ex), dt(grazing * grazing), dt(jump), dt(lo2), dt(hi2), cst,
+            ROWS_PER_BLOCK, k, ok, counts, units, dt(scale))
+    c = counts.sum(0).astype(np.float64)
     worst = 0.0
-    if counts[0] > 0:  # the error path only: the worst deviation for the message
+    if c[0] > 0:  # the error path only: the worst deviation for the message
         length = np.sqrt((n.astype(np.float64) ** 2).sum(1, keepdims=True))
         fgm = (mk > 0.5) & np.isfinite(length)
         worst = float(np.where(fgm, np.abs(length - 1.0), 0.0).max())
-    stats = np.array([counts[0], worst, counts[1], counts[2]])
-    names = ("off_unit", "worst_deviation", "depth_nan_or_negative", "depth_bad_foreground")
-    return torch.from_numpy(k), torch.from_numpy(ok > 0.5), dict(zip(names, stats.tolist()))
+    stats = {"off_unit": float(c[0]), "worst_deviation": worst, "depth_nan_or_negative": float(c[1]),
+             "depth_bad_foreground": float(c[2])}
+    return torch.from_numpy(k), torch.from_numpy(ok), stats

@@ -292,19 +292,29 @@ def _core(
     jump: float,
     fast: bool = False,
     tolerance: float = math.inf,
+    to_units: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(k, ok)``: curvatures ``(B, 2, H, W)`` in inverse pixels (0 where not ok) and the bool
-    ``(B, 1, H, W)`` map of pixels that have one."""
+    """``(k, ok)``: curvatures ``(B, 2, H, W)`` in inverse pixels (with ``to_units``: in the
+    units of :func:`image_curvatures`), 0 where not ok, and the bool ``(B, 1, H, W)`` map of
+    pixels that have one."""
     H, W = normal.shape[2], normal.shape[3]
     a, b, ex = _rays(intr, H, W, normal)
     if fast:
         from ._fast import core_fast
 
+        units, scale = 0, 1.0
+        if to_units:  # the kernel converts in the same pass (see core_fast)
+            fp = _footprint(intr, None, H, W) if intr.is_orthographic else None
+            if fp is not None:
+                units, scale = 2, 1.0 / float(fp)
+            elif not intr.is_orthographic and depth is not None:
+                units, scale = 1, float(intr.resolve(H, W)["fy"])
+
         if sigma is not None:
             fg = (mask > 0.5) & torch.isfinite(_length(normal))
             normal = _smooth_normals(torch.where(fg, normal, torch.zeros_like(normal)), fg, sigma)
             mask = torch.where(fg, mask, torch.zeros_like(mask))
-        k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance)
+        k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance, units, scale)
         _raise_bad_values(stats, tolerance)
         if sigma is not None and depth is not None:
             ok_f = ok_f & ~_occlusion_band(fg, depth, jump, sigma)
@@ -349,7 +359,8 @@ def _core(
     z = torch.zeros_like(h)
     k1 = torch.where(ok, h + root, z)
     k2 = torch.where(ok, h - root, z)
-    return torch.cat([k1, k2], dim=1), ok
+    k_px = torch.cat([k1, k2], dim=1)
+    return (_to_units(k_px, intr, depth, ok) if to_units else k_px), ok
 
 
 def _to_units(k: torch.Tensor, intr: Intrinsics, depth: torch.Tensor | None, ok: torch.Tensor) -> torch.Tensor:
@@ -416,8 +427,8 @@ def image_curvatures(
     check_tensor(normal, "normal")
     normal, dtype = _upcast(normal)
     normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
-    k, ok = _core(normal, mask, depth, intr, s, g, j, fast, tolerance)
-    return _to_units(k, intr, depth, ok).to(dtype)
+    k, _ = _core(normal, mask, depth, intr, s, g, j, fast, tolerance, to_units=True)
+    return k.to(dtype)
 
 
 def curvature_validity(
