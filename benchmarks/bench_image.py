@@ -65,11 +65,21 @@ def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
     return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
-def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA) -> dict[str, float]:
-    """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring)."""
+def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
+              percentile: str = "component") -> dict[str, float]:
+    """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
+
+    ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
+    is judged where the mesh's ``|k_i|`` exceeds 10 % of the 95th percentile of ``|k_i|`` over
+    the view, and the cosine where ``|K|`` exceeds 10 % of its 95th percentile; ``"pooled"``: one 95th
+    percentile of ``|k1|`` and ``|k2|`` together (a stricter selection for ``k2``, reported
+    for comparison only).
+    """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
 
+    if percentile not in ("component", "pooled"):
+        raise ValueError(f"percentile: expected 'component' or 'pooled', got {percentile!r}")
     cam = Intrinsics.perspective(fov)
     n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
     d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma)
@@ -78,27 +88,31 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA) -
     k = gb.extras["curvature"]
     fg = gb.mask > 0.5
     both = valid & (d_img.norm(dim=1, keepdim=True) > 0.5) & (d_mesh.norm(dim=1, keepdim=True) > 0.5)
-    # 3 px from the silhouette and from depth discontinuities
+    # 3 px from the silhouette and from depth discontinuities (not grazing: `valid`)
     ok = _neighbour_ok(fg, torch.where(fg, gb.depth, torch.zeros_like(gb.depth)), 0.03)
     smooth = fg & ok[0] & ok[1] & ok[2] & ok[3]
     interior = _erode(smooth, 3)
-    out: dict[str, float] = {}
     unit = lambda v: v / v.norm(dim=1, keepdim=True).clamp_min(1e-12)  # noqa: E731 - interpolated D is not unit
     cos = (unit(d_img) * unit(d_mesh)).sum(1, keepdim=True)
+    ka = k.abs()
+    if percentile == "component":
+        q = [torch.quantile(ka[:, i:i + 1][fg].float(), 0.95) for i in range(2)]
+    else:
+        pooled = torch.quantile(torch.cat([ka[:, 0:1][fg], ka[:, 1:2][fg]]).float(), 0.95)
+        q = [pooled, pooled]
+    big = [ka[:, i:i + 1] > 0.1 * q[i] for i in range(2)]
     kn = k.norm(dim=1, keepdim=True)
-    sel_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)
-    filt = both & interior & sel_k
-    out["pixels"] = float(fg.sum())
-    out["filtered_pixels"] = float(filt.sum())
+    big_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)  # the cosine's: |K| against its own percentile
+    filt = both & interior
+    out: dict[str, float] = {"pixels": float(fg.sum()), "filtered_pixels": float((filt & big_k).sum())}
     for name, sel in (("filtered", filt), ("all", both)):
         signs = []
         for i in range(2):
-            ki = k[:, i:i + 1].abs()
-            s_i = sel & (ki > 0.1 * torch.quantile(ki[fg].float(), 0.95)) if name == "filtered" else sel
+            s_i = sel & big[i] if name == "filtered" else sel
             agree = (torch.sign(d_img[:, i:i + 1]) == torch.sign(d_mesh[:, i:i + 1]))[s_i]
             signs.append(float(agree.float().mean()) if agree.numel() else math.nan)
         out[f"{name}_sign_k1"], out[f"{name}_sign_k2"] = signs
-        c = cos[sel]
+        c = cos[sel & big_k] if name == "filtered" else cos[sel]
         out[f"{name}_cos_gt_0.9"] = float((c > 0.9).float().mean()) if c.numel() else math.nan
         out[f"{name}_median_cos"] = float(c.median()) if c.numel() else math.nan
     return out

@@ -241,17 +241,36 @@ def test_function_equals_module_and_batch() -> None:
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_fast_kernel_equals_torch_ops(dtype: torch.dtype) -> None:
     pytest.importorskip("numba")
-    for fov in (None, FOV):
+    # 97 columns: not a multiple of the vector width, so the kernel's vector loop, its scalar
+    # remainder and the two edge columns all run; 83 rows: a partial last row block
+    for fov, cam in ((None, None), (None, Intrinsics.orthographic(pixel_size=0.01)), (FOV, _camera(FOV))):
         N, D, M, _ = _buffers("ellipsoid", fov, 96, dtype)
-        cam = _camera(fov)
+        N, D, M = N[..., :83, :97], D[..., :83, :97], M[..., :83, :97]
         for depth in (None, D):
             for sigma in (None, 1.5):
                 ref = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference")
                 fast = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast")
                 tol = 1e-9 if dtype == torch.float64 else 2e-3  # sqrt(H^2 - K) amplifies rounding at umbilics
+                assert ref.abs().max() > 0
                 assert (ref - fast).abs().max() <= tol * ref.abs().max()
-                assert torch.equal(curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma),
-                                   curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma))
+                assert torch.equal(
+                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference"),
+                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast"))
+
+
+def test_fast_kernel_ignores_background_values() -> None:
+    """NaN / inf normals and depths on the background never leak into a foreground stencil."""
+    pytest.importorskip("numba")
+    N, D, M, _ = _buffers("sphere", FOV, 64)
+    cam = _camera(FOV)
+    bg = M < 0.5
+    Nb = torch.where(bg, torch.full_like(N, float("nan")), N)
+    Db = torch.where(bg, torch.full_like(D, float("inf")), D)
+    for backend in ("reference", "fast"):
+        clean = image_curvatures(N, M, depth=D, camera=cam, backend=backend)
+        dirty = image_curvatures(Nb, M, depth=Db, camera=cam, backend=backend)
+        assert torch.isfinite(dirty).all()
+        assert torch.equal(clean, dirty)
 
 
 def test_gradcheck_float64() -> None:

@@ -146,7 +146,8 @@ class GBuffer:
                 (``"auto"``, ``"unit"``, ``"signed"``), ``depth_scale``, ``normalize``
                 (renormalise instead of rejecting non-unit normals), ``tolerance``,
                 ``sigma`` (pre-smoothing for 8-bit maps), ``planar_threshold``,
-                ``grazing``, ``depth_jump``, ``dtype``, ``device``; see
+                ``grazing``, ``depth_jump``, ``dtype``, ``device``, ``curvature``
+                (False: no D, which the style modules then compute themselves); see
                 :func:`torch_arelief.image.source.gbuffer_from_images`.
 
         Raises:

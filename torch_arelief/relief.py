@@ -376,12 +376,26 @@ class Curvedness(nn.Module):
         return f"sigma={self.sigma}, truncate={self.truncate}, backend={self.backend!r}"
 
 
+def _apparent_relief_option(cls: Any) -> Any:
+    # Imported here, not at the top: torch_arelief.image imports this module's helpers lazily.
+    from .image.option import convexity_option
+
+    return convexity_option(cls)
+
+
+@_apparent_relief_option
 class ApparentRelief(nn.Module):
     """Module twin of :func:`apparent_relief`.
 
+    ``convexity="auto" | "mesh" | "image"`` (or an :class:`~torch_arelief.image.ImageConvexity`)
+    says where D comes from: the inputs' (``"mesh"``), the normal image's
+    (:func:`~torch_arelief.image.image_convexity`; ``"image"``), or the inputs' when they
+    carry one and the image's otherwise (``"auto"``); see :mod:`torch_arelief.image.option`.
+
     Shape:
         - Input: a :class:`GBuffer`, or ``normal (B, 3, H, W)``,
-          ``convexity (B, 2, H, W)`` and ``mask (B, 1, H, W)``.
+          ``convexity (B, 2, H, W)`` and ``mask (B, 1, H, W)``; with D from the image,
+          ``normal`` and ``mask`` (and optionally ``depth=``).
         - Output: ``S (B, 2, H, W)``.
 
     Example:
@@ -403,6 +417,9 @@ class ApparentRelief(nn.Module):
         self.scale = _check_scale(scale)
         self.truncate = check_positive(truncate, "truncate")
         self.backend = backend
+
+    #: The G-buffer fields :meth:`forward` reads, in order.
+    gbuffer_inputs = ("normal", "convexity", "mask")
 
     def forward(self, *inputs: Any) -> torch.Tensor:
         normal, convexity, mask = _unpack(inputs, ("normal", "convexity", "mask"))

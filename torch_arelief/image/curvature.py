@@ -440,14 +440,16 @@ def curvature_validity(
     sigma: float | None = None,
     grazing: float = DEFAULT_GRAZING,
     depth_jump: float = DEFAULT_DEPTH_JUMP,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """``(B, 1, H, W)`` bool: the pixels that :func:`image_curvatures` gives a curvature
-    (foreground, not grazing, a stencil along both axes, away from occlusions)."""
+    (foreground, not grazing, a stencil along both axes, away from occlusions); ``backend``
+    as there."""
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
     check_tensor(normal, "normal")
     normal, _ = _upcast(normal)
-    normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, "auto")
+    normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, backend)
     return _core(normal, mask, depth, intr, s, g, j, fast, 1.0)[1]
 
 

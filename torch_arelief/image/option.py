@@ -10,8 +10,18 @@ from where that says:
   (the G-buffer's depth, when non-zero, finds occlusions). The module then takes a
   G-buffer or its tensors *without* ``convexity`` (``normal, mask, ...``) and an
   optional ``depth=`` keyword;
-- ``"auto"`` (the default): ``"mesh"`` when the inputs carry a convexity (a
-  G-buffer, or the full list of tensors), ``"image"`` when the tensors come without it.
+- ``"auto"`` (the default): ``"mesh"`` when the inputs carry a convexity,
+  ``"image"`` when they do not. Tensors carry one when the full list is given
+  (``normal, convexity, mask, ...``) and not when it comes without
+  ``convexity``; a G-buffer carries one (:func:`carries_convexity`) when it has
+  ``extras["curvature"]`` (the rasterizer's, or ``GBuffer.from_images``'s) or a
+  non-zero D on some foreground pixel, and not otherwise (e.g.
+  ``GBuffer.from_images(..., curvature=False)`` or ``GBuffer.from_tensors(normal,
+  mask=mask)``). While tracing / exporting a G-buffer always counts as carrying
+  one (no data-dependent choice inside a graph).
+
+``"mesh"`` on inputs that carry no convexity is a :class:`~torch_arelief.errors.ParameterError`
+(it would silently shade with D = 0), as is an unknown value.
 
 Pass an :class:`~torch_arelief.image.ImageConvexity` instead of the string to
 choose the camera, pre-smoothing and thresholds of the image path (it implies
@@ -34,7 +44,7 @@ from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
 from .curvature import ImageConvexity
 
-__all__ = ["convexity_option", "resolve_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel"]
+__all__ = ["convexity_option", "resolve_convexity", "carries_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel"]
 
 #: Accepted values of ``convexity=`` (or an :class:`ImageConvexity`).
 CONVEXITY_SOURCES = ("auto", "mesh", "image")
@@ -59,6 +69,17 @@ def _has_depth(g: GBuffer) -> bool:
     return not _tracing() and bool((g.depth * (g.mask > 0.5)).amax() > 0)
 
 
+def carries_convexity(g: GBuffer) -> bool:
+    """Whether a G-buffer brings its own D: ``extras["curvature"]`` (what the rasterizer and
+    ``GBuffer.from_images`` store next to D) or a non-zero ``convexity`` on some foreground
+    pixel. Always True while tracing (the choice must not depend on the data in a graph)."""
+    from .curvature import _tracing
+
+    if "curvature" in g.extras or _tracing():
+        return True
+    return bool(((g.convexity != 0).any(dim=1, keepdim=True) & (g.mask > 0.5)).any())
+
+
 def resolve_convexity(module: nn.Module, inputs: tuple[Any, ...], depth: torch.Tensor | None) -> tuple[Any, ...]:
     """The inputs of ``module``'s own forward, with D filled in from the image where its mode says.
 
@@ -75,9 +96,16 @@ def resolve_convexity(module: nn.Module, inputs: tuple[Any, ...], depth: torch.T
     if "convexity" not in names:
         return inputs
     if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
-        if mode != "image":
-            return inputs
         g = inputs[0]
+        if mode != "image":
+            if carries_convexity(g):
+                return inputs
+            if mode == "mesh":
+                raise ParameterError(
+                    f"{type(module).__name__}(convexity='mesh'): expected a G-buffer that carries D "
+                    "(extras['curvature'] or a non-zero convexity on the foreground), got one without; "
+                    "use convexity='image' or 'auto' (D from its normals), or rasterise a mesh"
+                )
         if depth is None and _has_depth(g):
             depth = g.depth
         d = module.image_convexity(g.normal, g.mask, depth=depth)

@@ -11,7 +11,8 @@ import torch
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from .curvature import (
-    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_options, _prepare,
+    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_inputs, _check_options,
+    _prepare,
     _core, _direction, _to_units, normals_from_depth,
 )
 from .intrinsics import CameraLike, as_intrinsics
@@ -90,8 +91,16 @@ def gbuffer_from_images(
     depth_jump: float = DEFAULT_DEPTH_JUMP,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
+    curvature: bool = True,
 ) -> GBuffer:
-    """See :meth:`torch_arelief.GBuffer.from_images`."""
+    """See :meth:`torch_arelief.GBuffer.from_images`.
+
+    With ``curvature=False`` no curvature is computed: ``convexity`` is 0 and there is no
+    ``extras["curvature"]``, so the G-buffer carries no D and every style module's
+    ``convexity="auto"`` computes D from its normals with the module's own settings
+    (``"mesh"`` is then an error; see :mod:`torch_arelief.image.option`)."""
+    if not isinstance(curvature, bool):
+        raise DTypeError(f"curvature: expected a bool, got {type(curvature).__name__}")
     if normal is None and depth is None:
         raise ParameterError("from_images: expected a normal map, a depth map or both, got neither")
     if normal_space not in NORMAL_SPACES:
@@ -160,10 +169,15 @@ def gbuffer_from_images(
         n = torch.where(fg, n, torch.zeros_like(n))
     else:
         n = normals_from_depth(d, m, intr, depth_jump=j)  # type: ignore[arg-type]
-    n, m, d, fast = _prepare(n, m, d, normalize, tolerance, "auto")
-    k, ok = _core(n, m, d, intr, s, g, j, fast, tolerance)
-    conv = _direction(k, ok, intr, d, float(planar_threshold), "pixel")
-    curv = _to_units(k, intr, d, ok)
+    extras: dict[str, torch.Tensor] = {}
+    if curvature:
+        n, m, d, fast = _prepare(n, m, d, normalize, tolerance, "auto")
+        k, ok = _core(n, m, d, intr, s, g, j, fast, tolerance)
+        conv = _direction(k, ok, intr, d, float(planar_threshold), "pixel")
+        extras["curvature"] = _to_units(k, intr, d, ok)
+    else:  # the same input checks, no curvature
+        n, m, d = _check_inputs(n, m, d, normalize, tolerance)
+        conv = torch.zeros_like(n[:, :2])
     H, W = n.shape[2], n.shape[3]
     pos = torch.zeros_like(n)
     if d is not None:
@@ -178,5 +192,5 @@ def gbuffer_from_images(
     else:
         d = torch.zeros_like(m)
     mask_out = torch.where(fg, m, torch.zeros_like(m))
-    gb = GBuffer(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out, extras={"curvature": curv})
+    gb = GBuffer(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out, extras=extras)
     return gb.to(device=device, dtype=dtype)
