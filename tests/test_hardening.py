@@ -399,10 +399,10 @@ def test_r32_r33_module_missing_arguments_are_library_errors(args: int) -> None:
     n, d, m = sphere()
     inputs = (n, d, m, m)[:args]
     with pytest.raises(DTypeError, match="expected a GBuffer or 3 tensors"):
-        ar.ApparentRelief()(*inputs)
-    # The styles take 3 tensors, or 2 (normal, mask) for D from the image (convexity="auto"):
-    # two tensors that are not (normal, mask) are a shape error naming the mask.
-    for module in (ar.CelShading(), ar.XToonShading(), ar.CounterShading()):
+        ar.ApparentRelief(convexity="mesh")(*inputs)
+    # ApparentRelief and the styles take 3 tensors, or 2 (normal, mask) for D from the image
+    # (convexity="auto"): two tensors that are not (normal, mask) are a shape error naming the mask.
+    for module in (ar.ApparentRelief(), ar.CelShading(), ar.XToonShading(), ar.CounterShading()):
         if args == 2:
             with pytest.raises(ShapeError, match="mask"):
                 module(*inputs)
