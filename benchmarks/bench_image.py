@@ -10,6 +10,14 @@ per-vertex D. The *filtered* pixels are at least 3 px from the mask and from
 depth discontinuities, not grazing, with the mesh's ``|k_i|`` above 10 % of the
 image's 95th percentile of ``|k_i|`` (per component for the sign test; ``|K|``
 for the cosine). The unfiltered figures use every pixel that has both Ds.
+Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA` and
+with the sigma matched to its mean edge length on screen
+(:func:`torch_arelief.image.scale.footprint_sigma`), and with the 95th
+percentile per component (the issue's filter) and pooled over both components
+(for comparison).
+
+``python -m benchmarks.bench_image --agreement --skip-speed --out benchmarks/image_agreement.json``
+(with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the table's data.
 """
 from __future__ import annotations
 
@@ -119,8 +127,14 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
 
 
 def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                   sigma: float | None = DEFAULT_SIGMA) -> list[dict[str, Any]]:
+                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True) -> list[dict[str, Any]]:
+    """One row per mesh and pre-smoothing: the fixed ``sigma``, and (with ``footprint``) the
+    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`);
+    each with the per-component and the pooled percentile filter."""
     from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image import Intrinsics
+    from torch_arelief.image.scale import footprint_sigma, mean_edge_length
 
     rows = []
     for name in meshes:
@@ -128,11 +142,19 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
         if not path.is_file():
             continue
         try:
-            gb = pipeline.rasterize(str(path), (size, size))
+            mesh = load_mesh(str(path))
+            gb = pipeline.rasterize(mesh, (size, size))
         except Exception as exc:  # noqa: BLE001 - a broken mesh is reported, not fatal
             rows.append({"row": f"agreement {name}", "error": f"{type(exc).__name__}: {exc}"})
             continue
-        rows.append({"row": f"agreement {name}", "size": size, "sigma": sigma, **agreement(gb, sigma=sigma), "group": "image-agreement"})
+        edge = mean_edge_length(mesh)
+        fp = footprint_sigma(edge, gb.mask, gb.depth, Intrinsics.perspective(40.0))
+        settings = [("fixed", sigma)] + ([("footprint", fp)] if footprint else [])
+        for kind, s in settings:
+            for pct in ("component", "pooled"):
+                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": kind, "sigma": s,
+                             "edge_px": fp, "percentile": pct, **agreement(gb, sigma=s, percentile=pct),
+                             "group": "image-agreement"})
     return rows
 
 
@@ -141,10 +163,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
     ap.add_argument("--size", type=int, default=None)
+    ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    rows = speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
+    rows = [] if a.skip_speed else speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
     if a.agreement:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += agreement_rows(root, 512 if not a.quick else 256)

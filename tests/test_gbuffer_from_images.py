@@ -277,8 +277,15 @@ def test_real_mesh_agreement_with_mesh_convexity(shared_meshes: Path) -> None:
     from benchmarks.bench_image import agreement
     from torch_arelief import pipeline
 
-    gb = pipeline.rasterize(str(shared_meshes / "bunny.obj"), (256, 256))
-    r = agreement(gb, sigma=2.0)
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image.scale import footprint_sigma, mean_edge_length
+
+    mesh = load_mesh(str(shared_meshes / "bunny.obj"))
+    gb = pipeline.rasterize(mesh, (256, 256))
+    # the pre-smoothing matched to the mesh's edge length on screen (about 1.8 px here)
+    sigma = footprint_sigma(mean_edge_length(mesh), gb.mask, gb.depth, Intrinsics.perspective(FOV))
+    assert 1.0 < sigma < 3.0
+    r = agreement(gb, sigma=sigma)
     assert r["filtered_pixels"] > 0.5 * r["pixels"]
     assert r["filtered_sign_k1"] >= 0.95 and r["filtered_sign_k2"] >= 0.95, r
     assert r["filtered_cos_gt_0.9"] >= 0.90, r

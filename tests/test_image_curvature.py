@@ -362,3 +362,32 @@ def test_bad_inputs_are_typed_errors() -> None:
         normals_from_depth(D.expand(1, 2, -1, -1), M)
     with pytest.raises(ParameterError):
         normals_from_depth(-D, M)
+
+
+# ------------------------------------------------------------------ the mesh's scale on screen
+def test_footprint_sigma_follows_the_projected_edge() -> None:
+    from torch_arelief.image.scale import MIN_FOOTPRINT_SIGMA, footprint_sigma, mean_edge_length
+
+    m = torch.ones(1, 1, 32, 48)
+    # orthographic: edge / pixel size
+    assert footprint_sigma(0.3, m, camera=Intrinsics.orthographic(0.1)) == pytest.approx(3.0)
+    assert footprint_sigma(0.3, m, camera=Intrinsics.orthographic(0.1), factor=0.5) == pytest.approx(1.5)
+    # perspective: edge * fy / median depth; fy = (H / 2) / tan(fov / 2)
+    fy = 16.0 / np.tan(np.radians(20.0))
+    d = torch.full((1, 1, 32, 48), 4.0)
+    d[..., :8, :] = 100.0  # a minority of far pixels does not move the median
+    assert footprint_sigma(0.5, m, d, Intrinsics.perspective(40.0)) == pytest.approx(0.5 * fy / 4.0, rel=1e-6)
+    assert footprint_sigma(1e-6, m, camera=Intrinsics.orthographic(1.0)) == MIN_FOOTPRINT_SIGMA
+    # the mean edge of a unit right triangle: (1 + 1 + sqrt 2) / 3
+    tri = type("T", (), {"vertices": np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), "faces": np.array([[0, 1, 2]])})
+    assert mean_edge_length(tri) == pytest.approx((2 + np.sqrt(2)) / 3)
+    with pytest.raises(ParameterError, match="pixel_size"):
+        footprint_sigma(0.3, m)
+    with pytest.raises(ParameterError, match="depth"):
+        footprint_sigma(0.3, m, camera=Intrinsics.perspective(40.0))
+    with pytest.raises(ParameterError, match="positive depth"):
+        footprint_sigma(0.3, m, torch.zeros_like(d), Intrinsics.perspective(40.0))
+    with pytest.raises(ParameterError, match="edge_length"):
+        footprint_sigma(-1.0, m, camera=Intrinsics.orthographic(0.1))
+    with pytest.raises(ParameterError, match="faces"):
+        mean_edge_length(object())

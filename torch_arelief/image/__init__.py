@@ -20,6 +20,7 @@ from .curvature import (
     normals_from_depth,
 )
 from .intrinsics import Intrinsics, as_intrinsics
+from .scale import footprint_sigma, mean_edge_length
 
 __all__ = [
     "image_curvatures",
@@ -31,6 +32,8 @@ __all__ = [
     "NormalsFromDepth",
     "Intrinsics",
     "as_intrinsics",
+    "footprint_sigma",
+    "mean_edge_length",
     "DEFAULT_DEPTH_JUMP",
     "DEFAULT_GRAZING",
     "DEFAULT_PLANAR_THRESHOLD",
