@@ -15,15 +15,21 @@ Layout of the work (why it is fast):
   is a select, not a branch, and all arithmetic stays in the input's dtype
   (float32 constants for float32 inputs), so LLVM vectorises it (AVX2 /
   AVX-512 ``vdivps`` / ``vsqrtps``); the two edge columns take the same inline
-  pixel function with clamped indices;
+  pixel function with clamped indices; the conversion to mesh units (``fy /
+  depth`` or ``1 / pixel_size``) happens in the same loop;
+- one loop for every case: without depth the kernel reads a row of ones as the
+  depth (no jump anywhere), so D with and without depth comes from the same
+  arithmetic and rounds alike;
 - no per-pixel temporaries, no allocation but the outputs and the block's
   three scratch rows.
 
-No fast-math: fast-math would let LLVM contract and reassociate differently in
-the loops with and without depth, and ``sqrt(H^2 - K)`` amplifies such rounding
-near umbilics, so D would depend on whether a depth was given; it would also
-fold away the ``isfinite`` tests that keep NaN background normals out. The
-division and square root vectorise without it (IEEE ``vdivps`` / ``vsqrtps``).
+No fast-math: it would let LLVM contract and reassociate, and ``sqrt(H^2 - K)``
+amplifies such rounding near umbilics (the tolerance against the torch ops
+would grow); it would also fold away the ``isfinite`` tests that keep NaN
+background normals out. The division and square root vectorise without it
+(IEEE ``vdivps`` / ``vsqrtps``). Threads: numba's ``parallel=True`` layer (omp
+or tbb or workqueue, whichever is installed) with ``numba.get_num_threads()``
+threads; the benchmark harness sets it to the core count.
 """
 from __future__ import annotations
 
@@ -65,19 +71,25 @@ def fast_applicable(*tensors: torch.Tensor | None) -> bool:
 
 if NUMBA_AVAILABLE:
     # Module-level kernels, so numba's on-disk cache (cache=True) keeps them across processes.
+    # The block, row and pixel functions are inlined into the parallel loop: numba compiles a
+    # parfor body with ``noalias`` arrays (it checks they do not alias), which is what lets LLVM
+    # vectorise the row loop without runtime alias checks; a plain njit function gets no such
+    # flag and stays scalar. There is one copy of the row loop (plus the two edge pixels): with
+    # a copy per case (depth or not, units) the compile took minutes.
     _njit_inline = nb.njit(inline="always", cache=True, nogil=True, error_model="numpy")
+    _njit = nb.njit(cache=True, nogil=True, error_model="numpy")
     _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 else:  # pragma: no cover
     def _njit_inline(f: Any) -> Any:
         return f
 
-    _njit_parallel = _njit_inline
+    _njit = _njit_parallel = _njit_inline
 
 
-@_njit_inline
-def _rel_row(n, m, a, bi, img, i, g2, lo2, hi2, cst, out, count):  # pragma: no cover - jitted
+@_njit
+def _rel_row(n, m, a, bi, img, i, g2, lo2, hi2, cst, out):  # pragma: no cover - jitted
     """Reliability of row ``i`` of image ``img`` into ``out[1:W+1]`` (``out[0]``, ``out[W+1]``
-    stay 0); with ``count``, also ``(normals off unit, )`` on its foreground."""
+    stay 0); returns the number of foreground normals whose squared length is outside ``[lo2, hi2]``."""
     zero, one = cst[0], cst[2]
     W = n.shape[3]
     n0, n1, n2, mk = n[img, 0, i], n[img, 1, i], n[img, 2, i], m[img, 0, i]
@@ -92,7 +104,7 @@ def _rel_row(n, m, a, bi, img, i, g2, lo2, hi2, cst, out, count):  # pragma: no 
         # -ndr >= grazing |rho| |n|, squared (both sides >= 0)
         rel = fgv & (ndr <= zero) & (ndr * ndr >= g2 * (aj * aj + bi * bi + one) * sq) & (sq > cst[4])
         out[j + 1] = 1 if rel else 0
-    return c_off if count else 0
+    return c_off
 
 
 @_njit_inline
@@ -101,22 +113,19 @@ def _jump_ok(d0, dq, jump):  # pragma: no cover - jitted
 
 
 @_njit_inline
-def _pixel(j, jl, jr, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
-           aj, bi, ex, jump, cst, k1o, k2o, oko, units, scale):  # pragma: no cover - jitted
+def _pixel(j, jl, jr, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
+           aj, bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale):  # pragma: no cover - jitted
     """One pixel ``j`` of a row (``c*`` this row, ``u*`` the row above, ``w*`` below; ``r*``
-    their padded reliability), neighbours ``jl`` / ``jr``. The tangents of the torch code
-    written out: with ``s = n . rho``, ``P_u = ex (e_x - n_x rho / s)``, ``P_v = -e_y + n_y rho / s``."""
+    their padded reliability, ``d*`` their depth: a row of ones without depth, so that every
+    case runs the same code and rounds alike), neighbours ``jl`` / ``jr``. The tangents of the
+    torch code written out: with ``s = n . rho``, ``P_u = ex (e_x - n_x rho / s)``,
+    ``P_v = -e_y + n_y rho / s``."""
     zero, half, one, two = cst[0], cst[1], cst[2], cst[3]
-    wr = rc[j + 2] != 0
-    wl = rc[j] != 0
-    wd = rw[j + 1] != 0
-    wt = ru[j + 1] != 0
-    if use_depth:  # a literal at each call site: folded away
-        d0 = dc[j]
-        wr = wr & _jump_ok(d0, dc[jr], jump)
-        wl = wl & _jump_ok(d0, dc[jl], jump)
-        wd = wd & _jump_ok(d0, dw[j], jump)
-        wt = wt & _jump_ok(d0, du[j], jump)
+    d0 = dc[j]
+    wr = (rc[j + 2] != 0) & _jump_ok(d0, dc[jr], jump)
+    wl = (rc[j] != 0) & _jump_ok(d0, dc[jl], jump)
+    wd = (rw[j + 1] != 0) & _jump_ok(d0, dw[j], jump)
+    wt = (ru[j + 1] != 0) & _jump_ok(d0, du[j], jump)
     n0, n1, n2 = c0[j], c1[j], c2[j]
     r0, r1, r2 = c0[jr], c1[jr], c2[jr]
     l0, l1, l2 = c0[jl], c1[jl], c2[jl]
@@ -150,43 +159,38 @@ def _pixel(j, jl, jr, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw
     h = half * (e * nn - two * f * mm + g * ll) * inv_det
     kk = (ll * nn - mm * mm) * inv_det
     root = np.sqrt(max(h * h - kk, zero))
-    # units (a literal): 0 inverse pixels, 1 perspective mesh units (fy / depth), 2 a constant factor
-    if units == 1:
-        sc = scale / (dc[j] if ok else one)
-    elif units == 2:
-        sc = scale
-    else:
-        sc = one
+    # units: times scale / depth (perspective mesh units) or times scale (1: inverse pixels)
+    sc = scale / (d0 if (ok & per_pixel) else one)
     k1o[j] = (h + root) * sc if ok else zero
     k2o[j] = (h - root) * sc if ok else zero
     oko[j] = ok
 
 
 @_njit_inline
-def _row(n, d, a, b, ex, jump, cst, img, i, ru, rc, rw, use_depth, k, okm, units, scale):  # pragma: no cover - jitted
+def _row(n, d, has_depth, a, b, ex, jump, cst, img, i, ru, rc, rw, k, okm, per_pixel, scale):  # pragma: no cover
     H, W = n.shape[2], n.shape[3]
     iu = i - 1 if i >= 1 else 0  # clamped: the padded reliability row of a missing row is all 0
     iw = i + 1 if i + 1 < H else H - 1
     c0, c1, c2 = n[img, 0, i], n[img, 1, i], n[img, 2, i]
     u0, u1, u2 = n[img, 0, iu], n[img, 1, iu], n[img, 2, iu]
     w0, w1, w2 = n[img, 0, iw], n[img, 1, iw], n[img, 2, iw]
-    if use_depth:
-        dc, du, dw = d[img, 0, i], d[img, 0, iu], d[img, 0, iw]
-    else:
-        dc, du, dw = d[0, 0, 0], d[0, 0, 0], d[0, 0, 0]  # never read
+    # without depth ``d`` is one row of ones (no jump anywhere, the same arithmetic): row
+    # indices, not a choice between arrays, so there is one loop for both cases
+    di = img if has_depth else 0
+    dc, du, dw = d[di, 0, i if has_depth else 0], d[di, 0, iu if has_depth else 0], d[di, 0, iw if has_depth else 0]
     k1o, k2o, oko = k[img, 0, i], k[img, 1, i], okm[img, 0, i]
     bi = b[i]
-    _pixel(0, 0, min(1, W - 1), c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
-           a[0], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
+    _pixel(0, 0, min(1, W - 1), c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
+           a[0], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
     for j in range(1, W - 1):  # the interior: affine indices, selects only, so it vectorises
-        _pixel(j, j - 1, j + 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
-               a[j], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
+        _pixel(j, j - 1, j + 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
+               a[j], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
     if W > 1:
-        _pixel(W - 1, W - 2, W - 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw, use_depth,
-               a[W - 1], bi, ex, jump, cst, k1o, k2o, oko, units, scale)
+        _pixel(W - 1, W - 2, W - 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
+               a[W - 1], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
 
 
-@_njit_inline
+@_njit
 def _depth_counts(d, m, img, i, cst):  # pragma: no cover - jitted
     """(NaN or negative depths, foreground pixels without a positive finite depth) in row ``i``."""
     zero = cst[0]
@@ -200,49 +204,50 @@ def _depth_counts(d, m, img, i, cst):  # pragma: no cover - jitted
     return c_nan, c_bad
 
 
-@_njit_parallel
-def k_shape(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, units, scale):  # pragma: no cover
-    """Normals ``n (B, 3, H, W)``, mask ``m (B, 1, H, W)`` (same dtype), depth ``d (B, 1, H, W)``
-    (read only with ``has_depth``), rays ``a (W,)``, ``b (H,)``; outputs ``k (B, 2, H, W)``,
-    ``okm (B, 1, H, W)`` bool and ``counts (blocks, 3)``: normals whose squared length is
-    outside ``[lo2, hi2]``, NaN / negative depths and foreground pixels without a positive
-    finite depth. ``g2`` is the squared grazing threshold. ``units``: 0 inverse pixels, 1 times
-    ``scale / depth`` (perspective, ``scale = fy``; needs ``has_depth``), 2 times ``scale``."""
-    B, H, W = n.shape[0], n.shape[2], n.shape[3]
+@_njit_inline
+def _block(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale, t):  # pragma: no cover
+    """Rows ``[r0, r1)`` of one image: work item ``t`` of :func:`k_shape`."""
+    H, W = n.shape[2], n.shape[3]
     per = (H + rows - 1) // rows
-    for t in nb.prange(B * per):
-        img, blk = t // per, t % per
-        r0 = blk * rows
-        r1 = min(r0 + rows, H)
-        scratch = np.zeros((3, W + 2), np.uint8)  # rolling padded reliability of rows i-1, i, i+1
-        c_off = 0
-        c_nan = 0
-        c_bad = 0
-        if r0 >= 1:
-            _rel_row(n, m, a, b[r0 - 1], img, r0 - 1, g2, lo2, hi2, cst, scratch[0], False)
-        c_off += _rel_row(n, m, a, b[r0], img, r0, g2, lo2, hi2, cst, scratch[1], True)
-        for i in range(r0, r1):
-            cu, cc, cw = (i - r0) % 3, (i - r0 + 1) % 3, (i - r0 + 2) % 3
-            nxt = scratch[cw]
-            if i + 1 < H:
-                c_off += _rel_row(n, m, a, b[i + 1], img, i + 1, g2, lo2, hi2, cst, nxt, i + 1 < r1)
-            else:
-                nxt[:] = 0
-            if has_depth and units == 1:
-                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 1, scale)
-            elif has_depth and units == 2:
-                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 2, scale)
-            elif has_depth:
-                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, True, k, okm, 0, scale)
-            elif units == 2:
-                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, False, k, okm, 2, scale)
-            else:
-                _row(n, d, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, False, k, okm, 0, scale)
-            if has_depth:
-                cn, cb = _depth_counts(d, m, img, i, cst)
-                c_nan += cn
-                c_bad += cb
-        counts[t, 0], counts[t, 1], counts[t, 2] = c_off, c_nan, c_bad
+    img, blk = t // per, t % per
+    r0 = blk * rows
+    r1 = min(r0 + rows, H)
+    scratch = np.zeros((3, W + 2), np.uint8)  # rolling padded reliability of rows i-1, i, i+1
+    c_off = 0
+    c_nan = 0
+    c_bad = 0
+    if r0 >= 1:
+        _rel_row(n, m, a, b[r0 - 1], img, r0 - 1, g2, lo2, hi2, cst, scratch[0])
+    c_off += _rel_row(n, m, a, b[r0], img, r0, g2, lo2, hi2, cst, scratch[1])
+    for i in range(r0, r1):
+        cu, cc, cw = (i - r0) % 3, (i - r0 + 1) % 3, (i - r0 + 2) % 3
+        nxt = scratch[cw]
+        if i + 1 < H:
+            c = _rel_row(n, m, a, b[i + 1], img, i + 1, g2, lo2, hi2, cst, nxt)
+            if i + 1 < r1:  # the halo row below the block is counted by its own block
+                c_off += c
+        else:
+            nxt[:] = 0
+        _row(n, d, has_depth, a, b, ex, jump, cst, img, i, scratch[cu], scratch[cc], nxt, k, okm, per_pixel, scale)
+        if has_depth:
+            cn, cb = _depth_counts(d, m, img, i, cst)
+            c_nan += cn
+            c_bad += cb
+    counts[t, 0], counts[t, 1], counts[t, 2] = c_off, c_nan, c_bad
+
+
+@_njit_parallel
+def k_shape(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale):  # pragma: no cover
+    """Normals ``n (B, 3, H, W)``, mask ``m (B, 1, H, W)`` (same dtype), depth ``d (B, 1, H, W)``
+    (with ``has_depth``; else ``(1, 1, 1, W)`` ones), rays ``a (W,)``, ``b (H,)``; outputs
+    ``k (B, 2, H, W)``, ``okm (B, 1, H, W)`` bool and ``counts (blocks, 3)``: normals whose squared
+    length is outside ``[lo2, hi2]``, NaN / negative depths and foreground pixels without a
+    positive finite depth. ``g2`` is the squared grazing threshold. ``k`` is multiplied by
+    ``scale``, and divided by the depth with ``per_pixel``."""
+    B, H = n.shape[0], n.shape[2]
+    per = (H + rows - 1) // rows
+    for t in nb.prange(B * per):  # a small body: the work is in _block
+        _block(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale, t)
 
 
 def core_fast(
@@ -264,7 +269,7 @@ def core_fast(
     dt = np.float64 if normal.dtype == torch.float64 else np.float32
     n = normal.detach().contiguous().numpy()
     mk = mask.detach().to(normal.dtype).contiguous().numpy()
-    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else np.zeros((1, 1, 1, 1), dt)
+    d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else np.ones((1, 1, 1, W), dt)
     av = (a.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(a, torch.Tensor)
           else np.full(W, float(a), dt))
     bv = (b.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(b, torch.Tensor)
@@ -279,7 +284,7 @@ def core_fast(
     tol = min(float(tolerance), 1e30)
     lo2, hi2 = max(1.0 - tol, 0.0) ** 2, min((1.0 + tol) ** 2, 1e30)
     k_shape(n, mk, d, depth is not None, av, bv, dt(ex), dt(grazing * grazing), dt(jump), dt(lo2), dt(hi2), cst,
-            ROWS_PER_BLOCK, k, ok, counts, units, dt(scale))
+            ROWS_PER_BLOCK, k, ok, counts, units == 1, dt(scale if units else 1.0))
     c = counts.sum(0).astype(np.float64)
     worst = 0.0
     if c[0] > 0:  # the error path only: the worst deviation for the message
