@@ -46,7 +46,7 @@ except ImportError:  # pragma: no cover
     nb = None  # type: ignore[assignment]
     NUMBA_AVAILABLE = False
 
-__all__ = ["NUMBA_AVAILABLE", "ROWS_PER_BLOCK", "fast_applicable", "core_fast"]
+__all__ = ["NUMBA_AVAILABLE", "ROWS_PER_BLOCK", "fast_applicable", "core_fast", "occlusion_band_fast", "smooth_normals_fast"]
 
 #: Rows per parallel work item: large enough that the two halo rows cost little, small enough
 #: that two cores (and more) get balanced work at 256² and up.
@@ -248,6 +248,121 @@ def k_shape(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm,
     per = (H + rows - 1) // rows
     for t in nb.prange(B * per):  # a small body: the work is in _block
         _block(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale, t)
+
+
+@_njit_parallel
+def k_band(fg, d, jump, r, hor, out):  # pragma: no cover - jitted
+    """The occlusion band: ``out`` (bool ``(B, 1, H, W)``) is True within ``r`` pixels (a square
+    window, clipped to the image) of a foreground pixel that has a foreground 4-neighbour across
+    a relative depth jump above ``jump``. ``fg`` bool, ``d`` depth, ``hor`` an int32 scratch of
+    the same shape (the horizontal pass: occluding pixels within ``r`` columns)."""
+    B, H, W = fg.shape[0], fg.shape[2], fg.shape[3]
+    for t in nb.prange(B * H):
+        img, i = t // H, t % H
+        f, dr = fg[img, 0, i], d[img, 0, i]
+        fu, du = fg[img, 0, max(i - 1, 0)], d[img, 0, max(i - 1, 0)]
+        fw, dw = fg[img, 0, min(i + 1, H - 1)], d[img, 0, min(i + 1, H - 1)]
+        hu = i >= 1
+        hw = i + 1 < H
+        cs = np.zeros(W + 1, np.int32)  # prefix counts of the occluding pixels of the row
+        for j in range(W):
+            d0 = dr[j]
+            jl, jr = max(j - 1, 0), min(j + 1, W - 1)
+            o = f[j] & (((j >= 1) & f[jl] & ~(abs(dr[jl] - d0) <= jump * min(d0, dr[jl])))
+                        | ((j + 1 < W) & f[jr] & ~(abs(dr[jr] - d0) <= jump * min(d0, dr[jr])))
+                        | (hu & fu[j] & ~(abs(du[j] - d0) <= jump * min(d0, du[j])))
+                        | (hw & fw[j] & ~(abs(dw[j] - d0) <= jump * min(d0, dw[j]))))
+            cs[j + 1] = cs[j] + (1 if o else 0)
+        hrow = hor[img, 0, i]
+        for j in range(W):
+            hrow[j] = cs[min(j + r, W - 1) + 1] - cs[max(j - r, 0)]
+    for t in nb.prange(B * H):
+        img, i = t // H, t % H
+        orow = out[img, 0, i]
+        acc = np.zeros(W, np.int32)
+        for q in range(max(i - r, 0), min(i + r, H - 1) + 1):
+            hq = hor[img, 0, q]
+            for j in range(W):
+                acc[j] += hq[j]
+        for j in range(W):
+            orow[j] = acc[j] > 0
+
+
+@_njit_parallel
+def k_stack(n, m, img, X, fgo):  # pragma: no cover - jitted
+    """The smoothing stack of image ``img``: ``X[0] = fg``, ``X[1:] = n fg`` on the image grown by
+    a zero ring (``X (4, H + 2, W + 2)``; the ring is never written), ``fg = mask > 0.5`` with a
+    finite normal, also into ``fgo (B, 1, H, W)`` bool."""
+    H, W = n.shape[2], n.shape[3]
+    zero, one = X.dtype.type(0), X.dtype.type(1)
+    for i in nb.prange(H):
+        n0, n1, n2, mk, fr = n[img, 0, i], n[img, 1, i], n[img, 2, i], m[img, 0, i], fgo[img, 0, i]
+        x0, x1, x2, x3 = X[0, i + 1], X[1, i + 1], X[2, i + 1], X[3, i + 1]
+        for j in range(W):
+            a, b, c = n0[j], n1[j], n2[j]
+            f = (mk[j] > 0.5) & np.isfinite(a * a + b * b + c * c)
+            fr[j] = f
+            x0[j + 1] = one if f else zero
+            x1[j + 1] = a if f else zero
+            x2[j + 1] = b if f else zero
+            x3[j + 1] = c if f else zero
+
+
+@_njit_parallel
+def k_unstack(Y, fg, img, eps_m, tiny, out):  # pragma: no cover - jitted
+    """``out[img] = normalize(Y[1:] / max(Y[0], eps_m))`` on ``fg``, 0 elsewhere (the grown
+    stack's interior)."""
+    H, W = out.shape[2], out.shape[3]
+    zero = out.dtype.type(0)
+    for i in nb.prange(H):
+        y0, y1, y2, y3 = Y[0, i + 1], Y[1, i + 1], Y[2, i + 1], Y[3, i + 1]
+        o0, o1, o2, fr = out[img, 0, i], out[img, 1, i], out[img, 2, i], fg[img, 0, i]
+        for j in range(W):
+            mm = max(y0[j + 1], eps_m)
+            a, b, c = y1[j + 1] / mm, y2[j + 1] / mm, y3[j + 1] / mm
+            ln = max(np.sqrt(a * a + b * b + c * c), tiny)
+            f = fr[j]
+            o0[j] = a / ln if f else zero
+            o1[j] = b / ln if f else zero
+            o2[j] = c / ln if f else zero
+
+
+def smooth_normals_fast(normal: torch.Tensor, mask: torch.Tensor, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(smoothed normals, fg)``: :func:`torch_arelief.image.curvature._smooth_normals` of the
+    foreground (``mask > 0.5`` with a finite normal) on the numba path, with the separable FIR
+    Gaussian kernel of the curvedness (:mod:`torch_arelief._fast`: the same sampled kernel and
+    zero padding), equal to the torch ops up to rounding."""
+    from .. import _fast as cf
+    from ..relief import DEFAULT_TRUNCATE
+
+    B, _, H, W = normal.shape
+    dt = np.float64 if normal.dtype == torch.float64 else np.float32
+    g = cf._gaussian(float(sigma), DEFAULT_TRUNCATE, normal.dtype)
+    ws = cf._workspace(H, W, dt, (g.shape[0] - 1) // 2)
+    n = normal.detach().contiguous().numpy()
+    m = mask.detach().to(normal.dtype).contiguous().numpy()
+    fg = np.empty((B, 1, H, W), np.bool_)
+    out = np.empty((B, 3, H, W), dt)
+    X = np.zeros((4, H + 2, W + 2), dt)
+    Y = np.empty_like(X)
+    fir = cf._build_kernels()["fir"]
+    for b in range(B):
+        k_stack(n, m, b, X, fg)
+        fir(X, g, Y, ws["WV"])
+        k_unstack(Y, fg, b, dt(1e-6), dt(1e-12), out)
+    return torch.from_numpy(out), torch.from_numpy(fg)
+
+
+def occlusion_band_fast(fg: torch.Tensor, depth: torch.Tensor, jump: float, r: int) -> torch.Tensor:
+    """:func:`torch_arelief.image.curvature._occlusion_band` on the numba path (equal: counts,
+    not floats)."""
+    f = fg.detach().contiguous().numpy()
+    dt = np.float64 if depth.dtype == torch.float64 else np.float32
+    d = depth.detach().to(torch.float64 if dt is np.float64 else torch.float32).contiguous().numpy()
+    hor = np.empty(f.shape, np.int32)
+    out = np.empty(f.shape, np.bool_)
+    k_band(f, d, dt(jump), int(r), hor, out)
+    return torch.from_numpy(out)
 
 
 def core_fast(

@@ -271,6 +271,14 @@ def _smooth_normals(normal: torch.Tensor, fg: torch.Tensor, sigma: float) -> tor
     return torch.where(fg, n, torch.zeros_like(n))
 
 
+def _dilate(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Max over the ``(2r + 1)²`` window, as two 1-D passes (a square max is separable: the
+    same values, 2 (2r + 1) instead of (2r + 1)² comparisons per pixel)."""
+    k = 2 * r + 1
+    x = F.max_pool2d(x, (1, k), stride=1, padding=(0, r))
+    return F.max_pool2d(x, (k, 1), stride=1, padding=(r, 0))
+
+
 def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: float) -> torch.Tensor:
     """Pixels within ``ceil(3 sigma) + 1`` (the smoothing kernel's radius, plus the difference
     stencil) of a foreground neighbour across a depth jump (bool)."""
@@ -279,7 +287,7 @@ def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: f
     nj = [_no_jump(depth, dq, jump) for dq in _shift(depth)]
     occl = fg & ((ok[0] & ~nj[0]) | (ok[1] & ~nj[1]) | (ok[2] & ~nj[2]) | (ok[3] & ~nj[3]))
     r = int(math.ceil(3.0 * sigma)) + 1
-    return F.max_pool2d(occl.to(depth.dtype), 2 * r + 1, stride=1, padding=r) > 0.5
+    return _dilate(occl.to(depth.dtype), r) > 0.5
 
 
 def _core(
@@ -311,13 +319,16 @@ def _core(
                 units, scale = 1, float(intr.resolve(H, W)["fy"])
 
         if sigma is not None:
-            fg = (mask > 0.5) & torch.isfinite(_length(normal))
-            normal = _smooth_normals(torch.where(fg, normal, torch.zeros_like(normal)), fg, sigma)
-            mask = torch.where(fg, mask, torch.zeros_like(mask))
+            from ._fast import smooth_normals_fast
+
+            normal, fg = smooth_normals_fast(normal, mask, sigma)
+            mask = fg.to(normal.dtype)  # 0 where a non-finite normal was: as the torch path's fg
         k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance, units, scale)
         _raise_bad_values(stats, tolerance)
         if sigma is not None and depth is not None:
-            ok_f = ok_f & ~_occlusion_band(fg, depth, jump, sigma)
+            from ._fast import occlusion_band_fast
+
+            ok_f = ok_f & ~occlusion_band_fast(fg, depth, jump, int(math.ceil(3.0 * sigma)) + 1)
             k_f = torch.where(ok_f, k_f, torch.zeros_like(k_f))
         return k_f, ok_f
     fg = (mask > 0.5) & torch.isfinite(_length(normal))
