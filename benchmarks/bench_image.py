@@ -10,6 +10,14 @@ per-vertex D. The *filtered* pixels are at least 3 px from the mask and from
 depth discontinuities, not grazing, with the mesh's ``|k_i|`` above 10 % of the
 image's 95th percentile of ``|k_i|`` (per component for the sign test; ``|K|``
 for the cosine). The unfiltered figures use every pixel that has both Ds.
+Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA` and
+with the sigma matched to its mean edge length on screen
+(:func:`torch_arelief.image.scale.footprint_sigma`), and with the 95th
+percentile per component (the issue's filter) and pooled over both components
+(for comparison).
+
+``python -m benchmarks.bench_image --agreement --skip-speed --out benchmarks/image_agreement.json``
+(with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the table's data.
 """
 from __future__ import annotations
 
@@ -65,11 +73,21 @@ def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
     return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
-def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA) -> dict[str, float]:
-    """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring)."""
+def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
+              percentile: str = "component") -> dict[str, float]:
+    """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
+
+    ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
+    is judged where the mesh's ``|k_i|`` exceeds 10 % of the 95th percentile of ``|k_i|`` over
+    the view, and the cosine where ``|K|`` exceeds 10 % of its 95th percentile; ``"pooled"``: one 95th
+    percentile of ``|k1|`` and ``|k2|`` together (a stricter selection for ``k2``, reported
+    for comparison only).
+    """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
 
+    if percentile not in ("component", "pooled"):
+        raise ValueError(f"percentile: expected 'component' or 'pooled', got {percentile!r}")
     cam = Intrinsics.perspective(fov)
     n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
     d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma)
@@ -78,35 +96,45 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA) -
     k = gb.extras["curvature"]
     fg = gb.mask > 0.5
     both = valid & (d_img.norm(dim=1, keepdim=True) > 0.5) & (d_mesh.norm(dim=1, keepdim=True) > 0.5)
-    # 3 px from the silhouette and from depth discontinuities
+    # 3 px from the silhouette and from depth discontinuities (not grazing: `valid`)
     ok = _neighbour_ok(fg, torch.where(fg, gb.depth, torch.zeros_like(gb.depth)), 0.03)
     smooth = fg & ok[0] & ok[1] & ok[2] & ok[3]
     interior = _erode(smooth, 3)
-    out: dict[str, float] = {}
     unit = lambda v: v / v.norm(dim=1, keepdim=True).clamp_min(1e-12)  # noqa: E731 - interpolated D is not unit
     cos = (unit(d_img) * unit(d_mesh)).sum(1, keepdim=True)
+    ka = k.abs()
+    if percentile == "component":
+        q = [torch.quantile(ka[:, i:i + 1][fg].float(), 0.95) for i in range(2)]
+    else:
+        pooled = torch.quantile(torch.cat([ka[:, 0:1][fg], ka[:, 1:2][fg]]).float(), 0.95)
+        q = [pooled, pooled]
+    big = [ka[:, i:i + 1] > 0.1 * q[i] for i in range(2)]
     kn = k.norm(dim=1, keepdim=True)
-    sel_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)
-    filt = both & interior & sel_k
-    out["pixels"] = float(fg.sum())
-    out["filtered_pixels"] = float(filt.sum())
+    big_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)  # the cosine's: |K| against its own percentile
+    filt = both & interior
+    out: dict[str, float] = {"pixels": float(fg.sum()), "filtered_pixels": float((filt & big_k).sum())}
     for name, sel in (("filtered", filt), ("all", both)):
         signs = []
         for i in range(2):
-            ki = k[:, i:i + 1].abs()
-            s_i = sel & (ki > 0.1 * torch.quantile(ki[fg].float(), 0.95)) if name == "filtered" else sel
+            s_i = sel & big[i] if name == "filtered" else sel
             agree = (torch.sign(d_img[:, i:i + 1]) == torch.sign(d_mesh[:, i:i + 1]))[s_i]
             signs.append(float(agree.float().mean()) if agree.numel() else math.nan)
         out[f"{name}_sign_k1"], out[f"{name}_sign_k2"] = signs
-        c = cos[sel]
+        c = cos[sel & big_k] if name == "filtered" else cos[sel]
         out[f"{name}_cos_gt_0.9"] = float((c > 0.9).float().mean()) if c.numel() else math.nan
         out[f"{name}_median_cos"] = float(c.median()) if c.numel() else math.nan
     return out
 
 
 def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                   sigma: float | None = DEFAULT_SIGMA) -> list[dict[str, Any]]:
+                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True) -> list[dict[str, Any]]:
+    """One row per mesh and pre-smoothing: the fixed ``sigma``, and (with ``footprint``) the
+    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`);
+    each with the per-component and the pooled percentile filter."""
     from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image import Intrinsics
+    from torch_arelief.image.scale import footprint_sigma, mean_edge_length
 
     rows = []
     for name in meshes:
@@ -114,11 +142,19 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
         if not path.is_file():
             continue
         try:
-            gb = pipeline.rasterize(str(path), (size, size))
+            mesh = load_mesh(str(path))
+            gb = pipeline.rasterize(mesh, (size, size))
         except Exception as exc:  # noqa: BLE001 - a broken mesh is reported, not fatal
             rows.append({"row": f"agreement {name}", "error": f"{type(exc).__name__}: {exc}"})
             continue
-        rows.append({"row": f"agreement {name}", "size": size, "sigma": sigma, **agreement(gb, sigma=sigma), "group": "image-agreement"})
+        edge = mean_edge_length(mesh)
+        fp = footprint_sigma(edge, gb.mask, gb.depth, Intrinsics.perspective(40.0))
+        settings = [("fixed", sigma)] + ([("footprint", fp)] if footprint else [])
+        for kind, s in settings:
+            for pct in ("component", "pooled"):
+                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": kind, "sigma": s,
+                             "edge_px": fp, "percentile": pct, **agreement(gb, sigma=s, percentile=pct),
+                             "group": "image-agreement"})
     return rows
 
 
@@ -127,10 +163,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
     ap.add_argument("--size", type=int, default=None)
+    ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    rows = speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
+    rows = [] if a.skip_speed else speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
     if a.agreement:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += agreement_rows(root, 512 if not a.quick else 256)

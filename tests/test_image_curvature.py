@@ -241,17 +241,36 @@ def test_function_equals_module_and_batch() -> None:
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_fast_kernel_equals_torch_ops(dtype: torch.dtype) -> None:
     pytest.importorskip("numba")
-    for fov in (None, FOV):
+    # 97 columns: not a multiple of the vector width, so the kernel's vector loop, its scalar
+    # remainder and the two edge columns all run; 83 rows: a partial last row block
+    for fov, cam in ((None, None), (None, Intrinsics.orthographic(pixel_size=0.01)), (FOV, _camera(FOV))):
         N, D, M, _ = _buffers("ellipsoid", fov, 96, dtype)
-        cam = _camera(fov)
+        N, D, M = N[..., :83, :97], D[..., :83, :97], M[..., :83, :97]
         for depth in (None, D):
             for sigma in (None, 1.5):
                 ref = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference")
                 fast = image_curvatures(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast")
                 tol = 1e-9 if dtype == torch.float64 else 2e-3  # sqrt(H^2 - K) amplifies rounding at umbilics
+                assert ref.abs().max() > 0
                 assert (ref - fast).abs().max() <= tol * ref.abs().max()
-                assert torch.equal(curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma),
-                                   curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma))
+                assert torch.equal(
+                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference"),
+                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast"))
+
+
+def test_fast_kernel_ignores_background_values() -> None:
+    """NaN / inf normals and depths on the background never leak into a foreground stencil."""
+    pytest.importorskip("numba")
+    N, D, M, _ = _buffers("sphere", FOV, 64)
+    cam = _camera(FOV)
+    bg = M < 0.5
+    Nb = torch.where(bg, torch.full_like(N, float("nan")), N)
+    Db = torch.where(bg, torch.full_like(D, float("inf")), D)
+    for backend in ("reference", "fast"):
+        clean = image_curvatures(N, M, depth=D, camera=cam, backend=backend)
+        dirty = image_curvatures(Nb, M, depth=Db, camera=cam, backend=backend)
+        assert torch.isfinite(dirty).all()
+        assert torch.equal(clean, dirty)
 
 
 def test_gradcheck_float64() -> None:
@@ -343,3 +362,32 @@ def test_bad_inputs_are_typed_errors() -> None:
         normals_from_depth(D.expand(1, 2, -1, -1), M)
     with pytest.raises(ParameterError):
         normals_from_depth(-D, M)
+
+
+# ------------------------------------------------------------------ the mesh's scale on screen
+def test_footprint_sigma_follows_the_projected_edge() -> None:
+    from torch_arelief.image.scale import MIN_FOOTPRINT_SIGMA, footprint_sigma, mean_edge_length
+
+    m = torch.ones(1, 1, 32, 48)
+    # orthographic: edge / pixel size
+    assert footprint_sigma(0.3, m, camera=Intrinsics.orthographic(0.1)) == pytest.approx(3.0)
+    assert footprint_sigma(0.3, m, camera=Intrinsics.orthographic(0.1), factor=0.5) == pytest.approx(1.5)
+    # perspective: edge * fy / median depth; fy = (H / 2) / tan(fov / 2)
+    fy = 16.0 / np.tan(np.radians(20.0))
+    d = torch.full((1, 1, 32, 48), 4.0)
+    d[..., :8, :] = 100.0  # a minority of far pixels does not move the median
+    assert footprint_sigma(0.5, m, d, Intrinsics.perspective(40.0)) == pytest.approx(0.5 * fy / 4.0, rel=1e-6)
+    assert footprint_sigma(1e-6, m, camera=Intrinsics.orthographic(1.0)) == MIN_FOOTPRINT_SIGMA
+    # the mean edge of a unit right triangle: (1 + 1 + sqrt 2) / 3
+    tri = type("T", (), {"vertices": np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), "faces": np.array([[0, 1, 2]])})
+    assert mean_edge_length(tri) == pytest.approx((2 + np.sqrt(2)) / 3)
+    with pytest.raises(ParameterError, match="pixel_size"):
+        footprint_sigma(0.3, m)
+    with pytest.raises(ParameterError, match="depth"):
+        footprint_sigma(0.3, m, camera=Intrinsics.perspective(40.0))
+    with pytest.raises(ParameterError, match="positive depth"):
+        footprint_sigma(0.3, m, torch.zeros_like(d), Intrinsics.perspective(40.0))
+    with pytest.raises(ParameterError, match="edge_length"):
+        footprint_sigma(-1.0, m, camera=Intrinsics.orthographic(0.1))
+    with pytest.raises(ParameterError, match="faces"):
+        mean_edge_length(object())

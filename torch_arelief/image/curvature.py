@@ -271,6 +271,14 @@ def _smooth_normals(normal: torch.Tensor, fg: torch.Tensor, sigma: float) -> tor
     return torch.where(fg, n, torch.zeros_like(n))
 
 
+def _dilate(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Max over the ``(2r + 1)²`` window, as two 1-D passes (a square max is separable: the
+    same values, 2 (2r + 1) instead of (2r + 1)² comparisons per pixel)."""
+    k = 2 * r + 1
+    x = F.max_pool2d(x, (1, k), stride=1, padding=(0, r))
+    return F.max_pool2d(x, (k, 1), stride=1, padding=(r, 0))
+
+
 def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: float) -> torch.Tensor:
     """Pixels within ``ceil(3 sigma) + 1`` (the smoothing kernel's radius, plus the difference
     stencil) of a foreground neighbour across a depth jump (bool)."""
@@ -279,7 +287,7 @@ def _occlusion_band(fg: torch.Tensor, depth: torch.Tensor, jump: float, sigma: f
     nj = [_no_jump(depth, dq, jump) for dq in _shift(depth)]
     occl = fg & ((ok[0] & ~nj[0]) | (ok[1] & ~nj[1]) | (ok[2] & ~nj[2]) | (ok[3] & ~nj[3]))
     r = int(math.ceil(3.0 * sigma)) + 1
-    return F.max_pool2d(occl.to(depth.dtype), 2 * r + 1, stride=1, padding=r) > 0.5
+    return _dilate(occl.to(depth.dtype), r) > 0.5
 
 
 def _core(
@@ -292,22 +300,35 @@ def _core(
     jump: float,
     fast: bool = False,
     tolerance: float = math.inf,
+    to_units: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(k, ok)``: curvatures ``(B, 2, H, W)`` in inverse pixels (0 where not ok) and the bool
-    ``(B, 1, H, W)`` map of pixels that have one."""
+    """``(k, ok)``: curvatures ``(B, 2, H, W)`` in inverse pixels (with ``to_units``: in the
+    units of :func:`image_curvatures`), 0 where not ok, and the bool ``(B, 1, H, W)`` map of
+    pixels that have one."""
     H, W = normal.shape[2], normal.shape[3]
     a, b, ex = _rays(intr, H, W, normal)
     if fast:
         from ._fast import core_fast
 
+        units, scale = 0, 1.0
+        if to_units:  # the kernel converts in the same pass (see core_fast)
+            fp = _footprint(intr, None, H, W) if intr.is_orthographic else None
+            if fp is not None:
+                units, scale = 2, 1.0 / float(fp)
+            elif not intr.is_orthographic and depth is not None:
+                units, scale = 1, float(intr.resolve(H, W)["fy"])
+
         if sigma is not None:
-            fg = (mask > 0.5) & torch.isfinite(_length(normal))
-            normal = _smooth_normals(torch.where(fg, normal, torch.zeros_like(normal)), fg, sigma)
-            mask = torch.where(fg, mask, torch.zeros_like(mask))
-        k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance)
+            from ._fast import smooth_normals_fast
+
+            normal, fg = smooth_normals_fast(normal, mask, sigma)
+            mask = fg.to(normal.dtype)  # 0 where a non-finite normal was: as the torch path's fg
+        k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance, units, scale)
         _raise_bad_values(stats, tolerance)
         if sigma is not None and depth is not None:
-            ok_f = ok_f & ~_occlusion_band(fg, depth, jump, sigma)
+            from ._fast import occlusion_band_fast
+
+            ok_f = ok_f & ~occlusion_band_fast(fg, depth, jump, int(math.ceil(3.0 * sigma)) + 1)
             k_f = torch.where(ok_f, k_f, torch.zeros_like(k_f))
         return k_f, ok_f
     fg = (mask > 0.5) & torch.isfinite(_length(normal))
@@ -349,7 +370,8 @@ def _core(
     z = torch.zeros_like(h)
     k1 = torch.where(ok, h + root, z)
     k2 = torch.where(ok, h - root, z)
-    return torch.cat([k1, k2], dim=1), ok
+    k_px = torch.cat([k1, k2], dim=1)
+    return (_to_units(k_px, intr, depth, ok) if to_units else k_px), ok
 
 
 def _to_units(k: torch.Tensor, intr: Intrinsics, depth: torch.Tensor | None, ok: torch.Tensor) -> torch.Tensor:
@@ -416,8 +438,8 @@ def image_curvatures(
     check_tensor(normal, "normal")
     normal, dtype = _upcast(normal)
     normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
-    k, ok = _core(normal, mask, depth, intr, s, g, j, fast, tolerance)
-    return _to_units(k, intr, depth, ok).to(dtype)
+    k, _ = _core(normal, mask, depth, intr, s, g, j, fast, tolerance, to_units=True)
+    return k.to(dtype)
 
 
 def curvature_validity(
@@ -429,14 +451,16 @@ def curvature_validity(
     sigma: float | None = None,
     grazing: float = DEFAULT_GRAZING,
     depth_jump: float = DEFAULT_DEPTH_JUMP,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """``(B, 1, H, W)`` bool: the pixels that :func:`image_curvatures` gives a curvature
-    (foreground, not grazing, a stencil along both axes, away from occlusions)."""
+    (foreground, not grazing, a stencil along both axes, away from occlusions); ``backend``
+    as there."""
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
     check_tensor(normal, "normal")
     normal, _ = _upcast(normal)
-    normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, "auto")
+    normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, backend)
     return _core(normal, mask, depth, intr, s, g, j, fast, 1.0)[1]
 
 
