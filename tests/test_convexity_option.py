@@ -114,3 +114,18 @@ def test_depth_keyword_only_with_image(egg) -> None:
         CelShading(convexity="mesh")(n, dd, m, depth=d)
     with pytest.raises(ParameterError, match="depth="):
         ApparentRelief(convexity="mesh")(n, dd, m, depth=d)
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+@pytest.mark.parametrize("shape", [(0, 8, 8), (1, 0, 8)], ids=["no-batch", "no-rows"])
+def test_empty_gbuffer_is_not_a_crash(name: str, shape: tuple[int, int, int]) -> None:
+    # Found by the fuzz suite: deciding whether a G-buffer brings depth took amax() of an empty tensor.
+    b, h, w = shape
+    g = GBuffer.from_tensors(torch.zeros(b, 3, h, w), convexity=torch.zeros(b, 2, h, w), mask=torch.zeros(b, 1, h, w))
+    from torch_arelief.errors import AReliefError
+
+    try:
+        out = MODULES[name]()(g)
+    except AReliefError:
+        return
+    assert out.shape[0] == b and out.numel() == 0

@@ -598,7 +598,7 @@ def normals_from_depth(
 def _unpack(inputs: tuple[Any, ...], depth: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
         g = inputs[0]
-        if depth is None and not _tracing() and bool((g.depth * (g.mask > 0.5)).amax() > 0):
+        if depth is None and not _tracing() and bool(((g.depth > 0) & (g.mask > 0.5)).any()):
             depth = g.depth
         return g.normal, g.mask, depth
     if len(inputs) == 3 and depth is None:

@@ -66,7 +66,7 @@ def _check_source(convexity: Any) -> tuple[str, ImageConvexity]:
 def _has_depth(g: GBuffer) -> bool:
     from .curvature import _tracing
 
-    return not _tracing() and bool((g.depth * (g.mask > 0.5)).amax() > 0)
+    return not _tracing() and bool(((g.depth > 0) & (g.mask > 0.5)).any())
 
 
 def carries_convexity(g: GBuffer) -> bool:
