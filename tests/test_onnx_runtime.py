@@ -54,20 +54,23 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     # none of the operators the profile found slow, and no shape arithmetic on the image path
     for slow in ("GridSample", "Pad", "Expand", "ConstantOfShape"):
         assert slow not in ops, (key, slow)
-    # a Shape only gives a Reshape its target (the flat GatherElements lookup back to (B, 1, H, W)): no arithmetic
+    # a Shape only gives a Reshape its target (the flat GatherElements lookup back to (B, 1, H, W)) or,
+    # sliced to the height, the row indices of the curvedness strips: no arithmetic on image tensors
     nodes = _nodes(model)
     shapes = {o for n in nodes if n.op_type == "Shape" for o in n.output}
     for n in nodes:
         for j, i in enumerate(n.input):
             if i in shapes:
-                assert n.op_type == "Reshape" and j == 1, (key, n.op_type)
+                assert (n.op_type == "Reshape" and j == 1) or (n.op_type == "Slice" and j == 0), (key, n.op_type)
     # float32 data throughout (integers only for axes, shapes and index bounds)
     assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
                                                               onnx.TensorProto.INT32}
     # one If for the whole frame: the non-finite policy and the descriptor's containment in its exact branch
     assert ops.count("If") == 1
     if key in ("cel", "xtoon"):
-        assert "GatherElements" in ops and "Gather" not in ops
+        # the lookups are GatherElements; a Gather only cuts the curvedness strips (rows, axis 1 of the flat stack)
+        assert "GatherElements" in ops
+        assert all(next(a.i for a in n.attribute if a.name == "axis") == 1 for n in nodes if n.op_type == "Gather")
     dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 
@@ -245,3 +248,20 @@ def test_shader_rejects_bad_inputs_and_providers(cel_model) -> None:
             OnnxShader(cel_model, providers=["CUDAExecutionProvider"])
     with pytest.raises(ProviderError, match="NoSuchExecutionProvider"):
         OnnxShader(cel_model, providers=["NoSuchExecutionProvider"])
+
+
+@pytest.mark.parametrize("optimization", ["extended", "all"])
+def test_curvedness_strips_at_any_height(outdir, optimization: str) -> None:
+    """The curvedness runs on row strips cut from the runtime height: heights that are no multiple
+    of the strip count, shorter than it, or shorter than the Gaussian, at batch 2, at both levels
+    (``all`` runs the strips through onnxruntime's NCHWc convolutions)."""
+    module = SOFT["curvedness"]().eval()
+    shader = OnnxShader(export_onnx(module, outdir / "curv-strips.onnx", example_size=SIZE),
+                        optimization=optimization)
+    for h, w in ((1, 7), (2, 9), (3, 16), (5, 11), (30, 13), (41, 8)):
+        gb = _bumpy_gbuffer(2, h, w, seed=h)
+        ref = _torch_out(module, gb)
+        out = shader(**_feed(shader, gb, module))
+        assert out.shape == ref.shape == (2, 1, h, w)
+        assert (out - ref).abs().max().item() <= 1e-5, (h, w)
+    assert ref.std() > 1e-3  # the last frame has relief to compare

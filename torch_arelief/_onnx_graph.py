@@ -104,6 +104,26 @@ class _Graph:
         self.nodes.append(oh.make_node(kind, list(inputs), outs, **attrs))
         return outs[0] if n_out == 1 else outs
 
+    def local_const(self, value: Any, hint: str = "w") -> str:
+        """A float32 ``Constant`` node in this (branch) graph, not an initialiser of the outer one.
+
+        onnxruntime's NCHWc transformer takes a ``Conv`` only if its weight is an
+        initialiser of the graph the ``Conv`` is in; inside an ``If`` branch that
+        means a ``Constant`` node (which onnxruntime turns into one).
+        """
+        import onnx.numpy_helper as nh
+
+        arr = np.array(value, dtype=_F32, order="C")
+        nm = self.name(hint)
+        self.op_named("Constant", [], nm, value=nh.from_array(arr, nm + "_v"))
+        return nm
+
+    def op_named(self, kind: str, inputs: Sequence[str], out: str, **attrs: Any) -> str:
+        import onnx.helper as oh
+
+        self.nodes.append(oh.make_node(kind, list(inputs), [out], **attrs))
+        return out
+
     # opset-dependent forms
     def reduce_sum(self, x: str, axes: Sequence[int] | None, keepdims: int = 1) -> str:
         if axes is None:
@@ -193,6 +213,91 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     sx = g.op("Add", [g.op("Add", [xs[0], xs[1]]), xs[2]])
     sy = g.op("Add", [g.op("Add", [ys[0], ys[1]]), ys[2]])
     sq = g.op("Add", [_crop(g, sx, 2), _crop(g, sy, 3)])
+    return _finish_l(g, sq, mask, scale, masked)
+
+
+_STRIPS = 4  # row strips of the strip-packed curvedness (0: the one-channel graph)
+
+
+def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
+    """The ``c`` channels of ``parts`` (each ``(B, C_i, H, W)``) cut into ``_STRIPS`` row strips of
+    ``hs = ceil(H / S)`` rows with ``halo`` rows each side, zeros outside the image:
+    ``(B, C S, hs + 2 halo, W)``, channel ``c S + i`` holding strip ``i`` of channel ``c``.
+
+    One ``Concat`` of the parts' rows (``(B, C H + 1, 1, W)``, views of the inputs, the last row
+    zeros) and one ``Gather`` of rows whose indices come from the runtime height (any ``H``;
+    rows outside the image read the zero row): no ``Pad`` copy. Returns the strips and ``H``
+    (an int64 ``(1,)`` tensor).
+    """
+    s = _STRIPS
+    i64 = np.int64
+    first = parts[0]
+    h = g.op("Slice", [g.op("Shape", [first]), g.const([2], i64, "st"), g.const([3], i64, "en")])  # (1,): H
+    hs = g.op("Div", [g.op("Add", [h, g.const([s - 1], i64, "c")]), g.const([s], i64, "c")])
+    length = g.op("Add", [hs, g.const([2 * halo], i64, "c")])
+    j = g.op("Range", [g.const(0, i64, "c"), g.squeeze(length, [0]), g.const(1, i64, "c")])  # (L,)
+    starts = g.op("Mul", [g.const(np.arange(s, dtype=i64).reshape(s, 1), i64, "c"), hs])  # (S, 1)
+    rows = g.op("Add", [g.op("Add", [starts, g.const(-halo, i64, "c")]),
+                        g.op("Unsqueeze", [j, g.const([0], i64, "axes")])])  # (S, L): image rows
+    inside = g.op("And", [g.op("Not", [g.op("Less", [rows, g.const(0, i64, "c")])]), g.op("Less", [rows, h])])
+    flat = [g.op("Reshape", [x, g.const([0, -1, 1, 0], i64, "shape")]) for x in parts]  # (B, C_i H, 1, W)
+    zero = g.op("Mul", [g.op("Slice", [flat[0], g.const([0], i64, "st"), g.const([1], i64, "en"),
+                                       g.const([1], i64, "ax")]), g.const(0.0)])  # (B, 1, 1, W)
+    src = g.op("Concat", flat + [zero], axis=1)  # (B, C H + 1, 1, W)
+    offsets = g.op("Mul", [g.const(np.arange(c, dtype=i64).reshape(c, 1, 1), i64, "c"), h])  # (C, 1, 1)
+    idx = g.op("Where", [inside, g.op("Add", [offsets, rows]),
+                         g.op("Mul", [h, g.const([c], i64, "c")])])  # (C, S, L); outside: the zero row
+    idx = g.op("Reshape", [idx, g.const([c * s, -1], i64, "shape")])
+    out = g.squeeze(g.op("Gather", [src, idx], axis=1), [3])  # (B, C S, L, W)
+    return out, h
+
+
+def _fold(g: _Graph, x: str, c: int) -> str:
+    """``(B, C, S, L, W)`` -> ``(B, C S, L, W)`` (views: Reshape's 0 copies the same index's size)."""
+    return g.squeeze(g.op("Reshape", [x, g.const([0, c, 1, 0, 0], np.int64, "shape")]), [2])
+
+
+def _unfold(g: _Graph, x: str, s: int) -> str:
+    """``(B, C S, L, W)`` -> ``(B, C, S, L, W)``."""
+    x = g.op("Unsqueeze", [x, g.const([2], np.int64, "axes")])
+    return g.op("Reshape", [x, g.const([0, -1, s, 0, 0], np.int64, "shape")])
+
+
+def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+                      masked: bool = True) -> str:
+    """:func:`curvedness_core` on ``_STRIPS`` row strips packed as ``4 S`` channels.
+
+    The stack ``[m, m n]`` is cut into row strips with halos (see
+    :func:`_strip_rows`) folded into the channel axis: ``4 S = 16`` channels
+    fill one NCHWc block, so that ``ORT_ENABLE_ALL`` runs the depthwise
+    Gaussian and differences blocked. The normalised stack keeps its mask
+    channel (``m / m = 1``, whose differences are exactly 0), so every
+    ``Conv`` stays at 16 channels. Only ``L`` is put back into image rows.
+    """
+    s = _STRIPS
+    i64 = np.int64
+    kernel = _gaussian(sigma, truncate)
+    k = len(kernel)
+    p = (k - 1) // 2 + 1
+    c = 4 * s
+    mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
+    x, h = _strip_rows(g, [mask, mn or g.op("Mul", [normal, mask])], 4, p)  # (B, c, L, W), L = hs + 2 p
+    wk = np.tile(kernel.reshape(1, 1, 1, k), (c, 1, 1, 1))
+    x = g.op("Conv", [x, g.local_const(wk, "gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k], group=c)
+    x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
+    y = _unfold(g, x, s)  # (B, 4, S, hs + 2, W + 2)
+    den = g.clip(g.op("Slice", [y, g.const([0], i64, "st"), g.const([1], i64, "en"), g.const([1], i64, "ax")]),
+                 _MASS_EPS, None)
+    n = _fold(g, g.op("Div", [y, den]), c)
+    # the differences as 3x3 kernels with zero rows / columns: their valid output is the crop
+    d = np.zeros((c, 1, 3, 3))
+    d[:, 0, 1, :] = np.array([-0.5, 0.0, 0.5]) / scale
+    dx = g.op("Conv", [n, g.local_const(d, "dx")], kernel_shape=[3, 3], group=c)  # (B, c, hs, W)
+    dy = g.op("Conv", [n, g.local_const(d.transpose(0, 1, 3, 2), "dy")], kernel_shape=[3, 3], group=c)
+    sq = g.op("Add", [g.reduce_sum_square(_unfold(g, dx, s), [1]), g.reduce_sum_square(_unfold(g, dy, s), [1])])
+    # (B, 1, S, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
+    sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 0, -1, 1, 0], i64, "shape")]), [3])
+    sq = g.op("Slice", [sq, g.const([0], i64, "st"), h, g.const([2], i64, "ax")])
     return _finish_l(g, sq, mask, scale, masked)
 
 
@@ -296,14 +401,15 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
         convexity = _finite_only(g, convexity)
-    ln = g.op("Tanh", [curvedness_core(g, normal, mask, sigma, truncate, scale, masked)])
+    core = curvedness_strips if _STRIPS else curvedness_core
+    ln = g.op("Tanh", [core(g, normal, mask, sigma, truncate, scale, masked)])
     return g.op("Mul", [convexity, ln])
 
 
 def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
-    return curvedness_core(g, normal, mask, sigma, truncate)
+    return (curvedness_strips if _STRIPS else curvedness_core)(g, normal, mask, sigma, truncate)
 
 
 # ---------------------------------------------------------------- lookups
