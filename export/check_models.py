@@ -5,8 +5,9 @@
 ``DIR`` holds pairs ``NAME.onnx`` + ``NAME.npz``; the ``.npz`` has the graph
 inputs under their names, the torch output as ``expected`` and the tolerance
 as ``atol`` (and, for thresholded styles, ``max_fraction``: the share of
-pixels allowed to differ by more than ``atol``). Prints one JSON line per
-model and exits 1 if any model fails to load, to run or to match. It imports
+pixels allowed to differ by more than ``atol``). Every model runs at
+``ORT_ENABLE_EXTENDED`` and at ``ORT_ENABLE_ALL`` (NCHWc kernels: the default
+of ``OnnxShader``). Prints one JSON line per model and level and exits 1 if any model fails to load, to run or to match. It imports
 nothing of torch_arelief, so it runs in a bare environment holding an old
 onnxruntime (``make ort-min``), which is how the compatibility floor in
 export/README.md is tested.
@@ -24,13 +25,15 @@ def check(directory: Path, threads: int = 1) -> list[dict]:
     import onnxruntime as ort
 
     results = []
-    for model in sorted(directory.glob("*.onnx")):
+    levels = {"extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+              "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}
+    for model, level in ((m, lv) for m in sorted(directory.glob("*.onnx")) for lv in levels):
         data = np.load(model.with_suffix(".npz"))
-        row = {"model": model.name, "onnxruntime": ort.__version__}
+        row = {"model": model.name, "level": level, "onnxruntime": ort.__version__}
         try:
             opts = ort.SessionOptions()
             opts.intra_op_num_threads = threads
-            opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+            opts.graph_optimization_level = levels[level]
             sess = ort.InferenceSession(str(model), opts, providers=["CPUExecutionProvider"])
             feed = {i.name: data[i.name] for i in sess.get_inputs()}
             out = sess.run(None, feed)[0]

@@ -265,3 +265,21 @@ def test_curvedness_strips_at_any_height(outdir, optimization: str) -> None:
         assert out.shape == ref.shape == (2, 1, h, w)
         assert (out - ref).abs().max().item() <= 1e-5, (h, w)
     assert ref.std() > 1e-3  # the last frame has relief to compare
+
+
+def test_strips_false_writes_one_channel_convolutions(outdir) -> None:
+    """``strips=False`` (runtimes without NCHWc): no row Gather, the same values; a bad value is typed."""
+    module = SOFT["cel"]().eval()
+    path = export_onnx(module, outdir / "cel-nostrips.onnx", example_size=SIZE, strips=False)
+    model = onnx.load(str(path))
+    assert "Gather" not in _ops(model)
+    assert {p.key: p.value for p in model.metadata_props}["torch_arelief.strips"] == "false"
+    strip_model = onnx.load(str(export_onnx(module, outdir / "cel-strips.onnx", example_size=SIZE)))
+    assert {p.key: p.value for p in strip_model.metadata_props}["torch_arelief.strips"] == "true"
+    assert any(n.op_type == "Conv" and any(a.name == "group" and a.i == 16 for a in n.attribute)
+               for n in _nodes(strip_model))
+    shader = OnnxShader(path, optimization="extended")
+    gb = _bumpy_gbuffer(2, 27, 33, seed=4)
+    assert (shader(**_feed(shader, gb, module)) - _torch_out(module, gb)).abs().max().item() <= 1e-5
+    with pytest.raises(ParameterError, match="strips"):
+        export_onnx(module, outdir / "bad.onnx", example_size=SIZE, strips="yes")

@@ -77,13 +77,15 @@ class _Graph:
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
     finite: bool = False   # True in the If branch that runs only on all-finite inputs
     hoisted: dict[str, str] = field(default_factory=dict)  # values computed before the If, by what they are
+    strips: bool = True    # the curvedness on row strips packed as 16 channels (see curvedness_strips)
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted,
+                      self.strips)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -216,7 +218,7 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     return _finish_l(g, sq, mask, scale, masked)
 
 
-_STRIPS = 4  # row strips of the strip-packed curvedness (0: the one-channel graph)
+_STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 channels, one AVX-512 NCHWc block
 
 
 def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
@@ -401,7 +403,7 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
         convexity = _finite_only(g, convexity)
-    core = curvedness_strips if _STRIPS else curvedness_core
+    core = curvedness_strips if g.strips else curvedness_core
     ln = g.op("Tanh", [core(g, normal, mask, sigma, truncate, scale, masked)])
     return g.op("Mul", [convexity, ln])
 
@@ -409,7 +411,7 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
 def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
-    return (curvedness_strips if _STRIPS else curvedness_core)(g, normal, mask, sigma, truncate)
+    return (curvedness_strips if g.strips else curvedness_core)(g, normal, mask, sigma, truncate)
 
 
 # ---------------------------------------------------------------- lookups
@@ -858,11 +860,14 @@ def _uses_curvedness(module: Any) -> bool:
 
 
 def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
-                light_input: bool, out_channels: int) -> Any:
+                light_input: bool, out_channels: int, strips: bool = True) -> Any:
     """The ``onnx.ModelProto`` of ``module``'s forward, or ``None`` when this builder does not write it.
 
     ``fields`` are the G-buffer inputs in graph order; ``out_channels`` is the
     output's channel count (from a torch run, so the declared shape is right).
+    ``strips=False`` writes the curvedness with one-channel convolutions
+    (:func:`curvedness_core`) instead of strips: for runtimes without NCHWc
+    kernels (onnxruntime-web, ``ORT_ENABLE_EXTENDED``), where it is faster.
     """
     import onnx
     import onnx.helper as oh
@@ -871,7 +876,7 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     build = _builders().get(type(module))
     if build is None or opset < MIN_OPSET:
         return None
-    g = _Graph(opset)
+    g = _Graph(opset, strips=strips)
     chans = {"normal": 3, "convexity": 2, "mask": 1}
     inputs = {f: f for f in fields}
     graph_inputs = []

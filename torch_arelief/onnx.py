@@ -180,6 +180,7 @@ def export_onnx(
     metadata: Mapping[str, str] | None = None,
     convexity: str | None = None,
     depth_input: bool = False,
+    strips: bool = True,
 ) -> Path:
     """Export a shading module to one self-contained ``.onnx`` file.
 
@@ -207,6 +208,12 @@ def export_onnx(
             ``depth`` with ``depth_input=True``), no ``convexity``. ``None`` follows the
             module's own ``convexity=`` mode; ``"mesh"`` keeps the ``convexity`` input.
         depth_input: with the image variant, take ``depth (B, 1, H, W)`` too (occlusions).
+        strips: write the curvedness on four row strips packed as 16 channels,
+            which ``optimization="all"`` (onnxruntime's NCHWc kernels, the
+            default of :class:`OnnxShader`) runs fastest; ``False`` writes
+            one-channel convolutions, faster where there is no NCHWc
+            (``"extended"``, onnxruntime-web). Recorded as the
+            ``torch_arelief.strips`` metadata entry.
 
     Returns:
         The path written.
@@ -217,7 +224,7 @@ def export_onnx(
     """
     return _export(module, path, opset=opset, arm_input=arm_input, light_input=light_input,
                    example_size=example_size, example_batch=example_batch, metadata=metadata,
-                   convexity=convexity, depth_input=depth_input)
+                   convexity=convexity, depth_input=depth_input, strips=strips)
 
 
 def _export(
@@ -233,6 +240,7 @@ def _export(
     convexity: str | None = None,
     depth_input: bool = False,
     graph: str = "auto",
+    strips: bool = True,
 ) -> Path:
     """:func:`export_onnx` with the graph chosen: ``"auto"``, ``"runtime"`` (or an error) or ``"traced"``."""
     require("onnx", "onnx", "ONNX export")
@@ -241,6 +249,8 @@ def _export(
     check_opset(opset)
     if graph not in ("auto", "runtime", "traced"):
         raise ParameterError(f"graph: expected 'auto', 'runtime' or 'traced', got {graph!r}")
+    if not isinstance(strips, bool):
+        raise ParameterError(f"strips: expected True or False, got {strips!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     style_params = _style_params(module)
@@ -279,7 +289,8 @@ def _export(
         except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
             raise ExportError(f"running {type(module).__name__} before export failed: {type(exc).__name__}: {exc}") from exc
         model = _onnx_graph.build_model(module, fields, output, opset=opset, arm_input=arm_input,
-                                        light_input=light_input, out_channels=out_channels)
+                                        light_input=light_input, out_channels=out_channels,
+                                        strips=bool(strips))
         if model is None and graph == "runtime":
             raise ExportError(f"{type(module).__name__}: no runtime-shaped graph for this module or configuration")
     if model is None:
@@ -300,6 +311,7 @@ def _export(
         "torch_arelief.conventions": _CONVENTIONS,
         "torch_arelief.arm_input": str(arm_input).lower(),
         "torch_arelief.light_input": str(light_input).lower(),
+        "torch_arelief.strips": str(bool(strips) and kind == "runtime").lower(),
         **(metadata or {}),
     }
     onnx.helper.set_model_props(model, props)
@@ -353,17 +365,20 @@ OPT_LEVELS = {"none": "ORT_DISABLE_ALL", "basic": "ORT_ENABLE_BASIC",
 _ORT_TYPES = {"tensor(float)": np.float32}
 
 
-def session_options(*, threads: int | None = None, optimization: str = "extended", spinning: bool = False,
+def session_options(*, threads: int | None = None, optimization: str = "all", spinning: bool = False,
                     arena: bool = True, save_optimized: str | os.PathLike[str] | None = None) -> Any:
     """The ``onnxruntime.SessionOptions`` this project recommends (and :class:`OnnxShader` uses).
 
     Args:
         threads: intra-op threads (default: the cores this process may use).
-        optimization: one of :data:`OPT_LEVELS`. ``"extended"`` is the default:
-            ``"all"`` (NCHWc layouts, CPU only) measured no faster on the
-            runtime-shaped graphs (their convolutions are one-channel, which
-            NCHWc pads to 16 channels) and up to 1.3x slower on the lighting
-            styles, and onnxruntime-web has only the levels up to extended.
+        optimization: one of :data:`OPT_LEVELS`. ``"all"`` is the default:
+            onnxruntime's NCHWc kernels (CPU only) run the 16-channel strip
+            convolutions of the curvedness (``export_onnx(strips=True)``),
+            measured 0.82-0.94x the CPU time of the one-channel graph at
+            ``"extended"``, and no slower on the other graphs; the strip
+            graphs are 1.1-1.4x slower at ``"extended"`` (onnxruntime-web has
+            only the levels up to extended: export with ``strips=False``
+            for it).
         spinning: let idle intra-op threads spin. Off by default: spinning
             helps only when nothing else runs between frames, and measured
             costs up to 60 % when onnxruntime alternates with torch or numba
@@ -422,7 +437,7 @@ class OnnxShader:
     _LEVELS = OPT_LEVELS
 
     def __init__(self, path: str | os.PathLike[str], *, threads: int | None = None,
-                 optimization: str = "extended", output: str = "torch",
+                 optimization: str = "all", output: str = "torch",
                  providers: Sequence[str] | None = None, style: str | None = None,
                  spinning: bool = False, arena: bool = True,
                  save_optimized: str | os.PathLike[str] | None = None) -> None:
