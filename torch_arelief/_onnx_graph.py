@@ -291,12 +291,22 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     den = g.clip(g.op("Slice", [y, g.const([0], i64, "st"), g.const([1], i64, "en"), g.const([1], i64, "ax")]),
                  _MASS_EPS, None)
     n = _fold(g, g.op("Div", [y, den]), c)
-    # the differences as 3x3 kernels with zero rows / columns: their valid output is the crop
-    d = np.zeros((c, 1, 3, 3))
-    d[:, 0, 1, :] = np.array([-0.5, 0.0, 0.5]) / scale
-    dx = g.op("Conv", [n, g.local_const(d, "dx")], kernel_shape=[3, 3], group=c)  # (B, c, hs, W)
-    dy = g.op("Conv", [n, g.local_const(d.transpose(0, 1, 3, 2), "dy")], kernel_shape=[3, 3], group=c)
-    sq = g.op("Add", [g.reduce_sum_square(_unfold(g, dx, s), [1]), g.reduce_sum_square(_unfold(g, dy, s), [1])])
+    # the differences as one-channel Convs over the channels folded into the batch axis (a free
+    # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
+    # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
+    # runs on one thread. 1 / scale is in the weights; the squares are summed over the stack
+    # (the mask channel's differences are exactly 0) before the one-pixel margins are cropped
+    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B c, 1, hs + 2, W + 2)
+    kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
+    ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+
+    def stack_sq(t: str) -> str:  # (B c, 1, h, w) -> the sum of squares over the stack, (B, 1, S, h, w)
+        t = g.op("Unsqueeze", [t, g.const([1], i64, "axes")])
+        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, 4, s, 0, 0], i64, "shape")]), [1])
+
+    sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, 1, S, hs + 2, W)
+    sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, 1, S, hs, W + 2)
+    sq = g.op("Add", [_crop(g, sx, 3), _crop(g, sy, 4)])
     # (B, 1, S, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
     sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 0, -1, 1, 0], i64, "shape")]), [3])
     sq = g.op("Slice", [sq, g.const([0], i64, "st"), h, g.const([2], i64, "ax")])
@@ -358,7 +368,8 @@ def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
     """A bool scalar: every value of ``tensors`` is finite (their sum is finite)."""
     total = None
     for t in tensors:
-        s = g.reduce_sum(t, None, keepdims=0)
+        # rows first: onnxruntime sums a whole tensor on one thread, its rows in parallel
+        s = g.reduce_sum(g.reduce_sum(t, [-1]), None, keepdims=0)
         total = s if total is None else g.op("Add", [total, s])
     assert total is not None
     return g.op("Equal", [g.op("Sub", [total, total]), g.const(0.0)])
