@@ -271,10 +271,14 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
 
     The stack ``[m, m n]`` is cut into row strips with halos (see
     :func:`_strip_rows`) folded into the channel axis: ``4 S = 16`` channels
-    fill one NCHWc block, so that ``ORT_ENABLE_ALL`` runs the depthwise
-    Gaussian and differences blocked. The normalised stack keeps its mask
-    channel (``m / m = 1``, whose differences are exactly 0), so every
-    ``Conv`` stays at 16 channels. Only ``L`` is put back into image rows.
+    fill one AVX-512 NCHWc block, so that ``ORT_ENABLE_ALL`` runs the
+    depthwise Gaussian of all four channels (the mask's with the normals')
+    as two blocked ``Conv`` nodes; their weights are ``Constant`` nodes of
+    the branch (see :meth:`_Graph.local_const`). The rest stays NCHW (see the
+    comment on the differences). Only ``L`` is put back into image rows,
+    with one ``Slice`` to the runtime height. At ``ORT_ENABLE_EXTENDED``
+    (no NCHWc) the grouped ``Conv`` is slower than one-channel ones: export
+    with ``strips=False`` there (:func:`curvedness_core`).
     """
     s = _STRIPS
     i64 = np.int64
@@ -288,21 +292,21 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     x = g.op("Conv", [x, g.local_const(wk, "gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k], group=c)
     x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
     y = _unfold(g, x, s)  # (B, 4, S, hs + 2, W + 2)
-    den = g.clip(g.op("Slice", [y, g.const([0], i64, "st"), g.const([1], i64, "en"), g.const([1], i64, "ax")]),
-                 _MASS_EPS, None)
-    n = _fold(g, g.op("Div", [y, den]), c)
+    # den and the numerators in one Split; the normalised stack leaves the mask channel out
+    den, num = g.split(y, [1, 3], axis=1)
+    n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, 3 S, hs + 2, W + 2)
     # the differences as one-channel Convs over the channels folded into the batch axis (a free
     # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
     # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
-    # runs on one thread. 1 / scale is in the weights; the squares are summed over the stack
-    # (the mask channel's differences are exactly 0) before the one-pixel margins are cropped
-    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B c, 1, hs + 2, W + 2)
+    # runs on one thread. 1 / scale is in the weights; the squares are summed over the three
+    # channels before the one-pixel margins are cropped
+    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B 3 S, 1, hs + 2, W + 2)
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
 
-    def stack_sq(t: str) -> str:  # (B c, 1, h, w) -> the sum of squares over the stack, (B, 1, S, h, w)
+    def stack_sq(t: str) -> str:  # (B 3 S, 1, h, w) -> the sum of squares over the channels, (B, 1, S, h, w)
         t = g.op("Unsqueeze", [t, g.const([1], i64, "axes")])
-        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, 4, s, 0, 0], i64, "shape")]), [1])
+        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, 3, s, 0, 0], i64, "shape")]), [1])
 
     sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, 1, S, hs + 2, W)
     sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, 1, S, hs, W + 2)
