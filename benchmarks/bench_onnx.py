@@ -4,8 +4,9 @@
 
 * ``styles``: every style at 1024^2 with all cores: torch eager (``backend="auto"``:
   the fused numba kernels), the traced reference export (what ``export_onnx``
-  wrote before), and the runtime-shaped graph at ``ORT_ENABLE_EXTENDED`` and
-  ``ORT_ENABLE_ALL``; ratios to torch and to the traced graph.
+  wrote before), the runtime-shaped graph at ``ORT_ENABLE_EXTENDED`` and
+  ``ORT_ENABLE_ALL`` (the default), and its ``strips=False`` form at
+  ``EXTENDED`` (for runtimes without NCHWc); ratios to torch and to the traced graph.
 * ``sweep``: cel and xtoon at 512^2, 1024^2, 2048^2, 1 and 2 threads, the ARM
   baked and as a graph input (``--arm-input``: the lookup table built inside
   the graph), with torch and the traced graph at the same thread count.
@@ -124,13 +125,14 @@ class _Models:
             self.modules[style] = build_shader(style).eval()
         return self.modules[style]
 
-    def path(self, style: str, graph: str, arm_input: bool = False) -> Path:
+    def path(self, style: str, graph: str, arm_input: bool = False, strips: bool = True) -> Path:
         from torch_arelief.onnx import _export
 
-        key = (style, graph, arm_input)
+        key = (style, graph, arm_input, strips)
         if key not in self.paths:
-            self.paths[key] = _export(self.module(style), self.tmp / f"{style}-{graph}-{int(arm_input)}.onnx",
-                                      graph=graph, arm_input=arm_input)
+            self.paths[key] = _export(self.module(style),
+                                      self.tmp / f"{style}-{graph}-{int(arm_input)}-{int(strips)}.onnx",
+                                      graph=graph, arm_input=arm_input, strips=strips)
         return self.paths[key]
 
 
@@ -154,6 +156,9 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
             "runtime_extended": OnnxShader(models.path(style, "runtime"), threads=threads, output="numpy"),
             "runtime_all": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="all",
                                       output="numpy"),
+            # what runtimes without NCHWc (onnxruntime-web) get: export_onnx(strips=False), extended
+            "runtime_nostrips_extended": OnnxShader(models.path(style, "runtime", strips=False), threads=threads,
+                                                    optimization="extended", output="numpy"),
         }
         feeds = {k: _feed(s, g, module) for k, s in sess.items()}
         fns = {"torch_eager": lambda: module(g)}
@@ -161,7 +166,7 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         with torch.no_grad():
             t, c = _interleaved_wall_cpu(fns, repeats)
             ref = module(g).numpy()
-        diff = float(abs(sess["runtime_extended"](**feeds["runtime_extended"]) - ref).max())
+        diff = float(abs(sess["runtime_all"](**feeds["runtime_all"]) - ref).max())
         best = min(t["runtime_extended"], t["runtime_all"])
         cbest = min(c["runtime_extended"], c["runtime_all"])
         rows.append({"style": style, "size": size, "threads": threads, **{f"{k}_ms": v for k, v in t.items()},

@@ -224,7 +224,9 @@ _STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 chan
 def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
     """The ``c`` channels of ``parts`` (each ``(B, C_i, H, W)``) cut into ``_STRIPS`` row strips of
     ``hs = ceil(H / S)`` rows with ``halo`` rows each side, zeros outside the image:
-    ``(B, C S, hs + 2 halo, W)``, channel ``c S + i`` holding strip ``i`` of channel ``c``.
+    ``(B, S C, hs + 2 halo, W)``, channel ``i C + c`` holding strip ``i`` of channel ``c``
+    (strip-major, so that a broadcast over the channels of a strip loops over ``S C`` spans
+    of one strip's size, which onnxruntime spreads over its threads, not ``C`` of the image's).
 
     One ``Concat`` of the parts' rows (``(B, C H + 1, 1, W)``, views of the inputs, the last row
     zeros) and one ``Gather`` of rows whose indices come from the runtime height (any ``H``;
@@ -238,19 +240,19 @@ def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str
     hs = g.op("Div", [g.op("Add", [h, g.const([s - 1], i64, "c")]), g.const([s], i64, "c")])
     length = g.op("Add", [hs, g.const([2 * halo], i64, "c")])
     j = g.op("Range", [g.const(0, i64, "c"), g.squeeze(length, [0]), g.const(1, i64, "c")])  # (L,)
-    starts = g.op("Mul", [g.const(np.arange(s, dtype=i64).reshape(s, 1), i64, "c"), hs])  # (S, 1)
+    starts = g.op("Mul", [g.const(np.arange(s, dtype=i64).reshape(s, 1, 1), i64, "c"), hs])  # (S, 1, 1)
     rows = g.op("Add", [g.op("Add", [starts, g.const(-halo, i64, "c")]),
-                        g.op("Unsqueeze", [j, g.const([0], i64, "axes")])])  # (S, L): image rows
+                        g.op("Unsqueeze", [j, g.const([0, 1], i64, "axes")])])  # (S, 1, L): image rows
     inside = g.op("And", [g.op("Not", [g.op("Less", [rows, g.const(0, i64, "c")])]), g.op("Less", [rows, h])])
     flat = [g.op("Reshape", [x, g.const([0, -1, 1, 0], i64, "shape")]) for x in parts]  # (B, C_i H, 1, W)
     zero = g.op("Mul", [g.op("Slice", [flat[0], g.const([0], i64, "st"), g.const([1], i64, "en"),
                                        g.const([1], i64, "ax")]), g.const(0.0)])  # (B, 1, 1, W)
     src = g.op("Concat", flat + [zero], axis=1)  # (B, C H + 1, 1, W)
-    offsets = g.op("Mul", [g.const(np.arange(c, dtype=i64).reshape(c, 1, 1), i64, "c"), h])  # (C, 1, 1)
+    offsets = g.op("Mul", [g.const(np.arange(c, dtype=i64).reshape(1, c, 1), i64, "c"), h])  # (1, C, 1)
     idx = g.op("Where", [inside, g.op("Add", [offsets, rows]),
-                         g.op("Mul", [h, g.const([c], i64, "c")])])  # (C, S, L); outside: the zero row
-    idx = g.op("Reshape", [idx, g.const([c * s, -1], i64, "shape")])
-    out = g.squeeze(g.op("Gather", [src, idx], axis=1), [3])  # (B, C S, L, W)
+                         g.op("Mul", [h, g.const([c], i64, "c")])])  # (S, C, L); outside: the zero row
+    idx = g.op("Reshape", [idx, g.const([s * c, -1], i64, "shape")])
+    out = g.squeeze(g.op("Gather", [src, idx], axis=1), [3])  # (B, S C, L, W)
     return out, h
 
 
@@ -291,28 +293,29 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     wk = np.tile(kernel.reshape(1, 1, 1, k), (c, 1, 1, 1))
     x = g.op("Conv", [x, g.local_const(wk, "gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k], group=c)
     x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
-    y = _unfold(g, x, s)  # (B, 4, S, hs + 2, W + 2)
+    y = g.op("Reshape", [g.op("Unsqueeze", [x, g.const([2], i64, "axes")]),
+                         g.const([0, s, -1, 0, 0], i64, "shape")])  # (B, S, 4, hs + 2, W + 2)
     # den and the numerators in one Split; the normalised stack leaves the mask channel out
-    den, num = g.split(y, [1, 3], axis=1)
-    n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, 3 S, hs + 2, W + 2)
+    den, num = g.split(y, [1, 3], axis=2)
+    n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
     # the differences as one-channel Convs over the channels folded into the batch axis (a free
     # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
     # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
     # runs on one thread. 1 / scale is in the weights; the squares are summed over the three
     # channels before the one-pixel margins are cropped
-    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B 3 S, 1, hs + 2, W + 2)
+    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B S 3, 1, hs + 2, W + 2)
     kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
     ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
 
-    def stack_sq(t: str) -> str:  # (B 3 S, 1, h, w) -> the sum of squares over the channels, (B, 1, S, h, w)
+    def stack_sq(t: str) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B, S, 1, h, w)
         t = g.op("Unsqueeze", [t, g.const([1], i64, "axes")])
-        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, 3, s, 0, 0], i64, "shape")]), [1])
+        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, s, 3, 0, 0], i64, "shape")]), [2])
 
-    sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, 1, S, hs + 2, W)
-    sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, 1, S, hs, W + 2)
+    sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, S, 1, hs + 2, W)
+    sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, S, 1, hs, W + 2)
     sq = g.op("Add", [_crop(g, sx, 3), _crop(g, sy, 4)])
-    # (B, 1, S, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
-    sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 0, -1, 1, 0], i64, "shape")]), [3])
+    # (B, S, 1, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
+    sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 1, -1, 1, 0], i64, "shape")]), [3])
     sq = g.op("Slice", [sq, g.const([0], i64, "st"), h, g.const([2], i64, "ax")])
     return _finish_l(g, sq, mask, scale, masked)
 
