@@ -152,8 +152,10 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         module = models.module(style)
         g = _gbuffer(size, _scales(style))
         sess = {
-            "traced_extended": OnnxShader(models.path(style, "traced"), threads=threads, output="numpy"),
-            "runtime_extended": OnnxShader(models.path(style, "runtime"), threads=threads, output="numpy"),
+            "traced_extended": OnnxShader(models.path(style, "traced"), threads=threads, optimization="extended",
+                                          output="numpy"),
+            "runtime_extended": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="extended",
+                                           output="numpy"),
             "runtime_all": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="all",
                                       output="numpy"),
             # what runtimes without NCHWc (onnxruntime-web) get: export_onnx(strips=False), extended
