@@ -14,10 +14,15 @@ runtime executes well (each choice measured with onnxruntime's profiler):
   non-finite policy and the descriptor's containment per pixel first. The sum
   of ``m n``, computed before the ``If`` because the curvedness needs it, stands
   for the sums of ``n`` and ``m`` (``NaN * 0`` and ``inf * 0`` are NaN);
-* the Gaussian of the stack ``[m, m n]`` as one-channel ``Conv`` nodes whose
-  ``pads`` do the zero padding (no ``Pad`` node), the central differences as
-  1x3 / 3x1 ``Conv`` nodes with ``1 / scale`` in their weights, squared and
-  summed before the one-pixel margins are cropped;
+* the curvedness on four row strips of the stack ``[m, m n]`` with halos,
+  packed as 16 channels (one ``Concat`` and one ``Gather`` of rows from the
+  runtime height), whose Gaussian is two depthwise ``Conv`` nodes that
+  ``ORT_ENABLE_ALL`` runs as NCHWc (:func:`curvedness_strips`); with
+  ``strips=False`` (runtimes without NCHWc) the Gaussian is one-channel
+  ``Conv`` nodes whose ``pads`` do the zero padding (no ``Pad`` node). The
+  central differences are 1x3 / 3x1 one-channel ``Conv`` nodes with
+  ``1 / scale`` in their weights, squared and summed before the one-pixel
+  margins are cropped;
 * a bilinear texture lookup as ``GatherElements`` of one ``(1, h w)`` row per
   precomputed coefficient ``a, b, c, d`` (``v = a + b fx + c fy + d fx fy``) at
   the cell ``x0 + w y0``: onnxruntime runs ``GatherElements`` as a tight
@@ -31,8 +36,9 @@ runtime executes well (each choice measured with onnxruntime's profiler):
   ``Conv`` as a ``Clip`` (onnxruntime fuses it into the ``Conv``); no ``Where``
   on the fast path (onnxruntime runs it on one thread); unit vectors that are
   only dotted with something are never written out;
-* no shape arithmetic (one ``Shape`` gives the flat lookup results back their
-  shape), float32 throughout.
+* no shape arithmetic on image tensors (one ``Shape`` gives the flat lookup
+  results back their shape; the strips' row indices are a few integer ops on
+  the height), float32 throughout.
 
 The builder is organised as the library is: :func:`descriptor` takes the
 *name* of a convexity tensor, so another source of D (an image-space
@@ -257,14 +263,8 @@ def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str
 
 
 def _fold(g: _Graph, x: str, c: int) -> str:
-    """``(B, C, S, L, W)`` -> ``(B, C S, L, W)`` (views: Reshape's 0 copies the same index's size)."""
+    """``(B, A, C', L, W)`` -> ``(B, c = A C', L, W)`` (views: Reshape's 0 copies the same index's size)."""
     return g.squeeze(g.op("Reshape", [x, g.const([0, c, 1, 0, 0], np.int64, "shape")]), [2])
-
-
-def _unfold(g: _Graph, x: str, s: int) -> str:
-    """``(B, C S, L, W)`` -> ``(B, C, S, L, W)``."""
-    x = g.op("Unsqueeze", [x, g.const([2], np.int64, "axes")])
-    return g.op("Reshape", [x, g.const([0, -1, s, 0, 0], np.int64, "shape")])
 
 
 def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
