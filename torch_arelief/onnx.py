@@ -374,11 +374,11 @@ def session_options(*, threads: int | None = None, optimization: str = "all", sp
         optimization: one of :data:`OPT_LEVELS`. ``"all"`` is the default:
             onnxruntime's NCHWc kernels (CPU only) run the 16-channel strip
             convolutions of the curvedness (``export_onnx(strips=True)``),
-            measured 0.82-0.94x the CPU time of the one-channel graph at
-            ``"extended"``, and no slower on the other graphs; the strip
-            graphs are 1.1-1.4x slower at ``"extended"`` (onnxruntime-web has
-            only the levels up to extended: export with ``strips=False``
-            for it).
+            measured 0.91-0.97x the wall time (0.90-0.96x the CPU time) of
+            the one-channel graphs at ``"extended"`` (1024^2, 2 threads), and
+            no slower on the other graphs; the strip graphs take 1.03-1.10x
+            the CPU time at ``"extended"`` (onnxruntime-web has only the
+            levels up to extended: export with ``strips=False`` for it).
         spinning: let idle intra-op threads spin. Off by default: spinning
             helps only when nothing else runs between frames, and measured
             costs up to 60 % when onnxruntime alternates with torch or numba
