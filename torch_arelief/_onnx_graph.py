@@ -14,10 +14,15 @@ runtime executes well (each choice measured with onnxruntime's profiler):
   non-finite policy and the descriptor's containment per pixel first. The sum
   of ``m n``, computed before the ``If`` because the curvedness needs it, stands
   for the sums of ``n`` and ``m`` (``NaN * 0`` and ``inf * 0`` are NaN);
-* the Gaussian of the stack ``[m, m n]`` as one-channel ``Conv`` nodes whose
-  ``pads`` do the zero padding (no ``Pad`` node), the central differences as
-  1x3 / 3x1 ``Conv`` nodes with ``1 / scale`` in their weights, squared and
-  summed before the one-pixel margins are cropped;
+* the curvedness on four row strips of the stack ``[m, m n]`` with halos,
+  packed as 16 channels (one ``Concat`` and one ``Gather`` of rows from the
+  runtime height), whose Gaussian is two depthwise ``Conv`` nodes that
+  ``ORT_ENABLE_ALL`` runs as NCHWc (:func:`curvedness_strips`); with
+  ``strips=False`` (runtimes without NCHWc) the Gaussian is one-channel
+  ``Conv`` nodes whose ``pads`` do the zero padding (no ``Pad`` node). The
+  central differences are 1x3 / 3x1 one-channel ``Conv`` nodes with
+  ``1 / scale`` in their weights, squared and summed before the one-pixel
+  margins are cropped;
 * a bilinear texture lookup as ``GatherElements`` of one ``(1, h w)`` row per
   precomputed coefficient ``a, b, c, d`` (``v = a + b fx + c fy + d fx fy``) at
   the cell ``x0 + w y0``: onnxruntime runs ``GatherElements`` as a tight
@@ -31,8 +36,9 @@ runtime executes well (each choice measured with onnxruntime's profiler):
   ``Conv`` as a ``Clip`` (onnxruntime fuses it into the ``Conv``); no ``Where``
   on the fast path (onnxruntime runs it on one thread); unit vectors that are
   only dotted with something are never written out;
-* no shape arithmetic (one ``Shape`` gives the flat lookup results back their
-  shape), float32 throughout.
+* no shape arithmetic on image tensors (one ``Shape`` gives the flat lookup
+  results back their shape; the strips' row indices are a few integer ops on
+  the height), float32 throughout.
 
 The builder is organised as the library is: :func:`descriptor` takes the
 *name* of a convexity tensor, so another source of D (an image-space
@@ -77,13 +83,15 @@ class _Graph:
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
     finite: bool = False   # True in the If branch that runs only on all-finite inputs
     hoisted: dict[str, str] = field(default_factory=dict)  # values computed before the If, by what they are
+    strips: bool = True    # the curvedness on row strips packed as 16 channels (see curvedness_strips)
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
     def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted)
+        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted,
+                      self.strips)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -103,6 +111,26 @@ class _Graph:
         outs = [self.name(kind.lower()) for _ in range(n_out)]
         self.nodes.append(oh.make_node(kind, list(inputs), outs, **attrs))
         return outs[0] if n_out == 1 else outs
+
+    def local_const(self, value: Any, hint: str = "w") -> str:
+        """A float32 ``Constant`` node in this (branch) graph, not an initialiser of the outer one.
+
+        onnxruntime's NCHWc transformer takes a ``Conv`` only if its weight is an
+        initialiser of the graph the ``Conv`` is in; inside an ``If`` branch that
+        means a ``Constant`` node (which onnxruntime turns into one).
+        """
+        import onnx.numpy_helper as nh
+
+        arr = np.array(value, dtype=_F32, order="C")
+        nm = self.name(hint)
+        self.op_named("Constant", [], nm, value=nh.from_array(arr, nm + "_v"))
+        return nm
+
+    def op_named(self, kind: str, inputs: Sequence[str], out: str, **attrs: Any) -> str:
+        import onnx.helper as oh
+
+        self.nodes.append(oh.make_node(kind, list(inputs), [out], **attrs))
+        return out
 
     # opset-dependent forms
     def reduce_sum(self, x: str, axes: Sequence[int] | None, keepdims: int = 1) -> str:
@@ -196,6 +224,102 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     return _finish_l(g, sq, mask, scale, masked)
 
 
+_STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 channels, one AVX-512 NCHWc block
+
+
+def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
+    """The ``c`` channels of ``parts`` (each ``(B, C_i, H, W)``) cut into ``_STRIPS`` row strips of
+    ``hs = ceil(H / S)`` rows with ``halo`` rows each side, zeros outside the image:
+    ``(B, S C, hs + 2 halo, W)``, channel ``i C + c`` holding strip ``i`` of channel ``c``
+    (strip-major, so that a broadcast over the channels of a strip loops over ``S C`` spans
+    of one strip's size, which onnxruntime spreads over its threads, not ``C`` of the image's).
+
+    One ``Concat`` of the parts' rows (``(B, C H + 1, 1, W)``, views of the inputs, the last row
+    zeros) and one ``Gather`` of rows whose indices come from the runtime height (any ``H``;
+    rows outside the image read the zero row): no ``Pad`` copy. Returns the strips and ``H``
+    (an int64 ``(1,)`` tensor).
+    """
+    s = _STRIPS
+    i64 = np.int64
+    first = parts[0]
+    h = g.op("Slice", [g.op("Shape", [first]), g.const([2], i64, "st"), g.const([3], i64, "en")])  # (1,): H
+    hs = g.op("Div", [g.op("Add", [h, g.const([s - 1], i64, "c")]), g.const([s], i64, "c")])
+    length = g.op("Add", [hs, g.const([2 * halo], i64, "c")])
+    j = g.op("Range", [g.const(0, i64, "c"), g.squeeze(length, [0]), g.const(1, i64, "c")])  # (L,)
+    starts = g.op("Mul", [g.const(np.arange(s, dtype=i64).reshape(s, 1, 1), i64, "c"), hs])  # (S, 1, 1)
+    rows = g.op("Add", [g.op("Add", [starts, g.const(-halo, i64, "c")]),
+                        g.op("Unsqueeze", [j, g.const([0, 1], i64, "axes")])])  # (S, 1, L): image rows
+    inside = g.op("And", [g.op("Not", [g.op("Less", [rows, g.const(0, i64, "c")])]), g.op("Less", [rows, h])])
+    flat = [g.op("Reshape", [x, g.const([0, -1, 1, 0], i64, "shape")]) for x in parts]  # (B, C_i H, 1, W)
+    zero = g.op("Mul", [g.op("Slice", [flat[0], g.const([0], i64, "st"), g.const([1], i64, "en"),
+                                       g.const([1], i64, "ax")]), g.const(0.0)])  # (B, 1, 1, W)
+    src = g.op("Concat", flat + [zero], axis=1)  # (B, C H + 1, 1, W)
+    offsets = g.op("Mul", [g.const(np.arange(c, dtype=i64).reshape(1, c, 1), i64, "c"), h])  # (1, C, 1)
+    idx = g.op("Where", [inside, g.op("Add", [offsets, rows]),
+                         g.op("Mul", [h, g.const([c], i64, "c")])])  # (S, C, L); outside: the zero row
+    idx = g.op("Reshape", [idx, g.const([s * c, -1], i64, "shape")])
+    out = g.squeeze(g.op("Gather", [src, idx], axis=1), [3])  # (B, S C, L, W)
+    return out, h
+
+
+def _fold(g: _Graph, x: str, c: int) -> str:
+    """``(B, A, C', L, W)`` -> ``(B, c = A C', L, W)`` (views: Reshape's 0 copies the same index's size)."""
+    return g.squeeze(g.op("Reshape", [x, g.const([0, c, 1, 0, 0], np.int64, "shape")]), [2])
+
+
+def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+                      masked: bool = True) -> str:
+    """:func:`curvedness_core` on ``_STRIPS`` row strips packed as ``4 S`` channels.
+
+    The stack ``[m, m n]`` is cut into row strips with halos (see
+    :func:`_strip_rows`) folded into the channel axis: ``4 S = 16`` channels
+    fill one AVX-512 NCHWc block, so that ``ORT_ENABLE_ALL`` runs the
+    depthwise Gaussian of all four channels (the mask's with the normals')
+    as two blocked ``Conv`` nodes; their weights are ``Constant`` nodes of
+    the branch (see :meth:`_Graph.local_const`). The rest stays NCHW (see the
+    comment on the differences). Only ``L`` is put back into image rows,
+    with one ``Slice`` to the runtime height. At ``ORT_ENABLE_EXTENDED``
+    (no NCHWc) the grouped ``Conv`` is slower than one-channel ones: export
+    with ``strips=False`` there (:func:`curvedness_core`).
+    """
+    s = _STRIPS
+    i64 = np.int64
+    kernel = _gaussian(sigma, truncate)
+    k = len(kernel)
+    p = (k - 1) // 2 + 1
+    c = 4 * s
+    mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
+    x, h = _strip_rows(g, [mask, mn or g.op("Mul", [normal, mask])], 4, p)  # (B, c, L, W), L = hs + 2 p
+    wk = np.tile(kernel.reshape(1, 1, 1, k), (c, 1, 1, 1))
+    x = g.op("Conv", [x, g.local_const(wk, "gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k], group=c)
+    x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
+    y = g.op("Reshape", [g.op("Unsqueeze", [x, g.const([2], i64, "axes")]),
+                         g.const([0, s, -1, 0, 0], i64, "shape")])  # (B, S, 4, hs + 2, W + 2)
+    # den and the numerators in one Split; the normalised stack leaves the mask channel out
+    den, num = g.split(y, [1, 3], axis=2)
+    n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
+    # the differences as one-channel Convs over the channels folded into the batch axis (a free
+    # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
+    # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
+    # runs on one thread. 1 / scale is in the weights; the squares are summed over the three
+    # channels before the one-pixel margins are cropped
+    nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B S 3, 1, hs + 2, W + 2)
+    kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
+    ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+
+    def stack_sq(t: str) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B, S, 1, h, w)
+        t = g.op("Unsqueeze", [t, g.const([1], i64, "axes")])
+        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, s, 3, 0, 0], i64, "shape")]), [2])
+
+    sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, S, 1, hs + 2, W)
+    sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, S, 1, hs, W + 2)
+    sq = g.op("Add", [_crop(g, sx, 3), _crop(g, sy, 4)])
+    # (B, S, 1, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
+    sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 1, -1, 1, 0], i64, "shape")]), [3])
+    sq = g.op("Slice", [sq, g.const([0], i64, "st"), h, g.const([2], i64, "ax")])
+    return _finish_l(g, sq, mask, scale, masked)
+
+
 def _finish_l(g: _Graph, sq: str, mask: str, scale: float, masked: bool) -> str:
     """``L = sqrt(sq)`` where ``sq > eps^2`` (and, if ``masked``, ``mask > 0``), else 0."""
     eps2 = (_NORM_EPS / scale) ** 2
@@ -251,7 +375,8 @@ def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
     """A bool scalar: every value of ``tensors`` is finite (their sum is finite)."""
     total = None
     for t in tensors:
-        s = g.reduce_sum(t, None, keepdims=0)
+        # rows first: onnxruntime sums a whole tensor on one thread, its rows in parallel
+        s = g.reduce_sum(g.reduce_sum(t, [-1]), None, keepdims=0)
         total = s if total is None else g.op("Add", [total, s])
     assert total is not None
     return g.op("Equal", [g.op("Sub", [total, total]), g.const(0.0)])
@@ -296,14 +421,15 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
         convexity = _finite_only(g, convexity)
-    ln = g.op("Tanh", [curvedness_core(g, normal, mask, sigma, truncate, scale, masked)])
+    core = curvedness_strips if g.strips else curvedness_core
+    ln = g.op("Tanh", [core(g, normal, mask, sigma, truncate, scale, masked)])
     return g.op("Mul", [convexity, ln])
 
 
 def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
-    return curvedness_core(g, normal, mask, sigma, truncate)
+    return (curvedness_strips if g.strips else curvedness_core)(g, normal, mask, sigma, truncate)
 
 
 # ---------------------------------------------------------------- lookups
@@ -752,11 +878,14 @@ def _uses_curvedness(module: Any) -> bool:
 
 
 def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
-                light_input: bool, out_channels: int) -> Any:
+                light_input: bool, out_channels: int, strips: bool = True) -> Any:
     """The ``onnx.ModelProto`` of ``module``'s forward, or ``None`` when this builder does not write it.
 
     ``fields`` are the G-buffer inputs in graph order; ``out_channels`` is the
     output's channel count (from a torch run, so the declared shape is right).
+    ``strips=False`` writes the curvedness with one-channel convolutions
+    (:func:`curvedness_core`) instead of strips: for runtimes without NCHWc
+    kernels (onnxruntime-web, ``ORT_ENABLE_EXTENDED``), where it is faster.
     """
     import onnx
     import onnx.helper as oh
@@ -765,7 +894,7 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     build = _builders().get(type(module))
     if build is None or opset < MIN_OPSET:
         return None
-    g = _Graph(opset)
+    g = _Graph(opset, strips=strips)
     chans = {"normal": 3, "convexity": 2, "mask": 1}
     inputs = {f: f for f in fields}
     graph_inputs = []
