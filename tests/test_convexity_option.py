@@ -129,3 +129,17 @@ def test_empty_gbuffer_is_not_a_crash(name: str, shape: tuple[int, int, int]) ->
     except AReliefError:
         return
     assert out.shape[0] == b and out.numel() == 0
+
+
+def test_carries_finds_a_single_d_pixel_off_the_coarse_grid() -> None:
+    # The test looks at every 8th pixel first; one foreground pixel of D elsewhere still counts,
+    # and a D on the background does not.
+    n = torch.zeros(1, 3, 32, 32)
+    n[:, 2] = 1
+    m = torch.ones(1, 1, 32, 32)
+    d = torch.zeros(1, 2, 32, 32)
+    assert not carries_convexity(GBuffer.from_tensors(n, d, m))
+    d[0, 1, 13, 29] = 0.25
+    assert carries_convexity(GBuffer.from_tensors(n, d, m))
+    m[0, 0, 13, 29] = 0
+    assert not carries_convexity(GBuffer.from_tensors(n, d, m))
