@@ -1,7 +1,7 @@
 """Rendering a :class:`MeshSequence` frame by frame: curvature, G-buffer, style.
 
 :class:`Animator` is the composition behind ``arelief animate``: curvature by
-the torch backend (once for a rigid shot, per frame where the shape changes),
+the vectorised per-frame fit (once for a rigid shot, per frame where the shape changes),
 :meth:`GLRasterizer.render_frames` (vertex buffers rewritten in place), and one
 style module built once. The curvedness scale ``L0`` is fitted on the first
 frame and kept: re-fitting it per frame would rescale ``S`` every frame and
@@ -60,10 +60,10 @@ class Animator:
         scale: the curvedness scale ``L0``; default: fitted on the first frame
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
         samples: supersampling (0, 1, 4, 9, ...).
-        rings, smoothing: the curvature operator's (torch backend).
+        rings, smoothing: the curvature operator's (``CurvatureOperator``).
         static_backend: curvature of a rigid shot (computed once): ``"libigl"``
             (default, the look of ``arelief render``) or ``"quadric"`` (the
-            torch backend, the look of the deforming shots).
+            per-frame fit, the look of the deforming shots).
         batch: frames per curvature and raster batch.
         device: where the curvature runs (CPU default; ``"cuda"`` when present).
         compile: ``torch.compile`` the curvature (see ``CurvatureOperator``).

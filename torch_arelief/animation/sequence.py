@@ -155,7 +155,7 @@ class MeshSequence:
 
     def curvatures(self, frames: Any = None, *, batch: int = 8, with_normals: bool = False,
                    **kwargs: Any) -> Any:
-        """``(T, V, 2)`` float32 ``(k1, k2)`` of every frame by the torch backend (batched).
+        """``(T, V, 2)`` float32 ``(k1, k2)`` of every frame by ``CurvatureOperator`` (batched).
 
         Args:
             frames: indices of the frames (default all).
