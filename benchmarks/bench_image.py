@@ -158,10 +158,43 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
     return rows
 
 
+def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
+                       rings: tuple[int, ...] = (5, 2, 1), sigmas: tuple[float, ...] = (2.0, 4.0)) -> list[dict[str, Any]]:
+    """A diagnostic, not the issue's criterion: the same agreement against mesh D rasterised from
+    the per-frame fit at other scales (``CurvatureOperator(rings=...)``; 5 is libigl's default,
+    what the criterion uses), with the image path at each pre-smoothing ``sigmas``."""
+    import numpy as np
+
+    from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.pipeline import view_camera
+    from torch_arelief.render.rasterizer import GLRasterizer
+
+    rows = []
+    with GLRasterizer((size, size)) as rast:
+        for name in meshes:
+            if not (root / name).is_file():
+                continue
+            mesh = load_mesh(str(root / name))
+            cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
+            x = torch.tensor(mesh.vertices, dtype=torch.float32)
+            for r in rings:
+                op = CurvatureOperator(mesh.faces, mesh.num_vertices, rings=r, smoothing=1 if r == 1 else 0)
+                pc = op(x)
+                k = torch.stack([pc.k1, pc.k2], -1).numpy().astype(np.float32)
+                gb = rast(mesh, cam, curvature=k)
+                for s in sigmas:
+                    rows.append({"row": f"matched scale {name}", "rings": r, "sigma": s, **agreement(gb, sigma=s),
+                                 "group": "image-agreement"})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
+    ap.add_argument("--matched", action="store_true",
+                    help="also the diagnostic against mesh D at other fit scales (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -171,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.agreement:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += agreement_rows(root, 512 if not a.quick else 256)
+    if a.matched:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += matched_scale_rows(root, 512 if not a.quick else 256)
     text = json.dumps(rows, indent=1)
     if a.out:
         tmp = Path(a.out).with_suffix(".tmp")
