@@ -130,8 +130,6 @@ def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int,
     # filled hole would otherwise widen every vertex's slots): the 99.9th percentile.
     k = max(5, int(np.ceil(np.quantile(count, 0.999))) if n else 5)
     k = int(k if cap is None else min(cap, k))
-    csr = (indptr.astype(np.int64), indices.astype(np.int32))
-    count = count.copy()
     table = np.tile(np.arange(n, dtype=np.int64), (k, 1))
     # One ring first (always kept), then the outer rings thinned evenly.
     for i0 in range(0, n, 1 << 16):  # in blocks: a (k, block) scratch, not (k, n) of int64 at once
@@ -153,7 +151,7 @@ def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int,
                 rr = rows[sel]
                 table[slot, rr] = one.indices[o[rr] + slot]
         count[rows] = take
-    return table, count.astype(np.int64), csr[0], csr[1]
+    return table, count.astype(np.int64), indptr.astype(np.int64), indices.astype(np.int32)
 
 
 def _solve_spd(a: list[list[torch.Tensor]], b: list[torch.Tensor]) -> list[torch.Tensor]:
