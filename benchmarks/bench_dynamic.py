@@ -210,13 +210,18 @@ def coherence(quick: bool) -> dict[str, Any]:
         return MeshSequence.from_blend(ogre.frames[0], list(ogre.frames[1:]), w, ogre.faces, name="ogre")
 
     # Each shot: (parameters -> (sequence, cameras, static)), continuity origins and steps, the even path.
+    # Origins spread evenly over each shot's range, 16 of them: a thresholded style's per-origin slope
+    # scatters by about 0.2 (it counts the few hundred pixels that switch), so 4 origins leave a standard
+    # error near 0.1; 16 bring it to about 0.05 (reported with every slope).
+    n_orig = 2 if quick else 16
+    i = np.arange(n_orig)
     shots_def = {
-        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), [0.0, 40.0, 90.0, 200.0], [0.25, 0.5, 1.0],
-                              list(np.arange(n_even) * 2.0)),
+        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), list(360.0 * i / n_orig),
+                              [0.25, 0.5, 1.0], list(np.arange(n_even) * 2.0)),
         "zoom (bunny)": (lambda ts: (bseq, [cam0.orbit(distance=cam0.distance * float(np.exp(t))) for t in ts], True),
-                         [0.0, -0.1, -0.2, -0.3], [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
-        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), [0.2, 0.3, 0.45, 0.6], [0.01, 0.02, 0.04],
-                         list(0.2 + 0.02 * np.arange(n_even))),
+                         list(-0.3 * i / max(n_orig - 1, 1)), [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
+        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), list(0.96 * (i + 0.5) / n_orig),
+                         [0.01, 0.02, 0.04], list(0.2 + 0.02 * np.arange(n_even))),
     }
     table: dict[str, Any] = {}
     for shot, (make, origins, steps, even) in shots_def.items():
@@ -237,11 +242,12 @@ def coherence(quick: bool) -> dict[str, Any]:
         k = len(steps) + 1
         for style in styles:
             img = cont[style]
-            d = np.zeros(len(steps))
+            d = np.zeros((len(origins), len(steps)))
             for o in range(len(origins)):
                 for j in range(len(steps)):
-                    d[j] += float(co.mean_abs_difference(img[o * k + 1 + j], img[o * k]))
-            row[style] = {"slope": co.continuity_slope(steps, d / len(origins)),
+                    d[o, j] = float(co.mean_abs_difference(img[o * k + 1 + j], img[o * k]))
+            st = co.continuity_statistics(steps, d)
+            row[style] = {"slope": st.slope, "slope_stderr": st.stderr, "slope_per_origin": list(st.per_origin),
                           "pops": co.pops_ratio(ev[style]),
                           "flicker": co.relative_flicker(ev[style], ev["lambert"])}
         table[shot] = row
@@ -268,7 +274,9 @@ def coherence(quick: bool) -> dict[str, Any]:
                             "ratio": fl_dyn / fl_static}
     shots.rast.release()
     anim.release()
-    return {"size": size, "styles": list(styles), "table": table, "per_frame_curvature_vs_static": per_frame}
+    return {"size": size, "styles": list(styles), "table": table, "per_frame_curvature_vs_static": per_frame,
+            "origins": {shot: [float(t) for t in d[1]] for shot, d in shots_def.items()},
+            "steps": {shot: [float(h) for h in d[2]] for shot, d in shots_def.items()}}
 
 
 PARTS = {"curvature": curvature_rows, "end_to_end": end_to_end, "coherence": coherence}
@@ -299,6 +307,17 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
             {"target": "curvature speedup vs libigl's default", "value": c["speedup"], "op": ">=", "limit": 15}]
     if e:
         res["targets"].append({"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5})
+    coh = res.get("coherence", {})
+    if "table" in coh:
+        cells = [(shot, st, v) for shot, row in coh["table"].items() for st, v in row.items()]
+        worst = min(cells, key=lambda c: c[2]["slope"])
+        res["targets"] += [
+            {"target": f"continuity slope, every shot and style (lowest: {worst[1]}, {worst[0]})",
+             "value": worst[2]["slope"], "op": ">=", "limit": 0.85},
+            {"target": "pops ratio, every shot and style", "value": max(c[2]["pops"] for c in cells), "op": "<=", "limit": 3},
+            {"target": "per-frame / static curvature flicker, largest deviation from 1",
+             "value": max(abs(v["ratio"] - 1) for v in coh["per_frame_curvature_vs_static"].values()),
+             "op": "<=", "limit": 0.1}]
     for t in res["targets"]:
         t["pass"] = t["value"] <= t["limit"] if t["op"] == "<=" else t["value"] >= t["limit"]
     if out is not None:
@@ -325,7 +344,7 @@ def _print(res: dict[str, Any]) -> None:
         print(f"coherence at {coh['size']}^2: slope / pops / flicker vs Lambert")
         for shot, row in coh["table"].items():
             print("  " + shot + ": " + "; ".join(
-                f"{s} {v['slope']:.2f}/{v['pops']:.2f}/{v['flicker']:.2f}" for s, v in row.items()))
+                f"{s} {v['slope']:.2f}+-{v['slope_stderr']:.2f}/{v['pops']:.2f}/{v['flicker']:.2f}" for s, v in row.items()))
         print("  turntable, per-frame curvature / static flicker: " + "; ".join(
             f"{s} {v['ratio']:.3f}" for s, v in coh["per_frame_curvature_vs_static"].items()))
     else:
@@ -341,7 +360,8 @@ def markdown(res: dict[str, Any]) -> str:
     lines = ["| shot | " + " | ".join(styles) + " |", "|---|" + "---|" * len(styles)]
     for shot, row in coh["table"].items():
         lines.append(f"| {shot} | " + " | ".join(
-            f"{row[s]['slope']:.2f} / {row[s]['pops']:.2f} / {row[s]['flicker']:.2f}" for s in styles) + " |")
+            f"{row[s]['slope']:.2f} ± {row[s]['slope_stderr']:.2f} / {row[s]['pops']:.2f} / {row[s]['flicker']:.2f}"
+            for s in styles) + " |")
     return "\n".join(lines)
 
 

@@ -122,6 +122,49 @@ def test_coherence_metrics_on_synthetic_frames() -> None:
         co.frame_differences((even * 255).to(torch.uint8))
 
 
+def test_continuity_statistics_pool_origins_and_measure_their_spread() -> None:
+    steps = [0.01, 0.02, 0.04]
+    h = np.asarray(steps)
+    # origins that differ in how fast they change but not in the exponent: every resample has slope p
+    scales = np.array([0.5, 1.0, 3.0, 7.0])[:, None]
+    c = co.continuity_statistics(steps, scales * h ** 0.8)
+    assert c.slope == pytest.approx(0.8, abs=1e-9)
+    assert c.stderr == pytest.approx(0.0, abs=1e-9)
+    assert c.per_origin == pytest.approx((0.8,) * 4, abs=1e-9)
+    # the pooled slope is the slope of the mean over origins, not the mean of the slopes
+    mixed = np.stack([h, np.full(3, 0.05)])          # one continuous origin, one that pops
+    c = co.continuity_statistics(steps, mixed)
+    assert c.slope == pytest.approx(co.continuity_slope(steps, mixed.mean(0)))
+    assert c.per_origin == pytest.approx((1.0, 0.0), abs=1e-9)
+    assert c.stderr > 0.1
+    # noisy origins: the error shrinks like 1 / sqrt(origins), and the seed makes it reproducible
+    rng = np.random.default_rng(3)
+    def noisy(n: int) -> np.ndarray:
+        return h * np.exp(rng.normal(0.0, 0.4, size=(n, 3)))
+    few, many = co.continuity_statistics(steps, noisy(4)), co.continuity_statistics(steps, noisy(64))
+    assert many.stderr < few.stderr / 2
+    assert abs(many.slope - 1.0) < 3 * many.stderr + 0.05
+    d = noisy(8)
+    assert co.continuity_statistics(steps, d, seed=5).stderr == co.continuity_statistics(steps, d, seed=5).stderr
+    assert np.isnan(co.continuity_statistics(steps, h[None]).stderr)
+    assert str(co.continuity_statistics(steps, scales * h)) == "1.00 +- 0.00"
+    # through a renderer: the same slope as measure_continuity
+    x = torch.linspace(0, 1, 64)
+    def render(ts):
+        return torch.stack([torch.sigmoid((x - 0.3 - t) * 20).expand(1, 8, 64) for t in ts])
+    st = co.measure_continuity_statistics(render, [0.0, 0.1, 0.2], steps)
+    assert st.slope == pytest.approx(co.measure_continuity(render, [0.0, 0.1, 0.2], steps))
+    assert st.differences.shape == (3, 3)
+    with pytest.raises(ShapeError, match=r"expected \(origins, steps\) = \(O >= 1, 3\), got shape \(3,\)"):
+        co.continuity_statistics(steps, h)
+    with pytest.raises(ParameterError, match="non-negative"):
+        co.continuity_statistics(steps, -scales * h)
+    with pytest.raises(ParameterError, match="resamples: expected an int >= 1"):
+        co.continuity_statistics(steps, scales * h, resamples=0)
+    with pytest.raises(ShapeError, match=r"render: expected \(8, C, H, W\) frames"):
+        co.measure_continuity_statistics(lambda ts: torch.zeros(2, 1, 4, 4), [0.0, 0.1], steps)
+
+
 # ------------------------------------------------------------------ rendering
 @pytest.fixture(scope="module")
 def animator():

@@ -7,7 +7,13 @@ Three numbers, each a property a viewer sees:
   ``h, 2h, 4h``. A style that changes continuously with the animation
   parameter has a difference proportional to the step (slope 1); one that
   pops (a pixel switching class, a rescaled ``L0``) changes by a fixed amount
-  however small the step (slope near 0).
+  however small the step (slope near 0). Averaged over several origins
+  ``t0``; :func:`continuity_statistics` gives the slope with its bootstrap
+  standard error over the origins, which matters for thresholded styles
+  (cel, counter-shading): their difference counts pixels that switch, a few
+  hundred at small steps, often whole regions at once, so one origin's slope
+  is noisy (measured on the ogre blend: per-origin slopes of counter-shading
+  from 0.5 to 1.2, Lambert's from 0.8 to 1.1).
 - **pops** (:func:`pops_ratio`): the largest frame-to-frame change over the
   median at constant speed; 1 for an even animation, large when one frame
   jumps.
@@ -18,6 +24,7 @@ Three numbers, each a property a viewer sees:
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -33,6 +40,9 @@ __all__ = [
     "pops_ratio",
     "relative_flicker",
     "measure_continuity",
+    "Continuity",
+    "continuity_statistics",
+    "measure_continuity_statistics",
 ]
 
 
@@ -76,6 +86,88 @@ def continuity_slope(steps: Sequence[float], differences: Sequence[float]) -> fl
     return float(np.polyfit(np.log(h), np.log(d), 1)[0])
 
 
+@dataclass(frozen=True)
+class Continuity:
+    """A continuity slope with its uncertainty (:func:`continuity_statistics`).
+
+    Attributes:
+        slope: the slope of the differences averaged over the origins (what
+            :func:`measure_continuity` returns).
+        stderr: its bootstrap standard error over the origins (``nan`` for one origin).
+        per_origin: each origin's own slope.
+        differences: ``(origins, steps)`` mean absolute differences.
+    """
+
+    slope: float
+    stderr: float
+    per_origin: tuple[float, ...]
+    differences: np.ndarray
+
+    def __str__(self) -> str:
+        return f"{self.slope:.2f} +- {self.stderr:.2f}"
+
+
+def _difference_table(steps: Sequence[float], differences: Any) -> tuple[np.ndarray, np.ndarray]:
+    h = np.asarray(steps, np.float64)
+    try:
+        d = np.asarray(differences, np.float64)
+    except (TypeError, ValueError) as e:
+        raise ParameterError(f"differences: expected an (origins, steps) array of numbers, got {type(differences).__name__}") from e
+    if d.ndim != 2 or h.ndim != 1 or d.shape[1] != h.shape[0] or d.shape[0] < 1:
+        raise ShapeError(f"differences: expected (origins, steps) = (O >= 1, {h.shape[0] if h.ndim == 1 else '?'}), "
+                         f"got shape {d.shape}")
+    if not np.isfinite(d).all() or (d < 0).any():
+        raise ParameterError("differences: expected finite, non-negative mean absolute differences")
+    return h, d
+
+
+def continuity_statistics(steps: Sequence[float], differences: Any, *, resamples: int = 2000,
+                          seed: int = 0) -> Continuity:
+    """The pooled continuity slope of ``(origins, steps)`` differences and its bootstrap standard error.
+
+    The slope is :func:`continuity_slope` of the differences averaged over the
+    origins; the standard error is the standard deviation of the same slope
+    over ``resamples`` resamplings of the origins with replacement (seeded:
+    the same inputs give the same figure).
+
+    Raises:
+        ShapeError: ``differences`` is not ``(O, len(steps))``.
+        ParameterError: negative or non-finite differences, bad steps, ``resamples < 1``.
+    """
+    h, d = _difference_table(steps, differences)
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise ParameterError(f"resamples: expected an int >= 1, got {resamples!r}")
+    slope = continuity_slope(h, d.mean(0))
+    per = tuple(continuity_slope(h, row) for row in d)
+    n = d.shape[0]
+    if n < 2:
+        return Continuity(slope, float("nan"), per, d)
+    idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    pooled = np.maximum(d[idx].mean(1), 1e-12)          # (resamples, steps)
+    x = np.log(h) - np.log(h).mean()
+    y = np.log(pooled)
+    boot = (y * x).sum(1) / (x * x).sum()              # least-squares slopes, all resamples at once
+    return Continuity(slope, float(boot.std(ddof=1)) if resamples > 1 else 0.0, per, d)
+
+
+def _render_differences(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
+                        steps: Sequence[float]) -> np.ndarray:
+    params: list[float] = []
+    for t0 in origins:
+        params += [t0] + [t0 + h for h in steps]
+    img = render(params)
+    k = len(steps) + 1
+    if not isinstance(img, torch.Tensor) or img.dim() != 4 or img.shape[0] != len(params):
+        got = tuple(img.shape) if isinstance(img, torch.Tensor) else type(img).__name__
+        raise ShapeError(f"render: expected ({len(params)}, C, H, W) frames, got {got}")
+    d = np.zeros((len(origins), len(steps)))
+    for o in range(len(origins)):
+        base = img[o * k]
+        for j in range(len(steps)):
+            d[o, j] = float(mean_abs_difference(img[o * k + 1 + j], base))
+    return d
+
+
 def measure_continuity(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
                        steps: Sequence[float]) -> float:
     """Continuity slope of ``render`` (parameter values -> ``(N, C, H, W)`` float frames).
@@ -83,19 +175,14 @@ def measure_continuity(render: Callable[[Sequence[float]], torch.Tensor], origin
     For every origin ``t0`` it renders ``t0`` and ``t0 + h`` for each step
     ``h`` (one call), averages the differences over origins, and fits the slope.
     """
-    params: list[float] = []
-    for t0 in origins:
-        params += [t0] + [t0 + h for h in steps]
-    img = render(params)
-    k = len(steps) + 1
-    if img.dim() != 4 or img.shape[0] != len(params):
-        raise ShapeError(f"render: expected ({len(params)}, C, H, W) frames, got {tuple(img.shape)}")
-    d = np.zeros(len(steps))
-    for o in range(len(origins)):
-        base = img[o * k]
-        for j in range(len(steps)):
-            d[j] += float(mean_abs_difference(img[o * k + 1 + j], base))
-    return continuity_slope(steps, d / len(origins))
+    return continuity_slope(steps, _render_differences(render, origins, steps).mean(0))
+
+
+def measure_continuity_statistics(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
+                                  steps: Sequence[float], **kwargs: Any) -> Continuity:
+    """:func:`measure_continuity` with the per-origin slopes and the standard error
+    (:func:`continuity_statistics`; ``kwargs``: ``resamples``, ``seed``)."""
+    return continuity_statistics(steps, _render_differences(render, origins, steps), **kwargs)
 
 
 def pops_ratio(frames: torch.Tensor) -> float:
