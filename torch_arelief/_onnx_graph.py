@@ -22,7 +22,7 @@ runtime executes well (each choice measured with onnxruntime's profiler):
   ``Conv`` nodes whose ``pads`` do the zero padding (no ``Pad`` node). The
   central differences are 1x3 / 3x1 one-channel ``Conv`` nodes with
   ``1 / scale`` in their weights, squared and summed before the one-pixel
-  margins are cropped;
+  margin is cropped (one ``Slice``); the channel sums of the strips are 1x1 ``Conv`` nodes;
 * a bilinear texture lookup as ``GatherElements`` of one ``(1, h w)`` row per
   precomputed coefficient ``a, b, c, d`` (``v = a + b fx + c fy + d fx fy``) at
   the cell ``x0 + w y0``: onnxruntime runs ``GatherElements`` as a tight
@@ -138,11 +138,6 @@ class _Graph:
             return self.op("ReduceSum", [x], keepdims=keepdims)
         return self.op("ReduceSum", [x, self.const(list(axes), np.int64, "axes")], keepdims=keepdims)
 
-    def reduce_sum_square(self, x: str, axes: Sequence[int]) -> str:
-        if self.opset >= 18:
-            return self.op("ReduceSumSquare", [x, self.const(list(axes), np.int64, "axes")], keepdims=1)
-        return self.op("ReduceSumSquare", [x], axes=list(axes), keepdims=1)
-
     def split(self, x: str, sizes: Sequence[int], axis: int) -> list[str]:
         outs = self.op("Split", [x, self.const(list(sizes), np.int64, "split")], n_out=len(sizes), axis=axis)
         return outs if len(sizes) > 1 else [outs]
@@ -186,12 +181,6 @@ def _blur(g: _Graph, x: str, kernel: np.ndarray, grow: int) -> str:
     return g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
 
 
-def _crop(g: _Graph, x: str, axis: int) -> str:
-    """Drop the first and last row (``axis=2``) or column (``axis=3``): ``Slice`` with negative ends, no shapes."""
-    return g.op("Slice", [x, g.const([1], np.int64, "st"), g.const([-1], np.int64, "en"),
-                          g.const([axis], np.int64, "ax")])
-
-
 def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
                     masked: bool = True) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
@@ -199,29 +188,44 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): each
     channel of ``m n`` is blurred on its own (see :func:`_blur`); the central
     differences are 1x3 and 3x1 one-channel ``Conv`` nodes (cheaper than 3x3
-    ones with zero rows), ``1 / scale`` in their weights, and their squares are
-    summed before the one-pixel margins are cropped (two ``Slice`` nodes, not
-    six). ``masked=False`` leaves out the ``mask > 0`` test where the caller
+    ones with zero rows), ``1 / scale`` in their weights, padded so that all
+    six have the image's size plus the margin: their squares are summed before
+    the one-pixel margin is cropped (one ``Slice``, not six). ``masked=False`` leaves out the ``mask > 0`` test where the caller
     multiplies the result by the mask anyway (it is 0 there).
     """
     kernel = _gaussian(sigma, truncate)
     # max(., eps) as a Clip: onnxruntime fuses a Conv and a following Clip into one node
     den = g.clip(_blur(g, mask, kernel, 1), _MASS_EPS, None)
-    kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
-    ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+    kx, ky = _difference_weights(g, scale)
     mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
-    xs, ys = [], []
+    sq = None
     for nc in g.split(mn or g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
         n = g.op("Div", [_blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
-        dx = g.op("Conv", [n, kx], kernel_shape=[1, 3])  # (B, 1, H + 2, W)
-        dy = g.op("Conv", [n, ky], kernel_shape=[3, 1])  # (B, 1, H, W + 2)
-        xs.append(g.op("Mul", [dx, dx]))
-        ys.append(g.op("Mul", [dy, dy]))
-    # the margins cropped once, after the sums (two Slices instead of six)
-    sx = g.op("Add", [g.op("Add", [xs[0], xs[1]]), xs[2]])
-    sy = g.op("Add", [g.op("Add", [ys[0], ys[1]]), ys[2]])
-    sq = g.op("Add", [_crop(g, sx, 2), _crop(g, sy, 3)])
-    return _finish_l(g, sq, mask, scale, masked)
+        for d in (g.op("Conv", [n, kx], kernel_shape=[1, 3], pads=[0, 1, 0, 1]),   # both (B, 1, H + 2, W + 2)
+                  g.op("Conv", [n, ky], kernel_shape=[3, 1], pads=[1, 0, 1, 0])):
+            d2 = g.op("Mul", [d, d])
+            sq = d2 if sq is None else g.op("Add", [sq, d2])
+    # the one-pixel margin cropped once, after the sums (one Slice of one channel)
+    return _finish_l(g, _crop2(g, g.op("Sub", [sq, g.const(_eps2(scale))]), 2), mask, masked)
+
+
+def _difference_weights(g: _Graph, scale: float) -> tuple[str, str]:
+    """The central differences ``(x[i + 1] - x[i - 1]) / 2`` along the width and the height, with
+    ``1 / scale`` in the weights, as ``(1, 1, 1, 3)`` and ``(1, 1, 3, 1)`` ``Conv`` weights."""
+    d = np.array([-0.5, 0.0, 0.5], np.float64) / scale
+    return g.const(d.reshape(1, 1, 1, 3), hint="dx"), g.const(d.reshape(1, 1, 3, 1), hint="dy")
+
+
+def _eps2(scale: float) -> float:
+    """The squared gradient norm under which ``L`` is 0 (``relief._NORM_EPS``), in units of ``scale``."""
+    return (_NORM_EPS / scale) ** 2
+
+
+def _crop2(g: _Graph, x: str, first_axis: int) -> str:
+    """Drop the first and last row and column (the axes ``first_axis`` and ``first_axis + 1``): one ``Slice``."""
+    i64 = np.int64
+    return g.op("Slice", [x, g.const([1, 1], i64, "st"), g.const([-1, -1], i64, "en"),
+                          g.const([first_axis, first_axis + 1], i64, "ax")])
 
 
 _STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 channels, one AVX-512 NCHWc block
@@ -301,34 +305,42 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     # the differences as one-channel Convs over the channels folded into the batch axis (a free
     # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
     # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
-    # runs on one thread. 1 / scale is in the weights; the squares are summed over the three
-    # channels before the one-pixel margins are cropped
+    # runs on one thread. 1 / scale is in the weights; both are padded to the same size, so that
+    # the squares of all six sum before the one-pixel margins are cropped (one Slice)
     nb = g.op("Reshape", [n, g.const([-1, 1, 0, 0], i64, "shape")])  # (B S 3, 1, hs + 2, W + 2)
-    kx = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 1, 3) / scale, hint="dx")
-    ky = g.const(np.array([-0.5, 0.0, 0.5], np.float64).reshape(1, 1, 3, 1) / scale, hint="dy")
+    kx, ky = _difference_weights(g, scale)
+    ones = g.const(np.ones((1, 3, 1, 1), np.float32), hint="ones")
 
-    def stack_sq(t: str) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B, S, 1, h, w)
-        t = g.op("Unsqueeze", [t, g.const([1], i64, "axes")])
-        return g.reduce_sum_square(g.op("Reshape", [t, g.const([-1, s, 3, 0, 0], i64, "shape")]), [2])
+    def sum_sq(t: str, bias: float | None = None) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B S, 1, h, w)
+        # the square, then the channel sum as a 1x1 Conv: ReduceSumSquare over the middle axis of
+        # (B, S, 3, h, w) took 2.4x the time of the two (measured); the Conv's bias adds `bias`
+        t = g.op("Reshape", [g.op("Mul", [t, t]), g.const([-1, 3, 0, 0], i64, "shape")])  # (B S, 3, h, w)
+        return g.op("Conv", [t, ones] + ([] if bias is None else [g.const(np.array([bias], np.float32), hint="bias")]))
 
-    sx = stack_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3]))  # (B, S, 1, hs + 2, W)
-    sy = stack_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1]))  # (B, S, 1, hs, W + 2)
-    sq = g.op("Add", [_crop(g, sx, 3), _crop(g, sy, 4)])
-    # (B, S, 1, hs, W) -> (B, 1, S hs, W): Reshape's 0 copies the dimension at the same index
+    sx = sum_sq(g.op("Conv", [nb, kx], kernel_shape=[1, 3], pads=[0, 1, 0, 1]), -_eps2(scale))
+    sy = sum_sq(g.op("Conv", [nb, ky], kernel_shape=[3, 1], pads=[1, 0, 1, 0]))
+    sq = _crop2(g, g.op("Add", [sx, sy]), 2)  # (B S, 1, hs, W): |grad|^2 - eps^2
+    # (B S, 1, hs, W) -> (B, S, 1, hs, W) -> (B, 1, S hs, W): views (Reshape's 0 copies the
+    # dimension at the same index)
+    sq = g.op("Reshape", [g.op("Unsqueeze", [sq, g.const([0], i64, "axes")]), g.const([-1, s, 0, 0, 0], i64, "shape")])
     sq = g.squeeze(g.op("Reshape", [sq, g.const([0, 1, -1, 1, 0], i64, "shape")]), [3])
     sq = g.op("Slice", [sq, g.const([0], i64, "st"), h, g.const([2], i64, "ax")])
-    return _finish_l(g, sq, mask, scale, masked)
+    return _finish_l(g, sq, mask, masked)
 
 
-def _finish_l(g: _Graph, sq: str, mask: str, scale: float, masked: bool) -> str:
-    """``L = sqrt(sq)`` where ``sq > eps^2`` (and, if ``masked``, ``mask > 0``), else 0."""
-    eps2 = (_NORM_EPS / scale) ** 2
-    keep = g.op("Greater", [sq, g.const(eps2)])
+def _finish_l(g: _Graph, sq: str, mask: str, masked: bool) -> str:
+    """``L`` from ``sq = |grad|^2 - eps^2``: ``sqrt(relu(sq))`` (times ``mask > 0`` if ``masked``).
+
+    The reference takes ``sqrt(|grad|^2)`` where ``|grad|^2 > eps^2`` and 0 elsewhere: both are
+    exactly 0 below the threshold, and above it they differ by at most ``eps`` (``relief._NORM_EPS``,
+    1e-6 in ``L``'s units; ``eps^2 / (2 L)`` well above it), with two passes instead of four.
+    """
+    out = g.op("Sqrt", [g.op("Relu", [sq])])
     if masked:
-        keep = g.op("And", [keep, g.op("Greater", [mask, g.const(0.0)])])
-    # sqrt(sq) where kept, else 0: a multiplication by the cast test (onnxruntime's Where with a
-    # scalar branch runs on one thread, 2 ms at 1024^2 against 0.6 ms for Cast and Mul)
-    return g.op("Mul", [g.op("Sqrt", [sq]), g.op("Cast", [keep], to=1)])
+        # a multiplication by the cast test (onnxruntime's Where with a scalar branch runs on one
+        # thread, 2 ms at 1024^2 against 0.6 ms for Cast and Mul)
+        out = g.op("Mul", [out, g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)])
+    return out
 
 
 def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
