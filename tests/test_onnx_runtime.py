@@ -68,9 +68,12 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     # one If for the whole frame: the non-finite policy and the descriptor's containment in its exact branch
     assert ops.count("If") == 1
     if key in ("cel", "xtoon"):
-        # the lookups are GatherElements; a Gather only cuts the curvedness strips (rows, axis 1 of the flat stack)
+        # the lookups are GatherElements; a Gather only copies whole rows (the curvedness strips) or
+        # planes (channels of computed images), never reads a lookup table (an initialiser) per pixel
         assert "GatherElements" in ops
-        assert all(next(a.i for a in n.attribute if a.name == "axis") == 1 for n in nodes if n.op_type == "Gather")
+        inits = {i.name for i in model.graph.initializer}
+        gathers = [n for n in nodes if n.op_type == "Gather"]
+        assert gathers and not any(n.input[0] in inits for n in gathers)
     dims = [d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 
@@ -272,10 +275,14 @@ def test_strips_false_writes_one_channel_convolutions(outdir) -> None:
     module = SOFT["cel"]().eval()
     path = export_onnx(module, outdir / "cel-nostrips.onnx", example_size=SIZE, strips=False)
     model = onnx.load(str(path))
-    assert "Gather" not in _ops(model)
+    # no row Gather (its indices are computed from the height); plane picks have constant indices
+    inits = {i.name for i in model.graph.initializer}
+    assert all(n.input[1] in inits for n in _nodes(model) if n.op_type == "Gather")
     assert {p.key: p.value for p in model.metadata_props}["torch_arelief.strips"] == "false"
     strip_model = onnx.load(str(export_onnx(module, outdir / "cel-strips.onnx", example_size=SIZE)))
     assert {p.key: p.value for p in strip_model.metadata_props}["torch_arelief.strips"] == "true"
+    strip_inits = {i.name for i in strip_model.graph.initializer}
+    assert any(n.op_type == "Gather" and n.input[1] not in strip_inits for n in _nodes(strip_model))
     assert any(n.op_type == "Conv" and any(a.name == "group" and a.i == 16 for a in n.attribute)
                for n in _nodes(strip_model))
     shader = OnnxShader(path, optimization="extended")

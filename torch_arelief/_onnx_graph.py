@@ -142,6 +142,16 @@ class _Graph:
         outs = self.op("Split", [x, self.const(list(sizes), np.int64, "split")], n_out=len(sizes), axis=axis)
         return outs if len(sizes) > 1 else [outs]
 
+    def pick(self, x: str, sizes: Sequence[int], axis: int) -> list[str]:
+        """What :meth:`split` gives, as one ``Gather`` of consecutive indices per part: onnxruntime
+        copies a ``Gather``'s blocks (here whole planes) on its threads, a ``Split`` on one
+        (measured 2-3 % of a cel frame at one thread, more at two, for the two splits of planes)."""
+        outs, start = [], 0
+        for n in sizes:
+            outs.append(self.op("Gather", [x, self.const(list(range(start, start + n)), np.int64, "idx")], axis=axis))
+            start += n
+        return outs
+
     def squeeze(self, x: str, axes: Sequence[int]) -> str:
         return self.op("Squeeze", [x, self.const(list(axes), np.int64, "axes")])
 
@@ -299,8 +309,8 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
     y = g.op("Reshape", [g.op("Unsqueeze", [x, g.const([2], i64, "axes")]),
                          g.const([0, s, -1, 0, 0], i64, "shape")])  # (B, S, 4, hs + 2, W + 2)
-    # den and the numerators in one Split; the normalised stack leaves the mask channel out
-    den, num = g.split(y, [1, 3], axis=2)
+    # den and the numerators; the normalised stack leaves the mask channel out
+    den, num = g.pick(y, [1, 3], axis=2)
     n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
     # the differences as one-channel Convs over the channels folded into the batch axis (a free
     # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
@@ -585,7 +595,7 @@ def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
                           g.const(np.array([1.0, 1.0]), hint="one")])
         xy = g.op("Mul", [q, tab.half])
     x0y0 = g.op("Floor", [xy])
-    fx, fy = g.split(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
+    fx, fy = g.pick(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
     # the cell index x0 + w y0 as a 1x1 Conv of the two channels (exact: integers below 2^24)
     return _interpolate(g, tab, g.op("Conv", [x0y0, tab.row]), fx, fy)
 
