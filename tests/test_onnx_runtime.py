@@ -13,7 +13,7 @@ import torch
 
 from torch_arelief import ARM, ApparentRelief
 from torch_arelief.errors import DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError, ShapeError
-from torch_arelief.onnx import OnnxShader, _export, export_onnx, session_options
+from torch_arelief.onnx import OnnxShader, _export, export_onnx
 from torch_arelief.pipeline import build_shader
 
 from test_onnx import SOFT, _bumpy_gbuffer, _feed, _torch_out
@@ -207,17 +207,6 @@ def test_session_settings_and_saved_optimised_model(cel_model, outdir) -> None:
         OnnxShader(cel_model, threads=0)
     with pytest.raises(ParameterError, match="optimization"):
         OnnxShader(cel_model, optimization="max")
-    # spinning: off, on, or only while a frame runs (the threads stop when run() returns)
-    for mode, allow, stop in ((False, "0", None), (True, "1", None), ("run", "1", "1")):
-        o = session_options(threads=1, spinning=mode)
-        assert o.get_session_config_entry("session.intra_op.allow_spinning") == allow
-        if stop is not None:
-            assert o.get_session_config_entry("session.force_spinning_stop") == stop
-    run = OnnxShader(cel_model, threads=2, spinning="run")
-    assert (run(**_feed(run, gb, module)) - shader(**_feed(shader, gb, module))).abs().max().item() <= 1e-6
-    for bad in ("always", 1, None):
-        with pytest.raises(ParameterError, match=r"spinning: expected one of \(False, True, 'run'\)"):
-            OnnxShader(cel_model, spinning=bad)
 
 
 def test_shader_rejects_models_of_another_style_or_contract(cel_model, outdir) -> None:

@@ -39,7 +39,7 @@ from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, 
 from .gbuffer import GBuffer
 
 __all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
-           "OPT_LEVELS", "SPINNING", "max_opset", "check_opset"]
+           "OPT_LEVELS", "max_opset", "check_opset"]
 
 DEFAULT_OPSET = 18
 #: Version of the graph contract (input / output names, layouts, conventions) a model records.
@@ -365,11 +365,7 @@ OPT_LEVELS = {"none": "ORT_DISABLE_ALL", "basic": "ORT_ENABLE_BASIC",
 _ORT_TYPES = {"tensor(float)": np.float32}
 
 
-#: The thread-spinning modes of :func:`session_options`.
-SPINNING = (False, True, "run")
-
-
-def session_options(*, threads: int | None = None, optimization: str = "all", spinning: bool | str = False,
+def session_options(*, threads: int | None = None, optimization: str = "all", spinning: bool = False,
                     arena: bool = True, save_optimized: str | os.PathLike[str] | None = None) -> Any:
     """The ``onnxruntime.SessionOptions`` this project recommends (and :class:`OnnxShader` uses).
 
@@ -383,13 +379,10 @@ def session_options(*, threads: int | None = None, optimization: str = "all", sp
             no slower on the other graphs; the strip graphs take 1.03-1.10x
             the CPU time at ``"extended"`` (onnxruntime-web has only the
             levels up to extended: export with ``strips=False`` for it).
-        spinning: what idle intra-op threads do. ``False`` (default): they
-            sleep, and each parallel node wakes them; ``True``: they spin,
-            between frames too (onnxruntime's own default), which measured costs
-            up to 60 % when onnxruntime alternates with torch or numba on a
-            2-core machine; ``"run"``: they spin while a frame runs and stop
-            when it returns (``session.force_spinning_stop``), so nothing else
-            pays for it between frames.
+        spinning: let idle intra-op threads spin. Off by default: spinning
+            helps only when nothing else runs between frames, and measured
+            costs up to 60 % when onnxruntime alternates with torch or numba
+            on a 2-core machine.
         arena: onnxruntime's CPU memory arena (keeps frame buffers between runs).
         save_optimized: write the optimised graph there (load it later with
             ``optimization="none"`` for a faster start-up on the same machine).
@@ -411,11 +404,7 @@ def session_options(*, threads: int | None = None, optimization: str = "all", sp
     opts.graph_optimization_level = getattr(ort.GraphOptimizationLevel, OPT_LEVELS[optimization])
     opts.enable_cpu_mem_arena = bool(arena)
     opts.log_severity_level = 3
-    if not (isinstance(spinning, bool) or spinning == "run"):
-        raise ParameterError(f"spinning: expected one of {SPINNING}, got {spinning!r}")
     opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
-    if spinning == "run":
-        opts.add_session_config_entry("session.force_spinning_stop", "1")
     if save_optimized is not None:
         opts.optimized_model_filepath = str(save_optimized)
     return opts
@@ -450,7 +439,7 @@ class OnnxShader:
     def __init__(self, path: str | os.PathLike[str], *, threads: int | None = None,
                  optimization: str = "all", output: str = "torch",
                  providers: Sequence[str] | None = None, style: str | None = None,
-                 spinning: bool | str = False, arena: bool = True,
+                 spinning: bool = False, arena: bool = True,
                  save_optimized: str | os.PathLike[str] | None = None) -> None:
         ort = require("onnxruntime", "onnx", "ONNX inference")
         if output not in ("torch", "numpy"):
