@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -168,6 +169,13 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         with torch.no_grad():
             t, c = _interleaved_wall_cpu(fns, repeats)
             ref = module(g).numpy()
+        # the same frame back to back (what a loop over frames sees; the interleaved rounds above
+        # measure each frame right after the other variants' runs, and the targets use those)
+        b2b = []
+        for _ in range(max(3, repeats)):
+            w0 = time.perf_counter()
+            sess["runtime_all"](**feeds["runtime_all"])
+            b2b.append((time.perf_counter() - w0) * 1e3)
         diff = float(abs(sess["runtime_all"](**feeds["runtime_all"]) - ref).max())
         best = min(t["runtime_extended"], t["runtime_all"])
         cbest = min(c["runtime_extended"], c["runtime_all"])
@@ -176,6 +184,7 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
                      "runtime_vs_torch": best / t["torch_eager"], "speedup_vs_traced": t["traced_extended"] / best,
                      "cpu_runtime_vs_torch": cbest / c["torch_eager"],
                      "cpu_speedup_vs_traced": c["traced_extended"] / cbest,
+                     "runtime_all_back_to_back_ms": float(statistics.median(b2b)),
                      "max_abs_diff_vs_torch": diff})
     return rows
 
