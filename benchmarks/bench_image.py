@@ -74,14 +74,16 @@ def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
 
 
 def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
-              percentile: str = "component") -> dict[str, float]:
+              percentile: str = "component", method: str = "derivative",
+              radius: float | None = None) -> dict[str, float]:
     """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
 
     ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
     is judged where the mesh's ``|k_i|`` exceeds 10 % of the 95th percentile of ``|k_i|`` over
     the view, and the cosine where ``|K|`` exceeds 10 % of its 95th percentile; ``"pooled"``: one 95th
     percentile of ``|k1|`` and ``|k2|`` together (a stricter selection for ``k2``, reported
-    for comparison only).
+    for comparison only). ``method="quadric"`` with ``radius``: the image D from the quadric fit
+    of the depth buffer (``sigma`` must then be ``None``).
     """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
@@ -90,8 +92,9 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
         raise ValueError(f"percentile: expected 'component' or 'pooled', got {percentile!r}")
     cam = Intrinsics.perspective(fov)
     n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
-    d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma)
-    valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma)
+    fit = dict(method=method, radius=radius) if method != "derivative" else {}
+    d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma, **fit)
+    valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma, **fit)
     d_mesh = gb.convexity
     k = gb.extras["curvature"]
     fg = gb.mask > 0.5

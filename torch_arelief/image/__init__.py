@@ -1,7 +1,8 @@
 """Apparent Relief without a mesh: curvatures and D from normal and depth images.
 
 Pure torch (batched, differentiable, any device, ONNX-exportable through plain
-ops): :func:`image_curvatures`, :func:`image_convexity`, :func:`normals_from_depth`
+ops; ``method="quadric"``, the depth-buffer analogue of the mesh path's quadric
+fit, is not exportable): :func:`image_curvatures`, :func:`image_convexity`, :func:`normals_from_depth`
 and their modules; :class:`Intrinsics` says what the camera is.
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ from .curvature import (
     normals_from_depth,
 )
 from .intrinsics import Intrinsics, as_intrinsics
-from .scale import footprint_sigma, mean_edge_length
+from .scale import footprint_sigma, mean_edge_length, ring_radius
 
 __all__ = [
     "image_curvatures",
@@ -34,6 +35,7 @@ __all__ = [
     "as_intrinsics",
     "footprint_sigma",
     "mean_edge_length",
+    "ring_radius",
     "DEFAULT_DEPTH_JUMP",
     "DEFAULT_GRAZING",
     "DEFAULT_PLANAR_THRESHOLD",

@@ -81,6 +81,7 @@ __all__ = [
     "DEFAULT_GRAZING",
     "DEFAULT_PLANAR_THRESHOLD",
     "DEFAULT_UNIT_TOLERANCE",
+    "METHODS",
 ]
 
 #: Relative depth jump between neighbours that counts as an occlusion boundary.
@@ -176,6 +177,43 @@ def _check_options(sigma: Any, grazing: Any, depth_jump: Any) -> tuple[float | N
     g = check_range(grazing, "grazing", 0.0, 1.0)
     j = check_positive(depth_jump, "depth_jump")
     return s, g, j
+
+
+METHODS = ("derivative", "quadric")
+
+
+def _check_method(method: Any, sigma: float | None, depth: Any, radius: Any, max_samples: Any) -> tuple[float, int] | None:
+    """``None`` for ``method="derivative"``; the quadric fit's ``(radius, max_samples)`` otherwise."""
+    if method not in METHODS:
+        raise ParameterError(f"method: expected 'derivative' or 'quadric', got {method!r}")
+    if method == "derivative":
+        return None
+    from .quadric import check_radius
+
+    if sigma is not None:
+        raise ParameterError("sigma: method='quadric' fits positions over its radius and takes no pre-smoothing, "
+                             f"got sigma={sigma}")
+    if depth is None:
+        raise ParameterError("depth: method='quadric' fits the camera-space positions and needs the depth map, got None")
+    if _tracing():
+        raise ParameterError("method='quadric' cannot be traced or exported (its window would unroll into the graph); "
+                             "use method='derivative'")
+    return check_radius(radius, max_samples)
+
+
+def _quadric(normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor, intr: Intrinsics, fit: tuple[float, int],
+             grazing: float, backend: str, to_units: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """``method="quadric"``: curvatures in mesh units (``to_units``) or inverse pixels, and the ok map."""
+    from .quadric import quadric_core
+
+    k, ok = quadric_core(normal, mask, depth, intr, fit[0], grazing, fit[1], fast=_use_fast(backend, normal, mask, depth))
+    if to_units:
+        return k, ok
+    fp = _footprint(intr, depth, k.shape[2], k.shape[3])
+    fp = 1.0 if fp is None else fp
+    if isinstance(fp, torch.Tensor):
+        return torch.where(ok, k * fp, torch.zeros_like(k)), ok
+    return k * fp, ok
 
 
 def _use_fast(backend: str, *tensors: torch.Tensor | None) -> bool:
@@ -396,6 +434,9 @@ def image_curvatures(
     normalize: bool = False,
     tolerance: float = DEFAULT_UNIT_TOLERANCE,
     backend: str = "auto",
+    method: str = "derivative",
+    radius: float | None = None,
+    max_samples: int = 16,
 ) -> torch.Tensor:
     """Principal curvatures ``(k1, k2)`` of the surface seen in a normal image.
 
@@ -417,6 +458,13 @@ def image_curvatures(
             float32/64 inputs that need no gradient, outside export; the torch ops otherwise),
             ``"fast"`` or ``"reference"`` (the torch ops: autograd, any device, ONNX).
             float16 / bfloat16 inputs are computed in float32 and returned in their dtype.
+        method: ``"derivative"`` (the shape operator from differences of the normal image, see
+            the module docstring) or ``"quadric"`` (an osculating-quadric fit of the camera-space
+            positions over a 3-D ball of ``radius``, the analogue of the mesh path's libigl fit;
+            needs ``depth``, no ``sigma``, not exportable; :mod:`torch_arelief.image.quadric`).
+        radius: the quadric fit's radius in mesh units (``method="quadric"``; for a rasterised
+            mesh :func:`~torch_arelief.image.scale.ring_radius`).
+        max_samples: the quadric fit's window samples per radius on screen (a stride grid).
 
     Returns:
         ``(B, 2, H, W)``, ``k1 >= k2``, convex positive; inverse mesh units when the scale is
@@ -435,8 +483,12 @@ def image_curvatures(
     """
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
+    fit = _check_method(method, s, depth, radius, max_samples)
     check_tensor(normal, "normal")
     normal, dtype = _upcast(normal)
+    if fit is not None:
+        normal, mask, depth = _check_inputs(normal, mask, depth, normalize, tolerance)
+        return _quadric(normal, mask, depth, intr, fit, g, backend, to_units=True)[0].to(dtype)
     normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
     k, _ = _core(normal, mask, depth, intr, s, g, j, fast, tolerance, to_units=True)
     return k.to(dtype)
@@ -452,14 +504,22 @@ def curvature_validity(
     grazing: float = DEFAULT_GRAZING,
     depth_jump: float = DEFAULT_DEPTH_JUMP,
     backend: str = "auto",
+    method: str = "derivative",
+    radius: float | None = None,
+    max_samples: int = 16,
 ) -> torch.Tensor:
     """``(B, 1, H, W)`` bool: the pixels that :func:`image_curvatures` gives a curvature
-    (foreground, not grazing, a stencil along both axes, away from occlusions); ``backend``
-    as there."""
+    (foreground, not grazing, a stencil along both axes, away from occlusions; with
+    ``method="quadric"``: enough samples in the ball and a well-conditioned fit); the
+    other arguments as there."""
     intr = as_intrinsics(camera)
     s, g, j = _check_options(sigma, grazing, depth_jump)
+    fit = _check_method(method, s, depth, radius, max_samples)
     check_tensor(normal, "normal")
     normal, _ = _upcast(normal)
+    if fit is not None:
+        normal, mask, depth = _check_inputs(normal, mask, depth, True, 1.0)
+        return _quadric(normal, mask, depth, intr, fit, g, backend, to_units=True)[1]
     normal, mask, depth, fast = _prepare(normal, mask, depth, True, 1.0, backend)
     return _core(normal, mask, depth, intr, s, g, j, fast, 1.0)[1]
 
@@ -484,10 +544,14 @@ def image_convexity(
     normalize: bool = False,
     tolerance: float = DEFAULT_UNIT_TOLERANCE,
     backend: str = "auto",
+    method: str = "derivative",
+    radius: float | None = None,
+    max_samples: int = 16,
 ) -> torch.Tensor:
     """The convexity direction ``D = planar_ramp(|K|, t) K / |K|`` from a normal image.
 
-    Arguments as :func:`image_curvatures`, plus ``planar_threshold`` ``t`` (>= 0) in
+    Arguments as :func:`image_curvatures` (``method``, ``radius``, ``max_samples`` included),
+    plus ``planar_threshold`` ``t`` (>= 0) in
     ``threshold_units``: ``"pixel"`` (default; ``|K|`` in inverse pixels, D independent of
     depth) or ``"mesh"`` (inverse mesh units, as the mesh path's threshold; needs the scale).
 
@@ -504,8 +568,13 @@ def image_convexity(
     s, g, j = _check_options(sigma, grazing, depth_jump)
     t = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
     units = _check_units(threshold_units)
+    fit = _check_method(method, s, depth, radius, max_samples)
     check_tensor(normal, "normal")
     normal, dtype = _upcast(normal)
+    if fit is not None:
+        normal, mask, depth = _check_inputs(normal, mask, depth, normalize, tolerance)
+        k, ok = _quadric(normal, mask, depth, intr, fit, g, backend, to_units=False)
+        return _direction(k, ok, intr, depth, t, units).to(dtype)
     normal, mask, depth, fast = _prepare(normal, mask, depth, normalize, tolerance, backend)
     if units == "mesh" and _footprint(intr, depth, 1, 1) is None:
         raise ParameterError(
@@ -623,10 +692,16 @@ class _ImageModule(nn.Module):
         normalize: bool = False,
         tolerance: float = DEFAULT_UNIT_TOLERANCE,
         backend: str = "auto",
+        method: str = "derivative",
+        radius: float | None = None,
+        max_samples: int = 16,
     ) -> None:
         super().__init__()
         _use_fast(backend)
         self.backend = backend
+        # checked once here (True stands in for the depth, which comes with each call)
+        _check_method(method, sigma, True, radius, max_samples)
+        self.method, self.radius, self.max_samples = method, radius, max_samples
         self.camera = as_intrinsics(camera)
         self.sigma, self.grazing, self.depth_jump = _check_options(sigma, grazing, depth_jump)
         self.normalize = bool(normalize)
@@ -634,10 +709,12 @@ class _ImageModule(nn.Module):
 
     def _kw(self) -> dict[str, Any]:
         return dict(camera=self.camera, sigma=self.sigma, grazing=self.grazing, depth_jump=self.depth_jump,
-                    normalize=self.normalize, tolerance=self.tolerance, backend=self.backend)
+                    normalize=self.normalize, tolerance=self.tolerance, backend=self.backend,
+                    method=self.method, radius=self.radius, max_samples=self.max_samples)
 
     def extra_repr(self) -> str:
-        return f"camera={self.camera!r}, sigma={self.sigma}, grazing={self.grazing}, depth_jump={self.depth_jump}"
+        fit = f", method='quadric', radius={self.radius}" if self.method == "quadric" else ""
+        return f"camera={self.camera!r}, sigma={self.sigma}, grazing={self.grazing}, depth_jump={self.depth_jump}{fit}"
 
 
 class ImageCurvatures(_ImageModule):
@@ -663,7 +740,8 @@ class ImageConvexity(_ImageModule):
     """Module twin of :func:`image_convexity`; the ``convexity="image"`` option of every style holds one.
 
     Args:
-        camera, sigma, grazing, depth_jump, normalize, tolerance: see :func:`image_curvatures`.
+        camera, sigma, grazing, depth_jump, normalize, tolerance, backend, method, radius,
+            max_samples: see :func:`image_curvatures`.
         planar_threshold, threshold_units: see :func:`image_convexity`.
 
     Shape:
@@ -688,9 +766,12 @@ class ImageConvexity(_ImageModule):
         normalize: bool = False,
         tolerance: float = DEFAULT_UNIT_TOLERANCE,
         backend: str = "auto",
+        method: str = "derivative",
+        radius: float | None = None,
+        max_samples: int = 16,
     ) -> None:
         super().__init__(camera, sigma, grazing=grazing, depth_jump=depth_jump, normalize=normalize,
-                         tolerance=tolerance, backend=backend)
+                         tolerance=tolerance, backend=backend, method=method, radius=radius, max_samples=max_samples)
         self.planar_threshold = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
         self.threshold_units = _check_units(threshold_units)
 

@@ -28,10 +28,13 @@ from .._checks import check_positive, check_shape, check_tensor
 from ..errors import ParameterError
 from .intrinsics import CameraLike, as_intrinsics
 
-__all__ = ["footprint_sigma", "mean_edge_length", "DEFAULT_FOOTPRINT_FACTOR", "MIN_FOOTPRINT_SIGMA"]
+__all__ = ["footprint_sigma", "mean_edge_length", "ring_radius", "DEFAULT_FOOTPRINT_FACTOR", "DEFAULT_RINGS",
+           "MIN_FOOTPRINT_SIGMA"]
 
 #: Sigma per projected mean edge length.
 DEFAULT_FOOTPRINT_FACTOR = 1.0
+#: The mesh path's k-ring (libigl's ``principal_curvature`` default, what the rasterizer's D uses).
+DEFAULT_RINGS = 5
 #: Below half a pixel the Gaussian no longer smooths anything that the differences see.
 MIN_FOOTPRINT_SIGMA = 0.5
 
@@ -50,6 +53,23 @@ def mean_edge_length(mesh: Any) -> float:
         raise ParameterError(f"mesh: expected vertices (V, 3) and faces (F, 3), got {v.shape} and {f.shape}")
     e = np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]], v[f[:, 2]] - v[f[:, 0]]])
     return float(np.linalg.norm(e, axis=1).mean())
+
+
+def ring_radius(mesh: Any, rings: int = DEFAULT_RINGS) -> float:
+    """The radius (mesh units) of ``method="quadric"``'s ball that stands for the mesh path's
+    ``rings``-ring: ``rings`` mean edge lengths, libigl's own sphere-search equivalent of its
+    k-ring (``principal_curvature(V, F, rings, use_k_ring=False)`` searches that ball).
+
+    Example:
+        >>> import trimesh
+        >>> from torch_arelief import Mesh
+        >>> s = trimesh.creation.icosphere(subdivisions=3)
+        >>> round(ring_radius(Mesh(s.vertices, s.faces)) / mean_edge_length(Mesh(s.vertices, s.faces)), 6)
+        5.0
+    """
+    from .._checks import check_int
+
+    return check_int(rings, "rings", 1) * mean_edge_length(mesh)
 
 
 def footprint_sigma(
