@@ -10,13 +10,15 @@ per-vertex D. The *filtered* pixels are at least 3 px from the mask and from
 depth discontinuities, not grazing, with the mesh's ``|k_i|`` above 10 % of the
 image's 95th percentile of ``|k_i|`` (per component for the sign test; ``|K|``
 for the cosine). The unfiltered figures use every pixel that has both Ds.
-Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA` and
+Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA`,
 with the sigma matched to its mean edge length on screen
-(:func:`torch_arelief.image.scale.footprint_sigma`), and with the 95th
+(:func:`torch_arelief.image.scale.footprint_sigma`), and with ``method="quadric"``
+(the depth buffer's osculating-quadric fit over a ball of 5 mean edges,
+:func:`torch_arelief.image.scale.ring_radius`), and with the 95th
 percentile per component (the issue's filter) and pooled over both components
 (for comparison).
 
-``python -m benchmarks.bench_image --agreement --skip-speed --out benchmarks/image_agreement.json``
+``python -m benchmarks.bench_image --agreement --sphere --skip-speed --out benchmarks/image_agreement.json``
 (with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the table's data.
 """
 from __future__ import annotations
@@ -130,14 +132,16 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
 
 
 def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True) -> list[dict[str, Any]]:
+                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True,
+                   quadric: bool = True) -> list[dict[str, Any]]:
     """One row per mesh and pre-smoothing: the fixed ``sigma``, and (with ``footprint``) the
-    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`);
+    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`),
+    and (with ``quadric``) ``method="quadric"`` over a ball of :func:`~torch_arelief.image.scale.ring_radius`;
     each with the per-component and the pooled percentile filter."""
     from torch_arelief import pipeline
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.image import Intrinsics
-    from torch_arelief.image.scale import footprint_sigma, mean_edge_length
+    from torch_arelief.image.scale import footprint_sigma, mean_edge_length, ring_radius
 
     rows = []
     for name in meshes:
@@ -158,6 +162,45 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
                 rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": kind, "sigma": s,
                              "edge_px": fp, "percentile": pct, **agreement(gb, sigma=s, percentile=pct),
                              "group": "image-agreement"})
+        if quadric:
+            radius = ring_radius(mesh)
+            for pct in ("component", "pooled"):
+                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": "quadric", "sigma": None,
+                             "radius": radius, "radius_px": 5 * fp, "edge_px": fp, "percentile": pct,
+                             **agreement(gb, sigma=None, percentile=pct, method="quadric", radius=radius),
+                             "group": "image-agreement"})
+    return rows
+
+
+def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES) -> list[dict[str, Any]]:
+    """A diagnostic, not the issue's criterion: ``method="quadric"`` (ball of 5 mean edges) against mesh D
+    from libigl's *sphere search* (``principal_curvature(V, F, 5, False)``: the vertices within 5 mean
+    edges, the neighbourhood the image fit imitates) instead of its 5-ring (topological: on a mesh whose
+    edge lengths vary, its extent varies with the local tessellation, which an image cannot see)."""
+    import igl
+    import numpy as np
+
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image.scale import ring_radius
+    from torch_arelief.pipeline import view_camera
+    from torch_arelief.render.rasterizer import GLRasterizer
+
+    rows = []
+    with GLRasterizer((size, size)) as rast:
+        for name in meshes:
+            if not (root / name).is_file():
+                continue
+            mesh = load_mesh(str(root / name))
+            v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+            e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
+                                               v[f[:, 2]] - v[f[:, 0]]]), axis=1)
+            pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
+            k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
+            cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
+            gb = rast(mesh, cam, curvature=k)
+            rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
+                         **agreement(gb, sigma=None, method="quadric", radius=ring_radius(mesh)),
+                         "group": "image-agreement"})
     return rows
 
 
@@ -198,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
     ap.add_argument("--matched", action="store_true",
                     help="also the diagnostic against mesh D at other fit scales (needs GL)")
+    ap.add_argument("--sphere", action="store_true",
+                    help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -210,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.matched:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += matched_scale_rows(root, 512 if not a.quick else 256)
+    if a.sphere:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += sphere_search_rows(root, 512 if not a.quick else 256)
     text = json.dumps(rows, indent=1)
     if a.out:
         tmp = Path(a.out).with_suffix(".tmp")
