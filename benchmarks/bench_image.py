@@ -77,7 +77,7 @@ def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
 
 def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
               percentile: str = "component", method: str = "derivative",
-              radius: float | None = None) -> dict[str, float]:
+              radius: float | None = None, other: torch.Tensor | None = None) -> dict[str, float]:
     """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
 
     ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
@@ -85,7 +85,9 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     the view, and the cosine where ``|K|`` exceeds 10 % of its 95th percentile; ``"pooled"``: one 95th
     percentile of ``|k1|`` and ``|k2|`` together (a stricter selection for ``k2``, reported
     for comparison only). ``method="quadric"`` with ``radius``: the image D from the quadric fit
-    of the depth buffer (``sigma`` must then be ``None``).
+    of the depth buffer (``sigma`` must then be ``None``). ``other``: a ``(B, 2, H, W)`` D of the
+    same view to judge instead of the image D (another mesh fit, rasterised with the same camera),
+    on the non-grazing pixels.
     """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
@@ -95,8 +97,12 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     cam = Intrinsics.perspective(fov)
     n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
     fit = dict(method=method, radius=radius) if method != "derivative" else {}
-    d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma, **fit)
-    valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma, **fit)
+    if other is None:
+        d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma, **fit)
+        valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma, **fit)
+    else:
+        d_img = other
+        valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, method="quadric", radius=radius)
     d_mesh = gb.convexity
     k = gb.extras["curvature"]
     fg = gb.mask > 0.5
@@ -176,7 +182,8 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
     """A diagnostic, not the issue's criterion: ``method="quadric"`` (ball of 5 mean edges) against mesh D
     from libigl's *sphere search* (``principal_curvature(V, F, 5, False)``: the vertices within 5 mean
     edges, the neighbourhood the image fit imitates) instead of its 5-ring (topological: on a mesh whose
-    edge lengths vary, its extent varies with the local tessellation, which an image cannot see)."""
+    edge lengths vary, its extent varies with the local tessellation, which an image cannot see); and the
+    sphere-search mesh D itself against the 5-ring mesh D (what a metric neighbourhood can reach at best)."""
     import igl
     import numpy as np
 
@@ -198,8 +205,14 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
             k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
             cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
             gb = rast(mesh, cam, curvature=k)
+            radius = ring_radius(mesh)
             rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
-                         **agreement(gb, sigma=None, method="quadric", radius=ring_radius(mesh)),
+                         **agreement(gb, sigma=None, method="quadric", radius=radius),
+                         "group": "image-agreement"})
+            # the ceiling of any metric neighbourhood: libigl's own sphere-search D judged against its 5-ring D
+            ring = rast(mesh, cam)
+            rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}",
+                         **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
                          "group": "image-agreement"})
     return rows
 

@@ -182,7 +182,9 @@ def _check_options(sigma: Any, grazing: Any, depth_jump: Any) -> tuple[float | N
 METHODS = ("derivative", "quadric")
 
 
-def _check_method(method: Any, sigma: float | None, depth: Any, radius: Any, max_samples: Any) -> tuple[float, int] | None:
+def _check_method(
+    method: Any, sigma: float | None, depth: Any, radius: Any, max_samples: Any
+) -> tuple[float, int] | None:
     """``None`` for ``method="derivative"``; the quadric fit's ``(radius, max_samples)`` otherwise."""
     if method not in METHODS:
         raise ParameterError(f"method: expected 'derivative' or 'quadric', got {method!r}")
@@ -194,7 +196,9 @@ def _check_method(method: Any, sigma: float | None, depth: Any, radius: Any, max
         raise ParameterError("sigma: method='quadric' fits positions over its radius and takes no pre-smoothing, "
                              f"got sigma={sigma}")
     if depth is None:
-        raise ParameterError("depth: method='quadric' fits the camera-space positions and needs the depth map, got None")
+        raise ParameterError(
+            "depth: method='quadric' fits the camera-space positions and needs the depth map, got None"
+        )
     if _tracing():
         raise ParameterError("method='quadric' cannot be traced or exported (its window would unroll into the graph); "
                              "use method='derivative'")
@@ -206,7 +210,8 @@ def _quadric(normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor, intr
     """``method="quadric"``: curvatures in mesh units (``to_units``) or inverse pixels, and the ok map."""
     from .quadric import quadric_core
 
-    k, ok = quadric_core(normal, mask, depth, intr, fit[0], grazing, fit[1], fast=_use_fast(backend, normal, mask, depth))
+    fast = _use_fast(backend, normal, mask, depth)
+    k, ok = quadric_core(normal, mask, depth, intr, fit[0], grazing, fit[1], fast=fast)
     if to_units:
         return k, ok
     fp = _footprint(intr, depth, k.shape[2], k.shape[3])
