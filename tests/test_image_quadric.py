@@ -209,3 +209,19 @@ def test_quadric_meets_the_real_mesh_criterion_on_the_bunny(shared_meshes: Path)
     a = agreement(gb, sigma=None, method="quadric", radius=ring_radius(mesh))
     assert a["filtered_pixels"] > 10000
     assert a["filtered_sign_k1"] >= 0.95 and a["filtered_sign_k2"] >= 0.95 and a["filtered_cos_gt_0.9"] >= 0.9
+
+
+def test_quadric_feeds_a_style_and_refuses_export(tmp_path: Path) -> None:
+    from torch_arelief import CelShading
+    from torch_arelief.onnx import export_onnx
+
+    N, D, M, k, s, cam = _case("sphere", 40.0, 48)
+    conv = ImageConvexity(cam, method="quadric", radius=0.1 * s)
+    shader = CelShading(convexity=conv)
+    out = shader(N, M, depth=D)
+    assert out.shape[-2:] == (48, 48) and torch.isfinite(out).all()
+    # the style saw the quadric D: the same image as with that D given directly
+    d = image_convexity(N, M, depth=D, camera=cam, method="quadric", radius=0.1 * s)
+    assert torch.equal(out, CelShading(convexity="mesh")(N, d, M))
+    with pytest.raises(ParameterError, match="cannot be exported"):
+        export_onnx(shader, tmp_path / "q.onnx", convexity="image", depth_input=True)
