@@ -139,7 +139,7 @@ def test_quadric_gradient():
 
     def f(n, d):
         return image_curvatures(n, M, depth=d, camera=cam, method="quadric", radius=0.4 * s, normalize=True,
-                                max_samples=3)
+                                max_samples=7)  # a stride of 2 px
 
     assert torch.autograd.gradcheck(f, (N, D), eps=1e-6, atol=1e-5, rtol=1e-3)
     g = torch.autograd.grad(f(N, D)[:, :, m].sum(), D)[0]

@@ -56,6 +56,8 @@ def _kernel(P, n, fg, area, reliable, radius, r, stride, out_c, out_count, out_g
                 if yy < 0 or yy >= H:
                     continue
                 for dx in range(lo, r + 1, stride):
+                    if dx * dx + dy * dy > r * r:  # as the torch loop: outside r on screen
+                        continue
                     xx = x + dx
                     if xx < 0 or xx >= W or not fg[bi, yy, xx]:
                         continue

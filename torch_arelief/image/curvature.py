@@ -469,7 +469,8 @@ def image_curvatures(
             needs ``depth``, no ``sigma``, not exportable; :mod:`torch_arelief.image.quadric`).
         radius: the quadric fit's radius in mesh units (``method="quadric"``; for a rasterised
             mesh :func:`~torch_arelief.image.scale.ring_radius`).
-        max_samples: the quadric fit's window samples per radius on screen (a stride grid).
+        max_samples: the quadric fit's window samples per radius on screen at the median depth
+            (a stride grid).
 
     Returns:
         ``(B, 2, H, W)``, ``k1 >= k2``, convex positive; inverse mesh units when the scale is

@@ -24,10 +24,12 @@ the vertex). Here the samples are the pixels' camera-space positions
   ``k1,2 = H +- sqrt(max(H^2 - K, 0))`` from ``S = I^-1 II``.
 
 The window is sampled on a grid of offsets of stride
-``max(1, r // max_samples)`` pixels, ``r`` the ball's largest radius on screen
-(at the nearest depth), so a large ball costs at most ``(2 max_samples + 1)^2``
-samples per pixel; the fit needs samples denser than the surface's detail, not
-every pixel.
+``max(1, r_med // max_samples)`` pixels, ``r_med`` the ball's radius on screen
+at the median foreground depth, so a typical pixel's ball holds about
+``pi max_samples^2`` samples however large it is on screen; the fit needs
+samples denser than the surface's detail, not every pixel (on the shared real
+meshes the agreement with the mesh D changes by less than 0.6 points from 16 to
+24 samples per radius, and by up to 2.6 points from 8 to 16).
 
 A pixel gets a curvature when it is foreground, not grazing
 (``|n . view| >= grazing``), has at least :data:`MIN_SAMPLES` samples and a
@@ -97,21 +99,23 @@ def positions(depth: torch.Tensor, intr: Intrinsics) -> tuple[torch.Tensor, torc
 def window_stride(radius: float, focal: float, depth: torch.Tensor, fg: torch.Tensor, orthographic: bool,
                   max_samples: int) -> tuple[int, int]:
     """``(r, stride)``: the window's half-size in pixels (the ball's largest extent on screen,
-    at the nearest foreground depth) and the stride of its sample grid."""
+    at the nearest foreground depth) and the stride of its sample grid (``max_samples`` per
+    radius on screen at the median foreground depth: the typical pixel's ball)."""
     H, W = depth.shape[2], depth.shape[3]
     cap = max(H, W)
     if orthographic:
-        r = math.ceil(radius * focal) + 1
+        r = typical = radius * focal
+        r = math.ceil(r) + 1
     else:
-        d = depth[fg]
+        d = depth[fg].detach()
         if d.numel() == 0:
             return 1, 1
-        near = float(d.detach().min())
+        near = float(d.min())
+        typical = radius * focal / float(d.median())
         # a point of the ball is at depth >= near - radius; the extra 1.5 covers the off-axis rays of a
         # wide field of view (|rho| <= 1.5 up to ~100 degrees)
         r = cap if near <= radius else math.ceil(1.5 * radius * focal / (near - radius)) + 1
-    r = min(r, cap)
-    return r, max(1, r // max_samples)
+    return min(r, cap), max(1, int(typical // max_samples))
 
 
 def _frame(n: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -189,6 +193,8 @@ def _fit_torch(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch.T
     inv = 1.0 / radius
     for dy in range(-(r // stride) * stride, r + 1, stride):
         for dx in range(-(r // stride) * stride, r + 1, stride):
+            if dx * dx + dy * dy > r * r:  # outside every pixel's ball on screen (r bounds it radially)
+                continue
             q = Pp[:, :, r + dy:r + dy + H, r + dx:r + dx + W]
             w = wp[:, :, r + dy:r + dy + H, r + dx:r + dx + W]
             dlt = (q - P) * inv
