@@ -71,6 +71,37 @@ def speed_rows(size: int = 1024, repeats: int = 9) -> list[dict[str, Any]]:
     return rows
 
 
+def quadric_speed_rows(root: Path, size: int = 512, repeats: int = 3, mesh_name: str = "bunny.obj") -> list[dict[str, Any]]:
+    """``method="quadric"`` (numba kernel and torch ops) against the derivative method on a rasterised
+    real mesh (the quadric needs depth and a radius: ``ring_radius``), interleaved rounds in one
+    process; the torch ops run one round (warm-up skipped), they take tens of seconds on CPU."""
+    from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image import Intrinsics, image_curvatures
+    from torch_arelief.image.scale import ring_radius
+
+    if not (root / mesh_name).is_file():
+        return []
+    mesh = load_mesh(str(root / mesh_name))
+    gb = pipeline.rasterize(mesh, (size, size))
+    fg = gb.mask > 0.5
+    n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * fg
+    kw = dict(depth=gb.depth, camera=Intrinsics.perspective(40.0))
+    r = ring_radius(mesh)
+    fns = {
+        "image curvatures (derivative)": lambda: image_curvatures(n, gb.mask, **kw),
+        "image curvatures (quadric)": lambda: image_curvatures(n, gb.mask, method="quadric", radius=r, **kw),
+        "image curvatures (quadric, torch reference)": lambda: image_curvatures(
+            n, gb.mask, method="quadric", radius=r, backend="reference", **kw),
+    }
+    fns["image curvatures (quadric)"]()  # numba compile (cached on disk after the first run)
+    with torch.no_grad():
+        ms = interleaved_ms(fns, repeats, warmup=0, counts={"image curvatures (quadric, torch reference)": 1})
+    base = ms["image curvatures (derivative)"]
+    return [{"row": k, "size": size, "mesh": mesh_name, "ms": v, "x_derivative": v / base, "group": "image-quadric"}
+            for k, v in ms.items()]
+
+
 def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
     return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
 
@@ -256,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also the diagnostic against mesh D at other fit scales (needs GL)")
     ap.add_argument("--sphere", action="store_true",
                     help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)")
+    ap.add_argument("--quadric-speed", action="store_true",
+                    help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -271,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.sphere:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += sphere_search_rows(root, 512 if not a.quick else 256)
+    if a.quadric_speed:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += quadric_speed_rows(root, 512 if not a.quick else 256, 1 if a.quick else 3)
     text = json.dumps(rows, indent=1)
     if a.out:
         tmp = Path(a.out).with_suffix(".tmp")
