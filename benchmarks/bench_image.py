@@ -10,13 +10,15 @@ per-vertex D. The *filtered* pixels are at least 3 px from the mask and from
 depth discontinuities, not grazing, with the mesh's ``|k_i|`` above 10 % of the
 image's 95th percentile of ``|k_i|`` (per component for the sign test; ``|K|``
 for the cosine). The unfiltered figures use every pixel that has both Ds.
-Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA` and
+Each mesh is measured with the fixed pre-smoothing :data:`DEFAULT_SIGMA`,
 with the sigma matched to its mean edge length on screen
-(:func:`torch_arelief.image.scale.footprint_sigma`), and with the 95th
+(:func:`torch_arelief.image.scale.footprint_sigma`), and with ``method="quadric"``
+(the depth buffer's osculating-quadric fit over a ball of 5 mean edges,
+:func:`torch_arelief.image.scale.ring_radius`), and with the 95th
 percentile per component (the issue's filter) and pooled over both components
 (for comparison).
 
-``python -m benchmarks.bench_image --agreement --skip-speed --out benchmarks/image_agreement.json``
+``python -m benchmarks.bench_image --agreement --sphere --skip-speed --out benchmarks/image_agreement.json``
 (with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the table's data.
 """
 from __future__ import annotations
@@ -69,19 +71,54 @@ def speed_rows(size: int = 1024, repeats: int = 9) -> list[dict[str, Any]]:
     return rows
 
 
+def quadric_speed_rows(root: Path, size: int = 512, repeats: int = 3, mesh_name: str = "bunny.obj") -> list[dict[str, Any]]:
+    """``method="quadric"`` (numba kernel and torch ops) against the derivative method on a rasterised
+    real mesh (the quadric needs depth and a radius: ``ring_radius``), interleaved rounds in one
+    process; the torch ops run one round (warm-up skipped), they take tens of seconds on CPU."""
+    from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image import Intrinsics, image_curvatures
+    from torch_arelief.image.scale import ring_radius
+
+    if not (root / mesh_name).is_file():
+        return []
+    mesh = load_mesh(str(root / mesh_name))
+    gb = pipeline.rasterize(mesh, (size, size))
+    fg = gb.mask > 0.5
+    n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * fg
+    kw = dict(depth=gb.depth, camera=Intrinsics.perspective(40.0))
+    r = ring_radius(mesh)
+    fns = {
+        "image curvatures (derivative)": lambda: image_curvatures(n, gb.mask, **kw),
+        "image curvatures (quadric)": lambda: image_curvatures(n, gb.mask, method="quadric", radius=r, **kw),
+        "image curvatures (quadric, torch reference)": lambda: image_curvatures(
+            n, gb.mask, method="quadric", radius=r, backend="reference", **kw),
+    }
+    fns["image curvatures (quadric)"]()  # numba compile (cached on disk after the first run)
+    with torch.no_grad():
+        ms = interleaved_ms(fns, repeats, warmup=0, counts={"image curvatures (quadric, torch reference)": 1})
+    base = ms["image curvatures (derivative)"]
+    return [{"row": k, "size": size, "mesh": mesh_name, "ms": v, "x_derivative": v / base, "group": "image-quadric"}
+            for k, v in ms.items()]
+
+
 def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
     return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
 def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
-              percentile: str = "component") -> dict[str, float]:
+              percentile: str = "component", method: str = "derivative",
+              radius: float | None = None, other: torch.Tensor | None = None) -> dict[str, float]:
     """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
 
     ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
     is judged where the mesh's ``|k_i|`` exceeds 10 % of the 95th percentile of ``|k_i|`` over
     the view, and the cosine where ``|K|`` exceeds 10 % of its 95th percentile; ``"pooled"``: one 95th
     percentile of ``|k1|`` and ``|k2|`` together (a stricter selection for ``k2``, reported
-    for comparison only).
+    for comparison only). ``method="quadric"`` with ``radius``: the image D from the quadric fit
+    of the depth buffer (``sigma`` must then be ``None``). ``other``: a ``(B, 2, H, W)`` D of the
+    same view to judge instead of the image D (another mesh fit, rasterised with the same camera),
+    on the non-grazing pixels.
     """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
@@ -90,8 +127,13 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
         raise ValueError(f"percentile: expected 'component' or 'pooled', got {percentile!r}")
     cam = Intrinsics.perspective(fov)
     n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
-    d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma)
-    valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma)
+    fit = dict(method=method, radius=radius) if method != "derivative" else {}
+    if other is None:
+        d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma, **fit)
+        valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, sigma=sigma, **fit)
+    else:
+        d_img = other
+        valid = curvature_validity(n, gb.mask, depth=gb.depth, camera=cam, method="quadric", radius=radius)
     d_mesh = gb.convexity
     k = gb.extras["curvature"]
     fg = gb.mask > 0.5
@@ -127,14 +169,16 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
 
 
 def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True) -> list[dict[str, Any]]:
+                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True,
+                   quadric: bool = True) -> list[dict[str, Any]]:
     """One row per mesh and pre-smoothing: the fixed ``sigma``, and (with ``footprint``) the
-    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`);
+    sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`),
+    and (with ``quadric``) ``method="quadric"`` over a ball of :func:`~torch_arelief.image.scale.ring_radius`;
     each with the per-component and the pooled percentile filter."""
     from torch_arelief import pipeline
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.image import Intrinsics
-    from torch_arelief.image.scale import footprint_sigma, mean_edge_length
+    from torch_arelief.image.scale import footprint_sigma, mean_edge_length, ring_radius
 
     rows = []
     for name in meshes:
@@ -155,6 +199,52 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
                 rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": kind, "sigma": s,
                              "edge_px": fp, "percentile": pct, **agreement(gb, sigma=s, percentile=pct),
                              "group": "image-agreement"})
+        if quadric:
+            radius = ring_radius(mesh)
+            for pct in ("component", "pooled"):
+                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": "quadric", "sigma": None,
+                             "radius": radius, "radius_px": 5 * fp, "edge_px": fp, "percentile": pct,
+                             **agreement(gb, sigma=None, percentile=pct, method="quadric", radius=radius),
+                             "group": "image-agreement"})
+    return rows
+
+
+def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES) -> list[dict[str, Any]]:
+    """A diagnostic, not the issue's criterion: ``method="quadric"`` (ball of 5 mean edges) against mesh D
+    from libigl's *sphere search* (``principal_curvature(V, F, 5, False)``: the vertices within 5 mean
+    edges, the neighbourhood the image fit imitates) instead of its 5-ring (topological: on a mesh whose
+    edge lengths vary, its extent varies with the local tessellation, which an image cannot see); and the
+    sphere-search mesh D itself against the 5-ring mesh D (what a metric neighbourhood can reach at best)."""
+    import igl
+    import numpy as np
+
+    from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.image.scale import ring_radius
+    from torch_arelief.pipeline import view_camera
+    from torch_arelief.render.rasterizer import GLRasterizer
+
+    rows = []
+    with GLRasterizer((size, size)) as rast:
+        for name in meshes:
+            if not (root / name).is_file():
+                continue
+            mesh = load_mesh(str(root / name))
+            v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+            e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
+                                               v[f[:, 2]] - v[f[:, 0]]]), axis=1)
+            pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
+            k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
+            cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
+            gb = rast(mesh, cam, curvature=k)
+            radius = ring_radius(mesh)
+            rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
+                         **agreement(gb, sigma=None, method="quadric", radius=radius),
+                         "group": "image-agreement"})
+            # the ceiling of any metric neighbourhood: libigl's own sphere-search D judged against its 5-ring D
+            ring = rast(mesh, cam)
+            rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}",
+                         **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
+                         "group": "image-agreement"})
     return rows
 
 
@@ -195,6 +285,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
     ap.add_argument("--matched", action="store_true",
                     help="also the diagnostic against mesh D at other fit scales (needs GL)")
+    ap.add_argument("--sphere", action="store_true",
+                    help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)")
+    ap.add_argument("--quadric-speed", action="store_true",
+                    help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -207,6 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.matched:
         root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += matched_scale_rows(root, 512 if not a.quick else 256)
+    if a.sphere:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += sphere_search_rows(root, 512 if not a.quick else 256)
+    if a.quadric_speed:
+        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
+        rows += quadric_speed_rows(root, 512 if not a.quick else 256, 1 if a.quick else 3)
     text = json.dumps(rows, indent=1)
     if a.out:
         tmp = Path(a.out).with_suffix(".tmp")
