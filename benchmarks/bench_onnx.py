@@ -291,7 +291,9 @@ def _profile_rows(models: _Models, styles: tuple[str, ...], size: int, threads: 
         for graph in ("traced", "runtime"):
             path = models.path(style, graph)
             feed = _feed(OnnxShader(path, threads=threads), g, module)
-            ops = profile_ops(path, feed, threads)
+            # each graph at the level the styles table reports as its own: the traced one at EXTENDED,
+            # the runtime one at OnnxShader's default (ALL, the NCHWc kernels)
+            ops = profile_ops(path, feed, threads, optimization="extended" if graph == "traced" else "all")
             model = onnx.load(str(path))
             # nodes of the frame: the graph's, with the If's finite branch instead of the If
             nodes = [n for n in model.graph.node if n.op_type != "If"]
