@@ -32,6 +32,7 @@ demo: $(STAMP)
 
 test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q --doctest-modules torch_arelief -p no:cacheprovider
 
 # Never fails the build: offline, the compatibility test skips and says why.
 $(ORT_STAMP): Makefile

@@ -627,8 +627,9 @@ def normals_from_depth(
         ``(B, 3, H, W)`` unit normals with ``n_z > 0`` towards the eye, 0 on background.
 
     Example:
-        >>> normals_from_depth(torch.full((1, 1, 8, 8), 5.0), torch.ones(1, 1, 8, 8))[0, :, 4, 4]
-        tensor([0., 0., 1.])
+        >>> n = normals_from_depth(torch.full((1, 1, 8, 8), 5.0), torch.ones(1, 1, 8, 8))[0, :, 4, 4]
+        >>> bool((n == torch.tensor([0.0, 0.0, 1.0])).all())  # a plane facing the camera
+        True
     """
     b = check_shape(depth, ["B", "1", "H", "W"], "depth")
     check_float(depth, "depth")

@@ -54,7 +54,7 @@ class Intrinsics:
             ``pixel_size = ortho_height / H``).
 
     Example:
-        >>> Intrinsics.perspective(90.0).resolve(100, 100)["fy"]
+        >>> round(Intrinsics.perspective(90.0).resolve(100, 100)["fy"], 9)
         50.0
     """
 
