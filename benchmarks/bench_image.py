@@ -29,7 +29,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import torch
 import torch.nn.functional as F
@@ -218,34 +218,40 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
     import igl
     import numpy as np
 
-    from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.image.scale import ring_radius
+
+    rows = []
+    for name, mesh, cam, rast in _views(root, size, meshes):
+        v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
+                                           v[f[:, 2]] - v[f[:, 0]]]), axis=1)
+        pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
+        k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
+        gb = rast(mesh, cam, curvature=k)
+        radius = ring_radius(mesh)
+        rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
+                     **agreement(gb, sigma=None, method="quadric", radius=radius),
+                     "group": "image-agreement"})
+        # the ceiling of any metric neighbourhood: libigl's own sphere-search D judged against its 5-ring D
+        ring = rast(mesh, cam)
+        rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}",
+                     **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
+                     "group": "image-agreement"})
+    return rows
+
+
+def _views(root: Path, size: int, meshes: tuple[str, ...]) -> Iterator[tuple[str, Any, Any, Any]]:
+    """``(name, mesh, camera, rasterizer)`` for each of ``meshes`` present under ``root``: the
+    front view at 40 degrees the agreement tables use."""
+    from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.pipeline import view_camera
     from torch_arelief.render.rasterizer import GLRasterizer
 
-    rows = []
     with GLRasterizer((size, size)) as rast:
         for name in meshes:
-            if not (root / name).is_file():
-                continue
-            mesh = load_mesh(str(root / name))
-            v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
-            e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
-                                               v[f[:, 2]] - v[f[:, 0]]]), axis=1)
-            pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
-            k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
-            cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
-            gb = rast(mesh, cam, curvature=k)
-            radius = ring_radius(mesh)
-            rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
-                         **agreement(gb, sigma=None, method="quadric", radius=radius),
-                         "group": "image-agreement"})
-            # the ceiling of any metric neighbourhood: libigl's own sphere-search D judged against its 5-ring D
-            ring = rast(mesh, cam)
-            rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}",
-                         **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
-                         "group": "image-agreement"})
-    return rows
+            if (root / name).is_file():
+                mesh = load_mesh(str(root / name))
+                yield name, mesh, view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False), rast
 
 
 def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
@@ -256,26 +262,18 @@ def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
     import numpy as np
 
     from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
-    from torch_arelief.geometry.mesh import load_mesh
-    from torch_arelief.pipeline import view_camera
-    from torch_arelief.render.rasterizer import GLRasterizer
 
     rows = []
-    with GLRasterizer((size, size)) as rast:
-        for name in meshes:
-            if not (root / name).is_file():
-                continue
-            mesh = load_mesh(str(root / name))
-            cam = view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False)
-            x = torch.tensor(mesh.vertices, dtype=torch.float32)
-            for r in rings:
-                op = CurvatureOperator(mesh.faces, mesh.num_vertices, rings=r, smoothing=1 if r == 1 else 0)
-                pc = op(x)
-                k = torch.stack([pc.k1, pc.k2], -1).numpy().astype(np.float32)
-                gb = rast(mesh, cam, curvature=k)
-                for s in sigmas:
-                    rows.append({"row": f"matched scale {name}", "rings": r, "sigma": s, **agreement(gb, sigma=s),
-                                 "group": "image-agreement"})
+    for name, mesh, cam, rast in _views(root, size, meshes):
+        x = torch.tensor(mesh.vertices, dtype=torch.float32)
+        for r in rings:
+            op = CurvatureOperator(mesh.faces, mesh.num_vertices, rings=r, smoothing=1 if r == 1 else 0)
+            pc = op(x)
+            k = torch.stack([pc.k1, pc.k2], -1).numpy().astype(np.float32)
+            gb = rast(mesh, cam, curvature=k)
+            for s in sigmas:
+                rows.append({"row": f"matched scale {name}", "rings": r, "sigma": s, **agreement(gb, sigma=s),
+                             "group": "image-agreement"})
     return rows
 
 
