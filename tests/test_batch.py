@@ -216,6 +216,12 @@ def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
 
 
 # ------------------------------------------------------------------- SIGKILL
+def _records(out: Path) -> list[Path]:
+    """The finished records: a kill inside an atomic write leaves a hidden ``.name.tmp-*.json``
+    beside them (pathlib's glob lists hidden files), which is not one."""
+    return [p for p in (out / "records").glob("*.json") if not p.name.startswith(".")]
+
+
 @pytest.mark.gl
 def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict, tmp_path: Path,
                                                                 cache_dir: Path) -> None:
@@ -230,7 +236,7 @@ def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict,
     deadline = time.monotonic() + 240  # worker start-up is slow on a loaded machine
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((out / "records").glob("*.json"))) >= 2:
+            if len(_records(out)) >= 2:
                 break
             time.sleep(0.01)
         assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read().decode()}"
@@ -240,7 +246,7 @@ def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict,
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(10)
         proc.stderr.close()
-    done_before = {p.stem for p in (out / "records").glob("*.json")}
+    done_before = {p.stem for p in _records(out)}
     assert 2 <= len(done_before) < len(meshes) + 1
     # What a kill inside a write leaves: a temporary; it must be swept, never listed.
     (out / "images" / ".v000_cel.tmp-1-dead.png").parent.mkdir(parents=True, exist_ok=True)
