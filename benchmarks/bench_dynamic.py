@@ -233,20 +233,11 @@ def coherence(quick: bool) -> dict[str, Any]:
             seq, cams, static = make(ts)
             return _shade_all(shots.gbuffers(seq, cams, static), styles, scale)
 
-        params: list[float] = []
-        for t0 in origins:
-            params += [t0] + [t0 + h for h in steps]
-        cont = render_all(params)
+        cont = render_all(co.continuity_parameters(origins, steps))
         ev = render_all(even)
         row = {}
-        k = len(steps) + 1
         for style in styles:
-            img = cont[style]
-            d = np.zeros((len(origins), len(steps)))
-            for o in range(len(origins)):
-                for j in range(len(steps)):
-                    d[o, j] = float(co.mean_abs_difference(img[o * k + 1 + j], img[o * k]))
-            st = co.continuity_statistics(steps, d)
+            st = co.continuity_statistics(steps, co.step_differences(cont[style], len(origins), len(steps)))
             row[style] = {"slope": st.slope, "slope_stderr": st.stderr, "slope_per_origin": list(st.per_origin),
                           "pops": co.pops_ratio(ev[style]),
                           "flicker": co.relative_flicker(ev[style], ev["lambert"])}

@@ -155,6 +155,10 @@ def test_continuity_statistics_pool_origins_and_measure_their_spread() -> None:
     st = co.measure_continuity_statistics(render, [0.0, 0.1, 0.2], steps)
     assert st.slope == pytest.approx(co.measure_continuity(render, [0.0, 0.1, 0.2], steps))
     assert st.differences.shape == (3, 3)
+    assert co.continuity_parameters([0.0, 1.0], [0.5, 2.0]) == [0.0, 0.5, 2.0, 1.0, 1.5, 3.0]
+    frames = torch.rand(2 * 4, 1, 5, 6)
+    want = [[float(co.mean_abs_difference(frames[o * 4 + 1 + j], frames[o * 4])) for j in range(3)] for o in range(2)]
+    assert co.step_differences(frames, 2, 3) == pytest.approx(np.array(want), rel=1e-12)
     with pytest.raises(ShapeError, match=r"expected \(origins, steps\) = \(O >= 1, 3\), got shape \(3,\)"):
         co.continuity_statistics(steps, h)
     with pytest.raises(ParameterError, match="non-negative"):

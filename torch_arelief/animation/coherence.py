@@ -43,6 +43,8 @@ __all__ = [
     "Continuity",
     "continuity_statistics",
     "measure_continuity_statistics",
+    "continuity_parameters",
+    "step_differences",
 ]
 
 
@@ -150,22 +152,32 @@ def continuity_statistics(steps: Sequence[float], differences: Any, *, resamples
     return Continuity(slope, float(boot.std(ddof=1)) if resamples > 1 else 0.0, per, d)
 
 
-def _render_differences(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
-                        steps: Sequence[float]) -> np.ndarray:
+def continuity_parameters(origins: Sequence[float], steps: Sequence[float]) -> list[float]:
+    """The parameter values a continuity measurement renders: ``t0, t0 + h_1, ..., t0 + h_J`` per origin."""
     params: list[float] = []
     for t0 in origins:
         params += [t0] + [t0 + h for h in steps]
-    img = render(params)
-    k = len(steps) + 1
-    if not isinstance(img, torch.Tensor) or img.dim() != 4 or img.shape[0] != len(params):
-        got = tuple(img.shape) if isinstance(img, torch.Tensor) else type(img).__name__
-        raise ShapeError(f"render: expected ({len(params)}, C, H, W) frames, got {got}")
-    d = np.zeros((len(origins), len(steps)))
-    for o in range(len(origins)):
-        base = img[o * k]
-        for j in range(len(steps)):
-            d[o, j] = float(mean_abs_difference(img[o * k + 1 + j], base))
-    return d
+    return params
+
+
+def step_differences(frames: torch.Tensor, origins: int, steps: int) -> np.ndarray:
+    """``(origins, steps)`` mean absolute differences of frames rendered at :func:`continuity_parameters`:
+    ``frames[o (steps + 1) + 1 + j]`` against ``frames[o (steps + 1)]``.
+
+    Raises:
+        ShapeError: ``frames`` is not ``(origins (steps + 1), C, H, W)``.
+    """
+    n = origins * (steps + 1)
+    if not isinstance(frames, torch.Tensor) or frames.dim() != 4 or frames.shape[0] != n:
+        got = tuple(frames.shape) if isinstance(frames, torch.Tensor) else type(frames).__name__
+        raise ShapeError(f"render: expected ({n}, C, H, W) frames, got {got}")
+    f = frames.reshape(origins, steps + 1, -1).double()
+    return (f[:, 1:] - f[:, :1]).abs().mean(-1).numpy()
+
+
+def _render_differences(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
+                        steps: Sequence[float]) -> np.ndarray:
+    return step_differences(render(continuity_parameters(origins, steps)), len(origins), len(steps))
 
 
 def measure_continuity(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
