@@ -18,8 +18,17 @@ with the sigma matched to its mean edge length on screen
 percentile per component (the issue's filter) and pooled over both components
 (for comparison).
 
-``python -m benchmarks.bench_image --agreement --sphere --skip-speed --out benchmarks/image_agreement.json``
-(with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the table's data.
+Diagnostics of why the criterion fails where it does (not the criterion):
+``--sphere`` (libigl's metric sphere-search D, at several radii, against its
+topological 5-ring D), ``--tessellation`` (each mesh against a copy with one
+half midpoint-refined: the same surface and the same images, another
+tessellation; ``--figure PNG`` draws it), ``--visibility`` (disagreements near
+edges where the visible surface is cut off) and ``--matched`` (mesh D at finer
+fit scales).
+
+``python -m benchmarks.bench_image --agreement --sphere --tessellation --visibility --figure
+docs/images/tessellation_bunny.png --skip-speed --out benchmarks/image_agreement.json``
+(with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the tables' data and the picture.
 """
 from __future__ import annotations
 
@@ -209,12 +218,14 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
     return rows
 
 
-def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES) -> list[dict[str, Any]]:
+def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
+                       radii: tuple[float, ...] = (2, 3, 4, 5, 6, 8)) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: ``method="quadric"`` (ball of 5 mean edges) against mesh D
     from libigl's *sphere search* (``principal_curvature(V, F, 5, False)``: the vertices within 5 mean
     edges, the neighbourhood the image fit imitates) instead of its 5-ring (topological: on a mesh whose
     edge lengths vary, its extent varies with the local tessellation, which an image cannot see); and the
-    sphere-search mesh D itself against the 5-ring mesh D (what a metric neighbourhood can reach at best)."""
+    sphere-search mesh D itself, at each of ``radii`` mean edges, against the 5-ring mesh D (what a
+    metric neighbourhood can reach with the whole mesh in view: no image, no occlusion)."""
     import igl
     import numpy as np
 
@@ -225,18 +236,151 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
         v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
                                            v[f[:, 2]] - v[f[:, 0]]]), axis=1)
-        pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
-        k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
-        gb = rast(mesh, cam, curvature=k)
         radius = ring_radius(mesh)
-        rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
-                     **agreement(gb, sigma=None, method="quadric", radius=radius),
-                     "group": "image-agreement"})
-        # the ceiling of any metric neighbourhood: libigl's own sphere-search D judged against its 5-ring D
         ring = rast(mesh, cam)
-        rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}",
-                     **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
-                     "group": "image-agreement"})
+        for rad in radii:
+            pv1, pv2 = igl.principal_curvature(v, f, rad, False)[2:4]
+            k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
+            gb = rast(mesh, cam, curvature=k)
+            if rad == 5:
+                rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
+                             **agreement(gb, sigma=None, method="quadric", radius=radius),
+                             "group": "image-agreement"})
+            # libigl's own sphere-search D judged against its 5-ring D
+            rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}", "sphere_radius_edges": rad,
+                         **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
+                         "group": "image-agreement"})
+    return rows
+
+
+def _half(mesh: Any) -> Any:
+    """The faces whose centroid lies beyond the median vertex x: the half of the mesh
+    :func:`tessellation_rows` refines."""
+    import numpy as np
+
+    return mesh.vertices[mesh.faces].mean(1)[:, 0] > np.median(mesh.vertices[:, 0])
+
+
+def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
+                      sigma: float = DEFAULT_SIGMA) -> list[dict[str, Any]]:
+    """A diagnostic, not the issue's criterion: what the criterion measures of the tessellation.
+
+    Each mesh and its copy with one half (:func:`_half`) midpoint-refined
+    (:func:`torch_arelief.geometry.refine.refine_midpoint`: the same surface and the same
+    interpolated normals, a new tessellation) are rasterised with the same camera. Reported: how
+    far apart their G-buffers are (the image estimators' only input), how far apart the image Ds
+    are, the criterion for each estimator against each mesh's own 5-ring D (the estimators'
+    parameters from the original mesh, so the same both times), and the refined mesh's 5-ring D
+    judged by the criterion against the original's (two references of one surface)."""
+    from torch_arelief.geometry.refine import refine_midpoint
+    from torch_arelief.image import Intrinsics, image_convexity
+    from torch_arelief.image.scale import ring_radius
+
+    cam_i = Intrinsics.perspective(40.0)
+    rows = []
+    for name, mesh, cam, rast in _views(root, size, meshes):
+        fine = refine_midpoint(mesh, _half(mesh))
+        g0, g1 = rast(mesh, cam), rast(fine, cam)
+        fg = (g0.mask > 0.5) & (g1.mask > 0.5)
+        dn = (g0.normal - g1.normal).norm(dim=1, keepdim=True)[fg]
+        dd = ((g0.depth - g1.depth).abs() / g0.depth.clamp_min(1e-12))[fg]
+        radius = ring_radius(mesh)
+        row: dict[str, Any] = {"row": f"tessellation {name}", "vertices": mesh.num_vertices,
+                               "refined_vertices": fine.num_vertices,
+                               "mask_pixels_changed": float((g0.mask != g1.mask).sum()),
+                               "normal_diff_max": float(dn.max()), "normal_diff_p999": float(torch.quantile(dn, 0.999)),
+                               "depth_rel_diff_max": float(dd.max()), "group": "image-tessellation"}
+        for method, fit in (("quadric", dict(sigma=None, method="quadric", radius=radius)), ("derivative", dict(sigma=sigma))):
+            d0, d1 = (image_convexity(g.normal / g.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g.mask > 0.5),
+                                      g.mask, depth=g.depth, camera=cam_i, normalize=True, **fit) for g in (g0, g1))
+            row[f"{method}_image_D_diff_p999"] = float(torch.quantile((d0 - d1).norm(dim=1, keepdim=True)[fg], 0.999))
+            for tag, g in (("original", g0), ("refined", g1)):
+                a = agreement(g, **fit)
+                row.update({f"{method}_{tag}_{k}": v for k, v in a.items() if k.startswith("filtered_")})
+        a = agreement(g0, sigma=None, radius=radius, other=g1.convexity)
+        row.update({f"refined_mesh_D_vs_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
+        rows.append(row)
+    return rows
+
+
+def tessellation_figure(root: Path, out: Path, mesh_name: str = "bunny.obj", size: int = 384) -> Path:
+    """The README's picture of :func:`tessellation_rows`: the descriptor (cel shading through the
+    colour-code ARM) with the 5-ring mesh D of ``mesh_name``, with that of its half-refined copy,
+    and with the image D (``method="quadric"``) of the original's G-buffer, side by side."""
+    import dataclasses
+
+    import numpy as np
+    from PIL import Image
+
+    from torch_arelief import ARM, CelShading
+    from torch_arelief.geometry.refine import refine_midpoint
+    from torch_arelief.image import Intrinsics, image_convexity
+    from torch_arelief.image.scale import ring_radius
+
+    for _, mesh, cam, rast in _views(root, size, (mesh_name,)):
+        g0, g1 = rast(mesh, cam), rast(refine_midpoint(mesh, _half(mesh)), cam)
+        n = g0.normal / g0.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g0.mask > 0.5)
+        d_img = image_convexity(n, g0.mask, depth=g0.depth, camera=Intrinsics.perspective(40.0), normalize=True,
+                                method="quadric", radius=ring_radius(mesh))
+        cel = CelShading(arm=ARM.preset("colorcode"))
+        panels = [cel(g) for g in (g0, g1, dataclasses.replace(g0, convexity=d_img))]
+        rgb = [(p[0, :3].permute(1, 2, 0).clamp(0, 1).numpy() * 255).round().astype(np.uint8) for p in panels]
+        Image.fromarray(np.concatenate(rgb, 1)).save(out)
+        return out
+    raise FileNotFoundError(f"{mesh_name} not found under {root}")
+
+
+def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
+                    facing: float = 0.3) -> list[dict[str, Any]]:
+    """A diagnostic, not the issue's criterion: where ``method="quadric"``'s sign disagreements with the
+    5-ring D lie relative to *cut* edges, foreground pixels next to the background or to a surface more
+    than 3 % farther whose ``|n . view|`` is at least ``facing`` (the visible surface ends while still
+    facing the camera: a crease at the silhouette, or an occluded surface), beyond which the mesh's
+    neighbourhood goes on and the image's does not. Per component: the share of the filtered pixels, and
+    of their disagreements, within one ball radius on screen (at the median depth) of a cut edge, and the
+    medians of the mesh's and the image's ``k_i`` at the disagreements."""
+    import numpy as np
+    from scipy import ndimage
+
+    from torch_arelief.image import Intrinsics, image_convexity, image_curvatures
+    from torch_arelief.image.quadric import positions
+    from torch_arelief.image.scale import ring_radius
+
+    cam_i = Intrinsics.perspective(40.0)
+    rows = []
+    for name, mesh, cam, rast in _views(root, size, meshes):
+        gb = rast(mesh, cam)
+        radius = ring_radius(mesh)
+        n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
+        k_img = image_curvatures(n, gb.mask, depth=gb.depth, camera=cam_i, method="quadric", radius=radius,
+                                 normalize=True)
+        d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam_i, normalize=True, method="quadric",
+                                radius=radius)
+        fgt = gb.mask > 0.5
+        fg, d = fgt[0, 0].numpy(), gb.depth[0, 0].numpy()
+        _, view, focal = positions(torch.where(fgt, gb.depth, torch.ones_like(gb.depth)), cam_i)
+        facing_px = ((n * view).sum(1)[0].abs() >= facing).numpy()
+        cut = np.zeros_like(fg)
+        for shift in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            fq, dq = np.roll(fg, shift, (0, 1)), np.roll(d, shift, (0, 1))
+            cut |= fg & (~fq | (dq > 1.03 * d))
+        near = ndimage.distance_transform_edt(~(cut & facing_px)) < radius * focal / float(np.median(d[fg]))
+        km = gb.extras["curvature"]
+        both = (d_img.norm(dim=1, keepdim=True) > 0.5) & (gb.convexity.norm(dim=1, keepdim=True) > 0.5)
+        row: dict[str, Any] = {"row": f"visibility {name}", "ball_px": radius * focal / float(np.median(d[fg])),
+                               "group": "image-agreement"}
+        for i in range(2):
+            big = km[:, i:i + 1].abs() > 0.1 * torch.quantile(km[:, i:i + 1][fgt].abs(), 0.95)
+            sel = (fgt & big & both)[0, 0].numpy()
+            dis = sel & (np.sign(d_img[0, i].numpy()) != np.sign(gb.convexity[0, i].numpy()))
+            row[f"k{i + 1}_disagree"] = float(dis.sum() / max(sel.sum(), 1))
+            row[f"k{i + 1}_near_cut_share_of_pixels"] = float((sel & near).sum() / max(sel.sum(), 1))
+            row[f"k{i + 1}_near_cut_share_of_disagreements"] = float((dis & near).sum() / max(dis.sum(), 1))
+            row[f"k{i + 1}_agree_away_from_cuts"] = float(1 - (dis & ~near).sum() / max((sel & ~near).sum(), 1))
+            if dis.any():
+                row[f"k{i + 1}_mesh_median_at_disagreements"] = float(np.median(km[0, i].numpy()[dis]))
+                row[f"k{i + 1}_image_median_at_disagreements"] = float(np.median(k_img[0, i].numpy()[dis]))
+        rows.append(row)
     return rows
 
 
@@ -285,6 +429,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="also the diagnostic against mesh D at other fit scales (needs GL)")
     ap.add_argument("--sphere", action="store_true",
                     help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)")
+    ap.add_argument("--tessellation", action="store_true",
+                    help="also the diagnostic of each mesh against its half-refined copy (needs GL)")
+    ap.add_argument("--figure", default=None,
+                    help="also write the tessellation picture (tessellation_figure) to this PNG (needs GL)")
+    ap.add_argument("--visibility", action="store_true",
+                    help="also the diagnostic of the quadric's disagreements near cut edges (needs GL)")
     ap.add_argument("--quadric-speed", action="store_true",
                     help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
     ap.add_argument("--size", type=int, default=None)
@@ -292,18 +442,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
     rows = [] if a.skip_speed else speed_rows(a.size or (256 if a.quick else 1024), 3 if a.quick else 9)
     if a.agreement:
-        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += agreement_rows(root, 512 if not a.quick else 256)
     if a.matched:
-        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += matched_scale_rows(root, 512 if not a.quick else 256)
     if a.sphere:
-        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += sphere_search_rows(root, 512 if not a.quick else 256)
+    if a.tessellation:
+        rows += tessellation_rows(root, 512 if not a.quick else 256)
+    if a.figure:
+        tessellation_figure(root, Path(a.figure))
+    if a.visibility:
+        rows += visibility_rows(root, 512 if not a.quick else 256)
     if a.quadric_speed:
-        root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
         rows += quadric_speed_rows(root, 512 if not a.quick else 256, 1 if a.quick else 3)
     text = json.dumps(rows, indent=1)
     if a.out:

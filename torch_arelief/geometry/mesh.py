@@ -36,13 +36,17 @@ class Mesh:
         faces: ``(F, 3)`` vertex indices (converted to int64), counter-clockwise
             seen from outside.
         name: what error messages call the mesh (the file name for loaded meshes).
+        vertex_normals: optional ``(V, 3)`` normals for the rasterizer to interpolate, instead
+            of the area-weighted ones (any non-zero length: it renormalises per pixel; see
+            :func:`~torch_arelief.geometry.refine.refine_midpoint`).
 
     Raises:
         MeshError: empty arrays, wrong shapes, non-finite coordinates, indices
-            out of range.
+            out of range, vertex normals of the wrong shape, non-finite or zero.
     """
 
-    def __init__(self, vertices: Any, faces: Any, name: str = "<arrays>") -> None:
+    def __init__(self, vertices: Any, faces: Any, name: str = "<arrays>", *,
+                 vertex_normals: Any = None) -> None:
         self.name = name
         try:
             v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
@@ -84,6 +88,15 @@ class Mesh:
         self.cache: dict[str, Any] = {}
         #: What :func:`load_mesh` repaired (empty for meshes built from arrays).
         self.repairs: dict[str, Any] = {}
+        self._normals_given = vertex_normals is not None
+        if vertex_normals is not None:
+            vn = np.asarray(vertex_normals, dtype=np.float64)
+            if vn.shape != v.shape:
+                raise MeshError(f"{name}: expected vertex_normals of shape {v.shape}, got {vn.shape}")
+            bad = int((~np.isfinite(vn).all(axis=1) | ~(np.linalg.norm(vn, axis=1) > 0)).sum())
+            if bad:
+                raise MeshError(f"{name}: {bad} vertex normals are zero, NaN or infinite")
+            self.__dict__["vertex_normals"] = np.ascontiguousarray(vn)  # what the cached property returns
 
     # ----------------------------------------------------------------- basics
     def __getstate__(self) -> dict[str, Any]:
@@ -128,7 +141,8 @@ class Mesh:
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
-        """``(V, 3)`` unit vertex normals, area-weighted average of face normals."""
+        """``(V, 3)`` unit vertex normals, area-weighted average of face normals (or those
+        given to the constructor)."""
         tri = self.vertices[self.faces]
         fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
         vn = np.zeros_like(self.vertices)
@@ -183,13 +197,15 @@ class Mesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
     def transformed(self, matrix: Any) -> "Mesh":
-        """A copy moved by a ``(4, 4)`` affine matrix (the cache is not carried over)."""
+        """A copy moved by a ``(4, 4)`` affine matrix (the cache is not carried over; vertex
+        normals given to the constructor are carried, by the inverse transpose)."""
         m = np.asarray(matrix, dtype=np.float64)
         if m.shape != (4, 4):
             raise MeshError(f"{self.name}: expected a (4, 4) transform, got {m.shape}")
         v = self.vertices @ m[:3, :3].T + m[:3, 3]
         faces = self.faces if np.linalg.det(m[:3, :3]) > 0 else self.faces[:, ::-1]
-        return Mesh(v, faces, name=self.name)
+        vn = self.vertex_normals @ np.linalg.inv(m[:3, :3]) if getattr(self, "_normals_given", False) else None
+        return Mesh(v, faces, name=self.name, vertex_normals=vn)
 
 
 #: Vertices closer than this times the bounding-box diagonal are merged. Large
