@@ -261,16 +261,42 @@ def _half(mesh: Any) -> Any:
     return mesh.vertices[mesh.faces].mean(1)[:, 0] > np.median(mesh.vertices[:, 0])
 
 
+def _edge_cv(mesh: Any) -> float:
+    import numpy as np
+
+    e = np.linalg.norm(mesh.vertices[mesh.edges[:, 0]] - mesh.vertices[mesh.edges[:, 1]], axis=1)
+    return float(e.std() / e.mean())
+
+
+def _evened(mesh: Any, factor: float = 1.5, passes: int = 2) -> Any:
+    """``mesh`` with its long edges split: ``passes`` times, the faces whose longest edge exceeds
+    ``factor`` times the original's median edge length are midpoint-refined (more even edge
+    lengths, the same surface)."""
+    import numpy as np
+
+    from torch_arelief.geometry.refine import refine_midpoint
+
+    v0, e0 = mesh.vertices, mesh.edges
+    target = factor * float(np.median(np.linalg.norm(v0[e0[:, 0]] - v0[e0[:, 1]], axis=1)))
+    out = mesh
+    for _ in range(passes):
+        v, f = out.vertices, out.faces
+        longest = np.stack([np.linalg.norm(v[f[:, i]] - v[f[:, (i + 1) % 3]], axis=1) for i in range(3)], 1).max(1)
+        out = refine_midpoint(out, longest > target)
+    return out
+
+
 def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
                       sigma: float = DEFAULT_SIGMA) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: what the criterion measures of the tessellation.
 
-    Each mesh and its copy with one half (:func:`_half`) midpoint-refined
-    (:func:`torch_arelief.geometry.refine.refine_midpoint`: the same surface and the same
-    interpolated normals, a new tessellation) are rasterised with the same camera. Reported: how
-    far apart their G-buffers are (the image estimators' only input), how far apart the image Ds
-    are, the criterion for each estimator against each mesh's own 5-ring D (the estimators'
-    parameters from the original mesh, so the same both times), and the refined mesh's 5-ring D
+    Each mesh is rasterised with the same camera as two copies of it, the same surface with the
+    same interpolated normals in a new tessellation
+    (:func:`torch_arelief.geometry.refine.refine_midpoint`): ``refined``, one half (:func:`_half`)
+    midpoint-refined, and ``evened``, its long edges split (:func:`_evened`). Reported, per copy:
+    how far its G-buffer is from the original's (the image estimators' only input), how far apart
+    the image Ds are, the criterion for each estimator against each mesh's own 5-ring D (the
+    estimators' parameters from the original mesh, so the same every time), and the copy's 5-ring D
     judged by the criterion against the original's (two references of one surface)."""
     from torch_arelief.geometry.refine import refine_midpoint
     from torch_arelief.image import Intrinsics, image_convexity
@@ -279,26 +305,33 @@ def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MES
     cam_i = Intrinsics.perspective(40.0)
     rows = []
     for name, mesh, cam, rast in _views(root, size, meshes):
-        fine = refine_midpoint(mesh, _half(mesh))
-        g0, g1 = rast(mesh, cam), rast(fine, cam)
-        fg = (g0.mask > 0.5) & (g1.mask > 0.5)
-        dn = (g0.normal - g1.normal).norm(dim=1, keepdim=True)[fg]
-        dd = ((g0.depth - g1.depth).abs() / g0.depth.clamp_min(1e-12))[fg]
         radius = ring_radius(mesh)
-        row: dict[str, Any] = {"row": f"tessellation {name}", "vertices": mesh.num_vertices,
-                               "refined_vertices": fine.num_vertices,
-                               "mask_pixels_changed": float((g0.mask != g1.mask).sum()),
-                               "normal_diff_max": float(dn.max()), "normal_diff_p999": float(torch.quantile(dn, 0.999)),
-                               "depth_rel_diff_max": float(dd.max()), "group": "image-tessellation"}
-        for method, fit in (("quadric", dict(sigma=None, method="quadric", radius=radius)), ("derivative", dict(sigma=sigma))):
-            d0, d1 = (image_convexity(g.normal / g.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g.mask > 0.5),
-                                      g.mask, depth=g.depth, camera=cam_i, normalize=True, **fit) for g in (g0, g1))
-            row[f"{method}_image_D_diff_p999"] = float(torch.quantile((d0 - d1).norm(dim=1, keepdim=True)[fg], 0.999))
-            for tag, g in (("original", g0), ("refined", g1)):
-                a = agreement(g, **fit)
+        fits = (("quadric", dict(sigma=None, method="quadric", radius=radius)), ("derivative", dict(sigma=sigma)))
+        g0 = rast(mesh, cam)
+        row: dict[str, Any] = {"row": f"tessellation {name}", "vertices": mesh.num_vertices, "edge_cv": _edge_cv(mesh),
+                               "group": "image-tessellation"}
+        for method, fit in fits:
+            a = agreement(g0, **fit)
+            row.update({f"{method}_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
+        for tag, copy in (("refined", refine_midpoint(mesh, _half(mesh))), ("evened", _evened(mesh))):
+            g1 = rast(copy, cam)
+            fg = (g0.mask > 0.5) & (g1.mask > 0.5)
+            dn = (g0.normal - g1.normal).norm(dim=1, keepdim=True)[fg]
+            dd = ((g0.depth - g1.depth).abs() / g0.depth.clamp_min(1e-12))[fg]
+            row.update({f"{tag}_vertices": copy.num_vertices, f"{tag}_edge_cv": _edge_cv(copy),
+                        f"{tag}_mask_pixels_changed": float((g0.mask != g1.mask).sum()),
+                        f"{tag}_normal_diff_max": float(dn.max()),
+                        f"{tag}_normal_diff_p999": float(torch.quantile(dn, 0.999)),
+                        f"{tag}_depth_rel_diff_max": float(dd.max())})
+            for method, fit in fits:
+                d0, d1 = (image_convexity(g.normal / g.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g.mask > 0.5),
+                                          g.mask, depth=g.depth, camera=cam_i, normalize=True, **fit) for g in (g0, g1))
+                row[f"{method}_{tag}_image_D_diff_p999"] = float(
+                    torch.quantile((d0 - d1).norm(dim=1, keepdim=True)[fg], 0.999))
+                a = agreement(g1, **fit)
                 row.update({f"{method}_{tag}_{k}": v for k, v in a.items() if k.startswith("filtered_")})
-        a = agreement(g0, sigma=None, radius=radius, other=g1.convexity)
-        row.update({f"refined_mesh_D_vs_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
+            a = agreement(g0, sigma=None, radius=radius, other=g1.convexity)
+            row.update({f"{tag}_mesh_D_vs_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
         rows.append(row)
     return rows
 

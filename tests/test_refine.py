@@ -113,10 +113,12 @@ def test_refined_mesh_gives_the_same_images_and_image_d(shared_meshes: Path) -> 
     from benchmarks.bench_image import tessellation_rows
 
     (row,) = tessellation_rows(shared_meshes, 256, ("bunny.obj",))
-    assert row["refined_vertices"] > 2 * row["vertices"]
-    assert row["mask_pixels_changed"] <= 5
-    assert row["normal_diff_p999"] < 1e-4 and row["depth_rel_diff_max"] < 1e-4
-    assert row["derivative_image_D_diff_p999"] < 0.05 and row["quadric_image_D_diff_p999"] < 0.05
+    assert row["refined_vertices"] > 2 * row["vertices"] and row["evened_vertices"] > row["vertices"]
+    assert row["evened_edge_cv"] < row["edge_cv"]
+    for tag in ("refined", "evened"):
+        assert row[f"{tag}_mask_pixels_changed"] <= 5
+        assert row[f"{tag}_normal_diff_p999"] < 1e-4 and row[f"{tag}_depth_rel_diff_max"] < 1e-4
+        assert row[f"derivative_{tag}_image_D_diff_p999"] < 0.05 and row[f"quadric_{tag}_image_D_diff_p999"] < 0.05
     # one estimator, one set of images: the issue's criterion holds against the original's 5-ring D
     # and fails against the refined mesh's; the two meshes' 5-ring Ds disagree as much
     q = "quadric_{}_filtered_{}"
