@@ -115,6 +115,11 @@ def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
     return -F.max_pool2d(-valid.float(), 2 * r + 1, stride=1, padding=r) > 0.5
 
 
+def _unit_normals(gb: Any) -> torch.Tensor:
+    """The G-buffer's normals renormalised, 0 on the background (the image estimators' input)."""
+    return gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
+
+
 def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
               percentile: str = "component", method: str = "derivative",
               radius: float | None = None, other: torch.Tensor | None = None) -> dict[str, float]:
@@ -135,7 +140,7 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     if percentile not in ("component", "pooled"):
         raise ValueError(f"percentile: expected 'component' or 'pooled', got {percentile!r}")
     cam = Intrinsics.perspective(fov)
-    n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
+    n = _unit_normals(gb)
     fit = dict(method=method, radius=radius) if method != "derivative" else {}
     if other is None:
         d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam, normalize=True, sigma=sigma, **fit)
@@ -234,8 +239,6 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
     rows = []
     for name, mesh, cam, rast in _views(root, size, meshes):
         v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
-        e = np.linalg.norm(np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]],
-                                           v[f[:, 2]] - v[f[:, 0]]]), axis=1)
         radius = ring_radius(mesh)
         ring = rast(mesh, cam)
         for rad in radii:
@@ -243,7 +246,7 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
             k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
             gb = rast(mesh, cam, curvature=k)
             if rad == 5:
-                rows.append({"row": f"sphere search {name}", "edge_cv": float(e.std() / e.mean()),
+                rows.append({"row": f"sphere search {name}", "edge_cv": _edge_cv(mesh),
                              **agreement(gb, sigma=None, method="quadric", radius=radius),
                              "group": "image-agreement"})
             # libigl's own sphere-search D judged against its 5-ring D
@@ -261,10 +264,15 @@ def _half(mesh: Any) -> Any:
     return mesh.vertices[mesh.faces].mean(1)[:, 0] > np.median(mesh.vertices[:, 0])
 
 
-def _edge_cv(mesh: Any) -> float:
+def _edge_lengths(mesh: Any) -> Any:
     import numpy as np
 
-    e = np.linalg.norm(mesh.vertices[mesh.edges[:, 0]] - mesh.vertices[mesh.edges[:, 1]], axis=1)
+    return np.linalg.norm(mesh.vertices[mesh.edges[:, 0]] - mesh.vertices[mesh.edges[:, 1]], axis=1)
+
+
+def _edge_cv(mesh: Any) -> float:
+    """The coefficient of variation of the mesh's (unique) edge lengths."""
+    e = _edge_lengths(mesh)
     return float(e.std() / e.mean())
 
 
@@ -276,8 +284,7 @@ def _evened(mesh: Any, factor: float = 1.5, passes: int = 2) -> Any:
 
     from torch_arelief.geometry.refine import refine_midpoint
 
-    v0, e0 = mesh.vertices, mesh.edges
-    target = factor * float(np.median(np.linalg.norm(v0[e0[:, 0]] - v0[e0[:, 1]], axis=1)))
+    target = factor * float(np.median(_edge_lengths(mesh)))
     out = mesh
     for _ in range(passes):
         v, f = out.vertices, out.faces
@@ -310,9 +317,12 @@ def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MES
         g0 = rast(mesh, cam)
         row: dict[str, Any] = {"row": f"tessellation {name}", "vertices": mesh.num_vertices, "edge_cv": _edge_cv(mesh),
                                "group": "image-tessellation"}
+        d_orig = {}
         for method, fit in fits:
             a = agreement(g0, **fit)
             row.update({f"{method}_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
+            d_orig[method] = image_convexity(_unit_normals(g0), g0.mask, depth=g0.depth, camera=cam_i,
+                                             normalize=True, **fit)
         for tag, copy in (("refined", refine_midpoint(mesh, _half(mesh))), ("evened", _evened(mesh))):
             g1 = rast(copy, cam)
             fg = (g0.mask > 0.5) & (g1.mask > 0.5)
@@ -324,10 +334,9 @@ def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MES
                         f"{tag}_normal_diff_p999": float(torch.quantile(dn, 0.999)),
                         f"{tag}_depth_rel_diff_max": float(dd.max())})
             for method, fit in fits:
-                d0, d1 = (image_convexity(g.normal / g.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g.mask > 0.5),
-                                          g.mask, depth=g.depth, camera=cam_i, normalize=True, **fit) for g in (g0, g1))
+                d1 = image_convexity(_unit_normals(g1), g1.mask, depth=g1.depth, camera=cam_i, normalize=True, **fit)
                 row[f"{method}_{tag}_image_D_diff_p999"] = float(
-                    torch.quantile((d0 - d1).norm(dim=1, keepdim=True)[fg], 0.999))
+                    torch.quantile((d_orig[method] - d1).norm(dim=1, keepdim=True)[fg], 0.999))
                 a = agreement(g1, **fit)
                 row.update({f"{method}_{tag}_{k}": v for k, v in a.items() if k.startswith("filtered_")})
             a = agreement(g0, sigma=None, radius=radius, other=g1.convexity)
@@ -352,8 +361,7 @@ def tessellation_figure(root: Path, out: Path, mesh_name: str = "bunny.obj", siz
 
     for _, mesh, cam, rast in _views(root, size, (mesh_name,)):
         g0, g1 = rast(mesh, cam), rast(refine_midpoint(mesh, _half(mesh)), cam)
-        n = g0.normal / g0.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (g0.mask > 0.5)
-        d_img = image_convexity(n, g0.mask, depth=g0.depth, camera=Intrinsics.perspective(40.0), normalize=True,
+        d_img = image_convexity(_unit_normals(g0), g0.mask, depth=g0.depth, camera=Intrinsics.perspective(40.0), normalize=True,
                                 method="quadric", radius=ring_radius(mesh))
         cel = CelShading(arm=ARM.preset("colorcode"))
         panels = [cel(g) for g in (g0, g1, dataclasses.replace(g0, convexity=d_img))]
@@ -384,7 +392,7 @@ def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHE
     for name, mesh, cam, rast in _views(root, size, meshes):
         gb = rast(mesh, cam)
         radius = ring_radius(mesh)
-        n = gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
+        n = _unit_normals(gb)
         k_img = image_curvatures(n, gb.mask, depth=gb.depth, camera=cam_i, method="quadric", radius=radius,
                                  normalize=True)
         d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam_i, normalize=True, method="quadric",
