@@ -1,4 +1,4 @@
-"""Tests for the validation helpers in torch_arelief._checks and the typed errors."""
+"""Tests for the validation helpers in torch_arelief.checks and the typed errors."""
 from __future__ import annotations
 
 import math
@@ -7,8 +7,8 @@ import sys
 import pytest
 import torch
 
-from torch_arelief import _checks
-from torch_arelief._checks import (
+from torch_arelief import checks
+from torch_arelief.checks import (
     check_float,
     check_int,
     check_positive,
@@ -209,5 +209,5 @@ def test_create_context_without_moderngl(monkeypatch: pytest.MonkeyPatch) -> Non
 
 
 def test_all_is_explicit() -> None:
-    for name in _checks.__all__:
-        assert callable(getattr(_checks, name))
+    for name in checks.__all__:
+        assert callable(getattr(checks, name))

@@ -469,7 +469,7 @@ def fast_raster(monkeypatch: pytest.MonkeyPatch) -> None:
 
     def fake(mesh: Any = None, size: tuple[int, int] = (512, 512), *, samples: int = 1,
              num_scales: int | None = None, **kw: Any) -> ar.GBuffer:
-        from torch_arelief._checks import MAX_NUM_SCALES, check_int
+        from torch_arelief.checks import MAX_NUM_SCALES, check_int
 
         check_int(samples, "samples", 0)
         if num_scales is not None:

@@ -17,7 +17,7 @@ import pytest
 import torch
 
 import torch_arelief as ar
-from torch_arelief import _checks
+from torch_arelief import checks
 from torch_arelief.cli import main
 from torch_arelief.errors import (
     AReliefError, ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
@@ -121,7 +121,7 @@ def test_sigma_within_the_bound_still_works() -> None:
     n, _, m = sphere(8, 8)
     # 1x1 and tiny images keep the default sigma (the bound has a floor of SIGMA_FLOOR pixels).
     assert ar.curvedness(n[..., :1, :1], m[..., :1, :1]).shape == (1, 1, 1, 1)
-    out = ar.curvedness(n, m, sigma=_checks.SIGMA_FLOOR)
+    out = ar.curvedness(n, m, sigma=checks.SIGMA_FLOOR)
     assert torch.isfinite(out).all()
 
 
@@ -167,8 +167,8 @@ def test_num_scales_bound_everywhere() -> None:
 
 def test_image_size_and_supersampling_bounds(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="pixels"):
-        _checks.check_image_pixels(4096, 4096, supersampling=2)
-    _checks.check_image_pixels(4096, 4096)  # the largest allowed
+        checks.check_image_pixels(4096, 4096, supersampling=2)
+    checks.check_image_pixels(4096, 4096)  # the largest allowed
     line = cli_error(capsys, "render", "--size", "16000x16000", "-o", str(tmp_path / "x.png"))
     assert "16000x16000" in line
     line = cli_error(capsys, "render", "--size", "4096x4096", "--samples", "4", "-o", str(tmp_path / "x.png"))
@@ -538,8 +538,8 @@ def test_readme_states_the_limits() -> None:
     section = text.split("## Reliability", 1)[1].split("\n## ", 1)[0]
     from torch_arelief.onnx import max_opset
 
-    for value in (f"{int(math.isqrt(_checks.MAX_IMAGE_PIXELS))}²", f"{_checks.MAX_SIGMA:g} px",
-                  f"{_checks.SIGMA_FLOOR:g} px", f"0 … {_checks.MAX_NUM_SCALES}", f"2 … {_checks.MAX_ARM_SIZE}",
+    for value in (f"{int(math.isqrt(checks.MAX_IMAGE_PIXELS))}²", f"{checks.MAX_SIGMA:g} px",
+                  f"{checks.SIGMA_FLOOR:g} px", f"0 … {checks.MAX_NUM_SCALES}", f"2 … {checks.MAX_ARM_SIZE}",
                   f"16 … {max_opset()}", "ARELIEF_FUZZ_PROFILE=long"):
         assert value in section, value
 

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from . import pipeline
-from ._checks import (
+from .checks import (
     MAX_IMAGE_PIXELS, MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
     check_positive, check_sigma_for_image, clean_pixels,
 )

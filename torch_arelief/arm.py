@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ._checks import (
+from .checks import (
     MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
     check_tensor, check_unit_values, clean_values, tracing,
 )

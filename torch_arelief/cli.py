@@ -41,7 +41,7 @@ def _size(text: str) -> tuple[int, int]:
             w = h = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
-    from ._checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+    from .checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 
     if w < 1 or h < 1 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
         raise argparse.ArgumentTypeError(

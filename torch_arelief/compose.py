@@ -5,7 +5,7 @@ from typing import Sequence
 
 import torch
 
-from ._checks import check_float, check_not_meta, check_same_device, check_shape, check_unit_values, clean_pixels, tracing
+from .checks import check_float, check_not_meta, check_same_device, check_shape, check_unit_values, clean_pixels, tracing
 from .errors import DTypeError, ShapeError
 
 __all__ = ["composite", "check_background", "Background"]

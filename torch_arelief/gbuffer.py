@@ -7,7 +7,7 @@ from typing import Any, Mapping
 
 import torch
 
-from ._checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
+from .checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
 from .errors import DeviceError, DTypeError, ShapeError
 
 __all__ = ["GBuffer"]

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ._checks import check_input_file, check_output_path, check_tensor
+from .checks import check_input_file, check_output_path, check_tensor
 from .errors import ParameterError, ShapeError
 
 __all__ = ["save_image", "load_image", "to_uint8"]

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._checks import check_input_file, check_not_meta, require
+from .checks import check_input_file, check_not_meta, require
 from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
                      ShapeError)
 from .gbuffer import GBuffer

@@ -10,6 +10,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from . import defaults
 from .errors import ParameterError
 from .gbuffer import GBuffer
 
@@ -28,11 +29,10 @@ SHADING_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerat
 #: The ARM each style uses unless told otherwise.
 DEFAULT_ARMS = {"cel": "convexity", "descriptor": "colorcode", "xtoon": "relief",
                 "counter": "relief", "exaggerated": "relief"}
-#: The default view of the built-in scene: from the front, looking down on the relief.
-DEFAULT_PITCH = 35.0
-#: The default view of a mesh file: from the front, at a low pitch (scanned busts and statues
-#: seen from 35 degrees up showed mostly the tops of their heads and shoulders).
-MESH_PITCH = 10.0
+#: The default view of the built-in scene (:data:`torch_arelief.defaults.PITCH_BUILTIN`).
+DEFAULT_PITCH = defaults.PITCH_BUILTIN
+#: The default view of a mesh file (:data:`torch_arelief.defaults.PITCH_MESH`).
+MESH_PITCH = defaults.PITCH_MESH
 
 
 def load_arm(spec: Any, default: str | None = None) -> Any:
@@ -149,7 +149,7 @@ def rasterize(
     from .render.rasterizer import GLRasterizer
     from .geometry.scene import builtin_scene
 
-    from ._checks import MAX_NUM_SCALES, check_int
+    from .checks import MAX_NUM_SCALES, check_int
 
     # Bounds first: a bad number must not cost a mesh load and a curvature pass.
     samples = check_int(samples, "samples", 0)

@@ -26,7 +26,7 @@ Pixels whose normal is not finite (NaN/inf) are treated as background: they
 get ``L = 0`` and ``S = 0`` and do not spread into their neighbours; NaN/inf
 coverage in the mask is background too, and coverage is clamped to ``[0, 1]``
 (the library-wide policy, README "Reliability"). ``sigma`` is bounded by the
-image (``_checks.check_sigma_for_image``): a Gaussian wider than the image
+image (``checks.check_sigma_for_image``): a Gaussian wider than the image
 only smooths it to a constant.
 """
 from __future__ import annotations
@@ -37,10 +37,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from ._checks import (
+from .checks import (
     MAX_SIGMA, check_float, check_not_meta, check_positive, check_same_device, check_shape, check_sigma_for_image,
     check_tensor, clean_mask, clean_values,
 )
+from . import defaults
 from .errors import DTypeError, MissingDependencyError, ParameterError
 from .gbuffer import GBuffer
 
@@ -59,14 +60,14 @@ __all__ = [
     "MIN_SCALE",
 ]
 
-#: Default filter scale in pixels.
-DEFAULT_SIGMA = 2.0
-#: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
-DEFAULT_SCALE = 0.05
+#: Default filter scale in pixels (:data:`torch_arelief.defaults.SIGMA`).
+DEFAULT_SIGMA = defaults.SIGMA
+#: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (:data:`torch_arelief.defaults.SCALE`).
+DEFAULT_SCALE = defaults.SCALE
 #: Smallest curvedness scale ``L0`` accepted (what :func:`auto_scale` also floors at).
 MIN_SCALE = 1e-6
 #: Gaussian kernels are truncated at ``ceil(DEFAULT_TRUNCATE * sigma)`` pixels.
-DEFAULT_TRUNCATE = 3.0
+DEFAULT_TRUNCATE = defaults.TRUNCATE
 # Clamp for the normalised-convolution denominator; only bites on background pixels.
 _MASS_EPS = 1e-4
 # |J|^2 below _NORM_EPS^2 counts as exactly 0. The double-where form keeps gradients

@@ -112,7 +112,7 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .._checks import check_int, check_positive
+    from ..checks import check_int, check_positive
     from ..errors import ParameterError
     from ..render.camera import Light
     from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras

@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from .._checks import check_tensor
+from ..checks import check_tensor
 from ..errors import ParameterError, ShapeError
 
 __all__ = [

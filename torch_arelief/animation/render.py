@@ -15,7 +15,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 
-from .._checks import check_int, check_positive
+from ..checks import check_int, check_positive
 from ..errors import DTypeError, ParameterError, ShapeError
 from .sequence import MeshSequence
 

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .._checks import check_int
+from ..checks import check_int
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 
 __all__ = ["MeshSequence", "keyframe_weights"]

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._checks import check_positive, require
+from ..checks import check_positive, require
 from ..errors import VideoError
 
 __all__ = ["VIDEO_FORMATS", "check_output", "VideoWriter", "to_uint8"]

@@ -20,7 +20,7 @@ _NOT_MESHES = {"xyz", "dxf", "stl_ascii"}
 
 def mesh_extensions() -> tuple[str, ...]:
     """The file name endings a folder search picks up: every triangle format ``load_mesh`` reads."""
-    from .._checks import require
+    from ..checks import require
 
     trimesh = require("trimesh", "mesh", "arelief batch")
     return tuple(sorted(set(trimesh.available_formats()) - _NOT_MESHES, key=len, reverse=True))

@@ -263,7 +263,7 @@ def _crash(task: MeshTask, exc: BaseException) -> dict[str, Any]:
 def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | None,
                  address: str | None, used: dict[str, int]) -> Iterator[dict[str, Any]]:
     """Results of Ray tasks (one CPU each), at most ``workers`` in flight."""
-    from .._checks import require
+    from ..checks import require
 
     ray = require("ray", "ray", "arelief batch --ray")
     started = False
@@ -371,7 +371,7 @@ def run_batch(
     if progress not in ("auto", "bar", "log", "none"):
         raise ParameterError(f"progress: expected auto, bar, log or none, got {progress!r}")
     if ray:
-        from .._checks import require
+        from ..checks import require
 
         require("ray", "ray", "arelief batch --ray")
     tasks = discover_meshes(inputs, exclude=out)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import check_int
+from ..checks import check_int
 from ..atomic import atomic_write
 from .curvature import PrincipalCurvatures, _as_mesh, principal_curvatures
 

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .._checks import check_int, check_positive, require
+from ..checks import check_int, check_positive, require
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 
 __all__ = [

@@ -56,7 +56,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from .._checks import check_int
+from ..checks import check_int
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 
 __all__ = ["CurvatureOperator", "TorchCurvatures", "DEFAULT_SMOOTHING"]

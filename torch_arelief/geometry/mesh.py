@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import check_input_file, require
+from ..checks import check_input_file, require
 from ..errors import DTypeError, MeshError, ParameterError
 
 __all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE"]

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import check_int
+from ..checks import check_int
 from .mesh import Mesh
 
 __all__ = ["builtin_scene", "builtin_scene_features", "HALF_WIDTH", "HALF_DEPTH", "THICKNESS"]

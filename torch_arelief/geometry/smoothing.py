@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._checks import (
+from ..checks import (
     MAX_NUM_SCALES, check_float, check_int, check_not_meta, check_positive, check_same_device, check_shape,
     check_sigma_for_image, clean_pixels,
 )

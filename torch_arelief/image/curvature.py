@@ -63,7 +63,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .._checks import check_float, check_positive, check_range, check_same_device, check_shape, check_tensor
+from ..checks import check_float, check_positive, check_range, check_same_device, check_shape, check_tensor
 from ..convexity import planar_ramp
 from ..errors import ParameterError
 from ..gbuffer import GBuffer

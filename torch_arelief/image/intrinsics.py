@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .._checks import _as_float, check_positive
+from ..checks import _as_float, check_positive
 from ..errors import DTypeError, ParameterError
 
 __all__ = ["Intrinsics", "as_intrinsics", "CameraLike"]

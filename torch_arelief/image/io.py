@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import require
+from ..checks import require
 from ..errors import ParameterError
 
 __all__ = ["read_image_array", "write_png16"]

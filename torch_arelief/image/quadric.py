@@ -49,7 +49,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_int, check_positive
+from ..checks import check_int, check_positive
 from ..errors import ParameterError
 from .intrinsics import Intrinsics
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-from .._checks import check_positive, check_shape, check_tensor
+from ..checks import check_positive, check_shape, check_tensor
 from ..errors import ParameterError
 from .intrinsics import CameraLike, as_intrinsics
 
@@ -67,7 +67,7 @@ def ring_radius(mesh: Any, rings: int = DEFAULT_RINGS) -> float:
         >>> round(ring_radius(Mesh(s.vertices, s.faces)) / mean_edge_length(Mesh(s.vertices, s.faces)), 6)
         5.0
     """
-    from .._checks import check_int
+    from ..checks import check_int
 
     return check_int(rings, "rings", 1) * mean_edge_length(mesh)
 

@@ -24,7 +24,8 @@ from typing import Any, Literal, Sequence
 import numpy as np
 import torch
 
-from .._checks import _as_float, check_positive
+from .. import defaults
+from ..checks import _as_float, check_positive
 from ..errors import DTypeError, MeshError, ParameterError
 
 __all__ = ["Camera", "Light", "Projection", "UP_AXES", "up_rotation"]
@@ -149,7 +150,7 @@ class Camera:
     eye: np.ndarray
     target: np.ndarray
     up: np.ndarray
-    fov_y: float = 40.0
+    fov_y: float = defaults.FOV
     near: float = 0.1
     far: float = 100.0
     projection: str = "perspective"
@@ -195,7 +196,7 @@ class Camera:
         target: Sequence[float],
         up: Sequence[float] = (0.0, 1.0, 0.0),
         *,
-        fov_y: float = 40.0,
+        fov_y: float = defaults.FOV,
         near: float = 0.1,
         far: float = 100.0,
         projection: Projection = "perspective",
@@ -222,7 +223,7 @@ class Camera:
         yaw: float = 0.0,
         pitch: float = 0.0,
         *,
-        fov_y: float = 40.0,
+        fov_y: float = defaults.FOV,
         margin: float = 0.05,
         projection: Projection = "perspective",
         aspect: float = 1.0,

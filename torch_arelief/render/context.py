@@ -18,7 +18,7 @@ import logging
 import re
 from typing import Any, Mapping
 
-from .._checks import require
+from ..checks import require
 from ..errors import GLContextError, ShaderError
 
 __all__ = ["create_context", "make_current", "context_info", "load_shader", "build_program", "MIN_GL_VERSION"]

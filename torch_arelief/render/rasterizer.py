@@ -32,7 +32,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from .._checks import check_image_pixels, check_int, require
+from ..checks import check_image_pixels, check_int, require
 from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
 from ..convexity import planar_ramp
 from ..gbuffer import GBuffer

@@ -37,7 +37,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .._checks import require
+    from ..checks import require
 
     require("starlette", "studio", "arelief studio")
     require("uvicorn", "studio", "arelief studio")

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, AsyncIterator, Awaitable, Callable
 
 
-from .._checks import require
+from ..checks import require
 from ..errors import AReliefError
 from .views import (
     MAX_ARM_SIZE, MAX_UPLOAD_BYTES, MAX_VIEW_SIZE, STUDIO_STYLES, MeshLibrary, RequestError, View, ViewParams,

@@ -11,7 +11,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from .._checks import check_float, check_not_meta, check_shape, check_same_device, clean_pixels, clean_values
+from ..checks import check_float, check_not_meta, check_shape, check_same_device, clean_pixels, clean_values
 from ..arm import ARM, arm_lookup, _check_mode
 from ..compose import Background, check_background, composite
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack

@@ -65,7 +65,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import _as_float, check_positive
+from ..checks import _as_float, check_positive
 from ..compose import Background, check_background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE, gaussian_kernels1d

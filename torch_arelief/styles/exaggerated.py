@@ -61,7 +61,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
+from ..checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
 from ..compose import Background, check_background, composite
 from ..errors import ParameterError, ShapeError
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA

@@ -12,10 +12,11 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from .._checks import (
+from ..checks import (
     _as_float, check_float, check_not_meta, check_range, check_same_device, check_shape, check_tensor, check_unit_values,
     clean_pixels,
 )
+from .. import defaults
 from ..compose import Background, check_background, composite
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
@@ -27,7 +28,7 @@ __all__ = ["lambert_shading", "LambertShading", "light_tensor", "n_dot_l", "Ligh
 #: Anything a style accepts as a light: a ``Light``, a ``(3,)`` direction, ``(B, 3)`` directions.
 LightLike = Any
 #: The default light: from the upper left, slightly in front (camera space, towards the light).
-DEFAULT_LIGHT: tuple[float, float, float] = (-0.4, 0.6, 0.7)
+DEFAULT_LIGHT: tuple[float, float, float] = defaults.LIGHT
 
 # Guards the norm of a light or a projected vector; only bites on degenerate inputs.
 _EPS = 1e-12

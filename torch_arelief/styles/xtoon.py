@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .._checks import (
+from ..checks import (
     MAX_ARM_SIZE, check_float, check_int, check_not_meta, check_same_device, check_shape, check_tensor, check_unit_values,
     tracing,
 )
@@ -241,7 +241,7 @@ class XToonShading(nn.Module):
         tone: str = "unit",
     ) -> None:
         super().__init__()
-        from .._checks import check_positive
+        from ..checks import check_positive
 
         self.arm = as_arm(arm)
         tex = _check_toon(toon)

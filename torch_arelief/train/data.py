@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from .._checks import check_int
+from ..checks import check_int
 from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
 

@@ -10,7 +10,7 @@ import os
 
 import torch
 
-from .._checks import check_int
+from ..checks import check_int
 from ..errors import ParameterError
 
 __all__ = ["world", "init_distributed", "check_global_batch", "is_main"]

@@ -38,7 +38,7 @@ from typing import Any, Callable, Sequence
 import torch
 from torch import nn
 
-from .._checks import check_int, check_positive, check_tensor
+from ..checks import check_int, check_positive, check_tensor
 from ..arm import ARM, arm_lookup
 from ..errors import ARMError, DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .._checks import check_int, check_positive
+from ..checks import check_int, check_positive
 from ..atomic import atomic_write
 from ..errors import ParameterError
 from .checkpoint import load_checkpoint, save_checkpoint

@@ -11,7 +11,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .._checks import check_shape
+from ..checks import check_shape
 from .fit import foreground_psnr
 
 __all__ = ["ssim_map", "foreground_ssim", "foreground_psnr"]

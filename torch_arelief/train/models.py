@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .._checks import check_int
+from ..checks import check_int
 
 __all__ = ["UNet"]
 

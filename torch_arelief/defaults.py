@@ -1,0 +1,64 @@
+"""Every default of the library and of the ``arelief`` command, defined once.
+
+The modules, the command line (``render``, ``gbuffer``, ``animate``, ``batch``,
+``studio``, ``fit-arm``), the pipeline and the studio page read these names; each
+``--help`` prints them from here. Each style's own defaults (its ARM, its
+parameters) live in its registry entry, :data:`torch_arelief.styles.STYLES`.
+
+This module imports nothing but the standard library, so the command line can
+build its parsers without importing torch.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
+    "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
+]
+
+#: The light, camera space, from the surface towards the light: from the upper left, slightly in
+#: front (the painters' convention). Styles normalise it.
+LIGHT: tuple[float, float, float] = (-0.4, 0.6, 0.7)
+
+
+def _angles(v: tuple[float, float, float]) -> tuple[float, float]:
+    """``(azimuth, elevation)`` in degrees of a direction, as ``Light.from_angles`` reads them."""
+    x, y, z = v
+    n = math.sqrt(x * x + y * y + z * z)
+    return math.degrees(math.atan2(x, z)), math.degrees(math.asin(y / n))
+
+
+#: :data:`LIGHT` as ``(azimuth, elevation)`` in degrees (``--light AZ,EL``): about ``(-29.7, 36.6)``.
+LIGHT_ANGLES: tuple[float, float] = _angles(LIGHT)
+
+#: Camera pitch in degrees for the procedural built-in scene: looking down on its relief.
+PITCH_BUILTIN = 35.0
+#: Camera pitch in degrees for a mesh file: a front view (scanned busts and statues seen from
+#: 35 degrees up showed mostly the tops of their heads and shoulders).
+PITCH_MESH = 10.0
+
+
+def default_pitch(builtin: bool) -> float:
+    """The pitch every entry point uses when none is given: :data:`PITCH_BUILTIN` or :data:`PITCH_MESH`."""
+    return PITCH_BUILTIN if builtin else PITCH_MESH
+
+
+#: Sub-samples per pixel of the rasteriser: 1 is no supersampling; a square 4, 9, ..., 64 supersamples.
+SAMPLES = 1
+#: Background grey level (white).
+BACKGROUND = 1.0
+#: Image size ``(H, W)`` of a render.
+SIZE: tuple[int, int] = (512, 512)
+#: Curvedness filter scale in pixels.
+SIGMA = 2.0
+#: Curvedness normalisation ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
+SCALE = 0.05
+#: Gaussian kernels are truncated at ``ceil(TRUNCATE * sigma)`` pixels.
+TRUNCATE = 3.0
+#: The style of ``arelief render`` and of the studio's first view.
+STYLE = "cel"
+#: Camera zoom (1 = the fitted distance; 2 = twice as close).
+ZOOM = 1.0
+#: Vertical field of view of the library's perspective camera, in degrees.
+FOV = 40.0
