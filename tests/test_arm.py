@@ -329,8 +329,11 @@ def test_lookup_errors() -> None:
         arm_lookup(s.long(), tex)
     with pytest.raises(DTypeError, match="floating"):
         arm_lookup(s, (tex * 255).to(torch.uint8))
-    with pytest.raises(DTypeError, match="float64"):
-        arm_lookup(s, tex.double())
+    # Mixed dtypes are the precision policy's to resolve, not an error (issue 24): a float64
+    # texture beside a float32 S is looked up in float64 and returned as such.
+    mixed = arm_lookup(s, tex.double())
+    assert mixed.dtype == torch.float64
+    torch.testing.assert_close(mixed.float(), arm_lookup(s, tex))
     with pytest.raises(DeviceError, match="meta"):
         arm_lookup(s, tex.to("meta"))
     with pytest.raises(DTypeError, match="Tensor"):

@@ -57,6 +57,9 @@ _LAZY = {
     "CounterShading": "styles.counter",
     "exaggerated_shading": "styles.exaggerated",
     "ExaggeratedShading": "styles.exaggerated",
+    "StyleBase": "styles.base",
+    "STYLES": "styles.registry",
+    "StyleSpec": "styles.registry",
     # datasets
     "BatchDataset": "batch.dataset",
     # training

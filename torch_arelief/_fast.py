@@ -43,6 +43,9 @@ from typing import Any, Sequence
 
 import torch
 
+from .checks import MASS_EPS, NORM_EPS, tracing
+from .filters import gaussian_kernels1d
+
 __all__ = [
     "NUMBA_AVAILABLE",
     "FIR_MAX_RADIUS",
@@ -91,23 +94,7 @@ def _build_kernels() -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------- filters
 def _consts() -> tuple[float, float]:
-    from .relief import _MASS_EPS, _NORM_EPS
-
-    return _MASS_EPS, _NORM_EPS * _NORM_EPS
-
-
-def _tracing() -> bool:
-    if torch.jit.is_tracing() or torch.jit.is_scripting():
-        return True
-    if torch.onnx.is_in_onnx_export():
-        return True
-    compiler = getattr(torch, "compiler", None)
-    if compiler is not None:
-        if getattr(compiler, "is_compiling", lambda: False)():
-            return True
-        if getattr(compiler, "is_exporting", lambda: False)():
-            return True
-    return False
+    return MASS_EPS, NORM_EPS * NORM_EPS
 
 
 def fast_applicable(normal: torch.Tensor, mask: torch.Tensor) -> bool:
@@ -120,15 +107,13 @@ def fast_applicable(normal: torch.Tensor, mask: torch.Tensor) -> bool:
         return False
     if normal.dtype not in (torch.float32, torch.float64):
         return False
-    return not _tracing()
+    return not tracing()
 
 
 @functools.lru_cache(maxsize=64)
 def _gaussian(sigma: float, truncate: float, dtype: torch.dtype) -> Any:
     """The sampled Gaussian as a numpy array, cached: a handful of tiny torch ops before a
     kernel launch cost more than they seem (measured: about 0.4 ms at 1024^2, 2 threads)."""
-    from .relief import gaussian_kernels1d
-
     return gaussian_kernels1d(sigma, truncate, dtype=dtype)[0].numpy()
 
 

@@ -57,12 +57,13 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from .checks import MASS_EPS, NORM_EPS
+from .filters import gaussian_kernels1d
+
 __all__ = ["MIN_OPSET", "build_model", "Unsupported"]
 
 #: The lowest opset these graphs are written for (ReduceSum / Split / Squeeze take inputs from 13).
 MIN_OPSET = 13
-_MASS_EPS = 1e-4   # relief._MASS_EPS
-_NORM_EPS = 1e-6   # relief._NORM_EPS
 _F32 = np.float32
 
 
@@ -72,7 +73,7 @@ class Unsupported(Exception):
 
 # --------------------------------------------------------------------- graph
 @dataclass
-class _Graph:
+class Graph:
     """Nodes and initialisers with unique names; ``sub()`` gives an ``If`` branch sharing them."""
 
     opset: int
@@ -89,8 +90,8 @@ class _Graph:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
-    def sub(self) -> "_Graph":
-        return _Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted,
+    def sub(self) -> "Graph":
+        return Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted,
                       self.strips)
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
@@ -170,13 +171,12 @@ class _Graph:
 
 
 # ----------------------------------------------------------- shared pieces
-def _gaussian(sigma: float, truncate: float) -> np.ndarray:
-    from .relief import gaussian_kernels1d
-
+def gaussian(sigma: float, truncate: float) -> np.ndarray:
+    """The library's sampled Gaussian (:func:`~torch_arelief.filters.gaussian_kernels1d`) as float32."""
     return gaussian_kernels1d(sigma, truncate, dtype=torch.float64)[0].float().numpy()
 
 
-def _blur(g: _Graph, x: str, kernel: np.ndarray, grow: int) -> str:
+def blur(g: Graph, x: str, kernel: np.ndarray, grow: int) -> str:
     """Separable zero-padded correlation of a one-channel image, output grown by ``grow`` px a side.
 
     One-channel ``Conv`` nodes: onnxruntime's grouped convolution loops over the
@@ -191,7 +191,7 @@ def _blur(g: _Graph, x: str, kernel: np.ndarray, grow: int) -> str:
     return g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
 
 
-def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+def curvedness_core(g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
                     masked: bool = True) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
@@ -203,14 +203,14 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     the one-pixel margin is cropped (one ``Slice``, not six). ``masked=False`` leaves out the ``mask > 0`` test where the caller
     multiplies the result by the mask anyway (it is 0 there).
     """
-    kernel = _gaussian(sigma, truncate)
+    kernel = gaussian(sigma, truncate)
     # max(., eps) as a Clip: onnxruntime fuses a Conv and a following Clip into one node
-    den = g.clip(_blur(g, mask, kernel, 1), _MASS_EPS, None)
+    den = g.clip(blur(g, mask, kernel, 1), MASS_EPS, None)
     kx, ky = _difference_weights(g, scale)
     mn = g.hoisted.get(f"{normal}*{mask}") if g.finite else None
     sq = None
     for nc in g.split(mn or g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
-        n = g.op("Div", [_blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
+        n = g.op("Div", [blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
         for d in (g.op("Conv", [n, kx], kernel_shape=[1, 3], pads=[0, 1, 0, 1]),   # both (B, 1, H + 2, W + 2)
                   g.op("Conv", [n, ky], kernel_shape=[3, 1], pads=[1, 0, 1, 0])):
             d2 = g.op("Mul", [d, d])
@@ -219,7 +219,7 @@ def curvedness_core(g: _Graph, normal: str, mask: str, sigma: float, truncate: f
     return _finish_l(g, _crop2(g, g.op("Sub", [sq, g.const(_eps2(scale))]), 2), mask, masked)
 
 
-def _difference_weights(g: _Graph, scale: float) -> tuple[str, str]:
+def _difference_weights(g: Graph, scale: float) -> tuple[str, str]:
     """The central differences ``(x[i + 1] - x[i - 1]) / 2`` along the width and the height, with
     ``1 / scale`` in the weights, as ``(1, 1, 1, 3)`` and ``(1, 1, 3, 1)`` ``Conv`` weights."""
     d = np.array([-0.5, 0.0, 0.5], np.float64) / scale
@@ -227,11 +227,11 @@ def _difference_weights(g: _Graph, scale: float) -> tuple[str, str]:
 
 
 def _eps2(scale: float) -> float:
-    """The squared gradient norm under which ``L`` is 0 (``relief._NORM_EPS``), in units of ``scale``."""
-    return (_NORM_EPS / scale) ** 2
+    """The squared gradient norm under which ``L`` is 0 (``relief.NORM_EPS``), in units of ``scale``."""
+    return (NORM_EPS / scale) ** 2
 
 
-def _crop2(g: _Graph, x: str, first_axis: int) -> str:
+def _crop2(g: Graph, x: str, first_axis: int) -> str:
     """Drop the first and last row and column (the axes ``first_axis`` and ``first_axis + 1``): one ``Slice``."""
     i64 = np.int64
     return g.op("Slice", [x, g.const([1, 1], i64, "st"), g.const([-1, -1], i64, "en"),
@@ -241,7 +241,7 @@ def _crop2(g: _Graph, x: str, first_axis: int) -> str:
 _STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 channels, one AVX-512 NCHWc block
 
 
-def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
+def _strip_rows(g: Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str, str]:
     """The ``c`` channels of ``parts`` (each ``(B, C_i, H, W)``) cut into ``_STRIPS`` row strips of
     ``hs = ceil(H / S)`` rows with ``halo`` rows each side, zeros outside the image:
     ``(B, S C, hs + 2 halo, W)``, channel ``i C + c`` holding strip ``i`` of channel ``c``
@@ -276,12 +276,12 @@ def _strip_rows(g: _Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str
     return out, h
 
 
-def _fold(g: _Graph, x: str, c: int) -> str:
+def _fold(g: Graph, x: str, c: int) -> str:
     """``(B, A, C', L, W)`` -> ``(B, c = A C', L, W)`` (views: Reshape's 0 copies the same index's size)."""
     return g.squeeze(g.op("Reshape", [x, g.const([0, c, 1, 0, 0], np.int64, "shape")]), [2])
 
 
-def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
+def curvedness_strips(g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
                       masked: bool = True) -> str:
     """:func:`curvedness_core` on ``_STRIPS`` row strips packed as ``4 S`` channels.
 
@@ -290,7 +290,7 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     fill one AVX-512 NCHWc block, so that ``ORT_ENABLE_ALL`` runs the
     depthwise Gaussian of all four channels (the mask's with the normals')
     as two blocked ``Conv`` nodes; their weights are ``Constant`` nodes of
-    the branch (see :meth:`_Graph.local_const`). The rest stays NCHW (see the
+    the branch (see :meth:`Graph.local_const`). The rest stays NCHW (see the
     comment on the differences). Only ``L`` is put back into image rows,
     with one ``Slice`` to the runtime height. At ``ORT_ENABLE_EXTENDED``
     (no NCHWc) the grouped ``Conv`` is slower than one-channel ones: export
@@ -298,7 +298,7 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     """
     s = _STRIPS
     i64 = np.int64
-    kernel = _gaussian(sigma, truncate)
+    kernel = gaussian(sigma, truncate)
     k = len(kernel)
     p = (k - 1) // 2 + 1
     c = 4 * s
@@ -311,7 +311,7 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
                          g.const([0, s, -1, 0, 0], i64, "shape")])  # (B, S, 4, hs + 2, W + 2)
     # den and the numerators; the normalised stack leaves the mask channel out
     den, num = g.pick(y, [1, 3], axis=2)
-    n = _fold(g, g.op("Div", [num, g.clip(den, _MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
+    n = _fold(g, g.op("Div", [num, g.clip(den, MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
     # the differences as one-channel Convs over the channels folded into the batch axis (a free
     # Reshape), their weights outer initialisers so that NCHWc leaves them alone: blocked
     # depthwise ones cost the same CPU time but need a reorder in and two out, which onnxruntime
@@ -338,11 +338,11 @@ def curvedness_strips(g: _Graph, normal: str, mask: str, sigma: float, truncate:
     return _finish_l(g, sq, mask, masked)
 
 
-def _finish_l(g: _Graph, sq: str, mask: str, masked: bool) -> str:
+def _finish_l(g: Graph, sq: str, mask: str, masked: bool) -> str:
     """``L`` from ``sq = |grad|^2 - eps^2``: ``sqrt(relu(sq))`` (times ``mask > 0`` if ``masked``).
 
     The reference takes ``sqrt(|grad|^2)`` where ``|grad|^2 > eps^2`` and 0 elsewhere: both are
-    exactly 0 below the threshold, and above it they differ by at most ``eps`` (``relief._NORM_EPS``,
+    exactly 0 below the threshold, and above it they differ by at most ``eps`` (``relief.NORM_EPS``,
     1e-6 in ``L``'s units; ``eps^2 / (2 L)`` well above it), with two passes instead of four.
     """
     out = g.op("Sqrt", [g.op("Relu", [sq])])
@@ -353,7 +353,7 @@ def _finish_l(g: _Graph, sq: str, mask: str, masked: bool) -> str:
     return out
 
 
-def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
+def _contain(g: Graph, normal: str, mask: str) -> tuple[str, str]:
     """``relief._contain_nonfinite``: pixels with a non-finite normal become background."""
     bad = g.op("Cast", [g.op("Or", [g.op("IsNaN", [normal]), g.op("IsInf", [normal])])], to=1)
     if g.opset >= 18:
@@ -365,7 +365,7 @@ def _contain(g: _Graph, normal: str, mask: str) -> tuple[str, str]:
     return g.op("Where", [ok, normal, zero]), g.op("Where", [ok, mask, zero])
 
 
-def _policy_exact(g: _Graph, inputs: dict[str, str]) -> None:
+def _policy_exact(g: Graph, inputs: dict[str, str]) -> None:
     """The library's non-finite policy (``styles.lambert._check_inputs``), in place on ``inputs``.
 
     A pixel whose normal(s) or mask hold a NaN/inf is background: mask 0 and
@@ -389,11 +389,11 @@ def _policy_exact(g: _Graph, inputs: dict[str, str]) -> None:
     inputs.update({f: g.op("Where", [ok, inputs[f], zero]) for f in names})
 
 
-def _finite_only(g: _Graph, x: str) -> str:
+def _finite_only(g: Graph, x: str) -> str:
     return g.op("Where", [g.op("Or", [g.op("IsNaN", [x]), g.op("IsInf", [x])]), g.const(0.0), x])
 
 
-def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
+def _all_finite(g: Graph, tensors: Sequence[str]) -> str:
     """A bool scalar: every value of ``tensors`` is finite (their sum is finite)."""
     total = None
     for t in tensors:
@@ -404,8 +404,8 @@ def _all_finite(g: _Graph, tensors: Sequence[str]) -> str:
     return g.op("Equal", [g.op("Sub", [total, total]), g.const(0.0)])
 
 
-def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]],
-             exact: Callable[[_Graph], list[str]]) -> list[str]:
+def _guarded(g: Graph, check: Sequence[str], fast: Callable[[Graph], list[str]],
+             exact: Callable[[Graph], list[str]]) -> list[str]:
     """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph.
 
     The fast branch's graph has ``finite = True`` (its builders leave every
@@ -431,7 +431,7 @@ def _guarded(g: _Graph, check: Sequence[str], fast: Callable[[_Graph], list[str]
     return res if isinstance(res, list) else [res]
 
 
-def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
+def descriptor(g: Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
                truncate: float, masked: bool = True) -> str:
     """``S = D tanh(L / scale)``, ``(B, 2, H, W)``.
 
@@ -448,7 +448,7 @@ def descriptor(g: _Graph, normal: str, convexity: str, mask: str, sigma: float, 
     return g.op("Mul", [convexity, ln])
 
 
-def curvedness(g: _Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
+def curvedness(g: Graph, normal: str, mask: str, sigma: float, truncate: float) -> str:
     if not g.finite:
         normal, mask = _contain(g, normal, mask)
     return (curvedness_strips if g.strips else curvedness_core)(g, normal, mask, sigma, truncate)
@@ -485,7 +485,7 @@ class _Table:
     square: float | None = None  # (w - 1) / 2 of a baked square texture (h = w)
 
 
-def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
+def baked_table(g: Graph, tex: torch.Tensor, offset: Sequence[float] | None = None) -> _Table:
     """The table of a constant texture; ``offset[c]`` is subtracted from channel ``c``'s values."""
     arr = tex.detach().cpu().double().numpy()
     c, h, w = arr.shape
@@ -500,7 +500,7 @@ def baked_table(g: _Graph, tex: torch.Tensor, offset: Sequence[float] | None = N
                   g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows, (w - 1) / 2 if h == w else None)
 
 
-def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
+def input_table(g: Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
     """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
     def sl(t: str, starts: Sequence[int], ends: Sequence[int], axis: int) -> str:
         return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
@@ -533,7 +533,7 @@ def input_table(g: _Graph, tex: str, channels: int, offset: Sequence[float] | No
     return _Table(channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
 
 
-def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str]:
+def _interpolate(g: Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str]:
     """The bilinear values at the cell indices ``cell`` (float) and fractions ``fx``, ``fy``: one ``Gather``."""
     idx = g.op("Cast", [cell], to=6)  # int32: half the bytes of int64
     if not g.finite:  # a NaN coordinate (the exact branch only) reads texel 0; its NaN weight shows
@@ -554,7 +554,7 @@ def _interpolate(g: _Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[st
     return out
 
 
-def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
+def lookup(g: Graph, tab: _Table, gx: str, gy: str) -> list[str]:
     """Bilinear, ``align_corners=True``, border-clamped lookup at grid coordinates ``(gx, gy)`` in [-1, 1].
 
     ``gx`` runs along the texture's width (-1 = column 0), ``gy`` along its
@@ -574,7 +574,7 @@ def lookup(g: _Graph, tab: _Table, gx: str, gy: str) -> list[str]:
     return _interpolate(g, tab, cell, g.op("Sub", [ix, x0]), g.op("Sub", [iy, y0]))
 
 
-def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
+def arm_lookup(g: Graph, tab: _Table, s: str) -> list[str]:
     """``arm.arm_lookup`` of the descriptor ``s`` ``(B, 2, H, W)``: grid ``(x, y) = (s1, -s2)``.
 
     Both coordinates in one two-channel chain; clipping to ``[-1, 1]`` before
@@ -601,7 +601,7 @@ def arm_lookup(g: _Graph, tab: _Table, s: str) -> list[str]:
 
 
 # ------------------------------------------------------------- compositing
-def _bg_values(background: Any) -> list[float] | None:
+def bg_values(background: Any) -> list[float] | None:
     if background is None:
         return None
     if isinstance(background, str) or isinstance(background, bool):
@@ -612,14 +612,14 @@ def _bg_values(background: Any) -> list[float] | None:
     return vals
 
 
-def _affine(g: _Graph, x: str, scale: float, offset: float) -> str:
+def _affine(g: Graph, x: str, scale: float, offset: float) -> str:
     """``x * scale + offset``, leaving out a multiplication by 1 and an addition of 0."""
     if scale != 1.0:
         x = g.mul(x, scale)
     return x if offset == 0.0 else g.add(x, offset)
 
 
-def composite(g: _Graph, channels: list[str], mask: str, background: Any,
+def composite(g: Graph, channels: list[str], mask: str, background: Any,
               affine: Sequence[tuple[float, float]] | None = None) -> str:
     """``compose.composite`` of the per-channel images ``channels[c] * scale_c + offset_c``.
 
@@ -628,7 +628,7 @@ def composite(g: _Graph, channels: list[str], mask: str, background: Any,
     multiply-add (four passes per channel at most, none for a unit scale and
     a zero offset), where ``x m + (1 - m) bg`` takes five.
     """
-    bg = _bg_values(background)
+    bg = bg_values(background)
     c = len(channels)
     aff = list(affine) if affine is not None else [(1.0, 0.0)] * c
     if bg is None:
@@ -646,7 +646,7 @@ def composite(g: _Graph, channels: list[str], mask: str, background: Any,
 
 
 # ------------------------------------------------------------------ light
-def _light(g: _Graph, module: Any, light_input: str | None) -> list[str]:
+def light_scalars(g: Graph, module: Any, light_input: str | None) -> list[str]:
     """The unit light as three scalars (constants, or computed from the ``(3,)`` input)."""
     if light_input is None:
         t = module.light.detach().double().reshape(-1)
@@ -659,7 +659,7 @@ def _light(g: _Graph, module: Any, light_input: str | None) -> list[str]:
     return [g.op("Gather", [unit, g.const(i, np.int64)], axis=0) for i in range(3)]
 
 
-def _light_weight(g: _Graph, light: list[str]) -> str:
+def light_weight(g: Graph, light: list[str]) -> str:
     """The light as a ``(1, 3, 1, 1)`` tensor (a constant when the light is baked)."""
     if all(n in g.values for n in light):
         return g.const(np.array([float(g.values[n]) for n in light], np.float32).reshape(1, 3, 1, 1), hint="light")
@@ -667,20 +667,22 @@ def _light_weight(g: _Graph, light: list[str]) -> str:
                             g.const([1, 3, 1, 1], np.int64)])
 
 
-def _sum_channels(g: _Graph, x: str, channels: int = 3, weight: float = 1.0) -> str:
+def sum_channels(g: Graph, x: str, channels: int = 3, weight: float = 1.0) -> str:
     """``weight * x.sum(1, keepdim=True)`` as a 1x1 ``Conv``: a third of ``ReduceSum`` over the
     channel axis of an NCHW tensor (measured), which reduces with a stride."""
     return g.op("Conv", [x, g.const(np.full((1, channels, 1, 1), weight, np.float32), hint="ones")])
 
 
-def n_dot_l(g: _Graph, normal: str, light: list[str]) -> str:
+def n_dot_l(g: Graph, normal: str, light: list[str]) -> str:
     """``(n * l).sum(1)`` as one 1x1 ``Conv`` (3 -> 1 channel) whose weight is the light."""
-    return g.op("Conv", [normal, _light_weight(g, light)])
+    return g.op("Conv", [normal, light_weight(g, light)])
 
 
 # ----------------------------------------------------------------- styles
-def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
-                     truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
+def relief_channels(g: Graph, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
+                    truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
+    """``ARM(S)``, one name per channel: the descriptor and the bilinear lookup (a baked table, or the
+    ``arm`` graph input)."""
     # every caller multiplies the looked-up values by the mask (or its > 0 test): no mask test in L
     s = descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], sigma, scale, truncate, masked=False)
     tex = arm.texture if hasattr(arm, "texture") else arm
@@ -689,221 +691,71 @@ def _relief_channels(g: _Graph, module: Any, inputs: dict[str, str], arm: Any, s
     return arm_lookup(g, tab, s)
 
 
-def _cel(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    if m.mode != "bilinear":
-        raise Unsupported("mode")
-    r = m.relief
-    c = int(m.arm.texture.shape[0])
-    bg = _bg_values(m.background)
-    if bg is not None and c in (1, 3) and len(bg) in (1, c):
-        # composite folded into the table: out = (r - bg) m + bg, the table holding r - bg
-        bg = bg * c if len(bg) == 1 else bg
-        chans = _relief_channels(g, m, inputs, m.arm, r.sigma, r.scale, r.truncate, arm, offset=bg)
-        outs = [g.op("Add", [g.op("Mul", [ch, inputs["mask"]]), g.const(v)]) for ch, v in zip(chans, bg)]
-        return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
-    chans = _relief_channels(g, m, inputs, m.arm, r.sigma, r.scale, r.truncate, arm)
-    mask = inputs["mask"]
-    if len(chans) == 4:
-        mask = g.op("Mul", [mask, chans[3]])
-        chans = chans[:3]
-    return composite(g, chans, mask, m.background)
-
-
-def _lambert(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    from .styles.lambert import _colour
-
-    nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
-    a = float(m.ambient)
-    alb = _colour(m.albedo, "albedo", torch.zeros(1, dtype=torch.float64)).flatten().tolist()
-    # albedo (relu(n.l) (1 - a) + a), folded into the composite's multiply-add
-    shade = g.op("Relu", [nl])
-    return composite(g, [shade] * len(alb), inputs["mask"], m.background, [((1.0 - a) * v, a * v) for v in alb])
-
-
-def _one_channel_relief(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None) -> str:
-    from .relief import DEFAULT_TRUNCATE
-
+def one_channel_relief(g: Graph, m: Any, inputs: dict[str, str], arm: str | None) -> str:
+    """The style's one-channel relief value ``r`` (:meth:`StyleBase.relief_value`)."""
     if int(m.arm.texture.shape[0]) != 1:
         raise Unsupported("arm channels")
-    return _relief_channels(g, m, inputs, m.arm, m.sigma, m.scale, DEFAULT_TRUNCATE, arm)[0]
+    return relief_channels(g, inputs, m.arm, m.sigma, m.scale, m.truncate, arm)[0]
 
 
-def _relief_in(g: _Graph, m: Any, inputs: dict[str, str], arm: str | None, lo: float, hi: float | None) -> str:
+def relief_in(g: Graph, m: Any, inputs: dict[str, str], arm: str | None, lo: float, hi: float | None) -> str:
     """The one-channel relief clamped to ``[lo, hi]``; no clamp where a baked ARM's texels lie there
     already (a bilinear value is a convex combination of four texels)."""
-    r = _one_channel_relief(g, m, inputs, arm)
+    r = one_channel_relief(g, m, inputs, arm)
     tex = m.arm.texture.detach()
     if arm is None and float(tex.min()) >= lo and (hi is None or float(tex.max()) <= hi):
         return r
     return g.clip(r, lo, hi)
 
 
-def _xtoon(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
-    nl = n_dot_l(g, inputs["normal"], _light(g, m, light))
-    t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
-    # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
-    gx = g.sub_(g.mul(t, 2.0), 1.0)
-    gy = g.sub_(1.0, g.mul(r, 2.0))
-    c = int(m.toon.shape[0])
-    bg = _bg_values(m.background)
-    if bg is not None and len(bg) in (1, c):
-        # the background folded into the table (it holds v - bg): out = m (v - bg) + bg
-        bg = bg * c if len(bg) == 1 else bg
-        chans = lookup(g, baked_table(g, m.toon, offset=bg), gx, gy)
-        return composite(g, chans, inputs["mask"], m.background, [(1.0, v) for v in bg])
-    chans = lookup(g, baked_table(g, m.toon), gx, gy)
-    return composite(g, chans, inputs["mask"], m.background)
-
-
-def _counter(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    from .relief import DEFAULT_TRUNCATE
-    from .styles.counter import _MASS_EPS, _colours
-
-    r = _relief_in(g, m, inputs, arm, 0.0, 1.0)
-    normal, mask = inputs["normal"], inputs["mask"]
-    smoothing = float(getattr(m, "smoothing", 0.0) or 0.0)
-    if smoothing > 0:
-        # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
-        # averages at the scale, I from them, then I averaged with the same mass
-        kernel = _gaussian(smoothing, DEFAULT_TRUNCATE)
-        mass = g.clip(_blur(g, mask, kernel, 0), _MASS_EPS, None)  # a Clip fuses into the Conv
-        ns = g.op("Concat", [_blur(g, g.op("Mul", [c, mask]), kernel, 0)
-                             for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
-        # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
-        ndl = g.op("Mul", [n_dot_l(g, ns, _light(g, m, light)), _rsqrt_norm(g, ns, 1e-12)])
-        r = g.op("Div", [_blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])
-    else:
-        ndl = n_dot_l(g, normal, _light(g, m, light))
-    d = g.clip(ndl, 0.0, 1.0)
-    # (1 - r) d + r (1 - d) = d + r (1 - 2 d): four passes, not five
-    inten = g.op("Add", [d, g.op("Mul", [r, g.add(g.mul(d, -2.0), 1.0)])])
-    if smoothing > 0:
-        inten_m = _blur(g, g.op("Mul", [inten, mask]), kernel, 0)
-        if m.temperature is None:  # I / mass > 1/2 as I > mass / 2 (mass > 0): no division
-            v = g.op("Cast", [g.op("Greater", [inten_m, g.mul(mass, 0.5)])], to=1)
-        else:
-            inten = g.op("Div", [inten_m, mass])
-    if m.temperature is None:
-        if smoothing <= 0:
-            v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
-    else:
-        v = g.op("Sigmoid", [g.op("Div", [g.sub_(inten, 0.5), g.const(float(m.temperature))])])
-    dark, lit = _colours(m.colors, torch.zeros(1, dtype=torch.float64))
-    dk, lt = dark.flatten().tolist(), lit.flatten().tolist()
-    c = max(len(dk), len(lt))
-    dk, lt = (dk * c if len(dk) == 1 else dk), (lt * c if len(lt) == 1 else lt)
-    # dark + v (lit - dark), folded into the composite's multiply-add
-    return composite(g, [v] * c, inputs["mask"], m.background, [(hi - lo, lo) for lo, hi in zip(dk, lt)])
-
-
-def _rsqrt_norm(g: _Graph, x: str, eps2: float) -> str:
+def rsqrt_norm(g: Graph, x: str, eps2: float) -> str:
     """``rsqrt(max(|x|^2, eps^2))`` of a ``(B, 3, H, W)`` tensor, ``(B, 1, H, W)``."""
     # max(., eps^2) as a Clip, which onnxruntime fuses into the summing Conv
-    return g.op("Reciprocal", [g.op("Sqrt", [g.clip(_sum_channels(g, g.op("Mul", [x, x])), eps2, None)])])
+    return g.op("Reciprocal", [g.op("Sqrt", [g.clip(sum_channels(g, g.op("Mul", [x, x])), eps2, None)])])
 
 
-def _normalize3(g: _Graph, x: str, eps2: float) -> str:
+def normalize3(g: Graph, x: str, eps2: float) -> str:
     # x * rsqrt(max(|x|^2, eps^2)), as styles.exaggerated._safe_normalize writes it
-    sq = _sum_channels(g, g.op("Mul", [x, x]))
+    sq = sum_channels(g, g.op("Mul", [x, x]))
     return g.op("Mul", [x, g.op("Reciprocal", [g.op("Sqrt", [g.op("Max", [sq, g.const(eps2)])])])])
 
 
-def _image_smoothed(g: _Graph, normal: str, mask: str, num_scales: int, sigma0: float, truncate: float) -> list[str]:
+def image_smoothed(g: Graph, normal: str, mask: str, num_scales: int, sigma0: float, truncate: float) -> list[str]:
     """``smoothing.image_space_smoothed_normals``, one unit ``(B, 3, H, W)`` name per scale."""
     fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
     mn = [g.op("Mul", [nc, mask]) for nc in g.split(normal, [1, 1, 1], axis=1)]
     out = []
     for i in range(num_scales + 1):
-        kernel = _gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
-        den = g.clip(_blur(g, mask, kernel, 0), 1e-6, None)
-        f = g.op("Concat", [g.op("Div", [_blur(g, c, kernel, 0), den]) for c in mn], axis=1)
-        out.append(g.op("Mul", [_normalize3(g, f, 1e-24), fg]))
+        kernel = gaussian(sigma0 * math.sqrt(2.0) ** i, truncate)
+        den = g.clip(blur(g, mask, kernel, 0), 1e-6, None)
+        f = g.op("Concat", [g.op("Div", [blur(g, c, kernel, 0), den]) for c in mn], axis=1)
+        out.append(g.op("Mul", [normalize3(g, f, 1e-24), fg]))
     return out
 
 
-def _exaggerated(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
-    from .relief import DEFAULT_TRUNCATE
-    from .styles.exaggerated import _EPS, scale_weights
-
-    b = int(m.num_scales)
-    if m.source == "image":
-        scales = _image_smoothed(g, inputs["normal"], inputs["mask"], b, m.sigma0, DEFAULT_TRUNCATE)
-    else:
-        scales = g.split(inputs["smoothed_normals"], [3] * (b + 1), axis=1) if b > 0 else [inputs["smoothed_normals"]]
-    eps2 = _EPS * _EPS
-    # n_s = x_s r_s with r_s = rsqrt(max(|x_s|^2, eps^2)) is never written out: every use of n_s is
-    # linear in it (n.l, n (n.l), n_i . proj), so the one-channel r_s scales the one-channel results
-    inv = [_rsqrt_norm(g, x, eps2) for x in scales]
-    lt = _light(g, m, light)
-    k = scale_weights(b, m.lam).double().tolist()
-    ndl = {b: g.op("Mul", [n_dot_l(g, scales[b], lt), inv[b]])}
-    total = g.mul(ndl[b], k[b])
-    if b > 0:
-        lw = _light_weight(g, lt)
-        detail = None
-        for i in range(b):
-            j = i + 1  # the coarser scale
-            if j not in ndl:
-                ndl[j] = g.op("Mul", [n_dot_l(g, scales[j], lt), inv[j]])
-            proj = g.op("Sub", [lw, g.op("Mul", [scales[j], g.op("Mul", [ndl[j], inv[j]])])])
-            # n_i . (proj / |proj|) as (x_i . proj) r_i / |proj|: no unit vector written out
-            rp = _rsqrt_norm(g, proj, eps2)
-            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0, a k_i in the sum's weights
-            ak = float(m.contrast) * k[i] if k[i] > 0 else float(m.contrast)
-            dot = _sum_channels(g, g.op("Mul", [scales[i], proj]), weight=ak)
-            dot = g.op("Mul", [g.op("Mul", [dot, inv[i]]), rp])
-            term = g.clip(dot, -k[i], k[i]) if k[i] > 0 else g.mul(g.clip(dot, -1.0, 1.0), k[i])
-            detail = term if detail is None else g.op("Add", [detail, term])
-        assert detail is not None
-        if m.arm is None:  # r = 1: the weights already sum to 1
-            total = g.op("Add", [total, detail])
-        else:  # styles.exaggerated: renormalised over the terms present
-            rr = _relief_in(g, m, inputs, arm, 0.0, None)
-            num = g.op("Add", [total, g.op("Mul", [rr, detail])])
-            total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
-    a = float(m.ambient)
-    # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add
-    return composite(g, [total], inputs["mask"], m.background, [(0.5 * (1.0 - a), 0.5 * (1.0 - a) + a)])
-
-
-def _relief_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+def relief_module(g: Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    """The graph of :class:`~torch_arelief.ApparentRelief`."""
     return descriptor(g, inputs["normal"], inputs["convexity"], inputs["mask"], m.sigma, m.scale, m.truncate)
 
 
-def _curvedness_module(g: _Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+def curvedness_module(g: Graph, m: Any, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    """The graph of :class:`~torch_arelief.Curvedness`."""
     return curvedness(g, inputs["normal"], inputs["mask"], m.sigma, m.truncate)
 
 
-def _builders() -> dict[type, Callable[..., str]]:
-    from .relief import ApparentRelief, Curvedness
-    from .styles.cel import CelShading
-    from .styles.counter import CounterShading
-    from .styles.exaggerated import ExaggeratedShading
-    from .styles.lambert import LambertShading
-    from .styles.xtoon import XToonShading
-
-    return {CelShading: _cel, LambertShading: _lambert, XToonShading: _xtoon, CounterShading: _counter,
-            ExaggeratedShading: _exaggerated, ApparentRelief: _relief_module, Curvedness: _curvedness_module}
+#: A graph builder: ``(graph, module, inputs, light input or None, arm input or None) -> output name``;
+#: it raises :class:`Unsupported` for a configuration it does not write.
+Builder = Callable[[Graph, Any, "dict[str, str]", "str | None", "str | None"], str]
 
 
-def _uses_curvedness(module: Any) -> bool:
-    from .relief import ApparentRelief, Curvedness
-    from .styles.cel import CelShading
-    from .styles.counter import CounterShading
-    from .styles.exaggerated import ExaggeratedShading
-    from .styles.xtoon import XToonShading
+def build_model(module: Any, build: Builder | None, fields: Sequence[str], output: str, *, opset: int,
+                arm_input: bool, light_input: bool, out_channels: int, uses_curvedness: bool,
+                strips: bool = True) -> Any:
+    """The ``onnx.ModelProto`` of ``module``'s forward written by ``build``, or ``None`` when there is
+    no builder or it does not write this configuration.
 
-    if isinstance(module, ExaggeratedShading):
-        return module.arm is not None
-    return isinstance(module, (CelShading, XToonShading, CounterShading, ApparentRelief, Curvedness))
-
-
-def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, arm_input: bool,
-                light_input: bool, out_channels: int, strips: bool = True) -> Any:
-    """The ``onnx.ModelProto`` of ``module``'s forward, or ``None`` when this builder does not write it.
-
-    ``fields`` are the G-buffer inputs in graph order; ``out_channels`` is the
+    ``fields`` are the G-buffer inputs in graph order; ``uses_curvedness`` says whether the graph
+    filters ``m n`` (then its sum stands for the finiteness test of ``n`` and ``m``); ``out_channels`` is the
     output's channel count (from a torch run, so the declared shape is right).
     ``strips=False`` writes the curvedness with one-channel convolutions
     (:func:`curvedness_core`) instead of strips: for runtimes without NCHWc
@@ -913,10 +765,9 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     import onnx.helper as oh
     from onnx import TensorProto
 
-    build = _builders().get(type(module))
     if build is None or opset < MIN_OPSET:
         return None
-    g = _Graph(opset, strips=strips)
+    g = Graph(opset, strips=strips)
     chans = {"normal": 3, "convexity": 2, "mask": 1}
     inputs = {f: f for f in fields}
     graph_inputs = []
@@ -932,7 +783,7 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
     if arm_input:
         c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
         graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
-    def branch(sub: _Graph) -> list[str]:
+    def branch(sub: Graph) -> list[str]:
         ins = dict(inputs)
         if not sub.finite:
             _policy_exact(sub, ins)
@@ -940,7 +791,7 @@ def build_model(module: Any, fields: Sequence[str], output: str, *, opset: int, 
 
     # one If for the whole frame: the sums of every input decide whether it is finite
     check = [inputs[f] for f in fields] + ([light] if light else []) + ([arm] if arm else [])
-    if "normal" in fields and "mask" in fields and _uses_curvedness(module):
+    if "normal" in fields and "mask" in fields and uses_curvedness:
         # m n, which the curvedness needs anyway, computed before the If: its sum is finite only
         # where both are (NaN * 0 and inf * 0 are NaN), so it replaces the sums of n and m
         mn = g.op("Mul", ["normal", "mask"])

@@ -32,9 +32,10 @@ from torch import nn
 
 from .checks import (
     MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
-    check_tensor, check_unit_values, clean_values, tracing,
+    check_tensor, check_unit_values, clean_values, full_precision, tracing,
 )
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
+from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
 
 __all__ = [
     "ARM",
@@ -114,7 +115,8 @@ def _check_texture(texture: Any, name: str = "texture") -> torch.Tensor:
     return texture
 
 
-def _check_mode(mode: Any) -> str:
+def check_mode(mode: Any) -> str:
+    """An ARM lookup interpolation: ``"bilinear"``, ``"nearest"`` or ``"bicubic"`` (``grid_sample``'s modes)."""
     if mode not in _MODES:
         raise ParameterError(f"mode: expected one of {_MODES}, got {mode!r}")
     return mode
@@ -150,8 +152,6 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
         )
     if not tex.is_floating_point():
         raise DTypeError(f"arm: expected a floating-point texture, got dtype {tex.dtype}")
-    if tex.dtype != s.dtype:
-        raise DTypeError(f"arm has dtype {tex.dtype} but S has dtype {s.dtype}; cast one of them")
     if tex.device != s.device:
         raise DeviceError(f"arm is on {tex.device} but S is on {s.device}; move them to one device")
     check_not_meta(S=s, arm=tex)
@@ -170,6 +170,7 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------ functions
+@full_precision
 def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilinear") -> torch.Tensor:
     """Look the descriptor up in an ARM: ``r = ARM(S)``.
 
@@ -178,8 +179,8 @@ def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilin
             Values outside ``[-1, 1]^2`` read the border texels; NaN/inf read
             the centre (``S = 0``, what background pixels hold).
         arm: an :class:`ARM`, or a texture ``(C, h, w)`` shared by the batch, or
-            ``(B, C, h, w)`` one per item; ``C`` in {1, 3, 4}; same dtype and
-            device as ``s``.
+            ``(B, C, h, w)`` one per item; ``C`` in {1, 3, 4}; on ``s``'s device (any
+            floating dtype: the lookup runs in float32, or float64 when either is).
         mode: ``"bilinear"`` (default), ``"nearest"`` or ``"bicubic"``
             (``grid_sample`` modes).
 
@@ -194,14 +195,18 @@ def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilin
         >>> arm_lookup(torch.zeros(2, 2, 5, 7), arm).shape
         torch.Size([2, 1, 5, 7])
     """
-    mode = _check_mode(mode)
+    mode = check_mode(mode)
     tex = _lookup_texture(s, arm)
+    if tex.dtype != s.dtype:  # the precision policy: both in the compute dtype (float64 when either is)
+        dtype = torch.promote_types(tex.dtype, s.dtype)
+        s, tex = s.to(dtype), tex.to(dtype)
     if tex.shape[0] == 1 and s.shape[0] != 1:
         tex = tex.expand(s.shape[0], -1, -1, -1)
     grid = _descriptor_to_grid(clean_values(s))
     return F.grid_sample(tex, grid, mode=mode, padding_mode="border", align_corners=True)
 
 
+@full_precision
 def relief_value(
     normal: torch.Tensor,
     convexity: torch.Tensor,
@@ -234,8 +239,6 @@ def relief_value(
         >>> relief_value(n, torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 8, 8), ARM.preset("relief", 16)).shape
         torch.Size([1, 1, 8, 8])
     """
-    from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
-
     s = apparent_relief(
         normal, convexity, mask,
         DEFAULT_SIGMA if sigma is None else sigma,
@@ -366,7 +369,7 @@ class ARM(nn.Module):
                 _check_texture(texture[i], f"texture[{i}]")
         else:
             _check_texture(texture)
-        self.mode = _check_mode(mode)
+        self.mode = check_mode(mode)
         if isinstance(texture, nn.Parameter):
             self.texture = texture
         elif learnable:
@@ -682,7 +685,7 @@ class ARMLookup(nn.Module):
 
     def __init__(self, arm: "ARM | torch.Tensor | None" = None, *, mode: str = "bilinear") -> None:
         super().__init__()
-        self.mode = _check_mode(mode)
+        self.mode = check_mode(mode)
         if arm is not None and not isinstance(arm, ARM):
             arm = ARM(arm)
         self.arm = arm

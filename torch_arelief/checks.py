@@ -1,13 +1,16 @@
 """Input validation helpers that name what they expected and what they got."""
 from __future__ import annotations
 
+import dataclasses
 import errno
+import functools
 import importlib
 import math
 import os
+import stat
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Sequence
+from typing import Any, Callable, Iterator, ParamSpec, Sequence, TypeVar
 
 import torch
 
@@ -32,6 +35,14 @@ __all__ = [
     "check_image_pixels",
     "check_output_path",
     "check_input_file",
+    "check_pixels",
+    "check_scale",
+    "compute_dtype",
+    "result_dtype",
+    "full_precision",
+    "check_choice",
+    "check_backend",
+    "check_normal_mask",
 ]
 
 # ------------------------------------------------------------------ resource bounds
@@ -53,6 +64,23 @@ MAX_SIGMA = 256.0
 #: A sigma is also at most the image's longer side, or this many pixels on smaller images:
 #: a Gaussian much wider than the image smooths it to a constant (L = 0 everywhere).
 SIGMA_FLOOR = 32.0
+#: Smallest curvedness scale ``L0`` accepted: below it ``1 / L0`` overflows float32 and
+#: ``0 / L0`` is NaN on flat pixels.
+MIN_SCALE = 1e-6
+
+# ------------------------------------------------------------------ eps constants
+# One value each, shared by the torch paths, the fused CPU kernels, the ONNX graphs and the
+# studio's shaders (which receive them from the server).
+
+#: Clamp of every mask-normalised denominator ``G * m`` (curvedness, counter-shading at a scale);
+#: only bites on background pixels, far from the silhouette.
+MASS_EPS = 1e-4
+#: ``|J|`` below it counts as exactly 0 (a plane): the double-``where`` form keeps gradients finite
+#: where ``J = 0``, and unlike ``sqrt(x + eps^2)`` survives ONNX graph optimisation.
+NORM_EPS = 1e-6
+#: Guards the norm of a direction (a light, a projected light, a smoothed normal) in
+#: ``x * rsqrt(max(|x|^2, DIRECTION_EPS^2))``; only bites on degenerate inputs.
+DIRECTION_EPS = 1e-6
 
 
 def _fmt_shape(shape: Sequence[Any]) -> str:
@@ -178,8 +206,13 @@ def require(module: str, extra: str, feature: str) -> ModuleType:
 
 # ------------------------------------------------------------ limits and non-finite policy
 def tracing() -> bool:
-    """True while tracing, exporting or compiling: value checks must not branch on data then."""
-    return bool(torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting())
+    """True while tracing, scripting, exporting (ONNX or ``torch.export``) or compiling.
+
+    The one test of the library: value checks must not branch on data then, and the fused
+    CPU kernels (numba) must not run inside a graph.
+    """
+    return bool(torch.jit.is_tracing() or torch.jit.is_scripting() or torch.onnx.is_in_onnx_export()
+                or torch.compiler.is_compiling() or torch.compiler.is_exporting())
 
 
 def check_not_meta(**tensors: Any) -> None:
@@ -313,10 +346,191 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
         if exc.errno == errno.EACCES:
             raise error(f"{p}: permission denied") from None
         raise error(f"{p}: file not found (no such {what})") from None
-    import stat as _stat
-
-    if _stat.S_ISDIR(st.st_mode):
+    if stat.S_ISDIR(st.st_mode):
         raise error(f"{p}: is a directory, expected a {what} (no such file)")
-    if not _stat.S_ISREG(st.st_mode):
+    if not stat.S_ISREG(st.st_mode):
         raise error(f"{p}: not a regular file, expected a {what}")
     return p
+
+
+# ------------------------------------------------------------------ per-pixel inputs
+#: The channel count of each per-pixel field, as :func:`check_pixels` checks it: a number, ``"C"``
+#: (1, 3 or 4: a relief value or a colour) or ``"3k"`` (a positive multiple of 3: normals at
+#: ``k`` scales, finest first).
+PIXEL_CHANNELS: dict[str, str] = {
+    "normal": "3", "convexity": "2", "mask": "1", "depth": "1", "relief": "C", "S": "2",
+    "smoothed_normals": "3k",
+}
+
+
+def check_pixels(**tensors: Any) -> dict[str, Any]:
+    """Check per-pixel tensors together, once, at the public edge.
+
+    Each one is a 4-D ``(B, C, H, W)`` tensor with its field's channel count
+    (:data:`PIXEL_CHANNELS`; unknown names take any ``C``), the same ``B``, ``H`` and
+    ``W`` across all of them, on one device, not ``meta``; every field but ``mask``
+    is floating point (a mask may be bool or an integer type: it is coverage).
+    ``None`` values are skipped. Returns the bindings ``{"B": ..., "H": ..., "W": ...}``.
+
+    Example:
+        >>> check_pixels(normal=torch.zeros(2, 3, 4, 5), mask=torch.ones(2, 1, 4, 5))
+        {'B': 2, 'H': 4, 'W': 5}
+    """
+    binds: dict[str, Any] = {}
+    first: tuple[str, torch.Tensor] | None = None
+    for name, t in tensors.items():
+        if t is None:
+            continue
+        want = PIXEL_CHANNELS.get(name, "C*")
+        shown = ["B", want.replace("C*", "C"), "H", "W"]
+        check_tensor(t, name)
+        if t.dim() != 4:
+            raise ShapeError(f"{name}: expected a 4-D tensor of shape {_fmt_shape(shown)}, "
+                             f"got {t.dim()}-D shape {tuple(t.shape)}")
+        for key, size in zip(("B", "H", "W"), (t.shape[0], t.shape[2], t.shape[3])):
+            if key in binds and isinstance(binds[key], int) and isinstance(size, int) and binds[key] != size:
+                assert first is not None
+                raise ShapeError(f"{name}: expected shape {_fmt_shape(shown)} with {key} = {binds[key]} as "
+                                 f"{first[0]} {tuple(first[1].shape)}, got {tuple(t.shape)}")
+            binds.setdefault(key, size)
+        c = t.shape[1]
+        if isinstance(c, int):
+            ok = (want == "C*" or (want == "C" and c in (1, 3, 4)) or (want == "3k" and c >= 3 and c % 3 == 0)
+                  or (want.isdigit() and c == int(want)))
+            if not ok:
+                what = {"C": "C = 1, 3 or 4 channels", "3k": "C = 3 (b + 1) channels (a positive multiple of 3)"}.get(
+                    want, f"{want} channels")
+                raise ShapeError(f"{name}: expected shape {_fmt_shape(shown)} with {what}, got {tuple(t.shape)}")
+        if name != "mask" and not t.is_floating_point():
+            raise DTypeError(f"{name}: expected a floating-point tensor, got dtype {t.dtype}")
+        if t.is_complex():
+            raise DTypeError(f"{name}: expected a real tensor, got dtype {t.dtype}")
+        if first is None:
+            first = (name, t)
+        elif t.device != first[1].device:
+            raise DeviceError(f"{name} is on {t.device} but {first[0]} is on {first[1].device}; move them to one device")
+        if t.device.type == "meta":
+            check_not_meta(**{name: t})
+    return binds
+
+
+def check_scale(scale: Any, name: str = "scale") -> float:
+    """The curvedness normalisation ``L0``: a finite number ``>= MIN_SCALE``."""
+    v = check_positive(scale, name)
+    if v < MIN_SCALE:
+        raise ParameterError(f"{name}: expected a number >= {MIN_SCALE:g} (normal change per pixel), got {v:g}")
+    return v
+
+
+# ------------------------------------------------------------------ precision policy
+#: Floating dtypes the library never computes in: inputs in them are computed in float32.
+LOW_PRECISION = (torch.float16, torch.bfloat16)
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def _tensors_of(values: Any) -> Iterator[torch.Tensor]:
+    for v in values:
+        if isinstance(v, torch.Tensor):
+            yield v
+        elif dataclasses.is_dataclass(v) and not isinstance(v, type) and hasattr(v, "extras"):  # a GBuffer
+            for f in dataclasses.fields(v):
+                x = getattr(v, f.name)
+                if isinstance(x, torch.Tensor):
+                    yield x
+            yield from (x for x in v.extras.values() if isinstance(x, torch.Tensor))
+
+
+def compute_dtype(*tensors: torch.Tensor) -> torch.dtype:
+    """The dtype the library computes in for these inputs: float64 when any is float64, else float32."""
+    return torch.float64 if any(t.dtype == torch.float64 for t in tensors) else torch.float32
+
+
+def result_dtype(*tensors: torch.Tensor) -> torch.dtype:
+    """The dtype returned for these inputs: torch's type promotion over the floating ones
+    (bfloat16 alone stays bfloat16; bfloat16 beside float32 is float32); float32 when none is floating."""
+    out: torch.dtype | None = None
+    for t in tensors:
+        if t.is_floating_point():
+            out = t.dtype if out is None else torch.promote_types(out, t.dtype)
+    return torch.float32 if out is None else out
+
+
+def _cast(value: Any, dtype: torch.dtype) -> Any:
+    if isinstance(value, torch.Tensor):
+        return value.to(dtype) if value.is_floating_point() and value.dtype != dtype else value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type) and hasattr(value, "extras"):
+        return value.to(dtype) if value.dtype != dtype else value  # type: ignore[attr-defined]
+    return value
+
+
+def _cast_out(value: Any, dtype: torch.dtype) -> Any:
+    if isinstance(value, torch.Tensor):
+        return value.to(dtype) if value.is_floating_point() and value.dtype != dtype else value
+    if isinstance(value, tuple):
+        return type(value)(*(_cast_out(v, dtype) for v in value)) if hasattr(value, "_fields") else \
+            tuple(_cast_out(v, dtype) for v in value)
+    return value
+
+
+def _autocast_on() -> bool:
+    return torch.is_autocast_enabled("cpu") or torch.is_autocast_enabled("cuda")
+
+
+def full_precision(fn: Callable[P, R]) -> Callable[P, R]:
+    """The precision policy of the public edge, as a decorator that keeps ``fn``'s signature.
+
+    - float16 / bfloat16 inputs are computed in float32 (float64 when any input is float64;
+      mixed dtypes are accepted), with autocast disabled inside, so curvedness, thresholds and
+      ``grid_sample`` (torch 2.13's CPU ``grid_sample`` in half precision is wrong on 34-45 % of
+      samples) never run in half precision;
+    - the result has the dtype torch's type promotion gives the floating inputs
+      (:func:`result_dtype`): a bfloat16 network gets bfloat16 back, float32 G-buffers float32;
+    - the casts are differentiable, so gradients reach low-precision inputs (in their dtype);
+    - float32 / float64 inputs outside autocast, and anything while tracing, pass through untouched
+      (the test is a scan of the arguments: no copy, no context switch).
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        tensors = list(_tensors_of(args)) + list(_tensors_of(kwargs.values()))
+        low = any(t.dtype in LOW_PRECISION for t in tensors)
+        mixed = len({t.dtype for t in tensors if t.is_floating_point()}) > 1
+        if not (low or mixed or _autocast_on()) or tracing():
+            return fn(*args, **kwargs)
+        ct = compute_dtype(*tensors)
+        out_dtype = result_dtype(*(t for t in tensors if t.dim() > 0 or not t.is_floating_point()))
+        args2 = tuple(_cast(a, ct) for a in args)
+        kwargs2 = {k: _cast(v, ct) for k, v in kwargs.items()}
+        with torch.autocast("cpu", enabled=False), torch.autocast("cuda", enabled=False):
+            out = fn(*args2, **kwargs2)  # type: ignore[arg-type]
+        return _cast_out(out, out_dtype)
+
+    return wrapper
+
+
+#: Implementations of the same math that ``backend=`` chooses between, everywhere.
+BACKENDS = ("auto", "fast", "reference")
+
+
+def check_choice(value: Any, name: str, choices: Sequence[str]) -> str:
+    """One of ``choices`` (compared exactly), else :class:`ParameterError` naming them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ParameterError(f"{name}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+def check_backend(backend: Any) -> str:
+    """``backend=``: ``"auto"`` (the fastest that applies), ``"fast"`` (the fused CPU kernels, or an
+    error where they cannot run) or ``"reference"`` (the pure-torch reference)."""
+    return check_choice(backend, "backend", BACKENDS)
+
+
+def check_normal_mask(normal: Any, mask: Any, *, clean: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """``normal (B, 3, H, W)`` floating and ``mask (B, 1, H, W)`` checked together; the mask in the
+    normal's dtype and, with ``clean``, under the non-finite policy (:func:`clean_mask`)."""
+    check_pixels(normal=normal, mask=mask)
+    if mask.dtype != normal.dtype:
+        mask = mask.to(normal.dtype)
+    return normal, clean_mask(mask) if clean else mask

@@ -8,9 +8,9 @@ from typing import Any, Mapping
 import torch
 
 from .checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
-from .errors import DeviceError, DTypeError, ShapeError
+from .errors import DeviceError, DTypeError, ParameterError, ShapeError
 
-__all__ = ["GBuffer"]
+__all__ = ["GBuffer", "unpack"]
 
 
 @dataclass(frozen=True)
@@ -237,3 +237,25 @@ class GBuffer:
             },
             extras={k: torch.cat([g.extras[k] for g in buffers]) for k in keys},
         )
+
+
+def unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[Any, ...]:
+    """The fields ``names`` of a module's positional inputs: ``(gbuffer,)`` (its fields, then its
+    extras), or exactly those tensors in that order. The one unpacking of every module.
+
+    Raises:
+        DTypeError: neither a G-buffer nor ``len(names)`` tensors (a non-tensor among them).
+        ParameterError: a G-buffer without an extra field ``names`` asks for.
+    """
+    if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
+        g = inputs[0]
+        missing = [n for n in names if not hasattr(g, n) and n not in g.extras]
+        if missing:
+            raise ParameterError(f"gbuffer: expected the fields {list(names)}, but extras has no {missing} "
+                                 f"(it has {sorted(g.extras)})")
+        return tuple(getattr(g, n) if hasattr(g, n) else g.extras[n] for n in names)
+    if len(inputs) != len(names):
+        raise DTypeError(f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments")
+    for n, t in zip(names, inputs):
+        check_tensor(t, n)
+    return inputs

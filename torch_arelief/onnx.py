@@ -33,10 +33,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from .checks import check_input_file, check_not_meta, require
+from .checks import check_input_file, require
 from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
                      ShapeError)
+from . import _onnx_graph
 from .gbuffer import GBuffer
+from .image.option import ImageConvexityModel
+from .relief import ApparentRelief, Curvedness
+from .styles.base import StyleBase
+from .styles.registry import STYLES
 
 __all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
            "OPT_LEVELS", "max_opset", "check_opset"]
@@ -85,8 +90,6 @@ def graph_inputs(module: nn.Module) -> tuple[str, ...]:
     """The G-buffer fields a module reads, in graph-input order."""
     names = getattr(module, "gbuffer_inputs", None)
     if names is None:
-        from .relief import Curvedness
-
         names = ("normal", "mask") if isinstance(module, Curvedness) else ("normal", "convexity", "mask")
     return tuple(names)
 
@@ -150,6 +153,21 @@ def _example_inputs(module: nn.Module, fields: Sequence[str], size: tuple[int, i
             t = n.repeat(c // 3, 1, 1)
         out.append(t.unsqueeze(0).repeat(batch, 1, 1, 1).contiguous())
     return out
+
+
+def _graph_builder(module: nn.Module) -> tuple[Any, bool]:
+    """The runtime-shaped builder of ``module`` and whether its graph filters ``m n``: the registry's
+    for a style (its ``onnx`` entry), the descriptor's and the curvedness's own; ``(None, False)``
+    for any other module, and for the image-convexity variant (traced)."""
+    inner = module
+    if type(inner) is ApparentRelief:
+        return _onnx_graph.relief_module, True
+    if type(inner) is Curvedness:
+        return _onnx_graph.curvedness_module, True
+    spec = STYLES.get(getattr(inner, "style_name", ""))
+    if not isinstance(inner, StyleBase) or spec is None or not isinstance(inner, spec.module_class()):
+        return None, False
+    return spec.onnx_builder(), inner.arm is not None
 
 
 def _style_name(module: nn.Module) -> str:
@@ -261,8 +279,6 @@ def _export(
         # neither graph writes the quadric fit (its window would unroll): refuse rather than export another D
         raise ParameterError("method='quadric' image convexity cannot be exported; use method='derivative'")
     if convexity == "image" or (convexity is None and getattr(module, "convexity_source", None) == "image"):
-        from .image.option import ImageConvexityModel
-
         module = ImageConvexityModel(module, depth_input=depth_input)
         style_params["convexity"] = "image"
     fields = graph_inputs(module)
@@ -283,8 +299,6 @@ def _export(
     output = {"ApparentRelief": "relief", "Curvedness": "curvedness"}.get(type(module).__name__, "image")
     model = None
     if graph != "traced":
-        from . import _onnx_graph
-
         try:
             with torch.no_grad():
                 out_channels = int(wrapper(*inputs).shape[1])
@@ -292,9 +306,10 @@ def _export(
             raise
         except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
             raise ExportError(f"running {type(module).__name__} before export failed: {type(exc).__name__}: {exc}") from exc
-        model = _onnx_graph.build_model(module, fields, output, opset=opset, arm_input=arm_input,
+        build, uses_l = _graph_builder(module)
+        model = _onnx_graph.build_model(module, build, fields, output, opset=opset, arm_input=arm_input,
                                         light_input=light_input, out_channels=out_channels,
-                                        strips=bool(strips))
+                                        uses_curvedness=uses_l, strips=bool(strips))
         if model is None and graph == "runtime":
             raise ExportError(f"{type(module).__name__}: no runtime-shaped graph for this module or configuration")
     if model is None:

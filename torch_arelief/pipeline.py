@@ -13,10 +13,14 @@ from torch import nn
 from . import defaults
 from .errors import ParameterError
 from .gbuffer import GBuffer
+from .arm import ARM
+from .styles.base import as_arm
+from .styles.registry import STYLES, style_names, style_spec
 
 __all__ = [
     "SHADING_STYLES",
     "DEFAULT_ARMS",
+    "VIEWS",
     "build_shader",
     "view_camera",
     "rasterize",
@@ -24,86 +28,42 @@ __all__ = [
     "load_arm",
 ]
 
-#: Styles that are a module from G-buffer to image (what ``export`` writes).
-SHADING_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
-#: The ARM each style uses unless told otherwise.
-DEFAULT_ARMS = {"cel": "convexity", "descriptor": "colorcode", "xtoon": "relief",
-                "counter": "relief", "exaggerated": "relief"}
+#: Styles that are a module from G-buffer to image (what ``export`` writes): the registry's names.
+SHADING_STYLES = style_names()
+#: The ARM each style uses unless told otherwise (from the registry).
+DEFAULT_ARMS = {name: spec.arm for name, spec in STYLES.items() if spec.arm is not None}
+#: G-buffer views ``arelief render --style`` also draws (:func:`visualize`); not styles.
+VIEWS = ("normals", "curvature")
 #: The default view of the built-in scene (:data:`torch_arelief.defaults.PITCH_BUILTIN`).
 DEFAULT_PITCH = defaults.PITCH_BUILTIN
 #: The default view of a mesh file (:data:`torch_arelief.defaults.PITCH_MESH`).
 MESH_PITCH = defaults.PITCH_MESH
 
 
-def load_arm(spec: Any, default: str | None = None) -> Any:
-    """An :class:`~torch_arelief.ARM` from a preset name, a PNG path, an ARM or ``None`` (the default)."""
-    from pathlib import Path
-
-    from .arm import ARM, PRESETS
-
+def load_arm(spec: Any, default: str | None = None) -> ARM | None:
+    """An :class:`~torch_arelief.ARM` from a preset name, a PNG path, an ARM, a texture, or ``None``
+    (then ``default``, itself ``None`` or a preset): :func:`~torch_arelief.styles.base.as_arm` with a default."""
     if spec is None:
         spec = default
-    if spec is None or isinstance(spec, ARM):
-        return spec
-    if isinstance(spec, torch.Tensor):
-        return ARM(spec)
-    text = str(spec)
-    if text in PRESETS:
-        return ARM.preset(text)
-    if text.lower().endswith(".png") or Path(text).exists():
-        return ARM.load(text)
-    raise ParameterError(f"arm: expected a preset ({', '.join(PRESETS)}) or a PNG file, got {text!r}")
+    return None if spec is None else as_arm(spec)
 
 
-def build_shader(
-    style: str,
-    *,
-    arm: Any = None,
-    sigma: float | None = None,
-    scale: float | None = None,
-    light: Any = None,
-    background: Any = 1.0,
-    toon: Any = None,
-    contrast: float | None = None,
-    num_scales: int | None = None,
-    temperature: float | None = None,
-    source: str = "gbuffer",
-) -> nn.Module:
-    """The module for ``style``, from a G-buffer to a composited image.
+def build_shader(style: str, **options: Any) -> nn.Module:
+    """The module of the registry's ``style`` (:data:`torch_arelief.styles.STYLES`), from a G-buffer
+    to a composited image.
 
-    Unset parameters keep each module's defaults. ``descriptor`` is cel shading
-    through the colour-code ARM (the paper's Fig. 1b).
+    ``options`` are constructor keywords (``arm``, ``sigma``, ``scale``, ``light``, ``background``,
+    ``toon``, ``temperature``, ``contrast``, ``num_scales``, ``source``, ...); ``None`` keeps the
+    module's default, and keywords a style does not read are ignored, so one set of options (a
+    command line's) serves every style. ``arm`` is anything :func:`~torch_arelief.styles.base.as_arm`
+    reads (a preset, a PNG path, an ARM, a texture); unset, each style's registry ARM.
+
+    Raises:
+        ParameterError: an unknown style; ARMError / ParameterError from the module's own checks.
     """
-    from . import styles
-
-    if style not in SHADING_STYLES:
-        raise ParameterError(f"style: expected one of {', '.join(SHADING_STYLES)}, got {style!r}")
-    kw: dict[str, Any] = {"background": background}
-    if style != "lambert":
-        kw["arm"] = load_arm(arm, DEFAULT_ARMS[style])
-        if sigma is not None:
-            kw["sigma"] = sigma
-        if scale is not None:
-            kw["scale"] = scale
-    if light is not None and style not in ("cel", "descriptor"):
-        kw["light"] = light
-    if style in ("cel", "descriptor"):
-        return styles.CelShading(**kw)
-    if style == "lambert":
-        return styles.LambertShading(**kw)
-    if style == "xtoon":
-        if toon is not None:
-            kw["toon"] = toon
-        return styles.XToonShading(**kw)
-    if style == "counter":
-        if temperature is not None:
-            kw["temperature"] = temperature
-        return styles.CounterShading(**kw)
-    if contrast is not None:
-        kw["contrast"] = contrast
-    if num_scales is not None:
-        kw["num_scales"] = num_scales
-    return styles.ExaggeratedShading(source=source, **kw)
+    spec = style_spec(style)
+    read = set(spec.keywords())
+    return spec.build(**{k: v for k, v in options.items() if k in read})
 
 
 def view_camera(

@@ -31,19 +31,21 @@ only smooths it to a constant.
 """
 from __future__ import annotations
 
-import math
-from typing import Any
+from typing import Any, Mapping
 
+import kornia.filters as KF
 import torch
 from torch import nn
 
+from . import _fast, defaults
 from .checks import (
-    MAX_SIGMA, check_float, check_not_meta, check_positive, check_same_device, check_shape, check_sigma_for_image,
-    check_tensor, clean_mask, clean_values,
+    MASS_EPS, MIN_SCALE, NORM_EPS, check_backend, check_normal_mask, check_pixels, check_positive, check_scale,
+    check_sigma_for_image, clean_values, full_precision,
 )
-from . import defaults
-from .errors import DTypeError, MissingDependencyError, ParameterError
-from .gbuffer import GBuffer
+from .errors import MissingDependencyError, ParameterError
+from .filters import gaussian_kernels1d
+from .gbuffer import GBuffer, unpack
+from .image.option import ConvexityLike, ConvexitySource
 
 __all__ = [
     "gaussian_kernels1d",
@@ -64,66 +66,8 @@ __all__ = [
 DEFAULT_SIGMA = defaults.SIGMA
 #: Default curvedness scale ``L0`` of ``L_n = tanh(L / L0)`` (:data:`torch_arelief.defaults.SCALE`).
 DEFAULT_SCALE = defaults.SCALE
-#: Smallest curvedness scale ``L0`` accepted (what :func:`auto_scale` also floors at).
-MIN_SCALE = 1e-6
 #: Gaussian kernels are truncated at ``ceil(DEFAULT_TRUNCATE * sigma)`` pixels.
 DEFAULT_TRUNCATE = defaults.TRUNCATE
-# Clamp for the normalised-convolution denominator; only bites on background pixels.
-_MASS_EPS = 1e-4
-# |J|^2 below _NORM_EPS^2 counts as exactly 0. The double-where form keeps gradients
-# finite where J = 0 (planes), and unlike `sqrt(x + eps^2)` it survives ONNX graph
-# optimisation, which folds away the addition of tiny constants.
-_NORM_EPS = 1e-6
-# Longest Gaussian kernel radius built (pixels): DEFAULT_TRUNCATE * MAX_SIGMA with room for
-# a larger truncate; bounds the kernels' memory and work before anything is allocated.
-_MAX_RADIUS = int(8 * MAX_SIGMA)
-
-
-def gaussian_kernels1d(
-    sigma: float,
-    truncate: float = DEFAULT_TRUNCATE,
-    *,
-    device: torch.device | str | None = None,
-    dtype: torch.dtype = torch.float32,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The sampled Gaussian and its derivative, as correlation kernels.
-
-    Returns ``(g, d)``, each of shape ``(2r + 1,)`` with ``r = ceil(truncate * sigma)``:
-    ``g`` sums to 1, and correlating a unit ramp ``f(x) = x`` with ``d`` gives
-    exactly 1 (so ``d`` is the derivative of the Gaussian, flipped for correlation).
-
-    Example:
-        >>> g, d = gaussian_kernels1d(1.0)
-        >>> g.shape, round(float(g.sum()), 6)
-        (torch.Size([7]), 1.0)
-    """
-    sigma = check_positive(sigma, "sigma")
-    truncate = check_positive(truncate, "truncate")
-    if truncate * sigma > _MAX_RADIUS:
-        raise ParameterError(
-            f"truncate * sigma: expected a kernel radius of at most {_MAX_RADIUS} pixels, "
-            f"got {truncate:g} * {sigma:g} = {truncate * sigma:g}"
-        )
-    r = max(1, int(math.ceil(truncate * sigma)))
-    x = torch.arange(-r, r + 1, dtype=torch.float64)
-    g = torch.exp(-0.5 * (x / sigma) ** 2)
-    g = g / g.sum()
-    d = x * g
-    d = d / (x * d).sum()
-    return g.to(device=device, dtype=dtype), d.to(device=device, dtype=dtype)
-
-
-def _check_normal_mask(normal: Any, mask: Any, clean: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    b = check_shape(normal, ["B", "3", "H", "W"], "normal")
-    check_float(normal, "normal")
-    check_tensor(mask, "mask")
-    check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
-    check_same_device(normal=normal, mask=mask)
-    check_not_meta(normal=normal, mask=mask)
-    if mask.dtype != normal.dtype:
-        mask = mask.to(normal.dtype)
-    # The non-finite policy: NaN/inf coverage is background; coverage is clamped to [0, 1].
-    return normal, clean_mask(mask) if clean else mask
 
 
 def _check_sigma(sigma: Any, normal: torch.Tensor) -> float:
@@ -140,15 +84,13 @@ def _contain_nonfinite(normal: torch.Tensor, mask: torch.Tensor) -> tuple[torch.
 def _jacobian_norm(smoothed: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """L from the smoothed stack ``[M, F]`` ``(B, 4, H + 2, W + 2)`` (one pixel of zero-padded
     margin); shared by every torch backend, mirrored by the fused CPU kernels."""
-    import kornia.filters as KF
-
-    m = smoothed[:, :1].clamp_min(_MASS_EPS)
+    m = smoothed[:, :1].clamp_min(MASS_EPS)
     n = smoothed[:, 1:] / m
     # normalized=True: the kernel is [-1/2, 0, 1/2] (exact on ramps)
     grad = KF.spatial_gradient(n, mode="diff", order=1, normalized=True)  # (B, 3, 2, H+2, W+2)
     grad = grad[..., 1:-1, 1:-1]
     sq = (grad * grad).sum(dim=(1, 2)).unsqueeze(1)
-    eps2 = _NORM_EPS * _NORM_EPS
+    eps2 = NORM_EPS * NORM_EPS
     lval = torch.where(sq > eps2, torch.sqrt(sq.clamp_min(eps2)), torch.zeros_like(sq))
     return lval * (mask > 0).to(lval.dtype)
 
@@ -157,14 +99,18 @@ def smoothed_stack(
     normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, truncate: float = DEFAULT_TRUNCATE
 ) -> torch.Tensor:
     """``[G * m, G * (m n)]`` on the image grown by one pixel: ``(B, 4, H + 2, W + 2)``."""
-    import kornia.filters as KF
-
     g, _ = gaussian_kernels1d(sigma, truncate, device=normal.device, dtype=normal.dtype)
     x = torch.cat([mask, normal * mask], dim=1)  # (B, 4, H, W)
     x = torch.nn.functional.pad(x, (1, 1, 1, 1))
     return KF.filter2d_separable(x, g[None], g[None], border_type="constant", normalized=False)
 
 
+def _reference(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float) -> torch.Tensor:
+    normal, mask = _contain_nonfinite(normal, mask)
+    return clean_values(_jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask))
+
+
+@full_precision
 def curvedness_reference(
     normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, truncate: float = DEFAULT_TRUNCATE
 ) -> torch.Tensor:
@@ -173,12 +119,31 @@ def curvedness_reference(
     Kept as the ground truth every faster backend is tested against; it is also
     what exports to ONNX and what runs on CUDA.
     """
-    normal, mask = _check_normal_mask(normal, mask)
-    sigma = _check_sigma(sigma, normal)
-    normal, mask = _contain_nonfinite(normal, mask)
-    return clean_values(_jacobian_norm(smoothed_stack(normal, mask, sigma, truncate), mask))
+    normal, mask = check_normal_mask(normal, mask)
+    return _reference(normal, mask, _check_sigma(sigma, normal), check_positive(truncate, "truncate"))
 
 
+def _curvedness(normal: torch.Tensor, mask: torch.Tensor, sigma: float, truncate: float, backend: str) -> torch.Tensor:
+    """:func:`curvedness` on checked inputs (the styles' internal path)."""
+    if backend == "reference":
+        return _reference(normal, mask, sigma, truncate)
+    if backend == "fast":
+        if not _fast.NUMBA_AVAILABLE:
+            raise MissingDependencyError("numba", "fast", "curvedness(backend='fast')")
+        if normal.device.type != "cpu" or normal.dtype not in (torch.float32, torch.float64):
+            raise ParameterError(
+                "backend: 'fast' expected CPU float32/float64 tensors, "
+                f"got {normal.dtype} on {normal.device}; use backend='auto' or 'reference'"
+            )
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
+    if _fast.fast_applicable(normal, mask):
+        # Finite normals far from unit length (1e30) can still overflow the squares: such
+        # pixels count as background (L = 0), like non-finite ones.
+        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
+    return _reference(normal, mask, sigma, truncate)
+
+
+@full_precision
 def curvedness(
     normal: torch.Tensor,
     mask: torch.Tensor,
@@ -207,50 +172,24 @@ def curvedness(
             but double backward is not supported.
 
     Returns:
-        ``(B, 1, H, W)`` normal change per pixel, >= 0, exactly 0 on background.
+        ``(B, 1, H, W)`` normal change per pixel, >= 0, exactly 0 on background; computed in
+        float32 for half-precision inputs and returned in their dtype (:func:`~torch_arelief.checks.full_precision`).
 
     Example:
         >>> n = torch.zeros(1, 3, 16, 16); n[:, 2] = 1
         >>> curvedness(n, torch.ones(1, 1, 16, 16)).abs().max() < 1e-5
         tensor(True)
     """
-    if backend not in ("auto", "fast", "reference"):
-        raise ParameterError(f"backend: expected 'auto', 'fast' or 'reference', got {backend!r}")
-    if backend == "reference":
-        return curvedness_reference(normal, mask, sigma, truncate)
-    from . import _fast
-
-    normal, mask = _check_normal_mask(normal, mask)
+    backend = check_backend(backend)
+    normal, mask = check_normal_mask(normal, mask)
     sigma = _check_sigma(sigma, normal)
     truncate = check_positive(truncate, "truncate")
-    if backend == "fast":
-        if not _fast.NUMBA_AVAILABLE:
-            raise MissingDependencyError("numba", "fast", "curvedness(backend='fast')")
-        if normal.device.type != "cpu" or normal.dtype not in (torch.float32, torch.float64):
-            raise ParameterError(
-                "backend: 'fast' expected CPU float32/float64 tensors, "
-                f"got {normal.dtype} on {normal.device}; use backend='auto' or 'reference'"
-            )
-        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
-    if _fast.fast_applicable(normal, mask):
-        # Finite normals far from unit length (1e30) can still overflow the squares: such
-        # pixels count as background (L = 0), like non-finite ones.
-        return clean_values(_fast.curvedness_fast(normal, mask, sigma, truncate))
-    return curvedness_reference(normal, mask, sigma, truncate)
-
-
-def _check_scale(scale: Any) -> float:
-    scale = check_positive(scale, "scale")
-    if scale < MIN_SCALE:
-        # Below it 1 / scale overflows float32 and 0 / scale is NaN on flat pixels.
-        raise ParameterError(f"scale: expected a number >= {MIN_SCALE:g} (normal change per pixel), got {scale:g}")
-    return scale
+    return _curvedness(normal, mask, sigma, truncate, backend)
 
 
 def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> torch.Tensor:
     """``L_n = tanh(L / scale)``: smooth, monotone, 0 at 0, into ``[0, 1)``; ``scale >= MIN_SCALE``."""
-    scale = _check_scale(scale)
-    return torch.tanh(lval / scale)
+    return torch.tanh(lval / check_scale(scale))
 
 
 def auto_scale(
@@ -271,6 +210,22 @@ def auto_scale(
     return max(MIN_SCALE, factor * float(torch.quantile(fg.float(), quantile)))
 
 
+def _apparent_relief(
+    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float,
+    truncate: float, backend: str,
+) -> torch.Tensor:
+    """:func:`apparent_relief` on checked inputs (the styles' internal path)."""
+    if backend != "reference" and not (torch.is_grad_enabled() and (
+            normal.requires_grad or convexity.requires_grad or mask.requires_grad)):
+        # inference on CPU float32/float64: one fused numba pass (curvedness, tanh, the product with D)
+        if _fast.fast_applicable(normal, mask) and type(convexity) is torch.Tensor and convexity.device.type == "cpu":
+            return _fast.relief_fused(normal, convexity, mask, sigma, scale, truncate)
+    ln = torch.tanh(_curvedness(normal, mask, sigma, truncate, backend) / scale)
+    # Non-finite D (also a float32 value that overflows the descriptor's dtype) counts as planar.
+    return clean_values(convexity.to(ln.dtype)) * ln
+
+
+@full_precision
 def apparent_relief(
     normal: torch.Tensor,
     convexity: torch.Tensor,
@@ -302,52 +257,11 @@ def apparent_relief(
         >>> apparent_relief(n, torch.zeros(1, 2, 8, 8), torch.ones(1, 1, 8, 8)).shape
         torch.Size([1, 2, 8, 8])
     """
-    normal, mask = _check_normal_mask(normal, mask)
-    b = check_shape(normal, ["B", "3", "H", "W"], "normal")
-    check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
-    check_float(convexity, "convexity")
-    check_same_device(normal=normal, convexity=convexity)
-    if backend in ("auto", "fast"):
-        fused = _relief_fused(normal, convexity, mask, sigma, scale, truncate)
-        if fused is not None:
-            return fused
-    lval = curvedness(normal, mask, sigma, truncate=truncate, backend=backend)
-    ln = normalize_curvedness(lval, scale)
-    # Non-finite D (also a float32 value that overflows the descriptor's dtype) counts as planar.
-    conv = clean_values(convexity.to(ln.dtype))
-    return conv * ln
-
-
-def _relief_fused(
-    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float, truncate: float
-) -> torch.Tensor | None:
-    """``S`` in one fused numba pass (:func:`torch_arelief._fast.relief_fused`), or ``None`` where it
-    does not apply: a gradient is wanted (training takes the differentiable curvedness and torch
-    ops), the tensors are not plain CPU float32/float64, numba is missing, or a trace/export runs."""
-    from . import _fast
-
-    if torch.is_grad_enabled() and (normal.requires_grad or convexity.requires_grad or mask.requires_grad):
-        return None
-    if not (_fast.fast_applicable(normal, mask) and type(convexity) is torch.Tensor
-            and convexity.device.type == "cpu" and convexity.is_floating_point()):
-        return None
-    # the reference path's bounds, checked before the kernels run
-    sigma = _check_sigma(sigma, normal)
-    scale = _check_scale(scale)
-    truncate = check_positive(truncate, "truncate")
-    return _fast.relief_fused(normal, convexity, mask, sigma, scale, truncate)
-
-
-def _unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[torch.Tensor, ...]:
-    """Accept ``(gbuffer,)`` or the tensors named in ``names``."""
-    if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
-        g = inputs[0]
-        return tuple(getattr(g, n) for n in names)
-    if len(inputs) != len(names):
-        raise DTypeError(
-            f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments"
-        )
-    return inputs  # type: ignore[return-value]
+    backend = check_backend(backend)
+    check_pixels(normal=normal, convexity=convexity, mask=mask)
+    normal, mask = check_normal_mask(normal, mask)
+    return _apparent_relief(normal, convexity, mask, _check_sigma(sigma, normal), check_scale(scale),
+                            check_positive(truncate, "truncate"), backend)
 
 
 class Curvedness(nn.Module):
@@ -363,35 +277,33 @@ class Curvedness(nn.Module):
         torch.Size([2, 1, 8, 8])
     """
 
+    #: The G-buffer fields :meth:`forward` reads, in order.
+    gbuffer_inputs = ("normal", "mask")
+
     def __init__(self, sigma: float = DEFAULT_SIGMA, *, truncate: float = DEFAULT_TRUNCATE, backend: str = "auto") -> None:
         super().__init__()
         self.sigma = check_positive(sigma, "sigma")
         self.truncate = check_positive(truncate, "truncate")
-        self.backend = backend
+        self.backend = check_backend(backend)
 
-    def forward(self, *inputs: Any) -> torch.Tensor:
-        normal, mask = _unpack(inputs, ("normal", "mask"))
+    def forward(self, *inputs: GBuffer | torch.Tensor) -> torch.Tensor:
+        normal, mask = unpack(inputs, self.gbuffer_inputs)
         return curvedness(normal, mask, self.sigma, truncate=self.truncate, backend=self.backend)
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, truncate={self.truncate}, backend={self.backend!r}"
 
 
-def _apparent_relief_option(cls: Any) -> Any:
-    # Imported here, not at the top: torch_arelief.image imports this module's helpers lazily.
-    from .image.option import convexity_option
-
-    return convexity_option(cls)
-
-
-@_apparent_relief_option
 class ApparentRelief(nn.Module):
     """Module twin of :func:`apparent_relief`.
 
-    ``convexity="auto" | "mesh" | "image"`` (or an :class:`~torch_arelief.image.ImageConvexity`)
-    says where D comes from: the inputs' (``"mesh"``), the normal image's
-    (:func:`~torch_arelief.image.image_convexity`; ``"image"``), or the inputs' when they
-    carry one and the image's otherwise (``"auto"``); see :mod:`torch_arelief.image.option`.
+    Args:
+        sigma, scale, truncate, backend: as :func:`apparent_relief`.
+        convexity: where D comes from (a :class:`~torch_arelief.image.option.ConvexitySource`,
+            held as the ``convexity`` submodule): the inputs' (``"mesh"``), the normal image's
+            (:func:`~torch_arelief.image.image_convexity`; ``"image"``, or an
+            :class:`~torch_arelief.image.ImageConvexity`), or the inputs' when they carry one
+            and the image's otherwise (``"auto"``, the default).
 
     Shape:
         - Input: a :class:`GBuffer`, or ``normal (B, 3, H, W)``,
@@ -405,6 +317,9 @@ class ApparentRelief(nn.Module):
         torch.Size([1, 2, 8, 8])
     """
 
+    #: The G-buffer fields :meth:`forward` reads, in order.
+    gbuffer_inputs = ("normal", "convexity", "mask")
+
     def __init__(
         self,
         sigma: float = DEFAULT_SIGMA,
@@ -412,21 +327,27 @@ class ApparentRelief(nn.Module):
         *,
         truncate: float = DEFAULT_TRUNCATE,
         backend: str = "auto",
+        convexity: ConvexityLike = "auto",
     ) -> None:
         super().__init__()
         self.sigma = check_positive(sigma, "sigma")
-        self.scale = _check_scale(scale)
+        self.scale = check_scale(scale)
         self.truncate = check_positive(truncate, "truncate")
-        self.backend = backend
+        self.backend = check_backend(backend)
+        self.convexity = ConvexitySource(convexity)
 
-    #: The G-buffer fields :meth:`forward` reads, in order.
-    gbuffer_inputs = ("normal", "convexity", "mask")
+    @property
+    def convexity_source(self) -> str:
+        """``"auto"``, ``"mesh"`` or ``"image"``: the mode of the ``convexity`` submodule."""
+        return self.convexity.mode
 
-    def forward(self, *inputs: Any) -> torch.Tensor:
-        normal, convexity, mask = _unpack(inputs, ("normal", "convexity", "mask"))
-        return apparent_relief(
-            normal, convexity, mask, self.sigma, self.scale, truncate=self.truncate, backend=self.backend
-        )
+    def forward(self, *inputs: GBuffer | torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        return self.forward_fields(self.convexity.resolve(inputs, self.gbuffer_inputs, depth, "ApparentRelief"))
+
+    def forward_fields(self, fields: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """``S`` of named tensors with D resolved (``normal``, ``convexity``, ``mask``)."""
+        return apparent_relief(fields["normal"], fields["convexity"], fields["mask"], self.sigma, self.scale,
+                               truncate=self.truncate, backend=self.backend)
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, scale={self.scale}, backend={self.backend!r}"

@@ -1,11 +1,11 @@
-"""``convexity="mesh" | "image" | "auto"`` on every style module: one resolver shared by all.
+"""Where a style's convexity direction D comes from: ``convexity="mesh" | "image" | "auto"``.
 
-:func:`convexity_option` decorates a style module class (one line per style):
-its constructor gains the keyword ``convexity`` and its ``forward`` gets D
-from where that says:
+Every module that reads D (:class:`~torch_arelief.ApparentRelief` and every style of
+:data:`torch_arelief.styles.STYLES` that looks up an ARM) holds one
+:class:`ConvexitySource` as its ``convexity`` submodule:
 
 - ``"mesh"``: the G-buffer's ``convexity`` field (interpolated per-vertex D
-  from the rasterizer, or whatever the source put there), as before;
+  from the rasterizer, or whatever the source put there);
 - ``"image"``: D from the normal image by :func:`~torch_arelief.image.image_convexity`
   (the G-buffer's depth, when non-zero, finds occlusions). The module then takes a
   G-buffer or its tensors *without* ``convexity`` (``normal, mask, ...``) and an
@@ -25,57 +25,35 @@ from where that says:
 
 Pass an :class:`~torch_arelief.image.ImageConvexity` instead of the string to
 choose the camera, pre-smoothing and thresholds of the image path (it implies
-``"image"``). The module keeps it as ``self.image_convexity`` and the mode as
-``self.convexity_source``; :func:`~torch_arelief.onnx.export_onnx` exports the
-image variant of a module in ``"image"`` mode (inputs ``normal``, ``mask`` and
-optionally ``depth``).
+``"image"``). :func:`~torch_arelief.onnx.export_onnx` exports the image variant of
+a module in ``"image"`` mode (inputs ``normal``, ``mask`` and optionally ``depth``).
 """
 from __future__ import annotations
 
-import dataclasses
-import functools
-import inspect
-from typing import Any, Callable, TypeVar
+from typing import Any
 
 import torch
 from torch import nn
 
+from ..checks import tracing
 from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
 from .curvature import ImageConvexity
 
-__all__ = ["convexity_option", "resolve_convexity", "carries_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel"]
+__all__ = ["ConvexitySource", "carries_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel", "ConvexityLike"]
 
 #: Accepted values of ``convexity=`` (or an :class:`ImageConvexity`).
 CONVEXITY_SOURCES = ("auto", "mesh", "image")
-
-T = TypeVar("T", bound=type)
-
-
-def _check_source(convexity: Any) -> tuple[str, ImageConvexity]:
-    if isinstance(convexity, ImageConvexity):
-        return "image", convexity
-    if convexity not in CONVEXITY_SOURCES:
-        raise ParameterError(
-            f"convexity: expected one of {', '.join(map(repr, CONVEXITY_SOURCES))} or an ImageConvexity, "
-            f"got {convexity!r}"
-        )
-    return str(convexity), ImageConvexity()
-
-
-def _has_depth(g: GBuffer) -> bool:
-    from .curvature import _tracing
-
-    return not _tracing() and bool(((g.depth > 0) & (g.mask > 0.5)).any())
+#: What ``convexity=`` accepts: one of :data:`CONVEXITY_SOURCES`, an :class:`ImageConvexity`
+#: (implies ``"image"``) or a :class:`ConvexitySource`.
+ConvexityLike = Any
 
 
 def carries_convexity(g: GBuffer) -> bool:
     """Whether a G-buffer brings its own D: ``extras["curvature"]`` (what the rasterizer and
     ``GBuffer.from_images`` store next to D) or a non-zero ``convexity`` on some foreground
     pixel. Always True while tracing (the choice must not depend on the data in a graph)."""
-    from .curvature import _tracing
-
-    if "curvature" in g.extras or _tracing():
+    if "curvature" in g.extras or tracing():
         return True
 
     def found(step: int) -> bool:
@@ -87,89 +65,103 @@ def carries_convexity(g: GBuffer) -> bool:
     return found(8) or found(1)
 
 
-def resolve_convexity(module: nn.Module, inputs: tuple[Any, ...], depth: torch.Tensor | None) -> tuple[Any, ...]:
-    """The inputs of ``module``'s own forward, with D filled in from the image where its mode says.
+def _has_depth(g: GBuffer) -> bool:
+    return not tracing() and bool(((g.depth > 0) & (g.mask > 0.5)).any())
+
+
+class ConvexitySource(nn.Module):
+    """Resolves a module's inputs to named tensors with D filled in where its mode says.
 
     Args:
-        module: a style module decorated by :func:`convexity_option`.
-        inputs: what its ``forward`` was called with (a G-buffer or tensors).
-        depth: the ``depth=`` keyword (image mode only).
+        source: ``"auto"`` (default), ``"mesh"``, ``"image"``, or an
+            :class:`~torch_arelief.image.ImageConvexity` (implies ``"image"``; holds the
+            camera, pre-smoothing and thresholds of the image path).
 
-    Returns:
-        A tuple to pass on: ``(gbuffer,)`` or the tensors named by ``module.gbuffer_inputs``.
+    Attributes:
+        mode: ``"auto"``, ``"mesh"`` or ``"image"``.
+        image: the :class:`~torch_arelief.image.ImageConvexity` the image path runs
+            (orthographic, no pre-smoothing, unless given).
+
+    Example:
+        >>> src = ConvexitySource("image")
+        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
+        >>> sorted(src.resolve((n, torch.ones(1, 1, 8, 8)), ("normal", "convexity", "mask"), None))
+        ['convexity', 'mask', 'normal']
     """
-    mode = getattr(module, "convexity_source", "mesh")
-    names = tuple(module.gbuffer_inputs)
-    if "convexity" not in names:
-        return inputs
-    if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
-        g = inputs[0]
-        if mode != "image":
-            if carries_convexity(g):
-                return inputs
-            if mode == "mesh":
+
+    def __init__(self, source: ConvexityLike = "auto") -> None:
+        super().__init__()
+        if isinstance(source, ConvexitySource):
+            source = source.image if source.mode == "image" else source.mode
+        if isinstance(source, ImageConvexity):
+            self.mode, self.image = "image", source
+        elif isinstance(source, str) and source in CONVEXITY_SOURCES:
+            self.mode, self.image = source, ImageConvexity()
+        else:
+            raise ParameterError(
+                f"convexity: expected one of {', '.join(map(repr, CONVEXITY_SOURCES))} or an ImageConvexity, "
+                f"got {source!r}"
+            )
+
+    def resolve(self, inputs: tuple[Any, ...], names: tuple[str, ...], depth: torch.Tensor | None,
+                owner: str = "module") -> dict[str, Any]:
+        """The fields ``names`` of ``inputs`` (a G-buffer, or tensors in the order of ``names``,
+        without ``convexity`` when it comes from the image), D included where ``names`` has it.
+
+        Raises:
+            DTypeError: neither a G-buffer nor the expected number of tensors.
+            ParameterError: ``"mesh"`` on inputs without D; ``depth=`` with ``"mesh"``; a G-buffer
+                without an extra field that ``names`` asks for.
+        """
+        if depth is not None and self.mode == "mesh":
+            raise ParameterError("depth= is read only with convexity='image' or 'auto' (D from the normal image)")
+        wants_d = "convexity" in names
+        if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
+            g = inputs[0]
+            missing = [n for n in names if not hasattr(g, n) and n not in g.extras]
+            if missing:
+                raise ParameterError(f"gbuffer: expected the fields {list(names)}, but extras has no {missing} "
+                                     f"(it has {sorted(g.extras)})")
+            fields = {n: getattr(g, n) if hasattr(g, n) else g.extras[n] for n in names}
+            if not wants_d or (self.mode != "image" and carries_convexity(g)):
+                return fields
+            if self.mode == "mesh":
                 raise ParameterError(
-                    f"{type(module).__name__}(convexity='mesh'): expected a G-buffer that carries D "
+                    f"{owner}(convexity='mesh'): expected a G-buffer that carries D "
                     "(extras['curvature'] or a non-zero convexity on the foreground), got one without; "
                     "use convexity='image' or 'auto' (D from its normals), or rasterise a mesh"
                 )
-        if depth is None and _has_depth(g):
-            depth = g.depth
-        d = module.image_convexity(g.normal, g.mask, depth=depth)
-        return (dataclasses.replace(g, convexity=d.to(g.dtype)),)
-    image_names = tuple(n for n in names if n != "convexity")
-    if mode == "mesh" or (mode == "auto" and len(inputs) == len(names)):
-        return inputs
-    if len(inputs) != len(image_names):
-        raise DTypeError(
-            f"convexity='image': expected a GBuffer or {len(image_names)} tensors ({', '.join(image_names)}; "
-            f"depth= as a keyword), got {len(inputs)} arguments"
-        )
-    named = dict(zip(image_names, inputs))
-    named["convexity"] = module.image_convexity(named["normal"], named["mask"], depth=depth)
-    return tuple(named[n] for n in names)
+            if depth is None and _has_depth(g):
+                depth = g.depth
+            fields["convexity"] = self.image(g.normal, g.mask, depth=depth).to(g.dtype)
+            return fields
+        image_names = tuple(n for n in names if n != "convexity")
+        if wants_d and (self.mode == "mesh" or (self.mode == "auto" and len(inputs) == len(names))):
+            expected: tuple[str, ...] = names
+        elif wants_d:
+            expected = image_names
+        else:
+            expected = names
+        if len(inputs) != len(expected):
+            extra = "; depth= as a keyword" if expected is image_names and wants_d else ""
+            raise DTypeError(f"expected a GBuffer or {len(expected)} tensors ({', '.join(expected)}{extra}), "
+                             f"got {len(inputs)} arguments")
+        fields = dict(zip(expected, inputs))
+        if wants_d and "convexity" not in fields:
+            fields["convexity"] = self.image(fields["normal"], fields["mask"], depth=depth)
+        return fields
 
-
-def convexity_option(cls: T) -> T:
-    """Class decorator: add ``convexity=`` to a style module (see the module docstring)."""
-    init: Callable[..., None] = cls.__init__  # type: ignore[misc]
-    forward: Callable[..., Any] = cls.forward  # type: ignore[attr-defined]
-
-    @functools.wraps(init)
-    def __init__(self: nn.Module, *args: Any, convexity: Any = "auto", **kwargs: Any) -> None:
-        init(self, *args, **kwargs)
-        self.convexity_source, self.image_convexity = _check_source(convexity)
-
-    @functools.wraps(forward)
-    def wrapped_forward(self: nn.Module, *inputs: Any, depth: torch.Tensor | None = None, **kwargs: Any) -> Any:
-        if depth is not None and getattr(self, "convexity_source", "mesh") == "mesh":
-            raise ParameterError("depth= is read only with convexity='image' or 'auto' (D from the normal image)")
-        return forward(self, *resolve_convexity(self, inputs, depth), **kwargs)
-
-    sig = inspect.signature(init)
-    params = list(sig.parameters.values())
-    extra = inspect.Parameter("convexity", inspect.Parameter.KEYWORD_ONLY, default="auto")
-    if params and params[-1].kind == inspect.Parameter.VAR_KEYWORD:
-        params.insert(len(params) - 1, extra)
-    else:
-        params.append(extra)
-    __init__.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
-    cls.__init__ = __init__  # type: ignore[misc]
-    cls.forward = wrapped_forward  # type: ignore[attr-defined]
-    cls.__doc__ = (cls.__doc__ or "") + (
-        "\n    Every style module also takes ``convexity=\"auto\" | \"mesh\" | \"image\"`` (or an\n"
-        "    :class:`~torch_arelief.image.ImageConvexity`): where D comes from; see\n"
-        "    :mod:`torch_arelief.image.option`.\n"
-    )
-    return cls
+    def extra_repr(self) -> str:
+        return f"mode={self.mode!r}"
 
 
 class ImageConvexityModel(nn.Module):
-    """A style module fed by normals alone: ``(normal, mask[, depth]) -> D -> style``; what
+    """A module fed by normals alone: ``(normal, mask[, depth]) -> D -> module``; what
     :func:`~torch_arelief.onnx.export_onnx` traces for the image-convexity variant.
 
     Args:
-        module: a style module whose ``gbuffer_inputs`` include ``convexity``.
+        module: a module whose ``gbuffer_inputs`` include ``convexity`` (a style, or
+            :class:`~torch_arelief.ApparentRelief`).
         image_convexity: the image path's settings (default: the module's own).
         depth_input: take ``depth`` as a third input (occlusion boundaries).
     """
@@ -180,7 +172,9 @@ class ImageConvexityModel(nn.Module):
         if "convexity" not in names:
             raise ParameterError(f"{type(module).__name__} reads no convexity; it has no image-convexity variant")
         self.module = module
-        self.image_convexity = image_convexity or getattr(module, "image_convexity", None) or ImageConvexity()
+        source = getattr(module, "convexity", None)
+        own = source.image if isinstance(source, ConvexitySource) else ImageConvexity()
+        self.image_convexity = image_convexity or own
         self.depth_input = bool(depth_input)
         self._names = names
         self.style_name = getattr(module, "style_name", type(module).__name__)
@@ -207,8 +201,4 @@ class ImageConvexityModel(nn.Module):
             named = dict(zip(self.gbuffer_inputs, inputs))
         depth = named.pop("depth", None)
         named["convexity"] = self.image_convexity(named["normal"], named["mask"], depth=depth)
-        args = [named[n] for n in self._names]
-        inner = self.module
-        if getattr(inner, "convexity_source", None) is not None:
-            return type(inner).forward.__wrapped__(inner, *args, **kwargs)  # type: ignore[attr-defined]
-        return inner(*args, **kwargs)
+        return self.module.forward_fields(named, **kwargs)

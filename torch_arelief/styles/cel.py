@@ -9,17 +9,20 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch import nn
 
-from ..checks import check_float, check_not_meta, check_shape, check_same_device, clean_pixels, clean_values
-from ..arm import ARM, arm_lookup, _check_mode
-from ..compose import Background, check_background, composite
-from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, ApparentRelief, _unpack
-from ..image.option import convexity_option
+from .. import _fast
+from .. import _onnx_graph as og
+from ..arm import ARM
+from ..checks import check_pixels, clean_pixels, clean_values, full_precision
+from ..compose import Background, composite
+from ..image.option import ConvexityLike
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE, _check_sigma
+from .base import ARMLike, StyleBase
 
-__all__ = ["cel_shading", "CelShading"]
+__all__ = ["cel_shading", "CelShading", "cel_onnx"]
 
 
+@full_precision
 def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background = 1.0) -> torch.Tensor:
     """The relief value as the pixel, over a background.
 
@@ -41,38 +44,36 @@ def cel_shading(relief: torch.Tensor, mask: torch.Tensor, background: Background
         >>> cel_shading(torch.rand(1, 1, 4, 4), torch.ones(1, 1, 4, 4)).shape
         torch.Size([1, 1, 4, 4])
     """
-    b = check_shape(relief, ["B", "C", "H", "W"], "relief")
-    check_float(relief, "relief")
-    if b["C"] not in (1, 3, 4):
-        from ..errors import ShapeError
-
-        raise ShapeError(f"relief: expected C = 1, 3 or 4 channels, got shape {tuple(relief.shape)}")
-    check_shape(mask, [str(b["B"]), "1", str(b["H"]), str(b["W"])], "mask")
-    check_same_device(relief=relief, mask=mask)
-    check_not_meta(relief=relief, mask=mask)
+    check_pixels(relief=relief, mask=mask)
     relief, mask = clean_pixels(relief, mask.to(relief.dtype))
+    return _cel(relief, mask, background)
+
+
+def _cel(relief: torch.Tensor, mask: torch.Tensor, background: Background) -> torch.Tensor:
+    """:func:`cel_shading` on checked inputs."""
     relief = clean_values(relief, 0.0, 1.0)
-    if b["C"] == 4:
+    if relief.shape[1] == 4:
         mask = mask * relief[:, 3:4]
         relief = relief[:, :3]
     return composite(relief, mask, background)
 
 
-@convexity_option
-class CelShading(nn.Module):
+class CelShading(StyleBase):
     """G-buffer -> ``S`` -> ARM -> cel shading.
 
     Args:
-        arm: an :class:`~torch_arelief.ARM` or a texture ``(C, h, w)``;
-            default ``ARM.preset("convexity")`` (Fig. 1d).
+        arm: the ARM (an :class:`~torch_arelief.ARM`, a preset name, a texture ``(C, h, w)``
+            or a PNG path); default ``ARM.preset("convexity")`` (Fig. 1d).
         sigma: curvedness scale in pixels.
         scale: curvedness normalisation ``L0``.
         background: see :func:`cel_shading`.
         mode: ARM lookup interpolation.
+        convexity: where D comes from (see :class:`~torch_arelief.styles.base.StyleBase`).
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
-          ``convexity (B, 2, H, W)``, ``mask (B, 1, H, W)``.
+          ``convexity (B, 2, H, W)``, ``mask (B, 1, H, W)``; optionally ``arm=``
+          (an ARM or texture replacing the module's for this call).
         - Output: ``(B, C', H, W)`` as :func:`cel_shading`.
 
     Example:
@@ -81,74 +82,72 @@ class CelShading(nn.Module):
         torch.Size([1, 1, 8, 8])
     """
 
+    style_name = "cel"
+
     def __init__(
         self,
-        arm: ARM | torch.Tensor | None = None,
+        arm: ARMLike | None = None,
         sigma: float = DEFAULT_SIGMA,
         scale: float = DEFAULT_SCALE,
         background: Background = 1.0,
         *,
         mode: str = "bilinear",
+        convexity: ConvexityLike = "auto",
+        truncate: float = DEFAULT_TRUNCATE,
+        backend: str = "auto",
     ) -> None:
-        super().__init__()
-        if arm is None:
-            arm = ARM.preset("convexity")
-        elif not isinstance(arm, ARM):
-            arm = ARM(arm)
-        self.arm = arm
-        self.relief = ApparentRelief(sigma, scale)
-        self.background = check_background(background)
-        self.mode = _check_mode(mode)
+        super().__init__(arm="convexity" if arm is None else arm, light=None, background=background, sigma=sigma,
+                         scale=scale, convexity=convexity, mode=mode, truncate=truncate, backend=backend)
 
-    gbuffer_inputs = ("normal", "convexity", "mask")
-    style_name = "cel"
-
-    def forward(self, *inputs: Any, arm: ARM | torch.Tensor | None = None) -> torch.Tensor:
-        """Shade a G-buffer; ``arm`` overrides the held ARM for this call (e.g. a painted one)."""
-        normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
-        if isinstance(normal, torch.Tensor) and isinstance(mask, torch.Tensor):
-            from ..relief import _check_normal_mask
-
-            # The non-finite policy: a pixel whose normal is NaN/inf is background.
-            normal, mask = clean_pixels(*_check_normal_mask(normal, mask), mask_clean=True)
-        use = self.arm if arm is None else arm
-        fused = self._fused(normal, convexity, mask, use)
+    def shade(self, fields: dict[str, torch.Tensor], light: Any, arm: ARMLike) -> torch.Tensor:
+        fused = self._fused(fields, arm)
         if fused is not None:
             return fused
-        s = self.relief(normal, convexity, mask)
-        r = arm_lookup(s, use, mode=self.mode)
-        return cel_shading(r, mask, self.background)
+        return self.shade_relief(fields, self.relief_value(fields, arm), light)
 
-    def _fused(self, normal: Any, convexity: Any, mask: Any, arm: Any) -> torch.Tensor | None:
+    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: Any) -> torch.Tensor:
+        assert relief is not None  # a cel module always holds an ARM
+        return _cel(relief, fields["mask"], self.background)
+
+    def _fused(self, fields: dict[str, torch.Tensor], arm: Any) -> torch.Tensor | None:
         """The one-pass CPU kernel, for inference (nothing needs a gradient), or ``None``.
 
         Same result as the composed ops up to float rounding (covered by tests/test_fast.py).
         """
-        from .. import _fast
-        from ..relief import _check_normal_mask
-
+        normal, convexity, mask = fields["normal"], fields["convexity"], fields["mask"]
         texture = arm.texture if isinstance(arm, ARM) else arm
         if (
             self.mode != "bilinear"
-            or self.relief.backend != "auto"
+            or self.backend != "auto"
             or self.background is None
-            or not isinstance(normal, torch.Tensor)
             or not isinstance(texture, torch.Tensor)
             or texture.dim() != 3
-            or not isinstance(convexity, torch.Tensor)
         ):
             return None
-        tensors = (normal, convexity, mask, texture)
-        if torch.is_grad_enabled() and any(t.requires_grad for t in tensors if isinstance(t, torch.Tensor)):
+        if torch.is_grad_enabled() and any(t.requires_grad for t in (normal, convexity, mask, texture)):
             return None
-        normal, mask = _check_normal_mask(normal, mask, clean=False)  # forward() cleaned them
-        b = check_shape(normal, ["B", "3", "H", "W"], "normal")
-        check_shape(convexity, [str(b["B"]), "2", str(b["H"]), str(b["W"])], "convexity")
         if not (_fast.fast_applicable(normal, mask) and convexity.device.type == "cpu"
-                and texture.device.type == "cpu" and texture.is_floating_point() and convexity.is_floating_point()):
+                and texture.device.type == "cpu" and texture.is_floating_point()):
             return None
-        return _fast.cel_fused(normal, convexity, mask, texture, self.relief.sigma, self.relief.scale,
-                               self.relief.truncate, self.background)
+        return _fast.cel_fused(normal, convexity, mask, texture, _check_sigma(self.sigma, normal), self.scale,
+                               self.truncate, self.background)
 
-    def extra_repr(self) -> str:
-        return f"background={self.background!r}, mode={self.mode!r}"
+
+def cel_onnx(g: og.Graph, m: CelShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    """The runtime-shaped ONNX graph of :class:`CelShading` (:mod:`torch_arelief._onnx_graph`)."""
+    if m.mode != "bilinear":
+        raise og.Unsupported("mode")
+    c = int(m.arm.texture.shape[0])
+    bg = og.bg_values(m.background)
+    if bg is not None and c in (1, 3) and len(bg) in (1, c):
+        # composite folded into the table: out = (r - bg) m + bg, the table holding r - bg
+        bg = bg * c if len(bg) == 1 else bg
+        chans = og.relief_channels(g, inputs, m.arm, m.sigma, m.scale, m.truncate, arm, offset=bg)
+        outs = [g.op("Add", [g.op("Mul", [ch, inputs["mask"]]), g.const(v)]) for ch, v in zip(chans, bg)]
+        return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
+    chans = og.relief_channels(g, inputs, m.arm, m.sigma, m.scale, m.truncate, arm)
+    mask = inputs["mask"]
+    if len(chans) == 4:
+        mask = g.op("Mul", [mask, chans[3]])
+        chans = chans[:3]
+    return og.composite(g, chans, mask, m.background)

@@ -62,26 +62,24 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import kornia.filters as KF
 import torch
-from torch import nn
 
-from ..checks import _as_float, check_positive
-from ..compose import Background, check_background, composite
+from .. import _fast
+from .. import _onnx_graph as og
+from ..checks import MASS_EPS, _as_float, check_positive, full_precision
+from ..compose import Background, composite
 from ..errors import ParameterError, ShapeError
-from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE, gaussian_kernels1d
-from ..image.option import convexity_option
-from .lambert import (
-    DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _colour, _light_buffer, as_arm, light_tensor, n_dot_l,
-    relief_from_tensors, _unpack,
-)
+from ..filters import gaussian_kernels1d
+from ..image.option import ConvexityLike
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
+from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, colour, light_tensor, n_dot_l
 
-__all__ = ["counter_shading", "CounterShading", "counter_intensity", "counter_intensity_at_scale",
+__all__ = ["counter_shading", "CounterShading", "counter_intensity", "counter_intensity_at_scale", "counter_onnx",
            "DEFAULT_SMOOTHING_FACTOR"]
 
 #: :class:`CounterShading`'s default ``smoothing`` in units of the descriptor's ``sigma`` (measured, module docstring).
 DEFAULT_SMOOTHING_FACTOR = 1.5
-# Clamp of the mask-normalised denominators; only bites far outside the silhouette.
-_MASS_EPS = 1e-4
 
 Colour = float | Sequence[float] | torch.Tensor
 
@@ -113,10 +111,6 @@ def counter_intensity_at_scale(
     gradient, nothing is tracing) it runs as numba kernels
     (:func:`torch_arelief._fast.counter_intensity_fused`): the same sums up to rounding.
     """
-    import kornia.filters as KF
-
-    from .. import _fast
-
     tensors = (normal, mask, relief, light)
     if (_fast.fast_applicable(normal, mask) and type(relief) is torch.Tensor and relief.device.type == "cpu"
             and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))):
@@ -129,7 +123,7 @@ def counter_intensity_at_scale(
 
     m = mask
     y = blur(torch.cat([m, normal * m, relief.clamp(0.0, 1.0) * m], dim=1))
-    mass = y[:, :1].clamp_min(_MASS_EPS)
+    mass = y[:, :1].clamp_min(MASS_EPS)
     ns = y[:, 1:4]
     ns = ns * torch.rsqrt((ns * ns).sum(dim=1, keepdim=True).clamp_min(1e-12))
     intensity = counter_intensity(n_dot_l(ns, light), y[:, 4:5] / mass)
@@ -141,7 +135,7 @@ def _colours(colors: tuple[Colour, Colour] | None, ref: torch.Tensor) -> tuple[t
         return ref.new_zeros(1, 1, 1, 1), ref.new_ones(1, 1, 1, 1)
     if not isinstance(colors, (tuple, list)) or len(colors) != 2:
         raise ShapeError(f"colors: expected two colours (dark, light), got {colors!r}")
-    dark, light = _colour(colors[0], "colors[0]", ref), _colour(colors[1], "colors[1]", ref)
+    dark, light = colour(colors[0], "colors[0]", ref), colour(colors[1], "colors[1]", ref)
     if dark.shape[1] != light.shape[1] and 1 not in (dark.shape[1], light.shape[1]):
         raise ShapeError(
             f"colors: expected the same number of channels, got {dark.shape[1]} and {light.shape[1]}"
@@ -149,6 +143,7 @@ def _colours(colors: tuple[Colour, Colour] | None, ref: torch.Tensor) -> tuple[t
     return dark, light
 
 
+@full_precision
 def counter_shading(
     normal: torch.Tensor,
     mask: torch.Tensor,
@@ -186,11 +181,19 @@ def counter_shading(
         >>> out.shape, float(out.max())
         (torch.Size([1, 1, 4, 4]), 0.0)
     """
-    normal, mask, relief = _check_inputs(normal, mask, relief)
     if relief is None:
         raise ShapeError("relief: expected a (B, 1, H, W) tensor, got None")
+    normal, mask, relief = check_style_pixels(normal, mask, relief)
     l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
     s = _check_smoothing(smoothing)
+    t = None if temperature is None else check_positive(temperature, "temperature")
+    return _counter(normal, mask, relief, l, t, colors, background, s)
+
+
+def _counter(normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, l: torch.Tensor,
+             temperature: float | None, colors: tuple[Colour, Colour] | None, background: Background,
+             s: float) -> torch.Tensor:
+    """:func:`counter_shading` on checked inputs and a unit light."""
     if s > 0.0:
         intensity = counter_intensity_at_scale(normal, mask, relief, l, s)
     else:
@@ -198,14 +201,12 @@ def counter_shading(
     if temperature is None:
         v = (intensity > 0.5).to(normal.dtype)
     else:
-        t = check_positive(temperature, "temperature")
-        v = torch.sigmoid((intensity - 0.5) / t)
+        v = torch.sigmoid((intensity - 0.5) / temperature)
     dark, lit = _colours(colors, normal)
     return composite(dark + (lit - dark) * v, mask, background)
 
 
-@convexity_option
-class CounterShading(nn.Module):
+class CounterShading(StyleBase):
     """The full counter-shading pipeline on a G-buffer: descriptor -> ARM -> :func:`counter_shading`.
 
     Args:
@@ -219,6 +220,7 @@ class CounterShading(nn.Module):
             (:func:`counter_shading`); ``None`` (default) is
             ``DEFAULT_SMOOTHING_FACTOR * sigma`` (1.5 times the descriptor's scale);
             ``0`` the per-pixel formula (speckles on scans).
+        convexity, mode: see :class:`~torch_arelief.styles.base.StyleBase`.
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
@@ -234,8 +236,6 @@ class CounterShading(nn.Module):
     """
 
     light: torch.Tensor
-    #: The G-buffer fields :meth:`forward` reads, in order (used by the ONNX export).
-    gbuffer_inputs = ("normal", "convexity", "mask")
     style_name = "counter"
 
     def __init__(
@@ -248,28 +248,68 @@ class CounterShading(nn.Module):
         colors: tuple[Colour, Colour] | None = None,
         background: Background = 1.0,
         smoothing: float | None = None,
+        *,
+        convexity: ConvexityLike = "auto",
+        mode: str = "bilinear",
+        truncate: float = DEFAULT_TRUNCATE,
+        backend: str = "auto",
     ) -> None:
-        super().__init__()
-        self.arm = as_arm(arm)
-        self.sigma = check_positive(sigma, "sigma")
-        self.scale = check_positive(scale, "scale")
-        self.register_buffer("light", _light_buffer(light))
+        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
         self.temperature = None if temperature is None else check_positive(temperature, "temperature")
         _colours(colors, torch.zeros(1))
         self.colors = colors
-        self.background = check_background(background)
         self.smoothing = (DEFAULT_SMOOTHING_FACTOR * self.sigma if smoothing is None
                           else _check_smoothing(smoothing))
 
-    def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
-        normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
-        r = relief_from_tensors(normal, convexity, mask, self.arm if arm is None else arm, self.sigma, self.scale)
-        return counter_shading(
-            normal, mask, r, self.light if light is None else light,
-            temperature=self.temperature, colors=self.colors, background=self.background,
-            smoothing=self.smoothing,
-        )
+    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
+                     light: LightLike) -> torch.Tensor:
+        normal = fields["normal"]
+        if relief is None or relief.shape[1] != 1:
+            got = "none" if relief is None else f"shape {tuple(relief.shape)}"
+            raise ShapeError(f"relief: expected shape (B, 1, H, W) (a 1-channel ARM), got {got}")
+        return _counter(normal, fields["mask"], relief, self.light_for(light, normal), self.temperature,
+                        self.colors, self.background, self.smoothing)
 
     def extra_repr(self) -> str:
         return (f"sigma={self.sigma}, scale={self.scale}, temperature={self.temperature}, "
                 f"smoothing={self.smoothing}")
+
+
+def counter_onnx(g: og.Graph, m: CounterShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    """The runtime-shaped ONNX graph of :class:`CounterShading`."""
+    r = og.relief_in(g, m, inputs, arm, 0.0, 1.0)
+    normal, mask = inputs["normal"], inputs["mask"]
+    smoothing = float(getattr(m, "smoothing", 0.0) or 0.0)
+    if smoothing > 0:
+        # styles.counter.counter_intensity_at_scale: n and r as mask-normalised
+        # averages at the scale, I from them, then I averaged with the same mass
+        kernel = og.gaussian(smoothing, DEFAULT_TRUNCATE)
+        mass = g.clip(og.blur(g, mask, kernel, 0), MASS_EPS, None)  # a Clip fuses into the Conv
+        ns = g.op("Concat", [og.blur(g, g.op("Mul", [c, mask]), kernel, 0)
+                             for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
+        # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
+        ndl = g.op("Mul", [og.n_dot_l(g, ns, og.light_scalars(g, m, light)), og.rsqrt_norm(g, ns, 1e-12)])
+        r = g.op("Div", [og.blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])
+    else:
+        ndl = og.n_dot_l(g, normal, og.light_scalars(g, m, light))
+    d = g.clip(ndl, 0.0, 1.0)
+    # (1 - r) d + r (1 - d) = d + r (1 - 2 d): four passes, not five
+    inten = g.op("Add", [d, g.op("Mul", [r, g.add(g.mul(d, -2.0), 1.0)])])
+    if smoothing > 0:
+        inten_m = og.blur(g, g.op("Mul", [inten, mask]), kernel, 0)
+        if m.temperature is None:  # I / mass > 1/2 as I > mass / 2 (mass > 0): no division
+            v = g.op("Cast", [g.op("Greater", [inten_m, g.mul(mass, 0.5)])], to=1)
+        else:
+            inten = g.op("Div", [inten_m, mass])
+    if m.temperature is None:
+        if smoothing <= 0:
+            v = g.op("Cast", [g.op("Greater", [inten, g.const(0.5)])], to=1)
+    else:
+        v = g.op("Sigmoid", [g.op("Div", [g.sub_(inten, 0.5), g.const(float(m.temperature))])])
+    dark, lit = _colours(m.colors, torch.zeros(1, dtype=torch.float64))
+    dk, lt = dark.flatten().tolist(), lit.flatten().tolist()
+    c = max(len(dk), len(lt))
+    dk, lt = (dk * c if len(dk) == 1 else dk), (lt * c if len(lt) == 1 else lt)
+    # dark + v (lit - dark), folded into the composite's multiply-add
+    return og.composite(g, [v] * c, inputs["mask"], m.background, [(hi - lo, lo) for lo, hi in zip(dk, lt)])

@@ -56,25 +56,28 @@ with the relief ARM 0.71-0.82, above the half-Lambert's 0.44-0.63 on every view.
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Sequence
+
 
 import torch
-from torch import nn
 
-from ..checks import MAX_NUM_SCALES, _as_float, check_int, check_positive, check_range
-from ..compose import Background, check_background, composite
-from ..errors import ParameterError, ShapeError
-from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from ..geometry.smoothing import DEFAULT_IMAGE_SIGMA0, DEFAULT_NUM_SCALES, image_space_smoothed_normals
-from ..image.option import convexity_option
-from .lambert import (
-    DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, _tracing, as_arm, light_tensor,
-    relief_from_tensors, _unpack,
+from .. import _onnx_graph as og
+from ..checks import (
+    DIRECTION_EPS, MAX_NUM_SCALES, _as_float, check_choice, check_int, check_positive, check_range, full_precision,
+    tracing,
 )
+from ..compose import Background, composite
+from ..errors import ParameterError, ShapeError
+from ..geometry.smoothing import DEFAULT_IMAGE_SIGMA0, DEFAULT_NUM_SCALES, image_space_smoothed_normals
+from ..image.option import ConvexityLike
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
+from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, light_tensor
 
 __all__ = [
     "exaggerated_shading",
+    "exaggerated_terms",
     "ExaggeratedShading",
+    "exaggerated_onnx",
     "scale_weights",
     "DEFAULT_CONTRAST",
     "DEFAULT_LAMBDA",
@@ -86,16 +89,16 @@ DEFAULT_CONTRAST = 30.0
 #: Default ``lambda`` of ``k_i ∝ sigma_i^lambda``: negative favours finer scales.
 DEFAULT_LAMBDA = -0.5
 
-# Keeps normalize() finite (and differentiable) where a vector vanishes, e.g. the
-# light projected on a tangent plane it is orthogonal to.
-_EPS = 1e-6
-_SOURCES = ("gbuffer", "image")
+#: Where :class:`ExaggeratedShading` takes its smoothed normals: the G-buffer's
+#: ``extras["smoothed_normals"]`` (object space) or the normal image smoothed in image space.
+SOURCES = ("gbuffer", "image")
 
 
 def _safe_normalize(x: torch.Tensor, dim: int) -> torch.Tensor:
-    # clamp, not `+ eps^2`: ONNX graph optimisation folds away tiny additive constants,
-    # which turned 0/0 on background pixels into NaN in onnxruntime.
-    return x * torch.rsqrt((x * x).sum(dim=dim, keepdim=True).clamp_min(_EPS * _EPS))
+    # Keeps normalize() finite (and differentiable) where a vector vanishes, e.g. the light projected
+    # on a tangent plane it is orthogonal to. clamp, not `+ eps^2`: ONNX graph optimisation folds away
+    # tiny additive constants, which turned 0/0 on background pixels into NaN in onnxruntime.
+    return x * torch.rsqrt((x * x).sum(dim=dim, keepdim=True).clamp_min(DIRECTION_EPS * DIRECTION_EPS))
 
 
 def scale_weights(
@@ -132,6 +135,7 @@ def scale_weights(
     return k.to(device=device, dtype=dtype)
 
 
+@full_precision
 def exaggerated_shading(
     smoothed_normals: torch.Tensor,
     mask: torch.Tensor,
@@ -175,40 +179,54 @@ def exaggerated_shading(
         >>> exaggerated_shading(n, torch.ones(1, 1, 4, 4), light=(0, 0, 1)).shape
         torch.Size([1, 1, 4, 4])
     """
-    normals, mask, relief = _check_inputs(smoothed_normals, mask, relief, normal_name="smoothed_normals", channels="C")
-    channels = int(normals.shape[1])
-    if channels < 3 or channels % 3 != 0:
-        raise ShapeError(
-            f"smoothed_normals: expected 3 (b + 1) channels (a positive multiple of 3), got {channels}"
-        )
-    b = channels // 3 - 1
+    normals, mask, relief = check_style_pixels(smoothed_normals, mask, relief, normal_name="smoothed_normals")
+    b = int(normals.shape[1]) // 3 - 1
     a = check_positive(contrast, "contrast")
     ambient = check_range(ambient, "ambient", 0.0, 1.0)
     k = scale_weights(b, lam, sigmas, device=normals.device, dtype=normals.dtype)
-    bsz, _, h, w = normals.shape
-    n = _safe_normalize(normals.reshape(bsz, b + 1, 3, h, w), dim=2)
-    l = light_tensor(light, normals.device, normals.dtype, batch=bsz).unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
+    l = light_tensor(light, normals.device, normals.dtype, batch=normals.shape[0])
+    return _exaggerated(normals, mask, relief, l, a, k, ambient, background)
+
+
+def exaggerated_terms(
+    smoothed_normals: torch.Tensor, light: torch.Tensor, contrast: float, k: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The two terms of exaggerated shading, ``base = n_b . l`` and ``detail = sum_{i<b} k_i c_i``,
+    each ``(B, 1, H, W)``, from checked smoothed normals, a unit ``(B | 1, 3, 1, 1)`` light and the
+    weights ``k`` (:func:`scale_weights`). ``E = 1/2 + 1/2 (k_b base + r detail) / (k_b + r sum_{i<b} k_i)``
+    (:func:`exaggerated_shading`); the studio's page finishes that sum per stroke."""
+    bsz, ch, h, w = smoothed_normals.shape
+    b = ch // 3 - 1
+    n = _safe_normalize(smoothed_normals.reshape(bsz, b + 1, 3, h, w), dim=2)
+    l = light.unsqueeze(1)  # (B | 1, 1, 3, 1, 1)
     base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
-    total = base
-    if b > 0:
-        coarse = n[:, 1:]
-        lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
-        c = (a * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)  # (B, b, H, W)
-        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
-        kd = k[:b].sum()
-        if relief is None:  # r = 1: the weights already sum to 1
-            total = k[b] * base + detail
-        else:
-            # renormalised over the terms present: r selects the details, it does not dim the base coat
-            rr = relief.clamp_min(0.0)
-            total = (k[b] * base + rr * detail) / (k[b] + rr * kd)
+    if b == 0:
+        return base, torch.zeros_like(base)
+    coarse = n[:, 1:]
+    lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
+    c = (contrast * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)  # (B, b, H, W)
+    return base, (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
+
+
+def _exaggerated(normals: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor | None, l: torch.Tensor,
+                 contrast: float, k: torch.Tensor, ambient: float, background: Background) -> torch.Tensor:
+    """:func:`exaggerated_shading` on checked inputs, a unit light and the scale weights."""
+    b = k.numel() - 1
+    base, detail = exaggerated_terms(normals, l, contrast, k)
+    if b == 0:
+        total = base
+    elif relief is None:  # r = 1: the weights already sum to 1
+        total = k[b] * base + detail
+    else:
+        # renormalised over the terms present: r selects the details, it does not dim the base coat
+        rr = relief.clamp_min(0.0)
+        total = (k[b] * base + rr * detail) / (k[b] + rr * k[:b].sum())
     # a convex combination of terms in [-1, 1]; the clamp only guards rounding at huge r
     image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total).clamp(0.0, 1.0)
     return composite(image, mask, background)
 
 
-@convexity_option
-class ExaggeratedShading(nn.Module):
+class ExaggeratedShading(StyleBase):
     """The full ARM-controlled exaggerated-shading pipeline on a G-buffer.
 
     ``r = ARM(S)`` scales the detail terms of :func:`exaggerated_shading`.
@@ -226,6 +244,8 @@ class ExaggeratedShading(nn.Module):
         sigma0: the finest image-space scale in pixels (``source="image"`` only);
             default ``DEFAULT_IMAGE_SIGMA0`` (3 px, chosen at 512²: scale it with the image).
         background: see :func:`~torch_arelief.composite`.
+        convexity, mode: see :class:`~torch_arelief.styles.base.StyleBase` (``convexity`` only
+            matters with an ARM: without one no D is read).
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer` (with ``extras["smoothed_normals"]``
@@ -257,54 +277,93 @@ class ExaggeratedShading(nn.Module):
         *,
         sigma0: float = DEFAULT_IMAGE_SIGMA0,
         background: Background = 1.0,
+        convexity: ConvexityLike = "auto",
+        mode: str = "bilinear",
+        truncate: float = DEFAULT_TRUNCATE,
+        backend: str = "auto",
     ) -> None:
-        super().__init__()
-        self.arm = None if arm is None else as_arm(arm)
+        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
         self.num_scales = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         self.contrast = check_positive(contrast, "contrast")
         self.lam = _as_float(lam, "lam")
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
-        self.sigma = check_positive(sigma, "sigma")
-        self.scale = check_positive(scale, "scale")
-        self.register_buffer("light", _light_buffer(light))
-        if source not in _SOURCES:
-            raise ParameterError(f"source: expected one of {', '.join(_SOURCES)}, got {source!r}")
-        self.source = source
+        self.source = check_choice(source, "source", SOURCES)
         self.sigma0 = check_positive(sigma0, "sigma0")
-        self.background = check_background(background)
 
     @property
-    def gbuffer_inputs(self) -> tuple[str, ...]:
+    def gbuffer_inputs(self) -> tuple[str, ...]:  # type: ignore[override]
         """The G-buffer fields :meth:`forward` reads, in order (used by the ONNX export)."""
         names = ("normal", "convexity", "mask") if self.arm is not None else ("normal", "mask")
         return names + (("smoothed_normals",) if self.source == "gbuffer" else ())
 
-    def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
-        fields = dict(zip(self.gbuffer_inputs, _unpack(inputs, self.gbuffer_inputs)))
+    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
+                     light: LightLike) -> torch.Tensor:
         normal, mask = fields["normal"], fields["mask"]
         if self.source == "image":
-            normal, mask, _ = _check_inputs(normal, mask)  # the non-finite policy before smoothing
             sn = image_space_smoothed_normals(normal, mask, self.num_scales, self.sigma0)
         else:
             sn = fields["smoothed_normals"]
             expected = 3 * (self.num_scales + 1)
-            if not _tracing() and sn.shape[1] != expected:
+            if not tracing() and sn.shape[1] != expected:
                 raise ShapeError(
                     f"smoothed_normals: expected {expected} channels for num_scales={self.num_scales}, "
                     f"got {sn.shape[1]}"
                 )
-        r = None
-        if self.arm is not None:
-            r = relief_from_tensors(
-                normal, fields["convexity"], mask, self.arm if arm is None else arm, self.sigma, self.scale
-            )
-        return exaggerated_shading(
-            sn, mask, r, self.light if light is None else light,
-            contrast=self.contrast, lam=self.lam, ambient=self.ambient, background=self.background,
-        )
+            sn, mask = check_style_pixels(sn, mask, normal_name="smoothed_normals")[:2]
+        if relief is not None and relief.shape[1] != 1:
+            raise ShapeError(f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
+                             f"(a {relief.shape[1]}-channel ARM)")
+        k = scale_weights(self.num_scales, self.lam, device=sn.device, dtype=sn.dtype)
+        return _exaggerated(sn, mask, relief, self.light_for(light, sn), self.contrast, k, self.ambient,
+                            self.background)
 
     def extra_repr(self) -> str:
         return (
             f"num_scales={self.num_scales}, contrast={self.contrast}, lam={self.lam}, ambient={self.ambient}, "
             f"source={self.source!r}"
         )
+
+
+def exaggerated_onnx(g: og.Graph, m: ExaggeratedShading, inputs: dict[str, str], light: str | None,
+                     arm: str | None) -> str:
+    """The runtime-shaped ONNX graph of :class:`ExaggeratedShading`."""
+    b = int(m.num_scales)
+    if m.source == "image":
+        scales = og.image_smoothed(g, inputs["normal"], inputs["mask"], b, m.sigma0, DEFAULT_TRUNCATE)
+    else:
+        scales = g.split(inputs["smoothed_normals"], [3] * (b + 1), axis=1) if b > 0 else [inputs["smoothed_normals"]]
+    eps2 = DIRECTION_EPS * DIRECTION_EPS
+    # n_s = x_s r_s with r_s = rsqrt(max(|x_s|^2, eps^2)) is never written out: every use of n_s is
+    # linear in it (n.l, n (n.l), n_i . proj), so the one-channel r_s scales the one-channel results
+    inv = [og.rsqrt_norm(g, x, eps2) for x in scales]
+    lt = og.light_scalars(g, m, light)
+    k = scale_weights(b, m.lam).double().tolist()
+    ndl = {b: g.op("Mul", [og.n_dot_l(g, scales[b], lt), inv[b]])}
+    total = g.mul(ndl[b], k[b])
+    if b > 0:
+        lw = og.light_weight(g, lt)
+        detail = None
+        for i in range(b):
+            j = i + 1  # the coarser scale
+            if j not in ndl:
+                ndl[j] = g.op("Mul", [og.n_dot_l(g, scales[j], lt), inv[j]])
+            proj = g.op("Sub", [lw, g.op("Mul", [scales[j], g.op("Mul", [ndl[j], inv[j]])])])
+            # n_i . (proj / |proj|) as (x_i . proj) r_i / |proj|: no unit vector written out
+            rp = og.rsqrt_norm(g, proj, eps2)
+            # k_i clamp(a dot, -1, 1) = clamp(a k_i dot, -k_i, k_i) for k_i > 0, a k_i in the sum's weights
+            ak = float(m.contrast) * k[i] if k[i] > 0 else float(m.contrast)
+            dot = og.sum_channels(g, g.op("Mul", [scales[i], proj]), weight=ak)
+            dot = g.op("Mul", [g.op("Mul", [dot, inv[i]]), rp])
+            term = g.clip(dot, -k[i], k[i]) if k[i] > 0 else g.mul(g.clip(dot, -1.0, 1.0), k[i])
+            detail = term if detail is None else g.op("Add", [detail, term])
+        assert detail is not None
+        if m.arm is None:  # r = 1: the weights already sum to 1
+            total = g.op("Add", [total, detail])
+        else:  # styles.exaggerated: renormalised over the terms present
+            rr = og.relief_in(g, m, inputs, arm, 0.0, None)
+            num = g.op("Add", [total, g.op("Mul", [rr, detail])])
+            total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
+    a = float(m.ambient)
+    # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add
+    return og.composite(g, [total], inputs["mask"], m.background, [(0.5 * (1.0 - a), 0.5 * (1.0 - a) + a)])

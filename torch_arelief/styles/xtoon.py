@@ -25,20 +25,22 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .. import _onnx_graph as og
 from ..checks import (
-    MAX_ARM_SIZE, check_float, check_int, check_not_meta, check_same_device, check_shape, check_tensor, check_unit_values,
-    tracing,
+    MAX_ARM_SIZE, check_choice, check_float, check_int, check_not_meta, check_tensor, check_unit_values,
+    full_precision, tracing,
 )
-from ..compose import Background, check_background, composite
-from ..errors import ARMError, ParameterError, ShapeError
-from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from ..image.option import convexity_option
-from .lambert import (
-    DEFAULT_LIGHT, ARMLike, LightLike, _check_inputs, _light_buffer, as_arm, light_tensor, n_dot_l,
-    relief_from_tensors, _unpack,
-)
+from ..compose import Background, composite
+from ..errors import ARMError, DeviceError, ParameterError, ShapeError
+from ..image.option import ConvexityLike
+from ..imageio import load_image
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
+from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, light_tensor, n_dot_l
 
-__all__ = ["xtoon_shading", "XToonShading", "toon_texture", "load_toon", "TOON_PRESETS"]
+__all__ = ["xtoon_shading", "XToonShading", "toon_texture", "load_toon", "xtoon_onnx", "TOON_PRESETS", "TONES"]
+
+#: What ``tone=`` accepts: ``clamp(n . l, 0, 1)`` or ``(n . l + 1) / 2``.
+TONES = ("unit", "signed")
 
 #: Names accepted by :func:`toon_texture`.
 TOON_PRESETS = ("two-tone", "smooth", "warm-cool", "detail")
@@ -110,8 +112,6 @@ def load_toon(path: str | Path) -> torch.Tensor:
     Raises:
         ParameterError: the file is missing or not a readable image.
     """
-    from ..imageio import load_image
-
     try:
         return load_image(path)
     except ARMError as exc:
@@ -119,8 +119,12 @@ def load_toon(path: str | Path) -> torch.Tensor:
 
 
 def _check_toon(toon: Any) -> torch.Tensor:
-    if isinstance(toon, str):
+    if isinstance(toon, str) and toon in TOON_PRESETS:
         return toon_texture(toon)
+    if isinstance(toon, (str, Path)):
+        if str(toon).lower().endswith(".png") or Path(toon).exists():
+            return load_toon(toon)
+        return toon_texture(str(toon))  # the unknown-name error
     check_tensor(toon, "toon")
     if toon.dim() != 3:
         raise ShapeError(f"toon: expected a 3-D texture of shape (C, h, w), got {toon.dim()}-D shape {tuple(toon.shape)}")
@@ -142,11 +146,10 @@ def _check_toon(toon: Any) -> torch.Tensor:
 def _tone(nl: torch.Tensor, tone: str) -> torch.Tensor:
     if tone == "unit":
         return nl.clamp(0.0, 1.0)
-    if tone == "signed":
-        return (0.5 * (nl + 1.0)).clamp(0.0, 1.0)
-    raise ParameterError(f"tone: expected 'unit' or 'signed', got {tone!r}")
+    return (0.5 * (nl + 1.0)).clamp(0.0, 1.0)
 
 
+@full_precision
 def xtoon_shading(
     normal: torch.Tensor,
     mask: torch.Tensor,
@@ -178,11 +181,19 @@ def xtoon_shading(
         >>> xtoon_shading(n, torch.ones(1, 1, 4, 4), None, (0, 0, 1), "warm-cool").shape
         torch.Size([1, 3, 4, 4])
     """
-    normal, mask, relief = _check_inputs(normal, mask, relief)
+    normal, mask, relief = check_style_pixels(normal, mask, relief)
     tex = _check_toon(toon)
-    check_same_device(normal=normal, toon=tex)
-    tex = tex.to(normal.dtype)
+    if tex.device != normal.device:
+        raise DeviceError(f"toon is on {tex.device} but normal is on {normal.device}; move them to one device")
+    tone = check_choice(tone, "tone", TONES)
     l = light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0])
+    return _xtoon(normal, mask, relief, l, tex, background, tone)
+
+
+def _xtoon(normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor | None, l: torch.Tensor,
+           tex: torch.Tensor, background: Background, tone: str) -> torch.Tensor:
+    """:func:`xtoon_shading` on checked inputs, a unit light and a checked toon texture."""
+    tex = tex.to(normal.dtype)
     t = _tone(n_dot_l(normal, l), tone)
     r = torch.ones_like(t) if relief is None else relief.clamp(0.0, 1.0)
     # grid_sample: x = -1 is the left column, y = -1 the top row (= detail 1).
@@ -194,22 +205,22 @@ def xtoon_shading(
     return composite(image, mask, background)
 
 
-@convexity_option
-class XToonShading(nn.Module):
+class XToonShading(StyleBase):
     """The full X-Toon pipeline on a G-buffer: descriptor -> ARM -> detail -> toon lookup.
 
     ``r = ARM(S)`` with ``S = apparent_relief(normal, convexity, mask, sigma, scale)``,
     then :func:`xtoon_shading` with detail ``r``.
 
     Args:
-        arm: an :class:`~torch_arelief.ARM` or the name of one of its presets
-            (a 1-channel ARM: its value is the detail).
-        toon: ``(C, h, w)`` texture or preset name. Stored as a buffer; pass an
+        arm: the ARM (an :class:`~torch_arelief.ARM`, a preset name, a texture or a PNG path;
+            1 channel: its value is the detail).
+        toon: ``(C, h, w)`` texture, preset name or PNG path. Stored as a buffer; pass an
             ``nn.Parameter`` to learn it.
         sigma, scale: the descriptor's curvedness scale (pixels) and ``L0``.
         light: default light (overridable per call).
         background: see :func:`~torch_arelief.composite`.
         tone: ``"unit"`` or ``"signed"`` (see :func:`xtoon_shading`).
+        convexity, mode: see :class:`~torch_arelief.styles.base.StyleBase`.
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
@@ -225,8 +236,7 @@ class XToonShading(nn.Module):
     """
 
     light: torch.Tensor
-    #: The G-buffer fields :meth:`forward` reads, in order (used by the ONNX export).
-    gbuffer_inputs = ("normal", "convexity", "mask")
+    toon: torch.Tensor
     style_name = "xtoon"
 
     def __init__(
@@ -239,29 +249,48 @@ class XToonShading(nn.Module):
         background: Background = 1.0,
         *,
         tone: str = "unit",
+        convexity: ConvexityLike = "auto",
+        mode: str = "bilinear",
+        truncate: float = DEFAULT_TRUNCATE,
+        backend: str = "auto",
     ) -> None:
-        super().__init__()
-        from ..checks import check_positive
-
-        self.arm = as_arm(arm)
+        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
         tex = _check_toon(toon)
         if isinstance(toon, nn.Parameter):
             self.toon = toon
         else:
             self.register_buffer("toon", tex.detach().clone())
-        self.sigma = check_positive(sigma, "sigma")
-        self.scale = check_positive(scale, "scale")
-        self.register_buffer("light", _light_buffer(light))
-        self.background = check_background(background)
-        _tone(torch.zeros(1), tone)
-        self.tone = tone
+        self.tone = check_choice(tone, "tone", TONES)
 
-    def forward(self, *inputs: Any, light: LightLike | None = None, arm: torch.Tensor | None = None) -> torch.Tensor:
-        normal, convexity, mask = _unpack(inputs, self.gbuffer_inputs)
-        r = relief_from_tensors(normal, convexity, mask, self.arm if arm is None else arm, self.sigma, self.scale)
-        return xtoon_shading(
-            normal, mask, r, self.light if light is None else light, self.toon, self.background, tone=self.tone
-        )
+    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
+                     light: LightLike) -> torch.Tensor:
+        normal = fields["normal"]
+        if relief is not None and relief.shape[1] != 1:
+            raise ShapeError(f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
+                             f"(a {relief.shape[1]}-channel ARM; X-Toon's detail is one value)")
+        # the toon is checked per call: a learnable one may leave [0, 1] while training, never become NaN
+        return _xtoon(normal, fields["mask"], relief, self.light_for(light, normal), _check_toon(self.toon),
+                      self.background, self.tone)
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, scale={self.scale}, tone={self.tone!r}, background={self.background}"
+
+
+def xtoon_onnx(g: og.Graph, m: XToonShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
+    """The runtime-shaped ONNX graph of :class:`XToonShading`."""
+    r = og.relief_in(g, m, inputs, arm, 0.0, 1.0)
+    nl = og.n_dot_l(g, inputs["normal"], og.light_scalars(g, m, light))
+    t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
+    # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
+    gx = g.sub_(g.mul(t, 2.0), 1.0)
+    gy = g.sub_(1.0, g.mul(r, 2.0))
+    c = int(m.toon.shape[0])
+    bg = og.bg_values(m.background)
+    if bg is not None and len(bg) in (1, c):
+        # the background folded into the table (it holds v - bg): out = m (v - bg) + bg
+        bg = bg * c if len(bg) == 1 else bg
+        chans = og.lookup(g, og.baked_table(g, m.toon, offset=bg), gx, gy)
+        return og.composite(g, chans, inputs["mask"], m.background, [(1.0, v) for v in bg])
+    chans = og.lookup(g, og.baked_table(g, m.toon), gx, gy)
+    return og.composite(g, chans, inputs["mask"], m.background)

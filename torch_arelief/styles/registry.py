@@ -1,0 +1,161 @@
+"""The style registry: one entry per style, and everything else derives from it.
+
+``STYLES`` maps a style's name to its :class:`StyleSpec`: the module class, its
+default ARM, what it reads, its defaults, its ONNX builder, its studio shader and
+whether :func:`~torch_arelief.train.fit_arm` supports it. The command line's
+choices (``render``, ``animate``, ``batch``, ``export``, ``studio``), the pipeline
+(:func:`torch_arelief.pipeline.build_shader`), the studio (server and page, through
+its ``/api/config``), :func:`~torch_arelief.train.fit_arm` and
+:func:`~torch_arelief.onnx.export_onnx` read this table.
+
+**A new style** is one module in ``torch_arelief/styles/`` (a :class:`~torch_arelief.styles.base.StyleBase`
+subclass with its functional form and, where it has one, its ONNX builder) and one
+entry here, plus its studio shader in ``torch_arelief/styles/glsl/NAME.glsl``.
+
+This module imports neither torch nor the style modules: the command line builds its
+parsers from it cheaply, and :meth:`StyleSpec.module_class` imports a style on first use.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Callable, Mapping
+
+from ..errors import ParameterError
+
+__all__ = ["StyleSpec", "STYLES", "style_spec", "style_names", "GLSL_DIR"]
+
+#: The folder of the studio's per-style shaders (package data).
+GLSL_DIR = Path(__file__).with_name("glsl")
+
+
+def _resolve(path: str) -> Any:
+    """``"package.module:attribute"`` -> the attribute (the style modules are imported on first use)."""
+    module, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+@dataclass(frozen=True)
+class StyleSpec:
+    """One style of the registry.
+
+    Attributes:
+        name: the style's name (``--style NAME``, ``build_shader(NAME)``, the studio's menu).
+        summary: one line for ``--help`` and the docs.
+        module: ``"package.module:Class"`` of its :class:`~torch_arelief.styles.base.StyleBase` subclass.
+        arm: the ARM preset it uses unless told otherwise (``None``: it reads no ARM).
+        reads: the G-buffer fields it needs beyond ``normal`` and ``mask`` (``"convexity"``,
+            ``"smoothed_normals"``): what a renderer must provide.
+        light: whether it reads a light.
+        defaults: constructor keywords that make this entry (``descriptor`` is cel shading
+            with the colour-code ARM).
+        options: the further :func:`~torch_arelief.pipeline.build_shader` keywords it takes
+            (``toon``, ``temperature``, ``contrast``, ...), by constructor name.
+        onnx: ``"package.module:function"`` of its runtime-shaped ONNX builder, or ``None``
+            (the export then traces the torch graph).
+        glsl: its studio shader's file name in :data:`GLSL_DIR`, or ``None``.
+        fit: whether :func:`~torch_arelief.train.fit_arm` recovers an ARM from its pictures.
+        fit_defaults: the constructor keywords of the module ``fit_arm`` differentiates through
+            (counter-shading fits the paper's per-pixel formula, ``smoothing=0``).
+    """
+
+    name: str
+    summary: str
+    module: str
+    arm: str | None
+    reads: tuple[str, ...] = ()
+    light: bool = True
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    options: tuple[str, ...] = ()
+    onnx: str | None = None
+    glsl: str | None = None
+    fit: bool = False
+    fit_defaults: Mapping[str, Any] = field(default_factory=dict)
+
+    def module_class(self) -> type:
+        """The style's module class (imports its module on first use)."""
+        return _resolve(self.module)  # type: ignore[no-any-return]
+
+    def onnx_builder(self) -> Callable[..., str] | None:
+        """Its ONNX graph builder, or ``None``."""
+        return None if self.onnx is None else _resolve(self.onnx)
+
+    def glsl_source(self) -> str | None:
+        """Its studio shader's source text, or ``None``."""
+        return None if self.glsl is None else (GLSL_DIR / self.glsl).read_text(encoding="utf-8")
+
+    def keywords(self) -> tuple[str, ...]:
+        """The :func:`~torch_arelief.pipeline.build_shader` keywords it reads."""
+        common = ("background", "convexity")
+        if self.arm is not None:
+            common += ("arm", "sigma", "scale")
+        if self.light:
+            common += ("light",)
+        return common + self.options
+
+    def build(self, **kwargs: Any) -> Any:
+        """Its module with :attr:`defaults` and the given keywords (``None`` values keep the
+        module's defaults).
+
+        Raises:
+            ParameterError: a keyword this style does not read.
+        """
+        allowed = set(self.keywords())
+        unknown = sorted(k for k, v in kwargs.items() if v is not None and k not in allowed)
+        if unknown:
+            raise ParameterError(f"{self.name}: does not read {', '.join(unknown)} "
+                                 f"(it reads {', '.join(sorted(allowed))})")
+        kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None}}
+        if self.arm is not None and kw.get("arm") is None:
+            kw["arm"] = self.arm
+        return self.module_class()(**kw)
+
+
+def _entry(spec: StyleSpec) -> tuple[str, StyleSpec]:
+    return spec.name, spec
+
+
+#: Every style, by name, in menu order.
+STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
+    _entry(StyleSpec(
+        "cel", "cel shading: the relief value is the pixel (Fig. 1c/1d)",
+        "torch_arelief.styles.cel:CelShading", arm="convexity", reads=("convexity",), light=False,
+        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", fit=True)),
+    _entry(StyleSpec(
+        "descriptor", "the descriptor S as colour: cel shading through the colour-code ARM (Fig. 1b)",
+        "torch_arelief.styles.cel:CelShading", arm="colorcode", reads=("convexity",), light=False,
+        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl")),
+    _entry(StyleSpec(
+        "lambert", "plain diffuse shading, the reference the stylised shadings are compared with",
+        "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"),
+        onnx="torch_arelief.styles.lambert:lambert_onnx", glsl="lambert.glsl")),
+    _entry(StyleSpec(
+        "xtoon", "X-Toon: a toon texture indexed by tone and detail = the relief value",
+        "torch_arelief.styles.xtoon:XToonShading", arm="relief", reads=("convexity",),
+        options=("toon", "tone"), onnx="torch_arelief.styles.xtoon:xtoon_onnx", glsl="xtoon.glsl", fit=True)),
+    _entry(StyleSpec(
+        "counter", "counter-shading: the relief value swaps light and shadow (Fig. 2b)",
+        "torch_arelief.styles.counter:CounterShading", arm="relief", reads=("convexity",),
+        options=("temperature", "colors", "smoothing"), onnx="torch_arelief.styles.counter:counter_onnx",
+        glsl="counter.glsl", fit=True, fit_defaults={"smoothing": 0.0})),
+    _entry(StyleSpec(
+        "exaggerated", "ARM-controlled exaggerated shading over smoothed normals (Fig. 2c)",
+        "torch_arelief.styles.exaggerated:ExaggeratedShading", arm="relief",
+        reads=("convexity", "smoothed_normals"), options=("contrast", "num_scales", "source", "lam", "ambient"),
+        onnx="torch_arelief.styles.exaggerated:exaggerated_onnx", glsl="exaggerated.glsl")),
+]))
+
+
+def style_names(*, fit: bool = False) -> tuple[str, ...]:
+    """The registry's names in menu order (``fit=True``: those :func:`~torch_arelief.train.fit_arm` supports)."""
+    return tuple(n for n, s in STYLES.items() if s.fit or not fit)
+
+
+def style_spec(name: Any, what: str = "style") -> StyleSpec:
+    """The entry of ``name``, or :class:`~torch_arelief.errors.ParameterError` naming the styles."""
+    spec = STYLES.get(name) if isinstance(name, str) else None
+    if spec is None:
+        raise ParameterError(f"{what}: expected one of {', '.join(STYLES)}, got {name!r}")
+    return spec
