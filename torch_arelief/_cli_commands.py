@@ -12,12 +12,14 @@ import torch
 
 from . import pipeline
 from .checks import (
-    MAX_IMAGE_PIXELS, MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
+    MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
     check_positive, check_sigma_for_image, clean_pixels,
 )
 from .errors import ParameterError
 from .gbuffer import GBuffer
+from .geometry.smoothing import DEFAULT_NUM_SCALES
 from .imageio import save_image
+from .styles.registry import STYLES
 
 # Most bytes a G-buffer file may unpack to (its arrays' total): a small .npz must not
 # inflate into many GB before anything is checked.
@@ -159,26 +161,24 @@ def _check_render_args(args: argparse.Namespace) -> None:
 def cmd_render(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".png",), "-o/--output")
     _check_render_args(args)
-    if args.style not in ("normals", "curvature"):
+    spec = STYLES.get(args.style)  # None: a G-buffer view (pipeline.VIEWS)
+    if spec is not None:
         # Build the shader once up front so a bad --arm, --toon, --contrast, ... fails before rasterising.
         pipeline.build_shader(
             args.style, arm=args.arm, sigma=args.sigma, scale=args.scale, light=_light(args),
             background=args.background, toon=args.toon, contrast=args.contrast,
             num_scales=args.scales, temperature=args.temperature,
         )
-    if args.style in ("normals", "curvature"):
+    if spec is None:
         if args.backend != "torch":
             raise ParameterError(f"--style {args.style} is a G-buffer view; it has no ONNX backend")
         image = pipeline.visualize(_gbuffer_for(args, None), args.style, args.background)
     else:
-        num_scales = None
-        if args.style == "exaggerated":
-            from .geometry.smoothing import DEFAULT_NUM_SCALES
-
-            num_scales = args.scales if args.scales is not None else DEFAULT_NUM_SCALES
+        smoothed = "smoothed_normals" in spec.reads
+        num_scales = (args.scales if args.scales is not None else DEFAULT_NUM_SCALES) if smoothed else None
         gb = _gbuffer_for(args, num_scales)
         source = "gbuffer"
-        if args.style == "exaggerated" and "smoothed_normals" not in gb.extras:
+        if smoothed and "smoothed_normals" not in gb.extras:
             source = "image"  # a saved G-buffer without smoothed normals
         scale = args.scale
         if scale is None and (args.mesh or args.gbuffer or getattr(args, "normal_map", None) or getattr(args, "depth", None)):
@@ -229,19 +229,20 @@ def cmd_export(args: argparse.Namespace) -> int:
     from .onnx import check_opset, export_onnx
 
     check_opset(args.opset)
-    styles = pipeline.SHADING_STYLES if not args.styles else tuple(s.strip() for s in args.styles.split(","))
-    unknown = [s for s in styles if s not in pipeline.SHADING_STYLES]
+    styles = tuple(STYLES) if not args.styles else tuple(s.strip() for s in args.styles.split(","))
+    unknown = [s for s in styles if s not in STYLES]
     if unknown or not styles:
-        raise ParameterError(f"--styles: expected a comma-separated subset of {', '.join(pipeline.SHADING_STYLES)}, "
+        raise ParameterError(f"--styles: expected a comma-separated subset of {', '.join(STYLES)}, "
                              f"got {args.styles!r}")
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"-o/--output: {out} is a file; expected a folder for the .onnx files")
     for style in styles:
         shader = pipeline.build_shader(style)
+        spec = STYLES[style]
         path = export_onnx(shader, out / f"{style}.onnx", opset=args.opset,
-                           arm_input=args.arm_input and style != "lambert", light_input=args.light_input
-                           and style not in ("cel", "descriptor"))
+                           arm_input=args.arm_input and spec.arm is not None,
+                           light_input=args.light_input and spec.light)
         print(path.resolve())
     return 0
 

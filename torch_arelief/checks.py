@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterator, ParamSpec, Sequence, TypeVar
 import torch
 
 from .errors import AReliefError, DeviceError, DTypeError, MissingDependencyError, ParameterError, ShapeError
+from .limits import MAX_ARM_SIZE, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, MAX_NUM_SCALES, MAX_SIGMA, SIGMA_FLOOR  # noqa: F401 - re-exported
 
 __all__ = [
     "check_tensor",
@@ -45,25 +46,9 @@ __all__ = [
     "check_normal_mask",
 ]
 
-# ------------------------------------------------------------------ resource bounds
-# Each bound is checked before any work starts, so a hostile or mistyped number is a
-# typed error in microseconds instead of minutes of work or an allocator crash.
-# The README's "Reliability" section states them and the memory they allow.
+# The resource bounds (MAX_IMAGE_PIXELS, ...) live in limits.py, which imports nothing heavy (the
+# command line checks its arguments against them before importing torch); re-exported here.
 
-#: Most pixels of one image (H * W), and of one render target including supersampling.
-MAX_IMAGE_PIXELS = 4096 * 4096
-#: Longest side of an image, in pixels.
-MAX_IMAGE_SIDE = 16384
-#: Largest ARM (and toon texture) side a preset builds, in texels.
-MAX_ARM_SIZE = 2048
-#: Most smoothed scales ``b`` for exaggerated shading (the incremental object-space
-#: smoothing costs ``2^b`` sparse products, and the coarsest scale is ``2^(b/2)`` times the finest).
-MAX_NUM_SCALES = 8
-#: Largest Gaussian scale of the curvedness and of the image-space smoothing, in pixels.
-MAX_SIGMA = 256.0
-#: A sigma is also at most the image's longer side, or this many pixels on smaller images:
-#: a Gaussian much wider than the image smooths it to a constant (L = 0 everywhere).
-SIGMA_FLOOR = 32.0
 #: Smallest curvedness scale ``L0`` accepted: below it ``1 / L0`` overflows float32 and
 #: ``0 / L0`` is NaN on flat pixels.
 MIN_SCALE = 1e-6

@@ -17,10 +17,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from pathlib import Path
 from typing import Any, Sequence
 
+from . import defaults
+from .cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size, up_axis
 from .errors import AReliefError
+from .styles.registry import style_names
 
 __all__ = ["main", "build_parser"]
 
@@ -29,66 +31,8 @@ __all__ = ["main", "build_parser"]
 # ``run(args) -> int``; add one line here to plug a new command in.
 COMMAND_MODULES: tuple[str, ...] = (".studio.cli", ".batch.cli", ".animation.cli", ".train.cli")
 
-STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature")
-
-
-def _size(text: str) -> tuple[int, int]:
-    """``WIDTHxHEIGHT`` (or a single number for a square) -> ``(H, W)``."""
-    try:
-        if "x" in text.lower():
-            w, h = (int(v) for v in text.lower().split("x"))
-        else:
-            w = h = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
-    from .checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
-
-    if w < 1 or h < 1 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
-        raise argparse.ArgumentTypeError(
-            f"expected sides between 1 and {MAX_IMAGE_SIDE} and at most {MAX_IMAGE_PIXELS} pixels, got {text!r}"
-        )
-    return h, w
-
-
-def _floats(n: int):
-    def parse(text: str) -> tuple[float, ...]:
-        try:
-            vals = tuple(float(v) for v in text.split(","))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}") from None
-        if len(vals) != n:
-            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
-        return vals
-    return parse
-
-
-#: The up axes ``--up`` accepts (as ``torch_arelief.render.camera.UP_AXES``; spelt here so that
-#: parsing the command line imports nothing heavy).
-UP_AXES = ("y", "-y", "z", "-z", "x", "-x")
-
-
-def _up(text: str) -> str:
-    key = text.strip().lower().lstrip("+")
-    if key not in UP_AXES:
-        raise argparse.ArgumentTypeError(
-            f"expected an axis x, y, z, -x, -y or -z (write a negative one as --up=-z), got {text!r}"
-        )
-    return key
-
-
-def _background(text: str) -> float | tuple[float, ...] | None:
-    if text.lower() in ("none", "transparent", "rgba"):
-        return None
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a grey level, R,G,B, or 'none' for RGBA, got {text!r}"
-        ) from None
-    if len(vals) not in (1, 3):
-        raise argparse.ArgumentTypeError(f"expected 1 or 3 values, got {text!r}")
-    return vals[0] if len(vals) == 1 else vals
-
+#: ``render --style``: the registry's styles, then the G-buffer views (``pipeline.VIEWS``).
+STYLES = style_names() + ("normals", "curvature")
 
 class _Parser(argparse.ArgumentParser):
     """Usage errors as one line (exit 2), like the library's own errors, instead of the whole usage."""
@@ -113,26 +57,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("mesh", nargs="?", help="mesh file (OBJ, PLY, STL, OFF, GLB, ...); default: built-in scene")
     r.add_argument("-o", "--output", default="arelief.png", help="output PNG (default: %(default)s)")
-    r.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size (default: 512x512)")
-    r.add_argument("--style", choices=STYLES, default="cel", help="shading style (default: %(default)s)")
+    r.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
+                   help=f"image size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
+    r.add_argument("--style", choices=STYLES, default=defaults.STYLE, help="shading style (default: %(default)s)")
     r.add_argument("--arm", default=None, metavar="PRESET|FILE.png",
                    help="Apparent Relief Map: a preset name (see 'arelief arm --help') or a PNG")
-    r.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
-    r.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 (default: 0.05 for the built-in scene; for a mesh "
+    r.add_argument("--sigma", type=float, default=None,
+                   help=f"curvedness filter scale in pixels (default: {defaults.SIGMA:g})")
+    r.add_argument("--scale", type=float, default=None,
+                   help=f"curvedness normalisation L0 (default: {defaults.SCALE:g} for the built-in scene; for a mesh "
                    "or G-buffer file, twice the median curvedness of the view)")
     r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around the up axis in degrees")
-    r.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default: 10 for a mesh "
-                   "file, a front view; 35 for the built-in scene)")
-    r.add_argument("--up", type=_up, default="y", metavar="AXIS",
+    r.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
+    r.add_argument("--up", type=up_axis, default="y", metavar="AXIS",
                    help="the mesh's up axis: x, y, z, -x, -y or -z, a negative one written --up=-z "
                    "(default: y; z for Z-up scans and CAD files, whose front view then looks from -Y)")
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    r.add_argument("--samples", type=int, default=1,
-                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
-    r.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL",
-                   help="light azimuth and elevation in degrees, camera space (default 30,45)")
-    r.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B|none",
-                   help="background colour, or 'none' for RGBA (default: white)")
+    r.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
+    r.add_argument("--light", type=floats(2), default=None, metavar="AZ,EL",
+                   help=f"light azimuth and elevation in degrees, camera space (default: {LIGHT_HELP})")
+    r.add_argument("--background", type=background_type, default=defaults.BACKGROUND, metavar="GREY|R,G,B|none",
+                   help="background colour, or 'none' for RGBA (default: %(default)s, white)")
     r.add_argument("--toon", default=None, metavar="NAME|FILE.png", help="X-Toon texture (xtoon style)")
     r.add_argument("--contrast", type=float, default=None, help="exaggerated shading contrast a")
     r.add_argument("--scales", type=int, default=None, help="exaggerated shading number of scales b")
@@ -173,22 +118,23 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("gbuffer", help="rasterise a mesh to a G-buffer .npz (for ONNX inference without GL)")
     g.add_argument("mesh", nargs="?", help="mesh file; default: the built-in scene")
     g.add_argument("-o", "--output", required=True, help="output .npz")
-    g.add_argument("--size", type=_size, default=(512, 512), metavar="WxH")
-    g.add_argument("--yaw", type=float, default=0.0)
-    g.add_argument("--pitch", type=float, default=None)
-    g.add_argument("--up", type=_up, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
+    g.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
+                   help=f"image size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
+    g.add_argument("--yaw", type=float, default=0.0, help="camera yaw around the up axis in degrees (default: 0)")
+    g.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
+    g.add_argument("--up", type=up_axis, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    g.add_argument("--samples", type=int, default=1,
-                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
+    g.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
     g.add_argument("--scales", type=int, default=None,
                    help="also rasterise multi-scale smoothed normals (for exaggerated shading)")
 
     e = sub.add_parser("export", help="export every style to ONNX, one .onnx per style")
     e.add_argument("-o", "--output", required=True, help="output folder")
-    e.add_argument("--opset", type=int, default=18)
+    e.add_argument("--opset", type=int, default=18, help="ONNX opset (default: %(default)s)")
     e.add_argument("--arm-input", action="store_true", help="keep the ARM a graph input (no re-export after painting)")
     e.add_argument("--light-input", action="store_true", help="keep the light direction a graph input")
-    e.add_argument("--styles", default=None, help="comma-separated subset of styles")
+    e.add_argument("--styles", default=None,
+                   help=f"comma-separated subset of styles (default: all: {','.join(style_names())})")
 
     sub.add_parser("info", help="print versions and the OpenGL renderer")
 

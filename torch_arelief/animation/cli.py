@@ -5,9 +5,12 @@ import argparse
 import sys
 from typing import Any
 
-__all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
+from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
 
-_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
+from .. import defaults
+from ..styles.registry import style_names
+
+__all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
 
 
 def parse_blend(text: str) -> list[list[float]]:
@@ -36,7 +39,6 @@ def parse_zoom(text: str) -> tuple[float, float]:
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from ..cli import _background, _floats, _size
 
     p = subparsers.add_parser(
         "animate",
@@ -66,19 +68,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         help="blend-shape keyframes, evenly spaced, each one comma-separated weight per target")
     p.add_argument("--frames", type=int, required=True, help="number of frames")
     p.add_argument("--fps", type=float, default=24.0, help="frames per second (default: %(default)s)")
-    p.add_argument("--style", choices=_STYLES, default="cel", help="shading style (default: %(default)s)")
+    p.add_argument("--style", choices=style_names(), default=defaults.STYLE, help="shading style (default: %(default)s)")
     p.add_argument("-o", "--output", required=True,
                    help="out.mp4, out.gif, or a folder ending in '/' for PNG frames (resumes: existing frames are kept)")
-    p.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size (default: 512x512)")
-    p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees")
-    p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default 15)")
-    p.add_argument("--samples", type=int, default=0, help="supersampling sub-samples per pixel (0, 4, 9, ...)")
+    p.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
+                   help=f"image size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
+    p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees (default: 0)")
+    p.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
+    p.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
     p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="Apparent Relief Map")
-    p.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
+    p.add_argument("--sigma", type=float, default=None,
+                   help=f"curvedness filter scale in pixels (default: {defaults.SIGMA:g})")
     p.add_argument("--scale", type=float, default=None,
                    help="curvedness normalisation L0 (default: fitted on the first frame, then kept)")
-    p.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL", help="light azimuth, elevation (deg)")
-    p.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B", help="background colour")
+    p.add_argument("--light", type=floats(2), default=None, metavar="AZ,EL",
+                   help=f"light azimuth, elevation in degrees (default: {LIGHT_HELP})")
+    p.add_argument("--background", type=background_type, default=defaults.BACKGROUND, metavar="GREY|R,G,B",
+                   help="background colour (default: %(default)s, white)")
     p.add_argument("--rings", type=int, default=None, help="curvature fit rings (default 5, libigl's default radius; 1 for coarse meshes)")
     p.add_argument("--smoothing", type=int, default=None, help="curvature tensor smoothing passes (default 0)")
     p.add_argument("--batch", type=int, default=4, help="frames per curvature / raster batch")

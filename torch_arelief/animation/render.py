@@ -15,14 +15,15 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 
+from .. import defaults
 from ..checks import check_int, check_positive
 from ..errors import DTypeError, ParameterError, ShapeError
 from .sequence import MeshSequence
 
 __all__ = ["Animator", "turntable_cameras", "zoom_cameras", "DEFAULT_PITCH"]
 
-#: Pitch of the default animation camera (degrees, looking slightly down).
-DEFAULT_PITCH = 15.0
+#: Pitch of the default animation camera: a mesh's (:data:`torch_arelief.defaults.PITCH_MESH`).
+DEFAULT_PITCH = defaults.PITCH_MESH
 
 
 def turntable_cameras(camera: Any, degrees: float, frames: int) -> list[Any]:

@@ -4,6 +4,11 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from .. import defaults
+from ..cli_types import SAMPLES_HELP, background_type, image_size
+from ..styles.registry import style_names
+from .config import DEFAULT_STYLES
+
 __all__ = ["add_parser", "run"]
 
 EPILOG = """\
@@ -18,7 +23,6 @@ Run it again with the same arguments to finish a killed run; --overwrite redoes 
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from ..cli import _background, _size
 
     p = subparsers.add_parser(
         "batch", help="render many meshes x views x styles into a dataset (resumable, local or Ray)",
@@ -30,24 +34,25 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("inputs", nargs="*", metavar="INPUT", help="mesh files, folders, or .txt/.lst lists of paths")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output folder")
-    p.add_argument("--styles", default="cel,descriptor,xtoon",
-                   help="comma-separated styles (cel, descriptor, lambert, xtoon, counter, exaggerated; "
-                   "default: %(default)s)")
+    p.add_argument("--styles", default=",".join(DEFAULT_STYLES),
+                   help=f"comma-separated styles ({', '.join(style_names())}; default: %(default)s)")
     p.add_argument("--views", type=int, default=4, help="views per mesh drawn from --seed (default: %(default)s)")
     p.add_argument("--cameras", default=None, metavar="FILE.json",
                    help="JSON list of cameras ({yaw, pitch, distance, light} or {eye, target, ...}) instead "
                    "of drawn views")
     p.add_argument("--seed", type=int, default=0, help="seed of the drawn views and lights (default: %(default)s)")
-    p.add_argument("--size", type=_size, default=(256, 256), metavar="WxH", help="image size (default: 256x256)")
+    p.add_argument("--size", type=image_size, default=(256, 256), metavar="WxH", help="image size (default: 256x256)")
     p.add_argument("--gbuffers", action="store_true", help="also write each view's G-buffer .npz "
                    "(as 'arelief gbuffer')")
-    p.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
+    p.add_argument("--sigma", type=float, default=None,
+                   help=f"curvedness filter scale in pixels (default: {defaults.SIGMA:g})")
     p.add_argument("--scale", type=float, default=None,
                    help="curvedness normalisation L0 (default: fitted per view, as 'arelief render')")
     p.add_argument("--arm", default=None, metavar="SPEC|STYLE=SPEC,...",
                    help="ARM preset or PNG for every style, or per style (default: each style's own)")
-    p.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B|none")
-    p.add_argument("--samples", type=int, default=1, help="anti-aliasing sub-samples per pixel (1 = off, 4, 9, ..)")
+    p.add_argument("--background", type=background_type, default=defaults.BACKGROUND, metavar="GREY|R,G,B|none",
+                   help="background colour, or 'none' for RGBA (default: %(default)s, white)")
+    p.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
     p.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     p.add_argument("--scales", type=int, default=None, help="smoothed-normal scales of the exaggerated style")
     p.add_argument("--workers", type=int, default=None,

@@ -6,7 +6,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from .. import defaults
 from ..errors import ParameterError
+from ..styles.registry import STYLES
 from .views import ViewSampler, ViewSpec, specs_to_json
 
 __all__ = ["BatchConfig", "DEFAULT_STYLES"]
@@ -31,7 +33,7 @@ class BatchConfig:
             ``arelief render`` does for a mesh (twice the median curvedness).
         arms: ``{style: preset name or PNG path}``; unset styles take their default ARM.
         background: grey level, RGB, or ``None`` for RGBA.
-        samples: supersampling sub-samples per pixel (0/1 none, or 4, 9, ...).
+        samples: supersampling sub-samples per pixel (1: none, or 4, 9, ...; :data:`torch_arelief.defaults.SAMPLES`).
         projection: ``"perspective"`` or ``"orthographic"`` for drawn views.
         num_scales: smoothed-normal scales of the exaggerated style (default 4).
         cache_dir: the curvature cache folder (default: ``$ARELIEF_CACHE`` or ``~/.cache/torch_arelief``).
@@ -50,7 +52,7 @@ class BatchConfig:
     scale: float | None = None
     arms: tuple[tuple[str, str], ...] = ()
     background: Any = 1.0
-    samples: int = 0
+    samples: int = defaults.SAMPLES
     projection: str = "perspective"
     num_scales: int | None = None
     cache_dir: str | None = None
@@ -94,11 +96,11 @@ class BatchConfig:
         for style, spec in self.arms:
             if style not in self.styles:
                 raise ParameterError(f"--arm: style {style!r} is not rendered (--styles {','.join(self.styles)})")
-            if style == "lambert":
-                raise ParameterError("--arm: the lambert style takes no ARM")
+            if STYLES[style].arm is None:
+                raise ParameterError(f"--arm: the {style} style takes no ARM")
             load_arm(spec)  # unknown preset or unreadable PNG: its own typed error, now
         for style in self.styles:
-            if style != "lambert" and style not in dict(self.arms):
+            if STYLES[style].arm is not None and style not in dict(self.arms):
                 load_arm(None, DEFAULT_ARMS[style])
         return self
 

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import defaults
 from ..errors import ParameterError
 
 __all__ = ["ViewSpec", "ViewSampler", "load_camera_file", "parse_cameras"]
@@ -47,11 +48,11 @@ class ViewSpec:
             :meth:`Camera.look_at` (``eye``, ``target``, ``up``, ``near``, ...).
     """
 
-    light: tuple[float, float] = (30.0, 45.0)
+    light: tuple[float, float] = defaults.LIGHT_ANGLES
     yaw: float = 0.0
-    pitch: float = 35.0
+    pitch: float = defaults.PITCH_MESH
     distance: float = 1.0
-    fov_y: float = 40.0
+    fov_y: float = defaults.FOV
     absolute: tuple[tuple[str, Any], ...] | None = None
 
     def camera(self, mesh: Any, size: tuple[int, int], projection: str = "perspective") -> Any:
@@ -176,7 +177,7 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
         where = f"{source}: camera {i}"
         if not isinstance(entry, dict):
             raise ParameterError(f"{where}: expected a JSON object, got {entry!r}")
-        light = _light(entry["light"], f"{where}.light") if "light" in entry else (30.0, 45.0)
+        light = _light(entry["light"], f"{where}.light") if "light" in entry else defaults.LIGHT_ANGLES
         if "eye" in entry or "target" in entry:
             unknown = set(entry) - _ABSOLUTE_KEYS - _INFORMATIVE_KEYS
             if unknown:

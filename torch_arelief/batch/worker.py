@@ -18,6 +18,7 @@ import time
 import traceback
 from typing import Any
 
+from ..styles.registry import STYLES
 from .config import BatchConfig
 from .inputs import MeshTask
 
@@ -156,9 +157,11 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
             for style in cfg.styles:
                 ts = time.perf_counter()
                 arm_spec = cfg.arm_for(style)
-                shader = build_shader(style, arm=_arm(arm_spec) if style != "lambert" else None,
+                entry = STYLES[style]
+                smoothed = "smoothed_normals" in entry.reads
+                shader = build_shader(style, arm=_arm(arm_spec) if entry.arm is not None else None,
                                       sigma=cfg.sigma, scale=scale, light=light, background=cfg.background,
-                                      num_scales=scales if style == "exaggerated" else None, source="gbuffer")
+                                      num_scales=scales if smoothed else None, source="gbuffer")
                 with torch.no_grad():
                     image = shader(gb)
                 te = time.perf_counter()
@@ -168,11 +171,11 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
                 shade_s[style] += te - ts
                 outputs[style] = rel
                 p: dict[str, Any] = {"sigma": sigma, "scale": scale, "scale_fitted": cfg.scale is None}
-                if style != "lambert":
+                if entry.arm is not None:
                     p["arm"] = arm_spec
-                if style not in ("cel", "descriptor"):
+                if entry.light:
                     p["light"] = list(spec.light)
-                if style == "exaggerated":
+                if smoothed:
                     p["num_scales"] = scales
                 params[style] = p
             gpath = None

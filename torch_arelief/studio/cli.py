@@ -5,11 +5,14 @@ import argparse
 import sys
 from typing import Any
 
+from .. import defaults
+from ..cli_types import image_size
+from ..styles.registry import STYLES
+
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    from ..cli import _size
 
     p = subparsers.add_parser(
         "studio",
@@ -24,9 +27,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="address to bind (default: %(default)s, this machine only); another one exposes "
                    "the studio to the network and prints a warning")
     p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="starting ARM (default: the style's)")
-    p.add_argument("--style", default="cel", choices=("cel", "descriptor", "lambert", "xtoon", "counter",
-                                                      "exaggerated"), help="starting style (default: %(default)s)")
-    p.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="view size (default: 512x512)")
+    p.add_argument("--style", default=defaults.STYLE, choices=[n for n, s in STYLES.items() if s.glsl is not None],
+                   help="starting style (default: %(default)s)")
+    p.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
+                   help=f"view size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
     p.add_argument("--meshes", default=None, metavar="DIR",
                    help="offer the mesh files under DIR in the page (nothing outside DIR is ever read)")
     g = p.add_mutually_exclusive_group()

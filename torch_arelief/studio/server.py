@@ -30,8 +30,10 @@ from typing import Any, AsyncIterator, Awaitable, Callable
 
 from ..checks import require
 from ..errors import AReliefError
+from ..styles.registry import STYLES
 from .views import (
     MAX_ARM_SIZE, MAX_UPLOAD_BYTES, MAX_VIEW_SIZE, STUDIO_STYLES, MeshLibrary, RequestError, View, ViewParams,
+    style_info, view_defaults,
     ViewRenderer, decode_texture, encode_texture, error_message, pack_view, unframe,
 )
 
@@ -196,18 +198,17 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
     if temperature is not None and (isinstance(temperature, bool) or not isinstance(temperature, (int, float))
                                     or not 0 < temperature < 1e3):
         raise RequestError(f"temperature: expected null or a number in (0, 1000), got {temperature!r}")
-    if style in ("xtoon", "counter", "exaggerated") and arm.shape[0] != 1:
-        raise RequestError(f"arm: the {style} style needs a 1-channel ARM, got {arm.shape[0]} channels")
-    module = build_shader(
-        style, arm=None if style == "lambert" else ARM(arm), sigma=p.sigma, scale=p.scale or None,
+    spec = STYLES[style]
+    if spec.arm is not None and arm.shape[0] not in spec.arm_channels:
+        raise RequestError(f"arm: the {style} style reads an ARM of {' or '.join(map(str, spec.arm_channels))} "
+                           f"channels, got {arm.shape[0]}")
+    # The page draws the per-pixel variant (a stroke redraws single pixels; counter-shading's
+    # de-speckled default averages each pixel's neighbours' r), and object-space smoothed normals.
+    return build_shader(
+        style, arm=None if spec.arm is None else ARM(arm), sigma=p.sigma, scale=p.scale or None,
         light=Light(p.light), toon=toon, contrast=p.contrast, num_scales=p.num_scales,
-        temperature=temperature, source="gbuffer",  # as the page: object-space smoothed normals
+        temperature=temperature, source="gbuffer", **spec.per_pixel,
     )
-    if style == "counter":
-        # The page shows the per-pixel formula: a stroke redraws single pixels, while the
-        # de-speckled default averages each pixel's neighbours' r (styles.counter).
-        module.smoothing = 0.0
-    return module
 
 
 # ---------------------------------------------------------------------- app
@@ -244,7 +245,8 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
         h, w = state.size
         return JSONResponse({
             "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
-            "default_arms": DEFAULT_ARMS, "meshes": state.library.names(), "mesh": state.library.default,
+            "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
+            "meshes": state.library.names(), "mesh": state.library.default,
             "style": state.style, "width": w, "height": h, "arm": state.arm_spec,
             "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
         })

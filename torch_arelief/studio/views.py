@@ -32,7 +32,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from .. import defaults
 from ..errors import AReliefError, ParameterError
+from ..pipeline import view_camera
+from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
+from ..styles.base import light_tensor
+from ..styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_terms, scale_weights
+from ..styles.registry import STYLES
+from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 
 __all__ = [
     "RequestError",
@@ -61,8 +68,8 @@ MAX_UPLOAD_BYTES = 16 * 2**20
 MAX_ARM_SIZE = 2048
 #: Largest view side (pixels).
 MAX_VIEW_SIZE = 2048
-#: Styles the page offers (the pipeline's shading styles).
-STUDIO_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
+#: Styles the page offers: the registry's styles that have a studio shader.
+STUDIO_STYLES = tuple(name for name, spec in STYLES.items() if spec.glsl is not None)
 
 _MAX_LISTED = 2000
 
@@ -253,15 +260,15 @@ class ViewParams:
     width: int = 512
     height: int = 512
     yaw: float = 0.0
-    pitch: float = 35.0
-    zoom: float = 1.0
-    sigma: float = 2.0
+    pitch: float | None = None  # None: defaults.default_pitch (the built-in scene's or a mesh's)
+    zoom: float = defaults.ZOOM
+    sigma: float = defaults.SIGMA
     scale: float | None = None
-    style: str = "cel"
+    style: str = defaults.STYLE
     # Only exaggerated shading's terms depend on these on the server.
-    light: tuple[float, float, float] = (-0.4, 0.6, 0.7)
-    contrast: float = 10.0
-    num_scales: int = 4
+    light: tuple[float, float, float] = defaults.LIGHT
+    contrast: float = DEFAULT_CONTRAST
+    num_scales: int = DEFAULT_NUM_SCALES
 
     @classmethod
     def from_json(cls, d: Any, default_mesh: str = BUILTIN) -> "ViewParams":
@@ -271,7 +278,7 @@ class ViewParams:
         unknown = sorted(set(d) - known)
         if unknown:
             raise RequestError(f"view: unknown fields {unknown}; expected some of {sorted(known)}")
-        style = d.get("style", "cel")
+        style = d.get("style", defaults.STYLE)
         if style not in STUDIO_STYLES:
             raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
         light = d.get("light", cls.light)
@@ -282,7 +289,7 @@ class ViewParams:
         scale = d.get("scale")
         if scale is not None:
             scale = _num(d, "scale", 0.05, 1e-6, 1e3)
-        num_scales = d.get("num_scales", 4)
+        num_scales = d.get("num_scales", DEFAULT_NUM_SCALES)
         if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
             raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
         mesh = d.get("mesh", default_mesh)
@@ -291,13 +298,13 @@ class ViewParams:
             width=_int_field({"width": d.get("width", 512)}, "width", 8, MAX_VIEW_SIZE),
             height=_int_field({"height": d.get("height", 512)}, "height", 8, MAX_VIEW_SIZE),
             yaw=_num(d, "yaw", 0.0, -1e6, 1e6),
-            pitch=_num(d, "pitch", 35.0, -89.0, 89.0),
-            zoom=_num(d, "zoom", 1.0, 0.1, 20.0),
-            sigma=_num(d, "sigma", 2.0, 0.3, 32.0),
+            pitch=None if d.get("pitch") is None else _num(d, "pitch", 0.0, -89.0, 89.0),
+            zoom=_num(d, "zoom", defaults.ZOOM, 0.1, 20.0),
+            sigma=_num(d, "sigma", defaults.SIGMA, 0.3, 32.0),
             scale=scale,
             style=style,
             light=tuple(float(v) for v in light),  # type: ignore[arg-type]
-            contrast=_num(d, "contrast", 10.0, 1e-3, 1e3),
+            contrast=_num(d, "contrast", DEFAULT_CONTRAST, 1e-3, 1e3),
             num_scales=num_scales,
         )
 
@@ -351,21 +358,17 @@ class ViewRenderer:
 
     def compute(self, p: ViewParams) -> View:
         """G-buffer, ``S`` and (exaggerated) the shading terms for one view."""
-        from ..pipeline import view_camera
-        from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
-
         if self.closed:
             raise RequestError("the studio server is shutting down", 503)
         t0 = time.perf_counter()
         mesh = self.library.load(p.mesh)
         t1 = time.perf_counter()
-        cam = view_camera(mesh, (p.height, p.width), p.yaw, p.pitch)
+        cam = view_camera(mesh, (p.height, p.width), p.yaw, p.pitch, builtin=p.mesh == BUILTIN)
         if p.zoom != 1.0:
             cam = cam.orbit(distance=cam.distance / p.zoom)
         attributes = normal_attributes = None
-        if p.style == "exaggerated":
-            from ..geometry.smoothing import smoothed_normals
-
+        smoothed = "smoothed_normals" in STYLES[p.style].reads
+        if smoothed:
             attributes = {"smoothed_normals": smoothed_normals(mesh, p.num_scales)}
             normal_attributes = ("smoothed_normals",)
         raster = self._raster(p.height, p.width)
@@ -382,7 +385,7 @@ class ViewRenderer:
         with torch.no_grad():
             s = apparent_relief(gb.normal, gb.convexity, gb.mask, p.sigma, scale)
         base = detail = None
-        if p.style == "exaggerated":
+        if smoothed:
             base, detail = _exaggerated_terms(gb.extras["smoothed_normals"], p.light, p.contrast)
         t3 = time.perf_counter()
         return View(p, gb, s, float(scale), base, detail,
@@ -411,37 +414,47 @@ class ViewRenderer:
 def _exaggerated_terms(
     smoothed: torch.Tensor, light: tuple[float, float, float], contrast: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``base = n_b . l`` and ``detail = sum_{i<b} k_i c_i / k_b`` of :func:`exaggerated_shading`.
+    """``base = n_b . l`` and ``detail = sum_{i<b} k_i c_i / k_b``: the style's own terms
+    (:func:`~torch_arelief.styles.exaggerated.exaggerated_terms`) with the detail divided by ``k_b``.
 
     The browser finishes ``E = 1/2 + 1/2 (base + r detail) / (1 + r w)`` per
     stroke, with ``w = sum_{i<b} k_i / k_b`` (:func:`detail_weight`): the torch
     function's renormalised weights, numerator and denominator divided by ``k_b``.
     """
-    from ..styles.exaggerated import DEFAULT_LAMBDA, _safe_normalize, scale_weights
-    from ..styles.lambert import light_tensor
-
     with torch.no_grad():
-        bsz, ch, h, w = smoothed.shape
-        b = ch // 3 - 1
-        k = scale_weights(b, DEFAULT_LAMBDA, dtype=smoothed.dtype)
-        n = _safe_normalize(smoothed.reshape(bsz, b + 1, 3, h, w), dim=2)
-        l = light_tensor(list(light), smoothed.device, smoothed.dtype).unsqueeze(1)
-        base = (n[:, b] * l[:, 0]).sum(dim=1, keepdim=True)
-        if b == 0:
-            return base, torch.zeros_like(base)
-        coarse = n[:, 1:]
-        lp = _safe_normalize(l - coarse * (coarse * l).sum(dim=2, keepdim=True), dim=2)
-        c = (contrast * (n[:, :b] * lp).sum(dim=2)).clamp(-1.0, 1.0)
-        detail = (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True) / k[b]
-        return base, detail
+        k = scale_weights(smoothed.shape[1] // 3 - 1, DEFAULT_LAMBDA, dtype=smoothed.dtype)
+        l = light_tensor(list(light), smoothed.device, smoothed.dtype)
+        base, detail = exaggerated_terms(smoothed, l, contrast, k)
+        return base, detail / k[-1]
 
 
 def detail_weight(num_scales: int) -> float:
     """``w = sum_{i<b} k_i / k_b``: the browser's denominator ``1 + r w`` (see :func:`_exaggerated_terms`)."""
-    from ..styles.exaggerated import DEFAULT_LAMBDA, scale_weights
-
     k = scale_weights(int(num_scales), DEFAULT_LAMBDA, dtype=torch.float64)
     return float(k[:-1].sum() / k[-1])
+
+
+def style_info() -> dict[str, dict[str, Any]]:
+    """What the page needs of each studio style, from the registry: its shader, default ARM, the ARM
+    channels it reads and its defaults (``/api/config``)."""
+    info: dict[str, dict[str, Any]] = {}
+    for name in STUDIO_STYLES:
+        spec = STYLES[name]
+        module = spec.build(**spec.per_pixel)
+        info[name] = {
+            "glsl": spec.glsl_source(), "arm": spec.arm, "arm_channels": list(spec.arm_channels),
+            "light": spec.light, "ambient": float(getattr(module, "ambient", 0.0)),
+            "contrast": float(getattr(module, "contrast", DEFAULT_CONTRAST)),
+            "num_scales": int(getattr(module, "num_scales", DEFAULT_NUM_SCALES)),
+            "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
+        }
+    return info
+
+
+def view_defaults() -> dict[str, Any]:
+    """The page's starting view parameters (:mod:`torch_arelief.defaults`): one set for every entry point."""
+    return {"light": list(defaults.LIGHT), "pitch_builtin": defaults.PITCH_BUILTIN, "pitch_mesh": defaults.PITCH_MESH,
+            "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND}
 
 
 def pack_view(view: View) -> bytes:

@@ -56,9 +56,11 @@ class StyleSpec:
         onnx: ``"package.module:function"`` of its runtime-shaped ONNX builder, or ``None``
             (the export then traces the torch graph).
         glsl: its studio shader's file name in :data:`GLSL_DIR`, or ``None``.
+        arm_channels: the ARM channel counts it reads (1: a relief value; 3, 4: a colour).
         fit: whether :func:`~torch_arelief.train.fit_arm` recovers an ARM from its pictures.
-        fit_defaults: the constructor keywords of the module ``fit_arm`` differentiates through
-            (counter-shading fits the paper's per-pixel formula, ``smoothing=0``).
+        per_pixel: the constructor keywords of its per-pixel variant, where each pixel's value
+            depends on its own ``r`` only: what ``fit_arm`` differentiates through and what the
+            studio page redraws per stroke (counter-shading: the paper's formula, ``smoothing=0``).
     """
 
     name: str
@@ -71,8 +73,9 @@ class StyleSpec:
     options: tuple[str, ...] = ()
     onnx: str | None = None
     glsl: str | None = None
+    arm_channels: tuple[int, ...] = (1,)
     fit: bool = False
-    fit_defaults: Mapping[str, Any] = field(default_factory=dict)
+    per_pixel: Mapping[str, Any] = field(default_factory=dict)
 
     def module_class(self) -> type:
         """The style's module class (imports its module on first use)."""
@@ -122,14 +125,14 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
     _entry(StyleSpec(
         "cel", "cel shading: the relief value is the pixel (Fig. 1c/1d)",
         "torch_arelief.styles.cel:CelShading", arm="convexity", reads=("convexity",), light=False,
-        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", fit=True)),
+        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(1, 3, 4), fit=True)),
     _entry(StyleSpec(
         "descriptor", "the descriptor S as colour: cel shading through the colour-code ARM (Fig. 1b)",
         "torch_arelief.styles.cel:CelShading", arm="colorcode", reads=("convexity",), light=False,
-        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl")),
+        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(3, 4))),
     _entry(StyleSpec(
         "lambert", "plain diffuse shading, the reference the stylised shadings are compared with",
-        "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"),
+        "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"), arm_channels=(),
         onnx="torch_arelief.styles.lambert:lambert_onnx", glsl="lambert.glsl")),
     _entry(StyleSpec(
         "xtoon", "X-Toon: a toon texture indexed by tone and detail = the relief value",
@@ -139,7 +142,7 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
         "counter", "counter-shading: the relief value swaps light and shadow (Fig. 2b)",
         "torch_arelief.styles.counter:CounterShading", arm="relief", reads=("convexity",),
         options=("temperature", "colors", "smoothing"), onnx="torch_arelief.styles.counter:counter_onnx",
-        glsl="counter.glsl", fit=True, fit_defaults={"smoothing": 0.0})),
+        glsl="counter.glsl", fit=True, per_pixel={"smoothing": 0.0})),
     _entry(StyleSpec(
         "exaggerated", "ARM-controlled exaggerated shading over smoothed normals (Fig. 2c)",
         "torch_arelief.styles.exaggerated:ExaggeratedShading", arm="relief",

@@ -11,6 +11,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from .. import defaults
+from ..cli_types import LIGHT_HELP, PITCH_HELP
+from ..styles.registry import style_names
+
 __all__ = ["add_parser", "run"]
 
 
@@ -25,18 +29,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="MESH_OR_GBUFFER", help="mesh files or .npz G-buffers")
     p.add_argument("--target", nargs="+", required=True, metavar="PICTURE.png", help="one picture per input")
     p.add_argument("-o", "--output", required=True, help="output ARM PNG")
-    p.add_argument("--style", choices=("cel", "xtoon", "counter"), default="cel", help="style of the pictures")
+    p.add_argument("--style", choices=style_names(fit=True), default=defaults.STYLE,
+                   help="style of the pictures (default: %(default)s)")
     p.add_argument("--steps", type=int, default=400, help="optimisation steps (default %(default)s)")
     p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate (default %(default)s)")
     p.add_argument("--arm-size", type=int, default=64, help="texels per side of the fitted ARM")
     p.add_argument("--smoothness", type=float, default=1e-4, help="total-variation prior weight")
     p.add_argument("--init", default=None, metavar="PRESET|FILE.png", help="start from this ARM (default: 0.5)")
-    p.add_argument("--sigma", type=float, default=None, help="curvedness scale in pixels the pictures used")
-    p.add_argument("--scale", type=float, default=None, help="curvedness L0 the pictures used (default 0.05)")
+    p.add_argument("--sigma", type=float, default=None,
+                   help=f"curvedness scale in pixels the pictures used (default: {defaults.SIGMA:g})")
+    p.add_argument("--scale", type=float, default=None,
+                   help=f"curvedness L0 the pictures used (default: {defaults.SCALE:g})")
     p.add_argument("--temperature", type=float, default=0.1, help="counter-shading soft threshold")
-    p.add_argument("--light", default=None, metavar="AZ,EL", help="light azimuth,elevation in degrees (xtoon, counter)")
+    p.add_argument("--light", default=None, metavar="AZ,EL",
+                   help=f"light azimuth,elevation in degrees (xtoon, counter; default: {LIGHT_HELP})")
     p.add_argument("--yaw", type=float, default=0.0, help="camera yaw for mesh inputs")
-    p.add_argument("--pitch", type=float, default=None, help="camera pitch for mesh inputs")
+    p.add_argument("--pitch", type=float, default=None, help=f"for mesh inputs: {PITCH_HELP}")
     p.add_argument("--coverage", default=None, metavar="FILE.png", help="also write the coverage mask (white: constrained)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p

@@ -38,8 +38,11 @@ from typing import Any, Callable, Sequence
 import torch
 from torch import nn
 
-from ..checks import check_int, check_positive, check_tensor
+from .. import defaults
 from ..arm import ARM, arm_lookup
+from ..checks import check_int, check_positive, check_tensor
+from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief, curvedness
+from ..styles.registry import STYLES, StyleSpec, style_names
 from ..errors import ARMError, DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 
@@ -56,8 +59,8 @@ __all__ = [
     "foreground_psnr",
 ]
 
-#: Styles :func:`fit_arm` knows by name (any style module works too, see ``style``).
-FIT_STYLES = ("cel", "xtoon", "counter")
+#: Styles :func:`fit_arm` knows by name (the registry's ``fit`` entries; any style module works too).
+FIT_STYLES = style_names(fit=True)
 #: Temperature of the soft counter-shading threshold used when fitting by name.
 DEFAULT_TEMPERATURE = 0.1
 # Smoothing of the TV's square root: keeps it differentiable (gradcheck) where the texture is flat.
@@ -150,8 +153,6 @@ def descriptor(
     A 0-d tensor ``scale`` that requires grad receives the gradient of the
     curvedness normalisation (``apparent_relief`` takes a float).
     """
-    from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief, curvedness
-
     sigma = DEFAULT_SIGMA if sigma is None else sigma
     scale = DEFAULT_SCALE if scale is None else scale
     if not isinstance(scale, torch.Tensor):
@@ -174,25 +175,22 @@ class _View:
 
 def _shade_fn(style: Any, *, background: Any, temperature: float,
               toon: Any) -> Callable[[_View, torch.Tensor], torch.Tensor] | None:
-    """``shade(view, r) -> picture`` for a named style (a per-pixel function of ``r``); ``None`` for modules."""
+    """``shade(view, r) -> picture`` for a named style: its registry entry's per-pixel variant
+    (:attr:`~torch_arelief.styles.StyleSpec.per_pixel`: counter-shading's paper formula, each pixel's
+    r its own texel's; to fit the de-speckled default, pass a ``CounterShading`` module as ``style``)
+    and its :meth:`~torch_arelief.styles.StyleBase.shade_relief`; ``None`` for modules."""
     if isinstance(style, nn.Module):
         return None
-    if style == "cel":
-        from ..styles.cel import cel_shading
+    spec = _fit_spec(style)
+    options = {"background": background, "temperature": temperature, "toon": toon, **spec.per_pixel}
+    module = spec.build(**{k: v for k, v in options.items() if k in spec.keywords()})
+    return lambda v, r: module.shade_relief(module.check_fields({"normal": v.g.normal, "mask": v.mask}), r, v.light)
 
-        return lambda v, r: cel_shading(r, v.mask, background)
-    if style == "xtoon":
-        from ..styles.xtoon import xtoon_shading
 
-        return lambda v, r: xtoon_shading(v.g.normal, v.mask, r, v.light, toon, background)
-    if style == "counter":
-        # The paper's per-pixel formula (``CounterShading(smoothing=0)``): each pixel's r is its own
-        # texel's. To fit the de-speckled default, pass a ``CounterShading`` module as ``style``.
-        from ..styles.counter import counter_shading
-
-        return lambda v, r: counter_shading(v.g.normal, v.mask, r, v.light, temperature=temperature,
-                                            background=background)
-    raise ParameterError(f"style: expected one of {FIT_STYLES} or a style module, got {style!r}")
+def _fit_spec(style: Any) -> StyleSpec:
+    if style not in FIT_STYLES:
+        raise ParameterError(f"style: expected one of {FIT_STYLES} or a style module, got {style!r}")
+    return STYLES[style]
 
 
 def _style_fn(style: Any, *, background: Any, light: Any, temperature: float, toon: Any,
@@ -270,11 +268,9 @@ def arm_fit_loss(
     Returns:
         a 0-d tensor.
     """
-    from ..styles.lambert import DEFAULT_LIGHT
-
     check_tensor(texture, "texture")
     s = descriptor(gbuffer.normal, gbuffer.convexity, gbuffer.mask, sigma, scale)
-    v = _View(gbuffer, target, s, DEFAULT_LIGHT if light is None else light)
+    v = _View(gbuffer, target, s, defaults.LIGHT if light is None else light)
     f = _style_fn(style, background=background, light=light, temperature=temperature, toon=toon,
                   sigma=sigma, scale=scale)
     err = _sq_error(f(v, texture), v)
@@ -437,23 +433,21 @@ def fit_arm(
         >>> fit_arm(g, torch.full((1, 1, 16, 16), 0.3), steps=5, size=8, progress=False).arm.size
         (8, 8)
     """
-    from ..styles.lambert import DEFAULT_LIGHT
-
     steps = check_int(steps, "steps", minimum=1)
     lr = check_positive(lr, "lr")
     smoothness = float(smoothness)
     if not math.isfinite(smoothness) or smoothness < 0:
         raise ParameterError(f"smoothness: expected a number >= 0, got {smoothness}")
     size = check_int(size, "size", minimum=2)
-    if not isinstance(style, nn.Module) and style not in FIT_STYLES:
-        raise ParameterError(f"style: expected one of {FIT_STYLES} or a style module, got {style!r}")
+    spec = None if isinstance(style, nn.Module) else _fit_spec(style)
     gs, ts = _check_examples(gbuffers, targets)
     lights = list(light) if isinstance(light, list) else [light] * len(gs)
     if len(lights) != len(gs):
         raise ShapeError(f"light: expected one light per G-buffer ({len(gs)}), got {len(lights)}")
     dtype, device = gs[0].dtype, gs[0].device
     if channels is None:
-        channels = int(ts[0].shape[1]) if style == "cel" else 1
+        # a style that reads colour ARMs fits the target's channels; the others one relief value
+        channels = int(ts[0].shape[1]) if spec is not None and spec.arm_channels != (1,) else 1
     if isinstance(init, (ARM, torch.Tensor)):
         tex0 = init.texture if isinstance(init, ARM) else init
         size, channels = int(tex0.shape[-1]), int(tex0.shape[-3])
@@ -464,7 +458,7 @@ def fit_arm(
         for g, t, li in zip(gs, ts, lights):
             s = descriptor(g.normal, g.convexity, g.mask, sigma, scale)
             views.append(_View(g, t.to(device=device, dtype=dtype), s,
-                               DEFAULT_LIGHT if li is None else li))
+                               defaults.LIGHT if li is None else li))
     f = _style_fn(style, background=background, light=light, temperature=temperature, toon=toon,
                   sigma=sigma, scale=scale)
     n_fg = sum(v.fg for v in views)

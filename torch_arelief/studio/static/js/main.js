@@ -6,14 +6,14 @@ import { ArmModel } from "./arm.js";
 import { ViewRenderer } from "./view.js";
 
 const $ = (id) => document.getElementById(id);
-const DEFAULT_LIGHT = [-0.4, 0.6, 0.7];  // torch_arelief.styles.lambert.DEFAULT_LIGHT
-const GREY_STYLES = ["xtoon", "counter", "exaggerated"];
+// Every default comes from the server's /api/config (torch_arelief.defaults and the style registry);
+// these placeholders hold only until it answers.
 
 const state = {
     session: null,
     config: null,
     params: { mesh: "builtin", width: 512, height: 512, yaw: 0, pitch: 35, zoom: 1, sigma: 2, scale: null,
-              style: "cel", light: normalize(DEFAULT_LIGHT), contrast: 10, num_scales: 4 },
+              style: "cel", light: [0, 0, 1], contrast: 30, num_scales: 4 },
     viewStyle: null,      // the style the current per-pixel inputs were computed for
     temperature: 0,
     toon: "detail",
@@ -296,6 +296,12 @@ function pick(x, y, opts = {}) {
 }
 
 // ------------------------------------------------------------------ style
+// Styles on smoothed normals (exaggerated shading) get their light-dependent terms from the server.
+function needsServerTerms() {
+    const info = state.config && state.config.style_info[state.params.style];
+    return !!(info && info.smoothed_normals);
+}
+
 function showStyleControls() {
     for (const fs of document.querySelectorAll("[data-styles]")) {
         fs.hidden = !fs.dataset.styles.split(" ").includes(state.params.style);
@@ -319,11 +325,14 @@ async function setStyle(name) {
     state.params.style = name;
     $("style").value = name;
     showStyleControls();
-    // descriptor is cel shading through a colour ARM; these styles read a relief value.
-    if ((name === "descriptor" && arm.channels === 1) || (GREY_STYLES.includes(name) && arm.channels !== 1)) {
+    // Each style reads the ARM channels its registry entry says (descriptor: a colour ARM; X-Toon,
+    // counter and exaggerated: a relief value); a map it cannot read is replaced by its default.
+    const info = state.config.style_info[name];
+    if (info.arm && !info.arm_channels.includes(arm.channels)) {
         await loadPreset(state.config.default_arms[name]);
     }
-    if (name === "exaggerated" && state.viewStyle !== "exaggerated") await requestView();
+    // Styles on smoothed normals need the server's terms for this view.
+    if (info.smoothed_normals && state.viewStyle !== name) await requestView();
     render();
 }
 
@@ -378,12 +387,18 @@ function wireControls() {
         for (const it of items) sel.add(new Option(it, it));
     }
     $("mesh").value = state.params.mesh;
+    // the sliders start at the server's defaults, not at the page's markup
+    $("sigma").value = state.params.sigma;
+    $("contrast").value = state.params.contrast;
+    $("scales").value = state.params.num_scales;
     $("style").addEventListener("change", (e) => setStyle(e.target.value).catch(showError));
     $("mesh").addEventListener("change", (e) => {
+        const d = state.config.defaults;
         state.params.mesh = e.target.value;
         state.params.scale = null;
         state.params.yaw = 0;
-        state.params.zoom = 1;
+        state.params.zoom = d.zoom;
+        state.params.pitch = state.params.mesh === "builtin" ? d.pitch_builtin : d.pitch_mesh;
         requestView().catch(() => {});
     });
     $("preset").addEventListener("change", (e) => loadPreset(e.target.value).catch(showError));
@@ -396,7 +411,7 @@ function wireControls() {
     bindRange("scale", (v) => (10 ** v).toPrecision(2), (v) => { state.params.scale = 10 ** v; requestView().catch(() => {}); });
     const light = () => {
         state.params.light = fromAngles(Number($("azimuth").value), Number($("elevation").value));
-        if (state.params.style === "exaggerated") requestView().catch(() => {});
+        if (needsServerTerms()) requestView().catch(() => {});
         else render();
     };
     bindRange("azimuth", (v) => v.toFixed(0), light);
@@ -565,7 +580,7 @@ const api = {
         if (temperature !== undefined) state.temperature = temperature;
         if (background !== undefined) state.background = Array.isArray(background) ? background : [background, background, background];
         if (toon) await loadToon(toon);
-        if (light && state.params.style === "exaggerated") await requestView();
+        if (light && needsServerTerms()) await requestView();
         render();
     },
     /** What the pointer shows: {view: S of the hovered view pixel (marked on the ARM), arm: (k1, k2) under the ARM brush}. */
@@ -614,6 +629,14 @@ async function main() {
     state.params.width = cfg.width;
     state.params.height = cfg.height;
     state.params.style = cfg.style;
+    const d = cfg.defaults;
+    state.params.light = normalize(d.light);
+    state.params.sigma = d.sigma;
+    state.params.zoom = d.zoom;
+    state.params.pitch = cfg.mesh === "builtin" ? d.pitch_builtin : d.pitch_mesh;
+    state.params.contrast = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.contrast : state.params.contrast;
+    state.params.num_scales = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.num_scales : state.params.num_scales;
+    renderer.setStyles(cfg.style_info);
     state.session = (await (await postJSON("/api/session", {})).json()).id;
     wireControls();
     arm = new ArmModel(decodeTexture(await getBytes("/api/arm/initial")));

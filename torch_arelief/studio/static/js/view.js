@@ -1,7 +1,6 @@
 // WebGL2: the per-pixel inputs as float16 textures, the ARM and toon textures as float32,
-// and one full-screen pass doing the lookup and the style (shaders/view.frag.glsl).
-
-const STYLE_CODE = { cel: 0, descriptor: 0, lambert: 1, xtoon: 2, counter: 3, exaggerated: 4 };
+// and one full-screen pass doing the lookup and the style (shaders/view.frag.glsl, with the
+// style's own shader from the registry spliced in: /api/config's style_info[name].glsl).
 
 async function shaderSource(name) {
     const res = await fetch(`/static/shaders/${name}`);
@@ -173,14 +172,22 @@ export class ViewRenderer {
         this._upload(this.tex.toon, toon);
     }
 
+    // The registry's styles as the server describes them (/api/config's style_info).
+    setStyles(info) {
+        this.styles = info;
+        this.variants = new Map();
+    }
+
     // The program for a style and channel counts (compiled once, then cached).
     variant(style, armC, toonC, hover, points = false) {
         const key = `${style}/${armC}/${toonC}/${this.hwFilter}/${hover}/${points}`;
         let v = this.variants.get(key);
         if (!v) {
-            const defines = `#define STYLE ${STYLE_CODE[style]}\n#define ARM_C ${armC}\n`
+            const info = this.styles && this.styles[style];
+            if (!info || !info.glsl) throw new Error(`style ${style}: the server sent no shader for it`);
+            const defines = `#define READS_ARM ${info.arm ? 1 : 0}\n#define ARM_C ${armC}\n`
                 + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`;
-            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`);
+            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace("// @STYLE", info.glsl);
             v = points
                 ? program(this.gl, this.pvs, fs, ["points.vert.glsl", `view.frag.glsl (${key})`])
                 : program(this.gl, this.vs, fs, ["fullscreen.vert.glsl", `view.frag.glsl (${key})`]);
@@ -205,7 +212,7 @@ export class ViewRenderer {
         if (u.u_size) gl.uniform2i(u.u_size, this.width, this.height);
         if (u.u_light) gl.uniform3fv(u.u_light, p.light);
         gl.uniform3fv(u.u_bg, p.background);
-        if (u.u_ambient) gl.uniform1f(u.u_ambient, p.style === "lambert" ? 0.1 : 0.0);
+        if (u.u_ambient) gl.uniform1f(u.u_ambient, this.styles[p.style].ambient ?? 0.0);
         if (u.u_temperature) gl.uniform1f(u.u_temperature, p.temperature > 0 ? p.temperature : 0.0);
         if (u.u_detailWeight) gl.uniform1f(u.u_detailWeight, p.detailWeight ?? 0.0);
         if (hover) gl.uniform4fv(u.u_hover, p.hover);

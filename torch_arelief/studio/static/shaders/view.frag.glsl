@@ -1,14 +1,15 @@
 #version 300 es
-// The ARM lookup and the styles, per pixel, with the torch modules' math
-// (torch_arelief.arm.arm_lookup, styles.cel / lambert / xtoon / counter / exaggerated, compose.composite).
-// The page compiles one variant per style and channel count (STYLE, ARM_C, TOON_C, HW_FILTER are
-// #defined in front of this file): a software renderer runs every branch it cannot rule out.
+// The ARM lookup and the compositing, per pixel, with the torch modules' math
+// (torch_arelief.arm.arm_lookup, compose.composite). Each style's own math is its registry entry's
+// shader (torch_arelief/styles/glsl/NAME.glsl, sent in /api/config), spliced in at "// @STYLE" as
+// vec3 shadeStyle(a, b, r, inout mask). The page compiles one variant per style and channel count
+// (READS_ARM, ARM_C, TOON_C, HW_FILTER, HOVER are #defined in front of this file).
 precision highp float;
 precision highp int;
 precision highp sampler2D;
 
-#ifndef STYLE
-#define STYLE 0        // 0 cel / descriptor, 1 lambert, 2 xtoon, 3 counter, 4 exaggerated
+#ifndef READS_ARM
+#define READS_ARM 1    // 0: the style reads no ARM (r = 0)
 #endif
 #ifndef ARM_C
 #define ARM_C 1        // ARM channels: 1, 3 or 4
@@ -62,51 +63,21 @@ vec4 gridSample(sampler2D tex, vec2 g, vec4 uv) {
 #endif
 }
 
+// @STYLE
+
 void main() {
     ivec2 px = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
     vec4 a = texelFetch(u_in0, px, 0);
+    vec4 b = texelFetch(u_in1, px, 0);
     vec2 s = a.xy;
     float mask = a.z;
-#if STYLE != 0
-    vec4 b = texelFetch(u_in1, px, 0);
-    float nl = dot(b.xyz, u_light);
-#endif
-#if STYLE != 1
+#if READS_ARM
     // The one S -> grid mapping (arm._descriptor_to_grid): rows are k2 decreasing.
     vec4 r = gridSample(u_arm, vec2(s.x, -s.y), u_armUV);
-#endif
-    vec3 img;
-#if STYLE == 0
-#if ARM_C == 1
-    img = vec3(r.r);
 #else
-    img = r.rgb;
-#if ARM_C == 4
-    mask *= r.a;
+    vec4 r = vec4(0.0);
 #endif
-#endif
-#elif STYLE == 1
-    img = vec3(u_ambient + (1.0 - u_ambient) * max(nl, 0.0));
-#elif STYLE == 2
-    float t = clamp(nl, 0.0, 1.0);
-    float d = clamp(r.r, 0.0, 1.0);
-    vec4 tv = gridSample(u_toon, vec2(2.0 * t - 1.0, 1.0 - 2.0 * d), u_toonUV);
-#if TOON_C == 1
-    img = vec3(tv.r);
-#else
-    img = tv.rgb;
-#endif
-#elif STYLE == 3
-    float d = clamp(nl, 0.0, 1.0);
-    float rr = clamp(r.r, 0.0, 1.0);
-    float I = (1.0 - rr) * d + rr * (1.0 - d);
-    float v = u_temperature > 0.0 ? 1.0 / (1.0 + exp(-(I - 0.5) / u_temperature)) : (I > 0.5 ? 1.0 : 0.0);
-    img = vec3(v);
-#else
-    float rr = max(r.r, 0.0);  // base = n_b.l, detail = sum k_i c_i / k_b (styles.exaggerated)
-    float e = clamp(0.5 + 0.5 * (a.w + rr * b.w) / (1.0 + rr * u_detailWeight), 0.0, 1.0);
-    img = vec3(u_ambient + (1.0 - u_ambient) * e);
-#endif
+    vec3 img = shadeStyle(a, b, r, mask);
     vec3 c = img * mask + u_bg * (1.0 - mask);
 #if HOVER
     if (mask > 0.0 && distance(s, u_hover.xy) <= u_hover.z) {

@@ -1,0 +1,82 @@
+"""The argument types and shared help texts of every ``arelief`` subcommand.
+
+Nothing here imports torch: ``arelief --help`` and every parser build without it. The
+defaults printed come from :mod:`torch_arelief.defaults` and the bounds from
+:mod:`torch_arelief.limits`, so ``--help`` says what the library does.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Callable
+
+from . import defaults
+from .limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+
+__all__ = ["image_size", "floats", "background_type", "up_axis", "LIGHT_HELP", "SAMPLES_HELP", "PITCH_HELP", "UP_AXES"]
+
+#: ``--light``'s default as the flag writes it.
+LIGHT_HELP = f"{defaults.LIGHT_ANGLES[0]:.1f},{defaults.LIGHT_ANGLES[1]:.1f}: upper left, in front"
+#: ``--samples``' help, shared by every command that rasterises.
+SAMPLES_HELP = (f"anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling) "
+                f"(default: {defaults.SAMPLES})")
+#: ``--pitch``'s help, shared by every command that frames a mesh.
+PITCH_HELP = (f"camera pitch in degrees (default: {defaults.PITCH_MESH:g} for a mesh file, a front view; "
+              f"{defaults.PITCH_BUILTIN:g} for the built-in scene)")
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` (or a single number for a square) -> ``(H, W)``."""
+    try:
+        if "x" in text.lower():
+            w, h = (int(v) for v in text.lower().split("x"))
+        else:
+            w = h = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+    if w < 1 or h < 1 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"expected sides between 1 and {MAX_IMAGE_SIDE} and at most {MAX_IMAGE_PIXELS} pixels, got {text!r}"
+        )
+    return h, w
+
+
+def floats(n: int) -> Callable[[str], tuple[float, ...]]:
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}") from None
+        if len(vals) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return vals
+    return parse
+
+
+#: The up axes ``--up`` accepts (as ``torch_arelief.render.camera.UP_AXES``; spelt here so that
+#: parsing the command line imports nothing heavy).
+UP_AXES = ("y", "-y", "z", "-z", "x", "-x")
+
+
+def up_axis(text: str) -> str:
+    key = text.strip().lower().lstrip("+")
+    if key not in UP_AXES:
+        raise argparse.ArgumentTypeError(
+            f"expected an axis x, y, z, -x, -y or -z (write a negative one as --up=-z), got {text!r}"
+        )
+    return key
+
+
+def background_type(text: str) -> float | tuple[float, ...] | None:
+    if text.lower() in ("none", "transparent", "rgba"):
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a grey level, R,G,B, or 'none' for RGBA, got {text!r}"
+        ) from None
+    if len(vals) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"expected 1 or 3 values, got {text!r}")
+    return vals[0] if len(vals) == 1 else vals
+
+
