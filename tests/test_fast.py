@@ -328,8 +328,11 @@ def test_fast_backend_errors() -> None:
     n, m = sphere(8, 8, torch.float32)
     with pytest.raises(ParameterError, match="'auto', 'fast' or 'reference'"):
         curvedness(n, m, backend="numba")
-    with pytest.raises(ParameterError, match="CPU float32/float64"):
-        curvedness(n.to(torch.bfloat16), m, backend="fast")
+    # The precision policy (issue 24) computes bfloat16 inputs in float32, so the fast kernels
+    # take them too: the result is the float32 one, in the inputs' dtype.
+    low = curvedness(n.to(torch.bfloat16), m.to(torch.bfloat16), backend="fast")
+    assert low.dtype == torch.bfloat16
+    torch.testing.assert_close(low, curvedness(n.to(torch.bfloat16).float(), m, backend="fast").to(torch.bfloat16))
     with pytest.raises(ShapeError, match=r"\(B, 3, H, W\)"):
         curvedness(n[:, :2], m, backend="fast")
     with pytest.raises(ShapeError, match="mask"):

@@ -502,7 +502,9 @@ BACKENDS = ("auto", "fast", "reference")
 def check_choice(value: Any, name: str, choices: Sequence[str]) -> str:
     """One of ``choices`` (compared exactly), else :class:`ParameterError` naming them."""
     if not isinstance(value, str) or value not in choices:
-        raise ParameterError(f"{name}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        names = [repr(c) for c in choices]
+        listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+        raise ParameterError(f"{name}: expected {listed}, got {value!r}")
     return value
 
 

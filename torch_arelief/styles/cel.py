@@ -100,7 +100,7 @@ class CelShading(StyleBase):
                          scale=scale, convexity=convexity, mode=mode, truncate=truncate, backend=backend)
 
     def shade(self, fields: dict[str, torch.Tensor], light: Any, arm: ARMLike) -> torch.Tensor:
-        fused = self._fused(fields, arm)
+        fused = self._fused(fields["normal"], fields["convexity"], fields["mask"], arm)
         if fused is not None:
             return fused
         return self.shade_relief(fields, self.relief_value(fields, arm), light)
@@ -109,12 +109,11 @@ class CelShading(StyleBase):
         assert relief is not None  # a cel module always holds an ARM
         return _cel(relief, fields["mask"], self.background)
 
-    def _fused(self, fields: dict[str, torch.Tensor], arm: Any) -> torch.Tensor | None:
-        """The one-pass CPU kernel, for inference (nothing needs a gradient), or ``None``.
+    def _fused(self, normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, arm: Any) -> torch.Tensor | None:
+        """The one-pass CPU kernel on checked inputs, for inference (nothing needs a gradient), or ``None``.
 
         Same result as the composed ops up to float rounding (covered by tests/test_fast.py).
         """
-        normal, convexity, mask = fields["normal"], fields["convexity"], fields["mask"]
         texture = arm.texture if isinstance(arm, ARM) else arm
         if (
             self.mode != "bilinear"
