@@ -9,6 +9,7 @@ import torch
 
 from .checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
 from .errors import DeviceError, DTypeError, ParameterError, ShapeError
+from .image.source import gbuffer_fields_from_images
 
 __all__ = ["GBuffer", "unpack"]
 
@@ -148,7 +149,7 @@ class GBuffer:
                 ``sigma`` (pre-smoothing for 8-bit maps), ``planar_threshold``,
                 ``grazing``, ``depth_jump``, ``dtype``, ``device``, ``curvature``
                 (False: no D, which the style modules then compute themselves); see
-                :func:`torch_arelief.image.source.gbuffer_from_images`.
+                :func:`torch_arelief.image.source.gbuffer_fields_from_images`.
 
         Raises:
             ShapeError: wrong channel counts, mismatched sizes.
@@ -160,9 +161,7 @@ class GBuffer:
             >>> GBuffer.from_images(n).convexity.shape
             torch.Size([1, 2, 8, 8])
         """
-        from .image.source import gbuffer_from_images
-
-        return gbuffer_from_images(normal, depth, mask, camera, **options)
+        return cls(**gbuffer_fields_from_images(normal, depth, mask, camera, **options))
 
     # ------------------------------------------------------------- properties
     @property

@@ -7,14 +7,14 @@ and their modules; :class:`Intrinsics` says what the camera is.
 """
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 from .curvature import (
     DEFAULT_DEPTH_JUMP,
     DEFAULT_GRAZING,
     DEFAULT_PLANAR_THRESHOLD,
     DEFAULT_UNIT_TOLERANCE,
-    ImageConvexity,
-    ImageCurvatures,
-    NormalsFromDepth,
     curvature_validity,
     image_convexity,
     image_curvatures,
@@ -22,6 +22,17 @@ from .curvature import (
 )
 from .intrinsics import Intrinsics, as_intrinsics
 from .scale import footprint_sigma, mean_edge_length, ring_radius
+
+# The modules take G-buffers, and GBuffer.from_images builds on this package's functions: they
+# load on first use (as the top-level package's names do), so importing the functions needs no GBuffer.
+_LAZY = {"ImageCurvatures": "modules", "ImageConvexity": "modules", "NormalsFromDepth": "modules"}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'torch_arelief.image' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{mod}", __name__), name)
 
 __all__ = [
     "image_curvatures",

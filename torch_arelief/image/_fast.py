@@ -38,6 +38,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from .. import _fast as cf
+from .. import defaults
+from ..checks import tracing
+from ..errors import ParameterError
+
 try:  # numba is the optional ``fast`` extra
     import numba as nb
 
@@ -57,7 +62,7 @@ def fast_applicable(*tensors: torch.Tensor | None) -> bool:
     """Whether the kernel may run: numba present, plain CPU float32/64 tensors, no gradient, not tracing."""
     if not NUMBA_AVAILABLE:
         return False
-    if torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting():
+    if tracing():
         return False
     for t in tensors:
         if t is None:
@@ -332,12 +337,9 @@ def smooth_normals_fast(normal: torch.Tensor, mask: torch.Tensor, sigma: float) 
     foreground (``mask > 0.5`` with a finite normal) on the numba path, with the separable FIR
     Gaussian kernel of the curvedness (:mod:`torch_arelief._fast`: the same sampled kernel and
     zero padding), equal to the torch ops up to rounding."""
-    from .. import _fast as cf
-    from ..relief import DEFAULT_TRUNCATE
-
     B, _, H, W = normal.shape
     dt = np.float64 if normal.dtype == torch.float64 else np.float32
-    g = cf._gaussian(float(sigma), DEFAULT_TRUNCATE, normal.dtype)
+    g = cf._gaussian(float(sigma), defaults.TRUNCATE, normal.dtype)
     ws = cf._workspace(H, W, dt, (g.shape[0] - 1) // 2)
     n = normal.detach().contiguous().numpy()
     m = mask.detach().to(normal.dtype).contiguous().numpy()
@@ -377,8 +379,6 @@ def core_fast(
     (orthographic: one over the pixel size). Fused here because the same conversion in torch
     ops costs several full passes over the image."""
     if units not in (0, 1, 2) or (units == 1 and depth is None):
-        from ..errors import ParameterError
-
         raise ParameterError(f"units: expected 0, 1 (with depth) or 2, got {units}")
     B, _, H, W = normal.shape
     dt = np.float64 if normal.dtype == torch.float64 else np.float32

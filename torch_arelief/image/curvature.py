@@ -61,12 +61,11 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from torch import nn
 
-from ..checks import check_float, check_positive, check_range, check_same_device, check_shape, check_tensor
+from ..checks import check_float, check_positive, check_range, check_same_device, check_shape, check_tensor, tracing
 from ..convexity import planar_ramp
-from ..errors import ParameterError
-from ..gbuffer import GBuffer
+from ..errors import MissingDependencyError, ParameterError
+from ..filters import gaussian_kernels1d
 from .intrinsics import CameraLike, Intrinsics, as_intrinsics
 
 __all__ = [
@@ -74,9 +73,6 @@ __all__ = [
     "image_convexity",
     "curvature_validity",
     "normals_from_depth",
-    "ImageCurvatures",
-    "ImageConvexity",
-    "NormalsFromDepth",
     "DEFAULT_DEPTH_JUMP",
     "DEFAULT_GRAZING",
     "DEFAULT_PLANAR_THRESHOLD",
@@ -96,8 +92,6 @@ DEFAULT_UNIT_TOLERANCE = 1e-2
 _TINY = 1e-12
 
 
-def _tracing() -> bool:
-    return bool(torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.compiler.is_exporting())
 
 
 # ------------------------------------------------------------------ checks
@@ -119,7 +113,7 @@ def _check_inputs(
     if normalize:
         length = _length(normal)
         normal = torch.where(length > _TINY, normal / length.clamp_min(_TINY), torch.zeros_like(normal))
-    if _tracing() or not values:
+    if tracing() or not values:
         return normal, mask, depth
     sq = _length(normal) ** 2
     fg = (mask > 0.5) & torch.isfinite(sq)
@@ -199,7 +193,7 @@ def _check_method(
         raise ParameterError(
             "depth: method='quadric' fits the camera-space positions and needs the depth map, got None"
         )
-    if _tracing():
+    if tracing():
         raise ParameterError("method='quadric' cannot be traced or exported (its window would unroll into the graph); "
                              "use method='derivative'")
     return check_radius(radius, max_samples)
@@ -231,8 +225,6 @@ def _use_fast(backend: str, *tensors: torch.Tensor | None) -> bool:
     ok = fast_applicable(*tensors)
     if backend == "fast" and not ok:
         if not NUMBA_AVAILABLE:
-            from ..errors import MissingDependencyError
-
             raise MissingDependencyError("numba", "fast", "image_curvatures(backend='fast')")
         raise ParameterError(
             "backend: 'fast' expected CPU float32/float64 tensors without gradient outside export; "
@@ -299,8 +291,6 @@ def _diff(x: torch.Tensor, nxt: torch.Tensor, prv: torch.Tensor, ok_n: torch.Ten
 
 def _smooth_normals(normal: torch.Tensor, fg: torch.Tensor, sigma: float) -> torch.Tensor:
     """Mask-normalised Gaussian smoothing of the normals (as the curvedness), renormalised."""
-    from ..relief import gaussian_kernels1d
-
     g, _ = gaussian_kernels1d(sigma, device=normal.device, dtype=normal.dtype)
     m = fg.to(normal.dtype)
     x = torch.cat([m, normal * m], dim=1)
@@ -639,7 +629,7 @@ def normals_from_depth(
     j = check_positive(depth_jump, "depth_jump")
     mask = mask.to(depth.dtype)
     fg = mask > 0.5
-    if not _tracing():
+    if not tracing():
         if bool(torch.isnan(depth).any()) or bool((depth < 0).any()):
             raise ParameterError("depth: expected values >= 0 without NaN, got NaN or negative pixels")
         if bool((fg & ~((depth > 0) & torch.isfinite(depth))).any()):
@@ -668,142 +658,3 @@ def normals_from_depth(
     good = fg & (ok_r | ok_l) & (ok_d | ok_t) & (ln > _TINY)
     n = torch.where(good, n / torch.where(good, ln, torch.ones_like(ln)), facing)
     return torch.where(fg, n, torch.zeros_like(n))
-
-
-# ------------------------------------------------------------------ modules
-def _unpack(inputs: tuple[Any, ...], depth: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
-        g = inputs[0]
-        if depth is None and not _tracing() and bool(((g.depth > 0) & (g.mask > 0.5)).any()):
-            depth = g.depth
-        return g.normal, g.mask, depth
-    if len(inputs) == 3 and depth is None:
-        return inputs[0], inputs[1], inputs[2]
-    if len(inputs) != 2:
-        from ..errors import DTypeError
-
-        raise DTypeError(
-            f"expected a GBuffer or the tensors normal, mask (and optionally depth), got {len(inputs)} arguments"
-        )
-    return inputs[0], inputs[1], depth
-
-
-class _ImageModule(nn.Module):
-    def __init__(
-        self,
-        camera: CameraLike = None,
-        sigma: float | None = None,
-        *,
-        grazing: float = DEFAULT_GRAZING,
-        depth_jump: float = DEFAULT_DEPTH_JUMP,
-        normalize: bool = False,
-        tolerance: float = DEFAULT_UNIT_TOLERANCE,
-        backend: str = "auto",
-        method: str = "derivative",
-        radius: float | None = None,
-        max_samples: int = 16,
-    ) -> None:
-        super().__init__()
-        _use_fast(backend)
-        self.backend = backend
-        # checked once here (True stands in for the depth, which comes with each call)
-        _check_method(method, sigma, True, radius, max_samples)
-        self.method, self.radius, self.max_samples = method, radius, max_samples
-        self.camera = as_intrinsics(camera)
-        self.sigma, self.grazing, self.depth_jump = _check_options(sigma, grazing, depth_jump)
-        self.normalize = bool(normalize)
-        self.tolerance = check_positive(tolerance, "tolerance")
-
-    def _kw(self) -> dict[str, Any]:
-        return dict(camera=self.camera, sigma=self.sigma, grazing=self.grazing, depth_jump=self.depth_jump,
-                    normalize=self.normalize, tolerance=self.tolerance, backend=self.backend,
-                    method=self.method, radius=self.radius, max_samples=self.max_samples)
-
-    def extra_repr(self) -> str:
-        fit = f", method='quadric', radius={self.radius}" if self.method == "quadric" else ""
-        return f"camera={self.camera!r}, sigma={self.sigma}, grazing={self.grazing}, depth_jump={self.depth_jump}{fit}"
-
-
-class ImageCurvatures(_ImageModule):
-    """Module twin of :func:`image_curvatures` (holds the camera and the options).
-
-    Shape:
-        - Input: a :class:`~torch_arelief.GBuffer` (its depth is used where it is non-zero), or
-          ``normal (B, 3, H, W)``, ``mask (B, 1, H, W)`` and optionally ``depth (B, 1, H, W)``.
-        - Output: ``(B, 2, H, W)``.
-
-    Example:
-        >>> n = torch.zeros(2, 3, 8, 8); n[:, 2] = 1
-        >>> ImageCurvatures()(n, torch.ones(2, 1, 8, 8)).shape
-        torch.Size([2, 2, 8, 8])
-    """
-
-    def forward(self, *inputs: Any, depth: torch.Tensor | None = None) -> torch.Tensor:
-        normal, mask, depth = _unpack(inputs, depth)
-        return image_curvatures(normal, mask, depth=depth, **self._kw())
-
-
-class ImageConvexity(_ImageModule):
-    """Module twin of :func:`image_convexity`; the ``convexity="image"`` option of every style holds one.
-
-    Args:
-        camera, sigma, grazing, depth_jump, normalize, tolerance, backend, method, radius,
-            max_samples: see :func:`image_curvatures`.
-        planar_threshold, threshold_units: see :func:`image_convexity`.
-
-    Shape:
-        - Input: as :class:`ImageCurvatures`.
-        - Output: ``D (B, 2, H, W)``.
-
-    Example:
-        >>> n = torch.zeros(1, 3, 8, 8); n[:, 2] = 1
-        >>> ImageConvexity(Intrinsics.perspective(40.0))(n, torch.ones(1, 1, 8, 8)).shape
-        torch.Size([1, 2, 8, 8])
-    """
-
-    def __init__(
-        self,
-        camera: CameraLike = None,
-        sigma: float | None = None,
-        *,
-        planar_threshold: float = DEFAULT_PLANAR_THRESHOLD,
-        threshold_units: str = "pixel",
-        grazing: float = DEFAULT_GRAZING,
-        depth_jump: float = DEFAULT_DEPTH_JUMP,
-        normalize: bool = False,
-        tolerance: float = DEFAULT_UNIT_TOLERANCE,
-        backend: str = "auto",
-        method: str = "derivative",
-        radius: float | None = None,
-        max_samples: int = 16,
-    ) -> None:
-        super().__init__(camera, sigma, grazing=grazing, depth_jump=depth_jump, normalize=normalize,
-                         tolerance=tolerance, backend=backend, method=method, radius=radius, max_samples=max_samples)
-        self.planar_threshold = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
-        self.threshold_units = _check_units(threshold_units)
-
-    def forward(self, *inputs: Any, depth: torch.Tensor | None = None) -> torch.Tensor:
-        normal, mask, depth = _unpack(inputs, depth)
-        return image_convexity(normal, mask, depth=depth, planar_threshold=self.planar_threshold,
-                               threshold_units=self.threshold_units, **self._kw())
-
-
-class NormalsFromDepth(nn.Module):
-    """Module twin of :func:`normals_from_depth`.
-
-    Shape:
-        - Input: ``depth (B, 1, H, W)``, ``mask (B, 1, H, W)``.
-        - Output: ``(B, 3, H, W)``.
-
-    Example:
-        >>> NormalsFromDepth()(torch.full((1, 1, 8, 8), 2.0), torch.ones(1, 1, 8, 8)).shape
-        torch.Size([1, 3, 8, 8])
-    """
-
-    def __init__(self, camera: CameraLike = None, *, depth_jump: float = DEFAULT_DEPTH_JUMP) -> None:
-        super().__init__()
-        self.camera = as_intrinsics(camera)
-        self.depth_jump = check_positive(depth_jump, "depth_jump")
-
-    def forward(self, depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        return normals_from_depth(depth, mask, self.camera, depth_jump=self.depth_jump)

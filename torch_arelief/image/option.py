@@ -38,7 +38,7 @@ from torch import nn
 from ..checks import tracing
 from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
-from .curvature import ImageConvexity
+from .modules import ImageConvexity
 
 __all__ = ["ConvexitySource", "carries_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel", "ConvexityLike"]
 

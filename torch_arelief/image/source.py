@@ -9,7 +9,6 @@ import numpy as np
 import torch
 
 from ..errors import DTypeError, ParameterError, ShapeError
-from ..gbuffer import GBuffer
 from .curvature import (
     DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_inputs, _check_options,
     _prepare,
@@ -18,7 +17,7 @@ from .curvature import (
 from .intrinsics import CameraLike, as_intrinsics
 from .io import read_image_array
 
-__all__ = ["gbuffer_from_images", "NORMAL_SPACES", "CONVENTIONS"]
+__all__ = ["gbuffer_fields_from_images", "NORMAL_SPACES", "CONVENTIONS"]
 
 NORMAL_SPACES = ("camera", "world")
 #: ``"gl"``: green = +Y up (OpenGL, Blender, this library); ``"dx"``: green = +Y down (DirectX, Unreal).
@@ -72,7 +71,7 @@ def _view_rotation(view_matrix: Any, camera: Any) -> torch.Tensor:
     return r
 
 
-def gbuffer_from_images(
+def gbuffer_fields_from_images(
     normal: Any = None,
     depth: Any = None,
     mask: Any = None,
@@ -92,8 +91,8 @@ def gbuffer_from_images(
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
     curvature: bool = True,
-) -> GBuffer:
-    """See :meth:`torch_arelief.GBuffer.from_images`.
+) -> dict[str, Any]:
+    """The fields of :meth:`torch_arelief.GBuffer.from_images` (which builds the G-buffer from them).
 
     With ``curvature=False`` no curvature is computed: ``convexity`` is 0 and there is no
     ``extras["curvature"]``, so the G-buffer carries no D and every style module's
@@ -192,5 +191,7 @@ def gbuffer_from_images(
     else:
         d = torch.zeros_like(m)
     mask_out = torch.where(fg, m, torch.zeros_like(m))
-    gb = GBuffer(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out, extras=extras)
-    return gb.to(device=device, dtype=dtype)
+    fields: dict[str, Any] = {k: v.to(device=device, dtype=dtype) for k, v in
+                              dict(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out).items()}
+    fields["extras"] = {k: v.to(device=device, dtype=dtype) for k, v in extras.items()}
+    return fields
