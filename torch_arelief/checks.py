@@ -115,26 +115,26 @@ def check_float(x: torch.Tensor, name: str) -> None:
         raise DTypeError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
 
 
-def check_same_device(**tensors: torch.Tensor | None) -> None:
+def _check_same(what: str, tensors: dict[str, torch.Tensor | None]) -> None:
+    """The first of ``tensors`` sets the ``what`` (``"device"`` or ``"dtype"``) every other must have."""
     items = [(k, v) for k, v in tensors.items() if v is not None]
-    if not items:
-        return
-    k0, v0 = items[0]
     for k, v in items[1:]:
-        if v.device != v0.device:
-            raise DeviceError(
-                f"{k} is on {v.device} but {k0} is on {v0.device}; move them to one device"
-            )
+        k0, v0 = items[0]
+        got, want = getattr(v, what), getattr(v0, what)
+        if got != want:
+            if what == "device":
+                raise DeviceError(f"{k} is on {got} but {k0} is on {want}; move them to one device")
+            raise DTypeError(f"{k} has dtype {got} but {k0} has dtype {want}")
+
+
+def check_same_device(**tensors: torch.Tensor | None) -> None:
+    """One device for every tensor given (``None`` skipped), else :class:`DeviceError` naming two."""
+    _check_same("device", tensors)
 
 
 def check_same_dtype(**tensors: torch.Tensor | None) -> None:
-    items = [(k, v) for k, v in tensors.items() if v is not None]
-    if not items:
-        return
-    k0, v0 = items[0]
-    for k, v in items[1:]:
-        if v.dtype != v0.dtype:
-            raise DTypeError(f"{k} has dtype {v.dtype} but {k0} has dtype {v0.dtype}")
+    """One dtype for every tensor given (``None`` skipped), else :class:`DTypeError` naming two."""
+    _check_same("dtype", tensors)
 
 
 def _as_float(value: Any, name: str) -> float:

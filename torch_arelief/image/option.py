@@ -37,7 +37,7 @@ from torch import nn
 
 from ..checks import tracing
 from ..errors import DTypeError, ParameterError
-from ..gbuffer import GBuffer
+from ..gbuffer import GBuffer, unpack
 from .modules import ImageConvexity
 
 __all__ = ["ConvexitySource", "carries_convexity", "CONVEXITY_SOURCES", "ImageConvexityModel", "ConvexityLike"]
@@ -118,11 +118,7 @@ class ConvexitySource(nn.Module):
         wants_d = "convexity" in names
         if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
             g = inputs[0]
-            missing = [n for n in names if not hasattr(g, n) and n not in g.extras]
-            if missing:
-                raise ParameterError(f"gbuffer: expected the fields {list(names)}, but extras has no {missing} "
-                                     f"(it has {sorted(g.extras)})")
-            fields = {n: getattr(g, n) if hasattr(g, n) else g.extras[n] for n in names}
+            fields = dict(zip(names, unpack(inputs, names)))
             if not wants_d or (self.mode != "image" and carries_convexity(g)):
                 return fields
             if self.mode == "mesh":
