@@ -415,16 +415,25 @@ P = ParamSpec("P")
 R = TypeVar("R")
 
 
+def _is_gbuffer(v: Any) -> bool:
+    return dataclasses.is_dataclass(v) and not isinstance(v, type) and hasattr(v, "extras")
+
+
 def _tensors_of(values: Any) -> Iterator[torch.Tensor]:
+    """The tensors among ``values``: bare, in a G-buffer, or in a tuple, list or dict of them."""
     for v in values:
         if isinstance(v, torch.Tensor):
             yield v
-        elif dataclasses.is_dataclass(v) and not isinstance(v, type) and hasattr(v, "extras"):  # a GBuffer
+        elif _is_gbuffer(v):
             for f in dataclasses.fields(v):
                 x = getattr(v, f.name)
                 if isinstance(x, torch.Tensor):
                     yield x
             yield from (x for x in v.extras.values() if isinstance(x, torch.Tensor))
+        elif isinstance(v, (tuple, list)):
+            yield from _tensors_of(v)
+        elif isinstance(v, dict):
+            yield from _tensors_of(v.values())
 
 
 def compute_dtype(*tensors: torch.Tensor) -> torch.dtype:
@@ -445,8 +454,12 @@ def result_dtype(*tensors: torch.Tensor) -> torch.dtype:
 def _cast(value: Any, dtype: torch.dtype) -> Any:
     if isinstance(value, torch.Tensor):
         return value.to(dtype) if value.is_floating_point() and value.dtype != dtype else value
-    if dataclasses.is_dataclass(value) and not isinstance(value, type) and hasattr(value, "extras"):
+    if _is_gbuffer(value):
         return value.to(dtype) if value.dtype != dtype else value  # type: ignore[attr-defined]
+    if isinstance(value, (tuple, list)) and not hasattr(value, "_fields"):
+        return type(value)(_cast(v, dtype) for v in value)
+    if isinstance(value, dict):
+        return {k: _cast(v, dtype) for k, v in value.items()}
     return value
 
 
@@ -470,8 +483,9 @@ def full_precision(fn: Callable[P, R]) -> Callable[P, R]:
       mixed dtypes are accepted), with autocast disabled inside, so curvedness, thresholds and
       ``grid_sample`` (torch 2.13's CPU ``grid_sample`` in half precision is wrong on 34-45 % of
       samples) never run in half precision;
-    - the result has the dtype torch's type promotion gives the floating inputs
-      (:func:`result_dtype`): a bfloat16 network gets bfloat16 back, float32 G-buffers float32;
+    - the result has the dtype torch's type promotion gives the floating per-pixel inputs, the
+      ``(B, C, H, W)`` tensors (:func:`result_dtype`; all floating inputs where there are none): a
+      bfloat16 network gets bfloat16 back, float32 G-buffers float32, whatever the light's or the ARM's;
     - the casts are differentiable, so gradients reach low-precision inputs (in their dtype);
     - float32 / float64 inputs outside autocast, and anything while tracing, pass through untouched
       (the test is a scan of the arguments: no copy, no context switch).
@@ -485,7 +499,9 @@ def full_precision(fn: Callable[P, R]) -> Callable[P, R]:
         if not (low or mixed or _autocast_on()) or tracing():
             return fn(*args, **kwargs)
         ct = compute_dtype(*tensors)
-        out_dtype = result_dtype(*(t for t in tensors if t.dim() > 0 or not t.is_floating_point()))
+        # the per-pixel (B, C, H, W) inputs decide the result's dtype, not a light, a texture or a scalar
+        images = [t for t in tensors if t.dim() == 4]
+        out_dtype = result_dtype(*(images or tensors))
         args2 = tuple(_cast(a, ct) for a in args)
         kwargs2 = {k: _cast(v, ct) for k, v in kwargs.items()}
         with torch.autocast("cpu", enabled=False), torch.autocast("cuda", enabled=False):

@@ -342,6 +342,11 @@ class ApparentRelief(nn.Module):
         return self.convexity.mode
 
     def forward(self, *inputs: GBuffer | torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        return self._run(inputs, depth)
+
+    @full_precision
+    def _run(self, inputs: tuple[Any, ...], depth: torch.Tensor | None) -> torch.Tensor:
+        # the image convexity, too, in float32 for half-precision inputs (the precision policy)
         return self.forward_fields(self.convexity.resolve(inputs, self.gbuffer_inputs, depth, "ApparentRelief"))
 
     def forward_fields(self, fields: Mapping[str, torch.Tensor]) -> torch.Tensor:

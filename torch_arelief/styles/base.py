@@ -244,25 +244,27 @@ class StyleBase(nn.Module):
         Returns:
             ``(B, C, H, W)``, in the promoted dtype of the per-pixel inputs.
         """
-        fields = self.convexity.resolve(inputs, tuple(self.gbuffer_inputs), depth, type(self).__name__)
-        return self.forward_fields(fields, light=light, arm=arm)
+        return self._run(inputs, None, light, arm, depth)
 
     def forward_fields(
         self, fields: Mapping[str, torch.Tensor], *, light: LightLike | None = None, arm: ARMLike | None = None,
     ) -> torch.Tensor:
-        """Shade named per-pixel tensors whose D is resolved (what :meth:`forward` calls)."""
+        """Shade named per-pixel tensors whose D is resolved (``normal``, ``convexity``, ``mask``, ...)."""
+        return self._run((), dict(fields), light, arm, None)
+
+    @full_precision
+    def _run(self, inputs: tuple[Any, ...], fields: dict[str, torch.Tensor] | None, light: LightLike | None,
+             arm: ARMLike | None, depth: torch.Tensor | None) -> torch.Tensor:
+        # Inside the precision policy: the image convexity, the checks and the style all run in
+        # float32 (float64 for float64 inputs), whatever the inputs' dtypes or an autocast region.
         if light is not None and self.light is None:
             raise ParameterError(f"light: {type(self).__name__} reads no light")
         if arm is not None and self.arm is None:
             raise ParameterError(f"arm: {type(self).__name__} holds no ARM to override")
-        return self._edge(light, arm, **fields)
-
-    @full_precision
-    def _edge(self, light: LightLike | None, arm: ARMLike | None, **fields: torch.Tensor) -> torch.Tensor:
+        if fields is None:
+            fields = self.convexity.resolve(inputs, tuple(self.gbuffer_inputs), depth, type(self).__name__)
         checked = self.check_fields(fields)
-        use_light = self.light if light is None else light
-        use_arm = self.arm if arm is None else arm
-        return self.shade(checked, use_light, use_arm)
+        return self.shade(checked, self.light if light is None else light, self.arm if arm is None else arm)
 
     def check_fields(self, fields: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The edge's checks: shapes, dtypes and devices together, the non-finite policy on
