@@ -76,6 +76,9 @@ _LAZY = {
     "CheckpointError": "errors",
     "ModelMismatchError": "errors",
     "ProviderError": "errors",
+    "ExportError": "errors",
+    "RequestError": "errors",
+    "GBufferFileError": "errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

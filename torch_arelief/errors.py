@@ -87,4 +87,20 @@ class CheckpointError(AReliefError, ValueError):
     """A training checkpoint cannot be resumed: unreadable, or written by another config or library version."""
 
 
-__all__ += ["ModelMismatchError", "ProviderError"]
+class ExportError(AReliefError, RuntimeError):
+    """``torch.onnx.export`` failed or produced a graph that does not match torch."""
+
+
+class RequestError(ParameterError):
+    """A request the studio server refuses; ``status`` is the HTTP status it answers with."""
+
+    def __init__(self, message: str, status: int = 400) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class GBufferFileError(AReliefError, ValueError):
+    """A G-buffer file (``.npz``) cannot be read or written: not an archive, missing or bad arrays, too large."""
+
+
+__all__ += ["ModelMismatchError", "ProviderError", "ExportError", "RequestError", "GBufferFileError"]

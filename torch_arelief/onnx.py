@@ -34,8 +34,8 @@ import torch
 from torch import nn
 
 from .checks import check_input_file, check_not_meta, require
-from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
-                     ShapeError)
+from .errors import (AReliefError, DeviceError, DTypeError, ExportError, ModelMismatchError, ParameterError,
+                     ProviderError, ShapeError)
 from .gbuffer import GBuffer
 
 __all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
@@ -50,10 +50,6 @@ _CONVENTIONS = (
     "light points from the surface to the light, camera space; ARM (C,h,w): width = k1 (left -1 .. right +1), "
     "height = k2 (top +1 .. bottom -1)"
 )
-
-
-class ExportError(AReliefError, RuntimeError):
-    """``torch.onnx.export`` failed or produced a graph that does not match torch."""
 
 
 def max_opset() -> int:

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..errors import AReliefError, ParameterError
+from ..errors import AReliefError, ParameterError, RequestError
 
 __all__ = [
     "RequestError",
@@ -65,14 +65,6 @@ MAX_VIEW_SIZE = 2048
 STUDIO_STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
 
 _MAX_LISTED = 2000
-
-
-class RequestError(ParameterError):
-    """A request the studio server refuses; ``status`` is the HTTP status it answers with."""
-
-    def __init__(self, message: str, status: int = 400) -> None:
-        super().__init__(message)
-        self.status = status
 
 
 # ------------------------------------------------------------------- framing
