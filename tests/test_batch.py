@@ -167,7 +167,7 @@ def test_curvature_is_cached_on_disk_by_content_hash(local_run: dict, cache_dir:
 
 @pytest.mark.gl
 def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
-    from torch_arelief._cli_commands import load_gbuffer, save_gbuffer
+    from torch_arelief.gbuffer import GBuffer
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.pipeline import build_shader
     from torch_arelief.render.camera import Camera, Light
@@ -205,12 +205,12 @@ def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
         assert (got - expected).abs().max() <= 1 / 255 + 1e-6
         assert (got == expected).float().mean() > 0.99
     # The .npz is what `arelief gbuffer` writes: same arrays, and its reader takes it.
-    ref = save_gbuffer(gb, local_run["root"] / "ref.npz")
+    ref = GBuffer.save(gb, local_run["root"] / "ref.npz")
     with np.load(ref) as a, np.load(out / rec["gbuffer"]) as b:
         assert sorted(a.files) == sorted(b.files)
         for f in a.files:
             assert a[f].shape == b[f].shape and a[f].dtype == b[f].dtype == np.float32
-    assert load_gbuffer(out / rec["gbuffer"]).normal.shape == (1, 3, *SIZE)
+    assert GBuffer.load(out / rec["gbuffer"]).normal.shape == (1, 3, *SIZE)
     with pytest.raises(ParameterError, match="no \\['lambert'\\] images"):
         BatchDataset(out, styles=["lambert"])
 

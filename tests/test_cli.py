@@ -31,7 +31,6 @@ def check_png(path: Path, width: int = W, height: int = H) -> torch.Tensor:
 def analytic_npz(path: Path) -> Path:
     """A G-buffer .npz from formulas (a spherical cap on a plane), written with the CLI's own writer."""
     from torch_arelief import GBuffer
-    from torch_arelief._cli_commands import save_gbuffer
 
     ys = (torch.arange(H) + 0.5) / H * 2 - 1
     xs = (torch.arange(W) + 0.5) / W * 2 - 1
@@ -41,7 +40,7 @@ def analytic_npz(path: Path) -> Path:
     cap = (r2 < 0.6**2).float() * fg
     n = torch.stack([x * cap, y * cap, torch.sqrt((1 - r2).clamp_min(0)) * cap + (1 - cap)]) * fg
     conv = torch.full((2, H, W), 1 / math.sqrt(2)) * cap
-    return save_gbuffer(GBuffer.from_tensors(n, convexity=conv, mask=fg[None]), path)
+    return GBuffer.save(GBuffer.from_tensors(n, convexity=conv, mask=fg[None]), path)
 
 
 # -------------------------------------------------------------------- help
@@ -261,7 +260,6 @@ def test_onnxruntime_backend_matches_torch(capsys: pytest.CaptureFixture[str], t
 
 def test_export_styles(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     from torch_arelief import GBuffer
-    from torch_arelief._cli_commands import load_gbuffer
     from torch_arelief.onnx import OnnxShader
     from torch_arelief.pipeline import build_shader
 
@@ -271,7 +269,7 @@ def test_export_styles(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> No
     files = sorted(p.name for p in out_dir.iterdir())
     assert files == ["cel.onnx", "lambert.onnx"]
     assert str((out_dir / "cel.onnx").resolve()) in out
-    gb: GBuffer = load_gbuffer(analytic_npz(tmp_path / "cap.npz"))
+    gb: GBuffer = GBuffer.load(analytic_npz(tmp_path / "cap.npz"))
     for style in ("cel", "lambert"):
         shader = OnnxShader(out_dir / f"{style}.onnx")
         assert shader.style == style

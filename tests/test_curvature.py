@@ -319,3 +319,68 @@ def test_convexity_direction_fades_through_the_planar_ramp() -> None:
     fine = np.linspace(0.0, 0.5, 2001)
     dl = np.hypot(*convexity_direction(fine, np.zeros_like(fine), t).T)
     assert np.abs(np.diff(dl)).max() < 2e-3  # no jump anywhere
+
+
+# ------------------------------------------- principal_curvatures(V, F): topology tables reused
+def _counting_operator(monkeypatch):
+    """Count the CurvatureOperator builds of the functional API (the cache starts empty)."""
+    from torch_arelief.geometry import curvature as curv
+
+    real = curv.CurvatureOperator
+    built = []
+
+    def counting(*args, **kwargs):
+        built.append(args[0])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(curv, "CurvatureOperator", counting)
+    monkeypatch.setattr(curv, "_OPERATORS", type(curv._OPERATORS)())
+    return curv, built
+
+
+def test_repeated_calls_with_equal_faces_build_the_tables_once(monkeypatch):
+    import torch
+
+    from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
+
+    curv, built = _counting_operator(monkeypatch)
+    s = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    a = curv.principal_curvatures(v, f)
+    b = curv.principal_curvatures(1.5 * v, f.copy())  # equal content, another array
+    c = curv.principal_curvatures(torch.tensor(v), torch.tensor(f))  # the same int64 content as a tensor
+    assert len(built) == 1
+    curv.principal_curvatures(v, f.astype(np.int32))  # another dtype: another key
+    assert len(built) == 2
+    ref = CurvatureOperator(f, num_vertices=len(v))(v)  # the uncached path
+    for got, want in ((a, ref), (c, ref)):
+        assert torch.equal(got.k1, want.k1) and torch.equal(got.k2, want.k2) and torch.equal(got.bad, want.bad)
+    torch.testing.assert_close(b.k1, ref.k1 / 1.5)
+
+
+def test_other_faces_or_options_rebuild(monkeypatch):
+    curv, built = _counting_operator(monkeypatch)
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.array(s.faces)
+    curv.principal_curvatures(v, f)
+    curv.principal_curvatures(v, f[:, [0, 2, 1]])  # flipped winding: other faces
+    curv.principal_curvatures(v, f, rings=2)
+    assert len(built) == 3
+    f[0] = f[0, [1, 2, 0]]  # mutated in place: same id(), other content
+    curv.principal_curvatures(v, f)
+    assert len(built) == 4
+
+
+def test_the_operator_cache_is_bounded(monkeypatch):
+    curv, built = _counting_operator(monkeypatch)
+    s = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    rolls = [np.roll(f, k, axis=0) for k in range(curv.OPERATOR_CACHE_SIZE + 2)]
+    for fk in rolls:
+        curv.principal_curvatures(v, fk)
+    assert len(curv._OPERATORS) == curv.OPERATOR_CACHE_SIZE
+    n = len(built)
+    curv.principal_curvatures(v, rolls[-1])  # most recent: kept
+    assert len(built) == n
+    curv.principal_curvatures(v, rolls[0])  # oldest: evicted
+    assert len(built) == n + 1

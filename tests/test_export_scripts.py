@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torch_arelief import GBuffer
-from torch_arelief._cli_commands import save_gbuffer
+from torch_arelief.gbuffer import GBuffer
 from torch_arelief.imageio import load_image
 from torch_arelief.pipeline import build_shader
 
@@ -37,7 +37,7 @@ def _sphere_on_plane(h: int = 40, w: int = 56) -> GBuffer:
 
 def test_export_all_then_run_npz(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     gb = _sphere_on_plane()
-    npz = save_gbuffer(gb, tmp_path / "g.npz")
+    npz = GBuffer.save(gb, tmp_path / "g.npz")
     assert _script("export_all").main(["-o", str(tmp_path / "models"), "--styles", "cel"]) == 0
     model = tmp_path / "models" / "cel.onnx"
     assert model.is_file()
@@ -54,7 +54,7 @@ def test_export_all_then_run_npz(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 def test_run_npz_with_runtime_arm_and_light(tmp_path: Path) -> None:
     gb = _sphere_on_plane()
-    npz = save_gbuffer(gb, tmp_path / "g.npz")
+    npz = GBuffer.save(gb, tmp_path / "g.npz")
     assert _script("export_all").main(["-o", str(tmp_path / "m"), "--styles", "xtoon", "--arm-input",
                                        "--light-input"]) == 0
     from torch_arelief.arm import ARM

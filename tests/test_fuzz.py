@@ -540,11 +540,11 @@ def render_argv(draw: st.DrawFn, tmp: Path) -> tuple[list[str], Path]:
 
 
 def _fixture_files(tmp: Path) -> None:
-    from torch_arelief._cli_commands import save_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
     gb = _analytic_gbuffer((12, 16))
-    save_gbuffer(gb, tmp / "good.npz")
-    save_gbuffer(ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)),
+    GBuffer.save(gb, tmp / "good.npz")
+    GBuffer.save(ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)),
                  tmp / "nan.npz")
     np.savez(tmp / "int.npz", normal=np.zeros((1, 3, 4, 4), np.int32), mask=np.ones((1, 1, 4, 4), np.int32))
     np.savez(tmp / "shape.npz", normal=np.zeros((3, 4)), mask=np.ones((1, 1, 4, 4)))

@@ -288,3 +288,110 @@ def test_frozen() -> None:
         gb.normal = torch.zeros(B, 3, H, W)  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         gb.extras = {}  # type: ignore[misc]
+
+
+# ------------------------------------------------------------------ save / load
+def _full_gbuffer() -> GBuffer:
+    g = torch.Generator().manual_seed(3)
+    n = torch.nn.functional.normalize(torch.randn(2, 3, 5, 7, generator=g), dim=1)
+    n[..., 2] = n[..., 2].abs()
+    mask = (torch.rand(2, 1, 5, 7, generator=g) > 0.3).float()
+    return GBuffer(
+        normal=n * mask, convexity=torch.rand(2, 2, 5, 7, generator=g) * mask,
+        depth=torch.rand(2, 1, 5, 7, generator=g) * mask, position=torch.randn(2, 3, 5, 7, generator=g) * mask,
+        mask=mask, extras={"curvature": torch.randn(2, 2, 5, 7, generator=g),
+                           "smoothed_normals": torch.randn(2, 6, 5, 7, generator=g)},
+    )
+
+
+def test_save_load_round_trips_every_field_and_extra(tmp_path):
+    gb = _full_gbuffer()
+    path = gb.save(tmp_path / "sub" / "g.npz")
+    assert path == tmp_path / "sub" / "g.npz"
+    back = GBuffer.load(path)
+    for f in ("normal", "convexity", "depth", "position", "mask"):
+        assert torch.equal(getattr(back, f), getattr(gb, f)), f
+    assert set(back.extras) == set(gb.extras)
+    for k, v in gb.extras.items():
+        assert torch.equal(back.extras[k], v), k
+    assert sorted(p.name for p in path.parent.iterdir()) == ["g.npz"]  # no temporary left
+
+
+def test_save_to_a_file_object_and_load_bytes():
+    import io
+
+    gb = _full_gbuffer()
+    buf = io.BytesIO()
+    assert gb.save(buf) is buf
+    assert torch.equal(GBuffer.load(buf.getvalue()).extras["smoothed_normals"], gb.extras["smoothed_normals"])
+
+
+def test_save_is_atomic(tmp_path, monkeypatch):
+    import numpy as np
+
+    path = _full_gbuffer().save(tmp_path / "g.npz")
+    before = path.read_bytes()
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(OSError, match="disk full"):
+        _full_gbuffer()[0].save(path)
+    assert path.read_bytes() == before  # the old file, whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.npz"]
+
+
+def test_save_checks_the_name(tmp_path):
+    from torch_arelief.errors import GBufferFileError
+
+    with pytest.raises(GBufferFileError, match=r"\.npz"):
+        _full_gbuffer().save(tmp_path / "g.png")
+    with pytest.raises(GBufferFileError, match="folder"):
+        _full_gbuffer().save(tmp_path)
+
+
+def test_load_refuses_hostile_and_broken_files(tmp_path, monkeypatch):
+    import numpy as np
+
+    from torch_arelief import gbuffer as gbmod
+    from torch_arelief.errors import GBufferFileError, ParameterError
+
+    assert issubclass(GBufferFileError, ParameterError)
+    n = np.zeros((1, 3, 4, 4), np.float32)
+    n[:, 2] = 1
+    m = np.ones((1, 1, 4, 4), np.float32)
+    cases = {}
+    np.save(tmp_path / "bare.npy", n)
+    (tmp_path / "bare.npz").write_bytes((tmp_path / "bare.npy").read_bytes())
+    cases["bare.npz"] = "one array"
+    (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04 not a zip")
+    cases["junk.npz"] = "not a readable"
+    np.savez(tmp_path / "nomask.npz", normal=n)
+    cases["nomask.npz"] = "missing arrays"
+    np.savez(tmp_path / "obj.npz", normal=n, mask=m, extra_x=np.array([{"a": 1}], dtype=object))
+    cases["obj.npz"] = "not a readable"
+    np.savez(tmp_path / "int.npz", normal=n, mask=m.astype(np.int32))
+    cases["int.npz"] = "floating-point"
+    np.savez(tmp_path / "many.npz", normal=n, mask=m, **{f"extra_{i}": m for i in range(gbmod.MAX_GBUFFER_ARRAYS)})
+    cases["many.npz"] = "at most"
+    np.savez(tmp_path / "empty.npz", normal=n, mask=np.zeros_like(m))
+    cases["empty.npz"] = "no foreground"
+    cases["missing.npz"] = "file not found"
+    for name, words in cases.items():
+        with pytest.raises(GBufferFileError, match=words):
+            GBuffer.load(tmp_path / name)
+    np.savez(tmp_path / "shape.npz", normal=n, mask=m[:, :, :2])
+    with pytest.raises(ShapeError, match="shape.npz"):
+        GBuffer.load(tmp_path / "shape.npz")
+    np.savez(tmp_path / "ok.npz", normal=n, mask=m)
+    monkeypatch.setattr(gbmod, "MAX_GBUFFER_BYTES", 100)
+    with pytest.raises(GBufferFileError, match="unpacks to"):
+        GBuffer.load(tmp_path / "ok.npz")
+
+
+def test_the_cli_helpers_are_gone():
+    from torch_arelief import _cli_commands
+
+    for name in ("save_gbuffer", "load_gbuffer", "MAX_GBUFFER_BYTES", "_GB_FIELDS"):
+        assert not hasattr(_cli_commands, name), name

@@ -224,9 +224,9 @@ def test_save_image_checks_the_name(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------- 5. non-finite policy
 def npz(path: Path, normal: torch.Tensor, mask: torch.Tensor) -> Path:
-    from torch_arelief._cli_commands import save_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
-    return save_gbuffer(ar.GBuffer.from_tensors(normal, mask=mask), path)
+    return GBuffer.save(ar.GBuffer.from_tensors(normal, mask=mask), path)
 
 
 def test_r15_render_all_nan_gbuffer(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -464,11 +464,11 @@ def test_r39_background_wrong_count_message() -> None:
 
 @pytest.mark.skipif(os.name != "posix", reason="symbolic links")
 def test_r40_symlink_loop_is_named(tmp_path: Path) -> None:
-    from torch_arelief._cli_commands import load_gbuffer
+    from torch_arelief.gbuffer import GBuffer
     from torch_arelief.imageio import load_image
 
     for name, load, err in (("loop.obj", ar.load_mesh, MeshError), ("loop.png", load_image, ARMError),
-                            ("loop.npz", load_gbuffer, ParameterError)):
+                            ("loop.npz", GBuffer.load, ParameterError)):
         p = tmp_path / name
         p.symlink_to(p)
         with pytest.raises(err, match="symbolic link loop"):

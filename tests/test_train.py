@@ -377,11 +377,11 @@ def test_bfloat16_autocast_tolerance_unet() -> None:
 def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from torch_arelief.cli import main
     from torch_arelief.imageio import save_image
-    from torch_arelief._cli_commands import load_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
     gb = tmp_path / "scene.npz"
     assert main(["gbuffer", "-o", str(gb), "--size", "40"]) == 0
-    g = load_gbuffer(gb)
+    g = GBuffer.load(gb)
     with torch.no_grad():
         save_image(CelShading(ARM.preset("relief", 16))(g), tmp_path / "target.png")
     arm_png = tmp_path / "arm.png"

@@ -12,76 +12,11 @@ import torch
 
 from . import pipeline
 from .checks import (
-    MAX_IMAGE_PIXELS, MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
-    check_positive, check_sigma_for_image, clean_pixels,
+    MAX_NUM_SCALES, check_image_pixels, check_int, check_output_path, check_positive, check_sigma_for_image,
 )
 from .errors import ParameterError
 from .gbuffer import GBuffer
 from .imageio import save_image
-
-# Most bytes a G-buffer file may unpack to (its arrays' total): a small .npz must not
-# inflate into many GB before anything is checked.
-MAX_GBUFFER_BYTES = 2 * 1024**3
-
-_GB_FIELDS = ("normal", "convexity", "depth", "position", "mask")
-
-
-def save_gbuffer(gb: GBuffer, path: str | Path) -> Path:
-    """Write a G-buffer to ``.npz`` (float32 arrays named like the fields; extras prefixed ``extra_``)."""
-    path = check_output_path(path, (".npz",), "output")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {f: getattr(gb, f).detach().cpu().float().numpy() for f in _GB_FIELDS}
-    arrays.update({f"extra_{k}": v.detach().cpu().float().numpy() for k, v in gb.extras.items()})
-    np.savez_compressed(path, **arrays)
-    return path
-
-
-def load_gbuffer(path: str | Path) -> GBuffer:
-    """Read a G-buffer written by :func:`save_gbuffer` (``arelief gbuffer``)."""
-    path = check_input_file(path, "G-buffer file (.npz)", ParameterError)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as exc:  # noqa: BLE001
-        raise ParameterError(f"{path}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
-    if not hasattr(data, "files"):  # a bare .npy
-        raise ParameterError(f"{path}: not a G-buffer: expected an .npz archive of named arrays, got one array")
-    missing = [f for f in ("normal", "mask") if f not in data]
-    if missing:
-        raise ParameterError(f"{path}: not a G-buffer: missing arrays {missing} (has {sorted(data.files)})")
-    total = sum(i.file_size for i in data.zip.infolist())
-    if total > MAX_GBUFFER_BYTES:
-        raise ParameterError(f"{path}: expected at most {MAX_GBUFFER_BYTES} bytes of arrays, the file unpacks to {total}")
-    try:
-        arrays = {k: data[k] for k in data.files}
-    except Exception as exc:  # noqa: BLE001 - a corrupt member, an object array, ...
-        raise ParameterError(f"{path}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
-    for k, a in arrays.items():
-        if a.dtype.kind != "f":
-            raise ParameterError(f"{path}: array {k!r}: expected floating-point values, got dtype {a.dtype}")
-    t = {k: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for k, a in arrays.items()}
-    extras = {k[len("extra_"):]: v for k, v in t.items() if k.startswith("extra_")}
-    try:
-        gb = GBuffer.from_tensors(
-            t["normal"], convexity=t.get("convexity"), mask=t.get("mask"), depth=t.get("depth"),
-            position=t.get("position"), **extras,
-        )
-    except ParameterError:
-        raise
-    except Exception as exc:  # typed errors from the checks; name the file in front of them
-        from .errors import AReliefError
-
-        if isinstance(exc, AReliefError):
-            raise type(exc)(f"{path}: {exc}") from None
-        raise
-    h, w = gb.size
-    check_image_pixels(h, w, f"{path}: size")
-    # A G-buffer with no usable pixel would shade to a uniform background: say so instead.
-    normal, mask = clean_pixels(gb.normal, gb.mask)
-    if not bool((mask > 0).any()):
-        bad = int((~torch.isfinite(gb.normal)).any(dim=1).sum())
-        why = f" ({bad} pixels have NaN/inf normals, which count as background)" if bad else ""
-        raise ParameterError(f"{path}: the G-buffer has no foreground pixel (mask > 0 with a finite normal){why}")
-    return gb
 
 
 def _light(args: argparse.Namespace) -> Any:
@@ -124,7 +59,7 @@ def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
     if getattr(args, "normal_map", None) or getattr(args, "depth", None):
         return _gbuffer_from_images(args)
     if getattr(args, "gbuffer", None):
-        return load_gbuffer(args.gbuffer)
+        return GBuffer.load(args.gbuffer)
     return pipeline.rasterize(
         args.mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
         samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"),
@@ -220,7 +155,7 @@ def cmd_gbuffer(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".npz",), "-o/--output")
     _check_render_args(args)
     gb = _gbuffer_for(args, args.scales)
-    out = save_gbuffer(gb, args.output)
+    out = gb.save(args.output)
     print(out.resolve())
     return 0
 

@@ -99,7 +99,7 @@ class RequestError(ParameterError):
         self.status = status
 
 
-class GBufferFileError(AReliefError, ValueError):
+class GBufferFileError(ParameterError):
     """A G-buffer file (``.npz``) cannot be read or written: not an archive, missing or bad arrays, too large."""
 
 

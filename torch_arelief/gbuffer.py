@@ -2,15 +2,32 @@
 from __future__ import annotations
 
 import dataclasses
+import io
+import os
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from pathlib import Path
+from typing import Any, BinaryIO, Mapping
 
+import numpy as np
 import torch
 
-from .checks import check_float, check_same_device, check_same_dtype, check_shape, check_tensor
-from .errors import DeviceError, DTypeError, ShapeError
+from .atomic import atomic_write
+from .checks import (
+    check_float, check_image_pixels, check_input_file, check_output_path, check_same_device, check_same_dtype,
+    check_shape, check_tensor, clean_pixels,
+)
+from .errors import AReliefError, DeviceError, DTypeError, GBufferFileError, ShapeError
 
-__all__ = ["GBuffer"]
+__all__ = ["GBuffer", "MAX_GBUFFER_BYTES", "MAX_GBUFFER_ARRAYS"]
+
+#: Most bytes a G-buffer file may unpack to (its arrays' total): a small ``.npz`` must not
+#: inflate into many GB before anything is checked.
+MAX_GBUFFER_BYTES = 2 * 1024**3
+#: Most arrays a G-buffer file may hold (5 fields and the extras).
+MAX_GBUFFER_ARRAYS = 64
+#: The fields :meth:`GBuffer.save` writes under their own names (extras get the prefix ``extra_``).
+_FIELDS = ("normal", "convexity", "depth", "position", "mask")
+_EXTRA = "extra_"
 
 
 @dataclass(frozen=True)
@@ -163,6 +180,116 @@ class GBuffer:
         from .image.source import gbuffer_from_images
 
         return gbuffer_from_images(normal, depth, mask, camera, **options)
+
+    # -------------------------------------------------------------------- I/O
+    def save(self, path: str | os.PathLike[str] | BinaryIO) -> Path | BinaryIO:
+        """Write the G-buffer as a compressed ``.npz``; read it back with :meth:`load`.
+
+        Every field is stored as a float32 array under its own name, each extra
+        as ``extra_<name>``. A path is written atomically (a temporary file beside
+        it, flushed to disk, renamed over it), so a reader never sees half a file;
+        a binary file object (``io.BytesIO``) is written in place.
+
+        Args:
+            path: a file name ending in ``.npz``, or a writable binary file object.
+
+        Returns:
+            The path written (or the file object).
+
+        Raises:
+            GBufferFileError: the name does not end in ``.npz`` or is a folder.
+            DTypeError: ``path`` is neither a path nor a binary file object.
+
+        Example:
+            >>> import tempfile, pathlib
+            >>> n = torch.zeros(3, 4, 6); n[2] = 1
+            >>> p = GBuffer.from_tensors(n).save(pathlib.Path(tempfile.mkdtemp()) / "g.npz")
+            >>> GBuffer.load(p).normal.shape
+            torch.Size([1, 3, 4, 6])
+        """
+        arrays = {f: getattr(self, f).detach().cpu().float().numpy() for f in _FIELDS}
+        arrays.update({f"{_EXTRA}{k}": v.detach().cpu().float().numpy() for k, v in self.extras.items()})
+        if hasattr(path, "write") and not isinstance(path, (str, os.PathLike)):
+            np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
+            return path  # type: ignore[return-value]
+        dest = check_output_path(path, (".npz",), "path", GBufferFileError)
+        with atomic_write(dest) as tmp:
+            np.savez_compressed(tmp, **arrays)
+        return dest
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str] | bytes) -> "GBuffer":
+        """Read a G-buffer written by :meth:`save` (``arelief gbuffer``, ``arelief batch --gbuffers``).
+
+        Hostile files are refused before any array is decoded: no pickles
+        (``allow_pickle=False``), at most :data:`MAX_GBUFFER_ARRAYS` arrays and
+        :data:`MAX_GBUFFER_BYTES` bytes unpacked, floating-point arrays only; the
+        size is bounded like any image (:func:`~torch_arelief.checks.check_image_pixels`).
+
+        Args:
+            path: an ``.npz`` file, or its bytes.
+
+        Returns:
+            The :class:`GBuffer` (float32, CPU), extras included.
+
+        Raises:
+            GBufferFileError: missing or unreadable file, not an ``.npz`` archive,
+                missing ``normal``/``mask``, too many or too large arrays, a
+                non-float array, no foreground pixel.
+            ShapeError, DTypeError: arrays of the wrong shape (named with the file).
+        """
+        if isinstance(path, (bytes, bytearray, memoryview)):
+            name, src = "G-buffer bytes", io.BytesIO(bytes(path))
+        else:
+            src = check_input_file(path, "G-buffer file (.npz)", GBufferFileError)
+            name = str(src)
+        try:
+            data = np.load(src, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - any reader failure is "not a G-buffer file"
+            raise GBufferFileError(f"{name}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
+        if not hasattr(data, "files"):  # a bare .npy
+            raise GBufferFileError(f"{name}: not a G-buffer: expected an .npz archive of named arrays, got one array")
+        with data:
+            infos = data.zip.infolist()
+            if len(infos) > MAX_GBUFFER_ARRAYS:
+                raise GBufferFileError(f"{name}: expected at most {MAX_GBUFFER_ARRAYS} arrays, got {len(infos)}")
+            missing = [f for f in ("normal", "mask") if f not in data.files]
+            if missing:
+                raise GBufferFileError(
+                    f"{name}: not a G-buffer: missing arrays {missing} (has {sorted(data.files)})")
+            total = sum(i.file_size for i in infos)
+            if total > MAX_GBUFFER_BYTES:
+                raise GBufferFileError(
+                    f"{name}: expected at most {MAX_GBUFFER_BYTES} bytes of arrays, the file unpacks to {total}")
+            try:
+                arrays = {k: data[k] for k in data.files}
+            except Exception as exc:  # noqa: BLE001 - a corrupt member, an object array, ...
+                raise GBufferFileError(
+                    f"{name}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
+        for k, a in arrays.items():
+            if a.dtype.kind != "f":
+                raise GBufferFileError(f"{name}: array {k!r}: expected floating-point values, got dtype {a.dtype}")
+        t = {k: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for k, a in arrays.items()}
+        extras = {k[len(_EXTRA):]: v for k, v in t.items() if k.startswith(_EXTRA)}
+        try:
+            gb = cls.from_tensors(
+                t["normal"], convexity=t.get("convexity"), mask=t.get("mask"), depth=t.get("depth"),
+                position=t.get("position"), **extras,
+            )
+        except GBufferFileError:
+            raise
+        except AReliefError as exc:  # typed errors from the checks; name the file in front of them
+            raise type(exc)(f"{name}: {exc}") from None
+        h, w = gb.size
+        check_image_pixels(h, w, f"{name}: size")
+        # A G-buffer with no usable pixel would shade to a uniform background: say so instead.
+        _, mask = clean_pixels(gb.normal, gb.mask)
+        if not bool((mask > 0).any()):
+            bad = int((~torch.isfinite(gb.normal)).any(dim=1).sum())
+            why = f" ({bad} pixels have NaN/inf normals, which count as background)" if bad else ""
+            raise GBufferFileError(
+                f"{name}: the G-buffer has no foreground pixel (mask > 0 with a finite normal){why}")
+        return gb
 
     # ------------------------------------------------------------- properties
     @property

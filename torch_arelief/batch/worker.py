@@ -72,15 +72,9 @@ def png_bytes(image: Any) -> bytes:
 
 
 def gbuffer_bytes(gb: Any) -> bytes:
-    """A one-view G-buffer as ``.npz`` bytes: the arrays ``arelief gbuffer`` (``save_gbuffer``) writes."""
-    import numpy as np
-
-    from .._cli_commands import _GB_FIELDS
-
-    arrays = {f: getattr(gb, f).detach().cpu().float().numpy() for f in _GB_FIELDS}
-    arrays.update({f"extra_{k}": v.detach().cpu().float().numpy() for k, v in gb.extras.items()})
+    """A one-view G-buffer as ``.npz`` bytes: exactly what :meth:`GBuffer.save` writes (``GBuffer.load`` reads it)."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    gb.save(buf)
     return buf.getvalue()
 
 

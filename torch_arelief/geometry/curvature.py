@@ -16,13 +16,19 @@ itself instead of trusting the backend.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import threading
+from collections import OrderedDict
 from typing import Any, NamedTuple
 
 import numpy as np
+import torch
 
 from ..checks import check_int, check_positive, require
+from ..convexity import planar_ramp
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
+from .dynamic_curvature import DEFAULT_RINGS, DEFAULT_SMOOTHING, CurvatureOperator, TorchCurvatures
 
 __all__ = [
     "METHODS",
@@ -31,6 +37,7 @@ __all__ = [
     "planar_threshold",
     "convexity_direction",
     "DEFAULT_PLANAR_REL",
+    "OPERATOR_CACHE_SIZE",
 ]
 
 #: Relative planar threshold: ``|K| < DEFAULT_PLANAR_REL / diagonal`` counts as
@@ -41,6 +48,12 @@ __all__ = [
 #: well above the quadric fit's noise on a plane, which is ~0 on exact planes and
 #: a few percent of ``1/diagonal`` on tessellated curved meshes.
 DEFAULT_PLANAR_REL = 0.5
+
+#: Topologies whose :class:`CurvatureOperator` (neighbour tables) ``principal_curvatures(V, F)``
+#: keeps, least recently used first out. A 100k-vertex mesh's 5-ring tables take about 100 MB.
+OPERATOR_CACHE_SIZE = 4
+_OPERATORS: OrderedDict[tuple[Any, ...], CurvatureOperator] = OrderedDict()
+_OPERATORS_LOCK = threading.Lock()
 
 
 class PrincipalCurvatures(NamedTuple):
@@ -80,7 +93,7 @@ def principal_curvatures(
 ) -> Any:
     """Principal curvatures of a mesh, or of a batch of frames with fixed faces.
 
-    Two backends:
+    Two methods (curvature estimators):
 
     - ``"libigl"`` (the default for a :class:`Mesh`): libigl's quadric fit on
       the ``radius``-ring of each vertex, cached in ``mesh.cache``; about
@@ -92,8 +105,10 @@ def principal_curvatures(
       CPU or CUDA. The same fit as libigl's, at libigl's default 5-ring: D
       within 5 deg of libigl's on 98.5-99.9 % of the shared meshes'
       non-planar vertices (see the README's "Dynamic scenes" section for
-      speed and accuracy; ``rings=1`` for coarse meshes). To run many frames,
-      keep a ``CurvatureOperator`` (its topology tables are built once).
+      speed and accuracy; ``rings=1`` for coarse meshes). The operator's
+      topology tables are built once per faces and kept for the last
+      :data:`OPERATOR_CACHE_SIZE` topologies (keyed by the faces' content), so
+      calling this per frame costs about what a kept ``CurvatureOperator`` does.
 
     Args:
         mesh_or_vertices: a :class:`~torch_arelief.geometry.mesh.Mesh`, or
@@ -143,8 +158,6 @@ def principal_curvatures(
         if (method or "libigl") == "quadric":
             return _quadric_of_mesh(mesh_or_vertices, rings, smoothing)
         return _libigl(mesh_or_vertices, radius)
-    import torch
-
     if not isinstance(mesh_or_vertices, (np.ndarray, torch.Tensor, list, tuple)):
         raise DTypeError(
             f"mesh: expected a torch_arelief.Mesh or vertex arrays (V, 3) / (T, V, 3), "
@@ -153,10 +166,7 @@ def principal_curvatures(
         raise ParameterError(
             f"faces: vertex arrays need faces (F, 3); got vertices of type {type(mesh_or_vertices).__name__} "
             "and no faces (or pass a torch_arelief.Mesh)")
-    from .dynamic_curvature import CurvatureOperator, TorchCurvatures
-
-    op = CurvatureOperator(faces, **_quadric_kwargs(rings, smoothing),
-                           num_vertices=_num_vertices(mesh_or_vertices))
+    op = _operator(faces, _num_vertices(mesh_or_vertices), **_quadric_kwargs(rings, smoothing))
     if (method or "quadric") == "quadric":
         return op(mesh_or_vertices)
     # libigl per frame: a reference (slow), same input and output types as the torch path.
@@ -179,18 +189,51 @@ def _num_vertices(v: Any) -> int | None:
     return int(shape[-2]) if len(shape) >= 2 else None
 
 
-def _quadric_kwargs(rings: int | None, smoothing: int | None) -> dict[str, int]:
-    from .dynamic_curvature import DEFAULT_RINGS, DEFAULT_SMOOTHING
+def _faces_key(faces: Any) -> tuple[Any, ...] | None:
+    """The content of ``faces``: a SHA-1 of its bytes, its dtype and its shape (never ``id()``:
+    an array edited in place, or a new array at a recycled address, must not hit)."""
+    if isinstance(faces, torch.Tensor):
+        a = faces.detach().cpu().contiguous().numpy()
+    else:
+        try:
+            a = np.ascontiguousarray(faces)
+        except (TypeError, ValueError):
+            raise DTypeError(f"faces: expected an integer (F, 3) array, got {type(faces).__name__}") from None
+    if a.dtype == object:  # ragged or mixed input: not cached, CurvatureOperator names the problem
+        return None
+    digest = hashlib.sha1(memoryview(a.reshape(-1)).cast("B"), usedforsecurity=False).hexdigest()
+    return digest, a.dtype.str, a.shape
 
+
+def _operator(faces: Any, num_vertices: int | None, *, rings: int, smoothing: int) -> CurvatureOperator:
+    """The :class:`CurvatureOperator` of these faces, from the last :data:`OPERATOR_CACHE_SIZE` topologies.
+
+    Building the tables costs seconds on 100k vertices; a call with the same faces
+    (equal content, vertex count, rings and smoothing) reuses them.
+    """
+    content = _faces_key(faces)
+    key = None if content is None else (*content, num_vertices, rings, smoothing)
+    if key is not None:
+        with _OPERATORS_LOCK:
+            op = _OPERATORS.get(key)
+            if op is not None:
+                _OPERATORS.move_to_end(key)
+                return op
+    op = CurvatureOperator(faces, rings=rings, smoothing=smoothing, num_vertices=num_vertices)
+    if key is not None:
+        with _OPERATORS_LOCK:
+            _OPERATORS[key] = op
+            while len(_OPERATORS) > OPERATOR_CACHE_SIZE:
+                _OPERATORS.popitem(last=False)
+    return op
+
+
+def _quadric_kwargs(rings: int | None, smoothing: int | None) -> dict[str, int]:
     return {"rings": DEFAULT_RINGS if rings is None else rings,
             "smoothing": DEFAULT_SMOOTHING if smoothing is None else smoothing}
 
 
 def _quadric_of_mesh(m: Any, rings: int | None, smoothing: int | None) -> PrincipalCurvatures:
-    import torch
-
-    from .dynamic_curvature import CurvatureOperator
-
     kw = _quadric_kwargs(rings, smoothing)
     key = f"principal_curvatures:quadric:r{kw['rings']}:s{kw['smoothing']}"
     hit = m.cache.get(key)
@@ -311,8 +354,6 @@ def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
         >>> d.round(4).tolist()
         [[0.7071, 0.7071], [0.7071, -0.7071], [0.0, 0.0]]
     """
-    from ..convexity import planar_ramp
-
     a = np.asarray(k1, dtype=np.float64)
     b = np.asarray(k2, dtype=np.float64)
     if a.ndim != 1 or b.shape != a.shape:

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from .. import pipeline
-    from .._cli_commands import load_gbuffer
+    from ..gbuffer import GBuffer
     from ..errors import ParameterError
     from ..imageio import load_image, save_image
     from .fit import fit_arm
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     for src, t in zip(args.inputs, targets):
         size = (int(t.shape[2]), int(t.shape[3]))
         if src.lower().endswith(".npz"):
-            gbuffers.append(load_gbuffer(src))
+            gbuffers.append(GBuffer.load(src))
         else:
             gbuffers.append(pipeline.rasterize(src, size, yaw=args.yaw, pitch=args.pitch))
     light = None
