@@ -72,7 +72,7 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     op(x1)                                # numba's first call (its on-disk cache warm or cold)
     first_s = time.perf_counter() - t0
     one = CurvatureOperator(f, len(v), rings=1)
-    ref = CurvatureOperator(f, len(v), backend="torch")   # the same fit in torch (the CUDA path)
+    ref = CurvatureOperator(f, len(v), backend="reference")   # the same fit in torch (the CUDA path)
 
     def igl() -> None:
         m = Mesh(v, f)  # a fresh mesh: no cache

@@ -26,9 +26,10 @@ from typing import Sequence
 import torch
 
 from torch_arelief import (
-    ARM, Camera, GBuffer, GLRasterizer, apparent_relief, arm_lookup, cel_shading, curvedness, load_mesh,
+    ARM, Camera, GBuffer, apparent_relief, arm_lookup, cel_shading, curvedness, load_mesh,
 )
 from torch_arelief.imageio import save_image
+from torch_arelief.pipeline import rasterize
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from torch_arelief.geometry.scene import builtin_scene
 
@@ -39,8 +40,7 @@ PANELS = {"b": ("colorcode", "fig1b_colorcode"), "c": ("features", "fig1c_featur
 
 def render_gbuffer(mesh, size: int, samples: int, yaw: float, pitch: float) -> tuple[GBuffer, Camera]:
     camera = Camera.fit(mesh, yaw=yaw, pitch=pitch)
-    with GLRasterizer((size, size), samples=samples) as rast:
-        return rast(mesh, camera), camera
+    return rasterize(mesh, (size, size), camera, samples=samples), camera  # the mesh's curvature, cached
 
 
 def auto_scale(g: GBuffer, sigma: float) -> float:
@@ -108,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-builtin", action="store_true", help="skip the built-in scene")
     p.add_argument("--out", type=Path, default=ROOT / "examples" / "out", help="output folder")
     p.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
-    p.add_argument("--samples", type=int, default=4, help="supersampling (0, 4, 9, 16, ...)")
+    p.add_argument("--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)")
     p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, help="curvedness scale, pixels at 512")
     p.add_argument("--scale", type=float, default=None,
                    help="curvedness normalisation L0 at 512 (default: auto for the mesh, %g for the scene)" % DEFAULT_SCALE)

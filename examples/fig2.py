@@ -29,9 +29,10 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from torch_arelief import ARM, Camera, GBuffer, GLRasterizer, Light, curvedness, load_mesh
+from torch_arelief import ARM, Camera, GBuffer, Light, curvedness, load_mesh
 from torch_arelief.arm import relief_value
 from torch_arelief.imageio import save_image
+from torch_arelief.pipeline import rasterize
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
 from torch_arelief.geometry.scene import builtin_scene
 from torch_arelief.geometry.smoothing import smoothed_normals
@@ -51,8 +52,8 @@ def render_gbuffer(mesh: Any, size: int, samples: int, yaw: float, pitch: float,
     """The G-buffer with the object-space smoothed normals as an extra attribute."""
     camera = Camera.fit(mesh, yaw=yaw, pitch=pitch)
     sn = smoothed_normals(mesh, num_scales)
-    with GLRasterizer((size, size), samples=samples) as rast:
-        return rast(mesh, camera, attributes={"smoothed_normals": sn}, normal_attributes=("smoothed_normals",))
+    return rasterize(mesh, (size, size), camera, samples=samples, attributes={"smoothed_normals": sn},
+                     normal_attributes=("smoothed_normals",))
 
 
 def auto_scale(g: GBuffer, sigma: float) -> float:
@@ -134,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-builtin", action="store_true", help="skip the built-in scene")
     p.add_argument("--out", type=Path, default=ROOT / "examples" / "out", help="output folder")
     p.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
-    p.add_argument("--samples", type=int, default=4, help="supersampling (0, 4, 9, 16, ...)")
+    p.add_argument("--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)")
     p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, help="curvedness scale, pixels at 512")
     p.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 at 512 (default: auto)")
     p.add_argument("--scales", type=int, default=4, help="exaggerated shading: number of scales b")

@@ -62,7 +62,7 @@ def test_render_help_mentions_styles_and_size(capsys: pytest.CaptureFixture[str]
     assert "--size" in out and "WxH" in out
     for style in STYLES:
         assert style in out
-    assert "--backend" in out and "onnxruntime" in out
+    assert "--runtime" in out and "--backend" not in out and "onnxruntime" in out
 
 
 def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
@@ -166,9 +166,9 @@ def test_missing_mesh_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     assert not (tmp_path / "x.png").exists()
 
 
-def test_onnx_backend_for_a_gbuffer_view(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_onnx_runtime_for_a_gbuffer_view(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     npz = analytic_npz(tmp_path / "cap.npz")
-    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--backend", "onnxruntime", "--style", "normals",
+    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--runtime", "onnxruntime", "--style", "normals",
                        "-o", str(tmp_path / "x.png"))
     assert code == 2 and "normals" in err and "ONNX" in err
     assert not (tmp_path / "x.png").exists()
@@ -244,11 +244,11 @@ def test_gbuffer_then_render(capsys: pytest.CaptureFixture[str], tmp_path: Path,
 
 @pytest.mark.gl
 @pytest.mark.parametrize("style", ["cel", "xtoon"])
-def test_onnxruntime_backend_matches_torch(capsys: pytest.CaptureFixture[str], tmp_path: Path, style: str) -> None:
+def test_onnxruntime_runtime_matches_torch(capsys: pytest.CaptureFixture[str], tmp_path: Path, style: str) -> None:
     paths = {}
     for backend in ("torch", "onnxruntime"):
         paths[backend] = tmp_path / f"{backend}.png"
-        code, _, err = run(capsys, "render", "--style", style, "--size", SIZE, "--backend", backend,
+        code, _, err = run(capsys, "render", "--style", style, "--size", SIZE, "--runtime", backend,
                            "-o", str(paths[backend]))
         assert code == 0, err
     a, b = check_png(paths["torch"]), check_png(paths["onnxruntime"])

@@ -203,9 +203,9 @@ def test_same_fit_as_libigl_at_other_radii(shared_meshes, name: str, rings: int)
 def test_numba_kernel_equals_the_torch_path(options: dict) -> None:
     v, f, _ = torus(120, 60, jitter=0.4)
     frames = torch.tensor(np.stack([v, 1.3 * v + 0.1]), dtype=torch.float32)
-    fast = CurvatureOperator(f, backend="numba", **options)
-    ref = CurvatureOperator(f, backend="torch", **options)
-    assert fast.resolved_backend == "numba" and ref.resolved_backend == "torch"
+    fast = CurvatureOperator(f, backend="fast", **options)
+    ref = CurvatureOperator(f, backend="reference", **options)
+    assert fast.resolved_backend == "fast" and ref.resolved_backend == "reference"
     a, b = fast(frames), ref(frames)
     scale = float(b.k1.abs().max())
     torch.testing.assert_close(a.k1, b.k1, atol=1e-4 * scale, rtol=0)
@@ -216,12 +216,15 @@ def test_numba_kernel_equals_the_torch_path(options: dict) -> None:
 
 def test_backend_choice_and_errors() -> None:
     f = trimesh.creation.icosphere(subdivisions=2).faces
-    assert CurvatureOperator(f, smoothing=1).resolved_backend == "torch"  # smoothing runs in torch
-    with pytest.raises(ParameterError, match="backend: expected one of auto, torch, numba"):
+    assert CurvatureOperator(f, smoothing=1).resolved_backend == "reference"  # smoothing runs in torch
+    with pytest.raises(ParameterError, match="backend: expected one of auto, fast, reference"):
         CurvatureOperator(f, backend="cuda")
+    for old, new in (("numba", "fast"), ("torch", "reference")):  # the old names say what they became
+        with pytest.raises(ParameterError, match=f"got '{old}' \\('{old}' is now '{new}'\\)"):
+            CurvatureOperator(f, backend=old)
     if NUMBA_AVAILABLE:
-        with pytest.raises(ParameterError, match="numba' runs on the CPU without tensor smoothing"):
-            CurvatureOperator(f, backend="numba", smoothing=1)
+        with pytest.raises(ParameterError, match="fast' runs on the CPU without tensor smoothing"):
+            CurvatureOperator(f, backend="fast", smoothing=1)
     with pytest.raises(DTypeError, match="same_side: expected a bool"):
         CurvatureOperator(f, same_side=1)  # type: ignore[arg-type]
 

@@ -37,7 +37,7 @@ def _non_trivial(path: Path, background=(1.0, 1.0, 1.0)) -> None:
 def builtin_run(tmp_path_factory):
     fig1 = _load_example()
     out = tmp_path_factory.mktemp("fig1")
-    written = fig1.run(None, out, SIZE, samples=0, builtin=True)
+    written = fig1.run(None, out, SIZE, samples=1, builtin=True)
     return fig1, out, written
 
 
@@ -88,7 +88,7 @@ def test_real_mesh_pngs(shared_meshes, tmp_path) -> None:
     mesh = shared_meshes / "armadillo.obj"
     if not mesh.is_file():
         pytest.skip(f"{mesh} not found")
-    written = fig1.run(mesh, tmp_path, SIZE, samples=0, builtin=False)
+    written = fig1.run(mesh, tmp_path, SIZE, samples=1, builtin=False)
     for stem in ("fig1b_colorcode", "fig1c_features", "fig1d_convexity"):
         p = tmp_path / f"armadillo_{stem}.png"
         assert p.is_file() and written[f"armadillo_{stem}"] == p
@@ -103,5 +103,5 @@ def test_main_parses_arguments(tmp_path, monkeypatch) -> None:
     fig1 = _load_example()
     seen = {}
     monkeypatch.setattr(fig1, "run", lambda *a, **k: seen.update(args=a, kwargs=k) or {})
-    assert fig1.main(["--no-mesh", "--out", str(tmp_path), "--size", "64", "--samples", "0"]) == 0
-    assert seen["args"] == (None, tmp_path, 64) and seen["kwargs"]["samples"] == 0
+    assert fig1.main(["--no-mesh", "--out", str(tmp_path), "--size", "64", "--samples", "1"]) == 0
+    assert seen["args"] == (None, tmp_path, 64) and seen["kwargs"]["samples"] == 1

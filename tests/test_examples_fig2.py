@@ -36,7 +36,7 @@ def _non_trivial(path: Path) -> None:
 def builtin_run(tmp_path_factory):
     fig2 = _load_example()
     out = tmp_path_factory.mktemp("fig2")
-    written = fig2.run(None, out, SIZE, samples=0, builtin=True, return_panels=True)
+    written = fig2.run(None, out, SIZE, samples=1, builtin=True, return_panels=True)
     return fig2, out, written
 
 
@@ -77,7 +77,7 @@ def test_real_mesh_pngs(shared_meshes, tmp_path) -> None:
     mesh = shared_meshes / "spot.obj"
     if not mesh.is_file():
         pytest.skip(f"{mesh} not found")
-    written = fig2.run(mesh, tmp_path, SIZE, samples=0, builtin=False, yaw=0.0)
+    written = fig2.run(mesh, tmp_path, SIZE, samples=1, builtin=False, yaw=0.0)
     for stem in fig2.PANELS:
         _non_trivial(written[f"spot_{stem}"])
 
@@ -86,5 +86,5 @@ def test_main_parses_arguments(tmp_path, monkeypatch) -> None:
     fig2 = _load_example()
     seen = {}
     monkeypatch.setattr(fig2, "run", lambda *a, **k: seen.update(args=a, kwargs=k) or {})
-    assert fig2.main(["--no-mesh", "--out", str(tmp_path), "--size", "64", "--samples", "0", "--contrast", "4"]) == 0
+    assert fig2.main(["--no-mesh", "--out", str(tmp_path), "--size", "64", "--samples", "1", "--contrast", "4"]) == 0
     assert seen["args"] == (None, tmp_path, 64) and seen["kwargs"]["contrast"] == 4.0

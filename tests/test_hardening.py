@@ -498,7 +498,7 @@ def test_r42_render_negative_samples(capsys: pytest.CaptureFixture[str], tmp_pat
 
 def test_r43_onnx_export_prints_nothing(tmp_path: Path) -> None:
     """A fresh process (so import-time warnings count too) exports and runs a graph in onnxruntime,
-    as ``--backend onnxruntime`` does, and prints nothing on stderr."""
+    as ``--runtime onnxruntime`` does, and prints nothing on stderr."""
     pytest.importorskip("onnxscript")
     pytest.importorskip("onnxruntime")
     import subprocess

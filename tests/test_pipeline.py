@@ -252,3 +252,53 @@ def test_rasterize_with_smoothed_normals() -> None:
     with torch.no_grad():
         out = build_shader("exaggerated", num_scales=2)(gb)
     assert out.shape == (1, 1, 48, 64) and out[0, 0][fg].std() > 0.02
+
+
+def test_one_rasterize_the_pipeline_takes_the_renderers_arguments() -> None:
+    import inspect
+
+    from torch_arelief import defaults
+    from torch_arelief.render import rasterizer as R
+
+    ren = list(inspect.signature(R.rasterize).parameters.values())
+    pipe = inspect.signature(rasterize).parameters
+    # the renderer's arguments first, in its order, with its names and kinds; then the view's keywords
+    assert list(pipe)[:len(ren)] == [p.name for p in ren]
+    for p in ren:
+        assert pipe[p.name].kind == p.kind, p.name
+        if p.default is not inspect.Parameter.empty:
+            assert pipe[p.name].default == p.default, p.name
+    extra = list(pipe.values())[len(ren):]
+    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales"]
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in extra)
+    assert pipe["samples"].default == defaults.SAMPLES == 1
+    assert pipe["size"].default == defaults.SIZE
+    # the renderer's constructor and call take the same names
+    call = set(inspect.signature(R.GLRasterizer.__call__).parameters) - {"self"}
+    init = set(inspect.signature(R.GLRasterizer.__init__).parameters) - {"self", "context"}
+    assert set(p.name for p in ren) == call | init
+
+
+def test_rasterize_checks_samples_before_any_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch_arelief.pipeline as P
+
+    monkeypatch.setattr(P, "builtin_scene", lambda: pytest.fail("the scene was built"))
+    with pytest.raises(ParameterError, match="samples: expected 1 .no supersampling.*got 0"):
+        rasterize(size=(8, 8), samples=0)
+    with pytest.raises(ParameterError, match="samples"):
+        rasterize(size=(8, 8), samples=5)
+
+
+@pytest.mark.gl
+def test_rasterize_computes_the_curvature_and_passes_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch_arelief.pipeline as P
+
+    calls = []
+    real = P.principal_curvatures
+    monkeypatch.setattr(P, "principal_curvatures", lambda m: calls.append(m) or real(m))
+    gb = rasterize(size=(48, 64))
+    assert len(calls) == 1
+    fg = gb.mask[0, 0] > 0.5
+    assert (gb.convexity[0][:, fg].norm(dim=0) > 0.5).float().mean() > 0.3  # the scene's D arrived
+    zero = rasterize(size=(48, 64), curvature=torch.zeros(calls[0].num_vertices, 2))
+    assert len(calls) == 1 and (zero.convexity == 0).all()

@@ -9,7 +9,7 @@ import pytest
 import torch
 import trimesh
 
-from torch_arelief import Camera, GBuffer, GLRasterizer, Mesh
+from torch_arelief import Camera, GBuffer, GLRasterizer, Mesh, principal_curvatures
 from torch_arelief.errors import (
     DTypeError, GLContextError, MeshError, MissingDependencyError, ParameterError, ShaderError, ShapeError,
 )
@@ -61,7 +61,7 @@ def centroid(mask: torch.Tensor) -> tuple[float, float]:
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 def test_sphere_normals_unit_facing_and_zero_background(rast, unit_sphere, projection):
     cam = Camera.fit(unit_sphere, 25, 10, projection=projection)
-    g = rast(unit_sphere, cam)
+    g = rast(unit_sphere, cam, curvature=principal_curvatures(unit_sphere))
     assert isinstance(g, GBuffer) and g.normal.shape == (1, 3, 64, 64) and g.dtype == torch.float32
     fg = fg_of(g)
     assert 0.3 * fg.numel() < fg.sum() < fg.numel()
@@ -83,7 +83,7 @@ def test_mask_matches_analytic_disk():
     mesh = sphere(1.0, subdivisions=5)
     cam = ortho_cam(height=2.6)
     with GLRasterizer((h, w)) as r:
-        g = r(mesh, cam, curvature=False)
+        g = r(mesh, cam)
     mask = fg_of(g)
     rows, cols = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
     radius_px = 1.0 / (2.6 / h)
@@ -107,7 +107,7 @@ def test_supersampling_gives_fractional_coverage_and_exact_area():
     mesh = sphere(1.0, subdivisions=5)
     cam = ortho_cam(height=2.6)
     with GLRasterizer((h, w), samples=16) as r:
-        g = r(mesh, cam, curvature=False)
+        g = r(mesh, cam)
     m = g.mask[0, 0]
     assert ((m > 0) & (m < 1)).any()
     assert float(m.min()) >= 0 and float(m.max()) <= 1
@@ -122,7 +122,7 @@ def test_supersampling_gives_fractional_coverage_and_exact_area():
 # -------------------------------------------------------------------- depth
 def test_depth_increases_away_from_camera(rast, unit_sphere):
     cam = ortho_cam()
-    g = rast(unit_sphere, cam, curvature=False)
+    g = rast(unit_sphere, cam)
     fg = fg_of(g)
     d = g.depth[0, 0]
     centre = float(d[31:33, 31:33].mean())
@@ -132,13 +132,13 @@ def test_depth_increases_away_from_camera(rast, unit_sphere):
     assert (d[fg] > 0).all()
     # A second sphere further away along the view axis has larger depth.
     far = sphere(1.0, center=(0.0, 0.0, -3.0))
-    g2 = rast(far, cam, curvature=False)
+    g2 = rast(far, cam)
     assert float(g2.depth[0, 0, 32, 32]) == pytest.approx(centre + 3.0, abs=0.01)
 
 
 def test_depth_perspective_is_distance_along_axis(rast, unit_sphere):
     cam = Camera.look_at((0, 0, 4), (0, 0, 0), fov_y=45.0, near=0.5, far=10.0)
-    g = rast(unit_sphere, cam, curvature=False)
+    g = rast(unit_sphere, cam)
     fg = fg_of(g)
     p = g.position[0][:, fg]
     # Every foreground position lies on the sphere: |p - c| = 1 with c = (0, 0, -4).
@@ -151,9 +151,9 @@ def test_depth_perspective_is_distance_along_axis(rast, unit_sphere):
 # ------------------------------------------------------------------- layout
 def test_row_zero_is_top_and_columns_not_mirrored(rast):
     cam = ortho_cam(height=4.0)
-    base = rast(sphere(0.5), cam, curvature=False)
-    up = rast(sphere(0.5, center=(0.0, 1.0, 0.0)), cam, curvature=False)
-    right = rast(sphere(0.5, center=(1.0, 0.0, 0.0)), cam, curvature=False)
+    base = rast(sphere(0.5), cam)
+    up = rast(sphere(0.5, center=(0.0, 1.0, 0.0)), cam)
+    right = rast(sphere(0.5, center=(1.0, 0.0, 0.0)), cam)
     r0, c0 = centroid(fg_of(base))
     ru, cu = centroid(fg_of(up))
     rr, cr = centroid(fg_of(right))
@@ -171,7 +171,7 @@ def test_any_size_keeps_aspect(size):
     view_h = 2.5 * max(1.0, h / w)  # tall images: grow the view so the sphere still fits across
     cam = ortho_cam(height=view_h)
     with GLRasterizer(size) as r:
-        g = r(mesh, cam, curvature=False)
+        g = r(mesh, cam)
     assert g.normal.shape == (1, 3, h, w) and g.mask.shape == (1, 1, h, w)
     if h == 1:
         assert g.mask[0, 0, 0, 0] == 1  # the one pixel centre sees the sphere centre
@@ -202,14 +202,14 @@ def test_batch_of_cameras_equals_one_by_one(rast, unit_sphere):
 
 def test_device_and_dtype(unit_sphere, device):
     with GLRasterizer((16, 16), device=device, dtype=torch.float64) as r:
-        g = r(unit_sphere, ortho_cam(), curvature=False)
+        g = r(unit_sphere, ortho_cam())
     assert g.device.type == device.type and g.dtype == torch.float64
     assert all(t.is_contiguous() for t in (g.normal, g.depth, g.mask, g.extras["curvature"]))
 
 
 # ---------------------------------------------------------------- curvature
 def test_convexity_is_cap_on_sphere(rast, unit_sphere):
-    g = rast(unit_sphere, Camera.fit(unit_sphere, 30, 15))
+    g = rast(unit_sphere, Camera.fit(unit_sphere, 30, 15), curvature=principal_curvatures(unit_sphere))
     fg = fg_of(g)
     d = g.convexity[0][:, fg]
     target = torch.full_like(d, 1 / math.sqrt(2))
@@ -221,7 +221,7 @@ def test_convexity_is_cap_on_sphere(rast, unit_sphere):
 
 def test_convexity_zero_on_flat_plane(rast):
     plane = grid_plane()
-    g = rast(plane, ortho_cam(height=1.5))
+    g = rast(plane, ortho_cam(height=1.5), curvature=principal_curvatures(plane))
     fg = fg_of(g)
     assert fg.all()  # the 2x2 plane fills a 1.5-high view
     assert (g.convexity[0][:, fg] == 0).all()
@@ -284,7 +284,7 @@ def test_extra_attributes_come_through(rast, unit_sphere):
 def test_many_extra_channels_use_several_passes(rast, unit_sphere):
     v = unit_sphere.vertices
     big = np.hstack([v * (i + 1) for i in range(9)])  # 27 channels > 5 attachments x 4
-    g = rast(unit_sphere, ortho_cam(), attributes={"big": big, "tail": v[:, 2]}, curvature=False)
+    g = rast(unit_sphere, ortho_cam(), attributes={"big": big, "tail": v[:, 2]})
     fg = fg_of(g)
     assert g.extras["big"].shape[1] == 27
     for i in range(9):
@@ -299,7 +299,7 @@ def test_normal_attributes_rotate_to_camera_space(rast, unit_sphere):
     vn = unit_sphere.vertex_normals
     sn = np.hstack([vn, -vn, vn * 3.0])  # 3 groups; scale and sign must survive renormalisation
     g = rast(unit_sphere, cam, attributes={"smoothed_normals": sn, "raw": vn},
-             normal_attributes=["smoothed_normals"], curvature=False)
+             normal_attributes=["smoothed_normals"])
     fg = fg_of(g) & (g.normal[0, 2] > 0.05)  # away from silhouette bending
     s = g.extras["smoothed_normals"][0]
     torch.testing.assert_close(s[0:3][:, fg], g.normal[0][:, fg], atol=1e-5, rtol=0)
@@ -318,10 +318,10 @@ def test_two_sided_back_faces_face_the_camera(rast):
     keep = s.triangles_center[:, 2] < 0
     bowl = Mesh(s.vertices, s.faces[keep], name="bowl")
     cam = ortho_cam()
-    culled = rast(bowl, cam, curvature=False)
+    culled = rast(bowl, cam)
     assert not fg_of(culled).any()
     with GLRasterizer((64, 64), cull_backfaces=False, context=rast.ctx) as r2:
-        g = r2(bowl, cam, attributes={"n": bowl.vertex_normals}, normal_attributes=["n"], curvature=False)
+        g = r2(bowl, cam, attributes={"n": bowl.vertex_normals}, normal_attributes=["n"])
     fg = fg_of(g)
     assert fg.sum() > 1000
     assert (g.normal[0, 2][fg] > 0).all()
@@ -334,11 +334,11 @@ def test_two_sided_back_faces_face_the_camera(rast):
 def test_mesh_buffers_are_cached_and_released(unit_sphere):
     mesh = sphere(1.0, subdivisions=2)
     r = GLRasterizer((8, 8))
-    r(mesh, ortho_cam(), curvature=False)
+    r(mesh, ortho_cam())
     keys = [k for k in mesh.cache if k.startswith("gl_buffers:")]
     assert len(keys) == 1
     entry = mesh.cache[keys[0]]
-    r(mesh, [ortho_cam(), ortho_cam(eye=(5, 0, 0))], curvature=False)
+    r(mesh, [ortho_cam(), ortho_cam(eye=(5, 0, 0))])
     assert mesh.cache[keys[0]] is entry  # no re-upload
     r.release()
     assert not any(k.startswith("gl_buffers:") for k in mesh.cache)
@@ -390,11 +390,34 @@ def test_bad_sizes(size, err):
         GLRasterizer(size)
 
 
-@pytest.mark.parametrize("samples,err", [(-1, ParameterError), (2, ParameterError), (3, ParameterError),
-                                         (81, ParameterError), (4.0, DTypeError)])
+@pytest.mark.parametrize("samples,err", [(-1, ParameterError), (0, ParameterError), (2, ParameterError),
+                                         (3, ParameterError), (81, ParameterError), (4.0, DTypeError)])
 def test_bad_samples(samples, err):
     with pytest.raises(err, match="samples"):
         GLRasterizer((8, 8), samples=samples)
+
+
+def test_samples_zero_is_an_error_not_off():
+    from torch_arelief import defaults
+
+    with pytest.raises(ParameterError, match=r"expected 1 \(no supersampling\).*got 0 \(0 does not mean off"):
+        GLRasterizer((8, 8), samples=0)
+    assert defaults.SAMPLES == 1
+
+
+def test_without_curvature_d_is_zero_and_the_rasterizer_never_computes_it(rast, unit_sphere, monkeypatch):
+    import torch_arelief.geometry.curvature as C
+
+    def refuse(*a, **k):
+        raise AssertionError("the rasterizer computed curvature")
+
+    monkeypatch.setattr(C, "principal_curvatures", refuse)
+    g = rast(unit_sphere, ortho_cam())
+    assert fg_of(g).sum() > 100
+    assert (g.convexity == 0).all() and (g.extras["curvature"] == 0).all()
+    for old in (True, False):  # the old switches are refused, with the way to get curvature
+        with pytest.raises(DTypeError, match="curvature: expected None.*principal_curvatures"):
+            rast(unit_sphere, ortho_cam(), curvature=old)
 
 
 def test_bad_constructor_args():
@@ -428,7 +451,7 @@ def test_bad_call_args(rast, unit_sphere):
     with pytest.raises(ShapeError, match=rf"\({n}, 2\)"):
         rast(unit_sphere, cam, curvature=np.zeros((n, 3)))
     with pytest.raises(ParameterError, match="planar_threshold"):
-        rast(unit_sphere, cam, curvature=False, planar_threshold=-1.0)
+        rast(unit_sphere, cam, planar_threshold=-1.0)
 
 
 # ------------------------------------------------------------- real meshes
@@ -446,7 +469,7 @@ def test_every_shared_mesh_rasterises(shared_meshes):
                 continue  # a file load_mesh rejects with a typed error is not this test's business
             loaded += 1
             cams = [Camera.fit(mesh), Camera.fit(mesh, 90, 30, projection="orthographic")]
-            g = r(mesh, cams, curvature=False)
+            g = r(mesh, cams)
             for b in range(2):
                 fg = fg_of(g, b)
                 assert fg.sum() > 50, f"{path.name}: view {b} rendered an almost empty mask"
@@ -460,7 +483,7 @@ def test_real_mesh_convexity(shared_meshes):
 
     mesh = load_mesh(shared_meshes / "spot.obj")
     with GLRasterizer((64, 64)) as r:
-        g = r(mesh, Camera.fit(mesh, 30, 10))
+        g = r(mesh, Camera.fit(mesh, 30, 10), curvature=principal_curvatures(mesh))
     fg = fg_of(g)
     d = g.convexity[0][:, fg]
     nd = d.norm(dim=0)
@@ -477,9 +500,10 @@ def test_fused_readback_equals_torch_readback(monkeypatch: pytest.MonkeyPatch) -
     mesh = sphere(0.8, (0.1, -0.2, 0.0))
     cam = Camera.look_at((0.3, 0.2, 3.0), (0.0, 0.0, 0.0), fov_y=35.0)
     with GLRasterizer((45, 67)) as r:
-        fused = r(mesh, [cam, cam.orbit(yaw=30)])
+        pc = principal_curvatures(mesh)
+        fused = r(mesh, [cam, cam.orbit(yaw=30)], curvature=pc)
         monkeypatch.setattr(R, "_fused_split_available", lambda: False)
-        plain = r(mesh, [cam, cam.orbit(yaw=30)])
+        plain = r(mesh, [cam, cam.orbit(yaw=30)], curvature=pc)
     for name in ("normal", "convexity", "depth", "position", "mask"):
         a, b = getattr(fused, name), getattr(plain, name)
         assert a.shape == b.shape and a.is_contiguous()

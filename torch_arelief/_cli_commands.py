@@ -12,7 +12,8 @@ import torch
 
 from . import pipeline
 from .checks import (
-    MAX_NUM_SCALES, check_image_pixels, check_int, check_output_path, check_positive, check_sigma_for_image,
+    MAX_NUM_SCALES, check_image_pixels, check_int, check_output_path, check_positive, check_samples,
+    check_sigma_for_image,
 )
 from .errors import ParameterError
 from .gbuffer import GBuffer
@@ -68,11 +69,7 @@ def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
 
 def _check_render_args(args: argparse.Namespace) -> None:
     """Every bound of ``arelief render`` / ``gbuffer`` checked before any mesh is read or rasterised."""
-    samples = check_int(args.samples, "--samples", 0)
-    ss = max(1, int(round(samples ** 0.5)))
-    if samples > 1 and (ss * ss != samples or ss > 8):
-        raise ParameterError(f"--samples: expected 1 (off) or a square number of sub-samples per pixel "
-                             f"(4, 9, ..., 64), got {samples}")
+    ss = check_samples(args.samples, "--samples")
     h, w = args.size
     check_image_pixels(h, w, "--size", supersampling=ss)
     if getattr(args, "scales", None) is not None:
@@ -102,8 +99,8 @@ def cmd_render(args: argparse.Namespace) -> int:
             num_scales=args.scales, temperature=args.temperature,
         )
     if args.style in ("normals", "curvature"):
-        if args.backend != "torch":
-            raise ParameterError(f"--style {args.style} is a G-buffer view; it has no ONNX backend")
+        if args.runtime != "torch":
+            raise ParameterError(f"--style {args.style} is a G-buffer view; it has no ONNX runtime (--runtime torch)")
         image = pipeline.visualize(_gbuffer_for(args, None), args.style, args.background)
     else:
         num_scales = None
@@ -126,7 +123,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             background=args.background, toon=args.toon, contrast=args.contrast, num_scales=num_scales,
             temperature=args.temperature, source=source,
         )
-        if args.backend == "onnxruntime":
+        if args.runtime == "onnxruntime":
             from .onnx import OnnxShader, export_onnx
 
             with tempfile.TemporaryDirectory() as tmp:

@@ -320,3 +320,34 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
     if not _stat.S_ISREG(st.st_mode):
         raise error(f"{p}: not a regular file, expected a {what}")
     return p
+
+
+#: Largest supersampling factor per axis: ``samples`` at most ``8 * 8 = 64``.
+MAX_SUPERSAMPLING = 8
+__all__ += ["check_samples", "MAX_SUPERSAMPLING"]
+
+
+def check_samples(samples: Any, name: str = "samples") -> int:
+    """The supersampling factor per axis ``s`` of ``samples = s * s`` sub-samples per pixel.
+
+    One meaning everywhere (:data:`torch_arelief.defaults.SAMPLES`): ``1`` is no
+    supersampling, a square ``4, 9, ..., 64`` supersamples. ``0`` is refused, not
+    read as "off".
+
+    Raises:
+        DTypeError: not an int.
+        ParameterError: 0, negative, not a square, or above 64 (the message names ``name``).
+
+    Example:
+        >>> check_samples(1), check_samples(16)
+        (1, 4)
+    """
+    n = check_int(samples, name)
+    s = math.isqrt(n) if n > 0 else 0
+    if s < 1 or s * s != n or s > MAX_SUPERSAMPLING:
+        squares = ", ".join(str(k * k) for k in range(2, MAX_SUPERSAMPLING + 1))
+        hint = " (0 does not mean off: no supersampling is 1)" if n == 0 else ""
+        raise ParameterError(
+            f"{name}: expected 1 (no supersampling) or a square number of sub-samples per pixel "
+            f"({squares}), got {n}{hint}")
+    return s

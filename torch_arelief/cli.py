@@ -7,7 +7,7 @@ Examples::
     arelief render --style descriptor --arm colorcode -o descriptor.png
     arelief arm convexity -o arm.png                # write an ARM to edit in any paint program
     arelief gbuffer bunny.obj -o bunny.npz          # rasterise once, shade anywhere (no GL needed)
-    arelief render --gbuffer bunny.npz --backend onnxruntime -o bunny.png
+    arelief render --gbuffer bunny.npz --runtime onnxruntime -o bunny.png
     arelief export -o models/                       # one .onnx per style
     arelief batch meshes/ -o out/ --views 4         # a dataset: meshes x views x styles, resumable
     arelief fit-arm bunny.npz --target painted.png -o arm.png   # recover an ARM from a picture
@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from . import defaults
 from .errors import AReliefError
 
 __all__ = ["main", "build_parser"]
@@ -127,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the mesh's up axis: x, y, z, -x, -y or -z, a negative one written --up=-z "
                    "(default: y; z for Z-up scans and CAD files, whose front view then looks from -Y)")
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    r.add_argument("--samples", type=int, default=1,
+    r.add_argument("--samples", type=int, default=defaults.SAMPLES,
                    help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     r.add_argument("--light", type=_floats(2), default=None, metavar="AZ,EL",
                    help="light azimuth and elevation in degrees, camera space (default 30,45)")
@@ -140,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="counter-shading soft threshold temperature (default: hard threshold)")
     r.add_argument("--gbuffer", default=None, metavar="FILE.npz",
                    help="shade a G-buffer saved by 'arelief gbuffer' instead of rasterising")
-    r.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch",
+    r.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch",
                    help="run the shading in torch or through an exported ONNX graph in onnxruntime")
     # Without a mesh: another renderer's (or a network's) passes; D from the normal image.
     im = r.add_argument_group("from images (no mesh; D from image-space curvatures)")
@@ -178,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--pitch", type=float, default=None)
     g.add_argument("--up", type=_up, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
-    g.add_argument("--samples", type=int, default=1,
+    g.add_argument("--samples", type=int, default=defaults.SAMPLES,
                    help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     g.add_argument("--scales", type=int, default=None,
                    help="also rasterise multi-scale smoothed normals (for exaggerated shading)")

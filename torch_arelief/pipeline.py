@@ -5,14 +5,22 @@ lines on top of the public primitives, in the spirit of nvdiffrast's samples.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Iterable, Mapping, Sequence
 
 import torch
 from torch import nn
 
 from . import defaults
+from .checks import MAX_NUM_SCALES, check_int, check_samples
 from .errors import ParameterError
 from .gbuffer import GBuffer
+from .geometry.curvature import principal_curvatures
+from .geometry.mesh import Mesh, load_mesh
+from .geometry.scene import builtin_scene
+from .geometry.smoothing import smoothed_normals
+from .render.camera import Camera
+from .render.rasterizer import _check_size
+from .render.rasterizer import rasterize as render_rasterize
 
 __all__ = [
     "SHADING_STYLES",
@@ -116,8 +124,6 @@ def view_camera(
     (``builtin=True``) and ``MESH_PITCH`` (10 degrees, a front view) for a mesh;
     ``up`` is the mesh's up axis (:meth:`Camera.fit`).
     """
-    from .render.camera import Camera
-
     h, w = size
     if pitch is None:
         pitch = DEFAULT_PITCH if builtin else MESH_PITCH
@@ -127,32 +133,47 @@ def view_camera(
 
 def rasterize(
     mesh: Any = None,
-    size: tuple[int, int] = (512, 512),
+    size: int | tuple[int, int] = defaults.SIZE,
+    camera: Camera | Sequence[Camera] | None = None,
     *,
+    samples: int = defaults.SAMPLES,
+    cull_backfaces: bool = True,
+    device: torch.device | str | None = None,
+    dtype: torch.dtype = torch.float32,
+    curvature: Any = None,
+    attributes: Mapping[str, Any] | None = None,
+    normal_attributes: Iterable[str] = (),
+    planar_threshold: float | None = None,
     yaw: float = 0.0,
     pitch: float | None = None,
     projection: str = "perspective",
-    samples: int = 1,
-    num_scales: int | None = None,
     up: str = "y",
+    num_scales: int | None = None,
 ) -> GBuffer:
-    """Rasterise ``mesh`` (a :class:`Mesh`, a path, or ``None`` for the built-in scene).
+    """Mesh -> curvature -> G-buffer: :func:`torch_arelief.render.rasterize` with the curvature computed.
 
-    The view is :func:`view_camera`'s: a front view at ``MESH_PITCH`` for a mesh,
-    ``DEFAULT_PITCH`` for the built-in scene, unless ``pitch`` is given; ``up`` is
-    the mesh's up axis (``"z"`` for Z-up files).
+    The arguments up to ``planar_threshold`` are the renderer's
+    (:func:`torch_arelief.render.rasterizer.rasterize`), with the same names
+    and meaning, except that here everything has a default:
+
+    - ``mesh``: a :class:`Mesh`, a path, or ``None`` for the built-in scene;
+    - ``camera``: default :func:`view_camera`'s (``yaw``, ``pitch``,
+      ``projection``, ``up``; a front view at ``MESH_PITCH`` for a mesh,
+      ``DEFAULT_PITCH`` for the built-in scene); those four are ignored when a
+      camera is given;
+    - ``curvature``: default ``principal_curvatures(mesh)`` (libigl, cached in
+      ``mesh.cache``), where the renderer's default is no curvature.
 
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
+
+    Raises:
+        ParameterError, DTypeError: a bad ``samples``, ``num_scales``, size or
+            camera, before any mesh is loaded or any curvature computed.
     """
-    from .geometry.mesh import Mesh, load_mesh
-    from .render.rasterizer import GLRasterizer
-    from .geometry.scene import builtin_scene
-
-    from .checks import MAX_NUM_SCALES, check_int
-
     # Bounds first: a bad number must not cost a mesh load and a curvature pass.
-    samples = check_int(samples, "samples", 0)
+    check_samples(samples)
+    size = _check_size(size)
     if num_scales is not None:
         check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     builtin = mesh is None
@@ -160,15 +181,19 @@ def rasterize(
         mesh = builtin_scene()
     elif not isinstance(mesh, Mesh):
         mesh = load_mesh(mesh)
-    camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
-    attributes: dict[str, Any] = {}
+    if camera is None:
+        camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
+    if curvature is None:
+        curvature = principal_curvatures(mesh)
     if num_scales is not None:
-        from .geometry.smoothing import smoothed_normals
-
-        attributes["smoothed_normals"] = smoothed_normals(mesh, num_scales)
-    with GLRasterizer(size, samples=samples if samples > 1 else 0) as raster:
-        return raster(mesh, camera, attributes=attributes or None,
-                      normal_attributes=("smoothed_normals",) if attributes else ())
+        attributes = {**(attributes or {}), "smoothed_normals": smoothed_normals(mesh, num_scales)}
+        names = (normal_attributes,) if isinstance(normal_attributes, str) else tuple(normal_attributes)
+        normal_attributes = (*names, "smoothed_normals")
+    return render_rasterize(
+        mesh, size, camera, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype,
+        curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
+        planar_threshold=planar_threshold,
+    )
 
 
 def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tensor:

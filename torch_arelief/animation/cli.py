@@ -5,6 +5,8 @@ import argparse
 import sys
 from typing import Any
 
+from .. import defaults
+
 __all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
 
 _STYLES = ("cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated")
@@ -72,7 +74,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size (default: 512x512)")
     p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees")
     p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (default 15)")
-    p.add_argument("--samples", type=int, default=0, help="supersampling sub-samples per pixel (0, 4, 9, ...)")
+    p.add_argument("--samples", type=int, default=defaults.SAMPLES,
+                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="Apparent Relief Map")
     p.add_argument("--sigma", type=float, default=None, help="curvedness filter scale in pixels (default 2)")
     p.add_argument("--scale", type=float, default=None,
@@ -112,7 +115,7 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..checks import check_int, check_positive
+    from ..checks import check_int, check_positive, check_samples
     from ..errors import ParameterError
     from ..render.camera import Light
     from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
@@ -120,15 +123,14 @@ def run(args: argparse.Namespace) -> int:
 
     check_int(args.frames, "--frames", minimum=1)
     check_positive(args.fps, "--fps")
-    if args.samples not in (0, 1) and int(args.samples ** 0.5) ** 2 != args.samples:
-        raise ParameterError(f"--samples: expected 0, 1 or a square number, got {args.samples}")
+    check_samples(args.samples, "--samples")
     path, kind = check_output(args.output)          # before any work: a typed error, not a late crash
     seq = _sequence(args)
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
                     background=args.background, samples=args.samples, rings=args.rings,
                     smoothing=args.smoothing, batch=args.batch, device=args.device, compile=args.compile,
-                    static_backend="quadric" if (args.rings or args.smoothing is not None) else "libigl")
+                    static_method="quadric" if (args.rings or args.smoothing is not None) else "libigl")
     pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
     with anim:
         cam = anim.default_camera(seq, yaw=args.yaw, pitch=pitch)

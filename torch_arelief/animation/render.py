@@ -15,8 +15,11 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 
-from ..checks import check_int, check_positive
+from .. import defaults
+from ..checks import check_int, check_positive, check_samples
 from ..errors import DTypeError, ParameterError, ShapeError
+from ..geometry.curvature import METHODS, principal_curvatures
+from ..render.rasterizer import GLRasterizer
 from .sequence import MeshSequence
 
 __all__ = ["Animator", "turntable_cameras", "zoom_cameras", "DEFAULT_PITCH"]
@@ -59,11 +62,12 @@ class Animator:
             temperature: as :func:`torch_arelief.pipeline.build_shader`.
         scale: the curvedness scale ``L0``; default: fitted on the first frame
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
-        samples: supersampling (0, 1, 4, 9, ...).
+        samples: supersampling sub-samples per pixel: 1 (the default) none, a square 4, 9, ..., 64.
         rings, smoothing: the curvature operator's (``CurvatureOperator``).
-        static_backend: curvature of a rigid shot (computed once): ``"libigl"``
-            (default, the look of ``arelief render``) or ``"quadric"`` (the
-            per-frame fit, the look of the deforming shots).
+        static_method: the curvature estimator of a rigid shot (computed once):
+            ``"libigl"`` (default, the look of ``arelief render``) or ``"quadric"``
+            (the per-frame fit, the look of the deforming shots); the ``method``
+            of :func:`~torch_arelief.principal_curvatures`.
         batch: frames per curvature and raster batch.
         device: where the curvature runs (CPU default; ``"cuda"`` when present).
         compile: ``torch.compile`` the curvature (see ``CurvatureOperator``).
@@ -87,12 +91,12 @@ class Animator:
         contrast: float | None = None,
         num_scales: int | None = None,
         temperature: float | None = None,
-        samples: int = 0,
+        samples: int = defaults.SAMPLES,
         rings: int | None = None,
         smoothing: int | None = None,
         batch: int = 4,
         device: Any = None,
-        static_backend: str = "libigl",
+        static_method: str = "libigl",
         compile: bool = False,
     ) -> None:
         from ..pipeline import SHADING_STYLES
@@ -104,6 +108,7 @@ class Animator:
         self.shader_kwargs = dict(arm=arm, sigma=sigma, light=light, background=background, toon=toon,
                                   contrast=contrast, num_scales=num_scales, temperature=temperature)
         self.scale = None if scale is None else check_positive(scale, "scale")
+        check_samples(samples)
         self.samples = samples
         self.batch = check_int(batch, "batch", minimum=1)
         self.curvature_kwargs: dict[str, Any] = {}
@@ -115,9 +120,9 @@ class Animator:
             self.curvature_kwargs["device"] = device
         if compile:
             self.curvature_kwargs["compile"] = True
-        if static_backend not in ("libigl", "quadric"):
-            raise ParameterError(f"static_backend: expected 'libigl' or 'quadric', got {static_backend!r}")
-        self.static_backend = static_backend
+        if static_method not in METHODS:
+            raise ParameterError(f"static_method: expected one of {', '.join(METHODS)}, got {static_method!r}")
+        self.static_method = static_method
         self.timings = {"curvature": 0.0, "raster": 0.0, "shade": 0.0}
         self._rast: Any = None
         self._shader: Any = None
@@ -126,8 +131,6 @@ class Animator:
     @property
     def rasterizer(self) -> Any:
         if self._rast is None:
-            from ..render.rasterizer import GLRasterizer
-
             self._rast = GLRasterizer(self.size, samples=self.samples)
         return self._rast
 
@@ -182,9 +185,7 @@ class Animator:
         k_static = None
         if static:
             t0 = time.perf_counter()
-            if self.static_backend == "libigl":
-                from ..geometry.curvature import principal_curvatures
-
+            if self.static_method == "libigl":
                 pc = principal_curvatures(seq.base)
                 k_static = np.stack([pc.k1, pc.k2], 1).astype(np.float32)
             else:

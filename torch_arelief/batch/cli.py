@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from .. import defaults
+
 __all__ = ["add_parser", "run"]
 
 EPILOG = """\
@@ -47,7 +49,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--arm", default=None, metavar="SPEC|STYLE=SPEC,...",
                    help="ARM preset or PNG for every style, or per style (default: each style's own)")
     p.add_argument("--background", type=_background, default=1.0, metavar="GREY|R,G,B|none")
-    p.add_argument("--samples", type=int, default=1, help="anti-aliasing sub-samples per pixel (1 = off, 4, 9, ..)")
+    p.add_argument("--samples", type=int, default=defaults.SAMPLES,
+                   help="anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling)")
     p.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     p.add_argument("--scales", type=int, default=None, help="smoothed-normal scales of the exaggerated style")
     p.add_argument("--workers", type=int, default=None,

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from .. import defaults
+from ..checks import check_samples
 from ..errors import ParameterError
 from .views import ViewSampler, ViewSpec, specs_to_json
 
@@ -31,7 +33,7 @@ class BatchConfig:
             ``arelief render`` does for a mesh (twice the median curvedness).
         arms: ``{style: preset name or PNG path}``; unset styles take their default ARM.
         background: grey level, RGB, or ``None`` for RGBA.
-        samples: supersampling sub-samples per pixel (0/1 none, or 4, 9, ...).
+        samples: supersampling sub-samples per pixel: 1 (the default) none, a square 4, 9, ..., 64.
         projection: ``"perspective"`` or ``"orthographic"`` for drawn views.
         num_scales: smoothed-normal scales of the exaggerated style (default 4).
         cache_dir: the curvature cache folder (default: ``$ARELIEF_CACHE`` or ``~/.cache/torch_arelief``).
@@ -50,7 +52,7 @@ class BatchConfig:
     scale: float | None = None
     arms: tuple[tuple[str, str], ...] = ()
     background: Any = 1.0
-    samples: int = 0
+    samples: int = defaults.SAMPLES
     projection: str = "perspective"
     num_scales: int | None = None
     cache_dir: str | None = None
@@ -65,7 +67,7 @@ class BatchConfig:
             ParameterError, ARMError: the first bad setting, naming it.
         """
         from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
-        from ..render.rasterizer import _check_samples, _check_size
+        from ..render.rasterizer import _check_size
 
         if not self.styles:
             raise ParameterError("--styles: expected at least one style, got none")
@@ -75,7 +77,7 @@ class BatchConfig:
         if len(set(self.styles)) != len(self.styles):
             raise ParameterError(f"--styles: a style is listed twice: {','.join(self.styles)}")
         _check_size(self.size)
-        _check_samples(self.samples)
+        check_samples(self.samples)
         if self.cameras is None and (isinstance(self.views, bool) or not isinstance(self.views, int)
                                      or self.views < 1):
             raise ParameterError(f"--views: expected an int >= 1, got {self.views!r}")
@@ -139,7 +141,7 @@ class BatchConfig:
                 k: list(v) if isinstance(v, tuple) else v for k, v in vars(self.sampler).items()},
             "gbuffers": self.gbuffers, "sigma": self.sigma, "scale": self.scale, "arms": arms,
             "background": list(self.background) if isinstance(self.background, tuple) else self.background,
-            "samples": self.samples if self.samples > 1 else 0, "projection": self.projection, "num_scales": self.exaggerated_scales,
+            "samples": self.samples, "projection": self.projection, "num_scales": self.exaggerated_scales,
             "threads": self.threads,
         }
 

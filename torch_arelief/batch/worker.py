@@ -18,6 +18,7 @@ import time
 import traceback
 from typing import Any
 
+from ..render.rasterizer import GLRasterizer
 from .config import BatchConfig
 from .inputs import MeshTask
 
@@ -43,12 +44,10 @@ def init_worker(threads: int) -> None:
 
 
 def _rasterizer(cfg: BatchConfig) -> Any:
-    from ..render.rasterizer import GLRasterizer
-
     key = (tuple(cfg.size), cfg.samples)
     r = _STATE["rasterizers"].get(key)
     if r is None:
-        r = _STATE["rasterizers"][key] = GLRasterizer(cfg.size, samples=cfg.samples if cfg.samples > 1 else 0)
+        r = _STATE["rasterizers"][key] = GLRasterizer(cfg.size, samples=cfg.samples)
     return r
 
 
@@ -117,7 +116,7 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         mesh = load_mesh(task.path)
         t_load = time.perf_counter()
         stage = "curvature"
-        _, cache_hit = cached_principal_curvatures(mesh, cfg.cache_dir)
+        curvature, cache_hit = cached_principal_curvatures(mesh, cfg.cache_dir)
         t_curv = time.perf_counter()
         stage = "views"
         specs = cfg.view_specs(mesh.content_hash)
@@ -132,7 +131,7 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
             attributes = {"smoothed_normals": smoothed_normals(mesh, scales)}
         gbs = []
         for c0 in range(0, len(cameras), cfg.chunk):
-            gbs.append(raster(mesh, cameras[c0:c0 + cfg.chunk], attributes=attributes,
+            gbs.append(raster(mesh, cameras[c0:c0 + cfg.chunk], curvature=curvature, attributes=attributes,
                               normal_attributes=("smoothed_normals",) if attributes else ()))
         t_raster = time.perf_counter()
         stage = "shade"

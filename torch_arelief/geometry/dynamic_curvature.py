@@ -33,10 +33,10 @@ smoothing of the curvature tensor:
    ``S = J I^-1 II I^-1 J^T`` over each vertex's one ring, weighted by vertex
    area (Rusinkiewicz 2004's smoothing pass), before the eigenvalues.
 
-Two backends compute the same numbers: ``"numba"``, one loop per vertex over
+Two backends compute the same numbers: ``"fast"`` (numba), one loop per vertex over
 its whole ring with the 17 sums of the normal equations in registers (the CPU
 default when the ``fast`` extra is installed and no tensor smoothing is
-asked for), and ``"torch"``, dense ``(K, V)`` neighbour tables and
+asked for), and ``"reference"`` (torch), dense ``(K, V)`` neighbour tables and
 elementwise passes (CUDA, ``compile=True``, tensor smoothing; rings above the
 99.9th percentile of the ring sizes are thinned to that width).
 
@@ -69,8 +69,10 @@ DEFAULT_RINGS = 5
 #: At most this many neighbours per vertex enter the torch path's fit table (``None``:
 #: as wide as the 99.9th percentile of the ring sizes); the numba kernel takes whole rings.
 DEFAULT_MAX_NEIGHBOURS: int | None = None
-#: Backends of :class:`CurvatureOperator`.
-BACKENDS = ("auto", "torch", "numba")
+#: Backends of :class:`CurvatureOperator`: implementations of the same fit, the names every
+#: ``backend=`` of the library takes (``"fast"``: the numba kernel; ``"reference"``: torch).
+BACKENDS = ("auto", "fast", "reference")
+_OLD_BACKENDS = {"numba": "fast", "torch": "reference"}
 
 
 class TorchCurvatures(NamedTuple):
@@ -263,18 +265,19 @@ class CurvatureOperator:
         compile: run the per-frame work through ``torch.compile`` (fused
             loops, about 4x faster on CPU here; a one-off compile per batch
             size, a minute or more; needs a C++ compiler, falls back to eager
-            with a warning). Applies to the torch backend.
+            with a warning). Applies to the reference (torch) backend.
         same_side: leave out of each fit the neighbours whose normal faces
             away from the vertex's (libigl's projection-plane check; see the
             module docstring).
-        backend: ``"auto"`` (numba on the CPU when installed, without tensor
-            smoothing or ``compile``; torch otherwise), ``"numba"`` or ``"torch"``.
+        backend: ``"auto"`` (fast on the CPU when numba is installed, without
+            tensor smoothing or ``compile``; reference otherwise), ``"fast"``
+            (the numba kernel) or ``"reference"`` (torch: CUDA, smoothing, compile).
 
     Raises:
         ShapeError: ``faces`` is not ``(F, 3)``.
         MeshError: an index is negative or not below ``num_vertices``.
         DTypeError, ParameterError: bad ``rings``, ``smoothing``, ``dtype``,
-            ``backend`` (or ``"numba"`` where it cannot run).
+            ``backend`` (or ``"fast"`` where it cannot run).
 
     Example:
         >>> import trimesh
@@ -301,7 +304,8 @@ class CurvatureOperator:
         backend: str = "auto",
     ) -> None:
         if backend not in BACKENDS:
-            raise ParameterError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+            hint = f" ({backend!r} is now {_OLD_BACKENDS[backend]!r})" if backend in _OLD_BACKENDS else ""
+            raise ParameterError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}{hint}")
         self.backend = backend
         if not isinstance(same_side, bool):
             raise DTypeError(f"same_side: expected a bool, got {type(same_side).__name__}")
@@ -379,14 +383,14 @@ class CurvatureOperator:
         self._vf = (np.concatenate([[0], np.cumsum(np.bincount(corner_v, minlength=n))]).astype(np.int64),
                     (order // 3).astype(np.int32))
         self._faces_np = np.ascontiguousarray(f.numpy().astype(np.int32))
-        if backend == "numba":
+        if backend == "fast":
             from ._fast_curvature import NUMBA_AVAILABLE
 
             if not NUMBA_AVAILABLE:
-                raise ParameterError("backend: 'numba' needs numba (pip install 'torch_arelief[fast]')")
+                raise ParameterError("backend: 'fast' needs numba (pip install 'torch_arelief[fast]')")
             if self.device.type != "cpu" or self.smoothing or compile:
                 raise ParameterError(
-                    f"backend: 'numba' runs on the CPU without tensor smoothing or torch.compile; got "
+                    f"backend: 'fast' runs on the CPU without tensor smoothing or torch.compile; got "
                     f"device={self.device}, smoothing={self.smoothing}, compile={compile}")
         self._valid = (torch.arange(self.fit_width).unsqueeze(1) < cnt.unsqueeze(0)).to(dev)   # (Kf, V)
 
@@ -437,7 +441,7 @@ class CurvatureOperator:
         single = getattr(vertices, "ndim", None) == 2
         x = self.check_frames(vertices)
         with torch.no_grad():
-            if self.resolved_backend == "numba":
+            if self.resolved_backend == "fast":
                 from ._fast_curvature import fit_frames
 
                 k1, k2, bad, n = fit_frames(x, self._faces_np, self._vf, self._csr, self._csr1,
@@ -451,14 +455,14 @@ class CurvatureOperator:
 
     @property
     def resolved_backend(self) -> str:
-        """``"numba"`` or ``"torch"``: what runs. ``"auto"`` takes the numba kernel on the CPU when
-        numba is installed, without tensor smoothing and without ``compile``."""
+        """``"fast"`` (numba) or ``"reference"`` (torch): what runs. ``"auto"`` takes the numba kernel
+        on the CPU when numba is installed, without tensor smoothing and without ``compile``."""
         if self.backend != "auto":
             return self.backend
         from ._fast_curvature import NUMBA_AVAILABLE
 
         ok = NUMBA_AVAILABLE and self.device.type == "cpu" and not self.smoothing and not self.compile
-        return "numba" if ok else "torch"
+        return "fast" if ok else "reference"
 
     def vertex_normals(self, vertices: Any) -> torch.Tensor:
         """Area-weighted unit vertex normals ``(T, V, 3)`` of the frames (0 where undefined)."""

@@ -9,11 +9,19 @@ flipped to get there.
 
 Attachments (all ``RGBA32F``)::
 
-    0: normal.xyz, coverage        camera-space unit normal facing the eye
-    1: position.xyz, depth         camera space; depth = -z (positive)
-    2: k1, k2, D1, D2              interpolated curvature, D = w(|K|) K / |K| per pixel
-                                   (w = planar_ramp, smoothstep(0.5 t, 1.5 t, |K|))
-    3+: extra attributes, 4 channels per attachment
+    0: normal.xyz, k1              camera-space unit normal facing the eye (coverage: |n| > 0)
+    1: position.xyz, k2            camera space; depth = -z (positive)
+                                   (k1, k2): the per-vertex curvature it was given, interpolated;
+                                   D = w(|K|) K / |K| per pixel (w = planar_ramp,
+                                   smoothstep(0.5 t, 1.5 t, |K|))
+    2+: extra attributes, 4 channels per attachment
+
+The rasterizer renders per-vertex attributes and knows nothing of how they
+were made: curvature is an input (``curvature=``, from
+:func:`~torch_arelief.principal_curvatures` or a deforming mesh's per-frame fit),
+as pytorch3d's rasterizer knows nothing of shading.
+:func:`torch_arelief.pipeline.rasterize` is the composition (mesh -> cached
+curvature -> G-buffer) that most callers want.
 
 Anti-aliasing is **supersampling**: ``samples = s * s`` renders at ``s``
 times the size in each axis and box-filters ``s x s`` blocks; the mask
@@ -32,17 +40,19 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from ..checks import check_image_pixels, check_int, require
-from ..errors import DTypeError, GLContextError, MeshError, ParameterError, ShapeError
+from .. import defaults
+from ..checks import check_image_pixels, check_int, check_samples
 from ..convexity import planar_ramp
+from ..errors import DTypeError, GLContextError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
+from ..geometry.curvature import planar_threshold as _planar_threshold
+from ..geometry.mesh import Mesh
 from .camera import Camera
 from .context import build_program, context_info, create_context, make_current
 
 __all__ = ["GLRasterizer", "rasterize"]
 
 _CORE_ATTACHMENTS = 2
-_MAX_SUPERSAMPLING = 8
 _token = itertools.count()
 
 
@@ -58,19 +68,8 @@ def _check_size(size: Any) -> tuple[int, int]:
     return h, w
 
 
-def _check_samples(samples: Any) -> int:
-    """Supersampling factor per axis for ``samples`` sub-samples per pixel."""
-    samples = check_int(samples, "samples", minimum=0)
-    if samples <= 1:
-        return 1
-    s = math.isqrt(samples)
-    if s * s != samples or s > _MAX_SUPERSAMPLING:
-        squares = [k * k for k in range(2, _MAX_SUPERSAMPLING + 1)]
-        raise ParameterError(
-            f"samples: expected 0 or 1 (no anti-aliasing) or a square number of sub-samples "
-            f"per pixel {squares} (supersampling), got {samples}"
-        )
-    return s
+def _numpy(value: Any) -> np.ndarray:
+    return value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
 
 
 def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
@@ -194,12 +193,10 @@ class _MeshBuffers:
         data[:, 3:] = normals
         self.vbo.write(data.tobytes())
 
-    def write_curvature(self, k: Any, source: str | None) -> None:
-        """Upload ``(V, 2)`` curvature (``k`` may be a function making it) unless already there."""
+    def write_curvature(self, k: np.ndarray | None, source: str | None) -> None:
+        """Upload ``(V, 2)`` curvature (``None``: zeros) unless ``source`` says it is already there."""
         if source is not None and source == self.curv_source:
             return
-        if callable(k):
-            k = k()
         data = np.zeros((self.num_vertices, 2), np.float32) if k is None else k
         self.curv.write(np.ascontiguousarray(data, dtype=np.float32).tobytes())
         self.curv_source = source
@@ -242,10 +239,10 @@ class GLRasterizer:
             size, non-square and odd included. ``fov_y`` / ``ortho_height`` is
             vertical, so a wide image sees more, never a squashed object.
         samples: anti-aliasing sub-samples per pixel by **supersampling**:
-            0 or 1 for none, or a square ``s * s`` (4, 9, 16, ..., 64)
-            rendering at ``s`` times the size per axis then averaging
-            ``s x s`` blocks (see the module docstring for what each channel
-            averages to).
+            1 for none (the default, :data:`torch_arelief.defaults.SAMPLES`),
+            or a square ``s * s`` (4, 9, 16, ..., 64) rendering at ``s``
+            times the size per axis then averaging ``s x s`` blocks (see the
+            module docstring for what each channel averages to); 0 is an error.
         cull_backfaces: skip triangles facing away from the camera (faster;
             open meshes show no inside). With ``False`` back faces are drawn
             two-sided: their normals are negated to face the eye.
@@ -265,8 +262,9 @@ class GLRasterizer:
         >>> from torch_arelief import Mesh, Camera
         >>> s = trimesh.creation.icosphere(subdivisions=3)
         >>> mesh = Mesh(s.vertices, s.faces)
+        >>> from torch_arelief import principal_curvatures
         >>> with GLRasterizer((48, 64)) as rast:  # doctest: +SKIP
-        ...     g = rast(mesh, Camera.fit(mesh, aspect=64 / 48))
+        ...     g = rast(mesh, Camera.fit(mesh, aspect=64 / 48), curvature=principal_curvatures(mesh))
         >>> g.normal.shape  # doctest: +SKIP
         torch.Size([1, 3, 48, 64])
     """
@@ -275,15 +273,15 @@ class GLRasterizer:
         self,
         size: int | tuple[int, int],
         *,
-        samples: int = 0,
+        samples: int = defaults.SAMPLES,
         cull_backfaces: bool = True,
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
         context: Any = None,
     ) -> None:
         self.size = _check_size(size)
-        self.samples = check_int(samples, "samples", minimum=0)
-        self._ss = _check_samples(samples)
+        self._ss = check_samples(samples)
+        self.samples = samples
         if not isinstance(cull_backfaces, bool):
             raise DTypeError(f"cull_backfaces: expected a bool, got {type(cull_backfaces).__name__}")
         self.cull_backfaces = cull_backfaces
@@ -320,9 +318,9 @@ class GLRasterizer:
         mesh: Any,
         camera: Camera | Sequence[Camera],
         *,
+        curvature: Any = None,
         attributes: Mapping[str, Any] | None = None,
         normal_attributes: Iterable[str] = (),
-        curvature: Any = True,
         planar_threshold: float | None = None,
     ) -> GBuffer:
         """Render ``mesh`` from ``camera`` (or a list of cameras: batch ``B``).
@@ -331,6 +329,13 @@ class GLRasterizer:
             mesh: a :class:`~torch_arelief.Mesh`. Its GL buffers are uploaded
                 once and cached in ``mesh.cache`` for this rasterizer.
             camera: a :class:`~torch_arelief.Camera` or a sequence of them.
+            curvature: the per-vertex principal curvatures to interpolate:
+                a :class:`~torch_arelief.geometry.curvature.PrincipalCurvatures`
+                (``principal_curvatures(mesh)``, cached per mesh), a
+                ``TorchCurvatures`` or a ``(V, 2)`` array of ``(k1, k2)``.
+                ``None`` (the default) renders no curvature: ``K = D = 0``
+                everywhere. The rasterizer never computes curvature itself;
+                :func:`torch_arelief.pipeline.rasterize` does it for you.
             attributes: ``{name: (V, C) array}`` of extra per-vertex data,
                 interpolated into ``extras[name]`` ``(B, C, H, W)`` (0 on
                 the background), packed 4 channels per attachment.
@@ -340,10 +345,6 @@ class GLRasterizer:
                 back faces like :attr:`GBuffer.normal`. This is how
                 multi-scale smoothed normals arrive:
                 ``attributes={"smoothed_normals": (V, 3 * (b + 1))}``.
-            curvature: ``True`` computes ``principal_curvatures(mesh)``
-                (cached per mesh); an array ``(V, 2)`` of ``(k1, k2)`` or a
-                ``PrincipalCurvatures`` uses those values (for deforming
-                meshes); ``False`` skips curvature (``K = D = 0``).
             planar_threshold: ``t`` of the smooth planar ramp: ``D = 0`` below
                 ``t / 2``, unit length above ``1.5 t``, a smoothstep between
                 (see :func:`torch_arelief.convexity.planar_ramp`); default
@@ -361,7 +362,8 @@ class GLRasterizer:
             = interpolated ``(k1, k2)`` plus the requested attributes.
 
         Raises:
-            DTypeError: ``mesh`` is not a Mesh, a camera is not a Camera.
+            DTypeError: ``mesh`` is not a Mesh, a camera is not a Camera,
+                ``curvature`` is a bool (the old ``True``/``False`` switches).
             ShapeError: an attribute or curvature array is not ``(V, C)``.
             ParameterError: non-finite attributes, bad normal groups, a bad
                 threshold, or an attribute named ``"curvature"``.
@@ -369,8 +371,6 @@ class GLRasterizer:
         """
         if self._released:
             raise GLContextError("GLRasterizer: this rasterizer was released; create a new one")
-        from ..geometry.mesh import Mesh
-
         if not isinstance(mesh, Mesh):
             raise DTypeError(
                 f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__} "
@@ -379,13 +379,11 @@ class GLRasterizer:
         cameras = [camera] if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
         if not cameras or not all(isinstance(c, Camera) for c in cameras):
             raise DTypeError(f"camera: expected a Camera or a non-empty list of Cameras, got {camera!r}")
-        k, k_source, thr = self._curvature(mesh, curvature, planar_threshold)
+        k, thr = self._curvature(mesh, curvature, planar_threshold)
         names, extra, normal_groups = self._pack(mesh, attributes, normal_attributes)
         make_current(self.ctx)  # several rasterizers (contexts) may live in one process
-        core, extra_stages = self._draw(mesh, cameras, k, k_source, thr, extra, normal_groups)
+        core, extra_stages = self._draw(mesh, cameras, k, "none" if k is None else None, thr, extra, normal_groups)
         return self._assemble(core, extra_stages, names, normal_groups, cameras, thr)
-
-    render = __call__
 
     def render_frames(
         self,
@@ -431,8 +429,6 @@ class GLRasterizer:
         """
         if self._released:
             raise GLContextError("GLRasterizer: this rasterizer was released; create a new one")
-        from ..geometry.mesh import Mesh
-
         if not isinstance(mesh, Mesh):
             raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
         n = mesh.num_vertices
@@ -449,7 +445,7 @@ class GLRasterizer:
         kk = None if curvature is None else _per_frame(curvature, "curvature", n, 2)
         if kk is not None and kk.shape[0] != T:
             raise ShapeError(f"curvature: expected {T} frames, got {kk.shape[0]}")
-        _, _, thr = self._curvature(mesh, False, planar_threshold)
+        _, thr = self._curvature(mesh, None, planar_threshold)
         make_current(self.ctx)
         bufs = self._buffers(mesh)
         zeros = np.zeros((n, 2), np.float32)
@@ -595,33 +591,31 @@ class GLRasterizer:
             arr = self._stages[key] = np.empty((b, h, w, 4), np.float32)
         return arr
 
-    def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[Any, str | None, float]:
-        from ..geometry import curvature as curv
-
+    def _curvature(self, mesh: Any, curvature: Any, threshold: Any) -> tuple[np.ndarray | None, float]:
+        """``(V, 2)`` float32 ``(k1, k2)`` (``None``: no curvature) and the planar threshold."""
         if threshold is None:
             thr = mesh.cache.get("planar_threshold:default")
             if thr is None:
-                thr = mesh.cache["planar_threshold:default"] = curv.planar_threshold(mesh)
+                thr = mesh.cache["planar_threshold:default"] = _planar_threshold(mesh)
         else:
             if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
                 raise DTypeError(f"planar_threshold: expected a number, got {type(threshold).__name__}")
             thr = float(threshold)
             if not (math.isfinite(thr) and thr >= 0):
                 raise ParameterError(f"planar_threshold: expected a finite number >= 0, got {thr}")
-        if curvature is True:
-            def stacked() -> np.ndarray:  # only when the GL buffer does not hold it yet
-                pc = curv.principal_curvatures(mesh)
-                return np.stack([pc.k1, pc.k2], axis=1).astype(np.float32)
-
-            return stacked, "principal_curvatures", thr
-        if curvature is False or curvature is None:
-            return None, "none", thr
+        if curvature is None:
+            return None, thr
+        if isinstance(curvature, bool):
+            raise DTypeError(
+                f"curvature: expected None (no curvature), PrincipalCurvatures or a ({mesh.num_vertices}, 2) "
+                f"array of (k1, k2), got {curvature}: the rasterizer does not compute curvature; pass "
+                "curvature=principal_curvatures(mesh), or use torch_arelief.pipeline.rasterize")
         if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
-            curvature = np.stack([np.asarray(curvature.k1), np.asarray(curvature.k2)], axis=1)
+            curvature = np.stack([_numpy(curvature.k1), _numpy(curvature.k2)], axis=1)
         k = _per_vertex(curvature, "curvature", mesh.num_vertices)
         if k.shape[1] != 2:
             raise ShapeError(f"curvature: expected shape ({mesh.num_vertices}, 2) of (k1, k2), got {k.shape}")
-        return k, None, thr
+        return k, thr
 
     def _pack(
         self, mesh: Any, attributes: Mapping[str, Any] | None, normal_attributes: Iterable[str]
@@ -723,20 +717,26 @@ class GLRasterizer:
 
 def rasterize(
     mesh: Any,
-    camera: Camera | Sequence[Camera],
     size: int | tuple[int, int],
+    camera: Camera | Sequence[Camera],
     *,
-    samples: int = 0,
+    samples: int = defaults.SAMPLES,
     cull_backfaces: bool = True,
     device: torch.device | str | None = None,
     dtype: torch.dtype = torch.float32,
-    **kwargs: Any,
+    curvature: Any = None,
+    attributes: Mapping[str, Any] | None = None,
+    normal_attributes: Iterable[str] = (),
+    planar_threshold: float | None = None,
 ) -> GBuffer:
     """One-shot :class:`GLRasterizer`: create, render, release.
 
     Convenient for a single image; keep a :class:`GLRasterizer` to render
-    many (it keeps the context and the mesh's GL buffers). ``kwargs`` go to
-    :meth:`GLRasterizer.__call__`.
+    many (it keeps the context and the mesh's GL buffers). The arguments are
+    the constructor's and :meth:`GLRasterizer.__call__`'s (``curvature=None``:
+    ``K = D = 0``). :func:`torch_arelief.pipeline.rasterize` takes the same
+    arguments, computes the curvature and picks a camera when none is given.
     """
     with GLRasterizer(size, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype) as r:
-        return r(mesh, camera, **kwargs)
+        return r(mesh, camera, curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
+                 planar_threshold=planar_threshold)

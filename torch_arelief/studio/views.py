@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from ..errors import AReliefError, ParameterError, RequestError
+from ..geometry.curvature import principal_curvatures
 
 __all__ = [
     "RequestError",
@@ -361,7 +362,8 @@ class ViewRenderer:
             attributes = {"smoothed_normals": smoothed_normals(mesh, p.num_scales)}
             normal_attributes = ("smoothed_normals",)
         raster = self._raster(p.height, p.width)
-        gb = raster(mesh, cam, attributes=attributes, normal_attributes=normal_attributes or ())
+        gb = raster(mesh, cam, curvature=principal_curvatures(mesh), attributes=attributes,
+                    normal_attributes=normal_attributes or ())
         t2 = time.perf_counter()
         scale = p.scale
         if scale is None:

@@ -37,9 +37,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from ..checks import check_int
+from .. import defaults
+from ..checks import check_int, check_samples
 from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
+from ..geometry.curvature import principal_curvatures
+from ..render.rasterizer import GLRasterizer
 
 __all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",
            "item_seed"]
@@ -152,7 +155,8 @@ class RenderedViews(Dataset):
         light_azimuth, light_elevation: light angles in degrees (camera space).
         weights: optional per-mesh sampling weights (the "mesh subset": 0 leaves one out).
         cache_dir: curvature cache folder (default: the library's).
-        samples: supersampling of the rasterizer (0: none).
+        samples: supersampling sub-samples per pixel of the rasterizer: 1 (the default) is none,
+            a square 4, 9, ..., 64 supersamples.
         fixed: a finite pool of ``length`` views: item ``i`` is the same view in
             every epoch, rendered once per process and kept in memory (for small
             runs on slow machines); default: every epoch draws new views.
@@ -177,7 +181,7 @@ class RenderedViews(Dataset):
         light_elevation: Any = (10.0, 70.0),
         weights: Sequence[float] | None = None,
         cache_dir: str | os.PathLike[str] | None = None,
-        samples: int = 0,
+        samples: int = defaults.SAMPLES,
         fixed: bool = False,
     ) -> None:
         if isinstance(meshes, (str, os.PathLike)) or not isinstance(meshes, Sequence) or len(meshes) == 0:
@@ -198,7 +202,8 @@ class RenderedViews(Dataset):
             raise ParameterError(f"weights: expected {len(self.sources)} non-negative weights, not all 0, got {weights!r}")
         self.weights = torch.as_tensor(w / w.sum())
         self.cache_dir = cache_dir
-        self.samples = check_int(samples, "samples", minimum=0)
+        check_samples(samples)
+        self.samples = samples
         self.fixed = bool(fixed)
         self._items: dict[int, dict[str, Any]] = {}
         self.epoch = 0
@@ -269,7 +274,6 @@ class RenderedViews(Dataset):
     def render(self, index: int) -> tuple[GBuffer, dict[str, Any]]:
         """The G-buffer ``(1, ., H, W)`` of item ``index`` and its view parameters."""
         from ..render.camera import Camera
-        from ..render.rasterizer import GLRasterizer
 
         p = self.view(index)
         mesh = self.mesh(p["mesh"])
@@ -277,7 +281,7 @@ class RenderedViews(Dataset):
             self._raster = GLRasterizer(self.size, samples=self.samples)
         h, w = self.size
         cam = Camera.fit(mesh, yaw=p["yaw"], pitch=p["pitch"], margin=p["margin"], aspect=w / h)
-        g = self._raster(mesh, cam)
+        g = self._raster(mesh, cam, curvature=principal_curvatures(mesh))  # cached by mesh(): no refit
         self.renders += 1
         return g, p
 
