@@ -89,7 +89,7 @@ def bench_gbuffer(
         ctx = rast.ctx
 
         def full() -> Any:
-            return rast(mesh, cam)
+            return rast(mesh, cam, curvature=pc)
 
 
         # The same pass split in its GL half and its torch half.

@@ -97,16 +97,17 @@ def bench_gpu(quick: bool = False, repeats: int = 20) -> dict[str, Any]:
         rows.append({"row": "shading stack, onnxruntime CUDA EP (I/O binding)", "ms": None, "status": f"not measured: {exc}"})
     try:
         from benchmarks.bench_gbuffer import ARMADILLO, _mesh
-        from torch_arelief import Camera, GLRasterizer
+        from torch_arelief import Camera, GLRasterizer, principal_curvatures
 
         mesh = _mesh(quick, Path(ARMADILLO))
+        pc = principal_curvatures(mesh)
         cam = Camera.fit(mesh, 30, 15)
         with GLRasterizer((size, size), device=dev) as rast:
             res["renderer"] = rast.gl_renderer
             res["faces"] = int(mesh.num_faces)
-            rast(mesh, cam)
+            rast(mesh, cam, curvature=pc)
             rows.append({"row": f"G-buffer pass ({mesh.num_faces:,} tri) into CUDA tensors",
-                         "ms": _cuda_ms(lambda: rast(mesh, cam), repeats)})
+                         "ms": _cuda_ms(lambda: rast(mesh, cam, curvature=pc), repeats)})
             with torch.no_grad(), _reference_backend():
                 frame = _cuda_ms(lambda: shader_d(rast(mesh, cam)), repeats)
             rows.append({"row": "frame end to end (rasterise + shade, result on the GPU)", "ms": frame,

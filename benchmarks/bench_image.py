@@ -428,11 +428,16 @@ def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHE
 def _views(root: Path, size: int, meshes: tuple[str, ...]) -> Iterator[tuple[str, Any, Any, Any]]:
     """``(name, mesh, camera, rasterizer)`` for each of ``meshes`` present under ``root``: the
     front view at 40 degrees the agreement tables use."""
+    from torch_arelief.geometry.curvature import principal_curvatures
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.pipeline import view_camera
     from torch_arelief.render.rasterizer import GLRasterizer
 
-    with GLRasterizer((size, size)) as rast:
+    with GLRasterizer((size, size)) as gl:
+        def rast(mesh: Any, cam: Any, **kw: Any) -> Any:  # the mesh's own D unless told otherwise
+            kw.setdefault("curvature", principal_curvatures(mesh))
+            return gl(mesh, cam, **kw)
+
         for name in meshes:
             if (root / name).is_file():
                 mesh = load_mesh(str(root / name))

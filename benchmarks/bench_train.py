@@ -94,7 +94,7 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
     """The issue's round trip. Full size: 128^2, 24 views of each of three meshes (72), 400 steps."""
     import math
 
-    from torch_arelief import ARM, Camera, GLRasterizer, builtin_scene, load_mesh
+    from torch_arelief import ARM, Camera, GLRasterizer, builtin_scene, load_mesh, principal_curvatures
     from torch_arelief.pipeline import build_shader
     from torch_arelief.train import fit as FIT
 
@@ -112,12 +112,14 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
     res: dict[str, Any] = {"size": size, "views_per_mesh": k, "meshes": list(meshes), "steps": steps,
                            "arm_size": arm_size, "held_out_mesh": held_name}
     with GLRasterizer(size) as r:
-        gtr = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in train_cams]) for m in meshes.values()]
-        ghv = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in held_cams]) for m in meshes.values()]
+        gtr = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in train_cams], curvature=principal_curvatures(m))
+               for m in meshes.values()]
+        ghv = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in held_cams], curvature=principal_curvatures(m))
+               for m in meshes.values()]
         ghm = []
         if held_name:
             hm = load_mesh(MESHES / f"{held_name}.obj")
-            ghm = [r(hm, [Camera.fit(hm, yaw=y, pitch=p) for y, p in held_cams])]
+            ghm = [r(hm, [Camera.fit(hm, yaw=y, pitch=p) for y, p in held_cams], curvature=principal_curvatures(hm))]
     for style in styles:
         kw = {"temperature": 0.1} if style == "counter" else {}
         sh = build_shader(style, arm=true, **kw)

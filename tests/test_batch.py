@@ -172,6 +172,7 @@ def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
     from torch_arelief.pipeline import build_shader
     from torch_arelief.render.camera import Camera, Light
     from torch_arelief.render.rasterizer import GLRasterizer
+    from torch_arelief.geometry.curvature import principal_curvatures
     from torch_arelief.imageio import to_uint8
 
     out = local_run["out"]
@@ -190,7 +191,7 @@ def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
                             far=cam["far"], projection=cam["projection"], ortho_height=cam["ortho_height"])
     mesh = load_mesh(rec["mesh"]["path"])
     with GLRasterizer(SIZE) as raster:
-        gb = raster(mesh, camera)
+        gb = raster(mesh, camera, curvature=principal_curvatures(mesh))
     for name in ("normal", "convexity", "depth", "position", "mask"):
         torch.testing.assert_close(sample["gbuffer"][name], getattr(gb, name)[0], atol=1e-5, rtol=1e-5)
     for style in STYLES:

@@ -211,3 +211,42 @@ def test_create_context_without_moderngl(monkeypatch: pytest.MonkeyPatch) -> Non
 def test_all_is_explicit() -> None:
     for name in checks.__all__:
         assert callable(getattr(checks, name))
+
+
+# ------------------------------------------------------------------ samples: one meaning
+def test_check_samples_one_meaning():
+    from torch_arelief.checks import check_samples
+    from torch_arelief.errors import DTypeError, ParameterError
+
+    assert [check_samples(n) for n in (1, 4, 9, 64)] == [1, 2, 3, 8]
+    with pytest.raises(ParameterError, match=r"--samples: expected 1 \(no supersampling\).*got 0 \(0 does not mean off"):
+        check_samples(0, "--samples")
+    for bad in (-1, 2, 5, 81):
+        with pytest.raises(ParameterError, match=f"samples: .*got {bad}"):
+            check_samples(bad)
+    with pytest.raises(DTypeError, match="samples: expected an int"):
+        check_samples(4.0)
+
+
+def test_samples_default_and_zero_agree_everywhere():
+    import inspect
+
+    from torch_arelief import cli, defaults, pipeline
+    from torch_arelief.animation.render import Animator
+    from torch_arelief.batch.config import BatchConfig
+    from torch_arelief.errors import ParameterError
+    from torch_arelief.render import rasterizer
+    from torch_arelief.train.data import RenderedViews
+
+    p = cli.build_parser()
+    for argv in (["render", "-o", "x.png"], ["gbuffer", "-o", "x.npz"], ["animate", "m.obj", "-o", "x.mp4", "--frames", "2", "--turntable", "90"],
+                 ["batch", "-o", "out"]):
+        assert p.parse_args(argv).samples == defaults.SAMPLES == 1, argv[0]
+    for fn in (rasterizer.GLRasterizer.__init__, rasterizer.rasterize, pipeline.rasterize, Animator.__init__,
+               RenderedViews.__init__):
+        assert inspect.signature(fn).parameters["samples"].default == defaults.SAMPLES, fn.__qualname__
+    assert BatchConfig().samples == defaults.SAMPLES
+    for make in (lambda: BatchConfig(samples=0).validate(), lambda: Animator(samples=0),
+                 lambda: RenderedViews([None], samples=0), lambda: rasterizer.GLRasterizer(8, samples=0)):
+        with pytest.raises(ParameterError, match="samples.*got 0"):
+            make()

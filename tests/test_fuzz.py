@@ -469,9 +469,9 @@ def fast_raster(monkeypatch: pytest.MonkeyPatch) -> None:
 
     def fake(mesh: Any = None, size: tuple[int, int] = (512, 512), *, samples: int = 1,
              num_scales: int | None = None, **kw: Any) -> ar.GBuffer:
-        from torch_arelief.checks import MAX_NUM_SCALES, check_int
+        from torch_arelief.checks import MAX_NUM_SCALES, check_int, check_samples
 
-        check_int(samples, "samples", 0)
+        check_samples(samples)
         if num_scales is not None:
             check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         if mesh is not None:

@@ -32,11 +32,11 @@ def test_content_hash_follows_geometry_not_name():
 
 @pytest.mark.gl
 def test_rendered_mesh_pickles_without_gl_buffers():
-    from torch_arelief import Camera, GLRasterizer
+    from torch_arelief import Camera, GLRasterizer, principal_curvatures
 
     m = _sphere()
     with GLRasterizer((16, 16)) as raster:
-        raster(m, Camera.fit(m))
+        raster(m, Camera.fit(m), curvature=principal_curvatures(m))
         assert any(k.startswith("gl_buffers:") for k in m.cache)
         m2 = pickle.loads(pickle.dumps(m))
     assert not any(k.startswith("gl_buffers:") for k in m2.cache)

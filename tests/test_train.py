@@ -190,7 +190,7 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     The issue's targets, scaled down: >= 50 dB on the training views, >= 45 dB on
     held-out views, covered-texel error <= 0.005.
     """
-    from torch_arelief import Camera, GLRasterizer, builtin_scene
+    from torch_arelief import Camera, GLRasterizer, builtin_scene, principal_curvatures
     from torch_arelief.pipeline import build_shader
 
     torch.manual_seed(0)
@@ -199,8 +199,8 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     train = [(y, p) for y in (-30, 0, 30) for p in (35, 65)]
     held = [(15, 45), (-15, 55)]
     with GLRasterizer(40) as r:
-        gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train])
-        ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held])
+        gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train], curvature=principal_curvatures(mesh))
+        ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held], curvature=principal_curvatures(mesh))
     # fit_arm's named "counter" is the paper's per-pixel formula (CounterShading(smoothing=0))
     kw = {"temperature": 0.1} if style == "counter" else {}
     with torch.no_grad():

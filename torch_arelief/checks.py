@@ -324,7 +324,7 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
 
 #: Largest supersampling factor per axis: ``samples`` at most ``8 * 8 = 64``.
 MAX_SUPERSAMPLING = 8
-__all__ += ["check_samples", "MAX_SUPERSAMPLING"]
+__all__ += ["check_samples"]
 
 
 def check_samples(samples: Any, name: str = "samples") -> int:
