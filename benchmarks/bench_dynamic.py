@@ -187,7 +187,7 @@ def _shade_all(gb: Any, styles: tuple[str, ...], scale: float) -> dict[str, torc
 def coherence(quick: bool) -> dict[str, Any]:
     from torch_arelief.animation import MeshSequence
     from torch_arelief.animation import coherence as co
-    from torch_arelief.animation.render import Animator, turntable_cameras, zoom_cameras
+    from torch_arelief.animation.render import Animator
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.relief import DEFAULT_SIGMA, auto_scale
 

@@ -26,7 +26,7 @@ from typing import Sequence
 import torch
 
 from torch_arelief import (
-    ARM, Camera, GBuffer, apparent_relief, arm_lookup, cel_shading, curvedness, load_mesh,
+    ARM, Camera, GBuffer, apparent_relief, arm_lookup, cel_shading, load_mesh,
 )
 from torch_arelief.imageio import save_image
 from torch_arelief.pipeline import rasterize

@@ -26,10 +26,9 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 import torch
 
-from torch_arelief import ARM, Camera, GBuffer, Light, curvedness, load_mesh
+from torch_arelief import ARM, Camera, GBuffer, Light, load_mesh
 from torch_arelief.arm import relief_value
 from torch_arelief.imageio import save_image
 from torch_arelief.pipeline import rasterize

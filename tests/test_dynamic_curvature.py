@@ -1,7 +1,6 @@
 """The torch curvature backend against analytic surfaces, libigl, and bad input."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

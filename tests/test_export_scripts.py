@@ -10,7 +10,6 @@ import pytest
 import torch
 
 from torch_arelief import GBuffer
-from torch_arelief.gbuffer import GBuffer
 from torch_arelief.imageio import load_image
 from torch_arelief.pipeline import build_shader
 

@@ -20,7 +20,7 @@ import torch_arelief as ar
 from torch_arelief import checks
 from torch_arelief.cli import main
 from torch_arelief.errors import (
-    AReliefError, ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
+    ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
 )
 
 H, W = 12, 16

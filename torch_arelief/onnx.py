@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .checks import check_input_file, check_not_meta, require
+from .checks import check_input_file, require
 from .errors import (AReliefError, DeviceError, DTypeError, ExportError, ModelMismatchError, ParameterError,
                      ProviderError, ShapeError)
 from .gbuffer import GBuffer

@@ -116,7 +116,6 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from ..checks import check_int, check_positive, check_samples
-    from ..errors import ParameterError
     from ..render.camera import Light
     from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
     from .video import VideoWriter, check_output
