@@ -47,3 +47,16 @@ def test_missing_and_failing_rows_are_reported(tmp_path, capsys) -> None:
     assert "boom in a row" in capsys.readouterr().out
     assert "boom in a row" in res["errors"]["broken_test_row"]
     assert res["rows"][0]["status"] == "error"
+
+
+def test_functional_curvature_bench_quick(tmp_path) -> None:
+    import json
+
+    from benchmarks import bench_functional_curvature as B
+
+    out = tmp_path / "fc.json"
+    assert B.main(["--quick", "--repeats", "1", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    for key in ("date", "first_call_s", "uncached_ms", "repeated_ms", "operator_ms", "ratio", "vertices"):
+        assert key in res, key
+    assert res["ratio"] == res["repeated_ms"] / res["operator_ms"]  # no speed assertion: quick numbers mean nothing
