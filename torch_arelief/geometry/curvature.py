@@ -50,7 +50,7 @@ __all__ = [
 DEFAULT_PLANAR_REL = 0.5
 
 #: Topologies whose :class:`CurvatureOperator` (neighbour tables) ``principal_curvatures(V, F)``
-#: keeps, least recently used first out. A 100k-vertex mesh's 5-ring tables take about 100 MB.
+#: keeps, least recently used first out. A 100k-vertex mesh's 5-ring tables take about 130 MiB (measured).
 OPERATOR_CACHE_SIZE = 4
 _OPERATORS: OrderedDict[tuple[Any, ...], CurvatureOperator] = OrderedDict()
 _OPERATORS_LOCK = threading.Lock()
