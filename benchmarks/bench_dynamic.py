@@ -72,7 +72,7 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     op(x1)                                # numba's first call (its on-disk cache warm or cold)
     first_s = time.perf_counter() - t0
     one = CurvatureOperator(f, len(v), rings=1)
-    ref = CurvatureOperator(f, len(v), backend="torch")   # the same fit in torch (the CUDA path)
+    ref = CurvatureOperator(f, len(v), backend="reference")   # the same fit in torch (the CUDA path)
 
     def igl() -> None:
         m = Mesh(v, f)  # a fresh mesh: no cache
@@ -187,7 +187,7 @@ def _shade_all(gb: Any, styles: tuple[str, ...], scale: float) -> dict[str, torc
 def coherence(quick: bool) -> dict[str, Any]:
     from torch_arelief.animation import MeshSequence
     from torch_arelief.animation import coherence as co
-    from torch_arelief.animation.render import Animator, turntable_cameras, zoom_cameras
+    from torch_arelief.animation.render import Animator
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.relief import DEFAULT_SIGMA, auto_scale
 

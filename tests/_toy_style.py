@@ -1,7 +1,6 @@
 """A style written as a new contributor would: one module, then one registry entry (tests/test_registry.py)."""
 from __future__ import annotations
 
-import torch
 
 from torch_arelief.compose import composite
 from torch_arelief.styles.base import DEFAULT_LIGHT, StyleBase, n_dot_l

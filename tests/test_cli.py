@@ -31,7 +31,6 @@ def check_png(path: Path, width: int = W, height: int = H) -> torch.Tensor:
 def analytic_npz(path: Path) -> Path:
     """A G-buffer .npz from formulas (a spherical cap on a plane), written with the CLI's own writer."""
     from torch_arelief import GBuffer
-    from torch_arelief._cli_commands import save_gbuffer
 
     ys = (torch.arange(H) + 0.5) / H * 2 - 1
     xs = (torch.arange(W) + 0.5) / W * 2 - 1
@@ -41,7 +40,7 @@ def analytic_npz(path: Path) -> Path:
     cap = (r2 < 0.6**2).float() * fg
     n = torch.stack([x * cap, y * cap, torch.sqrt((1 - r2).clamp_min(0)) * cap + (1 - cap)]) * fg
     conv = torch.full((2, H, W), 1 / math.sqrt(2)) * cap
-    return save_gbuffer(GBuffer.from_tensors(n, convexity=conv, mask=fg[None]), path)
+    return GBuffer.save(GBuffer.from_tensors(n, convexity=conv, mask=fg[None]), path)
 
 
 # -------------------------------------------------------------------- help
@@ -63,7 +62,7 @@ def test_render_help_mentions_styles_and_size(capsys: pytest.CaptureFixture[str]
     assert "--size" in out and "WxH" in out
     for style in STYLES:
         assert style in out
-    assert "--backend" in out and "onnxruntime" in out
+    assert "--runtime" in out and "--backend" not in out and "onnxruntime" in out
 
 
 def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
@@ -167,9 +166,9 @@ def test_missing_mesh_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     assert not (tmp_path / "x.png").exists()
 
 
-def test_onnx_backend_for_a_gbuffer_view(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_onnx_runtime_for_a_gbuffer_view(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     npz = analytic_npz(tmp_path / "cap.npz")
-    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--backend", "onnxruntime", "--style", "normals",
+    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--runtime", "onnxruntime", "--style", "normals",
                        "-o", str(tmp_path / "x.png"))
     assert code == 2 and "normals" in err and "ONNX" in err
     assert not (tmp_path / "x.png").exists()
@@ -245,11 +244,11 @@ def test_gbuffer_then_render(capsys: pytest.CaptureFixture[str], tmp_path: Path,
 
 @pytest.mark.gl
 @pytest.mark.parametrize("style", ["cel", "xtoon"])
-def test_onnxruntime_backend_matches_torch(capsys: pytest.CaptureFixture[str], tmp_path: Path, style: str) -> None:
+def test_onnxruntime_runtime_matches_torch(capsys: pytest.CaptureFixture[str], tmp_path: Path, style: str) -> None:
     paths = {}
     for backend in ("torch", "onnxruntime"):
         paths[backend] = tmp_path / f"{backend}.png"
-        code, _, err = run(capsys, "render", "--style", style, "--size", SIZE, "--backend", backend,
+        code, _, err = run(capsys, "render", "--style", style, "--size", SIZE, "--runtime", backend,
                            "-o", str(paths[backend]))
         assert code == 0, err
     a, b = check_png(paths["torch"]), check_png(paths["onnxruntime"])
@@ -261,7 +260,6 @@ def test_onnxruntime_backend_matches_torch(capsys: pytest.CaptureFixture[str], t
 
 def test_export_styles(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     from torch_arelief import GBuffer
-    from torch_arelief._cli_commands import load_gbuffer
     from torch_arelief.onnx import OnnxShader
     from torch_arelief.pipeline import build_shader
 
@@ -271,7 +269,7 @@ def test_export_styles(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> No
     files = sorted(p.name for p in out_dir.iterdir())
     assert files == ["cel.onnx", "lambert.onnx"]
     assert str((out_dir / "cel.onnx").resolve()) in out
-    gb: GBuffer = load_gbuffer(analytic_npz(tmp_path / "cap.npz"))
+    gb: GBuffer = GBuffer.load(analytic_npz(tmp_path / "cap.npz"))
     for style in ("cel", "lambert"):
         shader = OnnxShader(out_dir / f"{style}.onnx")
         assert shader.style == style

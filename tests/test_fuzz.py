@@ -469,9 +469,9 @@ def fast_raster(monkeypatch: pytest.MonkeyPatch) -> None:
 
     def fake(mesh: Any = None, size: tuple[int, int] = (512, 512), *, samples: int = 1,
              num_scales: int | None = None, **kw: Any) -> ar.GBuffer:
-        from torch_arelief.checks import MAX_NUM_SCALES, check_int
+        from torch_arelief.checks import MAX_NUM_SCALES, check_int, check_samples
 
-        check_int(samples, "samples", 0)
+        check_samples(samples)
         if num_scales is not None:
             check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         if mesh is not None:
@@ -540,11 +540,11 @@ def render_argv(draw: st.DrawFn, tmp: Path) -> tuple[list[str], Path]:
 
 
 def _fixture_files(tmp: Path) -> None:
-    from torch_arelief._cli_commands import save_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
     gb = _analytic_gbuffer((12, 16))
-    save_gbuffer(gb, tmp / "good.npz")
-    save_gbuffer(ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)),
+    GBuffer.save(gb, tmp / "good.npz")
+    GBuffer.save(ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)),
                  tmp / "nan.npz")
     np.savez(tmp / "int.npz", normal=np.zeros((1, 3, 4, 4), np.int32), mask=np.ones((1, 1, 4, 4), np.int32))
     np.savez(tmp / "shape.npz", normal=np.zeros((3, 4)), mask=np.ones((1, 1, 4, 4)))

@@ -20,7 +20,7 @@ import torch_arelief as ar
 from torch_arelief import checks
 from torch_arelief.cli import main
 from torch_arelief.errors import (
-    AReliefError, ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
+    ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
 )
 
 H, W = 12, 16
@@ -224,9 +224,9 @@ def test_save_image_checks_the_name(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------- 5. non-finite policy
 def npz(path: Path, normal: torch.Tensor, mask: torch.Tensor) -> Path:
-    from torch_arelief._cli_commands import save_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
-    return save_gbuffer(ar.GBuffer.from_tensors(normal, mask=mask), path)
+    return GBuffer.save(ar.GBuffer.from_tensors(normal, mask=mask), path)
 
 
 def test_r15_render_all_nan_gbuffer(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -464,11 +464,11 @@ def test_r39_background_wrong_count_message() -> None:
 
 @pytest.mark.skipif(os.name != "posix", reason="symbolic links")
 def test_r40_symlink_loop_is_named(tmp_path: Path) -> None:
-    from torch_arelief._cli_commands import load_gbuffer
+    from torch_arelief.gbuffer import GBuffer
     from torch_arelief.imageio import load_image
 
     for name, load, err in (("loop.obj", ar.load_mesh, MeshError), ("loop.png", load_image, ARMError),
-                            ("loop.npz", load_gbuffer, ParameterError)):
+                            ("loop.npz", GBuffer.load, ParameterError)):
         p = tmp_path / name
         p.symlink_to(p)
         with pytest.raises(err, match="symbolic link loop"):
@@ -498,7 +498,7 @@ def test_r42_render_negative_samples(capsys: pytest.CaptureFixture[str], tmp_pat
 
 def test_r43_onnx_export_prints_nothing(tmp_path: Path) -> None:
     """A fresh process (so import-time warnings count too) exports and runs a graph in onnxruntime,
-    as ``--backend onnxruntime`` does, and prints nothing on stderr."""
+    as ``--runtime onnxruntime`` does, and prints nothing on stderr."""
     pytest.importorskip("onnxscript")
     pytest.importorskip("onnxruntime")
     import subprocess

@@ -190,7 +190,7 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     The issue's targets, scaled down: >= 50 dB on the training views, >= 45 dB on
     held-out views, covered-texel error <= 0.005.
     """
-    from torch_arelief import Camera, GLRasterizer, builtin_scene
+    from torch_arelief import Camera, GLRasterizer, builtin_scene, principal_curvatures
     from torch_arelief.pipeline import build_shader
 
     torch.manual_seed(0)
@@ -199,8 +199,8 @@ def test_fit_arm_round_trip_builtin_scene(style: str) -> None:
     train = [(y, p) for y in (-30, 0, 30) for p in (35, 65)]
     held = [(15, 45), (-15, 55)]
     with GLRasterizer(40) as r:
-        gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train])
-        ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held])
+        gtr = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in train], curvature=principal_curvatures(mesh))
+        ght = r(mesh, [Camera.fit(mesh, yaw=y, pitch=p) for y, p in held], curvature=principal_curvatures(mesh))
     # fit_arm's named "counter" is the paper's per-pixel formula (CounterShading(smoothing=0))
     kw = {"temperature": 0.1} if style == "counter" else {}
     with torch.no_grad():
@@ -377,11 +377,11 @@ def test_bfloat16_autocast_tolerance_unet() -> None:
 def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from torch_arelief.cli import main
     from torch_arelief.imageio import save_image
-    from torch_arelief._cli_commands import load_gbuffer
+    from torch_arelief.gbuffer import GBuffer
 
     gb = tmp_path / "scene.npz"
     assert main(["gbuffer", "-o", str(gb), "--size", "40"]) == 0
-    g = load_gbuffer(gb)
+    g = GBuffer.load(gb)
     with torch.no_grad():
         save_image(CelShading(ARM.preset("relief", 16))(g), tmp_path / "target.png")
     arm_png = tmp_path / "arm.png"

@@ -7,7 +7,7 @@ Examples::
     arelief render --style descriptor --arm colorcode -o descriptor.png
     arelief arm convexity -o arm.png                # write an ARM to edit in any paint program
     arelief gbuffer bunny.obj -o bunny.npz          # rasterise once, shade anywhere (no GL needed)
-    arelief render --gbuffer bunny.npz --backend onnxruntime -o bunny.png
+    arelief render --gbuffer bunny.npz --runtime onnxruntime -o bunny.png
     arelief export -o models/                       # one .onnx per style
     arelief batch meshes/ -o out/ --views 4         # a dataset: meshes x views x styles, resumable
     arelief fit-arm bunny.npz --target painted.png -o arm.png   # recover an ARM from a picture
@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="counter-shading soft threshold temperature (default: hard threshold)")
     r.add_argument("--gbuffer", default=None, metavar="FILE.npz",
                    help="shade a G-buffer saved by 'arelief gbuffer' instead of rasterising")
-    r.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch",
+    r.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch",
                    help="run the shading in torch or through an exported ONNX graph in onnxruntime")
     # Without a mesh: another renderer's (or a network's) passes; D from the normal image.
     im = r.add_argument_group("from images (no mesh; D from image-space curvatures)")

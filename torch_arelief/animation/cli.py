@@ -5,9 +5,8 @@ import argparse
 import sys
 from typing import Any
 
-from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
-
 from .. import defaults
+from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
 from ..styles.registry import style_names
 
 __all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
@@ -118,23 +117,21 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..checks import check_int, check_positive
-    from ..errors import ParameterError
+    from ..checks import check_int, check_positive, check_samples
     from ..render.camera import Light
     from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
     from .video import VideoWriter, check_output
 
     check_int(args.frames, "--frames", minimum=1)
     check_positive(args.fps, "--fps")
-    if args.samples not in (0, 1) and int(args.samples ** 0.5) ** 2 != args.samples:
-        raise ParameterError(f"--samples: expected 0, 1 or a square number, got {args.samples}")
+    check_samples(args.samples, "--samples")
     path, kind = check_output(args.output)          # before any work: a typed error, not a late crash
     seq = _sequence(args)
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
                     background=args.background, samples=args.samples, rings=args.rings,
                     smoothing=args.smoothing, batch=args.batch, device=args.device, compile=args.compile,
-                    static_backend="quadric" if (args.rings or args.smoothing is not None) else "libigl")
+                    static_method="quadric" if (args.rings or args.smoothing is not None) else "libigl")
     pitch = DEFAULT_PITCH if args.pitch is None else args.pitch
     with anim:
         cam = anim.default_camera(seq, yaw=args.yaw, pitch=pitch)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .. import defaults
+from ..checks import check_samples
 from ..errors import ParameterError
 from ..styles.registry import STYLES
 from .views import ViewSampler, ViewSpec, specs_to_json
@@ -67,7 +68,7 @@ class BatchConfig:
             ParameterError, ARMError: the first bad setting, naming it.
         """
         from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
-        from ..render.rasterizer import _check_samples, _check_size
+        from ..render.rasterizer import _check_size
 
         if not self.styles:
             raise ParameterError("--styles: expected at least one style, got none")
@@ -77,7 +78,7 @@ class BatchConfig:
         if len(set(self.styles)) != len(self.styles):
             raise ParameterError(f"--styles: a style is listed twice: {','.join(self.styles)}")
         _check_size(self.size)
-        _check_samples(self.samples)
+        check_samples(self.samples)
         if self.cameras is None and (isinstance(self.views, bool) or not isinstance(self.views, int)
                                      or self.views < 1):
             raise ParameterError(f"--views: expected an int >= 1, got {self.views!r}")
@@ -141,7 +142,7 @@ class BatchConfig:
                 k: list(v) if isinstance(v, tuple) else v for k, v in vars(self.sampler).items()},
             "gbuffers": self.gbuffers, "sigma": self.sigma, "scale": self.scale, "arms": arms,
             "background": list(self.background) if isinstance(self.background, tuple) else self.background,
-            "samples": self.samples if self.samples > 1 else 0, "projection": self.projection, "num_scales": self.exaggerated_scales,
+            "samples": self.samples, "projection": self.projection, "num_scales": self.exaggerated_scales,
             "threads": self.threads,
         }
 

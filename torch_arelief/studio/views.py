@@ -33,13 +33,14 @@ import numpy as np
 import torch
 
 from .. import defaults
-from ..errors import AReliefError, ParameterError
+from ..errors import AReliefError, ParameterError, RequestError
+from ..geometry.curvature import principal_curvatures
+from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import view_camera
 from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
 from ..styles.base import light_tensor
 from ..styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_terms, scale_weights
 from ..styles.registry import STYLES
-from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 
 __all__ = [
     "RequestError",
@@ -72,14 +73,6 @@ MAX_VIEW_SIZE = 2048
 STUDIO_STYLES = tuple(name for name, spec in STYLES.items() if spec.glsl is not None)
 
 _MAX_LISTED = 2000
-
-
-class RequestError(ParameterError):
-    """A request the studio server refuses; ``status`` is the HTTP status it answers with."""
-
-    def __init__(self, message: str, status: int = 400) -> None:
-        super().__init__(message)
-        self.status = status
 
 
 # ------------------------------------------------------------------- framing
@@ -372,7 +365,8 @@ class ViewRenderer:
             attributes = {"smoothed_normals": smoothed_normals(mesh, p.num_scales)}
             normal_attributes = ("smoothed_normals",)
         raster = self._raster(p.height, p.width)
-        gb = raster(mesh, cam, attributes=attributes, normal_attributes=normal_attributes or ())
+        gb = raster(mesh, cam, curvature=principal_curvatures(mesh), attributes=attributes,
+                    normal_attributes=normal_attributes or ())
         t2 = time.perf_counter()
         scale = p.scale
         if scale is None:
