@@ -36,6 +36,7 @@ from .checks import (
 )
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
 from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
+from .imageio import load_image
 
 __all__ = [
     "ARM",
@@ -464,7 +465,6 @@ class ARM(nn.Module):
         Row 0 of the image (its top) is ``k2 = +1``. 8-bit values map to
         ``v / 255``, 16-bit grey to ``v / 65535``.
         """
-        from .imageio import load_image
 
         p = Path(path)
         tex = load_image(p).to(device=device, dtype=dtype)

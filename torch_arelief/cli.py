@@ -19,7 +19,7 @@ import importlib
 import sys
 from typing import Any, Sequence
 
-from . import defaults
+from . import _cli_commands, defaults
 from .cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size, up_axis
 from .errors import AReliefError
 from .styles.registry import style_names
@@ -153,9 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if getattr(args, "_module", None):
             return int(importlib.import_module(args._module).run(args) or 0)
-        from . import _cli_commands as cmds
-
-        return int(getattr(cmds, f"cmd_{args.command}")(args) or 0)
+        return int(getattr(_cli_commands, f"cmd_{args.command}")(args) or 0)
     except AReliefError as exc:
         print(f"arelief {args.command}: error: {exc}", file=sys.stderr)
         return 2

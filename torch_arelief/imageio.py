@@ -8,6 +8,7 @@ import torch
 
 from .checks import check_input_file, check_output_path, check_tensor
 from .errors import ParameterError, ShapeError
+from .errors import ARMError
 
 __all__ = ["save_image", "load_image", "to_uint8"]
 
@@ -47,7 +48,6 @@ def load_image(path: str | Path) -> torch.Tensor:
     """Read an image file as ``(C, H, W)`` float32 in [0, 1] (C = 1, 3 or 4)."""
     from PIL import Image, UnidentifiedImageError
 
-    from .errors import ARMError
 
     path = check_input_file(path, "image file", ARMError)
     try:

@@ -24,6 +24,7 @@ from .geometry.smoothing import smoothed_normals
 from .render.camera import Camera
 from .render.rasterizer import _check_size
 from .render.rasterizer import rasterize as render_rasterize
+from .compose import composite
 
 __all__ = [
     "SHADING_STYLES",
@@ -162,7 +163,6 @@ def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tenso
     ``curvature`` shows the convexity direction D: red grows with k1, green
     with k2, so caps are yellow, cups dark, saddles red, planes mid-grey.
     """
-    from .compose import composite
 
     m = gbuffer.mask
     if what == "normals":

@@ -8,6 +8,13 @@ from typing import Any
 from .. import defaults
 from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
 from ..styles.registry import style_names
+from ..checks import check_int, check_positive, check_samples
+from ..errors import ParameterError
+from ..geometry.mesh import load_mesh
+from ..render.camera import Light
+from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
+from .sequence import MeshSequence, keyframe_weights
+from .video import VideoWriter, check_output
 
 __all__ = ["add_parser", "run", "parse_blend", "parse_zoom"]
 
@@ -95,9 +102,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _sequence(args: argparse.Namespace) -> Any:
-    from ..errors import ParameterError
-    from ..geometry.mesh import load_mesh
-    from .sequence import MeshSequence, keyframe_weights
 
     if args.blend is not None:
         if len(args.mesh) < 2:
@@ -117,10 +121,6 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..checks import check_int, check_positive, check_samples
-    from ..render.camera import Light
-    from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
-    from .video import VideoWriter, check_output
 
     check_int(args.frames, "--frames", minimum=1)
     check_positive(args.fps, "--fps")

@@ -21,6 +21,11 @@ from ..errors import DTypeError, ParameterError, ShapeError
 from ..geometry.curvature import METHODS, principal_curvatures
 from ..render.rasterizer import GLRasterizer
 from .sequence import MeshSequence
+from ..geometry.mesh import Mesh
+from ..pipeline import SHADING_STYLES
+from ..pipeline import build_shader
+from ..relief import DEFAULT_SIGMA, auto_scale
+from ..render.camera import Camera
 
 __all__ = ["Animator", "turntable_cameras", "zoom_cameras", "DEFAULT_PITCH"]
 
@@ -99,7 +104,6 @@ class Animator:
         static_method: str = "libigl",
         compile: bool = False,
     ) -> None:
-        from ..pipeline import SHADING_STYLES
 
         if style not in SHADING_STYLES:
             raise ParameterError(f"style: expected one of {', '.join(SHADING_STYLES)}, got {style!r}")
@@ -136,8 +140,6 @@ class Animator:
 
     def default_camera(self, seq: MeshSequence, yaw: float = 0.0, pitch: float = DEFAULT_PITCH) -> Any:
         """A camera fitted to the union of all frames (so nothing leaves the view)."""
-        from ..geometry.mesh import Mesh
-        from ..render.camera import Camera
 
         # Every frame's vertices (no faces needed for framing: the first frame's are reused).
         hull = Mesh(seq.frames.reshape(-1, 3), seq.faces, name="all frames")
@@ -146,7 +148,6 @@ class Animator:
 
     def fit_scale(self, gbuffer: Any) -> float:
         """``L0`` for this animation from a G-buffer of its first frame (kept afterwards)."""
-        from ..relief import DEFAULT_SIGMA, auto_scale
 
         sigma = self.shader_kwargs["sigma"] or DEFAULT_SIGMA
         return auto_scale(gbuffer.normal[:1], gbuffer.mask[:1], sigma)
@@ -164,7 +165,6 @@ class Animator:
             skip: frame indices not to render (resuming a frames folder); frame
                 0 is always rendered, since ``L0`` is fitted on it.
         """
-        from ..render.camera import Camera
 
         cams = [cameras] if isinstance(cameras, Camera) else list(cameras)
         if not cams or not all(isinstance(c, Camera) for c in cams):
@@ -213,7 +213,6 @@ class Animator:
                 gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k, normals=nrm)
             t2 = time.perf_counter()
             if self._shader is None:
-                from ..pipeline import build_shader
 
                 scale = self.scale if self.scale is not None else self.fit_scale(gb)
                 self.scale = scale

@@ -18,6 +18,9 @@ import torch
 
 from ..checks import check_int
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
+from ..geometry.dynamic_curvature import CurvatureOperator
+from ..geometry.mesh import Mesh
+from ..geometry.mesh import _read
 
 __all__ = ["MeshSequence", "keyframe_weights"]
 
@@ -105,7 +108,6 @@ class MeshSequence:
     """
 
     def __init__(self, frames: Any, faces: Any, name: str = "<sequence>") -> None:
-        from ..geometry.mesh import Mesh
 
         a = _as_frames(frames, f"{name}: frames")
         self.name = name
@@ -136,7 +138,6 @@ class MeshSequence:
 
     def mesh(self, t: int) -> Any:
         """Frame ``t`` as a :class:`~torch_arelief.Mesh` (a new object: its own cache)."""
-        from ..geometry.mesh import Mesh
 
         t = check_int(t, "t")
         if not -len(self) <= t < len(self):
@@ -145,7 +146,6 @@ class MeshSequence:
 
     def curvature_operator(self, **kwargs: Any) -> Any:
         """The :class:`~torch_arelief.geometry.dynamic_curvature.CurvatureOperator` of these faces (kept)."""
-        from ..geometry.dynamic_curvature import CurvatureOperator
 
         key = tuple(sorted(kwargs.items()))
         if self._operator is None or self._operator_key != key:
@@ -191,7 +191,6 @@ class MeshSequence:
                 differ from the first file's (the message names both files).
             ParameterError: no paths; a non-finite vertex (names file and vertex).
         """
-        from ..geometry.mesh import _read
 
         paths = [Path(p) for p in paths]
         if not paths:
@@ -234,7 +233,6 @@ class MeshSequence:
             MeshError: a target Mesh has other faces.
             ParameterError: no targets, non-finite weights or positions.
         """
-        from ..geometry.mesh import Mesh
 
         if isinstance(base, Mesh):
             faces = base.faces if faces is None else faces

@@ -29,6 +29,7 @@ from ..checks import check_int, check_positive, require
 from ..convexity import planar_ramp
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 from .dynamic_curvature import DEFAULT_RINGS, DEFAULT_SMOOTHING, CurvatureOperator, TorchCurvatures
+from .mesh import Mesh
 
 __all__ = [
     "METHODS",
@@ -72,7 +73,6 @@ class PrincipalCurvatures(NamedTuple):
 
 
 def _as_mesh(mesh: Any) -> Any:
-    from .mesh import Mesh
 
     if isinstance(mesh, Mesh):
         return mesh
@@ -148,7 +148,6 @@ def principal_curvatures(
         >>> round(float(q.k1.mean()), 4) == round(float(pc.k1.mean()), 4)
         True
     """
-    from .mesh import Mesh
 
     if method is not None and method not in METHODS:
         raise ParameterError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")

@@ -34,6 +34,7 @@ from ..checks import (
 )
 from ..errors import DTypeError, MeshError, ParameterError
 from ..relief import DEFAULT_TRUNCATE, gaussian_kernels1d
+from .mesh import Mesh
 
 __all__ = [
     "smoothed_normals",
@@ -178,7 +179,6 @@ def smoothed_normals(
         >>> smoothed_normals(Mesh(s.vertices, s.faces), num_scales=2).shape
         (162, 9)
     """
-    from .mesh import Mesh
 
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")

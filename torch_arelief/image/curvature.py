@@ -67,6 +67,12 @@ from ..convexity import planar_ramp
 from ..errors import MissingDependencyError, ParameterError
 from ..filters import gaussian_kernels1d
 from .intrinsics import CameraLike, Intrinsics, as_intrinsics
+from ._fast import NUMBA_AVAILABLE, fast_applicable
+from ._fast import core_fast
+from ._fast import occlusion_band_fast
+from ._fast import smooth_normals_fast
+from .quadric import check_radius
+from .quadric import quadric_core
 
 __all__ = [
     "image_curvatures",
@@ -184,7 +190,6 @@ def _check_method(
         raise ParameterError(f"method: expected 'derivative' or 'quadric', got {method!r}")
     if method == "derivative":
         return None
-    from .quadric import check_radius
 
     if sigma is not None:
         raise ParameterError("sigma: method='quadric' fits positions over its radius and takes no pre-smoothing, "
@@ -202,7 +207,6 @@ def _check_method(
 def _quadric(normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor, intr: Intrinsics, fit: tuple[float, int],
              grazing: float, backend: str, to_units: bool) -> tuple[torch.Tensor, torch.Tensor]:
     """``method="quadric"``: curvatures in mesh units (``to_units``) or inverse pixels, and the ok map."""
-    from .quadric import quadric_core
 
     fast = _use_fast(backend, normal, mask, depth)
     k, ok = quadric_core(normal, mask, depth, intr, fit[0], grazing, fit[1], fast=fast)
@@ -220,7 +224,6 @@ def _use_fast(backend: str, *tensors: torch.Tensor | None) -> bool:
         raise ParameterError(f"backend: expected 'auto', 'fast' or 'reference', got {backend!r}")
     if backend == "reference":
         return False
-    from ._fast import NUMBA_AVAILABLE, fast_applicable
 
     ok = fast_applicable(*tensors)
     if backend == "fast" and not ok:
@@ -341,7 +344,6 @@ def _core(
     H, W = normal.shape[2], normal.shape[3]
     a, b, ex = _rays(intr, H, W, normal)
     if fast:
-        from ._fast import core_fast
 
         units, scale = 0, 1.0
         if to_units:  # the kernel converts in the same pass (see core_fast)
@@ -352,14 +354,12 @@ def _core(
                 units, scale = 1, float(intr.resolve(H, W)["fy"])
 
         if sigma is not None:
-            from ._fast import smooth_normals_fast
 
             normal, fg = smooth_normals_fast(normal, mask, sigma)
             mask = fg.to(normal.dtype)  # 0 where a non-finite normal was: as the torch path's fg
         k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance, units, scale)
         _raise_bad_values(stats, tolerance)
         if sigma is not None and depth is not None:
-            from ._fast import occlusion_band_fast
 
             ok_f = ok_f & ~occlusion_band_fast(fg, depth, jump, int(math.ceil(3.0 * sigma)) + 1)
             k_f = torch.where(ok_f, k_f, torch.zeros_like(k_f))

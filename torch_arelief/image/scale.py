@@ -27,6 +27,7 @@ import torch
 from ..checks import check_positive, check_shape, check_tensor
 from ..errors import ParameterError
 from .intrinsics import CameraLike, as_intrinsics
+from ..checks import check_int
 
 __all__ = ["footprint_sigma", "mean_edge_length", "ring_radius", "DEFAULT_FOOTPRINT_FACTOR", "DEFAULT_RINGS",
            "MIN_FOOTPRINT_SIGMA"]
@@ -67,7 +68,6 @@ def ring_radius(mesh: Any, rings: int = DEFAULT_RINGS) -> float:
         >>> round(ring_radius(Mesh(s.vertices, s.faces)) / mean_edge_length(Mesh(s.vertices, s.faces)), 6)
         5.0
     """
-    from ..checks import check_int
 
     return check_int(rings, "rings", 1) * mean_edge_length(mesh)
 

@@ -40,7 +40,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from .. import defaults
+from .. import _fast, defaults
 from ..checks import check_image_pixels, check_int, check_samples
 from ..convexity import planar_ramp
 from ..errors import DTypeError, GLContextError, ParameterError, ShapeError
@@ -125,10 +125,6 @@ def _frame_normals(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def _fused_split_available() -> bool:
     """Whether the numba read-back kernel (the optional ``fast`` extra) can be used."""
-    try:
-        from .. import _fast
-    except ImportError:  # pragma: no cover
-        return False
     return bool(_fast.NUMBA_AVAILABLE)
 
 
@@ -669,7 +665,6 @@ class GLRasterizer:
         # on every covered sample and the background keeps the clear value 0.
         inv = None
         if s == 1 and _fused_split_available():
-            from .. import _fast
 
             f = _fast.gbuffer_split(core[0], core[1], planar_threshold)
             normal, position, k, mask, convexity, depth = (

@@ -14,6 +14,12 @@ from typing import Any
 from .. import defaults
 from ..cli_types import LIGHT_HELP, PITCH_HELP
 from ..styles.registry import style_names
+from .. import pipeline
+from ..errors import ParameterError
+from ..gbuffer import GBuffer
+from ..imageio import load_image, save_image
+from ..render.camera import Light
+from .fit import fit_arm
 
 __all__ = ["add_parser", "run"]
 
@@ -56,11 +62,6 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from .. import pipeline
-    from ..gbuffer import GBuffer
-    from ..errors import ParameterError
-    from ..imageio import load_image, save_image
-    from .fit import fit_arm
 
     if len(args.inputs) != len(args.target):
         raise ParameterError(
@@ -83,7 +84,6 @@ def run(args: argparse.Namespace) -> int:
             gbuffers.append(pipeline.rasterize(src, size, yaw=args.yaw, pitch=args.pitch))
     light = None
     if args.light is not None:
-        from ..render.camera import Light
 
         try:
             az, el = (float(v) for v in args.light.split(","))

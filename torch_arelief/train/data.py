@@ -43,6 +43,15 @@ from ..errors import DTypeError, ParameterError
 from ..gbuffer import GBuffer
 from ..geometry.curvature import principal_curvatures
 from ..render.rasterizer import GLRasterizer
+from ..batch.dataset import BatchDataset
+from ..errors import ShapeError
+from ..geometry.cache import cached_principal_curvatures
+from ..geometry.mesh import Mesh, load_mesh
+from ..geometry.scene import builtin_scene
+from ..relief import auto_scale
+from ..render.camera import Camera
+from ..render.rasterizer import _check_size
+from .distributed import check_global_batch
 
 __all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",
            "item_seed"]
@@ -95,7 +104,6 @@ class StyleTarget:
     def __call__(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             if self.fit_scale:
-                from ..relief import auto_scale
 
                 holder = self._holder
                 kept = holder.scale
@@ -187,7 +195,6 @@ class RenderedViews(Dataset):
         if isinstance(meshes, (str, os.PathLike)) or not isinstance(meshes, Sequence) or len(meshes) == 0:
             raise ParameterError(f"meshes: expected a non-empty list of meshes or mesh files, got {meshes!r}")
         self.sources = list(meshes)
-        from ..render.rasterizer import _check_size
 
         self.size = _check_size(size)
         self.length = check_int(length, "length", minimum=1)
@@ -229,9 +236,6 @@ class RenderedViews(Dataset):
         """The ``i``-th mesh, loaded (and its curvature read from the disk cache) on first use."""
         m = self._meshes.get(i)
         if m is None:
-            from ..geometry.cache import cached_principal_curvatures
-            from ..geometry.mesh import Mesh, load_mesh
-            from ..geometry.scene import builtin_scene
 
             src = self.sources[i]
             if src is None:
@@ -273,7 +277,6 @@ class RenderedViews(Dataset):
 
     def render(self, index: int) -> tuple[GBuffer, dict[str, Any]]:
         """The G-buffer ``(1, ., H, W)`` of item ``index`` and its view parameters."""
-        from ..render.camera import Camera
 
         p = self.view(index)
         mesh = self.mesh(p["mesh"])
@@ -341,7 +344,6 @@ class BatchViews(Dataset):
     def __init__(self, root: str | os.PathLike[str], style: str = "cel", *,
                  target: Callable[[GBuffer, torch.Tensor], torch.Tensor] | None = None,
                  channels: int | None = None) -> None:
-        from ..batch.dataset import BatchDataset
 
         if not isinstance(style, str):
             raise ParameterError(f"style: expected a style name the batch rendered, got {style!r}")
@@ -367,7 +369,6 @@ class BatchViews(Dataset):
         if self.channels == 1:
             rgb = image[:3]
             if rgb.shape[0] == 3 and float((rgb - rgb[:1]).abs().max()) > 1.5 / 255:
-                from ..errors import ShapeError
 
                 raise ShapeError(f"channels=1: the {self.style!r} picture of item {index} "
                                  f"({self.batch.records[index]['id']}) is not grey")
@@ -419,7 +420,6 @@ class StepBatchSampler(Sampler[list[int]]):
 
     def __init__(self, n: int, batch_size: int, steps: int, *, start_step: int = 0, rank: int = 0,
                  world_size: int = 1, seed: int = 0, shuffle: bool = True) -> None:
-        from .distributed import check_global_batch
 
         self.n = check_int(n, "n", minimum=1)
         self.batch_size = check_int(batch_size, "batch_size", minimum=1)

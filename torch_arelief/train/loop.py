@@ -37,6 +37,7 @@ from ..errors import ParameterError
 from .checkpoint import load_checkpoint, save_checkpoint
 from .data import StepBatchSampler, _Endless, worker_init_fn
 from .distributed import check_global_batch, world
+from .data import item_seed
 
 __all__ = ["train_model", "TrainResult", "AMP_DTYPES"]
 
@@ -272,7 +273,6 @@ def train_model(
 
 
 def item_seed_for(seed: int, rank: int) -> int:
-    from .data import item_seed
 
     return item_seed(seed, rank, 0x7A11)
 
