@@ -330,10 +330,10 @@ def test_lookup_errors() -> None:
     with pytest.raises(DTypeError, match="floating"):
         arm_lookup(s, (tex * 255).to(torch.uint8))
     # Mixed dtypes are the precision policy's to resolve, not an error (issue 24): a float64
-    # texture beside a float32 S is looked up in float64 and returned as such.
+    # texture beside a float32 S is looked up in float64 and returned in S's dtype.
     mixed = arm_lookup(s, tex.double())
-    assert mixed.dtype == torch.float64
-    torch.testing.assert_close(mixed.float(), arm_lookup(s, tex))
+    assert mixed.dtype == torch.float32
+    torch.testing.assert_close(mixed, arm_lookup(s.double(), tex.double()).float())
     with pytest.raises(DeviceError, match="meta"):
         arm_lookup(s, tex.to("meta"))
     with pytest.raises(DTypeError, match="Tensor"):

@@ -27,7 +27,11 @@ SIZE = 64
 
 
 def _png(path: Path) -> np.ndarray:
-    return np.asarray(Image.open(path)).astype(np.int16)
+    """A PNG as int16 ``(H, W)`` for grey pictures (video frames store grey as three equal channels)."""
+    a = np.asarray(Image.open(path)).astype(np.int16)
+    if a.ndim == 3 and a.shape[-1] == 3 and (a == a[..., :1]).all():
+        a = a[..., 0]
+    return a
 
 
 def _subparser(name: str):
@@ -41,7 +45,8 @@ def test_parsers_default_to_the_library_defaults() -> None:
         p = _subparser(name)
         d = {a.dest: a.default for a in p._actions}
         assert d["samples"] == defaults.SAMPLES, name
-        assert d["pitch"] is None, name  # None: defaults.default_pitch (built-in scene or mesh)
+        if name != "batch":  # batch draws its views (or reads them): ViewSpec's defaults, tested below
+            assert d["pitch"] is None, name  # None: defaults.default_pitch (built-in scene or mesh)
         if "background" in d:
             assert d["background"] == defaults.BACKGROUND, name
         if "light" in d:
@@ -63,6 +68,13 @@ def test_help_prints_the_real_defaults() -> None:
         assert f"(default: {defaults.SAMPLES})" in text, name
     render = " ".join(_subparser("render").format_help().split())
     assert f"(default: {defaults.SIGMA:g})" in render and f"default: {defaults.SCALE:g} for the built-in" in render
+
+
+def test_batch_views_default_to_the_library_defaults() -> None:
+    from torch_arelief.batch.views import ViewSpec
+
+    v = ViewSpec()
+    assert v.light == defaults.LIGHT_ANGLES and v.pitch == defaults.PITCH_MESH and v.fov_y == defaults.FOV
 
 
 def test_light_angles_are_the_light() -> None:
