@@ -16,7 +16,7 @@ ORT_MIN     ?= 1.15.0
 ORT_VENV    := .venv-ort-min
 ORT_STAMP   := $(ORT_VENV)/.installed
 
-.PHONY: demo test bench bench-quick bench-gpu ort-min venv clean
+.PHONY: demo test test-numerics bench bench-quick bench-gpu ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,16 @@ demo: $(STAMP)
 test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
 	$(PY) -m pytest -q --doctest-modules torch_arelief -p no:cacheprovider
+
+# The floating-point tolerance tests (marker `numerics`) again under the CPU kernels other machines
+# pick: ATen's scalar (default) and AVX2 paths, whatever this CPU is (make test covers the native one),
+# so an AVX-512 machine catches what an AVX2 one would hit. Each bound is derived in its test's docstring.
+NUMERICS_CAPS ?= default avx2
+test-numerics: $(STAMP)
+	@set -e; for cap in $(NUMERICS_CAPS); do \
+	  echo "test-numerics: ATEN_CPU_CAPABILITY=$$cap"; \
+	  ATEN_CPU_CAPABILITY=$$cap $(PY) -m pytest -q -m numerics -p no:cacheprovider tests; \
+	done
 
 # Never fails the build: offline, the compatibility test skips and says why.
 $(ORT_STAMP): Makefile

@@ -14,7 +14,25 @@ from torch_arelief.relief import Curvedness, curvedness, curvedness_reference
 pytestmark = pytest.mark.skipif(not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')")
 
 SIGMAS = [0.8, 1.0, 2.5, 8.0]
+#: Bounds on ``_rel_err`` (max |fast - reference| / span(reference)), derived from the format.
+#: Both backends evaluate the same separable Gaussian(-derivative) filters, of K <= 2 FIR_MAX_RADIUS + 1
+#: = 25 taps (longer kernels run at half resolution with as many), in other summation orders: numba's
+#: reassociated SIMD lanes follow the host's vector width (fastmath), ATen/oneDNN their CPU capability.
+#: A sum of K terms of size <= 1 rounds by sqrt(K) u typically (K u worst case); the normalised
+#: convolution (two sums divided), the central differences and |J| (6 terms) multiply it by at most
+#: 2 * sqrt(6) * 2 ~ 10, so |dL| ~ 10 sqrt(25) u = 50 u. float32 (u = 2**-24): 3.0e-6, under 1e-4 of
+#: the smallest span of these pictures (0.045; a curved shape's L is asserted > 0.01 besides), i.e.
+#: 1e-4 leaves 1.5x over the typical growth and holds while the rounding stays random, as measured:
+#: <= 7.3e-6 of the span under ATEN_CPU_CAPABILITY=default and avx2. float64 (u = 2**-53): 5.6e-15,
+#: 1e-10 is the same argument with four decades of room for float64 reductions' blocking.
 TOL = {torch.float32: 1e-4, torch.float64: 1e-10}
+#: The fused cel kernel against the composed torch ops (max abs, output in [0, 1]): the lookup reads the
+#: ARM at S = D tanh(L / L0), so a relative rounding rho of L moves the output by at most
+#: (size - 1) / 2 (texel slope <= 1 per texel, 64-texel ARMs) * max x tanh'(x) (= 0.45) * rho; with
+#: rho <= 2 sqrt(25) u (the two paths' L, each ~sqrt(K) u): 31.5 * 0.45 * 10 u = 142 u <= 1e-5 (168 u).
+#: Measured <= 8 u (4.8e-7) on default and avx2.
+FUSED_TOL = 1e-5
+assert 31.5 * 0.45 * 2 * 25 ** 0.5 * 2.0 ** -24 <= FUSED_TOL
 
 
 def _tol(sigma: float, dtype: torch.dtype, size: tuple[int, int], truncate: float = 3.0) -> float:
@@ -83,6 +101,7 @@ def _rel_err(a: torch.Tensor, ref: torch.Tensor) -> float:
     return float((a - ref).abs().max()) / max(span, 1e-30)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("shape_fn", [sphere, cylinder, saddle], ids=["sphere", "cylinder", "saddle"])
 @pytest.mark.parametrize("sigma", SIGMAS)
@@ -96,11 +115,13 @@ def test_analytic_equals_reference(shape_fn, sigma: float, dtype: torch.dtype) -
     assert float(fast.max()) > 0.01  # a curved shape has a clearly non-zero L
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("sigma", SIGMAS)
 def test_plane_is_flat_up_to_silhouette(sigma: float, dtype: torch.dtype) -> None:
     n, m = plane(33, 45, dtype)
     fast = curvedness(n, m, sigma, backend="fast")
+    # L = 0 exactly; rounding alone gives |dL| <= 50 u (TOL's derivation): 3e-6 (float32), 6e-15 (float64)
     assert float(fast.abs().max()) < (1e-5 if dtype == torch.float32 else 1e-12)
 
 
@@ -110,6 +131,7 @@ def test_sphere_shrinks_raises_curvedness() -> None:
     assert float(small.median()) >= 0 and float(small[small > 0].median()) > 1.5 * float(big[big > 0].median())
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("size", [(31, 47), (64, 23), (13, 17)])
 @pytest.mark.parametrize("sigma", SIGMAS)
@@ -129,6 +151,7 @@ def test_soft_mask_and_truncate() -> None:
         assert _rel_err(fast, ref) < 1e-10
 
 
+@pytest.mark.numerics
 def test_nonfinite_normals_are_background() -> None:
     n, m = random_smooth(2, 30, 30, torch.float32, seed=5)
     n[0, 1, 10, 12] = float("nan")
@@ -137,15 +160,16 @@ def test_nonfinite_normals_are_background() -> None:
     ref = curvedness_reference(n, m, 2.0)
     assert torch.isfinite(fast).all()
     assert fast[0, 0, 10, 12] == 0 and fast[1, 0, 20, 3] == 0
-    assert _rel_err(fast, ref) < 1e-4
+    assert _rel_err(fast, ref) < TOL[torch.float32]
 
 
+@pytest.mark.numerics
 def test_noncontiguous_and_int_mask() -> None:
     n, m = random_smooth(1, 26, 40, torch.float32, seed=7)
     n_t = n.transpose(2, 3).contiguous().transpose(2, 3)  # same values, other strides
     m_u8 = m.to(torch.uint8)
     fast = curvedness(n_t, m_u8, 1.5, backend="fast")
-    assert _rel_err(fast, curvedness_reference(n, m, 1.5)) < 1e-4
+    assert _rel_err(fast, curvedness_reference(n, m, 1.5)) < TOL[torch.float32]
 
 
 def test_gradcheck_float64() -> None:
@@ -200,6 +224,7 @@ def test_two_level_gradcheck() -> None:
     assert torch.autograd.gradcheck(f, (n,), eps=1e-6, atol=1e-6)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("size", [(200, 256), (201, 255)])
 def test_two_level_kernels_equal_torch_ops(size) -> None:
     """Inference and training (numba kernels) compute the two-level L of the torch-ops version."""
@@ -211,7 +236,11 @@ def test_two_level_kernels_equal_torch_ops(size) -> None:
         ops = _fast._two_level_torch(n, m, 8.0, 3.0)
     training = curvedness(n.clone().requires_grad_(), m, 8.0, backend="fast").detach()
     assert torch.isfinite(kernels).all() and kernels[0, 0, 10, 12] == 0
-    assert float((kernels - ops).abs().max()) <= 1e-6 * float(ops.abs().max())
+    # Same formulas, other orders: a rounding of ~D = 68 steps (two FIR passes of <= 25 taps, the 2x2
+    # pooling, the bilinear upsampling, the normalisation, differences and |J|), each relative to the
+    # filtered values, which scale with L: worst case D u max L = 4.1e-6 max L (measured 8 u = 4.8e-7
+    # on default and avx2; 1e-6 left a factor 2 to the summation order of another SIMD width).
+    assert float((kernels - ops).abs().max()) <= 68 * 2.0 ** -24 * float(ops.abs().max())
     assert torch.equal(kernels, training)
 
 
@@ -236,6 +265,7 @@ def test_two_level_backward_equals_torch_ops(size) -> None:
     assert torch.allclose(gm, rm, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("sigma", [1.0, 2.0, 8.0])
 @pytest.mark.parametrize("preset,background", [("convexity", 1.0), ("colorcode", (0.2, 0.3, 0.4)), ("features", (1.0, 0.5, 0.0))])
 def test_fused_cel_equals_composed_ops(sigma: float, preset: str, background) -> None:
@@ -251,9 +281,10 @@ def test_fused_cel_equals_composed_ops(sigma: float, preset: str, background) ->
     assert shader._fused(n, d, m * 0.9, shader.arm) is not None
     composed = shader(n.clone().requires_grad_(), d, m * 0.9).detach()  # grad -> the composed ops
     assert fused.shape == composed.shape
-    assert float((fused - composed).abs().max()) < 1e-5
+    assert float((fused - composed).abs().max()) < FUSED_TOL
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("sigma", [0.8, 2.5])
 def test_backward_matches_reference(sigma: float) -> None:
     n, m = random_smooth(2, 37, 29, torch.float32, seed=13)
@@ -264,7 +295,8 @@ def test_backward_matches_reference(sigma: float) -> None:
         (curvedness(a, b, sigma, backend=backend) * w).sum().backward()
         grads.append((a.grad, b.grad))
     for g_fast, g_ref in zip(*grads):
-        assert float((g_fast - g_ref).abs().max()) <= 1e-4 * float(g_ref.abs().max())
+        # the adjoint filters: the same sums as the forward, so TOL's derivation (measured 2.3e-6)
+        assert float((g_fast - g_ref).abs().max()) <= TOL[torch.float32] * float(g_ref.abs().max())
 
 
 def test_auto_uses_fast_on_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -283,6 +315,7 @@ def test_auto_uses_fast_on_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
     assert calls == [1]
 
 
+@pytest.mark.numerics
 def test_without_numba_falls_back(monkeypatch: pytest.MonkeyPatch) -> None:
     n, m = random_smooth(1, 20, 24, torch.float32, seed=17)
     with_numba = curvedness(n, m, 2.0)
@@ -290,20 +323,22 @@ def test_without_numba_falls_back(monkeypatch: pytest.MonkeyPatch) -> None:
     assert not _fast.fast_applicable(n, m)
     fallback = curvedness(n, m, 2.0)
     assert torch.equal(fallback, curvedness_reference(n, m, 2.0))
-    assert _rel_err(with_numba, fallback) < 1e-4
+    assert _rel_err(with_numba, fallback) < TOL[torch.float32]
     with pytest.raises(MissingDependencyError, match="fast"):
         curvedness(n, m, 2.0, backend="fast")
 
 
+@pytest.mark.numerics
 def test_tracing_uses_reference() -> None:
     n, m = sphere(16, 20, torch.float32)
     traced = torch.jit.trace(Curvedness(sigma=1.5), (n, m), check_trace=False)
     graph = str(traced.graph)
     assert "conv" in graph  # the kornia filters were recorded, not an opaque numba call
     n2, m2 = sphere(21, 13, torch.float32)
-    assert _rel_err(traced(n2, m2), curvedness(n2, m2, 1.5)) < 1e-4
+    assert _rel_err(traced(n2, m2), curvedness(n2, m2, 1.5)) < TOL[torch.float32]
 
 
+@pytest.mark.numerics
 def test_onnx_export_uses_reference(tmp_path) -> None:
     pytest.importorskip("onnxruntime")
     import numpy as np
@@ -321,7 +356,7 @@ def test_onnx_export_uses_reference(tmp_path) -> None:
     (out,) = sess.run(None, {"normal": n2.numpy(), "mask": m2.numpy()})
     expected = curvedness(n2, m2, 1.5)  # the fast path outside export
     assert out.shape == (1, 1, 19, 27)
-    assert _rel_err(torch.from_numpy(np.asarray(out)), expected) < 1e-4
+    assert _rel_err(torch.from_numpy(np.asarray(out)), expected) < TOL[torch.float32]
 
 
 def test_fast_backend_errors() -> None:
@@ -352,6 +387,7 @@ def _composed_cel(shader, n: torch.Tensor, d: torch.Tensor, m: torch.Tensor) -> 
     return shader(n.clone().requires_grad_(), d, m).detach()
 
 
+@pytest.mark.numerics
 def test_fused_cel_strips_rows_and_background_extents() -> None:
     """Several strips with a partial last one; empty rows, rows with one pixel, soft edges and a NaN mask."""
     from torch_arelief._kernels import STRIP
@@ -375,10 +411,11 @@ def test_fused_cel_strips_rows_and_background_extents() -> None:
     bg = torch.tensor([0.1, 0.2, 0.3]).view(3, 1)
     assert torch.equal(fused[0, :, 30, 7], bg[:, 0]) and torch.equal(composed[0, :, 30, 7], bg[:, 0])
     assert torch.isfinite(fused).all() and torch.isfinite(composed).all()
-    assert float((fused - composed).abs().max()) < 1e-5
+    assert float((fused - composed).abs().max()) < FUSED_TOL
     assert torch.equal(fused[0, :, 6], bg.expand(3, w))  # empty row: exactly the background
 
 
+@pytest.mark.numerics
 def test_fused_cel_two_level_equals_composed_ops() -> None:
     """Above FIR_MAX_RADIUS the fused layer takes L from the half-resolution level, as curvedness_fast."""
     from torch_arelief.arm import ARM
@@ -390,10 +427,11 @@ def test_fused_cel_two_level_equals_composed_ops() -> None:
     shader = CelShading(ARM.preset("convexity", size=64), sigma=8.0, scale=0.02)
     with torch.no_grad():
         fused = shader(n, d, m)
-    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < 1e-5
+    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < FUSED_TOL
     assert float(fused.std()) > 0.01  # not a flat image
 
 
+@pytest.mark.numerics
 def test_thread_count_changes_are_picked_up() -> None:
     """The per-thread strip buffers follow numba's thread count."""
     import numba
@@ -408,7 +446,7 @@ def test_thread_count_changes_are_picked_up() -> None:
     finally:
         numba.set_num_threads(before)
     assert torch.equal(one, many)
-    assert _rel_err(many, curvedness_reference(n, m, 2.0)) < 1e-4
+    assert _rel_err(many, curvedness_reference(n, m, 2.0)) < TOL[torch.float32]
 
 
 def test_texture_quads_follow_in_place_edits() -> None:
@@ -429,6 +467,7 @@ def test_texture_quads_follow_in_place_edits() -> None:
     assert torch.allclose(second[0, 0][fg], 0.5 * first[0, 0][fg], atol=1e-6)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("sigma", [1.0, 3.0])
 def test_tall_images_cross_strip_blocks(sigma: float) -> None:
     """Images taller than a block of strips: the strips' windows roll over a ring of rows."""
@@ -440,14 +479,15 @@ def test_tall_images_cross_strip_blocks(sigma: float) -> None:
     n, m = random_smooth(1, h, 37, torch.float32, seed=23)
     m[:, :, 100:140] = 0.0  # empty rows across a strip boundary
     fast = curvedness(n, m, sigma, backend="fast")
-    assert _rel_err(fast, curvedness_reference(n, m, sigma)) < 1e-4
+    assert _rel_err(fast, curvedness_reference(n, m, sigma)) < TOL[torch.float32]
     d = F.normalize(torch.randn(1, 2, h, 37, generator=torch.Generator().manual_seed(4)), dim=1)
     shader = CelShading(ARM.preset("colorcode", size=32), sigma=sigma, background=(0.1, 0.2, 0.3))
     with torch.no_grad():
         fused = shader(n, d, m)
-    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < 1e-5
+    assert float((fused - _composed_cel(shader, n, d, m)).abs().max()) < FUSED_TOL
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("sigma", [1.0, 2.0, 4.0])
 def test_runs_of_ones_shortcut(sigma: float, dtype: torch.dtype) -> None:

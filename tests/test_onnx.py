@@ -22,6 +22,31 @@ pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install '
 EXPORT_SIZE = (48, 64)
 SHAPES = [(1, 48, 64), (2, 37, 53)]  # the export shape, then an odd one with another batch size
 
+#: float32 unit roundoff (24 significand bits, round to nearest).
+U32 = 2.0 ** -24
+#: Roundings on one pixel's path through a style, counted generously: the curvedness filters
+#: (normalised convolution, two separable passes of K <= 13 positive taps, each pass's sum counted
+#: as one rounding per tap, the worst case), the central differences and |J|, tanh(L / L0), the
+#: descriptor, the bilinear lookup (4 products, 3 sums) and the style's blend: D = 40.
+DEPTH = 40
+#: onnxruntime's MLAS kernels and torch's (ATen scalar / AVX2 / AVX-512, oneDNN) round in other
+#: places and orders, so each runtime's float32 result is within D u g of the exact value, g <= 2
+#: the largest gain of a style on a unit-scale rounding (tanh and the presets' texel slopes), and the
+#: two differ by at most 2 D u g = 160 u = 9.5e-6 <= PARITY (measured up to 20 u = 1.2e-6, varying
+#: with ATEN_CPU_CAPABILITY).
+PARITY = 1e-5
+assert 2 * DEPTH * U32 * 2 <= PARITY
+#: The exaggerated styles' condition number kappa = 1 / |l - n (n . l)| on the bumpy pictures of these
+#: tests (every scale's normals, default light): <= 12.5 on 99 % of the foreground, 61-241 at the worst
+#: pixel (measured per picture); see test_parity_soft for the bound it gives.
+KAPPA_99, KAPPA_MAX = 14.0, 250.0
+
+
+def exaggerated_bounds(contrast: float) -> tuple[float, float]:
+    """(99th percentile, maximum) bounds of |onnxruntime - torch| for an exaggerated style."""
+    typical = DEPTH ** 0.5 * U32 * contrast
+    return typical * KAPPA_99, typical * KAPPA_MAX
+
 
 def _bumpy_gbuffer(b: int, h: int, w: int, scales: int = 0, seed: int = 0) -> GBuffer:
     """A lit, bumpy blob: a sphere-like disk with ripples, plausible D and smoothed normals."""
@@ -96,8 +121,24 @@ def _export(exported: dict, key: str, module: torch.nn.Module, **kw) -> OnnxShad
     return exported["cache"][ck]
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("key", sorted(SOFT))
 def test_parity_soft(exported: dict, key: str) -> None:
+    """Every soft style in onnxruntime against torch, float32: within PARITY (derived above).
+
+    The exaggerated styles re-project the light on the coarser scale's normal,
+    ``l' = normalize(l - n (n . l))``, which amplifies a relative rounding by
+    ``kappa = 1 / |l - n (n . l)|`` and is then scaled by the contrast ``a``: per pixel the
+    runtimes differ by at most ``a D u kappa`` (the image is ``1/2 + 1/2 sum k_i c_i`` with
+    ``sum k_i <= 1``: the 1/2 cancels the factor two between the runtimes) and typically by
+    ``a sqrt(D) u kappa`` (roundings of random sign). On these pictures ``kappa <= KAPPA_99 = 14``
+    on 99 % of the foreground and ``kappa <= KAPPA_MAX = 250`` everywhere (computed on the
+    G-buffer source's normals; the image source smooths the same picture), so the 99th percentile
+    is bounded by ``a sqrt(D) u 14 = 5.3e-6 a`` and the maximum by ``a sqrt(D) u 250 = 9.4e-5 a``
+    (measured: p99 <= 2.5e-7 a, max <= 1.7e-6 a, under ATEN_CPU_CAPABILITY=default and avx2).
+    The high percentile replaces a count of pixels above 1e-6 a (<= 0.1 % of the picture), which
+    was zero to two pixels of ~3000 depending on the CPU's kernels: three would have failed.
+    """
     module = SOFT[key]().eval()
     shader = _export(exported, key, module)
     scales = getattr(module, "num_scales", 0) if "gbuffer" in key else 0
@@ -109,16 +150,17 @@ def test_parity_soft(exported: dict, key: str) -> None:
         assert ref.std() > 1e-3, f"{key}: the test picture is trivial"
         diff = (out - ref).abs()
         if key.startswith("exaggerated"):
-            # Re-projecting the light on a coarse normal, l - n (n.l), is ill-conditioned where
-            # n is aligned with l, and the contrast a multiplies the float32 rounding of the
-            # two runtimes' convolutions: a handful of such pixels reach ~2e-6 a (measured at
-            # a = 10 and a = 20, the default since issue 17).
-            assert (diff > 1e-6 * module.contrast).float().mean().item() <= 1e-3, (key, b, h, w)
-            assert diff.max().item() <= 1e-5 * module.contrast, (key, b, h, w)
+            # ill-conditioned where the coarse normal is aligned with l (docstring): bound the
+            # 99th percentile of the foreground, and the maximum at the picture's worst kappa
+            fg = (gb.mask > 0).expand_as(diff)
+            p99, worst = exaggerated_bounds(module.contrast)
+            assert float(diff[fg].quantile(0.99)) <= p99, (key, b, h, w)
+            assert diff.max().item() <= worst, (key, b, h, w)
         else:
-            assert diff.max().item() <= 1e-5, (key, b, h, w)
+            assert diff.max().item() <= PARITY, (key, b, h, w)
 
 
+@pytest.mark.numerics
 def test_parity_hard_threshold(exported: dict) -> None:
     module = build_shader("counter").eval()
     shader = _export(exported, "counter-hard", module)
@@ -132,6 +174,7 @@ def test_parity_hard_threshold(exported: dict) -> None:
         assert differing <= 0.002, differing  # only pixels sitting on the threshold may flip
 
 
+@pytest.mark.numerics
 def test_arm_as_input_needs_no_reexport(exported: dict) -> None:
     module = build_shader("xtoon").eval()
     shader = _export(exported, "xtoon-arm", module, arm_input=True, light_input=True)
@@ -145,11 +188,12 @@ def test_arm_as_input_needs_no_reexport(exported: dict) -> None:
     out = shader(**feed)
     with torch.no_grad():
         ref = module(gb, arm=painted.texture, light=light / light.norm())
-    assert (out - ref).abs().max().item() <= 1e-5
+    assert (out - ref).abs().max().item() <= PARITY
     base = shader(**_feed(shader, gb, module))
     assert (out - base).abs().max().item() > 1e-2  # the run-time ARM and light were used
 
 
+@pytest.mark.numerics
 def test_cel_arm_input(exported: dict) -> None:
     module = build_shader("cel").eval()
     shader = _export(exported, "cel-arm", module, arm_input=True)
@@ -158,9 +202,10 @@ def test_cel_arm_input(exported: dict) -> None:
     out = shader(**{**_feed(shader, gb, module), "arm": tex.numpy()})
     with torch.no_grad():
         ref = module(gb, arm=tex)
-    assert (out - ref).abs().max().item() <= 1e-5
+    assert (out - ref).abs().max().item() <= PARITY
 
 
+@pytest.mark.numerics
 def test_arm_lookup_exports(exported: dict) -> None:
     class Lookup(torch.nn.Module):
         def __init__(self) -> None:
@@ -176,7 +221,7 @@ def test_arm_lookup_exports(exported: dict) -> None:
         gb = _bumpy_gbuffer(b, h, w)
         with torch.no_grad():
             ref = module(gb.normal, gb.convexity, gb.mask)
-        assert (shader(**_feed(shader, gb, module)) - ref).abs().max().item() <= 1e-5
+        assert (shader(**_feed(shader, gb, module)) - ref).abs().max().item() <= PARITY
 
 
 def test_metadata(exported: dict) -> None:

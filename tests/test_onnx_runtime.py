@@ -16,7 +16,7 @@ from torch_arelief.errors import DeviceError, DTypeError, ModelMismatchError, Pa
 from torch_arelief.onnx import OnnxShader, _export, export_onnx
 from torch_arelief.pipeline import build_shader
 
-from test_onnx import SOFT, _bumpy_gbuffer, _feed, _torch_out
+from test_onnx import PARITY, SOFT, _bumpy_gbuffer, _feed, _torch_out, exaggerated_bounds
 
 onnx = pytest.importorskip("onnx", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
 pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
@@ -78,6 +78,7 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
     assert dims[0] == "batch" and dims[2:] == ["height", "width"]
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("key", ["cel", "relief", "curvedness", "xtoon"])
 def test_nonfinite_inputs_take_the_exact_branch(outdir, key: str) -> None:
     """NaN/inf normals and convexity: the per-pixel containment of the reference, inside the If."""
@@ -95,11 +96,12 @@ def test_nonfinite_inputs_take_the_exact_branch(outdir, key: str) -> None:
     out = shader(**_feed(shader, gb, module))
     both = torch.isfinite(ref)
     assert torch.equal(both, torch.isfinite(out))
-    assert (out[both] - ref[both]).abs().max().item() <= 1e-5
+    assert (out[both] - ref[both]).abs().max().item() <= PARITY  # derived in tests/test_onnx.py
     if key in ("relief", "curvedness"):
         assert both.all()  # the descriptor contains them: nothing non-finite comes out
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("key", ["cel", "xtoon", "exaggerated-gbuffer"])
 def test_nonfinite_mask_takes_the_exact_branch(outdir, key: str) -> None:
     """A NaN/inf mask (also under a zero normal, where m n = NaN * 0 stands for both in the If's
@@ -114,7 +116,8 @@ def test_nonfinite_mask_takes_the_exact_branch(outdir, key: str) -> None:
     ref = _torch_out(module, gb)
     out = shader(**_feed(shader, gb, module))
     assert torch.isfinite(ref).all() and torch.isfinite(out).all()
-    assert (out - ref).abs().max().item() <= 1e-5 * getattr(module, "contrast", 1.0)
+    tol = exaggerated_bounds(module.contrast)[1] if hasattr(module, "contrast") else PARITY  # tests/test_onnx.py
+    assert (out - ref).abs().max().item() <= tol
 
 
 def test_nonfinite_light_input_runs(outdir) -> None:
@@ -144,6 +147,7 @@ VARIANTS = {
 }
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("key", sorted(VARIANTS))
 def test_runtime_variants_match_torch(outdir, key: str) -> None:
     module = VARIANTS[key]().eval()
@@ -155,10 +159,11 @@ def test_runtime_variants_match_torch(outdir, key: str) -> None:
     ref = _torch_out(module, gb)
     out = shader(**_feed(shader, gb, module))
     assert out.shape == ref.shape and ref.std() > 1e-3
-    tol = 1e-5 * (getattr(module, "contrast", 1.0) if key.startswith("exaggerated") else 1.0)
+    tol = exaggerated_bounds(module.contrast)[1] if key.startswith("exaggerated") else PARITY  # tests/test_onnx.py
     assert (out - ref).abs().max().item() <= tol, key
 
 
+@pytest.mark.numerics
 def test_arm_input_builds_the_table_in_graph(outdir) -> None:
     """A 3-channel ARM fed at run time, of a size the export never saw, at an odd size and batch 2."""
     module = build_shader("descriptor").eval()
@@ -169,9 +174,10 @@ def test_arm_input_builds_the_table_in_graph(outdir) -> None:
     with torch.no_grad():
         ref = module(gb, arm=tex)
     out = shader(**{**_feed(shader, gb, module), "arm": tex.numpy()})
-    assert (out - ref).abs().max().item() <= 1e-5
+    assert (out - ref).abs().max().item() <= PARITY
 
 
+@pytest.mark.numerics
 def test_opset_16_and_fallback_to_the_traced_graph(outdir) -> None:
     module = build_shader("cel").eval()
     model = onnx.load(str(export_onnx(module, outdir / "cel16.onnx", example_size=SIZE, opset=16)))
@@ -181,7 +187,7 @@ def test_opset_16_and_fallback_to_the_traced_graph(outdir) -> None:
     shader = OnnxShader(export_onnx(nearest, outdir / "cel-nearest.onnx", example_size=SIZE))
     assert shader.metadata["torch_arelief.graph"] == "traced"
     gb = _bumpy_gbuffer(1, 30, 30)
-    assert (shader(**_feed(shader, gb, nearest)) - _torch_out(nearest, gb)).abs().max().item() <= 1e-5
+    assert (shader(**_feed(shader, gb, nearest)) - _torch_out(nearest, gb)).abs().max().item() <= PARITY
     with pytest.raises(ParameterError, match="graph"):
         _export(module, outdir / "x.onnx", graph="fast")
 
@@ -253,6 +259,7 @@ def test_shader_rejects_bad_inputs_and_providers(cel_model) -> None:
         OnnxShader(cel_model, providers=["NoSuchExecutionProvider"])
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("optimization", ["extended", "all"])
 def test_curvedness_strips_at_any_height(outdir, optimization: str) -> None:
     """The curvedness runs on row strips cut from the runtime height: heights that are no multiple
@@ -266,10 +273,11 @@ def test_curvedness_strips_at_any_height(outdir, optimization: str) -> None:
         ref = _torch_out(module, gb)
         out = shader(**_feed(shader, gb, module))
         assert out.shape == ref.shape == (2, 1, h, w)
-        assert (out - ref).abs().max().item() <= 1e-5, (h, w)
+        assert (out - ref).abs().max().item() <= PARITY, (h, w)
     assert ref.std() > 1e-3  # the last frame has relief to compare
 
 
+@pytest.mark.numerics
 def test_strips_false_writes_one_channel_convolutions(outdir) -> None:
     """``strips=False`` (runtimes without NCHWc): no row Gather, the same values; a bad value is typed."""
     module = SOFT["cel"]().eval()
@@ -287,6 +295,6 @@ def test_strips_false_writes_one_channel_convolutions(outdir) -> None:
                for n in _nodes(strip_model))
     shader = OnnxShader(path, optimization="extended")
     gb = _bumpy_gbuffer(2, 27, 33, seed=4)
-    assert (shader(**_feed(shader, gb, module)) - _torch_out(module, gb)).abs().max().item() <= 1e-5
+    assert (shader(**_feed(shader, gb, module)) - _torch_out(module, gb)).abs().max().item() <= PARITY
     with pytest.raises(ParameterError, match="strips"):
         export_onnx(module, outdir / "bad.onnx", example_size=SIZE, strips="yes")

@@ -358,18 +358,52 @@ def test_foreground_ssim() -> None:
     assert fg < whole and fg < 0.5
 
 
+@pytest.mark.numerics
 def test_bfloat16_autocast_tolerance_unet() -> None:
+    """bfloat16 autocast of the U-Net against its float64 forward, within bounds derived from the format.
+
+    Derivation. bfloat16 keeps 8 significand bits: round to nearest has unit roundoff
+    ``u = 2**-8``, so every rounding of a value ``v`` errs by ``|dv| <= u |v|``. Under CPU
+    autocast (torch 2.13, listed by a dispatch trace) the forward of ``UNet(5, 1, width=8,
+    depth=2)`` rounds to bfloat16 at ``N = 45`` places on the way to one output: the input
+    (1); in each of the ten conv-GroupNorm-SiLU units the weights, the conv output, the
+    GroupNorm output and the SiLU output (4 x 10); the head's weights and output (2); the
+    two bilinear upsamplings' outputs (2). Max pooling and concatenation only select or
+    copy. Every CPU kernel torch has (oneDNN, ATen's cpublas, the scalar and the
+    AVX2/AVX-512 paths) accumulates a bfloat16 dot product in float32, so a conv of
+    ``K <= 9 * 48`` terms adds ``sqrt(K) * 2**-24 < 1e-6``: negligible. GroupNorm
+    re-normalises every unit, so a relative error at one rounding reaches the output as the
+    same relative error (gain ~1); which output elements round up or down is uncorrelated,
+    so the N contributions add in quadrature:
+
+    - relative RMS error ``rms(low - ref) / rms(ref) <= sqrt(N) * u = 0.026`` (each rounding
+      taken at its worst magnitude ``u``; at the uniform-rounding rms ``u / sqrt(3)`` the
+      estimate would be 0.015, which is what every kernel measures: 0.0146 with
+      ATEN_CPU_CAPABILITY=default, 0.0152 with avx2 and with ONEDNN_MAX_CPU_ISA=SSE41);
+      one significand bit fewer at every rounding (``u = 2**-7``, emulated) measures 0.040,
+      past the bound, and so do a float8 cast (0.032) or a dropped skip channel (0.32);
+    - maximum error ``<= N * u * max|ref| = 0.18 max|ref|``: all N roundings of one output
+      aligned, the worst case. The maximum is dominated by the few outputs whose
+      intermediate values sit near a rounding boundary, and so by which kernel the CPU
+      picks (0.027 with default, 0.043 with avx2, for max|ref| = 1.37): it guards gross
+      errors, the RMS guards precision.
+    """
+    import copy
+
     from torch_arelief.train.models import UNet
 
     torch.manual_seed(0)
     net = UNet(5, 1, width=8, depth=2).eval()
     x = torch.randn(2, 5, 32, 32)
     with torch.no_grad():
-        ref = net(x)
+        ref = copy.deepcopy(net).double()(x.double())  # the truth: float64 rounding is ~1e-16
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            low = net(x).float()
-    # bfloat16 keeps 8 mantissa bits: relative error ~ 2^-8 per op; documented tolerance 2 % of the range.
-    assert float((low - ref).abs().max()) <= 0.02 * float(ref.abs().max()) + 1e-3
+            low = net(x).double()
+    u, n_round = 2.0 ** -8, 45
+    err = low - ref
+    rel_rms = float(err.pow(2).mean().sqrt() / ref.pow(2).mean().sqrt())
+    assert rel_rms <= n_round ** 0.5 * u, rel_rms
+    assert float(err.abs().max()) <= n_round * u * float(ref.abs().max()), float(err.abs().max())
 
 
 # --------------------------------------------------------------- the CLI
