@@ -367,7 +367,16 @@ def test_arm_construction_errors() -> None:
 
 
 # -------------------------------------------------------------------- ONNX
+@pytest.mark.numerics
 def test_onnx_export_dynamic_hw(tmp_path) -> None:
+    """onnxruntime's GridSample against torch's grid_sample (scalar or vectorised by CPU capability).
+
+    Bound, float32 (u = 2**-24): S (|S| <= 1.1) maps to texel coordinates ``(S + 1) / 2 (size - 1)``,
+    so a rounding of S moves the sample by <= 15.5 * 1.1 u texels, i.e. the output by <= 17 u times
+    the ARM's largest texel step (0.103 for colorcode at 32): 1.8 u; the bilinear arithmetic on
+    values <= 1 (two weights, four products, three sums) adds <= 10 u. Two runtimes: <= 2 * 12 u =
+    24 u = 1.4e-6, inside atol = 1e-5 (measured 3 u: 1.8e-7 default, 1.2e-7 avx2).
+    """
     ort = pytest.importorskip("onnxruntime")
     arm = ARM.preset("colorcode", size=32).eval()
     g = torch.Generator().manual_seed(2)

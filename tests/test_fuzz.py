@@ -66,7 +66,12 @@ def _one_thread():
         numba.set_num_threads(nb_threads)
 
 
-#: Tolerance on documented ranges (float rounding, half precision).
+#: Tolerance on documented ranges (float rounding, half precision). Derivation: the layers compute in
+#: float32 (precision is decided at the edge) and clamp or normalise to their range, so the float32
+#: rounding past a bound is a few u = 2**-24 per operation (< 1e-5 for any depth here); rounding the
+#: result to float16 / bfloat16 cannot cross 0 or 1, both exact in every format (rounding is monotone).
+#: 1e-3 is 100x that. A low-precision step inside a layer that overshoots 1 fails in bfloat16 (its next
+#: value above 1 is 1 + 2**-7); float16's, 1 + 2**-10, sits just inside, two ulps do not.
 _TOL = 1e-3
 
 SPECIALS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 0.0, 1.0, -1.0, 2.0, 1e-30)
