@@ -261,8 +261,17 @@ def test_step_batch_sampler_shards_and_resumes() -> None:
 
 
 # -------------------------------------------------- 4./5. DDP, checkpoints
+@pytest.mark.numerics
 def test_two_process_gloo_equals_one_process(tmp_path: Path) -> None:
-    """Same global batch (8) on 1 and on 2 processes: the same loss curve within 1e-5 (relative)."""
+    """Same global batch (8) on 1 and on 2 processes: the same loss curve within 1e-5 (relative).
+
+    Derivation, float32 (u = 2**-24): the two runs differ only in summation order (two partial
+    gradients of 4 samples all-reduced against one of 8, and whatever order each CPU kernel's SIMD
+    width takes). A reordered sum differs by a few u relative to its terms, so each step's update by
+    ~4 u, and 5 steps compound to <= 5 * 4 u = 20 u of the loss while training descends (each step
+    contracts a perturbation of the weights: lr |H| < 1). rtol = 1e-5 = 168 u leaves 8x over that
+    (measured: 0.5 u under ATEN_CPU_CAPABILITY=default, 1 u under avx2).
+    """
     import torch.multiprocessing as mp
 
     steps, batch = 5, 8
