@@ -105,7 +105,7 @@ def _layer(sigma: float, backend: str = "auto", learnable: bool = False) -> torc
     from torch_arelief.styles.cel import CelShading
 
     layer = CelShading(ARM(_texture(), learnable=learnable), sigma=sigma)
-    layer.relief.backend = backend
+    layer.backend = backend
     return layer
 
 

@@ -366,7 +366,7 @@ def _contain(g: Graph, normal: str, mask: str) -> tuple[str, str]:
 
 
 def _policy_exact(g: Graph, inputs: dict[str, str]) -> None:
-    """The library's non-finite policy (``styles.lambert._check_inputs``), in place on ``inputs``.
+    """The library's non-finite policy (``styles.base.check_style_pixels``), in place on ``inputs``.
 
     A pixel whose normal(s) or mask hold a NaN/inf is background: mask 0 and
     values 0 there, so it neither shows nor spreads. Written into the exact

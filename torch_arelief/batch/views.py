@@ -111,7 +111,7 @@ class ViewSampler:
     distance: tuple[float, float] = (1.0, 1.4)
     light_azimuth: tuple[float, float] = (-60.0, 60.0)
     light_elevation: tuple[float, float] = (0.0, 60.0)
-    fov_y: float = 40.0
+    fov_y: float = defaults.FOV
 
     def draw(self, n: int, seed: int, key: str = "") -> list[ViewSpec]:
         """``n`` views from ``seed`` and ``key`` (the mesh's content hash): same inputs, same views."""
@@ -158,7 +158,7 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
     """View specs from decoded JSON: a non-empty list (or ``{"cameras": [...]}``) of objects.
 
     Each object is either relative, ``{"yaw": 30, "pitch": 20, "distance": 1.2}``
-    (all optional; defaults 0, 35, 1), or absolute, ``{"eye": [x, y, z],
+    (all optional; defaults 0, ``defaults.PITCH_MESH``, 1), or absolute, ``{"eye": [x, y, z],
     "target": [x, y, z]}`` with optional ``up``, ``fov_y``, ``near``, ``far``,
     ``projection``, ``ortho_height``; both take an optional ``"light":
     [azimuth, elevation]`` (default 30, 45). The ``camera`` objects of a
@@ -208,11 +208,11 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
             if unknown:
                 raise ParameterError(f"{where}: unknown keys {sorted(unknown)} (a relative camera takes "
                                      f"{sorted(_RELATIVE_KEYS)}; an absolute one needs 'eye' and 'target')")
-            fov = _number(entry.get("fov_y", 40.0), f"{where}.fov_y", positive=True)
+            fov = _number(entry.get("fov_y", defaults.FOV), f"{where}.fov_y", positive=True)
             if not fov < 180:
                 raise ParameterError(f"{where}.fov_y: expected degrees in (0, 180), got {fov}")
             specs.append(ViewSpec(light=light, yaw=_number(entry.get("yaw", 0.0), f"{where}.yaw"),
-                                  pitch=_number(entry.get("pitch", 35.0), f"{where}.pitch"),
+                                  pitch=_number(entry.get("pitch", defaults.PITCH_MESH), f"{where}.pitch"),
                                   distance=_number(entry.get("distance", 1.0), f"{where}.distance", positive=True),
                                   fov_y=fov))
     return specs
