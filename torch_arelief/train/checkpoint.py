@@ -10,6 +10,12 @@ fsync, rename), so a run killed at any moment, SIGKILL included, leaves the
 previous checkpoint intact. :func:`load_checkpoint` refuses, with a
 :class:`~torch_arelief.errors.CheckpointError`, a file written by another
 config or another version of the library.
+
+A checkpoint holds tensors and plain Python values only (the numpy RNG state
+is stored as a tensor) and is read with ``torch.load(weights_only=True)``: a
+file that holds anything else, a pickle whose ``__reduce__`` would run code
+included, is refused with a :class:`~torch_arelief.errors.CheckpointError`
+and nothing in it runs.
 """
 from __future__ import annotations
 
@@ -73,8 +79,9 @@ def load_checkpoint(path: str | os.PathLike[str], config: Mapping[str, Any] | No
     if not p.is_file():
         raise CheckpointError(f"{p}: no such checkpoint")
     try:
-        # Our own file (it holds numpy RNG states, which weights_only rejects).
-        data = torch.load(p, map_location="cpu", weights_only=False)
+        # weights_only: tensors and plain containers only, so a hostile file
+        # (a pickle whose __reduce__ runs code) is refused before anything runs.
+        data = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any failure to read is a bad checkpoint
         raise CheckpointError(f"{p}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict) or "format" not in data:
