@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from ..errors import ParameterError
+from ..geometry.mesh import ARCHIVE_SUFFIXES
 
 __all__ = ["MeshTask", "mesh_extensions", "discover_meshes", "LIST_SUFFIXES"]
 
@@ -23,7 +24,9 @@ def mesh_extensions() -> tuple[str, ...]:
     from ..checks import require
 
     trimesh = require("trimesh", "mesh", "arelief batch")
-    return tuple(sorted(set(trimesh.available_formats()) - _NOT_MESHES, key=len, reverse=True))
+    # Archives (zip, bz2, tar.gz) are refused by load_mesh: their unpacked size is unbounded.
+    formats = {e for e in trimesh.available_formats() if not ("." + e).endswith(ARCHIVE_SUFFIXES)}
+    return tuple(sorted(formats - _NOT_MESHES, key=len, reverse=True))
 
 
 @dataclass(frozen=True)

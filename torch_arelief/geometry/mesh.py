@@ -18,7 +18,14 @@ import numpy as np
 from ..checks import check_input_file, require
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE"]
+__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE", "ARCHIVE_SUFFIXES"]
+
+#: File name endings of compressed files and archives. trimesh would unpack them
+#: into memory with no bound on the unpacked size (a 785-byte file can hold 1 GiB),
+#: so :func:`load_mesh` refuses them and a batch folder search skips them: unpack
+#: the mesh first, where the unpacked size is seen.
+ARCHIVE_SUFFIXES = (".zip", ".bz2", ".gz", ".tgz", ".tbz", ".tbz2", ".tar", ".xz", ".txz", ".lzma",
+                    ".7z", ".zst", ".zstd", ".rar", ".z", ".lz4", ".br")
 
 #: Largest |coordinate| a mesh may have: beyond it squared lengths overflow float32.
 MAX_COORDINATE = 1e18
@@ -225,6 +232,12 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     trimesh = _trimesh_module()
     formats = sorted(set(trimesh.available_formats()))
     lname = path.name.lower()
+    if lname.endswith(ARCHIVE_SUFFIXES):
+        raise MeshError(
+            f"{name}: expected an uncompressed mesh file, got a compressed archive "
+            f"('{next(e for e in ARCHIVE_SUFFIXES if lname.endswith(e))}'): its unpacked size is unbounded, "
+            "so it is not read; unpack it and give the mesh file"
+        )
     # Longest match first so "x.tar.gz" is an archive, not a bare ".gz".
     ext = next((e for e in sorted(formats, key=len, reverse=True) if lname.endswith("." + e)), "")
     if not ext:
@@ -270,6 +283,7 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
 # Formats that are (or may be) plain text, which trimesh decodes itself, falling back on
 # charset_normalizer for anything that is not UTF-8.
 _TEXT_FORMATS = ("obj", "off", "stl")
+_BOM = b"\xef\xbb\xbf"
 
 
 def _utf8_source(path: Path, ext: str) -> Any:
@@ -283,16 +297,45 @@ def _utf8_source(path: Path, ext: str) -> Any:
     """
     import io
 
+    if ext == "ply":
+        return _ply_source(path)
     if ext not in _TEXT_FORMATS:
         return None
     data = path.read_bytes()
     if ext == "stl" and len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
         return None
+    bom = data.startswith(_BOM)
+    if bom:  # a UTF-8 byte-order mark (Windows editors) is not part of the first line
+        data = data[len(_BOM):]
     try:
         data.decode("utf-8")
-        return None
+        return io.BytesIO(data) if bom else None
     except UnicodeDecodeError:
         return io.BytesIO(data.decode("latin-1").encode("utf-8"))
+
+
+def _ply_source(path: Path) -> Any:
+    """``None`` when the PLY header is ASCII, else the file with the header's other bytes made '?'.
+
+    A PLY header is ASCII by the format; a comment written in Latin-1 (``comment café``)
+    is harmless, but trimesh decodes the header as UTF-8 and calls the file corrupt.
+    Only comment text can hold such bytes usefully, so replacing them keeps the mesh
+    exact; the body (binary or ASCII numbers) is left as it is.
+    """
+    import io
+
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    end = head.find(b"end_header")
+    if end < 0:
+        return None  # trimesh says what is wrong with the file
+    header = head[:end]
+    if header.startswith(_BOM):
+        header = header[len(_BOM):]
+    elif all(b < 128 for b in header):
+        return None
+    clean = bytes(b if b < 128 else 0x3F for b in header)
+    return io.BytesIO(clean + path.read_bytes()[end:])
 
 
 def _arrays_of(obj: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
