@@ -143,3 +143,87 @@ def test_obj_with_utf8_bom_loads(tmp_path: Path) -> None:
     p.write_bytes(b"\xef\xbb\xbf" + text.encode())
     m = load_mesh(p)
     assert m.num_vertices == 4 and m.num_faces == 4
+
+
+# ---------------------------------------------------------------- 4. PNG decompression bombs
+def _png(path: Path, w: int, h: int, depth: int = 8, ctype: int = 0, idat: bytes | None = None) -> Path:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+    if idat is None:  # a few rows only: a header-first check never gets to them
+        idat = zlib.compress(b"\0" * (w + 1) * 4)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, ctype, 0, 0, 0))
+                     + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+    return path
+
+
+def _zeros_png(path: Path, w: int, h: int) -> Path:
+    import zlib
+
+    co = zlib.compressobj(9)
+    row = b"\0" * (w + 1)
+    data = b"".join(co.compress(row) for _ in range(h)) + co.flush()
+    return _png(path, w, h, idat=data)
+
+
+@pytest.mark.parametrize("side", [16000, 5000])
+def test_image_bombs_are_refused_from_the_header(tmp_path: Path, side: int) -> None:
+    from torch_arelief.errors import ARMError, ParameterError
+    from torch_arelief.image.io import read_image_array
+    from torch_arelief.imageio import load_image
+
+    p = _png(tmp_path / "bomb.png", side, side)
+    with pytest.raises(ARMError, match="at most"):
+        load_image(p)
+    with pytest.raises(ParameterError, match="at most"):
+        read_image_array(p)
+    p16 = _png(tmp_path / "bomb16.png", side, side, depth=16)
+    with pytest.raises(ParameterError, match="at most"):
+        read_image_array(p16)
+
+
+def test_arm_load_refuses_more_than_max_arm_size_before_decoding(tmp_path: Path) -> None:
+    from torch_arelief.arm import ARM
+    from torch_arelief.errors import ARMError
+
+    p = _zeros_png(tmp_path / "big.png", 3000, 3000)
+    assert p.stat().st_size < 64 << 10
+    with pytest.raises(ARMError, match="2048"):
+        ARM.load(p)
+
+
+def test_pil_limit_follows_the_library() -> None:
+    from PIL import Image
+
+    import torch_arelief.imageio  # noqa: F401
+    from torch_arelief.checks import MAX_IMAGE_PIXELS
+
+    assert Image.MAX_IMAGE_PIXELS == MAX_IMAGE_PIXELS
+
+
+def _cli(*args: str, cwd: Path | None = None, timeout: float = 240) -> "subprocess.CompletedProcess[str]":
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    return subprocess.run([sys.executable, "-m", "torch_arelief.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=cwd)
+
+
+def test_cli_image_bombs_exit_2_with_one_line(tmp_path: Path) -> None:
+    bomb = _png(tmp_path / "bomb.png", 16000, 16000)
+    mesh = Path("/work/shared/meshes/spot.obj")
+    runs = [
+        ("render", "--normal-map", str(bomb), "-o", str(tmp_path / "a.png")),
+        ("fit-arm", "/work/shared/meshes/spot.obj", "--target", str(bomb), "-o", str(tmp_path / "b.png")),
+    ]
+    if mesh.is_file():
+        runs.append(("render", str(mesh), "--arm", str(bomb), "--size", "32x32", "-o", str(tmp_path / "c.png")))
+    for argv in runs:
+        r = _cli(*argv)
+        assert r.returncode == 2, (argv, r.stderr[-2000:])
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "at most" in r.stderr

@@ -464,7 +464,8 @@ class ARM(nn.Module):
         from .imageio import load_image
 
         p = Path(path)
-        tex = load_image(p).to(device=device, dtype=dtype)
+        # The size is checked from the PNG header before decoding: a small file may claim 16000^2 texels.
+        tex = load_image(p, max_side=MAX_ARM_SIZE).to(device=device, dtype=dtype)
         if tex.shape[1] < 2 or tex.shape[2] < 2:
             raise ARMError(f"{p}: expected an image of at least 2x2 pixels, got {tex.shape[2]}x{tex.shape[1]}")
         return cls(tex, learnable=learnable)

@@ -1,15 +1,80 @@
-"""PNG in and out: tensors ``(C, H, W)`` / ``(1, C, H, W)`` in ``[0, 1]``, row 0 at the top."""
+"""PNG in and out: tensors ``(C, H, W)`` / ``(1, C, H, W)`` in ``[0, 1]``, row 0 at the top.
+
+Every image the library reads is opened by :func:`open_image`: the size is
+read from the file's header and checked against the library's limits
+(:data:`~torch_arelief.checks.MAX_IMAGE_PIXELS`, ``MAX_IMAGE_SIDE``, and
+``MAX_ARM_SIZE`` for ARMs) before one pixel is decoded, so a 32 KB PNG that
+claims 16000x16000 pixels is refused in a millisecond instead of decoding
+1 GB. ``PIL.Image.MAX_IMAGE_PIXELS`` is set from the same limit, and PIL's
+``DecompressionBombError`` / ``DecompressionBombWarning`` become the typed
+error of the caller.
+"""
 from __future__ import annotations
 
+import contextlib
+import math
+import os
+import warnings
 from pathlib import Path
+from typing import Any, Iterator
 
 import numpy as np
 import torch
+from PIL import Image, UnidentifiedImageError
 
-from .checks import check_input_file, check_output_path, check_tensor
-from .errors import ParameterError, ShapeError
+from .atomic import atomic_write
+from .checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_input_file, check_output_path, check_tensor
+from .errors import AReliefError, ARMError, ParameterError, ShapeError
 
-__all__ = ["save_image", "load_image", "to_uint8"]
+__all__ = ["save_image", "load_image", "to_uint8", "open_image", "check_image_size"]
+
+# PIL's own bomb guard (a warning past the limit, an error past twice it) follows
+# the library's limit, for the images that other code opens with PIL directly too.
+Image.MAX_IMAGE_PIXELS = MAX_IMAGE_PIXELS
+
+
+def check_image_size(width: int, height: int, name: str, *, max_side: int = MAX_IMAGE_SIDE,
+                     max_pixels: int = MAX_IMAGE_PIXELS, error: type[AReliefError] = ARMError) -> None:
+    """Refuse an image whose header claims more than ``max_side`` a side or ``max_pixels`` pixels."""
+    if width < 1 or height < 1:
+        raise error(f"{name}: expected an image of at least 1x1 pixels, got {width}x{height}")
+    if max(width, height) > max_side or width * height > max_pixels:
+        raise error(
+            f"{name}: expected an image of at most {max_side} pixels a side and {max_pixels} pixels "
+            f"({int(math.isqrt(max_pixels))}^2), got {width}x{height} ({width * height} pixels); "
+            "it is refused from its header, before decoding"
+        )
+
+
+@contextlib.contextmanager
+def open_image(path: str | os.PathLike[str], *, what: str = "image file", error: type[AReliefError] = ARMError,
+               max_side: int = MAX_IMAGE_SIDE, max_pixels: int = MAX_IMAGE_PIXELS) -> Iterator[Any]:
+    """Open an image with PIL, its size checked from the header before any pixel is decoded.
+
+    Yields the (lazy) ``PIL.Image.Image``; decoding happens when the caller
+    reads pixels, inside the block, which turns a corrupt or truncated file into ``error``.
+
+    Raises:
+        error: missing file, not an image, more pixels than the limits, corrupt data.
+    """
+    p = check_input_file(path, what, error)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        try:
+            im = Image.open(p)
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+            raise error(f"{p}: expected an image of at most {max_pixels} pixels, got more ({exc})") from None
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+            raise error(f"{p}: not a readable image ({type(exc).__name__}: {exc})") from None
+        with im:
+            w, h = im.size
+            check_image_size(w, h, str(p), max_side=max_side, max_pixels=max_pixels, error=error)
+            try:
+                yield im
+            except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+                raise error(f"{p}: expected an image of at most {max_pixels} pixels, got more ({exc})") from None
+            except (UnidentifiedImageError, OSError, SyntaxError, EOFError) as exc:
+                raise error(f"{p}: not a readable image ({type(exc).__name__}: {exc})") from None
 
 
 def to_uint8(image: torch.Tensor) -> np.ndarray:
@@ -34,40 +99,36 @@ def save_image(image: torch.Tensor, path: str | Path) -> Path:
     Raises:
         ParameterError: ``path`` is a folder or does not end in ``.png``.
     """
-    from PIL import Image
-
     path = check_output_path(path, (".png",), "output", ParameterError)
     arr = to_uint8(image)  # shape errors before any folder is made
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(arr).save(path, format="PNG")
+    # A temporary beside the target, fsynced and renamed: an interrupted or
+    # failed write leaves the old file, never a truncated one.
+    with atomic_write(path) as tmp:
+        Image.fromarray(arr).save(tmp, format="PNG")
     return path
 
 
-def load_image(path: str | Path) -> torch.Tensor:
-    """Read an image file as ``(C, H, W)`` float32 in [0, 1] (C = 1, 3 or 4)."""
-    from PIL import Image, UnidentifiedImageError
+def load_image(path: str | Path, *, max_side: int = MAX_IMAGE_SIDE, max_pixels: int = MAX_IMAGE_PIXELS,
+               error: type[AReliefError] = ARMError) -> torch.Tensor:
+    """Read an image file as ``(C, H, W)`` float32 in [0, 1] (C = 1, 3 or 4).
 
-    from .errors import ARMError
-
-    path = check_input_file(path, "image file", ARMError)
-    try:
-        with Image.open(path) as im:
-            mode = im.mode
-            if mode in ("L", "I", "I;16", "I;16B", "I;16L", "F", "1"):
-                arr = np.asarray(im.convert("F"), dtype=np.float32)
-                # The scale follows the file's bit depth, never its content: a dark
-                # 16-bit image must not be read as an 8-bit one.
-                if mode == "F":
-                    arr = np.clip(arr, 0.0, 1.0)
-                else:
-                    arr = arr / (65535.0 if mode.startswith("I") else 255.0)
-                arr = arr[None]
-            elif mode in ("LA", "PA"):
-                arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
-            elif mode == "RGBA" or "transparency" in im.info:
-                arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
+    The size is checked from the header (``max_side``, ``max_pixels``) before decoding.
+    """
+    with open_image(path, error=error, max_side=max_side, max_pixels=max_pixels) as im:
+        mode = im.mode
+        if mode in ("L", "I", "I;16", "I;16B", "I;16L", "F", "1"):
+            arr = np.asarray(im.convert("F"), dtype=np.float32)
+            # The scale follows the file's bit depth, never its content: a dark
+            # 16-bit image must not be read as an 8-bit one.
+            if mode == "F":
+                arr = np.clip(arr, 0.0, 1.0)
             else:
-                arr = np.asarray(im.convert("RGB"), dtype=np.float32).transpose(2, 0, 1) / 255.0
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ARMError(f"{path}: not a readable image ({exc})") from None
+                arr = arr / (65535.0 if mode.startswith("I") else 255.0)
+            arr = arr[None]
+        elif mode in ("LA", "PA"):
+            arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
+        elif mode == "RGBA" or "transparency" in im.info:
+            arr = np.asarray(im.convert("RGBA"), dtype=np.float32).transpose(2, 0, 1) / 255.0
+        else:
+            arr = np.asarray(im.convert("RGB"), dtype=np.float32).transpose(2, 0, 1) / 255.0
     return torch.from_numpy(np.ascontiguousarray(arr))

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..checks import require
 from ..errors import ParameterError
+from ..imageio import check_image_size, open_image
 
 __all__ = ["read_image_array", "write_png16"]
 
@@ -88,13 +89,15 @@ def _read_png16(path: Path) -> np.ndarray | None:
     w, h, depth, ctype, _, _, interlace = hdr
     if depth != 16:
         return None
+    check_image_size(w, h, str(path), error=ParameterError)  # from the header, before inflating
     if ctype not in _CHANNELS:
         raise ParameterError(f"{path}: 16-bit PNG of colour type {ctype} is not supported")
     if interlace:
         raise ParameterError(f"{path}: interlaced 16-bit PNG is not supported; save it without interlacing")
     c = _CHANNELS[ctype]
     try:
-        raw = zlib.decompress(b"".join(idat))
+        # Inflate no more than the header's image needs: extra data is never decoded.
+        raw = zlib.decompressobj().decompress(b"".join(idat), h * (w * c * 2 + 1))
     except zlib.error as exc:
         raise ParameterError(f"{path}: corrupt PNG data ({exc})") from None
     stride = w * c * 2
@@ -132,17 +135,12 @@ def _read_png(path: Path) -> tuple[np.ndarray, str]:
     a16 = _read_png16(path)
     if a16 is not None:
         return a16.astype(np.float32) / 65535.0, "uint16"
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                return np.asarray(im, dtype=np.float32)[..., None] / 65535.0, "uint16"
-            if im.mode not in ("L", "LA", "RGB", "RGBA"):
-                im = im.convert("RGBA" if "transparency" in im.info else "RGB")
-            a = np.asarray(im, dtype=np.float32) / 255.0
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ParameterError(f"{path}: not a readable PNG ({exc})") from None
+    with open_image(path, what="PNG file", error=ParameterError) as im:
+        if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+            return np.asarray(im, dtype=np.float32)[..., None] / 65535.0, "uint16"
+        if im.mode not in ("L", "LA", "RGB", "RGBA"):
+            im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+        a = np.asarray(im, dtype=np.float32) / 255.0
     return (a[..., None] if a.ndim == 2 else a), "uint8"
 
 
