@@ -33,9 +33,9 @@ _MESHES = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents
 MESH = _MESHES / "armadillo.obj"
 
 
-def _post(url: str, body: dict[str, Any]) -> bytes:
+def _post(url: str, body: dict[str, Any], token: str) -> bytes:
     req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json"})
+                                 headers={"Content-Type": "application/json", "X-Arelief-Token": token})
     with urllib.request.urlopen(req, timeout=120) as r:
         return r.read()
 
@@ -84,13 +84,13 @@ def _paint_rows(page: Any, sizes: list[int], rounds: int, per_round: int) -> lis
 def _view_rows(server: Any, page: Any, mesh: str, size: int, repeats: int) -> dict[str, Any]:
     state = server.state
     m = state.library.load(mesh)
-    sid = json.loads(_post(server.url + "api/session", {}))["id"]
+    sid = json.loads(_post(server.url + "api/session", {}, server.token))["id"]
     body = {"session": sid, "mesh": mesh, "width": size, "height": size}
-    _post(server.url + "api/view", {**body, "yaw": -5.0})  # curvature, GL buffers, numba: once per mesh
+    _post(server.url + "api/view", {**body, "yaw": -5.0}, server.token)  # curvature, GL buffers, numba: once per mesh
     http, compute = [], []
     for i in range(repeats):
         t0 = time.perf_counter()
-        _post(server.url + "api/view", {**body, "yaw": 7.0 * i})
+        _post(server.url + "api/view", {**body, "yaw": 7.0 * i}, server.token)
         http.append(1e3 * (time.perf_counter() - t0))
         t = state.sessions[sid].view.timings
         compute.append(t["raster_ms"] + t["relief_ms"])
@@ -122,7 +122,7 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
         browser = launch_chromium(pw)
         try:
             page = browser.new_page(viewport={"width": 1800, "height": 1200})
-            page.goto(server.url)
+            page.goto(server.page_url)
             page.evaluate("studio.ready()")
             renderer = page.evaluate("studio.stats().renderer")
             paint = _paint_rows(page, sizes, rounds=max(2, repeats), per_round=5 if quick else 10)

@@ -227,3 +227,156 @@ def test_cli_image_bombs_exit_2_with_one_line(tmp_path: Path) -> None:
         assert r.returncode == 2, (argv, r.stderr[-2000:])
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert "at most" in r.stderr
+
+
+# ---------------------------------------------------------------- 3. the studio: token, Origin, Host, limits
+def _http(url: str, data: bytes | None = None, headers: dict[str, str] | None = None,
+          method: str | None = None) -> tuple[int, bytes, dict[str, str]]:
+    import urllib.error
+    import urllib.request
+
+    req = urllib.request.Request(url, data=data, method=method or ("POST" if data is not None else "GET"),
+                                 headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=60) as r:
+            return r.status, r.read(), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, e.read(), dict(e.headers)
+
+
+@pytest.fixture(scope="module")
+def studio():
+    pytest.importorskip("uvicorn")
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    srv = StudioServer(StudioState(size=(32, 32))).start()
+    yield srv
+    srv.stop()
+
+
+def test_studio_requires_its_token(studio) -> None:
+    import json
+
+    assert studio.page_url == f"{studio.url}?token={studio.token}" and len(studio.token) >= 24
+    for path in ("api/config", "api/arm/preset?name=relief&size=8", "api/meshes"):
+        assert _http(studio.url + path)[0] == 401, path
+        assert _http(studio.url + path, headers={"X-Arelief-Token": "wrong"})[0] == 403, path
+        assert _http(studio.url + path, headers={"X-Arelief-Token": studio.token})[0] == 200, path
+    assert _http(studio.url + "api/session", b"{}")[0] == 401
+    assert _http(studio.url)[0] == 401  # the page too, without the token
+    status, _, headers = _http(studio.page_url)
+    assert status == 200
+    cookie = headers["set-cookie"] if "set-cookie" in headers else headers["Set-Cookie"]
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    pair = cookie.split(";")[0]
+    status, body, _ = _http(studio.url + "api/session", b"{}", {"Cookie": pair})
+    assert status == 200 and json.loads(body)["id"]
+
+
+@pytest.mark.parametrize("path", ["api/session", "api/arm/save", "api/export/onnx", "api/view"])
+def test_studio_refuses_cross_origin_text_plain_posts(studio, path: str) -> None:
+    evil = {"Origin": "http://evil.example", "Content-Type": "text/plain"}
+    status, _, _ = _http(studio.url + path, b"{}", evil)
+    assert status == 403
+    # Even a page that somehow had the cookie gets nothing cross-origin.
+    status, _, _ = _http(studio.url + path, b"{}", dict(evil, **{"X-Arelief-Token": studio.token}))
+    assert status == 403
+    status, _, _ = _http(studio.url + path, b"{}", {"Origin": "null", "X-Arelief-Token": studio.token})
+    assert status == 403
+    status, _, _ = _http(studio.url + "api/arm/preset?name=relief", headers={
+        "Sec-Fetch-Site": "cross-site", "X-Arelief-Token": studio.token})
+    assert status == 403
+
+
+def test_studio_same_origin_requests_pass(studio) -> None:
+    from urllib.parse import urlparse
+
+    u = urlparse(studio.url)
+    status, _, _ = _http(studio.url + "api/session", b"{}", {
+        "Origin": f"http://{u.netloc}", "X-Arelief-Token": studio.token, "Sec-Fetch-Site": "same-origin"})
+    assert status == 200
+
+
+@pytest.mark.parametrize("body", [
+    b"[" * 100_000 + b"]" * 100_000,
+    b'{"session": ' + b"[" * 5000 + b"]" * 5000 + b"}",
+    b'{"session": "SID", "light": [0, 0, 1e308]}',
+    b'{"session": "SID", "light": [0, 0, ' + b"9" * 400 + b"]}",
+    b'{"session": "SID", "yaw": ' + b"9" * 400 + b"}",
+    b'{"session": "SID", "light": [1e308, 1e308, 1e308]}',
+])
+def test_studio_malformed_bodies_get_4xx_not_500(studio, body: bytes) -> None:
+    import json
+
+    tok = {"X-Arelief-Token": studio.token}
+    sid = json.loads(_http(studio.url + "api/session", b"{}", tok)[1])["id"]
+    status, answer, _ = _http(studio.url + "api/view", body.replace(b"SID", sid.encode()), tok)
+    if b"1e308" in body and status == 200:
+        return  # a light of length 1e308 is a direction: rendering it is the correct answer
+    assert 400 <= status < 500, answer[:300]
+    assert json.loads(answer)["error"]
+
+
+def test_studio_deep_framed_header_gets_4xx(studio) -> None:
+    import struct
+
+    hdr = b"[" * 100_000 + b"]" * 100_000
+    body = struct.pack("<I", len(hdr)) + hdr
+    for path in ("api/arm/save", "api/export/onnx"):
+        status, _, _ = _http(studio.url + path, body, {"X-Arelief-Token": studio.token})
+        assert 400 <= status < 500, path
+
+
+def test_studio_closes_idle_and_slow_connections(monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+    import time
+
+    pytest.importorskip("uvicorn")
+    from torch_arelief.studio import server as S
+
+    monkeypatch.setattr(S, "REQUEST_TIMEOUT", 1.0)
+    with S.StudioServer(S.StudioState(size=(16, 16))) as srv:
+        idle = [socket.create_connection(("127.0.0.1", srv.port), timeout=15) for _ in range(8)]
+        slow = socket.create_connection(("127.0.0.1", srv.port), timeout=15)
+        slow.sendall(b"GET /api/config HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # never finishes its head
+        t0 = time.monotonic()
+        for s in [*idle, slow]:
+            try:
+                assert s.recv(1024) == b""  # closed by the server (a generous bound: the socket timeout)
+            except ConnectionResetError:
+                pass
+            s.close()
+        assert time.monotonic() - t0 < 15
+        # the server still serves
+        assert _http(srv.url + "api/config", headers={"X-Arelief-Token": srv.token})[0] == 200
+
+
+def test_studio_host_flag_is_honoured() -> None:
+    import socket
+
+    pytest.importorskip("uvicorn")
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    try:
+        socket.create_server(("127.0.0.2", 0)).close()
+    except OSError:
+        pytest.skip("127.0.0.2 cannot be bound here")
+    with StudioServer(StudioState(size=(16, 16)), host="127.0.0.2") as srv:
+        assert srv.page_url.startswith("http://127.0.0.2:")
+        assert _http(srv.page_url)[0] == 200
+        assert _http(srv.url + "api/config", headers={"X-Arelief-Token": srv.token})[0] == 200
+
+
+def test_studio_heavy_queue_is_bounded(studio, monkeypatch: pytest.MonkeyPatch) -> None:
+    from torch_arelief.studio import server as S
+
+    monkeypatch.setattr(S, "MAX_PENDING", 0)
+    status, _, _ = _http(studio.url + "api/arm/preset?name=relief&size=8", headers={"X-Arelief-Token": studio.token})
+    assert status == 503
+
+
+def test_studio_arm_png_bomb_is_refused_from_the_header(studio, tmp_path: Path) -> None:
+    bomb = _png(tmp_path / "bomb.png", 12000, 12000).read_bytes()
+    status, answer, _ = _http(studio.url + "api/arm/load", bomb, {"X-Arelief-Token": studio.token,
+                                                                   "Content-Type": "image/png"})
+    assert status == 400 and b"at most" in answer

@@ -54,7 +54,7 @@ def _open(browser, server):
     pg = browser.new_page(viewport={"width": 1100, "height": 760}, accept_downloads=True)
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.goto(server.url)
+    pg.goto(server.page_url)  # the URL with the token, as 'arelief studio' prints it
     try:
         pg.evaluate("window.studio.ready()")
     except Exception as exc:  # noqa: BLE001

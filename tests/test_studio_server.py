@@ -119,13 +119,22 @@ def server():
     from torch_arelief.studio.server import StudioServer, StudioState
 
     srv = StudioServer(StudioState(size=(48, 64))).start()
+    _TOKENS[srv.url] = srv.token
     yield srv
     srv.stop()
 
 
-def _request(url, data=None, method=None, headers=None):
+#: The per-launch token of each server a test started, by base URL: _request sends it.
+_TOKENS: dict[str, str] = {}
+
+
+def _request(url, data=None, method=None, headers=None, token=True):
+    headers = dict(headers or {})
+    base = next((b for b in _TOKENS if url.startswith(b)), None)
+    if token and base is not None:
+        headers.setdefault("X-Arelief-Token", _TOKENS[base])
     req = urllib.request.Request(url, data=data, method=method or ("POST" if data is not None else "GET"),
-                                 headers=headers or {})
+                                 headers=headers)
     try:
         with urllib.request.urlopen(req, timeout=60) as r:
             return r.status, r.read(), r.headers.get("Content-Type", "")
@@ -215,7 +224,7 @@ def test_bad_get_requests(server):
     assert got == 200 and "cel" in json.loads(body)["styles"]
 
 
-def _post_large(url: str, path: str, size: int, chunked: bool) -> tuple[int, bytes]:
+def _post_large(url: str, path: str, size: int, chunked: bool, token: str | None = None) -> tuple[int, bytes]:
     """POST ``size`` bytes; the server may answer 413 and close before the body is sent."""
     import http.client
     from urllib.parse import urlparse
@@ -224,6 +233,8 @@ def _post_large(url: str, path: str, size: int, chunked: bool) -> tuple[int, byt
     conn = http.client.HTTPConnection(u.hostname, u.port, timeout=60)
     try:
         conn.putrequest("POST", "/" + path)
+        if token:
+            conn.putheader("X-Arelief-Token", token)
         if chunked:
             conn.putheader("Transfer-Encoding", "chunked")
         else:
@@ -248,11 +259,14 @@ def _post_large(url: str, path: str, size: int, chunked: bool) -> tuple[int, byt
 
 @pytest.mark.gl
 def test_oversized_uploads_get_413(server):
+    from torch_arelief.studio.server import MAX_JSON_BYTES
+
     sid = _session(server)
-    for path in ("api/view", "api/arm/load", "api/arm/save"):
+    for path, limit in (("api/view", MAX_JSON_BYTES), ("api/session", MAX_JSON_BYTES),
+                        ("api/arm/load", MAX_UPLOAD_BYTES), ("api/arm/save", MAX_UPLOAD_BYTES)):
         for chunked in (False, True):
-            got, answer = _post_large(server.url, path, MAX_UPLOAD_BYTES + 1, chunked)
-            assert got == 413 and str(MAX_UPLOAD_BYTES) in json.loads(answer)["error"], (path, chunked)
+            got, answer = _post_large(server.url, path, limit + 1, chunked, server.token)
+            assert got == 413 and str(limit) in json.loads(answer)["error"], (path, chunked)
     ok, _, _ = _request(server.url + "api/view", json.dumps({"session": sid, "width": 16, "height": 16}).encode())
     assert ok == 200
 
@@ -344,9 +358,10 @@ def test_cli_prints_the_url_and_stops_cleanly_on_sigint_and_sigterm(tmp_path):
     try:
         for sig, proc in procs.items():
             line = proc.stdout.readline()
-            m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/\n", line)
+            m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/\?token=([A-Za-z0-9_-]{20,})\n", line)
             assert m, line
-            url = line.strip()
+            url = line.strip().split("?")[0]
+            _TOKENS[url] = m.group(2)
             status, body, _ = _request(url + "api/session", b"{}")
             sid = json.loads(body)["id"]
             status, _, _ = _request(url + "api/view", json.dumps({"session": sid, "width": 32, "height": 24}).encode())

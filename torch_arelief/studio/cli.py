@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if not is_loopback(args.host):
         print(f"arelief studio: warning: binding to {args.host} makes the studio reachable from other machines; "
-              "it has no authentication. Use the default 127.0.0.1 unless you mean it.", file=sys.stderr)
+              "anyone who has the printed URL (its token) can use it, over plain HTTP. "
+              "Use the default 127.0.0.1 unless you mean it.", file=sys.stderr)
     import logging
 
     log = logging.getLogger("torch_arelief.studio")

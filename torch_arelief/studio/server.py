@@ -12,11 +12,28 @@ Endpoints (all answer errors as ``{"error": message}`` with a 4xx status):
 - ``POST /api/arm/load`` (a PNG body) the texture ``ARM.load`` reads from it.
 - ``POST /api/arm/save`` (a framed texture) the PNG ``ARM.save`` writes.
 - ``POST /api/export/onnx`` (a framed ARM with the style in the header) an ONNX model.
+
+A local service done as Jupyter does it: each launch draws a random token
+(``secrets.token_urlsafe``), printed in the URL (``http://127.0.0.1:PORT/?token=...``);
+opening that URL sets the token in a ``SameSite=Strict``, ``HttpOnly`` cookie,
+and every ``/api/`` request must carry it (that cookie or the
+``X-Arelief-Token`` header the page sends): 401 without one, 403 with a wrong
+one. A request whose ``Origin`` is not the server's own origin, or that the
+browser marks ``Sec-Fetch-Site: cross-site``, gets 403 (a web page elsewhere
+can send a ``text/plain`` POST without a preflight, it cannot read the token);
+the ``Host`` header must name this server (DNS rebinding). Each endpoint has
+its own body limit; decoding, presets, exports and mesh listings run on a
+small worker pool with a bounded queue (503 when full), never on the event
+loop; a connection that does not deliver a complete request within
+:data:`REQUEST_TIMEOUT` seconds is closed, as is one idle for
+:data:`KEEP_ALIVE_TIMEOUT` seconds after an answer.
 """
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
+import hmac
 import json
 import logging
 import secrets
@@ -26,7 +43,7 @@ import time
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, AsyncIterator, Awaitable, Callable
-
+from urllib.parse import parse_qs
 
 from ..checks import require
 from ..errors import AReliefError
@@ -35,11 +52,24 @@ from .views import (
     ViewRenderer, decode_texture, encode_texture, error_message, pack_view, unframe,
 )
 
-__all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS"]
+__all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS",
+           "TOKEN_HEADER", "MAX_JSON_BYTES", "REQUEST_TIMEOUT", "KEEP_ALIVE_TIMEOUT", "MAX_PENDING"]
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Sessions (tabs) kept at once; the least recently used is forgotten beyond this.
 MAX_SESSIONS = 64
+#: The header (or, without it, the cookie ``arelief_token_PORT``) every ``/api/`` request carries.
+TOKEN_HEADER = "X-Arelief-Token"
+#: Body limit of the JSON endpoints (a view's parameters are a few hundred bytes).
+MAX_JSON_BYTES = 64 * 2**10
+#: Seconds a connection has to deliver a complete request (head and body) from its first byte.
+REQUEST_TIMEOUT = 20.0
+#: Seconds an idle keep-alive connection is kept after an answer.
+KEEP_ALIVE_TIMEOUT = 5.0
+#: Heavy requests (decoding, presets, exports, views) waiting or running at once; beyond, 503.
+MAX_PENDING = 16
+#: Connections and requests uvicorn serves at once; beyond, 503.
+MAX_CONCURRENCY = 128
 
 log = logging.getLogger("torch_arelief.studio")
 
@@ -118,6 +148,9 @@ def _endpoint(fn: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]
         try:
             return await fn(request)
         except Exception as exc:  # noqa: BLE001 - every failure becomes an answer; the server keeps serving
+            if isinstance(exc, (RecursionError, OverflowError)):
+                # Only a request can nest or overflow this far (deep JSON, numbers past the float range).
+                exc = RequestError(f"request: malformed input ({type(exc).__name__}: {exc})")
             status, message = error_message(exc)
             if status >= 500:
                 log.exception("studio: %s %s failed", request.method, request.url.path)
@@ -150,11 +183,39 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
-async def _json_body(request: Any) -> Any:
-    raw = await _body(request)
+#: JSON nesting accepted in a request body (a view is one flat object).
+MAX_JSON_DEPTH = 32
+
+
+def _json_depth_ok(raw: bytes, limit: int = MAX_JSON_DEPTH) -> bool:
+    """Whether brackets nest at most ``limit`` deep (strings skipped), checked before parsing."""
+    depth, in_str, esc = 0, False, False
+    for b in raw:
+        if in_str:
+            if esc:
+                esc = False
+            elif b == 0x5C:
+                esc = True
+            elif b == 0x22:
+                in_str = False
+        elif b == 0x22:
+            in_str = True
+        elif b in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return False
+        elif b in (0x5D, 0x7D):
+            depth -= 1
+    return True
+
+
+async def _json_body(request: Any, limit: int = MAX_JSON_BYTES) -> Any:
+    raw = await _body(request, limit)
+    if not _json_depth_ok(raw):
+        raise RequestError(f"body: JSON nested deeper than {MAX_JSON_DEPTH} levels")
     try:
         return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, ValueError) as exc:
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise RequestError(f"body: malformed JSON ({exc})") from None
 
 
@@ -211,11 +272,103 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- app
-def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> Any:
+class _Guard:
+    """ASGI middleware: the Origin check, and the per-launch token on the page and every ``/api/`` request."""
+
+    def __init__(self, app: Any, token: str | None) -> None:
+        self.app = app
+        self.token = token
+
+    async def _refuse(self, send: Any, status: int, message: str) -> None:
+        body = json.dumps({"error": message}).encode()
+        await send({"type": "http.response.start", "status": status,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                                (b"cache-control", b"no-store")]})
+        await send({"type": "http.response.body", "body": body})
+
+    def _matches(self, given: str | None) -> bool:
+        return given is not None and self.token is not None and hmac.compare_digest(given.encode(), self.token.encode())
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers: dict[str, str] = {}
+        for k, v in scope.get("headers", ()):
+            headers.setdefault(k.decode("latin-1").lower(), v.decode("latin-1"))
+        path = scope.get("path", "")
+        host = headers.get("host", "")
+        origin = headers.get("origin")
+        if origin is not None and origin != f"http://{host}":
+            await self._refuse(send, 403, f"cross-origin request refused: Origin {origin!r} is not http://{host}")
+            return
+        if headers.get("sec-fetch-site") == "cross-site":
+            await self._refuse(send, 403, "cross-origin request refused (Sec-Fetch-Site: cross-site)")
+            return
+        if self.token is None or not (path == "/" or path.startswith("/api/")):
+            await self.app(scope, receive, send)  # the static modules hold no secret
+            return
+        port = (scope.get("server") or ("", 0))[1]
+        cookie_name = f"arelief_token_{port}"
+        cookies: dict[str, str] = {}
+        for part in headers.get("cookie", "").split(";"):
+            k, _, v = part.strip().partition("=")
+            cookies.setdefault(k, v)
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
+        given = headers.get(TOKEN_HEADER.lower()) or cookies.get(cookie_name)
+        from_url = path == "/" and query.get("token", [None])[0]
+        if from_url:
+            given = from_url
+        if not given:
+            await self._refuse(send, 401, "this studio needs its token: open the URL (with ?token=...) that "
+                               "'arelief studio' printed")
+            return
+        if not self._matches(given):
+            await self._refuse(send, 403, "wrong token: open the URL (with ?token=...) that 'arelief studio' printed")
+            return
+        if not from_url:
+            await self.app(scope, receive, send)
+            return
+        cookie = f"{cookie_name}={self.token}; Path=/; HttpOnly; SameSite=Strict".encode()
+
+        async def send_with_cookie(message: Any) -> None:
+            if message["type"] == "http.response.start":
+                message = dict(message, headers=[*message.get("headers", []), (b"set-cookie", cookie)])
+            await send(message)
+
+        await self.app(scope, receive, send_with_cookie)
+
+
+class _Worker:
+    """A small pool for the heavy requests, with a bounded number waiting: the event loop never decodes."""
+
+    def __init__(self, threads: int = 2) -> None:
+        self.pool = concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="arelief-studio-work")
+        self.pending = 0
+
+    def admit(self) -> None:
+        if self.pending >= MAX_PENDING:
+            raise RequestError(f"busy: {self.pending} requests are being served; try again", 503)
+        self.pending += 1
+
+    async def run(self, executor: Any, fn: Callable[..., Any], *args: Any) -> Any:
+        self.admit()
+        try:
+            return await asyncio.get_running_loop().run_in_executor(executor or self.pool, fn, *args)
+        finally:
+            self.pending -= 1
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token: str | None = None) -> Any:
     """The Starlette application serving ``state`` (released on shutdown).
 
     ``allowed_hosts``: the ``Host`` headers answered (default: this machine's names only, so a web
     page elsewhere cannot reach a loopback studio through DNS rebinding); ``["*"]`` for any.
+    ``token``: the secret the page and every ``/api/`` request must carry (``None``: no token,
+    for embedding the app behind another guard; the Origin check holds either way).
     """
     require("starlette", "studio", "arelief studio")
     from starlette.applications import Starlette
@@ -226,8 +379,13 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
     from ..arm import ARM, PRESETS
     from ..styles.xtoon import TOON_PRESETS, toon_texture
 
+    worker = _Worker()
+
     async def run_gl(fn: Callable[..., Any], *args: Any) -> Any:
-        return await asyncio.get_running_loop().run_in_executor(state.renderer.executor, fn, *args)
+        return await worker.run(state.renderer.executor, fn, *args)
+
+    async def offload(fn: Callable[..., Any], *args: Any) -> Any:
+        return await worker.run(None, fn, *args)
 
     async def favicon(request: Any) -> Any:
         from starlette.responses import Response
@@ -242,19 +400,21 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
         from ..pipeline import DEFAULT_ARMS
 
         h, w = state.size
+        names = await offload(state.library.names)  # a large --meshes folder takes seconds to list
         return JSONResponse({
             "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
-            "default_arms": DEFAULT_ARMS, "meshes": state.library.names(), "mesh": state.library.default,
+            "default_arms": DEFAULT_ARMS, "meshes": names, "mesh": state.library.default,
             "style": state.style, "width": w, "height": h, "arm": state.arm_spec,
             "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
         })
 
     @_endpoint
     async def meshes(request: Any) -> Any:
-        return JSONResponse({"meshes": state.library.names()})
+        return JSONResponse({"meshes": await offload(state.library.names)})
 
     @_endpoint
     async def session(request: Any) -> Any:
+        await _body(request, MAX_JSON_BYTES)  # read (and bounded) but unused
         return JSONResponse({"id": state.new_session().id})
 
     @_endpoint
@@ -279,7 +439,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
         if name not in PRESETS:
             raise RequestError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
         size = _preset_size(request.query_params.get("size", "256"))
-        return _binary(encode_texture(ARM.preset(name, size=size).texture, name=name))
+        return _binary(await offload(lambda: encode_texture(ARM.preset(name, size=size).texture, name=name)))
 
     @_endpoint
     async def arm_initial(request: Any) -> Any:
@@ -290,34 +450,40 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
         name = request.query_params.get("name", "detail")
         if name not in TOON_PRESETS:
             raise RequestError(f"toon: expected one of {', '.join(TOON_PRESETS)}, got {name!r}")
-        return _binary(encode_texture(toon_texture(name), name=name))
+        return _binary(await offload(lambda: encode_texture(toon_texture(name), name=name)))
 
     @_endpoint
     async def arm_load(request: Any) -> Any:
         raw = await _body(request)
         if not raw.startswith(b"\x89PNG\r\n\x1a\n"):
             raise RequestError("arm: expected a PNG file (it does not start with the PNG signature)", 415)
-        with tempfile.TemporaryDirectory() as tmp:
-            p = Path(tmp) / "arm.png"
-            p.write_bytes(raw)
-            try:
-                arm = ARM.load(p)
-            except AReliefError as exc:
-                raise RequestError(f"arm: {exc}") from None
-            except Exception as exc:  # noqa: BLE001 - a corrupt PNG is the sender's problem
-                raise RequestError(f"arm: not a readable PNG ({type(exc).__name__}: {exc})") from None
-        if max(arm.size) > MAX_ARM_SIZE:
-            raise RequestError(f"arm: expected at most {MAX_ARM_SIZE} texels a side, got {arm.size}")
-        return _binary(encode_texture(arm.texture))
+
+        def work() -> bytes:
+            with tempfile.TemporaryDirectory() as tmp:
+                p = Path(tmp) / "arm.png"
+                p.write_bytes(raw)
+                try:
+                    arm = ARM.load(p)  # the size is checked from the PNG header before decoding
+                except AReliefError as exc:
+                    raise RequestError(f"arm: {exc}") from None
+                except Exception as exc:  # noqa: BLE001 - a corrupt PNG is the sender's problem
+                    raise RequestError(f"arm: not a readable PNG ({type(exc).__name__}: {exc})") from None
+            if max(arm.size) > MAX_ARM_SIZE:
+                raise RequestError(f"arm: expected at most {MAX_ARM_SIZE} texels a side, got {arm.size}")
+            return encode_texture(arm.texture)
+
+        return _binary(await offload(work))
 
     @_endpoint
     async def arm_save(request: Any) -> Any:
         header, payload = unframe(await _body(request))
         tex = decode_texture(header, payload)
-        arm = ARM(tex)
-        with tempfile.TemporaryDirectory() as tmp:
-            png = arm.save(Path(tmp) / "arm.png").read_bytes()
-        return _binary(png, "image/png", "arm.png")
+
+        def work() -> bytes:
+            with tempfile.TemporaryDirectory() as tmp:
+                return ARM(tex).save(Path(tmp) / "arm.png").read_bytes()
+
+        return _binary(await offload(work), "image/png", "arm.png")
 
     @_endpoint
     async def export_onnx(request: Any) -> Any:
@@ -332,9 +498,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
                 path = _export(module, Path(tmp) / "style.onnx", arm_input=False)
                 return path.read_bytes()
 
-        from starlette.concurrency import run_in_threadpool
-
-        data = await run_in_threadpool(work)
+        data = await offload(work)
         return _binary(data, "application/octet-stream", f"{header['style']}.onnx")
 
     @contextlib.asynccontextmanager
@@ -342,6 +506,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
         try:
             yield
         finally:
+            worker.close()
             state.close()
             log.info("studio: released the GL context")
 
@@ -368,7 +533,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None) -> An
 
     hosts = allowed_hosts if allowed_hosts is not None else ["127.0.0.1", "localhost", "::1", "[::1]"]
     app = Starlette(routes=routes, lifespan=lifespan, exception_handlers={404: not_found, 405: not_found},
-                    middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts)])
+                    middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts), Middleware(_Guard, token=token)])
     app.state.studio = state
     return app
 
@@ -406,13 +571,62 @@ def _url(host: str, port: int) -> str:
     return f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
 
 
+def _protocol() -> type:
+    """uvicorn's h11 protocol, closing a connection that has not delivered a whole request in time.
+
+    uvicorn's own ``timeout_keep_alive`` starts only after an answer: a client that
+    connects and sends nothing, or one byte at a time, would hold its connection forever.
+    """
+    import h11
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class _TimedH11(H11Protocol):  # type: ignore[misc]
+        _request_timer: asyncio.TimerHandle | None = None
+
+        def _arm(self) -> None:
+            if self._request_timer is None:
+                self._request_timer = self.loop.call_later(REQUEST_TIMEOUT, self._request_timed_out)
+
+        def _disarm(self) -> None:
+            if self._request_timer is not None:
+                self._request_timer.cancel()
+                self._request_timer = None
+
+        def _request_timed_out(self) -> None:
+            self._request_timer = None
+            if not self.transport.is_closing() and self.conn.their_state is not h11.DONE:
+                self.transport.close()
+
+        def connection_made(self, transport: Any) -> None:
+            super().connection_made(transport)
+            self._arm()
+
+        def data_received(self, data: bytes) -> None:
+            super().data_received(data)
+            if self.transport.is_closing() or self.conn.their_state is h11.DONE:
+                self._disarm()
+            else:
+                self._arm()  # a request is arriving: it has REQUEST_TIMEOUT from its first byte
+
+        def on_response_complete(self) -> None:
+            self._disarm()
+            super().on_response_complete()  # idle from here: uvicorn's keep-alive timeout
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self._disarm()
+            super().connection_lost(exc)
+
+    return _TimedH11
+
+
 class StudioServer:
     """A studio server on ``host:port`` (``port=0``: a free one), run in this thread or in the background.
 
     Example (a script driving the page, or a test)::
 
         with StudioServer(StudioState(size=(256, 256))) as server:
-            print(server.url)          # http://127.0.0.1:PORT/
+            print(server.page_url)     # http://127.0.0.1:PORT/?token=...
+            # /api/ requests carry server.token in the X-Arelief-Token header
 
     :meth:`run` blocks (uvicorn then handles SIGINT and SIGTERM: it stops
     accepting, finishes the requests in flight, and the app releases its GL
@@ -428,12 +642,21 @@ class StudioServer:
         self.host = host
         self.socket = _bind(host, port)
         self.port = int(self.socket.getsockname()[1])
+        #: The server's address, ``http://HOST:PORT/``.
         self.url = _url(host, self.port)
-        # On loopback only this machine's names are answered; on another address, any Host.
-        self.app = create_app(state, None if is_loopback(host) else ["*"])
+        #: The per-launch secret every ``/api/`` request carries (header or cookie).
+        self.token = secrets.token_urlsafe(24)
+        #: The URL to open (and the one ``arelief studio`` prints): it sets the token cookie.
+        self.page_url = f"{self.url}?token={self.token}"
+        # On loopback only this machine's names (and the address bound) are answered; elsewhere any
+        # Host (the token still guards every request).
+        hosts = ["127.0.0.1", "localhost", "::1", "[::1]", host, f"[{host}]"] if is_loopback(host) else ["*"]
+        self.app = create_app(state, hosts, token=self.token)
         config = uvicorn.Config(self.app, log_level=log_level, lifespan="on", access_log=False,
-                                timeout_graceful_shutdown=5)
-        url = self.url
+                                timeout_graceful_shutdown=5, http=_protocol(),
+                                timeout_keep_alive=int(KEEP_ALIVE_TIMEOUT), limit_concurrency=MAX_CONCURRENCY,
+                                h11_max_incomplete_event_size=16 * 2**10)
+        url = self.page_url
 
         class _Server(uvicorn.Server):
             @contextlib.contextmanager

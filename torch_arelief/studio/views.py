@@ -92,7 +92,7 @@ def unframe(body: bytes) -> tuple[dict[str, Any], memoryview]:
         raise RequestError(f"body: header length {n} does not fit in a body of {len(body)} bytes")
     try:
         header = json.loads(bytes(body[4:4 + n]).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise RequestError(f"body: the header is not JSON ({exc})") from None
     if not isinstance(header, dict):
         raise RequestError(f"body: expected a JSON object header, got {type(header).__name__}")
@@ -239,6 +239,8 @@ def _num(d: dict[str, Any], name: str, default: float, lo: float, hi: float) -> 
         return default
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise RequestError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
+    if not _finite(v):
+        raise RequestError(f"{name}: expected a finite number in [{lo:g}, {hi:g}], got a number beyond the float range")
     v = float(v)
     if not math.isfinite(v) or not lo <= v <= hi:
         raise RequestError(f"{name}: expected a finite number in [{lo:g}, {hi:g}], got {v!r}")
@@ -276,8 +278,9 @@ class ViewParams:
             raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
         light = d.get("light", cls.light)
         if (not isinstance(light, (list, tuple)) or len(light) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in light)
-                or sum(float(v) ** 2 for v in light) <= 0):
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and _finite(v) for v in light)
+                or not 0 < math.hypot(*(float(v) for v in light)) < math.inf):
+            # hypot, not a sum of squares: [0, 0, 1e308] is a direction, its square overflows
             raise RequestError(f"light: expected 3 finite numbers, not all 0, got {light!r}")
         scale = d.get("scale")
         if scale is not None:
@@ -296,7 +299,8 @@ class ViewParams:
             sigma=_num(d, "sigma", 2.0, 0.3, 32.0),
             scale=scale,
             style=style,
-            light=tuple(float(v) for v in light),  # type: ignore[arg-type]
+            # unit length here: a direction of length 1e308 must not overflow float32 downstream
+            light=tuple(float(v) / math.hypot(*(float(u) for u in light)) for v in light),  # type: ignore[arg-type]
             contrast=_num(d, "contrast", 10.0, 1e-3, 1e3),
             num_scales=num_scales,
         )
@@ -463,6 +467,13 @@ def pack_view(view: View) -> bytes:
                           if view.detail is not None else 0.0),
     }
     return frame(header, data.tobytes())
+
+
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # a JSON integer beyond the float range
+        return False
 
 
 def error_message(exc: BaseException) -> tuple[int, str]:

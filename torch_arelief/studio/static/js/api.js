@@ -5,6 +5,22 @@ export class ServerError extends Error {
     constructor(status, message) { super(message); this.status = status; }
 }
 
+// The per-launch token the server printed in the page's URL (?token=...): sent with every
+// request as X-Arelief-Token (the server also set it in a SameSite=Strict cookie on this page load).
+const TOKEN = (() => {
+    const fromUrl = new URLSearchParams(window.location.search).get("token");
+    try {
+        if (fromUrl) sessionStorage.setItem("arelief-token", fromUrl);
+        return fromUrl || sessionStorage.getItem("arelief-token") || "";
+    } catch (_) { return fromUrl || ""; }
+})();
+
+function withToken(init = {}) {
+    const headers = Object.assign({}, init.headers || {});
+    if (TOKEN) headers["X-Arelief-Token"] = TOKEN;
+    return Object.assign({}, init, { headers, credentials: "same-origin" });
+}
+
 async function check(res) {
     if (res.ok) return res;
     let message = `${res.status} ${res.statusText}`;
@@ -13,21 +29,21 @@ async function check(res) {
 }
 
 export async function getJSON(url) {
-    return (await check(await fetch(url))).json();
+    return (await check(await fetch(url, withToken()))).json();
 }
 
 export async function postJSON(url, body) {
-    return check(await fetch(url, {
+    return check(await fetch(url, withToken({
         method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
-    }));
+    })));
 }
 
 export async function postBytes(url, bytes, type = "application/octet-stream") {
-    return check(await fetch(url, { method: "POST", headers: { "Content-Type": type }, body: bytes }));
+    return check(await fetch(url, withToken({ method: "POST", headers: { "Content-Type": type }, body: bytes })));
 }
 
 export async function getBytes(url) {
-    return (await check(await fetch(url))).arrayBuffer();
+    return (await check(await fetch(url, withToken()))).arrayBuffer();
 }
 
 export function unframe(buffer) {
