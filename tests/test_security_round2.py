@@ -380,3 +380,103 @@ def test_studio_arm_png_bomb_is_refused_from_the_header(studio, tmp_path: Path) 
     status, answer, _ = _http(studio.url + "api/arm/load", bomb, {"X-Arelief-Token": studio.token,
                                                                    "Content-Type": "image/png"})
     assert status == 400 and b"at most" in answer
+
+
+# ---------------------------------------------------------------- 5. outputs written atomically
+def _strays(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith(".") or "partial" in p.name or
+                  p.name.endswith(".tmp"))
+
+
+def _failing_pil_save(monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from PIL import Image
+
+    def full_disk(self, fp, *a, **k):  # writes half a file, then the disk is full
+        with open(fp, "wb") as fh:
+            fh.write(b"\x89PNG\r\n\x1a\n half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Image.Image, "save", full_disk)
+
+
+def test_save_image_and_arm_save_keep_the_old_file_on_a_full_disk(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from torch_arelief.arm import ARM
+    from torch_arelief.imageio import save_image
+
+    good = tmp_path / "render.png"
+    save_image(torch.full((3, 4, 4), 0.5), good)
+    arm_png = ARM.preset("relief", size=8).save(tmp_path / "arm.png")
+    before = good.read_bytes(), arm_png.read_bytes()
+    _failing_pil_save(monkeypatch)
+    with pytest.raises(OSError):
+        save_image(torch.zeros(3, 4, 4), good)
+    with pytest.raises(OSError):
+        ARM.preset("convexity", size=8).save(arm_png)
+    assert (good.read_bytes(), arm_png.read_bytes()) == before
+    assert _strays(tmp_path) == []
+
+
+def test_onnx_export_leaves_no_temporary_on_failure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("onnx")
+    import errno
+
+    import onnx
+
+    from torch_arelief.onnx import export_onnx
+    from torch_arelief.pipeline import build_shader
+
+    def full_disk(model, f, *a, **k):
+        Path(f).write_bytes(b"half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(onnx, "save", full_disk)
+    with pytest.raises(OSError):
+        export_onnx(build_shader("cel"), tmp_path / "cel.onnx")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_gif_interrupted_while_encoding_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("imageio")
+    import imageio.v2 as iio
+
+    from torch_arelief.animation.video import VideoWriter
+
+    def interrupted(path, *a, **k):
+        Path(path).write_bytes(b"GIF89a half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(iio, "mimsave", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        with VideoWriter(tmp_path / "a.gif", fps=10) as w:
+            w.append(torch.zeros(3, 8, 8))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sigterm_during_an_atomic_write_removes_the_temporary(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, time\n"
+        "from torch_arelief.atomic import atomic_write\n"
+        f"with atomic_write({str(tmp_path / 'out.npz')!r}) as tmp:\n"
+        "    tmp.write_bytes(b'half')\n"
+        "    print('ready', flush=True)\n"
+        "    time.sleep(60)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        p.send_signal(signal.SIGTERM)
+        rc = p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert rc == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []

@@ -34,6 +34,7 @@ from .checks import (
     MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
     check_tensor, check_unit_values, clean_values, tracing,
 )
+from .atomic import atomic_write
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
 
 __all__ = [
@@ -482,7 +483,8 @@ class ARM(nn.Module):
         arr = (self.texture.detach().float().clamp(0, 1) * 255.0).round().to(torch.uint8).cpu()
         arr = arr.permute(1, 2, 0).numpy()
         mode = {1: "L", 3: "RGB", 4: "RGBA"}[arr.shape[2]]
-        Image.fromarray(arr[..., 0] if mode == "L" else arr, mode=mode).save(p, format="PNG")
+        with atomic_write(p) as tmp:  # the old file or the whole new one, never a truncated PNG
+            Image.fromarray(arr[..., 0] if mode == "L" else arr, mode=mode).save(tmp, format="PNG")
         return p
 
     # -------------------------------------------------------------- properties

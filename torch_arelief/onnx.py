@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .atomic import atomic_write
 from .checks import check_input_file, check_not_meta, require
 from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
                      ShapeError)
@@ -319,9 +320,8 @@ def _export(
         **(metadata or {}),
     }
     onnx.helper.set_model_props(model, props)
-    tmp = path.with_name(path.name + ".tmp")
-    onnx.save(model, str(tmp))
-    os.replace(tmp, path)  # atomic: a killed export leaves no half-written model
+    with atomic_write(path) as tmp:  # a failed or killed export leaves no half-written model, no stray file
+        onnx.save(model, str(tmp))
     return path
 
 

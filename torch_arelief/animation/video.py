@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..atomic import atomic_write, commit, temporary_path
 from ..checks import check_positive, require
 from ..errors import VideoError
 
@@ -102,10 +103,8 @@ class VideoWriter:
         if self.kind == "frames":
             import imageio.v2 as iio
 
-            target = self.frame_path(i)
-            tmp = target.with_name(target.name + ".partial.png")
-            iio.imwrite(tmp, frame)
-            os.replace(tmp, target)
+            with atomic_write(self.frame_path(i)) as tmp:
+                iio.imwrite(tmp, frame)
         elif self.kind == "gif":
             self._frames.append(frame[..., :3])
         else:
@@ -120,7 +119,7 @@ class VideoWriter:
         if self._writer is None:
             import imageio.v2 as iio
 
-            self._tmp = self.path.with_name(self.path.stem + ".partial.mp4")
+            self._tmp = temporary_path(self.path)
             try:
                 self._writer = iio.get_writer(self._tmp, format="FFMPEG", mode="I", fps=self.fps,
                                               codec="libx264", pixelformat="yuv420p", macro_block_size=1,
@@ -134,15 +133,15 @@ class VideoWriter:
         if self.kind == "gif" and self._frames:
             import imageio.v2 as iio
 
-            tmp = self.path.with_name(self.path.stem + ".partial.gif")
-            iio.mimsave(tmp, self._frames, format="GIF", duration=1000.0 / self.fps, loop=0)
-            os.replace(tmp, self.path)
+            with atomic_write(self.path) as tmp:  # Ctrl-C or a full disk while encoding leaves nothing behind
+                iio.mimsave(tmp, self._frames, format="GIF", duration=1000.0 / self.fps, loop=0)
             self._frames = []
         if self._writer is not None:
             self._writer.close()
             self._writer = None
-            assert self._tmp is not None
-            os.replace(self._tmp, self.path)
+            if self._tmp is not None:
+                commit(self._tmp, self.path)
+                self._tmp = None
 
     def abort(self) -> None:
         """Drop an unfinished video (its temporary file), keeping any finished target."""
