@@ -480,3 +480,69 @@ def test_sigterm_during_an_atomic_write_removes_the_temporary(tmp_path: Path) ->
             p.wait()
     assert rc == 128 + signal.SIGTERM
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- 7. workers die with a killed run
+def _children(pid: int) -> set[int]:
+    out = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.add(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc (Linux)")
+def test_sigkilled_batch_leaves_no_worker(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import trimesh
+
+    src = tmp_path / "in"
+    src.mkdir()
+    for i in range(6):
+        trimesh.creation.icosphere(subdivisions=4).export(src / f"m{i}.obj")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    p = subprocess.Popen([sys.executable, "-m", "torch_arelief.cli", "batch", str(src), "-o", str(tmp_path / "out"),
+                          "--workers", "2", "--views", "2", "--size", "64x64", "--styles", "cel",
+                          "--progress", "none"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kids: set[int] = set()
+    try:
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end and p.poll() is None:
+            kids |= _children(p.pid)
+            if len(kids) >= 3:  # two workers and the resource tracker
+                break
+            time.sleep(0.1)
+        assert p.poll() is None and len(kids) >= 2, "the workers never started"
+        time.sleep(1.0)
+        kids |= _children(p.pid)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        t_end = time.monotonic() + 30  # a generous bound: the kernel or the watchdog ends them at once
+        while time.monotonic() < t_end and any(_alive(k) for k in kids):
+            time.sleep(0.2)
+        left = [k for k in kids if _alive(k)]
+        assert not left, f"processes left after the run was killed: {left}"
+    finally:
+        for k in kids:
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+        if p.poll() is None:
+            p.kill()
+            p.wait()

@@ -220,7 +220,7 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
         os.environ.setdefault(k, str(cfg.threads))
     queue = list(tasks)[::-1]
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                               initargs=(cfg.threads,))
+                               initargs=(cfg.threads, os.getpid()))
     running: dict[Any, MeshTask] = {}
     try:
         while queue or running:
@@ -244,7 +244,7 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
                 running.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                                           initargs=(cfg.threads,))
+                                           initargs=(cfg.threads, os.getpid()))
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         for k, v in saved.items():

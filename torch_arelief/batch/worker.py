@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import io
 import os
+import signal
 import socket
+import sys
+import threading
 import time
 import traceback
 from typing import Any
@@ -26,8 +29,43 @@ __all__ = ["render_task", "init_worker", "png_bytes", "gbuffer_bytes"]
 _STATE: dict[str, Any] = {"threads": None, "rasterizers": {}, "arms": {}}
 
 
-def init_worker(threads: int) -> None:
-    """Fix the worker's thread counts (pictures must not depend on how many workers share the cores)."""
+def _exit_with_parent(parent_pid: int) -> None:
+    """Make this worker die with the driver, even when the driver is SIGKILLed.
+
+    On Linux the kernel sends SIGKILL when the parent exits (``PR_SET_PDEATHSIG``);
+    everywhere, a daemon thread checks once a second that the parent is still
+    ``parent_pid`` and ends the process otherwise (a worker orphaned by a killed run
+    would hold its memory and, blocked on its result pipe, never exit).
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            pr_set_pdeathsig = 1
+            libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: the watchdog below still holds
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watchdog() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watchdog, name="arelief-parent-watchdog", daemon=True).start()
+
+
+def init_worker(threads: int, parent_pid: int | None = None) -> None:
+    """Fix the worker's thread counts (pictures must not depend on how many workers share the cores).
+
+    ``parent_pid``: the driver's pid; the worker then exits when the driver dies.
+    """
+    if parent_pid is not None and not _STATE.get("watched"):
+        _exit_with_parent(parent_pid)
+        _STATE["watched"] = True
     if _STATE["threads"] == threads:
         return
     import torch
