@@ -546,3 +546,143 @@ def test_sigkilled_batch_leaves_no_worker(tmp_path: Path) -> None:
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+# ---------------------------------------------------------------- 6. / 13. the batch index cannot lose work
+def _tet_obj(path: Path, scale: float = 1.0) -> Path:
+    import trimesh
+
+    trimesh.creation.icosphere(subdivisions=1, radius=scale).export(path)
+    return path
+
+
+def _batch(inputs, out, **kw):
+    from torch_arelief.batch import BatchConfig, run_batch
+
+    cfg = BatchConfig(styles=("cel",), size=(32, 32), views=1, cache_dir=str(out.parent / "cache"))
+    return run_batch([str(i) for i in inputs], out, cfg, workers=1, progress="none", **kw)
+
+
+@pytest.fixture(scope="module")
+def two_sets(tmp_path_factory: pytest.TempPathFactory):
+    root = tmp_path_factory.mktemp("sets")
+    a, b = root / "A", root / "B"
+    a.mkdir()
+    b.mkdir()
+    _tet_obj(a / "a1.obj")
+    _tet_obj(b / "b1.obj", 2.0)
+    return a, b
+
+
+@pytest.mark.gl
+def test_another_input_set_into_out_is_refused_unless_extended(two_sets, tmp_path: Path) -> None:
+    from torch_arelief.batch.dataset import read_manifest
+    from torch_arelief.errors import ParameterError
+
+    a, b = two_sets
+    out = tmp_path / "out"
+    assert _batch([a], out).rendered_meshes == 1
+    with pytest.raises(ParameterError, match="--extend"):
+        _batch([b], out)
+    assert {r["mesh"]["name"] for r in read_manifest(out)} == {"a1.obj"}
+    s = _batch([b], out, extend=True)
+    assert s.rendered_meshes == 1
+    assert {r["mesh"]["name"] for r in read_manifest(out)} == {"a1.obj", "b1.obj"}
+    # now A alone is a subset: refused as well, and A + B is a plain resume
+    with pytest.raises(ParameterError, match="--extend"):
+        _batch([a], out)
+    assert _batch([a, b], out).rendered_meshes == 0
+
+
+def test_a_second_concurrent_run_is_refused(two_sets, tmp_path: Path) -> None:
+    import fcntl
+
+    from torch_arelief.batch.runner import LOCK
+    from torch_arelief.errors import ParameterError
+
+    a, _ = two_sets
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK, "w") as fh:  # another run holds the lock
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        fh.write("4242")
+        fh.flush()
+        with pytest.raises(ParameterError, match="another batch"):
+            _batch([a], out)
+    assert not (out / "manifest.jsonl").exists()
+
+
+@pytest.mark.gl
+def test_resume_rerenders_a_replaced_mesh_and_retries_failures(tmp_path: Path) -> None:
+    from torch_arelief.batch.dataset import read_manifest
+
+    src = tmp_path / "in"
+    src.mkdir()
+    m = _tet_obj(src / "m.obj")
+    bad = src / "bad.obj"
+    bad.write_text("v 0 0 0\nf 1 2 3\n")  # indices out of range: a failure
+    out = tmp_path / "out"
+    s = _batch([src], out)
+    assert s.rendered_meshes == 1 and len(s.failed) == 1
+    first = {r["id"]: r for r in read_manifest(out) if r["kind"] == "item"}
+    # the same run again: nothing to do
+    s = _batch([src], out)
+    assert s.rendered_meshes == 0 and len(s.failed) == 1
+    # the mesh is replaced by another: its images are rendered again
+    _tet_obj(m, 3.0)
+    s = _batch([src], out)
+    assert s.rendered_meshes == 1 and s.changed == 1
+    second = {r["id"]: r for r in read_manifest(out) if r["kind"] == "item"}
+    assert [r["mesh"]["content_hash"] for r in first.values()] != [r["mesh"]["content_hash"] for r in second.values()]
+    # the broken mesh is fixed: its file changed, so it is tried again
+    _tet_obj(bad)
+    s = _batch([src], out)
+    assert s.rendered_meshes == 1 and not s.failed
+    # --retry-failed tries a failed mesh again even when unchanged
+    bad2 = src / "bad2.obj"
+    bad2.write_text("v 0 0 0\nf 1 2 3\n")
+    s = _batch([src], out, extend=True)
+    assert len(s.failed) == 1
+    s = _batch([src], out, retry_failed=True)
+    assert s.rendered_meshes == 0 and len(s.failed) == 1 and s.skipped_meshes == 2
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("record", [
+    {"schema": 1},
+    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}},
+    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}, "version": "0", "items": [{"view": "0"}],
+     "timings": {}},
+    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}, "version": "0",
+     "items": [{"view": 0, "images": {"cel": "../../outside.png"}}],
+     "timings": {k: 0 for k in ("load_s", "curvature_s", "curvature_cached", "raster_s", "encode_s", "total_s")}
+     | {"shade_s": {}}},
+    "[" * 50_000 + "]" * 50_000,
+    "not json",
+])
+def test_malformed_records_are_skipped_counted_and_rerendered(tmp_path: Path, record) -> None:
+    import json
+
+    from torch_arelief.batch.dataset import read_manifest
+
+    src = tmp_path / "in"
+    src.mkdir()
+    m = _tet_obj(src / "m.obj")
+    out = tmp_path / "out"
+    _batch([src], out)
+    rec_path = next((out / "records").glob("*.json"))
+    text = record if isinstance(record, str) else json.dumps(record).replace('"P"', json.dumps(str(m.resolve())))
+    rec_path.write_text(text)
+    s = _batch([src], out)
+    assert s.malformed == 1 and s.rendered_meshes == 1 and "malformed" in s.line()
+    assert [r["kind"] for r in read_manifest(out)] == ["item"]
+    assert _batch([src], out).malformed == 0
+
+
+def test_batch_config_bounds_views_and_seeds() -> None:
+    from torch_arelief.batch import BatchConfig
+    from torch_arelief.errors import ParameterError
+
+    for kw in ({"views": 10**7}, {"seed": 2**64}, {"seed": -1}):
+        with pytest.raises(ParameterError):
+            BatchConfig(styles=("cel",), **kw).validate()

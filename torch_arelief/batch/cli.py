@@ -13,7 +13,8 @@ examples:
   arelief batch meshes/ -o out/ --cameras cams.json --ray              # a local Ray
   arelief batch meshes/ -o out/ --ray ray://head:10001                 # join a cluster
 
-Run it again with the same arguments to finish a killed run; --overwrite redoes everything.
+Run it again with the same arguments to finish a killed run; --overwrite redoes everything;
+--extend adds other meshes to OUT; --retry-failed renders the failed meshes again.
 """
 
 
@@ -59,6 +60,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--cache-dir", default=None, help="curvature cache folder (default: $ARELIEF_CACHE or "
                    "~/.cache/torch_arelief)")
     p.add_argument("--overwrite", action="store_true", help="redo every item (default: resume)")
+    p.add_argument("--extend", action="store_true",
+                   help="add these inputs to the batch already in OUT (without it, other inputs are refused)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="render the meshes that failed last time again (a changed mesh file is re-rendered anyway)")
     p.add_argument("--strict", action="store_true", help="exit with status 1 when a mesh failed")
     p.add_argument("--progress", choices=("auto", "bar", "log", "none"), default="auto",
                    help="progress bar on a terminal, log lines otherwise (default: %(default)s)")
@@ -80,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
     )
     summary = run_batch(
         args.inputs, args.output, cfg, workers=args.workers, ray=args.ray is not None,
-        ray_address=args.ray or None, overwrite=args.overwrite, progress=args.progress,
+        ray_address=args.ray or None, overwrite=args.overwrite, extend=args.extend,
+        retry_failed=args.retry_failed, progress=args.progress,
     )
     for f in summary.failed:
         print(f"batch: failed: {f['mesh']['path']}: {f['error']['type']}: {f['error']['message']}")

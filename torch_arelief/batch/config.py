@@ -9,9 +9,11 @@ from typing import Any, Sequence
 from ..errors import ParameterError
 from .views import ViewSampler, ViewSpec, specs_to_json
 
-__all__ = ["BatchConfig", "DEFAULT_STYLES"]
+__all__ = ["BatchConfig", "DEFAULT_STYLES", "MAX_VIEWS"]
 
 DEFAULT_STYLES = ("cel", "descriptor", "xtoon")
+#: Most views (or cameras) per mesh: each is an image per style in memory while the mesh is encoded.
+MAX_VIEWS = 1024
 
 
 @dataclass(frozen=True)
@@ -77,8 +79,13 @@ class BatchConfig:
         _check_size(self.size)
         _check_samples(self.samples)
         if self.cameras is None and (isinstance(self.views, bool) or not isinstance(self.views, int)
-                                     or self.views < 1):
-            raise ParameterError(f"--views: expected an int >= 1, got {self.views!r}")
+                                     or not 1 <= self.views <= MAX_VIEWS):
+            raise ParameterError(f"--views: expected an int in [1, {MAX_VIEWS}], got {self.views!r}")
+        if self.cameras is not None and len(self.cameras) > MAX_VIEWS:
+            raise ParameterError(f"--cameras: expected at most {MAX_VIEWS} cameras, got {len(self.cameras)}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**64:
+            # the generator takes 64 bits: beyond (or below 0) two seeds would silently draw the same views
+            raise ParameterError(f"--seed: expected an int in [0, 2^64), got {self.seed!r}")
         if self.cameras is not None and not self.cameras:
             raise ParameterError("--cameras: expected at least one camera, got none")
         for name in ("sigma", "scale"):

@@ -14,10 +14,21 @@ their records, at most some files of an unfinished mesh (named as a rerun
 names them, so they are replaced, never duplicated) and temporaries (removed
 on the next start); the manifest on disk is always a consistent, complete
 description of the records it was built from. The rerun skips every mesh
-with a record whose files exist and redoes the others.
+with a record whose files exist and whose mesh file has the SHA-256 recorded
+(a replaced mesh is rendered again), and redoes the others; ``retry_failed``
+redoes the failed ones too.
+
+The index cannot lose work: ``batch.json`` records the run's inputs, and a run
+into an existing OUT with another set of meshes is refused unless
+``extend=True`` adds them (the manifest then lists the old and the new); a lock
+(``batch.lock``, ``flock``) stops a second run into the same OUT while one is
+running, and records that do not parse as ours (hand-edited, another version)
+are counted, reported and rendered again, never trusted.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import shutil
@@ -32,11 +43,13 @@ from ..errors import ParameterError
 from .config import BatchConfig
 from .inputs import MeshTask, discover_meshes
 
-__all__ = ["run_batch", "BatchSummary", "MANIFEST", "SETTINGS", "default_workers"]
+__all__ = ["run_batch", "BatchSummary", "MANIFEST", "SETTINGS", "LOCK", "default_workers", "file_sha256"]
 
 MANIFEST = "manifest.jsonl"
 SETTINGS = "batch.json"
 RECORDS = "records"
+#: The lock a run holds on OUT (``flock``: released by the kernel when the run dies, SIGKILL included).
+LOCK = "batch.lock"
 #: Folders the batch owns inside OUT (``--overwrite`` empties exactly these).
 OWNED = ("images", "gbuffers", RECORDS)
 #: Version of the record / manifest layout (bumped on incompatible changes).
@@ -63,6 +76,8 @@ class BatchSummary:
     skipped_meshes: int = 0
     skipped_items: int = 0
     failed: list[dict[str, Any]] = field(default_factory=list)
+    malformed: int = 0
+    changed: int = 0
     images: int = 0
     seconds: float = 0.0
     backend: str = "local"
@@ -79,6 +94,10 @@ class BatchSummary:
             return f"{k} {word}{'' if k == 1 else 'es' if word.endswith('h') else 's'}"
 
         fail = f"{n(len(self.failed), 'mesh')} failed"
+        if self.changed:
+            fail += f", {n(self.changed, 'mesh')} changed since rendered (rendered again)"
+        if self.malformed:
+            fail += f", {self.malformed} malformed record{'' if self.malformed == 1 else 's'} skipped (rendered again)"
         return (f"batch: {n(self.rendered_items, 'item')} rendered ({n(self.rendered_meshes, 'mesh')}, "
                 f"{n(self.images, 'image')}), "
                 f"{self.skipped_items} already done, {fail}; {self.seconds:.1f} s, "
@@ -107,20 +126,155 @@ def _write_json(path: Path, obj: Any) -> None:
         tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n", encoding="utf-8")
 
 
-def _read_record(path: Path, out: Path) -> dict[str, Any] | None:
-    """A finished mesh's record, or None when it is absent, foreign or its files are missing."""
+#: Deepest JSON nesting a record may have (records are a few levels deep).
+_MAX_RECORD_DEPTH = 16
+_TIMING_KEYS = ("load_s", "curvature_s", "curvature_cached", "raster_s", "shade_s", "encode_s", "total_s")
+
+
+def _depth(obj: Any, limit: int) -> bool:
+    """Whether ``obj`` nests at most ``limit`` levels (iterative: no recursion on hostile input)."""
+    stack = [(obj, 0)]
+    while stack:
+        o, d = stack.pop()
+        if d > limit:
+            return False
+        if isinstance(o, dict):
+            stack.extend((v, d + 1) for v in o.values())
+        elif isinstance(o, list):
+            stack.extend((v, d + 1) for v in o)
+    return True
+
+
+def _inside(out: Path, rel: Any) -> bool:
+    """Whether ``rel`` is a relative path that stays inside ``out``."""
+    if not isinstance(rel, str) or not rel or os.path.isabs(rel) or "\0" in rel:
+        return False
+    parts = Path(rel).parts
+    return ".." not in parts
+
+
+def _valid_record(rec: Any, out: Path) -> bool:
+    """Whether ``rec`` has the shape this version writes (every field the resume and manifest read)."""
+    if not isinstance(rec, dict) or rec.get("schema") != SCHEMA or not isinstance(rec.get("id"), str):
+        return False
+    mesh = rec.get("mesh")
+    if not isinstance(mesh, dict) or not isinstance(mesh.get("path"), str):
+        return False
+    if rec.get("status") == "failed":
+        err = rec.get("error")
+        return isinstance(err, dict) and isinstance(err.get("type"), str) and isinstance(err.get("message"), str)
+    if rec.get("status") != "ok":
+        return False
+    items, t = rec.get("items"), rec.get("timings")
+    if not isinstance(items, list) or not items or not isinstance(t, dict) or "version" not in rec:
+        return False
+    if not all(k in t for k in _TIMING_KEYS) or not isinstance(t["shade_s"], dict):
+        return False
+    for item in items:
+        if not isinstance(item, dict):
+            return False
+        view, images, gb = item.get("view"), item.get("images"), item.get("gbuffer")
+        if isinstance(view, bool) or not isinstance(view, int) or not 0 <= view < 10**6:
+            return False
+        if not isinstance(images, dict) or not all(_inside(out, v) for v in images.values()):
+            return False
+        if gb is not None and not _inside(out, gb):
+            return False
+    return True
+
+
+def _read_record(path: Path, out: Path) -> dict[str, Any] | None | bool:
+    """A finished mesh's record; None when absent or its files are missing; False when malformed."""
     try:
-        rec = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
     except (OSError, ValueError):
-        return None
-    if not isinstance(rec, dict) or rec.get("schema") != SCHEMA:
-        return None
-    if rec.get("status") == "ok":
-        for item in rec.get("items", []):
-            names = list(item.get("images", {}).values()) + ([item["gbuffer"]] if item.get("gbuffer") else [])
+        return False
+    try:
+        rec = json.loads(text)
+    except (ValueError, RecursionError):
+        return False
+    if not _depth(rec, _MAX_RECORD_DEPTH) or not _valid_record(rec, out):
+        return False
+    if rec["status"] == "ok":
+        for item in rec["items"]:
+            names = list(item["images"].values()) + ([item["gbuffer"]] if item.get("gbuffer") else [])
             if not all((out / n).is_file() for n in names):
                 return None
     return rec
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 of a file's bytes (read in 1 MiB blocks): what a resume compares."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def _run_lock(out: Path) -> Iterator[None]:
+    """Hold ``OUT/batch.lock`` for the run; a second run into OUT is refused while it is held."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        yield
+        return
+    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            raise ParameterError(
+                f"-o {out}: another batch (pid {holder}) is writing into this folder; wait for it to end "
+                "or use another -o") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # the kernel releases the lock (also when the process is killed)
+
+
+def _planned_inputs(out: Path, tasks: Sequence[MeshTask], extend: bool, overwrite: bool) -> list[dict[str, str]]:
+    """The inputs ``batch.json`` records after this run; refuses another set of meshes unless extending."""
+    now = [{"path": t.path, "id": t.id} for t in tasks]
+    if overwrite:
+        return now
+    old: list[dict[str, str]] | None = None
+    try:
+        saved = json.loads((out / SETTINGS).read_text(encoding="utf-8"))
+        got = saved.get("inputs") if isinstance(saved, dict) else None
+        if isinstance(got, list) and all(isinstance(e, dict) and isinstance(e.get("path"), str)
+                                         and isinstance(e.get("id"), str) for e in got):
+            old = [{"path": e["path"], "id": e["id"]} for e in got]
+    except (OSError, ValueError, RecursionError):
+        pass
+    if old is None:  # a batch of an earlier version: its inputs are those its records name
+        old = []
+        for p in sorted((out / RECORDS).glob("*.json")) if (out / RECORDS).is_dir() else []:
+            rec = _read_record(p, out)
+            if isinstance(rec, dict):
+                old.append({"path": rec["mesh"]["path"], "id": rec["id"]})
+    if not old:
+        return now
+    have = {e["path"] for e in old}
+    given = {e["path"] for e in now}
+    if have == given:
+        return old
+    added, missing = sorted(given - have), sorted(have - given)
+    if extend:
+        return old + [e for e in now if e["path"] not in have]
+    what = []
+    if added:
+        what.append(f"{len(added)} mesh{'es' if len(added) > 1 else ''} it does not hold (e.g. {added[0]})")
+    if missing:
+        what.append(f"not {len(missing)} of its mesh{'es' if len(missing) > 1 else ''} (e.g. {missing[0]})")
+    raise ParameterError(
+        f"-o {out}: the folder holds a batch of other inputs: these inputs name {' and '.join(what)}; "
+        "pass --extend to add them to it, --overwrite to start again, or use another -o")
 
 
 def _manifest_lines(records: Iterable[dict[str, Any]]) -> Iterator[str]:
@@ -328,6 +482,8 @@ def run_batch(
     ray: bool = False,
     ray_address: str | None = None,
     overwrite: bool = False,
+    extend: bool = False,
+    retry_failed: bool = False,
     progress: str = "auto",
     stream: Any = None,
     manifest_every: float = 30.0,
@@ -344,6 +500,10 @@ def run_batch(
         ray: run the meshes as Ray tasks; ``ray_address`` joins a cluster
             (default: the running Ray, else a new local one).
         overwrite: redo everything (empties the batch's own folders first).
+        extend: add these inputs to the batch already in ``out`` (without it, a
+            run whose meshes differ from those ``out`` holds is refused).
+        retry_failed: render the meshes that failed last time again (a mesh whose
+            file changed is rendered again anyway).
         progress: ``"auto"`` (tqdm on a terminal, log lines otherwise),
             ``"bar"``, ``"log"`` or ``"none"``.
         stream: where progress goes (default ``sys.stderr``).
@@ -359,8 +519,9 @@ def run_batch(
 
     Raises:
         ParameterError: (before any work) no inputs, missing paths, a folder
-            without meshes, an unwritable ``out``, bad settings, or ``out``
-            holding a batch made with other settings.
+            without meshes, an unwritable ``out``, bad settings, ``out``
+            holding a batch made with other settings or other inputs (without
+            ``extend``), or another run writing into ``out``.
         MissingDependencyError: ``ray=True`` without Ray installed.
     """
     t_start = time.perf_counter()
@@ -378,8 +539,19 @@ def run_batch(
     if out.exists() and not out.is_dir():
         raise ParameterError(f"-o {out}: exists and is not a folder")
     _check_writable(out)
+    with _run_lock(out):
+        return _run_locked(cfg, tasks, out, workers=workers, ray=ray, ray_address=ray_address, overwrite=overwrite,
+                           extend=extend, retry_failed=retry_failed, progress=progress, stream=stream,
+                           manifest_every=manifest_every, on_result=on_result, t_start=t_start)
+
+
+def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, workers: int | None, ray: bool,
+                ray_address: str | None, overwrite: bool, extend: bool, retry_failed: bool, progress: str,
+                stream: Any, manifest_every: float, on_result: Callable[[dict[str, Any]], None] | None,
+                t_start: float) -> BatchSummary:
     settings = cfg.settings()
     _check_settings(out, settings, overwrite)
+    inputs = _planned_inputs(out, tasks, extend, overwrite)
     stream = sys.stderr if stream is None else stream
 
     if overwrite:
@@ -389,26 +561,54 @@ def run_batch(
     clean_temporaries(out)
     from .. import __version__
 
-    _write_json(out / SETTINGS, {"schema": SCHEMA, "version": __version__, "settings": settings})
+    _write_json(out / SETTINGS, {"schema": SCHEMA, "version": __version__, "settings": settings,
+                                 "inputs": inputs})
 
     n_views = len(cfg.cameras) if cfg.cameras is not None else cfg.views
     records: dict[str, dict[str, Any]] = {}
+    hashes: dict[str, str] = {}
+    malformed = changed = 0
     for t in tasks:
+        try:
+            hashes[t.id] = file_sha256(t.path)
+        except OSError:
+            hashes[t.id] = ""  # unreadable now: the worker says why
         rec = _read_record(out / RECORDS / f"{t.id}.json", out)
-        if rec is not None and rec.get("mesh", {}).get("path") == t.path:
-            records[t.id] = rec
+        if rec is False:
+            malformed += 1
+            continue
+        if rec is None or rec["mesh"]["path"] != t.path:
+            continue
+        stored = rec["mesh"].get("file_sha256")
+        if stored is not None and stored != hashes[t.id]:
+            changed += 1  # the mesh file was replaced since: its images are stale
+            continue
+        if retry_failed and rec["status"] != "ok":
+            continue
+        records[t.id] = rec
+    # Meshes of an extended batch that this run was not given stay in the manifest.
+    given = {t.id for t in tasks}
+    kept = [e for e in inputs if e["id"] not in given]
+    for e in kept:
+        rec = _read_record(out / RECORDS / f"{e['id']}.json", out)
+        if isinstance(rec, dict):
+            records[e["id"]] = rec
+    listed = [e["id"] for e in inputs]
     pending = [t for t in tasks if t.id not in records]
     summary = BatchSummary(meshes=len(tasks), items_total=len(tasks) * n_views,
+                           malformed=malformed, changed=changed,
                            skipped_meshes=len(records),
                            skipped_items=sum(len(r.get("items", [])) for r in records.values()),
                            backend="ray" if ray else "local",
                            workers=workers or (0 if ray else default_workers()),
                            manifest=str(out / MANIFEST))
-    summary.failed = [r for r in records.values() if r["status"] != "ok"]
+    summary.failed = [records[t.id] for t in tasks if t.id in records and records[t.id]["status"] != "ok"]
+    summary.skipped_meshes = sum(1 for t in tasks if t.id in records)
+    summary.skipped_items = sum(len(records[t.id].get("items", [])) for t in tasks if t.id in records)
     n_workers = workers or (None if ray else default_workers())
 
     def write_manifest() -> None:
-        lines = list(_manifest_lines(records[t.id] for t in tasks if t.id in records))
+        lines = list(_manifest_lines(records[i] for i in listed if i in records))
         with atomic_write(out / MANIFEST) as tmp:
             tmp.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
 
@@ -427,6 +627,8 @@ def run_batch(
                 for rel, data in files.items():
                     _write_bytes(out / rel, data)
                 res["schema"] = SCHEMA
+                if isinstance(res.get("mesh"), dict):
+                    res["mesh"]["file_sha256"] = hashes.get(res["id"], "")
                 _write_json(out / RECORDS / f"{res['id']}.json", res)
                 records[res["id"]] = res
                 ok = res["status"] == "ok"
