@@ -15,15 +15,24 @@ from .checks import (
     MAX_IMAGE_PIXELS, MAX_NUM_SCALES, check_image_pixels, check_input_file, check_int, check_output_path,
     check_positive, check_sigma_for_image, clean_pixels,
 )
-from .errors import ParameterError
+from .errors import MeshError, ParameterError
 from .gbuffer import GBuffer
+from .geometry.mesh import Mesh, load_mesh
 from .imageio import save_image
+from .styles.xtoon import TOON_PRESETS, load_toon
 
 # Most bytes a G-buffer file may unpack to (its arrays' total): a small .npz must not
 # inflate into many GB before anything is checked.
 MAX_GBUFFER_BYTES = 2 * 1024**3
 
 _GB_FIELDS = ("normal", "convexity", "depth", "position", "mask")
+
+#: Bounding-box diagonals the rasteriser resolves as they are (float32 GL buffers and
+#: depth): below (1e-6 renders a handful of pixels) or above, a render is made of the
+#: mesh rescaled to a unit diagonal, which its shading does not depend on (D is
+#: scale-free, curvedness is measured on screen); a G-buffer, whose depth and
+#: positions are in mesh units, is refused instead.
+RENDER_DIAGONAL = (1e-5, 1e12)
 
 
 def save_gbuffer(gb: GBuffer, path: str | Path) -> Path:
@@ -120,13 +129,32 @@ def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
     )
 
 
-def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
+def _mesh_in_range(path: Any, rescale: bool) -> Any:
+    """The mesh to rasterise: as loaded, rescaled to a unit diagonal, or a MeshError (see RENDER_DIAGONAL)."""
+    if path is None:
+        return None
+    mesh = load_mesh(path)
+    lo, hi = RENDER_DIAGONAL
+    d = mesh.diagonal
+    if lo <= d <= hi:
+        return mesh
+    if not rescale:
+        raise MeshError(
+            f"{path}: expected a mesh whose bounding-box diagonal is in [{lo:g}, {hi:g}] mesh units, got {d:.3g}: "
+            "its G-buffer (depth, positions, in mesh units) cannot be rasterised precisely; rescale the mesh"
+        )
+    rescaled = Mesh((mesh.vertices - mesh.center) / d, mesh.faces, name=mesh.name)
+    rescaled.repairs = getattr(mesh, "repairs", {})
+    return rescaled
+
+
+def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True) -> GBuffer:
     if getattr(args, "normal_map", None) or getattr(args, "depth", None):
         return _gbuffer_from_images(args)
     if getattr(args, "gbuffer", None):
         return load_gbuffer(args.gbuffer)
     return pipeline.rasterize(
-        args.mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
+        _mesh_in_range(args.mesh, rescale), args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
         samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"),
     )
 
@@ -156,9 +184,20 @@ def _check_render_args(args: argparse.Namespace) -> None:
         raise ParameterError(f"--light: expected finite angles AZ,EL in degrees, got {args.light}")
 
 
+def _toon(spec: Any) -> Any:
+    """``--toon``: a preset name, or an image file (read through the size-checked image reader)."""
+    if spec is None or spec in TOON_PRESETS:
+        return spec
+    p = Path(spec)
+    if p.suffix or p.exists():
+        return load_toon(p)
+    raise ParameterError(f"--toon: expected one of {', '.join(TOON_PRESETS)} or an image file, got {spec!r}")
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".png",), "-o/--output")
     _check_render_args(args)
+    args.toon = _toon(getattr(args, "toon", None))
     if args.style not in ("normals", "curvature"):
         # Build the shader once up front so a bad --arm, --toon, --contrast, ... fails before rasterising.
         pipeline.build_shader(
@@ -219,7 +258,7 @@ def cmd_arm(args: argparse.Namespace) -> int:
 def cmd_gbuffer(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".npz",), "-o/--output")
     _check_render_args(args)
-    gb = _gbuffer_for(args, args.scales)
+    gb = _gbuffer_for(args, args.scales, rescale=False)
     out = save_gbuffer(gb, args.output)
     print(out.resolve())
     return 0
