@@ -686,3 +686,83 @@ def test_batch_config_bounds_views_and_seeds() -> None:
     for kw in ({"views": 10**7}, {"seed": 2**64}, {"seed": -1}):
         with pytest.raises(ParameterError):
             BatchConfig(styles=("cel",), **kw).validate()
+
+
+# ---------------------------------------------------------------- 8. / 11. wrong results with exit 0
+@pytest.mark.gl
+def test_a_tiny_mesh_renders_and_its_gbuffer_is_refused(tmp_path: Path) -> None:
+    import numpy as np
+    import trimesh
+    from PIL import Image
+
+    m = trimesh.creation.icosphere(subdivisions=3)
+    p = tmp_path / "tiny.obj"
+    with open(p, "w") as f:
+        f.writelines("v %.17g %.17g %.17g\n" % tuple(v) for v in m.vertices * 1e-8)
+        f.writelines("f %d %d %d\n" % tuple(t) for t in m.faces + 1)
+    r = _cli("render", str(p), "--size", "48x48", "-o", str(tmp_path / "a.png"))
+    assert r.returncode == 0, r.stderr
+    a = np.asarray(Image.open(tmp_path / "a.png"))
+    assert (a != a[0, 0]).sum() > 300  # the sphere, not a blank image
+    r = _cli("gbuffer", str(p), "--size", "48x48", "-o", str(tmp_path / "a.npz"))
+    assert r.returncode == 2 and "diagonal" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.gl
+def test_toon_file_png_is_accepted(tmp_path: Path) -> None:
+    from torch_arelief.imageio import save_image
+    from torch_arelief.styles.xtoon import toon_texture
+
+    t = save_image(toon_texture("warm-cool"), tmp_path / "toon.png")
+    r = _cli("render", "--style", "xtoon", "--toon", str(t), "--size", "32x32", "-o", str(tmp_path / "a.png"))
+    assert r.returncode == 0, r.stderr
+    r = _cli("render", "--style", "xtoon", "--toon", str(_png(tmp_path / "b.png", 16000, 16000)),
+             "--size", "32x32", "-o", str(tmp_path / "b_out.png"))
+    assert r.returncode == 2 and "at most" in r.stderr and "Traceback" not in r.stderr
+    r = _cli("render", "--style", "xtoon", "--toon", "nope", "--size", "32x32", "-o", str(tmp_path / "c.png"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def _onnx_cel(tmp_path: Path):
+    pytest.importorskip("onnxruntime")
+    from torch_arelief.onnx import OnnxShader, export_onnx
+    from torch_arelief.pipeline import build_shader
+
+    shader = build_shader("cel")
+    return shader, OnnxShader(export_onnx(shader, tmp_path / "cel.onnx"))
+
+
+def test_onnx_shader_clamps_the_mask_as_torch(tmp_path: Path) -> None:
+    from torch_arelief.gbuffer import GBuffer
+
+    shader, ort = _onnx_cel(tmp_path)
+    n = torch.nn.functional.normalize(torch.randn(1, 3, 16, 16), dim=1)
+    n[:, 2] = n[:, 2].abs()
+    conv = torch.nn.functional.normalize(torch.randn(1, 2, 16, 16), dim=1)
+    for m in (5.0, -3.0, float("nan")):
+        mask = torch.ones(1, 1, 16, 16)
+        mask[..., :8, :] = m
+        gb = GBuffer(normal=n, convexity=conv, depth=torch.ones(1, 1, 16, 16), position=torch.zeros(1, 3, 16, 16),
+                     mask=mask)
+        want = shader(gb)
+        got = ort(gb)
+        assert float(got.min()) >= 0 and float(got.max()) <= 1
+        torch.testing.assert_close(got, want, atol=2e-3, rtol=0)
+
+
+def test_onnx_shader_zero_size_and_expanded_inputs_get_typed_errors(tmp_path: Path) -> None:
+    from torch_arelief.errors import ShapeError
+
+    _, ort = _onnx_cel(tmp_path)
+
+    def feed(b: int, h: int, w: int, expand: bool = False) -> dict:
+        def t(c: int) -> torch.Tensor:
+            return torch.zeros(1, c, 1, 1).expand(b, c, h, w) if expand else torch.zeros(b, c, h, w)
+        return {k: t(c) for k, c in (("normal", 3), ("convexity", 2), ("mask", 1)) if k in ort.inputs}
+
+    with pytest.raises(ShapeError, match="non-empty"):
+        ort(**feed(0, 8, 8))
+    with pytest.raises(ShapeError, match="non-empty"):
+        ort(**feed(1, 0, 8))
+    with pytest.raises(ShapeError, match="at most"):
+        ort(**feed(2000, 512, 512, expand=True))

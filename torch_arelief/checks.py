@@ -320,3 +320,21 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
     if not _stat.S_ISREG(st.st_mode):
         raise error(f"{p}: not a regular file, expected a {what}")
     return p
+
+
+#: Most pixels a batch may hold in total (``B * H * W``): the layers keep a few tens of
+#: float32 channels per pixel alive, so 2^28 pixels is already tens of GB. An ``expand()``-ed
+#: input (no memory of its own) must get this error up front, not an allocator failure later.
+MAX_BATCH_PIXELS = 2**28
+
+
+def check_batch_pixels(batch: int, height: int, width: int, name: str = "input") -> None:
+    """A batch of ``batch`` images ``height x width``: non-empty, at most :data:`MAX_BATCH_PIXELS` pixels."""
+    if batch < 1 or height < 1 or width < 1:
+        raise ShapeError(f"{name}: expected a non-empty batch (B, C, H, W) with B, H, W >= 1, "
+                         f"got B={batch}, H={height}, W={width}")
+    if batch * height * width > MAX_BATCH_PIXELS:
+        raise ShapeError(
+            f"{name}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), got {batch}x{height}x{width} = "
+            f"{batch * height * width}; split the batch"
+        )

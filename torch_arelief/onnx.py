@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from .atomic import atomic_write
-from .checks import check_input_file, check_not_meta, require
+from .checks import check_batch_pixels, check_input_file, check_not_meta, require
 from .errors import (AReliefError, DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError,
                      ShapeError)
 from .gbuffer import GBuffer
@@ -490,8 +490,17 @@ class OnnxShader:
                     feed[name] = gbuffer.extras[name]
         feed.update(arrays)
         checked = _validate_feed(feed, self.inputs, self._types)
+        if "mask" in checked:
+            checked["mask"] = _clean_mask(checked["mask"])
         out = self.session.run(None, checked)[0]
         return torch.from_numpy(out) if self.output == "torch" else out
+
+
+def _clean_mask(mask: np.ndarray) -> np.ndarray:
+    """The torch layers' non-finite policy for coverage (``checks.clean_mask``): NaN/inf -> 0, clamped to [0, 1]."""
+    if mask.size and np.all(mask >= 0) and np.all(mask <= 1):  # False for NaN
+        return mask
+    return np.clip(np.where(np.isfinite(mask), mask, 0.0), 0.0, 1.0).astype(mask.dtype)
 
 
 def _check_model(path: Path, metadata: Mapping[str, str], style: str | None) -> None:
@@ -533,6 +542,10 @@ def _validate_input(name: str, value: Any, shape: Sequence[Any], kind: str = "te
     for w, got in zip(shape, value.shape):
         if isinstance(w, int) and w != got:
             raise ShapeError(f"{name}: expected shape {tuple(shape)}, got {value.shape}")
+    if value.ndim == 4:
+        # Before the copy below: an expand()-ed input holds no memory until it is made contiguous,
+        # and onnxruntime's own errors on empty inputs are not typed.
+        check_batch_pixels(value.shape[0], value.shape[2], value.shape[3], name)
     return np.ascontiguousarray(value)
 
 
