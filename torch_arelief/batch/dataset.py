@@ -31,7 +31,20 @@ def read_manifest(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
                 recs.append(json.loads(line))
             except json.JSONDecodeError as exc:
                 raise ParameterError(f"{path}:{n}: not a JSON line ({exc.msg})") from None
+            except RecursionError:
+                raise ParameterError(f"{path}:{n}: the JSON line nests too deep to be a manifest record") from None
     return recs
+
+
+def _confined(root: Path, rel: Any, where: str) -> Path:
+    """``root / rel``, refused unless ``rel`` is a relative path that stays inside ``root`` (links resolved)."""
+    if not isinstance(rel, str) or not rel or os.path.isabs(rel) or "\0" in rel:
+        raise ParameterError(f"{where}: expected a path relative to the batch folder, got {rel!r}")
+    p = root / rel
+    base = root.resolve()
+    if ".." in Path(rel).parts or not p.resolve().is_relative_to(base):
+        raise ParameterError(f"{where}: the path {rel!r} leads outside the batch folder {root}; refused")
+    return p
 
 
 class BatchDataset(torch.utils.data.Dataset):
@@ -81,8 +94,17 @@ class BatchDataset(torch.utils.data.Dataset):
     ) -> None:
         self.root = Path(root)
         recs = read_manifest(self.root)
-        self.records: list[dict[str, Any]] = [r for r in recs if r.get("kind") == "item"]
-        self.failures: list[dict[str, Any]] = [r for r in recs if r.get("kind") == "failure"]
+        self.records: list[dict[str, Any]] = [r for r in recs if isinstance(r, dict) and r.get("kind") == "item"]
+        self.failures: list[dict[str, Any]] = [r for r in recs if isinstance(r, dict) and r.get("kind") == "failure"]
+        for r in self.records:  # every path the items name stays inside root: checked once, before any read
+            where = f"{self.root / 'manifest.jsonl'}: item {r.get('id')!r}"
+            images = r.get("images")
+            if not isinstance(images, dict):
+                raise ParameterError(f"{where}: expected an 'images' object, got {type(images).__name__}")
+            for rel in images.values():
+                _confined(self.root, rel, where)
+            if r.get("gbuffer"):
+                _confined(self.root, r["gbuffer"], where)
         rendered = list(self.records[0]["images"]) if self.records else []
         try:  # the order the batch was asked for (the manifest's keys are sorted)
             asked = json.loads((self.root / "batch.json").read_text(encoding="utf-8"))["settings"]["styles"]
@@ -117,7 +139,7 @@ class BatchDataset(torch.utils.data.Dataset):
         cam = rec["camera"]
         sample: dict[str, Any] = {
             "index": index % len(self), "id": rec["id"], "mesh": rec["mesh"]["path"],
-            "images": {s: load_image(self.root / rec["images"][s]) for s in self.styles},
+            "images": {s: load_image(_confined(self.root, rec["images"][s], rec["id"])) for s in self.styles},
             "light": torch.tensor(rec["light"]["direction"], dtype=torch.float32),
             "eye": torch.tensor(cam["eye"], dtype=torch.float32),
             "target": torch.tensor(cam["target"], dtype=torch.float32),
@@ -127,7 +149,7 @@ class BatchDataset(torch.utils.data.Dataset):
         if self.gbuffer:
             import numpy as np
 
-            with np.load(self.root / rec["gbuffer"]) as z:
+            with np.load(_confined(self.root, rec["gbuffer"], rec["id"]), allow_pickle=False) as z:
                 sample["gbuffer"] = {(k[len("extra_"):] if k.startswith("extra_") else k):
                                      torch.from_numpy(np.ascontiguousarray(z[k][0])) for k in z.files}
         return self.transform(sample) if self.transform is not None else sample
