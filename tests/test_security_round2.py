@@ -766,3 +766,103 @@ def test_onnx_shader_zero_size_and_expanded_inputs_get_typed_errors(tmp_path: Pa
         ort(**feed(1, 0, 8))
     with pytest.raises(ShapeError, match="at most"):
         ort(**feed(2000, 512, 512, expand=True))
+
+
+# ---------------------------------------------------------------- 14. BatchDataset stays inside OUT
+@pytest.mark.parametrize("rel", ["../../outside/secret.png", "/etc/hostname", "images/../../x.png", "link/s.png"])
+def test_batch_dataset_confines_paths_to_out(tmp_path: Path, rel: str) -> None:
+    import json
+
+    from torch_arelief.batch.dataset import BatchDataset
+    from torch_arelief.errors import ParameterError
+    from torch_arelief.imageio import save_image
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    save_image(torch.zeros(3, 4, 4), outside / "secret.png")
+    out = tmp_path / "a" / "out"
+    out.mkdir(parents=True)
+    (out / "link").symlink_to(outside)
+    (out / "s.png").write_bytes((outside / "secret.png").read_bytes())
+    line = {"kind": "item", "id": "m/v000", "images": {"cel": rel}, "camera": {}, "light": {}, "mesh": {}}
+    (out / "manifest.jsonl").write_text(json.dumps(line) + "\n")
+    with pytest.raises(ParameterError, match="outside|relative"):
+        BatchDataset(out)
+
+
+def test_batch_dataset_deep_manifest_line_is_a_typed_error(tmp_path: Path) -> None:
+    from torch_arelief.batch.dataset import read_manifest
+    from torch_arelief.errors import ParameterError
+
+    (tmp_path / "manifest.jsonl").write_text("[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ParameterError, match="deep"):
+        read_manifest(tmp_path)
+
+
+# ---------------------------------------------------------------- 9. / 10. / 15. CLI arguments before work
+@pytest.mark.parametrize("kind", ["object", "text", "npz", "strings", "nan"])
+def test_view_matrix_odd_inputs_are_one_line_errors(tmp_path: Path, kind: str) -> None:
+    import numpy as np
+
+    from torch_arelief.imageio import save_image
+
+    nmap = save_image(torch.full((3, 8, 8), 0.5), tmp_path / "n.png")
+    if kind == "object":
+        p = tmp_path / "m.npy"
+        np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    elif kind == "text":
+        p = tmp_path / "m.txt"
+        p.write_text("hello world\n")
+    elif kind == "npz":
+        p = tmp_path / "m.npz"
+        np.savez(p, a=np.eye(4))
+    elif kind == "strings":
+        p = tmp_path / "m.npy"
+        np.save(p, np.array(["a"] * 16))
+    else:
+        p = tmp_path / "m.npy"
+        np.save(p, np.full((4, 4), np.nan))
+    r = _cli("render", "--normal-map", str(nmap), "--normal-space", "world", "--view-matrix", str(p),
+             "-o", str(tmp_path / "o.png"))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--view-matrix" in r.stderr, r.stderr
+
+
+def test_fit_arm_checks_outputs_and_arm_size_before_work(tmp_path: Path) -> None:
+    from torch_arelief.imageio import save_image
+
+    t = save_image(torch.full((3, 16, 16), 0.5), tmp_path / "t.png")
+    for extra in (["-o", str(tmp_path / "a.txt")], ["-o", str(tmp_path / "a.png"), "--coverage", "c.txt"],
+                  ["-o", str(tmp_path / "a.png"), "--arm-size", "1000000"]):
+        r = _cli("fit-arm", "/no/such/mesh.obj", "--target", str(t), *extra)
+        # the output names and bounds are refused before the (missing) mesh is even looked at
+        assert r.returncode == 2 and "mesh.obj" not in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
+    assert not (tmp_path / "a.png").exists()
+
+
+def test_batch_cameras_nested_deep_is_a_typed_error(tmp_path: Path) -> None:
+    p = tmp_path / "cams.json"
+    p.write_text("[" * 100_000 + "]" * 100_000)
+    r = _cli("batch", str(tmp_path), "-o", str(tmp_path / "out"), "--cameras", str(p))
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "deep" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("device", ["bogus:7", "cuda:99"])
+def test_device_is_checked(device: str) -> None:
+    from torch_arelief.animation.render import Animator
+    from torch_arelief.checks import check_device
+    from torch_arelief.errors import DeviceError
+
+    with pytest.raises(DeviceError):
+        check_device(device)
+    with pytest.raises(DeviceError):
+        Animator("cel", 16, device=device)
+    assert check_device("cpu").type == "cpu"
+
+
+def test_animate_device_is_refused_or_honoured(tmp_path: Path) -> None:
+    r = _cli("animate", "/work/shared/meshes/spot.obj", "--turntable", "30", "--frames", "2",
+             "--device", "bogus:7", "-o", str(tmp_path / "a.gif"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "--device" in r.stderr, r.stderr

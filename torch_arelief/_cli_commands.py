@@ -105,13 +105,30 @@ def _view_matrix(text: str | None) -> Any:
     if text is None:
         return None
     if Path(text).is_file():
-        return np.load(text) if text.endswith(".npy") else np.loadtxt(text)
-    try:
-        vals = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise ParameterError(f"--view-matrix: expected a .npy file or 16 numbers, got {text!r}") from None
+        if Path(text).stat().st_size > 1 << 20:  # 16 numbers take a few hundred bytes
+            raise ParameterError(f"--view-matrix: {text}: expected a small file of 16 numbers, got "
+                                 f"{Path(text).stat().st_size} bytes")
+        try:
+            if text.lower().endswith(".npy"):
+                a = np.load(text, allow_pickle=False)  # an object array would run a pickle: refused
+            else:
+                a = np.loadtxt(text, dtype=np.float64, ndmin=1, encoding="utf-8")
+        except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
+            raise ParameterError(f"--view-matrix: {text}: expected a .npy array or a text file of 16 numbers "
+                                 f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        if not isinstance(a, np.ndarray) or a.dtype.kind not in "iuf":
+            got = type(a).__name__ if not isinstance(a, np.ndarray) else f"an array of dtype {a.dtype}"
+            raise ParameterError(f"--view-matrix: {text}: expected 16 numbers (4x4), got {got}")
+        vals = [float(v) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+    else:
+        try:
+            vals = [float(v) for v in text.replace(",", " ").split()]
+        except ValueError:
+            raise ParameterError(f"--view-matrix: expected a .npy file or 16 numbers, got {text!r}") from None
     if len(vals) != 16:
         raise ParameterError(f"--view-matrix: expected 16 numbers (4x4, row-major), got {len(vals)}")
+    if not all(np.isfinite(vals)):
+        raise ParameterError(f"--view-matrix: expected 16 finite numbers, got {vals}")
     return np.asarray(vals).reshape(4, 4)
 
 

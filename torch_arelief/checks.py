@@ -338,3 +338,31 @@ def check_batch_pixels(batch: int, height: int, width: int, name: str = "input")
             f"{name}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), got {batch}x{height}x{width} = "
             f"{batch * height * width}; split the batch"
         )
+
+
+def check_device(device: Any, name: str = "device") -> torch.device:
+    """A device this process can use: parsed (``"cpu"``, ``"cuda:0"``), present, index in range.
+
+    Raises:
+        DeviceError: an unknown device type, ``cuda`` without a CUDA build or GPU, an index
+            past the devices present.
+    """
+    if isinstance(device, bool) or not isinstance(device, (str, torch.device)):
+        raise DTypeError(f"{name}: expected a device name such as 'cpu' or 'cuda:0', got {type(device).__name__}")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError) as exc:
+        raise DeviceError(f"{name}: expected a device such as 'cpu' or 'cuda:0', got {device!r} ({exc})") from None
+    if dev.type == "cpu":
+        return dev
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise DeviceError(f"{name}: expected an available device, got {device!r}: this torch "
+                              f"({torch.__version__}) sees no CUDA GPU")
+        if dev.index is not None and dev.index >= n:
+            raise DeviceError(f"{name}: expected a CUDA index below {n}, got {device!r}")
+        return dev
+    if dev.type == "mps" and torch.backends.mps.is_available():
+        return dev
+    raise DeviceError(f"{name}: expected 'cpu' or an available 'cuda[:N]', got {device!r}")

@@ -112,7 +112,7 @@ def _sequence(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..checks import check_int, check_positive
+    from ..checks import check_device, check_int, check_positive
     from ..errors import ParameterError
     from ..render.camera import Light
     from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
@@ -123,6 +123,13 @@ def run(args: argparse.Namespace) -> int:
     if args.samples not in (0, 1) and int(args.samples ** 0.5) ** 2 != args.samples:
         raise ParameterError(f"--samples: expected 0, 1 or a square number, got {args.samples}")
     path, kind = check_output(args.output)          # before any work: a typed error, not a late crash
+    if args.device is not None:
+        dev = check_device(args.device, "--device")
+        if dev.type != "cpu" and args.blend is None:
+            # A static mesh's curvature is computed once, on the CPU (libigl / the quadric fit):
+            # --device would be ignored, so it is refused rather than silently dropped.
+            raise ParameterError(f"--device {args.device}: only a --blend sequence's per-frame curvature runs on "
+                                 "a device; --turntable and --zoom compute it once on the CPU")
     seq = _sequence(args)
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,

@@ -15,7 +15,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 
-from ..checks import check_int, check_positive
+from ..checks import check_device, check_int, check_positive
 from ..errors import DTypeError, ParameterError, ShapeError
 from .sequence import MeshSequence
 
@@ -112,7 +112,7 @@ class Animator:
         if smoothing is not None:
             self.curvature_kwargs["smoothing"] = smoothing
         if device is not None:
-            self.curvature_kwargs["device"] = device
+            self.curvature_kwargs["device"] = str(check_device(device, "device"))
         if compile:
             self.curvature_kwargs["compile"] = True
         if static_backend not in ("libigl", "quadric"):

@@ -217,6 +217,10 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
     return specs
 
 
+#: Largest camera file read (a camera is ~200 bytes; MAX_VIEWS of them fit many times over).
+MAX_CAMERA_FILE_BYTES = 16 * 2**20
+
+
 def load_camera_file(path: str | Path) -> list[ViewSpec]:
     """Read a JSON camera file (see :func:`parse_cameras`).
 
@@ -227,6 +231,8 @@ def load_camera_file(path: str | Path) -> list[ViewSpec]:
     p = Path(path)
     if not p.is_file():
         raise ParameterError(f"--cameras {p}: no such file")
+    if p.stat().st_size > MAX_CAMERA_FILE_BYTES:
+        raise ParameterError(f"--cameras {p}: expected at most {MAX_CAMERA_FILE_BYTES} bytes, got {p.stat().st_size}")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -236,6 +242,8 @@ def load_camera_file(path: str | Path) -> list[ViewSpec]:
     except json.JSONDecodeError as exc:
         raise ParameterError(f"--cameras {p}: not valid JSON: {exc.msg} at line {exc.lineno}, "
                              f"column {exc.colno}") from None
+    except RecursionError:  # a camera is two levels deep; 100k nested brackets are not a camera file
+        raise ParameterError(f"--cameras {p}: the JSON nests too deep (expected a list of camera objects)") from None
     return parse_cameras(data, f"--cameras {p}")
 
 

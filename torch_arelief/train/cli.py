@@ -50,10 +50,22 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import pipeline
     from .._cli_commands import load_gbuffer
+    from ..checks import MAX_ARM_SIZE, check_int, check_output_path
     from ..errors import ParameterError
     from ..imageio import load_image, save_image
     from .fit import fit_arm
 
+    # Every name and bound before the first picture is read or the first step is taken.
+    check_output_path(args.output, (".png",), "-o/--output")
+    if args.coverage:
+        check_output_path(args.coverage, (".png",), "--coverage")
+        if Path(args.coverage).resolve() == Path(args.output).resolve():
+            raise ParameterError(f"--coverage: expected another file than -o/--output, got {args.coverage!r} twice")
+    for name, path in (("-o/--output", args.output), ("--coverage", args.coverage)):
+        if path and not Path(path).resolve().parent.is_dir():
+            raise ParameterError(f"{name}: the folder {Path(path).parent} does not exist")
+    check_int(args.arm_size, "--arm-size", 2, MAX_ARM_SIZE)
+    check_int(args.steps, "--steps", 1, 10**6)
     if len(args.inputs) != len(args.target):
         raise ParameterError(
             f"--target: expected one picture per input ({len(args.inputs)}), got {len(args.target)}"
