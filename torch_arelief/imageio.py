@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import struct
 import warnings
 from pathlib import Path
 from typing import Any, Iterator
@@ -64,16 +65,19 @@ def open_image(path: str | os.PathLike[str], *, what: str = "image file", error:
             im = Image.open(p)
         except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
             raise error(f"{p}: expected an image of at most {max_pixels} pixels, got more ({exc})") from None
-        except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, struct.error) as exc:
             raise error(f"{p}: not a readable image ({type(exc).__name__}: {exc})") from None
         with im:
             w, h = im.size
             check_image_size(w, h, str(p), max_side=max_side, max_pixels=max_pixels, error=error)
             try:
                 yield im
+            except AReliefError:
+                raise
             except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
                 raise error(f"{p}: expected an image of at most {max_pixels} pixels, got more ({exc})") from None
-            except (UnidentifiedImageError, OSError, SyntaxError, EOFError) as exc:
+            except (UnidentifiedImageError, OSError, SyntaxError, EOFError, ValueError, struct.error) as exc:
+                # a corrupt body: PIL's decoders raise any of these
                 raise error(f"{p}: not a readable image ({type(exc).__name__}: {exc})") from None
 
 
