@@ -866,3 +866,10 @@ def test_animate_device_is_refused_or_honoured(tmp_path: Path) -> None:
     r = _cli("animate", "/work/shared/meshes/spot.obj", "--turntable", "30", "--frames", "2",
              "--device", "bogus:7", "-o", str(tmp_path / "a.gif"))
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--device" in r.stderr, r.stderr
+
+
+def test_studio_arm_bomb_on_the_command_line_is_one_line(tmp_path: Path) -> None:
+    pytest.importorskip("uvicorn")
+    bomb = _png(tmp_path / "bomb.png", 16000, 16000)
+    r = _cli("studio", "--arm", str(bomb), "--port", "0")
+    assert r.returncode == 2 and "at most" in r.stderr and "Traceback" not in r.stderr, r.stderr
