@@ -15,11 +15,20 @@ from .checks import (
     MAX_NUM_SCALES, check_image_pixels, check_int, check_output_path, check_positive,
     check_samples, check_sigma_for_image,
 )
-from .errors import ParameterError
+from .errors import MeshError, ParameterError
 from .gbuffer import GBuffer
+from .geometry.mesh import Mesh, load_mesh
 from .geometry.smoothing import DEFAULT_NUM_SCALES
 from .imageio import save_image
 from .styles.registry import STYLES
+from .styles.xtoon import TOON_PRESETS, load_toon
+
+#: Bounding-box diagonals the rasteriser resolves as they are (float32 GL buffers and
+#: depth): below (1e-6 renders a handful of pixels) or above, a render is made of the
+#: mesh rescaled to a unit diagonal, which its shading does not depend on (D is
+#: scale-free, curvedness is measured on screen); a G-buffer, whose depth and
+#: positions are in mesh units, is refused instead.
+RENDER_DIAGONAL = (1e-5, 1e12)
 
 
 def _light(args: argparse.Namespace) -> Any:
@@ -34,13 +43,30 @@ def _view_matrix(text: str | None) -> Any:
     if text is None:
         return None
     if Path(text).is_file():
-        return np.load(text) if text.endswith(".npy") else np.loadtxt(text)
-    try:
-        vals = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise ParameterError(f"--view-matrix: expected a .npy file or 16 numbers, got {text!r}") from None
+        if Path(text).stat().st_size > 1 << 20:  # 16 numbers take a few hundred bytes
+            raise ParameterError(f"--view-matrix: {text}: expected a small file of 16 numbers, got "
+                                 f"{Path(text).stat().st_size} bytes")
+        try:
+            if text.lower().endswith(".npy"):
+                a = np.load(text, allow_pickle=False)  # an object array would run a pickle: refused
+            else:
+                a = np.loadtxt(text, dtype=np.float64, ndmin=1, encoding="utf-8")
+        except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
+            raise ParameterError(f"--view-matrix: {text}: expected a .npy array or a text file of 16 numbers "
+                                 f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        if not isinstance(a, np.ndarray) or a.dtype.kind not in "iuf":
+            got = type(a).__name__ if not isinstance(a, np.ndarray) else f"an array of dtype {a.dtype}"
+            raise ParameterError(f"--view-matrix: {text}: expected 16 numbers (4x4), got {got}")
+        vals = [float(v) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+    else:
+        try:
+            vals = [float(v) for v in text.replace(",", " ").split()]
+        except ValueError:
+            raise ParameterError(f"--view-matrix: expected a .npy file or 16 numbers, got {text!r}") from None
     if len(vals) != 16:
         raise ParameterError(f"--view-matrix: expected 16 numbers (4x4, row-major), got {len(vals)}")
+    if not all(np.isfinite(vals)):
+        raise ParameterError(f"--view-matrix: expected 16 finite numbers, got {vals}")
     return np.asarray(vals).reshape(4, 4)
 
 
@@ -58,13 +84,32 @@ def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
     )
 
 
-def _gbuffer_for(args: argparse.Namespace, num_scales: int | None) -> GBuffer:
+def _mesh_in_range(path: Any, rescale: bool) -> Any:
+    """The mesh to rasterise: as loaded, rescaled to a unit diagonal, or a MeshError (see RENDER_DIAGONAL)."""
+    if path is None:
+        return None
+    mesh = load_mesh(path)
+    lo, hi = RENDER_DIAGONAL
+    d = mesh.diagonal
+    if lo <= d <= hi:
+        return mesh
+    if not rescale:
+        raise MeshError(
+            f"{path}: expected a mesh whose bounding-box diagonal is in [{lo:g}, {hi:g}] mesh units, got {d:.3g}: "
+            "its G-buffer (depth, positions, in mesh units) cannot be rasterised precisely; rescale the mesh"
+        )
+    rescaled = Mesh((mesh.vertices - mesh.center) / d, mesh.faces, name=mesh.name)
+    rescaled.repairs = getattr(mesh, "repairs", {})
+    return rescaled
+
+
+def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True) -> GBuffer:
     if getattr(args, "normal_map", None) or getattr(args, "depth", None):
         return _gbuffer_from_images(args)
     if getattr(args, "gbuffer", None):
         return GBuffer.load(args.gbuffer)
     return pipeline.rasterize(
-        args.mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
+        _mesh_in_range(args.mesh, rescale), args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
         samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"),
     )
 
@@ -90,9 +135,20 @@ def _check_render_args(args: argparse.Namespace) -> None:
         raise ParameterError(f"--light: expected finite angles AZ,EL in degrees, got {args.light}")
 
 
+def _toon(spec: Any) -> Any:
+    """``--toon``: a preset name, or an image file (read through the size-checked image reader)."""
+    if spec is None or spec in TOON_PRESETS:
+        return spec
+    p = Path(spec)
+    if p.suffix or p.exists():
+        return load_toon(p)
+    raise ParameterError(f"--toon: expected one of {', '.join(TOON_PRESETS)} or an image file, got {spec!r}")
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".png",), "-o/--output")
     _check_render_args(args)
+    args.toon = _toon(getattr(args, "toon", None))
     spec = STYLES.get(args.style)  # None: a G-buffer view (pipeline.VIEWS)
     if spec is not None:
         # Build the shader once up front so a bad --arm, --toon, --contrast, ... fails before rasterising.
@@ -151,7 +207,7 @@ def cmd_arm(args: argparse.Namespace) -> int:
 def cmd_gbuffer(args: argparse.Namespace) -> int:
     check_output_path(args.output, (".npz",), "-o/--output")
     _check_render_args(args)
-    gb = _gbuffer_for(args, args.scales)
+    gb = _gbuffer_for(args, args.scales, rescale=False)
     out = gb.save(args.output)
     print(out.resolve())
     return 0

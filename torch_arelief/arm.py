@@ -34,6 +34,7 @@ from .checks import (
     MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
     check_tensor, check_unit_values, clean_values, full_precision, tracing,
 )
+from .atomic import atomic_write
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
 from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
 from .imageio import load_image
@@ -467,7 +468,8 @@ class ARM(nn.Module):
         """
 
         p = Path(path)
-        tex = load_image(p).to(device=device, dtype=dtype)
+        # The size is checked from the PNG header before decoding: a small file may claim 16000^2 texels.
+        tex = load_image(p, max_side=MAX_ARM_SIZE).to(device=device, dtype=dtype)
         if tex.shape[1] < 2 or tex.shape[2] < 2:
             raise ARMError(f"{p}: expected an image of at least 2x2 pixels, got {tex.shape[2]}x{tex.shape[1]}")
         return cls(tex, learnable=learnable)
@@ -484,7 +486,8 @@ class ARM(nn.Module):
         arr = (self.texture.detach().float().clamp(0, 1) * 255.0).round().to(torch.uint8).cpu()
         arr = arr.permute(1, 2, 0).numpy()
         mode = {1: "L", 3: "RGB", 4: "RGBA"}[arr.shape[2]]
-        Image.fromarray(arr[..., 0] if mode == "L" else arr, mode=mode).save(p, format="PNG")
+        with atomic_write(p) as tmp:  # the old file or the whole new one, never a truncated PNG
+            Image.fromarray(arr[..., 0] if mode == "L" else arr, mode=mode).save(tmp, format="PNG")
         return p
 
     # -------------------------------------------------------------- properties

@@ -566,3 +566,47 @@ def check_samples(samples: Any, name: str = "samples") -> int:
             f"{name}: expected 1 (no supersampling) or a square number of sub-samples per pixel "
             f"({squares}), got {n}{hint}")
     return s
+#: Most pixels a batch may hold in total (``B * H * W``): the layers keep a few tens of
+#: float32 channels per pixel alive, so 2^28 pixels is already tens of GB. An ``expand()``-ed
+#: input (no memory of its own) must get this error up front, not an allocator failure later.
+MAX_BATCH_PIXELS = 2**28
+
+
+def check_batch_pixels(batch: int, height: int, width: int, name: str = "input") -> None:
+    """A batch of ``batch`` images ``height x width``: non-empty, at most :data:`MAX_BATCH_PIXELS` pixels."""
+    if batch < 1 or height < 1 or width < 1:
+        raise ShapeError(f"{name}: expected a non-empty batch (B, C, H, W) with B, H, W >= 1, "
+                         f"got B={batch}, H={height}, W={width}")
+    if batch * height * width > MAX_BATCH_PIXELS:
+        raise ShapeError(
+            f"{name}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), got {batch}x{height}x{width} = "
+            f"{batch * height * width}; split the batch"
+        )
+
+
+def check_device(device: Any, name: str = "device") -> torch.device:
+    """A device this process can use: parsed (``"cpu"``, ``"cuda:0"``), present, index in range.
+
+    Raises:
+        DeviceError: an unknown device type, ``cuda`` without a CUDA build or GPU, an index
+            past the devices present.
+    """
+    if isinstance(device, bool) or not isinstance(device, (str, torch.device)):
+        raise DTypeError(f"{name}: expected a device name such as 'cpu' or 'cuda:0', got {type(device).__name__}")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError) as exc:
+        raise DeviceError(f"{name}: expected a device such as 'cpu' or 'cuda:0', got {device!r} ({exc})") from None
+    if dev.type == "cpu":
+        return dev
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise DeviceError(f"{name}: expected an available device, got {device!r}: this torch "
+                              f"({torch.__version__}) sees no CUDA GPU")
+        if dev.index is not None and dev.index >= n:
+            raise DeviceError(f"{name}: expected a CUDA index below {n}, got {device!r}")
+        return dev
+    if dev.type == "mps" and torch.backends.mps.is_available():
+        return dev
+    raise DeviceError(f"{name}: expected 'cpu' or an available 'cuda[:N]', got {device!r}")

@@ -8,7 +8,7 @@ from typing import Any
 from .. import defaults
 from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
 from ..styles.registry import style_names
-from ..checks import check_int, check_positive, check_samples
+from ..checks import check_device, check_int, check_positive, check_samples
 from ..errors import ParameterError
 from ..geometry.mesh import load_mesh
 from ..render.camera import Light
@@ -126,6 +126,13 @@ def run(args: argparse.Namespace) -> int:
     check_positive(args.fps, "--fps")
     check_samples(args.samples, "--samples")
     path, kind = check_output(args.output)          # before any work: a typed error, not a late crash
+    if args.device is not None:
+        dev = check_device(args.device, "--device")
+        if dev.type != "cpu" and args.blend is None:
+            # A static mesh's curvature is computed once, on the CPU (libigl / the quadric fit):
+            # --device would be ignored, so it is refused rather than silently dropped.
+            raise ParameterError(f"--device {args.device}: only a --blend sequence's per-frame curvature runs on "
+                                 "a device; --turntable and --zoom compute it once on the CPU")
     seq = _sequence(args)
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,

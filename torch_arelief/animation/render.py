@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .. import defaults
-from ..checks import check_int, check_positive, check_samples
+from ..checks import check_device, check_int, check_positive, check_samples
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..geometry.curvature import METHODS, principal_curvatures
 from ..render.rasterizer import GLRasterizer
@@ -121,7 +121,7 @@ class Animator:
         if smoothing is not None:
             self.curvature_kwargs["smoothing"] = smoothing
         if device is not None:
-            self.curvature_kwargs["device"] = device
+            self.curvature_kwargs["device"] = str(check_device(device, "device"))
         if compile:
             self.curvature_kwargs["compile"] = True
         if static_method not in METHODS:
