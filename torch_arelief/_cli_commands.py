@@ -7,19 +7,32 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import kornia
 import numpy as np
 import torch
 
 from . import pipeline
+from ._version import __version__
+from .arm import ARM, PRESETS
 from .checks import (
-    MAX_NUM_SCALES, check_image_pixels, check_int, check_output_path, check_positive,
-    check_samples, check_sigma_for_image,
+    MAX_NUM_SCALES,
+    check_image_pixels,
+    check_int,
+    check_output_path,
+    check_positive,
+    check_samples,
+    check_sigma_for_image,
 )
 from .errors import MeshError, ParameterError
 from .gbuffer import GBuffer
 from .geometry.mesh import Mesh, load_mesh
 from .geometry.smoothing import DEFAULT_NUM_SCALES
+from .image import Intrinsics
 from .imageio import save_image
+from .onnx import OnnxShader, check_opset, export_onnx
+from .relief import DEFAULT_SIGMA, auto_scale
+from .render.camera import Light
+from .render.context import create_context
 from .styles.registry import STYLES
 from .styles.xtoon import TOON_PRESETS, load_toon
 
@@ -34,7 +47,6 @@ RENDER_DIAGONAL = (1e-5, 1e12)
 def _light(args: argparse.Namespace) -> Any:
     if args.light is None:
         return None
-    from .render.camera import Light
 
     return Light.from_angles(*args.light)
 
@@ -72,7 +84,6 @@ def _view_matrix(text: str | None) -> Any:
 
 def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
     """``--normal-map`` / ``--depth``: a G-buffer from image files (no mesh, no GL)."""
-    from .image import Intrinsics
 
     if args.mesh or args.gbuffer:
         raise ParameterError("--normal-map/--depth replace the mesh: give either a mesh (or --gbuffer) or image files")
@@ -171,7 +182,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         scale = args.scale
         if scale is None and (args.mesh or args.gbuffer or getattr(args, "normal_map", None) or getattr(args, "depth", None)):
             # Real meshes vary widely in detail: fit L0 to this view (once, not per frame).
-            from .relief import DEFAULT_SIGMA, auto_scale
 
             scale = auto_scale(gb.normal, gb.mask, args.sigma or DEFAULT_SIGMA)
         shader = pipeline.build_shader(
@@ -180,7 +190,6 @@ def cmd_render(args: argparse.Namespace) -> int:
             temperature=args.temperature, source=source,
         )
         if args.runtime == "onnxruntime":
-            from .onnx import OnnxShader, export_onnx
 
             with tempfile.TemporaryDirectory() as tmp:
                 path = export_onnx(shader, Path(tmp) / f"{args.style}.onnx")
@@ -194,7 +203,6 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_arm(args: argparse.Namespace) -> int:
-    from .arm import ARM, PRESETS
 
     if args.preset not in PRESETS:
         raise ParameterError(f"preset: expected one of {', '.join(PRESETS)}, got {args.preset!r}")
@@ -214,7 +222,6 @@ def cmd_gbuffer(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from .onnx import check_opset, export_onnx
 
     check_opset(args.opset)
     styles = tuple(STYLES) if not args.styles else tuple(s.strip() for s in args.styles.split(","))
@@ -236,16 +243,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    import kornia
-
-    import torch_arelief
-
-    print(f"torch_arelief {torch_arelief.__version__}")
+    print(f"torch_arelief {__version__}")
     print(f"torch {torch.__version__} (threads: {torch.get_num_threads()}, cuda: {torch.cuda.is_available()})")
     print(f"kornia {kornia.__version__}")
     try:
-        from .render.context import create_context
-
         ctx = create_context()
         print(f"OpenGL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']})")
         ctx.release()

@@ -30,14 +30,24 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .checks import (
-    MAX_ARM_SIZE, check_float, check_not_meta, check_output_path, check_positive, check_range, check_shape,
-    check_tensor, check_unit_values, clean_values, full_precision, tracing,
-)
 from .atomic import atomic_write
+from .checks import (
+    MAX_ARM_SIZE,
+    check_float,
+    check_not_meta,
+    check_output_path,
+    check_positive,
+    check_range,
+    check_shape,
+    check_tensor,
+    check_unit_values,
+    clean_values,
+    full_precision,
+    tracing,
+)
 from .errors import ARMError, DeviceError, DTypeError, ParameterError, ShapeError
-from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
 from .imageio import load_image
+from .relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief
 
 __all__ = [
     "ARM",

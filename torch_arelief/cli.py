@@ -20,7 +20,15 @@ import sys
 from typing import Any, Sequence
 
 from . import _cli_commands, defaults
-from .cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size, up_axis
+from .cli_types import (
+    LIGHT_HELP,
+    PITCH_HELP,
+    SAMPLES_HELP,
+    background_type,
+    floats,
+    image_size,
+    up_axis,
+)
 from .errors import AReliefError
 from .styles.registry import style_names
 

@@ -24,7 +24,13 @@ import torch
 from PIL import Image, UnidentifiedImageError
 
 from .atomic import atomic_write
-from .checks import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, check_input_file, check_output_path, check_tensor
+from .checks import (
+    MAX_IMAGE_PIXELS,
+    MAX_IMAGE_SIDE,
+    check_input_file,
+    check_output_path,
+    check_tensor,
+)
 from .errors import AReliefError, ARMError, ParameterError, ShapeError
 
 __all__ = ["save_image", "load_image", "to_uint8", "open_image", "check_image_size"]

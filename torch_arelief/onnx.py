@@ -34,10 +34,19 @@ import torch
 from torch import nn
 
 from . import _onnx_graph
+from ._version import __version__
 from .atomic import atomic_write
 from .checks import check_batch_pixels, check_input_file, require
-from .errors import (AReliefError, DeviceError, DTypeError, ExportError, ModelMismatchError, ParameterError,
-                     ProviderError, ShapeError)
+from .errors import (
+    AReliefError,
+    DeviceError,
+    DTypeError,
+    ExportError,
+    ModelMismatchError,
+    ParameterError,
+    ProviderError,
+    ShapeError,
+)
 from .gbuffer import GBuffer
 from .image.option import ImageConvexityModel
 from .relief import ApparentRelief, Curvedness
@@ -321,7 +330,7 @@ def _export(
     props = {
         "torch_arelief.style": _style_name(module),
         "torch_arelief.params": json.dumps(style_params, sort_keys=True),
-        "torch_arelief.version": __import__("torch_arelief").__version__,
+        "torch_arelief.version": __version__,
         "torch_arelief.contract": str(CONTRACT),
         "torch_arelief.graph": kind,
         "torch_arelief.conventions": _CONVENTIONS,
@@ -525,7 +534,7 @@ def _check_model(path: Path, metadata: Mapping[str, str], style: str | None) -> 
     contract = metadata.get("torch_arelief.contract", "1")
     if contract != str(CONTRACT):
         raise ModelMismatchError(
-            f"{path}: expected graph contract {CONTRACT} (torch_arelief {__import__('torch_arelief').__version__}), "
+            f"{path}: expected graph contract {CONTRACT} (torch_arelief {__version__}), "
             f"got contract {contract!r} (exported by torch_arelief {metadata.get('torch_arelief.version', '?')}); "
             "re-export it with this version"
         )

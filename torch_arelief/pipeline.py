@@ -11,12 +11,11 @@ import torch
 from torch import nn
 
 from . import defaults
+from .arm import ARM
 from .checks import MAX_NUM_SCALES, check_int, check_samples
+from .compose import composite
 from .errors import ParameterError
 from .gbuffer import GBuffer
-from .arm import ARM
-from .styles.base import as_arm
-from .styles.registry import STYLES, style_names, style_spec
 from .geometry.curvature import principal_curvatures
 from .geometry.mesh import Mesh, load_mesh
 from .geometry.scene import builtin_scene
@@ -24,7 +23,8 @@ from .geometry.smoothing import smoothed_normals
 from .render.camera import Camera
 from .render.rasterizer import _check_size
 from .render.rasterizer import rasterize as render_rasterize
-from .compose import composite
+from .styles.base import as_arm
+from .styles.registry import STYLES, style_names, style_spec
 
 __all__ = [
     "SHADING_STYLES",

@@ -6,12 +6,19 @@ import sys
 from typing import Any
 
 from .. import defaults
-from ..cli_types import LIGHT_HELP, PITCH_HELP, SAMPLES_HELP, background_type, floats, image_size
-from ..styles.registry import style_names
 from ..checks import check_device, check_int, check_positive, check_samples
+from ..cli_types import (
+    LIGHT_HELP,
+    PITCH_HELP,
+    SAMPLES_HELP,
+    background_type,
+    floats,
+    image_size,
+)
 from ..errors import ParameterError
 from ..geometry.mesh import load_mesh
 from ..render.camera import Light
+from ..styles.registry import style_names
 from .render import DEFAULT_PITCH, Animator, turntable_cameras, zoom_cameras
 from .sequence import MeshSequence, keyframe_weights
 from .video import VideoWriter, check_output

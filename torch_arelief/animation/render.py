@@ -19,13 +19,12 @@ from .. import defaults
 from ..checks import check_device, check_int, check_positive, check_samples
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..geometry.curvature import METHODS, principal_curvatures
-from ..render.rasterizer import GLRasterizer
-from .sequence import MeshSequence
 from ..geometry.mesh import Mesh
-from ..pipeline import SHADING_STYLES
-from ..pipeline import build_shader
+from ..pipeline import SHADING_STYLES, build_shader
 from ..relief import DEFAULT_SIGMA, auto_scale
 from ..render.camera import Camera
+from ..render.rasterizer import GLRasterizer
+from .sequence import MeshSequence
 
 __all__ = ["Animator", "turntable_cameras", "zoom_cameras", "DEFAULT_PITCH"]
 

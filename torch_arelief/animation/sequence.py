@@ -19,8 +19,7 @@ import torch
 from ..checks import check_int
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
 from ..geometry.dynamic_curvature import CurvatureOperator
-from ..geometry.mesh import Mesh
-from ..geometry.mesh import _read
+from ..geometry.mesh import Mesh, _read
 
 __all__ = ["MeshSequence", "keyframe_weights"]
 

@@ -7,7 +7,9 @@ from typing import Any
 from .. import defaults
 from ..cli_types import SAMPLES_HELP, background_type, image_size
 from ..styles.registry import style_names
-from .config import DEFAULT_STYLES
+from .config import DEFAULT_STYLES, BatchConfig, parse_arms
+from .runner import run_batch
+from .views import load_camera_file
 
 __all__ = ["add_parser", "run"]
 
@@ -76,9 +78,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .config import BatchConfig, parse_arms
-    from .runner import run_batch
-    from .views import load_camera_file
 
     styles = tuple(s.strip() for s in args.styles.split(",") if s.strip())
     cfg = BatchConfig(

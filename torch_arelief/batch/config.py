@@ -9,6 +9,9 @@ from typing import Any, Sequence
 from .. import defaults
 from ..checks import check_samples
 from ..errors import ParameterError
+from ..geometry.smoothing import DEFAULT_NUM_SCALES
+from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
+from ..render.rasterizer import _check_size
 from ..styles.registry import STYLES
 from .views import ViewSampler, ViewSpec, specs_to_json
 
@@ -69,8 +72,6 @@ class BatchConfig:
         Raises:
             ParameterError, ARMError: the first bad setting, naming it.
         """
-        from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
-        from ..render.rasterizer import _check_size
 
         if not self.styles:
             raise ParameterError("--styles: expected at least one style, got none")
@@ -113,7 +114,6 @@ class BatchConfig:
         return self
 
     def arm_for(self, style: str) -> str | None:
-        from ..pipeline import DEFAULT_ARMS
 
         return dict(self.arms).get(style, DEFAULT_ARMS.get(style))
 
@@ -122,7 +122,6 @@ class BatchConfig:
         """Smoothed-normal scales to rasterise (only when the exaggerated style is rendered)."""
         if "exaggerated" not in self.styles:
             return None
-        from ..geometry.smoothing import DEFAULT_NUM_SCALES
 
         return self.num_scales if self.num_scales is not None else DEFAULT_NUM_SCALES
 

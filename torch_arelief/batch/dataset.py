@@ -9,6 +9,7 @@ from typing import Any, Callable, Sequence
 import torch
 
 from ..errors import ParameterError
+from ..imageio import load_image
 
 __all__ = ["BatchDataset", "read_manifest"]
 
@@ -131,7 +132,6 @@ class BatchDataset(torch.utils.data.Dataset):
         return len(self.records)
 
     def __getitem__(self, index: int) -> Any:
-        from ..imageio import load_image
 
         if not -len(self) <= index < len(self):
             raise IndexError(f"BatchDataset: index {index} out of range for {len(self)} items")

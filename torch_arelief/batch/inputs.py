@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from ..checks import require
 from ..errors import ParameterError
 from ..geometry.mesh import ARCHIVE_SUFFIXES
 
@@ -21,7 +22,6 @@ _NOT_MESHES = {"xyz", "dxf", "stl_ascii"}
 
 def mesh_extensions() -> tuple[str, ...]:
     """The file name endings a folder search picks up: every triangle format ``load_mesh`` reads."""
-    from ..checks import require
 
     trimesh = require("trimesh", "mesh", "arelief batch")
     # Archives (zip, bz2, tar.gz) are refused by load_mesh: their unpacked size is unbounded.

@@ -38,10 +38,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from .. import __version__
 from ..atomic import atomic_write, clean_temporaries
+from ..checks import require
 from ..errors import ParameterError
 from .config import BatchConfig
 from .inputs import MeshTask, discover_meshes
+from .worker import init_worker, render_task
 
 __all__ = ["run_batch", "BatchSummary", "MANIFEST", "SETTINGS", "LOCK", "default_workers", "file_sha256"]
 
@@ -361,7 +364,6 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    from .worker import init_worker, render_task
 
     # 'spawn', never 'fork': a child forked from a process holding a GL context
     # (a notebook that rendered, a test) hangs in the driver.
@@ -417,7 +419,6 @@ def _crash(task: MeshTask, exc: BaseException) -> dict[str, Any]:
 def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | None,
                  address: str | None, used: dict[str, int]) -> Iterator[dict[str, Any]]:
     """Results of Ray tasks (one CPU each), at most ``workers`` in flight."""
-    from ..checks import require
 
     ray = require("ray", "ray", "arelief batch --ray")
     started = False
@@ -430,8 +431,6 @@ def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | Non
         ray.init(**kw)
         started = True
     try:
-        from .worker import render_task
-
         remote = ray.remote(num_cpus=1, max_retries=1)(render_task)
         if not workers:
             workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -532,7 +531,6 @@ def run_batch(
     if progress not in ("auto", "bar", "log", "none"):
         raise ParameterError(f"progress: expected auto, bar, log or none, got {progress!r}")
     if ray:
-        from ..checks import require
 
         require("ray", "ray", "arelief batch --ray")
     tasks = discover_meshes(inputs, exclude=out)
@@ -559,7 +557,6 @@ def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, worke
             shutil.rmtree(out / name, ignore_errors=True)
         (out / MANIFEST).unlink(missing_ok=True)
     clean_temporaries(out)
-    from .. import __version__
 
     _write_json(out / SETTINGS, {"schema": SCHEMA, "version": __version__, "settings": settings,
                                  "inputs": inputs})

@@ -23,6 +23,7 @@ import numpy as np
 
 from .. import defaults
 from ..errors import ParameterError
+from ..render.camera import Camera, Light
 
 __all__ = ["ViewSpec", "ViewSampler", "load_camera_file", "parse_cameras"]
 
@@ -57,7 +58,6 @@ class ViewSpec:
 
     def camera(self, mesh: Any, size: tuple[int, int], projection: str = "perspective") -> Any:
         """The :class:`~torch_arelief.Camera` of this view for ``mesh`` and an image of ``size = (H, W)``."""
-        from ..render.camera import Camera
 
         if self.absolute is not None:
             return Camera.look_at(**dict(self.absolute))
@@ -77,7 +77,6 @@ class ViewSpec:
         return dataclasses.replace(cam, **kw)
 
     def light_object(self) -> Any:
-        from ..render.camera import Light
 
         return Light.from_angles(*self.light)
 
@@ -196,7 +195,6 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
                 kw["ortho_height"] = _number(entry["ortho_height"], f"{where}.ortho_height", positive=True)
             if "projection" in entry:
                 kw["projection"] = entry["projection"]
-            from ..render.camera import Camera
 
             try:  # validate now, before any work starts
                 Camera.look_at(**kw)

@@ -21,8 +21,16 @@ import time
 import traceback
 from typing import Any
 
-from ..styles.registry import STYLES
+from .._version import __version__
+from ..errors import AReliefError
+from ..geometry.cache import cached_principal_curvatures
+from ..geometry.mesh import load_mesh
+from ..geometry.smoothing import smoothed_normals
+from ..imageio import to_uint8
+from ..pipeline import build_shader, load_arm
+from ..relief import DEFAULT_SIGMA, auto_scale
 from ..render.rasterizer import GLRasterizer
+from ..styles.registry import STYLES
 from .config import BatchConfig
 from .inputs import MeshTask
 
@@ -91,7 +99,6 @@ def _rasterizer(cfg: BatchConfig) -> Any:
 
 
 def _arm(spec: str | None) -> Any:
-    from ..pipeline import load_arm
 
     if spec not in _STATE["arms"]:
         _STATE["arms"][spec] = load_arm(spec)
@@ -102,7 +109,6 @@ def png_bytes(image: Any) -> bytes:
     """A ``(1, C, H, W)`` image in [0, 1] as PNG bytes, quantised exactly as ``save_image``."""
     from PIL import Image
 
-    from ..imageio import to_uint8
 
     buf = io.BytesIO()
     Image.fromarray(to_uint8(image)).save(buf, format="PNG")
@@ -117,7 +123,6 @@ def gbuffer_bytes(gb: Any) -> bytes:
 
 
 def _failure(task: MeshTask, exc: BaseException, stage: str, t0: float) -> dict[str, Any]:
-    from ..errors import AReliefError
 
     msg = str(exc).strip() or type(exc).__name__
     rec: dict[str, Any] = {
@@ -143,10 +148,6 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
     """
     import torch
 
-    from ..geometry.cache import cached_principal_curvatures
-    from ..geometry.mesh import load_mesh
-    from ..pipeline import build_shader
-    from ..relief import DEFAULT_SIGMA, auto_scale
 
     init_worker(cfg.threads)
     t0 = time.perf_counter()
@@ -165,8 +166,6 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         attributes = None
         scales = cfg.exaggerated_scales
         if scales is not None:
-            from ..geometry.smoothing import smoothed_normals
-
             attributes = {"smoothed_normals": smoothed_normals(mesh, scales)}
         gbs = []
         for c0 in range(0, len(cameras), cfg.chunk):
@@ -226,7 +225,6 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         "raster_s": t_raster - t_curv, "shade_s": shade_s, "encode_s": encode_s, "total_s": t_end - t0,
         "views": n,
     }
-    from .. import __version__
 
     return {
         "status": "ok", "id": task.id, "worker": _worker_name(), "version": __version__,

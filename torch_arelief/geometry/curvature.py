@@ -28,7 +28,12 @@ import torch
 from ..checks import check_int, check_positive, require
 from ..convexity import planar_ramp
 from ..errors import DTypeError, MeshError, ParameterError, ShapeError
-from .dynamic_curvature import DEFAULT_RINGS, DEFAULT_SMOOTHING, CurvatureOperator, TorchCurvatures
+from .dynamic_curvature import (
+    DEFAULT_RINGS,
+    DEFAULT_SMOOTHING,
+    CurvatureOperator,
+    TorchCurvatures,
+)
 from .mesh import Mesh
 
 __all__ = [

@@ -29,8 +29,15 @@ import numpy as np
 import torch
 
 from ..checks import (
-    MAX_NUM_SCALES, check_float, check_int, check_not_meta, check_positive, check_same_device, check_shape,
-    check_sigma_for_image, clean_pixels,
+    MAX_NUM_SCALES,
+    check_float,
+    check_int,
+    check_not_meta,
+    check_positive,
+    check_same_device,
+    check_shape,
+    check_sigma_for_image,
+    clean_pixels,
 )
 from ..errors import DTypeError, MeshError, ParameterError
 from ..relief import DEFAULT_TRUNCATE, gaussian_kernels1d

@@ -62,17 +62,27 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from ..checks import check_float, check_positive, check_range, check_same_device, check_shape, check_tensor, tracing
+from ..checks import (
+    check_float,
+    check_positive,
+    check_range,
+    check_same_device,
+    check_shape,
+    check_tensor,
+    tracing,
+)
 from ..convexity import planar_ramp
 from ..errors import MissingDependencyError, ParameterError
 from ..filters import gaussian_kernels1d
+from ._fast import (
+    NUMBA_AVAILABLE,
+    core_fast,
+    fast_applicable,
+    occlusion_band_fast,
+    smooth_normals_fast,
+)
 from .intrinsics import CameraLike, Intrinsics, as_intrinsics
-from ._fast import NUMBA_AVAILABLE, fast_applicable
-from ._fast import core_fast
-from ._fast import occlusion_band_fast
-from ._fast import smooth_normals_fast
-from .quadric import check_radius
-from .quadric import quadric_core
+from .quadric import check_radius, quadric_core
 
 __all__ = [
     "image_curvatures",

@@ -24,10 +24,9 @@ from typing import Any
 
 import torch
 
-from ..checks import check_positive, check_shape, check_tensor
+from ..checks import check_int, check_positive, check_shape, check_tensor
 from ..errors import ParameterError
 from .intrinsics import CameraLike, as_intrinsics
-from ..checks import check_int
 
 __all__ = ["footprint_sigma", "mean_edge_length", "ring_radius", "DEFAULT_FOOTPRINT_FACTOR", "DEFAULT_RINGS",
            "MIN_FOOTPRINT_SIGMA"]

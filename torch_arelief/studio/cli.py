@@ -6,8 +6,10 @@ import sys
 from typing import Any
 
 from .. import defaults
+from ..checks import require
 from ..cli_types import image_size
 from ..styles.registry import STYLES
+from .server import StudioServer, StudioState, is_loopback
 
 __all__ = ["add_parser", "run"]
 
@@ -41,11 +43,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..checks import require
 
     require("starlette", "studio", "arelief studio")
     require("uvicorn", "studio", "arelief studio")
-    from .server import StudioServer, StudioState, is_loopback
 
     if not 0 <= args.port <= 65535:
         print(f"arelief studio: error: --port: expected 0..65535, got {args.port}", file=sys.stderr)

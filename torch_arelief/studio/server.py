@@ -45,13 +45,31 @@ from pathlib import Path
 from typing import Any, AsyncIterator, Awaitable, Callable
 from urllib.parse import parse_qs
 
+from ..arm import ARM, PRESETS
 from ..checks import require
 from ..errors import AReliefError
+from ..onnx import export_onnx as _export
+from ..pipeline import DEFAULT_ARMS, build_shader, load_arm
+from ..render.camera import Light
 from ..styles.registry import STYLES
+from ..styles.xtoon import TOON_PRESETS, toon_texture
 from .views import (
-    MAX_ARM_SIZE, MAX_UPLOAD_BYTES, MAX_VIEW_SIZE, STUDIO_STYLES, MeshLibrary, RequestError, View, ViewParams,
-    style_info, view_defaults,
-    ViewRenderer, decode_texture, encode_texture, error_message, pack_view, unframe,
+    MAX_ARM_SIZE,
+    MAX_UPLOAD_BYTES,
+    MAX_VIEW_SIZE,
+    STUDIO_STYLES,
+    MeshLibrary,
+    RequestError,
+    View,
+    ViewParams,
+    ViewRenderer,
+    decode_texture,
+    encode_texture,
+    error_message,
+    pack_view,
+    style_info,
+    unframe,
+    view_defaults,
 )
 
 __all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS",
@@ -104,7 +122,6 @@ class StudioState:
         style: str = "cel",
         size: tuple[int, int] = (512, 512),
     ) -> None:
-        from ..pipeline import DEFAULT_ARMS, load_arm
 
         if style not in STUDIO_STYLES:
             raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
@@ -242,10 +259,6 @@ def _preset_size(text: Any) -> int:
 
 def _style_module(header: dict[str, Any], arm: Any) -> Any:
     """The torch module of the page's current style and controls (for the ONNX export)."""
-    from ..arm import ARM
-    from ..pipeline import build_shader
-    from ..render.camera import Light
-    from ..styles.xtoon import TOON_PRESETS
 
     style = header.get("style")
     if style not in STUDIO_STYLES:
@@ -377,8 +390,6 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     from starlette.routing import Mount, Route
     from starlette.staticfiles import StaticFiles
 
-    from ..arm import ARM, PRESETS
-    from ..styles.xtoon import TOON_PRESETS, toon_texture
 
     worker = _Worker()
 
@@ -398,7 +409,6 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
 
     @_endpoint
     async def config(request: Any) -> Any:
-        from ..pipeline import DEFAULT_ARMS
 
         h, w = state.size
         names = await offload(state.library.names)  # a large --meshes folder takes seconds to list
@@ -494,7 +504,6 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
         module = _style_module(header, tex)
 
         def work() -> bytes:
-            from ..onnx import export_onnx as _export
 
             with state.export_lock, tempfile.TemporaryDirectory() as tmp:
                 path = _export(module, Path(tmp) / "style.onnx", arm_input=False)

@@ -35,11 +35,20 @@ import torch
 from .. import defaults
 from ..errors import AReliefError, ParameterError, RequestError
 from ..geometry.curvature import principal_curvatures
+from ..geometry.mesh import load_mesh
+from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import view_camera
 from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
+from ..render.context import create_context
+from ..render.rasterizer import GLRasterizer
 from ..styles.base import light_tensor
-from ..styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_terms, scale_weights
+from ..styles.exaggerated import (
+    DEFAULT_CONTRAST,
+    DEFAULT_LAMBDA,
+    exaggerated_terms,
+    scale_weights,
+)
 from ..styles.registry import STYLES
 
 __all__ = [
@@ -218,11 +227,9 @@ class MeshLibrary:
                 self._cache.move_to_end(key)
                 return self._cache[key]
         if path is None:
-            from ..geometry.scene import builtin_scene
 
             mesh = builtin_scene()
         else:
-            from ..geometry.mesh import load_mesh
 
             mesh = load_mesh(path)
         with self._lock:
@@ -339,8 +346,6 @@ class ViewRenderer:
 
     # The methods below run in the worker thread only.
     def _raster(self, h: int, w: int) -> Any:
-        from ..render.context import create_context
-        from ..render.rasterizer import GLRasterizer
 
         if self._ctx is None:
             self._ctx = create_context()

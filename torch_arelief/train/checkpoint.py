@@ -27,6 +27,7 @@ from typing import Any, Mapping
 
 import torch
 
+from .._version import __version__
 from ..atomic import atomic_write
 from ..errors import CheckpointError
 
@@ -37,9 +38,7 @@ FORMAT = 1
 
 
 def _version() -> str:
-    import torch_arelief
-
-    return str(torch_arelief.__version__)
+    return __version__
 
 
 def _canonical(config: Mapping[str, Any]) -> str:

@@ -19,10 +19,10 @@ from .. import defaults, pipeline
 from ..checks import MAX_ARM_SIZE, check_int, check_output_path
 from ..cli_types import LIGHT_HELP, PITCH_HELP
 from ..errors import ParameterError
-from ..styles.registry import style_names
 from ..gbuffer import GBuffer
 from ..imageio import load_image, save_image
 from ..render.camera import Light
+from ..styles.registry import style_names
 from .fit import fit_arm
 
 __all__ = ["add_parser", "run"]

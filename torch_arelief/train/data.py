@@ -38,19 +38,17 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from .. import defaults
-from ..checks import check_int, check_samples
-from ..errors import DTypeError, ParameterError
-from ..gbuffer import GBuffer
-from ..geometry.curvature import principal_curvatures
-from ..render.rasterizer import GLRasterizer
 from ..batch.dataset import BatchDataset
-from ..errors import ShapeError
+from ..checks import check_int, check_samples
+from ..errors import DTypeError, ParameterError, ShapeError
+from ..gbuffer import GBuffer
 from ..geometry.cache import cached_principal_curvatures
+from ..geometry.curvature import principal_curvatures
 from ..geometry.mesh import Mesh, load_mesh
 from ..geometry.scene import builtin_scene
 from ..relief import auto_scale
 from ..render.camera import Camera
-from ..render.rasterizer import _check_size
+from ..render.rasterizer import GLRasterizer, _check_size
 from .distributed import check_global_batch
 
 __all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",

@@ -31,13 +31,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..checks import check_int, check_positive
 from ..atomic import atomic_write
+from ..checks import check_int, check_positive
 from ..errors import ParameterError
 from .checkpoint import load_checkpoint, save_checkpoint
-from .data import StepBatchSampler, _Endless, worker_init_fn
+from .data import StepBatchSampler, _Endless, item_seed, worker_init_fn
 from .distributed import check_global_batch, world
-from .data import item_seed
 
 __all__ = ["train_model", "TrainResult", "AMP_DTYPES"]
 
