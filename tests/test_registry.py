@@ -155,3 +155,28 @@ def test_one_definition_of_each_check() -> None:
             assert "_MASS_EPS =" not in text and "MASS_EPS =" not in text, f
         if f.name != "gbuffer.py":
             assert "def _unpack(" not in text, f
+
+
+def test_the_edge_bounds_a_batch_before_any_copy() -> None:
+    """Issue 30 (item 8): an expand()-ed (2000, 3, 512, 512) input allocated until a raw RuntimeError."""
+    from torch_arelief import CelShading
+    from torch_arelief.errors import ShapeError
+
+    n = torch.zeros(1, 3, 512, 512).expand(2000, -1, -1, -1)
+    d = torch.zeros(1, 2, 512, 512).expand(2000, -1, -1, -1)
+    m = torch.ones(1, 1, 512, 512).expand(2000, -1, -1, -1)
+    with pytest.raises(ShapeError, match="split the batch"):
+        CelShading()(n, d, m)
+
+
+def test_presets_on_an_absent_device_are_typed_errors() -> None:
+    """Issue 30 (item 10): ARM.preset(device="cuda") and toon_texture(device="cuda") raised AssertionError."""
+    from torch_arelief.errors import DeviceError
+    from torch_arelief.styles.xtoon import toon_texture
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present: 'cuda' is a valid device here")
+    with pytest.raises(DeviceError, match="cuda"):
+        ARM.preset("relief", device="cuda")
+    with pytest.raises(DeviceError, match="cuda"):
+        toon_texture(device="cuda")

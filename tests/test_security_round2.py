@@ -874,3 +874,23 @@ def test_studio_arm_bomb_on_the_command_line_is_one_line(tmp_path: Path) -> None
     bomb = _png(tmp_path / "bomb.png", 16000, 16000)
     r = _cli("studio", "--arm", str(bomb), "--port", "0")
     assert r.returncode == 2 and "at most" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_renderable_is_the_one_rule_for_tiny_and_huge_meshes() -> None:
+    """The CLI, the studio and batch share geometry.mesh.renderable: rescaled for pictures, refused for G-buffers."""
+    import numpy as np
+
+    from torch_arelief.errors import MeshError
+    from torch_arelief.geometry.mesh import RENDER_DIAGONAL, Mesh, renderable
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    ok = Mesh(v, f, name="tetra")
+    assert renderable(ok) is ok
+    for factor in (1e-8, 1e14):
+        m = Mesh(v * factor, f, name="scaled")
+        assert not RENDER_DIAGONAL[0] <= m.diagonal <= RENDER_DIAGONAL[1]
+        r = renderable(m)
+        assert abs(r.diagonal - 1.0) < 1e-9 and np.allclose(r.center, 0.0)
+        with pytest.raises(MeshError, match="diagonal"):
+            renderable(m, rescale=False)

@@ -23,9 +23,9 @@ from .checks import (
     check_samples,
     check_sigma_for_image,
 )
-from .errors import MeshError, ParameterError
+from .errors import ParameterError
 from .gbuffer import GBuffer
-from .geometry.mesh import Mesh, load_mesh
+from .geometry.mesh import load_mesh, renderable
 from .geometry.smoothing import DEFAULT_NUM_SCALES
 from .image import Intrinsics
 from .imageio import save_image
@@ -35,13 +35,6 @@ from .render.camera import Light
 from .render.context import create_context
 from .styles.registry import STYLES
 from .styles.xtoon import TOON_PRESETS, load_toon
-
-#: Bounding-box diagonals the rasteriser resolves as they are (float32 GL buffers and
-#: depth): below (1e-6 renders a handful of pixels) or above, a render is made of the
-#: mesh rescaled to a unit diagonal, which its shading does not depend on (D is
-#: scale-free, curvedness is measured on screen); a G-buffer, whose depth and
-#: positions are in mesh units, is refused instead.
-RENDER_DIAGONAL = (1e-5, 1e12)
 
 
 def _light(args: argparse.Namespace) -> Any:
@@ -96,22 +89,8 @@ def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
 
 
 def _mesh_in_range(path: Any, rescale: bool) -> Any:
-    """The mesh to rasterise: as loaded, rescaled to a unit diagonal, or a MeshError (see RENDER_DIAGONAL)."""
-    if path is None:
-        return None
-    mesh = load_mesh(path)
-    lo, hi = RENDER_DIAGONAL
-    d = mesh.diagonal
-    if lo <= d <= hi:
-        return mesh
-    if not rescale:
-        raise MeshError(
-            f"{path}: expected a mesh whose bounding-box diagonal is in [{lo:g}, {hi:g}] mesh units, got {d:.3g}: "
-            "its G-buffer (depth, positions, in mesh units) cannot be rasterised precisely; rescale the mesh"
-        )
-    rescaled = Mesh((mesh.vertices - mesh.center) / d, mesh.faces, name=mesh.name)
-    rescaled.repairs = getattr(mesh, "repairs", {})
-    return rescaled
+    """The mesh to rasterise (:func:`~torch_arelief.geometry.mesh.renderable`), or ``None`` for the built-in scene."""
+    return None if path is None else renderable(load_mesh(path), rescale=rescale)
 
 
 def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True) -> GBuffer:

@@ -33,6 +33,7 @@ from torch import nn
 from .atomic import atomic_write
 from .checks import (
     MAX_ARM_SIZE,
+    check_device,
     check_float,
     check_not_meta,
     check_output_path,
@@ -435,6 +436,8 @@ class ARM(nn.Module):
         size = _check_size(size)
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise DTypeError(f"dtype: expected a floating torch.dtype, got {dtype!r}")
+        if device is not None:
+            device = check_device(device)  # 'cuda' without a GPU: a DeviceError, not torch's AssertionError
         coords = _texel_coords(size, size, device=device, dtype=torch.float64)
         tex = _preset_texture(name, coords).clamp(0.0, 1.0).to(dtype)
         return cls(tex, learnable=learnable)

@@ -396,6 +396,11 @@ def check_pixels(**tensors: Any) -> dict[str, Any]:
             raise DeviceError(f"{name} is on {t.device} but {first[0]} is on {first[1].device}; move them to one device")
         if t.device.type == "meta":
             check_not_meta(**{name: t})
+    if all(isinstance(binds.get(k), int) for k in ("B", "H", "W")):
+        # an expand()-ed (2000, 3, 512, 512) view costs nothing until the first op copies it
+        if binds["B"] * binds["H"] * binds["W"] > MAX_BATCH_PIXELS:
+            raise ShapeError(f"{next(iter(tensors))}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), "
+                             f"got {binds['B']}x{binds['H']}x{binds['W']}; split the batch")
     return binds
 
 

@@ -24,7 +24,7 @@ from typing import Any
 from .._version import __version__
 from ..errors import AReliefError
 from ..geometry.cache import cached_principal_curvatures
-from ..geometry.mesh import load_mesh
+from ..geometry.mesh import load_mesh, renderable
 from ..geometry.smoothing import smoothed_normals
 from ..imageio import to_uint8
 from ..pipeline import build_shader, load_arm
@@ -153,7 +153,8 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
     t0 = time.perf_counter()
     stage = "load"
     try:
-        mesh = load_mesh(task.path)
+        # pictures of a tiny or huge mesh are drawn rescaled; its G-buffers (in mesh units) are refused
+        mesh = renderable(load_mesh(task.path), rescale=not cfg.gbuffers)
         t_load = time.perf_counter()
         stage = "curvature"
         curvature, cache_hit = cached_principal_curvatures(mesh, cfg.cache_dir)

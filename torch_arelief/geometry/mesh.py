@@ -18,7 +18,15 @@ import numpy as np
 from ..checks import check_input_file, require
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Mesh", "load_mesh", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE", "ARCHIVE_SUFFIXES"]
+__all__ = ["Mesh", "load_mesh", "renderable", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE", "ARCHIVE_SUFFIXES",
+           "RENDER_DIAGONAL"]
+
+#: Bounding-box diagonals the rasteriser resolves as they are (float32 GL buffers and
+#: depth): below (1e-6 renders a handful of pixels) or above, a picture is made of the
+#: mesh rescaled to a unit diagonal, which its shading does not depend on (D is
+#: scale-free, curvedness is measured on screen); a G-buffer, whose depth and
+#: positions are in mesh units, is refused instead (:func:`renderable`).
+RENDER_DIAGONAL = (1e-5, 1e12)
 
 #: File name endings of compressed files and archives. trimesh would unpack them
 #: into memory with no bound on the unpacked size (a 785-byte file can hold 1 GiB),
@@ -508,3 +516,25 @@ def load_mesh(path: Any, *, merge_tolerance: float = DEFAULT_MERGE_TOLERANCE) ->
     mesh = Mesh(v2, f2, name=name)
     mesh.repairs = repairs
     return mesh
+
+
+def renderable(mesh: Mesh, *, rescale: bool = True) -> Mesh:
+    """``mesh`` as the rasteriser can draw it: as it is when its bounding-box diagonal is within
+    :data:`RENDER_DIAGONAL`, else rescaled to a unit diagonal about its centre (``rescale=True``:
+    for pictures, whose shading is scale-free), or a :class:`~torch_arelief.errors.MeshError`
+    (``rescale=False``: for G-buffers, whose depth and positions are in mesh units).
+
+    Before this, a mesh scaled by 1e-8 rendered blank with exit status 0 (issue 30).
+    """
+    lo, hi = RENDER_DIAGONAL
+    d = mesh.diagonal
+    if lo <= d <= hi:
+        return mesh
+    if not rescale:
+        raise MeshError(
+            f"{mesh.name}: expected a mesh whose bounding-box diagonal is in [{lo:g}, {hi:g}] mesh units, got "
+            f"{d:.3g}: its G-buffer (depth, positions, in mesh units) cannot be rasterised precisely; rescale the mesh"
+        )
+    rescaled = Mesh((mesh.vertices - mesh.center) / d, mesh.faces, name=mesh.name)
+    rescaled.repairs = getattr(mesh, "repairs", {})
+    return rescaled

@@ -35,7 +35,7 @@ import torch
 from .. import defaults
 from ..errors import AReliefError, ParameterError, RequestError
 from ..geometry.curvature import principal_curvatures
-from ..geometry.mesh import load_mesh
+from ..geometry.mesh import load_mesh, renderable
 from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import view_camera
@@ -231,7 +231,7 @@ class MeshLibrary:
             mesh = builtin_scene()
         else:
 
-            mesh = load_mesh(path)
+            mesh = renderable(load_mesh(path))  # a picture: a tiny or huge mesh is drawn rescaled
         with self._lock:
             self._cache[key] = mesh
             while len(self._cache) > self._keep:

@@ -27,7 +27,7 @@ from torch import nn
 
 from .. import _onnx_graph as og
 from ..checks import (
-    MAX_ARM_SIZE, check_choice, check_float, check_int, check_not_meta, check_tensor, check_unit_values,
+    MAX_ARM_SIZE, check_choice, check_device, check_float, check_int, check_not_meta, check_tensor, check_unit_values,
     full_precision, tracing,
 )
 from ..compose import Background, composite
@@ -101,6 +101,8 @@ def toon_texture(
         tex = d * two + (1 - d) * (0.5 * (_DARK + _LIGHT))
     else:
         raise ParameterError(f"toon texture: expected one of {', '.join(TOON_PRESETS)}, got {name!r}")
+    if device is not None:
+        device = check_device(device)  # 'cuda' without a GPU: a DeviceError, not torch's AssertionError
     return tex.contiguous().to(device=device, dtype=dtype)
 
 
