@@ -187,7 +187,7 @@ export class ViewRenderer {
             if (!info || !info.glsl) throw new Error(`style ${style}: the server sent no shader for it`);
             const defines = `#define READS_ARM ${info.arm ? 1 : 0}\n#define ARM_C ${armC}\n`
                 + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`;
-            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace("// @STYLE", info.glsl);
+            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace(/^\/\/ @STYLE$/m, () => info.glsl);
             v = points
                 ? program(this.gl, this.pvs, fs, ["points.vert.glsl", `view.frag.glsl (${key})`])
                 : program(this.gl, this.vs, fs, ["fullscreen.vert.glsl", `view.frag.glsl (${key})`]);

@@ -1,7 +1,7 @@
 #version 300 es
 // The ARM lookup and the compositing, per pixel, with the torch modules' math
 // (torch_arelief.arm.arm_lookup, compose.composite). Each style's own math is its registry entry's
-// shader (torch_arelief/styles/glsl/NAME.glsl, sent in /api/config), spliced in at "// @STYLE" as
+// shader (torch_arelief/styles/glsl/NAME.glsl, sent in /api/config), spliced in at the marker line below as
 // vec3 shadeStyle(a, b, r, inout mask). The page compiles one variant per style and channel count
 // (READS_ARM, ARM_C, TOON_C, HW_FILTER, HOVER are #defined in front of this file).
 precision highp float;
