@@ -16,7 +16,7 @@ ORT_MIN     ?= 1.15.0
 ORT_VENV    := .venv-ort-min
 ORT_STAMP   := $(ORT_VENV)/.installed
 
-.PHONY: demo test test-numerics bench bench-quick bench-gpu ort-min venv clean
+.PHONY: demo test test-numerics bench bench-quick bench-gpu bench-compare ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -55,6 +55,12 @@ ort-min: $(ORT_STAMP)
 
 bench: $(STAMP)
 	$(PY) -m benchmarks.run
+
+# Before/after ratios of the hot paths (cel 1024^2 fused, onnxruntime, S) against a revision, from one
+# alternating run: make bench-compare BASE=<rev>
+BASE ?= HEAD~1
+bench-compare: $(STAMP)
+	$(PY) -m benchmarks.compare --base $(BASE)
 
 bench-quick: $(STAMP)
 	$(PY) -m benchmarks.run --quick
