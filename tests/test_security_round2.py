@@ -894,3 +894,19 @@ def test_renderable_is_the_one_rule_for_tiny_and_huge_meshes() -> None:
         assert abs(r.diagonal - 1.0) < 1e-9 and np.allclose(r.center, 0.0)
         with pytest.raises(MeshError, match="diagonal"):
             renderable(m, rescale=False)
+
+
+def test_animator_refuses_a_device_a_static_mesh_cannot_use() -> None:
+    """Issue 30 (item 10): Animator(device=...) was ignored for a static turntable (libigl runs on the CPU)."""
+    import numpy as np
+
+    from torch_arelief import Animator, Camera, MeshSequence
+    from torch_arelief.errors import ParameterError
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    seq = MeshSequence(v[None], f)
+    anim = Animator("cel", (16, 16))
+    anim.curvature_kwargs["device"] = "cuda:0"  # as Animator(device="cuda:0") sets it on a machine with a GPU
+    with pytest.raises(ParameterError, match="static_method='quadric'"):
+        next(iter(anim.frames(seq, Camera.look_at(eye=(0, 0, 3), target=(0, 0, 0)))))

@@ -182,6 +182,12 @@ class Animator:
         skip_set = {int(i) for i in skip if int(i) != 0}
         todo = [i for i in range(n) if i not in skip_set]
         k_static = None
+        if static and self.static_method == "libigl" and self.curvature_kwargs.get("device", "cpu") != "cpu":
+            # honoured or refused, never ignored (issue 30): libigl's fit runs on the CPU
+            raise ParameterError(
+                f"device={self.curvature_kwargs['device']!r}: a static mesh's curvature is libigl's fit, which runs "
+                "on the CPU; pass static_method='quadric' to compute it on that device, or leave device unset"
+            )
         if static:
             t0 = time.perf_counter()
             if self.static_method == "libigl":
