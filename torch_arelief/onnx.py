@@ -48,6 +48,7 @@ from .errors import (
     ShapeError,
 )
 from .gbuffer import GBuffer
+from .image.modules import ImageConvexity, ImageCurvatures
 from .image.option import ImageConvexityModel
 from .relief import ApparentRelief, Curvedness
 from .styles.base import StyleBase
@@ -280,8 +281,7 @@ def _export(
     style_params = _style_params(module)
     if convexity not in (None, "mesh", "image"):
         raise ParameterError(f"convexity: expected None, 'mesh' or 'image', got {convexity!r}")
-    if any(getattr(m, "method", None) == "quadric" and type(m).__module__ == "torch_arelief.image.curvature"
-           for m in module.modules()):
+    if any(isinstance(m, (ImageConvexity, ImageCurvatures)) and m.method == "quadric" for m in module.modules()):
         # neither graph writes the quadric fit (its window would unroll): refuse rather than export another D
         raise ParameterError("method='quadric' image convexity cannot be exported; use method='derivative'")
     if convexity == "image" or (convexity is None and getattr(module, "convexity_source", None) == "image"):

@@ -5,6 +5,7 @@ lines on top of the public primitives, in the spirit of nvdiffrast's samples.
 """
 from __future__ import annotations
 
+import os
 from typing import Any, Iterable, Mapping, Sequence
 
 import torch
@@ -54,7 +55,11 @@ def load_arm(spec: Any, default: str | None = None) -> ARM | None:
     (then ``default``, itself ``None`` or a preset): :func:`~torch_arelief.styles.base.as_arm` with a default."""
     if spec is None:
         spec = default
-    return None if spec is None else as_arm(spec)
+    if spec is None:
+        return None
+    if not isinstance(spec, (ARM, torch.Tensor, str, os.PathLike)):
+        spec = str(spec)  # a number names neither a preset nor a file: the ParameterError below says so
+    return as_arm(spec)
 
 
 def build_shader(style: str, **options: Any) -> nn.Module:

@@ -9,7 +9,8 @@ from .. import defaults
 from ..checks import require
 from ..cli_types import image_size
 from ..styles.registry import STYLES
-from .server import StudioServer, StudioState, is_loopback
+from . import server as studio_server
+from .server import StudioState, is_loopback
 
 __all__ = ["add_parser", "run"]
 
@@ -71,6 +72,6 @@ def run(args: argparse.Namespace) -> int:
 
             webbrowser.open(url)
 
-    server = StudioServer(state, args.host, args.port, log_level=args.log_level, on_started=started)
+    server = studio_server.StudioServer(state, args.host, args.port, log_level=args.log_level, on_started=started)
     server.run()
     return 0

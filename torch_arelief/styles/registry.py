@@ -31,6 +31,10 @@ __all__ = ["StyleSpec", "STYLES", "style_spec", "style_names", "GLSL_DIR"]
 GLSL_DIR = Path(__file__).with_name("glsl")
 
 
+#: Keywords whose ``None`` is a value, not "unset": ``background=None`` is RGBA output.
+_NONE_IS_A_VALUE = frozenset({"background"})
+
+
 def _resolve(path: str) -> Any:
     """``"package.module:attribute"`` -> the attribute (the style modules are imported on first use)."""
     module, _, attr = path.partition(":")
@@ -100,7 +104,7 @@ class StyleSpec:
 
     def build(self, **kwargs: Any) -> Any:
         """Its module with :attr:`defaults` and the given keywords (``None`` values keep the
-        module's defaults).
+        module's defaults, but ``background=None``, which asks for RGBA output).
 
         Raises:
             ParameterError: a keyword this style does not read.
@@ -110,7 +114,7 @@ class StyleSpec:
         if unknown:
             raise ParameterError(f"{self.name}: does not read {', '.join(unknown)} "
                                  f"(it reads {', '.join(sorted(allowed))})")
-        kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None}}
+        kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None or k in _NONE_IS_A_VALUE}}
         if self.arm is not None and kw.get("arm") is None:
             kw["arm"] = self.arm
         return self.module_class()(**kw)
