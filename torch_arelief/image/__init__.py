@@ -7,9 +7,7 @@ and their modules; :class:`Intrinsics` says what the camera is.
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from .._lazy import lazy_attributes
 from .curvature import (
     DEFAULT_DEPTH_JUMP,
     DEFAULT_GRAZING,
@@ -27,12 +25,6 @@ from .scale import footprint_sigma, mean_edge_length, ring_radius
 # load on first use (as the top-level package's names do), so importing the functions needs no GBuffer.
 _LAZY = {"ImageCurvatures": "modules", "ImageConvexity": "modules", "NormalsFromDepth": "modules"}
 
-
-def __getattr__(name: str) -> Any:
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'torch_arelief.image' has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
 
 __all__ = [
     "image_curvatures",
@@ -52,3 +44,5 @@ __all__ = [
     "DEFAULT_PLANAR_THRESHOLD",
     "DEFAULT_UNIT_TOLERANCE",
 ]
+
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())

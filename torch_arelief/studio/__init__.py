@@ -11,13 +11,9 @@ Importing this package is cheap; the web framework loads when a server is made.
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from .._lazy import lazy_attributes
 
 __all__ = ["StudioState", "StudioServer", "create_app"]
+_LAZY = {name: "server" for name in __all__}
 
-
-def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module(".server", __name__), name)
-    raise AttributeError(f"module 'torch_arelief.studio' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())

@@ -7,9 +7,7 @@ a :class:`~torch_arelief.styles.base.StyleBase`, that runs the whole pipeline fr
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from .._lazy import lazy_attributes
 from .registry import STYLES, StyleSpec, style_names, style_spec
 
 _LAZY = {
@@ -23,8 +21,4 @@ _LAZY = {
 __all__ = sorted(_LAZY) + ["STYLES", "StyleSpec", "style_names", "style_spec"]
 
 
-def __getattr__(name: str) -> Any:
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'torch_arelief.styles' has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
