@@ -28,6 +28,7 @@ checked, full-precision inputs.
 """
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 from typing import Any, ClassVar, Mapping, Sequence
@@ -48,7 +49,7 @@ from ..image.option import ConvexityLike, ConvexitySource
 from ..relief import _apparent_relief, _check_sigma
 
 __all__ = [
-    "StyleBase", "as_arm", "light_tensor", "light_buffer", "n_dot_l", "colour", "check_style_pixels",
+    "StyleBase", "reads_light", "as_arm", "light_tensor", "light_buffer", "n_dot_l", "colour", "check_style_pixels",
     "LightLike", "ARMLike", "DEFAULT_LIGHT",
 ]
 
@@ -163,6 +164,17 @@ def check_style_pixels(
     if relief is not None:
         relief, mask = clean_pixels(relief.to(normal.dtype), mask, mask_clean=True)
     return normal, mask, relief
+
+
+def reads_light(module: nn.Module) -> bool:
+    """Whether ``module(..., light=...)`` is accepted: a style holding a light, or any other module
+    whose ``forward`` has a ``light`` parameter (a user's own style)."""
+    if isinstance(module, StyleBase):
+        return module.light is not None
+    try:
+        return "light" in inspect.signature(module.forward).parameters
+    except (TypeError, ValueError):  # pragma: no cover - a forward without a signature
+        return False
 
 
 # ------------------------------------------------------------------ the base class

@@ -49,6 +49,7 @@ from ..geometry.scene import builtin_scene
 from ..relief import auto_scale
 from ..render.camera import Camera
 from ..render.rasterizer import GLRasterizer, _check_size
+from ..styles.base import StyleBase, reads_light
 from .distributed import check_global_batch
 
 __all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",
@@ -90,12 +91,13 @@ class StyleTarget:
     def __init__(self, style: torch.nn.Module, *, fit_scale: bool = False) -> None:
         self.style = style
         self.fit_scale = bool(fit_scale)
-        import inspect
-
-        self._takes_light = "light" in inspect.signature(style.forward).parameters
-        # CelShading keeps sigma and L0 in its ApparentRelief, the other styles on themselves.
+        self._takes_light = reads_light(style)
+        # The library's styles keep sigma and L0 on themselves; a module of one's own may keep them
+        # in a ``relief`` submodule.
         self._holder = getattr(style, "relief", style)
-        if self.fit_scale and not (hasattr(self._holder, "scale") and hasattr(self._holder, "sigma")):
+        # a style without an ARM (Lambert) computes no descriptor: its sigma and L0 are unused
+        descriptor_free = isinstance(style, StyleBase) and style.arm is None
+        if self.fit_scale and (descriptor_free or not (hasattr(self._holder, "scale") and hasattr(self._holder, "sigma"))):
             raise ParameterError(f"fit_scale: {type(style).__name__} has no curvedness scale to fit "
                                  "(expected .scale and .sigma, or .relief.scale)")
 

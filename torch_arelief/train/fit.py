@@ -42,6 +42,7 @@ from .. import defaults
 from ..arm import ARM, arm_lookup
 from ..checks import check_int, check_positive, check_tensor
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief, curvedness
+from ..styles.base import reads_light
 from ..styles.registry import STYLES, StyleSpec, style_names
 from ..errors import ARMError, DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
@@ -199,7 +200,7 @@ def _style_fn(style: Any, *, background: Any, light: Any, temperature: float, to
     shade = _shade_fn(style, background=background, temperature=temperature, toon=toon)
     if shade is None:
         def run_module(v: _View, tex: torch.Tensor) -> torch.Tensor:
-            kw = {"light": v.light} if v.light is not None and "light" in _forward_kwargs(style) else {}
+            kw = {"light": v.light} if v.light is not None and reads_light(style) else {}
             return style(v.g, arm=tex, **kw)
         return run_module
     return lambda v, tex: shade(v, arm_lookup(v.s, tex))
@@ -215,15 +216,6 @@ def _sensitivity(shade: Any, v: _View, tex: torch.Tensor) -> torch.Tensor:
             (g,) = torch.autograd.grad(out[:, c].sum(), r, retain_graph=c + 1 < out.shape[1])
             total = total + g.abs().sum(dim=1, keepdim=True)
     return total / r.shape[1]
-
-
-def _forward_kwargs(module: nn.Module) -> tuple[str, ...]:
-    import inspect
-
-    try:
-        return tuple(inspect.signature(module.forward).parameters)
-    except (TypeError, ValueError):  # pragma: no cover
-        return ()
 
 
 def _sq_error(pred: torch.Tensor, v: _View) -> torch.Tensor:
