@@ -127,11 +127,12 @@ def test_quadric_fast_equals_torch():
 def test_quadric_gradient():
     # a saddle (k1 != k2 everywhere: at an umbilic sqrt(H^2 - K) has no derivative)
     N, D, M, k, s, cam = _case("saddle", 40.0, 64, torch.float64)
-    # a 10 x 10 crop inside the patch (every pixel foreground: gradcheck's steps keep the depth positive),
-    # with the principal point moved so the crop keeps the full view's rays
-    c = slice(27, 37)
+    # an 8 x 8 crop inside the patch (every pixel foreground: gradcheck's steps keep the depth positive),
+    # with the principal point moved so the crop keeps the full view's rays; gradcheck perturbs every
+    # input one by one, so the crop's area is the test's time (10 x 10 took 97 s of the suite)
+    c = slice(28, 36)
     N, D, M = N[..., c, c].contiguous(), D[..., c, c].contiguous(), M[..., c, c].contiguous()
-    cam = Intrinsics.pinhole(*[cam.resolve(64, 64)[q] for q in ("fx", "fy")], 32.0 - 27, 32.0 - 27)
+    cam = Intrinsics.pinhole(*[cam.resolve(64, 64)[q] for q in ("fx", "fy")], 32.0 - 28, 32.0 - 28)
     m = M[0, 0] > 0.5
     assert m.all()
     N.requires_grad_(True)
