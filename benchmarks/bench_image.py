@@ -122,7 +122,8 @@ def _unit_normals(gb: Any) -> torch.Tensor:
 
 def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
               percentile: str = "component", method: str = "derivative",
-              radius: float | None = None, other: torch.Tensor | None = None) -> dict[str, float]:
+              radius: float | None = None, other: torch.Tensor | None = None,
+              keep: torch.Tensor | None = None) -> dict[str, float]:
     """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
 
     ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
@@ -132,7 +133,8 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     for comparison only). ``method="quadric"`` with ``radius``: the image D from the quadric fit
     of the depth buffer (``sigma`` must then be ``None``). ``other``: a ``(B, 2, H, W)`` D of the
     same view to judge instead of the image D (another mesh fit, rasterised with the same camera),
-    on the non-grazing pixels.
+    on the non-grazing pixels. ``keep``: a ``(B, 1, H, W)`` bool of the pixels the filtered figures may
+    use besides (:func:`away_from_cuts` for the restated criterion).
     """
     from torch_arelief.image import Intrinsics, curvature_validity, image_convexity
     from torch_arelief.image.curvature import _neighbour_ok
@@ -167,7 +169,7 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     big = [ka[:, i:i + 1] > 0.1 * q[i] for i in range(2)]
     kn = k.norm(dim=1, keepdim=True)
     big_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)  # the cosine's: |K| against its own percentile
-    filt = both & interior
+    filt = both & interior if keep is None else both & interior & keep
     out: dict[str, float] = {"pixels": float(fg.sum()), "filtered_pixels": float((filt & big_k).sum())}
     for name, sel in (("filtered", filt), ("all", both)):
         signs = []
@@ -371,6 +373,30 @@ def tessellation_figure(root: Path, out: Path, mesh_name: str = "bunny.obj", siz
     raise FileNotFoundError(f"{mesh_name} not found under {root}")
 
 
+def away_from_cuts(gb: Any, radius: float, facing: float = 0.3, fov: float = 40.0) -> torch.Tensor:
+    """``(1, 1, H, W)`` bool: the foreground pixels farther than one ball (``radius`` mesh units, on
+    screen at the median depth) from a *cut* edge, a foreground pixel next to the background or to a
+    surface more than 3 % farther, where ``|n . view| >= facing`` (the visible surface ends while
+    still facing the camera, and the mesh's neighbourhood goes on beyond what the image shows)."""
+    import numpy as np
+    from scipy import ndimage
+
+    from torch_arelief.image import Intrinsics
+    from torch_arelief.image.quadric import positions
+
+    n = _unit_normals(gb)
+    fgt = gb.mask > 0.5
+    fg, d = fgt[0, 0].numpy(), gb.depth[0, 0].numpy()
+    _, view, focal = positions(torch.where(fgt, gb.depth, torch.ones_like(gb.depth)), Intrinsics.perspective(fov))
+    facing_px = ((n * view).sum(1)[0].abs() >= facing).numpy()
+    cut = np.zeros_like(fg)
+    for shift in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        fq, dq = np.roll(fg, shift, (0, 1)), np.roll(d, shift, (0, 1))
+        cut |= fg & (~fq | (dq > 1.03 * d))
+    near = ndimage.distance_transform_edt(~(cut & facing_px)) < radius * focal / float(np.median(d[fg]))
+    return torch.from_numpy(fg & ~near)[None, None]
+
+
 def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
                     facing: float = 0.3) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: where ``method="quadric"``'s sign disagreements with the
@@ -381,7 +407,6 @@ def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHE
     of their disagreements, within one ball radius on screen (at the median depth) of a cut edge, and the
     medians of the mesh's and the image's ``k_i`` at the disagreements."""
     import numpy as np
-    from scipy import ndimage
 
     from torch_arelief.image import Intrinsics, image_convexity, image_curvatures
     from torch_arelief.image.quadric import positions
@@ -399,13 +424,8 @@ def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHE
                                 radius=radius)
         fgt = gb.mask > 0.5
         fg, d = fgt[0, 0].numpy(), gb.depth[0, 0].numpy()
-        _, view, focal = positions(torch.where(fgt, gb.depth, torch.ones_like(gb.depth)), cam_i)
-        facing_px = ((n * view).sum(1)[0].abs() >= facing).numpy()
-        cut = np.zeros_like(fg)
-        for shift in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-            fq, dq = np.roll(fg, shift, (0, 1)), np.roll(d, shift, (0, 1))
-            cut |= fg & (~fq | (dq > 1.03 * d))
-        near = ndimage.distance_transform_edt(~(cut & facing_px)) < radius * focal / float(np.median(d[fg]))
+        near = ~away_from_cuts(gb, radius, facing)[0, 0].numpy()
+        focal = positions(torch.where(fgt, gb.depth, torch.ones_like(gb.depth)), cam_i)[2]
         km = gb.extras["curvature"]
         both = (d_img.norm(dim=1, keepdim=True) > 0.5) & (gb.convexity.norm(dim=1, keepdim=True) > 0.5)
         row: dict[str, Any] = {"row": f"visibility {name}", "ball_px": radius * focal / float(np.median(d[fg])),
@@ -442,6 +462,111 @@ def _views(root: Path, size: int, meshes: tuple[str, ...]) -> Iterator[tuple[str
             if (root / name).is_file():
                 mesh = load_mesh(str(root / name))
                 yield name, mesh, view_camera(mesh, (size, size), 0.0, None, "perspective", up="y", builtin=False), rast
+
+
+def _evened_to(mesh: Any, cv: float = 0.35, max_passes: int = 8, max_vertices: int = 400_000) -> Any:
+    """``mesh`` with its long edges split (midpoint refinement, the same surface) until the edge-length
+    coefficient of variation is at most ``cv``: each pass splits the faces whose longest edge exceeds
+    ``factor`` times the original's median edge, ``factor`` 1.5 and lowered by 0.25 (down to 1) when no
+    face exceeds it; it stops after ``max_passes`` or past ``max_vertices`` (the row records the CV reached)."""
+    import numpy as np
+
+    from torch_arelief.geometry.refine import refine_midpoint
+
+    median = float(np.median(_edge_lengths(mesh)))
+    out, factor = mesh, 1.5
+    for _ in range(max_passes):
+        if _edge_cv(out) <= cv or out.num_vertices > max_vertices:
+            break
+        v, f = out.vertices, out.faces
+        longest = np.stack([np.linalg.norm(v[f[:, i]] - v[f[:, (i + 1) % 3]], axis=1) for i in range(3)], 1).max(1)
+        while factor > 1.0 and not (longest > factor * median).any():
+            factor -= 0.25
+        sel = longest > factor * median
+        if not sel.any():
+            break
+        out = refine_midpoint(out, sel)
+    return out
+
+
+def crease_share(mesh: Any, angle: float = 30.0) -> float:
+    """The share of interior edges whose dihedral angle exceeds ``angle`` degrees (a crease measure,
+    reported beside :data:`SMOOTH_MESHES`)."""
+    import numpy as np
+    import trimesh
+
+    t = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
+    a = t.face_adjacency_angles
+    return float((a > math.radians(angle)).mean()) if len(a) else 0.0
+
+
+#: The restated criterion (issue 29): the share thresholds for sign k1, sign k2 and ``cos > 0.9``.
+RESTATED_TARGETS = (0.95, 0.95, 0.90)
+#: The smooth shared meshes of the 5-ring k1 test: the scanned and sculpted surfaces (the meshes' README);
+#: fandisk is a CAD part with sharp creases, busted.stl and featuretype.stl are faceted soups.
+SMOOTH_MESHES = ("bunny.obj", "armadillo.obj", "lucy.obj", "spot.obj", "ogre/bs_rest.obj")
+
+
+def restated_rows(root: Path, size: int = 384, meshes: tuple[str, ...] = MESHES, sigma: float = DEFAULT_SIGMA,
+                  cv: float = 0.35) -> list[dict[str, Any]]:
+    """The mesh-free criterion against references that do not depend on tessellation (issue 29).
+
+    Per mesh, the image D (``method="quadric"`` over the ball of :func:`ring_radius`, and the derivative
+    method at ``sigma``) against (a) the mesh's 5-ring D, (b) the 5-ring D of an evened copy
+    (:func:`_evened_to`: edge-length CV at most ``cv``) and (c) libigl's sphere-search D at the quadric's
+    radius (5 mean edges), on the filtered pixels of :func:`agreement` that are also away from cut edges
+    (:func:`away_from_cuts`). ``passes_b_or_c``: the whole criterion holds against (b) or (c);
+    ``k1_against_a``: the k1 sign holds against (a)."""
+    import igl
+    import numpy as np
+
+    from torch_arelief.image.scale import ring_radius
+
+    rows = []
+    for name, mesh, cam, rast in _views(root, size, meshes):
+        radius = ring_radius(mesh)
+        g_a = rast(mesh, cam)
+        keep = away_from_cuts(g_a, radius)
+        even = _evened_to(mesh, cv)
+        g_b = rast(even, cam)
+        v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
+        k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
+        g_c = rast(mesh, cam, curvature=k)
+        crease = crease_share(mesh)
+        row: dict[str, Any] = {"row": f"restated {name}", "size": size, "vertices": mesh.num_vertices,
+                               "edge_cv": _edge_cv(mesh), "evened_vertices": even.num_vertices,
+                               "evened_edge_cv": _edge_cv(even), "crease_share": crease,
+                               "smooth": name in SMOOTH_MESHES,
+                               "away_from_cuts_share": float(keep.sum() / (g_a.mask > 0.5).sum()),
+                               "group": "image-restated"}
+        for method, fit in (("quadric", dict(sigma=None, method="quadric", radius=radius)),
+                            ("derivative", dict(sigma=sigma))):
+            ok_bc = False
+            for ref, g in (("a", g_a), ("b", g_b), ("c", g_c)):
+                a = agreement(g, keep=keep, **fit)
+                vals = (a["filtered_sign_k1"], a["filtered_sign_k2"], a["filtered_cos_gt_0.9"])
+                row.update({f"{method}_{ref}_{k}": x for k, x in a.items() if k.startswith("filtered_")})
+                if ref in ("b", "c"):
+                    ok_bc |= all(x >= t for x, t in zip(vals, RESTATED_TARGETS))
+                else:
+                    row[f"{method}_k1_against_a"] = vals[0] >= RESTATED_TARGETS[0]
+            row[f"{method}_passes_b_or_c"] = ok_bc
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    return rows
+
+
+def restated_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per image method: how many meshes pass against (b) or (c) (the issue asks for 6 of 8) and
+    whether every smooth mesh's k1 sign holds against (a)."""
+    out: dict[str, Any] = {"row": "restated summary", "group": "image-restated", "meshes": len(rows)}
+    for method in ("quadric", "derivative"):
+        out[f"{method}_meshes_passing_b_or_c"] = sum(bool(r.get(f"{method}_passes_b_or_c")) for r in rows)
+        smooth = [r for r in rows if r.get("smooth")]
+        out[f"{method}_smooth_meshes"] = [r["row"].split(" ", 1)[1] for r in smooth]
+        out[f"{method}_k1_against_a_on_every_smooth_mesh"] = all(r[f"{method}_k1_against_a"] for r in smooth)
+    return out
 
 
 def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
@@ -483,6 +608,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also the diagnostic of the quadric's disagreements near cut edges (needs GL)")
     ap.add_argument("--quadric-speed", action="store_true",
                     help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
+    ap.add_argument("--restated", action="store_true",
+                    help="also the restated mesh-free criterion against tessellation-free references (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -502,6 +629,9 @@ def main(argv: list[str] | None = None) -> int:
         tessellation_figure(root, Path(a.figure))
     if a.visibility:
         rows += visibility_rows(root, 512 if not a.quick else 256)
+    if a.restated:
+        r = restated_rows(root, a.size or (384 if not a.quick else 192))
+        rows += r + [restated_summary(r)]
     if a.quadric_speed:
         rows += quadric_speed_rows(root, 512 if not a.quick else 256, 1 if a.quick else 3)
     text = json.dumps(rows, indent=1)

@@ -188,10 +188,13 @@ def test_from_images_bad_inputs(egg) -> None:
         GBuffer.from_images(N, mask=M[..., :-1, :])
     with pytest.raises(ParameterError, match="negative"):
         GBuffer.from_images(N, -D)
+    # a non-finite depth is background (issue 29: renderers write inf or 1e10 there), not an error
     nan = D.clone()
-    nan[..., 0, 0] = float("nan")
-    with pytest.raises(ParameterError, match="NaN"):
-        GBuffer.from_images(N, nan)
+    fg_pixel = tuple(int(i) for i in (M[0, 0] > 0.5).nonzero()[0])
+    nan[(0, 0) + fg_pixel] = float("nan")
+    gb = GBuffer.from_images(N, nan, mask=M)
+    assert gb.mask[(0, 0) + fg_pixel] == 0 and gb.depth[(0, 0) + fg_pixel] == 0
+    assert torch.isfinite(gb.depth).all()
     with pytest.raises(ParameterError, match="convention"):
         GBuffer.from_images(N, convention="vulkan")
     with pytest.raises(ParameterError, match="normal_space"):

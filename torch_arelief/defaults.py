@@ -14,7 +14,7 @@ import math
 
 __all__ = [
     "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
-    "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
+    "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV", "FAR_DEPTH", "COVERAGE_TOLERANCE",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in
@@ -62,3 +62,10 @@ STYLE = "cel"
 ZOOM = 1.0
 #: Vertical field of view of the library's perspective camera, in degrees.
 FOV = 40.0
+
+#: ``GBuffer.from_images``: a depth at or beyond this (or not finite) is background (Blender writes 1e10).
+FAR_DEPTH = 1e9
+#: ``GBuffer.from_images``: at antialiased edges (0 < coverage < 1) a normal may be as short as
+#: ``(1 - COVERAGE_TOLERANCE) * coverage`` (coverage-weighted, as Cycles and most renderers filter it)
+#: and is renormalised; shorter ones are refused.
+COVERAGE_TOLERANCE = 0.5

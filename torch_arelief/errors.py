@@ -104,3 +104,11 @@ class GBufferFileError(ParameterError):
 
 
 __all__ += ["ModelMismatchError", "ProviderError", "ExportError", "RequestError", "GBufferFileError"]
+
+
+class InputWarning(UserWarning):
+    """An input that is accepted but probably not what was meant (a normal map that looks flat-shaded or
+    partly back-facing); the message names the fix."""
+
+
+__all__ += ["InputWarning"]

@@ -8,24 +8,61 @@ values are an unsigned encoding (``[0, 1]``) or signed floats.
   grey + alpha through a small decoder here (Pillow reads those as 8-bit),
   non-interlaced, all five scanline filters (Avg and Paeth rows run in Python:
   a few seconds for a 1024² image that uses them).
-- EXR: through the ``OpenEXR`` package (extra ``exr``), channels
-  ``R, G, B[, A]`` or one of ``Z``, ``Y``, ``R``, ``depth``.
+- EXR: through the ``OpenEXR`` package (extra ``exr``): single- or multi-part,
+  single-layer or multilayer, half or float. :func:`read_passes` returns every
+  pass by name (Blender's ``ViewLayer.Normal`` from ``ViewLayer.Normal.X/Y/Z``,
+  ``ViewLayer.Depth`` from ``ViewLayer.Depth.Z``, ``ViewLayer.Combined`` from
+  ``.R/G/B/A``); :func:`find_pass` picks the normal, depth or alpha pass by the
+  usual names of renderers, or by the name given. The header is read first and
+  the size, the number of parts and channels and the bytes they decode to are
+  bounded before one pixel is decoded.
 - ``.npy``: the array; ``.npz``: the array named by ``key`` or the only one.
+- camera files (:func:`read_camera`): JSON with ``eye``/``target``/``up``/``fov``
+  or ``view_matrix``/``fov``.
 """
 from __future__ import annotations
 
+import json
+import math
 import struct
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..checks import require
+from ..checks import MAX_IMAGE_PIXELS, require
 from ..errors import ParameterError
 from ..imageio import check_image_size, open_image
 
-__all__ = ["read_image_array", "write_png16"]
+__all__ = ["read_image_array", "write_png16", "read_passes", "find_pass", "Pass", "PASS_KINDS", "PASS_NAMES",
+           "read_camera", "MAX_EXR_CHANNELS", "MAX_CAMERA_FILE_BYTES"]
+
+#: Most channels (over all parts) an EXR may declare: a render's passes are tens, not thousands.
+MAX_EXR_CHANNELS = 256
+#: Most bytes a camera file may have (a few numbers).
+MAX_CAMERA_FILE_BYTES = 64 * 1024
+#: What :func:`find_pass` looks for.
+PASS_KINDS = ("normal", "depth", "alpha")
+#: The usual pass names, compared case-insensitively with a pass's last name component (Blender's
+#: ``ViewLayer.Normal`` is ``normal``; Arnold's and Houdini's ``N``; V-Ray's ``VRayNormals``; a depth
+#: pass ``Depth``/``Z``/``ZDepth``; alpha is a pass's ``A`` channel, ``Combined`` (Blender) first).
+PASS_NAMES: dict[str, tuple[str, ...]] = {
+    "normal": ("normal", "normals", "n", "vraynormals", "worldnormal", "world_normal", "cameranormal"),
+    "depth": ("depth", "z", "zdepth", "vrayzdepth", "distance"),
+    "alpha": ("combined", "rgba", "", "image", "beauty", "alpha", "a"),
+}
+# The order of a pass's channels: colour, then vectors, then the rest alphabetically.
+_CHANNEL_ORDER = "RGBAXYZWUV"
+
+
+class Pass(NamedTuple):
+    """One named pass of a file: ``array (H, W, C)`` float32, its channel names in that order, and the
+    precision it was stored in (``"half"``, ``"float"`` or ``"uint"``)."""
+
+    array: np.ndarray
+    channels: tuple[str, ...]
+    stored: str
 
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
 _CHANNELS = {0: 1, 2: 3, 4: 2, 6: 4}
@@ -144,22 +181,250 @@ def _read_png(path: Path) -> tuple[np.ndarray, str]:
     return (a[..., None] if a.ndim == 2 else a), "uint8"
 
 
-def _read_exr(path: Path) -> np.ndarray:
+def _split(full: str) -> tuple[str, str]:
+    """``"ViewLayer.Normal.X"`` -> ``("ViewLayer.Normal", "X")``; ``"R"`` -> ``("", "R")``."""
+    layer, _, ch = full.rpartition(".")
+    return layer, ch
+
+
+def _exr_headers(path: Path, exr: Any) -> list[tuple[str, list[str], int, int]]:
+    """``[(part name, [full channel names], width, height)]`` from the header alone, bounded."""
+    try:
+        with exr.File(str(path), header_only=True) as f:
+            parts = []
+            for i, part in enumerate(f.parts):
+                h = part.header
+                lo, hi = (np.asarray(w, dtype=np.int64) for w in h["dataWindow"])
+                width, height = int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+                name = str(h.get("name") or "") if len(f.parts) > 1 else ""
+                chans = [str(c.name) for c in h["channels"]]
+                parts.append((name, chans, width, height))
+                if i >= MAX_EXR_CHANNELS:
+                    break
+    except Exception as exc:  # noqa: BLE001 - the reader's own errors vary by version
+        raise ParameterError(f"{path}: not a readable EXR file ({type(exc).__name__}: {exc})") from None
+    return parts
+
+
+def read_passes(path: str | Path) -> dict[str, Pass]:
+    """Every pass of an EXR file, by name: ``{"ViewLayer.Normal": Pass(array (H, W, 3), ("X", "Y", "Z"), "half"), ...}``.
+
+    A channel ``LAYER.CH`` belongs to the pass ``LAYER`` (the part's name in front of it in a multi-part
+    file, unless the channel's name already starts with it); bare channels (``R``, ``G``, ``B``, ``A``,
+    ``Z``) form the pass ``""``. Channels are ordered R, G, B, A, X, Y, Z, W, U, V, then by name.
+    PNG, ``.npy`` and ``.npz`` files give one pass ``""`` (``.npz``: one pass per array).
+
+    Bounded before decoding: every part's size (:func:`~torch_arelief.imageio.check_image_size`), at
+    most :data:`MAX_EXR_CHANNELS` channels, and at most ``4 * MAX_IMAGE_PIXELS`` float32 values decoded.
+
+    Raises:
+        ParameterError: missing or unreadable file, too large, parts of different sizes.
+        MissingDependencyError: an EXR without the ``exr`` extra.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return {k: Pass(a, tuple("RGBA"[:a.shape[2]]) if a.shape[2] <= 4 else (), "float")
+                for k, a in ((k, read_image_array(path, k)[0]) for k in _npz_keys(path))}
+    if suffix != ".exr":
+        a, stored = read_image_array(path)
+        return {"": Pass(a, tuple(("Y",) if a.shape[2] == 1 else "RGBA"[:a.shape[2]]), stored)}
     exr = require("OpenEXR", "exr", "reading EXR files")
+    parts = _exr_headers(path, exr)
+    n_channels = sum(len(c) for _, c, _, _ in parts)
+    if n_channels > MAX_EXR_CHANNELS:
+        raise ParameterError(f"{path}: expected at most {MAX_EXR_CHANNELS} EXR channels, the header declares "
+                             f"{n_channels}")
+    sizes = {(w, h) for _, c, w, h in parts if c}
+    if not sizes:
+        raise ParameterError(f"{path}: the EXR file holds no channel")
+    for w, h in sizes:
+        check_image_size(w, h, str(path), error=ParameterError)  # from the header, before decoding
+    if len(sizes) > 1:
+        raise ParameterError(f"{path}: expected every EXR part at one size, got {sorted(sizes)}")
+    w, h = sizes.pop()
+    if n_channels * w * h > 4 * MAX_IMAGE_PIXELS:
+        raise ParameterError(f"{path}: expected at most {4 * MAX_IMAGE_PIXELS} values to decode, the header declares "
+                             f"{n_channels} channels of {w}x{h}")
+    groups: dict[str, dict[str, tuple[np.ndarray, str]]] = {}
     try:
         with exr.File(str(path), separate_channels=True) as f:
-            ch = {k: np.asarray(v.pixels, dtype=np.float32) for k, v in f.channels().items()}
-    except Exception as exc:  # noqa: BLE001 - the reader's own errors vary by version
-        raise ParameterError(f"{path}: not a readable EXR file ({exc})") from None
-    for names in (("R", "G", "B", "A"), ("R", "G", "B"), ("X", "Y", "Z")):
-        if all(n in ch for n in names):
-            return np.stack([ch[n] for n in names], -1)
-    for n in ("Z", "depth", "Depth", "Y", "R", "V"):
-        if n in ch:
-            return ch[n][..., None]
-    if len(ch) == 1:
-        return next(iter(ch.values()))[..., None]
-    raise ParameterError(f"{path}: cannot tell which EXR channels to read (has {sorted(ch)})")
+            for (pname, _, _, _), part in zip(parts, f.parts):
+                for full, ch in part.channels.items():
+                    full = str(full)
+                    if pname and not full.startswith(pname + "."):
+                        full = f"{pname}.{full}"
+                    layer, cname = _split(full)
+                    px = np.asarray(ch.pixels)
+                    kind = {"f": "float", "u": "uint"}.get(px.dtype.kind, "float")
+                    if px.dtype == np.float16:
+                        kind = "half"
+                    groups.setdefault(layer, {})[cname] = (px.astype(np.float32), kind)
+    except ParameterError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a corrupt body
+        raise ParameterError(f"{path}: not a readable EXR file ({type(exc).__name__}: {exc})") from None
+    out = {}
+    for layer, chans in groups.items():
+        names = sorted(chans, key=lambda c: (_CHANNEL_ORDER.index(c) if c in _CHANNEL_ORDER else len(_CHANNEL_ORDER), c))
+        stored = "half" if all(chans[c][1] == "half" for c in names) else "float"
+        out[layer] = Pass(np.stack([chans[c][0] for c in names], -1), tuple(names), stored)
+    return out
+
+
+def _npz_keys(path: Path) -> list[str]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return list(data.files)
+    except Exception as exc:  # noqa: BLE001
+        raise ParameterError(f"{path}: not a readable numpy file ({exc})") from None
+
+
+def _describe(passes: dict[str, Pass]) -> str:
+    return ", ".join(f"{k or '(unnamed)'} ({','.join(p.channels)})" for k, p in sorted(passes.items()))
+
+
+def find_pass(passes: dict[str, Pass], kind: str, name: str | None = None, *, path: Any = "file",
+              required: bool = True, hint: str | None = None) -> np.ndarray | None:
+    """The ``(H, W, C)`` array of the ``kind`` pass (``"normal"``: 3 channels, ``"depth"``: 1, ``"alpha"``: 1).
+
+    ``name``: the pass to take (``"ViewLayer.Normal"``), or one channel of it for depth and alpha
+    (``"ViewLayer.Combined.A"``); by default the first pass whose last name component is one of
+    :data:`PASS_NAMES` ``[kind]`` (a single-layer file's ``R, G, B`` is the normal, its ``A`` the alpha,
+    its ``Z`` the depth). ``required=False`` returns ``None`` where none is found; ``hint`` says how
+    to name the pass in the error (``"--pass normal=NAME"`` from the command line).
+
+    Raises:
+        ParameterError: no such pass (naming the passes the file has), the wrong number of channels.
+    """
+    if kind not in PASS_KINDS:
+        raise ParameterError(f"pass kind: expected one of {PASS_KINDS}, got {kind!r}")
+    want = {"normal": 3, "depth": 1, "alpha": 1}[kind]
+    if name is not None:
+        if name in passes:
+            p = passes[name]
+            if kind == "alpha" and "A" in p.channels:
+                return p.array[..., p.channels.index("A"):p.channels.index("A") + 1]
+            if kind == "normal" and p.array.shape[2] == 4:
+                return p.array[..., :3]
+            if p.array.shape[2] != want:
+                raise ParameterError(f"{path}: pass {name!r}: expected {want} channel(s) for the {kind}, got "
+                                     f"{p.array.shape[2]} ({','.join(p.channels)})")
+            return p.array
+        layer, ch = _split(name)
+        if layer in passes and ch in passes[layer].channels and want == 1:
+            i = passes[layer].channels.index(ch)
+            return passes[layer].array[..., i:i + 1]
+        raise ParameterError(f"{path}: no pass {name!r} for the {kind}; the file has {_describe(passes)}")
+    usual = PASS_NAMES[kind]
+    for layer in sorted(passes, key=lambda k: (k.count("."), k)):
+        p = passes[layer]
+        last = _split(layer)[1].lower()
+        if kind == "normal":
+            if last in usual and p.array.shape[2] in (3, 4) or (layer == "" and p.channels[:3] in (
+                    ("R", "G", "B"), ("X", "Y", "Z"))):
+                return p.array[..., :3]
+        elif kind == "depth":
+            if last in usual and p.array.shape[2] == 1:
+                return p.array
+            if last in ("", "depth") and "Z" in p.channels:
+                return p.array[..., p.channels.index("Z"):p.channels.index("Z") + 1]
+        elif last in usual and "A" in p.channels:
+            return p.array[..., p.channels.index("A"):p.channels.index("A") + 1]
+    if required:
+        raise ParameterError(f"{path}: cannot tell which pass is the {kind} (expected one named "
+                             f"{'/'.join(n for n in usual if n)}); the file has {_describe(passes)}; name it "
+                             f"({hint or f'passes={{{kind!r}: NAME}}'})")
+    return None
+
+
+def _read_exr(path: Path) -> np.ndarray:
+    """A single-pass reading of an EXR (``read_image_array``): RGB(A) or XYZ of the bare layer, else the
+    normal or the depth pass by its usual name, else the only pass."""
+    passes = read_passes(path)
+    bare = passes.get("")
+    if bare is not None and bare.channels[:3] in (("R", "G", "B"), ("X", "Y", "Z")):
+        return bare.array[..., :4] if bare.channels[:4] == ("R", "G", "B", "A") else bare.array[..., :3]
+    for kind in ("normal", "depth"):
+        a = find_pass(passes, kind, path=path, required=False)
+        if a is not None:
+            return a
+    if len(passes) == 1:
+        return next(iter(passes.values())).array
+    raise ParameterError(f"{path}: cannot tell which EXR channels to read; the file has {_describe(passes)}")
+
+
+def read_camera(path: str | Path) -> dict[str, Any]:
+    """A renderer's camera from a JSON file: ``{"view_matrix": (4, 4) float64 world -> camera, "fov": degrees
+    or None (orthographic)}``.
+
+    The file holds either ``eye``, ``target`` and ``up`` (3 numbers each; the camera at ``eye`` looks at
+    ``target``, ``up`` is the image's up), or ``view_matrix`` (16 numbers, row-major, world -> camera;
+    Blender's ``camera.matrix_world.inverted()``), and ``fov`` (vertical, degrees) unless
+    ``"projection": "orthographic"``.
+
+    Raises:
+        ParameterError: a missing, too large or malformed file, numbers that are not finite, a degenerate
+            ``eye``/``target``/``up``, a ``view_matrix`` that is not a rigid transform.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"{p}: no such camera file")
+    size = p.stat().st_size
+    if size > MAX_CAMERA_FILE_BYTES:
+        raise ParameterError(f"{p}: expected a camera file of at most {MAX_CAMERA_FILE_BYTES} bytes, got {size}")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{p}: expected a JSON camera file ({type(exc).__name__}: {exc})") from None
+    if not isinstance(data, dict):
+        raise ParameterError(f"{p}: expected a JSON object with eye/target/up/fov or view_matrix/fov, got "
+                             f"{type(data).__name__}")
+
+    def numbers(key: str, n: int) -> np.ndarray:
+        v = data.get(key)
+        try:
+            a = np.asarray(v, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{p}: {key}: expected {n} numbers, got {v!r}") from None
+        if a.size != n or not np.isfinite(a).all():
+            raise ParameterError(f"{p}: {key}: expected {n} finite numbers, got {v!r}")
+        return a
+
+    projection = data.get("projection", "perspective")
+    if projection not in ("perspective", "orthographic"):
+        raise ParameterError(f"{p}: projection: expected 'perspective' or 'orthographic', got {projection!r}")
+    fov = None
+    if projection == "perspective":
+        fov = float(numbers("fov", 1)[0])
+        if not 0 < fov < 180:
+            raise ParameterError(f"{p}: fov: expected a vertical field of view in (0, 180) degrees, got {fov}")
+    if "view_matrix" in data:
+        m = numbers("view_matrix", 16).reshape(4, 4)
+        r = m[:3, :3]
+        if np.abs(r @ r.T - np.eye(3)).max() > 1e-3 or np.abs(m[3] - [0, 0, 0, 1]).max() > 1e-6:
+            raise ParameterError(f"{p}: view_matrix: expected a rigid world -> camera transform (an orthonormal "
+                                 "rotation and a translation, last row 0 0 0 1)")
+        return {"view_matrix": m, "fov": fov}
+    missing = [k for k in ("eye", "target", "up") if k not in data]
+    if missing:
+        raise ParameterError(f"{p}: expected eye, target and up (or view_matrix), missing {missing}")
+    eye, target, up = numbers("eye", 3), numbers("target", 3), numbers("up", 3)
+    fwd = target - eye
+    if np.linalg.norm(fwd) < 1e-12:
+        raise ParameterError(f"{p}: eye and target: expected two different points, got {eye.tolist()} twice")
+    f = fwd / np.linalg.norm(fwd)
+    side = np.cross(f, up)
+    if np.linalg.norm(side) < 1e-9 * max(np.linalg.norm(up), 1e-300) or not math.isfinite(float(np.linalg.norm(side))):
+        raise ParameterError(f"{p}: up: expected a direction not parallel to target - eye, got {up.tolist()}")
+    s_ = side / np.linalg.norm(side)
+    u = np.cross(s_, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s_, u, -f  # camera space: +X right, +Y up, looking down -Z
+    m[:3, 3] = -m[:3, :3] @ eye
+    return {"view_matrix": m, "fov": fov}
 
 
 def read_image_array(path: str | Path, key: str | None = None) -> tuple[np.ndarray, str]:
