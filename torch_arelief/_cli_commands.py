@@ -11,7 +11,7 @@ import kornia
 import numpy as np
 import torch
 
-from . import pipeline
+from . import defaults, pipeline
 from ._version import __version__
 from .arm import ARM, PRESETS
 from .checks import (
@@ -28,6 +28,7 @@ from .gbuffer import GBuffer
 from .geometry.mesh import load_mesh, renderable
 from .geometry.smoothing import DEFAULT_NUM_SCALES
 from .image import Intrinsics
+from .image.io import PASS_KINDS, read_camera
 from .imageio import save_image
 from .onnx import OnnxShader, check_opset, export_onnx
 from .relief import DEFAULT_SIGMA, auto_scale
@@ -75,16 +76,49 @@ def _view_matrix(text: str | None) -> Any:
     return np.asarray(vals).reshape(4, 4)
 
 
+def _passes(specs: list[str] | None) -> dict[str, str] | None:
+    """``--pass [KIND=]NAME`` (repeatable) -> ``{"normal": ..., "depth": ..., "alpha": ...}``."""
+    if not specs:
+        return None
+    out: dict[str, str] = {}
+    for spec in specs:
+        kind, sep, name = spec.partition("=")
+        if not sep:
+            kind, name = "normal", spec
+        if kind not in PASS_KINDS or not name:
+            raise ParameterError(f"--pass: expected NAME or KIND=NAME with KIND one of {', '.join(PASS_KINDS)}, "
+                                 f"got {spec!r}")
+        if kind in out:
+            raise ParameterError(f"--pass: the {kind} pass given twice ({out[kind]!r} and {name!r})")
+        out[kind] = name
+    return out
+
+
 def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
     """``--normal-map`` / ``--depth``: a G-buffer from image files (no mesh, no GL)."""
 
     if args.mesh or args.gbuffer:
         raise ParameterError("--normal-map/--depth replace the mesh: give either a mesh (or --gbuffer) or image files")
-    camera = Intrinsics.orthographic() if args.ortho else Intrinsics.perspective(40.0 if args.fov is None else args.fov)
+    view, fov = _view_matrix(args.view_matrix), args.fov
+    if getattr(args, "camera", None):
+        if args.view_matrix is not None:
+            raise ParameterError("--camera gives the view matrix: give --camera or --view-matrix, not both")
+        cam = read_camera(args.camera)
+        view = cam["view_matrix"]
+        if fov is None and not args.ortho:
+            if cam["fov"] is None:
+                args.ortho = True
+            fov = cam["fov"]
+    if args.ortho:
+        camera = Intrinsics.orthographic()
+    else:
+        camera = Intrinsics.perspective(defaults.FOV if fov is None else fov)
     return GBuffer.from_images(
         args.normal_map, args.depth, args.mask, camera, normal_space=args.normal_space,
-        view_matrix=_view_matrix(args.view_matrix), convention=args.convention, sigma=args.normal_sigma,
-        normalize=args.normalize,
+        view_matrix=view, convention=args.convention, sigma=args.normal_sigma,
+        normalize=args.normalize, origin=getattr(args, "origin", "top"), far=getattr(args, "far", defaults.FAR_DEPTH),
+        passes=_passes(getattr(args, "passes", None)), facing_check=not getattr(args, "no_facing_check", False),
+        messages="cli",
     )
 
 

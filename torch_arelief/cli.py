@@ -99,13 +99,32 @@ def build_parser() -> argparse.ArgumentParser:
     im = r.add_argument_group("from images (no mesh; D from image-space curvatures)")
     im.add_argument("--normal-map", default=None, metavar="FILE",
                     help="normal map (.png 8/16-bit, .exr, .npy/.npz) to shade instead of a mesh")
-    im.add_argument("--depth", default=None, metavar="FILE",
-                    help="depth map (distance along the view axis; finds occlusions; alone: normals from depth)")
-    im.add_argument("--mask", default=None, metavar="FILE", help="coverage mask (default: alpha, else valid normals)")
+    im.add_argument("--depth", "--depth-map", dest="depth", default=None, metavar="FILE",
+                    help="depth map (distance along the view axis; finds occlusions; alone: normals from depth; "
+                    "default: the depth pass of a multilayer --normal-map EXR)")
+    im.add_argument("--mask", default=None, metavar="FILE",
+                    help="coverage mask (default: the alpha of the normal map or of its EXR's Combined pass, else "
+                    "valid normals)")
+    im.add_argument("--pass", dest="passes", action="append", default=None, metavar="[KIND=]NAME",
+                    help="the EXR pass to read: NAME (the normal pass, e.g. ViewLayer.Normal), depth=NAME or "
+                    "alpha=NAME (a channel, e.g. ViewLayer.Combined.A); repeatable (default: the usual names: "
+                    "Normal/N, Depth/Z, Combined.A)")
     im.add_argument("--normal-space", choices=("camera", "world"), default="camera",
-                    help="frame of the normal map (world needs --view-matrix; default: %(default)s)")
+                    help="frame of the normal map (world needs --view-matrix or --camera; Blender's Normal pass is "
+                    "world; default: %(default)s)")
     im.add_argument("--view-matrix", default=None, metavar="FILE.npy|16 NUMBERS",
-                    help="world -> camera 4x4 matrix (row-major) for --normal-space world")
+                    help="world -> camera 4x4 matrix (row-major) for --normal-space world (Blender: "
+                    "camera.matrix_world.inverted())")
+    im.add_argument("--camera", default=None, metavar="FILE.json",
+                    help="the renderer's camera: JSON with eye, target, up and fov (vertical, degrees), or "
+                    "view_matrix (16 numbers, world -> camera) and fov; gives --view-matrix and --fov")
+    im.add_argument("--origin", choices=("top", "bottom"), default="top",
+                    help="where row 0 of the maps is: bottom for an OpenGL read-back (default: %(default)s)")
+    im.add_argument("--far", type=float, default=defaults.FAR_DEPTH, metavar="DEPTH",
+                    help="depths at or beyond this, or not finite, are background (default: %(default)g; Blender "
+                    "writes 1e10)")
+    im.add_argument("--no-facing-check", action="store_true",
+                    help="accept a camera-space normal map although much of it faces away from the camera")
     im.add_argument("--convention", choices=("gl", "dx"), default="gl",
                     help="normal-map green channel: gl = +Y up, dx = +Y down (default: %(default)s)")
     proj = im.add_mutually_exclusive_group()

@@ -147,18 +147,26 @@ class GBuffer:
         (:func:`torch_arelief.image.normals_from_depth`).
 
         Args:
-            normal: normal map: a path (8/16-bit ``.png``, float ``.exr`` with the
-                ``exr`` extra, ``.npy``/``.npz``), a numpy array (channels-last
-                ``(H, W, 3|4)``) or a tensor (``(B, 3|4, H, W)`` or ``(3|4, H, W)``).
-                PNG and integer arrays are unsigned encodings (``n = 2 v - 1``),
-                floats are signed normals. A 4th channel is the coverage.
+            normal: normal map: a path (8/16-bit ``.png``, half/float ``.exr`` with the
+                ``exr`` extra, single-layer or a renderer's multilayer / multi-part file,
+                ``.npy``/``.npz``), a numpy array (channels-last ``(H, W, 3|4)``) or a
+                tensor (``(B, 3|4, H, W)`` or ``(3|4, H, W)``; bfloat16 / float16 from a
+                network too). PNG and integer arrays are unsigned encodings
+                (``n = 2 v - 1``), floats are signed normals. A 4th channel is the
+                coverage. A multilayer EXR (Blender's ``ViewLayer.Normal.X/Y/Z``,
+                ``ViewLayer.Depth.Z``, ``ViewLayer.Combined.A``) also gives the depth and
+                the coverage when ``depth`` / ``mask`` are ``None``.
             depth: depth map (same forms; 1 channel): positive distance along the
-                view axis, 0 or inf on the background, times ``depth_scale``.
+                view axis, times ``depth_scale``; 0, non-finite or ``>= far`` is background.
             mask: coverage (same forms); default: the alpha channel, else the pixels
                 with a near-unit normal (and a positive finite depth).
             camera: ``None`` (orthographic, pixel units), an
                 :class:`~torch_arelief.image.Intrinsics` or a :class:`~torch_arelief.Camera`.
-            **options: ``normal_space`` (``"camera"`` or ``"world"``, which needs
+            **options: ``passes`` (``{"normal"|"depth"|"alpha": NAME}``: EXR pass names),
+                ``origin`` (``"top"``, or ``"bottom"`` for an OpenGL read-back), ``far``
+                (default :data:`~torch_arelief.defaults.FAR_DEPTH`), ``coverage_tolerance``,
+                ``facing_check`` (False: accept a map much of which faces away), ``messages``,
+                ``normal_space`` (``"camera"`` or ``"world"``, which needs
                 ``view_matrix`` (world -> camera) or a Camera), ``convention``
                 (``"gl"``: green = +Y up; ``"dx"``: green = +Y down), ``encoding``
                 (``"auto"``, ``"unit"``, ``"signed"``), ``depth_scale``, ``normalize``
@@ -168,10 +176,21 @@ class GBuffer:
                 (False: no D, which the style modules then compute themselves); see
                 :func:`torch_arelief.image.source.gbuffer_fields_from_images`.
 
+        Returns:
+            The G-buffer, in ``dtype`` (default: the dtype of the floating tensor inputs,
+            float32 for files and arrays; computed in float64 whatever it is).
+
         Raises:
             ShapeError: wrong channel counts, mismatched sizes.
-            ParameterError: non-unit normals, negative / NaN depth, a world-space
-                map without a view matrix, unreadable files.
+            ParameterError: non-unit normals (beyond the coverage allowance at
+                antialiased edges), negative depth, a world-space map without a view
+                matrix, normals that evidently are not in camera space (much of the
+                foreground facing away: a world-space map given as camera space),
+                silhouette normals pointing inwards (bottom-up rows or a DirectX green
+                channel), a missing EXR pass, unreadable files; each names the fix.
+
+        Warns:
+            InputWarning: a map a few percent of which faces away; a flat-shaded map.
 
         Example:
             >>> n = torch.zeros(3, 8, 8); n[2] = 1

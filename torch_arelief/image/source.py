@@ -67,7 +67,7 @@ FACING_WARN = 0.02
 
 
 def _load(value: Any, name: str, kind: str = "normal", pass_name: str | None = None,
-          hint: str = "") -> tuple[torch.Tensor, str, dict[str, np.ndarray]]:
+          hint: str = "", side_names: Mapping[str, str] | None = None) -> tuple[torch.Tensor, str, dict[str, np.ndarray]]:
     """``(B, C, H, W)`` float tensor, how it was stored (``uint8``/``uint16``: unsigned encoding), and the
     other passes of the same file (``"depth"``, ``"alpha"``: a renderer's multilayer EXR holds them all)."""
     side: dict[str, np.ndarray] = {}
@@ -77,7 +77,8 @@ def _load(value: Any, name: str, kind: str = "normal", pass_name: str | None = N
             a = find_pass(passes, kind, pass_name, path=value, hint=hint)
             for other in ("depth", "alpha"):
                 if other != kind:
-                    o = find_pass(passes, other, None, path=value, required=False)
+                    given = (side_names or {}).get(other)
+                    o = find_pass(passes, other, given, path=value, required=given is not None, hint=hint)
                     if o is not None:
                         side[other] = o
             stored = "float"
@@ -328,7 +329,9 @@ def gbuffer_fields_from_images(
     n = d = m = None
     side: dict[str, np.ndarray] = {}
     if normal is not None:
-        n, stored, side = _load(normal, "normal", "normal", names.get("normal"), words["pass"] % "normal")
+        n, stored, side = _load(normal, "normal", "normal", names.get("normal"), words["pass"] % "normal",
+                                {k: v for k, v in names.items() if (k == "depth" and depth is None)
+                                 or (k == "alpha" and mask is None)})
         if n.shape[1] == 4:
             n, alpha = n[:, :3], n[:, 3:]
         if n.shape[1] != 3:
@@ -344,7 +347,8 @@ def gbuffer_fields_from_images(
         depth = side["depth"][None].transpose(0, 3, 1, 2).copy()  # (1, 1, H, W)
         depth = torch.from_numpy(depth)
     if depth is not None:
-        d, _, _ = _load(depth, "depth", "depth", names.get("depth"), words["pass"] % "depth")
+        d, _, _ = _load(depth, "depth", "depth", None if isinstance(depth, torch.Tensor) else names.get("depth"),
+                        words["pass"] % "depth")
         if d.shape[1] != 1:
             raise ShapeError(f"depth: expected 1 channel, got {d.shape[1]}")
         d = d.to(torch.float64) * depth_scale
