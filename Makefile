@@ -16,7 +16,13 @@ ORT_MIN     ?= 1.15.0
 ORT_VENV    := .venv-ort-min
 ORT_STAMP   := $(ORT_VENV)/.installed
 
-.PHONY: demo test test-numerics bench bench-quick bench-gpu bench-compare ort-min venv clean
+# Blender (the bpy module, Python 3.11 only) renders a shared mesh whose multilayer EXR goes through the
+# mesh-free path: its own venv, never the project's. Skips with the reason where bpy cannot be installed.
+BLENDER_VENV  := .venv-blender
+BLENDER_STAMP := $(BLENDER_VENV)/.installed
+PYTHON311     ?= python3.11
+
+.PHONY: demo test test-numerics test-blender bench bench-quick bench-gpu bench-compare ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -53,6 +59,22 @@ $(ORT_STAMP): Makefile
 
 ort-min: $(ORT_STAMP)
 
+$(BLENDER_STAMP): pyproject.toml Makefile
+	@($(PYTHON311) -m venv $(BLENDER_VENV) && \
+	  $(BLENDER_VENV)/bin/python -m pip install -q $(TORCH) && \
+	  $(BLENDER_VENV)/bin/python -m pip install -q -e ".[test,blender]" && \
+	  touch $(BLENDER_STAMP)) || (rm -rf $(BLENDER_VENV); \
+	  echo "test-blender: could not build $(BLENDER_VENV) with bpy (it needs Python 3.11 and the bpy wheel)")
+
+# tests/test_blender.py in the Blender venv (its bpy test skips with the reason without bpy), then the dated
+# measurement: benchmarks/blender_results.json and the recipe's picture.
+test-blender: $(BLENDER_STAMP)
+	@if test -x $(BLENDER_VENV)/bin/python; then \
+	  $(BLENDER_VENV)/bin/python -m pytest -q -rs tests/test_blender.py && \
+	  $(BLENDER_VENV)/bin/python -m benchmarks.bench_blender --out benchmarks/blender_results.json \
+	    --figure docs/images/blender_bunny.png; \
+	else $(PY) -m pytest -q -rs tests/test_blender.py; fi
+
 bench: $(STAMP)
 	$(PY) -m benchmarks.run
 
@@ -70,4 +92,4 @@ bench-gpu: $(STAMP)
 	$(PY) -m benchmarks.run --device cuda
 
 clean:
-	rm -rf $(VENV) $(ORT_VENV) build *.egg-info arelief-demo.png
+	rm -rf $(VENV) $(ORT_VENV) $(BLENDER_VENV) build *.egg-info arelief-demo.png

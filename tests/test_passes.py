@@ -275,7 +275,7 @@ def test_coverage_weighted_edges(tmp_path: Path, ball, capsys) -> None:
     # shorter than the coverage allows: refused, with the fix in the caller's words
     short = n.clone()
     short[:, edge] *= 0.3
-    with pytest.raises(ParameterError, match=r"antialiased edges.*normalize=True"):
+    with pytest.raises(ParameterError, match=r"coverage-weighted.*antialiased edges.*normalize=True"):
         GBuffer.from_images(short, d[None], c[None], CAM)
     GBuffer.from_images(short, d[None], c[None], CAM, normalize=True)
     np.save(tmp_path / "n.npy", short.numpy())

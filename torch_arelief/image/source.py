@@ -217,18 +217,21 @@ def _renormalise(n: torch.Tensor, m: torch.Tensor, explicit_coverage: bool, norm
     length = n.norm(dim=1, keepdim=True)
     fg = (m > 0.5) & torch.isfinite(length)
     if explicit_coverage:
-        # a coverage in (0, 1): an antialiased edge, whose normal a renderer filters with the coverage
-        edge = (m > 0) & (m < 1.0 - 1e-3) & torch.isfinite(length)
-        short = edge & ((length < (1.0 - coverage_tolerance) * m) | (length > 1.0 + tolerance))
+        # A renderer's normal pass is the pixel filter's mean of unit normals: at most the coverage long,
+        # shorter where the normals vary within the pixel (silhouettes, creases, fine detail; Cycles' bunny
+        # at 128^2: 15 % of the fully covered pixels, down to 0.62). Renormalised where coverage > 0.
+        filt = (m > 0) & torch.isfinite(length)
+        short = filt & ((length < (1.0 - coverage_tolerance) * m) | (length > 1.0 + tolerance))
         if bool(short.any()) and not normalize:
             ratio = (length / m.clamp_min(1e-12))[short]
             raise ParameterError(
-                f"normal: at antialiased edges (0 < coverage < 1) expected normals of length at least "
-                f"{1 - coverage_tolerance:g} x the coverage (coverage-weighted) and at most {1 + tolerance:g}, got "
-                f"{int(short.sum())} pixels with length/coverage from {float(ratio.min()):.3g} to "
-                f"{float(ratio.max()):.3g}; pass {words['normalize']} to renormalise them all"
+                f"normal: with a coverage (mask or alpha) expected normals at least {1 - coverage_tolerance:g} x the "
+                f"coverage long (a filtered, coverage-weighted pass, as at antialiased edges) and at most "
+                f"{1 + tolerance:g}, got {int(short.sum())} pixels with length/coverage from "
+                f"{float(ratio.min()):.3g} to {float(ratio.max()):.3g}; pass {words['normalize']} to renormalise "
+                f"them all"
             )
-        fix = edge & (length > 1e-12)
+        fix = filt & (length > 1e-12)
     else:
         fix = torch.zeros_like(fg)
     if not normalize:
