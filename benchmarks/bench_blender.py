@@ -34,6 +34,28 @@ TONE_TOLERANCE = 0.1
 TEST_SIZE, TEST_SAMPLES, TEST_LIBRARY_SAMPLES = 256, 32, 16
 #: The mesh the recipe renders, under the shared meshes folder.
 MESH = "bunny.obj"
+#: Blender's OBJ importer turns a Y-up file into its Z-up world: ``(x, y, z) -> (x, -z, y)`` (+90 degrees
+#: about X). The mesh goes into Blender so, so its Normal pass is in a world frame other than the camera's.
+Z_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def blender_view_matrix(camera: Any) -> np.ndarray:
+    """The world -> camera matrix of the library's ``camera`` in Blender's Z-up world (:data:`Z_UP`):
+    what ``camera.matrix_world.inverted()`` gives in Blender."""
+    return camera.view_matrix() @ Z_UP.T
+
+
+def write_camera_file(cam: Any, scene: Any, path: Path) -> Path:
+    """The recipe's camera file, from Blender's camera object and scene (docs/guides/renderers.md):
+    the view matrix ``matrix_world.inverted()`` and the vertical field of view."""
+    r = scene.render
+    width, height = r.resolution_x * r.pixel_aspect_x, r.resolution_y * r.pixel_aspect_y
+    fit = cam.data.sensor_fit
+    horizontal = fit == "HORIZONTAL" or (fit == "AUTO" and width >= height)
+    fov = 2 * math.atan(math.tan(cam.data.angle / 2) * height / width) if horizontal else cam.data.angle
+    view = [list(row) for row in cam.matrix_world.inverted()]
+    path.write_text(json.dumps({"view_matrix": view, "fov": math.degrees(fov)}))
+    return path
 
 
 def library_camera(mesh: Any, size: int) -> Any:
@@ -46,16 +68,18 @@ def library_camera(mesh: Any, size: int) -> Any:
 def render_blender(mesh: Any, camera: Any, out: Path, size: int = 128, samples: int = 16) -> Path:
     """Render ``mesh`` (vertices, faces) with Blender's Cycles on the CPU from ``camera`` (a library
     :class:`~torch_arelief.Camera`) into Blender's default multilayer EXR at ``out``: film transparent,
-    shade smooth, the Normal and Z passes on. The scene's world axes are the mesh's own (the camera's
-    ``matrix_world`` is the inverse of the library's view matrix), so the Normal pass is in the mesh's
-    world space, as a user's scene would be."""
+    shade smooth, the Normal and Z passes on. The mesh is turned Z-up (:data:`Z_UP`) as Blender's OBJ
+    importer does, and the camera's ``matrix_world`` is the inverse of :func:`blender_view_matrix`, so
+    the Normal pass is in Blender's world space, as a user's would be. Writes the recipe's camera file
+    ``camera.json`` beside ``out`` (:func:`write_camera_file`)."""
     import bpy
     from mathutils import Matrix
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     data = bpy.data.meshes.new("shared_mesh")
-    data.from_pydata(np.asarray(mesh.vertices, np.float64).tolist(), [], np.asarray(mesh.faces, np.int64).tolist())
+    v = np.asarray(mesh.vertices, np.float64) @ Z_UP[:3, :3].T
+    data.from_pydata(v.tolist(), [], np.asarray(mesh.faces, np.int64).tolist())
     data.update()
     for poly in data.polygons:  # Shade Smooth: interpolated vertex normals (Blender's default import is flat)
         poly.use_smooth = True
@@ -67,7 +91,7 @@ def render_blender(mesh: Any, camera: Any, out: Path, size: int = 128, samples: 
     cam_data.clip_start, cam_data.clip_end = float(camera.near), float(camera.far)
     cam = bpy.data.objects.new("camera", cam_data)
     scene.collection.objects.link(cam)
-    cam.matrix_world = Matrix(np.linalg.inv(camera.view_matrix()).tolist())
+    cam.matrix_world = Matrix(np.linalg.inv(blender_view_matrix(camera)).tolist())
     scene.camera = cam
     light_data = bpy.data.lights.new("sun", "SUN")
     light_data.energy = 4.0
@@ -95,6 +119,7 @@ def render_blender(mesh: Any, camera: Any, out: Path, size: int = 128, samples: 
         settings.file_format = "OPEN_EXR_MULTILAYER"
     scene.render.filepath = str(out)
     bpy.ops.render.render(write_still=True)
+    write_camera_file(cam, scene, out.parent / "camera.json")
     return out
 
 
@@ -116,7 +141,7 @@ def blender_gbuffer(exr: Path, camera: Any) -> Any:
     from torch_arelief.image import Intrinsics
 
     return GBuffer.from_images(exr, camera=Intrinsics.perspective(float(camera.fov_y)), normal_space="world",
-                               view_matrix=camera.view_matrix())
+                               view_matrix=blender_view_matrix(camera))
 
 
 def tone_agreement(a: torch.Tensor, b: torch.Tensor, fg: torch.Tensor, tolerance: float = TONE_TOLERANCE) -> float:
@@ -149,17 +174,17 @@ def compare(exr: Path, mesh: Any, camera: Any, size: int, library_samples: int =
             "foreground_pixels": int(both.sum()), "cel_ref": cel_ref, "cel_blend": cel_blend}
 
 
-def every_style(exr: Path, camera: Any, out_dir: Path) -> dict[str, bool]:
-    """``arelief render --normal-map EXR --normal-space world --view-matrix M`` for each registry style."""
+def every_style(exr: Path, camera_file: Path, out_dir: Path) -> dict[str, bool]:
+    """``arelief render --normal-map EXR --normal-space world --camera camera.json`` for each registry style
+    (the recipe's command)."""
     from torch_arelief.cli import main
     from torch_arelief.styles.registry import style_names
 
-    view = " ".join(f"{v:.17g}" for v in camera.view_matrix().ravel())
     ok = {}
     for style in style_names():
         out = out_dir / f"{style}.png"
-        rc = main(["render", "--normal-map", str(exr), "--normal-space", "world", "--view-matrix", view,
-                   "--fov", f"{float(camera.fov_y):.17g}", "--style", style, "-o", str(out)])
+        rc = main(["render", "--normal-map", str(exr), "--normal-space", "world", "--camera", str(camera_file),
+                   "--style", style, "-o", str(out)])
         ok[style] = rc == 0 and out.is_file()
     return ok
 
@@ -177,14 +202,22 @@ def run(root: Path, size: int = 128, samples: int = 16, work: Path | None = None
         work = Path(work or tmp)
         exr = render_blender(mesh, camera, work / "render.exr", size, samples)
         row = compare(exr, mesh, camera, size, library_samples)
-        styles = every_style(exr, camera, work)
+        styles = every_style(exr, exr.parent / "camera.json", work)
+        facing_refused = _refused_as_camera_space(exr)
         if figure is not None:
             _figure(exr, row["cel_blend"], row["cel_ref"], figure)
     for k in ("cel_ref", "cel_blend"):
         row.pop(k)
     return {"row": f"blender {MESH}", "blender": bpy.app.version_string, "size": size, "samples": samples,
-            "library_samples": library_samples,
+            "library_samples": library_samples, "world_normals_as_camera_space_refused": facing_refused,
             "engine": "CYCLES (CPU)", **row, "styles_rendered": styles, "group": "blender"}
+
+
+def _refused_as_camera_space(exr: Path) -> bool:
+    """Whether the EXR's world-space normals, given as camera space (no flags), are refused."""
+    from torch_arelief.cli import main
+
+    return main(["render", "--normal-map", str(exr), "-o", str(exr.parent / "refused.png")]) == 2
 
 
 def _figure(exr: Path, cel_blend: torch.Tensor, cel_ref: torch.Tensor, out: Path) -> Path:

@@ -560,12 +560,51 @@ def restated_rows(root: Path, size: int = 384, meshes: tuple[str, ...] = MESHES,
 def restated_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Per image method: how many meshes pass against (b) or (c) (the issue asks for 6 of 8) and
     whether every smooth mesh's k1 sign holds against (a)."""
-    out: dict[str, Any] = {"row": "restated summary", "group": "image-restated", "meshes": len(rows)}
+    import datetime
+
+    out: dict[str, Any] = {"row": "restated summary", "group": "image-restated", "meshes": len(rows),
+                           "date": datetime.date.today().isoformat()}
     for method in ("quadric", "derivative"):
         out[f"{method}_meshes_passing_b_or_c"] = sum(bool(r.get(f"{method}_passes_b_or_c")) for r in rows)
         smooth = [r for r in rows if r.get("smooth")]
         out[f"{method}_smooth_meshes"] = [r["row"].split(" ", 1)[1] for r in smooth]
         out[f"{method}_k1_against_a_on_every_smooth_mesh"] = all(r[f"{method}_k1_against_a"] for r in smooth)
+    return out
+
+
+def restated_figure(root: Path, out: Path, meshes: tuple[str, ...] = ("bunny.obj", "lucy.obj", "ogre/bs_rest.obj",
+                    "fandisk.obj"), size: int = 256) -> Path:
+    """The docs' picture of :func:`restated_rows`: per mesh (rows), the descriptor (cel shading through the
+    colour-code ARM) with the image D (``method="quadric"``), with (c) libigl's sphere-search D at the
+    quadric's radius, and with (a) the 5-ring D; the pixels near cut edges, which the criterion leaves
+    out, greyed in the first panel."""
+    import dataclasses
+
+    import igl
+    import numpy as np
+    from PIL import Image
+
+    from torch_arelief import ARM, CelShading
+    from torch_arelief.image import Intrinsics, image_convexity
+    from torch_arelief.image.scale import ring_radius
+
+    cel = CelShading(arm=ARM.preset("colorcode"))
+    rows = []
+    for _, mesh, cam, rast in _views(root, size, meshes):
+        radius = ring_radius(mesh)
+        g_a = rast(mesh, cam)
+        v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
+        g_c = rast(mesh, cam, curvature=np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32))
+        d_img = image_convexity(_unit_normals(g_a), g_a.mask, depth=g_a.depth, camera=Intrinsics.perspective(40.0),
+                                normalize=True, method="quadric", radius=radius)
+        keep = away_from_cuts(g_a, radius)
+        panels = [cel(g) for g in (dataclasses.replace(g_a, convexity=d_img), g_c, g_a)]
+        rgb = [p[0, :3].permute(1, 2, 0).clamp(0, 1).numpy() for p in panels]
+        grey = ((g_a.mask > 0.5) & ~keep)[0, 0].numpy()[..., None]
+        rgb[0] = np.where(grey, 0.55 * rgb[0] + 0.45 * 0.85, rgb[0])
+        rows.append(np.concatenate(rgb, 1))
+    Image.fromarray((np.concatenate(rows, 0) * 255).round().astype(np.uint8)).save(out)
     return out
 
 
@@ -610,6 +649,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
     ap.add_argument("--restated", action="store_true",
                     help="also the restated mesh-free criterion against tessellation-free references (needs GL)")
+    ap.add_argument("--restated-figure", default=None, help="also write the restated criterion's picture (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")
     ap.add_argument("--out", default=None)
@@ -632,6 +672,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.restated:
         r = restated_rows(root, a.size or (384 if not a.quick else 192))
         rows += r + [restated_summary(r)]
+    if a.restated_figure:
+        restated_figure(root, Path(a.restated_figure))
     if a.quadric_speed:
         rows += quadric_speed_rows(root, 512 if not a.quick else 256, 1 if a.quick else 3)
     text = json.dumps(rows, indent=1)

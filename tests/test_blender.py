@@ -49,8 +49,8 @@ def meshes_root() -> Path | None:
     return SHARED_MESHES if SHARED_MESHES.is_dir() else None
 
 
-def _view_arg(camera) -> str:
-    return " ".join(f"{v:.17g}" for v in camera.view_matrix().ravel())
+def _view_arg(view: np.ndarray) -> str:
+    return " ".join(f"{v:.17g}" for v in view.ravel())
 
 
 def test_blender_named_exr_every_style(tmp_path: Path, meshes_root, capsys) -> None:
@@ -61,14 +61,14 @@ def test_blender_named_exr_every_style(tmp_path: Path, meshes_root, capsys) -> N
     camera = bench.library_camera(mesh, size)
     with GLRasterizer((size, size), samples=4) as gl:
         g = gl(mesh, camera)
-    r = torch.from_numpy(camera.view_matrix()[:3, :3]).float()
-    n_cam = g.normal[0]
-    world = torch.einsum("ji,jhw->ihw", r, n_cam).numpy()  # Blender's Normal pass is in world space
+    view = bench.blender_view_matrix(camera)  # the camera in Blender's Z-up world
+    r = torch.from_numpy(view[:3, :3]).float()
+    world = torch.einsum("ji,jhw->ihw", r, g.normal[0]).numpy()  # Blender's Normal pass is in world space
     exr = write_blender_exr(tmp_path / "render.exr", world, g.depth[0, 0].numpy(), g.mask[0, 0].numpy())
     # every style, from the command line, with the flags the recipe gives
     for style in style_names():
         out = tmp_path / f"{style}.png"
-        assert main(["render", "--normal-map", str(exr), "--normal-space", "world", "--view-matrix", _view_arg(camera),
+        assert main(["render", "--normal-map", str(exr), "--normal-space", "world", "--view-matrix", _view_arg(view),
                      "--fov", str(camera.fov_y), "--style", style, "-o", str(out)]) == 0, style
         assert out.is_file()
     capsys.readouterr()
@@ -90,6 +90,7 @@ def test_bpy_renders_a_shared_mesh_through_the_whole_path(tmp_path: Path, shared
     row = bench.run(shared_meshes, size=bench.TEST_SIZE, samples=bench.TEST_SAMPLES, work=tmp_path,
                     library_samples=bench.TEST_LIBRARY_SAMPLES)
     assert all(row["styles_rendered"].values()), row["styles_rendered"]
+    assert row["world_normals_as_camera_space_refused"]
     assert row["mask_iou"] > 0.99
     assert abs(row["depth_ratio_median"] - 1) < 1e-4  # Blender's Z is the library's depth
     assert row["normal_angle_median_deg"] < 1.0
