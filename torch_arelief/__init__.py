@@ -80,6 +80,7 @@ _LAZY = {
     "ExportError": "errors",
     "RequestError": "errors",
     "GBufferFileError": "errors",
+    "InputWarning": "errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

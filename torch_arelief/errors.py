@@ -106,9 +106,10 @@ class GBufferFileError(ParameterError):
 __all__ += ["ModelMismatchError", "ProviderError", "ExportError", "RequestError", "GBufferFileError"]
 
 
-class InputWarning(UserWarning):
-    """An input that is accepted but probably not what was meant (a normal map that looks flat-shaded or
-    partly back-facing); the message names the fix."""
+class InputWarning(AReliefError, UserWarning):
+    """Warned (``warnings.warn``), not raised: an input that is accepted but probably not what was meant
+    (a normal map that looks flat-shaded or partly back-facing); the message names the fix. Under
+    ``-W error`` it is raised and caught as any :class:`AReliefError`."""
 
 
 __all__ += ["InputWarning"]
