@@ -57,12 +57,14 @@ _WORDS = {
 }
 ORIGINS = ("top", "bottom")
 #: The facing check: a foreground pixel faces away when ``n . v < FACING_AWAY`` (``v`` towards the
-#: camera); the interpolated normals of a true camera-space map dip below 0 only at grazing
-#: silhouettes (down to about -0.1 on the shared meshes), a world-space one by far more.
+#: camera). Measured once on the 8 shared meshes (the library's rasteriser, default view, 256², 4
+#: sub-samples): no camera-space pixel has ``n . v < 0`` (interpolated normals of other renderers can
+#: dip slightly below 0 at grazing silhouettes: the margin); the same maps in Blender's Z-up world put
+#: 14-22 % of the foreground below -0.3 (fandisk 4.7 %).
 FACING_AWAY = -0.3
-#: Refused when more than this share of the foreground faces away (a world-space bunny: 20-45 %).
+#: Refused when more than this share of the foreground faces away.
 FACING_REFUSE = 0.10
-#: Warned about above this share.
+#: Warned about above this share (fandisk's world-space map is warned about, not refused).
 FACING_WARN = 0.02
 
 
