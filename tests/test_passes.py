@@ -17,6 +17,7 @@ from torch_arelief.cli import main
 from torch_arelief.errors import InputWarning, ParameterError
 from torch_arelief.image import Intrinsics
 from torch_arelief.image.io import MAX_EXR_CHANNELS, find_pass, read_camera, read_passes, write_png16
+from torch_arelief.image import io as image_io
 from torch_arelief.image.source import _towards_camera, facing_away_share, silhouette_orientation
 
 from _renderer_files import BLENDER_CHANNELS, rotation, sphere, write_blender_exr
@@ -123,7 +124,7 @@ def test_cli_names_the_pass_flag(tmp_path: Path, ball, capsys) -> None:
     assert "--pass normal=NAME" in err and "passes=" not in err
 
 
-def test_exr_bounds_before_decoding(tmp_path: Path) -> None:
+def test_exr_bounds_before_decoding(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import OpenEXR
 
     many = {f"L.P{i}.Y": np.zeros((2, 2), np.float16) for i in range(MAX_EXR_CHANNELS + 1)}
@@ -142,6 +143,13 @@ def test_exr_bounds_before_decoding(tmp_path: Path) -> None:
     (tmp_path / "bomb.exr").write_bytes(bytes(data))
     with pytest.raises(ParameterError, match="before decoding|at most"):
         read_passes(tmp_path / "bomb.exr")
+    # the values to decode, from the header: 8 channels of 4x4 against a bound of 100
+    with OpenEXR.File({"type": OpenEXR.scanlineimage}, {f"L.P{i}.Y": np.zeros((4, 4), np.float16) for i in range(8)}) as f:
+        f.write(str(tmp_path / "eight.exr"))
+    assert len(read_passes(tmp_path / "eight.exr")) == 8
+    monkeypatch.setattr(image_io, "MAX_EXR_VALUES", 100)
+    with pytest.raises(ParameterError, match="at most 100 values"):
+        read_passes(tmp_path / "eight.exr")
     (tmp_path / "junk.exr").write_bytes(b"not an exr at all")
     with pytest.raises(ParameterError, match="not a readable EXR"):
         read_passes(tmp_path / "junk.exr")
@@ -368,3 +376,23 @@ def test_low_precision_normal_map(ball, dtype: torch.dtype) -> None:
     gb32 = GBuffer.from_images(n.to(dtype), mask=(c > 0.5)[None].float(), camera=CAM, dtype=torch.float32)
     assert gb32.dtype == torch.float32
     assert math.isclose(float(gb32.convexity.float().sum()), float(gb.convexity.float().sum()), rel_tol=2e-2, abs_tol=1.0)
+
+
+def test_cli_flags_of_the_door(tmp_path: Path, ball) -> None:
+    """--depth-map (an alias of --depth), --far, --no-facing-check, and --origin with the same files."""
+    n, d, c = ball
+    world = np.einsum("ji,jhw->ihw", R_VIEW, n)
+    np.save(tmp_path / "w.npy", world.astype(np.float32))
+    np.save(tmp_path / "d.npy", np.where(c > 0, d, 5e9).astype(np.float32))
+    np.save(tmp_path / "c.npy", c.astype(np.float32))
+    out = tmp_path / "o.png"
+    base = ["render", "--normal-map", str(tmp_path / "w.npy"), "--mask", str(tmp_path / "c.npy"), "-o", str(out)]
+    assert main(base + ["--depth-map", str(tmp_path / "d.npy"), "--normal-space", "world", "--view-matrix",
+                        " ".join(map(str, _view4().ravel()))]) == 0
+    # 5e9 is beyond the default far plane; with --far 1e10 it is a depth, and the zero coverage alone
+    # keeps those pixels background
+    assert main(base + ["--depth", str(tmp_path / "d.npy"), "--far", "1e10", "--normal-space", "world",
+                        "--view-matrix", " ".join(map(str, _view4().ravel()))]) == 0
+    assert main(base + ["--far", "0"]) == 2
+    assert main(base) == 2  # world-space normals as camera space
+    assert main(base + ["--no-facing-check"]) == 0

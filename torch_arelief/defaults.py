@@ -65,7 +65,7 @@ FOV = 40.0
 
 #: ``GBuffer.from_images``: a depth at or beyond this (or not finite) is background (Blender writes 1e10).
 FAR_DEPTH = 1e9
-#: ``GBuffer.from_images``: with a coverage (mask or alpha), a normal may be as short as
-#: ``(1 - COVERAGE_TOLERANCE) * coverage`` (a filtered, coverage-weighted pass, as Cycles writes it at
+#: ``GBuffer.from_images``: with an antialiased coverage (a mask or alpha with fractional values), a
+#: normal may be as short as ``(1 - COVERAGE_TOLERANCE) * coverage`` (a filtered, coverage-weighted pass, as Cycles writes it at
 #: antialiased edges and where normals vary within a pixel) and is renormalised; shorter ones are refused.
 COVERAGE_TOLERANCE = 0.5

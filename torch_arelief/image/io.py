@@ -36,10 +36,13 @@ from ..errors import ParameterError
 from ..imageio import check_image_size, open_image
 
 __all__ = ["read_image_array", "write_png16", "read_passes", "find_pass", "Pass", "PASS_KINDS", "PASS_NAMES",
-           "read_camera", "MAX_EXR_CHANNELS", "MAX_CAMERA_FILE_BYTES"]
+           "read_camera", "MAX_EXR_CHANNELS", "MAX_EXR_VALUES", "MAX_CAMERA_FILE_BYTES"]
 
 #: Most channels (over all parts) an EXR may declare: a render's passes are tens, not thousands.
 MAX_EXR_CHANNELS = 256
+#: Most values (channels x pixels) an EXR may decode: 16 channels at the largest image size (Blender's
+#: default Combined + Depth + Normal file is 8), about 1 GiB as float32.
+MAX_EXR_VALUES = 16 * MAX_IMAGE_PIXELS
 #: Most bytes a camera file may have (a few numbers).
 MAX_CAMERA_FILE_BYTES = 64 * 1024
 #: What :func:`find_pass` looks for.
@@ -215,7 +218,7 @@ def read_passes(path: str | Path) -> dict[str, Pass]:
     PNG, ``.npy`` and ``.npz`` files give one pass ``""`` (``.npz``: one pass per array).
 
     Bounded before decoding: every part's size (:func:`~torch_arelief.imageio.check_image_size`), at
-    most :data:`MAX_EXR_CHANNELS` channels, and at most ``4 * MAX_IMAGE_PIXELS`` float32 values decoded.
+    most :data:`MAX_EXR_CHANNELS` channels, and at most :data:`MAX_EXR_VALUES` values decoded.
 
     Raises:
         ParameterError: missing or unreadable file, too large, parts of different sizes.
@@ -245,8 +248,8 @@ def read_passes(path: str | Path) -> dict[str, Pass]:
     if len(sizes) > 1:
         raise ParameterError(f"{path}: expected every EXR part at one size, got {sorted(sizes)}")
     w, h = sizes.pop()
-    if n_channels * w * h > 4 * MAX_IMAGE_PIXELS:
-        raise ParameterError(f"{path}: expected at most {4 * MAX_IMAGE_PIXELS} values to decode, the header declares "
+    if n_channels * w * h > MAX_EXR_VALUES:
+        raise ParameterError(f"{path}: expected at most {MAX_EXR_VALUES} values to decode, the header declares "
                              f"{n_channels} channels of {w}x{h}")
     groups: dict[str, dict[str, tuple[np.ndarray, str]]] = {}
     try:

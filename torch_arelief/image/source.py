@@ -289,7 +289,8 @@ def gbuffer_fields_from_images(
     names them), and its depth and alpha passes stand for ``depth`` and ``mask`` when those are
     ``None``. ``origin="bottom"``: the rows are bottom-up (an OpenGL read-back). A depth ``>= far``
     or not finite is background. At antialiased edges (``0 < coverage < 1``, from ``mask`` or the
-    alpha) coverage-weighted normals are renormalised (down to ``coverage_tolerance``). Checks that
+    alpha, fractional somewhere) filtered, coverage-weighted normals are renormalised wherever the
+    coverage is > 0 (down to ``coverage_tolerance`` x the coverage). Checks that
     refuse (or warn, :class:`~torch_arelief.errors.InputWarning`) with the fix: normals facing away
     from the camera (a world-space map given as camera space; ``facing_check=False`` skips it),
     silhouette normals pointing into the shape (rows bottom-up or a DirectX green channel), a
@@ -369,7 +370,9 @@ def gbuffer_fields_from_images(
         m = m.to(torch.float64)
     elif alpha is not None:
         m = alpha.to(torch.float64)
-    explicit_coverage = m is not None
+    # A filtered coverage (fractional somewhere: an antialiased render) comes with filtered normals; a
+    # binary mask does not, and its foreground normals must be unit length.
+    explicit_coverage = m is not None and bool(((m > 0) & (m < 1)).any())
     ref = n if n is not None else d
     assert ref is not None
     for name, t in (("depth", d), ("mask", m)):
@@ -402,7 +405,7 @@ def gbuffer_fields_from_images(
             rotation = _view_rotation(view_matrix, camera)
             n = torch.einsum("ij,bjhw->bihw", rotation, n)
         n, m = _renormalise(n, m, explicit_coverage, normalize, float(tolerance), cov_tol, words)
-        n = torch.where(fg | ((m > 0) & explicit_coverage), n, torch.zeros_like(n))
+        n = torch.where(fg, n, torch.zeros_like(n))
         if facing_check:
             _refuse_or_warn_facing(n, m, intr, normal_space, rotation, words)
             sx, sy, count = silhouette_orientation(n, m)
