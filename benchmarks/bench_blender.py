@@ -94,7 +94,7 @@ def render_blender(mesh: Any, camera: Any, out: Path, size: int = 128, samples: 
     cam.matrix_world = Matrix(np.linalg.inv(blender_view_matrix(camera)).tolist())
     scene.camera = cam
     light_data = bpy.data.lights.new("sun", "SUN")
-    light_data.energy = 4.0
+    light_data.energy = 2.5
     light = bpy.data.objects.new("sun", light_data)
     # from the upper left of the view, as the library's default light
     light.matrix_world = cam.matrix_world @ Matrix.Rotation(math.radians(35.0), 4, "X") @ Matrix.Rotation(
