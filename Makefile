@@ -16,7 +16,7 @@ ORT_MIN     ?= 1.15.0
 ORT_VENV    := .venv-ort-min
 ORT_STAMP   := $(ORT_VENV)/.installed
 
-.PHONY: demo test test-numerics bench bench-quick bench-gpu bench-compare ort-min venv clean
+.PHONY: demo test test-fast test-numerics lint docs docs-performance package readme check bench bench-quick bench-gpu bench-compare ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,40 @@ demo: $(STAMP)
 test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
 	$(PY) -m pytest -q --doctest-modules torch_arelief -p no:cacheprovider
+
+# The quick tier: every test not marked gl, browser or slow (markers: pyproject.toml, docs/guides/contributing.md),
+# the fuzz suite at 20 examples a property. At least 300 tests in at most 3 minutes on a 2-core machine.
+FAST_MARKERS ?= not gl and not browser and not slow
+test-fast: $(STAMP)
+	ARELIEF_FUZZ_EXAMPLES=20 $(PY) -m pytest -q -m "$(FAST_MARKERS)" -p no:cacheprovider tests
+
+# ruff (lint and format) and mypy, configured in pyproject.toml. On a tree formatted by `ruff format`
+# and fixed by `ruff check --fix` this passes; new findings fail it.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+# The docs site (Sphinx + MyST, warnings are errors) into docs/_build/html. The performance page is
+# generated from benchmarks/*.json: `make docs-performance` rewrites it, `make docs` fails when it is stale.
+docs: $(STAMP)
+	$(PY) -m benchmarks.docs_page --check docs/guides/performance.md
+	$(PY) -m sphinx -W --keep-going -b html -q docs docs/_build/html
+
+docs-performance: $(STAMP)
+	$(PY) -m benchmarks.docs_page docs/guides/performance.md
+
+# The wheel carries its data (studio page, shaders, GLSL, py.typed, entry point, licence) and the
+# metadata is one version, MIT, cited: tests/test_packaging.py builds the wheel and looks.
+package: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_packaging.py
+
+# The front page: at most 300 lines, its example runs, its links and pictures resolve.
+readme: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_readme.py
+
+# Everything CI runs before the whole suite.
+check: lint docs readme package test-fast
 
 # The floating-point tolerance tests (marker `numerics`) again under the CPU kernels other machines
 # pick: ATen's scalar (default) and AVX2 paths, whatever this CPU is (make test covers the native one),
@@ -70,4 +104,4 @@ bench-gpu: $(STAMP)
 	$(PY) -m benchmarks.run --device cuda
 
 clean:
-	rm -rf $(VENV) $(ORT_VENV) build *.egg-info arelief-demo.png
+	rm -rf $(VENV) $(ORT_VENV) build dist *.egg-info arelief-demo.png docs/_build

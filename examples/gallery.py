@@ -1,6 +1,6 @@
-"""Render the README's pictures: every style, and the paper's Figures 1 and 2 on two real meshes.
+"""Render the docs' pictures: every style, and the paper's Figures 1 and 2 on two real meshes.
 
-    python examples/gallery.py                       # writes docs/images/ and the README's figure section
+    python examples/gallery.py                       # writes docs/images/ and the figure section of docs/guides/figures.md
     python examples/gallery.py --size 512 --mesh ../shared/meshes/lucy.obj --out /tmp/gallery --no-readme
 
 Each style uses its default ARM (``torch_arelief.pipeline.DEFAULT_ARMS``); the
@@ -8,7 +8,8 @@ ARMs themselves are written too (``arm_<preset>.png``, k1 to the right, k2 up).
 The figure panels (:data:`FIGURE_MESHES`, :func:`figure_plan`) are rendered with
 the library's modules at their defaults, in each mesh's front view; the
 parameters of every panel go into ``docs/images/figures.json`` and, printed
-under each picture, into the README section between the ``figures`` markers.
+under each picture, into the section of ``docs/guides/figures.md`` between the ``figures`` markers
+(:data:`FIGURES_PAGE`; the README shows the style strip).
 """
 from __future__ import annotations
 
@@ -48,10 +49,13 @@ PANELS: tuple[tuple[str, str, str, str, dict[str, Any]], ...] = (
     ("2", "fig2c_everywhere", "(c) exaggerated everywhere (r = 1)", "ExaggeratedShading", {"arm": None}),
 )
 BEGIN, END = "<!-- figures:begin (written by examples/gallery.py) -->", "<!-- figures:end -->"
+#: The docs page holding the figure section, and the pictures' folder as that page links it.
+FIGURES_PAGE = ROOT / "docs" / "guides" / "figures.md"
+PAGE_IMAGES = "../images"
 
 
 def render_all(mesh: str | None, size: int, yaw: float, out: Path, name: str) -> list[Path]:
-    """Every style at its defaults: the README's style table (the mesh in its default view)."""
+    """Every style at its defaults: the style table of the figures page (the mesh in its default view)."""
     g = pipeline.rasterize(mesh, (size, size), yaw=yaw, samples=4, num_scales=DEFAULT_NUM_SCALES)
     sigma = DEFAULT_SIGMA * size / 512
     scale = DEFAULT_SCALE * 512 / size if mesh is None else auto_scale(g.normal, g.mask, sigma)
@@ -121,7 +125,7 @@ def caption(entry: dict[str, Any]) -> str:
 
 
 def figures_markdown(plan: list[dict[str, Any]], images: str = "docs/images") -> str:
-    """The README's figure section: per figure and mesh, a row of panels with the parameters under each."""
+    """The figure section: per figure and mesh, a row of panels with the parameters under each."""
     lines = [BEGIN]
     for fig, label in (("1", "Figure 1"), ("2", "Figure 2")):
         for stem, _ in FIGURE_MESHES:
@@ -135,15 +139,16 @@ def figures_markdown(plan: list[dict[str, Any]], images: str = "docs/images") ->
     return "\n".join(lines)
 
 
-def update_readme(plan: list[dict[str, Any]], readme: Path = ROOT / "README.md") -> bool:
-    """Replace the README's figure section (between the markers) with :func:`figures_markdown`."""
+def update_readme(plan: list[dict[str, Any]], readme: Path | None = None) -> bool:
+    """Replace the figure section of :data:`FIGURES_PAGE` (between the markers) with :func:`figures_markdown`."""
+    readme = FIGURES_PAGE if readme is None else readme
     text = readme.read_text()
     if BEGIN not in text or END not in text:
         print(f"{readme}: no figure markers; the section is not updated", file=sys.stderr)
         return False
     head, rest = text.split(BEGIN, 1)
     tail = rest.split(END, 1)[1]
-    readme.write_text(head + figures_markdown(plan) + tail)
+    readme.write_text(head + figures_markdown(plan, images=PAGE_IMAGES) + tail)
     return True
 
 
@@ -154,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--figure-size", type=int, default=FIGURE_SIZE, help="size of the figure panels")
     p.add_argument("--mesh", default=str(MESHES / "armadillo.obj"))
     p.add_argument("--yaw", type=float, default=STYLE_YAW, help="yaw for the mesh (the Stanford scans face -Z)")
-    p.add_argument("--no-readme", action="store_true", help="do not rewrite the README's figure section")
+    p.add_argument("--no-readme", action="store_true", help="do not rewrite the figure section of docs/guides/figures.md")
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     paths = render_all(None, a.size, 0.0, a.out, "scene")

@@ -349,7 +349,7 @@ def test_fused_cel_with_textures_made_one_after_another():
     assert float((outs["features"] - outs["convexity"]).abs().max()) > 0.1
 
 
-# ------------------------------------------------------------ the README's figures
+# ------------------------------------------------------------ the docs' figures (docs/guides/figures.md)
 def _gallery():
     import importlib.util
     from pathlib import Path
@@ -384,15 +384,15 @@ def test_readme_figures_are_what_the_gallery_writes():
     for got, want in zip(plan, expected):
         for key in ("module", "params", "mesh", "yaw", "pitch", "size", "figure"):
             assert got[key] == want[key], (got["file"], key)
-    readme = (root / "README.md").read_text()
-    section = readme[readme.index(gallery.BEGIN):readme.index(gallery.END) + len(gallery.END)]
-    assert section == gallery.figures_markdown(plan)  # the parameters printed are those used
-    pictures = re.findall(r"!\[\]\((docs/images/[^)]+)\)", section)
+    page = gallery.FIGURES_PAGE.read_text()  # docs/guides/figures.md (the README before #27)
+    section = page[page.index(gallery.BEGIN):page.index(gallery.END) + len(gallery.END)]
+    assert section == gallery.figures_markdown(plan, images=gallery.PAGE_IMAGES)  # the parameters printed are those used
+    pictures = re.findall(r"!\[\]\((\.\./images/[^)]+)\)", section)
     assert sorted(p.split("/")[-1] for p in pictures) == sorted(e["file"] for e in plan)
     for e in plan:
         assert _png_size(root / "docs" / "images" / e["file"]) == tuple(e["size"]), e["file"]
     # the style table: every style on the scene and the armadillo, at the gallery's size
-    styles = re.findall(r"!\[\]\(docs/images/((?:scene|armadillo)_[a-z]+\.png)\)", readme)
+    styles = re.findall(r"!\[\]\(\.\./images/((?:scene|armadillo)_[a-z]+\.png)\)", page)
     assert len(styles) == 12
     for name in styles:
         assert _png_size(root / "docs" / "images" / name) == (gallery.STYLE_SIZE, gallery.STYLE_SIZE), name

@@ -533,9 +533,9 @@ def test_cli_bad_parameters_fail_before_rendering(capsys: pytest.CaptureFixture[
     assert not (tmp_path / "x.png").exists()
 
 
-def test_readme_states_the_limits() -> None:
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = text.split("## Reliability", 1)[1].split("\n## ", 1)[0]
+def test_reliability_guide_states_the_limits() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "reliability.md").read_text()
+    section = text.split("## Errors and limits", 1)[1].split("\n## ", 1)[0]
     from torch_arelief.onnx import max_opset
 
     for value in (f"{int(math.isqrt(checks.MAX_IMAGE_PIXELS))}²", f"{checks.MAX_SIGMA:g} px",
