@@ -146,8 +146,10 @@ def _row_lists(data: Any, prefix: str = "") -> list[tuple[str, list[Any]]]:
     elif isinstance(data, list) and data and all(isinstance(x, dict) for x in data):
         out.append((prefix or "rows", data))
         for i, x in enumerate(data):
-            out += [(f"{p} (entry {i})" if not prefix else p, rows)
-                    for p, rows in _row_lists({k: v for k, v in x.items() if isinstance(v, (list, dict))}, prefix)]
+            out += [
+                (f"{p} (entry {i})" if not prefix else p, rows)
+                for p, rows in _row_lists({k: v for k, v in x.items() if isinstance(v, (list, dict))}, prefix)
+            ]
     return out
 
 
@@ -212,8 +214,10 @@ def main(argv: list[str] | None = None) -> int:
     text = page(a.results)
     if a.check:
         if not a.out.is_file() or a.out.read_text(encoding="utf-8") != text:
-            print(f"{a.out} is stale: run `make docs-performance` (python -m benchmarks.docs_page {a.out})",
-                  file=sys.stderr)
+            print(
+                f"{a.out} is stale: run `make docs-performance` (python -m benchmarks.docs_page {a.out})",
+                file=sys.stderr,
+            )
             return 1
         return 0
     a.out.parent.mkdir(parents=True, exist_ok=True)

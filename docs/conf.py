@@ -4,6 +4,7 @@ Sphinx rather than mkdocs: the docstrings are already written for it (Google sec
 374 ``:func:``/``:class:`` cross-references, doctests), and autodoc/autosummary turn them into the
 API reference as they are; MyST lets the guides stay Markdown that GitHub renders too.
 """
+
 from __future__ import annotations
 
 import sys
@@ -37,13 +38,21 @@ myst_heading_anchors = 3
 # the API reference: one page per public module, generated from the docstrings at build time
 autosummary_generate = True
 autosummary_imported_members = False
-autodoc_default_options = {"members": True, "show-inheritance": True}
+# each object on the page of the module that defines it: the packages' __all__ re-export names
+# (torch_arelief.CelShading is torch_arelief.styles.cel.CelShading), which would document them twice
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_typehints_format = "short"
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
+napoleon_use_ivar = True  # "Attributes:" sections as fields, not second descriptions of the attributes
+# The docstrings write norms as |K| (RST would read a substitution): render them as written.
+rst_prolog = """
+.. |K| replace:: \\|K\\|
+.. |coordinate| replace:: \\|coordinate\\|
+"""
 # optional heavy extras are imported lazily by the package; nothing needs mocking here
 
 html_theme = "furo"

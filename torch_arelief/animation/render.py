@@ -62,8 +62,8 @@ class Animator:
         style: one of :data:`torch_arelief.pipeline.SHADING_STYLES`
             (``exaggerated`` uses image-space smoothed normals here).
         size: ``(H, W)``.
-        arm, sigma, light, background, toon, contrast, num_scales,
-            temperature: as :func:`torch_arelief.pipeline.build_shader`.
+        arm, sigma, light, background, toon, contrast, num_scales, temperature: as
+            :func:`torch_arelief.pipeline.build_shader`.
         scale: the curvedness scale ``L0``; default: fitted on the first frame
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
         samples: supersampling sub-samples per pixel: 1 (the default) none, a square 4, 9, ..., 64.

@@ -103,8 +103,8 @@ class ImageConvexity(_ImageModule):
     """Module twin of :func:`image_convexity`; the ``convexity="image"`` option of every style holds one.
 
     Args:
-        camera, sigma, grazing, depth_jump, normalize, tolerance, backend, method, radius,
-            max_samples: see :func:`image_curvatures`.
+        camera, sigma, grazing, depth_jump, normalize, tolerance, backend, method, radius, max_samples: see
+            :func:`image_curvatures`.
         planar_threshold, threshold_units: see :func:`image_convexity`.
 
     Shape:

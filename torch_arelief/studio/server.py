@@ -6,7 +6,7 @@ Endpoints (all answer errors as ``{"error": message}`` with a 4xx status):
 - ``GET /api/config`` styles, presets, meshes, defaults and limits.
 - ``POST /api/session`` a new per-tab session id.
 - ``POST /api/view`` (JSON :class:`~torch_arelief.studio.views.ViewParams` + ``session``)
-  the framed float16 per-pixel inputs of that view (see :mod:`.views`).
+  the framed float16 per-pixel inputs of that view (see :mod:`~torch_arelief.studio.views`).
 - ``GET /api/arm/preset?name=&size=``, ``GET /api/arm/initial``, ``GET /api/toon?name=``
   framed float32 textures.
 - ``POST /api/arm/load`` (a PNG body) the texture ``ARM.load`` reads from it.
