@@ -34,11 +34,14 @@ test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
 	$(PY) -m pytest -q --doctest-modules torch_arelief -p no:cacheprovider
 
-# The quick tier: every test not marked gl, browser or slow (markers: pyproject.toml, docs/guides/contributing.md),
-# the fuzz suite at 20 examples a property. At least 300 tests in at most 3 minutes on a 2-core machine.
+# The quick tier (docs/contributing.md): the unit-level test files, less the tests marked gl, browser or slow
+# (markers registered in pyproject.toml). Chosen from one timed run of every unmarked test (2026-12-22, 2 cores
+# at a load average of 9: 1068 tests in 31 min): the files under 0.5 s a test. make test runs everything.
 FAST_MARKERS ?= not gl and not browser and not slow
+FAST_TESTS ?= animation arm batch camera cel checks cli compose curvature defaults docs errors gbuffer \
+              geometry_cache imageio mesh packaging pipeline precision refine relief scene studio_server styles
 test-fast: $(STAMP)
-	ARELIEF_FUZZ_EXAMPLES=20 $(PY) -m pytest -q -m "$(FAST_MARKERS)" -p no:cacheprovider tests
+	$(PY) -m pytest -q -m "$(FAST_MARKERS)" -p no:cacheprovider $(patsubst %,tests/test_%.py,$(FAST_TESTS))
 
 # ruff (lint and format) and mypy, configured in pyproject.toml. On a tree formatted by `ruff format`
 # and fixed by `ruff check --fix` this passes; new findings fail it.
