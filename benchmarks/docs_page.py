@@ -42,6 +42,13 @@ ABOUT: dict[str, tuple[str, str]] = {
         "python -m benchmarks.bench_image --skip-speed --quadric-speed",
     ),
     "compare_results.json": ("Before/after ratios of the hot paths", "make bench-compare BASE=<rev>"),
+    # the files other branches of this wave add (#25, #29): named here so that they land with a title
+    "blender_results.json": ("Blender's passes through the mesh-free path", "make test-blender"),
+    "image_restated.json": (
+        "The restated image-D criterion on the shared meshes",
+        "python -m benchmarks.bench_image --restated",
+    ),
+    "look_results.json": ("The look: supersampling, outline, lines", "python -m benchmarks.bench_look"),
 }
 #: Flattened values shown per file, at most (the JSON holds the rest).
 MAX_VALUES = 60
