@@ -534,7 +534,7 @@ def test_cli_bad_parameters_fail_before_rendering(capsys: pytest.CaptureFixture[
 
 
 def test_reliability_guide_states_the_limits() -> None:
-    text = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "reliability.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
     section = text.split("## Errors and limits", 1)[1].split("\n## ", 1)[0]
     from torch_arelief.onnx import max_opset
 
