@@ -28,7 +28,9 @@ extensions = [
     "sphinx.ext.mathjax",
 ]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}  # .rst: the pages autosummary generates
-exclude_patterns = ["_build", "README.md", "Thumbs.db", ".DS_Store"]
+# without_a_mesh.md moves into guides/renderers.md (#29), which the index's `guides/*` glob picks up
+# with the other guides written beside these (styles, studio) and the generated performance page
+exclude_patterns = ["_build", "README.md", "Thumbs.db", ".DS_Store", "without_a_mesh.md"]
 templates_path = ["_templates"]
 
 # MyST: `$...$` maths, ```{directive}``` fences, heading anchors for links such as page.md#section
@@ -58,7 +60,3 @@ rst_prolog = """
 html_theme = "furo"
 html_title = f"torch_arelief {__version__}"
 html_static_path: list[str] = []
-
-# `guides/*` is where the guides written beside this one land (styles, studio, renderers); the
-# without_a_mesh page moves into guides/renderers.md. A glob that matches nothing yet is not an error.
-suppress_warnings = ["toc.empty_glob"]
