@@ -20,7 +20,7 @@ repos:
         language: system
         pass_filenames: false
         files: ^torch_arelief/.*\.py$
-      - id: docs-links
+      - id: readme-length
         name: README within 300 lines
         entry: python -c "import sys; n = sum(1 for _ in open('README.md')); sys.exit(n > 300 and print(f'README.md has {n} lines (at most 300)') is None)"
         language: system
