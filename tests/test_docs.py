@@ -20,10 +20,15 @@ def test_performance_page_is_generated_from_the_results() -> None:
 
     page = (DOCS / "guides" / "performance.md").read_text(encoding="utf-8")
     assert page == docs_page.page(), "stale: run `make docs-performance`"
-    # every result file has its section, and the figures are the files' own
+    # every result file has its section, and every target it records is on the page with its verdict
+    import json
+
     for path in sorted((ROOT / "benchmarks").glob("*.json")):
         assert f"`benchmarks/{path.name}`" in page, path.name
-    assert "| curvature ms/frame at 100k (default, one frame) | 34.02 | <= 80 | yes |" in page
+        for target in docs_page._targets(json.loads(path.read_text(encoding="utf-8")), []):
+            verdict = {True: "yes", False: "no", None: "–"}[target.get("pass")]
+            row = [line for line in page.splitlines() if line.startswith(f"| {target['target']} |")]
+            assert row and row[0].endswith(f" | {verdict} |"), (path.name, target["target"])
 
 
 def test_performance_page_check_fails_when_stale(tmp_path: Path) -> None:
