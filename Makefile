@@ -22,7 +22,7 @@ BLENDER_VENV  := .venv-blender
 BLENDER_STAMP := $(BLENDER_VENV)/.installed
 PYTHON311     ?= python3.11
 
-.PHONY: demo test test-numerics test-blender bench bench-quick bench-gpu bench-compare ort-min venv clean
+.PHONY: demo test test-fast test-numerics test-blender lint docs docs-performance package readme check bench bench-quick bench-gpu bench-compare ort-min venv clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -39,6 +39,43 @@ demo: $(STAMP)
 test: $(STAMP) ort-min
 	$(PY) -m pytest -q tests
 	$(PY) -m pytest -q --doctest-modules torch_arelief -p no:cacheprovider
+
+# The quick tier (docs/contributing.md): the unit-level test files, less the tests marked gl, browser or slow
+# (markers registered in pyproject.toml). Chosen from one timed run of every unmarked test (2026-12-22, 2 cores
+# at a load average of 9: 1068 tests in 31 min): the files under 0.5 s a test. make test runs everything.
+FAST_MARKERS ?= not gl and not browser and not slow
+FAST_TESTS ?= animation arm batch camera cel checks cli compose curvature defaults docs errors gbuffer \
+              geometry_cache imageio mesh packaging pipeline precision refine relief scene studio_server styles
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "$(FAST_MARKERS)" -p no:cacheprovider $(patsubst %,tests/test_%.py,$(FAST_TESTS))
+
+# ruff (lint and format) and mypy, configured in pyproject.toml. On a tree formatted by `ruff format`
+# and fixed by `ruff check --fix` this passes; new findings fail it.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+# The docs site (Sphinx + MyST, warnings are errors) into docs/_build/html. The performance page is
+# generated from benchmarks/*.json: `make docs-performance` rewrites it, `make docs` fails when it is stale.
+docs: $(STAMP)
+	$(PY) -m benchmarks.docs_page --check docs/guides/performance.md
+	$(PY) -m sphinx -W --keep-going -b html -q docs docs/_build/html
+
+docs-performance: $(STAMP)
+	$(PY) -m benchmarks.docs_page docs/guides/performance.md
+
+# The wheel carries its data (studio page, shaders, GLSL, py.typed, entry point, licence) and the
+# metadata is one version, MIT, cited: tests/test_packaging.py builds the wheel and looks.
+package: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_packaging.py
+
+# The front page: at most 300 lines, its example runs, its links and pictures resolve.
+readme: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_readme.py
+
+# Everything CI runs before the whole suite.
+check: lint docs readme package test-fast
 
 # The floating-point tolerance tests (marker `numerics`) again under the CPU kernels other machines
 # pick: ATen's scalar (default) and AVX2 paths, whatever this CPU is (make test covers the native one),
@@ -92,4 +129,4 @@ bench-gpu: $(STAMP)
 	$(PY) -m benchmarks.run --device cuda
 
 clean:
-	rm -rf $(VENV) $(ORT_VENV) $(BLENDER_VENV) build *.egg-info arelief-demo.png
+	rm -rf $(VENV) $(ORT_VENV) $(BLENDER_VENV) build dist *.egg-info arelief-demo.png docs/_build
