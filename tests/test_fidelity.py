@@ -60,32 +60,35 @@ class TestExaggeratedSelects:
         assert float(fg.max() - fg.min()) > 0.9  # 1/2 + 1/2 x over the disk x^2 + y^2 < 0.9 (not k_b of it)
 
     @pytest.mark.parametrize("a,lam", [(20.0, -0.5), (3.0, 0.5)])
-    def test_r1_is_rusinkiewicz(self, a, lam):
+    def test_r1_adds_rusinkiewicz_detail_to_the_base_coat(self, a, lam):
         sn, m = _detailed_scales()
-        expect = _rusinkiewicz(sn, LIGHT, a, lam) * m
+        k = scale_weights(3, lam, dtype=torch.float64)
+        base = lit(F.normalize(sn[:, 9:12], dim=1), LIGHT)
+        # Rusinkiewicz's sum minus his base coat is his detail sum; added to the full base coat
+        detail = 2 * _rusinkiewicz(sn, LIGHT, a, lam) - 1 - float(k[3]) * base
+        expect = (0.5 + 0.5 * (base + detail).clamp(-1, 1)) * m
         for r in (torch.ones_like(m), None):
             out = exaggerated_shading(sn, m, r, LIGHT, contrast=a, lam=lam, background=0.0)
             torch.testing.assert_close(out, expect, atol=1e-12, rtol=0)
 
-    def test_between_is_the_renormalised_blend_and_continuous(self):
+    def test_between_adds_r_times_the_detail_and_is_lipschitz(self):
         sn, m = _detailed_scales()
-        b = 3
-        k = scale_weights(b, -0.5, dtype=torch.float64)
+        k = scale_weights(3, -0.5, dtype=torch.float64)
         e0 = exaggerated_shading(sn, m, torch.zeros_like(m), LIGHT, background=0.0)
-        e1 = exaggerated_shading(sn, m, torch.ones_like(m), LIGHT, background=0.0)
-        base, detail = 2 * e0 - 1, 2 * e1 - 1  # n_b.l and k_b n_b.l + sum k_i c_i
-        kb, kd = float(k[b]), float(k[:b].sum())
+        base = 2 * e0 - 1
+        detail = 2 * _rusinkiewicz(sn, LIGHT, 20.0, -0.5) - 1 - float(k[3]) * base
         for rv in (0.25, 0.5, 2.0):
-            out = exaggerated_shading(sn, m, torch.full_like(m, rv), LIGHT, background=0.0)
-            expect = 0.5 + 0.5 * (kb * base + rv * (detail - kb * base)) / (kb + rv * kd)
+            out = exaggerated_shading(sn, m, torch.full_like(m, rv), LIGHT, contrast=20.0, background=0.0)
+            expect = 0.5 + 0.5 * (base + rv * detail).clamp(-1, 1)
             torch.testing.assert_close(out, expect * m, atol=1e-12, rtol=0)
-        # continuous: the step of the output shrinks with the step of r (Lipschitz, |dE/dr| <= kd / kb)
+        # continuous in r with |dE/dr| <= sum_{i<b} k_i / 2 < 1/2: no step of r becomes a larger step
+        kd = float(k[:3].sum())
         steps = []
         for h in (1e-1, 1e-2, 1e-3):
             lo = exaggerated_shading(sn, m, torch.full_like(m, 0.5), LIGHT, background=0.0)
             hi = exaggerated_shading(sn, m, torch.full_like(m, 0.5 + h), LIGHT, background=0.0)
             steps.append(float((hi - lo).abs().max()))
-            assert steps[-1] <= h * kd / kb + 1e-12
+            assert steps[-1] <= h * kd / 2 + 1e-12
         assert steps[0] > steps[1] > steps[2] > 0
 
     def test_negative_r_is_clamped_and_output_in_range(self):

@@ -362,13 +362,10 @@ class TestExaggerated:
     def test_no_detail_on_sphere(self):
         n, m = sphere(dtype=torch.float64)
         sn = repeat_scales(n, 3)
-        k = scale_weights(3, -0.5, dtype=torch.float64)
-        # every c_i = 0: r adds no detail, it only moves the weight between the base coat and the
-        # (null) details: k_b / (k_b + r sum k_i) of the half-Lambert's contrast
-        for rv in (0.0, 0.3, 1.0, None):
+        # every c_i = 0: r has no detail to add, the picture is the half-Lambert whatever its value
+        for rv in (0.0, 0.3, 1.0, 4.0, None):
             r = None if rv is None else torch.full_like(m, rv)
-            share = float(k[3]) / (float(k[3]) + (1.0 if rv is None else rv) * float(k[:3].sum()))
-            expect = (0.5 + 0.5 * share * lit(n, self.LIGHT)) * m
+            expect = (0.5 + 0.5 * lit(n, self.LIGHT)) * m
             out = exaggerated_shading(sn, m, r, self.LIGHT, contrast=20.0, lam=-0.5, background=0.0)
             torch.testing.assert_close(out, expect, atol=1e-9, rtol=0)
         torch.testing.assert_close(  # the same image with or without a detail-free relief map

@@ -6,43 +6,40 @@ Given unit normals at scales ``n_0`` (finest) ... ``n_b`` (base coat), a light
     l_{i+1} = normalize(l - n_{i+1} (n_{i+1} . l))      light in the tangent plane of the next coarser scale
     c_i     = clamp(a * n_i . l_{i+1}, -1, 1)           i = 0 .. b - 1
     k_i     = sigma_i^lambda / sum_j sigma_j^lambda     i = 0 .. b
-    E       = 1/2 + 1/2 (k_b n_b . l + r sum_{i<b} k_i c_i) / (k_b + r sum_{i<b} k_i)
+    E       = 1/2 + 1/2 clamp(n_b . l + r sum_{i<b} k_i c_i, -1, 1)
     out     = ambient + (1 - ambient) * E
 
 ``c_i`` shades each scale's detail *relative to* the next coarser surface, so
 it measures how much scale ``i`` bends towards or away from a light that
 grazes the coarser surface; the contrast ``a`` saturates it.
 
-The relief value **selects** the detail terms rather than scaling them down:
-the weights are renormalised over the terms that are present (the base coat
-with weight ``k_b``, the details with ``r k_i``), so
+The relief value **adds** the detail terms to the conventional shading of the
+base coat, the half-Lambert ``1/2 + 1/2 n_b . l`` at full contrast:
 
-- ``r = 0`` gives the conventional shading of the base coat at full contrast,
-  the half-Lambert ``1/2 + 1/2 n_b . l`` (not the grey ``1/2 + 1/2 k_b n_b . l``
-  a plain scaling of the details leaves, which flattened the unselected
-  regions of Fig. 2c);
-- ``r = 1`` gives Rusinkiewicz et al.'s exaggerated shading exactly (the
-  weights sum to 1): ``1/2 + 1/2 (k_b n_b . l + sum k_i c_i)``;
-- values in between blend continuously (the result is a rational function of
-  ``r`` with a positive denominator), and ``r > 1`` hands the details more of
-  the weight (towards ``1/2 + 1/2 sum k_i c_i / sum k_i``). ``r`` is clamped to
-  ``>= 0``, where the denominator stays ``>= k_b > 0``.
+- ``r = 0`` (and every surface without detail, whatever ``r``) is the half-Lambert;
+- ``r = 1`` adds Rusinkiewicz et al.'s detail terms with their weights ``k_i``;
+  ``r > 1`` exaggerates more; ``r`` is clamped to ``>= 0``;
+- ``E`` is continuous and piecewise linear in ``r``, with ``|dE/dr| <= 1/2 sum_{i<b} k_i < 1/2``,
+  and the outer clamp is continuous: where ``r`` changes across the image, the picture changes
+  by the detail it adds and no more.
 
-``E`` is a convex combination of terms in ``[-1, 1]`` mapped to ``[0, 1]``, so
-the ambient term lifts the shadows without clipping: it enters as a floor,
-``out`` in ``[ambient, 1]``. An ARM that is 1 on convex and 0 elsewhere
-exaggerates only convex features and shades the rest conventionally.
+Why not Rusinkiewicz's own sum ``1/2 + 1/2 (k_b n_b . l + sum k_i c_i)`` at ``r = 1``: it
+gives the base coat the weight ``k_b`` (0.14 at the defaults), so with the relief ARM the
+selected regions took a compressed, mid-grey base coat while the unselected ones kept the
+half-Lambert: a brightness jump of up to ``(1 - k_b) / 2 = 0.43`` wherever ``r`` crossed from 0
+to 1, even on a surface without detail. Measured at 512² on the bunny, those seams made 12x
+Lambert's hard steps (neighbour differences above 0.2; ``docs/notes/2026-12-22-look-quality.md``);
+this sum and the denoised curvature (:mod:`torch_arelief.geometry.denoise`) bring it to 1.5x. ``E`` is
+the clamp of the base coat plus bounded detail, so ``out`` lies in ``[ambient, 1]``. An ARM that is
+1 on convex and 0 elsewhere exaggerates only convex features and shades the rest conventionally.
 
 Special cases (pinned by the tests):
 
-- ``b = 0`` (only the base coat, 3 channels): ``k_0 = 1`` and the result is the
-  half-Lambert ``1/2 + 1/2 n . l`` (with ``ambient = 0``), whatever ``a`` and ``r``.
+- ``b = 0`` (only the base coat, 3 channels): the result is the half-Lambert
+  ``1/2 + 1/2 n . l`` (with ``ambient = 0``), whatever ``a`` and ``r``.
 - All scales equal (a surface without detail, e.g. a sphere's own normals):
-  ``l_{i+1}`` is orthogonal to ``n_{i+1} = n_i``, so every ``c_i = 0``: ``r``
-  adds no detail whatever its value; it only moves the weight between the
-  base coat and the (null) details, ``E = 1/2 + 1/2 n_b . l k_b / (k_b + r
-  sum_{i<b} k_i)``: the full half-Lambert at ``r = 0``, Rusinkiewicz's
-  ``1/2 + 1/2 k_b n_b . l`` at ``r = 1``.
+  ``l_{i+1}`` is orthogonal to ``n_{i+1} = n_i``, so every ``c_i = 0``: the
+  half-Lambert whatever ``r``.
 
 Defaults: ``a = 30`` and ``lambda = -0.5`` over ``b = 4`` scales, with the
 smoothing scales of :mod:`torch_arelief.geometry.smoothing` (``sigma_0`` = 2
@@ -157,7 +154,7 @@ def exaggerated_shading(
         mask: ``(B, 1, H, W)`` foreground coverage.
         relief: ``(B, 1, H, W)`` relief value ``r``, clamped to ``>= 0`` (``r > 1``
             exaggerates more); ``None`` means ``r = 1`` (plain exaggerated shading).
-            ``r = 0`` is the base coat's half-Lambert at full contrast. NaN/inf pixels (here or in the normals) are background.
+            ``r = 0`` is the base coat's half-Lambert. NaN/inf pixels (here or in the normals) are background.
         light: camera-space direction towards the light.
         contrast: ``a > 0``.
         lam: exponent ``lambda`` of the scale weights.
@@ -193,7 +190,7 @@ def exaggerated_terms(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The two terms of exaggerated shading, ``base = n_b . l`` and ``detail = sum_{i<b} k_i c_i``,
     each ``(B, 1, H, W)``, from checked smoothed normals, a unit ``(B | 1, 3, 1, 1)`` light and the
-    weights ``k`` (:func:`scale_weights`). ``E = 1/2 + 1/2 (k_b base + r detail) / (k_b + r sum_{i<b} k_i)``
+    weights ``k`` (:func:`scale_weights`). ``E = 1/2 + 1/2 clamp(base + r detail, -1, 1)``
     (:func:`exaggerated_shading`); the studio's page finishes that sum per stroke."""
     bsz, ch, h, w = smoothed_normals.shape
     b = ch // 3 - 1
@@ -211,18 +208,10 @@ def exaggerated_terms(
 def _exaggerated(normals: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor | None, l: torch.Tensor,
                  contrast: float, k: torch.Tensor, ambient: float, background: Background) -> torch.Tensor:
     """:func:`exaggerated_shading` on checked inputs, a unit light and the scale weights."""
-    b = k.numel() - 1
     base, detail = exaggerated_terms(normals, l, contrast, k)
-    if b == 0:
-        total = base
-    elif relief is None:  # r = 1: the weights already sum to 1
-        total = k[b] * base + detail
-    else:
-        # renormalised over the terms present: r selects the details, it does not dim the base coat
-        rr = relief.clamp_min(0.0)
-        total = (k[b] * base + rr * detail) / (k[b] + rr * k[:b].sum())
-    # a convex combination of terms in [-1, 1]; the clamp only guards rounding at huge r
-    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total).clamp(0.0, 1.0)
+    # the detail added to the conventional base coat: continuous in r, no re-weighting of the base
+    total = base + (detail if relief is None else relief.clamp_min(0.0) * detail)
+    image = ambient + (1.0 - ambient) * (0.5 + 0.5 * total.clamp(-1.0, 1.0))
     return composite(image, mask, background)
 
 
@@ -340,7 +329,7 @@ def exaggerated_onnx(g: og.Graph, m: ExaggeratedShading, inputs: dict[str, str],
     lt = og.light_scalars(g, m, light)
     k = scale_weights(b, m.lam).double().tolist()
     ndl = {b: g.op("Mul", [og.n_dot_l(g, scales[b], lt), inv[b]])}
-    total = g.mul(ndl[b], k[b])
+    total = ndl[b]
     if b > 0:
         lw = og.light_weight(g, lt)
         detail = None
@@ -358,12 +347,9 @@ def exaggerated_onnx(g: og.Graph, m: ExaggeratedShading, inputs: dict[str, str],
             term = g.clip(dot, -k[i], k[i]) if k[i] > 0 else g.mul(g.clip(dot, -1.0, 1.0), k[i])
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
-        if m.arm is None:  # r = 1: the weights already sum to 1
-            total = g.op("Add", [total, detail])
-        else:  # styles.exaggerated: renormalised over the terms present
-            rr = og.relief_in(g, m, inputs, arm, 0.0, None)
-            num = g.op("Add", [total, g.op("Mul", [rr, detail])])
-            total = g.op("Div", [num, g.add(g.mul(rr, float(sum(k[:b]))), k[b])])
+        if m.arm is not None:  # styles.exaggerated: r scales the detail added to the base coat
+            detail = g.op("Mul", [og.relief_in(g, m, inputs, arm, 0.0, None), detail])
+        total = g.clip(g.op("Add", [total, detail]), -1.0, 1.0)
     a = float(m.ambient)
     # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add
     return og.composite(g, [total], inputs["mask"], m.background, [(0.5 * (1.0 - a), 0.5 * (1.0 - a) + a)])
