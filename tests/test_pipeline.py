@@ -269,7 +269,7 @@ def test_one_rasterize_the_pipeline_takes_the_renderers_arguments() -> None:
         if p.default is not inspect.Parameter.empty:
             assert pipe[p.name].default == p.default, p.name
     extra = list(pipe.values())[len(ren):]
-    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales"]
+    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales", "denoise"]
     assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in extra)
     assert pipe["samples"].default == defaults.SAMPLES == 1
     assert pipe["size"].default == defaults.SIZE
@@ -296,9 +296,16 @@ def test_rasterize_computes_the_curvature_and_passes_it(monkeypatch: pytest.Monk
     calls = []
     real = P.principal_curvatures
     monkeypatch.setattr(P, "principal_curvatures", lambda m: calls.append(m) or real(m))
-    gb = rasterize(size=(48, 64))
+    gb = rasterize(size=(48, 64), denoise=False)
     assert len(calls) == 1
     fg = gb.mask[0, 0] > 0.5
     assert (gb.convexity[0][:, fg].norm(dim=0) > 0.5).float().mean() > 0.3  # the scene's D arrived
     zero = rasterize(size=(48, 64), curvature=torch.zeros(calls[0].num_vertices, 2))
     assert len(calls) == 1 and (zero.convexity == 0).all()
+    # denoise=True (the default) takes the curvature from geometry.denoise.denoised_mesh instead
+    denoised = []
+    real_dn = P.denoised_mesh
+    monkeypatch.setattr(P, "denoised_mesh", lambda m: denoised.append(m) or real_dn(m))
+    gd = rasterize(size=(48, 64))
+    assert len(calls) == 1 and len(denoised) == 1
+    assert (gd.convexity[0][:, fg].norm(dim=0) > 0.5).float().mean() > 0.3

@@ -15,9 +15,10 @@ from . import defaults
 from .arm import ARM
 from .checks import MAX_NUM_SCALES, check_int, check_samples
 from .compose import composite
-from .errors import ParameterError
+from .errors import DTypeError, ParameterError
 from .gbuffer import GBuffer
 from .geometry.curvature import principal_curvatures
+from .geometry.denoise import DENOISE, denoised_mesh
 from .geometry.mesh import Mesh, load_mesh
 from .geometry.scene import builtin_scene
 from .geometry.smoothing import smoothed_normals
@@ -115,6 +116,7 @@ def rasterize(
     projection: str = "perspective",
     up: str = "y",
     num_scales: int | None = None,
+    denoise: bool = DENOISE,
 ) -> GBuffer:
     """Mesh -> curvature -> G-buffer: :func:`torch_arelief.render.rasterize` with the curvature computed.
 
@@ -129,6 +131,12 @@ def rasterize(
       camera is given;
     - ``curvature``: default ``principal_curvatures(mesh)`` (libigl, cached in
       ``mesh.cache``), where the renderer's default is no curvature.
+
+    ``denoise`` (default :data:`~torch_arelief.geometry.denoise.DENOISE`): when neither
+    ``curvature`` nor ``planar_threshold`` is given, the mesh is rasterised at its own noise
+    (:func:`~torch_arelief.geometry.denoise.denoised_mesh`: a scan's curvature and vertex
+    normals smoothed over a radius set by their measured noise, D faded where ``|K|`` is below
+    what is left of it; a clean mesh as it is), which keeps cel shading and X-Toon free of speckle.
 
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
@@ -149,7 +157,11 @@ def rasterize(
         mesh = load_mesh(mesh)
     if camera is None:
         camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
-    if curvature is None:
+    if not isinstance(denoise, bool):
+        raise DTypeError(f"denoise: expected a bool, got {type(denoise).__name__}")
+    if curvature is None and planar_threshold is None and denoise:
+        mesh, curvature, planar_threshold = denoised_mesh(mesh)
+    elif curvature is None:
         curvature = principal_curvatures(mesh)
     if num_scales is not None:
         attributes = {**(attributes or {}), "smoothed_normals": smoothed_normals(mesh, num_scales)}
