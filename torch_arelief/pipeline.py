@@ -15,7 +15,7 @@ from . import defaults
 from .arm import ARM
 from .checks import MAX_NUM_SCALES, check_int, check_samples
 from .compose import composite
-from .errors import DTypeError, ParameterError
+from .errors import ParameterError
 from .gbuffer import GBuffer
 from .geometry.curvature import principal_curvatures
 from .geometry.denoise import DENOISE, denoised_mesh
@@ -116,7 +116,7 @@ def rasterize(
     projection: str = "perspective",
     up: str = "y",
     num_scales: int | None = None,
-    denoise: bool = DENOISE,
+    denoise: bool | int = DENOISE,
 ) -> GBuffer:
     """Mesh -> curvature -> G-buffer: :func:`torch_arelief.render.rasterize` with the curvature computed.
 
@@ -133,10 +133,12 @@ def rasterize(
       ``mesh.cache``), where the renderer's default is no curvature.
 
     ``denoise`` (default :data:`~torch_arelief.geometry.denoise.DENOISE`): when neither
-    ``curvature`` nor ``planar_threshold`` is given, the mesh is rasterised at its own noise
-    (:func:`~torch_arelief.geometry.denoise.denoised_mesh`: a scan's curvature and vertex
-    normals smoothed over a radius set by their measured noise, D faded where ``|K|`` is below
-    what is left of it; a clean mesh as it is), which keeps cel shading and X-Toon free of speckle.
+    ``curvature`` nor ``planar_threshold`` is given, a noisy mesh is rasterised denoised at its own
+    noise (:func:`~torch_arelief.geometry.denoise.denoised_mesh`: curvature and vertex normals
+    smoothed over a radius set by the measured noise, D faded where ``|K|`` is below what is left
+    of it), which keeps cel shading and X-Toon free of speckle; a mesh whose fine structure is
+    detail, not noise, is rasterised as it is. An int forces that many smoothing passes; ``False``
+    is the mesh as it is.
 
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
@@ -148,6 +150,8 @@ def rasterize(
     # Bounds first: a bad number must not cost a mesh load and a curvature pass.
     check_samples(samples)
     size = _check_size(size)
+    if not isinstance(denoise, bool):
+        check_int(denoise, "denoise (smoothing passes)", 0, 64)
     if num_scales is not None:
         check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     builtin = mesh is None
@@ -157,10 +161,8 @@ def rasterize(
         mesh = load_mesh(mesh)
     if camera is None:
         camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
-    if not isinstance(denoise, bool):
-        raise DTypeError(f"denoise: expected a bool, got {type(denoise).__name__}")
-    if curvature is None and planar_threshold is None and denoise:
-        mesh, curvature, planar_threshold = denoised_mesh(mesh)
+    if curvature is None and planar_threshold is None and denoise is not False:
+        mesh, curvature, planar_threshold = denoised_mesh(mesh, None if denoise is True else denoise)
     elif curvature is None:
         curvature = principal_curvatures(mesh)
     if num_scales is not None:

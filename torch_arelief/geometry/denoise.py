@@ -1,43 +1,45 @@
 """Curvature under the mesh's own noise: smoothing and a planar threshold scaled to it (issue #25, item 4).
 
 ``D = K / |K|`` is scale-free, so it is as sensitive to noise where ``|K|`` is
-small as where it is large: on a scan, every vertex whose curvature is of the
-order of the scanner's noise gets a D pointing anywhere, and cel shading or
-X-Toon draws each such vertex as a speck of another tone. Where a convex
-region meets a concave one, ``K`` passes through 0 and D turns over within a
-vertex or two: the hard seams of ARM-controlled exaggerated shading (item 3).
+small as where it is large: on a noisy scan every vertex whose curvature is of
+the order of the noise gets a D pointing anywhere, and the curvedness ``L``,
+measured on the normal image, follows the noise of the vertex normals: cel
+shading and X-Toon draw each such vertex as a speck of another tone.
 
-The fix measures the noise and acts at its scale:
+Noise and detail look alike at one vertex; they differ between neighbours.
+With ``W`` the area-weighted Gaussian average of
+:func:`~torch_arelief.geometry.smoothing.gaussian_smoothing_operator` at
+:data:`NOISE_SIGMA_REL` mean edge lengths, the **residual** of a vertex is how
+far it sits off the averaged surface, less what the surface's own mean
+curvature ``H`` explains (a Gaussian average of a surface moves it by ``H``
+times the kernel's variance along the normal)::
 
-1. **Noise of K.** ``delta_i = K_i - (W K)_i``, with ``W`` the area-weighted
-   Gaussian average of :func:`~torch_arelief.geometry.smoothing.gaussian_smoothing_operator`
-   at ``sigma_0`` = :data:`NOISE_SIGMA_REL` mean edge lengths: what the
-   curvature field does at the scale of a few vertices, which a smooth surface
-   sampled by the mesh barely does and noise does entirely. The noise level is
-   a robust standard deviation of ``|delta|``, ``eta = 1.4826 median |delta|``
-   (inverse mesh units).
-2. **Smoothing scaled to it.** With ``q = eta / median |K|`` (the noise-to-signal
-   ratio: 0.01-0.1 on clean meshes, 0.3-0.7 on scans) K is averaged by ``p``
-   applications of ``W``, ``p = ceil(SMOOTH_GAIN * q^2)`` clamped to
-   ``[1, MAX_PASSES]`` (``p = 0`` below :data:`CLEAN_RATIO`): ``p`` passes of a Gaussian of ``sigma_0`` are one of
-   ``sigma_0 sqrt(p)``, whose average over ``~p`` times more vertices divides
-   the noise by about ``sqrt(p)``, so the passes grow with ``q^2``.
-3. **A planar threshold at the remaining noise.** Where the smoothed ``|K|`` is
-   below the noise still left (``eta_s``, measured the same way on the smoothed
-   field), D is unreliable: the threshold of the planar ramp becomes
-   ``max(planar_threshold(mesh), THRESHOLD_GAIN * eta_s)``, so D fades to 0
-   (the ARM's centre, "flat") instead of turning over; the ramp is C1, so the
-   picture stays continuous.
-4. **The shading normals at the same scale.** Curvedness ``L`` is measured on the
-   normal image, so the vertex normals' noise makes ``L`` (and cel shading's tone)
-   speckle even where ``D`` is clean: the vertex normals are averaged by the same
-   ``p`` passes (:func:`denoised_normals`). A clean mesh (``p = 0``) keeps its own.
+    d_i = n_i . (v_i - (W v)_i) - H_i var_i
+
+- **Detail** (a groove, a plate, a fold) spans several vertices: neighbouring
+  residuals agree, their correlation over the mesh's edges ``rho`` is 0.4-0.96
+  (measured: bunny 0.41, armadillo 0.56, fandisk 0.64, lucy 0.67, spot 0.73, a
+  bumpy sphere 0.95, a torus knot 0.96).
+- **Noise** (a range scanner's depth jitter) is independent per vertex: ``rho``
+  is negative (-0.13 for Gaussian noise along the normals on a sphere and on a capsule).
+
+So a mesh counts as **noisy** when ``rho < NOISY_CORRELATION`` (and its residuals
+exceed :data:`NOISE_FLOOR`), and its noise
+level is ``nu = 1.4826 median |d| / edge`` (mean edge lengths). A noisy mesh is
+smoothed at that level; any other mesh is left exactly as it is, detail and all:
+
+1. **Curvature**: K averaged by ``p = ceil(nu / NOISE_PER_PASS)`` applications
+   of ``W`` (at most :data:`MAX_PASSES`); averages of ordered pairs stay ordered,
+   so ``k1 >= k2`` holds.
+2. **A planar threshold at the remaining noise**: with ``eta_s`` the robust
+   size of ``K_s - W K_s`` after smoothing, D fades (the C1 planar ramp) where
+   ``|K| < max(planar_threshold(mesh), THRESHOLD_GAIN * eta_s)``, instead of
+   turning over.
+3. **Shading normals**: the vertex normals averaged by the same ``p`` passes
+   (:func:`denoised_normals`), since ``L`` reads them.
 
 :func:`denoised_mesh` does all of it for an entry point (``pipeline.rasterize`` by default).
-
-Averaging ``k1`` and ``k2`` separately keeps ``k1 >= k2`` (the average of ordered
-pairs is ordered) and leaves spheres, planes and cylinders exact; on a clean
-mesh one pass changes ``D`` by a fraction of a degree.
+Measured in ``docs/notes/2026-12-22-look-quality.md``.
 """
 from __future__ import annotations
 
@@ -57,42 +59,47 @@ __all__ = [
     "denoised_curvatures",
     "denoised_normals",
     "denoised_mesh",
-    "CLEAN_RATIO",
+    "NOISY_CORRELATION",
+    "NOISE_PER_PASS",
+    "NOISE_FLOOR",
     "DENOISE",
     "NOISE_SIGMA_REL",
-    "SMOOTH_GAIN",
     "MAX_PASSES",
     "THRESHOLD_GAIN",
 ]
 
 #: The scale of the noise measurement and of one smoothing pass, in mean edge lengths.
 NOISE_SIGMA_REL = 1.5
-#: Smoothing passes per squared noise-to-signal ratio (``p = ceil(SMOOTH_GAIN q^2)``).
-SMOOTH_GAIN = 16.0
+#: Below this neighbour correlation of the residuals a mesh is noisy (module docstring).
+NOISY_CORRELATION = 0.2
+#: Residuals under this many mean edge lengths are no noise whatever their correlation (an exact
+#: icosphere's are rounding: 0.009).
+NOISE_FLOOR = 0.02
+#: Noise (in mean edge lengths) one smoothing pass removes: ``p = ceil(nu / NOISE_PER_PASS)``
+#: (measured: 3 passes on the noisy capsule, nu = 0.08, and 7 on the synthetic scan, nu = 0.16,
+#: take cel and X-Toon under 20 specks at 512²).
+NOISE_PER_PASS = 0.025
 #: At most this many passes (a Gaussian of ``NOISE_SIGMA_REL sqrt(MAX_PASSES)`` = 6 edges).
 MAX_PASSES = 16
-#: The planar threshold in units of the remaining noise ``eta_s``.
+#: The planar threshold in units of the remaining curvature noise ``eta_s``.
 THRESHOLD_GAIN = 2.0
-#: Below this noise-to-signal ratio a mesh counts as clean and is not smoothed (measured: 0.01-0.10
-#: on the procedural meshes and an icosphere, 0.18 on busted.stl; 0.33-0.70 on the bunny, armadillo and lucy scans).
-CLEAN_RATIO = 0.2
-#: Whether :func:`torch_arelief.pipeline.rasterize` denoises a mesh's curvature and normals by default.
+#: Whether :func:`torch_arelief.pipeline.rasterize` denoises a noisy mesh by default.
 DENOISE = True
 
 
 class CurvatureNoise(NamedTuple):
-    """What :func:`curvature_noise` measured (inverse mesh units but for ``ratio`` and ``passes``).
+    """What :func:`curvature_noise` measured.
 
     Attributes:
-        noise: ``eta``, the robust standard deviation of ``K - W K``.
-        signal: the median ``|K|``.
-        ratio: ``q = noise / signal``.
-        passes: the smoothing passes ``p`` this noise asks for (0 below :data:`CLEAN_RATIO`).
+        correlation: ``rho``, the correlation of neighbouring vertices' residuals (over the edges).
+        noise: ``nu``, the robust size of the residuals in mean edge lengths.
+        noisy: ``rho < NOISY_CORRELATION`` and ``noise > NOISE_FLOOR``.
+        passes: the smoothing passes this noise asks for (0 when not noisy).
     """
 
+    correlation: float
     noise: float
-    signal: float
-    ratio: float
+    noisy: bool
     passes: int
 
 
@@ -125,34 +132,53 @@ def _k(curvature: Any, mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
 
 
 def curvature_noise(mesh: Any, curvature: Any = None, *, sigma_rel: float = NOISE_SIGMA_REL) -> CurvatureNoise:
-    """The noise of the curvature field of ``mesh`` (module docstring, step 1).
+    """Whether ``mesh`` is noisy, and how much (module docstring).
 
     Args:
         mesh: a :class:`~torch_arelief.Mesh`.
         curvature: its :class:`~torch_arelief.geometry.curvature.PrincipalCurvatures`
-            (default ``principal_curvatures(mesh)``).
+            (default ``principal_curvatures(mesh)``), for the mean curvature ``H``.
         sigma_rel: the measurement's Gaussian in mean edge lengths.
 
     Raises:
-        DTypeError: not a Mesh, or curvature without ``k1``/``k2``. MeshError: curvature of the wrong length.
+        DTypeError: not a Mesh, or curvature without ``k1``/``k2``. MeshError: curvature of the wrong
+        length, a mesh without edges. ParameterError: ``sigma_rel <= 0``.
 
     Example:
         >>> import trimesh
         >>> s = trimesh.creation.icosphere(4)
-        >>> curvature_noise(Mesh(s.vertices, s.faces)).ratio < 0.05  # a clean sphere: almost no noise
-        True
+        >>> curvature_noise(Mesh(s.vertices, s.faces)).noisy  # a clean sphere
+        False
     """
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
     sigma_rel = check_positive(sigma_rel, "sigma_rel")
+    key = ("curvature_noise", float(sigma_rel))
+    if curvature is None and key in mesh.cache:
+        return mesh.cache[key]  # type: ignore[no-any-return]
     k, bad = _k(principal_curvatures(mesh) if curvature is None else curvature, mesh)
+    op = _operator(mesh, sigma_rel)
+    v = mesh.vertices
+    coo = op.tocoo()
+    # the kernel's variance per vertex (2D: half the weighted mean squared distance)
+    var = np.bincount(coo.row, weights=coo.data * ((v[coo.row] - v[coo.col]) ** 2).sum(axis=1),
+                      minlength=len(v)) / 2.0
+    h = 0.5 * (k[:, 0] + k[:, 1])
+    d = ((v - op @ v) * np.asarray(mesh.vertex_normals)).sum(axis=1) - var * h
     good = ~bad
-    delta = k - _operator(mesh, sigma_rel) @ k
-    eta = _robust(delta[good])
-    signal = float(np.median(np.linalg.norm(k[good], axis=1))) if good.any() else 0.0
-    ratio = eta / signal if signal > 0 else 0.0
-    passes = 0 if ratio < CLEAN_RATIO else int(min(MAX_PASSES, max(1, math.ceil(SMOOTH_GAIN * ratio * ratio))))
-    return CurvatureNoise(eta, signal, ratio, passes)
+    d = np.where(good, d - np.median(d[good]) if good.any() else d, 0.0)
+    f = mesh.faces
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    edges = edges[good[edges[:, 0]] & good[edges[:, 1]]]
+    denom = float((d[edges] ** 2).mean()) if len(edges) else 0.0
+    rho = float((d[edges[:, 0]] * d[edges[:, 1]]).mean()) / denom if denom > 0 else 1.0
+    nu = float(1.4826 * np.median(np.abs(d[good]))) / mesh.mean_edge_length if good.any() else 0.0
+    noisy = rho < NOISY_CORRELATION and nu > NOISE_FLOOR
+    passes = int(min(MAX_PASSES, max(1, math.ceil(nu / NOISE_PER_PASS)))) if noisy else 0
+    out = CurvatureNoise(rho, nu, noisy, passes)
+    if curvature is None:
+        mesh.cache[key] = out
+    return out
 
 
 def denoised_curvatures(
@@ -163,7 +189,8 @@ def denoised_curvatures(
     Args:
         mesh: a :class:`~torch_arelief.Mesh`.
         curvature: its principal curvatures (default ``principal_curvatures(mesh)``, libigl, cached).
-        passes: smoothing passes (``0``: none; default: the noise's, :func:`curvature_noise`).
+        passes: smoothing passes (``0``: none, only the threshold; default: the noise's,
+            :func:`curvature_noise`, 0 for a mesh that is not noisy).
         sigma_rel: one pass's Gaussian in mean edge lengths.
 
     Returns:
@@ -232,29 +259,36 @@ def denoised_normals(mesh: Any, passes: int, *, sigma_rel: float = NOISE_SIGMA_R
     return np.where(ln > 1e-12, cur / np.maximum(ln, 1e-300), n)
 
 
-def denoised_mesh(mesh: Any) -> tuple[Mesh, PrincipalCurvatures, float]:
+def denoised_mesh(mesh: Any, passes: int | None = None) -> tuple[Mesh, PrincipalCurvatures, float]:
     """``(mesh', curvature, planar_threshold)`` to rasterise ``mesh`` with, denoised at its own noise.
 
-    ``mesh'`` is ``mesh`` itself when it is clean (:data:`CLEAN_RATIO`), else the same vertices and
-    faces with :func:`denoised_normals`; the curvature and threshold are :func:`denoised_curvatures`'.
+    ``mesh'`` is ``mesh`` itself, with its own curvature and planar threshold, when it is not noisy
+    (:func:`curvature_noise`); else the same vertices and faces with :func:`denoised_normals`, and
+    :func:`denoised_curvatures`' curvature and threshold, at the measured number of passes.
+    ``passes`` forces that many smoothing passes whatever the measurement (``0``: the mesh as it is).
     Cached in ``mesh.cache`` (the derived mesh keeps its own cache: smoothed normals, GL buffers).
 
     Raises:
-        DTypeError: not a Mesh. MeshError: as :func:`curvature_noise`.
+        DTypeError: not a Mesh. MeshError: as :func:`curvature_noise`. ParameterError: a bad ``passes``.
     """
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
-    key = ("denoised_mesh",)
+    if passes is not None:
+        passes = check_int(passes, "passes", 0, 4 * MAX_PASSES)
+    key = ("denoised_mesh", passes)
     hit = mesh.cache.get(key)
     if hit is not None:
         return hit  # type: ignore[no-any-return]
-    noise = curvature_noise(mesh)
-    pc, threshold = denoised_curvatures(mesh, passes=noise.passes)
+    p = curvature_noise(mesh).passes if passes is None else passes
+    if p:
+        pc, threshold = denoised_curvatures(mesh, passes=p)
+    else:
+        pc, threshold = principal_curvatures(mesh), planar_threshold(mesh)
     out = mesh
-    if noise.passes:
-        out = Mesh(mesh.vertices, mesh.faces, name=mesh.name, vertex_normals=denoised_normals(mesh, noise.passes))
+    if p:
+        out = Mesh(mesh.vertices, mesh.faces, name=mesh.name, vertex_normals=denoised_normals(mesh, p))
         out.repairs = getattr(mesh, "repairs", {})
-        out.cache[("denoised_mesh",)] = (out, pc, threshold)
+        out.cache[("denoised_mesh", 0)] = (out, pc, threshold)
     result = (out, pc, threshold)
     mesh.cache[key] = result
     return result
