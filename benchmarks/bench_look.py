@@ -84,8 +84,8 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
 
     mesh = _mesh(name)
     noise = curvature_noise(mesh)
-    row: dict[str, Any] = {"mesh": name, "vertices": int(mesh.num_vertices), "noise_ratio": round(noise.ratio, 4),
-                           "passes": noise.passes}
+    row: dict[str, Any] = {"mesh": name, "vertices": int(mesh.num_vertices), "correlation": round(noise.correlation, 4),
+                           "noise_edges": round(noise.noise, 4), "noisy": noise.noisy, "passes": noise.passes}
     pics: dict[str, torch.Tensor] = {}
     for when, denoise in (("before", False), ("after", True)):
         gb = pipeline.rasterize(mesh, size, num_scales=4, denoise=denoise)

@@ -72,9 +72,10 @@ __all__ = [
 NOISE_SIGMA_REL = 1.5
 #: Below this neighbour correlation of the residuals a mesh is noisy (module docstring).
 NOISY_CORRELATION = 0.2
-#: Residuals under this many mean edge lengths are no noise whatever their correlation (an exact
-#: icosphere's are rounding: 0.009).
-NOISE_FLOOR = 0.02
+#: Residuals under this many mean edge lengths are no noise whatever their correlation: an
+#: icosphere's are the discretisation (0.009 with 162 vertices, 0.033 with 42), against 0.077 and
+#: 0.16 for the noisy capsule and the synthetic scan.
+NOISE_FLOOR = 0.05
 #: Noise (in mean edge lengths) one smoothing pass removes: ``p = ceil(nu / NOISE_PER_PASS)``
 #: (measured: 3 passes on the noisy capsule, nu = 0.08, and 7 on the synthetic scan, nu = 0.16,
 #: take cel and X-Toon under 20 specks at 512²).

@@ -49,7 +49,10 @@ spread) on the armadillo, bunny, lucy, spot and fandisk in their front views and
 the armadillo, bunny and lucy from behind: exaggerated everywhere 0.78-0.86
 (Lambert 0.69-0.87; the old ``a = 10``, ``sigma_0`` = 1 edge gave 0.39-0.68 on the
 armadillo, lucy and bunny under the light of ``examples/fig2.py``), and
-with the relief ARM 0.71-0.82, above the half-Lambert's 0.44-0.63 on every view.
+with the relief ARM 0.71-0.82, above the half-Lambert's 0.44-0.63 on every view: those figures
+are of Rusinkiewicz's own sum, before issue #25. With the sum above (front views at 512², the same
+``L0``): everywhere 0.71-0.73 and with the relief ARM 0.63-0.70 on the bunny, armadillo and lucy
+(``docs/notes/2026-12-22-look-quality.md``).
 """
 from __future__ import annotations
 
