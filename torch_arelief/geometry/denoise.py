@@ -52,6 +52,7 @@ from ..checks import check_int, check_positive
 from ..errors import DTypeError, MeshError
 from .curvature import PrincipalCurvatures, planar_threshold, principal_curvatures
 from .mesh import Mesh
+from .smoothing import _vertex_areas, gaussian_smoothing_operator
 
 __all__ = [
     "CurvatureNoise",
@@ -109,8 +110,6 @@ def _robust(delta: np.ndarray) -> float:
 
 
 def _operator(mesh: Mesh, sigma_rel: float) -> Any:
-    from .smoothing import _vertex_areas, gaussian_smoothing_operator
-
     key = ("curvature_noise_operator", float(sigma_rel))
     op = mesh.cache.get(key)
     if op is None:
