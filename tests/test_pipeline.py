@@ -305,7 +305,7 @@ def test_rasterize_computes_the_curvature_and_passes_it(monkeypatch: pytest.Monk
     # denoise=True (the default) takes the curvature from geometry.denoise.denoised_mesh instead
     denoised = []
     real_dn = P.denoised_mesh
-    monkeypatch.setattr(P, "denoised_mesh", lambda m: denoised.append(m) or real_dn(m))
+    monkeypatch.setattr(P, "denoised_mesh", lambda m, p=None: denoised.append(m) or real_dn(m, p))
     gd = rasterize(size=(48, 64))
     assert len(calls) == 1 and len(denoised) == 1
     assert (gd.convexity[0][:, fg].norm(dim=0) > 0.5).float().mean() > 0.3
