@@ -29,7 +29,8 @@ selected regions took a compressed, mid-grey base coat while the unselected ones
 half-Lambert: a brightness jump of up to ``(1 - k_b) / 2 = 0.43`` wherever ``r`` crossed from 0
 to 1, even on a surface without detail. Measured at 512² on the bunny, those seams made 12x
 Lambert's hard steps (neighbour differences above 0.2; ``docs/notes/2026-12-22-look-quality.md``);
-this sum and the denoised curvature (:mod:`torch_arelief.geometry.denoise`) bring it to 1.5x. ``E`` is
+this sum makes 4.0x (what is left is ``r`` switching within a few pixels times saturated detail),
+and on the armadillo 2.5x becomes 1.0x, on lucy 1.05x becomes 0.6x. ``E`` is
 the clamp of the base coat plus bounded detail, so ``out`` lies in ``[ambient, 1]``. An ARM that is
 1 on convex and 0 elsewhere exaggerates only convex features and shades the rest conventionally.
 
