@@ -37,7 +37,7 @@ SHARED = ROOT.parent / "shared" / "meshes"
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks import look_meshes  # noqa: E402
+from benchmarks import look_meshes
 
 #: X-Toon's tone edges: half-way between the "detail" toon's levels 0.35, 0.675 and 1.
 XTOON_TONE_EDGES = (0.5125, 0.8375)
@@ -50,7 +50,12 @@ def _old_exaggerated(sn: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor,
     """The blend exaggerated shading had before issue #25: weights renormalised over the terms present."""
     from torch_arelief.compose import composite
     from torch_arelief.styles.base import light_tensor
-    from torch_arelief.styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_terms, scale_weights
+    from torch_arelief.styles.exaggerated import (
+        DEFAULT_CONTRAST,
+        DEFAULT_LAMBDA,
+        exaggerated_terms,
+        scale_weights,
+    )
 
     b = sn.shape[1] // 3 - 1
     k = scale_weights(b, DEFAULT_LAMBDA)

@@ -17,8 +17,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["bumpy_sphere", "torus_knot", "noisy_capsule", "displaced_plane", "noisy_scan", "low_poly_sphere",
-           "PROCEDURAL"]
+__all__ = [
+    "PROCEDURAL",
+    "bumpy_sphere",
+    "displaced_plane",
+    "low_poly_sphere",
+    "noisy_capsule",
+    "noisy_scan",
+    "torus_knot",
+]
 
 
 def _mesh(v: np.ndarray, f: np.ndarray, name: str) -> Any:

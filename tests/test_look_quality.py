@@ -11,11 +11,21 @@ import pytest
 import torch
 
 from torch_arelief import Mesh
-from torch_arelief.diagnostics import CEL_TONE_EDGES, hard_steps, interior, speckle, speckle_map
+from torch_arelief.diagnostics import (
+    CEL_TONE_EDGES,
+    hard_steps,
+    interior,
+    speckle,
+    speckle_map,
+)
 from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
 from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
 from torch_arelief.geometry.denoise import (
-    NOISY_CORRELATION, curvature_noise, denoised_curvatures, denoised_mesh, denoised_normals,
+    NOISY_CORRELATION,
+    curvature_noise,
+    denoised_curvatures,
+    denoised_mesh,
+    denoised_normals,
 )
 
 look_meshes = pytest.importorskip("benchmarks.look_meshes")
@@ -145,15 +155,21 @@ class TestDenoise:
         raw = principal_curvatures(noisy)
         dn, thr = denoised_curvatures(noisy)
         ref = principal_curvatures(clean)  # the surface the noise was added to (same vertices, order)
-        err = lambda k: float(np.median(np.abs(k - ref.k1)))  # noqa: E731
+        err = lambda k: float(np.median(np.abs(k - ref.k1)))
         assert err(dn.k1) < 0.5 * err(raw.k1)
         assert bool((dn.k1 >= dn.k2).all())
         assert thr >= planar_threshold(noisy)
         # the shading normals too: closer to the clean surface's than the noisy ones
         nn = denoised_normals(noisy, qn.passes)
-        ang = lambda n: float(np.median(np.arccos(np.clip((n * clean.vertex_normals).sum(1), -1, 1))))  # noqa: E731
+        ang = lambda n: float(np.median(np.arccos(np.clip((n * clean.vertex_normals).sum(1), -1, 1))))
         assert ang(nn) < 0.6 * ang(noisy.vertex_normals)
         np.testing.assert_allclose(np.linalg.norm(nn, axis=1), 1.0, atol=1e-9)
+        # the cached results travel with the mesh (batch workers pickle meshes)
+        import pickle
+
+        out, pc, _ = denoised_mesh(noisy)
+        back = pickle.loads(pickle.dumps(noisy))
+        np.testing.assert_array_equal(denoised_mesh(back)[1].k1, pc.k1)
 
     def test_fine_detail_is_not_noise(self):
         """Bumps a few edges wide (wavelength about 6 mean edge lengths) are as fine as scan noise
@@ -274,3 +290,16 @@ def test_no_star_on_a_low_poly_sphere():
         q = torch.quantile(cel.double(), torch.tensor([0.05, 0.95], dtype=torch.float64))
         assert float(q[1] - q[0]) < 0.05
         assert int(speckle(_shade("cel", gb, scale), gb.mask)) == 0
+
+
+def test_a_mesh_with_cached_smoothed_normals_pickles():
+    """Mesh.__getstate__ filters its cache by key prefix: every cache key must be a string."""
+    import pickle
+
+    from torch_arelief.geometry.smoothing import smoothed_normals
+
+    mesh = look_meshes.low_poly_sphere(2)
+    sn = smoothed_normals(mesh, 2)
+    denoised_mesh(mesh)
+    back = pickle.loads(pickle.dumps(mesh))
+    np.testing.assert_array_equal(smoothed_normals(back, 2), sn)

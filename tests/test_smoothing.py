@@ -91,7 +91,7 @@ class TestObjectSpace:
         smoothed_normals(mesh, 3)
         smoothed_normals(mesh, 2, area_weighted=False)
         assert len(calls) == 3
-        assert any(k[0] == "smoothed_normals" for k in mesh.cache if isinstance(k, tuple))
+        assert any(k.startswith("smoothed_normals:") for k in mesh.cache)  # string keys: the mesh pickles
 
     def test_base_scale_zero_is_one_scale(self):
         out = smoothed_normals(bumpy_plane(21), num_scales=0)

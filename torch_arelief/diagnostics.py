@@ -19,15 +19,23 @@ channels) and ``(B, 1, H, W)`` masks, and return one value per image.
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
-from .checks import _as_float, check_float, check_int, check_positive, check_shape, check_tensor
+from .checks import (
+    _as_float,
+    check_float,
+    check_int,
+    check_positive,
+    check_shape,
+    check_tensor,
+)
 from .errors import ParameterError
 
-__all__ = ["hard_steps", "speckle", "speckle_map", "interior", "DEFAULT_STEP", "DEFAULT_SPECKLE_AREA", "CEL_TONE_EDGES"]
+__all__ = ["CEL_TONE_EDGES", "DEFAULT_SPECKLE_AREA", "DEFAULT_STEP", "hard_steps", "interior", "speckle", "speckle_map"]
 
 #: A neighbour difference above this is a hard step (the issue's measure: 0.2 of the full range).
 DEFAULT_STEP = 0.2

@@ -55,18 +55,18 @@ from .mesh import Mesh
 from .smoothing import _vertex_areas, gaussian_smoothing_operator
 
 __all__ = [
+    "DENOISE",
+    "MAX_PASSES",
+    "NOISE_FLOOR",
+    "NOISE_PER_PASS",
+    "NOISE_SIGMA_REL",
+    "NOISY_CORRELATION",
+    "THRESHOLD_GAIN",
     "CurvatureNoise",
     "curvature_noise",
     "denoised_curvatures",
-    "denoised_normals",
     "denoised_mesh",
-    "NOISY_CORRELATION",
-    "NOISE_PER_PASS",
-    "NOISE_FLOOR",
-    "DENOISE",
-    "NOISE_SIGMA_REL",
-    "MAX_PASSES",
-    "THRESHOLD_GAIN",
+    "denoised_normals",
 ]
 
 #: The scale of the noise measurement and of one smoothing pass, in mean edge lengths.
@@ -110,7 +110,7 @@ def _robust(delta: np.ndarray) -> float:
 
 
 def _operator(mesh: Mesh, sigma_rel: float) -> Any:
-    key = ("curvature_noise_operator", float(sigma_rel))
+    key = f"denoise:operator:{float(sigma_rel)!r}"
     op = mesh.cache.get(key)
     if op is None:
         edge = mesh.mean_edge_length
@@ -153,7 +153,7 @@ def curvature_noise(mesh: Any, curvature: Any = None, *, sigma_rel: float = NOIS
     if not isinstance(mesh, Mesh):
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
     sigma_rel = check_positive(sigma_rel, "sigma_rel")
-    key = ("curvature_noise", float(sigma_rel))
+    key = f"denoise:noise:{float(sigma_rel)!r}"
     if curvature is None and key in mesh.cache:
         return mesh.cache[key]  # type: ignore[no-any-return]
     k, bad = _k(principal_curvatures(mesh) if curvature is None else curvature, mesh)
@@ -214,7 +214,7 @@ def denoised_curvatures(
     if passes is not None:
         passes = check_int(passes, "passes", 0, 4 * MAX_PASSES)
     sigma_rel = check_positive(sigma_rel, "sigma_rel")
-    key = ("denoised_curvatures", passes, float(sigma_rel))
+    key = f"denoise:curvatures:{passes}:{float(sigma_rel)!r}"
     if curvature is None and key in mesh.cache:
         return mesh.cache[key]  # type: ignore[no-any-return]
     pc = principal_curvatures(mesh) if curvature is None else curvature
@@ -275,7 +275,7 @@ def denoised_mesh(mesh: Any, passes: int | None = None) -> tuple[Mesh, Principal
         raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
     if passes is not None:
         passes = check_int(passes, "passes", 0, 4 * MAX_PASSES)
-    key = ("denoised_mesh", passes)
+    key = f"denoise:mesh:{passes}"
     hit = mesh.cache.get(key)
     if hit is not None:
         return hit  # type: ignore[no-any-return]
@@ -288,7 +288,7 @@ def denoised_mesh(mesh: Any, passes: int | None = None) -> tuple[Mesh, Principal
     if p:
         out = Mesh(mesh.vertices, mesh.faces, name=mesh.name, vertex_normals=denoised_normals(mesh, p))
         out.repairs = getattr(mesh, "repairs", {})
-        out.cache[("denoised_mesh", 0)] = (out, pc, threshold)
+        out.cache["denoise:mesh:0"] = (out, pc, threshold)
     result = (out, pc, threshold)
     mesh.cache[key] = result
     return result

@@ -197,7 +197,8 @@ def smoothed_normals(
     dt = np.dtype(dtype)
     if dt not in (np.float32, np.float64):
         raise ParameterError(f"dtype: expected float32 or float64, got {dt}")
-    key = ("smoothed_normals", b, rel, bool(area_weighted), truncate, method)
+    # a string key: Mesh.__getstate__ filters the cache by key prefix (a tuple key broke pickling)
+    key = f"smoothed_normals:{b}:{rel!r}:{bool(area_weighted)}:{truncate!r}:{method}"
     cached = mesh.cache.get(key)
     if cached is None:
         cached = _compute(mesh, b, rel, bool(area_weighted), truncate, method)
