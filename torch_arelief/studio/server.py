@@ -5,6 +5,9 @@ Endpoints (all answer errors as ``{"error": message}`` with a 4xx status):
 - ``GET /`` the page; ``GET /static/...`` its modules, styles and shaders.
 - ``GET /api/config`` styles, presets, meshes, defaults and limits.
 - ``POST /api/session`` a new per-tab session id.
+- ``GET /api/mesh?name=&num_scales=`` the framed mesh the page rasterises itself, with its
+  per-vertex curvature and smoothed normals (:func:`~torch_arelief.studio.views.pack_mesh`):
+  orbit, zoom, light, sigma and ``L0`` then change nothing on the server.
 - ``POST /api/view`` (JSON :class:`~torch_arelief.studio.views.ViewParams` + ``session``)
   the framed float16 per-pixel inputs of that view (see :mod:`.views`).
 - ``GET /api/arm/preset?name=&size=``, ``GET /api/arm/initial``, ``GET /api/toon?name=``
@@ -52,6 +55,7 @@ from ..onnx import export_onnx as _export
 from ..pipeline import DEFAULT_ARMS, build_shader, load_arm
 from ..render.camera import Light
 from ..styles.registry import STYLES
+from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..styles.xtoon import TOON_PRESETS, toon_texture
 from .views import (
     MAX_ARM_SIZE,
@@ -66,6 +70,7 @@ from .views import (
     decode_texture,
     encode_texture,
     error_message,
+    pack_mesh,
     pack_view,
     style_info,
     unframe,
@@ -446,6 +451,17 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
         return _binary(data)
 
     @_endpoint
+    async def mesh(request: Any) -> Any:
+        name = request.query_params.get("name", state.library.default)
+        text = request.query_params.get("num_scales", str(DEFAULT_NUM_SCALES))
+        try:
+            num_scales = int(text)
+        except ValueError:
+            raise RequestError(f"num_scales: expected an int in [0, 8], got {text!r}") from None
+        state.library.resolve(name)  # refuse bad names before queueing work
+        return _binary(await offload(lambda: pack_mesh(state.library.load(name), name, num_scales)))
+
+    @_endpoint
     async def arm_preset(request: Any) -> Any:
         name = request.query_params.get("name")
         if name not in PRESETS:
@@ -531,6 +547,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
         Route("/api/meshes", meshes),
         Route("/api/session", session, methods=["POST"]),
         Route("/api/view", view, methods=["POST"]),
+        Route("/api/mesh", mesh),
         Route("/api/arm/preset", arm_preset),
         Route("/api/arm/initial", arm_initial),
         Route("/api/arm/load", arm_load, methods=["POST"]),

@@ -65,6 +65,8 @@ __all__ = [
     "frame",
     "unframe",
     "pack_view",
+    "pack_mesh",
+    "mesh_bounds",
     "decode_texture",
 ]
 
@@ -449,6 +451,7 @@ def style_info() -> dict[str, dict[str, Any]]:
             "light": spec.light, "ambient": float(getattr(module, "ambient", 0.0)),
             "contrast": float(getattr(module, "contrast", DEFAULT_CONTRAST)),
             "num_scales": int(getattr(module, "num_scales", DEFAULT_NUM_SCALES)),
+            "lam": float(getattr(module, "lam", DEFAULT_LAMBDA)),
             "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
         }
     return info
@@ -456,8 +459,11 @@ def style_info() -> dict[str, dict[str, Any]]:
 
 def view_defaults() -> dict[str, Any]:
     """The page's starting view parameters (:mod:`torch_arelief.defaults`): one set for every entry point."""
+    from ..checks import MIN_SCALE
+
     return {"light": list(defaults.LIGHT), "pitch_builtin": defaults.PITCH_BUILTIN, "pitch_mesh": defaults.PITCH_MESH,
-            "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND}
+            "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND,
+            "fov": defaults.FOV, "truncate": defaults.TRUNCATE, "scale": defaults.SCALE, "min_scale": MIN_SCALE}
 
 
 def pack_view(view: View) -> bytes:
@@ -479,6 +485,49 @@ def pack_view(view: View) -> bytes:
                           if view.detail is not None else 0.0),
     }
     return frame(header, data.tobytes())
+
+
+def mesh_bounds(mesh: Any) -> tuple[list[float], float]:
+    """The bounding sphere :meth:`~torch_arelief.Camera.fit` frames: the bounding-box centre and the
+    distance to the farthest vertex (float64), which the page's camera (``static/js/camera.js``) reads."""
+    pts = np.asarray(mesh.vertices, dtype=np.float64)
+    center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    radius = float(np.linalg.norm(pts - center, axis=1).max())
+    radius = max(radius, 1e-6 * max(1.0, float(np.abs(center).max())))
+    return [float(c) for c in center], radius
+
+
+def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> bytes:
+    """A mesh as the page rasterises it, curvature baked in, in the studio's framing.
+
+    Payload, one array after the other, little-endian: positions ``(V, 3)`` float32,
+    vertex normals ``(V, 3)`` float32, principal curvatures ``(k1, k2)`` ``(V, 2)`` float32
+    (:func:`~torch_arelief.principal_curvatures`, cached per mesh), multi-scale smoothed
+    normals ``(V, 3 (b + 1))`` float32 (:func:`~torch_arelief.geometry.smoothing.smoothed_normals`,
+    object space, finest first) and faces ``(F, 3)`` uint32. The header carries the counts,
+    the bounding sphere (:func:`mesh_bounds`), the planar threshold of D and the curvedness
+    scale ``L0`` the page starts from (``None``: fit it on the first view, as the server does).
+    """
+    from ..geometry.curvature import planar_threshold
+
+    if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
+        raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
+    k = principal_curvatures(mesh)
+    curv = np.stack([np.asarray(k.k1, np.float32), np.asarray(k.k2, np.float32)], axis=1)
+    sn = np.asarray(smoothed_normals(mesh, num_scales), np.float32)
+    arrays = [np.asarray(mesh.vertices, np.float32), np.asarray(mesh.vertex_normals, np.float32), curv, sn,
+              np.asarray(mesh.faces, np.uint32)]
+    center, radius = mesh_bounds(mesh)
+    header = {
+        "name": name, "vertices": int(mesh.num_vertices), "faces": int(len(mesh.faces)),
+        "smoothed_channels": int(sn.shape[1]), "num_scales": num_scales, "center": center, "radius": radius,
+        "planar_threshold": float(planar_threshold(mesh)), "builtin": name == BUILTIN,
+        "scale": DEFAULT_SCALE if name == BUILTIN else None,
+        "layout": ["positions f32 (V,3)", "normals f32 (V,3)", "curvature f32 (V,2)",
+                   "smoothed_normals f32 (V,3(b+1))", "faces u32 (F,3)"],
+    }
+    payload = b"".join(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"), copy=False).tobytes() for a in arrays)
+    return frame(header, payload)
 
 
 def _finite(v: float) -> bool:

@@ -1,5 +1,26 @@
 // Talking to the studio server: JSON, the binary framing and float16 decoding.
 // Framing (both ways): uint32 LE header length N | N bytes JSON | zero padding to 8 | payload.
+//
+// An exported page (`arelief studio --export DIR`, window.ARELIEF_EXPORT set in its index.html) has
+// no server: the GET requests it makes are the files the export wrote under data/, and the
+// requests that need Python (saving a PNG through ARM.save, ONNX, another mesh) are refused.
+
+/** Whether this page is an exported folder with no server behind it. */
+export const EXPORTED = typeof window !== "undefined" && !!window.ARELIEF_EXPORT;
+
+// /api/... -> the exported file (studio/export.py writes the same names).
+function exportedUrl(url) {
+    const u = new URL(url, "http://x");
+    const q = (k) => encodeURIComponent(u.searchParams.get(k) || "");
+    switch (u.pathname) {
+        case "/api/config": return "data/config.json";
+        case "/api/mesh": return `data/mesh_${q("num_scales")}.bin`;
+        case "/api/arm/initial": return "data/arm_initial.bin";
+        case "/api/arm/preset": return `data/arm_${q("name")}_${q("size") || "256"}.bin`;
+        case "/api/toon": return `data/toon_${q("name")}.bin`;
+        default: throw new ServerError(404, `${u.pathname}: not available in an exported page (it has no server)`);
+    }
+}
 
 export class ServerError extends Error {
     constructor(status, message) { super(message); this.status = status; }
@@ -15,6 +36,12 @@ const TOKEN = (() => {
     } catch (_) { return fromUrl || ""; }
 })();
 
+function route(url) { return EXPORTED ? exportedUrl(url) : url; }
+
+function refuseExported(url) {
+    if (EXPORTED) throw new ServerError(404, `${url}: not available in an exported page (it has no server)`);
+}
+
 function withToken(init = {}) {
     const headers = Object.assign({}, init.headers || {});
     if (TOKEN) headers["X-Arelief-Token"] = TOKEN;
@@ -29,21 +56,23 @@ async function check(res) {
 }
 
 export async function getJSON(url) {
-    return (await check(await fetch(url, withToken()))).json();
+    return (await check(await fetch(route(url), withToken()))).json();
 }
 
 export async function postJSON(url, body) {
+    refuseExported(url);
     return check(await fetch(url, withToken({
         method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
     })));
 }
 
 export async function postBytes(url, bytes, type = "application/octet-stream") {
+    refuseExported(url);
     return check(await fetch(url, withToken({ method: "POST", headers: { "Content-Type": type }, body: bytes })));
 }
 
 export async function getBytes(url) {
-    return (await check(await fetch(url, withToken()))).arrayBuffer();
+    return (await check(await fetch(route(url), withToken()))).arrayBuffer();
 }
 
 export function unframe(buffer) {

@@ -1,8 +1,9 @@
 // The studio page: UI wiring, direct feedback, picking, and the window.studio automation API.
 import {
-    ServerError, decodeHalf, decodeTexture, download, encodeTexture, getBytes, getJSON, postBytes, postJSON, unframe,
+    EXPORTED, decodeTexture, download, encodeTexture, getBytes, getJSON, postBytes, postJSON, unframe,
 } from "./api.js";
 import { ArmModel } from "./arm.js";
+import { autoScale, decodeMesh } from "./pipeline.js";
 import { ViewRenderer } from "./view.js";
 
 const $ = (id) => document.getElementById(id);
@@ -14,19 +15,21 @@ const state = {
     config: null,
     params: { mesh: "builtin", width: 512, height: 512, yaw: 0, pitch: 35, zoom: 1, sigma: 2, scale: null,
               style: "cel", light: [0, 0, 1], contrast: 30, num_scales: 4 },
-    viewStyle: null,      // the style the current per-pixel inputs were computed for
+    mesh: null,           // the uploaded mesh's header (views.pack_mesh), or null
+    fitted: {},           // L0 fitted per (mesh, sigma) on its first view, then kept (no popping)
     temperature: 0,
     toon: "detail",
     background: [1, 1, 1],
     brush: { radius: 0.1, value: 1, hardness: 0.5, opacity: 1, mode: "paint" },
-    inputs: null,         // decoded float16 inputs: Float32Array (H, W, 4) of (s1, s2, mask, base)
+    inputs: null,         // the view's size once its per-pixel inputs exist: {width, height}
     armHover: null,       // (k1, k2) under the pointer on the ARM, or null
     viewHover: null,      // S of the view pixel under the pointer, or null
-    stats: { frameMs: null, frames: 0, viewMs: null, viewBytes: 0, serverTimings: null, lastPaintMs: null },
+    stats: { frameMs: null, inputsMs: null, lookupMs: null, frames: 0, meshMs: null, meshBytes: 0, lastPaintMs: null },
 };
 
 let renderer = null;
-let arm = null;
+let arm = null;          // the current style's map (arms[style])
+const arms = {};         // each style's own ArmModel, with its own undo history (#25: painting is kept)
 let armImage = null;
 
 function normalize(v) {
@@ -56,14 +59,66 @@ function hoverUniform() {
 
 function frameParams() {
     return { style: state.params.style, light: state.params.light, background: state.background,
-             temperature: state.temperature, detailWeight: state.detailWeight ?? 0, hover: hoverUniform() };
+             temperature: state.temperature, detailWeight: detailWeight(), hover: hoverUniform() };
 }
 
-// A full frame (a new view, style, light, hover...); a dab redraws only what it changed (dab()).
+// exaggerated shading's w = sum_{i<b} k_i / k_b (views.detail_weight), for E's denominator.
+function detailWeight() {
+    const info = state.config && state.config.style_info[state.params.style];
+    if (!info || !info.smoothed_normals) return 0;
+    const b = state.params.num_scales, lam = info.lam;
+    let sum = 0;
+    for (let i = 0; i < b; i++) sum += Math.SQRT2 ** (lam * (i - b));
+    return sum;
+}
+
+function reliefParams() {
+    const p = state.params, d = state.config.defaults, info = state.config.style_info[p.style];
+    return {
+        width: p.width, height: p.height, yaw: p.yaw, pitch: p.pitch, zoom: p.zoom, fov: d.fov, truncate: d.truncate,
+        sigma: p.sigma, scale: currentScale(), light: p.light, contrast: p.contrast, numScales: p.num_scales,
+        lam: (state.config.style_info.exaggerated || {}).lam ?? -0.5, exaggerated: !!(info && info.smoothed_normals),
+    };
+}
+
+function scaleKey() { return `${state.params.mesh}/${state.params.sigma}`; }
+
+function currentScale() {
+    return state.params.scale ?? state.fitted[scaleKey()] ?? state.config.defaults.scale;
+}
+
+// A view in the page: the G-buffer, curvedness and S (pipeline.js), then the lookup and the style,
+// then a one-pixel read-back so the time is the whole frame's. No request reaches the server.
+function viewFrame() {
+    if (!state.mesh) return null;
+    const t0 = performance.now();
+    if (state.params.scale == null && state.fitted[scaleKey()] == null) {
+        // L0 fitted once per mesh and sigma on its first view, then kept (relief.auto_scale).
+        const d = state.config.defaults;
+        let l0 = state.mesh.scale;
+        if (l0 == null) {
+            renderer.computeInputs({ ...reliefParams(), scale: 1 }, true);
+            l0 = autoScale(renderer.pipeline.readInputs(0), d.min_scale, d.scale);
+        }
+        state.fitted[scaleKey()] = l0;
+        showScale(l0);
+    }
+    state.stats.inputsMs = renderer.computeInputs(reliefParams());
+    state.inputs = { width: state.params.width, height: state.params.height };
+    const view = $("view");
+    view.style.width = `${state.params.width}px`;
+    view.style.height = `${state.params.height}px`;
+    render();
+    state.stats.frameMs = performance.now() - t0;
+    updateStatus();
+    return state.stats.frameMs;
+}
+
+// A frame of the current inputs (a new style, light, hover...); a dab redraws only what it changed (dab()).
 function render(rect) {
     if (!state.inputs) return null;
     const ms = rect ? renderer.drawDirty(frameParams(), rect) : renderer.draw(frameParams());
-    state.stats.frameMs = ms;
+    state.stats.lookupMs = ms;
     state.stats.frames += 1;
     updateStatus();
     return ms;
@@ -72,9 +127,9 @@ function render(rect) {
 function updateStatus() {
     const s = state.stats;
     const f = s.frameMs == null ? "-" : s.frameMs.toFixed(1);
-    const v = s.viewMs == null ? "-" : s.viewMs.toFixed(0);
+    const v = s.lookupMs == null ? "-" : s.lookupMs.toFixed(1);
     const gpu = renderer ? String(renderer.renderer) : "";
-    $("status").textContent = `frame ${f} ms · view ${v} ms · ${/SwiftShader/.test(gpu) ? "SwiftShader" : gpu.slice(0, 40)}`;
+    $("status").textContent = `frame ${f} ms · lookup ${v} ms · ${/SwiftShader/.test(gpu) ? "SwiftShader" : gpu.slice(0, 40)}`;
     $("status").title = gpu;
 }
 
@@ -129,16 +184,18 @@ function drawOverlay() {
     ctx.beginPath(); ctx.arc(cx, cy, rx - cx, 0, 2 * Math.PI); ctx.stroke();
     ctx.beginPath(); ctx.moveTo(0, cy); ctx.lineTo(W, cy); ctx.moveTo(cx, 0); ctx.lineTo(cx, H); ctx.stroke();
     ctx.setLineDash([]);
-    ctx.fillStyle = "rgba(120, 120, 120, 0.9)";
-    ctx.font = "10px system-ui";
-    ctx.fillText("cap", ...at(0.62, 0.55));
-    ctx.fillText("saddle", ...at(0.6, -0.72));
-    ctx.fillText("cup", ...at(-0.68, -0.62));
-    ctx.font = "12px system-ui";
-    ctx.lineWidth = 3;
-    ctx.strokeStyle = "rgba(20, 22, 30, 0.85)";
-    ctx.fillStyle = "rgba(240, 240, 240, 1)";
-    for (const [t, x, y] of [["k1 →", W - 36, cy - 5], ["k2 ↑", cx + 5, 14]]) { ctx.strokeText(t, x, y); ctx.fillText(t, x, y); }
+    // Labels white on a dark halo, readable over any map (black ridges, white creases, colour codes).
+    ctx.font = "600 12px system-ui, sans-serif";
+    ctx.lineJoin = "round";
+    ctx.lineWidth = 4;
+    ctx.strokeStyle = "rgba(15, 17, 22, 0.9)";
+    ctx.fillStyle = "rgba(250, 250, 250, 1)";
+    ctx.textAlign = "center";
+    const labels = [["cap", 0.62, 0.5], ["cylinder", 0.72, 0.1], ["saddle", 0.52, -0.55], ["cup", -0.55, -0.72],
+                    ["flat", 0, 0.1]];
+    for (const [t, k1, k2] of labels) { const [x, y] = at(k1, k2); ctx.strokeText(t, x, y); ctx.fillText(t, x, y); }
+    ctx.textAlign = "start";
+    for (const [t, x, y] of [["k1 →", W - 38, cy - 6], ["k2 ↑", cx + 6, 15]]) { ctx.strokeText(t, x, y); ctx.fillText(t, x, y); }
     ctx.lineWidth = 1;
     if (state.viewHover) {  // where the hovered view pixel sits in the ARM
         const [x, y] = at(state.viewHover[0], state.viewHover[1]);
@@ -168,12 +225,18 @@ function armChanged(rect) {
     $("colorRow").hidden = arm.channels === 1;
 }
 
-function setArmTexture(tex, asInitial = true) {
+function exaggerated() {
+    return !!state.config.style_info[state.params.style].smoothed_normals;
+}
+
+// A new texture for the current style's map, as one undo step of it.
+function setArmTexture(tex, asInitial = true, preset = null) {
     if (arm) arm.pushUndo();
     if (!arm) arm = new ArmModel(tex);
     else {
         arm.set(tex, asInitial);
     }
+    arm.preset = preset;
     armChanged();
     render();
     drawOverlay();
@@ -207,66 +270,44 @@ function dab(k1, k2, opts, erase) {
 }
 
 // ------------------------------------------------------------------ views
-let viewBusy = false;
-let viewWaiters = [];
-
-function requestView() {
-    return new Promise((resolve, reject) => {
-        viewWaiters.push({ resolve, reject });
-        if (!viewBusy) pumpViews();
-    });
-}
-
-async function pumpViews() {
-    viewBusy = true;
-    while (viewWaiters.length) {
-        const waiters = viewWaiters;
-        viewWaiters = [];
-        try {
-            await fetchView();
-            showError(null);
-            waiters.forEach((w) => w.resolve());
-        } catch (err) {
-            showError(err);
-            waiters.forEach((w) => w.reject(err));
-        }
-    }
-    viewBusy = false;
-}
-
-async function fetchView(retry = true) {
+// The mesh (positions, normals, curvature, smoothed normals) comes from the server once per mesh
+// (and per number of smoothing scales); every view of it is computed in the page.
+async function loadMesh() {
+    const p = state.params, key = `${p.mesh}/${p.num_scales}`;
+    if (state.mesh && state.meshKey === key) return;
     const t0 = performance.now();
-    const body = { session: state.session, ...state.params };
-    let res;
-    try {
-        res = await postJSON("/api/view", body);
-    } catch (err) {
-        if (retry && err instanceof ServerError && err.status === 404 && /session/.test(err.message)) {
-            state.session = (await (await postJSON("/api/session", {})).json()).id;
-            return fetchView(false);
-        }
-        throw err;
-    }
-    const buf = await res.arrayBuffer();
+    const url = `/api/mesh?name=${encodeURIComponent(p.mesh)}&num_scales=${p.num_scales}`;
+    const buf = await getBytes(url);
     const { header, payload } = unframe(buf);
-    const W = header.width, H = header.height;
-    const u16 = new Uint16Array(payload);
-    const in0 = u16.subarray(0, W * H * 4), in1 = u16.subarray(W * H * 4, W * H * 8);
-    const in0f = decodeHalf(in0);
-    renderer.setInputs(W, H, in0, in1, in0f);
-    const view = $("view");
-    view.style.width = `${W}px`;
-    view.style.height = `${H}px`;
-    state.inputs = { width: W, height: H, in0: in0f, header };
-    state.viewStyle = header.style;
-    state.detailWeight = header.detail_weight ?? 0;
-    state.stats.viewMs = performance.now() - t0;
-    state.stats.viewBytes = buf.byteLength;
-    state.stats.serverTimings = header.timings;
-    if (state.params.scale == null) showScale(header.scale);
-    $("viewInfo").textContent = `${header.mesh} · ${W}×${H} · ${header.foreground} foreground px · `
-        + `${(buf.byteLength / 1048576).toFixed(1)} MiB float16 · L0 ${header.scale.toPrecision(3)}`;
-    render();
+    renderer.pipeline.setMesh(decodeMesh(header, payload));
+    state.mesh = header;
+    state.meshKey = key;
+    state.stats.meshMs = performance.now() - t0;
+    state.stats.meshBytes = buf.byteLength;
+    $("viewInfo").textContent = `${header.name} · ${header.vertices} vertices · ${header.faces} faces · `
+        + `${(buf.byteLength / 1048576).toFixed(1)} MiB`;
+}
+
+let viewChain = Promise.resolve();
+
+// A new view; the mesh request (only when the mesh or the smoothing scales change) is queued in order.
+function requestView() {
+    const run = async () => {
+        await loadMesh();
+        viewFrame();
+        showError(null);
+    };
+    viewChain = viewChain.then(run, run);
+    return viewChain.catch((err) => { showError(err); throw err; });
+}
+
+// A view change that needs no mesh request: computed now, in the handler.
+function changeView() {
+    if (state.mesh && state.meshKey === `${state.params.mesh}/${state.params.num_scales}`) {
+        viewFrame();
+        return Promise.resolve();
+    }
+    return requestView();
 }
 
 function pixelOf(e) {
@@ -279,8 +320,8 @@ function pixelOf(e) {
 function inputAt(x, y) {
     const v = state.inputs;
     if (!v || !(x >= 0 && y >= 0 && x < v.width && y < v.height)) return null;
-    const o = 4 * ((y | 0) * v.width + (x | 0));
-    return { s: [v.in0[o], v.in0[o + 1]], mask: v.in0[o + 2] };
+    const in0 = renderer.inputs(), o = 4 * ((y | 0) * v.width + (x | 0));
+    return { s: [in0[o], in0[o + 1]], mask: in0[o + 2] };
 }
 
 // The paper's inverse tool: paint the ARM at the S of a view pixel (ARM.pick clamps S to [-1, 1]).
@@ -296,21 +337,19 @@ function pick(x, y, opts = {}) {
 }
 
 // ------------------------------------------------------------------ style
-// Styles on smoothed normals (exaggerated shading) get their light-dependent terms from the server.
-function needsServerTerms() {
-    const info = state.config && state.config.style_info[state.params.style];
-    return !!(info && info.smoothed_normals);
-}
-
 function showStyleControls() {
     for (const fs of document.querySelectorAll("[data-styles]")) {
         fs.hidden = !fs.dataset.styles.split(" ").includes(state.params.style);
     }
 }
 
+async function presetTexture(name, size = 256) {
+    return decodeTexture(await getBytes(`/api/arm/preset?name=${encodeURIComponent(name)}&size=${size}`));
+}
+
+// A preset into the current style's map: one undo step of that map, never a silent replacement.
 async function loadPreset(name, size = 256) {
-    const tex = decodeTexture(await getBytes(`/api/arm/preset?name=${encodeURIComponent(name)}&size=${size}`));
-    setArmTexture(tex);
+    setArmTexture(await presetTexture(name, size), true, name);
     $("preset").value = name;
 }
 
@@ -320,20 +359,30 @@ async function loadToon(name) {
     $("toon").value = name;
 }
 
+// Each style keeps its own map (#25): the first visit starts from the registry's default for it
+// (STYLES[name].arm, as `arelief render` uses), later visits find what was painted there.
+// Styles that read no ARM (lambert) leave the maps alone.
 async function setStyle(name) {
     if (!state.config.styles.includes(name)) throw new Error(`style: expected one of ${state.config.styles}, got ${name}`);
+    const info = state.config.style_info[name];
+    if (info.arm && !arms[name]) {
+        const tex = await presetTexture(info.arm);
+        arms[name] = new ArmModel(tex);
+        arms[name].preset = info.arm;
+    }
+    const wasExaggerated = state.config.style_info[state.params.style].smoothed_normals;
     state.params.style = name;
     $("style").value = name;
     showStyleControls();
-    // Each style reads the ARM channels its registry entry says (descriptor: a colour ARM; X-Toon,
-    // counter and exaggerated: a relief value); a map it cannot read is replaced by its default.
-    const info = state.config.style_info[name];
-    if (info.arm && !info.arm_channels.includes(arm.channels)) {
-        await loadPreset(state.config.default_arms[name]);
+    if (info.arm) {
+        arm = arms[name];
+        armChanged();
+        drawOverlay();
+        if (arm.preset) $("preset").value = arm.preset;
     }
-    // Styles on smoothed normals need the server's terms for this view.
-    if (info.smoothed_normals && state.viewStyle !== name) await requestView();
-    render();
+    // exaggerated shading's terms come from the smoothed normals: a pass of the page's pipeline
+    if (info.smoothed_normals || wasExaggerated) await changeView();
+    else render();
 }
 
 // ------------------------------------------------------------------ exports
@@ -349,7 +398,7 @@ function imagePng() {
 
 async function onnxModel() {
     const header = {
-        style: state.params.style, sigma: state.params.sigma, scale: state.params.scale ?? state.inputs.header.scale,
+        style: state.params.style, sigma: state.params.sigma, scale: currentScale(),
         light: state.params.light, contrast: state.params.contrast, num_scales: state.params.num_scales,
         toon: state.toon, temperature: state.temperature > 0 ? state.temperature : null,
     };
@@ -407,18 +456,18 @@ function wireControls() {
     bindRange("value", (v) => v.toFixed(2), (v) => { state.brush.value = v; });
     bindRange("hardness", (v) => v.toFixed(2), (v) => { state.brush.hardness = v; drawOverlay(); });
     bindRange("opacity", (v) => v.toFixed(2), (v) => { state.brush.opacity = v; });
-    bindRange("sigma", (v) => v.toFixed(1), (v) => { state.params.sigma = v; state.params.scale = null; requestView().catch(() => {}); });
-    bindRange("scale", (v) => (10 ** v).toPrecision(2), (v) => { state.params.scale = 10 ** v; requestView().catch(() => {}); });
+    bindRange("sigma", (v) => v.toFixed(1), (v) => { state.params.sigma = v; state.params.scale = null; changeView().catch(() => {}); });
+    bindRange("scale", (v) => (10 ** v).toPrecision(2), (v) => { state.params.scale = 10 ** v; changeView().catch(() => {}); });
     const light = () => {
         state.params.light = fromAngles(Number($("azimuth").value), Number($("elevation").value));
-        if (needsServerTerms()) requestView().catch(() => {});
+        if (exaggerated()) changeView().catch(() => {});  // its terms depend on the light
         else render();
     };
     bindRange("azimuth", (v) => v.toFixed(0), light);
     bindRange("elevation", (v) => v.toFixed(0), light);
     lightToSliders();
     bindRange("temperature", (v) => (v > 0 ? v.toFixed(3) : "hard"), (v) => { state.temperature = v; render(); });
-    bindRange("contrast", (v) => v.toFixed(1), (v) => { state.params.contrast = v; requestView().catch(() => {}); });
+    bindRange("contrast", (v) => v.toFixed(1), (v) => { state.params.contrast = v; changeView().catch(() => {}); });
     bindRange("scales", (v) => v.toFixed(0), (v) => { state.params.num_scales = v; requestView().catch(() => {}); });
     for (const r of document.querySelectorAll("input[name=mode]")) {
         r.addEventListener("change", () => { state.brush.mode = r.value; });
@@ -509,7 +558,7 @@ function wireViewCanvas() {
             drag.moved = true;
             state.params.yaw = drag.yaw - 0.5 * dx;
             state.params.pitch = Math.max(-89, Math.min(89, drag.pitch + 0.5 * dy));
-            requestView().catch(() => {});
+            changeView().catch(() => {});
             return;
         }
         if (!state.inputs) return;
@@ -525,7 +574,7 @@ function wireViewCanvas() {
     view.addEventListener("wheel", (e) => {
         e.preventDefault();
         state.params.zoom = Math.max(0.2, Math.min(10, state.params.zoom * Math.exp(-0.0015 * e.deltaY)));
-        requestView().catch(() => {});
+        changeView().catch(() => {});
     }, { passive: false });
 }
 
@@ -553,9 +602,42 @@ const api = {
     maskAt(x, y) { const at = inputAt(x, y); return at ? at.mask : null; },
     /** The per-pixel S and mask the page holds: {width, height, s: [s1, s2, ...], mask: [...]}. */
     inputs() {
-        const v = state.inputs, n = v.width * v.height, s = new Array(2 * n), mask = new Array(n);
-        for (let i = 0; i < n; i++) { s[2 * i] = v.in0[4 * i]; s[2 * i + 1] = v.in0[4 * i + 1]; mask[i] = v.in0[4 * i + 2]; }
+        const v = state.inputs, in0 = renderer.inputs(), n = v.width * v.height, s = new Array(2 * n), mask = new Array(n);
+        for (let i = 0; i < n; i++) { s[2 * i] = in0[4 * i]; s[2 * i + 1] = in0[4 * i + 1]; mask[i] = in0[4 * i + 2]; }
         return { width: v.width, height: v.height, s, mask };
+    },
+    /** The curvedness L the page measures on the current view: {width, height, L: [...]}, row 0 = the top. */
+    curvedness() {
+        const v = state.inputs;
+        renderer.computeInputs(reliefParams(), true);
+        const in0 = renderer.pipeline.readInputs(0), n = v.width * v.height, L = new Array(n);
+        for (let i = 0; i < n; i++) L[i] = in0[4 * i];
+        viewFrame();
+        return { width: v.width, height: v.height, L };
+    },
+    /** The camera-space normals the page rasterised: {width, height, normal: [nx, ny, nz, ...]}, row 0 = the top. */
+    normals() {
+        const v = state.inputs, in1 = renderer.pipeline.readInputs(1), n = v.width * v.height, out = new Array(3 * n);
+        for (let i = 0; i < n; i++) for (let c = 0; c < 3; c++) out[3 * i + c] = in1[4 * i + c];
+        return { width: v.width, height: v.height, normal: out };
+    },
+    /** The library's camera of the current view (camera.js): eye, target, up, fov_y, near, far, view, proj (row-major). */
+    camera: () => JSON.parse(JSON.stringify(renderer.pipeline.lastCamera)),
+    /** The curvedness scale L0 of the current view (given, or fitted on the mesh's first view at this sigma). */
+    scale: () => currentScale(),
+    /** Each style's map: {style: {channels, height, width, data}} (the maps the page keeps per style). */
+    armsPixels() {
+        const out = {};
+        for (const [k, a] of Object.entries(arms)) out[k] = { channels: a.channels, height: a.height, width: a.width, data: Array.from(a.data) };
+        return out;
+    },
+    /** Benchmark: median ms of whole frames (G-buffer, curvedness, S, lookup, style, one-pixel read-back) over n yaws. */
+    benchFrame(n = 20) {
+        const times = [], yaw0 = state.params.yaw;
+        for (let i = 0; i < n; i++) { state.params.yaw = yaw0 + 3 * (i + 1); times.push(viewFrame()); }
+        state.params.yaw = yaw0;
+        viewFrame();
+        return { median: median(times), times };
     },
     fill(value) { arm.pushUndo(); const r = arm.fill(value ?? brushValue()); armChanged(r); render(); },
     undo() { const ok = arm.undo(); if (ok) { armChanged(); render(); } return ok; },
@@ -567,7 +649,8 @@ const api = {
     viewPixels() {
         return { width: renderer.width, height: renderer.height, data: Array.from(renderer.readAll()) };
     },
-    /** Last frame time (ms, performance.now() around lookup + draw + one-pixel read-back), view round trip, sizes. */
+    /** frameMs: the last whole frame (G-buffer, curvedness, S, lookup, style, one-pixel read-back); inputsMs: its
+     *  G-buffer to S part; lookupMs: the last lookup + style + read-back alone (a dab, a style change); mesh request. */
     stats: () => ({ ...state.stats, renderer: renderer.renderer, width: renderer.width, height: renderer.height,
                     pointsLastDab: renderer.lastPoints ?? null, foreground: renderer.index ? renderer.index.count : null }),
     state: () => JSON.parse(JSON.stringify({ ...state.params, temperature: state.temperature, toon: state.toon,
@@ -580,7 +663,7 @@ const api = {
         if (temperature !== undefined) state.temperature = temperature;
         if (background !== undefined) state.background = Array.isArray(background) ? background : [background, background, background];
         if (toon) await loadToon(toon);
-        if (light && needsServerTerms()) await requestView();
+        if (light && exaggerated()) await changeView();
         render();
     },
     /** What the pointer shows: {view: S of the hovered view pixel (marked on the ARM), arm: (k1, k2) under the ARM brush}. */
@@ -637,12 +720,15 @@ async function main() {
     state.params.contrast = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.contrast : state.params.contrast;
     state.params.num_scales = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.num_scales : state.params.num_scales;
     renderer.setStyles(cfg.style_info);
-    state.session = (await (await postJSON("/api/session", {})).json()).id;
+    if (!EXPORTED) state.session = (await (await postJSON("/api/session", {})).json()).id;
     wireControls();
+    // The starting style's map is the command line's --arm, or the registry's default for it.
     arm = new ArmModel(decodeTexture(await getBytes("/api/arm/initial")));
-    armChanged();
     const initial = cfg.arm || cfg.default_arms[cfg.style] || "convexity";
-    if (cfg.presets.includes(initial)) $("preset").value = initial;
+    arm.preset = cfg.presets.includes(initial) ? initial : null;
+    if (cfg.style_info[cfg.style].arm) arms[cfg.style] = arm;
+    armChanged();
+    if (arm.preset) $("preset").value = initial;
     await loadToon(state.toon);
     $("style").value = cfg.style;
     showStyleControls();

@@ -1,37 +1,8 @@
-// WebGL2: the per-pixel inputs as float16 textures, the ARM and toon textures as float32,
-// and one full-screen pass doing the lookup and the style (shaders/view.frag.glsl, with the
-// style's own shader from the registry spliced in: /api/config's style_info[name].glsl).
-
-async function shaderSource(name) {
-    const res = await fetch(`/static/shaders/${name}`);
-    if (!res.ok) throw new Error(`shader ${name}: ${res.status}`);
-    return res.text();
-}
-
-function compile(gl, type, source, name) {
-    const sh = gl.createShader(type);
-    gl.shaderSource(sh, source);
-    gl.compileShader(sh);
-    if (!gl.getShaderParameter(sh, gl.COMPILE_STATUS)) {
-        throw new Error(`${name}: ${gl.getShaderInfoLog(sh)}`);
-    }
-    return sh;
-}
-
-function program(gl, vs, fs, names) {
-    const p = gl.createProgram();
-    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, vs, names[0]));
-    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, fs, names[1]));
-    gl.linkProgram(p);
-    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(`link ${names}: ${gl.getProgramInfoLog(p)}`);
-    const uniforms = {};
-    const n = gl.getProgramParameter(p, gl.ACTIVE_UNIFORMS);
-    for (let i = 0; i < n; i++) {
-        const u = gl.getActiveUniform(p, i);
-        uniforms[u.name] = gl.getUniformLocation(p, u.name);
-    }
-    return { p, uniforms };
-}
+// WebGL2: the per-pixel inputs (pipeline.js: G-buffer, curvedness, S, in the page), the ARM and
+// toon textures as float32, and one full-screen pass doing the lookup and the style
+// (shaders/view.frag.glsl, with the style's own shader from the registry spliced in:
+// /api/config's style_info[name].glsl).
+import { Pipeline, program, shaderSource } from "./pipeline.js";
 
 function nearestTexture(gl) {
     const t = gl.createTexture();
@@ -65,7 +36,8 @@ export class ViewRenderer {
         if (!gl) throw new Error("this browser has no WebGL2");
         this.gl = gl;
         this.vao = gl.createVertexArray();
-        this.tex = { in0: nearestTexture(gl), in1: nearestTexture(gl), arm: nearestTexture(gl), toon: nearestTexture(gl) };
+        this.pipeline = new Pipeline(gl);
+        this.tex = { arm: nearestTexture(gl), toon: nearestTexture(gl) };
         this.width = 0;
         this.height = 0;
         this.armChannels = 1;
@@ -84,6 +56,7 @@ export class ViewRenderer {
         this.pointVao = this.gl.createVertexArray();
         this.fs = fs;
         this.variants = new Map();
+        await this.pipeline.init();
         // Float textures filter bilinearly where the extension says so; else four texelFetch.
         this.hwFilter = !!this.gl.getExtension("OES_texture_float_linear") && !this.forceManual;
         this.floorProg = program(this.gl, vs, ffs, ["fullscreen.vert.glsl", "floor.frag.glsl"]);
@@ -91,37 +64,28 @@ export class ViewRenderer {
         this.renderer = dbg ? this.gl.getParameter(dbg.UNMASKED_RENDERER_WEBGL) : this.gl.getParameter(this.gl.RENDERER);
     }
 
-    // in0, in1: Uint16Array (H, W, 4) float16 bits, row 0 = the image top; in0f: in0 decoded.
-    setInputs(width, height, in0, in1, in0f) {
-        const gl = this.gl;
+    /** Compute a view's per-pixel inputs in the page (pipeline.js); returns its time in ms. */
+    computeInputs(p, fit = false) {
+        const { width, height } = p;
         if (this.canvas.width !== width || this.canvas.height !== height) {
             this.canvas.width = width;
             this.canvas.height = height;
         }
         this.width = width;
         this.height = height;
-        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
-        for (const [t, data] of [[this.tex.in0, in0], [this.tex.in1, in1]]) {
-            gl.bindTexture(gl.TEXTURE_2D, t);
-            gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA16F, width, height, 0, gl.RGBA, gl.HALF_FLOAT, data);
-        }
-        this.in0f = in0f;
+        const ms = this.pipeline.run(p, fit);
+        this.tex.in0 = this.pipeline.targets.in0;
+        this.tex.in1 = this.pipeline.targets.in1;
+        this.in0f = null;   // the CPU copy of S, read back when first needed (picking, the dab index)
+        this.index = null;
         this.drawn = false;
-        // The foreground's bounding box: pixels outside it are background whatever the ARM,
-        // so full frames shade only inside it (the rest is cleared to the background once).
-        let x0 = width, y0 = height, x1 = -1, y1 = -1;
-        for (let y = 0; y < height; y++) {
-            for (let x = 0; x < width; x++) {
-                if (in0f[4 * (y * width + x) + 2] > 0) {
-                    if (x < x0) x0 = x;
-                    if (x > x1) x1 = x;
-                    if (y < y0) y0 = y;
-                    if (y > y1) y1 = y;
-                }
-            }
-        }
-        this.box = x1 < 0 ? { x: 0, y: 0, w: 0, h: 0 } : { x: x0, y: y0, w: x1 - x0 + 1, h: y1 - y0 + 1 };
-        if (this.armWidth) this.buildIndex(in0f, this.armWidth, this.armHeight);
+        return ms;
+    }
+
+    /** in0 = (s1, s2, mask, base) as float32 (H, W, 4), row 0 = the image top (read back once per view). */
+    inputs() {
+        if (!this.in0f) this.in0f = this.pipeline.readInputs(0);
+        return this.in0f;
     }
 
     _upload(texture, tex, rect) {
@@ -157,9 +121,6 @@ export class ViewRenderer {
         this.armChannels = arm.channels;
         this.armWidth = arm.width;
         this.armHeight = arm.height;
-        if (this.in0f && (!this.index || this.index.armW !== arm.width || this.index.armH !== arm.height)) {
-            this.buildIndex(this.in0f, arm.width, arm.height);
-        }
         if (!rect) this._filter(this.tex.arm);
         this._upload(this.tex.arm, arm, rect);
     }
@@ -208,7 +169,6 @@ export class ViewRenderer {
             gl.bindTexture(gl.TEXTURE_2D, t);
             if (u[name]) gl.uniform1i(u[name], i);  // a variant may not read every texture
         });
-        gl.uniform1i(u.u_height, this.height);
         if (u.u_size) gl.uniform2i(u.u_size, this.width, this.height);
         if (u.u_light) gl.uniform3fv(u.u_light, p.light);
         gl.uniform3fv(u.u_bg, p.background);
@@ -234,12 +194,8 @@ export class ViewRenderer {
         }
         this._setup(p, false);
         gl.bindVertexArray(this.vao);
-        const b = this.box;  // scissor rows count from the bottom
-        gl.enable(gl.SCISSOR_TEST);
-        gl.scissor(b.x, this.height - b.y - b.h, b.w, b.h);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
-        gl.disable(gl.SCISSOR_TEST);
-        this.lastPoints = b.w * b.h;
+        this.lastPoints = this.width * this.height;
         gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
         this.drawn = true;
         return performance.now() - t0;
@@ -276,6 +232,9 @@ export class ViewRenderer {
     // Falls back to a full frame when there is no index for this ARM size or the brush is hovering.
     // Returns the frame time in ms (with the one-pixel read-back).
     drawDirty(p, rect) {
+        if (this.drawn && this.armWidth && (!this.index || this.index.armW !== this.armWidth || this.index.armH !== this.armHeight)) {
+            this.buildIndex(this.inputs(), this.armWidth, this.armHeight);
+        }
         const ix = this.index, gl = this.gl;
         if (!this.drawn || !ix || ix.armW !== this.armWidth || ix.armH !== this.armHeight || (p.hover && p.hover[3] > 0)) {
             return this.draw(p);

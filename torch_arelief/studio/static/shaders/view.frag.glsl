@@ -24,11 +24,10 @@ precision highp sampler2D;
 #define HOVER 0        // 1: tint the pixels whose S lies under the ARM brush (u_hover)
 #endif
 
-uniform sampler2D u_in0;   // (s1, s2, mask, base), row 0 = image top; NEAREST, read with texelFetch
+uniform sampler2D u_in0;   // (s1, s2, mask, base) in GL rows (the page's pipeline.js output); texelFetch
 uniform sampler2D u_in1;   // (nx, ny, nz, detail)
 uniform sampler2D u_arm;   // ARM, row 0 = k2 = +1, column 0 = k1 = -1
 uniform sampler2D u_toon;  // X-Toon texture, row 0 = full detail, column 0 = tone 0
-uniform int u_height;      // image rows (gl_FragCoord.y counts from the bottom)
 uniform vec3 u_light;      // unit, camera space, towards the light
 uniform vec3 u_bg;         // background colour
 uniform float u_ambient;   // lambert ambient / exaggerated floor
@@ -66,7 +65,7 @@ vec4 gridSample(sampler2D tex, vec2 g, vec4 uv) {
 // @STYLE
 
 void main() {
-    ivec2 px = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
+    ivec2 px = ivec2(gl_FragCoord.xy);
     vec4 a = texelFetch(u_in0, px, 0);
     vec4 b = texelFetch(u_in1, px, 0);
     vec2 s = a.xy;

@@ -1,0 +1,351 @@
+// The per-pixel inputs of a view, computed in the page (WebGL2, float32 render targets through
+// EXT_color_buffer_float) from a mesh uploaded once: the library's G-buffer (shaders/gbuffer.*.glsl),
+// the curvedness's normalised convolution as two separable Gaussian passes (shaders/blur.frag.glsl)
+// and the descriptor S with exaggerated shading's terms (shaders/relief.frag.glsl). The result is
+// two RGBA32F textures, in0 = (s1, s2, mask, base) and in1 = (n.xyz, detail), in GL row order
+// (row 0 = the image bottom), which shaders/view.frag.glsl looks up and shades.
+import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.js";
+
+const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
+const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
+
+export async function shaderSource(name) {
+    const res = await fetch(`static/shaders/${name}`);
+    if (!res.ok) throw new Error(`shader ${name}: ${res.status}`);
+    return res.text();
+}
+
+function compile(gl, type, source, name) {
+    const sh = gl.createShader(type);
+    gl.shaderSource(sh, source);
+    gl.compileShader(sh);
+    if (!gl.getShaderParameter(sh, gl.COMPILE_STATUS)) throw new Error(`${name}: ${gl.getShaderInfoLog(sh)}`);
+    return sh;
+}
+
+export function program(gl, vs, fs, names) {
+    const p = gl.createProgram();
+    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, vs, names[0]));
+    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, fs, names[1]));
+    gl.linkProgram(p);
+    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(`link ${names}: ${gl.getProgramInfoLog(p)}`);
+    const uniforms = {};
+    const n = gl.getProgramParameter(p, gl.ACTIVE_UNIFORMS);
+    for (let i = 0; i < n; i++) {
+        const u = gl.getActiveUniform(p, i);
+        uniforms[u.name.replace(/\[0\]$/, "")] = gl.getUniformLocation(p, u.name);
+    }
+    return { p, uniforms };
+}
+
+export function withDefines(src, defines) {
+    const text = Object.entries(defines).map(([k, v]) => `#define ${k} ${v}\n`).join("");
+    return src.replace(/^(#version[^\n]*\n)/, `$1${text}`);
+}
+
+function floatTarget(gl, w, h) {
+    const t = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, t);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RGBA32F, w, h);
+    return t;
+}
+
+function framebuffer(gl, textures, depth) {
+    const fb = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
+    textures.forEach((t, i) => gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0 + i, gl.TEXTURE_2D, t, 0));
+    if (depth) gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
+    const status = gl.checkFramebufferStatus(gl.FRAMEBUFFER);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    if (status !== gl.FRAMEBUFFER_COMPLETE) throw new Error(`framebuffer incomplete (0x${status.toString(16)})`);
+    return fb;
+}
+
+/** filters.gaussian_kernels1d: the sampled Gaussian, radius ceil(truncate sigma) (at least 1), sum 1. */
+export function gaussianKernel(sigma, truncate) {
+    const r = Math.max(1, Math.ceil(truncate * sigma));
+    const g = new Float64Array(2 * r + 1);
+    let sum = 0;
+    for (let i = -r; i <= r; i++) { g[i + r] = Math.exp(-0.5 * (i / sigma) ** 2); sum += g[i + r]; }
+    for (let i = 0; i < g.length; i++) g[i] /= sum;
+    return { radius: r, g: Float32Array.from(g) };
+}
+
+/** styles.exaggerated.scale_weights(b, lam): k_i = sigma_i^lam / sum_j sigma_j^lam, sigma_i = sqrt(2)^i. */
+export function scaleWeights(b, lam) {
+    const e = [];
+    for (let i = 0; i <= b; i++) e.push(lam * i * Math.log(Math.SQRT2));
+    const mx = Math.max(...e), w = e.map((x) => Math.exp(x - mx)), s = w.reduce((a, c) => a + c, 0);
+    return w.map((x) => x / s);
+}
+
+/** The mesh message of /api/mesh (views.pack_mesh): header and typed views into its payload. */
+export function decodeMesh(header, payload) {
+    const V = header.vertices, F = header.faces, S = header.smoothed_channels;
+    let o = 0;
+    const take = (T, n) => { const a = new T(payload, o, n); o += 4 * n; return a; };
+    return {
+        header, V, F, S,
+        positions: take(Float32Array, 3 * V), normals: take(Float32Array, 3 * V),
+        curvature: take(Float32Array, 2 * V), smoothed: take(Float32Array, S * V), faces: take(Uint32Array, 3 * F),
+    };
+}
+
+export class Pipeline {
+    constructor(gl) {
+        this.gl = gl;
+        if (!gl.getExtension("EXT_color_buffer_float")) {
+            throw new Error("this browser's WebGL2 cannot render to float32 targets (no EXT_color_buffer_float)");
+        }
+        this.size = null;
+        this.mesh = null;
+        this.programs = new Map();
+        this.vao = gl.createVertexArray();  // the full-screen triangle (no attributes)
+        this.lastCamera = null;
+    }
+
+    async init() {
+        const names = ["gbuffer.vert.glsl", "gbuffer.frag.glsl", "fullscreen.vert.glsl", "blur.frag.glsl", "relief.frag.glsl"];
+        const src = await Promise.all(names.map(shaderSource));
+        this.src = Object.fromEntries(names.map((n, i) => [n, src[i]]));
+        this.blurProg = program(this.gl, this.src["fullscreen.vert.glsl"], this.src["blur.frag.glsl"],
+            ["fullscreen.vert.glsl", "blur.frag.glsl"]);
+        this.maxDrawBuffers = this.gl.getParameter(this.gl.MAX_DRAW_BUFFERS);
+    }
+
+    // The G-buffer program with `slots` extra vec4 attributes (compiled once per count).
+    _gbufferProgram(slots) {
+        const key = `g${slots}`;
+        let p = this.programs.get(key);
+        if (p) return p;
+        let vDecl = "", vCopy = "", fDecl = "", fCopy = "";
+        for (let i = 0; i < slots; i++) {
+            vDecl += `layout(location = ${3 + i}) in vec4 a_extra${i};\nout vec4 v_extra${i};\n`;
+            vCopy += `v_extra${i} = a_extra${i};\n`;
+            fDecl += `in vec4 v_extra${i};\nlayout(location = ${2 + i}) out vec4 o_extra${i};\n`;
+            fCopy += `o_extra${i} = v_extra${i};\n`;
+        }
+        const vs = this.src["gbuffer.vert.glsl"].replace("// @EXTRA_DECL", vDecl).replace("// @EXTRA_COPY", vCopy);
+        const fs = this.src["gbuffer.frag.glsl"].replace("// @EXTRA_DECL", fDecl).replace("// @EXTRA_COPY", fCopy);
+        p = program(this.gl, vs, fs, ["gbuffer.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
+        this.programs.set(key, p);
+        return p;
+    }
+
+    _reliefProgram(slots, fit) {
+        const key = `r${slots}/${fit}`;
+        let p = this.programs.get(key);
+        if (!p) {
+            const fs = withDefines(this.src["relief.frag.glsl"], { N_EXTRA: slots, FIT_L0: fit ? 1 : 0 });
+            p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `relief.frag.glsl (${key})`]);
+            this.programs.set(key, p);
+        }
+        return p;
+    }
+
+    /** Upload a mesh (decodeMesh) once: positions, normals, curvature, smoothed normals, faces. */
+    setMesh(mesh) {
+        const gl = this.gl;
+        if (this.mesh) {
+            for (const b of this.mesh.buffers) gl.deleteBuffer(b);
+            gl.deleteVertexArray(this.mesh.vao);
+        }
+        const slots = Math.ceil(mesh.S / 4);
+        if (slots > MAX_SLOTS || 2 + slots > this.maxDrawBuffers) {
+            throw new Error(`smoothed normals: ${mesh.S} channels need ${2 + slots} draw buffers, this WebGL2 has ${this.maxDrawBuffers}`);
+        }
+        const vao = gl.createVertexArray();
+        gl.bindVertexArray(vao);
+        const buffers = [];
+        const attr = (loc, data, size, stride = 0, offset = 0, buf = null) => {
+            if (!buf) {
+                buf = gl.createBuffer();
+                gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+                gl.bufferData(gl.ARRAY_BUFFER, data, gl.STATIC_DRAW);
+                buffers.push(buf);
+            }
+            gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+            gl.enableVertexAttribArray(loc);
+            gl.vertexAttribPointer(loc, size, gl.FLOAT, false, stride, offset);
+            return buf;
+        };
+        attr(0, mesh.positions, 3);
+        attr(1, mesh.normals, 3);
+        attr(2, mesh.curvature, 2);
+        if (slots) {
+            // Padded to whole vec4 slots per vertex, as the rasterizer packs its extras.
+            const packed = new Float32Array(4 * slots * mesh.V);
+            for (let v = 0; v < mesh.V; v++) {
+                for (let c = 0; c < mesh.S; c++) packed[4 * slots * v + c] = mesh.smoothed[mesh.S * v + c];
+            }
+            const buf = attr(3, packed, 4, 16 * slots, 0);
+            for (let i = 1; i < slots; i++) attr(3 + i, null, 4, 16 * slots, 16 * i, buf);
+        }
+        const ibo = gl.createBuffer();
+        gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
+        gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, mesh.faces, gl.STATIC_DRAW);
+        buffers.push(ibo);
+        gl.bindVertexArray(null);
+        this.mesh = { vao, buffers, count: 3 * mesh.F, slots, header: mesh.header,
+                      bounds: { center: mesh.header.center, radius: mesh.header.radius } };
+        this._allocate(this.size ? this.size[0] : 0, this.size ? this.size[1] : 0, true);
+    }
+
+    // Render targets for a W x H view (and the mesh's number of extra slots).
+    _allocate(w, h, force = false) {
+        if (!w || !h) return;
+        const slots = this.mesh ? this.mesh.slots : 0;
+        if (!force && this.size && this.size[0] === w && this.size[1] === h && this.slots === slots) return;
+        const gl = this.gl;
+        if (this.targets) {
+            for (const t of this.targets.textures) gl.deleteTexture(t);
+            for (const f of this.targets.fbos) gl.deleteFramebuffer(f);
+            gl.deleteRenderbuffer(this.targets.depth);
+        }
+        const depth = gl.createRenderbuffer();
+        gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
+        gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, w, h);
+        const g = [floatTarget(gl, w, h), floatTarget(gl, w, h)];
+        const extra = [];
+        for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
+        const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
+        const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h);
+        const gFbo = framebuffer(gl, [...g, ...extra], depth);
+        const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
+        const rFbo = framebuffer(gl, [in0, in1]);
+        this.targets = { g, extra, h0, h1, in0, in1, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ...extra, h0, h1, in0, in1], fbos: [gFbo, b0, b1, rFbo] };
+        this.size = [w, h];
+        this.slots = slots;
+    }
+
+    /** The library's camera for this view (camera.js), with its matrices. */
+    camera(p) {
+        const [w, h] = [p.width, p.height];
+        const cam = studioCamera(this.mesh.bounds, w, h, p.yaw, p.pitch, p.zoom, p.fov);
+        return { ...cam, view: viewMatrix(cam), proj: projectionMatrix(cam, w / h) };
+    }
+
+    /**
+     * One view's per-pixel inputs: G-buffer, the two blur passes, S (or L for fitting L0).
+     * p: {width, height, yaw, pitch, zoom, fov, sigma, truncate, scale, light, contrast, numScales, lam, exaggerated}.
+     */
+    run(p, fit = false) {
+        const gl = this.gl, t0 = performance.now();
+        this._allocate(p.width, p.height);
+        const T = this.targets, [w, h] = this.size, m = this.mesh;
+        const cam = this.camera(p);
+        this.lastCamera = cam;
+        const slots = p.exaggerated ? m.slots : 0;
+        // 1. G-buffer: every channel in one pass (back faces culled, as the library's default).
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
+        const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
+        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
+        gl.drawBuffers(bufs);
+        gl.viewport(0, 0, w, h);
+        gl.disable(gl.SCISSOR_TEST);
+        gl.enable(gl.DEPTH_TEST);
+        gl.depthFunc(gl.LESS);
+        gl.enable(gl.CULL_FACE);
+        gl.frontFace(gl.CCW);
+        gl.cullFace(gl.BACK);
+        gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
+        gl.clearBufferfv(gl.COLOR, 1, [0, 0, 0, 0]);
+        for (let i = 0; i < slots; i++) gl.clearBufferfv(gl.COLOR, 2 + i, [0, 0, 0, 0]);
+        gl.clearBufferfv(gl.DEPTH, 0, [1]);
+        const gp = this._gbufferProgram(slots);
+        gl.useProgram(gp.p);
+        gl.uniformMatrix4fv(gp.uniforms.u_view, false, glMatrix(cam.view));
+        gl.uniformMatrix4fv(gp.uniforms.u_proj, false, glMatrix(cam.proj));
+        gl.bindVertexArray(m.vao);
+        gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
+        gl.disable(gl.DEPTH_TEST);
+        gl.disable(gl.CULL_FACE);
+        // 2. the normalised convolution, x then y, on the image grown by one pixel.
+        const { radius, g } = gaussianKernel(p.sigma, p.truncate);
+        if (radius > MAX_RADIUS) throw new Error(`sigma: a kernel radius of ${radius} px is beyond the page's ${MAX_RADIUS}`);
+        const bp = this.blurProg, bu = bp.uniforms;
+        gl.useProgram(bp.p);
+        gl.bindVertexArray(this.vao);
+        gl.uniform1fv(bu.u_g, g);
+        gl.uniform1i(bu.u_radius, radius);
+        gl.uniform2i(bu.u_size, w, h);
+        gl.uniform1i(bu.u_src, 0);
+        gl.activeTexture(gl.TEXTURE0);
+        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+            gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+            gl.viewport(0, 0, tw, th);
+            gl.bindTexture(gl.TEXTURE_2D, src);
+            gl.uniform1i(bu.u_pass, pass);
+            gl.drawArrays(gl.TRIANGLES, 0, 3);
+        }
+        // 3. S (and exaggerated shading's terms).
+        const rp = this._reliefProgram(slots, fit), ru = rp.uniforms;
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.rFbo);
+        gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1]);
+        gl.viewport(0, 0, w, h);
+        gl.useProgram(rp.p);
+        const units = [["u_g0", T.g[0]], ["u_g1", T.g[1]], ["u_blur", T.h1]];
+        for (let i = 0; i < slots; i++) units.push([`u_extra${i}`, T.extra[i]]);
+        units.forEach(([name, tex], i) => {
+            gl.activeTexture(gl.TEXTURE0 + i);
+            gl.bindTexture(gl.TEXTURE_2D, tex);
+            if (ru[name]) gl.uniform1i(ru[name], i);
+        });
+        if (ru.u_scale) gl.uniform1f(ru.u_scale, p.scale);
+        if (ru.u_threshold) gl.uniform1f(ru.u_threshold, m.header.planar_threshold);
+        if (slots) {
+            const v = cam.view, b = p.numScales;
+            // mat3(u_view) in column-major order: the view matrix's rotation rows go in as columns.
+            gl.uniformMatrix3fv(ru.u_rot, false, new Float32Array([v[0], v[4], v[8], v[1], v[5], v[9], v[2], v[6], v[10]]));
+            gl.uniform3fv(ru.u_light, p.light);
+            gl.uniform1f(ru.u_contrast, p.contrast);
+            gl.uniform1i(ru.u_scales, b);
+            const k = new Float32Array(8);
+            scaleWeights(b, p.lam).forEach((x, i) => { k[i] = x; });
+            gl.uniform1fv(ru.u_k, k);
+        }
+        gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+        this.generation = (this.generation || 0) + 1;
+        return performance.now() - t0;
+    }
+
+    /** in0 (or in1) as float32 (H, W, 4), row 0 = the image top. */
+    readInputs(which = 0) {
+        const gl = this.gl, [w, h] = this.size;
+        const raw = new Float32Array(w * h * 4), out = new Float32Array(w * h * 4);
+        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.targets.rFbo);
+        gl.readBuffer(gl.COLOR_ATTACHMENT0 + which);
+        gl.readPixels(0, 0, w, h, gl.RGBA, gl.FLOAT, raw);
+        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+        for (let y = 0; y < h; y++) out.set(raw.subarray((h - 1 - y) * w * 4, (h - y) * w * 4), y * w * 4);
+        return out;
+    }
+
+    /** in0 at pixel (x, y), row 0 = the image top. */
+    inputAt(x, y) {
+        const gl = this.gl, [, h] = this.size, px = new Float32Array(4);
+        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.targets.rFbo);
+        gl.readBuffer(gl.COLOR_ATTACHMENT0);
+        gl.readPixels(x, h - 1 - y, 1, 1, gl.RGBA, gl.FLOAT, px);
+        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+        return px;
+    }
+}
+
+/** relief.auto_scale: factor x the quantile of L over pixels with mask > 0.5 (torch.quantile's linear rule). */
+export function autoScale(in0, minScale, fallback, quantile = 0.5, factor = 2.0) {
+    const vals = [];
+    for (let i = 0; i < in0.length; i += 4) if (in0[i + 2] > 0.5) vals.push(in0[i]);
+    if (!vals.length) return fallback;
+    const s = Float32Array.from(vals).sort();
+    const pos = (s.length - 1) * quantile, lo = Math.floor(pos), hi = Math.min(lo + 1, s.length - 1);
+    const q = s[lo] + (s[hi] - s[lo]) * (pos - lo);
+    return Math.max(minScale, factor * q);
+}
