@@ -8,6 +8,7 @@ import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.j
 
 const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
 const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
+const TEX_WIDTH = 4096;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
 
 export async function shaderSource(name) {
     const res = await fetch(`static/shaders/${name}`);
@@ -117,20 +118,19 @@ export class Pipeline {
         this.maxDrawBuffers = this.gl.getParameter(this.gl.MAX_DRAW_BUFFERS);
     }
 
-    // The G-buffer program with `slots` extra vec4 attributes (compiled once per count).
-    _gbufferProgram(slots) {
-        const key = `g${slots}`;
+    // The G-buffer program writing `slots` extra targets from a mesh of `stride` texels a vertex.
+    _gbufferProgram(slots, stride) {
+        const key = `g${slots}/${stride}`;
         let p = this.programs.get(key);
         if (p) return p;
-        let vDecl = "", vCopy = "", fDecl = "", fCopy = "";
+        let fDecl = "", fCopy = "";
         for (let i = 0; i < slots; i++) {
-            vDecl += `layout(location = ${3 + i}) in vec4 a_extra${i};\nout vec4 v_extra${i};\n`;
-            vCopy += `v_extra${i} = a_extra${i};\n`;
-            fDecl += `in vec4 v_extra${i};\nlayout(location = ${2 + i}) out vec4 o_extra${i};\n`;
-            fCopy += `o_extra${i} = v_extra${i};\n`;
+            fDecl += `layout(location = ${2 + i}) out vec4 o_extra${i};\n`;
+            fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
         }
-        const vs = this.src["gbuffer.vert.glsl"].replace("// @EXTRA_DECL", vDecl).replace("// @EXTRA_COPY", vCopy);
-        const fs = this.src["gbuffer.frag.glsl"].replace("// @EXTRA_DECL", fDecl).replace("// @EXTRA_COPY", fCopy);
+        const defs = { TEX_WIDTH, STRIDE: stride };
+        const vs = withDefines(this.src["gbuffer.vert.glsl"], defs);
+        const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl).replace("// @EXTRA_COPY", fCopy);
         p = program(this.gl, vs, fs, ["gbuffer.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
         this.programs.set(key, p);
         return p;
@@ -147,51 +147,47 @@ export class Pipeline {
         return p;
     }
 
-    /** Upload a mesh (decodeMesh) once: positions, normals, curvature, smoothed normals, faces. */
+    /** Upload a mesh (decodeMesh) once, as two textures the G-buffer pass reads: per vertex
+     *  (p.xyz, k1), (n.xyz, k2) and the smoothed normals in vec4 slots; per triangle its indices. */
     setMesh(mesh) {
         const gl = this.gl;
-        if (this.mesh) {
-            for (const b of this.mesh.buffers) gl.deleteBuffer(b);
-            gl.deleteVertexArray(this.mesh.vao);
-        }
-        const slots = Math.ceil(mesh.S / 4);
+        if (this.mesh) { gl.deleteTexture(this.mesh.vtx); gl.deleteTexture(this.mesh.faces); }
+        const slots = Math.ceil(mesh.S / 4), stride = 2 + slots;
         if (slots > MAX_SLOTS || 2 + slots > this.maxDrawBuffers) {
             throw new Error(`smoothed normals: ${mesh.S} channels need ${2 + slots} draw buffers, this WebGL2 has ${this.maxDrawBuffers}`);
         }
-        const vao = gl.createVertexArray();
-        gl.bindVertexArray(vao);
-        const buffers = [];
-        const attr = (loc, data, size, stride = 0, offset = 0, buf = null) => {
-            if (!buf) {
-                buf = gl.createBuffer();
-                gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-                gl.bufferData(gl.ARRAY_BUFFER, data, gl.STATIC_DRAW);
-                buffers.push(buf);
-            }
-            gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-            gl.enableVertexAttribArray(loc);
-            gl.vertexAttribPointer(loc, size, gl.FLOAT, false, stride, offset);
-            return buf;
-        };
-        attr(0, mesh.positions, 3);
-        attr(1, mesh.normals, 3);
-        attr(2, mesh.curvature, 2);
-        if (slots) {
-            // Padded to whole vec4 slots per vertex, as the rasterizer packs its extras.
-            const packed = new Float32Array(4 * slots * mesh.V);
-            for (let v = 0; v < mesh.V; v++) {
-                for (let c = 0; c < mesh.S; c++) packed[4 * slots * v + c] = mesh.smoothed[mesh.S * v + c];
-            }
-            const buf = attr(3, packed, 4, 16 * slots, 0);
-            for (let i = 1; i < slots; i++) attr(3 + i, null, 4, 16 * slots, 16 * i, buf);
+        const texels = mesh.V * stride, rows = Math.ceil(texels / TEX_WIDTH);
+        const maxSize = gl.getParameter(gl.MAX_TEXTURE_SIZE);
+        if (rows > maxSize || Math.ceil(mesh.F / TEX_WIDTH) > maxSize) {
+            throw new Error(`mesh: ${mesh.V} vertices and ${mesh.F} faces are more than this WebGL2's textures hold`);
         }
-        const ibo = gl.createBuffer();
-        gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
-        gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, mesh.faces, gl.STATIC_DRAW);
-        buffers.push(ibo);
-        gl.bindVertexArray(null);
-        this.mesh = { vao, buffers, count: 3 * mesh.F, slots, header: mesh.header,
-                      bounds: { center: mesh.header.center, radius: mesh.header.radius } };
+        const data = new Float32Array(TEX_WIDTH * rows * 4);
+        for (let v = 0; v < mesh.V; v++) {
+            const o = 4 * stride * v;
+            data[o] = mesh.positions[3 * v]; data[o + 1] = mesh.positions[3 * v + 1]; data[o + 2] = mesh.positions[3 * v + 2];
+            data[o + 3] = mesh.curvature[2 * v];
+            data[o + 4] = mesh.normals[3 * v]; data[o + 5] = mesh.normals[3 * v + 1]; data[o + 6] = mesh.normals[3 * v + 2];
+            data[o + 7] = mesh.curvature[2 * v + 1];
+            for (let c = 0; c < mesh.S; c++) data[o + 8 + c] = mesh.smoothed[mesh.S * v + c];
+        }
+        const frows = Math.ceil(mesh.F / TEX_WIDTH), fdata = new Uint32Array(TEX_WIDTH * frows * 4);
+        for (let t = 0; t < mesh.F; t++) {
+            fdata[4 * t] = mesh.faces[3 * t]; fdata[4 * t + 1] = mesh.faces[3 * t + 1]; fdata[4 * t + 2] = mesh.faces[3 * t + 2];
+        }
+        const tex = (internal, format, type, h, d) => {
+            const t = gl.createTexture();
+            gl.bindTexture(gl.TEXTURE_2D, t);
+            for (const k of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, k, gl.NEAREST);
+            gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+            gl.texImage2D(gl.TEXTURE_2D, 0, internal, TEX_WIDTH, h, 0, format, type, d);
+            return t;
+        };
+        this.mesh = {
+            vtx: tex(gl.RGBA32F, gl.RGBA, gl.FLOAT, rows, data),
+            faces: tex(gl.RGBA32UI, gl.RGBA_INTEGER, gl.UNSIGNED_INT, frows, fdata),
+            count: 3 * mesh.F, slots, stride, header: mesh.header,
+            bounds: { center: mesh.header.center, radius: mesh.header.radius },
+        };
         this._allocate(this.size ? this.size[0] : 0, this.size ? this.size[1] : 0, true);
     }
 
@@ -257,12 +253,20 @@ export class Pipeline {
         gl.clearBufferfv(gl.COLOR, 1, [0, 0, 0, 0]);
         for (let i = 0; i < slots; i++) gl.clearBufferfv(gl.COLOR, 2 + i, [0, 0, 0, 0]);
         gl.clearBufferfv(gl.DEPTH, 0, [1]);
-        const gp = this._gbufferProgram(slots);
+        const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
         gl.useProgram(gp.p);
-        gl.uniformMatrix4fv(gp.uniforms.u_view, false, glMatrix(cam.view));
-        gl.uniformMatrix4fv(gp.uniforms.u_proj, false, glMatrix(cam.proj));
-        gl.bindVertexArray(m.vao);
-        gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
+        gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
+        gl.uniformMatrix4fv(gu.u_proj, false, glMatrix(cam.proj));
+        gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
+        gl.uniform2i(gu.u_size, w, h);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
+        gl.uniform1i(gu.u_vtx, 0);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, m.faces);
+        gl.uniform1i(gu.u_faces, 1);
+        gl.bindVertexArray(this.vao);
+        gl.drawArrays(gl.TRIANGLES, 0, m.count);
         gl.disable(gl.DEPTH_TEST);
         gl.disable(gl.CULL_FACE);
         // 2. the normalised convolution, x then y, on the image grown by one pixel.

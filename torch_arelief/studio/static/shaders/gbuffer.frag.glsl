@@ -1,35 +1,74 @@
 #version 300 es
-// The G-buffer's fragment stage, as torch_arelief/render/shaders/gbuffer.frag.glsl (two float32
-// targets; background keeps the clear value 0):
+// The G-buffer's fragment stage, with the library's conventions (render/shaders/gbuffer.frag.glsl):
 //   o_normal   = (n.xyz, k1)   unit normal facing the eye, interpolated k1
 //   o_position = (p.xyz, k2)   camera space, interpolated k2
-//   o_extra_i  = the raw interpolated extra attributes (smoothed normals, renormalised later)
+//   o_extra_i  = the interpolated extra attributes (smoothed normals, renormalised later)
+// Background keeps the clear value 0.
+//
+// Every attribute is interpolated with the barycentric coordinates of the point where the ray
+// through the pixel centre meets the triangle (camera space, float32): that is what perspective-
+// correct interpolation computes, without the GPU's sub-pixel snapping of vertex positions.
+// SwiftShader snaps to 1/16 pixel, llvmpipe (the library's rasteriser here) to 1/256: the
+// interpolated normals differed by 1.4e-3 at the 90th percentile (measured at 160x120), enough to
+// move D across its planar ramp; evaluated at the exact pixel centre they agree to the snapping
+// of the reference alone.
 precision highp float;
+precision highp int;
+precision highp usampler2D;
 
-in vec3 v_position;
-in vec3 v_normal;
-in vec2 v_curvature;
-// @EXTRA_DECL
+uniform mat4 u_view;
+uniform vec2 u_focal;           // (P[0][0], P[1][1]) of the projection matrix
+uniform ivec2 u_size;           // (W, H)
+uniform highp sampler2D u_vtx;
+uniform usampler2D u_faces;
+
+flat in int v_tri;
 
 layout(location = 0) out vec4 o_normal;
 layout(location = 1) out vec4 o_position;
+// @EXTRA_DECL
 
 // Interpolated normals that point away from the eye are bent until n . v = FACING_EPS.
 const float FACING_EPS = 1e-3;
 
+ivec2 texel(int i) { return ivec2(i % TEX_WIDTH, i / TEX_WIDTH); }
+vec4 vtx(int v, int j) { return texelFetch(u_vtx, texel(v * STRIDE + j), 0); }
+
 void main() {
-    vec3 v = normalize(-v_position);
+    uvec4 f = texelFetch(u_faces, texel(v_tri), 0);
+    int i0 = int(f.x), i1 = int(f.y), i2 = int(f.z);
+    mat3 rot = mat3(u_view);
+    vec4 a0 = vtx(i0, 0), a1 = vtx(i1, 0), a2 = vtx(i2, 0);
+    vec3 p0 = (u_view * vec4(a0.xyz, 1.0)).xyz, p1 = (u_view * vec4(a1.xyz, 1.0)).xyz, p2 = (u_view * vec4(a2.xyz, 1.0)).xyz;
+    // the ray from the eye through the pixel centre (row 0 of gl_FragCoord is the image bottom)
+    vec2 ndc = gl_FragCoord.xy / vec2(u_size) * 2.0 - 1.0;
+    vec3 dir = vec3(ndc.x / u_focal.x, ndc.y / u_focal.y, -1.0);
+    // Moller-Trumbore: p0 + u e1 + v e2 = t dir
+    vec3 e1 = p1 - p0, e2 = p2 - p0;
+    vec3 h = cross(dir, e2);
+    float det = dot(e1, h);
+    vec3 s = -p0;
+    float u = dot(s, h) / det;
+    vec3 q = cross(s, e1);
+    float w = dot(dir, q) / det;
+    vec3 b = vec3(1.0 - u - w, u, w);
+    vec4 c0 = vtx(i0, 1), c1 = vtx(i1, 1), c2 = vtx(i2, 1);
+    vec3 pos = b.x * p0 + b.y * p1 + b.z * p2;
+    vec3 vn = rot * (b.x * c0.xyz + b.y * c1.xyz + b.z * c2.xyz);
+    vec2 k = b.x * vec2(a0.w, c0.w) + b.y * vec2(a1.w, c1.w) + b.z * vec2(a2.w, c2.w);
+    vec3 v = normalize(-pos);
     vec3 n;
-    if (dot(v_normal, v_normal) > 1e-20) {
-        n = normalize(v_normal);
+    if (dot(vn, vn) > 1e-20) {
+        n = normalize(vn);
         if (!gl_FrontFacing) n = -n;
     } else {
-        n = normalize(cross(dFdx(v_position), dFdy(v_position)));
+        // Vertex normals cancelled out: the face normal, towards the eye.
+        n = normalize(cross(e1, e2));
         if (dot(n, v) < 0.0) n = -n;
     }
     float c = dot(n, v);
     if (c < FACING_EPS) n = normalize(n + (FACING_EPS - c) * v);
-    o_normal = vec4(n, v_curvature.x);
-    o_position = vec4(v_position, v_curvature.y);
+    o_normal = vec4(n, k.x);
+    o_position = vec4(pos, k.y);
     // @EXTRA_COPY
 }
