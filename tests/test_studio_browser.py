@@ -1,12 +1,15 @@
 """`arelief studio` in a real browser: Debian's chromium driven by Playwright (WebGL2 on SwiftShader).
 
-One browser and one server for the module; each test opens its own page
-(its own session). The view is non-square (W != H) so that a swapped axis or a
-flipped row order cannot pass.
+The page computes every view itself (G-buffer, curvedness, S, lookup, style); these tests hold it
+to the library: the same camera, and the same picture as the torch modules on the library's own
+rasteriser (samples=1 on both sides: the page does not supersample). One browser and one server
+for the module. The view is non-square (W != H) so that a swapped axis or a flipped row order
+cannot pass.
 """
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +57,8 @@ def _open(browser, server):
     pg = browser.new_page(viewport={"width": 1100, "height": 760}, accept_downloads=True)
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.api_requests = []  # type: ignore[attr-defined]
+    pg.on("request", lambda r: pg.api_requests.append(r.url) if "/api/" in r.url else None)
     pg.goto(server.page_url)  # the URL with the token, as 'arelief studio' prints it
     try:
         pg.evaluate("window.studio.ready()")
@@ -77,6 +82,7 @@ def page(shared_page):
     pg, errors = shared_page
     pg.mouse.move(5, 5)
     pg.evaluate("""async () => {
+        await studio.setView({yaw: 0, pitch: 35, zoom: 1, sigma: 2, scale: null});
         await studio.setStyle('cel');
         await studio.setControls({temperature: 0, light: [-0.4, 0.6, 0.7], toon: 'detail'});
         studio.setBrush({radius: 0.1, value: 1, hardness: 0.5, opacity: 1, mode: 'paint'});
@@ -84,11 +90,6 @@ def page(shared_page):
     }""")
     yield pg
     assert not errors, errors
-
-
-def _session_view(server, page):
-    sid = page.evaluate("studio.state().session")
-    return server.state.sessions[sid].view
 
 
 # The API returns plain arrays; they cross into Python as base64 of typed arrays, which is much
@@ -119,6 +120,59 @@ def _arm_tensor(page) -> torch.Tensor:
     return torch.from_numpy(arr.copy()).permute(2, 0, 1).contiguous()
 
 
+# Three cameras: the default, an orbit with a zoom in, and a view from the other side zoomed out.
+CAMERAS = [{"yaw": 0.0, "pitch": 35.0, "zoom": 1.0}, {"yaw": -37.5, "pitch": 52.0, "zoom": 1.6},
+           {"yaw": 140.0, "pitch": 20.0, "zoom": 0.8}]
+
+
+def _library_camera(server, page):
+    """The camera the library's studio view uses for the page's yaw, pitch and zoom."""
+    from torch_arelief.pipeline import view_camera
+
+    st = page.evaluate("studio.state()")
+    mesh = server.state.library.load(st["mesh"])
+    cam = view_camera(mesh, (st["height"], st["width"]), st["yaw"], st["pitch"], builtin=st["mesh"] == "builtin")
+    if st["zoom"] != 1.0:
+        cam = cam.orbit(distance=cam.distance / st["zoom"])
+    return mesh, cam
+
+
+def _reference(server, page, style: str):
+    """The torch module's frame and G-buffer for the page's current view, ARM and controls
+    (the library's rasteriser at samples=1, as the page draws)."""
+    from torch_arelief.geometry.curvature import principal_curvatures
+    from torch_arelief.geometry.smoothing import smoothed_normals
+    from torch_arelief.pipeline import build_shader
+    from torch_arelief.render.camera import Light
+    from torch_arelief.render.rasterizer import GLRasterizer
+    from torch_arelief.styles.registry import STYLES
+
+    st = page.evaluate("studio.state()")
+    mesh, cam = _library_camera(server, page)
+    spec = STYLES[style]
+    smoothed = "smoothed_normals" in spec.reads
+    attrs = {"smoothed_normals": smoothed_normals(mesh, st["num_scales"])} if smoothed else None
+    with GLRasterizer((st["height"], st["width"]), samples=1) as r:
+        gb = r(mesh, cam, curvature=principal_curvatures(mesh), attributes=attrs,
+               normal_attributes=("smoothed_normals",) if smoothed else ())
+    module = build_shader(
+        style, arm=None if spec.arm is None else ARM(_arm_tensor(page)), sigma=st["sigma"],
+        scale=page.evaluate("studio.scale()"), light=Light(st["light"]), toon=st["toon"], contrast=st["contrast"],
+        num_scales=st["num_scales"], temperature=st["temperature"] or None, source="gbuffer", **spec.per_pixel)
+    with torch.no_grad():
+        return module(gb)[0], gb
+
+
+def _parity(got: np.ndarray, ref: torch.Tensor, mask: torch.Tensor) -> tuple[float, int, float, np.ndarray]:
+    ref8 = np.round(ref.clamp(0, 1).numpy() * 255).astype(int)
+    if ref8.shape[0] == 1:
+        ref8 = np.repeat(ref8, 3, axis=0)
+    diff = np.abs(got[..., :3].astype(int) - ref8.transpose(1, 2, 0)).max(axis=2)
+    fg = mask[0, 0].numpy() > 0
+    bg_bad = float((diff[~fg] > 0).mean())
+    return float((diff[fg] <= 2).mean()), int(diff[fg].max()), bg_bad, ref8
+
+
 def _view_pixels(page) -> np.ndarray:
     v = page.evaluate(_PACK, "view")
     return _unpack(v["data"], "u1").reshape(v["height"], v["width"], 4)
@@ -130,54 +184,133 @@ def _inputs(page) -> tuple[np.ndarray, np.ndarray]:
     return s, _unpack(d["mask"], "<f4").astype(np.float64).reshape(d["height"], d["width"])
 
 
-def _torch_image(style: str, view, arm: torch.Tensor, page) -> torch.Tensor:
-    from torch_arelief import styles
+def _set_camera(page, c) -> None:
+    page.evaluate(f"studio.setView({{yaw: {c['yaw']}, pitch: {c['pitch']}, zoom: {c['zoom']}}})")
 
-    st = page.evaluate("studio.state()")
-    light = tuple(st["light"])
-    kw = {"sigma": view.params.sigma, "scale": view.scale}
-    with torch.no_grad():
-        if style in ("cel", "descriptor"):
-            return styles.CelShading(ARM(arm), **kw)(view.gbuffer)
-        if style == "xtoon":
-            return styles.XToonShading(ARM(arm), toon=st["toon"], light=light, **kw)(view.gbuffer)
-        if style == "counter":
-            t = st["temperature"] or None
-            # the page shows the per-pixel formula (its strokes redraw single pixels)
-            return styles.CounterShading(ARM(arm), light=light, temperature=t, smoothing=0.0, **kw)(view.gbuffer)
-        if style == "lambert":
-            return styles.LambertShading(light=light)(view.gbuffer)
-        return styles.ExaggeratedShading(ARM(arm), num_scales=st["num_scales"], contrast=st["contrast"],
-                                         light=light, **kw)(view.gbuffer)
+
+def test_page_camera_is_the_librarys(page, server):
+    for c in CAMERAS:
+        _set_camera(page, c)
+        got = page.evaluate("studio.camera()")
+        _, cam = _library_camera(server, page)
+        np.testing.assert_allclose(got["eye"], cam.eye, atol=1e-12)
+        np.testing.assert_allclose(got["up"], cam.up, atol=1e-12)
+        np.testing.assert_allclose([got["near"], got["far"], got["fov_y"]], [cam.near, cam.far, cam.fov_y], rtol=1e-12)
+        np.testing.assert_allclose(np.reshape(got["view"], (4, 4)), cam.view_matrix(), atol=1e-12)
+        np.testing.assert_allclose(np.reshape(got["proj"], (4, 4)), cam.projection_matrix(W / H), atol=1e-12)
 
 
 @pytest.mark.parametrize("style", ["cel", "descriptor", "xtoon", "counter", "counter-soft", "lambert", "exaggerated"])
-def test_browser_pixels_equal_torch(page, server, style):
+def test_page_frame_equals_the_torch_module_at_three_cameras(page, server, style):
+    """Within 2/255 on >= 99.5 % of foreground pixels, every style, three cameras, a painted ARM."""
     name = style.split("-")[0]
     page.evaluate(f"studio.setStyle('{name}')")
     if style == "counter-soft":
         page.evaluate("studio.setControls({temperature: 0.05})")
-    if name in ("xtoon", "counter", "exaggerated"):
+    if name in ("xtoon", "counter", "exaggerated", "lambert"):
         page.evaluate("studio.setControls({light: [0.5, 0.4, 0.77]})")  # not the default light
-    # A painted ARM, not only a preset.
-    value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
-    page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
-    page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a hard edge too
-    view = _session_view(server, page)
-    assert view.params.width == W and view.params.height == H
-    ref = _torch_image(name, view, _arm_tensor(page), page)[0]
-    got = _view_pixels(page)
-    ref8 = np.round(ref.clamp(0, 1).numpy() * 255).astype(int)
-    if ref8.shape[0] == 1:
-        ref8 = np.repeat(ref8, 3, axis=0)
-    diff = np.abs(got[..., :3].astype(int) - ref8.transpose(1, 2, 0)).max(axis=2)
-    fg = view.gbuffer.mask[0, 0].numpy() > 0
-    assert fg.sum() > 2000
-    within = float((diff[fg] <= 2).mean())
-    assert within >= 0.995, f"{style}: {within:.4f} of foreground pixels within 2/255 (max diff {diff[fg].max()})"
-    assert (diff[~fg] == 0).all()
-    # The picture is not trivially flat: the style shows structure.
-    assert ref8[:, fg].std() > 10
+    if name != "lambert":
+        value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
+        page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
+        page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a hard edge too
+    for c in CAMERAS:
+        _set_camera(page, c)
+        ref, gb = _reference(server, page, name)
+        within, worst, bg_bad, ref8 = _parity(_view_pixels(page), ref, gb.mask)
+        fg = gb.mask[0, 0].numpy() > 0
+        assert fg.sum() > 2000, c
+        assert within >= 0.995, f"{style} at {c}: {within:.4f} of foreground pixels within 2/255 (max diff {worst})"
+        assert bg_bad <= 0.002, f"{style} at {c}: {bg_bad:.4f} of background pixels differ (coverage)"
+        assert ref8[:, fg].std() > 10  # the picture is not trivially flat
+
+
+def test_page_curvedness_is_the_librarys_on_the_same_normals(page):
+    """The separable passes, mask handling and truncation: L of the page's own normal image
+    equals relief.curvedness of that image (the rasteriser aside), at two sigmas."""
+    from torch_arelief.relief import curvedness
+
+    for sigma in (2.0, 3.7):
+        page.evaluate(f"studio.setView({{sigma: {sigma}, yaw: 20}})")
+        d = page.evaluate("studio.normals()")
+        n = torch.tensor(d["normal"], dtype=torch.float32).reshape(H, W, 3).permute(2, 0, 1)[None].contiguous()
+        mask = (n * n).sum(1, keepdim=True).gt(0).float()
+        ref = curvedness(n, mask, sigma, backend="reference")[0, 0].numpy()
+        got = np.array(page.evaluate("studio.curvedness()")["L"]).reshape(H, W)
+        assert (mask > 0).sum() > 2000 and ref.max() > 0.05
+        np.testing.assert_allclose(got, ref, atol=2e-5 * max(1.0, float(ref.max())), rtol=0)
+
+
+def test_orbit_and_zoom_by_mouse_send_no_request(page):
+    """A real drag and a wheel turn change the view in the page; no request reaches the server."""
+    page.api_requests.clear()
+    before = _view_pixels(page)
+    box = page.locator("#view").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 40, cy + 10, steps=4)
+    page.mouse.up()
+    st = page.evaluate("studio.state()")
+    assert st["yaw"] == -20 and math.isclose(st["pitch"], 40.0)
+    dragged = _view_pixels(page)
+    assert (dragged != before).any(axis=2).mean() > 0.05
+    page.mouse.wheel(0, -200)
+    page.wait_for_function("studio.state().zoom > 1.2")
+    zoomed = _view_pixels(page)
+    assert (zoomed != dragged).any(axis=2).mean() > 0.05
+    # Light, sigma and L0 stay in the page too.
+    page.evaluate("studio.setControls({light: [0.3, 0.5, 0.8]})")
+    page.evaluate("studio.setView({sigma: 3, scale: 0.08})")
+    assert page.api_requests == [], page.api_requests
+    stats = page.evaluate("studio.stats()")
+    assert stats["frameMs"] > 0 and stats["inputsMs"] > 0 and stats["frameMs"] >= stats["inputsMs"]
+
+
+def test_each_style_keeps_its_painting(page):
+    """#25: paint, visit every style, come back: the painting is there; each style starts from
+    the registry's default map (as `arelief render`), and a preset is an undo step, never silent."""
+    from torch_arelief.styles.registry import STYLES
+
+    page.evaluate("studio.paint(0.5, 0.2, {radius: 0.3, value: 0.0, hardness: 0.5})")
+    painted = _arm_tensor(page)
+    for name in [n for n, s in STYLES.items() if s.glsl is not None]:
+        page.evaluate(f"studio.setStyle('{name}')")
+    maps = page.evaluate("studio.armsPixels()")
+    assert set(maps) == {n for n, s in STYLES.items() if s.glsl is not None and s.arm is not None}
+    page.evaluate("studio.setStyle('cel')")
+    assert torch.equal(_arm_tensor(page), painted)
+    for name, tex in maps.items():
+        if name == "cel":
+            continue
+        want = ARM.preset(STYLES[name].arm, size=tex["width"]).texture
+        got = torch.tensor(tex["data"], dtype=torch.float32).reshape(tex["height"], tex["width"], tex["channels"])
+        torch.testing.assert_close(got.permute(2, 0, 1), want, atol=1e-6, rtol=0)
+    # a preset loaded into a style's map is one undo step of that map
+    page.evaluate("studio.loadPreset('relief')")
+    assert page.evaluate("studio.undo()")
+    assert torch.equal(_arm_tensor(page), painted)
+
+
+def test_layout_fits_1280x720(browser):
+    """Paint and watch at once: the 512x512 view, the map and the brush fit 1280x720 without scrolling."""
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    pg = browser.new_page(viewport={"width": 1280, "height": 720})
+    try:
+        with StudioServer(StudioState(size=(512, 512))) as srv:
+            pg.goto(srv.page_url)
+            pg.evaluate("window.studio.ready()")
+            pg.evaluate("studio.paint(0.3, -0.2, {radius: 0.25, value: 0.9})")
+            sw, sh = pg.evaluate("[document.documentElement.scrollWidth, document.documentElement.scrollHeight]")
+            assert sw <= 1280 and sh <= 720, (sw, sh)
+            for sel in ("#view", "#armOverlay", "#radius", "#value", "#undo", "#style"):
+                b = pg.locator(sel).bounding_box()
+                assert b["x"] >= 0 and b["y"] >= 0 and b["x"] + b["width"] <= 1280 and b["y"] + b["height"] <= 720, sel
+            out = os.environ.get("ARELIEF_STUDIO_SCREENSHOT")
+            if out:
+                pg.screenshot(path=out)
+    finally:
+        pg.close()
 
 
 def _display_point(page, selector: str, k1: float, k2: float) -> tuple[float, float]:
@@ -239,10 +372,12 @@ def test_click_on_the_view_paints_the_arm_at_that_pixels_s(page, server):
     mag = np.linalg.norm(s, axis=-1)
     ys, xs = np.nonzero((mask > 0) & (mag > 0.3))
     y, x = int(ys[len(ys) // 3]), int(xs[len(xs) // 3])
-    view = _session_view(server, page)
-    s_server = view.s[0, :, y, x].numpy()
+    from torch_arelief.relief import apparent_relief
+
+    _, gb = _reference(server, page, "cel")
+    s_lib = apparent_relief(gb.normal, gb.convexity, gb.mask, 2.0, page.evaluate("studio.scale()"))[0, :, y, x].numpy()
     s_page = np.array(page.evaluate(f"studio.descriptorAt({x}, {y})"))
-    np.testing.assert_allclose(s_page, s_server, atol=2e-3)  # float16 in transit
+    np.testing.assert_allclose(s_page, s_lib, atol=2e-3)
     arm0 = ARM(_arm_tensor(page))
     box = page.locator("#view").bounding_box()
     page.mouse.click(box["x"] + (x + 0.5) * box["width"] / W, box["y"] + (y + 0.5) * box["height"] / H)
@@ -342,10 +477,9 @@ def test_onnx_export_runs_like_the_page(page, server, tmp_path):
         page.click("#saveOnnx")
     path = tmp_path / "cel.onnx"
     dl.value.save_as(path)
-    view = _session_view(server, page)
-    out = OnnxShader(path)(view.gbuffer)
-    ref = _torch_image("cel", view, _arm_tensor(page), page)
-    torch.testing.assert_close(torch.as_tensor(out), ref, atol=1e-4, rtol=0)
+    ref, gb = _reference(server, page, "cel")
+    out = OnnxShader(path)(gb)
+    torch.testing.assert_close(torch.as_tensor(out)[0], ref, atol=1e-4, rtol=0)
 
 
 def test_tabs_keep_their_own_state(browser, server):
@@ -357,42 +491,15 @@ def test_tabs_keep_their_own_state(browser, server):
         s_a = _inputs(a)[0]
         b.evaluate("studio.setView({yaw: 40, sigma: 3})")
         b.evaluate("studio.paint(0.5, 0.0, {radius: 0.4, value: 0.0})")
-        sid_a, sid_b = (p.evaluate("studio.state().session") for p in pages)
-        assert sid_a != sid_b
-        va, vb = server.state.sessions[sid_a].view, server.state.sessions[sid_b].view
-        assert va.params.yaw == 0 and vb.params.yaw == 40 and vb.params.sigma == 3
+        assert a.evaluate("studio.state()")["yaw"] == 0 and b.evaluate("studio.state()")["yaw"] == 40
         a.evaluate("studio.setView({pitch: 30})")  # a's next view keeps a's own yaw
-        assert server.state.sessions[sid_a].view.params.yaw == 0
+        assert a.evaluate("studio.camera()")["eye"] != b.evaluate("studio.camera()")["eye"]
+        assert a.evaluate("studio.state()")["yaw"] == 0
         assert not np.array_equal(_inputs(b)[0], s_a)
         assert not torch.equal(_arm_tensor(a), _arm_tensor(b))
     finally:
         for pg in pages:
             pg.close()
-
-
-def test_orbit_and_zoom_by_mouse_ask_for_new_views(page, server):
-    box = page.locator("#view").bounding_box()
-    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    page.mouse.move(cx, cy)
-    page.mouse.down()
-    page.mouse.move(cx + 40, cy + 10, steps=4)
-    page.mouse.up()
-    page.wait_for_function("studio.state().yaw === -20")
-    page.wait_for_function(f"studio.stats().width === {W}")
-    view = None
-    for _ in range(100):  # the last view request lands after the drag
-        view = _session_view(server, page)
-        if view.params.yaw == -20:
-            break
-        page.wait_for_timeout(50)
-    assert view.params.yaw == -20 and math.isclose(view.params.pitch, 40.0)
-    page.mouse.wheel(0, -200)
-    page.wait_for_function("studio.state().zoom > 1.2")
-    for _ in range(100):
-        if _session_view(server, page).params.zoom > 1.2:
-            break
-        page.wait_for_timeout(50)
-    assert _session_view(server, page).params.zoom > 1.2
 
 
 def test_mesh_chosen_in_the_page_from_the_meshes_folder(browser, tmp_path):
@@ -410,9 +517,7 @@ def test_mesh_chosen_in_the_page_from_the_meshes_folder(browser, tmp_path):
             assert options == ["builtin", "ball.obj"]
             pg.select_option("#mesh", "ball.obj")
             pg.wait_for_function("document.getElementById('viewInfo').textContent.startsWith('ball.obj')")
-            sid = pg.evaluate("studio.state().session")
-            view = srv.state.sessions[sid].view
-            assert view.params.mesh == "ball.obj"
+            assert pg.evaluate("studio.state()")["mesh"] == "ball.obj"
             # A sphere is a cap everywhere: its S points along (1, 1) / sqrt 2 on the foreground.
             s, mask = _inputs(pg)
             fg = (mask > 0) & (np.linalg.norm(s, axis=-1) > 0.2)

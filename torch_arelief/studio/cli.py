@@ -39,12 +39,20 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--browser", action="store_true", help="open the page in the default web browser")
     g.add_argument("--no-browser", action="store_true", help="open nothing (the default)")
+    p.add_argument("--export", default=None, metavar="DIR",
+                   help="write a self-contained studio (page, MESH with its curvature baked in, ARMs) into DIR "
+                   "for any static file server (python -m http.server -d DIR) and exit; no server is started")
     p.add_argument("--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug"))
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.export is not None:
+        from .export import export_studio
 
+        out = export_studio(args.export, args.mesh, arm=args.arm, style=args.style, size=args.size)
+        print(out, flush=True)
+        return 0
     require("starlette", "studio", "arelief studio")
     require("uvicorn", "studio", "arelief studio")
 

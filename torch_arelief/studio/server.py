@@ -72,9 +72,8 @@ from .views import (
     error_message,
     pack_mesh,
     pack_view,
-    style_info,
+    page_config,
     unframe,
-    view_defaults,
 )
 
 __all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS",
@@ -415,15 +414,8 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     @_endpoint
     async def config(request: Any) -> Any:
 
-        h, w = state.size
         names = await offload(state.library.names)  # a large --meshes folder takes seconds to list
-        return JSONResponse({
-            "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
-            "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
-            "meshes": names, "mesh": state.library.default,
-            "style": state.style, "width": w, "height": h, "arm": state.arm_spec,
-            "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
-        })
+        return JSONResponse(page_config(names, state.library.default, state.style, state.size, state.arm_spec))
 
     @_endpoint
     async def meshes(request: Any) -> Any:

@@ -66,6 +66,7 @@ __all__ = [
     "unframe",
     "pack_view",
     "pack_mesh",
+    "page_config",
     "mesh_bounds",
     "decode_texture",
 ]
@@ -464,6 +465,24 @@ def view_defaults() -> dict[str, Any]:
     return {"light": list(defaults.LIGHT), "pitch_builtin": defaults.PITCH_BUILTIN, "pitch_mesh": defaults.PITCH_MESH,
             "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND,
             "fov": defaults.FOV, "truncate": defaults.TRUNCATE, "scale": defaults.SCALE, "min_scale": MIN_SCALE}
+
+
+def page_config(meshes: list[str], mesh: str, style: str, size: tuple[int, int], arm: str | None,
+                *, exported: bool = False) -> dict[str, Any]:
+    """What ``/api/config`` answers (and an exported page's ``data/config.json``): styles, presets,
+    meshes, each style's shader and defaults from the registry, and the limits."""
+    from ..arm import PRESETS
+    from ..pipeline import DEFAULT_ARMS
+    from ..styles.xtoon import TOON_PRESETS
+
+    h, w = size
+    return {
+        "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
+        "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
+        "meshes": meshes, "mesh": mesh, "style": style, "width": w, "height": h, "arm": arm,
+        "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
+        "exported": exported,
+    }
 
 
 def pack_view(view: View) -> bytes:

@@ -498,6 +498,14 @@ function wireControls() {
     });
     wireArmCanvas();
     wireViewCanvas();
+    if (EXPORTED) {
+        // No server behind an exported page: what needs the library is switched off, said so.
+        for (const id of ["saveArm", "saveOnnx", "loadArm", "scales", "mesh"]) {
+            const el = $(id);
+            el.disabled = true;
+            (el.closest("label") || el).title = "needs the arelief server (an exported page has none)";
+        }
+    }
 }
 
 function wireArmCanvas() {
