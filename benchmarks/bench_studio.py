@@ -10,11 +10,14 @@
 - **floor**: ``studio.benchFloor`` in the same page and canvas: a bare
   full-screen pass that samples one texture, with the same one-pixel
   read-back. The two are measured in interleaved rounds (the machine is shared).
-- **view change**: the server's time for a new view of a 100k-triangle mesh
-  (G-buffer, S, float16 packing) measured in the server, and the whole round
-  trip seen by a client over HTTP (plus transfer) and by the page (plus
-  float16 decoding and texture upload); the yaw changes each time, the mesh
-  and its curvature are loaded once (not timed).
+- **whole frame** (``studio.stats().frameMs``, ``studio.benchFrame``): a new view computed in
+  the page - the G-buffer pass, the two separable Gaussian passes of the curvedness, S, the ARM
+  lookup and the style, then a one-pixel read-back - for the built-in scene and a 100k-triangle
+  mesh (the yaw changes every frame; the mesh is uploaded once, not timed), interleaved with the
+  floor in the same canvas. No request reaches the server.
+
+Results go to ``benchmarks/results_studio.json`` with the date (ratios to the floor from one run
+are the comparable figures; the machine is shared).
 """
 from __future__ import annotations
 
@@ -23,7 +26,6 @@ import json
 import os
 import statistics
 import time
-import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -31,13 +33,6 @@ __all__ = ["bench_studio"]
 
 _MESHES = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 MESH = _MESHES / "armadillo.obj"
-
-
-def _post(url: str, body: dict[str, Any], token: str) -> bytes:
-    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json", "X-Arelief-Token": token})
-    with urllib.request.urlopen(req, timeout=120) as r:
-        return r.read()
 
 
 #: Brush radii (descriptor units; the ARM spans 2): a typical brush, and one covering most of S.
@@ -81,26 +76,24 @@ def _paint_rows(page: Any, sizes: list[int], rounds: int, per_round: int) -> lis
     return rows
 
 
-def _view_rows(server: Any, page: Any, mesh: str, size: int, repeats: int) -> dict[str, Any]:
-    state = server.state
-    m = state.library.load(mesh)
-    sid = json.loads(_post(server.url + "api/session", {}, server.token))["id"]
-    body = {"session": sid, "mesh": mesh, "width": size, "height": size}
-    _post(server.url + "api/view", {**body, "yaw": -5.0}, server.token)  # curvature, GL buffers, numba: once per mesh
-    http, compute = [], []
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        _post(server.url + "api/view", {**body, "yaw": 7.0 * i}, server.token)
-        http.append(1e3 * (time.perf_counter() - t0))
-        t = state.sessions[sid].view.timings
-        compute.append(t["raster_ms"] + t["relief_ms"])
-    page.evaluate(f"studio.setView({{mesh: {json.dumps(mesh)}, width: {size}, height: {size}, yaw: -5}})")
-    in_page = []
-    for i in range(repeats):
-        page.evaluate(f"studio.setView({{yaw: {7.0 * i + 3}}})")
-        in_page.append(page.evaluate("studio.stats().viewMs"))
-    return {"mesh": mesh, "triangles": int(m.num_faces), "size": size, "server_ms": statistics.median(compute),
-            "http_ms": statistics.median(http), "page_ms": statistics.median(in_page)}
+def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per_round: int) -> list[dict[str, Any]]:
+    rows = []
+    for mesh in meshes:
+        for size in sizes:
+            page.evaluate(f"studio.setView({{mesh: {json.dumps(mesh)}, width: {size}, height: {size}, yaw: 0}})")
+            page.evaluate("studio.setStyle('cel')")
+            page.evaluate("studio.benchFrame(3)")  # warm-up: shaders, targets
+            frame: list[float] = []
+            floor: list[float] = []
+            for _ in range(rounds):
+                frame += page.evaluate(f"studio.benchFrame({per_round}).times")
+                floor += page.evaluate(f"studio.benchFloor({per_round}).times")
+            st = page.evaluate("studio.stats()")
+            f, fl = statistics.median(frame), statistics.median(floor)
+            rows.append({"mesh": mesh, "triangles": page.evaluate("studio.meshInfo().faces"), "size": size,
+                         "frame_ms": f, "floor_ms": fl, "x_floor": f / fl, "inputs_ms": st["inputsMs"],
+                         "samples": len(frame)})
+    return rows
 
 
 def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
@@ -115,7 +108,6 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
     from torch_arelief.studio.server import StudioServer, StudioState
 
     sizes = [128, 256] if quick else [512, 1024]
-    view_size = 128 if quick else 512
     mesh_dir = MESH.parent if MESH.is_file() else None
     state = StudioState(meshes=mesh_dir, size=(sizes[0], sizes[0]))
     with StudioServer(state) as server, sync_playwright() as pw:
@@ -125,13 +117,15 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
             page.goto(server.page_url)
             page.evaluate("studio.ready()")
             renderer = page.evaluate("studio.stats().renderer")
+            meshes = ["builtin"] + ([MESH.name] if mesh_dir else [])
+            frames = _frame_rows(page, meshes, sizes, rounds=max(2, repeats), per_round=3 if quick else 5)
+            page.evaluate("studio.setView({mesh: 'builtin'})")
             paint = _paint_rows(page, sizes, rounds=max(2, repeats), per_round=5 if quick else 10)
-            view = _view_rows(server, page, MESH.name if mesh_dir else "builtin", view_size, max(3, repeats))
         finally:
             browser.close()
-    p0 = paint[0]
-    return {"ms": p0["paint_ms"], "size": p0["size"], "paint": paint, "view": view, "renderer": renderer,
-            "quick": quick}
+    f0 = frames[0]
+    return {"ms": f0["frame_ms"], "size": f0["size"], "frames": frames, "paint": paint, "renderer": renderer,
+            "quick": quick, "date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,9 +143,17 @@ def main(argv: list[str] | None = None) -> int:
     for r in res["paint"]:
         print(f"{r['size']:>6d} {r['radius']:>6.2f} {r['zoom']:>4d} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} "
               f"{r['x_floor']:>8.2f} {100 * r['redrawn']:>7.1f}%")
-    v = res["view"]
-    print(f"view change, {v['mesh']} ({v['triangles']} triangles) at {v['size']}^2: server {v['server_ms']:.0f} ms, "
-          f"HTTP round trip {v['http_ms']:.0f} ms, in the page {v['page_ms']:.0f} ms")
+    print(f"{'mesh':>14s} {'triangles':>9s} {'size':>6s} {'frame ms':>9s} {'floor ms':>9s} {'x floor':>8s}")
+    for r in res["frames"]:
+        print(f"{r['mesh']:>14s} {r['triangles']:>9d} {r['size']:>6d} {r['frame_ms']:>9.1f} {r['floor_ms']:>9.2f} "
+              f"{r['x_floor']:>8.2f}")
+    if not args.quick:
+        from torch_arelief.atomic import atomic_write
+
+        out = Path(__file__).with_name("results_studio.json")
+        with atomic_write(out) as tmp:
+            tmp.write_text(json.dumps(res, indent=1) + "\n")
+        print(f"wrote {out}")
     return 0
 
 

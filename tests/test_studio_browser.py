@@ -84,6 +84,7 @@ def page(shared_page):
     pg.evaluate("""async () => {
         await studio.setView({yaw: 0, pitch: 35, zoom: 1, sigma: 2, scale: null});
         await studio.setStyle('cel');
+        await studio.resetMaps();
         await studio.setControls({temperature: 0, light: [-0.4, 0.6, 0.7], toon: 'detail'});
         studio.setBrush({radius: 0.1, value: 1, hardness: 0.5, opacity: 1, mode: 'paint'});
         await studio.loadPreset('convexity');
@@ -164,13 +165,14 @@ def _reference(server, page, style: str):
 
 
 def _parity(got: np.ndarray, ref: torch.Tensor, mask: torch.Tensor) -> tuple[float, int, float, np.ndarray]:
+    """(share of foreground pixels within 2/255, their worst difference, share of background pixels
+    that differ, ref as bytes)."""
     ref8 = np.round(ref.clamp(0, 1).numpy() * 255).astype(int)
     if ref8.shape[0] == 1:
         ref8 = np.repeat(ref8, 3, axis=0)
     diff = np.abs(got[..., :3].astype(int) - ref8.transpose(1, 2, 0)).max(axis=2)
     fg = mask[0, 0].numpy() > 0
-    bg_bad = float((diff[~fg] > 0).mean())
-    return float((diff[fg] <= 2).mean()), int(diff[fg].max()), bg_bad, ref8
+    return float((diff[fg] <= 2).mean()), int(diff[fg].max()), float((diff[~fg] > 0).mean()), ref8
 
 
 def _view_pixels(page) -> np.ndarray:
@@ -212,15 +214,17 @@ def test_page_frame_equals_the_torch_module_at_three_cameras(page, server, style
     if name != "lambert":
         value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
         page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
-        page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a hard edge too
+        page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a step too
     for c in CAMERAS:
         _set_camera(page, c)
         ref, gb = _reference(server, page, name)
         within, worst, bg_bad, ref8 = _parity(_view_pixels(page), ref, gb.mask)
         fg = gb.mask[0, 0].numpy() > 0
         assert fg.sum() > 2000, c
+        # coverage is the library's too (gbuffer.frag.glsl): at most a pixel or two differ
+        assert ((_inputs(page)[1] > 0) != fg).sum() <= 2, f"{style} at {c}: coverage differs"
         assert within >= 0.995, f"{style} at {c}: {within:.4f} of foreground pixels within 2/255 (max diff {worst})"
-        assert bg_bad <= 0.002, f"{style} at {c}: {bg_bad:.4f} of background pixels differ (coverage)"
+        assert bg_bad <= 0.0005, f"{style} at {c}: {bg_bad:.4f} of background pixels differ"
         assert ref8[:, fg].std() > 10  # the picture is not trivially flat
 
 

@@ -191,7 +191,7 @@ function drawOverlay() {
     ctx.strokeStyle = "rgba(15, 17, 22, 0.9)";
     ctx.fillStyle = "rgba(250, 250, 250, 1)";
     ctx.textAlign = "center";
-    const labels = [["cap", 0.62, 0.5], ["cylinder", 0.72, 0.1], ["saddle", 0.52, -0.55], ["cup", -0.55, -0.72],
+    const labels = [["cap", 0.62, 0.5], ["cylinder", 0.7, 0.27], ["saddle", 0.52, -0.55], ["cup", -0.55, -0.72],
                     ["flat", 0, 0.1]];
     for (const [t, k1, k2] of labels) { const [x, y] = at(k1, k2); ctx.strokeText(t, x, y); ctx.fillText(t, x, y); }
     ctx.textAlign = "start";
@@ -631,8 +631,22 @@ const api = {
     },
     /** The library's camera of the current view (camera.js): eye, target, up, fov_y, near, far, view, proj (row-major). */
     camera: () => JSON.parse(JSON.stringify(renderer.pipeline.lastCamera)),
+    /** The uploaded mesh's header (views.pack_mesh): name, vertices, faces, bounds, planar threshold. */
+    meshInfo: () => state.mesh && JSON.parse(JSON.stringify(state.mesh)),
     /** The curvedness scale L0 of the current view (given, or fitted on the mesh's first view at this sigma). */
     scale: () => currentScale(),
+    /** Forget every style's map: each style starts again from its registry default on its next visit. */
+    async resetMaps() {
+        for (const k of Object.keys(arms)) delete arms[k];
+        const name = state.params.style;
+        if (state.config.style_info[name].arm) {
+            arms[name] = arm = new ArmModel(await presetTexture(state.config.style_info[name].arm));
+            arm.preset = state.config.style_info[name].arm;
+            armChanged();
+            render();
+            drawOverlay();
+        }
+    },
     /** Each style's map: {style: {channels, height, width, data}} (the maps the page keeps per style). */
     armsPixels() {
         const out = {};

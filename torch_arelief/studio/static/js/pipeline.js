@@ -259,6 +259,7 @@ export class Pipeline {
         gl.uniformMatrix4fv(gu.u_proj, false, glMatrix(cam.proj));
         gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
         gl.uniform2i(gu.u_size, w, h);
+        gl.uniform2f(gu.u_viewport, w, h);
         gl.activeTexture(gl.TEXTURE0);
         gl.bindTexture(gl.TEXTURE_2D, m.vtx);
         gl.uniform1i(gu.u_vtx, 0);
