@@ -454,6 +454,8 @@ def style_info() -> dict[str, dict[str, Any]]:
             "num_scales": int(getattr(module, "num_scales", DEFAULT_NUM_SCALES)),
             "lam": float(getattr(module, "lam", DEFAULT_LAMBDA)),
             "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
+            # the registry's default outline width (0: none) where the registry has outlines
+            "outline": float(getattr(spec, "outline", 0.0) or 0.0),
         }
     return info
 
@@ -481,8 +483,21 @@ def page_config(meshes: list[str], mesh: str, style: str, size: tuple[int, int],
         "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
         "meshes": meshes, "mesh": mesh, "style": style, "width": w, "height": h, "arm": arm,
         "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
-        "exported": exported,
+        "exported": exported, "outline": outline_info(),
     }
+
+
+def outline_info() -> dict[str, Any] | None:
+    """The outline's studio shader (``styles/glsl/outline.glsl``) and defaults, or ``None`` where
+    the library has no outline: the page draws it as the last step of a style whose registry
+    entry has an outline width."""
+    from ..styles.registry import GLSL_DIR
+
+    path = GLSL_DIR / "outline.glsl"
+    if not path.is_file():
+        return None
+    return {"glsl": path.read_text(encoding="utf-8"), "colour": getattr(defaults, "OUTLINE_COLOUR", 0.0),
+            "depth_jump": getattr(defaults, "OUTLINE_DEPTH_JUMP", 0.02)}
 
 
 def pack_view(view: View) -> bytes:

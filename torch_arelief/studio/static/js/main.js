@@ -741,7 +741,7 @@ async function main() {
     state.params.pitch = cfg.mesh === "builtin" ? d.pitch_builtin : d.pitch_mesh;
     state.params.contrast = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.contrast : state.params.contrast;
     state.params.num_scales = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.num_scales : state.params.num_scales;
-    renderer.setStyles(cfg.style_info);
+    renderer.setStyles(cfg.style_info, cfg.outline);
     if (!EXPORTED) state.session = (await (await postJSON("/api/session", {})).json()).id;
     wireControls();
     // The starting style's map is the command line's --arm, or the registry's default for it.

@@ -2,8 +2,9 @@
 // EXT_color_buffer_float) from a mesh uploaded once: the library's G-buffer (shaders/gbuffer.*.glsl),
 // the curvedness's normalised convolution as two separable Gaussian passes (shaders/blur.frag.glsl)
 // and the descriptor S with exaggerated shading's terms (shaders/relief.frag.glsl). The result is
-// two RGBA32F textures, in0 = (s1, s2, mask, base) and in1 = (n.xyz, detail), in GL row order
-// (row 0 = the image bottom), which shaders/view.frag.glsl looks up and shades.
+// three RGBA32F textures, in0 = (s1, s2, mask, base), in1 = (n.xyz, detail) and in2 = (depth, k1, k2, 0),
+// row 0 = the image top (the library's order, which the styles' shaders read), which
+// shaders/view.frag.glsl looks up and shades.
 import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.js";
 
 const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
@@ -209,12 +210,12 @@ export class Pipeline {
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
-        const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h);
+        const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
         const gFbo = framebuffer(gl, [...g, ...extra], depth);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
-        const rFbo = framebuffer(gl, [in0, in1]);
-        this.targets = { g, extra, h0, h1, in0, in1, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ...extra, h0, h1, in0, in1], fbos: [gFbo, b0, b1, rFbo] };
+        const rFbo = framebuffer(gl, [in0, in1, in2]);
+        this.targets = { g, extra, h0, h1, in0, in1, in2, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ...extra, h0, h1, in0, in1, in2], fbos: [gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -291,9 +292,10 @@ export class Pipeline {
         // 3. S (and exaggerated shading's terms).
         const rp = this._reliefProgram(slots, fit), ru = rp.uniforms;
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.rFbo);
-        gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1]);
+        gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1, gl.COLOR_ATTACHMENT2]);
         gl.viewport(0, 0, w, h);
         gl.useProgram(rp.p);
+        gl.uniform1i(ru.u_height, h);
         const units = [["u_g0", T.g[0]], ["u_g1", T.g[1]], ["u_blur", T.h1]];
         for (let i = 0; i < slots; i++) units.push([`u_extra${i}`, T.extra[i]]);
         units.forEach(([name, tex], i) => {
@@ -321,24 +323,22 @@ export class Pipeline {
         return performance.now() - t0;
     }
 
-    /** in0 (or in1) as float32 (H, W, 4), row 0 = the image top. */
+    /** in0 (in1, in2) as float32 (H, W, 4), row 0 = the image top (texture row 0, as stored). */
     readInputs(which = 0) {
-        const gl = this.gl, [w, h] = this.size;
-        const raw = new Float32Array(w * h * 4), out = new Float32Array(w * h * 4);
+        const gl = this.gl, [w, h] = this.size, out = new Float32Array(w * h * 4);
         gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.targets.rFbo);
         gl.readBuffer(gl.COLOR_ATTACHMENT0 + which);
-        gl.readPixels(0, 0, w, h, gl.RGBA, gl.FLOAT, raw);
+        gl.readPixels(0, 0, w, h, gl.RGBA, gl.FLOAT, out);
         gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
-        for (let y = 0; y < h; y++) out.set(raw.subarray((h - 1 - y) * w * 4, (h - y) * w * 4), y * w * 4);
         return out;
     }
 
     /** in0 at pixel (x, y), row 0 = the image top. */
     inputAt(x, y) {
-        const gl = this.gl, [, h] = this.size, px = new Float32Array(4);
+        const gl = this.gl, px = new Float32Array(4);
         gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.targets.rFbo);
         gl.readBuffer(gl.COLOR_ATTACHMENT0);
-        gl.readPixels(x, h - 1 - y, 1, 1, gl.RGBA, gl.FLOAT, px);
+        gl.readPixels(x, y, 1, 1, gl.RGBA, gl.FLOAT, px);
         gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
         return px;
     }

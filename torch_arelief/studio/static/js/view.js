@@ -76,6 +76,7 @@ export class ViewRenderer {
         const ms = this.pipeline.run(p, fit);
         this.tex.in0 = this.pipeline.targets.in0;
         this.tex.in1 = this.pipeline.targets.in1;
+        this.tex.in2 = this.pipeline.targets.in2;
         this.in0f = null;   // the CPU copy of S, read back when first needed (picking, the dab index)
         this.index = null;
         this.drawn = false;
@@ -134,8 +135,9 @@ export class ViewRenderer {
     }
 
     // The registry's styles as the server describes them (/api/config's style_info).
-    setStyles(info) {
+    setStyles(info, outline = null) {
         this.styles = info;
+        this.outline = outline;  // {glsl, colour, depth_jump} from /api/config, or null
         this.variants = new Map();
     }
 
@@ -146,9 +148,11 @@ export class ViewRenderer {
         if (!v) {
             const info = this.styles && this.styles[style];
             if (!info || !info.glsl) throw new Error(`style ${style}: the server sent no shader for it`);
-            const defines = `#define READS_ARM ${info.arm ? 1 : 0}\n#define ARM_C ${armC}\n`
+            const outline = !!(this.outline && this.outline.glsl && info.outline > 0);
+            const defines = `#define READS_ARM ${info.arm ? 1 : 0}\n#define ARM_C ${armC}\n#define OUTLINE ${outline ? 1 : 0}\n`
                 + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`;
-            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace(/^\/\/ @STYLE$/m, () => info.glsl);
+            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace(/^\/\/ @STYLE$/m, () => info.glsl)
+                .replace(/^\/\/ @OUTLINE$/m, () => (outline ? this.outline.glsl : ""));
             v = points
                 ? program(this.gl, this.pvs, fs, ["points.vert.glsl", `view.frag.glsl (${key})`])
                 : program(this.gl, this.vs, fs, ["fullscreen.vert.glsl", `view.frag.glsl (${key})`]);
@@ -163,7 +167,8 @@ export class ViewRenderer {
         const prog = this.variant(p.style, this.armChannels, this.toonChannels, hover, points), u = prog.uniforms;
         gl.viewport(0, 0, this.width, this.height);
         gl.useProgram(prog.p);
-        const units = [["u_in0", this.tex.in0], ["u_in1", this.tex.in1], ["u_arm", this.tex.arm], ["u_toon", this.tex.toon]];
+        const units = [["u_in0", this.tex.in0], ["u_in1", this.tex.in1], ["u_arm", this.tex.arm], ["u_toon", this.tex.toon],
+                       ["u_in2", this.tex.in2]];
         units.forEach(([name, t], i) => {
             gl.activeTexture(gl.TEXTURE0 + i);
             gl.bindTexture(gl.TEXTURE_2D, t);
@@ -172,6 +177,13 @@ export class ViewRenderer {
         if (u.u_size) gl.uniform2i(u.u_size, this.width, this.height);
         if (u.u_light) gl.uniform3fv(u.u_light, p.light);
         gl.uniform3fv(u.u_bg, p.background);
+        if (u.u_height) gl.uniform1i(u.u_height, this.height);
+        if (u.u_outlineWidth) {
+            const o = this.outline, c = o.colour;
+            gl.uniform1f(u.u_outlineWidth, p.outline ?? this.styles[p.style].outline);
+            gl.uniform1f(u.u_outlineTau, o.depth_jump);
+            gl.uniform3fv(u.u_outlineColour, Array.isArray(c) ? c.slice(0, 3) : [c, c, c]);
+        }
         if (u.u_ambient) gl.uniform1f(u.u_ambient, this.styles[p.style].ambient ?? 0.0);
         if (u.u_temperature) gl.uniform1f(u.u_temperature, p.temperature > 0 ? p.temperature : 0.0);
         if (u.u_detailWeight) gl.uniform1f(u.u_detailWeight, p.detailWeight ?? 0.0);

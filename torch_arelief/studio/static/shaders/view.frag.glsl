@@ -20,12 +20,17 @@ precision highp sampler2D;
 #ifndef HW_FILTER
 #define HW_FILTER 0    // 1: the sampler's bilinear filter (float textures, LINEAR); 0: four texelFetch
 #endif
+#ifndef OUTLINE
+#define OUTLINE 0      // 1: the outline (styles/glsl/outline.glsl, spliced at // @OUTLINE) as the last step
+#endif
 #ifndef HOVER
 #define HOVER 0        // 1: tint the pixels whose S lies under the ARM brush (u_hover)
 #endif
 
-uniform sampler2D u_in0;   // (s1, s2, mask, base) in GL rows (the page's pipeline.js output); texelFetch
+uniform sampler2D u_in0;   // (s1, s2, mask, base), row 0 = image top (pipeline.js); NEAREST, read with texelFetch
 uniform sampler2D u_in1;   // (nx, ny, nz, detail)
+uniform sampler2D u_in2;   // (depth, k1, k2, 0)
+uniform int u_height;      // image rows (gl_FragCoord.y counts from the bottom)
 uniform sampler2D u_arm;   // ARM, row 0 = k2 = +1, column 0 = k1 = -1
 uniform sampler2D u_toon;  // X-Toon texture, row 0 = full detail, column 0 = tone 0
 uniform vec3 u_light;      // unit, camera space, towards the light
@@ -36,6 +41,9 @@ uniform float u_temperature; // counter-shading: <= 0 hard threshold, else sigmo
 uniform vec4 u_hover;      // (s1, s2, radius, -): the ARM brush, for HOVER
 uniform vec4 u_armUV;      // HW_FILTER: grid g -> texture uv = g * xy + zw (texel centres on -1, +1)
 uniform vec4 u_toonUV;
+uniform float u_outlineWidth;  // pixels (the style's registry default)
+uniform float u_outlineTau;    // the relative depth jump where interior lines start
+uniform vec3 u_outlineColour;
 out vec4 o_color;
 
 // grid_sample(mode="bilinear", padding_mode="border", align_corners=True) at grid point g:
@@ -64,8 +72,12 @@ vec4 gridSample(sampler2D tex, vec2 g, vec4 uv) {
 
 // @STYLE
 
+#if OUTLINE
+// @OUTLINE
+#endif
+
 void main() {
-    ivec2 px = ivec2(gl_FragCoord.xy);
+    ivec2 px = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
     vec4 a = texelFetch(u_in0, px, 0);
     vec4 b = texelFetch(u_in1, px, 0);
     vec2 s = a.xy;
@@ -78,6 +90,11 @@ void main() {
 #endif
     vec3 img = shadeStyle(a, b, r, mask);
     vec3 c = img * mask + u_bg * (1.0 - mask);
+#if OUTLINE
+    // the last step of every style (StyleBase): coverage from in0.z, depth from in2.x
+    c = outlineOver(c, outlineInk(u_in0, vec4(0.0, 0.0, 1.0, 0.0), u_in2, vec4(1.0, 0.0, 0.0, 0.0), true, px,
+                                  u_outlineWidth, u_outlineTau), u_outlineColour);
+#endif
 #if HOVER
     if (mask > 0.0 && distance(s, u_hover.xy) <= u_hover.z) {
         c = mix(c, vec3(1.0, 0.42, 0.0), 0.55);
