@@ -531,6 +531,15 @@ def mesh_bounds(mesh: Any) -> tuple[list[float], float]:
     return [float(c) for c in center], radius
 
 
+def _default_yaw(mesh: Any, name: str) -> float:
+    """The yaw of the first view, as ``arelief render``'s: across the mesh's longest horizontal extent
+    where the library chooses one (``render.camera.side_yaw``), 0 for the built-in scene."""
+    from ..render import camera
+
+    side = getattr(camera, "side_yaw", None)
+    return 0.0 if name == BUILTIN or side is None else float(side(mesh, "y"))
+
+
 def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> bytes:
     """A mesh as the page rasterises it, curvature baked in, in the studio's framing.
 
@@ -556,7 +565,7 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
         "name": name, "vertices": int(mesh.num_vertices), "faces": int(len(mesh.faces)),
         "smoothed_channels": int(sn.shape[1]), "num_scales": num_scales, "center": center, "radius": radius,
         "planar_threshold": float(planar_threshold(mesh)), "builtin": name == BUILTIN,
-        "scale": DEFAULT_SCALE if name == BUILTIN else None,
+        "scale": DEFAULT_SCALE if name == BUILTIN else None, "yaw": _default_yaw(mesh, name),
         "layout": ["positions f32 (V,3)", "normals f32 (V,3)", "curvature f32 (V,2)",
                    "smoothed_normals f32 (V,3(b+1))", "faces u32 (F,3)"],
     }

@@ -280,6 +280,9 @@ async function loadMesh() {
     const buf = await getBytes(url);
     const { header, payload } = unframe(buf);
     renderer.pipeline.setMesh(decodeMesh(header, payload));
+    // a mesh's first view is `arelief render`'s default view of it (views._default_yaw)
+    if (state.yawFromMesh && (!state.mesh || state.mesh.name !== header.name)) p.yaw = header.yaw ?? 0;
+    state.yawFromMesh = false;
     state.mesh = header;
     state.meshKey = key;
     state.stats.meshMs = performance.now() - t0;
@@ -446,6 +449,7 @@ function wireControls() {
         state.params.mesh = e.target.value;
         state.params.scale = null;
         state.params.yaw = 0;
+        state.yawFromMesh = true;
         state.params.zoom = d.zoom;
         state.params.pitch = state.params.mesh === "builtin" ? d.pitch_builtin : d.pitch_mesh;
         requestView().catch(() => {});
@@ -742,6 +746,7 @@ async function main() {
     state.params.contrast = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.contrast : state.params.contrast;
     state.params.num_scales = cfg.style_info.exaggerated ? cfg.style_info.exaggerated.num_scales : state.params.num_scales;
     renderer.setStyles(cfg.style_info, cfg.outline);
+    state.yawFromMesh = true;
     if (!EXPORTED) state.session = (await (await postJSON("/api/session", {})).json()).id;
     wireControls();
     // The starting style's map is the command line's --arm, or the registry's default for it.
