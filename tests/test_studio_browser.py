@@ -202,16 +202,24 @@ def test_page_camera_is_the_librarys(page, server):
         np.testing.assert_allclose(np.reshape(got["proj"], (4, 4)), cam.projection_matrix(W / H), atol=1e-12)
 
 
-@pytest.mark.parametrize("style", ["cel", "descriptor", "xtoon", "counter", "counter-soft", "lambert", "exaggerated"])
+def _studio_styles() -> list[str]:
+    from torch_arelief.studio.views import STUDIO_STYLES
+
+    return [*STUDIO_STYLES, "counter-soft"]  # every style of the registry with a studio shader
+
+
+@pytest.mark.parametrize("style", _studio_styles())
 def test_page_frame_equals_the_torch_module_at_three_cameras(page, server, style):
     """Within 2/255 on >= 99.5 % of foreground pixels, every style, three cameras, a painted ARM."""
     name = style.split("-")[0]
     page.evaluate(f"studio.setStyle('{name}')")
     if style == "counter-soft":
         page.evaluate("studio.setControls({temperature: 0.05})")
-    if name in ("xtoon", "counter", "exaggerated", "lambert"):
+    from torch_arelief.styles.registry import STYLES
+
+    if STYLES[name].light:
         page.evaluate("studio.setControls({light: [0.5, 0.4, 0.77]})")  # not the default light
-    if name != "lambert":
+    if STYLES[name].arm is not None:
         value = "[0.1, 0.9, 0.3]" if name == "descriptor" else "0.15"
         page.evaluate(f"studio.paint(0.45, -0.1, {{radius: 0.25, value: {value}, hardness: 0.3}})")
         page.evaluate(f"studio.paint(0.1, -0.3, {{radius: 0.2, value: {value}, hardness: 1}})")  # a step too
