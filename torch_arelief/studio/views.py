@@ -564,6 +564,8 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
     header = {
         "name": name, "vertices": int(mesh.num_vertices), "faces": int(len(mesh.faces)),
         "smoothed_channels": int(sn.shape[1]), "num_scales": num_scales, "center": center, "radius": radius,
+        "bbox": [[float(v) for v in np.asarray(mesh.vertices).min(axis=0)],
+                 [float(v) for v in np.asarray(mesh.vertices).max(axis=0)]],
         "planar_threshold": float(planar_threshold(mesh)), "builtin": name == BUILTIN,
         "scale": DEFAULT_SCALE if name == BUILTIN else None, "yaw": _default_yaw(mesh, name),
         "layout": ["positions f32 (V,3)", "normals f32 (V,3)", "curvature f32 (V,2)",

@@ -657,6 +657,12 @@ const api = {
         for (const [k, a] of Object.entries(arms)) out[k] = { channels: a.channels, height: a.height, width: a.width, data: Array.from(a.data) };
         return out;
     },
+    /** Benchmark: the time of each pass of one frame (the GPU waited for after each): {gbuffer, blur0, blur1, relief}. */
+    profileFrame() {
+        renderer.pipeline.profile = true;
+        try { viewFrame(); return { ...renderer.pipeline.passesMs, frame: state.stats.frameMs }; }
+        finally { renderer.pipeline.profile = false; }
+    },
     /** Benchmark: median ms of whole frames (G-buffer, curvedness, S, lookup, style, one-pixel read-back) over n yaws. */
     benchFrame(n = 20) {
         const times = [], yaw0 = state.params.yaw;

@@ -111,7 +111,8 @@ export class Pipeline {
     }
 
     async init() {
-        const names = ["gbuffer.vert.glsl", "gbuffer.frag.glsl", "fullscreen.vert.glsl", "blur.frag.glsl", "relief.frag.glsl"];
+        const names = ["gbuffer.vert.glsl", "visibility.frag.glsl", "gbuffer.frag.glsl", "fullscreen.vert.glsl",
+                       "blur.frag.glsl", "relief.frag.glsl"];
         const src = await Promise.all(names.map(shaderSource));
         this.src = Object.fromEntries(names.map((n, i) => [n, src[i]]));
         this.blurProg = program(this.gl, this.src["fullscreen.vert.glsl"], this.src["blur.frag.glsl"],
@@ -119,20 +120,34 @@ export class Pipeline {
         this.maxDrawBuffers = this.gl.getParameter(this.gl.MAX_DRAW_BUFFERS);
     }
 
-    // The G-buffer program writing `slots` extra targets from a mesh of `stride` texels a vertex.
+    // The visibility pass (triangle ids, coverage) for a mesh of `stride` texels a vertex.
+    _visibilityProgram(stride) {
+        const key = `v${stride}`;
+        let p = this.programs.get(key);
+        if (!p) {
+            const defs = { TEX_WIDTH, STRIDE: stride };
+            p = program(this.gl, withDefines(this.src["gbuffer.vert.glsl"], defs),
+                        withDefines(this.src["visibility.frag.glsl"], defs), ["gbuffer.vert.glsl", "visibility.frag.glsl"]);
+            this.programs.set(key, p);
+        }
+        return p;
+    }
+
+    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex.
     _gbufferProgram(slots, stride) {
         const key = `g${slots}/${stride}`;
         let p = this.programs.get(key);
         if (p) return p;
-        let fDecl = "", fCopy = "";
+        let fDecl = "", fCopy = "", fZero = "";
         for (let i = 0; i < slots; i++) {
             fDecl += `layout(location = ${2 + i}) out vec4 o_extra${i};\n`;
             fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
+            fZero += `o_extra${i} = vec4(0.0);\n`;
         }
         const defs = { TEX_WIDTH, STRIDE: stride };
-        const vs = withDefines(this.src["gbuffer.vert.glsl"], defs);
-        const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl).replace("// @EXTRA_COPY", fCopy);
-        p = program(this.gl, vs, fs, ["gbuffer.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
+        const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl)
+            .replace("// @EXTRA_COPY", fCopy).replace("// @EXTRA_ZERO", fZero);
+        p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
         this.programs.set(key, p);
         return p;
     }
@@ -206,18 +221,41 @@ export class Pipeline {
         const depth = gl.createRenderbuffer();
         gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
         gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, w, h);
-        const g = [floatTarget(gl, w, h), floatTarget(gl, w, h)];
+        const g = [floatTarget(gl, w, h), floatTarget(gl, w, h)], ids = floatTarget(gl, w, h);
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
         const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
-        const gFbo = framebuffer(gl, [...g, ...extra], depth);
+        const visFbo = framebuffer(gl, [ids], depth);
+        const gFbo = framebuffer(gl, [...g, ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
         const rFbo = framebuffer(gl, [in0, in1, in2]);
-        this.targets = { g, extra, h0, h1, in0, in1, in2, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ...extra, h0, h1, in0, in1, in2], fbos: [gFbo, b0, b1, rFbo] };
+        this.targets = { g, ids, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ids, ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
+    }
+
+    // The pixels the mesh can cover, from its bounding box's corners: [x0, y0, x1, y1] in GL rows
+    // (bottom first), inclusive, grown by a pixel; the whole image when a corner is behind the eye.
+    _screenRect(cam, w, h) {
+        const [lo, hi] = this.mesh.header.bbox || [[-1e30, -1e30, -1e30], [1e30, 1e30, 1e30]];
+        const M = [];
+        for (let i = 0; i < 4; i++) for (let j = 0; j < 4; j++) {
+            let v = 0;
+            for (let k = 0; k < 4; k++) v += cam.proj[4 * i + k] * cam.view[4 * k + j];
+            M.push(v);
+        }
+        let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+        for (let c = 0; c < 8; c++) {
+            const p = [c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2], 1];
+            const clip = [0, 1, 3].map((r) => M[4 * r] * p[0] + M[4 * r + 1] * p[1] + M[4 * r + 2] * p[2] + M[4 * r + 3]);
+            if (!(clip[2] > 1e-9) || !Number.isFinite(clip[0] / clip[2])) return [0, 0, w - 1, h - 1];
+            const sx = (clip[0] / clip[2] * 0.5 + 0.5) * w, sy = (clip[1] / clip[2] * 0.5 + 0.5) * h;
+            x0 = Math.min(x0, sx); x1 = Math.max(x1, sx); y0 = Math.min(y0, sy); y1 = Math.max(y1, sy);
+        }
+        const clampX = (v) => Math.max(0, Math.min(w - 1, v)), clampY = (v) => Math.max(0, Math.min(h - 1, v));
+        return [clampX(Math.floor(x0) - 1), clampY(Math.floor(y0) - 1), clampX(Math.ceil(x1) + 1), clampY(Math.ceil(y1) + 1)];
     }
 
     /** The library's camera for this view (camera.js), with its matrices. */
@@ -233,16 +271,21 @@ export class Pipeline {
      */
     run(p, fit = false) {
         const gl = this.gl, t0 = performance.now();
+        // profile: wait for the GPU after each pass (one-pixel read-back) and keep the times
+        const px = new Float32Array(4), marks = [];
+        const mark = (name) => {
+            if (!this.profile) return;
+            gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.FLOAT, px);
+            marks.push([name, performance.now()]);
+        };
         this._allocate(p.width, p.height);
         const T = this.targets, [w, h] = this.size, m = this.mesh;
         const cam = this.camera(p);
         this.lastCamera = cam;
         const slots = p.exaggerated ? m.slots : 0;
-        // 1. G-buffer: every channel in one pass (back faces culled, as the library's default).
-        gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
-        const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
-        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
-        gl.drawBuffers(bufs);
+        // 1. G-buffer: the visible triangle per pixel (coverage as the library's rasteriser decides it;
+        // back faces culled, as the library's default), then every channel at the pixel centre.
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.visFbo);
         gl.viewport(0, 0, w, h);
         gl.disable(gl.SCISSOR_TEST);
         gl.enable(gl.DEPTH_TEST);
@@ -251,28 +294,49 @@ export class Pipeline {
         gl.frontFace(gl.CCW);
         gl.cullFace(gl.BACK);
         gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
-        gl.clearBufferfv(gl.COLOR, 1, [0, 0, 0, 0]);
-        for (let i = 0; i < slots; i++) gl.clearBufferfv(gl.COLOR, 2 + i, [0, 0, 0, 0]);
         gl.clearBufferfv(gl.DEPTH, 0, [1]);
-        const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
-        gl.useProgram(gp.p);
-        gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
-        gl.uniformMatrix4fv(gu.u_proj, false, glMatrix(cam.proj));
-        gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
-        gl.uniform2i(gu.u_size, w, h);
-        gl.uniform2f(gu.u_viewport, w, h);
+        const vp = this._visibilityProgram(m.stride), vu = vp.uniforms;
+        gl.useProgram(vp.p);
+        gl.uniformMatrix4fv(vu.u_view, false, glMatrix(cam.view));
+        gl.uniformMatrix4fv(vu.u_proj, false, glMatrix(cam.proj));
+        gl.uniform2f(vu.u_viewport, w, h);
         gl.activeTexture(gl.TEXTURE0);
         gl.bindTexture(gl.TEXTURE_2D, m.vtx);
-        gl.uniform1i(gu.u_vtx, 0);
+        gl.uniform1i(vu.u_vtx, 0);
         gl.activeTexture(gl.TEXTURE1);
         gl.bindTexture(gl.TEXTURE_2D, m.faces);
-        gl.uniform1i(gu.u_faces, 1);
+        gl.uniform1i(vu.u_faces, 1);
         gl.bindVertexArray(this.vao);
         gl.drawArrays(gl.TRIANGLES, 0, m.count);
         gl.disable(gl.DEPTH_TEST);
         gl.disable(gl.CULL_FACE);
+        mark("visibility");
+        // Only the mesh's screen rectangle is shaded from here on: the G-buffer and the descriptor
+        // are cleared to 0 (background) and the passes are scissored (the blur passes read no
+        // texel outside what they computed: see below).
+        const [x0, y0, x1, y1] = this._screenRect(cam, w, h), r = gaussianKernel(p.sigma, p.truncate).radius;
+        const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
+        const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
+        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
+        gl.drawBuffers(bufs);
+        for (let i = 0; i < 2 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
+        scissor(x0, y0, x1, y1);
+        const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
+        gl.useProgram(gp.p);
+        gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
+        gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
+        gl.uniform2i(gu.u_size, w, h);
+        gl.uniform1i(gu.u_vtx, 0);
+        gl.uniform1i(gu.u_faces, 1);
+        gl.activeTexture(gl.TEXTURE2);
+        gl.bindTexture(gl.TEXTURE_2D, T.ids);
+        gl.uniform1i(gu.u_id, 2);
+        gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.disable(gl.SCISSOR_TEST);
+        mark("gbuffer");
         // 2. the normalised convolution, x then y, on the image grown by one pixel.
-        const { radius, g } = gaussianKernel(p.sigma, p.truncate);
+        const { radius, g } = gaussianKernel(p.sigma, p.truncate);  // radius = r above
         if (radius > MAX_RADIUS) throw new Error(`sigma: a kernel radius of ${radius} px is beyond the page's ${MAX_RADIUS}`);
         const bp = this.blurProg, bu = bp.uniforms;
         gl.useProgram(bp.p);
@@ -282,18 +346,26 @@ export class Pipeline {
         gl.uniform2i(bu.u_size, w, h);
         gl.uniform1i(bu.u_src, 0);
         gl.activeTexture(gl.TEXTURE0);
+        // The relief pass reads the grown grid at pixels x0-1..x1+1, y0-1..y1+1 (texels one more);
+        // pass 1 there reads pass 0 at the same columns and r rows more each way.
+        const rects = [[x0, Math.max(0, y0 - 1 - r), x1 + 2, Math.min(h - 1, y1 + 1 + r)], [x0, y0, x1 + 2, y1 + 2]];
         for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
             gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
             gl.viewport(0, 0, tw, th);
+            scissor(...rects[pass]);
             gl.bindTexture(gl.TEXTURE_2D, src);
             gl.uniform1i(bu.u_pass, pass);
             gl.drawArrays(gl.TRIANGLES, 0, 3);
+            mark(`blur${pass}`);
         }
+        gl.disable(gl.SCISSOR_TEST);
         // 3. S (and exaggerated shading's terms).
         const rp = this._reliefProgram(slots, fit), ru = rp.uniforms;
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.rFbo);
         gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1, gl.COLOR_ATTACHMENT2]);
         gl.viewport(0, 0, w, h);
+        for (let i = 0; i < 3; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
+        scissor(x0, h - 1 - y1, x1, h - 1 - y0);  // its rows count from the top
         gl.useProgram(rp.p);
         gl.uniform1i(ru.u_height, h);
         const units = [["u_g0", T.g[0]], ["u_g1", T.g[1]], ["u_blur", T.h1]];
@@ -317,6 +389,12 @@ export class Pipeline {
             gl.uniform1fv(ru.u_k, k);
         }
         gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.disable(gl.SCISSOR_TEST);
+        mark("relief");
+        if (this.profile) {
+            let last = t0;
+            this.passesMs = Object.fromEntries(marks.map(([n, t]) => { const d = t - last; last = t; return [n, d]; }));
+        }
         gl.activeTexture(gl.TEXTURE0);
         gl.bindFramebuffer(gl.FRAMEBUFFER, null);
         this.generation = (this.generation || 0) + 1;
