@@ -89,10 +89,13 @@ def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per
                 frame += page.evaluate(f"studio.benchFrame({per_round}).times")
                 floor += page.evaluate(f"studio.benchFloor({per_round}).times")
             st = page.evaluate("studio.stats()")
+            # one frame with the GPU waited for after each pass: where the time goes
+            passes = [page.evaluate("studio.profileFrame()") for _ in range(3)]
+            passes_ms = {k: statistics.median(p[k] for p in passes) for k in passes[0]}
             f, fl = statistics.median(frame), statistics.median(floor)
             rows.append({"mesh": mesh, "triangles": page.evaluate("studio.meshInfo().faces"), "size": size,
                          "frame_ms": f, "floor_ms": fl, "x_floor": f / fl, "inputs_ms": st["inputsMs"],
-                         "samples": len(frame)})
+                         "passes_ms": passes_ms, "samples": len(frame)})
     return rows
 
 
@@ -143,10 +146,11 @@ def main(argv: list[str] | None = None) -> int:
     for r in res["paint"]:
         print(f"{r['size']:>6d} {r['radius']:>6.2f} {r['zoom']:>4d} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} "
               f"{r['x_floor']:>8.2f} {100 * r['redrawn']:>7.1f}%")
-    print(f"{'mesh':>14s} {'triangles':>9s} {'size':>6s} {'frame ms':>9s} {'floor ms':>9s} {'x floor':>8s}")
+    print(f"{'mesh':>14s} {'triangles':>9s} {'size':>6s} {'frame ms':>9s} {'floor ms':>9s} {'x floor':>8s}  passes (ms)")
     for r in res["frames"]:
+        passes = " ".join(f"{k} {v:.0f}" for k, v in r["passes_ms"].items() if k != "frame")
         print(f"{r['mesh']:>14s} {r['triangles']:>9d} {r['size']:>6d} {r['frame_ms']:>9.1f} {r['floor_ms']:>9.2f} "
-              f"{r['x_floor']:>8.2f}")
+              f"{r['x_floor']:>8.2f}  {passes}")
     if not args.quick:
         from torch_arelief.atomic import atomic_write
 
