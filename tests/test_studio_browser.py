@@ -539,3 +539,20 @@ def test_mesh_chosen_in_the_page_from_the_meshes_folder(browser, tmp_path):
             assert not errors, errors
         finally:
             pg.close()
+
+
+def test_turntable_in_the_page_is_coherent_and_sends_no_request(page, server):
+    """A turntable of 12 frames over 30 degrees: each frame is the library's view at its yaw, no
+    request reaches the server, and no frame pops (the largest frame-to-frame change stays within
+    twice the median, as the library measures animations: animation.coherence.pops_ratio)."""
+    from torch_arelief.animation.coherence import pops_ratio
+
+    page.api_requests.clear()
+    res = page.evaluate("studio.turntable(12, 30, true)")
+    assert res["yaw"] == 30 and page.api_requests == []
+    frames = torch.tensor(np.array(res["frames"], np.uint8).reshape(12, H, W, 4)[..., :3], dtype=torch.float32)
+    frames = frames.permute(0, 3, 1, 2) / 255
+    assert pops_ratio(frames) < 2.0
+    ref, gb = _reference(server, page, "cel")  # the last frame is the library's view at yaw 30
+    within, worst, _, _ = _parity(_view_pixels(page), ref, gb.mask)
+    assert within >= 0.995, (within, worst)

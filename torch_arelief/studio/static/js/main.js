@@ -292,6 +292,7 @@ async function loadMesh() {
 }
 
 let viewChain = Promise.resolve();
+let turntable = null;   // the running turntable's animation frame request, or null
 
 // A new view; the mesh request (only when the mesh or the smoothing scales change) is queued in order.
 function requestView() {
@@ -502,6 +503,17 @@ function wireControls() {
     });
     wireArmCanvas();
     wireViewCanvas();
+    $("turntable").addEventListener("click", () => {
+        if (turntable) { turntable = null; $("turntable").textContent = "turntable"; return; }
+        $("turntable").textContent = "stop";
+        const step = () => {
+            if (!turntable) return;
+            state.params.yaw = ((state.params.yaw + 2 + 180) % 360) - 180;  // 2 degrees a frame
+            viewFrame();
+            turntable = requestAnimationFrame(step);
+        };
+        turntable = requestAnimationFrame(step);
+    });
     if (EXPORTED) {
         // No server behind an exported page: what needs the library is switched off, said so.
         for (const id of ["saveArm", "saveOnnx", "loadArm", "scales", "mesh"]) {
@@ -656,6 +668,17 @@ const api = {
         const out = {};
         for (const [k, a] of Object.entries(arms)) out[k] = { channels: a.channels, height: a.height, width: a.width, data: Array.from(a.data) };
         return out;
+    },
+    /** A turntable in the page: n frames turning the view by `degrees` about the vertical axis
+     *  (Animator's turntable: the yaw steps evenly); returns each frame's time (ms) and RGBA bytes. */
+    turntable(n = 12, degrees = 30, pixels = false) {
+        const yaw0 = state.params.yaw, times = [], frames = [];
+        for (let i = 1; i <= n; i++) {
+            state.params.yaw = yaw0 + degrees * i / n;
+            times.push(viewFrame());
+            if (pixels) frames.push(Array.from(renderer.readAll()));
+        }
+        return { times, frames, yaw: state.params.yaw };
     },
     /** Benchmark: the time of each pass of one frame (the GPU waited for after each): {gbuffer, blur0, blur1, relief}. */
     profileFrame() {
