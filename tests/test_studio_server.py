@@ -148,6 +148,49 @@ def _session(server):
     return json.loads(body)["id"]
 
 
+def test_mesh_message_is_the_mesh_with_its_curvature(server):
+    """/api/mesh: what the page rasterises itself - the mesh's arrays, its curvature and smoothed
+    normals exactly as the library computes them, the bounding sphere Camera.fit frames."""
+    from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
+    from torch_arelief.geometry.smoothing import smoothed_normals
+    from torch_arelief.render.camera import Camera
+
+    status, body, ctype = _request(server.url + "api/mesh?name=builtin&num_scales=2")
+    assert status == 200 and ctype == "application/octet-stream"
+    header, payload = unframe(body)
+    mesh = server.state.library.load("builtin")
+    V, F = mesh.num_vertices, len(mesh.faces)
+    assert (header["vertices"], header["faces"], header["smoothed_channels"]) == (V, F, 9)
+    assert len(payload) == 4 * (V * (3 + 3 + 2 + 9) + 3 * F)
+    f32 = np.frombuffer(payload, "<f4", count=V * 17)
+    pos, nrm, k, sn = np.split(f32, np.cumsum([3 * V, 3 * V, 2 * V]))
+    np.testing.assert_array_equal(pos.reshape(V, 3), mesh.vertices.astype(np.float32))
+    np.testing.assert_array_equal(nrm.reshape(V, 3), np.asarray(mesh.vertex_normals, np.float32))
+    kk = principal_curvatures(mesh)
+    np.testing.assert_array_equal(k.reshape(V, 2), np.stack([kk.k1, kk.k2], 1).astype(np.float32))
+    np.testing.assert_array_equal(sn.reshape(V, 9), smoothed_normals(mesh, 2).astype(np.float32))
+    faces = np.frombuffer(payload, "<u4", offset=4 * V * 17).reshape(F, 3)
+    np.testing.assert_array_equal(faces, mesh.faces)
+    assert header["planar_threshold"] == pytest.approx(planar_threshold(mesh))
+    # the page's camera fits this sphere: Camera.fit's distance from it
+    cam = Camera.fit(mesh)
+    r = header["radius"] * 1.05
+    assert float(np.linalg.norm(cam.eye - np.array(header["center"]))) == pytest.approx(r / math.sin(math.radians(20)))
+
+
+@pytest.mark.parametrize("query, status", [
+    ("name=builtin&num_scales=9", 400), ("name=builtin&num_scales=x", 400), ("name=../../etc/passwd", 400),
+    ("name=/etc/passwd", 400), ("name=nope.obj", 404),
+])
+def test_mesh_request_errors(server, query, status):
+    got, body, _ = _request(server.url + "api/mesh?" + query)
+    assert got == status and "error" in json.loads(body)
+
+
+def test_mesh_request_needs_the_token(server):
+    assert _request(server.url + "api/mesh?name=builtin", token=False)[0] == 401
+
+
 @pytest.mark.gl
 def test_view_is_compact_float16(server):
     sid = _session(server)
