@@ -5,6 +5,9 @@ Endpoints (all answer errors as ``{"error": message}`` with a 4xx status):
 - ``GET /`` the page; ``GET /static/...`` its modules, styles and shaders.
 - ``GET /api/config`` styles, presets, meshes, defaults and limits.
 - ``POST /api/session`` a new per-tab session id.
+- ``GET /api/mesh?name=&num_scales=`` the framed mesh the page rasterises itself, with its
+  per-vertex curvature and smoothed normals (:func:`~torch_arelief.studio.views.pack_mesh`):
+  orbit, zoom, light, sigma and ``L0`` then change nothing on the server.
 - ``POST /api/view`` (JSON :class:`~torch_arelief.studio.views.ViewParams` + ``session``)
   the framed float16 per-pixel inputs of that view (see :mod:`~torch_arelief.studio.views`).
 - ``GET /api/arm/preset?name=&size=``, ``GET /api/arm/initial``, ``GET /api/toon?name=``
@@ -52,6 +55,7 @@ from ..onnx import export_onnx as _export
 from ..pipeline import DEFAULT_ARMS, build_shader, load_arm
 from ..render.camera import Light
 from ..styles.registry import STYLES
+from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..styles.xtoon import TOON_PRESETS, toon_texture
 from .views import (
     MAX_ARM_SIZE,
@@ -66,10 +70,10 @@ from .views import (
     decode_texture,
     encode_texture,
     error_message,
+    pack_mesh,
     pack_view,
-    style_info,
+    page_config,
     unframe,
-    view_defaults,
 )
 
 __all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS",
@@ -410,15 +414,8 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     @_endpoint
     async def config(request: Any) -> Any:
 
-        h, w = state.size
         names = await offload(state.library.names)  # a large --meshes folder takes seconds to list
-        return JSONResponse({
-            "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
-            "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
-            "meshes": names, "mesh": state.library.default,
-            "style": state.style, "width": w, "height": h, "arm": state.arm_spec,
-            "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
-        })
+        return JSONResponse(page_config(names, state.library.default, state.style, state.size, state.arm_spec))
 
     @_endpoint
     async def meshes(request: Any) -> Any:
@@ -444,6 +441,17 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
             data = await run_gl(pack_view, v)
         log.debug("view %s in %.1f ms", params, 1e3 * (time.perf_counter() - t0))
         return _binary(data)
+
+    @_endpoint
+    async def mesh(request: Any) -> Any:
+        name = request.query_params.get("name", state.library.default)
+        text = request.query_params.get("num_scales", str(DEFAULT_NUM_SCALES))
+        try:
+            num_scales = int(text)
+        except ValueError:
+            raise RequestError(f"num_scales: expected an int in [0, 8], got {text!r}") from None
+        state.library.resolve(name)  # refuse bad names before queueing work
+        return _binary(await offload(lambda: pack_mesh(state.library.load(name), name, num_scales)))
 
     @_endpoint
     async def arm_preset(request: Any) -> Any:
@@ -531,6 +539,7 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
         Route("/api/meshes", meshes),
         Route("/api/session", session, methods=["POST"]),
         Route("/api/view", view, methods=["POST"]),
+        Route("/api/mesh", mesh),
         Route("/api/arm/preset", arm_preset),
         Route("/api/arm/initial", arm_initial),
         Route("/api/arm/load", arm_load, methods=["POST"]),
