@@ -303,3 +303,24 @@ def test_a_mesh_with_cached_smoothed_normals_pickles():
     denoised_mesh(mesh)
     back = pickle.loads(pickle.dumps(mesh))
     np.testing.assert_array_equal(smoothed_normals(back, 2), sn)
+
+
+def test_the_studio_packs_a_noisy_scan_denoised_as_arelief_render_does():
+    """The page rasterises what the server packs: for a noisy mesh its curvature and normals must be
+    the denoised ones (geometry.denoise.denoised_mesh), for a clean mesh the mesh's own."""
+    from torch_arelief.studio.views import pack_mesh, unframe
+
+    def unpack(blob):
+        header, payload = unframe(blob)
+        return header, np.frombuffer(payload, np.float32, offset=12 * header["vertices"], count=5 * header["vertices"])
+
+    for mesh in (look_meshes.noisy_capsule(), look_meshes.low_poly_sphere(3)):
+        shaded, k, threshold = denoised_mesh(mesh)
+        header, data = unpack(pack_mesh(mesh, "m", num_scales=0))
+        v = header["vertices"]
+        normals = data[:3 * v].reshape(v, 3)
+        curv = data[3 * v:].reshape(v, 2)
+        assert header["planar_threshold"] == pytest.approx(threshold, rel=1e-6)
+        np.testing.assert_allclose(curv[:, 0], np.asarray(k.k1, np.float32), rtol=1e-6)
+        np.testing.assert_allclose(normals, np.asarray(shaded.vertex_normals, np.float32), rtol=1e-6, atol=1e-7)
+    assert curvature_noise(look_meshes.noisy_capsule()).passes > 0  # the first case is the denoised one

@@ -24,6 +24,7 @@ from typing import Any
 from .._version import __version__
 from ..errors import AReliefError
 from ..geometry.cache import cached_principal_curvatures
+from ..geometry.denoise import curvature_noise, denoised_mesh
 from ..geometry.mesh import load_mesh, renderable
 from ..geometry.smoothing import smoothed_normals
 from ..imageio import to_uint8
@@ -158,6 +159,10 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         t_load = time.perf_counter()
         stage = "curvature"
         curvature, cache_hit = cached_principal_curvatures(mesh, cfg.cache_dir)
+        threshold = None
+        passes = curvature_noise(mesh, curvature).passes
+        if passes:  # a noisy scan is denoised at its own measured noise, as arelief render does
+            mesh, curvature, threshold = denoised_mesh(mesh, passes)
         t_curv = time.perf_counter()
         stage = "views"
         specs = cfg.view_specs(mesh.content_hash)
@@ -171,7 +176,8 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         gbs = []
         for c0 in range(0, len(cameras), cfg.chunk):
             gbs.append(raster(mesh, cameras[c0:c0 + cfg.chunk], curvature=curvature, attributes=attributes,
-                              normal_attributes=("smoothed_normals",) if attributes else ()))
+                              normal_attributes=("smoothed_normals",) if attributes else (),
+                              planar_threshold=threshold))
         t_raster = time.perf_counter()
         stage = "shade"
         sigma = cfg.sigma if cfg.sigma is not None else DEFAULT_SIGMA

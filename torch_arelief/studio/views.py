@@ -34,7 +34,7 @@ import torch
 
 from .. import defaults
 from ..errors import AReliefError, ParameterError, RequestError
-from ..geometry.curvature import principal_curvatures
+from ..geometry.denoise import denoised_mesh
 from ..geometry.mesh import load_mesh, renderable
 from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
@@ -374,11 +374,13 @@ class ViewRenderer:
         attributes = normal_attributes = None
         smoothed = "smoothed_normals" in STYLES[p.style].reads
         if smoothed:
-            attributes = {"smoothed_normals": smoothed_normals(mesh, p.num_scales)}
             normal_attributes = ("smoothed_normals",)
         raster = self._raster(p.height, p.width)
-        gb = raster(mesh, cam, curvature=principal_curvatures(mesh), attributes=attributes,
-                    normal_attributes=normal_attributes or ())
+        shaded, curvature, threshold = denoised_mesh(mesh)  # a noisy scan at its own noise, as arelief render
+        if smoothed:
+            attributes = {"smoothed_normals": smoothed_normals(shaded, p.num_scales)}
+        gb = raster(shaded, cam, curvature=curvature, attributes=attributes,
+                    normal_attributes=normal_attributes or (), planar_threshold=threshold)
         t2 = time.perf_counter()
         scale = p.scale
         if scale is None:
@@ -551,14 +553,13 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
     the bounding sphere (:func:`mesh_bounds`), the planar threshold of D and the curvedness
     scale ``L0`` the page starts from (``None``: fit it on the first view, as the server does).
     """
-    from ..geometry.curvature import planar_threshold
-
     if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
         raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
-    k = principal_curvatures(mesh)
+    # a noisy scan is denoised at its own measured noise, as arelief render does (geometry.denoise)
+    shaded, k, threshold = denoised_mesh(mesh)
     curv = np.stack([np.asarray(k.k1, np.float32), np.asarray(k.k2, np.float32)], axis=1)
-    sn = np.asarray(smoothed_normals(mesh, num_scales), np.float32)
-    arrays = [np.asarray(mesh.vertices, np.float32), np.asarray(mesh.vertex_normals, np.float32), curv, sn,
+    sn = np.asarray(smoothed_normals(shaded, num_scales), np.float32)
+    arrays = [np.asarray(mesh.vertices, np.float32), np.asarray(shaded.vertex_normals, np.float32), curv, sn,
               np.asarray(mesh.faces, np.uint32)]
     center, radius = mesh_bounds(mesh)
     header = {
@@ -566,7 +567,7 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
         "smoothed_channels": int(sn.shape[1]), "num_scales": num_scales, "center": center, "radius": radius,
         "bbox": [[float(v) for v in np.asarray(mesh.vertices).min(axis=0)],
                  [float(v) for v in np.asarray(mesh.vertices).max(axis=0)]],
-        "planar_threshold": float(planar_threshold(mesh)), "builtin": name == BUILTIN,
+        "planar_threshold": float(threshold), "builtin": name == BUILTIN,
         "scale": DEFAULT_SCALE if name == BUILTIN else None, "yaw": _default_yaw(mesh, name),
         "layout": ["positions f32 (V,3)", "normals f32 (V,3)", "curvature f32 (V,2)",
                    "smoothed_normals f32 (V,3(b+1))", "faces u32 (F,3)"],
