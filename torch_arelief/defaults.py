@@ -15,6 +15,7 @@ import math
 __all__ = [
     "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
     "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
+    "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in
@@ -62,3 +63,11 @@ STYLE = "cel"
 ZOOM = 1.0
 #: Vertical field of view of the library's perspective camera, in degrees.
 FOV = 40.0
+
+#: The outline's width in pixels where a style draws one (each style's registry entry says whether
+#: it does: ``outline`` there; ``--outline WIDTH|none``).
+OUTLINE_WIDTH = 2.0
+#: The outline's colour (a grey level, black).
+OUTLINE_COLOUR = 0.0
+#: The relative depth jump ``|dz| / z`` where an interior outline starts (full at twice it).
+OUTLINE_DEPTH_JUMP = 0.02

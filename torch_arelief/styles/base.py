@@ -15,6 +15,9 @@ the same for all of them, once:
   texture, or a PNG path, through :func:`as_arm`) and the descriptor's
   ``sigma``, ``scale`` (``L0``), ``truncate`` and ``backend``;
 - **the light** (a buffer, overridable per call with ``light=``) and the **background**;
+- **the outline** (``outline=WIDTH`` in pixels, ``None``/0 for none; ``outline_colour=``),
+  drawn as the last step of every style from the coverage and, where the inputs carry it,
+  the depth (:mod:`torch_arelief.styles.outline`); the registry holds each style's default;
 - **per-call overrides**: ``light=``, ``arm=`` (a painted ARM for this call) and
   ``depth=`` (occlusions for the image convexity);
 - **the precision policy** (:func:`torch_arelief.checks.full_precision`):
@@ -37,6 +40,7 @@ import torch
 from torch import nn
 
 from .. import defaults
+from . import outline as _outline
 from ..arm import ARM, PRESETS, arm_lookup, check_mode
 from ..checks import (
     DIRECTION_EPS, _as_float, check_backend, check_float, check_not_meta, check_pixels, check_positive, check_scale,
@@ -191,6 +195,11 @@ class StyleBase(nn.Module):
         mode: the ARM lookup's interpolation (``"bilinear"``, ``"nearest"``, ``"bicubic"``).
         truncate: Gaussian truncation of the curvedness, in sigmas.
         backend: ``"auto"``, ``"fast"`` or ``"reference"`` (:func:`~torch_arelief.curvedness`).
+        outline: the outline's width in pixels (:mod:`~torch_arelief.styles.outline`), ``None`` or
+            0 for none (a module's default; the registry's entries, and so ``build_shader`` and the
+            command line, give each style its own, ``STYLES[name].outline``).
+        outline_colour: its colour, a grey level or RGB in ``[0, 1]``; ``None``: black
+            (:data:`~torch_arelief.defaults.OUTLINE_COLOUR`).
 
     Attributes:
         style_name: the style's name in :data:`torch_arelief.styles.STYLES`.
@@ -213,8 +222,13 @@ class StyleBase(nn.Module):
         mode: str = "bilinear",
         truncate: float = defaults.TRUNCATE,
         backend: str = "auto",
+        outline: float | None = None,
+        outline_colour: Any = None,
     ) -> None:
         super().__init__()
+        self.outline = _outline.check_outline_width(outline)
+        self.outline_colour = _outline.check_outline_colour(
+            defaults.OUTLINE_COLOUR if outline_colour is None else outline_colour)
         self.arm = None if arm is None else as_arm(arm)
         self.sigma = check_positive(sigma, "sigma")
         self.scale = check_scale(scale)
@@ -251,7 +265,8 @@ class StyleBase(nn.Module):
                 in that order (without ``convexity`` where D comes from the image).
             light: a light for this call (styles that read one).
             arm: an ARM or texture for this call (a painted one; styles that read one).
-            depth: ``(B, 1, H, W)`` depth for the image convexity's occlusions.
+            depth: ``(B, 1, H, W)`` depth for the image convexity's occlusions and the outline's
+                interior lines (a G-buffer's own depth is read without it).
 
         Returns:
             ``(B, C, H, W)``, in the promoted dtype of the per-pixel inputs.
@@ -274,9 +289,28 @@ class StyleBase(nn.Module):
         if arm is not None and self.arm is None:
             raise ParameterError(f"arm: {type(self).__name__} holds no ARM to override")
         if fields is None:
-            fields = self.convexity.resolve(inputs, tuple(self.gbuffer_inputs), depth, type(self).__name__)
+            outline_depth = depth
+            if depth is None and len(inputs) == 1 and isinstance(inputs[0], GBuffer) and self.outline > 0:
+                outline_depth = inputs[0].depth
+            # the mesh convexity reads no depth; the outline still does
+            read = None if (self.convexity.mode == "mesh" and self.outline > 0) else depth
+            fields = self.convexity.resolve(inputs, tuple(self.gbuffer_inputs), read, type(self).__name__)
+            if outline_depth is not None and self.outline > 0:
+                fields["depth"] = outline_depth
         checked = self.check_fields(fields)
-        return self.shade(checked, self.light if light is None else light, self.arm if arm is None else arm)
+        out = self.shade(checked, self.light if light is None else light, self.arm if arm is None else arm)
+        return self.draw_outline(out, checked)
+
+    def draw_outline(self, image: torch.Tensor, fields: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """The last step: the outline (:func:`~torch_arelief.styles.outline.outline`) over the style's
+        image, from ``fields["mask"]`` and, where present, ``fields["depth"]``; ``image`` without one."""
+        if self.outline <= 0:
+            return image
+        depth = fields.get("depth")
+        if depth is not None:
+            depth = torch.nan_to_num(depth.to(image.dtype), nan=0.0, posinf=0.0, neginf=0.0).clamp_min(0.0)
+        ink = _outline.outline_ink(fields["mask"].to(image.dtype), depth, self.outline)
+        return _outline.apply_ink(image, ink, self.outline_colour, self.background is None)
 
     def check_fields(self, fields: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The edge's checks: shapes, dtypes and devices together, the non-finite policy on
@@ -326,4 +360,7 @@ class StyleBase(nn.Module):
         parts = [f"convexity={self.convexity_source!r}"]
         if self.arm is not None:
             parts = [f"sigma={self.sigma}", f"scale={self.scale}"] + parts
-        return ", ".join(parts + [f"background={self.background!r}"])
+        parts.append(f"background={self.background!r}")
+        if self.outline > 0:
+            parts.append(f"outline={self.outline:g}")
+        return ", ".join(parts)

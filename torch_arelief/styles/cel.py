@@ -6,7 +6,7 @@
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import torch
 
@@ -95,9 +95,12 @@ class CelShading(StyleBase):
         convexity: ConvexityLike = "auto",
         truncate: float = DEFAULT_TRUNCATE,
         backend: str = "auto",
+        outline: float | None = None,
+        outline_colour: float | Sequence[float] | None = None,
     ) -> None:
         super().__init__(arm="convexity" if arm is None else arm, light=None, background=background, sigma=sigma,
-                         scale=scale, convexity=convexity, mode=mode, truncate=truncate, backend=backend)
+                         scale=scale, convexity=convexity, mode=mode, truncate=truncate, backend=backend,
+                         outline=outline, outline_colour=outline_colour)
 
     def shade(self, fields: dict[str, torch.Tensor], light: Any, arm: ARMLike) -> torch.Tensor:
         fused = self._fused(fields["normal"], fields["convexity"], fields["mask"], arm)

@@ -253,9 +253,12 @@ class CounterShading(StyleBase):
         mode: str = "bilinear",
         truncate: float = DEFAULT_TRUNCATE,
         backend: str = "auto",
+        outline: float | None = None,
+        outline_colour: float | Sequence[float] | None = None,
     ) -> None:
         super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
+                         outline=outline, outline_colour=outline_colour)
         self.temperature = None if temperature is None else check_positive(temperature, "temperature")
         _colours(colors, torch.zeros(1))
         self.colors = colors

@@ -281,9 +281,12 @@ class ExaggeratedShading(StyleBase):
         mode: str = "bilinear",
         truncate: float = DEFAULT_TRUNCATE,
         backend: str = "auto",
+        outline: float | None = None,
+        outline_colour: float | Sequence[float] | None = None,
     ) -> None:
         super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
+                         outline=outline, outline_colour=outline_colour)
         self.num_scales = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         self.contrast = check_positive(contrast, "contrast")
         self.lam = _as_float(lam, "lam")

@@ -92,8 +92,11 @@ class LambertShading(StyleBase):
         background: Background = 1.0,
         *,
         convexity: ConvexityLike = "auto",
+        outline: float | None = None,
+        outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=None, light=light, background=background, convexity=convexity)
+        super().__init__(arm=None, light=light, background=background, convexity=convexity, outline=outline,
+                         outline_colour=outline_colour)
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
         colour(albedo, "albedo", torch.zeros(1))  # fail at construction, not at the first frame
         self.albedo = albedo

@@ -23,6 +23,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
+from .. import defaults
 from ..errors import ParameterError
 
 __all__ = ["StyleSpec", "STYLES", "style_spec", "style_names", "GLSL_DIR"]
@@ -62,6 +63,9 @@ class StyleSpec:
         glsl: its studio shader's file name in :data:`GLSL_DIR`, or ``None``.
         arm_channels: the ARM channel counts it reads (1: a relief value; 3, 4: a colour).
         fit: whether :func:`~torch_arelief.train.fit_arm` recovers an ARM from its pictures.
+        outline: its default outline width in pixels (:mod:`~torch_arelief.styles.outline`; 0: none):
+            on where the style alone would lose its silhouette on the default white background
+            (measured: ``docs/guides/styles.md``); ``build(outline=...)`` and ``--outline`` override it.
         per_pixel: the constructor keywords of its per-pixel variant, where each pixel's value
             depends on its own ``r`` only: what ``fit_arm`` differentiates through and what the
             studio page redraws per stroke (counter-shading: the paper's formula, ``smoothing=0``).
@@ -80,6 +84,7 @@ class StyleSpec:
     arm_channels: tuple[int, ...] = (1,)
     fit: bool = False
     per_pixel: Mapping[str, Any] = field(default_factory=dict)
+    outline: float = 0.0
 
     def module_class(self) -> type:
         """The style's module class (imports its module on first use)."""
@@ -95,7 +100,7 @@ class StyleSpec:
 
     def keywords(self) -> tuple[str, ...]:
         """The :func:`~torch_arelief.pipeline.build_shader` keywords it reads."""
-        common = ("background", "convexity")
+        common = ("background", "convexity", "outline", "outline_colour")
         if self.arm is not None:
             common += ("arm", "sigma", "scale")
         if self.light:
@@ -117,6 +122,8 @@ class StyleSpec:
         kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None or k in _NONE_IS_A_VALUE}}
         if self.arm is not None and kw.get("arm") is None:
             kw["arm"] = self.arm
+        if kw.get("outline") is None:
+            kw["outline"] = self.outline
         return self.module_class()(**kw)
 
 
@@ -137,21 +144,23 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
     _entry(StyleSpec(
         "lambert", "plain diffuse shading, the reference the stylised shadings are compared with",
         "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"), arm_channels=(),
-        onnx="torch_arelief.styles.lambert:lambert_onnx", glsl="lambert.glsl")),
+        onnx="torch_arelief.styles.lambert:lambert_onnx", glsl="lambert.glsl", outline=defaults.OUTLINE_WIDTH)),
     _entry(StyleSpec(
         "xtoon", "X-Toon: a toon texture indexed by tone and detail = the relief value",
         "torch_arelief.styles.xtoon:XToonShading", arm="relief", reads=("convexity",),
-        options=("toon", "tone"), onnx="torch_arelief.styles.xtoon:xtoon_onnx", glsl="xtoon.glsl", fit=True)),
+        options=("toon", "tone"), onnx="torch_arelief.styles.xtoon:xtoon_onnx", glsl="xtoon.glsl", fit=True,
+        outline=defaults.OUTLINE_WIDTH)),
     _entry(StyleSpec(
         "counter", "counter-shading: the relief value swaps light and shadow (Fig. 2b)",
         "torch_arelief.styles.counter:CounterShading", arm="relief", reads=("convexity",),
         options=("temperature", "colors", "smoothing"), onnx="torch_arelief.styles.counter:counter_onnx",
-        glsl="counter.glsl", fit=True, per_pixel={"smoothing": 0.0})),
+        glsl="counter.glsl", fit=True, per_pixel={"smoothing": 0.0}, outline=defaults.OUTLINE_WIDTH)),
     _entry(StyleSpec(
         "exaggerated", "ARM-controlled exaggerated shading over smoothed normals (Fig. 2c)",
         "torch_arelief.styles.exaggerated:ExaggeratedShading", arm="relief",
         reads=("convexity", "smoothed_normals"), options=("contrast", "num_scales", "source", "lam", "ambient"),
-        onnx="torch_arelief.styles.exaggerated:exaggerated_onnx", glsl="exaggerated.glsl")),
+        onnx="torch_arelief.styles.exaggerated:exaggerated_onnx", glsl="exaggerated.glsl",
+        outline=defaults.OUTLINE_WIDTH)),
 ]))
 
 

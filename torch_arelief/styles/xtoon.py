@@ -19,7 +19,7 @@ centres are exactly tone or detail 0 and 1) and border clamping, through
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -255,9 +255,12 @@ class XToonShading(StyleBase):
         mode: str = "bilinear",
         truncate: float = DEFAULT_TRUNCATE,
         backend: str = "auto",
+        outline: float | None = None,
+        outline_colour: float | Sequence[float] | None = None,
     ) -> None:
         super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend)
+                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
+                         outline=outline, outline_colour=outline_colour)
         tex = _check_toon(toon)
         if isinstance(toon, nn.Parameter):
             self.toon = toon
