@@ -241,7 +241,7 @@ def test_samples_default_and_zero_agree_everywhere():
     p = cli.build_parser()
     for argv in (["render", "-o", "x.png"], ["gbuffer", "-o", "x.npz"], ["animate", "m.obj", "-o", "x.mp4", "--frames", "2", "--turntable", "90"],
                  ["batch", "-o", "out"]):
-        assert p.parse_args(argv).samples == defaults.SAMPLES == 1, argv[0]
+        assert p.parse_args(argv).samples == defaults.SAMPLES == 4, argv[0]  # 2x2 supersampling
     for fn in (rasterizer.GLRasterizer.__init__, rasterizer.rasterize, pipeline.rasterize, Animator.__init__,
                RenderedViews.__init__):
         assert inspect.signature(fn).parameters["samples"].default == defaults.SAMPLES, fn.__qualname__

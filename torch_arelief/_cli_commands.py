@@ -30,6 +30,7 @@ from .geometry.smoothing import DEFAULT_NUM_SCALES
 from .image import Intrinsics
 from .imageio import save_image
 from .onnx import OnnxShader, check_opset, export_onnx
+from .progress import Progress
 from .relief import DEFAULT_SIGMA, auto_scale
 from .render.camera import Light
 from .render.context import create_context
@@ -93,14 +94,21 @@ def _mesh_in_range(path: Any, rescale: bool) -> Any:
     return None if path is None else renderable(load_mesh(path), rescale=rescale)
 
 
-def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True) -> GBuffer:
+def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True,
+                 progress: Progress | None = None) -> GBuffer:
+    progress = progress or Progress()
     if getattr(args, "normal_map", None) or getattr(args, "depth", None):
-        return _gbuffer_from_images(args)
+        with progress.step("loading the images"):
+            return _gbuffer_from_images(args)
     if getattr(args, "gbuffer", None):
-        return GBuffer.load(args.gbuffer)
+        with progress.step(f"loading {args.gbuffer}"):
+            return GBuffer.load(args.gbuffer)
+    with progress.step(f"loading {args.mesh}"):
+        mesh = _mesh_in_range(args.mesh, rescale)
     return pipeline.rasterize(
-        _mesh_in_range(args.mesh, rescale), args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
-        samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"),
+        mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
+        samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"), zoom=getattr(args, "zoom", 1.0),
+        progress=progress, name=args.mesh,
     )
 
 
@@ -145,7 +153,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         pipeline.build_shader(
             args.style, arm=args.arm, sigma=args.sigma, scale=args.scale, light=_light(args),
             background=args.background, toon=args.toon, contrast=args.contrast,
-            num_scales=args.scales, temperature=args.temperature,
+            num_scales=args.scales, temperature=args.temperature, outline=args.outline,
         )
     if spec is None:
         if args.runtime != "torch":
@@ -154,7 +162,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     else:
         smoothed = "smoothed_normals" in spec.reads
         num_scales = (args.scales if args.scales is not None else DEFAULT_NUM_SCALES) if smoothed else None
-        gb = _gbuffer_for(args, num_scales)
+        progress = Progress()
+        gb = _gbuffer_for(args, num_scales, progress=progress)
         source = "gbuffer"
         if smoothed and "smoothed_normals" not in gb.extras:
             source = "image"  # a saved G-buffer without smoothed normals
@@ -166,16 +175,16 @@ def cmd_render(args: argparse.Namespace) -> int:
         shader = pipeline.build_shader(
             args.style, arm=args.arm, sigma=args.sigma, scale=scale, light=_light(args),
             background=args.background, toon=args.toon, contrast=args.contrast, num_scales=num_scales,
-            temperature=args.temperature, source=source,
+            temperature=args.temperature, source=source, outline=args.outline,
         )
-        if args.runtime == "onnxruntime":
-
-            with tempfile.TemporaryDirectory() as tmp:
-                path = export_onnx(shader, Path(tmp) / f"{args.style}.onnx")
-                image = OnnxShader(path)(gb)
-        else:
-            with torch.no_grad():
-                image = shader(gb)
+        with progress.step(f"shading ({args.style})"):
+            if args.runtime == "onnxruntime":
+                with tempfile.TemporaryDirectory() as tmp:
+                    path = export_onnx(shader, Path(tmp) / f"{args.style}.onnx")
+                    image = OnnxShader(path)(gb)
+            else:
+                with torch.no_grad():
+                    image = shader(gb)
     out = save_image(image[:1], args.output)
     print(out.resolve())
     return 0

@@ -22,12 +22,17 @@ from typing import Any, Sequence
 from . import _cli_commands, defaults
 from .cli_types import (
     LIGHT_HELP,
+    OUTLINE_HELP,
     PITCH_HELP,
     SAMPLES_HELP,
+    YAW_HELP,
+    ZOOM_HELP,
     background_type,
     floats,
     image_size,
+    outline_type,
     up_axis,
+    zoom_type,
 )
 from .errors import AReliefError
 from .styles.registry import style_names
@@ -75,8 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scale", type=float, default=None,
                    help=f"curvedness normalisation L0 (default: {defaults.SCALE:g} for the built-in scene; for a mesh "
                    "or G-buffer file, twice the median curvedness of the view)")
-    r.add_argument("--yaw", type=float, default=0.0, help="camera yaw around the up axis in degrees")
+    r.add_argument("--yaw", type=float, default=None, help=YAW_HELP)
     r.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
+    r.add_argument("--zoom", type=zoom_type, default=defaults.ZOOM, help=ZOOM_HELP)
+    r.add_argument("--outline", type=outline_type, default=None, metavar="WIDTH|none", help=OUTLINE_HELP)
     r.add_argument("--up", type=up_axis, default="y", metavar="AXIS",
                    help="the mesh's up axis: x, y, z, -x, -y or -z, a negative one written --up=-z "
                    "(default: y; z for Z-up scans and CAD files, whose front view then looks from -Y)")
@@ -128,8 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-o", "--output", required=True, help="output .npz")
     g.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
                    help=f"image size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
-    g.add_argument("--yaw", type=float, default=0.0, help="camera yaw around the up axis in degrees (default: 0)")
+    g.add_argument("--yaw", type=float, default=None, help=YAW_HELP)
     g.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
+    g.add_argument("--zoom", type=zoom_type, default=defaults.ZOOM, help=ZOOM_HELP)
     g.add_argument("--up", type=up_axis, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     g.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)

@@ -10,15 +10,35 @@ import argparse
 from typing import Callable
 
 from . import defaults
-from .limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+from .limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, MAX_OUTLINE_WIDTH
 
-__all__ = ["image_size", "floats", "background_type", "up_axis", "LIGHT_HELP", "SAMPLES_HELP", "PITCH_HELP", "UP_AXES"]
+__all__ = ["image_size", "floats", "background_type", "up_axis", "outline_type", "zoom_type", "LIGHT_HELP", "SAMPLES_HELP",
+           "PITCH_HELP", "OUTLINE_HELP", "ZOOM_HELP", "YAW_HELP", "UP_AXES"]
 
 #: ``--light``'s default as the flag writes it.
 LIGHT_HELP = f"{defaults.LIGHT_ANGLES[0]:.1f},{defaults.LIGHT_ANGLES[1]:.1f}: upper left, in front"
 #: ``--samples``' help, shared by every command that rasterises.
 SAMPLES_HELP = (f"anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling) "
                 f"(default: {defaults.SAMPLES})")
+def _outline_help() -> str:
+    from .styles.registry import STYLES  # the registry imports no torch
+
+    on = [n for n, s in STYLES.items() if s.outline > 0]
+    off = [n for n, s in STYLES.items() if s.outline <= 0]
+    widths = sorted({f"{s.outline:g}" for s in STYLES.values() if s.outline > 0})
+    return (f"outline width in pixels over the silhouette and depth edges, or 'none' (default: each style's: "
+            f"{'/'.join(widths)} px for {', '.join(on)}; none for {', '.join(off)})")
+
+
+#: ``--outline``'s help: each style's default from the registry.
+OUTLINE_HELP = _outline_help()
+#: ``--yaw``'s help (render, gbuffer).
+YAW_HELP = (f"camera yaw around the up axis in degrees (default: 0, a front view; 90 for a mesh "
+            f"{defaults.SIDE_VIEW_RATIO:g} times deeper than wide, so an elongated mesh is seen from its side)")
+#: ``--zoom``'s help.
+ZOOM_HELP = (f"magnification of the fitted view: 2 is twice as close, 0.25 four times as far (about a "
+             f"sixteenth of the pixels) (default: {defaults.ZOOM:g})")
+
 #: ``--pitch``'s help, shared by every command that frames a mesh.
 PITCH_HELP = (f"camera pitch in degrees (default: {defaults.PITCH_MESH:g} for a mesh file, a front view; "
               f"{defaults.PITCH_BUILTIN:g} for the built-in scene)")
@@ -80,3 +100,27 @@ def background_type(text: str) -> float | tuple[float, ...] | None:
     return vals[0] if len(vals) == 1 else vals
 
 
+
+
+def outline_type(text: str) -> float:
+    """``--outline``: a width in pixels, or ``none`` / ``0`` for no outline (0.0)."""
+    if text.strip().lower() in ("none", "off"):
+        return 0.0
+    try:
+        w = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a width in pixels or 'none', got {text!r}") from None
+    if not 0.0 <= w <= MAX_OUTLINE_WIDTH:
+        raise argparse.ArgumentTypeError(f"expected a width in [0, {MAX_OUTLINE_WIDTH:g}] pixels or 'none', got {text!r}")
+    return w
+
+
+def zoom_type(text: str) -> float:
+    """``--zoom``: a positive, finite magnification."""
+    try:
+        z = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive magnification such as 0.5 or 2, got {text!r}") from None
+    if not (z > 0 and z < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive, finite magnification, got {text!r}")
+    return z

@@ -15,7 +15,7 @@ import math
 __all__ = [
     "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
     "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
-    "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP",
+    "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP", "SIDE_VIEW_RATIO", "PROGRESS_AFTER",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in
@@ -45,8 +45,9 @@ def default_pitch(builtin: bool) -> float:
     return PITCH_BUILTIN if builtin else PITCH_MESH
 
 
-#: Sub-samples per pixel of the rasteriser: 1 is no supersampling; a square 4, 9, ..., 64 supersamples.
-SAMPLES = 1
+#: Sub-samples per pixel of the rasteriser: a square 4, 9, ..., 64 supersamples (4: 2x2, antialiased
+#: silhouettes and fractional coverage for the outline); 1 is no supersampling (``--samples 1``, faster).
+SAMPLES = 4
 #: Background grey level (white).
 BACKGROUND = 1.0
 #: Image size ``(H, W)`` of a render.
@@ -71,3 +72,10 @@ OUTLINE_WIDTH = 2.0
 OUTLINE_COLOUR = 0.0
 #: The relative depth jump ``|dz| / z`` where an interior outline starts (full at twice it).
 OUTLINE_DEPTH_JUMP = 0.02
+
+#: The default view turns to look across a mesh (yaw 90) when its depth (the view frame's Z extent)
+#: exceeds this many times its width (X): an elongated mesh is seen from its side.
+SIDE_VIEW_RATIO = 1.2
+#: A command-line step (loading, curvature, rasterising, shading) that runs longer than this many
+#: seconds prints a progress line on a terminal's stderr.
+PROGRESS_AFTER = 1.0

@@ -7,7 +7,7 @@ its arguments against these before anything heavy loads.
 """
 from __future__ import annotations
 
-__all__ = ["MAX_IMAGE_PIXELS", "MAX_IMAGE_SIDE", "MAX_ARM_SIZE", "MAX_NUM_SCALES", "MAX_SIGMA", "SIGMA_FLOOR"]
+__all__ = ["MAX_IMAGE_PIXELS", "MAX_IMAGE_SIDE", "MAX_ARM_SIZE", "MAX_NUM_SCALES", "MAX_SIGMA", "SIGMA_FLOOR", "MAX_OUTLINE_WIDTH"]
 
 #: Most pixels of one image (H * W), and of one render target including supersampling.
 MAX_IMAGE_PIXELS = 4096 * 4096
@@ -23,3 +23,5 @@ MAX_SIGMA = 256.0
 #: A sigma is also at most the image's longer side, or this many pixels on smaller images:
 #: a Gaussian much wider than the image smooths it to a constant (L = 0 everywhere).
 SIGMA_FLOOR = 32.0
+#: The widest outline (and ``lines`` style line) in pixels: the disc's texel reads grow with its square.
+MAX_OUTLINE_WIDTH = 16.0

@@ -5,6 +5,7 @@ lines on top of the public primitives, in the spirit of nvdiffrast's samples.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -13,7 +14,7 @@ from torch import nn
 
 from . import defaults
 from .arm import ARM
-from .checks import MAX_NUM_SCALES, check_int, check_samples
+from .checks import MAX_NUM_SCALES, check_int, check_positive, check_samples
 from .compose import composite
 from .errors import ParameterError
 from .gbuffer import GBuffer
@@ -21,7 +22,8 @@ from .geometry.curvature import principal_curvatures
 from .geometry.mesh import Mesh, load_mesh
 from .geometry.scene import builtin_scene
 from .geometry.smoothing import smoothed_normals
-from .render.camera import Camera
+from .progress import Progress
+from .render.camera import Camera, side_yaw
 from .render.rasterizer import _check_size
 from .render.rasterizer import rasterize as render_rasterize
 from .styles.base import as_arm
@@ -81,20 +83,31 @@ def build_shader(style: str, **options: Any) -> nn.Module:
 
 
 def view_camera(
-    mesh: Any, size: tuple[int, int], yaw: float = 0.0, pitch: float | None = None,
-    projection: str = "perspective", *, up: str = "y", builtin: bool = False,
+    mesh: Any, size: tuple[int, int], yaw: float | None = 0.0, pitch: float | None = None,
+    projection: str = "perspective", *, up: str = "y", builtin: bool = False, zoom: float = defaults.ZOOM,
 ) -> Any:
     """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``.
 
     ``pitch=None`` is ``DEFAULT_PITCH`` (35 degrees) for the built-in scene
     (``builtin=True``) and ``MESH_PITCH`` (10 degrees, a front view) for a mesh;
-    ``up`` is the mesh's up axis (:meth:`Camera.fit`).
+    ``yaw=None`` looks across the mesh's longest horizontal extent
+    (:func:`~torch_arelief.render.camera.side_yaw`: 0 or 90 degrees; 0 for the built-in
+    scene); ``up`` is the mesh's up axis (:meth:`Camera.fit`); ``zoom`` magnifies
+    (2: twice as close; 0.25: four times as far, about a sixteenth of the pixels).
     """
     h, w = size
     if pitch is None:
         pitch = DEFAULT_PITCH if builtin else MESH_PITCH
-    return Camera.fit(mesh, yaw=yaw, pitch=pitch, projection=projection, aspect=w / h,  # type: ignore[arg-type]
-                      up=up)
+    if yaw is None:
+        yaw = 0.0 if builtin else side_yaw(mesh, up)
+    zoom = check_positive(zoom, "zoom")
+    cam = Camera.fit(mesh, yaw=yaw, pitch=pitch, projection=projection, aspect=w / h,  # type: ignore[arg-type]
+                     up=up)
+    if zoom == 1.0:
+        return cam
+    if cam.projection == "orthographic":
+        return dataclasses.replace(cam, ortho_height=cam.ortho_height / zoom)
+    return cam.orbit(distance=cam.distance / zoom)
 
 
 def rasterize(
@@ -110,11 +123,14 @@ def rasterize(
     attributes: Mapping[str, Any] | None = None,
     normal_attributes: Iterable[str] = (),
     planar_threshold: float | None = None,
-    yaw: float = 0.0,
+    yaw: float | None = None,
     pitch: float | None = None,
     projection: str = "perspective",
     up: str = "y",
     num_scales: int | None = None,
+    zoom: float = defaults.ZOOM,
+    progress: Progress | None = None,
+    name: str | None = None,
 ) -> GBuffer:
     """Mesh -> curvature -> G-buffer: :func:`torch_arelief.render.rasterize` with the curvature computed.
 
@@ -124,14 +140,16 @@ def rasterize(
 
     - ``mesh``: a :class:`Mesh`, a path, or ``None`` for the built-in scene;
     - ``camera``: default :func:`view_camera`'s (``yaw``, ``pitch``,
-      ``projection``, ``up``; a front view at ``MESH_PITCH`` for a mesh,
-      ``DEFAULT_PITCH`` for the built-in scene); those four are ignored when a
-      camera is given;
+      ``projection``, ``up``, ``zoom``; a view at ``MESH_PITCH`` across the mesh's
+      longest horizontal extent for a mesh (``yaw=None``), ``DEFAULT_PITCH`` for the
+      built-in scene); those five are ignored when a camera is given;
     - ``curvature``: default ``principal_curvatures(mesh)`` (libigl, cached in
       ``mesh.cache``), where the renderer's default is no curvature.
 
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
+    ``progress`` (a :class:`~torch_arelief.progress.Progress`) announces each step that
+    runs over a second (loading ``name``, the curvature, rasterising) on a terminal.
 
     Raises:
         ParameterError, DTypeError: a bad ``samples``, ``num_scales``, size or
@@ -139,27 +157,32 @@ def rasterize(
     """
     # Bounds first: a bad number must not cost a mesh load and a curvature pass.
     check_samples(samples)
+    check_positive(zoom, "zoom")
     size = _check_size(size)
     if num_scales is not None:
         check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
+    progress = progress or Progress(enabled=False)
     builtin = mesh is None
-    if builtin:
-        mesh = builtin_scene()
-    elif not isinstance(mesh, Mesh):
-        mesh = load_mesh(mesh)
+    with progress.step(f"loading {name or getattr(mesh, 'name', None) or 'the mesh'}"):
+        if builtin:
+            mesh = builtin_scene()
+        elif not isinstance(mesh, Mesh):
+            mesh = load_mesh(mesh)
     if camera is None:
-        camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin)
-    if curvature is None:
-        curvature = principal_curvatures(mesh)
-    if num_scales is not None:
-        attributes = {**(attributes or {}), "smoothed_normals": smoothed_normals(mesh, num_scales)}
-        names = (normal_attributes,) if isinstance(normal_attributes, str) else tuple(normal_attributes)
-        normal_attributes = (*names, "smoothed_normals")
-    return render_rasterize(
-        mesh, size, camera, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype,
-        curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
-        planar_threshold=planar_threshold,
-    )
+        camera = view_camera(mesh, size, yaw, pitch, projection, up=up, builtin=builtin, zoom=zoom)
+    with progress.step(f"curvature ({mesh.num_vertices:,} vertices)"):
+        if curvature is None:
+            curvature = principal_curvatures(mesh)
+        if num_scales is not None:
+            attributes = {**(attributes or {}), "smoothed_normals": smoothed_normals(mesh, num_scales)}
+            names = (normal_attributes,) if isinstance(normal_attributes, str) else tuple(normal_attributes)
+            normal_attributes = (*names, "smoothed_normals")
+    with progress.step(f"rasterising {size[1]}x{size[0]}, {samples} sample(s) per pixel"):
+        return render_rasterize(
+            mesh, size, camera, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype,
+            curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
+            planar_threshold=planar_threshold,
+        )
 
 
 def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tensor:

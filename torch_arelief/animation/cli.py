@@ -9,11 +9,13 @@ from .. import defaults
 from ..checks import check_device, check_int, check_positive, check_samples
 from ..cli_types import (
     LIGHT_HELP,
+    OUTLINE_HELP,
     PITCH_HELP,
     SAMPLES_HELP,
     background_type,
     floats,
     image_size,
+    outline_type,
 )
 from ..errors import ParameterError
 from ..geometry.mesh import load_mesh
@@ -89,6 +91,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees (default: 0)")
     p.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
     p.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
+    p.add_argument("--outline", type=outline_type, default=None, metavar="WIDTH|none", help=OUTLINE_HELP)
     p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="Apparent Relief Map")
     p.add_argument("--sigma", type=float, default=None,
                    help=f"curvedness filter scale in pixels (default: {defaults.SIGMA:g})")
@@ -143,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     seq = _sequence(args)
     light = Light.from_angles(*args.light) if args.light is not None else None
     anim = Animator(args.style, args.size, arm=args.arm, sigma=args.sigma, scale=args.scale, light=light,
-                    background=args.background, samples=args.samples, rings=args.rings,
+                    background=args.background, samples=args.samples, rings=args.rings, outline=args.outline,
                     smoothing=args.smoothing, batch=args.batch, device=args.device, compile=args.compile,
                     static_method="quadric" if (args.rings or args.smoothing is not None) else "libigl")
     pitch = DEFAULT_PITCH if args.pitch is None else args.pitch

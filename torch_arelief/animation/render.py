@@ -63,10 +63,12 @@ class Animator:
             (``exaggerated`` uses image-space smoothed normals here).
         size: ``(H, W)``.
         arm, sigma, light, background, toon, contrast, num_scales,
-            temperature: as :func:`torch_arelief.pipeline.build_shader`.
+            temperature, outline: as :func:`torch_arelief.pipeline.build_shader` (``outline=None``:
+            the style's registry default; 0: none).
         scale: the curvedness scale ``L0``; default: fitted on the first frame
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
-        samples: supersampling sub-samples per pixel: 1 (the default) none, a square 4, 9, ..., 64.
+        samples: supersampling sub-samples per pixel: 1 none, a square 4, 9, ..., 64
+            (default :data:`torch_arelief.defaults.SAMPLES`, 4: 2x2).
         rings, smoothing: the curvature operator's (``CurvatureOperator``).
         static_method: the curvature estimator of a rigid shot (computed once):
             ``"libigl"`` (default, the look of ``arelief render``) or ``"quadric"``
@@ -95,6 +97,7 @@ class Animator:
         contrast: float | None = None,
         num_scales: int | None = None,
         temperature: float | None = None,
+        outline: float | None = None,
         samples: int = defaults.SAMPLES,
         rings: int | None = None,
         smoothing: int | None = None,
@@ -109,7 +112,8 @@ class Animator:
         self.style = style
         self.size = (size, size) if isinstance(size, int) else tuple(size)
         self.shader_kwargs = dict(arm=arm, sigma=sigma, light=light, background=background, toon=toon,
-                                  contrast=contrast, num_scales=num_scales, temperature=temperature)
+                                  contrast=contrast, num_scales=num_scales, temperature=temperature,
+                                  outline=outline)
         self.scale = None if scale is None else check_positive(scale, "scale")
         check_samples(samples)
         self.samples = samples

@@ -5,7 +5,7 @@ import argparse
 from typing import Any
 
 from .. import defaults
-from ..cli_types import SAMPLES_HELP, background_type, image_size
+from ..cli_types import OUTLINE_HELP, SAMPLES_HELP, background_type, image_size, outline_type
 from ..styles.registry import style_names
 from .config import DEFAULT_STYLES, BatchConfig, parse_arms
 from .runner import run_batch
@@ -56,6 +56,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--background", type=background_type, default=defaults.BACKGROUND, metavar="GREY|R,G,B|none",
                    help="background colour, or 'none' for RGBA (default: %(default)s, white)")
     p.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
+    p.add_argument("--outline", type=outline_type, default=None, metavar="WIDTH|none", help=OUTLINE_HELP)
     p.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     p.add_argument("--scales", type=int, default=None, help="smoothed-normal scales of the exaggerated style")
     p.add_argument("--workers", type=int, default=None,
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         cameras=tuple(load_camera_file(args.cameras)) if args.cameras else None,
         gbuffers=args.gbuffers, sigma=args.sigma, scale=args.scale, arms=parse_arms(args.arm, styles),
         background=args.background, samples=args.samples, projection=args.projection, num_scales=args.scales,
+        outline=args.outline,
         cache_dir=args.cache_dir, threads=args.threads,
     )
     summary = run_batch(

@@ -8,6 +8,7 @@ from typing import Any, Sequence
 
 from .. import defaults
 from ..checks import check_samples
+from ..styles.outline import check_outline_width
 from ..errors import ParameterError
 from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
@@ -40,6 +41,7 @@ class BatchConfig:
         arms: ``{style: preset name or PNG path}``; unset styles take their default ARM.
         background: grey level, RGB, or ``None`` for RGBA.
         samples: supersampling sub-samples per pixel (1: none, or 4, 9, ...; :data:`torch_arelief.defaults.SAMPLES`).
+        outline: the outline width in pixels of every style (0: none); ``None``: each style's registry default.
         projection: ``"perspective"`` or ``"orthographic"`` for drawn views.
         num_scales: smoothed-normal scales of the exaggerated style (default 4).
         cache_dir: the curvature cache folder (default: ``$ARELIEF_CACHE`` or ``~/.cache/torch_arelief``).
@@ -59,6 +61,7 @@ class BatchConfig:
     arms: tuple[tuple[str, str], ...] = ()
     background: Any = 1.0
     samples: int = defaults.SAMPLES
+    outline: float | None = None
     projection: str = "perspective"
     num_scales: int | None = None
     cache_dir: str | None = None
@@ -82,6 +85,7 @@ class BatchConfig:
             raise ParameterError(f"--styles: a style is listed twice: {','.join(self.styles)}")
         _check_size(self.size)
         check_samples(self.samples)
+        check_outline_width(self.outline, "--outline")
         if self.cameras is None and (isinstance(self.views, bool) or not isinstance(self.views, int)
                                      or not 1 <= self.views <= MAX_VIEWS):
             raise ParameterError(f"--views: expected an int in [1, {MAX_VIEWS}], got {self.views!r}")
@@ -148,7 +152,7 @@ class BatchConfig:
                 k: list(v) if isinstance(v, tuple) else v for k, v in vars(self.sampler).items()},
             "gbuffers": self.gbuffers, "sigma": self.sigma, "scale": self.scale, "arms": arms,
             "background": list(self.background) if isinstance(self.background, tuple) else self.background,
-            "samples": self.samples, "projection": self.projection, "num_scales": self.exaggerated_scales,
+            "samples": self.samples, "outline": self.outline, "projection": self.projection, "num_scales": self.exaggerated_scales,
             "threads": self.threads,
         }
 

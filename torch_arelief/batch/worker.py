@@ -192,7 +192,8 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
                 smoothed = "smoothed_normals" in entry.reads
                 shader = build_shader(style, arm=_arm(arm_spec) if entry.arm is not None else None,
                                       sigma=cfg.sigma, scale=scale, light=light, background=cfg.background,
-                                      num_scales=scales if smoothed else None, source="gbuffer")
+                                      num_scales=scales if smoothed else None, source="gbuffer",
+                                      outline=cfg.outline)
                 with torch.no_grad():
                     image = shader(gb)
                 te = time.perf_counter()

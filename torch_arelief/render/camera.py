@@ -28,7 +28,7 @@ from .. import defaults
 from ..checks import _as_float, check_positive
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Camera", "Light", "Projection", "UP_AXES", "up_rotation"]
+__all__ = ["Camera", "Light", "Projection", "UP_AXES", "up_rotation", "side_yaw"]
 
 Projection = Literal["perspective", "orthographic"]
 _PROJECTIONS = ("perspective", "orthographic")
@@ -64,6 +64,40 @@ def up_rotation(up: str) -> np.ndarray:
     if key not in _UP_ROTATIONS:
         raise ParameterError(f"up: expected one of {', '.join(UP_AXES)}, got {up!r}")
     return np.array(_UP_ROTATIONS[key], dtype=np.float64)
+
+
+def side_yaw(mesh: Any, up: str = "y", ratio: float = defaults.SIDE_VIEW_RATIO) -> float:
+    """The yaw of :meth:`Camera.fit` whose view axis runs across the mesh's longest horizontal extent.
+
+    The default view keeps the mesh's up axis and looks from +Z (yaw 0) at its own
+    axes; an elongated mesh lying along Z would then be seen end-on (a 2 x 2 x 3
+    capsule along Z is a disc). When the extent along the view frame's Z exceeds
+    ``ratio`` times the extent along X, the view turns by 90 degrees (from +X), so the
+    long side faces the camera. ``ratio > 1`` keeps the front view of meshes that are
+    about as deep as wide (statues, busts: their front faces +Z by convention).
+
+    Args:
+        mesh: a :class:`~torch_arelief.Mesh` or ``(V, 3)`` points.
+        up: the mesh's up axis (:func:`up_rotation`).
+        ratio: how much deeper than wide a mesh must be to be turned (default
+            :data:`torch_arelief.defaults.SIDE_VIEW_RATIO`).
+
+    Returns:
+        0.0 or 90.0 (degrees).
+
+    Example:
+        >>> side_yaw(np.array([[0.0, 0.0, -1.5], [1.0, 1.0, 1.5], [-1.0, -1.0, 0.0]]))  # long along Z
+        90.0
+    """
+    pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise MeshError(f"side_yaw: expected a mesh or (V, 3) points, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise MeshError("side_yaw: the mesh has non-finite vertex coordinates")
+    ratio = check_positive(ratio, "ratio")
+    view = pts @ up_rotation(up).T
+    extent = view.max(axis=0) - view.min(axis=0)
+    return 90.0 if extent[2] > ratio * extent[0] else 0.0
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:

@@ -235,8 +235,8 @@ class GLRasterizer:
             size, non-square and odd included. ``fov_y`` / ``ortho_height`` is
             vertical, so a wide image sees more, never a squashed object.
         samples: anti-aliasing sub-samples per pixel by **supersampling**:
-            1 for none (the default, :data:`torch_arelief.defaults.SAMPLES`),
-            or a square ``s * s`` (4, 9, 16, ..., 64) rendering at ``s``
+            1 for none, or a square ``s * s`` (4, 9, 16, ..., 64; the default
+            :data:`torch_arelief.defaults.SAMPLES` is 4, 2x2) rendering at ``s``
             times the size per axis then averaging ``s x s`` blocks (see the
             module docstring for what each channel averages to); 0 is an error.
         cull_backfaces: skip triangles facing away from the camera (faster;

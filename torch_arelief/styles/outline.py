@@ -74,12 +74,11 @@ import torch.nn.functional as F
 from .. import defaults
 from ..checks import _as_float, check_pixels, check_unit_values, clean_pixels
 from ..errors import DTypeError, ParameterError, ShapeError
+from ..limits import MAX_OUTLINE_WIDTH
 
 __all__ = ["outline", "outline_ink", "disc_offsets", "check_outline_width", "check_outline_colour",
            "MAX_OUTLINE_WIDTH"]
 
-#: The widest outline in pixels (the disc's texel reads grow with its square).
-MAX_OUTLINE_WIDTH = 16.0
 
 ColourLike = float | Sequence[float] | torch.Tensor
 

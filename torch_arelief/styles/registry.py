@@ -122,7 +122,7 @@ class StyleSpec:
         kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None or k in _NONE_IS_A_VALUE}}
         if self.arm is not None and kw.get("arm") is None:
             kw["arm"] = self.arm
-        if kw.get("outline") is None:
+        if kw.get("outline") is None and self.outline > 0:
             kw["outline"] = self.outline
         return self.module_class()(**kw)
 

@@ -163,8 +163,8 @@ class RenderedViews(Dataset):
         light_azimuth, light_elevation: light angles in degrees (camera space).
         weights: optional per-mesh sampling weights (the "mesh subset": 0 leaves one out).
         cache_dir: curvature cache folder (default: the library's).
-        samples: supersampling sub-samples per pixel of the rasterizer: 1 (the default) is none,
-            a square 4, 9, ..., 64 supersamples.
+        samples: supersampling sub-samples per pixel of the rasterizer: 1 is none, a square
+            4, 9, ..., 64 supersamples (default :data:`torch_arelief.defaults.SAMPLES`, 4: 2x2).
         fixed: a finite pool of ``length`` views: item ``i`` is the same view in
             every epoch, rendered once per process and kept in memory (for small
             runs on slow machines); default: every epoch draws new views.
