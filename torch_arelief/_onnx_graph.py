@@ -372,7 +372,7 @@ def _policy_exact(g: Graph, inputs: dict[str, str]) -> None:
     values 0 there, so it neither shows nor spreads. Written into the exact
     branch of the graph's ``If`` only: finite frames pay two sums, not this.
     """
-    names = [f for f in inputs if f != "convexity"]
+    names = [f for f in inputs if f not in ("convexity", "depth")]  # a bad depth draws no line (outline)
     if "mask" not in names or len(names) < 2:
         return
     any_bad = None
@@ -743,6 +743,83 @@ def curvedness_module(g: Graph, m: Any, inputs: dict[str, str], light: str | Non
     return curvedness(g, inputs["normal"], inputs["mask"], m.sigma, m.truncate)
 
 
+# ----------------------------------------------------------------- outline
+def _edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) -> list[str]:
+    """``x(p + o)`` per offset with clamp-to-edge borders: one ``Pad`` (mode edge), one ``Slice`` each."""
+    r = max(max(abs(dy), abs(dx)) for dy, dx, _ in offsets)
+    if r == 0:
+        return [x for _ in offsets]
+    xp = g.op("Pad", [x, g.const([0, 0, r, r, 0, 0, r, r], np.int64, "pads")], mode="edge")
+    big = np.iinfo(np.int64).max
+    outs = []
+    for dy, dx, _ in offsets:
+        # rows r + dy .. r + dy + H of H + 2 r: the end counted from the back, -(r - dy) (none when dy = r)
+        ends = [-(r - dy) if r - dy > 0 else big, -(r - dx) if r - dx > 0 else big]
+        outs.append(g.op("Slice", [xp, g.const([r + dy, r + dx], np.int64, "starts"), g.const(ends, np.int64, "ends"),
+                                   g.const([2, 3], np.int64, "axes")]))
+    return outs
+
+
+def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump: float) -> str:
+    """The outline's ink ``E (B, 1, H, W)``: :func:`torch_arelief.styles.outline.outline_ink`, op for op."""
+    from .styles.outline import disc_offsets
+
+    offsets = disc_offsets(width)
+    rho = 0.5 * float(width)
+    far = g.const(rho + 2.0)
+    zero = g.const(0.0)
+    one = g.const(1.0)
+    d_in, d_out = [], []
+    for mo, (dy, dx, _) in zip(_edge_shifts(g, mask, offsets), offsets):
+        dist = math.hypot(dy, dx)
+        d_in.append(g.op("Where", [g.op("Greater", [mo, zero]), g.sub_(dist + 0.5, mo), far]))
+        d_out.append(g.op("Where", [g.op("Less", [mo, one]), g.add(mo, dist - 0.5), far]))
+    dist_edge = g.op("Max", [g.op("Min", d_in), g.op("Min", d_out)])
+    ink = g.clip(g.sub_(rho + 0.5, dist_edge), 0.0, 1.0)
+    if depth is None:
+        return ink
+    fg = g.op("Cast", [g.op("Greater", [mask, zero])], to=1)
+    z = g.op("Mul", [depth, fg])
+    zs, fs = _edge_shifts(g, z, offsets), _edge_shifts(g, fg, offsets)
+    tau = float(depth_jump)
+    ez = []
+    for zo, fo, (_, _, k) in zip(zs, fs, offsets):
+        jump = g.op("Div", [g.op("Abs", [g.op("Sub", [zo, z])]), g.clip(g.op("Min", [zo, z]), 1e-12, None)])
+        t = g.clip(g.mul(g.add(jump, -tau), 1.0 / tau), 0.0, 1.0)
+        smooth = g.op("Mul", [g.op("Mul", [t, t]), g.add(g.mul(t, -2.0), 3.0)])
+        ez.append(g.op("Mul", [smooth, g.mul(g.op("Mul", [fo, fg]), float(k))]))
+    return g.op("Max", [ink, g.op("Max", ez) if len(ez) > 1 else ez[0]])
+
+
+def outline(g: Graph, image: str, m: Any, inputs: dict[str, str]) -> str:
+    """The outline of ``m`` (its ``outline`` width, ``outline_colour``; the ``depth`` input where the
+    graph has one) over ``image``: :meth:`StyleBase.draw_outline`, one piece for every builder
+    (:func:`build_model` applies it after the style's own graph)."""
+    from . import defaults
+
+    depth = inputs.get("depth")
+    if depth is not None:
+        bad = g.op("Or", [g.op("IsNaN", [depth]), g.op("IsInf", [depth])])
+        depth = g.op("Relu", [g.op("Where", [bad, g.const(0.0), depth])])
+    ink = outline_ink(g, inputs["mask"], depth, float(m.outline), defaults.OUTLINE_DEPTH_JUMP)
+    colour = [float(v) for v in m.outline_colour]
+    rgba = m.background is None
+    keep = g.sub_(1.0, ink)
+    c = g.const(np.array(colour, np.float32).reshape(1, -1, 1, 1), hint="outline_colour")
+    if rgba:  # straight alpha: the last channel is the coverage
+        big = np.iinfo(np.int64).max
+        col = g.op("Slice", [image, g.const([0], np.int64, "starts"), g.const([-1], np.int64, "ends"),
+                             g.const([1], np.int64, "axes")])
+        alpha = g.op("Slice", [image, g.const([-1], np.int64, "starts"), g.const([big], np.int64, "ends"),
+                               g.const([1], np.int64, "axes")])
+        a2 = g.op("Add", [ink, g.op("Mul", [alpha, keep])])
+        num = g.op("Add", [g.op("Mul", [c, ink]), g.op("Mul", [col, g.op("Mul", [alpha, keep])])])
+        col2 = g.op("Where", [g.op("Greater", [a2, g.const(0.0)]), g.op("Div", [num, g.clip(a2, 1e-12, None)]),
+                              g.const(0.0)])
+        return g.op("Concat", [col2, a2], axis=1)  # (an RGB line broadcasts a grey image to RGB)
+    return g.op("Add", [g.op("Mul", [image, keep]), g.op("Mul", [c, ink])])
+
+
 #: A graph builder: ``(graph, module, inputs, light input or None, arm input or None) -> output name``;
 #: it raises :class:`Unsupported` for a configuration it does not write.
 Builder = Callable[[Graph, Any, "dict[str, str]", "str | None", "str | None"], str]
@@ -768,7 +845,7 @@ def build_model(module: Any, build: Builder | None, fields: Sequence[str], outpu
     if build is None or opset < MIN_OPSET:
         return None
     g = Graph(opset, strips=strips)
-    chans = {"normal": 3, "convexity": 2, "mask": 1}
+    chans = {"normal": 3, "convexity": 2, "mask": 1, "depth": 1}
     inputs = {f: f for f in fields}
     graph_inputs = []
     for f in fields:
@@ -787,7 +864,10 @@ def build_model(module: Any, build: Builder | None, fields: Sequence[str], outpu
         ins = dict(inputs)
         if not sub.finite:
             _policy_exact(sub, ins)
-        return [build(sub, module, ins, light, arm)]
+        out = build(sub, module, ins, light, arm)
+        if float(getattr(module, "outline", 0.0) or 0.0) > 0:  # every style's last step (StyleBase.draw_outline)
+            out = outline(sub, out, module, ins)
+        return [out]
 
     # one If for the whole frame: the sums of every input decide whether it is finite
     check = [inputs[f] for f in fields] + ([light] if light else []) + ([arm] if arm else [])

@@ -98,6 +98,8 @@ def graph_inputs(module: nn.Module) -> tuple[str, ...]:
     names = getattr(module, "gbuffer_inputs", None)
     if names is None:
         names = ("normal", "mask") if isinstance(module, Curvedness) else ("normal", "convexity", "mask")
+    if isinstance(module, StyleBase) and module.outline > 0 and "depth" not in names:
+        names = (*names, "depth")  # the outline's interior lines (StyleBase.draw_outline)
     return tuple(names)
 
 
@@ -120,15 +122,15 @@ class _Exportable(nn.Module):
             kwargs["light"] = rest.pop(0)
         if self.arm_input:
             kwargs["arm"] = rest.pop(0)
-        base = ("normal", "convexity", "mask")
-        if all(f in base for f in self.fields) and not kwargs:
+        base = ("normal", "convexity", "mask", "depth")
+        if all(f in base[:3] for f in self.fields) and not kwargs:
             return self.module(*[named[f] for f in self.fields])
         normal, mask = named["normal"], named["mask"]
         zeros = lambda c: normal.new_zeros(normal.shape[0], c, normal.shape[2], normal.shape[3])  # noqa: E731
         gb = GBuffer(
             normal=normal,
             convexity=named.get("convexity", zeros(2)),
-            depth=zeros(1),
+            depth=named.get("depth", zeros(1)),
             position=zeros(3),
             mask=mask,
             extras={f: t for f, t in named.items() if f not in base},
