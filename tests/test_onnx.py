@@ -104,6 +104,7 @@ SOFT = {
     "counter-soft": lambda: build_shader("counter", temperature=0.05),
     "exaggerated-image": lambda: build_shader("exaggerated", source="image", num_scales=2),
     "exaggerated-gbuffer": lambda: build_shader("exaggerated", num_scales=2),
+    "lines": lambda: build_shader("lines"),
 }
 
 
@@ -236,8 +237,11 @@ def test_metadata(exported: dict) -> None:
 
     model = onnx.load(str(shader.path))
     assert any(o.domain in ("", "ai.onnx") and o.version == 18 for o in model.opset_import)
-    assert [i.name for i in model.graph.input] == ["normal", "convexity", "mask"]
+    # counter-shading draws the outline by default (its registry entry): depth is an input for its depth edges
+    assert [i.name for i in model.graph.input] == ["normal", "convexity", "mask", "depth"]
     assert [o.name for o in model.graph.output] == ["image"]
+    plain = onnx.load(str(_export(exported, "counter-plain", build_shader("counter", temperature=0.05, outline=0)).path))
+    assert [i.name for i in plain.graph.input] == ["normal", "convexity", "mask"]
 
 
 def test_shader_input_errors(exported: dict) -> None:
@@ -257,7 +261,7 @@ def test_shader_input_errors(exported: dict) -> None:
     with pytest.raises(ParameterError, match="missing inputs"):
         shader(normal=ok["normal"])
     with pytest.raises(ParameterError, match="unknown inputs"):
-        shader(**ok, depth=ok["mask"])
+        shader(**ok, position=ok["mask"])  # (depth is an input: the outline reads it)
     with pytest.raises(ShapeError, match="mask"):
         shader(**{**ok, "mask": np.ones((1, 1, 15, 16), np.float32)})
     with pytest.raises(DTypeError):

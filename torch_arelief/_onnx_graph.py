@@ -744,12 +744,25 @@ def curvedness_module(g: Graph, m: Any, inputs: dict[str, str], light: str | Non
 
 
 # ----------------------------------------------------------------- outline
+def _edge_pad(g: Graph, x: str, r: int) -> str:
+    """``x`` grown by ``r`` pixels on each side, clamp-to-edge (``F.pad(mode="replicate")``), as two
+    ``Concat`` nodes of edge slices (measured in the profile: onnxruntime's ``Pad`` is slow)."""
+    big = np.iinfo(np.int64).max
+    for axis in (2, 3):
+        first = g.op("Slice", [x, g.const([0], np.int64, "starts"), g.const([1], np.int64, "ends"),
+                               g.const([axis], np.int64, "axes")])
+        last = g.op("Slice", [x, g.const([-1], np.int64, "starts"), g.const([big], np.int64, "ends"),
+                              g.const([axis], np.int64, "axes")])
+        x = g.op("Concat", [first] * r + [x] + [last] * r, axis=axis)
+    return x
+
+
 def _edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) -> list[str]:
-    """``x(p + o)`` per offset with clamp-to-edge borders: one ``Pad`` (mode edge), one ``Slice`` each."""
+    """``x(p + o)`` per offset with clamp-to-edge borders: one padded copy, one ``Slice`` each."""
     r = max(max(abs(dy), abs(dx)) for dy, dx, _ in offsets)
     if r == 0:
         return [x for _ in offsets]
-    xp = g.op("Pad", [x, g.const([0, 0, r, r, 0, 0, r, r], np.int64, "pads")], mode="edge")
+    xp = _edge_pad(g, x, r)
     big = np.iinfo(np.int64).max
     outs = []
     for dy, dx, _ in offsets:

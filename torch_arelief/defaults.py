@@ -16,6 +16,7 @@ __all__ = [
     "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
     "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
     "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP", "SIDE_VIEW_RATIO", "PROGRESS_AFTER",
+    "LINE_LEVELS", "LINE_WIDTH",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in
@@ -79,3 +80,9 @@ SIDE_VIEW_RATIO = 1.2
 #: A command-line step (loading, curvature, rasterising, shading) that runs longer than this many
 #: seconds prints a progress line on a terminal's stderr.
 PROGRESS_AFTER = 1.0
+
+#: The ``lines`` style's iso-levels of the relief value ``r``: with its convexity ARM (convex 0,
+#: planes and saddles 1/2, concave 1), the borders of ridges (1/4) and of valleys (3/4).
+LINE_LEVELS: tuple[float, ...] = (0.25, 0.75)
+#: The ``lines`` style's interior line width in pixels.
+LINE_WIDTH = 1.5

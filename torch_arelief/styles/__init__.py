@@ -17,6 +17,7 @@ _LAZY = {
     "xtoon_shading": "xtoon", "XToonShading": "xtoon",
     "counter_shading": "counter", "CounterShading": "counter",
     "exaggerated_shading": "exaggerated", "ExaggeratedShading": "exaggerated",
+    "line_drawing": "lines", "LineShading": "lines",
 }
 __all__ = sorted(_LAZY) + ["STYLES", "StyleSpec", "style_names", "style_spec"]
 

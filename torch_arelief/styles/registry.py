@@ -140,7 +140,8 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
     _entry(StyleSpec(
         "descriptor", "the descriptor S as colour: cel shading through the colour-code ARM (Fig. 1b)",
         "torch_arelief.styles.cel:CelShading", arm="colorcode", reads=("convexity",), light=False,
-        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(3, 4))),
+        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(3, 4),
+        outline=defaults.OUTLINE_WIDTH)),
     _entry(StyleSpec(
         "lambert", "plain diffuse shading, the reference the stylised shadings are compared with",
         "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"), arm_channels=(),
@@ -160,6 +161,12 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
         "torch_arelief.styles.exaggerated:ExaggeratedShading", arm="relief",
         reads=("convexity", "smoothed_normals"), options=("contrast", "num_scales", "source", "lam", "ambient"),
         onnx="torch_arelief.styles.exaggerated:exaggerated_onnx", glsl="exaggerated.glsl",
+        outline=defaults.OUTLINE_WIDTH)),
+    _entry(StyleSpec(
+        "lines", "line drawing: the outline plus lines where the relief value crosses levels (paint the ARM "
+        "to choose them)", "torch_arelief.styles.lines:LineShading", arm="convexity", reads=("convexity",),
+        light=False, defaults={"levels": defaults.LINE_LEVELS, "line_width": defaults.LINE_WIDTH},
+        options=("levels", "line_width"), onnx="torch_arelief.styles.lines:lines_onnx", glsl="lines.glsl",
         outline=defaults.OUTLINE_WIDTH)),
 ]))
 

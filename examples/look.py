@@ -1,0 +1,215 @@
+"""Measure the look at the defaults on procedural meshes no default was tuned on (issue #25).
+
+    python examples/look.py --size 256 --out /tmp/look          # JSON + a contact sheet per mesh
+    python examples/look.py --meshes capsule,knot --styles lines,counter
+
+For each mesh (:func:`procedural_meshes`: a 2 x 2 x 3 capsule, a torus-knot tube, a
+noisy "scanned" sphere, a superquadric CAD-like block, a head with an ear in front of
+it) and each style of the registry, rendered as ``arelief render`` does (the default
+view, ``L0`` fitted to the view, each style's registry defaults: its ARM, its outline,
+the default supersampling), it measures:
+
+- ``silhouette``: the share of silhouette pixels (foreground, ``m >= 1/2``, with a
+  4-neighbour of the background) whose value differs from the background by at
+  least 1/4 (the issue's measure; it asks >= 95 % for every style);
+- ``fractional``: the share of silhouette-band pixels with fractional coverage
+  (antialiasing: 0 without supersampling);
+- for ``lines``: ``interior_lines``, the share of the interior (foreground pixels
+  farther than 4 pixels from the background) covered by line ink >= 1/2 (2-40 %).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from torch_arelief import pipeline
+from torch_arelief.geometry.mesh import Mesh, renderable
+from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
+from torch_arelief.imageio import save_image
+from torch_arelief.relief import DEFAULT_SIGMA, auto_scale
+from torch_arelief.styles import STYLES
+
+
+# ------------------------------------------------------------------ meshes
+def _grid_faces(nu: int, nv: int, wrap_u: bool = True) -> np.ndarray:
+    """Two triangles per cell of a ``nu x nv`` vertex grid, ``v`` wrapping (and ``u`` with ``wrap_u``)."""
+    f = []
+    for i in range(nu if wrap_u else nu - 1):
+        for j in range(nv):
+            a, b = i * nv + j, i * nv + (j + 1) % nv
+            c, d = ((i + 1) % nu) * nv + j, ((i + 1) % nu) * nv + (j + 1) % nv
+            f += [(a, c, b), (b, c, d)]
+    return np.array(f, dtype=np.int64)
+
+
+def capsule() -> Mesh:
+    """A capsule of extents 2 x 2 x 3, its long axis along Z (seen end-on from the old default view)."""
+    import trimesh
+
+    return Mesh.from_trimesh(trimesh.creation.capsule(height=1.0, radius=1.0, count=[48, 48]), name="capsule")
+
+
+def torus_knot(p: int = 2, q: int = 3, tube: float = 0.28, nu: int = 480, nv: int = 24) -> Mesh:
+    """A (p, q) torus-knot tube (parallel-transported frames, so the tube does not twist)."""
+    t = np.linspace(0, 2 * np.pi, nu, endpoint=False)
+    r = 1.0 + 0.45 * np.cos(q * t)
+    c = np.stack([r * np.cos(p * t), r * np.sin(p * t), 0.45 * np.sin(q * t)], -1)
+    tang = np.roll(c, -1, 0) - np.roll(c, 1, 0)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    n0 = np.cross(tang[0], [0.0, 0.0, 1.0])
+    n0 /= np.linalg.norm(n0)
+    normals = [n0]
+    for i in range(1, nu):
+        n = normals[-1] - np.dot(normals[-1], tang[i]) * tang[i]
+        normals.append(n / np.linalg.norm(n))
+    nrm = np.array(normals)
+    bin_ = np.cross(tang, nrm)
+    # close the frame: spread the holonomy angle along the curve
+    ang = math.atan2(np.dot(np.cross(nrm[-1], n0), tang[0]), np.dot(nrm[-1], n0))
+    s = np.linspace(0, 2 * np.pi, nv, endpoint=False)
+    verts = []
+    for i in range(nu):
+        a = s[:, None] + ang * i / nu
+        ring = c[i] + tube * (np.cos(a) * nrm[i] + np.sin(a) * bin_[i])
+        verts.append(ring)
+    return Mesh(np.concatenate(verts), _grid_faces(nu, nv)[:, ::-1].copy(), name="torus_knot")  # outward
+
+
+def noisy_sphere(seed: int = 0) -> Mesh:
+    """A sphere with scanner-like noise: 0.4 % radial jitter per vertex plus a few low bumps."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=5)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    bumps = 0.03 * np.sin(3 * v[:, 0] + 1.0) * np.cos(2 * v[:, 1] - 0.5)
+    v = v * (1.0 + bumps + 0.004 * rng.standard_normal(len(v)))[:, None]
+    return Mesh(v, np.asarray(m.faces), name="noisy_sphere")
+
+
+def superquadric(e: float = 0.25, nu: int = 96, nv: int = 192) -> Mesh:
+    """A rounded block |x|^(2/e) + |y|^(2/e) + |z|^(2/e) = 1 scaled to 1.6 x 1 x 0.7 (a CAD-like part)."""
+    def f(w: np.ndarray, m: float) -> np.ndarray:
+        return np.sign(w) * np.abs(w) ** m
+
+    eta = np.linspace(-np.pi / 2, np.pi / 2, nu)[1:-1]
+    om = np.linspace(-np.pi, np.pi, nv, endpoint=False)
+    E, O = np.meshgrid(eta, om, indexing="ij")
+    x = f(np.cos(E), e) * f(np.cos(O), e) * 1.6
+    y = f(np.cos(E), e) * f(np.sin(O), e) * 0.7
+    z = f(np.sin(E), e)
+    v = np.stack([x, z, y], -1).reshape(-1, 3)
+    k = len(eta)
+    faces = _grid_faces(k, nv, wrap_u=False)
+    south, north = len(v), len(v) + 1
+    v = np.concatenate([v, [[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]]])
+    ring0, ringk = np.arange(nv), (k - 1) * nv + np.arange(nv)
+    cap_s = np.stack([np.full(nv, south), ring0, np.roll(ring0, -1)], 1)
+    cap_n = np.stack([np.full(nv, north), np.roll(ringk, -1), ringk], 1)
+    return Mesh(v, np.concatenate([faces, cap_s, cap_n]), name="superquadric")
+
+
+def head_with_ear() -> Mesh:
+    """A head (a sphere) with an ear (a flattened sphere) in front of its side: a depth edge inside."""
+    import trimesh
+
+    head = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    ear = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    ear.apply_scale([0.5, 1.0, 1.0])
+    ear.apply_translation([0.75, 0.35, 0.75])
+    both = trimesh.util.concatenate([head, ear])
+    return Mesh(np.asarray(both.vertices), np.asarray(both.faces), name="head_with_ear")
+
+
+MESHES = {"capsule": capsule, "knot": torus_knot, "scan": noisy_sphere, "cad": superquadric, "head": head_with_ear}
+
+
+def procedural_meshes(names: Sequence[str] | None = None) -> dict[str, Mesh]:
+    """The measured meshes, by short name."""
+    return {n: MESHES[n]() for n in (names or MESHES)}
+
+
+# ------------------------------------------------------------------ measures
+def silhouette_band(mask: np.ndarray) -> np.ndarray:
+    """Foreground pixels (m >= 1/2) with a 4-neighbour in the background (m < 1/2)."""
+    fg = mask >= 0.5
+    p = np.pad(fg, 1, mode="edge")
+    nb_bg = ~p[:-2, 1:-1] | ~p[2:, 1:-1] | ~p[1:-1, :-2] | ~p[1:-1, 2:]
+    return fg & nb_bg
+
+
+def interior(mask: np.ndarray, margin: int = 4) -> np.ndarray:
+    from scipy import ndimage
+
+    return ndimage.binary_erosion(mask >= 0.5, iterations=margin, border_value=1)
+
+
+def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[torch.Tensor, Any]:
+    """``arelief render MESH --style STYLE`` at its defaults (in process): the image and the G-buffer."""
+    spec = STYLES[style]
+    smoothed = "smoothed_normals" in spec.reads
+    gb = pipeline.rasterize(renderable(mesh), (size, size), num_scales=DEFAULT_NUM_SCALES if smoothed else None,
+                            **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom")})
+    scale = auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
+    kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom")}
+    shader = pipeline.build_shader(style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None,
+                                   source="gbuffer", **kw)
+    with torch.no_grad():
+        return shader(gb), gb
+
+
+def measure(image: torch.Tensor, gb: Any, background: float = 1.0) -> dict[str, float]:
+    m = gb.mask[0, 0].numpy()
+    img = image[0].numpy()
+    band = silhouette_band(m)
+    diff = np.abs(img - background).max(axis=0)
+    out = {
+        "silhouette": float((diff[band] >= 0.25).mean()),
+        "fractional": float(((m > 0.02) & (m < 0.98))[band | silhouette_band(1.0 - m)].mean()),
+    }
+    inner = interior(m)
+    out["interior_dark"] = float((img.min(axis=0)[inner] <= 0.5).mean())
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--out", type=Path, default=Path("/tmp/arelief-look"))
+    ap.add_argument("--meshes", default=",".join(MESHES))
+    ap.add_argument("--styles", default=",".join(STYLES))
+    ap.add_argument("--outline", default=None, help="override every style's outline (a width, or 0)")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here (default: OUT/look.json)")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    meshes = procedural_meshes([s for s in args.meshes.split(",") if s])
+    styles = [s for s in args.styles.split(",") if s]
+    results: dict[str, Any] = {}
+    for name, mesh in meshes.items():
+        row = []
+        for style in styles:
+            kw = {} if args.outline is None else {"outline": float(args.outline)}
+            image, gb = render_style(mesh, style, args.size, **kw)
+            res = measure(image, gb)
+            if style == "lines":
+                res["interior_lines"] = res["interior_dark"]
+            results.setdefault(name, {})[style] = res
+            row.append(image[:1] if image.shape[1] == 3 else image[:1, :1].expand(1, 3, -1, -1))
+            print(f"{name:8s} {style:12s} " + " ".join(f"{k} {v:.3f}" for k, v in res.items()), flush=True)
+        save_image(torch.cat(row, dim=3), args.out / f"look_{name}.png")
+    doc = {"date": datetime.date.today().isoformat(), "size": args.size, "styles": styles, "results": results,
+           "outline": args.outline}
+    (args.json or args.out / "look.json").write_text(json.dumps(doc, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
