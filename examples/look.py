@@ -180,6 +180,36 @@ def measure(image: torch.Tensor, gb: Any, background: float = 1.0) -> dict[str, 
     return out
 
 
+def turntable_coherence(mesh: Mesh, style: str, size: int = 128, frames: int = 24, degrees: float = 12.0,
+                        origins: Sequence[float] = (0.0, 5.0), steps: Sequence[float] = (0.25, 0.5, 1.0)) -> dict:
+    """Temporal coherence of ``style`` on a turntable (:mod:`torch_arelief.animation.coherence`):
+    ``pops`` (largest frame-to-frame change over the median, ``frames`` frames over ``degrees``) and
+    ``slope`` (the continuity slope over yaw steps of ``steps`` degrees: 1 continuous, 0 popping),
+    with ``L0`` fitted on the first frame and kept, as ``arelief animate`` does."""
+    from torch_arelief.animation import coherence as co
+    from torch_arelief.geometry.curvature import principal_curvatures
+    from torch_arelief.render.rasterizer import GLRasterizer
+
+    mesh = renderable(mesh)
+    curv = principal_curvatures(mesh)
+    cam0 = pipeline.view_camera(mesh, (size, size), None)
+    shader: list[Any] = []
+
+    def render(yaws: Sequence[float]) -> torch.Tensor:
+        out = []
+        with GLRasterizer((size, size)) as rast:
+            for y in yaws:
+                gb = rast(mesh, cam0.orbit(yaw=float(y)), curvature=curv)
+                if not shader:
+                    shader.append(pipeline.build_shader(style, scale=auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)))
+                with torch.no_grad():
+                    out.append(shader[0](gb))
+        return torch.cat(out)
+
+    turn = render([degrees * i / frames for i in range(frames)])
+    return {"pops": co.pops_ratio(turn), "slope": co.measure_continuity(render, origins, steps)}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=256)
