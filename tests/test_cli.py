@@ -296,3 +296,142 @@ def test_bad_style_parameters(capsys: pytest.CaptureFixture[str], tmp_path: Path
     assert code == 2
     assert word in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.png").exists()
+
+
+# ------------------------------------------------------------------ the look at the defaults (issue #25)
+def _capsule_obj(tmp_path: Path, axis: int = 2) -> Path:
+    """A capsule of extents 2 x 2 x 3, its long axis along ``axis`` (Z: seen end-on from the front)."""
+    import numpy as np
+    import trimesh
+
+    m = trimesh.creation.capsule(height=1.0, radius=1.0, count=[24, 24])
+    if axis != 2:
+        m.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], np.eye(3)[axis]))
+    path = tmp_path / f"capsule{axis}.obj"
+    m.export(path)
+    return path
+
+
+def _extent(mask: torch.Tensor) -> tuple[int, int]:
+    """(width, height) in pixels of the foreground's bounding box."""
+    ys, xs = torch.nonzero(mask[0, 0] >= 0.5, as_tuple=True)
+    return int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("axis", [0, 2])
+def test_an_elongated_mesh_is_seen_from_its_side(capsys: pytest.CaptureFixture[str], tmp_path: Path, axis: int) -> None:
+    from torch_arelief import GBuffer
+
+    out = tmp_path / "c.npz"
+    assert run(capsys, "gbuffer", str(_capsule_obj(tmp_path, axis)), "-o", str(out), "--size", "96x96")[0] == 0
+    w, h = _extent(GBuffer.load(out).mask)
+    # long along X or along Z (the depth of the old front view): its long side across the image
+    assert w > 1.3 * h, (w, h)
+
+
+@pytest.mark.gl
+def test_zoom_quarter_shows_a_sixteenth_of_the_pixels(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from torch_arelief import GBuffer
+
+    mesh = _capsule_obj(tmp_path, 0)
+    areas = {}
+    for zoom in ("1", "0.25"):
+        out = tmp_path / f"z{zoom}.npz"
+        assert run(capsys, "gbuffer", str(mesh), "-o", str(out), "--size", "128x128", "--zoom", zoom)[0] == 0
+        areas[zoom] = float(GBuffer.load(out).mask.sum())
+    assert areas["0.25"] / areas["1"] == pytest.approx(1 / 16, rel=0.25)
+    png = tmp_path / "z.png"
+    assert run(capsys, "render", str(mesh), "-o", str(png), "--size", "64x64", "--zoom", "0.25", "--style", "lambert",
+               "--samples", "1")[0] == 0
+    assert float((check_png(png, 64, 64) < 0.99).float().mean()) < 0.12
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf", "x"])
+def test_bad_zoom(capsys: pytest.CaptureFixture[str], bad: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["render", "-o", "x.png", f"--zoom={bad}"])
+    assert exc.value.code == 2 and "--zoom" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad", ["-1", "17", "wide"])
+def test_bad_outline(capsys: pytest.CaptureFixture[str], bad: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["render", "-o", "x.png", f"--outline={bad}"])
+    assert exc.value.code == 2 and "--outline" in capsys.readouterr().err
+
+
+def test_help_prints_the_outline_and_sample_defaults(capsys: pytest.CaptureFixture[str]) -> None:
+    from torch_arelief import defaults
+    from torch_arelief.styles import STYLES as REGISTRY
+
+    for cmd in ("render", "animate", "batch"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "--outline" in text and f"(default: {defaults.SAMPLES})" in text, cmd
+        assert all(name in text for name, s in REGISTRY.items() if s.outline > 0), cmd
+
+
+@pytest.mark.gl
+def test_default_render_is_antialiased_with_an_outline(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """The default render's silhouette band has fractional coverage (2x2 supersampling), and a style
+    that draws the outline keeps its silhouette on white; --outline none and --samples 1 turn them off."""
+    from torch_arelief import GBuffer
+
+    mesh = _capsule_obj(tmp_path, 0)
+    npz = tmp_path / "g.npz"
+    assert run(capsys, "gbuffer", str(mesh), "-o", str(npz), "--size", "96x96")[0] == 0
+    m = GBuffer.load(npz).mask
+    band = (m > 0) & (m < 1)
+    assert int(band.sum()) > 50 and set(torch.unique(m[band] * 4).round().tolist()) <= {1.0, 2.0, 3.0}
+    assert run(capsys, "gbuffer", str(mesh), "-o", str(npz), "--size", "96x96", "--samples", "1")[0] == 0
+    m1 = GBuffer.load(npz).mask
+    assert int(((m1 > 0) & (m1 < 1)).sum()) == 0
+    lined, plain = tmp_path / "a.png", tmp_path / "b.png"
+    assert run(capsys, "render", str(mesh), "-o", str(lined), "--size", "96x96", "--style", "counter")[0] == 0
+    assert run(capsys, "render", str(mesh), "-o", str(plain), "--size", "96x96", "--style", "counter",
+               "--outline", "none")[0] == 0
+    edge = (m >= 0.5) & (torch.nn.functional.max_pool2d((m < 0.5).float(), 3, 1, 1) > 0)
+    a, b = check_png(lined, 96, 96)[..., edge[0, 0]], check_png(plain, 96, 96)[..., edge[0, 0]]
+    assert float(((1 - a) >= 0.25).float().mean()) >= 0.95
+    assert float(((1 - b) >= 0.25).float().mean()) < float(((1 - a) >= 0.25).float().mean())
+
+
+class _Terminal:
+    def __init__(self, tty: bool) -> None:
+        self.text, self.tty = "", tty
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+def test_progress_lines_only_on_a_terminal_and_only_for_slow_steps() -> None:
+    import time
+
+    from torch_arelief.progress import Progress
+
+    tty = _Terminal(True)
+    p = Progress(tty, after=0.05)
+    with p.step("quick"):
+        pass
+    with p.step("curvature (10 vertices)"):
+        time.sleep(0.3)
+    assert "quick" not in tty.text
+    assert tty.text.startswith("arelief: curvature (10 vertices) ...") and tty.text.endswith(" s\n")
+    pipe = _Terminal(False)
+    with Progress(pipe, after=0.0).step("curvature"):
+        time.sleep(0.05)
+    assert pipe.text == ""
+
+
+@pytest.mark.gl
+def test_render_prints_no_progress_into_a_pipe(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, out, err = run(capsys, "render", "-o", str(tmp_path / "a.png"), "--size", "48x48", "--samples", "1")
+    assert code == 0 and "arelief:" not in err  # captured stderr is not a terminal
