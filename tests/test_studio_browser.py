@@ -147,11 +147,14 @@ def _torch_image(style: str, view, arm: torch.Tensor, page) -> torch.Tensor:
             return styles.CounterShading(ARM(arm), light=light, temperature=t, smoothing=0.0, **kw)(view.gbuffer)
         if style == "lambert":
             return styles.LambertShading(light=light)(view.gbuffer)
+        if style == "lines":  # the page's lines (styles/glsl/lines.glsl); the outline is not compared here
+            return styles.LineShading(ARM(arm), **kw)(view.gbuffer)
         return styles.ExaggeratedShading(ARM(arm), num_scales=st["num_scales"], contrast=st["contrast"],
                                          light=light, **kw)(view.gbuffer)
 
 
-@pytest.mark.parametrize("style", ["cel", "descriptor", "xtoon", "counter", "counter-soft", "lambert", "exaggerated"])
+@pytest.mark.parametrize("style", ["cel", "descriptor", "xtoon", "counter", "counter-soft", "lambert", "exaggerated",
+                                   "lines"])
 def test_browser_pixels_equal_torch(page, server, style):
     name = style.split("-")[0]
     page.evaluate(f"studio.setStyle('{name}')")

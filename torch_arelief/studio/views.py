@@ -450,6 +450,7 @@ def style_info() -> dict[str, dict[str, Any]]:
             "contrast": float(getattr(module, "contrast", DEFAULT_CONTRAST)),
             "num_scales": int(getattr(module, "num_scales", DEFAULT_NUM_SCALES)),
             "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
+            "neighbours": spec.neighbours,
         }
     return info
 

@@ -66,6 +66,9 @@ class StyleSpec:
         outline: its default outline width in pixels (:mod:`~torch_arelief.styles.outline`; 0: none):
             on where the style alone would lose its silhouette on the default white background
             (measured: ``docs/guides/styles.md``); ``build(outline=...)`` and ``--outline`` override it.
+        neighbours: whether a pixel's value reads its neighbours' relief values (``lines``: the
+            gradient of ``r``), so the studio page redraws whole frames after a stroke, not only
+            the pixels whose own ``S`` lies under the brush.
         per_pixel: the constructor keywords of its per-pixel variant, where each pixel's value
             depends on its own ``r`` only: what ``fit_arm`` differentiates through and what the
             studio page redraws per stroke (counter-shading: the paper's formula, ``smoothing=0``).
@@ -85,6 +88,7 @@ class StyleSpec:
     fit: bool = False
     per_pixel: Mapping[str, Any] = field(default_factory=dict)
     outline: float = 0.0
+    neighbours: bool = False
 
     def module_class(self) -> type:
         """The style's module class (imports its module on first use)."""
@@ -167,7 +171,7 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
         "to choose them)", "torch_arelief.styles.lines:LineShading", arm="convexity", reads=("convexity",),
         light=False, defaults={"levels": defaults.LINE_LEVELS, "line_width": defaults.LINE_WIDTH},
         options=("levels", "line_width"), onnx="torch_arelief.styles.lines:lines_onnx", glsl="lines.glsl",
-        outline=defaults.OUTLINE_WIDTH)),
+        outline=defaults.OUTLINE_WIDTH, neighbours=True)),
 ]))
 
 

@@ -62,7 +62,9 @@ function frameParams() {
 // A full frame (a new view, style, light, hover...); a dab redraws only what it changed (dab()).
 function render(rect) {
     if (!state.inputs) return null;
-    const ms = rect ? renderer.drawDirty(frameParams(), rect) : renderer.draw(frameParams());
+    // a style whose pixel reads its neighbours' r (lines) redraws whole frames: a dab's pixels are not enough
+    const info = state.config && state.config.style_info[state.params.style];
+    const ms = rect && !(info && info.neighbours) ? renderer.drawDirty(frameParams(), rect) : renderer.draw(frameParams());
     state.stats.frameMs = ms;
     state.stats.frames += 1;
     updateStatus();
