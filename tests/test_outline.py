@@ -188,6 +188,6 @@ def test_gradcheck() -> None:
     # coverage strictly inside (0, 1): E_c jumps where a coverage leaves 0 or 1 (a sliver is shape)
     m = (0.1 + 0.8 * torch.rand(1, 1, 4, 6, dtype=torch.float64)).requires_grad_(True)
     z = (2.0 + 0.5 * torch.rand(1, 1, 4, 6, dtype=torch.float64)).requires_grad_(True)
-    img = torch.rand(1, 1, 6, 10, dtype=torch.float64, requires_grad=True)
+    img = torch.rand(1, 1, 4, 6, dtype=torch.float64, requires_grad=True)
     # generic points: no ties in the max, no pixel on a kink of the clamps or the smoothstep
     assert torch.autograd.gradcheck(lambda i, mm, zz: outline(i, mm, zz, width=2.3), (img, m, z), atol=1e-6)

@@ -779,29 +779,35 @@ def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump
 
     offsets = disc_offsets(width)
     rho = 0.5 * float(width)
-    far = g.const(rho + 2.0)
-    zero = g.const(0.0)
-    one = g.const(1.0)
-    d_in, d_out = [], []
-    for mo, (dy, dx, _) in zip(_edge_shifts(g, mask, offsets), offsets):
-        dist = math.hypot(dy, dx)
-        d_in.append(g.op("Where", [g.op("Greater", [mo, zero]), g.sub_(dist + 0.5, mo), far]))
-        d_out.append(g.op("Where", [g.op("Less", [mo, one]), g.add(mo, dist - 0.5), far]))
-    dist_edge = g.op("Max", [g.op("Min", d_in), g.op("Min", d_out)])
-    ink = g.clip(g.sub_(rho + 0.5, dist_edge), 0.0, 1.0)
+    big = g.const(rho + 2.0)
+    zero, one = g.const(0.0), g.const(1.0)
+    # as the torch code: a = 1/2 - m (m > 0), b = m - 1/2 (m < 1), one Add and one Min per offset
+    ab = g.op("Concat", [g.op("Where", [g.op("Greater", [mask, zero]), g.sub_(0.5, mask), big]),
+                         g.op("Where", [g.op("Less", [mask, one]), g.add(mask, -0.5), big])], axis=1)
+    terms = [g.add(so, math.hypot(dy, dx)) if (dy, dx) != (0, 0) else so
+             for so, (dy, dx, _) in zip(_edge_shifts(g, ab, offsets), offsets)]
+    acc = g.op("Min", terms) if len(terms) > 1 else terms[0]
+    a_in, a_out = g.split(acc, [1, 1], axis=1)
+    ink = g.clip(g.sub_(rho + 0.5, g.op("Min", [g.op("Max", [a_in, a_out]), big])), 0.0, 1.0)
     if depth is None:
         return ink
     fg = g.op("Cast", [g.op("Greater", [mask, zero])], to=1)
-    z = g.op("Mul", [depth, fg])
-    zs, fs = _edge_shifts(g, z, offsets), _edge_shifts(g, fg, offsets)
+    safe = g.op("Where", [g.op("Greater", [fg, zero]), depth, one])
+    lz = g.op("Mul", [g.op("Log", [g.clip(safe, 1e-12, None)]), fg])
+    both = g.op("Concat", [lz, fg], axis=1)
+    by_k: dict[float, list[str]] = {}
+    for so, (_, _, k) in zip(_edge_shifts(g, both, offsets), offsets):
+        zo, fo = g.split(so, [1, 1], axis=1)
+        by_k.setdefault(k, []).append(g.op("Mul", [g.op("Abs", [g.op("Sub", [zo, lz])]), fo]))
     tau = float(depth_jump)
     ez = []
-    for zo, fo, (_, _, k) in zip(zs, fs, offsets):
-        jump = g.op("Div", [g.op("Abs", [g.op("Sub", [zo, z])]), g.clip(g.op("Min", [zo, z]), 1e-12, None)])
+    for k, js in by_k.items():
+        j = g.op("Max", js) if len(js) > 1 else js[0]
+        jump = g.add(g.op("Exp", [j]), -1.0)
         t = g.clip(g.mul(g.add(jump, -tau), 1.0 / tau), 0.0, 1.0)
-        smooth = g.op("Mul", [g.op("Mul", [t, t]), g.add(g.mul(t, -2.0), 3.0)])
-        ez.append(g.op("Mul", [smooth, g.mul(g.op("Mul", [fo, fg]), float(k))]))
-    return g.op("Max", [ink, g.op("Max", ez) if len(ez) > 1 else ez[0]])
+        ez.append(g.mul(g.op("Mul", [g.op("Mul", [t, t]), g.add(g.mul(t, -2.0), 3.0)]), float(k)))
+    e = g.op("Max", ez) if len(ez) > 1 else ez[0]
+    return g.op("Max", [ink, g.op("Mul", [e, fg])])
 
 
 def outline(g: Graph, image: str, m: Any, inputs: dict[str, str]) -> str:

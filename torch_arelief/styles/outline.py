@@ -44,7 +44,10 @@ gets no line along the frame).
        E_z(p) = max_o k(o) [m(p) > 0] [m(p+o) > 0] s(J(p, o)),   k(o) = clamp(rho + 1 - |o|, 0, 1)
 
    (the jump lies between the two pixels, ``|o| - 1/2`` from ``p``: ``k`` is the same
-   one-pixel footprint under the band).
+   one-pixel footprint under the band). The torch and ONNX code compute ``J`` as
+   ``exp(|ln z(p+o) - ln z(p)|) - 1`` (the same number) and, ``s`` being increasing, take one
+   smoothstep per distinct ``k`` of the max of the jumps: one subtraction per offset, not
+   a division; the GLSL loop computes it as written.
 
 4. The ink ``E = max(E_c, E_z)``, over the style's image ``I`` (composited, or
    straight-alpha RGBA ``(C, alpha)`` when the background is ``None``):
@@ -156,26 +159,33 @@ def outline_ink(mask: torch.Tensor, depth: torch.Tensor | None = None, width: fl
     """
     offsets = disc_offsets(width)
     rho = 0.5 * float(width)
-    far = mask.new_tensor(rho + 2.0)
-    d_in = d_out = None
-    for mo, dist, _ in _shifts(mask, offsets):
-        a = torch.where(mo > 0, dist + 0.5 - mo, far)
-        b = torch.where(mo < 1, dist - 0.5 + mo, far)
-        d_in = a if d_in is None else torch.minimum(d_in, a)
-        d_out = b if d_out is None else torch.minimum(d_out, b)
-    ink = (rho + 0.5 - torch.maximum(d_in, d_out)).clamp(0.0, 1.0)  # type: ignore[arg-type]
+    big = rho + 2.0
+    # D_in = min_o |o| + a(q) with a = 1/2 - m where m > 0, and D_out likewise with b = m - 1/2 where
+    # m < 1: a and b once per image, then one add and one min per offset (on both at once)
+    ab = torch.cat([torch.where(mask > 0, 0.5 - mask, mask.new_tensor(big)),
+                    torch.where(mask < 1, mask - 0.5, mask.new_tensor(big))], dim=1)
+    acc = None
+    for so, dist, _ in _shifts(ab, offsets):
+        t = so + dist
+        acc = t if acc is None else torch.minimum(acc, t)
+    d_edge = torch.maximum(acc[:, :1], acc[:, 1:]).clamp_max(big)  # type: ignore[index]
+    ink = (rho + 0.5 - d_edge).clamp(0.0, 1.0)
     if depth is None:
         return ink
+    # |z_q - z_p| / min(z_q, z_p) = exp(|ln z_q - ln z_p|) - 1, increasing in |ln z_q - ln z_p|, and the
+    # smoothstep is increasing: per weight k, max_o s(J) = s(max_o J), so one smoothstep per distinct k
     fg = (mask > 0).to(mask.dtype)
-    z = depth * fg
-    both = torch.cat([z, fg], dim=1)
-    ez = None
+    lz = torch.log(torch.where(fg > 0, depth, torch.ones_like(depth)).clamp_min(1e-12)) * fg
+    both = torch.cat([lz, fg], dim=1)
+    by_k: dict[float, torch.Tensor] = {}
     for so, _, k in _shifts(both, offsets):
-        zo, fo = so[:, :1], so[:, 1:]
-        jump = (zo - z).abs() / torch.minimum(zo, z).clamp_min(1e-12)
-        e = _smoothstep(depth_jump, 2.0 * depth_jump, jump) * (fo * fg * k)
+        j = (so[:, :1] - lz).abs() * so[:, 1:]
+        by_k[k] = j if k not in by_k else torch.maximum(by_k[k], j)
+    ez = None
+    for k, j in by_k.items():
+        e = _smoothstep(depth_jump, 2.0 * depth_jump, torch.expm1(j)) * k
         ez = e if ez is None else torch.maximum(ez, e)
-    return torch.maximum(ink, ez)  # type: ignore[arg-type]
+    return torch.maximum(ink, ez * fg)  # type: ignore[operator]
 
 
 def apply_ink(image: torch.Tensor, ink: torch.Tensor, colour: Sequence[float], rgba: bool) -> torch.Tensor:
