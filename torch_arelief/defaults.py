@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 __all__ = [
-    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
+    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "STUDIO_SAMPLES", "BACKGROUND",
     "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV",
     "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP", "SIDE_VIEW_RATIO", "PROGRESS_AFTER",
     "LINE_LEVELS", "LINE_WIDTH",
@@ -49,6 +49,10 @@ def default_pitch(builtin: bool) -> float:
 #: Sub-samples per pixel of the rasteriser: a square 4, 9, ..., 64 supersamples (4: 2x2, antialiased
 #: silhouettes and fractional coverage for the outline); 1 is no supersampling (``--samples 1``, faster).
 SAMPLES = 4
+#: Sub-samples per pixel of the studio's views: each orbit or zoom step rasterises a new view on the
+#: server, where 2x2 supersampling costs 4-7x the pass (benchmarks/look_results.json); the page is
+#: interactive, ``arelief render`` the antialiased picture.
+STUDIO_SAMPLES = 1
 #: Background grey level (white).
 BACKGROUND = 1.0
 #: Image size ``(H, W)`` of a render.

@@ -354,7 +354,7 @@ class ViewRenderer:
             if len(self._rasters) >= 4:  # a few sizes at most; each holds framebuffers
                 _, old = self._rasters.popitem()
                 old.release()
-            r = self._rasters[(h, w)] = GLRasterizer((h, w), context=self._ctx)
+            r = self._rasters[(h, w)] = GLRasterizer((h, w), samples=defaults.STUDIO_SAMPLES, context=self._ctx)
             self.gl_renderer = r.gl_renderer
         return r
 
