@@ -34,7 +34,9 @@ def grid_plane(n: int = 12, size: float = 2.0) -> Mesh:
 
 @pytest.fixture(scope="module")
 def rast():
-    r = GLRasterizer((64, 64))
+    # one sample per pixel: these tests pin exact per-pixel values (binary coverage, exact normals);
+    # the supersampled default (defaults.SAMPLES) has its own tests below
+    r = GLRasterizer((64, 64), samples=1)
     yield r
     r.release()
 
@@ -402,7 +404,19 @@ def test_samples_zero_is_an_error_not_off():
 
     with pytest.raises(ParameterError, match=r"expected 1 \(no supersampling\).*got 0 \(0 does not mean off"):
         GLRasterizer((8, 8), samples=0)
-    assert defaults.SAMPLES == 1
+    assert defaults.SAMPLES == 4  # 2x2 supersampling by default; 1 is off
+
+
+@pytest.mark.gl
+def test_the_default_rasterizer_gives_fractional_coverage_on_the_silhouette(unit_sphere):
+    with GLRasterizer((64, 64)) as r:  # defaults.SAMPLES
+        g = r(unit_sphere, Camera.fit(unit_sphere), curvature=principal_curvatures(unit_sphere))
+    m = g.mask[0, 0]
+    fg, bg = m >= 0.5, m < 0.5
+    edge = fg & torch.nn.functional.max_pool2d(bg[None, None].float(), 3, 1, 1)[0, 0].bool()
+    frac = (m > 0) & (m < 1)
+    assert int(frac.sum()) > 0.5 * int(edge.sum())  # the band is antialiased, not a stair step
+    assert set((m[frac] * 4).round().tolist()) <= {1.0, 2.0, 3.0}  # quarters of 2x2 samples
 
 
 def test_without_curvature_d_is_zero_and_the_rasterizer_never_computes_it(rast, unit_sphere, monkeypatch):
