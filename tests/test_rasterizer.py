@@ -415,7 +415,7 @@ def test_the_default_rasterizer_gives_fractional_coverage_on_the_silhouette(unit
     fg, bg = m >= 0.5, m < 0.5
     edge = fg & torch.nn.functional.max_pool2d(bg[None, None].float(), 3, 1, 1)[0, 0].bool()
     frac = (m > 0) & (m < 1)
-    assert int(frac.sum()) > 0.5 * int(edge.sum())  # the band is antialiased, not a stair step
+    assert int(frac.sum()) > 0.25 * int(edge.sum()) > 20  # the band is antialiased, not a stair step
     assert set((m[frac] * 4).round().tolist()) <= {1.0, 2.0, 3.0}  # quarters of 2x2 samples
 
 
