@@ -247,3 +247,26 @@ def test_light_bad_args():
         Light.from_angles(float("nan"), 0)
     with pytest.raises(DTypeError, match="dtype"):
         Light((0, 0, 1)).tensor(dtype=torch.int64)
+
+
+def test_side_yaw_turns_a_deep_mesh_to_show_its_side() -> None:
+    import numpy as np
+
+    from torch_arelief.errors import MeshError, ParameterError
+    from torch_arelief.render.camera import side_yaw
+
+    box = lambda x, y, z: np.array([[-x, -y, -z], [x, y, z]], dtype=float) / 2  # noqa: E731
+    assert side_yaw(box(2, 2, 3)) == 90.0   # long along Z: seen from +X
+    assert side_yaw(box(3, 2, 2)) == 0.0    # long along X: the front view shows its side already
+    assert side_yaw(box(2, 3, 2)) == 0.0    # long along the up axis: any horizontal view does
+    assert side_yaw(box(2, 2, 2.2)) == 0.0  # about as deep as wide (a bust): the front view stays
+    # Z-up: the view frame's depth is world -Y
+    assert side_yaw(box(2, 3, 2), up="z") == 90.0 and side_yaw(box(2, 3, 2)) == 0.0
+    # the camera then sees the long extent across the image
+    cam = Camera.fit(box(2, 2, 3), yaw=side_yaw(box(2, 2, 3)))
+    assert abs(cam.view_matrix()[:3, :3] @ np.array([0.0, 0.0, 1.0]))[0] > 0.99
+    for bad, err in ((np.zeros((0, 3)), MeshError), (np.full((2, 3), np.nan), MeshError), (np.zeros((3, 2)), MeshError)):
+        with pytest.raises(err, match="side_yaw"):
+            side_yaw(bad)
+    with pytest.raises(ParameterError, match="ratio"):
+        side_yaw(box(2, 2, 3), ratio=0)

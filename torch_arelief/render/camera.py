@@ -66,6 +66,16 @@ def up_rotation(up: str) -> np.ndarray:
     return np.array(_UP_ROTATIONS[key], dtype=np.float64)
 
 
+def _points(mesh: Any, what: str) -> np.ndarray:
+    """A mesh's (or a point array's) finite ``(V, 3)`` float64 vertices, or :class:`MeshError`."""
+    pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise MeshError(f"{what}: expected a mesh or (V, 3) points, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise MeshError(f"{what}: the mesh has non-finite vertex coordinates")
+    return pts
+
+
 def side_yaw(mesh: Any, up: str = "y", ratio: float = defaults.SIDE_VIEW_RATIO) -> float:
     """The yaw of :meth:`Camera.fit` whose view axis runs across the mesh's longest horizontal extent.
 
@@ -89,11 +99,7 @@ def side_yaw(mesh: Any, up: str = "y", ratio: float = defaults.SIDE_VIEW_RATIO) 
         >>> side_yaw(np.array([[0.0, 0.0, -1.5], [1.0, 1.0, 1.5], [-1.0, -1.0, 0.0]]))  # long along Z
         90.0
     """
-    pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-        raise MeshError(f"side_yaw: expected a mesh or (V, 3) points, got shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        raise MeshError("side_yaw: the mesh has non-finite vertex coordinates")
+    pts = _points(mesh, "side_yaw")
     ratio = check_positive(ratio, "ratio")
     view = pts @ up_rotation(up).T
     extent = view.max(axis=0) - view.min(axis=0)
@@ -298,11 +304,7 @@ class Camera:
             >>> Camera.fit(pts, up="z").up.round(6).tolist()
             [0.0, 0.0, 1.0]
         """
-        pts = np.asarray(getattr(mesh, "vertices", mesh), dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-            raise MeshError(f"Camera.fit: expected a mesh or (V, 3) points, got shape {pts.shape}")
-        if not np.all(np.isfinite(pts)):
-            raise MeshError("Camera.fit: the mesh has non-finite vertex coordinates")
+        pts = _points(mesh, "Camera.fit")
         yaw = _as_float(yaw, "yaw")
         pitch = _as_float(pitch, "pitch")
         margin = _as_float(margin, "margin")
