@@ -144,7 +144,8 @@ def test_studio_view_is_the_pipelines() -> None:
         view = renderer.executor.submit(renderer.compute, p).result(timeout=300)
     finally:
         renderer.close()
-    gb = rasterize(MESH, (SIZE, SIZE))
+    # the studio's interactive views keep one sample per pixel (defaults.STUDIO_SAMPLES); the view is the same
+    gb = rasterize(MESH, (SIZE, SIZE), samples=defaults.STUDIO_SAMPLES)
     assert view_camera(lib.load(lib.default), (SIZE, SIZE)).eye.tolist() == pytest.approx(
         view_camera(lib.load(lib.default), (SIZE, SIZE), pitch=defaults.PITCH_MESH).eye.tolist())
     torch.testing.assert_close(view.gbuffer.mask, gb.mask)

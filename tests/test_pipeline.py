@@ -71,7 +71,10 @@ def test_every_style_shades_the_sphere(style: str, scene: GBuffer) -> None:
     assert out.shape == (1, channels, S, S)
     assert torch.isfinite(out).all()
     fg = scene.mask[0, 0] > 0
-    bg_pixels = out[0][:, ~fg]
+    # the outline (the style's registry default) covers half its width beyond the silhouette
+    reach = 2 * int(module.outline / 2 + 1) + 1
+    near = torch.nn.functional.max_pool2d(fg[None, None].float(), reach, 1, reach // 2)[0, 0] > 0
+    bg_pixels = out[0][:, ~near]
     fg_pixels = out[0][:, fg]
     assert torch.all(bg_pixels == 1.0), "background pixels take the (white) background"
     assert fg_pixels.amax() - fg_pixels.amin() > 0.05, f"{style}: the foreground is constant"
@@ -81,10 +84,13 @@ def test_every_style_shades_the_sphere(style: str, scene: GBuffer) -> None:
 
 @pytest.mark.parametrize("style", SHADING_STYLES)
 def test_every_style_rgba_without_background(style: str, scene: GBuffer) -> None:
-    out = shade(style, scene, background=None)
+    out = shade(style, scene, background=None, outline=0)
     channels = 3 if style == "descriptor" else 1
     assert out.shape == (1, channels + 1, S, S)
     torch.testing.assert_close(out[:, -1:], scene.mask)
+    lined = shade(style, scene, background=None, outline=3)  # the outline is drawn over: alpha grows
+    assert lined.shape == out.shape and bool((lined[:, -1:] >= scene.mask - 1e-6).all())
+    assert float(lined[:, -1:].sum()) > float(scene.mask.sum())
 
 
 def test_lambert_follows_the_light(scene: GBuffer) -> None:

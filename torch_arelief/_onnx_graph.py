@@ -57,8 +57,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from . import defaults
 from .checks import MASS_EPS, NORM_EPS
 from .filters import gaussian_kernels1d
+from .styles.outline import disc_offsets
 
 __all__ = ["MIN_OPSET", "build_model", "Unsupported"]
 
@@ -775,8 +777,6 @@ def _edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) ->
 
 def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump: float) -> str:
     """The outline's ink ``E (B, 1, H, W)``: :func:`torch_arelief.styles.outline.outline_ink`, op for op."""
-    from .styles.outline import disc_offsets
-
     offsets = disc_offsets(width)
     rho = 0.5 * float(width)
     big = g.const(rho + 2.0)
@@ -814,8 +814,6 @@ def outline(g: Graph, image: str, m: Any, inputs: dict[str, str]) -> str:
     """The outline of ``m`` (its ``outline`` width, ``outline_colour``; the ``depth`` input where the
     graph has one) over ``image``: :meth:`StyleBase.draw_outline`, one piece for every builder
     (:func:`build_model` applies it after the style's own graph)."""
-    from . import defaults
-
     depth = inputs.get("depth")
     if depth is not None:
         bad = g.op("Or", [g.op("IsNaN", [depth]), g.op("IsInf", [depth])])

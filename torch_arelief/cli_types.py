@@ -11,6 +11,7 @@ from typing import Callable
 
 from . import defaults
 from .limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, MAX_OUTLINE_WIDTH
+from .styles.registry import STYLES  # the registry imports no torch
 
 __all__ = ["image_size", "floats", "background_type", "up_axis", "outline_type", "zoom_type", "LIGHT_HELP", "SAMPLES_HELP",
            "PITCH_HELP", "OUTLINE_HELP", "ZOOM_HELP", "YAW_HELP", "UP_AXES"]
@@ -21,8 +22,6 @@ LIGHT_HELP = f"{defaults.LIGHT_ANGLES[0]:.1f},{defaults.LIGHT_ANGLES[1]:.1f}: up
 SAMPLES_HELP = (f"anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling) "
                 f"(default: {defaults.SAMPLES})")
 def _outline_help() -> str:
-    from .styles.registry import STYLES  # the registry imports no torch
-
     on = [n for n, s in STYLES.items() if s.outline > 0]
     off = [n for n, s in STYLES.items() if s.outline <= 0]
     widths = sorted({f"{s.outline:g}" for s in STYLES.values() if s.outline > 0})

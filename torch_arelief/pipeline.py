@@ -83,7 +83,7 @@ def build_shader(style: str, **options: Any) -> nn.Module:
 
 
 def view_camera(
-    mesh: Any, size: tuple[int, int], yaw: float | None = 0.0, pitch: float | None = None,
+    mesh: Any, size: tuple[int, int], yaw: float | None = None, pitch: float | None = None,
     projection: str = "perspective", *, up: str = "y", builtin: bool = False, zoom: float = defaults.ZOOM,
 ) -> Any:
     """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``.

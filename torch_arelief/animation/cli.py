@@ -88,7 +88,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="out.mp4, out.gif, or a folder ending in '/' for PNG frames (resumes: existing frames are kept)")
     p.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
                    help=f"image size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
-    p.add_argument("--yaw", type=float, default=0.0, help="start yaw in degrees (default: 0)")
+    p.add_argument("--yaw", type=float, default=None,
+                   help="start yaw in degrees (default: the default view of 'arelief render': 0, or 90 for a mesh "
+                   "deeper than wide)")
     p.add_argument("--pitch", type=float, default=None, help=PITCH_HELP)
     p.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
     p.add_argument("--outline", type=outline_type, default=None, metavar="WIDTH|none", help=OUTLINE_HELP)

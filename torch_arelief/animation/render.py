@@ -22,7 +22,7 @@ from ..geometry.curvature import METHODS, principal_curvatures
 from ..geometry.mesh import Mesh
 from ..pipeline import SHADING_STYLES, build_shader
 from ..relief import DEFAULT_SIGMA, auto_scale
-from ..render.camera import Camera
+from ..render.camera import Camera, side_yaw
 from ..render.rasterizer import GLRasterizer
 from .sequence import MeshSequence
 
@@ -141,13 +141,14 @@ class Animator:
             self._rast = GLRasterizer(self.size, samples=self.samples)
         return self._rast
 
-    def default_camera(self, seq: MeshSequence, yaw: float = 0.0, pitch: float = DEFAULT_PITCH) -> Any:
-        """A camera fitted to the union of all frames (so nothing leaves the view)."""
+    def default_camera(self, seq: MeshSequence, yaw: float | None = None, pitch: float = DEFAULT_PITCH) -> Any:
+        """A camera fitted to the union of all frames (so nothing leaves the view); ``yaw=None`` is
+        the default view's, across the longest horizontal extent (``arelief render``'s)."""
 
         # Every frame's vertices (no faces needed for framing: the first frame's are reused).
         hull = Mesh(seq.frames.reshape(-1, 3), seq.faces, name="all frames")
         h, w = self.size
-        return Camera.fit(hull, yaw=yaw, pitch=pitch, aspect=w / h)
+        return Camera.fit(hull, yaw=side_yaw(hull) if yaw is None else yaw, pitch=pitch, aspect=w / h)
 
     def fit_scale(self, gbuffer: Any) -> float:
         """``L0`` for this animation from a G-buffer of its first frame (kept afterwards)."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import defaults
 from ..errors import ParameterError
-from ..render.camera import Camera, Light
+from ..render.camera import Camera, Light, side_yaw
 
 __all__ = ["ViewSpec", "ViewSampler", "load_camera_file", "parse_cameras"]
 
@@ -41,7 +41,9 @@ class ViewSpec:
     Attributes:
         light: ``(azimuth, elevation)`` in degrees (camera space, see
             :meth:`Light.from_angles`).
-        yaw, pitch: degrees, as :meth:`Camera.fit` (relative views).
+        yaw, pitch: degrees, as :meth:`Camera.fit` (relative views); ``yaw=None`` (a camera file's
+            view without one) is the default view's, across the mesh's longest horizontal
+            extent (:func:`~torch_arelief.render.camera.side_yaw`), as ``arelief render``.
         distance: factor on the distance at which :meth:`Camera.fit` frames
             the mesh's bounding sphere (1 frames it exactly, 2 is twice as far).
         fov_y: vertical field of view in degrees.
@@ -50,7 +52,7 @@ class ViewSpec:
     """
 
     light: tuple[float, float] = defaults.LIGHT_ANGLES
-    yaw: float = 0.0
+    yaw: float | None = None
     pitch: float = defaults.PITCH_MESH
     distance: float = 1.0
     fov_y: float = defaults.FOV
@@ -62,7 +64,8 @@ class ViewSpec:
         if self.absolute is not None:
             return Camera.look_at(**dict(self.absolute))
         h, w = size
-        cam = Camera.fit(mesh, yaw=self.yaw, pitch=self.pitch, fov_y=self.fov_y,
+        yaw = side_yaw(mesh) if self.yaw is None else self.yaw  # None: the default view, as 'arelief render'
+        cam = Camera.fit(mesh, yaw=yaw, pitch=self.pitch, fov_y=self.fov_y,
                          projection=projection, aspect=w / h)  # type: ignore[arg-type]
         if self.distance == 1.0:
             return cam
@@ -209,7 +212,8 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
             fov = _number(entry.get("fov_y", defaults.FOV), f"{where}.fov_y", positive=True)
             if not fov < 180:
                 raise ParameterError(f"{where}.fov_y: expected degrees in (0, 180), got {fov}")
-            specs.append(ViewSpec(light=light, yaw=_number(entry.get("yaw", 0.0), f"{where}.yaw"),
+            yaw = entry.get("yaw")
+            specs.append(ViewSpec(light=light, yaw=None if yaw is None else _number(yaw, f"{where}.yaw"),
                                   pitch=_number(entry.get("pitch", defaults.PITCH_MESH), f"{where}.pitch"),
                                   distance=_number(entry.get("distance", 1.0), f"{where}.distance", positive=True),
                                   fov_y=fov))

@@ -25,7 +25,7 @@ import threading
 import time
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
@@ -40,6 +40,7 @@ from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import view_camera
 from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
+from ..render.camera import side_yaw
 from ..render.context import create_context
 from ..render.rasterizer import GLRasterizer
 from ..styles.base import light_tensor
@@ -261,7 +262,7 @@ class ViewParams:
     mesh: str = BUILTIN
     width: int = 512
     height: int = 512
-    yaw: float = 0.0
+    yaw: float | None = None  # None: the default view (pipeline.view_camera: across the longest extent)
     pitch: float | None = None  # None: defaults.default_pitch (the built-in scene's or a mesh's)
     zoom: float = defaults.ZOOM
     sigma: float = defaults.SIGMA
@@ -300,7 +301,7 @@ class ViewParams:
             mesh=mesh,
             width=_int_field({"width": d.get("width", 512)}, "width", 8, MAX_VIEW_SIZE),
             height=_int_field({"height": d.get("height", 512)}, "height", 8, MAX_VIEW_SIZE),
-            yaw=_num(d, "yaw", 0.0, -1e6, 1e6),
+            yaw=None if d.get("yaw") is None else _num(d, "yaw", 0.0, -1e6, 1e6),
             pitch=None if d.get("pitch") is None else _num(d, "pitch", 0.0, -89.0, 89.0),
             zoom=_num(d, "zoom", defaults.ZOOM, 0.1, 20.0),
             sigma=_num(d, "sigma", defaults.SIGMA, 0.3, 32.0),
@@ -365,6 +366,8 @@ class ViewRenderer:
         t0 = time.perf_counter()
         mesh = self.library.load(p.mesh)
         t1 = time.perf_counter()
+        if p.yaw is None:  # the default view, resolved once so the page orbits from a number
+            p = replace(p, yaw=0.0 if p.mesh == BUILTIN else side_yaw(mesh))
         cam = view_camera(mesh, (p.height, p.width), p.yaw, p.pitch, builtin=p.mesh == BUILTIN)
         if p.zoom != 1.0:
             cam = cam.orbit(distance=cam.distance / p.zoom)
