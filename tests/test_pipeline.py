@@ -10,6 +10,7 @@ from torch import nn
 
 from torch_arelief import ARM, GBuffer
 from torch_arelief.errors import ARMError, ParameterError
+from torch_arelief.styles import STYLES
 from torch_arelief.pipeline import (
     DEFAULT_ARMS,
     SHADING_STYLES,
@@ -96,8 +97,8 @@ def test_every_style_rgba_without_background(style: str, scene: GBuffer) -> None
 def test_lambert_follows_the_light(scene: GBuffer) -> None:
     from torch_arelief import Light
 
-    left = shade("lambert", scene, light=Light.from_angles(-90.0, 0.0))
-    right = shade("lambert", scene, light=Light.from_angles(90.0, 0.0))
+    left = shade("lambert", scene, light=Light.from_angles(-90.0, 0.0), outline=0)
+    right = shade("lambert", scene, light=Light.from_angles(90.0, 0.0), outline=0)
     # Light from one side brightens that half of the sphere: left and right swap under mirroring.
     cols = scene.mask[0, 0].sum(0) > 0
     l_half = left[0, 0, :, : S // 2][:, cols[: S // 2]]
@@ -114,11 +115,11 @@ def test_parameters_reach_the_module(scene: GBuffer) -> None:
     assert not torch.equal(shade("cel", scene, scale=2.0), shade("cel", scene))
     torch.testing.assert_close(
         shade("counter", scene, temperature=0.1, scale=0.2),
-        CounterShading(temperature=0.1, scale=0.2)(scene),
+        CounterShading(temperature=0.1, scale=0.2, outline=STYLES["counter"].outline)(scene),
     )
     torch.testing.assert_close(
         shade("exaggerated", scene, contrast=5.0),
-        ExaggeratedShading(num_scales=NUM_SCALES, contrast=5.0)(scene),
+        ExaggeratedShading(num_scales=NUM_SCALES, contrast=5.0, outline=STYLES["exaggerated"].outline)(scene),
     )
 
 
@@ -127,7 +128,7 @@ def test_descriptor_is_cel_through_the_colour_code(scene: GBuffer) -> None:
 
     assert DEFAULT_ARMS["descriptor"] == "colorcode"
     torch.testing.assert_close(
-        shade("descriptor", scene), CelShading(arm=ARM.preset("colorcode"))(scene)
+        shade("descriptor", scene), CelShading(arm=ARM.preset("colorcode"), outline=STYLES["descriptor"].outline)(scene)
     )
     # A cap is yellow in the colour code: red and green above blue wherever the sphere is curved.
     out = shade("descriptor", scene)[0]
@@ -237,7 +238,7 @@ def test_rasterize_builtin_scene() -> None:
     assert gb.normal.shape == (1, 3, 48, 64) and gb.mask.shape == (1, 1, 48, 64)
     cover = gb.mask.mean().item()
     assert 0.05 < cover < 1.0
-    fg = gb.mask[0, 0] > 0.5
+    fg = gb.mask[0, 0] > 0
     norms = gb.normal[0].norm(dim=0)
     torch.testing.assert_close(norms[fg], torch.ones(int(fg.sum())), atol=1e-3, rtol=0)
     assert torch.all(gb.normal[0][:, ~fg] == 0)
@@ -275,9 +276,9 @@ def test_one_rasterize_the_pipeline_takes_the_renderers_arguments() -> None:
         if p.default is not inspect.Parameter.empty:
             assert pipe[p.name].default == p.default, p.name
     extra = list(pipe.values())[len(ren):]
-    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales"]
+    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales", "zoom", "progress", "name"]
     assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in extra)
-    assert pipe["samples"].default == defaults.SAMPLES == 1
+    assert pipe["samples"].default == defaults.SAMPLES == 4
     assert pipe["size"].default == defaults.SIZE
     # the renderer's constructor and call take the same names
     call = set(inspect.signature(R.GLRasterizer.__call__).parameters) - {"self"}
