@@ -14,6 +14,7 @@ the default supersampling), it measures:
   least 1/4 (the issue's measure; it asks >= 95 % for every style);
 - ``fractional``: the share of silhouette-band pixels with fractional coverage
   (antialiasing: 0 without supersampling);
+(and a sphere with a regular pattern of bumps and dimples)
 - for ``lines``: ``interior_lines``, the share of the interior (foreground pixels
   farther than 4 pixels from the background) covered by line ink >= 1/2 (2-40 %).
 """
@@ -129,7 +130,18 @@ def head_with_ear() -> Mesh:
     return Mesh(np.asarray(both.vertices), np.asarray(both.faces), name="head_with_ear")
 
 
-MESHES = {"capsule": capsule, "knot": torus_knot, "scan": noisy_sphere, "cad": superquadric, "head": head_with_ear}
+def bumpy_sphere(n: int = 5, amp: float = 0.08) -> Mesh:
+    """A sphere with a regular pattern of bumps and dimples (features, not noise): r = 1 + a sin(n u) sin(n v)."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=5)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    u, w = np.arctan2(v[:, 1], v[:, 0]), np.arccos(np.clip(v[:, 2], -1, 1))
+    return Mesh(v * (1.0 + amp * np.sin(n * u) * np.sin(n * w))[:, None], np.asarray(m.faces), name="bumpy_sphere")
+
+
+MESHES = {"capsule": capsule, "knot": torus_knot, "scan": noisy_sphere, "cad": superquadric, "head": head_with_ear,
+          "bumps": bumpy_sphere}
 
 
 def procedural_meshes(names: Sequence[str] | None = None) -> dict[str, Mesh]:

@@ -191,8 +191,9 @@ def test_render_frames_equals_per_frame_meshes_and_restores_the_mesh(animator) -
     assert g.normal.shape == (2, 3, 96, 96)
     for t in range(2):
         one = rast(Mesh(seq.frames[t], f), cam, curvature=k[t])
-        torch.testing.assert_close(g.normal[t], one.normal[0], atol=1e-5, rtol=0)
-        torch.testing.assert_close(g.convexity[t], one.convexity[0], atol=1e-5, rtol=0)
+        # 2x2 supersampling (the default) renormalises averaged normals: float32 rounding up to ~1e-5
+        torch.testing.assert_close(g.normal[t], one.normal[0], atol=3e-5, rtol=0)
+        torch.testing.assert_close(g.convexity[t], one.convexity[0], atol=3e-5, rtol=0)
     # the carrier mesh renders as itself again (its vertex buffer is restored)
     again = rast(seq.base, cam, curvature=k[0])
     ref = rast(Mesh(seq.frames[0], f), cam, curvature=k[0])

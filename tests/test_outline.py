@@ -191,3 +191,51 @@ def test_gradcheck() -> None:
     img = torch.rand(1, 1, 4, 6, dtype=torch.float64, requires_grad=True)
     # generic points: no ties in the max, no pixel on a kink of the clamps or the smoothstep
     assert torch.autograd.gradcheck(lambda i, mm, zz: outline(i, mm, zz, width=2.3), (img, m, z), atol=1e-6)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("width", [1.0, 2.0, 3.5])
+@pytest.mark.parametrize("use_depth", [False, True])
+def test_glsl_outline_equals_torch(width: float, use_depth: bool) -> None:
+    """styles/glsl/outline.glsl (the function the studio page calls), compiled as GLSL 3.30 on the
+    headless GL context, against the torch formula."""
+    import numpy as np
+
+    from torch_arelief.render.context import create_context
+    from torch_arelief.styles.registry import GLSL_DIR
+
+    h, w = 37, 45
+    yy, xx = np.mgrid[0:h, 0:w]
+    m = np.clip(12.5 - np.hypot(yy - 18.3, xx - 21.7), 0, 1).astype(np.float32)  # a disc, antialiased
+    z = np.where(m > 0, 3.0 - 0.5 * (xx > 22), 0).astype(np.float32)  # and a depth step inside it
+    src = "#version 330\nprecision highp float;\n" + (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8") + """
+uniform sampler2D cov; uniform sampler2D dep; uniform float width; uniform int useDepth;
+out vec4 o;
+void main() {
+    ivec2 px = ivec2(int(gl_FragCoord.x), textureSize(cov, 0).y - 1 - int(gl_FragCoord.y));
+    o = vec4(outlineInk(cov, vec4(1, 0, 0, 0), dep, vec4(1, 0, 0, 0), useDepth != 0, px, width, 0.02));
+}"""
+    ctx = create_context()
+    try:
+        import moderngl
+
+        prog = ctx.program(vertex_shader="#version 330\nin vec2 p; void main() { gl_Position = vec4(p, 0, 1); }",
+                           fragment_shader=src)
+        vao = ctx.vertex_array(prog, [(ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], "f4").tobytes()), "2f", "p")])
+        texs = []
+        for unit, a in enumerate((m, z)):  # texel row y = array row y = image row y (row 0 = top)
+            t = ctx.texture((w, h), 1, a.tobytes(), dtype="f4")
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            t.use(unit)
+            texs.append(t)
+        prog["cov"], prog["dep"], prog["width"], prog["useDepth"] = 0, 1, width, int(use_depth)
+        fbo = ctx.framebuffer([ctx.renderbuffer((w, h), 4, dtype="f4")])
+        fbo.use()
+        vao.render()
+        got = np.frombuffer(fbo.read(components=4, dtype="f4"), "f4").reshape(h, w, 4)[::-1, :, 0]
+    finally:
+        ctx.release()
+    ref = outline_ink(torch.from_numpy(m)[None, None], torch.from_numpy(z)[None, None] if use_depth else None,
+                      width)[0, 0].numpy()
+    assert ref.sum() > 10 * width
+    np.testing.assert_allclose(got, ref, atol=1e-5)
