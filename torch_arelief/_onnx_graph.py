@@ -746,7 +746,7 @@ def curvedness_module(g: Graph, m: Any, inputs: dict[str, str], light: str | Non
 
 
 # ----------------------------------------------------------------- outline
-def _edge_pad(g: Graph, x: str, r: int) -> str:
+def edge_pad(g: Graph, x: str, r: int) -> str:
     """``x`` grown by ``r`` pixels on each side, clamp-to-edge (``F.pad(mode="replicate")``), as two
     ``Concat`` nodes of edge slices (measured in the profile: onnxruntime's ``Pad`` is slow)."""
     big = np.iinfo(np.int64).max
@@ -759,12 +759,12 @@ def _edge_pad(g: Graph, x: str, r: int) -> str:
     return x
 
 
-def _edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) -> list[str]:
+def edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) -> list[str]:
     """``x(p + o)`` per offset with clamp-to-edge borders: one padded copy, one ``Slice`` each."""
     r = max(max(abs(dy), abs(dx)) for dy, dx, _ in offsets)
     if r == 0:
         return [x for _ in offsets]
-    xp = _edge_pad(g, x, r)
+    xp = edge_pad(g, x, r)
     big = np.iinfo(np.int64).max
     outs = []
     for dy, dx, _ in offsets:
@@ -785,7 +785,7 @@ def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump
     ab = g.op("Concat", [g.op("Where", [g.op("Greater", [mask, zero]), g.sub_(0.5, mask), big]),
                          g.op("Where", [g.op("Less", [mask, one]), g.add(mask, -0.5), big])], axis=1)
     terms = [g.add(so, math.hypot(dy, dx)) if (dy, dx) != (0, 0) else so
-             for so, (dy, dx, _) in zip(_edge_shifts(g, ab, offsets), offsets)]
+             for so, (dy, dx, _) in zip(edge_shifts(g, ab, offsets), offsets)]
     acc = g.op("Min", terms) if len(terms) > 1 else terms[0]
     a_in, a_out = g.split(acc, [1, 1], axis=1)
     ink = g.clip(g.sub_(rho + 0.5, g.op("Min", [g.op("Max", [a_in, a_out]), big])), 0.0, 1.0)
@@ -796,7 +796,7 @@ def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump
     lz = g.op("Mul", [g.op("Log", [g.clip(safe, 1e-12, None)]), fg])
     both = g.op("Concat", [lz, fg], axis=1)
     by_k: dict[float, list[str]] = {}
-    for so, (_, _, k) in zip(_edge_shifts(g, both, offsets), offsets):
+    for so, (_, _, k) in zip(edge_shifts(g, both, offsets), offsets):
         zo, fo = g.split(so, [1, 1], axis=1)
         by_k.setdefault(k, []).append(g.op("Mul", [g.op("Abs", [g.op("Sub", [zo, lz])]), fo]))
     tau = float(depth_jump)

@@ -228,8 +228,8 @@ def lines_onnx(g: og.Graph, m: LineShading, inputs: dict[str, str], light: str |
     r = g.op("Mul", [r, fg])
     # the four neighbours, clamp-to-edge (as F.pad(mode="replicate"))
     offs = [(0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0)]
-    rs = og._edge_shifts(g, r, offs)
-    fs = og._edge_shifts(g, fg, offs)
+    rs = og.edge_shifts(g, r, offs)
+    fs = og.edge_shifts(g, fg, offs)
 
     def axis(i: int, j: int) -> str:
         fa, fb = fs[i], fs[j]
