@@ -48,7 +48,8 @@ ABOUT: dict[str, tuple[str, str]] = {
         "The restated image-D criterion on the shared meshes",
         "python -m benchmarks.bench_image --restated",
     ),
-    "look_results.json": ("The look: supersampling, outline, lines", "python -m benchmarks.bench_look"),
+    "look_results.json": ("The look: seams, speckle, low-poly (issue #25)", "python -m benchmarks.bench_look"),
+    "look_cost_results.json": ("The look: supersampling, outline, lines", "python -m benchmarks.bench_look_cost"),
 }
 #: Flattened values shown per file, at most (the JSON holds the rest).
 MAX_VALUES = 60

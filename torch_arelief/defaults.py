@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 
 __all__ = [
-    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "BACKGROUND",
+    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "STUDIO_SAMPLES", "BACKGROUND",
     "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV", "FAR_DEPTH", "COVERAGE_TOLERANCE",
+    "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP", "SIDE_VIEW_RATIO", "PROGRESS_AFTER",
+    "LINE_LEVELS", "LINE_WIDTH",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in
@@ -44,8 +46,13 @@ def default_pitch(builtin: bool) -> float:
     return PITCH_BUILTIN if builtin else PITCH_MESH
 
 
-#: Sub-samples per pixel of the rasteriser: 1 is no supersampling; a square 4, 9, ..., 64 supersamples.
-SAMPLES = 1
+#: Sub-samples per pixel of the rasteriser: a square 4, 9, ..., 64 supersamples (4: 2x2, antialiased
+#: silhouettes and fractional coverage for the outline); 1 is no supersampling (``--samples 1``, faster).
+SAMPLES = 4
+#: Sub-samples per pixel of the studio's views: each orbit or zoom step rasterises a new view on the
+#: server, where 2x2 supersampling costs 4-7x the pass (benchmarks/look_cost_results.json); the page is
+#: interactive, ``arelief render`` the antialiased picture.
+STUDIO_SAMPLES = 1
 #: Background grey level (white).
 BACKGROUND = 1.0
 #: Image size ``(H, W)`` of a render.
@@ -69,3 +76,24 @@ FAR_DEPTH = 1e9
 #: normal may be as short as ``(1 - COVERAGE_TOLERANCE) * coverage`` (a filtered, coverage-weighted pass, as Cycles writes it at
 #: antialiased edges and where normals vary within a pixel) and is renormalised; shorter ones are refused.
 COVERAGE_TOLERANCE = 0.5
+
+#: The outline's width in pixels where a style draws one (each style's registry entry says whether
+#: it does: ``outline`` there; ``--outline WIDTH|none``).
+OUTLINE_WIDTH = 2.0
+#: The outline's colour (a grey level, black).
+OUTLINE_COLOUR = 0.0
+#: The relative depth jump ``|dz| / z`` where an interior outline starts (full at twice it).
+OUTLINE_DEPTH_JUMP = 0.02
+
+#: The default view turns to look across a mesh (yaw 90) when its depth (the view frame's Z extent)
+#: exceeds this many times its width (X): an elongated mesh is seen from its side.
+SIDE_VIEW_RATIO = 1.2
+#: A command-line step (loading, curvature, rasterising, shading) that runs longer than this many
+#: seconds prints a progress line on a terminal's stderr.
+PROGRESS_AFTER = 1.0
+
+#: The ``lines`` style's iso-levels of the relief value ``r``: with its convexity ARM (convex 0,
+#: planes and saddles 1/2, concave 1), the borders of ridges (1/4) and of valleys (3/4).
+LINE_LEVELS: tuple[float, ...] = (0.25, 0.75)
+#: The ``lines`` style's interior line width in pixels.
+LINE_WIDTH = 1.5

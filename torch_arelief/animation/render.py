@@ -22,7 +22,7 @@ from ..geometry.curvature import METHODS, principal_curvatures
 from ..geometry.mesh import Mesh
 from ..pipeline import SHADING_STYLES, build_shader
 from ..relief import DEFAULT_SIGMA, auto_scale
-from ..render.camera import Camera
+from ..render.camera import Camera, side_yaw
 from ..render.rasterizer import GLRasterizer
 from .sequence import MeshSequence
 
@@ -62,11 +62,12 @@ class Animator:
         style: one of :data:`torch_arelief.pipeline.SHADING_STYLES`
             (``exaggerated`` uses image-space smoothed normals here).
         size: ``(H, W)``.
-        arm, sigma, light, background, toon, contrast, num_scales, temperature: as
-            :func:`torch_arelief.pipeline.build_shader`.
+        arm, sigma, light, background, toon, contrast, num_scales, temperature, outline: as
+            :func:`torch_arelief.pipeline.build_shader` (``outline=None``: the style's registry default; 0: none).
         scale: the curvedness scale ``L0``; default: fitted on the first frame
             rendered (:func:`torch_arelief.relief.auto_scale`) and kept.
-        samples: supersampling sub-samples per pixel: 1 (the default) none, a square 4, 9, ..., 64.
+        samples: supersampling sub-samples per pixel: 1 none, a square 4, 9, ..., 64
+            (default :data:`torch_arelief.defaults.SAMPLES`, 4: 2x2).
         rings, smoothing: the curvature operator's (``CurvatureOperator``).
         static_method: the curvature estimator of a rigid shot (computed once):
             ``"libigl"`` (default, the look of ``arelief render``) or ``"quadric"``
@@ -95,6 +96,7 @@ class Animator:
         contrast: float | None = None,
         num_scales: int | None = None,
         temperature: float | None = None,
+        outline: float | None = None,
         samples: int = defaults.SAMPLES,
         rings: int | None = None,
         smoothing: int | None = None,
@@ -109,7 +111,8 @@ class Animator:
         self.style = style
         self.size = (size, size) if isinstance(size, int) else tuple(size)
         self.shader_kwargs = dict(arm=arm, sigma=sigma, light=light, background=background, toon=toon,
-                                  contrast=contrast, num_scales=num_scales, temperature=temperature)
+                                  contrast=contrast, num_scales=num_scales, temperature=temperature,
+                                  outline=outline)
         self.scale = None if scale is None else check_positive(scale, "scale")
         check_samples(samples)
         self.samples = samples
@@ -137,13 +140,14 @@ class Animator:
             self._rast = GLRasterizer(self.size, samples=self.samples)
         return self._rast
 
-    def default_camera(self, seq: MeshSequence, yaw: float = 0.0, pitch: float = DEFAULT_PITCH) -> Any:
-        """A camera fitted to the union of all frames (so nothing leaves the view)."""
+    def default_camera(self, seq: MeshSequence, yaw: float | None = None, pitch: float = DEFAULT_PITCH) -> Any:
+        """A camera fitted to the union of all frames (so nothing leaves the view); ``yaw=None`` is
+        the default view's, across the longest horizontal extent (``arelief render``'s)."""
 
         # Every frame's vertices (no faces needed for framing: the first frame's are reused).
         hull = Mesh(seq.frames.reshape(-1, 3), seq.faces, name="all frames")
         h, w = self.size
-        return Camera.fit(hull, yaw=yaw, pitch=pitch, aspect=w / h)
+        return Camera.fit(hull, yaw=side_yaw(hull) if yaw is None else yaw, pitch=pitch, aspect=w / h)
 
     def fit_scale(self, gbuffer: Any) -> float:
         """``L0`` for this animation from a G-buffer of its first frame (kept afterwards)."""
