@@ -241,10 +241,13 @@ def _render(mesh, size, denoise=True):
 
 
 def _shade(style, gb, scale):
+    """The style's shading at its defaults without the outline's ink: speckle and hard steps measure
+    the tones (noise, seams), and the outline (styles.outline, on by default for several styles) is a
+    drawn line whose band would count as steps and, on a noisy rim, as specks of its own."""
     from torch_arelief import pipeline
 
     with torch.no_grad():
-        return pipeline.build_shader(style, scale=scale)(gb)
+        return pipeline.build_shader(style, scale=scale, outline=0)(gb)
 
 
 @pytest.mark.gl

@@ -10,6 +10,7 @@ from ..checks import require
 from ..cli_types import image_size
 from ..styles.registry import STYLES
 from . import server as studio_server
+from .export import export_studio
 from .server import StudioState, is_loopback
 
 __all__ = ["add_parser", "run"]
@@ -48,8 +49,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     if args.export is not None:
-        from .export import export_studio
-
         out = export_studio(args.export, args.mesh, arm=args.arm, style=args.style, size=args.size)
         print(out, flush=True)
         return 0

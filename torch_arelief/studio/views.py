@@ -33,12 +33,14 @@ import numpy as np
 import torch
 
 from .. import defaults
+from ..arm import PRESETS
+from ..checks import MIN_SCALE
 from ..errors import AReliefError, ParameterError, RequestError
 from ..geometry.denoise import denoised_mesh
 from ..geometry.mesh import load_mesh, renderable
 from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
-from ..pipeline import view_camera
+from ..pipeline import DEFAULT_ARMS, view_camera
 from ..relief import DEFAULT_SCALE, apparent_relief, auto_scale
 from ..render.camera import side_yaw
 from ..render.context import create_context
@@ -50,7 +52,8 @@ from ..styles.exaggerated import (
     exaggerated_terms,
     scale_weights,
 )
-from ..styles.registry import STYLES
+from ..styles.registry import GLSL_DIR, STYLES
+from ..styles.xtoon import TOON_PRESETS
 
 __all__ = [
     "RequestError",
@@ -460,7 +463,7 @@ def style_info() -> dict[str, dict[str, Any]]:
             "lam": float(getattr(module, "lam", DEFAULT_LAMBDA)),
             "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
             # the registry's default outline width (0: none) where the registry has outlines
-            "outline": float(getattr(spec, "outline", 0.0) or 0.0),
+            "outline": float(spec.outline or 0.0),
             "neighbours": spec.neighbours,
         }
     return info
@@ -468,8 +471,6 @@ def style_info() -> dict[str, dict[str, Any]]:
 
 def view_defaults() -> dict[str, Any]:
     """The page's starting view parameters (:mod:`torch_arelief.defaults`): one set for every entry point."""
-    from ..checks import MIN_SCALE
-
     return {"light": list(defaults.LIGHT), "pitch_builtin": defaults.PITCH_BUILTIN, "pitch_mesh": defaults.PITCH_MESH,
             "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND,
             "fov": defaults.FOV, "truncate": defaults.TRUNCATE, "scale": defaults.SCALE, "min_scale": MIN_SCALE}
@@ -479,10 +480,6 @@ def page_config(meshes: list[str], mesh: str, style: str, size: tuple[int, int],
                 *, exported: bool = False) -> dict[str, Any]:
     """What ``/api/config`` answers (and an exported page's ``data/config.json``): styles, presets,
     meshes, each style's shader and defaults from the registry, and the limits."""
-    from ..arm import PRESETS
-    from ..pipeline import DEFAULT_ARMS
-    from ..styles.xtoon import TOON_PRESETS
-
     h, w = size
     return {
         "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
@@ -493,17 +490,11 @@ def page_config(meshes: list[str], mesh: str, style: str, size: tuple[int, int],
     }
 
 
-def outline_info() -> dict[str, Any] | None:
-    """The outline's studio shader (``styles/glsl/outline.glsl``) and defaults, or ``None`` where
-    the library has no outline: the page draws it as the last step of a style whose registry
-    entry has an outline width."""
-    from ..styles.registry import GLSL_DIR
-
-    path = GLSL_DIR / "outline.glsl"
-    if not path.is_file():
-        return None
-    return {"glsl": path.read_text(encoding="utf-8"), "colour": getattr(defaults, "OUTLINE_COLOUR", 0.0),
-            "depth_jump": getattr(defaults, "OUTLINE_DEPTH_JUMP", 0.02)}
+def outline_info() -> dict[str, Any]:
+    """The outline's studio shader (``styles/glsl/outline.glsl``) and defaults: the page draws it as
+    the last step of a style whose registry entry has an outline width."""
+    return {"glsl": (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8"), "colour": defaults.OUTLINE_COLOUR,
+            "depth_jump": defaults.OUTLINE_DEPTH_JUMP}
 
 
 def pack_view(view: View) -> bytes:
@@ -540,10 +531,7 @@ def mesh_bounds(mesh: Any) -> tuple[list[float], float]:
 def _default_yaw(mesh: Any, name: str) -> float:
     """The yaw of the first view, as ``arelief render``'s: across the mesh's longest horizontal extent
     where the library chooses one (``render.camera.side_yaw``), 0 for the built-in scene."""
-    from ..render import camera
-
-    side = getattr(camera, "side_yaw", None)
-    return 0.0 if name == BUILTIN or side is None else float(side(mesh, "y"))
+    return 0.0 if name == BUILTIN else float(side_yaw(mesh, "y"))
 
 
 def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> bytes:
