@@ -191,7 +191,7 @@ def _specks(image: Any, mask: Any, edges: Sequence[float], max_area: int,
                 small = (area < max_area) & ~rim
                 small[0] = False
                 for i in np.flatnonzero(small):
-                    if not _island(lab, i, tones[b], full[b], st):
+                    if not _island(lab, int(i), tones[b], full[b], st):
                         small[i] = False
                 count += int(small.sum())
                 where |= small[lab]

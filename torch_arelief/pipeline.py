@@ -107,6 +107,7 @@ def view_camera(
     if zoom == 1.0:
         return cam
     if cam.projection == "orthographic":
+        assert cam.ortho_height is not None  # Camera.fit sets it for an orthographic camera
         return dataclasses.replace(cam, ortho_height=cam.ortho_height / zoom)
     return cam.orbit(distance=cam.distance / zoom)
 

@@ -420,7 +420,7 @@ def read_camera(path: str | Path) -> dict[str, Any]:
         raise ParameterError(f"{p}: eye and target: expected two different points, got {eye.tolist()} twice")
     f = fwd / np.linalg.norm(fwd)
     side = np.cross(f, up)
-    if np.linalg.norm(side) < 1e-9 * max(np.linalg.norm(up), 1e-300) or not math.isfinite(float(np.linalg.norm(side))):
+    if np.linalg.norm(side) < 1e-9 * max(float(np.linalg.norm(up)), 1e-300) or not math.isfinite(float(np.linalg.norm(side))):
         raise ParameterError(f"{p}: up: expected a direction not parallel to target - eye, got {up.tolist()}")
     s_ = side / np.linalg.norm(side)
     u = np.cross(s_, f)

@@ -77,6 +77,7 @@ def _load(value: Any, name: str, kind: str = "normal", pass_name: str | None = N
         if Path(value).suffix.lower() == ".exr":
             passes = read_passes(value)
             a = find_pass(passes, kind, pass_name, path=value, hint=hint)
+            assert a is not None  # required (the default): find_pass raises when the pass is missing
             for other in ("depth", "alpha"):
                 if other != kind:
                     given = (side_names or {}).get(other)

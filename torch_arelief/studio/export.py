@@ -70,6 +70,7 @@ def export_studio(
     name = library.default
     mesh_obj = library.load(name)
     start_arm = load_arm(arm, DEFAULT_ARMS.get(style, "convexity"))
+    assert start_arm is not None  # a default is given
     out.mkdir(parents=True, exist_ok=True)
     # the page and its modules, shaders and style sheet, as the server sends them
     shutil.copytree(STATIC_DIR, out / "static", dirs_exist_ok=True, ignore=shutil.ignore_patterns("index.html"))

@@ -85,8 +85,8 @@ def _grad_norm(r: torch.Tensor, fg: torch.Tensor) -> torch.Tensor:
     c = rr[..., 1:-1, 1:-1]
 
     def axis(fwd: tuple[slice, slice], back: tuple[slice, slice]) -> torch.Tensor:
-        fa, fb = ff[(..., *fwd)], ff[(..., *back)]
-        diff = fa * (rr[(..., *fwd)] - c) + fb * (c - rr[(..., *back)])
+        fa, fb = ff[(Ellipsis,) + fwd], ff[(Ellipsis,) + back]
+        diff = fa * (rr[(Ellipsis,) + fwd] - c) + fb * (c - rr[(Ellipsis,) + back])
         return diff / (fa + fb).clamp_min(1.0)
 
     gx = axis((slice(1, -1), slice(2, None)), (slice(1, -1), slice(0, -2)))
