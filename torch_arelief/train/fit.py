@@ -185,7 +185,13 @@ def _shade_fn(style: Any, *, background: Any, temperature: float,
     spec = _fit_spec(style)
     options = {"background": background, "temperature": temperature, "toon": toon, **spec.per_pixel}
     module = spec.build(**{k: v for k, v in options.items() if k in spec.keywords()})
-    return lambda v, r: module.shade_relief(module.check_fields({"normal": v.g.normal, "mask": v.mask}), r, v.light)
+
+    def shade(v: _View, r: torch.Tensor) -> torch.Tensor:
+        fields = module.check_fields({"normal": v.g.normal, "mask": v.mask})
+        # the style's outline (its registry default) is drawn over the pictures it fits, as rendered
+        return module.draw_outline(module.shade_relief(fields, r, v.light), {**fields, "depth": v.g.depth})
+
+    return shade
 
 
 def _fit_spec(style: Any) -> StyleSpec:
