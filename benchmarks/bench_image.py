@@ -433,7 +433,7 @@ def _views(root: Path, size: int, meshes: tuple[str, ...]) -> Iterator[tuple[str
     from torch_arelief.pipeline import view_camera
     from torch_arelief.render.rasterizer import GLRasterizer
 
-    with GLRasterizer((size, size)) as gl:
+    with GLRasterizer((size, size), samples=1) as gl:  # one sample: the measured numbers predate the 2x2 default
         def rast(mesh: Any, cam: Any, **kw: Any) -> Any:  # the mesh's own D unless told otherwise
             kw.setdefault("curvature", principal_curvatures(mesh))
             return gl(mesh, cam, **kw)
