@@ -21,6 +21,7 @@ baseline >= 10x at 256^2 with 4 views and 3 styles; Ray / local time <= 1.3x.
 
 Run: ``python benchmarks/bench_batch.py [--quick] [--out FILE]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -72,19 +73,30 @@ def _batch(inputs: list[Path], size: int, views: int, workers: int, ray: bool, c
     try:
         cfg = BatchConfig(styles=STYLES, size=(size, size), views=views, seed=0, cache_dir=str(cache))
         t0 = time.perf_counter()
-        s = run_batch(inputs, out, cfg, workers=workers, ray=ray, progress="none",
-                      on_result=lambda r: stamps.append((time.perf_counter(), len(r.get("items", [])))))
+        s = run_batch(
+            inputs,
+            out,
+            cfg,
+            workers=workers,
+            ray=ray,
+            progress="none",
+            on_result=lambda r: stamps.append((time.perf_counter(), len(r.get("items", [])))),
+        )
         wall = time.perf_counter() - t0
     finally:
         shutil.rmtree(out, ignore_errors=True)
     if s.failed:
-        raise RuntimeError(f"benchmark batch failed on {[f['mesh']['path'] for f in s.failed]}: "
-                           f"{s.failed[0]['error']}")
+        raise RuntimeError(f"benchmark batch failed on {[f['mesh']['path'] for f in s.failed]}: {s.failed[0]['error']}")
     steady = None
     if len(stamps) > 1 and stamps[-1][0] > stamps[0][0]:
         steady = sum(n for _, n in stamps[1:]) / (stamps[-1][0] - stamps[0][0])
-    return {"seconds": wall, "items": s.rendered_items, "items_per_s": s.rendered_items / wall,
-            "steady_items_per_s": steady, "first_result_s": stamps[0][0] - t0 if stamps else None}
+    return {
+        "seconds": wall,
+        "items": s.rendered_items,
+        "items_per_s": s.rendered_items / wall,
+        "steady_items_per_s": steady,
+        "first_result_s": stamps[0][0] - t0 if stamps else None,
+    }
 
 
 def _baseline(inputs: list[Path], size: int, n: int) -> dict[str, Any]:
@@ -94,8 +106,23 @@ def _baseline(inputs: list[Path], size: int, n: int) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(n):
             mesh, style = inputs[i % len(inputs)], STYLES[i % len(STYLES)]
-            cmd = [sys.executable, "-m", "torch_arelief.cli", "render", str(mesh), "--style", style,
-                   "--size", str(size), "--yaw", str(37 * i), "--pitch", "20", "-o", f"{tmp}/{i}.png"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "torch_arelief.cli",
+                "render",
+                str(mesh),
+                "--style",
+                style,
+                "--size",
+                str(size),
+                "--yaw",
+                str(37 * i),
+                "--pitch",
+                "20",
+                "-o",
+                f"{tmp}/{i}.png",
+            ]
             t0 = time.perf_counter()
             subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             times.append(time.perf_counter() - t0)
@@ -103,14 +130,23 @@ def _baseline(inputs: list[Path], size: int, n: int) -> dict[str, Any]:
     return {"seconds_per_process": per, "processes": n, "items_per_s": 1.0 / (len(STYLES) * per)}
 
 
-def bench_batch(quick: bool = False, repeats: int = 1, *, sizes: tuple[int, ...] | None = None,
-                views: int = 4, copies: int = 1, workers: tuple[int, ...] = (1, 2),
-                baseline_processes: int | None = None, ray: bool | None = None) -> dict[str, Any]:
+def bench_batch(
+    quick: bool = False,
+    repeats: int = 1,
+    *,
+    sizes: tuple[int, ...] | None = None,
+    views: int = 4,
+    copies: int = 1,
+    workers: tuple[int, ...] = (1, 2),
+    baseline_processes: int | None = None,
+    ray: bool | None = None,
+) -> dict[str, Any]:
     """The rows described in the module docstring (``repeats`` is unused: every run is long)."""
     sizes = sizes or ((64,) if quick else (256, 512))
     if ray is None:
         try:
             import ray as _ray  # noqa: F401
+
             ray = True
         except ImportError:
             ray = False
@@ -123,7 +159,7 @@ def bench_batch(quick: bool = False, repeats: int = 1, *, sizes: tuple[int, ...]
         cold = _batch(inputs, sizes[0], views, max(workers), False, cache)
         rows.append({"row": "batch local cold", "size": sizes[0], "workers": max(workers), **cold})
         for size in sizes:
-            for backend in (["local", "ray"] if ray else ["local"]):
+            for backend in ["local", "ray"] if ray else ["local"]:
                 for w in workers:
                     r = _batch(inputs, size, views, w, backend == "ray", cache)
                     rows.append({"row": f"batch {backend}", "size": size, "workers": w, **r})
@@ -141,38 +177,72 @@ def bench_batch(quick: bool = False, repeats: int = 1, *, sizes: tuple[int, ...]
     b = find("arelief render per picture", s0, 1)
     targets = []
     speedup = cold["items_per_s"] / b["items_per_s"] if b else None
-    targets.append({"target": f"batch (cold cache, {wmax} workers) / arelief render per item ({s0}^2, "
-                    f"{views} views x {len(STYLES)} styles)", "value": speedup, "op": ">=", "limit": 10.0,
-                    "pass": None if speedup is None else speedup >= 10.0})
+    targets.append(
+        {
+            "target": f"batch (cold cache, {wmax} workers) / arelief render per item ({s0}^2, "
+            f"{views} views x {len(STYLES)} styles)",
+            "value": speedup,
+            "op": ">=",
+            "limit": 10.0,
+            "pass": None if speedup is None else speedup >= 10.0,
+        }
+    )
     for size in sizes:
         for w in workers:
             lo, ra = find("batch local", size, w), find("batch ray", size, w)
             if lo and ra:
                 ratio = ra["seconds"] / lo["seconds"]
-                targets.append({"target": f"ray / local time ({size}^2, {w} workers, ray start-up included)",
-                                "value": ratio, "op": "<=", "limit": 1.3, "pass": ratio <= 1.3})
+                targets.append(
+                    {
+                        "target": f"ray / local time ({size}^2, {w} workers, ray start-up included)",
+                        "value": ratio,
+                        "op": "<=",
+                        "limit": 1.3,
+                        "pass": ratio <= 1.3,
+                    }
+                )
                 if lo["steady_items_per_s"] and ra["steady_items_per_s"]:
                     st = lo["steady_items_per_s"] / ra["steady_items_per_s"]
-                    targets.append({"target": f"ray / local steady time per item ({size}^2, {w} workers)",
-                                    "value": st, "op": "<=", "limit": 1.3, "pass": st <= 1.3})
+                    targets.append(
+                        {
+                            "target": f"ray / local steady time per item ({size}^2, {w} workers)",
+                            "value": st,
+                            "op": "<=",
+                            "limit": 1.3,
+                            "pass": st <= 1.3,
+                        }
+                    )
     try:
         load = os.getloadavg()[0]
     except OSError:  # pragma: no cover
         load = None
-    return {"rows": rows, "targets": targets, "items_per_run": n_items, "meshes": [p.name for p in inputs],
-            "views": views, "styles": list(STYLES), "load_avg_1min": load, "quick": quick,
-            "ms": 1e3 * cold["seconds"] / max(1, cold["items"]), "size": s0}
+    return {
+        "rows": rows,
+        "targets": targets,
+        "items_per_run": n_items,
+        "meshes": [p.name for p in inputs],
+        "views": views,
+        "styles": list(STYLES),
+        "load_avg_1min": load,
+        "quick": quick,
+        "ms": 1e3 * cold["seconds"] / max(1, cold["items"]),
+        "size": s0,
+    }
 
 
 def _print(res: dict[str, Any]) -> None:
-    print(f"# {res['items_per_run']} items a run ({', '.join(res['meshes'])}; {res['views']} views x "
-          f"{len(res['styles'])} styles), load {res['load_avg_1min']}")
+    print(
+        f"# {res['items_per_run']} items a run ({', '.join(res['meshes'])}; {res['views']} views x "
+        f"{len(res['styles'])} styles), load {res['load_avg_1min']}"
+    )
     print(f"{'row':28s} {'size':>5s} {'workers':>7s} {'seconds':>8s} {'items/s':>8s} {'steady':>8s}")
     for r in res["rows"]:
         st = r.get("steady_items_per_s")
-        print(f"{r['row']:28s} {r['size']:5d} {r['workers']:7d} "
-              f"{r.get('seconds', r.get('seconds_per_process', 0)):8.2f} {r['items_per_s']:8.3f} "
-              f"{'-' if st is None else f'{st:.3f}':>8s}")
+        print(
+            f"{r['row']:28s} {r['size']:5d} {r['workers']:7d} "
+            f"{r.get('seconds', r.get('seconds_per_process', 0)):8.2f} {r['items_per_s']:8.3f} "
+            f"{'-' if st is None else f'{st:.3f}':>8s}"
+        )
     for t in res["targets"]:
         v = "-" if t["value"] is None else f"{t['value']:.2f}"
         print(f"{t['target']:86s} {v:>7s} {t['op']}{t['limit']}  {'PASS' if t['pass'] else 'FAIL'}")

@@ -11,6 +11,7 @@ mesh-free path, :meth:`GBuffer.from_images`): mask IoU, the median angle between
 of Blender's Z to the library's depth, and the share of common foreground pixels whose cel tones agree
 (:func:`tone_agreement`: within :data:`TONE_TOLERANCE` of the grey range).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -97,8 +98,9 @@ def render_blender(mesh: Any, camera: Any, out: Path, size: int = 128, samples: 
     light_data.energy = 2.5
     light = bpy.data.objects.new("sun", light_data)
     # from the upper left of the view, as the library's default light
-    light.matrix_world = cam.matrix_world @ Matrix.Rotation(math.radians(35.0), 4, "X") @ Matrix.Rotation(
-        math.radians(-30.0), 4, "Y")
+    light.matrix_world = (
+        cam.matrix_world @ Matrix.Rotation(math.radians(35.0), 4, "X") @ Matrix.Rotation(math.radians(-30.0), 4, "Y")
+    )
     scene.collection.objects.link(light)
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
@@ -140,8 +142,12 @@ def blender_gbuffer(exr: Path, camera: Any) -> Any:
     from torch_arelief import GBuffer
     from torch_arelief.image import Intrinsics
 
-    return GBuffer.from_images(exr, camera=Intrinsics.perspective(float(camera.fov_y)), normal_space="world",
-                               view_matrix=blender_view_matrix(camera))
+    return GBuffer.from_images(
+        exr,
+        camera=Intrinsics.perspective(float(camera.fov_y)),
+        normal_space="world",
+        view_matrix=blender_view_matrix(camera),
+    )
 
 
 def tone_agreement(a: torch.Tensor, b: torch.Tensor, fg: torch.Tensor, tolerance: float = TONE_TOLERANCE) -> float:
@@ -165,13 +171,20 @@ def compare(exr: Path, mesh: Any, camera: Any, size: int, library_samples: int =
     shader = pipeline.build_shader("cel", scale=scale)
     with torch.no_grad():
         cel_ref, cel_blend = shader(ref), shader(blend)
-    return {"mask_iou": iou, "normal_angle_median_deg": float(torch.rad2deg(torch.acos(cos)).median()),
-            "depth_ratio_median": float(ratio.median()),
-            "depth_ratio_p01_p99": [float(torch.quantile(ratio, 0.01)), float(torch.quantile(ratio, 0.99))],
-            "cel_tone_agreement": tone_agreement(cel_ref, cel_blend, both), "tone_tolerance": TONE_TOLERANCE,
-            "cel_tone_agreement_by_tolerance": {f"{t:g}": tone_agreement(cel_ref, cel_blend, both, t)
-                                                for t in (0.02, 0.05, 0.2)},
-            "foreground_pixels": int(both.sum()), "cel_ref": cel_ref, "cel_blend": cel_blend}
+    return {
+        "mask_iou": iou,
+        "normal_angle_median_deg": float(torch.rad2deg(torch.acos(cos)).median()),
+        "depth_ratio_median": float(ratio.median()),
+        "depth_ratio_p01_p99": [float(torch.quantile(ratio, 0.01)), float(torch.quantile(ratio, 0.99))],
+        "cel_tone_agreement": tone_agreement(cel_ref, cel_blend, both),
+        "tone_tolerance": TONE_TOLERANCE,
+        "cel_tone_agreement_by_tolerance": {
+            f"{t:g}": tone_agreement(cel_ref, cel_blend, both, t) for t in (0.02, 0.05, 0.2)
+        },
+        "foreground_pixels": int(both.sum()),
+        "cel_ref": cel_ref,
+        "cel_blend": cel_blend,
+    }
 
 
 def every_style(exr: Path, camera_file: Path, out_dir: Path) -> dict[str, bool]:
@@ -183,14 +196,33 @@ def every_style(exr: Path, camera_file: Path, out_dir: Path) -> dict[str, bool]:
     ok = {}
     for style in style_names():
         out = out_dir / f"{style}.png"
-        rc = main(["render", "--normal-map", str(exr), "--normal-space", "world", "--camera", str(camera_file),
-                   "--style", style, "-o", str(out)])
+        rc = main(
+            [
+                "render",
+                "--normal-map",
+                str(exr),
+                "--normal-space",
+                "world",
+                "--camera",
+                str(camera_file),
+                "--style",
+                style,
+                "-o",
+                str(out),
+            ]
+        )
         ok[style] = rc == 0 and out.is_file()
     return ok
 
 
-def run(root: Path, size: int = 128, samples: int = 16, work: Path | None = None,
-        figure: Path | None = None, library_samples: int = 1) -> dict[str, Any]:
+def run(
+    root: Path,
+    size: int = 128,
+    samples: int = 16,
+    work: Path | None = None,
+    figure: Path | None = None,
+    library_samples: int = 1,
+) -> dict[str, Any]:
     """Render, read, shade and compare; the result row (without the pictures)."""
     import bpy
 
@@ -208,9 +240,18 @@ def run(root: Path, size: int = 128, samples: int = 16, work: Path | None = None
             _figure(exr, row["cel_blend"], row["cel_ref"], figure)
     for k in ("cel_ref", "cel_blend"):
         row.pop(k)
-    return {"row": f"blender {MESH}", "blender": bpy.app.version_string, "size": size, "samples": samples,
-            "library_samples": library_samples, "world_normals_as_camera_space_refused": facing_refused,
-            "engine": "CYCLES (CPU)", **row, "styles_rendered": styles, "group": "blender"}
+    return {
+        "row": f"blender {MESH}",
+        "blender": bpy.app.version_string,
+        "size": size,
+        "samples": samples,
+        "library_samples": library_samples,
+        "world_normals_as_camera_space_refused": facing_refused,
+        "engine": "CYCLES (CPU)",
+        **row,
+        "styles_rendered": styles,
+        "group": "blender",
+    }
 
 
 def _refused_as_camera_space(exr: Path) -> bool:
@@ -238,10 +279,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=TEST_SIZE, help="image side (default: %(default)s)")
     ap.add_argument("--samples", type=int, default=TEST_SAMPLES, help="Cycles samples (default: %(default)s)")
-    ap.add_argument("--library-samples", type=int, default=TEST_LIBRARY_SAMPLES,
-                    help="the reference rasteriser's sub-samples per pixel (default: %(default)s)")
+    ap.add_argument(
+        "--library-samples",
+        type=int,
+        default=TEST_LIBRARY_SAMPLES,
+        help="the reference rasteriser's sub-samples per pixel (default: %(default)s)",
+    )
     ap.add_argument("--out", default=None, help="write the dated result JSON here")
-    ap.add_argument("--figure", default=None, help="write the picture (beauty | cel from Blender | cel from the library)")
+    ap.add_argument(
+        "--figure", default=None, help="write the picture (beauty | cel from Blender | cel from the library)"
+    )
     a = ap.parse_args(argv)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     root = Path(os.environ.get("ARELIEF_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))

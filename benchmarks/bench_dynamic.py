@@ -19,6 +19,7 @@ GPU figures are measured only where CUDA is present (``cuda`` keys).
 Quick mode (small meshes, few frames) checks that it runs; its numbers mean
 nothing about speed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,13 +67,13 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     batch = 4
     xb = x1.expand(batch, -1, -1).contiguous()
     t0 = time.perf_counter()
-    op = CurvatureOperator(f, len(v))     # the default: libigl's 5-ring fit, numba on the CPU
+    op = CurvatureOperator(f, len(v))  # the default: libigl's 5-ring fit, numba on the CPU
     topo_ms = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
-    op(x1)                                # numba's first call (its on-disk cache warm or cold)
+    op(x1)  # numba's first call (its on-disk cache warm or cold)
     first_s = time.perf_counter() - t0
     one = CurvatureOperator(f, len(v), rings=1)
-    ref = CurvatureOperator(f, len(v), backend="reference")   # the same fit in torch (the CUDA path)
+    ref = CurvatureOperator(f, len(v), backend="reference")  # the same fit in torch (the CUDA path)
 
     def igl() -> None:
         m = Mesh(v, f)  # a fresh mesh: no cache
@@ -81,14 +82,35 @@ def curvature_rows(quick: bool) -> dict[str, Any]:
     reps = 2 if quick else 5
     threads = torch.get_num_threads()
     few = max(1, reps // 2 + 1)
-    ms = interleaved_ms({"default": lambda: op(x1), "default_batch": lambda: op(xb), "one_ring": lambda: one(x1),
-                         "torch": lambda: ref(x1), "libigl": igl},
-                        repeats=reps, warmup=1, counts={"libigl": few, "torch": few})
-    out = {"vertices": len(v), "topology_ms": topo_ms, "first_call_s": first_s, "threads": threads,
-           "backend": op.resolved_backend, "rings": op.rings, "fit_width": op.fit_width,
-           "default_ms": ms["default"], "default_batch_ms_per_frame": ms["default_batch"] / batch, "batch": batch,
-           "one_ring_ms": ms["one_ring"], "torch_ms": ms["torch"], "libigl_ms": ms["libigl"],
-           "speedup": ms["libigl"] / ms["default"], "speedup_batch": ms["libigl"] / (ms["default_batch"] / batch)}
+    ms = interleaved_ms(
+        {
+            "default": lambda: op(x1),
+            "default_batch": lambda: op(xb),
+            "one_ring": lambda: one(x1),
+            "torch": lambda: ref(x1),
+            "libigl": igl,
+        },
+        repeats=reps,
+        warmup=1,
+        counts={"libigl": few, "torch": few},
+    )
+    out = {
+        "vertices": len(v),
+        "topology_ms": topo_ms,
+        "first_call_s": first_s,
+        "threads": threads,
+        "backend": op.resolved_backend,
+        "rings": op.rings,
+        "fit_width": op.fit_width,
+        "default_ms": ms["default"],
+        "default_batch_ms_per_frame": ms["default_batch"] / batch,
+        "batch": batch,
+        "one_ring_ms": ms["one_ring"],
+        "torch_ms": ms["torch"],
+        "libigl_ms": ms["libigl"],
+        "speedup": ms["libigl"] / ms["default"],
+        "speedup_batch": ms["libigl"] / (ms["default_batch"] / batch),
+    }
     if torch.cuda.is_available():
         opc = CurvatureOperator(f, len(v), device="cuda")
         xc = xb.cuda()
@@ -136,10 +158,17 @@ def end_to_end(quick: bool) -> dict[str, Any]:
         wall = time.perf_counter() - t0
     stages = {k: 1e3 * v / frames for k, v in anim.timings.items()}
     stages["encode"] = 1e3 * enc / frames
-    return {"vertices": len(va), "size": size, "frames": frames, "fps": frames / wall, "warmup_s": warm_s,
-            "compiled": bool(anim.curvature_kwargs.get("compile")),
-            "ms_per_frame": 1e3 * wall / frames, "stage_ms_per_frame": stages,
-            "cuda": "not measured (no CUDA device)" if not torch.cuda.is_available() else "see curvature cuda row"}
+    return {
+        "vertices": len(va),
+        "size": size,
+        "frames": frames,
+        "fps": frames / wall,
+        "warmup_s": warm_s,
+        "compiled": bool(anim.curvature_kwargs.get("compile")),
+        "ms_per_frame": 1e3 * wall / frames,
+        "stage_ms_per_frame": stages,
+        "cuda": "not measured (no CUDA device)" if not torch.cuda.is_available() else "see curvature cuda row",
+    }
 
 
 # ------------------------------------------------------------------ coherence
@@ -157,13 +186,19 @@ class _Shots:
 
         if static:
             k = seq.curvatures([0])[0]
-            parts = [self.rast(seq.base, cams[i:i + 8], curvature=k) for i in range(0, len(cams), 8)]
+            parts = [self.rast(seq.base, cams[i : i + 8], curvature=k) for i in range(0, len(cams), 8)]
         else:
             k = seq.curvatures()
-            parts = [self.rast.render_frames(seq.base, seq.frames[i:i + 8], cams[i:i + 8], curvature=k[i:i + 8])
-                     for i in range(0, len(cams), 8)]
-        return GBuffer(**{n: torch.cat([getattr(p, n) for p in parts]) for n in
-                          ("normal", "convexity", "depth", "position", "mask")})
+            parts = [
+                self.rast.render_frames(seq.base, seq.frames[i : i + 8], cams[i : i + 8], curvature=k[i : i + 8])
+                for i in range(0, len(cams), 8)
+            ]
+        return GBuffer(
+            **{
+                n: torch.cat([getattr(p, n) for p in parts])
+                for n in ("normal", "convexity", "depth", "position", "mask")
+            }
+        )
 
 
 def _shade_all(gb: Any, styles: tuple[str, ...], scale: float) -> dict[str, torch.Tensor]:
@@ -177,8 +212,13 @@ def _shade_all(gb: Any, styles: tuple[str, ...], scale: float) -> dict[str, torc
         imgs = []
         with torch.no_grad():
             for i in range(0, n, 8):
-                part = GBuffer(normal=gb.normal[i:i + 8], convexity=gb.convexity[i:i + 8], depth=gb.depth[i:i + 8],
-                               position=gb.position[i:i + 8], mask=gb.mask[i:i + 8])
+                part = GBuffer(
+                    normal=gb.normal[i : i + 8],
+                    convexity=gb.convexity[i : i + 8],
+                    depth=gb.depth[i : i + 8],
+                    position=gb.position[i : i + 8],
+                    mask=gb.mask[i : i + 8],
+                )
                 imgs.append(sh(part))
         out[style] = torch.cat(imgs)
     return out
@@ -216,12 +256,24 @@ def coherence(quick: bool) -> dict[str, Any]:
     n_orig = 2 if quick else 16
     i = np.arange(n_orig)
     shots_def = {
-        "turntable (bunny)": (lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True), list(360.0 * i / n_orig),
-                              [0.25, 0.5, 1.0], list(np.arange(n_even) * 2.0)),
-        "zoom (bunny)": (lambda ts: (bseq, [cam0.orbit(distance=cam0.distance * float(np.exp(t))) for t in ts], True),
-                         list(-0.3 * i / max(n_orig - 1, 1)), [0.0025, 0.005, 0.01], list(-0.01 * np.arange(n_even))),
-        "blend (ogre)": (lambda ts: (ogre_seq(ts), [ocam] * len(ts), False), list(0.96 * (i + 0.5) / n_orig),
-                         [0.01, 0.02, 0.04], list(0.2 + 0.02 * np.arange(n_even))),
+        "turntable (bunny)": (
+            lambda ts: (bseq, [cam0.orbit(yaw=t) for t in ts], True),
+            list(360.0 * i / n_orig),
+            [0.25, 0.5, 1.0],
+            list(np.arange(n_even) * 2.0),
+        ),
+        "zoom (bunny)": (
+            lambda ts: (bseq, [cam0.orbit(distance=cam0.distance * float(np.exp(t))) for t in ts], True),
+            list(-0.3 * i / max(n_orig - 1, 1)),
+            [0.0025, 0.005, 0.01],
+            list(-0.01 * np.arange(n_even)),
+        ),
+        "blend (ogre)": (
+            lambda ts: (ogre_seq(ts), [ocam] * len(ts), False),
+            list(0.96 * (i + 0.5) / n_orig),
+            [0.01, 0.02, 0.04],
+            list(0.2 + 0.02 * np.arange(n_even)),
+        ),
     }
     table: dict[str, Any] = {}
     for shot, (make, origins, steps, even) in shots_def.items():
@@ -238,9 +290,13 @@ def coherence(quick: bool) -> dict[str, Any]:
         row = {}
         for style in styles:
             st = co.continuity_statistics(steps, co.step_differences(cont[style], len(origins), len(steps)))
-            row[style] = {"slope": st.slope, "slope_stderr": st.stderr, "slope_per_origin": list(st.per_origin),
-                          "pops": co.pops_ratio(ev[style]),
-                          "flicker": co.relative_flicker(ev[style], ev["lambert"])}
+            row[style] = {
+                "slope": st.slope,
+                "slope_stderr": st.stderr,
+                "slope_per_origin": list(st.per_origin),
+                "pops": co.pops_ratio(ev[style]),
+                "flicker": co.relative_flicker(ev[style], ev["lambert"]),
+            }
         table[shot] = row
     # Turntable with the mesh itself rotating and curvature recomputed every frame.
     rot = []
@@ -261,20 +317,29 @@ def coherence(quick: bool) -> dict[str, Any]:
     for style in styles:
         fl_dyn = co.relative_flicker(dyn[style], dyn["lambert"])
         fl_static = table["turntable (bunny)"][style]["flicker"]
-        per_frame[style] = {"flicker_per_frame_curvature": fl_dyn, "flicker_static": fl_static,
-                            "ratio": fl_dyn / fl_static}
+        per_frame[style] = {
+            "flicker_per_frame_curvature": fl_dyn,
+            "flicker_static": fl_static,
+            "ratio": fl_dyn / fl_static,
+        }
     shots.rast.release()
     anim.release()
-    return {"size": size, "styles": list(styles), "table": table, "per_frame_curvature_vs_static": per_frame,
-            "origins": {shot: [float(t) for t in d[1]] for shot, d in shots_def.items()},
-            "steps": {shot: [float(h) for h in d[2]] for shot, d in shots_def.items()}}
+    return {
+        "size": size,
+        "styles": list(styles),
+        "table": table,
+        "per_frame_curvature_vs_static": per_frame,
+        "origins": {shot: [float(t) for t in d[1]] for shot, d in shots_def.items()},
+        "steps": {shot: [float(h) for h in d[2]] for shot, d in shots_def.items()},
+    }
 
 
 PARTS = {"curvature": curvature_rows, "end_to_end": end_to_end, "coherence": coherence}
 
 
-def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | str | None = None,
-                  only: list[str] | None = None) -> dict[str, Any]:
+def bench_dynamic(
+    quick: bool = False, repeats: int | None = None, out: Path | str | None = None, only: list[str] | None = None
+) -> dict[str, Any]:
     """Every table (or ``only`` some, the others kept from ``out``), returned and written to ``out``."""
     set_threads()
     res: dict[str, Any] = {}
@@ -285,7 +350,7 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
     for name, fn in PARTS.items():
         if only and name not in only:
             continue
-        machines[name] = machine_info()   # each part with the load it ran under
+        machines[name] = machine_info()  # each part with the load it ran under
         res[name] = fn(quick)
     res["machines"] = machines
     res["machine"] = machine_info()
@@ -294,21 +359,42 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
     res["targets"] = []
     if c:
         res["targets"] += [
-            {"target": "curvature ms/frame at 100k (default, one frame)", "value": c["default_ms"], "op": "<=", "limit": 80},
-            {"target": "curvature speedup vs libigl's default", "value": c["speedup"], "op": ">=", "limit": 15}]
+            {
+                "target": "curvature ms/frame at 100k (default, one frame)",
+                "value": c["default_ms"],
+                "op": "<=",
+                "limit": 80,
+            },
+            {"target": "curvature speedup vs libigl's default", "value": c["speedup"], "op": ">=", "limit": 15},
+        ]
     if e:
-        res["targets"].append({"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5})
+        res["targets"].append(
+            {"target": "end-to-end fps, 100k blend at 512^2", "value": e["fps"], "op": ">=", "limit": 5}
+        )
     coh = res.get("coherence", {})
     if "table" in coh:
         cells = [(shot, st, v) for shot, row in coh["table"].items() for st, v in row.items()]
         worst = min(cells, key=lambda c: c[2]["slope"])
         res["targets"] += [
-            {"target": f"continuity slope, every shot and style (lowest: {worst[1]}, {worst[0]})",
-             "value": worst[2]["slope"], "op": ">=", "limit": 0.85},
-            {"target": "pops ratio, every shot and style", "value": max(c[2]["pops"] for c in cells), "op": "<=", "limit": 3},
-            {"target": "per-frame / static curvature flicker, largest deviation from 1",
-             "value": max(abs(v["ratio"] - 1) for v in coh["per_frame_curvature_vs_static"].values()),
-             "op": "<=", "limit": 0.1}]
+            {
+                "target": f"continuity slope, every shot and style (lowest: {worst[1]}, {worst[0]})",
+                "value": worst[2]["slope"],
+                "op": ">=",
+                "limit": 0.85,
+            },
+            {
+                "target": "pops ratio, every shot and style",
+                "value": max(c[2]["pops"] for c in cells),
+                "op": "<=",
+                "limit": 3,
+            },
+            {
+                "target": "per-frame / static curvature flicker, largest deviation from 1",
+                "value": max(abs(v["ratio"] - 1) for v in coh["per_frame_curvature_vs_static"].values()),
+                "op": "<=",
+                "limit": 0.1,
+            },
+        ]
     for t in res["targets"]:
         t["pass"] = t["value"] <= t["limit"] if t["op"] == "<=" else t["value"] >= t["limit"]
     if out is not None:
@@ -322,22 +408,35 @@ def bench_dynamic(quick: bool = False, repeats: int | None = None, out: Path | s
 def _print(res: dict[str, Any]) -> None:
     c, e = res.get("curvature"), res.get("end_to_end")
     if c:
-        print(f"curvature, {c['vertices']} vertices, {c['rings']}-ring ({c['backend']}): {c['default_ms']:.1f} ms/frame, "
-              f"batched {c['default_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
-              f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; one ring {c['one_ring_ms']:.1f} ms; same fit in "
-              f"torch {c['torch_ms']:.0f} ms; topology once {c['topology_ms']:.0f} ms, first call "
-              f"{c['first_call_s']:.1f} s; cuda: {c['cuda_batch_ms_per_frame']}")
+        print(
+            f"curvature, {c['vertices']} vertices, {c['rings']}-ring ({c['backend']}): {c['default_ms']:.1f} ms/frame, "
+            f"batched {c['default_batch_ms_per_frame']:.1f} ms/frame (x{c['batch']}), libigl {c['libigl_ms']:.0f} ms "
+            f"-> {c['speedup']:.1f}x / {c['speedup_batch']:.1f}x; one ring {c['one_ring_ms']:.1f} ms; same fit in "
+            f"torch {c['torch_ms']:.0f} ms; topology once {c['topology_ms']:.0f} ms, first call "
+            f"{c['first_call_s']:.1f} s; cuda: {c['cuda_batch_ms_per_frame']}"
+        )
     if e:
-        print(f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
-              f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})")
+        print(
+            f"end to end, {e['vertices']} vertices at {e['size']}^2: {e['fps']:.2f} fps "
+            f"({', '.join(f'{k} {v:.0f} ms' for k, v in e['stage_ms_per_frame'].items())})"
+        )
     coh = res.get("coherence", {})
     if "table" in coh:
         print(f"coherence at {coh['size']}^2: slope / pops / flicker vs Lambert")
         for shot, row in coh["table"].items():
-            print("  " + shot + ": " + "; ".join(
-                f"{s} {v['slope']:.2f}+-{v['slope_stderr']:.2f}/{v['pops']:.2f}/{v['flicker']:.2f}" for s, v in row.items()))
-        print("  turntable, per-frame curvature / static flicker: " + "; ".join(
-            f"{s} {v['ratio']:.3f}" for s, v in coh["per_frame_curvature_vs_static"].items()))
+            print(
+                "  "
+                + shot
+                + ": "
+                + "; ".join(
+                    f"{s} {v['slope']:.2f}+-{v['slope_stderr']:.2f}/{v['pops']:.2f}/{v['flicker']:.2f}"
+                    for s, v in row.items()
+                )
+            )
+        print(
+            "  turntable, per-frame curvature / static flicker: "
+            + "; ".join(f"{s} {v['ratio']:.3f}" for s, v in coh["per_frame_curvature_vs_static"].items())
+        )
     else:
         print(f"coherence: {coh.get('status')}")
     for t in res["targets"]:
@@ -350,9 +449,14 @@ def markdown(res: dict[str, Any]) -> str:
     styles = coh["styles"]
     lines = ["| shot | " + " | ".join(styles) + " |", "|---|" + "---|" * len(styles)]
     for shot, row in coh["table"].items():
-        lines.append(f"| {shot} | " + " | ".join(
-            f"{row[s]['slope']:.2f} ± {row[s]['slope_stderr']:.2f} / {row[s]['pops']:.2f} / {row[s]['flicker']:.2f}"
-            for s in styles) + " |")
+        lines.append(
+            f"| {shot} | "
+            + " | ".join(
+                f"{row[s]['slope']:.2f} ± {row[s]['slope_stderr']:.2f} / {row[s]['pops']:.2f} / {row[s]['flicker']:.2f}"
+                for s in styles
+            )
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -360,7 +464,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(OUT))
-    ap.add_argument("--only", default=None, help=f"comma-separated parts out of {sorted(PARTS)} (others kept from --out)")
+    ap.add_argument(
+        "--only", default=None, help=f"comma-separated parts out of {sorted(PARTS)} (others kept from --out)"
+    )
     args = ap.parse_args(argv)
     _print(bench_dynamic(args.quick, out=args.out, only=args.only.split(",") if args.only else None))
     return 0

@@ -18,6 +18,7 @@ On the 100k-vertex jittered torus of :mod:`benchmarks.bench_dynamic`:
 ``repeated`` and ``operator`` are measured in interleaved rounds (one machine state).
 Quick mode (a small torus) checks that it runs; its numbers mean nothing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,19 +58,30 @@ def bench_functional_curvature(quick: bool = False, repeats: int | None = None) 
     CurvatureOperator(f, len(v), rings=curv.DEFAULT_RINGS, smoothing=curv.DEFAULT_SMOOTHING)(x)
     uncached_ms = (time.perf_counter() - t0) * 1e3
     op = CurvatureOperator(f, len(v))
-    ms = interleaved_ms({"repeated": lambda: curv.principal_curvatures(x, f), "operator": lambda: op(x)},
-                        repeats=reps, warmup=1)
+    ms = interleaved_ms(
+        {"repeated": lambda: curv.principal_curvatures(x, f), "operator": lambda: op(x)}, repeats=reps, warmup=1
+    )
     t0 = time.perf_counter()
     for _ in range(reps):
         curv._faces_key(f)
     key_ms = (time.perf_counter() - t0) * 1e3 / reps
     return {
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "quick": quick, "machine": machine_info(), "vertices": len(v), "faces": len(f),
-        "backend": op.resolved_backend, "threads": torch.get_num_threads(), "repeats": reps,
-        "first_call_s": first_s, "uncached_ms": uncached_ms, "repeated_ms": ms["repeated"],
-        "operator_ms": ms["operator"], "faces_key_ms": key_ms, "ratio": ms["repeated"] / ms["operator"],
-        "target_ratio": TARGET_RATIO, "meets_target": ms["repeated"] / ms["operator"] <= TARGET_RATIO,
+        "quick": quick,
+        "machine": machine_info(),
+        "vertices": len(v),
+        "faces": len(f),
+        "backend": op.resolved_backend,
+        "threads": torch.get_num_threads(),
+        "repeats": reps,
+        "first_call_s": first_s,
+        "uncached_ms": uncached_ms,
+        "repeated_ms": ms["repeated"],
+        "operator_ms": ms["operator"],
+        "faces_key_ms": key_ms,
+        "ratio": ms["repeated"] / ms["operator"],
+        "target_ratio": TARGET_RATIO,
+        "meets_target": ms["repeated"] / ms["operator"] <= TARGET_RATIO,
     }
 
 
@@ -80,8 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help=f"JSON file (default {OUT}; quick runs write nothing by default)")
     args = p.parse_args(argv)
     res = bench_functional_curvature(args.quick, args.repeats)
-    print(f"principal_curvatures(V, F) on a {res['vertices']}-vertex torus ({res['backend']}, "
-          f"{res['threads']} threads, {res['date']}):")
+    print(
+        f"principal_curvatures(V, F) on a {res['vertices']}-vertex torus ({res['backend']}, "
+        f"{res['threads']} threads, {res['date']}):"
+    )
     for k in ("first_call_s", "uncached_ms", "repeated_ms", "operator_ms", "faces_key_ms", "ratio"):
         print(f"  {k:14s} {res[k]:10.3f}")
     out = args.out or (None if args.quick else OUT)

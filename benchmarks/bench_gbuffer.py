@@ -12,14 +12,16 @@ Run: ``python benchmarks/bench_gbuffer.py`` (1024^2, armadillo subdivided to
 ~400k faces) or ``python benchmarks/bench_gbuffer.py --quick`` (a couple of
 seconds).
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +93,6 @@ def bench_gbuffer(
         def full() -> Any:
             return rast(mesh, cam, curvature=pc)
 
-
         # The same pass split in its GL half and its torch half.
         k = np.stack([pc.k1, pc.k2], 1).astype(np.float32)
         staged: dict[str, Any] = {}
@@ -108,10 +109,11 @@ def bench_gbuffer(
         make_current(ctx)
         bufs = mesh.cache[rast._cache_key]
         prog = build_program(ctx, "bare.vert", "bare.frag")
-        vao = ctx.vertex_array(prog, [(bufs.vbo, "3f 3f", "a_position", "a_normal")], bufs.ibo,
-                               index_element_size=4)
-        fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer((size, size), 4, dtype="f4")],
-                              depth_attachment=ctx.depth_renderbuffer((size, size)))
+        vao = ctx.vertex_array(prog, [(bufs.vbo, "3f 3f", "a_position", "a_normal")], bufs.ibo, index_element_size=4)
+        fbo = ctx.framebuffer(
+            color_attachments=[ctx.renderbuffer((size, size), 4, dtype="f4")],
+            depth_attachment=ctx.depth_renderbuffer((size, size)),
+        )
         out = np.empty((size, size, 4), np.float32)
         view = np.ascontiguousarray(cam.view_matrix().T, np.float32).tobytes()
         proj = np.ascontiguousarray(cam.projection_matrix(1.0).T, np.float32).tobytes()
@@ -152,11 +154,18 @@ def bench_gbuffer(
 
     ratio = pair_ratio
     return {
-        "renderer": renderer, "size": size, "faces": mesh.num_faces, "vertices": mesh.num_vertices,
-        "full_ms": round(full_ms, 2), "bare_ms": round(bare_ms, 2), "ratio": round(ratio, 3),
-        "draw_readback_ms": round(draw_ms, 2), "assemble_ms": round(assemble_ms, 2),
+        "renderer": renderer,
+        "size": size,
+        "faces": mesh.num_faces,
+        "vertices": mesh.num_vertices,
+        "full_ms": round(full_ms, 2),
+        "bare_ms": round(bare_ms, 2),
+        "ratio": round(ratio, 3),
+        "draw_readback_ms": round(draw_ms, 2),
+        "assemble_ms": round(assemble_ms, 2),
         "coverage_full_vs_bare": [round(c, 4) for c in same],
-        "target_ratio": 1.5, "meets_target": bool(ratio <= 1.5),
+        "target_ratio": 1.5,
+        "meets_target": bool(ratio <= 1.5),
     }
 
 

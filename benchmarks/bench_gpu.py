@@ -14,13 +14,15 @@ warm-up, ``torch.cuda.synchronize`` around each run):
 * the frame end to end: rasterise, shade, result on the GPU, against the
   paper's 244 fps (4.1 ms).
 """
+
 from __future__ import annotations
 
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 __all__ = ["bench_gpu", "gpu_unavailable_reason", "PAPER_FPS"]
 
@@ -71,10 +73,14 @@ def bench_gpu(quick: bool = False, repeats: int = 20) -> dict[str, Any]:
     gd = g.to(dev) if hasattr(g, "to") else g
     shader_d = build_shader("cel").eval().to(dev)
     with torch.no_grad(), _reference_backend():
-        rows.append({"row": "shading stack, CUDA eager (reference backend)", "ms": _cuda_ms(lambda: shader_d(gd), repeats)})
+        rows.append(
+            {"row": "shading stack, CUDA eager (reference backend)", "ms": _cuda_ms(lambda: shader_d(gd), repeats)}
+        )
         try:
             comp = torch.compile(shader_d, fullgraph=True)
-            rows.append({"row": "shading stack, CUDA torch.compile (inductor)", "ms": _cuda_ms(lambda: comp(gd), repeats)})
+            rows.append(
+                {"row": "shading stack, CUDA torch.compile (inductor)", "ms": _cuda_ms(lambda: comp(gd), repeats)}
+            )
         except Exception as exc:  # noqa: BLE001 - reported, the rest still runs
             rows.append({"row": "shading stack, CUDA torch.compile (inductor)", "ms": None, "status": f"error: {exc}"})
     try:
@@ -91,10 +97,16 @@ def bench_gpu(quick: bool = False, repeats: int = 20) -> dict[str, Any]:
                 t = getattr(gd, name).contiguous()
                 binding.bind_input(name, "cuda", 0, __import__("numpy").float32, list(t.shape), t.data_ptr())
             binding.bind_output(sess.get_outputs()[0].name, "cuda")
-            rows.append({"row": "shading stack, onnxruntime CUDA EP (I/O binding)",
-                         "ms": _cuda_ms(lambda: sess.run_with_iobinding(binding), repeats)})
+            rows.append(
+                {
+                    "row": "shading stack, onnxruntime CUDA EP (I/O binding)",
+                    "ms": _cuda_ms(lambda: sess.run_with_iobinding(binding), repeats),
+                }
+            )
     except Exception as exc:  # noqa: BLE001
-        rows.append({"row": "shading stack, onnxruntime CUDA EP (I/O binding)", "ms": None, "status": f"not measured: {exc}"})
+        rows.append(
+            {"row": "shading stack, onnxruntime CUDA EP (I/O binding)", "ms": None, "status": f"not measured: {exc}"}
+        )
     try:
         from benchmarks.bench_gbuffer import ARMADILLO, _mesh
         from torch_arelief import Camera, GLRasterizer, principal_curvatures
@@ -106,12 +118,23 @@ def bench_gpu(quick: bool = False, repeats: int = 20) -> dict[str, Any]:
             res["renderer"] = rast.gl_renderer
             res["faces"] = int(mesh.num_faces)
             rast(mesh, cam, curvature=pc)
-            rows.append({"row": f"G-buffer pass ({mesh.num_faces:,} tri) into CUDA tensors",
-                         "ms": _cuda_ms(lambda: rast(mesh, cam, curvature=pc), repeats)})
+            rows.append(
+                {
+                    "row": f"G-buffer pass ({mesh.num_faces:,} tri) into CUDA tensors",
+                    "ms": _cuda_ms(lambda: rast(mesh, cam, curvature=pc), repeats),
+                }
+            )
             with torch.no_grad(), _reference_backend():
                 frame = _cuda_ms(lambda: shader_d(rast(mesh, cam)), repeats)
-            rows.append({"row": "frame end to end (rasterise + shade, result on the GPU)", "ms": frame,
-                         "fps": 1e3 / frame, "paper_fps": PAPER_FPS, "meets_paper": 1e3 / frame >= PAPER_FPS})
+            rows.append(
+                {
+                    "row": "frame end to end (rasterise + shade, result on the GPU)",
+                    "ms": frame,
+                    "fps": 1e3 / frame,
+                    "paper_fps": PAPER_FPS,
+                    "meets_paper": 1e3 / frame >= PAPER_FPS,
+                }
+            )
     except Exception as exc:  # noqa: BLE001
         rows.append({"row": "G-buffer pass / frame end to end", "ms": None, "status": f"not measured: {exc}"})
     return res

@@ -30,6 +30,7 @@ fit scales).
 docs/images/tessellation_bunny.png --skip-speed --out benchmarks/image_agreement.json``
 (with ``ARELIEF_MESHES`` pointing at the meshes) regenerates the tables' data and the picture.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,9 @@ import json
 import math
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -49,8 +51,16 @@ from .harness import interleaved_ms
 #: across triangle edges, so its differences carry the triangle pattern.
 DEFAULT_SIGMA = 4.0
 
-MESHES = ("bunny.obj", "armadillo.obj", "lucy.obj", "spot.obj", "fandisk.obj", "ogre/bs_rest.obj",
-          "busted.stl", "featuretype.stl")
+MESHES = (
+    "bunny.obj",
+    "armadillo.obj",
+    "lucy.obj",
+    "spot.obj",
+    "fandisk.obj",
+    "ogre/bs_rest.obj",
+    "busted.stl",
+    "featuretype.stl",
+)
 
 
 def _bumpy(size: int) -> dict[str, torch.Tensor]:
@@ -75,12 +85,16 @@ def speed_rows(size: int = 1024, repeats: int = 9) -> list[dict[str, Any]]:
     with torch.no_grad():
         ms = interleaved_ms(fns, repeats)
     base = ms["curvedness layer (sigma 2)"]
-    rows = [{"row": k, "size": size, "sigma": None, "ms": v, "x_curvedness": v / base, "group": "image"}
-            for k, v in ms.items()]
+    rows = [
+        {"row": k, "size": size, "sigma": None, "ms": v, "x_curvedness": v / base, "group": "image"}
+        for k, v in ms.items()
+    ]
     return rows
 
 
-def quadric_speed_rows(root: Path, size: int = 512, repeats: int = 3, mesh_name: str = "bunny.obj") -> list[dict[str, Any]]:
+def quadric_speed_rows(
+    root: Path, size: int = 512, repeats: int = 3, mesh_name: str = "bunny.obj"
+) -> list[dict[str, Any]]:
     """``method="quadric"`` (numba kernel and torch ops) against the derivative method on a rasterised
     real mesh (the quadric needs depth and a radius: ``ring_radius``), interleaved rounds in one
     process; the torch ops run one round (warm-up skipped), they take tens of seconds on CPU."""
@@ -101,14 +115,17 @@ def quadric_speed_rows(root: Path, size: int = 512, repeats: int = 3, mesh_name:
         "image curvatures (derivative)": lambda: image_curvatures(n, gb.mask, **kw),
         "image curvatures (quadric)": lambda: image_curvatures(n, gb.mask, method="quadric", radius=r, **kw),
         "image curvatures (quadric, torch reference)": lambda: image_curvatures(
-            n, gb.mask, method="quadric", radius=r, backend="reference", **kw),
+            n, gb.mask, method="quadric", radius=r, backend="reference", **kw
+        ),
     }
     fns["image curvatures (quadric)"]()  # numba compile (cached on disk after the first run)
     with torch.no_grad():
         ms = interleaved_ms(fns, repeats, warmup=0, counts={"image curvatures (quadric, torch reference)": 1})
     base = ms["image curvatures (derivative)"]
-    return [{"row": k, "size": size, "mesh": mesh_name, "ms": v, "x_derivative": v / base, "group": "image-quadric"}
-            for k, v in ms.items()]
+    return [
+        {"row": k, "size": size, "mesh": mesh_name, "ms": v, "x_derivative": v / base, "group": "image-quadric"}
+        for k, v in ms.items()
+    ]
 
 
 def _erode(valid: torch.Tensor, r: int) -> torch.Tensor:
@@ -120,10 +137,16 @@ def _unit_normals(gb: Any) -> torch.Tensor:
     return gb.normal / gb.normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * (gb.mask > 0.5)
 
 
-def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
-              percentile: str = "component", method: str = "derivative",
-              radius: float | None = None, other: torch.Tensor | None = None,
-              keep: torch.Tensor | None = None) -> dict[str, float]:
+def agreement(
+    gb: Any,
+    fov: float = 40.0,
+    sigma: float | None = DEFAULT_SIGMA,
+    percentile: str = "component",
+    method: str = "derivative",
+    radius: float | None = None,
+    other: torch.Tensor | None = None,
+    keep: torch.Tensor | None = None,
+) -> dict[str, float]:
     """Sign and cosine agreement of the image D with the G-buffer's mesh D (see the module docstring).
 
     ``percentile="component"`` (the issue's wording, read per component): the sign of ``D_i``
@@ -162,11 +185,11 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     cos = (unit(d_img) * unit(d_mesh)).sum(1, keepdim=True)
     ka = k.abs()
     if percentile == "component":
-        q = [torch.quantile(ka[:, i:i + 1][fg].float(), 0.95) for i in range(2)]
+        q = [torch.quantile(ka[:, i : i + 1][fg].float(), 0.95) for i in range(2)]
     else:
         pooled = torch.quantile(torch.cat([ka[:, 0:1][fg], ka[:, 1:2][fg]]).float(), 0.95)
         q = [pooled, pooled]
-    big = [ka[:, i:i + 1] > 0.1 * q[i] for i in range(2)]
+    big = [ka[:, i : i + 1] > 0.1 * q[i] for i in range(2)]
     kn = k.norm(dim=1, keepdim=True)
     big_k = kn > 0.1 * torch.quantile(kn[fg].float(), 0.95)  # the cosine's: |K| against its own percentile
     filt = both & interior if keep is None else both & interior & keep
@@ -175,7 +198,7 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
         signs = []
         for i in range(2):
             s_i = sel & big[i] if name == "filtered" else sel
-            agree = (torch.sign(d_img[:, i:i + 1]) == torch.sign(d_mesh[:, i:i + 1]))[s_i]
+            agree = (torch.sign(d_img[:, i : i + 1]) == torch.sign(d_mesh[:, i : i + 1]))[s_i]
             signs.append(float(agree.float().mean()) if agree.numel() else math.nan)
         out[f"{name}_sign_k1"], out[f"{name}_sign_k2"] = signs
         c = cos[sel & big_k] if name == "filtered" else cos[sel]
@@ -184,9 +207,14 @@ def agreement(gb: Any, fov: float = 40.0, sigma: float | None = DEFAULT_SIGMA,
     return out
 
 
-def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                   sigma: float | None = DEFAULT_SIGMA, footprint: bool = True,
-                   quadric: bool = True) -> list[dict[str, Any]]:
+def agreement_rows(
+    root: Path,
+    size: int = 512,
+    meshes: tuple[str, ...] = MESHES,
+    sigma: float | None = DEFAULT_SIGMA,
+    footprint: bool = True,
+    quadric: bool = True,
+) -> list[dict[str, Any]]:
     """One row per mesh and pre-smoothing: the fixed ``sigma``, and (with ``footprint``) the
     sigma matched to the mesh's edge length on screen (:func:`torch_arelief.image.scale.footprint_sigma`),
     and (with ``quadric``) ``method="quadric"`` over a ball of :func:`~torch_arelief.image.scale.ring_radius`;
@@ -212,21 +240,41 @@ def agreement_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES
         settings = [("fixed", sigma)] + ([("footprint", fp)] if footprint else [])
         for kind, s in settings:
             for pct in ("component", "pooled"):
-                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": kind, "sigma": s,
-                             "edge_px": fp, "percentile": pct, **agreement(gb, sigma=s, percentile=pct),
-                             "group": "image-agreement"})
+                rows.append(
+                    {
+                        "row": f"agreement {name}",
+                        "size": size,
+                        "sigma_kind": kind,
+                        "sigma": s,
+                        "edge_px": fp,
+                        "percentile": pct,
+                        **agreement(gb, sigma=s, percentile=pct),
+                        "group": "image-agreement",
+                    }
+                )
         if quadric:
             radius = ring_radius(mesh)
             for pct in ("component", "pooled"):
-                rows.append({"row": f"agreement {name}", "size": size, "sigma_kind": "quadric", "sigma": None,
-                             "radius": radius, "radius_px": 5 * fp, "edge_px": fp, "percentile": pct,
-                             **agreement(gb, sigma=None, percentile=pct, method="quadric", radius=radius),
-                             "group": "image-agreement"})
+                rows.append(
+                    {
+                        "row": f"agreement {name}",
+                        "size": size,
+                        "sigma_kind": "quadric",
+                        "sigma": None,
+                        "radius": radius,
+                        "radius_px": 5 * fp,
+                        "edge_px": fp,
+                        "percentile": pct,
+                        **agreement(gb, sigma=None, percentile=pct, method="quadric", radius=radius),
+                        "group": "image-agreement",
+                    }
+                )
     return rows
 
 
-def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                       radii: tuple[float, ...] = (2, 3, 4, 5, 6, 8)) -> list[dict[str, Any]]:
+def sphere_search_rows(
+    root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES, radii: tuple[float, ...] = (2, 3, 4, 5, 6, 8)
+) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: ``method="quadric"`` (ball of 5 mean edges) against mesh D
     from libigl's *sphere search* (``principal_curvature(V, F, 5, False)``: the vertices within 5 mean
     edges, the neighbourhood the image fit imitates) instead of its 5-ring (topological: on a mesh whose
@@ -248,13 +296,23 @@ def sphere_search_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
             k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
             gb = rast(mesh, cam, curvature=k)
             if rad == 5:
-                rows.append({"row": f"sphere search {name}", "edge_cv": _edge_cv(mesh),
-                             **agreement(gb, sigma=None, method="quadric", radius=radius),
-                             "group": "image-agreement"})
+                rows.append(
+                    {
+                        "row": f"sphere search {name}",
+                        "edge_cv": _edge_cv(mesh),
+                        **agreement(gb, sigma=None, method="quadric", radius=radius),
+                        "group": "image-agreement",
+                    }
+                )
             # libigl's own sphere-search D judged against its 5-ring D
-            rows.append({"row": f"sphere-search mesh D vs 5-ring mesh D {name}", "sphere_radius_edges": rad,
-                         **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
-                         "group": "image-agreement"})
+            rows.append(
+                {
+                    "row": f"sphere-search mesh D vs 5-ring mesh D {name}",
+                    "sphere_radius_edges": rad,
+                    **agreement(ring, sigma=None, radius=radius, other=gb.convexity),
+                    "group": "image-agreement",
+                }
+            )
     return rows
 
 
@@ -295,8 +353,9 @@ def _evened(mesh: Any, factor: float = 1.5, passes: int = 2) -> Any:
     return out
 
 
-def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                      sigma: float = DEFAULT_SIGMA) -> list[dict[str, Any]]:
+def tessellation_rows(
+    root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES, sigma: float = DEFAULT_SIGMA
+) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: what the criterion measures of the tessellation.
 
     Each mesh is rasterised with the same camera as two copies of it, the same surface with the
@@ -317,28 +376,39 @@ def tessellation_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MES
         radius = ring_radius(mesh)
         fits = (("quadric", dict(sigma=None, method="quadric", radius=radius)), ("derivative", dict(sigma=sigma)))
         g0 = rast(mesh, cam)
-        row: dict[str, Any] = {"row": f"tessellation {name}", "vertices": mesh.num_vertices, "edge_cv": _edge_cv(mesh),
-                               "group": "image-tessellation"}
+        row: dict[str, Any] = {
+            "row": f"tessellation {name}",
+            "vertices": mesh.num_vertices,
+            "edge_cv": _edge_cv(mesh),
+            "group": "image-tessellation",
+        }
         d_orig = {}
         for method, fit in fits:
             a = agreement(g0, **fit)
             row.update({f"{method}_original_{k}": v for k, v in a.items() if k.startswith("filtered_")})
-            d_orig[method] = image_convexity(_unit_normals(g0), g0.mask, depth=g0.depth, camera=cam_i,
-                                             normalize=True, **fit)
+            d_orig[method] = image_convexity(
+                _unit_normals(g0), g0.mask, depth=g0.depth, camera=cam_i, normalize=True, **fit
+            )
         for tag, copy in (("refined", refine_midpoint(mesh, _half(mesh))), ("evened", _evened(mesh))):
             g1 = rast(copy, cam)
             fg = (g0.mask > 0.5) & (g1.mask > 0.5)
             dn = (g0.normal - g1.normal).norm(dim=1, keepdim=True)[fg]
             dd = ((g0.depth - g1.depth).abs() / g0.depth.clamp_min(1e-12))[fg]
-            row.update({f"{tag}_vertices": copy.num_vertices, f"{tag}_edge_cv": _edge_cv(copy),
-                        f"{tag}_mask_pixels_changed": float((g0.mask != g1.mask).sum()),
-                        f"{tag}_normal_diff_max": float(dn.max()),
-                        f"{tag}_normal_diff_p999": float(torch.quantile(dn, 0.999)),
-                        f"{tag}_depth_rel_diff_max": float(dd.max())})
+            row.update(
+                {
+                    f"{tag}_vertices": copy.num_vertices,
+                    f"{tag}_edge_cv": _edge_cv(copy),
+                    f"{tag}_mask_pixels_changed": float((g0.mask != g1.mask).sum()),
+                    f"{tag}_normal_diff_max": float(dn.max()),
+                    f"{tag}_normal_diff_p999": float(torch.quantile(dn, 0.999)),
+                    f"{tag}_depth_rel_diff_max": float(dd.max()),
+                }
+            )
             for method, fit in fits:
                 d1 = image_convexity(_unit_normals(g1), g1.mask, depth=g1.depth, camera=cam_i, normalize=True, **fit)
                 row[f"{method}_{tag}_image_D_diff_p999"] = float(
-                    torch.quantile((d_orig[method] - d1).norm(dim=1, keepdim=True)[fg], 0.999))
+                    torch.quantile((d_orig[method] - d1).norm(dim=1, keepdim=True)[fg], 0.999)
+                )
                 a = agreement(g1, **fit)
                 row.update({f"{method}_{tag}_{k}": v for k, v in a.items() if k.startswith("filtered_")})
             a = agreement(g0, sigma=None, radius=radius, other=g1.convexity)
@@ -363,8 +433,15 @@ def tessellation_figure(root: Path, out: Path, mesh_name: str = "bunny.obj", siz
 
     for _, mesh, cam, rast in _views(root, size, (mesh_name,)):
         g0, g1 = rast(mesh, cam), rast(refine_midpoint(mesh, _half(mesh)), cam)
-        d_img = image_convexity(_unit_normals(g0), g0.mask, depth=g0.depth, camera=Intrinsics.perspective(40.0), normalize=True,
-                                method="quadric", radius=ring_radius(mesh))
+        d_img = image_convexity(
+            _unit_normals(g0),
+            g0.mask,
+            depth=g0.depth,
+            camera=Intrinsics.perspective(40.0),
+            normalize=True,
+            method="quadric",
+            radius=ring_radius(mesh),
+        )
         cel = CelShading(arm=ARM.preset("colorcode"))
         panels = [cel(g) for g in (g0, g1, dataclasses.replace(g0, convexity=d_img))]
         rgb = [(p[0, :3].permute(1, 2, 0).clamp(0, 1).numpy() * 255).round().astype(np.uint8) for p in panels]
@@ -397,8 +474,9 @@ def away_from_cuts(gb: Any, radius: float, facing: float = 0.3, fov: float = 40.
     return torch.from_numpy(fg & ~near)[None, None]
 
 
-def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                    facing: float = 0.3) -> list[dict[str, Any]]:
+def visibility_rows(
+    root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES, facing: float = 0.3
+) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: where ``method="quadric"``'s sign disagreements with the
     5-ring D lie relative to *cut* edges, foreground pixels next to the background or to a surface more
     than 3 % farther whose ``|n . view|`` is at least ``facing`` (the visible surface ends while still
@@ -418,20 +496,25 @@ def visibility_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHE
         gb = rast(mesh, cam)
         radius = ring_radius(mesh)
         n = _unit_normals(gb)
-        k_img = image_curvatures(n, gb.mask, depth=gb.depth, camera=cam_i, method="quadric", radius=radius,
-                                 normalize=True)
-        d_img = image_convexity(n, gb.mask, depth=gb.depth, camera=cam_i, normalize=True, method="quadric",
-                                radius=radius)
+        k_img = image_curvatures(
+            n, gb.mask, depth=gb.depth, camera=cam_i, method="quadric", radius=radius, normalize=True
+        )
+        d_img = image_convexity(
+            n, gb.mask, depth=gb.depth, camera=cam_i, normalize=True, method="quadric", radius=radius
+        )
         fgt = gb.mask > 0.5
         fg, d = fgt[0, 0].numpy(), gb.depth[0, 0].numpy()
         near = ~away_from_cuts(gb, radius, facing)[0, 0].numpy()
         focal = positions(torch.where(fgt, gb.depth, torch.ones_like(gb.depth)), cam_i)[2]
         km = gb.extras["curvature"]
         both = (d_img.norm(dim=1, keepdim=True) > 0.5) & (gb.convexity.norm(dim=1, keepdim=True) > 0.5)
-        row: dict[str, Any] = {"row": f"visibility {name}", "ball_px": radius * focal / float(np.median(d[fg])),
-                               "group": "image-agreement"}
+        row: dict[str, Any] = {
+            "row": f"visibility {name}",
+            "ball_px": radius * focal / float(np.median(d[fg])),
+            "group": "image-agreement",
+        }
         for i in range(2):
-            big = km[:, i:i + 1].abs() > 0.1 * torch.quantile(km[:, i:i + 1][fgt].abs(), 0.95)
+            big = km[:, i : i + 1].abs() > 0.1 * torch.quantile(km[:, i : i + 1][fgt].abs(), 0.95)
             sel = (fgt & big & both)[0, 0].numpy()
             dis = sel & (np.sign(d_img[0, i].numpy()) != np.sign(gb.convexity[0, i].numpy()))
             row[f"k{i + 1}_disagree"] = float(dis.sum() / max(sel.sum(), 1))
@@ -454,6 +537,7 @@ def _views(root: Path, size: int, meshes: tuple[str, ...]) -> Iterator[tuple[str
     from torch_arelief.render.rasterizer import GLRasterizer
 
     with GLRasterizer((size, size), samples=1) as gl:  # one sample: the measured numbers predate the 2x2 default
+
         def rast(mesh: Any, cam: Any, **kw: Any) -> Any:  # the mesh's own D unless told otherwise
             kw.setdefault("curvature", principal_curvatures(mesh))
             return gl(mesh, cam, **kw)
@@ -507,8 +591,9 @@ RESTATED_TARGETS = (0.95, 0.95, 0.90)
 SMOOTH_MESHES = ("bunny.obj", "armadillo.obj", "lucy.obj", "spot.obj", "ogre/bs_rest.obj")
 
 
-def restated_rows(root: Path, size: int = 384, meshes: tuple[str, ...] = MESHES, sigma: float = DEFAULT_SIGMA,
-                  cv: float = 0.35) -> list[dict[str, Any]]:
+def restated_rows(
+    root: Path, size: int = 384, meshes: tuple[str, ...] = MESHES, sigma: float = DEFAULT_SIGMA, cv: float = 0.35
+) -> list[dict[str, Any]]:
     """The mesh-free criterion against references that do not depend on tessellation (issue 29).
 
     Per mesh, the image D (``method="quadric"`` over the ball of :func:`ring_radius`, and the derivative
@@ -534,14 +619,22 @@ def restated_rows(root: Path, size: int = 384, meshes: tuple[str, ...] = MESHES,
         k = np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32)
         g_c = rast(mesh, cam, curvature=k)
         crease = crease_share(mesh)
-        row: dict[str, Any] = {"row": f"restated {name}", "size": size, "vertices": mesh.num_vertices,
-                               "edge_cv": _edge_cv(mesh), "evened_vertices": even.num_vertices,
-                               "evened_edge_cv": _edge_cv(even), "crease_share": crease,
-                               "smooth": name in SMOOTH_MESHES,
-                               "away_from_cuts_share": float(keep.sum() / (g_a.mask > 0.5).sum()),
-                               "group": "image-restated"}
-        for method, fit in (("quadric", dict(sigma=None, method="quadric", radius=radius)),
-                            ("derivative", dict(sigma=sigma))):
+        row: dict[str, Any] = {
+            "row": f"restated {name}",
+            "size": size,
+            "vertices": mesh.num_vertices,
+            "edge_cv": _edge_cv(mesh),
+            "evened_vertices": even.num_vertices,
+            "evened_edge_cv": _edge_cv(even),
+            "crease_share": crease,
+            "smooth": name in SMOOTH_MESHES,
+            "away_from_cuts_share": float(keep.sum() / (g_a.mask > 0.5).sum()),
+            "group": "image-restated",
+        }
+        for method, fit in (
+            ("quadric", dict(sigma=None, method="quadric", radius=radius)),
+            ("derivative", dict(sigma=sigma)),
+        ):
             ok_bc = False
             for ref, g in (("a", g_a), ("b", g_b), ("c", g_c)):
                 a = agreement(g, keep=keep, **fit)
@@ -562,8 +655,12 @@ def restated_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     whether every smooth mesh's k1 sign holds against (a)."""
     import datetime
 
-    out: dict[str, Any] = {"row": "restated summary", "group": "image-restated", "meshes": len(rows),
-                           "date": datetime.date.today().isoformat()}
+    out: dict[str, Any] = {
+        "row": "restated summary",
+        "group": "image-restated",
+        "meshes": len(rows),
+        "date": datetime.date.today().isoformat(),
+    }
     for method in ("quadric", "derivative"):
         out[f"{method}_meshes_passing_b_or_c"] = sum(bool(r.get(f"{method}_passes_b_or_c")) for r in rows)
         smooth = [r for r in rows if r.get("smooth")]
@@ -572,8 +669,12 @@ def restated_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def restated_figure(root: Path, out: Path, meshes: tuple[str, ...] = ("bunny.obj", "lucy.obj", "ogre/bs_rest.obj",
-                    "fandisk.obj"), size: int = 256) -> Path:
+def restated_figure(
+    root: Path,
+    out: Path,
+    meshes: tuple[str, ...] = ("bunny.obj", "lucy.obj", "ogre/bs_rest.obj", "fandisk.obj"),
+    size: int = 256,
+) -> Path:
     """The docs' picture of :func:`restated_rows`: per mesh (rows), the descriptor (cel shading through the
     colour-code ARM) with the image D (``method="quadric"``), with (c) libigl's sphere-search D at the
     quadric's radius, and with (a) the 5-ring D; the pixels near cut edges, which the criterion leaves
@@ -596,8 +697,15 @@ def restated_figure(root: Path, out: Path, meshes: tuple[str, ...] = ("bunny.obj
         v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         pv1, pv2 = igl.principal_curvature(v, f, 5, False)[2:4]
         g_c = rast(mesh, cam, curvature=np.stack([np.maximum(pv1, pv2), np.minimum(pv1, pv2)], -1).astype(np.float32))
-        d_img = image_convexity(_unit_normals(g_a), g_a.mask, depth=g_a.depth, camera=Intrinsics.perspective(40.0),
-                                normalize=True, method="quadric", radius=radius)
+        d_img = image_convexity(
+            _unit_normals(g_a),
+            g_a.mask,
+            depth=g_a.depth,
+            camera=Intrinsics.perspective(40.0),
+            normalize=True,
+            method="quadric",
+            radius=radius,
+        )
         keep = away_from_cuts(g_a, radius)
         panels = [cel(g) for g in (dataclasses.replace(g_a, convexity=d_img), g_c, g_a)]
         rgb = [p[0, :3].permute(1, 2, 0).clamp(0, 1).numpy() for p in panels]
@@ -608,8 +716,13 @@ def restated_figure(root: Path, out: Path, meshes: tuple[str, ...] = ("bunny.obj
     return out
 
 
-def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = MESHES,
-                       rings: tuple[int, ...] = (5, 2, 1), sigmas: tuple[float, ...] = (2.0, 4.0)) -> list[dict[str, Any]]:
+def matched_scale_rows(
+    root: Path,
+    size: int = 512,
+    meshes: tuple[str, ...] = MESHES,
+    rings: tuple[int, ...] = (5, 2, 1),
+    sigmas: tuple[float, ...] = (2.0, 4.0),
+) -> list[dict[str, Any]]:
     """A diagnostic, not the issue's criterion: the same agreement against mesh D rasterised from
     the per-frame fit at other scales (``CurvatureOperator(rings=...)``; 5 is libigl's default,
     what the criterion uses), with the image path at each pre-smoothing ``sigmas``."""
@@ -626,8 +739,15 @@ def matched_scale_rows(root: Path, size: int = 512, meshes: tuple[str, ...] = ME
             k = torch.stack([pc.k1, pc.k2], -1).numpy().astype(np.float32)
             gb = rast(mesh, cam, curvature=k)
             for s in sigmas:
-                rows.append({"row": f"matched scale {name}", "rings": r, "sigma": s, **agreement(gb, sigma=s),
-                             "group": "image-agreement"})
+                rows.append(
+                    {
+                        "row": f"matched scale {name}",
+                        "rings": r,
+                        "sigma": s,
+                        **agreement(gb, sigma=s),
+                        "group": "image-agreement",
+                    }
+                )
     return rows
 
 
@@ -635,20 +755,39 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--agreement", action="store_true", help="also the real-mesh agreement table (needs GL)")
-    ap.add_argument("--matched", action="store_true",
-                    help="also the diagnostic against mesh D at other fit scales (needs GL)")
-    ap.add_argument("--sphere", action="store_true",
-                    help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)")
-    ap.add_argument("--tessellation", action="store_true",
-                    help="also the diagnostic of each mesh against its half-refined copy (needs GL)")
-    ap.add_argument("--figure", default=None,
-                    help="also write the tessellation picture (tessellation_figure) to this PNG (needs GL)")
-    ap.add_argument("--visibility", action="store_true",
-                    help="also the diagnostic of the quadric's disagreements near cut edges (needs GL)")
-    ap.add_argument("--quadric-speed", action="store_true",
-                    help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)")
-    ap.add_argument("--restated", action="store_true",
-                    help="also the restated mesh-free criterion against tessellation-free references (needs GL)")
+    ap.add_argument(
+        "--matched", action="store_true", help="also the diagnostic against mesh D at other fit scales (needs GL)"
+    )
+    ap.add_argument(
+        "--sphere",
+        action="store_true",
+        help="also the diagnostic of method='quadric' against libigl's sphere-search D (needs GL)",
+    )
+    ap.add_argument(
+        "--tessellation",
+        action="store_true",
+        help="also the diagnostic of each mesh against its half-refined copy (needs GL)",
+    )
+    ap.add_argument(
+        "--figure",
+        default=None,
+        help="also write the tessellation picture (tessellation_figure) to this PNG (needs GL)",
+    )
+    ap.add_argument(
+        "--visibility",
+        action="store_true",
+        help="also the diagnostic of the quadric's disagreements near cut edges (needs GL)",
+    )
+    ap.add_argument(
+        "--quadric-speed",
+        action="store_true",
+        help="also method='quadric' against the derivative method on a rasterised mesh (needs GL)",
+    )
+    ap.add_argument(
+        "--restated",
+        action="store_true",
+        help="also the restated mesh-free criterion against tessellation-free references (needs GL)",
+    )
     ap.add_argument("--restated-figure", default=None, help="also write the restated criterion's picture (needs GL)")
     ap.add_argument("--size", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true", help="only the agreement table")

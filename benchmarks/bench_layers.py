@@ -3,6 +3,7 @@
 All rows run on the same synthetic G-buffer (a bumpy sphere filling the frame),
 float32, batch 1, side by side in one process.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,13 @@ def _texture(size: int = 256) -> torch.Tensor:
 
 
 def naive_layer(
-    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, texture: torch.Tensor,
-    scale: float = 0.05, background: float = 1.0,
+    normal: torch.Tensor,
+    convexity: torch.Tensor,
+    mask: torch.Tensor,
+    sigma: float,
+    texture: torch.Tensor,
+    scale: float = 0.05,
+    background: float = 1.0,
 ) -> torch.Tensor:
     """The straightforward chain: kornia blur, kornia spatial gradient, descriptor, grid_sample, composite."""
     import kornia.filters as KF
@@ -93,8 +99,9 @@ def floor_pass(normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor
             H, W = n.shape[2], n.shape[3]
             for y in numba.prange(H):
                 for x in range(W):
-                    o[0, 0, y, x] = m[0, 0, y, x] * (n[0, 0, y, x] + n[0, 1, y, x] + n[0, 2, y, x]
-                                                      + c[0, 0, y, x] + c[0, 1, y, x])
+                    o[0, 0, y, x] = m[0, 0, y, x] * (
+                        n[0, 0, y, x] + n[0, 1, y, x] + n[0, 2, y, x] + c[0, 0, y, x] + c[0, 1, y, x]
+                    )
 
         _FLOOR = _floor
     _FLOOR(normal.numpy(), convexity.numpy(), mask.numpy(), out.numpy())
@@ -139,14 +146,21 @@ def layer_rows(sizes: list[int], sigmas: list[float], repeats: int, naive: bool 
             warm = {"floor": median_ms(fns["floor"], repeats + 4)}
             warm.update({s: median_ms(fns[f"fast{s}"], repeats) for s in sigmas})
         floor = t["floor"]
-        rows.append({"row": "floor (1 elementwise pass)", "size": size, "sigma": None, "ms": floor,
-                     "warm_ms": warm["floor"]})
+        rows.append(
+            {"row": "floor (1 elementwise pass)", "size": size, "sigma": None, "ms": floor, "warm_ms": warm["floor"]}
+        )
         for sigma in sigmas:
             t_fast, t_ref = t[f"fast{sigma}"], t[f"ref{sigma}"]
             row = {
-                "row": "layer (ApparentRelief+CelShading, auto)", "size": size, "sigma": sigma, "ms": t_fast,
-                "x_floor": t_fast / floor, "warm_ms": warm[sigma], "x_floor_warm": warm[sigma] / warm["floor"],
-                "ref_backend_ms": t_ref, "speedup_vs_ref_backend": t_ref / t_fast,
+                "row": "layer (ApparentRelief+CelShading, auto)",
+                "size": size,
+                "sigma": sigma,
+                "ms": t_fast,
+                "x_floor": t_fast / floor,
+                "warm_ms": warm[sigma],
+                "x_floor_warm": warm[sigma] / warm["floor"],
+                "ref_backend_ms": t_ref,
+                "speedup_vs_ref_backend": t_ref / t_fast,
             }
             if naive:
                 row["naive_ms"] = t[f"naive{sigma}"]
@@ -179,9 +193,19 @@ def backward_rows(size: int, sigmas: list[float], repeats: int) -> list[dict[str
         t = interleaved_ms({"f": fwd, "i": fwd_inference, "fb": fwd_bwd}, repeats)
         t_f, t_i, t_fb = t["f"], t["i"], t["fb"]
         ok = n.grad is not None and layer.arm.texture.grad is not None
-        rows.append({"row": "forward+backward (grad normal, ARM)", "size": size, "sigma": sigma, "ms": t_fb,
-                     "forward_ms": t_f, "x_forward": t_fb / t_f, "inference_forward_ms": t_i,
-                     "x_inference_forward": t_fb / t_i, "grads_present": ok})
+        rows.append(
+            {
+                "row": "forward+backward (grad normal, ARM)",
+                "size": size,
+                "sigma": sigma,
+                "ms": t_fb,
+                "forward_ms": t_f,
+                "x_forward": t_fb / t_f,
+                "inference_forward_ms": t_i,
+                "x_inference_forward": t_fb / t_i,
+                "grads_present": ok,
+            }
+        )
     return rows
 
 
@@ -199,9 +223,24 @@ def lookup_rows(size: int, repeats: int) -> list[dict[str, Any]]:
         s = c * normalize_curvedness(lval)
         r = arm_lookup(s, tex)
         return [
-            {"row": "curvedness only (fast)", "size": size, "sigma": 2.0, "ms": median_ms(lambda: curvedness(n, m, 2.0), repeats)},
-            {"row": "tanh + S", "size": size, "sigma": None, "ms": median_ms(lambda: c * normalize_curvedness(lval), repeats)},
-            {"row": "ARM lookup (grid_sample)", "size": size, "sigma": None, "ms": median_ms(lambda: arm_lookup(s, tex), repeats)},
+            {
+                "row": "curvedness only (fast)",
+                "size": size,
+                "sigma": 2.0,
+                "ms": median_ms(lambda: curvedness(n, m, 2.0), repeats),
+            },
+            {
+                "row": "tanh + S",
+                "size": size,
+                "sigma": None,
+                "ms": median_ms(lambda: c * normalize_curvedness(lval), repeats),
+            },
+            {
+                "row": "ARM lookup (grid_sample)",
+                "size": size,
+                "sigma": None,
+                "ms": median_ms(lambda: arm_lookup(s, tex), repeats),
+            },
             {"row": "cel composite", "size": size, "sigma": None, "ms": median_ms(lambda: cel_shading(r, m), repeats)},
         ]
 
@@ -227,10 +266,14 @@ def descriptor_rows(size: int, sigma: float, repeats: int) -> list[dict[str, Any
         t = interleaved_ms({"cel": lambda: cel(n, c, m), "desc": lambda: desc(n, c, m), "composed": composed}, repeats)
     return [
         {"row": "CelShading (fused)", "size": size, "sigma": sigma, "ms": t["cel"]},
-        {"row": "ApparentRelief (fused)", "size": size, "sigma": sigma, "ms": t["desc"],
-         "x_cel": t["desc"] / t["cel"]},
-        {"row": "ApparentRelief (composed: fast L + torch ops)", "size": size, "sigma": sigma, "ms": t["composed"],
-         "x_cel": t["composed"] / t["cel"]},
+        {"row": "ApparentRelief (fused)", "size": size, "sigma": sigma, "ms": t["desc"], "x_cel": t["desc"] / t["cel"]},
+        {
+            "row": "ApparentRelief (composed: fast L + torch ops)",
+            "size": size,
+            "sigma": sigma,
+            "ms": t["composed"],
+            "x_cel": t["composed"] / t["cel"],
+        },
     ]
 
 
@@ -247,8 +290,16 @@ def accuracy_rows(size: int, sigmas: list[float]) -> list[dict[str, Any]]:
         ref = curvedness_reference(n, m, sigma)
         err = float((fast - ref).abs().max()) / max(float(ref.max() - ref.min()), 1e-30)
         two = _fast.uses_two_level(math.ceil(3.0 * sigma), size, size)
-        rows.append({"row": "fast vs reference: max err / range(L)", "size": size, "sigma": sigma, "ms": None,
-                     "rel_err": err, "two_level": two})
+        rows.append(
+            {
+                "row": "fast vs reference: max err / range(L)",
+                "size": size,
+                "sigma": sigma,
+                "ms": None,
+                "rel_err": err,
+                "two_level": two,
+            }
+        )
     return rows
 
 

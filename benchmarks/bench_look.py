@@ -21,6 +21,7 @@ Run: ``python benchmarks/bench_look.py`` (about 5 minutes on 2 cores) or ``--qui
 procedural meshes at 256²); ``--images DIR`` writes the before/after pictures. Writes
 ``benchmarks/look_results.json`` (dated).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,7 +38,7 @@ SHARED = ROOT.parent / "shared" / "meshes"
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks import look_meshes
+from benchmarks import look_meshes  # noqa: E402 (after the path set-up above, for `python benchmarks/bench_look.py`)
 
 #: X-Toon's tone edges: half-way between the "detail" toon's levels 0.35, 0.675 and 1.
 XTOON_TONE_EDGES = (0.5125, 0.8375)
@@ -74,7 +75,7 @@ def _mesh(name: str) -> Any:
     if name == "noisy_scan":
         return look_meshes.noisy_scan()
     if name.startswith("icosphere"):
-        return look_meshes.low_poly_sphere(int(name[len("icosphere"):]))
+        return look_meshes.low_poly_sphere(int(name[len("icosphere") :]))
     return renderable(load_mesh(SHARED / name))
 
 
@@ -89,8 +90,14 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
 
     mesh = _mesh(name)
     noise = curvature_noise(mesh)
-    row: dict[str, Any] = {"mesh": name, "vertices": int(mesh.num_vertices), "correlation": round(noise.correlation, 4),
-                           "noise_edges": round(noise.noise, 4), "noisy": noise.noisy, "passes": noise.passes}
+    row: dict[str, Any] = {
+        "mesh": name,
+        "vertices": int(mesh.num_vertices),
+        "correlation": round(noise.correlation, 4),
+        "noise_edges": round(noise.noise, 4),
+        "noisy": noise.noisy,
+        "passes": noise.passes,
+    }
     pics: dict[str, torch.Tensor] = {}
     for when, denoise in (("before", False), ("after", True)):
         gb = pipeline.rasterize(mesh, size, num_scales=4, denoise=denoise)
@@ -107,17 +114,18 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
             xt = pipeline.build_shader("xtoon", scale=scale)(gb)
         hl, he = float(hard_steps(lam, m)), float(hard_steps(ex, m))
         row[when] = {
-            "lambert_hard_steps": round(hl, 6), "exaggerated_hard_steps": round(he, 6),
+            "lambert_hard_steps": round(hl, 6),
+            "exaggerated_hard_steps": round(he, 6),
             "exaggerated_over_lambert": round(he / max(hl, RATIO_FLOOR), 3),
-            "cel_speckle": int(speckle(cel, m, CEL_TONE_EDGES)), "xtoon_speckle": int(speckle(xt, m, XTOON_TONE_EDGES)),
+            "cel_speckle": int(speckle(cel, m, CEL_TONE_EDGES)),
+            "xtoon_speckle": int(speckle(xt, m, XTOON_TONE_EDGES)),
             "lambert_speckle": int(speckle(lam, m, CEL_TONE_EDGES)),
         }
         if name.startswith("icosphere"):
             fg = cel[:, :1][torch.from_numpy(_interior(m))[:, None]]
             q = torch.quantile(fg.double(), torch.tensor([0.05, 0.95], dtype=torch.float64))
             row[when]["cel_interior_spread"] = round(float(q[1] - q[0]), 4)
-        pics.update({f"{when}_{k}": v for k, v in (("lambert", lam), ("exaggerated", ex), ("cel", cel),
-                                                    ("xtoon", xt))})
+        pics.update({f"{when}_{k}": v for k, v in (("lambert", lam), ("exaggerated", ex), ("cel", cel), ("xtoon", xt))})
         pics[f"{when}_mask"] = m
     if images is not None:
         _save(images, Path(name).stem, pics)
@@ -148,8 +156,13 @@ def run(quick: bool = False, images: Path | None = None) -> dict[str, Any]:
         names = ["bumpy_sphere", "icosphere2"]
         size = 256
     else:
-        names = [*look_meshes.PROCEDURAL, "noisy_scan", "icosphere1", "icosphere2",
-                 *[s for s in SCANS if (SHARED / s).is_file()]]
+        names = [
+            *look_meshes.PROCEDURAL,
+            "noisy_scan",
+            "icosphere1",
+            "icosphere2",
+            *[s for s in SCANS if (SHARED / s).is_file()],
+        ]
         size = 512
     rows = []
     for n in names:
@@ -162,8 +175,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="two procedural meshes at 256² (default: all, 512²)")
     ap.add_argument("--images", type=Path, default=None, help="write the pictures into this folder (default: none)")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "look_results.json",
-                    help="the JSON result (default: benchmarks/look_results.json)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=ROOT / "benchmarks" / "look_results.json",
+        help="the JSON result (default: benchmarks/look_results.json)",
+    )
     args = ap.parse_args(argv)
     from torch_arelief.atomic import atomic_write
 

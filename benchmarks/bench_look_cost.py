@@ -13,6 +13,7 @@ their ratios hold on a shared machine:
 Run: ``python benchmarks/bench_look_cost.py`` (bunny, 512², 7 rounds; writes
 ``benchmarks/look_cost_results.json``) or ``--quick`` (an icosphere at 128²).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,16 +66,33 @@ def bench_look_cost(size: int = 512, repeats: int = 7, *, quick: bool = False, m
             with torch.no_grad():
                 return cel(r(mesh, cam, curvature=curv))
 
-        t = interleaved_ms({
-            "raster_1": lambda: r1(mesh, cam, curvature=curv), "raster_4": lambda: r4(mesh, cam, curvature=curv),
-            "render_1": lambda: render(r1), "render_4": lambda: render(r4),
-        }, repeats=repeats)
+        t = interleaved_ms(
+            {
+                "raster_1": lambda: r1(mesh, cam, curvature=curv),
+                "raster_4": lambda: r4(mesh, cam, curvature=curv),
+                "render_1": lambda: render(r1),
+                "render_4": lambda: render(r4),
+            },
+            repeats=repeats,
+        )
     rows.append({"row": "G-buffer pass, samples 1", "size": size, "ms": t["raster_1"]})
-    rows.append({"row": "G-buffer pass, samples 4 (the default)", "size": size, "ms": t["raster_4"],
-                 "ratio_vs_samples_1": t["raster_4"] / t["raster_1"]})
+    rows.append(
+        {
+            "row": "G-buffer pass, samples 4 (the default)",
+            "size": size,
+            "ms": t["raster_4"],
+            "ratio_vs_samples_1": t["raster_4"] / t["raster_1"],
+        }
+    )
     rows.append({"row": "render (raster + cel), samples 1", "size": size, "ms": t["render_1"]})
-    rows.append({"row": "render (raster + cel), samples 4 (the default)", "size": size, "ms": t["render_4"],
-                 "ratio_vs_samples_1": t["render_4"] / t["render_1"]})
+    rows.append(
+        {
+            "row": "render (raster + cel), samples 4 (the default)",
+            "size": size,
+            "ms": t["render_4"],
+            "ratio_vs_samples_1": t["render_4"] / t["render_1"],
+        }
+    )
     plain = pipeline.build_shader("xtoon", scale=scale, outline=0)
     lined = pipeline.build_shader("xtoon", scale=scale)
     lines = pipeline.build_shader("lines", scale=scale)
@@ -83,15 +101,34 @@ def bench_look_cost(size: int = 512, repeats: int = 7, *, quick: bool = False, m
         with torch.no_grad():
             return m(gb)
 
-    t = interleaved_ms({"plain": lambda: shade(plain), "lined": lambda: shade(lined), "lines": lambda: shade(lines)},
-                       repeats=repeats)
+    t = interleaved_ms(
+        {"plain": lambda: shade(plain), "lined": lambda: shade(lined), "lines": lambda: shade(lines)}, repeats=repeats
+    )
     rows.append({"row": "xtoon, outline none", "size": size, "ms": t["plain"]})
-    rows.append({"row": f"xtoon, outline {lined.outline:g} px (the default)", "size": size, "ms": t["lined"],
-                 "ratio_vs_no_outline": t["lined"] / t["plain"]})
-    rows.append({"row": "lines (iso-contours + outline)", "size": size, "ms": t["lines"],
-                 "ratio_vs_xtoon_no_outline": t["lines"] / t["plain"]})
-    return {"date": datetime.date.today().isoformat(), "mesh": getattr(mesh, "name", "?"),
-            "faces": int(mesh.num_faces), "quick": quick, "machine": machine_info(), "rows": rows}
+    rows.append(
+        {
+            "row": f"xtoon, outline {lined.outline:g} px (the default)",
+            "size": size,
+            "ms": t["lined"],
+            "ratio_vs_no_outline": t["lined"] / t["plain"],
+        }
+    )
+    rows.append(
+        {
+            "row": "lines (iso-contours + outline)",
+            "size": size,
+            "ms": t["lines"],
+            "ratio_vs_xtoon_no_outline": t["lines"] / t["plain"],
+        }
+    )
+    return {
+        "date": datetime.date.today().isoformat(),
+        "mesh": getattr(mesh, "name", "?"),
+        "faces": int(mesh.num_faces),
+        "quick": quick,
+        "machine": machine_info(),
+        "rows": rows,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,6 +27,7 @@ Targets (``targets`` of the result, from the ``styles`` rows): cel at most
 30 ms and at most 8x the fused torch path at 1024^2, every style at least 3x
 faster than the traced export (the best of the runtime graph's two levels).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,15 +36,18 @@ import json
 import statistics
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import torch
 
 from benchmarks.harness import interleaved_ms, machine_info, set_threads
 
 
-def _interleaved_wall_cpu(fns: dict[str, Any], repeats: int, warmup: int = 2) -> tuple[dict[str, float], dict[str, float]]:
+def _interleaved_wall_cpu(
+    fns: dict[str, Any], repeats: int, warmup: int = 2
+) -> tuple[dict[str, float], dict[str, float]]:
     """Medians of wall time and of this process's CPU time (all its threads), interleaved rounds.
 
     On a shared machine whose other tenants take the cores, wall time mostly
@@ -63,8 +67,11 @@ def _interleaved_wall_cpu(fns: dict[str, Any], repeats: int, warmup: int = 2) ->
             fn()
             cpu[k].append((time.process_time() - c0) * 1e3)
             wall[k].append((time.perf_counter() - w0) * 1e3)
-    return ({k: float(statistics.median(v)) for k, v in wall.items()},
-            {k: float(statistics.median(v)) for k, v in cpu.items()})
+    return (
+        {k: float(statistics.median(v)) for k, v in wall.items()},
+        {k: float(statistics.median(v)) for k, v in cpu.items()},
+    )
+
 
 __all__ = ["bench_onnx"]
 
@@ -131,9 +138,13 @@ class _Models:
 
         key = (style, graph, arm_input, strips)
         if key not in self.paths:
-            self.paths[key] = _export(self.module(style),
-                                      self.tmp / f"{style}-{graph}-{int(arm_input)}-{int(strips)}.onnx",
-                                      graph=graph, arm_input=arm_input, strips=strips)
+            self.paths[key] = _export(
+                self.module(style),
+                self.tmp / f"{style}-{graph}-{int(arm_input)}-{int(strips)}.onnx",
+                graph=graph,
+                arm_input=arm_input,
+                strips=strips,
+            )
         return self.paths[key]
 
 
@@ -143,7 +154,9 @@ def _scales(style: str) -> int:
     return DEFAULT_NUM_SCALES if style == "exaggerated" else 0  # build_shader's default
 
 
-def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: int, repeats: int) -> list[dict[str, Any]]:
+def _styles_rows(
+    models: _Models, styles: tuple[str, ...], size: int, threads: int, repeats: int
+) -> list[dict[str, Any]]:
     """Every style at one size: wall and CPU time of torch, the traced and the runtime graphs."""
     from torch_arelief.onnx import OnnxShader
 
@@ -153,15 +166,19 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         module = models.module(style)
         g = _gbuffer(size, _scales(style))
         sess = {
-            "traced_extended": OnnxShader(models.path(style, "traced"), threads=threads, optimization="extended",
-                                          output="numpy"),
-            "runtime_extended": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="extended",
-                                           output="numpy"),
-            "runtime_all": OnnxShader(models.path(style, "runtime"), threads=threads, optimization="all",
-                                      output="numpy"),
+            "traced_extended": OnnxShader(
+                models.path(style, "traced"), threads=threads, optimization="extended", output="numpy"
+            ),
+            "runtime_extended": OnnxShader(
+                models.path(style, "runtime"), threads=threads, optimization="extended", output="numpy"
+            ),
+            "runtime_all": OnnxShader(
+                models.path(style, "runtime"), threads=threads, optimization="all", output="numpy"
+            ),
             # what runtimes without NCHWc (onnxruntime-web) get: export_onnx(strips=False), extended
-            "runtime_nostrips_extended": OnnxShader(models.path(style, "runtime", strips=False), threads=threads,
-                                                    optimization="extended", output="numpy"),
+            "runtime_nostrips_extended": OnnxShader(
+                models.path(style, "runtime", strips=False), threads=threads, optimization="extended", output="numpy"
+            ),
         }
         feeds = {k: _feed(s, g, module) for k, s in sess.items()}
         fns = {"torch_eager": lambda: module(g)}
@@ -179,18 +196,27 @@ def _styles_rows(models: _Models, styles: tuple[str, ...], size: int, threads: i
         diff = float(abs(sess["runtime_all"](**feeds["runtime_all"]) - ref).max())
         best = min(t["runtime_extended"], t["runtime_all"])
         cbest = min(c["runtime_extended"], c["runtime_all"])
-        rows.append({"style": style, "size": size, "threads": threads, **{f"{k}_ms": v for k, v in t.items()},
-                     **{f"{k}_cpu_ms": v for k, v in c.items()},
-                     "runtime_vs_torch": best / t["torch_eager"], "speedup_vs_traced": t["traced_extended"] / best,
-                     "cpu_runtime_vs_torch": cbest / c["torch_eager"],
-                     "cpu_speedup_vs_traced": c["traced_extended"] / cbest,
-                     "runtime_all_back_to_back_ms": float(statistics.median(b2b)),
-                     "max_abs_diff_vs_torch": diff})
+        rows.append(
+            {
+                "style": style,
+                "size": size,
+                "threads": threads,
+                **{f"{k}_ms": v for k, v in t.items()},
+                **{f"{k}_cpu_ms": v for k, v in c.items()},
+                "runtime_vs_torch": best / t["torch_eager"],
+                "speedup_vs_traced": t["traced_extended"] / best,
+                "cpu_runtime_vs_torch": cbest / c["torch_eager"],
+                "cpu_speedup_vs_traced": c["traced_extended"] / cbest,
+                "runtime_all_back_to_back_ms": float(statistics.median(b2b)),
+                "max_abs_diff_vs_torch": diff,
+            }
+        )
     return rows
 
 
-def _sweep_rows(models: _Models, styles: tuple[str, ...], sizes: list[int], threads_list: list[int],
-                repeats: int) -> list[dict[str, Any]]:
+def _sweep_rows(
+    models: _Models, styles: tuple[str, ...], sizes: list[int], threads_list: list[int], repeats: int
+) -> list[dict[str, Any]]:
     from torch_arelief.onnx import OnnxShader
 
     rows = []
@@ -200,8 +226,9 @@ def _sweep_rows(models: _Models, styles: tuple[str, ...], sizes: list[int], thre
             module = models.module(style)
             sess = {
                 "runtime_ms": OnnxShader(models.path(style, "runtime"), threads=threads, output="numpy"),
-                "runtime_arm_input_ms": OnnxShader(models.path(style, "runtime", True), threads=threads,
-                                                   output="numpy"),
+                "runtime_arm_input_ms": OnnxShader(
+                    models.path(style, "runtime", True), threads=threads, output="numpy"
+                ),
                 "traced_ms": OnnxShader(models.path(style, "traced"), threads=threads, output="numpy"),
             }
             for size in sizes:
@@ -216,11 +243,18 @@ def _sweep_rows(models: _Models, styles: tuple[str, ...], sizes: list[int], thre
                         t, c = interleaved_ms(fns, repeats, warmup=1, counts=counts), {}
                     else:
                         t, c = _interleaved_wall_cpu(fns, repeats, warmup=1)
-                rows.append({"style": style, "size": size, "threads": threads, **t,
-                             **{k.replace("_ms", "_cpu_ms"): v for k, v in c.items()},
-                             "runtime_vs_torch": t["runtime_ms"] / t["torch_eager_ms"],
-                             "arm_input_vs_torch": t["runtime_arm_input_ms"] / t["torch_eager_ms"],
-                             "speedup_vs_traced": t["traced_ms"] / t["runtime_ms"]})
+                rows.append(
+                    {
+                        "style": style,
+                        "size": size,
+                        "threads": threads,
+                        **t,
+                        **{k.replace("_ms", "_cpu_ms"): v for k, v in c.items()},
+                        "runtime_vs_torch": t["runtime_ms"] / t["torch_eager_ms"],
+                        "arm_input_vs_torch": t["runtime_arm_input_ms"] / t["torch_eager_ms"],
+                        "speedup_vs_traced": t["traced_ms"] / t["runtime_ms"],
+                    }
+                )
     return rows
 
 
@@ -234,9 +268,11 @@ def _startup_rows(models: _Models, styles: tuple[str, ...], size: int, threads: 
         row: dict[str, Any] = {"style": style, "size": size, "threads": threads}
         saved = models.tmp / f"{style}-optimised.onnx"
         OnnxShader(models.path(style, "runtime"), threads=threads, save_optimized=saved)
-        for label, path, kw in (("traced", models.path(style, "traced"), {}),
-                                ("runtime", models.path(style, "runtime"), {}),
-                                ("runtime_saved_optimised", saved, {"optimization": "none"})):
+        for label, path, kw in (
+            ("traced", models.path(style, "traced"), {}),
+            ("runtime", models.path(style, "runtime"), {}),
+            ("runtime_saved_optimised", saved, {"optimization": "none"}),
+        ):
             best = float("inf")
             for _ in range(3):
                 t0 = time.perf_counter()
@@ -248,8 +284,9 @@ def _startup_rows(models: _Models, styles: tuple[str, ...], size: int, threads: 
     return rows
 
 
-def profile_ops(path: Path | str, feed: dict[str, Any], threads: int, runs: int = 5,
-                optimization: str = "extended") -> dict[str, float]:
+def profile_ops(
+    path: Path | str, feed: dict[str, Any], threads: int, runs: int = 5, optimization: str = "extended"
+) -> dict[str, float]:
     """Where a frame's time goes: onnxruntime's profiler (``enable_profiling``), ms per frame by operator type.
 
     Nodes inside an ``If`` are counted by their own type (the ``If`` itself is left out).
@@ -297,10 +334,25 @@ def _profile_rows(models: _Models, styles: tuple[str, ...], size: int, threads: 
             model = onnx.load(str(path))
             # nodes of the frame: the graph's, with the If's finite branch instead of the If
             nodes = [n for n in model.graph.node if n.op_type != "If"]
-            nodes += [x for n in model.graph.node if n.op_type == "If"
-                      for a in n.attribute if a.name == "then_branch" for x in a.g.node]
-            rows.append({"style": style, "graph": graph, "size": size, "threads": threads,
-                         "total_ms": sum(ops.values()), "nodes": len(nodes), "ops_ms": ops})
+            nodes += [
+                x
+                for n in model.graph.node
+                if n.op_type == "If"
+                for a in n.attribute
+                if a.name == "then_branch"
+                for x in a.g.node
+            ]
+            rows.append(
+                {
+                    "style": style,
+                    "graph": graph,
+                    "size": size,
+                    "threads": threads,
+                    "total_ms": sum(ops.values()),
+                    "nodes": len(nodes),
+                    "ops_ms": ops,
+                }
+            )
     return rows
 
 
@@ -333,13 +385,27 @@ def _compile_rows(size: int, threads: int, repeats: int) -> list[dict[str, Any]]
         compile_s = time.perf_counter() - t0
         t = interleaved_ms({"eager": lambda: module(g), "compiled": lambda: comp(g)}, repeats)
         diff = float((out - module(g)).abs().max())
-    return [{"style": "cel (reference backend)", "size": size, "threads": threads, "eager_ms": t["eager"],
-             "inductor_ms": t["compiled"], "compiled_vs_eager": t["compiled"] / t["eager"],
-             "compile_s": compile_s, "max_abs_diff": diff}]
+    return [
+        {
+            "style": "cel (reference backend)",
+            "size": size,
+            "threads": threads,
+            "eager_ms": t["eager"],
+            "inductor_ms": t["compiled"],
+            "compiled_vs_eager": t["compiled"] / t["eager"],
+            "compile_s": compile_s,
+            "max_abs_diff": diff,
+        }
+    ]
 
 
-def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = ("styles", "sweep", "startup", "compile"),
-               styles: tuple[str, ...] = STYLES, threads: int | None = None) -> dict[str, Any]:
+def bench_onnx(
+    quick: bool = False,
+    repeats: int = 7,
+    parts: tuple[str, ...] = ("styles", "sweep", "startup", "compile"),
+    styles: tuple[str, ...] = STYLES,
+    threads: int | None = None,
+) -> dict[str, Any]:
     cores = set_threads()
     main_threads = threads or cores
     main_size = 96 if quick else 1024
@@ -349,9 +415,13 @@ def bench_onnx(quick: bool = False, repeats: int = 7, parts: tuple[str, ...] = (
         if "styles" in parts:
             out["rows"] = _styles_rows(models, ("cel",) if quick else styles, main_size, main_threads, repeats)
         if "sweep" in parts:
-            out["sweep"] = _sweep_rows(models, ("cel",) if quick else ("cel", "xtoon"),
-                                       [64] if quick else [512, 1024, 2048],
-                                       [1] if quick else sorted({1, min(2, cores)}), repeats)
+            out["sweep"] = _sweep_rows(
+                models,
+                ("cel",) if quick else ("cel", "xtoon"),
+                [64] if quick else [512, 1024, 2048],
+                [1] if quick else sorted({1, min(2, cores)}),
+                repeats,
+            )
         if "startup" in parts:
             out["startup"] = _startup_rows(models, ("cel",) if quick else ("cel", "xtoon"), main_size, cores)
         if "profile" in parts:
@@ -377,8 +447,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None, help="threads of the styles part (default: all cores)")
     p.add_argument("--out", default=None, help="also write the result as JSON there")
     a = p.parse_args(argv)
-    res = bench_onnx(quick=a.quick, repeats=a.repeats, parts=tuple(a.parts.split(",")),
-                     styles=tuple(a.styles.split(",")), threads=a.threads)
+    res = bench_onnx(
+        quick=a.quick,
+        repeats=a.repeats,
+        parts=tuple(a.parts.split(",")),
+        styles=tuple(a.styles.split(",")),
+        threads=a.threads,
+    )
     for part in ("rows", "sweep", "startup", "profile", "compile", "targets"):
         for r in res.get(part, []):
             print(part, json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))

@@ -9,6 +9,7 @@ and, on the 50k mesh, the ``"direct"`` reference. Reports the median of
 Run: ``python benchmarks/bench_smoothing.py`` or ``--quick`` (an icosphere
 and one repeat, a couple of seconds).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,8 +66,12 @@ def run(
             mesh.cache.clear()
             return smoothed_normals(mesh, num_scales, sigma0_rel, method=method, dtype=np.float64)
 
-        row: dict[str, Any] = {"mesh": mesh.name, "vertices": mesh.num_vertices, "num_scales": num_scales,
-                               "sigma0_rel": sigma0_rel}
+        row: dict[str, Any] = {
+            "mesh": mesh.name,
+            "vertices": mesh.num_vertices,
+            "num_scales": num_scales,
+            "sigma0_rel": sigma0_rel,
+        }
         row["incremental_ms"] = _time(lambda: once("incremental"), repeats)
         if mesh.num_vertices <= 60_000:
             row["direct_ms"] = _time(lambda: once("direct"), 1)

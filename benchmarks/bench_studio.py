@@ -19,6 +19,7 @@
 Results go to ``benchmarks/results_studio.json`` with the date (ratios to the floor from one run
 are the comparable figures; the machine is shared).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -68,11 +69,31 @@ def _paint_rows(page: Any, sizes: list[int], rounds: int, per_round: int) -> lis
         f = statistics.median(floor)
         for r in RADII:
             p = statistics.median(paint[r])
-            rows.append({"size": size, "radius": r, "zoom": 1, "paint_ms": p, "floor_ms": f, "x_floor": p / f,
-                         "redrawn": statistics.median(redrawn[r]), "samples": len(paint[r])})
+            rows.append(
+                {
+                    "size": size,
+                    "radius": r,
+                    "zoom": 1,
+                    "paint_ms": p,
+                    "floor_ms": f,
+                    "x_floor": p / f,
+                    "redrawn": statistics.median(redrawn[r]),
+                    "samples": len(paint[r]),
+                }
+            )
         p, f = statistics.median(full), statistics.median(full_floor)
-        rows.append({"size": size, "radius": 0.6, "zoom": 4, "paint_ms": p, "floor_ms": f, "x_floor": p / f,
-                     "redrawn": statistics.median(full_redrawn), "samples": len(full)})
+        rows.append(
+            {
+                "size": size,
+                "radius": 0.6,
+                "zoom": 4,
+                "paint_ms": p,
+                "floor_ms": f,
+                "x_floor": p / f,
+                "redrawn": statistics.median(full_redrawn),
+                "samples": len(full),
+            }
+        )
     return rows
 
 
@@ -93,9 +114,19 @@ def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per
             passes = [page.evaluate("studio.profileFrame()") for _ in range(3)]
             passes_ms = {k: statistics.median(p[k] for p in passes) for k in passes[0]}
             f, fl = statistics.median(frame), statistics.median(floor)
-            rows.append({"mesh": mesh, "triangles": page.evaluate("studio.meshInfo().faces"), "size": size,
-                         "frame_ms": f, "floor_ms": fl, "x_floor": f / fl, "inputs_ms": st["inputsMs"],
-                         "passes_ms": passes_ms, "samples": len(frame)})
+            rows.append(
+                {
+                    "mesh": mesh,
+                    "triangles": page.evaluate("studio.meshInfo().faces"),
+                    "size": size,
+                    "frame_ms": f,
+                    "floor_ms": fl,
+                    "x_floor": f / fl,
+                    "inputs_ms": st["inputsMs"],
+                    "passes_ms": passes_ms,
+                    "samples": len(frame),
+                }
+            )
     return rows
 
 
@@ -127,8 +158,16 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
         finally:
             browser.close()
     f0 = frames[0]
-    return {"ms": f0["frame_ms"], "size": f0["size"], "frames": frames, "paint": paint, "renderer": renderer,
-            "quick": quick, "date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count()}
+    return {
+        "ms": f0["frame_ms"],
+        "size": f0["size"],
+        "frames": frames,
+        "paint": paint,
+        "renderer": renderer,
+        "quick": quick,
+        "date": time.strftime("%Y-%m-%d"),
+        "cpus": os.cpu_count(),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,16 +180,24 @@ def main(argv: list[str] | None = None) -> int:
         print(res["status"])
         return 0
     print(f"# {res['renderer']}")
-    print(f"{'size':>6s} {'radius':>6s} {'zoom':>4s} {'paint->frame ms':>16s} {'floor ms':>9s} {'x floor':>8s} "
-          f"{'redrawn':>8s}")
+    print(
+        f"{'size':>6s} {'radius':>6s} {'zoom':>4s} {'paint->frame ms':>16s} {'floor ms':>9s} {'x floor':>8s} "
+        f"{'redrawn':>8s}"
+    )
     for r in res["paint"]:
-        print(f"{r['size']:>6d} {r['radius']:>6.2f} {r['zoom']:>4d} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} "
-              f"{r['x_floor']:>8.2f} {100 * r['redrawn']:>7.1f}%")
-    print(f"{'mesh':>14s} {'triangles':>9s} {'size':>6s} {'frame ms':>9s} {'floor ms':>9s} {'x floor':>8s}  passes (ms)")
+        print(
+            f"{r['size']:>6d} {r['radius']:>6.2f} {r['zoom']:>4d} {r['paint_ms']:>16.2f} {r['floor_ms']:>9.2f} "
+            f"{r['x_floor']:>8.2f} {100 * r['redrawn']:>7.1f}%"
+        )
+    print(
+        f"{'mesh':>14s} {'triangles':>9s} {'size':>6s} {'frame ms':>9s} {'floor ms':>9s} {'x floor':>8s}  passes (ms)"
+    )
     for r in res["frames"]:
         passes = " ".join(f"{k} {v:.0f}" for k, v in r["passes_ms"].items() if k != "frame")
-        print(f"{r['mesh']:>14s} {r['triangles']:>9d} {r['size']:>6d} {r['frame_ms']:>9.1f} {r['floor_ms']:>9.2f} "
-              f"{r['x_floor']:>8.2f}  {passes}")
+        print(
+            f"{r['mesh']:>14s} {r['triangles']:>9d} {r['size']:>6d} {r['frame_ms']:>9.1f} {r['floor_ms']:>9.2f} "
+            f"{r['x_floor']:>8.2f}  {passes}"
+        )
     if not args.quick:
         from torch_arelief.atomic import atomic_write
 

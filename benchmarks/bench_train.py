@@ -13,6 +13,7 @@
   several views of the built-in scene and real meshes; held-out views and a
   held-out mesh), PSNR on the foreground and covered-texel error.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,6 +50,7 @@ def throughput(size: int = 256, batch: int = 8, repeats: int = 5) -> dict[str, A
                 loss = (net(x).float() - y).abs().mean()
             loss.backward()
             opt.step()
+
         nets[name] = step
     ms = interleaved_ms(nets, repeats=repeats, warmup=1)
     for name, v in ms.items():
@@ -76,8 +78,9 @@ def pipeline(size: int = 128, views: int = 16, workers: tuple[int, ...] = (0, 1,
     out: dict[str, Any] = {"size": size, "views": views, "meshes": [str(s) if s else "builtin" for s in src]}
     ds = RenderedViews(src, size, length=views * 4, seed=0, target=StyleTarget(CelShading())).prepare()
     for w in workers:
-        loader = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=w, shuffle=False,
-                                             multiprocessing_context="spawn" if w else None)
+        loader = torch.utils.data.DataLoader(
+            ds, batch_size=4, num_workers=w, shuffle=False, multiprocessing_context="spawn" if w else None
+        )
         it = iter(loader)
         next(it)  # start-up (spawn, context, mesh upload) not counted
         t0 = time.perf_counter()
@@ -89,8 +92,13 @@ def pipeline(size: int = 128, views: int = 16, workers: tuple[int, ...] = (0, 1,
     return out
 
 
-def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size: int = 64,
-                   styles: tuple[str, ...] = ("cel", "xtoon", "counter")) -> dict[str, Any]:
+def fit_round_trip(
+    size: int = 128,
+    views: int = 24,
+    steps: int = 400,
+    arm_size: int = 64,
+    styles: tuple[str, ...] = ("cel", "xtoon", "counter"),
+) -> dict[str, Any]:
     """The issue's round trip. Full size: 128^2, 24 views of each of three meshes (72), 400 steps."""
     import math
 
@@ -109,13 +117,23 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
     golden = (3 - math.sqrt(5)) * 180.0
     train_cams = [(i * golden % 360.0, 20.0 + 50.0 * ((i * 0.618) % 1.0)) for i in range(k)]
     held_cams = [((i + 0.5) * golden % 360.0, 30.0 + 30.0 * ((i * 0.383) % 1.0)) for i in range(4)]
-    res: dict[str, Any] = {"size": size, "views_per_mesh": k, "meshes": list(meshes), "steps": steps,
-                           "arm_size": arm_size, "held_out_mesh": held_name}
+    res: dict[str, Any] = {
+        "size": size,
+        "views_per_mesh": k,
+        "meshes": list(meshes),
+        "steps": steps,
+        "arm_size": arm_size,
+        "held_out_mesh": held_name,
+    }
     with GLRasterizer(size) as r:
-        gtr = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in train_cams], curvature=principal_curvatures(m))
-               for m in meshes.values()]
-        ghv = [r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in held_cams], curvature=principal_curvatures(m))
-               for m in meshes.values()]
+        gtr = [
+            r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in train_cams], curvature=principal_curvatures(m))
+            for m in meshes.values()
+        ]
+        ghv = [
+            r(m, [Camera.fit(m, yaw=y, pitch=p) for y, p in held_cams], curvature=principal_curvatures(m))
+            for m in meshes.values()
+        ]
         ghm = []
         if held_name:
             hm = load_mesh(MESHES / f"{held_name}.obj")
@@ -131,8 +149,11 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
             ttr = [sh(g) for g in gtr]
         t0 = time.perf_counter()
         fit = FIT.fit_arm(gtr, ttr, style=style, steps=steps, size=arm_size, progress=False)
-        row: dict[str, Any] = {"seconds": time.perf_counter() - t0, "train_psnr_min": min(fit.psnr),
-                               "train_psnr_mean": sum(fit.psnr) / len(fit.psnr)}
+        row: dict[str, Any] = {
+            "seconds": time.perf_counter() - t0,
+            "train_psnr_min": min(fit.psnr),
+            "train_psnr_mean": sum(fit.psnr) / len(fit.psnr),
+        }
         fitted = build_shader(style, arm=fit.arm, **kw)
         if style == "counter":
             fitted.smoothing = 0.0
@@ -151,10 +172,12 @@ def fit_round_trip(size: int = 128, views: int = 24, steps: int = 400, arm_size:
 
 def bench_train(quick: bool = False, repeats: int = 5) -> dict[str, Any]:
     if quick:
-        return {"throughput": throughput(64, 4, repeats=2), "pipeline": pipeline(48, 8, (0, 1)),
-                "fit_arm": fit_round_trip(48, 4, 100, 16, ("cel",))}
-    return {"throughput": throughput(256, 8, repeats), "pipeline": pipeline(128, 16),
-            "fit_arm": fit_round_trip()}
+        return {
+            "throughput": throughput(64, 4, repeats=2),
+            "pipeline": pipeline(48, 8, (0, 1)),
+            "fit_arm": fit_round_trip(48, 4, 100, 16, ("cel",)),
+        }
+    return {"throughput": throughput(256, 8, repeats), "pipeline": pipeline(128, 16), "fit_arm": fit_round_trip()}
 
 
 def main() -> None:

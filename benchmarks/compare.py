@@ -10,6 +10,7 @@ Rows: the cel layer at 1024² (the fused CPU path, inference), the same layer th
 ONNX graph in onnxruntime, and the descriptor ``S`` alone. Timings are never asserted in
 tests; this is how a change shows it did not slow the hot paths.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -70,8 +71,14 @@ print(json.dumps(out))
 
 def _probe(tree: Path, size: int, repeats: int) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    res = subprocess.run([sys.executable, "-c", _PROBE, str(size), str(repeats)], cwd=tree, env=env,
-                         capture_output=True, text=True, timeout=900)
+    res = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(size), str(repeats)],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     if res.returncode != 0:
         raise SystemExit(f"probe in {tree} failed:\n{res.stderr[-4000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -85,10 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=9, help="timed calls per round (default: %(default)s)")
     p.add_argument("--no-save", action="store_true", help=f"do not append to {RESULTS.name}")
     args = p.parse_args(argv)
-    base_rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    head_rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
+    base_rev = subprocess.run(
+        ["git", "rev-parse", "--short", args.base], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    head_rev = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "base"
         subprocess.run(["git", "worktree", "add", "--detach", "-q", str(base), base_rev], cwd=ROOT, check=True)
@@ -104,15 +113,25 @@ def main(argv: list[str] | None = None) -> int:
     for name in runs["head"][0]:
         b = statistics.median(x[name] for x in runs["base"] if name in x)
         h = statistics.median(x[name] for x in runs["head"])
-        rows.append({"row": name, "size": args.size, "base_ms": round(b, 3), "head_ms": round(h, 3),
-                     "ratio": round(h / b, 3)})
+        rows.append(
+            {"row": name, "size": args.size, "base_ms": round(b, 3), "head_ms": round(h, 3), "ratio": round(h / b, 3)}
+        )
     print(f"{'row':<24} {'base ms':>9} {'this ms':>9} {'ratio':>7}   (base {base_rev}, this tree {head_rev}+)")
     for row in rows:
         print(f"{row['row']:<24} {row['base_ms']:>9.2f} {row['head_ms']:>9.2f} {row['ratio']:>7.3f}")
     if not args.no_save:
         history = json.loads(RESULTS.read_text()) if RESULTS.is_file() else []
-        history.append({"date": dt.date.today().isoformat(), "base": base_rev, "head": head_rev,
-                        "rounds": args.rounds, "repeats": args.repeats, "threads": os.cpu_count(), "rows": rows})
+        history.append(
+            {
+                "date": dt.date.today().isoformat(),
+                "base": base_rev,
+                "head": head_rev,
+                "rounds": args.rounds,
+                "repeats": args.repeats,
+                "threads": os.cpu_count(),
+                "rows": rows,
+            }
+        )
         RESULTS.write_text(json.dumps(history, indent=1) + "\n")
     return 0
 

@@ -3,6 +3,7 @@
 Every timing is the median of ``repeats`` runs after ``warmup`` untimed runs,
 with torch (and numba, when present) using every CPU core of the machine.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -10,7 +11,8 @@ import os
 import platform
 import statistics
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import torch
 

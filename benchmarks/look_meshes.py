@@ -11,6 +11,7 @@ reproducible. Each function returns a :class:`torch_arelief.Mesh` of about unit 
 - :func:`noisy_scan`: the bumpy sphere with scanner-like noise along the normals (the synthetic scan).
 - :func:`low_poly_sphere`: an icosphere of 80-320 faces (the low-poly star-artefact case).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -146,13 +147,17 @@ def displaced_plane(n: int = 120) -> Any:
     """A square ``[-1, 1]^2`` grid of ``n x n`` vertices lifted by ridges, a bump and a dent,
     seen from +Z (its normal faces the default camera)."""
     x, y = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n), indexing="xy")
-    z = (0.08 * np.exp(-((x - 0.4) ** 2 + (y - 0.3) ** 2) / 0.05) - 0.08 * np.exp(-((x + 0.4) ** 2 + (y + 0.3) ** 2) / 0.05)
-         + 0.03 * np.sin(6.0 * x) * (np.abs(y) > 0.5))
+    z = (
+        0.08 * np.exp(-((x - 0.4) ** 2 + (y - 0.3) ** 2) / 0.05)
+        - 0.08 * np.exp(-((x + 0.4) ** 2 + (y + 0.3) ** 2) / 0.05)
+        + 0.03 * np.sin(6.0 * x) * (np.abs(y) > 0.5)
+    )
     v = np.stack([x, y, z], axis=-1).reshape(-1, 3)
     i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     a = i * n + j
-    f = np.concatenate([np.stack([a, a + 1, a + n + 1], -1).reshape(-1, 3),
-                        np.stack([a, a + n + 1, a + n], -1).reshape(-1, 3)])
+    f = np.concatenate(
+        [np.stack([a, a + 1, a + n + 1], -1).reshape(-1, 3), np.stack([a, a + n + 1, a + n], -1).reshape(-1, 3)]
+    )
     return _mesh(v, f, "displaced_plane")
 
 

@@ -13,14 +13,16 @@ For each mesh and view, at the styles' defaults (the ``arelief render`` path:
     python examples/fidelity.py                      # armadillo, lucy, bunny, spot, fandisk at 512²
     python examples/fidelity.py --mesh lucy --yaw 0 --size 512 --json out.json
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -69,7 +71,7 @@ def measure(mesh: Path, yaw: float, size: int = 512, pitch: float | None = None)
     with torch.no_grad():
         out["lambert"] = spread(pipeline.build_shader("lambert")(g), m)
         out["half_lambert"] = spread(0.5 + 0.5 * nl, m)
-        from torch_arelief.styles import ExaggeratedShading, CounterShading
+        from torch_arelief.styles import CounterShading, ExaggeratedShading
 
         out["exaggerated_everywhere"] = spread(ExaggeratedShading(None, sigma=sigma, scale=scale)(g), m)
         out["exaggerated_relief"] = spread(pipeline.build_shader("exaggerated", sigma=sigma, scale=scale)(g), m)
@@ -98,10 +100,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         r = measure(path, yaw, a.size, a.pitch)
         rows.append(r)
         c, c0 = r["counter"], r["counter_per_pixel"]
-        print(f"{r['mesh']:>10} yaw {yaw:5.0f}: spread lambert {r['lambert']:.3f} half-lambert {r['half_lambert']:.3f} "
-              f"exaggerated everywhere {r['exaggerated_everywhere']:.3f} relief {r['exaggerated_relief']:.3f} | "
-              f"counter small {c['small_regions']}/{c['regions']} (per pixel {c0['small_regions']}/{c0['regions']}) "
-              f"black {c['black_fraction']:.3f} ({c['black_change']:+.1%})", flush=True)
+        print(
+            f"{r['mesh']:>10} yaw {yaw:5.0f}: spread lambert {r['lambert']:.3f} half-lambert {r['half_lambert']:.3f} "
+            f"exaggerated everywhere {r['exaggerated_everywhere']:.3f} relief {r['exaggerated_relief']:.3f} | "
+            f"counter small {c['small_regions']}/{c['regions']} (per pixel {c0['small_regions']}/{c0['regions']}) "
+            f"black {c['black_fraction']:.3f} ({c['black_change']:+.1%})",
+            flush=True,
+        )
     if a.json is not None:
         a.json.write_text(json.dumps(rows, indent=2))
     return 0

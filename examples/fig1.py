@@ -14,28 +14,38 @@ white, convex black, planar and saddle-like grey). This script writes, into
 
 Run ``python examples/fig1.py --size 512`` (``--help`` for the options).
 """
-from __future__ import annotations
 
-from torch_arelief.relief import auto_scale as _auto_scale
+from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import torch
 
 from torch_arelief import (
-    ARM, Camera, GBuffer, apparent_relief, arm_lookup, cel_shading, load_mesh,
+    ARM,
+    Camera,
+    GBuffer,
+    apparent_relief,
+    arm_lookup,
+    cel_shading,
+    load_mesh,
 )
+from torch_arelief.geometry.scene import builtin_scene
 from torch_arelief.imageio import save_image
 from torch_arelief.pipeline import rasterize
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from torch_arelief.geometry.scene import builtin_scene
+from torch_arelief.relief import auto_scale as _auto_scale
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "armadillo.obj"
-PANELS = {"b": ("colorcode", "fig1b_colorcode"), "c": ("features", "fig1c_features"), "d": ("convexity", "fig1d_convexity")}
+PANELS = {
+    "b": ("colorcode", "fig1b_colorcode"),
+    "c": ("features", "fig1c_features"),
+    "d": ("convexity", "fig1d_convexity"),
+}
 
 
 def render_gbuffer(mesh, size: int, samples: int, yaw: float, pitch: float) -> tuple[GBuffer, Camera]:
@@ -108,16 +118,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-builtin", action="store_true", help="skip the built-in scene")
     p.add_argument("--out", type=Path, default=ROOT / "examples" / "out", help="output folder")
     p.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
-    p.add_argument("--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)")
+    p.add_argument(
+        "--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)"
+    )
     p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, help="curvedness scale, pixels at 512")
-    p.add_argument("--scale", type=float, default=None,
-                   help="curvedness normalisation L0 at 512 (default: auto for the mesh, %g for the scene)" % DEFAULT_SCALE)
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="curvedness normalisation L0 at 512 (default: auto for the mesh, %g for the scene)" % DEFAULT_SCALE,
+    )
     p.add_argument("--yaw", type=float, default=180.0, help="camera yaw for the mesh, degrees (default: %(default)s)")
     p.add_argument("--pitch", type=float, default=0.0, help="camera pitch for the mesh, degrees")
     a = p.parse_args(argv)
     written = run(
-        None if a.no_mesh else a.mesh, a.out, a.size, samples=a.samples, sigma=a.sigma, scale=a.scale,
-        builtin=not a.no_builtin, yaw=a.yaw, pitch=a.pitch,
+        None if a.no_mesh else a.mesh,
+        a.out,
+        a.size,
+        samples=a.samples,
+        sigma=a.sigma,
+        scale=a.scale,
+        builtin=not a.no_builtin,
+        yaw=a.yaw,
+        pitch=a.pitch,
     )
     for path in written.values():
         print(path)

@@ -17,24 +17,25 @@ shapes, 0 on planar, saddle and concave ones) this script writes, into
 
 Run ``python examples/fig2.py --size 512`` (``--help`` for the options).
 """
-from __future__ import annotations
 
-from torch_arelief.relief import auto_scale as _auto_scale
+from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 
 from torch_arelief import ARM, Camera, GBuffer, Light, load_mesh
 from torch_arelief.arm import relief_value
+from torch_arelief.geometry.scene import builtin_scene
+from torch_arelief.geometry.smoothing import smoothed_normals
 from torch_arelief.imageio import save_image
 from torch_arelief.pipeline import rasterize
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA
-from torch_arelief.geometry.scene import builtin_scene
-from torch_arelief.geometry.smoothing import smoothed_normals
+from torch_arelief.relief import auto_scale as _auto_scale
 from torch_arelief.styles.counter import DEFAULT_SMOOTHING_FACTOR, counter_shading
 from torch_arelief.styles.exaggerated import DEFAULT_CONTRAST, DEFAULT_LAMBDA, exaggerated_shading
 from torch_arelief.styles.lambert import lambert_shading
@@ -51,8 +52,14 @@ def render_gbuffer(mesh: Any, size: int, samples: int, yaw: float, pitch: float,
     """The G-buffer with the object-space smoothed normals as an extra attribute."""
     camera = Camera.fit(mesh, yaw=yaw, pitch=pitch)
     sn = smoothed_normals(mesh, num_scales)
-    return rasterize(mesh, (size, size), camera, samples=samples, attributes={"smoothed_normals": sn},
-                     normal_attributes=("smoothed_normals",))
+    return rasterize(
+        mesh,
+        (size, size),
+        camera,
+        samples=samples,
+        attributes={"smoothed_normals": sn},
+        normal_attributes=("smoothed_normals",),
+    )
 
 
 def auto_scale(g: GBuffer, sigma: float) -> float:
@@ -61,8 +68,15 @@ def auto_scale(g: GBuffer, sigma: float) -> float:
 
 
 def fig2_panels(
-    g: GBuffer, arm: ARM, sigma: float, scale: float, *, light: Any = LIGHT, contrast: float = DEFAULT_CONTRAST,
-    lam: float = DEFAULT_LAMBDA, background: float = 1.0,
+    g: GBuffer,
+    arm: ARM,
+    sigma: float,
+    scale: float,
+    *,
+    light: Any = LIGHT,
+    contrast: float = DEFAULT_CONTRAST,
+    lam: float = DEFAULT_LAMBDA,
+    background: float = 1.0,
 ) -> dict[str, torch.Tensor]:
     """``{"r": r, "base_coat": the r = 0 image, panel name: image}`` for one G-buffer."""
     r = relief_value(g.normal, g.convexity, g.mask, arm, sigma, scale)
@@ -73,8 +87,9 @@ def fig2_panels(
         "fig2_lambert": lambert_shading(g.normal, g.mask, light, ambient=0.1, background=background),
         "fig2a_xtoon": xtoon_shading(g.normal, g.mask, r, light, toon_texture("detail"), background),
         # the formula at 1.5 sigma, as CounterShading does by default (no speckle)
-        "fig2b_counter": counter_shading(g.normal, g.mask, r, light, background=background,
-                                         smoothing=DEFAULT_SMOOTHING_FACTOR * sigma),
+        "fig2b_counter": counter_shading(
+            g.normal, g.mask, r, light, background=background, smoothing=DEFAULT_SMOOTHING_FACTOR * sigma
+        ),
         "fig2c_exaggerated": exaggerated_shading(sn, g.mask, r, light, **ex),
         "fig2c_exaggerated_everywhere": exaggerated_shading(sn, g.mask, None, light, **ex),
         "base_coat": exaggerated_shading(sn, g.mask, torch.zeros_like(r), light, **ex),
@@ -134,17 +149,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-builtin", action="store_true", help="skip the built-in scene")
     p.add_argument("--out", type=Path, default=ROOT / "examples" / "out", help="output folder")
     p.add_argument("--size", type=int, default=512, help="image size in pixels (square)")
-    p.add_argument("--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)")
+    p.add_argument(
+        "--samples", type=int, default=4, help="supersampling sub-samples per pixel (1 = off, 4, 9, 16, ...)"
+    )
     p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, help="curvedness scale, pixels at 512")
     p.add_argument("--scale", type=float, default=None, help="curvedness normalisation L0 at 512 (default: auto)")
     p.add_argument("--scales", type=int, default=4, help="exaggerated shading: number of scales b")
     p.add_argument("--contrast", type=float, default=DEFAULT_CONTRAST, help="exaggerated shading: contrast a")
     p.add_argument("--yaw", type=float, default=180.0, help="camera yaw for the mesh, degrees (default: %(default)s)")
-    p.add_argument("--pitch", type=float, default=10.0, help="camera pitch for the mesh, degrees (default: %(default)s)")
+    p.add_argument(
+        "--pitch", type=float, default=10.0, help="camera pitch for the mesh, degrees (default: %(default)s)"
+    )
     a = p.parse_args(argv)
     written = run(
-        None if a.no_mesh else a.mesh, a.out, a.size, samples=a.samples, sigma=a.sigma, scale=a.scale,
-        num_scales=a.scales, contrast=a.contrast, builtin=not a.no_builtin, yaw=a.yaw, pitch=a.pitch,
+        None if a.no_mesh else a.mesh,
+        a.out,
+        a.size,
+        samples=a.samples,
+        sigma=a.sigma,
+        scale=a.scale,
+        num_scales=a.scales,
+        contrast=a.contrast,
+        builtin=not a.no_builtin,
+        yaw=a.yaw,
+        pitch=a.pitch,
     )
     for path in written.values():
         print(path)

@@ -11,22 +11,24 @@ parameters of every panel go into ``docs/images/figures.json`` and, printed
 under each picture, into the section of ``docs/guides/figures.md`` between the ``figures`` markers
 (:data:`FIGURES_PAGE`; the README shows the style strip).
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 
 from torch_arelief import pipeline
 from torch_arelief.arm import ARM
+from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
 from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA, auto_scale
-from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = Path(os.environ.get("ARELIEF_MESHES", ROOT.parent / "shared" / "meshes"))
@@ -72,8 +74,19 @@ def figure_plan(size: int = FIGURE_SIZE) -> list[dict[str, Any]]:
     plan = []
     for stem, yaw in FIGURE_MESHES:
         for fig, pid, title, module, params in PANELS:
-            plan.append({"file": f"{stem}_{pid}.png", "figure": fig, "title": title, "mesh": stem, "yaw": yaw,
-                         "pitch": pipeline.MESH_PITCH, "size": [size, size], "module": module, "params": dict(params)})
+            plan.append(
+                {
+                    "file": f"{stem}_{pid}.png",
+                    "figure": fig,
+                    "title": title,
+                    "mesh": stem,
+                    "yaw": yaw,
+                    "pitch": pipeline.MESH_PITCH,
+                    "size": [size, size],
+                    "module": module,
+                    "params": dict(params),
+                }
+            )
     return plan
 
 
@@ -99,8 +112,9 @@ def render_figures(
     for entry in plan:
         stem = entry["mesh"]
         if stem not in done:
-            g = pipeline.rasterize(meshes / f"{stem}.obj", (size, size), yaw=entry["yaw"], samples=4,
-                                   num_scales=DEFAULT_NUM_SCALES)
+            g = pipeline.rasterize(
+                meshes / f"{stem}.obj", (size, size), yaw=entry["yaw"], samples=4, num_scales=DEFAULT_NUM_SCALES
+            )
             # L0 fitted to the view, rounded so that the printed value is the one used
             done[stem] = (g, float(f"{auto_scale(g.normal, g.mask, sigma):.3g}"))
         g, scale = done[stem]
@@ -116,8 +130,8 @@ def caption(entry: dict[str, Any]) -> str:
     p = entry["params"]
     args = []
     if "arm" in p:
-        args.append("arm=None" if p["arm"] is None else f"arm=\"{p['arm']}\"")
-    args += [f"{k}=\"{v}\"" for k, v in p.items() if k != "arm"]
+        args.append("arm=None" if p["arm"] is None else f'arm="{p["arm"]}"')
+    args += [f'{k}="{v}"' for k, v in p.items() if k != "arm"]
     if entry["module"] != "LambertShading":
         args += [f"sigma={entry['sigma']:g}", f"scale={entry['L0']:g}"]
     view = f"{entry['size'][1]}², yaw {entry['yaw']:g}, pitch {entry['pitch']:g}"
@@ -130,11 +144,15 @@ def figures_markdown(plan: list[dict[str, Any]], images: str = "docs/images") ->
     for fig, label in (("1", "Figure 1"), ("2", "Figure 2")):
         for stem, _ in FIGURE_MESHES:
             row = [e for e in plan if e["figure"] == fig and e["mesh"] == stem]
-            lines += ["", f"**{label}, {stem}**", "",
-                      "| " + " | ".join(e["title"] for e in row) + " |",
-                      "|" + "---|" * len(row),
-                      "| " + " | ".join(f"![]({images}/{e['file']})" for e in row) + " |",
-                      "| " + " | ".join(caption(e) for e in row) + " |"]
+            lines += [
+                "",
+                f"**{label}, {stem}**",
+                "",
+                "| " + " | ".join(e["title"] for e in row) + " |",
+                "|" + "---|" * len(row),
+                "| " + " | ".join(f"![]({images}/{e['file']})" for e in row) + " |",
+                "| " + " | ".join(caption(e) for e in row) + " |",
+            ]
     lines += ["", END]
     return "\n".join(lines)
 
@@ -159,7 +177,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--figure-size", type=int, default=FIGURE_SIZE, help="size of the figure panels")
     p.add_argument("--mesh", default=str(MESHES / "armadillo.obj"))
     p.add_argument("--yaw", type=float, default=STYLE_YAW, help="yaw for the mesh (the Stanford scans face -Z)")
-    p.add_argument("--no-readme", action="store_true", help="do not rewrite the figure section of docs/guides/figures.md")
+    p.add_argument(
+        "--no-readme", action="store_true", help="do not rewrite the figure section of docs/guides/figures.md"
+    )
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     paths = render_all(None, a.size, 0.0, a.out, "scene")

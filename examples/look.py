@@ -18,6 +18,7 @@ the default supersampling), it measures:
 - for ``lines``: ``interior_lines``, the share of the interior (foreground pixels
   farther than 4 pixels from the background) covered by line ink >= 1/2 (2-40 %).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,8 +26,9 @@ import datetime
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -98,6 +100,7 @@ def noisy_sphere(seed: int = 0) -> Mesh:
 
 def superquadric(e: float = 0.25, nu: int = 96, nv: int = 192) -> Mesh:
     """A rounded block |x|^(2/e) + |y|^(2/e) + |z|^(2/e) = 1 scaled to 1.6 x 1 x 0.7 (a CAD-like part)."""
+
     def f(w: np.ndarray, m: float) -> np.ndarray:
         return np.sign(w) * np.abs(w) ** m
 
@@ -140,8 +143,14 @@ def bumpy_sphere(n: int = 5, amp: float = 0.08) -> Mesh:
     return Mesh(v * (1.0 + amp * np.sin(n * u) * np.sin(n * w))[:, None], np.asarray(m.faces), name="bumpy_sphere")
 
 
-MESHES = {"capsule": capsule, "knot": torus_knot, "scan": noisy_sphere, "cad": superquadric, "head": head_with_ear,
-          "bumps": bumpy_sphere}
+MESHES = {
+    "capsule": capsule,
+    "knot": torus_knot,
+    "scan": noisy_sphere,
+    "cad": superquadric,
+    "head": head_with_ear,
+    "bumps": bumpy_sphere,
+}
 
 
 def procedural_meshes(names: Sequence[str] | None = None) -> dict[str, Mesh]:
@@ -168,12 +177,17 @@ def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[t
     """``arelief render MESH --style STYLE`` at its defaults (in process): the image and the G-buffer."""
     spec = STYLES[style]
     smoothed = "smoothed_normals" in spec.reads
-    gb = pipeline.rasterize(renderable(mesh), (size, size), num_scales=DEFAULT_NUM_SCALES if smoothed else None,
-                            **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom")})
+    gb = pipeline.rasterize(
+        renderable(mesh),
+        (size, size),
+        num_scales=DEFAULT_NUM_SCALES if smoothed else None,
+        **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom")},
+    )
     scale = auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
     kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom")}
-    shader = pipeline.build_shader(style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None,
-                                   source="gbuffer", **kw)
+    shader = pipeline.build_shader(
+        style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None, source="gbuffer", **kw
+    )
     with torch.no_grad():
         return shader(gb), gb
 
@@ -192,8 +206,15 @@ def measure(image: torch.Tensor, gb: Any, background: float = 1.0) -> dict[str, 
     return out
 
 
-def turntable_coherence(mesh: Mesh, style: str, size: int = 128, frames: int = 24, degrees: float = 12.0,
-                        origins: Sequence[float] = (0.0, 5.0), steps: Sequence[float] = (0.25, 0.5, 1.0)) -> dict:
+def turntable_coherence(
+    mesh: Mesh,
+    style: str,
+    size: int = 128,
+    frames: int = 24,
+    degrees: float = 12.0,
+    origins: Sequence[float] = (0.0, 5.0),
+    steps: Sequence[float] = (0.25, 0.5, 1.0),
+) -> dict:
     """Temporal coherence of ``style`` on a turntable (:mod:`torch_arelief.animation.coherence`):
     ``pops`` (largest frame-to-frame change over the median, ``frames`` frames over ``degrees``) and
     ``slope`` (the continuity slope over yaw steps of ``steps`` degrees: 1 continuous, 0 popping),
@@ -246,8 +267,14 @@ def figures(out: Path, size: int = 256) -> list[Path]:
     one = render_style(knot, "xtoon", size, samples=1, outline=0.0)[0]
     four = render_style(knot, "xtoon", size, samples=4, outline=0.0)[0]
     lined = render_style(knot, "xtoon", size)[0]
-    crop = lambda x: F.interpolate(_grey3(x)[..., size // 8: size // 8 + size // 4, size // 8: size // 8 + size // 4],  # noqa: E731
-                                   scale_factor=4, mode="nearest")
+
+    def crop(x):
+        return F.interpolate(
+            _grey3(x)[..., size // 8 : size // 8 + size // 4, size // 8 : size // 8 + size // 4],  # noqa: E731
+            scale_factor=4,
+            mode="nearest",
+        )
+
     written.append(save_image(torch.cat([crop(one), crop(four), crop(lined)], 3), out / "look_antialiasing.png"))
     from torch_arelief import ARM
 
@@ -291,8 +318,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             row.append(image[:1] if image.shape[1] == 3 else image[:1, :1].expand(1, 3, -1, -1))
             print(f"{name:8s} {style:12s} " + " ".join(f"{k} {v:.3f}" for k, v in res.items()), flush=True)
         save_image(torch.cat(row, dim=3), args.out / f"look_{name}.png")
-    doc = {"date": datetime.date.today().isoformat(), "size": args.size, "styles": styles, "results": results,
-           "outline": args.outline}
+    doc = {
+        "date": datetime.date.today().isoformat(),
+        "size": args.size,
+        "styles": styles,
+        "results": results,
+        "outline": args.outline,
+    }
     (args.json or args.out / "look.json").write_text(json.dumps(doc, indent=1))
     return 0
 

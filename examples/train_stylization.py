@@ -33,6 +33,7 @@ Writes ``OUT/checkpoint.pt``, ``OUT/log.csv``, ``OUT/loss.png``,
 training | after | target), ``OUT/results.json``; prints the held-out PSNR and
 SSIM (foreground only).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,20 +56,31 @@ STYLES = ("cel", "descriptor", "xtoon", "counter")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--steps", type=int, default=1200, help="optimiser steps (default %(default)s)")
     p.add_argument("--size", type=int, default=128, help="image size in pixels, a multiple of 8 (default %(default)s)")
-    p.add_argument("--batch", type=int, default=8, help="global batch, divisible by the world size (default %(default)s)")
+    p.add_argument(
+        "--batch", type=int, default=8, help="global batch, divisible by the world size (default %(default)s)"
+    )
     p.add_argument("--style", choices=STYLES, default="cel", help="target style (default %(default)s)")
     p.add_argument("--out", default="runs/stylization", help="output folder (default %(default)s)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default %(default)s)")
-    p.add_argument("--scale", default="fit",
-                   help="the target's curvedness normalisation L0: 'fit' (per view, as 'arelief batch' does; "
-                        "default) or a number (the library's fixed default is 0.05)")
+    p.add_argument(
+        "--scale",
+        default="fit",
+        help="the target's curvedness normalisation L0: 'fit' (per view, as 'arelief batch' does; "
+        "default) or a number (the library's fixed default is 0.05)",
+    )
     p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--ssim-weight", type=float, default=1.0,
-                   help="weight of the (1 - foreground SSIM) loss term (0: L1 + MSE only; default %(default)s)")
+    p.add_argument(
+        "--ssim-weight",
+        type=float,
+        default=1.0,
+        help="weight of the (1 - foreground SSIM) loss term (0: L1 + MSE only; default %(default)s)",
+    )
     p.add_argument("--width", type=int, default=16, help="U-Net first-level channels (16: 489k parameters)")
     p.add_argument("--workers", type=int, default=1, help="DataLoader workers per process (each its own GL context)")
     p.add_argument("--amp", choices=("bf16", "fp16"), default=None, help="mixed precision autocast")
@@ -79,14 +91,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--held-out", default=DEFAULT_HELD_OUT, help="held-out meshes by name")
     p.add_argument("--eval-views", type=int, default=16, help="views per evaluation set (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=50)
-    p.add_argument("--eval-only", action="store_true",
-                   help="evaluate OUT/checkpoint.pt (of this config, at whatever step it holds) and exit")
-    p.add_argument("--data", default=None, metavar="DIR",
-                   help="train on what 'arelief batch --gbuffers -o DIR' wrote (its G-buffers and its --style "
-                        "pictures) instead of rendering views; the held-out views are new renders of its meshes")
-    p.add_argument("--pool", type=int, default=384,
-                   help="train on a fixed pool of this many views, each rendered once (0: new views every step; "
-                        "default %(default)s)")
+    p.add_argument(
+        "--eval-only",
+        action="store_true",
+        help="evaluate OUT/checkpoint.pt (of this config, at whatever step it holds) and exit",
+    )
+    p.add_argument(
+        "--data",
+        default=None,
+        metavar="DIR",
+        help="train on what 'arelief batch --gbuffers -o DIR' wrote (its G-buffers and its --style "
+        "pictures) instead of rendering views; the held-out views are new renders of its meshes",
+    )
+    p.add_argument(
+        "--pool",
+        type=int,
+        default=384,
+        help="train on a fixed pool of this many views, each rendered once (0: new views every step; "
+        "default %(default)s)",
+    )
     return p.parse_args(argv)
 
 
@@ -178,9 +201,13 @@ def batch_data(args: argparse.Namespace, out_channels: int) -> tuple[Any, Any, l
     settings = json.loads((Path(args.data) / "batch.json").read_text(encoding="utf-8"))["settings"]
     arm = (settings.get("arms") or {}).get(args.style)
     if arm not in (None, "default", DEFAULT_ARMS[args.style]) or settings.get("background", 1.0) not in (
-            1.0, [1.0, 1.0, 1.0]):
-        raise ParameterError(f"--data: the batch used arm={arm!r}, background={settings.get('background')!r}; "
-                             f"the example's targets use the {DEFAULT_ARMS[args.style]!r} ARM over white (1.0)")
+        1.0,
+        [1.0, 1.0, 1.0],
+    ):
+        raise ParameterError(
+            f"--data: the batch used arm={arm!r}, background={settings.get('background')!r}; "
+            f"the example's targets use the {DEFAULT_ARMS[args.style]!r} ARM over white (1.0)"
+        )
     fitted = bool(rec.get("scale_fitted"))
     style = build_shader(args.style, sigma=rec.get("sigma"), scale=None if fitted else rec["scale"], background=1.0)
     return ds, StyleTarget(style, fit_scale=fitted), [Path(p) for p in ds.sources]
@@ -188,8 +215,12 @@ def batch_data(args: argparse.Namespace, out_channels: int) -> tuple[Any, Any, l
 
 def collect(ds: Any, n: int) -> dict[str, torch.Tensor]:
     items = [ds[i] for i in range(n)]
-    return {k: torch.stack([it[k] for it in items]) if isinstance(items[0][k], torch.Tensor)
-            else torch.tensor([it[k] for it in items]) for k in items[0]}
+    return {
+        k: torch.stack([it[k] for it in items])
+        if isinstance(items[0][k], torch.Tensor)
+        else torch.tensor([it[k] for it in items])
+        for k in items[0]
+    }
 
 
 def analytic_mesh_free(target: Any, batch: dict[str, torch.Tensor]) -> torch.Tensor | str:
@@ -204,16 +235,18 @@ def analytic_mesh_free(target: Any, batch: dict[str, torch.Tensor]) -> torch.Ten
         d = image_convexity(batch["normal"], batch["mask"])
         if isinstance(d, tuple):
             d = d[0]
-        g = GBuffer.from_tensors(batch["normal"], convexity=d.to(batch["normal"].dtype), mask=batch["mask"],
-                                 depth=batch["depth"])
+        g = GBuffer.from_tensors(
+            batch["normal"], convexity=d.to(batch["normal"].dtype), mask=batch["mask"], depth=batch["depth"]
+        )
         with torch.no_grad():
             return torch.cat([target(g[i], batch["light"][i]) for i in range(g.batch_size)])
     except Exception as exc:  # noqa: BLE001 - report, never crash the evaluation on a foreign API
         return f"not available ({type(exc).__name__}: {exc})"
 
 
-def evaluate(model: torch.nn.Module, batch: dict[str, torch.Tensor], target: Any,
-             constant: torch.Tensor, device: torch.device) -> tuple[dict[str, Any], torch.Tensor]:
+def evaluate(
+    model: torch.nn.Module, batch: dict[str, torch.Tensor], target: Any, constant: torch.Tensor, device: torch.device
+) -> tuple[dict[str, Any], torch.Tensor]:
     from torch_arelief.compose import composite
     from torch_arelief.styles.lambert import lambert_shading
     from torch_arelief.train.data import mesh_free_inputs
@@ -224,19 +257,30 @@ def evaluate(model: torch.nn.Module, batch: dict[str, torch.Tensor], target: Any
     with torch.no_grad():
         x = mesh_free_inputs(batch["normal"], batch["depth"], m).to(device)
         net = composite(model(x).float().clamp(0, 1).cpu(), m, 1.0)
-    lam = torch.cat([lambert_shading(batch["normal"][i:i + 1], m[i:i + 1], batch["light"][i], ambient=0.1)
-                     for i in range(len(m))])
+    lam = torch.cat(
+        [
+            lambert_shading(batch["normal"][i : i + 1], m[i : i + 1], batch["light"][i], ambient=0.1)
+            for i in range(len(m))
+        ]
+    )
     if t.shape[1] != lam.shape[1]:
         lam = lam.expand(-1, t.shape[1], -1, -1)
     const = composite(constant.view(1, -1, 1, 1).expand_as(t).contiguous(), m, 1.0)
     rows: dict[str, Any] = {}
-    cands: dict[str, Any] = {"network": net, "constant": const, "lambert": lam,
-                             "analytic mesh-free": analytic_mesh_free(target, batch)}
+    cands: dict[str, Any] = {
+        "network": net,
+        "constant": const,
+        "lambert": lam,
+        "analytic mesh-free": analytic_mesh_free(target, batch),
+    }
     for name, img in cands.items():
         if isinstance(img, str):
             rows[name] = img
             continue
-        rows[name] = {"psnr": float(foreground_psnr(img, t, m).mean()), "ssim": float(foreground_ssim(img, t, m).mean())}
+        rows[name] = {
+            "psnr": float(foreground_psnr(img, t, m).mean()),
+            "ssim": float(foreground_ssim(img, t, m).mean()),
+        }
     return rows, net
 
 
@@ -252,7 +296,7 @@ def loss_plot(history: list[dict[str, float]], path: Path) -> None:
     ax.plot(steps, loss, lw=0.6, alpha=0.5, label="per step")
     k = max(1, len(loss) // 30)
     if len(loss) > k:
-        smooth = [sum(loss[max(0, i - k):i + 1]) / len(loss[max(0, i - k):i + 1]) for i in range(len(loss))]
+        smooth = [sum(loss[max(0, i - k) : i + 1]) / len(loss[max(0, i - k) : i + 1]) for i in range(len(loss))]
         ax.plot(steps, smooth, lw=1.5, label=f"mean of {k + 1}")
     ax.set_yscale("log")
     ax.set_xlabel("step")
@@ -294,8 +338,15 @@ def main(argv: list[str] | None = None) -> int:
         train_ds, target, train_src = batch_data(args, out_channels)
     else:
         target = target_style(args.style, args.scale)
-        train_ds = RenderedViews(train_src, args.size, length=args.pool or max(64, args.steps * args.batch),
-                                 seed=args.seed, target=target, cache_dir=cache, fixed=args.pool > 0)
+        train_ds = RenderedViews(
+            train_src,
+            args.size,
+            length=args.pool or max(64, args.steps * args.batch),
+            seed=args.seed,
+            target=target,
+            cache_dir=cache,
+            fixed=args.pool > 0,
+        )
     if rank == 0:
         t0 = time.time()
         # curvature into the disk cache once, no GL in this process
@@ -310,32 +361,63 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     model = UNet(5, out_channels, width=args.width)
     initial = {k: v.clone() for k, v in model.state_dict().items()}
-    config = {"style": args.style, "size": args.size, "pool": args.pool, "width": args.width, "train": args.train,
-              "held_out": args.held_out, "example": "train_stylization", "ssim_weight": args.ssim_weight,
-              "scale": args.scale if not args.data else "batch",
-              "data": str(Path(args.data).resolve()) if args.data else None}
+    config = {
+        "style": args.style,
+        "size": args.size,
+        "pool": args.pool,
+        "width": args.width,
+        "train": args.train,
+        "held_out": args.held_out,
+        "example": "train_stylization",
+        "ssim_weight": args.ssim_weight,
+        "scale": args.scale if not args.data else "batch",
+        "data": str(Path(args.data).resolve()) if args.data else None,
+    }
     if rank == 0:
         n_par = sum(p.numel() for p in model.parameters())
-        print(f"U-Net {n_par / 1e3:.0f}k parameters; {world_size} process(es), global batch {args.batch}; "
-              f"train {args.train}; held out {args.held_out}", flush=True)
+        print(
+            f"U-Net {n_par / 1e3:.0f}k parameters; {world_size} process(es), global batch {args.batch}; "
+            f"train {args.train}; held out {args.held_out}",
+            flush=True,
+        )
     if args.eval_only:
         from types import SimpleNamespace
 
         from torch_arelief.train.checkpoint import load_checkpoint
         from torch_arelief.train.loop import CHECKPOINT
 
-        full = dict(config, steps=args.steps, batch_size=args.batch, lr=args.lr, seed=args.seed, amp=args.amp,
-                    weight_decay=0.0, shuffle=True)
+        full = dict(
+            config,
+            steps=args.steps,
+            batch_size=args.batch,
+            lr=args.lr,
+            seed=args.seed,
+            amp=args.amp,
+            weight_decay=0.0,
+            shuffle=True,
+        )
         ck = load_checkpoint(out / CHECKPOINT, full)
         model.load_state_dict(ck["model"])
         res = SimpleNamespace(model=model.to(device), history=ck["history"], step=ck["step"], resumed_from=ck["step"])
         evaluate_and_report(args, res, initial, target, train_src, held_src, cache, 0.0, device, world_size)
         return 0
     t0 = time.time()
-    res = train_model(model, train_ds, make_loss(args.ssim_weight), steps=args.steps, batch_size=args.batch,
-                      lr=args.lr, out=out,
-                      config=config, seed=args.seed, resume=args.resume, checkpoint_every=args.checkpoint_every,
-                      num_workers=args.workers, device=device, amp=args.amp)
+    res = train_model(
+        model,
+        train_ds,
+        make_loss(args.ssim_weight),
+        steps=args.steps,
+        batch_size=args.batch,
+        lr=args.lr,
+        out=out,
+        config=config,
+        seed=args.seed,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+        num_workers=args.workers,
+        device=device,
+        amp=args.amp,
+    )
     train_s = time.time() - t0
     if rank == 0:
         evaluate_and_report(args, res, initial, target, train_src, held_src, cache, train_s, device, world_size)
@@ -345,27 +427,43 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, torch.Tensor], target: Any,
-                        train_src: list[Any], held_src: list[Any], cache: Path, train_s: float,
-                        device: torch.device, world_size: int) -> None:
+def evaluate_and_report(
+    args: argparse.Namespace,
+    res: Any,
+    initial: dict[str, torch.Tensor],
+    target: Any,
+    train_src: list[Any],
+    held_src: list[Any],
+    cache: Path,
+    train_s: float,
+    device: torch.device,
+    world_size: int,
+) -> None:
     from torch_arelief.train import RenderedViews, UNet
 
     out = Path(args.out)
     n = args.eval_views
     # Other seeds than training's: new views of the training meshes, and the held-out meshes.
-    views = collect(RenderedViews(train_src, args.size, length=n, seed=args.seed + 1000, target=target,
-                                  cache_dir=cache), n)
-    meshes = collect(RenderedViews(held_src, args.size, length=n, seed=args.seed + 2000, target=target,
-                                   cache_dir=cache), n)
-    train_few = collect(RenderedViews(train_src, args.size, length=16, seed=args.seed, target=target,
-                                      cache_dir=cache), 16)
+    views = collect(
+        RenderedViews(train_src, args.size, length=n, seed=args.seed + 1000, target=target, cache_dir=cache), n
+    )
+    meshes = collect(
+        RenderedViews(held_src, args.size, length=n, seed=args.seed + 2000, target=target, cache_dir=cache), n
+    )
+    train_few = collect(
+        RenderedViews(train_src, args.size, length=16, seed=args.seed, target=target, cache_dir=cache), 16
+    )
     m = train_few["mask"]
     constant = (train_few["target"] * m).sum(dim=(0, 2, 3)) / m.sum().clamp_min(1)
     model = res.model
-    results: dict[str, Any] = {"steps": res.step, "train_seconds_this_run": round(train_s, 1),
-                               "resumed_from": res.resumed_from, "world_size": world_size,
-                               "final_loss": res.history[-1]["loss"] if res.history else None,
-                               "data": str(Path(args.data).resolve()) if args.data else "rendered views"}
+    results: dict[str, Any] = {
+        "steps": res.step,
+        "train_seconds_this_run": round(train_s, 1),
+        "resumed_from": res.resumed_from,
+        "world_size": world_size,
+        "final_loss": res.history[-1]["loss"] if res.history else None,
+        "data": str(Path(args.data).resolve()) if args.data else "rendered views",
+    }
     results["held-out views"], net_v = evaluate(model, views, target, constant, device)
     results["held-out meshes"], net_m = evaluate(model, meshes, target, constant, device)
     before = UNet(5, model.out_channels, width=args.width)
@@ -373,8 +471,9 @@ def evaluate_and_report(args: argparse.Namespace, res: Any, initial: dict[str, t
     _, before_m = evaluate(before.to(device), meshes, target, constant, device)
     from torch_arelief.styles.lambert import lambert_shading
 
-    lam = torch.cat([lambert_shading(meshes["normal"][i:i + 1], meshes["mask"][i:i + 1], meshes["light"][i])
-                     for i in range(n)])
+    lam = torch.cat(
+        [lambert_shading(meshes["normal"][i : i + 1], meshes["mask"][i : i + 1], meshes["light"][i]) for i in range(n)]
+    )
     picture_grid([lam, before_m, net_m, meshes["target"]], out / "before_after.png")
     picture_grid([views["target"], net_v], out / "held_out_views.png")
     loss_plot(res.history, out / "loss.png")

@@ -12,6 +12,7 @@ nothing of torch_arelief, so it runs in a bare environment holding an old
 onnxruntime (``make ort-min``), which is how the compatibility floor in
 export/README.md is tested.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,8 +26,10 @@ def check(directory: Path, threads: int = 1) -> list[dict]:
     import onnxruntime as ort
 
     results = []
-    levels = {"extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
-              "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}
+    levels = {
+        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+    }
     for model, level in ((m, lv) for m in sorted(directory.glob("*.onnx")) for lv in levels):
         data = np.load(model.with_suffix(".npz"))
         row = {"model": model.name, "level": level, "onnxruntime": ort.__version__}

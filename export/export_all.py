@@ -6,6 +6,7 @@
 Equivalent to ``arelief export -o DIR``. See export/README.md for the graphs'
 inputs, outputs and conventions.
 """
+
 from __future__ import annotations
 
 import argparse

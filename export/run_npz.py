@@ -9,6 +9,7 @@ Inputs the model lists are taken from the .npz by name (``normal``,
 ``--arm FILE.png`` feeds a painted ARM to a model exported with ``--arm-input``;
 ``--light AZ,EL`` feeds the light of a model exported with ``--light-input``.
 """
+
 from __future__ import annotations
 
 import argparse

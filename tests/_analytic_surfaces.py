@@ -5,6 +5,7 @@ space as the library's (looks down -Z, +Y up, pixel centres at j + 0.5).
 Orthographic views are in pixel units (one pixel = one unit); perspective
 views use ``Intrinsics.perspective(fov)`` with the principal point at the centre.
 """
+
 from __future__ import annotations
 
 import math
@@ -96,15 +97,30 @@ def raycast(name: str, size: int = 256, fov: float | None = None):
         res = _quadric(o, w, np.array([1 / (0.8 * s) ** 2, 0.0, 1 / (0.8 * s) ** 2]), c)
     elif name == "saddle":
         a = 0.6 / s
-        res = _height(o, w, zc + s, lambda x, y: 0.5 * a * (x * x - y * y), lambda x, y: a * x, lambda x, y: -a * y,
-                      lambda x, y: a + 0 * x, lambda x, y: 0 * x, lambda x, y: -a + 0 * x)
+        res = _height(
+            o,
+            w,
+            zc + s,
+            lambda x, y: 0.5 * a * (x * x - y * y),
+            lambda x, y: a * x,
+            lambda x, y: -a * y,
+            lambda x, y: a + 0 * x,
+            lambda x, y: 0 * x,
+            lambda x, y: -a + 0 * x,
+        )
     elif name == "eggcrate":
         A, om = 0.08 * s, 2.5 / s
         res = _height(
-            o, w, zc + s, lambda x, y: A * np.sin(om * x) * np.sin(om * y),
-            lambda x, y: A * om * np.cos(om * x) * np.sin(om * y), lambda x, y: A * om * np.sin(om * x) * np.cos(om * y),
-            lambda x, y: -A * om**2 * np.sin(om * x) * np.sin(om * y), lambda x, y: A * om**2 * np.cos(om * x) * np.cos(om * y),
-            lambda x, y: -A * om**2 * np.sin(om * x) * np.sin(om * y))
+            o,
+            w,
+            zc + s,
+            lambda x, y: A * np.sin(om * x) * np.sin(om * y),
+            lambda x, y: A * om * np.cos(om * x) * np.sin(om * y),
+            lambda x, y: A * om * np.sin(om * x) * np.cos(om * y),
+            lambda x, y: -A * om**2 * np.sin(om * x) * np.sin(om * y),
+            lambda x, y: A * om**2 * np.cos(om * x) * np.cos(om * y),
+            lambda x, y: -A * om**2 * np.sin(om * x) * np.sin(om * y),
+        )
     else:
         raise ValueError(name)
     hit, t, P, grad, hess = res

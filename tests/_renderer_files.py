@@ -1,5 +1,6 @@
 """Files as other renderers write them, for the tests: Blender 5's multilayer EXR (channel names exactly as
 Blender writes them), multi-part EXRs, and an analytic perspective sphere to fill them with."""
+
 from __future__ import annotations
 
 import math
@@ -8,12 +9,21 @@ from pathlib import Path
 import numpy as np
 
 #: Blender 5's default multilayer EXR channel names (View Layer "ViewLayer", passes Combined, Depth, Normal).
-BLENDER_CHANNELS = ("ViewLayer.Combined.R", "ViewLayer.Combined.G", "ViewLayer.Combined.B", "ViewLayer.Combined.A",
-                    "ViewLayer.Depth.Z", "ViewLayer.Normal.X", "ViewLayer.Normal.Y", "ViewLayer.Normal.Z")
+BLENDER_CHANNELS = (
+    "ViewLayer.Combined.R",
+    "ViewLayer.Combined.G",
+    "ViewLayer.Combined.B",
+    "ViewLayer.Combined.A",
+    "ViewLayer.Depth.Z",
+    "ViewLayer.Normal.X",
+    "ViewLayer.Normal.Y",
+    "ViewLayer.Normal.Z",
+)
 
 
-def sphere(size: int = 64, fov: float = 40.0, radius: float = 1.0, distance: float = 3.0,
-           supersample: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sphere(
+    size: int = 64, fov: float = 40.0, radius: float = 1.0, distance: float = 3.0, supersample: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A sphere of ``radius`` at ``distance`` on the view axis, perspective ``fov``: camera-space
     ``normal (3, H, W)``, planar ``depth (H, W)`` (0 on the background) and ``coverage (H, W)``, each the
     mean over ``supersample``² sub-pixel rays (the normal coverage-weighted, as a renderer filters it)."""
@@ -26,7 +36,7 @@ def sphere(size: int = 64, fov: float = 40.0, radius: float = 1.0, distance: flo
     # |t ray - c|^2 = r^2
     a = (ray * ray).sum(0)
     b = -2 * (ray * c).sum(0)
-    disc = b * b - 4 * a * (distance ** 2 - radius ** 2)
+    disc = b * b - 4 * a * (distance**2 - radius**2)
     hit = disc > 0
     t = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 0.0)
     p = t * ray
@@ -50,9 +60,17 @@ def rotation(axis: tuple[float, float, float], degrees: float) -> np.ndarray:
     return np.eye(3) + math.sin(t) * K + (1 - math.cos(t)) * K @ K
 
 
-def write_blender_exr(path: Path, normal: np.ndarray, depth: np.ndarray, alpha: np.ndarray, *,
-                      half: bool = True, multipart: bool = False, background_depth: float = 1e10,
-                      layer: str = "ViewLayer") -> Path:
+def write_blender_exr(
+    path: Path,
+    normal: np.ndarray,
+    depth: np.ndarray,
+    alpha: np.ndarray,
+    *,
+    half: bool = True,
+    multipart: bool = False,
+    background_depth: float = 1e10,
+    layer: str = "ViewLayer",
+) -> Path:
     """A multilayer EXR with Blender 5's channel names: ``normal (3, H, W)`` (any space; Blender's is
     world), ``depth (H, W)`` (``background_depth`` where ``alpha == 0``, as Cycles writes it),
     ``alpha (H, W)``. ``half``: the Combined and Normal passes in half floats (Blender's default
@@ -69,13 +87,16 @@ def write_blender_exr(path: Path, normal: np.ndarray, depth: np.ndarray, alpha: 
     }
     hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     if multipart:
-        parts = [OpenEXR.Part(dict(hdr), {k: np.ascontiguousarray(v) for k, v in chans.items()}, f"{layer}.{name}")
-                 for name, chans in passes.items()]
+        parts = [
+            OpenEXR.Part(dict(hdr), {k: np.ascontiguousarray(v) for k, v in chans.items()}, f"{layer}.{name}")
+            for name, chans in passes.items()
+        ]
         with OpenEXR.File(parts) as f:
             f.write(str(path))
     else:
-        channels = {f"{layer}.{name}.{c}": np.ascontiguousarray(v) for name, chans in passes.items()
-                    for c, v in chans.items()}
+        channels = {
+            f"{layer}.{name}.{c}": np.ascontiguousarray(v) for name, chans in passes.items() for c, v in chans.items()
+        }
         with OpenEXR.File(hdr, channels) as f:
             f.write(str(path))
     return path

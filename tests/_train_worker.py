@@ -1,4 +1,5 @@
 """Helpers run in subprocesses by tests/test_train.py (data-parallel and kill/resume runs)."""
+
 from __future__ import annotations
 
 import json
@@ -45,9 +46,21 @@ def run(out: str, steps: int, batch: int, resume: bool, every: int = 1, slow: fl
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
     hook = (lambda s, l: time.sleep(slow)) if slow else None
-    res = train_model(tiny_model(), Synthetic(), loss_fn, steps=steps, batch_size=batch, lr=0.02, out=out,
-                      config={"model": "tiny"}, seed=3, resume=resume, checkpoint_every=every, progress=False,
-                      on_step=hook)
+    res = train_model(
+        tiny_model(),
+        Synthetic(),
+        loss_fn,
+        steps=steps,
+        batch_size=batch,
+        lr=0.02,
+        out=out,
+        config={"model": "tiny"},
+        seed=3,
+        resume=resume,
+        checkpoint_every=every,
+        progress=False,
+        on_step=hook,
+    )
     torch.save(res.model.state_dict(), os.path.join(out, f"final-{res.resumed_from}.pt"))
     return [h["loss"] for h in res.history]
 
@@ -68,5 +81,11 @@ def ddp_main(rank: int, world_size: int, init_file: str, out: str, steps: int, b
 
 if __name__ == "__main__":
     # python tests/_train_worker.py OUT STEPS BATCH RESUME SLOW
-    out, steps, batch, resume, slow = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1", float(sys.argv[5])
+    out, steps, batch, resume, slow = (
+        sys.argv[1],
+        int(sys.argv[2]),
+        int(sys.argv[3]),
+        sys.argv[4] == "1",
+        float(sys.argv[5]),
+    )
     run(out, steps, batch, resume, every=1, slow=slow)

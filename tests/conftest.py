@@ -1,4 +1,5 @@
 """Shared fixtures: real meshes from ../shared/meshes, GL availability, devices."""
+
 from __future__ import annotations
 
 import functools

@@ -1,4 +1,5 @@
 """Animated meshes, per-frame rendering, video output, temporal coherence, ``arelief animate``."""
+
 from __future__ import annotations
 
 import os
@@ -102,13 +103,17 @@ def test_video_writer_round_trip(tmp_path, name) -> None:
 # ------------------------------------------------------------------ coherence
 def test_coherence_metrics_on_synthetic_frames() -> None:
     x = torch.linspace(0, 1, 64)
-    def ramp(t: float) -> torch.Tensor:   # a soft edge moving with t: change proportional to the step
+
+    def ramp(t: float) -> torch.Tensor:  # a soft edge moving with t: change proportional to the step
         return torch.sigmoid((x - 0.3 - t) * 20).expand(1, 8, 64)
+
     steps = [0.01, 0.02, 0.04]
     slope = co.measure_continuity(lambda ts: torch.stack([ramp(t) for t in ts]), [0.0, 0.1], steps)
     assert slope == pytest.approx(1.0, abs=0.05)
+
     def popping(t: float) -> torch.Tensor:  # switches at t = 0.005: the same jump for every step
         return ramp(t) + (0.3 if t > 0.005 else 0.0)
+
     assert co.measure_continuity(lambda ts: torch.stack([popping(t) for t in ts]), [0.0], steps) < 0.3
     even = torch.stack([ramp(0.01 * i) for i in range(10)])
     assert co.pops_ratio(even) < 1.2
@@ -127,20 +132,22 @@ def test_continuity_statistics_pool_origins_and_measure_their_spread() -> None:
     h = np.asarray(steps)
     # origins that differ in how fast they change but not in the exponent: every resample has slope p
     scales = np.array([0.5, 1.0, 3.0, 7.0])[:, None]
-    c = co.continuity_statistics(steps, scales * h ** 0.8)
+    c = co.continuity_statistics(steps, scales * h**0.8)
     assert c.slope == pytest.approx(0.8, abs=1e-9)
     assert c.stderr == pytest.approx(0.0, abs=1e-9)
     assert c.per_origin == pytest.approx((0.8,) * 4, abs=1e-9)
     # the pooled slope is the slope of the mean over origins, not the mean of the slopes
-    mixed = np.stack([h, np.full(3, 0.05)])          # one continuous origin, one that pops
+    mixed = np.stack([h, np.full(3, 0.05)])  # one continuous origin, one that pops
     c = co.continuity_statistics(steps, mixed)
     assert c.slope == pytest.approx(co.continuity_slope(steps, mixed.mean(0)))
     assert c.per_origin == pytest.approx((1.0, 0.0), abs=1e-9)
     assert c.stderr > 0.1
     # noisy origins: the error shrinks like 1 / sqrt(origins), and the seed makes it reproducible
     rng = np.random.default_rng(3)
+
     def noisy(n: int) -> np.ndarray:
         return h * np.exp(rng.normal(0.0, 0.4, size=(n, 3)))
+
     few, many = co.continuity_statistics(steps, noisy(4)), co.continuity_statistics(steps, noisy(64))
     assert many.stderr < few.stderr / 2
     assert abs(many.slope - 1.0) < 3 * many.stderr + 0.05
@@ -150,8 +157,10 @@ def test_continuity_statistics_pool_origins_and_measure_their_spread() -> None:
     assert str(co.continuity_statistics(steps, scales * h)) == "1.00 +- 0.00"
     # through a renderer: the same slope as measure_continuity
     x = torch.linspace(0, 1, 64)
+
     def render(ts):
         return torch.stack([torch.sigmoid((x - 0.3 - t) * 20).expand(1, 8, 64) for t in ts])
+
     st = co.measure_continuity_statistics(render, [0.0, 0.1, 0.2], steps)
     assert st.slope == pytest.approx(co.measure_continuity(render, [0.0, 0.1, 0.2], steps))
     assert st.differences.shape == (3, 3)
@@ -220,6 +229,7 @@ def _blend_render(animator, v0, v1, f, sigma_switch=None):
             if late.any():
                 img[late] = other.render(MeshSequence(seq.frames[late], f), cam)
         return img
+
     return render, other
 
 
@@ -271,8 +281,26 @@ def test_cli_animate_writes_a_gif(tmp_path, capsys) -> None:
     trimesh.Trimesh(v, f, process=False).export(a)
     trimesh.Trimesh(v * [1.2, 1, 1], f, process=False).export(b)
     out = tmp_path / "blend.gif"
-    assert main(["animate", str(a), str(b), "--blend", "0:1:0", "--frames", "5", "--size", "48",
-                 "--style", "xtoon", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "animate",
+                str(a),
+                str(b),
+                "--blend",
+                "0:1:0",
+                "--frames",
+                "5",
+                "--size",
+                "48",
+                "--style",
+                "xtoon",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     frames = iio.mimread(out)
     assert len(frames) == 5 and frames[0].shape[:2] == (48, 48)
     assert np.abs(frames[2].astype(float) - frames[0]).mean() > 0.5  # it moves

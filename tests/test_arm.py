@@ -1,4 +1,5 @@
 """ARM: axis convention, presets, PNG round trip, painting tools, gradients, errors, ONNX."""
+
 from __future__ import annotations
 
 import math
@@ -63,8 +64,8 @@ def test_one_hot_bilinear_footprint() -> None:
 def test_coords_share_the_lookup_mapping() -> None:
     arm = ARM.preset("colorcode", size=17)
     c = arm.coords()
-    assert c[:, 0, 0].tolist() == [-1.0, 1.0]     # top-left: k1 = -1, k2 = +1
-    assert c[:, -1, -1].tolist() == [1.0, -1.0]   # bottom-right
+    assert c[:, 0, 0].tolist() == [-1.0, 1.0]  # top-left: k1 = -1, k2 = +1
+    assert c[:, -1, -1].tolist() == [1.0, -1.0]  # bottom-right
     # Looking up every texel's own coordinates returns the texture itself.
     out = arm(c[None])[0]
     torch.testing.assert_close(out, arm.texture, atol=1e-5, rtol=0)
@@ -75,7 +76,9 @@ def test_lookup_batched_textures_and_broadcast(device: torch.device) -> None:
     texs = torch.stack([torch.full((1, 5, 5), 0.2), torch.full((1, 5, 5), 0.9)]).to(device)
     out = arm_lookup(s, texs)
     assert out.shape == (2, 1, 7, 7)
-    assert torch.allclose(out[0], torch.tensor(0.2, device=device)) and torch.allclose(out[1], torch.tensor(0.9, device=device))
+    assert torch.allclose(out[0], torch.tensor(0.2, device=device)) and torch.allclose(
+        out[1], torch.tensor(0.9, device=device)
+    )
     out1 = arm_lookup(s, texs[:1])  # one texture broadcasts over the batch
     assert torch.allclose(out1, torch.tensor(0.2, device=device))
 
@@ -125,12 +128,12 @@ def test_features_preset() -> None:
 
 def test_convexity_preset() -> None:
     arm = ARM.preset("convexity", size=129)
-    assert float(lookup_dir(arm, 45, 0.9)) < 0.01       # cap: black
-    assert float(lookup_dir(arm, 0, 0.9)) < 0.01        # convex cylinder: black
-    assert float(lookup_dir(arm, -135, 0.9)) > 0.99     # cup: white
-    assert float(lookup_dir(arm, -90, 0.9)) > 0.99      # concave cylinder: white
-    assert float(lookup_dir(arm, -45, 0.9)) == pytest.approx(0.5, abs=0.01)   # saddle: grey
-    assert float(lookup_dir(arm, 10, 0.03)) == pytest.approx(0.5, abs=0.02)   # planar: grey
+    assert float(lookup_dir(arm, 45, 0.9)) < 0.01  # cap: black
+    assert float(lookup_dir(arm, 0, 0.9)) < 0.01  # convex cylinder: black
+    assert float(lookup_dir(arm, -135, 0.9)) > 0.99  # cup: white
+    assert float(lookup_dir(arm, -90, 0.9)) > 0.99  # concave cylinder: white
+    assert float(lookup_dir(arm, -45, 0.9)) == pytest.approx(0.5, abs=0.01)  # saddle: grey
+    assert float(lookup_dir(arm, 10, 0.03)) == pytest.approx(0.5, abs=0.02)  # planar: grey
 
 
 def test_relief_preset() -> None:
@@ -194,12 +197,12 @@ def test_paint_brush_falloff() -> None:
     arm = ARM.constant(0.0, size=101)
     out = arm.paint((0.3, -0.2), radius=0.2, value=1.0, opacity=1.0, hardness=0.5)
     assert out is arm
-    assert float(at(arm, 0.3, -0.2)) == pytest.approx(1.0, abs=1e-5)   # full inside hardness * radius
+    assert float(at(arm, 0.3, -0.2)) == pytest.approx(1.0, abs=1e-5)  # full inside hardness * radius
     assert float(at(arm, 0.3 + 0.09, -0.2)) == pytest.approx(1.0, abs=1e-5)
-    assert float(at(arm, 0.3 + 0.25, -0.2)) == 0.0                      # nothing beyond the radius
+    assert float(at(arm, 0.3 + 0.25, -0.2)) == 0.0  # nothing beyond the radius
     assert float(at(arm, -0.3, 0.2)) == 0.0
     ring = [float(at(arm, 0.3, -0.2 - d)) for d in (0.1, 0.13, 0.16, 0.19)]
-    assert ring == sorted(ring, reverse=True) and 0 < ring[1] < 1       # smooth falloff
+    assert ring == sorted(ring, reverse=True) and 0 < ring[1] < 1  # smooth falloff
     # opacity blends; colour on RGB
     arm.paint((0.3, -0.2), 0.05, 0.0, opacity=0.25)
     assert float(at(arm, 0.3, -0.2)) == pytest.approx(0.75, abs=1e-5)
@@ -226,24 +229,29 @@ def test_erase_and_fill() -> None:
 
 def test_pick_writes_at_the_pixel_descriptor() -> None:
     g = torch.Generator().manual_seed(0)
-    s = (torch.rand(2, 2, 12, 16, generator=g) * 1.6 - 0.8)
+    s = torch.rand(2, 2, 12, 16, generator=g) * 1.6 - 0.8
     arm = ARM.constant(0.0, size=129)
     arm.pick(s, pixel=(3, 5), value=1.0, radius=0.05, batch=1)
     r = arm(s)
     assert float(r[1, 0, 3, 5]) == pytest.approx(1.0, abs=1e-4)
     assert arm.last_pick == pytest.approx(tuple(s[1, :, 3, 5].tolist()))
-    far = ((s - s[1:2, :, 3:4, 5:6]).norm(dim=1, keepdim=True) > 0.08)
+    far = (s - s[1:2, :, 3:4, 5:6]).norm(dim=1, keepdim=True) > 0.08
     assert float(r[far].abs().max()) == 0.0
 
 
 def test_painting_errors() -> None:
     arm = ARM.constant(0.0, size=16)
     for kw, err in [
-        (dict(radius=0.0), ParameterError), (dict(radius=-1.0), ParameterError),
-        (dict(opacity=1.5), ParameterError), (dict(opacity=-0.1), ParameterError),
-        (dict(value=2.0), ParameterError), (dict(value=(0.1, 0.2)), ParameterError),
-        (dict(value="red"), DTypeError), (dict(center=(0.0,)), ParameterError),
-        (dict(center=(3.0, 0.0)), ParameterError), (dict(hardness=2.0), ParameterError),
+        (dict(radius=0.0), ParameterError),
+        (dict(radius=-1.0), ParameterError),
+        (dict(opacity=1.5), ParameterError),
+        (dict(opacity=-0.1), ParameterError),
+        (dict(value=2.0), ParameterError),
+        (dict(value=(0.1, 0.2)), ParameterError),
+        (dict(value="red"), DTypeError),
+        (dict(center=(0.0,)), ParameterError),
+        (dict(center=(3.0, 0.0)), ParameterError),
+        (dict(hardness=2.0), ParameterError),
     ]:
         args = dict(center=(0.0, 0.0), radius=0.1, value=0.5)
         args.update(kw)
@@ -387,8 +395,15 @@ def test_onnx_export_dynamic_hw(tmp_path) -> None:
     path = tmp_path / "arm.onnx"
     h, w = torch.export.Dim("H", min=2), torch.export.Dim("W", min=2)
     torch.onnx.export(
-        arm, (s,), str(path), input_names=["S"], output_names=["rgb"], opset_version=18,
-        dynamic_shapes={"s": {2: h, 3: w}}, dynamo=True, external_data=False,
+        arm,
+        (s,),
+        str(path),
+        input_names=["S"],
+        output_names=["rgb"],
+        opset_version=18,
+        dynamic_shapes={"s": {2: h, 3: w}},
+        dynamo=True,
+        external_data=False,
     )
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     for shape in [(1, 2, 16, 20), (1, 2, 13, 7)]:  # a second, odd size catches specialisation

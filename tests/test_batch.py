@@ -4,6 +4,7 @@ local == Ray byte for byte, BatchDataset reads back what was rendered, bad input
 Rendering runs spawn worker processes (and one module-scoped local Ray with 2 CPUs), which is
 slow to start; the tests share a few runs through module-scoped fixtures.
 """
+
 from __future__ import annotations
 
 import io
@@ -89,11 +90,38 @@ def local_run(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> dict
     import contextlib
 
     with contextlib.redirect_stdout(buf_out), contextlib.redirect_stderr(buf_err):
-        code = cli_main(["batch", str(root / "in"), "-o", str(out), "--styles", ",".join(STYLES),
-                         "--views", str(VIEWS), "--size", f"{SIZE[1]}x{SIZE[0]}", "--seed", "3", "--gbuffers",
-                         "--workers", "2", "--cache-dir", str(cache_dir), "--progress", "log"])
-    return {"root": root, "in": root / "in", "out": out, "meshes": meshes, "code": code,
-            "stdout": buf_out.getvalue(), "stderr": buf_err.getvalue()}
+        code = cli_main(
+            [
+                "batch",
+                str(root / "in"),
+                "-o",
+                str(out),
+                "--styles",
+                ",".join(STYLES),
+                "--views",
+                str(VIEWS),
+                "--size",
+                f"{SIZE[1]}x{SIZE[0]}",
+                "--seed",
+                "3",
+                "--gbuffers",
+                "--workers",
+                "2",
+                "--cache-dir",
+                str(cache_dir),
+                "--progress",
+                "log",
+            ]
+        )
+    return {
+        "root": root,
+        "in": root / "in",
+        "out": out,
+        "meshes": meshes,
+        "code": code,
+        "stdout": buf_out.getvalue(),
+        "stderr": buf_err.getvalue(),
+    }
 
 
 # ------------------------------------------------------------------ a whole run
@@ -110,7 +138,8 @@ def test_renders_every_item_and_records_the_broken_file(local_run: dict) -> None
     failures = [r for r in man if r["kind"] == "failure"]
     assert len(items) == 3 * VIEWS
     assert {(Path(r["mesh"]["path"]).name, r["view"]) for r in items} == {
-        (m.name, v) for m in local_run["meshes"] for v in range(VIEWS)}
+        (m.name, v) for m in local_run["meshes"] for v in range(VIEWS)
+    }
     assert len(failures) == 1 and failures[0]["mesh"]["path"].endswith("broken.obj")
     assert failures[0]["error"]["type"] == "MeshError" and "broken.obj" in failures[0]["error"]["message"]
     from PIL import Image
@@ -135,13 +164,33 @@ def test_renders_every_item_and_records_the_broken_file(local_run: dict) -> None
 
 
 @pytest.mark.gl
-def test_rerun_skips_everything_and_strict_fails_on_the_recorded_failure(local_run: dict, cache_dir: Path,
-                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+def test_rerun_skips_everything_and_strict_fails_on_the_recorded_failure(
+    local_run: dict, cache_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = local_run["out"]
     before = {p: p.stat().st_mtime_ns for p in _outputs_on_disk(out)}
-    code = main(["batch", str(local_run["in"]), "-o", str(out), "--styles", ",".join(STYLES), "--views",
-                 str(VIEWS), "--size", f"{SIZE[1]}x{SIZE[0]}", "--seed", "3", "--gbuffers", "--strict",
-                 "--cache-dir", str(cache_dir), "--progress", "bar"])
+    code = main(
+        [
+            "batch",
+            str(local_run["in"]),
+            "-o",
+            str(out),
+            "--styles",
+            ",".join(STYLES),
+            "--views",
+            str(VIEWS),
+            "--size",
+            f"{SIZE[1]}x{SIZE[0]}",
+            "--seed",
+            "3",
+            "--gbuffers",
+            "--strict",
+            "--cache-dir",
+            str(cache_dir),
+            "--progress",
+            "bar",
+        ]
+    )
     captured = capsys.readouterr()
     assert code == 1  # --strict: the broken mesh fails the exit code
     assert "0 items rendered" in captured.out and "9 already done" in captured.out
@@ -168,12 +217,12 @@ def test_curvature_is_cached_on_disk_by_content_hash(local_run: dict, cache_dir:
 @pytest.mark.gl
 def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
     from torch_arelief.gbuffer import GBuffer
+    from torch_arelief.geometry.curvature import principal_curvatures
     from torch_arelief.geometry.mesh import load_mesh
+    from torch_arelief.imageio import to_uint8
     from torch_arelief.pipeline import build_shader
     from torch_arelief.render.camera import Camera, Light
     from torch_arelief.render.rasterizer import GLRasterizer
-    from torch_arelief.geometry.curvature import principal_curvatures
-    from torch_arelief.imageio import to_uint8
 
     out = local_run["out"]
     ds = BatchDataset(out)
@@ -187,8 +236,16 @@ def test_batch_dataset_yields_the_rendered_tensors(local_run: dict) -> None:
     k = next(i for i, r in enumerate(ds.records) if r["mesh"]["path"].endswith("torus.ply"))
     rec, sample = ds.records[k], ds[k]
     cam = rec["camera"]
-    camera = Camera.look_at(cam["eye"], cam["target"], cam["up"], fov_y=cam["fov_y"], near=cam["near"],
-                            far=cam["far"], projection=cam["projection"], ortho_height=cam["ortho_height"])
+    camera = Camera.look_at(
+        cam["eye"],
+        cam["target"],
+        cam["up"],
+        fov_y=cam["fov_y"],
+        near=cam["near"],
+        far=cam["far"],
+        projection=cam["projection"],
+        ortho_height=cam["ortho_height"],
+    )
     mesh = load_mesh(rec["mesh"]["path"])
     with GLRasterizer(SIZE) as raster:
         gb = raster(mesh, camera, curvature=principal_curvatures(mesh))
@@ -224,16 +281,40 @@ def _records(out: Path) -> list[Path]:
 
 
 @pytest.mark.gl
-def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict, tmp_path: Path,
-                                                                cache_dir: Path) -> None:
+def test_sigkill_then_resume_gives_exactly_the_expected_outputs(
+    local_run: dict, tmp_path: Path, cache_dir: Path
+) -> None:
     meshes = _meshes(tmp_path / "in", n_extra=5)
     out = tmp_path / "out"
-    args = ["batch", str(tmp_path / "in"), "-o", str(out), "--styles", ",".join(STYLES), "--views", str(VIEWS),
-            "--size", f"{SIZE[1]}x{SIZE[0]}", "--seed", "3", "--gbuffers", "--workers", "1",
-            "--cache-dir", str(cache_dir), "--progress", "none"]
+    args = [
+        "batch",
+        str(tmp_path / "in"),
+        "-o",
+        str(out),
+        "--styles",
+        ",".join(STYLES),
+        "--views",
+        str(VIEWS),
+        "--size",
+        f"{SIZE[1]}x{SIZE[0]}",
+        "--seed",
+        "3",
+        "--gbuffers",
+        "--workers",
+        "1",
+        "--cache-dir",
+        str(cache_dir),
+        "--progress",
+        "none",
+    ]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-m", "torch_arelief.cli", *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "torch_arelief.cli", *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 240  # worker start-up is slow on a loaded machine
     try:
         while time.monotonic() < deadline and proc.poll() is None:
@@ -256,8 +337,7 @@ def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict,
     cfg = _config(cache_dir=str(cache_dir))
     summary = run_batch([tmp_path / "in"], out, cfg, workers=1, progress="none")
     assert summary.skipped_meshes == len(done_before)
-    ok_before = {n for n in done_before
-                 if json.loads((out / "records" / f"{n}.json").read_text())["status"] == "ok"}
+    ok_before = {n for n in done_before if json.loads((out / "records" / f"{n}.json").read_text())["status"] == "ok"}
     assert summary.rendered_meshes == len(meshes) - len(ok_before) and len(summary.failed) == 1
     man = _manifest(out)
     items = [r for r in man if r["kind"] == "item"]
@@ -279,8 +359,12 @@ def test_sigkill_then_resume_gives_exactly_the_expected_outputs(local_run: dict,
         if Path(r["mesh"]["path"]).name in {m.name for m in local_run["meshes"]}:
             assert r["timings"]["curvature_cached"] is True
     # The killed-and-resumed folder holds the same pictures as an uninterrupted run.
-    ref = {(Path(r["mesh"]["path"]).name, r["view"], s): (local_run["out"] / p).read_bytes()
-           for r in _manifest(local_run["out"]) if r["kind"] == "item" for s, p in r["images"].items()}
+    ref = {
+        (Path(r["mesh"]["path"]).name, r["view"], s): (local_run["out"] / p).read_bytes()
+        for r in _manifest(local_run["out"])
+        if r["kind"] == "item"
+        for s, p in r["images"].items()
+    }
     for r in items:
         for s, p in r["images"].items():
             key = (Path(r["mesh"]["path"]).name, r["view"], s)
@@ -303,18 +387,17 @@ def local_ray():
     except ImportError as exc:
         pytest.skip(f"ray is not installed (pip install 'torch_arelief[ray]'): {exc}")
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": path}})
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": path}})
     yield ray
     ray.shutdown()
 
 
 @pytest.mark.gl
-def test_ray_outputs_equal_the_local_ones_byte_for_byte(local_run: dict, local_ray, tmp_path: Path,
-                                                        cache_dir: Path) -> None:
+def test_ray_outputs_equal_the_local_ones_byte_for_byte(
+    local_run: dict, local_ray, tmp_path: Path, cache_dir: Path
+) -> None:
     out = tmp_path / "ray"
-    summary = run_batch([local_run["in"]], out, _config(cache_dir=str(cache_dir)), ray=True, workers=2,
-                        progress="none")
+    summary = run_batch([local_run["in"]], out, _config(cache_dir=str(cache_dir)), ray=True, workers=2, progress="none")
     assert summary.backend == "ray" and summary.rendered_items == 3 * VIEWS and len(summary.failed) == 1
     local, remote = _manifest(local_run["out"]), _manifest(out)
     assert [r["id"] for r in local] == [r["id"] for r in remote]
@@ -371,31 +454,36 @@ def test_bad_inputs_fail_before_any_work(tmp_path: Path, capsys: pytest.CaptureF
     bad_json.write_text('[{"yaw": 10,}]')
     assert "not valid JSON" in _fails_before_work(capsys, out, str(good), "--cameras", str(bad_json))
     bad_json.write_text('[{"yaw": "ten"}]')
-    assert "camera 0.yaw: expected a finite number" in _fails_before_work(capsys, out, str(good), "--cameras",
-                                                                          str(bad_json))
+    assert "camera 0.yaw: expected a finite number" in _fails_before_work(
+        capsys, out, str(good), "--cameras", str(bad_json)
+    )
     assert "no such file" in _fails_before_work(capsys, out, str(good), "--cameras", str(tmp_path / "none.json"))
 
 
-@pytest.mark.parametrize("data, message", [
-    ([], "non-empty JSON list"),
-    ({"views": []}, "non-empty JSON list"),
-    ([3], "expected a JSON object"),
-    ([{"yaw": 1, "zoom": 2}], "unknown keys \\['zoom'\\]"),
-    ([{"distance": 0}], "distance: expected a number > 0"),
-    ([{"eye": [0, 0, 3]}], "needs both 'eye' and 'target'"),
-    ([{"eye": [0, 0, 3], "target": [0, 0, 3]}], "eye sits on the target"),
-    ([{"eye": [0, 0], "target": [0, 0, 0]}], "eye: expected a list of 3 numbers"),
-    ([{"light": [1]}], "light: expected a list of 2 numbers"),
-    ([{"fov_y": 200}], "fov_y: expected degrees in \\(0, 180\\)"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ([], "non-empty JSON list"),
+        ({"views": []}, "non-empty JSON list"),
+        ([3], "expected a JSON object"),
+        ([{"yaw": 1, "zoom": 2}], "unknown keys \\['zoom'\\]"),
+        ([{"distance": 0}], "distance: expected a number > 0"),
+        ([{"eye": [0, 0, 3]}], "needs both 'eye' and 'target'"),
+        ([{"eye": [0, 0, 3], "target": [0, 0, 3]}], "eye sits on the target"),
+        ([{"eye": [0, 0], "target": [0, 0, 0]}], "eye: expected a list of 3 numbers"),
+        ([{"light": [1]}], "light: expected a list of 2 numbers"),
+        ([{"fov_y": 200}], "fov_y: expected degrees in \\(0, 180\\)"),
+    ],
+)
 def test_malformed_cameras_are_named(data, message) -> None:
     with pytest.raises(ParameterError, match=message):
         parse_cameras(data, "cams.json")
 
 
 def test_cameras_parse_and_a_manifest_camera_round_trips() -> None:
-    specs = parse_cameras({"cameras": [{"yaw": 30, "pitch": 10, "light": [0, 90]},
-                                       {"eye": [0, 0, 4], "target": [0, 0, 0], "fov_y": 30}]})
+    specs = parse_cameras(
+        {"cameras": [{"yaw": 30, "pitch": 10, "light": [0, 90]}, {"eye": [0, 0, 4], "target": [0, 0, 0], "fov_y": 30}]}
+    )
     assert specs[0].yaw == 30 and specs[0].pitch == 10 and specs[0].distance == 1 and specs[0].light == (0, 90)
     cam = specs[1].camera(None, (32, 32))
     assert cam.eye.tolist() == [0, 0, 4] and cam.fov_y == 30

@@ -1,4 +1,5 @@
 """The benchmark runner's quick mode runs in-process and writes well-formed JSON (no speed asserted)."""
+
 from __future__ import annotations
 
 import json
@@ -16,9 +17,14 @@ def test_quick_run_writes_json(tmp_path) -> None:
     for key in ("cpu", "cores", "torch", "numba", "kornia", "date"):
         assert key in data["machine"]
     names = {r["row"] for r in data["rows"]}
-    assert {"floor (1 elementwise pass)", "layer (ApparentRelief+CelShading, auto)",
-            "forward+backward (grad normal, ARM)", "fast vs reference: max err / range(L)",
-            "CelShading (fused)", "ApparentRelief (fused)"} <= names
+    assert {
+        "floor (1 elementwise pass)",
+        "layer (ApparentRelief+CelShading, auto)",
+        "forward+backward (grad normal, ARM)",
+        "fast vs reference: max err / range(L)",
+        "CelShading (fused)",
+        "ApparentRelief (fused)",
+    } <= names
     for r in data["rows"]:
         assert {"row", "size", "sigma", "ms", "group"} <= set(r)
         if r["row"].startswith("layer"):

@@ -10,6 +10,7 @@ multilayer EXR goes through the same path; its cel picture agrees with the libra
 least 95 % of the foreground tones (``benchmarks/bench_blender.py`` measures it, dated, in
 ``benchmarks/blender_results.json``).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,11 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _renderer_files import write_blender_exr
 
 from torch_arelief.cli import main
 from torch_arelief.styles.registry import style_names
-
-from _renderer_files import write_blender_exr
 
 pytest.importorskip("OpenEXR", reason="the exr extra (pip install 'torch_arelief[exr]') reads EXR files")
 bench = pytest.importorskip("benchmarks.bench_blender", reason="benchmarks/ is importable from the repository root")
@@ -68,8 +68,26 @@ def test_blender_named_exr_every_style(tmp_path: Path, meshes_root, capsys) -> N
     # every style, from the command line, with the flags the recipe gives
     for style in style_names():
         out = tmp_path / f"{style}.png"
-        assert main(["render", "--normal-map", str(exr), "--normal-space", "world", "--view-matrix", _view_arg(view),
-                     "--fov", str(camera.fov_y), "--style", style, "-o", str(out)]) == 0, style
+        assert (
+            main(
+                [
+                    "render",
+                    "--normal-map",
+                    str(exr),
+                    "--normal-space",
+                    "world",
+                    "--view-matrix",
+                    _view_arg(view),
+                    "--fov",
+                    str(camera.fov_y),
+                    "--style",
+                    style,
+                    "-o",
+                    str(out),
+                ]
+            )
+            == 0
+        ), style
         assert out.is_file()
     capsys.readouterr()
     # without the world-space flags: refused, in the command line's words
@@ -85,10 +103,18 @@ def test_blender_named_exr_every_style(tmp_path: Path, meshes_root, capsys) -> N
 
 
 def test_bpy_renders_a_shared_mesh_through_the_whole_path(tmp_path: Path, shared_meshes: Path) -> None:
-    pytest.importorskip("bpy", reason="Blender as a Python module (bpy, the 'blender' extra) is not installed: "
-                                      "make test-blender builds .venv-blender with it")
-    row = bench.run(shared_meshes, size=bench.TEST_SIZE, samples=bench.TEST_SAMPLES, work=tmp_path,
-                    library_samples=bench.TEST_LIBRARY_SAMPLES)
+    pytest.importorskip(
+        "bpy",
+        reason="Blender as a Python module (bpy, the 'blender' extra) is not installed: "
+        "make test-blender builds .venv-blender with it",
+    )
+    row = bench.run(
+        shared_meshes,
+        size=bench.TEST_SIZE,
+        samples=bench.TEST_SAMPLES,
+        work=tmp_path,
+        library_samples=bench.TEST_LIBRARY_SAMPLES,
+    )
     assert all(row["styles_rendered"].values()), row["styles_rendered"]
     assert row["world_normals_as_camera_space_refused"]
     assert row["mask_iou"] > 0.99

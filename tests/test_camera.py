@@ -1,4 +1,5 @@
 """Camera and Light: conventions (right-handed, -Z view, +Y up), framing, errors."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,11 +34,14 @@ def bunny_like() -> Mesh:
 
 
 # ------------------------------------------------------------------ look_at
-@pytest.mark.parametrize("eye,target,up", [
-    ((0, 0, 5), (0, 0, 0), (0, 1, 0)),
-    ((3, 2, -4), (1, -1, 0.5), (0, 1, 0)),
-    ((-2, 7, 1), (0, 0, 0), (0.3, 1, 0.2)),
-])
+@pytest.mark.parametrize(
+    "eye,target,up",
+    [
+        ((0, 0, 5), (0, 0, 0), (0, 1, 0)),
+        ((3, 2, -4), (1, -1, 0.5), (0, 1, 0)),
+        ((-2, 7, 1), (0, 0, 0), (0.3, 1, 0.2)),
+    ],
+)
 def test_look_at_maps_target_to_minus_z(eye, target, up):
     cam = Camera.look_at(eye, target, up)
     t = to_cam(cam, target)[0]
@@ -168,20 +172,23 @@ def test_camera_is_immutable():
 
 
 # ------------------------------------------------------------------- errors
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(eye=(0, 0, 0), target=(0, 0, 0)), "eye sits on the target"),
-    (dict(eye=(0, 5, 0), target=(0, 0, 0), up=(0, 1, 0)), "not parallel"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), up=(0, 0, 0)), "non-zero"),
-    (dict(eye=(0, 0, float("nan")), target=(0, 0, 0)), "finite"),
-    (dict(eye=(0, 0), target=(0, 0, 0)), r"shape \(3,\)"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), fov_y=0.0), r"\(0, 180\)"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), fov_y=180.0), r"\(0, 180\)"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), near=0.0), "near"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), near=2.0, far=1.0), "far"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="fisheye"), "projection"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="orthographic"), "ortho_height"),
-    (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="orthographic", ortho_height=-1.0), "ortho_height"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(eye=(0, 0, 0), target=(0, 0, 0)), "eye sits on the target"),
+        (dict(eye=(0, 5, 0), target=(0, 0, 0), up=(0, 1, 0)), "not parallel"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), up=(0, 0, 0)), "non-zero"),
+        (dict(eye=(0, 0, float("nan")), target=(0, 0, 0)), "finite"),
+        (dict(eye=(0, 0), target=(0, 0, 0)), r"shape \(3,\)"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), fov_y=0.0), r"\(0, 180\)"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), fov_y=180.0), r"\(0, 180\)"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), near=0.0), "near"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), near=2.0, far=1.0), "far"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="fisheye"), "projection"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="orthographic"), "ortho_height"),
+        (dict(eye=(0, 0, 5), target=(0, 0, 0), projection="orthographic", ortho_height=-1.0), "ortho_height"),
+    ],
+)
 def test_look_at_bad_args(kwargs, match):
     with pytest.raises(ParameterError, match=match):
         Camera.look_at(**kwargs)
@@ -233,10 +240,15 @@ def test_light_tensor(device, dtype):
     torch.testing.assert_close((n * tb).sum(1), torch.full((2, 4, 5), 2 / 3, device=device, dtype=dtype))
 
 
-@pytest.mark.parametrize("bad,err", [
-    ((0, 0, 0), ParameterError), ((0, float("nan"), 1), ParameterError),
-    ((1, 0), ParameterError), ("up", DTypeError),
-])
+@pytest.mark.parametrize(
+    "bad,err",
+    [
+        ((0, 0, 0), ParameterError),
+        ((0, float("nan"), 1), ParameterError),
+        ((1, 0), ParameterError),
+        ("up", DTypeError),
+    ],
+)
 def test_light_bad_direction(bad, err):
     with pytest.raises(err):
         Light(bad)
@@ -256,16 +268,20 @@ def test_side_yaw_turns_a_deep_mesh_to_show_its_side() -> None:
     from torch_arelief.render.camera import side_yaw
 
     box = lambda x, y, z: np.array([[-x, -y, -z], [x, y, z]], dtype=float) / 2  # noqa: E731
-    assert side_yaw(box(2, 2, 3)) == 90.0   # long along Z: seen from +X
-    assert side_yaw(box(3, 2, 2)) == 0.0    # long along X: the front view shows its side already
-    assert side_yaw(box(2, 3, 2)) == 0.0    # long along the up axis: any horizontal view does
+    assert side_yaw(box(2, 2, 3)) == 90.0  # long along Z: seen from +X
+    assert side_yaw(box(3, 2, 2)) == 0.0  # long along X: the front view shows its side already
+    assert side_yaw(box(2, 3, 2)) == 0.0  # long along the up axis: any horizontal view does
     assert side_yaw(box(2, 2, 2.2)) == 0.0  # about as deep as wide (a bust): the front view stays
     # Z-up: the view frame's depth is world -Y
     assert side_yaw(box(2, 3, 2), up="z") == 90.0 and side_yaw(box(2, 3, 2)) == 0.0
     # the camera then sees the long extent across the image
     cam = Camera.fit(box(2, 2, 3), yaw=side_yaw(box(2, 2, 3)))
     assert abs(cam.view_matrix()[:3, :3] @ np.array([0.0, 0.0, 1.0]))[0] > 0.99
-    for bad, err in ((np.zeros((0, 3)), MeshError), (np.full((2, 3), np.nan), MeshError), (np.zeros((3, 2)), MeshError)):
+    for bad, err in (
+        (np.zeros((0, 3)), MeshError),
+        (np.full((2, 3), np.nan), MeshError),
+        (np.zeros((3, 2)), MeshError),
+    ):
         with pytest.raises(err, match="side_yaw"):
             side_yaw(bad)
     with pytest.raises(ParameterError, match="ratio"):

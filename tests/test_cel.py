@@ -1,12 +1,12 @@
 """Cel shading: r over the background, RGBA, module == function, Fig. 1d grey levels on analytic buffers."""
+
 from __future__ import annotations
 
 import pytest
 import torch
+from test_relief import cup, cylinder, interior, plane, saddle, sphere
 
-from test_relief import cup, cylinder, plane, saddle, sphere, interior
-
-from torch_arelief import ARM, GBuffer, CelShading, apparent_relief, arm_lookup, cel_shading
+from torch_arelief import ARM, CelShading, GBuffer, apparent_relief, arm_lookup, cel_shading
 from torch_arelief.errors import DeviceError, DTypeError, ShapeError
 
 
@@ -57,11 +57,11 @@ def test_module_equals_function() -> None:
 @pytest.mark.parametrize(
     "make,expected",
     [
-        (lambda: sphere(16, size=48), 0.0),   # convex: black
+        (lambda: sphere(16, size=48), 0.0),  # convex: black
         (lambda: cylinder(12, size=48), 0.0),  # convex cylinder: black
-        (lambda: cup(16, size=48), 1.0),       # concave: white
-        (lambda: saddle(size=48), 0.5),        # saddle: grey
-        (lambda: plane(size=48), 0.5),         # planar: grey
+        (lambda: cup(16, size=48), 1.0),  # concave: white
+        (lambda: saddle(size=48), 0.5),  # saddle: grey
+        (lambda: plane(size=48), 0.5),  # planar: grey
     ],
     ids=["sphere", "cylinder", "cup", "saddle", "plane"],
 )

@@ -1,4 +1,5 @@
 """Tests for the validation helpers in torch_arelief.checks and the typed errors."""
+
 from __future__ import annotations
 
 import math
@@ -219,7 +220,9 @@ def test_check_samples_one_meaning():
     from torch_arelief.errors import DTypeError, ParameterError
 
     assert [check_samples(n) for n in (1, 4, 9, 64)] == [1, 2, 3, 8]
-    with pytest.raises(ParameterError, match=r"--samples: expected 1 \(no supersampling\).*got 0 \(0 does not mean off"):
+    with pytest.raises(
+        ParameterError, match=r"--samples: expected 1 \(no supersampling\).*got 0 \(0 does not mean off"
+    ):
         check_samples(0, "--samples")
     for bad in (-1, 2, 5, 81):
         with pytest.raises(ParameterError, match=f"samples: .*got {bad}"):
@@ -239,14 +242,27 @@ def test_samples_default_and_zero_agree_everywhere():
     from torch_arelief.train.data import RenderedViews
 
     p = cli.build_parser()
-    for argv in (["render", "-o", "x.png"], ["gbuffer", "-o", "x.npz"], ["animate", "m.obj", "-o", "x.mp4", "--frames", "2", "--turntable", "90"],
-                 ["batch", "-o", "out"]):
+    for argv in (
+        ["render", "-o", "x.png"],
+        ["gbuffer", "-o", "x.npz"],
+        ["animate", "m.obj", "-o", "x.mp4", "--frames", "2", "--turntable", "90"],
+        ["batch", "-o", "out"],
+    ):
         assert p.parse_args(argv).samples == defaults.SAMPLES == 4, argv[0]  # 2x2 supersampling
-    for fn in (rasterizer.GLRasterizer.__init__, rasterizer.rasterize, pipeline.rasterize, Animator.__init__,
-               RenderedViews.__init__):
+    for fn in (
+        rasterizer.GLRasterizer.__init__,
+        rasterizer.rasterize,
+        pipeline.rasterize,
+        Animator.__init__,
+        RenderedViews.__init__,
+    ):
         assert inspect.signature(fn).parameters["samples"].default == defaults.SAMPLES, fn.__qualname__
     assert BatchConfig().samples == defaults.SAMPLES
-    for make in (lambda: BatchConfig(samples=0).validate(), lambda: Animator(samples=0),
-                 lambda: RenderedViews([None], samples=0), lambda: rasterizer.GLRasterizer(8, samples=0)):
+    for make in (
+        lambda: BatchConfig(samples=0).validate(),
+        lambda: Animator(samples=0),
+        lambda: RenderedViews([None], samples=0),
+        lambda: rasterizer.GLRasterizer(8, samples=0),
+    ):
         with pytest.raises(ParameterError, match="samples.*got 0"):
             make()

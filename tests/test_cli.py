@@ -1,4 +1,5 @@
 """Tests for the ``arelief`` command line, run in-process through ``torch_arelief.cli.main``."""
+
 from __future__ import annotations
 
 import math
@@ -106,8 +107,9 @@ def test_unknown_arm_preset(capsys: pytest.CaptureFixture[str], tmp_path: Path) 
 def test_render_saved_gbuffer_without_gl(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     npz = analytic_npz(tmp_path / "cap.npz")
     out_path = tmp_path / "cel.png"
-    code, out, err = run(capsys, "render", "--gbuffer", str(npz), "--style", "cel", "--scale", "0.05",
-                         "-o", str(out_path))
+    code, out, err = run(
+        capsys, "render", "--gbuffer", str(npz), "--style", "cel", "--scale", "0.05", "-o", str(out_path)
+    )
     assert code == 0, err
     img = check_png(out_path)
     assert img.shape[0] == 1
@@ -116,8 +118,18 @@ def test_render_saved_gbuffer_without_gl(capsys: pytest.CaptureFixture[str], tmp
     assert abs(img[0, H // 2, 4].item() - 0.5) < 0.01
     assert img[0, H // 2, W // 2] < 0.2
     # RGBA output when asked.
-    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--style", "normals", "--background", "none",
-                       "-o", str(tmp_path / "n.png"))
+    code, _, err = run(
+        capsys,
+        "render",
+        "--gbuffer",
+        str(npz),
+        "--style",
+        "normals",
+        "--background",
+        "none",
+        "-o",
+        str(tmp_path / "n.png"),
+    )
     assert code == 0, err
     assert check_png(tmp_path / "n.png").shape[0] == 4
 
@@ -168,8 +180,18 @@ def test_missing_mesh_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
 
 def test_onnx_runtime_for_a_gbuffer_view(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     npz = analytic_npz(tmp_path / "cap.npz")
-    code, _, err = run(capsys, "render", "--gbuffer", str(npz), "--runtime", "onnxruntime", "--style", "normals",
-                       "-o", str(tmp_path / "x.png"))
+    code, _, err = run(
+        capsys,
+        "render",
+        "--gbuffer",
+        str(npz),
+        "--runtime",
+        "onnxruntime",
+        "--style",
+        "normals",
+        "-o",
+        str(tmp_path / "x.png"),
+    )
     assert code == 2 and "normals" in err and "ONNX" in err
     assert not (tmp_path / "x.png").exists()
 
@@ -195,16 +217,28 @@ def test_render_mesh_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) ->
     mesh_path = tmp_path / "ico.ply"
     trimesh.creation.icosphere(subdivisions=2, radius=1.0).export(mesh_path)
     out_path = tmp_path / "ico.png"
-    code, _, err = run(capsys, "render", str(mesh_path), "--style", "lambert", "--size", SIZE,
-                       "--projection", "orthographic", "-o", str(out_path))
+    code, _, err = run(
+        capsys,
+        "render",
+        str(mesh_path),
+        "--style",
+        "lambert",
+        "--size",
+        SIZE,
+        "--projection",
+        "orthographic",
+        "-o",
+        str(out_path),
+    )
     assert code == 0, err
     img = check_png(out_path)[0]
     fg = img < 1.0
     # A sphere fitted to the view: a round blob in the middle, background at the corners.
     assert 0.1 < fg.float().mean() < 0.9
     assert not fg[0, 0] and not fg[-1, -1] and fg[H // 2, W // 2]
-    code, _, err = run(capsys, "render", str(mesh_path), "--style", "curvature", "--size", SIZE,
-                       "-o", str(tmp_path / "k.png"))
+    code, _, err = run(
+        capsys, "render", str(mesh_path), "--style", "curvature", "--size", SIZE, "-o", str(tmp_path / "k.png")
+    )
     assert code == 0, err
     k = check_png(tmp_path / "k.png")
     # Every vertex of a sphere is a cap: red and green (k1, k2 > 0) above the 0.5 of the blue channel.
@@ -228,8 +262,9 @@ def test_gbuffer_then_render(capsys: pytest.CaptureFixture[str], tmp_path: Path,
         assert "extra_curvature" in data.files
     from_npz = tmp_path / "from_npz.png"
     # A saved G-buffer gets L0 fitted to the view unless --scale is given: pin it to compare.
-    code, _, err = run(capsys, "render", "--gbuffer", str(builtin_npz), "--style", "cel", "--scale", "0.05",
-                       "-o", str(from_npz))
+    code, _, err = run(
+        capsys, "render", "--gbuffer", str(builtin_npz), "--style", "cel", "--scale", "0.05", "-o", str(from_npz)
+    )
     assert code == 0, err
     direct = tmp_path / "direct.png"
     code, _, err = run(capsys, "render", "--style", "cel", "--size", SIZE, "--scale", "0.05", "-o", str(direct))
@@ -248,8 +283,9 @@ def test_onnxruntime_runtime_matches_torch(capsys: pytest.CaptureFixture[str], t
     paths = {}
     for backend in ("torch", "onnxruntime"):
         paths[backend] = tmp_path / f"{backend}.png"
-        code, _, err = run(capsys, "render", "--style", style, "--size", SIZE, "--runtime", backend,
-                           "-o", str(paths[backend]))
+        code, _, err = run(
+            capsys, "render", "--style", style, "--size", SIZE, "--runtime", backend, "-o", str(paths[backend])
+        )
         assert code == 0, err
     a, b = check_png(paths["torch"]), check_png(paths["onnxruntime"])
     diff = (a - b).abs()
@@ -342,8 +378,24 @@ def test_zoom_quarter_shows_a_sixteenth_of_the_pixels(capsys: pytest.CaptureFixt
         areas[zoom] = float(GBuffer.load(out).mask.sum())
     assert areas["0.25"] / areas["1"] == pytest.approx(1 / 16, rel=0.25)
     png = tmp_path / "z.png"
-    assert run(capsys, "render", str(mesh), "-o", str(png), "--size", "64x64", "--zoom", "0.25", "--style", "lambert",
-               "--samples", "1")[0] == 0
+    assert (
+        run(
+            capsys,
+            "render",
+            str(mesh),
+            "-o",
+            str(png),
+            "--size",
+            "64x64",
+            "--zoom",
+            "0.25",
+            "--style",
+            "lambert",
+            "--samples",
+            "1",
+        )[0]
+        == 0
+    )
     assert float((check_png(png, 64, 64) < 0.99).float().mean()) < 0.12
 
 
@@ -390,8 +442,12 @@ def test_default_render_is_antialiased_with_an_outline(capsys: pytest.CaptureFix
     assert int(((m1 > 0) & (m1 < 1)).sum()) == 0
     lined, plain = tmp_path / "a.png", tmp_path / "b.png"
     assert run(capsys, "render", str(mesh), "-o", str(lined), "--size", "96x96", "--style", "counter")[0] == 0
-    assert run(capsys, "render", str(mesh), "-o", str(plain), "--size", "96x96", "--style", "counter",
-               "--outline", "none")[0] == 0
+    assert (
+        run(
+            capsys, "render", str(mesh), "-o", str(plain), "--size", "96x96", "--style", "counter", "--outline", "none"
+        )[0]
+        == 0
+    )
     edge = (m >= 0.5) & (torch.nn.functional.max_pool2d((m < 0.5).float(), 3, 1, 1) > 0)
     a, b = check_png(lined, 96, 96)[..., edge[0, 0]], check_png(plain, 96, 96)[..., edge[0, 0]]
     assert float(((1 - a) >= 0.25).float().mean()) >= 0.95

@@ -5,15 +5,15 @@ break or a data-dependent branch fails ``fullgraph=True``) without inductor's C+
 compile, which keeps the test fast; inductor against eager is timed in
 benchmarks/bench_onnx.py.
 """
+
 from __future__ import annotations
 
 import pytest
 import torch
+from test_onnx import _bumpy_gbuffer
 
 from torch_arelief import ApparentRelief, Curvedness
 from torch_arelief.pipeline import build_shader
-
-from test_onnx import _bumpy_gbuffer
 
 CASES = {
     "curvedness": lambda: Curvedness(sigma=1.5),

@@ -1,4 +1,5 @@
 """Tests for composite(): foreground over a background with the coverage mask."""
+
 from __future__ import annotations
 
 import math

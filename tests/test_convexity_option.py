@@ -5,6 +5,7 @@ The image variant of a module must equal the mesh variant fed with
 exactly when it carries one; unknown values and ``"mesh"`` without a D are
 typed errors.
 """
+
 from __future__ import annotations
 
 import sys
@@ -19,7 +20,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _analytic_surfaces import raycast  # noqa: E402
 
 from torch_arelief import (  # noqa: E402
-    ApparentRelief, CelShading, CounterShading, ExaggeratedShading, GBuffer, XToonShading, apparent_relief,
+    ApparentRelief,
+    CelShading,
+    CounterShading,
+    ExaggeratedShading,
+    GBuffer,
+    XToonShading,
+    apparent_relief,
 )
 from torch_arelief.errors import ParameterError  # noqa: E402
 from torch_arelief.image import ImageConvexity, Intrinsics, image_convexity  # noqa: E402

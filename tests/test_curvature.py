@@ -1,10 +1,12 @@
 """Principal curvatures against analytic shapes: spheres, cylinders, tori, saddles."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import trimesh
 
+from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
 from torch_arelief.geometry.curvature import (
     DEFAULT_PLANAR_REL,
     PrincipalCurvatures,
@@ -12,7 +14,6 @@ from torch_arelief.geometry.curvature import (
     planar_threshold,
     principal_curvatures,
 )
-from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
 from torch_arelief.geometry.mesh import Mesh
 
 # libigl's quadric fit over a 5-ring overestimates |k| by a bias that grows with
@@ -182,8 +183,9 @@ def test_plane_is_flat_and_below_threshold() -> None:
 
 
 # ------------------------------------------------------------------- order
-@pytest.mark.parametrize("make", [lambda: sphere(1.0, 3), lambda: torus(2.0, 0.7, 80, 32)[0],
-                                  lambda: open_cylinder(1.0, 3.0, 48, 20)])
+@pytest.mark.parametrize(
+    "make", [lambda: sphere(1.0, 3), lambda: torus(2.0, 0.7, 80, 32)[0], lambda: open_cylinder(1.0, 3.0, 48, 20)]
+)
 def test_order_k1_ge_k2_everywhere(make) -> None:
     pc = principal_curvatures(make())
     assert np.all(pc.k1 >= pc.k2)
@@ -201,8 +203,7 @@ def test_cache_returns_the_same_object_per_radius() -> None:
 
 # ------------------------------------------------------------ tiny / broken
 def test_tiny_mesh_gives_flagged_zeros() -> None:
-    tet = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
-               [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], name="tet")
+    tet = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], name="tet")
     pc = principal_curvatures(tet)
     assert pc.bad.all()
     assert np.all(pc.k1 == 0) and np.all(pc.k2 == 0)

@@ -6,6 +6,7 @@ background and the size; each style's ARM is its registry entry's. ``render``,
 prints them. Before this, the same mesh was lit from opposite sides by ``render``
 (upper left) and ``batch`` (30,45: upper right) and seen from pitches 10, 15 and 35.
 """
+
 from __future__ import annotations
 
 import json
@@ -108,13 +109,49 @@ def test_one_mesh_through_every_entry_point(style: str, tmp_path: Path) -> None:
     render = tmp_path / "render.png"
     assert main(["render", str(MESH), "--style", style, "--size", size, "-o", str(render)]) == 0
     frames = tmp_path / "frames"
-    assert main(["animate", str(MESH), "--turntable", "0", "--frames", "1", "--style", style, "--size", size,
-                 "-o", str(frames) + "/"]) == 0
+    assert (
+        main(
+            [
+                "animate",
+                str(MESH),
+                "--turntable",
+                "0",
+                "--frames",
+                "1",
+                "--style",
+                style,
+                "--size",
+                size,
+                "-o",
+                str(frames) + "/",
+            ]
+        )
+        == 0
+    )
     cams = tmp_path / "cams.json"
     cams.write_text(json.dumps([{}]))  # one view, every field at its default
     out = tmp_path / "batch"
-    assert main(["batch", str(MESH), "-o", str(out), "--styles", style, "--cameras", str(cams), "--size", size,
-                 "--workers", "1", "--progress", "none"]) == 0
+    assert (
+        main(
+            [
+                "batch",
+                str(MESH),
+                "-o",
+                str(out),
+                "--styles",
+                style,
+                "--cameras",
+                str(cams),
+                "--size",
+                size,
+                "--workers",
+                "1",
+                "--progress",
+                "none",
+            ]
+        )
+        == 0
+    )
     batch_png = next(out.glob(f"images/*/v000_{style}.png"))
 
     gb = rasterize(MESH, (SIZE, SIZE))
@@ -147,6 +184,7 @@ def test_studio_view_is_the_pipelines() -> None:
     # the studio's interactive views keep one sample per pixel (defaults.STUDIO_SAMPLES); the view is the same
     gb = rasterize(MESH, (SIZE, SIZE), samples=defaults.STUDIO_SAMPLES)
     assert view_camera(lib.load(lib.default), (SIZE, SIZE)).eye.tolist() == pytest.approx(
-        view_camera(lib.load(lib.default), (SIZE, SIZE), pitch=defaults.PITCH_MESH).eye.tolist())
+        view_camera(lib.load(lib.default), (SIZE, SIZE), pitch=defaults.PITCH_MESH).eye.tolist()
+    )
     torch.testing.assert_close(view.gbuffer.mask, gb.mask)
     torch.testing.assert_close(view.gbuffer.normal, gb.normal, rtol=0, atol=1e-5)

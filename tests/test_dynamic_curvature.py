@@ -1,6 +1,6 @@
 """The torch curvature backend against analytic surfaces, libigl, and bad input."""
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 import pytest
@@ -8,8 +8,8 @@ import torch
 import trimesh
 
 from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
-from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
 from torch_arelief.geometry._fast_curvature import NUMBA_AVAILABLE
+from torch_arelief.geometry.curvature import planar_threshold, principal_curvatures
 from torch_arelief.geometry.dynamic_curvature import CurvatureOperator
 from torch_arelief.geometry.mesh import Mesh, load_mesh
 
@@ -56,14 +56,15 @@ def test_cylinder_is_convex_one_way_flat_the_other() -> None:
     r, n, rows = 0.5, 256, 120
     th = np.arange(n) * 2 * np.pi / n
     z = np.linspace(-1.0, 1.0, rows)
-    v = np.stack([r * np.cos(th)[None].repeat(rows, 0), r * np.sin(th)[None].repeat(rows, 0),
-                  z[:, None].repeat(n, 1)], -1).reshape(-1, 3)
+    v = np.stack(
+        [r * np.cos(th)[None].repeat(rows, 0), r * np.sin(th)[None].repeat(rows, 0), z[:, None].repeat(n, 1)], -1
+    ).reshape(-1, 3)
     i, j = np.meshgrid(np.arange(rows - 1), np.arange(n), indexing="ij")
     a, b = i * n + j, i * n + (j + 1) % n
     c, d = (i + 1) * n + (j + 1) % n, (i + 1) * n + j
     f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
     pc = principal_curvatures(v, f)
-    inner = (np.abs(v[:, 2]) < 0.8)  # away from the open rims
+    inner = np.abs(v[:, 2]) < 0.8  # away from the open rims
     k1, k2 = pc.k1.numpy()[inner], pc.k2.numpy()[inner]
     assert np.abs(k1 - 1 / r).max() <= 0.01 * (1 / r)
     assert np.abs(k2).max() <= 0.01 * (1 / r)
@@ -74,8 +75,9 @@ def test_cylinder_is_convex_one_way_flat_the_other() -> None:
 # a quadric fit over a ring of radius rho is biased by O((rho k)^2), so the one-ring is the choice
 # for coarse meshes (see the module docstring).
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-@pytest.mark.parametrize("size,options", [((400, 200), {}), ((200, 100), {"rings": 1, "smoothing": 1})],
-                         ids=["5-ring", "1-ring"])
+@pytest.mark.parametrize(
+    "size,options", [((400, 200), {}), ((200, 100), {"rings": 1, "smoothing": 1})], ids=["5-ring", "1-ring"]
+)
 def test_torus_accuracy(jitter: float, size: tuple[int, int], options: dict) -> None:
     v, f, ph = torus(*size, jitter=jitter)
     t1, t2 = torus_truth(ph)

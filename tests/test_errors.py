@@ -1,4 +1,5 @@
 """Every error class lives in torch_arelief.errors, is exported lazily, and stays importable where it was."""
+
 from __future__ import annotations
 
 import ast

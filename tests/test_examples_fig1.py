@@ -1,4 +1,5 @@
 """examples/fig1.py runs at a small size and its pictures show what Fig. 1 shows."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -44,8 +45,12 @@ def builtin_run(tmp_path_factory):
 @pytest.mark.gl
 def test_builtin_scene_pngs(builtin_run) -> None:
     _, out, written = builtin_run
-    names = {"fig1a_colorcode_arm", "builtin_scene_fig1b_colorcode", "builtin_scene_fig1c_features",
-             "builtin_scene_fig1d_convexity"}
+    names = {
+        "fig1a_colorcode_arm",
+        "builtin_scene_fig1b_colorcode",
+        "builtin_scene_fig1c_features",
+        "builtin_scene_fig1d_convexity",
+    }
     assert names <= set(written)
     for n in names:
         assert (out / f"{n}.png").is_file()
@@ -71,7 +76,7 @@ def test_builtin_scene_fig1d_grey_levels(builtin_run) -> None:
     for name, level in expected.items():
         col, row = camera.project(np.asarray(feats[name]["center"])[None], (SIZE, SIZE))[0]
         r, c = int(row), int(col)
-        got[name] = v = float(np.median(img[r - 1:r + 2, c - 1:c + 2]))
+        got[name] = v = float(np.median(img[r - 1 : r + 2, c - 1 : c + 2]))
         if level == "black":
             assert v < 0.25, (name, v)
         elif level == "white":

@@ -1,4 +1,5 @@
 """examples/fig2.py runs at a small size and its pictures show what Fig. 2 shows."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -67,8 +68,8 @@ def test_fig2c_exaggerates_only_where_the_arm_says(builtin_run) -> None:
     off, on = r < 1e-7, r > 0.5
     assert off.any() and on.any()
     torch.testing.assert_close(c[off], base[off], atol=1e-6, rtol=0)  # nothing moves where r = 0
-    assert float((c - base).abs()[on].max()) > 0.05                  # convex features are exaggerated
-    assert float((everywhere - base).abs()[off].max()) > 0.05         # r = 1 would move the others too
+    assert float((c - base).abs()[on].max()) > 0.05  # convex features are exaggerated
+    assert float((everywhere - base).abs()[off].max()) > 0.05  # r = 1 would move the others too
 
 
 @pytest.mark.gl

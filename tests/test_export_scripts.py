@@ -1,4 +1,5 @@
 """The export/ scripts: export a style, then shade a saved .npz G-buffer with onnxruntime only."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -28,8 +29,13 @@ def _sphere_on_plane(h: int = 40, w: int = 56) -> GBuffer:
     y, x = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1.4, 1.4, w), indexing="ij")
     r2 = (x**2 + y**2) / 0.5**2
     cap = r2 < 1
-    n = torch.stack([torch.where(cap, x / 0.5, 0.0), torch.where(cap, -y / 0.5, 0.0),
-                     torch.where(cap, torch.sqrt((1 - r2).clamp_min(0)), 1.0)])
+    n = torch.stack(
+        [
+            torch.where(cap, x / 0.5, 0.0),
+            torch.where(cap, -y / 0.5, 0.0),
+            torch.where(cap, torch.sqrt((1 - r2).clamp_min(0)), 1.0),
+        ]
+    )
     d = torch.where(cap, torch.full_like(x, 1 / math.sqrt(2)), 0.0).expand(2, -1, -1)
     return GBuffer.from_tensors(n[None], convexity=d[None].contiguous(), mask=torch.ones(1, 1, h, w))
 
@@ -54,14 +60,20 @@ def test_export_all_then_run_npz(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def test_run_npz_with_runtime_arm_and_light(tmp_path: Path) -> None:
     gb = _sphere_on_plane()
     npz = GBuffer.save(gb, tmp_path / "g.npz")
-    assert _script("export_all").main(["-o", str(tmp_path / "m"), "--styles", "xtoon", "--arm-input",
-                                       "--light-input"]) == 0
+    assert (
+        _script("export_all").main(["-o", str(tmp_path / "m"), "--styles", "xtoon", "--arm-input", "--light-input"])
+        == 0
+    )
     from torch_arelief.arm import ARM
 
     arm_png = ARM.preset("relief", size=32).save(tmp_path / "arm.png")
     out = tmp_path / "x.png"
-    assert _script("run_npz").main([str(tmp_path / "m" / "xtoon.onnx"), str(npz), "-o", str(out),
-                                    "--arm", str(arm_png), "--light", "10,60"]) == 0
+    assert (
+        _script("run_npz").main(
+            [str(tmp_path / "m" / "xtoon.onnx"), str(npz), "-o", str(out), "--arm", str(arm_png), "--light", "10,60"]
+        )
+        == 0
+    )
     img = np.asarray(load_image(out))
     assert img.std() > 0.02
     with pytest.raises(SystemExit):  # an ARM-input model without --arm is a usage error

@@ -1,4 +1,5 @@
 """The numba curvedness path (torch_arelief._fast) against the reference, and the dispatch."""
+
 from __future__ import annotations
 
 import math
@@ -11,7 +12,9 @@ from torch_arelief import _fast
 from torch_arelief.errors import MissingDependencyError, ParameterError, ShapeError
 from torch_arelief.relief import Curvedness, curvedness, curvedness_reference
 
-pytestmark = pytest.mark.skipif(not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')")
+pytestmark = pytest.mark.skipif(
+    not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')"
+)
 
 SIGMAS = [0.8, 1.0, 2.5, 8.0]
 #: Bounds on ``_rel_err`` (max |fast - reference| / span(reference)), derived from the format.
@@ -32,7 +35,7 @@ TOL = {torch.float32: 1e-4, torch.float64: 1e-10}
 #: rho <= 2 sqrt(25) u (the two paths' L, each ~sqrt(K) u): 31.5 * 0.45 * 10 u = 142 u <= 1e-5 (168 u).
 #: Measured <= 8 u (4.8e-7) on default and avx2.
 FUSED_TOL = 1e-5
-assert 31.5 * 0.45 * 2 * 25 ** 0.5 * 2.0 ** -24 <= FUSED_TOL
+assert 31.5 * 0.45 * 2 * 25**0.5 * 2.0**-24 <= FUSED_TOL
 
 
 def _tol(sigma: float, dtype: torch.dtype, size: tuple[int, int], truncate: float = 3.0) -> float:
@@ -176,7 +179,9 @@ def test_gradcheck_float64() -> None:
     n, m = random_smooth(2, 9, 11, torch.float64, seed=11)
     soft = (m * 0.6 + 0.3).requires_grad_()  # the mask > 0 gate is not differentiable: stay off 0
     soft_n = random_smooth(2, 9, 11, torch.float64, seed=12)[0]
-    soft_n = (soft_n + torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).view(1, 3, 1, 1) * (soft_n.norm(dim=1, keepdim=True) == 0))
+    soft_n = soft_n + torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).view(1, 3, 1, 1) * (
+        soft_n.norm(dim=1, keepdim=True) == 0
+    )
     soft_n.requires_grad_()
     assert torch.autograd.gradcheck(lambda a, b: curvedness(a, b, 1.2, backend="fast"), (soft_n, soft))
     hard = n.clone().requires_grad_()  # binary mask: gradient to the normals only
@@ -216,8 +221,14 @@ def test_two_level_gradcheck() -> None:
     n_full = random_smooth(1, 61, 58, torch.float64, seed=21)[0]
 
     def f(window: torch.Tensor) -> torch.Tensor:
-        full = torch.cat([n_full[:, :, :20], torch.cat([n_full[:, :, 20:40, :18], window, n_full[:, :, 20:40, 36:]], 3),
-                          n_full[:, :, 40:]], 2)
+        full = torch.cat(
+            [
+                n_full[:, :, :20],
+                torch.cat([n_full[:, :, 20:40, :18], window, n_full[:, :, 20:40, 36:]], 3),
+                n_full[:, :, 40:],
+            ],
+            2,
+        )
         return curvedness(full, m, sigma, backend="fast")[:, :, 15:45, 13:41]
 
     n = n.requires_grad_()
@@ -240,7 +251,7 @@ def test_two_level_kernels_equal_torch_ops(size) -> None:
     # pooling, the bilinear upsampling, the normalisation, differences and |J|), each relative to the
     # filtered values, which scale with L: worst case D u max L = 4.1e-6 max L (measured 8 u = 4.8e-7
     # on default and avx2; 1e-6 left a factor 2 to the summation order of another SIMD width).
-    assert float((kernels - ops).abs().max()) <= 68 * 2.0 ** -24 * float(ops.abs().max())
+    assert float((kernels - ops).abs().max()) <= 68 * 2.0**-24 * float(ops.abs().max())
     assert torch.equal(kernels, training)
 
 
@@ -254,7 +265,10 @@ def test_two_level_backward_equals_torch_ops(size) -> None:
     n[0, 2, 40, 50] = float("nan")
     w = torch.randn(1, 1, *size, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     grads = []
-    for fn in (lambda a, b: curvedness(a, b, sigma, backend="fast"), lambda a, b: _fast._two_level_torch(a, b, sigma, 3.0)):
+    for fn in (
+        lambda a, b: curvedness(a, b, sigma, backend="fast"),
+        lambda a, b: _fast._two_level_torch(a, b, sigma, 3.0),
+    ):
         a, b = n.clone().requires_grad_(), m.clone().requires_grad_()
         (fn(a, b) * w).sum().backward()
         grads.append((a.grad, b.grad))
@@ -267,7 +281,9 @@ def test_two_level_backward_equals_torch_ops(size) -> None:
 
 @pytest.mark.numerics
 @pytest.mark.parametrize("sigma", [1.0, 2.0, 8.0])
-@pytest.mark.parametrize("preset,background", [("convexity", 1.0), ("colorcode", (0.2, 0.3, 0.4)), ("features", (1.0, 0.5, 0.0))])
+@pytest.mark.parametrize(
+    "preset,background", [("convexity", 1.0), ("colorcode", (0.2, 0.3, 0.4)), ("features", (1.0, 0.5, 0.0))]
+)
 def test_fused_cel_equals_composed_ops(sigma: float, preset: str, background) -> None:
     from torch_arelief.arm import ARM
     from torch_arelief.styles.cel import CelShading
@@ -347,8 +363,13 @@ def test_onnx_export_uses_reference(tmp_path) -> None:
     n, m = sphere(24, 20, torch.float32)
     path = tmp_path / "curvedness.onnx"
     torch.onnx.export(
-        Curvedness(sigma=1.5), (n, m), str(path), input_names=["normal", "mask"], output_names=["L"],
-        dynamo=False, opset_version=18,
+        Curvedness(sigma=1.5),
+        (n, m),
+        str(path),
+        input_names=["normal", "mask"],
+        output_names=["L"],
+        dynamo=False,
+        opset_version=18,
         dynamic_axes={"normal": {2: "H", 3: "W"}, "mask": {2: "H", 3: "W"}, "L": {2: "H", 3: "W"}},
     )
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])

@@ -1,5 +1,6 @@
 """Issue 17: exaggerated shading that selects, counter-shading without speckle, the fused
 descriptor layer, front views of real meshes (``Camera.fit(up=...)``)."""
+
 from __future__ import annotations
 
 import math
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-
-from test_fast import random_smooth, sphere as fast_sphere
+from test_fast import random_smooth
+from test_fast import sphere as fast_sphere
 from test_styles import bumps, lit, sphere
 
 from torch_arelief import _fast
@@ -37,7 +38,7 @@ def _rusinkiewicz(sn: torch.Tensor, light, a: float, lam: float) -> torch.Tensor
     k = [x / sum(k) for x in k]
     l = torch.as_tensor(light, dtype=sn.dtype).view(1, 3, 1, 1)
     l = l / l.norm()
-    ns = [F.normalize(sn[:, 3 * i:3 * i + 3], dim=1, eps=1e-12) for i in range(b + 1)]
+    ns = [F.normalize(sn[:, 3 * i : 3 * i + 3], dim=1, eps=1e-12) for i in range(b + 1)]
     total = k[b] * (ns[b] * l).sum(1, keepdim=True)
     for i in range(b):
         c = ns[i + 1]
@@ -150,8 +151,11 @@ class TestCounterWithoutSpeckle:
         (what a scan's per-vertex convexity does to r)."""
         n, m = sphere(96, 96, dtype=torch.float64)
         gen = torch.Generator().manual_seed(7)
-        yy, xx = torch.meshgrid(torch.linspace(1, -1, 96, dtype=torch.float64),
-                                torch.linspace(-1, 1, 96, dtype=torch.float64), indexing="ij")
+        yy, xx = torch.meshgrid(
+            torch.linspace(1, -1, 96, dtype=torch.float64),
+            torch.linspace(-1, 1, 96, dtype=torch.float64),
+            indexing="ij",
+        )
         r = ((xx + 0.3 * yy) > 0.1).to(torch.float64)[None, None]
         flip = torch.rand(1, 1, 96, 96, generator=gen, dtype=torch.float64) < 0.08
         r = torch.where(flip, 1 - r, r)
@@ -181,8 +185,12 @@ class TestCounterWithoutSpeckle:
         plane = plane * mp
         rc = torch.full_like(mp, 0.3)
         for t in (None, 0.05):
-            torch.testing.assert_close(counter_shading(plane, mp, rc, LIGHT, temperature=t, smoothing=2.5),
-                                       counter_shading(plane, mp, rc, LIGHT, temperature=t), atol=1e-9, rtol=0)
+            torch.testing.assert_close(
+                counter_shading(plane, mp, rc, LIGHT, temperature=t, smoothing=2.5),
+                counter_shading(plane, mp, rc, LIGHT, temperature=t),
+                atol=1e-9,
+                rtol=0,
+            )
         d = lit(plane, LIGHT).clamp(0, 1)
         assert float((counter_intensity(d, rc) - 0.5)[mp > 0].abs().min()) > 0.01  # away from the threshold
 
@@ -201,8 +209,12 @@ class TestCounterWithoutSpeckle:
         assert CounterShading(sigma=2.0).smoothing == DEFAULT_SMOOTHING_FACTOR * 2.0 == 3.0
         assert CounterShading(sigma=2.0, smoothing=0).smoothing == 0.0
         n, m, r = self._noisy()
-        for bad, err in ((-1.0, ParameterError), (float("nan"), ParameterError), (float("inf"), ParameterError),
-                         ("x", DTypeError)):
+        for bad, err in (
+            (-1.0, ParameterError),
+            (float("nan"), ParameterError),
+            (float("inf"), ParameterError),
+            ("x", DTypeError),
+        ):
             with pytest.raises(err, match="smoothing"):
                 CounterShading(smoothing=bad)
             with pytest.raises(err, match="smoothing"):
@@ -210,7 +222,9 @@ class TestCounterWithoutSpeckle:
 
 
 # ------------------------------------------------------------ fused descriptor layer
-needs_numba = pytest.mark.skipif(not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')")
+needs_numba = pytest.mark.skipif(
+    not _fast.NUMBA_AVAILABLE, reason="numba is not installed (pip install 'torch_arelief[fast]')"
+)
 
 
 @needs_numba
@@ -241,7 +255,7 @@ class TestFusedDescriptor:
         layer = ApparentRelief(sigma=8.0, scale=0.02)
         with torch.no_grad():
             fused = layer(n, d, m)
-        composed = (d * normalize_curvedness(curvedness(n, m, 8.0), 0.02))
+        composed = d * normalize_curvedness(curvedness(n, m, 8.0), 0.02)
         assert float((fused - composed).abs().max()) < 1e-5
         assert float(fused.std()) > 0.01
 
@@ -388,8 +402,10 @@ def test_readme_figures_are_what_the_gallery_writes():
         for key in ("module", "params", "mesh", "yaw", "pitch", "size", "figure"):
             assert got[key] == want[key], (got["file"], key)
     page = gallery.FIGURES_PAGE.read_text()  # docs/guides/figures.md (the README before #27)
-    section = page[page.index(gallery.BEGIN):page.index(gallery.END) + len(gallery.END)]
-    assert section == gallery.figures_markdown(plan, images=gallery.PAGE_IMAGES)  # the parameters printed are those used
+    section = page[page.index(gallery.BEGIN) : page.index(gallery.END) + len(gallery.END)]
+    assert section == gallery.figures_markdown(
+        plan, images=gallery.PAGE_IMAGES
+    )  # the parameters printed are those used
     pictures = re.findall(r"!\[\]\((\.\./images/[^)]+)\)", section)
     assert sorted(p.split("/")[-1] for p in pictures) == sorted(e["file"] for e in plan)
     for e in plan:

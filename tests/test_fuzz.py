@@ -18,6 +18,7 @@ derandomized so a run is reproducible, the whole file well under 2 minutes) and
 blob to reproduce it). Select with ``ARELIEF_FUZZ_PROFILE=long``; override the
 count with ``ARELIEF_FUZZ_EXAMPLES=N``.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -25,8 +26,9 @@ import io
 import math
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,8 +39,11 @@ from hypothesis import strategies as st
 import torch_arelief as ar
 from torch_arelief.errors import AReliefError
 
-_COMMON = dict(deadline=None, print_blob=True,
-               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
+_COMMON = dict(
+    deadline=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
+)
 settings.register_profile("ci", max_examples=200, derandomize=True, **_COMMON)
 settings.register_profile("long", max_examples=10_000, derandomize=False, **_COMMON)
 _PROFILE = os.environ.get("ARELIEF_FUZZ_PROFILE", "ci")
@@ -46,6 +51,7 @@ _EXAMPLES = int(os.environ.get("ARELIEF_FUZZ_EXAMPLES", "0")) or settings.get_pr
 fuzz = settings(settings.get_profile(_PROFILE), max_examples=_EXAMPLES)
 # CLI examples run whole commands (files, PNG encoding): a quarter as many.
 fuzz_cli = settings(fuzz, max_examples=max(10, _EXAMPLES // 4))
+
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_thread():
@@ -80,8 +86,15 @@ DTYPES = (torch.float32,) * 6 + (torch.float64, torch.float16, torch.bfloat16, t
 
 # ------------------------------------------------------------------ strategies
 @st.composite
-def tensors(draw: st.DrawFn, channels: int | None = None, *, rank: int = 4, batch: int | None = None,
-            size: tuple[int, int] | None = None, kind: str = "any") -> torch.Tensor:
+def tensors(
+    draw: st.DrawFn,
+    channels: int | None = None,
+    *,
+    rank: int = 4,
+    batch: int | None = None,
+    size: tuple[int, int] | None = None,
+    kind: str = "any",
+) -> torch.Tensor:
     """A hostile tensor: mostly of the asked shape and a float dtype, sometimes not.
 
     ``kind``: ``"unit"`` (unit vectors along dim 1, as normals), ``"mask"`` (0/1 and
@@ -95,7 +108,7 @@ def tensors(draw: st.DrawFn, channels: int | None = None, *, rank: int = 4, batc
         b = batch if batch is not None else draw(st.integers(0, 2))
         c = channels if channels is not None else draw(st.integers(1, 4))
         h, w = size if size is not None else (draw(st.integers(0, 9)), draw(st.integers(0, 9)))
-        shape = ((b, c, h, w) if rank == 4 else (c, h, w))
+        shape = (b, c, h, w) if rank == 4 else (c, h, w)
     dtype = draw(st.sampled_from(DTYPES)) if draw(st.integers(0, 9)) == 0 else torch.float32
     seed = draw(st.integers(0, 2**31 - 1))
     g = torch.Generator().manual_seed(seed)
@@ -103,8 +116,11 @@ def tensors(draw: st.DrawFn, channels: int | None = None, *, rank: int = 4, batc
     if kind == "unit" and len(shape) >= 2 and shape[1] > 0:
         x = torch.nn.functional.normalize(x, dim=1)
     elif kind == "mask":
-        x = (x > -1).double() * torch.where(torch.rand(shape, generator=g, dtype=torch.float64) < 0.2,
-                                           torch.rand(shape, generator=g, dtype=torch.float64), torch.ones(shape))
+        x = (x > -1).double() * torch.where(
+            torch.rand(shape, generator=g, dtype=torch.float64) < 0.2,
+            torch.rand(shape, generator=g, dtype=torch.float64),
+            torch.ones(shape),
+        )
     if x.numel() and draw(st.booleans()):
         flat = x.flatten()
         for _ in range(draw(st.integers(1, 3))):
@@ -123,25 +139,34 @@ def tensors(draw: st.DrawFn, channels: int | None = None, *, rank: int = 4, batc
 def numbers(lo: float = 0.0, hi: float = 10.0) -> st.SearchStrategy[Any]:
     """A scalar parameter: mostly plausible, sometimes hostile."""
     return st.one_of(
-        st.floats(lo, hi), st.floats(lo, hi), st.floats(lo, hi),
+        st.floats(lo, hi),
+        st.floats(lo, hi),
+        st.floats(lo, hi),
         st.floats(allow_nan=True, allow_infinity=True),
         st.integers(-(10**20), 10**20),
-        st.sampled_from([0, -1, 1e6, 1e30, True, None, "1", math.nan, [1.0], torch.tensor(0.5),
-                         torch.tensor([0.5, 0.5])]),
+        st.sampled_from(
+            [0, -1, 1e6, 1e30, True, None, "1", math.nan, [1.0], torch.tensor(0.5), torch.tensor([0.5, 0.5])]
+        ),
     )
 
 
 def colours() -> st.SearchStrategy[Any]:
     grey = st.one_of(st.floats(0, 1), st.floats(-2, 3), st.sampled_from([math.nan, math.inf, 255, "white", True]))
-    return st.one_of(grey, st.lists(grey, min_size=0, max_size=5).map(tuple), st.none(),
-                     st.just(torch.tensor([0.2, 0.4, 0.6])))
+    return st.one_of(
+        grey, st.lists(grey, min_size=0, max_size=5).map(tuple), st.none(), st.just(torch.tensor([0.2, 0.4, 0.6]))
+    )
 
 
 def lights() -> st.SearchStrategy[Any]:
     f = st.one_of(st.floats(-2, 2), st.sampled_from([math.nan, math.inf, 0.0]))
-    return st.one_of(st.tuples(f, f, f), st.lists(f, max_size=4).map(tuple), st.just(torch.zeros(3)),
-                     st.just(torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])), st.just("up"),
-                     st.builds(lambda a, e: ar.Light.from_angles(a, e), st.floats(-180, 180), st.floats(-89, 89)))
+    return st.one_of(
+        st.tuples(f, f, f),
+        st.lists(f, max_size=4).map(tuple),
+        st.just(torch.zeros(3)),
+        st.just(torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])),
+        st.just("up"),
+        st.builds(lambda a, e: ar.Light.from_angles(a, e), st.floats(-180, 180), st.floats(-89, 89)),
+    )
 
 
 @st.composite
@@ -190,14 +215,20 @@ def test_fuzz_curvedness(inputs: Any, sigma: Any, backend: str) -> None:
 @given(gbuffer_inputs(), numbers(0.1, 6.0), numbers(0.001, 1.0))
 def test_fuzz_apparent_relief(inputs: Any, sigma: Any, scale: Any) -> None:
     n, d, m = inputs
-    bound = float(d.detach().double().nan_to_num(0, 0, 0).abs().max()) if d.numel() and d.device.type != "meta" \
-        and d.is_floating_point() else 1.0
+    bound = (
+        float(d.detach().double().nan_to_num(0, 0, 0).abs().max())
+        if d.numel() and d.device.type != "meta" and d.is_floating_point()
+        else 1.0
+    )
     contract(lambda: ar.apparent_relief(n, d, m, sigma, scale), lambda o: in_range(o, -bound, bound))
 
 
 @fuzz
-@given(tensors(2, kind="any"), st.one_of(tensors(rank=3, size=(4, 5), kind="mask"), tensors(rank=3, kind="any")),
-       st.sampled_from(["bilinear", "nearest", "bicubic", "cubic"]))
+@given(
+    tensors(2, kind="any"),
+    st.one_of(tensors(rank=3, size=(4, 5), kind="mask"), tensors(rank=3, kind="any")),
+    st.sampled_from(["bilinear", "nearest", "bicubic", "cubic"]),
+)
 def test_fuzz_arm_lookup(s: torch.Tensor, texture: torch.Tensor, mode: str) -> None:
     def check(out: torch.Tensor) -> None:
         if out.numel() == 0:
@@ -239,33 +270,56 @@ def test_fuzz_lambert(inputs: Any, light: Any, ambient: Any, albedo: Any, backgr
 
 
 @fuzz
-@given(gbuffer_inputs(), st.one_of(st.none(), tensors(1, kind="any")), lights(),
-       st.one_of(st.sampled_from(["detail", "two-tone", "smooth", "warm-cool", "nope"]),
-                 tensors(rank=3, kind="mask")),
-       colours(), st.sampled_from(["unit", "signed", "other"]))
+@given(
+    gbuffer_inputs(),
+    st.one_of(st.none(), tensors(1, kind="any")),
+    lights(),
+    st.one_of(st.sampled_from(["detail", "two-tone", "smooth", "warm-cool", "nope"]), tensors(rank=3, kind="mask")),
+    colours(),
+    st.sampled_from(["unit", "signed", "other"]),
+)
 def test_fuzz_xtoon(inputs: Any, relief: Any, light: Any, toon: Any, background: Any, tone: str) -> None:
     n, _, m = inputs
     contract(lambda: ar.xtoon_shading(n, m, relief, light, toon, background, tone=tone))
 
 
 @fuzz
-@given(gbuffer_inputs(), tensors(1, kind="any"), lights(), st.one_of(st.none(), numbers(0.001, 1.0)),
-       st.one_of(st.none(), st.tuples(colours(), colours()), colours()), colours())
+@given(
+    gbuffer_inputs(),
+    tensors(1, kind="any"),
+    lights(),
+    st.one_of(st.none(), numbers(0.001, 1.0)),
+    st.one_of(st.none(), st.tuples(colours(), colours()), colours()),
+    colours(),
+)
 def test_fuzz_counter(inputs: Any, relief: Any, light: Any, temperature: Any, colors: Any, background: Any) -> None:
     n, _, m = inputs
-    contract(lambda: ar.counter_shading(n, m, relief, light, temperature=temperature, colors=colors,
-                                        background=background))
+    contract(
+        lambda: ar.counter_shading(n, m, relief, light, temperature=temperature, colors=colors, background=background)
+    )
 
 
 @fuzz
-@given(gbuffer_inputs(), st.integers(0, 3), st.one_of(st.none(), tensors(1, kind="any")), lights(),
-       numbers(0.1, 50.0), numbers(-3.0, 3.0), numbers(0.0, 1.0), colours())
-def test_fuzz_exaggerated(inputs: Any, b: int, relief: Any, light: Any, contrast: Any, lam: Any, ambient: Any,
-                          background: Any) -> None:
+@given(
+    gbuffer_inputs(),
+    st.integers(0, 3),
+    st.one_of(st.none(), tensors(1, kind="any")),
+    lights(),
+    numbers(0.1, 50.0),
+    numbers(-3.0, 3.0),
+    numbers(0.0, 1.0),
+    colours(),
+)
+def test_fuzz_exaggerated(
+    inputs: Any, b: int, relief: Any, light: Any, contrast: Any, lam: Any, ambient: Any, background: Any
+) -> None:
     n, _, m = inputs
     sn = n.repeat(1, b + 1, 1, 1) if n.dim() == 4 else n
-    contract(lambda: ar.exaggerated_shading(sn, m, relief, light, contrast=contrast, lam=lam, ambient=ambient,
-                                            background=background))
+    contract(
+        lambda: ar.exaggerated_shading(
+            sn, m, relief, light, contrast=contrast, lam=lam, ambient=ambient, background=background
+        )
+    )
 
 
 @fuzz
@@ -288,31 +342,57 @@ def test_fuzz_image_space_smoothing(inputs: Any, b: int, sigma0: Any) -> None:
 # Small ARMs and toon textures: building the 256^2 defaults is not what is fuzzed here.
 _ARMS = {name: ar.ARM.preset(name, size=16) for name in ("convexity", "relief", "colorcode")}
 MODULES: dict[str, Callable[..., torch.nn.Module]] = {
-    "CelShading": lambda p: ar.CelShading(_ARMS[p["arm"]], sigma=p["sigma"], scale=p["scale"],
-                                          background=p["background"]),
-    "XToonShading": lambda p: ar.XToonShading(_ARMS["relief"], toon=p["toon"], sigma=p["sigma"], scale=p["scale"],
-                                              light=p["light"], background=p["background"]),
-    "CounterShading": lambda p: ar.CounterShading(_ARMS["relief"], sigma=p["sigma"], temperature=p["temperature"],
-                                                  colors=p["colors"], background=p["background"]),
-    "ExaggeratedShading": lambda p: ar.ExaggeratedShading(_ARMS["relief"], num_scales=p["b"],
-                                                          contrast=p["contrast"], source="image", light=p["light"],
-                                                          background=p["background"]),
-    "LambertShading": lambda p: ar.LambertShading(light=p["light"], ambient=p["ambient"], albedo=p["albedo"],
-                                                  background=p["background"]),
+    "CelShading": lambda p: ar.CelShading(
+        _ARMS[p["arm"]], sigma=p["sigma"], scale=p["scale"], background=p["background"]
+    ),
+    "XToonShading": lambda p: ar.XToonShading(
+        _ARMS["relief"],
+        toon=p["toon"],
+        sigma=p["sigma"],
+        scale=p["scale"],
+        light=p["light"],
+        background=p["background"],
+    ),
+    "CounterShading": lambda p: ar.CounterShading(
+        _ARMS["relief"], sigma=p["sigma"], temperature=p["temperature"], colors=p["colors"], background=p["background"]
+    ),
+    "ExaggeratedShading": lambda p: ar.ExaggeratedShading(
+        _ARMS["relief"],
+        num_scales=p["b"],
+        contrast=p["contrast"],
+        source="image",
+        light=p["light"],
+        background=p["background"],
+    ),
+    "LambertShading": lambda p: ar.LambertShading(
+        light=p["light"], ambient=p["ambient"], albedo=p["albedo"], background=p["background"]
+    ),
 }
 RANGES = {"ApparentRelief": (-1.0, 1.0), "Curvedness": (0.0, None)}
 
 
 @fuzz
-@given(st.sampled_from(sorted(MODULES) + ["ApparentRelief", "Curvedness"]),
-       st.fixed_dictionaries({
-           "sigma": numbers(0.1, 6.0), "scale": numbers(0.001, 1.0), "background": colours(), "light": lights(),
-           "temperature": st.one_of(st.none(), numbers(0.001, 1.0)), "colors": st.one_of(st.none(),
-                                                                                        st.tuples(colours(), colours())),
-           "b": st.one_of(st.integers(0, 3), st.sampled_from([-1, 9, 100, 2.0])), "contrast": numbers(0.1, 50.0),
-           "ambient": numbers(0.0, 1.0), "albedo": colours(), "arm": st.sampled_from(sorted(_ARMS)),
-           "toon": st.one_of(st.sampled_from(["two-tone", "nope"]), tensors(rank=3, size=(4, 6), kind="mask"))}),
-       gbuffer_inputs(), st.integers(0, 4))
+@given(
+    st.sampled_from(sorted(MODULES) + ["ApparentRelief", "Curvedness"]),
+    st.fixed_dictionaries(
+        {
+            "sigma": numbers(0.1, 6.0),
+            "scale": numbers(0.001, 1.0),
+            "background": colours(),
+            "light": lights(),
+            "temperature": st.one_of(st.none(), numbers(0.001, 1.0)),
+            "colors": st.one_of(st.none(), st.tuples(colours(), colours())),
+            "b": st.one_of(st.integers(0, 3), st.sampled_from([-1, 9, 100, 2.0])),
+            "contrast": numbers(0.1, 50.0),
+            "ambient": numbers(0.0, 1.0),
+            "albedo": colours(),
+            "arm": st.sampled_from(sorted(_ARMS)),
+            "toon": st.one_of(st.sampled_from(["two-tone", "nope"]), tensors(rank=3, size=(4, 6), kind="mask")),
+        }
+    ),
+    gbuffer_inputs(),
+    st.integers(0, 4),
+)
 def test_fuzz_modules(name: str, params: dict[str, Any], inputs: Any, how: int) -> None:
     try:
         if name == "ApparentRelief":
@@ -324,8 +404,9 @@ def test_fuzz_modules(name: str, params: dict[str, Any], inputs: Any, how: int) 
     except AReliefError:
         return
     n, d, m = inputs
-    fields = getattr(module, "gbuffer_inputs", ("normal", "mask") if name == "Curvedness" else
-                     ("normal", "convexity", "mask"))
+    fields = getattr(
+        module, "gbuffer_inputs", ("normal", "mask") if name == "Curvedness" else ("normal", "convexity", "mask")
+    )
     by_name = {"normal": n, "convexity": d, "mask": m}
 
     def call() -> Any:
@@ -343,10 +424,16 @@ def test_fuzz_modules(name: str, params: dict[str, Any], inputs: Any, how: int) 
 
 # --------------------------------------------------------------------------- ARM
 @fuzz
-@given(st.sampled_from(["colorcode", "features", "convexity", "relief", "nope"]),
-       st.one_of(st.integers(-3, 40), st.sampled_from([10**9, 4097, 2.5, True, "64"])),
-       st.lists(st.tuples(st.tuples(numbers(-1, 1), numbers(-1, 1)), numbers(0.01, 1.0), colours(),
-                          numbers(0, 1), numbers(0, 1)), max_size=3))
+@given(
+    st.sampled_from(["colorcode", "features", "convexity", "relief", "nope"]),
+    st.one_of(st.integers(-3, 40), st.sampled_from([10**9, 4097, 2.5, True, "64"])),
+    st.lists(
+        st.tuples(
+            st.tuples(numbers(-1, 1), numbers(-1, 1)), numbers(0.01, 1.0), colours(), numbers(0, 1), numbers(0, 1)
+        ),
+        max_size=3,
+    ),
+)
 def test_fuzz_arm_presets_and_painting(name: str, size: Any, strokes: list[Any]) -> None:
     try:
         arm = ar.ARM.preset(name, size=size)
@@ -413,16 +500,22 @@ def test_fuzz_mesh_file_contents(data: bytes, ext: str) -> None:
 
 
 @fuzz
-@given(st.lists(st.lists(st.one_of(st.floats(-3, 3), st.sampled_from(SPECIALS)), min_size=3, max_size=3),
-                max_size=6),
-       st.lists(st.lists(st.integers(-2, 7), min_size=3, max_size=3), max_size=6))
+@given(
+    st.lists(st.lists(st.one_of(st.floats(-3, 3), st.sampled_from(SPECIALS)), min_size=3, max_size=3), max_size=6),
+    st.lists(st.lists(st.integers(-2, 7), min_size=3, max_size=3), max_size=6),
+)
 def test_fuzz_mesh_arrays(vertices: list[Any], faces: list[Any]) -> None:
     def check(mesh: Any) -> None:
         assert np.isfinite(mesh.vertices).all() and mesh.num_faces > 0
 
-    contract(lambda: ar.load_mesh(__import__("trimesh").Trimesh(np.array(vertices).reshape(-1, 3),
-                                                                np.array(faces, dtype=np.int64).reshape(-1, 3),
-                                                                process=False)), check)
+    contract(
+        lambda: ar.load_mesh(
+            __import__("trimesh").Trimesh(
+                np.array(vertices).reshape(-1, 3), np.array(faces, dtype=np.int64).reshape(-1, 3), process=False
+            )
+        ),
+        check,
+    )
     contract(lambda: ar.Mesh(vertices, faces), lambda mesh: None)
 
 
@@ -472,8 +565,14 @@ def fast_raster(monkeypatch: pytest.MonkeyPatch) -> None:
     """
     from torch_arelief import pipeline
 
-    def fake(mesh: Any = None, size: tuple[int, int] = (512, 512), *, samples: int = 1,
-             num_scales: int | None = None, **kw: Any) -> ar.GBuffer:
+    def fake(
+        mesh: Any = None,
+        size: tuple[int, int] = (512, 512),
+        *,
+        samples: int = 1,
+        num_scales: int | None = None,
+        **kw: Any,
+    ) -> ar.GBuffer:
         from torch_arelief.checks import MAX_NUM_SCALES, check_int, check_samples
 
         check_samples(samples)
@@ -483,16 +582,22 @@ def fast_raster(monkeypatch: pytest.MonkeyPatch) -> None:
             ar.load_mesh(mesh)
         gb = _analytic_gbuffer(size)
         if num_scales is not None:
-            gb = ar.GBuffer.from_tensors(gb.normal, convexity=gb.convexity, mask=gb.mask,
-                                         smoothed_normals=gb.normal.repeat(1, num_scales + 1, 1, 1))
+            gb = ar.GBuffer.from_tensors(
+                gb.normal,
+                convexity=gb.convexity,
+                mask=gb.mask,
+                smoothed_normals=gb.normal.repeat(1, num_scales + 1, 1, 1),
+            )
         return gb
 
     monkeypatch.setattr(pipeline, "rasterize", fake)
 
 
 def _floats_text() -> st.SearchStrategy[str]:
-    return st.one_of(st.floats(-5, 50).map(lambda v: f"{v:.3g}"),
-                     st.sampled_from(["nan", "inf", "-inf", "1e30", "0", "-1", "abc", "", "1e-30", "1,2"]))
+    return st.one_of(
+        st.floats(-5, 50).map(lambda v: f"{v:.3g}"),
+        st.sampled_from(["nan", "inf", "-inf", "1e30", "0", "-1", "abc", "", "1e-30", "1,2"]),
+    )
 
 
 @st.composite
@@ -502,8 +607,10 @@ def render_argv(draw: st.DrawFn, tmp: Path) -> tuple[list[str], Path]:
     if source == 1:
         argv += ["--gbuffer", str(tmp / "good.npz")]
     elif source == 2:
-        argv += ["--gbuffer", str(tmp / draw(st.sampled_from(["bad.npz", "nan.npz", "int.npz", "shape.npz",
-                                                                "missing.npz", "loop.npz"])))]
+        argv += [
+            "--gbuffer",
+            str(tmp / draw(st.sampled_from(["bad.npz", "nan.npz", "int.npz", "shape.npz", "missing.npz", "loop.npz"]))),
+        ]
     elif source == 3:
         argv += [str(tmp / draw(st.sampled_from(["good.obj", "bad.obj", "latin1.obj", "missing.obj", "x.xyz"])))]
     elif source == 4:  # fuzzed file contents: a mesh, a G-buffer or an ARM of random / mutated bytes
@@ -522,18 +629,34 @@ def render_argv(draw: st.DrawFn, tmp: Path) -> tuple[list[str], Path]:
     out = tmp / draw(st.sampled_from(["o.png", "o.PNG", "o", "o.jpg", "sub/o.png", "."]))
     argv += ["-o", str(out) + ("/" if draw(st.integers(0, 30)) == 0 else "")]
     flags = {
-        "--style": st.sampled_from(["cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals",
-                                    "curvature", "nope"]),
-        "--size": st.one_of(st.tuples(st.integers(-1, 40), st.integers(-1, 40)).map(lambda t: f"{t[0]}x{t[1]}"),
-                            st.sampled_from(["16000x16000", "5000x5000", "x", "abc", "0", "1x1"])),
-        "--sigma": _floats_text(), "--scale": _floats_text(), "--yaw": _floats_text(), "--pitch": _floats_text(),
+        "--style": st.sampled_from(
+            ["cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "normals", "curvature", "nope"]
+        ),
+        "--size": st.one_of(
+            st.tuples(st.integers(-1, 40), st.integers(-1, 40)).map(lambda t: f"{t[0]}x{t[1]}"),
+            st.sampled_from(["16000x16000", "5000x5000", "x", "abc", "0", "1x1"]),
+        ),
+        "--sigma": _floats_text(),
+        "--scale": _floats_text(),
+        "--yaw": _floats_text(),
+        "--pitch": _floats_text(),
         "--samples": st.sampled_from(["-1", "0", "1", "2", "4", "5", "9", "81", "x"]),
         "--light": st.one_of(st.tuples(_floats_text(), _floats_text()).map(",".join), _floats_text()),
         "--background": st.sampled_from(["0", "1", "0.5", "5", "-1", "1,0,0", "1,0", "none", "nan", "x"]),
-        "--arm": st.sampled_from(["convexity", "relief", "colorcode", "nope", str(tmp / "arm.png"),
-                                  str(tmp / "bad.png"), str(tmp / "missing.png")]),
+        "--arm": st.sampled_from(
+            [
+                "convexity",
+                "relief",
+                "colorcode",
+                "nope",
+                str(tmp / "arm.png"),
+                str(tmp / "bad.png"),
+                str(tmp / "missing.png"),
+            ]
+        ),
         "--toon": st.sampled_from(["detail", "smooth", "nope", str(tmp / "arm.png"), str(tmp / "bad.png")]),
-        "--contrast": _floats_text(), "--temperature": _floats_text(),
+        "--contrast": _floats_text(),
+        "--temperature": _floats_text(),
         "--scales": st.sampled_from(["0", "1", "2", "-1", "9", "100", "x"]),
         "--projection": st.sampled_from(["perspective", "orthographic", "fisheye"]),
     }
@@ -549,8 +672,9 @@ def _fixture_files(tmp: Path) -> None:
 
     gb = _analytic_gbuffer((12, 16))
     GBuffer.save(gb, tmp / "good.npz")
-    GBuffer.save(ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)),
-                 tmp / "nan.npz")
+    GBuffer.save(
+        ar.GBuffer.from_tensors(torch.full((3, 12, 16), math.nan), mask=torch.ones(1, 12, 16)), tmp / "nan.npz"
+    )
     np.savez(tmp / "int.npz", normal=np.zeros((1, 3, 4, 4), np.int32), mask=np.ones((1, 1, 4, 4), np.int32))
     np.savez(tmp / "shape.npz", normal=np.zeros((3, 4)), mask=np.ones((1, 1, 4, 4)))
     (tmp / "bad.npz").write_bytes(b"PK\x03\x04 not really a zip")
@@ -588,12 +712,23 @@ def test_fuzz_cli_other_commands() -> None:
         out_names = st.sampled_from(["o.png", "o", "o.npz", "o.jpg", "sub/o.png", "sub/o.npz", ".", "good.npz"])
 
         @fuzz_cli
-        @given(st.sampled_from(["arm", "gbuffer", "export", "nope"]), out_names,
-               st.lists(st.sampled_from(["--size", "--samples", "--scales", "--opset", "--styles", "--yaw"]),
-                        max_size=3, unique=True),
-               st.sampled_from(["convexity", "relief", "nope", "colorcode"]),
-               st.lists(st.sampled_from(["-1", "0", "2", "16", "40", "99", "1000000000", "nan", "x", "cel,nope",
-                                         "24x16", "17"]), min_size=3, max_size=3))
+        @given(
+            st.sampled_from(["arm", "gbuffer", "export", "nope"]),
+            out_names,
+            st.lists(
+                st.sampled_from(["--size", "--samples", "--scales", "--opset", "--styles", "--yaw"]),
+                max_size=3,
+                unique=True,
+            ),
+            st.sampled_from(["convexity", "relief", "nope", "colorcode"]),
+            st.lists(
+                st.sampled_from(
+                    ["-1", "0", "2", "16", "40", "99", "1000000000", "nan", "x", "cel,nope", "24x16", "17"]
+                ),
+                min_size=3,
+                max_size=3,
+            ),
+        )
         def prop(cmd: str, out_name: str, flags: list[str], preset: str, values: list[str]) -> None:
             out = tmp / out_name
             argv = [cmd] + ([preset] if cmd == "arm" else []) + ["-o", str(out)]

@@ -5,6 +5,7 @@ manifest lines: each property asserts a typed error or a correct result, and
 for the server a 4xx / 2xx answer, never a 5xx, within generous time bounds.
 Profiles as in ``test_fuzz.py`` (``ARELIEF_FUZZ_PROFILE``, ``ARELIEF_FUZZ_EXAMPLES``).
 """
+
 from __future__ import annotations
 
 import json
@@ -24,21 +25,35 @@ from hypothesis import strategies as st
 from torch_arelief.errors import AReliefError
 
 _EXAMPLES = int(os.environ.get("ARELIEF_FUZZ_EXAMPLES", "60"))
-fuzz = settings(max_examples=_EXAMPLES, deadline=None, derandomize=os.environ.get("ARELIEF_FUZZ_PROFILE") != "long",
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+fuzz = settings(
+    max_examples=_EXAMPLES,
+    deadline=None,
+    derandomize=os.environ.get("ARELIEF_FUZZ_PROFILE") != "long",
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.floats(allow_nan=False) | st.text(max_size=20),
+    st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.floats(allow_nan=False) | st.text(max_size=20),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=30,
 )
-view_fields = st.fixed_dictionaries({}, optional={
-    "width": json_values | st.integers(-5, 5000), "height": json_values | st.integers(-5, 5000),
-    "yaw": json_values, "pitch": json_values, "zoom": json_values, "sigma": json_values,
-    "scale": json_values, "style": st.sampled_from(["cel", "xtoon", "oil", ""]) | json_values,
-    "light": st.lists(st.floats() | st.integers(-10**400, 10**400), min_size=0, max_size=4) | json_values,
-    "contrast": json_values, "num_scales": json_values, "mesh": st.text(max_size=30) | json_values,
-})
+view_fields = st.fixed_dictionaries(
+    {},
+    optional={
+        "width": json_values | st.integers(-5, 5000),
+        "height": json_values | st.integers(-5, 5000),
+        "yaw": json_values,
+        "pitch": json_values,
+        "zoom": json_values,
+        "sigma": json_values,
+        "scale": json_values,
+        "style": st.sampled_from(["cel", "xtoon", "oil", ""]) | json_values,
+        "light": st.lists(st.floats() | st.integers(-(10**400), 10**400), min_size=0, max_size=4) | json_values,
+        "contrast": json_values,
+        "num_scales": json_values,
+        "mesh": st.text(max_size=30) | json_values,
+    },
+)
 
 
 # ------------------------------------------------------------------ studio
@@ -64,9 +79,14 @@ def _http(url: str, data: bytes | None, headers: dict[str, str]) -> int:
 
 
 @fuzz
-@given(body=st.one_of(view_fields.map(lambda d: json.dumps(d).encode()), st.binary(max_size=300),
-                      json_values.map(lambda v: json.dumps(v).encode())),
-       path=st.sampled_from(["api/view", "api/session", "api/arm/save", "api/arm/load", "api/export/onnx"]))
+@given(
+    body=st.one_of(
+        view_fields.map(lambda d: json.dumps(d).encode()),
+        st.binary(max_size=300),
+        json_values.map(lambda v: json.dumps(v).encode()),
+    ),
+    path=st.sampled_from(["api/view", "api/session", "api/arm/save", "api/arm/load", "api/export/onnx"]),
+)
 def test_studio_bodies_never_get_a_5xx(studio, body: bytes, path: str) -> None:
     status = _http(studio.url + path, body, {"X-Arelief-Token": studio.token})
     assert status < 500, (path, body[:200])
@@ -76,21 +96,33 @@ header_text = st.text(st.characters(min_codepoint=0x20, max_codepoint=0x7E), max
 
 
 @fuzz
-@given(origin=st.none() | header_text | st.sampled_from(["null", "http://evil.example", "http://127.0.0.1"]),
-       token=st.none() | header_text, cookie=st.none() | header_text,
-       site=st.none() | st.sampled_from(["cross-site", "same-site", "same-origin", "none"]))
+@given(
+    origin=st.none() | header_text | st.sampled_from(["null", "http://evil.example", "http://127.0.0.1"]),
+    token=st.none() | header_text,
+    cookie=st.none() | header_text,
+    site=st.none() | st.sampled_from(["cross-site", "same-site", "same-origin", "none"]),
+)
 def test_studio_headers_without_the_token_get_401_or_403(studio, origin, token, cookie, site) -> None:
-    headers = {k: v for k, v in (("Origin", origin), ("X-Arelief-Token", token), ("Cookie", cookie),
-                                 ("Sec-Fetch-Site", site)) if v is not None}
+    headers = {
+        k: v
+        for k, v in (("Origin", origin), ("X-Arelief-Token", token), ("Cookie", cookie), ("Sec-Fetch-Site", site))
+        if v is not None
+    }
     status = _http(studio.url + "api/session", b"{}", headers)
     assert status in (400, 401, 403), headers
 
 
 # ------------------------------------------------------------------ PNG headers
 @fuzz
-@given(w=st.integers(0, 2**31 - 1), h=st.integers(0, 2**31 - 1), depth=st.sampled_from([1, 2, 4, 8, 16, 3]),
-       ctype=st.sampled_from([0, 2, 3, 4, 6, 5]), interlace=st.integers(0, 2), body=st.binary(max_size=200),
-       compress=st.booleans())
+@given(
+    w=st.integers(0, 2**31 - 1),
+    h=st.integers(0, 2**31 - 1),
+    depth=st.sampled_from([1, 2, 4, 8, 16, 3]),
+    ctype=st.sampled_from([0, 2, 3, 4, 6, 5]),
+    interlace=st.integers(0, 2),
+    body=st.binary(max_size=200),
+    compress=st.booleans(),
+)
 def test_png_headers_give_a_typed_error_or_a_bounded_image(w, h, depth, ctype, interlace, body, compress) -> None:
     from torch_arelief.checks import MAX_IMAGE_PIXELS
     from torch_arelief.image.io import read_image_array
@@ -100,8 +132,12 @@ def test_png_headers_give_a_typed_error_or_a_bounded_image(w, h, depth, ctype, i
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
     idat = zlib.compress(body) if compress else body
-    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, ctype, 0, 0, interlace))
-           + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+    png = (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, ctype, 0, 0, interlace))
+        + chunk(b"IDAT", idat)
+        + chunk(b"IEND", b"")
+    )
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.png"
         p.write_bytes(png)
@@ -116,10 +152,13 @@ def test_png_headers_give_a_typed_error_or_a_bounded_image(w, h, depth, ctype, i
 
 # ------------------------------------------------------------------ archives and mesh headers
 @fuzz
-@given(data=st.binary(max_size=400),
-       name=st.sampled_from(["m.zip", "m.ply.bz2", "m.tar.gz", "m.obj.gz", "m.ply", "m.obj", "m.off", "m.stl"]),
-       prefix=st.sampled_from([b"", b"PK\x03\x04", b"BZh9", b"\x1f\x8b", b"ply\nformat ascii 1.0\n",
-                               b"\xef\xbb\xbfv 0 0 0\n", b"OFF\n"]))
+@given(
+    data=st.binary(max_size=400),
+    name=st.sampled_from(["m.zip", "m.ply.bz2", "m.tar.gz", "m.obj.gz", "m.ply", "m.obj", "m.off", "m.stl"]),
+    prefix=st.sampled_from(
+        [b"", b"PK\x03\x04", b"BZh9", b"\x1f\x8b", b"ply\nformat ascii 1.0\n", b"\xef\xbb\xbfv 0 0 0\n", b"OFF\n"]
+    ),
+)
 def test_mesh_files_give_a_typed_error_or_a_mesh(data: bytes, name: str, prefix: bytes) -> None:
     from torch_arelief.errors import MeshError
     from torch_arelief.geometry.mesh import ARCHIVE_SUFFIXES, load_mesh
@@ -137,10 +176,22 @@ def test_mesh_files_give_a_typed_error_or_a_mesh(data: bytes, name: str, prefix:
 
 # ------------------------------------------------------------------ manifest lines and records
 @fuzz
-@given(record=json_values | st.fixed_dictionaries({"schema": st.just(1)}, optional={
-    "status": st.sampled_from(["ok", "failed", "x"]) | json_values, "id": json_values | st.text(max_size=5),
-    "mesh": json_values | st.fixed_dictionaries({"path": st.text(max_size=10)}), "items": json_values,
-    "timings": json_values, "version": json_values, "error": json_values}), raw=st.booleans())
+@given(
+    record=json_values
+    | st.fixed_dictionaries(
+        {"schema": st.just(1)},
+        optional={
+            "status": st.sampled_from(["ok", "failed", "x"]) | json_values,
+            "id": json_values | st.text(max_size=5),
+            "mesh": json_values | st.fixed_dictionaries({"path": st.text(max_size=10)}),
+            "items": json_values,
+            "timings": json_values,
+            "version": json_values,
+            "error": json_values,
+        },
+    ),
+    raw=st.booleans(),
+)
 def test_batch_records_are_read_or_refused_never_raise(record: Any, raw: bool) -> None:
     from torch_arelief.batch.runner import _read_record
 

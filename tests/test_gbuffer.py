@@ -1,4 +1,5 @@
 """Tests for GBuffer: validation, from_tensors defaults, transforms, indexing, cat, frozenness."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -182,8 +183,12 @@ def test_from_tensors_mask_follows_dtype_and_keeps_given_fields() -> None:
 def test_from_tensors_adds_batch_dim_to_3d_inputs() -> None:
     n = sphere_normals(1)[0]
     gb = GBuffer.from_tensors(
-        n, convexity=torch.zeros(2, H, W), mask=torch.ones(1, H, W), depth=torch.ones(1, H, W),
-        position=torch.zeros(3, H, W), curvature=torch.zeros(2, H, W),
+        n,
+        convexity=torch.zeros(2, H, W),
+        mask=torch.ones(1, H, W),
+        depth=torch.ones(1, H, W),
+        position=torch.zeros(3, H, W),
+        curvature=torch.zeros(2, H, W),
     )
     assert gb.batch_size == 1 and gb.size == (H, W)
     for t in (gb.normal, gb.convexity, gb.mask, gb.depth, gb.position, gb.extras["curvature"]):
@@ -297,10 +302,15 @@ def _full_gbuffer() -> GBuffer:
     n[..., 2] = n[..., 2].abs()
     mask = (torch.rand(2, 1, 5, 7, generator=g) > 0.3).float()
     return GBuffer(
-        normal=n * mask, convexity=torch.rand(2, 2, 5, 7, generator=g) * mask,
-        depth=torch.rand(2, 1, 5, 7, generator=g) * mask, position=torch.randn(2, 3, 5, 7, generator=g) * mask,
-        mask=mask, extras={"curvature": torch.randn(2, 2, 5, 7, generator=g),
-                           "smoothed_normals": torch.randn(2, 6, 5, 7, generator=g)},
+        normal=n * mask,
+        convexity=torch.rand(2, 2, 5, 7, generator=g) * mask,
+        depth=torch.rand(2, 1, 5, 7, generator=g) * mask,
+        position=torch.randn(2, 3, 5, 7, generator=g) * mask,
+        mask=mask,
+        extras={
+            "curvature": torch.randn(2, 2, 5, 7, generator=g),
+            "smoothed_normals": torch.randn(2, 6, 5, 7, generator=g),
+        },
     )
 
 

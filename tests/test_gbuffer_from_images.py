@@ -1,5 +1,6 @@
 """GBuffer.from_images, the image readers, `arelief render --normal-map`, the image-convexity ONNX
 models and the real-mesh agreement of the image D (issue 11)."""
+
 from __future__ import annotations
 
 import struct
@@ -65,8 +66,12 @@ def _png16_paeth(path: Path, a: np.ndarray) -> None:
     def chunk(kind: bytes, body: bytes) -> bytes:
         return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
 
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0))
-                     + chunk(b"IDAT", zlib.compress(b"".join(out))) + chunk(b"IEND", b""))
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(b"".join(out)))
+        + chunk(b"IEND", b"")
+    )
 
 
 # ------------------------------------------------------------------ readers
@@ -119,7 +124,8 @@ def test_from_images_sources_agree(kind: str, egg, tmp_path: Path) -> None:
     elif kind == "exr":
         OpenEXR = pytest.importorskip("OpenEXR")
         OpenEXR.File({"type": OpenEXR.scanlineimage}, {"RGB": np.ascontiguousarray(n.transpose(1, 2, 0))}).write(
-            str(tmp_path / "n.exr"))
+            str(tmp_path / "n.exr")
+        )
         OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Z": np.ascontiguousarray(d[0])}).write(str(tmp_path / "d.exr"))
         src, dsrc = tmp_path / "n.exr", tmp_path / "d.exr"
     elif kind == "png16":
@@ -130,8 +136,9 @@ def test_from_images_sources_agree(kind: str, egg, tmp_path: Path) -> None:
 
         Image.fromarray(_encode(n, m, 8)).save(tmp_path / "n.png")
         src, dsrc = tmp_path / "n.png", D[0]
-    gb = GBuffer.from_images(src, dsrc, camera=cam, normalize=kind.startswith("png"),
-                             sigma=1.0 if kind == "png8" else None)
+    gb = GBuffer.from_images(
+        src, dsrc, camera=cam, normalize=kind.startswith("png"), sigma=1.0 if kind == "png8" else None
+    )
     assert gb.normal.shape == (1, 3, SIZE, SIZE) and gb.dtype == torch.float32
     assert torch.equal(gb.mask, M)
     fg = (M > 0.5).expand_as(ref)
@@ -217,13 +224,29 @@ def normal_png(egg, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize("style", ["cel", "descriptor", "lambert", "xtoon", "counter", "exaggerated", "curvature"])
-def test_cli_render_from_normal_map_png(style: str, normal_png: Path, tmp_path: Path,
-                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_render_from_normal_map_png(
+    style: str, normal_png: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from PIL import Image
 
     out = tmp_path / f"{style}.png"
-    assert main(["render", "--normal-map", str(normal_png), "--normal-sigma", "1", "--normalize",
-                 "--style", style, "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(normal_png),
+                "--normal-sigma",
+                "1",
+                "--normalize",
+                "--style",
+                style,
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     img = np.asarray(Image.open(out), dtype=np.float64)
     assert img.shape[:2] == (SIZE, SIZE)
     assert img.std() > 1.0  # not a blank image
@@ -233,8 +256,25 @@ def test_cli_normal_map_options(normal_png: Path, egg, tmp_path: Path, capsys: p
     n, d, m, _ = egg
     np.save(tmp_path / "d.npy", d[0])
     out = tmp_path / "o.png"
-    assert main(["render", "--normal-map", str(normal_png), "--depth", str(tmp_path / "d.npy"), "--normalize",
-                 "--convention", "gl", "--fov", "40", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(normal_png),
+                "--depth",
+                str(tmp_path / "d.npy"),
+                "--normalize",
+                "--convention",
+                "gl",
+                "--fov",
+                "40",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert main(["render", "--normal-map", str(normal_png), "--ortho", "--normalize", "-o", str(out)]) == 0
     assert main(["render", "--normal-map", str(normal_png), "--normal-space", "world", "-o", str(out)]) == 2
     assert "view matrix" in capsys.readouterr().err
@@ -268,8 +308,9 @@ def test_onnx_image_convexity_model_matches_torch(tmp_path: Path) -> None:
         assert (got - ref).abs().max() < 1e-4
         # the curvatures themselves, through plain torch ops, also match
         k = image_curvatures(N, M, depth=D, camera=Intrinsics.perspective(FOV), backend="reference")
-        assert torch.allclose(k, image_curvatures(N, M, depth=D, camera=Intrinsics.perspective(FOV)),
-                              atol=2e-3 * float(k.abs().max()))
+        assert torch.allclose(
+            k, image_curvatures(N, M, depth=D, camera=Intrinsics.perspective(FOV)), atol=2e-3 * float(k.abs().max())
+        )
 
 
 # ------------------------------------------------------------------ real meshes
@@ -279,7 +320,6 @@ def test_real_mesh_agreement_with_mesh_convexity(shared_meshes: Path) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.bench_image import agreement
     from torch_arelief import pipeline
-
     from torch_arelief.geometry.mesh import load_mesh
     from torch_arelief.image.scale import footprint_sigma, mean_edge_length
 

@@ -1,4 +1,5 @@
 """Mesh pickling, the content hash, the on-disk curvature cache and atomic writes."""
+
 from __future__ import annotations
 
 import os

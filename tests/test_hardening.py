@@ -4,6 +4,7 @@ Every bad input must give a typed error from ``torch_arelief.errors`` whose mess
 names what was expected and what came, or a correct result. The property-based
 fuzz suite that keeps it so is ``tests/test_fuzz.py``.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,7 +21,12 @@ import torch_arelief as ar
 from torch_arelief import checks
 from torch_arelief.cli import main
 from torch_arelief.errors import (
-    ARMError, DeviceError, DTypeError, MeshError, ParameterError, ShapeError,
+    ARMError,
+    DeviceError,
+    DTypeError,
+    MeshError,
+    ParameterError,
+    ShapeError,
 )
 
 H, W = 12, 16
@@ -71,7 +77,9 @@ def test_r01_latin1_comment_obj_loads(tmp_path: Path, monkeypatch: pytest.Monkey
     p.write_bytes(LATIN1_OBJ)
     mesh = ar.load_mesh(p)
     assert mesh.num_faces == 1 and mesh.num_vertices == 3
-    np.testing.assert_array_equal(np.sort(mesh.vertices, axis=0), np.sort(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), axis=0))
+    np.testing.assert_array_equal(
+        np.sort(mesh.vertices, axis=0), np.sort(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), axis=0)
+    )
 
 
 @pytest.mark.parametrize("ext", ["obj", "stl", "off"])
@@ -94,8 +102,9 @@ def test_charset_normalizer_is_a_declared_dependency() -> None:
 
 # ------------------------------------------------------------------ 2-3. resource bounds
 def test_r05_render_scales_100_is_rejected_at_once(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    line = cli_error(capsys, "render", "--style", "exaggerated", "--scales", "100", "-o", str(tmp_path / "x.png"),
-                     budget_s=5)
+    line = cli_error(
+        capsys, "render", "--style", "exaggerated", "--scales", "100", "-o", str(tmp_path / "x.png"), budget_s=5
+    )
     assert "--scales" in line and "100" in line and "8" in line
 
 
@@ -435,9 +444,7 @@ def test_r34_r35_r36_meta_tensors_are_device_errors() -> None:
 def test_r37_onnx_shader_meta_input(tmp_path: Path) -> None:
     pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime")
-    from torch_arelief.onnx import OnnxShader
-
-    from torch_arelief.onnx import export_onnx
+    from torch_arelief.onnx import OnnxShader, export_onnx
 
     shader = OnnxShader(export_onnx(ar.LambertShading(), tmp_path / "lambert.onnx"))
     n, _, m = sphere()
@@ -467,8 +474,11 @@ def test_r40_symlink_loop_is_named(tmp_path: Path) -> None:
     from torch_arelief.gbuffer import GBuffer
     from torch_arelief.imageio import load_image
 
-    for name, load, err in (("loop.obj", ar.load_mesh, MeshError), ("loop.png", load_image, ARMError),
-                            ("loop.npz", GBuffer.load, ParameterError)):
+    for name, load, err in (
+        ("loop.obj", ar.load_mesh, MeshError),
+        ("loop.png", load_image, ARMError),
+        ("loop.npz", GBuffer.load, ParameterError),
+    ):
         p = tmp_path / name
         p.symlink_to(p)
         with pytest.raises(err, match="symbolic link loop"):
@@ -526,9 +536,18 @@ def test_argparse_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> Non
 
 def test_cli_bad_parameters_fail_before_rendering(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     out = str(tmp_path / "x.png")
-    for argv in (["--sigma", "1e9"], ["--sigma", "-1"], ["--scale", "0"], ["--yaw", "nan"], ["--light", "nan,1"],
-                 ["--background", "5"], ["--style", "counter", "--temperature", "-1"], ["--arm", "nope"],
-                 ["--style", "exaggerated", "--contrast", "inf"], ["--style", "xtoon", "--toon", "nope"]):
+    for argv in (
+        ["--sigma", "1e9"],
+        ["--sigma", "-1"],
+        ["--scale", "0"],
+        ["--yaw", "nan"],
+        ["--light", "nan,1"],
+        ["--background", "5"],
+        ["--style", "counter", "--temperature", "-1"],
+        ["--arm", "nope"],
+        ["--style", "exaggerated", "--contrast", "inf"],
+        ["--style", "xtoon", "--toon", "nope"],
+    ):
         cli_error(capsys, "render", *argv, "-o", out, budget_s=5)
     assert not (tmp_path / "x.png").exists()
 
@@ -538,9 +557,15 @@ def test_reliability_guide_states_the_limits() -> None:
     section = text.split("## Errors and limits", 1)[1].split("\n## ", 1)[0]
     from torch_arelief.onnx import max_opset
 
-    for value in (f"{int(math.isqrt(checks.MAX_IMAGE_PIXELS))}²", f"{checks.MAX_SIGMA:g} px",
-                  f"{checks.SIGMA_FLOOR:g} px", f"0 … {checks.MAX_NUM_SCALES}", f"2 … {checks.MAX_ARM_SIZE}",
-                  f"16 … {max_opset()}", "ARELIEF_FUZZ_PROFILE=long"):
+    for value in (
+        f"{int(math.isqrt(checks.MAX_IMAGE_PIXELS))}²",
+        f"{checks.MAX_SIGMA:g} px",
+        f"{checks.SIGMA_FLOOR:g} px",
+        f"0 … {checks.MAX_NUM_SCALES}",
+        f"2 … {checks.MAX_ARM_SIZE}",
+        f"16 … {max_opset()}",
+        "ARELIEF_FUZZ_PROFILE=long",
+    ):
         assert value in section, value
 
 
@@ -575,7 +600,11 @@ def test_fuzz_findings_are_fixed() -> None:
     assert torch.isfinite(out).all()
     # Two lights for one image reached grid_sample with mismatched batches.
     two = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-    for call in (lambda: ar.xtoon_shading(n, m, None, light=two), lambda: ar.lambert_shading(n, m, two),
-                 lambda: ar.counter_shading(n, m, m, two), lambda: ar.exaggerated_shading(n, m, light=two)):
+    for call in (
+        lambda: ar.xtoon_shading(n, m, None, light=two),
+        lambda: ar.lambert_shading(n, m, two),
+        lambda: ar.counter_shading(n, m, m, two),
+        lambda: ar.exaggerated_shading(n, m, light=two),
+    ):
         with pytest.raises(ShapeError, match=r"light: expected 1 direction for a batch of 1, got 2"):
             call()

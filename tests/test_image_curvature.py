@@ -3,6 +3,7 @@
 Truth comes from ray-cast analytic surfaces (tests/_analytic_surfaces.py): per
 pixel, the exact normal, depth and principal curvatures of the hit point.
 """
+
 from __future__ import annotations
 
 import sys
@@ -19,8 +20,14 @@ from _analytic_surfaces import SURFACES, raycast  # noqa: E402
 from torch_arelief import CelShading, CounterShading, ExaggeratedShading, GBuffer, XToonShading  # noqa: E402
 from torch_arelief.errors import DTypeError, ParameterError, ShapeError  # noqa: E402
 from torch_arelief.image import (  # noqa: E402
-    ImageConvexity, ImageCurvatures, Intrinsics, NormalsFromDepth, curvature_validity, image_convexity,
-    image_curvatures, normals_from_depth,
+    ImageConvexity,
+    ImageCurvatures,
+    Intrinsics,
+    NormalsFromDepth,
+    curvature_validity,
+    image_convexity,
+    image_curvatures,
+    normals_from_depth,
 )
 
 SIZE = 256
@@ -99,7 +106,9 @@ def test_convexity_does_not_depend_on_depth(name: str) -> None:
     N, D, M, _ = _buffers(name, FOV)
     cam = _camera(FOV)
     d_true = image_convexity(N, M, depth=D, camera=cam)
-    d_const = image_convexity(N, M, depth=torch.where(M > 0.5, torch.full_like(D, 7.0), torch.zeros_like(D)), camera=cam)
+    d_const = image_convexity(
+        N, M, depth=torch.where(M > 0.5, torch.full_like(D, 7.0), torch.zeros_like(D)), camera=cam
+    )
     d_none = image_convexity(N, M, camera=cam)
     assert (d_true - d_const).abs().max() <= 1e-6
     assert (d_true - d_none).abs().max() <= 1e-6
@@ -117,7 +126,7 @@ def test_convexity_planar_threshold_units() -> None:
     ok = curvature_validity(N, M, depth=D, camera=cam)[0, 0]
     d = cap[0][:, ok]
     # an umbilic: D's direction is the sign of a vanishing difference, so only its bulk is exact
-    assert (d - 2 ** -0.5).abs().median() < 1e-2
+    assert (d - 2**-0.5).abs().median() < 1e-2
     assert (d.norm(dim=0) - 1).abs().max() < 1e-5
     with pytest.raises(ParameterError, match="scale"):
         image_convexity(N, M, camera=cam, threshold_units="mesh")
@@ -270,7 +279,8 @@ def test_fast_kernel_equals_torch_ops(dtype: torch.dtype) -> None:
                 assert (ref - fast).abs().max() <= tol * ref.abs().max()
                 assert torch.equal(
                     curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="reference"),
-                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast"))
+                    curvature_validity(N, M, depth=depth, camera=cam, sigma=sigma, backend="fast"),
+                )
 
 
 def test_fast_kernel_ignores_background_values() -> None:
@@ -314,8 +324,12 @@ def test_styles_accept_convexity_modes() -> None:
     N, D, M, _ = _buffers("eggcrate", FOV, 48)
     cam = _camera(FOV)
     conv = image_convexity(N, M, depth=D, camera=cam)
-    for cls, kw in ((CelShading, {}), (XToonShading, {}), (CounterShading, {}),
-                    (ExaggeratedShading, {"source": "image"})):
+    for cls, kw in (
+        (CelShading, {}),
+        (XToonShading, {}),
+        (CounterShading, {}),
+        (ExaggeratedShading, {"source": "image"}),
+    ):
         img = cls(convexity=ImageConvexity(cam), **kw)
         mesh = cls(convexity="mesh", **kw)
         names = mesh.gbuffer_inputs
@@ -342,8 +356,9 @@ def test_bad_inputs_are_typed_errors() -> None:
         with pytest.raises(ParameterError, match="unit-length"):
             image_curvatures(N * 1.2, M, backend=backend)
         with pytest.raises(ParameterError, match="NaN"):
-            image_curvatures(N, M, depth=torch.where(M > 0, D, torch.full_like(D, float("nan"))), camera=cam,
-                             backend=backend)
+            image_curvatures(
+                N, M, depth=torch.where(M > 0, D, torch.full_like(D, float("nan"))), camera=cam, backend=backend
+            )
         with pytest.raises(ParameterError, match="negative"):
             image_curvatures(N, M, depth=-D, camera=cam, backend=backend)
         with pytest.raises(ParameterError, match="foreground"):

@@ -5,6 +5,7 @@ ball of radius R is exact for a quadric height field over the tangent plane and 
 O((R k)^2) for other surfaces (the quartic term of a sphere's height), so the tolerances
 are for R = 0.1 of the object's size, and the bias is tested to shrink as R^2.
 """
+
 from __future__ import annotations
 
 import sys
@@ -16,11 +17,17 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _analytic_surfaces import SURFACES, _params, raycast  # noqa: E402
+from _analytic_surfaces import _params, raycast  # noqa: E402
 
 from torch_arelief.errors import DTypeError, ParameterError  # noqa: E402
 from torch_arelief.image import (  # noqa: E402
-    ImageConvexity, ImageCurvatures, Intrinsics, curvature_validity, image_convexity, image_curvatures, ring_radius,
+    ImageConvexity,
+    ImageCurvatures,
+    Intrinsics,
+    curvature_validity,
+    image_convexity,
+    image_curvatures,
+    ring_radius,
 )
 from torch_arelief.image._quadric_fast import NUMBA_AVAILABLE  # noqa: E402
 
@@ -81,11 +88,12 @@ def test_quadric_convexity_and_units():
     d = image_convexity(N, M, depth=D, camera=cam, method="quadric", radius=0.1 * s)
     ok = curvature_validity(N, M, depth=D, camera=cam, method="quadric", radius=0.1 * s)
     # a convex sphere: D = (1, 1) / sqrt 2 (up to the fit's O((R k)^2) anisotropy) where it has a curvature, 0 elsewhere
-    assert torch.allclose(d[:, :, ok[0, 0]], torch.full_like(d[:, :, ok[0, 0]], 2 ** -0.5), atol=5e-3)
+    assert torch.allclose(d[:, :, ok[0, 0]], torch.full_like(d[:, :, ok[0, 0]], 2**-0.5), atol=5e-3)
     assert (d[:, :, ~ok[0, 0]] == 0).all()
     # D does not change with the mesh-units threshold read off the same curvatures at 1/3 of 1/R
-    dm = image_convexity(N, M, depth=D, camera=cam, method="quadric", radius=0.1 * s, planar_threshold=0.3 / s,
-                         threshold_units="mesh")
+    dm = image_convexity(
+        N, M, depth=D, camera=cam, method="quadric", radius=0.1 * s, planar_threshold=0.3 / s, threshold_units="mesh"
+    )
     assert torch.allclose(dm, d, atol=1e-4)
     # the module twin gives the same
     mod = ImageConvexity(cam, method="quadric", radius=0.1 * s)
@@ -119,8 +127,9 @@ def test_quadric_fast_equals_torch():
         kw = dict(depth=D, camera=c, method="quadric", radius=0.15 * s)
         ref = image_curvatures(N, M, backend="reference", **kw)
         fast = image_curvatures(N, M, backend="fast", **kw)
-        assert torch.equal(curvature_validity(N, M, backend="reference", **kw),
-                           curvature_validity(N, M, backend="fast", **kw))
+        assert torch.equal(
+            curvature_validity(N, M, backend="reference", **kw), curvature_validity(N, M, backend="fast", **kw)
+        )
         assert torch.allclose(ref, fast, rtol=1e-9, atol=1e-9 * float(ref.abs().max()))
 
 
@@ -139,8 +148,9 @@ def test_quadric_gradient():
     D.requires_grad_(True)
 
     def f(n, d):
-        return image_curvatures(n, M, depth=d, camera=cam, method="quadric", radius=0.4 * s, normalize=True,
-                                max_samples=7)  # a stride of 2 px
+        return image_curvatures(
+            n, M, depth=d, camera=cam, method="quadric", radius=0.4 * s, normalize=True, max_samples=7
+        )  # a stride of 2 px
 
     assert torch.autograd.gradcheck(f, (N, D), eps=1e-6, atol=1e-5, rtol=1e-3)
     g = torch.autograd.grad(f(N, D)[:, :, m].sum(), D)[0]

@@ -1,6 +1,7 @@
 """The machinery of the restated mesh-free criterion (issue 29, ``bench_image --restated``) on small cases:
 the evened copy, the crease measure, the cut-edge filter and the rows; the run on the 8 shared meshes is in
 ``benchmarks/image_restated.json`` and docs/guides/renderers.md."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -82,10 +83,24 @@ def test_away_from_cuts_on_a_facing_square() -> None:
 
 
 def test_restated_summary_counts_the_rows() -> None:
-    rows = [{"row": "restated a.obj", "smooth": True, "quadric_passes_b_or_c": True, "quadric_k1_against_a": True,
-             "derivative_passes_b_or_c": False, "derivative_k1_against_a": False},
-            {"row": "restated b.obj", "smooth": False, "quadric_passes_b_or_c": False, "quadric_k1_against_a": False,
-             "derivative_passes_b_or_c": True, "derivative_k1_against_a": True}]
+    rows = [
+        {
+            "row": "restated a.obj",
+            "smooth": True,
+            "quadric_passes_b_or_c": True,
+            "quadric_k1_against_a": True,
+            "derivative_passes_b_or_c": False,
+            "derivative_k1_against_a": False,
+        },
+        {
+            "row": "restated b.obj",
+            "smooth": False,
+            "quadric_passes_b_or_c": False,
+            "quadric_k1_against_a": False,
+            "derivative_passes_b_or_c": True,
+            "derivative_k1_against_a": True,
+        },
+    ]
     s = bench.restated_summary(rows)
     assert s["quadric_meshes_passing_b_or_c"] == 1 and s["derivative_meshes_passing_b_or_c"] == 1
     assert s["quadric_smooth_meshes"] == ["a.obj"]
@@ -106,8 +121,13 @@ def test_restated_rows_on_a_small_mesh(tmp_path: Path) -> None:
             for k in ("sign_k1", "sign_k2", "cos_gt_0.9"):
                 v = row[f"{method}_{ref}_filtered_{k}"]
                 assert 0 <= v <= 1
-        ok = any(all(row[f"{method}_{ref}_filtered_{k}"] >= t for k, t in
-                     zip(("sign_k1", "sign_k2", "cos_gt_0.9"), bench.RESTATED_TARGETS)) for ref in "bc")
+        ok = any(
+            all(
+                row[f"{method}_{ref}_filtered_{k}"] >= t
+                for k, t in zip(("sign_k1", "sign_k2", "cos_gt_0.9"), bench.RESTATED_TARGETS)
+            )
+            for ref in "bc"
+        )
         assert row[f"{method}_passes_b_or_c"] == ok
     # a sphere is a cap everywhere: the quadric's k1 and k2 are positive, as the sphere search's
     assert row["quadric_c_filtered_sign_k1"] > 0.99 and row["quadric_c_filtered_sign_k2"] > 0.99

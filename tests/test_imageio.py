@@ -1,4 +1,5 @@
 """Tests for PNG in and out (torch_arelief.imageio)."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -5,6 +5,7 @@ imports of the package's own modules only where the target pulls in an optional 
 dependency (numba kernels); and the image-space core imports and runs without OpenGL,
 numba, a browser or Ray.
 """
+
 from __future__ import annotations
 
 import ast
@@ -64,7 +65,7 @@ def test_no_import_cycle_counting_function_local_imports() -> None:
         stack.append(v)
         for w in sorted(graph.get(v, ())):
             if colour.get(w) == 1:
-                cycle = stack[stack.index(w):] + [w]
+                cycle = stack[stack.index(w) :] + [w]
                 raise AssertionError("import cycle: " + " -> ".join(cycle))
             if w not in colour:
                 visit(w)
@@ -78,8 +79,12 @@ def test_no_import_cycle_counting_function_local_imports() -> None:
 
 def test_function_local_imports_only_for_optional_heavy_dependencies() -> None:
     mods = _modules()
-    bad = [f"{mods[n].relative_to(ROOT)}:{line} imports {t}"
-           for n in mods for t, line, top in _imports(n, mods[n], mods) if not top and t not in LAZY_OK]
+    bad = [
+        f"{mods[n].relative_to(ROOT)}:{line} imports {t}"
+        for n in mods
+        for t, line, top in _imports(n, mods[n], mods)
+        if not top and t not in LAZY_OK
+    ]
     assert not bad, "function-local imports of the package's own modules:\n" + "\n".join(bad)
 
 
@@ -98,6 +103,12 @@ def test_image_space_core_without_gl_numba_browser_or_ray() -> None:
         "    assert spec.build(**kw)(g).shape[0] == 1, name\n"
         "print('ok')\n"
     )
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+    )
     assert res.returncode == 0 and res.stdout.strip().endswith("ok"), res.stderr[-3000:]

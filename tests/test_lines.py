@@ -1,12 +1,12 @@
 """The ``lines`` style (torch_arelief.styles.lines): iso-contours of r = ARM(S) against analytic ramps,
 the ARM choosing the lines, the registry and CLI, errors, gradients, ONNX parity and, on rendered
 meshes outside ../shared, the share of the interior drawn and the temporal coherence on a turntable."""
+
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
@@ -35,7 +35,7 @@ def test_a_line_where_the_ramp_crosses_the_level(width: float, level: float) -> 
     centre = float((ink * (torch.arange(40, dtype=torch.float64) + 0.5)).sum() / ink.sum())
     assert centre == pytest.approx(crossing, abs=0.3)
     far = int(width) + 2
-    assert float(ink[: int(crossing) - far].max()) == 0.0 and float(ink[int(crossing) + far:].max()) == 0.0
+    assert float(ink[: int(crossing) - far].max()) == 0.0 and float(ink[int(crossing) + far :].max()) == 0.0
 
 
 def test_antialiased_and_two_levels() -> None:
@@ -106,16 +106,23 @@ def test_registry_entry_and_defaults() -> None:
     assert isinstance(m, LineShading) and m.outline == spec.outline
     assert m.levels == tuple(spec.defaults["levels"]) and m.line_width == spec.defaults["line_width"]
     assert build_shader("lines", levels=(0.5,), line_width=3.0).levels == (0.5,)
-    assert (spec.glsl and "shadeStyle" in spec.glsl_source())
+    assert spec.glsl and "shadeStyle" in spec.glsl_source()
 
 
-@pytest.mark.parametrize("kw,err,match", [
-    ({"levels": ()}, ShapeError, "levels"), ({"levels": (0.1,) * 5}, ShapeError, "levels"),
-    ({"levels": (1.5,)}, ParameterError, "levels"), ({"levels": "a"}, DTypeError, "levels"),
-    ({"levels": (float("nan"),)}, ParameterError, "levels"), ({"line_width": 0.0}, ParameterError, "line_width"),
-    ({"line_width": 100.0}, ParameterError, "line_width"), ({"ink": 2.0}, ParameterError, "ink"),
-    ({"arm": "colorcode"}, ShapeError, "1-channel"),
-])
+@pytest.mark.parametrize(
+    "kw,err,match",
+    [
+        ({"levels": ()}, ShapeError, "levels"),
+        ({"levels": (0.1,) * 5}, ShapeError, "levels"),
+        ({"levels": (1.5,)}, ParameterError, "levels"),
+        ({"levels": "a"}, DTypeError, "levels"),
+        ({"levels": (float("nan"),)}, ParameterError, "levels"),
+        ({"line_width": 0.0}, ParameterError, "line_width"),
+        ({"line_width": 100.0}, ParameterError, "line_width"),
+        ({"ink": 2.0}, ParameterError, "ink"),
+        ({"arm": "colorcode"}, ShapeError, "1-channel"),
+    ],
+)
 def test_bad_parameters(kw: dict, err: type, match: str) -> None:
     with pytest.raises(err, match=match):
         LineShading(**kw)

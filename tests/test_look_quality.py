@@ -4,6 +4,7 @@ The figures (:mod:`torch_arelief.diagnostics`) are tested on pictures whose answ
 construction; the fixes (:mod:`torch_arelief.geometry.denoise`, the exaggerated blend) on
 procedural meshes from :mod:`benchmarks.look_meshes` with fixed seeds.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -79,9 +80,9 @@ class TestHardSteps:
 class TestSpeckle:
     def test_islands_under_the_area_count(self):
         img = torch.ones(1, 1, 64, 64)
-        img[..., 10, 10] = 0.0              # 1 px black on white
-        img[..., 30:34, 30:34] = 0.5        # 16 px grey
-        img[..., 40:45, 40:45] = 0.0        # 25 px: not speckle
+        img[..., 10, 10] = 0.0  # 1 px black on white
+        img[..., 30:34, 30:34] = 0.5  # 16 px grey
+        img[..., 40:45, 40:45] = 0.0  # 25 px: not speckle
         assert int(speckle(img, _full(64, 64))) == 2
         assert int(speckle(img, _full(64, 64), max_area=30)) == 3
         where = speckle_map(img, _full(64, 64))
@@ -155,13 +156,19 @@ class TestDenoise:
         raw = principal_curvatures(noisy)
         dn, thr = denoised_curvatures(noisy)
         ref = principal_curvatures(clean)  # the surface the noise was added to (same vertices, order)
-        err = lambda k: float(np.median(np.abs(k - ref.k1)))
+
+        def err(k):
+            return float(np.median(np.abs(k - ref.k1)))
+
         assert err(dn.k1) < 0.5 * err(raw.k1)
         assert bool((dn.k1 >= dn.k2).all())
         assert thr >= planar_threshold(noisy)
         # the shading normals too: closer to the clean surface's than the noisy ones
         nn = denoised_normals(noisy, qn.passes)
-        ang = lambda n: float(np.median(np.arccos(np.clip((n * clean.vertex_normals).sum(1), -1, 1))))
+
+        def ang(n):
+            return float(np.median(np.arccos(np.clip((n * clean.vertex_normals).sum(1), -1, 1))))
+
         assert ang(nn) < 0.6 * ang(noisy.vertex_normals)
         np.testing.assert_allclose(np.linalg.norm(nn, axis=1), 1.0, atol=1e-9)
         # the cached results travel with the mesh (batch workers pickle meshes)
@@ -286,7 +293,7 @@ def test_no_star_on_a_low_poly_sphere():
         gb, scale = _render(look_meshes.low_poly_sphere(sub), 256)
         ins = torch.from_numpy(interior(gb.mask, 2))[:, None]
         d = gb.convexity.permute(1, 0, 2, 3)[:, ins[:, 0]]
-        cap = torch.tensor([1.0, 1.0]) / 2 ** 0.5
+        cap = torch.tensor([1.0, 1.0]) / 2**0.5
         # libigl's fit on 42 or 162 vertices is slightly anisotropic (k1 up to ~1.1 k2)
         assert float((d - cap[:, None]).abs().max()) < 0.1
         cel = _shade("cel", gb, scale)[:, :1][ins]
@@ -321,8 +328,8 @@ def test_the_studio_packs_a_noisy_scan_denoised_as_arelief_render_does():
         shaded, k, threshold = denoised_mesh(mesh)
         header, data = unpack(pack_mesh(mesh, "m", num_scales=0))
         v = header["vertices"]
-        normals = data[:3 * v].reshape(v, 3)
-        curv = data[3 * v:].reshape(v, 2)
+        normals = data[: 3 * v].reshape(v, 3)
+        curv = data[3 * v :].reshape(v, 2)
         assert header["planar_threshold"] == pytest.approx(threshold, rel=1e-6)
         np.testing.assert_allclose(curv[:, 0], np.asarray(k.k1, np.float32), rtol=1e-6)
         np.testing.assert_allclose(normals, np.asarray(shaded.vertex_normals, np.float32), rtol=1e-6, atol=1e-7)

@@ -1,4 +1,5 @@
 """Mesh validation, load_mesh round-trips, repairs and errors, real meshes."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,8 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from torch_arelief.geometry.curvature import principal_curvatures
 from torch_arelief.errors import DTypeError, MeshError, ParameterError
+from torch_arelief.geometry.curvature import principal_curvatures
 from torch_arelief.geometry.mesh import Mesh, load_mesh
 
 
@@ -91,8 +92,9 @@ def test_scene_object_is_accepted() -> None:
 # ----------------------------------------------------------------- repairs
 def test_soup_stl_is_merged(tmp_path: Path) -> None:
     s = icosphere(1.0, 4)
-    soup = trimesh.Trimesh(s.vertices[s.faces].reshape(-1, 3), np.arange(3 * len(s.faces)).reshape(-1, 3),
-                           process=False)
+    soup = trimesh.Trimesh(
+        s.vertices[s.faces].reshape(-1, 3), np.arange(3 * len(s.faces)).reshape(-1, 3), process=False
+    )
     path = tmp_path / "soup.stl"
     soup.export(path)
     raw = trimesh.load(path, force="mesh", process=False)
@@ -168,8 +170,7 @@ def test_degenerate_duplicate_unreferenced_dropped() -> None:
 
 def test_dirty_obj_file(tmp_path: Path) -> None:
     path = tmp_path / "dirty.obj"
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 2 0 0\n"
-                    "f 1 2 3\nf 2 4 3\nf 3 2 4\nf 1 2 2\nf 1 2 5\n")
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 2 0 0\nf 1 2 3\nf 2 4 3\nf 3 2 4\nf 1 2 2\nf 1 2 5\n")
     m = load_mesh(path)
     assert (m.num_vertices, m.num_faces) == (4, 2)
     assert m.face_normals[:, 2] == pytest.approx([1, 1])
@@ -207,8 +208,10 @@ BAD_FILES = {
     "inf.off": ("OFF\n3 1 0\n0 0 0\ninf 0 0\n0 1 0\n3 0 1 2\n", "NaN or infinite"),
     "range.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "face indices out of range"),
     "range.off": ("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 5\n", "face indices out of range"),
-    "range.ply": (PLY_HEAD + "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
-                  "0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n", r"face indices out of range: expected 0..2, got 0..9"),
+    "range.ply": (
+        PLY_HEAD + "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n",
+        r"face indices out of range: expected 0..2, got 0..9",
+    ),
     "corrupt.ply": ("this is not a ply\n\x01\x02", "cannot read the .ply file"),
     "corrupt.glb": ("not a glb", "cannot read the .glb file"),
     "short.off": ("OFF\n3 1 0\n0 0 0\n1 0\n", "cannot read the .off file"),
@@ -247,8 +250,18 @@ def test_bad_arguments() -> None:
 
 
 # ------------------------------------------------------------ real meshes
-REAL = ["armadillo.obj", "bunny.obj", "busted.stl", "fandisk.obj", "featuretype.stl", "lucy.obj",
-        "spot.obj", "ogre/bs_rest.obj", "ogre/bs_smile.obj", "ogre/bs_angry.obj"]
+REAL = [
+    "armadillo.obj",
+    "bunny.obj",
+    "busted.stl",
+    "fandisk.obj",
+    "featuretype.stl",
+    "lucy.obj",
+    "spot.obj",
+    "ogre/bs_rest.obj",
+    "ogre/bs_smile.obj",
+    "ogre/bs_angry.obj",
+]
 
 
 @pytest.mark.parametrize("name", REAL)
@@ -304,7 +317,11 @@ def test_truncated_or_garbled_files_never_escape_as_raw_errors(tmp_path: Path, e
     good = icosphere(1.0, 1).export(file_type=ext)
     good = good.encode() if isinstance(good, str) else good
     rng = np.random.default_rng(7)
-    blobs = [rng.bytes(64), good[: len(good) // 3], good[: len(good) // 2] + rng.bytes(32) + good[len(good) // 2 + 32:]]
+    blobs = [
+        rng.bytes(64),
+        good[: len(good) // 3],
+        good[: len(good) // 2] + rng.bytes(32) + good[len(good) // 2 + 32 :],
+    ]
     for k, blob in enumerate(blobs):
         p = tmp_path / f"broken{k}.{ext}"
         p.write_bytes(blob)

@@ -2,6 +2,7 @@
 
 An export failure fails its test: nothing here is skipped on error.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,7 +24,7 @@ EXPORT_SIZE = (48, 64)
 SHAPES = [(1, 48, 64), (2, 37, 53)]  # the export shape, then an odd one with another batch size
 
 #: float32 unit roundoff (24 significand bits, round to nearest).
-U32 = 2.0 ** -24
+U32 = 2.0**-24
 #: Roundings on one pixel's path through a style, counted generously: the curvedness filters
 #: (normalised convolution, two separable passes of K <= 13 positive taps, each pass's sum counted
 #: as one rounding per tap, the worst case), the central differences and |J|, tanh(L / L0), the
@@ -44,7 +45,7 @@ KAPPA_99, KAPPA_MAX = 14.0, 250.0
 
 def exaggerated_bounds(contrast: float) -> tuple[float, float]:
     """(99th percentile, maximum) bounds of |onnxruntime - torch| for an exaggerated style."""
-    typical = DEPTH ** 0.5 * U32 * contrast
+    typical = DEPTH**0.5 * U32 * contrast
     return typical * KAPPA_99, typical * KAPPA_MAX
 
 
@@ -65,8 +66,13 @@ def _bumpy_gbuffer(b: int, h: int, w: int, scales: int = 0, seed: int = 0) -> GB
     extras = {}
     if scales:
         extras["smoothed_normals"] = torch.cat(
-            [torch.nn.functional.normalize(n + 0.1 * k * torch.tensor([0, 0, 1.0]).view(1, 3, 1, 1), dim=1) * m[:, None]
-             for k in range(scales + 1)], 1)
+            [
+                torch.nn.functional.normalize(n + 0.1 * k * torch.tensor([0, 0, 1.0]).view(1, 3, 1, 1), dim=1)
+                * m[:, None]
+                for k in range(scales + 1)
+            ],
+            1,
+        )
     return GBuffer.from_tensors(n, convexity=d, mask=m[:, None], **extras)
 
 
@@ -116,8 +122,9 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def _export(exported: dict, key: str, module: torch.nn.Module, **kw) -> OnnxShader:
     ck = (key, tuple(sorted(kw.items())))
     if ck not in exported["cache"]:
-        path = export_onnx(module, exported["dir"] / f"{key}-{len(exported['cache'])}.onnx",
-                           example_size=EXPORT_SIZE, **kw)
+        path = export_onnx(
+            module, exported["dir"] / f"{key}-{len(exported['cache'])}.onnx", example_size=EXPORT_SIZE, **kw
+        )
         exported["cache"][ck] = OnnxShader(path)
     return exported["cache"][ck]
 
@@ -240,7 +247,9 @@ def test_metadata(exported: dict) -> None:
     # counter-shading draws the outline by default (its registry entry): depth is an input for its depth edges
     assert [i.name for i in model.graph.input] == ["normal", "convexity", "mask", "depth"]
     assert [o.name for o in model.graph.output] == ["image"]
-    plain = onnx.load(str(_export(exported, "counter-plain", build_shader("counter", temperature=0.05, outline=0)).path))
+    plain = onnx.load(
+        str(_export(exported, "counter-plain", build_shader("counter", temperature=0.05, outline=0)).path)
+    )
     assert [i.name for i in plain.graph.input] == ["normal", "convexity", "mask"]
 
 

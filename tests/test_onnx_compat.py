@@ -5,6 +5,7 @@ onnxruntime and numpy; export/check_models.py runs the models there against torc
 outputs stored next to them. Without that venv (an offline machine) the test skips
 and says so; the same check also runs on the current onnxruntime.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,11 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_onnx import _bumpy_gbuffer, _feed, _torch_out
 
 from torch_arelief.onnx import export_onnx
 from torch_arelief.pipeline import build_shader
-
-from test_onnx import _bumpy_gbuffer, _feed, _torch_out
 
 pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
 
@@ -66,8 +66,9 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _run(python: Path | str, directory: Path) -> list[dict]:
-    res = subprocess.run([str(python), str(CHECK), str(directory)], capture_output=True, text=True, timeout=300,
-                         check=False)
+    res = subprocess.run(
+        [str(python), str(CHECK), str(directory)], capture_output=True, text=True, timeout=300, check=False
+    )
     rows = [json.loads(line) for line in res.stdout.splitlines() if line.startswith("{")]
     assert rows, res.stderr[-3000:]
     return rows
@@ -80,8 +81,9 @@ def test_models_run_on_the_current_onnxruntime(models: Path) -> None:
 
 def test_models_run_on_the_oldest_onnxruntime(models: Path) -> None:
     if not ORT_MIN_PYTHON.is_file():
-        pytest.skip(f"no {ORT_MIN_PYTHON}: run `make ort-min` (needs the package registry once) "
-                    f"to test onnxruntime {FLOOR}")
+        pytest.skip(
+            f"no {ORT_MIN_PYTHON}: run `make ort-min` (needs the package registry once) to test onnxruntime {FLOOR}"
+        )
     rows = _run(ORT_MIN_PYTHON, models)
     assert {r["onnxruntime"] for r in rows} == {FLOOR}
     assert all(r["ok"] for r in rows), [r for r in rows if not r["ok"]]

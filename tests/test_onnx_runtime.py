@@ -5,18 +5,18 @@ them automatically); here: that they are the graphs written for the runtime, the
 non-finite path inside their ``If``, the configurations beyond the defaults, and
 the typed errors of :class:`OnnxShader`.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
+from test_onnx import PARITY, SOFT, _bumpy_gbuffer, _feed, _torch_out, exaggerated_bounds
 
-from torch_arelief import ARM, ApparentRelief
+from torch_arelief import ARM
 from torch_arelief.errors import DeviceError, DTypeError, ModelMismatchError, ParameterError, ProviderError, ShapeError
 from torch_arelief.onnx import OnnxShader, _export, export_onnx
 from torch_arelief.pipeline import build_shader
-
-from test_onnx import PARITY, SOFT, _bumpy_gbuffer, _feed, _torch_out, exaggerated_bounds
 
 onnx = pytest.importorskip("onnx", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
 pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra: pip install 'torch_arelief[onnx]'")
@@ -63,8 +63,11 @@ def test_runtime_graph_is_chosen_and_runtime_shaped(outdir, key: str) -> None:
             if i in shapes:
                 assert (n.op_type == "Reshape" and j == 1) or (n.op_type == "Slice" and j == 0), (key, n.op_type)
     # float32 data throughout (integers only for axes, shapes and index bounds)
-    assert {t.data_type for t in model.graph.initializer} <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64,
-                                                              onnx.TensorProto.INT32}
+    assert {t.data_type for t in model.graph.initializer} <= {
+        onnx.TensorProto.FLOAT,
+        onnx.TensorProto.INT64,
+        onnx.TensorProto.INT32,
+    }
     # one If for the whole frame: the non-finite policy and the descriptor's containment in its exact branch
     assert ops.count("If") == 1
     if key in ("cel", "xtoon"):
@@ -135,14 +138,18 @@ def test_nonfinite_light_input_runs(outdir) -> None:
 
 
 VARIANTS = {
-    "cel-rgba-no-background": lambda: build_shader("cel", arm=ARM.preset("colorcode", 32).texture.new_ones(4, 16, 16)
-                                                   .mul_(torch.linspace(0, 1, 16)), background=None),
+    "cel-rgba-no-background": lambda: build_shader(
+        "cel",
+        arm=ARM.preset("colorcode", 32).texture.new_ones(4, 16, 16).mul_(torch.linspace(0, 1, 16)),
+        background=None,
+    ),
     "cel-grey-on-colour": lambda: build_shader("cel", background=(0.2, 0.4, 0.6)),
     "descriptor-small-arm": lambda: build_shader("descriptor", arm=ARM.preset("colorcode", size=17)),
     "lambert-colour": lambda: build_shader("lambert").__class__(albedo=(1.0, 0.5, 0.25), ambient=0.2),
     "xtoon-signed-warm": lambda: build_shader("xtoon", toon="warm-cool").__class__(toon="warm-cool", tone="signed"),
     "counter-colours": lambda: build_shader("counter", temperature=0.1).__class__(
-        temperature=0.1, colors=((0.1, 0.2, 0.3), 0.9)),
+        temperature=0.1, colors=((0.1, 0.2, 0.3), 0.9)
+    ),
     "exaggerated-no-arm": lambda: build_shader("exaggerated", num_scales=2).__class__(arm=None, num_scales=1),
 }
 
@@ -220,16 +227,21 @@ def test_shader_rejects_models_of_another_style_or_contract(cel_model, outdir) -
         OnnxShader(cel_model, style="xtoon")
     assert OnnxShader(cel_model, style="cel").style == "cel"
     model = onnx.load(str(cel_model))
-    onnx.helper.set_model_props(model, {**{p.key: p.value for p in model.metadata_props},
-                                        "torch_arelief.contract": "99"})
+    onnx.helper.set_model_props(
+        model, {**{p.key: p.value for p in model.metadata_props}, "torch_arelief.contract": "99"}
+    )
     onnx.save(model, str(outdir / "future.onnx"))
     with pytest.raises(ModelMismatchError, match="contract 1.*got contract '99'"):
         OnnxShader(outdir / "future.onnx")
-    plain = onnx.helper.make_model(onnx.helper.make_graph(
-        [onnx.helper.make_node("Identity", ["x"], ["y"])], "plain",
-        [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
-        [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])]),
-        opset_imports=[onnx.helper.make_opsetid("", 18)])
+    plain = onnx.helper.make_model(
+        onnx.helper.make_graph(
+            [onnx.helper.make_node("Identity", ["x"], ["y"])],
+            "plain",
+            [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
+            [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])],
+        ),
+        opset_imports=[onnx.helper.make_opsetid("", 18)],
+    )
     plain.ir_version = 8
     onnx.save(plain, str(outdir / "plain.onnx"))
     with pytest.raises(ModelMismatchError, match="exported by torch_arelief"):
@@ -266,8 +278,7 @@ def test_curvedness_strips_at_any_height(outdir, optimization: str) -> None:
     of the strip count, shorter than it, or shorter than the Gaussian, at batch 2, at both levels
     (``all`` runs the strips through onnxruntime's NCHWc convolutions)."""
     module = SOFT["curvedness"]().eval()
-    shader = OnnxShader(export_onnx(module, outdir / "curv-strips.onnx", example_size=SIZE),
-                        optimization=optimization)
+    shader = OnnxShader(export_onnx(module, outdir / "curv-strips.onnx", example_size=SIZE), optimization=optimization)
     for h, w in ((1, 7), (2, 9), (3, 16), (5, 11), (30, 13), (41, 8)):
         gb = _bumpy_gbuffer(2, h, w, seed=h)
         ref = _torch_out(module, gb)
@@ -291,8 +302,9 @@ def test_strips_false_writes_one_channel_convolutions(outdir) -> None:
     assert {p.key: p.value for p in strip_model.metadata_props}["torch_arelief.strips"] == "true"
     strip_inits = {i.name for i in strip_model.graph.initializer}
     assert any(n.op_type == "Gather" and n.input[1] not in strip_inits for n in _nodes(strip_model))
-    assert any(n.op_type == "Conv" and any(a.name == "group" and a.i == 16 for a in n.attribute)
-               for n in _nodes(strip_model))
+    assert any(
+        n.op_type == "Conv" and any(a.name == "group" and a.i == 16 for a in n.attribute) for n in _nodes(strip_model)
+    )
     shader = OnnxShader(path, optimization="extended")
     gb = _bumpy_gbuffer(2, 27, 33, seed=4)
     assert (shader(**_feed(shader, gb, module)) - _torch_out(module, gb)).abs().max().item() <= PARITY

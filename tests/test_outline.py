@@ -1,5 +1,6 @@
 """The outline (torch_arelief.styles.outline): band widths against analytic edges, depth edges,
 antialiasing, compositing, the styles' final step, errors and gradients."""
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,11 @@ from torch_arelief.errors import DTypeError, ParameterError, ShapeError
 from torch_arelief.pipeline import build_shader
 from torch_arelief.styles import STYLES
 from torch_arelief.styles.outline import (
-    MAX_OUTLINE_WIDTH, check_outline_width, disc_offsets, outline, outline_ink,
+    MAX_OUTLINE_WIDTH,
+    check_outline_width,
+    disc_offsets,
+    outline,
+    outline_ink,
 )
 
 
@@ -35,7 +40,7 @@ def test_band_width_across_a_straight_edge(width: float, edge: float) -> None:
     # nothing far inside or far outside
     far = int(math.ceil(width / 2 + 2))
     assert float(row[: int(edge) - far].abs().max()) == 0.0
-    assert float(row[int(edge) + far:].abs().max()) == 0.0
+    assert float(row[int(edge) + far :].abs().max()) == 0.0
 
 
 def test_fractional_coverage_gives_fractional_ink() -> None:
@@ -89,7 +94,9 @@ def test_small_jumps_fade_in() -> None:
         z = torch.full((1, 1, 8, 8), 1.0)
         z[..., 4:] = 1.0 + jump
         inks.append(float(outline_ink(m, z, 2.0).max()))
-    assert inks[0] == 0.0 and inks[1] == 0.0 and 0.0 < inks[2] < 1.0 and inks[3] == pytest.approx(1.0) and inks[4] == 1.0
+    assert (
+        inks[0] == 0.0 and inks[1] == 0.0 and 0.0 < inks[2] < 1.0 and inks[3] == pytest.approx(1.0) and inks[4] == 1.0
+    )
     assert inks == sorted(inks)
 
 
@@ -140,9 +147,17 @@ def test_registry_defaults_and_override() -> None:
     assert all(s.outline >= 0 for s in STYLES.values())
 
 
-@pytest.mark.parametrize("bad,err", [(-1.0, ParameterError), (MAX_OUTLINE_WIDTH + 1, ParameterError),
-                                     (float("nan"), ParameterError), (float("inf"), ParameterError),
-                                     ("wide", DTypeError), ([2.0], DTypeError)])
+@pytest.mark.parametrize(
+    "bad,err",
+    [
+        (-1.0, ParameterError),
+        (MAX_OUTLINE_WIDTH + 1, ParameterError),
+        (float("nan"), ParameterError),
+        (float("inf"), ParameterError),
+        ("wide", DTypeError),
+        ([2.0], DTypeError),
+    ],
+)
 def test_bad_widths(bad: object, err: type) -> None:
     with pytest.raises(err, match="outline"):
         check_outline_width(bad)
@@ -154,8 +169,15 @@ def test_none_widths() -> None:
     assert check_outline_width(None) == 0.0 and check_outline_width("none") == 0.0 and check_outline_width(0) == 0.0
 
 
-@pytest.mark.parametrize("bad,err", [((0.1, 0.2), ShapeError), (1.5, ParameterError), ("black", DTypeError),
-                                     ((0.0, float("nan"), 0.0), ParameterError)])
+@pytest.mark.parametrize(
+    "bad,err",
+    [
+        ((0.1, 0.2), ShapeError),
+        (1.5, ParameterError),
+        ("black", DTypeError),
+        ((0.0, float("nan"), 0.0), ParameterError),
+    ],
+)
 def test_bad_colours(bad: object, err: type) -> None:
     with pytest.raises(err, match="colour"):
         outline(torch.ones(1, 1, 8, 8), torch.ones(1, 1, 8, 8), colour=bad)
@@ -208,19 +230,24 @@ def test_glsl_outline_equals_torch(width: float, use_depth: bool) -> None:
     yy, xx = np.mgrid[0:h, 0:w]
     m = np.clip(12.5 - np.hypot(yy - 18.3, xx - 21.7), 0, 1).astype(np.float32)  # a disc, antialiased
     z = np.where(m > 0, 3.0 - 0.5 * (xx > 22), 0).astype(np.float32)  # and a depth step inside it
-    src = "#version 330\nprecision highp float;\n" + (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8") + """
+    src = (
+        "#version 330\nprecision highp float;\n"
+        + (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8")
+        + """
 uniform sampler2D cov; uniform sampler2D dep; uniform float width; uniform int useDepth;
 out vec4 o;
 void main() {
     ivec2 px = ivec2(int(gl_FragCoord.x), textureSize(cov, 0).y - 1 - int(gl_FragCoord.y));
     o = vec4(outlineInk(cov, vec4(1, 0, 0, 0), dep, vec4(1, 0, 0, 0), useDepth != 0, px, width, 0.02));
 }"""
+    )
     ctx = create_context()
     try:
         import moderngl
 
-        prog = ctx.program(vertex_shader="#version 330\nin vec2 p; void main() { gl_Position = vec4(p, 0, 1); }",
-                           fragment_shader=src)
+        prog = ctx.program(
+            vertex_shader="#version 330\nin vec2 p; void main() { gl_Position = vec4(p, 0, 1); }", fragment_shader=src
+        )
         vao = ctx.vertex_array(prog, [(ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], "f4").tobytes()), "2f", "p")])
         texs = []
         for unit, a in enumerate((m, z)):  # texel row y = array row y = image row y (row 0 = top)
@@ -235,7 +262,8 @@ void main() {
         got = np.frombuffer(fbo.read(components=4, dtype="f4"), "f4").reshape(h, w, 4)[::-1, :, 0]
     finally:
         ctx.release()
-    ref = outline_ink(torch.from_numpy(m)[None, None], torch.from_numpy(z)[None, None] if use_depth else None,
-                      width)[0, 0].numpy()
+    ref = outline_ink(torch.from_numpy(m)[None, None], torch.from_numpy(z)[None, None] if use_depth else None, width)[
+        0, 0
+    ].numpy()
     assert ref.sum() > 10 * width
     np.testing.assert_allclose(got, ref, atol=1e-5)

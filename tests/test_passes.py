@@ -1,5 +1,6 @@
 """Renderers' files as they come (issue 29): multilayer / multi-part EXR passes, camera files, and the
 traps at the door of the mesh-free path, each refused or warned about with the fix in the caller's words."""
+
 from __future__ import annotations
 
 import json
@@ -11,16 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _renderer_files import BLENDER_CHANNELS, rotation, sphere, write_blender_exr
 
 from torch_arelief import GBuffer
 from torch_arelief.cli import main
 from torch_arelief.errors import InputWarning, ParameterError
 from torch_arelief.image import Intrinsics
-from torch_arelief.image.io import MAX_EXR_CHANNELS, find_pass, read_camera, read_passes, write_png16
 from torch_arelief.image import io as image_io
+from torch_arelief.image.io import MAX_EXR_CHANNELS, find_pass, read_camera, read_passes, write_png16
 from torch_arelief.image.source import _towards_camera, facing_away_share, silhouette_orientation
-
-from _renderer_files import BLENDER_CHANNELS, rotation, sphere, write_blender_exr
 
 pytest.importorskip("OpenEXR", reason="the exr extra (pip install 'torch_arelief[exr]') reads EXR files")
 
@@ -51,8 +51,9 @@ def _blender_file(tmp_path: Path, ball, **kw) -> Path:
 
 def _reference(ball) -> GBuffer:
     n, d, c = ball
-    return GBuffer.from_images(torch.from_numpy(n).float(), torch.from_numpy(d).float()[None],
-                               torch.from_numpy(c).float()[None], CAM)
+    return GBuffer.from_images(
+        torch.from_numpy(n).float(), torch.from_numpy(d).float()[None], torch.from_numpy(c).float()[None], CAM
+    )
 
 
 # ------------------------------------------------------------------ reading the passes
@@ -63,8 +64,9 @@ def test_blender_multilayer_exr_reads_as_it_comes(tmp_path: Path, ball, half: bo
     import OpenEXR
 
     with OpenEXR.File(str(path), header_only=True) as f:
-        names = sorted(str(c.name) if not multipart else f"{p.name()}.{c.name}"
-                       for p in f.parts for c in p.header["channels"])
+        names = sorted(
+            str(c.name) if not multipart else f"{p.name()}.{c.name}" for p in f.parts for c in p.header["channels"]
+        )
     assert names == sorted(BLENDER_CHANNELS)  # exactly Blender's names
     passes = read_passes(path)
     assert set(passes) == {"ViewLayer.Combined", "ViewLayer.Depth", "ViewLayer.Normal"}
@@ -94,10 +96,13 @@ def test_pass_names_by_keyword_and_flag(tmp_path: Path, ball) -> None:
     with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, chans) as f:
         f.write(str(tmp_path / "odd.exr"))
     path = tmp_path / "odd.exr"
-    with pytest.raises(ParameterError, match=r"cannot tell which pass is the normal.*RenderLayer\.CamN.*passes=\{'normal'"):
+    with pytest.raises(
+        ParameterError, match=r"cannot tell which pass is the normal.*RenderLayer\.CamN.*passes=\{'normal'"
+    ):
         GBuffer.from_images(path, camera=CAM)
-    gb = GBuffer.from_images(path, camera=CAM, passes={"normal": "RenderLayer.CamN", "depth": "RenderLayer.Dist.V"},
-                             normalize=True)
+    gb = GBuffer.from_images(
+        path, camera=CAM, passes={"normal": "RenderLayer.CamN", "depth": "RenderLayer.Dist.V"}, normalize=True
+    )
     ref = _reference(ball)
     both = (gb.mask > 0.5) & (ref.mask > 0.5)  # the mask from the normals' lengths: no alpha in this file
     assert float(both.sum()) > 0.98 * float((ref.mask > 0.5).sum())
@@ -108,8 +113,23 @@ def test_pass_names_by_keyword_and_flag(tmp_path: Path, ball) -> None:
         GBuffer.from_images(path, camera=CAM, passes={"colour": "X"})
     out = tmp_path / "o.png"
     assert main(["render", "--normal-map", str(path), "-o", str(out)]) == 2
-    assert main(["render", "--normal-map", str(path), "--pass", "RenderLayer.CamN", "--pass", "depth=RenderLayer.Dist.V",
-                 "--normalize", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(path),
+                "--pass",
+                "RenderLayer.CamN",
+                "--pass",
+                "depth=RenderLayer.Dist.V",
+                "--normalize",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert main(["render", "--normal-map", str(path), "--pass", "shade=X", "-o", str(out)]) == 2
 
 
@@ -117,7 +137,9 @@ def test_cli_names_the_pass_flag(tmp_path: Path, ball, capsys) -> None:
     import OpenEXR
 
     n = ball[0]
-    with OpenEXR.File({"type": OpenEXR.scanlineimage}, {f"L.Q.{a}": n[i].astype(np.float32) for i, a in enumerate("XYZ")}) as f:
+    with OpenEXR.File(
+        {"type": OpenEXR.scanlineimage}, {f"L.Q.{a}": n[i].astype(np.float32) for i, a in enumerate("XYZ")}
+    ) as f:
         f.write(str(tmp_path / "q.exr"))
     assert main(["render", "--normal-map", str(tmp_path / "q.exr"), "-o", str(tmp_path / "o.png")]) == 2
     err = capsys.readouterr().err
@@ -133,18 +155,21 @@ def test_exr_bounds_before_decoding(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     with pytest.raises(ParameterError, match=f"at most {MAX_EXR_CHANNELS} EXR channels"):
         read_passes(tmp_path / "many.exr")
     # a small file whose header claims 100000 x 100000 pixels: refused from the header
-    with OpenEXR.File({"type": OpenEXR.scanlineimage, "compression": OpenEXR.NO_COMPRESSION},
-                      {"Z": np.ones((4, 4), np.float32)}) as f:
+    with OpenEXR.File(
+        {"type": OpenEXR.scanlineimage, "compression": OpenEXR.NO_COMPRESSION}, {"Z": np.ones((4, 4), np.float32)}
+    ) as f:
         f.write(str(tmp_path / "small.exr"))
     data = bytearray((tmp_path / "small.exr").read_bytes())
     i = data.index(b"dataWindow\x00box2i\x00") + len(b"dataWindow\x00box2i\x00") + 4
-    assert struct.unpack("<4i", data[i:i + 16]) == (0, 0, 3, 3)
-    data[i + 8:i + 16] = struct.pack("<2i", 99999, 99999)
+    assert struct.unpack("<4i", data[i : i + 16]) == (0, 0, 3, 3)
+    data[i + 8 : i + 16] = struct.pack("<2i", 99999, 99999)
     (tmp_path / "bomb.exr").write_bytes(bytes(data))
     with pytest.raises(ParameterError, match="before decoding|at most"):
         read_passes(tmp_path / "bomb.exr")
     # the values to decode, from the header: 8 channels of 4x4 against a bound of 100
-    with OpenEXR.File({"type": OpenEXR.scanlineimage}, {f"L.P{i}.Y": np.zeros((4, 4), np.float16) for i in range(8)}) as f:
+    with OpenEXR.File(
+        {"type": OpenEXR.scanlineimage}, {f"L.P{i}.Y": np.zeros((4, 4), np.float16) for i in range(8)}
+    ) as f:
         f.write(str(tmp_path / "eight.exr"))
     assert len(read_passes(tmp_path / "eight.exr")) == 8
     monkeypatch.setattr(image_io, "MAX_EXR_VALUES", 100)
@@ -190,15 +215,20 @@ def test_camera_file_eye_target_up(tmp_path: Path) -> None:
     assert np.allclose(c2["view_matrix"], m) and c2["fov"] is None
 
 
-@pytest.mark.parametrize("body, match", [
-    ("{", "JSON"), ("[1, 2]", "JSON object"), ('{"eye": [0,0,0], "target": [0,0,0], "up": [0,1,0], "fov": 40}', "different"),
-    ('{"eye": [0,0,1], "target": [0,0,0], "up": [0,0,1], "fov": 40}', "parallel"),
-    ('{"eye": [0,0,1], "target": [0,0,0], "fov": 40}', "missing"),
-    ('{"eye": [0,0,"x"], "target": [0,0,0], "up": [0,1,0], "fov": 40}', "3 numbers"),
-    ('{"view_matrix": [2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 40}', "rigid"),
-    ('{"view_matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 400}', "fov"),
-    ('{"view_matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 40, "projection": "fish"}', "projection"),
-])
+@pytest.mark.parametrize(
+    "body, match",
+    [
+        ("{", "JSON"),
+        ("[1, 2]", "JSON object"),
+        ('{"eye": [0,0,0], "target": [0,0,0], "up": [0,1,0], "fov": 40}', "different"),
+        ('{"eye": [0,0,1], "target": [0,0,0], "up": [0,0,1], "fov": 40}', "parallel"),
+        ('{"eye": [0,0,1], "target": [0,0,0], "fov": 40}', "missing"),
+        ('{"eye": [0,0,"x"], "target": [0,0,0], "up": [0,1,0], "fov": 40}', "3 numbers"),
+        ('{"view_matrix": [2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 40}', "rigid"),
+        ('{"view_matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 400}', "fov"),
+        ('{"view_matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1], "fov": 40, "projection": "fish"}', "projection"),
+    ],
+)
 def test_camera_file_errors(tmp_path: Path, body: str, match: str) -> None:
     (tmp_path / "c.json").write_text(body)
     with pytest.raises(ParameterError, match=match):
@@ -215,10 +245,40 @@ def test_cli_camera_file(tmp_path: Path, ball) -> None:
     path = _blender_file(tmp_path, ball)
     (tmp_path / "cam.json").write_text(json.dumps({"view_matrix": _view4().tolist(), "fov": 40}))
     out = tmp_path / "o.png"
-    assert main(["render", "--normal-map", str(path), "--normal-space", "world", "--camera", str(tmp_path / "cam.json"),
-                 "-o", str(out)]) == 0
-    assert main(["render", "--normal-map", str(path), "--normal-space", "world", "--camera", str(tmp_path / "cam.json"),
-                 "--view-matrix", " ".join(map(str, _view4().ravel())), "-o", str(out)]) == 2
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(path),
+                "--normal-space",
+                "world",
+                "--camera",
+                str(tmp_path / "cam.json"),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(path),
+                "--normal-space",
+                "world",
+                "--camera",
+                str(tmp_path / "cam.json"),
+                "--view-matrix",
+                " ".join(map(str, _view4().ravel())),
+                "-o",
+                str(out),
+            ]
+        )
+        == 2
+    )
 
 
 # ------------------------------------------------------------------ the traps
@@ -288,8 +348,20 @@ def test_coverage_weighted_edges(tmp_path: Path, ball, capsys) -> None:
     GBuffer.from_images(short, d[None], c[None], CAM, normalize=True)
     np.save(tmp_path / "n.npy", short.numpy())
     np.save(tmp_path / "c.npy", c.numpy())
-    assert main(["render", "--normal-map", str(tmp_path / "n.npy"), "--mask", str(tmp_path / "c.npy"),
-                 "-o", str(tmp_path / "o.png")]) == 2
+    assert (
+        main(
+            [
+                "render",
+                "--normal-map",
+                str(tmp_path / "n.npy"),
+                "--mask",
+                str(tmp_path / "c.npy"),
+                "-o",
+                str(tmp_path / "o.png"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "--normalize" in err and "normalize=True" not in err
 
@@ -336,7 +408,15 @@ def test_bottom_up_rows(tmp_path: Path, ball, capsys) -> None:
     assert torch.allclose(GBuffer.from_images(dx, d[None], c[None], CAM, convention="dx").normal, ref.normal)
     np.save(tmp_path / "n.npy", flip(n).numpy())
     np.save(tmp_path / "c.npy", flip(c).numpy())
-    args = ["render", "--normal-map", str(tmp_path / "n.npy"), "--mask", str(tmp_path / "c.npy"), "-o", str(tmp_path / "o.png")]
+    args = [
+        "render",
+        "--normal-map",
+        str(tmp_path / "n.npy"),
+        "--mask",
+        str(tmp_path / "c.npy"),
+        "-o",
+        str(tmp_path / "o.png"),
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "--origin bottom" in err and "--convention dx" in err and "origin=" not in err
@@ -375,7 +455,9 @@ def test_low_precision_normal_map(ball, dtype: torch.dtype) -> None:
     # asked for float32: float32, the same D
     gb32 = GBuffer.from_images(n.to(dtype), mask=(c > 0.5)[None].float(), camera=CAM, dtype=torch.float32)
     assert gb32.dtype == torch.float32
-    assert math.isclose(float(gb32.convexity.float().sum()), float(gb.convexity.float().sum()), rel_tol=2e-2, abs_tol=1.0)
+    assert math.isclose(
+        float(gb32.convexity.float().sum()), float(gb.convexity.float().sum()), rel_tol=2e-2, abs_tol=1.0
+    )
 
 
 def test_cli_flags_of_the_door(tmp_path: Path, ball) -> None:
@@ -387,12 +469,38 @@ def test_cli_flags_of_the_door(tmp_path: Path, ball) -> None:
     np.save(tmp_path / "c.npy", c.astype(np.float32))
     out = tmp_path / "o.png"
     base = ["render", "--normal-map", str(tmp_path / "w.npy"), "--mask", str(tmp_path / "c.npy"), "-o", str(out)]
-    assert main(base + ["--depth-map", str(tmp_path / "d.npy"), "--normal-space", "world", "--view-matrix",
-                        " ".join(map(str, _view4().ravel()))]) == 0
+    assert (
+        main(
+            base
+            + [
+                "--depth-map",
+                str(tmp_path / "d.npy"),
+                "--normal-space",
+                "world",
+                "--view-matrix",
+                " ".join(map(str, _view4().ravel())),
+            ]
+        )
+        == 0
+    )
     # 5e9 is beyond the default far plane; with --far 1e10 it is a depth, and the zero coverage alone
     # keeps those pixels background
-    assert main(base + ["--depth", str(tmp_path / "d.npy"), "--far", "1e10", "--normal-space", "world",
-                        "--view-matrix", " ".join(map(str, _view4().ravel()))]) == 0
+    assert (
+        main(
+            base
+            + [
+                "--depth",
+                str(tmp_path / "d.npy"),
+                "--far",
+                "1e10",
+                "--normal-space",
+                "world",
+                "--view-matrix",
+                " ".join(map(str, _view4().ravel())),
+            ]
+        )
+        == 0
+    )
     assert main(base + ["--far", "0"]) == 2
     assert main(base) == 2  # world-space normals as camera space
     assert main(base + ["--no-facing-check"]) == 0

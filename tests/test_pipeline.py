@@ -1,4 +1,5 @@
 """Tests for torch_arelief.pipeline: build_shader, load_arm, visualize, rasterize."""
+
 from __future__ import annotations
 
 import math
@@ -10,7 +11,6 @@ from torch import nn
 
 from torch_arelief import ARM, GBuffer
 from torch_arelief.errors import ARMError, ParameterError
-from torch_arelief.styles import STYLES
 from torch_arelief.pipeline import (
     DEFAULT_ARMS,
     SHADING_STYLES,
@@ -19,6 +19,7 @@ from torch_arelief.pipeline import (
     rasterize,
     visualize,
 )
+from torch_arelief.styles import STYLES
 
 S = 40  # image side in pixels
 NUM_SCALES = 2
@@ -44,7 +45,11 @@ def dome_gbuffer(size: int = S, half: float = 0.85, dome: float = 0.55) -> GBuff
     depth = (3.0 - z * cap) * fg
     pos = torch.stack([x, y, -depth]) * fg
     return GBuffer.from_tensors(
-        n, convexity=conv, mask=fg[None], depth=depth[None], position=pos,
+        n,
+        convexity=conv,
+        mask=fg[None],
+        depth=depth[None],
+        position=pos,
         smoothed_normals=n.repeat(NUM_SCALES + 1, 1, 1),
     )
 
@@ -175,7 +180,9 @@ def test_load_arm_preset_png_and_arm(tmp_path: Path) -> None:
     path = ARM.preset("colorcode", size=32).save(tmp_path / "cc.png")
     from_png = load_arm(str(path))
     assert isinstance(from_png, ARM) and from_png.texture.shape == (3, 32, 32)
-    torch.testing.assert_close(from_png.texture, ARM.preset("colorcode", size=32).texture, atol=0.5 / 255 + 1e-6, rtol=0)
+    torch.testing.assert_close(
+        from_png.texture, ARM.preset("colorcode", size=32).texture, atol=0.5 / 255 + 1e-6, rtol=0
+    )
     assert load_arm(path).texture.shape == (3, 32, 32)  # a Path works too
 
     arm = ARM.constant(0.3, size=4)
@@ -270,13 +277,23 @@ def test_one_rasterize_the_pipeline_takes_the_renderers_arguments() -> None:
     ren = list(inspect.signature(R.rasterize).parameters.values())
     pipe = inspect.signature(rasterize).parameters
     # the renderer's arguments first, in its order, with its names and kinds; then the view's keywords
-    assert list(pipe)[:len(ren)] == [p.name for p in ren]
+    assert list(pipe)[: len(ren)] == [p.name for p in ren]
     for p in ren:
         assert pipe[p.name].kind == p.kind, p.name
         if p.default is not inspect.Parameter.empty:
             assert pipe[p.name].default == p.default, p.name
-    extra = list(pipe.values())[len(ren):]
-    assert [p.name for p in extra] == ["yaw", "pitch", "projection", "up", "num_scales", "denoise", "zoom", "progress", "name"]
+    extra = list(pipe.values())[len(ren) :]
+    assert [p.name for p in extra] == [
+        "yaw",
+        "pitch",
+        "projection",
+        "up",
+        "num_scales",
+        "denoise",
+        "zoom",
+        "progress",
+        "name",
+    ]
     assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in extra)
     assert pipe["samples"].default == defaults.SAMPLES == 4
     assert pipe["size"].default == defaults.SIZE

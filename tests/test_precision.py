@@ -14,6 +14,7 @@ the policy disables autocast inside, so the result is the float32 one exactly.
 Without the policy, torch 2.13's CPU ``grid_sample`` in half precision is wrong on 34-45 % of
 samples, which moves 39 % of cel pixels by more than 0.1: these tests fail then.
 """
+
 from __future__ import annotations
 
 import sys
@@ -120,7 +121,7 @@ def test_functions_follow_the_policy(egg: GBuffer) -> None:
     out = curvedness(n16, m16)
     assert out.dtype == torch.float16
     # computed in float32 from the same inputs: only the output's float16 rounding (2^-11 relative) is left
-    torch.testing.assert_close(out.float(), curvedness(n16.float(), m16.float()), rtol=2.0 ** -10, atol=1e-6)
+    torch.testing.assert_close(out.float(), curvedness(n16.float(), m16.float()), rtol=2.0**-10, atol=1e-6)
     assert curvedness(n16, egg.mask).dtype == torch.float32  # float16 beside float32 promotes
     assert result_dtype(torch.zeros(1, dtype=torch.bfloat16), torch.zeros(1)) == torch.float32
     assert result_dtype(torch.zeros(1, dtype=torch.bfloat16)) == torch.bfloat16

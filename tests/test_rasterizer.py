@@ -1,4 +1,5 @@
 """GLRasterizer: G-buffer channels against analytic spheres and planes, layout, errors."""
+
 from __future__ import annotations
 
 import math
@@ -11,7 +12,13 @@ import trimesh
 
 from torch_arelief import Camera, GBuffer, GLRasterizer, Mesh, principal_curvatures
 from torch_arelief.errors import (
-    DTypeError, GLContextError, MeshError, MissingDependencyError, ParameterError, ShaderError, ShapeError,
+    DTypeError,
+    GLContextError,
+    MeshError,
+    MissingDependencyError,
+    ParameterError,
+    ShaderError,
+    ShapeError,
 )
 
 pytestmark = pytest.mark.gl
@@ -75,7 +82,7 @@ def test_sphere_normals_unit_facing_and_zero_background(rast, unit_sphere, proje
     assert set(g.mask.unique().tolist()) == {0.0, 1.0}
     # The normal of a sphere is (p - c) / R: compare in camera space.
     c_cam = cam.view_matrix()[:3, :3] @ (unit_sphere.center - cam.eye)
-    expected = (g.position[0] - torch.tensor(c_cam, dtype=torch.float32).view(3, 1, 1))
+    expected = g.position[0] - torch.tensor(c_cam, dtype=torch.float32).view(3, 1, 1)
     err = (n - expected / expected.norm(dim=0, keepdim=True))[:, fg].norm(dim=0)
     assert err.median() < 2e-3 and err.max() < 0.05
 
@@ -230,12 +237,15 @@ def test_convexity_zero_on_flat_plane(rast):
     torch.testing.assert_close(g.normal[0][:, fg], torch.tensor([0.0, 0.0, 1.0]).view(3, 1).expand(3, int(fg.sum())))
 
 
-@pytest.mark.parametrize("k,d", [
-    ((1.0, 0.0), (1.0, 0.0)),                                   # convex cylinder
-    ((1.0, -1.0), (1 / math.sqrt(2), -1 / math.sqrt(2))),       # symmetric saddle
-    ((0.0, -2.0), (0.0, -1.0)),                                 # concave cylinder
-    ((0.01, 0.0), (0.0, 0.0)),                                  # below the planar threshold
-])
+@pytest.mark.parametrize(
+    "k,d",
+    [
+        ((1.0, 0.0), (1.0, 0.0)),  # convex cylinder
+        ((1.0, -1.0), (1 / math.sqrt(2), -1 / math.sqrt(2))),  # symmetric saddle
+        ((0.0, -2.0), (0.0, -1.0)),  # concave cylinder
+        ((0.01, 0.0), (0.0, 0.0)),  # below the planar threshold
+    ],
+)
 def test_convexity_from_given_curvature(rast, k, d):
     plane = grid_plane()
     kk = np.tile(np.asarray(k), (plane.num_vertices, 1))
@@ -264,9 +274,9 @@ def test_extra_attributes_come_through(rast, unit_sphere):
     cam = Camera.fit(unit_sphere, 40, 25)  # perspective: checks perspective-correct interpolation
     v = unit_sphere.vertices
     attrs = {
-        "world": v,                                   # 3 channels
-        "height": v[:, 1],                            # 1-D -> 1 channel
-        "five": np.hstack([v, v[:, :2] * 2.0]),       # straddles two attachments
+        "world": v,  # 3 channels
+        "height": v[:, 1],  # 1-D -> 1 channel
+        "five": np.hstack([v, v[:, :2] * 2.0]),  # straddles two attachments
     }
     g = rast(unit_sphere, cam, attributes=attrs)
     assert g.extras["world"].shape == (1, 3, 64, 64)
@@ -290,8 +300,9 @@ def test_many_extra_channels_use_several_passes(rast, unit_sphere):
     fg = fg_of(g)
     assert g.extras["big"].shape[1] == 27
     for i in range(9):
-        torch.testing.assert_close(g.extras["big"][0, 3 * i:3 * i + 3][:, fg],
-                                   (i + 1) * g.extras["big"][0, 0:3][:, fg], atol=1e-4, rtol=1e-5)
+        torch.testing.assert_close(
+            g.extras["big"][0, 3 * i : 3 * i + 3][:, fg], (i + 1) * g.extras["big"][0, 0:3][:, fg], atol=1e-4, rtol=1e-5
+        )
     # World z equals camera z + 5 for this camera.
     torch.testing.assert_close(g.extras["tail"][0, 0][fg], g.position[0, 2][fg] + 5.0, atol=1e-4, rtol=0)
 
@@ -300,8 +311,7 @@ def test_normal_attributes_rotate_to_camera_space(rast, unit_sphere):
     cam = Camera.fit(unit_sphere, 70, -30)
     vn = unit_sphere.vertex_normals
     sn = np.hstack([vn, -vn, vn * 3.0])  # 3 groups; scale and sign must survive renormalisation
-    g = rast(unit_sphere, cam, attributes={"smoothed_normals": sn, "raw": vn},
-             normal_attributes=["smoothed_normals"])
+    g = rast(unit_sphere, cam, attributes={"smoothed_normals": sn, "raw": vn}, normal_attributes=["smoothed_normals"])
     fg = fg_of(g) & (g.normal[0, 2] > 0.05)  # away from silhouette bending
     s = g.extras["smoothed_normals"][0]
     torch.testing.assert_close(s[0:3][:, fg], g.normal[0][:, fg], atol=1e-5, rtol=0)
@@ -310,8 +320,8 @@ def test_normal_attributes_rotate_to_camera_space(rast, unit_sphere):
     # Not listed as a normal attribute: stays in object space, not renormalised.
     rot = torch.tensor(cam.view_matrix()[:3, :3], dtype=torch.float32)
     torch.testing.assert_close(
-        rot @ (g.extras["raw"][0][:, fg] / g.extras["raw"][0][:, fg].norm(dim=0)), g.normal[0][:, fg],
-        atol=1e-5, rtol=0)
+        rot @ (g.extras["raw"][0][:, fg] / g.extras["raw"][0][:, fg].norm(dim=0)), g.normal[0][:, fg], atol=1e-5, rtol=0
+    )
 
 
 def test_two_sided_back_faces_face_the_camera(rast):
@@ -376,24 +386,43 @@ def test_shader_compile_error_names_file_and_line(rast):
     bad_line = next(i for i, t in enumerate(lines) if "o_normal = vec4(n, v_curvature.x);" in t)
     lines[bad_line] = "    o_normal = vec4(n, v_curvature.x) +;"
     with pytest.raises(ShaderError, match=rf"gbuffer\.frag:{bad_line + 1}:") as info:
-        build_program(rast.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": 0},
-                      sources={"gbuffer.frag": "\n".join(lines)})
+        build_program(
+            rast.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": 0}, sources={"gbuffer.frag": "\n".join(lines)}
+        )
     assert "+;" in str(info.value)
     with pytest.raises(ShaderError, match="not found"):
         load_shader("nope.glsl")
 
 
-@pytest.mark.parametrize("size,err", [
-    (0, ParameterError), ((64, 0), ParameterError), ((64,), ParameterError), ((64, 64, 3), ParameterError),
-    ((64.0, 64), DTypeError), ("64", ParameterError), (True, DTypeError), ((1 << 20, 4), ParameterError),
-])
+@pytest.mark.parametrize(
+    "size,err",
+    [
+        (0, ParameterError),
+        ((64, 0), ParameterError),
+        ((64,), ParameterError),
+        ((64, 64, 3), ParameterError),
+        ((64.0, 64), DTypeError),
+        ("64", ParameterError),
+        (True, DTypeError),
+        ((1 << 20, 4), ParameterError),
+    ],
+)
 def test_bad_sizes(size, err):
     with pytest.raises(err):
         GLRasterizer(size)
 
 
-@pytest.mark.parametrize("samples,err", [(-1, ParameterError), (0, ParameterError), (2, ParameterError),
-                                         (3, ParameterError), (81, ParameterError), (4.0, DTypeError)])
+@pytest.mark.parametrize(
+    "samples,err",
+    [
+        (-1, ParameterError),
+        (0, ParameterError),
+        (2, ParameterError),
+        (3, ParameterError),
+        (81, ParameterError),
+        (4.0, DTypeError),
+    ],
+)
 def test_bad_samples(samples, err):
     with pytest.raises(err, match="samples"):
         GLRasterizer((8, 8), samples=samples)

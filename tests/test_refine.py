@@ -1,4 +1,5 @@
 """Midpoint refinement (torch_arelief.geometry.refine): a new tessellation of the same surface."""
+
 from __future__ import annotations
 
 import pickle
@@ -23,11 +24,11 @@ def _on_old_surface(old: Mesh, new: Mesh) -> None:
     """Every new vertex is an old vertex or the midpoint of an old edge."""
     e = old.edges
     mids = 0.5 * (old.vertices[e[:, 0]] + old.vertices[e[:, 1]])
-    extra = new.vertices[old.num_vertices:]
+    extra = new.vertices[old.num_vertices :]
     tree = trimesh.proximity.cKDTree(mids)
     dist, _ = tree.query(extra)
     assert dist.max() < 1e-12
-    assert np.array_equal(new.vertices[:old.num_vertices], old.vertices)
+    assert np.array_equal(new.vertices[: old.num_vertices], old.vertices)
 
 
 def test_full_refinement_counts_and_surface() -> None:
@@ -69,11 +70,11 @@ def test_midpoint_normals_keep_the_interpolated_field() -> None:
     e = m.edges
     n = m.vertex_normals
     want = 0.5 * (n[e[:, 0]] + n[e[:, 1]])
-    got = r.vertex_normals[m.num_vertices:]
+    got = r.vertex_normals[m.num_vertices :]
     tree = trimesh.proximity.cKDTree(0.5 * (m.vertices[e[:, 0]] + m.vertices[e[:, 1]]))
-    _, idx = tree.query(r.vertices[m.num_vertices:])
+    _, idx = tree.query(r.vertices[m.num_vertices :])
     assert np.allclose(got, want[idx], atol=1e-15)
-    assert np.array_equal(r.vertex_normals[:m.num_vertices], n)
+    assert np.array_equal(r.vertex_normals[: m.num_vertices], n)
     # not renormalised: linear interpolation of the old normals, as the rasterizer interpolates them
     assert (np.linalg.norm(got, axis=1) < 1.0).all()
     # carried by pickling and by rigid or mirroring transforms

@@ -4,6 +4,7 @@ Every consumer derives its styles from ``torch_arelief.styles.STYLES``; every st
 ``StyleBase`` whose signature type checkers and ``help()`` see; a new style is one module
 and one registry entry.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -55,7 +56,7 @@ def test_consumers_derive_from_the_registry() -> None:
     from torch_arelief.train.fit import FIT_STYLES
 
     names = tuple(STYLES)
-    assert CLI_STYLES[: len(names)] == names and set(CLI_STYLES[len(names):]) == set(pipeline.VIEWS)
+    assert CLI_STYLES[: len(names)] == names and set(CLI_STYLES[len(names) :]) == set(pipeline.VIEWS)
     assert pipeline.SHADING_STYLES == names
     assert STUDIO_STYLES == tuple(n for n, s in STYLES.items() if s.glsl)
     assert FIT_STYLES == tuple(n for n, s in STYLES.items() if s.fit)

@@ -1,4 +1,5 @@
 """Curvedness L and the descriptor S on G-buffers built from formulas (not from the rasterizer)."""
+
 from __future__ import annotations
 
 import math
@@ -6,7 +7,7 @@ import math
 import pytest
 import torch
 
-from torch_arelief import GBuffer, ApparentRelief, Curvedness, apparent_relief, curvedness
+from torch_arelief import ApparentRelief, Curvedness, GBuffer, apparent_relief, curvedness
 from torch_arelief.errors import DeviceError, DTypeError, ParameterError, ShapeError
 
 SQ2 = math.sqrt(2.0)
@@ -121,11 +122,12 @@ def test_sphere_is_a_cap_everywhere(device: torch.device) -> None:
     direction_ok(s.cpu(), fg.cpu(), CAP)
     assert float(curvedness(n, m)[0, 0][fg].min()) > 0
     assert float(s[0][:, ~fg].abs().max()) == 0.0  # background is 0
-    assert float(s.norm(dim=1).max()) < 1.0         # inside the unit disk
+    assert float(s.norm(dim=1).max()) < 1.0  # inside the unit disk
 
 
 @pytest.mark.parametrize(
-    "make,d", [(lambda: cylinder(14), CYL), (lambda: saddle(), SADDLE), (lambda: cup(20), CUP)],
+    "make,d",
+    [(lambda: cylinder(14), CYL), (lambda: saddle(), SADDLE), (lambda: cup(20), CUP)],
     ids=["cylinder", "saddle", "cup"],
 )
 def test_shape_classes(make, d) -> None:
@@ -175,7 +177,7 @@ def test_l_at_sphere_centre(radius: float) -> None:
     lval = curvedness(n, m, 2.0)
     h = lval.shape[-1]
     # the centre lies between pixels for an even size: average the four central pixels
-    c = lval[0, 0, h // 2 - 1:h // 2 + 1, h // 2 - 1:h // 2 + 1].mean()
+    c = lval[0, 0, h // 2 - 1 : h // 2 + 1, h // 2 - 1 : h // 2 + 1].mean()
     assert float(c) == pytest.approx(SQ2 / radius, rel=0.05)
 
 
@@ -253,7 +255,7 @@ def test_batch_equals_items() -> None:
     n, d, m = (torch.cat([it[k] for it in items]) for k in range(3))
     s = apparent_relief(n, d, m)
     for i, (ni, di, mi) in enumerate(items):
-        torch.testing.assert_close(s[i:i + 1], apparent_relief(ni, di, mi), atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(s[i : i + 1], apparent_relief(ni, di, mi), atol=1e-6, rtol=1e-5)
 
 
 def smooth_random_normals(shape=(1, 3, 8, 8), seed: int = 0) -> torch.Tensor:

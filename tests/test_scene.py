@@ -1,11 +1,12 @@
 """The built-in scene: a valid closed mesh whose features read as their classes."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from torch_arelief.geometry.curvature import convexity_direction, planar_threshold, principal_curvatures
 from torch_arelief.errors import DTypeError, ParameterError
+from torch_arelief.geometry.curvature import convexity_direction, planar_threshold, principal_curvatures
 from torch_arelief.geometry.mesh import Mesh
 from torch_arelief.geometry.scene import THICKNESS, builtin_scene, builtin_scene_features
 

@@ -1,4 +1,5 @@
 """Issue #30: security and reliability, round 2 (one test or more per class)."""
+
 from __future__ import annotations
 
 import os
@@ -120,15 +121,18 @@ def test_ply_with_latin1_comment_loads(tmp_path: Path, binary: bool) -> None:
     from torch_arelief.geometry.mesh import load_mesh
 
     fmt = "binary_little_endian" if binary else "ascii"
-    head = (f"ply\nformat {fmt} 1.0\ncomment caf\xe9 Ren\xe9\nelement vertex 4\nproperty float x\n"
-            "property float y\nproperty float z\nelement face 4\nproperty list uchar int vertex_indices\n"
-            "end_header\n").encode("latin-1")
+    head = (
+        f"ply\nformat {fmt} 1.0\ncomment caf\xe9 Ren\xe9\nelement vertex 4\nproperty float x\n"
+        "property float y\nproperty float z\nelement face 4\nproperty list uchar int vertex_indices\n"
+        "end_header\n"
+    ).encode("latin-1")
     if binary:
         body = b"".join(struct.pack("<3f", *v) for v in _TET_V)
         body += b"".join(struct.pack("<B3i", 3, *f) for f in _TET_F)
     else:
-        body = ("".join(f"{x} {y} {z}\n" for x, y, z in _TET_V)
-                + "".join(f"3 {a} {b} {c}\n" for a, b, c in _TET_F)).encode()
+        body = (
+            "".join(f"{x} {y} {z}\n" for x, y, z in _TET_V) + "".join(f"3 {a} {b} {c}\n" for a, b, c in _TET_F)
+        ).encode()
     p = tmp_path / "latin1.ply"
     p.write_bytes(head + body)
     m = load_mesh(p)
@@ -139,7 +143,8 @@ def test_obj_with_utf8_bom_loads(tmp_path: Path) -> None:
     from torch_arelief.geometry.mesh import load_mesh
 
     text = "".join(f"v {x} {y} {z}\n" for x, y, z in _TET_V) + "".join(
-        f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in _TET_F)
+        f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in _TET_F
+    )
     p = tmp_path / "bom.obj"
     p.write_bytes(b"\xef\xbb\xbf" + text.encode())
     m = load_mesh(p)
@@ -156,8 +161,12 @@ def _png(path: Path, w: int, h: int, depth: int = 8, ctype: int = 0, idat: bytes
 
     if idat is None:  # a few rows only: a header-first check never gets to them
         idat = zlib.compress(b"\0" * (w + 1) * 4)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, ctype, 0, 0, 0))
-                     + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, ctype, 0, 0, 0))
+        + chunk(b"IDAT", idat)
+        + chunk(b"IEND", b"")
+    )
     return path
 
 
@@ -205,13 +214,19 @@ def test_pil_limit_follows_the_library() -> None:
     assert Image.MAX_IMAGE_PIXELS == MAX_IMAGE_PIXELS
 
 
-def _cli(*args: str, cwd: Path | None = None, timeout: float = 240) -> "subprocess.CompletedProcess[str]":
+def _cli(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     import subprocess
     import sys
 
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    return subprocess.run([sys.executable, "-m", "torch_arelief.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "torch_arelief.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=cwd,
+    )
 
 
 def test_cli_image_bombs_exit_2_with_one_line(tmp_path: Path) -> None:
@@ -231,13 +246,15 @@ def test_cli_image_bombs_exit_2_with_one_line(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------- 3. the studio: token, Origin, Host, limits
-def _http(url: str, data: bytes | None = None, headers: dict[str, str] | None = None,
-          method: str | None = None) -> tuple[int, bytes, dict[str, str]]:
+def _http(
+    url: str, data: bytes | None = None, headers: dict[str, str] | None = None, method: str | None = None
+) -> tuple[int, bytes, dict[str, str]]:
     import urllib.error
     import urllib.request
 
-    req = urllib.request.Request(url, data=data, method=method or ("POST" if data is not None else "GET"),
-                                 headers=headers or {})
+    req = urllib.request.Request(
+        url, data=data, method=method or ("POST" if data is not None else "GET"), headers=headers or {}
+    )
     try:
         with urllib.request.urlopen(req, timeout=60) as r:
             return r.status, r.read(), dict(r.headers)
@@ -284,8 +301,10 @@ def test_studio_refuses_cross_origin_text_plain_posts(studio, path: str) -> None
     assert status == 403
     status, _, _ = _http(studio.url + path, b"{}", {"Origin": "null", "X-Arelief-Token": studio.token})
     assert status == 403
-    status, _, _ = _http(studio.url + "api/arm/preset?name=relief", headers={
-        "Sec-Fetch-Site": "cross-site", "X-Arelief-Token": studio.token})
+    status, _, _ = _http(
+        studio.url + "api/arm/preset?name=relief",
+        headers={"Sec-Fetch-Site": "cross-site", "X-Arelief-Token": studio.token},
+    )
     assert status == 403
 
 
@@ -293,19 +312,25 @@ def test_studio_same_origin_requests_pass(studio) -> None:
     from urllib.parse import urlparse
 
     u = urlparse(studio.url)
-    status, _, _ = _http(studio.url + "api/session", b"{}", {
-        "Origin": f"http://{u.netloc}", "X-Arelief-Token": studio.token, "Sec-Fetch-Site": "same-origin"})
+    status, _, _ = _http(
+        studio.url + "api/session",
+        b"{}",
+        {"Origin": f"http://{u.netloc}", "X-Arelief-Token": studio.token, "Sec-Fetch-Site": "same-origin"},
+    )
     assert status == 200
 
 
-@pytest.mark.parametrize("body", [
-    b"[" * 100_000 + b"]" * 100_000,
-    b'{"session": ' + b"[" * 5000 + b"]" * 5000 + b"}",
-    b'{"session": "SID", "light": [0, 0, 1e308]}',
-    b'{"session": "SID", "light": [0, 0, ' + b"9" * 400 + b"]}",
-    b'{"session": "SID", "yaw": ' + b"9" * 400 + b"}",
-    b'{"session": "SID", "light": [1e308, 1e308, 1e308]}',
-])
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"[" * 100_000 + b"]" * 100_000,
+        b'{"session": ' + b"[" * 5000 + b"]" * 5000 + b"}",
+        b'{"session": "SID", "light": [0, 0, 1e308]}',
+        b'{"session": "SID", "light": [0, 0, ' + b"9" * 400 + b"]}",
+        b'{"session": "SID", "yaw": ' + b"9" * 400 + b"}",
+        b'{"session": "SID", "light": [1e308, 1e308, 1e308]}',
+    ],
+)
 def test_studio_malformed_bodies_get_4xx_not_500(studio, body: bytes) -> None:
     import json
 
@@ -378,15 +403,17 @@ def test_studio_heavy_queue_is_bounded(studio, monkeypatch: pytest.MonkeyPatch) 
 
 def test_studio_arm_png_bomb_is_refused_from_the_header(studio, tmp_path: Path) -> None:
     bomb = _png(tmp_path / "bomb.png", 12000, 12000).read_bytes()
-    status, answer, _ = _http(studio.url + "api/arm/load", bomb, {"X-Arelief-Token": studio.token,
-                                                                   "Content-Type": "image/png"})
+    status, answer, _ = _http(
+        studio.url + "api/arm/load", bomb, {"X-Arelief-Token": studio.token, "Content-Type": "image/png"}
+    )
     assert status == 400 and b"at most" in answer
 
 
 # ---------------------------------------------------------------- 5. outputs written atomically
 def _strays(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith(".") or "partial" in p.name or
-                  p.name.endswith(".tmp"))
+    return sorted(
+        p.name for p in folder.iterdir() if p.name.startswith(".") or "partial" in p.name or p.name.endswith(".tmp")
+    )
 
 
 def _failing_pil_save(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -402,8 +429,9 @@ def _failing_pil_save(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(Image.Image, "save", full_disk)
 
 
-def test_save_image_and_arm_save_keep_the_old_file_on_a_full_disk(tmp_path: Path,
-                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+def test_save_image_and_arm_save_keep_the_old_file_on_a_full_disk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from torch_arelief.arm import ARM
     from torch_arelief.imageio import save_image
 
@@ -519,9 +547,30 @@ def test_sigkilled_batch_leaves_no_worker(tmp_path: Path) -> None:
     for i in range(6):
         trimesh.creation.icosphere(subdivisions=4).export(src / f"m{i}.obj")
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    p = subprocess.Popen([sys.executable, "-m", "torch_arelief.cli", "batch", str(src), "-o", str(tmp_path / "out"),
-                          "--workers", "2", "--views", "2", "--size", "64x64", "--styles", "cel",
-                          "--progress", "none"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "torch_arelief.cli",
+            "batch",
+            str(src),
+            "-o",
+            str(tmp_path / "out"),
+            "--workers",
+            "2",
+            "--views",
+            "2",
+            "--size",
+            "64x64",
+            "--styles",
+            "cel",
+            "--progress",
+            "none",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     kids: set[int] = set()
     try:
         t_end = time.monotonic() + 120
@@ -649,18 +698,34 @@ def test_resume_rerenders_a_replaced_mesh_and_retries_failures(tmp_path: Path) -
 
 
 @pytest.mark.gl
-@pytest.mark.parametrize("record", [
-    {"schema": 1},
-    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}},
-    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}, "version": "0", "items": [{"view": "0"}],
-     "timings": {}},
-    {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}, "version": "0",
-     "items": [{"view": 0, "images": {"cel": "../../outside.png"}}],
-     "timings": {k: 0 for k in ("load_s", "curvature_s", "curvature_cached", "raster_s", "encode_s", "total_s")}
-     | {"shade_s": {}}},
-    "[" * 50_000 + "]" * 50_000,
-    "not json",
-])
+@pytest.mark.parametrize(
+    "record",
+    [
+        {"schema": 1},
+        {"schema": 1, "status": "ok", "id": "x", "mesh": {"path": "P"}},
+        {
+            "schema": 1,
+            "status": "ok",
+            "id": "x",
+            "mesh": {"path": "P"},
+            "version": "0",
+            "items": [{"view": "0"}],
+            "timings": {},
+        },
+        {
+            "schema": 1,
+            "status": "ok",
+            "id": "x",
+            "mesh": {"path": "P"},
+            "version": "0",
+            "items": [{"view": 0, "images": {"cel": "../../outside.png"}}],
+            "timings": {k: 0 for k in ("load_s", "curvature_s", "curvature_cached", "raster_s", "encode_s", "total_s")}
+            | {"shade_s": {}},
+        },
+        "[" * 50_000 + "]" * 50_000,
+        "not json",
+    ],
+)
 def test_malformed_records_are_skipped_counted_and_rerendered(tmp_path: Path, record) -> None:
     import json
 
@@ -717,8 +782,17 @@ def test_toon_file_png_is_accepted(tmp_path: Path) -> None:
     t = save_image(toon_texture("warm-cool"), tmp_path / "toon.png")
     r = _cli("render", "--style", "xtoon", "--toon", str(t), "--size", "32x32", "-o", str(tmp_path / "a.png"))
     assert r.returncode == 0, r.stderr
-    r = _cli("render", "--style", "xtoon", "--toon", str(_png(tmp_path / "b.png", 16000, 16000)),
-             "--size", "32x32", "-o", str(tmp_path / "b_out.png"))
+    r = _cli(
+        "render",
+        "--style",
+        "xtoon",
+        "--toon",
+        str(_png(tmp_path / "b.png", 16000, 16000)),
+        "--size",
+        "32x32",
+        "-o",
+        str(tmp_path / "b_out.png"),
+    )
     assert r.returncode == 2 and "at most" in r.stderr and "Traceback" not in r.stderr
     r = _cli("render", "--style", "xtoon", "--toon", "nope", "--size", "32x32", "-o", str(tmp_path / "c.png"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
@@ -743,8 +817,9 @@ def test_onnx_shader_clamps_the_mask_as_torch(tmp_path: Path) -> None:
     for m in (5.0, -3.0, float("nan")):
         mask = torch.ones(1, 1, 16, 16)
         mask[..., :8, :] = m
-        gb = GBuffer(normal=n, convexity=conv, depth=torch.ones(1, 1, 16, 16), position=torch.zeros(1, 3, 16, 16),
-                     mask=mask)
+        gb = GBuffer(
+            normal=n, convexity=conv, depth=torch.ones(1, 1, 16, 16), position=torch.zeros(1, 3, 16, 16), mask=mask
+        )
         want = shader(gb)
         got = ort(gb)
         assert float(got.min()) >= 0 and float(got.max()) <= 1
@@ -759,6 +834,7 @@ def test_onnx_shader_zero_size_and_expanded_inputs_get_typed_errors(tmp_path: Pa
     def feed(b: int, h: int, w: int, expand: bool = False) -> dict:
         def t(c: int) -> torch.Tensor:
             return torch.zeros(1, c, 1, 1).expand(b, c, h, w) if expand else torch.zeros(b, c, h, w)
+
         return {k: t(c) for k, c in (("normal", 3), ("convexity", 2), ("mask", 1)) if k in ort.inputs}
 
     with pytest.raises(ShapeError, match="non-empty"):
@@ -823,8 +899,17 @@ def test_view_matrix_odd_inputs_are_one_line_errors(tmp_path: Path, kind: str) -
     else:
         p = tmp_path / "m.npy"
         np.save(p, np.full((4, 4), np.nan))
-    r = _cli("render", "--normal-map", str(nmap), "--normal-space", "world", "--view-matrix", str(p),
-             "-o", str(tmp_path / "o.png"))
+    r = _cli(
+        "render",
+        "--normal-map",
+        str(nmap),
+        "--normal-space",
+        "world",
+        "--view-matrix",
+        str(p),
+        "-o",
+        str(tmp_path / "o.png"),
+    )
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "--view-matrix" in r.stderr, r.stderr
@@ -834,8 +919,11 @@ def test_fit_arm_checks_outputs_and_arm_size_before_work(tmp_path: Path) -> None
     from torch_arelief.imageio import save_image
 
     t = save_image(torch.full((3, 16, 16), 0.5), tmp_path / "t.png")
-    for extra in (["-o", str(tmp_path / "a.txt")], ["-o", str(tmp_path / "a.png"), "--coverage", "c.txt"],
-                  ["-o", str(tmp_path / "a.png"), "--arm-size", "1000000"]):
+    for extra in (
+        ["-o", str(tmp_path / "a.txt")],
+        ["-o", str(tmp_path / "a.png"), "--coverage", "c.txt"],
+        ["-o", str(tmp_path / "a.png"), "--arm-size", "1000000"],
+    ):
         r = _cli("fit-arm", "/no/such/mesh.obj", "--target", str(t), *extra)
         # the output names and bounds are refused before the (missing) mesh is even looked at
         assert r.returncode == 2 and "mesh.obj" not in r.stderr, r.stderr
@@ -864,8 +952,18 @@ def test_device_is_checked(device: str) -> None:
 
 
 def test_animate_device_is_refused_or_honoured(tmp_path: Path) -> None:
-    r = _cli("animate", "/work/shared/meshes/spot.obj", "--turntable", "30", "--frames", "2",
-             "--device", "bogus:7", "-o", str(tmp_path / "a.gif"))
+    r = _cli(
+        "animate",
+        "/work/shared/meshes/spot.obj",
+        "--turntable",
+        "30",
+        "--frames",
+        "2",
+        "--device",
+        "bogus:7",
+        "-o",
+        str(tmp_path / "a.gif"),
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--device" in r.stderr, r.stderr
 
 

@@ -1,4 +1,5 @@
 """Multi-scale smoothed normals: object space (per mesh) and image space (per normal image)."""
+
 from __future__ import annotations
 
 import math
@@ -8,8 +9,8 @@ import pytest
 import torch
 
 from torch_arelief import Mesh
-from torch_arelief.geometry import smoothing as sm
 from torch_arelief.errors import DTypeError, ParameterError, ShapeError
+from torch_arelief.geometry import smoothing as sm
 from torch_arelief.geometry.smoothing import image_space_smoothed_normals, smoothed_normals, smoothing_sigmas
 
 
@@ -99,13 +100,15 @@ class TestObjectSpace:
 
     @pytest.mark.parametrize(
         "kwargs, err, word",
-        [({"num_scales": -1}, ParameterError, "num_scales"),
-         ({"num_scales": 1.5}, DTypeError, "num_scales"),
-         ({"sigma0_rel": 0.0}, ParameterError, "sigma0_rel"),
-         ({"sigma0_rel": -1.0}, ParameterError, "sigma0_rel"),
-         ({"method": "heat"}, ParameterError, "method"),
-         ({"dtype": np.int32}, ParameterError, "dtype"),
-         ({"truncate": 0}, ParameterError, "truncate")],
+        [
+            ({"num_scales": -1}, ParameterError, "num_scales"),
+            ({"num_scales": 1.5}, DTypeError, "num_scales"),
+            ({"sigma0_rel": 0.0}, ParameterError, "sigma0_rel"),
+            ({"sigma0_rel": -1.0}, ParameterError, "sigma0_rel"),
+            ({"method": "heat"}, ParameterError, "method"),
+            ({"dtype": np.int32}, ParameterError, "dtype"),
+            ({"truncate": 0}, ParameterError, "truncate"),
+        ],
     )
     def test_bad_args(self, kwargs, err, word):
         with pytest.raises(err, match=word):

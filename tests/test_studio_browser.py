@@ -6,6 +6,7 @@ rasteriser (samples=1 on both sides: the page does not supersample). One browser
 for the module. The view is non-square (W != H) so that a swapped axis or a flipped row order
 cannot pass.
 """
+
 from __future__ import annotations
 
 import math
@@ -122,8 +123,11 @@ def _arm_tensor(page) -> torch.Tensor:
 
 
 # Three cameras: the default, an orbit with a zoom in, and a view from the other side zoomed out.
-CAMERAS = [{"yaw": 0.0, "pitch": 35.0, "zoom": 1.0}, {"yaw": -37.5, "pitch": 52.0, "zoom": 1.6},
-           {"yaw": 140.0, "pitch": 20.0, "zoom": 0.8}]
+CAMERAS = [
+    {"yaw": 0.0, "pitch": 35.0, "zoom": 1.0},
+    {"yaw": -37.5, "pitch": 52.0, "zoom": 1.6},
+    {"yaw": 140.0, "pitch": 20.0, "zoom": 0.8},
+]
 
 
 def _library_camera(server, page):
@@ -154,12 +158,26 @@ def _reference(server, page, style: str):
     smoothed = "smoothed_normals" in spec.reads
     attrs = {"smoothed_normals": smoothed_normals(mesh, st["num_scales"])} if smoothed else None
     with GLRasterizer((st["height"], st["width"]), samples=1) as r:
-        gb = r(mesh, cam, curvature=principal_curvatures(mesh), attributes=attrs,
-               normal_attributes=("smoothed_normals",) if smoothed else ())
+        gb = r(
+            mesh,
+            cam,
+            curvature=principal_curvatures(mesh),
+            attributes=attrs,
+            normal_attributes=("smoothed_normals",) if smoothed else (),
+        )
     module = build_shader(
-        style, arm=None if spec.arm is None else ARM(_arm_tensor(page)), sigma=st["sigma"],
-        scale=page.evaluate("studio.scale()"), light=Light(st["light"]), toon=st["toon"], contrast=st["contrast"],
-        num_scales=st["num_scales"], temperature=st["temperature"] or None, source="gbuffer", **spec.per_pixel)
+        style,
+        arm=None if spec.arm is None else ARM(_arm_tensor(page)),
+        sigma=st["sigma"],
+        scale=page.evaluate("studio.scale()"),
+        light=Light(st["light"]),
+        toon=st["toon"],
+        contrast=st["contrast"],
+        num_scales=st["num_scales"],
+        temperature=st["temperature"] or None,
+        source="gbuffer",
+        **spec.per_pixel,
+    )
     with torch.no_grad():
         return module(gb)[0], gb
 

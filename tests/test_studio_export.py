@@ -1,5 +1,6 @@
 """`arelief studio --export DIR`: the studio as static files, served by `python -m http.server`
 with no arelief process, paints and orbits in chromium (WebGL2 on SwiftShader)."""
+
 from __future__ import annotations
 
 import json
@@ -29,7 +30,13 @@ def test_export_writes_a_self_contained_folder(tmp_path):
     cfg = json.loads((out / "data" / "config.json").read_text())
     assert cfg["exported"] is True and cfg["style"] == "xtoon" and (cfg["width"], cfg["height"]) == (W, H)
     assert cfg["meshes"] == ["builtin"]
-    for name in ("js/main.js", "js/pipeline.js", "js/camera.js", "shaders/gbuffer.frag.glsl", "shaders/relief.frag.glsl"):
+    for name in (
+        "js/main.js",
+        "js/pipeline.js",
+        "js/camera.js",
+        "shaders/gbuffer.frag.glsl",
+        "shaders/relief.frag.glsl",
+    ):
         assert (out / "static" / name).is_file(), name
     assert (out / "data" / f"mesh_{DEFAULT_NUM_SCALES}.bin").stat().st_size > 10_000
     for preset in cfg["presets"]:
@@ -67,8 +74,11 @@ def test_exported_page_paints_and_orbits_with_only_a_static_server(tmp_path):
     out = export_studio(tmp_path / "site", size=(H, W))
     port = _free_port()
     # the plain standard-library file server, in its own process: no arelief code serves the page
-    srv = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(out)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    srv = subprocess.Popen(
+        [sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         url = f"http://127.0.0.1:{port}/"
         for _ in range(100):

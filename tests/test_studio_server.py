@@ -1,4 +1,5 @@
 """The studio's server without a browser: framing, mesh containment, bad requests, binding, signals."""
+
 from __future__ import annotations
 
 import json
@@ -19,7 +20,15 @@ import pytest
 import torch
 
 from torch_arelief.studio.views import (
-    BUILTIN, MAX_UPLOAD_BYTES, MeshLibrary, RequestError, ViewParams, decode_texture, encode_texture, frame, unframe,
+    BUILTIN,
+    MAX_UPLOAD_BYTES,
+    MeshLibrary,
+    RequestError,
+    ViewParams,
+    decode_texture,
+    encode_texture,
+    frame,
+    unframe,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,8 +44,10 @@ def test_frame_round_trip_and_alignment():
         assert (len(body) - len(payload)) % 8 == 0  # the payload starts 8-aligned (float views need it)
 
 
-@pytest.mark.parametrize("body", [b"", b"\x01\x00", struct.pack("<I", 100) + b"{}", struct.pack("<I", 2) + b"[]",
-                                  struct.pack("<I", 3) + b"{x}"])
+@pytest.mark.parametrize(
+    "body",
+    [b"", b"\x01\x00", struct.pack("<I", 100) + b"{}", struct.pack("<I", 2) + b"[]", struct.pack("<I", 3) + b"{x}"],
+)
 def test_unframe_rejects_malformed(body):
     with pytest.raises(RequestError) as e:
         unframe(body)
@@ -85,9 +96,19 @@ def test_mesh_library_lists_and_reads_only_inside_the_folder(mesh_folder):
     assert lib.resolve("ball.obj") == (inside / "ball.obj").resolve()
     assert lib.resolve(BUILTIN) is None
     assert lib.load("sub/ball2.ply").num_vertices == 42
-    for name, status in [("../secret.obj", 400), ("sub/../../secret.obj", 400), (str(outside), 400),
-                         ("/etc/passwd", 400), ("C:\\x.obj", 400), ("link.obj", 400), ("missing.obj", 404),
-                         ("notes.txt", 404), ("", 400), (3, 400), ("a\0b", 400)]:
+    for name, status in [
+        ("../secret.obj", 400),
+        ("sub/../../secret.obj", 400),
+        (str(outside), 400),
+        ("/etc/passwd", 400),
+        ("C:\\x.obj", 400),
+        ("link.obj", 400),
+        ("missing.obj", 404),
+        ("notes.txt", 404),
+        ("", 400),
+        (3, 400),
+        ("a\0b", 400),
+    ]:
         with pytest.raises(RequestError) as e:
             lib.resolve(name)
         assert e.value.status == status, name
@@ -106,9 +127,21 @@ def test_mesh_library_without_a_folder(tmp_path):
 def test_view_params_validation():
     p = ViewParams.from_json({"width": 64, "height": 48, "yaw": 10, "style": "xtoon"})
     assert (p.width, p.height, p.yaw, p.style) == (64, 48, 10.0, "xtoon")
-    for bad in [[], {"style": "oil"}, {"width": 4}, {"width": 1.5}, {"sigma": float("nan")}, {"pitch": 95},
-                {"light": [0, 0, 0]}, {"light": [1, 2]}, {"scale": -1}, {"zoom": "big"}, {"colour": 1},
-                {"num_scales": 9}, {"yaw": True}]:
+    for bad in [
+        [],
+        {"style": "oil"},
+        {"width": 4},
+        {"width": 1.5},
+        {"sigma": float("nan")},
+        {"pitch": 95},
+        {"light": [0, 0, 0]},
+        {"light": [1, 2]},
+        {"scale": -1},
+        {"zoom": "big"},
+        {"colour": 1},
+        {"num_scales": 9},
+        {"yaw": True},
+    ]:
         with pytest.raises(RequestError):
             ViewParams.from_json(bad)
 
@@ -133,8 +166,9 @@ def _request(url, data=None, method=None, headers=None, token=True):
     base = next((b for b in _TOKENS if url.startswith(b)), None)
     if token and base is not None:
         headers.setdefault("X-Arelief-Token", _TOKENS[base])
-    req = urllib.request.Request(url, data=data, method=method or ("POST" if data is not None else "GET"),
-                                 headers=headers)
+    req = urllib.request.Request(
+        url, data=data, method=method or ("POST" if data is not None else "GET"), headers=headers
+    )
     try:
         with urllib.request.urlopen(req, timeout=60) as r:
             return r.status, r.read(), r.headers.get("Content-Type", "")
@@ -178,10 +212,16 @@ def test_mesh_message_is_the_mesh_with_its_curvature(server):
     assert float(np.linalg.norm(cam.eye - np.array(header["center"]))) == pytest.approx(r / math.sin(math.radians(20)))
 
 
-@pytest.mark.parametrize("query, status", [
-    ("name=builtin&num_scales=9", 400), ("name=builtin&num_scales=x", 400), ("name=../../etc/passwd", 400),
-    ("name=/etc/passwd", 400), ("name=nope.obj", 404),
-])
+@pytest.mark.parametrize(
+    "query, status",
+    [
+        ("name=builtin&num_scales=9", 400),
+        ("name=builtin&num_scales=x", 400),
+        ("name=../../etc/passwd", 400),
+        ("name=/etc/passwd", 400),
+        ("name=nope.obj", 404),
+    ],
+)
 def test_mesh_request_errors(server, query, status):
     got, body, _ = _request(server.url + "api/mesh?" + query)
     assert got == status and "error" in json.loads(body)
@@ -194,7 +234,9 @@ def test_mesh_request_needs_the_token(server):
 @pytest.mark.gl
 def test_view_is_compact_float16(server):
     sid = _session(server)
-    status, body, ctype = _request(server.url + "api/view", json.dumps({"session": sid, "width": 64, "height": 48}).encode())
+    status, body, ctype = _request(
+        server.url + "api/view", json.dumps({"session": sid, "width": 64, "height": 48}).encode()
+    )
     assert status == 200 and ctype == "application/octet-stream"
     header, payload = unframe(body)
     assert header["dtype"] == "float16" and (header["width"], header["height"]) == (64, 48)
@@ -219,17 +261,33 @@ BAD_REQUESTS = [
     ("unknown session", "api/view", b'{"session": "nope"}', 404),
     ("ARM wrong size", "api/arm/save", frame({"channels": 1, "height": 4, "width": 4}, b"\0" * 60), 400),
     ("ARM channels", "api/arm/save", frame({"channels": 2, "height": 2, "width": 2}, b"\0" * 32), 400),
-    ("ARM NaN", "api/arm/save", frame({"channels": 1, "height": 2, "width": 2},
-                                       np.array([0, 1, math.nan, 0], "<f4").tobytes()), 400),
-    ("ARM range", "api/arm/save", frame({"channels": 1, "height": 2, "width": 2},
-                                         np.array([0, 1, 2, 0], "<f4").tobytes()), 400),
+    (
+        "ARM NaN",
+        "api/arm/save",
+        frame({"channels": 1, "height": 2, "width": 2}, np.array([0, 1, math.nan, 0], "<f4").tobytes()),
+        400,
+    ),
+    (
+        "ARM range",
+        "api/arm/save",
+        frame({"channels": 1, "height": 2, "width": 2}, np.array([0, 1, 2, 0], "<f4").tobytes()),
+        400,
+    ),
     ("ARM not framed", "api/arm/save", b"\x01", 400),
     ("not a PNG", "api/arm/load", b"GIF89a....", 415),
     ("corrupt PNG", "api/arm/load", b"\x89PNG\r\n\x1a\n" + b"\0" * 40, 400),
-    ("ONNX unknown style", "api/export/onnx", frame({"style": "oil", "channels": 1, "height": 2, "width": 2},
-                                                    b"\0" * 16), 400),
-    ("ONNX colour ARM for xtoon", "api/export/onnx",
-     frame({"style": "xtoon", "channels": 3, "height": 2, "width": 2}, b"\0" * 48), 400),
+    (
+        "ONNX unknown style",
+        "api/export/onnx",
+        frame({"style": "oil", "channels": 1, "height": 2, "width": 2}, b"\0" * 16),
+        400,
+    ),
+    (
+        "ONNX colour ARM for xtoon",
+        "api/export/onnx",
+        frame({"style": "xtoon", "channels": 3, "height": 2, "width": 2}, b"\0" * 48),
+        400,
+    ),
 ]
 
 
@@ -256,9 +314,14 @@ def test_foreign_host_headers_are_refused(server):
 
 @pytest.mark.gl
 def test_bad_get_requests(server):
-    for path, status in [("api/arm/preset?name=oil", 400), ("api/arm/preset?name=relief&size=1", 400),
-                         ("api/arm/preset?name=relief&size=big", 400), ("api/toon?name=oil", 400),
-                         ("api/nothing", 404), ("static/../../../etc/passwd", 404)]:
+    for path, status in [
+        ("api/arm/preset?name=oil", 400),
+        ("api/arm/preset?name=relief&size=1", 400),
+        ("api/arm/preset?name=relief&size=big", 400),
+        ("api/toon?name=oil", 400),
+        ("api/nothing", 404),
+        ("static/../../../etc/passwd", 404),
+    ]:
         got, answer, _ = _request(server.url + path)
         assert got == status, (path, answer)
     got, _, _ = _request(server.url + "api/config", b"{}")  # wrong method
@@ -305,8 +368,12 @@ def test_oversized_uploads_get_413(server):
     from torch_arelief.studio.server import MAX_JSON_BYTES
 
     sid = _session(server)
-    for path, limit in (("api/view", MAX_JSON_BYTES), ("api/session", MAX_JSON_BYTES),
-                        ("api/arm/load", MAX_UPLOAD_BYTES), ("api/arm/save", MAX_UPLOAD_BYTES)):
+    for path, limit in (
+        ("api/view", MAX_JSON_BYTES),
+        ("api/session", MAX_JSON_BYTES),
+        ("api/arm/load", MAX_UPLOAD_BYTES),
+        ("api/arm/save", MAX_UPLOAD_BYTES),
+    ):
         for chunked in (False, True):
             got, answer = _post_large(server.url, path, limit + 1, chunked, server.token)
             assert got == 413 and str(limit) in json.loads(answer)["error"], (path, chunked)
@@ -386,8 +453,25 @@ def test_another_host_warns(monkeypatch, capsys):
 def _start_cli(mesh, *extra):
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.Popen(
-        [sys.executable, "-m", "torch_arelief.cli", "studio", str(mesh), "--port", "0", "--size", "32x24", "--log-level", "info",
-         *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+        [
+            sys.executable,
+            "-m",
+            "torch_arelief.cli",
+            "studio",
+            str(mesh),
+            "--port",
+            "0",
+            "--size",
+            "32x24",
+            "--log-level",
+            "info",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
     )
 
 
@@ -426,9 +510,11 @@ def test_cli_prints_the_url_and_stops_cleanly_on_sigint_and_sigterm(tmp_path):
 
 
 def test_importing_the_studio_and_the_cli_stays_light():
-    code = ("import sys, torch_arelief, torch_arelief.studio, torch_arelief.cli; torch_arelief.cli.build_parser(); "
-            "heavy = [m for m in ('starlette', 'uvicorn', 'playwright', 'moderngl') if m in sys.modules]; "
-            "assert not heavy, heavy")
+    code = (
+        "import sys, torch_arelief, torch_arelief.studio, torch_arelief.cli; torch_arelief.cli.build_parser(); "
+        "heavy = [m for m in ('starlette', 'uvicorn', 'playwright', 'moderngl') if m in sys.modules]; "
+        "assert not heavy, heavy"
+    )
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT, timeout=120)
 
@@ -449,8 +535,16 @@ def test_export_module_matches_the_page_controls(style):
 
     channels = 3 if style == "descriptor" else 1
     tex = torch.rand(channels, 8, 8)
-    header = {"style": style, "sigma": 3.0, "scale": 0.2, "light": [0.0, 0.0, 2.0], "contrast": 5.0,
-              "num_scales": 2, "toon": "smooth", "temperature": 0.1 if style == "counter" else None}
+    header = {
+        "style": style,
+        "sigma": 3.0,
+        "scale": 0.2,
+        "light": [0.0, 0.0, 2.0],
+        "contrast": 5.0,
+        "num_scales": 2,
+        "toon": "smooth",
+        "temperature": 0.1 if style == "counter" else None,
+    }
     m = _style_module(header, tex)
     assert m.style_name == ("cel" if style == "descriptor" else style)
     if style != "lambert":

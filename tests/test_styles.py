@@ -3,6 +3,7 @@
 Every check is against analytic buffers (a sphere, a plane, a bumpy height
 field with its analytic curvatures) or an invariant of the formulas.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,9 +42,7 @@ def bumps(h: int = 48, w: int = 48, period: float = 16.0, slope: float = 0.6, dt
     """
     f = 2 * math.pi / period
     amp = slope / f
-    yy, xx = torch.meshgrid(
-        -torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
-    )
+    yy, xx = torch.meshgrid(-torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij")
     cx, sx, cy, sy = torch.cos(f * xx), torch.sin(f * xx), torch.cos(f * yy), torch.sin(f * yy)
     hx, hy = -amp * f * sx * cy, -amp * f * cx * sy
     n = torch.stack([-hx, -hy, torch.ones_like(hx)])
@@ -99,8 +98,14 @@ class TestLambert:
         torch.testing.assert_close(out[:, 3:], m)
 
     @pytest.mark.parametrize(
-        "light, err", [((0, 0, 0), ParameterError), ((1, 2), ShapeError), ("up", DTypeError),
-                       (torch.ones(2, 4), ShapeError), ((float("nan"), 0, 1), ParameterError)],
+        "light, err",
+        [
+            ((0, 0, 0), ParameterError),
+            ((1, 2), ShapeError),
+            ("up", DTypeError),
+            (torch.ones(2, 4), ShapeError),
+            ((float("nan"), 0, 1), ParameterError),
+        ],
     )
     def test_bad_light(self, light, err):
         n, m = sphere()
@@ -164,10 +169,12 @@ class TestXToon:
 
     @pytest.mark.parametrize(
         "texel, nl, detail",
-        [((0, 6), 1.0, 1.0),   # top right: fully lit, full detail
-         ((0, 0), 0.0, 1.0),   # top left: unlit, full detail
-         ((3, 6), 1.0, 0.0),   # bottom right: lit, no detail
-         ((3, 0), 0.0, 0.0)],  # bottom left
+        [
+            ((0, 6), 1.0, 1.0),  # top right: fully lit, full detail
+            ((0, 0), 0.0, 1.0),  # top left: unlit, full detail
+            ((3, 6), 1.0, 0.0),  # bottom right: lit, no detail
+            ((3, 0), 0.0, 0.0),
+        ],  # bottom left
     )
     def test_one_hot_pins_orientation(self, texel, nl, detail):
         tex = torch.zeros(1, 4, 7)
@@ -193,13 +200,16 @@ class TestXToon:
         two = toon_texture("two-tone", (4, 64))
         assert two.shape == (1, 4, 64) and torch.allclose(two.unique(), torch.tensor([0.35, 1.0]))
         det = toon_texture("detail", (5, 64))
-        torch.testing.assert_close(det[0, 0], two[0, 0])                  # full detail: sharp two-tone
-        assert float(det[0, -1].std()) < 1e-6                             # no detail: flat
+        torch.testing.assert_close(det[0, 0], two[0, 0])  # full detail: sharp two-tone
+        assert float(det[0, -1].std()) < 1e-6  # no detail: flat
         assert toon_texture("warm-cool", 8).shape == (3, 8, 8)
         # "smooth" is the identity ramp: X-Toon with it is Lambert without ambient.
         n, m = sphere()
         torch.testing.assert_close(
-            xtoon_shading(n, m, None, (1, 1, 2), "smooth"), lambert_shading(n, m, (1, 1, 2), ambient=0.0), atol=1e-6, rtol=0
+            xtoon_shading(n, m, None, (1, 1, 2), "smooth"),
+            lambert_shading(n, m, (1, 1, 2), ambient=0.0),
+            atol=1e-6,
+            rtol=0,
         )
 
     def test_load_toon(self, tmp_path):
@@ -336,8 +346,9 @@ class TestCounter:
         expect = counter_shading(n, m, r, self.LIGHT, temperature=0.05, background=None, smoothing=1.5)
         torch.testing.assert_close(mod(GBuffer.from_tensors(n, conv, m)), expect)
         assert expect.shape == (2, 2, 24, 24)
-        raw = CounterShading(arm, sigma=1.0, scale=0.2, light=self.LIGHT, temperature=0.05, background=None,
-                             smoothing=0.0)
+        raw = CounterShading(
+            arm, sigma=1.0, scale=0.2, light=self.LIGHT, temperature=0.05, background=None, smoothing=0.0
+        )
         per_pixel = counter_shading(n, m, r, self.LIGHT, temperature=0.05, background=None)
         torch.testing.assert_close(raw(GBuffer.from_tensors(n, conv, m)), per_pixel)
 
@@ -370,7 +381,10 @@ class TestExaggerated:
             torch.testing.assert_close(out, expect, atol=1e-9, rtol=0)
         torch.testing.assert_close(  # the same image with or without a detail-free relief map
             exaggerated_shading(sn, m, torch.ones_like(m), self.LIGHT, background=0.0),
-            exaggerated_shading(sn, m, None, self.LIGHT, background=0.0), atol=1e-9, rtol=0)
+            exaggerated_shading(sn, m, None, self.LIGHT, background=0.0),
+            atol=1e-9,
+            rtol=0,
+        )
 
     def test_detail_contrast_grows_with_a(self):
         n, _, m, _ = bumps()
@@ -388,8 +402,8 @@ class TestExaggerated:
         full = exaggerated_shading(sn, m, torch.ones_like(m), self.LIGHT)
         changed = (armed - zero).abs() > 1e-6
         convex = mean > 0
-        assert not bool((changed & ~convex).any())               # nothing outside convex regions moves
-        assert float(changed[convex].float().mean()) > 0.3       # most convex pixels are exaggerated
+        assert not bool((changed & ~convex).any())  # nothing outside convex regions moves
+        assert float(changed[convex].float().mean()) > 0.3  # most convex pixels are exaggerated
         assert float(((full - zero).abs() > 1e-6)[~convex].float().mean()) > 0.3  # r = 1 would move the rest
 
     def test_weights(self):

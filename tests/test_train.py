@@ -1,4 +1,5 @@
 """Training through the layers: ARMs as network outputs, fit_arm, the data pipeline, DDP, resume."""
+
 from __future__ import annotations
 
 import json
@@ -30,18 +31,20 @@ import _train_worker as W  # noqa: E402
 # ------------------------------------------------------------------ helpers
 def _sphere(b: int = 1, size: int = 16, dtype: torch.dtype = torch.float32) -> GBuffer:
     """A sphere-like normal image with a cap direction: a smooth, non-trivial view without GL."""
-    y, x = torch.meshgrid(torch.linspace(-1, 1, size, dtype=dtype), torch.linspace(-1, 1, size, dtype=dtype),
-                          indexing="ij")
+    y, x = torch.meshgrid(
+        torch.linspace(-1, 1, size, dtype=dtype), torch.linspace(-1, 1, size, dtype=dtype), indexing="ij"
+    )
     r2 = x * x + y * y
     m = (r2 < 0.85).to(dtype)
     n = torch.stack([x * 0.8, -y * 0.8, torch.sqrt((1 - 0.64 * r2).clamp_min(0.05))])
     n = n / n.norm(dim=0, keepdim=True) * m
     d = torch.stack([0.9 + 0.1 * x, 0.2 + 0.5 * y]) * m  # varying D so the lookup spans texels
     scale = torch.linspace(1.0, 1.3, b, dtype=dtype).view(b, 1, 1, 1)
-    normal = (n[None] * scale)
+    normal = n[None] * scale
     normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12) * m
-    return GBuffer.from_tensors(normal, convexity=d[None].expand(b, -1, -1, -1).clone(),
-                                mask=m[None, None].expand(b, 1, -1, -1).clone())
+    return GBuffer.from_tensors(
+        normal, convexity=d[None].expand(b, -1, -1, -1).clone(), mask=m[None, None].expand(b, 1, -1, -1).clone()
+    )
 
 
 def _symmetric(arm: ARM) -> ARM:
@@ -97,7 +100,7 @@ def test_per_sample_arms_match_one_arm_per_item_on_the_fast_path() -> None:
     texs = torch.stack([ARM.preset(p, 16).texture for p in ("relief", "convexity", "features")])
     with torch.no_grad():
         batched = CelShading()(g, arm=ARM(texs))
-        composed = torch.cat([CelShading()(g[i], arm=texs[i:i + 1]) for i in range(3)])  # (1, C, h, w): composed ops
+        composed = torch.cat([CelShading()(g[i], arm=texs[i : i + 1]) for i in range(3)])  # (1, C, h, w): composed ops
         fused = torch.cat([CelShading(ARM(texs[i]))(g[i]) for i in range(3)])  # (C, h, w): the fused kernel
     torch.testing.assert_close(batched, composed, atol=1e-6, rtol=0)
     # The fused kernel agrees with the composed ops up to its own float32 rounding (tests/test_fast.py).
@@ -233,8 +236,9 @@ def test_rendered_views_workers_are_reproducible_and_parent_has_no_context(tmp_p
     assert ds._raster is None
     assert any((tmp_path / "curvature").iterdir())
     # spawn: conftest's EGL probe made a context in this process, and a fork after that can hang.
-    loader = torch.utils.data.DataLoader(ds, batch_size=3, num_workers=1, shuffle=False,
-                                         multiprocessing_context="spawn")
+    loader = torch.utils.data.DataLoader(
+        ds, batch_size=3, num_workers=1, shuffle=False, multiprocessing_context="spawn"
+    )
     batches = list(loader)
     assert ds._raster is None and ds.renders == 0  # only the worker rendered
     assert batches[0]["normal"].shape == (3, 3, 24, 24) and batches[0]["target"].shape == (3, 1, 24, 24)
@@ -299,8 +303,18 @@ def test_sigkill_and_resume_gives_the_same_weights(tmp_path: Path) -> None:
         ref = torch.load(tmp_path / "ref" / "final-0.pt")
         out = tmp_path / "killed"
         env = dict(os.environ, PYTHONPATH=str(ROOT))
-        proc = subprocess.Popen([sys.executable, str(Path(__file__).parent / "_train_worker.py"), str(out),
-                                 str(steps), str(batch), "0", "0.15"], env=env)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                str(Path(__file__).parent / "_train_worker.py"),
+                str(out),
+                str(steps),
+                str(batch),
+                "0",
+                "0.15",
+            ],
+            env=env,
+        )
         ckpt = out / "checkpoint.pt"
         deadline = time.time() + 120
         step = 0
@@ -408,10 +422,10 @@ def test_bfloat16_autocast_tolerance_unet() -> None:
         ref = copy.deepcopy(net).double()(x.double())  # the truth: float64 rounding is ~1e-16
         with torch.autocast("cpu", dtype=torch.bfloat16):
             low = net(x).double()
-    u, n_round = 2.0 ** -8, 45
+    u, n_round = 2.0**-8, 45
     err = low - ref
     rel_rms = float(err.pow(2).mean().sqrt() / ref.pow(2).mean().sqrt())
-    assert rel_rms <= n_round ** 0.5 * u, rel_rms
+    assert rel_rms <= n_round**0.5 * u, rel_rms
     assert float(err.abs().max()) <= n_round * u * float(ref.abs().max()), float(err.abs().max())
 
 
@@ -419,8 +433,8 @@ def test_bfloat16_autocast_tolerance_unet() -> None:
 @pytest.mark.gl
 def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from torch_arelief.cli import main
-    from torch_arelief.imageio import save_image
     from torch_arelief.gbuffer import GBuffer
+    from torch_arelief.imageio import save_image
 
     gb = tmp_path / "scene.npz"
     assert main(["gbuffer", "-o", str(gb), "--size", "40"]) == 0
@@ -428,8 +442,25 @@ def test_cli_fit_arm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     with torch.no_grad():
         save_image(CelShading(ARM.preset("relief", 16))(g), tmp_path / "target.png")
     arm_png = tmp_path / "arm.png"
-    assert main(["fit-arm", str(gb), "--target", str(tmp_path / "target.png"), "--steps", "60",
-                 "--arm-size", "16", "-o", str(arm_png), "--coverage", str(tmp_path / "cov.png")]) == 0
+    assert (
+        main(
+            [
+                "fit-arm",
+                str(gb),
+                "--target",
+                str(tmp_path / "target.png"),
+                "--steps",
+                "60",
+                "--arm-size",
+                "16",
+                "-o",
+                str(arm_png),
+                "--coverage",
+                str(tmp_path / "cov.png"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "final PSNR" in out and arm_png.is_file() and (tmp_path / "cov.png").is_file()
     psnr = float(out.split("mean ")[1].split(" dB")[0])
@@ -459,8 +490,9 @@ def small_batch(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     root = tmp_path_factory.mktemp("train-batch")
     meshes = _tiny_meshes(root / "in")
-    cfg = BatchConfig(styles=("cel", "descriptor"), size=(32, 32), views=3, seed=2, gbuffers=True,
-                      cache_dir=str(root / "cache"))
+    cfg = BatchConfig(
+        styles=("cel", "descriptor"), size=(32, 32), views=3, seed=2, gbuffers=True, cache_dir=str(root / "cache")
+    )
     summary = run_batch([meshes], root / "out", cfg, workers=1, progress="none")
     assert not summary.failed
     return root / "out"
@@ -523,8 +555,9 @@ def test_batch_views_bad_input(small_batch: Path, tmp_path: Path) -> None:
 
 # ------------------------------------------------------------- the example
 @pytest.mark.gl
-def test_example_trains_a_tiny_run_from_renders_and_from_a_batch(small_batch: Path, tmp_path: Path,
-                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_example_trains_a_tiny_run_from_renders_and_from_a_batch(
+    small_batch: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A tiny run of examples/train_stylization.py both ways; its outputs exist and its table prints."""
     sys.path.insert(0, str(ROOT / "examples"))
     try:
@@ -541,8 +574,24 @@ def test_example_trains_a_tiny_run_from_renders_and_from_a_batch(small_batch: Pa
 
 
 def _example_runs(EX: Any, small_batch: Path, meshes: Path, tmp_path: Path, capsys: Any) -> None:
-    common = ["--size", "32", "--batch", "2", "--width", "4", "--eval-views", "2", "--workers", "0",
-              "--threads", "1", "--meshes", str(meshes), "--held-out", "torus"]
+    common = [
+        "--size",
+        "32",
+        "--batch",
+        "2",
+        "--width",
+        "4",
+        "--eval-views",
+        "2",
+        "--workers",
+        "0",
+        "--threads",
+        "1",
+        "--meshes",
+        str(meshes),
+        "--held-out",
+        "torus",
+    ]
     assert EX.main(["--steps", "3", "--train", "sphere,builtin", "--out", str(tmp_path / "render"), *common]) == 0
     out = capsys.readouterr().out
     assert "network" in out and "analytic mesh-free" in out
@@ -554,8 +603,9 @@ def _example_runs(EX: Any, small_batch: Path, meshes: Path, tmp_path: Path, caps
     res = json.loads((tmp_path / "batch" / "results.json").read_text())
     assert res["steps"] == 2 and res["data"] == str(small_batch.resolve())
     with pytest.raises(ParameterError, match="--size"):
-        EX.main(["--steps", "1", "--data", str(small_batch), "--out", str(tmp_path / "bad"), *common[2:],
-                 "--size", "64"])
+        EX.main(
+            ["--steps", "1", "--data", str(small_batch), "--out", str(tmp_path / "bad"), *common[2:], "--size", "64"]
+        )
 
 
 def test_style_target_fit_scale_matches_auto_scale() -> None:
@@ -568,8 +618,10 @@ def test_style_target_fit_scale_matches_auto_scale() -> None:
     light = torch.tensor([0.3, 0.5, 0.8])
     l0 = auto_scale(g.normal, g.mask, 2.0)
     assert abs(l0 - 0.05) > 0.05  # far from the fixed default, so the pictures differ
-    for style, fixed in ((CelShading(), CelShading(scale=l0)),
-                         (CounterShading(temperature=0.1), CounterShading(temperature=0.1, scale=l0))):
+    for style, fixed in (
+        (CelShading(), CelShading(scale=l0)),
+        (CounterShading(temperature=0.1), CounterShading(temperature=0.1, scale=l0)),
+    ):
         got = StyleTarget(style, fit_scale=True)(g, light)
         torch.testing.assert_close(got, StyleTarget(fixed)(g, light))
         assert (style.relief if hasattr(style, "relief") else style).scale == 0.05  # put back after the call

@@ -3,6 +3,7 @@
 Public names are imported lazily, so ``import torch_arelief`` stays cheap and
 optional back-ends (moderngl, onnxruntime, numba) load only when used.
 """
+
 from __future__ import annotations
 
 from ._lazy import lazy_attributes

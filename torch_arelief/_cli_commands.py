@@ -1,4 +1,5 @@
 """The work behind each ``arelief`` sub-command (imported only when one runs)."""
+
 from __future__ import annotations
 
 import argparse
@@ -51,16 +52,19 @@ def _view_matrix(text: str | None) -> Any:
         return None
     if Path(text).is_file():
         if Path(text).stat().st_size > 1 << 20:  # 16 numbers take a few hundred bytes
-            raise ParameterError(f"--view-matrix: {text}: expected a small file of 16 numbers, got "
-                                 f"{Path(text).stat().st_size} bytes")
+            raise ParameterError(
+                f"--view-matrix: {text}: expected a small file of 16 numbers, got {Path(text).stat().st_size} bytes"
+            )
         try:
             if text.lower().endswith(".npy"):
                 a = np.load(text, allow_pickle=False)  # an object array would run a pickle: refused
             else:
                 a = np.loadtxt(text, dtype=np.float64, ndmin=1, encoding="utf-8")
         except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
-            raise ParameterError(f"--view-matrix: {text}: expected a .npy array or a text file of 16 numbers "
-                                 f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+            raise ParameterError(
+                f"--view-matrix: {text}: expected a .npy array or a text file of 16 numbers "
+                f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+            ) from None
         if not isinstance(a, np.ndarray) or a.dtype.kind not in "iuf":
             got = type(a).__name__ if not isinstance(a, np.ndarray) else f"an array of dtype {a.dtype}"
             raise ParameterError(f"--view-matrix: {text}: expected 16 numbers (4x4), got {got}")
@@ -87,8 +91,9 @@ def _passes(specs: list[str] | None) -> dict[str, str] | None:
         if not sep:
             kind, name = "normal", spec
         if kind not in PASS_KINDS or not name:
-            raise ParameterError(f"--pass: expected NAME or KIND=NAME with KIND one of {', '.join(PASS_KINDS)}, "
-                                 f"got {spec!r}")
+            raise ParameterError(
+                f"--pass: expected NAME or KIND=NAME with KIND one of {', '.join(PASS_KINDS)}, got {spec!r}"
+            )
         if kind in out:
             raise ParameterError(f"--pass: the {kind} pass given twice ({out[kind]!r} and {name!r})")
         out[kind] = name
@@ -115,10 +120,19 @@ def _gbuffer_from_images(args: argparse.Namespace) -> GBuffer:
     else:
         camera = Intrinsics.perspective(defaults.FOV if fov is None else fov)
     return GBuffer.from_images(
-        args.normal_map, args.depth, args.mask, camera, normal_space=args.normal_space,
-        view_matrix=view, convention=args.convention, sigma=args.normal_sigma,
-        normalize=args.normalize, origin=getattr(args, "origin", "top"), far=getattr(args, "far", defaults.FAR_DEPTH),
-        passes=_passes(getattr(args, "passes", None)), facing_check=not getattr(args, "no_facing_check", False),
+        args.normal_map,
+        args.depth,
+        args.mask,
+        camera,
+        normal_space=args.normal_space,
+        view_matrix=view,
+        convention=args.convention,
+        sigma=args.normal_sigma,
+        normalize=args.normalize,
+        origin=getattr(args, "origin", "top"),
+        far=getattr(args, "far", defaults.FAR_DEPTH),
+        passes=_passes(getattr(args, "passes", None)),
+        facing_check=not getattr(args, "no_facing_check", False),
         messages="cli",
     )
 
@@ -128,8 +142,9 @@ def _mesh_in_range(path: Any, rescale: bool) -> Any:
     return None if path is None else renderable(load_mesh(path), rescale=rescale)
 
 
-def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True,
-                 progress: Progress | None = None) -> GBuffer:
+def _gbuffer_for(
+    args: argparse.Namespace, num_scales: int | None, *, rescale: bool = True, progress: Progress | None = None
+) -> GBuffer:
     progress = progress or Progress()
     if getattr(args, "normal_map", None) or getattr(args, "depth", None):
         with progress.step("loading the images"):
@@ -140,9 +155,17 @@ def _gbuffer_for(args: argparse.Namespace, num_scales: int | None, *, rescale: b
     with progress.step(f"loading {args.mesh}"):
         mesh = _mesh_in_range(args.mesh, rescale)
     return pipeline.rasterize(
-        mesh, args.size, yaw=args.yaw, pitch=args.pitch, projection=args.projection,
-        samples=args.samples, num_scales=num_scales, up=getattr(args, "up", "y"), zoom=getattr(args, "zoom", 1.0),
-        progress=progress, name=args.mesh,
+        mesh,
+        args.size,
+        yaw=args.yaw,
+        pitch=args.pitch,
+        projection=args.projection,
+        samples=args.samples,
+        num_scales=num_scales,
+        up=getattr(args, "up", "y"),
+        zoom=getattr(args, "zoom", 1.0),
+        progress=progress,
+        name=args.mesh,
     )
 
 
@@ -185,9 +208,17 @@ def cmd_render(args: argparse.Namespace) -> int:
     if spec is not None:
         # Build the shader once up front so a bad --arm, --toon, --contrast, ... fails before rasterising.
         pipeline.build_shader(
-            args.style, arm=args.arm, sigma=args.sigma, scale=args.scale, light=_light(args),
-            background=args.background, toon=args.toon, contrast=args.contrast,
-            num_scales=args.scales, temperature=args.temperature, outline=args.outline,
+            args.style,
+            arm=args.arm,
+            sigma=args.sigma,
+            scale=args.scale,
+            light=_light(args),
+            background=args.background,
+            toon=args.toon,
+            contrast=args.contrast,
+            num_scales=args.scales,
+            temperature=args.temperature,
+            outline=args.outline,
         )
     if spec is None:
         if args.runtime != "torch":
@@ -202,14 +233,25 @@ def cmd_render(args: argparse.Namespace) -> int:
         if smoothed and "smoothed_normals" not in gb.extras:
             source = "image"  # a saved G-buffer without smoothed normals
         scale = args.scale
-        if scale is None and (args.mesh or args.gbuffer or getattr(args, "normal_map", None) or getattr(args, "depth", None)):
+        if scale is None and (
+            args.mesh or args.gbuffer or getattr(args, "normal_map", None) or getattr(args, "depth", None)
+        ):
             # Real meshes vary widely in detail: fit L0 to this view (once, not per frame).
 
             scale = auto_scale(gb.normal, gb.mask, args.sigma or DEFAULT_SIGMA)
         shader = pipeline.build_shader(
-            args.style, arm=args.arm, sigma=args.sigma, scale=scale, light=_light(args),
-            background=args.background, toon=args.toon, contrast=args.contrast, num_scales=num_scales,
-            temperature=args.temperature, source=source, outline=args.outline,
+            args.style,
+            arm=args.arm,
+            sigma=args.sigma,
+            scale=scale,
+            light=_light(args),
+            background=args.background,
+            toon=args.toon,
+            contrast=args.contrast,
+            num_scales=num_scales,
+            temperature=args.temperature,
+            source=source,
+            outline=args.outline,
         )
         with progress.step(f"shading ({args.style})"):
             if args.runtime == "onnxruntime":
@@ -249,17 +291,20 @@ def cmd_export(args: argparse.Namespace) -> int:
     styles = tuple(STYLES) if not args.styles else tuple(s.strip() for s in args.styles.split(","))
     unknown = [s for s in styles if s not in STYLES]
     if unknown or not styles:
-        raise ParameterError(f"--styles: expected a comma-separated subset of {', '.join(STYLES)}, "
-                             f"got {args.styles!r}")
+        raise ParameterError(f"--styles: expected a comma-separated subset of {', '.join(STYLES)}, got {args.styles!r}")
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"-o/--output: {out} is a file; expected a folder for the .onnx files")
     for style in styles:
         shader = pipeline.build_shader(style)
         spec = STYLES[style]
-        path = export_onnx(shader, out / f"{style}.onnx", opset=args.opset,
-                           arm_input=args.arm_input and spec.arm is not None,
-                           light_input=args.light_input and spec.light)
+        path = export_onnx(
+            shader,
+            out / f"{style}.onnx",
+            opset=args.opset,
+            arm_input=args.arm_input and spec.arm is not None,
+            light_input=args.light_input and spec.light,
+        )
         print(path.resolve())
     return 0
 

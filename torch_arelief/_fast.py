@@ -34,12 +34,14 @@ layer that way (curvedness, ``tanh``, ``S``, bilinear ARM lookup with border
 clamping and ``align_corners=True``, compositing); pixels outside a row's
 extent of non-zero mask are the background and skip the lookup.
 """
+
 from __future__ import annotations
 
 import functools
 import math
 import threading
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 
@@ -74,9 +76,20 @@ TWO_LEVEL_ERROR_BOUND = 0.05
 # Keep NaN/inf semantics (no nnan/ninf): the kernels test finiteness to contain broken normals.
 _KERNELS: dict[str, Any] = {}
 # Rational minimax tanh (as in Eigen): |error| < 4e-7 in float32, 3e-8 in float64; vectorises.
-_TANH = (9.0, 4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
-         -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16,
-         4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)
+_TANH = (
+    9.0,
+    4.89352455891786e-03,
+    6.37261928875436e-04,
+    1.48572235717979e-05,
+    5.12229709037114e-08,
+    -8.60467152213735e-11,
+    2.00018790482477e-13,
+    -2.76076847742355e-16,
+    4.89352518554385e-03,
+    2.26843463243900e-03,
+    1.18534705686654e-04,
+    1.19825839466702e-06,
+)
 
 
 def _build_kernels() -> dict[str, Any]:
@@ -85,10 +98,31 @@ def _build_kernels() -> dict[str, Any]:
         return _KERNELS
     from . import _kernels as K
 
-    _KERNELS.update({name: getattr(K, name) for name in (
-        "prepare", "fir", "normalise", "curv_strips", "cel_strips", "cel_from_l", "relief_strips", "relief_from_l", "counter_stack", "counter_mid", "half_stack", "upsample_curvedness", "pack_quads",
-        "upsample_backward", "half_stack_backward",
-        "curv_backward", "input_grads", "gbuffer_split")})
+    _KERNELS.update(
+        {
+            name: getattr(K, name)
+            for name in (
+                "prepare",
+                "fir",
+                "normalise",
+                "curv_strips",
+                "cel_strips",
+                "cel_from_l",
+                "relief_strips",
+                "relief_from_l",
+                "counter_stack",
+                "counter_mid",
+                "half_stack",
+                "upsample_curvedness",
+                "pack_quads",
+                "upsample_backward",
+                "half_stack_backward",
+                "curv_backward",
+                "input_grads",
+                "gbuffer_split",
+            )
+        }
+    )
     return _KERNELS
 
 
@@ -354,7 +388,9 @@ def _half_level(normal_c: torch.Tensor, mask_c: torch.Tensor) -> tuple[torch.Ten
     one = normal_c.numpy().dtype.type(1)
     nt = int(_nb.get_num_threads())
     for b in range(B):
-        _build_kernels()["half_stack"](normal_c.numpy()[b], mask_c.numpy()[b, 0], nh.numpy()[b], mh.numpy()[b, 0], one - one, one, nt)
+        _build_kernels()["half_stack"](
+            normal_c.numpy()[b], mask_c.numpy()[b, 0], nh.numpy()[b], mh.numpy()[b, 0], one - one, one, nt
+        )
     return nh, mh
 
 
@@ -366,8 +402,15 @@ def _upsampled(lh: torch.Tensor, mh: torch.Tensor, normal_c: torch.Tensor, mask_
     one = normal_c.numpy().dtype.type(1)
     nt = int(_nb.get_num_threads())
     for b in range(B):
-        _build_kernels()["upsample_curvedness"](lh_c.numpy()[b, 0], mh.detach().numpy()[b, 0], normal_c.numpy()[b],
-                                                mask_c.numpy()[b, 0], out.numpy()[b, 0], one, nt)
+        _build_kernels()["upsample_curvedness"](
+            lh_c.numpy()[b, 0],
+            mh.detach().numpy()[b, 0],
+            normal_c.numpy()[b],
+            mask_c.numpy()[b, 0],
+            out.numpy()[b, 0],
+            one,
+            nt,
+        )
     return out
 
 
@@ -427,8 +470,18 @@ class _TwoLevelFn(torch.autograd.Function):
         gmask = torch.empty_like(mask_c)
         nh = nh_g.detach()
         for b in range(B):
-            k["half_stack_backward"](nn_[b], mm_[b, 0], nh.numpy()[b], mh.numpy()[b, 0], gnh.numpy()[b], gmh.numpy()[b, 0],
-                                     gnormal.numpy()[b], gmask.numpy()[b, 0], one, nt)
+            k["half_stack_backward"](
+                nn_[b],
+                mm_[b, 0],
+                nh.numpy()[b],
+                mh.numpy()[b, 0],
+                gnh.numpy()[b],
+                gmh.numpy()[b, 0],
+                gnormal.numpy()[b],
+                gmask.numpy()[b, 0],
+                one,
+                nt,
+            )
         gn = gnormal if ctx.needs_input_grad[0] else None
         gm = gmask.to(ctx.mask_dtype) if ctx.needs_input_grad[1] else None
         return gn, gm, None, None
@@ -504,13 +557,44 @@ def cel_fused(
         WS = np.empty((nt, 3, W), dtype=nn_.dtype)
         WI = np.empty((nt, W), dtype=np.int32)
         for b in range(B):
-            k["cel_from_l"](lval[b, 0], cc_[b], mm_[b, 0], t(1.0 / scale), tc, t(0.5 * (tw - 1)), t(0.5 * (th - 1)),
-                            tw, P, bgn, oo[b], WS, WI)
+            k["cel_from_l"](
+                lval[b, 0],
+                cc_[b],
+                mm_[b, 0],
+                t(1.0 / scale),
+                tc,
+                t(0.5 * (tw - 1)),
+                t(0.5 * (th - 1)),
+                tw,
+                P,
+                bgn,
+                oo[b],
+                WS,
+                WI,
+            )
         return out
     for b in range(B):
         ws = _prepared(nn_[b], mm_[b, 0], g)
-        k["cel_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
-                        t(0.5 * (tw - 1)), t(0.5 * (th - 1)), tw, cc_[b], P, bgn, oo[b], *_strips(ws), ws["WI"])
+        k["cel_strips"](
+            nn_[b],
+            mm_[b, 0],
+            ws["E"],
+            g,
+            t(eps_m),
+            t(eps2),
+            t(0.25),
+            t(1.0 / scale),
+            tc,
+            t(0.5 * (tw - 1)),
+            t(0.5 * (th - 1)),
+            tw,
+            cc_[b],
+            P,
+            bgn,
+            oo[b],
+            *_strips(ws),
+            ws["WI"],
+        )
     return out
 
 
@@ -545,13 +629,34 @@ def relief_fused(
         return out
     for b in range(B):
         ws = _prepared(nn_[b], mm_[b, 0], g)
-        k["relief_strips"](nn_[b], mm_[b, 0], ws["E"], g, t(eps_m), t(eps2), t(0.25), t(1.0 / scale), tc,
-                           cc_[b], oo[b], ws["WX"], ws["WR"], ws["WV"], ws["WY"], ws["WN"], ws["WS"])
+        k["relief_strips"](
+            nn_[b],
+            mm_[b, 0],
+            ws["E"],
+            g,
+            t(eps_m),
+            t(eps2),
+            t(0.25),
+            t(1.0 / scale),
+            tc,
+            cc_[b],
+            oo[b],
+            ws["WX"],
+            ws["WR"],
+            ws["WV"],
+            ws["WY"],
+            ws["WN"],
+            ws["WS"],
+        )
     return out
 
 
 def counter_intensity_fused(
-    normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, light: torch.Tensor, smoothing: float,
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor,
+    light: torch.Tensor,
+    smoothing: float,
     truncate: float,
 ) -> torch.Tensor:
     """:func:`~torch_arelief.styles.counter.counter_intensity_at_scale` for inference on the CPU:
@@ -591,10 +696,14 @@ def counter_intensity_fused(
 def gbuffer_split(st0: Any, st1: Any, planar_threshold: float) -> dict[str, torch.Tensor]:
     """The rasterizer's two float32 read-backs -> GBuffer fields in one fused pass (no supersampling)."""
     B, h, w, _ = st0.shape
-    out = {name: torch.empty((B, c, h, w), dtype=torch.float32)
-           for name, c in (("normal", 3), ("position", 3), ("depth", 1), ("curvature", 2), ("convexity", 2), ("mask", 1))}
+    out = {
+        name: torch.empty((B, c, h, w), dtype=torch.float32)
+        for name, c in (("normal", 3), ("position", 3), ("depth", 1), ("curvature", 2), ("convexity", 2), ("mask", 1))
+    }
     _build_kernels()["gbuffer_split"](
-        st0, st1, _np.float32(planar_threshold), *(out[n].numpy() for n in ("normal", "position", "depth", "curvature", "convexity", "mask"))
+        st0,
+        st1,
+        _np.float32(planar_threshold),
+        *(out[n].numpy() for n in ("normal", "position", "depth", "curvature", "convexity", "mask")),
     )
     return out
-

@@ -35,6 +35,7 @@ The descriptor layer ``S = D tanh(L / L0)`` (:func:`torch_arelief.apparent_relie
 fused forward, :func:`relief_strips` (and :func:`relief_from_l` at half resolution): the cel
 kernel's strips without the ARM lookup, writing the two channels of ``S``.
 """
+
 from __future__ import annotations
 
 import math
@@ -64,10 +65,10 @@ def prepare_row(normal, mask, i, X, xr, E, extent, zero, one):  # pragma: no cov
     # `extent`, and a run [f0, f1) inside it where X[0] == 1 (the whole extent when it is all ones,
     # else the run through its middle; may be empty)
     H, W = mask.shape
-    x0 = X[0, xr, 1:W + 1]
-    x1 = X[1, xr, 1:W + 1]
-    x2 = X[2, xr, 1:W + 1]
-    x3 = X[3, xr, 1:W + 1]
+    x0 = X[0, xr, 1 : W + 1]
+    x1 = X[1, xr, 1 : W + 1]
+    x2 = X[2, xr, 1 : W + 1]
+    x3 = X[3, xr, 1 : W + 1]
     if i < 0 or i >= H:
         for j in range(W):
             x0[j] = zero
@@ -169,7 +170,6 @@ def _wrap(x, R):  # pragma: no cover - numba
     return x - R if x >= R else x
 
 
-
 @_hjit
 def vrow_fast(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
     # rows y - r .. y + r all present; row y is stored at (ph + y) % R (a ring of R rows;
@@ -181,50 +181,79 @@ def vrow_fast(X, c, y, g, r, j0, j1, dst, ph, R):  # pragma: no cover - numba
     p = min(r, 4)
     if p == 1:
         w1 = g[r + 1]
-        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]
+        b1 = X[c, _wrap(yy + 1, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]))
     elif p == 2:
-        w1 = g[r + 1]; w2 = g[r + 2]
-        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
-        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]
+        b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]
+        b2 = X[c, _wrap(yy + 2, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j]))
     elif p == 3:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
-        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
-        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
-        a3 = X[c, _wrap(yy - 3, R), j0:j1]; b3 = X[c, _wrap(yy + 3, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]
+        b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]
+        b2 = X[c, _wrap(yy + 2, R), j0:j1]
+        a3 = X[c, _wrap(yy - 3, R), j0:j1]
+        b3 = X[c, _wrap(yy + 3, R), j0:j1]
         for j in range(n):
             dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + w3 * (a3[j] + b3[j]))
     else:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
-        a1 = X[c, _wrap(yy - 1, R), j0:j1]; b1 = X[c, _wrap(yy + 1, R), j0:j1]
-        a2 = X[c, _wrap(yy - 2, R), j0:j1]; b2 = X[c, _wrap(yy + 2, R), j0:j1]
-        a3 = X[c, _wrap(yy - 3, R), j0:j1]; b3 = X[c, _wrap(yy + 3, R), j0:j1]
-        a4 = X[c, _wrap(yy - 4, R), j0:j1]; b4 = X[c, _wrap(yy + 4, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
+        w4 = g[r + 4]
+        a1 = X[c, _wrap(yy - 1, R), j0:j1]
+        b1 = X[c, _wrap(yy + 1, R), j0:j1]
+        a2 = X[c, _wrap(yy - 2, R), j0:j1]
+        b2 = X[c, _wrap(yy + 2, R), j0:j1]
+        a3 = X[c, _wrap(yy - 3, R), j0:j1]
+        b3 = X[c, _wrap(yy + 3, R), j0:j1]
+        a4 = X[c, _wrap(yy - 4, R), j0:j1]
+        b4 = X[c, _wrap(yy + 4, R), j0:j1]
         for j in range(n):
-            dst[j] = g0 * x0[j] + ((w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j])))
+            dst[j] = g0 * x0[j] + (
+                (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
+            )
     k = p + 1
     while k + 3 <= r:
-        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
-        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]; b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
-        a3 = X[c, _wrap(yy - k - 2, R), j0:j1]; b3 = X[c, _wrap(yy + k + 2, R), j0:j1]
-        a4 = X[c, _wrap(yy - k - 3, R), j0:j1]; b4 = X[c, _wrap(yy + k + 3, R), j0:j1]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        w3 = g[r + k + 2]
+        w4 = g[r + k + 3]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]
+        b1 = X[c, _wrap(yy + k, R), j0:j1]
+        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]
+        b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        a3 = X[c, _wrap(yy - k - 2, R), j0:j1]
+        b3 = X[c, _wrap(yy + k + 2, R), j0:j1]
+        a4 = X[c, _wrap(yy - k - 3, R), j0:j1]
+        b4 = X[c, _wrap(yy + k + 3, R), j0:j1]
         for j in range(n):
             dst[j] += (w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])) + (w3 * (a3[j] + b3[j]) + w4 * (a4[j] + b4[j]))
         k += 4
     while k + 1 <= r:
-        w1 = g[r + k]; w2 = g[r + k + 1]
-        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
-        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]; b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]
+        b1 = X[c, _wrap(yy + k, R), j0:j1]
+        a2 = X[c, _wrap(yy - k - 1, R), j0:j1]
+        b2 = X[c, _wrap(yy + k + 1, R), j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j]) + w2 * (a2[j] + b2[j])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        a1 = X[c, _wrap(yy - k, R), j0:j1]; b1 = X[c, _wrap(yy + k, R), j0:j1]
+        a1 = X[c, _wrap(yy - k, R), j0:j1]
+        b1 = X[c, _wrap(yy + k, R), j0:j1]
         for j in range(n):
             dst[j] += w1 * (a1[j] + b1[j])
 
@@ -261,45 +290,59 @@ def hrow(src, g, r, dst):  # pragma: no cover - numba
     n = dst.shape[0]
     g0 = g[r]
     p = min(r, 4)
-    s = src[r - p:r + p + n]  # tap d of output j at s[j + p -+ d]
+    s = src[r - p : r + p + n]  # tap d of output j at s[j + p -+ d]
     if p == 1:
         w1 = g[r + 1]
         for j in range(n):
             dst[j] = g0 * s[j + 1] + (w1 * (s[j] + s[j + 2]))
     elif p == 2:
-        w1 = g[r + 1]; w2 = g[r + 2]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
         for j in range(n):
             dst[j] = g0 * s[j + 2] + (w1 * (s[j + 1] + s[j + 3]) + w2 * (s[j] + s[j + 4]))
     elif p == 3:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
         for j in range(n):
-            dst[j] = g0 * s[j + 3] + ((w1 * (s[j + 2] + s[j + 4]) + w2 * (s[j + 1] + s[j + 5]))
-                                      + w3 * (s[j] + s[j + 6]))
+            dst[j] = g0 * s[j + 3] + (
+                (w1 * (s[j + 2] + s[j + 4]) + w2 * (s[j + 1] + s[j + 5])) + w3 * (s[j] + s[j + 6])
+            )
     else:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
+        w4 = g[r + 4]
         for j in range(n):
-            dst[j] = g0 * s[j + 4] + ((w1 * (s[j + 3] + s[j + 5]) + w2 * (s[j + 2] + s[j + 6]))
-                                      + (w3 * (s[j + 1] + s[j + 7]) + w4 * (s[j] + s[j + 8])))
+            dst[j] = g0 * s[j + 4] + (
+                (w1 * (s[j + 3] + s[j + 5]) + w2 * (s[j + 2] + s[j + 6]))
+                + (w3 * (s[j + 1] + s[j + 7]) + w4 * (s[j] + s[j + 8]))
+            )
     k = p + 1
     while k + 3 <= r:  # taps k .. k + 3: left ones in a = src[r - k - 3:], right ones in b = src[r + k:]
-        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        a = src[r - k - 3:r - k + 1 + n]
-        b = src[r + k:r + k + 4 + n]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        w3 = g[r + k + 2]
+        w4 = g[r + k + 3]
+        a = src[r - k - 3 : r - k + 1 + n]
+        b = src[r + k : r + k + 4 + n]
         for j in range(n):
-            dst[j] += (w1 * (a[j + 3] + b[j]) + w2 * (a[j + 2] + b[j + 1])) \
-                + (w3 * (a[j + 1] + b[j + 2]) + w4 * (a[j] + b[j + 3]))
+            dst[j] += (w1 * (a[j + 3] + b[j]) + w2 * (a[j + 2] + b[j + 1])) + (
+                w3 * (a[j + 1] + b[j + 2]) + w4 * (a[j] + b[j + 3])
+            )
         k += 4
     while k + 1 <= r:  # taps k, k + 1
-        w1 = g[r + k]; w2 = g[r + k + 1]
-        a = src[r - k - 1:r - k + 1 + n]
-        b = src[r + k:r + k + 2 + n]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        a = src[r - k - 1 : r - k + 1 + n]
+        b = src[r + k : r + k + 2 + n]
         for j in range(n):
             dst[j] += w1 * (a[j + 1] + b[j]) + w2 * (a[j] + b[j + 1])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        a = src[r - k:r - k + n]
-        b = src[r + k:r + k + n]
+        a = src[r - k : r - k + n]
+        b = src[r + k : r + k + n]
         for j in range(n):
             dst[j] += w1 * (a[j] + b[j])
 
@@ -316,66 +359,117 @@ def vrow2(X, c, y, g, r, j0, j1, d0, d1, ph, R):  # pragma: no cover - numba
     x1 = X[c, _wrap(yy + 1, R), j0:j1]
     if p == 1:
         w1 = g[r + 1]
-        m1 = X[c, _wrap(yy - 1, R), j0:j1]; p2 = X[c, _wrap(yy + 2, R), j0:j1]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]
         for j in range(n):
-            a0 = x0[j]; b1 = x1[j]
+            a0 = x0[j]
+            b1 = x1[j]
             d0[j] = g0 * a0 + w1 * (m1[j] + b1)
             d1[j] = g0 * b1 + w1 * (a0 + p2[j])
     elif p == 2:
-        w1 = g[r + 1]; w2 = g[r + 2]
-        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]
-        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]
+        m2 = X[c, _wrap(yy - 2, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]
+        p3 = X[c, _wrap(yy + 3, R), j0:j1]
         for j in range(n):
-            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; b2 = p2[j]
+            a0 = x0[j]
+            b1 = x1[j]
+            a1 = m1[j]
+            b2 = p2[j]
             d0[j] = g0 * a0 + (w1 * (a1 + b1) + w2 * (m2[j] + b2))
             d1[j] = g0 * b1 + (w1 * (a0 + b2) + w2 * (a1 + p3[j]))
     elif p == 3:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]
-        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]; m3 = X[c, _wrap(yy - 3, R), j0:j1]
-        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]; p4 = X[c, _wrap(yy + 4, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]
+        m2 = X[c, _wrap(yy - 2, R), j0:j1]
+        m3 = X[c, _wrap(yy - 3, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]
+        p3 = X[c, _wrap(yy + 3, R), j0:j1]
+        p4 = X[c, _wrap(yy + 4, R), j0:j1]
         for j in range(n):
-            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; a2 = m2[j]; b2 = p2[j]; b3 = p3[j]
+            a0 = x0[j]
+            b1 = x1[j]
+            a1 = m1[j]
+            a2 = m2[j]
+            b2 = p2[j]
+            b3 = p3[j]
             d0[j] = g0 * a0 + ((w1 * (a1 + b1) + w2 * (a2 + b2)) + w3 * (m3[j] + b3))
             d1[j] = g0 * b1 + ((w1 * (a0 + b2) + w2 * (a1 + b3)) + w3 * (a2 + p4[j]))
     else:
-        w1 = g[r + 1]; w2 = g[r + 2]; w3 = g[r + 3]; w4 = g[r + 4]
-        m1 = X[c, _wrap(yy - 1, R), j0:j1]; m2 = X[c, _wrap(yy - 2, R), j0:j1]
-        m3 = X[c, _wrap(yy - 3, R), j0:j1]; m4 = X[c, _wrap(yy - 4, R), j0:j1]
-        p2 = X[c, _wrap(yy + 2, R), j0:j1]; p3 = X[c, _wrap(yy + 3, R), j0:j1]
-        p4 = X[c, _wrap(yy + 4, R), j0:j1]; p5 = X[c, _wrap(yy + 5, R), j0:j1]
+        w1 = g[r + 1]
+        w2 = g[r + 2]
+        w3 = g[r + 3]
+        w4 = g[r + 4]
+        m1 = X[c, _wrap(yy - 1, R), j0:j1]
+        m2 = X[c, _wrap(yy - 2, R), j0:j1]
+        m3 = X[c, _wrap(yy - 3, R), j0:j1]
+        m4 = X[c, _wrap(yy - 4, R), j0:j1]
+        p2 = X[c, _wrap(yy + 2, R), j0:j1]
+        p3 = X[c, _wrap(yy + 3, R), j0:j1]
+        p4 = X[c, _wrap(yy + 4, R), j0:j1]
+        p5 = X[c, _wrap(yy + 5, R), j0:j1]
         for j in range(n):
-            a0 = x0[j]; b1 = x1[j]; a1 = m1[j]; a2 = m2[j]; a3 = m3[j]; b2 = p2[j]; b3 = p3[j]; b4 = p4[j]
+            a0 = x0[j]
+            b1 = x1[j]
+            a1 = m1[j]
+            a2 = m2[j]
+            a3 = m3[j]
+            b2 = p2[j]
+            b3 = p3[j]
+            b4 = p4[j]
             d0[j] = g0 * a0 + ((w1 * (a1 + b1) + w2 * (a2 + b2)) + (w3 * (a3 + b3) + w4 * (m4[j] + b4)))
             d1[j] = g0 * b1 + ((w1 * (a0 + b2) + w2 * (a1 + b3)) + (w3 * (a2 + b4) + w4 * (a3 + p5[j])))
     k = p + 1
     while k + 3 <= r:  # taps k .. k + 3: rows yy + 1 - k .. yy - k - 3 and yy + k .. yy + k + 4
-        w1 = g[r + k]; w2 = g[r + k + 1]; w3 = g[r + k + 2]; w4 = g[r + k + 3]
-        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
-        l2 = X[c, _wrap(yy - k - 1, R), j0:j1]; l3 = X[c, _wrap(yy - k - 2, R), j0:j1]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        w3 = g[r + k + 2]
+        w4 = g[r + k + 3]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]
+        l1 = X[c, _wrap(yy - k, R), j0:j1]
+        l2 = X[c, _wrap(yy - k - 1, R), j0:j1]
+        l3 = X[c, _wrap(yy - k - 2, R), j0:j1]
         l4 = X[c, _wrap(yy - k - 3, R), j0:j1]
-        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
-        q2 = X[c, _wrap(yy + k + 2, R), j0:j1]; q3 = X[c, _wrap(yy + k + 3, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]
+        q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        q2 = X[c, _wrap(yy + k + 2, R), j0:j1]
+        q3 = X[c, _wrap(yy + k + 3, R), j0:j1]
         q4 = X[c, _wrap(yy + k + 4, R), j0:j1]
         for j in range(n):
-            a1 = l1[j]; a2 = l2[j]; a3 = l3[j]; b1 = q1[j]; b2 = q2[j]; b3 = q3[j]
+            a1 = l1[j]
+            a2 = l2[j]
+            a3 = l3[j]
+            b1 = q1[j]
+            b2 = q2[j]
+            b3 = q3[j]
             d0[j] += (w1 * (a1 + q0[j]) + w2 * (a2 + b1)) + (w3 * (a3 + b2) + w4 * (l4[j] + b3))
             d1[j] += (w1 * (l0[j] + b1) + w2 * (a1 + b2)) + (w3 * (a2 + b3) + w4 * (a3 + q4[j]))
         k += 4
     while k + 1 <= r:  # taps k, k + 1
-        w1 = g[r + k]; w2 = g[r + k + 1]
-        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
+        w1 = g[r + k]
+        w2 = g[r + k + 1]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]
+        l1 = X[c, _wrap(yy - k, R), j0:j1]
         l2 = X[c, _wrap(yy - k - 1, R), j0:j1]
-        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]
+        q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
         q2 = X[c, _wrap(yy + k + 2, R), j0:j1]
         for j in range(n):
-            a1 = l1[j]; b1 = q1[j]
+            a1 = l1[j]
+            b1 = q1[j]
             d0[j] += w1 * (a1 + q0[j]) + w2 * (l2[j] + b1)
             d1[j] += w1 * (l0[j] + b1) + w2 * (a1 + q2[j])
         k += 2
     if k <= r:
         w1 = g[r + k]
-        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]; l1 = X[c, _wrap(yy - k, R), j0:j1]
-        q0 = X[c, _wrap(yy + k, R), j0:j1]; q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
+        l0 = X[c, _wrap(yy + 1 - k, R), j0:j1]
+        l1 = X[c, _wrap(yy - k, R), j0:j1]
+        q0 = X[c, _wrap(yy + k, R), j0:j1]
+        q1 = X[c, _wrap(yy + k + 1, R), j0:j1]
         for j in range(n):
             d0[j] += w1 * (l1[j] + q0[j])
             d1[j] += w1 * (l0[j] + q1[j])
@@ -392,10 +486,12 @@ def vstrip(X, g, r, y0, y1, c0, c1, V, ph, R, k0, k1):  # pragma: no cover - num
             y = y0
             while y < y1:
                 if y + 1 < y1 and y - r >= 0 and y + 1 + r < R:
-                    vrow2(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], V[c, y + 1 - y0, r + j0:r + j1], ph, R)
+                    vrow2(
+                        X, c, y, g, r, j0, j1, V[c, y - y0, r + j0 : r + j1], V[c, y + 1 - y0, r + j0 : r + j1], ph, R
+                    )
                     y += 2
                 else:
-                    vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0:r + j1], ph, R)
+                    vrow(X, c, y, g, r, j0, j1, V[c, y - y0, r + j0 : r + j1], ph, R)
                     y += 1
 
 
@@ -471,8 +567,8 @@ def strip_normals(XS, RE, g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, V, Yt, N
         if f1 <= f0:
             f0 = f1 = c1
         vm = V[0, l]  # padded index = grown column + r
-        vrow(XS, 0, r + l, g, r, c0, f0, vm[r + c0:r + f0], ph, R)
-        vrow(XS, 0, r + l, g, r, f1, c1, vm[r + f1:r + c1], ph, R)
+        vrow(XS, 0, r + l, g, r, c0, f0, vm[r + c0 : r + f0], ph, R)
+        vrow(XS, 0, r + l, g, r, f1, c1, vm[r + f1 : r + c1], ph, R)
         if f1 - f0 <= 4 * r:
             for j in range(r + f0, r + f1):
                 vm[j] = cv
@@ -488,16 +584,16 @@ def strip_normals(XS, RE, g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, V, Yt, N
             for j in range(c1 + r, b + 2 * r):
                 pad[j] = zero
         for c in range(3):
-            hrow(V[c + 1, l, a:b + 2 * r], g, r, N[c, l, a:b])
+            hrow(V[c + 1, l, a : b + 2 * r], g, r, N[c, l, a:b])
         z0 = max(a, f0 + r)  # the columns where M = ch: [z0, z1)
         z1 = min(b, f1 - r)
         if z1 <= z0:
             z0 = z1 = b
         if z0 > a:
-            hrow(vm[a:z0 + 2 * r], g, r, m[a:z0])
+            hrow(vm[a : z0 + 2 * r], g, r, m[a:z0])
             scalerow(m, ch, eps_m, N, l, a, z0)
         if b > z1:
-            hrow(vm[z1:b + 2 * r], g, r, m[z1:b])
+            hrow(vm[z1 : b + 2 * r], g, r, m[z1:b])
             scalerow(m, ch, eps_m, N, l, z1, b)
 
 
@@ -509,10 +605,10 @@ def jacobian_sq(N, l, lo, hi, zero, sq):  # pragma: no cover - numba
     for j in range(n):
         sq[j] = zero
     for c in range(3):
-        rgt = N[c, l + 1, lo + 2:hi + 2]
+        rgt = N[c, l + 1, lo + 2 : hi + 2]
         lft = N[c, l + 1, lo:hi]
-        dn = N[c, l + 2, lo + 1:hi + 1]
-        up = N[c, l, lo + 1:hi + 1]
+        dn = N[c, l + 2, lo + 1 : hi + 1]
+        up = N[c, l, lo + 1 : hi + 1]
         for j in range(n):
             jx = rgt[j] - lft[j]
             jy = dn[j] - up[j]
@@ -552,7 +648,7 @@ def curv_strips(normal, mask, E, g, eps_m, eps2, quarter, L, WX, WR, WV, WY, WN,
             strip_normals(XS, WR[t], g, r, i0, i1, c0, c1, ph, eps_m, one, cv, ch, WV[t], WY[t], N)
             for i in range(i0, i1):
                 jacobian_sq(N, i - i0, 0, W, zero, sq)
-                gi = XS[0, (ph + i + off) % R, 1:W + 1]
+                gi = XS[0, (ph + i + off) % R, 1 : W + 1]
                 li = L[i]
                 for j in range(W):
                     v = sq[j] * qn
@@ -581,8 +677,9 @@ def pack_quads(tex, P):  # pragma: no cover - numba
 
 
 @_pjit
-def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw,
-               conv, P, bg, out, WX, WR, WV, WY, WN, WS, WI):  # pragma: no cover - numba
+def cel_strips(
+    normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, tw, conv, P, bg, out, WX, WR, WV, WY, WN, WS, WI
+):  # pragma: no cover - numba
     # The cel layer: L -> tanh -> S -> bilinear ARM (border, align_corners) -> composite, row by
     # row; the stack as in curv_strips
     H, W = mask.shape
@@ -645,22 +742,35 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
                 if hi <= lo:
                     continue
                 n = hi - lo
-                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
+                gi = XS[0, (ph + i + off) % R, 1 + lo : 1 + hi]
                 c1 = conv[0, i, lo:hi]
                 c2 = conv[1, i, lo:hi]
                 l = i - i0  # the central differences of N (as jacobian_sq) in the same loop
-                rx = N[0, l + 1, lo + 2:hi + 2]; lx = N[0, l + 1, lo:hi]; dx = N[0, l + 2, lo + 1:hi + 1]; ux = N[0, l, lo + 1:hi + 1]
-                ry = N[1, l + 1, lo + 2:hi + 2]; ly = N[1, l + 1, lo:hi]; dy = N[1, l + 2, lo + 1:hi + 1]; uy = N[1, l, lo + 1:hi + 1]
-                rz = N[2, l + 1, lo + 2:hi + 2]; lz = N[2, l + 1, lo:hi]; dz = N[2, l + 2, lo + 1:hi + 1]; uz = N[2, l, lo + 1:hi + 1]
+                rx = N[0, l + 1, lo + 2 : hi + 2]
+                lx = N[0, l + 1, lo:hi]
+                dx = N[0, l + 2, lo + 1 : hi + 1]
+                ux = N[0, l, lo + 1 : hi + 1]
+                ry = N[1, l + 1, lo + 2 : hi + 2]
+                ly = N[1, l + 1, lo:hi]
+                dy = N[1, l + 2, lo + 1 : hi + 1]
+                uy = N[1, l, lo + 1 : hi + 1]
+                rz = N[2, l + 1, lo + 2 : hi + 2]
+                lz = N[2, l + 1, lo:hi]
+                dz = N[2, l + 2, lo + 1 : hi + 1]
+                uz = N[2, l, lo + 1 : hi + 1]
                 for j in range(n):
-                    ax = rx[j] - lx[j]; bx = dx[j] - ux[j]
-                    ay = ry[j] - ly[j]; by = dy[j] - uy[j]
-                    az = rz[j] - lz[j]; bz = dz[j] - uz[j]
+                    ax = rx[j] - lx[j]
+                    bx = dx[j] - ux[j]
+                    ay = ry[j] - ly[j]
+                    by = dy[j] - uy[j]
+                    az = rz[j] - lz[j]
+                    bz = dz[j] - uz[j]
                     v = ((ax * ax + bx * bx) + (ay * ay + by * by) + (az * az + bz * bz)) * qn
                     z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
                     z2 = z * z
-                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) / (
+                        ((q4 * z2 + q3) * z2 + q2) * z2 + q1
+                    )
                     ln = th_ if (v > eps2 and gi[j] > zero) else zero
                     d1 = c1[j]
                     d2 = c2[j]
@@ -690,8 +800,9 @@ def cel_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, sx, sy, 
 
 
 @_pjit
-def relief_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, conv, out,
-                  WX, WR, WV, WY, WN, WS):  # pragma: no cover - numba
+def relief_strips(
+    normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, conv, out, WX, WR, WV, WY, WN, WS
+):  # pragma: no cover - numba
     # The descriptor layer: L -> tanh -> S = D tanh(L / L0), out (2, H, W), 0 outside each row's
     # extent of mask != 0 and where L is 0; the stack, the strips and the tanh as in cel_strips
     # (written out here too, on purpose: see cel_from_l)
@@ -747,24 +858,37 @@ def relief_strips(normal, mask, E, g, eps_m, eps2, quarter, inv_scale, tc, conv,
                 if hi <= lo:
                     continue
                 n = hi - lo
-                gi = XS[0, (ph + i + off) % R, 1 + lo:1 + hi]
+                gi = XS[0, (ph + i + off) % R, 1 + lo : 1 + hi]
                 c1_ = conv[0, i, lo:hi]
                 c2_ = conv[1, i, lo:hi]
                 s1 = out[0, i, lo:hi]
                 s2 = out[1, i, lo:hi]
                 l = i - i0
-                rx = N[0, l + 1, lo + 2:hi + 2]; lx = N[0, l + 1, lo:hi]; dx = N[0, l + 2, lo + 1:hi + 1]; ux = N[0, l, lo + 1:hi + 1]
-                ry = N[1, l + 1, lo + 2:hi + 2]; ly = N[1, l + 1, lo:hi]; dy = N[1, l + 2, lo + 1:hi + 1]; uy = N[1, l, lo + 1:hi + 1]
-                rz = N[2, l + 1, lo + 2:hi + 2]; lz = N[2, l + 1, lo:hi]; dz = N[2, l + 2, lo + 1:hi + 1]; uz = N[2, l, lo + 1:hi + 1]
+                rx = N[0, l + 1, lo + 2 : hi + 2]
+                lx = N[0, l + 1, lo:hi]
+                dx = N[0, l + 2, lo + 1 : hi + 1]
+                ux = N[0, l, lo + 1 : hi + 1]
+                ry = N[1, l + 1, lo + 2 : hi + 2]
+                ly = N[1, l + 1, lo:hi]
+                dy = N[1, l + 2, lo + 1 : hi + 1]
+                uy = N[1, l, lo + 1 : hi + 1]
+                rz = N[2, l + 1, lo + 2 : hi + 2]
+                lz = N[2, l + 1, lo:hi]
+                dz = N[2, l + 2, lo + 1 : hi + 1]
+                uz = N[2, l, lo + 1 : hi + 1]
                 for j in range(n):
-                    ax = rx[j] - lx[j]; bx = dx[j] - ux[j]
-                    ay = ry[j] - ly[j]; by = dy[j] - uy[j]
-                    az = rz[j] - lz[j]; bz = dz[j] - uz[j]
+                    ax = rx[j] - lx[j]
+                    bx = dx[j] - ux[j]
+                    ay = ry[j] - ly[j]
+                    by = dy[j] - uy[j]
+                    az = rz[j] - lz[j]
+                    bz = dz[j] - uz[j]
                     v = ((ax * ax + bx * bx) + (ay * ay + by * by) + (az * az + bz * bz)) * qn
                     z = min(max(math.sqrt(v) * inv_scale, -c9), c9)
                     z2 = z * z
-                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                        / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                    th_ = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) / (
+                        ((q4 * z2 + q3) * z2 + q2) * z2 + q1
+                    )
                     ln = th_ if (v > eps2 and gi[j] > zero) else zero
                     d1 = c1_[j]
                     d2 = c2_[j]
@@ -799,8 +923,9 @@ def relief_from_l(L, conv, mask, inv_scale, tc, out):  # pragma: no cover - numb
         for j in range(W):
             z = min(max(li[j] * inv_scale, -c9), c9)
             z2 = z * z
-            ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+            ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) / (
+                ((q4 * z2 + q3) * z2 + q2) * z2 + q1
+            )
             d1 = c1[j]
             d2 = c2[j]
             o1[j] = d1 * ln if math.isfinite(d1) else zero
@@ -1152,8 +1277,9 @@ def cel_from_l(L, conv, mask, inv_scale, tc, sx, sy, tw, P, bg, out, WS, WI):  #
             for j in range(n):
                 z = min(max(li[j] * inv_scale, -c9), c9)
                 z2 = z * z
-                ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) \
-                    / (((q4 * z2 + q3) * z2 + q2) * z2 + q1)
+                ln = (((((((p7 * z2 + p6) * z2 + p5) * z2 + p4) * z2 + p3) * z2 + p2) * z2 + p1) * z) / (
+                    ((q4 * z2 + q3) * z2 + q2) * z2 + q1
+                )
                 d1 = c1[j]
                 d2 = c2[j]
                 s1 = d1 * ln if math.isfinite(d1) else zero
@@ -1218,26 +1344,26 @@ def curv_backward(Y, N, X, gL, eps_m, eps2, half, A, GF, sq):  # pragma: no cove
             for j in range(W):
                 s[j] = zero
             for c in range(3):
-                rgt = N[c, i + 1, 2:W + 2]
+                rgt = N[c, i + 1, 2 : W + 2]
                 lft = N[c, i + 1, 0:W]
-                dn = N[c, i + 2, 1:W + 1]
-                up = N[c, i, 1:W + 1]
+                dn = N[c, i + 2, 1 : W + 1]
+                up = N[c, i, 1 : W + 1]
                 for j in range(W):
                     jx = half * (rgt[j] - lft[j])
                     jy = half * (dn[j] - up[j])
                     s[j] += jx * jx + jy * jy
-            gate = X[0, i + 1, 1:W + 1]
+            gate = X[0, i + 1, 1 : W + 1]
             gi = gL[i]
             for j in range(W):  # s <- dL/dJ scale: gL / L where L > 0, else 0
                 v = s[j]
                 s[j] = gi[j] / math.sqrt(v) if (v > eps2 and gate[j] > zero) else zero
             for c in range(3):
-                rgt = N[c, i + 1, 2:W + 2]
+                rgt = N[c, i + 1, 2 : W + 2]
                 lft = N[c, i + 1, 0:W]
-                dn = N[c, i + 2, 1:W + 1]
-                up = N[c, i, 1:W + 1]
-                ax = A[c, i + 2, 2:W + 2]
-                ay = A[3 + c, i + 2, 2:W + 2]
+                dn = N[c, i + 2, 1 : W + 1]
+                up = N[c, i, 1 : W + 1]
+                ax = A[c, i + 2, 2 : W + 2]
+                ay = A[3 + c, i + 2, 2 : W + 2]
                 for j in range(W):
                     ax[j] = s[j] * (half * (rgt[j] - lft[j]))
                     ay[j] = s[j] * (half * (dn[j] - up[j]))
@@ -1249,9 +1375,9 @@ def curv_backward(Y, N, X, gL, eps_m, eps2, half, A, GF, sq):  # pragma: no cove
         for c in range(3):
             # grown pixel (y, x) is A's (y + 1, x + 1); N[c, y, x] enters jx at x -+ 1 and jy at y -+ 1
             al = A[c, y + 1, 0:Wp]
-            ar = A[c, y + 1, 2:Wp + 2]
-            au = A[3 + c, y, 1:Wp + 1]
-            ad = A[3 + c, y + 2, 1:Wp + 1]
+            ar = A[c, y + 1, 2 : Wp + 2]
+            au = A[3 + c, y, 1 : Wp + 1]
+            ad = A[3 + c, y + 2, 1 : Wp + 1]
             nc = N[c, y]
             gc = GF[c + 1, y]
             for x in range(Wp):
@@ -1271,10 +1397,10 @@ def input_grads(normal, mask, GX, gnormal, gmask):  # pragma: no cover - numba
         n1 = normal[1, i]
         n2 = normal[2, i]
         mi = mask[i]
-        g0 = GX[0, i + 1, 1:W + 1]
-        g1 = GX[1, i + 1, 1:W + 1]
-        g2 = GX[2, i + 1, 1:W + 1]
-        g3 = GX[3, i + 1, 1:W + 1]
+        g0 = GX[0, i + 1, 1 : W + 1]
+        g1 = GX[1, i + 1, 1 : W + 1]
+        g2 = GX[2, i + 1, 1 : W + 1]
+        g3 = GX[3, i + 1, 1 : W + 1]
         o0 = gnormal[0, i]
         o1 = gnormal[1, i]
         o2 = gnormal[2, i]

@@ -3,16 +3,19 @@
 ``import torch_arelief`` (or ``torch_arelief.render``, ...) stays cheap: optional heavy
 back-ends (moderngl, onnxruntime, numba, Ray) load only when a name that needs them is used.
 """
+
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 __all__ = ["lazy_attributes"]
 
 
-def lazy_attributes(package: str, table: Mapping[str, str], namespace: dict[str, Any]
-                    ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+def lazy_attributes(
+    package: str, table: Mapping[str, str], namespace: dict[str, Any]
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """``(__getattr__, __dir__)`` for ``package``: ``table`` maps a public name to the submodule
     (relative to ``package``) that defines it; a loaded name is kept in ``namespace`` (the
     package's ``globals()``), so each one is imported once."""

@@ -48,11 +48,13 @@ function from input names to output names.
 Only exact module types are built here (a subclass may override ``forward``);
 anything else returns ``None`` and the caller traces the module instead.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -84,17 +86,18 @@ class Graph:
     counter: list[int] = field(default_factory=lambda: [0])
     consts: dict[Any, str] = field(default_factory=dict)
     values: dict[str, np.ndarray] = field(default_factory=dict)  # initialiser name -> its array
-    finite: bool = False   # True in the If branch that runs only on all-finite inputs
+    finite: bool = False  # True in the If branch that runs only on all-finite inputs
     hoisted: dict[str, str] = field(default_factory=dict)  # values computed before the If, by what they are
-    strips: bool = True    # the curvedness on row strips packed as 16 channels (see curvedness_strips)
+    strips: bool = True  # the curvedness on row strips packed as 16 channels (see curvedness_strips)
 
     def name(self, hint: str) -> str:
         self.counter[0] += 1
         return f"{hint}_{self.counter[0]}"
 
-    def sub(self) -> "Graph":
-        return Graph(self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted,
-                      self.strips)
+    def sub(self) -> Graph:
+        return Graph(
+            self.opset, [], self.inits, self.counter, self.consts, self.values, self.finite, self.hoisted, self.strips
+        )
 
     def const(self, value: Any, dtype: Any = _F32, hint: str = "c") -> str:
         import onnx.numpy_helper as nh
@@ -190,11 +193,14 @@ def blur(g: Graph, x: str, kernel: np.ndarray, grow: int) -> str:
     k = len(kernel)
     p = (k - 1) // 2 + grow
     y = g.op("Conv", [x, g.const(kernel.reshape(1, 1, 1, k), hint="gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k])
-    return g.op("Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1])
+    return g.op(
+        "Conv", [y, g.const(kernel.reshape(1, 1, k, 1), hint="gauss_h")], pads=[p, 0, p, 0], kernel_shape=[k, 1]
+    )
 
 
-def curvedness_core(g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
-                    masked: bool = True) -> str:
+def curvedness_core(
+    g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0, masked: bool = True
+) -> str:
     """``L / scale`` ``(B, 1, H, W)`` for finite inputs (``relief.curvedness_reference`` after containment).
 
     Measured choices (onnxruntime 1.32, per-node profiles, 1024^2): each
@@ -213,8 +219,10 @@ def curvedness_core(g: Graph, normal: str, mask: str, sigma: float, truncate: fl
     sq = None
     for nc in g.split(mn or g.op("Mul", [normal, mask]), [1, 1, 1], axis=1):
         n = g.op("Div", [blur(g, nc, kernel, 1), den])  # (B, 1, H + 2, W + 2)
-        for d in (g.op("Conv", [n, kx], kernel_shape=[1, 3], pads=[0, 1, 0, 1]),   # both (B, 1, H + 2, W + 2)
-                  g.op("Conv", [n, ky], kernel_shape=[3, 1], pads=[1, 0, 1, 0])):
+        for d in (
+            g.op("Conv", [n, kx], kernel_shape=[1, 3], pads=[0, 1, 0, 1]),  # both (B, 1, H + 2, W + 2)
+            g.op("Conv", [n, ky], kernel_shape=[3, 1], pads=[1, 0, 1, 0]),
+        ):
             d2 = g.op("Mul", [d, d])
             sq = d2 if sq is None else g.op("Add", [sq, d2])
     # the one-pixel margin cropped once, after the sums (one Slice of one channel)
@@ -236,8 +244,10 @@ def _eps2(scale: float) -> float:
 def _crop2(g: Graph, x: str, first_axis: int) -> str:
     """Drop the first and last row and column (the axes ``first_axis`` and ``first_axis + 1``): one ``Slice``."""
     i64 = np.int64
-    return g.op("Slice", [x, g.const([1, 1], i64, "st"), g.const([-1, -1], i64, "en"),
-                          g.const([first_axis, first_axis + 1], i64, "ax")])
+    return g.op(
+        "Slice",
+        [x, g.const([1, 1], i64, "st"), g.const([-1, -1], i64, "en"), g.const([first_axis, first_axis + 1], i64, "ax")],
+    )
 
 
 _STRIPS = 4  # row strips of the strip-packed curvedness: 4 x [m, m n] = 16 channels, one AVX-512 NCHWc block
@@ -263,16 +273,23 @@ def _strip_rows(g: Graph, parts: Sequence[str], c: int, halo: int) -> tuple[str,
     length = g.op("Add", [hs, g.const([2 * halo], i64, "c")])
     j = g.op("Range", [g.const(0, i64, "c"), g.squeeze(length, [0]), g.const(1, i64, "c")])  # (L,)
     starts = g.op("Mul", [g.const(np.arange(s, dtype=i64).reshape(s, 1, 1), i64, "c"), hs])  # (S, 1, 1)
-    rows = g.op("Add", [g.op("Add", [starts, g.const(-halo, i64, "c")]),
-                        g.op("Unsqueeze", [j, g.const([0, 1], i64, "axes")])])  # (S, 1, L): image rows
+    rows = g.op(
+        "Add", [g.op("Add", [starts, g.const(-halo, i64, "c")]), g.op("Unsqueeze", [j, g.const([0, 1], i64, "axes")])]
+    )  # (S, 1, L): image rows
     inside = g.op("And", [g.op("Not", [g.op("Less", [rows, g.const(0, i64, "c")])]), g.op("Less", [rows, h])])
     flat = [g.op("Reshape", [x, g.const([0, -1, 1, 0], i64, "shape")]) for x in parts]  # (B, C_i H, 1, W)
-    zero = g.op("Mul", [g.op("Slice", [flat[0], g.const([0], i64, "st"), g.const([1], i64, "en"),
-                                       g.const([1], i64, "ax")]), g.const(0.0)])  # (B, 1, 1, W)
+    zero = g.op(
+        "Mul",
+        [
+            g.op("Slice", [flat[0], g.const([0], i64, "st"), g.const([1], i64, "en"), g.const([1], i64, "ax")]),
+            g.const(0.0),
+        ],
+    )  # (B, 1, 1, W)
     src = g.op("Concat", flat + [zero], axis=1)  # (B, C H + 1, 1, W)
     offsets = g.op("Mul", [g.const(np.arange(c, dtype=i64).reshape(1, c, 1), i64, "c"), h])  # (1, C, 1)
-    idx = g.op("Where", [inside, g.op("Add", [offsets, rows]),
-                         g.op("Mul", [h, g.const([c], i64, "c")])])  # (S, C, L); outside: the zero row
+    idx = g.op(
+        "Where", [inside, g.op("Add", [offsets, rows]), g.op("Mul", [h, g.const([c], i64, "c")])]
+    )  # (S, C, L); outside: the zero row
     idx = g.op("Reshape", [idx, g.const([s * c, -1], i64, "shape")])
     out = g.squeeze(g.op("Gather", [src, idx], axis=1), [3])  # (B, S C, L, W)
     return out, h
@@ -283,8 +300,9 @@ def _fold(g: Graph, x: str, c: int) -> str:
     return g.squeeze(g.op("Reshape", [x, g.const([0, c, 1, 0, 0], np.int64, "shape")]), [2])
 
 
-def curvedness_strips(g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0,
-                      masked: bool = True) -> str:
+def curvedness_strips(
+    g: Graph, normal: str, mask: str, sigma: float, truncate: float, scale: float = 1.0, masked: bool = True
+) -> str:
     """:func:`curvedness_core` on ``_STRIPS`` row strips packed as ``4 S`` channels.
 
     The stack ``[m, m n]`` is cut into row strips with halos (see
@@ -309,8 +327,9 @@ def curvedness_strips(g: Graph, normal: str, mask: str, sigma: float, truncate: 
     wk = np.tile(kernel.reshape(1, 1, 1, k), (c, 1, 1, 1))
     x = g.op("Conv", [x, g.local_const(wk, "gauss_w")], pads=[0, p, 0, p], kernel_shape=[1, k], group=c)
     x = g.op("Conv", [x, g.local_const(wk.reshape(c, 1, k, 1), "gauss_h")], kernel_shape=[k, 1], group=c)
-    y = g.op("Reshape", [g.op("Unsqueeze", [x, g.const([2], i64, "axes")]),
-                         g.const([0, s, -1, 0, 0], i64, "shape")])  # (B, S, 4, hs + 2, W + 2)
+    y = g.op(
+        "Reshape", [g.op("Unsqueeze", [x, g.const([2], i64, "axes")]), g.const([0, s, -1, 0, 0], i64, "shape")]
+    )  # (B, S, 4, hs + 2, W + 2)
     # den and the numerators; the normalised stack leaves the mask channel out
     den, num = g.pick(y, [1, 3], axis=2)
     n = _fold(g, g.op("Div", [num, g.clip(den, MASS_EPS, None)]), 3 * s)  # (B, S 3, hs + 2, W + 2)
@@ -323,7 +342,9 @@ def curvedness_strips(g: Graph, normal: str, mask: str, sigma: float, truncate: 
     kx, ky = _difference_weights(g, scale)
     ones = g.const(np.ones((1, 3, 1, 1), np.float32), hint="ones")
 
-    def sum_sq(t: str, bias: float | None = None) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B S, 1, h, w)
+    def sum_sq(
+        t: str, bias: float | None = None
+    ) -> str:  # (B S 3, 1, h, w) -> the sum of squares over the channels, (B S, 1, h, w)
         # the square, then the channel sum as a 1x1 Conv: ReduceSumSquare over the middle axis of
         # (B, S, 3, h, w) took 2.4x the time of the two (measured); the Conv's bias adds `bias`
         t = g.op("Reshape", [g.op("Mul", [t, t]), g.const([-1, 3, 0, 0], i64, "shape")])  # (B S, 3, h, w)
@@ -406,8 +427,9 @@ def _all_finite(g: Graph, tensors: Sequence[str]) -> str:
     return g.op("Equal", [g.op("Sub", [total, total]), g.const(0.0)])
 
 
-def _guarded(g: Graph, check: Sequence[str], fast: Callable[[Graph], list[str]],
-             exact: Callable[[Graph], list[str]]) -> list[str]:
+def _guarded(
+    g: Graph, check: Sequence[str], fast: Callable[[Graph], list[str]], exact: Callable[[Graph], list[str]]
+) -> list[str]:
     """``If(all finite(check)) fast else exact``: both are builders writing into a branch graph.
 
     The fast branch's graph has ``finite = True`` (its builders leave every
@@ -426,15 +448,19 @@ def _guarded(g: Graph, check: Sequence[str], fast: Callable[[Graph], list[str]],
         ids = []
         for o in outs:  # branch outputs get their own names
             ids.append(sub.op("Identity", [o]))
-        branches.append(oh.make_graph(sub.nodes, g.name("branch"), [],
-                                      [oh.make_tensor_value_info(i, TensorProto.FLOAT, None) for i in ids]))
+        branches.append(
+            oh.make_graph(
+                sub.nodes, g.name("branch"), [], [oh.make_tensor_value_info(i, TensorProto.FLOAT, None) for i in ids]
+            )
+        )
         outs_names = outs
     res = g.op("If", [cond], n_out=len(outs_names), then_branch=branches[0], else_branch=branches[1])
     return res if isinstance(res, list) else [res]
 
 
-def descriptor(g: Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float,
-               truncate: float, masked: bool = True) -> str:
+def descriptor(
+    g: Graph, normal: str, convexity: str, mask: str, sigma: float, scale: float, truncate: float, masked: bool = True
+) -> str:
     """``S = D tanh(L / scale)``, ``(B, 2, H, W)``.
 
     ``convexity`` is any ``(B, 2, H, W)`` tensor name: the G-buffer input, or
@@ -476,13 +502,13 @@ class _Table:
     """A texture ready for :func:`lookup`: its coefficient table and size (constants or graph values)."""
 
     channels: int
-    half_w: str   # (w - 1) / 2
+    half_w: str  # (w - 1) / 2
     half_h: str
-    max_x: str    # w - 1 (the clip bound of the coordinate)
+    max_x: str  # w - 1 (the clip bound of the coordinate)
     max_y: str
-    half: str     # (1, 2, 1, 1): half_w, half_h
-    row: str      # (1, 2, 1, 1): 1, w (the cell index of (x0, y0) is x0 + w y0)
-    width: str    # w
+    half: str  # (1, 2, 1, 1): half_w, half_h
+    row: str  # (1, 2, 1, 1): 1, w (the cell index of (x0, y0) is x0 + w y0)
+    width: str  # w
     rows: list[str] = field(default_factory=list)  # the table's 4C columns, each as a (1, h w) row
     square: float | None = None  # (w - 1) / 2 of a baked square texture (h = w)
 
@@ -497,16 +523,28 @@ def baked_table(g: Graph, tex: torch.Tensor, offset: Sequence[float] | None = No
         table[:, 0::4] -= np.asarray(offset, np.float64)[None, :]
         table = table.astype(np.float32)
     rows = [g.const(np.ascontiguousarray(table[:, j]).reshape(1, -1), hint="lut") for j in range(4 * c)]
-    return _Table(c, g.const((w - 1) / 2), g.const((h - 1) / 2),
-                  g.const(w - 1), g.const(h - 1), g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
-                  g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"), g.const(float(w)), rows, (w - 1) / 2 if h == w else None)
+    return _Table(
+        c,
+        g.const((w - 1) / 2),
+        g.const((h - 1) / 2),
+        g.const(w - 1),
+        g.const(h - 1),
+        g.const(np.array([(w - 1) / 2, (h - 1) / 2]).reshape(1, 2, 1, 1)),
+        g.const(np.array([1.0, w]).reshape(1, 2, 1, 1), hint="row"),
+        g.const(float(w)),
+        rows,
+        (w - 1) / 2 if h == w else None,
+    )
 
 
 def input_table(g: Graph, tex: str, channels: int, offset: Sequence[float] | None = None) -> _Table:
     """The table built inside the graph from a ``(C, h, w)`` texture input (a few ops on the texture only)."""
+
     def sl(t: str, starts: Sequence[int], ends: Sequence[int], axis: int) -> str:
-        return g.op("Slice", [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"),
-                              g.const([axis], np.int64, "ax")])
+        return g.op(
+            "Slice",
+            [t, g.const(starts, np.int64, "st"), g.const(ends, np.int64, "en"), g.const([axis], np.int64, "ax")],
+        )
 
     def shift(t: str, axis: int) -> str:  # t[i + 1] along axis, the last one repeated (the border)
         return g.op("Concat", [sl(t, [1], [2**62], axis), sl(t, [-1], [2**62], axis)], axis=axis)
@@ -518,8 +556,9 @@ def input_table(g: Graph, tex: str, channels: int, offset: Sequence[float] | Non
     c = g.op("Sub", [t10, t00])
     d = g.op("Sub", [g.op("Sub", [t11, t01]), c])
     a = t00 if offset is None else g.op("Sub", [t00, g.const(np.asarray(offset).reshape(-1, 1, 1))])
-    coef = g.op("Concat", [g.op("Unsqueeze", [x, g.const([1], np.int64, "axes")]) for x in (a, b, c, d)],
-                axis=1)  # (C, 4, h, w): row 4 ch + j is coefficient j of channel ch
+    coef = g.op(
+        "Concat", [g.op("Unsqueeze", [x, g.const([1], np.int64, "axes")]) for x in (a, b, c, d)], axis=1
+    )  # (C, 4, h, w): row 4 ch + j is coefficient j of channel ch
     table = g.op("Reshape", [coef, g.const([4 * channels, -1], np.int64, "shape")])
     shape = g.op("Cast", [g.op("Shape", [tex])], to=1)  # (C, h, w) as floats
     h = g.op("Gather", [shape, g.const(1, np.int64)], axis=0)
@@ -528,8 +567,13 @@ def input_table(g: Graph, tex: str, channels: int, offset: Sequence[float] | Non
     hw, hh = g.mul(wm1, 0.5), g.mul(hm1, 0.5)
 
     def pair(x: str, y: str) -> str:
-        return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [v, g.const([1], np.int64)]) for v in (x, y)], axis=0),
-                                g.const([1, 2, 1, 1], np.int64)])
+        return g.op(
+            "Reshape",
+            [
+                g.op("Concat", [g.op("Reshape", [v, g.const([1], np.int64)]) for v in (x, y)], axis=0),
+                g.const([1, 2, 1, 1], np.int64),
+            ],
+        )
 
     rows = g.split(table, [1] * (4 * channels), axis=0)
     return _Table(channels, hw, hh, wm1, hm1, pair(hw, hh), pair(g.const(1.0), w), w, rows)
@@ -549,10 +593,14 @@ def _interpolate(g: Graph, tab: _Table, cell: str, fx: str, fy: str) -> list[str
     parts = [g.op("Reshape", [g.op("GatherElements", [r, flat], axis=1), shape]) for r in tab.rows]
     out = []
     for ch in range(tab.channels):
-        a, b, c, d = parts[4 * ch: 4 * ch + 4]
+        a, b, c, d = parts[4 * ch : 4 * ch + 4]
         # a + b fx + c fy + d fx fy = (a + c fy) + fx (b + d fy)
-        out.append(g.op("Add", [g.op("Add", [a, g.op("Mul", [c, fy])]),
-                                g.op("Mul", [fx, g.op("Add", [b, g.op("Mul", [d, fy])])])]))
+        out.append(
+            g.op(
+                "Add",
+                [g.op("Add", [a, g.op("Mul", [c, fy])]), g.op("Mul", [fx, g.op("Add", [b, g.op("Mul", [d, fy])])])],
+            )
+        )
     return out
 
 
@@ -587,14 +635,26 @@ def arm_lookup(g: Graph, tab: _Table, s: str) -> list[str]:
         # ((x + 1) (w - 1) / 2, (1 - y) (h - 1) / 2) as one 1x1 Conv with bias (onnxruntime folds a
         # following Mul into the Conv anyway), clamped after it: the map is monotone and gives
         # exactly w - 1 at x = 1, so the clamp is grid_sample's border; the Clip fuses into the Conv
-        xy = g.op("Conv", [s, g.const(np.array([[tab.square, 0.0], [0.0, -tab.square]]).reshape(2, 2, 1, 1),
-                                      hint="flip"), g.const(np.array([tab.square, tab.square]), hint="half")])
+        xy = g.op(
+            "Conv",
+            [
+                s,
+                g.const(np.array([[tab.square, 0.0], [0.0, -tab.square]]).reshape(2, 2, 1, 1), hint="flip"),
+                g.const(np.array([tab.square, tab.square]), hint="half"),
+            ],
+        )
         xy = g.clip(xy, 0.0, 2.0 * tab.square)
     else:
         c = g.clip(s, -1.0, 1.0)
         # (x + 1, 1 - y) as one 1x1 Conv with bias: 1 x + 0 y is exact, then one rounding of + 1
-        q = g.op("Conv", [c, g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
-                          g.const(np.array([1.0, 1.0]), hint="one")])
+        q = g.op(
+            "Conv",
+            [
+                c,
+                g.const(np.array([[1.0, 0.0], [0.0, -1.0]]).reshape(2, 2, 1, 1), hint="flip"),
+                g.const(np.array([1.0, 1.0]), hint="one"),
+            ],
+        )
         xy = g.op("Mul", [q, tab.half])
     x0y0 = g.op("Floor", [xy])
     fx, fy = g.pick(g.op("Sub", [xy, x0y0]), [1, 1], axis=1)
@@ -621,8 +681,9 @@ def _affine(g: Graph, x: str, scale: float, offset: float) -> str:
     return x if offset == 0.0 else g.add(x, offset)
 
 
-def composite(g: Graph, channels: list[str], mask: str, background: Any,
-              affine: Sequence[tuple[float, float]] | None = None) -> str:
+def composite(
+    g: Graph, channels: list[str], mask: str, background: Any, affine: Sequence[tuple[float, float]] | None = None
+) -> str:
     """``compose.composite`` of the per-channel images ``channels[c] * scale_c + offset_c``.
 
     Returns the ``(B, C', H, W)`` output. Over a background colour it is written
@@ -643,7 +704,9 @@ def composite(g: Graph, channels: list[str], mask: str, background: Any,
         if c != 1:
             raise Unsupported("background channels")
         channels, aff = channels * len(bg), aff * len(bg)
-    outs = [_affine(g, g.op("Mul", [_affine(g, ch, a, b - v), mask]), 1.0, v) for ch, (a, b), v in zip(channels, aff, bg)]
+    outs = [
+        _affine(g, g.op("Mul", [_affine(g, ch, a, b - v), mask]), 1.0, v) for ch, (a, b), v in zip(channels, aff, bg)
+    ]
     return outs[0] if len(outs) == 1 else g.op("Concat", outs, axis=1)
 
 
@@ -665,8 +728,13 @@ def light_weight(g: Graph, light: list[str]) -> str:
     """The light as a ``(1, 3, 1, 1)`` tensor (a constant when the light is baked)."""
     if all(n in g.values for n in light):
         return g.const(np.array([float(g.values[n]) for n in light], np.float32).reshape(1, 3, 1, 1), hint="light")
-    return g.op("Reshape", [g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in light], axis=0),
-                            g.const([1, 3, 1, 1], np.int64)])
+    return g.op(
+        "Reshape",
+        [
+            g.op("Concat", [g.op("Reshape", [x, g.const([1], np.int64)]) for x in light], axis=0),
+            g.const([1, 3, 1, 1], np.int64),
+        ],
+    )
 
 
 def sum_channels(g: Graph, x: str, channels: int = 3, weight: float = 1.0) -> str:
@@ -681,8 +749,16 @@ def n_dot_l(g: Graph, normal: str, light: list[str]) -> str:
 
 
 # ----------------------------------------------------------------- styles
-def relief_channels(g: Graph, inputs: dict[str, str], arm: Any, sigma: float, scale: float,
-                    truncate: float, arm_input: str | None, offset: Sequence[float] | None = None) -> list[str]:
+def relief_channels(
+    g: Graph,
+    inputs: dict[str, str],
+    arm: Any,
+    sigma: float,
+    scale: float,
+    truncate: float,
+    arm_input: str | None,
+    offset: Sequence[float] | None = None,
+) -> list[str]:
     """``ARM(S)``, one name per channel: the descriptor and the bilinear lookup (a baked table, or the
     ``arm`` graph input)."""
     # every caller multiplies the looked-up values by the mask (or its > 0 test): no mask test in L
@@ -751,10 +827,14 @@ def edge_pad(g: Graph, x: str, r: int) -> str:
     ``Concat`` nodes of edge slices (measured in the profile: onnxruntime's ``Pad`` is slow)."""
     big = np.iinfo(np.int64).max
     for axis in (2, 3):
-        first = g.op("Slice", [x, g.const([0], np.int64, "starts"), g.const([1], np.int64, "ends"),
-                               g.const([axis], np.int64, "axes")])
-        last = g.op("Slice", [x, g.const([-1], np.int64, "starts"), g.const([big], np.int64, "ends"),
-                              g.const([axis], np.int64, "axes")])
+        first = g.op(
+            "Slice",
+            [x, g.const([0], np.int64, "starts"), g.const([1], np.int64, "ends"), g.const([axis], np.int64, "axes")],
+        )
+        last = g.op(
+            "Slice",
+            [x, g.const([-1], np.int64, "starts"), g.const([big], np.int64, "ends"), g.const([axis], np.int64, "axes")],
+        )
         x = g.op("Concat", [first] * r + [x] + [last] * r, axis=axis)
     return x
 
@@ -770,8 +850,17 @@ def edge_shifts(g: Graph, x: str, offsets: Sequence[tuple[int, int, float]]) -> 
     for dy, dx, _ in offsets:
         # rows r + dy .. r + dy + H of H + 2 r: the end counted from the back, -(r - dy) (none when dy = r)
         ends = [-(r - dy) if r - dy > 0 else big, -(r - dx) if r - dx > 0 else big]
-        outs.append(g.op("Slice", [xp, g.const([r + dy, r + dx], np.int64, "starts"), g.const(ends, np.int64, "ends"),
-                                   g.const([2, 3], np.int64, "axes")]))
+        outs.append(
+            g.op(
+                "Slice",
+                [
+                    xp,
+                    g.const([r + dy, r + dx], np.int64, "starts"),
+                    g.const(ends, np.int64, "ends"),
+                    g.const([2, 3], np.int64, "axes"),
+                ],
+            )
+        )
     return outs
 
 
@@ -782,10 +871,18 @@ def outline_ink(g: Graph, mask: str, depth: str | None, width: float, depth_jump
     big = g.const(rho + 2.0)
     zero, one = g.const(0.0), g.const(1.0)
     # as the torch code: a = 1/2 - m (m > 0), b = m - 1/2 (m < 1), one Add and one Min per offset
-    ab = g.op("Concat", [g.op("Where", [g.op("Greater", [mask, zero]), g.sub_(0.5, mask), big]),
-                         g.op("Where", [g.op("Less", [mask, one]), g.add(mask, -0.5), big])], axis=1)
-    terms = [g.add(so, math.hypot(dy, dx)) if (dy, dx) != (0, 0) else so
-             for so, (dy, dx, _) in zip(edge_shifts(g, ab, offsets), offsets)]
+    ab = g.op(
+        "Concat",
+        [
+            g.op("Where", [g.op("Greater", [mask, zero]), g.sub_(0.5, mask), big]),
+            g.op("Where", [g.op("Less", [mask, one]), g.add(mask, -0.5), big]),
+        ],
+        axis=1,
+    )
+    terms = [
+        g.add(so, math.hypot(dy, dx)) if (dy, dx) != (0, 0) else so
+        for so, (dy, dx, _) in zip(edge_shifts(g, ab, offsets), offsets)
+    ]
     acc = g.op("Min", terms) if len(terms) > 1 else terms[0]
     a_in, a_out = g.split(acc, [1, 1], axis=1)
     ink = g.clip(g.sub_(rho + 0.5, g.op("Min", [g.op("Max", [a_in, a_out]), big])), 0.0, 1.0)
@@ -825,14 +922,24 @@ def outline(g: Graph, image: str, m: Any, inputs: dict[str, str]) -> str:
     c = g.const(np.array(colour, np.float32).reshape(1, -1, 1, 1), hint="outline_colour")
     if rgba:  # straight alpha: the last channel is the coverage
         big = np.iinfo(np.int64).max
-        col = g.op("Slice", [image, g.const([0], np.int64, "starts"), g.const([-1], np.int64, "ends"),
-                             g.const([1], np.int64, "axes")])
-        alpha = g.op("Slice", [image, g.const([-1], np.int64, "starts"), g.const([big], np.int64, "ends"),
-                               g.const([1], np.int64, "axes")])
+        col = g.op(
+            "Slice",
+            [image, g.const([0], np.int64, "starts"), g.const([-1], np.int64, "ends"), g.const([1], np.int64, "axes")],
+        )
+        alpha = g.op(
+            "Slice",
+            [
+                image,
+                g.const([-1], np.int64, "starts"),
+                g.const([big], np.int64, "ends"),
+                g.const([1], np.int64, "axes"),
+            ],
+        )
         a2 = g.op("Add", [ink, g.op("Mul", [alpha, keep])])
         num = g.op("Add", [g.op("Mul", [c, ink]), g.op("Mul", [col, g.op("Mul", [alpha, keep])])])
-        col2 = g.op("Where", [g.op("Greater", [a2, g.const(0.0)]), g.op("Div", [num, g.clip(a2, 1e-12, None)]),
-                              g.const(0.0)])
+        col2 = g.op(
+            "Where", [g.op("Greater", [a2, g.const(0.0)]), g.op("Div", [num, g.clip(a2, 1e-12, None)]), g.const(0.0)]
+        )
         return g.op("Concat", [col2, a2], axis=1)  # (an RGB line broadcasts a grey image to RGB)
     return g.op("Add", [g.op("Mul", [image, keep]), g.op("Mul", [c, ink])])
 
@@ -842,9 +949,19 @@ def outline(g: Graph, image: str, m: Any, inputs: dict[str, str]) -> str:
 Builder = Callable[[Graph, Any, "dict[str, str]", "str | None", "str | None"], str]
 
 
-def build_model(module: Any, build: Builder | None, fields: Sequence[str], output: str, *, opset: int,
-                arm_input: bool, light_input: bool, out_channels: int, uses_curvedness: bool,
-                strips: bool = True) -> Any:
+def build_model(
+    module: Any,
+    build: Builder | None,
+    fields: Sequence[str],
+    output: str,
+    *,
+    opset: int,
+    arm_input: bool,
+    light_input: bool,
+    out_channels: int,
+    uses_curvedness: bool,
+    strips: bool = True,
+) -> Any:
     """The ``onnx.ModelProto`` of ``module``'s forward written by ``build``, or ``None`` when there is
     no builder or it does not write this configuration.
 
@@ -877,6 +994,7 @@ def build_model(module: Any, build: Builder | None, fields: Sequence[str], outpu
     if arm_input:
         c = int(module.arm.texture.shape[0]) if getattr(module, "arm", None) is not None else 1
         graph_inputs.append(oh.make_tensor_value_info("arm", TensorProto.FLOAT, [c, "arm_height", "arm_width"]))
+
     def branch(sub: Graph) -> list[str]:
         ins = dict(inputs)
         if not sub.finite:
@@ -900,7 +1018,9 @@ def build_model(module: Any, build: Builder | None, fields: Sequence[str], outpu
         return None
     g.nodes.append(oh.make_node("Identity", [out], [output]))
     graph = oh.make_graph(
-        g.nodes, "torch_arelief", graph_inputs,
+        g.nodes,
+        "torch_arelief",
+        graph_inputs,
         [oh.make_tensor_value_info(output, TensorProto.FLOAT, ["batch", out_channels, "height", "width"])],
         initializer=g.inits,
     )

@@ -20,11 +20,13 @@ Only the half ``s1 >= s2`` of the disk is reachable (``k1 >= k2``); the
 presets mirror the other half across the diagonal so that bilinear lookups
 near the diagonal never blend in unrelated values.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -63,11 +65,11 @@ _MODES = ("bilinear", "nearest", "bicubic")
 
 #: Fig. 1a anchors: (direction angle of S in degrees, RGB colour).
 COLORCODE_ANCHORS: tuple[tuple[float, tuple[float, float, float]], ...] = (
-    (45.0, (1.0, 1.0, 0.0)),     # cap (1, 1)/sqrt2: yellow
-    (0.0, (0.0, 0.8, 0.0)),      # convex cylinder (1, 0): green
-    (-45.0, (0.0, 0.2, 1.0)),    # saddle (1, -1)/sqrt2: blue
-    (-90.0, (1.0, 0.0, 0.0)),    # concave cylinder (0, -1): red
-    (-135.0, (1.0, 0.4, 0.7)),   # cup (-1, -1)/sqrt2: pink
+    (45.0, (1.0, 1.0, 0.0)),  # cap (1, 1)/sqrt2: yellow
+    (0.0, (0.0, 0.8, 0.0)),  # convex cylinder (1, 0): green
+    (-45.0, (0.0, 0.2, 1.0)),  # saddle (1, -1)/sqrt2: blue
+    (-90.0, (1.0, 0.0, 0.0)),  # concave cylinder (0, -1): red
+    (-135.0, (1.0, 0.4, 0.7)),  # cup (-1, -1)/sqrt2: pink
 )
 
 #: Names accepted by :meth:`ARM.preset`.
@@ -122,9 +124,7 @@ def _check_texture(texture: Any, name: str = "texture") -> torch.Tensor:
     if texture.device.type != "meta":
         t = texture.detach()
         if not torch.isfinite(t).all() or t.min() < 0 or t.max() > 1:
-            raise ARMError(
-                f"{name}: expected values in [0, 1], got range [{float(t.min()):.4g}, {float(t.max()):.4g}]"
-            )
+            raise ARMError(f"{name}: expected values in [0, 1], got range [{float(t.min()):.4g}, {float(t.max()):.4g}]")
     return texture
 
 
@@ -160,9 +160,7 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
     if not tracing() and (tex.shape[2] < 2 or tex.shape[3] < 2):
         raise ShapeError(f"arm: expected a texture of at least 2x2 texels, got shape {tuple(tex.shape)}")
     if tex.shape[0] != 1 and tex.shape[0] != s.shape[0]:
-        raise ShapeError(
-            f"arm: expected a batch of 1 or {s.shape[0]} textures to match S, got {tex.shape[0]}"
-        )
+        raise ShapeError(f"arm: expected a batch of 1 or {s.shape[0]} textures to match S, got {tex.shape[0]}")
     if not tex.is_floating_point():
         raise DTypeError(f"arm: expected a floating-point texture, got dtype {tex.dtype}")
     if tex.device != s.device:
@@ -184,7 +182,7 @@ def _lookup_texture(s: torch.Tensor, arm: Any) -> torch.Tensor:
 
 # ------------------------------------------------------------------ functions
 @full_precision
-def arm_lookup(s: torch.Tensor, arm: "ARM | torch.Tensor", *, mode: str = "bilinear") -> torch.Tensor:
+def arm_lookup(s: torch.Tensor, arm: ARM | torch.Tensor, *, mode: str = "bilinear") -> torch.Tensor:
     """Look the descriptor up in an ARM: ``r = ARM(S)``.
 
     Args:
@@ -224,7 +222,7 @@ def relief_value(
     normal: torch.Tensor,
     convexity: torch.Tensor,
     mask: torch.Tensor,
-    arm: "ARM | torch.Tensor",
+    arm: ARM | torch.Tensor,
     sigma: float | None = None,
     scale: float | None = None,
     *,
@@ -253,7 +251,9 @@ def relief_value(
         torch.Size([1, 1, 8, 8])
     """
     s = apparent_relief(
-        normal, convexity, mask,
+        normal,
+        convexity,
+        mask,
         DEFAULT_SIGMA if sigma is None else sigma,
         DEFAULT_SCALE if scale is None else scale,
     )
@@ -321,8 +321,11 @@ def _as_value(value: Any, channels: int, name: str = "value") -> torch.Tensor:
     elif len(vals) == 3 and channels == 4:
         vals = vals + [1.0]  # an RGB colour painted into an RGBA map is opaque
     if len(vals) != channels:
-        want = {1: "1 value", 3: "1 value (a grey level) or 3 (RGB)",
-                4: "1 value (a grey level), 3 (RGB) or 4 (RGBA)"}.get(channels, f"1 or {channels} values")
+        want = {
+            1: "1 value",
+            3: "1 value (a grey level) or 3 (RGB)",
+            4: "1 value (a grey level), 3 (RGB) or 4 (RGBA)",
+        }.get(channels, f"1 or {channels} values")
         raise ParameterError(f"{name}: expected {want} for a {channels}-channel ARM, got {len(vals)} values")
     if not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in vals):
         raise ParameterError(f"{name}: expected values in [0, 1], got {vals}")
@@ -405,7 +408,7 @@ class ARM(nn.Module):
         dtype: torch.dtype = torch.float32,
         *,
         learnable: bool = False,
-    ) -> "ARM":
+    ) -> ARM:
         """A preset reproducing the paper's figures, ``size x size`` texels.
 
         - ``"colorcode"`` (Fig. 1a, RGB): white at the centre (planes); the hue
@@ -452,7 +455,7 @@ class ARM(nn.Module):
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
         learnable: bool = False,
-    ) -> "ARM":
+    ) -> ARM:
         """An ARM filled with one value or colour.
 
         Example:
@@ -473,7 +476,7 @@ class ARM(nn.Module):
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
         learnable: bool = False,
-    ) -> "ARM":
+    ) -> ARM:
         """Load a PNG (or any image Pillow reads): grey -> C=1, RGB -> C=3, RGBA -> C=4.
 
         Row 0 of the image (its top) is ``k2 = +1``. 8-bit values map to
@@ -558,13 +561,17 @@ class ARM(nn.Module):
 
     def _editable(self, what: str) -> None:
         if self.texture.dim() != 3:
-            raise ARMError(f"{what}: expected a single (C, h, w) ARM, this one holds a batch "
-                           f"{tuple(self.texture.shape)}; index the texture first")
+            raise ARMError(
+                f"{what}: expected a single (C, h, w) ARM, this one holds a batch "
+                f"{tuple(self.texture.shape)}; index the texture first"
+            )
         if self.texture.grad_fn is not None:
-            raise ARMError(f"{what}: this ARM is a network's output (it has a graph); editing it in place "
-                           "would corrupt the gradient: edit ARM(texture.detach().clone()) instead")
+            raise ARMError(
+                f"{what}: this ARM is a network's output (it has a graph); editing it in place "
+                "would corrupt the gradient: edit ARM(texture.detach().clone()) instead"
+            )
 
-    def _blend(self, target: torch.Tensor, weight: torch.Tensor) -> "ARM":
+    def _blend(self, target: torch.Tensor, weight: torch.Tensor) -> ARM:
         self._editable("painting")
         with torch.no_grad():
             tex = self.texture
@@ -579,7 +586,7 @@ class ARM(nn.Module):
         value: float | Sequence[float],
         opacity: float = 1.0,
         hardness: float = 0.5,
-    ) -> "ARM":
+    ) -> ARM:
         """Paint a soft round brush stroke into the texture, in place; returns ``self``.
 
         Args:
@@ -606,8 +613,8 @@ class ARM(nn.Module):
         radius: float,
         opacity: float = 1.0,
         hardness: float = 0.5,
-        background: "float | Sequence[float] | torch.Tensor | None" = None,
-    ) -> "ARM":
+        background: float | Sequence[float] | torch.Tensor | None = None,
+    ) -> ARM:
         """Brush back the texture the ARM was created / loaded with (or ``background``); returns ``self``.
 
         ``background`` may be a value, a colour, or a ``(C, h, w)`` texture.
@@ -626,7 +633,7 @@ class ARM(nn.Module):
             target = _as_value(background, self.channels, "background").view(-1, 1, 1)
         return self._blend(target, w)
 
-    def fill(self, value: float | Sequence[float]) -> "ARM":
+    def fill(self, value: float | Sequence[float]) -> ARM:
         """Set every texel to ``value`` (a level or a colour); returns ``self``."""
         v = _as_value(value, self.channels).view(-1, 1, 1)
         return self._blend(v, torch.ones(1, 1, 1, dtype=torch.float64))
@@ -640,7 +647,7 @@ class ARM(nn.Module):
         opacity: float = 1.0,
         batch: int = 0,
         hardness: float = 0.5,
-    ) -> "ARM":
+    ) -> ARM:
         """The paper's inverse tool: read ``S`` at an image pixel and paint the ARM there.
 
         Args:
@@ -657,7 +664,8 @@ class ARM(nn.Module):
         if isinstance(batch, bool) or not isinstance(batch, int) or not 0 <= batch < b["B"]:
             raise ParameterError(f"batch: expected an int in [0, {b['B'] - 1}], got {batch!r}")
         if (
-            not isinstance(pixel, Sequence) or len(pixel) != 2
+            not isinstance(pixel, Sequence)
+            or len(pixel) != 2
             or not all(isinstance(p, int) and not isinstance(p, bool) for p in pixel)
         ):
             raise ParameterError(f"pixel: expected (row, col) ints, got {pixel!r}")
@@ -699,14 +707,14 @@ class ARMLookup(nn.Module):
         torch.Size([1, 1, 3, 3])
     """
 
-    def __init__(self, arm: "ARM | torch.Tensor | None" = None, *, mode: str = "bilinear") -> None:
+    def __init__(self, arm: ARM | torch.Tensor | None = None, *, mode: str = "bilinear") -> None:
         super().__init__()
         self.mode = check_mode(mode)
         if arm is not None and not isinstance(arm, ARM):
             arm = ARM(arm)
         self.arm = arm
 
-    def forward(self, s: torch.Tensor, arm: "ARM | torch.Tensor | None" = None) -> torch.Tensor:
+    def forward(self, s: torch.Tensor, arm: ARM | torch.Tensor | None = None) -> torch.Tensor:
         use = arm if arm is not None else self.arm
         if use is None:
             raise ARMError("ARMLookup: no ARM held and none passed to forward(S, arm)")

@@ -11,6 +11,7 @@ block runs in the main thread, on SIGTERM too (the signal becomes
 have). A process killed at any moment, SIGKILL included, leaves at most a
 stray ``.*.tmp-*`` file, which :func:`clean_temporaries` removes.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -18,8 +19,9 @@ import os
 import secrets
 import signal
 import threading
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 __all__ = ["atomic_write", "clean_temporaries", "temporary_path", "commit", "terminate_cleanly"]
 

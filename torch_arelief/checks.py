@@ -1,4 +1,5 @@
 """Input validation helpers that name what they expected and what they got."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -8,9 +9,10 @@ import importlib
 import math
 import os
 import stat
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Callable, Iterator, ParamSpec, Sequence, TypeVar
+from typing import Any, ParamSpec, TypeVar
 
 import torch
 
@@ -89,8 +91,7 @@ def check_shape(x: Any, dims: Sequence[str], name: str) -> dict[str, int]:
     expected = _fmt_shape(dims)
     if x.dim() != len(dims):
         raise ShapeError(
-            f"{name}: expected a {len(dims)}-D tensor of shape {expected}, "
-            f"got {x.dim()}-D shape {tuple(x.shape)}"
+            f"{name}: expected a {len(dims)}-D tensor of shape {expected}, got {x.dim()}-D shape {tuple(x.shape)}"
         )
     binds: dict[str, Any] = {}
     for d, s in zip(dims, x.shape):
@@ -196,8 +197,13 @@ def tracing() -> bool:
     The one test of the library: value checks must not branch on data then, and the fused
     CPU kernels (numba) must not run inside a graph.
     """
-    return bool(torch.jit.is_tracing() or torch.jit.is_scripting() or torch.onnx.is_in_onnx_export()
-                or torch.compiler.is_compiling() or torch.compiler.is_exporting())
+    return bool(
+        torch.jit.is_tracing()
+        or torch.jit.is_scripting()
+        or torch.onnx.is_in_onnx_export()
+        or torch.compiler.is_compiling()
+        or torch.compiler.is_exporting()
+    )
 
 
 def check_not_meta(**tensors: Any) -> None:
@@ -247,8 +253,7 @@ def clean_pixels(x: torch.Tensor, mask: torch.Tensor, *, mask_clean: bool = Fals
     if _eager_cpu(x) and bool(torch.isfinite(x.detach().sum())):
         return x, mask
     finite = torch.isfinite(x).all(dim=1, keepdim=True)
-    return (torch.where(finite, x, torch.zeros_like(x)),
-            torch.where(finite, mask, torch.zeros_like(mask)))
+    return (torch.where(finite, x, torch.zeros_like(x)), torch.where(finite, mask, torch.zeros_like(mask)))
 
 
 def clean_values(x: torch.Tensor, lo: float | None = None, hi: float | None = None) -> torch.Tensor:
@@ -301,8 +306,9 @@ def check_image_pixels(height: int, width: int, name: str = "size", *, supersamp
         )
 
 
-def check_output_path(path: Any, suffixes: Sequence[str], name: str = "output",
-                      error: type[AReliefError] = ParameterError) -> Path:
+def check_output_path(
+    path: Any, suffixes: Sequence[str], name: str = "output", error: type[AReliefError] = ParameterError
+) -> Path:
     """An output file name: not a folder, ending in one of ``suffixes`` (lower case, with the dot)."""
     if not isinstance(path, (str, os.PathLike)):
         raise DTypeError(f"{name}: expected a file path, got {type(path).__name__}")
@@ -343,7 +349,12 @@ def check_input_file(path: Any, what: str = "file", error: type[AReliefError] = 
 #: (1, 3 or 4: a relief value or a colour) or ``"3k"`` (a positive multiple of 3: normals at
 #: ``k`` scales, finest first).
 PIXEL_CHANNELS: dict[str, str] = {
-    "normal": "3", "convexity": "2", "mask": "1", "depth": "1", "relief": "C", "S": "2",
+    "normal": "3",
+    "convexity": "2",
+    "mask": "1",
+    "depth": "1",
+    "relief": "C",
+    "S": "2",
     "smoothed_normals": "3k",
 }
 
@@ -370,21 +381,29 @@ def check_pixels(**tensors: Any) -> dict[str, Any]:
         shown = ["B", want.replace("C*", "C"), "H", "W"]
         check_tensor(t, name)
         if t.dim() != 4:
-            raise ShapeError(f"{name}: expected a 4-D tensor of shape {_fmt_shape(shown)}, "
-                             f"got {t.dim()}-D shape {tuple(t.shape)}")
+            raise ShapeError(
+                f"{name}: expected a 4-D tensor of shape {_fmt_shape(shown)}, got {t.dim()}-D shape {tuple(t.shape)}"
+            )
         for key, size in zip(("B", "H", "W"), (t.shape[0], t.shape[2], t.shape[3])):
             if key in binds and isinstance(binds[key], int) and isinstance(size, int) and binds[key] != size:
                 assert first is not None
-                raise ShapeError(f"{name}: expected shape {_fmt_shape(shown)} with {key} = {binds[key]} as "
-                                 f"{first[0]} {tuple(first[1].shape)}, got {tuple(t.shape)}")
+                raise ShapeError(
+                    f"{name}: expected shape {_fmt_shape(shown)} with {key} = {binds[key]} as "
+                    f"{first[0]} {tuple(first[1].shape)}, got {tuple(t.shape)}"
+                )
             binds.setdefault(key, size)
         c = t.shape[1]
         if isinstance(c, int):
-            ok = (want == "C*" or (want == "C" and c in (1, 3, 4)) or (want == "3k" and c >= 3 and c % 3 == 0)
-                  or (want.isdigit() and c == int(want)))
+            ok = (
+                want == "C*"
+                or (want == "C" and c in (1, 3, 4))
+                or (want == "3k" and c >= 3 and c % 3 == 0)
+                or (want.isdigit() and c == int(want))
+            )
             if not ok:
                 what = {"C": "C = 1, 3 or 4 channels", "3k": "C = 3 (b + 1) channels (a positive multiple of 3)"}.get(
-                    want, f"{want} channels")
+                    want, f"{want} channels"
+                )
                 raise ShapeError(f"{name}: expected shape {_fmt_shape(shown)} with {what}, got {tuple(t.shape)}")
         if name != "mask" and not t.is_floating_point():
             raise DTypeError(f"{name}: expected a floating-point tensor, got dtype {t.dtype}")
@@ -393,14 +412,18 @@ def check_pixels(**tensors: Any) -> dict[str, Any]:
         if first is None:
             first = (name, t)
         elif t.device != first[1].device:
-            raise DeviceError(f"{name} is on {t.device} but {first[0]} is on {first[1].device}; move them to one device")
+            raise DeviceError(
+                f"{name} is on {t.device} but {first[0]} is on {first[1].device}; move them to one device"
+            )
         if t.device.type == "meta":
             check_not_meta(**{name: t})
     if all(isinstance(binds.get(k), int) for k in ("B", "H", "W")):
         # an expand()-ed (2000, 3, 512, 512) view costs nothing until the first op copies it
         if binds["B"] * binds["H"] * binds["W"] > MAX_BATCH_PIXELS:
-            raise ShapeError(f"{next(iter(tensors))}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), "
-                             f"got {binds['B']}x{binds['H']}x{binds['W']}; split the batch")
+            raise ShapeError(
+                f"{next(iter(tensors))}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), "
+                f"got {binds['B']}x{binds['H']}x{binds['W']}; split the batch"
+            )
     return binds
 
 
@@ -472,8 +495,11 @@ def _cast_out(value: Any, dtype: torch.dtype) -> Any:
     if isinstance(value, torch.Tensor):
         return value.to(dtype) if value.is_floating_point() and value.dtype != dtype else value
     if isinstance(value, tuple):
-        return type(value)(*(_cast_out(v, dtype) for v in value)) if hasattr(value, "_fields") else \
-            tuple(_cast_out(v, dtype) for v in value)
+        return (
+            type(value)(*(_cast_out(v, dtype) for v in value))
+            if hasattr(value, "_fields")
+            else tuple(_cast_out(v, dtype) for v in value)
+        )
     return value
 
 
@@ -542,6 +568,8 @@ def check_normal_mask(normal: Any, mask: Any, *, clean: bool = True) -> tuple[to
     if mask.dtype != normal.dtype:
         mask = mask.to(normal.dtype)
     return normal, clean_mask(mask) if clean else mask
+
+
 #: Largest supersampling factor per axis: ``samples`` at most ``8 * 8 = 64``.
 MAX_SUPERSAMPLING = 8
 __all__ += ["check_samples"]
@@ -569,8 +597,11 @@ def check_samples(samples: Any, name: str = "samples") -> int:
         hint = " (0 does not mean off: no supersampling is 1)" if n == 0 else ""
         raise ParameterError(
             f"{name}: expected 1 (no supersampling) or a square number of sub-samples per pixel "
-            f"({squares}), got {n}{hint}")
+            f"({squares}), got {n}{hint}"
+        )
     return s
+
+
 #: Most pixels a batch may hold in total (``B * H * W``): the layers keep a few tens of
 #: float32 channels per pixel alive, so 2^28 pixels is already tens of GB. An ``expand()``-ed
 #: input (no memory of its own) must get this error up front, not an allocator failure later.
@@ -580,8 +611,9 @@ MAX_BATCH_PIXELS = 2**28
 def check_batch_pixels(batch: int, height: int, width: int, name: str = "input") -> None:
     """A batch of ``batch`` images ``height x width``: non-empty, at most :data:`MAX_BATCH_PIXELS` pixels."""
     if batch < 1 or height < 1 or width < 1:
-        raise ShapeError(f"{name}: expected a non-empty batch (B, C, H, W) with B, H, W >= 1, "
-                         f"got B={batch}, H={height}, W={width}")
+        raise ShapeError(
+            f"{name}: expected a non-empty batch (B, C, H, W) with B, H, W >= 1, got B={batch}, H={height}, W={width}"
+        )
     if batch * height * width > MAX_BATCH_PIXELS:
         raise ShapeError(
             f"{name}: expected at most {MAX_BATCH_PIXELS} pixels in a batch (B*H*W), got {batch}x{height}x{width} = "
@@ -607,8 +639,10 @@ def check_device(device: Any, name: str = "device") -> torch.device:
     if dev.type == "cuda":
         n = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if n == 0:
-            raise DeviceError(f"{name}: expected an available device, got {device!r}: this torch "
-                              f"({torch.__version__}) sees no CUDA GPU")
+            raise DeviceError(
+                f"{name}: expected an available device, got {device!r}: this torch "
+                f"({torch.__version__}) sees no CUDA GPU"
+            )
         if dev.index is not None and dev.index >= n:
             raise DeviceError(f"{name}: expected a CUDA index below {n}, got {device!r}")
         return dev

@@ -4,43 +4,69 @@ Nothing here imports torch: ``arelief --help`` and every parser build without it
 defaults printed come from :mod:`torch_arelief.defaults` and the bounds from
 :mod:`torch_arelief.limits`, so ``--help`` says what the library does.
 """
+
 from __future__ import annotations
 
 import argparse
-from typing import Callable
+from collections.abc import Callable
 
 from . import defaults
 from .limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, MAX_OUTLINE_WIDTH
 from .styles.registry import STYLES  # the registry imports no torch
 
-__all__ = ["image_size", "floats", "background_type", "up_axis", "outline_type", "zoom_type", "LIGHT_HELP", "SAMPLES_HELP",
-           "PITCH_HELP", "OUTLINE_HELP", "ZOOM_HELP", "YAW_HELP", "UP_AXES"]
+__all__ = [
+    "image_size",
+    "floats",
+    "background_type",
+    "up_axis",
+    "outline_type",
+    "zoom_type",
+    "LIGHT_HELP",
+    "SAMPLES_HELP",
+    "PITCH_HELP",
+    "OUTLINE_HELP",
+    "ZOOM_HELP",
+    "YAW_HELP",
+    "UP_AXES",
+]
 
 #: ``--light``'s default as the flag writes it.
 LIGHT_HELP = f"{defaults.LIGHT_ANGLES[0]:.1f},{defaults.LIGHT_ANGLES[1]:.1f}: upper left, in front"
 #: ``--samples``' help, shared by every command that rasterises.
-SAMPLES_HELP = (f"anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling) "
-                f"(default: {defaults.SAMPLES})")
+SAMPLES_HELP = (
+    f"anti-aliasing sub-samples per pixel: 1 (off) or a square 4, 9, ..., 64 (supersampling) "
+    f"(default: {defaults.SAMPLES})"
+)
+
+
 def _outline_help() -> str:
     on = [n for n, s in STYLES.items() if s.outline > 0]
     off = [n for n, s in STYLES.items() if s.outline <= 0]
     widths = sorted({f"{s.outline:g}" for s in STYLES.values() if s.outline > 0})
-    return (f"outline width in pixels over the silhouette and depth edges, or 'none' (default: each style's: "
-            f"{'/'.join(widths)} px for {', '.join(on)}; none for {', '.join(off)})")
+    return (
+        f"outline width in pixels over the silhouette and depth edges, or 'none' (default: each style's: "
+        f"{'/'.join(widths)} px for {', '.join(on)}; none for {', '.join(off)})"
+    )
 
 
 #: ``--outline``'s help: each style's default from the registry.
 OUTLINE_HELP = _outline_help()
 #: ``--yaw``'s help (render, gbuffer).
-YAW_HELP = (f"camera yaw around the up axis in degrees (default: 0, a front view; 90 for a mesh "
-            f"{defaults.SIDE_VIEW_RATIO:g} times deeper than wide, so an elongated mesh is seen from its side)")
+YAW_HELP = (
+    f"camera yaw around the up axis in degrees (default: 0, a front view; 90 for a mesh "
+    f"{defaults.SIDE_VIEW_RATIO:g} times deeper than wide, so an elongated mesh is seen from its side)"
+)
 #: ``--zoom``'s help.
-ZOOM_HELP = (f"magnification of the fitted view: 2 is twice as close, 0.25 four times as far (about a "
-             f"sixteenth of the pixels) (default: {defaults.ZOOM:g})")
+ZOOM_HELP = (
+    f"magnification of the fitted view: 2 is twice as close, 0.25 four times as far (about a "
+    f"sixteenth of the pixels) (default: {defaults.ZOOM:g})"
+)
 
 #: ``--pitch``'s help, shared by every command that frames a mesh.
-PITCH_HELP = (f"camera pitch in degrees (default: {defaults.PITCH_MESH:g} for a mesh file, a front view; "
-              f"{defaults.PITCH_BUILTIN:g} for the built-in scene)")
+PITCH_HELP = (
+    f"camera pitch in degrees (default: {defaults.PITCH_MESH:g} for a mesh file, a front view; "
+    f"{defaults.PITCH_BUILTIN:g} for the built-in scene)"
+)
 
 
 def image_size(text: str) -> tuple[int, int]:
@@ -68,6 +94,7 @@ def floats(n: int) -> Callable[[str], tuple[float, ...]]:
         if len(vals) != n:
             raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
         return vals
+
     return parse
 
 
@@ -91,14 +118,10 @@ def background_type(text: str) -> float | tuple[float, ...] | None:
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a grey level, R,G,B, or 'none' for RGBA, got {text!r}"
-        ) from None
+        raise argparse.ArgumentTypeError(f"expected a grey level, R,G,B, or 'none' for RGBA, got {text!r}") from None
     if len(vals) not in (1, 3):
         raise argparse.ArgumentTypeError(f"expected 1 or 3 values, got {text!r}")
     return vals[0] if len(vals) == 1 else vals
-
-
 
 
 def outline_type(text: str) -> float:
@@ -110,7 +133,9 @@ def outline_type(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a width in pixels or 'none', got {text!r}") from None
     if not 0.0 <= w <= MAX_OUTLINE_WIDTH:
-        raise argparse.ArgumentTypeError(f"expected a width in [0, {MAX_OUTLINE_WIDTH:g}] pixels or 'none', got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected a width in [0, {MAX_OUTLINE_WIDTH:g}] pixels or 'none', got {text!r}"
+        )
     return w
 
 

@@ -1,11 +1,20 @@
 """Compositing a shaded image over a background with the coverage mask."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 
-from .checks import check_float, check_not_meta, check_same_device, check_shape, check_unit_values, clean_pixels, tracing
+from .checks import (
+    check_float,
+    check_not_meta,
+    check_same_device,
+    check_shape,
+    check_unit_values,
+    clean_pixels,
+    tracing,
+)
 from .errors import DTypeError, ShapeError
 
 __all__ = ["composite", "check_background", "Background"]
@@ -25,12 +34,11 @@ def check_background(background: Background) -> Background:
     if isinstance(background, str):
         raise DTypeError(f"background: expected a number, a sequence of numbers or None, got str {background!r}")
     try:
-        bg = torch.as_tensor(background.detach().cpu() if isinstance(background, torch.Tensor) else background,
-                             dtype=torch.float64).flatten()
+        bg = torch.as_tensor(
+            background.detach().cpu() if isinstance(background, torch.Tensor) else background, dtype=torch.float64
+        ).flatten()
     except (TypeError, ValueError, RuntimeError):
-        raise DTypeError(
-            f"background: expected a number, a sequence of numbers or None, got {background!r}"
-        ) from None
+        raise DTypeError(f"background: expected a number, a sequence of numbers or None, got {background!r}") from None
     if bg.numel() not in (1, 3, 4):
         raise ShapeError(f"background: expected 1 value (a grey level) or 3 or 4 (a colour), got {bg.numel()} values")
     check_unit_values(bg, "background")
@@ -74,9 +82,7 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
     try:
         bg = torch.as_tensor(background, dtype=image.dtype, device=image.device).flatten()
     except (TypeError, ValueError, RuntimeError):
-        raise DTypeError(
-            f"background: expected a number, a sequence of numbers or None, got {background!r}"
-        ) from None
+        raise DTypeError(f"background: expected a number, a sequence of numbers or None, got {background!r}") from None
     if bg.numel() == 1:
         bg = bg.expand(image.shape[1])
     elif bg.numel() != image.shape[1]:
@@ -84,7 +90,11 @@ def composite(image: torch.Tensor, mask: torch.Tensor, background: Background = 
             image = image.expand(-1, bg.numel(), -1, -1)
         else:
             c = image.shape[1]
-            want = "1 value (a grey level), or 3 or 4 (a colour)" if c == 1 else f"1 or {c} values (a grey level or a colour)"
+            want = (
+                "1 value (a grey level), or 3 or 4 (a colour)"
+                if c == 1
+                else f"1 or {c} values (a grey level or a colour)"
+            )
             raise ShapeError(f"background: expected {want} for a {c}-channel image, got {bg.numel()} values")
     # A data-dependent branch cannot be exported; the background is a constant there anyway.
     if not tracing():

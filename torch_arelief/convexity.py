@@ -14,6 +14,7 @@ the threshold itself, so ``t`` keeps its meaning: half weight at ``|K| = t``).
 
 Works on numpy arrays and torch tensors alike (same formula, same dtype out).
 """
+
 from __future__ import annotations
 
 from typing import Any

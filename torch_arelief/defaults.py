@@ -8,15 +8,36 @@ parameters) live in its registry entry, :data:`torch_arelief.styles.STYLES`.
 This module imports nothing but the standard library, so the command line can
 build its parsers without importing torch.
 """
+
 from __future__ import annotations
 
 import math
 
 __all__ = [
-    "LIGHT", "LIGHT_ANGLES", "PITCH_BUILTIN", "PITCH_MESH", "default_pitch", "SAMPLES", "STUDIO_SAMPLES", "BACKGROUND",
-    "SIZE", "SIGMA", "SCALE", "TRUNCATE", "STYLE", "ZOOM", "FOV", "FAR_DEPTH", "COVERAGE_TOLERANCE",
-    "OUTLINE_WIDTH", "OUTLINE_COLOUR", "OUTLINE_DEPTH_JUMP", "SIDE_VIEW_RATIO", "PROGRESS_AFTER",
-    "LINE_LEVELS", "LINE_WIDTH",
+    "LIGHT",
+    "LIGHT_ANGLES",
+    "PITCH_BUILTIN",
+    "PITCH_MESH",
+    "default_pitch",
+    "SAMPLES",
+    "STUDIO_SAMPLES",
+    "BACKGROUND",
+    "SIZE",
+    "SIGMA",
+    "SCALE",
+    "TRUNCATE",
+    "STYLE",
+    "ZOOM",
+    "FOV",
+    "FAR_DEPTH",
+    "COVERAGE_TOLERANCE",
+    "OUTLINE_WIDTH",
+    "OUTLINE_COLOUR",
+    "OUTLINE_DEPTH_JUMP",
+    "SIDE_VIEW_RATIO",
+    "PROGRESS_AFTER",
+    "LINE_LEVELS",
+    "LINE_WIDTH",
 ]
 
 #: The light, camera space, from the surface towards the light: from the upper left, slightly in

@@ -17,6 +17,7 @@ its coverage mask, so a change to a style can be judged without looking:
 Both work on ``(B, C, H, W)`` images (a colour image is judged on its mean over
 channels) and ``(B, 1, H, W)`` masks, and return one value per image.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -71,8 +72,9 @@ def interior(mask: torch.Tensor, margin: int = 2) -> np.ndarray:
     return ndimage.binary_erosion(full, structure=st, iterations=margin, border_value=0)
 
 
-def hard_steps(image: torch.Tensor, mask: torch.Tensor, threshold: float = DEFAULT_STEP, *,
-               margin: int = 2) -> torch.Tensor:
+def hard_steps(
+    image: torch.Tensor, mask: torch.Tensor, threshold: float = DEFAULT_STEP, *, margin: int = 2
+) -> torch.Tensor:
     """Share of horizontal and vertical neighbour pairs inside the silhouette that differ by more
     than ``threshold``.
 
@@ -101,8 +103,10 @@ def hard_steps(image: torch.Tensor, mask: torch.Tensor, threshold: float = DEFAU
     for b in range(g.shape[0]):
         ins = inside[b].numpy()
         steps = pairs = 0
-        for a0, a1 in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
-                       ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        for a0, a1 in (
+            ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+            ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+        ):
             both = ins[a0] & ins[a1]
             diff = np.abs(g[b][a0] - g[b][a1])
             steps += int((both & (diff > threshold)).sum())
@@ -111,8 +115,14 @@ def hard_steps(image: torch.Tensor, mask: torch.Tensor, threshold: float = DEFAU
     return torch.tensor(out, dtype=torch.float64)
 
 
-def speckle(image: torch.Tensor, mask: torch.Tensor, edges: Sequence[float] = CEL_TONE_EDGES, *,
-            max_area: int = DEFAULT_SPECKLE_AREA, margin: int = 2) -> torch.Tensor:
+def speckle(
+    image: torch.Tensor,
+    mask: torch.Tensor,
+    edges: Sequence[float] = CEL_TONE_EDGES,
+    *,
+    max_area: int = DEFAULT_SPECKLE_AREA,
+    margin: int = 2,
+) -> torch.Tensor:
     """Number of 8-connected one-tone regions under ``max_area`` pixels, over every tone.
 
     The picture (its channel mean) is quantised into ``len(edges) + 1`` tones at the
@@ -144,8 +154,14 @@ def speckle(image: torch.Tensor, mask: torch.Tensor, edges: Sequence[float] = CE
     return torch.tensor([c for c, _ in _specks(image, mask, edges, max_area, margin)], dtype=torch.int64)
 
 
-def speckle_map(image: torch.Tensor, mask: torch.Tensor, edges: Sequence[float] = CEL_TONE_EDGES, *,
-                max_area: int = DEFAULT_SPECKLE_AREA, margin: int = 2) -> torch.Tensor:
+def speckle_map(
+    image: torch.Tensor,
+    mask: torch.Tensor,
+    edges: Sequence[float] = CEL_TONE_EDGES,
+    *,
+    max_area: int = DEFAULT_SPECKLE_AREA,
+    margin: int = 2,
+) -> torch.Tensor:
     """``(B, 1, H, W)`` bool: the pixels of the regions :func:`speckle` counts (to draw them)."""
     return torch.from_numpy(np.stack([m for _, m in _specks(image, mask, edges, max_area, margin)]))[:, None]
 
@@ -163,8 +179,7 @@ def _island(lab: np.ndarray, i: int, tones: np.ndarray, full: np.ndarray, st: np
     return len(np.unique(tones[y0:y1, x0:x1][ring])) == 1
 
 
-def _specks(image: Any, mask: Any, edges: Sequence[float], max_area: int,
-            margin: int) -> list[tuple[int, np.ndarray]]:
+def _specks(image: Any, mask: Any, edges: Sequence[float], max_area: int, margin: int) -> list[tuple[int, np.ndarray]]:
     from scipy import ndimage
 
     grey, m = _check(image, mask)

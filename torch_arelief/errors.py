@@ -5,6 +5,7 @@ values and shapes, ``TypeError`` for bad types, ``ImportError`` for missing
 optional packages), and from :class:`AReliefError`, so callers can catch the
 library's errors as one family.
 """
+
 from __future__ import annotations
 
 __all__ = [

@@ -4,6 +4,7 @@ The curvedness (torch, fused CPU kernels, ONNX graphs), counter-shading at a sca
 image-space smoothed normals and the image-space curvatures all filter with these kernels,
 so every backend samples the same Gaussian.
 """
+
 from __future__ import annotations
 
 import math

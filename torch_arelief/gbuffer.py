@@ -1,20 +1,29 @@
 """The G-buffer: the one structure every G-buffer source returns."""
+
 from __future__ import annotations
 
 import dataclasses
 import io
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Mapping
+from typing import Any, BinaryIO
 
 import numpy as np
 import torch
 
 from .atomic import atomic_write
 from .checks import (
-    check_float, check_image_pixels, check_input_file, check_output_path, check_same_device, check_same_dtype,
-    check_shape, check_tensor, clean_pixels,
+    check_float,
+    check_image_pixels,
+    check_input_file,
+    check_output_path,
+    check_same_device,
+    check_same_dtype,
+    check_shape,
+    check_tensor,
+    clean_pixels,
 )
 from .errors import AReliefError, DeviceError, DTypeError, GBufferFileError, ParameterError, ShapeError
 from .image.source import gbuffer_fields_from_images
@@ -78,16 +87,21 @@ class GBuffer:
         for k, t in extras.items():
             check_tensor(t, f"GBuffer.extras[{k!r}]")
             if t.dim() != 4 or t.shape[0] != B or t.shape[2:] != (H, W):
-                raise ShapeError(
-                    f"GBuffer.extras[{k!r}]: expected shape ({B}, C, {H}, {W}), got {tuple(t.shape)}"
-                )
+                raise ShapeError(f"GBuffer.extras[{k!r}]: expected shape ({B}, C, {H}, {W}), got {tuple(t.shape)}")
         check_same_dtype(
-            normal=self.normal, convexity=self.convexity, depth=self.depth,
-            position=self.position, mask=self.mask,
+            normal=self.normal,
+            convexity=self.convexity,
+            depth=self.depth,
+            position=self.position,
+            mask=self.mask,
         )
         check_same_device(
-            normal=self.normal, convexity=self.convexity, depth=self.depth,
-            position=self.position, mask=self.mask, **{f"extras[{k!r}]": v for k, v in extras.items()},
+            normal=self.normal,
+            convexity=self.convexity,
+            depth=self.depth,
+            position=self.position,
+            mask=self.mask,
+            **{f"extras[{k!r}]": v for k, v in extras.items()},
         )
         object.__setattr__(self, "extras", extras)
 
@@ -101,13 +115,14 @@ class GBuffer:
         depth: torch.Tensor | None = None,
         position: torch.Tensor | None = None,
         **extras: torch.Tensor,
-    ) -> "GBuffer":
+    ) -> GBuffer:
         """Build a G-buffer from user tensors; missing fields are derived or zero.
 
         ``mask`` defaults to the pixels whose normal is non-zero; ``convexity``,
         ``depth`` and ``position`` default to zeros. Tensors of shape
         ``(C, H, W)`` get a batch dimension.
         """
+
         def batched(t: torch.Tensor | None, name: str) -> torch.Tensor | None:
             if t is None:
                 return None
@@ -138,7 +153,7 @@ class GBuffer:
         mask: Any = None,
         camera: Any = None,
         **options: Any,
-    ) -> "GBuffer":
+    ) -> GBuffer:
         """A full G-buffer from another renderer's normal and/or depth passes (no mesh).
 
         ``convexity`` is D from the image-space principal curvatures
@@ -236,7 +251,7 @@ class GBuffer:
         return dest
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str] | bytes) -> "GBuffer":
+    def load(cls, path: str | os.PathLike[str] | bytes) -> GBuffer:
         """Read a G-buffer written by :meth:`save` (``arelief gbuffer``, ``arelief batch --gbuffers``).
 
         Hostile files are refused before any array is decoded: no pickles
@@ -273,26 +288,29 @@ class GBuffer:
                 raise GBufferFileError(f"{name}: expected at most {MAX_GBUFFER_ARRAYS} arrays, got {len(infos)}")
             missing = [f for f in ("normal", "mask") if f not in data.files]
             if missing:
-                raise GBufferFileError(
-                    f"{name}: not a G-buffer: missing arrays {missing} (has {sorted(data.files)})")
+                raise GBufferFileError(f"{name}: not a G-buffer: missing arrays {missing} (has {sorted(data.files)})")
             total = sum(i.file_size for i in infos)
             if total > MAX_GBUFFER_BYTES:
                 raise GBufferFileError(
-                    f"{name}: expected at most {MAX_GBUFFER_BYTES} bytes of arrays, the file unpacks to {total}")
+                    f"{name}: expected at most {MAX_GBUFFER_BYTES} bytes of arrays, the file unpacks to {total}"
+                )
             try:
                 arrays = {k: data[k] for k in data.files}
             except Exception as exc:  # noqa: BLE001 - a corrupt member, an object array, ...
-                raise GBufferFileError(
-                    f"{name}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
+                raise GBufferFileError(f"{name}: not a readable .npz G-buffer ({type(exc).__name__}: {exc})") from None
         for k, a in arrays.items():
             if a.dtype.kind != "f":
                 raise GBufferFileError(f"{name}: array {k!r}: expected floating-point values, got dtype {a.dtype}")
         t = {k: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for k, a in arrays.items()}
-        extras = {k[len(_EXTRA):]: v for k, v in t.items() if k.startswith(_EXTRA)}
+        extras = {k[len(_EXTRA) :]: v for k, v in t.items() if k.startswith(_EXTRA)}
         try:
             gb = cls.from_tensors(
-                t["normal"], convexity=t.get("convexity"), mask=t.get("mask"), depth=t.get("depth"),
-                position=t.get("position"), **extras,
+                t["normal"],
+                convexity=t.get("convexity"),
+                mask=t.get("mask"),
+                depth=t.get("depth"),
+                position=t.get("position"),
+                **extras,
             )
         except GBufferFileError:
             raise
@@ -305,8 +323,7 @@ class GBuffer:
         if not bool((mask > 0).any()):
             bad = int((~torch.isfinite(gb.normal)).any(dim=1).sum())
             why = f" ({bad} pixels have NaN/inf normals, which count as background)" if bad else ""
-            raise GBufferFileError(
-                f"{name}: the G-buffer has no foreground pixel (mask > 0 with a finite normal){why}")
+            raise GBufferFileError(f"{name}: the G-buffer has no foreground pixel (mask > 0 with a finite normal){why}")
         return gb
 
     # ------------------------------------------------------------- properties
@@ -328,27 +345,27 @@ class GBuffer:
         return self.normal.dtype
 
     # ------------------------------------------------------------- transforms
-    def _map(self, fn: Any) -> "GBuffer":
+    def _map(self, fn: Any) -> GBuffer:
         return GBuffer(
             **{f.name: fn(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "extras"},
             extras={k: fn(v) for k, v in self.extras.items()},
         )
 
-    def to(self, *args: Any, **kwargs: Any) -> "GBuffer":
+    def to(self, *args: Any, **kwargs: Any) -> GBuffer:
         """Like ``Tensor.to``: move / cast every field."""
         return self._map(lambda t: t.to(*args, **kwargs))
 
-    def detach(self) -> "GBuffer":
+    def detach(self) -> GBuffer:
         return self._map(lambda t: t.detach())
 
-    def __getitem__(self, index: int | slice) -> "GBuffer":
+    def __getitem__(self, index: int | slice) -> GBuffer:
         """Select batch items; an int keeps the batch dimension (size 1)."""
         if isinstance(index, int):
             index = slice(index, index + 1 if index != -1 else None)
         return self._map(lambda t: t[index])
 
     @staticmethod
-    def cat(buffers: "list[GBuffer]") -> "GBuffer":
+    def cat(buffers: list[GBuffer]) -> GBuffer:
         """Concatenate along the batch dimension."""
         if not buffers:
             raise ShapeError("GBuffer.cat: expected at least one GBuffer, got none")
@@ -359,9 +376,7 @@ class GBuffer:
         keys = set(first.extras)
         for g in buffers[1:]:
             if set(g.extras) != keys:
-                raise ShapeError(
-                    f"GBuffer.cat: extras differ: {sorted(keys)} vs {sorted(g.extras)}"
-                )
+                raise ShapeError(f"GBuffer.cat: extras differ: {sorted(keys)} vs {sorted(g.extras)}")
         for i, g in enumerate(buffers[1:], start=1):
             if g.size != first.size:
                 raise ShapeError(f"GBuffer.cat: buffers[{i}]: expected size (H, W) = {first.size}, got {g.size}")
@@ -378,7 +393,8 @@ class GBuffer:
         return GBuffer(
             **{
                 f.name: torch.cat([getattr(g, f.name) for g in buffers])
-                for f in dataclasses.fields(first) if f.name != "extras"
+                for f in dataclasses.fields(first)
+                if f.name != "extras"
             },
             extras={k: torch.cat([g.extras[k] for g in buffers]) for k in keys},
         )
@@ -396,11 +412,14 @@ def unpack(inputs: tuple[Any, ...], names: tuple[str, ...]) -> tuple[Any, ...]:
         g = inputs[0]
         missing = [n for n in names if not hasattr(g, n) and n not in g.extras]
         if missing:
-            raise ParameterError(f"gbuffer: expected the fields {list(names)}, but extras has no {missing} "
-                                 f"(it has {sorted(g.extras)})")
+            raise ParameterError(
+                f"gbuffer: expected the fields {list(names)}, but extras has no {missing} (it has {sorted(g.extras)})"
+            )
         return tuple(getattr(g, n) if hasattr(g, n) else g.extras[n] for n in names)
     if len(inputs) != len(names):
-        raise DTypeError(f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments")
+        raise DTypeError(
+            f"expected a GBuffer or {len(names)} tensors ({', '.join(names)}), got {len(inputs)} arguments"
+        )
     for n, t in zip(names, inputs):
         check_tensor(t, n)
     return inputs

@@ -9,6 +9,7 @@ claims 16000x16000 pixels is refused in a millisecond instead of decoding
 ``DecompressionBombError`` / ``DecompressionBombWarning`` become the typed
 error of the caller.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -16,8 +17,9 @@ import math
 import os
 import struct
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -40,8 +42,15 @@ __all__ = ["save_image", "load_image", "to_uint8", "open_image", "check_image_si
 Image.MAX_IMAGE_PIXELS = MAX_IMAGE_PIXELS
 
 
-def check_image_size(width: int, height: int, name: str, *, max_side: int = MAX_IMAGE_SIDE,
-                     max_pixels: int = MAX_IMAGE_PIXELS, error: type[AReliefError] = ARMError) -> None:
+def check_image_size(
+    width: int,
+    height: int,
+    name: str,
+    *,
+    max_side: int = MAX_IMAGE_SIDE,
+    max_pixels: int = MAX_IMAGE_PIXELS,
+    error: type[AReliefError] = ARMError,
+) -> None:
     """Refuse an image whose header claims more than ``max_side`` a side or ``max_pixels`` pixels."""
     if width < 1 or height < 1:
         raise error(f"{name}: expected an image of at least 1x1 pixels, got {width}x{height}")
@@ -54,8 +63,14 @@ def check_image_size(width: int, height: int, name: str, *, max_side: int = MAX_
 
 
 @contextlib.contextmanager
-def open_image(path: str | os.PathLike[str], *, what: str = "image file", error: type[AReliefError] = ARMError,
-               max_side: int = MAX_IMAGE_SIDE, max_pixels: int = MAX_IMAGE_PIXELS) -> Iterator[Any]:
+def open_image(
+    path: str | os.PathLike[str],
+    *,
+    what: str = "image file",
+    error: type[AReliefError] = ARMError,
+    max_side: int = MAX_IMAGE_SIDE,
+    max_pixels: int = MAX_IMAGE_PIXELS,
+) -> Iterator[Any]:
     """Open an image with PIL, its size checked from the header before any pixel is decoded.
 
     Yields the (lazy) ``PIL.Image.Image``; decoding happens when the caller
@@ -118,8 +133,13 @@ def save_image(image: torch.Tensor, path: str | Path) -> Path:
     return path
 
 
-def load_image(path: str | Path, *, max_side: int = MAX_IMAGE_SIDE, max_pixels: int = MAX_IMAGE_PIXELS,
-               error: type[AReliefError] = ARMError) -> torch.Tensor:
+def load_image(
+    path: str | Path,
+    *,
+    max_side: int = MAX_IMAGE_SIDE,
+    max_pixels: int = MAX_IMAGE_PIXELS,
+    error: type[AReliefError] = ARMError,
+) -> torch.Tensor:
     """Read an image file as ``(C, H, W)`` float32 in [0, 1] (C = 1, 3 or 4).
 
     The size is checked from the header (``max_side``, ``max_pixels``) before decoding.

@@ -5,9 +5,18 @@ in microseconds instead of minutes of work or an allocator crash. The docs' reli
 states them and the memory they allow. Nothing here imports torch: the command line checks
 its arguments against these before anything heavy loads.
 """
+
 from __future__ import annotations
 
-__all__ = ["MAX_IMAGE_PIXELS", "MAX_IMAGE_SIDE", "MAX_ARM_SIZE", "MAX_NUM_SCALES", "MAX_SIGMA", "SIGMA_FLOOR", "MAX_OUTLINE_WIDTH"]
+__all__ = [
+    "MAX_IMAGE_PIXELS",
+    "MAX_IMAGE_SIDE",
+    "MAX_ARM_SIZE",
+    "MAX_NUM_SCALES",
+    "MAX_SIGMA",
+    "SIGMA_FLOOR",
+    "MAX_OUTLINE_WIDTH",
+]
 
 #: Most pixels of one image (H * W), and of one render target including supersampling.
 MAX_IMAGE_PIXELS = 4096 * 4096

@@ -20,14 +20,16 @@ the descriptor, the ARM lookup and every style. An exported graph has
 Opset 18 by default (``GridSample`` needs >= 16; opset 20 renames its modes,
 which some consumers mishandle).
 """
+
 from __future__ import annotations
 
 import contextlib
 import io
 import json
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -54,8 +56,18 @@ from .relief import ApparentRelief, Curvedness
 from .styles.base import StyleBase
 from .styles.registry import STYLES
 
-__all__ = ["export_onnx", "OnnxShader", "ExportError", "graph_inputs", "session_options", "DEFAULT_OPSET", "CONTRACT",
-           "OPT_LEVELS", "max_opset", "check_opset"]
+__all__ = [
+    "export_onnx",
+    "OnnxShader",
+    "ExportError",
+    "graph_inputs",
+    "session_options",
+    "DEFAULT_OPSET",
+    "CONTRACT",
+    "OPT_LEVELS",
+    "max_opset",
+    "check_opset",
+]
 
 DEFAULT_OPSET = 18
 #: Version of the graph contract (input / output names, layouts, conventions) a model records.
@@ -88,8 +100,10 @@ def check_opset(opset: Any) -> int:
         raise DTypeError(f"opset: expected an int, got {type(opset).__name__}")
     hi = max_opset()
     if not 16 <= opset <= hi:
-        raise ParameterError(f"opset: expected an int in [16, {hi}] (GridSample needs 16; {hi} is the newest "
-                             f"this torch and onnx support), got {opset}")
+        raise ParameterError(
+            f"opset: expected an int in [16, {hi}] (GridSample needs 16; {hi} is the newest "
+            f"this torch and onnx support), got {opset}"
+        )
     return opset
 
 
@@ -157,7 +171,11 @@ def _example_inputs(module: nn.Module, fields: Sequence[str], size: tuple[int, i
         elif f == "convexity":
             t = torch.stack([torch.full_like(x, 0.7071), torch.full_like(x, 0.7071)]) * m
         else:  # multi-scale normals: repeat the normal
-            c = int(getattr(module, "num_channels", {}).get(f, 0) if isinstance(getattr(module, "num_channels", None), dict) else 0)
+            c = int(
+                getattr(module, "num_channels", {}).get(f, 0)
+                if isinstance(getattr(module, "num_channels", None), dict)
+                else 0
+            )
             c = c or 3 * (int(getattr(module, "num_scales", 2)) + 1)
             t = n.repeat(c // 3, 1, 1)
         out.append(t.unsqueeze(0).repeat(batch, 1, 1, 1).contiguous())
@@ -249,9 +267,19 @@ def export_onnx(
         ExportError: the exporter failed (the message carries the cause).
         MissingDependencyError: ``onnx``/``onnxscript`` missing (extra ``onnx``).
     """
-    return _export(module, path, opset=opset, arm_input=arm_input, light_input=light_input,
-                   example_size=example_size, example_batch=example_batch, metadata=metadata,
-                   convexity=convexity, depth_input=depth_input, strips=strips)
+    return _export(
+        module,
+        path,
+        opset=opset,
+        arm_input=arm_input,
+        light_input=light_input,
+        example_size=example_size,
+        example_batch=example_batch,
+        metadata=metadata,
+        convexity=convexity,
+        depth_input=depth_input,
+        strips=strips,
+    )
 
 
 def _export(
@@ -313,11 +341,22 @@ def _export(
         except AReliefError:
             raise
         except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
-            raise ExportError(f"running {type(module).__name__} before export failed: {type(exc).__name__}: {exc}") from exc
+            raise ExportError(
+                f"running {type(module).__name__} before export failed: {type(exc).__name__}: {exc}"
+            ) from exc
         build, uses_l = _graph_builder(module)
-        model = _onnx_graph.build_model(module, build, fields, output, opset=opset, arm_input=arm_input,
-                                        light_input=light_input, out_channels=out_channels,
-                                        uses_curvedness=uses_l, strips=bool(strips))
+        model = _onnx_graph.build_model(
+            module,
+            build,
+            fields,
+            output,
+            opset=opset,
+            arm_input=arm_input,
+            light_input=light_input,
+            out_channels=out_channels,
+            uses_curvedness=uses_l,
+            strips=bool(strips),
+        )
         if model is None and graph == "runtime":
             raise ExportError(f"{type(module).__name__}: no runtime-shaped graph for this module or configuration")
     if model is None:
@@ -325,7 +364,9 @@ def _export(
         model = onnx.load(str(path))
         written = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
         if written != opset:
-            raise ExportError(f"exporting {type(module).__name__}: asked for opset {opset}, the exporter wrote {written}")
+            raise ExportError(
+                f"exporting {type(module).__name__}: asked for opset {opset}, the exporter wrote {written}"
+            )
         kind = "traced"
     else:
         kind = "runtime"
@@ -347,8 +388,17 @@ def _export(
     return path
 
 
-def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fields: Sequence[str], path: Path,
-           opset: int, output: str, arm_input: bool, light_input: bool) -> None:
+def _trace(
+    wrapper: nn.Module,
+    inputs: list[torch.Tensor],
+    names: list[str],
+    fields: Sequence[str],
+    path: Path,
+    opset: int,
+    output: str,
+    arm_input: bool,
+    light_input: bool,
+) -> None:
     """``torch.onnx.export`` (dynamo) of the reference graph, B, H and W dynamic."""
     require("onnxscript", "onnx", "ONNX export")
     import warnings
@@ -360,8 +410,10 @@ def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fie
     if light_input:
         dynamic["light"] = None
     if arm_input:
-        dynamic["arm"] = {1: torch.export.Dim("arm_height", min=2, max=8192),
-                          2: torch.export.Dim("arm_width", min=2, max=8192)}
+        dynamic["arm"] = {
+            1: torch.export.Dim("arm_height", min=2, max=8192),
+            2: torch.export.Dim("arm_width", min=2, max=8192),
+        }
     import logging
 
     # The exporter logs unrelated notes on every run (e.g. "torchvision is not installed");
@@ -373,26 +425,44 @@ def _trace(wrapper: nn.Module, inputs: list[torch.Tensor], names: list[str], fie
         with torch.no_grad(), warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             torch.onnx.export(
-                wrapper, tuple(inputs), str(path), dynamo=True, opset_version=opset,
-                input_names=names, output_names=[output],
+                wrapper,
+                tuple(inputs),
+                str(path),
+                dynamo=True,
+                opset_version=opset,
+                input_names=names,
+                output_names=[output],
                 dynamic_shapes={"tensors": tuple(dynamic[n] for n in names)},
-                external_data=False, verbose=False,
+                external_data=False,
+                verbose=False,
             )
     except Exception as exc:  # noqa: BLE001 - re-raised typed, with the cause attached
-        raise ExportError(f"exporting {type(wrapper.module).__name__} to ONNX failed: {type(exc).__name__}: {exc}") from exc
+        raise ExportError(
+            f"exporting {type(wrapper.module).__name__} to ONNX failed: {type(exc).__name__}: {exc}"
+        ) from exc
     finally:
         onnx_logger.setLevel(level)
 
 
 #: onnxruntime's graph optimisation levels by the names OnnxShader takes.
-OPT_LEVELS = {"none": "ORT_DISABLE_ALL", "basic": "ORT_ENABLE_BASIC",
-              "extended": "ORT_ENABLE_EXTENDED", "all": "ORT_ENABLE_ALL"}
+OPT_LEVELS = {
+    "none": "ORT_DISABLE_ALL",
+    "basic": "ORT_ENABLE_BASIC",
+    "extended": "ORT_ENABLE_EXTENDED",
+    "all": "ORT_ENABLE_ALL",
+}
 #: ONNX element types of the graph inputs, as onnxruntime names them, and their numpy twins.
 _ORT_TYPES = {"tensor(float)": np.float32}
 
 
-def session_options(*, threads: int | None = None, optimization: str = "all", spinning: bool = False,
-                    arena: bool = True, save_optimized: str | os.PathLike[str] | None = None) -> Any:
+def session_options(
+    *,
+    threads: int | None = None,
+    optimization: str = "all",
+    spinning: bool = False,
+    arena: bool = True,
+    save_optimized: str | os.PathLike[str] | None = None,
+) -> Any:
     """The ``onnxruntime.SessionOptions`` this project recommends (and :class:`OnnxShader` uses).
 
     Args:
@@ -462,16 +532,25 @@ class OnnxShader:
 
     _LEVELS = OPT_LEVELS
 
-    def __init__(self, path: str | os.PathLike[str], *, threads: int | None = None,
-                 optimization: str = "all", output: str = "torch",
-                 providers: Sequence[str] | None = None, style: str | None = None,
-                 spinning: bool = False, arena: bool = True,
-                 save_optimized: str | os.PathLike[str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        threads: int | None = None,
+        optimization: str = "all",
+        output: str = "torch",
+        providers: Sequence[str] | None = None,
+        style: str | None = None,
+        spinning: bool = False,
+        arena: bool = True,
+        save_optimized: str | os.PathLike[str] | None = None,
+    ) -> None:
         ort = require("onnxruntime", "onnx", "ONNX inference")
         if output not in ("torch", "numpy"):
             raise ParameterError(f"output: expected 'torch' or 'numpy', got {output!r}")
-        opts = session_options(threads=threads, optimization=optimization, spinning=spinning, arena=arena,
-                               save_optimized=save_optimized)
+        opts = session_options(
+            threads=threads, optimization=optimization, spinning=spinning, arena=arena, save_optimized=save_optimized
+        )
         providers = list(providers or ["CPUExecutionProvider"])
         available = list(ort.get_available_providers())
         missing = [p for p in providers if p not in available]
@@ -551,7 +630,9 @@ def _validate_input(name: str, value: Any, shape: Sequence[Any], kind: str = "te
     want = _ORT_TYPES.get(kind, np.float32)
     if isinstance(value, torch.Tensor):
         if value.device.type != "cpu":
-            raise DeviceError(f"{name}: expected a CPU tensor (onnxruntime reads host memory), got one on {value.device}")
+            raise DeviceError(
+                f"{name}: expected a CPU tensor (onnxruntime reads host memory), got one on {value.device}"
+            )
         if value.dtype != torch.float32:
             raise DTypeError(f"{name}: expected float32, got {value.dtype}")
         value = value.detach().numpy()
@@ -571,8 +652,9 @@ def _validate_input(name: str, value: Any, shape: Sequence[Any], kind: str = "te
     return np.ascontiguousarray(value)
 
 
-def _validate_feed(feed: Mapping[str, Any], inputs: Mapping[str, Sequence[Any]],
-                   types: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
+def _validate_feed(
+    feed: Mapping[str, Any], inputs: Mapping[str, Sequence[Any]], types: Mapping[str, str] | None = None
+) -> dict[str, np.ndarray]:
     """Every check on what is fed to a session, in one place: names, then each input, then agreement."""
     unknown = sorted(set(feed) - set(inputs))
     if unknown:
@@ -586,6 +668,7 @@ def _validate_feed(feed: Mapping[str, Any], inputs: Mapping[str, Sequence[Any]],
     ref = checked[ref_name]
     for n, v in checked.items():
         if v.ndim == 4 and ref.ndim == 4 and (v.shape[0] != ref.shape[0] or v.shape[2:] != ref.shape[2:]):
-            raise ShapeError(f"{n}: expected batch and size {ref.shape[0]}x{ref.shape[2:]} "
-                             f"(those of {ref_name}), got {v.shape}")
+            raise ShapeError(
+                f"{n}: expected batch and size {ref.shape[0]}x{ref.shape[2:]} (those of {ref_name}), got {v.shape}"
+            )
     return checked

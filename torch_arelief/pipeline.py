@@ -3,11 +3,13 @@
 These are what the ``arelief`` command and the examples use; each is a few
 lines on top of the public primitives, in the spirit of nvdiffrast's samples.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -84,8 +86,15 @@ def build_shader(style: str, **options: Any) -> nn.Module:
 
 
 def view_camera(
-    mesh: Any, size: tuple[int, int], yaw: float | None = None, pitch: float | None = None,
-    projection: str = "perspective", *, up: str = "y", builtin: bool = False, zoom: float = defaults.ZOOM,
+    mesh: Any,
+    size: tuple[int, int],
+    yaw: float | None = None,
+    pitch: float | None = None,
+    projection: str = "perspective",
+    *,
+    up: str = "y",
+    builtin: bool = False,
+    zoom: float = defaults.ZOOM,
 ) -> Any:
     """The default camera: :meth:`Camera.fit` to the mesh, for an image of ``size = (H, W)``.
 
@@ -102,8 +111,14 @@ def view_camera(
     if yaw is None:
         yaw = 0.0 if builtin else side_yaw(mesh, up)
     zoom = check_positive(zoom, "zoom")
-    cam = Camera.fit(mesh, yaw=yaw, pitch=pitch, projection=projection, aspect=w / h,  # type: ignore[arg-type]
-                     up=up)
+    cam = Camera.fit(
+        mesh,
+        yaw=yaw,
+        pitch=pitch,
+        projection=projection,
+        aspect=w / h,  # type: ignore[arg-type]
+        up=up,
+    )
     if zoom == 1.0:
         return cam
     if cam.projection == "orthographic":
@@ -194,8 +209,16 @@ def rasterize(
             normal_attributes = (*names, "smoothed_normals")
     with progress.step(f"rasterising {size[1]}x{size[0]}, {samples} sample(s) per pixel"):
         return render_rasterize(
-            mesh, size, camera, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype,
-            curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
+            mesh,
+            size,
+            camera,
+            samples=samples,
+            cull_backfaces=cull_backfaces,
+            device=device,
+            dtype=dtype,
+            curvature=curvature,
+            attributes=attributes,
+            normal_attributes=normal_attributes,
             planar_threshold=planar_threshold,
         )
 

@@ -7,13 +7,15 @@ for :data:`torch_arelief.defaults.PROGRESS_AFTER` seconds, and completes the
 line with the step's time when it ends. It writes only to a terminal (a pipe, a
 log file or a test's captured stderr sees nothing) and never for quick steps.
 """
+
 from __future__ import annotations
 
 import contextlib
 import sys
 import threading
 import time
-from typing import IO, Any, Iterator
+from collections.abc import Iterator
+from typing import IO, Any
 
 from . import defaults
 
@@ -39,8 +41,14 @@ class Progress:
         True
     """
 
-    def __init__(self, stream: IO[str] | None = None, *, after: float = defaults.PROGRESS_AFTER,
-                 enabled: bool | None = None, prefix: str = "arelief") -> None:
+    def __init__(
+        self,
+        stream: IO[str] | None = None,
+        *,
+        after: float = defaults.PROGRESS_AFTER,
+        enabled: bool | None = None,
+        prefix: str = "arelief",
+    ) -> None:
         self.stream = sys.stderr if stream is None else stream
         self.after = float(after)
         if enabled is None:

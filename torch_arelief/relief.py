@@ -29,9 +29,11 @@ coverage in the mask is background too, and coverage is clamped to ``[0, 1]``
 image (``checks.check_sigma_for_image``): a Gaussian wider than the image
 only smooths it to a constant.
 """
+
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import kornia.filters as KF
 import torch
@@ -39,8 +41,17 @@ from torch import nn
 
 from . import _fast, defaults
 from .checks import (
-    MASS_EPS, MIN_SCALE, NORM_EPS, check_backend, check_normal_mask, check_pixels, check_positive, check_scale,
-    check_sigma_for_image, clean_values, full_precision,
+    MASS_EPS,
+    MIN_SCALE,
+    NORM_EPS,
+    check_backend,
+    check_normal_mask,
+    check_pixels,
+    check_positive,
+    check_scale,
+    check_sigma_for_image,
+    clean_values,
+    full_precision,
 )
 from .errors import MissingDependencyError, ParameterError
 from .filters import gaussian_kernels1d
@@ -211,12 +222,18 @@ def auto_scale(
 
 
 def _apparent_relief(
-    normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, sigma: float, scale: float,
-    truncate: float, backend: str,
+    normal: torch.Tensor,
+    convexity: torch.Tensor,
+    mask: torch.Tensor,
+    sigma: float,
+    scale: float,
+    truncate: float,
+    backend: str,
 ) -> torch.Tensor:
     """:func:`apparent_relief` on checked inputs (the styles' internal path)."""
-    if backend != "reference" and not (torch.is_grad_enabled() and (
-            normal.requires_grad or convexity.requires_grad or mask.requires_grad)):
+    if backend != "reference" and not (
+        torch.is_grad_enabled() and (normal.requires_grad or convexity.requires_grad or mask.requires_grad)
+    ):
         # inference on CPU float32/float64: one fused numba pass (curvedness, tanh, the product with D)
         if _fast.fast_applicable(normal, mask) and type(convexity) is torch.Tensor and convexity.device.type == "cpu":
             return _fast.relief_fused(normal, convexity, mask, sigma, scale, truncate)
@@ -260,8 +277,15 @@ def apparent_relief(
     backend = check_backend(backend)
     check_pixels(normal=normal, convexity=convexity, mask=mask)
     normal, mask = check_normal_mask(normal, mask)
-    return _apparent_relief(normal, convexity, mask, _check_sigma(sigma, normal), check_scale(scale),
-                            check_positive(truncate, "truncate"), backend)
+    return _apparent_relief(
+        normal,
+        convexity,
+        mask,
+        _check_sigma(sigma, normal),
+        check_scale(scale),
+        check_positive(truncate, "truncate"),
+        backend,
+    )
 
 
 class Curvedness(nn.Module):
@@ -280,7 +304,9 @@ class Curvedness(nn.Module):
     #: The G-buffer fields :meth:`forward` reads, in order.
     gbuffer_inputs = ("normal", "mask")
 
-    def __init__(self, sigma: float = DEFAULT_SIGMA, *, truncate: float = DEFAULT_TRUNCATE, backend: str = "auto") -> None:
+    def __init__(
+        self, sigma: float = DEFAULT_SIGMA, *, truncate: float = DEFAULT_TRUNCATE, backend: str = "auto"
+    ) -> None:
         super().__init__()
         self.sigma = check_positive(sigma, "sigma")
         self.truncate = check_positive(truncate, "truncate")
@@ -351,8 +377,15 @@ class ApparentRelief(nn.Module):
 
     def forward_fields(self, fields: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """``S`` of named tensors with D resolved (``normal``, ``convexity``, ``mask``)."""
-        return apparent_relief(fields["normal"], fields["convexity"], fields["mask"], self.sigma, self.scale,
-                               truncate=self.truncate, backend=self.backend)
+        return apparent_relief(
+            fields["normal"],
+            fields["convexity"],
+            fields["mask"],
+            self.sigma,
+            self.scale,
+            truncate=self.truncate,
+            backend=self.backend,
+        )
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, scale={self.scale}, backend={self.backend!r}"

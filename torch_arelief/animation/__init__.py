@@ -9,6 +9,7 @@ be recomputed at each frame") composed from the public primitives:
 :mod:`~torch_arelief.animation.coherence` measures what the paper claims
 (no popping, no flicker) on float frames.
 """
+
 from __future__ import annotations
 
 from .sequence import MeshSequence, keyframe_weights

@@ -22,10 +22,12 @@ Three numbers, each a property a viewer sees:
   motion itself cancels out and what remains is how much the style amplifies
   it.
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -80,7 +82,9 @@ def continuity_slope(steps: Sequence[float], differences: Sequence[float]) -> fl
     h = np.asarray(steps, np.float64)
     d = np.asarray(differences, np.float64)
     if h.shape != d.shape or h.ndim != 1 or len(h) < 2:
-        raise ParameterError(f"steps, differences: expected two 1-D sequences of the same length >= 2, got {h.shape} and {d.shape}")
+        raise ParameterError(
+            f"steps, differences: expected two 1-D sequences of the same length >= 2, got {h.shape} and {d.shape}"
+        )
     if (h <= 0).any():
         raise ParameterError("steps: expected positive step sizes")
     # A style that does not change at all has no slope to speak of: 0 differences read as tiny ones.
@@ -114,17 +118,22 @@ def _difference_table(steps: Sequence[float], differences: Any) -> tuple[np.ndar
     try:
         d = np.asarray(differences, np.float64)
     except (TypeError, ValueError) as e:
-        raise ParameterError(f"differences: expected an (origins, steps) array of numbers, got {type(differences).__name__}") from e
+        raise ParameterError(
+            f"differences: expected an (origins, steps) array of numbers, got {type(differences).__name__}"
+        ) from e
     if d.ndim != 2 or h.ndim != 1 or d.shape[1] != h.shape[0] or d.shape[0] < 1:
-        raise ShapeError(f"differences: expected (origins, steps) = (O >= 1, {h.shape[0] if h.ndim == 1 else '?'}), "
-                         f"got shape {d.shape}")
+        raise ShapeError(
+            f"differences: expected (origins, steps) = (O >= 1, {h.shape[0] if h.ndim == 1 else '?'}), "
+            f"got shape {d.shape}"
+        )
     if not np.isfinite(d).all() or (d < 0).any():
         raise ParameterError("differences: expected finite, non-negative mean absolute differences")
     return h, d
 
 
-def continuity_statistics(steps: Sequence[float], differences: Any, *, resamples: int = 2000,
-                          seed: int = 0) -> Continuity:
+def continuity_statistics(
+    steps: Sequence[float], differences: Any, *, resamples: int = 2000, seed: int = 0
+) -> Continuity:
     """The pooled continuity slope of ``(origins, steps)`` differences and its bootstrap standard error.
 
     The slope is :func:`continuity_slope` of the differences averaged over the
@@ -145,10 +154,10 @@ def continuity_statistics(steps: Sequence[float], differences: Any, *, resamples
     if n < 2:
         return Continuity(slope, float("nan"), per, d)
     idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
-    pooled = np.maximum(d[idx].mean(1), 1e-12)          # (resamples, steps)
+    pooled = np.maximum(d[idx].mean(1), 1e-12)  # (resamples, steps)
     x = np.log(h) - np.log(h).mean()
     y = np.log(pooled)
-    boot = (y * x).sum(1) / (x * x).sum()              # least-squares slopes, all resamples at once
+    boot = (y * x).sum(1) / (x * x).sum()  # least-squares slopes, all resamples at once
     return Continuity(slope, float(boot.std(ddof=1)) if resamples > 1 else 0.0, per, d)
 
 
@@ -175,13 +184,15 @@ def step_differences(frames: torch.Tensor, origins: int, steps: int) -> np.ndarr
     return (f[:, 1:] - f[:, :1]).abs().mean(-1).numpy()
 
 
-def _render_differences(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
-                        steps: Sequence[float]) -> np.ndarray:
+def _render_differences(
+    render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float], steps: Sequence[float]
+) -> np.ndarray:
     return step_differences(render(continuity_parameters(origins, steps)), len(origins), len(steps))
 
 
-def measure_continuity(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
-                       steps: Sequence[float]) -> float:
+def measure_continuity(
+    render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float], steps: Sequence[float]
+) -> float:
     """Continuity slope of ``render`` (parameter values -> ``(N, C, H, W)`` float frames).
 
     For every origin ``t0`` it renders ``t0`` and ``t0 + h`` for each step
@@ -190,8 +201,9 @@ def measure_continuity(render: Callable[[Sequence[float]], torch.Tensor], origin
     return continuity_slope(steps, _render_differences(render, origins, steps).mean(0))
 
 
-def measure_continuity_statistics(render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float],
-                                  steps: Sequence[float], **kwargs: Any) -> Continuity:
+def measure_continuity_statistics(
+    render: Callable[[Sequence[float]], torch.Tensor], origins: Sequence[float], steps: Sequence[float], **kwargs: Any
+) -> Continuity:
     """:func:`measure_continuity` with the per-origin slopes and the standard error
     (:func:`continuity_statistics`; ``kwargs``: ``resamples``, ``seed``)."""
     return continuity_statistics(steps, _render_differences(render, origins, steps), **kwargs)

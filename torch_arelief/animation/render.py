@@ -7,10 +7,12 @@ style module built once. The curvedness scale ``L0`` is fitted on the first
 frame and kept: re-fitting it per frame would rescale ``S`` every frame and
 bring back the popping that the descriptor avoids.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Any, Iterator, Sequence
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -110,9 +112,17 @@ class Animator:
             raise ParameterError(f"style: expected one of {', '.join(SHADING_STYLES)}, got {style!r}")
         self.style = style
         self.size = (size, size) if isinstance(size, int) else tuple(size)
-        self.shader_kwargs = dict(arm=arm, sigma=sigma, light=light, background=background, toon=toon,
-                                  contrast=contrast, num_scales=num_scales, temperature=temperature,
-                                  outline=outline)
+        self.shader_kwargs = dict(
+            arm=arm,
+            sigma=sigma,
+            light=light,
+            background=background,
+            toon=toon,
+            contrast=contrast,
+            num_scales=num_scales,
+            temperature=temperature,
+            outline=outline,
+        )
         self.scale = None if scale is None else check_positive(scale, "scale")
         check_samples(samples)
         self.samples = samples
@@ -155,8 +165,9 @@ class Animator:
         sigma = self.shader_kwargs["sigma"] or DEFAULT_SIGMA
         return auto_scale(gbuffer.normal[:1], gbuffer.mask[:1], sigma)
 
-    def frames(self, seq: MeshSequence, cameras: Any, *, static: bool | None = None,
-               skip: Sequence[int] = ()) -> Iterator[tuple[int, torch.Tensor]]:
+    def frames(
+        self, seq: MeshSequence, cameras: Any, *, static: bool | None = None, skip: Sequence[int] = ()
+    ) -> Iterator[tuple[int, torch.Tensor]]:
         """Yield ``(index, image (C, H, W))`` for every frame of ``seq``.
 
         Args:
@@ -201,7 +212,7 @@ class Animator:
                 k_static = seq.curvatures([0], **self.curvature_kwargs)[0]
             self.timings["curvature"] += time.perf_counter() - t0
         for b0 in range(0, len(todo), self.batch):
-            idx = todo[b0:b0 + self.batch]
+            idx = todo[b0 : b0 + self.batch]
             t0 = time.perf_counter()
             nrm = None
             if static:
@@ -216,13 +227,13 @@ class Animator:
                 if all(np.array_equal(seq.frames[f], seq.base.vertices) for f in set(fi)):
                     gb = rast(seq.base, [cams[i] for i in idx], curvature=k)
                 else:
-                    gb = rast.render_frames(seq.base, seq.frames[fi], [cams[i] for i in idx],
-                                            curvature=np.repeat(k[None], len(idx), 0))
+                    gb = rast.render_frames(
+                        seq.base, seq.frames[fi], [cams[i] for i in idx], curvature=np.repeat(k[None], len(idx), 0)
+                    )
             else:
                 gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k, normals=nrm)
             t2 = time.perf_counter()
             if self._shader is None:
-
                 scale = self.scale if self.scale is not None else self.fit_scale(gb)
                 self.scale = scale
                 self._shader = build_shader(self.style, scale=scale, source="image", **self.shader_kwargs)
@@ -245,7 +256,7 @@ class Animator:
             self._rast.release()
             self._rast = None
 
-    def __enter__(self) -> "Animator":
+    def __enter__(self) -> Animator:
         return self
 
     def __exit__(self, *exc: Any) -> None:

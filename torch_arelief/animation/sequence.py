@@ -8,10 +8,12 @@ face list, from a ``(T, V, 3)`` array, from files with identical connectivity
 a bad frame is reported (with its index and the offending vertex) before any
 rendering starts.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -38,7 +40,8 @@ def _as_frames(frames: Any, name: str) -> np.ndarray:
         t, v = (int(i) for i in np.argwhere(bad)[0])
         raise ParameterError(
             f"{name}: frame {t}, vertex {v} has a non-finite coordinate {a[t, v].tolist()} "
-            f"({int(bad.sum())} non-finite vertices in all)")
+            f"({int(bad.sum())} non-finite vertices in all)"
+        )
     return a
 
 
@@ -152,8 +155,7 @@ class MeshSequence:
             self._operator_key = key
         return self._operator
 
-    def curvatures(self, frames: Any = None, *, batch: int = 8, with_normals: bool = False,
-                   **kwargs: Any) -> Any:
+    def curvatures(self, frames: Any = None, *, batch: int = 8, with_normals: bool = False, **kwargs: Any) -> Any:
         """``(T, V, 2)`` float32 ``(k1, k2)`` of every frame by ``CurvatureOperator`` (batched).
 
         Args:
@@ -168,17 +170,17 @@ class MeshSequence:
         out = np.empty((len(idx), self.num_vertices, 2), np.float32)
         nrm = np.empty((len(idx), self.num_vertices, 3), np.float32) if with_normals else None
         for i0 in range(0, len(idx), batch):
-            sel = idx[i0:i0 + batch]
+            sel = idx[i0 : i0 + batch]
             pc = op(torch.from_numpy(self.frames[sel]))
-            out[i0:i0 + len(sel), :, 0] = pc.k1.cpu().numpy()
-            out[i0:i0 + len(sel), :, 1] = pc.k2.cpu().numpy()
+            out[i0 : i0 + len(sel), :, 0] = pc.k1.cpu().numpy()
+            out[i0 : i0 + len(sel), :, 1] = pc.k2.cpu().numpy()
             if nrm is not None:
-                nrm[i0:i0 + len(sel)] = pc.normals.cpu().numpy()
+                nrm[i0 : i0 + len(sel)] = pc.normals.cpu().numpy()
         return (out, nrm) if with_normals else out
 
     # ---------------------------------------------------------- constructors
     @classmethod
-    def from_files(cls, paths: Sequence[Any]) -> "MeshSequence":
+    def from_files(cls, paths: Sequence[Any]) -> MeshSequence:
         """Frames from mesh files with identical connectivity (e.g. exported blend shapes).
 
         Files are read as stored (no vertex merging, which could merge
@@ -201,11 +203,17 @@ class MeshSequence:
             if len(v) != len(v0):
                 raise MeshError(
                     f"{p}: {len(v)} vertices, but {paths[0]} has {len(v0)}: frames of a sequence need "
-                    "identical connectivity")
+                    "identical connectivity"
+                )
             if f.shape != f0.shape or not np.array_equal(f, f0):
-                what = (f"{len(f)} faces against {len(f0)}" if f.shape != f0.shape
-                        else f"face {int(np.argwhere((f != f0).any(axis=1))[0, 0])} differs")
-                raise MeshError(f"{p}: faces differ from {paths[0]} ({what}): frames of a sequence need identical faces")
+                what = (
+                    f"{len(f)} faces against {len(f0)}"
+                    if f.shape != f0.shape
+                    else f"face {int(np.argwhere((f != f0).any(axis=1))[0, 0])} differs"
+                )
+                raise MeshError(
+                    f"{p}: faces differ from {paths[0]} ({what}): frames of a sequence need identical faces"
+                )
             frames.append(np.asarray(v, np.float64))
         a = np.stack(frames)
         bad = ~np.isfinite(a).all(axis=2)
@@ -216,8 +224,9 @@ class MeshSequence:
         return cls(a, f0, name=name)
 
     @classmethod
-    def from_blend(cls, base: Any, targets: Sequence[Any], weights: Any, faces: Any = None,
-                   name: str = "<blend>") -> "MeshSequence":
+    def from_blend(
+        cls, base: Any, targets: Sequence[Any], weights: Any, faces: Any = None, name: str = "<blend>"
+    ) -> MeshSequence:
         """Linear blend shapes ``V(w) = B0 + sum_k w_k (B_k - B0)``, one frame per row of ``weights``.
 
         Args:
@@ -257,10 +266,11 @@ class MeshSequence:
             w = w[:, None]
         if w.ndim != 2 or w.shape[1] != len(shapes) or w.shape[0] == 0:
             raise ShapeError(
-                f"weights: expected (T, {len(shapes)}) (one weight per blend shape and frame), got shape {w.shape}")
+                f"weights: expected (T, {len(shapes)}) (one weight per blend shape and frame), got shape {w.shape}"
+            )
         if not np.isfinite(w).all():
             raise ParameterError("weights: expected finite numbers, got NaN or infinity")
-        delta = np.stack([s - b0 for s in shapes])                         # (K, V, 3)
+        delta = np.stack([s - b0 for s in shapes])  # (K, V, 3)
         frames = b0[None] + np.einsum("tk,kvc->tvc", w, delta)
         seq = cls(frames, faces, name=name)
         seq.weights = w

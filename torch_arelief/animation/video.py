@@ -7,6 +7,7 @@ a temporary file beside the target and is renamed when complete; a frames
 folder gets one PNG per frame, each renamed into place, so an interrupted run
 leaves only whole frames and can resume.
 """
+
 from __future__ import annotations
 
 import os
@@ -43,7 +44,8 @@ def check_output(path: Any) -> tuple[Path, str]:
         if not kind:
             raise VideoError(
                 f"{p}: unknown video format {p.suffix!r}: expected one of "
-                f"{', '.join(VIDEO_FORMATS)} or a folder ending in '/' for PNG frames")
+                f"{', '.join(VIDEO_FORMATS)} or a folder ending in '/' for PNG frames"
+            )
         folder = p.parent if str(p.parent) else Path(".")
     require("imageio", "video", f"writing {kind} animations")
     if kind == "mp4":
@@ -121,9 +123,17 @@ class VideoWriter:
 
             self._tmp = temporary_path(self.path)
             try:
-                self._writer = iio.get_writer(self._tmp, format="FFMPEG", mode="I", fps=self.fps,
-                                              codec="libx264", pixelformat="yuv420p", macro_block_size=1,
-                                              quality=8, ffmpeg_log_level="error")
+                self._writer = iio.get_writer(
+                    self._tmp,
+                    format="FFMPEG",
+                    mode="I",
+                    fps=self.fps,
+                    codec="libx264",
+                    pixelformat="yuv420p",
+                    macro_block_size=1,
+                    quality=8,
+                    ffmpeg_log_level="error",
+                )
             except Exception as exc:  # noqa: BLE001 - the encoder's failure becomes a typed error
                 raise VideoError(f"{self.path}: cannot start the MP4 encoder ({type(exc).__name__}: {exc})") from None
         self._writer.append_data(frame)
@@ -155,7 +165,7 @@ class VideoWriter:
             self._tmp.unlink()
         self._frames = []
 
-    def __enter__(self) -> "VideoWriter":
+    def __enter__(self) -> VideoWriter:
         return self
 
     def __exit__(self, exc_type: Any, *exc: Any) -> None:

@@ -1,18 +1,20 @@
 """What a batch renders (:class:`BatchConfig`): validated once, before any work, and shipped to workers."""
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from .. import defaults
 from ..checks import check_samples
-from ..styles.outline import check_outline_width
 from ..errors import ParameterError
 from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..pipeline import DEFAULT_ARMS, SHADING_STYLES, load_arm
 from ..render.rasterizer import _check_size
+from ..styles.outline import check_outline_width
 from ..styles.registry import STYLES
 from .views import ViewSampler, ViewSpec, specs_to_json
 
@@ -69,7 +71,7 @@ class BatchConfig:
     chunk: int = 8
 
     # -------------------------------------------------------------- validation
-    def validate(self) -> "BatchConfig":
+    def validate(self) -> BatchConfig:
         """Check every setting (and load each ARM once) so bad input fails before any work.
 
         Raises:
@@ -86,8 +88,9 @@ class BatchConfig:
         _check_size(self.size)
         check_samples(self.samples)
         check_outline_width(self.outline, "--outline")
-        if self.cameras is None and (isinstance(self.views, bool) or not isinstance(self.views, int)
-                                     or not 1 <= self.views <= MAX_VIEWS):
+        if self.cameras is None and (
+            isinstance(self.views, bool) or not isinstance(self.views, int) or not 1 <= self.views <= MAX_VIEWS
+        ):
             raise ParameterError(f"--views: expected an int in [1, {MAX_VIEWS}], got {self.views!r}")
         if self.cameras is not None and len(self.cameras) > MAX_VIEWS:
             raise ParameterError(f"--cameras: expected at most {MAX_VIEWS} cameras, got {len(self.cameras)}")
@@ -144,15 +147,23 @@ class BatchConfig:
                 spec = str(Path(spec).resolve())
             arms[s] = spec
         return {
-            "styles": list(self.styles), "size": list(self.size),
+            "styles": list(self.styles),
+            "size": list(self.size),
             "views": None if self.cameras is not None else self.views,
             "seed": None if self.cameras is not None else self.seed,
             "cameras": specs_to_json(self.cameras) if self.cameras is not None else None,
-            "sampler": None if self.cameras is not None else {
-                k: list(v) if isinstance(v, tuple) else v for k, v in vars(self.sampler).items()},
-            "gbuffers": self.gbuffers, "sigma": self.sigma, "scale": self.scale, "arms": arms,
+            "sampler": None
+            if self.cameras is not None
+            else {k: list(v) if isinstance(v, tuple) else v for k, v in vars(self.sampler).items()},
+            "gbuffers": self.gbuffers,
+            "sigma": self.sigma,
+            "scale": self.scale,
+            "arms": arms,
             "background": list(self.background) if isinstance(self.background, tuple) else self.background,
-            "samples": self.samples, "outline": self.outline, "projection": self.projection, "num_scales": self.exaggerated_scales,
+            "samples": self.samples,
+            "outline": self.outline,
+            "projection": self.projection,
+            "num_scales": self.exaggerated_scales,
             "threads": self.threads,
         }
 
@@ -170,4 +181,3 @@ def parse_arms(text: str | None, styles: Sequence[str]) -> tuple[tuple[str, str]
             raise ParameterError(f"--arm: expected SPEC or STYLE=SPEC,STYLE=SPEC, got {text!r}")
         out[style.strip()] = spec.strip()
     return tuple(out.items())
-

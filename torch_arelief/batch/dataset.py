@@ -1,10 +1,12 @@
 """Read a batch back: :class:`BatchDataset`, a ``torch.utils.data.Dataset`` over ``manifest.jsonl``."""
+
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import torch
 
@@ -119,8 +121,9 @@ class BatchDataset(torch.utils.data.Dataset):
             styles = list(styles)
             missing = [s for s in styles if self.records and s not in rendered]
             if missing:
-                raise ParameterError(f"styles: the batch in {self.root} has no {missing} images "
-                                     f"(it has {', '.join(rendered)})")
+                raise ParameterError(
+                    f"styles: the batch in {self.root} has no {missing} images (it has {', '.join(rendered)})"
+                )
         self.styles = tuple(styles)
         has_gb = bool(self.records) and all(r.get("gbuffer") for r in self.records)
         if gbuffer and self.records and not has_gb:
@@ -138,7 +141,9 @@ class BatchDataset(torch.utils.data.Dataset):
         rec = self.records[index]
         cam = rec["camera"]
         sample: dict[str, Any] = {
-            "index": index % len(self), "id": rec["id"], "mesh": rec["mesh"]["path"],
+            "index": index % len(self),
+            "id": rec["id"],
+            "mesh": rec["mesh"]["path"],
             "images": {s: load_image(_confined(self.root, rec["images"][s], rec["id"])) for s in self.styles},
             "light": torch.tensor(rec["light"]["direction"], dtype=torch.float32),
             "eye": torch.tensor(cam["eye"], dtype=torch.float32),
@@ -150,10 +155,16 @@ class BatchDataset(torch.utils.data.Dataset):
             import numpy as np
 
             with np.load(_confined(self.root, rec["gbuffer"], rec["id"]), allow_pickle=False) as z:
-                sample["gbuffer"] = {(k[len("extra_"):] if k.startswith("extra_") else k):
-                                     torch.from_numpy(np.ascontiguousarray(z[k][0])) for k in z.files}
+                sample["gbuffer"] = {
+                    (k[len("extra_") :] if k.startswith("extra_") else k): torch.from_numpy(
+                        np.ascontiguousarray(z[k][0])
+                    )
+                    for k in z.files
+                }
         return self.transform(sample) if self.transform is not None else sample
 
     def __repr__(self) -> str:
-        return (f"BatchDataset({str(self.root)!r}, {len(self)} items, styles={list(self.styles)}, "
-                f"gbuffer={self.gbuffer}, {len(self.failures)} failed meshes)")
+        return (
+            f"BatchDataset({str(self.root)!r}, {len(self)} items, styles={list(self.styles)}, "
+            f"gbuffer={self.gbuffer}, {len(self.failures)} failed meshes)"
+        )

@@ -1,11 +1,12 @@
 """Which meshes a batch renders: files, folders searched for mesh formats, text files of paths."""
+
 from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from ..checks import require
 from ..errors import ParameterError
@@ -63,8 +64,9 @@ def _search(folder: Path, exts: Sequence[str], exclude: Path | None) -> list[Pat
         if p.is_file() and _matches(p.name, exts):
             found.append(p)
     if not found:
-        raise ParameterError(f"{folder}: the folder holds no mesh files (searched for "
-                             f"{', '.join('.' + e for e in sorted(exts))})")
+        raise ParameterError(
+            f"{folder}: the folder holds no mesh files (searched for {', '.join('.' + e for e in sorted(exts))})"
+        )
     return found
 
 
@@ -119,7 +121,8 @@ def discover_meshes(inputs: Iterable[str | Path], *, exclude: str | Path | None 
             else:
                 raise ParameterError(
                     f"{p}: not a mesh file (expected one of {', '.join('.' + e for e in sorted(exts))}), "
-                    f"a folder, or a list of paths ({', '.join(LIST_SUFFIXES)})")
+                    f"a folder, or a list of paths ({', '.join(LIST_SUFFIXES)})"
+                )
         else:
             raise ParameterError(f"{p}{where}: no such file or folder")
 

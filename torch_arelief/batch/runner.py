@@ -25,6 +25,7 @@ into an existing OUT with another set of meshes is refused unless
 running, and records that do not parse as ours (hand-edited, another version)
 are counted, reported and rendered again, never trusted.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -34,9 +35,10 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 from .. import __version__
 from ..atomic import atomic_write, clean_temporaries
@@ -93,6 +95,7 @@ class BatchSummary:
 
     def line(self) -> str:
         """The one-line summary the command prints."""
+
         def n(k: int, word: str) -> str:
             return f"{k} {word}{'' if k == 1 else 'es' if word.endswith('h') else 's'}"
 
@@ -101,10 +104,12 @@ class BatchSummary:
             fail += f", {n(self.changed, 'mesh')} changed since rendered (rendered again)"
         if self.malformed:
             fail += f", {self.malformed} malformed record{'' if self.malformed == 1 else 's'} skipped (rendered again)"
-        return (f"batch: {n(self.rendered_items, 'item')} rendered ({n(self.rendered_meshes, 'mesh')}, "
-                f"{n(self.images, 'image')}), "
-                f"{self.skipped_items} already done, {fail}; {self.seconds:.1f} s, "
-                f"{self.items_per_second:.2f} items/s, {self.backend} x{self.workers} -> {self.manifest}")
+        return (
+            f"batch: {n(self.rendered_items, 'item')} rendered ({n(self.rendered_meshes, 'mesh')}, "
+            f"{n(self.images, 'image')}), "
+            f"{self.skipped_items} already done, {fail}; {self.seconds:.1f} s, "
+            f"{self.items_per_second:.2f} items/s, {self.backend} x{self.workers} -> {self.manifest}"
+        )
 
 
 # ---------------------------------------------------------------------------- files
@@ -115,8 +120,7 @@ def _check_writable(out: Path) -> None:
             tmp.write_bytes(b"ok")
         (out / ".write-probe").unlink()
     except OSError as exc:
-        raise ParameterError(f"-o {out}: the output folder cannot be written "
-                             f"({exc.strerror or exc})") from None
+        raise ParameterError(f"-o {out}: the output folder cannot be written ({exc.strerror or exc})") from None
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
@@ -233,7 +237,8 @@ def _run_lock(out: Path) -> Iterator[None]:
             holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
             raise ParameterError(
                 f"-o {out}: another batch (pid {holder}) is writing into this folder; wait for it to end "
-                "or use another -o") from None
+                "or use another -o"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield
@@ -250,8 +255,9 @@ def _planned_inputs(out: Path, tasks: Sequence[MeshTask], extend: bool, overwrit
     try:
         saved = json.loads((out / SETTINGS).read_text(encoding="utf-8"))
         got = saved.get("inputs") if isinstance(saved, dict) else None
-        if isinstance(got, list) and all(isinstance(e, dict) and isinstance(e.get("path"), str)
-                                         and isinstance(e.get("id"), str) for e in got):
+        if isinstance(got, list) and all(
+            isinstance(e, dict) and isinstance(e.get("path"), str) and isinstance(e.get("id"), str) for e in got
+        ):
             old = [{"path": e["path"], "id": e["id"]} for e in got]
     except (OSError, ValueError, RecursionError):
         pass
@@ -277,7 +283,8 @@ def _planned_inputs(out: Path, tasks: Sequence[MeshTask], extend: bool, overwrit
         what.append(f"not {len(missing)} of its mesh{'es' if len(missing) > 1 else ''} (e.g. {missing[0]})")
     raise ParameterError(
         f"-o {out}: the folder holds a batch of other inputs: these inputs name {' and '.join(what)}; "
-        "pass --extend to add them to it, --overwrite to start again, or use another -o")
+        "pass --extend to add them to it, --overwrite to start again, or use another -o"
+    )
 
 
 def _manifest_lines(records: Iterable[dict[str, Any]]) -> Iterator[str]:
@@ -288,24 +295,45 @@ def _manifest_lines(records: Iterable[dict[str, Any]]) -> Iterator[str]:
             failures.append(rec)
             continue
         for item in rec["items"]:
-            line = {"kind": "item", "schema": SCHEMA, "id": f"{rec['id']}/v{item['view']:03d}",
-                    "mesh": rec["mesh"], **item, "timings": _item_timings(rec, item),
-                    "version": rec["version"], "worker": rec.get("worker")}
+            line = {
+                "kind": "item",
+                "schema": SCHEMA,
+                "id": f"{rec['id']}/v{item['view']:03d}",
+                "mesh": rec["mesh"],
+                **item,
+                "timings": _item_timings(rec, item),
+                "version": rec["version"],
+                "worker": rec.get("worker"),
+            }
             yield json.dumps(line, sort_keys=True)
     for rec in failures:
-        yield json.dumps({"kind": "failure", "schema": SCHEMA, "id": rec["id"], "mesh": rec["mesh"],
-                          "error": {k: v for k, v in rec["error"].items() if k != "traceback"},
-                          "version": rec.get("version")}, sort_keys=True)
+        yield json.dumps(
+            {
+                "kind": "failure",
+                "schema": SCHEMA,
+                "id": rec["id"],
+                "mesh": rec["mesh"],
+                "error": {k: v for k, v in rec["error"].items() if k != "traceback"},
+                "version": rec.get("version"),
+            },
+            sort_keys=True,
+        )
 
 
 def _item_timings(rec: dict[str, Any], item: dict[str, Any]) -> dict[str, Any]:
     """The mesh's timings shared out per item (load, curvature, rasterisation are per mesh)."""
     t = rec["timings"]
     n = max(1, int(t.get("views", 1)))
-    return {"mesh_load_s": t["load_s"], "mesh_curvature_s": t["curvature_s"],
-            "curvature_cached": t["curvature_cached"], "raster_s": round(t["raster_s"] / n, 6),
-            "shade_s": {s: round(x / n, 6) for s, x in t["shade_s"].items()},
-            "encode_s": round(t["encode_s"] / n, 6), "mesh_total_s": t["total_s"], "mesh_views": n}
+    return {
+        "mesh_load_s": t["load_s"],
+        "mesh_curvature_s": t["curvature_s"],
+        "curvature_cached": t["curvature_cached"],
+        "raster_s": round(t["raster_s"] / n, 6),
+        "shade_s": {s: round(x / n, 6) for s, x in t["shade_s"].items()},
+        "encode_s": round(t["encode_s"] / n, 6),
+        "mesh_total_s": t["total_s"],
+        "mesh_views": n,
+    }
 
 
 # ----------------------------------------------------------------------- progress
@@ -329,8 +357,9 @@ class _Progress:
                 self.mode = "log"
                 return
 
-            self.bar = tqdm(total=total, initial=initial, unit="item", file=stream, dynamic_ncols=True,
-                            desc="batch", smoothing=0.1)
+            self.bar = tqdm(
+                total=total, initial=initial, unit="item", file=stream, dynamic_ncols=True, desc="batch", smoothing=0.1
+            )
             self.bar.set_postfix(failed=0)
 
     def update(self, items: int, failed: bool) -> None:
@@ -349,8 +378,11 @@ class _Progress:
         el = now - self.t0
         rate = (self.done - self.start) / el if el > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        print(f"batch: {self.done}/{self.total} items, failed meshes: {self.failed}, {rate:.2f} items/s, "
-              f"ETA {eta:.0f} s", file=self.stream, flush=True)
+        print(
+            f"batch: {self.done}/{self.total} items, failed meshes: {self.failed}, {rate:.2f} items/s, ETA {eta:.0f} s",
+            file=self.stream,
+            flush=True,
+        )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -364,7 +396,6 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-
     # 'spawn', never 'fork': a child forked from a process holding a GL context
     # (a notebook that rendered, a test) hangs in the driver.
     ctx = multiprocessing.get_context("spawn")
@@ -375,8 +406,9 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
     for k in _THREAD_ENV:
         os.environ.setdefault(k, str(cfg.threads))
     queue = list(tasks)[::-1]
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                               initargs=(cfg.threads, os.getpid()))
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=init_worker, initargs=(cfg.threads, os.getpid())
+    )
     running: dict[Any, MeshTask] = {}
     try:
         while queue or running:
@@ -399,8 +431,9 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
                     yield _crash(t, RuntimeError("the worker pool broke while this mesh was rendering"))
                 running.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                                           initargs=(cfg.threads, os.getpid()))
+                pool = ProcessPoolExecutor(
+                    max_workers=workers, mp_context=ctx, initializer=init_worker, initargs=(cfg.threads, os.getpid())
+                )
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         for k, v in saved.items():
@@ -411,13 +444,18 @@ def _local_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int) ->
 
 
 def _crash(task: MeshTask, exc: BaseException) -> dict[str, Any]:
-    return {"status": "failed", "id": task.id, "mesh": {"path": task.path},
-            "error": {"type": "WorkerCrashed", "message": f"{type(exc).__name__}: {exc}", "stage": "worker"},
-            "timings": {}}
+    return {
+        "status": "failed",
+        "id": task.id,
+        "mesh": {"path": task.path},
+        "error": {"type": "WorkerCrashed", "message": f"{type(exc).__name__}: {exc}", "stage": "worker"},
+        "timings": {},
+    }
 
 
-def _ray_results(cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | None,
-                 address: str | None, used: dict[str, int]) -> Iterator[dict[str, Any]]:
+def _ray_results(
+    cfg: BatchConfig, tasks: Sequence[MeshTask], workers: int | None, address: str | None, used: dict[str, int]
+) -> Iterator[dict[str, Any]]:
     """Results of Ray tasks (one CPU each), at most ``workers`` in flight."""
 
     ray = require("ray", "ray", "arelief batch --ray")
@@ -469,7 +507,8 @@ def _check_settings(out: Path, settings: dict[str, Any], overwrite: bool) -> Non
         diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
         raise ParameterError(
             f"-o {out}: the folder holds a batch made with other settings ({', '.join(diff)} differ); "
-            "resume with the same arguments, or pass --overwrite to redo everything")
+            "resume with the same arguments, or pass --overwrite to redo everything"
+        )
 
 
 def run_batch(
@@ -531,22 +570,47 @@ def run_batch(
     if progress not in ("auto", "bar", "log", "none"):
         raise ParameterError(f"progress: expected auto, bar, log or none, got {progress!r}")
     if ray:
-
         require("ray", "ray", "arelief batch --ray")
     tasks = discover_meshes(inputs, exclude=out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"-o {out}: exists and is not a folder")
     _check_writable(out)
     with _run_lock(out):
-        return _run_locked(cfg, tasks, out, workers=workers, ray=ray, ray_address=ray_address, overwrite=overwrite,
-                           extend=extend, retry_failed=retry_failed, progress=progress, stream=stream,
-                           manifest_every=manifest_every, on_result=on_result, t_start=t_start)
+        return _run_locked(
+            cfg,
+            tasks,
+            out,
+            workers=workers,
+            ray=ray,
+            ray_address=ray_address,
+            overwrite=overwrite,
+            extend=extend,
+            retry_failed=retry_failed,
+            progress=progress,
+            stream=stream,
+            manifest_every=manifest_every,
+            on_result=on_result,
+            t_start=t_start,
+        )
 
 
-def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, workers: int | None, ray: bool,
-                ray_address: str | None, overwrite: bool, extend: bool, retry_failed: bool, progress: str,
-                stream: Any, manifest_every: float, on_result: Callable[[dict[str, Any]], None] | None,
-                t_start: float) -> BatchSummary:
+def _run_locked(
+    cfg: BatchConfig,
+    tasks: Sequence[MeshTask],
+    out: Path,
+    *,
+    workers: int | None,
+    ray: bool,
+    ray_address: str | None,
+    overwrite: bool,
+    extend: bool,
+    retry_failed: bool,
+    progress: str,
+    stream: Any,
+    manifest_every: float,
+    on_result: Callable[[dict[str, Any]], None] | None,
+    t_start: float,
+) -> BatchSummary:
     settings = cfg.settings()
     _check_settings(out, settings, overwrite)
     inputs = _planned_inputs(out, tasks, extend, overwrite)
@@ -558,8 +622,7 @@ def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, worke
         (out / MANIFEST).unlink(missing_ok=True)
     clean_temporaries(out)
 
-    _write_json(out / SETTINGS, {"schema": SCHEMA, "version": __version__, "settings": settings,
-                                 "inputs": inputs})
+    _write_json(out / SETTINGS, {"schema": SCHEMA, "version": __version__, "settings": settings, "inputs": inputs})
 
     n_views = len(cfg.cameras) if cfg.cameras is not None else cfg.views
     records: dict[str, dict[str, Any]] = {}
@@ -592,13 +655,17 @@ def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, worke
             records[e["id"]] = rec
     listed = [e["id"] for e in inputs]
     pending = [t for t in tasks if t.id not in records]
-    summary = BatchSummary(meshes=len(tasks), items_total=len(tasks) * n_views,
-                           malformed=malformed, changed=changed,
-                           skipped_meshes=len(records),
-                           skipped_items=sum(len(r.get("items", [])) for r in records.values()),
-                           backend="ray" if ray else "local",
-                           workers=workers or (0 if ray else default_workers()),
-                           manifest=str(out / MANIFEST))
+    summary = BatchSummary(
+        meshes=len(tasks),
+        items_total=len(tasks) * n_views,
+        malformed=malformed,
+        changed=changed,
+        skipped_meshes=len(records),
+        skipped_items=sum(len(r.get("items", [])) for r in records.values()),
+        backend="ray" if ray else "local",
+        workers=workers or (0 if ray else default_workers()),
+        manifest=str(out / MANIFEST),
+    )
     summary.failed = [records[t.id] for t in tasks if t.id in records and records[t.id]["status"] != "ok"]
     summary.skipped_meshes = sum(1 for t in tasks if t.id in records)
     summary.skipped_items = sum(len(records[t.id].get("items", [])) for t in tasks if t.id in records)
@@ -609,8 +676,12 @@ def _run_locked(cfg: BatchConfig, tasks: Sequence[MeshTask], out: Path, *, worke
         with atomic_write(out / MANIFEST) as tmp:
             tmp.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
 
-    bar = _Progress(summary.items_total, summary.skipped_items + len(summary.failed) * n_views,
-                    "none" if progress == "none" else progress, stream)
+    bar = _Progress(
+        summary.items_total,
+        summary.skipped_items + len(summary.failed) * n_views,
+        "none" if progress == "none" else progress,
+        stream,
+    )
     last_manifest = time.perf_counter()
     used: dict[str, int] = {}
     try:

@@ -10,14 +10,16 @@ Drawn views depend only on the seed, the view index and the mesh's content
 hash (never on the order of the inputs, the number of workers or where a
 task runs), so a resumed run, a local run and a Ray run draw the same views.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -65,16 +67,16 @@ class ViewSpec:
             return Camera.look_at(**dict(self.absolute))
         h, w = size
         yaw = side_yaw(mesh) if self.yaw is None else self.yaw  # None: the default view, as 'arelief render'
-        cam = Camera.fit(mesh, yaw=yaw, pitch=self.pitch, fov_y=self.fov_y,
-                         projection=projection, aspect=w / h)  # type: ignore[arg-type]
+        cam = Camera.fit(mesh, yaw=yaw, pitch=self.pitch, fov_y=self.fov_y, projection=projection, aspect=w / h)  # type: ignore[arg-type]
         if self.distance == 1.0:
             return cam
         # Move the eye along the view axis; near/far keep hugging the bounding sphere.
         d = cam.distance
         r = 0.5 * (cam.far - cam.near)
         nd = d * self.distance
-        kw: dict[str, Any] = dict(eye=cam.target + (cam.eye - cam.target) * self.distance,
-                                  near=max(nd - r, 1e-3 * nd), far=nd + r)
+        kw: dict[str, Any] = dict(
+            eye=cam.target + (cam.eye - cam.target) * self.distance, near=max(nd - r, 1e-3 * nd), far=nd + r
+        )
         if cam.ortho_height is not None:
             kw["ortho_height"] = cam.ortho_height * self.distance
         return dataclasses.replace(cam, **kw)
@@ -87,17 +89,25 @@ class ViewSpec:
         """JSON-ready description: the spec and the camera it made (absolute, reusable as a camera file)."""
         rec: dict[str, Any] = {
             "kind": "absolute" if self.absolute is not None else "relative",
-            "eye": camera.eye.tolist(), "target": camera.target.tolist(), "up": camera.up.tolist(),
-            "fov_y": camera.fov_y, "near": camera.near, "far": camera.far,
-            "projection": camera.projection, "ortho_height": camera.ortho_height,
+            "eye": camera.eye.tolist(),
+            "target": camera.target.tolist(),
+            "up": camera.up.tolist(),
+            "fov_y": camera.fov_y,
+            "near": camera.near,
+            "far": camera.far,
+            "projection": camera.projection,
+            "ortho_height": camera.ortho_height,
         }
         if self.absolute is None:
             rec.update(yaw=self.yaw, pitch=self.pitch, distance=self.distance)
         return rec
 
     def light_record(self) -> dict[str, Any]:
-        return {"azimuth": self.light[0], "elevation": self.light[1],
-                "direction": self.light_object().direction.tolist()}
+        return {
+            "azimuth": self.light[0],
+            "elevation": self.light[1],
+            "direction": self.light_object().direction.tolist(),
+        }
 
 
 @dataclass(frozen=True)
@@ -119,7 +129,7 @@ class ViewSampler:
         """``n`` views from ``seed`` and ``key`` (the mesh's content hash): same inputs, same views."""
         words = [int(seed) & 0xFFFFFFFF, (int(seed) >> 32) & 0xFFFFFFFF]
         if key:
-            words += [int(key[i:i + 8], 16) for i in range(0, min(len(key), 32), 8)]
+            words += [int(key[i : i + 8], 16) for i in range(0, min(len(key), 32), 8)]
         rng = np.random.default_rng(np.random.SeedSequence(words))
         u = rng.random((n, 5))
 
@@ -127,9 +137,16 @@ class ViewSampler:
             # Rounded so the manifest's numbers read well and re-enter a camera file exactly.
             return round(r[0] + (r[1] - r[0]) * float(t), 6)
 
-        return [ViewSpec(yaw=lerp(self.yaw, a), pitch=lerp(self.pitch, b), distance=lerp(self.distance, c),
-                         light=(lerp(self.light_azimuth, d), lerp(self.light_elevation, e)), fov_y=self.fov_y)
-                for a, b, c, d, e in u]
+        return [
+            ViewSpec(
+                yaw=lerp(self.yaw, a),
+                pitch=lerp(self.pitch, b),
+                distance=lerp(self.distance, c),
+                light=(lerp(self.light_azimuth, d), lerp(self.light_elevation, e)),
+                fov_y=self.fov_y,
+            )
+            for a, b, c, d, e in u
+        ]
 
 
 def _number(value: Any, where: str, *, positive: bool = False) -> float:
@@ -150,8 +167,9 @@ def _light(value: Any, where: str) -> tuple[float, float]:
     if isinstance(value, dict):
         if "azimuth" in value and "elevation" in value:
             return (_number(value["azimuth"], f"{where}.azimuth"), _number(value["elevation"], f"{where}.elevation"))
-        raise ParameterError(f"{where}: expected [azimuth, elevation] or {{'azimuth': .., 'elevation': ..}}, "
-                             f"got {value!r}")
+        raise ParameterError(
+            f"{where}: expected [azimuth, elevation] or {{'azimuth': .., 'elevation': ..}}, got {value!r}"
+        )
     az, el = _vector(value, where, 2)
     return az, el
 
@@ -172,8 +190,10 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
     if isinstance(data, dict) and set(data) == {"cameras"}:
         data = data["cameras"]
     if not isinstance(data, list) or not data:
-        raise ParameterError(f"{source}: expected a non-empty JSON list of cameras (or {{\"cameras\": [...]}}), "
-                             f"got {type(data).__name__ if not isinstance(data, list) else 'an empty list'}")
+        raise ParameterError(
+            f'{source}: expected a non-empty JSON list of cameras (or {{"cameras": [...]}}), '
+            f"got {type(data).__name__ if not isinstance(data, list) else 'an empty list'}"
+        )
     specs = []
     for i, entry in enumerate(data):
         where = f"{source}: camera {i}"
@@ -183,12 +203,15 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
         if "eye" in entry or "target" in entry:
             unknown = set(entry) - _ABSOLUTE_KEYS - _INFORMATIVE_KEYS
             if unknown:
-                raise ParameterError(f"{where}: unknown keys {sorted(unknown)} (an absolute camera takes "
-                                     f"{sorted(_ABSOLUTE_KEYS)})")
+                raise ParameterError(
+                    f"{where}: unknown keys {sorted(unknown)} (an absolute camera takes {sorted(_ABSOLUTE_KEYS)})"
+                )
             if "eye" not in entry or "target" not in entry:
                 raise ParameterError(f"{where}: an absolute camera needs both 'eye' and 'target', got {sorted(entry)}")
-            kw: dict[str, Any] = {"eye": tuple(_vector(entry["eye"], f"{where}.eye")),
-                                  "target": tuple(_vector(entry["target"], f"{where}.target"))}
+            kw: dict[str, Any] = {
+                "eye": tuple(_vector(entry["eye"], f"{where}.eye")),
+                "target": tuple(_vector(entry["target"], f"{where}.target")),
+            }
             if "up" in entry:
                 kw["up"] = tuple(_vector(entry["up"], f"{where}.up"))
             for k in ("fov_y", "near", "far"):
@@ -207,16 +230,23 @@ def parse_cameras(data: Any, source: str = "cameras") -> list[ViewSpec]:
         else:
             unknown = set(entry) - _RELATIVE_KEYS - {"kind"}
             if unknown:
-                raise ParameterError(f"{where}: unknown keys {sorted(unknown)} (a relative camera takes "
-                                     f"{sorted(_RELATIVE_KEYS)}; an absolute one needs 'eye' and 'target')")
+                raise ParameterError(
+                    f"{where}: unknown keys {sorted(unknown)} (a relative camera takes "
+                    f"{sorted(_RELATIVE_KEYS)}; an absolute one needs 'eye' and 'target')"
+                )
             fov = _number(entry.get("fov_y", defaults.FOV), f"{where}.fov_y", positive=True)
             if not fov < 180:
                 raise ParameterError(f"{where}.fov_y: expected degrees in (0, 180), got {fov}")
             yaw = entry.get("yaw")
-            specs.append(ViewSpec(light=light, yaw=None if yaw is None else _number(yaw, f"{where}.yaw"),
-                                  pitch=_number(entry.get("pitch", defaults.PITCH_MESH), f"{where}.pitch"),
-                                  distance=_number(entry.get("distance", 1.0), f"{where}.distance", positive=True),
-                                  fov_y=fov))
+            specs.append(
+                ViewSpec(
+                    light=light,
+                    yaw=None if yaw is None else _number(yaw, f"{where}.yaw"),
+                    pitch=_number(entry.get("pitch", defaults.PITCH_MESH), f"{where}.pitch"),
+                    distance=_number(entry.get("distance", 1.0), f"{where}.distance", positive=True),
+                    fov_y=fov,
+                )
+            )
     return specs
 
 
@@ -243,8 +273,9 @@ def load_camera_file(path: str | Path) -> list[ViewSpec]:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ParameterError(f"--cameras {p}: not valid JSON: {exc.msg} at line {exc.lineno}, "
-                             f"column {exc.colno}") from None
+        raise ParameterError(
+            f"--cameras {p}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
+        ) from None
     except RecursionError:  # a camera is two levels deep; 100k nested brackets are not a camera file
         raise ParameterError(f"--cameras {p}: the JSON nests too deep (expected a list of camera objects)") from None
     return parse_cameras(data, f"--cameras {p}")

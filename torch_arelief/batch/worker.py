@@ -9,6 +9,7 @@ and returns the encoded files (PNG / ``.npz`` bytes) with their records: the
 driver alone writes, so outputs and manifest stay consistent, and workers on
 a Ray cluster need no shared file system.
 """
+
 from __future__ import annotations
 
 import io
@@ -110,7 +111,6 @@ def png_bytes(image: Any) -> bytes:
     """A ``(1, C, H, W)`` image in [0, 1] as PNG bytes, quantised exactly as ``save_image``."""
     from PIL import Image
 
-
     buf = io.BytesIO()
     Image.fromarray(to_uint8(image)).save(buf, format="PNG")
     return buf.getvalue()
@@ -127,9 +127,12 @@ def _failure(task: MeshTask, exc: BaseException, stage: str, t0: float) -> dict[
 
     msg = str(exc).strip() or type(exc).__name__
     rec: dict[str, Any] = {
-        "status": "failed", "id": task.id, "mesh": {"path": task.path},
+        "status": "failed",
+        "id": task.id,
+        "mesh": {"path": task.path},
         "error": {"type": type(exc).__name__, "message": msg, "stage": stage},
-        "timings": {"total_s": round(time.perf_counter() - t0, 6)}, "worker": _worker_name(),
+        "timings": {"total_s": round(time.perf_counter() - t0, 6)},
+        "worker": _worker_name(),
     }
     if not isinstance(exc, AReliefError):  # not a user-input error: keep where it came from
         rec["error"]["traceback"] = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))[-4000:]
@@ -148,7 +151,6 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         or ``{"status": "failed", "id", "mesh", "error": {"type", "message", "stage"}}``.
     """
     import torch
-
 
     init_worker(cfg.threads)
     t0 = time.perf_counter()
@@ -175,9 +177,16 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
             attributes = {"smoothed_normals": smoothed_normals(mesh, scales)}
         gbs = []
         for c0 in range(0, len(cameras), cfg.chunk):
-            gbs.append(raster(mesh, cameras[c0:c0 + cfg.chunk], curvature=curvature, attributes=attributes,
-                              normal_attributes=("smoothed_normals",) if attributes else (),
-                              planar_threshold=threshold))
+            gbs.append(
+                raster(
+                    mesh,
+                    cameras[c0 : c0 + cfg.chunk],
+                    curvature=curvature,
+                    attributes=attributes,
+                    normal_attributes=("smoothed_normals",) if attributes else (),
+                    planar_threshold=threshold,
+                )
+            )
         t_raster = time.perf_counter()
         stage = "shade"
         sigma = cfg.sigma if cfg.sigma is not None else DEFAULT_SIGMA
@@ -196,10 +205,17 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
                 arm_spec = cfg.arm_for(style)
                 entry = STYLES[style]
                 smoothed = "smoothed_normals" in entry.reads
-                shader = build_shader(style, arm=_arm(arm_spec) if entry.arm is not None else None,
-                                      sigma=cfg.sigma, scale=scale, light=light, background=cfg.background,
-                                      num_scales=scales if smoothed else None, source="gbuffer",
-                                      outline=cfg.outline)
+                shader = build_shader(
+                    style,
+                    arm=_arm(arm_spec) if entry.arm is not None else None,
+                    sigma=cfg.sigma,
+                    scale=scale,
+                    light=light,
+                    background=cfg.background,
+                    num_scales=scales if smoothed else None,
+                    source="gbuffer",
+                    outline=cfg.outline,
+                )
                 with torch.no_grad():
                     image = shader(gb)
                 te = time.perf_counter()
@@ -222,25 +238,54 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
                 gpath = f"gbuffers/{task.id}/v{v:03d}.npz"
                 files[gpath] = gbuffer_bytes(gb)
                 encode_s += time.perf_counter() - te
-            items.append({"view": v, "camera": spec.record(cam), "light": spec.light_record(),
-                          "styles": params, "images": outputs, "gbuffer": gpath})
+            items.append(
+                {
+                    "view": v,
+                    "camera": spec.record(cam),
+                    "light": spec.light_record(),
+                    "styles": params,
+                    "images": outputs,
+                    "gbuffer": gpath,
+                }
+            )
         t_end = time.perf_counter()
     except Exception as exc:  # noqa: BLE001 - one bad mesh must not stop the run: it is recorded
         return _failure(task, exc, stage, t0)
     n = len(specs)
     timings = {
-        "load_s": t_load - t0, "curvature_s": t_curv - t_load, "curvature_cached": cache_hit,
-        "raster_s": t_raster - t_curv, "shade_s": shade_s, "encode_s": encode_s, "total_s": t_end - t0,
+        "load_s": t_load - t0,
+        "curvature_s": t_curv - t_load,
+        "curvature_cached": cache_hit,
+        "raster_s": t_raster - t_curv,
+        "shade_s": shade_s,
+        "encode_s": encode_s,
+        "total_s": t_end - t0,
         "views": n,
     }
 
     return {
-        "status": "ok", "id": task.id, "worker": _worker_name(), "version": __version__,
-        "mesh": {"path": task.path, "name": os.path.basename(task.path), "content_hash": mesh.content_hash,
-                 "vertices": mesh.num_vertices, "faces": mesh.num_faces},
-        "items": items, "files": files,
-        "timings": {k: (round(v, 6) if isinstance(v, float) else
-                        {s: round(x, 6) for s, x in v.items()} if isinstance(v, dict) else v)
-                    for k, v in timings.items()},
+        "status": "ok",
+        "id": task.id,
+        "worker": _worker_name(),
+        "version": __version__,
+        "mesh": {
+            "path": task.path,
+            "name": os.path.basename(task.path),
+            "content_hash": mesh.content_hash,
+            "vertices": mesh.num_vertices,
+            "faces": mesh.num_faces,
+        },
+        "items": items,
+        "files": files,
+        "timings": {
+            k: (
+                round(v, 6)
+                if isinstance(v, float)
+                else {s: round(x, 6) for s, x in v.items()}
+                if isinstance(v, dict)
+                else v
+            )
+            for k, v in timings.items()
+        },
         "gl_renderer": raster.gl_renderer,
     }

@@ -8,6 +8,7 @@ position and normal instead of the torch path's ~40 full passes over a
 ``(K, V)`` table. For CPU inference (no autograd); tested equal to the torch
 path up to rounding.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -34,6 +35,7 @@ if NUMBA_AVAILABLE:
     _njit_inline = nb.njit(inline="always", cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)
     _prange = nb.prange
 else:  # pragma: no cover
+
     def _njit_parallel(f: Any) -> Any:
         return f
 
@@ -84,8 +86,25 @@ def _fit(x, nrm, area, indptr, indices, ptr1, ring1, referenced, same_side, k1, 
         y = np.empty(5)
         sol = np.empty(5)
         for i in range(blk * _BLOCK, min(V, (blk + 1) * _BLOCK)):
-            k1[i], k2[i], bad[i] = _vertex(x, nrm, area[i], indptr[i], indptr[i + 1], indices, ptr1[i],
-                                           ptr1[i + 1], ring1, referenced[i], same_side, i, A, b, Lm, y, sol)
+            k1[i], k2[i], bad[i] = _vertex(
+                x,
+                nrm,
+                area[i],
+                indptr[i],
+                indptr[i + 1],
+                indices,
+                ptr1[i],
+                ptr1[i + 1],
+                ring1,
+                referenced[i],
+                same_side,
+                i,
+                A,
+                b,
+                Lm,
+                y,
+                sol,
+            )
 
 
 @_njit_inline
@@ -135,7 +154,9 @@ def _sums(x, nrm, lo, hi, indices, p0, p1, p2, n0, n1, n2, a0, a1, a2, c0, c1, c
 
 
 @_njit_inline
-def _vertex(x, nrm, area, lo, hi, indices, lo1, hi1, ring1, referenced, same_side, i, A, b, Lm, y, sol):  # pragma: no cover
+def _vertex(
+    x, nrm, area, lo, hi, indices, lo1, hi1, ring1, referenced, same_side, i, A, b, Lm, y, sol
+):  # pragma: no cover
     """``(k1, k2, bad)`` of vertex ``i`` from its ring ``indices[lo:hi]`` (see the torch ``_compute``)."""
     zero32 = x.dtype.type(0.0)
     one32 = x.dtype.type(1.0)
@@ -244,9 +265,15 @@ def _vertex(x, nrm, area, lo, hi, indices, lo1, hi1, ring1, referenced, same_sid
     return 0.0, 0.0, True
 
 
-def fit_frames(x: torch.Tensor, faces: np.ndarray, vf: tuple[np.ndarray, np.ndarray],
-               ring: tuple[np.ndarray, np.ndarray], ring1: tuple[np.ndarray, np.ndarray],
-               referenced: np.ndarray, same_side: bool) -> tuple[torch.Tensor, ...]:
+def fit_frames(
+    x: torch.Tensor,
+    faces: np.ndarray,
+    vf: tuple[np.ndarray, np.ndarray],
+    ring: tuple[np.ndarray, np.ndarray],
+    ring1: tuple[np.ndarray, np.ndarray],
+    referenced: np.ndarray,
+    same_side: bool,
+) -> tuple[torch.Tensor, ...]:
     """``k1, k2, bad`` ``(T, V)`` and the unit vertex normals ``(T, V, 3)`` of frames ``x`` ``(T, V, 3)`` (CPU).
 
     ``vf`` are the faces around each vertex, ``ring`` the fit neighbourhoods and ``ring1`` the
@@ -261,6 +288,7 @@ def fit_frames(x: torch.Tensor, faces: np.ndarray, vf: tuple[np.ndarray, np.ndar
     area = np.empty(V, dtype=xs.dtype)
     for t in range(T):
         _normals(xs[t], faces, vf[0], vf[1], nrm[t], area)
-        _fit(xs[t], nrm[t], area, ring[0], ring[1], ring1[0], ring1[1], referenced, bool(same_side),
-             k1[t], k2[t], bad[t])
+        _fit(
+            xs[t], nrm[t], area, ring[0], ring[1], ring1[0], ring1[1], referenced, bool(same_side), k1[t], k2[t], bad[t]
+        )
     return torch.from_numpy(k1), torch.from_numpy(k2), torch.from_numpy(bad), torch.from_numpy(nrm)

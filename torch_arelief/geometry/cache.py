@@ -10,6 +10,7 @@ once each). A file that cannot be read is recomputed and replaced.
 The folder is, in order: the ``cache_dir`` argument, ``$ARELIEF_CACHE``,
 ``$XDG_CACHE_HOME/torch_arelief``, ``~/.cache/torch_arelief``.
 """
+
 from __future__ import annotations
 
 import os
@@ -19,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import check_int
 from ..atomic import atomic_write
+from ..checks import check_int
 from .curvature import PrincipalCurvatures, _as_mesh, principal_curvatures
 
 __all__ = ["default_cache_dir", "cached_principal_curvatures", "curvature_cache_path"]

@@ -14,6 +14,7 @@ the face winding, which is why :func:`~torch_arelief.geometry.mesh.load_mesh` ma
 closed meshes outward-wound. The code still checks the order ``k1 >= k2``
 itself instead of trusting the backend.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -165,11 +166,13 @@ def principal_curvatures(
     if not isinstance(mesh_or_vertices, (np.ndarray, torch.Tensor, list, tuple)):
         raise DTypeError(
             f"mesh: expected a torch_arelief.Mesh or vertex arrays (V, 3) / (T, V, 3), "
-            f"got {type(mesh_or_vertices).__name__}")
+            f"got {type(mesh_or_vertices).__name__}"
+        )
     if faces is None:
         raise ParameterError(
             f"faces: vertex arrays need faces (F, 3); got vertices of type {type(mesh_or_vertices).__name__} "
-            "and no faces (or pass a torch_arelief.Mesh)")
+            "and no faces (or pass a torch_arelief.Mesh)"
+        )
     op = _operator(faces, _num_vertices(mesh_or_vertices), **_quadric_kwargs(rings, smoothing))
     if (method or "quadric") == "quadric":
         return op(mesh_or_vertices)
@@ -233,8 +236,10 @@ def _operator(faces: Any, num_vertices: int | None, *, rings: int, smoothing: in
 
 
 def _quadric_kwargs(rings: int | None, smoothing: int | None) -> dict[str, int]:
-    return {"rings": DEFAULT_RINGS if rings is None else rings,
-            "smoothing": DEFAULT_SMOOTHING if smoothing is None else smoothing}
+    return {
+        "rings": DEFAULT_RINGS if rings is None else rings,
+        "smoothing": DEFAULT_SMOOTHING if smoothing is None else smoothing,
+    }
 
 
 def _quadric_of_mesh(m: Any, rings: int | None, smoothing: int | None) -> PrincipalCurvatures:
@@ -265,9 +270,7 @@ def _libigl(mesh: Any, radius: int) -> PrincipalCurvatures:
     try:
         out = igl.principal_curvature(v, f, radius, True)
     except Exception as exc:  # noqa: BLE001 - any backend failure becomes a MeshError
-        raise MeshError(
-            f"{m.name}: libigl principal_curvature failed ({type(exc).__name__}: {exc})"
-        ) from None
+        raise MeshError(f"{m.name}: libigl principal_curvature failed ({type(exc).__name__}: {exc})") from None
     if len(out) < 5:
         raise MeshError(
             f"{m.name}: libigl principal_curvature returned {len(out)} values, expected 5 "
@@ -276,9 +279,7 @@ def _libigl(mesh: Any, radius: int) -> PrincipalCurvatures:
     pv1 = np.asarray(out[2], dtype=np.float64).reshape(-1)
     pv2 = np.asarray(out[3], dtype=np.float64).reshape(-1)
     if pv1.shape != (n,) or pv2.shape != (n,):
-        raise MeshError(
-            f"{m.name}: libigl returned curvature of shape {pv1.shape}/{pv2.shape}, expected ({n},)"
-        )
+        raise MeshError(f"{m.name}: libigl returned curvature of shape {pv1.shape}/{pv2.shape}, expected ({n},)")
     bad = np.zeros(n, dtype=bool)
     bad_idx = np.asarray(out[4], dtype=np.int64).reshape(-1)
     bad_idx = bad_idx[(bad_idx >= 0) & (bad_idx < n)]
@@ -361,9 +362,7 @@ def convexity_direction(k1: Any, k2: Any, threshold: float) -> np.ndarray:
     a = np.asarray(k1, dtype=np.float64)
     b = np.asarray(k2, dtype=np.float64)
     if a.ndim != 1 or b.shape != a.shape:
-        raise ShapeError(
-            f"convexity_direction: expected k1 and k2 of shape (V,), got {a.shape} and {b.shape}"
-        )
+        raise ShapeError(f"convexity_direction: expected k1 and k2 of shape (V,), got {a.shape} and {b.shape}")
     if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.floating)):
         raise DTypeError(f"threshold: expected a number, got {type(threshold).__name__}")
     t = float(threshold)

@@ -41,6 +41,7 @@ smoothed at that level; any other mesh is left exactly as it is, detail and all:
 :func:`denoised_mesh` does all of it for an entry point (``pipeline.rasterize`` by default).
 Measured in ``docs/notes/2026-12-22-look-quality.md``.
 """
+
 from __future__ import annotations
 
 import math
@@ -161,8 +162,7 @@ def curvature_noise(mesh: Any, curvature: Any = None, *, sigma_rel: float = NOIS
     v = mesh.vertices
     coo = op.tocoo()
     # the kernel's variance per vertex (2D: half the weighted mean squared distance)
-    var = np.bincount(coo.row, weights=coo.data * ((v[coo.row] - v[coo.col]) ** 2).sum(axis=1),
-                      minlength=len(v)) / 2.0
+    var = np.bincount(coo.row, weights=coo.data * ((v[coo.row] - v[coo.col]) ** 2).sum(axis=1), minlength=len(v)) / 2.0
     h = 0.5 * (k[:, 0] + k[:, 1])
     d = ((v - op @ v) * np.asarray(mesh.vertex_normals)).sum(axis=1) - var * h
     good = ~bad
@@ -182,7 +182,11 @@ def curvature_noise(mesh: Any, curvature: Any = None, *, sigma_rel: float = NOIS
 
 
 def denoised_curvatures(
-    mesh: Any, curvature: Any = None, *, passes: int | None = None, sigma_rel: float = NOISE_SIGMA_REL,
+    mesh: Any,
+    curvature: Any = None,
+    *,
+    passes: int | None = None,
+    sigma_rel: float = NOISE_SIGMA_REL,
 ) -> tuple[PrincipalCurvatures, float]:
     """Curvatures smoothed at the scale of their noise, and the planar threshold for their D.
 

@@ -49,6 +49,7 @@ accurate choice (20k-vertex torus: 0.09 deg, 0.8 %) and the 5-ring's k1 is
 98.5-99.9 % of the non-planar vertices. Speed: see the README's "Dynamic
 scenes" section and ``benchmarks/bench_dynamic.py``.
 """
+
 from __future__ import annotations
 
 from typing import Any, NamedTuple
@@ -92,14 +93,17 @@ class TorchCurvatures(NamedTuple):
     k2: torch.Tensor
     bad: torch.Tensor
     normals: torch.Tensor | None = None
+
+
 #: Dense neighbour-table width: vertices with more neighbours (rare: fans around
 #: filled holes) send the extra edges through a small scatter list instead, so one
 #: high-valence vertex does not widen the table for all.
 _MAX_DENSE_VALENCE = 12
 
 
-def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int,
-               cap: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _fit_table(
+    src: np.ndarray, dst: np.ndarray, n: int, rings: int, cap: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The fit neighbours of every vertex: its ``rings``-ring, at most ``cap`` of them.
 
     Returns a ``(K, n)`` int64 table (slot-major, so per-slot arrays are contiguous
@@ -118,7 +122,7 @@ def _fit_table(src: np.ndarray, dst: np.ndarray, n: int, rings: int,
     reach = one.copy()
     frontier = one
     for _ in range(rings - 1):
-        frontier = (frontier @ one + frontier)
+        frontier = frontier @ one + frontier
         frontier.data[:] = 1.0
         reach = frontier
     reach = reach.tocsr()
@@ -230,19 +234,36 @@ def _moments(u: torch.Tensor, v: torch.Tensor, w: torch.Tensor) -> list[torch.Te
     the 5 right-hand-side terms that is 17 arrays (see :func:`_normal_equations`).
     """
     uu, uv, vv = u * u, u * v, v * v
-    return [uu * uu, uu * uv, uu * vv, uv * vv, vv * vv,   # u4 u3v u2v2 uv3 v4
-            uu * u, uu * v, vv * u, vv * v,                # u3 u2v uv2 v3
-            uu, uv, vv,                                    # u2 uv v2
-            w * uu, w * uv, w * vv, w * u, w * v]
+    return [
+        uu * uu,
+        uu * uv,
+        uu * vv,
+        uv * vv,
+        vv * vv,  # u4 u3v u2v2 uv3 v4
+        uu * u,
+        uu * v,
+        vv * u,
+        vv * v,  # u3 u2v uv2 v3
+        uu,
+        uv,
+        vv,  # u2 uv v2
+        w * uu,
+        w * uv,
+        w * vv,
+        w * u,
+        w * v,
+    ]
 
 
 def _normal_equations(m: list[torch.Tensor]) -> tuple[list[list[torch.Tensor]], list[torch.Tensor]]:
     u4, u3v, u2v2, uv3, v4, u3, u2v, uv2, v3, u2, uv, v2 = m[:12]
-    a = [[u4, u3v, u2v2, u3, u2v],
-         [u3v, u2v2, uv3, u2v, uv2],
-         [u2v2, uv3, v4, uv2, v3],
-         [u3, u2v, uv2, u2, uv],
-         [u2v, uv2, v3, uv, v2]]
+    a = [
+        [u4, u3v, u2v2, u3, u2v],
+        [u3v, u2v2, uv3, u2v, uv2],
+        [u2v2, uv3, v4, uv2, v3],
+        [u3, u2v, uv2, u2, uv],
+        [u2v, uv2, v3, uv, v2],
+    ]
     return a, list(m[12:])
 
 
@@ -338,8 +359,7 @@ class CurvatureOperator:
         self.num_vertices = n
         self.num_faces = int(f.shape[0])
         self.rings = check_int(rings, "rings", minimum=1)
-        self.max_neighbours = None if max_neighbours is None else check_int(max_neighbours, "max_neighbours",
-                                                                             minimum=5)
+        self.max_neighbours = None if max_neighbours is None else check_int(max_neighbours, "max_neighbours", minimum=5)
         # Directed one-ring edges (i -> j), each once, sorted by i.
         src = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1)
         dst = f[:, [1, 0, 2, 1, 0, 2]].reshape(-1)
@@ -380,8 +400,10 @@ class CurvatureOperator:
         # Faces around each vertex, as CSR rows (the numba kernel's normals).
         corner_v = f.reshape(-1).numpy()
         order = np.argsort(corner_v, kind="stable")
-        self._vf = (np.concatenate([[0], np.cumsum(np.bincount(corner_v, minlength=n))]).astype(np.int64),
-                    (order // 3).astype(np.int32))
+        self._vf = (
+            np.concatenate([[0], np.cumsum(np.bincount(corner_v, minlength=n))]).astype(np.int64),
+            (order // 3).astype(np.int32),
+        )
         self._faces_np = np.ascontiguousarray(f.numpy().astype(np.int32))
         if backend == "fast":
             from ._fast_curvature import NUMBA_AVAILABLE
@@ -391,12 +413,15 @@ class CurvatureOperator:
             if self.device.type != "cpu" or self.smoothing or compile:
                 raise ParameterError(
                     f"backend: 'fast' runs on the CPU without tensor smoothing or torch.compile; got "
-                    f"device={self.device}, smoothing={self.smoothing}, compile={compile}")
-        self._valid = (torch.arange(self.fit_width).unsqueeze(1) < cnt.unsqueeze(0)).to(dev)   # (Kf, V)
+                    f"device={self.device}, smoothing={self.smoothing}, compile={compile}"
+                )
+        self._valid = (torch.arange(self.fit_width).unsqueeze(1) < cnt.unsqueeze(0)).to(dev)  # (Kf, V)
 
     def __repr__(self) -> str:
-        return (f"CurvatureOperator(V={self.num_vertices}, F={self.num_faces}, rings={self.rings}, "
-                f"neighbours<={self.fit_width}, smoothing={self.smoothing}, device={self.device}, dtype={self.dtype})")
+        return (
+            f"CurvatureOperator(V={self.num_vertices}, F={self.num_faces}, rings={self.rings}, "
+            f"neighbours<={self.fit_width}, smoothing={self.smoothing}, device={self.device}, dtype={self.dtype})"
+        )
 
     # ----------------------------------------------------------------- public
     def check_frames(self, vertices: Any, name: str = "vertices") -> torch.Tensor:
@@ -422,13 +447,15 @@ class CurvatureOperator:
         if x.dim() != 3 or x.shape[1] != self.num_vertices or x.shape[2] != 3:
             raise ShapeError(
                 f"{name}: expected shape ({self.num_vertices}, 3) or (T, {self.num_vertices}, 3) for this "
-                f"connectivity, got {tuple(x.shape)}")
+                f"connectivity, got {tuple(x.shape)}"
+            )
         bad = ~torch.isfinite(x).all(dim=-1)
         if bool(bad.any()):
             t, v = (int(i) for i in torch.nonzero(bad)[0])
             raise ParameterError(
                 f"{name}: frame {t}, vertex {v} has a non-finite coordinate {x[t, v].tolist()} "
-                f"({int(bad.sum())} such vertices in all)")
+                f"({int(bad.sum())} such vertices in all)"
+            )
         return x.to(device=self.device, dtype=self.dtype)
 
     def __call__(self, vertices: Any) -> TorchCurvatures:
@@ -444,8 +471,9 @@ class CurvatureOperator:
             if self.resolved_backend == "fast":
                 from ._fast_curvature import fit_frames
 
-                k1, k2, bad, n = fit_frames(x, self._faces_np, self._vf, self._csr, self._csr1,
-                                            self._referenced_np, self.same_side)
+                k1, k2, bad, n = fit_frames(
+                    x, self._faces_np, self._vf, self._csr, self._csr1, self._referenced_np, self.same_side
+                )
             else:
                 k1, k2, bad, n = self._run(x.permute(0, 2, 1).contiguous())
                 n = n.permute(0, 2, 1)
@@ -484,8 +512,11 @@ class CurvatureOperator:
         except Exception as exc:  # noqa: BLE001 - any compile failure: run eagerly instead
             import warnings
 
-            warnings.warn(f"CurvatureOperator: torch.compile failed ({type(exc).__name__}: {exc}); "
-                          "running eagerly", RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"CurvatureOperator: torch.compile failed ({type(exc).__name__}: {exc}); running eagerly",
+                RuntimeWarning,
+                stacklevel=3,
+            )
             self.compile = False
             return self._compute(xs)
 
@@ -493,7 +524,7 @@ class CurvatureOperator:
         """``xs`` ``(T, 3, V)`` -> unit area-weighted normals ``(T, 3, V)`` and vertex areas ``(T, V)``."""
         f = self.faces
         p0, p1, p2 = (_take(xs, f[:, c]) for c in range(3))
-        fn = _cross3(p1 - p0, p2 - p0, 1)                       # (T, 3, F), |fn| = 2 area
+        fn = _cross3(p1 - p0, p2 - p0, 1)  # (T, 3, F), |fn| = 2 area
         a2 = torch.sqrt(_dot3(fn, fn, 1)).unsqueeze(1)
         acc = torch.zeros((xs.shape[0], 4, self.num_vertices), dtype=xs.dtype, device=xs.device)
         src = torch.cat([fn, a2], 1)
@@ -518,18 +549,18 @@ class CurvatureOperator:
         # Neighbour offsets in the local frame, dense table (T, 3, Kf, V).
         Kf = self.fit_width
         d = _take(xs, self._geo).view(T, 3, Kf, V) - xs.unsqueeze(2)
-        s = torch.sqrt(_dot3(d, d, 1)).sum(1) * self._inv_count       # mean distance (T, V)
+        s = torch.sqrt(_dot3(d, d, 1)).sum(1) * self._inv_count  # mean distance (T, V)
         s_safe = torch.where(s > 0, s, torch.ones_like(s))
         inv_s = 1.0 / s_safe
         # The frame scaled by 1 / s gives the unit-free coordinates in one product each.
         si = inv_s.unsqueeze(1)
-        u, v, w = (_dot3(d, (e * si).unsqueeze(2), 1) for e in (t1, t2, n))   # (T, Kf, V)
+        u, v, w = (_dot3(d, (e * si).unsqueeze(2), 1) for e in (t1, t2, n))  # (T, Kf, V)
         if self.same_side:
             # libigl's projection-plane check: a neighbour whose normal faces away from the
             # vertex's (the far side of a thin part or a crease inside a wide ring) leaves the
             # fit, unless fewer than 5 would remain. A zero offset adds nothing to the normal
             # equations, so leaving is zeroing.
-            keep = _dot3(_take(n, self._geo).view(T, 3, Kf, V), n.unsqueeze(2), 1) > 0   # (T, Kf, V)
+            keep = _dot3(_take(n, self._geo).view(T, 3, Kf, V), n.unsqueeze(2), 1) > 0  # (T, Kf, V)
             enough = (keep & self._valid).sum(1, keepdim=True) >= 5
             keep = keep | ~enough
             u, v, w = (torch.where(keep, t, torch.zeros_like(t)) for t in (u, v, w))
@@ -539,8 +570,13 @@ class CurvatureOperator:
         if self._any_partial:
             # Boundary vertices (< 5 neighbours): keep the estimated normal, fit a, b, c only.
             p = self._partial
-            A = [[torch.where(p, (one if i == j else zero), A[i][j]) if (i >= 3 or j >= 3) else A[i][j]
-                  for j in range(5)] for i in range(5)]
+            A = [
+                [
+                    torch.where(p, (one if i == j else zero), A[i][j]) if (i >= 3 or j >= 3) else A[i][j]
+                    for j in range(5)
+                ]
+                for i in range(5)
+            ]
             b = [torch.where(p, zero, b[i]) if i >= 3 else b[i] for i in range(5)]
         # A tiny ridge keeps exactly symmetric stencils (regular grids) positive definite.
         ridge = 1e-7 * (A[0][0] + A[1][1] + A[2][2] + A[3][3] + A[4][4])
@@ -553,12 +589,12 @@ class CurvatureOperator:
         # Convex positive: an outward-facing cap bends away from n (f_uu < 0).
         L, M, N = -fuu * rg, -fuv * rg, -fvv * rg
         idet = 1.0 / (E * G - F * F)
-        iE, iF, iG = G * idet, -F * idet, E * idet                 # I^-1
+        iE, iF, iG = G * idet, -F * idet, E * idet  # I^-1
         p11, p12, p21, p22 = iE * L + iF * M, iE * M + iF * N, iF * L + iG * M, iF * M + iG * N
-        q11 = p11 * iE + p12 * iF                                  # Q = I^-1 II I^-1
+        q11 = p11 * iE + p12 * iF  # Q = I^-1 II I^-1
         q12 = p11 * iF + p12 * iG
         q22 = p21 * iF + p22 * iG
-        xu = t1 + qd.unsqueeze(1) * n                              # X_u, X_v: (T, 3, V)
+        xu = t1 + qd.unsqueeze(1) * n  # X_u, X_v: (T, 3, V)
         xv = t2 + qe.unsqueeze(1) * n
         # The fitted normal (of the graph w = d u + e v) and an orthonormal tangent basis.
         nf = _unit(n - qd.unsqueeze(1) * t1 - qe.unsqueeze(1) * t2, 1)
@@ -583,13 +619,22 @@ class CurvatureOperator:
             def sym(i: torch.Tensor, j: torch.Tensor, k: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
                 return q11 * i * j + q12 * (i * l + k * j) + q22 * k * l
 
-            S6 = torch.stack([sym(ux, ux, vx, vx), sym(uy, uy, vy, vy), sym(uz, uz, vz, vz),
-                              sym(ux, uy, vx, vy), sym(ux, uz, vx, vz), sym(uy, uz, vy, vz)], 1)
+            S6 = torch.stack(
+                [
+                    sym(ux, ux, vx, vx),
+                    sym(uy, uy, vy, vy),
+                    sym(uz, uz, vz, vz),
+                    sym(ux, uy, vx, vy),
+                    sym(ux, uz, vx, vz),
+                    sym(uy, uz, vy, vz),
+                ],
+                1,
+            )
             bad = bad | ~torch.isfinite(S6).all(1)
             wgt = torch.where(bad, zero, area).unsqueeze(1)
             S6 = torch.where(bad.unsqueeze(1), torch.zeros_like(S6), S6)
             for _ in range(self.smoothing):
-                sw = torch.cat([S6 * wgt, wgt], 1)                 # (T, 7, V)
+                sw = torch.cat([S6 * wgt, wgt], 1)  # (T, 7, V)
                 pad = torch.cat([sw, torch.zeros_like(sw[:, :, :1])], 2)
                 acc = sw + _take(pad, self._smo).view(T, 7, K, V).sum(2)
                 if len(self._ov_src):
@@ -601,8 +646,14 @@ class CurvatureOperator:
             def quad(a: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
                 ax_, ay_, az_ = a.unbind(1)
                 cx_, cy_, cz_ = c.unbind(1)
-                return (sxx * ax_ * cx_ + syy * ay_ * cy_ + szz * az_ * cz_ + sxy * (ax_ * cy_ + ay_ * cx_)
-                        + sxz * (ax_ * cz_ + az_ * cx_) + syz * (ay_ * cz_ + az_ * cy_))
+                return (
+                    sxx * ax_ * cx_
+                    + syy * ay_ * cy_
+                    + szz * az_ * cz_
+                    + sxy * (ax_ * cy_ + ay_ * cx_)
+                    + sxz * (ax_ * cz_ + az_ * cx_)
+                    + syz * (ay_ * cz_ + az_ * cy_)
+                )
 
             m11, m12, m22 = quad(e1, e1), quad(e1, e2), quad(e2, e2)
         mean = 0.5 * (m11 + m22)

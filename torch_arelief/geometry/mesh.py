@@ -5,6 +5,7 @@
 smoothed normals) in ``mesh.cache``; :func:`load_mesh` reads any format
 trimesh reads and repairs what curvature needs repaired.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -18,8 +19,15 @@ import numpy as np
 from ..checks import check_input_file, require
 from ..errors import DTypeError, MeshError, ParameterError
 
-__all__ = ["Mesh", "load_mesh", "renderable", "DEFAULT_MERGE_TOLERANCE", "MAX_COORDINATE", "ARCHIVE_SUFFIXES",
-           "RENDER_DIAGONAL"]
+__all__ = [
+    "Mesh",
+    "load_mesh",
+    "renderable",
+    "DEFAULT_MERGE_TOLERANCE",
+    "MAX_COORDINATE",
+    "ARCHIVE_SUFFIXES",
+    "RENDER_DIAGONAL",
+]
 
 #: Bounding-box diagonals the rasteriser resolves as they are (float32 GL buffers and
 #: depth): below (1e-6 renders a handful of pixels) or above, a picture is made of the
@@ -32,8 +40,25 @@ RENDER_DIAGONAL = (1e-5, 1e12)
 #: into memory with no bound on the unpacked size (a 785-byte file can hold 1 GiB),
 #: so :func:`load_mesh` refuses them and a batch folder search skips them: unpack
 #: the mesh first, where the unpacked size is seen.
-ARCHIVE_SUFFIXES = (".zip", ".bz2", ".gz", ".tgz", ".tbz", ".tbz2", ".tar", ".xz", ".txz", ".lzma",
-                    ".7z", ".zst", ".zstd", ".rar", ".z", ".lz4", ".br")
+ARCHIVE_SUFFIXES = (
+    ".zip",
+    ".bz2",
+    ".gz",
+    ".tgz",
+    ".tbz",
+    ".tbz2",
+    ".tar",
+    ".xz",
+    ".txz",
+    ".lzma",
+    ".7z",
+    ".zst",
+    ".zstd",
+    ".rar",
+    ".z",
+    ".lz4",
+    ".br",
+)
 
 #: Largest |coordinate| a mesh may have: beyond it squared lengths overflow float32.
 MAX_COORDINATE = 1e18
@@ -60,8 +85,7 @@ class Mesh:
             out of range, vertex normals of the wrong shape, non-finite or zero.
     """
 
-    def __init__(self, vertices: Any, faces: Any, name: str = "<arrays>", *,
-                 vertex_normals: Any = None) -> None:
+    def __init__(self, vertices: Any, faces: Any, name: str = "<arrays>", *, vertex_normals: Any = None) -> None:
         self.name = name
         try:
             v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
@@ -94,9 +118,7 @@ class Mesh:
             )
         lo, hi = int(f.min()), int(f.max())
         if lo < 0 or hi >= len(v):
-            raise MeshError(
-                f"{name}: face indices out of range: expected 0..{len(v) - 1}, got {lo}..{hi}"
-            )
+            raise MeshError(f"{name}: face indices out of range: expected 0..{len(v) - 1}, got {lo}..{hi}")
         self.vertices: np.ndarray = v
         self.faces: np.ndarray = f
         #: Derived data (curvature, smoothed normals, GPU buffers) keyed by name.
@@ -195,7 +217,7 @@ class Mesh:
         return float(np.linalg.norm(self.vertices[e[:, 0]] - self.vertices[e[:, 1]], axis=1).mean())
 
     @classmethod
-    def from_trimesh(cls, mesh: Any, *, repair: bool = True, name: str | None = None) -> "Mesh":
+    def from_trimesh(cls, mesh: Any, *, repair: bool = True, name: str | None = None) -> Mesh:
         """A Mesh from a ``trimesh.Trimesh`` (or Scene); with ``repair`` as :func:`load_mesh` does."""
         if repair:
             out = load_mesh(mesh)
@@ -211,7 +233,7 @@ class Mesh:
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
-    def transformed(self, matrix: Any) -> "Mesh":
+    def transformed(self, matrix: Any) -> Mesh:
         """A copy moved by a ``(4, 4)`` affine matrix (the cache is not carried over; vertex
         normals given to the constructor are carried, by the inverse transpose)."""
         m = np.asarray(matrix, dtype=np.float64)
@@ -250,9 +272,7 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     ext = next((e for e in sorted(formats, key=len, reverse=True) if lname.endswith("." + e)), "")
     if not ext:
         got = f"'{path.suffix.lower()}'" if path.suffix else "no extension"
-        raise MeshError(
-            f"{name}: unsupported file extension: expected one of {', '.join(formats)}, got {got}"
-        )
+        raise MeshError(f"{name}: unsupported file extension: expected one of {', '.join(formats)}, got {got}")
     if path.stat().st_size == 0:
         raise MeshError(f"{name}: the file is empty")
     try:
@@ -260,8 +280,13 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
         if source is None:
             loaded = trimesh.load(str(path), force="mesh", process=False)
         else:
-            loaded = trimesh.load(source, file_type=ext, force="mesh", process=False,
-                                  resolver=trimesh.resolvers.FilePathResolver(str(path)))
+            loaded = trimesh.load(
+                source,
+                file_type=ext,
+                force="mesh",
+                process=False,
+                resolver=trimesh.resolvers.FilePathResolver(str(path)),
+            )
     except Exception as exc:  # noqa: BLE001 - trimesh raises anything on bad content
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         if isinstance(exc, ImportError):
@@ -314,7 +339,7 @@ def _utf8_source(path: Path, ext: str) -> Any:
         return None
     bom = data.startswith(_BOM)
     if bom:  # a UTF-8 byte-order mark (Windows editors) is not part of the first line
-        data = data[len(_BOM):]
+        data = data[len(_BOM) :]
     try:
         data.decode("utf-8")
         return io.BytesIO(data) if bom else None
@@ -339,7 +364,7 @@ def _ply_source(path: Path) -> Any:
         return None  # trimesh says what is wrong with the file
     header = head[:end]
     if header.startswith(_BOM):
-        header = header[len(_BOM):]
+        header = header[len(_BOM) :]
     elif all(b < 128 for b in header):
         return None
     clean = bytes(b if b < 128 else 0x3F for b in header)
@@ -384,7 +409,9 @@ def _merge_close(v: np.ndarray, tol: float) -> np.ndarray:
     return labels
 
 
-def _repair(v: np.ndarray, f: np.ndarray, name: str, merge_tolerance: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+def _repair(
+    v: np.ndarray, f: np.ndarray, name: str, merge_tolerance: float
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     repairs: dict[str, Any] = {}
     lo, hi = v.min(axis=0), v.max(axis=0)
     diag = float(np.linalg.norm(hi - lo))
@@ -420,8 +447,14 @@ def _repair(v: np.ndarray, f: np.ndarray, name: str, merge_tolerance: float) -> 
                 f"(|x| from {float(np.abs(v).min()):.3g} to {float(np.abs(v).max()):.3g}) for float precision"
             )
         merged = repairs["merged_vertices"]
-        why = (f", after merging {merged} vertices closer than {merge_tolerance * diag:.3g} "
-               f"(merge_tolerance {merge_tolerance:g} x the bounding-box diagonal {diag:.3g})") if merged else ""
+        why = (
+            (
+                f", after merging {merged} vertices closer than {merge_tolerance * diag:.3g} "
+                f"(merge_tolerance {merge_tolerance:g} x the bounding-box diagonal {diag:.3g})"
+            )
+            if merged
+            else ""
+        )
         raise MeshError(f"{name}: no non-degenerate faces left (every face has zero area{why})")
 
     # 4. Unreferenced vertices.
@@ -505,9 +538,7 @@ def load_mesh(path: Any, *, merge_tolerance: float = DEFAULT_MERGE_TOLERANCE) ->
     else:
         trimesh = _trimesh_module()
         if not isinstance(path, (trimesh.Trimesh, trimesh.Scene, trimesh.PointCloud)):
-            raise DTypeError(
-                f"path: expected a file path or a trimesh.Trimesh, got {type(path).__name__}"
-            )
+            raise DTypeError(f"path: expected a file path or a trimesh.Trimesh, got {type(path).__name__}")
         name = f"<{type(path).__name__}>"
         v, f = _arrays_of(path, name)
     # Validate through the Mesh constructor first: it names NaNs, bad indices, shapes.

@@ -12,6 +12,7 @@ vertices (the k-ring curvature fit, smoothing by rings) sees a different
 mesh. That is what it is for: to tell what depends on the surface from what
 depends on its tessellation (``benchmarks/bench_image.py --tessellation``).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -72,8 +73,15 @@ def refine_midpoint(mesh: Mesh, faces: Any = None) -> Mesh:
     out = [f[count == 0]]
     # three split edges: the corner triangles and the midpoint triangle
     c, m = f[count == 3], mid[count == 3]
-    out += [np.stack(t, 1) for t in ((c[:, 0], m[:, 0], m[:, 2]), (m[:, 0], c[:, 1], m[:, 1]),
-                                      (m[:, 2], m[:, 1], c[:, 2]), (m[:, 0], m[:, 1], m[:, 2]))]
+    out += [
+        np.stack(t, 1)
+        for t in (
+            (c[:, 0], m[:, 0], m[:, 2]),
+            (m[:, 0], c[:, 1], m[:, 1]),
+            (m[:, 2], m[:, 1], c[:, 2]),
+            (m[:, 0], m[:, 1], m[:, 2]),
+        )
+    ]
     # one split edge (p, q) at m, opposite corner r: (p, m, r), (m, q, r)
     p, q, r, mp, _, _ = _rotated(f, mid, count == 1, np.argmax(marked, 1))
     out += [np.stack((p, mp, r), 1), np.stack((mp, q, r), 1)]
@@ -92,8 +100,9 @@ def _selection(faces: Any, nf: int, name: str) -> np.ndarray:
             raise MeshError(f"{name}: faces: expected a bool mask of shape ({nf},), got {sel.shape}")
         return sel
     if sel.dtype.kind not in "iu" or sel.ndim != 1:
-        raise DTypeError(f"faces: expected None, a bool mask or 1-D integer face indices, got "
-                         f"{sel.dtype} of shape {sel.shape}")
+        raise DTypeError(
+            f"faces: expected None, a bool mask or 1-D integer face indices, got {sel.dtype} of shape {sel.shape}"
+        )
     if sel.size and (sel.min() < 0 or sel.max() >= nf):
         raise MeshError(f"{name}: faces: expected indices in 0..{nf - 1}, got {sel.min()}..{sel.max()}")
     out = np.zeros(nf, bool)

@@ -18,6 +18,7 @@ the top is exactly planar. The relief faces +Z, so a camera looking down -Z
 The mesh is closed and wound outward, so with libigl the signs come out as the
 descriptor expects: convex positive.
 """
+
 from __future__ import annotations
 
 import math

@@ -20,6 +20,7 @@ coat. Two variants:
   curvedness), it changes as the camera zooms, and it blurs across depth
   discontinuities inside the silhouette (only the background is masked out).
 """
+
 from __future__ import annotations
 
 import math
@@ -286,8 +287,12 @@ def image_space_smoothed_normals(
     b = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     sigma0 = check_positive(sigma0, "sigma0")
     truncate = check_positive(truncate, "truncate")
-    check_sigma_for_image(sigma0 * math.sqrt(2.0) ** b, normal.shape[2], normal.shape[3],
-                          f"sigma0 * sqrt(2)^num_scales (the coarsest scale, num_scales={b})")
+    check_sigma_for_image(
+        sigma0 * math.sqrt(2.0) ** b,
+        normal.shape[2],
+        normal.shape[3],
+        f"sigma0 * sqrt(2)^num_scales (the coarsest scale, num_scales={b})",
+    )
     # The non-finite policy: NaN/inf pixels are background and must not blur into their neighbours.
     normal, mask = clean_pixels(normal, mask.to(normal.dtype))
     if normal.numel() == 0:

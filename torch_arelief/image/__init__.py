@@ -5,6 +5,7 @@ ops; ``method="quadric"``, the depth-buffer analogue of the mesh path's quadric
 fit, is not exportable): :func:`image_curvatures`, :func:`image_convexity`, :func:`normals_from_depth`
 and their modules; :class:`Intrinsics` says what the camera is.
 """
+
 from __future__ import annotations
 
 from .._lazy import lazy_attributes

@@ -31,6 +31,7 @@ background normals out. The division and square root vectorise without it
 or tbb or workqueue, whichever is installed) with ``numba.get_num_threads()``
 threads; the benchmark harness sets it to the core count.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -51,7 +52,14 @@ except ImportError:  # pragma: no cover
     nb = None  # type: ignore[assignment]
     NUMBA_AVAILABLE = False
 
-__all__ = ["NUMBA_AVAILABLE", "ROWS_PER_BLOCK", "fast_applicable", "core_fast", "occlusion_band_fast", "smooth_normals_fast"]
+__all__ = [
+    "NUMBA_AVAILABLE",
+    "ROWS_PER_BLOCK",
+    "fast_applicable",
+    "core_fast",
+    "occlusion_band_fast",
+    "smooth_normals_fast",
+]
 
 #: Rows per parallel work item: large enough that the two halo rows cost little, small enough
 #: that two cores (and more) get balanced work at 256² and up.
@@ -85,6 +93,7 @@ if NUMBA_AVAILABLE:
     _njit = nb.njit(cache=True, nogil=True, error_model="numpy")
     _njit_parallel = nb.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 else:  # pragma: no cover
+
     def _njit_inline(f: Any) -> Any:
         return f
 
@@ -118,8 +127,36 @@ def _jump_ok(d0, dq, jump):  # pragma: no cover - jitted
 
 
 @_njit_inline
-def _pixel(j, jl, jr, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
-           aj, bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale):  # pragma: no cover - jitted
+def _pixel(
+    j,
+    jl,
+    jr,
+    c0,
+    c1,
+    c2,
+    u0,
+    u1,
+    u2,
+    w0,
+    w1,
+    w2,
+    dc,
+    du,
+    dw,
+    ru,
+    rc,
+    rw,
+    aj,
+    bi,
+    ex,
+    jump,
+    cst,
+    k1o,
+    k2o,
+    oko,
+    per_pixel,
+    scale,
+):  # pragma: no cover - jitted
     """One pixel ``j`` of a row (``c*`` this row, ``u*`` the row above, ``w*`` below; ``r*``
     their padded reliability, ``d*`` their depth: a row of ones without depth, so that every
     case runs the same code and rounds alike), neighbours ``jl`` / ``jr``. The tangents of the
@@ -185,14 +222,98 @@ def _row(n, d, has_depth, a, b, ex, jump, cst, img, i, ru, rc, rw, k, okm, per_p
     dc, du, dw = d[di, 0, i if has_depth else 0], d[di, 0, iu if has_depth else 0], d[di, 0, iw if has_depth else 0]
     k1o, k2o, oko = k[img, 0, i], k[img, 1, i], okm[img, 0, i]
     bi = b[i]
-    _pixel(0, 0, min(1, W - 1), c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
-           a[0], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
+    _pixel(
+        0,
+        0,
+        min(1, W - 1),
+        c0,
+        c1,
+        c2,
+        u0,
+        u1,
+        u2,
+        w0,
+        w1,
+        w2,
+        dc,
+        du,
+        dw,
+        ru,
+        rc,
+        rw,
+        a[0],
+        bi,
+        ex,
+        jump,
+        cst,
+        k1o,
+        k2o,
+        oko,
+        per_pixel,
+        scale,
+    )
     for j in range(1, W - 1):  # the interior: affine indices, selects only, so it vectorises
-        _pixel(j, j - 1, j + 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
-               a[j], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
+        _pixel(
+            j,
+            j - 1,
+            j + 1,
+            c0,
+            c1,
+            c2,
+            u0,
+            u1,
+            u2,
+            w0,
+            w1,
+            w2,
+            dc,
+            du,
+            dw,
+            ru,
+            rc,
+            rw,
+            a[j],
+            bi,
+            ex,
+            jump,
+            cst,
+            k1o,
+            k2o,
+            oko,
+            per_pixel,
+            scale,
+        )
     if W > 1:
-        _pixel(W - 1, W - 2, W - 1, c0, c1, c2, u0, u1, u2, w0, w1, w2, dc, du, dw, ru, rc, rw,
-               a[W - 1], bi, ex, jump, cst, k1o, k2o, oko, per_pixel, scale)
+        _pixel(
+            W - 1,
+            W - 2,
+            W - 1,
+            c0,
+            c1,
+            c2,
+            u0,
+            u1,
+            u2,
+            w0,
+            w1,
+            w2,
+            dc,
+            du,
+            dw,
+            ru,
+            rc,
+            rw,
+            a[W - 1],
+            bi,
+            ex,
+            jump,
+            cst,
+            k1o,
+            k2o,
+            oko,
+            per_pixel,
+            scale,
+        )
 
 
 @_njit
@@ -210,7 +331,9 @@ def _depth_counts(d, m, img, i, cst):  # pragma: no cover - jitted
 
 
 @_njit_inline
-def _block(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale, t):  # pragma: no cover
+def _block(
+    n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale, t
+):  # pragma: no cover
     """Rows ``[r0, r1)`` of one image: work item ``t`` of :func:`k_shape`."""
     H, W = n.shape[2], n.shape[3]
     per = (H + rows - 1) // rows
@@ -242,7 +365,9 @@ def _block(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, 
 
 
 @_njit_parallel
-def k_shape(n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale):  # pragma: no cover
+def k_shape(
+    n, m, d, has_depth, a, b, ex, g2, jump, lo2, hi2, cst, rows, k, okm, counts, per_pixel, scale
+):  # pragma: no cover
     """Normals ``n (B, 3, H, W)``, mask ``m (B, 1, H, W)`` (same dtype), depth ``d (B, 1, H, W)``
     (with ``has_depth``; else ``(1, 1, 1, W)`` ones), rays ``a (W,)``, ``b (H,)``; outputs
     ``k (B, 2, H, W)``, ``okm (B, 1, H, W)`` bool and ``counts (blocks, 3)``: normals whose squared
@@ -273,10 +398,12 @@ def k_band(fg, d, jump, r, hor, out):  # pragma: no cover - jitted
         for j in range(W):
             d0 = dr[j]
             jl, jr = max(j - 1, 0), min(j + 1, W - 1)
-            o = f[j] & (((j >= 1) & f[jl] & ~(abs(dr[jl] - d0) <= jump * min(d0, dr[jl])))
-                        | ((j + 1 < W) & f[jr] & ~(abs(dr[jr] - d0) <= jump * min(d0, dr[jr])))
-                        | (hu & fu[j] & ~(abs(du[j] - d0) <= jump * min(d0, du[j])))
-                        | (hw & fw[j] & ~(abs(dw[j] - d0) <= jump * min(d0, dw[j]))))
+            o = f[j] & (
+                ((j >= 1) & f[jl] & ~(abs(dr[jl] - d0) <= jump * min(d0, dr[jl])))
+                | ((j + 1 < W) & f[jr] & ~(abs(dr[jr] - d0) <= jump * min(d0, dr[jr])))
+                | (hu & fu[j] & ~(abs(du[j] - d0) <= jump * min(d0, du[j])))
+                | (hw & fw[j] & ~(abs(dw[j] - d0) <= jump * min(d0, dw[j])))
+            )
             cs[j + 1] = cs[j] + (1 if o else 0)
         hrow = hor[img, 0, i]
         for j in range(W):
@@ -368,8 +495,17 @@ def occlusion_band_fast(fg: torch.Tensor, depth: torch.Tensor, jump: float, r: i
 
 
 def core_fast(
-    normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor | None, a: Any, b: Any, ex: float,
-    grazing: float, jump: float, tolerance: float = float("inf"), units: int = 0, scale: float = 1.0,
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    depth: torch.Tensor | None,
+    a: Any,
+    b: Any,
+    ex: float,
+    grazing: float,
+    jump: float,
+    tolerance: float = float("inf"),
+    units: int = 0,
+    scale: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
     """``(k (B, 2, H, W), ok (B, 1, H, W) bool, stats)`` as the torch core (without smoothing or
     the occlusion band); ``stats`` counts the bad values the torch checks would reject.
@@ -385,10 +521,16 @@ def core_fast(
     n = normal.detach().contiguous().numpy()
     mk = mask.detach().to(normal.dtype).contiguous().numpy()
     d = depth.detach().to(normal.dtype).contiguous().numpy() if depth is not None else np.ones((1, 1, 1, W), dt)
-    av = (a.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(a, torch.Tensor)
-          else np.full(W, float(a), dt))
-    bv = (b.detach().reshape(-1).to(normal.dtype).contiguous().numpy() if isinstance(b, torch.Tensor)
-          else np.full(H, float(b), dt))
+    av = (
+        a.detach().reshape(-1).to(normal.dtype).contiguous().numpy()
+        if isinstance(a, torch.Tensor)
+        else np.full(W, float(a), dt)
+    )
+    bv = (
+        b.detach().reshape(-1).to(normal.dtype).contiguous().numpy()
+        if isinstance(b, torch.Tensor)
+        else np.full(H, float(b), dt)
+    )
     k = np.empty((B, 2, H, W), dt)
     ok = np.empty((B, 1, H, W), np.bool_)
     blocks = B * ((H + ROWS_PER_BLOCK - 1) // ROWS_PER_BLOCK)
@@ -398,14 +540,36 @@ def core_fast(
     cst = (dt(0.0), dt(0.5), dt(1.0), dt(2.0), dt(1e-24))
     tol = min(float(tolerance), 1e30)
     lo2, hi2 = max(1.0 - tol, 0.0) ** 2, min((1.0 + tol) ** 2, 1e30)
-    k_shape(n, mk, d, depth is not None, av, bv, dt(ex), dt(grazing * grazing), dt(jump), dt(lo2), dt(hi2), cst,
-            ROWS_PER_BLOCK, k, ok, counts, units == 1, dt(scale if units else 1.0))
+    k_shape(
+        n,
+        mk,
+        d,
+        depth is not None,
+        av,
+        bv,
+        dt(ex),
+        dt(grazing * grazing),
+        dt(jump),
+        dt(lo2),
+        dt(hi2),
+        cst,
+        ROWS_PER_BLOCK,
+        k,
+        ok,
+        counts,
+        units == 1,
+        dt(scale if units else 1.0),
+    )
     c = counts.sum(0).astype(np.float64)
     worst = 0.0
     if c[0] > 0:  # the error path only: the worst deviation for the message
         length = np.sqrt((n.astype(np.float64) ** 2).sum(1, keepdims=True))
         fgm = (mk > 0.5) & np.isfinite(length)
         worst = float(np.where(fgm, np.abs(length - 1.0), 0.0).max())
-    stats = {"off_unit": float(c[0]), "worst_deviation": worst, "depth_nan_or_negative": float(c[1]),
-             "depth_bad_foreground": float(c[2])}
+    stats = {
+        "off_unit": float(c[0]),
+        "worst_deviation": worst,
+        "depth_nan_or_negative": float(c[1]),
+        "depth_bad_foreground": float(c[2]),
+    }
     return torch.from_numpy(k), torch.from_numpy(ok), stats

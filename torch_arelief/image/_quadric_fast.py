@@ -2,6 +2,7 @@
 window, weights and normal equations as the torch ops (accumulated in float64), solved in the
 same Jacobi-scaled form; ``prange`` over rows. CPU inference only (no autograd). Tested equal
 to the torch ops up to rounding."""
+
 from __future__ import annotations
 
 import math
@@ -105,8 +106,16 @@ def _kernel(P, n, fg, area, reliable, radius, r, stride, out_c, out_count, out_g
 _jit = None
 
 
-def quadric_fast(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch.Tensor, reliable: torch.Tensor,
-                 radius: float, r: int, stride: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def quadric_fast(
+    P: torch.Tensor,
+    n: torch.Tensor,
+    fg: torch.Tensor,
+    area: torch.Tensor,
+    reliable: torch.Tensor,
+    radius: float,
+    r: int,
+    stride: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """As ``quadric._fit_torch``: the fit ``(B, H, W, 5)``, the sample count ``(B, 1, H, W)`` and the
     conditioning test ``(B, 1, H, W)``, in the dtype of ``P``."""
     global _jit
@@ -117,7 +126,18 @@ def quadric_fast(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch
     count = np.zeros((B, H, W))
     good = np.zeros((B, H, W), np.bool_)
     f64 = lambda t: np.ascontiguousarray(t.detach().cpu().double().numpy())  # noqa: E731
-    _jit(f64(P), f64(n), np.ascontiguousarray(fg[:, 0].cpu().numpy()), f64(area[:, 0]),
-         np.ascontiguousarray(reliable[:, 0].cpu().numpy()), float(radius), int(r), int(stride), c, count, good)
+    _jit(
+        f64(P),
+        f64(n),
+        np.ascontiguousarray(fg[:, 0].cpu().numpy()),
+        f64(area[:, 0]),
+        np.ascontiguousarray(reliable[:, 0].cpu().numpy()),
+        float(radius),
+        int(r),
+        int(stride),
+        c,
+        count,
+        good,
+    )
     dt = P.dtype
     return (torch.from_numpy(c).to(dt), torch.from_numpy(count)[:, None].to(dt), torch.from_numpy(good)[:, None])

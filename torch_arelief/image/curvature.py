@@ -54,6 +54,7 @@ bounding box spans 500 pixels); this keeps D independent of depth. With
 or an orthographic pixel size); a mesh threshold ``t_m`` equals the pixel
 threshold ``t_m * d / fy`` (perspective) or ``t_m * pixel_size``.
 """
+
 from __future__ import annotations
 
 import math
@@ -108,8 +109,6 @@ DEFAULT_UNIT_TOLERANCE = 1e-2
 _TINY = 1e-12
 
 
-
-
 # ------------------------------------------------------------------ checks
 def _check_inputs(
     normal: Any, mask: Any, depth: Any, normalize: bool, tolerance: float, values: bool = True
@@ -140,8 +139,12 @@ def _check_inputs(
         depth_nan_neg = int((~(depth >= 0)).sum())
         depth_bad = int((fg & ~((depth > 0) & torch.isfinite(depth))).sum())
     _raise_bad_values(
-        {"off_unit": float(off.sum()), "worst_deviation": float((dev * off).max()) if bool(off.any()) else 0.0,
-         "depth_nan_or_negative": float(depth_nan_neg), "depth_bad_foreground": float(depth_bad)},
+        {
+            "off_unit": float(off.sum()),
+            "worst_deviation": float((dev * off).max()) if bool(off.any()) else 0.0,
+            "depth_nan_or_negative": float(depth_nan_neg),
+            "depth_bad_foreground": float(depth_bad),
+        },
         tolerance,
     )
     return normal, mask, depth
@@ -202,20 +205,31 @@ def _check_method(
         return None
 
     if sigma is not None:
-        raise ParameterError("sigma: method='quadric' fits positions over its radius and takes no pre-smoothing, "
-                             f"got sigma={sigma}")
+        raise ParameterError(
+            f"sigma: method='quadric' fits positions over its radius and takes no pre-smoothing, got sigma={sigma}"
+        )
     if depth is None:
         raise ParameterError(
             "depth: method='quadric' fits the camera-space positions and needs the depth map, got None"
         )
     if tracing():
-        raise ParameterError("method='quadric' cannot be traced or exported (its window would unroll into the graph); "
-                             "use method='derivative'")
+        raise ParameterError(
+            "method='quadric' cannot be traced or exported (its window would unroll into the graph); "
+            "use method='derivative'"
+        )
     return check_radius(radius, max_samples)
 
 
-def _quadric(normal: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor, intr: Intrinsics, fit: tuple[float, int],
-             grazing: float, backend: str, to_units: bool) -> tuple[torch.Tensor, torch.Tensor]:
+def _quadric(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    depth: torch.Tensor,
+    intr: Intrinsics,
+    fit: tuple[float, int],
+    grazing: float,
+    backend: str,
+    to_units: bool,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``method="quadric"``: curvatures in mesh units (``to_units``) or inverse pixels, and the ok map."""
 
     fast = _use_fast(backend, normal, mask, depth)
@@ -296,7 +310,9 @@ def _neighbour_ok(reliable: torch.Tensor, depth: torch.Tensor | None, jump: floa
     return tuple(ok)
 
 
-def _diff(x: torch.Tensor, nxt: torch.Tensor, prv: torch.Tensor, ok_n: torch.Tensor, ok_p: torch.Tensor) -> torch.Tensor:
+def _diff(
+    x: torch.Tensor, nxt: torch.Tensor, prv: torch.Tensor, ok_n: torch.Tensor, ok_p: torch.Tensor
+) -> torch.Tensor:
     """Central difference where both neighbours qualify, one-sided where one does, 0 where none."""
     z = torch.zeros_like(x)
     return torch.where(ok_n & ok_p, 0.5 * (nxt - prv), torch.where(ok_n, nxt - x, torch.where(ok_p, x - prv, z)))
@@ -354,7 +370,6 @@ def _core(
     H, W = normal.shape[2], normal.shape[3]
     a, b, ex = _rays(intr, H, W, normal)
     if fast:
-
         units, scale = 0, 1.0
         if to_units:  # the kernel converts in the same pass (see core_fast)
             fp = _footprint(intr, None, H, W) if intr.is_orthographic else None
@@ -364,13 +379,11 @@ def _core(
                 units, scale = 1, float(intr.resolve(H, W)["fy"])
 
         if sigma is not None:
-
             normal, fg = smooth_normals_fast(normal, mask, sigma)
             mask = fg.to(normal.dtype)  # 0 where a non-finite normal was: as the torch path's fg
         k_f, ok_f, stats = core_fast(normal, mask, depth, a, b, ex, grazing, jump, tolerance, units, scale)
         _raise_bad_values(stats, tolerance)
         if sigma is not None and depth is not None:
-
             ok_f = ok_f & ~occlusion_band_fast(fg, depth, jump, int(math.ceil(3.0 * sigma)) + 1)
             k_f = torch.where(ok_f, k_f, torch.zeros_like(k_f))
         return k_f, ok_f

@@ -21,6 +21,7 @@ units), an :class:`Intrinsics`, or a :class:`~torch_arelief.Camera` (its
 ``fov_y`` / ``ortho_height``; the principal point is the image centre, as the
 rasterizer renders).
 """
+
 from __future__ import annotations
 
 import math
@@ -72,7 +73,9 @@ class Intrinsics:
             raise ParameterError(f"projection: expected 'perspective' or 'orthographic', got {self.projection!r}")
         if self.projection == "perspective":
             if self.fov_y is None and self.fy is None:
-                raise ParameterError("Intrinsics: a perspective camera needs fov_y (degrees) or fy (pixels), got neither")
+                raise ParameterError(
+                    "Intrinsics: a perspective camera needs fov_y (degrees) or fy (pixels), got neither"
+                )
             if self.fov_y is not None:
                 v = _as_float(self.fov_y, "fov_y")
                 if not 0.0 < v < 180.0:
@@ -89,22 +92,24 @@ class Intrinsics:
 
     # ---------------------------------------------------------------- build
     @classmethod
-    def perspective(cls, fov_y: float = 40.0, *, cx: float | None = None, cy: float | None = None) -> "Intrinsics":
+    def perspective(cls, fov_y: float = 40.0, *, cx: float | None = None, cy: float | None = None) -> Intrinsics:
         """A pinhole camera of vertical field of view ``fov_y`` degrees (square pixels)."""
         return cls("perspective", fov_y=fov_y, cx=cx, cy=cy)
 
     @classmethod
-    def pinhole(cls, fx: float, fy: float | None = None, cx: float | None = None, cy: float | None = None) -> "Intrinsics":
+    def pinhole(
+        cls, fx: float, fy: float | None = None, cx: float | None = None, cy: float | None = None
+    ) -> Intrinsics:
         """A pinhole camera from focal lengths and principal point in pixels (OpenCV's ``K``)."""
         return cls("perspective", fx=fx, fy=fx if fy is None else fy, cx=cx, cy=cy)
 
     @classmethod
-    def orthographic(cls, pixel_size: float | None = None, *, ortho_height: float | None = None) -> "Intrinsics":
+    def orthographic(cls, pixel_size: float | None = None, *, ortho_height: float | None = None) -> Intrinsics:
         """An orthographic view; ``pixel_size`` or ``ortho_height`` give world units (else pixels)."""
         return cls("orthographic", pixel_size=pixel_size, ortho_height=ortho_height)
 
     @classmethod
-    def from_camera(cls, camera: Any) -> "Intrinsics":
+    def from_camera(cls, camera: Any) -> Intrinsics:
         """The intrinsics of a :class:`~torch_arelief.Camera` (image-centred principal point)."""
         if camera.projection == "orthographic":
             return cls.orthographic(ortho_height=camera.ortho_height)
@@ -153,6 +158,4 @@ def as_intrinsics(camera: CameraLike) -> Intrinsics:
         return camera
     if hasattr(camera, "projection") and hasattr(camera, "fov_y") and hasattr(camera, "view_matrix"):
         return Intrinsics.from_camera(camera)
-    raise DTypeError(
-        f"camera: expected None, an Intrinsics or a Camera, got {type(camera).__name__}"
-    )
+    raise DTypeError(f"camera: expected None, an Intrinsics or a Camera, got {type(camera).__name__}")

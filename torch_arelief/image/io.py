@@ -20,6 +20,7 @@ values are an unsigned encoding (``[0, 1]``) or signed floats.
 - camera files (:func:`read_camera`): JSON with ``eye``/``target``/``up``/``fov``
   or ``view_matrix``/``fov``.
 """
+
 from __future__ import annotations
 
 import json
@@ -35,8 +36,19 @@ from ..checks import MAX_IMAGE_PIXELS, require
 from ..errors import ParameterError
 from ..imageio import check_image_size, open_image
 
-__all__ = ["read_image_array", "write_png16", "read_passes", "find_pass", "Pass", "PASS_KINDS", "PASS_NAMES",
-           "read_camera", "MAX_EXR_CHANNELS", "MAX_EXR_VALUES", "MAX_CAMERA_FILE_BYTES"]
+__all__ = [
+    "read_image_array",
+    "write_png16",
+    "read_passes",
+    "find_pass",
+    "Pass",
+    "PASS_KINDS",
+    "PASS_NAMES",
+    "read_camera",
+    "MAX_EXR_CHANNELS",
+    "MAX_EXR_VALUES",
+    "MAX_CAMERA_FILE_BYTES",
+]
 
 #: Most channels (over all parts) an EXR may declare: a render's passes are tens, not thousands.
 MAX_EXR_CHANNELS = 256
@@ -66,6 +78,7 @@ class Pass(NamedTuple):
     array: np.ndarray
     channels: tuple[str, ...]
     stored: str
+
 
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
 _CHANNELS = {0: 1, 2: 3, 4: 2, 6: 4}
@@ -114,9 +127,9 @@ def _read_png16(path: Path) -> np.ndarray | None:
         raise ParameterError(f"{path}: not a PNG file")
     pos, idat, hdr = 8, [], None
     while pos + 8 <= len(data):
-        (n,) = struct.unpack(">I", data[pos:pos + 4])
-        kind = data[pos + 4:pos + 8]
-        body = data[pos + 8:pos + 8 + n]
+        (n,) = struct.unpack(">I", data[pos : pos + 4])
+        kind = data[pos + 4 : pos + 8]
+        body = data[pos + 8 : pos + 8 + n]
         pos += 12 + n
         if kind == b"IHDR":
             hdr = struct.unpack(">IIBBBBB", body)
@@ -166,8 +179,12 @@ def write_png16(path: str | Path, array: np.ndarray) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(_PNG_SIG + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, ctype, 0, 0, 0))
-                     + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+    path.write_bytes(
+        _PNG_SIG
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, ctype, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )
     return path
 
 
@@ -229,17 +246,20 @@ def read_passes(path: str | Path) -> dict[str, Pass]:
         raise ParameterError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        return {k: Pass(a, tuple("RGBA"[:a.shape[2]]) if a.shape[2] <= 4 else (), "float")
-                for k, a in ((k, read_image_array(path, k)[0]) for k in _npz_keys(path))}
+        return {
+            k: Pass(a, tuple("RGBA"[: a.shape[2]]) if a.shape[2] <= 4 else (), "float")
+            for k, a in ((k, read_image_array(path, k)[0]) for k in _npz_keys(path))
+        }
     if suffix != ".exr":
         a, stored = read_image_array(path)
-        return {"": Pass(a, tuple(("Y",) if a.shape[2] == 1 else "RGBA"[:a.shape[2]]), stored)}
+        return {"": Pass(a, tuple(("Y",) if a.shape[2] == 1 else "RGBA"[: a.shape[2]]), stored)}
     exr = require("OpenEXR", "exr", "reading EXR files")
     parts = _exr_headers(path, exr)
     n_channels = sum(len(c) for _, c, _, _ in parts)
     if n_channels > MAX_EXR_CHANNELS:
-        raise ParameterError(f"{path}: expected at most {MAX_EXR_CHANNELS} EXR channels, the header declares "
-                             f"{n_channels}")
+        raise ParameterError(
+            f"{path}: expected at most {MAX_EXR_CHANNELS} EXR channels, the header declares {n_channels}"
+        )
     sizes = {(w, h) for _, c, w, h in parts if c}
     if not sizes:
         raise ParameterError(f"{path}: the EXR file holds no channel")
@@ -249,8 +269,10 @@ def read_passes(path: str | Path) -> dict[str, Pass]:
         raise ParameterError(f"{path}: expected every EXR part at one size, got {sorted(sizes)}")
     w, h = sizes.pop()
     if n_channels * w * h > MAX_EXR_VALUES:
-        raise ParameterError(f"{path}: expected at most {MAX_EXR_VALUES} values to decode, the header declares "
-                             f"{n_channels} channels of {w}x{h}")
+        raise ParameterError(
+            f"{path}: expected at most {MAX_EXR_VALUES} values to decode, the header declares "
+            f"{n_channels} channels of {w}x{h}"
+        )
     groups: dict[str, dict[str, tuple[np.ndarray, str]]] = {}
     try:
         with exr.File(str(path), separate_channels=True) as f:
@@ -271,7 +293,9 @@ def read_passes(path: str | Path) -> dict[str, Pass]:
         raise ParameterError(f"{path}: not a readable EXR file ({type(exc).__name__}: {exc})") from None
     out = {}
     for layer, chans in groups.items():
-        names = sorted(chans, key=lambda c: (_CHANNEL_ORDER.index(c) if c in _CHANNEL_ORDER else len(_CHANNEL_ORDER), c))
+        names = sorted(
+            chans, key=lambda c: (_CHANNEL_ORDER.index(c) if c in _CHANNEL_ORDER else len(_CHANNEL_ORDER), c)
+        )
         stored = "half" if all(chans[c][1] == "half" for c in names) else "float"
         out[layer] = Pass(np.stack([chans[c][0] for c in names], -1), tuple(names), stored)
     return out
@@ -289,8 +313,15 @@ def _describe(passes: dict[str, Pass]) -> str:
     return ", ".join(f"{k or '(unnamed)'} ({','.join(p.channels)})" for k, p in sorted(passes.items()))
 
 
-def find_pass(passes: dict[str, Pass], kind: str, name: str | None = None, *, path: Any = "file",
-              required: bool = True, hint: str | None = None) -> np.ndarray | None:
+def find_pass(
+    passes: dict[str, Pass],
+    kind: str,
+    name: str | None = None,
+    *,
+    path: Any = "file",
+    required: bool = True,
+    hint: str | None = None,
+) -> np.ndarray | None:
     """The ``(H, W, C)`` array of the ``kind`` pass (``"normal"``: 3 channels, ``"depth"``: 1, ``"alpha"``: 1).
 
     ``name``: the pass to take (``"ViewLayer.Normal"``), or one channel of it for depth and alpha
@@ -309,37 +340,44 @@ def find_pass(passes: dict[str, Pass], kind: str, name: str | None = None, *, pa
         if name in passes:
             p = passes[name]
             if kind == "alpha" and "A" in p.channels:
-                return p.array[..., p.channels.index("A"):p.channels.index("A") + 1]
+                return p.array[..., p.channels.index("A") : p.channels.index("A") + 1]
             if kind == "normal" and p.array.shape[2] == 4:
                 return p.array[..., :3]
             if p.array.shape[2] != want:
-                raise ParameterError(f"{path}: pass {name!r}: expected {want} channel(s) for the {kind}, got "
-                                     f"{p.array.shape[2]} ({','.join(p.channels)})")
+                raise ParameterError(
+                    f"{path}: pass {name!r}: expected {want} channel(s) for the {kind}, got "
+                    f"{p.array.shape[2]} ({','.join(p.channels)})"
+                )
             return p.array
         layer, ch = _split(name)
         if layer in passes and ch in passes[layer].channels and want == 1:
             i = passes[layer].channels.index(ch)
-            return passes[layer].array[..., i:i + 1]
+            return passes[layer].array[..., i : i + 1]
         raise ParameterError(f"{path}: no pass {name!r} for the {kind}; the file has {_describe(passes)}")
     usual = PASS_NAMES[kind]
     for layer in sorted(passes, key=lambda k: (k.count("."), k)):
         p = passes[layer]
         last = _split(layer)[1].lower()
         if kind == "normal":
-            if last in usual and p.array.shape[2] in (3, 4) or (layer == "" and p.channels[:3] in (
-                    ("R", "G", "B"), ("X", "Y", "Z"))):
+            if (
+                last in usual
+                and p.array.shape[2] in (3, 4)
+                or (layer == "" and p.channels[:3] in (("R", "G", "B"), ("X", "Y", "Z")))
+            ):
                 return p.array[..., :3]
         elif kind == "depth":
             if last in usual and p.array.shape[2] == 1:
                 return p.array
             if last in ("", "depth") and "Z" in p.channels:
-                return p.array[..., p.channels.index("Z"):p.channels.index("Z") + 1]
+                return p.array[..., p.channels.index("Z") : p.channels.index("Z") + 1]
         elif last in usual and "A" in p.channels:
-            return p.array[..., p.channels.index("A"):p.channels.index("A") + 1]
+            return p.array[..., p.channels.index("A") : p.channels.index("A") + 1]
     if required:
-        raise ParameterError(f"{path}: cannot tell which pass is the {kind} (expected one named "
-                             f"{'/'.join(n for n in usual if n)}); the file has {_describe(passes)}; name it "
-                             f"({hint or f'passes={{{kind!r}: NAME}}'})")
+        raise ParameterError(
+            f"{path}: cannot tell which pass is the {kind} (expected one named "
+            f"{'/'.join(n for n in usual if n)}); the file has {_describe(passes)}; name it "
+            f"({hint or f'passes={{{kind!r}: NAME}}'})"
+        )
     return None
 
 
@@ -383,8 +421,9 @@ def read_camera(path: str | Path) -> dict[str, Any]:
     except (ValueError, UnicodeDecodeError) as exc:
         raise ParameterError(f"{p}: expected a JSON camera file ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
-        raise ParameterError(f"{p}: expected a JSON object with eye/target/up/fov or view_matrix/fov, got "
-                             f"{type(data).__name__}")
+        raise ParameterError(
+            f"{p}: expected a JSON object with eye/target/up/fov or view_matrix/fov, got {type(data).__name__}"
+        )
 
     def numbers(key: str, n: int) -> np.ndarray:
         v = data.get(key)
@@ -408,8 +447,10 @@ def read_camera(path: str | Path) -> dict[str, Any]:
         m = numbers("view_matrix", 16).reshape(4, 4)
         r = m[:3, :3]
         if np.abs(r @ r.T - np.eye(3)).max() > 1e-3 or np.abs(m[3] - [0, 0, 0, 1]).max() > 1e-6:
-            raise ParameterError(f"{p}: view_matrix: expected a rigid world -> camera transform (an orthonormal "
-                                 "rotation and a translation, last row 0 0 0 1)")
+            raise ParameterError(
+                f"{p}: view_matrix: expected a rigid world -> camera transform (an orthonormal "
+                "rotation and a translation, last row 0 0 0 1)"
+            )
         return {"view_matrix": m, "fov": fov}
     missing = [k for k in ("eye", "target", "up") if k not in data]
     if missing:
@@ -420,7 +461,9 @@ def read_camera(path: str | Path) -> dict[str, Any]:
         raise ParameterError(f"{p}: eye and target: expected two different points, got {eye.tolist()} twice")
     f = fwd / np.linalg.norm(fwd)
     side = np.cross(f, up)
-    if np.linalg.norm(side) < 1e-9 * max(float(np.linalg.norm(up)), 1e-300) or not math.isfinite(float(np.linalg.norm(side))):
+    if np.linalg.norm(side) < 1e-9 * max(float(np.linalg.norm(up)), 1e-300) or not math.isfinite(
+        float(np.linalg.norm(side))
+    ):
         raise ParameterError(f"{p}: up: expected a direction not parallel to target - eye, got {up.tolist()}")
     s_ = side / np.linalg.norm(side)
     u = np.cross(s_, f)

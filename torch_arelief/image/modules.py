@@ -4,6 +4,7 @@ They hold a camera and the options, and take a :class:`~torch_arelief.GBuffer` o
 the functions themselves know nothing of G-buffers, so ``GBuffer.from_images`` can build on
 them without an import cycle.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,16 +17,26 @@ from ..checks import check_positive, check_range, tracing
 from ..errors import DTypeError
 from ..gbuffer import GBuffer, unpack
 from .curvature import (
-    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_method,
-    _check_options, _check_units, _use_fast, image_convexity, image_curvatures, normals_from_depth,
+    DEFAULT_DEPTH_JUMP,
+    DEFAULT_GRAZING,
+    DEFAULT_PLANAR_THRESHOLD,
+    DEFAULT_UNIT_TOLERANCE,
+    _check_method,
+    _check_options,
+    _check_units,
+    _use_fast,
+    image_convexity,
+    image_curvatures,
+    normals_from_depth,
 )
 from .intrinsics import CameraLike, Intrinsics, as_intrinsics  # noqa: F401 - Intrinsics: the doctests'
 
 __all__ = ["ImageCurvatures", "ImageConvexity", "NormalsFromDepth"]
 
 
-def _normal_mask_depth(inputs: tuple[Any, ...], depth: torch.Tensor | None
-                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+def _normal_mask_depth(
+    inputs: tuple[Any, ...], depth: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """A G-buffer (its depth where it is non-zero), or ``normal, mask`` and an optional ``depth``
     (a third tensor, or the keyword)."""
     if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
@@ -71,9 +82,18 @@ class _ImageModule(nn.Module):
         self.tolerance = check_positive(tolerance, "tolerance")
 
     def _kw(self) -> dict[str, Any]:
-        return dict(camera=self.camera, sigma=self.sigma, grazing=self.grazing, depth_jump=self.depth_jump,
-                    normalize=self.normalize, tolerance=self.tolerance, backend=self.backend,
-                    method=self.method, radius=self.radius, max_samples=self.max_samples)
+        return dict(
+            camera=self.camera,
+            sigma=self.sigma,
+            grazing=self.grazing,
+            depth_jump=self.depth_jump,
+            normalize=self.normalize,
+            tolerance=self.tolerance,
+            backend=self.backend,
+            method=self.method,
+            radius=self.radius,
+            max_samples=self.max_samples,
+        )
 
     def extra_repr(self) -> str:
         fit = f", method='quadric', radius={self.radius}" if self.method == "quadric" else ""
@@ -133,15 +153,31 @@ class ImageConvexity(_ImageModule):
         radius: float | None = None,
         max_samples: int = 16,
     ) -> None:
-        super().__init__(camera, sigma, grazing=grazing, depth_jump=depth_jump, normalize=normalize,
-                         tolerance=tolerance, backend=backend, method=method, radius=radius, max_samples=max_samples)
+        super().__init__(
+            camera,
+            sigma,
+            grazing=grazing,
+            depth_jump=depth_jump,
+            normalize=normalize,
+            tolerance=tolerance,
+            backend=backend,
+            method=method,
+            radius=radius,
+            max_samples=max_samples,
+        )
         self.planar_threshold = check_range(planar_threshold, "planar_threshold", 0.0, math.inf)
         self.threshold_units = _check_units(threshold_units)
 
     def forward(self, *inputs: Any, depth: torch.Tensor | None = None) -> torch.Tensor:
         normal, mask, depth = _normal_mask_depth(inputs, depth)
-        return image_convexity(normal, mask, depth=depth, planar_threshold=self.planar_threshold,
-                               threshold_units=self.threshold_units, **self._kw())
+        return image_convexity(
+            normal,
+            mask,
+            depth=depth,
+            planar_threshold=self.planar_threshold,
+            threshold_units=self.threshold_units,
+            **self._kw(),
+        )
 
 
 class NormalsFromDepth(nn.Module):

@@ -28,6 +28,7 @@ choose the camera, pre-smoothing and thresholds of the image path (it implies
 ``"image"``). :func:`~torch_arelief.onnx.export_onnx` exports the image variant of
 a module in ``"image"`` mode (inputs ``normal``, ``mask`` and optionally ``depth``).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -103,8 +104,9 @@ class ConvexitySource(nn.Module):
                 f"got {source!r}"
             )
 
-    def resolve(self, inputs: tuple[Any, ...], names: tuple[str, ...], depth: torch.Tensor | None,
-                owner: str = "module") -> dict[str, Any]:
+    def resolve(
+        self, inputs: tuple[Any, ...], names: tuple[str, ...], depth: torch.Tensor | None, owner: str = "module"
+    ) -> dict[str, Any]:
         """The fields ``names`` of ``inputs`` (a G-buffer, or tensors in the order of ``names``,
         without ``convexity`` when it comes from the image), D included where ``names`` has it.
 
@@ -140,8 +142,10 @@ class ConvexitySource(nn.Module):
             expected = names
         if len(inputs) != len(expected):
             extra = "; depth= as a keyword" if expected is image_names and wants_d else ""
-            raise DTypeError(f"expected a GBuffer or {len(expected)} tensors ({', '.join(expected)}{extra}), "
-                             f"got {len(inputs)} arguments")
+            raise DTypeError(
+                f"expected a GBuffer or {len(expected)} tensors ({', '.join(expected)}{extra}), "
+                f"got {len(inputs)} arguments"
+            )
         fields = dict(zip(expected, inputs))
         if wants_d and "convexity" not in fields:
             fields["convexity"] = self.image(fields["normal"], fields["mask"], depth=depth)
@@ -162,7 +166,9 @@ class ImageConvexityModel(nn.Module):
         depth_input: take ``depth`` as a third input (occlusion boundaries).
     """
 
-    def __init__(self, module: nn.Module, image_convexity: ImageConvexity | None = None, depth_input: bool = False) -> None:
+    def __init__(
+        self, module: nn.Module, image_convexity: ImageConvexity | None = None, depth_input: bool = False
+    ) -> None:
         super().__init__()
         names = tuple(getattr(module, "gbuffer_inputs", ("normal", "convexity", "mask")))
         if "convexity" not in names:
@@ -189,8 +195,7 @@ class ImageConvexityModel(nn.Module):
     def forward(self, *inputs: Any, **kwargs: Any) -> torch.Tensor:
         if len(inputs) == 1 and isinstance(inputs[0], GBuffer):
             g = inputs[0]
-            named = {n: (getattr(g, n) if hasattr(g, n) else g.extras[n]) for n in self.gbuffer_inputs
-                     if n != "depth"}
+            named = {n: (getattr(g, n) if hasattr(g, n) else g.extras[n]) for n in self.gbuffer_inputs if n != "depth"}
             if self.depth_input:
                 named["depth"] = g.extras.get("depth", g.depth)
         else:

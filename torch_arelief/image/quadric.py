@@ -41,6 +41,7 @@ a loop over the window's offsets, vectorised over the pixels) and a numba
 kernel (:mod:`torch_arelief.image._quadric_fast`) for CPU inference. Neither is
 exportable to ONNX (the window would unroll into the graph).
 """
+
 from __future__ import annotations
 
 import math
@@ -96,8 +97,9 @@ def positions(depth: torch.Tensor, intr: Intrinsics) -> tuple[torch.Tensor, torc
     return depth * rho, view, float(p["fy"])
 
 
-def window_stride(radius: float, focal: float, depth: torch.Tensor, fg: torch.Tensor, orthographic: bool,
-                  max_samples: int) -> tuple[int, int]:
+def window_stride(
+    radius: float, focal: float, depth: torch.Tensor, fg: torch.Tensor, orthographic: bool, max_samples: int
+) -> tuple[int, int]:
     """``(r, stride)``: the window's half-size in pixels (the ball's largest extent on screen,
     at the nearest foreground depth) and the stride of its sample grid (``max_samples`` per
     radius on screen at the median foreground depth: the typical pixel's ball)."""
@@ -178,8 +180,16 @@ def quadric_core(
     return torch.where(ok, k, torch.zeros_like(k)), ok
 
 
-def _fit_torch(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch.Tensor, reliable: torch.Tensor,
-               radius: float, r: int, stride: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _fit_torch(
+    P: torch.Tensor,
+    n: torch.Tensor,
+    fg: torch.Tensor,
+    area: torch.Tensor,
+    reliable: torch.Tensor,
+    radius: float,
+    r: int,
+    stride: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The weighted normal equations, one window offset at a time (vectorised over the pixels),
     in coordinates scaled by ``1 / radius`` (well conditioned in float32); returns the fit
     ``(B, H, W, 5)`` in mesh units, the sample count and the conditioning test."""
@@ -195,8 +205,8 @@ def _fit_torch(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch.T
         for dx in range(-(r // stride) * stride, r + 1, stride):
             if dx * dx + dy * dy > r * r:  # outside every pixel's ball on screen (r bounds it radially)
                 continue
-            q = Pp[:, :, r + dy:r + dy + H, r + dx:r + dx + W]
-            w = wp[:, :, r + dy:r + dy + H, r + dx:r + dx + W]
+            q = Pp[:, :, r + dy : r + dy + H, r + dx : r + dx + W]
+            w = wp[:, :, r + dy : r + dy + H, r + dx : r + dx + W]
             dlt = (q - P) * inv
             inside = (w > 0) & ((dlt * dlt).sum(1, keepdim=True) <= 1.0)
             w = torch.where(inside, w, torch.zeros_like(w))
@@ -211,8 +221,9 @@ def _fit_torch(P: torch.Tensor, n: torch.Tensor, fg: torch.Tensor, area: torch.T
     return _solve(A, rhs, count, reliable, inv)
 
 
-def _solve(A: torch.Tensor, rhs: torch.Tensor, count: torch.Tensor, reliable: torch.Tensor,
-           inv: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _solve(
+    A: torch.Tensor, rhs: torch.Tensor, count: torch.Tensor, reliable: torch.Tensor, inv: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Jacobi-scaled solve of the 5 x 5 systems; a pixel whose scaled system is near singular is not good."""
     A = A.permute(0, 3, 4, 1, 2)  # B, H, W, 5, 5
     rhs = rhs.permute(0, 2, 3, 1)

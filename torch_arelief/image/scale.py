@@ -18,6 +18,7 @@ user who rasterises a mesh and wants the image D to match the mesh D, not a
 default of :func:`~torch_arelief.image.image_convexity` (a network's or an
 engine's normal map has no mesh to take the scale from).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -28,8 +29,14 @@ from ..checks import check_int, check_positive, check_shape, check_tensor
 from ..errors import ParameterError
 from .intrinsics import CameraLike, as_intrinsics
 
-__all__ = ["footprint_sigma", "mean_edge_length", "ring_radius", "DEFAULT_FOOTPRINT_FACTOR", "DEFAULT_RINGS",
-           "MIN_FOOTPRINT_SIGMA"]
+__all__ = [
+    "footprint_sigma",
+    "mean_edge_length",
+    "ring_radius",
+    "DEFAULT_FOOTPRINT_FACTOR",
+    "DEFAULT_RINGS",
+    "MIN_FOOTPRINT_SIGMA",
+]
 
 #: Sigma per projected mean edge length.
 DEFAULT_FOOTPRINT_FACTOR = 1.0
@@ -48,7 +55,9 @@ def mean_edge_length(mesh: Any) -> float:
         v = np.asarray(mesh.vertices, dtype=np.float64)
         f = np.asarray(mesh.faces, dtype=np.int64)
     except (AttributeError, TypeError, ValueError) as exc:
-        raise ParameterError(f"mesh: expected vertices (V, 3) and faces (F, 3), got {type(mesh).__name__} ({exc})") from None
+        raise ParameterError(
+            f"mesh: expected vertices (V, 3) and faces (F, 3), got {type(mesh).__name__} ({exc})"
+        ) from None
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
         raise ParameterError(f"mesh: expected vertices (V, 3) and faces (F, 3), got {v.shape} and {f.shape}")
     e = np.concatenate([v[f[:, 0]] - v[f[:, 1]], v[f[:, 1]] - v[f[:, 2]], v[f[:, 2]] - v[f[:, 0]]])

@@ -1,10 +1,12 @@
 """A full G-buffer from what another renderer gives: normal and/or depth images (``GBuffer.from_images``)."""
+
 from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -13,15 +15,31 @@ from .. import defaults
 from ..checks import check_range, result_dtype
 from ..errors import DTypeError, InputWarning, ParameterError, ShapeError
 from .curvature import (
-    DEFAULT_DEPTH_JUMP, DEFAULT_GRAZING, DEFAULT_PLANAR_THRESHOLD, DEFAULT_UNIT_TOLERANCE, _check_inputs, _check_options,
+    DEFAULT_DEPTH_JUMP,
+    DEFAULT_GRAZING,
+    DEFAULT_PLANAR_THRESHOLD,
+    DEFAULT_UNIT_TOLERANCE,
+    _check_inputs,
+    _check_options,
+    _core,
+    _direction,
     _prepare,
-    _core, _direction, _to_units, normals_from_depth,
+    _to_units,
+    normals_from_depth,
 )
 from .intrinsics import CameraLike, as_intrinsics
 from .io import PASS_KINDS, find_pass, read_image_array, read_passes
 
-__all__ = ["gbuffer_fields_from_images", "NORMAL_SPACES", "CONVENTIONS", "ORIGINS", "MESSAGES",
-           "facing_away_share", "silhouette_orientation", "flat_shading_share"]
+__all__ = [
+    "gbuffer_fields_from_images",
+    "NORMAL_SPACES",
+    "CONVENTIONS",
+    "ORIGINS",
+    "MESSAGES",
+    "facing_away_share",
+    "silhouette_orientation",
+    "flat_shading_share",
+]
 
 NORMAL_SPACES = ("camera", "world")
 #: ``"gl"``: green = +Y up (OpenGL, Blender, this library); ``"dx"``: green = +Y down (DirectX, Unreal).
@@ -34,7 +52,7 @@ MESSAGES = ("api", "cli")
 _WORDS = {
     "api": {
         "world": "normal_space='world', view_matrix=<the 4x4 world -> camera matrix> (Blender: "
-                 "camera.matrix_world.inverted())",
+        "camera.matrix_world.inverted())",
         "invert": "view_matrix=<its inverse> (world -> camera)",
         "facing": "facing_check=False",
         "normalize": "normalize=True",
@@ -45,7 +63,7 @@ _WORDS = {
     },
     "cli": {
         "world": "--normal-space world --view-matrix FILE (or --camera FILE.json; Blender: "
-                 "camera.matrix_world.inverted())",
+        "camera.matrix_world.inverted())",
         "invert": "its inverse as --view-matrix (world -> camera)",
         "facing": "--no-facing-check",
         "normalize": "--normalize",
@@ -68,8 +86,14 @@ FACING_REFUSE = 0.10
 FACING_WARN = 0.02
 
 
-def _load(value: Any, name: str, kind: str = "normal", pass_name: str | None = None,
-          hint: str = "", side_names: Mapping[str, str] | None = None) -> tuple[torch.Tensor, str, dict[str, np.ndarray]]:
+def _load(
+    value: Any,
+    name: str,
+    kind: str = "normal",
+    pass_name: str | None = None,
+    hint: str = "",
+    side_names: Mapping[str, str] | None = None,
+) -> tuple[torch.Tensor, str, dict[str, np.ndarray]]:
     """``(B, C, H, W)`` float tensor, how it was stored (``uint8``/``uint16``: unsigned encoding), and the
     other passes of the same file (``"depth"``, ``"alpha"``: a renderer's multilayer EXR holds them all)."""
     side: dict[str, np.ndarray] = {}
@@ -87,8 +111,10 @@ def _load(value: Any, name: str, kind: str = "normal", pass_name: str | None = N
             stored = "float"
         else:
             if pass_name is not None:
-                raise ParameterError(f"{name}: {value}: a pass name is for EXR files; got {pass_name!r} for a "
-                                     f"{Path(value).suffix or 'suffix-less'} file")
+                raise ParameterError(
+                    f"{name}: {value}: a pass name is for EXR files; got {pass_name!r} for a "
+                    f"{Path(value).suffix or 'suffix-less'} file"
+                )
             a, stored = read_image_array(value)
         return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))[None], stored, side
     if isinstance(value, np.ndarray):
@@ -126,13 +152,20 @@ def _towards_camera(intr: Any, H: int, W: int, dtype: torch.dtype) -> torch.Tens
     p = intr.resolve(H, W)
     u = (torch.arange(W, dtype=dtype) + 0.5).reshape(1, 1, 1, -1)
     v = (torch.arange(H, dtype=dtype) + 0.5).reshape(1, 1, -1, 1)
-    ray = torch.cat([((u - p["cx"]) / p["fx"]).expand(1, 1, H, W), ((p["cy"] - v) / p["fy"]).expand(1, 1, H, W),
-                     -torch.ones(1, 1, H, W, dtype=dtype)], 1)
+    ray = torch.cat(
+        [
+            ((u - p["cx"]) / p["fx"]).expand(1, 1, H, W),
+            ((p["cy"] - v) / p["fy"]).expand(1, 1, H, W),
+            -torch.ones(1, 1, H, W, dtype=dtype),
+        ],
+        1,
+    )
     return -ray / ray.norm(dim=1, keepdim=True)
 
 
-def facing_away_share(normal: torch.Tensor, mask: torch.Tensor, camera: CameraLike = None,
-                      threshold: float = FACING_AWAY) -> float:
+def facing_away_share(
+    normal: torch.Tensor, mask: torch.Tensor, camera: CameraLike = None, threshold: float = FACING_AWAY
+) -> float:
     """The share of the foreground (``mask > 0.5``) whose camera-space normal faces away from the camera
     (``n . v < threshold``, ``v`` the unit direction towards the camera): about 0 for a camera-space
     map (grazing silhouettes dip only slightly below 0), a large share for a world-space map."""
@@ -191,8 +224,9 @@ def _view_rotation(view_matrix: Any, camera: Any) -> torch.Tensor:
     return r
 
 
-def _refuse_or_warn_facing(n: torch.Tensor, m: torch.Tensor, intr: Any, normal_space: str, rotation: Any,
-                           words: dict[str, str]) -> None:
+def _refuse_or_warn_facing(
+    n: torch.Tensor, m: torch.Tensor, intr: Any, normal_space: str, rotation: Any, words: dict[str, str]
+) -> None:
     """The facing check of :func:`gbuffer_fields_from_images` (camera-space normals after any conversion)."""
     share = facing_away_share(n, m, intr)
     if share <= FACING_WARN:
@@ -207,15 +241,24 @@ def _refuse_or_warn_facing(n: torch.Tensor, m: torch.Tensor, intr: Any, normal_s
             fix = "the view matrix does not match the normals' world frame"
         msg = f"normal: after the world -> camera rotation {pct}: {fix}"
     else:
-        msg = (f"normal: expected camera-space normals (front-facing n . v > 0), but {pct}: a world-space map? "
-               f"pass {words['world']}; for a camera-space map that shows back faces, {words['facing']}")
+        msg = (
+            f"normal: expected camera-space normals (front-facing n . v > 0), but {pct}: a world-space map? "
+            f"pass {words['world']}; for a camera-space map that shows back faces, {words['facing']}"
+        )
     if share > FACING_REFUSE:
         raise ParameterError(msg)
     warnings.warn(msg, InputWarning, stacklevel=4)
 
 
-def _renormalise(n: torch.Tensor, m: torch.Tensor, explicit_coverage: bool, normalize: bool, tolerance: float,
-                 coverage_tolerance: float, words: dict[str, str]) -> tuple[torch.Tensor, torch.Tensor]:
+def _renormalise(
+    n: torch.Tensor,
+    m: torch.Tensor,
+    explicit_coverage: bool,
+    normalize: bool,
+    tolerance: float,
+    coverage_tolerance: float,
+    words: dict[str, str],
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit normals on the foreground and at antialiased edges, checked in the user's words."""
     length = n.norm(dim=1, keepdim=True)
     fg = (m > 0.5) & torch.isfinite(length)
@@ -325,8 +368,9 @@ def gbuffer_fields_from_images(
     names = dict(passes or {})
     bad = sorted(set(names) - set(PASS_KINDS))
     if bad or not all(isinstance(v, str) for v in names.values()):
-        raise ParameterError(f"passes: expected {{kind: name}} with kinds in {PASS_KINDS} and string names, got "
-                             f"{passes!r}")
+        raise ParameterError(
+            f"passes: expected {{kind: name}} with kinds in {PASS_KINDS} and string names, got {passes!r}"
+        )
     if dtype is None:
         given = [t for t in (normal, depth, mask) if isinstance(t, torch.Tensor) and t.is_floating_point()]
         dtype = result_dtype(*given) if given else torch.float32
@@ -336,9 +380,14 @@ def gbuffer_fields_from_images(
     n = d = m = None
     side: dict[str, np.ndarray] = {}
     if normal is not None:
-        n, stored, side = _load(normal, "normal", "normal", names.get("normal"), words["pass"] % "normal",
-                                {k: v for k, v in names.items() if (k == "depth" and depth is None)
-                                 or (k == "alpha" and mask is None)})
+        n, stored, side = _load(
+            normal,
+            "normal",
+            "normal",
+            names.get("normal"),
+            words["pass"] % "normal",
+            {k: v for k, v in names.items() if (k == "depth" and depth is None) or (k == "alpha" and mask is None)},
+        )
         if n.shape[1] == 4:
             n, alpha = n[:, :3], n[:, 3:]
         if n.shape[1] != 3:
@@ -354,14 +403,21 @@ def gbuffer_fields_from_images(
         depth = side["depth"][None].transpose(0, 3, 1, 2).copy()  # (1, 1, H, W)
         depth = torch.from_numpy(depth)
     if depth is not None:
-        d, _, _ = _load(depth, "depth", "depth", None if isinstance(depth, torch.Tensor) else names.get("depth"),
-                        words["pass"] % "depth")
+        d, _, _ = _load(
+            depth,
+            "depth",
+            "depth",
+            None if isinstance(depth, torch.Tensor) else names.get("depth"),
+            words["pass"] % "depth",
+        )
         if d.shape[1] != 1:
             raise ShapeError(f"depth: expected 1 channel, got {d.shape[1]}")
         d = d.to(torch.float64) * depth_scale
         if (d < 0).any():
-            raise ParameterError(f"depth: expected values >= 0 (a distance along the view axis), got "
-                                 f"{int((d < 0).sum())} negative pixels")
+            raise ParameterError(
+                f"depth: expected values >= 0 (a distance along the view axis), got "
+                f"{int((d < 0).sum())} negative pixels"
+            )
     if mask is not None:
         m, _, _ = _load(mask, "mask", "alpha", names.get("alpha"), words["pass"] % "alpha")
         if m.shape[1] in (2, 4):  # grey/colour + alpha: the alpha is the coverage
@@ -422,7 +478,10 @@ def gbuffer_fields_from_images(
                 warnings.warn(
                     f"normal: the map looks flat-shaded ({100 * share:.0f} % of neighbouring pixels have equal "
                     f"normals, in {facets} facets): curvature will follow the facets; render with smooth "
-                    f"normals (Blender: Shade Smooth; an OBJ with vn lines)", InputWarning, stacklevel=3)
+                    f"normals (Blender: Shade Smooth; an OBJ with vn lines)",
+                    InputWarning,
+                    stacklevel=3,
+                )
         n = torch.where(fg, n, torch.zeros_like(n))
     else:
         n = normals_from_depth(d, m, intr, depth_jump=j)  # type: ignore[arg-type]
@@ -449,7 +508,9 @@ def gbuffer_fields_from_images(
     else:
         d = torch.zeros_like(m)
     mask_out = torch.where(fg, m, torch.zeros_like(m))
-    fields: dict[str, Any] = {k: v.to(device=device, dtype=dtype) for k, v in
-                              dict(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out).items()}
+    fields: dict[str, Any] = {
+        k: v.to(device=device, dtype=dtype)
+        for k, v in dict(normal=n, convexity=conv, depth=d, position=pos, mask=mask_out).items()
+    }
     fields["extras"] = {k: v.to(device=device, dtype=dtype) for k, v in extras.items()}
     return fields

@@ -4,6 +4,7 @@
 import moderngl lazily (extra ``gl``), so ``import torch_arelief.render``
 works without it.
 """
+
 from __future__ import annotations
 
 from .._lazy import lazy_attributes

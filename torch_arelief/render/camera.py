@@ -14,12 +14,14 @@ fixed, so an image of aspect ``W / H`` widens horizontally and never squashes.
 A :class:`Light` is a camera-space direction pointing from the surface
 towards the light (the ``l`` of ``n . l``), unit length.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -204,8 +206,7 @@ class Camera:
         side = np.cross(forward, up)
         if np.linalg.norm(side) < 1e-9:
             raise ParameterError(
-                f"up: expected a direction not parallel to the view direction {forward.tolist()}, "
-                f"got {up.tolist()}"
+                f"up: expected a direction not parallel to the view direction {forward.tolist()}, got {up.tolist()}"
             )
         # Store the orthogonalised up so the matrices, the docs and `orbit` agree.
         up = np.cross(side / np.linalg.norm(side), forward)
@@ -222,8 +223,16 @@ class Camera:
             ortho_height = check_positive(ortho_height, "ortho_height")
         elif ortho_height is not None:
             ortho_height = check_positive(ortho_height, "ortho_height")
-        for k, v in dict(eye=eye, target=target, up=up, fov_y=fov_y, near=near, far=far,
-                         projection=projection, ortho_height=ortho_height).items():
+        for k, v in dict(
+            eye=eye,
+            target=target,
+            up=up,
+            fov_y=fov_y,
+            near=near,
+            far=far,
+            projection=projection,
+            ortho_height=ortho_height,
+        ).items():
             object.__setattr__(self, k, v)
         for a in (self.eye, self.target, self.up):
             a.setflags(write=False)
@@ -241,7 +250,7 @@ class Camera:
         far: float = 100.0,
         projection: Projection = "perspective",
         ortho_height: float | None = None,
-    ) -> "Camera":
+    ) -> Camera:
         """A camera at ``eye`` looking at ``target``, ``up`` towards the image top.
 
         ``up`` need not be orthogonal to the view direction (it is
@@ -253,8 +262,16 @@ class Camera:
                 non-finite vectors, ``fov_y`` outside (0, 180), ``near <= 0``,
                 ``far <= near``, missing or non-positive ``ortho_height``.
         """
-        return cls(eye=eye, target=target, up=up, fov_y=fov_y, near=near, far=far,  # type: ignore[arg-type]
-                   projection=projection, ortho_height=ortho_height)
+        return cls(
+            eye=eye,
+            target=target,
+            up=up,
+            fov_y=fov_y,
+            near=near,
+            far=far,  # type: ignore[arg-type]
+            projection=projection,
+            ortho_height=ortho_height,
+        )
 
     @classmethod
     def fit(
@@ -268,7 +285,7 @@ class Camera:
         projection: Projection = "perspective",
         aspect: float = 1.0,
         up: str = "y",
-    ) -> "Camera":
+    ) -> Camera:
         """A camera that frames the whole of ``mesh``, its bounding sphere in view.
 
         The bounding sphere is centred on the bounding-box centre with the
@@ -332,8 +349,14 @@ class Camera:
             distance = 3.0 * r
             ortho_height = 2.0 * r * max(1.0, 1.0 / aspect)
         return cls(
-            eye=center + distance * offset, target=center, up=view_up, fov_y=fov_y,
-            near=distance - r, far=distance + r, projection=projection, ortho_height=ortho_height,
+            eye=center + distance * offset,
+            target=center,
+            up=view_up,
+            fov_y=fov_y,
+            near=distance - r,
+            far=distance + r,
+            projection=projection,
+            ortho_height=ortho_height,
         )
 
     # ----------------------------------------------------------------- queries
@@ -405,7 +428,7 @@ class Camera:
         return np.stack([(ndc[:, 0] + 1.0) * 0.5 * w, (1.0 - ndc[:, 1]) * 0.5 * h], axis=1)
 
     # -------------------------------------------------------------- new views
-    def orbit(self, yaw: float = 0.0, pitch: float = 0.0, distance: float | None = None) -> "Camera":
+    def orbit(self, yaw: float = 0.0, pitch: float = 0.0, distance: float | None = None) -> Camera:
         """A new camera moved around ``target``, relative to this view.
 
         ``yaw`` turns the eye about the camera's up axis (positive: the eye
@@ -432,10 +455,11 @@ class Camera:
 
     def __repr__(self) -> str:
         fmt = lambda v: "(" + ", ".join(f"{x:.4g}" for x in v) + ")"  # noqa: E731
-        lens = (f"fov_y={self.fov_y:g}" if self.projection == "perspective"
-                else f"ortho_height={self.ortho_height:.4g}")
-        return (f"Camera({self.projection}, eye={fmt(self.eye)}, target={fmt(self.target)}, "
-                f"up={fmt(self.up)}, {lens}, near={self.near:.4g}, far={self.far:.4g})")
+        lens = f"fov_y={self.fov_y:g}" if self.projection == "perspective" else f"ortho_height={self.ortho_height:.4g}"
+        return (
+            f"Camera({self.projection}, eye={fmt(self.eye)}, target={fmt(self.target)}, "
+            f"up={fmt(self.up)}, {lens}, near={self.near:.4g}, far={self.far:.4g})"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -465,7 +489,7 @@ class Light:
         object.__setattr__(self, "direction", d)
 
     @classmethod
-    def from_angles(cls, azimuth: float, elevation: float) -> "Light":
+    def from_angles(cls, azimuth: float, elevation: float) -> Light:
         """A light at ``azimuth`` degrees towards +X (the image right) and ``elevation``
         degrees towards +Y (the image top); ``(0, 0)`` is the headlight ``(0, 0, 1)``.
 

@@ -11,12 +11,14 @@ and read through :mod:`importlib.resources`. :func:`build_program` injects
 ``#define`` lines after ``#version`` and restores the file's own line
 numbers with ``#line``, so a compile error is reported as ``file:line``.
 """
+
 from __future__ import annotations
 
 import importlib.resources
 import logging
 import re
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from ..checks import require
 from ..errors import GLContextError, ShaderError
@@ -70,8 +72,15 @@ def make_current(ctx: Any) -> None:
 def context_info(ctx: Any) -> dict[str, Any]:
     """``GL_RENDERER``, ``GL_VENDOR``, ``GL_VERSION`` and the limits the rasterizer uses."""
     info = ctx.info
-    keys = ("GL_RENDERER", "GL_VENDOR", "GL_VERSION", "GL_MAX_DRAW_BUFFERS",
-            "GL_MAX_COLOR_ATTACHMENTS", "GL_MAX_RENDERBUFFER_SIZE", "GL_MAX_VERTEX_ATTRIBS")
+    keys = (
+        "GL_RENDERER",
+        "GL_VENDOR",
+        "GL_VERSION",
+        "GL_MAX_DRAW_BUFFERS",
+        "GL_MAX_COLOR_ATTACHMENTS",
+        "GL_MAX_RENDERBUFFER_SIZE",
+        "GL_MAX_VERTEX_ATTRIBS",
+    )
     return {k: info.get(k) for k in keys}
 
 

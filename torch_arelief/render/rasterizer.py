@@ -30,12 +30,14 @@ channels are the average over the covered samples. (MSAA resolves of float
 targets are implementation-defined for non-colour data, supersampling is
 the same on every driver.)
 """
+
 from __future__ import annotations
 
 import itertools
 import math
 import weakref
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -133,7 +135,7 @@ def _channel_norm(t: torch.Tensor) -> torch.Tensor:
     took 185 ms on a 2-channel 1024^2 image here, this takes about 1 ms."""
     sq = t[:, :1] * t[:, :1]
     for c in range(1, t.shape[1]):
-        sq = sq + t[:, c:c + 1] * t[:, c:c + 1]
+        sq = sq + t[:, c : c + 1] * t[:, c : c + 1]
     return torch.sqrt(sq)
 
 
@@ -154,7 +156,7 @@ def _gl_to_nchw(stage: np.ndarray, channels: slice = slice(None)) -> torch.Tenso
     band = max(1, (1 << 20) // max(1, w * 16))  # ~1 MiB of source (4 floats a pixel) per band
     for i in range(b):
         for r0 in range(0, h, band):
-            out[i, :, r0:r0 + band] = src[i, :, r0:r0 + band]
+            out[i, :, r0 : r0 + band] = src[i, :, r0 : r0 + band]
     return torch.from_numpy(out)
 
 
@@ -176,7 +178,7 @@ class _MeshBuffers:
         self.ibo = ctx.buffer(np.ascontiguousarray(mesh.faces, dtype=np.uint32).tobytes())
         self.curv = ctx.buffer(reserve=mesh.num_vertices * 8)
         self.curv_source: str | None = None
-        self.extras: dict[int, Any] = {}   # pass index -> buffer
+        self.extras: dict[int, Any] = {}  # pass index -> buffer
         self.vaos: dict[tuple[int, int], Any] = {}  # (pass index, slots) -> vao
         self.num_vertices = mesh.num_vertices
         # True once render_frames wrote other positions into vbo: the next plain
@@ -373,7 +375,9 @@ class GLRasterizer:
                 f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__} "
                 "(wrap arrays with Mesh(vertices, faces))"
             )
-        cameras = [camera] if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        cameras = (
+            [camera] if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        )
         if not cameras or not all(isinstance(c, Camera) for c in cameras):
             raise DTypeError(f"camera: expected a Camera or a non-empty list of Cameras, got {camera!r}")
         k, thr = self._curvature(mesh, curvature, planar_threshold)
@@ -431,7 +435,9 @@ class GLRasterizer:
         n = mesh.num_vertices
         pos = _per_frame(vertices, "vertices", n, 3)
         T = pos.shape[0]
-        cameras = [camera] * T if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        cameras = (
+            [camera] * T if isinstance(camera, Camera) else list(camera) if isinstance(camera, (list, tuple)) else None
+        )
         if not cameras or not all(isinstance(c, Camera) for c in cameras):
             raise DTypeError(f"camera: expected a Camera or a list of Cameras, got {camera!r}")
         if len(cameras) != T:
@@ -456,8 +462,15 @@ class GLRasterizer:
         return self._assemble(core, extra_stages, [], set(), cameras, thr)
 
     def _draw(
-        self, mesh: Any, cameras: list[Camera], k: Any, k_source: str | None, thr: float,
-        extra: np.ndarray | None, normal_groups: set[int], before_item: Any = None,
+        self,
+        mesh: Any,
+        cameras: list[Camera],
+        k: Any,
+        k_source: str | None,
+        thr: float,
+        extra: np.ndarray | None,
+        normal_groups: set[int],
+        before_item: Any = None,
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
         ctx = self.ctx
         bufs = self._buffers(mesh)
@@ -493,7 +506,7 @@ class GLRasterizer:
             fbo = self._fbo(h, w, _CORE_ATTACHMENTS + slots)
             chunk = None
             if slots:
-                chunk = np.ascontiguousarray(extra[:, 4 * first_slot: 4 * (first_slot + slots)])
+                chunk = np.ascontiguousarray(extra[:, 4 * first_slot : 4 * (first_slot + slots)])
                 flags = np.zeros(4 * slots, np.float32)
                 for c in range(4 * first_slot, 4 * (first_slot + slots)):
                     flags[c - 4 * first_slot] = float(c in normal_groups)
@@ -512,8 +525,9 @@ class GLRasterizer:
                     for i, stage in enumerate(core):
                         fbo.read_into(stage[b], components=4, attachment=i, dtype="f4")
                 for j in range(slots):
-                    fbo.read_into(extra_stages[first_slot + j][b], components=4,
-                                  attachment=_CORE_ATTACHMENTS + j, dtype="f4")
+                    fbo.read_into(
+                        extra_stages[first_slot + j][b], components=4, attachment=_CORE_ATTACHMENTS + j, dtype="f4"
+                    )
             first_slot += slots
         return core, extra_stages
 
@@ -538,7 +552,7 @@ class GLRasterizer:
             self.ctx.release()
         self._released = True
 
-    def __enter__(self) -> "GLRasterizer":
+    def __enter__(self) -> GLRasterizer:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -546,8 +560,10 @@ class GLRasterizer:
 
     def __repr__(self) -> str:
         h, w = self.size
-        return (f"GLRasterizer(size=({h}, {w}), samples={self.samples}, cull_backfaces={self.cull_backfaces}, "
-                f"renderer={self.gl_renderer!r})")
+        return (
+            f"GLRasterizer(size=({h}, {w}), samples={self.samples}, cull_backfaces={self.cull_backfaces}, "
+            f"renderer={self.gl_renderer!r})"
+        )
 
     # --------------------------------------------------------------- internal
     @property
@@ -565,8 +581,7 @@ class GLRasterizer:
     def _program(self, slots: int) -> Any:
         prog = self._programs.get(slots)
         if prog is None:
-            prog = self._programs[slots] = build_program(
-                self.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": slots})
+            prog = self._programs[slots] = build_program(self.ctx, "gbuffer.vert", "gbuffer.frag", {"N_EXTRA": slots})
         return prog
 
     def _fbo(self, h: int, w: int, n: int) -> Any:
@@ -606,7 +621,8 @@ class GLRasterizer:
             raise DTypeError(
                 f"curvature: expected None (no curvature), PrincipalCurvatures or a ({mesh.num_vertices}, 2) "
                 f"array of (k1, k2), got {curvature}: the rasterizer does not compute curvature; pass "
-                "curvature=principal_curvatures(mesh), or use torch_arelief.pipeline.rasterize")
+                "curvature=principal_curvatures(mesh), or use torch_arelief.pipeline.rasterize"
+            )
         if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
             curvature = np.stack([_numpy(curvature.k1), _numpy(curvature.k2)], axis=1)
         k = _per_vertex(curvature, "curvature", mesh.num_vertices)
@@ -624,8 +640,7 @@ class GLRasterizer:
         attributes = dict(attributes or {})
         for n in normal_names:
             if n not in attributes:
-                raise ParameterError(
-                    f"normal_attributes: {n!r} is not in attributes (got {sorted(attributes)})")
+                raise ParameterError(f"normal_attributes: {n!r} is not in attributes (got {sorted(attributes)})")
         names: list[tuple[str, int, int]] = []
         arrays = []
         normal_channels: set[int] = set()
@@ -639,8 +654,8 @@ class GLRasterizer:
             if name in normal_names:
                 if a.shape[1] % 3:
                     raise ShapeError(
-                        f"attributes[{name!r}]: a normal attribute needs groups of 3 channels, "
-                        f"got {a.shape[1]}")
+                        f"attributes[{name!r}]: a normal attribute needs groups of 3 channels, got {a.shape[1]}"
+                    )
                 normal_channels.update(range(c0, c0 + a.shape[1]))
             names.append((name, c0, c0 + a.shape[1]))
             arrays.append(a)
@@ -666,16 +681,22 @@ class GLRasterizer:
         # on every covered sample and the background keeps the clear value 0.
         inv = None
         if s == 1 and _fused_split_available():
-
             f = _fast.gbuffer_split(core[0], core[1], planar_threshold)
             normal, position, k, mask, convexity, depth = (
-                f["normal"], f["position"], f["curvature"], f["mask"], f["convexity"], f["depth"])
+                f["normal"],
+                f["position"],
+                f["curvature"],
+                f["mask"],
+                f["convexity"],
+                f["depth"],
+            )
         else:
             normal = _gl_to_nchw(core[0], slice(0, 3))
             position = _gl_to_nchw(core[1], slice(0, 3))
             k = torch.cat([_gl_to_nchw(core[0], slice(3, 4)), _gl_to_nchw(core[1], slice(3, 4))], dim=1)
-            mask = (normal[:, :1] * normal[:, :1] + normal[:, 1:2] * normal[:, 1:2]
-                    + normal[:, 2:3] * normal[:, 2:3] > 0).to(normal.dtype)
+            mask = (
+                normal[:, :1] * normal[:, :1] + normal[:, 1:2] * normal[:, 1:2] + normal[:, 2:3] * normal[:, 2:3] > 0
+            ).to(normal.dtype)
             if s > 1:
                 normal, position, k, mask = (_box_down(t, s) for t in (normal, position, k, mask))
                 inv = torch.where(mask > 0, 1.0 / mask.clamp_min(1e-12), torch.zeros_like(mask))
@@ -705,8 +726,11 @@ class GLRasterizer:
         dev, dt = self.device, self.dtype
         conv = lambda t: t.to(device=dev, dtype=dt, memory_format=torch.contiguous_format)  # noqa: E731
         return GBuffer(
-            normal=conv(normal), convexity=conv(convexity), depth=conv(depth),
-            position=conv(position), mask=conv(mask),
+            normal=conv(normal),
+            convexity=conv(convexity),
+            depth=conv(depth),
+            position=conv(position),
+            mask=conv(mask),
             extras={k: conv(v) for k, v in extras.items()},
         )
 
@@ -734,5 +758,11 @@ def rasterize(
     arguments, computes the curvature and picks a camera when none is given.
     """
     with GLRasterizer(size, samples=samples, cull_backfaces=cull_backfaces, device=device, dtype=dtype) as r:
-        return r(mesh, camera, curvature=curvature, attributes=attributes, normal_attributes=normal_attributes,
-                 planar_threshold=planar_threshold)
+        return r(
+            mesh,
+            camera,
+            curvature=curvature,
+            attributes=attributes,
+            normal_attributes=normal_attributes,
+            planar_threshold=planar_threshold,
+        )

@@ -9,6 +9,7 @@ Only a change of view, mesh, sigma or scale goes back to the server.
 
 Importing this package is cheap; the web framework loads when a server is made.
 """
+
 from __future__ import annotations
 
 from .._lazy import lazy_attributes

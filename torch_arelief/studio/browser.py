@@ -3,6 +3,7 @@
 Debian's ``chromium`` package is driven through its executable path (no
 Playwright browser download); WebGL2 runs on SwiftShader, so no GPU is needed.
 """
+
 from __future__ import annotations
 
 import os

@@ -1,4 +1,5 @@
 """``arelief studio``: the painting interface in a browser (see :mod:`torch_arelief.studio`)."""
+
 from __future__ import annotations
 
 import argparse
@@ -27,22 +28,42 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("mesh", nargs="?", help="mesh file to open (default: the built-in scene)")
     p.add_argument("--port", type=int, default=8765, help="TCP port; 0 picks a free one (default: %(default)s)")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default: %(default)s, this machine only); another one exposes "
-                   "the studio to the network and prints a warning")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default: %(default)s, this machine only); another one exposes "
+        "the studio to the network and prints a warning",
+    )
     p.add_argument("--arm", default=None, metavar="PRESET|FILE.png", help="starting ARM (default: the style's)")
-    p.add_argument("--style", default=defaults.STYLE, choices=[n for n, s in STYLES.items() if s.glsl is not None],
-                   help="starting style (default: %(default)s)")
-    p.add_argument("--size", type=image_size, default=defaults.SIZE, metavar="WxH",
-                   help=f"view size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})")
-    p.add_argument("--meshes", default=None, metavar="DIR",
-                   help="offer the mesh files under DIR in the page (nothing outside DIR is ever read)")
+    p.add_argument(
+        "--style",
+        default=defaults.STYLE,
+        choices=[n for n, s in STYLES.items() if s.glsl is not None],
+        help="starting style (default: %(default)s)",
+    )
+    p.add_argument(
+        "--size",
+        type=image_size,
+        default=defaults.SIZE,
+        metavar="WxH",
+        help=f"view size (default: {defaults.SIZE[1]}x{defaults.SIZE[0]})",
+    )
+    p.add_argument(
+        "--meshes",
+        default=None,
+        metavar="DIR",
+        help="offer the mesh files under DIR in the page (nothing outside DIR is ever read)",
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--browser", action="store_true", help="open the page in the default web browser")
     g.add_argument("--no-browser", action="store_true", help="open nothing (the default)")
-    p.add_argument("--export", default=None, metavar="DIR",
-                   help="write a self-contained studio (page, MESH with its curvature baked in, ARMs) into DIR "
-                   "for any static file server (python -m http.server -d DIR) and exit; no server is started")
+    p.add_argument(
+        "--export",
+        default=None,
+        metavar="DIR",
+        help="write a self-contained studio (page, MESH with its curvature baked in, ARMs) into DIR "
+        "for any static file server (python -m http.server -d DIR) and exit; no server is started",
+    )
     p.add_argument("--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug"))
     return p
 
@@ -59,9 +80,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"arelief studio: error: --port: expected 0..65535, got {args.port}", file=sys.stderr)
         return 2
     if not is_loopback(args.host):
-        print(f"arelief studio: warning: binding to {args.host} makes the studio reachable from other machines; "
-              "anyone who has the printed URL (its token) can use it, over plain HTTP. "
-              "Use the default 127.0.0.1 unless you mean it.", file=sys.stderr)
+        print(
+            f"arelief studio: warning: binding to {args.host} makes the studio reachable from other machines; "
+            "anyone who has the printed URL (its token) can use it, over plain HTTP. "
+            "Use the default 127.0.0.1 unless you mean it.",
+            file=sys.stderr,
+        )
     import logging
 
     log = logging.getLogger("torch_arelief.studio")

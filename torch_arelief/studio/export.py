@@ -9,6 +9,7 @@ changing sigma or ``L0`` need no Python: ``python -m http.server -d DIR`` serves
 the library (saving an ARM PNG through ``ARM.save``, ONNX export, another mesh, another number of
 smoothing scales) is switched off in the exported page. Every file is written atomically.
 """
+
 from __future__ import annotations
 
 import json
@@ -75,7 +76,7 @@ def export_studio(
     # the page and its modules, shaders and style sheet, as the server sends them
     shutil.copytree(STATIC_DIR, out / "static", dirs_exist_ok=True, ignore=shutil.ignore_patterns("index.html"))
     page = (STATIC_DIR / "index.html").read_text(encoding="utf-8")
-    page = page.replace("<script type=\"module\"", f"{EXPORT_MARKER}\n<script type=\"module\"", 1)
+    page = page.replace('<script type="module"', f'{EXPORT_MARKER}\n<script type="module"', 1)
     _write(out / "index.html", page.encode("utf-8"))
     data = out / "data"
     config: dict[str, Any] = page_config([name], name, style, size, arm, exported=True)
@@ -83,8 +84,10 @@ def export_studio(
     _write(data / f"mesh_{DEFAULT_NUM_SCALES}.bin", pack_mesh(mesh_obj, name, DEFAULT_NUM_SCALES))
     _write(data / "arm_initial.bin", encode_texture(start_arm.texture, name=str(arm or "")))
     for preset in PRESETS:
-        _write(data / f"arm_{preset}_{PRESET_SIZE}.bin",
-               encode_texture(ARM.preset(preset, size=PRESET_SIZE).texture, name=preset))
+        _write(
+            data / f"arm_{preset}_{PRESET_SIZE}.bin",
+            encode_texture(ARM.preset(preset, size=PRESET_SIZE).texture, name=preset),
+        )
     for toon in TOON_PRESETS:
         _write(data / f"toon_{toon}.bin", encode_texture(toon_texture(toon), name=toon))
     return out

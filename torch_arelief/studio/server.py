@@ -31,6 +31,7 @@ loop; a connection that does not deliver a complete request within
 :data:`REQUEST_TIMEOUT` seconds is closed, as is one idle for
 :data:`KEEP_ALIVE_TIMEOUT` seconds after an answer.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -44,18 +45,19 @@ import tempfile
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import AsyncIterator, Awaitable, Callable
 from pathlib import Path
-from typing import Any, AsyncIterator, Awaitable, Callable
+from typing import Any
 from urllib.parse import parse_qs
 
 from ..arm import ARM, PRESETS
 from ..checks import require
 from ..errors import AReliefError
+from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..onnx import export_onnx as _export
 from ..pipeline import DEFAULT_ARMS, build_shader, load_arm
 from ..render.camera import Light
 from ..styles.registry import STYLES
-from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..styles.xtoon import TOON_PRESETS, toon_texture
 from .views import (
     MAX_ARM_SIZE,
@@ -76,8 +78,19 @@ from .views import (
     unframe,
 )
 
-__all__ = ["create_app", "StudioState", "StudioServer", "is_loopback", "STATIC_DIR", "MAX_SESSIONS",
-           "TOKEN_HEADER", "MAX_JSON_BYTES", "REQUEST_TIMEOUT", "KEEP_ALIVE_TIMEOUT", "MAX_PENDING"]
+__all__ = [
+    "create_app",
+    "StudioState",
+    "StudioServer",
+    "is_loopback",
+    "STATIC_DIR",
+    "MAX_SESSIONS",
+    "TOKEN_HEADER",
+    "MAX_JSON_BYTES",
+    "REQUEST_TIMEOUT",
+    "KEEP_ALIVE_TIMEOUT",
+    "MAX_PENDING",
+]
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: Sessions (tabs) kept at once; the least recently used is forgotten beyond this.
@@ -167,6 +180,7 @@ def _json_error(status: int, message: str) -> Any:
 
 def _endpoint(fn: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]]:
     """Turn the library's typed errors into 4xx answers (5xx for the unexpected, logged)."""
+
     async def wrapped(request: Any) -> Any:
         try:
             return await fn(request)
@@ -178,6 +192,7 @@ def _endpoint(fn: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]
             if status >= 500:
                 log.exception("studio: %s %s failed", request.method, request.url.path)
             return _json_error(status, message)
+
     wrapped.__name__ = fn.__name__
     return wrapped
 
@@ -267,25 +282,37 @@ def _style_module(header: dict[str, Any], arm: Any) -> Any:
     style = header.get("style")
     if style not in STUDIO_STYLES:
         raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
-    p = ViewParams.from_json({k: header[k] for k in ("sigma", "scale", "light", "contrast", "num_scales")
-                              if k in header})
+    p = ViewParams.from_json(
+        {k: header[k] for k in ("sigma", "scale", "light", "contrast", "num_scales") if k in header}
+    )
     toon = header.get("toon", "detail")
     if toon not in TOON_PRESETS:
         raise RequestError(f"toon: expected one of {', '.join(TOON_PRESETS)}, got {toon!r}")
     temperature = header.get("temperature")
-    if temperature is not None and (isinstance(temperature, bool) or not isinstance(temperature, (int, float))
-                                    or not 0 < temperature < 1e3):
+    if temperature is not None and (
+        isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not 0 < temperature < 1e3
+    ):
         raise RequestError(f"temperature: expected null or a number in (0, 1000), got {temperature!r}")
     spec = STYLES[style]
     if spec.arm is not None and arm.shape[0] not in spec.arm_channels:
-        raise RequestError(f"arm: the {style} style reads an ARM of {' or '.join(map(str, spec.arm_channels))} "
-                           f"channels, got {arm.shape[0]}")
+        raise RequestError(
+            f"arm: the {style} style reads an ARM of {' or '.join(map(str, spec.arm_channels))} "
+            f"channels, got {arm.shape[0]}"
+        )
     # The page draws the per-pixel variant (a stroke redraws single pixels; counter-shading's
     # de-speckled default averages each pixel's neighbours' r), and object-space smoothed normals.
     return build_shader(
-        style, arm=None if spec.arm is None else ARM(arm), sigma=p.sigma, scale=p.scale or None,
-        light=Light(p.light), toon=toon, contrast=p.contrast, num_scales=p.num_scales,
-        temperature=temperature, source="gbuffer", **spec.per_pixel,
+        style,
+        arm=None if spec.arm is None else ARM(arm),
+        sigma=p.sigma,
+        scale=p.scale or None,
+        light=Light(p.light),
+        toon=toon,
+        contrast=p.contrast,
+        num_scales=p.num_scales,
+        temperature=temperature,
+        source="gbuffer",
+        **spec.per_pixel,
     )
 
 
@@ -299,9 +326,17 @@ class _Guard:
 
     async def _refuse(self, send: Any, status: int, message: str) -> None:
         body = json.dumps({"error": message}).encode()
-        await send({"type": "http.response.start", "status": status,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
-                                (b"cache-control", b"no-store")]})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"cache-control", b"no-store"),
+                ],
+            }
+        )
         await send({"type": "http.response.body", "body": body})
 
     def _matches(self, given: str | None) -> bool:
@@ -338,8 +373,9 @@ class _Guard:
         if from_url:
             given = from_url
         if not given:
-            await self._refuse(send, 401, "this studio needs its token: open the URL (with ?token=...) that "
-                               "'arelief studio' printed")
+            await self._refuse(
+                send, 401, "this studio needs its token: open the URL (with ?token=...) that 'arelief studio' printed"
+            )
             return
         if not self._matches(given):
             await self._refuse(send, 403, "wrong token: open the URL (with ?token=...) that 'arelief studio' printed")
@@ -393,7 +429,6 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     from starlette.responses import FileResponse, JSONResponse
     from starlette.routing import Mount, Route
     from starlette.staticfiles import StaticFiles
-
 
     worker = _Worker()
 
@@ -530,7 +565,9 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
             log.info("studio: released the GL context")
 
     async def not_found(request: Any, exc: Any) -> Any:
-        return _json_error(getattr(exc, "status_code", 404), f"{request.url.path}: {getattr(exc, 'detail', 'not found')}")
+        return _json_error(
+            getattr(exc, "status_code", 404), f"{request.url.path}: {getattr(exc, 'detail', 'not found')}"
+        )
 
     routes = [
         Route("/", index),
@@ -552,11 +589,14 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     from starlette.middleware.trustedhost import TrustedHostMiddleware
 
     hosts = allowed_hosts if allowed_hosts is not None else ["127.0.0.1", "localhost", "::1", "[::1]"]
-    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers={404: not_found, 405: not_found},
-                    middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts), Middleware(_Guard, token=token)])
+    app = Starlette(
+        routes=routes,
+        lifespan=lifespan,
+        exception_handlers={404: not_found, 405: not_found},
+        middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts), Middleware(_Guard, token=token)],
+    )
     app.state.studio = state
     return app
-
 
 
 # ------------------------------------------------------------------ running
@@ -653,8 +693,15 @@ class StudioServer:
     context); :meth:`start` / :meth:`stop` run it in a daemon thread.
     """
 
-    def __init__(self, state: StudioState, host: str = "127.0.0.1", port: int = 0, *,
-                 log_level: str = "warning", on_started: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        state: StudioState,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        log_level: str = "warning",
+        on_started: Callable[[str], None] | None = None,
+    ) -> None:
         require("uvicorn", "studio", "arelief studio")
         import uvicorn
 
@@ -672,10 +719,17 @@ class StudioServer:
         # Host (the token still guards every request).
         hosts = ["127.0.0.1", "localhost", "::1", "[::1]", host, f"[{host}]"] if is_loopback(host) else ["*"]
         self.app = create_app(state, hosts, token=self.token)
-        config = uvicorn.Config(self.app, log_level=log_level, lifespan="on", access_log=False,
-                                timeout_graceful_shutdown=5, http=_protocol(),
-                                timeout_keep_alive=int(KEEP_ALIVE_TIMEOUT), limit_concurrency=MAX_CONCURRENCY,
-                                h11_max_incomplete_event_size=16 * 2**10)
+        config = uvicorn.Config(
+            self.app,
+            log_level=log_level,
+            lifespan="on",
+            access_log=False,
+            timeout_graceful_shutdown=5,
+            http=_protocol(),
+            timeout_keep_alive=int(KEEP_ALIVE_TIMEOUT),
+            limit_concurrency=MAX_CONCURRENCY,
+            h11_max_incomplete_event_size=16 * 2**10,
+        )
         url = self.page_url
 
         class _Server(uvicorn.Server):
@@ -709,7 +763,7 @@ class StudioServer:
             self.socket.close()
             self.state.close()  # idempotent; covers a failed startup, where lifespan never ran
 
-    def start(self, timeout: float = 30.0) -> "StudioServer":
+    def start(self, timeout: float = 30.0) -> StudioServer:
         """Serve from a background thread; returns once the server accepts connections."""
         self._thread = threading.Thread(target=self.run, name="arelief-studio-server", daemon=True)
         self._thread.start()
@@ -725,7 +779,7 @@ class StudioServer:
         if self._thread is not None:
             self._thread.join(timeout)
 
-    def __enter__(self) -> "StudioServer":
+    def __enter__(self) -> StudioServer:
         return self.start()
 
     def __exit__(self, *exc: Any) -> None:

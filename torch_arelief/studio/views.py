@@ -16,6 +16,7 @@ with ``S`` the descriptor, ``n`` the camera-space normal, and ``base`` /
 ``sum_{i<b} k_i c_i`` (0 for the other styles). ARM and toon textures travel
 as float32 ``(h, w, C)`` (channels last, row 0 = ``k2 = +1`` / full detail).
 """
+
 from __future__ import annotations
 
 import json
@@ -107,7 +108,7 @@ def unframe(body: bytes) -> tuple[dict[str, Any], memoryview]:
     if n > len(body) - 4 or n > 65536:
         raise RequestError(f"body: header length {n} does not fit in a body of {len(body)} bytes")
     try:
-        header = json.loads(bytes(body[4:4 + n]).decode("utf-8"))
+        header = json.loads(bytes(body[4 : 4 + n]).decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise RequestError(f"body: the header is not JSON ({exc})") from None
     if not isinstance(header, dict):
@@ -134,9 +135,7 @@ def decode_texture(header: dict[str, Any], payload: memoryview, what: str = "arm
     w = _int_field(header, "width", 2, MAX_ARM_SIZE)
     expected = h * w * c * 4
     if len(payload) != expected:
-        raise RequestError(
-            f"{what}: expected {h}x{w}x{c} float32 values ({expected} bytes), got {len(payload)} bytes"
-        )
+        raise RequestError(f"{what}: expected {h}x{w}x{c} float32 values ({expected} bytes), got {len(payload)} bytes")
     arr = np.frombuffer(payload, dtype="<f4").reshape(h, w, c)
     if not np.isfinite(arr).all():
         raise RequestError(f"{what}: expected finite values, got NaN or infinity")
@@ -217,7 +216,9 @@ class MeshLibrary:
         if ".." in parts:
             raise RequestError(f"mesh: '..' is not allowed in a mesh name, got {name!r}")
         if self.folder is None:
-            raise RequestError(f"mesh: no --meshes folder was given, so only {self.names()} can be opened; got {name!r}", 404)
+            raise RequestError(
+                f"mesh: no --meshes folder was given, so only {self.names()} can be opened; got {name!r}", 404
+            )
         path = (self.folder / name).resolve()
         if not path.is_relative_to(self.folder):
             raise RequestError(f"mesh: {name!r} leads out of the meshes folder", 400)
@@ -234,10 +235,8 @@ class MeshLibrary:
                 self._cache.move_to_end(key)
                 return self._cache[key]
         if path is None:
-
             mesh = builtin_scene()
         else:
-
             mesh = renderable(load_mesh(path))  # a picture: a tiny or huge mesh is drawn rescaled
         with self._lock:
             self._cache[key] = mesh
@@ -280,7 +279,7 @@ class ViewParams:
     num_scales: int = DEFAULT_NUM_SCALES
 
     @classmethod
-    def from_json(cls, d: Any, default_mesh: str = BUILTIN) -> "ViewParams":
+    def from_json(cls, d: Any, default_mesh: str = BUILTIN) -> ViewParams:
         if not isinstance(d, dict):
             raise RequestError(f"view: expected a JSON object, got {type(d).__name__}")
         known = {f for f in cls.__dataclass_fields__} | {"session"}
@@ -291,9 +290,12 @@ class ViewParams:
         if style not in STUDIO_STYLES:
             raise RequestError(f"style: expected one of {', '.join(STUDIO_STYLES)}, got {style!r}")
         light = d.get("light", cls.light)
-        if (not isinstance(light, (list, tuple)) or len(light) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and _finite(v) for v in light)
-                or not 0 < math.hypot(*(float(v) for v in light)) < math.inf):
+        if (
+            not isinstance(light, (list, tuple))
+            or len(light) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and _finite(v) for v in light)
+            or not 0 < math.hypot(*(float(v) for v in light)) < math.inf
+        ):
             # hypot, not a sum of squares: [0, 0, 1e308] is a direction, its square overflows
             raise RequestError(f"light: expected 3 finite numbers, not all 0, got {light!r}")
         scale = d.get("scale")
@@ -385,8 +387,14 @@ class ViewRenderer:
         shaded, curvature, threshold = denoised_mesh(mesh)  # a noisy scan at its own noise, as arelief render
         if smoothed:
             attributes = {"smoothed_normals": smoothed_normals(shaded, p.num_scales)}
-        gb = raster(shaded, cam, curvature=curvature, attributes=attributes,
-                    normal_attributes=normal_attributes or (), planar_threshold=threshold)
+        gb = raster(
+            shaded,
+            cam,
+            curvature=curvature,
+            attributes=attributes,
+            normal_attributes=normal_attributes or (),
+            planar_threshold=threshold,
+        )
         t2 = time.perf_counter()
         scale = p.scale
         if scale is None:
@@ -402,8 +410,15 @@ class ViewRenderer:
         if smoothed:
             base, detail = _exaggerated_terms(gb.extras["smoothed_normals"], p.light, p.contrast)
         t3 = time.perf_counter()
-        return View(p, gb, s, float(scale), base, detail,
-                    {"mesh_ms": 1e3 * (t1 - t0), "raster_ms": 1e3 * (t2 - t1), "relief_ms": 1e3 * (t3 - t2)})
+        return View(
+            p,
+            gb,
+            s,
+            float(scale),
+            base,
+            detail,
+            {"mesh_ms": 1e3 * (t1 - t0), "raster_ms": 1e3 * (t2 - t1), "relief_ms": 1e3 * (t3 - t2)},
+        )
 
     def close(self) -> None:
         """Release every GL object and the context (in the worker thread), then stop the thread."""
@@ -456,12 +471,16 @@ def style_info() -> dict[str, dict[str, Any]]:
         spec = STYLES[name]
         module = spec.build(**spec.per_pixel)
         info[name] = {
-            "glsl": spec.glsl_source(), "arm": spec.arm, "arm_channels": list(spec.arm_channels),
-            "light": spec.light, "ambient": float(getattr(module, "ambient", 0.0)),
+            "glsl": spec.glsl_source(),
+            "arm": spec.arm,
+            "arm_channels": list(spec.arm_channels),
+            "light": spec.light,
+            "ambient": float(getattr(module, "ambient", 0.0)),
             "contrast": float(getattr(module, "contrast", DEFAULT_CONTRAST)),
             "num_scales": int(getattr(module, "num_scales", DEFAULT_NUM_SCALES)),
             "lam": float(getattr(module, "lam", DEFAULT_LAMBDA)),
-            "smoothed_normals": "smoothed_normals" in spec.reads, "summary": spec.summary,
+            "smoothed_normals": "smoothed_normals" in spec.reads,
+            "summary": spec.summary,
             # the registry's default outline width (0: none) where the registry has outlines
             "outline": float(spec.outline or 0.0),
             "neighbours": spec.neighbours,
@@ -471,30 +490,53 @@ def style_info() -> dict[str, dict[str, Any]]:
 
 def view_defaults() -> dict[str, Any]:
     """The page's starting view parameters (:mod:`torch_arelief.defaults`): one set for every entry point."""
-    return {"light": list(defaults.LIGHT), "pitch_builtin": defaults.PITCH_BUILTIN, "pitch_mesh": defaults.PITCH_MESH,
-            "sigma": defaults.SIGMA, "zoom": defaults.ZOOM, "background": defaults.BACKGROUND,
-            "fov": defaults.FOV, "truncate": defaults.TRUNCATE, "scale": defaults.SCALE, "min_scale": MIN_SCALE}
+    return {
+        "light": list(defaults.LIGHT),
+        "pitch_builtin": defaults.PITCH_BUILTIN,
+        "pitch_mesh": defaults.PITCH_MESH,
+        "sigma": defaults.SIGMA,
+        "zoom": defaults.ZOOM,
+        "background": defaults.BACKGROUND,
+        "fov": defaults.FOV,
+        "truncate": defaults.TRUNCATE,
+        "scale": defaults.SCALE,
+        "min_scale": MIN_SCALE,
+    }
 
 
-def page_config(meshes: list[str], mesh: str, style: str, size: tuple[int, int], arm: str | None,
-                *, exported: bool = False) -> dict[str, Any]:
+def page_config(
+    meshes: list[str], mesh: str, style: str, size: tuple[int, int], arm: str | None, *, exported: bool = False
+) -> dict[str, Any]:
     """What ``/api/config`` answers (and an exported page's ``data/config.json``): styles, presets,
     meshes, each style's shader and defaults from the registry, and the limits."""
     h, w = size
     return {
-        "styles": list(STUDIO_STYLES), "presets": list(PRESETS), "toons": list(TOON_PRESETS),
-        "default_arms": DEFAULT_ARMS, "style_info": style_info(), "defaults": view_defaults(),
-        "meshes": meshes, "mesh": mesh, "style": style, "width": w, "height": h, "arm": arm,
+        "styles": list(STUDIO_STYLES),
+        "presets": list(PRESETS),
+        "toons": list(TOON_PRESETS),
+        "default_arms": DEFAULT_ARMS,
+        "style_info": style_info(),
+        "defaults": view_defaults(),
+        "meshes": meshes,
+        "mesh": mesh,
+        "style": style,
+        "width": w,
+        "height": h,
+        "arm": arm,
         "limits": {"upload_bytes": MAX_UPLOAD_BYTES, "arm_size": MAX_ARM_SIZE, "view_size": MAX_VIEW_SIZE},
-        "exported": exported, "outline": outline_info(),
+        "exported": exported,
+        "outline": outline_info(),
     }
 
 
 def outline_info() -> dict[str, Any]:
     """The outline's studio shader (``styles/glsl/outline.glsl``) and defaults: the page draws it as
     the last step of a style whose registry entry has an outline width."""
-    return {"glsl": (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8"), "colour": defaults.OUTLINE_COLOUR,
-            "depth_jump": defaults.OUTLINE_DEPTH_JUMP}
+    return {
+        "glsl": (GLSL_DIR / "outline.glsl").read_text(encoding="utf-8"),
+        "colour": defaults.OUTLINE_COLOUR,
+        "depth_jump": defaults.OUTLINE_DEPTH_JUMP,
+    }
 
 
 def pack_view(view: View) -> bytes:
@@ -508,12 +550,22 @@ def pack_view(view: View) -> bytes:
     in1 = torch.cat([gb.normal, detail], dim=1)[0]
     data = torch.stack([in0, in1]).permute(0, 2, 3, 1).contiguous().numpy().astype("<f2")
     header = {
-        "width": w, "height": h, "dtype": "float16", "layout": ["s1,s2,mask,base", "nx,ny,nz,detail"],
-        "sigma": view.params.sigma, "scale": view.scale, "style": view.params.style, "mesh": view.params.mesh,
-        "yaw": view.params.yaw, "pitch": view.params.pitch, "zoom": view.params.zoom,
-        "foreground": int((gb.mask > 0).sum()), "timings": view.timings,
-        "detail_weight": (detail_weight(gb.extras["smoothed_normals"].shape[1] // 3 - 1)
-                          if view.detail is not None else 0.0),
+        "width": w,
+        "height": h,
+        "dtype": "float16",
+        "layout": ["s1,s2,mask,base", "nx,ny,nz,detail"],
+        "sigma": view.params.sigma,
+        "scale": view.scale,
+        "style": view.params.style,
+        "mesh": view.params.mesh,
+        "yaw": view.params.yaw,
+        "pitch": view.params.pitch,
+        "zoom": view.params.zoom,
+        "foreground": int((gb.mask > 0).sum()),
+        "timings": view.timings,
+        "detail_weight": (
+            detail_weight(gb.extras["smoothed_normals"].shape[1] // 3 - 1) if view.detail is not None else 0.0
+        ),
     }
     return frame(header, data.tobytes())
 
@@ -551,18 +603,37 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
     shaded, k, threshold = denoised_mesh(mesh)
     curv = np.stack([np.asarray(k.k1, np.float32), np.asarray(k.k2, np.float32)], axis=1)
     sn = np.asarray(smoothed_normals(shaded, num_scales), np.float32)
-    arrays = [np.asarray(mesh.vertices, np.float32), np.asarray(shaded.vertex_normals, np.float32), curv, sn,
-              np.asarray(mesh.faces, np.uint32)]
+    arrays = [
+        np.asarray(mesh.vertices, np.float32),
+        np.asarray(shaded.vertex_normals, np.float32),
+        curv,
+        sn,
+        np.asarray(mesh.faces, np.uint32),
+    ]
     center, radius = mesh_bounds(mesh)
     header = {
-        "name": name, "vertices": int(mesh.num_vertices), "faces": int(len(mesh.faces)),
-        "smoothed_channels": int(sn.shape[1]), "num_scales": num_scales, "center": center, "radius": radius,
-        "bbox": [[float(v) for v in np.asarray(mesh.vertices).min(axis=0)],
-                 [float(v) for v in np.asarray(mesh.vertices).max(axis=0)]],
-        "planar_threshold": float(threshold), "builtin": name == BUILTIN,
-        "scale": DEFAULT_SCALE if name == BUILTIN else None, "yaw": _default_yaw(mesh, name),
-        "layout": ["positions f32 (V,3)", "normals f32 (V,3)", "curvature f32 (V,2)",
-                   "smoothed_normals f32 (V,3(b+1))", "faces u32 (F,3)"],
+        "name": name,
+        "vertices": int(mesh.num_vertices),
+        "faces": int(len(mesh.faces)),
+        "smoothed_channels": int(sn.shape[1]),
+        "num_scales": num_scales,
+        "center": center,
+        "radius": radius,
+        "bbox": [
+            [float(v) for v in np.asarray(mesh.vertices).min(axis=0)],
+            [float(v) for v in np.asarray(mesh.vertices).max(axis=0)],
+        ],
+        "planar_threshold": float(threshold),
+        "builtin": name == BUILTIN,
+        "scale": DEFAULT_SCALE if name == BUILTIN else None,
+        "yaw": _default_yaw(mesh, name),
+        "layout": [
+            "positions f32 (V,3)",
+            "normals f32 (V,3)",
+            "curvature f32 (V,2)",
+            "smoothed_normals f32 (V,3(b+1))",
+            "faces u32 (F,3)",
+        ],
     }
     payload = b"".join(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"), copy=False).tobytes() for a in arrays)
     return frame(header, payload)

@@ -5,6 +5,7 @@ a :class:`~torch_arelief.styles.base.StyleBase`, that runs the whole pipeline fr
 :class:`~torch_arelief.GBuffer`: descriptor, ARM lookup, style, compositing.
 :data:`STYLES` (:mod:`torch_arelief.styles.registry`) lists them by name.
 """
+
 from __future__ import annotations
 
 from .._lazy import lazy_attributes
@@ -12,12 +13,18 @@ from .registry import STYLES, StyleSpec, style_names, style_spec
 
 _LAZY = {
     "StyleBase": "base",
-    "cel_shading": "cel", "CelShading": "cel",
-    "lambert_shading": "lambert", "LambertShading": "lambert",
-    "xtoon_shading": "xtoon", "XToonShading": "xtoon",
-    "counter_shading": "counter", "CounterShading": "counter",
-    "exaggerated_shading": "exaggerated", "ExaggeratedShading": "exaggerated",
-    "line_drawing": "lines", "LineShading": "lines",
+    "cel_shading": "cel",
+    "CelShading": "cel",
+    "lambert_shading": "lambert",
+    "LambertShading": "lambert",
+    "xtoon_shading": "xtoon",
+    "XToonShading": "xtoon",
+    "counter_shading": "counter",
+    "CounterShading": "counter",
+    "exaggerated_shading": "exaggerated",
+    "ExaggeratedShading": "exaggerated",
+    "line_drawing": "lines",
+    "LineShading": "lines",
 }
 __all__ = sorted(_LAZY) + ["STYLES", "StyleSpec", "style_names", "style_spec"]
 

@@ -29,32 +29,53 @@ A subclass sets :attr:`StyleBase.style_name`, :attr:`StyleBase.gbuffer_inputs`
 and implements :meth:`StyleBase.shade_relief` (the style's math given ``r``) on
 checked, full-precision inputs.
 """
+
 from __future__ import annotations
 
 import inspect
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
 
 from .. import defaults
-from . import outline as _outline
 from ..arm import ARM, PRESETS, arm_lookup, check_mode
 from ..checks import (
-    DIRECTION_EPS, _as_float, check_backend, check_float, check_not_meta, check_pixels, check_positive, check_scale,
-    check_unit_values, clean_pixels, full_precision, tracing,
+    DIRECTION_EPS,
+    _as_float,
+    check_backend,
+    check_float,
+    check_not_meta,
+    check_pixels,
+    check_positive,
+    check_scale,
+    check_unit_values,
+    clean_pixels,
+    full_precision,
+    tracing,
 )
 from ..compose import Background, check_background
 from ..errors import ARMError, DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from ..image.option import ConvexityLike, ConvexitySource
 from ..relief import _apparent_relief, _check_sigma
+from . import outline as _outline
 
 __all__ = [
-    "StyleBase", "reads_light", "as_arm", "light_tensor", "light_buffer", "n_dot_l", "colour", "check_style_pixels",
-    "LightLike", "ARMLike", "DEFAULT_LIGHT",
+    "StyleBase",
+    "reads_light",
+    "as_arm",
+    "light_tensor",
+    "light_buffer",
+    "n_dot_l",
+    "colour",
+    "check_style_pixels",
+    "LightLike",
+    "ARMLike",
+    "DEFAULT_LIGHT",
 ]
 
 #: Anything a style accepts as a light: a ``Light``, a ``(3,)`` direction, ``(B, 3)`` directions.
@@ -83,10 +104,14 @@ def as_arm(arm: ARMLike) -> ARM:
         if text.lower().endswith(".png") or Path(text).exists():
             return ARM.load(text)
         raise ParameterError(f"arm: expected a preset ({', '.join(PRESETS)}) or a PNG file, got {text!r}")
-    raise DTypeError(f"arm: expected an ARM, a (C, h, w) texture, a preset name or a PNG path, got {type(arm).__name__}")
+    raise DTypeError(
+        f"arm: expected an ARM, a (C, h, w) texture, a preset name or a PNG path, got {type(arm).__name__}"
+    )
 
 
-def light_tensor(light: LightLike, device: torch.device, dtype: torch.dtype, *, batch: int | None = None) -> torch.Tensor:
+def light_tensor(
+    light: LightLike, device: torch.device, dtype: torch.dtype, *, batch: int | None = None
+) -> torch.Tensor:
     """A light as a unit ``(B | 1, 3, 1, 1)`` tensor that broadcasts against ``(B, 3, H, W)``.
 
     Args:
@@ -155,7 +180,12 @@ def colour(value: float | Sequence[float] | torch.Tensor, name: str, ref: torch.
 
 
 def check_style_pixels(
-    normal: Any, mask: Any, relief: Any = None, *, normal_name: str = "normal", relief_channels: int | None = 1,
+    normal: Any,
+    mask: Any,
+    relief: Any = None,
+    *,
+    normal_name: str = "normal",
+    relief_channels: int | None = 1,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """The per-pixel inputs of a style function, checked together (shapes, dtypes, devices), under the
     non-finite policy: a pixel whose normal or relief is NaN/inf is background (mask 0, values 0 there);
@@ -228,7 +258,8 @@ class StyleBase(nn.Module):
         super().__init__()
         self.outline = _outline.check_outline_width(outline)
         self.outline_colour = _outline.check_outline_colour(
-            defaults.OUTLINE_COLOUR if outline_colour is None else outline_colour)
+            defaults.OUTLINE_COLOUR if outline_colour is None else outline_colour
+        )
         self.arm = None if arm is None else as_arm(arm)
         self.sigma = check_positive(sigma, "sigma")
         self.scale = check_scale(scale)
@@ -274,14 +305,24 @@ class StyleBase(nn.Module):
         return self._run(inputs, None, light, arm, depth)
 
     def forward_fields(
-        self, fields: Mapping[str, torch.Tensor], *, light: LightLike | None = None, arm: ARMLike | None = None,
+        self,
+        fields: Mapping[str, torch.Tensor],
+        *,
+        light: LightLike | None = None,
+        arm: ARMLike | None = None,
     ) -> torch.Tensor:
         """Shade named per-pixel tensors whose D is resolved (``normal``, ``convexity``, ``mask``, ...)."""
         return self._run((), dict(fields), light, arm, None)
 
     @full_precision
-    def _run(self, inputs: tuple[Any, ...], fields: dict[str, torch.Tensor] | None, light: LightLike | None,
-             arm: ARMLike | None, depth: torch.Tensor | None) -> torch.Tensor:
+    def _run(
+        self,
+        inputs: tuple[Any, ...],
+        fields: dict[str, torch.Tensor] | None,
+        light: LightLike | None,
+        arm: ARMLike | None,
+        depth: torch.Tensor | None,
+    ) -> torch.Tensor:
         # Inside the precision policy: the image convexity, the checks and the style all run in
         # float32 (float64 for float64 inputs), whatever the inputs' dtypes or an autocast region.
         if light is not None and self.light is None:
@@ -327,8 +368,9 @@ class StyleBase(nn.Module):
         r = None if arm is None else self.relief_value(fields, arm)
         return self.shade_relief(fields, r, light)
 
-    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
-                     light: LightLike | None) -> torch.Tensor:
+    def shade_relief(
+        self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike | None
+    ) -> torch.Tensor:
         """The style's own math, given the relief value ``relief (B, C, H, W)`` (``None`` for a style
         without an ARM): what :func:`~torch_arelief.train.fit_arm` differentiates through a fixed ``S``."""
         raise NotImplementedError(f"{type(self).__name__} does not implement shade_relief()")
@@ -338,8 +380,15 @@ class StyleBase(nn.Module):
         """``S (B, 2, H, W)`` of checked inputs (the internal, unchecked path of
         :func:`~torch_arelief.apparent_relief`)."""
         normal = fields["normal"]
-        return _apparent_relief(normal, fields["convexity"], fields["mask"], _check_sigma(self.sigma, normal),
-                                self.scale, self.truncate, self.backend)
+        return _apparent_relief(
+            normal,
+            fields["convexity"],
+            fields["mask"],
+            _check_sigma(self.sigma, normal),
+            self.scale,
+            self.truncate,
+            self.backend,
+        )
 
     def relief_value(self, fields: Mapping[str, torch.Tensor], arm: ARMLike) -> torch.Tensor:
         """``r = ARM(S)``, ``(B, C, H, W)`` with the ARM's channel count."""

@@ -4,9 +4,11 @@
 ``CelShading`` runs the whole pipeline from a G-buffer: descriptor ``S``
 (:class:`~torch_arelief.relief.ApparentRelief`), ARM lookup, cel shading.
 """
+
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 
@@ -98,9 +100,19 @@ class CelShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm="convexity" if arm is None else arm, light=None, background=background, sigma=sigma,
-                         scale=scale, convexity=convexity, mode=mode, truncate=truncate, backend=backend,
-                         outline=outline, outline_colour=outline_colour)
+        super().__init__(
+            arm="convexity" if arm is None else arm,
+            light=None,
+            background=background,
+            sigma=sigma,
+            scale=scale,
+            convexity=convexity,
+            mode=mode,
+            truncate=truncate,
+            backend=backend,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
 
     def shade(self, fields: dict[str, torch.Tensor], light: Any, arm: ARMLike) -> torch.Tensor:
         fused = self._fused(fields["normal"], fields["convexity"], fields["mask"], arm)
@@ -112,7 +124,9 @@ class CelShading(StyleBase):
         assert relief is not None  # a cel module always holds an ARM
         return _cel(relief, fields["mask"], self.background)
 
-    def _fused(self, normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, arm: Any) -> torch.Tensor | None:
+    def _fused(
+        self, normal: torch.Tensor, convexity: torch.Tensor, mask: torch.Tensor, arm: Any
+    ) -> torch.Tensor | None:
         """The one-pass CPU kernel on checked inputs, for inference (nothing needs a gradient), or ``None``.
 
         Same result as the composed ops up to float rounding (covered by tests/test_fast.py).
@@ -128,11 +142,23 @@ class CelShading(StyleBase):
             return None
         if torch.is_grad_enabled() and any(t.requires_grad for t in (normal, convexity, mask, texture)):
             return None
-        if not (_fast.fast_applicable(normal, mask) and convexity.device.type == "cpu"
-                and texture.device.type == "cpu" and texture.is_floating_point()):
+        if not (
+            _fast.fast_applicable(normal, mask)
+            and convexity.device.type == "cpu"
+            and texture.device.type == "cpu"
+            and texture.is_floating_point()
+        ):
             return None
-        return _fast.cel_fused(normal, convexity, mask, texture, _check_sigma(self.sigma, normal), self.scale,
-                               self.truncate, self.background)
+        return _fast.cel_fused(
+            normal,
+            convexity,
+            mask,
+            texture,
+            _check_sigma(self.sigma, normal),
+            self.scale,
+            self.truncate,
+            self.background,
+        )
 
 
 def cel_onnx(g: og.Graph, m: CelShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:

@@ -58,9 +58,11 @@ smoothing only ``I`` removed the speckle but moved the black fraction more. At
 ``2 sigma`` the back views lose thin black folds (lucy's back: -25 % black,
 against -21 % at ``1.5 sigma``, and -13 % at ``sigma``).
 """
+
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import kornia.filters as KF
 import torch
@@ -75,8 +77,14 @@ from ..image.option import ConvexityLike
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
 from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, colour, light_tensor, n_dot_l
 
-__all__ = ["counter_shading", "CounterShading", "counter_intensity", "counter_intensity_at_scale", "counter_onnx",
-           "DEFAULT_SMOOTHING_FACTOR"]
+__all__ = [
+    "counter_shading",
+    "CounterShading",
+    "counter_intensity",
+    "counter_intensity_at_scale",
+    "counter_onnx",
+    "DEFAULT_SMOOTHING_FACTOR",
+]
 
 #: :class:`CounterShading`'s default ``smoothing`` in units of the descriptor's ``sigma`` (measured, module docstring).
 DEFAULT_SMOOTHING_FACTOR = 1.5
@@ -112,8 +120,12 @@ def counter_intensity_at_scale(
     (:func:`torch_arelief._fast.counter_intensity_fused`): the same sums up to rounding.
     """
     tensors = (normal, mask, relief, light)
-    if (_fast.fast_applicable(normal, mask) and type(relief) is torch.Tensor and relief.device.type == "cpu"
-            and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))):
+    if (
+        _fast.fast_applicable(normal, mask)
+        and type(relief) is torch.Tensor
+        and relief.device.type == "cpu"
+        and not (torch.is_grad_enabled() and any(t.requires_grad for t in tensors))
+    ):
         # inference on the CPU: the same sums in numba kernels (measured 10x the torch ops' speed)
         return _fast.counter_intensity_fused(normal, mask, relief, light, smoothing, DEFAULT_TRUNCATE)
     g, _ = gaussian_kernels1d(smoothing, DEFAULT_TRUNCATE, device=normal.device, dtype=normal.dtype)
@@ -137,9 +149,7 @@ def _colours(colors: tuple[Colour, Colour] | None, ref: torch.Tensor) -> tuple[t
         raise ShapeError(f"colors: expected two colours (dark, light), got {colors!r}")
     dark, light = colour(colors[0], "colors[0]", ref), colour(colors[1], "colors[1]", ref)
     if dark.shape[1] != light.shape[1] and 1 not in (dark.shape[1], light.shape[1]):
-        raise ShapeError(
-            f"colors: expected the same number of channels, got {dark.shape[1]} and {light.shape[1]}"
-        )
+        raise ShapeError(f"colors: expected the same number of channels, got {dark.shape[1]} and {light.shape[1]}")
     return dark, light
 
 
@@ -190,9 +200,16 @@ def counter_shading(
     return _counter(normal, mask, relief, l, t, colors, background, s)
 
 
-def _counter(normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor, l: torch.Tensor,
-             temperature: float | None, colors: tuple[Colour, Colour] | None, background: Background,
-             s: float) -> torch.Tensor:
+def _counter(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor,
+    l: torch.Tensor,
+    temperature: float | None,
+    colors: tuple[Colour, Colour] | None,
+    background: Background,
+    s: float,
+) -> torch.Tensor:
     """:func:`counter_shading` on checked inputs and a unit light."""
     if s > 0.0:
         intensity = counter_intensity_at_scale(normal, mask, relief, l, s)
@@ -256,27 +273,44 @@ class CounterShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
-                         outline=outline, outline_colour=outline_colour)
+        super().__init__(
+            arm=arm,
+            light=light,
+            background=background,
+            sigma=sigma,
+            scale=scale,
+            convexity=convexity,
+            mode=mode,
+            truncate=truncate,
+            backend=backend,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
         self.temperature = None if temperature is None else check_positive(temperature, "temperature")
         _colours(colors, torch.zeros(1))
         self.colors = colors
-        self.smoothing = (DEFAULT_SMOOTHING_FACTOR * self.sigma if smoothing is None
-                          else _check_smoothing(smoothing))
+        self.smoothing = DEFAULT_SMOOTHING_FACTOR * self.sigma if smoothing is None else _check_smoothing(smoothing)
 
-    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
-                     light: LightLike) -> torch.Tensor:
+    def shade_relief(
+        self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike
+    ) -> torch.Tensor:
         normal = fields["normal"]
         if relief is None or relief.shape[1] != 1:
             got = "none" if relief is None else f"shape {tuple(relief.shape)}"
             raise ShapeError(f"relief: expected shape (B, 1, H, W) (a 1-channel ARM), got {got}")
-        return _counter(normal, fields["mask"], relief, self.light_for(light, normal), self.temperature,
-                        self.colors, self.background, self.smoothing)
+        return _counter(
+            normal,
+            fields["mask"],
+            relief,
+            self.light_for(light, normal),
+            self.temperature,
+            self.colors,
+            self.background,
+            self.smoothing,
+        )
 
     def extra_repr(self) -> str:
-        return (f"sigma={self.sigma}, scale={self.scale}, temperature={self.temperature}, "
-                f"smoothing={self.smoothing}")
+        return f"sigma={self.sigma}, scale={self.scale}, temperature={self.temperature}, smoothing={self.smoothing}"
 
 
 def counter_onnx(g: og.Graph, m: CounterShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
@@ -289,8 +323,11 @@ def counter_onnx(g: og.Graph, m: CounterShading, inputs: dict[str, str], light: 
         # averages at the scale, I from them, then I averaged with the same mass
         kernel = og.gaussian(smoothing, DEFAULT_TRUNCATE)
         mass = g.clip(og.blur(g, mask, kernel, 0), MASS_EPS, None)  # a Clip fuses into the Conv
-        ns = g.op("Concat", [og.blur(g, g.op("Mul", [c, mask]), kernel, 0)
-                             for c in g.split(normal, [1, 1, 1], axis=1)], axis=1)
+        ns = g.op(
+            "Concat",
+            [og.blur(g, g.op("Mul", [c, mask]), kernel, 0) for c in g.split(normal, [1, 1, 1], axis=1)],
+            axis=1,
+        )
         # (ns / |ns|) . l as (ns . l) / |ns|: the unit normal is never written out
         ndl = g.op("Mul", [og.n_dot_l(g, ns, og.light_scalars(g, m, light)), og.rsqrt_norm(g, ns, 1e-12)])
         r = g.op("Div", [og.blur(g, g.op("Mul", [r, mask]), kernel, 0), mass])

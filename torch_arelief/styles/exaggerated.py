@@ -55,16 +55,23 @@ are of Rusinkiewicz's own sum, before issue #25. With the sum above (front views
 ``L0``): everywhere 0.71-0.73 and with the relief ARM 0.63-0.70 on the bunny, armadillo and lucy
 (``docs/notes/2026-12-22-look-quality.md``).
 """
+
 from __future__ import annotations
 
-from typing import Sequence
-
+from collections.abc import Sequence
 
 import torch
 
 from .. import _onnx_graph as og
 from ..checks import (
-    DIRECTION_EPS, MAX_NUM_SCALES, _as_float, check_choice, check_int, check_positive, check_range, full_precision,
+    DIRECTION_EPS,
+    MAX_NUM_SCALES,
+    _as_float,
+    check_choice,
+    check_int,
+    check_positive,
+    check_range,
+    full_precision,
     tracing,
 )
 from ..compose import Background, composite
@@ -209,8 +216,16 @@ def exaggerated_terms(
     return base, (c * k[:b].view(1, b, 1, 1)).sum(dim=1, keepdim=True)
 
 
-def _exaggerated(normals: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor | None, l: torch.Tensor,
-                 contrast: float, k: torch.Tensor, ambient: float, background: Background) -> torch.Tensor:
+def _exaggerated(
+    normals: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor | None,
+    l: torch.Tensor,
+    contrast: float,
+    k: torch.Tensor,
+    ambient: float,
+    background: Background,
+) -> torch.Tensor:
     """:func:`exaggerated_shading` on checked inputs, a unit light and the scale weights."""
     base, detail = exaggerated_terms(normals, l, contrast, k)
     # the detail added to the conventional base coat: continuous in r, no re-weighting of the base
@@ -277,9 +292,19 @@ class ExaggeratedShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
-                         outline=outline, outline_colour=outline_colour)
+        super().__init__(
+            arm=arm,
+            light=light,
+            background=background,
+            sigma=sigma,
+            scale=scale,
+            convexity=convexity,
+            mode=mode,
+            truncate=truncate,
+            backend=backend,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
         self.num_scales = check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
         self.contrast = check_positive(contrast, "contrast")
         self.lam = _as_float(lam, "lam")
@@ -293,8 +318,9 @@ class ExaggeratedShading(StyleBase):
         names = ("normal", "convexity", "mask") if self.arm is not None else ("normal", "mask")
         return names + (("smoothed_normals",) if self.source == "gbuffer" else ())
 
-    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
-                     light: LightLike) -> torch.Tensor:
+    def shade_relief(
+        self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike
+    ) -> torch.Tensor:
         normal, mask = fields["normal"], fields["mask"]
         if self.source == "image":
             sn = image_space_smoothed_normals(normal, mask, self.num_scales, self.sigma0)
@@ -308,11 +334,13 @@ class ExaggeratedShading(StyleBase):
                 )
             sn, mask = check_style_pixels(sn, mask, normal_name="smoothed_normals")[:2]
         if relief is not None and relief.shape[1] != 1:
-            raise ShapeError(f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
-                             f"(a {relief.shape[1]}-channel ARM)")
+            raise ShapeError(
+                f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} (a {relief.shape[1]}-channel ARM)"
+            )
         k = scale_weights(self.num_scales, self.lam, device=sn.device, dtype=sn.dtype)
-        return _exaggerated(sn, mask, relief, self.light_for(light, sn), self.contrast, k, self.ambient,
-                            self.background)
+        return _exaggerated(
+            sn, mask, relief, self.light_for(light, sn), self.contrast, k, self.ambient, self.background
+        )
 
     def extra_repr(self) -> str:
         return (
@@ -321,8 +349,9 @@ class ExaggeratedShading(StyleBase):
         )
 
 
-def exaggerated_onnx(g: og.Graph, m: ExaggeratedShading, inputs: dict[str, str], light: str | None,
-                     arm: str | None) -> str:
+def exaggerated_onnx(
+    g: og.Graph, m: ExaggeratedShading, inputs: dict[str, str], light: str | None, arm: str | None
+) -> str:
     """The runtime-shaped ONNX graph of :class:`ExaggeratedShading`."""
     b = int(m.num_scales)
     if m.source == "image":

@@ -1,7 +1,8 @@
 """Lambert shading: the plain reference every stylised shading is compared with."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 
@@ -47,15 +48,27 @@ def lambert_shading(
     """
     normal, mask, _ = check_style_pixels(normal, mask)
     ambient = check_range(ambient, "ambient", 0.0, 1.0)
-    return _lambert(normal, mask, light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0]), ambient,
-                    albedo, background)
+    return _lambert(
+        normal,
+        mask,
+        light_tensor(light, normal.device, normal.dtype, batch=normal.shape[0]),
+        ambient,
+        albedo,
+        background,
+    )
 
 
-def _lambert(normal: torch.Tensor, mask: torch.Tensor, l: torch.Tensor, ambient: float,
-             albedo: float | Sequence[float] | torch.Tensor, background: Background) -> torch.Tensor:
-    """:func:`lambert_shading` on checked inputs and a unit ``(B | 1, 3, 1, 1)`` light."""    # Renormalised, so a normal of the wrong length (unnormalised data, 100 n) still
+def _lambert(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    l: torch.Tensor,
+    ambient: float,
+    albedo: float | Sequence[float] | torch.Tensor,
+    background: Background,
+) -> torch.Tensor:
+    """:func:`lambert_shading` on checked inputs and a unit ``(B | 1, 3, 1, 1)`` light."""  # Renormalised, so a normal of the wrong length (unnormalised data, 100 n) still
     # shades as its direction and the output stays in [0, albedo].
-    normal = normal * torch.rsqrt((normal * normal).sum(dim=1, keepdim=True).clamp_min(DIRECTION_EPS ** 2))
+    normal = normal * torch.rsqrt((normal * normal).sum(dim=1, keepdim=True).clamp_min(DIRECTION_EPS**2))
     diffuse = n_dot_l(normal, l).clamp(0.0, 1.0)
     image = (ambient + (1.0 - ambient) * diffuse) * colour(albedo, "albedo", normal)
     return composite(image, mask, background)
@@ -95,16 +108,25 @@ class LambertShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=None, light=light, background=background, convexity=convexity, outline=outline,
-                         outline_colour=outline_colour)
+        super().__init__(
+            arm=None,
+            light=light,
+            background=background,
+            convexity=convexity,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
         colour(albedo, "albedo", torch.zeros(1))  # fail at construction, not at the first frame
         self.albedo = albedo
 
-    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike) -> torch.Tensor:
+    def shade_relief(
+        self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike
+    ) -> torch.Tensor:
         normal = fields["normal"]
-        return _lambert(normal, fields["mask"], self.light_for(light, normal), self.ambient, self.albedo,
-                        self.background)
+        return _lambert(
+            normal, fields["mask"], self.light_for(light, normal), self.ambient, self.albedo, self.background
+        )
 
     def extra_repr(self) -> str:
         return f"ambient={self.ambient}, albedo={self.albedo}, background={self.background}"

@@ -29,9 +29,11 @@ Example:
     >>> [round(float(v), 2) for v in img[0, 0, 4, 6:10]]  # r = 0.5 lies between columns 7 and 8
     [1.0, 0.5, 0.5, 1.0]
 """
+
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -94,8 +96,12 @@ def _grad_norm(r: torch.Tensor, fg: torch.Tensor) -> torch.Tensor:
     return torch.sqrt(gx * gx + gy * gy)
 
 
-def line_ink(relief: torch.Tensor, mask: torch.Tensor, levels: Sequence[float] = defaults.LINE_LEVELS,
-             width: float = defaults.LINE_WIDTH) -> torch.Tensor:
+def line_ink(
+    relief: torch.Tensor,
+    mask: torch.Tensor,
+    levels: Sequence[float] = defaults.LINE_LEVELS,
+    width: float = defaults.LINE_WIDTH,
+) -> torch.Tensor:
     """The interior ink ``E (B, 1, H, W)`` of the module docstring (checked inputs), 0 on background."""
     fg = (mask > 0).to(relief.dtype)
     r = relief * fg
@@ -146,8 +152,15 @@ def _grey(v: Any, name: str) -> float:
     return x
 
 
-def _lines(relief: torch.Tensor, mask: torch.Tensor, levels: Sequence[float], width: float, ink: float,
-           paper: float, background: Background) -> torch.Tensor:
+def _lines(
+    relief: torch.Tensor,
+    mask: torch.Tensor,
+    levels: Sequence[float],
+    width: float,
+    ink: float,
+    paper: float,
+    background: Background,
+) -> torch.Tensor:
     e = line_ink(relief, mask, levels, width)
     return composite(paper + (ink - paper) * e, mask, background)
 
@@ -197,12 +210,24 @@ class LineShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=arm, light=None, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
-                         outline=outline, outline_colour=outline_colour)
+        super().__init__(
+            arm=arm,
+            light=None,
+            background=background,
+            sigma=sigma,
+            scale=scale,
+            convexity=convexity,
+            mode=mode,
+            truncate=truncate,
+            backend=backend,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
         if int(self.arm.texture.shape[0]) != 1:  # type: ignore[union-attr]
-            raise ShapeError(f"arm: expected a 1-channel ARM for lines, got {int(self.arm.texture.shape[0])} "  # type: ignore[union-attr]
-                             "channels")
+            raise ShapeError(
+                f"arm: expected a 1-channel ARM for lines, got {int(self.arm.texture.shape[0])} "  # type: ignore[union-attr]
+                "channels"
+            )
         self.levels = check_levels(levels)
         self.line_width = _check_width(line_width)
         self.ink = _grey(ink, "ink")
@@ -212,8 +237,9 @@ class LineShading(StyleBase):
         if relief is None or relief.shape[1] != 1:
             got = "none" if relief is None else f"shape {tuple(relief.shape)}"
             raise ShapeError(f"relief: expected shape (B, 1, H, W) (a 1-channel ARM), got {got}")
-        return _lines(relief.clamp(0.0, 1.0), fields["mask"], self.levels, self.line_width, self.ink, self.paper,
-                      self.background)
+        return _lines(
+            relief.clamp(0.0, 1.0), fields["mask"], self.levels, self.line_width, self.ink, self.paper, self.background
+        )
 
     def extra_repr(self) -> str:
         return f"{super().extra_repr()}, levels={self.levels}, line_width={self.line_width:g}"
@@ -239,9 +265,10 @@ def lines_onnx(g: og.Graph, m: LineShading, inputs: dict[str, str], light: str |
     gx, gy = axis(0, 1), axis(2, 3)
     grad = g.clip(g.op("Sqrt", [g.op("Add", [g.op("Mul", [gx, gx]), g.op("Mul", [gy, gy])])]), GRAD_MIN, None)
     inv = g.op("Reciprocal", [grad])
-    inks = [g.clip(g.sub_(0.5 * m.line_width + 0.5, g.op("Mul", [g.op("Abs", [g.add(r, -float(lv))]), inv])), 0.0, 1.0)
-            for lv in m.levels]
+    inks = [
+        g.clip(g.sub_(0.5 * m.line_width + 0.5, g.op("Mul", [g.op("Abs", [g.add(r, -float(lv))]), inv])), 0.0, 1.0)
+        for lv in m.levels
+    ]
     e = g.op("Mul", [g.op("Max", inks) if len(inks) > 1 else inks[0], fg])
     shade = g.add(g.mul(e, float(m.ink - m.paper)), float(m.paper))
     return og.composite(g, [shade], mask, m.background)
-

@@ -19,7 +19,7 @@ gets no line along the frame).
 2. The coverage edge, from a distance to the edge estimated from the coverage: a
    neighbour ``q = p + o`` of coverage ``m(q)`` holds the shape up to about
    ``|o| + 1/2 - m(q)`` from ``p`` (exact for an edge across the pixel grid: the
-   covered part of ``q`` begins ``1/2 - m(q)`` short of ``q``'s far side), so
+   covered part of ``q`` begins ``1/2 - m(q)`` short of ``q``'s far side), so::
 
        D_in(p)  = min over o with m(q) > 0 of  |o| + 1/2 - m(q)          (distance to the shape)
        D_out(p) = min over o with m(q) < 1 of  |o| + 1/2 - (1 - m(q))    (distance to the background)
@@ -39,7 +39,7 @@ gets no line along the frame).
    ``s(J) = smoothstep(tau, 2 tau, J)`` (``tau = depth_jump``, default
    :data:`torch_arelief.defaults.OUTLINE_DEPTH_JUMP` = 0.02: an ear 0.1 in front of a
    head seen from 3 units jumps 0.033; a plane seen at 80 degrees at 512² jumps
-   about 0.008 per pixel):
+   about 0.008 per pixel)::
 
        E_z(p) = max_o k(o) [m(p) > 0] [m(p+o) > 0] s(J(p, o)),   k(o) = clamp(rho + 1 - |o|, 0, 1)
 
@@ -66,10 +66,12 @@ Example:
     >>> [float(out[0, 0, 8, x]) for x in (2, 3, 4, 5, 8)]  # the edge lies between columns 3 and 4
     [1.0, 0.0, 0.0, 1.0, 1.0]
 """
+
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -79,8 +81,7 @@ from ..checks import _as_float, check_pixels, check_unit_values, clean_pixels
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..limits import MAX_OUTLINE_WIDTH
 
-__all__ = ["outline", "outline_ink", "disc_offsets", "check_outline_width", "check_outline_colour",
-           "MAX_OUTLINE_WIDTH"]
+__all__ = ["outline", "outline_ink", "disc_offsets", "check_outline_width", "check_outline_colour", "MAX_OUTLINE_WIDTH"]
 
 
 ColourLike = float | Sequence[float] | torch.Tensor
@@ -98,8 +99,9 @@ def check_outline_width(width: Any, name: str = "outline") -> float:
         return 0.0
     w = _as_float(width, name)
     if not (0.0 <= w <= MAX_OUTLINE_WIDTH):
-        raise ParameterError(f"{name}: expected a width in pixels in [0, {MAX_OUTLINE_WIDTH:g}] (0 or None: no "
-                             f"outline), got {w}")
+        raise ParameterError(
+            f"{name}: expected a width in pixels in [0, {MAX_OUTLINE_WIDTH:g}] (0 or None: no outline), got {w}"
+        )
     return w
 
 
@@ -139,7 +141,7 @@ def _shifts(x: torch.Tensor, offsets: list[tuple[int, int, float]]) -> Any:
     h, w = x.shape[-2:]
     xp = F.pad(x, (r, r, r, r), mode="replicate") if r > 0 else x
     for dy, dx, k in offsets:
-        yield xp[..., r + dy: r + dy + h, r + dx: r + dx + w], math.hypot(dy, dx), k
+        yield xp[..., r + dy : r + dy + h, r + dx : r + dx + w], math.hypot(dy, dx), k
 
 
 def _smoothstep(e0: float, e1: float, x: torch.Tensor) -> torch.Tensor:
@@ -147,8 +149,12 @@ def _smoothstep(e0: float, e1: float, x: torch.Tensor) -> torch.Tensor:
     return t * t * (3.0 - 2.0 * t)
 
 
-def outline_ink(mask: torch.Tensor, depth: torch.Tensor | None = None, width: float = defaults.OUTLINE_WIDTH,
-                depth_jump: float = defaults.OUTLINE_DEPTH_JUMP) -> torch.Tensor:
+def outline_ink(
+    mask: torch.Tensor,
+    depth: torch.Tensor | None = None,
+    width: float = defaults.OUTLINE_WIDTH,
+    depth_jump: float = defaults.OUTLINE_DEPTH_JUMP,
+) -> torch.Tensor:
     """The ink ``E (B, 1, H, W)`` in ``[0, 1]`` of the module docstring's formula (checked inputs).
 
     Args:
@@ -162,8 +168,13 @@ def outline_ink(mask: torch.Tensor, depth: torch.Tensor | None = None, width: fl
     big = rho + 2.0
     # D_in = min_o |o| + a(q) with a = 1/2 - m where m > 0, and D_out likewise with b = m - 1/2 where
     # m < 1: a and b once per image, then one add and one min per offset (on both at once)
-    ab = torch.cat([torch.where(mask > 0, 0.5 - mask, mask.new_tensor(big)),
-                    torch.where(mask < 1, mask - 0.5, mask.new_tensor(big))], dim=1)
+    ab = torch.cat(
+        [
+            torch.where(mask > 0, 0.5 - mask, mask.new_tensor(big)),
+            torch.where(mask < 1, mask - 0.5, mask.new_tensor(big)),
+        ],
+        dim=1,
+    )
     acc = None
     for so, dist, _ in _shifts(ab, offsets):
         t = so + dist
@@ -210,9 +221,16 @@ def apply_ink(image: torch.Tensor, ink: torch.Tensor, colour: Sequence[float], r
     return image * (1.0 - ink) + c * ink
 
 
-def outline(image: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor | None = None, *,
-            width: float = defaults.OUTLINE_WIDTH, colour: ColourLike = defaults.OUTLINE_COLOUR,
-            depth_jump: float = defaults.OUTLINE_DEPTH_JUMP, rgba: bool = False) -> torch.Tensor:
+def outline(
+    image: torch.Tensor,
+    mask: torch.Tensor,
+    depth: torch.Tensor | None = None,
+    *,
+    width: float = defaults.OUTLINE_WIDTH,
+    colour: ColourLike = defaults.OUTLINE_COLOUR,
+    depth_jump: float = defaults.OUTLINE_DEPTH_JUMP,
+    rgba: bool = False,
+) -> torch.Tensor:
     """Draw the outline of ``mask`` (and of ``depth``'s discontinuities) over ``image``.
 
     Args:
@@ -239,8 +257,9 @@ def outline(image: torch.Tensor, mask: torch.Tensor, depth: torch.Tensor | None 
         raise ParameterError(f"depth_jump: expected a relative jump > 0, got {tau}")
     check_pixels(image=image, mask=mask, depth=depth)
     if rgba and image.shape[1] < 2:
-        raise ShapeError(f"image: expected colour channels and an alpha channel with rgba=True, got "
-                         f"{image.shape[1]} channel(s)")
+        raise ShapeError(
+            f"image: expected colour channels and an alpha channel with rgba=True, got {image.shape[1]} channel(s)"
+        )
     if w == 0.0:
         return image
     _, mask = clean_pixels(image, mask.to(image.dtype))

@@ -15,13 +15,15 @@ entry here, plus its studio shader in ``torch_arelief/styles/glsl/NAME.glsl``.
 This module imports neither torch nor the style modules: the command line builds its
 parsers from it cheaply, and :meth:`StyleSpec.module_class` imports a style on first use.
 """
+
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from .. import defaults
 from ..errors import ParameterError
@@ -121,8 +123,9 @@ class StyleSpec:
         allowed = set(self.keywords())
         unknown = sorted(k for k, v in kwargs.items() if v is not None and k not in allowed)
         if unknown:
-            raise ParameterError(f"{self.name}: does not read {', '.join(unknown)} "
-                                 f"(it reads {', '.join(sorted(allowed))})")
+            raise ParameterError(
+                f"{self.name}: does not read {', '.join(unknown)} (it reads {', '.join(sorted(allowed))})"
+            )
         kw = {**self.defaults, **{k: v for k, v in kwargs.items() if v is not None or k in _NONE_IS_A_VALUE}}
         if self.arm is not None and kw.get("arm") is None:
             kw["arm"] = self.arm
@@ -136,43 +139,112 @@ def _entry(spec: StyleSpec) -> tuple[str, StyleSpec]:
 
 
 #: Every style, by name, in menu order.
-STYLES: Mapping[str, StyleSpec] = MappingProxyType(dict([
-    _entry(StyleSpec(
-        "cel", "cel shading: the relief value is the pixel (Fig. 1c/1d)",
-        "torch_arelief.styles.cel:CelShading", arm="convexity", reads=("convexity",), light=False,
-        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(1, 3, 4), fit=True)),
-    _entry(StyleSpec(
-        "descriptor", "the descriptor S as colour: cel shading through the colour-code ARM (Fig. 1b)",
-        "torch_arelief.styles.cel:CelShading", arm="colorcode", reads=("convexity",), light=False,
-        onnx="torch_arelief.styles.cel:cel_onnx", glsl="cel.glsl", arm_channels=(3, 4),
-        outline=defaults.OUTLINE_WIDTH)),
-    _entry(StyleSpec(
-        "lambert", "plain diffuse shading, the reference the stylised shadings are compared with",
-        "torch_arelief.styles.lambert:LambertShading", arm=None, options=("ambient", "albedo"), arm_channels=(),
-        onnx="torch_arelief.styles.lambert:lambert_onnx", glsl="lambert.glsl", outline=defaults.OUTLINE_WIDTH)),
-    _entry(StyleSpec(
-        "xtoon", "X-Toon: a toon texture indexed by tone and detail = the relief value",
-        "torch_arelief.styles.xtoon:XToonShading", arm="relief", reads=("convexity",),
-        options=("toon", "tone"), onnx="torch_arelief.styles.xtoon:xtoon_onnx", glsl="xtoon.glsl", fit=True,
-        outline=defaults.OUTLINE_WIDTH)),
-    _entry(StyleSpec(
-        "counter", "counter-shading: the relief value swaps light and shadow (Fig. 2b)",
-        "torch_arelief.styles.counter:CounterShading", arm="relief", reads=("convexity",),
-        options=("temperature", "colors", "smoothing"), onnx="torch_arelief.styles.counter:counter_onnx",
-        glsl="counter.glsl", fit=True, per_pixel={"smoothing": 0.0}, outline=defaults.OUTLINE_WIDTH)),
-    _entry(StyleSpec(
-        "exaggerated", "ARM-controlled exaggerated shading over smoothed normals (Fig. 2c)",
-        "torch_arelief.styles.exaggerated:ExaggeratedShading", arm="relief",
-        reads=("convexity", "smoothed_normals"), options=("contrast", "num_scales", "source", "lam", "ambient"),
-        onnx="torch_arelief.styles.exaggerated:exaggerated_onnx", glsl="exaggerated.glsl",
-        outline=defaults.OUTLINE_WIDTH)),
-    _entry(StyleSpec(
-        "lines", "line drawing: the outline plus lines where the relief value crosses levels (paint the ARM "
-        "to choose them)", "torch_arelief.styles.lines:LineShading", arm="convexity", reads=("convexity",),
-        light=False, defaults={"levels": defaults.LINE_LEVELS, "line_width": defaults.LINE_WIDTH},
-        options=("levels", "line_width"), onnx="torch_arelief.styles.lines:lines_onnx", glsl="lines.glsl",
-        outline=defaults.OUTLINE_WIDTH, neighbours=True)),
-]))
+STYLES: Mapping[str, StyleSpec] = MappingProxyType(
+    dict(
+        [
+            _entry(
+                StyleSpec(
+                    "cel",
+                    "cel shading: the relief value is the pixel (Fig. 1c/1d)",
+                    "torch_arelief.styles.cel:CelShading",
+                    arm="convexity",
+                    reads=("convexity",),
+                    light=False,
+                    onnx="torch_arelief.styles.cel:cel_onnx",
+                    glsl="cel.glsl",
+                    arm_channels=(1, 3, 4),
+                    fit=True,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "descriptor",
+                    "the descriptor S as colour: cel shading through the colour-code ARM (Fig. 1b)",
+                    "torch_arelief.styles.cel:CelShading",
+                    arm="colorcode",
+                    reads=("convexity",),
+                    light=False,
+                    onnx="torch_arelief.styles.cel:cel_onnx",
+                    glsl="cel.glsl",
+                    arm_channels=(3, 4),
+                    outline=defaults.OUTLINE_WIDTH,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "lambert",
+                    "plain diffuse shading, the reference the stylised shadings are compared with",
+                    "torch_arelief.styles.lambert:LambertShading",
+                    arm=None,
+                    options=("ambient", "albedo"),
+                    arm_channels=(),
+                    onnx="torch_arelief.styles.lambert:lambert_onnx",
+                    glsl="lambert.glsl",
+                    outline=defaults.OUTLINE_WIDTH,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "xtoon",
+                    "X-Toon: a toon texture indexed by tone and detail = the relief value",
+                    "torch_arelief.styles.xtoon:XToonShading",
+                    arm="relief",
+                    reads=("convexity",),
+                    options=("toon", "tone"),
+                    onnx="torch_arelief.styles.xtoon:xtoon_onnx",
+                    glsl="xtoon.glsl",
+                    fit=True,
+                    outline=defaults.OUTLINE_WIDTH,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "counter",
+                    "counter-shading: the relief value swaps light and shadow (Fig. 2b)",
+                    "torch_arelief.styles.counter:CounterShading",
+                    arm="relief",
+                    reads=("convexity",),
+                    options=("temperature", "colors", "smoothing"),
+                    onnx="torch_arelief.styles.counter:counter_onnx",
+                    glsl="counter.glsl",
+                    fit=True,
+                    per_pixel={"smoothing": 0.0},
+                    outline=defaults.OUTLINE_WIDTH,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "exaggerated",
+                    "ARM-controlled exaggerated shading over smoothed normals (Fig. 2c)",
+                    "torch_arelief.styles.exaggerated:ExaggeratedShading",
+                    arm="relief",
+                    reads=("convexity", "smoothed_normals"),
+                    options=("contrast", "num_scales", "source", "lam", "ambient"),
+                    onnx="torch_arelief.styles.exaggerated:exaggerated_onnx",
+                    glsl="exaggerated.glsl",
+                    outline=defaults.OUTLINE_WIDTH,
+                )
+            ),
+            _entry(
+                StyleSpec(
+                    "lines",
+                    "line drawing: the outline plus lines where the relief value crosses levels (paint the ARM "
+                    "to choose them)",
+                    "torch_arelief.styles.lines:LineShading",
+                    arm="convexity",
+                    reads=("convexity",),
+                    light=False,
+                    defaults={"levels": defaults.LINE_LEVELS, "line_width": defaults.LINE_WIDTH},
+                    options=("levels", "line_width"),
+                    onnx="torch_arelief.styles.lines:lines_onnx",
+                    glsl="lines.glsl",
+                    outline=defaults.OUTLINE_WIDTH,
+                    neighbours=True,
+                )
+            ),
+        ]
+    )
+)
 
 
 def style_names(*, fit: bool = False) -> tuple[str, ...]:

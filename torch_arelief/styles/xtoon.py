@@ -16,10 +16,12 @@ The lookup is bilinear with ``align_corners=True`` (the first / last texel
 centres are exactly tone or detail 0 and 1) and border clamping, through
 ``torch.nn.functional.grid_sample``.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -27,8 +29,16 @@ from torch import nn
 
 from .. import _onnx_graph as og
 from ..checks import (
-    MAX_ARM_SIZE, check_choice, check_device, check_float, check_int, check_not_meta, check_tensor, check_unit_values,
-    full_precision, tracing,
+    MAX_ARM_SIZE,
+    check_choice,
+    check_device,
+    check_float,
+    check_int,
+    check_not_meta,
+    check_tensor,
+    check_unit_values,
+    full_precision,
+    tracing,
 )
 from ..compose import Background, composite
 from ..errors import ARMError, DeviceError, ParameterError, ShapeError
@@ -129,7 +139,9 @@ def _check_toon(toon: Any) -> torch.Tensor:
         return toon_texture(str(toon))  # the unknown-name error
     check_tensor(toon, "toon")
     if toon.dim() != 3:
-        raise ShapeError(f"toon: expected a 3-D texture of shape (C, h, w), got {toon.dim()}-D shape {tuple(toon.shape)}")
+        raise ShapeError(
+            f"toon: expected a 3-D texture of shape (C, h, w), got {toon.dim()}-D shape {tuple(toon.shape)}"
+        )
     if toon.shape[0] not in (1, 3, 4):
         raise ShapeError(f"toon: expected C = 1, 3 or 4 channels in (C, h, w), got shape {tuple(toon.shape)}")
     check_float(toon, "toon")
@@ -192,8 +204,15 @@ def xtoon_shading(
     return _xtoon(normal, mask, relief, l, tex, background, tone)
 
 
-def _xtoon(normal: torch.Tensor, mask: torch.Tensor, relief: torch.Tensor | None, l: torch.Tensor,
-           tex: torch.Tensor, background: Background, tone: str) -> torch.Tensor:
+def _xtoon(
+    normal: torch.Tensor,
+    mask: torch.Tensor,
+    relief: torch.Tensor | None,
+    l: torch.Tensor,
+    tex: torch.Tensor,
+    background: Background,
+    tone: str,
+) -> torch.Tensor:
     """:func:`xtoon_shading` on checked inputs, a unit light and a checked toon texture."""
     tex = tex.to(normal.dtype)
     t = _tone(n_dot_l(normal, l), tone)
@@ -258,9 +277,19 @@ class XToonShading(StyleBase):
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
     ) -> None:
-        super().__init__(arm=arm, light=light, background=background, sigma=sigma, scale=scale,
-                         convexity=convexity, mode=mode, truncate=truncate, backend=backend,
-                         outline=outline, outline_colour=outline_colour)
+        super().__init__(
+            arm=arm,
+            light=light,
+            background=background,
+            sigma=sigma,
+            scale=scale,
+            convexity=convexity,
+            mode=mode,
+            truncate=truncate,
+            backend=backend,
+            outline=outline,
+            outline_colour=outline_colour,
+        )
         tex = _check_toon(toon)
         if isinstance(toon, nn.Parameter):
             self.toon = toon
@@ -268,15 +297,25 @@ class XToonShading(StyleBase):
             self.register_buffer("toon", tex.detach().clone())
         self.tone = check_choice(tone, "tone", TONES)
 
-    def shade_relief(self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None,
-                     light: LightLike) -> torch.Tensor:
+    def shade_relief(
+        self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike
+    ) -> torch.Tensor:
         normal = fields["normal"]
         if relief is not None and relief.shape[1] != 1:
-            raise ShapeError(f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
-                             f"(a {relief.shape[1]}-channel ARM; X-Toon's detail is one value)")
+            raise ShapeError(
+                f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
+                f"(a {relief.shape[1]}-channel ARM; X-Toon's detail is one value)"
+            )
         # the toon is checked per call: a learnable one may leave [0, 1] while training, never become NaN
-        return _xtoon(normal, fields["mask"], relief, self.light_for(light, normal), _check_toon(self.toon),
-                      self.background, self.tone)
+        return _xtoon(
+            normal,
+            fields["mask"],
+            relief,
+            self.light_for(light, normal),
+            _check_toon(self.toon),
+            self.background,
+            self.tone,
+        )
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, scale={self.scale}, tone={self.tone!r}, background={self.background}"

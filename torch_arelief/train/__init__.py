@@ -11,19 +11,35 @@
 
 Everything imports lazily: ``import torch_arelief.train`` needs no OpenGL.
 """
+
 from __future__ import annotations
 
 from .._lazy import lazy_attributes
 
 _LAZY = {
-    "fit_arm": "fit", "FitResult": "fit", "arm_fit_loss": "fit", "FIT_STYLES": "fit",
-    "foreground_psnr": "fit", "total_variation": "fit", "lookup_weight": "fit",
-    "foreground_ssim": "metrics", "ssim_map": "metrics",
-    "RenderedViews": "data", "BatchViews": "data", "StyleTarget": "data", "StepBatchSampler": "data", "mesh_free_inputs": "data",
-    "train_model": "loop", "TrainResult": "loop",
-    "save_checkpoint": "checkpoint", "load_checkpoint": "checkpoint", "config_hash": "checkpoint",
+    "fit_arm": "fit",
+    "FitResult": "fit",
+    "arm_fit_loss": "fit",
+    "FIT_STYLES": "fit",
+    "foreground_psnr": "fit",
+    "total_variation": "fit",
+    "lookup_weight": "fit",
+    "foreground_ssim": "metrics",
+    "ssim_map": "metrics",
+    "RenderedViews": "data",
+    "BatchViews": "data",
+    "StyleTarget": "data",
+    "StepBatchSampler": "data",
+    "mesh_free_inputs": "data",
+    "train_model": "loop",
+    "TrainResult": "loop",
+    "save_checkpoint": "checkpoint",
+    "load_checkpoint": "checkpoint",
+    "config_hash": "checkpoint",
     "UNet": "models",
-    "world": "distributed", "check_global_batch": "distributed", "init_distributed": "distributed",
+    "world": "distributed",
+    "check_global_batch": "distributed",
+    "init_distributed": "distributed",
 }
 __all__ = sorted(_LAZY)
 

@@ -17,13 +17,15 @@ file that holds anything else, a pickle whose ``__reduce__`` would run code
 included, is refused with a :class:`~torch_arelief.errors.CheckpointError`
 and nothing in it runs.
 """
+
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import torch
 
@@ -56,8 +58,9 @@ def config_hash(config: Mapping[str, Any]) -> str:
 def save_checkpoint(path: str | os.PathLike[str], state: Mapping[str, Any], config: Mapping[str, Any]) -> Path:
     """Write ``state`` (model, optimizer, ... as plain objects) with the config and version, atomically."""
     payload = dict(state)
-    payload.update(format=FORMAT, version=_version(), config=json.loads(_canonical(config)),
-                   config_hash=config_hash(config))
+    payload.update(
+        format=FORMAT, version=_version(), config=json.loads(_canonical(config)), config_hash=config_hash(config)
+    )
     with atomic_write(path) as tmp:
         torch.save(payload, tmp)
     return Path(path)

@@ -6,6 +6,7 @@ Examples::
     arelief fit-arm bunny.npz --target bunny_painted.png --style cel --steps 400 -o arm.png
     arelief fit-arm bunny.obj spot.obj --target a.png b.png --style xtoon -o arm.png --coverage cov.png
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,23 +40,38 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="MESH_OR_GBUFFER", help="mesh files or .npz G-buffers")
     p.add_argument("--target", nargs="+", required=True, metavar="PICTURE.png", help="one picture per input")
     p.add_argument("-o", "--output", required=True, help="output ARM PNG")
-    p.add_argument("--style", choices=style_names(fit=True), default=defaults.STYLE,
-                   help="style of the pictures (default: %(default)s)")
+    p.add_argument(
+        "--style",
+        choices=style_names(fit=True),
+        default=defaults.STYLE,
+        help="style of the pictures (default: %(default)s)",
+    )
     p.add_argument("--steps", type=int, default=400, help="optimisation steps (default %(default)s)")
     p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate (default %(default)s)")
     p.add_argument("--arm-size", type=int, default=64, help="texels per side of the fitted ARM")
     p.add_argument("--smoothness", type=float, default=1e-4, help="total-variation prior weight")
     p.add_argument("--init", default=None, metavar="PRESET|FILE.png", help="start from this ARM (default: 0.5)")
-    p.add_argument("--sigma", type=float, default=None,
-                   help=f"curvedness scale in pixels the pictures used (default: {defaults.SIGMA:g})")
-    p.add_argument("--scale", type=float, default=None,
-                   help=f"curvedness L0 the pictures used (default: {defaults.SCALE:g})")
+    p.add_argument(
+        "--sigma",
+        type=float,
+        default=None,
+        help=f"curvedness scale in pixels the pictures used (default: {defaults.SIGMA:g})",
+    )
+    p.add_argument(
+        "--scale", type=float, default=None, help=f"curvedness L0 the pictures used (default: {defaults.SCALE:g})"
+    )
     p.add_argument("--temperature", type=float, default=0.1, help="counter-shading soft threshold")
-    p.add_argument("--light", default=None, metavar="AZ,EL",
-                   help=f"light azimuth,elevation in degrees (xtoon, counter; default: {LIGHT_HELP})")
+    p.add_argument(
+        "--light",
+        default=None,
+        metavar="AZ,EL",
+        help=f"light azimuth,elevation in degrees (xtoon, counter; default: {LIGHT_HELP})",
+    )
     p.add_argument("--yaw", type=float, default=0.0, help="camera yaw for mesh inputs")
     p.add_argument("--pitch", type=float, default=None, help=f"for mesh inputs: {PITCH_HELP}")
-    p.add_argument("--coverage", default=None, metavar="FILE.png", help="also write the coverage mask (white: constrained)")
+    p.add_argument(
+        "--coverage", default=None, metavar="FILE.png", help="also write the coverage mask (white: constrained)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -73,9 +89,7 @@ def run(args: argparse.Namespace) -> int:
     check_int(args.arm_size, "--arm-size", 2, MAX_ARM_SIZE)
     check_int(args.steps, "--steps", 1, 10**6)
     if len(args.inputs) != len(args.target):
-        raise ParameterError(
-            f"--target: expected one picture per input ({len(args.inputs)}), got {len(args.target)}"
-        )
+        raise ParameterError(f"--target: expected one picture per input ({len(args.inputs)}), got {len(args.target)}")
     targets = []
     for path in args.target:
         t = load_image(path)
@@ -93,23 +107,36 @@ def run(args: argparse.Namespace) -> int:
             gbuffers.append(pipeline.rasterize(src, size, yaw=args.yaw, pitch=args.pitch))
     light = None
     if args.light is not None:
-
         try:
             az, el = (float(v) for v in args.light.split(","))
         except ValueError:
             raise ParameterError(f"--light: expected AZ,EL in degrees, got {args.light!r}") from None
         light = Light.from_angles(az, el)
     init = pipeline.load_arm(args.init) if args.init else None
-    res = fit_arm(gbuffers, targets, style=args.style, steps=args.steps, lr=args.lr, init=init, size=args.arm_size,
-                  smoothness=args.smoothness, sigma=args.sigma, scale=args.scale, light=light,
-                  temperature=args.temperature, progress=not args.no_progress and sys.stderr.isatty())
+    res = fit_arm(
+        gbuffers,
+        targets,
+        style=args.style,
+        steps=args.steps,
+        lr=args.lr,
+        init=init,
+        size=args.arm_size,
+        smoothness=args.smoothness,
+        sigma=args.sigma,
+        scale=args.scale,
+        light=light,
+        temperature=args.temperature,
+        progress=not args.no_progress and sys.stderr.isatty(),
+    )
     out = res.arm.save(Path(args.output))
     if args.coverage:
         save_image(res.coverage.to(torch.float32)[None], args.coverage)
     psnr = torch.tensor(res.psnr)
     frac = float(res.coverage.float().mean())
-    print(f"fitted {out} ({res.arm.size[0]}x{res.arm.size[1]}, style {args.style}, {args.steps} steps): "
-          f"final PSNR (foreground) mean {float(psnr.mean()):.2f} dB, min {float(psnr.min()):.2f} dB over "
-          f"{len(psnr)} view(s); loss {res.losses[0]:.3g} -> {res.losses[-1]:.3g}; "
-          f"{100 * frac:.0f} % of texels constrained")
+    print(
+        f"fitted {out} ({res.arm.size[0]}x{res.arm.size[1]}, style {args.style}, {args.steps} steps): "
+        f"final PSNR (foreground) mean {float(psnr.mean()):.2f} dB, min {float(psnr.min()):.2f} dB over "
+        f"{len(psnr)} view(s); loss {res.losses[0]:.3g} -> {res.losses[-1]:.3g}; "
+        f"{100 * frac:.0f} % of texels constrained"
+    )
     return 0

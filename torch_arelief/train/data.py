@@ -26,12 +26,14 @@ the interrupted one would have. Workers' own global RNGs are seeded from
 ``(seed, epoch, worker id)`` by :func:`worker_init_fn` for any randomness a
 user's target adds.
 """
+
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,8 +54,15 @@ from ..render.rasterizer import GLRasterizer, _check_size
 from ..styles.base import StyleBase, reads_light
 from .distributed import check_global_batch
 
-__all__ = ["RenderedViews", "BatchViews", "StyleTarget", "StepBatchSampler", "mesh_free_inputs", "worker_init_fn",
-           "item_seed"]
+__all__ = [
+    "RenderedViews",
+    "BatchViews",
+    "StyleTarget",
+    "StepBatchSampler",
+    "mesh_free_inputs",
+    "worker_init_fn",
+    "item_seed",
+]
 
 
 def item_seed(*keys: int) -> int:
@@ -97,14 +106,17 @@ class StyleTarget:
         self._holder = getattr(style, "relief", style)
         # a style without an ARM (Lambert) computes no descriptor: its sigma and L0 are unused
         descriptor_free = isinstance(style, StyleBase) and style.arm is None
-        if self.fit_scale and (descriptor_free or not (hasattr(self._holder, "scale") and hasattr(self._holder, "sigma"))):
-            raise ParameterError(f"fit_scale: {type(style).__name__} has no curvedness scale to fit "
-                                 "(expected .scale and .sigma, or .relief.scale)")
+        if self.fit_scale and (
+            descriptor_free or not (hasattr(self._holder, "scale") and hasattr(self._holder, "sigma"))
+        ):
+            raise ParameterError(
+                f"fit_scale: {type(style).__name__} has no curvedness scale to fit "
+                "(expected .scale and .sigma, or .relief.scale)"
+            )
 
     def __call__(self, g: GBuffer, light: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             if self.fit_scale:
-
                 holder = self._holder
                 kept = holder.scale
                 holder.scale = auto_scale(g.normal, g.mask, holder.sigma)
@@ -206,7 +218,9 @@ class RenderedViews(Dataset):
         self.light_elevation = _as_range(light_elevation, "light_elevation")
         w = np.ones(len(self.sources)) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.shape != (len(self.sources),) or not np.all(np.isfinite(w)) or (w < 0).any() or w.sum() <= 0:
-            raise ParameterError(f"weights: expected {len(self.sources)} non-negative weights, not all 0, got {weights!r}")
+            raise ParameterError(
+                f"weights: expected {len(self.sources)} non-negative weights, not all 0, got {weights!r}"
+            )
         self.weights = torch.as_tensor(w / w.sum())
         self.cache_dir = cache_dir
         check_samples(samples)
@@ -236,7 +250,6 @@ class RenderedViews(Dataset):
         """The ``i``-th mesh, loaded (and its curvature read from the disk cache) on first use."""
         m = self._meshes.get(i)
         if m is None:
-
             src = self.sources[i]
             if src is None:
                 m = builtin_scene()
@@ -250,7 +263,7 @@ class RenderedViews(Dataset):
             m = self._meshes[i] = m
         return m
 
-    def prepare(self) -> "RenderedViews":
+    def prepare(self) -> RenderedViews:
         """Load every mesh and fill the curvature cache, without any GL (call before starting workers)."""
         for i in range(len(self.sources)):
             self.mesh(i)
@@ -272,8 +285,13 @@ class RenderedViews(Dataset):
 
         az, el = math.radians(lerp(self.light_azimuth, u[3])), math.radians(lerp(self.light_elevation, u[4]))
         light = torch.tensor([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
-        return {"mesh": k, "yaw": lerp(self.yaw, u[0]), "pitch": lerp(self.pitch, u[1]),
-                "margin": lerp(self.margin, u[2]), "light": light}
+        return {
+            "mesh": k,
+            "yaw": lerp(self.yaw, u[0]),
+            "pitch": lerp(self.pitch, u[1]),
+            "margin": lerp(self.margin, u[2]),
+            "light": light,
+        }
 
     def render(self, index: int) -> tuple[GBuffer, dict[str, Any]]:
         """The G-buffer ``(1, ., H, W)`` of item ``index`` and its view parameters."""
@@ -300,8 +318,13 @@ class RenderedViews(Dataset):
     def _make(self, index: int) -> dict[str, Any]:
         g, p = self.render(index)
         item: dict[str, Any] = {
-            "normal": g.normal[0], "convexity": g.convexity[0], "depth": g.depth[0], "mask": g.mask[0],
-            "light": p["light"].to(g.dtype), "mesh": p["mesh"], "index": int(index),
+            "normal": g.normal[0],
+            "convexity": g.convexity[0],
+            "depth": g.depth[0],
+            "mask": g.mask[0],
+            "light": p["light"].to(g.dtype),
+            "mesh": p["mesh"],
+            "index": int(index),
         }
         if self.target is not None:
             item["target"] = self.target(g, p["light"].to(g.dtype))[0]
@@ -341,9 +364,14 @@ class BatchViews(Dataset):
         ShapeError: ``channels=1`` and a picture that is not grey.
     """
 
-    def __init__(self, root: str | os.PathLike[str], style: str = "cel", *,
-                 target: Callable[[GBuffer, torch.Tensor], torch.Tensor] | None = None,
-                 channels: int | None = None) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        style: str = "cel",
+        *,
+        target: Callable[[GBuffer, torch.Tensor], torch.Tensor] | None = None,
+        channels: int | None = None,
+    ) -> None:
 
         if not isinstance(style, str):
             raise ParameterError(f"style: expected a style name the batch rendered, got {style!r}")
@@ -369,9 +397,10 @@ class BatchViews(Dataset):
         if self.channels == 1:
             rgb = image[:3]
             if rgb.shape[0] == 3 and float((rgb - rgb[:1]).abs().max()) > 1.5 / 255:
-
-                raise ShapeError(f"channels=1: the {self.style!r} picture of item {index} "
-                                 f"({self.batch.records[index]['id']}) is not grey")
+                raise ShapeError(
+                    f"channels=1: the {self.style!r} picture of item {index} "
+                    f"({self.batch.records[index]['id']}) is not grey"
+                )
             return rgb[:1]
         if self.channels == 3 and image.shape[0] in (1, 4):
             return image[:1].expand(3, -1, -1).clone() if image.shape[0] == 1 else image[:3]
@@ -384,8 +413,13 @@ class BatchViews(Dataset):
         h, w = gb["normal"].shape[-2:]
         depth = gb.get("depth", torch.zeros(1, h, w))
         item: dict[str, Any] = {
-            "normal": gb["normal"], "convexity": gb["convexity"], "depth": depth, "mask": gb["mask"],
-            "light": s["light"], "mesh": self._mesh_index[s["mesh"]], "index": int(index),
+            "normal": gb["normal"],
+            "convexity": gb["convexity"],
+            "depth": depth,
+            "mask": gb["mask"],
+            "light": s["light"],
+            "mesh": self._mesh_index[s["mesh"]],
+            "index": int(index),
         }
         if self.target is None:
             item["target"] = self._picture(s["images"][self.style], i)
@@ -418,8 +452,18 @@ class StepBatchSampler(Sampler[list[int]]):
         shuffle: permute each epoch (else the order is 0..n-1).
     """
 
-    def __init__(self, n: int, batch_size: int, steps: int, *, start_step: int = 0, rank: int = 0,
-                 world_size: int = 1, seed: int = 0, shuffle: bool = True) -> None:
+    def __init__(
+        self,
+        n: int,
+        batch_size: int,
+        steps: int,
+        *,
+        start_step: int = 0,
+        rank: int = 0,
+        world_size: int = 1,
+        seed: int = 0,
+        shuffle: bool = True,
+    ) -> None:
 
         self.n = check_int(n, "n", minimum=1)
         self.batch_size = check_int(batch_size, "batch_size", minimum=1)
@@ -451,7 +495,7 @@ class StepBatchSampler(Sampler[list[int]]):
     def __iter__(self) -> Iterator[list[int]]:
         for step in range(self.start_step, self.steps):
             b = self.global_batch(step)
-            yield b[self.rank * self.local:(self.rank + 1) * self.local]
+            yield b[self.rank * self.local : (self.rank + 1) * self.local]
 
     def __len__(self) -> int:
         return max(0, self.steps - self.start_step)

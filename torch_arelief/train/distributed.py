@@ -4,6 +4,7 @@ Run data-parallel with ``torchrun --nproc_per_node=N script.py ...`` (gloo on
 CPU, NCCL on CUDA); ``torchrun`` sets ``RANK``, ``WORLD_SIZE``,
 ``MASTER_ADDR`` and ``MASTER_PORT``, which :func:`init_distributed` reads.
 """
+
 from __future__ import annotations
 
 import os

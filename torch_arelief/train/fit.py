@@ -29,11 +29,13 @@ and their backward.
   texels are honestly reported as unconstrained), folded across the diagonal
   when symmetric; ``coverage = weight >= min_weight``.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -41,11 +43,11 @@ from torch import nn
 from .. import defaults
 from ..arm import ARM, arm_lookup
 from ..checks import check_int, check_positive, check_tensor
+from ..errors import ARMError, DTypeError, ParameterError, ShapeError
+from ..gbuffer import GBuffer
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief, curvedness
 from ..styles.base import reads_light
 from ..styles.registry import STYLES, StyleSpec, style_names
-from ..errors import ARMError, DTypeError, ParameterError, ShapeError
-from ..gbuffer import GBuffer
 
 __all__ = [
     "FIT_STYLES",
@@ -174,8 +176,9 @@ class _View:
         self.fg = float(g.mask.sum())
 
 
-def _shade_fn(style: Any, *, background: Any, temperature: float,
-              toon: Any) -> Callable[[_View, torch.Tensor], torch.Tensor] | None:
+def _shade_fn(
+    style: Any, *, background: Any, temperature: float, toon: Any
+) -> Callable[[_View, torch.Tensor], torch.Tensor] | None:
     """``shade(view, r) -> picture`` for a named style: its registry entry's per-pixel variant
     (:attr:`~torch_arelief.styles.StyleSpec.per_pixel`: counter-shading's paper formula, each pixel's
     r its own texel's; to fit the de-speckled default, pass a ``CounterShading`` module as ``style``)
@@ -200,14 +203,17 @@ def _fit_spec(style: Any) -> StyleSpec:
     return STYLES[style]
 
 
-def _style_fn(style: Any, *, background: Any, light: Any, temperature: float, toon: Any,
-              sigma: Any, scale: Any) -> Callable[[_View, torch.Tensor], torch.Tensor]:
+def _style_fn(
+    style: Any, *, background: Any, light: Any, temperature: float, toon: Any, sigma: Any, scale: Any
+) -> Callable[[_View, torch.Tensor], torch.Tensor]:
     """``f(view, texture) -> picture``: from the view's fixed ``S`` for named styles; a module gets the G-buffer."""
     shade = _shade_fn(style, background=background, temperature=temperature, toon=toon)
     if shade is None:
+
         def run_module(v: _View, tex: torch.Tensor) -> torch.Tensor:
             kw = {"light": v.light} if v.light is not None and reads_light(style) else {}
             return style(v.g, arm=tex, **kw)
+
         return run_module
     return lambda v, tex: shade(v, arm_lookup(v.s, tex))
 
@@ -269,8 +275,9 @@ def arm_fit_loss(
     check_tensor(texture, "texture")
     s = descriptor(gbuffer.normal, gbuffer.convexity, gbuffer.mask, sigma, scale)
     v = _View(gbuffer, target, s, defaults.LIGHT if light is None else light)
-    f = _style_fn(style, background=background, light=light, temperature=temperature, toon=toon,
-                  sigma=sigma, scale=scale)
+    f = _style_fn(
+        style, background=background, light=light, temperature=temperature, toon=toon, sigma=sigma, scale=scale
+    )
     err = _sq_error(f(v, texture), v)
     return (err + smoothness * total_variation(texture)) / gbuffer.mask.sum().clamp_min(1.0)
 
@@ -318,8 +325,7 @@ def _check_examples(gbuffers: Any, targets: Any) -> tuple[list[GBuffer], list[to
     return gs, out_t
 
 
-def _init_logits(init: Any, size: int, channels: int, symmetric: bool, dtype: torch.dtype,
-                 device: Any) -> torch.Tensor:
+def _init_logits(init: Any, size: int, channels: int, symmetric: bool, dtype: torch.dtype, device: Any) -> torch.Tensor:
     if init is None:
         return torch.full((channels, size, size), 0.5, dtype=dtype, device=device)  # sin^2(pi / 4) = 0.5
     if isinstance(init, (int, float)) and not isinstance(init, bool):
@@ -455,10 +461,10 @@ def fit_arm(
     with torch.no_grad():
         for g, t, li in zip(gs, ts, lights):
             s = descriptor(g.normal, g.convexity, g.mask, sigma, scale)
-            views.append(_View(g, t.to(device=device, dtype=dtype), s,
-                               defaults.LIGHT if li is None else li))
-    f = _style_fn(style, background=background, light=light, temperature=temperature, toon=toon,
-                  sigma=sigma, scale=scale)
+            views.append(_View(g, t.to(device=device, dtype=dtype), s, defaults.LIGHT if li is None else li))
+    f = _style_fn(
+        style, background=background, light=light, temperature=temperature, toon=toon, sigma=sigma, scale=scale
+    )
     n_fg = sum(v.fg for v in views)
 
     opt = torch.optim.Adam([logits], lr=lr)
@@ -496,8 +502,14 @@ def fit_arm(
             folded = weight + _mirror(weight)
             weight = torch.where(torch.eye(size, dtype=torch.bool, device=device).flip(-1), weight, folded)
         psnr = [p for v in views for p in foreground_psnr(f(v, tex), v.target, v.mask).tolist()]
-    return FitResult(arm=ARM(tex.clone()), losses=losses, coverage=weight >= min_weight, weight=weight,
-                     psnr=psnr, logits=logits.detach().clone())
+    return FitResult(
+        arm=ARM(tex.clone()),
+        losses=losses,
+        coverage=weight >= min_weight,
+        weight=weight,
+        psnr=psnr,
+        logits=logits.detach().clone(),
+    )
 
 
 def _progress(total: int, enabled: bool, desc: str) -> Any:

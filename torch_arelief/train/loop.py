@@ -17,15 +17,17 @@ when the run uses the same number of threads before and after the kill,
 outside the checkpoint (the data stream is a function of the seed and the
 step; the torch, numpy and Python RNGs of every rank are saved).
 """
+
 from __future__ import annotations
 
 import csv
 import io
 import math
 import random
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -68,7 +70,13 @@ def _rng_state() -> dict[str, Any]:
     # Only tensors and plain Python values: a checkpoint is read with
     # ``weights_only=True``, which refuses numpy arrays (and so any pickle that runs code).
     kind, key, pos, has_gauss, cached = np.random.get_state()
-    numpy_state = (str(kind), torch.from_numpy(np.asarray(key, dtype=np.int64)), int(pos), int(has_gauss), float(cached))
+    numpy_state = (
+        str(kind),
+        torch.from_numpy(np.asarray(key, dtype=np.int64)),
+        int(pos),
+        int(has_gauss),
+        float(cached),
+    )
     return {"torch": torch.get_rng_state(), "numpy": numpy_state, "python": random.getstate()}
 
 
@@ -171,8 +179,9 @@ def train_model(
     if amp in ("fp16", "float16") and device.type != "cuda":
         raise ParameterError("amp: float16 autocast needs CUDA; use amp='bf16' on CPU")
     full_config = dict(config or {})
-    full_config.update(steps=steps, batch_size=batch_size, lr=lr, seed=seed, amp=amp,
-                       weight_decay=weight_decay, shuffle=shuffle)
+    full_config.update(
+        steps=steps, batch_size=batch_size, lr=lr, seed=seed, amp=amp, weight_decay=weight_decay, shuffle=shuffle
+    )
     out_dir = Path(out) if out is not None else None
     ckpt_path = out_dir / CHECKPOINT if out_dir is not None else None
 
@@ -203,24 +212,37 @@ def train_model(
         net = DDP(model, device_ids=[device.index] if device.type == "cuda" else None)
 
     ds = dataset if hasattr(dataset, "view") else _Endless(dataset)
-    sampler = StepBatchSampler(len(ds), batch_size, steps, start_step=start, rank=rank,
-                               world_size=world_size, seed=seed, shuffle=shuffle)
+    sampler = StepBatchSampler(
+        len(ds), batch_size, steps, start_step=start, rank=rank, world_size=world_size, seed=seed, shuffle=shuffle
+    )
     if worker_start == "auto":
         worker_start = "spawn" if hasattr(ds, "render") else None
     loader = torch.utils.data.DataLoader(
-        ds, batch_sampler=sampler, num_workers=num_workers, worker_init_fn=worker_init_fn if num_workers else None,
-        collate_fn=collate_fn, persistent_workers=False,
+        ds,
+        batch_sampler=sampler,
+        num_workers=num_workers,
+        worker_init_fn=worker_init_fn if num_workers else None,
+        collate_fn=collate_fn,
+        persistent_workers=False,
         multiprocessing_context=worker_start if num_workers else None,
     )
 
     def checkpoint(step: int) -> None:
         rngs = _gather(_rng_state(), world_size)
         if rank == 0 and ckpt_path is not None:
-            save_checkpoint(ckpt_path, {
-                "step": step, "model": model.state_dict(), "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(), "history": history, "rng": rngs,
-                "data": {**sampler.state_dict(), "next_step": step},
-            }, full_config)
+            save_checkpoint(
+                ckpt_path,
+                {
+                    "step": step,
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "scheduler": sched.state_dict(),
+                    "history": history,
+                    "rng": rngs,
+                    "data": {**sampler.state_dict(), "next_step": step},
+                },
+                full_config,
+            )
             _write_log(out_dir / LOG, history)  # type: ignore[operator]
         if world_size > 1:
             import torch.distributed as dist

@@ -4,6 +4,7 @@ Whole-image scores are inflated by the background, which every method gets
 right for free (a constant grey scores 0.89 SSIM on a typical view), so the
 project reports PSNR and SSIM averaged over foreground pixels.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,7 +17,7 @@ from .fit import foreground_psnr
 
 __all__ = ["ssim_map", "foreground_ssim", "foreground_psnr"]
 
-_C1, _C2 = 0.01 ** 2, 0.03 ** 2
+_C1, _C2 = 0.01**2, 0.03**2
 
 
 def _gauss(window: int, sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:

@@ -10,6 +10,7 @@ statistics would be per process). The head is linear and the output is clamped
 to ``[0, 1]`` only at evaluation (:meth:`UNet.predict`): a sigmoid head
 trained with an L1 loss collapsed to a constant in the issue's experiments.
 """
+
 from __future__ import annotations
 
 import torch
@@ -24,8 +25,12 @@ __all__ = ["UNet"]
 def _block(cin: int, cout: int) -> nn.Sequential:
     groups = 8 if cout % 8 == 0 else 1
     return nn.Sequential(
-        nn.Conv2d(cin, cout, 3, padding=1), nn.GroupNorm(groups, cout), nn.SiLU(),
-        nn.Conv2d(cout, cout, 3, padding=1), nn.GroupNorm(groups, cout), nn.SiLU(),
+        nn.Conv2d(cin, cout, 3, padding=1),
+        nn.GroupNorm(groups, cout),
+        nn.SiLU(),
+        nn.Conv2d(cout, cout, 3, padding=1),
+        nn.GroupNorm(groups, cout),
+        nn.SiLU(),
     )
 
 
@@ -49,9 +54,10 @@ class UNet(nn.Module):
         self.out_channels = check_int(out_channels, "out_channels", 1)
         width = check_int(width, "width", 1)
         self.depth = check_int(depth, "depth", 1)
-        chans = [width * 2 ** i for i in range(depth + 1)]
-        self.down = nn.ModuleList([_block(in_channels, chans[0])] +
-                                  [_block(chans[i], chans[i + 1]) for i in range(depth)])
+        chans = [width * 2**i for i in range(depth + 1)]
+        self.down = nn.ModuleList(
+            [_block(in_channels, chans[0])] + [_block(chans[i], chans[i + 1]) for i in range(depth)]
+        )
         self.up = nn.ModuleList([_block(chans[i + 1] + chans[i], chans[i]) for i in reversed(range(depth))])
         self.head = nn.Conv2d(chans[0], out_channels, 1)
 
