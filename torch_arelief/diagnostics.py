@@ -92,8 +92,9 @@ def hard_steps(
 
     Example:
         >>> img = torch.zeros(1, 1, 16, 16); img[..., 8:] = 1.0
-        >>> round(float(hard_steps(img, torch.ones(1, 1, 16, 16), margin=0)), 4)  # one step per row
-        0.0312
+        >>> # one step per row: 16 steps among 16 * 15 horizontal + 15 * 16 vertical pairs = 1/30
+        >>> round(float(hard_steps(img, torch.ones(1, 1, 16, 16), margin=0)), 4)
+        0.0333
     """
     grey, m = _check(image, mask)
     threshold = check_positive(threshold, "threshold")
