@@ -54,6 +54,23 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         metavar="DIR",
         help="offer the mesh files under DIR in the page (nothing outside DIR is ever read)",
     )
+    p.add_argument(
+        "--blend",
+        nargs="+",
+        default=None,
+        metavar="MESH",
+        help="keyframe meshes of a blend-shape sequence with identical connectivity (A.obj B.obj C.obj plays "
+        "A -> B -> C: 'arelief animate A B C --blend 0,0:1,0:0,1'); the page opens it first and plays it "
+        "with per-frame curvature",
+    )
+    p.add_argument(
+        "--blend-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="sampled frames per keyframe segment of --blend, each with the per-frame curvature operator's "
+        "curvature (default: 8; the page interpolates between samples)",
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--browser", action="store_true", help="open the page in the default web browser")
     g.add_argument("--no-browser", action="store_true", help="open nothing (the default)")
@@ -70,7 +87,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     if args.export is not None:
-        out = export_studio(args.export, args.mesh, arm=args.arm, style=args.style, size=args.size)
+        out = export_studio(
+            args.export,
+            args.mesh,
+            arm=args.arm,
+            style=args.style,
+            size=args.size,
+            blend=args.blend,
+            blend_steps=args.blend_steps,
+        )
         print(out, flush=True)
         return 0
     require("starlette", "studio", "arelief studio")
@@ -94,7 +119,10 @@ def run(args: argparse.Namespace) -> int:
         handler.setFormatter(logging.Formatter("%(levelname)s:     %(message)s"))
         log.addHandler(handler)
     log.setLevel(args.log_level.upper())
-    state = StudioState(args.mesh, args.meshes, args.arm, args.style, args.size)
+    if args.blend_steps is not None and args.blend is None:
+        print("arelief studio: error: --blend-steps: needs --blend", file=sys.stderr)
+        return 2
+    state = StudioState(args.mesh, args.meshes, args.arm, args.style, args.size, args.blend, args.blend_steps)
 
     def started(url: str) -> None:
         print(url, flush=True)

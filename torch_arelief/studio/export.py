@@ -46,6 +46,8 @@ def export_studio(
     arm: str | None = None,
     style: str = "cel",
     size: tuple[int, int] = (512, 512),
+    blend: Any = None,
+    blend_steps: int | None = None,
 ) -> Path:
     """Write the self-contained studio for ``mesh`` (``None``: the built-in scene) into ``folder``.
 
@@ -55,6 +57,10 @@ def export_studio(
         arm: the starting ARM (a preset name or a PNG path), or ``None`` for the style's default.
         style: the starting style (one of the studio's styles).
         size: ``(H, W)`` of the view.
+        blend: keyframe mesh files of a blend-shape sequence (``arelief studio --blend``): the page
+            opens and plays it instead of ``mesh`` (its payload, :func:`.blend.pack_blend`, is the
+            mesh file the exported page reads).
+        blend_steps: sampled frames per keyframe segment of ``blend``.
 
     Returns:
         The folder.
@@ -68,8 +74,13 @@ def export_studio(
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--export: {out} exists and is not a folder")
     library = MeshLibrary(mesh)
-    name = library.default
-    mesh_obj = library.load(name)
+    sequence = None
+    if blend is not None:
+        from .blend import DEFAULT_STEPS, BlendSequence
+
+        sequence = BlendSequence(blend, DEFAULT_STEPS if blend_steps is None else blend_steps)
+    name = library.default if sequence is None else sequence.name
+    mesh_obj = library.load(library.default) if sequence is None else None
     start_arm = load_arm(arm, DEFAULT_ARMS.get(style, "convexity"))
     assert start_arm is not None  # a default is given
     out.mkdir(parents=True, exist_ok=True)
@@ -81,7 +92,10 @@ def export_studio(
     data = out / "data"
     config: dict[str, Any] = page_config([name], name, style, size, arm, exported=True)
     _write(data / "config.json", json.dumps(config, indent=1).encode("utf-8"))
-    _write(data / f"mesh_{DEFAULT_NUM_SCALES}.bin", pack_mesh(mesh_obj, name, DEFAULT_NUM_SCALES))
+    packed = (
+        pack_mesh(mesh_obj, name, DEFAULT_NUM_SCALES) if sequence is None else sequence.pack(DEFAULT_NUM_SCALES)
+    )
+    _write(data / f"mesh_{DEFAULT_NUM_SCALES}.bin", packed)
     _write(data / "arm_initial.bin", encode_texture(start_arm.texture, name=str(arm or "")))
     for preset in PRESETS:
         _write(

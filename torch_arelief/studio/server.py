@@ -7,7 +7,9 @@ Endpoints (all answer errors as ``{"error": message}`` with a 4xx status):
 - ``POST /api/session`` a new per-tab session id.
 - ``GET /api/mesh?name=&num_scales=`` the framed mesh the page rasterises itself, with its
   per-vertex curvature and smoothed normals (:func:`~torch_arelief.studio.views.pack_mesh`):
-  orbit, zoom, light, sigma and ``L0`` then change nothing on the server.
+  orbit, zoom, light, sigma and ``L0`` then change nothing on the server. The name of a
+  ``--blend`` sequence answers every sampled frame (:func:`~torch_arelief.studio.blend.pack_blend`),
+  which the page plays with no further request.
 - ``POST /api/view`` (JSON :class:`~torch_arelief.studio.views.ViewParams` + ``session``)
   the framed float16 per-pixel inputs of that view (see :mod:`~torch_arelief.studio.views`).
 - ``GET /api/arm/preset?name=&size=``, ``GET /api/arm/initial``, ``GET /api/toon?name=``
@@ -129,6 +131,9 @@ class StudioState:
         arm: the starting ARM (a preset name or a PNG path), or ``None`` for the style's default.
         style: the starting style.
         size: ``(H, W)`` of the view.
+        blend: keyframe mesh files of a blend-shape sequence (:class:`~torch_arelief.studio.blend.BlendSequence`,
+            or one already built), or ``None``; when given the page opens it first and can play it.
+        blend_steps: sampled frames per keyframe segment of ``blend``.
     """
 
     def __init__(
@@ -138,6 +143,8 @@ class StudioState:
         arm: str | None = None,
         style: str = "cel",
         size: tuple[int, int] = (512, 512),
+        blend: Any = None,
+        blend_steps: int | None = None,
     ) -> None:
 
         if style not in STUDIO_STYLES:
@@ -146,6 +153,7 @@ class StudioState:
         if not (8 <= h <= MAX_VIEW_SIZE and 8 <= w <= MAX_VIEW_SIZE):
             raise RequestError(f"size: expected sides in [8, {MAX_VIEW_SIZE}], got {w}x{h}")
         self.library = MeshLibrary(mesh, meshes)
+        self.blend = _blend_sequence(blend, blend_steps)
         self.style = style
         self.size = (h, w)
         self.arm = load_arm(arm, DEFAULT_ARMS.get(style, "convexity"))
@@ -153,6 +161,16 @@ class StudioState:
         self.renderer = ViewRenderer(self.library)
         self.sessions: OrderedDict[str, Session] = OrderedDict()
         self.export_lock = threading.Lock()
+
+    @property
+    def default_mesh(self) -> str:
+        """The mesh (or blend sequence) a new page opens."""
+        return self.blend.name if self.blend is not None else self.library.default
+
+    def mesh_names(self) -> list[str]:
+        """The page's mesh list: the blend sequence first, when there is one."""
+        names = self.library.names()
+        return [self.blend.name, *names] if self.blend is not None else names
 
     def session(self, sid: Any) -> Session:
         if not isinstance(sid, str) or sid not in self.sessions:
@@ -172,6 +190,16 @@ class StudioState:
 
 
 # ------------------------------------------------------------------ helpers
+def _blend_sequence(blend: Any, steps: int | None) -> Any:
+    if blend is None:
+        return None
+    from .blend import DEFAULT_STEPS, BlendSequence
+
+    if isinstance(blend, BlendSequence):
+        return blend
+    return BlendSequence(blend, DEFAULT_STEPS if steps is None else steps)
+
+
 def _json_error(status: int, message: str) -> Any:
     from starlette.responses import JSONResponse
 
@@ -449,12 +477,12 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
     @_endpoint
     async def config(request: Any) -> Any:
 
-        names = await offload(state.library.names)  # a large --meshes folder takes seconds to list
-        return JSONResponse(page_config(names, state.library.default, state.style, state.size, state.arm_spec))
+        names = await offload(state.mesh_names)  # a large --meshes folder takes seconds to list
+        return JSONResponse(page_config(names, state.default_mesh, state.style, state.size, state.arm_spec))
 
     @_endpoint
     async def meshes(request: Any) -> Any:
-        return JSONResponse({"meshes": await offload(state.library.names)})
+        return JSONResponse({"meshes": await offload(state.mesh_names)})
 
     @_endpoint
     async def session(request: Any) -> Any:
@@ -479,12 +507,16 @@ def create_app(state: StudioState, allowed_hosts: list[str] | None = None, token
 
     @_endpoint
     async def mesh(request: Any) -> Any:
-        name = request.query_params.get("name", state.library.default)
+        name = request.query_params.get("name", state.default_mesh)
         text = request.query_params.get("num_scales", str(DEFAULT_NUM_SCALES))
         try:
             num_scales = int(text)
         except ValueError:
             raise RequestError(f"num_scales: expected an int in [0, 8], got {text!r}") from None
+        blend = state.blend
+        if blend is not None and name == blend.name:
+            # the blend-shape sequence: every sampled frame's positions, normals and curvature (blend.py)
+            return _binary(await offload(blend.pack, num_scales))
         state.library.resolve(name)  # refuse bad names before queueing work
         return _binary(await offload(lambda: pack_mesh(state.library.load(name), name, num_scales)))
 

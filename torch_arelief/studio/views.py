@@ -71,6 +71,7 @@ __all__ = [
     "unframe",
     "pack_view",
     "pack_mesh",
+    "payload_bytes",
     "page_config",
     "mesh_bounds",
     "decode_texture",
@@ -635,8 +636,12 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
             "faces u32 (F,3)",
         ],
     }
-    payload = b"".join(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"), copy=False).tobytes() for a in arrays)
-    return frame(header, payload)
+    return frame(header, payload_bytes(arrays))
+
+
+def payload_bytes(arrays: list[np.ndarray]) -> bytes:
+    """Arrays one after the other, little-endian, C order: the mesh payloads' packer."""
+    return b"".join(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"), copy=False).tobytes() for a in arrays)
 
 
 def _finite(v: float) -> bool:

@@ -2,6 +2,7 @@
 import {
     EXPORTED, decodeTexture, download, encodeTexture, getBytes, getJSON, postBytes, postJSON, unframe,
 } from "./api.js";
+import { BlendPlayer } from "./animation.js";
 import { ArmModel } from "./arm.js";
 import { autoScale, decodeMesh } from "./pipeline.js";
 import { ViewRenderer } from "./view.js";
@@ -28,6 +29,7 @@ const state = {
 };
 
 let renderer = null;
+let blend = null;        // the blend-shape sequence being shown (animation.js), or null
 let arm = null;          // the current style's map (arms[style])
 const arms = {};         // each style's own ArmModel, with its own undo history (#25: painting is kept)
 let armImage = null;
@@ -281,7 +283,13 @@ async function loadMesh() {
     const url = `/api/mesh?name=${encodeURIComponent(p.mesh)}&num_scales=${p.num_scales}`;
     const buf = await getBytes(url);
     const { header, payload } = unframe(buf);
-    renderer.pipeline.setMesh(decodeMesh(header, payload));
+    const decoded = decodeMesh(header, payload);
+    renderer.pipeline.setMesh(decoded);
+    // a blend-shape sequence (arelief studio --blend): every sampled frame, played in the page
+    const time = blend && state.mesh && state.mesh.name === header.name ? blend.time : 0;
+    blend = header.frames > 1 ? new BlendPlayer(renderer.pipeline, decoded, payload) : null;
+    if (blend && time) blend.setTime(time);
+    showBlend();
     // a mesh's first view is `arelief render`'s default view of it (views._default_yaw)
     if (state.yawFromMesh && (!state.mesh || state.mesh.name !== header.name)) p.yaw = header.yaw ?? 0;
     state.yawFromMesh = false;
@@ -291,6 +299,42 @@ async function loadMesh() {
     state.stats.meshBytes = buf.byteLength;
     $("viewInfo").textContent = `${header.name} · ${header.vertices} vertices · ${header.faces} faces · `
         + `${(buf.byteLength / 1048576).toFixed(1)} MiB`;
+}
+
+// ------------------------------------------------------------------ blend shapes
+let playing = null;     // the running blend playback's animation frame request, or null
+
+function showBlend() {
+    $("blendRow").hidden = !blend;
+    if (!blend) { playing = null; return; }
+    $("time").max = blend.duration;
+    $("time").step = 1 / (4 * blend.steps);
+    $("time").value = blend.time;
+    $("timeOut").textContent = blend.time.toFixed(2);
+}
+
+// The frame at time t (keyframes): its vertex data into the mesh texture, then the page's pipeline.
+function blendFrame(t) {
+    if (!blend) throw new Error("no blend-shape sequence is open (arelief studio --blend A.obj B.obj ...)");
+    blend.setTime(t);
+    $("time").value = blend.time;
+    $("timeOut").textContent = blend.time.toFixed(2);
+    return viewFrame();
+}
+
+function togglePlay() {
+    if (playing || !blend) { playing = null; $("play").textContent = "play"; return; }
+    $("play").textContent = "pause";
+    let dir = 1;
+    const step = () => {
+        if (!playing || !blend) return;
+        // one sampled frame per animation frame (arelief animate's frames), back and forth
+        let t = blend.time + dir / blend.steps;
+        if (t > blend.duration || t < 0) { dir = -dir; t = blend.time + dir / blend.steps; }
+        blendFrame(t);
+        playing = requestAnimationFrame(step);
+    };
+    playing = requestAnimationFrame(step);
 }
 
 let viewChain = Promise.resolve();
@@ -505,6 +549,8 @@ function wireControls() {
     });
     wireArmCanvas();
     wireViewCanvas();
+    $("play").addEventListener("click", togglePlay);
+    bindRange("time", (v) => v.toFixed(2), (v) => { if (blend) blendFrame(v); });
     $("turntable").addEventListener("click", () => {
         if (turntable) { turntable = null; $("turntable").textContent = "turntable"; return; }
         $("turntable").textContent = "stop";
@@ -681,6 +727,21 @@ const api = {
             if (pixels) frames.push(Array.from(renderer.readAll()));
         }
         return { times, frames, yaw: state.params.yaw };
+    },
+    /** The open blend-shape sequence: {frames, keyframes, steps, time, duration, playing}, or null. */
+    blend: () => blend && { frames: blend.T, keyframes: blend.K, steps: blend.steps, time: blend.time,
+                            duration: blend.duration, playing: !!playing },
+    /** Draw the blend-shape sequence at time t (in keyframes, 0 .. K - 1); returns the frame's time (ms). */
+    setTime: (t) => blendFrame(t),
+    /** Play the blend-shape sequence in the page: one frame at each time of `times` (keyframes);
+     *  returns each frame's time (ms) and, with `pixels`, its RGBA bytes. */
+    playBlend(times, pixels = false) {
+        const out = [], frames = [];
+        for (const t of times) {
+            out.push(blendFrame(t));
+            if (pixels) frames.push(Array.from(renderer.readAll()));
+        }
+        return { times: out, frames, time: blend.time };
     },
     /** Benchmark: the time of each pass of one frame (the GPU waited for after each): {gbuffer, blur0, blur1, relief}. */
     profileFrame() {

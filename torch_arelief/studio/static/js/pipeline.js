@@ -207,6 +207,24 @@ export class Pipeline {
         this._allocate(this.size ? this.size[0] : 0, this.size ? this.size[1] : 0, true);
     }
 
+    /** Replace the uploaded mesh's per-vertex data in place (an animation frame, studio/static/js/animation.js):
+     *  `frame` has decodeMesh's positions, normals, curvature and smoothed arrays for the same V and S. */
+    setVertices(frame) {
+        const gl = this.gl, m = this.mesh, V = m.header.vertices, S = m.header.smoothed_channels, stride = m.stride;
+        const rows = Math.ceil(V * stride / TEX_WIDTH);
+        if (!m.scratch) m.scratch = new Float32Array(TEX_WIDTH * rows * 4);
+        const data = m.scratch, { positions: p, normals: n, curvature: k, smoothed: sm } = frame;
+        for (let v = 0; v < V; v++) {
+            const o = 4 * stride * v;
+            data[o] = p[3 * v]; data[o + 1] = p[3 * v + 1]; data[o + 2] = p[3 * v + 2]; data[o + 3] = k[2 * v];
+            data[o + 4] = n[3 * v]; data[o + 5] = n[3 * v + 1]; data[o + 6] = n[3 * v + 2]; data[o + 7] = k[2 * v + 1];
+            for (let c = 0; c < S; c++) data[o + 8 + c] = sm[S * v + c];
+        }
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
+        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, TEX_WIDTH, rows, gl.RGBA, gl.FLOAT, data);
+    }
+
     // Render targets for a W x H view (and the mesh's number of extra slots).
     _allocate(w, h, force = false) {
         if (!w || !h) return;
