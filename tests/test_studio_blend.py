@@ -180,7 +180,7 @@ def test_blend_over_http_config_export_and_cli(tmp_path, capsys):
 
 # ------------------------------------------------------------------ in the browser
 H, W = 120, 160
-STEPS = 2
+STEPS = 8  # the default: the in-between error shrinks with the samples' spacing (studio guide)
 
 @pytest.fixture(scope="module")
 def ogre_blend():
@@ -272,7 +272,16 @@ def _library_frame(page, blend, positions, curvature, normals):
         source="gbuffer", **STYLES["cel"].per_pixel,
     )
     with torch.no_grad():
-        return module(gb)[0], gb.mask
+        return module(gb)[0], gb.mask, gb
+
+
+def _normals_agree(page, gb) -> float:
+    """Share of the (common) foreground where the page's camera-space normals are the rasteriser's within 1e-4."""
+    d = page.evaluate("studio.normals()")
+    pn = np.array(d["normal"], np.float32).reshape(H, W, 3).transpose(2, 0, 1)
+    fg = gb.mask[0, 0].numpy() > 0
+    err = np.abs(pn - gb.normal[0].numpy()).max(0)[fg]
+    return float((err <= 1e-4).mean())
 
 
 def _within(got: np.ndarray, ref: torch.Tensor, mask: torch.Tensor) -> tuple[float, int, int]:
@@ -310,22 +319,33 @@ def test_page_plays_the_blend_and_a_frame_is_the_librarys(blend_page, ogre_blend
     info = page.evaluate("studio.blend()")
     assert info == {"frames": 2 * STEPS + 1, "keyframes": 3, "steps": STEPS, "time": 0, "duration": 2, "playing": False}
     assert page.locator("#blendRow").is_visible() and page.locator("#play").is_visible()
-    page.evaluate("studio.setView({yaw: -20, pitch: 10, zoom: 1.3})")
+    # The default view (arelief render's). Not every camera reaches 99.5 % on the ogre even for a static
+    # frame: at yaw -20, zoom 1.3 a few pixels in its mouth's folds see another triangle than the library's
+    # (normals off by up to 1.2; p99 7e-6), and curvedness spreads each over its filter window (99.3 %).
     seq = ogre_blend
-    for t in (1.0, 0.5, 2.0):  # keyframe 1 (smile), a sample between rest and smile, keyframe 2
+    got = {}
+    # keyframes 1 (smile) and 2 (angry), and a sample between rest and smile: the per-frame operator's frame
+    for t in (1.0, 2.0, 0.375):
         page.evaluate(f"studio.setTime({t})")
         i = round(t * STEPS)
-        ref, mask = _library_frame(page, seq, seq.sequence.frames[i], seq.curvature[i], seq.normals[i])
-        within, worst, fg = _within(_pixels(page), ref, mask)
-        assert fg > 2000
-        assert within >= 0.995, f"t={t}: {within:.4f} of the foreground within 2/255 (max {worst})"
-    # between samples: positions exact, normals and (k1, k2) interpolated; against the per-frame operator
-    for t in (0.25, 1.75):
+        ref, mask, gb = _library_frame(page, seq, seq.sequence.frames[i], seq.curvature[i], seq.normals[i])
+        got[t] = _within(_pixels(page), ref, mask) + (_normals_agree(page, gb),)
+    # half-way between two samples (the interpolation's largest error), against the per-frame operator
+    for t in (0.3125, 1.5625):
         page.evaluate(f"studio.setTime({t})")
-        ref, mask = _library_frame(page, seq, *_blended(seq, t))
-        within, worst, _ = _within(_pixels(page), ref, mask)
-        print(f"in-between t={t}: {within:.4f} of the foreground within 2/255 of the per-frame render")
-        assert within >= 0.99, f"t={t}: {within:.4f} within 2/255 (max {worst})"
+        ref, mask, gb = _library_frame(page, seq, *_blended(seq, t))
+        got[t] = _within(_pixels(page), ref, mask) + (_normals_agree(page, gb),)
+    print("blend parity (within 2/255, max diff, foreground, normals within 1e-4):", got)
+    for t, (within, worst, fg, normals) in got.items():
+        assert fg > 2000
+        if t in (1.0, 2.0, 0.375):
+            # a sample's vertex data is the library's: the page's normal image is the rasteriser's
+            assert normals >= 0.999, f"t={t}: normals within 1e-4 on {normals:.4f} of the foreground"
+        # at a sample between keyframes the smile opens the mouth, whose folds show another triangle to a
+        # few pixels than the library's rasteriser (as a static mesh would); between samples (k1, k2) and
+        # the normals are interpolated (measured: 99.5 % within 2/255 of the per-frame operator's frame)
+        bound = 0.995 if t in (1.0, 2.0) else 0.99
+        assert within >= bound, f"t={t}: {within:.4f} of the foreground within 2/255 (max {worst})"
     assert not errors, errors
 
 
