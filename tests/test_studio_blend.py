@@ -46,7 +46,9 @@ def _split(payload, header):
     frames.append((pos.reshape(V, 3), nrm.reshape(V, 3), k.reshape(V, 2)))
     smoothed.append(sn.reshape(V, S))
     for _ in range(1, T):
-        frames.append((f32(o, 3 * V).reshape(V, 3), f32(o + 12 * V, 3 * V).reshape(V, 3), f32(o + 24 * V, 2 * V).reshape(V, 2)))
+        frames.append(
+            (f32(o, 3 * V).reshape(V, 3), f32(o + 12 * V, 3 * V).reshape(V, 3), f32(o + 24 * V, 2 * V).reshape(V, 2))
+        )
         o += 32 * V
     for _ in range(1, K):
         smoothed.append(f32(o, S * V).reshape(V, S))
@@ -182,6 +184,7 @@ def test_blend_over_http_config_export_and_cli(tmp_path, capsys):
 H, W = 120, 160
 STEPS = 8  # the default: the in-between error shrinks with the samples' spacing (studio guide)
 
+
 @pytest.fixture(scope="module")
 def ogre_blend():
     if not all(p.exists() for p in OGRE_FILES):
@@ -268,8 +271,12 @@ def _library_frame(page, blend, positions, curvature, normals):
             blend.sequence.base, positions[None], cam, curvature=curvature[None], normals=normals[None]
         )
     module = build_shader(
-        "cel", arm=ARM(arm.contiguous()), sigma=st["sigma"], scale=page.evaluate("studio.scale()"),
-        source="gbuffer", **STYLES["cel"].per_pixel,
+        "cel",
+        arm=ARM(arm.contiguous()),
+        sigma=st["sigma"],
+        scale=page.evaluate("studio.scale()"),
+        source="gbuffer",
+        **STYLES["cel"].per_pixel,
     )
     with torch.no_grad():
         return module(gb)[0], gb.mask, gb

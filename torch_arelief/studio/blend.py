@@ -91,9 +91,7 @@ class BlendSequence:
             the sequence is too small or large to rasterise (``renderable``).
     """
 
-    def __init__(
-        self, paths: Sequence[Any], steps: int = DEFAULT_STEPS, *, max_bytes: int = MAX_PAYLOAD_BYTES
-    ) -> None:
+    def __init__(self, paths: Sequence[Any], steps: int = DEFAULT_STEPS, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> None:
         if isinstance(paths, (str, Path)):
             paths = [paths]
         paths = [Path(p) for p in paths]

@@ -92,9 +92,7 @@ def export_studio(
     data = out / "data"
     config: dict[str, Any] = page_config([name], name, style, size, arm, exported=True)
     _write(data / "config.json", json.dumps(config, indent=1).encode("utf-8"))
-    packed = (
-        pack_mesh(mesh_obj, name, DEFAULT_NUM_SCALES) if sequence is None else sequence.pack(DEFAULT_NUM_SCALES)
-    )
+    packed = pack_mesh(mesh_obj, name, DEFAULT_NUM_SCALES) if sequence is None else sequence.pack(DEFAULT_NUM_SCALES)
     _write(data / f"mesh_{DEFAULT_NUM_SCALES}.bin", packed)
     _write(data / "arm_initial.bin", encode_texture(start_arm.texture, name=str(arm or "")))
     for preset in PRESETS:
