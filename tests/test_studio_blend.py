@@ -405,3 +405,52 @@ def test_layout_with_the_blend_controls_fits_1280x720(browser, ogre_blend):
                 assert b["x"] >= 0 and b["y"] >= 0 and b["x"] + b["width"] <= 1280 and b["y"] + b["height"] <= 720, sel
     finally:
         pg.close()
+
+
+@pytest.mark.gl
+@pytest.mark.browser
+def test_exported_page_plays_the_blend_with_only_a_static_server(browser, tmp_path):
+    """`arelief studio --export DIR --blend ...`: the sequence is the exported mesh file; the page plays it."""
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    from torch_arelief.studio.export import export_studio
+
+    out = export_studio(tmp_path / "site", blend=_keyframes(tmp_path), blend_steps=2, size=(48, 64))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    srv = subprocess.Popen(
+        [sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    pg = browser.new_page()
+    try:
+        url = f"http://127.0.0.1:{port}/"
+        for _ in range(100):
+            try:
+                urllib.request.urlopen(url, timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        errors: list[str] = []
+        urls: list[str] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.on("request", lambda r: urls.append(r.url))
+        pg.goto(url)
+        pg.evaluate("window.studio.ready()")
+        assert pg.evaluate("studio.blend()")["frames"] == 5
+        a = _pixels(pg)
+        pg.evaluate("studio.setTime(1.5)")
+        b = _pixels(pg)
+        assert (a != b).any(axis=2).mean() > 0.01
+        assert not errors, errors
+        assert not [u for u in urls if "/api/" in u]
+    finally:
+        pg.close()
+        srv.terminate()
+        srv.wait(10)

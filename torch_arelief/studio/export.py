@@ -3,7 +3,8 @@
 The folder holds the page (``index.html`` and ``static/``, the same files the server sends), the
 mesh with its curvature and smoothed normals baked in (``data/mesh_B.bin``, :func:`.views.pack_mesh`),
 the starting ARM, every ARM preset and toon texture the page may ask for, and the page's
-configuration (``data/config.json``, what ``/api/config`` answers). The page computes every view
+configuration (``data/config.json``, what ``/api/config`` answers); with ``blend``, the mesh file is a
+blend-shape sequence's payload (:func:`.blend.pack_blend`) and the page plays it. The page computes every view
 itself (G-buffer, curvedness, S, lookup, style), so painting, orbiting, zooming, relighting and
 changing sigma or ``L0`` need no Python: ``python -m http.server -d DIR`` serves it. What needs
 the library (saving an ARM PNG through ``ARM.save``, ONNX export, another mesh, another number of
