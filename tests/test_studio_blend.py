@@ -375,7 +375,10 @@ def test_blend_playback_is_coherent_and_sends_no_request(blend_page):
     f = torch.tensor(frames, dtype=torch.float32).permute(0, 3, 1, 2) / 255
     d = (f[1:] - f[:-1]).abs().flatten(1).mean(1)
     ratio = pops_ratio(f)
-    print(f"blend playback: pops ratio {ratio:.2f}, frame differences {[round(float(x), 5) for x in d]}")
+    ms = sorted(res["times"])[len(times) // 2]
+    print(
+        f"blend playback: pops ratio {ratio:.2f}, median frame {ms:.0f} ms, differences {[round(float(x), 5) for x in d]}"
+    )
     assert float(d.min()) > 0  # it moves
     assert ratio <= 3.0, ratio
     # the play button runs it in the page too
