@@ -6,6 +6,8 @@ needs per pixel (:mod:`.views`); the page (``static/``: plain HTML, CSS and
 JavaScript modules, WebGL2 shaders) does the ARM lookup and the style for
 every brush stroke, with the same math and conventions as the torch modules.
 Only a change of view, mesh, sigma or scale goes back to the server.
+A blend-shape sequence (:mod:`.blend`, ``arelief studio --blend A B C``) is sent once with
+every sampled frame's per-frame curvature and played in the page.
 
 Importing this package is cheap; the web framework loads when a server is made.
 """
