@@ -99,9 +99,49 @@ def test_painting_the_arm_chooses_the_lines() -> None:
     assert 0.005 < inked < 0.5
 
 
+@pytest.mark.parametrize(
+    "k,value",
+    [
+        ((1.0, 0.0), 0.0),  # a ridge (convex cylinder)
+        ((0.0, -1.0), 1.0),  # a valley (concave cylinder)
+        ((1.0, 1.0), 0.5),  # a cap
+        ((1.0, -1.0), 0.5),  # a symmetric saddle
+        ((-1.0, -1.0), 0.5),  # a cup
+    ],
+)
+def test_the_cylinders_arm_is_a_value_per_shape_type(k: tuple[float, float], value: float) -> None:
+    arm = ARM.preset("cylinders", size=65)
+    d = torch.tensor(k) / torch.tensor(k).norm()
+    for rho, want in ((0.9, value), (0.5, value), (0.05, 0.5)):  # flat at the screen scale: 1/2 whatever the type
+        s = (d * rho).view(1, 2, 1, 1)
+        assert float(arm(s)) == pytest.approx(want, abs=0.02), (k, rho)
+
+
+def test_default_lines_mark_where_the_shape_type_changes() -> None:
+    """A sweep cap -> ridge -> saddle (the capsule's caps meeting its cylinder, a tube's outer side
+    turning to its inner one): one line per change of type, none on a sphere (a single type)."""
+    h, w = 8, 90
+    x = torch.arange(w, dtype=torch.float32) + 0.5
+    ang = torch.deg2rad(45.0 - 90.0 * x / w)  # 45 (cap) -> -45 (saddle) degrees, ridge at x = 45
+    conv = torch.stack([torch.cos(ang), torch.sin(ang)]).view(1, 2, 1, w).expand(1, 2, h, w)
+    n = torch.zeros(1, 3, h, w)
+    n[:, 2] = 1
+    s = conv * 0.8
+    mask = torch.ones(1, 1, h, w)
+    r = ARM.preset("cylinders")(s)
+    ink = line_ink(r, mask)[0, 0, 4]
+    lines = (ink > 0.5).float()
+    starts = int(((lines[1:] - lines[:-1]) > 0).sum()) + int(lines[0] > 0)
+    assert starts == 2, ink  # the cap/ridge and the ridge/saddle borders
+    assert float(ink[40:50].max()) == 0.0  # not on the ridge itself
+    cap = ARM.preset("cylinders")(torch.full((1, 2, h, w), 0.55))  # a cap, whatever its curvedness
+    assert float(line_ink(cap, mask).max()) == 0.0
+
+
 def test_registry_entry_and_defaults() -> None:
     spec = STYLES["lines"]
-    assert spec.arm == "convexity" and spec.outline > 0 and not spec.light
+    assert spec.arm == "cylinders" and spec.outline > 0 and not spec.light
+    assert LineShading().arm.texture.equal(ARM.preset("cylinders").texture)  # the one default, the registry's
     m = build_shader("lines")
     assert isinstance(m, LineShading) and m.outline == spec.outline
     assert m.levels == tuple(spec.defaults["levels"]) and m.line_width == spec.defaults["line_width"]

@@ -59,6 +59,7 @@ __all__ = [
     "relief_value",
     "PRESETS",
     "COLORCODE_ANCHORS",
+    "shape_index",
 ]
 
 _MODES = ("bilinear", "nearest", "bicubic")
@@ -73,7 +74,7 @@ COLORCODE_ANCHORS: tuple[tuple[float, tuple[float, float, float]], ...] = (
 )
 
 #: Names accepted by :meth:`ARM.preset`.
-PRESETS = ("colorcode", "features", "convexity", "relief")
+PRESETS = ("colorcode", "features", "convexity", "relief", "cylinders")
 
 # Mean-curvature-like coordinate c = (s1 + s2)/sqrt2 at which the "convexity"
 # preset reaches full black / white and the "relief" preset reaches 1.
@@ -81,6 +82,16 @@ _CONVEXITY_FULL = 0.4
 _RELIEF_START, _RELIEF_FULL = 0.05, 0.4
 # "features": |S| below _FEATURE_START is planar (white), above _FEATURE_FULL black.
 _FEATURE_START, _FEATURE_FULL = 0.2, 0.7
+# "cylinders": the shape-type value is gated in by |S| between these (flat at the screen scale: 1/2).
+_CYLINDER_START, _CYLINDER_FULL = 0.1, 0.3
+
+
+def shape_index(s1: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
+    """Koenderink's shape index of ``S`` (on the reachable half ``s1 >= s2``), in ``[-1, 1]``:
+    ``(2 / pi) atan((k1 + k2) / (k1 - k2))`` = ``(theta + 45 deg) / 90 deg`` with ``theta`` the angle of
+    ``S``: cup -1, valley (concave cylinder) -1/2, symmetric saddle 0, ridge (convex cylinder) 1/2, cap 1."""
+    theta = torch.rad2deg(torch.atan2(s2, s1)).clamp(-135.0, 45.0)
+    return (theta + 45.0) / 90.0
 
 
 # --------------------------------------------------------------- axis mapping
@@ -300,6 +311,9 @@ def _preset_texture(name: str, coords: torch.Tensor) -> torch.Tensor:
         return v[None]
     if name == "relief":
         return _smoothstep(_RELIEF_START, _RELIEF_FULL, c)[None]
+    if name == "cylinders":
+        cyl = torch.sin(math.pi * shape_index(s1, s2))  # ridge +1, valley -1; cap, saddle, cup 0
+        return (0.5 - 0.5 * cyl * _smoothstep(_CYLINDER_START, _CYLINDER_FULL, rho))[None]
     raise ParameterError(f"preset: expected one of {PRESETS}, got {name!r}")
 
 
@@ -427,6 +441,14 @@ class ARM(nn.Module):
           ``(1, -1)`` diagonal, where ``k1 = -k2`` and ``c = 0``) mid grey 0.5.
         - ``"relief"`` (grey): ``smoothstep(0.05, 0.4, c)``: 1 on convex
           directions, 0 on planar, saddle and concave ones (Fig. 2c).
+        - ``"cylinders"`` (grey, the ``lines`` style's default): by shape type,
+          ``0.5 - 0.5 sin(pi si) smoothstep(0.1, 0.3, |S|)`` with ``si`` the shape
+          index of ``S`` (:func:`shape_index`): ridges (convex cylinders) black,
+          valleys (concave cylinders) white, caps, saddles, cups and whatever is
+          flat at the screen scale (``|S| < 0.1``) mid grey 0.5. Its 1/4- and
+          3/4-levels are the borders of the cylinder-like regions: where a ridge
+          meets a cap (a capsule's cylinder and its caps), a saddle or a plane (a
+          fillet's tangent edges), and likewise for valleys.
 
         The unreachable half ``s2 > s1`` mirrors the reachable one across the diagonal.
 

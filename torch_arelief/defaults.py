@@ -113,8 +113,8 @@ SIDE_VIEW_RATIO = 1.2
 #: seconds prints a progress line on a terminal's stderr.
 PROGRESS_AFTER = 1.0
 
-#: The ``lines`` style's iso-levels of the relief value ``r``: with its convexity ARM (convex 0,
-#: planes and saddles 1/2, concave 1), the borders of ridges (1/4) and of valleys (3/4).
+#: The ``lines`` style's iso-levels of the relief value ``r``: with its ``cylinders`` ARM (ridges 0,
+#: valleys 1, caps, saddles, cups and flat 1/2), the borders of ridges (1/4) and of valleys (3/4).
 LINE_LEVELS: tuple[float, ...] = (0.25, 0.75)
 #: The ``lines`` style's interior line width in pixels.
 LINE_WIDTH = 1.5

@@ -2,10 +2,16 @@
 
 The paper contrasts shading cues with line drawings; here the lines come from the
 same descriptor. With ``r = ARM(S)`` per pixel, a line is drawn wherever ``r``
-crosses one of the ``levels``: painting the ARM chooses which features get lines
-(the default convexity ARM is 0 on convex features, 1/2 on planes and saddles, 1 on
-concave ones, so the levels 1/4 and 3/4 draw the borders of ridges and of valleys),
-and ``S`` carries the level of detail of the curvedness ``L`` (measured on screen: a
+crosses one of the ``levels``: painting the ARM chooses which features get lines.
+The default ARM, ``ARM.preset("cylinders")``, is a value per *shape type*: 0 on ridges
+(convex cylinders), 1 on valleys (concave cylinders), 1/2 on caps, saddles, cups and
+wherever the surface is flat at the screen scale (``|S| < 0.1``), through the shape
+index of ``S`` (``1/2 - 1/2 sin(pi si)``, gated in by ``|S|``); so the levels 1/4 and
+3/4 draw the borders of the cylinder-like regions, where the shape type changes: a
+capsule's cylinder meeting its caps, a fillet meeting its planes and its corners, a
+tube's outer ridge turning into the saddle of its inner side. A shape of one type
+(a sphere) gets only its outline. (The ``convexity`` ARM, whose levels draw where the
+mean curvature's sign changes, leaves a convex shape with none.) And ``S`` carries the level of detail of the curvedness ``L`` (measured on screen: a
 shape that shrinks on screen gains lines where its features become strongly curved,
 with no per-frame bookkeeping, hence no popping).
 
@@ -169,10 +175,11 @@ class LineShading(StyleBase):
     """G-buffer -> ``S`` -> ARM -> iso-contours of ``r`` (plus the outline, StyleBase's last step).
 
     Args:
-        arm: a 1-channel ARM (default ``ARM.preset("convexity")``: painting it chooses the lines).
+        arm: a 1-channel ARM (default ``ARM.preset("cylinders")``, the registry's: painting it
+            chooses the lines).
         sigma, scale: the descriptor's curvedness scale (pixels) and ``L0``.
         levels: the values of ``r`` where lines are drawn (default
-            :data:`torch_arelief.defaults.LINE_LEVELS`, ridges' and valleys' borders).
+            :data:`torch_arelief.defaults.LINE_LEVELS`: the borders of ridges and of valleys).
         line_width: their width in pixels (default :data:`torch_arelief.defaults.LINE_WIDTH`).
         ink, paper: grey levels of the lines and of the shape.
         background: see :func:`~torch_arelief.composite`.
@@ -194,7 +201,7 @@ class LineShading(StyleBase):
 
     def __init__(
         self,
-        arm: ARMLike = "convexity",
+        arm: ARMLike = "cylinders",
         sigma: float = DEFAULT_SIGMA,
         scale: float = DEFAULT_SCALE,
         levels: Sequence[float] = defaults.LINE_LEVELS,

@@ -231,7 +231,7 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(
                     "line drawing: the outline plus lines where the relief value crosses levels (paint the ARM "
                     "to choose them)",
                     "torch_arelief.styles.lines:LineShading",
-                    arm="convexity",
+                    arm="cylinders",
                     reads=("convexity",),
                     light=False,
                     defaults={"levels": defaults.LINE_LEVELS, "line_width": defaults.LINE_WIDTH},
