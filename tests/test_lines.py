@@ -217,6 +217,21 @@ def test_lines_draw_the_outline_and_interior_lines_on_a_knot() -> None:
 
 
 @pytest.mark.gl
+@pytest.mark.parametrize("name,least", [("capsule", 0.006), ("cad", 0.01)])
+def test_default_lines_where_the_shape_type_changes_on_convex_and_cad_meshes(name: str, least: float) -> None:
+    """The capsule (caps meeting a cylinder) and the rounded block (planes, fillets, corners) are convex
+    everywhere: the convexity ARM left them without interior lines; the default one draws their seams."""
+    look = _look()
+    mesh = look.MESHES[name]()
+    image, gb = look.render_style(mesh, "lines", 192)
+    res = look.measure(image, gb)
+    assert res["silhouette"] >= 0.95
+    assert least <= res["interior_dark"] <= 0.40, res
+    convexity, _ = look.render_style(mesh, "lines", 192, arm="convexity")
+    assert look.measure(convexity, gb)["interior_dark"] < res["interior_dark"]
+
+
+@pytest.mark.gl
 def test_lines_do_not_pop_on_a_turntable() -> None:
     look = _look()
     res = look.turntable_coherence(look.torus_knot(), "lines", size=128, frames=16, degrees=8.0)
