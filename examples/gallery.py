@@ -2,6 +2,7 @@
 
     python examples/gallery.py                       # writes docs/images/ and the figure section of docs/guides/figures.md
     python examples/gallery.py --size 512 --mesh ../shared/meshes/lucy.obj --out /tmp/gallery --no-readme
+    python examples/gallery.py --styles lines        # only those styles' pictures (and the ARMs), no figure panels
 
 Each style uses its default ARM (``torch_arelief.pipeline.DEFAULT_ARMS``); the
 ARMs themselves are written too (``arm_<preset>.png``, k1 to the right, k2 up).
@@ -25,7 +26,7 @@ from typing import Any
 import torch
 
 from torch_arelief import pipeline
-from torch_arelief.arm import ARM
+from torch_arelief.arm import ARM, PRESETS
 from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
 from torch_arelief.imageio import save_image
 from torch_arelief.relief import DEFAULT_SCALE, DEFAULT_SIGMA, auto_scale
@@ -56,14 +57,16 @@ FIGURES_PAGE = ROOT / "docs" / "guides" / "figures.md"
 PAGE_IMAGES = "../images"
 
 
-def render_all(mesh: str | None, size: int, yaw: float, out: Path, name: str) -> list[Path]:
-    """Every style at its defaults: the style table of the figures page (the mesh in its default view)."""
+def render_all(
+    mesh: str | None, size: int, yaw: float, out: Path, name: str, styles: Sequence[str] | None = None
+) -> list[Path]:
+    """Every style (or those of ``styles``) at its defaults: the style table of the figures page."""
     g = pipeline.rasterize(mesh, (size, size), yaw=yaw, samples=4, num_scales=DEFAULT_NUM_SCALES)
     sigma = DEFAULT_SIGMA * size / 512
     scale = DEFAULT_SCALE * 512 / size if mesh is None else auto_scale(g.normal, g.mask, sigma)
     written = []
     with torch.no_grad():
-        for style in pipeline.SHADING_STYLES:
+        for style in styles or pipeline.SHADING_STYLES:
             shader = pipeline.build_shader(style, sigma=sigma, scale=scale)
             written.append(save_image(shader(g), out / f"{name}_{style}.png"))
     return written
@@ -180,22 +183,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--no-readme", action="store_true", help="do not rewrite the figure section of docs/guides/figures.md"
     )
+    p.add_argument("--styles", default=None, help="comma-separated styles: only their pictures, no figure panels")
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    paths = render_all(None, a.size, 0.0, a.out, "scene")
+    styles = None if a.styles is None else [s for s in a.styles.split(",") if s]
+    paths = render_all(None, a.size, 0.0, a.out, "scene", styles)
     if a.mesh and Path(a.mesh).is_file():
-        paths += render_all(a.mesh, a.size, a.yaw, a.out, Path(a.mesh).stem)
+        paths += render_all(a.mesh, a.size, a.yaw, a.out, Path(a.mesh).stem, styles)
     else:
         print(f"mesh {a.mesh} not found: only the built-in scene is rendered", file=sys.stderr)
-    for preset in ("colorcode", "features", "convexity", "relief"):
+    for preset in PRESETS:
         paths.append(ARM.preset(preset, size=128).save(a.out / f"arm_{preset}.png"))
-    if all((MESHES / f"{stem}.obj").is_file() for stem, _ in FIGURE_MESHES):
+    if styles is None and all((MESHES / f"{stem}.obj").is_file() for stem, _ in FIGURE_MESHES):
         plan = render_figures(a.out, a.figure_size)
         paths += [a.out / e["file"] for e in plan]
         (a.out / "figures.json").write_text(json.dumps(plan, indent=1) + "\n")
         if not a.no_readme:
             update_readme(plan)
-    else:
+    elif styles is None:
         print(f"meshes {[s for s, _ in FIGURE_MESHES]} not all in {MESHES}: no figure panels", file=sys.stderr)
     for path in paths:
         print(path)

@@ -247,44 +247,54 @@ def _grey3(x: torch.Tensor) -> torch.Tensor:
     return x[:1] if x.shape[1] == 3 else x[:1, :1].expand(1, 3, -1, -1)
 
 
-def figures(out: Path, size: int = 256) -> list[Path]:
-    """The pictures of ``docs/guides/styles.md`` (each a row of panels, left to right)."""
+def figures(out: Path, size: int = 256, only: Sequence[str] | None = None) -> list[Path]:
+    """The pictures of ``docs/guides/styles.md`` (each a row of panels, left to right); ``only``: those
+    of these names (``look_lines``, ...)."""
     import torch.nn.functional as F
+
+    from torch_arelief import ARM
 
     out.mkdir(parents=True, exist_ok=True)
     knot, cap = torus_knot(), capsule()
     written = []
-    row = []
-    for style in ("counter", "xtoon", "lambert"):
-        for outline in (0.0, None):
-            kw = {} if outline is None else {"outline": outline}
-            row.append(_grey3(render_style(knot, style, size, **kw)[0]))
-    written.append(save_image(torch.cat(row, 3), out / "look_outline.png"))
-    old = render_style(cap, "lambert", size, yaw=0.0)[0]
-    new = render_style(cap, "lambert", size)[0]
-    far = render_style(cap, "lambert", size, zoom=0.25)[0]
-    written.append(save_image(torch.cat([_grey3(old), _grey3(new), _grey3(far)], 3), out / "look_default_view.png"))
-    one = render_style(knot, "xtoon", size, samples=1, outline=0.0)[0]
-    four = render_style(knot, "xtoon", size, samples=4, outline=0.0)[0]
-    lined = render_style(knot, "xtoon", size)[0]
 
-    def crop(x):
-        return F.interpolate(
-            _grey3(x)[..., size // 8 : size // 8 + size // 4, size // 8 : size // 8 + size // 4],  # noqa: E731
-            scale_factor=4,
-            mode="nearest",
-        )
+    def want(name: str) -> bool:
+        return only is None or name in only
 
-    written.append(save_image(torch.cat([crop(one), crop(four), crop(lined)], 3), out / "look_antialiasing.png"))
-    from torch_arelief import ARM
+    if want("look_outline"):
+        row = []
+        for style in ("counter", "xtoon", "lambert"):
+            for outline in (0.0, None):
+                kw = {} if outline is None else {"outline": outline}
+                row.append(_grey3(render_style(knot, style, size, **kw)[0]))
+        written.append(save_image(torch.cat(row, 3), out / "look_outline.png"))
+    if want("look_default_view"):
+        old = render_style(cap, "lambert", size, yaw=0.0)[0]
+        new = render_style(cap, "lambert", size)[0]
+        far = render_style(cap, "lambert", size, zoom=0.25)[0]
+        written.append(save_image(torch.cat([_grey3(old), _grey3(new), _grey3(far)], 3), out / "look_default_view.png"))
+    if want("look_antialiasing"):
+        one = render_style(knot, "xtoon", size, samples=1, outline=0.0)[0]
+        four = render_style(knot, "xtoon", size, samples=4, outline=0.0)[0]
+        lined = render_style(knot, "xtoon", size)[0]
 
-    tex = ARM.preset("convexity", size=64).texture.clone()
-    tex[:, 40:, :24] = 0.1  # paint the concave cylinders' corner darker: new lines where r crosses 1/4 there
-    row = [_grey3(render_style(m, "lines", size)[0]) for m in (knot, superquadric(), noisy_sphere())]
-    row.append(_grey3(render_style(knot, "lines", size, arm=ARM(tex), levels=(0.25, 0.5, 0.75))[0]))
-    written.append(save_image(torch.cat(row, 3), out / "look_lines.png"))
-    row = [_grey3(render_style(knot, st, size)[0]) for st in STYLES]
-    written.append(save_image(torch.cat(row, 3), out / "look_styles_knot.png"))
+        def crop(x):
+            return F.interpolate(
+                _grey3(x)[..., size // 8 : size // 8 + size // 4, size // 8 : size // 8 + size // 4],
+                scale_factor=4,
+                mode="nearest",
+            )
+
+        written.append(save_image(torch.cat([crop(one), crop(four), crop(lined)], 3), out / "look_antialiasing.png"))
+    if want("look_lines"):
+        tex = ARM.preset("cylinders", size=64).texture.clone()
+        tex[:, 40:, 40:] = 0.9  # paint the strong saddles (lower right) light: new lines where r crosses 3/4 there
+        row = [_grey3(render_style(m, "lines", size)[0]) for m in (cap, knot, superquadric())]
+        row.append(_grey3(render_style(knot, "lines", size, arm=ARM(tex))[0]))
+        written.append(save_image(torch.cat(row, 3), out / "look_lines.png"))
+    if want("look_styles_knot"):
+        row = [_grey3(render_style(knot, st, size)[0]) for st in STYLES]
+        written.append(save_image(torch.cat(row, 3), out / "look_styles_knot.png"))
     return written
 
 
@@ -297,9 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--outline", default=None, help="override every style's outline (a width, or 0)")
     ap.add_argument("--json", type=Path, default=None, help="write the results here (default: OUT/look.json)")
     ap.add_argument("--figures", type=Path, default=None, help="only write the guide's pictures into this folder")
+    ap.add_argument("--only", default=None, help="with --figures: only these pictures (comma-separated, look_lines)")
     args = ap.parse_args(argv)
     if args.figures is not None:
-        for p in figures(args.figures, args.size):
+        for p in figures(args.figures, args.size, None if args.only is None else args.only.split(",")):
             print(p)
         return 0
     args.out.mkdir(parents=True, exist_ok=True)

@@ -64,6 +64,21 @@ def test_no_line_off_the_level_nor_on_background() -> None:
     assert float(ink.max()) == 0.0
 
 
+def test_noise_narrower_than_the_smoothing_gets_no_line_a_broad_step_does() -> None:
+    """r is smoothed at SMOOTHING px before it is contoured: pixel-scale noise across the levels (a
+    scan's noise in the shape type) draws nothing, a step between broad regions one line."""
+    torch.manual_seed(0)
+    m = torch.ones(1, 1, 40, 40, dtype=torch.float64)
+    noise = 0.5 + 0.4 * torch.sign(torch.randn(1, 1, 40, 40, dtype=torch.float64))  # 0.1 or 0.9 per pixel
+    inked = line_ink(noise, m, (0.25, 0.75), 1.5)[..., 6:-6, 6:-6]
+    assert float((inked > 0.5).float().mean()) < 0.02
+    step = torch.full_like(m, 0.1)
+    step[..., 20:] = 0.9
+    ink = line_ink(step, m, (0.25, 0.75), 1.5)[0, 0, 20]
+    assert float(ink[:14].max()) == 0.0 and float(ink[26:].max()) == 0.0
+    assert 2.0 <= float(ink.sum()) <= 4.0  # the two levels' lines, one each side of the step
+
+
 def test_line_drawing_composites_ink_over_paper() -> None:
     r = _ramp(dtype=torch.float32)
     m = torch.ones_like(r)

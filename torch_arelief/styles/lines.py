@@ -15,11 +15,20 @@ mean curvature's sign changes, leaves a convex shape with none.) And ``S`` carri
 shape that shrinks on screen gains lines where its features become strongly curved,
 with no per-frame bookkeeping, hence no popping).
 
-**The formula.** The distance from a pixel to the level set ``r = l`` is estimated
-to first order from image-space differences,
+**The formula.** ``r`` is first smoothed at the screen scale, a normalised Gaussian over
+the foreground (``m > 0``) of :data:`SMOOTHING` = 1.5 pixels truncated at
+:data:`SMOOTHING_RADIUS` = 4 (zero outside the image),
 
-    ``d_l = |r - l| / max(|grad r|, g_min)``,   ``grad r`` = the mean of the available one-sided
-    differences along x and along y (a neighbour counts where it is foreground, ``m > 0``),
+    ``r_s(p) = sum_q w(q - p) [m(q) > 0] r(q) / sum_q w(q - p) [m(q) > 0]``,
+    ``w(o) = exp(-|o|^2 / (2 SMOOTHING^2))`` for ``|o_x|, |o_y| <= SMOOTHING_RADIUS``,
+
+so a feature narrower than about 3 pixels on screen (a scan's noise in the shape type) gets
+no line of its own: the lines have the resolution of a drawing at that size, and keep the
+curvedness' level of detail. The distance from a pixel to the level set ``r_s = l`` is then
+estimated to first order from image-space differences,
+
+    ``d_l = |r_s - l| / max(|grad r_s|, g_min)``,   ``grad r_s`` = the mean of the available
+    one-sided differences along x and along y (a neighbour counts where it is foreground),
 
 in pixels (``g_min = 1e-3`` per pixel keeps a plateau near a level from flooding);
 each level's line is the one-pixel footprint of a band of ``width`` pixels,
@@ -38,9 +47,11 @@ Example:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -54,12 +65,46 @@ from ..limits import MAX_OUTLINE_WIDTH
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
 from .base import ARMLike, StyleBase
 
-__all__ = ["line_drawing", "line_ink", "LineShading", "lines_onnx", "check_levels", "MAX_LEVELS", "GRAD_MIN"]
+__all__ = [
+    "line_drawing",
+    "line_ink",
+    "LineShading",
+    "lines_onnx",
+    "check_levels",
+    "MAX_LEVELS",
+    "GRAD_MIN",
+    "SMOOTHING",
+    "SMOOTHING_RADIUS",
+]
 
 #: The most iso-levels one drawing takes (the studio's shader holds them in a vec4).
 MAX_LEVELS = 4
 #: The smallest gradient of ``r`` per pixel in the distance estimate (a plateau near a level).
 GRAD_MIN = 1e-3
+#: The Gaussian (pixels) that smooths ``r`` before its iso-contours are drawn (the studio's shader
+#: has the same numbers: ``styles/glsl/lines.glsl``).
+SMOOTHING = 1.5
+#: Its truncation radius in pixels (a square of ``2 R + 1`` taps a side).
+SMOOTHING_RADIUS = 4
+
+
+def smoothing_kernel() -> list[float]:
+    """The 1D weights ``exp(-o^2 / (2 SMOOTHING^2))``, ``o = -R .. R`` (not normalised: the smoothing
+    divides by the weights of the foreground taps)."""
+    return [math.exp(-(o * o) / (2.0 * SMOOTHING * SMOOTHING)) for o in range(-SMOOTHING_RADIUS, SMOOTHING_RADIUS + 1)]
+
+
+def _smooth(r: torch.Tensor, fg: torch.Tensor) -> torch.Tensor:
+    """``r_s`` of the module docstring: the foreground-normalised Gaussian of ``r`` (0 on background)."""
+    k = torch.tensor(smoothing_kernel(), dtype=r.dtype, device=r.device)
+    n, rad = k.numel(), SMOOTHING_RADIUS
+    both = torch.cat([r * fg, fg], dim=1)
+    b = both.shape[0]
+    x = both.reshape(b * 2, 1, *both.shape[-2:])
+    x = F.conv2d(x, k.view(1, 1, 1, n), padding=(0, rad))
+    x = F.conv2d(x, k.view(1, 1, n, 1), padding=(rad, 0))
+    x = x.reshape(b, 2, *both.shape[-2:])
+    return x[:, :1] / x[:, 1:].clamp_min(1e-12) * fg
 
 
 def check_levels(levels: Any) -> tuple[float, ...]:
@@ -110,7 +155,7 @@ def line_ink(
 ) -> torch.Tensor:
     """The interior ink ``E (B, 1, H, W)`` of the module docstring (checked inputs), 0 on background."""
     fg = (mask > 0).to(relief.dtype)
-    r = relief * fg
+    r = _smooth(relief * fg, fg)
     g = _grad_norm(r, fg).clamp_min(GRAD_MIN)
     ink = None
     for lv in levels:
@@ -258,7 +303,11 @@ def lines_onnx(g: og.Graph, m: LineShading, inputs: dict[str, str], light: str |
     mask = inputs["mask"]
     zero = g.const(0.0)
     fg = g.op("Cast", [g.op("Greater", [mask, zero])], to=1)
-    r = g.op("Mul", [r, fg])
+    # r_s: the foreground-normalised Gaussian (zero-padded separable Conv nodes, as F.conv2d's padding)
+    kern = np.asarray(smoothing_kernel(), dtype=np.float32)
+    num = og.blur(g, g.op("Mul", [r, fg]), kern, 0)
+    den = og.blur(g, fg, kern, 0)
+    r = g.op("Mul", [g.op("Div", [num, g.clip(den, 1e-12, None)]), fg])
     # the four neighbours, clamp-to-edge (as F.pad(mode="replicate"))
     offs = [(0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0)]
     rs = og.edge_shifts(g, r, offs)
