@@ -50,6 +50,19 @@ ABOUT: dict[str, tuple[str, str]] = {
     ),
     "look_results.json": ("The look: seams, speckle, low-poly (issue #25)", "python -m benchmarks.bench_look"),
     "look_cost_results.json": ("The look: supersampling, outline, lines", "python -m benchmarks.bench_look_cost"),
+    "look_silhouettes.json": (
+        "The look at the defaults on procedural meshes: silhouettes, interior lines (issue #25)",
+        "python examples/look.py --json benchmarks/look_silhouettes.json",
+    ),
+    "look_silhouettes_no_outline.json": (
+        "The same without outlines",
+        "python examples/look.py --outline 0 --json benchmarks/look_silhouettes_no_outline.json",
+    ),
+    "look_lines_scans.json": (
+        "The lines style on the shared scans: interior lines (issue #25)",
+        "python examples/look.py --styles lines --meshes ../shared/meshes/bunny.obj,... "
+        "--json benchmarks/look_lines_scans.json",
+    ),
 }
 #: Flattened values shown per file, at most (the JSON holds the rest).
 MAX_VALUES = 60

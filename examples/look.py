@@ -2,6 +2,7 @@
 
     python examples/look.py --size 256 --out /tmp/look          # JSON + a contact sheet per mesh
     python examples/look.py --meshes capsule,knot --styles lines,counter
+    python examples/look.py --styles lines --meshes ../shared/meshes/bunny.obj,../shared/meshes/lucy.obj
 
 For each mesh (:func:`procedural_meshes`: a 2 x 2 x 3 capsule, a torus-knot tube, a
 noisy "scanned" sphere, a superquadric CAD-like block, a head with an ear in front of
@@ -154,8 +155,14 @@ MESHES = {
 
 
 def procedural_meshes(names: Sequence[str] | None = None) -> dict[str, Mesh]:
-    """The measured meshes, by short name."""
-    return {n: MESHES[n]() for n in (names or MESHES)}
+    """The measured meshes, by short name (a name that is not one of :data:`MESHES` is a mesh file,
+    keyed by its stem: ``--meshes ../shared/meshes/bunny.obj``)."""
+    from torch_arelief import load_mesh
+
+    return {
+        (n if n in MESHES else Path(n).stem): MESHES[n]() if n in MESHES else renderable(load_mesh(n))
+        for n in (names or MESHES)
+    }
 
 
 # ------------------------------------------------------------------ measures
