@@ -13,7 +13,9 @@ as ``arelief render`` does):
   denoised mesh (:func:`torch_arelief.geometry.denoise.denoised_mesh`).
 - **speckle** (:func:`torch_arelief.diagnostics.speckle`): one-tone islands under 20 px in cel
   (convexity ARM; tones split at 1/4 and 3/4) and X-Toon (relief ARM, detail toon; tones split
-  half-way between its levels 0.35, 0.675, 1), before (``denoise=False``) and after.
+  half-way between its levels 0.35, 0.675, 1), before (``denoise=False``) and after. The styles are
+  shaded without their registry outline (``outline=0``, as the tests do); ``xtoon_outlined_speckle``
+  is X-Toon with its default outline, whose short interior pieces at depth jumps add specks.
 - **star** (low-poly meshes): the spread (95th - 5th percentile) of cel shading's interior on an
   icosphere, every vertex of which has the same curvature: a uniform cap must be one tone.
 
@@ -104,14 +106,17 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
         m = gb.mask
         scale = auto_scale(gb.normal, m)
         with torch.no_grad():
-            lam = pipeline.build_shader("lambert")(gb)
+            # the shading alone (outline=0, as tests/test_look_quality.py renders it): an interior
+            # outline's short pieces at depth jumps are the outline's, not the shading's speckle
+            lam = pipeline.build_shader("lambert", outline=0)(gb)
             if when == "before":
                 r = relief_value(gb.normal, gb.convexity, m, ARM.preset("relief"), scale=scale)
                 ex = _old_exaggerated(gb.extras["smoothed_normals"], m, r, DEFAULT_LIGHT)
             else:
-                ex = pipeline.build_shader("exaggerated", scale=scale)(gb)
-            cel = pipeline.build_shader("cel", scale=scale)(gb)
-            xt = pipeline.build_shader("xtoon", scale=scale)(gb)
+                ex = pipeline.build_shader("exaggerated", scale=scale, outline=0)(gb)
+            cel = pipeline.build_shader("cel", scale=scale, outline=0)(gb)
+            xt = pipeline.build_shader("xtoon", scale=scale, outline=0)(gb)
+            xt_outlined = pipeline.build_shader("xtoon", scale=scale)(gb)
         hl, he = float(hard_steps(lam, m)), float(hard_steps(ex, m))
         row[when] = {
             "lambert_hard_steps": round(hl, 6),
@@ -119,6 +124,7 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
             "exaggerated_over_lambert": round(he / max(hl, RATIO_FLOOR), 3),
             "cel_speckle": int(speckle(cel, m, CEL_TONE_EDGES)),
             "xtoon_speckle": int(speckle(xt, m, XTOON_TONE_EDGES)),
+            "xtoon_outlined_speckle": int(speckle(xt_outlined, m, XTOON_TONE_EDGES)),
             "lambert_speckle": int(speckle(lam, m, CEL_TONE_EDGES)),
         }
         if name.startswith("icosphere"):

@@ -14,13 +14,17 @@ Every candidate is applied to the same G-buffer (the shipped chain: ``pipeline.r
 - ``threshold_x4``: D from the rasterised K with four times the planar threshold (a wider planar ramp);
 - ``L_sigma3``: ``sigma = 3`` px for the curvedness (and ``L0`` refitted), D as shipped;
 - ``L_sigma3_D_blur1``: both (D filtered at 1 px);
-- ``mesh_pass1``: one forced pass of the mesh-space smoothing of curvature and normals (``denoise=1``).
+- ``mesh_pass1``: one forced pass of the mesh-space smoothing of curvature and normals (``denoise=1``);
+- ``loop2`` (low-poly meshes only): two levels of Loop subdivision (``trimesh.remesh.subdivide_loop``)
+  before the curvature and the rasteriser: a smoother surface, not the same one.
 
-Figures per candidate: cel and X-Toon speckle (:func:`torch_arelief.diagnostics.speckle`, the
+Figures per candidate (the styles without their outline, ``outline=0``, as in ``bench_look``): cel and X-Toon speckle (:func:`torch_arelief.diagnostics.speckle`, the
 tone edges of ``bench_look``), exaggerated over Lambert's hard steps, cel's **tone share** (the
 share of interior pixels black (< 1/4) or white (> 3/4) in cel: the contrast the convexity ARM
-draws; a candidate that greys the picture lowers it), and on the low-poly meshes cel's **soft
-steps** (``hard_steps`` at 0.02: a faceted, star-patterned picture has more).
+draws; a candidate that greys the picture lowers it), and on the low-poly meshes the **facet
+ratio** of cel and of Lambert (:func:`facet_ratio`: the mean neighbour difference across the
+mesh's triangle edges over the mean difference within a triangle; 1 for a picture that does not
+know where the triangles are, larger where each triangle is drawn as a facet, the "stars").
 
 Meshes: the shared scans (bunny, lucy, armadillo), the synthetic scan, the bunny decimated with
 libigl to 1,000 and 3,000 faces (low-poly: the star case), and spot (5,856 faces).
@@ -56,7 +60,10 @@ CANDIDATES = (
     "L_sigma3",
     "L_sigma3_D_blur1",
     "mesh_pass1",
+    "loop2",
 )
+#: Meshes with fewer faces than this are low-poly: their facet ratio is measured and ``loop2`` is tried.
+LOW_POLY_FACES = 10_000
 MESHES = ("bunny.obj", "lucy.obj", "armadillo.obj", "noisy_scan", "bunny_1000", "bunny_3000", "spot.obj")
 
 
@@ -76,6 +83,47 @@ def _d_of_k(k: torch.Tensor, threshold: float) -> torch.Tensor:
 
     n = k.norm(dim=1, keepdim=True)
     return torch.where(n > 0, k * planar_ramp(n, threshold) / n.clamp_min(1e-30), torch.zeros_like(k))
+
+
+def face_ids(mesh: Any, size: int = 512) -> np.ndarray:
+    """``(H, W)`` int: which triangle of ``mesh`` each pixel of its default view shows (0: background).
+
+    The mesh as a triangle soup (its vertex normals kept), each face's three corners carrying its
+    index + 1, rasterised at one sample per pixel with the camera ``pipeline.rasterize`` picks."""
+    from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import Mesh
+    from torch_arelief.render.rasterizer import rasterize
+
+    f, v = np.asarray(mesh.faces), np.asarray(mesh.vertices)
+    soup = Mesh(
+        v[f].reshape(-1, 3),
+        np.arange(3 * len(f)).reshape(-1, 3),
+        vertex_normals=np.asarray(mesh.vertex_normals)[f].reshape(-1, 3),
+    )
+    ids = np.repeat(np.arange(1, len(f) + 1, dtype=np.float32), 3)[:, None]
+    cam = pipeline.view_camera(mesh, (size, size))
+    gb = rasterize(soup, size, cam, samples=1, attributes={"face": ids})
+    return gb.extras["face"][0, 0].round().long().numpy()  # type: ignore[no-any-return]
+
+
+def facet_ratio(image: torch.Tensor, faces: np.ndarray, mask: torch.Tensor) -> float:
+    """Mean ``|difference|`` of interior neighbour pairs (3 px inside) that straddle a triangle edge
+    (``faces`` differ) over that of the pairs within one triangle; 1 when the picture ignores the
+    tessellation."""
+    from torch_arelief.diagnostics import interior
+
+    g = image[0].float().mean(0).numpy()
+    ins = interior(mask, 3)[0]
+    cross, within = [], []
+    for a0, a1 in (
+        ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+        ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+    ):
+        both, d, edge = ins[a0] & ins[a1], np.abs(g[a0] - g[a1]), faces[a0] != faces[a1]
+        cross.append(d[both & edge])
+        within.append(d[both & ~edge])
+    c, w = np.concatenate(cross), np.concatenate(within)
+    return float(c.mean() / max(float(w.mean()), 1e-9)) if len(c) and len(w) else float("nan")
 
 
 def _mesh(name: str) -> Any:
@@ -104,8 +152,12 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
     m = gb0.mask
     inside = torch.from_numpy(interior(m, 2))[:, None]
     row: dict[str, Any] = {"mesh": name, "vertices": int(mesh.num_vertices), "faces": int(len(mesh.faces))}
+    low_poly = len(mesh.faces) < LOW_POLY_FACES
+    fid = face_ids(mesh, size) if low_poly else None
     pics: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
     for cand in CANDIDATES:
+        if cand == "loop2" and not low_poly:
+            continue
         gb, sigma = gb0, 2.0
         d = gb0.convexity
         if cand == "D_blur":
@@ -123,15 +175,23 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
         elif cand == "mesh_pass1":
             gb = pipeline.rasterize(mesh, size, num_scales=4, denoise=1)
             d = gb.convexity
+        elif cand == "loop2":
+            import trimesh
+
+            from torch_arelief.geometry.mesh import Mesh
+
+            v2, f2 = trimesh.remesh.subdivide_loop(np.asarray(mesh.vertices), np.asarray(mesh.faces), iterations=2)
+            gb = pipeline.rasterize(Mesh(v2, f2, name=f"{name} loop2"), size, num_scales=4, denoise=True)
+            d = gb.convexity
         gb = GBuffer(
             normal=gb.normal, convexity=d, depth=gb.depth, position=gb.position, mask=gb.mask, extras=gb.extras
         )
         scale = auto_scale(gb.normal, gb.mask, sigma=sigma)
         with torch.no_grad():
-            cel = pipeline.build_shader("cel", scale=scale, sigma=sigma)(gb)
-            xt = pipeline.build_shader("xtoon", scale=scale, sigma=sigma)(gb)
-            ex = pipeline.build_shader("exaggerated", scale=scale, sigma=sigma)(gb)
-            lam = pipeline.build_shader("lambert")(gb)
+            cel = pipeline.build_shader("cel", scale=scale, sigma=sigma, outline=0)(gb)
+            xt = pipeline.build_shader("xtoon", scale=scale, sigma=sigma, outline=0)(gb)
+            ex = pipeline.build_shader("exaggerated", scale=scale, sigma=sigma, outline=0)(gb)
+            lam = pipeline.build_shader("lambert", outline=0)(gb)
         grey = cel[:, :1][inside]
         hl = float(hard_steps(lam, gb.mask))
         row[cand] = {
@@ -139,8 +199,10 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
             "xtoon_speckle": int(speckle(xt, gb.mask, XTOON_TONE_EDGES)),
             "exaggerated_over_lambert": round(float(hard_steps(ex, gb.mask)) / max(hl, RATIO_FLOOR), 3),
             "cel_tone_share": round(float(((grey < 0.25) | (grey > 0.75)).double().mean()), 4),
-            "cel_soft_steps": round(float(hard_steps(cel, gb.mask, 0.02)), 5),
         }
+        if fid is not None:
+            row[cand]["cel_facet_ratio"] = round(facet_ratio(cel, fid, gb.mask), 3)
+            row[cand]["lambert_facet_ratio"] = round(facet_ratio(lam, fid, gb.mask), 3)
         pics[cand] = (cel, xt)
     if images is not None:
         _save(images, Path(name).stem, pics, m)

@@ -334,3 +334,25 @@ def test_the_studio_packs_a_noisy_scan_denoised_as_arelief_render_does():
         np.testing.assert_allclose(curv[:, 0], np.asarray(k.k1, np.float32), rtol=1e-6)
         np.testing.assert_allclose(normals, np.asarray(shaded.vertex_normals, np.float32), rtol=1e-6, atol=1e-7)
     assert curvature_noise(look_meshes.noisy_capsule()).passes > 0  # the first case is the denoised one
+
+
+def test_curvedness_steps_where_interpolated_normals_kink():
+    """Why low-poly meshes show their triangles (the "stars"): the rasteriser interpolates vertex
+    normals linearly across each triangle, so the normal image has a constant derivative per
+    triangle that jumps at its edges, and ``L`` (a Gaussian derivative of that image) steps with
+    it. A kinked normal field ``n ~ (g(x), 0, 1)`` with ``g' = a`` left of the edge and ``b``
+    right of it has ``L = a`` and ``L = b`` (to ``(1 + g^2)^{-3/2}``) beyond the filter's reach
+    (``3 sigma``): the facets are in ``L``, whatever ``D`` is (``benchmarks/bench_speckle.py``
+    and docs/notes/2026-12-22-look-quality.md measure that filtering ``D`` leaves them)."""
+    from torch_arelief.relief import curvedness
+
+    a, b, c, w = 0.004, 0.012, 32, 64
+    x = torch.arange(w, dtype=torch.float64) - c
+    g = torch.where(x < 0, a * x, b * x)
+    n = torch.stack([g, torch.zeros_like(g), torch.ones_like(g)])
+    n = (n / n.norm(dim=0, keepdim=True))[None, :, None, :].expand(1, 3, w, w).contiguous()
+    lval = curvedness(n, torch.ones(1, 1, w, w, dtype=torch.float64), 2.0)[0, 0, c]
+    for col, slope in ((c - 8, a), (c + 8, b)):
+        gx = float(g[col])
+        assert float(lval[col]) == pytest.approx(slope / (1 + gx * gx) ** 1.5, rel=0.02), (col, float(lval[col]))
+    assert float(lval[c + 8]) > 2.5 * float(lval[c - 8])
