@@ -24,7 +24,8 @@ share of interior pixels black (< 1/4) or white (> 3/4) in cel: the contrast the
 draws; a candidate that greys the picture lowers it), and on the low-poly meshes the **facet
 ratio** of cel and of Lambert (:func:`facet_ratio`: the mean neighbour difference across the
 mesh's triangle edges over the mean difference within a triangle; 1 for a picture that does not
-know where the triangles are, larger where each triangle is drawn as a facet, the "stars").
+know where the triangles are, larger where each triangle is drawn as a facet, the "stars"), and
+``cause``: cel's facet ratio with ``L_n`` or D held constant (:func:`_facet_cause`).
 
 Meshes: the shared scans (bunny, lucy, armadillo), the synthetic scan, the bunny decimated with
 libigl to 1,000 and 3,000 faces (low-poly: the star case), and spot (5,856 faces).
@@ -49,7 +50,7 @@ SHARED = ROOT.parent / "shared" / "meshes"
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.bench_look import XTOON_TONE_EDGES, RATIO_FLOOR  # noqa: E402 (after the path set-up)
+from benchmarks.bench_look import RATIO_FLOOR, XTOON_TONE_EDGES  # noqa: E402 (after the path set-up)
 
 CANDIDATES = (
     "shipped",
@@ -108,22 +109,24 @@ def face_ids(mesh: Any, size: int = 512) -> np.ndarray:
 
 def facet_ratio(image: torch.Tensor, faces: np.ndarray, mask: torch.Tensor) -> float:
     """Mean ``|difference|`` of interior neighbour pairs (3 px inside) that straddle a triangle edge
-    (``faces`` differ) over that of the pairs within one triangle; 1 when the picture ignores the
-    tessellation."""
+    (``faces`` differ) over that of the pairs within one triangle, horizontal and vertical pairs
+    compared separately (a picture's slope differs by direction) and weighted by their crossing
+    pairs; 1 when the picture ignores the tessellation."""
     from torch_arelief.diagnostics import interior
 
     g = image[0].float().mean(0).numpy()
     ins = interior(mask, 3)[0]
-    cross, within = [], []
+    num = den = 0.0
     for a0, a1 in (
         ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
         ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
     ):
         both, d, edge = ins[a0] & ins[a1], np.abs(g[a0] - g[a1]), faces[a0] != faces[a1]
-        cross.append(d[both & edge])
-        within.append(d[both & ~edge])
-    c, w = np.concatenate(cross), np.concatenate(within)
-    return float(c.mean() / max(float(w.mean()), 1e-9)) if len(c) and len(w) else float("nan")
+        cross, within = d[both & edge], d[both & ~edge]
+        if len(cross) and len(within):
+            num += len(cross) * float(cross.mean()) / max(float(within.mean()), 1e-9)
+            den += len(cross)
+    return num / den if den else float("nan")
 
 
 def _mesh(name: str) -> Any:
@@ -204,9 +207,35 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
             row[cand]["cel_facet_ratio"] = round(facet_ratio(cel, fid, gb.mask), 3)
             row[cand]["lambert_facet_ratio"] = round(facet_ratio(lam, fid, gb.mask), 3)
         pics[cand] = (cel, xt)
+    if fid is not None:
+        row["cause"] = _facet_cause(gb0, fid)
     if images is not None:
         _save(images, Path(name).stem, pics, m)
     return row
+
+
+def _facet_cause(gb: Any, fid: np.ndarray) -> dict[str, float]:
+    """Cel's facet ratio with one term of ``S = D L_n`` taken out at a time: ``L_const`` (``L_n``
+    replaced by its median), ``D_cap`` (D replaced by the cap direction where it is not 0),
+    ``D_blur``; facets that stay when a term is constant are not that term's."""
+    from torch_arelief.arm import ARM, arm_lookup
+    from torch_arelief.compose import composite
+    from torch_arelief.relief import auto_scale, curvedness
+
+    m, d = gb.mask, gb.convexity
+    ln = torch.tanh(curvedness(gb.normal, m, 2.0) / auto_scale(gb.normal, m))
+    cap = torch.full_like(d, 2**-0.5) * (d.norm(dim=1, keepdim=True) > 0)
+    arm = ARM.preset("convexity")
+    out = {}
+    with torch.no_grad():
+        for key, dd, ll in (
+            ("cel", d, ln),
+            ("L_const", d, torch.full_like(ln, float(ln[m > 0.5].median()))),
+            ("D_cap", cap, ln),
+            ("D_blur", _blur(d, m, 2.0), ln),
+        ):
+            out[key] = round(facet_ratio(composite(arm_lookup(dd * ll * (m > 0), arm), m, 1.0), fid, m), 3)
+    return out
 
 
 def _save(folder: Path, stem: str, pics: dict[str, tuple[torch.Tensor, torch.Tensor]], mask: torch.Tensor) -> None:

@@ -50,6 +50,10 @@ ABOUT: dict[str, tuple[str, str]] = {
     ),
     "look_results.json": ("The look: seams, speckle, low-poly (issue #25)", "python -m benchmarks.bench_look"),
     "look_cost_results.json": ("The look: supersampling, outline, lines", "python -m benchmarks.bench_look_cost"),
+    "speckle_results.json": (
+        "The look: where speckle and low-poly facets come from (candidate fixes)",
+        "python -m benchmarks.bench_speckle",
+    ),
 }
 #: Flattened values shown per file, at most (the JSON holds the rest).
 MAX_VALUES = 60

@@ -356,3 +356,20 @@ def test_curvedness_steps_where_interpolated_normals_kink():
         gx = float(g[col])
         assert float(lval[col]) == pytest.approx(slope / (1 + gx * gx) ** 1.5, rel=0.02), (col, float(lval[col]))
     assert float(lval[c + 8]) > 2.5 * float(lval[c - 8])
+
+
+def test_facet_ratio_tells_a_faceted_picture_from_a_smooth_one():
+    """``bench_speckle.facet_ratio`` on pictures with known answers: a ramp that ignores the
+    triangles gives 1; a picture whose slope changes at the triangle edges (one value per
+    triangle's slope, as ``L`` of interpolated normals) gives more."""
+    bench = pytest.importorskip("benchmarks.bench_speckle")
+    h = w = 48
+    faces = np.zeros((h, w), dtype=np.int64)
+    for k in range(6):  # six vertical "triangles", 8 px wide
+        faces[:, 8 * k : 8 * k + 8] = k + 1
+    mask = torch.ones(1, 1, h, w)
+    ramp = torch.linspace(0, 1, w).expand(1, 1, h, w).contiguous()
+    assert bench.facet_ratio(ramp, faces, mask) == pytest.approx(1.0, abs=1e-3)
+    # a constant value per triangle: all the change is at the edges
+    steps = torch.from_numpy((faces % 2).astype(np.float32))[None, None] * 0.5 + ramp * 0.1
+    assert bench.facet_ratio(steps, faces, mask) > 10
