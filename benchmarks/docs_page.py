@@ -63,6 +63,10 @@ ABOUT: dict[str, tuple[str, str]] = {
         "python examples/look.py --styles lines --meshes ../shared/meshes/bunny.obj,... "
         "--json benchmarks/look_lines_scans.json",
     ),
+    "speckle_results.json": (
+        "The look: where speckle and low-poly facets come from (candidate fixes)",
+        "python -m benchmarks.bench_speckle",
+    ),
 }
 #: Flattened values shown per file, at most (the JSON holds the rest).
 MAX_VALUES = 60
