@@ -19,6 +19,7 @@ from torch_arelief.geometry.smoothing import image_space_smoothed_normals
 from torch_arelief.styles.counter import CounterShading, counter_shading
 from torch_arelief.styles.exaggerated import ExaggeratedShading, exaggerated_shading, scale_weights
 from torch_arelief.styles.lambert import LambertShading, lambert_shading
+from torch_arelief.styles.relief_filter import smooth_relief
 from torch_arelief.styles.xtoon import XToonShading, load_toon, toon_texture, xtoon_shading
 
 
@@ -455,8 +456,12 @@ class TestExaggerated:
         arm = ARM.preset("relief", 32)
         g = GBuffer.from_tensors(n, conv, m, smoothed_normals=sn)
         r = relief_value(n, conv, m, arm, 1.0, 0.05)
-        expect = exaggerated_shading(sn, m, r, self.LIGHT, contrast=5.0, lam=0.0, ambient=0.1)
+        # the module reads r at the screen scale (styles.relief_filter); smooth_relief=False: r as it is
+        raw = exaggerated_shading(sn, m, r, self.LIGHT, contrast=5.0, lam=0.0, ambient=0.1)
+        expect = exaggerated_shading(sn, m, smooth_relief(r, m), self.LIGHT, contrast=5.0, lam=0.0, ambient=0.1)
         kw = dict(num_scales=2, contrast=5.0, lam=0.0, ambient=0.1, sigma=1.0, scale=0.05, light=self.LIGHT)
+        torch.testing.assert_close(ExaggeratedShading(arm, smooth_relief=False, **kw)(g), raw)
+        assert (raw - expect).abs().max() > 1e-3  # the smoothing is not a no-op on these bumps
         torch.testing.assert_close(ExaggeratedShading(arm, **kw)(g), expect)
         torch.testing.assert_close(ExaggeratedShading(arm, **kw)(n, conv, m, sn), expect)
         torch.testing.assert_close(ExaggeratedShading(arm, source="image", sigma0=1.0, **kw)(g), expect)

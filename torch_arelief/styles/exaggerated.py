@@ -29,8 +29,16 @@ selected regions took a compressed, mid-grey base coat while the unselected ones
 half-Lambert: a brightness jump of up to ``(1 - k_b) / 2 = 0.43`` wherever ``r`` crossed from 0
 to 1, even on a surface without detail. Measured at 512² on the bunny, those seams made 12x
 Lambert's hard steps (neighbour differences above 0.2; ``docs/notes/2026-12-22-look-quality.md``);
-this sum makes 4.0x (what is left is ``r`` switching within a few pixels times saturated detail),
-and on the armadillo 2.5x becomes 1.0x, on lucy 1.05x becomes 0.6x. ``E`` is
+this sum makes 4.4x (what is left is ``r`` switching within a few pixels times saturated detail),
+and on the armadillo 2.5x becomes 1.2x, on lucy 1.05x becomes 0.6x.
+
+The module reads ``r`` at the screen scale (``smooth_relief=True``, the default): the relief
+value smoothed by :func:`~torch_arelief.styles.relief_filter.smooth_relief` (a 1.5-pixel
+Gaussian over the foreground). ``D`` turns within a pixel where a principal curvature changes
+sign, so ``r = ARM(S)`` switches in a step that the detail term turns into a seam; smoothed,
+the switch spreads over a few pixels and the hard steps fall to 0.33x Lambert's on the bunny,
+0.20x on the armadillo and 0.13x on lucy (same measurement). The function
+:func:`exaggerated_shading` takes ``r`` as given. ``E`` is
 the clamp of the base coat plus bounded detail, so ``out`` lies in ``[ambient, 1]``. An ARM that is
 1 on convex and 0 elsewhere exaggerates only convex features and shades the rest conventionally.
 
@@ -75,11 +83,13 @@ from ..checks import (
     tracing,
 )
 from ..compose import Background, composite
-from ..errors import ParameterError, ShapeError
+from ..errors import DTypeError, ParameterError, ShapeError
 from ..geometry.smoothing import DEFAULT_IMAGE_SIGMA0, DEFAULT_NUM_SCALES, image_space_smoothed_normals
 from ..image.option import ConvexityLike
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
 from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, light_tensor
+from .relief_filter import smooth_relief as _smooth_relief
+from .relief_filter import smooth_relief_onnx
 
 __all__ = [
     "exaggerated_shading",
@@ -254,6 +264,8 @@ class ExaggeratedShading(StyleBase):
         background: see :func:`~torch_arelief.composite`.
         convexity, mode: see :class:`~torch_arelief.styles.base.StyleBase` (``convexity`` only
             matters with an ARM: without one no D is read).
+        smooth_relief: read ``r`` at the screen scale (module docstring; ``False``: the raw
+            ``ARM(S)`` per pixel, as before 0.2.0).
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer` (with ``extras["smoothed_normals"]``
@@ -291,6 +303,7 @@ class ExaggeratedShading(StyleBase):
         backend: str = "auto",
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
+        smooth_relief: bool = True,
     ) -> None:
         super().__init__(
             arm=arm,
@@ -311,6 +324,9 @@ class ExaggeratedShading(StyleBase):
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
         self.source = check_choice(source, "source", SOURCES)
         self.sigma0 = check_positive(sigma0, "sigma0")
+        if not isinstance(smooth_relief, bool):
+            raise DTypeError(f"smooth_relief: expected True or False, got {type(smooth_relief).__name__}")
+        self.smooth_relief = smooth_relief
 
     @property
     def gbuffer_inputs(self) -> tuple[str, ...]:  # type: ignore[override]
@@ -337,6 +353,8 @@ class ExaggeratedShading(StyleBase):
             raise ShapeError(
                 f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} (a {relief.shape[1]}-channel ARM)"
             )
+        if relief is not None and self.smooth_relief:
+            relief = _smooth_relief(relief.clamp_min(0.0), mask)  # r at the screen scale (styles.relief_filter)
         k = scale_weights(self.num_scales, self.lam, device=sn.device, dtype=sn.dtype)
         return _exaggerated(
             sn, mask, relief, self.light_for(light, sn), self.contrast, k, self.ambient, self.background
@@ -345,7 +363,7 @@ class ExaggeratedShading(StyleBase):
     def extra_repr(self) -> str:
         return (
             f"num_scales={self.num_scales}, contrast={self.contrast}, lam={self.lam}, ambient={self.ambient}, "
-            f"source={self.source!r}"
+            f"source={self.source!r}, smooth_relief={self.smooth_relief}"
         )
 
 
@@ -384,7 +402,10 @@ def exaggerated_onnx(
             detail = term if detail is None else g.op("Add", [detail, term])
         assert detail is not None
         if m.arm is not None:  # styles.exaggerated: r scales the detail added to the base coat
-            detail = g.op("Mul", [og.relief_in(g, m, inputs, arm, 0.0, None), detail])
+            r = og.relief_in(g, m, inputs, arm, 0.0, None)
+            if m.smooth_relief:
+                r = smooth_relief_onnx(g, r, inputs["mask"])
+            detail = g.op("Mul", [r, detail])
         total = g.clip(g.op("Add", [total, detail]), -1.0, 1.0)
     a = float(m.ambient)
     # a + (1 - a) (total / 2 + 1 / 2), folded into the composite's multiply-add

@@ -47,11 +47,9 @@ Example:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -64,6 +62,7 @@ from ..image.option import ConvexityLike
 from ..limits import MAX_OUTLINE_WIDTH
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
 from .base import ARMLike, StyleBase
+from .relief_filter import SMOOTHING, SMOOTHING_RADIUS, smooth_relief, smooth_relief_onnx  # noqa: F401 (re-exported)
 
 __all__ = [
     "line_drawing",
@@ -81,30 +80,11 @@ __all__ = [
 MAX_LEVELS = 4
 #: The smallest gradient of ``r`` per pixel in the distance estimate (a plateau near a level).
 GRAD_MIN = 1e-3
-#: The Gaussian (pixels) that smooths ``r`` before its iso-contours are drawn (the studio's shader
-#: has the same numbers: ``styles/glsl/lines.glsl``).
-SMOOTHING = 1.5
-#: Its truncation radius in pixels (a square of ``2 R + 1`` taps a side).
-SMOOTHING_RADIUS = 4
-
-
-def smoothing_kernel() -> list[float]:
-    """The 1D weights ``exp(-o^2 / (2 SMOOTHING^2))``, ``o = -R .. R`` (not normalised: the smoothing
-    divides by the weights of the foreground taps)."""
-    return [math.exp(-(o * o) / (2.0 * SMOOTHING * SMOOTHING)) for o in range(-SMOOTHING_RADIUS, SMOOTHING_RADIUS + 1)]
 
 
 def _smooth(r: torch.Tensor, fg: torch.Tensor) -> torch.Tensor:
-    """``r_s`` of the module docstring: the foreground-normalised Gaussian of ``r`` (0 on background)."""
-    k = torch.tensor(smoothing_kernel(), dtype=r.dtype, device=r.device)
-    n, rad = k.numel(), SMOOTHING_RADIUS
-    both = torch.cat([r * fg, fg], dim=1)
-    b = both.shape[0]
-    x = both.reshape(b * 2, 1, *both.shape[-2:])
-    x = F.conv2d(x, k.view(1, 1, 1, n), padding=(0, rad))
-    x = F.conv2d(x, k.view(1, 1, n, 1), padding=(rad, 0))
-    x = x.reshape(b, 2, *both.shape[-2:])
-    return x[:, :1] / x[:, 1:].clamp_min(1e-12) * fg
+    """``r_s`` of the module docstring (:func:`~torch_arelief.styles.relief_filter.smooth_relief`)."""
+    return smooth_relief(r, fg)
 
 
 def check_levels(levels: Any) -> tuple[float, ...]:
@@ -301,13 +281,8 @@ def lines_onnx(g: og.Graph, m: LineShading, inputs: dict[str, str], light: str |
     """The runtime-shaped ONNX graph of :class:`LineShading` (the outline is :func:`og.outline`, after it)."""
     r = og.relief_in(g, m, inputs, arm, 0.0, 1.0)
     mask = inputs["mask"]
-    zero = g.const(0.0)
-    fg = g.op("Cast", [g.op("Greater", [mask, zero])], to=1)
-    # r_s: the foreground-normalised Gaussian (zero-padded separable Conv nodes, as F.conv2d's padding)
-    kern = np.asarray(smoothing_kernel(), dtype=np.float32)
-    num = og.blur(g, g.op("Mul", [r, fg]), kern, 0)
-    den = og.blur(g, fg, kern, 0)
-    r = g.op("Mul", [g.op("Div", [num, g.clip(den, 1e-12, None)]), fg])
+    fg = g.op("Cast", [g.op("Greater", [mask, g.const(0.0)])], to=1)
+    r = smooth_relief_onnx(g, r, mask)  # r_s: the foreground-normalised Gaussian
     # the four neighbours, clamp-to-edge (as F.pad(mode="replicate"))
     offs = [(0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0)]
     rs = og.edge_shifts(g, r, offs)

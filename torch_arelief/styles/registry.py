@@ -32,6 +32,8 @@ __all__ = ["StyleSpec", "STYLES", "style_spec", "style_names", "GLSL_DIR"]
 
 #: The folder of the studio's per-style shaders (package data).
 GLSL_DIR = Path(__file__).with_name("glsl")
+#: The line that splices a shared shader piece of :data:`GLSL_DIR` into a style's shader.
+GLSL_INCLUDE = "// #include "
 
 
 #: Keywords whose ``None`` is a value, not "unset": ``background=None`` is RGBA output.
@@ -69,7 +71,7 @@ class StyleSpec:
             on where the style alone would lose its silhouette on the default white background
             (measured: ``docs/guides/styles.md``); ``build(outline=...)`` and ``--outline`` override it.
         neighbours: whether a pixel's value reads its neighbours' relief values (``lines``: the
-            gradient of ``r``), so the studio page redraws whole frames after a stroke, not only
+            gradient of ``r``; ``exaggerated``: ``r`` at the screen scale), so the studio page redraws whole frames after a stroke, not only
             the pixels whose own ``S`` lies under the brush.
         per_pixel: the constructor keywords of its per-pixel variant, where each pixel's value
             depends on its own ``r`` only: what ``fit_arm`` differentiates through and what the
@@ -101,8 +103,16 @@ class StyleSpec:
         return None if self.onnx is None else _resolve(self.onnx)
 
     def glsl_source(self) -> str | None:
-        """Its studio shader's source text, or ``None``."""
-        return None if self.glsl is None else (GLSL_DIR / self.glsl).read_text(encoding="utf-8")
+        """Its studio shader's source text, or ``None``; each ``// #include NAME.glsl`` line is
+        replaced by that shared file of :data:`GLSL_DIR` (one level: a shared piece includes nothing)."""
+        if self.glsl is None:
+            return None
+        lines = []
+        for line in (GLSL_DIR / self.glsl).read_text(encoding="utf-8").splitlines(keepends=True):
+            if line.startswith(GLSL_INCLUDE):
+                line = (GLSL_DIR / line[len(GLSL_INCLUDE) :].strip()).read_text(encoding="utf-8")
+            lines.append(line)
+        return "".join(lines)
 
     def keywords(self) -> tuple[str, ...]:
         """The :func:`~torch_arelief.pipeline.build_shader` keywords it reads."""
@@ -219,10 +229,11 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(
                     "torch_arelief.styles.exaggerated:ExaggeratedShading",
                     arm="relief",
                     reads=("convexity", "smoothed_normals"),
-                    options=("contrast", "num_scales", "source", "lam", "ambient"),
+                    options=("contrast", "num_scales", "source", "lam", "ambient", "smooth_relief"),
                     onnx="torch_arelief.styles.exaggerated:exaggerated_onnx",
                     glsl="exaggerated.glsl",
                     outline=defaults.OUTLINE_WIDTH,
+                    neighbours=True,
                 )
             ),
             _entry(
