@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from torch_arelief import GBuffer
 from torch_arelief.diagnostics import hard_steps
+from torch_arelief.errors import DTypeError
 from torch_arelief.geometry.smoothing import image_space_smoothed_normals
 from torch_arelief.styles.exaggerated import ExaggeratedShading
 from torch_arelief.styles.registry import STYLES
@@ -74,10 +76,6 @@ def test_the_studio_redraws_whole_frames_for_styles_that_read_neighbours():
 
 
 def test_smooth_relief_is_a_typed_option():
-    import pytest
-
-    from torch_arelief.errors import DTypeError
-
-    with pytest.raises(DTypeError, match="smooth_relief: expected True or False, got str"):
-        ExaggeratedShading(smooth_relief="yes")
+    with pytest.raises(DTypeError, match="smooth_relief: expected True or False, got int"):
+        ExaggeratedShading(smooth_relief=1)
     assert "smooth_relief=False" in repr(ExaggeratedShading(smooth_relief=False))

@@ -169,6 +169,13 @@ def check_range(value: Any, name: str, lo: float, hi: float) -> float:
     return v
 
 
+def check_bool(value: Any, name: str) -> bool:
+    """``True`` or ``False`` itself (not a truthy number or string)."""
+    if not isinstance(value, bool):
+        raise DTypeError(f"{name}: expected True or False, got {type(value).__name__}")
+    return value
+
+
 def check_int(value: Any, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise DTypeError(f"{name}: expected an int, got {type(value).__name__}")

@@ -75,6 +75,7 @@ from ..checks import (
     DIRECTION_EPS,
     MAX_NUM_SCALES,
     _as_float,
+    check_bool,
     check_choice,
     check_int,
     check_positive,
@@ -83,7 +84,7 @@ from ..checks import (
     tracing,
 )
 from ..compose import Background, composite
-from ..errors import DTypeError, ParameterError, ShapeError
+from ..errors import ParameterError, ShapeError
 from ..geometry.smoothing import DEFAULT_IMAGE_SIGMA0, DEFAULT_NUM_SCALES, image_space_smoothed_normals
 from ..image.option import ConvexityLike
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
@@ -324,9 +325,7 @@ class ExaggeratedShading(StyleBase):
         self.ambient = check_range(ambient, "ambient", 0.0, 1.0)
         self.source = check_choice(source, "source", SOURCES)
         self.sigma0 = check_positive(sigma0, "sigma0")
-        if not isinstance(smooth_relief, bool):
-            raise DTypeError(f"smooth_relief: expected True or False, got {type(smooth_relief).__name__}")
-        self.smooth_relief = smooth_relief
+        self.smooth_relief = check_bool(smooth_relief, "smooth_relief")
 
     @property
     def gbuffer_inputs(self) -> tuple[str, ...]:  # type: ignore[override]

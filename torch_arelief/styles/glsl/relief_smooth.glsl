@@ -2,7 +2,7 @@
 // style's shader by its "// #include relief_smooth.glsl" line (registry.StyleSpec.glsl_source):
 // r_s(p) = sum_q w(q - p) fg(q) r(q) / sum_q w(q - p) fg(q), w(o) = exp(-|o|^2 / (2 * 1.5^2)) for
 // |o.x|, |o.y| <= 4 (relief_filter.SMOOTHING, SMOOTHING_RADIUS; taps outside the image count as nothing,
-// as torch's zero-padded convolution), fg = coverage > 0, r(q) = max(ARM(S(q)).r, 0) looked up from the
+// as torch's zero-padded convolution), fg = coverage > 0, r(q) = clamp(ARM(S(q)).r, 0, hi) looked up from the
 // neighbour's S (u_in0.xy) through the same ARM lookup as the page's main(); 0 on the background.
 #define RELIEF_SMOOTH_R 4
 
@@ -11,7 +11,7 @@ float reliefSmoothWeight(int o) {
     return exp(-(x * x) / (2.0 * 1.5 * 1.5));
 }
 
-float smoothedRelief(ivec2 px) {
+float smoothedRelief(ivec2 px, float hi) {
     ivec2 size = textureSize(u_in0, 0);
     if (texelFetch(u_in0, px, 0).z <= 0.0) return 0.0;
     float num = 0.0, den = 0.0;
@@ -26,7 +26,7 @@ float smoothedRelief(ivec2 px) {
             if (t.z <= 0.0) continue;
             float w = wy * reliefSmoothWeight(dx);
 #if READS_ARM
-            num += w * max(gridSample(u_arm, vec2(t.x, -t.y), u_armUV).r, 0.0);
+            num += w * clamp(gridSample(u_arm, vec2(t.x, -t.y), u_armUV).r, 0.0, hi);
 #endif
             den += w;
         }
