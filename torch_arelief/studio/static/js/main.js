@@ -709,10 +709,12 @@ const api = {
     /** frameMs: the last whole frame (G-buffer, curvedness, S, lookup, style, one-pixel read-back); inputsMs: its
      *  G-buffer to S part; lookupMs: the last lookup + style + read-back alone (a dab, a style change); mesh request. */
     stats: () => ({ ...state.stats, renderer: renderer.renderer, width: renderer.width, height: renderer.height,
-                    pointsLastDab: renderer.lastPoints ?? null, foreground: renderer.index ? renderer.index.count : null }),
+                    pointsLastDab: renderer.lastPoints ?? null, visibility: renderer.pipeline.lastVisibility ?? null, foreground: renderer.index ? renderer.index.count : null }),
     state: () => JSON.parse(JSON.stringify({ ...state.params, temperature: state.temperature, toon: state.toon,
                                              brush: state.brush, session: state.session })),
     setStyle,
+    /** Where the visible triangle per pixel is decided: "cpu", "gpu" or "auto" (the faster, timed once per mesh). */
+    setVisibility(mode) { renderer.pipeline.visibility = mode; },
     /** Change view parameters (yaw, pitch, zoom, sigma, scale, mesh, width, height, light, contrast, num_scales). */
     async setView(p) { Object.assign(state.params, p); await requestView(); },
     async setControls({ light, temperature, toon, background } = {}) {

@@ -6,6 +6,7 @@
 // row 0 = the image top (the library's order, which the styles' shaders read), which
 // shaders/view.frag.glsl looks up and shades.
 import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.js";
+import { CpuVisibility } from "./visibility.js";
 
 const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
 const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
@@ -108,6 +109,10 @@ export class Pipeline {
         this.programs = new Map();
         this.vao = gl.createVertexArray();  // the full-screen triangle (no attributes)
         this.lastCamera = null;
+        // Where the visible triangle per pixel is decided: "cpu" (visibility.js), "gpu"
+        // (visibility.frag.glsl) or "auto": both timed on a mesh's first frame, the faster kept.
+        this.visibility = "auto";
+        this.cpuVisibility = new CpuVisibility();
     }
 
     async init() {
@@ -199,6 +204,7 @@ export class Pipeline {
             return t;
         };
         this.mesh = {
+            positions: mesh.positions, faceList: mesh.faces, visibility: null,
             vtx: tex(gl.RGBA32F, gl.RGBA, gl.FLOAT, rows, data),
             faces: tex(gl.RGBA32UI, gl.RGBA_INTEGER, gl.UNSIGNED_INT, frows, fdata),
             count: 3 * mesh.F, slots, stride, header: mesh.header,
@@ -222,6 +228,10 @@ export class Pipeline {
         gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
         gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, w, h);
         const g = [floatTarget(gl, w, h), floatTarget(gl, w, h)], ids = floatTarget(gl, w, h);
+        const idsCpu = gl.createTexture();  // the CPU visibility's ids (R32F, uploaded per frame)
+        gl.bindTexture(gl.TEXTURE_2D, idsCpu);
+        for (const k of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, k, gl.NEAREST);
+        gl.texStorage2D(gl.TEXTURE_2D, 1, gl.R32F, w, h);
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
@@ -230,8 +240,8 @@ export class Pipeline {
         const gFbo = framebuffer(gl, [...g, ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
         const rFbo = framebuffer(gl, [in0, in1, in2]);
-        this.targets = { g, ids, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ids, ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
+        this.targets = { g, ids, idsCpu, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ids, idsCpu, ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -240,12 +250,7 @@ export class Pipeline {
     // (bottom first), inclusive, grown by a pixel; the whole image when a corner is behind the eye.
     _screenRect(cam, w, h) {
         const [lo, hi] = this.mesh.header.bbox || [[-1e30, -1e30, -1e30], [1e30, 1e30, 1e30]];
-        const M = [];
-        for (let i = 0; i < 4; i++) for (let j = 0; j < 4; j++) {
-            let v = 0;
-            for (let k = 0; k < 4; k++) v += cam.proj[4 * i + k] * cam.view[4 * k + j];
-            M.push(v);
-        }
+        const M = clipMatrix(cam);
         let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
         for (let c = 0; c < 8; c++) {
             const p = [c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2], 1];
@@ -256,6 +261,76 @@ export class Pipeline {
         }
         const clampX = (v) => Math.max(0, Math.min(w - 1, v)), clampY = (v) => Math.max(0, Math.min(h - 1, v));
         return [clampX(Math.floor(x0) - 1), clampY(Math.floor(y0) - 1), clampX(Math.ceil(x1) + 1), clampY(Math.ceil(y1) + 1)];
+    }
+
+    // The visible triangle per pixel of rect (GL rows), by the CPU (visibility.js) or the GPU pass;
+    // returns the texture the attribute pass reads (triangle index + 1, 0 on background).
+    _visibility(cam, w, h, rect) {
+        const m = this.mesh;
+        let mode = this.visibility;
+        if (mode === "auto") mode = m.visibility;
+        if (!mode) {  // a mesh's first frame: time both and keep the faster
+            const px = new Float32Array(4), t0 = performance.now();
+            const cpu = this._cpuVisibility(cam, w, h, rect);
+            if (!cpu) return this._gpuVisibility(cam, w, h);
+            this.gl.bindFramebuffer(this.gl.FRAMEBUFFER, this.targets.gFbo);
+            this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.FLOAT, px);
+            const t1 = performance.now();
+            const gpu = this._gpuVisibility(cam, w, h);
+            this.gl.bindFramebuffer(this.gl.FRAMEBUFFER, this.targets.visFbo);
+            this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.FLOAT, px);
+            const t2 = performance.now();
+            m.visibility = t1 - t0 <= t2 - t1 ? "cpu" : "gpu";
+            m.visibilityMs = { cpu: t1 - t0, gpu: t2 - t1 };
+            return m.visibility === "cpu" ? cpu : gpu;
+        }
+        this.lastVisibility = mode;
+        return (mode === "cpu" && this._cpuVisibility(cam, w, h, rect)) || this._gpuVisibility(cam, w, h);
+    }
+
+    _cpuVisibility(cam, w, h, [x0, y0, x1, y1]) {
+        const m = this.mesh, gl = this.gl;
+        const tc = performance.now();
+        const ids = this.cpuVisibility.run(m.positions, m.faceList, clipMatrix(cam), w, h, [x0, y0, x1, y1]);
+        this.cpuMs = performance.now() - tc;
+        if (!ids) return null;
+        gl.activeTexture(gl.TEXTURE2);
+        gl.bindTexture(gl.TEXTURE_2D, this.targets.idsCpu);
+        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, x0, y0, x1 - x0 + 1, y1 - y0 + 1, gl.RED, gl.FLOAT, ids);
+        this.lastVisibility = "cpu";
+        return this.targets.idsCpu;
+    }
+
+    _gpuVisibility(cam, w, h) {
+        const gl = this.gl, T = this.targets, m = this.mesh;
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.visFbo);
+        gl.viewport(0, 0, w, h);
+        gl.disable(gl.SCISSOR_TEST);
+        gl.enable(gl.DEPTH_TEST);
+        gl.depthFunc(gl.LESS);
+        gl.enable(gl.CULL_FACE);
+        gl.frontFace(gl.CCW);
+        gl.cullFace(gl.BACK);
+        gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
+        gl.clearBufferfv(gl.DEPTH, 0, [1]);
+        const vp = this._visibilityProgram(m.stride), vu = vp.uniforms;
+        gl.useProgram(vp.p);
+        gl.uniformMatrix4fv(vu.u_view, false, glMatrix(cam.view));
+        gl.uniformMatrix4fv(vu.u_proj, false, glMatrix(cam.proj));
+        gl.uniform2f(vu.u_viewport, w, h);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
+        gl.uniform1i(vu.u_vtx, 0);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, m.faces);
+        gl.uniform1i(vu.u_faces, 1);
+        gl.bindVertexArray(this.vao);
+        gl.drawArrays(gl.TRIANGLES, 0, m.count);
+        gl.disable(gl.DEPTH_TEST);
+        gl.disable(gl.CULL_FACE);
+        this.lastVisibility = "gpu";
+        return T.ids;
     }
 
     /** The library's camera for this view (camera.js), with its matrices. */
@@ -285,38 +360,14 @@ export class Pipeline {
         const slots = p.exaggerated ? m.slots : 0;
         // 1. G-buffer: the visible triangle per pixel (coverage as the library's rasteriser decides it;
         // back faces culled, as the library's default), then every channel at the pixel centre.
-        gl.bindFramebuffer(gl.FRAMEBUFFER, T.visFbo);
-        gl.viewport(0, 0, w, h);
-        gl.disable(gl.SCISSOR_TEST);
-        gl.enable(gl.DEPTH_TEST);
-        gl.depthFunc(gl.LESS);
-        gl.enable(gl.CULL_FACE);
-        gl.frontFace(gl.CCW);
-        gl.cullFace(gl.BACK);
-        gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
-        gl.clearBufferfv(gl.DEPTH, 0, [1]);
-        const vp = this._visibilityProgram(m.stride), vu = vp.uniforms;
-        gl.useProgram(vp.p);
-        gl.uniformMatrix4fv(vu.u_view, false, glMatrix(cam.view));
-        gl.uniformMatrix4fv(vu.u_proj, false, glMatrix(cam.proj));
-        gl.uniform2f(vu.u_viewport, w, h);
-        gl.activeTexture(gl.TEXTURE0);
-        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
-        gl.uniform1i(vu.u_vtx, 0);
-        gl.activeTexture(gl.TEXTURE1);
-        gl.bindTexture(gl.TEXTURE_2D, m.faces);
-        gl.uniform1i(vu.u_faces, 1);
-        gl.bindVertexArray(this.vao);
-        gl.drawArrays(gl.TRIANGLES, 0, m.count);
-        gl.disable(gl.DEPTH_TEST);
-        gl.disable(gl.CULL_FACE);
-        mark("visibility");
         // Only the mesh's screen rectangle is shaded from here on: the G-buffer and the descriptor
         // are cleared to 0 (background) and the passes are scissored (the blur passes read no
         // texel outside what they computed: see below).
         const [x0, y0, x1, y1] = this._screenRect(cam, w, h), r = gaussianKernel(p.sigma, p.truncate).radius;
-        const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
+        const idTex = this._visibility(cam, w, h, [x0, y0, x1, y1]);
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
+        mark("visibility");
+        const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
         const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
         for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
         gl.drawBuffers(bufs);
@@ -327,10 +378,14 @@ export class Pipeline {
         gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
         gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
         gl.uniform2i(gu.u_size, w, h);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
         gl.uniform1i(gu.u_vtx, 0);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, m.faces);
         gl.uniform1i(gu.u_faces, 1);
         gl.activeTexture(gl.TEXTURE2);
-        gl.bindTexture(gl.TEXTURE_2D, T.ids);
+        gl.bindTexture(gl.TEXTURE_2D, idTex);
         gl.uniform1i(gu.u_id, 2);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
         gl.disable(gl.SCISSOR_TEST);
@@ -394,6 +449,7 @@ export class Pipeline {
         if (this.profile) {
             let last = t0;
             this.passesMs = Object.fromEntries(marks.map(([n, t]) => { const d = t - last; last = t; return [n, d]; }));
+            if (this.lastVisibility === "cpu") this.passesMs.visibilityCpu = this.cpuMs;
         }
         gl.activeTexture(gl.TEXTURE0);
         gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -423,6 +479,17 @@ export class Pipeline {
 }
 
 /** relief.auto_scale: factor x the quantile of L over pixels with mask > 0.5 (torch.quantile's linear rule). */
+/** proj * view, row-major (float64). */
+function clipMatrix(cam) {
+    const M = [];
+    for (let i = 0; i < 4; i++) for (let j = 0; j < 4; j++) {
+        let v = 0;
+        for (let k = 0; k < 4; k++) v += cam.proj[4 * i + k] * cam.view[4 * k + j];
+        M.push(v);
+    }
+    return M;
+}
+
 export function autoScale(in0, minScale, fallback, quantile = 0.5, factor = 2.0) {
     const vals = [];
     for (let i = 0; i < in0.length; i += 4) if (in0[i + 2] > 0.5) vals.push(in0[i]);
