@@ -120,9 +120,9 @@ export class Pipeline {
                        "blur.frag.glsl", "relief.frag.glsl"];
         const src = await Promise.all(names.map(shaderSource));
         this.src = Object.fromEntries(names.map((n, i) => [n, src[i]]));
-        this.blurProg = program(this.gl, this.src["fullscreen.vert.glsl"], this.src["blur.frag.glsl"],
-            ["fullscreen.vert.glsl", "blur.frag.glsl"]);
         this.maxDrawBuffers = this.gl.getParameter(this.gl.MAX_DRAW_BUFFERS);
+        // float32 textures filtered by the sampler: the blur passes' bilinear tap pairs
+        this.linearFloat = !!this.gl.getExtension("OES_texture_float_linear");
     }
 
     // The visibility pass (triangle ids, coverage) for a mesh of `stride` texels a vertex.
@@ -138,18 +138,33 @@ export class Pipeline {
         return p;
     }
 
-    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex.
+    // One blur pass (blur.frag.glsl) for a kernel radius; mass: its input is the (m, m n) target.
+    _blurProgram(pass, radius, mass) {
+        const pairs = this.linearFloat && this.pairs !== false ? 1 : 0;
+        const key = `b${pass}/${radius}/${mass ? 1 : 0}/${pairs}`;
+        let p = this.programs.get(key);
+        if (!p) {
+            const fs = withDefines(this.src["blur.frag.glsl"], { RADIUS: radius, PASS: pass, MASS_SRC: mass ? 1 : 0, PAIRS: pairs });
+            p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `blur.frag.glsl (${key})`]);
+            this.programs.set(key, p);
+        }
+        return p;
+    }
+
+    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex
+    // (and the (m, m n) target when the draw buffers allow it: this.targets.mass).
     _gbufferProgram(slots, stride) {
-        const key = `g${slots}/${stride}`;
+        const mass = this.targets && this.targets.mass ? 1 : 0;
+        const key = `g${slots}/${stride}/${mass}`;
         let p = this.programs.get(key);
         if (p) return p;
         let fDecl = "", fCopy = "", fZero = "";
         for (let i = 0; i < slots; i++) {
-            fDecl += `layout(location = ${2 + i}) out vec4 o_extra${i};\n`;
+            fDecl += `layout(location = ${2 + mass + i}) out vec4 o_extra${i};\n`;
             fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
             fZero += `o_extra${i} = vec4(0.0);\n`;
         }
-        const defs = { TEX_WIDTH, STRIDE: stride };
+        const defs = { TEX_WIDTH, STRIDE: stride, MASS_OUT: mass };
         const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl)
             .replace("// @EXTRA_COPY", fCopy).replace("// @EXTRA_ZERO", fZero);
         p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
@@ -235,13 +250,21 @@ export class Pipeline {
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
+        // (m, m n) written by the attribute pass, when one more draw buffer is free
+        const mass = 3 + slots <= this.maxDrawBuffers ? floatTarget(gl, w, h) : null;
+        for (const t of [h0, mass]) {
+            if (!t || !this.linearFloat) continue;
+            gl.bindTexture(gl.TEXTURE_2D, t);
+            gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+            gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
+        }
         const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
         const visFbo = framebuffer(gl, [ids], depth);
-        const gFbo = framebuffer(gl, [...g, ...extra]);
+        const gFbo = framebuffer(gl, [...g, ...(mass ? [mass] : []), ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
         const rFbo = framebuffer(gl, [in0, in1, in2]);
-        this.targets = { g, ids, idsCpu, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ids, idsCpu, ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
+        this.targets = { g, ids, idsCpu, mass, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ids, idsCpu, ...(mass ? [mass] : []), ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -368,10 +391,11 @@ export class Pipeline {
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
         mark("visibility");
         const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
-        const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
-        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
+        const e0 = T.mass ? 3 : 2, bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
+        if (T.mass) bufs.push(gl.COLOR_ATTACHMENT2);
+        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT0 + e0 + i : gl.NONE);
         gl.drawBuffers(bufs);
-        for (let i = 0; i < 2 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
+        for (let i = 0; i < e0 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
         scissor(x0, y0, x1, y1);
         const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
         gl.useProgram(gp.p);
@@ -393,23 +417,29 @@ export class Pipeline {
         // 2. the normalised convolution, x then y, on the image grown by one pixel.
         const { radius, g } = gaussianKernel(p.sigma, p.truncate);  // radius = r above
         if (radius > MAX_RADIUS) throw new Error(`sigma: a kernel radius of ${radius} px is beyond the page's ${MAX_RADIUS}`);
-        const bp = this.blurProg, bu = bp.uniforms;
-        gl.useProgram(bp.p);
+        // bilinear pairs (blur.frag.glsl): taps k, k + 1 for k = 1, 3, ... (the last alone when radius is odd)
+        const npair = (radius + 1) >> 1, pw = new Float32Array(npair), po = new Float32Array(npair);
+        for (let j = 0; j < npair; j++) {
+            const k = 2 * j + 1, a = g[radius + k], b = k + 1 <= radius ? g[radius + k + 1] : 0;
+            pw[j] = a + b;
+            po[j] = k + b / (a + b);
+        }
         gl.bindVertexArray(this.vao);
-        gl.uniform1fv(bu.u_g, g);
-        gl.uniform1i(bu.u_radius, radius);
-        gl.uniform2i(bu.u_size, w, h);
-        gl.uniform1i(bu.u_src, 0);
         gl.activeTexture(gl.TEXTURE0);
         // The relief pass reads the grown grid at pixels x0-1..x1+1, y0-1..y1+1 (texels one more);
         // pass 1 there reads pass 0 at the same columns and r rows more each way.
         const rects = [[x0, Math.max(0, y0 - 1 - r), x1 + 2, Math.min(h - 1, y1 + 1 + r)], [x0, y0, x1 + 2, y1 + 2]];
-        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.mass || T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+            const bp = this._blurProgram(pass, radius, !!T.mass), bu = bp.uniforms;
+            gl.useProgram(bp.p);
+            gl.uniform1fv(bu.u_g, g);
+            if (bu.u_pw) { gl.uniform1fv(bu.u_pw, pw); gl.uniform1fv(bu.u_po, po); }
+            gl.uniform2i(bu.u_size, w, h);
+            gl.uniform1i(bu.u_src, 0);
             gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
             gl.viewport(0, 0, tw, th);
             scissor(...rects[pass]);
             gl.bindTexture(gl.TEXTURE_2D, src);
-            gl.uniform1i(bu.u_pass, pass);
             gl.drawArrays(gl.TRIANGLES, 0, 3);
             mark(`blur${pass}`);
         }

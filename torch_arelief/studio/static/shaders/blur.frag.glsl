@@ -3,37 +3,86 @@
 // the sampled Gaussian g (filters.gaussian_kernels1d, radius ceil(truncate sigma)) correlated with
 // [m, m n] along one axis, zero outside the image. The output grid is the image grown by one pixel
 // on each side (the library pads by one before filtering, for the central differences at the border).
-//   u_pass 0: input = the G-buffer's normal target (W x H; m = |n| > 0), output (W + 2) x H, along x;
-//   u_pass 1: input = pass 0's output, output (W + 2) x (H + 2), along y.
+//   PASS 0: input = the G-buffer's (m, m n) target (MASS_SRC 1) or its normal target (MASS_SRC 0:
+//           m = |n| > 0), W x H; output (W + 2) x H, along x;
+//   PASS 1: input = pass 0's output, output (W + 2) x (H + 2), along y.
+// RADIUS (the kernel's radius) is #defined per kernel, so the loops unroll. Where the whole window
+// lies inside the image and the input is (m, m n) (linear in the taps), neighbouring taps k, k + 1
+// are read as one bilinear sample between them (weights g_k + g_k+1, offset k + g_k+1 / (g_k +
+// g_k+1); float32 textures filtered in float, OES_texture_float_linear): RADIUS + 1 fetches instead
+// of 2 RADIUS + 1. Near the image's border the taps are fetched one by one, zero outside.
 precision highp float;
 precision highp int;
 precision highp sampler2D;
 
+#ifndef RADIUS
+#define RADIUS 6
+#endif
+#ifndef PASS
+#define PASS 0
+#endif
+#ifndef MASS_SRC
+#define MASS_SRC 0
+#endif
+#ifndef PAIRS
+#define PAIRS 0        // 1: the bilinear pairs (needs linear filtering on float32 textures)
+#endif
+#define NPAIR ((RADIUS + 1) / 2)
+
 uniform sampler2D u_src;
-uniform int u_pass;
-uniform int u_radius;
-uniform ivec2 u_size;      // (W, H) of the image
-uniform float u_g[97];     // g[0 .. 2 r], radius up to 48 pixels
+uniform ivec2 u_size;             // (W, H) of the image
+uniform float u_g[2 * RADIUS + 1];
+uniform float u_pw[NPAIR];        // pair j: weight g_k + g_k+1 (k = 2 j + 1; the last alone if RADIUS is odd)
+uniform float u_po[NPAIR];        // ... and offset k + g_k+1 / (g_k + g_k+1)
 out vec4 o_color;
 
 vec4 sourceAt(ivec2 q) {
-    if (u_pass == 0) {
-        if (q.x < 0 || q.x >= u_size.x) return vec4(0.0);
-        vec3 n = texelFetch(u_src, q, 0).xyz;
-        float m = dot(n, n) > 0.0 ? 1.0 : 0.0;
-        return vec4(m, m * n);
-    }
+#if PASS == 0
+    if (q.x < 0 || q.x >= u_size.x) return vec4(0.0);
+#if MASS_SRC
+    return texelFetch(u_src, q, 0);
+#else
+    vec3 n = texelFetch(u_src, q, 0).xyz;
+    float m = dot(n, n) > 0.0 ? 1.0 : 0.0;
+    return vec4(m, m * n);
+#endif
+#else
     if (q.y < 0 || q.y >= u_size.y) return vec4(0.0);
     return texelFetch(u_src, ivec2(q.x + 1, q.y), 0);  // pass 0's output is shifted by one column
+#endif
 }
 
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    ivec2 p = u_pass == 0 ? ivec2(t.x - 1, t.y) : ivec2(t.x - 1, t.y - 1);
-    ivec2 axis = u_pass == 0 ? ivec2(1, 0) : ivec2(0, 1);
+#if PASS == 0
+    ivec2 p = ivec2(t.x - 1, t.y);
+    const ivec2 axis = ivec2(1, 0);
+    int c = p.x, extent = u_size.x;
+#else
+    ivec2 p = ivec2(t.x - 1, t.y - 1);
+    const ivec2 axis = ivec2(0, 1);
+    int c = p.y, extent = u_size.y;
+#endif
     vec4 acc = vec4(0.0);
-    for (int k = 0; k <= 2 * u_radius; k++) {
-        acc += u_g[k] * sourceAt(p + (k - u_radius) * axis);
+#if PAIRS && (MASS_SRC || PASS == 1)
+    if (c - RADIUS >= 0 && c + RADIUS < extent) {
+        vec2 size = vec2(textureSize(u_src, 0));
+#if PASS == 0
+        vec2 base = (vec2(p) + 0.5) / size;
+#else
+        vec2 base = (vec2(p.x + 1, p.y) + 0.5) / size;
+#endif
+        vec2 step = vec2(axis) / size;
+        acc = u_g[RADIUS] * texture(u_src, base);
+        for (int j = 0; j < NPAIR; j++) {
+            acc += u_pw[j] * (texture(u_src, base + u_po[j] * step) + texture(u_src, base - u_po[j] * step));
+        }
+        o_color = acc;
+        return;
+    }
+#endif
+    for (int k = 0; k <= 2 * RADIUS; k++) {
+        acc += u_g[k] * sourceAt(p + (k - RADIUS) * axis);
     }
     o_color = acc;
 }

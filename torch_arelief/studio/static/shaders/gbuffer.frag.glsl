@@ -13,7 +13,10 @@
 // interpolated normals differed by 1.4e-3 at the 90th percentile (measured at 160x120), enough to
 // move D across its planar ramp; evaluated at the exact pixel centre they agree to the snapping
 // of the reference alone.
-// Coverage is the visibility pass's (visibility.frag.glsl).
+// Coverage is the visibility step's (js/visibility.js or visibility.frag.glsl).
+#ifndef MASS_OUT
+#define MASS_OUT 0
+#endif
 precision highp float;
 precision highp int;
 precision highp usampler2D;
@@ -28,6 +31,9 @@ uniform highp sampler2D u_id;   // the visibility pass: triangle index + 1, 0 on
 
 layout(location = 0) out vec4 o_normal;
 layout(location = 1) out vec4 o_position;
+#if MASS_OUT
+layout(location = 2) out vec4 o_mass;   // (m, m n) = (1, n): the curvedness's blur input (blur.frag.glsl)
+#endif
 // @EXTRA_DECL
 
 // Interpolated normals that point away from the eye are bent until n . v = FACING_EPS.
@@ -41,6 +47,9 @@ void main() {
     if (id == 0) {  // background: every target keeps 0
         o_normal = vec4(0.0);
         o_position = vec4(0.0);
+#if MASS_OUT
+        o_mass = vec4(0.0);
+#endif
         // @EXTRA_ZERO
         return;
     }
@@ -78,5 +87,8 @@ void main() {
     if (c < FACING_EPS) n = normalize(n + (FACING_EPS - c) * v);
     o_normal = vec4(n, k.x);
     o_position = vec4(pos, k.y);
+#if MASS_OUT
+    o_mass = vec4(1.0, n);
+#endif
     // @EXTRA_COPY
 }
