@@ -10,7 +10,8 @@ import { CpuVisibility } from "./visibility.js";
 
 const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
 const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
-const TEX_WIDTH = 4096;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
+const TEX_SHIFT = 12;
+const TEX_WIDTH = 1 << TEX_SHIFT;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
 
 export async function shaderSource(name) {
     const res = await fetch(`static/shaders/${name}`);
@@ -164,7 +165,7 @@ export class Pipeline {
             fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
             fZero += `o_extra${i} = vec4(0.0);\n`;
         }
-        const defs = { TEX_WIDTH, STRIDE: stride, MASS_OUT: mass };
+        const defs = { TEX_WIDTH, TEX_SHIFT, STRIDE: stride, MASS_OUT: mass };
         const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl)
             .replace("// @EXTRA_COPY", fCopy).replace("// @EXTRA_ZERO", fZero);
         p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
@@ -386,8 +387,14 @@ export class Pipeline {
         // Only the mesh's screen rectangle is shaded from here on: the G-buffer and the descriptor
         // are cleared to 0 (background) and the passes are scissored (the blur passes read no
         // texel outside what they computed: see below).
-        const [x0, y0, x1, y1] = this._screenRect(cam, w, h), r = gaussianKernel(p.sigma, p.truncate).radius;
+        let [x0, y0, x1, y1] = this._screenRect(cam, w, h);
+        const r = gaussianKernel(p.sigma, p.truncate).radius;
         const idTex = this._visibility(cam, w, h, [x0, y0, x1, y1]);
+        if (this.lastVisibility === "cpu") {
+            // the covered pixels' own bounding box, grown by a pixel, is tighter than the mesh box's
+            const b = this.cpuVisibility.bounds || [x0, y0, x0, y0];
+            [x0, y0, x1, y1] = [Math.max(x0, b[0] - 1), Math.max(y0, b[1] - 1), Math.min(x1, b[2] + 1), Math.min(y1, b[3] + 1)];
+        }
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
         mark("visibility");
         const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };

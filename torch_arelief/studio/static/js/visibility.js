@@ -35,7 +35,8 @@ export class CpuVisibility {
     /**
      * The visible triangle (index + 1, 0 = background) of every pixel of rect = [x0, y0, x1, y1]
      * (GL window pixels, row 0 at the bottom, inclusive), as a Float32Array of the rect's size,
-     * rows bottom first; null when a vertex lies outside the near or far plane (or too far outside
+     * rows bottom first (this.bounds: [x0, y0, x1, y1], the covered pixels' bounding box, or null
+     * when none is covered); null when a vertex lies outside the near or far plane (or too far outside
      * the view): the GPU pass then decides.
      * positions: Float32Array (3 V), object space; faces: Uint32Array (3 F), counter-clockwise;
      * M: the 4x4 row-major proj * view (float64).
@@ -64,6 +65,7 @@ export class CpuVisibility {
         depth.fill(1, 0, n);  // the depth buffer's clear value (NDC z = 1: far)
         ids.fill(0, 0, n);
         const HALF = SUB / 2;
+        let bx0 = Infinity, by0 = Infinity, bx1 = -Infinity, by1 = -Infinity;
         for (let t = 0, o = 0; t < nf; t++, o += 3) {
             const a = faces[o], b = faces[o + 1], c = faces[o + 2];
             const ax = X[a], ay = Y[a], bx = X[b], by = Y[b], cx = X[c], cy = Y[c];
@@ -94,17 +96,25 @@ export class CpuVisibility {
             const za = Z[a] / area, zb = Z[b] / area, zc = Z[c] / area;
             const tri = t + 1;
             for (let y = y0; y <= y1; y++) {
-                let e0 = r0, e1 = r1, e2 = r2, i = (y - ry0) * rw + (x0 - rx0);
+                let hit = false, e0 = r0, e1 = r1, e2 = r2, i = (y - ry0) * rw + (x0 - rx0);
                 for (let x = x0; x <= x1; x++, i++) {
                     if (e0 >= b0 && e1 >= b1 && e2 >= b2) {
                         const z = e0 * za + e1 * zb + e2 * zc;
                         if (z < depth[i]) { depth[i] = z; ids[i] = tri; }
+                        if (x < bx0) bx0 = x;
+                        if (x > bx1) bx1 = x;
+                        hit = true;
                     }
                     e0 += sx0; e1 += sx1; e2 += sx2;
                 }
                 r0 += sy0; r1 += sy1; r2 += sy2;
+                if (hit) {
+                    if (y < by0) by0 = y;
+                    if (y > by1) by1 = y;
+                }
             }
         }
+        this.bounds = bx1 >= bx0 ? [bx0, by0, bx1, by1] : null;
         return ids.subarray(0, n);
     }
 }

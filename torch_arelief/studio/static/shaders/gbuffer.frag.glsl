@@ -39,7 +39,12 @@ layout(location = 2) out vec4 o_mass;   // (m, m n) = (1, n): the curvedness's b
 // Interpolated normals that point away from the eye are bent until n . v = FACING_EPS.
 const float FACING_EPS = 1e-3;
 
+// TEX_WIDTH = 1 << TEX_SHIFT: a mask and a shift (SwiftShader runs integer division lane by lane)
+#ifdef TEX_SHIFT
+ivec2 texel(int i) { return ivec2(i & (TEX_WIDTH - 1), i >> TEX_SHIFT); }
+#else
 ivec2 texel(int i) { return ivec2(i % TEX_WIDTH, i / TEX_WIDTH); }
+#endif
 vec4 vtx(int v, int j) { return texelFetch(u_vtx, texel(v * STRIDE + j), 0); }
 
 void main() {
