@@ -110,9 +110,10 @@ def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per
                 frame += page.evaluate(f"studio.benchFrame({per_round}).times")
                 floor += page.evaluate(f"studio.benchFloor({per_round}).times")
             st = page.evaluate("studio.stats()")
-            # one frame with the GPU waited for after each pass: where the time goes
-            passes = [page.evaluate("studio.profileFrame()") for _ in range(3)]
-            passes_ms = {k: statistics.median(p[k] for p in passes) for k in passes[0]}
+            # one frame with the GPU waited for after each pass: where the time goes (the second of two
+            # in one call: the first would also wait for the browser's compositing of the last call's frame)
+            passes = [page.evaluate("(() => { studio.profileFrame(); return studio.profileFrame(); })()") for _ in range(3)]
+            passes_ms = {k: statistics.median(p.get(k, 0.0) for p in passes) for k in passes[0]}
             f, fl = statistics.median(frame), statistics.median(floor)
             rows.append(
                 {
@@ -123,6 +124,7 @@ def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per
                     "floor_ms": fl,
                     "x_floor": f / fl,
                     "inputs_ms": st["inputsMs"],
+                    "visibility": st.get("visibility"),
                     "passes_ms": passes_ms,
                     "samples": len(frame),
                 }
@@ -142,6 +144,7 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
     from torch_arelief.studio.server import StudioServer, StudioState
 
     sizes = [128, 256] if quick else [512, 1024]
+    load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
     mesh_dir = MESH.parent if MESH.is_file() else None
     state = StudioState(meshes=mesh_dir, size=(sizes[0], sizes[0]))
     with StudioServer(state) as server, sync_playwright() as pw:
@@ -167,6 +170,8 @@ def bench_studio(quick: bool = False, repeats: int = 7) -> dict[str, Any]:
         "quick": quick,
         "date": time.strftime("%Y-%m-%d"),
         "cpus": os.cpu_count(),
+        # the machine is shared: the 1-minute load average before and after the run
+        "load_avg": [load_before[0], os.getloadavg()[0]] if load_before else None,
     }
 
 

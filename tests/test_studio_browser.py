@@ -254,6 +254,33 @@ def test_page_frame_equals_the_torch_module_at_three_cameras(page, server, style
         assert ref8[:, fg].std() > 10  # the picture is not trivially flat
 
 
+def test_cpu_and_gpu_visibility_agree(page, server):
+    """The visible triangle per pixel decided on the CPU (js/visibility.js) and by the GPU pass
+    (visibility.frag.glsl), the two ways of the page: the same coverage, the same S, and the
+    GPU fallback still the library's frame."""
+    page.evaluate("studio.setStyle('cel')")
+    try:
+        for c in CAMERAS[:2]:
+            _set_camera(page, c)
+            got = {}
+            for mode in ("gpu", "cpu"):
+                page.evaluate(f"studio.setVisibility('{mode}')")
+                page.evaluate(f"studio.setView({{yaw: {c['yaw']}}})")  # a new frame in that mode
+                assert page.evaluate("studio.stats().visibility") == mode
+                got[mode] = _inputs(page)
+            (s_gpu, m_gpu), (s_cpu, m_cpu) = got["gpu"], got["cpu"]
+            assert m_cpu.sum() > 2000 and ((m_cpu > 0) != (m_gpu > 0)).sum() <= 2, c
+            fg = (m_cpu > 0) & (m_gpu > 0)
+            assert (np.abs(s_cpu - s_gpu).max(axis=2)[fg] <= 1e-3).mean() >= 0.995, c
+        page.evaluate("studio.setVisibility('gpu')")
+        page.evaluate(f"studio.setView({{yaw: {CAMERAS[1]['yaw']}}})")
+        ref, gb = _reference(server, page, "cel")
+        within, worst, _, _ = _parity(_view_pixels(page), ref, gb.mask)
+        assert within >= 0.995, (within, worst)
+    finally:
+        page.evaluate("studio.setVisibility('auto')")
+
+
 def test_page_curvedness_is_the_librarys_on_the_same_normals(page):
     """The separable passes, mask handling and truncation: L of the page's own normal image
     equals relief.curvedness of that image (the rasteriser aside), at two sigmas."""

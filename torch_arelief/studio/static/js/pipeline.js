@@ -220,13 +220,26 @@ export class Pipeline {
             return t;
         };
         this.mesh = {
-            positions: mesh.positions, faceList: mesh.faces, visibility: null,
+            positions: mesh.positions, faceList: mesh.faces, visibility: null, data, rows,
             vtx: tex(gl.RGBA32F, gl.RGBA, gl.FLOAT, rows, data),
             faces: tex(gl.RGBA32UI, gl.RGBA_INTEGER, gl.UNSIGNED_INT, frows, fdata),
             count: 3 * mesh.F, slots, stride, header: mesh.header,
             bounds: { center: mesh.header.center, radius: mesh.header.radius },
         };
         this._allocate(this.size ? this.size[0] : 0, this.size ? this.size[1] : 0, true);
+    }
+
+    /** New vertex positions (Float32Array, 3 V, object space) for the uploaded mesh, e.g. an animation's
+     *  frame: both the mesh texture the GPU passes read and the copy the CPU visibility step reads. */
+    setPositions(positions) {
+        const m = this.mesh, gl = this.gl, V = positions.length / 3;
+        for (let v = 0; v < V; v++) {
+            const o = 4 * m.stride * v;
+            m.data[o] = positions[3 * v]; m.data[o + 1] = positions[3 * v + 1]; m.data[o + 2] = positions[3 * v + 2];
+        }
+        m.positions = positions;
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, TEX_WIDTH, m.rows, gl.RGBA, gl.FLOAT, m.data);
     }
 
     // Render targets for a W x H view (and the mesh's number of extra slots).
@@ -395,6 +408,7 @@ export class Pipeline {
             const b = this.cpuVisibility.bounds || [x0, y0, x0, y0];
             [x0, y0, x1, y1] = [Math.max(x0, b[0] - 1), Math.max(y0, b[1] - 1), Math.min(x1, b[2] + 1), Math.min(y1, b[3] + 1)];
         }
+        this.rect = [x0, y0, x1, y1];  // the pixels that can be foreground (GL rows): view.js shades only these
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
         mark("visibility");
         const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };

@@ -199,14 +199,24 @@ export class ViewRenderer {
         const gl = this.gl;
         const t0 = performance.now();
         const bg = p.background.join(",");
-        if (!this.drawn || this.clearedTo !== bg) {
+        // Only the pixels the mesh covers (the pipeline's rectangle, grown by the outline's reach)
+        // are shaded; the rest of the canvas is the background, cleared.
+        const rect = this.pipeline.rect;
+        if (!this.drawn || this.clearedTo !== bg || rect) {
             gl.clearColor(p.background[0], p.background[1], p.background[2], 1);
             gl.clear(gl.COLOR_BUFFER_BIT);
             this.clearedTo = bg;
         }
         this._setup(p, false);
+        if (rect) {
+            const g = 2 + 2 * Math.ceil(Math.max(0, p.outline ?? (this.styles[p.style] || {}).outline ?? 0));
+            const x0 = Math.max(0, rect[0] - g), y0 = Math.max(0, rect[1] - g);
+            gl.enable(gl.SCISSOR_TEST);
+            gl.scissor(x0, y0, Math.min(this.width - 1, rect[2] + g) - x0 + 1, Math.min(this.height - 1, rect[3] + g) - y0 + 1);
+        }
         gl.bindVertexArray(this.vao);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.disable(gl.SCISSOR_TEST);
         this.lastPoints = this.width * this.height;
         gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
         this.drawn = true;
