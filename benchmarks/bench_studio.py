@@ -112,7 +112,9 @@ def _frame_rows(page: Any, meshes: list[str], sizes: list[int], rounds: int, per
             st = page.evaluate("studio.stats()")
             # one frame with the GPU waited for after each pass: where the time goes (the second of two
             # in one call: the first would also wait for the browser's compositing of the last call's frame)
-            passes = [page.evaluate("(() => { studio.profileFrame(); return studio.profileFrame(); })()") for _ in range(3)]
+            passes = [
+                page.evaluate("(() => { studio.profileFrame(); return studio.profileFrame(); })()") for _ in range(3)
+            ]
             passes_ms = {k: statistics.median(p.get(k, 0.0) for p in passes) for k in passes[0]}
             f, fl = statistics.median(frame), statistics.median(floor)
             rows.append(
