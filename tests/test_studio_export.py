@@ -33,6 +33,7 @@ def test_export_writes_a_self_contained_folder(tmp_path):
     for name in (
         "js/main.js",
         "js/pipeline.js",
+        "js/visibility.js",
         "js/camera.js",
         "shaders/gbuffer.frag.glsl",
         "shaders/relief.frag.glsl",
