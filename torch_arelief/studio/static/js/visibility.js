@@ -54,12 +54,13 @@ export class CpuVisibility {
             const cw = m12 * px + m13 * py + m14 * pz + m15;
             const cz = m8 * px + m9 * py + m10 * pz + m11;
             if (!(cw > 0) || !(cz >= -cw) || !(cz <= cw)) return null;
-            const sx = ((m0 * px + m1 * py + m2 * pz + m3) / cw + 1) * hw;
-            const sy = ((m4 * px + m5 * py + m6 * pz + m7) / cw + 1) * hh;
+            const iw = 1 / cw;
+            const sx = ((m0 * px + m1 * py + m2 * pz + m3) * iw + 1) * hw;
+            const sy = ((m4 * px + m5 * py + m6 * pz + m7) * iw + 1) * hh;
             if (!(Math.abs(sx) < MAX_WINDOW && Math.abs(sy) < MAX_WINDOW)) return null;
             X[v] = Math.floor(sx * SUB + 0.5);
             Y[v] = Math.floor(sy * SUB + 0.5);
-            Z[v] = cz / cw;
+            Z[v] = cz * iw;
         }
         const n = rw * rh, depth = this.depth, ids = this.ids;
         depth.fill(1, 0, n);  // the depth buffer's clear value (NDC z = 1: far)
@@ -72,8 +73,10 @@ export class CpuVisibility {
             const area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
             if (area <= 0) continue;  // back-facing or degenerate: culled
             // pixels whose centre (SUB x + HALF) lies in the bounding box
-            let x0 = Math.ceil((Math.min(ax, bx, cx) - HALF) / SUB), x1 = Math.floor((Math.max(ax, bx, cx) - HALF) / SUB);
-            let y0 = Math.ceil((Math.min(ay, by, cy) - HALF) / SUB), y1 = Math.floor((Math.max(ay, by, cy) - HALF) / SUB);
+            const lx = ax < bx ? (ax < cx ? ax : cx) : (bx < cx ? bx : cx), hx = ax > bx ? (ax > cx ? ax : cx) : (bx > cx ? bx : cx);
+            const ly = ay < by ? (ay < cy ? ay : cy) : (by < cy ? by : cy), hy = ay > by ? (ay > cy ? ay : cy) : (by > cy ? by : cy);
+            let x0 = Math.ceil((lx - HALF) / SUB), x1 = Math.floor((hx - HALF) / SUB);
+            let y0 = Math.ceil((ly - HALF) / SUB), y1 = Math.floor((hy - HALF) / SUB);
             if (x0 < rx0) x0 = rx0;
             if (x1 > rx1) x1 = rx1;
             if (y0 < ry0) y0 = ry0;
@@ -93,7 +96,7 @@ export class CpuVisibility {
             let r2 = dx2 * (qy - ay) - dy2 * (qx - ax);
             const sx0 = -dy0 * SUB, sx1 = -dy1 * SUB, sx2 = -dy2 * SUB;   // per pixel to the right
             const sy0 = dx0 * SUB, sy1 = dx1 * SUB, sy2 = dx2 * SUB;      // per row up
-            const za = Z[a] / area, zb = Z[b] / area, zc = Z[c] / area;
+            const ia = 1 / area, za = Z[a] * ia, zb = Z[b] * ia, zc = Z[c] * ia;
             const tri = t + 1;
             for (let y = y0; y <= y1; y++) {
                 let hit = false, e0 = r0, e1 = r1, e2 = r2, i = (y - ry0) * rw + (x0 - rx0);
