@@ -64,6 +64,21 @@ def test_no_line_off_the_level_nor_on_background() -> None:
     assert float(ink.max()) == 0.0
 
 
+def test_noise_narrower_than_the_smoothing_gets_no_line_a_broad_step_does() -> None:
+    """r is smoothed at SMOOTHING px before it is contoured: pixel-scale noise across the levels (a
+    scan's noise in the shape type) draws nothing, a step between broad regions one line."""
+    torch.manual_seed(0)
+    m = torch.ones(1, 1, 40, 40, dtype=torch.float64)
+    noise = 0.5 + 0.4 * torch.sign(torch.randn(1, 1, 40, 40, dtype=torch.float64))  # 0.1 or 0.9 per pixel
+    inked = line_ink(noise, m, (0.25, 0.75), 1.5)[..., 6:-6, 6:-6]
+    assert float((inked > 0.5).float().mean()) < 0.02
+    step = torch.full_like(m, 0.1)
+    step[..., 20:] = 0.9
+    ink = line_ink(step, m, (0.25, 0.75), 1.5)[0, 0, 20]
+    assert float(ink[:14].max()) == 0.0 and float(ink[26:].max()) == 0.0
+    assert 2.0 <= float(ink.sum()) <= 4.0  # the two levels' lines, one each side of the step
+
+
 def test_line_drawing_composites_ink_over_paper() -> None:
     r = _ramp(dtype=torch.float32)
     m = torch.ones_like(r)
@@ -99,9 +114,49 @@ def test_painting_the_arm_chooses_the_lines() -> None:
     assert 0.005 < inked < 0.5
 
 
+@pytest.mark.parametrize(
+    "k,value",
+    [
+        ((1.0, 0.0), 0.0),  # a ridge (convex cylinder)
+        ((0.0, -1.0), 1.0),  # a valley (concave cylinder)
+        ((1.0, 1.0), 0.5),  # a cap
+        ((1.0, -1.0), 0.5),  # a symmetric saddle
+        ((-1.0, -1.0), 0.5),  # a cup
+    ],
+)
+def test_the_cylinders_arm_is_a_value_per_shape_type(k: tuple[float, float], value: float) -> None:
+    arm = ARM.preset("cylinders", size=65)
+    d = torch.tensor(k) / torch.tensor(k).norm()
+    for rho, want in ((0.9, value), (0.5, value), (0.05, 0.5)):  # flat at the screen scale: 1/2 whatever the type
+        s = (d * rho).view(1, 2, 1, 1)
+        assert float(arm(s)) == pytest.approx(want, abs=0.02), (k, rho)
+
+
+def test_default_lines_mark_where_the_shape_type_changes() -> None:
+    """A sweep cap -> ridge -> saddle (the capsule's caps meeting its cylinder, a tube's outer side
+    turning to its inner one): one line per change of type, none on a sphere (a single type)."""
+    h, w = 8, 90
+    x = torch.arange(w, dtype=torch.float32) + 0.5
+    ang = torch.deg2rad(45.0 - 90.0 * x / w)  # 45 (cap) -> -45 (saddle) degrees, ridge at x = 45
+    conv = torch.stack([torch.cos(ang), torch.sin(ang)]).view(1, 2, 1, w).expand(1, 2, h, w)
+    n = torch.zeros(1, 3, h, w)
+    n[:, 2] = 1
+    s = conv * 0.8
+    mask = torch.ones(1, 1, h, w)
+    r = ARM.preset("cylinders")(s)
+    ink = line_ink(r, mask)[0, 0, 4]
+    lines = (ink > 0.5).float()
+    starts = int(((lines[1:] - lines[:-1]) > 0).sum()) + int(lines[0] > 0)
+    assert starts == 2, ink  # the cap/ridge and the ridge/saddle borders
+    assert float(ink[40:50].max()) == 0.0  # not on the ridge itself
+    cap = ARM.preset("cylinders")(torch.full((1, 2, h, w), 0.55))  # a cap, whatever its curvedness
+    assert float(line_ink(cap, mask).max()) == 0.0
+
+
 def test_registry_entry_and_defaults() -> None:
     spec = STYLES["lines"]
-    assert spec.arm == "convexity" and spec.outline > 0 and not spec.light
+    assert spec.arm == "cylinders" and spec.outline > 0 and not spec.light
+    assert LineShading().arm.texture.equal(ARM.preset("cylinders").texture)  # the one default, the registry's
     m = build_shader("lines")
     assert isinstance(m, LineShading) and m.outline == spec.outline
     assert m.levels == tuple(spec.defaults["levels"]) and m.line_width == spec.defaults["line_width"]
@@ -174,6 +229,21 @@ def test_lines_draw_the_outline_and_interior_lines_on_a_knot() -> None:
     res = look.measure(image, gb)
     assert res["silhouette"] >= 0.95
     assert 0.02 <= res["interior_dark"] <= 0.40, res
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("name,least", [("capsule", 0.006), ("cad", 0.01)])
+def test_default_lines_where_the_shape_type_changes_on_convex_and_cad_meshes(name: str, least: float) -> None:
+    """The capsule (caps meeting a cylinder) and the rounded block (planes, fillets, corners) are convex
+    everywhere: the convexity ARM left them without interior lines; the default one draws their seams."""
+    look = _look()
+    mesh = look.MESHES[name]()
+    image, gb = look.render_style(mesh, "lines", 192)
+    res = look.measure(image, gb)
+    assert res["silhouette"] >= 0.95
+    assert least <= res["interior_dark"] <= 0.40, res
+    convexity, _ = look.render_style(mesh, "lines", 192, arm="convexity")
+    assert look.measure(convexity, gb)["interior_dark"] < res["interior_dark"]
 
 
 @pytest.mark.gl

@@ -220,7 +220,7 @@ export class Pipeline {
             return t;
         };
         this.mesh = {
-            positions: mesh.positions, faceList: mesh.faces, visibility: null, data, rows,
+            positions: mesh.positions, faceList: mesh.faces, visibility: null,
             vtx: tex(gl.RGBA32F, gl.RGBA, gl.FLOAT, rows, data),
             faces: tex(gl.RGBA32UI, gl.RGBA_INTEGER, gl.UNSIGNED_INT, frows, fdata),
             count: 3 * mesh.F, slots, stride, header: mesh.header,
@@ -229,17 +229,24 @@ export class Pipeline {
         this._allocate(this.size ? this.size[0] : 0, this.size ? this.size[1] : 0, true);
     }
 
-    /** New vertex positions (Float32Array, 3 V, object space) for the uploaded mesh, e.g. an animation's
-     *  frame: both the mesh texture the GPU passes read and the copy the CPU visibility step reads. */
-    setPositions(positions) {
-        const m = this.mesh, gl = this.gl, V = positions.length / 3;
+    /** Replace the uploaded mesh's per-vertex data in place (an animation frame, studio/static/js/animation.js):
+     *  `frame` has decodeMesh's positions, normals, curvature and smoothed arrays for the same V and S
+     *  (kept by reference: the CPU visibility step reads `positions` at the next frame). */
+    setVertices(frame) {
+        const gl = this.gl, m = this.mesh, V = m.header.vertices, S = m.header.smoothed_channels, stride = m.stride;
+        const rows = Math.ceil(V * stride / TEX_WIDTH);
+        if (!m.scratch) m.scratch = new Float32Array(TEX_WIDTH * rows * 4);
+        const data = m.scratch, { positions: p, normals: n, curvature: k, smoothed: sm } = frame;
         for (let v = 0; v < V; v++) {
-            const o = 4 * m.stride * v;
-            m.data[o] = positions[3 * v]; m.data[o + 1] = positions[3 * v + 1]; m.data[o + 2] = positions[3 * v + 2];
+            const o = 4 * stride * v;
+            data[o] = p[3 * v]; data[o + 1] = p[3 * v + 1]; data[o + 2] = p[3 * v + 2]; data[o + 3] = k[2 * v];
+            data[o + 4] = n[3 * v]; data[o + 5] = n[3 * v + 1]; data[o + 6] = n[3 * v + 2]; data[o + 7] = k[2 * v + 1];
+            for (let c = 0; c < S; c++) data[o + 8 + c] = sm[S * v + c];
         }
-        m.positions = positions;
         gl.bindTexture(gl.TEXTURE_2D, m.vtx);
-        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, TEX_WIDTH, m.rows, gl.RGBA, gl.FLOAT, m.data);
+        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, TEX_WIDTH, rows, gl.RGBA, gl.FLOAT, data);
+        m.positions = p;  // what the CPU visibility step (visibility.js) reads
     }
 
     // Render targets for a W x H view (and the mesh's number of extra slots).
