@@ -6,10 +6,12 @@
 // row 0 = the image top (the library's order, which the styles' shaders read), which
 // shaders/view.frag.glsl looks up and shades.
 import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.js";
+import { CpuVisibility } from "./visibility.js";
 
 const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
 const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
-const TEX_WIDTH = 4096;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
+const TEX_SHIFT = 12;
+const TEX_WIDTH = 1 << TEX_SHIFT;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
 
 export async function shaderSource(name) {
     const res = await fetch(`static/shaders/${name}`);
@@ -108,6 +110,10 @@ export class Pipeline {
         this.programs = new Map();
         this.vao = gl.createVertexArray();  // the full-screen triangle (no attributes)
         this.lastCamera = null;
+        // Where the visible triangle per pixel is decided: "cpu" (visibility.js), "gpu"
+        // (visibility.frag.glsl) or "auto": both timed on a mesh's first frame, the faster kept.
+        this.visibility = "auto";
+        this.cpuVisibility = new CpuVisibility();
     }
 
     async init() {
@@ -115,9 +121,9 @@ export class Pipeline {
                        "blur.frag.glsl", "relief.frag.glsl"];
         const src = await Promise.all(names.map(shaderSource));
         this.src = Object.fromEntries(names.map((n, i) => [n, src[i]]));
-        this.blurProg = program(this.gl, this.src["fullscreen.vert.glsl"], this.src["blur.frag.glsl"],
-            ["fullscreen.vert.glsl", "blur.frag.glsl"]);
         this.maxDrawBuffers = this.gl.getParameter(this.gl.MAX_DRAW_BUFFERS);
+        // float32 textures filtered by the sampler: the blur passes' bilinear tap pairs
+        this.linearFloat = !!this.gl.getExtension("OES_texture_float_linear");
     }
 
     // The visibility pass (triangle ids, coverage) for a mesh of `stride` texels a vertex.
@@ -133,18 +139,33 @@ export class Pipeline {
         return p;
     }
 
-    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex.
+    // One blur pass (blur.frag.glsl) for a kernel radius; mass: its input is the (m, m n) target.
+    _blurProgram(pass, radius, mass) {
+        const pairs = this.linearFloat && this.pairs !== false ? 1 : 0;
+        const key = `b${pass}/${radius}/${mass ? 1 : 0}/${pairs}`;
+        let p = this.programs.get(key);
+        if (!p) {
+            const fs = withDefines(this.src["blur.frag.glsl"], { RADIUS: radius, PASS: pass, MASS_SRC: mass ? 1 : 0, PAIRS: pairs });
+            p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `blur.frag.glsl (${key})`]);
+            this.programs.set(key, p);
+        }
+        return p;
+    }
+
+    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex
+    // (and the (m, m n) target when the draw buffers allow it: this.targets.mass).
     _gbufferProgram(slots, stride) {
-        const key = `g${slots}/${stride}`;
+        const mass = this.targets && this.targets.mass ? 1 : 0;
+        const key = `g${slots}/${stride}/${mass}`;
         let p = this.programs.get(key);
         if (p) return p;
         let fDecl = "", fCopy = "", fZero = "";
         for (let i = 0; i < slots; i++) {
-            fDecl += `layout(location = ${2 + i}) out vec4 o_extra${i};\n`;
+            fDecl += `layout(location = ${2 + mass + i}) out vec4 o_extra${i};\n`;
             fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
             fZero += `o_extra${i} = vec4(0.0);\n`;
         }
-        const defs = { TEX_WIDTH, STRIDE: stride };
+        const defs = { TEX_WIDTH, TEX_SHIFT, STRIDE: stride, MASS_OUT: mass };
         const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl)
             .replace("// @EXTRA_COPY", fCopy).replace("// @EXTRA_ZERO", fZero);
         p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
@@ -199,6 +220,7 @@ export class Pipeline {
             return t;
         };
         this.mesh = {
+            positions: mesh.positions, faceList: mesh.faces, visibility: null,
             vtx: tex(gl.RGBA32F, gl.RGBA, gl.FLOAT, rows, data),
             faces: tex(gl.RGBA32UI, gl.RGBA_INTEGER, gl.UNSIGNED_INT, frows, fdata),
             count: 3 * mesh.F, slots, stride, header: mesh.header,
@@ -208,7 +230,8 @@ export class Pipeline {
     }
 
     /** Replace the uploaded mesh's per-vertex data in place (an animation frame, studio/static/js/animation.js):
-     *  `frame` has decodeMesh's positions, normals, curvature and smoothed arrays for the same V and S. */
+     *  `frame` has decodeMesh's positions, normals, curvature and smoothed arrays for the same V and S
+     *  (kept by reference: the CPU visibility step reads `positions` at the next frame). */
     setVertices(frame) {
         const gl = this.gl, m = this.mesh, V = m.header.vertices, S = m.header.smoothed_channels, stride = m.stride;
         const rows = Math.ceil(V * stride / TEX_WIDTH);
@@ -223,6 +246,7 @@ export class Pipeline {
         gl.bindTexture(gl.TEXTURE_2D, m.vtx);
         gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
         gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, TEX_WIDTH, rows, gl.RGBA, gl.FLOAT, data);
+        m.positions = p;  // what the CPU visibility step (visibility.js) reads
     }
 
     // Render targets for a W x H view (and the mesh's number of extra slots).
@@ -240,16 +264,28 @@ export class Pipeline {
         gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
         gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, w, h);
         const g = [floatTarget(gl, w, h), floatTarget(gl, w, h)], ids = floatTarget(gl, w, h);
+        const idsCpu = gl.createTexture();  // the CPU visibility's ids (R32F, uploaded per frame)
+        gl.bindTexture(gl.TEXTURE_2D, idsCpu);
+        for (const k of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, k, gl.NEAREST);
+        gl.texStorage2D(gl.TEXTURE_2D, 1, gl.R32F, w, h);
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
+        // (m, m n) written by the attribute pass, when one more draw buffer is free
+        const mass = 3 + slots <= this.maxDrawBuffers ? floatTarget(gl, w, h) : null;
+        for (const t of [h0, mass]) {
+            if (!t || !this.linearFloat) continue;
+            gl.bindTexture(gl.TEXTURE_2D, t);
+            gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+            gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
+        }
         const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
         const visFbo = framebuffer(gl, [ids], depth);
-        const gFbo = framebuffer(gl, [...g, ...extra]);
+        const gFbo = framebuffer(gl, [...g, ...(mass ? [mass] : []), ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
         const rFbo = framebuffer(gl, [in0, in1, in2]);
-        this.targets = { g, ids, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ids, ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
+        this.targets = { g, ids, idsCpu, mass, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
+                         textures: [...g, ids, idsCpu, ...(mass ? [mass] : []), ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -258,12 +294,7 @@ export class Pipeline {
     // (bottom first), inclusive, grown by a pixel; the whole image when a corner is behind the eye.
     _screenRect(cam, w, h) {
         const [lo, hi] = this.mesh.header.bbox || [[-1e30, -1e30, -1e30], [1e30, 1e30, 1e30]];
-        const M = [];
-        for (let i = 0; i < 4; i++) for (let j = 0; j < 4; j++) {
-            let v = 0;
-            for (let k = 0; k < 4; k++) v += cam.proj[4 * i + k] * cam.view[4 * k + j];
-            M.push(v);
-        }
+        const M = clipMatrix(cam);
         let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
         for (let c = 0; c < 8; c++) {
             const p = [c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2], 1];
@@ -274,6 +305,76 @@ export class Pipeline {
         }
         const clampX = (v) => Math.max(0, Math.min(w - 1, v)), clampY = (v) => Math.max(0, Math.min(h - 1, v));
         return [clampX(Math.floor(x0) - 1), clampY(Math.floor(y0) - 1), clampX(Math.ceil(x1) + 1), clampY(Math.ceil(y1) + 1)];
+    }
+
+    // The visible triangle per pixel of rect (GL rows), by the CPU (visibility.js) or the GPU pass;
+    // returns the texture the attribute pass reads (triangle index + 1, 0 on background).
+    _visibility(cam, w, h, rect) {
+        const m = this.mesh;
+        let mode = this.visibility;
+        if (mode === "auto") mode = m.visibility;
+        if (!mode) {  // a mesh's first frame: time both and keep the faster
+            const px = new Float32Array(4), t0 = performance.now();
+            const cpu = this._cpuVisibility(cam, w, h, rect);
+            if (!cpu) return this._gpuVisibility(cam, w, h);
+            this.gl.bindFramebuffer(this.gl.FRAMEBUFFER, this.targets.gFbo);
+            this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.FLOAT, px);
+            const t1 = performance.now();
+            const gpu = this._gpuVisibility(cam, w, h);
+            this.gl.bindFramebuffer(this.gl.FRAMEBUFFER, this.targets.visFbo);
+            this.gl.readPixels(0, 0, 1, 1, this.gl.RGBA, this.gl.FLOAT, px);
+            const t2 = performance.now();
+            m.visibility = t1 - t0 <= t2 - t1 ? "cpu" : "gpu";
+            m.visibilityMs = { cpu: t1 - t0, gpu: t2 - t1 };
+            return m.visibility === "cpu" ? cpu : gpu;
+        }
+        this.lastVisibility = mode;
+        return (mode === "cpu" && this._cpuVisibility(cam, w, h, rect)) || this._gpuVisibility(cam, w, h);
+    }
+
+    _cpuVisibility(cam, w, h, [x0, y0, x1, y1]) {
+        const m = this.mesh, gl = this.gl;
+        const tc = performance.now();
+        const ids = this.cpuVisibility.run(m.positions, m.faceList, clipMatrix(cam), w, h, [x0, y0, x1, y1]);
+        this.cpuMs = performance.now() - tc;
+        if (!ids) return null;
+        gl.activeTexture(gl.TEXTURE2);
+        gl.bindTexture(gl.TEXTURE_2D, this.targets.idsCpu);
+        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, x0, y0, x1 - x0 + 1, y1 - y0 + 1, gl.RED, gl.FLOAT, ids);
+        this.lastVisibility = "cpu";
+        return this.targets.idsCpu;
+    }
+
+    _gpuVisibility(cam, w, h) {
+        const gl = this.gl, T = this.targets, m = this.mesh;
+        gl.bindFramebuffer(gl.FRAMEBUFFER, T.visFbo);
+        gl.viewport(0, 0, w, h);
+        gl.disable(gl.SCISSOR_TEST);
+        gl.enable(gl.DEPTH_TEST);
+        gl.depthFunc(gl.LESS);
+        gl.enable(gl.CULL_FACE);
+        gl.frontFace(gl.CCW);
+        gl.cullFace(gl.BACK);
+        gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
+        gl.clearBufferfv(gl.DEPTH, 0, [1]);
+        const vp = this._visibilityProgram(m.stride), vu = vp.uniforms;
+        gl.useProgram(vp.p);
+        gl.uniformMatrix4fv(vu.u_view, false, glMatrix(cam.view));
+        gl.uniformMatrix4fv(vu.u_proj, false, glMatrix(cam.proj));
+        gl.uniform2f(vu.u_viewport, w, h);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
+        gl.uniform1i(vu.u_vtx, 0);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, m.faces);
+        gl.uniform1i(vu.u_faces, 1);
+        gl.bindVertexArray(this.vao);
+        gl.drawArrays(gl.TRIANGLES, 0, m.count);
+        gl.disable(gl.DEPTH_TEST);
+        gl.disable(gl.CULL_FACE);
+        this.lastVisibility = "gpu";
+        return T.ids;
     }
 
     /** The library's camera for this view (camera.js), with its matrices. */
@@ -303,52 +404,40 @@ export class Pipeline {
         const slots = p.exaggerated ? m.slots : 0;
         // 1. G-buffer: the visible triangle per pixel (coverage as the library's rasteriser decides it;
         // back faces culled, as the library's default), then every channel at the pixel centre.
-        gl.bindFramebuffer(gl.FRAMEBUFFER, T.visFbo);
-        gl.viewport(0, 0, w, h);
-        gl.disable(gl.SCISSOR_TEST);
-        gl.enable(gl.DEPTH_TEST);
-        gl.depthFunc(gl.LESS);
-        gl.enable(gl.CULL_FACE);
-        gl.frontFace(gl.CCW);
-        gl.cullFace(gl.BACK);
-        gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
-        gl.clearBufferfv(gl.DEPTH, 0, [1]);
-        const vp = this._visibilityProgram(m.stride), vu = vp.uniforms;
-        gl.useProgram(vp.p);
-        gl.uniformMatrix4fv(vu.u_view, false, glMatrix(cam.view));
-        gl.uniformMatrix4fv(vu.u_proj, false, glMatrix(cam.proj));
-        gl.uniform2f(vu.u_viewport, w, h);
-        gl.activeTexture(gl.TEXTURE0);
-        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
-        gl.uniform1i(vu.u_vtx, 0);
-        gl.activeTexture(gl.TEXTURE1);
-        gl.bindTexture(gl.TEXTURE_2D, m.faces);
-        gl.uniform1i(vu.u_faces, 1);
-        gl.bindVertexArray(this.vao);
-        gl.drawArrays(gl.TRIANGLES, 0, m.count);
-        gl.disable(gl.DEPTH_TEST);
-        gl.disable(gl.CULL_FACE);
-        mark("visibility");
         // Only the mesh's screen rectangle is shaded from here on: the G-buffer and the descriptor
         // are cleared to 0 (background) and the passes are scissored (the blur passes read no
         // texel outside what they computed: see below).
-        const [x0, y0, x1, y1] = this._screenRect(cam, w, h), r = gaussianKernel(p.sigma, p.truncate).radius;
-        const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
+        let [x0, y0, x1, y1] = this._screenRect(cam, w, h);
+        const r = gaussianKernel(p.sigma, p.truncate).radius;
+        const idTex = this._visibility(cam, w, h, [x0, y0, x1, y1]);
+        if (this.lastVisibility === "cpu") {
+            // the covered pixels' own bounding box, grown by a pixel, is tighter than the mesh box's
+            const b = this.cpuVisibility.bounds || [x0, y0, x0, y0];
+            [x0, y0, x1, y1] = [Math.max(x0, b[0] - 1), Math.max(y0, b[1] - 1), Math.min(x1, b[2] + 1), Math.min(y1, b[3] + 1)];
+        }
+        this.rect = [x0, y0, x1, y1];  // the pixels that can be foreground (GL rows): view.js shades only these
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
-        const bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
-        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT2 + i : gl.NONE);
+        mark("visibility");
+        const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
+        const e0 = T.mass ? 3 : 2, bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
+        if (T.mass) bufs.push(gl.COLOR_ATTACHMENT2);
+        for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT0 + e0 + i : gl.NONE);
         gl.drawBuffers(bufs);
-        for (let i = 0; i < 2 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
+        for (let i = 0; i < e0 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
         scissor(x0, y0, x1, y1);
         const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
         gl.useProgram(gp.p);
         gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
         gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
         gl.uniform2i(gu.u_size, w, h);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, m.vtx);
         gl.uniform1i(gu.u_vtx, 0);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, m.faces);
         gl.uniform1i(gu.u_faces, 1);
         gl.activeTexture(gl.TEXTURE2);
-        gl.bindTexture(gl.TEXTURE_2D, T.ids);
+        gl.bindTexture(gl.TEXTURE_2D, idTex);
         gl.uniform1i(gu.u_id, 2);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
         gl.disable(gl.SCISSOR_TEST);
@@ -356,23 +445,29 @@ export class Pipeline {
         // 2. the normalised convolution, x then y, on the image grown by one pixel.
         const { radius, g } = gaussianKernel(p.sigma, p.truncate);  // radius = r above
         if (radius > MAX_RADIUS) throw new Error(`sigma: a kernel radius of ${radius} px is beyond the page's ${MAX_RADIUS}`);
-        const bp = this.blurProg, bu = bp.uniforms;
-        gl.useProgram(bp.p);
+        // bilinear pairs (blur.frag.glsl): taps k, k + 1 for k = 1, 3, ... (the last alone when radius is odd)
+        const npair = (radius + 1) >> 1, pw = new Float32Array(npair), po = new Float32Array(npair);
+        for (let j = 0; j < npair; j++) {
+            const k = 2 * j + 1, a = g[radius + k], b = k + 1 <= radius ? g[radius + k + 1] : 0;
+            pw[j] = a + b;
+            po[j] = k + b / (a + b);
+        }
         gl.bindVertexArray(this.vao);
-        gl.uniform1fv(bu.u_g, g);
-        gl.uniform1i(bu.u_radius, radius);
-        gl.uniform2i(bu.u_size, w, h);
-        gl.uniform1i(bu.u_src, 0);
         gl.activeTexture(gl.TEXTURE0);
         // The relief pass reads the grown grid at pixels x0-1..x1+1, y0-1..y1+1 (texels one more);
         // pass 1 there reads pass 0 at the same columns and r rows more each way.
         const rects = [[x0, Math.max(0, y0 - 1 - r), x1 + 2, Math.min(h - 1, y1 + 1 + r)], [x0, y0, x1 + 2, y1 + 2]];
-        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.mass || T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+            const bp = this._blurProgram(pass, radius, !!T.mass), bu = bp.uniforms;
+            gl.useProgram(bp.p);
+            gl.uniform1fv(bu.u_g, g);
+            if (bu.u_pw) { gl.uniform1fv(bu.u_pw, pw); gl.uniform1fv(bu.u_po, po); }
+            gl.uniform2i(bu.u_size, w, h);
+            gl.uniform1i(bu.u_src, 0);
             gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
             gl.viewport(0, 0, tw, th);
             scissor(...rects[pass]);
             gl.bindTexture(gl.TEXTURE_2D, src);
-            gl.uniform1i(bu.u_pass, pass);
             gl.drawArrays(gl.TRIANGLES, 0, 3);
             mark(`blur${pass}`);
         }
@@ -412,6 +507,7 @@ export class Pipeline {
         if (this.profile) {
             let last = t0;
             this.passesMs = Object.fromEntries(marks.map(([n, t]) => { const d = t - last; last = t; return [n, d]; }));
+            if (this.lastVisibility === "cpu") this.passesMs.visibilityCpu = this.cpuMs;
         }
         gl.activeTexture(gl.TEXTURE0);
         gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -441,6 +537,17 @@ export class Pipeline {
 }
 
 /** relief.auto_scale: factor x the quantile of L over pixels with mask > 0.5 (torch.quantile's linear rule). */
+/** proj * view, row-major (float64). */
+function clipMatrix(cam) {
+    const M = [];
+    for (let i = 0; i < 4; i++) for (let j = 0; j < 4; j++) {
+        let v = 0;
+        for (let k = 0; k < 4; k++) v += cam.proj[4 * i + k] * cam.view[4 * k + j];
+        M.push(v);
+    }
+    return M;
+}
+
 export function autoScale(in0, minScale, fallback, quantile = 0.5, factor = 2.0) {
     const vals = [];
     for (let i = 0; i < in0.length; i += 4) if (in0[i + 2] > 0.5) vals.push(in0[i]);
