@@ -12,6 +12,7 @@ const MAX_RADIUS = 48;   // blur.frag.glsl's u_g[97]
 const MAX_SLOTS = 6;     // relief.frag.glsl's u_extra0 .. u_extra5
 const TEX_SHIFT = 12;
 const TEX_WIDTH = 1 << TEX_SHIFT;  // the mesh textures' width (texel i at (i % TEX_WIDTH, i / TEX_WIDTH))
+const ZERO4 = new Float32Array(4);
 
 export async function shaderSource(name) {
     const res = await fetch(`static/shaders/${name}`);
@@ -114,6 +115,7 @@ export class Pipeline {
         // (visibility.frag.glsl) or "auto": both timed on a mesh's first frame, the faster kept.
         this.visibility = "auto";
         this.cpuVisibility = new CpuVisibility();
+        window.__pipeline = this; // TEMP
     }
 
     async init() {
@@ -139,33 +141,31 @@ export class Pipeline {
         return p;
     }
 
-    // One blur pass (blur.frag.glsl) for a kernel radius; mass: its input is the (m, m n) target.
-    _blurProgram(pass, radius, mass) {
+    // One blur pass (blur.frag.glsl) for a kernel radius.
+    _blurProgram(pass, radius) {
         const pairs = this.linearFloat && this.pairs !== false ? 1 : 0;
-        const key = `b${pass}/${radius}/${mass ? 1 : 0}/${pairs}`;
+        const key = `b${pass}/${radius}/${pairs}`;
         let p = this.programs.get(key);
         if (!p) {
-            const fs = withDefines(this.src["blur.frag.glsl"], { RADIUS: radius, PASS: pass, MASS_SRC: mass ? 1 : 0, PAIRS: pairs });
+            const fs = withDefines(this.src["blur.frag.glsl"], { RADIUS: radius, PASS: pass, PAIRS: pairs });
             p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `blur.frag.glsl (${key})`]);
             this.programs.set(key, p);
         }
         return p;
     }
 
-    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex
-    // (and the (m, m n) target when the draw buffers allow it: this.targets.mass).
+    // The attribute pass writing `slots` extra targets from a mesh of `stride` texels a vertex.
     _gbufferProgram(slots, stride) {
-        const mass = this.targets && this.targets.mass ? 1 : 0;
-        const key = `g${slots}/${stride}/${mass}`;
+        const key = `g${slots}/${stride}`;
         let p = this.programs.get(key);
         if (p) return p;
         let fDecl = "", fCopy = "", fZero = "";
         for (let i = 0; i < slots; i++) {
-            fDecl += `layout(location = ${2 + mass + i}) out vec4 o_extra${i};\n`;
+            fDecl += `layout(location = ${2 + i}) out vec4 o_extra${i};\n`;
             fCopy += `o_extra${i} = b.x * vtx(i0, ${2 + i}) + b.y * vtx(i1, ${2 + i}) + b.z * vtx(i2, ${2 + i});\n`;
             fZero += `o_extra${i} = vec4(0.0);\n`;
         }
-        const defs = { TEX_WIDTH, TEX_SHIFT, STRIDE: stride, MASS_OUT: mass };
+        const defs = { TEX_WIDTH, TEX_SHIFT, STRIDE: stride };
         const fs = withDefines(this.src["gbuffer.frag.glsl"], defs).replace("// @EXTRA_DECL", fDecl)
             .replace("// @EXTRA_COPY", fCopy).replace("// @EXTRA_ZERO", fZero);
         p = program(this.gl, this.src["fullscreen.vert.glsl"], fs, ["fullscreen.vert.glsl", `gbuffer.frag.glsl (${slots} extra)`]);
@@ -271,21 +271,22 @@ export class Pipeline {
         const extra = [];
         for (let i = 0; i < slots; i++) extra.push(floatTarget(gl, w, h));
         const h0 = floatTarget(gl, w + 2, h), h1 = floatTarget(gl, w + 2, h + 2);
-        // (m, m n) written by the attribute pass, when one more draw buffer is free
-        const mass = 3 + slots <= this.maxDrawBuffers ? floatTarget(gl, w, h) : null;
-        for (const t of [h0, mass]) {
-            if (!t || !this.linearFloat) continue;
+        // the blur passes' inputs, read in bilinear tap pairs: (n, m) and pass 0's output
+        for (const t of [g[0], h0]) {
+            if (!this.linearFloat) continue;
             gl.bindTexture(gl.TEXTURE_2D, t);
             gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
             gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
         }
         const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
+        const spans = floatTarget(gl, h + 2, 1);  // the blur passes' columns per row (_rowSpans)
         const visFbo = framebuffer(gl, [ids], depth);
-        const gFbo = framebuffer(gl, [...g, ...(mass ? [mass] : []), ...extra]);
+        const gFbo = framebuffer(gl, [...g, ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
         const rFbo = framebuffer(gl, [in0, in1, in2]);
-        this.targets = { g, ids, idsCpu, mass, extra, h0, h1, in0, in1, in2, visFbo, gFbo, b0, b1, rFbo, depth,
-                         textures: [...g, ids, idsCpu, ...(mass ? [mass] : []), ...extra, h0, h1, in0, in1, in2], fbos: [visFbo, gFbo, b0, b1, rFbo] };
+        this.targets = { g, ids, idsCpu, extra, h0, h1, in0, in1, in2, spans, visFbo, gFbo, b0, b1, rFbo, depth,
+                         spanData: new Float32Array(4 * (h + 2)), fgLo: new Int32Array(h), fgHi: new Int32Array(h),
+                         textures: [...g, ids, idsCpu, ...extra, h0, h1, in0, in1, in2, spans], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -332,12 +333,62 @@ export class Pipeline {
         return (mode === "cpu" && this._cpuVisibility(cam, w, h, rect)) || this._gpuVisibility(cam, w, h);
     }
 
+    // The blur passes' columns per image row (GL rows; texel y + 1 for rows -1 .. h), from the covered
+    // pixels' first and last column per row (ids: the CPU visibility's, over rect; null: every column):
+    // pass 1 where a foreground pixel lies within one step (the relief pass's central differences),
+    // pass 0 where pass 1 reads it (RADIUS rows up or down) and foreground lies within RADIUS columns.
+    _rowSpans(ids, rect, w, h, r) {
+        const T = this.targets, d = T.spanData, lo = T.fgLo, hi = T.fgHi;
+        if (!ids || this.spans === false) {
+            for (let i = 0; i < h + 2; i++) { d[4 * i] = -1; d[4 * i + 1] = w; d[4 * i + 2] = -1; d[4 * i + 3] = w; }
+        } else {
+            const [x0, y0, x1, y1] = rect, rw = x1 - x0 + 1;
+            lo.fill(w + 1 + 2 * r); hi.fill(-2 - 2 * r);
+            for (let y = y0; y <= y1; y++) {
+                const o = (y - y0) * rw;
+                let a = 0;
+                while (a < rw && ids[o + a] === 0) a++;
+                if (a === rw) continue;
+                let b = rw - 1;
+                while (ids[o + b] === 0) b--;
+                lo[y] = x0 + a; hi[y] = x0 + b;
+            }
+            // pass 1, rows -1 .. h
+            for (let y = -1; y <= h; y++) {
+                let l = Infinity, u = -Infinity;
+                for (let k = y - 1; k <= y + 1; k++) {
+                    if (k < 0 || k >= h) continue;
+                    if (lo[k] < l) l = lo[k];
+                    if (hi[k] > u) u = hi[k];
+                }
+                d[4 * (y + 1) + 2] = l - 1; d[4 * (y + 1) + 3] = u + 1;
+            }
+            // pass 0, rows 0 .. h - 1: the hull of pass 1's spans over rows y - r .. y + r, within r of foreground
+            for (let y = 0; y < h; y++) {
+                let l = Infinity, u = -Infinity;
+                for (let k = Math.max(-1, y - r); k <= Math.min(h, y + r); k++) {
+                    const i = 4 * (k + 1);
+                    if (d[i + 2] < l) l = d[i + 2];
+                    if (d[i + 3] > u) u = d[i + 3];
+                }
+                d[4 * (y + 1)] = Math.max(l, lo[y] - r); d[4 * (y + 1) + 1] = Math.min(u, hi[y] + r);
+            }
+        }
+        const gl = this.gl;
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, T.spans);
+        gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, h + 2, 1, gl.RGBA, gl.FLOAT, d);
+    }
+
     _cpuVisibility(cam, w, h, [x0, y0, x1, y1]) {
         const m = this.mesh, gl = this.gl;
         const tc = performance.now();
         const ids = this.cpuVisibility.run(m.positions, m.faceList, clipMatrix(cam), w, h, [x0, y0, x1, y1]);
         this.cpuMs = performance.now() - tc;
         if (!ids) return null;
+        this.cpuIds = ids;
+        this.cpuRect = [x0, y0, x1, y1];
         gl.activeTexture(gl.TEXTURE2);
         gl.bindTexture(gl.TEXTURE_2D, this.targets.idsCpu);
         gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
@@ -416,18 +467,30 @@ export class Pipeline {
             [x0, y0, x1, y1] = [Math.max(x0, b[0] - 1), Math.max(y0, b[1] - 1), Math.min(x1, b[2] + 1), Math.min(y1, b[3] + 1)];
         }
         this.rect = [x0, y0, x1, y1];  // the pixels that can be foreground (GL rows): view.js shades only these
+        this._rowSpans(this.lastVisibility === "cpu" ? this.cpuIds : null, this.cpuRect, w, h, r);
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
         mark("visibility");
         const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
-        const e0 = T.mass ? 3 : 2, bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
-        if (T.mass) bufs.push(gl.COLOR_ATTACHMENT2);
+        const e0 = 2, bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
         for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT0 + e0 + i : gl.NONE);
         gl.drawBuffers(bufs);
-        for (let i = 0; i < e0 + slots; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
+        // Outside the rectangle every G-buffer and descriptor texel is 0 (the extra slots are read at
+        // foreground pixels only): the passes write every pixel inside it (0 on background), so only
+        // what the last frame wrote outside this one's rectangle is cleared.
+        const prev = T.written;
+        const stale = prev && !(prev[0] >= x0 && prev[1] >= y0 && prev[2] <= x1 && prev[3] <= y1);
+        if (stale) {
+            scissor(...prev);
+            for (let i = 0; i < 2; i++) gl.clearBufferfv(gl.COLOR, i, ZERO4);
+        }
+        T.written = [x0, y0, x1, y1];
         scissor(x0, y0, x1, y1);
         const gp = this._gbufferProgram(slots, m.stride), gu = gp.uniforms;
         gl.useProgram(gp.p);
         gl.uniformMatrix4fv(gu.u_view, false, glMatrix(cam.view));
+        const vm = cam.view;  // row-major: eye = -R^T t
+        gl.uniform3f(gu.u_eye, -(vm[0] * vm[3] + vm[4] * vm[7] + vm[8] * vm[11]), -(vm[1] * vm[3] + vm[5] * vm[7] + vm[9] * vm[11]),
+                     -(vm[2] * vm[3] + vm[6] * vm[7] + vm[10] * vm[11]));
         gl.uniform2f(gu.u_focal, cam.proj[0], cam.proj[5]);
         gl.uniform2i(gu.u_size, w, h);
         gl.activeTexture(gl.TEXTURE0);
@@ -453,17 +516,20 @@ export class Pipeline {
             po[j] = k + b / (a + b);
         }
         gl.bindVertexArray(this.vao);
+        gl.activeTexture(gl.TEXTURE1);
+        gl.bindTexture(gl.TEXTURE_2D, T.spans);
         gl.activeTexture(gl.TEXTURE0);
         // The relief pass reads the grown grid at pixels x0-1..x1+1, y0-1..y1+1 (texels one more);
         // pass 1 there reads pass 0 at the same columns and r rows more each way.
         const rects = [[x0, Math.max(0, y0 - 1 - r), x1 + 2, Math.min(h - 1, y1 + 1 + r)], [x0, y0, x1 + 2, y1 + 2]];
-        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.mass || T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
-            const bp = this._blurProgram(pass, radius, !!T.mass), bu = bp.uniforms;
+        for (const [pass, fbo, src, tw, th] of [[0, T.b0, T.g[0], w + 2, h], [1, T.b1, T.h0, w + 2, h + 2]]) {
+            const bp = this._blurProgram(pass, radius), bu = bp.uniforms;
             gl.useProgram(bp.p);
             gl.uniform1fv(bu.u_g, g);
             if (bu.u_pw) { gl.uniform1fv(bu.u_pw, pw); gl.uniform1fv(bu.u_po, po); }
             gl.uniform2i(bu.u_size, w, h);
             gl.uniform1i(bu.u_src, 0);
+            gl.uniform1i(bu.u_spans, 1);
             gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
             gl.viewport(0, 0, tw, th);
             scissor(...rects[pass]);
@@ -477,8 +543,11 @@ export class Pipeline {
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.rFbo);
         gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1, gl.COLOR_ATTACHMENT2]);
         gl.viewport(0, 0, w, h);
-        for (let i = 0; i < 3; i++) gl.clearBufferfv(gl.COLOR, i, [0, 0, 0, 0]);
-        scissor(x0, h - 1 - y1, x1, h - 1 - y0);  // its rows count from the top
+        if (stale) {
+            scissor(prev[0], h - 1 - prev[3], prev[2], h - 1 - prev[1]);  // its rows count from the top
+            for (let i = 0; i < 3; i++) gl.clearBufferfv(gl.COLOR, i, ZERO4);
+        }
+        scissor(x0, h - 1 - y1, x1, h - 1 - y0);
         gl.useProgram(rp.p);
         gl.uniform1i(ru.u_height, h);
         const units = [["u_g0", T.g[0]], ["u_g1", T.g[1]], ["u_blur", T.h1]];

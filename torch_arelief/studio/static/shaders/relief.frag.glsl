@@ -22,8 +22,8 @@ precision highp sampler2D;
 #define FIT_L0 0
 #endif
 
-uniform sampler2D u_g0;      // (n.xyz, k1)
-uniform sampler2D u_g1;      // (p.xyz, k2)
+uniform sampler2D u_g0;      // (n.xyz, m)
+uniform sampler2D u_g1;      // (depth, k1, k2, 0)
 uniform sampler2D u_blur;    // (M, F.xyz) on the grown grid (texel = pixel + 1)
 uniform float u_scale;       // L0
 uniform float u_threshold;   // the mesh's planar threshold t
@@ -76,9 +76,8 @@ void main() {
     ivec2 p = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
     vec4 g0 = texelFetch(u_g0, p, 0);
     vec4 g1 = texelFetch(u_g1, p, 0);
-    float k2 = g1.w;
     vec3 n = g0.xyz;
-    float mask = dot(n, n) > 0.0 ? 1.0 : 0.0;
+    float mask = g0.w;
     if (mask == 0.0) {
         o_in0 = vec4(0.0);
         o_in1 = vec4(0.0);
@@ -92,10 +91,10 @@ void main() {
 #if FIT_L0
     o_in0 = vec4(L, 0.0, mask, 0.0);
     o_in1 = vec4(n, 0.0);
-    o_in2 = vec4(-g1.z, 0.0, 0.0, 0.0);
+    o_in2 = vec4(g1.x, 0.0, 0.0, 0.0);
 #else
-    o_in2 = vec4(-g1.z, g0.w, k2, 0.0);
-    vec2 K = vec2(g0.w, k2);
+    o_in2 = g1;
+    vec2 K = g1.yz;
     float lk = length(K);
     float w = u_threshold > 0.0 ? smoothstep(0.5 * u_threshold, 1.5 * u_threshold, lk) : float(lk > 0.0);
     vec2 D = (lk > 0.0 && w > 0.0) ? K * (w / lk) : vec2(0.0);
