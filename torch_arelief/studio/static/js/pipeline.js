@@ -2,8 +2,8 @@
 // EXT_color_buffer_float) from a mesh uploaded once: the library's G-buffer (shaders/gbuffer.*.glsl),
 // the curvedness's normalised convolution as two separable Gaussian passes (shaders/blur.frag.glsl)
 // and the descriptor S with exaggerated shading's terms (shaders/relief.frag.glsl). The result is
-// three RGBA32F textures, in0 = (s1, s2, mask, base), in1 = (n.xyz, detail) and in2 = (depth, k1, k2, 0),
-// row 0 = the image top (the library's order, which the styles' shaders read), which
+// three RGBA32F textures, in0 = (s1, s2, mask, base), in1 = (n.xyz, detail) and in2 = (depth, k1, k2, 0)
+// (the G-buffer's second target), row 0 = the image top (the G-buffer and the blur passes too) (the library's order, which the styles' shaders read), which
 // shaders/view.frag.glsl looks up and shades.
 import { glMatrix, projectionMatrix, studioCamera, viewMatrix } from "./camera.js";
 import { CpuVisibility } from "./visibility.js";
@@ -278,15 +278,15 @@ export class Pipeline {
             gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
             gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
         }
-        const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = floatTarget(gl, w, h);
+        const in0 = floatTarget(gl, w, h), in1 = floatTarget(gl, w, h), in2 = g[1];
         const spans = floatTarget(gl, h + 2, 1);  // the blur passes' columns per row (_rowSpans)
         const visFbo = framebuffer(gl, [ids], depth);
         const gFbo = framebuffer(gl, [...g, ...extra]);
         const b0 = framebuffer(gl, [h0]), b1 = framebuffer(gl, [h1]);
-        const rFbo = framebuffer(gl, [in0, in1, in2]);
+        const rFbo = framebuffer(gl, [in0, in1]);
         this.targets = { g, ids, idsCpu, extra, h0, h1, in0, in1, in2, spans, visFbo, gFbo, b0, b1, rFbo, depth,
                          spanData: new Float32Array(4 * (h + 2)), fgLo: new Int32Array(h), fgHi: new Int32Array(h),
-                         textures: [...g, ids, idsCpu, ...extra, h0, h1, in0, in1, in2, spans], fbos: [visFbo, gFbo, b0, b1, rFbo] };
+                         textures: [...g, ids, idsCpu, ...extra, h0, h1, in0, in1, spans], fbos: [visFbo, gFbo, b0, b1, rFbo] };
         this.size = [w, h];
         this.slots = slots;
     }
@@ -333,7 +333,7 @@ export class Pipeline {
         return (mode === "cpu" && this._cpuVisibility(cam, w, h, rect)) || this._gpuVisibility(cam, w, h);
     }
 
-    // The blur passes' columns per image row (GL rows; texel y + 1 for rows -1 .. h), from the covered
+    // The blur passes' columns per image row (rows from the top; texel y + 1 for rows -1 .. h), from the covered
     // pixels' first and last column per row (ids: the CPU visibility's, over rect; null: every column):
     // pass 1 where a foreground pixel lies within one step (the relief pass's central differences),
     // pass 0 where pass 1 reads it (RADIUS rows up or down) and foreground lies within RADIUS columns.
@@ -344,14 +344,14 @@ export class Pipeline {
         } else {
             const [x0, y0, x1, y1] = rect, rw = x1 - x0 + 1;
             lo.fill(w + 1 + 2 * r); hi.fill(-2 - 2 * r);
-            for (let y = y0; y <= y1; y++) {
+            for (let y = y0; y <= y1; y++) {  // GL row y is row h - 1 - y from the top
                 const o = (y - y0) * rw;
                 let a = 0;
                 while (a < rw && ids[o + a] === 0) a++;
                 if (a === rw) continue;
                 let b = rw - 1;
                 while (ids[o + b] === 0) b--;
-                lo[y] = x0 + a; hi[y] = x0 + b;
+                lo[h - 1 - y] = x0 + a; hi[h - 1 - y] = x0 + b;
             }
             // pass 1, rows -1 .. h
             for (let y = -1; y <= h; y++) {
@@ -468,6 +468,8 @@ export class Pipeline {
         }
         this.rect = [x0, y0, x1, y1];  // the pixels that can be foreground (GL rows): view.js shades only these
         this._rowSpans(this.lastVisibility === "cpu" ? this.cpuIds : null, this.cpuRect, w, h, r);
+        // from here on rows count from the image top (the G-buffer, blur and descriptor targets)
+        [y0, y1] = [h - 1 - y1, h - 1 - y0];
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.gFbo);
         mark("visibility");
         const scissor = (x, y, xe, ye) => { gl.enable(gl.SCISSOR_TEST); gl.scissor(x, y, xe - x + 1, ye - y + 1); };
@@ -541,15 +543,14 @@ export class Pipeline {
         // 3. S (and exaggerated shading's terms).
         const rp = this._reliefProgram(slots, fit), ru = rp.uniforms;
         gl.bindFramebuffer(gl.FRAMEBUFFER, T.rFbo);
-        gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1, gl.COLOR_ATTACHMENT2]);
+        gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1]);
         gl.viewport(0, 0, w, h);
         if (stale) {
-            scissor(prev[0], h - 1 - prev[3], prev[2], h - 1 - prev[1]);  // its rows count from the top
-            for (let i = 0; i < 3; i++) gl.clearBufferfv(gl.COLOR, i, ZERO4);
+            scissor(...prev);
+            for (let i = 0; i < 2; i++) gl.clearBufferfv(gl.COLOR, i, ZERO4);
         }
-        scissor(x0, h - 1 - y1, x1, h - 1 - y0);
+        scissor(x0, y0, x1, y1);
         gl.useProgram(rp.p);
-        gl.uniform1i(ru.u_height, h);
         const units = [["u_g0", T.g[0]], ["u_g1", T.g[1]], ["u_blur", T.h1]];
         for (let i = 0; i < slots; i++) units.push([`u_extra${i}`, T.extra[i]]);
         units.forEach(([name, tex], i) => {
@@ -587,8 +588,9 @@ export class Pipeline {
     /** in0 (in1, in2) as float32 (H, W, 4), row 0 = the image top (texture row 0, as stored). */
     readInputs(which = 0) {
         const gl = this.gl, [w, h] = this.size, out = new Float32Array(w * h * 4);
-        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.targets.rFbo);
-        gl.readBuffer(gl.COLOR_ATTACHMENT0 + which);
+        // in2 is the G-buffer's second target
+        gl.bindFramebuffer(gl.READ_FRAMEBUFFER, which === 2 ? this.targets.gFbo : this.targets.rFbo);
+        gl.readBuffer(which === 2 ? gl.COLOR_ATTACHMENT1 : gl.COLOR_ATTACHMENT0 + which);
         gl.readPixels(0, 0, w, h, gl.RGBA, gl.FLOAT, out);
         gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
         return out;

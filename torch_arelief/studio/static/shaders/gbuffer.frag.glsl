@@ -44,7 +44,10 @@ ivec2 texel(int i) { return ivec2(i % TEX_WIDTH, i / TEX_WIDTH); }
 vec4 vtx(int v, int j) { return texelFetch(u_vtx, texel(v * STRIDE + j), 0); }
 
 void main() {
-    int id = int(texelFetch(u_id, ivec2(gl_FragCoord.xy), 0).x + 0.5);
+    // the G-buffer's rows count from the image top (in0's order, pipeline.js); the visibility's and
+    // gl_FragCoord's here from the bottom: fc = the window position in GL's rows
+    vec2 fc = vec2(gl_FragCoord.x, float(u_size.y) - gl_FragCoord.y);
+    int id = int(texelFetch(u_id, ivec2(fc), 0).x + 0.5);
     if (id == 0) {  // background: every target keeps 0
         o_normal = vec4(0.0);
         o_attr = vec4(0.0);
@@ -55,10 +58,10 @@ void main() {
     int i0 = int(f.x), i1 = int(f.y), i2 = int(f.z);
     mat3 rot = mat3(u_view);
     vec4 a0 = vtx(i0, 0), a1 = vtx(i1, 0), a2 = vtx(i2, 0);
-    // the ray from the eye through the pixel centre (row 0 of gl_FragCoord is the image bottom), in
+    // the ray from the eye through the pixel centre, in
     // camera space (dir) and turned into the mesh's space (the triangle is not transformed: dot and
     // cross products are the same in both)
-    vec2 ndc = gl_FragCoord.xy / vec2(u_size) * 2.0 - 1.0;
+    vec2 ndc = fc / vec2(u_size) * 2.0 - 1.0;
     vec3 dir = vec3(ndc.x / u_focal.x, ndc.y / u_focal.y, -1.0);
     vec3 dirw = dir * rot;  // transpose(rot) * dir
     // Moller-Trumbore: p0 + u e1 + v e2 = eye + t dir

@@ -7,7 +7,8 @@
 //   S = D tanh(L / L0).
 // Exaggerated shading (N_EXTRA > 0): n_i = normalize(R x_i) per scale, base = n_b . l,
 // detail = sum_{i<b} k_i clamp(a n_i . l_{i+1}, -1, 1) / k_b (views._exaggerated_terms).
-// Targets: in0 = (s1, s2, mask, base), in1 = (n.xyz, detail), in2 = (depth, k1, k2, 0) - the inputs
+// Targets: in0 = (s1, s2, mask, base), in1 = (n.xyz, detail); in2 = (depth, k1, k2, 0) is the
+// G-buffer's second target itself - the inputs
 // of view.frag.glsl and the styles' shaders, in the library's row order (row 0 = the image top; the
 // G-buffer and the blur passes are in GL's, bottom first).
 // FIT_L0 (a variant): in0 = (L, 0, mask, 0), read back once to fit L0 (relief.auto_scale).
@@ -27,7 +28,6 @@ uniform sampler2D u_g1;      // (depth, k1, k2, 0)
 uniform sampler2D u_blur;    // (M, F.xyz) on the grown grid (texel = pixel + 1)
 uniform float u_scale;       // L0
 uniform float u_threshold;   // the mesh's planar threshold t
-uniform int u_height;        // H
 #if N_EXTRA > 0
 #if N_EXTRA > 0
 uniform sampler2D u_extra0;
@@ -56,7 +56,6 @@ uniform float u_k[8];        // the scale weights k_0 .. k_b
 
 layout(location = 0) out vec4 o_in0;
 layout(location = 1) out vec4 o_in1;
-layout(location = 2) out vec4 o_in2;
 
 const float MASS_EPS = 1e-4;
 const float NORM_EPS = 1e-6;
@@ -73,7 +72,7 @@ vec3 safeNormalize(vec3 x) {
 
 void main() {
     // the output row counts from the top; the G-buffer's from the bottom
-    ivec2 p = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
+    ivec2 p = ivec2(gl_FragCoord.xy);  // the G-buffer's rows count from the top too
     vec4 g0 = texelFetch(u_g0, p, 0);
     vec4 g1 = texelFetch(u_g1, p, 0);
     vec3 n = g0.xyz;
@@ -81,7 +80,6 @@ void main() {
     if (mask == 0.0) {
         o_in0 = vec4(0.0);
         o_in1 = vec4(0.0);
-        o_in2 = vec4(0.0);
         return;
     }
     vec3 gx = 0.5 * (smoothedAt(p + ivec2(1, 0)) - smoothedAt(p - ivec2(1, 0)));
@@ -91,9 +89,7 @@ void main() {
 #if FIT_L0
     o_in0 = vec4(L, 0.0, mask, 0.0);
     o_in1 = vec4(n, 0.0);
-    o_in2 = vec4(g1.x, 0.0, 0.0, 0.0);
 #else
-    o_in2 = g1;
     vec2 K = g1.yz;
     float lk = length(K);
     float w = u_threshold > 0.0 ? smoothstep(0.5 * u_threshold, 1.5 * u_threshold, lk) : float(lk > 0.0);
