@@ -530,6 +530,7 @@ export class Pipeline {
             gl.uniform1fv(bu.u_g, g);
             if (bu.u_pw) { gl.uniform1fv(bu.u_pw, pw); gl.uniform1fv(bu.u_po, po); }
             gl.uniform2i(bu.u_size, w, h);
+            if (bu.u_srcSize) gl.uniform2f(bu.u_srcSize, pass === 0 ? w : w + 2, h);
             gl.uniform1i(bu.u_src, 0);
             gl.uniform1i(bu.u_spans, 1);
             gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);

@@ -33,6 +33,7 @@ precision highp sampler2D;
 
 uniform sampler2D u_src;
 uniform ivec2 u_size;             // (W, H) of the image
+uniform vec2 u_srcSize;           // u_src's size in texels
 uniform float u_g[2 * RADIUS + 1];
 uniform float u_pw[NPAIR];        // pair j: weight g_k + g_k+1 (k = 2 j + 1; the last alone if RADIUS is odd)
 uniform float u_po[NPAIR];        // ... and offset k + g_k+1 / (g_k + g_k+1)
@@ -73,7 +74,7 @@ void main() {
     vec4 acc = vec4(0.0);
 #if PAIRS
     if (c - RADIUS >= 0 && c + RADIUS < extent) {
-        vec2 size = vec2(textureSize(u_src, 0));
+        vec2 size = u_srcSize;
 #if PASS == 0
         vec2 base = (vec2(p) + 0.5) / size;
 #else

@@ -67,12 +67,12 @@ void main() {
     // Moller-Trumbore: p0 + u e1 + v e2 = eye + t dir
     vec3 e1 = a1.xyz - a0.xyz, e2 = a2.xyz - a0.xyz;
     vec3 h = cross(dirw, e2);
-    float det = dot(e1, h);
+    float inv = 1.0 / dot(e1, h);  // 1 / det
     vec3 s = u_eye - a0.xyz;
-    float u = dot(s, h) / det;
+    float u = dot(s, h) * inv;
     vec3 q = cross(s, e1);
-    float w = dot(dirw, q) / det;
-    float depth = dot(e2, q) / det;  // t: the camera-space hit point is t dir, its depth -z = t
+    float w = dot(dirw, q) * inv;
+    float depth = dot(e2, q) * inv;  // t: the camera-space hit point is t dir, its depth -z = t
     vec3 b = vec3(1.0 - u - w, u, w);
     vec4 c0 = vtx(i0, 1), c1 = vtx(i1, 1), c2 = vtx(i2, 1);
     vec3 vn = rot * (b.x * c0.xyz + b.y * c1.xyz + b.z * c2.xyz);
