@@ -5,7 +5,7 @@
 // on each side (the library pads by one before filtering, for the central differences at the border).
 //   PASS 0: input = the G-buffer's normal target (n.xyz, m), read as (m, m n) = .wxyz (n = 0 on
 //           background), W x H; output (W + 2) x H, along x;
-//   PASS 1: input = pass 0's output, output (W + 2) x (H + 2), along y.
+//   PASS 1: input = pass 0's output, output (W + 2) x (H + 2), along y, as (n~, 0) = (F / max(M, MASS_EPS), 0).
 // RADIUS (the kernel's radius) is #defined per kernel, so the loops unroll. Where the whole window
 // lies inside the image (the input is linear in the taps), neighbouring taps k, k + 1
 // are read as one bilinear sample between them (weights g_k + g_k+1, offset k + g_k+1 / (g_k +
@@ -28,7 +28,10 @@ precision highp sampler2D;
 #if PASS == 0
 #define OUT(a) (a).wxyz   // (n, m) -> (m, m n) = (M, F.xyz)
 #else
-#define OUT(a) (a)
+// the normalised convolution's quotient n~ = F / max(M, MASS_EPS), once per texel (not per read
+// in relief.frag.glsl): (n~, 0)
+const float MASS_EPS = 1e-4;
+#define OUT(a) vec4((a).yzw / max((a).x, MASS_EPS), 0.0)
 #endif
 
 uniform sampler2D u_src;

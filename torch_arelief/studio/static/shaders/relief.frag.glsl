@@ -1,7 +1,7 @@
 #version 300 es
 // The descriptor per pixel (torch_arelief.relief, rasterizer._assemble, styles.exaggerated) from the
 // G-buffer and the two blur passes:
-//   n~ = F / max(M, MASS_EPS) on the grown grid; J = central differences of n~ (kornia's "diff",
+//   n~ = F / max(M, MASS_EPS) on the grown grid (the second blur pass's output); J = central differences of n~ (kornia's "diff",
 //   [-1/2, 0, 1/2]); L = |J|_F (0 where |J|^2 <= NORM_EPS^2) on foreground pixels;
 //   D = w(|K|) K / |K| with the planar ramp w = smoothstep(t / 2, 3 t / 2, |K|) (convexity.planar_ramp);
 //   S = D tanh(L / L0).
@@ -25,7 +25,7 @@ precision highp sampler2D;
 
 uniform sampler2D u_g0;      // (n.xyz, m)
 uniform sampler2D u_g1;      // (depth, k1, k2, 0)
-uniform sampler2D u_blur;    // (M, F.xyz) on the grown grid (texel = pixel + 1)
+uniform sampler2D u_blur;    // (n~, 0) = (F / max(M, MASS_EPS), 0) on the grown grid (texel = pixel + 1; blur.frag.glsl)
 uniform float u_scale;       // L0
 uniform float u_threshold;   // the mesh's planar threshold t
 #if N_EXTRA > 0
@@ -57,13 +57,11 @@ uniform float u_k[8];        // the scale weights k_0 .. k_b
 layout(location = 0) out vec4 o_in0;
 layout(location = 1) out vec4 o_in1;
 
-const float MASS_EPS = 1e-4;
 const float NORM_EPS = 1e-6;
 const float DIRECTION_EPS = 1e-6;
 
 vec3 smoothedAt(ivec2 q) {
-    vec4 v = texelFetch(u_blur, q + 1, 0);
-    return v.yzw / max(v.x, MASS_EPS);
+    return texelFetch(u_blur, q + 1, 0).xyz;
 }
 
 vec3 safeNormalize(vec3 x) {
