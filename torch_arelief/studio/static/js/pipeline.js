@@ -428,6 +428,22 @@ export class Pipeline {
         return T.ids;
     }
 
+    // The Gaussian (gaussianKernel) and its bilinear pairs (blur.frag.glsl): taps k, k + 1 for
+    // k = 1, 3, ... (the last alone when the radius is odd); kept while sigma and truncate stay.
+    _kernel(sigma, truncate) {
+        const c = this.kernelCache;
+        if (c && c.sigma === sigma && c.truncate === truncate) return c;
+        const { radius, g } = gaussianKernel(sigma, truncate);
+        const npair = (radius + 1) >> 1, pw = new Float32Array(npair), po = new Float32Array(npair);
+        for (let j = 0; j < npair; j++) {
+            const k = 2 * j + 1, a = g[radius + k], b = k + 1 <= radius ? g[radius + k + 1] : 0;
+            pw[j] = a + b;
+            po[j] = k + b / (a + b);
+        }
+        this.kernelCache = { sigma, truncate, radius, g, pw, po };
+        return this.kernelCache;
+    }
+
     /** The library's camera for this view (camera.js), with its matrices. */
     camera(p) {
         const [w, h] = [p.width, p.height];
@@ -459,7 +475,7 @@ export class Pipeline {
         // are cleared to 0 (background) and the passes are scissored (the blur passes read no
         // texel outside what they computed: see below).
         let [x0, y0, x1, y1] = this._screenRect(cam, w, h);
-        const r = gaussianKernel(p.sigma, p.truncate).radius;
+        const kern = this._kernel(p.sigma, p.truncate), r = kern.radius;
         const idTex = this._visibility(cam, w, h, [x0, y0, x1, y1]);
         if (this.lastVisibility === "cpu") {
             // the covered pixels' own bounding box, grown by a pixel, is tighter than the mesh box's
@@ -508,15 +524,8 @@ export class Pipeline {
         gl.disable(gl.SCISSOR_TEST);
         mark("gbuffer");
         // 2. the normalised convolution, x then y, on the image grown by one pixel.
-        const { radius, g } = gaussianKernel(p.sigma, p.truncate);  // radius = r above
+        const { radius, g, pw, po } = kern;  // radius = r above
         if (radius > MAX_RADIUS) throw new Error(`sigma: a kernel radius of ${radius} px is beyond the page's ${MAX_RADIUS}`);
-        // bilinear pairs (blur.frag.glsl): taps k, k + 1 for k = 1, 3, ... (the last alone when radius is odd)
-        const npair = (radius + 1) >> 1, pw = new Float32Array(npair), po = new Float32Array(npair);
-        for (let j = 0; j < npair; j++) {
-            const k = 2 * j + 1, a = g[radius + k], b = k + 1 <= radius ? g[radius + k + 1] : 0;
-            pw[j] = a + b;
-            po[j] = k + b / (a + b);
-        }
         gl.bindVertexArray(this.vao);
         gl.activeTexture(gl.TEXTURE1);
         gl.bindTexture(gl.TEXTURE_2D, T.spans);
