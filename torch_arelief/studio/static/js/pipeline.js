@@ -115,7 +115,6 @@ export class Pipeline {
         // (visibility.frag.glsl) or "auto": both timed on a mesh's first frame, the faster kept.
         this.visibility = "auto";
         this.cpuVisibility = new CpuVisibility();
-        window.__pipeline = this; // TEMP
     }
 
     async init() {
