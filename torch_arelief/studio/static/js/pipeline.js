@@ -491,6 +491,7 @@ export class Pipeline {
         const e0 = 2, bufs = [gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1];
         for (let i = 0; i < m.slots; i++) bufs.push(i < slots ? gl.COLOR_ATTACHMENT0 + e0 + i : gl.NONE);
         gl.drawBuffers(bufs);
+        gl.viewport(0, 0, w, h);  // (the CPU visibility sets none: after a resize the last one is stale)
         // Outside the rectangle every G-buffer and descriptor texel is 0 (the extra slots are read at
         // foreground pixels only): the passes write every pixel inside it (0 on background), so only
         // what the last frame wrote outside this one's rectangle is cleared.
