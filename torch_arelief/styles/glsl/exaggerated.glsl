@@ -6,7 +6,7 @@
 // #include relief_smooth.glsl
 vec3 shadeStyle(vec4 a, vec4 b, vec4 r, inout float mask) {
     ivec2 px = ivec2(int(gl_FragCoord.x), u_height - 1 - int(gl_FragCoord.y));
-    float rr = smoothedRelief(px, 3.0e38);  // r >= 0, no upper clamp
+    float rr = smoothedRelief(px);
     float e = 0.5 + 0.5 * clamp(a.w + rr * b.w / (1.0 + u_detailWeight), -1.0, 1.0);
     return vec3(u_ambient + (1.0 - u_ambient) * e);
 }

@@ -47,7 +47,7 @@ export function withDefines(src, defines) {
     return src.replace(/^(#version[^\n]*\n)/, `$1${text}`);
 }
 
-function floatTarget(gl, w, h) {
+export function floatTarget(gl, w, h) {
     const t = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, t);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
@@ -58,7 +58,7 @@ function floatTarget(gl, w, h) {
     return t;
 }
 
-function framebuffer(gl, textures, depth) {
+export function framebuffer(gl, textures, depth) {
     const fb = gl.createFramebuffer();
     gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
     textures.forEach((t, i) => gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0 + i, gl.TEXTURE_2D, t, 0));

@@ -2,7 +2,7 @@
 // toon textures as float32, and one full-screen pass doing the lookup and the style
 // (shaders/view.frag.glsl, with the style's own shader from the registry spliced in:
 // /api/config's style_info[name].glsl).
-import { Pipeline, program, shaderSource } from "./pipeline.js";
+import { Pipeline, floatTarget, framebuffer, program, shaderSource } from "./pipeline.js";
 
 function nearestTexture(gl) {
     const t = gl.createTexture();
@@ -46,10 +46,12 @@ export class ViewRenderer {
     }
 
     async init() {
-        const [vs, pvs, fs, ffs] = await Promise.all([
+        const [vs, pvs, fs, ffs, rbs] = await Promise.all([
             shaderSource("fullscreen.vert.glsl"), shaderSource("points.vert.glsl"), shaderSource("view.frag.glsl"),
-            shaderSource("floor.frag.glsl"),
+            shaderSource("floor.frag.glsl"), shaderSource("relief_blur.frag.glsl"),
         ]);
+        this.reliefBlurProg = program(this.gl, vs, rbs, ["fullscreen.vert.glsl", "relief_blur.frag.glsl"]);
+        this.relief = null;  // the smoothing passes' targets, made at the first view that needs them
         this.vs = vs;
         this.pvs = pvs;
         this.pointBuffer = this.gl.createBuffer();
@@ -141,17 +143,20 @@ export class ViewRenderer {
         this.variants = new Map();
     }
 
-    // The program for a style and channel counts (compiled once, then cached).
-    variant(style, armC, toonC, hover, points = false) {
-        const key = `${style}/${armC}/${toonC}/${this.hwFilter}/${hover}/${points}`;
+    // The program for a style and channel counts (compiled once, then cached); `reliefPass`: the
+    // variant that writes the relief value for the smoothing passes instead of the style.
+    variant(style, armC, toonC, hover, points = false, reliefPass = false) {
+        const key = `${style}/${armC}/${toonC}/${this.hwFilter}/${hover}/${points}/${reliefPass}`;
         let v = this.variants.get(key);
         if (!v) {
             const info = this.styles && this.styles[style];
             if (!info || !info.glsl) throw new Error(`style ${style}: the server sent no shader for it`);
-            const outline = !!(this.outline && this.outline.glsl && info.outline > 0);
+            const outline = !reliefPass && !!(this.outline && this.outline.glsl && info.outline > 0);
             const defines = `#define READS_ARM ${info.arm ? 1 : 0}\n#define ARM_C ${armC}\n#define OUTLINE ${outline ? 1 : 0}\n`
-                + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`;
-            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`).replace(/^\/\/ @STYLE$/m, () => info.glsl)
+                + `#define TOON_C ${toonC}\n#define HW_FILTER ${this.hwFilter ? 1 : 0}\n#define HOVER ${hover ? 1 : 0}\n`
+                + `#define RELIEF_PASS ${reliefPass ? 1 : 0}\n`;
+            const fs = this.fs.replace(/^(#version[^\n]*\n)/, `$1${defines}`)
+                .replace(/^\/\/ @STYLE$/m, () => (reliefPass ? "" : info.glsl))
                 .replace(/^\/\/ @OUTLINE$/m, () => (outline ? this.outline.glsl : ""));
             v = points
                 ? program(this.gl, this.pvs, fs, ["points.vert.glsl", `view.frag.glsl (${key})`])
@@ -161,14 +166,14 @@ export class ViewRenderer {
         return v;
     }
 
-    _setup(p, points) {
+    _setup(p, points, reliefPass = false) {
         const gl = this.gl;
-        const hover = !!(p.hover && p.hover[3] > 0);
-        const prog = this.variant(p.style, this.armChannels, this.toonChannels, hover, points), u = prog.uniforms;
+        const hover = !reliefPass && !!(p.hover && p.hover[3] > 0);
+        const prog = this.variant(p.style, this.armChannels, this.toonChannels, hover, points, reliefPass), u = prog.uniforms;
         gl.viewport(0, 0, this.width, this.height);
         gl.useProgram(prog.p);
         const units = [["u_in0", this.tex.in0], ["u_in1", this.tex.in1], ["u_arm", this.tex.arm], ["u_toon", this.tex.toon],
-                       ["u_in2", this.tex.in2]];
+                       ["u_in2", this.tex.in2], ["u_rs", this.relief ? this.relief.tex[0] : null]];
         units.forEach(([name, t], i) => {
             gl.activeTexture(gl.TEXTURE0 + i);
             gl.bindTexture(gl.TEXTURE_2D, t);
@@ -193,11 +198,43 @@ export class ViewRenderer {
         return hover;
     }
 
+    // For a style that reads its neighbours' r (the registry's `neighbours`: exaggerated, lines):
+    // r_s's numerator and denominator into relief.tex[0] (styles/glsl/relief_smooth.glsl): the
+    // relief pass into tex[0], the x pass into tex[1], the y pass back into tex[0].
+    _reliefPasses(p) {
+        const gl = this.gl, w = this.width, h = this.height;
+        if (!this.relief || this.relief.w !== w || this.relief.h !== h) {
+            if (this.relief) {
+                this.relief.fb.forEach((f) => gl.deleteFramebuffer(f));
+                this.relief.tex.forEach((t) => gl.deleteTexture(t));
+            }
+            const tex = [floatTarget(gl, w, h), floatTarget(gl, w, h)];
+            this.relief = { w, h, tex, fb: tex.map((t) => framebuffer(gl, [t])) };
+        }
+        const r = this.relief;
+        gl.bindFramebuffer(gl.FRAMEBUFFER, r.fb[0]);
+        this._setup(p, false, true);
+        gl.bindVertexArray(this.vao);
+        gl.drawArrays(gl.TRIANGLES, 0, 3);
+        gl.useProgram(this.reliefBlurProg.p);
+        const u = this.reliefBlurProg.uniforms;
+        gl.activeTexture(gl.TEXTURE0);
+        gl.uniform1i(u.u_src, 0);
+        for (const [src, dst, dir] of [[0, 1, [1, 0]], [1, 0, [0, 1]]]) {
+            gl.bindFramebuffer(gl.FRAMEBUFFER, r.fb[dst]);
+            gl.bindTexture(gl.TEXTURE_2D, r.tex[src]);
+            gl.uniform2i(u.u_dir, dir[0], dir[1]);
+            gl.drawArrays(gl.TRIANGLES, 0, 3);
+        }
+        gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    }
+
     // One full frame; returns its time in ms, measured around the draw and a one-pixel read-back
     // (the read-back waits for the GPU, so the time is the frame's, not just the call's).
     draw(p) {
         const gl = this.gl;
         const t0 = performance.now();
+        if (this.styles && this.styles[p.style] && this.styles[p.style].neighbours) this._reliefPasses(p);
         const bg = p.background.join(",");
         // Only the pixels the mesh covers (the pipeline's rectangle, grown by the outline's reach)
         // are shaded; the rest of the canvas is the background, cleared.

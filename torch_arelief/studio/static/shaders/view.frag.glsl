@@ -26,6 +26,10 @@ precision highp sampler2D;
 #ifndef HOVER
 #define HOVER 0        // 1: tint the pixels whose S lies under the ARM brush (u_hover)
 #endif
+#ifndef RELIEF_PASS
+#define RELIEF_PASS 0  // 1: no style: write (fg r, fg, 0, 0), r = clamp(ARM(S), 0, 1), the input of the relief
+                       // value's smoothing passes (shaders/relief_blur.frag.glsl; styles/glsl/relief_smooth.glsl)
+#endif
 
 uniform sampler2D u_in0;   // (s1, s2, mask, base), row 0 = image top (pipeline.js); NEAREST, read with texelFetch
 uniform sampler2D u_in1;   // (nx, ny, nz, detail)
@@ -88,6 +92,10 @@ void main() {
 #else
     vec4 r = vec4(0.0);
 #endif
+#if RELIEF_PASS
+    float fg = mask > 0.0 ? 1.0 : 0.0;
+    o_color = vec4(clamp(r.r, 0.0, 1.0) * fg, fg, 0.0, 0.0);
+#else
     vec3 img = shadeStyle(a, b, r, mask);
     vec3 c = img * mask + u_bg * (1.0 - mask);
 #if OUTLINE
@@ -101,4 +109,5 @@ void main() {
     }
 #endif
     o_color = vec4(c, 1.0);
+#endif
 }
