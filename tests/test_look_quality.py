@@ -27,6 +27,7 @@ from torch_arelief.geometry.denoise import (
     denoised_curvatures,
     denoised_mesh,
     denoised_normals,
+    denoised_positions,
 )
 
 look_meshes = pytest.importorskip("benchmarks.look_meshes")
@@ -145,6 +146,31 @@ class TestDenoise:
         assert planar_threshold(mesh) <= thr < 0.5 * float(np.abs(pc.k2).min())  # D stays on: a cap everywhere
         out, _, _ = denoised_mesh(mesh)
         assert out is mesh
+
+    def test_positions_lose_the_noise_and_keep_the_surface(self):
+        import trimesh
+
+        clean = look_meshes.bumpy_sphere(5)
+        noisy = look_meshes.noisy_scan(5, noise=0.3, seed=3)
+        q = curvature_noise(noisy)
+        pc, _ = denoised_curvatures(noisy)
+        moved = denoised_positions(noisy, q.passes, pc)
+
+        def err(v):  # the same vertices, in the same order, as the surface the noise was added to
+            return float(np.median(np.linalg.norm(v - clean.vertices, axis=1)))
+
+        assert err(moved) < 0.7 * err(noisy.vertices)
+        # a smooth sphere does not shrink: the mean curvature's share of the Gaussian is given back
+        s = trimesh.creation.icosphere(4, radius=2.0)
+        sphere = Mesh(s.vertices, s.faces)
+        for passes in (1, 3):
+            ps, _ = denoised_curvatures(sphere, passes=passes)
+            r = np.linalg.norm(denoised_positions(sphere, passes, ps), axis=1)
+            assert float(np.abs(r - 2.0).max()) < 0.05 * sphere.mean_edge_length, passes
+        np.testing.assert_array_equal(denoised_positions(sphere, 0, ps), sphere.vertices)
+        # the mesh to rasterise carries them (the depth buffer, so the outline's depth edges)
+        out, _, _ = denoised_mesh(noisy)
+        np.testing.assert_allclose(out.vertices, moved)
 
     def test_noise_is_measured_and_removed(self):
         clean = look_meshes.bumpy_sphere(5)

@@ -166,8 +166,8 @@ def rasterize(
 
     ``denoise`` (default :data:`~torch_arelief.geometry.denoise.DENOISE`): when neither
     ``curvature`` nor ``planar_threshold`` is given, a noisy mesh is rasterised denoised at its own
-    noise (:func:`~torch_arelief.geometry.denoise.denoised_mesh`: curvature and vertex normals
-    smoothed over a radius set by the measured noise, D faded where ``|K|`` is below what is left
+    noise (:func:`~torch_arelief.geometry.denoise.denoised_mesh`: curvature, vertex normals and
+    positions smoothed over a radius set by the measured noise, D faded where ``|K|`` is below what is left
     of it), which keeps cel shading and X-Toon free of speckle; a mesh whose fine structure is
     detail, not noise, is rasterised as it is. An int forces that many smoothing passes; ``False``
     is the mesh as it is.

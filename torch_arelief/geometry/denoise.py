@@ -37,6 +37,12 @@ smoothed at that level; any other mesh is left exactly as it is, detail and all:
    turning over.
 3. **Shading normals**: the vertex normals averaged by the same ``p`` passes
    (:func:`denoised_normals`), since ``L`` reads them.
+4. **Positions**: each vertex moved along its normal by what the same ``p`` passes
+   remove, less the mean curvature's share (:func:`denoised_positions`), since the
+   depth buffer, and so the outline's depth edges, reads them: without it the
+   scan's jitter hid the surface behind it at the rim and the outline drew those
+   occlusions as short interior lines (X-Toon's specks on the synthetic scan with
+   its outline: 31, then 1).
 
 :func:`denoised_mesh` does all of it for an entry point (``pipeline.rasterize`` by default).
 Measured in ``docs/notes/2026-12-22-look-quality.md``.
@@ -68,6 +74,7 @@ __all__ = [
     "denoised_curvatures",
     "denoised_mesh",
     "denoised_normals",
+    "denoised_positions",
 ]
 
 #: The scale of the noise measurement and of one smoothing pass, in mean edge lengths.
@@ -263,11 +270,42 @@ def denoised_normals(mesh: Any, passes: int, *, sigma_rel: float = NOISE_SIGMA_R
     return np.where(ln > 1e-12, cur / np.maximum(ln, 1e-300), n)
 
 
+def denoised_positions(
+    mesh: Any, passes: int, curvature: PrincipalCurvatures, *, sigma_rel: float = NOISE_SIGMA_REL
+) -> np.ndarray:
+    """``(V, 3)`` vertices moved along their normals by what ``passes`` applications of ``W`` remove,
+    less what the (denoised) mean curvature explains: ``v' = v + n ((W^p v - v) . n + p var H)``.
+
+    On a smooth surface ``W^p v - v`` is the Gaussian's shrinkage ``-p var H n`` (``var`` the kernel's
+    per-vertex variance, as in :func:`curvature_noise`), so the surface stays where it is; a noisy one
+    loses the offsets its neighbours do not share, and the depth buffer (the outline's depth edges)
+    sees the surface that the denoised normals and curvature describe. ``passes = 0``: the mesh's own.
+    """
+    if not isinstance(mesh, Mesh):
+        raise DTypeError(f"mesh: expected a torch_arelief.Mesh, got {type(mesh).__name__}")
+    passes = check_int(passes, "passes", 0, 4 * MAX_PASSES)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    if passes == 0:
+        return v.copy()
+    op = _operator(mesh, check_positive(sigma_rel, "sigma_rel"))
+    k, bad = _k(curvature, mesh)
+    coo = op.tocoo()
+    var = np.bincount(coo.row, weights=coo.data * ((v[coo.row] - v[coo.col]) ** 2).sum(axis=1), minlength=len(v)) / 2.0
+    h = np.where(bad, 0.0, 0.5 * (k[:, 0] + k[:, 1]))
+    cur = v
+    for _ in range(passes):
+        cur = op @ cur
+    n = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    step = ((cur - v) * n).sum(axis=1) + passes * var * h
+    return v + n * step[:, None]
+
+
 def denoised_mesh(mesh: Any, passes: int | None = None) -> tuple[Mesh, PrincipalCurvatures, float]:
     """``(mesh', curvature, planar_threshold)`` to rasterise ``mesh`` with, denoised at its own noise.
 
     ``mesh'`` is ``mesh`` itself, with its own curvature and planar threshold, when it is not noisy
-    (:func:`curvature_noise`); else the same vertices and faces with :func:`denoised_normals`, and
+    (:func:`curvature_noise`); else the same faces with :func:`denoised_positions` and
+    :func:`denoised_normals`, and
     :func:`denoised_curvatures`' curvature and threshold, at the measured number of passes.
     ``passes`` forces that many smoothing passes whatever the measurement (``0``: the mesh as it is).
     Cached in ``mesh.cache`` (the derived mesh keeps its own cache: smoothed normals, GL buffers).
@@ -290,7 +328,9 @@ def denoised_mesh(mesh: Any, passes: int | None = None) -> tuple[Mesh, Principal
         pc, threshold = principal_curvatures(mesh), planar_threshold(mesh)
     out = mesh
     if p:
-        out = Mesh(mesh.vertices, mesh.faces, name=mesh.name, vertex_normals=denoised_normals(mesh, p))
+        out = Mesh(
+            denoised_positions(mesh, p, pc), mesh.faces, name=mesh.name, vertex_normals=denoised_normals(mesh, p)
+        )
         out.repairs = getattr(mesh, "repairs", {})
         out.cache["denoise:mesh:0"] = (out, pc, threshold)
     result = (out, pc, threshold)

@@ -605,7 +605,7 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
     curv = np.stack([np.asarray(k.k1, np.float32), np.asarray(k.k2, np.float32)], axis=1)
     sn = np.asarray(smoothed_normals(shaded, num_scales), np.float32)
     arrays = [
-        np.asarray(mesh.vertices, np.float32),
+        np.asarray(shaded.vertices, np.float32),
         np.asarray(shaded.vertex_normals, np.float32),
         curv,
         sn,
