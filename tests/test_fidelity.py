@@ -412,7 +412,9 @@ def test_readme_figures_are_what_the_gallery_writes():
         assert _png_size(root / "docs" / "images" / e["file"]) == tuple(e["size"]), e["file"]
     # the style table: every style on the scene and the armadillo, at the gallery's size
     styles = re.findall(r"!\[\]\(\.\./images/((?:scene|armadillo)_[a-z]+\.png)\)", page)
-    assert len(styles) == 12
+    from torch_arelief import pipeline
+
+    assert len(styles) == 2 * len(pipeline.SHADING_STYLES)  # the scene and the armadillo, every style
     for name in styles:
         assert _png_size(root / "docs" / "images" / name) == (gallery.STYLE_SIZE, gallery.STYLE_SIZE), name
 

@@ -24,6 +24,7 @@ from ..errors import ParameterError
 from ..geometry.smoothing import DEFAULT_NUM_SCALES
 from ..pipeline import DEFAULT_ARMS, load_arm
 from ..styles.xtoon import TOON_PRESETS, toon_texture
+from .blend import DEFAULT_STEPS, BlendSequence
 from .views import STUDIO_STYLES, MeshLibrary, encode_texture, pack_mesh, page_config
 
 __all__ = ["export_studio", "PRESET_SIZE", "EXPORT_MARKER"]
@@ -77,8 +78,6 @@ def export_studio(
     library = MeshLibrary(mesh)
     sequence = None
     if blend is not None:
-        from .blend import DEFAULT_STEPS, BlendSequence
-
         sequence = BlendSequence(blend, DEFAULT_STEPS if blend_steps is None else blend_steps)
     name = library.default if sequence is None else sequence.name
     mesh_obj = library.load(library.default) if sequence is None else None

@@ -61,6 +61,7 @@ from ..pipeline import DEFAULT_ARMS, build_shader, load_arm
 from ..render.camera import Light
 from ..styles.registry import STYLES
 from ..styles.xtoon import TOON_PRESETS, toon_texture
+from .blend import DEFAULT_STEPS, BlendSequence
 from .views import (
     MAX_ARM_SIZE,
     MAX_UPLOAD_BYTES,
@@ -193,8 +194,6 @@ class StudioState:
 def _blend_sequence(blend: Any, steps: int | None) -> Any:
     if blend is None:
         return None
-    from .blend import DEFAULT_STEPS, BlendSequence
-
     if isinstance(blend, BlendSequence):
         return blend
     return BlendSequence(blend, DEFAULT_STEPS if steps is None else steps)

@@ -52,6 +52,8 @@ def smooth_relief(r: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``r_s`` of the module docstring for ``r (B, 1, H, W)`` and a coverage ``mask (B, 1, H, W)``
     (foreground where ``mask > 0``); checked inputs, differentiable in ``r``."""
     fg = (mask > 0).to(r.dtype)
+    if r.shape[-1] == 0 or r.shape[-2] == 0:
+        return r * fg  # an empty image: nothing to smooth (F.conv2d refuses a kernel wider than it)
     k = torch.tensor(smoothing_kernel(), dtype=r.dtype, device=r.device)
     n, rad = k.numel(), SMOOTHING_RADIUS
     both = torch.cat([r * fg, fg], dim=1)
