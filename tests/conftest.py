@@ -53,3 +53,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 reason = gl_unavailable_reason() or ""
             if reason:
                 item.add_marker(pytest.mark.skip(reason=reason))
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """A headless chromium for the studio's browser tests (one per test module), or a skip with the reason."""
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install 'torch_arelief[test]')")
+    from torch_arelief.studio.browser import CHROMIUM, launch_chromium
+
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium, or set ARELIEF_CHROMIUM)")
+    pw = sync_playwright().start()
+    try:
+        b = launch_chromium(pw)
+    except Exception as exc:  # noqa: BLE001 - any failure to start means: no browser here
+        pw.stop()
+        pytest.skip(f"chromium could not be started: {exc}")
+    yield b
+    b.close()
+    pw.stop()

@@ -195,27 +195,6 @@ def ogre_blend():
 
 
 @pytest.fixture(scope="module")
-def browser():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is not installed (pip install 'torch_arelief[test]')")
-    from torch_arelief.studio.browser import CHROMIUM, launch_chromium
-
-    if not Path(CHROMIUM).exists():
-        pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium, or set ARELIEF_CHROMIUM)")
-    pw = sync_playwright().start()
-    try:
-        b = launch_chromium(pw)
-    except Exception as exc:  # noqa: BLE001 - any failure to start means: no browser here
-        pw.stop()
-        pytest.skip(f"chromium could not be started: {exc}")
-    yield b
-    b.close()
-    pw.stop()
-
-
-@pytest.fixture(scope="module")
 def blend_page(browser, ogre_blend):
     from torch_arelief.studio.server import StudioServer, StudioState
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,27 +21,6 @@ from torch_arelief.arm import ARM
 pytestmark = [pytest.mark.gl, pytest.mark.browser]
 
 H, W = 120, 160
-
-
-@pytest.fixture(scope="module")
-def browser():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is not installed (pip install 'torch_arelief[test]')")
-    from torch_arelief.studio.browser import CHROMIUM, launch_chromium
-
-    if not Path(CHROMIUM).exists():
-        pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium, or set ARELIEF_CHROMIUM)")
-    pw = sync_playwright().start()
-    try:
-        b = launch_chromium(pw)
-    except Exception as exc:  # noqa: BLE001 - any failure to start means: no browser here
-        pw.stop()
-        pytest.skip(f"chromium could not be started: {exc}")
-    yield b
-    b.close()
-    pw.stop()
 
 
 @pytest.fixture(scope="module")

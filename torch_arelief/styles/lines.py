@@ -82,11 +82,6 @@ MAX_LEVELS = 4
 GRAD_MIN = 1e-3
 
 
-def _smooth(r: torch.Tensor, fg: torch.Tensor) -> torch.Tensor:
-    """``r_s`` of the module docstring (:func:`~torch_arelief.styles.relief_filter.smooth_relief`)."""
-    return smooth_relief(r, fg)
-
-
 def check_levels(levels: Any) -> tuple[float, ...]:
     """1 to :data:`MAX_LEVELS` relief levels, each a finite number in ``[0, 1]``."""
     if isinstance(levels, (int, float)) and not isinstance(levels, bool):
@@ -135,7 +130,7 @@ def line_ink(
 ) -> torch.Tensor:
     """The interior ink ``E (B, 1, H, W)`` of the module docstring (checked inputs), 0 on background."""
     fg = (mask > 0).to(relief.dtype)
-    r = _smooth(relief * fg, fg)
+    r = smooth_relief(relief * fg, fg)
     g = _grad_norm(r, fg).clamp_min(GRAD_MIN)
     ink = None
     for lv in levels:
