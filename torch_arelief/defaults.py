@@ -37,6 +37,9 @@ __all__ = [
     "SIDE_VIEW_RATIO",
     "PROGRESS_AFTER",
     "LINE_LEVELS",
+    "DISPLAY_EDGE_PIXELS",
+    "MAX_DISPLAY_LEVELS",
+    "CREASE_ANGLE",
     "LINE_WIDTH",
 ]
 
@@ -112,6 +115,16 @@ SIDE_VIEW_RATIO = 1.2
 #: A command-line step (loading, curvature, rasterising, shading) that runs longer than this many
 #: seconds prints a progress line on a terminal's stderr.
 PROGRESS_AFTER = 1.0
+
+#: Display refinement of a low-poly mesh (``pipeline.rasterize(refine=True)``): triangles longer on
+#: screen than this many pixels (median edge) are subdivided for display, the vertex data carried by
+#: Loop's rules (:func:`torch_arelief.geometry.refine.display_mesh`), until they are under it.
+DISPLAY_EDGE_PIXELS = 6.0
+#: At most this many levels of display refinement (64 triangles per original one).
+MAX_DISPLAY_LEVELS = 3
+#: Display refinement keeps as creases the edges whose two faces meet at more than this many degrees
+#: (a box's, a CAD part's), as well as boundary and non-manifold edges.
+CREASE_ANGLE = 50.0
 
 #: The ``lines`` style's iso-levels of the relief value ``r``: with its ``cylinders`` ARM (ridges 0,
 #: valleys 1, caps, saddles, cups and flat 1/2), the borders of ridges (1/4) and of valleys (3/4).

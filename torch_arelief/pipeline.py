@@ -11,6 +11,7 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -18,11 +19,12 @@ from . import defaults
 from .arm import ARM
 from .checks import MAX_NUM_SCALES, check_int, check_positive, check_samples
 from .compose import composite
-from .errors import ParameterError
+from .errors import DTypeError, ParameterError, ShapeError
 from .gbuffer import GBuffer
-from .geometry.curvature import principal_curvatures
+from .geometry.curvature import PrincipalCurvatures, principal_curvatures
 from .geometry.denoise import DENOISE, denoised_mesh
 from .geometry.mesh import Mesh, load_mesh
+from .geometry.refine import MAX_DISPLAY_LEVELS, display_levels, display_mesh
 from .geometry.scene import builtin_scene
 from .geometry.smoothing import smoothed_normals
 from .progress import Progress
@@ -146,6 +148,7 @@ def rasterize(
     up: str = "y",
     num_scales: int | None = None,
     denoise: bool | int = DENOISE,
+    refine: bool | int = True,
     zoom: float = defaults.ZOOM,
     progress: Progress | None = None,
     name: str | None = None,
@@ -172,6 +175,16 @@ def rasterize(
     detail, not noise, is rasterised as it is. An int forces that many smoothing passes; ``False``
     is the mesh as it is.
 
+    ``refine`` (default ``True``): a low-poly mesh, whose triangles are longer on screen than
+    :data:`~torch_arelief.defaults.DISPLAY_EDGE_PIXELS` (median edge), is rasterised subdivided for
+    display (:func:`~torch_arelief.geometry.refine.display_mesh`): drawn as its Loop limit surface
+    (a subdivision-surface display, creases kept; it lies a fraction of an edge inside a convex mesh's
+    triangles), with the curvature and the attributes carried by Loop's rules instead of linear
+    interpolation, so that ``L`` and D are not drawn as
+    facets and fans (the "stars" of low-poly meshes). The levels come from
+    :func:`~torch_arelief.geometry.refine.display_levels` (0 for a mesh whose triangles are already a
+    few pixels wide); an int forces that many levels; ``False`` (or 0) rasterises the mesh's own triangles.
+
     With ``num_scales`` the multi-scale smoothed normals are rasterised too,
     as ``extras["smoothed_normals"]`` (for object-space exaggerated shading).
     ``progress`` (a :class:`~torch_arelief.progress.Progress`) announces each step that
@@ -187,6 +200,8 @@ def rasterize(
     size = _check_size(size)
     if not isinstance(denoise, bool):
         check_int(denoise, "denoise (smoothing passes)", 0, 64)
+    if not isinstance(refine, bool):
+        check_int(refine, "refine (display levels)", 0, MAX_DISPLAY_LEVELS)
     if num_scales is not None:
         check_int(num_scales, "num_scales", 0, MAX_NUM_SCALES)
     progress = progress or Progress(enabled=False)
@@ -207,6 +222,11 @@ def rasterize(
             attributes = {**(attributes or {}), "smoothed_normals": smoothed_normals(mesh, num_scales)}
             names = (normal_attributes,) if isinstance(normal_attributes, str) else tuple(normal_attributes)
             normal_attributes = (*names, "smoothed_normals")
+    cameras = [camera] if isinstance(camera, Camera) else list(camera)
+    levels = max(display_levels(mesh, c, size) for c in cameras) if refine is True and cameras else int(refine)
+    if levels:
+        with progress.step(f"display refinement ({levels} level(s), {mesh.num_faces * 4**levels:,} faces)"):
+            mesh, curvature, attributes, _ = display_mesh(mesh, _as_curvature(curvature, mesh), levels, attributes)
     with progress.step(f"rasterising {size[1]}x{size[0]}, {samples} sample(s) per pixel"):
         return render_rasterize(
             mesh,
@@ -221,6 +241,28 @@ def rasterize(
             normal_attributes=normal_attributes,
             planar_threshold=planar_threshold,
         )
+
+
+def _as_curvature(curvature: Any, mesh: Mesh) -> Any:
+    """``curvature`` as :class:`PrincipalCurvatures` for :func:`display_mesh` (a ``(V, 2)`` array of
+    ``(k1, k2)`` gets no bad vertex); ``None`` stays ``None``. A wrong shape is the renderer's
+    :class:`~torch_arelief.errors.ShapeError`, raised by :func:`display_mesh` with the same words."""
+    if curvature is None or isinstance(curvature, PrincipalCurvatures):
+        return curvature
+    if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
+        k1, k2 = np.asarray(curvature.k1, np.float64), np.asarray(curvature.k2, np.float64)
+    else:
+        if isinstance(curvature, bool):
+            raise DTypeError(f"curvature: expected None, PrincipalCurvatures or a (V, 2) array, got {curvature}")
+        k = (
+            torch.as_tensor(curvature).detach().cpu().double().numpy()
+            if isinstance(curvature, torch.Tensor)
+            else np.asarray(curvature, np.float64)
+        )
+        if k.ndim != 2 or k.shape != (mesh.num_vertices, 2):
+            raise ShapeError(f"curvature: expected shape ({mesh.num_vertices}, 2) of (k1, k2), got {k.shape}")
+        k1, k2 = k[:, 0], k[:, 1]
+    return PrincipalCurvatures(k1, k2, np.zeros(len(k1), bool))
 
 
 def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tensor:

@@ -27,6 +27,7 @@ from ..errors import AReliefError
 from ..geometry.cache import cached_principal_curvatures
 from ..geometry.denoise import curvature_noise, denoised_mesh
 from ..geometry.mesh import load_mesh, renderable
+from ..geometry.refine import display_levels, display_mesh
 from ..geometry.smoothing import smoothed_normals
 from ..imageio import to_uint8
 from ..pipeline import build_shader, load_arm
@@ -175,6 +176,10 @@ def render_task(cfg: BatchConfig, task: MeshTask) -> dict[str, Any]:
         scales = cfg.exaggerated_scales
         if scales is not None:
             attributes = {"smoothed_normals": smoothed_normals(mesh, scales)}
+        # a low-poly mesh refined for display as arelief render does, at one level for all its views
+        levels = max((display_levels(mesh, c, cfg.size) for c in cameras), default=0)
+        mesh, curvature, attributes, _ = display_mesh(mesh, curvature, levels, attributes)
+        attributes = attributes or None
         gbs = []
         for c0 in range(0, len(cameras), cfg.chunk):
             gbs.append(

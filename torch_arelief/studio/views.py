@@ -39,6 +39,7 @@ from ..checks import MIN_SCALE
 from ..errors import AReliefError, ParameterError, RequestError
 from ..geometry.denoise import denoised_mesh
 from ..geometry.mesh import load_mesh, renderable
+from ..geometry.refine import display_levels, display_mesh
 from ..geometry.scene import builtin_scene
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import DEFAULT_ARMS, view_camera
@@ -71,6 +72,7 @@ __all__ = [
     "unframe",
     "pack_view",
     "pack_mesh",
+    "displayed_mesh",
     "payload_bytes",
     "page_config",
     "mesh_bounds",
@@ -385,9 +387,9 @@ class ViewRenderer:
         if smoothed:
             normal_attributes = ("smoothed_normals",)
         raster = self._raster(p.height, p.width)
-        shaded, curvature, threshold = denoised_mesh(mesh)  # a noisy scan at its own noise, as arelief render
+        shaded, curvature, threshold, sn = displayed_mesh(mesh, p.mesh, p.num_scales if smoothed else None)
         if smoothed:
-            attributes = {"smoothed_normals": smoothed_normals(shaded, p.num_scales)}
+            attributes = {"smoothed_normals": sn}
         gb = raster(
             shaded,
             cam,
@@ -587,6 +589,28 @@ def _default_yaw(mesh: Any, name: str) -> float:
     return 0.0 if name == BUILTIN else float(side_yaw(mesh, "y"))
 
 
+#: The view size at which the studio chooses a mesh's display refinement (its first view's).
+DISPLAY_VIEW = (512, 512)
+
+
+def displayed_mesh(mesh: Any, name: str, num_scales: int | None = None) -> tuple[Any, Any, float, Any]:
+    """``(mesh', curvature, planar_threshold, smoothed_normals)``: the mesh the studio draws, the page
+    and the server alike. A noisy scan is denoised at its own noise (``geometry.denoise``), and a
+    low-poly mesh refined for display (``geometry.refine.display_mesh``) at the levels its first view
+    (:data:`DISPLAY_VIEW`, the default camera) needs, as ``arelief render`` does; kept for every
+    later view so that orbiting and zooming draw the same triangles. ``smoothed_normals``
+    (``num_scales`` given) are ``mesh'``'s, else ``None``."""
+    shaded, k, threshold = denoised_mesh(mesh)
+    key = f"studio:display:{name}"
+    levels = mesh.cache.get(key)
+    if levels is None:
+        cam = view_camera(mesh, DISPLAY_VIEW, _default_yaw(mesh, name), None, builtin=name == BUILTIN)
+        levels = mesh.cache[key] = display_levels(shaded, cam, DISPLAY_VIEW)
+    attrs = None if num_scales is None else {"smoothed_normals": smoothed_normals(shaded, num_scales)}
+    out, k, attrs, _ = display_mesh(shaded, k, levels, attrs)
+    return out, k, threshold, (attrs or {}).get("smoothed_normals")
+
+
 def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> bytes:
     """A mesh as the page rasterises it, curvature baked in, in the studio's framing.
 
@@ -600,22 +624,22 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
     """
     if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
         raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
-    # a noisy scan is denoised at its own measured noise, as arelief render does (geometry.denoise)
-    shaded, k, threshold = denoised_mesh(mesh)
+    # denoised at its own noise and refined for display, as arelief render draws it (displayed_mesh)
+    shaded, k, threshold, sn = displayed_mesh(mesh, name, num_scales)
     curv = np.stack([np.asarray(k.k1, np.float32), np.asarray(k.k2, np.float32)], axis=1)
-    sn = np.asarray(smoothed_normals(shaded, num_scales), np.float32)
+    sn = np.asarray(sn, np.float32)
     arrays = [
         np.asarray(shaded.vertices, np.float32),
         np.asarray(shaded.vertex_normals, np.float32),
         curv,
         sn,
-        np.asarray(mesh.faces, np.uint32),
+        np.asarray(shaded.faces, np.uint32),
     ]
     center, radius = mesh_bounds(mesh)
     header = {
         "name": name,
-        "vertices": int(mesh.num_vertices),
-        "faces": int(len(mesh.faces)),
+        "vertices": int(shaded.num_vertices),
+        "faces": int(len(shaded.faces)),
         "smoothed_channels": int(sn.shape[1]),
         "num_scales": num_scales,
         "center": center,
