@@ -15,8 +15,9 @@ Every candidate is applied to the same G-buffer (the shipped chain: ``pipeline.r
 - ``L_sigma3``: ``sigma = 3`` px for the curvedness (and ``L0`` refitted), D as shipped;
 - ``L_sigma3_D_blur1``: both (D filtered at 1 px);
 - ``mesh_pass1``: one forced pass of the mesh-space smoothing of curvature and normals (``denoise=1``);
-- ``loop2`` (low-poly meshes only): two levels of Loop subdivision (``trimesh.remesh.subdivide_loop``)
-  before the curvature and the rasteriser: a smoother surface, not the same one.
+- ``unrefined`` (low-poly meshes only): the mesh's own triangles, without the display refinement
+  that ``shipped`` applies to them (``pipeline.rasterize(refine=False)``; the refinement draws a
+  low-poly mesh as its Loop limit surface, :func:`torch_arelief.geometry.refine.display_mesh`).
 
 Figures per candidate (the styles without their outline, ``outline=0``, as in ``bench_look``): cel and X-Toon speckle (:func:`torch_arelief.diagnostics.speckle`, the
 tone edges of ``bench_look``), exaggerated over Lambert's hard steps, cel's **tone share** (the
@@ -61,9 +62,9 @@ CANDIDATES = (
     "L_sigma3",
     "L_sigma3_D_blur1",
     "mesh_pass1",
-    "loop2",
+    "unrefined",
 )
-#: Meshes with fewer faces than this are low-poly: their facet ratio is measured and ``loop2`` is tried.
+#: Meshes with fewer faces than this are low-poly: their facet ratio is measured and ``unrefined`` is tried.
 LOW_POLY_FACES = 10_000
 MESHES = ("bunny.obj", "lucy.obj", "armadillo.obj", "noisy_scan", "bunny_1000", "bunny_3000", "spot.obj")
 
@@ -159,7 +160,7 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
     fid = face_ids(mesh, size) if low_poly else None
     pics: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
     for cand in CANDIDATES:
-        if cand == "loop2" and not low_poly:
+        if cand == "unrefined" and not low_poly:
             continue
         gb, sigma = gb0, 2.0
         d = gb0.convexity
@@ -178,13 +179,8 @@ def measure(name: str, size: int = 512, images: Path | None = None) -> dict[str,
         elif cand == "mesh_pass1":
             gb = pipeline.rasterize(mesh, size, num_scales=4, denoise=1)
             d = gb.convexity
-        elif cand == "loop2":
-            import trimesh
-
-            from torch_arelief.geometry.mesh import Mesh
-
-            v2, f2 = trimesh.remesh.subdivide_loop(np.asarray(mesh.vertices), np.asarray(mesh.faces), iterations=2)
-            gb = pipeline.rasterize(Mesh(v2, f2, name=f"{name} loop2"), size, num_scales=4, denoise=True)
+        elif cand == "unrefined":
+            gb = pipeline.rasterize(mesh, size, num_scales=4, denoise=True, refine=False)
             d = gb.convexity
         gb = GBuffer(
             normal=gb.normal, convexity=d, depth=gb.depth, position=gb.position, mask=gb.mask, extras=gb.extras

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import trimesh
 
 from torch_arelief import pipeline
 from torch_arelief.geometry.mesh import Mesh, renderable
@@ -134,6 +135,18 @@ def head_with_ear() -> Mesh:
     return Mesh(np.asarray(both.vertices), np.asarray(both.faces), name="head_with_ear")
 
 
+def low_poly_torus() -> Mesh:
+    """A torus of 256 faces (16 x 8 sections): the low-poly case of the display refinement."""
+    t = trimesh.creation.torus(1.0, 0.4, major_sections=16, minor_sections=8)
+    return Mesh(t.vertices, t.faces, name="low_poly_torus")
+
+
+def low_poly_sphere() -> Mesh:
+    """An icosphere of 80 faces."""
+    t = trimesh.creation.icosphere(subdivisions=1)
+    return Mesh(t.vertices, t.faces, name="low_poly_sphere")
+
+
 def bumpy_sphere(n: int = 5, amp: float = 0.08) -> Mesh:
     """A sphere with a regular pattern of bumps and dimples (features, not noise): r = 1 + a sin(n u) sin(n v)."""
     import trimesh
@@ -188,10 +201,10 @@ def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[t
         renderable(mesh),
         (size, size),
         num_scales=DEFAULT_NUM_SCALES if smoothed else None,
-        **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom")},
+        **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom", "refine")},
     )
     scale = auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
-    kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom")}
+    kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom", "refine")}
     shader = pipeline.build_shader(
         style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None, source="gbuffer", **kw
     )
@@ -299,6 +312,16 @@ def figures(out: Path, size: int = 256, only: Sequence[str] | None = None) -> li
         row = [_grey3(render_style(m, "lines", size)[0]) for m in (cap, knot, superquadric())]
         row.append(_grey3(render_style(knot, "lines", size, arm=ARM(tex))[0]))
         written.append(save_image(torch.cat(row, 3), out / "look_lines.png"))
+    if want("look_display_refine"):
+        # low-poly meshes in cel and Lambert, their own triangles (refine=False) and the default
+        # display refinement (their Loop limit surface)
+        row = []
+        for make in (low_poly_torus, low_poly_sphere):
+            m = make()
+            for style in ("cel", "lambert"):
+                for refine in (False, True):
+                    row.append(_grey3(render_style(m, style, size, refine=refine)[0]))
+        written.append(save_image(torch.cat(row, 3), out / "look_display_refine.png"))
     if want("look_styles_knot"):
         row = [_grey3(render_style(knot, st, size)[0]) for st in STYLES]
         written.append(save_image(torch.cat(row, 3), out / "look_styles_knot.png"))

@@ -406,6 +406,32 @@ def test_bad_zoom(capsys: pytest.CaptureFixture[str], bad: str) -> None:
     assert exc.value.code == 2 and "--zoom" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("bad", ["-1", "4", "some", "1.5"])
+def test_bad_refine(capsys: pytest.CaptureFixture[str], bad: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["render", "-o", "x.png", f"--refine={bad}"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "--refine" in err and "auto" in err
+
+
+@pytest.mark.gl
+def test_refine_draws_a_low_poly_mesh_smooth(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """``--refine auto`` (the default) draws an 80-face icosphere as its smooth subdivision surface: a
+    rounder outline, a little inside the flat faces; ``--refine none`` draws the 80 faces."""
+    import trimesh
+
+    from torch_arelief import GBuffer
+
+    mesh = tmp_path / "ico.obj"
+    trimesh.creation.icosphere(subdivisions=1).export(mesh)
+    area = {}
+    for mode in ("auto", "none", "2"):
+        out = tmp_path / f"{mode}.npz"
+        assert run(capsys, "gbuffer", str(mesh), "-o", str(out), "--size", "128x128", "--refine", mode)[0] == 0
+        area[mode] = float(GBuffer.load(out).mask.sum())
+    assert 0.8 < area["auto"] / area["none"] < 0.99 and 0.8 < area["2"] / area["none"] < 0.99, area
+
+
 @pytest.mark.parametrize("bad", ["-1", "17", "wide"])
 def test_bad_outline(capsys: pytest.CaptureFixture[str], bad: str) -> None:
     with pytest.raises(SystemExit) as exc:

@@ -7,6 +7,8 @@ procedural meshes from :mod:`benchmarks.look_meshes` with fixed seeds.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -29,6 +31,7 @@ from torch_arelief.geometry.denoise import (
     denoised_normals,
     denoised_positions,
 )
+from torch_arelief.geometry.refine import display_mesh
 
 look_meshes = pytest.importorskip("benchmarks.look_meshes")
 
@@ -353,6 +356,10 @@ def test_the_studio_packs_a_noisy_scan_denoised_as_arelief_render_does():
     for mesh in (look_meshes.noisy_capsule(), look_meshes.low_poly_sphere(3)):
         shaded, k, threshold = denoised_mesh(mesh)
         header, data = unpack(pack_mesh(mesh, "m", num_scales=0))
+        # the page draws the mesh refined for display where its triangles are large on screen
+        # (geometry.refine.display_mesh): the denoised data, carried by Loop's rules
+        levels = round(math.log(header["faces"] / mesh.num_faces, 4))
+        shaded, k, _, _ = display_mesh(shaded, k, levels)
         v = header["vertices"]
         normals = data[: 3 * v].reshape(v, 3)
         curv = data[3 * v :].reshape(v, 2)

@@ -290,6 +290,7 @@ def test_one_rasterize_the_pipeline_takes_the_renderers_arguments() -> None:
         "up",
         "num_scales",
         "denoise",
+        "refine",
         "zoom",
         "progress",
         "name",

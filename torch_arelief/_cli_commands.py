@@ -164,6 +164,7 @@ def _gbuffer_for(
         num_scales=num_scales,
         up=getattr(args, "up", "y"),
         zoom=getattr(args, "zoom", 1.0),
+        refine=getattr(args, "refine", True),
         progress=progress,
         name=args.mesh,
     )

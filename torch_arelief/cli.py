@@ -26,6 +26,7 @@ from .cli_types import (
     LIGHT_HELP,
     OUTLINE_HELP,
     PITCH_HELP,
+    REFINE_HELP,
     SAMPLES_HELP,
     YAW_HELP,
     ZOOM_HELP,
@@ -33,6 +34,7 @@ from .cli_types import (
     floats,
     image_size,
     outline_type,
+    refine_type,
     up_axis,
     zoom_type,
 )
@@ -111,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     r.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
+    r.add_argument("--refine", type=refine_type, default=True, metavar="auto|none|N", help=REFINE_HELP)
     r.add_argument(
         "--light",
         type=floats(2),
@@ -268,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--up", type=up_axis, default="y", metavar="AXIS", help="the mesh's up axis (as for render)")
     g.add_argument("--projection", choices=("perspective", "orthographic"), default="perspective")
     g.add_argument("--samples", type=int, default=defaults.SAMPLES, help=SAMPLES_HELP)
+    g.add_argument("--refine", type=refine_type, default=True, metavar="auto|none|N", help=REFINE_HELP)
     g.add_argument(
         "--scales", type=int, default=None, help="also rasterise multi-scale smoothed normals (for exaggerated shading)"
     )

@@ -28,6 +28,8 @@ __all__ = [
     "ZOOM_HELP",
     "YAW_HELP",
     "UP_AXES",
+    "REFINE_HELP",
+    "refine_type",
 ]
 
 #: ``--light``'s default as the flag writes it.
@@ -61,6 +63,29 @@ ZOOM_HELP = (
     f"magnification of the fitted view: 2 is twice as close, 0.25 four times as far (about a "
     f"sixteenth of the pixels) (default: {defaults.ZOOM:g})"
 )
+
+#: ``--refine``'s help (render, gbuffer).
+REFINE_HELP = (
+    f"display refinement of a low-poly mesh: 'auto' draws a mesh whose triangles are longer than "
+    f"{defaults.DISPLAY_EDGE_PIXELS:g} px on screen as its smooth (Loop) subdivision surface, up to "
+    f"{defaults.MAX_DISPLAY_LEVELS} levels; 0-{defaults.MAX_DISPLAY_LEVELS} forces that many levels; "
+    f"'none' draws the mesh's own triangles (default: auto)"
+)
+
+
+def refine_type(text: str) -> bool | int:
+    """``--refine``: ``auto`` (True), ``none`` (False) or a level count."""
+    t = text.strip().lower()
+    if t == "auto":
+        return True
+    if t == "none":
+        return False
+    if t.isdigit() and int(t) <= defaults.MAX_DISPLAY_LEVELS:
+        return int(t)
+    raise argparse.ArgumentTypeError(
+        f"expected 'auto', 'none' or a level count 0-{defaults.MAX_DISPLAY_LEVELS}, got {text!r}"
+    )
+
 
 #: ``--pitch``'s help, shared by every command that frames a mesh.
 PITCH_HELP = (
