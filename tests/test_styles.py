@@ -253,15 +253,75 @@ class TestXToon:
         assert torch.autograd.gradcheck(lambda a, b, c: xtoon_shading(a, m, b, (0.2, 0.3, 0.9), c), (n, r, tex))
 
     def test_module_equals_function(self):
-        n, m = sphere(batch=2)
-        conv = torch.zeros(2, 2, 24, 24)
-        conv[:, :] = 0.7071 * m
+        n, conv, m, _ = bumps(24, 24)
+        n, conv, m = n.repeat(2, 1, 1, 1), conv.repeat(2, 1, 1, 1), m.repeat(2, 1, 1, 1)
         arm = ARM.preset("relief", 32)
-        mod = XToonShading(arm=arm, toon="detail", sigma=1.5, scale=0.1, light=(1, 0, 1), background=0.2)
+        kw = dict(toon="detail", sigma=1.5, scale=0.1, light=(1, 0, 1), background=0.2)
         r = relief_value(n, conv, m, arm, 1.5, 0.1)
-        expect = xtoon_shading(n, m, r, (1, 0, 1), toon_texture("detail"), 0.2)
+        # the module reads r at the screen scale (styles.relief_filter); smooth_relief=False: r as it is
+        raw = xtoon_shading(n, m, r, (1, 0, 1), toon_texture("detail"), 0.2)
+        expect = xtoon_shading(n, m, smooth_relief(r.clamp(0, 1), m), (1, 0, 1), toon_texture("detail"), 0.2)
+        assert (raw - expect).abs().max() > 1e-2  # the smoothing is not a no-op on these bumps
+        mod = XToonShading(arm=arm, **kw)
         torch.testing.assert_close(mod(GBuffer.from_tensors(n, conv, m)), expect)
         torch.testing.assert_close(mod(n, conv, m), expect)
+        # smooth_relief=False is the picture from before the option, bit for bit
+        assert torch.equal(XToonShading(arm=arm, smooth_relief=False, **kw)(GBuffer.from_tensors(n, conv, m)), raw)
+
+    # ---- the relief value at the screen scale (smooth_relief=True, the default)
+    @staticmethod
+    def _flat(h: int = 17, w: int = 17) -> dict[str, torch.Tensor]:
+        """The fields of a plane facing the camera and the light: tone 1 everywhere."""
+        n = torch.zeros(1, 3, h, w, dtype=torch.float64)
+        n[:, 2] = 1.0
+        return {"normal": n, "mask": torch.ones(1, 1, h, w, dtype=torch.float64)}
+
+    def test_one_switched_pixel_is_read_at_the_screen_scale(self):
+        # tone 1 and the "detail" preset: value = 0.675 + 0.325 detail (linear in the detail rows)
+        f = self._flat()
+        r = torch.zeros(1, 1, 17, 17, dtype=torch.float64)
+        r[..., 8, 8] = 1.0  # D turned within this pixel: r switched on its own
+        w1 = [math.exp(-(o * o) / (2 * 1.5**2)) for o in range(-4, 5)]
+        total = sum(w1) ** 2  # every window that sees the pixel lies inside the image
+        mod = XToonShading(toon=toon_texture("detail", dtype=torch.float64), light=(0, 0, 1), outline=0)
+        out = mod.shade_relief(f, r, (0, 0, 1))[0, 0]
+        assert abs(1.0 / total - 0.0710) < 1e-4
+        assert abs(float(out[8, 8]) - (0.675 + 0.325 / total)) < 1e-12  # the lookup at r_s = 0.071, not at 1
+        assert abs(float(out[8, 10]) - (0.675 + 0.325 * w1[6] * w1[4] / total)) < 1e-12
+        assert float(out[8, 13]) == 0.675  # beyond the truncation radius: detail 0
+        raw = XToonShading(toon=mod.toon, light=(0, 0, 1), outline=0, smooth_relief=False)
+        raw_out = raw.shade_relief(f, r, (0, 0, 1))[0, 0]
+        assert float(raw_out[8, 8]) == 1.0 and float(raw_out[8, 10]) == 0.675  # the speck, as before
+
+    def test_a_constant_relief_is_unchanged_up_to_holes_and_silhouettes(self):
+        n, m = sphere(dtype=torch.float64)
+        m = m.clone()
+        m[..., 10:13, 4:9] = 0.0  # a hole: its pixels take no part
+        n = n * m
+        r = torch.full_like(m, 0.37)
+        mod = XToonShading(toon=toon_texture("detail", dtype=torch.float64), outline=0)
+        got = mod.shade_relief({"normal": n, "mask": m}, r, (0.3, 0.5, 0.8))
+        expect = xtoon_shading(n, m, r, (0.3, 0.5, 0.8), toon_texture("detail", dtype=torch.float64))
+        torch.testing.assert_close(got, expect, atol=1e-12, rtol=0)
+
+    def test_the_gradient_reaches_the_arm_through_the_smoothing(self):
+        n, conv, m, _ = bumps(20, 20, dtype=torch.float64)
+        arm = ARM(ARM.preset("relief", 16).texture.double(), learnable=True)
+        mod = XToonShading(arm, toon="detail", sigma=1.0, scale=0.05, outline=0).double()
+        mod(GBuffer.from_tensors(n, conv, m)).sum().backward()
+        assert arm.texture.grad is not None and float(arm.texture.grad.abs().sum()) > 0
+        # and exactly: gradcheck of the style's step from r, smoothing included
+        gen = torch.Generator().manual_seed(3)
+        normal = torch.nn.functional.normalize(torch.rand(1, 3, 6, 6, generator=gen, dtype=torch.float64) + 0.3, dim=1)
+        fields = {"normal": normal, "mask": torch.ones(1, 1, 6, 6, dtype=torch.float64)}
+        r = (0.1 + 0.8 * torch.rand(1, 1, 6, 6, generator=gen, dtype=torch.float64)).requires_grad_()
+        assert torch.autograd.gradcheck(lambda x: mod.shade_relief(fields, x, (0.2, 0.3, 0.9)), (r,))
+
+    def test_smooth_relief_is_a_typed_option(self):
+        with pytest.raises(DTypeError, match="smooth_relief: expected True or False, got int"):
+            XToonShading(smooth_relief=1)
+        assert "smooth_relief=True" in repr(XToonShading())
+        assert "smooth_relief=False" in repr(XToonShading(smooth_relief=False))
 
     def test_learnable_toon(self):
         n, m = sphere()

@@ -71,8 +71,9 @@ class StyleSpec:
             on where the style alone would lose its silhouette on the default white background
             (measured: ``docs/guides/styles.md``); ``build(outline=...)`` and ``--outline`` override it.
         neighbours: whether a pixel's value reads its neighbours' relief values (``lines``: the
-            gradient of ``r``; ``exaggerated``: ``r`` at the screen scale), so the studio page redraws whole frames after a stroke, not only
-            the pixels whose own ``S`` lies under the brush.
+            gradient of ``r``; ``exaggerated``, ``xtoon``: ``r`` at the screen scale), so the studio
+            page redraws whole frames after a stroke, not only the pixels whose own ``S`` lies under
+            the brush.
         per_pixel: the constructor keywords of its per-pixel variant, where each pixel's value
             depends on its own ``r`` only: what ``fit_arm`` differentiates through and what the
             studio page redraws per stroke (counter-shading: the paper's formula, ``smoothing=0``).
@@ -200,11 +201,12 @@ STYLES: Mapping[str, StyleSpec] = MappingProxyType(
                     "torch_arelief.styles.xtoon:XToonShading",
                     arm="relief",
                     reads=("convexity",),
-                    options=("toon", "tone"),
+                    options=("toon", "tone", "smooth_relief"),
                     onnx="torch_arelief.styles.xtoon:xtoon_onnx",
                     glsl="xtoon.glsl",
                     fit=True,
                     outline=defaults.OUTLINE_WIDTH,
+                    neighbours=True,
                 )
             ),
             _entry(

@@ -15,6 +15,22 @@ A 2D toon texture ``T`` of shape ``(C, h, w)`` is looked up per pixel at
 The lookup is bilinear with ``align_corners=True`` (the first / last texel
 centres are exactly tone or detail 0 and 1) and border clamping, through
 ``torch.nn.functional.grid_sample``.
+
+:class:`XToonShading` reads the detail at the screen scale (``smooth_relief=True``, the
+default): ``detail = r_s``, the clamped relief value smoothed by
+:func:`~torch_arelief.styles.relief_filter.smooth_relief`,
+
+    ``r_s(p) = sum_q w(q - p) [m(q) > 0] r(q) / sum_q w(q - p) [m(q) > 0]``,  ``r = clamp(ARM(S), 0, 1)``,
+
+``w`` a Gaussian of 1.5 pixels truncated at 4, ``r_s = 0`` on the background. ``D`` turns within
+a pixel where a principal curvature changes sign, so ``r = ARM(S)`` switches inside a pixel and
+the toon lookup jumps between its rows there: one-pixel specks of the other tone. Read at the
+screen scale, a feature narrower than about three pixels no longer switches the detail on its
+own (one switched pixel keeps 0.071 of its step), a constant ``r`` is unchanged, and X-Toon's
+small regions (connected regions under 20 px at 512², ``benchmarks/bench_speckle.py``) fall on
+the bunny, lucy and armadillo (``docs/notes/2026-12-22-look-quality.md``). ``smooth_relief=False``
+is the raw ``ARM(S)`` per pixel, as before 0.2.0. The function :func:`xtoon_shading` takes ``r`` as
+given.
 """
 
 from __future__ import annotations
@@ -30,6 +46,7 @@ from torch import nn
 from .. import _onnx_graph as og
 from ..checks import (
     MAX_ARM_SIZE,
+    check_bool,
     check_choice,
     check_device,
     check_float,
@@ -46,6 +63,8 @@ from ..image.option import ConvexityLike
 from ..imageio import load_image
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, DEFAULT_TRUNCATE
 from .base import DEFAULT_LIGHT, ARMLike, LightLike, StyleBase, check_style_pixels, light_tensor, n_dot_l
+from .relief_filter import smooth_relief as _smooth_relief
+from .relief_filter import smooth_relief_onnx
 
 __all__ = ["xtoon_shading", "XToonShading", "toon_texture", "load_toon", "xtoon_onnx", "TOON_PRESETS", "TONES"]
 
@@ -230,7 +249,8 @@ class XToonShading(StyleBase):
     """The full X-Toon pipeline on a G-buffer: descriptor -> ARM -> detail -> toon lookup.
 
     ``r = ARM(S)`` with ``S = apparent_relief(normal, convexity, mask, sigma, scale)``,
-    then :func:`xtoon_shading` with detail ``r``.
+    read at the screen scale (``r_s``, the module docstring), then :func:`xtoon_shading`
+    with detail ``r_s``.
 
     Args:
         arm: the ARM (an :class:`~torch_arelief.ARM`, a preset name, a texture or a PNG path;
@@ -242,6 +262,8 @@ class XToonShading(StyleBase):
         background: see :func:`~torch_arelief.composite`.
         tone: ``"unit"`` or ``"signed"`` (see :func:`xtoon_shading`).
         convexity, mode: see :class:`~torch_arelief.styles.base.StyleBase`.
+        smooth_relief: read ``r`` at the screen scale (module docstring; ``False``: the raw
+            ``ARM(S)`` per pixel, as before 0.2.0).
 
     Shape:
         - Input: a :class:`~torch_arelief.GBuffer`, or ``normal (B, 3, H, W)``,
@@ -276,6 +298,7 @@ class XToonShading(StyleBase):
         backend: str = "auto",
         outline: float | None = None,
         outline_colour: float | Sequence[float] | None = None,
+        smooth_relief: bool = True,
     ) -> None:
         super().__init__(
             arm=arm,
@@ -296,6 +319,7 @@ class XToonShading(StyleBase):
         else:
             self.register_buffer("toon", tex.detach().clone())
         self.tone = check_choice(tone, "tone", TONES)
+        self.smooth_relief = check_bool(smooth_relief, "smooth_relief")
 
     def shade_relief(
         self, fields: dict[str, torch.Tensor], relief: torch.Tensor | None, light: LightLike
@@ -306,6 +330,9 @@ class XToonShading(StyleBase):
                 f"relief: expected shape (B, 1, H, W), got {tuple(relief.shape)} "
                 f"(a {relief.shape[1]}-channel ARM; X-Toon's detail is one value)"
             )
+        if relief is not None and self.smooth_relief:
+            # r at the screen scale (styles.relief_filter), clamped first as the lookup and the page clamp it
+            relief = _smooth_relief(relief.clamp(0.0, 1.0), fields["mask"])
         # the toon is checked per call: a learnable one may leave [0, 1] while training, never become NaN
         return _xtoon(
             normal,
@@ -318,12 +345,17 @@ class XToonShading(StyleBase):
         )
 
     def extra_repr(self) -> str:
-        return f"sigma={self.sigma}, scale={self.scale}, tone={self.tone!r}, background={self.background}"
+        return (
+            f"sigma={self.sigma}, scale={self.scale}, tone={self.tone!r}, background={self.background}, "
+            f"smooth_relief={self.smooth_relief}"
+        )
 
 
 def xtoon_onnx(g: og.Graph, m: XToonShading, inputs: dict[str, str], light: str | None, arm: str | None) -> str:
     """The runtime-shaped ONNX graph of :class:`XToonShading`."""
     r = og.relief_in(g, m, inputs, arm, 0.0, 1.0)
+    if m.smooth_relief:
+        r = smooth_relief_onnx(g, r, inputs["mask"])
     nl = og.n_dot_l(g, inputs["normal"], og.light_scalars(g, m, light))
     t = g.clip(nl, 0.0, 1.0) if m.tone == "unit" else g.clip(g.mul(g.add(nl, 1.0), 0.5), 0.0, 1.0)
     # grid (2t - 1, 1 - 2r), as xtoon_shading writes it
