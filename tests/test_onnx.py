@@ -106,7 +106,8 @@ SOFT = {
     "cel": lambda: build_shader("cel"),
     "descriptor": lambda: build_shader("descriptor"),
     "lambert": lambda: build_shader("lambert"),
-    "xtoon": lambda: build_shader("xtoon"),
+    "xtoon": lambda: build_shader("xtoon"),  # r at the screen scale (smooth_relief_onnx)
+    "xtoon-raw": lambda: build_shader("xtoon", smooth_relief=False),
     "counter-soft": lambda: build_shader("counter", temperature=0.05),
     "exaggerated-image": lambda: build_shader("exaggerated", source="image", num_scales=2),
     "exaggerated-gbuffer": lambda: build_shader("exaggerated", num_scales=2),

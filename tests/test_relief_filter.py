@@ -66,13 +66,14 @@ def test_exaggerated_shading_has_fewer_hard_steps_where_r_switches_per_pixel():
 
 
 def test_the_studio_redraws_whole_frames_for_styles_that_read_neighbours():
-    for name in ("exaggerated", "lines"):
+    for name in ("exaggerated", "lines", "xtoon"):
         spec = STYLES[name]
         assert spec.neighbours
+        assert name == "lines" or "smooth_relief" in spec.options  # lines always smooths
         src = spec.glsl_source()
         assert src is not None
         assert not [line for line in src.splitlines() if line.startswith("// #include")]  # spliced in
-    assert "float smoothedRelief(" in STYLES["exaggerated"].glsl_source()
+        assert "float smoothedRelief(" in src and ("smoothedRelief(px)" in src or name == "lines")  # lines: c[i]
 
 
 def test_smooth_relief_is_a_typed_option():
