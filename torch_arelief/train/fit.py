@@ -24,10 +24,20 @@ and their backward.
   ones, and the decay lets the final steps settle to a few 1e-3.
 - **Coverage.** The summed bilinear weight of the foreground pixels on every
   texel (the adjoint of the lookup applied to the mask), each pixel weighted
-  by how much the picture responds to ``r`` there (``|d picture / d r|``, 1
-  for cel; small where counter-shading's soft threshold saturates, so those
+  by how much the picture responds to ``r`` there (``sum_q |d picture_q / d r_p|``,
+  1 for cel; small where counter-shading's soft threshold saturates, so those
   texels are honestly reported as unconstrained), folded across the diagonal
   when symmetric; ``coverage = weight >= min_weight``.
+- **What is fitted.** Each named style as it renders by default, so the fitted
+  ARM reproduces the pictures the user sees. X-Toon reads ``r`` at the screen
+  scale (``smooth_relief=True``: a 1.5-pixel Gaussian of ``r``,
+  :mod:`~torch_arelief.styles.relief_filter`), and its studio page draws it so: its
+  fit matches the pictures, but a texel that only a thin band of pixels reaches is
+  then blurred with its neighbours' (a deconvolution), so the texels themselves are
+  recovered less exactly than from a per-pixel style (pass
+  ``XToonShading(smooth_relief=False)`` as ``style`` to fit the per-pixel X-Toon).
+  Counter-shading is the exception the other way: its registry's per-pixel variant
+  (the paper's formula) is what both ``fit_arm`` and the studio page draw.
 """
 
 from __future__ import annotations
@@ -48,6 +58,7 @@ from ..gbuffer import GBuffer
 from ..relief import DEFAULT_SCALE, DEFAULT_SIGMA, apparent_relief, curvedness
 from ..styles.base import reads_light
 from ..styles.registry import STYLES, StyleSpec, style_names
+from ..styles.relief_filter import smooth_relief
 
 __all__ = [
     "FIT_STYLES",
@@ -177,16 +188,20 @@ class _View:
 
 
 def _shade_fn(
-    style: Any, *, background: Any, temperature: float, toon: Any
+    style: Any, *, background: Any, temperature: float, toon: Any, raw: bool = False
 ) -> Callable[[_View, torch.Tensor], torch.Tensor] | None:
     """``shade(view, r) -> picture`` for a named style: its registry entry's per-pixel variant
     (:attr:`~torch_arelief.styles.StyleSpec.per_pixel`: counter-shading's paper formula, each pixel's
     r its own texel's; to fit the de-speckled default, pass a ``CounterShading`` module as ``style``)
-    and its :meth:`~torch_arelief.styles.StyleBase.shade_relief`; ``None`` for modules."""
+    and its :meth:`~torch_arelief.styles.StyleBase.shade_relief`; ``None`` for modules. A style that
+    reads ``r`` at the screen scale (X-Toon) is fitted so, as it renders; ``raw=True``: without
+    that smoothing (the picture as a per-pixel function of the smoothed ``r``, for :func:`_sensitivity`)."""
     if isinstance(style, nn.Module):
         return None
     spec = _fit_spec(style)
     options = {"background": background, "temperature": temperature, "toon": toon, **spec.per_pixel}
+    if raw:
+        options["smooth_relief"] = False
     module = spec.build(**{k: v for k, v in options.items() if k in spec.keywords()})
 
     def shade(v: _View, r: torch.Tensor) -> torch.Tensor:
@@ -218,16 +233,34 @@ def _style_fn(
     return lambda v, tex: shade(v, arm_lookup(v.s, tex))
 
 
-def _sensitivity(shade: Any, v: _View, tex: torch.Tensor) -> torch.Tensor:
-    """``(B, 1, H, W)``: ``sum_c |d picture_c / d r|`` at the fitted texture (per-pixel styles only)."""
+def _pixel_sensitivity(shade: Any, v: _View, r: torch.Tensor) -> torch.Tensor:
+    """``(B, 1, H, W)``: ``sum_c |d picture_c / d r|`` at ``r`` of a per-pixel ``shade``."""
     with torch.enable_grad():
-        r = arm_lookup(v.s, tex).detach().requires_grad_(True)
+        r = r.detach().requires_grad_(True)
         out = shade(v, r)
         total = torch.zeros_like(r[:, :1])
         for c in range(out.shape[1]):
             (g,) = torch.autograd.grad(out[:, c].sum(), r, retain_graph=c + 1 < out.shape[1])
             total = total + g.abs().sum(dim=1, keepdim=True)
     return total / r.shape[1]
+
+
+def _sensitivity(shade: Any, v: _View, tex: torch.Tensor, raw: Any = None) -> torch.Tensor:
+    """``(B, 1, H, W)``: ``sum_q sum_c |d picture_c(q) / d r(p)|`` at the fitted texture.
+
+    ``raw`` (a style that reads ``r`` at the screen scale: ``picture = raw(r_s)``, ``r_s = K clamp(r, 0, 1)``
+    with the positive weights ``K`` of :func:`~torch_arelief.styles.relief_filter.smooth_relief`): the sum
+    is ``K^T |d raw / d r_s|``. The gradient of ``sum(picture)`` would be ``K^T (d raw / d r_s)``, whose
+    signs cancel where the toon's detail slope changes sign (at the terminator)."""
+    r = arm_lookup(v.s, tex).detach()
+    if raw is None:
+        return _pixel_sensitivity(shade, v, r)
+    with torch.enable_grad():
+        x = r.requires_grad_(True)
+        rs = smooth_relief(x.clamp(0.0, 1.0), v.mask)
+        d = _pixel_sensitivity(raw, v, rs.detach())
+        (g,) = torch.autograd.grad((rs * d).sum(), x)
+    return g.sum(dim=1, keepdim=True) / r.shape[1]
 
 
 def _sq_error(pred: torch.Tensor, v: _View) -> torch.Tensor:
@@ -401,8 +434,9 @@ def fit_arm(
             ``[0, 1]`` per G-buffer, same ``B``, ``H``, ``W``; composited over
             ``background`` (only foreground pixels count).
         style: ``"cel"`` (the picture is ``r``; ``C`` = the ARM's channels),
-            ``"xtoon"`` (``toon`` texture, detail ``r``), ``"counter"`` (soft
-            threshold at ``temperature``), or any style module called as
+            ``"xtoon"`` (``toon`` texture, detail ``r`` at the screen scale, as X-Toon
+            renders: the module docstring), ``"counter"`` (the paper's per-pixel formula,
+            soft threshold at ``temperature``), or any style module called as
             ``style(gbuffer, arm=texture)`` whose output is differentiable in ``r``.
         steps: optimisation steps (>= 1).
         lr: Adam's initial learning rate on the logits (cosine-decayed to 1 %).
@@ -493,8 +527,11 @@ def fit_arm(
     with torch.no_grad():
         tex = texture_from_logits(logits.detach(), symmetric)
         shade = _shade_fn(style, background=background, temperature=temperature, toon=toon)
+        raw = None
+        if spec is not None and "smooth_relief" in spec.options:
+            raw = _shade_fn(style, background=background, temperature=temperature, toon=toon, raw=True)
         weight = sum(
-            lookup_weight(v.s, v.mask if shade is None else v.mask * _sensitivity(shade, v, tex), (size, size))
+            lookup_weight(v.s, v.mask if shade is None else v.mask * _sensitivity(shade, v, tex, raw), (size, size))
             for v in views
         )
         assert isinstance(weight, torch.Tensor)
