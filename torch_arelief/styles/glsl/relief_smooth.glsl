@@ -4,7 +4,7 @@
 // |o.x|, |o.y| <= 4, fg = coverage > 0, 0 on the background. The page computes the two sums before the
 // style's pass, for styles whose registry entry reads neighbours: r = clamp(ARM(S), 0, 1) per pixel
 // (the page's ARMs, PNGs and brush strokes, lie in [0, 1], where exaggerated shading's clamp to r >= 0
-// and the lines' clamp to [0, 1] agree), then one separable pass per axis (shaders/relief_blur.frag.glsl),
+// and the lines' and X-Toon's clamp to [0, 1] agree), then one separable pass per axis (shaders/relief_blur.frag.glsl),
 // into u_rs: (numerator, denominator) at the fragment coordinates (row 0 = the image bottom).
 uniform sampler2D u_rs;
 

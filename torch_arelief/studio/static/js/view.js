@@ -198,7 +198,7 @@ export class ViewRenderer {
         return hover;
     }
 
-    // For a style that reads its neighbours' r (the registry's `neighbours`: exaggerated, lines):
+    // For a style that reads its neighbours' r (the registry's `neighbours`: exaggerated, xtoon, lines):
     // r_s's numerator and denominator into relief.tex[0] (styles/glsl/relief_smooth.glsl): the
     // relief pass into tex[0], the x pass into tex[1], the y pass back into tex[0].
     _reliefPasses(p) {
