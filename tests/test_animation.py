@@ -13,7 +13,7 @@ from torch_arelief.animation import MeshSequence, keyframe_weights
 from torch_arelief.animation import coherence as co
 from torch_arelief.animation.video import VideoWriter, check_output
 from torch_arelief.cli import main
-from torch_arelief.errors import MeshError, ParameterError, ShapeError, VideoError
+from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError, VideoError
 
 
 def bumpy_sphere(amp: float = 0.08, subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -312,3 +312,33 @@ def test_cli_animate_writes_a_gif(tmp_path, capsys) -> None:
     keep = (folder / "frame_00002.png").stat().st_mtime_ns
     assert main(["animate", str(a), "--turntable", "90", "--frames", "3", "--size", "32", "-o", str(folder) + "/"]) == 0
     assert (folder / "frame_00001.png").exists() and (folder / "frame_00002.png").stat().st_mtime_ns == keep
+
+
+@pytest.mark.gl
+def test_a_rigid_shot_of_a_low_poly_mesh_is_drawn_refined_as_render_draws_it() -> None:
+    """A turntable of an 80-face icosphere is drawn as ``arelief render`` draws it: refined for display
+    (geometry.refine.display_mesh) at one level for every frame; ``refine=False`` draws its triangles."""
+    import trimesh
+
+    from torch_arelief import pipeline
+    from torch_arelief.animation.render import Animator
+    from torch_arelief.geometry.mesh import Mesh
+
+    ico = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    seq = MeshSequence(v[None], f)
+    with Animator("lambert", (96, 96), samples=1) as a, Animator("lambert", (96, 96), samples=1, refine=False) as b:
+        cam = a.default_camera(seq)
+        cams = [cam, cam.orbit(yaw=30.0)]
+        got, raw = a.render(seq, cams), b.render(seq, cams)
+    for i, c in enumerate(cams):
+        ref = pipeline.rasterize(Mesh(v, f), (96, 96), c, samples=1, refine=True)
+        unref = pipeline.rasterize(Mesh(v, f), (96, 96), c, samples=1, refine=False)
+        with torch.no_grad():
+            want = pipeline.build_shader("lambert")(ref)
+            old = pipeline.build_shader("lambert")(unref)
+        torch.testing.assert_close(got[i], want[0], atol=2e-4, rtol=0)
+        torch.testing.assert_close(raw[i], old[0], atol=2e-4, rtol=0)
+        assert float((got[i] - raw[i]).abs().max()) > 0.1  # the refined outline is not the polygon's
+    with pytest.raises(DTypeError, match="refine"):
+        Animator("lambert", (32, 32), refine="yes")

@@ -18,10 +18,11 @@ import numpy as np
 import torch
 
 from .. import defaults
-from ..checks import check_device, check_int, check_positive, check_samples
+from ..checks import check_bool, check_device, check_int, check_positive, check_samples
 from ..errors import DTypeError, ParameterError, ShapeError
-from ..geometry.curvature import METHODS, principal_curvatures
+from ..geometry.curvature import METHODS, PrincipalCurvatures, principal_curvatures
 from ..geometry.mesh import Mesh
+from ..geometry.refine import display_levels, display_mesh
 from ..pipeline import SHADING_STYLES, build_shader
 from ..relief import DEFAULT_SIGMA, auto_scale
 from ..render.camera import Camera, side_yaw
@@ -78,6 +79,10 @@ class Animator:
         batch: frames per curvature and raster batch.
         device: where the curvature runs (CPU default; ``"cuda"`` when present).
         compile: ``torch.compile`` the curvature (see ``CurvatureOperator``).
+        refine: draw a rigid shot of a low-poly mesh refined for display, as ``arelief render``
+            does (:func:`~torch_arelief.geometry.refine.display_mesh`), at the levels its closest view
+            needs, the same for every frame; ``False``: the mesh's own triangles. A deforming
+            sequence is drawn as it is.
 
     Attributes:
         timings: accumulated seconds per stage (``curvature``, ``raster``,
@@ -106,6 +111,7 @@ class Animator:
         device: Any = None,
         static_method: str = "libigl",
         compile: bool = False,
+        refine: bool = True,
     ) -> None:
 
         if style not in SHADING_STYLES:
@@ -139,6 +145,7 @@ class Animator:
         if static_method not in METHODS:
             raise ParameterError(f"static_method: expected one of {', '.join(METHODS)}, got {static_method!r}")
         self.static_method = static_method
+        self.refine = check_bool(refine, "refine")
         self.timings = {"curvature": 0.0, "raster": 0.0, "shade": 0.0}
         self._rast: Any = None
         self._shader: Any = None
@@ -197,6 +204,7 @@ class Animator:
         skip_set = {int(i) for i in skip if int(i) != 0}
         todo = [i for i in range(n) if i not in skip_set]
         k_static = None
+        bad_static = None
         if static and self.static_method == "libigl" and self.curvature_kwargs.get("device", "cpu") != "cpu":
             # honoured or refused, never ignored (issue 30): libigl's fit runs on the CPU
             raise ParameterError(
@@ -208,9 +216,22 @@ class Animator:
             if self.static_method == "libigl":
                 pc = principal_curvatures(seq.base)
                 k_static = np.stack([pc.k1, pc.k2], 1).astype(np.float32)
+                bad_static = np.asarray(pc.bad, bool)
             else:
                 k_static = seq.curvatures([0], **self.curvature_kwargs)[0]
             self.timings["curvature"] += time.perf_counter() - t0
+        # A rigid shot (a turntable, a zoom) of a low-poly mesh is drawn refined for display, as
+        # arelief render draws it (geometry.refine.display_mesh), at one level for every frame:
+        # the levels the closest view needs, so no frame switches tessellation (no popping).
+        display = None
+        frame_ids = [0] * n if T == 1 else list(range(n))
+        if static and self.refine and all(np.array_equal(seq.frames[f], seq.base.vertices) for f in set(frame_ids)):
+            levels = max(display_levels(seq.base, c, self.size) for c in cams)
+            if levels:
+                bad = np.zeros(len(k_static), dtype=np.bool_) if bad_static is None else bad_static
+                pc = PrincipalCurvatures(k_static[:, 0].astype(np.float64), k_static[:, 1].astype(np.float64), bad)
+                mesh_d, pc_d, _, _ = display_mesh(seq.base, pc, levels)
+                display = (mesh_d, np.stack([pc_d.k1, pc_d.k2], 1).astype(np.float32))
         for b0 in range(0, len(todo), self.batch):
             idx = todo[b0 : b0 + self.batch]
             t0 = time.perf_counter()
@@ -224,7 +245,9 @@ class Animator:
             rast = self.rasterizer
             if static:
                 fi = [0] * len(idx) if T == 1 else idx
-                if all(np.array_equal(seq.frames[f], seq.base.vertices) for f in set(fi)):
+                if display is not None:
+                    gb = rast(display[0], [cams[i] for i in idx], curvature=display[1])
+                elif all(np.array_equal(seq.frames[f], seq.base.vertices) for f in set(fi)):
                     gb = rast(seq.base, [cams[i] for i in idx], curvature=k)
                 else:
                     gb = rast.render_frames(

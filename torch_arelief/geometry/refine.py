@@ -26,7 +26,7 @@ triangles' size on screen: none for a mesh whose triangles are already a few pix
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import scipy.sparse as sp
@@ -328,6 +328,14 @@ def display_levels(mesh: Mesh, camera: Any, size: tuple[int, int], edge_pixels: 
     return int(min(MAX_DISPLAY_LEVELS, math.ceil(math.log2(med / edge_pixels))))
 
 
+@overload
+def display_mesh(
+    mesh: Mesh, curvature: PrincipalCurvatures, levels: int, attributes: dict[str, Any] | None = None
+) -> tuple[Mesh, PrincipalCurvatures, dict[str, Any], np.ndarray]: ...
+@overload
+def display_mesh(
+    mesh: Mesh, curvature: None, levels: int, attributes: dict[str, Any] | None = None
+) -> tuple[Mesh, None, dict[str, Any], np.ndarray]: ...
 def display_mesh(
     mesh: Mesh,
     curvature: PrincipalCurvatures | None,
