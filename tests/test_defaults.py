@@ -10,6 +10,7 @@ prints them. Before this, the same mesh was lit from opposite sides by ``render`
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -181,8 +182,15 @@ def test_studio_view_is_the_pipelines() -> None:
         view = renderer.executor.submit(renderer.compute, p).result(timeout=300)
     finally:
         renderer.close()
-    # the studio's interactive views keep one sample per pixel (defaults.STUDIO_SAMPLES); the view is the same
-    gb = rasterize(MESH, (SIZE, SIZE), samples=defaults.STUDIO_SAMPLES)
+    # the studio's interactive views keep one sample per pixel (defaults.STUDIO_SAMPLES); the view is the same.
+    # A low-poly mesh is drawn refined at the levels its first (512²) view needs, for every view
+    # (studio.views.displayed_mesh): the pipeline draws it so with those levels.
+    from torch_arelief.studio.views import displayed_mesh
+
+    mesh = lib.load(lib.default)
+    levels = round(math.log(displayed_mesh(mesh, lib.default)[0].num_faces / mesh.num_faces, 4))
+    assert levels >= 1  # spot (7 px per edge at 512²) is refined: the test covers that path
+    gb = rasterize(MESH, (SIZE, SIZE), samples=defaults.STUDIO_SAMPLES, refine=levels)
     assert view_camera(lib.load(lib.default), (SIZE, SIZE)).eye.tolist() == pytest.approx(
         view_camera(lib.load(lib.default), (SIZE, SIZE), pitch=defaults.PITCH_MESH).eye.tolist()
     )
