@@ -286,6 +286,32 @@ def test_rendered_views_workers_are_reproducible_and_parent_has_no_context(tmp_p
     pickle.dumps(ds)  # the parent's dataset (and a rendered mesh) still pickles
 
 
+@pytest.mark.gl
+def test_rendered_views_are_the_pipelines_gbuffers() -> None:
+    """The training views are the G-buffers the inference path draws for the same camera
+    (pipeline.rasterize: a low-poly mesh refined for display), so a network trained on them sees
+    what arelief render gives it."""
+    import trimesh
+
+    from torch_arelief import pipeline
+    from torch_arelief.geometry.mesh import Mesh
+    from torch_arelief.render.camera import Camera
+    from torch_arelief.train.data import RenderedViews
+
+    ico = trimesh.creation.icosphere(subdivisions=1)
+    mesh = Mesh(ico.vertices, ico.faces, name="ico")
+    ds = RenderedViews([mesh], 64, length=2, seed=1, samples=1)
+    for i in range(2):
+        g, p = ds.render(i)
+        cam = Camera.fit(mesh, yaw=p["yaw"], pitch=p["pitch"], margin=p["margin"], aspect=1.0)
+        ref = pipeline.rasterize(mesh, 64, cam, samples=1)
+        torch.testing.assert_close(g.mask, ref.mask, atol=0, rtol=0)
+        torch.testing.assert_close(g.normal, ref.normal, atol=1e-6, rtol=0)
+        torch.testing.assert_close(g.convexity, ref.convexity, atol=1e-6, rtol=0)
+        flat = pipeline.rasterize(mesh, 64, cam, samples=1, refine=False)
+        assert float((g.mask - flat.mask).abs().sum()) > 10  # it is the refined surface, not the 80 faces
+
+
 def test_step_batch_sampler_shards_and_resumes() -> None:
     from torch_arelief.train.data import StepBatchSampler
 

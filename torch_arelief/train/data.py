@@ -45,8 +45,9 @@ from ..checks import check_int, check_samples
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..gbuffer import GBuffer
 from ..geometry.cache import cached_principal_curvatures
-from ..geometry.curvature import principal_curvatures
+from ..geometry.denoise import denoised_mesh
 from ..geometry.mesh import Mesh, load_mesh
+from ..geometry.refine import display_levels, display_mesh
 from ..geometry.scene import builtin_scene
 from ..relief import auto_scale
 from ..render.camera import Camera
@@ -302,7 +303,11 @@ class RenderedViews(Dataset):
             self._raster = GLRasterizer(self.size, samples=self.samples)
         h, w = self.size
         cam = Camera.fit(mesh, yaw=p["yaw"], pitch=p["pitch"], margin=p["margin"], aspect=w / h)
-        g = self._raster(mesh, cam, curvature=principal_curvatures(mesh))  # cached by mesh(): no refit
+        # the G-buffer pipeline.rasterize (arelief render, the inference path) gives for this camera: a
+        # noisy scan denoised at its own noise, a low-poly mesh refined for display (cached per mesh)
+        shaded, k, threshold = denoised_mesh(mesh)  # the curvature cached by mesh(): no refit
+        shown, k, _, _ = display_mesh(shaded, k, display_levels(shaded, cam, self.size))
+        g = self._raster(shown, cam, curvature=k, planar_threshold=threshold)
         self.renders += 1
         return g, p
 
