@@ -1,4 +1,5 @@
-"""Midpoint refinement: a new tessellation of the same surface, shaded the same.
+"""Refinement: a new tessellation of the same surface (midpoint), and the smooth surface a
+low-poly mesh samples (display).
 
 :func:`refine_midpoint` splits the selected faces 1-to-4 at their edge
 midpoints and splits each neighbour that shares a split edge into 2 or 3
@@ -38,6 +39,7 @@ from .curvature import PrincipalCurvatures
 from .mesh import Mesh
 
 __all__ = [
+    "CREASE_ANGLE",
     "DISPLAY_EDGE_PIXELS",
     "MAX_DISPLAY_LEVELS",
     "display_levels",
