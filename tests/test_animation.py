@@ -342,3 +342,34 @@ def test_a_rigid_shot_of_a_low_poly_mesh_is_drawn_refined_as_render_draws_it() -
         assert float((got[i] - raw[i]).abs().max()) > 0.1  # the refined outline is not the polygon's
     with pytest.raises(DTypeError, match="refine"):
         Animator("lambert", (32, 32), refine="yes")
+
+
+@pytest.mark.gl
+def test_a_deforming_low_poly_mesh_is_drawn_on_each_frames_subdivision_surface() -> None:
+    """Each frame of a deforming 80-face icosphere is drawn on the subdivision surface of its own
+    vertices (the footprint pipeline.rasterize gives that frame, refined), not as its 80 faces."""
+    import trimesh
+
+    from torch_arelief import pipeline
+    from torch_arelief.animation.render import Animator
+    from torch_arelief.geometry.mesh import Mesh
+    from torch_arelief.geometry.refine import display_levels
+
+    ico = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    seq = MeshSequence(np.stack([v, v * [1.4, 1.0, 1.0]]), f)
+    kw = {"samples": 1, "outline": 0.0}  # no outline: the ink is the footprint
+    with Animator("lambert", (96, 96), **kw) as a, Animator("lambert", (96, 96), refine=False, **kw) as b:
+        cam = a.default_camera(seq)
+        got, raw = a.render(seq, cam), b.render(seq, cam)
+    levels = display_levels(Mesh(v, f), cam, (96, 96))
+    assert levels >= 1
+    for t in range(2):
+        ref = pipeline.rasterize(Mesh(seq.frames[t], f), (96, 96), cam, samples=1, refine=levels)
+        flat = pipeline.rasterize(Mesh(seq.frames[t], f), (96, 96), cam, samples=1, refine=False)
+        ink = (got[t] < 0.999).any(0).float().sum()
+        assert abs(float(ink) - float(ref.mask.sum())) < 0.02 * float(ref.mask.sum())
+        assert abs(float((raw[t] < 0.999).any(0).float().sum()) - float(flat.mask.sum())) < 0.02 * float(
+            flat.mask.sum()
+        )
+        assert float(ref.mask.sum()) < 0.95 * float(flat.mask.sum())  # the surface, not the polygon

@@ -81,8 +81,9 @@ class Animator:
         compile: ``torch.compile`` the curvature (see ``CurvatureOperator``).
         refine: draw a rigid shot of a low-poly mesh refined for display, as ``arelief render``
             does (:func:`~torch_arelief.geometry.refine.display_mesh`), at the levels its closest view
-            needs, the same for every frame; ``False``: the mesh's own triangles. A deforming
-            sequence is drawn as it is.
+            needs, the same for every frame (a deforming sequence: each frame on the subdivision
+            surface of its own vertices, its normals and curvature carried alike); ``False``: the
+            mesh's own triangles.
 
     Attributes:
         timings: accumulated seconds per stage (``curvature``, ``raster``,
@@ -232,6 +233,12 @@ class Animator:
                 pc = PrincipalCurvatures(k_static[:, 0].astype(np.float64), k_static[:, 1].astype(np.float64), bad)
                 mesh_d, pc_d, _, _ = display_mesh(seq.base, pc, levels)
                 display = (mesh_d, np.stack([pc_d.k1, pc_d.k2], 1).astype(np.float32))
+        # A deforming sequence: every frame on the subdivision surface of its own vertices (the same
+        # operator for all, the levels of the rest shape's closest view), its normals and curvature
+        # carried by the same rules.
+        moving = 0
+        if not static and self.refine:
+            moving = max(display_levels(seq.base, c, self.size) for c in cams)
         for b0 in range(0, len(todo), self.batch):
             idx = todo[b0 : b0 + self.batch]
             t0 = time.perf_counter()
@@ -253,6 +260,23 @@ class Animator:
                     gb = rast.render_frames(
                         seq.base, seq.frames[fi], [cams[i] for i in idx], curvature=np.repeat(k[None], len(idx), 0)
                     )
+            elif moving:
+                # per-vertex data of every frame, (V, B, C), through the rest shape's display operator
+                data = {"p": seq.frames[idx].transpose(1, 0, 2), "k": np.asarray(k).transpose(1, 0, 2)}
+                if nrm is not None:
+                    data["n"] = np.asarray(nrm).transpose(1, 0, 2)
+                base_d, _, out, _ = display_mesh(seq.base, None, moving, data)
+                n_d = None
+                if nrm is not None:
+                    n_d = out["n"].transpose(1, 0, 2)
+                    n_d = (n_d / np.maximum(np.linalg.norm(n_d, axis=2, keepdims=True), 1e-12)).astype(np.float32)
+                gb = rast.render_frames(
+                    base_d,
+                    out["p"].transpose(1, 0, 2),
+                    [cams[i] for i in idx],
+                    curvature=out["k"].transpose(1, 0, 2).astype(np.float32),
+                    normals=n_d,
+                )
             else:
                 gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k, normals=nrm)
             t2 = time.perf_counter()
