@@ -67,9 +67,10 @@ def test_blend_payload_is_the_animate_sequence_with_per_frame_curvature(tmp_path
     from torch_arelief.studio.blend import BlendSequence
 
     paths = _keyframes(tmp_path)
-    b = BlendSequence(paths, steps=2)
-    header, payload = unframe(b.pack(1))
+    b = BlendSequence(paths, steps=2, refine=False)  # the meshes' own triangles (the refined case: below)
     keys = MeshSequence.from_files(paths)
+    assert b.levels == 0
+    header, payload = unframe(b.pack(1))
     V, F = keys.num_vertices, len(keys.faces)
     assert (header["frames"], header["keyframes"], header["steps"]) == (5, 3, 2)
     assert (header["vertices"], header["faces"], header["smoothed_channels"]) == (V, F, 6)
@@ -94,6 +95,39 @@ def test_blend_payload_is_the_animate_sequence_with_per_frame_curvature(tmp_path
     assert header["radius"] == pytest.approx(radius)
     assert header["planar_threshold"] == pytest.approx(planar_threshold(anim.base))
     assert b.pack(1) is b.pack(1)  # built once per number of scales
+
+
+def test_a_low_poly_blend_is_drawn_on_each_samples_subdivision_surface(tmp_path):
+    """1,280-face spheres (35 px per edge at the first 512² view) are refined for display: every
+    sample on the subdivision surface of its own vertices (as Animator and arelief render draw them),
+    the operator's curvature carried by the same rules; a payload bound takes levels away."""
+    from torch_arelief.animation import MeshSequence
+    from torch_arelief.geometry.curvature import PrincipalCurvatures
+    from torch_arelief.geometry.mesh import Mesh
+    from torch_arelief.geometry.refine import display_mesh
+    from torch_arelief.studio.blend import BlendSequence
+
+    paths = _keyframes(tmp_path)
+    b = BlendSequence(paths, steps=2)
+    assert b.levels >= 1
+    header, payload = unframe(b.pack(1))
+    frames, faces, _ = _split(payload, header)
+    raw = BlendSequence(paths, steps=2, refine=False)
+    keys = MeshSequence.from_files(paths)
+    for t in range(5):
+        frame_t = raw.sequence.frames[t]
+        k_t = raw.curvature[t].astype(np.float64)
+        shown, k, _, _ = display_mesh(
+            Mesh(frame_t, keys.faces), PrincipalCurvatures(k_t[:, 0], k_t[:, 1], np.zeros(len(k_t), bool)), b.levels
+        )
+        np.testing.assert_array_equal(faces, shown.faces)
+        np.testing.assert_allclose(frames[t][0], shown.vertices, atol=1e-5)
+        np.testing.assert_allclose(frames[t][2][:, 0], k.k1, rtol=1e-5, atol=1e-5)
+        n = frames[t][1]
+        assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
+        assert float(np.einsum("ij,ij->i", n, shown.vertex_normals).min()) > 0.95  # the surface's normals
+    small = BlendSequence(paths, steps=2, max_bytes=len(raw.pack(8)) * 8)
+    assert 0 < small.levels < b.levels  # the bound takes a level away rather than refusing the sequence
 
 
 def test_blend_refuses_bad_input_with_typed_errors(tmp_path, monkeypatch):

@@ -32,13 +32,15 @@ from typing import Any
 import numpy as np
 
 from ..animation.sequence import MeshSequence, keyframe_weights
-from ..checks import check_int
+from ..checks import check_bool, check_int
 from ..errors import MeshError, ParameterError, RequestError
 from ..geometry.curvature import planar_threshold
 from ..geometry.mesh import Mesh, renderable
+from ..geometry.refine import display_levels, display_mesh
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
+from ..pipeline import view_camera
 from ..render.camera import side_yaw
-from .views import frame, mesh_bounds, payload_bytes
+from .views import DISPLAY_VIEW, frame, mesh_bounds, payload_bytes
 
 __all__ = [
     "BlendSequence",
@@ -66,6 +68,11 @@ def _frame_bytes(vertices: int) -> int:
     return vertices * (3 + 3 + 2) * 4
 
 
+def _payload(frames: int, keyframes: int, vertices: int, faces: int) -> int:
+    """The payload's bytes for these counts, at 8 smoothing scales (the bound's worst case)."""
+    return frames * _frame_bytes(vertices) + keyframes * _smoothed_bytes(vertices, 8) + 4 * 3 * faces + 65536
+
+
 def _smoothed_bytes(vertices: int, num_scales: int) -> int:
     return vertices * 3 * (num_scales + 1) * 4
 
@@ -78,6 +85,10 @@ class BlendSequence:
             (:meth:`MeshSequence.from_files`: no vertex merging).
         steps: sampled frames per keyframe segment (``1 .. MAX_STEPS``).
         max_bytes: the payload bound (at the largest number of smoothing scales, 8).
+        refine: a low-poly sequence is drawn refined for display (every sample on the subdivision
+            surface of its own vertices, :func:`~torch_arelief.geometry.refine.display_mesh`, as
+            ``Animator`` draws it) at the levels the first 512² view needs, fewer where the refined
+            payload would pass ``max_bytes``; ``False``: the meshes' own triangles.
 
     Attributes:
         sequence: the sampled :class:`~torch_arelief.animation.MeshSequence` (``T`` frames).
@@ -91,7 +102,14 @@ class BlendSequence:
             the sequence is too small or large to rasterise (``renderable``).
     """
 
-    def __init__(self, paths: Sequence[Any], steps: int = DEFAULT_STEPS, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> None:
+    def __init__(
+        self,
+        paths: Sequence[Any],
+        steps: int = DEFAULT_STEPS,
+        *,
+        max_bytes: int = MAX_PAYLOAD_BYTES,
+        refine: bool = True,
+    ) -> None:
         if isinstance(paths, (str, Path)):
             paths = [paths]
         paths = [Path(p) for p in paths]
@@ -112,14 +130,24 @@ class BlendSequence:
         k = len(paths)
         v = keys.num_vertices
         t = (k - 1) * self.steps + 1
-        need = t * _frame_bytes(v) + k * _smoothed_bytes(v, 8) + 4 * 3 * len(keys.faces) + 65536
+        hull0 = Mesh(keys.frames.reshape(-1, 3), keys.faces, name="all keyframes")
+        renderable(hull0, rescale=False)  # MeshError when it cannot be rasterised precisely
+        rest = Mesh(keys.frames[0], keys.faces, name=paths[0].stem)
+        # a low-poly sequence is drawn refined for display (every sample on the subdivision surface of
+        # its own vertices, as Animator draws it), at the levels its first view needs, fewer when the
+        # refined payload would pass the bound
+        cam = view_camera(hull0, DISPLAY_VIEW, side_yaw(hull0, "y"), None)
+        self.levels = display_levels(rest, cam, DISPLAY_VIEW) if check_bool(refine, "refine") else 0
+        while self.levels and _payload(t, k, 4**self.levels * v, 4**self.levels * len(keys.faces)) > max_bytes:
+            self.levels -= 1
+        if self.levels:
+            v = display_mesh(rest, None, self.levels)[0].num_vertices
+        need = _payload(t, k, v, 4**self.levels * len(keys.faces))
         if need > max_bytes:
             raise ParameterError(
                 f"--blend: {k} keyframes of {v} vertices at {self.steps} steps ({t} frames) make a payload of "
                 f"{need} bytes, more than the limit of {max_bytes}; pass a smaller --blend-steps"
             )
-        hull = Mesh(keys.frames.reshape(-1, 3), keys.faces, name="all keyframes")
-        renderable(hull, rescale=False)  # MeshError when it cannot be rasterised precisely
         self.paths = paths
         self.keyframes = k
         self.name = "blend:" + "+".join(p.stem for p in paths)
@@ -128,6 +156,24 @@ class BlendSequence:
         self.sequence = MeshSequence.from_blend(keys.frames[0], list(keys.frames[1:]), weights, keys.faces, self.name)
         # every sample's curvature and normals by the per-frame operator (arelief animate's)
         self.curvature, self.normals = self.sequence.curvatures(with_normals=True)
+        self.display: tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        if self.levels:
+            # (mesh', positions, normals, curvature) of every sample through the rest shape's operator
+            data = {
+                "p": self.sequence.frames.transpose(1, 0, 2),
+                "n": self.normals.transpose(1, 0, 2),
+                "k": self.curvature.transpose(1, 0, 2),
+            }
+            shown, _, out, _ = display_mesh(rest, None, self.levels, data)
+            n_d = out["n"].transpose(1, 0, 2)
+            n_d = n_d / np.maximum(np.linalg.norm(n_d, axis=2, keepdims=True), 1e-12)
+            self.display = (
+                shown,
+                out["p"].transpose(1, 0, 2),
+                n_d.astype(np.float32),
+                out["k"].transpose(1, 0, 2).astype(np.float32),
+                np.asarray(shown.faces),
+            )
         frames = self.sequence.frames
         self.hull = Mesh(frames.reshape(-1, 3), keys.faces, name=self.name)
         self.threshold = float(planar_threshold(self.sequence.base))
@@ -159,21 +205,23 @@ def pack_blend(blend: BlendSequence, num_scales: int = DEFAULT_NUM_SCALES) -> by
     if isinstance(num_scales, bool) or not isinstance(num_scales, int) or not 0 <= num_scales <= 8:
         raise RequestError(f"num_scales: expected an int in [0, 8], got {num_scales!r}")
     seq = blend.sequence
-    faces = seq.faces
+    faces, frames, normals, curvature = seq.faces, seq.frames, blend.normals, blend.curvature
+    if blend.display is not None:
+        _, frames, normals, curvature, faces = blend.display
     smoothed = [
-        np.asarray(smoothed_normals(Mesh(seq.frames[blend.keyframe_index(i)], faces), num_scales), np.float32)
+        np.asarray(smoothed_normals(Mesh(frames[blend.keyframe_index(i)], faces), num_scales), np.float32)
         for i in range(blend.keyframes)
     ]
-    pos = seq.frames.astype(np.float32)
-    arrays = [pos[0], blend.normals[0], blend.curvature[0], smoothed[0], np.asarray(faces, np.uint32)]
+    pos = frames.astype(np.float32)
+    arrays = [pos[0], normals[0], curvature[0], smoothed[0], np.asarray(faces, np.uint32)]
     for t in range(1, blend.num_frames):
-        arrays += [pos[t], blend.normals[t], blend.curvature[t]]
+        arrays += [pos[t], normals[t], curvature[t]]
     arrays += smoothed[1:]
     center, radius = mesh_bounds(blend.hull)
     lo, hi = blend.hull.vertices.min(axis=0), blend.hull.vertices.max(axis=0)
     header = {
         "name": blend.name,
-        "vertices": int(seq.num_vertices),
+        "vertices": int(len(pos[0])),
         "faces": int(len(faces)),
         "smoothed_channels": int(smoothed[0].shape[1]),
         "num_scales": num_scales,
