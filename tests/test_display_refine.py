@@ -16,7 +16,7 @@ from torch_arelief import pipeline
 from torch_arelief.errors import DTypeError, MeshError, ParameterError, ShapeError
 from torch_arelief.geometry.curvature import PrincipalCurvatures
 from torch_arelief.geometry.mesh import Mesh
-from torch_arelief.geometry.refine import display_levels, display_mesh, loop_operators
+from torch_arelief.geometry.refine import display_frames, display_levels, display_mesh, loop_operators
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -74,12 +74,17 @@ def test_a_box_stays_a_box_and_a_sphere_gets_round() -> None:
     assert np.abs(np.abs(out.vertices) / ext).max(1).min() > 1 - 1e-9
     assert np.abs(out.vertices).max(0) == pytest.approx(ext)
     ico = _mesh(trimesh.creation.icosphere(subdivisions=1), "ico")
-    r = np.linalg.norm(display_mesh(ico, None, 3)[0].vertices, axis=1)
-    _, flat, _, _, _ = loop_operators(ico.faces, ico.num_vertices, 3, ico.vertices)
-    r0 = np.linalg.norm(flat @ ico.vertices, axis=1)  # the same points on the 80 flat faces
-    # a smooth, approximating surface: far rounder than the flat faces, and inside the sphere
-    assert r.std() < 0.25 * r0.std()
-    assert r.max() <= 1 + 1e-9
+    out = display_mesh(ico, None, 3)[0]
+
+    def max_dihedral(v: np.ndarray, f: np.ndarray) -> float:
+        return float(np.degrees(trimesh.Trimesh(v, f, process=False).face_adjacency_angles.max()))
+
+    # a smooth surface: no fold between neighbouring faces near the 22 degrees between the 80 flat
+    # faces (1,280 faces per original 20 would leave 22/8 ~ 3 degrees on a smooth surface)
+    assert max_dihedral(ico.vertices, ico.faces) > 20.0
+    assert max_dihedral(out.vertices, out.faces) < 5.0
+    r = np.linalg.norm(out.vertices, axis=1)
+    assert r.max() <= 1 + 1e-9  # approximating: inside the sphere the vertices sample
 
 
 def test_curvature_is_carried_over_good_vertices() -> None:
@@ -101,13 +106,39 @@ def test_curvature_is_carried_over_good_vertices() -> None:
 def test_levels_follow_the_triangles_on_screen() -> None:
     ico = _mesh(trimesh.creation.icosphere(subdivisions=1), "ico")
     fine = _mesh(trimesh.creation.icosphere(subdivisions=5), "fine")
-    lv = []
-    for size in (64, 128, 256):
+    lv = {}
+    for size in (16, 32, 64, 128, 256):
         cam = pipeline.view_camera(ico, (size, size))
-        lv.append(display_levels(ico, cam, (size, size)))
+        lv[size] = display_levels(ico, cam, (size, size))
         assert display_levels(fine, pipeline.view_camera(fine, (size, size)), (size, size)) == 0
-    assert lv[0] < lv[1] < lv[2] or lv[2] == 3  # each doubling of the size halves the pixels per level
-    assert lv[2] - lv[1] in (0, 1) and lv[1] >= 1
+    # the pixels per edge double with the size and each level halves them: one more level per
+    # doubling once any is needed, up to MAX_DISPLAY_LEVELS
+    assert lv[16] == 0 and lv[32] >= 1
+    for size in (32, 64, 128):
+        assert lv[2 * size] == min(3, lv[size] + 1), lv
+
+
+def test_display_frames_puts_each_frame_on_its_own_surface() -> None:
+    """Each frame of a sequence lands where display_mesh puts that frame's mesh (no crease moves
+    under this stretch), its curvature carried alike, its normals of unit length."""
+    ico = _mesh(trimesh.creation.icosphere(subdivisions=1), "ico")
+    frames = np.stack([ico.vertices, ico.vertices * [1.4, 1.0, 0.8]])
+    rng = np.random.default_rng(1)
+    k = rng.random((2, ico.num_vertices, 2))
+    k[..., 1] = -k[..., 1]
+    n = np.stack([ico.vertex_normals, ico.vertex_normals])
+    shown, p, kk, nn = display_frames(ico, 2, frames, k, n)
+    for t in range(2):
+        alone, kt, _, _ = display_mesh(
+            Mesh(frames[t], ico.faces), PrincipalCurvatures(k[t, :, 0], k[t, :, 1], np.zeros(42, bool)), 2
+        )
+        np.testing.assert_array_equal(shown.faces, alone.faces)
+        np.testing.assert_allclose(p[t], alone.vertices, atol=1e-6)
+        np.testing.assert_allclose(kk[t, :, 0], kt.k1, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(nn, axis=2), 1.0, atol=1e-6)
+    assert display_frames(ico, 1, frames, k)[3] is None
+    with pytest.raises(ShapeError, match=r"k: expected shape \(T, 42, C\)"):
+        display_frames(ico, 1, frames, k[:, :40])
 
 
 def test_level_zero_is_the_mesh_itself() -> None:

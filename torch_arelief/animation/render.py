@@ -22,7 +22,7 @@ from ..checks import check_bool, check_device, check_int, check_positive, check_
 from ..errors import DTypeError, ParameterError, ShapeError
 from ..geometry.curvature import METHODS, PrincipalCurvatures, principal_curvatures
 from ..geometry.mesh import Mesh
-from ..geometry.refine import display_levels, display_mesh
+from ..geometry.refine import display_frames, display_levels, display_mesh
 from ..pipeline import SHADING_STYLES, build_shader
 from ..relief import DEFAULT_SIGMA, auto_scale
 from ..render.camera import Camera, side_yaw
@@ -261,22 +261,8 @@ class Animator:
                         seq.base, seq.frames[fi], [cams[i] for i in idx], curvature=np.repeat(k[None], len(idx), 0)
                     )
             elif moving:
-                # per-vertex data of every frame, (V, B, C), through the rest shape's display operator
-                data = {"p": seq.frames[idx].transpose(1, 0, 2), "k": np.asarray(k).transpose(1, 0, 2)}
-                if nrm is not None:
-                    data["n"] = np.asarray(nrm).transpose(1, 0, 2)
-                base_d, _, out, _ = display_mesh(seq.base, None, moving, data)
-                n_d = None
-                if nrm is not None:
-                    n_d = out["n"].transpose(1, 0, 2)
-                    n_d = (n_d / np.maximum(np.linalg.norm(n_d, axis=2, keepdims=True), 1e-12)).astype(np.float32)
-                gb = rast.render_frames(
-                    base_d,
-                    out["p"].transpose(1, 0, 2),
-                    [cams[i] for i in idx],
-                    curvature=out["k"].transpose(1, 0, 2).astype(np.float32),
-                    normals=n_d,
-                )
+                base_d, frames_d, k_d, n_d = display_frames(seq.base, moving, seq.frames[idx], k, nrm)
+                gb = rast.render_frames(base_d, frames_d, [cams[i] for i in idx], curvature=k_d, normals=n_d)
             else:
                 gb = rast.render_frames(seq.base, seq.frames[idx], [cams[i] for i in idx], curvature=k, normals=nrm)
             t2 = time.perf_counter()

@@ -42,6 +42,7 @@ __all__ = [
     "CREASE_ANGLE",
     "DISPLAY_EDGE_PIXELS",
     "MAX_DISPLAY_LEVELS",
+    "display_frames",
     "display_levels",
     "display_mesh",
     "loop_operators",
@@ -198,21 +199,20 @@ def _vertex_rules(
 
 
 def _loop_level(
-    faces: np.ndarray, nv: int, crease_of: Any
-) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray, np.ndarray]:
-    """One 1-to-4 level: ``(loop, flat, faces', crease')``.
+    faces: np.ndarray, nv: int, edges: tuple[np.ndarray, np.ndarray, np.ndarray], crease: np.ndarray
+) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray]:
+    """One 1-to-4 level: ``(loop, flat, faces')`` for the edge table ``edges = (a, b, inv)``
+    (:func:`_edge_table`) and its ``crease`` mask (boundary, non-manifold or sharp edges).
 
     ``loop`` and ``flat`` map the ``nv`` old vertices' data to the new ``nv + E`` vertices (the old
     ones first, then one per edge, in :func:`_edge_keys` order). ``flat`` puts each edge vertex at
-    its edge's midpoint. ``loop`` is Loop's (1987) rules: an edge of two faces that is not a crease
-    ``3/8 (a + b) + 1/8 (c + d)``, ``c, d`` the corners opposite it; a crease (``crease_of(a, b,
-    nfaces)``: a boundary, non-manifold or sharp edge) its midpoint; the vertices by
-    :func:`_vertex_rules`. All weights are >= 0 and sum to 1, so ``k1 >= k2`` and bounds carry over.
-    ``crease'`` marks the new edges that are halves of crease edges.
+    its edge's midpoint. ``loop`` is Loop's (1987) rules: an edge that is not a crease
+    ``3/8 (a + b) + 1/8 (c + d)``, ``c, d`` the corners opposite it; a crease its midpoint; the
+    vertices by :func:`_vertex_rules`. All weights are >= 0 and sum to 1, so ``k1 >= k2`` and
+    bounds carry over.
     """
-    a, b, inv, nfaces = _edge_table(faces, nv)
+    a, b, inv = edges
     ne = len(a)
-    crease = crease_of(a, b, inv, nfaces)
     smooth_e = ~crease
     rows_e = nv + np.arange(ne)
     flat = sp.csr_matrix(
@@ -238,7 +238,7 @@ def _loop_level(
             np.stack((m[:, 0], m[:, 1], m[:, 2]), 1),
         ]
     )
-    return loop, flat, new, crease
+    return loop, flat, new
 
 
 def loop_operators(
@@ -251,8 +251,9 @@ def loop_operators(
     vertices``: the same flat surface); ``limit`` maps the refined vertices to their limit positions
     (:func:`_vertex_rules`), so ``limit @ loop @ x`` is on Loop's limit surface. Boundary and
     non-manifold edges are creases, and with ``vertices`` given so are the edges whose faces meet at
-    more than ``crease_angle`` degrees (a box stays a box). ``parent (F',)`` is the old face each new
-    one lies in. Level 0 is the identity for ``loop`` and ``flat``.
+    more than ``crease_angle`` degrees (a box stays a box); the halves of a crease edge are creases
+    at the next level. ``parent (F',)`` is the old face each new one lies in. Level 0 is the
+    identity for ``loop`` and ``flat``.
 
     Example:
         >>> f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])  # a tetrahedron
@@ -270,38 +271,23 @@ def loop_operators(
     v = None if vertices is None else np.asarray(vertices, np.float64)
     if v is not None and v.shape != (nv, 3):
         raise ShapeError(f"vertices: expected shape ({nv}, 3), got {v.shape}")
-
-    def first(a: np.ndarray, b: np.ndarray, inv: np.ndarray, nfaces: np.ndarray) -> np.ndarray:
-        crease = nfaces != 2
-        if v is not None:
-            crease |= _sharp_edges(v, f, inv, len(a), crease_angle)
-        return crease
-
-    crease_of = first
+    a, b, inv, nfaces = _edge_table(f, nv)
+    crease = nfaces != 2
+    if v is not None:
+        crease |= _sharp_edges(v, f, inv, len(a), crease_angle)
     loop = flat = sp.identity(nv, format="csr")
     parent = np.arange(len(f))
     n = nv
     for _ in range(levels):
-        lo, fl, f, old_crease = _loop_level(f, n, crease_of)
+        lo, fl, f = _loop_level(f, n, (a, b, inv), crease)
         loop, flat = (lo @ loop).tocsr(), (fl @ flat).tocsr()
         parent = np.tile(parent, 4)
-
-        def halves(
-            a: np.ndarray,
-            b: np.ndarray,
-            inv: np.ndarray,
-            nfaces: np.ndarray,
-            n_old: int = n,
-            old: np.ndarray = old_crease,
-        ) -> np.ndarray:
-            # an edge (old vertex, edge vertex) is half of that old edge: a crease if it was one
-            half = (a < n_old) & (b >= n_old)
-            return (nfaces != 2) | (half & old[np.clip(b - n_old, 0, len(old) - 1)])
-
-        crease_of = halves
-        n = loop.shape[0]
-    a, b, inv, nfaces = _edge_table(f, n)
-    vr, vc, vw = _vertex_rules(a, b, crease_of(a, b, inv, nfaces), n, limit=True)
+        old, n_old, n = crease, n, lo.shape[0]
+        a, b, inv, nfaces = _edge_table(f, n)
+        # an edge (old vertex, edge vertex) is half of that old edge: a crease if the old one was
+        half = (a < n_old) & (b >= n_old)
+        crease = (nfaces != 2) | (half & old[np.clip(b - n_old, 0, len(old) - 1)])
+    vr, vc, vw = _vertex_rules(a, b, crease, n, limit=True)
     limit = sp.csr_matrix((np.concatenate(vw), (np.concatenate(vr), np.concatenate(vc))), shape=(n, n))
     return loop, flat, limit, f, parent
 
@@ -310,14 +296,16 @@ def display_levels(mesh: Mesh, camera: Any, size: tuple[int, int], edge_pixels: 
     """How many levels :func:`display_mesh` needs for ``mesh`` seen by ``camera`` at ``size`` ``(H, W)``.
 
     ``ceil(log2(e / edge_pixels))`` clamped to ``0 .. MAX_DISPLAY_LEVELS``, ``e`` the median length in
-    pixels of the mesh's edges in front of the camera (each level halves it): 0 for a mesh whose
-    triangles are already a few pixels wide (a scan), 2-3 for a low-poly mesh filling the view.
+    pixels of the faces' edges (three per face) in front of the camera; each level halves it. 0 for a
+    mesh whose triangles are already a few pixels wide (a scan), 2-3 for a low-poly mesh filling the view.
     """
     check_positive(edge_pixels, "edge_pixels")
     v = np.asarray(mesh.vertices, np.float64)
-    e = mesh.edges
-    if not len(e):
+    f = mesh.faces
+    if not len(f):
         return 0
+    # the faces' three edges each (an interior edge counted twice): no sort into unique edges
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     front = ((v - np.asarray(camera.eye, np.float64)) @ np.asarray(camera.forward, np.float64)) > 0
     keep = front[e[:, 0]] & front[e[:, 1]]
     if not keep.any():
@@ -404,3 +392,28 @@ def display_mesh(
         k = PrincipalCurvatures(k1, np.minimum(k1, k2), ~ok)
     attrs = {name: carried(arr) for name, arr in (attributes or {}).items()}
     return out, k, attrs, parent
+
+
+def display_frames(
+    mesh: Mesh, levels: int, frames: Any, curvature: Any, normals: Any = None
+) -> tuple[Mesh, np.ndarray, np.ndarray, np.ndarray | None]:
+    """A deforming sequence of ``mesh``'s connectivity refined for display: ``(mesh', frames',
+    curvature', normals')``, every frame on the subdivision surface of its own vertices.
+
+    ``frames (T, V, 3)``, ``curvature (T, V, 2)`` and ``normals (T, V, 3)`` (or ``None``) are carried
+    by the operator of :func:`display_mesh` (the rest shape ``mesh``'s creases), the normals
+    renormalised; the results are float32 ``(T, V', C)``, ``mesh'`` is the refined rest shape (its
+    faces are every frame's). ``levels = 0`` returns the arrays as float32.
+    """
+    data = {"p": np.asarray(frames, np.float64), "k": np.asarray(curvature, np.float64)}
+    if normals is not None:
+        data["n"] = np.asarray(normals, np.float64)
+    for name, arr in data.items():
+        if arr.ndim != 3 or arr.shape[1] != mesh.num_vertices:
+            raise ShapeError(f"{name}: expected shape (T, {mesh.num_vertices}, C), got {arr.shape}")
+    shown, _, out, _ = display_mesh(mesh, None, levels, {k: v.transpose(1, 0, 2) for k, v in data.items()})
+    got = {k: np.asarray(v).transpose(1, 0, 2) for k, v in out.items()}
+    n = got.get("n")
+    if n is not None:
+        n = (n / np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)).astype(np.float32)
+    return shown, got["p"].astype(np.float32), got["k"].astype(np.float32), n

@@ -36,7 +36,7 @@ from ..checks import check_bool, check_int
 from ..errors import MeshError, ParameterError, RequestError
 from ..geometry.curvature import planar_threshold
 from ..geometry.mesh import Mesh, renderable
-from ..geometry.refine import display_levels, display_mesh
+from ..geometry.refine import display_frames, display_levels, display_mesh
 from ..geometry.smoothing import DEFAULT_NUM_SCALES, smoothed_normals
 from ..pipeline import view_camera
 from ..render.camera import side_yaw
@@ -156,24 +156,12 @@ class BlendSequence:
         self.sequence = MeshSequence.from_blend(keys.frames[0], list(keys.frames[1:]), weights, keys.faces, self.name)
         # every sample's curvature and normals by the per-frame operator (arelief animate's)
         self.curvature, self.normals = self.sequence.curvatures(with_normals=True)
-        self.display: tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.display: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         if self.levels:
-            # (mesh', positions, normals, curvature) of every sample through the rest shape's operator
-            data = {
-                "p": self.sequence.frames.transpose(1, 0, 2),
-                "n": self.normals.transpose(1, 0, 2),
-                "k": self.curvature.transpose(1, 0, 2),
-            }
-            shown, _, out, _ = display_mesh(rest, None, self.levels, data)
-            n_d = out["n"].transpose(1, 0, 2)
-            n_d = n_d / np.maximum(np.linalg.norm(n_d, axis=2, keepdims=True), 1e-12)
-            self.display = (
-                shown,
-                out["p"].transpose(1, 0, 2),
-                n_d.astype(np.float32),
-                out["k"].transpose(1, 0, 2).astype(np.float32),
-                np.asarray(shown.faces),
-            )
+            # (positions, normals, curvature, faces) of every sample through the rest shape's operator
+            shown, p_d, k_d, n_d = display_frames(rest, self.levels, self.sequence.frames, self.curvature, self.normals)
+            assert n_d is not None
+            self.display = (p_d, n_d, k_d, np.asarray(shown.faces))
         frames = self.sequence.frames
         self.hull = Mesh(frames.reshape(-1, 3), keys.faces, name=self.name)
         self.threshold = float(planar_threshold(self.sequence.base))
@@ -207,7 +195,7 @@ def pack_blend(blend: BlendSequence, num_scales: int = DEFAULT_NUM_SCALES) -> by
     seq = blend.sequence
     faces, frames, normals, curvature = seq.faces, seq.frames, blend.normals, blend.curvature
     if blend.display is not None:
-        _, frames, normals, curvature, faces = blend.display
+        frames, normals, curvature, faces = blend.display
     smoothed = [
         np.asarray(smoothed_normals(Mesh(frames[blend.keyframe_index(i)], faces), num_scales), np.float32)
         for i in range(blend.keyframes)
