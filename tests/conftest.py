@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -75,3 +81,48 @@ def browser():
     yield b
     b.close()
     pw.stop()
+
+
+def open_studio_page(browser, url: str, **page_kwargs):
+    """A studio page at ``url``, ready (``studio.ready()``): ``(page, errors)``; ``page.api_requests``
+    collects the URLs of its ``/api/`` requests. A chromium without WebGL2 skips, with the reason."""
+    pg = browser.new_page(**page_kwargs)
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.api_requests = []  # type: ignore[attr-defined]
+    pg.on("request", lambda r: pg.api_requests.append(r.url) if "/api/" in r.url else None)
+    pg.goto(url)
+    try:
+        pg.evaluate("window.studio.ready()")
+    except Exception as exc:  # noqa: BLE001
+        if "WebGL2" in str(exc):
+            pg.close()
+            pytest.skip(f"this chromium has no WebGL2: {exc}")
+        raise
+    return pg, errors
+
+
+@contextlib.contextmanager
+def static_site(folder: Path):
+    """The standard library's file server on ``folder`` in its own process (no arelief code serves
+    it), on a free loopback port; yields its URL once it answers."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    srv = subprocess.Popen(
+        [sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(folder)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        url = f"http://127.0.0.1:{port}/"
+        for _ in range(100):
+            try:
+                urllib.request.urlopen(url, timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        yield url
+    finally:
+        srv.terminate()
+        srv.wait(10)

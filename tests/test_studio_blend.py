@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from conftest import open_studio_page, static_site
 
 from torch_arelief.errors import DTypeError, MeshError, ParameterError
 from torch_arelief.studio.views import mesh_bounds, unframe
@@ -233,17 +234,10 @@ def blend_page(browser, ogre_blend):
     from torch_arelief.studio.server import StudioServer, StudioState
 
     srv = StudioServer(StudioState(size=(H, W), blend=ogre_blend)).start()
-    pg = browser.new_page(viewport={"width": 1100, "height": 760})
-    errors: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.api_requests = []  # type: ignore[attr-defined]
-    pg.on("request", lambda r: pg.api_requests.append(r.url) if "/api/" in r.url else None)
-    pg.goto(srv.page_url)
     try:
-        pg.evaluate("window.studio.ready()")
-    except Exception as exc:  # noqa: BLE001
-        if "WebGL2" in str(exc):
-            pytest.skip(f"this chromium has no WebGL2: {exc}")
+        pg, errors = open_studio_page(browser, srv.page_url, viewport={"width": 1100, "height": 760})
+    except BaseException:
+        srv.stop()  # a skip (no WebGL2) or a failure must not leave the server running
         raise
     yield pg, srv, errors
     pg.close()
@@ -427,46 +421,18 @@ def test_layout_with_the_blend_controls_fits_1280x720(browser, ogre_blend):
 @pytest.mark.browser
 def test_exported_page_plays_the_blend_with_only_a_static_server(browser, tmp_path):
     """`arelief studio --export DIR --blend ...`: the sequence is the exported mesh file; the page plays it."""
-    import socket
-    import subprocess
-    import sys
-    import time
-    import urllib.request
-
     from torch_arelief.studio.export import export_studio
 
     out = export_studio(tmp_path / "site", blend=_keyframes(tmp_path), blend_steps=2, size=(48, 64))
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    srv = subprocess.Popen(
-        [sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    pg = browser.new_page()
-    try:
-        url = f"http://127.0.0.1:{port}/"
-        for _ in range(100):
-            try:
-                urllib.request.urlopen(url, timeout=1).close()
-                break
-            except OSError:
-                time.sleep(0.05)
-        errors: list[str] = []
-        urls: list[str] = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.on("request", lambda r: urls.append(r.url))
-        pg.goto(url)
-        pg.evaluate("window.studio.ready()")
-        assert pg.evaluate("studio.blend()")["frames"] == 5
-        a = _pixels(pg)
-        pg.evaluate("studio.setTime(1.5)")
-        b = _pixels(pg)
-        assert (a != b).any(axis=2).mean() > 0.01
-        assert not errors, errors
-        assert not [u for u in urls if "/api/" in u]
-    finally:
-        pg.close()
-        srv.terminate()
-        srv.wait(10)
+    with static_site(out) as url:
+        pg, errors = open_studio_page(browser, url)
+        try:
+            assert pg.evaluate("studio.blend()")["frames"] == 5
+            a = _pixels(pg)
+            pg.evaluate("studio.setTime(1.5)")
+            b = _pixels(pg)
+            assert (a != b).any(axis=2).mean() > 0.01
+            assert not errors, errors
+            assert not pg.api_requests  # type: ignore[attr-defined]
+        finally:
+            pg.close()

@@ -15,6 +15,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from conftest import open_studio_page
 
 from torch_arelief.arm import ARM
 
@@ -33,19 +34,8 @@ def server():
 
 
 def _open(browser, server):
-    pg = browser.new_page(viewport={"width": 1100, "height": 760}, accept_downloads=True)
-    errors: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    pg.api_requests = []  # type: ignore[attr-defined]
-    pg.on("request", lambda r: pg.api_requests.append(r.url) if "/api/" in r.url else None)
-    pg.goto(server.page_url)  # the URL with the token, as 'arelief studio' prints it
-    try:
-        pg.evaluate("window.studio.ready()")
-    except Exception as exc:  # noqa: BLE001
-        if "WebGL2" in str(exc):
-            pytest.skip(f"this chromium has no WebGL2: {exc}")
-        raise
-    return pg, errors
+    # the URL with the token, as 'arelief studio' prints it
+    return open_studio_page(browser, server.page_url, viewport={"width": 1100, "height": 760}, accept_downloads=True)
 
 
 @pytest.fixture(scope="module")

@@ -4,15 +4,11 @@ with no arelief process, paints and orbits in chromium (WebGL2 on SwiftShader)."
 from __future__ import annotations
 
 import json
-import socket
-import subprocess
-import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import static_site
 
 from torch_arelief.errors import ParameterError
 from torch_arelief.geometry.smoothing import DEFAULT_NUM_SCALES
@@ -55,12 +51,6 @@ def test_export_refuses_bad_arguments(tmp_path):
         export_studio(tmp_path / "a", style="oil")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.gl
 @pytest.mark.browser
 def test_exported_page_paints_and_orbits_with_only_a_static_server(tmp_path):
@@ -73,56 +63,39 @@ def test_exported_page_paints_and_orbits_with_only_a_static_server(tmp_path):
     if not Path(CHROMIUM).exists():
         pytest.skip(f"no chromium at {CHROMIUM}")
     out = export_studio(tmp_path / "site", size=(H, W))
-    port = _free_port()
     # the plain standard-library file server, in its own process: no arelief code serves the page
-    srv = subprocess.Popen(
-        [sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1", "-d", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        url = f"http://127.0.0.1:{port}/"
-        for _ in range(100):
-            try:
-                urllib.request.urlopen(url, timeout=1).close()
-                break
-            except OSError:
-                time.sleep(0.05)
-        with sync_playwright() as pw:
-            browser = launch_chromium(pw)
-            pg = browser.new_page(viewport={"width": 1280, "height": 720})
-            errors: list[str] = []
-            urls: list[tuple[str, int]] = []
-            pg.on("pageerror", lambda e: errors.append(str(e)))
-            pg.on("response", lambda r: urls.append((r.url, r.status)))
-            pg.goto(url)
-            pg.evaluate("window.studio.ready()")
-            pixels = "() => Array.from(studio.viewPixels().data)"
-            before = np.array(pg.evaluate(pixels), np.uint8)
-            # paint with the mouse on the ARM
-            box = pg.locator("#armOverlay").bounding_box()
-            pg.mouse.move(box["x"] + 0.75 * box["width"], box["y"] + 0.3 * box["height"])
-            pg.mouse.down()
-            pg.mouse.move(box["x"] + 0.6 * box["width"], box["y"] + 0.6 * box["height"], steps=6)
-            pg.mouse.up()
-            painted = np.array(pg.evaluate(pixels), np.uint8)
-            changed = (painted != before).reshape(-1, 4).any(axis=1)
-            assert changed.sum() > 50, changed.sum()  # the pixels whose S lies under the stroke
-            # orbit with the mouse on the view
-            box = pg.locator("#view").bounding_box()
-            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-            pg.mouse.move(cx, cy)
-            pg.mouse.down()
-            pg.mouse.move(cx + 30, cy, steps=3)
-            pg.mouse.up()
-            assert pg.evaluate("studio.state().yaw") == -15
-            orbited = np.array(pg.evaluate(pixels), np.uint8)
-            assert (orbited != painted).reshape(-1, 4).any(axis=1).mean() > 0.05
-            assert not errors, errors
-            assert all(status == 200 for _, status in urls), urls
-            assert not [u for u, _ in urls if "/api/" in u]
-            assert pg.locator("#saveOnnx").is_disabled()
-            browser.close()
-    finally:
-        srv.terminate()
-        srv.wait(10)
+    with static_site(out) as url, sync_playwright() as pw:
+        browser = launch_chromium(pw)
+        pg = browser.new_page(viewport={"width": 1280, "height": 720})
+        errors: list[str] = []
+        urls: list[tuple[str, int]] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.on("response", lambda r: urls.append((r.url, r.status)))
+        pg.goto(url)
+        pg.evaluate("window.studio.ready()")
+        pixels = "() => Array.from(studio.viewPixels().data)"
+        before = np.array(pg.evaluate(pixels), np.uint8)
+        # paint with the mouse on the ARM
+        box = pg.locator("#armOverlay").bounding_box()
+        pg.mouse.move(box["x"] + 0.75 * box["width"], box["y"] + 0.3 * box["height"])
+        pg.mouse.down()
+        pg.mouse.move(box["x"] + 0.6 * box["width"], box["y"] + 0.6 * box["height"], steps=6)
+        pg.mouse.up()
+        painted = np.array(pg.evaluate(pixels), np.uint8)
+        changed = (painted != before).reshape(-1, 4).any(axis=1)
+        assert changed.sum() > 50, changed.sum()  # the pixels whose S lies under the stroke
+        # orbit with the mouse on the view
+        box = pg.locator("#view").bounding_box()
+        cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        pg.mouse.move(cx, cy)
+        pg.mouse.down()
+        pg.mouse.move(cx + 30, cy, steps=3)
+        pg.mouse.up()
+        assert pg.evaluate("studio.state().yaw") == -15
+        orbited = np.array(pg.evaluate(pixels), np.uint8)
+        assert (orbited != painted).reshape(-1, 4).any(axis=1).mean() > 0.05
+        assert not errors, errors
+        assert all(status == 200 for _, status in urls), urls
+        assert not [u for u, _ in urls if "/api/" in u]
+        assert pg.locator("#saveOnnx").is_disabled()
+        browser.close()
