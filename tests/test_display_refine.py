@@ -163,6 +163,10 @@ def test_bad_input() -> None:
         loop_operators(np.ones((4, 4), int), 4, 1)
     with pytest.raises(MeshError, match="indices"):
         loop_operators(np.array([[0, 1, 5]]), 3, 1)
+    # a curvature given to a refined rasterisation is checked as the renderer checks it
+    for bad, err in (("x", DTypeError), (np.full((42, 2), np.nan), ParameterError), (np.ones((42, 3)), ShapeError)):
+        with pytest.raises(err, match="curvature"):
+            pipeline.rasterize(ico, 32, curvature=bad, refine=1)
     # pipeline.rasterize checks refine before it reads any mesh
     with pytest.raises(ParameterError, match="refine"):
         pipeline.rasterize("no/such/mesh.obj", 32, refine=9)

@@ -19,7 +19,7 @@ from . import defaults
 from .arm import ARM
 from .checks import MAX_NUM_SCALES, check_int, check_positive, check_samples
 from .compose import composite
-from .errors import DTypeError, ParameterError, ShapeError
+from .errors import ParameterError
 from .gbuffer import GBuffer
 from .geometry.curvature import PrincipalCurvatures, principal_curvatures
 from .geometry.denoise import DENOISE, denoised_mesh
@@ -29,7 +29,7 @@ from .geometry.scene import builtin_scene
 from .geometry.smoothing import smoothed_normals
 from .progress import Progress
 from .render.camera import Camera, side_yaw
-from .render.rasterizer import _check_size
+from .render.rasterizer import _check_size, curvature_array
 from .render.rasterizer import rasterize as render_rasterize
 from .styles.base import as_arm
 from .styles.registry import STYLES, style_names, style_spec
@@ -244,25 +244,13 @@ def rasterize(
 
 
 def _as_curvature(curvature: Any, mesh: Mesh) -> Any:
-    """``curvature`` as :class:`PrincipalCurvatures` for :func:`display_mesh` (a ``(V, 2)`` array of
-    ``(k1, k2)`` gets no bad vertex); ``None`` stays ``None``. A wrong shape is the renderer's
-    :class:`~torch_arelief.errors.ShapeError`, raised by :func:`display_mesh` with the same words."""
+    """``curvature`` as :class:`PrincipalCurvatures` for :func:`display_mesh`, checked as the renderer
+    checks it (:func:`~torch_arelief.render.rasterizer.curvature_array`; an array gets no bad vertex);
+    ``None`` stays ``None``."""
     if curvature is None or isinstance(curvature, PrincipalCurvatures):
         return curvature
-    if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
-        k1, k2 = np.asarray(curvature.k1, np.float64), np.asarray(curvature.k2, np.float64)
-    else:
-        if isinstance(curvature, bool):
-            raise DTypeError(f"curvature: expected None, PrincipalCurvatures or a (V, 2) array, got {curvature}")
-        k = (
-            torch.as_tensor(curvature).detach().cpu().double().numpy()
-            if isinstance(curvature, torch.Tensor)
-            else np.asarray(curvature, np.float64)
-        )
-        if k.ndim != 2 or k.shape != (mesh.num_vertices, 2):
-            raise ShapeError(f"curvature: expected shape ({mesh.num_vertices}, 2) of (k1, k2), got {k.shape}")
-        k1, k2 = k[:, 0], k[:, 1]
-    return PrincipalCurvatures(k1, k2, np.zeros(len(k1), bool))
+    k = curvature_array(curvature, mesh.num_vertices).astype(np.float64)
+    return PrincipalCurvatures(k[:, 0], k[:, 1], np.zeros(len(k), bool))
 
 
 def visualize(gbuffer: GBuffer, what: str, background: Any = 1.0) -> torch.Tensor:

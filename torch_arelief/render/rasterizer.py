@@ -52,7 +52,7 @@ from ..geometry.mesh import Mesh
 from .camera import Camera
 from .context import build_program, context_info, create_context, make_current
 
-__all__ = ["GLRasterizer", "rasterize"]
+__all__ = ["GLRasterizer", "curvature_array", "rasterize"]
 
 _CORE_ATTACHMENTS = 2
 _token = itertools.count()
@@ -72,6 +72,24 @@ def _check_size(size: Any) -> tuple[int, int]:
 
 def _numpy(value: Any) -> np.ndarray:
     return value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
+
+
+def curvature_array(curvature: Any, n: int) -> np.ndarray:
+    """``(n, 2)`` float32 ``(k1, k2)`` from a :class:`~torch_arelief.geometry.curvature.PrincipalCurvatures`
+    (or anything with ``k1`` and ``k2``) or an ``(n, 2)`` array or tensor; checked: finite, one row
+    per vertex, typed errors (a bool is the old switch, refused with what to pass instead)."""
+    if isinstance(curvature, bool):
+        raise DTypeError(
+            f"curvature: expected None (no curvature), PrincipalCurvatures or a ({n}, 2) "
+            f"array of (k1, k2), got {curvature}: the rasterizer does not compute curvature; pass "
+            "curvature=principal_curvatures(mesh), or use torch_arelief.pipeline.rasterize"
+        )
+    if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
+        curvature = np.stack([_numpy(curvature.k1), _numpy(curvature.k2)], axis=1)
+    k = _per_vertex(curvature, "curvature", n)
+    if k.shape[1] != 2:
+        raise ShapeError(f"curvature: expected shape ({n}, 2) of (k1, k2), got {k.shape}")
+    return k
 
 
 def _per_vertex(value: Any, name: str, n: int) -> np.ndarray:
@@ -617,18 +635,7 @@ class GLRasterizer:
                 raise ParameterError(f"planar_threshold: expected a finite number >= 0, got {thr}")
         if curvature is None:
             return None, thr
-        if isinstance(curvature, bool):
-            raise DTypeError(
-                f"curvature: expected None (no curvature), PrincipalCurvatures or a ({mesh.num_vertices}, 2) "
-                f"array of (k1, k2), got {curvature}: the rasterizer does not compute curvature; pass "
-                "curvature=principal_curvatures(mesh), or use torch_arelief.pipeline.rasterize"
-            )
-        if hasattr(curvature, "k1") and hasattr(curvature, "k2"):
-            curvature = np.stack([_numpy(curvature.k1), _numpy(curvature.k2)], axis=1)
-        k = _per_vertex(curvature, "curvature", mesh.num_vertices)
-        if k.shape[1] != 2:
-            raise ShapeError(f"curvature: expected shape ({mesh.num_vertices}, 2) of (k1, k2), got {k.shape}")
-        return k, thr
+        return curvature_array(curvature, mesh.num_vertices), thr
 
     def _pack(
         self, mesh: Any, attributes: Mapping[str, Any] | None, normal_attributes: Iterable[str]
