@@ -232,4 +232,6 @@ def test_the_studio_draws_the_refined_mesh() -> None:
     header, payload = unframe(pack_mesh(ico, "ico"))
     shown, k, _, sn = displayed_mesh(ico, "ico", 2)
     assert header["faces"] == shown.num_faces > 80 and header["vertices"] == shown.num_vertices
+    # the page's footer shows the mesh's own counts beside the drawn ones
+    assert (header["source_vertices"], header["source_faces"]) == (42, 80)
     assert len(payload) >= 4 * shown.num_vertices * (3 + 3 + 2 + sn.shape[1]) + 4 * 3 * shown.num_faces

@@ -211,6 +211,8 @@ def pack_blend(blend: BlendSequence, num_scales: int = DEFAULT_NUM_SCALES) -> by
         "name": blend.name,
         "vertices": int(len(pos[0])),
         "faces": int(len(faces)),
+        "source_vertices": int(seq.num_vertices),
+        "source_faces": int(len(seq.faces)),
         "smoothed_channels": int(smoothed[0].shape[1]),
         "num_scales": num_scales,
         "center": center,

@@ -640,6 +640,9 @@ def pack_mesh(mesh: Any, name: str, num_scales: int = DEFAULT_NUM_SCALES) -> byt
         "name": name,
         "vertices": int(shaded.num_vertices),
         "faces": int(len(shaded.faces)),
+        # the mesh's own counts (vertices, faces: as drawn, refined for display)
+        "source_vertices": int(mesh.num_vertices),
+        "source_faces": int(len(mesh.faces)),
         "smoothed_channels": int(sn.shape[1]),
         "num_scales": num_scales,
         "center": center,

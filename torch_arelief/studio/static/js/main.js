@@ -297,7 +297,12 @@ async function loadMesh() {
     state.meshKey = key;
     state.stats.meshMs = performance.now() - t0;
     state.stats.meshBytes = buf.byteLength;
-    $("viewInfo").textContent = `${header.name} · ${header.vertices} vertices · ${header.faces} faces · `
+    // a low-poly mesh comes refined for display (views.displayed_mesh): its own faces, then what is drawn
+    const refined = header.source_faces && header.source_faces !== header.faces;
+    const counts = refined
+        ? `${header.source_vertices} vertices · ${header.source_faces} faces (drawn as ${header.faces}, refined)`
+        : `${header.vertices} vertices · ${header.faces} faces`;
+    $("viewInfo").textContent = `${header.name} · ${counts} · `
         + `${(buf.byteLength / 1048576).toFixed(1)} MiB`;
 }
 
