@@ -58,6 +58,10 @@ ABOUT: dict[str, tuple[str, str]] = {
         "The same without outlines",
         "python examples/look.py --outline 0 --json benchmarks/look_silhouettes_no_outline.json",
     ),
+    "look_random.json": (
+        "The look at the defaults on nine shapes drawn at random by a seed (issue #25)",
+        "python examples/look.py --meshes random:0,...,random:8 --json benchmarks/look_random.json",
+    ),
     "look_lines_scans.json": (
         "The lines style on the shared scans: interior lines (issue #25)",
         "python examples/look.py --styles lines --meshes ../shared/meshes/bunny.obj,... "

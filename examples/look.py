@@ -6,18 +6,22 @@
 
 For each mesh (:func:`procedural_meshes`: a 2 x 2 x 3 capsule, a torus-knot tube, a
 noisy "scanned" sphere, a superquadric CAD-like block, a head with an ear in front of
-it) and each style of the registry, rendered as ``arelief render`` does (the default
-view, ``L0`` fitted to the view, each style's registry defaults: its ARM, its outline,
-the default supersampling), it measures:
+it, a sphere with a regular pattern of bumps and dimples; ``--meshes random:0,random:1``
+adds shapes drawn at random by a seed, :func:`random_shape`) and each style of the
+registry, rendered as ``arelief render`` does (the default view, ``L0`` fitted to the
+view, each style's registry defaults: its ARM, its outline, the default supersampling),
+it measures:
 
 - ``silhouette``: the share of silhouette pixels (foreground, ``m >= 1/2``, with a
   4-neighbour of the background) whose value differs from the background by at
   least 1/4 (the issue's measure; it asks >= 95 % for every style);
 - ``fractional``: the share of silhouette-band pixels with fractional coverage
   (antialiasing: 0 without supersampling);
-(and a sphere with a regular pattern of bumps and dimples)
-- for ``lines``: ``interior_lines``, the share of the interior (foreground pixels
-  farther than 4 pixels from the background) covered by line ink >= 1/2 (2-40 %).
+- ``ink``: the share of the foreground (``m >= 1/2``) drawn at 1/2 or darker; for ``lines``,
+  the outline and the interior lines (the issue asks 2-40 % for ``lines``);
+- ``interior_dark``: the same share over the interior (foreground pixels farther than
+  4 pixels from the background): for ``lines``, the interior lines alone
+  (``interior_lines`` in the JSON).
 """
 
 from __future__ import annotations
@@ -157,6 +161,53 @@ def bumpy_sphere(n: int = 5, amp: float = 0.08) -> Mesh:
     return Mesh(v * (1.0 + amp * np.sin(n * u) * np.sin(n * w))[:, None], np.asarray(m.faces), name="bumpy_sphere")
 
 
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random rotation (a random unit quaternion)."""
+    w, x, y, z = (q := rng.standard_normal(4)) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def random_shape(seed: int) -> Mesh:
+    """A shape drawn by ``seed``, so that no default can have been tuned on it, in a random orientation.
+
+    ``seed % 3`` picks the kind: 0 a blob (a sphere pushed out and in by 3-8 Gaussian bumps and
+    dents of random place, width and height, then scaled by 0.6-1.6 per axis), 1 the same with
+    scanner noise (0.3 mean edge lengths along the normals), 2 a CAD primitive, by ``seed // 3 % 3``: a
+    cylinder, a cone or a box of random proportions (flat faces and sharp rims, finely tessellated)."""
+    rng = np.random.default_rng(seed)
+    if seed % 3 == 2:
+        kind = ("cylinder", "cone", "box")[seed // 3 % 3]
+        if kind == "cylinder":
+            t = trimesh.creation.cylinder(radius=rng.uniform(0.3, 1.0), height=rng.uniform(0.5, 3.0), sections=64)
+        elif kind == "cone":
+            t = trimesh.creation.cone(radius=rng.uniform(0.4, 1.0), height=rng.uniform(0.8, 2.5), sections=64)
+        else:
+            t = trimesh.creation.box(extents=rng.uniform(0.5, 2.0, 3))
+        t = t.subdivide_to_size(0.05)
+        v, f = np.asarray(t.vertices, dtype=np.float64), np.asarray(t.faces)
+    else:
+        kind = ("blob", "scanned_blob")[seed % 3]
+        t = trimesh.creation.icosphere(subdivisions=5)
+        u, f = np.asarray(t.vertices, dtype=np.float64), np.asarray(t.faces)
+        k = int(rng.integers(3, 9))
+        c = rng.standard_normal((k, 3))
+        c /= np.linalg.norm(c, axis=1, keepdims=True)
+        amp, width = rng.uniform(-0.25, 0.35, k), rng.uniform(0.25, 0.7, k)
+        d2 = ((u[:, None, :] - c[None]) ** 2).sum(-1)
+        v = u * (1.0 + (amp * np.exp(-d2 / (2 * width**2))).sum(1))[:, None] * rng.uniform(0.6, 1.6, 3)
+        if kind == "scanned_blob":
+            edge = float(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1).mean())
+            n = trimesh.Trimesh(v, f, process=False).vertex_normals
+            v = v + 0.3 * edge * rng.standard_normal(len(v))[:, None] * n
+    return Mesh(v @ _rotation(rng).T, f, name=f"{kind}_{seed}")
+
+
 MESHES = {
     "capsule": capsule,
     "knot": torus_knot,
@@ -168,14 +219,18 @@ MESHES = {
 
 
 def procedural_meshes(names: Sequence[str] | None = None) -> dict[str, Mesh]:
-    """The measured meshes, by short name (a name that is not one of :data:`MESHES` is a mesh file,
-    keyed by its stem: ``--meshes ../shared/meshes/bunny.obj``)."""
+    """The measured meshes, by short name (``random:N`` is :func:`random_shape` of seed N, keyed by its
+    name; a name that is neither is a mesh file, keyed by its stem: ``--meshes ../shared/meshes/bunny.obj``)."""
     from torch_arelief import load_mesh
 
-    return {
-        (n if n in MESHES else Path(n).stem): MESHES[n]() if n in MESHES else renderable(load_mesh(n))
-        for n in (names or MESHES)
-    }
+    out: dict[str, Mesh] = {}
+    for n in names or MESHES:
+        if n.startswith("random:"):
+            m = random_shape(int(n[7:]))
+            out[str(m.name)] = m
+        else:
+            out[n if n in MESHES else Path(n).stem] = MESHES[n]() if n in MESHES else renderable(load_mesh(n))
+    return out
 
 
 # ------------------------------------------------------------------ measures
@@ -203,8 +258,8 @@ def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[t
         num_scales=DEFAULT_NUM_SCALES if smoothed else None,
         **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom", "refine")},
     )
-    scale = auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
     kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom", "refine")}
+    scale = kw.pop("scale", None) or auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
     shader = pipeline.build_shader(
         style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None, source="gbuffer", **kw
     )
@@ -221,8 +276,9 @@ def measure(image: torch.Tensor, gb: Any, background: float = 1.0) -> dict[str, 
         "silhouette": float((diff[band] >= 0.25).mean()),
         "fractional": float(((m > 0.02) & (m < 0.98))[band | silhouette_band(1.0 - m)].mean()),
     }
-    inner = interior(m)
-    out["interior_dark"] = float((img.min(axis=0)[inner] <= 0.5).mean())
+    dark = img.min(axis=0) <= 0.5
+    out["ink"] = float(dark[m >= 0.5].mean())
+    out["interior_dark"] = float(dark[interior(m)].mean())
     return out
 
 
@@ -325,6 +381,28 @@ def figures(out: Path, size: int = 256, only: Sequence[str] | None = None) -> li
     if want("look_styles_knot"):
         row = [_grey3(render_style(knot, st, size)[0]) for st in STYLES]
         written.append(save_image(torch.cat(row, 3), out / "look_styles_knot.png"))
+    if want("look_random"):
+        # four of the shapes drawn at random (a blob, a scanned blob, a cone, a box): a row each, every style
+        rows = [
+            torch.cat([_grey3(render_style(random_shape(seed), st, size)[0]) for st in STYLES], 3)
+            for seed in (3, 4, 5, 8)
+        ]
+        written.append(save_image(torch.cat(rows, 2), out / "look_random.png"))
+    if want("look_flat_view"):
+        # a box: cel, descriptor and lines with L0 fitted over every pixel (the old rule: float
+        # rounding, the faces being most of the view), then as fitted now (the curved pixels only)
+        from torch_arelief.relief import MIN_SCALE, curvedness
+
+        box = random_shape(8)
+        gb = pipeline.rasterize(box, (size, size))
+        lval = curvedness(gb.normal, gb.mask, DEFAULT_SIGMA)
+        old = max(MIN_SCALE, 2.0 * float(torch.quantile(lval[gb.mask > 0.5].float(), 0.5)))
+        row = [
+            _grey3(render_style(box, st, size, **kw)[0])
+            for kw in ({"scale": old}, {})
+            for st in ("cel", "descriptor", "lines")
+        ]
+        written.append(save_image(torch.cat(row, 3), out / "look_flat_view.png"))
     return written
 
 

@@ -83,6 +83,17 @@ def browser():
     pw.stop()
 
 
+def look_example():
+    """``examples/look.py`` as a module: the procedural meshes, the shapes drawn at random and the
+    issue #25 measures, rendered as ``arelief render`` does."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import look
+    finally:
+        sys.path.pop(0)
+    return look
+
+
 def open_studio_page(browser, url: str, **page_kwargs):
     """A studio page at ``url``, ready (``studio.ready()``): ``(page, errors)``; ``page.api_requests``
     collects the URLs of its ``/api/`` requests. A chromium without WebGL2 skips, with the reason."""

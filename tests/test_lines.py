@@ -4,11 +4,11 @@ meshes outside ../shared, the share of the interior drawn and the temporal coher
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import look_example
 
 from torch_arelief import ARM, GBuffer
 from torch_arelief.errors import DTypeError, ParameterError, ShapeError
@@ -213,22 +213,14 @@ def test_onnx_parity_with_a_painted_arm(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------ rendered meshes (not in ../shared)
-def _look():
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        import look
-    finally:
-        sys.path.pop(0)
-    return look
-
-
 @pytest.mark.gl
 def test_lines_draw_the_outline_and_interior_lines_on_a_knot() -> None:
-    look = _look()
+    look = look_example()
     image, gb = look.render_style(look.torus_knot(), "lines", 192)
     res = look.measure(image, gb)
     assert res["silhouette"] >= 0.95
-    assert 0.02 <= res["interior_dark"] <= 0.40, res
+    assert 0.02 <= res["ink"] <= 0.40, res  # the outline and the interior lines, over the foreground
+    assert 0.02 <= res["interior_dark"] <= 0.40, res  # the interior lines alone (4 px inside)
 
 
 @pytest.mark.gl
@@ -236,7 +228,7 @@ def test_lines_draw_the_outline_and_interior_lines_on_a_knot() -> None:
 def test_default_lines_where_the_shape_type_changes_on_convex_and_cad_meshes(name: str, least: float) -> None:
     """The capsule (caps meeting a cylinder) and the rounded block (planes, fillets, corners) are convex
     everywhere: the convexity ARM left them without interior lines; the default one draws their seams."""
-    look = _look()
+    look = look_example()
     mesh = look.MESHES[name]()
     image, gb = look.render_style(mesh, "lines", 192)
     res = look.measure(image, gb)
@@ -248,7 +240,7 @@ def test_default_lines_where_the_shape_type_changes_on_convex_and_cad_meshes(nam
 
 @pytest.mark.gl
 def test_lines_do_not_pop_on_a_turntable() -> None:
-    look = _look()
+    look = look_example()
     res = look.turntable_coherence(look.torus_knot(), "lines", size=128, frames=16, degrees=8.0)
     # a pop is one frame changing much more than the others; continuity: the change shrinks with the step
     assert res["pops"] < 2.0, res

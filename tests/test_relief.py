@@ -351,3 +351,59 @@ def test_bad_inputs() -> None:
             ApparentRelief(2.0, scale)
     with pytest.raises(DTypeError):
         curvedness(n.numpy(), m)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------- auto_scale: L0 fitted to a view
+def _sphere_on_plane(radius: float, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A sphere's normal image of ``radius`` px in the middle of a plane facing the camera that covers
+    the rest of a ``size``-square view (mask 1 everywhere): the more ``size``, the more flat pixels."""
+    x, y = pixel_xy(size, size, torch.float64)
+    r2 = (x * x + y * y) / radius**2
+    inside = r2 < 1
+    nz = torch.sqrt((1 - r2).clamp_min(0))
+    n = torch.stack(
+        [torch.where(inside, x / radius, 0.0), torch.where(inside, y / radius, 0.0), torch.where(inside, nz, 1.0)]
+    )
+    return n[None], torch.ones(1, 1, size, size, dtype=torch.float64)
+
+
+class TestAutoScale:
+    def test_twice_the_median_on_a_curved_view(self) -> None:
+        """On a view curved everywhere, L0 is 2 x the median of L (the median pixel at tanh(1/2))."""
+        from torch_arelief.relief import auto_scale
+
+        n, _, m = sphere(20.0, 64, torch.float64)
+        lval = curvedness(n, m, 2.0)[m > 0.5]
+        assert auto_scale(n, m) == pytest.approx(2 * float(torch.quantile(lval, 0.5)), rel=1e-6)
+
+    def test_flat_pixels_take_no_part(self) -> None:
+        """Invariant: the flat pixels of a view (a box's faces, a CAD part's planes) do not move L0. A
+        sphere on a plane gives the same L0 whether the plane covers a third or 95 % of the view; with
+        the median over every pixel, the larger plane would put L0 at float rounding."""
+        from torch_arelief import defaults
+        from torch_arelief.relief import MIN_SCALE, auto_scale
+
+        small, large = _sphere_on_plane(20.0, 60), _sphere_on_plane(20.0, 200)
+        flat = curvedness(*large, 2.0) < defaults.FLAT_CURVEDNESS
+        assert float(flat.double().mean()) > 0.9  # most of the large view is flat
+        l_small, l_large = auto_scale(*small), auto_scale(*large)
+        assert l_large == pytest.approx(l_small, rel=1e-6)
+        assert l_large > 1e3 * MIN_SCALE
+        median_all = 2 * float(torch.quantile(curvedness(*large, 2.0).flatten(), 0.5))
+        assert median_all < 1e-3 * l_large  # what the fit over every pixel would have given
+
+    def test_a_flat_view_keeps_the_default(self) -> None:
+        from torch_arelief.relief import DEFAULT_SCALE, auto_scale
+
+        n, _, m = plane(40, torch.float64)
+        assert auto_scale(n, m) == DEFAULT_SCALE
+        assert auto_scale(n, torch.zeros_like(m)) == DEFAULT_SCALE  # nothing covered
+
+    def test_the_flat_bound_is_below_any_sphere_in_the_largest_image(self) -> None:
+        """FLAT_CURVEDNESS is below the L of the largest sphere an image can hold (radius 2,048 px)."""
+        import math as _m
+
+        from torch_arelief import defaults
+        from torch_arelief.limits import MAX_IMAGE_PIXELS
+
+        assert defaults.FLAT_CURVEDNESS < 1.0 / (_m.isqrt(MAX_IMAGE_PIXELS) / 2)

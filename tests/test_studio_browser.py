@@ -554,6 +554,38 @@ def test_mesh_chosen_in_the_page_from_the_meshes_folder(browser, tmp_path):
             pg.close()
 
 
+def test_page_fits_l0_by_the_librarys_rule_on_a_view_that_is_mostly_flat(browser, tmp_path):
+    """The page fits L0 itself on a mesh's first view (relief.auto_scale's rule in pipeline.js): on a
+    box seen face-on, whose faces cover most of the view, it is twice the median of the page's own L
+    over the pixels curved on screen, not float rounding (the median over every pixel, the flat
+    faces included, put L0 at MIN_SCALE: every pixel within reach of an edge's filter saturated)."""
+    import trimesh
+
+    from torch_arelief import defaults
+    from torch_arelief.relief import MIN_SCALE
+    from torch_arelief.studio.server import StudioServer, StudioState
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box(extents=(1.6, 1.0, 0.7)).subdivide_to_size(0.05).export(folder / "box.obj")
+    with StudioServer(StudioState(meshes=folder, size=(H, W))) as srv:
+        pg, errors = _open(browser, srv)
+        try:
+            pg.select_option("#mesh", "box.obj")
+            pg.wait_for_function("document.getElementById('viewInfo').textContent.startsWith('box.obj')")
+            got = float(pg.evaluate("studio.scale()"))
+            lval = np.asarray(pg.evaluate("studio.curvedness()")["L"], np.float64)
+            s, mask = _inputs(pg)
+            fg = mask.reshape(-1) > 0.5
+            curved = lval[fg & (lval >= defaults.FLAT_CURVEDNESS)]
+            assert (lval[fg] < defaults.FLAT_CURVEDNESS).mean() > 0.5  # mostly flat: the old rule's case
+            assert got == pytest.approx(2 * float(np.quantile(curved, 0.5)), rel=1e-4)
+            assert got > 1e3 * MIN_SCALE
+            assert not errors, errors
+        finally:
+            pg.close()
+
+
 def test_turntable_in_the_page_is_coherent_and_sends_no_request(page, server):
     """A turntable of 12 frames over 30 degrees: each frame is the library's view at its yaw, no
     request reaches the server, and no frame pops (the largest frame-to-frame change stays within

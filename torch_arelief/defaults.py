@@ -25,6 +25,7 @@ __all__ = [
     "SIZE",
     "SIGMA",
     "SCALE",
+    "FLAT_CURVEDNESS",
     "TRUNCATE",
     "STYLE",
     "ZOOM",
@@ -85,6 +86,11 @@ SIZE: tuple[int, int] = (512, 512)
 SIGMA = 2.0
 #: Curvedness normalisation ``L0`` of ``L_n = tanh(L / L0)`` (normal change per pixel).
 SCALE = 0.05
+#: Curvedness ``L`` under this (normal change per pixel) is flat on screen, and ``auto_scale`` fits
+#: ``L0`` to the other pixels. A sphere inside the largest image (``limits.MAX_IMAGE_PIXELS``, a
+#: radius of at most 2,048 px) has ``L >= 1 / 2048 ~ 4.9e-4`` everywhere; a flat face has ``L`` at
+#: float rounding (1e-7 to 1e-6), which a median over a box or a CAD part's planes would otherwise fit.
+FLAT_CURVEDNESS = 1e-4
 #: Gaussian kernels are truncated at ``ceil(TRUNCATE * sigma)`` pixels.
 TRUNCATE = 3.0
 #: The style of ``arelief render`` and of the studio's first view.

@@ -206,16 +206,27 @@ def normalize_curvedness(lval: torch.Tensor, scale: float = DEFAULT_SCALE) -> to
 def auto_scale(
     normal: torch.Tensor, mask: torch.Tensor, sigma: float = DEFAULT_SIGMA, quantile: float = 0.5, factor: float = 2.0
 ) -> float:
-    """A curvedness normalisation ``L0`` fitted to a view: ``factor`` times the ``quantile`` of ``L``.
+    """A curvedness normalisation ``L0`` fitted to a view: ``factor`` times the ``quantile`` of ``L``
+    over the foreground pixels that are curved on screen (``L >= defaults.FLAT_CURVEDNESS``).
 
     Detailed scans (armadillo, lucy) have a large ``L`` almost everywhere at
     the default ``L0``, which pushes ``S`` onto the rim of the disk; twice the
-    median puts the median pixel at ``L_n = tanh(0.5) ~ 0.46``. Fit it once
-    (for the first frame of an animation, say) and keep it: re-fitting every
-    frame would bring back the temporal popping the descriptor avoids.
+    median puts the median pixel at ``L_n = tanh(0.5) ~ 0.46``. Flat pixels
+    take no part: over a box or a CAD part whose planes cover half the view,
+    the median would be float rounding (``L0`` at :data:`MIN_SCALE`), and every
+    pixel within reach of an edge's filter tail would saturate, a band with a
+    ragged inner border. A view with no curved pixel (a plane) keeps
+    :data:`DEFAULT_SCALE`. Fit it once (for the first frame of an animation, say)
+    and keep it: re-fitting every frame would bring back the temporal popping
+    the descriptor avoids.
+
+    Example:
+        >>> n = torch.zeros(1, 3, 16, 16); n[:, 2] = 1  # a plane facing the camera
+        >>> auto_scale(n, torch.ones(1, 1, 16, 16)) == DEFAULT_SCALE
+        True
     """
     lval = curvedness(normal, mask, sigma)
-    fg = lval[mask > 0.5]
+    fg = lval[(mask > 0.5) & (lval >= defaults.FLAT_CURVEDNESS)]
     if fg.numel() == 0:
         return DEFAULT_SCALE
     return max(MIN_SCALE, factor * float(torch.quantile(fg.float(), quantile)))

@@ -504,6 +504,7 @@ def view_defaults() -> dict[str, Any]:
         "truncate": defaults.TRUNCATE,
         "scale": defaults.SCALE,
         "min_scale": MIN_SCALE,
+        "flat_curvedness": defaults.FLAT_CURVEDNESS,
     }
 
 

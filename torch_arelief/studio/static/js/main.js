@@ -100,7 +100,7 @@ function viewFrame() {
         let l0 = state.mesh.scale;
         if (l0 == null) {
             renderer.computeInputs({ ...reliefParams(), scale: 1 }, true);
-            l0 = autoScale(renderer.pipeline.readInputs(0), d.min_scale, d.scale);
+            l0 = autoScale(renderer.pipeline.readInputs(0), d.min_scale, d.scale, d.flat_curvedness);
         }
         state.fitted[scaleKey()] = l0;
         showScale(l0);

@@ -617,7 +617,6 @@ export class Pipeline {
     }
 }
 
-/** relief.auto_scale: factor x the quantile of L over pixels with mask > 0.5 (torch.quantile's linear rule). */
 /** proj * view, row-major (float64). */
 function clipMatrix(cam) {
     const M = [];
@@ -629,9 +628,13 @@ function clipMatrix(cam) {
     return M;
 }
 
-export function autoScale(in0, minScale, fallback, quantile = 0.5, factor = 2.0) {
+/**
+ * relief.auto_scale: factor x the quantile of L over the pixels with mask > 0.5 that are curved on
+ * screen (L >= flat, defaults.FLAT_CURVEDNESS), torch.quantile's linear rule; `fallback` when none is.
+ */
+export function autoScale(in0, minScale, fallback, flat, quantile = 0.5, factor = 2.0) {
     const vals = [];
-    for (let i = 0; i < in0.length; i += 4) if (in0[i + 2] > 0.5) vals.push(in0[i]);
+    for (let i = 0; i < in0.length; i += 4) if (in0[i + 2] > 0.5 && in0[i] >= flat) vals.push(in0[i]);
     if (!vals.length) return fallback;
     const s = Float32Array.from(vals).sort();
     const pos = (s.length - 1) * quantile, lo = Math.floor(pos), hi = Math.min(lo + 1, s.length - 1);
