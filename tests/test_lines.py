@@ -16,7 +16,6 @@ from torch_arelief.pipeline import build_shader
 from torch_arelief.styles import STYLES, LineShading, line_drawing
 from torch_arelief.styles.lines import line_ink
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ramp(h: int = 12, w: int = 40, slope: float = 0.05, dtype=torch.float64) -> torch.Tensor:
