@@ -17,7 +17,6 @@ from torch_arelief.styles import STYLES, LineShading, line_drawing
 from torch_arelief.styles.lines import line_ink
 
 
-
 def _ramp(h: int = 12, w: int = 40, slope: float = 0.05, dtype=torch.float64) -> torch.Tensor:
     """r = slope * (x + 1/2): the level l is crossed at x = l / slope - 1/2 (pixel centres at x + 1/2)."""
     x = torch.arange(w, dtype=dtype)
