@@ -11,7 +11,9 @@ Each style is rendered as ``arelief render`` renders it (``look.render_style``: 
 - exaggerated shading has at most 2.5x Lambert's hard steps (both without the outline, whose band
   would count in both: the stricter reading);
 - ``lines`` draws the outline and interior lines on 2-40 % of the interior (the foreground), and a
-  shape of more than one shape type gets interior lines.
+  shape of more than one shape type gets interior lines;
+
+and, at 512², scan noise on the scanned blobs makes no speckle in cel and X-Toon (under 20).
 """
 
 from __future__ import annotations
@@ -90,3 +92,27 @@ def test_a_view_flat_on_screen_is_drawn_flat() -> None:
     edge = (lval >= 100 * defaults.FLAT_CURVEDNESS) & fg
     assert float((image[:, :1][edge] < 0.25).double().mean()) > 0.75  # the edges still read as ridges
     assert torch.isfinite(image).all()
+
+
+@pytest.mark.parametrize("seed", [1, 4, 7])
+def test_scan_noise_is_no_speckle_on_scanned_blobs_at_512(seed: int) -> None:
+    """Item 4 on noisy scans nothing was tuned on: cel and X-Toon at their defaults (no outline)
+    have fewer than 20 specks at 512², where without the denoising the scan noise makes hundreds."""
+    from benchmarks.bench_look import XTOON_TONE_EDGES
+    from torch_arelief import pipeline
+    from torch_arelief.diagnostics import CEL_TONE_EDGES, speckle
+    from torch_arelief.relief import auto_scale
+
+    edges = {"cel": CEL_TONE_EDGES, "xtoon": XTOON_TONE_EDGES}
+    mesh = look.random_shape(seed)
+    assert mesh.name.startswith("scanned_blob")
+    counts = {}
+    for denoise in (True, False):
+        gb = pipeline.rasterize(mesh, 512, denoise=denoise)
+        scale = auto_scale(gb.normal, gb.mask)
+        for style, e in edges.items():
+            with torch.no_grad():
+                image = pipeline.build_shader(style, scale=scale, outline=0)(gb)
+            counts[style, denoise] = int(speckle(image, gb.mask, e))
+    assert counts["cel", True] < 20 and counts["xtoon", True] < 20, counts
+    assert counts["cel", False] > 5 * max(counts["cel", True], 20), counts
