@@ -248,23 +248,49 @@ def interior(mask: np.ndarray, margin: int = 4) -> np.ndarray:
     return ndimage.binary_erosion(mask >= 0.5, iterations=margin, border_value=1)
 
 
-def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[torch.Tensor, Any]:
-    """``arelief render MESH --style STYLE`` at its defaults (in process): the image and the G-buffer."""
-    spec = STYLES[style]
-    smoothed = "smoothed_normals" in spec.reads
-    gb = pipeline.rasterize(
+def _rasterize(mesh: Mesh, size: int, smoothed: bool, overrides: dict[str, Any]) -> Any:
+    return pipeline.rasterize(
         renderable(mesh),
         (size, size),
         num_scales=DEFAULT_NUM_SCALES if smoothed else None,
-        **{k: v for k, v in overrides.items() if k in ("samples", "yaw", "zoom", "refine")},
+        **{k: v for k, v in overrides.items() if k in _VIEW_KEYS},
     )
-    kw = {k: v for k, v in overrides.items() if k not in ("samples", "yaw", "zoom", "refine")}
+
+
+def _shade(gb: Any, style: str, smoothed: bool, overrides: dict[str, Any]) -> torch.Tensor:
+    kw = {k: v for k, v in overrides.items() if k not in _VIEW_KEYS}
     scale = kw.pop("scale", None) or auto_scale(gb.normal, gb.mask, DEFAULT_SIGMA)
     shader = pipeline.build_shader(
         style, scale=scale, num_scales=DEFAULT_NUM_SCALES if smoothed else None, source="gbuffer", **kw
     )
     with torch.no_grad():
-        return shader(gb), gb
+        return shader(gb)
+
+
+#: The overrides of :func:`render_style` that choose the view (the rest go to the style).
+_VIEW_KEYS = ("samples", "yaw", "zoom", "refine")
+
+
+def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[torch.Tensor, Any]:
+    """``arelief render MESH --style STYLE`` at its defaults (in process): the image and the G-buffer."""
+    smoothed = "smoothed_normals" in STYLES[style].reads
+    gb = _rasterize(mesh, size, smoothed, overrides)
+    return _shade(gb, style, smoothed, overrides), gb
+
+
+def render_styles(
+    mesh: Mesh, styles: Sequence[str], size: int, **overrides: Any
+) -> dict[str, tuple[torch.Tensor, Any]]:
+    """:func:`render_style` for each of ``styles``, the mesh rasterised once per kind of G-buffer
+    (with or without the smoothed normals exaggerated shading reads): the same pictures."""
+    gbs: dict[bool, Any] = {}
+    out = {}
+    for style in styles:
+        smoothed = "smoothed_normals" in STYLES[style].reads
+        if smoothed not in gbs:
+            gbs[smoothed] = _rasterize(mesh, size, smoothed, overrides)
+        out[style] = (_shade(gbs[smoothed], style, smoothed, overrides), gbs[smoothed])
+    return out
 
 
 def measure(image: torch.Tensor, gb: Any, background: float = 1.0) -> dict[str, float]:

@@ -40,7 +40,7 @@ NAMES = [*look.MESHES, *(f"random:{s}" for s in RANDOM_SEEDS)]
 def rendered(request):
     """``(mesh, {style: (image, gbuffer)})`` at each style's defaults."""
     mesh = next(iter(look.procedural_meshes([request.param]).values()))
-    return mesh, {style: look.render_style(mesh, style, SIZE) for style in STYLES}
+    return mesh, look.render_styles(mesh, list(STYLES), SIZE)
 
 
 def test_every_style_keeps_its_silhouette_antialiased(rendered) -> None:
@@ -54,11 +54,9 @@ def test_every_style_keeps_its_silhouette_antialiased(rendered) -> None:
 def test_exaggerated_has_at_most_2_5x_lamberts_hard_steps(rendered) -> None:
     from torch_arelief.diagnostics import hard_steps
 
-    mesh, out = rendered
-    steps = {}
-    for style in ("lambert", "exaggerated"):
-        image, gb = look.render_style(mesh, style, SIZE, outline=0)
-        steps[style] = float(hard_steps(image, gb.mask))
+    mesh, _ = rendered
+    out = look.render_styles(mesh, ("lambert", "exaggerated"), SIZE, outline=0)
+    steps = {style: float(hard_steps(image, gb.mask)) for style, (image, gb) in out.items()}
     assert steps["exaggerated"] <= 2.5 * max(steps["lambert"], STEP_FLOOR), (mesh.name, steps)
 
 
