@@ -407,3 +407,37 @@ class TestAutoScale:
         from torch_arelief.limits import MAX_IMAGE_PIXELS
 
         assert defaults.FLAT_CURVEDNESS < 1.0 / (_m.isqrt(MAX_IMAGE_PIXELS) / 2)
+
+    @pytest.mark.parametrize("n", [1, 2, 7, 1000])
+    @pytest.mark.parametrize("q", [0.0, 0.1, 0.5, 0.77, 1.0])
+    def test_the_quantile_is_torchs_linear_rule(self, n: int, q: float) -> None:
+        from torch_arelief.relief import _quantile
+
+        x = torch.rand(n, generator=torch.Generator().manual_seed(n), dtype=torch.float64)
+        assert _quantile(x, q) == pytest.approx(float(torch.quantile(x, q)), rel=1e-12, abs=1e-15)
+
+    def test_more_values_than_torch_quantile_takes(self) -> None:
+        """A batch of views reaches torch.quantile's 2**24 bound (64 at 512², covered): the fit's
+        quantile takes any length."""
+        from torch_arelief.relief import _quantile
+
+        x = torch.arange(2**24 + 1, dtype=torch.float64)  # 0 .. 2**24
+        with pytest.raises(RuntimeError):
+            torch.quantile(x, 0.5)
+        assert _quantile(x, 0.5) == 2**23
+        assert _quantile(x, 0.25) == 2**22
+
+    def test_errors(self) -> None:
+        from torch_arelief.relief import auto_scale
+
+        n, _, m = sphere(10.0, 32, torch.float64)
+        for bad in (-0.1, 1.5, float("nan")):
+            with pytest.raises(ParameterError, match="quantile"):
+                auto_scale(n, m, quantile=bad)
+        for bad in (0.0, -2.0):
+            with pytest.raises(ParameterError, match="factor"):
+                auto_scale(n, m, factor=bad)
+        with pytest.raises(DTypeError, match="quantile"):
+            auto_scale(n, m, quantile="half")
+        with pytest.raises(ShapeError):
+            auto_scale(n[:, :2], m)

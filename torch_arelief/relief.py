@@ -48,6 +48,7 @@ from .checks import (
     check_normal_mask,
     check_pixels,
     check_positive,
+    check_range,
     check_scale,
     check_sigma_for_image,
     clean_values,
@@ -225,11 +226,24 @@ def auto_scale(
         >>> auto_scale(n, torch.ones(1, 1, 16, 16)) == DEFAULT_SCALE
         True
     """
+    quantile = check_range(quantile, "quantile", 0.0, 1.0)
+    factor = check_positive(factor, "factor")
     lval = curvedness(normal, mask, sigma)
     fg = lval[(mask > 0.5) & (lval >= defaults.FLAT_CURVEDNESS)]
     if fg.numel() == 0:
         return DEFAULT_SCALE
-    return max(MIN_SCALE, factor * float(torch.quantile(fg.float(), quantile)))
+    return max(MIN_SCALE, factor * _quantile(fg.detach().double(), quantile))
+
+
+def _quantile(values: torch.Tensor, q: float) -> float:
+    """``torch.quantile(values, q)`` (the linear rule) of a 1-D tensor of any length: torch's refuses
+    more than 2**24 values, which a batch of views reaches (64 at 512² fully covered)."""
+    pos = (values.numel() - 1) * q
+    lo = int(pos)
+    hi = min(lo + 1, values.numel() - 1)
+    v_lo = float(torch.kthvalue(values, lo + 1).values)
+    v_hi = float(torch.kthvalue(values, hi + 1).values) if hi != lo else v_lo
+    return v_lo + (v_hi - v_lo) * (pos - lo)
 
 
 def _apparent_relief(
