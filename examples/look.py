@@ -248,6 +248,10 @@ def interior(mask: np.ndarray, margin: int = 4) -> np.ndarray:
     return ndimage.binary_erosion(mask >= 0.5, iterations=margin, border_value=1)
 
 
+#: The overrides of :func:`render_style` that choose the view (the rest go to the style).
+_VIEW_KEYS = ("samples", "yaw", "zoom", "refine")
+
+
 def _rasterize(mesh: Mesh, size: int, smoothed: bool, overrides: dict[str, Any]) -> Any:
     return pipeline.rasterize(
         renderable(mesh),
@@ -265,10 +269,6 @@ def _shade(gb: Any, style: str, smoothed: bool, overrides: dict[str, Any]) -> to
     )
     with torch.no_grad():
         return shader(gb)
-
-
-#: The overrides of :func:`render_style` that choose the view (the rest go to the style).
-_VIEW_KEYS = ("samples", "yaw", "zoom", "refine")
 
 
 def render_style(mesh: Mesh, style: str, size: int, **overrides: Any) -> tuple[torch.Tensor, Any]:

@@ -575,7 +575,7 @@ def test_page_fits_l0_by_the_librarys_rule_on_a_view_that_is_mostly_flat(browser
             pg.wait_for_function("document.getElementById('viewInfo').textContent.startsWith('box.obj')")
             got = float(pg.evaluate("studio.scale()"))
             lval = np.asarray(pg.evaluate("studio.curvedness()")["L"], np.float64)
-            s, mask = _inputs(pg)
+            _, mask = _inputs(pg)
             fg = mask.reshape(-1) > 0.5
             curved = lval[fg & (lval >= defaults.FLAT_CURVEDNESS)]
             assert (lval[fg] < defaults.FLAT_CURVEDNESS).mean() > 0.5  # mostly flat: the old rule's case
